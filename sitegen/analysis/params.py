@@ -1,0 +1,117 @@
+"""Parameters of the per-crop membrane-topology pipeline ("Metric 8").
+
+Every default equals the published study's value (SPEC section 1). Each field can be set in the
+``[analysis]`` table of ``sitegen.toml``; :mod:`sitegen.config` validates it against this schema.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+
+def _doc(text: str, **kw: Any) -> Any:
+    """A dataclass field whose docstring lives in its metadata (shown in errors and docs)."""
+    return field(metadata={"doc": text}, **kw)
+
+
+@dataclass(frozen=True)
+class Params:
+    """Parameters of the mesh-based membrane topology pipeline. Lengths in nm unless named ``_vox``."""
+
+    working_voxel_nm: float = _doc(
+        "Edge of the isotropic working grid every crop is analysed on (nm). Finer crops are "
+        "box-downsampled to it; coarser crops are analysed at their own size and flagged.",
+        default=16.0,
+    )
+    downsample_threshold: float = _doc(
+        "A working voxel is inside a binary mask when the block mean of the native mask reaches "
+        "this value.",
+        default=0.5,
+    )
+    surface_sigma_vox: float = _doc(
+        "Sigma of the 3D Gaussian that smooths the chosen cell's binary mask before marching "
+        "cubes, in working voxels (1.5 x 16 nm = 24 nm).",
+        default=1.5,
+    )
+    surface_level: float = _doc("Iso-level of marching cubes on the smoothed mask.", default=0.5)
+    bbox_pad_vox: int = _doc(
+        "Padding (working voxels) around the chosen cell's bounding box before smoothing, so the "
+        "Gaussian and marching cubes see background around the cell.",
+        default=4,
+    )
+    calibration_radius_nm: float = _doc(
+        "Radius of the synthetic convex sphere that fixes the sign of the curvature "
+        "(it must come out positive).",
+        default=400.0,
+    )
+    protrusion_sigma_nm: float = _doc(
+        "sigma_d: the smoothing scale of the protrusion channel and the width of the band at the "
+        "volume faces that is dropped from the curvature and protrusion channels (nm).",
+        default=60.0,
+    )
+    protrusion_lambda: float = _doc(
+        "Step of the random-walk Laplacian smoothing v <- v - lambda D^-1 L v.", default=0.5
+    )
+    protrusion_iterations: str = _doc(
+        "How many smoothing iterations: 'published' uses N = round(sigma_d^2 / (2 h^2 lambda)) "
+        "(h the mean edge length), which smooths at an effective scale well below sigma_d; "
+        "'calibrated' uses the count whose measured attenuation matches a Gaussian of sigma_d.",
+        default="published",
+    )
+    ecs_facing_radius_vox: int = _doc(
+        "A vertex is ECS-facing when an ECS voxel lies within this many working voxels of it "
+        "(max-norm).",
+        default=1,
+    )
+    ecs_dilate_rings: int = _doc(
+        "Ring-neighbour steps by which the ECS-facing vertex set is dilated on the mesh edge "
+        "graph, closing single-vertex dropouts.",
+        default=2,
+    )
+    patch_face_vertex_frac: float = _doc(
+        "A face belongs to the patch when at least this fraction of its vertices is ECS-facing.",
+        default=0.5,
+    )
+    cap_trim_vox: float = _doc(
+        "Patch faces within this many working voxels of any volume face are dropped "
+        "(marching-cubes cap artefacts).",
+        default=2.0,
+    )
+    robust_rings: int = _doc(
+        "Support (mesh rings) of the robust curvature estimator; about 4 rings = 64 nm at 16 nm.",
+        default=4,
+    )
+
+    @classmethod
+    def field_docs(cls) -> dict[str, str]:
+        """Each parameter's name and meaning, in declaration order."""
+        return {f.name: f.metadata.get("doc", "") for f in fields(cls)}
+
+    def __post_init__(self) -> None:
+        positive = (
+            "working_voxel_nm",
+            "surface_sigma_vox",
+            "calibration_radius_nm",
+            "protrusion_sigma_nm",
+            "protrusion_lambda",
+        )
+        for name in positive:
+            value = getattr(self, name)
+            if not value > 0:
+                raise ValueError(f"{name} must be > 0, got {value!r}")
+        for name in ("downsample_threshold", "surface_level", "patch_face_vertex_frac"):
+            value = getattr(self, name)
+            if not 0 < value <= 1:
+                raise ValueError(f"{name} must lie in (0, 1], got {value!r}")
+        for name in ("bbox_pad_vox", "ecs_facing_radius_vox", "ecs_dilate_rings", "robust_rings"):
+            value = getattr(self, name)
+            if value < 0:
+                raise ValueError(f"{name} must be >= 0, got {value!r}")
+        if self.cap_trim_vox < 0:
+            raise ValueError(f"cap_trim_vox must be >= 0, got {self.cap_trim_vox!r}")
+        if self.protrusion_iterations not in ("published", "calibrated"):
+            raise ValueError(
+                "protrusion_iterations must be 'published' or 'calibrated', "
+                f"got {self.protrusion_iterations!r}"
+            )

@@ -1,0 +1,32 @@
+"""Domain errors. Each carries one message that names what was wrong and where.
+
+The CLI turns any of these into one line on stderr and a non-zero exit status.
+"""
+
+
+class SitegenError(Exception):
+    """Base of every error the tool reports to a user as a plain message."""
+
+
+class ConfigError(SitegenError):
+    """A configuration file has an unknown key, a bad value, or cannot be read."""
+
+
+class CatalogError(SitegenError):
+    """A crop catalog row is invalid (names the file, the row and the field)."""
+
+
+class CropReadError(SitegenError):
+    """A crop cannot be read (names the URL and what is missing or inconsistent)."""
+
+
+class PhantomError(SitegenError):
+    """A phantom recipe is unknown or has bad parameters."""
+
+
+class StoreError(SitegenError):
+    """The results store is missing, malformed or inconsistent."""
+
+
+class AnalysisError(SitegenError):
+    """A crop cannot be analysed (names the crop and the reason)."""

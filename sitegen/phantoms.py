@@ -677,8 +677,9 @@ def materialize(source: str, cache_dir: os.PathLike | str, *, dataset: str, crop
     name, params, options = parse_source(source)
     fp = _fingerprint(name, params, options)
     final = crop_group_path(cache_dir, dataset, crop)
-    stamp = final / ".sitegen-phantom"
-    if stamp.exists() and stamp.read_text().strip() == fp:
+    # The fingerprint sits outside the zarr hierarchy, where zarr does not see a stray file.
+    stamp = Path(cache_dir) / ".stamps" / f"{dataset}__{crop}"
+    if final.is_dir() and stamp.exists() and stamp.read_text().strip() == fp:
         return final
     phantom = make(name, **params)
     cache_dir = Path(cache_dir)
@@ -686,7 +687,6 @@ def materialize(source: str, cache_dir: os.PathLike | str, *, dataset: str, crop
     tmp = Path(tempfile.mkdtemp(prefix=".phantom-", dir=cache_dir))
     try:
         written = write_crop(phantom, tmp, dataset=dataset, crop=crop, **options)
-        (written / ".sitegen-phantom").write_text(fp + "\n")
         final.parent.mkdir(parents=True, exist_ok=True)
         # The dataset's intermediate groups: copy their metadata once.
         for sub in (written.parents[i] for i in range(1, 5)):
@@ -695,9 +695,12 @@ def materialize(source: str, cache_dir: os.PathLike | str, *, dataset: str, crop
                 if (sub / meta).exists() and not (cache_dir / rel / meta).exists():
                     (cache_dir / rel).mkdir(parents=True, exist_ok=True)
                     shutil.copy2(sub / meta, cache_dir / rel / meta)
+        stamp.unlink(missing_ok=True)
         if final.exists():
             shutil.rmtree(final)
         os.replace(written, final)
+        stamp.parent.mkdir(parents=True, exist_ok=True)
+        stamp.write_text(fp + "\n")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return final

@@ -1,0 +1,38 @@
+"""Derive content/crops_study.csv, the catalog of the study's 55 crops, from its published data.
+
+Inputs (copied into the project with their provenance, reference/ecs-analysis/PROVENANCE.md):
+- results/membrane_topology_per_crop.csv: the 55 analysed crops with tissue, prep, region group
+  and anatomy, as the published per-crop table has them;
+- dataset_crop_manifest.csv: which CellMap dataset each crop belongs to.
+
+Each crop's source is its ground-truth group in the public CellMap bucket. Run from the repository
+root: ``python scripts/make_study_catalog.py``.
+"""
+
+import csv
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+REF = ROOT / "reference" / "ecs-analysis"
+BUCKET = "s3://janelia-cosem-datasets"
+
+
+def main() -> None:
+    with open(REF / "dataset_crop_manifest.csv", newline="", encoding="utf-8") as fh:
+        dataset_of = {row["crop"]: row["dataset"] for row in csv.DictReader(fh)}
+    with open(REF / "results" / "membrane_topology_per_crop.csv", newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    out = ROOT / "content" / "crops_study.csv"
+    with open(out, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh, lineterminator="\n")
+        writer.writerow(["crop", "dataset", "tissue", "prep", "region_group", "anatomy", "source"])
+        for row in rows:
+            crop, dataset = row["crop"], dataset_of[row["crop"]]
+            source = f"{BUCKET}/{dataset}/{dataset}.zarr/recon-1/labels/groundtruth/{crop}"
+            writer.writerow([crop, dataset, row["tissue"], row["prep"], row["region_group"],
+                             row["anatomy"], source])
+    print(f"wrote {out} ({len(rows)} crops)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,152 @@
+"""The crop catalog: which crops the study analyses, and what each one is.
+
+A catalog is a CSV file with one row per crop and these columns (more columns are kept as extras)::
+
+    crop          crop name, e.g. crop1033; used in file paths, so letters, digits, '_' and '-' only
+    dataset       CellMap dataset, e.g. jrc_mus-liver-3 (same character rule)
+    tissue        Cortex, Heart, Kidney, Liver, ...
+    prep          'Chemical' or 'Rapid HPF'
+    region_group  anatomical group used to match crops across preps ('' = none)
+    anatomy       free text describing the crop's region
+    source        where the crop group is: a local path, file://, http(s)://, s3:// URL of
+                  .../labels/groundtruth/crop<N>, or a phantom recipe 'phantom:<recipe>?k=v&...'
+
+Rows are validated when the catalog is loaded; a bad row is one :class:`CatalogError` naming the
+file, the row number (as a spreadsheet shows it, the header being row 1), the crop and the field.
+"""
+
+from __future__ import annotations
+
+import csv
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator, Mapping
+
+from .errors import CatalogError, PhantomError
+
+__all__ = ["CatalogEntry", "Catalog", "load_catalog", "PREPS", "REQUIRED_COLUMNS", "SAFE_NAME"]
+
+#: The two sample preparations the study compares, as the catalog spells them.
+PREPS = ("Chemical", "Rapid HPF")
+
+REQUIRED_COLUMNS = ("crop", "dataset", "tissue", "prep", "region_group", "anatomy", "source")
+
+#: Names that end up in file paths: no separators, no dot-dot, no leading punctuation.
+SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,127}$")
+
+
+@dataclass(frozen=True)
+class CatalogEntry:
+    """One crop of the catalog. ``source`` is as written; see :meth:`is_phantom`."""
+
+    crop: str
+    dataset: str
+    tissue: str
+    prep: str
+    region_group: str
+    anatomy: str
+    source: str
+    row: int
+    extras: Mapping[str, str] = field(default_factory=dict)
+
+    @property
+    def is_phantom(self) -> bool:
+        return self.source.startswith("phantom:")
+
+
+@dataclass(frozen=True)
+class Catalog:
+    """The validated rows of a catalog file, in file order."""
+
+    path: Path
+    entries: tuple[CatalogEntry, ...]
+
+    def __iter__(self) -> Iterator[CatalogEntry]:
+        return iter(self.entries)
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    def __getitem__(self, crop: str) -> CatalogEntry:
+        for entry in self.entries:
+            if entry.crop == crop:
+                return entry
+        raise KeyError(crop)
+
+    def counts(self) -> dict[tuple[str, str], int]:
+        """Number of crops per (tissue, prep)."""
+        out: dict[tuple[str, str], int] = {}
+        for e in self.entries:
+            out[(e.tissue, e.prep)] = out.get((e.tissue, e.prep), 0) + 1
+        return out
+
+    def resolve_source(self, entry: CatalogEntry) -> str:
+        """The entry's source with a relative local path made absolute against the catalog's folder."""
+        src = entry.source
+        if entry.is_phantom or "://" in src or Path(src).is_absolute():
+            return src
+        return str((self.path.parent / src).resolve())
+
+
+def _check_row(path: Path, row_no: int, raw: Mapping[str, str], seen: dict[str, int]) -> CatalogEntry:
+    values = {k: (raw.get(k) or "").strip() for k in REQUIRED_COLUMNS}
+    crop = values["crop"]
+    label = f"{path}: row {row_no}" + (f" ({crop})" if crop else "")
+
+    if not crop:
+        raise CatalogError(f"{label}: field 'crop' is empty")
+    if not SAFE_NAME.match(crop):
+        raise CatalogError(
+            f"{label}: field 'crop' {crop!r} is not a safe name (it is used in file paths: letters, "
+            "digits, '_' and '-' only, starting with a letter or digit)"
+        )
+    if crop in seen:
+        raise CatalogError(f"{label}: duplicate crop id {crop!r} (first on row {seen[crop]})")
+    if not values["dataset"]:
+        raise CatalogError(f"{label}: field 'dataset' is empty")
+    if not SAFE_NAME.match(values["dataset"]):
+        raise CatalogError(f"{label}: field 'dataset' {values['dataset']!r} is not a safe name")
+    if not values["tissue"]:
+        raise CatalogError(f"{label}: field 'tissue' is empty")
+    if values["prep"] not in PREPS:
+        raise CatalogError(
+            f"{label}: field 'prep' has unknown prep {values['prep']!r} "
+            f"(expected one of {', '.join(repr(p) for p in PREPS)})"
+        )
+    if not values["source"]:
+        raise CatalogError(f"{label}: field 'source' is missing (a crop URL, path or phantom recipe)")
+    if values["source"].startswith("phantom:"):
+        from .phantoms import parse_source
+
+        try:
+            parse_source(values["source"])
+        except PhantomError as exc:
+            raise CatalogError(f"{label}: field 'source': {exc}") from None
+    extras = {k: (v or "") for k, v in raw.items() if k not in REQUIRED_COLUMNS and k is not None}
+    return CatalogEntry(row=row_no, extras=extras, **values)
+
+
+def load_catalog(path: Path | str) -> Catalog:
+    """Read and validate a catalog CSV (see the module docstring for its columns)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except OSError as exc:
+        raise CatalogError(f"{path}: cannot read the catalog ({exc.strerror})") from None
+    reader = csv.DictReader(text.splitlines())
+    header = reader.fieldnames or []
+    missing = [c for c in REQUIRED_COLUMNS if c not in header]
+    if missing:
+        raise CatalogError(f"{path}: missing column(s) {', '.join(missing)} in the header row")
+    seen: dict[str, int] = {}
+    entries = []
+    for row_no, raw in enumerate(reader, start=2):
+        if None in raw:
+            raise CatalogError(f"{path}: row {row_no}: more fields than the header has columns")
+        entry = _check_row(path, row_no, raw, seen)
+        seen[entry.crop] = row_no
+        entries.append(entry)
+    if not entries:
+        raise CatalogError(f"{path}: the catalog has no rows")
+    return Catalog(path=path.resolve(), entries=tuple(entries))

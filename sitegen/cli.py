@@ -1,0 +1,118 @@
+"""The ``sitegen`` command line: ``build``, ``paper``, ``serve``, ``check``.
+
+Each verb is a thin wrapper: it loads the configuration (``--config``, default ``./sitegen.toml``),
+applies the path overrides of this one run (``--catalog``, ``--results``, ``--site``), and calls one
+function. Domain errors become one line on stderr and exit status 2; nothing prints a traceback at a
+user for bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from . import __version__
+from .config import Config, load_config
+from .errors import SitegenError
+
+__all__ = ["main", "make_parser"]
+
+#: Exit status for "the tool could not do what was asked because of the input" (bad config, crop).
+EXIT_INPUT = 2
+#: Exit status for a verb that is not implemented yet (it says so; it never pretends to work).
+EXIT_NOT_IMPLEMENTED = 3
+
+
+def _common(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", type=Path, metavar="FILE",
+                        help="configuration file (default: ./sitegen.toml, or built-in defaults)")
+    parser.add_argument("--catalog", type=Path, metavar="FILE",
+                        help="crop catalog CSV for this run (overrides [paths] catalog)")
+    parser.add_argument("--results", type=Path, metavar="DIR",
+                        help="results store for this run (overrides [paths] results)")
+    parser.add_argument("--site", type=Path, metavar="DIR",
+                        help="site output folder for this run (overrides [paths] site)")
+
+
+def make_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="sitegen",
+        description=(
+            "Analyse CellMap segmentation crops (membrane curvature, protrusion and contact gap) "
+            "and render, from one results store, the web companion and the manuscript's numbers."
+        ),
+    )
+    parser.add_argument("--version", action="version", version=f"sitegen {__version__}")
+    verbs = parser.add_subparsers(dest="verb", metavar="VERB", required=True)
+
+    build = verbs.add_parser(
+        "build", help="analyse stale crops, aggregate, render the site and the paper",
+        description="Analyse every crop whose results are stale, aggregate the tables, and render "
+                    "the site and the paper's generated files from the results store.",
+    )
+    _common(build)
+    build.add_argument("--render-only", action="store_true",
+                       help="do not analyse: recompute the tables and render from the existing store")
+    build.add_argument("--crop", action="append", metavar="CROP", dest="crops",
+                       help="analyse only this crop (repeatable)")
+
+    paper = verbs.add_parser(
+        "paper", help="write LaTeX tables and number macros from the results store",
+        description="Write paper/generated/ (LaTeX tables and number macros) from the store.",
+    )
+    _common(paper)
+    paper.add_argument("--pdf", action="store_true", help="also compile the methods section with latexmk")
+
+    serve = verbs.add_parser(
+        "serve", help="build, serve the site on 127.0.0.1 and rebuild on change",
+        description="Build the site, serve it on 127.0.0.1, and rebuild when content, templates or "
+                    "results change.",
+    )
+    _common(serve)
+    serve.add_argument("--port", type=int, default=8000, help="port on 127.0.0.1 (default 8000)")
+
+    check = verbs.add_parser(
+        "check", help="fail when the site or the paper is stale or disagrees with the store",
+        description="Exit non-zero, with a list, when the site or paper/generated/ is older than the "
+                    "store, when a number differs between them, or when the store's manifest does "
+                    "not match the catalog and parameters.",
+    )
+    _common(check)
+    return parser
+
+
+def _config(args: argparse.Namespace) -> Config:
+    config = load_config(args.config)
+    return config.with_paths(catalog=args.catalog, results=args.results, site=args.site)
+
+
+def _not_yet(verb: str, issue: int) -> int:
+    print(f"sitegen {verb}: not implemented yet (tracked in issue {issue}); nothing was written.",
+          file=sys.stderr)
+    return EXIT_NOT_IMPLEMENTED
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = make_parser().parse_args(argv)
+    try:
+        config = _config(args)
+        if args.verb == "build":
+            from .build import build
+
+            return build(config, render_only=args.render_only, crops=args.crops)
+        if args.verb == "paper":
+            return _not_yet("paper", 6)
+        if args.verb == "serve":
+            return _not_yet("serve", 5)
+        if args.verb == "check":
+            return _not_yet("check", 6)
+    except SitegenError as exc:
+        print(f"sitegen {args.verb}: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    raise AssertionError(f"unhandled verb {args.verb!r}")  # argparse restricts the choices
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

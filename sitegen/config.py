@@ -1,0 +1,216 @@
+"""``sitegen.toml``: the project's configuration, validated once into frozen dataclasses.
+
+The file has four tables; every key is optional and its default lives on the schema below::
+
+    [paths]      # relative paths are relative to the folder holding the configuration file
+    catalog = "content/crops_demo.csv"
+    results = "results"
+    site = "site"
+    paper = "paper/generated"
+    phantom_cache = ".cache/phantoms"
+
+    [data]
+    ecs_classes = ["ecs"]     # the study counted basement membrane as ECS: ["ecs", "bm"]
+    scale = "s0"
+
+    [analysis]   # every field of sitegen.analysis.params.Params, SPEC defaults
+    working_voxel_nm = 16.0
+
+    [site]
+    title = "..."
+
+An unknown table or key, or a value of the wrong type or range, is one :class:`ConfigError` that
+names the file and the key (``sitegen.toml: analysis.surface_sigma_vox: must be > 0, got -1``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, get_args, get_origin, get_type_hints
+
+from .analysis.params import Params
+from .errors import ConfigError
+
+__all__ = ["Config", "PathsConfig", "DataConfig", "SiteConfig", "load_config", "DEFAULT_CONFIG_NAME"]
+
+DEFAULT_CONFIG_NAME = "sitegen.toml"
+
+
+def _doc(text: str, **kw: Any) -> Any:
+    return field(metadata={"doc": text}, **kw)
+
+
+@dataclass(frozen=True)
+class PathsConfig:
+    """Where things are. Relative paths are resolved against the configuration file's folder."""
+
+    catalog: Path = _doc("The crop catalog (CSV, see sitegen.catalog).",
+                         default=Path("content/crops_demo.csv"))
+    results: Path = _doc("The results store: the one source of every published number.",
+                         default=Path("results"))
+    site: Path = _doc("Where the built web companion is written.", default=Path("site"))
+    paper: Path = _doc("Where `sitegen paper` writes LaTeX tables and number macros.",
+                       default=Path("paper/generated"))
+    phantom_cache: Path = _doc("Where phantom crops of the catalog are generated on first use.",
+                               default=Path(".cache/phantoms"))
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """How crops are read."""
+
+    ecs_classes: tuple[str, ...] = _doc(
+        "Label classes whose union is the ECS mask. Each listed class that a crop has is used; a "
+        "crop with none of them is an error. The study counted basement membrane as ECS: "
+        "['ecs', 'bm'].",
+        default=("ecs",),
+    )
+    scale: str = _doc("Multiscale level read (s0 = native resolution).", default="s0")
+
+    def __post_init__(self) -> None:
+        if not self.ecs_classes:
+            raise ValueError("ecs_classes: must name at least one label class")
+        if any(not c for c in self.ecs_classes):
+            raise ValueError("ecs_classes: class names must be non-empty")
+
+
+@dataclass(frozen=True)
+class SiteConfig:
+    """What the web companion says about itself."""
+
+    title: str = _doc(
+        "Title of the companion site.",
+        default="Extracellular-space preservation: Chemical fixation vs Rapid HPF",
+    )
+    description: str = _doc(
+        "One sentence under the title.",
+        default="Membrane topology of CellMap FIB-SEM crops: curvature, protrusion and contact gap.",
+    )
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole, validated configuration. ``root`` is the folder relative paths start from."""
+
+    root: Path
+    source: Path | None
+    paths: PathsConfig
+    data: DataConfig
+    analysis: Params
+    site: SiteConfig
+
+    def path(self, name: str) -> Path:
+        """The absolute path of ``[paths] name``."""
+        value = getattr(self.paths, name)
+        return value if value.is_absolute() else (self.root / value)
+
+    def with_paths(self, **overrides: Path | str | None) -> "Config":
+        """A copy with some ``[paths]`` replaced (CLI overrides; None leaves a path as it is)."""
+        given = {k: Path(v) for k, v in overrides.items() if v is not None}
+        unknown = set(given) - {f.name for f in fields(PathsConfig)}
+        if unknown:
+            raise ConfigError(f"unknown path override(s): {', '.join(sorted(unknown))}")
+        # Overrides come from the command line: relative to the current folder, not the config's.
+        given = {k: v.resolve() for k, v in given.items()}
+        return dataclasses.replace(self, paths=dataclasses.replace(self.paths, **given))
+
+
+_SECTIONS = {"paths": PathsConfig, "data": DataConfig, "analysis": Params, "site": SiteConfig}
+
+
+def _describe(tp: Any) -> str:
+    if tp is float:
+        return "a number"
+    if tp is int:
+        return "an integer"
+    if tp is bool:
+        return "true or false"
+    if tp is str:
+        return "a string"
+    if tp is Path:
+        return "a path (string)"
+    if get_origin(tp) is tuple:
+        return "a list of strings"
+    return str(tp)
+
+
+def _coerce(tp: Any, value: Any) -> Any:
+    """Check ``value`` (parsed TOML) against field type ``tp``; return it converted, or raise."""
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+    elif tp is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif tp is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+    elif tp is str:
+        if isinstance(value, str):
+            return value
+    elif tp is Path:
+        if isinstance(value, str) and value:
+            return Path(value)
+    elif get_origin(tp) is tuple and get_args(tp)[0] is str:
+        if isinstance(value, list) and all(isinstance(v, str) for v in value):
+            return tuple(value)
+    raise TypeError(f"expected {_describe(tp)}, got {value!r}")
+
+
+def _section(cls: type, table: Any, where: str, name: str) -> Any:
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where}: [{name}] must be a table, got {table!r}")
+    hints = get_type_hints(cls)
+    known = {f.name: f for f in fields(cls)}
+    for key in table:
+        if key not in known:
+            raise ConfigError(
+                f"{where}: unknown key '{name}.{key}' (known keys of [{name}]: {', '.join(known)})"
+            )
+    values = {}
+    for key, value in table.items():
+        try:
+            values[key] = _coerce(hints[key], value)
+        except TypeError as exc:
+            raise ConfigError(f"{where}: {name}.{key}: {exc}") from None
+    try:
+        return cls(**values)
+    except ValueError as exc:
+        # Validators name the field first ("surface_sigma_vox must be > 0, got -1").
+        raise ConfigError(f"{where}: {name}.{exc}") from None
+
+
+def parse_config(data: dict[str, Any], *, root: Path, where: str, source: Path | None = None) -> Config:
+    """Validate a parsed TOML mapping into a :class:`Config` (``where`` names it in errors)."""
+    for key in data:
+        if key not in _SECTIONS:
+            raise ConfigError(
+                f"{where}: unknown table '[{key}]' (known tables: {', '.join(_SECTIONS)})"
+            )
+    parts = {name: _section(cls, data.get(name, {}), where, name) for name, cls in _SECTIONS.items()}
+    return Config(root=root.resolve(), source=source, **parts)
+
+
+def load_config(path: Path | str | None = None) -> Config:
+    """Read and validate a configuration file.
+
+    With no ``path``, ``./sitegen.toml`` is read if it exists, and the defaults are used otherwise.
+    """
+    if path is None:
+        candidate = Path.cwd() / DEFAULT_CONFIG_NAME
+        if not candidate.exists():
+            return parse_config({}, root=Path.cwd(), where="(defaults)")
+        path = candidate
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the configuration file ({exc.strerror})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    return parse_config(data, root=path.resolve().parent, where=str(path), source=path.resolve())

@@ -1,0 +1,259 @@
+"""Reading CellMap ground-truth crops (OME-Zarr, zarr v2 or v3) from disk, HTTP or S3.
+
+A crop group sits at ``<dataset>/<dataset>.zarr/recon-1/labels/groundtruth/crop<N>`` and holds one
+multiscale group per label class (``cell`` with instance ids, ``ecs``, ``bm``, ...), each with
+arrays ``s0`` (native), ``s1``, ... and OME-NGFF ``multiscales`` metadata: version 0.4 at the
+group attributes, 0.5 under ``ome``. The metadata's ``scale`` is the voxel size and its
+``translation`` the centre of voxel 0, both in nm, axes z, y, x. :func:`open_crop` returns the
+offset of the *corner* of voxel 0, ``translation - voxel_size / 2``, which is what the analysis
+works in.
+
+Voxel size and offset are read from each crop's own metadata, never from a table.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+from urllib.parse import unquote, urlparse
+
+import numpy as np
+
+from .errors import CropReadError
+
+__all__ = ["Crop", "open_crop", "read_multiscale"]
+
+
+@dataclass(frozen=True)
+class Crop:
+    """One crop's labels on their native grid.
+
+    Attributes
+    ----------
+    url : str
+        The crop group it was read from.
+    name : str
+        The crop group's name (e.g. ``crop1033``).
+    cells : (Z, Y, X) integer array
+        Instance ids of the ``cell`` class, 0 = no cell.
+    ecs : (Z, Y, X) bool array
+        Union of the ECS classes that the crop has.
+    voxel_size_nm : (3,) tuple of float
+        Voxel edge lengths, z, y, x, in nm.
+    offset_nm : (3,) tuple of float
+        Physical position of the corner of voxel 0, z, y, x, in nm.
+    translation_nm : (3,) tuple of float
+        OME-NGFF translation as stored: the centre of voxel 0.
+    metadata : mapping
+        ``zarr_format``, ``ngff_version``, ``ecs_classes`` (those found), ``scale`` (level read),
+        ``attributes`` (the crop group's), ``class_attributes`` (each class array's).
+    """
+
+    url: str
+    name: str
+    cells: np.ndarray
+    ecs: np.ndarray
+    voxel_size_nm: tuple[float, float, float]
+    offset_nm: tuple[float, float, float]
+    translation_nm: tuple[float, float, float]
+    metadata: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(self.cells.shape)
+
+
+@dataclass(frozen=True)
+class _Level:
+    data: np.ndarray
+    voxel_size_nm: tuple[float, float, float]
+    translation_nm: tuple[float, float, float]
+    ngff_version: str
+    attributes: Mapping[str, Any]
+
+
+def _open_root(url: str, storage_options: Mapping[str, Any] | None):
+    """Open the crop group at ``url`` read-only, whatever the scheme and zarr format."""
+    import zarr
+
+    parsed = urlparse(url)
+    scheme = parsed.scheme.lower()
+    options = dict(storage_options or {})
+    if scheme in ("", "file") or (len(scheme) == 1 and url[1:3] == ":\\"):
+        target: Any = unquote(parsed.path) if scheme == "file" else url
+        if not Path(target).exists():
+            raise CropReadError(f"{url}: no such crop (the folder does not exist)")
+        kwargs: dict[str, Any] = {}
+    elif scheme in ("http", "https"):
+        target, kwargs = url, {"storage_options": options} if options else {}
+    elif scheme == "s3":
+        options.setdefault("anon", True)
+        target, kwargs = url, {"storage_options": options}
+    else:
+        raise CropReadError(f"{url}: unsupported URL scheme {scheme!r} (use a path, file://, "
+                            "http(s):// or s3://)")
+    try:
+        return zarr.open_group(target, mode="r", **kwargs)
+    except (FileNotFoundError, KeyError) as exc:
+        raise CropReadError(f"{url}: no such crop (no zarr group there: {exc})") from None
+    except Exception as exc:  # zarr raises its own GroupNotFoundError, not a FileNotFoundError
+        if type(exc).__name__ in ("GroupNotFoundError", "NodeTypeValidationError"):
+            raise CropReadError(f"{url}: no such crop (no zarr group there)") from None
+        raise CropReadError(f"{url}: cannot open the crop group ({type(exc).__name__}: {exc})") from None
+
+
+def _multiscales(attrs: Mapping[str, Any]) -> tuple[list, str] | None:
+    """The multiscales list and its NGFF version from v0.4 or v0.5 attributes, or None."""
+    if "ome" in attrs and isinstance(attrs["ome"], Mapping) and "multiscales" in attrs["ome"]:
+        return list(attrs["ome"]["multiscales"]), str(attrs["ome"].get("version", "0.5"))
+    if "multiscales" in attrs:
+        ms = list(attrs["multiscales"])
+        version = str(ms[0].get("version", "0.4")) if ms else "0.4"
+        return ms, version
+    return None
+
+
+def _transforms(url: str, name: str, dataset: Mapping[str, Any], multiscale: Mapping[str, Any]):
+    scale = translation = None
+    for transform in dataset.get("coordinateTransformations", []):
+        if transform.get("type") == "scale":
+            scale = transform.get("scale")
+        elif transform.get("type") == "translation":
+            translation = transform.get("translation")
+    # NGFF allows a multiscale-wide transform applied after the dataset's own.
+    for transform in multiscale.get("coordinateTransformations", []) or []:
+        if transform.get("type") == "scale" and scale is not None:
+            scale = [a * b for a, b in zip(scale, transform["scale"])]
+        elif transform.get("type") == "translation":
+            base = translation or [0.0, 0.0, 0.0]
+            translation = [a + b for a, b in zip(base, transform["translation"])]
+    if scale is None or len(scale) != 3:
+        raise CropReadError(f"{url}: class {name!r}: multiscales dataset "
+                            f"{dataset.get('path')!r} has no 3-D scale transform")
+    translation = translation if translation is not None else [0.0, 0.0, 0.0]
+    if len(translation) != 3:
+        raise CropReadError(f"{url}: class {name!r}: translation is not 3-D: {translation!r}")
+    if not all(float(s) > 0 for s in scale):
+        raise CropReadError(f"{url}: class {name!r}: voxel size must be positive, got {scale!r}")
+    return tuple(float(s) for s in scale), tuple(float(t) for t in translation)
+
+
+def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Level:
+    """Read level ``scale_path`` of the multiscale class group ``name`` of an open crop group."""
+    import zarr
+
+    try:
+        sub = group[name]
+    except KeyError:
+        raise CropReadError(f"{url}: no {name!r} array in this crop") from None
+    if not isinstance(sub, zarr.Group):
+        raise CropReadError(f"{url}: {name!r} is an array, expected a multiscale group")
+    attrs = sub.attrs.asdict()
+    found = _multiscales(attrs)
+    if found is None or not found[0]:
+        raise CropReadError(f"{url}: class {name!r} has no multiscales metadata "
+                            "(neither 'multiscales' nor 'ome.multiscales' in its attributes)")
+    multiscales, version = found
+    multiscale = multiscales[0]
+    axes = [a.get("name") if isinstance(a, Mapping) else a for a in multiscale.get("axes", [])]
+    if axes and [str(a).lower() for a in axes] != ["z", "y", "x"]:
+        raise CropReadError(f"{url}: class {name!r}: axes are {axes}, expected z, y, x")
+    datasets = {d.get("path"): d for d in multiscale.get("datasets", [])}
+    if scale_path not in datasets:
+        raise CropReadError(f"{url}: class {name!r}: no multiscales dataset {scale_path!r} "
+                            f"(has {', '.join(map(str, datasets)) or 'none'})")
+    voxel, translation = _transforms(url, name, datasets[scale_path], multiscale)
+    try:
+        array = sub[scale_path]
+    except KeyError:
+        raise CropReadError(f"{url}: class {name!r}: array {scale_path!r} is listed in the "
+                            "metadata but missing") from None
+    data = np.asarray(array[...])
+    if data.ndim != 3:
+        raise CropReadError(f"{url}: class {name!r}: array is {data.ndim}-D, expected 3-D (z, y, x)")
+    return _Level(data, voxel, translation, version, array.attrs.asdict())
+
+
+def open_crop(
+    url: str | Path,
+    *,
+    ecs_classes: Sequence[str] = ("ecs",),
+    scale: str = "s0",
+    storage_options: Mapping[str, Any] | None = None,
+) -> Crop:
+    """Read a CellMap crop's ``cell`` instance labels and its ECS mask.
+
+    Parameters
+    ----------
+    url : str or path
+        The crop group: a local path, ``file://``, ``http(s)://`` or ``s3://`` URL ending in
+        ``.../labels/groundtruth/crop<N>``. S3 is read anonymously (public bucket).
+    ecs_classes : sequence of str
+        Label classes whose union is the ECS (default ``("ecs",)``; the study used
+        ``("ecs", "bm")``). Classes the crop lacks are skipped; a crop with none is an error.
+    scale : str
+        Multiscale level to read (``s0`` = native).
+    storage_options : mapping, optional
+        Passed to fsspec for remote URLs (e.g. an ``endpoint_url`` for an S3-compatible server).
+
+    Raises
+    ------
+    CropReadError
+        Naming the URL and what is wrong: no such crop, no ``cell`` or ECS array, no multiscales
+        metadata, cell and ECS arrays whose shapes, voxel sizes or offsets disagree, an empty
+        cell array.
+    """
+    url = str(url)
+    if not ecs_classes:
+        raise CropReadError(f"{url}: ecs_classes is empty: name at least one ECS label class")
+    group = _open_root(url, storage_options)
+    cell = read_multiscale(group, url, "cell", scale)
+    if not np.issubdtype(cell.data.dtype, np.integer):
+        raise CropReadError(f"{url}: 'cell' holds {cell.data.dtype}, expected integer instance ids")
+
+    members = set(group.group_keys()) if hasattr(group, "group_keys") else set(group.keys())
+    present = [c for c in ecs_classes if c in members]
+    if not present:
+        raise CropReadError(
+            f"{url}: no ECS array in this crop (looked for {', '.join(map(repr, ecs_classes))}; "
+            f"the crop has {', '.join(sorted(members)) or 'nothing'})"
+        )
+    ecs = np.zeros(cell.data.shape, dtype=bool)
+    class_attrs = {"cell": cell.attributes}
+    for name in present:
+        level = read_multiscale(group, url, name, scale)
+        if level.data.shape != cell.data.shape:
+            raise CropReadError(f"{url}: shapes disagree: 'cell' is {cell.data.shape}, "
+                                f"{name!r} is {level.data.shape}")
+        if not np.allclose(level.voxel_size_nm, cell.voxel_size_nm, rtol=1e-9, atol=0):
+            raise CropReadError(f"{url}: voxel sizes disagree: 'cell' is {cell.voxel_size_nm} nm, "
+                                f"{name!r} is {level.voxel_size_nm} nm")
+        if not np.allclose(level.translation_nm, cell.translation_nm, rtol=0, atol=1e-6):
+            raise CropReadError(f"{url}: offsets disagree: 'cell' is at {cell.translation_nm} nm, "
+                                f"{name!r} at {level.translation_nm} nm")
+        ecs |= level.data > 0
+        class_attrs[name] = level.attributes
+    if not np.any(cell.data):
+        raise CropReadError(f"{url}: the 'cell' array is empty (no voxel belongs to a cell)")
+
+    offset = tuple(t - v / 2 for t, v in zip(cell.translation_nm, cell.voxel_size_nm))
+    metadata = {
+        "zarr_format": int(group.metadata.zarr_format),
+        "ngff_version": cell.ngff_version,
+        "ecs_classes": tuple(present),
+        "scale": scale,
+        "attributes": group.attrs.asdict(),
+        "class_attributes": class_attrs,
+    }
+    name = url.rstrip("/").rsplit("/", 1)[-1]
+    return Crop(
+        url=url,
+        name=name,
+        cells=cell.data,
+        ecs=ecs,
+        voxel_size_nm=cell.voxel_size_nm,
+        offset_nm=offset,  # type: ignore[arg-type]
+        translation_nm=cell.translation_nm,
+        metadata=metadata,
+    )

@@ -1,0 +1,127 @@
+"""Catalogs: the study's 55 crops, the demo, and a clear error for every bad row."""
+
+from __future__ import annotations
+
+import csv
+import re
+from pathlib import Path
+
+import pytest
+
+from sitegen.catalog import PREPS, load_catalog
+from sitegen.errors import CatalogError
+
+ROOT = Path(__file__).resolve().parents[1]
+HEADER = "crop,dataset,tissue,prep,region_group,anatomy,source\n"
+GOOD = "crop1,ds-1,Liver,Chemical,Hepatocyte lateral,Lateral membrane,phantom:sphere?radius_nm=200\n"
+
+
+def _write(tmp_path, *rows, header=HEADER):
+    path = tmp_path / "crops.csv"
+    path.write_text(header + "".join(rows))
+    return path
+
+
+def test_study_catalog_counts():
+    catalog = load_catalog(ROOT / "content" / "crops_study.csv")
+    assert len(catalog) == 55
+    # Issue 2's acceptance: Cortex 7/5, Heart 4/4, Kidney 7/6, Liver 12/10 (Chemical / Rapid HPF).
+    expected = {"Cortex": (7, 5), "Heart": (4, 4), "Kidney": (7, 6), "Liver": (12, 10)}
+    counts = catalog.counts()
+    for tissue, (chem, hpf) in expected.items():
+        assert counts[(tissue, "Chemical")] == chem
+        assert counts[(tissue, "Rapid HPF")] == hpf
+
+
+def test_study_catalog_agrees_with_the_published_tables():
+    """Every crop's tissue, prep, region group and anatomy as the published per-crop table has them,
+    its dataset as the study's manifest has it, and its source in the CellMap bucket's layout."""
+    ref = ROOT / "reference" / "ecs-analysis"
+    with open(ref / "results" / "membrane_topology_per_crop.csv", newline="") as fh:
+        published = {r["crop"]: r for r in csv.DictReader(fh)}
+    with open(ref / "dataset_crop_manifest.csv", newline="") as fh:
+        manifest = {r["crop"]: r for r in csv.DictReader(fh)}
+    catalog = load_catalog(ROOT / "content" / "crops_study.csv")
+    assert {e.crop for e in catalog} == set(published)
+    for e in catalog:
+        row = published[e.crop]
+        assert (e.tissue, e.prep, e.region_group, e.anatomy) == (
+            row["tissue"], row["prep"], row["region_group"], row["anatomy"])
+        assert e.dataset == manifest[e.crop]["dataset"]
+        assert e.source == (f"s3://janelia-cosem-datasets/{e.dataset}/{e.dataset}.zarr/recon-1/"
+                            f"labels/groundtruth/{e.crop}")
+
+
+def test_demo_catalog_covers_every_tissue_and_prep():
+    catalog = load_catalog(ROOT / "content" / "crops_demo.csv")
+    pairs = set(catalog.counts())
+    assert pairs == {(t, p) for t in ("Cortex", "Heart", "Kidney", "Liver") for p in PREPS}
+    assert all(e.is_phantom for e in catalog)
+
+
+def test_unknown_prep(tmp_path):
+    path = _write(tmp_path, GOOD, "crop2,ds-1,Liver,chemical,,x,phantom:sphere\n")
+    with pytest.raises(CatalogError, match=re.escape(f"{path}: row 3 (crop2): field 'prep' has "
+                                                     "unknown prep 'chemical'")):
+        load_catalog(path)
+
+
+def test_missing_source(tmp_path):
+    path = _write(tmp_path, "crop7,ds-1,Heart,Rapid HPF,,x,\n")
+    with pytest.raises(CatalogError, match=r"row 2 \(crop7\): field 'source' is missing"):
+        load_catalog(path)
+
+
+def test_duplicate_crop_id(tmp_path):
+    path = _write(tmp_path, GOOD, GOOD.replace("Chemical", "Rapid HPF"))
+    with pytest.raises(CatalogError, match=r"row 3 \(crop1\): duplicate crop id 'crop1' "
+                                           r"\(first on row 2\)"):
+        load_catalog(path)
+
+
+@pytest.mark.parametrize("name", ["../crop1", "crop/1", "crop 1", ".hidden", "crop1\\x"])
+def test_unsafe_crop_name(tmp_path, name):
+    path = _write(tmp_path, f'"{name}",ds-1,Liver,Chemical,,x,phantom:sphere\n')
+    with pytest.raises(CatalogError, match=r"row 2 .*field 'crop' .* is not a safe name"):
+        load_catalog(path)
+
+
+def test_unsafe_dataset_name(tmp_path):
+    path = _write(tmp_path, "crop1,../../etc,Liver,Chemical,,x,phantom:sphere\n")
+    with pytest.raises(CatalogError, match=r"row 2 \(crop1\): field 'dataset' '../../etc' is not a "
+                                           r"safe name"):
+        load_catalog(path)
+
+
+def test_missing_column(tmp_path):
+    path = _write(tmp_path, "crop1,ds,Liver,Chemical,,x\n",
+                  header="crop,dataset,tissue,prep,region_group,anatomy\n")
+    with pytest.raises(CatalogError, match=r"missing column\(s\) source in the header row"):
+        load_catalog(path)
+
+
+def test_bad_phantom_recipe(tmp_path):
+    path = _write(tmp_path, "crop1,ds-1,Liver,Chemical,,x,phantom:sphere?radius=3\n")
+    with pytest.raises(CatalogError, match=r"row 2 \(crop1\): field 'source': phantom recipe "
+                                           r"'sphere' has no parameter 'radius'"):
+        load_catalog(path)
+    path = _write(tmp_path, "crop1,ds-1,Liver,Chemical,,x,phantom:cube\n")
+    with pytest.raises(CatalogError, match=r"unknown phantom recipe 'cube'"):
+        load_catalog(path)
+    path = _write(tmp_path, "crop1,ds-1,Liver,Chemical,,x,phantom:sphere?radius_nm=big\n")
+    with pytest.raises(CatalogError, match=r"parameter 'radius_nm' has a bad value 'big'"):
+        load_catalog(path)
+
+
+def test_relative_source_resolves_against_the_catalog(tmp_path):
+    path = _write(tmp_path, "crop1,ds-1,Liver,Chemical,,x,data/ds-1/crop1\n")
+    catalog = load_catalog(path)
+    assert catalog.resolve_source(catalog["crop1"]) == str((tmp_path / "data/ds-1/crop1").resolve())
+
+
+def test_text_fields_are_kept_verbatim(tmp_path):
+    path = _write(tmp_path, 'crop1,ds-1,Liver,Chemical,A & B,"<script>x</script> ""q"" 5%",'
+                            "phantom:sphere\n")
+    entry = load_catalog(path)["crop1"]
+    assert entry.anatomy == '<script>x</script> "q" 5%'
+    assert entry.region_group == "A & B"

@@ -1,0 +1,75 @@
+"""The command line: help for every verb, config errors as one line, and a build that reads crops."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from sitegen.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+VERBS = ["build", "paper", "serve", "check"]
+
+
+def _run(*args, cwd=ROOT):
+    return subprocess.run([sys.executable, "-m", "sitegen.cli", *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_top_level_help():
+    out = _run("--help")
+    assert out.returncode == 0
+    for verb in VERBS:
+        assert verb in out.stdout
+
+
+@pytest.mark.parametrize("verb", VERBS)
+def test_verb_help(verb):
+    out = _run(verb, "--help")
+    assert out.returncode == 0
+    assert f"usage: sitegen {verb}" in out.stdout
+    for option in ("--config", "--catalog", "--results", "--site"):
+        assert option in out.stdout
+
+
+def test_bad_config_is_one_line(tmp_path, capsys):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text("[analysis]\nsigma = 3\n")
+    assert main(["build", "--config", str(cfg)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert err[0].startswith(f"sitegen build: error: {cfg}: unknown key 'analysis.sigma' "
+                             "(known keys of [analysis]: working_voxel_nm, ")
+
+
+def test_build_reads_a_catalog_and_reports_a_bad_crop(tmp_path, capsys):
+    catalog = tmp_path / "crops.csv"
+    catalog.write_text(
+        "crop,dataset,tissue,prep,region_group,anatomy,source\n"
+        "crop1,ph-1,Liver,Chemical,,ball,phantom:sphere?radius_nm=96&margin_nm=32&voxel_nm=16\n"
+        f"crop2,ph-1,Liver,Rapid HPF,,missing,{tmp_path}/nowhere/crop2\n"
+    )
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text('[paths]\nphantom_cache = "cache"\n')
+    status = main(["build", "--config", str(cfg), "--catalog", str(catalog)])
+    err = capsys.readouterr().err
+    # The bad crop is named and skipped; the good one is still read (a non-zero exit says so).
+    assert status == 1
+    assert "crop2: FAILED:" in err and "no such crop" in err
+    assert "crop1: Liver / Chemical: read (16, 16, 16) voxels of 16x16x16 nm" in err
+    assert (tmp_path / "cache" / "ph-1" / "ph-1.zarr" / "recon-1" / "labels" / "groundtruth"
+            / "crop1").is_dir()
+
+
+def test_unknown_crop_filter(tmp_path, capsys):
+    assert main(["build", "--crop", "crop77"]) == 2
+    assert "--crop names crop(s) not in" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("verb,issue", [("paper", 6), ("serve", 5), ("check", 6)])
+def test_unfinished_verbs_say_so(verb, issue, capsys):
+    assert main([verb]) == 3
+    assert f"not implemented yet (tracked in issue {issue})" in capsys.readouterr().err

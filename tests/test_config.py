@@ -1,0 +1,89 @@
+"""sitegen.toml: validated once; an unknown key or a bad value is one error naming the key."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import FrozenInstanceError
+from pathlib import Path
+
+import pytest
+
+from sitegen.analysis.params import Params
+from sitegen.config import load_config
+from sitegen.errors import ConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _cfg(tmp_path, text):
+    path = tmp_path / "sitegen.toml"
+    path.write_text(text)
+    return path
+
+
+def test_defaults_are_specs():
+    """SPEC section 1's parameters, each stated once in the specification."""
+    p = Params()
+    assert p.working_voxel_nm == 16.0
+    assert p.surface_sigma_vox == 1.5 and p.surface_level == 0.5
+    assert p.calibration_radius_nm == 400.0
+    assert p.protrusion_sigma_nm == 60.0 and p.protrusion_lambda == 0.5
+    assert p.protrusion_iterations == "published"
+    assert p.ecs_facing_radius_vox == 1 and p.ecs_dilate_rings == 2
+    assert p.patch_face_vertex_frac == 0.5 and p.cap_trim_vox == 2.0
+    assert all(doc for doc in Params.field_docs().values())
+
+
+def test_project_config_loads_and_is_frozen():
+    config = load_config(ROOT / "sitegen.toml")
+    assert config.path("catalog") == ROOT / "content" / "crops_demo.csv"
+    assert config.analysis == Params()
+    with pytest.raises(FrozenInstanceError):
+        config.analysis.working_voxel_nm = 8.0  # type: ignore[misc]
+
+
+def test_relative_paths_follow_the_config_file(tmp_path):
+    config = load_config(_cfg(tmp_path, '[paths]\nresults = "out/store"\n'))
+    assert config.path("results") == (tmp_path / "out" / "store").resolve()
+
+
+def test_unknown_key(tmp_path):
+    path = _cfg(tmp_path, "[analysis]\nsurface_sigma = 2.0\n")
+    with pytest.raises(ConfigError, match=re.escape(f"{path}: unknown key 'analysis.surface_sigma'")):
+        load_config(path)
+
+
+def test_unknown_table(tmp_path):
+    with pytest.raises(ConfigError, match=r"unknown table '\[analysys\]'"):
+        load_config(_cfg(tmp_path, "[analysys]\nx = 1\n"))
+
+
+def test_bad_type(tmp_path):
+    with pytest.raises(ConfigError, match=r"analysis\.working_voxel_nm: expected a number, got 'x'"):
+        load_config(_cfg(tmp_path, '[analysis]\nworking_voxel_nm = "x"\n'))
+    with pytest.raises(ConfigError, match=r"data\.ecs_classes: expected a list of strings, got 'ecs'"):
+        load_config(_cfg(tmp_path, '[data]\necs_classes = "ecs"\n'))
+
+
+def test_bad_value(tmp_path):
+    with pytest.raises(ConfigError, match=r"analysis\.surface_sigma_vox must be > 0, got -1\.0"):
+        load_config(_cfg(tmp_path, "[analysis]\nsurface_sigma_vox = -1\n"))
+    with pytest.raises(ConfigError, match=r"analysis\.protrusion_iterations must be 'published' or "
+                                          r"'calibrated', got 'many'"):
+        load_config(_cfg(tmp_path, '[analysis]\nprotrusion_iterations = "many"\n'))
+
+
+def test_not_toml(tmp_path):
+    with pytest.raises(ConfigError, match=r"not valid TOML"):
+        load_config(_cfg(tmp_path, "[analysis\n"))
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(ConfigError, match=r"nope\.toml: cannot read the configuration file"):
+        load_config(tmp_path / "nope.toml")
+
+
+def test_overrides_replace_paths(tmp_path):
+    config = load_config(ROOT / "sitegen.toml").with_paths(results=tmp_path / "r", site=None)
+    assert config.path("results") == tmp_path / "r"
+    assert config.path("site") == ROOT / "site"

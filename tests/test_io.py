@@ -1,0 +1,129 @@
+"""Reading CellMap crops: every zarr / NGFF flavour, local and over HTTP and S3, against the truth
+the phantom generator returns."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sitegen import phantoms
+from sitegen.io import open_crop
+
+FLAVOURS = [(2, "0.4"), (3, "0.4"), (3, "0.5")]
+
+
+@pytest.fixture(scope="module")
+def slab_phantom():
+    return phantoms.make("slabs", gap_nm=48.0, thickness_nm=96.0, width_nm=256.0, voxel_nm=8.0,
+                         seed=5)
+
+
+def _assert_matches(crop, phantom):
+    assert crop.shape == phantom.shape
+    assert crop.voxel_size_nm == pytest.approx(phantom.voxel_size_nm, rel=0, abs=0)
+    # The reader returns the corner of voxel 0; the file holds its centre (NGFF translation).
+    assert crop.offset_nm == pytest.approx(phantom.offset_nm, abs=1e-9)
+    assert crop.translation_nm == pytest.approx(phantom.translation_nm, abs=1e-9)
+    np.testing.assert_array_equal(crop.cells, phantom.cells)
+    np.testing.assert_array_equal(crop.ecs, phantom.ecs)
+    assert crop.cells.dtype.kind == "u"
+    assert set(np.unique(crop.cells)) == set(np.unique(phantom.cells))
+
+
+@pytest.mark.parametrize("zarr_format,ngff", FLAVOURS)
+@pytest.mark.parametrize("voxel_nm", [4.0, 8.0, "4,4,8"])
+def test_local_read_matches_truth(tmp_path, zarr_format, ngff, voxel_nm):
+    ph = phantoms.make("slabs", gap_nm=48.0, thickness_nm=64.0, width_nm=128.0, voxel_nm=voxel_nm,
+                       seed=3)
+    path = phantoms.write_crop(ph, tmp_path, dataset="jrc_phantom-1", crop="crop42",
+                               zarr_format=zarr_format, ngff=ngff)
+    assert path.as_posix().endswith("jrc_phantom-1/jrc_phantom-1.zarr/recon-1/labels/groundtruth/crop42")
+    crop = open_crop(path)
+    _assert_matches(crop, ph)
+    assert crop.name == "crop42"
+    assert crop.metadata["zarr_format"] == zarr_format
+    assert crop.metadata["ngff_version"] == ngff
+    assert crop.metadata["ecs_classes"] == ("ecs",)
+    # A non-zero translation, as in the bucket: an offset bug cannot hide behind zeros.
+    assert all(o > 0 for o in crop.offset_nm)
+
+
+def test_file_url_reads_the_same(tmp_path, slab_phantom):
+    path = phantoms.write_crop(slab_phantom, tmp_path, dataset="ds", crop="crop1", zarr_format=3,
+                               ngff="0.5")
+    _assert_matches(open_crop(path.as_uri()), slab_phantom)
+
+
+def test_coarser_level_has_its_own_voxel_and_offset(tmp_path, slab_phantom):
+    path = phantoms.write_crop(slab_phantom, tmp_path, dataset="ds", crop="crop1")
+    s1 = open_crop(path, scale="s1")
+    assert s1.voxel_size_nm == tuple(2 * v for v in slab_phantom.voxel_size_nm)
+    # s1's voxel 0 covers native voxels 0 and 1: same corner as s0.
+    assert s1.offset_nm == pytest.approx(slab_phantom.offset_nm, abs=1e-9)
+
+
+@pytest.mark.parametrize("zarr_format,ngff", FLAVOURS)
+def test_http_read_equals_local_read(http_root, slab_phantom, zarr_format, ngff):
+    folder, base = http_root
+    path = phantoms.write_crop(slab_phantom, folder, dataset="jrc_phantom-2", crop="crop7",
+                               zarr_format=zarr_format, ngff=ngff)
+    local = open_crop(path)
+    url = f"{base}/{path.relative_to(folder).as_posix()}"
+    remote = open_crop(url)
+    assert remote.url == url
+    _assert_matches(remote, slab_phantom)
+    np.testing.assert_array_equal(remote.cells, local.cells)
+    np.testing.assert_array_equal(remote.ecs, local.ecs)
+    assert remote.voxel_size_nm == local.voxel_size_nm
+    assert remote.offset_nm == local.offset_nm
+    assert remote.metadata["zarr_format"] == zarr_format
+
+
+def test_ecs_is_the_union_of_the_configured_classes(tmp_path):
+    ph = phantoms.make("slabs", gap_nm=64.0, thickness_nm=64.0, width_nm=128.0, voxel_nm=8.0)
+    bm = np.zeros_like(ph.ecs)
+    bm[ph.ecs] = True
+    bm[: bm.shape[0] // 2] &= False
+    ecs_only = ph.ecs.copy()
+    ecs_only[bm] = False
+    classes = {"cell": ph.cells, "ecs": ecs_only.astype(np.uint8), "bm": bm.astype(np.uint8)}
+    path = phantoms.write_crop(ph, tmp_path, dataset="ds", crop="crop3", classes=classes)
+    np.testing.assert_array_equal(open_crop(path).ecs, ecs_only)
+    both = open_crop(path, ecs_classes=("ecs", "bm"))
+    np.testing.assert_array_equal(both.ecs, ph.ecs)
+    assert both.metadata["ecs_classes"] == ("ecs", "bm")
+    # A listed class the crop lacks ('bm' is annotated only where it exists) is skipped.
+    path2 = phantoms.write_crop(ph, tmp_path, dataset="ds", crop="crop4")
+    assert open_crop(path2, ecs_classes=("ecs", "bm")).metadata["ecs_classes"] == ("ecs",)
+
+
+def test_s3_read_through_a_loopback_s3_server(tmp_path, slab_phantom):
+    """s3:// goes through fsspec/s3fs; moto's server on 127.0.0.1 stands in for the bucket."""
+    moto_server = pytest.importorskip("moto.server")
+    s3fs = pytest.importorskip("s3fs")
+    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
+    server.start()
+    try:
+        host, port = server.get_host_and_port()
+        endpoint = f"http://{host}:{port}"
+        options = {"anon": False, "key": "testing", "secret": "testing",
+                   "client_kwargs": {"endpoint_url": endpoint, "region_name": "eu-west-1"}}
+        fs = s3fs.S3FileSystem(**options)
+        fs.mkdir("phantom-bucket")
+        path = phantoms.write_crop(slab_phantom, tmp_path, dataset="jrc_phantom-3", crop="crop9",
+                                   zarr_format=2)
+        rel = path.relative_to(tmp_path).as_posix()
+        fs.put(str(tmp_path / "jrc_phantom-3"), "phantom-bucket/", recursive=True)
+        crop = open_crop(f"s3://phantom-bucket/{rel}", storage_options=options)
+        _assert_matches(crop, slab_phantom)
+    finally:
+        server.stop()
+
+
+def test_phantoms_are_deterministic():
+    a = phantoms.make("packed_cells", n_cells=6, size_nm=256.0, gap_nm=32.0, voxel_nm=16.0, seed=9)
+    b = phantoms.make("packed_cells", n_cells=6, size_nm=256.0, gap_nm=32.0, voxel_nm=16.0, seed=9)
+    c = phantoms.make("packed_cells", n_cells=6, size_nm=256.0, gap_nm=32.0, voxel_nm=16.0, seed=10)
+    np.testing.assert_array_equal(a.cells, b.cells)
+    assert a.offset_nm == b.offset_nm
+    assert not np.array_equal(a.cells, c.cells)

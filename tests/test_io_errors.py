@@ -1,0 +1,118 @@
+"""Every way a crop can be unreadable gets one message that names the URL and the problem."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+
+import numpy as np
+import pytest
+
+from sitegen import phantoms
+from sitegen.errors import CropReadError
+from sitegen.io import open_crop
+
+
+@pytest.fixture
+def phantom():
+    return phantoms.make("slabs", gap_nm=32.0, thickness_nm=64.0, width_nm=96.0, voxel_nm=8.0)
+
+
+def _write(phantom, root, crop="crop5", **kw):
+    return phantoms.write_crop(phantom, root, dataset="ds", crop=crop, **kw)
+
+
+def test_no_such_crop(tmp_path):
+    url = str(tmp_path / "ds" / "ds.zarr" / "recon-1" / "labels" / "groundtruth" / "crop404")
+    with pytest.raises(CropReadError, match=re.escape(url) + r": no such crop"):
+        open_crop(url)
+
+
+def test_no_such_crop_over_http(http_root):
+    _, base = http_root
+    url = f"{base}/ds/ds.zarr/recon-1/labels/groundtruth/crop404"
+    with pytest.raises(CropReadError, match=re.escape(url) + r": no such crop"):
+        open_crop(url)
+
+
+def test_unsupported_scheme():
+    with pytest.raises(CropReadError, match=r"gopher://x/crop1: unsupported URL scheme 'gopher'"):
+        open_crop("gopher://x/crop1")
+
+
+def test_missing_cell_array(tmp_path, phantom):
+    path = _write(phantom, tmp_path, classes={"ecs": phantom.ecs.astype(np.uint8)})
+    with pytest.raises(CropReadError, match=r"crop5: no 'cell' array in this crop"):
+        open_crop(path)
+
+
+def test_missing_ecs_array(tmp_path, phantom):
+    path = _write(phantom, tmp_path, classes={"cell": phantom.cells})
+    with pytest.raises(CropReadError, match=r"crop5: no ECS array in this crop \(looked for 'ecs'; "
+                                            r"the crop has cell\)"):
+        open_crop(path)
+
+
+def test_shapes_disagree(tmp_path, phantom):
+    classes = {"cell": phantom.cells, "ecs": phantom.ecs[:-1].astype(np.uint8)}
+    path = _write(phantom, tmp_path, classes=classes)
+    with pytest.raises(CropReadError, match=r"crop5: shapes disagree: 'cell' is \(\d+, 12, 12\), "
+                                            r"'ecs' is \(\d+, 12, 12\)"):
+        open_crop(path)
+
+
+def _edit_attrs(group_path, edit):
+    """Rewrite the attributes of a class group, whichever zarr format holds them."""
+    v2 = group_path / ".zattrs"
+    if v2.exists():
+        attrs = json.loads(v2.read_text())
+        v2.write_text(json.dumps(edit(attrs)))
+        return
+    meta_file = group_path / "zarr.json"
+    meta = json.loads(meta_file.read_text())
+    meta["attributes"] = edit(meta.get("attributes", {}))
+    meta_file.write_text(json.dumps(meta))
+
+
+@pytest.mark.parametrize("zarr_format,ngff", [(2, "0.4"), (3, "0.5")])
+def test_voxel_sizes_disagree(tmp_path, phantom, zarr_format, ngff):
+    path = _write(phantom, tmp_path, zarr_format=zarr_format, ngff=ngff)
+
+    def double_scale(attrs):
+        ms = attrs["ome"]["multiscales"] if "ome" in attrs else attrs["multiscales"]
+        ms[0]["datasets"][0]["coordinateTransformations"][0]["scale"] = [16.0, 16.0, 16.0]
+        return attrs
+
+    _edit_attrs(path / "ecs", double_scale)
+    with pytest.raises(CropReadError, match=r"crop5: voxel sizes disagree: 'cell' is "
+                                            r"\(8\.0, 8\.0, 8\.0\) nm, 'ecs' is \(16\.0, 16\.0, 16\.0\) nm"):
+        open_crop(path)
+
+
+def test_no_multiscales_metadata(tmp_path, phantom):
+    path = _write(phantom, tmp_path)
+    _edit_attrs(path / "cell", lambda attrs: {})
+    with pytest.raises(CropReadError, match=r"crop5: class 'cell' has no multiscales metadata"):
+        open_crop(path)
+
+
+def test_empty_cell_array(tmp_path, phantom):
+    classes = {"cell": np.zeros_like(phantom.cells), "ecs": phantom.ecs.astype(np.uint8)}
+    path = _write(phantom, tmp_path, classes=classes)
+    with pytest.raises(CropReadError, match=r"crop5: the 'cell' array is empty"):
+        open_crop(path)
+
+
+def test_missing_scale_level(tmp_path, phantom):
+    path = _write(phantom, tmp_path, levels=1)
+    with pytest.raises(CropReadError, match=r"class 'cell': no multiscales dataset 's1' \(has s0\)"):
+        open_crop(path, scale="s1")
+
+
+def test_array_listed_but_missing(tmp_path, phantom):
+    path = _write(phantom, tmp_path)
+    shutil.rmtree(path / "cell" / "s0")
+    with pytest.raises(CropReadError, match=r"class 'cell': array 's0' is listed in the metadata "
+                                            r"but missing"):
+        open_crop(path)

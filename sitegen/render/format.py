@@ -1,0 +1,115 @@
+"""The one number formatter. Every number the site or the paper shows is rounded here, once.
+
+The HTML pages and the LaTeX files both call :func:`fmt` with a store value and the *kind* of
+quantity it is; nothing else rounds a number for display. That is what lets ``sitegen check`` and
+the tests compare the site with the paper character for character.
+
+Kinds and their rounding (chosen for the precision the data carry, not for looks):
+
+========== ============================================ ==========================
+kind       what                                         rounding
+========== ============================================ ==========================
+curvature  mean curvature H, 1/nm (typ. 0.001-0.1)       4 decimals (0.0031)
+length     protrusion d and other sub-voxel lengths, nm  2 decimals (2.30)
+gap        contact gap g, nm (multiples of ~1 nm)        1 decimal (48.0)
+fraction   fractions in [0, 1] (bd-clip, convex share)   3 decimals (0.183)
+ratio      Chem/HPF ratios, outlier ratios               2 decimals (1.59)
+delta      Cliff's delta in [-1, 1]                      2 decimals (-0.33)
+count      counts (n, faces)                             integer, no separator
+sigma      smoothing scales, nm                          0 decimals (27)
+percent    a fraction shown as a percentage              1 decimal, no % sign
+========== ============================================ ==========================
+
+Negative numbers use the ASCII hyphen-minus, so the same string is valid in HTML and in a
+siunitx column. A missing value (None or NaN) formats as :data:`MISSING`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+__all__ = ["fmt", "KINDS", "MISSING", "COLUMN_KINDS", "kind_of"]
+
+MISSING = "n/a"
+
+#: Decimal places per kind.
+KINDS: dict[str, int] = {
+    "curvature": 4,
+    "length": 2,
+    "gap": 1,
+    "fraction": 3,
+    "ratio": 2,
+    "delta": 2,
+    "count": 0,
+    "sigma": 0,
+    "percent": 1,
+}
+
+#: The kind of every per-crop column and table column that is shown, by name or name prefix.
+COLUMN_KINDS: dict[str, str] = {
+    "curvature": "curvature",
+    "abs_curvature": "curvature",
+    "deviation": "length",
+    "abs_deviation": "length",
+    "gap_bounded_frac": "fraction",
+    "gap": "gap",
+    "frac_": "fraction",
+    "ecs_frac": "fraction",
+    "ecs_facing_frac": "fraction",
+    "n_": "count",
+    "patch_faces": "count",
+    "total_faces": "count",
+    "H_ratio": "ratio",
+    "d_ratio": "ratio",
+    "g_ratio": "ratio",
+    "H_": "curvature",
+    "d_": "length",
+    "g_": "gap",
+    "delta": "delta",
+}
+
+
+def kind_of(column: str) -> str:
+    """The display kind of a store column, by its longest matching name prefix.
+
+    Raises KeyError for a column that has no declared kind, so that a new column cannot reach a
+    page with an accidental rounding.
+    """
+    best = None
+    for prefix, kind in COLUMN_KINDS.items():
+        if column.startswith(prefix) and (best is None or len(prefix) > len(best[0])):
+            best = (prefix, kind)
+    if best is None:
+        raise KeyError(f"no display kind declared for column {column!r} (add it to COLUMN_KINDS)")
+    return best[1]
+
+
+def fmt(value: Any, kind: str) -> str:
+    """Round ``value`` for display as a quantity of ``kind`` (see the module table).
+
+    >>> fmt(0.0030754625, "curvature"), fmt(-2.304794, "length"), fmt(7, "count")
+    ('0.0031', '-2.30', '7')
+    >>> fmt(float("nan"), "gap")
+    'n/a'
+    """
+    if kind not in KINDS:
+        raise KeyError(f"unknown number kind {kind!r} (known: {', '.join(KINDS)})")
+    if value is None:
+        return MISSING
+    number = float(value)
+    if math.isnan(number):
+        return MISSING
+    if math.isinf(number):
+        return "inf" if number > 0 else "-inf"
+    if kind == "percent":
+        number *= 100.0
+    if kind == "count":
+        if number != round(number):
+            raise ValueError(f"a count must be a whole number, got {value!r}")
+        return str(int(round(number)))
+    text = f"{number:.{KINDS[kind]}f}"
+    # Never show "-0.00": a value that rounds to zero is zero.
+    if text.lstrip("-").strip("0.") == "":
+        text = text.lstrip("-")
+    return text

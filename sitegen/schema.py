@@ -1,0 +1,286 @@
+"""Every column of every table in the results store: name -> meaning, unit, type.
+
+This module is the one place where the columns are documented. The names are a contract: the
+renderers, the LaTeX writer and later tools read them, and the published study's per-crop names
+(``reference/ecs-analysis/results/membrane_topology_per_crop.csv``) are kept verbatim so that a
+table in that schema is a valid store (SPEC 1.10).
+
+Tables
+------
+``membrane_topology_per_crop.csv`` (:data:`PER_CROP_COLUMNS`)
+    One row per crop: the published columns first, in the published order, then our extras.
+``tables/<name>.csv`` (:data:`TABLE_COLUMNS`)
+    The aggregate tables of :mod:`sitegen.stats` (SPEC section 2), raw unrounded values:
+    ``overall``, ``overall_no_outliers``, ``region_matched``, ``region_matched_no_outliers``,
+    ``outliers``, ``sensitivity``, ``effect_sizes``.
+
+Units: ``nm`` nanometres, ``1/nm`` inverse nanometres, ``1`` dimensionless, ``count`` a count,
+``text`` a label.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping
+
+
+@dataclass(frozen=True)
+class Column:
+    """Documentation of one table column.
+
+    Attributes
+    ----------
+    meaning : str
+        What the value is, in one or two sentences.
+    unit : str
+        ``nm``, ``1/nm``, ``1`` (dimensionless), ``count`` or ``text``.
+    dtype : str
+        ``str``, ``int``, ``float`` or ``bool``: how the store parses the column when it reads it.
+    """
+
+    meaning: str
+    unit: str
+    dtype: str
+
+
+def _c(meaning: str, unit: str, dtype: str = "float") -> Column:
+    return Column(meaning=meaning, unit=unit, dtype=dtype)
+
+
+_KEPT = ("over the patch vertices kept in the curvature channel (those of faces within sigma_d of "
+         "a volume face dropped)")
+_KEPT_D = ("over the patch vertices kept in the protrusion channel (those of faces within sigma_d "
+           "of a volume face dropped)")
+_KEPT_G = "over the patch vertices kept in the gap channel (boundary-uncertain ones dropped, SPEC 1.9)"
+
+#: The published per-crop columns, in the published order (the compatibility contract).
+PUBLISHED_PER_CROP_COLUMNS: Mapping[str, Column] = {
+    "crop": _c("Crop name, 'crop<N>' as in CellMap's ground truth; unique in the table.", "text", "str"),
+    "tissue": _c("Tissue: Cortex, Heart, Kidney or Liver.", "text", "str"),
+    "prep": _c("Sample preparation: 'Chemical' (fixation) or 'Rapid HPF' (high-pressure freezing).",
+               "text", "str"),
+    "region_group": _c(
+        "Region group of the catalog, used to match Chemical with HPF crops of the same anatomy. "
+        "Empty: the crop belongs to no region group (never matched, never screened for outliers).",
+        "text", "str"),
+    "anatomy": _c("Free-text anatomy of the crop (may be empty).", "text", "str"),
+    "voxel_nm": _c("Voxel edge of the grid the crop was analysed on (16 nm unless the crop is coarser).",
+                   "nm"),
+    "patch_faces": _c("Faces of the ECS-facing patch (untrimmed, SPEC 1.8).", "count", "int"),
+    "ecs_frac": _c(
+        "The crop's ECS volume fraction (ECS voxels / all voxels). Not the ECS-facing fraction of the "
+        "membrane, despite the published name (SPEC 1.10); that one is 'ecs_facing_frac'.", "1"),
+    "gap_bounded_frac": _c(
+        "bd-clip: fraction of the patch's vertices dropped from the gap channel because the nearest "
+        "other cell may lie outside the crop (g_EDT > distance to the nearest volume face). The study "
+        "printed it rounded to 3 decimals.", "1"),
+    "n_curvature_kept": _c("Patch vertices kept in the curvature channel after the sigma_d wall trim.",
+                           "count", "int"),
+    "n_deviation_kept": _c("Patch vertices kept in the protrusion channel after the sigma_d wall trim.",
+                           "count", "int"),
+    "n_gap_kept": _c("Patch vertices kept in the gap channel (boundary-uncertain ones dropped).",
+                     "count", "int"),
+    "curvature_p10_nm-1": _c(f"10th percentile of signed mean curvature H {_KEPT}; convex > 0.", "1/nm"),
+    "curvature_p50_nm-1": _c(f"Median of signed mean curvature H {_KEPT}.", "1/nm"),
+    "curvature_p90_nm-1": _c(f"90th percentile of signed mean curvature H {_KEPT}.", "1/nm"),
+    "abs_curvature_p50_nm-1": _c(f"Median of |H| {_KEPT}: the crop's |H| in every across-crop table.",
+                                 "1/nm"),
+    "abs_curvature_p90_nm-1": _c(f"90th percentile of |H| {_KEPT}.", "1/nm"),
+    "frac_convex": _c(f"Fraction of H > 0 (bulging into ECS) {_KEPT}.", "1"),
+    "frac_concave": _c(f"Fraction of H < 0 {_KEPT}.", "1"),
+    "deviation_p10_nm": _c(f"10th percentile of protrusion d {_KEPT_D}; outward > 0.", "nm"),
+    "deviation_p50_nm": _c(f"Median of protrusion d {_KEPT_D}.", "nm"),
+    "deviation_p90_nm": _c(f"90th percentile of protrusion d {_KEPT_D}.", "nm"),
+    "abs_deviation_p50_nm": _c(f"Median of |d| {_KEPT_D}: the crop's |d| in every across-crop table.",
+                               "nm"),
+    "abs_deviation_p90_nm": _c(f"90th percentile of |d| {_KEPT_D}.", "nm"),
+    "frac_protrusion": _c(f"Fraction of d > 0 (sticking out into ECS) {_KEPT_D}.", "1"),
+    "frac_indent": _c(f"Fraction of d < 0 {_KEPT_D}.", "1"),
+    "gap_p10_nm": _c(f"10th percentile of the contact gap g {_KEPT_G}.", "nm"),
+    "gap_p50_nm": _c(f"Median of the contact gap g {_KEPT_G}: the crop's g in every across-crop table.",
+                     "nm"),
+    "gap_p90_nm": _c(f"90th percentile of the contact gap g {_KEPT_G}.", "nm"),
+}
+
+#: Our own per-crop columns (names as :func:`sitegen.analysis.summary.crop_stats` and the build
+#: write them), after the published ones. The store also keeps any other column it is given (after
+#: these), so an analysis may add columns before they are listed here.
+_ROBUST = ("of the robust curvature estimator (sitegen.analysis.curvature.robust_mean_curvature), "
+           "same vertices and sign convention as the published one")
+EXTRA_PER_CROP_COLUMNS: Mapping[str, Column] = {
+    "dataset": _c("CellMap dataset the crop belongs to, e.g. 'jrc_mus-liver-zon-1'.", "text", "str"),
+    "cell_id": _c("Instance id of the analysed cell in the crop's 'cell' labels.", "count", "int"),
+    "n_cells": _c("Number of cells (non-zero instance ids) in the crop.", "count", "int"),
+    "total_faces": _c("Faces of the chosen cell's whole surface mesh (full-cell face count).",
+                      "count", "int"),
+    "gap_faces": _c("Patch faces whose three vertices keep a gap (gap-channel face count).",
+                    "count", "int"),
+    "patch_vertices": _c("Vertices of the patch faces (the denominator of gap_bounded_frac).",
+                         "count", "int"),
+    "ecs_facing_frac": _c("ECS-facing fraction of the cell's mesh: patch_faces / total_faces "
+                          "(untrimmed, SPEC 1.8).", "1"),
+    "gap_clim_lo_nm": _c("Lower end of the adaptive colour range of the gap channel.", "nm"),
+    "gap_clim_hi_nm": _c("Upper end of the adaptive colour range of the gap channel.", "nm"),
+    "native_voxel_nm": _c("The crop's native voxel size 'z,y,x', read from its own metadata.",
+                          "nm", "str"),
+    "working_voxel_nm": _c("Voxel size 'z,y,x' of the grid the crop was analysed on.", "nm", "str"),
+    "coarse_flag": _c("True when the crop is coarser than the working grid and was analysed at its "
+                      "own voxel size (SPEC 1.2).", "1", "bool"),
+    "curvature_robust_p10_nm-1": _c(f"10th percentile of signed H {_ROBUST}.", "1/nm"),
+    "curvature_robust_p50_nm-1": _c(f"Median of signed H {_ROBUST}.", "1/nm"),
+    "curvature_robust_p90_nm-1": _c(f"90th percentile of signed H {_ROBUST}.", "1/nm"),
+    "abs_curvature_robust_p50_nm-1": _c(f"Median of |H| {_ROBUST}.", "1/nm"),
+    "abs_curvature_robust_p90_nm-1": _c(f"90th percentile of |H| {_ROBUST}.", "1/nm"),
+    "frac_convex_robust": _c(f"Fraction of H > 0 {_ROBUST}.", "1"),
+    "frac_concave_robust": _c(f"Fraction of H < 0 {_ROBUST}.", "1"),
+    "protrusion_iterations": _c("Laplacian smoothing iterations N used for the protrusion channel.",
+                                "count", "int"),
+    "protrusion_iterations_rule": _c("How N was chosen: 'published' (round(sigma_d^2 / (2 h^2 "
+                                     "lambda))) or 'calibrated' (SPEC 1.6).", "text", "str"),
+    "mean_edge_nm": _c("Mean edge length h of the cell's mesh.", "nm"),
+    "edt_voxels": _c("Voxels the gap channel's distance transform ran on (all passes).",
+                     "count", "int"),
+}
+
+PER_CROP_COLUMNS: Mapping[str, Column] = {**PUBLISHED_PER_CROP_COLUMNS, **EXTRA_PER_CROP_COLUMNS}
+
+#: Per-crop columns summarised across crops (median, Q1, Q3), in the published tables' order.
+SUMMARY_COLUMNS: tuple[str, ...] = (
+    "abs_curvature_p50_nm-1",
+    "abs_deviation_p50_nm",
+    "gap_p50_nm",
+    "frac_convex",
+    "frac_protrusion",
+    "gap_bounded_frac",
+)
+
+#: Short metric names of the comparison tables -> the per-crop column they read.
+METRICS: Mapping[str, str] = {
+    "H": "abs_curvature_p50_nm-1",
+    "d": "abs_deviation_p50_nm",
+    "g": "gap_p50_nm",
+}
+
+_QUARTILES = "Hyndman-Fan type 6 (numpy method='weibull')"
+
+
+def _summary_block(scope: str) -> dict[str, Column]:
+    out: dict[str, Column] = {
+        "n_crops": _c(f"Crops in the {scope}.", "count", "int"),
+    }
+    for name in SUMMARY_COLUMNS:
+        base = PER_CROP_COLUMNS[name]
+        out[f"{name}_median"] = _c(f"Median across the {scope}'s crops of '{name}'.", base.unit)
+        out[f"{name}_iqr_lo"] = _c(f"First quartile across the {scope}'s crops of '{name}' "
+                                   f"({_QUARTILES}).", base.unit)
+        out[f"{name}_iqr_hi"] = _c(f"Third quartile across the {scope}'s crops of '{name}' "
+                                   f"({_QUARTILES}).", base.unit)
+    return out
+
+
+_KEY_TISSUE = {"tissue": PER_CROP_COLUMNS["tissue"], "prep": PER_CROP_COLUMNS["prep"]}
+_KEY_REGION = {
+    "tissue": PER_CROP_COLUMNS["tissue"],
+    "region_group": _c("Region group (never empty here: crops without one are not a group).",
+                       "text", "str"),
+    "prep": PER_CROP_COLUMNS["prep"],
+}
+_EXCLUDED = " Outlier candidates (table 'outliers') excluded; a group left empty has n_crops 0 and NaN."
+
+
+def _ratio_block() -> dict[str, Column]:
+    out: dict[str, Column] = {
+        "tissue": PER_CROP_COLUMNS["tissue"],
+        "region_group": _KEY_REGION["region_group"],
+    }
+    for suffix, note in (("", " (all crops)"), ("_no_outliers", " (outlier candidates excluded)")):
+        out[f"n_chem{suffix}"] = _c(f"Chemical crops of the region group{note}.", "count", "int")
+        out[f"n_hpf{suffix}"] = _c(f"Rapid HPF crops of the region group{note}.", "count", "int")
+        for metric, column in METRICS.items():
+            unit = PER_CROP_COLUMNS[column].unit
+            out[f"{metric}_chem{suffix}"] = _c(f"Median '{column}' of the Chemical crops{note}.", unit)
+            out[f"{metric}_hpf{suffix}"] = _c(f"Median '{column}' of the Rapid HPF crops{note}.", unit)
+            out[f"{metric}_ratio_chem_over_hpf{suffix}"] = _c(
+                f"{metric}_chem{suffix} / {metric}_hpf{suffix}; NaN where either median is missing "
+                "or the denominator is zero.", "1")
+    # Our column order puts both n's before the medians as in the published file; rebuild it so.
+    order = ["tissue", "region_group", "n_chem", "n_hpf"]
+    for metric in METRICS:
+        order += [f"{metric}_chem", f"{metric}_hpf", f"{metric}_ratio_chem_over_hpf"]
+    order += ["n_chem_no_outliers", "n_hpf_no_outliers"]
+    for metric in METRICS:
+        order += [f"{metric}_chem_no_outliers", f"{metric}_hpf_no_outliers",
+                  f"{metric}_ratio_chem_over_hpf_no_outliers"]
+    order_map = {name: out[name] for name in order}
+    order_map["n_changed"] = _c("True when excluding the outlier candidates changed n_chem or n_hpf.",
+                                "1", "bool")
+    return order_map
+
+
+#: Columns of every aggregate table, in the order the tables carry them.
+TABLE_COLUMNS: Mapping[str, Mapping[str, Column]] = {
+    "overall": {**_KEY_TISSUE, **_summary_block("(tissue, prep) group")},
+    "overall_no_outliers": {
+        **_KEY_TISSUE,
+        **{k: _c(v.meaning + _EXCLUDED, v.unit, v.dtype)
+           for k, v in _summary_block("(tissue, prep) group").items()},
+    },
+    "region_matched": {**_KEY_REGION, **_summary_block("(tissue, region group, prep) group")},
+    "region_matched_no_outliers": {
+        **_KEY_REGION,
+        **{k: _c(v.meaning + _EXCLUDED, v.unit, v.dtype)
+           for k, v in _summary_block("(tissue, region group, prep) group").items()},
+    },
+    "outliers": {
+        "crop": PER_CROP_COLUMNS["crop"],
+        "reason": _c("One sentence per flagged channel: the crop's value, its ratio to the group "
+                     "median, the group median and n.", "text", "str"),
+        "channel": _c("Which channel flagged the crop: 'H', 'd' or 'both'.", "text", "str"),
+        "H_ratio": _c("The crop's |H| (abs_curvature_p50_nm-1) / the group median |H|.", "1"),
+        "d_ratio": _c("The crop's |d| (abs_deviation_p50_nm) / the group median |d|.", "1"),
+        "group_median_H": _c("Median |H| of the crop's (tissue, region group, prep) group.", "1/nm"),
+        "group_median_d": _c("Median |d| of the crop's (tissue, region group, prep) group.", "nm"),
+        "group_n": _c("Crops in the crop's (tissue, region group, prep) group (at least 3).",
+                      "count", "int"),
+        "tissue": PER_CROP_COLUMNS["tissue"],
+        "prep": PER_CROP_COLUMNS["prep"],
+        "region_group": _KEY_REGION["region_group"],
+    },
+    "sensitivity": _ratio_block(),
+    "effect_sizes": {
+        "tissue": PER_CROP_COLUMNS["tissue"],
+        "region_group": _KEY_REGION["region_group"],
+        "metric": _c("'H' (|H|), 'd' (|d|) or 'g' (gap), as in the sensitivity table.", "text", "str"),
+        "column": _c("The per-crop column the metric reads.", "text", "str"),
+        "n_chem": _c("Chemical crops with a finite value of the metric.", "count", "int"),
+        "n_hpf": _c("Rapid HPF crops with a finite value of the metric.", "count", "int"),
+        "cliffs_delta": _c("Cliff's delta P(Chem > HPF) - P(Chem < HPF) = 2U/(n_chem n_hpf) - 1; "
+                           "> 0: Chemical higher.", "1"),
+        "ci95_lo": _c("Lower end of the 95% percentile-bootstrap interval of Cliff's delta "
+                      "(NaN when a prep has fewer than 2 crops). When the two preps do not "
+                      "overlap every resample is separated too and the interval is the point "
+                      "+1 or -1: read mann_whitney_p beside it.", "1"),
+        "ci95_hi": _c("Upper end of the 95% percentile-bootstrap interval of Cliff's delta.", "1"),
+        "ci_method": _c("How the interval was obtained: 'exact bootstrap' (complete enumeration), "
+                        "'bootstrap B=<B> seed=<seed>' (Monte Carlo) or 'none (n < 2)'.", "text", "str"),
+        "mann_whitney_p": _c("Two-sided permutation p-value of the Mann-Whitney test (statistic "
+                             "|delta|, ties handled exactly). Read it beside the interval: with two "
+                             "crops per prep the interval of separated groups is a point, p is 1/3.",
+                             "1"),
+        "p_method": _c("'exact' (all relabellings enumerated) or 'permutation B=<B> seed=<seed>'.",
+                       "text", "str"),
+    },
+}
+
+
+def column_doc(table: str, column: str) -> Column:
+    """The documentation of ``column`` of ``table`` ('per_crop' or a name of TABLE_COLUMNS).
+
+    Raises
+    ------
+    KeyError
+        If the table or the column is not documented.
+    """
+    if table == "per_crop":
+        return PER_CROP_COLUMNS[column]
+    return TABLE_COLUMNS[table][column]

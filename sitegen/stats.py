@@ -1,0 +1,611 @@
+"""Across-crop statistics (SPEC section 2): per-crop rows in, the study's tables out.
+
+Pure functions on a per-crop :class:`pandas.DataFrame` in the published schema
+(:data:`sitegen.schema.PUBLISHED_PER_CROP_COLUMNS`); no I/O. The tables hold raw, unrounded values
+and are laid out like the published study's files so that the two compare file to file; every column
+is documented in :mod:`sitegen.schema`.
+
+Conventions
+-----------
+Quartiles and medians
+    Hyndman & Fan (1996) type 6, the convention that reproduces the study's tables to the last bit
+    (numpy's ``method='weibull'``, R's ``type=6``, ``scipy.stats.mstats.mquantiles(alphap=0,
+    betap=0)``); numpy's default ``linear`` (type 7) does not. For sorted values x_1..x_n and
+    probability p, h = (n + 1) p, j = floor(h), g = h - j and Q(p) = (1 - g) x_j + g x_{j+1}, with
+    Q = x_1 when h <= 1 and Q = x_n when h >= n. It is evaluated in exactly that form,
+    (1 - g) a + g b, because numpy's ``weibull`` evaluates the same interpolation as a + g (b - a) and
+    so misses the published by-tissue table in the last bit in 7 of its 126 current cells.
+Missing values
+    A group's ``n_crops`` counts its rows; medians and quartiles are taken over the finite values of
+    each column, and are NaN when there is none.
+Region groups
+    A crop with an empty ``region_group`` belongs to no region group: it is neither matched nor
+    screened for outliers (:attr:`Tables.ungrouped_crops` lists them). A region group is *matched*
+    when it holds at least one Chemical and one Rapid HPF crop.
+Row order
+    Every table is sorted by its key columns, so it does not depend on the order of the input rows.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from dataclasses import dataclass
+from fractions import Fraction
+from itertools import combinations, combinations_with_replacement
+from typing import Iterable, Mapping
+
+import numpy as np
+import pandas as pd
+
+from sitegen.errors import StoreError
+from sitegen.schema import METRICS, SUMMARY_COLUMNS, TABLE_COLUMNS
+
+PREP_CHEMICAL = "Chemical"
+PREP_HPF = "Rapid HPF"
+
+#: Outlier screen (SPEC 2): a crop is a candidate when its |H| or |d| is above HIGH or below LOW
+#: times its group median, in groups of at least MIN_N crops.
+OUTLIER_HIGH = 1.7
+OUTLIER_LOW = 0.6
+OUTLIER_MIN_N = 3
+
+#: Level of the Cliff's delta intervals.
+CONFIDENCE = 0.95
+#: Largest number of (Chemical resample, HPF resample) pairs enumerated by the exact bootstrap;
+#: beyond it a Monte Carlo bootstrap with BOOTSTRAP_B draws and a fixed seed is used.
+EXACT_BOOTSTRAP_MAX_PAIRS = 1_000_000
+BOOTSTRAP_B = 20_000
+BOOTSTRAP_SEED = 20261213
+
+_REQUIRED = ("crop", "tissue", "prep", "region_group", *SUMMARY_COLUMNS)
+
+
+# ---------------------------------------------------------------------------------------------
+# Quantiles
+# ---------------------------------------------------------------------------------------------
+
+def quantile_type6(values: Iterable[float], p: float) -> float:
+    """Hyndman-Fan type 6 quantile of the finite ``values`` at probability ``p``.
+
+    Parameters
+    ----------
+    values : iterable of float
+        Sample; NaN and infinite entries are ignored.
+    p : float
+        Probability in [0, 1].
+
+    Returns
+    -------
+    float
+        Q(p) = (1 - g) x_j + g x_{j+1} with h = (n + 1) p, j = floor(h), g = h - j (1-based
+        order statistics), clamped to the extreme order statistics; NaN for an empty sample.
+    """
+    if not 0.0 <= p <= 1.0:
+        raise ValueError(f"Invalid probability {p!r}. Should be in [0, 1].")
+    x = np.sort(np.asarray(list(values) if not isinstance(values, np.ndarray) else values,
+                           dtype=float))
+    x = x[np.isfinite(x)]
+    n = x.size
+    if n == 0:
+        return math.nan
+    h = (n + 1) * p
+    if h <= 1.0:
+        return float(x[0])
+    if h >= n:
+        return float(x[-1])
+    j = math.floor(h)
+    g = h - j
+    if g == 0.0:
+        return float(x[j - 1])
+    return float((1.0 - g) * x[j - 1] + g * x[j])
+
+
+def summarize(values: Iterable[float]) -> tuple[float, float, float]:
+    """Median, first and third quartile (type 6) of the finite ``values``; NaNs when empty."""
+    x = np.asarray(list(values) if not isinstance(values, np.ndarray) else values, dtype=float)
+    return quantile_type6(x, 0.5), quantile_type6(x, 0.25), quantile_type6(x, 0.75)
+
+
+def _ratio(num: float, den: float) -> float:
+    """num / den, NaN where it is undefined (missing value, zero or non-finite denominator)."""
+    if not (math.isfinite(num) and math.isfinite(den)) or den == 0.0:
+        return math.nan
+    return num / den
+
+
+# ---------------------------------------------------------------------------------------------
+# Input checks and grouping
+# ---------------------------------------------------------------------------------------------
+
+def _checked(per_crop: pd.DataFrame) -> pd.DataFrame:
+    """A copy with the columns the statistics need, labels as plain strings, values as floats."""
+    missing = [c for c in _REQUIRED if c not in per_crop.columns]
+    if missing:
+        raise StoreError(f"per-crop table: missing column {missing[0]!r} "
+                         f"(the statistics need {', '.join(_REQUIRED)})")
+    df = per_crop.copy()
+    for col in ("crop", "tissue", "prep", "region_group"):
+        # A missing region group may arrive as NaN, None or pd.NA; it means "no group".
+        df[col] = ["" if pd.isna(v) else str(v).strip() for v in df[col]]
+    duplicated = df["crop"][df["crop"].duplicated()]
+    if len(duplicated):
+        raise StoreError(f"per-crop table: column 'crop': duplicate crop {duplicated.iloc[0]!r}")
+    for col in SUMMARY_COLUMNS:
+        try:
+            df[col] = pd.to_numeric(df[col], errors="raise").astype(float)
+        except (TypeError, ValueError) as exc:
+            raise StoreError(f"per-crop table: column {col!r}: not numeric ({exc})") from None
+    return df
+
+
+def _summary_row(group: pd.DataFrame) -> dict[str, float | int]:
+    row: dict[str, float | int] = {"n_crops": int(len(group))}
+    for col in SUMMARY_COLUMNS:
+        med, lo, hi = summarize(group[col].to_numpy(dtype=float))
+        row[f"{col}_median"] = med
+        row[f"{col}_iqr_lo"] = lo
+        row[f"{col}_iqr_hi"] = hi
+    return row
+
+
+def _frame(rows: list[dict], table: str) -> pd.DataFrame:
+    columns = list(TABLE_COLUMNS[table])
+    df = pd.DataFrame(rows, columns=columns)
+    for name, col in TABLE_COLUMNS[table].items():
+        if col.dtype == "int":
+            df[name] = df[name].astype("int64")
+        elif col.dtype == "float":
+            df[name] = df[name].astype("float64")
+        elif col.dtype == "bool":
+            df[name] = df[name].astype(bool)
+        else:
+            df[name] = df[name].astype(str)
+    return df.reset_index(drop=True)
+
+
+def _matched_groups(df: pd.DataFrame) -> list[tuple[str, str]]:
+    """(tissue, region_group) pairs, non-empty group, holding both preps; sorted."""
+    grouped = df[df["region_group"] != ""]
+    preps = grouped.groupby(["tissue", "region_group"])["prep"].agg(set)
+    return sorted(k for k, v in preps.items() if {PREP_CHEMICAL, PREP_HPF} <= v)
+
+
+def _excluding(df: pd.DataFrame, exclude: Iterable[str]) -> pd.DataFrame:
+    return df[~df["crop"].isin(set(exclude))]
+
+
+# ---------------------------------------------------------------------------------------------
+# Tables
+# ---------------------------------------------------------------------------------------------
+
+def overall(per_crop: pd.DataFrame, *, exclude: Iterable[str] = ()) -> pd.DataFrame:
+    """Per (tissue, prep): ``n_crops`` and median / Q1 / Q3 of every summarised column.
+
+    Parameters
+    ----------
+    per_crop : DataFrame
+        Per-crop rows in the published schema.
+    exclude : iterable of str, optional
+        Crops left out (the outlier candidates, for ``overall_no_outliers``). A (tissue, prep) group
+        left empty keeps its row with ``n_crops`` 0 and NaN statistics.
+
+    Returns
+    -------
+    DataFrame
+        Columns of ``membrane_topology_by_tissue.csv``: tissue, prep, n_crops, then
+        ``<col>_median``, ``<col>_iqr_lo``, ``<col>_iqr_hi`` for each of
+        :data:`sitegen.schema.SUMMARY_COLUMNS`; sorted by (tissue, prep).
+    """
+    df = _checked(per_crop)
+    keys = sorted(set(zip(df["tissue"], df["prep"])))
+    kept = _excluding(df, exclude)
+    rows = []
+    for tissue, prep in keys:
+        group = kept[(kept["tissue"] == tissue) & (kept["prep"] == prep)]
+        stats = _summary_row(group)   # an empty group: n_crops 0, NaN statistics
+        rows.append({"tissue": tissue, "prep": prep, **stats})
+    return _frame(rows, "overall")
+
+
+def region_matched(per_crop: pd.DataFrame, *, exclude: Iterable[str] = ()) -> pd.DataFrame:
+    """Per (tissue, region group, prep) for matched region groups: n and medians [Q1, Q3].
+
+    Parameters
+    ----------
+    per_crop : DataFrame
+        Per-crop rows in the published schema.
+    exclude : iterable of str, optional
+        Crops left out. Which groups are matched is decided on all crops, so that the table with
+        the candidates excluded has the same rows (a prep left empty: ``n_crops`` 0, NaN).
+
+    Returns
+    -------
+    DataFrame
+        Columns of ``membrane_topology_by_region.csv``; sorted by (tissue, region_group, prep).
+        Crops without a region group never appear.
+    """
+    df = _checked(per_crop)
+    kept = _excluding(df, exclude)
+    rows = []
+    for tissue, region in _matched_groups(df):
+        for prep in (PREP_CHEMICAL, PREP_HPF):
+            group = kept[(kept["tissue"] == tissue) & (kept["region_group"] == region)
+                         & (kept["prep"] == prep)]
+            stats = _summary_row(group)   # an empty group: n_crops 0, NaN statistics
+            rows.append({"tissue": tissue, "region_group": region, "prep": prep, **stats})
+    return _frame(rows, "region_matched")
+
+
+def _reason(symbol: str, value: float, ratio: float, region: str, prep: str, median: float,
+            n: int) -> str:
+    # The study's sentence: |H| with 4 decimals, |d| with 2 decimals and its unit, ratio 2 decimals.
+    if symbol == "H":
+        return (f"|H| {value:.4f} is {ratio:.2f}\u00d7 the {region} {prep} median "
+                f"({median:.4f}, n={n})")
+    return (f"|d| {value:.2f} nm is {ratio:.2f}\u00d7 the {region} {prep} median "
+            f"({median:.2f} nm, n={n})")
+
+
+def _flagged(ratio: float) -> bool:
+    return math.isfinite(ratio) and (ratio > OUTLIER_HIGH or ratio < OUTLIER_LOW)
+
+
+def outliers(per_crop: pd.DataFrame) -> pd.DataFrame:
+    """Outlier candidates: crops far from their (tissue, region group, prep) group median.
+
+    In every group with at least :data:`OUTLIER_MIN_N` crops and a non-empty region group, a crop is
+    flagged when its |H| (``abs_curvature_p50_nm-1``) or its |d| (``abs_deviation_p50_nm``) is more
+    than :data:`OUTLIER_HIGH` or less than :data:`OUTLIER_LOW` times the group median (the crop
+    itself included in the median). Candidates, never automatic rejections. A ratio is NaN where the
+    crop's value is missing or the group median is missing or zero; a NaN ratio never flags.
+
+    Returns
+    -------
+    DataFrame
+        One row per flagged crop with the fields of ``topology_outliers.json`` (crop, reason,
+        channel, H_ratio, d_ratio, group_median_H, group_median_d, group_n, tissue, prep,
+        region_group), sorted by (tissue, region_group, prep, crop).
+    """
+    df = _checked(per_crop)
+    df = df[df["region_group"] != ""]
+    h_col, d_col = METRICS["H"], METRICS["d"]
+    rows = []
+    for (tissue, region, prep), group in df.groupby(["tissue", "region_group", "prep"], sort=True):
+        n = int(len(group))
+        if n < OUTLIER_MIN_N:
+            continue
+        med_h = quantile_type6(group[h_col].to_numpy(dtype=float), 0.5)
+        med_d = quantile_type6(group[d_col].to_numpy(dtype=float), 0.5)
+        for crop, h, d in sorted(zip(group["crop"], group[h_col], group[d_col])):
+            h_ratio, d_ratio = _ratio(float(h), med_h), _ratio(float(d), med_d)
+            flag_h, flag_d = _flagged(h_ratio), _flagged(d_ratio)
+            if not (flag_h or flag_d):
+                continue
+            parts = []
+            if flag_h:
+                parts.append(_reason("H", float(h), h_ratio, region, prep, med_h, n))
+            if flag_d:
+                parts.append(_reason("d", float(d), d_ratio, region, prep, med_d, n))
+            rows.append({
+                "crop": crop,
+                "reason": "; ".join(parts),
+                "channel": "both" if (flag_h and flag_d) else ("H" if flag_h else "d"),
+                "H_ratio": h_ratio,
+                "d_ratio": d_ratio,
+                "group_median_H": med_h,
+                "group_median_d": med_d,
+                "group_n": n,
+                "tissue": tissue,
+                "prep": prep,
+                "region_group": region,
+            })
+    return _frame(rows, "outliers")
+
+
+def sensitivity(per_crop: pd.DataFrame, candidates: Iterable[str]) -> pd.DataFrame:
+    """Chem/HPF ratios of the group medians of |H|, |d| and g, with all crops and without candidates.
+
+    Parameters
+    ----------
+    per_crop : DataFrame
+        Per-crop rows in the published schema.
+    candidates : iterable of str
+        The crops to exclude in the ``_no_outliers`` columns (normally ``outliers(per_crop)["crop"]``).
+
+    Returns
+    -------
+    DataFrame
+        One row per matched region group, laid out like ``membrane_topology_chem_vs_hpf.csv``, plus
+        ``n_changed`` (True where excluding the candidates changed either n). Ratios are NaN where
+        a median is missing (a prep left empty) or the HPF median is zero.
+    """
+    df = _checked(per_crop)
+    excluded = set(candidates)
+    rows = []
+    for tissue, region in _matched_groups(df):
+        group = df[(df["tissue"] == tissue) & (df["region_group"] == region)]
+        row: dict[str, object] = {"tissue": tissue, "region_group": region}
+        for suffix, sub in (("", group), ("_no_outliers", group[~group["crop"].isin(excluded)])):
+            chem = sub[sub["prep"] == PREP_CHEMICAL]
+            hpf = sub[sub["prep"] == PREP_HPF]
+            row[f"n_chem{suffix}"] = int(len(chem))
+            row[f"n_hpf{suffix}"] = int(len(hpf))
+            for metric, col in METRICS.items():
+                m_chem = quantile_type6(chem[col].to_numpy(dtype=float), 0.5)
+                m_hpf = quantile_type6(hpf[col].to_numpy(dtype=float), 0.5)
+                row[f"{metric}_chem{suffix}"] = m_chem
+                row[f"{metric}_hpf{suffix}"] = m_hpf
+                row[f"{metric}_ratio_chem_over_hpf{suffix}"] = _ratio(m_chem, m_hpf)
+        row["n_changed"] = (row["n_chem"] != row["n_chem_no_outliers"]
+                            or row["n_hpf"] != row["n_hpf_no_outliers"])
+        rows.append(row)
+    return _frame(rows, "sensitivity")
+
+
+# ---------------------------------------------------------------------------------------------
+# Cliff's delta
+# ---------------------------------------------------------------------------------------------
+
+def _finite_sorted(values: Iterable[float]) -> np.ndarray:
+    x = np.asarray(list(values) if not isinstance(values, np.ndarray) else values, dtype=float)
+    return np.sort(x[np.isfinite(x)])
+
+
+def cliffs_delta(x: Iterable[float], y: Iterable[float]) -> float:
+    """Cliff's delta of ``x`` against ``y``: P(X > Y) - P(X < Y) over all pairs.
+
+    Equal to 2U/(n_x n_y) - 1 with U the Mann-Whitney statistic of ``x`` (ties counting 1/2).
+    In [-1, 1], antisymmetric (delta(x, y) = -delta(y, x)); NaN when either sample has no finite
+    value. Non-finite entries are ignored.
+    """
+    a, b = _finite_sorted(x), _finite_sorted(y)
+    if a.size == 0 or b.size == 0:
+        return math.nan
+    signs = np.sign(a[:, None] - b[None, :]).astype(np.int64)
+    return float(signs.sum()) / float(a.size * b.size)
+
+
+def _multisets(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every bootstrap resample of n items as a count vector, with how many orderings give it."""
+    combos = list(combinations_with_replacement(range(n), n))
+    counts = np.zeros((len(combos), n), dtype=np.int64)
+    for row, combo in enumerate(combos):
+        for i in combo:
+            counts[row, i] += 1
+    fact = [math.factorial(k) for k in range(n + 1)]
+    mult = np.array([fact[n] // math.prod(fact[k] for k in c) for c in counts], dtype=np.int64)
+    return counts, mult
+
+
+def _n_multisets(n: int) -> int:
+    return math.comb(2 * n - 1, n)
+
+
+def _seed(label: str) -> int:
+    # Each interval's seed depends only on its own label, so adding a region group to the catalog
+    # does not move the other groups' intervals.
+    return BOOTSTRAP_SEED + zlib.crc32(label.encode("utf-8"))
+
+
+def cliffs_delta_interval(x: Iterable[float], y: Iterable[float], *,
+                          confidence: float = CONFIDENCE,
+                          label: str = "") -> tuple[float, float, str]:
+    """Percentile-bootstrap interval of Cliff's delta, exact where the groups are small.
+
+    The two samples are resampled independently (stratified bootstrap) and the interval is the
+    (1 - confidence)/2 and (1 + confidence)/2 quantiles (inverse of the distribution function) of
+    the resampled delta. With region groups of a few crops the bootstrap distribution can be
+    *enumerated*: a resample of n items is a multiset with a multinomial weight, there are
+    C(2n - 1, n) of them (462 for n = 6), and delta of a weighted pair is c_x^T S c_y / (n_x n_y)
+    with S the sign matrix. So the interval is exact (no Monte Carlo error, no seed) while the
+    number of pairs stays under :data:`EXACT_BOOTSTRAP_MAX_PAIRS`; beyond, :data:`BOOTSTRAP_B`
+    Monte Carlo resamples with a seed fixed from ``label`` are used. Exact enumeration was chosen
+    over a Monte Carlo default because it makes the published interval reproducible bit for bit
+    and independent of any random stream; a permutation ("exact test") interval was not used
+    because it tests a null rather than bounding delta.
+
+    With fewer than 2 finite values in either sample the resampling has no spread to show (a single
+    crop is always resampled as itself) and the interval is NaN. A known limit of the percentile
+    bootstrap for delta: when the two samples do not overlap, every resample is separated too, so
+    the interval collapses to the point +1 or -1 whatever n is. It is reported as computed, and
+    :func:`mann_whitney_p` gives the exact p-value to read beside it (1/3 for two crops per prep).
+
+    Parameters
+    ----------
+    x, y : iterable of float
+        The Chemical and the HPF values; non-finite entries are ignored. Values are sorted first,
+        so the result does not depend on their order.
+    confidence : float, optional
+        Coverage of the interval, in (0, 1).
+    label : str, optional
+        Names the comparison; seeds the Monte Carlo fallback.
+
+    Returns
+    -------
+    lo, hi : float
+        The interval, within [-1, 1].
+    method : str
+        'exact bootstrap', 'bootstrap B=<B> seed=<seed>' or 'none (n < 2)'.
+    """
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"Invalid confidence {confidence!r}. Should be in (0, 1).")
+    a, b = _finite_sorted(x), _finite_sorted(y)
+    n1, n2 = a.size, b.size
+    if n1 < 2 or n2 < 2:
+        return math.nan, math.nan, "none (n < 2)"
+    signs = np.sign(a[:, None] - b[None, :]).astype(np.int64)
+    alpha = Fraction(1 - Fraction(confidence).limit_denominator(10**6)) / 2
+    denom = n1 * n2
+    if _n_multisets(n1) * _n_multisets(n2) <= EXACT_BOOTSTRAP_MAX_PAIRS:
+        c1, w1 = _multisets(n1)
+        c2, w2 = _multisets(n2)
+        numer = (c1 @ signs) @ c2.T                      # integer n1*n2*delta per pair
+        weight = w1[:, None] * w2[None, :]               # orderings giving that pair (exact ints)
+        tally = np.zeros(2 * denom + 1, dtype=np.int64)
+        np.add.at(tally, (numer + denom).ravel(), weight.ravel())
+        cum = np.cumsum(tally)
+        total = int(cum[-1])                             # n1**n1 * n2**n2
+
+        def inverse_cdf(p: Fraction) -> float:
+            # Smallest delta whose cumulative weight reaches p * total, in exact integers.
+            k = int(np.searchsorted(cum * p.denominator >= p.numerator * total, True))
+            return (k - denom) / denom
+
+        return inverse_cdf(alpha), inverse_cdf(1 - alpha), "exact bootstrap"
+    seed = _seed(label)
+    rng = np.random.default_rng(seed)
+    c1 = rng.multinomial(n1, np.full(n1, 1.0 / n1), size=BOOTSTRAP_B)
+    c2 = rng.multinomial(n2, np.full(n2, 1.0 / n2), size=BOOTSTRAP_B)
+    deltas = np.einsum("bi,ij,bj->b", c1, signs, c2) / denom
+    lo, hi = np.quantile(deltas, [float(alpha), float(1 - alpha)], method="inverted_cdf")
+    return float(lo), float(hi), f"bootstrap B={BOOTSTRAP_B} seed={seed}"
+
+
+def mann_whitney_p(x: Iterable[float], y: Iterable[float], *, label: str = "") -> tuple[float, str]:
+    """Two-sided permutation p-value of the Mann-Whitney test, exact where enumeration is cheap.
+
+    The statistic is |Cliff's delta| (equivalently |U - n_x n_y / 2|); the p-value is the share of
+    the C(n_x + n_y, n_x) relabellings of the pooled values whose statistic reaches the observed one,
+    which handles ties exactly. It complements the bootstrap interval, which collapses to a point
+    when two small groups do not overlap (every resample is then separated too): two crops per prep
+    that do not overlap give delta = 1 with interval [1, 1], but p = 1/3.
+
+    Returns
+    -------
+    p : float
+        NaN when either sample has no finite value.
+    method : str
+        'exact' (complete enumeration, up to :data:`EXACT_BOOTSTRAP_MAX_PAIRS` relabellings) or
+        'permutation B=<B> seed=<seed>' (Monte Carlo, p = (hits + 1) / (B + 1)).
+    """
+    a, b = _finite_sorted(x), _finite_sorted(y)
+    n1, n2 = a.size, b.size
+    if n1 == 0 or n2 == 0:
+        return math.nan, "none (empty group)"
+    z = np.concatenate([a, b])
+    # With S the antisymmetric sign matrix of the pooled values, n_x n_y delta of a labelling e is
+    # e^T S (1 - e) = sum over the x-labelled values of r_i = sum_j sign(z_i - z_j).
+    r = np.sign(z[:, None] - z[None, :]).astype(np.int64).sum(axis=1)
+    observed = abs(int(r[:n1].sum()))
+    n_total = math.comb(n1 + n2, n1)
+    if n_total <= EXACT_BOOTSTRAP_MAX_PAIRS:
+        idx = np.array(list(combinations(range(n1 + n2), n1)), dtype=np.int64)
+        stat = np.abs(r[idx].sum(axis=1))
+        return float(np.count_nonzero(stat >= observed)) / float(n_total), "exact"
+    seed = _seed("mann-whitney|" + label)
+    rng = np.random.default_rng(seed)
+    perms = rng.permuted(np.tile(np.arange(n1 + n2), (BOOTSTRAP_B, 1)), axis=1)[:, :n1]
+    hits = np.count_nonzero(np.abs(r[perms].sum(axis=1)) >= observed)
+    return (hits + 1) / (BOOTSTRAP_B + 1), f"permutation B={BOOTSTRAP_B} seed={seed}"
+
+
+def effect_sizes(per_crop: pd.DataFrame) -> pd.DataFrame:
+    """Cliff's delta, Chemical vs HPF, per matched region group and metric, with a 95% interval.
+
+    Returns
+    -------
+    DataFrame
+        Columns tissue, region_group, metric ('H', 'd', 'g'), column, n_chem, n_hpf, cliffs_delta,
+        ci95_lo, ci95_hi, ci_method, mann_whitney_p, p_method; sorted by (tissue, region_group),
+        metrics in the order H, d, g. Positive delta: Chemical higher. See
+        :func:`cliffs_delta_interval` for the interval and :func:`mann_whitney_p` for the p-value.
+    """
+    df = _checked(per_crop)
+    rows = []
+    for tissue, region in _matched_groups(df):
+        group = df[(df["tissue"] == tissue) & (df["region_group"] == region)]
+        for metric, col in METRICS.items():
+            chem = _finite_sorted(group.loc[group["prep"] == PREP_CHEMICAL, col].to_numpy(float))
+            hpf = _finite_sorted(group.loc[group["prep"] == PREP_HPF, col].to_numpy(float))
+            label = f"{tissue}|{region}|{metric}"
+            lo, hi, method = cliffs_delta_interval(chem, hpf, label=label)
+            p_value, p_method = mann_whitney_p(chem, hpf, label=label)
+            rows.append({
+                "tissue": tissue, "region_group": region, "metric": metric, "column": col,
+                "n_chem": int(chem.size), "n_hpf": int(hpf.size),
+                "cliffs_delta": cliffs_delta(chem, hpf),
+                "ci95_lo": lo, "ci95_hi": hi, "ci_method": method,
+                "mann_whitney_p": p_value, "p_method": p_method,
+            })
+    return _frame(rows, "effect_sizes")
+
+
+# ---------------------------------------------------------------------------------------------
+# Entry point
+# ---------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Tables:
+    """Every across-crop table, computed from one per-crop table by :func:`build_tables`.
+
+    Attributes
+    ----------
+    overall, overall_no_outliers : DataFrame
+        Per (tissue, prep), all crops / outlier candidates excluded.
+    region_matched, region_matched_no_outliers : DataFrame
+        Per (tissue, region group, prep) of matched region groups.
+    outliers : DataFrame
+        The outlier candidates, one row per crop.
+    sensitivity : DataFrame
+        Chem/HPF ratios with and without the candidates, per matched region group.
+    effect_sizes : DataFrame
+        Cliff's delta with its interval per matched region group and metric.
+    ungrouped_crops : tuple of str
+        Crops with no region group (neither matched nor screened), sorted.
+    """
+
+    overall: pd.DataFrame
+    overall_no_outliers: pd.DataFrame
+    region_matched: pd.DataFrame
+    region_matched_no_outliers: pd.DataFrame
+    outliers: pd.DataFrame
+    sensitivity: pd.DataFrame
+    effect_sizes: pd.DataFrame
+    ungrouped_crops: tuple[str, ...]
+
+    @property
+    def n_ungrouped(self) -> int:
+        """How many crops have no region group."""
+        return len(self.ungrouped_crops)
+
+    def as_mapping(self) -> Mapping[str, pd.DataFrame]:
+        """Table name (the CSV name under ``results/tables/``) -> table, in :data:`TABLE_NAMES` order."""
+        return {name: getattr(self, name) for name in TABLE_NAMES}
+
+
+#: Names of the aggregate tables, as written under results/tables/<name>.csv.
+TABLE_NAMES: tuple[str, ...] = tuple(TABLE_COLUMNS)
+
+
+def build_tables(per_crop: pd.DataFrame) -> Tables:
+    """Compute every across-crop table of SPEC section 2 from the per-crop rows.
+
+    Parameters
+    ----------
+    per_crop : DataFrame
+        Per-crop rows in the published schema (extra columns are ignored).
+
+    Returns
+    -------
+    Tables
+
+    Raises
+    ------
+    StoreError
+        If a column the statistics need is missing or not numeric, or a crop is listed twice.
+    """
+    df = _checked(per_crop)
+    out = outliers(df)
+    candidates = tuple(out["crop"])
+    ungrouped = tuple(sorted(df.loc[df["region_group"] == "", "crop"]))
+    return Tables(
+        overall=overall(df),
+        overall_no_outliers=overall(df, exclude=candidates),
+        region_matched=region_matched(df),
+        region_matched_no_outliers=region_matched(df, exclude=candidates),
+        outliers=out,
+        sensitivity=sensitivity(df, candidates),
+        effect_sizes=effect_sizes(df),
+        ungrouped_crops=ungrouped,
+    )

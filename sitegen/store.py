@@ -1,0 +1,658 @@
+"""The results store: the only code that reads or writes ``results/``.
+
+Layout (every column is documented in :mod:`sitegen.schema`)::
+
+    results/
+      membrane_topology_per_crop.csv   one row per crop: published columns first, then extras
+      tables/<name>.csv                aggregate tables (sitegen.stats), raw unrounded values
+      crops/<crop>/mesh.npz            per-vertex / per-face arrays of one crop
+      crops/<crop>/<name>              other per-crop files, e.g. curvature.glb
+      manifest.json                    what was computed from what, and when
+
+A folder holding only a per-crop CSV in the published schema is a valid store: a render-only build
+reads it and recomputes the tables.
+
+Every write goes to a temporary file in the target's own folder (named ``.<name>.<random>.tmp``,
+so no reader ever takes it for data), is flushed and fsynced, then renamed over the target with
+:func:`os.replace`, which is atomic on POSIX; the folder is fsynced so the rename itself survives a
+crash. A writer killed mid-write leaves the previous file intact and, at worst, a stale temporary
+file that :meth:`Store.temp_files` lists and :meth:`Store.remove_temp_files` removes.
+
+Floats are written in Python's shortest round-trip form (``repr``) and read back with ``float``,
+so a value survives a write/read cycle bit for bit. CSV columns are typed on reading by
+:mod:`sitegen.schema` (``str``, ``int``, ``float``, ``bool``), unknown columns by inference; an
+empty cell is a missing value: NaN in a float column, ``<NA>`` in an int or bool column (then
+pandas' nullable ``Int64`` / ``boolean``), ``''`` in a text column (an empty ``region_group``
+means "no region group").
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import datetime as _dt
+import fcntl
+import io
+import json
+import math
+import os
+import re
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import IO, Any, Iterator, Mapping
+
+import numpy as np
+import pandas as pd
+
+from sitegen.errors import StoreError
+from sitegen.schema import PER_CROP_COLUMNS, PUBLISHED_PER_CROP_COLUMNS, TABLE_COLUMNS
+
+PER_CROP_FILE = "membrane_topology_per_crop.csv"
+TABLES_DIR = "tables"
+CROPS_DIR = "crops"
+MANIFEST_FILE = "manifest.json"
+MESH_NAME = "mesh"
+MANIFEST_FORMAT = 1
+
+_TEMP_SUFFIX = ".tmp"
+# The process umask, read once (os.umask can only be read by setting it).
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+# A crop name or per-crop file name is one path component of ordinary characters: no separators,
+# no '..', and no leading dot (leading dots are reserved for temporary files).
+_NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
+_INT_RE = re.compile(r"^[+-]?\d+$")
+_ARRAY_KEY_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+def validate_name(name: str, *, what: str = "crop name") -> str:
+    """Return ``name`` if it is safe as one path component, else raise StoreError.
+
+    Raises
+    ------
+    StoreError
+        If ``name`` is empty, contains a path separator, is '.' or '..', starts with a dot or
+        holds characters other than letters, digits, '_', '-' and '.'.
+    """
+    if not isinstance(name, str) or not _NAME_RE.match(name) or ".." in name:
+        raise StoreError(f"Invalid {what} {name!r}: use letters, digits, '_', '-' and '.', "
+                         "no path separators, no '..', no leading dot")
+    return name
+
+
+# ---------------------------------------------------------------------------------------------
+# Atomic writes
+# ---------------------------------------------------------------------------------------------
+
+def _fsync_dir(folder: Path) -> None:
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def atomic_writer(path: Path | str, *, mode: str = "wb") -> Iterator[IO[Any]]:
+    """Open a temporary file beside ``path``; on success rename it over ``path``.
+
+    The data reach the disk (flush + fsync) before the rename, so ``path`` holds either its previous
+    content or the complete new one, never a torn file. On an exception the temporary file is
+    removed and ``path`` is untouched.
+
+    Parameters
+    ----------
+    path : path-like
+        The target file; its folder is created if missing.
+    mode : {'wb', 'w'}
+        Binary, or text with UTF-8 encoding and '\\n' newlines.
+    """
+    if mode not in ("wb", "w"):
+        raise ValueError(f"Invalid mode {mode!r}. Should be 'wb' or 'w'.")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=_TEMP_SUFFIX)
+    tmp = Path(tmp_name)
+    try:
+        # mkstemp makes the file private (0600); give the result the permissions a plain open()
+        # would, so the built site can serve what the store wrote.
+        os.fchmod(fd, 0o666 & ~_UMASK)
+        kwargs = {"encoding": "utf-8", "newline": "\n"} if mode == "w" else {}
+        with os.fdopen(fd, mode, **kwargs) as handle:
+            yield handle
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        raise
+    _fsync_dir(path.parent)
+
+
+def atomic_write_bytes(path: Path | str, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (see :func:`atomic_writer`)."""
+    with atomic_writer(path, mode="wb") as handle:
+        handle.write(data)
+
+
+# ---------------------------------------------------------------------------------------------
+# CSV parsing
+# ---------------------------------------------------------------------------------------------
+
+def _parse_column(path: Path, name: str, raw: pd.Series, dtype: str | None,
+                  crops: pd.Series | None) -> pd.Series:
+    """Parse one column read as text; ``dtype`` None infers int, float, bool or text."""
+
+    def where(i: int) -> str:
+        return f"crop {crops.iloc[i]!r}" if crops is not None else f"row {i + 2}"
+
+    values = [str(v) for v in raw]
+    if dtype == "str":
+        return pd.Series(values, index=raw.index, dtype=str)
+    stripped = [v.strip() for v in values]
+    if dtype is None:
+        present = [v for v in stripped if v != ""]
+        if present and all(v in ("True", "False") for v in present):
+            dtype = "bool"
+        elif present and all(_INT_RE.match(v) for v in present):
+            dtype = "int"
+        else:
+            try:
+                [float(v) for v in present]
+                dtype = "float"
+            except ValueError:
+                return pd.Series(values, index=raw.index, dtype=str)
+    # An empty cell in an int or bool column is a missing value (a row written before the column
+    # existed, e.g. a published row beside our own): nullable Int64 / boolean then.
+    if dtype == "bool":
+        out_b: list[bool | None] = []
+        for i, v in enumerate(stripped):
+            if v not in ("True", "False", ""):
+                raise StoreError(f"{path}: column {name!r}, {where(i)}: expected True or False, "
+                                 f"got {v!r}")
+            out_b.append(None if v == "" else v == "True")
+        return pd.Series(out_b, index=raw.index, dtype="boolean" if None in out_b else bool)
+    if dtype == "int":
+        out_i: list[int | None] = []
+        for i, v in enumerate(stripped):
+            if v != "" and not _INT_RE.match(v):
+                raise StoreError(f"{path}: column {name!r}, {where(i)}: expected an integer, "
+                                 f"got {v!r}")
+            out_i.append(None if v == "" else int(v))
+        return pd.Series(out_i, index=raw.index, dtype="Int64" if None in out_i else "int64")
+    out_f = []
+    for i, v in enumerate(stripped):
+        if v == "":
+            out_f.append(math.nan)
+            continue
+        try:
+            # Python's float() is correctly rounded, so repr-written values come back bit for bit.
+            out_f.append(float(v))
+        except ValueError:
+            raise StoreError(f"{path}: column {name!r}, {where(i)}: expected a number, "
+                             f"got {v!r}") from None
+    return pd.Series(out_f, index=raw.index, dtype="float64")
+
+
+def _read_csv_text(path: Path) -> pd.DataFrame:
+    if not path.is_file():
+        raise StoreError(f"{path}: file not found")
+    try:
+        # pandas renames a repeated column 'x' to 'x.1'; read the header itself to catch that.
+        with open(path, newline="", encoding="utf-8") as handle:
+            header = next(csv.reader(handle), [])
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise StoreError(f"{path}: not a readable CSV ({exc})") from None
+    seen: set[str] = set()
+    for name in header:
+        if name in seen:
+            raise StoreError(f"{path}: column {name!r} appears twice")
+        seen.add(name)
+    try:
+        # Everything as text first: the store, not pandas, decides each column's type, so an empty
+        # region_group stays '' and floats are parsed by float() (correctly rounded).
+        return pd.read_csv(path, dtype=str, keep_default_na=False, na_filter=False)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise StoreError(f"{path}: not a readable CSV ({exc})") from None
+
+
+def _parse_table(path: Path, raw: pd.DataFrame, docs: Mapping[str, Any]) -> pd.DataFrame:
+    crops = raw["crop"] if "crop" in raw.columns else None
+    out = {}
+    for name in raw.columns:
+        doc = docs.get(name)
+        out[name] = _parse_column(path, name, raw[name], doc.dtype if doc else None, crops)
+    return pd.DataFrame(out, columns=list(raw.columns))
+
+
+def _repr_float(value: float) -> str:
+    # repr of a Python float: the shortest string that reads back to the same double (numpy 2's
+    # own repr would write 'np.float64(...)').
+    return repr(float(value))
+
+
+def _typed_for_csv(path: Path, df: pd.DataFrame, docs: Mapping[str, Any]) -> pd.DataFrame:
+    """Documented int / bool columns that pandas turned into floats / objects (a concat with rows
+    lacking the column leaves NaN) go back to nullable integers / booleans, so '3' is not written
+    as '3.0'."""
+    out = df.copy()
+    for name, doc in docs.items():
+        if name not in out.columns:
+            continue
+        column = out[name]
+        if doc.dtype == "int" and pd.api.types.is_float_dtype(column):
+            finite = column[column.notna()]
+            if not (np.isfinite(finite) & (finite == np.round(finite))).all():
+                bad = finite[~(np.isfinite(finite) & (finite == np.round(finite)))].iloc[0]
+                raise StoreError(f"{path}: column {name!r}: expected integers, got {float(bad)!r}")
+            out[name] = column.astype("Int64")
+        elif doc.dtype == "bool" and column.dtype == object:
+            values = [None if (v is None or (isinstance(v, float) and math.isnan(v))) else v
+                      for v in column]
+            if any(v not in (True, False, None) for v in values):
+                bad = next(v for v in values if v not in (True, False, None))
+                raise StoreError(f"{path}: column {name!r}: expected True or False, got {bad!r}")
+            out[name] = pd.Series(values, index=column.index, dtype="boolean")
+    return out
+
+
+def _format_csv(df: pd.DataFrame) -> str:
+    buffer = io.StringIO()
+    df.to_csv(buffer, index=False, lineterminator="\n", float_format=_repr_float)
+    return buffer.getvalue()
+
+
+def _check_unique_columns(path: Path | str, df: pd.DataFrame) -> None:
+    seen: set[str] = set()
+    for name in map(str, df.columns):
+        if name in seen:
+            raise StoreError(f"{path}: column {name!r} appears twice")
+        seen.add(name)
+
+
+def _check_per_crop(path: Path | str, df: pd.DataFrame) -> None:
+    _check_unique_columns(path, df)
+    missing = [c for c in PUBLISHED_PER_CROP_COLUMNS if c not in df.columns]
+    if missing:
+        raise StoreError(f"{path}: missing published column {missing[0]!r} "
+                         f"({len(missing)} missing)")
+    crops = [str(c) for c in df["crop"]]
+    seen: set[str] = set()
+    for crop in crops:
+        if crop in seen:
+            raise StoreError(f"{path}: column 'crop': duplicate crop {crop!r}")
+        seen.add(crop)
+        try:
+            validate_name(crop)
+        except StoreError as exc:
+            raise StoreError(f"{path}: column 'crop': {exc}") from None
+
+
+def per_crop_column_order(columns: list[str]) -> list[str]:
+    """Published columns in the published order, then our documented extras, then any others."""
+    published = list(PUBLISHED_PER_CROP_COLUMNS)
+    documented = [c for c in PER_CROP_COLUMNS if c not in PUBLISHED_PER_CROP_COLUMNS and c in columns]
+    others = [c for c in columns if c not in PER_CROP_COLUMNS]
+    return published + documented + others
+
+
+# ---------------------------------------------------------------------------------------------
+# The store
+# ---------------------------------------------------------------------------------------------
+
+class Store:
+    """A results store rooted at a folder (normally ``results/``).
+
+    Parameters
+    ----------
+    root : path-like
+        The store's folder. It need not exist until the first write.
+    """
+
+    def __init__(self, root: Path | str) -> None:
+        self.root = Path(root)
+
+    def __repr__(self) -> str:
+        return f"Store({str(self.root)!r})"
+
+    # -- paths ---------------------------------------------------------------------------------
+
+    @property
+    def per_crop_path(self) -> Path:
+        """``<root>/membrane_topology_per_crop.csv``."""
+        return self.root / PER_CROP_FILE
+
+    @property
+    def manifest_path(self) -> Path:
+        """``<root>/manifest.json``."""
+        return self.root / MANIFEST_FILE
+
+    def table_path(self, name: str) -> Path:
+        """``<root>/tables/<name>.csv``; ``name`` is validated."""
+        return self.root / TABLES_DIR / f"{validate_name(name, what='table name')}.csv"
+
+    def crop_dir(self, crop: str) -> Path:
+        """``<root>/crops/<crop>/``; ``crop`` is validated."""
+        return self.root / CROPS_DIR / validate_name(crop)
+
+    def crop_file(self, crop: str, name: str) -> Path:
+        """``<root>/crops/<crop>/<name>``; both are validated. The file need not exist."""
+        return self.crop_dir(crop) / validate_name(name, what="file name")
+
+    # -- per-crop rows -------------------------------------------------------------------------
+
+    def has_per_crop(self) -> bool:
+        """Whether the per-crop CSV exists."""
+        return self.per_crop_path.is_file()
+
+    def read_per_crop(self) -> pd.DataFrame:
+        """Read the per-crop table.
+
+        Returns
+        -------
+        DataFrame
+            Columns as in the file (published first when we wrote it), typed by
+            :data:`sitegen.schema.PER_CROP_COLUMNS`; unknown columns typed by inference (int, float,
+            True/False, else text). Text columns hold str ('' where empty).
+
+        Raises
+        ------
+        StoreError
+            If the file is missing or unreadable, a published column is missing, a value does not
+            parse, a crop appears twice or a crop name is unsafe.
+        """
+        path = self.per_crop_path
+        raw = _read_csv_text(path)
+        _check_per_crop(path, raw)
+        return _parse_table(path, raw, PER_CROP_COLUMNS)
+
+    def write_per_crop(self, per_crop: pd.DataFrame) -> Path:
+        """Write the per-crop table atomically: published columns first, then every extra given.
+
+        Raises
+        ------
+        StoreError
+            If a published column is missing, a crop appears twice or a crop name is unsafe.
+        """
+        path = self.per_crop_path
+        _check_per_crop(path, per_crop)
+        ordered = _typed_for_csv(path, per_crop[per_crop_column_order(list(per_crop.columns))],
+                                 PER_CROP_COLUMNS)
+        with atomic_writer(path, mode="w") as handle:
+            handle.write(_format_csv(ordered))
+        return path
+
+    def upsert_per_crop(self, rows: pd.DataFrame) -> pd.DataFrame:
+        """Replace the rows of the crops in ``rows`` (append new crops) and write the table.
+
+        Columns present on one side only are kept, empty on the other side's rows. Like
+        :meth:`update_manifest`, the read-modify-write holds a lock, so local worker processes may
+        call it at once.
+
+        Returns
+        -------
+        DataFrame
+            The table as written.
+        """
+        _check_per_crop("rows to upsert", rows)
+        with self._locked("per_crop"):
+            if self.has_per_crop():
+                old = self.read_per_crop()
+                old = old[~old["crop"].isin(set(rows["crop"]))]
+                merged = pd.concat([old, rows], ignore_index=True, sort=False)
+            else:
+                merged = rows.reset_index(drop=True)
+            self.write_per_crop(merged)
+        return merged
+
+    # -- aggregate tables ----------------------------------------------------------------------
+
+    def write_table(self, name: str, table: pd.DataFrame) -> Path:
+        """Write ``results/tables/<name>.csv`` atomically, raw values in round-trip form."""
+        path = self.table_path(name)
+        _check_unique_columns(path, table)
+        typed = _typed_for_csv(path, table, TABLE_COLUMNS.get(name, {}))
+        with atomic_writer(path, mode="w") as handle:
+            handle.write(_format_csv(typed))
+        return path
+
+    def read_table(self, name: str) -> pd.DataFrame:
+        """Read ``results/tables/<name>.csv``, typed by :data:`sitegen.schema.TABLE_COLUMNS`.
+
+        Raises
+        ------
+        StoreError
+            If the file is missing or unreadable, or a documented column is missing or malformed.
+        """
+        path = self.table_path(name)
+        raw = _read_csv_text(path)
+        docs = TABLE_COLUMNS.get(name, {})
+        missing = [c for c in docs if c not in raw.columns]
+        if missing:
+            raise StoreError(f"{path}: missing column {missing[0]!r} of table {name!r}")
+        return _parse_table(path, raw, docs)
+
+    def list_tables(self) -> list[str]:
+        """Names of the tables present, sorted (temporary files are never listed)."""
+        folder = self.root / TABLES_DIR
+        if not folder.is_dir():
+            return []
+        return sorted(p.stem for p in folder.glob("*.csv") if not p.name.startswith("."))
+
+    # -- per-crop arrays and files -------------------------------------------------------------
+
+    def write_arrays(self, crop: str, arrays: Mapping[str, np.ndarray], *,
+                     name: str = MESH_NAME) -> Path:
+        """Write a crop's arrays to ``crops/<crop>/<name>.npz`` (compressed), atomically.
+
+        Parameters
+        ----------
+        crop : str
+            Crop name.
+        arrays : mapping of str to array
+            E.g. ``vertices`` (V, 3) nm z, y, x; ``faces`` (F, 3); per-vertex ``curvature``,
+            ``protrusion``, ``gap``; per-face channel masks. Keys must be identifiers; object
+            arrays are refused (they would need pickle to read back).
+        name : str, optional
+            File stem, ``mesh`` by default.
+
+        Raises
+        ------
+        StoreError
+            If a name is unsafe, a key is not an identifier, an array has object dtype, or
+            ``vertices`` / ``faces`` are present but not of shape (N, 3).
+        """
+        path = self.crop_file(crop, f"{validate_name(name, what='array file name')}.npz")
+        checked: dict[str, np.ndarray] = {}
+        for key, value in arrays.items():
+            if not isinstance(key, str) or not _ARRAY_KEY_RE.match(key):
+                raise StoreError(f"{path}: invalid array name {key!r}: use an identifier")
+            array = np.asarray(value)
+            if array.dtype == object:
+                raise StoreError(f"{path}: array {key!r} has object dtype; use a numeric or bool array")
+            if key in ("vertices", "faces") and (array.ndim != 2 or array.shape[1] != 3):
+                raise StoreError(f"{path}: array {key!r} must have shape (N, 3), got {array.shape}")
+            checked[key] = array
+        with atomic_writer(path, mode="wb") as handle:
+            np.savez_compressed(handle, **checked)
+        return path
+
+    def read_arrays(self, crop: str, *, name: str = MESH_NAME) -> dict[str, np.ndarray]:
+        """Read ``crops/<crop>/<name>.npz`` into a dict of arrays (no pickle).
+
+        Raises
+        ------
+        StoreError
+            If the file is missing or is not a readable npz archive.
+        """
+        path = self.crop_file(crop, f"{validate_name(name, what='array file name')}.npz")
+        if not path.is_file():
+            raise StoreError(f"{path}: file not found")
+        try:
+            with np.load(path, allow_pickle=False) as archive:
+                return {key: archive[key] for key in archive.files}
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+            raise StoreError(f"{path}: not a readable npz archive ({exc})") from None
+
+    def write_bytes(self, crop: str, name: str, data: bytes) -> Path:
+        """Write ``data`` to ``crops/<crop>/<name>`` atomically (e.g. a GLB)."""
+        path = self.crop_file(crop, name)
+        atomic_write_bytes(path, bytes(data))
+        return path
+
+    def read_bytes(self, crop: str, name: str) -> bytes:
+        """Read ``crops/<crop>/<name>``.
+
+        Raises
+        ------
+        StoreError
+            If the file is missing.
+        """
+        path = self.crop_file(crop, name)
+        if not path.is_file():
+            raise StoreError(f"{path}: file not found")
+        return path.read_bytes()
+
+    def list_crops(self) -> list[str]:
+        """Crops with a folder under ``crops/``, sorted (temporary and unsafe names skipped)."""
+        folder = self.root / CROPS_DIR
+        if not folder.is_dir():
+            return []
+        return sorted(p.name for p in folder.iterdir()
+                      if p.is_dir() and _NAME_RE.match(p.name) and ".." not in p.name)
+
+    # -- manifest ------------------------------------------------------------------------------
+
+    def read_manifest(self) -> dict[str, Any]:
+        """Read ``manifest.json``; an empty manifest when the file does not exist.
+
+        Returns
+        -------
+        dict
+            ``{"format": 1, "crops": {crop: entry}, "store": {key: entry}}``.
+
+        Raises
+        ------
+        StoreError
+            If the file is not valid JSON or not shaped like a manifest.
+        """
+        path = self.manifest_path
+        if not path.is_file():
+            return {"format": MANIFEST_FORMAT, "crops": {}, "store": {}}
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except json.JSONDecodeError as exc:
+            raise StoreError(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: "
+                             f"{exc.msg})") from None
+        _check_manifest(path, data)
+        return data
+
+    def write_manifest(self, manifest: Mapping[str, Any]) -> Path:
+        """Write ``manifest.json`` atomically.
+
+        Raises
+        ------
+        StoreError
+            If ``manifest`` is not shaped like a manifest or is not JSON-serialisable.
+        """
+        path = self.manifest_path
+        data = {"format": MANIFEST_FORMAT, "crops": {}, "store": {}, **dict(manifest)}
+        _check_manifest(path, data)
+        try:
+            text = json.dumps(data, indent=1, sort_keys=True, allow_nan=False)
+        except (TypeError, ValueError) as exc:
+            raise StoreError(f"{path}: manifest is not JSON-serialisable ({exc})") from None
+        with atomic_writer(path, mode="w") as handle:
+            handle.write(text + "\n")
+        return path
+
+    def update_manifest(self, *, entry: Mapping[str, Any], crop: str | None = None,
+                        key: str | None = None) -> dict[str, Any]:
+        """Set one entry of the manifest (read, modify, atomic write) under a lock.
+
+        Exactly one of ``crop`` (a per-crop entry: source identity, parameters, code version,
+        timestamp; see :func:`crop_entry`) or ``key`` (a store-level entry, e.g. measured figures
+        such as the effective protrusion scale) names the entry; it replaces any previous one.
+        An ``flock`` on ``.manifest.lock`` serialises updaters on one machine; processes on
+        different machines should leave the manifest to the coordinating process.
+
+        Returns
+        -------
+        dict
+            The manifest as written.
+        """
+        if (crop is None) == (key is None):
+            raise StoreError(f"{self.manifest_path}: update_manifest needs exactly one of crop= "
+                             "or key=")
+        if crop is not None:
+            validate_name(crop)
+        with self._locked("manifest"):
+            manifest = self.read_manifest()
+            section, name = ("crops", crop) if crop is not None else ("store", key)
+            manifest[section][name] = dict(entry)
+            self.write_manifest(manifest)
+        return manifest
+
+    @contextlib.contextmanager
+    def _locked(self, what: str) -> Iterator[None]:
+        # An flock on a dot-file beside the data serialises read-modify-write cycles between
+        # processes of one machine (the lock file is never taken for data: it starts with a dot).
+        self.root.mkdir(parents=True, exist_ok=True)
+        with open(self.root / f".{what}.lock", "a") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(lock, fcntl.LOCK_UN)
+
+    # -- housekeeping --------------------------------------------------------------------------
+
+    def temp_files(self) -> list[Path]:
+        """Temporary files left by interrupted writes, sorted."""
+        if not self.root.is_dir():
+            return []
+        return sorted(p for p in self.root.rglob(f".*{_TEMP_SUFFIX}") if p.is_file())
+
+    def remove_temp_files(self) -> list[Path]:
+        """Delete :meth:`temp_files` (only while no writer runs) and return what was removed."""
+        removed = self.temp_files()
+        for path in removed:
+            with contextlib.suppress(FileNotFoundError):
+                path.unlink()
+        return removed
+
+
+def _check_manifest(path: Path, data: Any) -> None:
+    if not isinstance(data, dict):
+        raise StoreError(f"{path}: manifest must be a JSON object, got {type(data).__name__}")
+    for section in ("crops", "store"):
+        if not isinstance(data.get(section), dict):
+            raise StoreError(f"{path}: manifest field {section!r} must be an object")
+    for crop, entry in data["crops"].items():
+        validate_name(crop)
+        if not isinstance(entry, dict):
+            raise StoreError(f"{path}: manifest entry of crop {crop!r} must be an object")
+
+
+def crop_entry(*, source: Mapping[str, Any] | str, params: Mapping[str, Any], code_version: str,
+               timestamp: str | None = None, **extra: Any) -> dict[str, Any]:
+    """A per-crop manifest entry: what the crop's results were computed from, and when.
+
+    Parameters
+    ----------
+    source : mapping or str
+        Source identity (e.g. the crop URL and a fingerprint of its arrays / metadata).
+    params : mapping
+        The analysis parameters used (``dataclasses.asdict(Params)``).
+    code_version : str
+        Version of sitegen (and git commit where known).
+    timestamp : str, optional
+        ISO 8601 UTC time; now when omitted.
+    **extra
+        Anything else worth keeping (timings, the cell chosen, warnings).
+    """
+    when = timestamp or _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    return {"source": source, "params": dict(params), "code_version": code_version,
+            "timestamp": when, **extra}

@@ -1,0 +1,513 @@
+"""sitegen.stats against the published study's tables, plus property tests of the statistics.
+
+Expected numbers come from the reference files in ``reference/ecs-analysis/results/`` (read here
+with the csv/json modules, independently of the code under test), never typed by hand.
+
+Tolerance: the published files print every float in full round-trip form (``repr``), and the
+statistics are the same IEEE-754 operations the study used (sort, then (1 - g) a + g b for a type-6
+quantile, one division for a ratio), which are exactly rounded on every conforming platform. So the
+tables are compared bit for bit (``==``). A looser tolerance would hide exactly the difference that
+matters here: numpy's own ``weibull`` evaluates the same interpolation as a + g (b - a) and misses
+seven published cells by one ulp (see ``test_numpy_forms_miss_the_published_cells``).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import shutil
+from itertools import product
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import scipy.stats
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from sitegen import stats
+from sitegen.errors import StoreError
+from sitegen.schema import METRICS, SUMMARY_COLUMNS, TABLE_COLUMNS
+from sitegen.store import Store
+
+RESULTS = Path(__file__).resolve().parent.parent / "reference" / "ecs-analysis" / "results"
+PER_CROP_CSV = RESULTS / "membrane_topology_per_crop.csv"
+
+# Three published aggregate files predate the per-crop table by one revision (PROVENANCE.md): their
+# Cortex / Rapid HPF row has n=2 where the per-crop table has 5 crops. Those rows are compared with
+# membrane_topology_aggregates.json (same revision as the per-crop table) instead.
+STALE_ROW = ("Cortex", "Rapid HPF")
+STALE_FILES = ("membrane_topology_by_tissue.csv", "membrane_topology_by_region.csv",
+               "membrane_topology_by_tissue_no_outliers.csv")
+
+
+# ---------------------------------------------------------------------------------------------
+# Reference readers (independent of sitegen)
+# ---------------------------------------------------------------------------------------------
+
+def reference_csv(name: str) -> tuple[list[str], list[dict[str, str]]]:
+    with open(RESULTS / name, newline="", encoding="utf-8") as handle:
+        reader = csv.DictReader(handle)
+        return list(reader.fieldnames or []), list(reader)
+
+
+def reference_json(name: str):
+    return json.loads((RESULTS / name).read_text(encoding="utf-8"))
+
+
+def as_number(text: str) -> float:
+    return float(text)
+
+
+def assert_cell(ours, expected, where: str) -> None:
+    """One cell: text compared as text, numbers bit for bit (NaN equal to NaN)."""
+    if isinstance(expected, str) and not _is_number(expected):
+        assert ours == expected, where
+        return
+    value = float(expected)
+    if math.isnan(value):
+        assert math.isnan(float(ours)), where
+    else:
+        assert float(ours) == value, f"{where}: {float(ours)!r} != {value!r}"
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def paired_groups(rows) -> set[tuple[str, str]]:
+    """(tissue, region_group) of non-empty region groups that list both preps."""
+    preps: dict[tuple[str, str], set[str]] = {}
+    for row in rows:
+        if row["region_group"]:
+            preps.setdefault((row["tissue"], row["region_group"]), set()).add(row["prep"])
+    return {k for k, v in preps.items() if v >= {"Chemical", "Rapid HPF"}}
+
+
+def row_by_key(table: pd.DataFrame, **key) -> pd.Series:
+    mask = np.ones(len(table), dtype=bool)
+    for column, value in key.items():
+        mask &= (table[column] == value).to_numpy()
+    assert mask.sum() == 1, f"expected one row for {key}, found {mask.sum()}"
+    return table[mask].iloc[0]
+
+
+# ---------------------------------------------------------------------------------------------
+# Fixtures
+# ---------------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def published(tmp_path_factory) -> pd.DataFrame:
+    """The published per-crop table, read through a store that holds only that file."""
+    root = tmp_path_factory.mktemp("published_store")
+    shutil.copy(PER_CROP_CSV, root / PER_CROP_CSV.name)
+    return Store(root).read_per_crop()
+
+
+@pytest.fixture(scope="module")
+def tables(published) -> stats.Tables:
+    return stats.build_tables(published)
+
+
+@pytest.fixture(scope="module")
+def per_crop_rows() -> list[dict[str, str]]:
+    return reference_csv(PER_CROP_CSV.name)[1]
+
+
+# ---------------------------------------------------------------------------------------------
+# Reproduction of the published tables
+# ---------------------------------------------------------------------------------------------
+
+def test_stale_rows_are_the_documented_ones(tables):
+    # Guards the exclusion below: the stale files say n=2, the current revision and we say 5.
+    for name in STALE_FILES:
+        _, rows = reference_csv(name)
+        cortex_hpf = [r for r in rows if (r["tissue"], r["prep"]) == STALE_ROW]
+        assert [int(r["n_crops"]) for r in cortex_hpf] == [2], name
+    current = [r for r in reference_json("membrane_topology_aggregates.json")["by_tissue"]
+               if (r["tissue"], r["prep"]) == STALE_ROW]
+    assert [r["n_crops"] for r in current] == [5]
+    assert row_by_key(tables.overall, tissue="Cortex", prep="Rapid HPF")["n_crops"] == 5
+
+
+@pytest.mark.parametrize("table, reference", [
+    ("overall", "membrane_topology_by_tissue.csv"),
+    ("overall_no_outliers", "membrane_topology_by_tissue_no_outliers.csv"),
+])
+def test_overall_reproduces_by_tissue_files(tables, table, reference):
+    header, rows = reference_csv(reference)
+    ours = getattr(tables, table)
+    assert list(ours.columns) == header
+    assert set(zip(ours["tissue"], ours["prep"])) == {(r["tissue"], r["prep"]) for r in rows}
+    for row in rows:
+        if (row["tissue"], row["prep"]) == STALE_ROW:
+            continue
+        mine = row_by_key(ours, tissue=row["tissue"], prep=row["prep"])
+        for column in header:
+            assert_cell(mine[column], row[column], f"{reference} {row['tissue']}/{row['prep']} {column}")
+
+
+@pytest.mark.parametrize("table, key", [
+    ("overall", "by_tissue"), ("overall_no_outliers", "by_tissue_no_outliers"),
+])
+def test_overall_reproduces_aggregates_json_including_cortex_hpf(tables, table, key):
+    expected = reference_json("membrane_topology_aggregates.json")[key]
+    ours = getattr(tables, table)
+    assert len(ours) == len(expected)
+    for row in expected:
+        mine = row_by_key(ours, tissue=row["tissue"], prep=row["prep"])
+        assert list(row) == list(ours.columns)
+        for column, value in row.items():
+            assert_cell(mine[column], value if isinstance(value, str) else repr(value),
+                        f"{key} {row['tissue']}/{row['prep']} {column}")
+
+
+@pytest.mark.parametrize("table, reference, json_key", [
+    ("region_matched", "membrane_topology_by_region.csv", "by_region"),
+    ("region_matched_no_outliers", "membrane_topology_by_region_no_outliers.csv",
+     "by_region_no_outliers"),
+])
+def test_region_matched_reproduces_by_region_files(tables, table, reference, json_key):
+    header, rows = reference_csv(reference)
+    ours = getattr(tables, table)
+    assert list(ours.columns) == header
+    paired = paired_groups(rows)
+    expected_keys = {(r["tissue"], r["region_group"], r["prep"]) for r in rows
+                     if (r["tissue"], r["region_group"]) in paired}
+    assert set(zip(ours["tissue"], ours["region_group"], ours["prep"])) == expected_keys
+    json_rows = reference_json("membrane_topology_aggregates.json")[json_key]
+    for source, source_rows in ((reference, rows), (json_key, json_rows)):
+        for row in source_rows:
+            if (row["tissue"], row["region_group"]) not in paired:
+                continue   # single-prep groups and crops without a region group are not matched
+            mine = row_by_key(ours, tissue=row["tissue"], region_group=row["region_group"],
+                              prep=row["prep"])
+            for column in header:
+                value = row[column]
+                assert_cell(mine[column], value if isinstance(value, str) else repr(value),
+                            f"{source} {row['tissue']}/{row['region_group']}/{row['prep']} {column}")
+
+
+def test_sensitivity_reproduces_chem_vs_hpf(tables):
+    header, rows = reference_csv("membrane_topology_chem_vs_hpf.csv")
+    ours = tables.sensitivity
+    assert list(ours.columns) == header + ["n_changed"]
+    assert len(ours) == len(rows)
+    json_rows = reference_json("membrane_topology_aggregates.json")["chem_vs_hpf"]
+    for source_rows in (rows, json_rows):
+        for row in source_rows:
+            mine = row_by_key(ours, tissue=row["tissue"], region_group=row["region_group"])
+            for column in header:
+                value = row[column]
+                assert_cell(mine[column], value if isinstance(value, str) else repr(value),
+                            f"{row['region_group']} {column}")
+            changed = (int(row["n_chem"]) != int(row["n_chem_no_outliers"])
+                       or int(row["n_hpf"]) != int(row["n_hpf_no_outliers"]))
+            assert bool(mine["n_changed"]) is changed
+
+
+def test_outliers_reproduce_topology_outliers_json(tables):
+    expected = reference_json("topology_outliers.json")
+    ours = tables.outliers
+    assert list(ours["crop"]) == list(expected)          # same crops, same order
+    assert list(ours.columns) == ["crop", *next(iter(expected.values()))]
+    for crop, fields in expected.items():
+        mine = row_by_key(ours, crop=crop)
+        for column, value in fields.items():
+            if isinstance(value, str):
+                assert mine[column] == value, f"{crop} {column}"
+            else:
+                assert mine[column] == value, f"{crop} {column}: {mine[column]!r} != {value!r}"
+
+
+def test_ungrouped_crops_are_counted_and_never_matched_or_screened(tables, per_crop_rows):
+    expected = sorted(r["crop"] for r in per_crop_rows if r["region_group"] == "")
+    assert list(tables.ungrouped_crops) == expected
+    assert tables.n_ungrouped == len(expected) > 0
+    assert "" not in set(tables.region_matched["region_group"])
+    assert "" not in set(tables.sensitivity["region_group"])
+    assert "" not in set(tables.effect_sizes["region_group"])
+    assert not set(tables.outliers["crop"]) & set(expected)
+
+
+def test_every_table_column_is_documented(tables):
+    for name, table in tables.as_mapping().items():
+        assert list(table.columns) == list(TABLE_COLUMNS[name]), name
+
+
+def test_quartiles_are_hyndman_fan_type_6():
+    # Type 6 is numpy's 'weibull'; the two evaluations agree to rounding on arbitrary data.
+    rng = np.random.default_rng(7)
+    for n in range(1, 15):
+        x = rng.lognormal(size=n)
+        for p in (0.25, 0.5, 0.75):
+            assert stats.quantile_type6(x, p) == pytest.approx(
+                np.percentile(x, 100 * p, method="weibull"), rel=1e-15, abs=0)
+
+
+def test_numpy_forms_miss_the_published_cells(published):
+    # Why the quantile is spelled out: numpy's default (type 7) is not the study's convention, and
+    # numpy's weibull (a + g (b - a)) misses some published cells in the last bit.
+    _, rows = reference_csv("membrane_topology_by_tissue.csv")
+    misses = {"linear": 0, "weibull": 0, "type6": 0}
+    for row in rows:
+        if (row["tissue"], row["prep"]) == STALE_ROW:
+            continue
+        group = published[(published["tissue"] == row["tissue"]) & (published["prep"] == row["prep"])]
+        for column in SUMMARY_COLUMNS:
+            x = group[column].to_numpy(float)
+            for suffix, p in (("_iqr_lo", 0.25), ("_iqr_hi", 0.75)):
+                want = as_number(row[column + suffix])
+                misses["linear"] += np.percentile(x, 100 * p, method="linear") != want
+                misses["weibull"] += np.percentile(x, 100 * p, method="weibull") != want
+                misses["type6"] += stats.quantile_type6(x, p) != want
+    assert misses["type6"] == 0
+    assert misses["linear"] > 0 and misses["weibull"] > 0
+
+
+# ---------------------------------------------------------------------------------------------
+# Effect sizes
+# ---------------------------------------------------------------------------------------------
+
+def test_effect_sizes_match_mann_whitney_u(tables, published):
+    table = tables.effect_sizes
+    assert len(table) == 3 * len(tables.sensitivity)
+    for _, row in table.iterrows():
+        group = published[(published["tissue"] == row["tissue"])
+                          & (published["region_group"] == row["region_group"])]
+        chem = group.loc[group["prep"] == "Chemical", METRICS[row["metric"]]].to_numpy(float)
+        hpf = group.loc[group["prep"] == "Rapid HPF", METRICS[row["metric"]]].to_numpy(float)
+        u = scipy.stats.mannwhitneyu(chem, hpf, method="asymptotic").statistic
+        assert row["cliffs_delta"] == pytest.approx(2 * u / (chem.size * hpf.size) - 1, abs=1e-12)
+        assert (row["n_chem"], row["n_hpf"]) == (chem.size, hpf.size)
+        sens = row_by_key(tables.sensitivity, tissue=row["tissue"], region_group=row["region_group"])
+        assert (row["n_chem"], row["n_hpf"]) == (sens["n_chem"], sens["n_hpf"])
+        if min(chem.size, hpf.size) < 2:
+            assert math.isnan(row["ci95_lo"]) and math.isnan(row["ci95_hi"])
+        else:
+            assert -1 <= row["ci95_lo"] <= row["ci95_hi"] <= 1
+
+
+def _brute_force_bootstrap(x, y, confidence=0.95):
+    """Every ordered resample of x and of y, with the inverse-CDF percentile interval."""
+    deltas = [stats.cliffs_delta(np.asarray(x)[list(i)], np.asarray(y)[list(j)])
+              for i in product(range(len(x)), repeat=len(x))
+              for j in product(range(len(y)), repeat=len(y))]
+    alpha = (1 - confidence) / 2
+    lo, hi = np.quantile(deltas, [alpha, 1 - alpha], method="inverted_cdf")
+    return float(lo), float(hi)
+
+
+@pytest.mark.parametrize("x, y", [
+    ([1.0, 2.0], [1.5, 3.0, 0.5]),
+    ([1.0, 2.0, 2.0], [2.0, 3.0, 0.5]),        # ties
+    ([0.1, 0.4, 0.3], [0.2, 0.5, 0.05, 0.35]),
+])
+def test_exact_bootstrap_equals_brute_force_enumeration(x, y):
+    lo, hi, method = stats.cliffs_delta_interval(x, y)
+    assert method == "exact bootstrap"
+    assert (lo, hi) == pytest.approx(_brute_force_bootstrap(x, y), abs=1e-12)
+
+
+def test_monte_carlo_fallback_is_reproducible():
+    rng = np.random.default_rng(3)
+    x, y = rng.normal(size=9), rng.normal(0.5, size=9)
+    first = stats.cliffs_delta_interval(x, y, label="g")
+    assert first == stats.cliffs_delta_interval(x[::-1], y, label="g")
+    assert first[2].startswith("bootstrap B=")
+    assert -1 <= first[0] <= first[1] <= 1
+
+
+@pytest.mark.parametrize("n1, n2", [(2, 2), (3, 4), (5, 6)])
+def test_mann_whitney_p_equals_scipy_exact_without_ties(n1, n2):
+    rng = np.random.default_rng(n1 * 10 + n2)
+    x, y = rng.normal(size=n1), rng.normal(0.7, size=n2)
+    p, method = stats.mann_whitney_p(x, y)
+    assert method == "exact"
+    assert p == pytest.approx(scipy.stats.mannwhitneyu(x, y, method="exact").pvalue, rel=1e-12)
+
+
+# ---------------------------------------------------------------------------------------------
+# Bad input
+# ---------------------------------------------------------------------------------------------
+
+def test_missing_column_is_reported(published):
+    with pytest.raises(StoreError, match=r"per-crop table: missing column 'gap_p50_nm'"):
+        stats.build_tables(published.drop(columns=["gap_p50_nm"]))
+
+
+def test_duplicate_crop_is_reported(published):
+    doubled = pd.concat([published, published.iloc[[0]]], ignore_index=True)
+    with pytest.raises(StoreError, match=r"per-crop table: column 'crop': duplicate crop 'crop1033'"):
+        stats.build_tables(doubled)
+
+
+def test_non_numeric_column_is_reported(published):
+    bad = published.copy()
+    bad["frac_convex"] = bad["frac_convex"].astype(str)
+    bad.loc[0, "frac_convex"] = "many"
+    with pytest.raises(StoreError, match=r"per-crop table: column 'frac_convex': not numeric"):
+        stats.build_tables(bad)
+
+
+def test_bad_probability_and_confidence_are_refused():
+    with pytest.raises(ValueError, match=r"Invalid probability 1.5"):
+        stats.quantile_type6([1.0], 1.5)
+    with pytest.raises(ValueError, match=r"Invalid confidence 1"):
+        stats.cliffs_delta_interval([1.0, 2.0], [1.0, 2.0], confidence=1)
+
+
+# ---------------------------------------------------------------------------------------------
+# Properties
+# ---------------------------------------------------------------------------------------------
+
+_value = st.floats(min_value=1e-4, max_value=1e3, allow_nan=False, allow_infinity=False)
+
+
+@st.composite
+def per_crop_tables(draw, max_rows: int = 14) -> pd.DataFrame:
+    """Small per-crop tables: two tissues, region groups '', 'A', 'B', both preps."""
+    n = draw(st.integers(min_value=1, max_value=max_rows))
+    rows = []
+    for i in range(n):
+        row = {
+            "crop": f"crop{i}",
+            "tissue": draw(st.sampled_from(["Liver", "Heart"])),
+            "prep": draw(st.sampled_from([stats.PREP_CHEMICAL, stats.PREP_HPF])),
+            "region_group": draw(st.sampled_from(["", "A", "B"])),
+        }
+        for column in SUMMARY_COLUMNS:
+            row[column] = draw(_value)
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+_fast = settings(max_examples=40, deadline=None,
+                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+
+
+@_fast
+@given(per_crop_tables(), st.randoms(use_true_random=False))
+def test_tables_do_not_depend_on_row_order(table, random):
+    order = list(range(len(table)))
+    random.shuffle(order)
+    shuffled = table.iloc[order].reset_index(drop=True)
+    a, b = stats.build_tables(table), stats.build_tables(shuffled)
+    for name in stats.TABLE_NAMES:
+        pd.testing.assert_frame_equal(getattr(a, name), getattr(b, name), check_exact=True)
+    assert a.ungrouped_crops == b.ungrouped_crops
+
+
+@_fast
+@given(per_crop_tables(max_rows=20))
+def test_groups_of_fewer_than_three_are_never_flagged(table):
+    flagged = stats.outliers(table)
+    sizes = table.groupby(["tissue", "region_group", "prep"]).size()
+    for _, row in flagged.iterrows():
+        assert row["region_group"] != ""
+        assert sizes[(row["tissue"], row["region_group"], row["prep"])] >= stats.OUTLIER_MIN_N
+        assert row["group_n"] >= stats.OUTLIER_MIN_N
+
+
+def test_small_groups_are_skipped_however_extreme():
+    table = pd.DataFrame({
+        "crop": ["crop1", "crop2"], "tissue": ["Liver"] * 2, "prep": [stats.PREP_CHEMICAL] * 2,
+        "region_group": ["A"] * 2,
+        **{c: [1e-4, 1e3] for c in SUMMARY_COLUMNS},
+    })
+    assert stats.outliers(table).empty
+
+
+_sample = st.lists(st.floats(min_value=-1e3, max_value=1e3, allow_nan=False), min_size=1, max_size=6)
+
+
+@settings(max_examples=60, deadline=None)
+@given(_sample, _sample)
+def test_cliffs_delta_is_antisymmetric_and_bounded(x, y):
+    d = stats.cliffs_delta(x, y)
+    assert -1.0 <= d <= 1.0
+    assert stats.cliffs_delta(y, x) == -d
+    lo, hi, _ = stats.cliffs_delta_interval(x, y)
+    if min(len(x), len(y)) >= 2:
+        assert -1.0 <= lo <= hi <= 1.0
+    else:
+        assert math.isnan(lo) and math.isnan(hi)
+
+
+@_fast
+@given(per_crop_tables(), st.data())
+def test_ratios_are_nan_where_a_group_is_empty(table, data):
+    candidates = data.draw(st.sets(st.sampled_from(list(table["crop"]))))
+    sens = stats.sensitivity(table, candidates)
+    for _, row in sens.iterrows():
+        for suffix in ("", "_no_outliers"):
+            for metric in METRICS:
+                ratio = row[f"{metric}_ratio_chem_over_hpf{suffix}"]
+                if row[f"n_chem{suffix}"] == 0 or row[f"n_hpf{suffix}"] == 0:
+                    assert math.isnan(ratio)
+                else:
+                    assert ratio == row[f"{metric}_chem{suffix}"] / row[f"{metric}_hpf{suffix}"]
+    matched = stats.region_matched(table, exclude=candidates)
+    empty = matched[matched["n_crops"] == 0]
+    assert empty[[c for c in matched.columns if c.endswith("_median")]].isna().all().all()
+
+
+def test_zero_group_median_gives_nan_ratios_not_a_crash():
+    table = pd.DataFrame({
+        "crop": [f"crop{i}" for i in range(4)], "tissue": ["Liver"] * 4,
+        "prep": [stats.PREP_CHEMICAL] * 3 + [stats.PREP_HPF], "region_group": ["A"] * 4,
+        **{c: [0.0, 0.0, 5.0, 0.0] for c in SUMMARY_COLUMNS},
+    })
+    assert stats.outliers(table).empty      # ratio to a zero median is undefined, never flagged
+    sens = stats.sensitivity(table, [])
+    assert math.isnan(sens.loc[0, "H_ratio_chem_over_hpf"])
+
+
+@pytest.mark.parametrize("missing", [None, float("nan"), pd.NA, "  "])
+def test_missing_region_group_in_any_form_is_no_group(published, missing):
+    table = published.astype({"region_group": object})
+    empty = table["region_group"] == ""
+    table.loc[empty, "region_group"] = missing
+    tables = stats.build_tables(table)
+    assert tables.n_ungrouped == int(empty.sum())
+    pd.testing.assert_frame_equal(tables.region_matched, stats.build_tables(published).region_matched)
+
+
+@pytest.mark.parametrize("table, reference", [
+    ("overall", "membrane_topology_by_tissue.csv"),
+    ("overall_no_outliers", "membrane_topology_by_tissue_no_outliers.csv"),
+    ("region_matched", "membrane_topology_by_region.csv"),
+    ("region_matched_no_outliers", "membrane_topology_by_region_no_outliers.csv"),
+    ("sensitivity", "membrane_topology_chem_vs_hpf.csv"),
+])
+def test_written_tables_equal_the_published_files_line_for_line(tables, tmp_path, table, reference):
+    # File to file, as text: every line we write (published columns only) is a line of the
+    # published file, and every published line of a matched group is one of ours; only the stale
+    # Cortex / Rapid HPF row differs.
+    store = Store(tmp_path)
+    path = store.write_table(table, getattr(tables, table))
+    header, rows = reference_csv(reference)
+    width = len(header)
+    ours = {",".join(line.split(",")[:width])
+            for line in path.read_text(encoding="utf-8").splitlines()}
+    theirs = set((RESULTS / reference).read_text(encoding="utf-8").splitlines())
+    # The by-region files also list single-prep groups; the ratio file lists matched groups only.
+    paired = paired_groups(rows) if {"region_group", "prep"} <= set(header) else None
+
+    def fields(line: str) -> dict[str, str]:
+        return next(csv.DictReader([",".join(header), line]))
+
+    for line in theirs - {",".join(header)}:
+        row = fields(line)
+        stale = (row["tissue"], row.get("prep")) == STALE_ROW
+        matched = paired is None or (row["tissue"], row["region_group"]) in paired
+        if matched and not stale:
+            assert line in ours, line
+    for line in ours - theirs:
+        assert (fields(line)["tissue"], fields(line).get("prep")) == STALE_ROW, line

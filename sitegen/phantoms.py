@@ -455,6 +455,123 @@ def recipe_microvilli(
     return _finish("microvilli", cells, ecs, vox, seed, truth)
 
 
+@recipe
+def recipe_wavy_slab(
+    *, amplitude_nm: float = 24.0, wavelength_nm: float = 320.0, thickness_nm: float = 240.0,
+    width_nm: float = 960.0, above_nm: float = 160.0, voxel_nm: Any = 8.0, seed: int = 0,
+) -> Phantom:
+    """A slab cell (id 1) whose top membrane is a sinusoid along x, with ECS above.
+
+    The membrane is at z = thickness_nm + amplitude_nm * cos(2 pi x / wavelength_nm) (x local,
+    from the crop's corner), constant along y. ``width_nm`` (y and x) is rounded up to a whole
+    number of wavelengths so the surface is periodic across the crop. Truth: the membrane's mean
+    z, ``amplitude_nm``, ``wavelength_nm``.
+    """
+    vox = _voxel(voxel_nm)
+    if not 0 < amplitude_nm < thickness_nm:
+        raise PhantomError("wavy_slab: amplitude_nm must be > 0 and below thickness_nm")
+    periods = max(1, int(np.ceil(width_nm / wavelength_nm - 1e-9)))
+    width = periods * wavelength_nm
+    shape = _shape_for((thickness_nm + amplitude_nm + above_nm, width, width), vox)
+    z, _, x = _centres(shape, vox)
+    top = thickness_nm + amplitude_nm * np.cos(2 * np.pi * x / wavelength_nm)
+    inside = np.broadcast_to(z < top, shape)
+    truth = {
+        "membrane_z_nm": thickness_nm,
+        "amplitude_nm": amplitude_nm,
+        "wavelength_nm": wavelength_nm,
+        "periods": periods,
+    }
+    return _finish("wavy_slab", inside.astype(CELL_DTYPE), ~inside, vox, seed, truth)
+
+
+@recipe
+def recipe_sphere_contact(
+    *, radius_nm: float = 480.0, contact_nm: float = 0.0, margin_nm: float = 160.0,
+    voxel_nm: Any = 16.0, seed: int = 0,
+) -> Phantom:
+    """A ball (cell 1) whose lower part is pressed into a second cell (id 2), the rest in ECS.
+
+    Cell 2 fills every voxel below the plane z = z_c + contact_nm (z_c the ball's centre) that
+    is not in the ball; ECS fills the rest. The ball's membrane is against cell 2 below the plane
+    and against ECS above it. By Archimedes' hat-box theorem the ECS-facing share of the ball's
+    area is (R - contact_nm) / (2 R). Truth: ``ecs_area_frac``, ``centre_nm``, ``radius_nm``.
+    """
+    vox = _voxel(voxel_nm)
+    if not -radius_nm < contact_nm < radius_nm:
+        raise PhantomError("sphere_contact: contact_nm must lie strictly within +-radius_nm")
+    side = 2 * (radius_nm + margin_nm)
+    shape = _shape_for(side, vox)
+    centre = np.asarray(shape) * np.asarray(vox) / 2 + _subvoxel(seed, vox, True)
+    z, y, x = _centres(shape, vox)
+    ball = (z - centre[0]) ** 2 + (y - centre[1]) ** 2 + (x - centre[2]) ** 2 <= radius_nm**2
+    below = np.broadcast_to(z < centre[0] + contact_nm, shape)
+    cells = np.zeros(shape, CELL_DTYPE)
+    cells[below & ~ball] = 2
+    cells[ball] = 1
+    truth = {
+        "centre_nm": centre.tolist(),
+        "radius_nm": radius_nm,
+        "contact_nm": contact_nm,
+        "ecs_area_frac": (radius_nm - contact_nm) / (2 * radius_nm),
+    }
+    return _finish("sphere_contact", cells, cells == 0, vox, seed, truth)
+
+
+@recipe
+def recipe_sphere_above_slab(
+    *, radius_nm: float = 160.0, gap_nm: float = 48.0, thickness_nm: float = 160.0,
+    width_nm: float = 640.0, above_nm: float = 160.0, shift_nm: Any = (5.3, -3.1, 6.7),
+    voxel_nm: Any = 8.0, seed: int = 0,
+) -> Phantom:
+    """A ball (cell 1) hovering ``gap_nm`` above a slab cell (id 2) that spans the crop's bottom.
+
+    The slab's membrane is at z = thickness_nm; the ball's centre at thickness_nm + gap_nm +
+    radius_nm, centred in y and x, then moved by ``shift_nm`` (z, y, x; the same physical shift at
+    every voxel size, so that one geometry can be written at several and sits at a generic
+    sub-voxel position, and the gap is gap_nm + shift_nm[0]); ECS everywhere else. The ball is the cell with the larger
+    ECS interface when 4 pi R^2 > width^2. Truth: ``centre_nm``, ``radius_nm``, ``gap_nm``.
+    """
+    vox = _voxel(voxel_nm)
+    depth = thickness_nm + gap_nm + 2 * radius_nm + above_nm
+    shape = _shape_for((depth, width_nm, width_nm), vox)
+    z, y, x = _centres(shape, vox)
+    shift = np.asarray(_floats(shift_nm, 3, "shift_nm"))
+    centre = np.array([thickness_nm + gap_nm + radius_nm, shape[1] * vox[1] / 2,
+                       shape[2] * vox[2] / 2]) + shift
+    ball = (z - centre[0]) ** 2 + (y - centre[1]) ** 2 + (x - centre[2]) ** 2 <= radius_nm**2
+    cells = np.zeros(shape, CELL_DTYPE)
+    cells[np.broadcast_to(z < thickness_nm, shape)] = 2
+    cells[ball] = 1
+    truth = {"centre_nm": centre.tolist(), "radius_nm": radius_nm,
+             "gap_nm": gap_nm + float(shift[0]), "membrane_z_nm": thickness_nm}
+    return _finish("sphere_above_slab", cells, cells == 0, vox, seed, truth)
+
+
+@recipe
+def recipe_tilted_slab(
+    *, tilt_deg: float = 23.0, azimuth_deg: float = 31.0, size_nm: float = 960.0,
+    voxel_nm: Any = 8.0, seed: int = 0,
+) -> Phantom:
+    """A flat membrane at a slant to the grid: cell 1 below a plane through the crop's centre.
+
+    The plane's normal is tilted ``tilt_deg`` from z, towards the direction ``azimuth_deg`` in
+    the y-x plane; ECS is above it. A grid-aligned slab rasterises to an exactly flat staircase-free
+    mesh (|H| = 0), so this is the membrane that shows the measurement floor of |H|. Truth:
+    ``normal`` (z, y, x), ``centre_nm``, ``mean_curvature`` = 0.
+    """
+    vox = _voxel(voxel_nm)
+    shape = _shape_for(size_nm, vox)
+    t, a = np.radians(tilt_deg), np.radians(azimuth_deg)
+    normal = np.array([np.cos(t), np.sin(t) * np.cos(a), np.sin(t) * np.sin(a)])
+    centre = np.asarray(shape) * np.asarray(vox) / 2 + _subvoxel(seed, vox, True)
+    z, y, x = _centres(shape, vox)
+    side = (z - centre[0]) * normal[0] + (y - centre[1]) * normal[1] + (x - centre[2]) * normal[2]
+    inside = side < 0
+    truth = {"normal": normal.tolist(), "centre_nm": centre.tolist(), "mean_curvature": 0.0}
+    return _finish("tilted_slab", inside.astype(CELL_DTYPE), ~inside, vox, seed, truth)
+
+
 # --------------------------------------------------------------------------------------------
 # Recipe parameters: defaults, parsing of catalog source strings
 

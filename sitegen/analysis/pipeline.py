@@ -1,0 +1,282 @@
+"""The per-crop membrane-topology pipeline ("Metric 8", SPEC section 1): arrays in, CropResult out.
+
+The steps, in order, each in its own module:
+
+1. cell choice (:mod:`.select`): the cell with the most cell-ECS voxel faces, ties to the lowest id;
+2. working grid (:mod:`.grid`): 16 nm, block mean + 0.5 for masks, block majority for ids;
+3. surface (:mod:`.surface`): the cell's box + pad, Gaussian sigma 1.5 voxels, marching cubes 0.5;
+4. sign calibration (:func:`.curvature.calibrate_sign`, a 400 nm sphere must come out convex);
+5. H, published cotangent estimator and the robust one (:mod:`.curvature`);
+6. protrusion d (:mod:`.protrusion`), random-walk smoothing at sigma_d = 60 nm;
+7. contact gap g (:mod:`.gap`), EDT of "not another cell", sampled on the ECS side;
+8. ECS-facing patch (:mod:`.patch`);
+9. volume-boundary rules: gap g > d_wall dropped (bd-clip); curvature and protrusion faces within
+   sigma_d of a volume face dropped;
+10. per-crop statistics (:mod:`.summary`).
+
+Normals: the outward normal used by d and g is the area-weighted vertex normal times the calibrated
+sign, so all three channels share one sign convention, fixed by the sphere (convex = bulging into
+the ECS: H > 0; d > 0 sticks out into the ECS; g is sampled on the ECS side).
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import numpy as np
+
+from ..errors import AnalysisError
+from . import curvature as _curv
+from .gap import contact_gap, wall_distance_nm
+from .grid import cell_mask_on_grid, to_working_grid
+from .params import Params
+from .patch import patch_faces, vertices_of
+from .protrusion import edge_adjacency, protrusion
+from .select import cell_ids_present, choose_cell
+from .summary import crop_stats
+from .surface import mesh_mask
+
+__all__ = ["CropResult", "analyze_crop", "validate_inputs"]
+
+
+@dataclass(frozen=True)
+class CropResult:
+    """One crop's chosen cell: its mesh, per-vertex channels, patch and per-crop statistics.
+
+    Attributes
+    ----------
+    cell_id : int
+        The analysed cell.
+    vertices_nm : (V, 3) float64
+        The whole cell's mesh vertices, z, y, x, in nm, in the crop's physical frame.
+    faces : (F, 3) int64
+        Triangles, wound outward.
+    curvature : (V,) float64
+        Published signed mean curvature H (1/nm, cotangent estimator), convex > 0.
+    curvature_robust : (V,) float64
+        The robust estimator's H (1/nm), same sign convention.
+    protrusion : (V,) float64
+        d (nm): > 0 sticks out into the ECS, < 0 indentation.
+    gap : (V,) float64
+        Contact gap g (nm); NaN where boundary-uncertain (g > d_wall) or without another cell.
+    patch : (F,) bool
+        Faces of the ECS-facing patch (cap faces at the volume faces removed).
+    curvature_kept : (F,) bool
+        Patch faces kept in the curvature and protrusion channels (no vertex within sigma_d of a
+        volume face).
+    gap_kept : (F,) bool
+        Patch faces kept in the gap channel (all three vertices have a gap).
+    ecs_facing : (V,) bool
+        Vertices ECS-facing after the ring dilation.
+    stats : mapping
+        The per-crop row (:func:`sitegen.analysis.summary.crop_stats`).
+    timings_s : mapping
+        Seconds per stage (for benchmarks; not part of the results).
+    diagnostics : mapping
+        How the work was done (``edt_voxels``, ``edt_passes`` of the restricted distance
+        transform); not part of the results, which do not depend on it.
+    """
+
+    cell_id: int
+    vertices_nm: np.ndarray
+    faces: np.ndarray
+    curvature: np.ndarray
+    curvature_robust: np.ndarray
+    protrusion: np.ndarray
+    gap: np.ndarray
+    patch: np.ndarray
+    curvature_kept: np.ndarray
+    gap_kept: np.ndarray
+    ecs_facing: np.ndarray
+    stats: Mapping[str, Any]
+    timings_s: Mapping[str, float] = field(default_factory=dict, compare=False)
+    diagnostics: Mapping[str, Any] = field(default_factory=dict, compare=False)
+
+    def submesh(self, face_mask: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """The mesh cut to ``face_mask`` (default: the patch), vertices renumbered.
+
+        Returns a dict with ``vertices_nm``, ``faces``, the per-vertex channels restricted to the
+        kept vertices and ``vertex_index`` (their indices in the whole mesh).
+        """
+        mask = self.patch if face_mask is None else np.asarray(face_mask, bool)
+        used = vertices_of(mask, self.faces, len(self.vertices_nm))
+        index = np.flatnonzero(used)
+        remap = np.full(len(self.vertices_nm), -1, np.int64)
+        remap[index] = np.arange(len(index))
+        return {
+            "vertices_nm": self.vertices_nm[index],
+            "faces": remap[self.faces[mask]],
+            "curvature": self.curvature[index],
+            "curvature_robust": self.curvature_robust[index],
+            "protrusion": self.protrusion[index],
+            "gap": self.gap[index],
+            "vertex_index": index,
+        }
+
+
+def validate_inputs(cells, ecs, voxel_size_nm, offset_nm):
+    """Coerce and check the crop's arrays and geometry before any work (raises AnalysisError)."""
+    cells = np.asarray(cells)
+    ecs = np.asarray(ecs)
+    if cells.ndim != 3:
+        raise AnalysisError(f"cells must be a 3-D (Z, Y, X) array, got shape {cells.shape}")
+    if ecs.shape != cells.shape:
+        raise AnalysisError(f"ecs has shape {ecs.shape}, cells {cells.shape}: they must match")
+    if min(cells.shape) < 2:
+        raise AnalysisError(
+            f"the crop must be at least 2 voxels along every axis, got {cells.shape}")
+    if not np.issubdtype(cells.dtype, np.integer):
+        raise AnalysisError(f"cells must hold integer ids, got dtype {cells.dtype}")
+    if ecs.dtype != bool:
+        if not np.issubdtype(ecs.dtype, np.integer) or ecs.min() < 0 or ecs.max() > 1:
+            raise AnalysisError(f"ecs must be a bool (or 0/1) mask, got dtype {ecs.dtype}")
+        ecs = ecs.astype(bool)
+    if cells.dtype.kind == "i" and cells.min() < 0:
+        raise AnalysisError(f"cells holds a negative id ({cells.min()})")
+    vox = np.broadcast_to(np.asarray(voxel_size_nm, dtype=float), (3,)) \
+        if np.ndim(voxel_size_nm) == 0 else np.asarray(voxel_size_nm, dtype=float)
+    if vox.shape != (3,) or not np.all(np.isfinite(vox)) or not np.all(vox > 0):
+        raise AnalysisError(
+            f"voxel_size_nm must be three positive numbers (z, y, x), got {voxel_size_nm!r}")
+    off = np.asarray(offset_nm, dtype=float)
+    if off.shape != (3,) or not np.all(np.isfinite(off)):
+        raise AnalysisError(f"offset_nm must be three finite numbers (z, y, x), got {offset_nm!r}")
+    return np.ascontiguousarray(cells), np.ascontiguousarray(ecs), tuple(vox), tuple(off)
+
+
+@functools.lru_cache(maxsize=8)
+def _calibrated_sign(params: Params) -> float:
+    return float(_curv.calibrate_sign(params))
+
+
+def analyze_crop(
+    cells, ecs, voxel_size_nm, *, offset_nm=(0.0, 0.0, 0.0), cell_id: int | None = None,
+    params: Params | None = None,
+) -> CropResult:
+    """Analyse one crop: mesh the chosen cell's membrane and measure H, d and g on its ECS patch.
+
+    Parameters
+    ----------
+    cells : (Z, Y, X) integer array
+        Instance ids on the native grid, 0 = no cell.
+    ecs : (Z, Y, X) bool array
+        Extracellular space on the native grid (the study counts basement membrane as ECS).
+    voxel_size_nm : (3,) floats or float
+        Native voxel edges, z, y, x, in nm (may differ per axis).
+    offset_nm : (3,) floats
+        Physical position of the corner of voxel 0, z, y, x, in nm (the OME-NGFF translation minus
+        half a voxel).
+    cell_id : int, optional
+        Analyse this cell instead of the one with the largest cell-ECS interface.
+    params : Params, optional
+        Pipeline parameters; defaults equal the published study's (SPEC section 1): 16 nm working
+        grid, threshold 0.5, Gaussian sigma 1.5 voxels, iso-level 0.5, pad 4 voxels, 400 nm
+        calibration sphere, sigma_d 60 nm, lambda 0.5, published iteration count, ECS within 1
+        voxel, 2 dilation rings, 50 % of a face's vertices, caps trimmed within 2 voxels, robust
+        curvature over 4 rings.
+
+    Returns
+    -------
+    CropResult
+
+    Raises
+    ------
+    AnalysisError
+        For malformed input, a crop without a cell or without cell-ECS contact, a named cell that
+        is absent, or a cell too small to surface on the working grid.
+    """
+    params = Params() if params is None else params
+    timings: dict[str, float] = {}
+    clock = time.perf_counter()
+
+    def lap(name: str) -> None:
+        nonlocal clock
+        now = time.perf_counter()
+        timings[name] = now - clock
+        clock = now
+
+    cells, ecs, native_vox, offset = validate_inputs(cells, ecs, voxel_size_nm, offset_nm)
+    ids = cell_ids_present(cells)
+    cid, _ = choose_cell(cells, ecs, cell_id, ids=ids)
+    lap("select")
+
+    grid = to_working_grid(cells, ecs, native_vox, working_voxel_nm=params.working_voxel_nm,
+                           threshold=params.downsample_threshold)
+    mask, origin = cell_mask_on_grid(cells, cid, grid, params.downsample_threshold)
+    if not mask.any():
+        raise AnalysisError(
+            f"cell {cid} vanishes on the {params.working_voxel_nm:g} nm working grid "
+            f"(smaller than half a working voxel everywhere)"
+        )
+    vox = np.asarray(grid.voxel_size_nm, float)
+    lap("grid")
+
+    box_corner = np.asarray(offset) + np.asarray(origin) * vox
+    try:
+        verts, faces = mesh_mask(mask, vox, offset_nm=box_corner,
+                                 sigma_vox=params.surface_sigma_vox, level=params.surface_level,
+                                 pad=params.bbox_pad_vox)
+    except ValueError as exc:
+        raise AnalysisError(f"cell {cid} cannot be surfaced: {exc}") from None
+    lap("surface")
+
+    sign = _calibrated_sign(params)
+    lap("sign")
+    normals = sign * _curv.vertex_normals(verts, faces)
+    h_pub = sign * _curv.cotan_mean_curvature(verts, faces)
+    lap("curvature")
+    h_rob = sign * _curv.robust_mean_curvature(verts, faces, rings=params.robust_rings)
+    lap("curvature_robust")
+
+    adjacency = edge_adjacency(faces, len(verts))
+    efficiency = 1.0
+    if params.protrusion_iterations == "calibrated":
+        from .calibration import walk_efficiency  # measured once per parameter set (cached)
+
+        efficiency = walk_efficiency(params)["efficiency"]
+    d, n_iter, h_edge = protrusion(verts, faces, normals, sigma_nm=params.protrusion_sigma_nm,
+                                   lam=params.protrusion_lambda,
+                                   iterations=params.protrusion_iterations, adjacency=adjacency,
+                                   efficiency=efficiency)
+    lap("protrusion")
+
+    extent = grid.extent_nm
+    others = bool(np.any(ids != cid))
+    gap, _, gap_info = contact_gap(verts, normals, grid.cells, cid, vox, offset_nm=offset,
+                                   extent_nm=extent, others_present=others)
+    lap("gap")
+
+    patch, _, facing = patch_faces(
+        verts, faces, grid.ecs, vox, offset_nm=offset, extent_nm=extent,
+        radius_vox=params.ecs_facing_radius_vox, rings=params.ecs_dilate_rings,
+        frac=params.patch_face_vertex_frac, cap_trim_vox=params.cap_trim_vox, adjacency=adjacency,
+    )
+    d_wall = wall_distance_nm(verts, offset, extent)
+    near_band = d_wall <= params.protrusion_sigma_nm
+    curv_kept = patch & ~near_band[faces].any(axis=1)
+    gap_kept = patch & np.isfinite(gap)[faces].all(axis=1)
+    lap("patch")
+
+    stats = crop_stats(
+        cell_id=cid, faces=faces, curvature=h_pub, curvature_robust=h_rob, protrusion=d, gap=gap,
+        patch=patch, curvature_kept=curv_kept, gap_kept=gap_kept, voxel_size_nm=vox,
+        native_voxel_nm=native_vox, coarse=grid.coarse, n_cells=len(ids),
+        ecs_volume_frac=float(np.count_nonzero(ecs)) / ecs.size,
+        extras={
+            "protrusion_iterations": int(n_iter),
+            "protrusion_iterations_rule": str(params.protrusion_iterations),
+            "mean_edge_nm": float(h_edge),
+            "edt_voxels": int(gap_info["edt_voxels"]),
+        },
+    )
+    lap("stats")
+    return CropResult(
+        cell_id=cid, vertices_nm=verts, faces=faces, curvature=h_pub, curvature_robust=h_rob,
+        protrusion=d, gap=gap, patch=patch, curvature_kept=curv_kept, gap_kept=gap_kept,
+        ecs_facing=facing, stats=stats, timings_s=timings,
+        diagnostics={"edt_voxels": int(gap_info["edt_voxels"]),
+                     "edt_passes": int(gap_info["edt_passes"])},
+    )

@@ -1,0 +1,75 @@
+"""The pipeline's measured figures: effective protrusion scale, noise floor, thin-feature bias."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from sitegen import phantoms
+from sitegen.analysis import Params, analyze_crop
+from sitegen.analysis.calibration import effective_sigma, measurement_figures, walk_efficiency
+
+
+@pytest.fixture(scope="module")
+def figures():
+    return measurement_figures(Params())
+
+
+def test_published_count_smooths_well_below_sigma_d(figures):
+    # SPEC 6 / the issue: the published N (~12 at h ~ 17 nm) attenuates sinusoids as a Gaussian of
+    # 25-30 nm, not 60 nm. It is reported (the Methods page quotes it); the band is asserted a
+    # little wider (22-33 nm) since the fit depends on the wavelengths chosen.
+    pub = figures["protrusion_sigma_eff_published_nm"]
+    n_pub = figures["protrusion_iterations_published"]
+    print(f"effective sigma, published N={n_pub}: {pub:.1f} nm")
+    assert 22.0 <= pub <= 33.0
+    assert 10 <= figures["protrusion_iterations_published"] <= 13
+
+
+def test_calibrated_count_smooths_at_sigma_d_on_unseen_surfaces():
+    # The calibration is fitted on 240/360/480 nm sinusoids from 8 nm masks. Checked here on
+    # other wavelengths from 4 nm masks: within 10 % of sigma_d = 60 nm (the issue's bound).
+    cal = effective_sigma(Params(), "calibrated", wavelengths_nm=(300.0, 420.0),
+                          native_voxel_nm=4.0)
+    eff = walk_efficiency(Params())
+    print(f"calibrated N={cal['iterations']}, efficiency {eff['efficiency']:.3f}: "
+          f"sigma {cal['sigma_nm']:.1f} nm, per wavelength {cal['sigma_by_wavelength_nm']}")
+    assert cal["sigma_nm"] == pytest.approx(60.0, rel=0.10)
+    # Several times the published count (SPEC: "about 4x as many iterations reach 50-58 nm").
+    assert 3.5 * 12 <= cal["iterations"][0] <= 7 * 12
+
+
+def test_calibrated_option_in_the_pipeline_uses_the_calibrated_count():
+    ph = phantoms.make("slabs", lone=True, thickness_nm=320.0, width_nm=480.0, voxel_nm=16.0)
+    params = dataclasses.replace(Params(), protrusion_iterations="calibrated")
+    res = analyze_crop(ph.cells, ph.ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm, params=params)
+    pub = analyze_crop(ph.cells, ph.ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm)
+    ratio = res.stats["protrusion_iterations"] / pub.stats["protrusion_iterations"]
+    assert 3.5 <= ratio <= 7.0
+    assert res.stats["protrusion_iterations_rule"] == "calibrated"
+
+
+def test_noise_floor_and_thin_feature_bias_are_measured(figures):
+    # A grid-aligned slab meshes to an exactly flat surface (|H| ~ 0); a tilted one shows the
+    # staircase floor, which must stay far below a gentle bend (0.005 /nm in SPEC's guide).
+    for est in ("curvature", "curvature_robust"):
+        assert figures[f"flat_aligned_abs_{est}_p50_nm-1"] < 1e-4
+        floor = figures[f"flat_tilted_abs_{est}_p50_nm-1"]
+        assert 0 < floor < 0.002
+    # The 24 nm blur thins a 50 nm-radius cylinder: the issue measured ~ +15 %; asserted as a
+    # clearly positive bias below 30 %.
+    bias = figures["cylinder_curvature_bias"]
+    print(f"noise floor |H| (tilted slab): {figures['flat_tilted_abs_curvature_p50_nm-1']:.2e} /nm "
+          f"published, {figures['flat_tilted_abs_curvature_robust_p50_nm-1']:.2e} /nm robust; "
+          f"cylinder r=50 nm bias {bias:+.1%} "
+          f"(robust {figures['cylinder_curvature_robust_bias']:+.1%})")
+    assert 0.05 < bias < 0.30
+    assert 0.0 < figures["cylinder_curvature_robust_bias"] < 0.30
+    # Everything is JSON-able scalars or lists (the store persists it).
+    for key, value in figures.items():
+        if key == "params":
+            continue
+        assert isinstance(value, (int, float, list, str)), key
+        assert np.all(np.isfinite(np.asarray(value, float))), key

@@ -1,0 +1,214 @@
+"""Cell choice, the working grid, the ECS-facing patch, boundary trims, input errors, columns."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sitegen import phantoms
+from sitegen.analysis import analyze_crop
+from sitegen.analysis.gap import wall_distance_nm
+from sitegen.analysis.grid import axis_table, block_majority, block_mean, to_working_grid
+from sitegen.analysis.patch import ecs_facing_vertices, faces_with_fraction, dilate_on_mesh
+from sitegen.analysis.select import choose_cell, ecs_interface_counts
+from sitegen.errors import AnalysisError
+
+ROOT = Path(__file__).resolve().parents[1]
+PUBLISHED = ROOT / "reference" / "ecs-analysis" / "results" / "membrane_topology_per_crop.csv"
+CATALOG_COLUMNS = {"crop", "tissue", "prep", "region_group", "anatomy"}
+
+
+# --------------------------------------------------------------------------------------------
+# Cell choice
+
+
+def _brute_force_interface(cells, ecs):
+    counts = {}
+    for axis in range(3):
+        a = [slice(None)] * 3
+        b = [slice(None)] * 3
+        a[axis], b[axis] = slice(0, -1), slice(1, None)
+        for ca, eb in ((cells[tuple(a)], ecs[tuple(b)]), (cells[tuple(b)], ecs[tuple(a)])):
+            for cid in np.unique(ca[eb]):
+                if cid:
+                    counts[int(cid)] = counts.get(int(cid), 0) + int(np.sum((ca == cid) & eb))
+    return counts
+
+
+def test_interface_counts_match_a_brute_force_count():
+    rng = np.random.default_rng(5)
+    cells = rng.integers(0, 6, size=(9, 11, 7)).astype(np.uint32)
+    ecs = (cells == 0) & (rng.random(cells.shape) < 0.8)
+    counts = ecs_interface_counts(cells, ecs)
+    brute = _brute_force_interface(cells, ecs)
+    assert {k: v for k, v in counts.items() if v} == brute
+
+
+def test_largest_interface_is_chosen_not_largest_volume():
+    cells = np.zeros((20, 20, 40), np.uint32)
+    cells[2:18, 2:18, 2:18] = 4          # big cube, but mostly wrapped by cell 9 ...
+    cells[1:19, 1:19, 1:2] = 9
+    cells[1:19, 1:2, 1:19] = 9
+    cells[1:19, 18:19, 1:19] = 9
+    cells[1:2, 1:19, 1:19] = 9
+    cells[18:19, 1:19, 1:19] = 9
+    cells[6:14, 6:14, 24:36] = 2         # ... a smaller block wholly in ECS has more contact
+    ecs = cells == 0
+    counts = ecs_interface_counts(cells, ecs)
+    assert counts[2] > counts[4] and (cells == 4).sum() > (cells == 2).sum()
+    brute = _brute_force_interface(cells, ecs)
+    best = max(brute, key=lambda c: (brute[c], -c))
+    assert choose_cell(cells, ecs)[0] == best
+
+
+def test_ties_go_to_the_lowest_id_and_a_named_cell_wins():
+    cells = np.zeros((12, 12, 30), np.uint32)
+    cells[3:9, 3:9, 3:9] = 7
+    cells[3:9, 3:9, 18:24] = 3           # the same cube: the same interface
+    ecs = cells == 0
+    assert choose_cell(cells, ecs) == (3, 6 * 36)
+    res = analyze_crop(cells, ecs, 16.0)
+    assert res.cell_id == 3
+    assert analyze_crop(cells, ecs, 16.0, cell_id=7).cell_id == 7
+
+
+# --------------------------------------------------------------------------------------------
+# Working grid
+
+
+def test_block_majority_ties_to_lowest_id_including_background():
+    ids = np.zeros((2, 2, 2), np.uint32)
+    ids[0] = 5
+    ids[1] = 3
+    tables = [axis_table(2, 8.0, 16.0)] * 3
+    assert block_majority(ids, tables)[0, 0, 0] == 3
+    ids[1] = 0  # half cell, half nothing: nothing, as the binary 0.5 rule keeps the ECS there
+    assert block_majority(ids, tables)[0, 0, 0] == 0
+
+
+def test_fractional_factor_conserves_volume_and_is_not_truncated():
+    # 6 nm native -> 16 nm: 16 / 6 is not whole. 37 native voxels = 222 nm -> 14 working voxels
+    # (the last partly filled): the overlap-weighted block mean keeps every native voxel.
+    rng = np.random.default_rng(0)
+    mask = rng.random((37, 20, 25)) < 0.4
+    tables = [axis_table(n, 6.0, 16.0) for n in mask.shape]
+    mean = block_mean(mask, tables)
+    assert mean.shape == (14, 8, 10)
+    # Working voxel volume inside the crop, in native voxels: the tables' row sums.
+    vol = (tables[0].norm[:, None, None] * tables[1].norm[None, :, None]
+           * tables[2].norm[None, None, :])
+    assert float((mean * vol).sum()) == pytest.approx(mask.sum(), rel=1e-5)
+
+
+def test_coarse_crop_is_analysed_as_is_and_flagged():
+    ph = phantoms.make("sphere", radius_nm=320.0, voxel_nm=32.0, margin_nm=160.0)
+    grid = to_working_grid(ph.cells, ph.ecs, ph.voxel_size_nm)
+    assert grid.coarse and grid.voxel_size_nm == (32.0, 32.0, 32.0)
+    assert grid.cells is ph.cells
+    res = analyze_crop(ph.cells, ph.ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm)
+    assert res.stats["coarse_flag"] is True and res.stats["voxel_nm"] == 32.0
+    assert res.stats["abs_curvature_p50_nm-1"] == pytest.approx(1 / 320.0, rel=0.15)
+
+
+# --------------------------------------------------------------------------------------------
+# Patch
+
+
+@pytest.mark.parametrize("contact_nm", [0.0, -240.0])
+def test_ecs_facing_fraction_matches_the_designed_area(contact_nm):
+    # A 480 nm ball pressed into another cell: by Archimedes the ECS-facing share of its area is
+    # (R - c) / (2 R), 0.5 and 0.75 here. The patch rule (ECS within one voxel, two rings of
+    # dilation) extends the patch past the contact line by a band of ~2 voxels, an excess of about
+    # band / (2 R) ~ 3-4 percentage points at R = 480 nm; the issue allows 5.
+    ph = phantoms.make("sphere_contact", radius_nm=480.0, contact_nm=contact_nm, voxel_nm=16.0)
+    res = analyze_crop(ph.cells, ph.ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm)
+    assert res.cell_id == 1
+    frac = res.stats["ecs_facing_frac"]
+    print(f"contact {contact_nm}: ECS-facing {frac:.3f}, designed {ph.truth['ecs_area_frac']:.3f}")
+    assert abs(frac - ph.truth["ecs_area_frac"]) <= 0.05
+    # The ball touches no volume face: nothing is trimmed, all patch faces keep curvature.
+    assert np.array_equal(res.curvature_kept, res.patch)
+
+
+def test_faces_near_the_volume_faces_are_trimmed_as_spec_says():
+    ph = phantoms.make("slabs", gap_nm=64.0, thickness_nm=320.0, width_nm=640.0, voxel_nm=16.0)
+    res = analyze_crop(ph.cells, ph.ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm)
+    extent = np.asarray(ph.shape) * 16.0
+    d_wall = wall_distance_nm(res.vertices_nm, ph.offset_nm, extent)
+    face_wall = d_wall[res.faces].min(axis=1)  # the face's vertex nearest to a volume face
+    # Untrimmed, the ECS-facing rule also takes faces at the crop's side faces (the caps and
+    # the rim of the top membrane): the trim must have removed them.
+    facing = dilate_on_mesh(ecs_facing_vertices(res.vertices_nm, ph.ecs, 16.0, ph.offset_nm),
+                            res.faces, 2)
+    untrimmed = faces_with_fraction(facing, res.faces, 0.5)
+    assert (untrimmed & (face_wall <= 32.0)).sum() > 0
+    # Patch: no face with a vertex within two voxels (32 nm) of a volume face.
+    assert face_wall[res.patch].min() > 32.0
+    assert np.array_equal(res.patch, untrimmed & (face_wall > 32.0))
+    # Curvature and protrusion: no kept face with a vertex within sigma_d = 60 nm ...
+    assert face_wall[res.curvature_kept].min() > 60.0
+    assert np.array_equal(res.curvature_kept, res.patch & (face_wall > 60.0))
+    # ... while the geometry figures use the untrimmed patch, which holds the 32-60 nm band.
+    band = res.patch & (face_wall <= 60.0)
+    assert band.sum() > 0
+    assert res.stats["patch_faces"] == int(res.patch.sum())
+    assert res.stats["ecs_facing_frac"] == pytest.approx(res.patch.sum() / len(res.faces))
+
+
+# --------------------------------------------------------------------------------------------
+# Errors and the per-crop row
+
+
+@pytest.mark.parametrize(
+    "cells, ecs, vox, message",
+    [
+        (np.zeros((4, 4)), np.zeros((4, 4), bool), 16.0, "3-D"),
+        (np.ones((4, 4, 4), np.uint8), np.zeros((4, 4, 5), bool), 16.0, "must match"),
+        (np.ones((4, 4, 4), float), np.zeros((4, 4, 4), bool), 16.0, "integer ids"),
+        (np.zeros((6, 6, 6), np.uint8), np.ones((6, 6, 6), bool), 16.0, "no cell"),
+        (np.ones((6, 6, 6), np.uint8), np.zeros((6, 6, 6), bool), 16.0, "no cell touches the ECS"),
+        (np.ones((6, 6, 6), np.uint8), np.zeros((6, 6, 6), bool), (16.0, -1.0, 16.0),
+         "voxel_size_nm"),
+    ],
+)
+def test_bad_input_raises_analysis_error(cells, ecs, vox, message):
+    with pytest.raises(AnalysisError, match=message):
+        analyze_crop(cells, ecs, vox)
+
+
+def test_named_cell_must_exist_and_touch_the_ecs():
+    cells = np.zeros((10, 10, 10), np.uint8)
+    cells[2:8, 2:8, 2:8] = 1
+    cells[4:6, 4:6, 4:6] = 2  # inside cell 1: no ECS contact
+    ecs = cells == 0
+    with pytest.raises(AnalysisError, match="cell 5 is not in the crop"):
+        analyze_crop(cells, ecs, 16.0, cell_id=5)
+    with pytest.raises(AnalysisError, match="cell 2 has no face in contact with the ECS"):
+        analyze_crop(cells, ecs, 16.0, cell_id=2)
+
+
+def test_stats_hold_every_published_column_and_the_extras():
+    with PUBLISHED.open(newline="") as fh:
+        header = next(csv.reader(fh))
+    ph = phantoms.make("sphere_above_slab", voxel_nm=16.0)
+    res = analyze_crop(ph.cells, ph.ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm)
+    missing = [c for c in header if c not in CATALOG_COLUMNS and c not in res.stats]
+    assert not missing
+    extras = ["cell_id", "total_faces", "ecs_facing_frac", "gap_faces", "gap_clim_lo_nm",
+              "gap_clim_hi_nm", "native_voxel_nm", "coarse_flag", "n_cells",
+              "curvature_robust_p10_nm-1", "curvature_robust_p50_nm-1",
+              "curvature_robust_p90_nm-1", "abs_curvature_robust_p50_nm-1",
+              "abs_curvature_robust_p90_nm-1", "frac_convex_robust", "frac_concave_robust"]
+    assert not [c for c in extras if c not in res.stats]
+    s = res.stats
+    # ecs_frac is the ECS volume fraction, not the ECS-facing fraction (SPEC 10).
+    assert s["ecs_frac"] == pytest.approx(ph.ecs.mean())
+    assert s["n_cells"] == 2 and s["total_faces"] == len(res.faces)
+    assert s["frac_convex"] + s["frac_concave"] == pytest.approx(1.0, abs=1e-9)
+    assert s["n_curvature_kept"] == s["n_deviation_kept"]
+    assert s["gap_clim_lo_nm"] == 0.0 and s["gap_clim_hi_nm"] >= 120.0
+    # A ball: convex almost everywhere.
+    assert s["frac_convex"] > 0.99

@@ -1,0 +1,71 @@
+"""Per-crop statistics: the definitions read off the published table hold there, and here."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sitegen import phantoms
+from sitegen.analysis import analyze_crop
+from sitegen.analysis.summary import gap_colour_range
+
+ROOT = Path(__file__).resolve().parents[1]
+REF = ROOT / "reference" / "ecs-analysis"
+
+
+@pytest.fixture(scope="module")
+def published():
+    manifest = json.loads((REF / "docs" / "membranes" / "manifest_inspect.json").read_text())
+    with (REF / "results" / "membrane_topology_per_crop.csv").open(newline="") as fh:
+        rows = {r["crop"]: r for r in csv.DictReader(fh)}
+    return [(m, rows[m["crop"]]) for m in manifest]
+
+
+def test_published_counts_are_patch_vertices_and_faces(published):
+    # The inference summary.py documents: n_*_kept count vertices of the patch mesh (nverts),
+    # bd-clip = 1 - n_gap_kept / nverts (the study rounded it to 3 decimals), the ECS-facing
+    # fraction = patch_faces / total_faces (rounded to 3), curvature and deviation share one rule.
+    for m, r in published:
+        assert int(r["n_gap_kept"]) <= m["nverts"]
+        assert abs(1 - int(r["n_gap_kept"]) / m["nverts"] - float(r["gap_bounded_frac"])) <= 6e-4
+        assert abs(m["patch_faces"] / m["total_faces"] - m["ecs_facing_frac"]) <= 6e-4
+        assert r["n_curvature_kept"] == r["n_deviation_kept"]
+        assert int(r["n_curvature_kept"]) <= m["nverts"]
+        assert m["gap_faces"] <= m["patch_faces"] == int(r["patch_faces"])
+        # H > 0 and H < 0: a vertex with H exactly 0 (or undefined) is in neither, so the two
+        # curvature fractions may sum to a little less than 1 (0.985 for crop1122); d is always
+        # defined, so its two fractions sum to 1.
+        assert 0.98 <= float(r["frac_convex"]) + float(r["frac_concave"]) <= 1 + 1e-9
+        assert float(r["frac_protrusion"]) + float(r["frac_indent"]) == pytest.approx(1, abs=1e-9)
+
+
+def test_published_gap_range_is_consistent_with_the_rule_chosen(published):
+    # The rule here: [0, max(120, p95)]. In the study's manifest the upper end is 120 nm or lies
+    # between the crop's gap p90 and its largest gap, as a p95 would.
+    for m, r in published:
+        lo, hi = m["gap_clim_nm"]
+        assert lo == 0.0 and hi >= 120.0
+        if hi > 120.0:
+            assert float(r["gap_p90_nm"]) - 0.1 <= hi <= m["ranges"]["gap"]["bounds"][1] + 0.1
+
+
+def test_gap_colour_range_rule():
+    g = np.linspace(0.0, 300.0, 3001)
+    assert gap_colour_range(g) == (0.0, 285.0)
+    assert gap_colour_range(np.full(50, 40.0)) == (0.0, 120.0)
+    assert gap_colour_range(np.array([np.nan, np.inf])) == (0.0, 120.0)
+
+
+def test_submesh_cuts_the_patch_with_its_channels():
+    ph = phantoms.make("sphere_contact", radius_nm=320.0, contact_nm=0.0, voxel_nm=16.0)
+    res = analyze_crop(ph.cells, ph.ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm)
+    sub = res.submesh()
+    assert len(sub["faces"]) == res.stats["patch_faces"]
+    assert len(sub["vertices_nm"]) == res.stats["patch_vertices"]
+    np.testing.assert_array_equal(sub["curvature"], res.curvature[sub["vertex_index"]])
+    np.testing.assert_array_equal(sub["vertices_nm"][sub["faces"]],
+                                  res.vertices_nm[res.faces[res.patch]])

@@ -16,8 +16,10 @@ fraction   fractions in [0, 1] (bd-clip, convex share)   3 decimals (0.183)
 ratio      Chem/HPF ratios, outlier ratios               2 decimals (1.59)
 delta      Cliff's delta in [-1, 1]                      2 decimals (-0.33)
 count      counts (n, faces)                             integer, no separator
-sigma      smoothing scales, nm                          0 decimals (27)
+sigma      smoothing scales and radii, nm                0 decimals (27)
 percent    a fraction shown as a percentage              1 decimal, no % sign
+pvalue     p-values                                      3 decimals (0.057)
+parameter  a configured parameter (lambda, 1.5 voxels)   as few digits as exact (1.5)
 ========== ============================================ ==========================
 
 Negative numbers use the ASCII hyphen-minus, so the same string is valid in HTML and in a
@@ -44,6 +46,8 @@ KINDS: dict[str, int] = {
     "count": 0,
     "sigma": 0,
     "percent": 1,
+    "pvalue": 3,
+    "parameter": -1,  # shortest exact form, see fmt
 }
 
 #: The kind of every per-crop column and table column that is shown, by name or name prefix.
@@ -67,6 +71,21 @@ COLUMN_KINDS: dict[str, str] = {
     "d_": "length",
     "g_": "gap",
     "delta": "delta",
+    "cliffs_delta": "delta",
+    "ci95_": "delta",
+    "group_median_H": "curvature",
+    "group_median_d": "length",
+    "group_n": "count",
+    "mann_whitney_p": "pvalue",
+    "gap_faces": "count",
+    "cell_id": "count",
+    "patch_vertices": "count",
+    "protrusion_iterations": "count",
+    "edt_voxels": "count",
+    "mean_edge_nm": "length",
+    "voxel_nm": "parameter",
+    "native_voxel_nm": "parameter",
+    "working_voxel_nm": "parameter",
 }
 
 
@@ -104,6 +123,8 @@ def fmt(value: Any, kind: str) -> str:
         return "inf" if number > 0 else "-inf"
     if kind == "percent":
         number *= 100.0
+    if kind == "parameter":
+        return f"{number:g}"
     if kind == "count":
         if number != round(number):
             raise ValueError(f"a count must be a whole number, got {value!r}")

@@ -1,0 +1,73 @@
+"""The one number formatter: rounding rules, and a declared kind for every shown column."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from sitegen.render.format import KINDS, MISSING, fmt, kind_of
+from sitegen.schema import PER_CROP_COLUMNS, TABLE_COLUMNS
+
+
+@pytest.mark.parametrize("value,kind,text", [
+    (0.0030754625, "curvature", "0.0031"),
+    (-0.00667, "curvature", "-0.0067"),
+    (-0.00665, "curvature", "-0.0066"),  # -0.00665 is -0.0066499999... in binary: rounds up
+    (2.304794, "length", "2.30"),
+    (48.0, "gap", "48.0"),
+    (0.1825, "fraction", "0.182"),      # 0.1825 is 0.18249999... in binary: rounds down
+    (1.5922622864889986, "ratio", "1.59"),
+    (-0.3333333, "delta", "-0.33"),
+    (7, "count", "7"),
+    (19700, "count", "19700"),
+    (27.46, "sigma", "27"),
+    (0.183, "percent", "18.3"),
+    (0.0571, "pvalue", "0.057"),
+    (0.5, "parameter", "0.5"),
+    (400.0, "parameter", "400"),
+])
+def test_rounding(value, kind, text):
+    assert fmt(value, kind) == text
+    # The text is what Python's own fixed-point rounding gives: one rule, no second formatter.
+    if kind not in ("count", "parameter", "percent"):
+        assert text == f"{value:.{KINDS[kind]}f}"
+
+
+def test_negative_zero_is_zero():
+    assert fmt(-0.00001, "curvature") == "0.0000"
+    assert fmt(-0.004, "length") == "0.00"
+
+
+def test_missing_values():
+    assert fmt(None, "gap") == MISSING
+    assert fmt(math.nan, "ratio") == MISSING
+
+
+def test_count_must_be_whole():
+    with pytest.raises(ValueError, match="a count must be a whole number"):
+        fmt(2.5, "count")
+
+
+def test_unknown_kind():
+    with pytest.raises(KeyError, match="unknown number kind 'fancy'"):
+        fmt(1.0, "fancy")
+
+
+def _numeric(columns):
+    return [name for name, col in columns.items() if col.dtype in ("float", "int")]
+
+
+@pytest.mark.parametrize("table", sorted(TABLE_COLUMNS))
+def test_every_numeric_table_column_has_a_kind(table):
+    """A column reaching a page or the paper never falls back to an accidental rounding."""
+    for column in _numeric(TABLE_COLUMNS[table]):
+        assert kind_of(column) in KINDS, (table, column)
+
+
+def test_every_numeric_per_crop_column_has_a_kind():
+    for column in _numeric(PER_CROP_COLUMNS):
+        assert kind_of(column) in KINDS, column
+        # Columns documented as counts are shown as counts, never with decimals.
+        if PER_CROP_COLUMNS[column].unit == "count":
+            assert kind_of(column) == "count", column

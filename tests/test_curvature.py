@@ -301,12 +301,14 @@ ROBUST_CASES = [
     pytest.param("sphere", 100.0), pytest.param("sphere", 200.0), pytest.param("sphere", 400.0),
     pytest.param("sphere", 800.0, marks=_xfail(
         "measured: median 6.7 %, p90 18 % (6.7-6.9 % over placements); the ripple the binary "
-        "mask leaves on the blurred surface has wavelengths near 100 nm, which a 64 nm support "
-        "cannot average out")),
+        "mask leaves on the blurred surface is longer than 100 nm, which a 64 nm support cannot "
+        "average out; 27 further candidates measured, none passes both this and the ellipsoid "
+        "(curvature module docstring)")),
     pytest.param("cylinder", 50.0), pytest.param("torus", 0.0),
     pytest.param("ellipsoid", 0.0, marks=_xfail(
         "measured: median 7.1 %, p90 15 %; 4.9 % of it is the 64 nm pooling's own resolution bias "
-        "on a shape whose H varies seven-fold")),
+        "on a shape whose H varies seven-fold; a window with less bias passes here but fails the "
+        "800 nm sphere (curvature module docstring)")),
 ]
 
 
@@ -324,11 +326,50 @@ def test_robust_per_vertex_accuracy(shape, size):
 
 @pytest.mark.parametrize("radius,seed", [p.values for p in SIGN_SPHERES])
 def test_robust_sign_and_median_on_spheres(radius, seed):
-    """The same sign criteria as the published channel: > 99 % convex, median within 4 %."""
+    """The issue's sign criteria for the robust channel, on the spheres where the published one is
+    checked (and fails at R >= 600 nm, its strict xfails above): > 99 % convex, median within 4 %.
+    Measured: 100 % convex everywhere, medians within 0.3 % (the pooling's noise at 800 nm, p90
+    19 % per vertex, stays well below 1/R, so no vertex changes sign). Both channels printed."""
     c = case("sphere", radius, seed)
-    h = estimates("sphere", radius, seed)["robust"]
+    est = estimates("sphere", radius, seed)
+    report(c, "published", est["published"])
+    h = est["robust"]
+    report(c, "robust", h)
     assert np.mean(h > 0) > 0.99
     assert abs(np.median(h) / np.median(c.h_ref) - 1) < 0.04
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_robust_median_on_thin_cylinder(seed):
+    """The published channel's cylinder criterion (median within 8 %, argued there) for the robust
+    channel. Measured +1.0 to +1.7 %: the residual is the binary mask's voxel-scale departure, which
+    pooling along the axis does not remove."""
+    c = case("cylinder", 50.0, seed)
+    est = estimates("cylinder", 50.0, seed)
+    report(c, "published", est["published"])
+    h = est["robust"]
+    report(c, "robust", h)
+    assert abs(np.median(h) / np.median(c.h_ref) - 1) < 0.08
+
+
+@pytest.mark.parametrize("shape", [
+    "torus",
+    pytest.param("ellipsoid", marks=_xfail(
+        "measured: median H +6.6 % above the smoothed surface's (+10 % at another placement) "
+        "though the per-vertex signed median is +2.7 %: it is the pooling bias, which lifts the "
+        "many low-H vertices of the flat sides and with them the median of this skewed H "
+        "distribution (the 64 nm ball applied to the reference itself moves its median +6.3 %, "
+        "+8.8 % at the other placement)")),
+])
+def test_robust_median_on_torus_and_ellipsoid(shape):
+    """The published channel's criterion (median within 3 %) for the robust channel. Measured on
+    the torus: +0.8 % (-0.4 % at another placement). Both channels printed."""
+    c = case(shape)
+    est = estimates(shape)
+    report(c, "published", est["published"])
+    h = est["robust"]
+    report(c, "robust", h)
+    assert abs(np.median(h) / np.median(c.h_ref) - 1) < 0.03
 
 
 def test_robust_estimator_is_fast():

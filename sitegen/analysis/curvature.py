@@ -50,6 +50,62 @@ than the flat ball of the same reach), a kernel optimised for a model ripple spe
 weights; p90 > 90 %), and Lepski-type per-vertex choice of the radius (no gain on the ellipsoid,
 whose pooling bias is smooth and so undetectable against the noise).
 
+Second round (``benchmarks/curvature_candidates.py``, which rebuilds every case and prints this
+table). Same figures, but the worst over sub-voxel placements (spheres of 100-400 nm at 2, 800 nm
+at 3); "dimple": median H on the 150 nm dimple / on a 140 nm-wide hemispherical one (radius 70 nm),
+each as a fraction of the smoothed surface's (the current estimator keeps 0.70 of the narrow one's);
+time per 100k vertices on the shared 2-core machine, all in one run under load, comparable only
+within the column (the current estimator: 1.4 s there, 0.45 s alone)::
+
+    candidate                        R100  R200  R400   R800  cyl50 torus ellips  dimple  s/100k
+    CURRENT (ball 4 x median edge)    1/2   2/6  4/10  6.9/19  2/4   3/8  7.1/15  1.01/.70  1.4
+    (b) Gaussian s = rho/2, 66 nm     1/3   3/8  5/13  9.3/26  1/3   5/11 5.7/16  1.01/.78  3.1
+    (b) Gaussian s = rho/2, 80 nm     1/2   2/6  3/9   6.3/18  1/3   3/7  6.6/14  1.00/.68  1.4
+    (b) Epanechnikov 64 nm            1/3   3/8  5/14  9.8/27  1/4   5/11 5.5/16  1.01/.81  0.9
+    (b) Epanechnikov 72 nm            1/2   2/7  4/11  7.9/22  1/2   4/9  6.0/14  1.01/.75  1.1
+    (b) Epanechnikov 80 nm            1/2   2/6  4/9   6.3/18  1/3   3/7  6.6/14  1.00/.69  1.7
+    (b) Epanechnikov 88 nm            1/2   2/5  3/8   5.2/15  1/3   2/6  7.2/14  1.00/.62  2.5
+    (a) Taubin k=.1 x10 + 48 nm ball  2/5   4/10 6/16 11.2/31  2/4   5/14 6.3/18  1.01/.81  0.8
+    (a) same, cotangent weights       2/5   4/10 6/16 11.4/32  2/4   5/13 5.9/18  1.00/.86  1.2
+    (a) Taubin k=.1 x20 + 32 nm ball  4/10  7/18 11/28 19/55   3/8   8/23 8.6/30  1.03/.91  0.8
+    (a) Taubin k=.05 x100 + 48 nm     3/7   4/9  6/14  9.6/26  3/5   5/12 6.3/17  1.02/.86  3.7
+    (a) Taubin k=.05 x100 + 32 nm     5/11  6/16 9/23  15/41   5/10  8/20 8.0/24  1.02/.94  3.5
+    (a) Taubin k=.1 x40, 1-ring H    30/97 35/123 38/131 48/151 7/22 33/107 36/118 1.08/1.09 1.3
+    (c) APSS sphere fit 48 nm         2/5   4/12 8/22  15/43   8/18  7/25 8.1/26  1.03/.88  1.1
+    (c) APSS 64 nm                    2/3   3/8  5/14  9.5/27 12/25  5/18 6.8/18  1.01/.78  2.7
+    (c) APSS 66 nm, Epanechnikov      2/4   3/9  6/17 11.5/33 11/16  5/15 5.5/18  1.01/.82  2.0
+    (c) APSS 80 nm, (1 - d^2/r^2)^4   2/5   4/11 7/20 13.5/39  8/13  6/16 5.7/20  1.02/.84  2.9
+    (d) 2 P32 - P32 P32               4/11  9/22 16/44 30/86   6/12 11/31 11/49   1.03/.99  0.4
+    (d) P48 - 9 (P16 P48 - P48)       4/12  7/20 11/32 20/64   7/26 10/29 14/46   1.00/.85  0.5
+    (d) P66 - 7.6 (P24 P66 - P66)     4/10  7/17 11/29 21/55   5/17  9/24 12/36   1.03/.86  0.9
+    (d) P48 + .5 (P48 - P48 P48)      2/5   4/13 8/21  15/42   3/6   7/18 6.3/22  1.00/.95  0.8
+    (d) P64 + .3 (P64 - P64 P64)      1/3   3/8  5/12  8.7/24  2/4   3/9  6.0/16  1.02/.78  1.7
+    (e) div n, 1-ring n, pool 66 nm   1/2   2/5  3/9   6.0/17  2/3   3/7  7.5/15  1.01/.66  1.0
+    (e) div n, n smoothed 32 + pool 32 3/6  4/10 7/18  12/35   4/7   8/19 6.1/20  1.02/.82  0.5
+    (e) div n, n smoothed 48 + pool 16 4/8  4/9  6/14  9.8/27  4/12  8/17 6.3/18  1.03/.79  0.7
+    (e) div n, n smoothed 66, no pool 3/9   4/10 5/11  6.6/18 12/46  6/17 7.9/18  1.01/.62  1.0
+    anisotropic 80 x 50 nm window     1/2   3/8  4/10  7.4/19  1/4   2/6  7.7/17  0.99/.62  2.5
+
+((a) Taubin lambda|mu smoothing of the positions, lambda = 0.5, pass band k = 1/lambda + 1/mu, then
+the ratio of sums; (b) the ratio of sums with tapered weights; (c) Guennebaud & Gross's algebraic
+sphere fitted to positions and normals, H = 2 u4 / |grad s| at the vertex; (d) two-scale bias
+corrections, P_r the ball mean of radius r, from P_r f ~ f + r^2/8 Lap f; (e) the surface
+divergence of the vertex-normal field (= 2H), per face, averaged to vertices; "anisotropic": a flat
+elliptical window, long across the grid terraces of the axis nearest the normal.) None meets 6 % on
+both the 800 nm sphere and the ellipsoid. What each family shows: (b) at equal pooling bias on the
+ellipsoid a taper buys at most about 10 % lower noise at 800 nm (the Epanechnikov 80 nm window and
+the flat 64 nm ball both put 4.9 % of pure bias on the ellipsoid, measured by pooling the reference
+itself: 6.3 against 7.2 % at 800 nm), far from the 25 % the two cases together need; (a) a Taubin
+filter strong enough to damp wavelengths below 100 nm (x100 at k = 0.05: transfer about 0.3 at 100
+nm, 0.8 at 150 nm and 0.98 at 200 nm, estimated on a regular lattice) leaves 9.6 % at 800 nm with a
+48 nm ball, so the ripple that matters is longer than 100 nm, the scale of the shapes themselves;
+(c) a sphere fit is the best estimator on an exact mesh (0.4/1.1 % at R = 800 on the mesh of an
+exactly blurred ball, against 0.9/2.5 % for the chosen one) but follows the ripple of the
+binary-mask surface more closely than pooling does; (d) every correction of the pooling bias
+re-amplifies the long-wavelength ripple it was averaging (transfer 1 - (1 - K)^2), and within a
+total support near 64 nm the ball it corrects is too small; (e) the 1-ring divergence pooled over
+66 nm equals a flat ball of about 72 nm (same trade-off).
+
 What limits every candidate is not the triangulation: on a mesh of the *exactly* blurred ball
 (no binary mask) the 4-ring ratio of sums errs by 1.9/4.3 % and a ring-4 quadric by 0.5/1.8 % at
 R = 800 nm. The blurred binary mask carries a terrace ripple whose curvature peaks near 100 nm
@@ -57,7 +113,9 @@ wavelength; a pooled estimate's noise falls as (support radius)^-1.5 (measured 6
 7.2 -> 6.0 -> 5.2 % at R = 800), while its resolution bias on shapes whose H varies grows as the
 radius squared (ellipsoid: 2.8 % of pure pooling bias at 48 nm, 4.9 % at 64 nm). Within the 64 nm
 that keeps a 150 nm dimple apart from its rim, no candidate reaches the issue's 6 % median on
-both the 800 nm sphere and the ellipsoid. The chosen one is the ratio of sums in a ball of
+both the 800 nm sphere and the ellipsoid (second round above: the long-wavelength ripple is
+attenuated by the same second moment of the window that makes the pooling bias, whatever the
+window's shape). The chosen one is the ratio of sums in a ball of
 ``rings`` x the median edge length: of the supports <= 66 nm the best on every sphere and on the
 torus, 0.7 points behind the 56 nm ball on the cylinder and 1.2 points behind it on the ellipsoid
 (pooling bias), and 2.5 % median on the dimple (concave everywhere on it). Wider supports are one

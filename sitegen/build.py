@@ -1,37 +1,70 @@
-"""``sitegen build``: the whole build, in order, in one function.
+"""``sitegen build``: the whole build, in order, in one function (:func:`build`).
 
-1. Load the catalog. Every row is validated before any work starts, so a typo fails in a second,
-   not after an hour of analysis.
-2. Locate each crop: a phantom recipe is generated into the phantom cache on first use; a URL or a
-   path is used as it is. Then each crop is read through :func:`sitegen.io.open_crop`, the same
-   reader for phantoms and for the bucket.
-3. (issue 3/4) Analyse the crops whose stored results are stale and write them to the store.
-4. (issue 4) Aggregate the per-crop rows into the tables, written back to the store.
-5. (issue 5/6) Render the site and the paper from the store alone.
+1. **Catalog.** Every row is validated before any work starts, so a typo fails in a second, not
+   after an hour of analysis.
+2. **Analysis** of the crops whose stored results are stale. A crop is fresh when the manifest's
+   entry for it has the same *fingerprint* (source identity, ECS classes and scale read, analysis
+   parameters, analysis code) as now and its row and arrays are in the store. Each stale crop is
+   located (a phantom recipe is generated into the phantom cache on first use), read through
+   :func:`sitegen.io.open_crop` (the same reader for phantoms and for the bucket), analysed by
+   :func:`sitegen.analysis.analyze_crop`, and written to the store: arrays first, then its row,
+   then its manifest entry, each write atomic. An interrupted build therefore leaves every crop
+   either complete or stale, never half-recorded. A crop that fails is reported with its name and
+   reason and skipped; the others go on.
+3. **Measurement figures** of the pipeline itself (noise floor of |H|, thin-feature bias,
+   effective protrusion scale), recomputed when the parameters change, kept in the manifest.
+4. **Aggregation**: the per-crop rows become the tables (:func:`sitegen.stats.build_tables`),
+   written back to the store.
+5. **Rendering**: the site and the paper's generated files, from the store alone. They come last
+   because every page may quote any table.
 
-A crop that cannot be read is reported with its name and skipped; the others go on.
+``--render-only`` skips steps 2 and 3: the store is taken as it is (a folder holding only a
+per-crop CSV in the published schema is enough).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from typing import Sequence
+from pathlib import Path
+from typing import Any, Iterable, Sequence
 
 import numpy as np
+import pandas as pd
 
+from . import __version__
 from .catalog import Catalog, CatalogEntry, load_catalog
 from .config import Config
-from .errors import SitegenError
+from .errors import SitegenError, StoreError
 from .io import Crop, open_crop
 
-__all__ = ["build", "locate", "read_crop"]
+__all__ = ["build", "locate", "read_crop", "analyze_entry", "crop_fingerprint", "code_version"]
+
+#: Catalog columns copied into each per-crop row (the published table carries them too).
+ROW_LABELS = ("crop", "tissue", "prep", "region_group", "anatomy")
 
 
 @dataclass(frozen=True)
-class CropFailure:
+class CropOutcome:
+    """What happened to one crop in the analysis stage."""
+
     crop: str
+    ok: bool
     message: str
+    seconds: float = 0.0
+
+
+def _log(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+# ---------------------------------------------------------------------------------------------
+# Locating and reading crops
 
 
 def locate(config: Config, catalog: Catalog, entry: CatalogEntry) -> str:
@@ -50,40 +83,262 @@ def read_crop(config: Config, catalog: Catalog, entry: CatalogEntry) -> Crop:
                      scale=config.data.scale)
 
 
-def _log(message: str) -> None:
-    print(message, file=sys.stderr, flush=True)
+# ---------------------------------------------------------------------------------------------
+# Fingerprints: what a crop's results depend on
 
 
-def build(config: Config, *, render_only: bool = False, crops: Sequence[str] | None = None) -> int:
+def code_version() -> str:
+    """sitegen's version and a hash of the analysis code, which alone decides per-crop results.
+
+    Hashing the source of ``sitegen/analysis`` rather than taking a git commit means that editing
+    the site's templates does not make every crop stale, while any change to the numerics does.
+    """
+    folder = Path(__file__).resolve().parent / "analysis"
+    digest = hashlib.sha256()
+    for path in sorted(folder.glob("*.py")):
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    return f"{__version__}+analysis.{digest.hexdigest()[:12]}"
+
+
+def _params_dict(config: Config) -> dict[str, Any]:
+    return dataclasses.asdict(config.analysis)
+
+
+def source_identity(entry: CatalogEntry, config: Config) -> dict[str, Any]:
+    """What identifies the crop's input: its source, and which classes and level are read."""
+    return {
+        "source": entry.source,
+        "dataset": entry.dataset,
+        "ecs_classes": list(config.data.ecs_classes),
+        "scale": config.data.scale,
+    }
+
+
+def crop_fingerprint(entry: CatalogEntry, config: Config, version: str | None = None) -> str:
+    """A hash of everything a crop's stored results depend on."""
+    text = json.dumps(
+        {"source": source_identity(entry, config), "params": _params_dict(config),
+         "code": version or code_version()},
+        sort_keys=True,
+    )
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+# ---------------------------------------------------------------------------------------------
+# The analysis stage
+
+
+@dataclass(frozen=True)
+class AnalysedCrop:
+    """One crop's analysis, ready to be written to the store (picklable, for worker processes)."""
+
+    entry: CatalogEntry
+    row: dict[str, Any]
+    arrays: dict[str, np.ndarray]
+    meshes: dict[str, bytes]
+    crop_meta: dict[str, Any]
+    seconds: float
+
+
+def analyze_entry(config: Config, catalog: Catalog, entry: CatalogEntry) -> AnalysedCrop:
+    """Read and analyse one crop; everything the store needs, nothing written yet."""
+    from .analysis import analyze_crop
+
+    start = time.perf_counter()
+    crop = read_crop(config, catalog, entry)
+    try:
+        result = analyze_crop(crop.cells, crop.ecs, crop.voxel_size_nm, offset_nm=crop.offset_nm,
+                              params=config.analysis)
+    except SitegenError as exc:
+        raise type(exc)(f"{entry.crop}: {exc}") from None
+    row: dict[str, Any] = {k: getattr(entry, k) for k in ROW_LABELS}
+    row.update(result.stats)
+    row["dataset"] = entry.dataset
+    arrays = {
+        "vertices": result.vertices_nm.astype(np.float32),
+        "faces": result.faces.astype(np.int32),
+        "curvature": result.curvature.astype(np.float32),
+        "curvature_robust": result.curvature_robust.astype(np.float32),
+        "protrusion": result.protrusion.astype(np.float32),
+        "gap": result.gap.astype(np.float32),
+        "patch": result.patch,
+        "curvature_kept": result.curvature_kept,
+        "gap_kept": result.gap_kept,
+        "ecs_facing": result.ecs_facing,
+    }
+    meshes: dict[str, bytes] = {}
+    crop_meta = {
+        "url": crop.url,
+        "shape": list(crop.shape),
+        "voxel_size_nm": list(crop.voxel_size_nm),
+        "offset_nm": list(crop.offset_nm),
+        "translation_nm": list(crop.translation_nm),
+        "zarr_format": crop.metadata.get("zarr_format"),
+        "ngff_version": crop.metadata.get("ngff_version"),
+        "ecs_classes_found": list(crop.metadata.get("ecs_classes", ())),
+        "cell_id": int(result.cell_id),
+        "cell_ids": [int(c) for c in np.unique(crop.cells) if c != 0],
+        "timings_s": {k: round(float(v), 4) for k, v in result.timings_s.items()},
+    }
+    return AnalysedCrop(entry, row, arrays, meshes, crop_meta, time.perf_counter() - start)
+
+
+def _analyze_job(args: tuple[Config, Catalog, CatalogEntry]) -> AnalysedCrop | CropOutcome:
+    config, catalog, entry = args
+    start = time.perf_counter()
+    try:
+        return analyze_entry(config, catalog, entry)
+    except SitegenError as exc:
+        return CropOutcome(entry.crop, False, str(exc), time.perf_counter() - start)
+
+
+def _is_fresh(store, entry: CatalogEntry, fingerprint: str, manifest: dict, rows: set[str]) -> bool:
+    recorded = manifest.get("crops", {}).get(entry.crop, {})
+    return (recorded.get("fingerprint") == fingerprint and entry.crop in rows
+            and store.crop_file(entry.crop, "mesh.npz").is_file())
+
+
+def _record(store, config: Config, done: AnalysedCrop, fingerprint: str, version: str) -> None:
+    from .store import crop_entry
+
+    crop = done.entry.crop
+    store.write_arrays(crop, done.arrays)
+    for name, data in done.meshes.items():
+        store.write_bytes(crop, name, data)
+    store.upsert_per_crop(pd.DataFrame([done.row]))
+    store.update_manifest(crop=crop, entry=crop_entry(
+        source=source_identity(done.entry, config), params=_params_dict(config),
+        code_version=version, fingerprint=fingerprint, seconds=round(done.seconds, 3),
+        crop=done.crop_meta,
+    ))
+
+
+def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEntry], store, *,
+                  workers: int = 1, force: bool = False) -> list[CropOutcome]:
+    """Analyse the stale crops among ``entries`` and write each to the store as it finishes."""
+    version = code_version()
+    manifest = store.read_manifest()
+    rows = set(store.read_per_crop()["crop"]) if store.has_per_crop() else set()
+    todo, outcomes = [], []
+    for entry in entries:
+        fp = crop_fingerprint(entry, config, version)
+        if not force and _is_fresh(store, entry, fp, manifest, rows):
+            outcomes.append(CropOutcome(entry.crop, True, "fresh"))
+        else:
+            todo.append((entry, fp))
+    _log(f"analysis: {len(todo)} stale crop(s), {len(entries) - len(todo)} fresh")
+    fingerprints = {e.crop: fp for e, fp in todo}
+    jobs = [(config, catalog, e) for e, _ in todo]
+
+    def handle(result: AnalysedCrop | CropOutcome) -> None:
+        if isinstance(result, CropOutcome):
+            outcomes.append(result)
+            _log(f"  {result.crop}: FAILED: {result.message}")
+            return
+        crop = result.entry.crop
+        try:
+            _record(store, config, result, fingerprints[crop], version)
+        except SitegenError as exc:
+            outcomes.append(CropOutcome(crop, False, str(exc), result.seconds))
+            _log(f"  {crop}: FAILED while storing: {exc}")
+            return
+        stats = result.row
+        outcomes.append(CropOutcome(crop, True, "analysed", result.seconds))
+        _log(f"  {crop}: cell {stats.get('cell_id')}, {stats.get('patch_faces')} patch faces, "
+             f"bd-clip {stats.get('gap_bounded_frac', float('nan')):.3f} ({result.seconds:.1f} s)")
+
+    if workers > 1 and len(jobs) > 1:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for result in pool.map(_analyze_job, jobs):
+                handle(result)
+    else:
+        for job in jobs:
+            handle(_analyze_job(job))
+    return outcomes
+
+
+def _measurements(config: Config, store) -> None:
+    """Keep the pipeline's own measured figures in the manifest, for the Methods page."""
+    from .analysis.calibration import measurement_figures
+
+    params = _params_dict(config)
+    version = code_version()
+    current = store.read_manifest().get("store", {}).get("measurements", {})
+    if current.get("params") == params and current.get("code_version") == version:
+        return
+    _log("measuring the pipeline's noise floor, thin-feature bias and smoothing scale ...")
+    figures = measurement_figures(config.analysis)
+    store.update_manifest(key="measurements", entry={
+        "params": params, "code_version": version,
+        "figures": {k: _jsonable(v) for k, v in figures.items()},
+    })
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+# ---------------------------------------------------------------------------------------------
+# Aggregation and rendering
+
+
+def aggregate(store) -> Any:
+    """Recompute every table from the store's per-crop rows and write them back."""
+    from .stats import build_tables
+
+    if not store.has_per_crop():
+        raise StoreError(f"{store.per_crop_path}: no per-crop table: nothing to aggregate "
+                         "(run a build without --render-only first)")
+    tables = build_tables(store.read_per_crop())
+    for name, table in tables.as_mapping().items():
+        store.write_table(name, table)
+    return tables
+
+
+def render(config: Config, store, catalog: Catalog | None) -> None:
+    """Render the site and the paper's generated files from the store alone."""
+    from .render.paper import render_paper
+    from .render.site import render_site
+
+    written = render_site(config, store, catalog, config.path("site"))
+    _log(f"site: {len(written)} files in {config.path('site')}")
+    written = render_paper(config, store, config.path("paper"))
+    _log(f"paper: {len(written)} files in {config.path('paper')}")
+
+
+def build(config: Config, *, render_only: bool = False, crops: Iterable[str] | None = None,
+          workers: int = 1, force: bool = False) -> int:
     """Run the build; returns the process exit status (0 when every crop went through)."""
+    from .store import Store
+
     catalog = load_catalog(config.path("catalog"))
-    entries = [e for e in catalog if not crops or e.crop in crops]
-    unknown = sorted(set(crops or ()) - {e.crop for e in catalog})
+    crops = list(crops or ())
+    unknown = sorted(set(crops) - {e.crop for e in catalog})
     if unknown:
         raise SitegenError(f"--crop names crop(s) not in {catalog.path}: {', '.join(unknown)}")
-    _log(f"catalog {catalog.path}: {len(catalog)} crops")
-    if render_only:
-        _log("render-only: the results store is read as it is; no crop is read or analysed.")
-        _log("aggregation and rendering are not implemented yet (issues 4, 5, 6); stopping here.")
-        return 0
+    entries = [e for e in catalog if not crops or e.crop in crops]
+    store = Store(config.path("results"))
+    _log(f"catalog {catalog.path}: {len(catalog)} crops; store {store.root}")
 
-    failures: list[CropFailure] = []
-    for entry in entries:
-        try:
-            crop = read_crop(config, catalog, entry)
-        except SitegenError as exc:
-            failures.append(CropFailure(entry.crop, str(exc)))
-            _log(f"  {entry.crop}: FAILED: {exc}")
-            continue
-        n_cells = int(np.count_nonzero(np.unique(crop.cells)))
-        _log(
-            f"  {entry.crop}: {entry.tissue} / {entry.prep}: read {crop.shape} voxels of "
-            f"{'x'.join(f'{v:g}' for v in crop.voxel_size_nm)} nm, ECS {crop.ecs.mean():.3f}, "
-            f"{n_cells} cells"
-        )
-    _log("analysis, aggregation and rendering are not implemented yet (issues 3-6); "
-         "the build stopped after reading the catalog's crops.")
-    if failures:
-        _log(f"{len(failures)} of {len(entries)} crops failed: {', '.join(f.crop for f in failures)}")
+    failed: list[CropOutcome] = []
+    if not render_only:
+        outcomes = analyse_stale(config, catalog, entries, store, workers=workers, force=force)
+        failed = [o for o in outcomes if not o.ok]
+        _measurements(config, store)
+    else:
+        _log("render-only: the store is taken as it is; no crop is read or analysed")
+
+    tables = aggregate(store)
+    _log(f"tables: {', '.join(tables.as_mapping())} ({tables.n_ungrouped} crops in no region group)")
+    render(config, store, catalog)
+    if failed:
+        _log(f"{len(failed)} of {len(entries)} crops failed: {', '.join(o.crop for o in failed)}")
         return 1
     return 0

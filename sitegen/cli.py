@@ -21,8 +21,6 @@ __all__ = ["main", "make_parser"]
 
 #: Exit status for "the tool could not do what was asked because of the input" (bad config, crop).
 EXIT_INPUT = 2
-#: Exit status for a verb that is not implemented yet (it says so; it never pretends to work).
-EXIT_NOT_IMPLEMENTED = 3
 
 
 def _common(parser: argparse.ArgumentParser) -> None:
@@ -57,6 +55,10 @@ def make_parser() -> argparse.ArgumentParser:
                        help="do not analyse: recompute the tables and render from the existing store")
     build.add_argument("--crop", action="append", metavar="CROP", dest="crops",
                        help="analyse only this crop (repeatable)")
+    build.add_argument("--workers", type=int, default=1, metavar="N",
+                       help="analyse crops in N local processes (default 1)")
+    build.add_argument("--force", action="store_true",
+                       help="re-analyse every crop, fresh or not")
 
     paper = verbs.add_parser(
         "paper", help="write LaTeX tables and number macros from the results store",
@@ -88,10 +90,16 @@ def _config(args: argparse.Namespace) -> Config:
     return config.with_paths(catalog=args.catalog, results=args.results, site=args.site)
 
 
-def _not_yet(verb: str, issue: int) -> int:
-    print(f"sitegen {verb}: not implemented yet (tracked in issue {issue}); nothing was written.",
-          file=sys.stderr)
-    return EXIT_NOT_IMPLEMENTED
+def _paper(config: Config, *, pdf: bool) -> int:
+    from .render.paper import compile_pdf, render_paper
+    from .store import Store
+
+    out = config.path("paper")
+    written = render_paper(config, Store(config.path("results")), out)
+    print(f"sitegen paper: wrote {len(written)} files to {out}", file=sys.stderr)
+    if pdf:
+        print(f"sitegen paper: compiled {compile_pdf(out)}", file=sys.stderr)
+    return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -101,13 +109,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.verb == "build":
             from .build import build
 
-            return build(config, render_only=args.render_only, crops=args.crops)
+            return build(config, render_only=args.render_only, crops=args.crops,
+                         workers=args.workers, force=args.force)
         if args.verb == "paper":
-            return _not_yet("paper", 6)
+            return _paper(config, pdf=args.pdf)
         if args.verb == "serve":
-            return _not_yet("serve", 5)
+            from .render.serve import serve
+
+            return serve(config, args.port)
         if args.verb == "check":
-            return _not_yet("check", 6)
+            from .check import run_check
+
+            return run_check(config)
     except SitegenError as exc:
         print(f"sitegen {args.verb}: error: {exc}", file=sys.stderr)
         return EXIT_INPUT

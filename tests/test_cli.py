@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from sitegen.cli import main
+from sitegen.store import Store
 
 ROOT = Path(__file__).resolve().parents[1]
 VERBS = ["build", "paper", "serve", "check"]
@@ -56,20 +57,19 @@ def test_build_reads_a_catalog_and_reports_a_bad_crop(tmp_path, capsys):
     cfg.write_text('[paths]\nphantom_cache = "cache"\n')
     status = main(["build", "--config", str(cfg), "--catalog", str(catalog)])
     err = capsys.readouterr().err
-    # The bad crop is named and skipped; the good one is still read (a non-zero exit says so).
+    # The bad crop is named and skipped; the good one still goes all the way through, and the
+    # non-zero exit says that not every crop made it.
     assert status == 1
     assert "crop2: FAILED:" in err and "no such crop" in err
-    assert "crop1: Liver / Chemical: read (16, 16, 16) voxels of 16x16x16 nm" in err
     assert (tmp_path / "cache" / "ph-1" / "ph-1.zarr" / "recon-1" / "labels" / "groundtruth"
             / "crop1").is_dir()
+    store = Store(tmp_path / "results")
+    assert list(store.read_per_crop()["crop"]) == ["crop1"]
+    assert set(store.read_manifest()["crops"]) == {"crop1"}
+    assert (tmp_path / "site" / "index.html").is_file()
+    assert (tmp_path / "paper" / "generated" / "numbers.tex").is_file()
 
 
 def test_unknown_crop_filter(tmp_path, capsys):
     assert main(["build", "--crop", "crop77"]) == 2
     assert "--crop names crop(s) not in" in capsys.readouterr().err
-
-
-@pytest.mark.parametrize("verb,issue", [("paper", 6), ("serve", 5), ("check", 6)])
-def test_unfinished_verbs_say_so(verb, issue, capsys):
-    assert main([verb]) == 3
-    assert f"not implemented yet (tracked in issue {issue})" in capsys.readouterr().err

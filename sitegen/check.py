@@ -1,0 +1,412 @@
+"""``sitegen check``: is what was published still what the store says?
+
+:func:`check` returns one line per problem (empty: all is well); :func:`run_check` prints them and
+gives the exit status. It looks at four things, each from files alone (it renders nothing):
+
+1. **Staleness.** ``site/`` and ``paper/generated/`` each hold a stamp (:mod:`sitegen.render.stamp`)
+   with the SHA-256 of every store file they were rendered from; a store file that changed,
+   appeared or disappeared since makes that output stale, and the line names the output and the
+   files. Content, not modification times, decides, so a copy or an identical rebuild is not
+   stale; an output without a stamp falls back to modification times.
+2. **Paper numbers.** Every macro of ``numbers.tex`` must equal ``fmt`` of the store value of its
+   quantity, recomputed now (:func:`sitegen.render.quantities.collect_quantities`).
+3. **Site numbers.** Every number the site marks with the sync attributes (``data-table`` /
+   ``data-key`` / ``data-column``, ``data-figure`` / ``data-field``, ``data-count-of``) must equal
+   the paper's macro of the same quantity, character for character; a marked number the paper has
+   no macro for must equal ``fmt`` of its store value.
+4. **Provenance.** The store's per-crop rows must be the catalog's crops with the catalog's labels,
+   and each crop's manifest entry must record the source, parameters and analysis code the build
+   would use now (the same identity :func:`sitegen.build.crop_fingerprint` hashes). A store
+   without per-crop manifest entries (the published table alone, for a render-only build) has no
+   recorded provenance: only its rows are checked.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from collections import defaultdict
+from dataclasses import dataclass
+from html.parser import HTMLParser
+from pathlib import Path
+from typing import Any, Mapping, TextIO
+
+from sitegen.catalog import load_catalog
+from sitegen.config import Config
+from sitegen.errors import SitegenError
+from sitegen.latex import escape_latex
+from sitegen.render.paper import NUMBERS_FILE, QUANTITIES_FILE, read_numbers
+from sitegen.render.quantities import FIGURES_PATH, TABLE_KEYS, collect_quantities, column_kind
+from sitegen.render.format import fmt
+from sitegen.render.stamp import changed_files, newer_than, read_stamp
+from sitegen.store import Store
+
+__all__ = ["check", "run_check", "site_numbers", "SiteNumber"]
+
+#: At most this many lines per kind of number mismatch; the rest are counted in one line.
+MAX_LINES = 20
+_LABELS = ("tissue", "prep", "region_group", "anatomy")
+
+
+def run_check(config: Config, *, out: TextIO = sys.stdout) -> int:
+    """Print :func:`check`'s problems, one a line; 0 when there is none, else 1."""
+    problems = check(config)
+    for line in problems:
+        print(line, file=out)
+    if not problems:
+        print("sitegen check: site, paper and store agree", file=out)
+    return 1 if problems else 0
+
+
+def check(config: Config) -> list[str]:
+    """Every disagreement between the store, the site, the paper and the catalog.
+
+    Parameters
+    ----------
+    config : Config
+        Gives the store (``[paths] results``), the site, the paper's generated folder, the catalog
+        and the analysis parameters.
+
+    Returns
+    -------
+    list of str
+        One line per problem, each naming the part concerned; empty when everything agrees.
+    """
+    store = Store(config.path("results"))
+    if not store.has_per_crop():
+        return [f"store {store.root}: no per-crop table ({store.per_crop_path.name}); run "
+                "`sitegen build` first"]
+    problems: list[str] = []
+    problems += _stale("site", config.path("site"), store)
+    problems += _stale("paper", config.path("paper"), store)
+    quantities, macros, numbers_problems = _paper_numbers(config, store)
+    problems += numbers_problems
+    problems += _site_problems(config, store, quantities, macros)
+    problems += _provenance(config, store)
+    return problems
+
+
+# ---------------------------------------------------------------------------------------------
+# 1. Staleness
+# ---------------------------------------------------------------------------------------------
+
+def _listing(names: list[str], limit: int = 6) -> str:
+    shown = ", ".join(names[:limit])
+    return shown + (f" and {len(names) - limit} more" if len(names) > limit else "")
+
+
+def _stale(what: str, folder: Path, store: Store) -> list[str]:
+    if not folder.is_dir() or not any(folder.iterdir()):
+        return [f"{what} {folder}: not rendered (run `sitegen build`)"]
+    stamp = read_stamp(folder)
+    if stamp is not None:
+        changed = changed_files(stamp, store)
+        if changed:
+            return [f"{what} {folder} is stale: the store changed since it was rendered "
+                    f"({_listing(changed)})"]
+        return []
+    newer = newer_than(folder, store)
+    if newer:
+        return [f"{what} {folder} is older than the store (no stamp; newer store files: "
+                f"{_listing(newer)})"]
+    return []
+
+
+# ---------------------------------------------------------------------------------------------
+# 2. Paper numbers
+# ---------------------------------------------------------------------------------------------
+
+def _capped(lines: list[str], what: str) -> list[str]:
+    if len(lines) <= MAX_LINES:
+        return lines
+    return lines[:MAX_LINES] + [f"... and {len(lines) - MAX_LINES} more {what}"]
+
+
+def _identity(q: Mapping[str, Any]) -> str:
+    if q.get("table"):
+        return f"{q['table']}[{q['key']}].{q['column']}"
+    if q.get("figure"):
+        return f"figure {q['figure']}"
+    return str(q.get("origin", ""))
+
+
+def _paper_numbers(config: Config, store: Store) -> tuple[list[dict], dict[str, str], list[str]]:
+    """(the generated quantities' records, numbers.tex's macros, problems)."""
+    folder = config.path("paper")
+    numbers = folder / NUMBERS_FILE
+    if not numbers.is_file():
+        return [], {}, ([f"paper {folder}: {NUMBERS_FILE} is missing (run `sitegen paper`)"]
+                        if folder.is_dir() else [])
+    macros = read_numbers(numbers)
+    try:
+        current = [q.to_json() for q in collect_quantities(store, config.analysis)]
+    except SitegenError as exc:
+        return [], macros, [f"paper {folder}: cannot recompute its numbers from the store: {exc}"]
+    mismatches = []
+    for q in current:
+        expected = escape_latex(q["text"])
+        if q["macro"] not in macros:
+            mismatches.append(f"paper {numbers}: \\{q['macro']} ({_identity(q)}) is missing")
+        elif macros[q["macro"]] != expected:
+            mismatches.append(f"paper {numbers}: \\{q['macro']} is '{macros[q['macro']]}', the "
+                              f"store gives '{expected}' ({_identity(q)})")
+    gone = sorted(set(macros) - {q["macro"] for q in current})
+    mismatches += [f"paper {numbers}: \\{name} is not a quantity of the store any more"
+                   for name in gone]
+    # The identities the paper was generated with (quantities.json) decide which site number a
+    # macro is compared with; without the file, today's identities stand in.
+    records = current
+    path = folder / QUANTITIES_FILE
+    if path.is_file():
+        try:
+            records = json.loads(path.read_text(encoding="utf-8"))["quantities"]
+        except (json.JSONDecodeError, KeyError, TypeError):
+            mismatches.append(f"paper {path}: not a readable quantities file")
+    return records, macros, _capped(mismatches, "paper numbers that differ from the store")
+
+
+# ---------------------------------------------------------------------------------------------
+# 3. Site numbers
+# ---------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SiteNumber:
+    """A number the site marks with the sync attributes.
+
+    Attributes
+    ----------
+    page : str
+        The page, relative to the site folder.
+    attrs : dict
+        Its ``data-*`` attributes.
+    text : str
+        Its text content, stripped.
+    """
+
+    page: str
+    attrs: Mapping[str, str]
+    text: str
+
+    def where(self) -> str:
+        a = self.attrs
+        if "data-table" in a:
+            return f"{a['data-table']}[{a.get('data-key', '')}].{a.get('data-column', '')}"
+        if "data-figure" in a:
+            field = a.get("data-field")
+            return f"figure {a['data-figure']}" + (f".{field}" if field else "")
+        return f"count of {a.get('data-count-of', '')}"
+
+
+_MARKERS = ("data-table", "data-figure", "data-count-of")
+
+
+class _Collector(HTMLParser):
+    """Collects the text of every element that carries one of the sync attributes."""
+
+    def __init__(self, page: str) -> None:
+        super().__init__(convert_charrefs=True)
+        self.page = page
+        self.open: list[tuple[str, dict[str, str], list[str]]] = []
+        self.found: list[SiteNumber] = []
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        values = {k: (v or "") for k, v in attrs}
+        if any(m in values for m in _MARKERS):
+            self.open.append((tag, {k: v for k, v in values.items() if k.startswith("data-")}, []))
+
+    def handle_data(self, data: str) -> None:
+        for _, _, parts in self.open:
+            parts.append(data)
+
+    def handle_endtag(self, tag: str) -> None:
+        for i in range(len(self.open) - 1, -1, -1):
+            if self.open[i][0] == tag:
+                _, attrs, parts = self.open.pop(i)
+                self.found.append(SiteNumber(self.page, attrs, "".join(parts).strip()))
+                return
+
+
+def site_numbers(site_dir: Path | str) -> list[SiteNumber]:
+    """Every marked number of every page of the site, in page order."""
+    site = Path(site_dir)
+    out: list[SiteNumber] = []
+    for path in sorted(site.rglob("*.html")):
+        collector = _Collector(path.relative_to(site).as_posix())
+        collector.feed(path.read_text(encoding="utf-8", errors="replace"))
+        collector.close()
+        out.extend(collector.found)
+    return out
+
+
+def _figure_path(attrs: Mapping[str, str]) -> tuple[str, ...]:
+    """The path under ``manifest["store"]`` that a data-figure span names."""
+    path = (attrs["data-figure"], *[p for p in attrs.get("data-field", "").split(".") if p])
+    # A bare figure key (no field) names one of the measurement figures.
+    return path if len(path) > 1 else (*FIGURES_PATH, path[0])
+
+
+def _store_text(store: Store, tables: dict, table: str, key: str, column: str) -> str | None:
+    """fmt of the store value at (table, key, column); None when the store has no such cell.
+
+    ``tables`` caches each table as {row key: row}, read once per check.
+    """
+    if table not in TABLE_KEYS:
+        return None
+    if table not in tables:
+        try:
+            frame = (store.read_per_crop() if table == "per_crop"
+                     else store.read_table(table))
+        except SitegenError:
+            frame = None
+        rows: dict[str, Any] | None = None
+        if frame is not None:
+            keyed = defaultdict(list)
+            for _, row in frame.iterrows():
+                keyed["|".join(str(row[k]) for k in TABLE_KEYS[table])].append(row)
+            # A key that two rows share identifies neither: it compares with nothing.
+            rows = {k: v[0] for k, v in keyed.items() if len(v) == 1}
+        tables[table] = rows
+    rows = tables[table]
+    row = rows.get(key) if rows is not None else None
+    if row is None or column not in row.index:
+        return None
+    return fmt(row[column], column_kind(column))
+
+
+def _site_problems(config: Config, store: Store, records: list[dict],
+                   macros: Mapping[str, str]) -> list[str]:
+    folder = config.path("site")
+    if not folder.is_dir():
+        return []
+    by_cell = {(q["table"], q["key"], q["column"]): q for q in records if q.get("table")}
+    by_figure = {(*FIGURES_PATH, q["figure"]): q for q in records if q.get("figure")}
+    by_count = {q["count_of"]: q for q in records if q.get("count_of")}
+    tables: dict = {}
+    lines = []
+    for number in site_numbers(folder):
+        a = number.attrs
+        if "data-table" in a:
+            q = by_cell.get((a["data-table"], a.get("data-key", ""), a.get("data-column", "")))
+        elif "data-figure" in a:
+            q = by_figure.get(_figure_path(a))
+        else:
+            q = by_count.get(a.get("data-count-of", ""))
+        if q is not None and q["macro"] in macros:
+            macro_text = macros[q["macro"]]
+            if escape_latex(number.text) != macro_text:
+                lines.append(f"site {number.page}: {number.where()} shows '{number.text}', the "
+                             f"paper's \\{q['macro']} is '{macro_text}'")
+            continue
+        if "data-table" in a:
+            try:
+                expected = _store_text(store, tables, a["data-table"], a.get("data-key", ""),
+                                       a.get("data-column", ""))
+            except KeyError:
+                continue  # a column without a declared kind: nothing to compare it with
+            if expected is None:
+                lines.append(f"site {number.page}: {number.where()} shows '{number.text}', but the "
+                             "store has no such value")
+            elif expected != number.text:
+                lines.append(f"site {number.page}: {number.where()} shows '{number.text}', the "
+                             f"store gives '{expected}'")
+    return _capped(lines, "site numbers that differ")
+
+
+# ---------------------------------------------------------------------------------------------
+# 4. Provenance: store rows and manifest against the catalog and the parameters
+# ---------------------------------------------------------------------------------------------
+
+def _flat(value: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(value, Mapping):
+        out: dict[str, Any] = {}
+        for k, v in value.items():
+            out.update(_flat(v, f"{prefix}{k}."))
+        return out
+    return {prefix.rstrip("."): value}
+
+
+def _differences(recorded: Any, current: Any, prefix: str) -> list[tuple[str, str, str]]:
+    """(field, recorded, current) for each field where two (nested) records differ."""
+    then, now = _flat(recorded, prefix), _flat(current, prefix)
+    out = []
+    for name in sorted(set(then) | set(now)):
+        if then.get(name, "<absent>") != now.get(name, "<absent>"):
+            out.append((name, json.dumps(then.get(name, "<absent>")),
+                        json.dumps(now.get(name, "<absent>"))))
+    return out
+
+
+def _provenance(config: Config, store: Store) -> list[str]:
+    try:
+        catalog = load_catalog(config.path("catalog"))
+        per_crop = store.read_per_crop()
+        manifest = store.read_manifest()
+    except SitegenError as exc:
+        return [f"provenance: {exc}"]
+    lines = []
+    rows = {str(r["crop"]): r for _, r in per_crop.iterrows()}
+    listed = {e.crop for e in catalog}
+    missing = [e.crop for e in catalog if e.crop not in rows]
+    extra = sorted(set(rows) - listed)
+    if missing:
+        lines.append(f"store {store.root}: {len(missing)} catalog crop(s) have no row "
+                     f"({_listing(missing)}); catalog {catalog.path}")
+    if extra:
+        lines.append(f"store {store.root}: {len(extra)} crop(s) are not in the catalog "
+                     f"{catalog.path} ({_listing(extra)})")
+    for entry in catalog:
+        row = rows.get(entry.crop)
+        if row is None:
+            continue
+        for label in _LABELS:
+            if label in row.index and str(row[label]) != getattr(entry, label):
+                lines.append(f"store {store.root}: crop {entry.crop} has {label} '{row[label]}', "
+                             f"the catalog says '{getattr(entry, label)}'")
+    lines += _manifest_problems(config, catalog, manifest, set(rows), store)
+    return lines
+
+
+def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], rows: set[str],
+                       store: Store) -> list[str]:
+    recorded = manifest.get("crops", {})
+    if not recorded:
+        return []  # the published table alone: no provenance recorded, nothing to compare
+    # The build's own notion of a crop's inputs, so that check and build agree on freshness.
+    from sitegen.build import code_version, source_identity
+
+    params = dataclasses.asdict(config.analysis)
+    version = code_version()
+    grouped: dict[tuple[str, str, str], list[str]] = defaultdict(list)
+    lines = []
+    unrecorded = [e.crop for e in catalog if e.crop in rows and e.crop not in recorded]
+    if unrecorded:
+        lines.append(f"manifest {store.manifest_path}: no entry for {len(unrecorded)} crop(s) "
+                     f"({_listing(unrecorded)})")
+    for entry in catalog:
+        got = recorded.get(entry.crop)
+        if got is None:
+            continue
+        diffs = (_differences(got.get("source"), source_identity(entry, config), "source.")
+                 + _differences(got.get("params"), params, "analysis."))
+        if got.get("code_version") != version:
+            diffs.append(("code_version", json.dumps(got.get("code_version")), json.dumps(version)))
+        for diff in diffs:
+            grouped[diff].append(entry.crop)
+    for (name, then, now), crops in sorted(grouped.items()):
+        lines.append(f"manifest {store.manifest_path}: {len(crops)} crop(s) were computed with "
+                     f"{name} = {then}, the catalog and configuration now give {now} "
+                     f"({_listing(crops)}); rebuild them")
+    orphans = sorted(set(recorded) - {e.crop for e in catalog})
+    if orphans:
+        lines.append(f"manifest {store.manifest_path}: entries for crop(s) not in the catalog "
+                     f"({_listing(orphans)})")
+    measured = manifest.get("store", {}).get(FIGURES_PATH[0])
+    if isinstance(measured, Mapping):
+        for name, then, now in _differences(measured.get("params"), params, "analysis."):
+            lines.append(f"manifest {store.manifest_path}: the measurement figures were computed "
+                         f"with {name} = {then}, the configuration now gives {now}")
+        if "code_version" in measured and measured["code_version"] != version:
+            lines.append(f"manifest {store.manifest_path}: the measurement figures were computed "
+                         f"by analysis code {measured['code_version']}, the code is now {version}")
+    return lines

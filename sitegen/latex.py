@@ -1,0 +1,62 @@
+"""LaTeX escaping of free text (catalog anatomy, tissue and region names) for the paper.
+
+Every text that comes from a catalog or a store's label column passes through :func:`escape_latex`
+before it reaches a ``.tex`` file, so that a region called ``PCT S1 & S2 (50% brush_border)`` prints
+as written instead of breaking the compile. Numbers never come here: they are formatted by
+:func:`sitegen.render.format.fmt` and are plain ASCII digits, '.', '-' and 'n/a'.
+
+The replacements assume the T1 font encoding (``\\usepackage[T1]{fontenc}``, which the wrapper and
+any modern manuscript load), where ``<``, ``>`` and ``|`` print as themselves; under the old OT1
+encoding they would print as other glyphs.
+"""
+
+from __future__ import annotations
+
+__all__ = ["escape_latex", "LATEX_SPECIALS"]
+
+#: Each LaTeX special character and what is written instead. The braces after the text commands
+#: end the control word, so ``\textasciitilde{}a`` never reads as a longer command name and a
+#: following space is kept.
+LATEX_SPECIALS: dict[str, str] = {
+    "\\": r"\textbackslash{}",
+    "{": r"\{",
+    "}": r"\}",
+    "&": r"\&",
+    "%": r"\%",
+    "$": r"\$",
+    "#": r"\#",
+    "_": r"\_",
+    "~": r"\textasciitilde{}",
+    "^": r"\textasciicircum{}",
+}
+
+
+def escape_latex(text: str) -> str:
+    """Return ``text`` as LaTeX source that typesets exactly ``text``.
+
+    Parameters
+    ----------
+    text : str
+        Free text, e.g. a catalog's anatomy field. Line breaks and tabs become single spaces (a
+        blank line would start a new paragraph inside a table cell).
+
+    Returns
+    -------
+    str
+        The text with each of ``\\ { } & % $ # _ ~ ^`` replaced as in :data:`LATEX_SPECIALS`.
+
+    Examples
+    --------
+    >>> escape_latex("50% of a_b & {c}")
+    '50\\\\% of a\\\\_b \\\\& \\\\{c\\\\}'
+    """
+    if not isinstance(text, str):
+        raise TypeError(f"escape_latex needs a str, got {type(text).__name__}")
+    # One pass character by character: replacing in sequence would escape the backslashes and
+    # braces that earlier replacements wrote.
+    out = []
+    for char in text:
+        if char in "\r\n\t":
+            char = " "
+        out.append(LATEX_SPECIALS.get(char, char))
+    return "".join(out)

@@ -1,0 +1,217 @@
+"""The site's figures (matplotlib; SVG for the page, PNG for download), each with alt text.
+
+* ``strip``: per tissue, one dot per crop, Chemical against Rapid HPF, of signed median
+  curvature, median |d| and the protrusion fraction (SPEC section 2).
+* ``cliffs_delta``: the Cliff's delta matrix, matched region groups by metric, warm = Chemical
+  higher, each cell annotated with delta and its 95% interval.
+* ``region_matched``: per matched region group, the Chemical and HPF medians with their
+  interquartile ranges, one panel per summarised metric.
+
+Every number drawn as text goes through :func:`sitegen.render.format.fmt`. Output is made
+reproducible (no date in the SVG metadata, a fixed hash salt) so an unchanged store rebuilds
+byte-identical figures.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # no display here; must precede pyplot
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from sitegen.render.format import fmt, kind_of  # noqa: E402
+from sitegen.schema import PER_CROP_COLUMNS, SUMMARY_COLUMNS  # noqa: E402
+from sitegen.stats import PREP_CHEMICAL, PREP_HPF  # noqa: E402
+
+__all__ = ["Figure", "render_figures", "PREP_COLOURS"]
+
+matplotlib.rcParams["svg.hashsalt"] = "sitegen"
+PREP_COLOURS = {PREP_CHEMICAL: "#c0392b", PREP_HPF: "#2471a3"}
+
+STRIP_METRICS = (
+    ("curvature_p50_nm-1", "median H (1/nm)"),
+    ("abs_deviation_p50_nm", "median |d| (nm)"),
+    ("frac_protrusion", "protrusion fraction"),
+)
+METRIC_LABELS = {
+    "abs_curvature_p50_nm-1": "|H| (1/nm)",
+    "abs_deviation_p50_nm": "|d| (nm)",
+    "gap_p50_nm": "g (nm)",
+    "frac_convex": "convex fraction",
+    "frac_protrusion": "protrusion fraction",
+    "gap_bounded_frac": "bd-clip",
+}
+
+
+@dataclass(frozen=True)
+class Figure:
+    """One rendered figure: its key, title, alt text and site paths of the SVG and the PNG."""
+
+    key: str
+    title: str
+    alt: str
+    caption: str
+    svg: str
+    png: str
+
+
+def _save(fig, out_dir: Path, key: str, prefix: str = "figures") -> tuple[str, str]:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_dir / f"{key}.svg", metadata={"Date": None}, bbox_inches="tight")
+    fig.savefig(out_dir / f"{key}.png", dpi=130, metadata={"Software": None}, bbox_inches="tight")
+    plt.close(fig)
+    return f"{prefix}/{key}.svg", f"{prefix}/{key}.png"
+
+
+def _strip(per_crop: pd.DataFrame, out_dir: Path) -> Figure:
+    tissues = sorted(set(per_crop["tissue"]))
+    fig, axes = plt.subplots(len(STRIP_METRICS), len(tissues), squeeze=False,
+                             figsize=(2.2 * len(tissues) + 1, 2.1 * len(STRIP_METRICS)))
+    rng = np.random.default_rng(0)  # fixed jitter: the figure must not change between builds
+    for col, tissue in enumerate(tissues):
+        sub = per_crop[per_crop["tissue"] == tissue]
+        for row, (column, label) in enumerate(STRIP_METRICS):
+            ax = axes[row][col]
+            for i, prep in enumerate((PREP_CHEMICAL, PREP_HPF)):
+                values = sub.loc[sub["prep"] == prep, column].to_numpy(dtype=float)
+                values = values[np.isfinite(values)]
+                x = i + rng.uniform(-0.12, 0.12, size=len(values))
+                ax.plot(x, values, "o", ms=4, alpha=0.8, color=PREP_COLOURS[prep])
+                if len(values):
+                    ax.hlines(np.median(values), i - 0.25, i + 0.25, color="k", lw=1.2)
+            if column.startswith("curvature"):
+                ax.axhline(0.0, color="0.6", lw=0.6, ls=":")
+            ax.set_xticks([0, 1], ["Chem", "HPF"])
+            ax.set_xlim(-0.6, 1.6)
+            if row == 0:
+                ax.set_title(tissue)
+            if col == 0:
+                ax.set_ylabel(label)
+    fig.tight_layout()
+    svg, png = _save(fig, out_dir, "strip")
+    counts = ", ".join(
+        f"{t} {fmt(int(((per_crop['tissue'] == t) & (per_crop['prep'] == PREP_CHEMICAL)).sum()), 'count')}"
+        f" Chemical / {fmt(int(((per_crop['tissue'] == t) & (per_crop['prep'] == PREP_HPF)).sum()), 'count')}"
+        " HPF" for t in tissues)
+    alt = ("Strip plots, one column per tissue and one row per metric (median signed curvature H, "
+           "median |d|, protrusion fraction); each dot is one crop, red Chemical, blue Rapid HPF, "
+           f"black bars the medians. Crops per tissue: {counts}.")
+    return Figure("strip", "Per-crop values by tissue and preparation", alt,
+                  "One dot per crop; black bars are medians across crops.", svg, png)
+
+
+def _delta_matrix(effects: pd.DataFrame, out_dir: Path) -> Figure:
+    metrics = list(dict.fromkeys(effects["metric"])) or ["H", "d", "g"]
+    groups = list(dict.fromkeys(zip(effects["tissue"], effects["region_group"])))
+    grid = np.full((max(len(groups), 1), len(metrics)), np.nan)
+    fig, ax = plt.subplots(figsize=(1.6 * len(metrics) + 3.2, 0.55 * max(len(groups), 1) + 1.4))
+    for _, row in effects.iterrows():
+        i = groups.index((row["tissue"], row["region_group"]))
+        j = metrics.index(row["metric"])
+        grid[i, j] = row["cliffs_delta"]
+        interval = (f"[{fmt(row['ci95_lo'], 'delta')}, {fmt(row['ci95_hi'], 'delta')}]"
+                    if np.isfinite(row["ci95_lo"]) and np.isfinite(row["ci95_hi"]) else "(n < 2)")
+        text = f"{fmt(row['cliffs_delta'], 'delta')}\n{interval}"
+        ax.text(j, i, text, ha="center", va="center", fontsize=7,
+                color="white" if abs(row["cliffs_delta"]) > 0.6 else "black")
+    image = ax.imshow(grid, cmap="RdBu_r", vmin=-1, vmax=1, aspect="auto")
+    ax.set_xticks(range(len(metrics)), [f"|{m}|" if m in ("H", "d") else m for m in metrics])
+    if groups:
+        ax.set_yticks(range(len(groups)), [f"{t}: {g}" for t, g in groups])
+    else:
+        # No region group holds both preps: an empty matrix that says so, not a crash.
+        ax.set_yticks([])
+        ax.text(len(metrics) / 2 - 0.5, 0, "no matched region groups", ha="center", va="center")
+    fig.colorbar(image, ax=ax, label="Cliff's delta (warm = Chemical higher)", shrink=0.8)
+    fig.tight_layout()
+    svg, png = _save(fig, out_dir, "cliffs_delta")
+    alt = (f"Heat map of Cliff's delta, Chemical against Rapid HPF, for {len(groups)} matched region "
+           f"groups (rows) and {len(metrics)} metrics (columns); red means Chemical higher, blue "
+           "HPF higher; each cell states delta and its 95% interval.")
+    return Figure("cliffs_delta", "Effect sizes: Cliff's delta, Chemical vs HPF", alt,
+                  "Each cell: delta and [95% interval]; the Results page has the same numbers.",
+                  svg, png)
+
+
+def _region_panel(matched: pd.DataFrame, out_dir: Path) -> Figure:
+    groups = list(dict.fromkeys(zip(matched["tissue"], matched["region_group"])))
+    ncol = 3
+    nrow = int(np.ceil(len(SUMMARY_COLUMNS) / ncol))
+    fig, axes = plt.subplots(nrow, ncol, squeeze=False,
+                             figsize=(4.2 * ncol, 0.32 * max(len(groups), 1) * nrow + 1.8 * nrow))
+    y = np.arange(len(groups))
+    for k, column in enumerate(SUMMARY_COLUMNS):
+        ax = axes[k // ncol][k % ncol]
+        for shift, prep in ((-0.15, PREP_CHEMICAL), (0.15, PREP_HPF)):
+            sub = matched[matched["prep"] == prep].set_index(["tissue", "region_group"])
+            med = np.array([sub.loc[g, f"{column}_median"] if g in sub.index else np.nan for g in groups])
+            lo = np.array([sub.loc[g, f"{column}_iqr_lo"] if g in sub.index else np.nan for g in groups])
+            hi = np.array([sub.loc[g, f"{column}_iqr_hi"] if g in sub.index else np.nan for g in groups])
+            ax.errorbar(med, y + shift, xerr=[med - lo, hi - med], fmt="o", ms=4, capsize=2,
+                        color=PREP_COLOURS[prep], label=prep)
+        ax.set_yticks(y, [f"{t}: {g}" for t, g in groups] if k % ncol == 0 else [""] * len(groups))
+        ax.set_xlabel(METRIC_LABELS.get(column, column))
+        ax.invert_yaxis()
+    for k in range(len(SUMMARY_COLUMNS), nrow * ncol):
+        axes[k // ncol][k % ncol].axis("off")
+    axes[0][0].legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    svg, png = _save(fig, out_dir, "region_matched")
+    alt = (f"Dot-and-whisker panels, one per metric ({', '.join(METRIC_LABELS[c] for c in SUMMARY_COLUMNS)}), "
+           f"for {len(groups)} matched region groups: the median across crops (dot) and the "
+           "interquartile range (whiskers), red Chemical and blue Rapid HPF.")
+    return Figure("region_matched", "Region-matched comparison across the metric suite", alt,
+                  "Medians across crops with [Q1, Q3]; only region groups holding both preparations.",
+                  svg, png)
+
+
+def render_figures(per_crop: pd.DataFrame, region_matched: pd.DataFrame,
+                   effect_sizes: pd.DataFrame, out_dir: Path) -> list[Figure]:
+    """Draw every figure into ``out_dir`` (the site's ``figures/`` folder)."""
+    # kind_of is consulted so that a metric without a declared display kind fails here, loudly.
+    for column, _ in STRIP_METRICS:
+        kind_of(column)
+        PER_CROP_COLUMNS[column]
+    return [_strip(per_crop, out_dir), _delta_matrix(effect_sizes, out_dir),
+            _region_panel(region_matched, out_dir)]
+
+
+HIST_CHANNELS = (
+    ("curvature", "H (1/nm)"),
+    ("protrusion", "d (nm)"),
+    ("gap", "g (nm)"),
+)
+
+
+def crop_histograms(values: dict, out_dir: Path, crop: str) -> Figure | None:
+    """Histograms of one crop's per-vertex H, d and g over its patch (NaN = dropped, left out).
+
+    Returns None when the crop has no per-vertex values in the store.
+    """
+    present = [(k, label) for k, label in HIST_CHANNELS
+               if k in values and np.isfinite(np.asarray(values[k], float)).any()]
+    if not present:
+        return None
+    fig, axes = plt.subplots(1, len(present), figsize=(3.0 * len(present), 2.3), squeeze=False)
+    counts = []
+    for ax, (name, label) in zip(axes[0], present):
+        v = np.asarray(values[name], float)
+        v = v[np.isfinite(v)]
+        counts.append(f"{label.split(' ')[0]} {fmt(len(v), 'count')} vertices")
+        ax.hist(v, bins=40, color="#5d6d7e")
+        if name != "gap":
+            ax.axvline(0.0, color="#c0392b", lw=0.8)
+        ax.set_xlabel(label)
+    axes[0][0].set_ylabel("vertices")
+    fig.tight_layout()
+    svg, png = _save(fig, out_dir, f"{crop}-histograms", prefix="crops")
+    alt = (f"Histograms of the per-vertex channels of crop {crop} over its ECS-facing patch "
+           f"({'; '.join(counts)}); vertices a channel dropped are left out.")
+    return Figure(f"{crop}-histograms", f"{crop}: per-vertex distributions", alt,
+                  "Per-vertex values over the patch (decimated meshes are not used here).",
+                  svg, png)

@@ -1,0 +1,205 @@
+"""The gallery's per-crop assets and card data: GLBs, posters, colour ranges, Neuroglancer links.
+
+For each crop of the catalog that the per-crop table holds:
+
+* the colour range of each channel, from the crop's own store row: curvature and protrusion
+  symmetric about zero at the crop's 90th percentile of |H| / |d| (``abs_curvature_p90_nm-1``,
+  ``abs_deviation_p90_nm``), so the scale covers nine vertices in ten and keeps the sign readable;
+  gap over the crop's adaptive range (``gap_clim_lo_nm`` .. ``gap_clim_hi_nm``; a store without
+  them, such as the published table, uses ``gap_p10_nm`` .. ``gap_p90_nm``). A range that collapses
+  to a point (a crop whose every gap is one voxel) is widened upward by one working voxel, so the
+  colour bar still has two distinct ends;
+* where the store holds the crop's mesh (``crops/<crop>/mesh.npz``): the patch mesh decimated to
+  :data:`sitegen.render.glb.FACE_BUDGET` faces, one GLB per channel and a poster PNG;
+* the Neuroglancer link (:mod:`sitegen.render.neuroglancer`) and, where the store has meshes,
+  the precomputed mesh folder it points to.
+
+Nothing here rounds a number: ranges stay raw and the templates format them with the one
+formatter.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from sitegen.errors import StoreError
+from sitegen.render import glb, neuroglancer as ng
+from sitegen.render.posters import poster_png
+
+__all__ = ["ChannelAsset", "CropAssets", "channel_range", "build_crop_assets", "RANGE_COLUMNS"]
+
+#: Store columns each channel's colour range is read from: (lo column or None for -hi, hi column).
+RANGE_COLUMNS: dict[str, tuple[tuple[str | None, str], ...]] = {
+    "curvature": ((None, "abs_curvature_p90_nm-1"),),
+    "protrusion": ((None, "abs_deviation_p90_nm"),),
+    "gap": (("gap_clim_lo_nm", "gap_clim_hi_nm"), ("gap_p10_nm", "gap_p90_nm")),
+}
+
+
+@dataclass(frozen=True)
+class ChannelAsset:
+    """One channel of one crop: the range (raw store values) and, if meshed, its files.
+
+    ``lo_column`` is None for a symmetric range (lo = -hi).
+    """
+
+    name: str
+    label: str
+    cmap: str
+    lo: float
+    hi: float
+    lo_column: str | None
+    hi_column: str
+    widened: bool
+    glb: str | None = None
+    poster: str | None = None
+    n_faces: int = 0
+    glb_bytes: int = 0
+
+
+@dataclass(frozen=True)
+class CropAssets:
+    """Everything a gallery card and a crop page need besides the store row."""
+
+    crop: str
+    channels: Mapping[str, ChannelAsset]
+    neuroglancer_url: str
+    mesh_folder: str | None
+    files: tuple[Path, ...] = field(default_factory=tuple)
+
+    @property
+    def has_mesh(self) -> bool:
+        return any(c.glb for c in self.channels.values())
+
+    @property
+    def glb_total_bytes(self) -> int:
+        return sum(c.glb_bytes for c in self.channels.values())
+
+
+def _value(row: Mapping[str, Any], column: str) -> float:
+    value = row.get(column)
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return math.nan
+    return number
+
+
+def channel_range(row: Mapping[str, Any], name: str) -> tuple[float, float, str | None, str, bool]:
+    """(lo, hi, lo column, hi column, widened) of channel ``name`` for one per-crop row.
+
+    lo and hi are NaN when the row holds no finite value for any of the channel's range columns.
+    """
+    for lo_col, hi_col in RANGE_COLUMNS[name]:
+        hi = _value(row, hi_col)
+        lo = -hi if lo_col is None else _value(row, lo_col)
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            continue
+        widened = False
+        if hi <= lo:
+            step = _value(row, "voxel_nm")
+            step = step if math.isfinite(step) and step > 0 else 1.0
+            if lo_col is None:
+                # |H| or |d| p90 of zero: a flat crop; give the scale the smallest visible span.
+                hi = abs(hi) + (1e-4 if name == "curvature" else 0.01)
+                lo = -hi
+            else:
+                hi = lo + step
+            widened = True
+        return lo, hi, lo_col, hi_col, widened
+    # No value at all (e.g. every gap vertex boundary-uncertain): the channel is drawn grey and
+    # its colour bar says n/a, rather than inventing a range.
+    lo_col, hi_col = RANGE_COLUMNS[name][0]
+    return math.nan, math.nan, lo_col, hi_col, False
+
+
+def _cell_meshes(store, crop: str, arrays: Mapping[str, np.ndarray], cell_id: int | None):
+    meshes: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    if cell_id is not None and "vertices" in arrays and "faces" in arrays:
+        meshes[int(cell_id)] = (arrays["vertices"], arrays["faces"])
+    # Other cells' meshes, where the analysis stored them: crops/<crop>/cells.npz with
+    # vertices_<id> / faces_<id>.
+    try:
+        others = store.read_arrays(crop, name="cells")
+    except StoreError:
+        others = {}
+    for key in others:
+        if key.startswith("vertices_") and f"faces_{key[9:]}" in others:
+            meshes[int(key[9:])] = (others[key], others[f"faces_{key[9:]}"])
+    return meshes
+
+
+def build_crop_assets(*, store, entry, row: Mapping[str, Any], manifest_entry: Mapping[str, Any] | None,
+                      out_dir: Path, site_base_url: str, face_budget: int = glb.FACE_BUDGET) -> CropAssets:
+    """Write one crop's GLBs, poster and Neuroglancer meshes under ``out_dir`` (the site root).
+
+    Parameters
+    ----------
+    store : sitegen.store.Store
+    entry : sitegen.catalog.CatalogEntry
+    row : mapping
+        The crop's per-crop row.
+    manifest_entry : mapping or None
+        ``manifest["crops"][crop]`` (geometry for the Neuroglancer link).
+    out_dir : Path
+        The site root being written.
+    site_base_url : str
+        Absolute URL of the site root, for the precomputed mesh source of the link.
+    """
+    crop = entry.crop
+    ranges = {name: channel_range(row, name) for name in glb.CHANNELS}
+    try:
+        arrays = store.read_arrays(crop)
+    except StoreError:
+        arrays = None
+    files: list[Path] = []
+    channels: dict[str, ChannelAsset] = {}
+    mesh_folder = None
+    mesh_ids: tuple[int, ...] = ()
+    if arrays is not None and "vertices" in arrays and "faces" in arrays:
+        vertices, faces, values = glb.patch_mesh(arrays)
+        vertices, faces, values = glb.decimate(vertices, faces, values, max_faces=face_budget)
+        gallery_dir = out_dir / "gallery" / crop
+        gallery_dir.mkdir(parents=True, exist_ok=True)
+        for name, style in glb.CHANNELS.items():
+            lo, hi, lo_col, hi_col, widened = ranges[name]
+            v = values.get(name, np.full(len(vertices), np.nan))
+            if math.isfinite(lo) and math.isfinite(hi):
+                colours = glb.channel_colors(v, style, lo, hi)
+            else:
+                colours = np.tile(np.asarray(glb.NEUTRAL_SRGB), (len(vertices), 1))
+            data = glb.glb_bytes(vertices, faces, colours)
+            path = gallery_dir / f"{name}.glb"
+            path.write_bytes(data)
+            poster = gallery_dir / f"{name}.png"
+            poster.write_bytes(poster_png(vertices, faces, colours))
+            files += [path, poster]
+            channels[name] = ChannelAsset(name, style.label, style.cmap, lo, hi, lo_col, hi_col,
+                                          widened, glb=f"gallery/{crop}/{name}.glb",
+                                          poster=f"gallery/{crop}/{name}.png",
+                                          n_faces=int(len(faces)), glb_bytes=len(data))
+        cell_id = row.get("cell_id")
+        try:
+            cell_id = int(cell_id) if cell_id is not None and not (isinstance(cell_id, float)
+                                                                    and math.isnan(cell_id)) else 1
+        except (TypeError, ValueError):
+            cell_id = 1
+        meshes = _cell_meshes(store, crop, arrays, cell_id)
+        mesh_folder = f"neuroglancer/{crop}"
+        files += ng.write_precomputed_meshes(out_dir / mesh_folder, meshes)
+        mesh_ids = tuple(sorted(meshes))
+    else:
+        for name, style in glb.CHANNELS.items():
+            lo, hi, lo_col, hi_col, widened = ranges[name]
+            channels[name] = ChannelAsset(name, style.label, style.cmap, lo, hi, lo_col, hi_col, widened)
+    geometry = ng.crop_geometry(manifest_entry)
+    link = ng.crop_link(dataset=entry.dataset, source=entry.source, geometry=geometry,
+                        mesh_url=(site_base_url.rstrip("/") + "/" + mesh_folder) if mesh_folder else None,
+                        mesh_ids=mesh_ids)
+    return CropAssets(crop=crop, channels=channels, neuroglancer_url=link, mesh_folder=mesh_folder,
+                      files=tuple(files))

@@ -1,0 +1,199 @@
+"""Neuroglancer links of the gallery, and the precomputed meshes the site hosts for them.
+
+Every link is built with the ``neuroglancer`` package (:class:`neuroglancer.ViewerState`,
+:func:`neuroglancer.to_url`), never by string pasting, and tests read it back with
+:func:`neuroglancer.parse_url`.
+
+What a link shows
+-----------------
+Dimensions ``z, y, x`` in nm (scale 1 nm, the axis order of the whole project), centred on the
+crop: ``position = offset + extent / 2`` with ``offset`` the corner of voxel 0 (the OME-NGFF
+translation minus half a voxel) and ``extent = shape * voxel size``. Layers:
+
+``em``
+    For a crop of the CellMap bucket: its dataset's EM,
+    ``zarr://s3://janelia-cosem-datasets/<dataset>/<dataset>.zarr/recon-1/em/fibsem-uint8``.
+``ecs``
+    The crop's ECS mask, ``zarr://<crop group>/ecs``.
+``cells``
+    The crop's cell instance labels, ``zarr://<crop group>/cell``, with every cell id of the crop
+    selected, so Neuroglancer shows all of them; plus, where the store holds meshes, a second
+    source ``precomputed://<site>/neuroglancer/<crop>`` with those meshes (the bucket's ground
+    truth crops carry no meshes of their own). A phantom crop has no bucket sources: its link
+    holds the site's meshes only.
+
+Where the crop's geometry comes from
+------------------------------------
+:func:`crop_geometry` reads the store manifest's entry of the crop (``manifest["crops"][crop]``),
+from its ``crop`` mapping (what ``sitegen build`` records), its ``source`` mapping or the entry
+itself: ``voxel_size_nm`` (z, y, x), ``translation_nm``
+(OME-NGFF: centre of voxel 0) or ``offset_nm`` (corner of voxel 0), ``shape`` (voxels, z, y, x)
+and ``cell_ids``. Without them the link has no position (Neuroglancer then centres on the data)
+and selects no segment; nothing is guessed.
+
+Meshes are written in Neuroglancer's legacy precomputed mesh format: ``info`` =
+``{"@type": "neuroglancer_legacy_mesh"}``, per segment a manifest ``<id>:0`` listing one fragment,
+and the fragment: uint32 vertex count, float32 x, y, z vertices in nm, uint32 triangle indices,
+all little-endian.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import neuroglancer
+import numpy as np
+
+__all__ = [
+    "NEUROGLANCER_APP", "BUCKET", "CropGeometry", "crop_geometry", "bucket_crop", "em_source",
+    "crop_link", "write_precomputed_meshes", "read_legacy_fragment",
+]
+
+NEUROGLANCER_APP = "https://neuroglancer-demo.appspot.com/"
+BUCKET = "janelia-cosem-datasets"
+_BUCKET_PREFIXES = (f"s3://{BUCKET}/", f"https://{BUCKET}.s3.amazonaws.com/",
+                    f"http://{BUCKET}.s3.amazonaws.com/")
+EM_ARRAY = "recon-1/em/fibsem-uint8"
+
+
+@dataclass(frozen=True)
+class CropGeometry:
+    """Where a crop lies in its dataset (nm, z, y, x) and which cells it holds.
+
+    Attributes
+    ----------
+    offset_nm : (3,) float or None
+        Corner of voxel 0.
+    voxel_size_nm : (3,) float or None
+    shape : (3,) int or None
+        Voxels along z, y, x.
+    cell_ids : tuple of int
+        Instance ids present (empty when unknown).
+    """
+
+    offset_nm: tuple[float, float, float] | None
+    voxel_size_nm: tuple[float, float, float] | None
+    shape: tuple[int, int, int] | None
+    cell_ids: tuple[int, ...] = ()
+
+    @property
+    def centre_nm(self) -> tuple[float, float, float] | None:
+        """offset + shape * voxel / 2, or None when any part is unknown."""
+        if self.offset_nm is None or self.voxel_size_nm is None or self.shape is None:
+            return None
+        return tuple(float(o + n * v / 2.0)
+                     for o, n, v in zip(self.offset_nm, self.shape, self.voxel_size_nm))
+
+
+def _triple(value: Any, cast) -> tuple | None:
+    if value is None:
+        return None
+    values = tuple(cast(v) for v in value)
+    if len(values) != 3:
+        raise ValueError(f"expected 3 values (z, y, x), got {value!r}")
+    return values
+
+
+def crop_geometry(entry: Mapping[str, Any] | None) -> CropGeometry:
+    """The geometry of a crop from its manifest entry (see the module docstring for the keys)."""
+    entry = dict(entry or {})
+    fields: dict[str, Any] = {}
+    # The build records the crop's metadata under "crop"; a hand-made store may put it in
+    # "source" or at the top level. Later ones win.
+    for part in ("source", "crop"):
+        if isinstance(entry.get(part), Mapping):
+            fields.update(entry[part])
+    fields.update({k: v for k, v in entry.items() if k not in ("source", "crop")})
+    voxel = _triple(fields.get("voxel_size_nm"), float)
+    offset = _triple(fields.get("offset_nm"), float)
+    if offset is None and fields.get("translation_nm") is not None and voxel is not None:
+        # OME-NGFF translation is the centre of voxel 0.
+        offset = tuple(t - v / 2.0 for t, v in zip(_triple(fields["translation_nm"], float), voxel))
+    shape = _triple(fields.get("shape"), int)
+    cells = tuple(sorted(int(c) for c in fields.get("cell_ids", ()) if int(c) != 0))
+    return CropGeometry(offset_nm=offset, voxel_size_nm=voxel, shape=shape, cell_ids=cells)
+
+
+def bucket_crop(source: str) -> str | None:
+    """``s3://janelia-cosem-datasets/...`` form of a catalog source in the CellMap bucket, else None."""
+    for prefix in _BUCKET_PREFIXES:
+        if source.startswith(prefix):
+            return f"s3://{BUCKET}/" + source[len(prefix):].rstrip("/")
+    return None
+
+
+def em_source(dataset: str) -> str:
+    """The Neuroglancer source of a dataset's 8-bit FIB-SEM volume in the bucket."""
+    return f"zarr://s3://{BUCKET}/{dataset}/{dataset}.zarr/{EM_ARRAY}"
+
+
+def crop_link(*, dataset: str, source: str, geometry: CropGeometry,
+              mesh_url: str | None = None, mesh_ids: tuple[int, ...] = ()) -> str:
+    """The Neuroglancer URL of one crop (see the module docstring for what it holds).
+
+    Parameters
+    ----------
+    dataset : str
+        The crop's CellMap dataset (catalog).
+    source : str
+        The catalog source; a bucket URL gives the em / ecs / cells layers.
+    geometry : CropGeometry
+    mesh_url : str, optional
+        Absolute URL of the folder :func:`write_precomputed_meshes` wrote, if any.
+    mesh_ids : tuple of int
+        Segment ids that folder holds.
+    """
+    state = neuroglancer.ViewerState()
+    state.dimensions = neuroglancer.CoordinateSpace(names=["z", "y", "x"], units="nm",
+                                                    scales=[1, 1, 1])
+    crop_url = bucket_crop(source)
+    segments = sorted(set(geometry.cell_ids) | set(mesh_ids))
+    cell_sources = []
+    if crop_url is not None:
+        state.layers["em"] = neuroglancer.ImageLayer(source=em_source(dataset))
+        state.layers["ecs"] = neuroglancer.SegmentationLayer(source=f"zarr://{crop_url}/ecs",
+                                                             segments=[1])
+        cell_sources.append(f"zarr://{crop_url}/cell")
+    if mesh_url is not None:
+        cell_sources.append(f"precomputed://{mesh_url.rstrip('/')}")
+    if cell_sources:
+        state.layers["cells"] = neuroglancer.SegmentationLayer(source=cell_sources,
+                                                               segments=segments)
+        state.selected_layer.layer = "cells"
+    centre = geometry.centre_nm
+    if centre is not None:
+        state.position = list(centre)
+    state.layout = "4panel"
+    return neuroglancer.to_url(state, prefix=NEUROGLANCER_APP)
+
+
+def write_precomputed_meshes(folder: Path, meshes: Mapping[int, tuple[np.ndarray, np.ndarray]]) -> list[Path]:
+    """Write ``{segment id: (vertices_nm z,y,x, faces)}`` as a legacy precomputed mesh source.
+
+    Returns the files written.
+    """
+    folder.mkdir(parents=True, exist_ok=True)
+    written = [folder / "info"]
+    (folder / "info").write_text(json.dumps({"@type": "neuroglancer_legacy_mesh"}), encoding="utf-8")
+    for seg, (vertices_nm, faces) in sorted(meshes.items()):
+        xyz = np.ascontiguousarray(np.asarray(vertices_nm, float)[:, ::-1], dtype="<f4")
+        # z,y,x -> x,y,z is a reflection; reverse the winding so normals still point outward.
+        tri = np.ascontiguousarray(np.asarray(faces)[:, ::-1], dtype="<u4")
+        frag = folder / f"{int(seg)}.frag"
+        frag.write_bytes(np.array([len(xyz)], "<u4").tobytes() + xyz.tobytes() + tri.tobytes())
+        manifest = folder / f"{int(seg)}:0"
+        manifest.write_text(json.dumps({"fragments": [frag.name]}), encoding="utf-8")
+        written += [manifest, frag]
+    return written
+
+
+def read_legacy_fragment(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Read a fragment written by :func:`write_precomputed_meshes`: (vertices x,y,z nm, faces)."""
+    data = Path(path).read_bytes()
+    n = int(np.frombuffer(data[:4], "<u4")[0])
+    vertices = np.frombuffer(data[4:4 + 12 * n], "<f4").reshape(n, 3)
+    faces = np.frombuffer(data[4 + 12 * n:], "<u4").reshape(-1, 3)
+    return vertices, faces

@@ -1,0 +1,460 @@
+"""The paper's generated LaTeX: tables and number macros from the results store.
+
+:func:`render_paper` writes into ``paper/generated/`` (``[paths] paper``)::
+
+    table-overall.tex          per (tissue, prep): n, |H|, |d|, g median [Q1, Q3], bd-clip
+    table-region-matched.tex   per matched region group and prep, the same columns
+    table-outliers.tex         the outlier candidates with their values, ratios, group medians, n
+    table-sensitivity.tex      Chem/HPF ratios with all crops and with the candidates excluded
+    numbers.tex                one \\newcommand per quoted number (sitegen.render.quantities)
+    quantities.json            each macro's identity (store table, row key, column / figure key)
+    sitegen-stamp.json         the store content the files were made from (sitegen.render.stamp)
+
+Each table is a bare booktabs ``tabular`` (the manuscript chooses float, caption and size), with
+siunitx ``S`` columns whose ``table-format`` is read off the formatted numbers themselves. Every
+number is ``fmt(value, kind)`` of a store value, the same call the site makes; every text from the
+catalog or the store's label columns goes through :func:`sitegen.latex.escape_latex`.
+
+:func:`compile_pdf` runs ``latexmk -pdf`` on ``paper/wrapper.tex``, which inputs ``numbers.tex``
+and ``paper/methods_membrane_topology.tex``; the generated folder is passed to it as the macro
+``\\SitegenGenerated``, so one wrapper serves any generated folder.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+import pandas as pd
+from pylatex import MultiColumn, NoEscape, Tabular
+
+from sitegen.config import Config
+from sitegen.errors import SitegenError, StoreError
+from sitegen.latex import escape_latex
+from sitegen.render.format import fmt
+from sitegen.render.quantities import (QUANTITY_TABLES, TABLE_KEYS, Quantity, collect_quantities,
+                                       column_kind, has_all_figures)
+from sitegen.render.stamp import write_stamp
+from sitegen.store import Store, atomic_writer
+
+__all__ = ["render_paper", "compile_pdf", "table_cells", "Cell", "PaperError", "numbers_tex",
+           "read_numbers", "latex_log_problems", "NUMBERS_FILE", "QUANTITIES_FILE", "TABLE_FILES",
+           "WRAPPER", "PAPER_DIR"]
+
+NUMBERS_FILE = "numbers.tex"
+QUANTITIES_FILE = "quantities.json"
+#: Store table -> generated file.
+TABLE_FILES = {
+    "overall": "table-overall.tex",
+    "region_matched": "table-region-matched.tex",
+    "outliers": "table-outliers.tex",
+    "sensitivity": "table-sensitivity.tex",
+}
+WRAPPER = "wrapper.tex"
+#: The repository's paper/ folder (wrapper and methods section), next to the package.
+PAPER_DIR = Path(__file__).resolve().parents[2] / "paper"
+
+_TEX_PACKAGES = ("texlive-latex-recommended texlive-latex-extra texlive-science lmodern latexmk")
+
+
+class PaperError(SitegenError):
+    """The paper cannot be rendered or compiled (names the file and the reason)."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Table layouts
+# ---------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Cell:
+    """One body cell of a generated table.
+
+    Attributes
+    ----------
+    text : str
+        LaTeX source of the cell: ``fmt(value, kind)`` for a number, escaped text for a label.
+    table, key, column : str, tuple of str, str
+        For a number: the store identity of its value (as in :mod:`sitegen.render.quantities`).
+    """
+
+    text: str
+    table: str | None = None
+    key: tuple[str, ...] = ()
+    column: str | None = None
+
+    @property
+    def is_number(self) -> bool:
+        return self.column is not None
+
+
+def _label(row: pd.Series, column: str) -> Cell:
+    return Cell(escape_latex(str(row[column])))
+
+
+def _number(table: str, row: pd.Series, column: str) -> Cell:
+    key = tuple(str(row[k]) for k in TABLE_KEYS[table])
+    return Cell(fmt(row[column], column_kind(column)), table=table, key=key, column=column)
+
+
+@dataclass(frozen=True)
+class Column:
+    """One column of a generated table: header, alignment, and how a row fills it.
+
+    ``numeric`` columns are siunitx ``S`` columns; ``wrap`` columns hold free text that wraps in
+    a fixed width instead of widening the table; ``group`` is a header spanning a run of columns.
+    """
+
+    header: str
+    numeric: bool
+    cell: Callable[[pd.Series], Cell]
+    group: str = ""
+    wrap: bool = False
+
+
+_METRIC_HEADERS = (
+    ("abs_curvature_p50_nm-1", r"$|H|$ (\si{\per\nano\metre})"),
+    ("abs_deviation_p50_nm", r"$|d|$ (\si{\nano\metre})"),
+    ("gap_p50_nm", r"$g$ (\si{\nano\metre})"),
+)
+
+
+def _summary_columns(table: str, labels: Sequence[tuple[str, str]]) -> list[Column]:
+    cols = [Column(header, False, lambda r, c=col: _label(r, c)) for col, header in labels]
+    cols.append(Column("$n$", True, lambda r: _number(table, r, "n_crops")))
+    for metric, group in _METRIC_HEADERS:
+        for stat, header in (("_median", "median"), ("_iqr_lo", "Q1"), ("_iqr_hi", "Q3")):
+            cols.append(Column(header, True, lambda r, c=metric + stat: _number(table, r, c),
+                               group=group))
+    cols.append(Column("median", True, lambda r: _number(table, r, "gap_bounded_frac_median"),
+                       group="bd-clip"))
+    return cols
+
+
+_H_GROUP = r"$|H|$ (\si{\per\nano\metre})"
+
+
+def _outlier_columns(per_crop: pd.DataFrame) -> list[Column]:
+    rows = per_crop.set_index("crop", drop=False)
+
+    def crop_value(column: str) -> Callable[[pd.Series], Cell]:
+        return lambda r: _number("per_crop", rows.loc[r["crop"]], column)
+
+    def anatomy(r: pd.Series) -> Cell:
+        return Cell(escape_latex(str(rows.loc[r["crop"]].get("anatomy", ""))))
+
+    return [
+        Column("crop", False, lambda r: _label(r, "crop")),
+        Column("tissue", False, lambda r: _label(r, "tissue")),
+        Column("region group", False, lambda r: _label(r, "region_group")),
+        Column("prep", False, lambda r: _label(r, "prep")),
+        Column("anatomy", False, anatomy, wrap=True),
+        Column("crop", True, crop_value("abs_curvature_p50_nm-1"), group=_H_GROUP),
+        Column(r"$\times$ median", True, lambda r: _number("outliers", r, "H_ratio"),
+               group=_H_GROUP),
+        Column("group median", True, lambda r: _number("outliers", r, "group_median_H"),
+               group=_H_GROUP),
+        Column("crop", True, crop_value("abs_deviation_p50_nm"), group=r"$|d|$ (\si{\nano\metre})"),
+        Column(r"$\times$ median", True, lambda r: _number("outliers", r, "d_ratio"),
+               group=r"$|d|$ (\si{\nano\metre})"),
+        Column("group median", True, lambda r: _number("outliers", r, "group_median_d"),
+               group=r"$|d|$ (\si{\nano\metre})"),
+        Column("$n$", True, lambda r: _number("outliers", r, "group_n")),
+    ]
+
+
+def _n_pair(suffix: str) -> Callable[[pd.Series], Cell]:
+    def cell(r: pd.Series) -> Cell:
+        chem = fmt(r[f"n_chem{suffix}"], "count")
+        hpf = fmt(r[f"n_hpf{suffix}"], "count")
+        # The mark tells the reader which rows the exclusion changed (table note in the methods).
+        mark = "*" if suffix and bool(r["n_changed"]) else ""
+        return Cell(f"{chem}/{hpf}{mark}")
+    return cell
+
+
+def _sensitivity_columns() -> list[Column]:
+    cols = [Column("tissue", False, lambda r: _label(r, "tissue")),
+            Column("region group", False, lambda r: _label(r, "region_group"))]
+    for suffix, group in (("", "all crops"), ("_no_outliers", "candidates excluded")):
+        cols.append(Column("$n$ Chem/HPF", False, _n_pair(suffix), group=group))
+        for metric, header in (("H", "$|H|$"), ("d", "$|d|$"), ("g", "$g$")):
+            column = f"{metric}_ratio_chem_over_hpf{suffix}"
+            cols.append(Column(header, True, lambda r, c=column: _number("sensitivity", r, c),
+                               group=group))
+    return cols
+
+
+def _layouts(per_crop: pd.DataFrame) -> dict[str, list[Column]]:
+    return {
+        "overall": _summary_columns("overall", (("tissue", "tissue"), ("prep", "prep"))),
+        "region_matched": _summary_columns(
+            "region_matched", (("tissue", "tissue"), ("region_group", "region group"),
+                               ("prep", "prep"))),
+        "outliers": _outlier_columns(per_crop),
+        "sensitivity": _sensitivity_columns(),
+    }
+
+
+def _table_parts(store: Store) -> dict[str, tuple[list[Column], list[list[Cell]]]]:
+    per_crop = store.read_per_crop()
+    out = {}
+    for name, columns in _layouts(per_crop).items():
+        df = store.read_table(name)
+        out[name] = (columns, [[col.cell(row) for col in columns] for _, row in df.iterrows()])
+    return out
+
+
+def table_cells(store: Store) -> dict[str, list[list[Cell]]]:
+    """The body of every generated table: ``{table: rows of cells}``, in the store's row order.
+
+    Exposed so that tests can compare each number cell with the store value of its identity.
+    """
+    return {name: rows for name, (_, rows) in _table_parts(store).items()}
+
+
+# ---------------------------------------------------------------------------------------------
+# Writing tables
+# ---------------------------------------------------------------------------------------------
+
+_NUMBER_RE = re.compile(r"^-?\d+(\.\d+)?$")
+
+
+def _table_format(texts: Sequence[str]) -> str:
+    """siunitx ``table-format`` wide enough for every formatted number in a column."""
+    numbers = [t for t in texts if _NUMBER_RE.match(t)]
+    if not numbers:
+        return "1.0"
+    sign = "-" if any(t.startswith("-") for t in numbers) else ""
+    ints = max(len(t.lstrip("-").split(".")[0]) for t in numbers)
+    decimals = max(len(t.split(".")[1]) if "." in t else 0 for t in numbers)
+    return f"{sign}{ints}.{decimals}"
+
+
+def _tex_cell(cell: Cell, numeric: bool) -> str:
+    # In an S column anything that is not a plain number (n/a, a header) must be braced, or
+    # siunitx tries to parse it.
+    if numeric and not _NUMBER_RE.match(cell.text):
+        return "{" + cell.text + "}"
+    return cell.text
+
+
+def _group_spans(columns: Sequence[Column]) -> list[tuple[str, int, int]]:
+    """(group header, first column 1-based, last column) for each run of a non-empty group."""
+    spans: list[tuple[str, int, int]] = []
+    for i, col in enumerate(columns, start=1):
+        if col.group and spans and spans[-1][0] == col.group and spans[-1][2] == i - 1:
+            spans[-1] = (col.group, spans[-1][1], i)
+        elif col.group:
+            spans.append((col.group, i, i))
+    return spans
+
+
+def _tabular(columns: Sequence[Column], rows: Sequence[Sequence[Cell]]) -> str:
+    specs = []
+    for j, col in enumerate(columns):
+        if col.numeric:
+            specs.append(f"S[table-format={_table_format([r[j].text for r in rows])}]")
+        elif col.wrap:
+            specs.append(r">{\raggedright\arraybackslash}p{3.2cm}")
+        else:
+            specs.append("l")
+    table = Tabular(NoEscape(" ".join(specs)), width=len(columns), booktabs=True)
+    spans = _group_spans(columns)
+    if spans:
+        header: list = []
+        i = 1
+        for group, first, last in spans:
+            header.extend([""] * (first - i))
+            header.append(MultiColumn(last - first + 1, align="c", data=NoEscape(group)))
+            i = last + 1
+        header.extend([""] * (len(columns) - i + 1))
+        table.add_row(header)
+        table.append(NoEscape("".join(rf"\cmidrule(lr){{{a}-{b}}}" for _, a, b in spans)))
+    table.add_row([NoEscape("{" + c.header + "}" if c.numeric else c.header) for c in columns])
+    table.add_hline()
+    for row in rows:
+        table.add_row([NoEscape(_tex_cell(cell, col.numeric)) for cell, col in zip(row, columns)])
+    return table.dumps()
+
+
+def _header_comment(store: Store) -> str:
+    return (f"% Generated by `sitegen paper` from the results store {store.root.resolve()}.\n"
+            "% Do not edit: every number is fmt(store value), rewritten on the next render.\n")
+
+
+# ---------------------------------------------------------------------------------------------
+# numbers.tex
+# ---------------------------------------------------------------------------------------------
+
+def _identity_comment(q: Quantity) -> str:
+    if q.table is not None:
+        return f"table={q.table} key={q.data_key} column={q.column}"
+    if q.figure is not None:
+        return f"figure={q.figure}"
+    return q.origin
+
+
+def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str = "") -> str:
+    """The text of ``numbers.tex``: one ``\\newcommand`` per quantity, with its identity.
+
+    ``\\ifSitegenMeasured`` is true when the manifest holds all the pipeline's measurement figures,
+    so that the methods text can quote them or say that a full build measures them.
+    """
+    lines = [header.rstrip("\n"), r"\newif\ifSitegenMeasured",
+             r"\SitegenMeasuredtrue" if measured else r"\SitegenMeasuredfalse"]
+    for q in quantities:
+        # '%' in a comment line would end nothing, but a newline inside `what` would; keep one line.
+        what = " ".join(q.what.split())
+        lines.append(f"% {what} [{_identity_comment(q)}]")
+        # fmt() yields digits, '.', '-', 'inf' or 'n/a': nothing LaTeX treats specially; escaped
+        # all the same so that a future kind cannot break the file.
+        lines.append(rf"\newcommand{{\{q.macro}}}{{{escape_latex(q.text)}}}")
+    return "\n".join(line for line in lines if line) + "\n"
+
+
+_NEWCOMMAND_RE = re.compile(r"^\\newcommand\{\\([A-Za-z]+)\}\{(.*)\}\s*$")
+
+
+def read_numbers(path: Path | str) -> dict[str, str]:
+    """The macros of a ``numbers.tex``: name -> expansion (as LaTeX source)."""
+    out = {}
+    for line in Path(path).read_text(encoding="utf-8").splitlines():
+        match = _NEWCOMMAND_RE.match(line)
+        if match:
+            out[match.group(1)] = match.group(2)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Entry points
+# ---------------------------------------------------------------------------------------------
+
+def _write_text(path: Path, text: str) -> Path:
+    with atomic_writer(path, mode="w") as handle:
+        handle.write(text)
+    return path
+
+
+def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path]:
+    """Write the paper's generated files (tables, ``numbers.tex``) from the store alone.
+
+    Parameters
+    ----------
+    config : Config
+        Its ``analysis`` parameters are the ones the methods text quotes.
+    store : Store
+        The results store, with its per-crop table and aggregate tables
+        (:func:`sitegen.build.aggregate` writes them).
+    out_dir : path-like
+        The generated folder (normally ``config.path("paper")``); created if missing.
+
+    Returns
+    -------
+    list of Path
+        The files written, the stamp last.
+
+    Raises
+    ------
+    StoreError
+        If the store lacks a table.
+    QuantityError
+        If two quantities get the same macro name.
+    """
+    missing = [name for name in QUANTITY_TABLES if name not in store.list_tables()]
+    if missing:
+        raise StoreError(f"{store.root}: no aggregate table(s) {', '.join(missing)} to render the "
+                         "paper from (run `sitegen build --render-only` to compute them)")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    header = _header_comment(store)
+    written = []
+    for name, (columns, rows) in _table_parts(store).items():
+        text = header + _tabular(columns, rows) + "\n"
+        written.append(_write_text(out / TABLE_FILES[name], text))
+    quantities = collect_quantities(store, config.analysis)
+    measured = has_all_figures(store.read_manifest())
+    written.append(_write_text(out / NUMBERS_FILE, numbers_tex(quantities, measured=measured,
+                                                               header=header)))
+    written.append(_write_text(out / QUANTITIES_FILE, json.dumps(
+        {"store": str(store.root.resolve()), "quantities": [q.to_json() for q in quantities]},
+        indent=1) + "\n"))
+    # The stamp goes last: a render interrupted before this line leaves no claim of freshness.
+    written.append(write_stamp(out, store, what="paper"))
+    return written
+
+
+def latex_log_problems(log_text: str) -> list[str]:
+    """Error lines of a LaTeX log ('! ...', undefined control sequences), each with the next."""
+    lines = log_text.splitlines()
+    problems = []
+    for i, line in enumerate(lines):
+        if line.startswith("! ") or "Undefined control sequence" in line:
+            context = lines[i + 1].strip() if i + 1 < len(lines) else ""
+            problems.append(f"{line.strip()} {context}".strip())
+    return problems
+
+
+def compile_pdf(out_dir: Path | str, *, paper_dir: Path | str | None = None,
+                timeout_s: float = 120.0) -> Path:
+    """Compile ``paper_dir/wrapper.tex`` with ``latexmk -pdf`` against the generated ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        The generated folder (``numbers.tex``, tables). The PDF, log and auxiliary files are
+        written there too, so the source folder stays clean. The absolute path must not contain
+        spaces or LaTeX specials (``% # ~ \\``): TeX reads it as a file name.
+    paper_dir : path-like, optional
+        The folder holding ``wrapper.tex`` and the methods section; default: ``out_dir``'s parent
+        when it holds a wrapper, else the repository's ``paper/``.
+    timeout_s : float
+        Wall-clock limit of the compile.
+
+    Returns
+    -------
+    Path
+        ``<out_dir>/wrapper.pdf``.
+
+    Raises
+    ------
+    PaperError
+        If latexmk is not installed, the generated files are missing, or the compile fails or
+        leaves an error or undefined control sequence in the log (the lines are quoted).
+    """
+    out = Path(out_dir).resolve()
+    if paper_dir is None:
+        paper_dir = out.parent if (out.parent / WRAPPER).is_file() else PAPER_DIR
+    paper = Path(paper_dir).resolve()
+    latexmk = shutil.which("latexmk")
+    if latexmk is None:
+        raise PaperError("latexmk not found: the PDF needs TeX (Debian: apt-get install "
+                         f"{_TEX_PACKAGES}); the .tex files in {out} are written all the same")
+    if not (paper / WRAPPER).is_file():
+        raise PaperError(f"{paper / WRAPPER}: file not found")
+    if not (out / NUMBERS_FILE).is_file():
+        raise PaperError(f"{out / NUMBERS_FILE}: file not found (run `sitegen paper` first)")
+    if re.search(r"[\s%#~\\{}$&^]", str(out)):
+        raise PaperError(f"{out}: the generated folder's path holds a space or a LaTeX special "
+                         "character, which TeX cannot take as a file name; use another folder")
+    command = [latexmk, "-pdf", "-interaction=nonstopmode", "-halt-on-error", "-file-line-error",
+               f"-outdir={out}", rf"-usepretex=\def\SitegenGenerated{{{out}/}}", WRAPPER]
+    try:
+        result = subprocess.run(command, cwd=paper, capture_output=True, text=True,
+                                timeout=timeout_s, env={**os.environ, "max_print_line": "1000"})
+    except subprocess.TimeoutExpired:
+        raise PaperError(f"latexmk on {paper / WRAPPER} ran past {timeout_s:g} s") from None
+    log = out / "wrapper.log"
+    problems = latex_log_problems(log.read_text(encoding="utf-8", errors="replace")) \
+        if log.is_file() else []
+    if result.returncode != 0 or problems:
+        detail = "; ".join(problems[:5]) or (result.stdout + result.stderr).strip()[-800:]
+        raise PaperError(f"latexmk -pdf {paper / WRAPPER} failed (exit {result.returncode}), "
+                         f"see {log}: {detail}")
+    return out / "wrapper.pdf"
+

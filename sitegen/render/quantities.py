@@ -1,0 +1,502 @@
+"""The named quantities: one record per number the paper's text may quote.
+
+Each :class:`Quantity` says where its number comes from (a store table cell, a figure of the
+manifest, a SPEC constant, an analysis parameter, or a count derived from a table), how it is
+formatted (its *kind* for :func:`sitegen.render.format.fmt`), the formatted text, and the LaTeX
+macro name that ``numbers.tex`` defines for it. ``sitegen check`` and the site/paper sync test use
+the same identity to find where the site shows the same number.
+
+Macro names
+-----------
+Letters only (TeX control words cannot hold digits or punctuation), CamelCase, built from parts:
+
+- overall table, per (tissue, prep): ``<Tissue><Prep><Metric><Stat>`` and ``<Tissue><Prep>N``,
+  e.g. ``\\LiverChemicalAbsHMedian``, ``\\CortexHPFGapIqrHi``, ``\\HeartChemicalBdClipMedian``,
+  ``\\KidneyHPFN``; the table without outlier candidates appends ``NoOutliers``.
+- region-matched table: ``<Tissue><Region><Prep><Metric><Stat>``, e.g.
+  ``\\LiverHepatocyteLateralChemicalAbsDMedian``; ``...NoOutliers`` likewise.
+- sensitivity: ``<Tissue><Region><Metric>Ratio`` (Chem/HPF), e.g.
+  ``\\HeartIntercalatedDiscGapRatio``, and ``...RatioNoOutliers``.
+- effect sizes: ``<Tissue><Region><Metric>CliffsDelta`` and ``...CliffsDeltaLo`` / ``...Hi``.
+- counts: ``\\NCrops``, ``\\NCropsChemical``, ``\\NCropsHPF``, ``\\NUngroupedCrops``,
+  ``\\NMatchedRegionGroups``, ``\\NOutlierCandidates``, ``\\NSensitivityChanged``.
+- the H reading guide (SPEC 1.5): ``\\HGuideFlat`` ... ``\\HGuideSpike`` and the radii
+  ``\\RGuideFlat`` ... (R = 1/|H|, nm).
+- parameters: ``\\WorkingVoxelNm``, ``\\ProtrusionSigmaNm``, ... (see :func:`parameter_quantities`).
+- manifest figures: see :data:`FIGURES`.
+
+``<Prep>`` is ``Chemical`` or ``HPF``; ``<Metric>`` is ``AbsH`` (|H|), ``AbsD`` (|d|), ``Gap`` (g),
+``BdClip``, ``Convex``, ``Protrusion``; ``<Stat>`` is ``Median``, ``IqrLo``, ``IqrHi``. Tissue and
+region names are CamelCased word by word (``Space of Disse`` -> ``SpaceOfDisse``, ``DCT base`` ->
+``DCTBase``), digits are spelled out (``S1`` -> ``SOne``) and other characters dropped. Two
+quantities that end up with the same name are an error (:class:`QuantityError`), never a silent
+overwrite.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from typing import Any, Iterable, Mapping
+
+import pandas as pd
+
+from sitegen.analysis.params import Params
+from sitegen.errors import SitegenError
+from sitegen.render.format import fmt, kind_of
+from sitegen.schema import METRICS, SUMMARY_COLUMNS
+from sitegen.stats import (CONFIDENCE, OUTLIER_HIGH, OUTLIER_LOW, OUTLIER_MIN_N, PREP_CHEMICAL,
+                           PREP_HPF)
+from sitegen.store import Store
+
+__all__ = ["Quantity", "QuantityError", "READING_GUIDE", "FIGURES", "TABLE_KEYS", "column_kind",
+           "macro_word", "collect_quantities", "parameter_quantities", "guide_quantities"]
+
+
+class QuantityError(SitegenError):
+    """Two quantities share a macro name, or a name cannot be made from a label."""
+
+
+#: The key columns of each store table, in order: a row's ``data-key`` is their values joined by
+#: '|' (the contract with the site's ``data-key`` attribute).
+TABLE_KEYS: Mapping[str, tuple[str, ...]] = {
+    "per_crop": ("crop",),
+    "overall": ("tissue", "prep"),
+    "overall_no_outliers": ("tissue", "prep"),
+    "region_matched": ("tissue", "region_group", "prep"),
+    "region_matched_no_outliers": ("tissue", "region_group", "prep"),
+    "outliers": ("crop",),
+    "sensitivity": ("tissue", "region_group"),
+    "effect_sizes": ("tissue", "region_group", "metric"),
+}
+
+# Columns that sitegen.render.format.COLUMN_KINDS does not declare yet (asked for on issue 6):
+# their kind is what the column's unit in sitegen.schema says. Used only where kind_of raises.
+_PENDING_KINDS: Mapping[str, str] = {
+    "group_median_H": "curvature",
+    "group_median_d": "length",
+    "group_n": "count",
+    "cliffs_delta": "delta",
+    "ci95_lo": "delta",
+    "ci95_hi": "delta",
+}
+
+
+def column_kind(column: str) -> str:
+    """The display kind of a store column: :func:`kind_of`, or a pending declaration.
+
+    Raises
+    ------
+    KeyError
+        If neither declares the column.
+    """
+    try:
+        return kind_of(column)
+    except KeyError:
+        if column in _PENDING_KINDS:
+            return _PENDING_KINDS[column]
+        raise
+
+
+@dataclass(frozen=True)
+class Quantity:
+    """One number the paper may quote, with where it comes from and how it reads.
+
+    Attributes
+    ----------
+    macro : str
+        The LaTeX macro name without the backslash; letters only.
+    kind : str
+        The formatter kind (:data:`sitegen.render.format.KINDS`).
+    value : float or None
+        The raw value (None where absent).
+    text : str
+        ``fmt(value, kind)``: the characters the macro expands to.
+    what : str
+        One line for people reading ``numbers.tex``.
+    origin : str
+        'table' (a store table cell), 'figure' (a manifest figure), 'constant' (a SPEC constant),
+        'parameter' (an analysis or statistics parameter) or 'derived' (a count over a table).
+    table, key, column : str, tuple of str, str
+        For 'table': the store table, the row's key values (see :data:`TABLE_KEYS`), the column.
+    figure : str
+        For 'figure': the key of the figure in the manifest's measurement figures.
+    count_of : str
+        For a 'derived' count that is the number of rows of a store table: that table (the
+        site's ``data-count-of`` attribute).
+    """
+
+    macro: str
+    kind: str
+    value: float | None
+    text: str
+    what: str
+    origin: str
+    table: str | None = None
+    key: tuple[str, ...] = ()
+    column: str | None = None
+    figure: str | None = None
+    count_of: str | None = None
+
+    @property
+    def data_key(self) -> str:
+        """The row key as the site's ``data-key`` attribute writes it."""
+        return "|".join(self.key)
+
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-ready record (``quantities.json`` beside ``numbers.tex``)."""
+        out: dict[str, Any] = {"macro": self.macro, "kind": self.kind, "text": self.text,
+                               "what": self.what, "origin": self.origin}
+        if self.table is not None:
+            out.update(table=self.table, key=self.data_key, column=self.column)
+        if self.figure is not None:
+            out["figure"] = self.figure
+        if self.count_of is not None:
+            out["count_of"] = self.count_of
+        return out
+
+
+def _quantity(macro: str, value: Any, kind: str, what: str, origin: str,
+              **identity: Any) -> Quantity:
+    number = None if value is None or (isinstance(value, float) and math.isnan(value)) else value
+    return Quantity(macro=macro, kind=kind, value=None if number is None else float(number),
+                    text=fmt(number, kind), what=what, origin=origin, **identity)
+
+
+# ---------------------------------------------------------------------------------------------
+# Names
+# ---------------------------------------------------------------------------------------------
+
+_DIGITS = ("Zero", "One", "Two", "Three", "Four", "Five", "Six", "Seven", "Eight", "Nine")
+_MACRO_RE = re.compile(r"^[A-Za-z]+$")
+
+#: How each prep reads in a macro name.
+PREP_WORDS: Mapping[str, str] = {PREP_CHEMICAL: "Chemical", PREP_HPF: "HPF"}
+
+#: How each summarised per-crop column reads in a macro name.
+METRIC_WORDS: Mapping[str, str] = {
+    "abs_curvature_p50_nm-1": "AbsH",
+    "abs_deviation_p50_nm": "AbsD",
+    "gap_p50_nm": "Gap",
+    "frac_convex": "Convex",
+    "frac_protrusion": "Protrusion",
+    "gap_bounded_frac": "BdClip",
+}
+#: The sensitivity / effect-size tables' short metric names, as in :data:`METRIC_WORDS`.
+SHORT_METRIC_WORDS: Mapping[str, str] = {m: METRIC_WORDS[c] for m, c in METRICS.items()}
+STAT_WORDS: Mapping[str, str] = {"_median": "Median", "_iqr_lo": "IqrLo", "_iqr_hi": "IqrHi"}
+_STAT_WHAT: Mapping[str, str] = {"_median": "median", "_iqr_lo": "first quartile",
+                                 "_iqr_hi": "third quartile"}
+
+
+def macro_word(label: str) -> str:
+    """A label (tissue, region group, prep) as letters-only CamelCase for a macro name.
+
+    Words are split at anything that is not a letter or digit; each word keeps its own letters'
+    case after an upper-cased first letter (so acronyms stay: ``DCT base`` -> ``DCTBase``), and
+    each digit is spelled out (``S1`` -> ``SOne``, ``10`` -> ``OneZero``).
+
+    Raises
+    ------
+    QuantityError
+        If the label holds no letter or digit at all.
+    """
+    out = []
+    for word in re.split(r"[^A-Za-z0-9]+", label):
+        spelled = "".join(_DIGITS[int(c)] if c.isdigit() else c for c in word)
+        if spelled:
+            out.append(spelled[0].upper() + spelled[1:])
+    name = "".join(out)
+    if not name:
+        raise QuantityError(f"cannot make a macro name from the label {label!r}: it has no letter "
+                            "or digit")
+    return name
+
+
+def _prep_word(prep: str) -> str:
+    return PREP_WORDS.get(prep) or macro_word(prep)
+
+
+# ---------------------------------------------------------------------------------------------
+# Constants and parameters
+# ---------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class GuideEntry:
+    """One line of the H reading guide (SPEC 1.5): a curvature and what it looks like."""
+
+    name: str
+    h_per_nm: float
+    meaning: str
+
+    @property
+    def radius_nm(self) -> float:
+        """R = 1 / |H|, nm."""
+        return 1.0 / self.h_per_nm
+
+
+#: SPEC section 1, step 5: the reading guide of |H| values (1/nm). Defined once, here.
+READING_GUIDE: tuple[GuideEntry, ...] = (
+    GuideEntry("Flat", 0.001, "flat"),
+    GuideEntry("GentleBend", 0.005, "gentle bend"),
+    GuideEntry("CellBody", 0.010, "cell body"),
+    GuideEntry("MicrovillusShaft", 0.020, "microvillus shaft"),
+    GuideEntry("MicrovillusTip", 0.050, "sharp microvillus tip"),
+    GuideEntry("Spike", 0.100, "very sharp spike"),
+)
+
+
+def guide_quantities() -> list[Quantity]:
+    """``\\HGuide<Name>`` (1/nm) and ``\\RGuide<Name>`` (R = 1/|H|, nm) for each guide line."""
+    out = []
+    for entry in READING_GUIDE:
+        out.append(_quantity(f"HGuide{entry.name}", entry.h_per_nm, "curvature",
+                             f"reading guide: |H| of a {entry.meaning} (1/nm)", "constant"))
+        # A radius in whole nm: the 'sigma' kind is the formatter's whole-nm length.
+        out.append(_quantity(f"RGuide{entry.name}", entry.radius_nm, "sigma",
+                             f"reading guide: R = 1/|H| of a {entry.meaning} (nm)", "constant"))
+    return out
+
+
+def parameter_quantities(params: Params) -> list[Quantity]:
+    """The pipeline's and the statistics' parameters the methods text quotes.
+
+    Lengths in nm use the formatter's whole-nm kind ('sigma'); steps and levels the two-decimal
+    'ratio' kind; shares of vertices 'percent'.
+    """
+    p = params
+    rows = [
+        ("WorkingVoxelNm", p.working_voxel_nm, "sigma", "working grid voxel edge (nm)"),
+        ("SurfaceSigmaNm", p.surface_sigma_vox * p.working_voxel_nm, "sigma",
+         "Gaussian smoothing of the cell mask before marching cubes (nm)"),
+        ("SurfaceLevel", p.surface_level, "ratio", "marching-cubes iso-level"),
+        ("DownsampleThreshold", p.downsample_threshold, "ratio",
+         "block-mean threshold of the box downsampling"),
+        ("BBoxPadNm", p.bbox_pad_vox * p.working_voxel_nm, "sigma",
+         "padding around the cell's bounding box (nm)"),
+        ("CalibrationRadiusNm", p.calibration_radius_nm, "sigma",
+         "radius of the sign-calibration sphere (nm)"),
+        ("ProtrusionSigmaNm", p.protrusion_sigma_nm, "sigma",
+         "sigma_d: protrusion smoothing scale and wall band (nm)"),
+        ("ProtrusionLambda", p.protrusion_lambda, "ratio", "random-walk smoothing step lambda"),
+        ("EcsFacingRadiusNm", p.ecs_facing_radius_vox * p.working_voxel_nm, "sigma",
+         "an ECS voxel within this distance makes a vertex ECS-facing (nm, max-norm)"),
+        ("EcsDilateRings", p.ecs_dilate_rings, "count", "ring steps of the ECS-facing dilation"),
+        ("PatchFaceVertexPercent", p.patch_face_vertex_frac, "percent",
+         "share of ECS-facing vertices that puts a face in the patch (%)"),
+        ("CapTrimNm", p.cap_trim_vox * p.working_voxel_nm, "sigma",
+         "patch faces this close to a volume face are dropped (nm)"),
+        ("OutlierHigh", OUTLIER_HIGH, "ratio", "outlier screen: above this multiple of the median"),
+        ("OutlierLow", OUTLIER_LOW, "ratio", "outlier screen: below this multiple of the median"),
+        ("OutlierMinN", OUTLIER_MIN_N, "count", "outlier screen: smallest group screened"),
+        ("ConfidencePercent", CONFIDENCE, "percent", "level of the Cliff's delta intervals (%)"),
+    ]
+    return [_quantity(name, value, kind, what, "parameter") for name, value, kind, what in rows]
+
+
+# ---------------------------------------------------------------------------------------------
+# Manifest figures
+# ---------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Figure:
+    """A measured figure of the pipeline kept in the manifest (``store.measurements.figures``)."""
+
+    key: str
+    macro: str
+    kind: str
+    what: str
+
+
+#: Where the figures live under ``manifest["store"]``: a figure's full path is this plus its key.
+FIGURES_PATH = ("measurements", "figures")
+
+
+#: The measurement figures the methods text quotes, by their key in
+#: ``manifest["store"]["measurements"]["figures"]`` (written by the build from
+#: :func:`sitegen.analysis.calibration.measurement_figures`). A figure the manifest lacks (a
+#: render-only store has none) reads ``n/a``, and ``\\ifSitegenMeasured`` in numbers.tex is false
+#: unless every figure is present.
+FIGURES: tuple[Figure, ...] = (
+    Figure("flat_tilted_abs_curvature_p50_nm-1", "FlatNoiseFloorAbsH", "curvature",
+           "median |H| of a tilted flat membrane: the curvature channel's noise floor (1/nm)"),
+    Figure("flat_tilted_abs_deviation_p50_nm", "FlatNoiseFloorAbsD", "length",
+           "median |d| of a tilted flat membrane: the protrusion channel's noise floor (nm)"),
+    Figure("cylinder_radius_nm", "CylinderRadiusNm", "sigma",
+           "radius of the thin test cylinder (nm)"),
+    Figure("cylinder_curvature_bias", "CylinderBiasPercent", "percent",
+           "median H of the thin cylinder over its true H, minus one (%)"),
+    Figure("protrusion_mean_edge_nm", "ProtrusionMeanEdgeNm", "length",
+           "mean edge length h of the sinusoid test meshes (nm)"),
+    Figure("protrusion_iterations_published", "ProtrusionIterationsPublished", "count",
+           "published smoothing iteration count on the test meshes"),
+    Figure("protrusion_iterations_calibrated", "ProtrusionIterationsCalibrated", "count",
+           "calibrated smoothing iteration count on the test meshes"),
+    Figure("protrusion_sigma_eff_published_nm", "EffectiveProtrusionSigma", "sigma",
+           "effective Gaussian scale of the published protrusion smoothing (nm)"),
+    Figure("protrusion_sigma_eff_calibrated_nm", "CalibratedProtrusionSigma", "sigma",
+           "effective Gaussian scale of the calibrated protrusion smoothing (nm)"),
+)
+
+
+def measurement_figures(manifest: Mapping[str, Any]) -> Mapping[str, Any]:
+    """``manifest["store"]["measurements"]["figures"]`` (:data:`FIGURES_PATH`), or ``{}``."""
+    node: Any = manifest.get("store", {})
+    for part in FIGURES_PATH:
+        node = node.get(part, {}) if isinstance(node, Mapping) else {}
+    return node if isinstance(node, Mapping) else {}
+
+
+def _figure_value(figures: Mapping[str, Any], key: str) -> float | None:
+    value = figures.get(key)
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    return None
+
+
+def has_all_figures(manifest: Mapping[str, Any]) -> bool:
+    """Whether the manifest holds every figure of :data:`FIGURES` as a number."""
+    figures = measurement_figures(manifest)
+    return all(_figure_value(figures, fig.key) is not None for fig in FIGURES)
+
+
+def figure_quantities(manifest: Mapping[str, Any]) -> list[Quantity]:
+    """One quantity per :data:`FIGURES` entry; a figure the manifest lacks reads ``n/a``.
+
+    Every macro is defined either way, so a text that quotes one never meets an undefined
+    control sequence; ``\\ifSitegenMeasured`` (:func:`has_all_figures`) lets it say instead that
+    the store holds no measurements.
+    """
+    figures = measurement_figures(manifest)
+    return [_quantity(fig.macro, _figure_value(figures, fig.key), fig.kind, fig.what, "figure",
+                      figure=fig.key) for fig in FIGURES]
+
+
+# ---------------------------------------------------------------------------------------------
+# Table quantities
+# ---------------------------------------------------------------------------------------------
+
+def _cell(table: str, row: pd.Series, column: str, macro: str, what: str) -> Quantity:
+    key = tuple(str(row[k]) for k in TABLE_KEYS[table])
+    return _quantity(macro, row[column], column_kind(column), what, "table", table=table, key=key,
+                     column=column)
+
+
+def _summary_quantities(table: str, df: pd.DataFrame, suffix: str) -> list[Quantity]:
+    out = []
+    regional = "region_group" in TABLE_KEYS[table]
+    for _, row in df.iterrows():
+        stem = macro_word(row["tissue"])
+        label = row["tissue"]
+        if regional:
+            stem += macro_word(row["region_group"])
+            label += f" / {row['region_group']}"
+        stem += _prep_word(row["prep"])
+        label += f" / {row['prep']}{' (outlier candidates excluded)' if suffix else ''}"
+        out.append(_cell(table, row, "n_crops", f"{stem}N{suffix}", f"{label}: crops"))
+        for col in SUMMARY_COLUMNS:
+            for stat, word in STAT_WORDS.items():
+                out.append(_cell(table, row, col + stat, f"{stem}{METRIC_WORDS[col]}{word}{suffix}",
+                                 f"{label}: {_STAT_WHAT[stat]} across crops of {col}"))
+    return out
+
+
+def _sensitivity_quantities(df: pd.DataFrame) -> list[Quantity]:
+    out = []
+    for _, row in df.iterrows():
+        stem = macro_word(row["tissue"]) + macro_word(row["region_group"])
+        label = f"{row['tissue']} / {row['region_group']}"
+        for metric, word in SHORT_METRIC_WORDS.items():
+            for suffix, note in (("", ""), ("_no_outliers", " (outlier candidates excluded)")):
+                column = f"{metric}_ratio_chem_over_hpf{suffix}"
+                macro = f"{stem}{word}Ratio{'NoOutliers' if suffix else ''}"
+                out.append(_cell("sensitivity", row, column, macro,
+                                 f"{label}: Chem/HPF ratio of the median {word}{note}"))
+    return out
+
+
+def _effect_quantities(df: pd.DataFrame) -> list[Quantity]:
+    out = []
+    for _, row in df.iterrows():
+        stem = (macro_word(row["tissue"]) + macro_word(row["region_group"])
+                + SHORT_METRIC_WORDS.get(row["metric"], macro_word(row["metric"])))
+        label = f"{row['tissue']} / {row['region_group']} / {row['metric']}"
+        out.append(_cell("effect_sizes", row, "cliffs_delta", f"{stem}CliffsDelta",
+                         f"{label}: Cliff's delta, Chemical vs HPF"))
+        out.append(_cell("effect_sizes", row, "ci95_lo", f"{stem}CliffsDeltaLo",
+                         f"{label}: lower end of its interval"))
+        out.append(_cell("effect_sizes", row, "ci95_hi", f"{stem}CliffsDeltaHi",
+                         f"{label}: upper end of its interval"))
+    return out
+
+
+def _count_quantities(per_crop: pd.DataFrame, tables: Mapping[str, pd.DataFrame]) -> list[Quantity]:
+    prep = per_crop["prep"].astype(str)
+    rows = [
+        ("NCrops", len(per_crop), "crops in the per-crop table", "per_crop"),
+        ("NCropsChemical", int((prep == PREP_CHEMICAL).sum()), "Chemical crops", None),
+        ("NCropsHPF", int((prep == PREP_HPF).sum()), "Rapid HPF crops", None),
+        ("NUngroupedCrops", int((per_crop["region_group"].astype(str).str.strip() == "").sum()),
+         "crops in no region group (neither matched nor screened)", None),
+        ("NMatchedRegionGroups", len(tables["sensitivity"]), "region groups with both preps",
+         "sensitivity"),
+        ("NOutlierCandidates", len(tables["outliers"]), "outlier candidates", "outliers"),
+        ("NSensitivityChanged", int(tables["sensitivity"]["n_changed"].astype(bool).sum()),
+         "region groups whose n changes when the candidates are excluded", None),
+    ]
+    return [_quantity(name, value, "count", what, "derived", count_of=count_of)
+            for name, value, what, count_of in rows]
+
+
+#: The store tables :func:`collect_quantities` reads.
+QUANTITY_TABLES = ("overall", "overall_no_outliers", "region_matched", "region_matched_no_outliers",
+                   "outliers", "sensitivity", "effect_sizes")
+
+
+def check_unique(quantities: Iterable[Quantity]) -> None:
+    """Raise :class:`QuantityError` on an invalid or repeated macro name."""
+    seen: dict[str, Quantity] = {}
+    for q in quantities:
+        if not _MACRO_RE.match(q.macro):
+            raise QuantityError(f"macro name {q.macro!r} ({q.what}) is not letters only")
+        if q.macro in seen:
+            raise QuantityError(f"two quantities share the macro \\{q.macro}: "
+                                f"{seen[q.macro].what!r} and {q.what!r} (rename a label)")
+        seen[q.macro] = q
+
+
+def collect_quantities(store: Store, params: Params) -> tuple[Quantity, ...]:
+    """Every named quantity of the store, the parameters and the SPEC constants, in a fixed order.
+
+    Parameters
+    ----------
+    store : Store
+        A store with its per-crop table and the tables of :data:`QUANTITY_TABLES`.
+    params : Params
+        The analysis parameters the text quotes (normally ``config.analysis``).
+
+    Raises
+    ------
+    StoreError
+        If a table is missing or malformed.
+    QuantityError
+        If two quantities get the same macro name.
+    """
+    tables = {name: store.read_table(name) for name in QUANTITY_TABLES}
+    per_crop = store.read_per_crop()
+    quantities = [
+        *_count_quantities(per_crop, tables),
+        *_summary_quantities("overall", tables["overall"], ""),
+        *_summary_quantities("overall_no_outliers", tables["overall_no_outliers"], "NoOutliers"),
+        *_summary_quantities("region_matched", tables["region_matched"], ""),
+        *_summary_quantities("region_matched_no_outliers", tables["region_matched_no_outliers"],
+                             "NoOutliers"),
+        *_sensitivity_quantities(tables["sensitivity"]),
+        *_effect_quantities(tables["effect_sizes"]),
+        *guide_quantities(),
+        *parameter_quantities(params),
+        *figure_quantities(store.read_manifest()),
+    ]
+    check_unique(quantities)
+    return tuple(quantities)

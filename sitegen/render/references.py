@@ -1,0 +1,49 @@
+"""Fixed texts of the Methods page that are definitions, not results: SPEC's reading guide of H
+and its numbered reference list."""
+
+from __future__ import annotations
+
+__all__ = ["READING_GUIDE", "REFERENCES"]
+
+#: SPEC's reading guide of |H| (definitions, not results): value in 1/nm and what it looks like.
+READING_GUIDE: tuple[tuple[float, str], ...] = (
+    (0.001, "flat membrane"),
+    (0.005, "gentle bend"),
+    (0.010, "cell body"),
+    (0.020, "microvillus shaft"),
+    (0.050, "sharp microvillus tip"),
+    (0.100, "very sharp spike"),
+)
+
+#: SPEC's reference list: (authors, title, venue and year, DOI or None, URL when no DOI).
+REFERENCES: tuple[tuple[str, str, str, str | None, str | None], ...] = (
+    ("Lorensen & Cline", "Marching cubes: a high resolution 3D surface construction algorithm",
+     "SIGGRAPH 1987", "10.1145/37401.37422", None),
+    ("van der Walt et al.", "scikit-image: image processing in Python", "PeerJ 2014",
+     "10.7717/peerj.453", None),
+    ("Pinkall & Polthier", "Computing discrete minimal surfaces and their conjugates",
+     "Experimental Mathematics 1993", "10.1080/10586458.1993.10504266", None),
+    ("Meyer, Desbrun, Schr\u00f6der & Barr",
+     "Discrete differential-geometry operators for triangulated 2-manifolds",
+     "Visualization and Mathematics III, 2003", "10.1007/978-3-662-05105-4_2", None),
+    ("Desbrun, Meyer, Schr\u00f6der & Barr",
+     "Implicit fairing of irregular meshes using diffusion and curvature flow", "SIGGRAPH 1999",
+     "10.1145/311535.311576", None),
+    ("Maurer, Qi & Raghavan",
+     "A linear time algorithm for computing exact Euclidean distance transforms",
+     "IEEE TPAMI 2003", "10.1109/TPAMI.2003.1177156", None),
+    ("Virtanen et al.", "SciPy 1.0: fundamental algorithms for scientific computing in Python",
+     "Nature Methods 2020", "10.1038/s41592-019-0686-2", None),
+    ("Dawson-Haggerty et al.", "trimesh", "software", None, "https://github.com/mikedh/trimesh"),
+    ("Google", "model-viewer", "software", None, "https://github.com/google/model-viewer"),
+    ("Maitin-Shepard et al.", "Neuroglancer", "software", None,
+     "https://github.com/google/neuroglancer"),
+    ("Heinrich et al.", "Whole-cell organelle segmentation in volume electron microscopy",
+     "Nature 2021", "10.1038/s41586-021-03977-3", None),
+    ("Xu et al.", "An open-access volume electron microscopy atlas of whole cells and tissues",
+     "Nature 2021", "10.1038/s41586-021-03992-4", None),
+    ("Harris et al.", "Array programming with NumPy", "Nature 2020",
+     "10.1038/s41586-020-2649-2", None),
+)
+
+

@@ -1,0 +1,566 @@
+"""The web companion: every page, table, figure and 3D asset of ``site/``, from the store alone.
+
+Entry point: :func:`render_site` ``(config, store, catalog, site_dir) -> list[Path]``. It never calls
+the analysis. The order, and why:
+
+1. Gather everything first (per-crop rows, the aggregate tables, the manifest, the catalog), so a
+   missing or malformed input fails before a single file is written.
+2. Write the whole site into a temporary folder beside ``site_dir``: assets (vendored JS, CSS),
+   table CSVs, figures, GLBs, posters, Neuroglancer meshes, then the pages, which link to them.
+3. Swap the temporary folder in for ``site_dir`` (two renames), so a failed render never leaves
+   half a site; the previous site is removed only after the new one is in place.
+
+Links are page-relative (:func:`sitegen.render.urls.relative_url`) and pages are ``page.html``
+files, so the site works from ``file://`` (pages and posters; browsers refuse ES modules and
+``fetch`` from ``file://``, so 3D needs ``http``), from ``sitegen serve`` and under a GitHub Pages
+``/<repo>/`` sub-path alike.
+
+Sync contract (``sitegen check`` and ``sitegen paper`` rely on it)
+-----------------------------------------------------------------
+* Every number cell of a rendered results table is::
+
+      <td data-table="<store table name>" data-key="<row key values joined by '|'>"
+          data-column="<store column name>">TEXT</td>
+
+  where TEXT is exactly ``fmt(value, kind_of(column))`` of the store's value. The store table
+  names are those of ``results/tables/`` plus ``per_crop`` for ``membrane_topology_per_crop.csv``;
+  the key columns of each table are :data:`TABLE_KEYS` (in that order).
+* A number in prose that comes from a table is a ``<span>`` with the same three attributes and the
+  same TEXT rule.
+* A number from the manifest's measurement figures
+  (``manifest["store"]["measurements"]["figures"][<key>]``) is a
+  ``<span data-figure="measurements" data-field="figures.<key>" data-kind="<kind>">TEXT</span>``
+  with TEXT = ``fmt(value, kind)`` (``n/a`` when the store has not measured it).
+* A count of rows is ``<span data-count-of="<table>">N</span>`` (``ungrouped``: the crops without
+  a region group); an analysis parameter is ``<span data-param="<Params field>">`` or
+  ``data-param="stats.<constant>"``, formatted by ``fmt`` too.
+* Derived numbers that are not a store value (the lower end of a symmetric colour range, -hi) carry
+  no ``data-*`` attributes and are formatted by the same ``fmt``.
+* :func:`display_kind` is ``kind_of``, falling back to :data:`SITE_KINDS` for the few columns
+  ``format.COLUMN_KINDS`` does not declare yet.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import os
+import secrets
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import jinja2
+import markdown
+import numpy as np
+import pandas as pd
+from markupsafe import Markup
+
+from sitegen.errors import StoreError
+from sitegen.render import figures as figs
+from sitegen.render import glb
+from sitegen.render.format import fmt
+from sitegen.render.gallery import CropAssets, build_crop_assets
+from sitegen.render.mathml import restore_math, stash_math
+from sitegen.render.references import READING_GUIDE, REFERENCES
+from sitegen.render.urls import relative_url
+from sitegen.render.views import (CROP_STAT_COLUMNS, SITE_KINDS, TABLE_KEYS, RowView,
+                                  column_header, display_kind, measured_span, measured_value,
+                                  number_attrs, number_text, row_key, table_rows, table_view)
+from sitegen.stats import build_tables
+
+# TABLE_KEYS, SITE_KINDS, display_kind and READING_GUIDE live in views / references; they are
+# re-exported here because the site's sync contract is documented (and imported) here.
+__all__ = ["render_site", "TABLE_KEYS", "SITE_KINDS", "display_kind", "READING_GUIDE", "PAGES",
+           "REPO_ROOT", "DEFAULT_LOCAL_BASE", "SiteData", "gather"]
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+#: The pages of the site, in navigation order: (content file stem, page path, navigation label).
+PAGES: tuple[tuple[str, str, str], ...] = (
+    ("index", "index.html", "Overview"),
+    ("methods", "methods.html", "Methods"),
+    ("results", "results.html", "Results"),
+    ("figures", "figures.html", "Figures"),
+    ("gallery", "gallery.html", "Gallery"),
+)
+#: Where the precomputed meshes of the Neuroglancer links are served when no site URL is known
+#: (``sitegen serve``'s default); the page's script rewrites it to the real site root at run time.
+DEFAULT_LOCAL_BASE = "http://127.0.0.1:8000/"
+SITE_URL_ENV = "SITEGEN_SITE_URL"
+
+# ---------------------------------------------------------------------------------------------
+# Gathering
+# ---------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SiteData:
+    """Everything the pages are rendered from, read from the store before anything is written.
+
+    Attributes
+    ----------
+    per_crop : DataFrame
+        The store's per-crop table, rows in catalog order, with the catalog's dataset added where
+        the table lacks it.
+    tables : mapping of str to DataFrame
+        The aggregate tables, as the store holds them (``results/tables/``); computed with
+        :func:`sitegen.stats.build_tables` when the store has none (``tables_from_store`` False).
+    tables_from_store : bool
+    manifest : dict
+    catalog : sitegen.catalog.Catalog
+    entries : tuple
+        Catalog entries that have a per-crop row, in catalog order.
+    """
+
+    per_crop: pd.DataFrame
+    tables: Mapping[str, pd.DataFrame]
+    tables_from_store: bool
+    manifest: Mapping[str, Any]
+    catalog: Any
+    entries: tuple
+
+    def row(self, crop: str) -> dict[str, Any]:
+        hit = self.per_crop[self.per_crop["crop"] == crop]
+        if hit.empty:
+            raise KeyError(crop)
+        return hit.iloc[0].to_dict()
+
+
+def gather(store, catalog) -> SiteData:
+    """Read the store (per-crop rows, tables, manifest) and match it to the catalog.
+
+    Raises
+    ------
+    StoreError
+        If the per-crop table is missing or unreadable, or a table the store lists is malformed.
+    """
+    per_crop = store.read_per_crop()
+    known = {e.crop for e in catalog}
+    entries = tuple(e for e in catalog if e.crop in set(per_crop["crop"]))
+    if not entries:
+        raise StoreError(f"{store.per_crop_path}: none of the catalog's {len(catalog)} crops has a "
+                         "row in the store")
+    # Crops of the store that the catalog does not list are not shown: the catalog says what the
+    # study is. Their count is printed on the overview page.
+    per_crop = per_crop[per_crop["crop"].isin(known)].reset_index(drop=True)
+    if "dataset" not in per_crop.columns:
+        per_crop["dataset"] = [catalog[c].dataset for c in per_crop["crop"]]
+    names = [n for n in TABLE_KEYS if n != "per_crop"]
+    present = set(store.list_tables())
+    if all(n in present for n in names):
+        tables = {n: store.read_table(n) for n in names}
+        from_store = True
+    else:
+        tables = dict(build_tables(per_crop).as_mapping())
+        from_store = False
+    return SiteData(per_crop=per_crop, tables=tables, tables_from_store=from_store,
+                    manifest=store.read_manifest(), catalog=catalog, entries=entries)
+
+
+# ---------------------------------------------------------------------------------------------
+# Number views: the only way a value reaches a page
+# ---------------------------------------------------------------------------------------------
+
+def _gradient(cmap: str) -> str:
+    from matplotlib import colormaps
+
+    stops = colormaps[cmap](np.linspace(0, 1, 11))[:, :3]
+    parts = [f"#{int(round(r * 255)):02x}{int(round(g * 255)):02x}{int(round(b * 255)):02x}"
+             for r, g, b in stops]
+    return f"linear-gradient(to right, {', '.join(parts)})"
+
+
+# ---------------------------------------------------------------------------------------------
+# Rendering
+# ---------------------------------------------------------------------------------------------
+
+class _Stash:
+    """Block HTML kept out of Markdown's way: placeholders in, HTML back after conversion."""
+
+    def __init__(self) -> None:
+        self.tag = "HTMLSTASH" + secrets.token_hex(4).upper()
+        self.items: dict[str, str] = {}
+        self.blocks: set[str] = set()
+
+    def put(self, html_text: str) -> Markup:
+        """An inline placeholder for ``html_text``."""
+        key = f"{self.tag}X{len(self.items)}X"
+        self.items[key] = str(html_text)
+        return Markup(key)
+
+    def block(self, html_text: str) -> Markup:
+        """A placeholder that is a paragraph of its own, whatever text surrounds the call."""
+        key = self.put(html_text)
+        self.blocks.add(str(key))
+        return Markup("\n\n") + key + Markup("\n\n")
+
+    def restore(self, text: str) -> str:
+        for key, value in self.items.items():
+            if key in self.blocks:
+                text = text.replace(f"<p>{key}</p>", value)
+            text = text.replace(key, value)
+        return text
+
+
+def _environment(template_dirs: Sequence[Path]) -> jinja2.Environment:
+    env = jinja2.Environment(
+        loader=jinja2.FileSystemLoader([str(p) for p in template_dirs]),
+        autoescape=jinja2.select_autoescape(["html", "md"], default_for_string=True,
+                                            default=True),
+        undefined=jinja2.StrictUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+    )
+    return env
+
+
+def _search_dirs(config, *parts: str) -> list[Path]:
+    """The project's folder first, the sitegen checkout's as the default (Pelican-style override)."""
+    dirs = [config.root.joinpath(*parts), REPO_ROOT.joinpath(*parts)]
+    out: list[Path] = []
+    for d in dirs:
+        if d.is_dir() and d.resolve() not in [o.resolve() for o in out]:
+            out.append(d)
+    return out
+
+
+def _find_page(config, stem: str) -> Path:
+    for folder in _search_dirs(config, "content", "pages"):
+        path = folder / f"{stem}.md"
+        if path.is_file():
+            return path
+    raise StoreError(f"content page {stem}.md not found under content/pages/")
+
+
+def _split_front_matter(text: str) -> tuple[dict[str, str], str]:
+    meta: dict[str, str] = {}
+    if text.startswith("---\n"):
+        head, _, body = text[4:].partition("\n---\n")
+        for line in head.splitlines():
+            if ":" in line:
+                k, v = line.split(":", 1)
+                meta[k.strip()] = v.strip()
+        return meta, body
+    return meta, text
+
+
+@dataclass
+class _Context:
+    """What a page render needs; built once per build, shared read-only by the page renders."""
+
+    config: Any
+    data: SiteData
+    figures: list
+    assets: dict[str, CropAssets]
+    outlier_crops: dict[str, Mapping[str, Any]]
+    env: jinja2.Environment
+    built: str
+    glb_faces_total: int
+    glb_bytes_total: int
+    base_url: str
+
+
+def _card(ctx: _Context, entry, page: str) -> dict[str, Any]:
+    row = ctx.data.row(entry.crop)
+    assets = ctx.assets[entry.crop]
+    channels = []
+    for name, ch in assets.channels.items():
+        lo_text = (Markup("<span>{}</span>").format(fmt(ch.lo, display_kind(ch.hi_column)))
+                   if ch.lo_column is None else
+                   Markup("<span {}>{}</span>").format(number_attrs("per_crop", entry.crop, ch.lo_column),
+                                                       number_text(ch.lo, ch.lo_column)))
+        hi_attrs = number_attrs("per_crop", entry.crop, ch.hi_column)
+        hi_text = (Markup("<span>{}</span>").format(fmt(ch.hi, display_kind(ch.hi_column)))
+                   if ch.widened else
+                   Markup("<span {}>{}</span>").format(hi_attrs, number_text(ch.hi, ch.hi_column)))
+        channels.append({
+            "name": name, "label": ch.label, "lo": lo_text, "hi": hi_text, "widened": ch.widened,
+            "gradient": _gradient(ch.cmap),
+            "glb": relative_url(page, ch.glb) if ch.glb else None,
+            "poster": relative_url(page, ch.poster) if ch.poster else None,
+        })
+    outlier = ctx.outlier_crops.get(entry.crop)
+    return {
+        "crop": entry.crop, "dataset": entry.dataset, "tissue": entry.tissue, "prep": entry.prep,
+        "region_group": entry.region_group, "anatomy": entry.anatomy,
+        "bdclip": RowView("per_crop", row).num("gap_bounded_frac"),
+        "outlier": outlier,
+        "outlier_view": RowView("outliers", outlier) if outlier is not None else None,
+        "channels": channels, "has_mesh": assets.has_mesh,
+        "neuroglancer": assets.neuroglancer_url,
+        "page": relative_url(page, f"crops/{entry.crop}.html"),
+    }
+
+
+def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
+    data = ctx.data
+
+    def value(table: str, key: str, column: str) -> Markup:
+        frame = data.per_crop if table == "per_crop" else data.tables[table]
+        hits = [r for r in frame.to_dict("records") if row_key(table, r) == key]
+        if len(hits) != 1:
+            raise KeyError(f"table {table!r} has {len(hits)} rows with key {key!r}")
+        return RowView(table, hits[0], stash.put).num(column)
+
+    def render_block(template: str, **kw: Any) -> Markup:
+        return stash.block(ctx.env.get_template(template).render(**_base_vars(ctx, page), **kw))
+
+    def results_table(name: str, caption: str = "") -> Markup:
+        return render_block("_table.html", table=table_view(data.tables[name], name), caption=caption)
+
+    def figure(key: str) -> Markup:
+        fig = next(f for f in ctx.figures if f.key == key)
+        return render_block("_figure.html", fig=fig)
+
+    def gallery() -> Markup:
+        cards = [_card(ctx, e, page) for e in data.entries]
+        return render_block("_gallery.html", cards=cards, filters=_filters(data.entries))
+
+    def reading_guide() -> Markup:
+        rows = [{"h": fmt(h, "curvature"), "r": fmt(1.0 / h, "sigma"), "what": what}
+                for h, what in READING_GUIDE]
+        return render_block("_reading_guide.html", rows=rows)
+
+    def references() -> Markup:
+        return render_block("_references.html", refs=REFERENCES)
+
+    def cite(*numbers: int) -> Markup:
+        links = [Markup('<a href="#ref-{0}">{0}</a>').format(int(n)) for n in numbers]
+        return stash.put(Markup("[") + Markup(", ").join(links) + Markup("]"))
+
+    def count(table: str) -> Markup:
+        if table == "ungrouped":
+            frame = data.per_crop[data.per_crop["region_group"] == ""]
+        else:
+            frame = data.per_crop if table == "per_crop" else data.tables[table]
+        return stash.put(Markup('<span data-count-of="{}">{}</span>').format(
+            table, fmt(len(frame), "count")))
+
+    def measured(key: str, kind: str) -> Markup:
+        return stash.put(measured_span(data.manifest, key, kind))
+
+    def param(name: str, kind: str) -> Markup:
+        # Analysis parameters come from the configuration, so the Methods text follows a change.
+        return stash.put(Markup('<span data-param="{}">{}</span>').format(
+            name, fmt(getattr(ctx.config.analysis, name), kind)))
+
+    def stat_param(name: str, kind: str) -> Markup:
+        # The across-crop rules (outlier thresholds, interval level) as sitegen.stats applies them.
+        import sitegen.stats as stats_module
+
+        return stash.put(Markup('<span data-param="stats.{}">{}</span>').format(
+            name, fmt(getattr(stats_module, name), kind)))
+
+    def has_measured(*keys: str) -> bool:
+        return all(measured_value(data.manifest, k) is not None for k in keys)
+
+    return {
+        "value": value, "rows": lambda t: table_rows(data.per_crop if t == "per_crop" else data.tables[t], t, stash.put), "results_table": results_table,
+        "figure": figure, "gallery": gallery, "reading_guide": reading_guide,
+        "references": references, "cite": cite, "count": count, "measured": measured,
+        "has_measured": has_measured, "param": param, "stat_param": stat_param, "tables_from_store": data.tables_from_store,
+        "ungrouped": tuple(sorted(data.per_crop.loc[data.per_crop["region_group"] == "", "crop"])),
+        "outlier_crops": tuple(ctx.outlier_crops), "n_figures": len(ctx.figures),
+        "glb_budget": fmt(glb.FACE_BUDGET, "count"),
+        "site_title": ctx.config.site.title,
+    }
+
+
+def _filters(entries) -> dict[str, list[str]]:
+    return {
+        "tissue": sorted({e.tissue for e in entries}),
+        "prep": sorted({e.prep for e in entries}),
+        "region_group": sorted({e.region_group for e in entries if e.region_group}),
+    }
+
+
+def _base_vars(ctx: _Context, page: str) -> dict[str, Any]:
+    def url(target: str) -> str:
+        return relative_url(page, target)
+
+    return {
+        "url": url, "page": page, "title": ctx.config.site.title,
+        "description": ctx.config.site.description, "built": ctx.built,
+        "nav": [{"label": label, "href": url(path), "current": path == page}
+                for _, path, label in PAGES],
+        "root": url("./"), "ng_base": ctx.base_url,
+    }
+
+
+def _render_markdown_page(ctx: _Context, stem: str, page: str) -> str:
+    source = _find_page(ctx.config, stem)
+    meta, body = _split_front_matter(source.read_text(encoding="utf-8"))
+    body, maths = stash_math(body)
+    stash = _Stash()
+    template = ctx.env.from_string(body)
+    expanded = template.render(**_base_vars(ctx, page), **_page_globals(ctx, page, stash))
+    converted = markdown.markdown(expanded, extensions=["tables", "attr_list", "toc"],
+                                  output_format="html")
+    converted = restore_math(stash.restore(converted), maths)
+    return ctx.env.get_template("page.html").render(
+        **_base_vars(ctx, page), page_title=meta.get("title", stem.title()),
+        content=Markup(converted), page_class=stem)
+
+
+def _render_crop_page(ctx: _Context, entry, hist) -> str:
+    page = f"crops/{entry.crop}.html"
+    row = ctx.data.row(entry.crop)
+    view = RowView("per_crop", row)
+    stats = []
+    for c in CROP_STAT_COLUMNS:
+        if c in row:
+            label, tip = column_header("per_crop", c)
+            stats.append({"label": label, "tip": tip, "attrs": number_attrs("per_crop", view.key, c),
+                          "text": number_text(row[c], c)})
+    return ctx.env.get_template("crop.html").render(
+        **_base_vars(ctx, page), page_title=f"{entry.crop}: {entry.tissue}, {entry.prep}",
+        card=_card(ctx, entry, page), stats=stats, hist=hist, entry=entry,
+        csv=relative_url(page, "tables/per_crop.csv"), page_class="crop")
+
+
+def _copy_assets(out: Path, config) -> list[Path]:
+    written = []
+    for folder in reversed(_search_dirs(config, "templates")):
+        for sub in ("static", "vendor"):
+            src = folder / sub
+            if src.is_dir():
+                for path in src.rglob("*"):
+                    if path.is_file():
+                        target = out / sub / path.relative_to(src)
+                        target.parent.mkdir(parents=True, exist_ok=True)
+                        shutil.copyfile(path, target)
+                        written.append(target)
+    return written
+
+
+def _write_tables(out: Path, store, data: SiteData) -> list[Path]:
+    folder = out / "tables"
+    folder.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, frame in data.tables.items():
+        target = folder / f"{name}.csv"
+        if data.tables_from_store:
+            # The download is the store's file itself: raw values, nothing re-serialised.
+            shutil.copyfile(store.table_path(name), target)
+        else:
+            frame.to_csv(target, index=False, lineterminator="\n",
+                         float_format=lambda v: repr(float(v)))
+        written.append(target)
+    target = folder / "per_crop.csv"
+    shutil.copyfile(store.per_crop_path, target)
+    written.append(target)
+    return written
+
+
+def _site_base_url(base_url: str | None) -> str:
+    base = base_url or os.environ.get(SITE_URL_ENV) or DEFAULT_LOCAL_BASE
+    return base if base.endswith("/") else base + "/"
+
+
+def _swap_in(tmp: Path, site_dir: Path) -> None:
+    old = site_dir.with_name(f".{site_dir.name}.old-{secrets.token_hex(4)}")
+    if site_dir.exists():
+        # A hand-written README of the site folder (the repo tracks site/README.md) survives.
+        readme = site_dir / "README.md"
+        if readme.is_file() and not (tmp / "README.md").exists():
+            shutil.copyfile(readme, tmp / "README.md")
+        os.replace(site_dir, old)
+    os.replace(tmp, site_dir)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def render_site(config, store, catalog, site_dir: Path | str, *, base_url: str | None = None,
+                log: Callable[[str], None] | None = None) -> list[Path]:
+    """Write the complete web companion into ``site_dir`` from the store alone.
+
+    Parameters
+    ----------
+    config : sitegen.config.Config
+        Site title and description; ``config.root`` may hold ``templates/`` and
+        ``content/pages/`` that override the project's own.
+    store : sitegen.store.Store
+    catalog : sitegen.catalog.Catalog
+        Which crops the site shows, and their dataset, tissue, prep, region and source.
+    site_dir : path-like
+        The output folder; replaced as a whole once the new site is complete.
+    base_url : str, optional
+        Absolute URL of the published site (e.g. ``https://<user>.github.io/<repo>/``), used for
+        the meshes Neuroglancer fetches; default ``$SITEGEN_SITE_URL``, else
+        :data:`DEFAULT_LOCAL_BASE` (rewritten in the browser to wherever the site is served).
+    log : callable, optional
+        Receives one line per stage.
+
+    Returns
+    -------
+    list of Path
+        Every file written, under ``site_dir``.
+
+    Raises
+    ------
+    StoreError
+        If the store has no usable per-crop table or a table is malformed (nothing is written).
+    """
+    say = log or (lambda message: None)
+    site_dir = Path(site_dir).resolve()
+    data = gather(store, catalog)
+    site_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = site_dir.with_name(f".{site_dir.name}.tmp-{secrets.token_hex(4)}")
+    tmp.mkdir()
+    try:
+        written = _render_into(tmp, config, store, data, _site_base_url(base_url), say)
+        _swap_in(tmp, site_dir)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return [site_dir / p.relative_to(tmp) for p in written]
+
+
+def _render_into(out: Path, config, store, data: SiteData, base_url: str, say) -> list[Path]:
+    written: list[Path] = []
+    env = _environment(_search_dirs(config, "templates"))
+    written += _copy_assets(out, config)
+    written += _write_tables(out, store, data)
+    say(f"site: tables {', '.join(data.tables)} "
+        f"({'from the store' if data.tables_from_store else 'computed from the per-crop rows'})")
+    figure_list = figs.render_figures(data.per_crop, data.tables["region_matched"],
+                                      data.tables["effect_sizes"], out / "figures")
+    written += [out / f.svg for f in figure_list] + [out / f.png for f in figure_list]
+    assets: dict[str, CropAssets] = {}
+    for entry in data.entries:
+        a = build_crop_assets(store=store, entry=entry, row=data.row(entry.crop),
+                              manifest_entry=data.manifest.get("crops", {}).get(entry.crop),
+                              out_dir=out, site_base_url=base_url)
+        assets[entry.crop] = a
+        written += list(a.files)
+    n_meshed = sum(a.has_mesh for a in assets.values())
+    glb_bytes = sum(a.glb_total_bytes for a in assets.values())
+    say(f"site: gallery of {len(assets)} crops, {n_meshed} with meshes, "
+        f"GLBs {glb_bytes / 1e6:.1f} MB in all (budget {glb.FACE_BUDGET} faces per mesh)")
+    outliers = {r["crop"]: r for r in data.tables["outliers"].to_dict("records")}
+    ctx = _Context(config=config, data=data, figures=figure_list, assets=assets,
+                   outlier_crops=outliers, env=env,
+                   built=_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+                   glb_faces_total=sum(c.n_faces for a in assets.values() for c in a.channels.values()),
+                   glb_bytes_total=glb_bytes, base_url=base_url)
+    for stem, page, _ in PAGES:
+        target = out / page
+        target.write_text(_render_markdown_page(ctx, stem, page), encoding="utf-8")
+        written.append(target)
+    (out / "crops").mkdir(exist_ok=True)
+    for entry in data.entries:
+        hist = None
+        with contextlib.suppress(StoreError):
+            arrays = store.read_arrays(entry.crop)
+            if "vertices" in arrays and "faces" in arrays:
+                _, _, values = glb.patch_mesh(arrays)
+                hist = figs.crop_histograms(values, out / "crops", entry.crop)
+        if hist is not None:
+            written += [out / hist.svg, out / hist.png]
+        target = out / "crops" / f"{entry.crop}.html"
+        target.write_text(_render_crop_page(ctx, entry, hist), encoding="utf-8")
+        written.append(target)
+    nojekyll = out / ".nojekyll"
+    nojekyll.write_text("", encoding="utf-8")  # GitHub Pages: serve files as they are
+    written.append(nojekyll)
+    return written
+

@@ -1,0 +1,114 @@
+"""Stamps: which state of the results store a rendered output was made from.
+
+A renderer writes ``sitegen-stamp.json`` into its output folder (``site/``, ``paper/generated/``)
+after everything else, holding the SHA-256 of every file of the store it read. ``sitegen check``
+hashes the store again and names each file that changed, appeared or disappeared since.
+
+Why content hashes rather than modification times: a copy, a ``git checkout`` or a rebuild that
+writes identical tables changes mtimes without changing a single number, and must not fail the
+check; a changed number must fail it even when clocks or copies make the output look newer. An
+output folder without a stamp falls back to comparing modification times (see
+:func:`newer_than`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Mapping
+
+from sitegen.store import Store, atomic_writer
+
+__all__ = ["STAMP_FILE", "store_digest", "write_stamp", "read_stamp", "changed_files",
+           "newer_than"]
+
+STAMP_FILE = "sitegen-stamp.json"
+STAMP_FORMAT = 1
+
+
+def _store_files(store: Store) -> list[Path]:
+    # Dot-files are the store's temporary files and its manifest lock: not data.
+    if not store.root.is_dir():
+        return []
+    return sorted(p for p in store.root.rglob("*")
+                  if p.is_file() and not any(part.startswith(".")
+                                             for part in p.relative_to(store.root).parts))
+
+
+def store_digest(store: Store) -> dict[str, str]:
+    """SHA-256 of every data file of the store, by path relative to the store's root.
+
+    Returns
+    -------
+    dict of str to str
+        ``{"membrane_topology_per_crop.csv": "<hex>", "tables/overall.csv": "<hex>", ...}``,
+        sorted by path; paths use '/' separators.
+    """
+    digest = {}
+    for path in _store_files(store):
+        digest[path.relative_to(store.root).as_posix()] = hashlib.sha256(
+            path.read_bytes()).hexdigest()
+    return digest
+
+
+def write_stamp(out_dir: Path | str, store: Store, *, what: str) -> Path:
+    """Write ``<out_dir>/sitegen-stamp.json`` recording the store's current content.
+
+    Call it last, after every other file of the output is written, so that a render interrupted
+    half-way leaves the previous stamp (or none), never a stamp claiming a complete render.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        The output folder.
+    store : Store
+        The store the output was rendered from.
+    what : str
+        What the output is ('site', 'paper'), for people reading the file.
+    """
+    path = Path(out_dir) / STAMP_FILE
+    data = {"format": STAMP_FORMAT, "what": what, "store": str(store.root.resolve()),
+            "files": store_digest(store)}
+    with atomic_writer(path, mode="w") as handle:
+        handle.write(json.dumps(data, indent=1, sort_keys=True) + "\n")
+    return path
+
+
+def read_stamp(out_dir: Path | str) -> dict | None:
+    """The stamp of ``out_dir``, or None when there is none or it is unreadable."""
+    path = Path(out_dir) / STAMP_FILE
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        return None
+    if not isinstance(data, dict) or not isinstance(data.get("files"), dict):
+        return None
+    return data
+
+
+def changed_files(stamp: Mapping, store: Store) -> list[str]:
+    """Store files that differ from the stamp: ``'<path> changed'``, ``added``, ``removed``."""
+    then: Mapping[str, str] = stamp["files"]
+    now = store_digest(store)
+    out = []
+    for name in sorted(set(then) | set(now)):
+        if name not in now:
+            out.append(f"{name} removed")
+        elif name not in then:
+            out.append(f"{name} added")
+        elif then[name] != now[name]:
+            out.append(f"{name} changed")
+    return out
+
+
+def newer_than(out_dir: Path | str, store: Store) -> list[str]:
+    """Store files modified after the newest file of ``out_dir`` (the fallback without a stamp)."""
+    outputs = [p for p in Path(out_dir).rglob("*") if p.is_file()]
+    if not outputs:
+        return []
+    newest_output = max(p.stat().st_mtime for p in outputs)
+    return [p.relative_to(store.root).as_posix() for p in _store_files(store)
+            if p.stat().st_mtime > newest_output]

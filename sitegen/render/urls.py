@@ -1,0 +1,57 @@
+"""Page-relative links: the one function every href and src of the site goes through.
+
+The site is opened from ``file://``, from ``sitegen serve`` and from a GitHub Pages sub-path
+(``/<repo>/``). Only a link relative to the page that holds it works in all three, so no page
+ever writes an absolute path. Paths here are site paths: POSIX, relative to the site root, no
+leading slash (``crops/crop1.html``, ``vendor/model-viewer.min.js``).
+"""
+
+from __future__ import annotations
+
+import posixpath
+
+__all__ = ["relative_url", "site_path"]
+
+
+def site_path(*parts: str) -> str:
+    """Join ``parts`` into a normalised site path, refusing anything that leaves the site.
+
+    >>> site_path("crops", "crop1.html")
+    'crops/crop1.html'
+    """
+    joined = posixpath.normpath(posixpath.join(*parts)) if parts else "."
+    if joined.startswith("/") or joined == ".." or joined.startswith("../"):
+        raise ValueError(f"Invalid site path {joined!r}: it must stay inside the site root")
+    return joined
+
+
+def relative_url(from_page: str, to_path: str) -> str:
+    """The link from the page ``from_page`` to ``to_path``, both site paths.
+
+    Parameters
+    ----------
+    from_page : str
+        The page holding the link, e.g. ``crops/crop1.html`` (a file: its folder is the base).
+    to_path : str
+        The target, e.g. ``index.html``, ``figures/strip.svg`` or ``crops/`` (a trailing slash
+        marks a folder and is kept). A fragment (``#...``) is kept as it is.
+
+    Returns
+    -------
+    str
+        A relative URL: ``../index.html`` from ``crops/crop1.html``; ``crop2.html`` between two
+        crop pages; ``./`` for the site root seen from a top-level page.
+
+    >>> relative_url("crops/crop1.html", "index.html")
+    '../index.html'
+    """
+    target, hash_mark, fragment = to_path.partition("#")
+    base = posixpath.dirname(site_path(from_page))
+    if target == "":
+        # A pure fragment refers to the page itself.
+        return f"#{fragment}" if hash_mark else posixpath.basename(from_page)
+    is_folder = target.endswith("/") or target in (".", "./")
+    rel = posixpath.relpath(site_path(target), base or ".")
+    if is_folder:
+        rel = "./" if rel == "." else rel + "/"
+    return rel + (hash_mark + fragment if hash_mark else "")

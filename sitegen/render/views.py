@@ -1,0 +1,210 @@
+"""Number views: how a store value becomes page text, with the sync attributes (the contract
+in :mod:`sitegen.render.site`).
+
+A template never rounds or computes: it receives, from here, the text ``fmt`` made and the
+``data-table`` / ``data-key`` / ``data-column`` (or ``data-figure``) attributes that let
+``sitegen check`` find the value again.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable, Mapping
+
+import numpy as np
+import pandas as pd
+from markupsafe import Markup
+
+from sitegen.render.format import MISSING, fmt, kind_of
+from sitegen.schema import PER_CROP_COLUMNS, TABLE_COLUMNS
+
+__all__ = ["TABLE_KEYS", "SITE_KINDS", "SHOWN_COLUMNS", "CROP_STAT_COLUMNS", "display_kind",
+           "column_header", "is_text_column", "row_key", "number_attrs", "number_text", "RowView",
+           "table_rows", "table_view", "FIGURES_PATH", "measured_value", "measured_span", "MISSING"]
+
+#: Key columns of every table a page shows, in the order data-key joins them.
+TABLE_KEYS: dict[str, tuple[str, ...]] = {
+    "per_crop": ("crop",),
+    "overall": ("tissue", "prep"),
+    "overall_no_outliers": ("tissue", "prep"),
+    "region_matched": ("tissue", "region_group", "prep"),
+    "region_matched_no_outliers": ("tissue", "region_group", "prep"),
+    "outliers": ("crop",),
+    "sensitivity": ("tissue", "region_group"),
+    "effect_sizes": ("tissue", "region_group", "metric"),
+}
+
+#: Display kinds of columns that ``format.COLUMN_KINDS`` does not declare (reported to the lead;
+#: :func:`display_kind` prefers ``kind_of`` so that adding them there changes nothing here).
+SITE_KINDS: dict[str, str] = {
+    "group_median_H": "curvature",
+    "group_median_d": "length",
+    "group_n": "count",
+    "cliffs_delta": "delta",
+    "ci95_lo": "delta",
+    "ci95_hi": "delta",
+    "mann_whitney_p": "fraction",
+    "voxel_nm": "sigma",
+    "cell_id": "count",
+    "native_voxel_z_nm": "length",
+    "native_voxel_y_nm": "length",
+    "native_voxel_x_nm": "length",
+}
+
+#: Columns shown in each rendered table (the CSV download has them all).
+_SUMMARY_SHOWN = ("abs_curvature_p50_nm-1", "abs_deviation_p50_nm", "gap_p50_nm", "gap_bounded_frac")
+SHOWN_COLUMNS: dict[str, tuple[str, ...]] = {
+    "overall": ("tissue", "prep", "n_crops",
+                *[f"{c}_{s}" for c in _SUMMARY_SHOWN for s in ("median", "iqr_lo", "iqr_hi")
+                  if not (c == "gap_bounded_frac" and s != "median")]),
+    "region_matched": ("tissue", "region_group", "prep", "n_crops",
+                       *[f"{c}_{s}" for c in _SUMMARY_SHOWN[:3] for s in ("median", "iqr_lo", "iqr_hi")]),
+    "outliers": ("crop", "tissue", "region_group", "prep", "channel", "H_ratio", "group_median_H",
+                 "d_ratio", "group_median_d", "group_n"),
+    "sensitivity": ("tissue", "region_group", "n_chem", "n_hpf", "H_ratio_chem_over_hpf",
+                    "d_ratio_chem_over_hpf", "g_ratio_chem_over_hpf", "n_chem_no_outliers",
+                    "n_hpf_no_outliers", "H_ratio_chem_over_hpf_no_outliers",
+                    "d_ratio_chem_over_hpf_no_outliers", "g_ratio_chem_over_hpf_no_outliers",
+                    "n_changed"),
+    "effect_sizes": ("tissue", "region_group", "metric", "n_chem", "n_hpf", "cliffs_delta",
+                     "ci95_lo", "ci95_hi", "mann_whitney_p", "ci_method"),
+}
+SHOWN_COLUMNS["overall_no_outliers"] = SHOWN_COLUMNS["overall"]
+SHOWN_COLUMNS["region_matched_no_outliers"] = SHOWN_COLUMNS["region_matched"]
+
+CROP_STAT_COLUMNS = (
+    "voxel_nm", "patch_faces", "total_faces", "ecs_facing_frac", "ecs_frac", "gap_bounded_frac",
+    "n_curvature_kept", "n_gap_kept", "curvature_p10_nm-1", "curvature_p50_nm-1",
+    "curvature_p90_nm-1", "abs_curvature_p50_nm-1", "abs_curvature_p90_nm-1", "frac_convex",
+    "frac_concave", "deviation_p10_nm", "deviation_p50_nm", "deviation_p90_nm",
+    "abs_deviation_p50_nm", "abs_deviation_p90_nm", "frac_protrusion", "frac_indent",
+    "gap_p10_nm", "gap_p50_nm", "gap_p90_nm", "gap_clim_lo_nm", "gap_clim_hi_nm", "cell_id",
+    "n_cells",
+)
+
+_SHORT = {
+    "abs_curvature_p50_nm-1": "|H|", "abs_deviation_p50_nm": "|d|", "gap_p50_nm": "g",
+    "gap_bounded_frac": "bd-clip", "frac_convex": "convex", "frac_protrusion": "protrusion",
+}
+_STAT = {"median": "median", "iqr_lo": "Q1", "iqr_hi": "Q3"}
+
+
+def display_kind(column: str) -> str:
+    """The formatter kind of ``column``: ``kind_of``, else :data:`SITE_KINDS`.
+
+    Raises
+    ------
+    KeyError
+        If neither declares the column (a new column must be given a kind before it is shown).
+    """
+    try:
+        return kind_of(column)
+    except KeyError:
+        if column in SITE_KINDS:
+            return SITE_KINDS[column]
+        raise
+
+
+def is_text_column(table: str, column: str) -> bool:
+    docs = PER_CROP_COLUMNS if table == "per_crop" else TABLE_COLUMNS.get(table, {})
+    doc = docs.get(column)
+    return doc is not None and doc.dtype in ("str", "bool")
+
+
+def column_header(table: str, column: str) -> tuple[str, str]:
+    """(short label, tooltip) of a column, from :mod:`sitegen.schema`."""
+    docs = PER_CROP_COLUMNS if table == "per_crop" else TABLE_COLUMNS.get(table, {})
+    doc = docs.get(column)
+    tip = f"{column}: {doc.meaning} [{doc.unit}]" if doc else column
+    label = column
+    for base, short in _SHORT.items():
+        for suffix, stat in _STAT.items():
+            if column == f"{base}_{suffix}":
+                label = f"{short} {stat}"
+    label = label.replace("_ratio_chem_over_hpf", " Chem/HPF").replace("_no_outliers", " (excl.)")
+    return label, tip
+
+
+
+def row_key(table: str, row: Mapping[str, Any]) -> str:
+    return "|".join(str(row[k]) for k in TABLE_KEYS[table])
+
+
+def number_attrs(table: str, key: str, column: str) -> Markup:
+    return Markup('data-table="{}" data-key="{}" data-column="{}"').format(table, key, column)
+
+
+def number_text(value: Any, column: str) -> str:
+    return fmt(value, display_kind(column))
+
+
+class RowView:
+    """One table row as a template sees it: labels escaped, numbers as spans, nothing to compute."""
+
+    def __init__(self, table: str, row: Mapping[str, Any],
+                 wrap: Callable[[Markup], Markup] | None = None):
+        self.table = table
+        self._row = row
+        self.key = row_key(table, row)
+        # In a Markdown page every span is stashed: its data-key holds '|', a table cell separator.
+        self._wrap = wrap or (lambda m: m)
+
+    def label(self, column: str) -> str:
+        value = self._row.get(column, "")
+        return "" if value is None or (isinstance(value, float) and math.isnan(value)) else str(value)
+
+    def num(self, column: str) -> Markup:
+        return self._wrap(Markup("<span {}>{}</span>").format(
+            number_attrs(self.table, self.key, column), number_text(self._row[column], column)))
+
+    def __getitem__(self, column: str) -> Markup:
+        return self.num(column)
+
+
+
+def table_rows(frame: pd.DataFrame, table: str, wrap=None) -> list[RowView]:
+    """Every row of ``frame`` (store table ``table``) as a :class:`RowView`."""
+    return [RowView(table, r, wrap) for r in frame.to_dict("records")]
+
+
+def table_view(frame: pd.DataFrame, table: str) -> dict[str, Any]:
+    """Headers and cells of a rendered table; each number cell carries the sync attributes."""
+    columns = [c for c in SHOWN_COLUMNS[table] if c in frame.columns]
+    headers = [dict(zip(("label", "tip"), column_header(table, c)), column=c) for c in columns]
+    rows = []
+    for record in frame.to_dict("records"):
+        key = row_key(table, record)
+        cells = []
+        for c in columns:
+            if is_text_column(table, c):
+                value = record[c]
+                text = ("yes" if value else "no") if isinstance(value, (bool, np.bool_)) else str(value)
+                cells.append({"text": text, "attrs": None, "column": c})
+            else:
+                cells.append({"text": number_text(record[c], c),
+                              "attrs": number_attrs(table, key, c), "column": c})
+        rows.append({"key": key, "cells": cells})
+    return {"name": table, "headers": headers, "rows": rows, "csv": f"tables/{table}.csv"}
+
+
+
+#: Where the build keeps the pipeline's measurement figures: manifest["store"][...][...].
+FIGURES_PATH = ("measurements", "figures")
+
+
+def measured_value(manifest: Mapping[str, Any], key: str) -> float | None:
+    """``manifest["store"]["measurements"]["figures"][key]``, or None when not measured."""
+    node: Any = manifest.get("store", {})
+    for part in (*FIGURES_PATH, key):
+        node = node.get(part) if isinstance(node, Mapping) else None
+    return node if isinstance(node, (int, float)) and not isinstance(node, bool) else None
+
+
+def measured_span(manifest: Mapping[str, Any], key: str, kind: str) -> Markup:
+    """A measurement figure as ``<span data-figure="measurements" data-field="figures.<key>">``;
+    its text is ``fmt`` of the value (MISSING when the store has not measured it)."""
+    return Markup('<span data-figure="{}" data-field="{}" data-kind="{}">{}</span>').format(
+        FIGURES_PATH[0], ".".join((*FIGURES_PATH[1:], key)), kind,
+        fmt(measured_value(manifest, key), kind))
+
+

@@ -1,0 +1,104 @@
+// sitegen companion: gallery filters, 3D reveal, channel switch, Neuroglancer base rewrite.
+// A classic script (not a module) so it also runs from file://.
+(function () {
+  "use strict";
+
+  function cards() { return Array.prototype.slice.call(document.querySelectorAll(".card")); }
+
+  function applyFilters() {
+    var selects = document.querySelectorAll("select[data-filter]");
+    var wanted = {};
+    selects.forEach(function (s) { wanted[s.dataset.filter] = s.value; });
+    var all = document.querySelectorAll(".cards .card");
+    var shown = 0;
+    all.forEach(function (card) {
+      var ok = Object.keys(wanted).every(function (k) {
+        return !wanted[k] || card.dataset[k] === wanted[k];
+      });
+      card.hidden = !ok;
+      if (ok) { shown += 1; }
+    });
+    var out = document.getElementById("filter-count");
+    if (out) { out.textContent = shown + " of " + all.length + " crops shown"; }
+  }
+
+  function reveal(card) {
+    var viewer = card.querySelector("model-viewer");
+    if (!viewer) { return; }
+    if (!viewer.getAttribute("src")) { viewer.setAttribute("src", viewer.dataset.src); }
+    var button = card.querySelector(".reveal");
+    if (button) { button.hidden = true; }
+  }
+
+  function selectChannel(card, button) {
+    var name = button.dataset.channel;
+    card.querySelectorAll(".channel").forEach(function (b) {
+      b.setAttribute("aria-pressed", b === button ? "true" : "false");
+    });
+    card.querySelectorAll(".colorbar").forEach(function (bar) {
+      bar.hidden = bar.dataset.channel !== name;
+    });
+    var still = card.querySelector("img.poster-only");
+    if (still && button.dataset.poster) { still.src = button.dataset.poster; }
+    var viewer = card.querySelector("model-viewer");
+    if (viewer && button.dataset.glb) {
+      viewer.dataset.src = button.dataset.glb;
+      viewer.setAttribute("poster", button.dataset.poster);
+      viewer.setAttribute("alt", viewer.getAttribute("alt").replace(/coloured by .*/, "coloured by " + name));
+      if (viewer.getAttribute("src")) { viewer.setAttribute("src", button.dataset.glb); }
+    }
+  }
+
+  function rewriteNeuroglancer() {
+    // Links are built with a placeholder site URL when the published URL is unknown; point
+    // the mesh source at wherever this page is served from (http(s) only: Neuroglancer cannot
+    // read file://).
+    if (!/^https?:$/.test(location.protocol)) { return; }
+    var root = new URL(document.documentElement.dataset.siteRoot || "./", location.href).href;
+    document.querySelectorAll("a.ng-link[data-ng-base]").forEach(function (a) {
+      var base = a.dataset.ngBase;
+      if (!base || base === root) { return; }
+      var href = a.getAttribute("href");
+      href = href.split(base).join(root).split(encodeURIComponent(base)).join(encodeURIComponent(root));
+      a.setAttribute("href", href);
+    });
+  }
+
+  function loadViewer() {
+    // model-viewer is an ES module; browsers refuse modules (and fetch) from file://, so there
+    // the cards keep their poster images and the 3D buttons are hidden.
+    var src = document.documentElement.dataset.modelViewer;
+    if (!src) { return; }
+    if (location.protocol === "file:") {
+      document.querySelectorAll("model-viewer").forEach(function (viewer) {
+        var img = document.createElement("img");
+        img.className = "viewer poster-only";
+        img.src = viewer.getAttribute("poster");
+        img.alt = viewer.getAttribute("alt");
+        viewer.replaceWith(img);
+      });
+      document.querySelectorAll(".reveal").forEach(function (b) { b.hidden = true; });
+      return;
+    }
+    var script = document.createElement("script");
+    script.type = "module";
+    script.src = src;
+    document.head.appendChild(script);
+  }
+
+  document.addEventListener("DOMContentLoaded", function () {
+    loadViewer();
+    document.querySelectorAll("select[data-filter]").forEach(function (s) {
+      s.addEventListener("change", applyFilters);
+    });
+    if (document.querySelector("select[data-filter]")) { applyFilters(); }
+    cards().forEach(function (card) {
+      var button = card.querySelector(".reveal");
+      if (button) { button.addEventListener("click", function () { reveal(card); }); }
+      card.querySelectorAll(".channel").forEach(function (b) {
+        b.addEventListener("click", function () { selectChannel(card, b); });
+      });
+    });
+    rewriteNeuroglancer();
+  });
+})();

@@ -1,0 +1,275 @@
+"""The site in a real browser: Debian's Chromium driven by Playwright, WebGL by SwiftShader.
+
+The built sites are served by a loopback ``http.server`` under a ``/<repo>/`` prefix, as GitHub
+Pages serves a project site. Every request that does not go to 127.0.0.1 is aborted and recorded,
+and the test that made it fails. Every wait has a timeout, so a broken page fails in seconds
+instead of hanging the suite.
+"""
+
+from __future__ import annotations
+
+import functools
+import http.server
+import io
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from site_demo import HOSTILE, built_site  # noqa: E402
+
+playwright_api = pytest.importorskip("playwright.sync_api")
+CHROMIUM = Path("/usr/bin/chromium")
+if not CHROMIUM.exists():  # pragma: no cover - the project's machines have it
+    pytest.skip("Debian's /usr/bin/chromium is not installed", allow_module_level=True)
+
+REPO = "sitegen-companion"          # the sub-path a GitHub Pages project site lives under
+TIMEOUT_MS = 20_000
+CHROMIUM_ARGS = [
+    "--no-sandbox",                                  # we run as root in a container
+    "--use-angle=swiftshader", "--enable-unsafe-swiftshader",  # software WebGL for model-viewer
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+    "--no-first-run", "--disable-quic", "--disable-default-apps", "--no-default-browser-check",
+]
+
+
+class _Quiet(http.server.SimpleHTTPRequestHandler):
+    def log_message(self, format, *args):  # noqa: A002 - base-class signature
+        pass
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    """Both sites under http://127.0.0.1:<port>/<kind>/<REPO>/ (symlinks into the built sites)."""
+    root = tmp_path_factory.mktemp("serve")
+    for kind in ("demo", "study"):
+        (root / kind).mkdir()
+        (root / kind / REPO).symlink_to(built_site(kind, tmp_path_factory).site, target_is_directory=True)
+    handler = functools.partial(_Quiet, directory=str(root))
+    httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    thread = threading.Thread(target=httpd.serve_forever, daemon=True)
+    thread.start()
+    yield f"http://127.0.0.1:{httpd.server_address[1]}"
+    httpd.shutdown()
+    httpd.server_close()
+    thread.join(timeout=5)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with playwright_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True,
+                              timeout=TIMEOUT_MS)
+        yield b
+        b.close()
+
+
+class Watch:
+    """Console errors, page errors and requests that tried to leave 127.0.0.1."""
+
+    def __init__(self):
+        self.errors: list[str] = []
+        self.outside: list[str] = []
+        self.failed: list[str] = []
+
+
+@pytest.fixture
+def page(browser):
+    context = browser.new_context(viewport={"width": 1280, "height": 900}, service_workers="block")
+    watch = Watch()
+
+    def route(r):
+        url = r.request.url
+        if url.startswith(("http://127.0.0.1:", "data:", "blob:", "file://")):
+            r.continue_()
+        else:
+            watch.outside.append(url)
+            r.abort()
+
+    context.route("**/*", route)
+    pg = context.new_page()
+    pg.set_default_timeout(TIMEOUT_MS)
+    pg.on("console", lambda m: watch.errors.append(f"console {m.type}: {m.text}")
+          if m.type == "error" else None)
+    pg.on("pageerror", lambda e: watch.errors.append(f"pageerror: {e}"))
+    # ERR_ABORTED is a request the next navigation cancelled, not a missing file; a missing file
+    # is an HTTP error status, recorded from the responses.
+    pg.on("requestfailed", lambda r: watch.failed.append(f"{r.url}: {r.failure}")
+          if "ERR_ABORTED" not in (r.failure or "") else None)
+    pg.on("response", lambda r: watch.failed.append(f"{r.url}: HTTP {r.status}")
+          if r.status >= 400 else None)
+    pg.watch = watch
+    yield pg
+    context.close()
+    # Whatever a test did, nothing may have tried to leave the machine.
+    assert watch.outside == [], f"requests left 127.0.0.1: {watch.outside}"
+
+
+def _pages(site: Path) -> list[str]:
+    return sorted(str(p.relative_to(site)) for p in site.rglob("*.html"))
+
+
+@pytest.mark.parametrize("kind", ["demo", "study"])
+def test_every_page_loads_cleanly(kind, server, page, tmp_path_factory):
+    """Every page of the site loads under /<repo>/ with no console error, no page error, no
+    failed request and no request leaving 127.0.0.1."""
+    site = built_site(kind, tmp_path_factory).site
+    names = _pages(site)
+    assert len(names) >= 5
+    for name in names:
+        response = page.goto(f"{server}/{kind}/{REPO}/{name}", wait_until="load")
+        assert response is not None and response.ok, name
+        # Lazy images load only when scrolled to; make them eager and wait until each decoded.
+        page.evaluate("() => document.querySelectorAll('img').forEach(i => i.loading = 'eager')")
+        page.wait_for_function("() => [...document.images].every(i => i.complete)")
+        broken = page.evaluate("() => [...document.images].filter(i => !i.naturalWidth).map(i => i.src)")
+        assert broken == [], f"{name}: images that did not decode: {broken}"
+        assert page.watch.errors == [], f"{name}: {page.watch.errors}"
+        assert page.watch.failed == [], f"{name}: {page.watch.failed}"
+        assert page.watch.outside == [], f"{name}: {page.watch.outside}"
+
+
+_LOAD_COUNTER = """() => {
+  window.__loads = {};
+  document.querySelectorAll('model-viewer').forEach(v => v.addEventListener('load', () => {
+    const c = v.closest('.card').dataset.crop; window.__loads[c] = (window.__loads[c] || 0) + 1;
+  }));
+}"""
+
+
+def _open_gallery(page, server):
+    page.goto(f"{server}/demo/{REPO}/gallery.html", wait_until="load")
+    page.wait_for_function("() => customElements.get('model-viewer') !== undefined")
+    page.evaluate(_LOAD_COUNTER)
+
+
+def _reveal(page, crop: str, loads: int = 1) -> None:
+    card = page.locator(f"#card-{crop}")
+    card.scroll_into_view_if_needed()
+    card.locator(".reveal").click()
+    page.wait_for_function("([c, n]) => (window.__loads[c] || 0) >= n", arg=[crop, loads])
+
+
+def _png(data: bytes) -> np.ndarray:
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(data)).convert("RGB")).astype(int)
+
+
+def _saturated(rgb: np.ndarray) -> int:
+    """Pixels with a clear hue: max - min channel > 60 (grey background, grey dropped vertices and
+    anti-aliased edges stay below it)."""
+    return int(((rgb.max(axis=2) - rgb.min(axis=2)) > 60).sum())
+
+
+def _greenish(rgb: np.ndarray) -> int:
+    """Pixels where green leads both other channels: viridis has many, RdBu_r has none."""
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    return int(((g > r + 15) & (g > b + 5)).sum())
+
+
+def test_each_gallery_viewer_fires_load_once_revealed(server, page, tmp_path_factory):
+    """Every card's viewer, once revealed ('Show 3D'), fires model-viewer's load event."""
+    crops = [e.crop for e in built_site("demo", tmp_path_factory).catalog]
+    _open_gallery(page, server)
+    for crop in crops:
+        _reveal(page, crop)
+    loads = page.evaluate("() => window.__loads")
+    assert sorted(loads) == sorted(crops) and all(v == 1 for v in loads.values())
+    assert page.watch.errors == []
+
+
+def test_viewer_shows_coloured_mesh_and_channel_switch_changes_it(server, page, tmp_path_factory):
+    """A revealed viewer's pixels are the coloured mesh (not the poster, not blank); switching to
+    the gap channel changes src, fires a second load and turns the mesh viridis."""
+    crop = built_site("demo", tmp_path_factory).catalog.entries[0].crop
+    _open_gallery(page, server)
+    viewer = page.locator(f"#card-{crop} model-viewer")
+    viewer.scroll_into_view_if_needed()
+    poster = _png(viewer.screenshot())
+    _reveal(page, crop)
+    page.wait_for_function("v => v.modelIsVisible", arg=viewer.element_handle())
+    page.wait_for_timeout(300)  # let the first frame after the poster fades reach the canvas
+    shot = viewer.screenshot()
+    out = Path(tmp_path_factory.getbasetemp()) / "viewer-curvature.png"
+    out.write_bytes(shot)
+    curvature = _png(shot)
+    assert _saturated(curvature) > 2000, "no coloured mesh pixels in the viewer"
+    assert np.abs(curvature - poster).mean() > 1.0, "the viewer still shows the poster"
+    assert _greenish(curvature) < 0.01 * curvature[..., 0].size
+
+    src_before = viewer.get_attribute("src")
+    page.locator(f"#card-{crop} button.channel[data-channel='gap']").click()
+    page.wait_for_function("([c, n]) => (window.__loads[c] || 0) >= n", arg=[crop, 2])
+    assert viewer.get_attribute("src") != src_before and viewer.get_attribute("src").endswith("gap.glb")
+    page.wait_for_timeout(300)
+    gap = _png(viewer.screenshot())
+    (out.parent / "viewer-gap.png").write_bytes(viewer.screenshot())
+    assert _greenish(gap) > 1000, "gap channel is not drawn in viridis"
+    assert np.abs(gap - curvature).mean() > 1.0
+    # The colour bar follows the channel.
+    visible = page.locator(f"#card-{crop} .colorbar:not([hidden])")
+    assert visible.count() == 1 and visible.get_attribute("data-channel") == "gap"
+    assert page.watch.errors == []
+
+
+def test_filters_hide_and_show_cards(server, page, tmp_path_factory):
+    """Each filter shows exactly the cards of its value; 'all' shows every card again."""
+    catalog = built_site("demo", tmp_path_factory).catalog
+    page.goto(f"{server}/demo/{REPO}/gallery.html", wait_until="load")
+    visible = "() => [...document.querySelectorAll('.cards .card')].filter(c => !c.hidden).map(c => c.dataset.crop)"
+    assert sorted(page.evaluate(visible)) == sorted(e.crop for e in catalog)
+    for select, attr in (("#filter-tissue", "tissue"), ("#filter-prep", "prep"),
+                         ("#filter-region", "region_group")):
+        values = sorted({getattr(e, attr) for e in catalog if getattr(e, attr)})
+        for value in values:
+            page.select_option(select, value)
+            shown = sorted(page.evaluate(visible))
+            assert shown == sorted(e.crop for e in catalog if getattr(e, attr) == value), (attr, value)
+            assert 0 < len(shown) < len(catalog)
+        page.select_option(select, "")
+        assert len(page.evaluate(visible)) == len(catalog)
+    # Filters combine.
+    page.select_option("#filter-tissue", "Liver")
+    page.select_option("#filter-prep", "Chemical")
+    assert sorted(page.evaluate(visible)) == sorted(
+        e.crop for e in catalog if e.tissue == "Liver" and e.prep == "Chemical")
+    assert page.watch.errors == []
+
+
+def test_hostile_catalog_text_never_runs(server, page):
+    """The catalog's <script> is shown as text on the gallery and the crop page, never run."""
+    for name in ("gallery.html", "crops/crop9003.html"):
+        page.goto(f"{server}/demo/{REPO}/{name}", wait_until="load")
+        assert page.evaluate("() => window.__pwned") is None
+        texts = page.locator("#card-crop9003 .card-anatomy").all_inner_texts()
+        assert HOSTILE in [t.strip() for t in texts]
+
+
+def test_neuroglancer_mesh_source_follows_the_served_site(server, page):
+    """Served over http, a link's site-hosted mesh source points at the site actually serving it."""
+    import neuroglancer
+
+    page.goto(f"{server}/demo/{REPO}/gallery.html", wait_until="load")
+    href = page.locator("#card-crop9001 a.ng-link").get_attribute("href")
+    state = neuroglancer.parse_url(href)
+    (source,) = [s.url for s in state.layers["cells"].source]
+    assert source == f"precomputed://{server}/demo/{REPO}/neuroglancer/crop9001"
+
+
+
+def test_pages_work_from_file_urls(page, tmp_path_factory):
+    """Opened from file://, pages load without errors and the cards show their posters (3D needs
+    http: browsers refuse ES modules from file://, so the viewer is not loaded there)."""
+    site = built_site("demo", tmp_path_factory).site
+    for name in ("index.html", "gallery.html", "crops/crop9001.html", "methods.html"):
+        page.goto((site / name).as_uri(), wait_until="load")
+        page.wait_for_function("() => [...document.images].every(i => i.complete)")
+        assert page.evaluate("() => [...document.images].filter(i => !i.naturalWidth).length") == 0
+        assert page.watch.errors == [], f"{name}: {page.watch.errors}"
+        if name.startswith("crops/"):
+            assert page.locator("img.poster-only").count() == 1
+            assert page.locator(".reveal:visible").count() == 0

@@ -1,0 +1,220 @@
+"""sitegen check: staleness, paper numbers, site numbers and provenance, on the real study.
+
+The site here is a small hand-written page that follows the sync contract of sitegen.render.site
+(``data-table`` / ``data-key`` / ``data-column`` cells, ``data-figure`` and ``data-count-of``
+spans), its numbers formatted from the store values with the one formatter, so that check's
+comparisons are tested without the site renderer (tests/test_paper_site_sync.py uses the real one).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import os
+
+import pytest
+
+from paper_support import STUDY_CATALOG, StoreValues, aggregate, study_config, study_store
+from sitegen.check import check, run_check, site_numbers
+from sitegen.render.format import fmt
+from sitegen.render.paper import NUMBERS_FILE, render_paper
+from sitegen.render.quantities import FIGURES, FIGURES_PATH, TABLE_KEYS, column_kind
+from sitegen.render.stamp import STAMP_FILE, write_stamp
+from sitegen.store import crop_entry
+
+#: Cells the fixture site shows: (table, column), for every row of the table.
+SITE_CELLS = (("overall", "abs_curvature_p50_nm-1_median"), ("overall", "n_crops"),
+              ("overall", "gap_bounded_frac_median"), ("sensitivity", "d_ratio_chem_over_hpf"),
+              # per_crop has no paper macro: check compares it with the store directly.
+              ("per_crop", "abs_deviation_p50_nm"))
+
+
+def write_site(site_dir, store):
+    """A one-page site following the contract, numbers from the store through fmt."""
+    values = StoreValues(store)
+    cells = []
+    for table, column in SITE_CELLS:
+        frame = store.read_per_crop() if table == "per_crop" else store.read_table(table)
+        for _, row in frame.iterrows():
+            key = "|".join(str(row[k]) for k in TABLE_KEYS[table])
+            text = fmt(values.value(table, key, column, TABLE_KEYS[table]), column_kind(column))
+            cells.append(f'<td data-table="{table}" data-key="{key}" data-column="{column}">'
+                         f'{text}</td>')
+    n_crops = fmt(len(store.read_per_crop()), "count")
+    figure = FIGURES[0]
+    figures = store.read_manifest()["store"].get(FIGURES_PATH[0], {}).get(FIGURES_PATH[1], {})
+    page = ("<!doctype html><html><body><p>The study has "
+            f'<span data-count-of="per_crop">{n_crops}</span> crops; the noise floor is '
+            f'<span data-figure="{FIGURES_PATH[0]}" data-field="{FIGURES_PATH[1]}.{figure.key}">'
+            f"{fmt(figures.get(figure.key), figure.kind)}</span>.</p>"
+            f"<table><tr>{''.join(cells)}</tr></table></body></html>")
+    site_dir.mkdir(parents=True, exist_ok=True)
+    (site_dir / "results.html").write_text(page, encoding="utf-8")
+    write_stamp(site_dir, store, what="site")
+
+
+def fresh(tmp_path, *, manifest=False, analysis=None):
+    """Store, paper and site rendered from one state; returns (config, store)."""
+    store = study_store(tmp_path / "results")
+    config = study_config(tmp_path, store, analysis=analysis)
+    if manifest:
+        from sitegen.build import code_version, source_identity
+        from sitegen.catalog import load_catalog
+
+        for entry in load_catalog(config.path("catalog")):
+            store.update_manifest(crop=entry.crop, entry=crop_entry(
+                source=source_identity(entry, config), params=dataclasses.asdict(config.analysis),
+                code_version=code_version()))
+    render_paper(config, store, config.path("paper"))
+    write_site(config.path("site"), store)
+    return config, store
+
+
+def test_fresh_render_passes(tmp_path):
+    config, _ = fresh(tmp_path)
+    assert len(site_numbers(config.path("site"))) > 50
+    assert check(config) == []
+
+
+def test_a_store_change_names_the_stale_outputs(tmp_path):
+    config, store = fresh(tmp_path)
+    per_crop = store.read_per_crop()
+    per_crop.loc[0, "abs_curvature_p50_nm-1"] *= 3.0
+    store.write_per_crop(per_crop)
+    aggregate(store)
+    problems = check(config)
+    stale = [p for p in problems if "is stale" in p]
+    assert any(p.startswith(f"paper {config.path('paper')} is stale") for p in stale)
+    assert any(p.startswith(f"site {config.path('site')} is stale") for p in stale)
+    assert all("membrane_topology_per_crop.csv changed" in p for p in stale)
+    # And the macros whose value changed are named (which ones depends on the quartiles moved).
+    assert any("AbsH" in p and "the store gives" in p for p in problems)
+
+
+def test_touching_without_changing_is_not_stale(tmp_path):
+    # Content decides, not mtimes: a copy or an identical rebuild must not fail the check.
+    config, store = fresh(tmp_path)
+    later = os.stat(store.per_crop_path).st_mtime + 3600
+    for path in store.root.rglob("*"):
+        os.utime(path, (later, later))
+    assert check(config) == []
+
+
+def test_without_a_stamp_modification_times_decide(tmp_path):
+    config, store = fresh(tmp_path)
+    (config.path("site") / STAMP_FILE).unlink()
+    assert check(config) == []
+    later = os.stat(config.path("site") / "results.html").st_mtime + 3600
+    os.utime(store.per_crop_path, (later, later))
+    problems = check(config)
+    assert any(p.startswith(f"site {config.path('site')} is older than the store")
+               and "membrane_topology_per_crop.csv" in p for p in problems)
+
+
+def test_missing_outputs_are_named(tmp_path):
+    store = study_store(tmp_path / "results")
+    config = study_config(tmp_path, store)
+    problems = check(config)
+    assert f"site {config.path('site')}: not rendered (run `sitegen build`)" in problems
+    assert f"paper {config.path('paper')}: not rendered (run `sitegen build`)" in problems
+
+
+def test_a_site_number_that_differs_from_its_macro(tmp_path):
+    config, store = fresh(tmp_path)
+    page = config.path("site") / "results.html"
+    row = store.read_table("overall").iloc[0]
+    key = f"{row['tissue']}|{row['prep']}"
+    column = "abs_curvature_p50_nm-1_median"
+    right = fmt(row[column], column_kind(column))
+    html = page.read_text()
+    cell = f'data-key="{key}" data-column="{column}">{right}<'
+    assert cell in html
+    page.write_text(html.replace(cell, f'data-key="{key}" data-column="{column}">9.9999<'))
+    problems = check(config)
+    assert problems == [f"site results.html: overall[{key}].{column} shows '9.9999', the paper's "
+                        f"\\{row['tissue']}{'HPF' if row['prep'] == 'Rapid HPF' else 'Chemical'}"
+                        f"AbsHMedian is '{right}'"]
+
+
+def test_a_site_number_without_macro_is_checked_against_the_store(tmp_path):
+    config, store = fresh(tmp_path)
+    page = config.path("site") / "results.html"
+    row = store.read_per_crop().iloc[0]
+    column = "abs_deviation_p50_nm"
+    right = fmt(row[column], column_kind(column))
+    html = page.read_text()
+    cell = f'data-key="{row["crop"]}" data-column="{column}">{right}<'
+    page.write_text(html.replace(cell, f'data-key="{row["crop"]}" data-column="{column}">-1.00<'))
+    assert check(config) == [f"site results.html: per_crop[{row['crop']}].{column} shows '-1.00', "
+                             f"the store gives '{right}'"]
+
+
+def test_a_hand_edited_macro_is_named(tmp_path):
+    config, store = fresh(tmp_path)
+    numbers = config.path("paper") / NUMBERS_FILE
+    text = numbers.read_text()
+    n_crops = fmt(len(store.read_per_crop()), "count")
+    numbers.write_text(text.replace(f"\\newcommand{{\\NCrops}}{{{n_crops}}}",
+                                    "\\newcommand{\\NCrops}{56}"))
+    problems = check(config)
+    assert f"paper {numbers}: \\NCrops is '56', the store gives '{n_crops}' (derived)" in problems
+    # The site's count shows the store's value, so it now disagrees with the paper's macro too.
+    assert (f"site results.html: count of per_crop shows '{n_crops}', the paper's \\NCrops is '56'"
+            in problems)
+
+
+def test_manifest_matching_catalog_and_parameters_passes(tmp_path):
+    config, _ = fresh(tmp_path, manifest=True)
+    assert check(config) == []
+
+
+def test_manifest_parameters_that_differ_are_named(tmp_path):
+    config, store = fresh(tmp_path, manifest=True)
+    changed = study_config(tmp_path, store, analysis={"protrusion_sigma_nm": 30.0})
+    problems = check(changed)
+    n = len(store.read_manifest()["crops"])
+    assert any(f"{n} crop(s) were computed with analysis.protrusion_sigma_nm = 60.0, the catalog "
+               "and configuration now give 30.0" in p for p in problems)
+
+
+def test_catalog_that_differs_from_the_store_is_named(tmp_path):
+    config, store = fresh(tmp_path, manifest=True)
+    with open(STUDY_CATALOG, newline="", encoding="utf-8") as handle:
+        rows = list(csv.DictReader(handle))
+    dropped, relabelled = rows[0]["crop"], rows[1]
+    relabelled["tissue"] = "Spleen"
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows[1:])
+    catalog = tmp_path / "catalog.csv"
+    catalog.write_text(buffer.getvalue(), encoding="utf-8")
+    problems = check(study_config(tmp_path, store, catalog=catalog))
+    assert any(f"1 crop(s) are not in the catalog {catalog} ({dropped})" in p for p in problems)
+    assert any(f"crop {relabelled['crop']} has tissue" in p and "the catalog says 'Spleen'" in p
+               for p in problems)
+    assert any("entries for crop(s) not in the catalog" in p and dropped in p for p in problems)
+
+
+def test_run_check_exit_status(tmp_path):
+    config, store = fresh(tmp_path)
+    out = io.StringIO()
+    assert run_check(config, out=out) == 0
+    assert "agree" in out.getvalue()
+    per_crop = store.read_per_crop()
+    per_crop.loc[0, "gap_p50_nm"] += 16.0
+    store.write_per_crop(per_crop)
+    out = io.StringIO()
+    assert run_check(config, out=out) == 1
+    assert "is stale" in out.getvalue()
+
+
+@pytest.mark.parametrize("attrs, text", [
+    ('data-table="overall" data-key="Liver|Chemical" data-column="n_crops"', " 12 "),
+    ('data-figure="measurements" data-field="figures.x"', "n/a"),
+])
+def test_site_numbers_reads_nested_markup(tmp_path, attrs, text):
+    (tmp_path / "p.html").write_text(f"<div><td {attrs}><b>{text}</b></td><td>1</td></div>")
+    found = site_numbers(tmp_path)
+    assert [(n.page, n.text) for n in found] == [("p.html", text.strip())]

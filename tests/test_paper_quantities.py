@@ -1,0 +1,128 @@
+"""The named quantities: macro names, identities, and one formatter for every number."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+
+from paper_support import StoreValues, study_store
+from sitegen.analysis.params import Params
+from sitegen.render.format import MISSING, fmt
+from sitegen.render.quantities import (FIGURES, FIGURES_PATH, READING_GUIDE, TABLE_KEYS,
+                                       QuantityError, collect_quantities, column_kind,
+                                       figure_quantities, has_all_figures, macro_word)
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    store = study_store(tmp_path_factory.mktemp("quantities") / "results")
+    return store, collect_quantities(store, Params())
+
+
+@pytest.mark.parametrize("label, word", [
+    ("Liver", "Liver"),
+    ("Rapid HPF", "RapidHPF"),
+    ("Space of Disse", "SpaceOfDisse"),
+    ("DCT base", "DCTBase"),
+    ("PCT brush border", "PCTBrushBorder"),
+    ("PCT S1", "PCTSOne"),
+    ("zone 10", "ZoneOneZero"),
+    ("a&b_c {d}", "ABCD"),
+])
+def test_macro_word(label, word):
+    assert macro_word(label) == word
+
+
+def test_macro_word_needs_a_letter_or_digit():
+    with pytest.raises(QuantityError, match="no letter or digit"):
+        macro_word(" & ")
+
+
+def test_names_are_letters_only_and_unique(study):
+    _, quantities = study
+    names = [q.macro for q in quantities]
+    assert all(re.fullmatch(r"[A-Za-z]+", n) for n in names)
+    assert len(names) == len(set(names))
+    # The naming scheme's example, and one name of each family.
+    for name in ("LiverChemicalAbsHMedian", "LiverHPFN", "CortexChemicalBdClipMedian",
+                 "LiverHepatocyteLateralChemicalAbsDIqrHi", "HeartIntercalatedDiscGapRatio",
+                 "HeartIntercalatedDiscAbsHRatioNoOutliers", "NCrops", "NOutlierCandidates",
+                 "HGuideFlat", "RGuideSpike", "ProtrusionSigmaNm", "FlatNoiseFloorAbsH"):
+        assert name in names
+
+
+def test_table_quantities_are_fmt_of_the_store_value(study):
+    # One formatter: each table macro's text is fmt(store value, kind of its column), the store
+    # value being looked up here by its identity, independently of how the quantity was built.
+    store, quantities = study
+    table_qs = [q for q in quantities if q.origin == "table"]
+    assert len(table_qs) > 500
+    values = StoreValues(store)
+    for q in table_qs:
+        value = values.value(q.table, q.data_key, q.column, TABLE_KEYS[q.table])
+        assert q.text == fmt(value, column_kind(q.column)), q.macro
+
+
+def test_counts_come_from_the_store(study):
+    store, quantities = study
+    by_name = {q.macro: q for q in quantities}
+    per_crop = store.read_per_crop()
+    assert by_name["NCrops"].text == fmt(len(per_crop), "count")
+    assert by_name["NCropsChemical"].text == fmt((per_crop["prep"] == "Chemical").sum(), "count")
+    assert by_name["NOutlierCandidates"].text == fmt(len(store.read_table("outliers")), "count")
+    n_matched = len(store.read_table("sensitivity"))
+    assert by_name["NMatchedRegionGroups"].text == fmt(n_matched, "count")
+
+
+def test_reading_guide_is_the_spec_constants_through_fmt(study):
+    _, quantities = study
+    by_name = {q.macro: q for q in quantities}
+    assert [e.meaning for e in READING_GUIDE][0] == "flat"
+    for entry in READING_GUIDE:
+        assert by_name[f"HGuide{entry.name}"].text == fmt(entry.h_per_nm, "curvature")
+        assert by_name[f"RGuide{entry.name}"].text == fmt(1.0 / entry.h_per_nm, "sigma")
+
+
+def test_parameters_follow_the_configuration():
+    params = Params(protrusion_sigma_nm=45.0)
+    from sitegen.render.quantities import parameter_quantities
+
+    by_name = {q.macro: q for q in parameter_quantities(params)}
+    assert by_name["ProtrusionSigmaNm"].text == fmt(45.0, "sigma")
+    assert by_name["SurfaceSigmaNm"].text == fmt(params.surface_sigma_vox * params.working_voxel_nm,
+                                                 "sigma")
+
+
+def test_figures_absent_read_missing():
+    qs = figure_quantities({"store": {}})
+    assert [q.macro for q in qs] == [f.macro for f in FIGURES]
+    assert all(q.text == MISSING for q in qs)
+    assert not has_all_figures({"store": {}})
+
+
+def test_figures_present_are_formatted():
+    # Arbitrary inputs: the expectation is fmt of each, whatever the values.
+    figures = {f.key: 0.125 * (i + 1) for i, f in enumerate(FIGURES)}
+    for f in FIGURES:
+        if f.kind == "count":
+            figures[f.key] = 12
+    manifest = {"store": {FIGURES_PATH[0]: {FIGURES_PATH[1]: figures}}}
+    qs = figure_quantities(manifest)
+    assert has_all_figures(manifest)
+    for f, q in zip(FIGURES, qs):
+        assert q.figure == f.key and q.text == fmt(figures[f.key], f.kind)
+
+
+def test_colliding_region_names_are_an_error(tmp_path):
+    # 'Glomerular' and 'glomerular' are different region groups that read the same as macro names.
+    def rename(per_crop):
+        glom = per_crop[per_crop["region_group"] == "Glomerular"]
+        moved = [glom.index[glom["prep"] == prep][0] for prep in ("Chemical", "Rapid HPF")]
+        per_crop.loc[moved, "region_group"] = "glomerular"
+        return per_crop
+
+    store = study_store(tmp_path / "results", edit=rename)
+    assert set(store.read_table("sensitivity")["region_group"]) >= {"Glomerular", "glomerular"}
+    with pytest.raises(QuantityError, match=r"share the macro \\KidneyGlomerular"):
+        collect_quantities(store, Params())

@@ -1,0 +1,184 @@
+"""render_paper on the render-only real study, and the LaTeX compile of the methods section.
+
+The compile tests need TeX (Debian texlive-latex-recommended, -extra, -science, lmodern, latexmk),
+which ``scripts/test`` installs; they are not skipped where it is installed, so they run in CI.
+The print check reads the PDF's text with ``pdftotext`` (Debian poppler-utils).
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+
+import pytest
+
+from paper_support import SPECIAL_ANATOMY, StoreValues, study_config, study_store
+from sitegen.render import paper
+from sitegen.render.format import fmt
+from sitegen.render.paper import (NUMBERS_FILE, QUANTITIES_FILE, TABLE_FILES, PaperError,
+                                  compile_pdf, latex_log_problems, read_numbers, render_paper,
+                                  table_cells)
+from sitegen.render.quantities import (FIGURES, FIGURES_PATH, TABLE_KEYS, collect_quantities,
+                                       column_kind)
+from sitegen.render.stamp import STAMP_FILE
+
+needs_tex = pytest.mark.skipif(shutil.which("latexmk") is None,
+                               reason="TeX not installed (scripts/test installs it)")
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("paper")
+    store = study_store(tmp / "results")
+    config = study_config(tmp, store)
+    written = render_paper(config, store, config.path("paper"))
+    return config, store, written
+
+
+def test_writes_every_table_numbers_and_the_stamp_last(rendered):
+    config, _, written = rendered
+    out = config.path("paper")
+    assert {p.name for p in written} == {*TABLE_FILES.values(), NUMBERS_FILE, QUANTITIES_FILE,
+                                         STAMP_FILE}
+    assert written[-1].name == STAMP_FILE
+    for name in TABLE_FILES.values():
+        text = (out / name).read_text()
+        assert r"\toprule" in text and r"\bottomrule" in text and "S[table-format=" in text
+
+
+def test_table_cells_are_fmt_of_the_store_and_appear_in_order(rendered):
+    config, store, _ = rendered
+    values = StoreValues(store)
+    cells = table_cells(store)
+    for name, rows in cells.items():
+        assert len(rows) == len(store.read_table(name)), name
+        tex_rows = _body_rows(config.path("paper") / TABLE_FILES[name])
+        assert len(tex_rows) == len(rows)
+        for row, tex_row in zip(rows, tex_rows):
+            for cell, tex in zip(row, tex_row):
+                if cell.is_number:
+                    expected = fmt(values.value(cell.table, "|".join(cell.key), cell.column,
+                                                TABLE_KEYS[cell.table]), column_kind(cell.column))
+                    assert cell.text == expected
+                    # An S column braces what is not a plain number (n/a).
+                    assert tex in (expected, "{" + expected + "}")
+
+
+def _body_rows(path):
+    """The cells of each body row of a generated tabular (between \\midrule and \\bottomrule)."""
+    body = path.read_text().split(r"\midrule%", 1)[1].split(r"\bottomrule", 1)[0]
+    rows = [r.strip().rstrip("%").strip() for r in body.split("\\\\")]
+    return [r.split("&") for r in rows if r]
+
+
+def test_numbers_tex_defines_every_quantity_as_formatted(rendered):
+    config, store, _ = rendered
+    macros = read_numbers(config.path("paper") / NUMBERS_FILE)
+    quantities = collect_quantities(store, config.analysis)
+    assert macros == {q.macro: q.text for q in quantities}
+    # The measurement figures are absent from a render-only store: the text is told so.
+    text = (config.path("paper") / NUMBERS_FILE).read_text()
+    assert "\\SitegenMeasuredfalse" in text
+
+
+def _assert_clean_log(pdf):
+    log = pdf.with_suffix(".log").read_text(errors="replace")
+    assert "Undefined control sequence" not in log
+    assert not [line for line in log.splitlines() if line.startswith("! ")]
+    assert latex_log_problems(log) == []
+
+
+@needs_tex
+def test_methods_compile_on_the_study(rendered):
+    config, _, _ = rendered
+    pdf = compile_pdf(config.path("paper"))
+    assert pdf.is_file() and pdf.stat().st_size > 0
+    _assert_clean_log(pdf)
+
+
+@needs_tex
+def test_methods_compile_with_measurement_figures(tmp_path):
+    # The \ifSitegenMeasured branch quotes every figure macro; it must compile too.
+    store = study_store(tmp_path / "results")
+    figures = {f.key: (12 if f.kind == "count" else 0.25) for f in FIGURES}
+    store.update_manifest(key=FIGURES_PATH[0], entry={FIGURES_PATH[1]: figures})
+    config = study_config(tmp_path, store)
+    render_paper(config, store, config.path("paper"))
+    assert "\\SitegenMeasuredtrue" in (config.path("paper") / NUMBERS_FILE).read_text()
+    _assert_clean_log(compile_pdf(config.path("paper")))
+
+
+@needs_tex
+def test_catalog_specials_compile_and_print_as_written(tmp_path):
+    if shutil.which("pdftotext") is None:
+        pytest.fail("pdftotext missing: install Debian poppler-utils (scripts/test's apt list)")
+    store = study_store(tmp_path / "results")
+    candidate = store.read_table("outliers")["crop"].iloc[0]
+
+    def special(per_crop):
+        per_crop.loc[per_crop["crop"] == candidate, "anatomy"] = SPECIAL_ANATOMY
+        return per_crop
+
+    store = study_store(tmp_path / "results", edit=special)
+    config = study_config(tmp_path, store)
+    render_paper(config, store, config.path("paper"))
+    pdf = compile_pdf(config.path("paper"))
+    _assert_clean_log(pdf)
+    text = subprocess.run(["pdftotext", "-enc", "UTF-8", str(pdf), "-"], capture_output=True,
+                          text=True, check=True).stdout
+    # The anatomy column wraps, so compare with all whitespace removed.
+    squeeze = re.compile(r"\s+")
+    assert squeeze.sub("", SPECIAL_ANATOMY) in squeeze.sub("", text)
+
+
+def test_compile_says_clearly_when_latexmk_is_missing(rendered, monkeypatch):
+    config, _, _ = rendered
+    monkeypatch.setattr(paper.shutil, "which", lambda name: None)
+    with pytest.raises(PaperError, match="latexmk not found.*apt-get install"):
+        compile_pdf(config.path("paper"))
+
+
+def test_compile_reports_the_latex_error(rendered, tmp_path):
+    config, _, _ = rendered
+    if shutil.which("latexmk") is None:
+        pytest.skip("TeX not installed")
+    broken = tmp_path / "generated"
+    shutil.copytree(config.path("paper"), broken)
+    numbers = broken / NUMBERS_FILE
+    # Drop one macro the methods text quotes: the compile must fail and say which.
+    numbers.write_text("\n".join(line for line in numbers.read_text().splitlines()
+                                 if not line.startswith(r"\newcommand{\NCrops}")))
+    with pytest.raises(PaperError, match="Undefined control sequence"):
+        compile_pdf(broken, paper_dir=paper.PAPER_DIR)
+
+
+@needs_tex
+@pytest.mark.slow
+def test_methods_compile_on_a_small_demo_store(tmp_path):
+    # A demo store analysed here from two phantom crops of the demo catalog (one Liver crop per
+    # prep: the methods text quotes the Liver medians). Its tables are sparse (one matched region
+    # group, no group large enough for the outlier screen, so an empty outliers table), which is
+    # the case the study's full tables never exercise.
+    from sitegen.build import aggregate, analyse_stale
+    from sitegen.catalog import load_catalog
+    from sitegen.config import parse_config
+    from sitegen.store import Store
+
+    from paper_support import ROOT
+
+    config = parse_config({"paths": {"results": str(tmp_path / "results"),
+                                     "paper": str(tmp_path / "generated"),
+                                     "catalog": str(ROOT / "content" / "crops_demo.csv"),
+                                     "phantom_cache": str(tmp_path / "phantoms")}},
+                          root=tmp_path, where="demo test config")
+    catalog = load_catalog(config.path("catalog"))
+    entries = [next(e for e in catalog if e.tissue == "Liver" and e.prep == prep and e.region_group)
+               for prep in ("Chemical", "Rapid HPF")]
+    store = Store(config.path("results"))
+    outcomes = analyse_stale(config, catalog, entries, store)
+    assert all(o.ok for o in outcomes), outcomes
+    aggregate(store)
+    assert store.read_table("outliers").empty
+    render_paper(config, store, config.path("paper"))
+    _assert_clean_log(compile_pdf(config.path("paper")))

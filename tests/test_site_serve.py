@@ -1,0 +1,79 @@
+"""``sitegen serve``: builds, serves on 127.0.0.1 under the site root, rebuilds on a change."""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+import threading
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from site_demo import STUDY_CATALOG, make_study_store, site_config  # noqa: E402
+
+from sitegen.render.serve import serve, snapshot  # noqa: E402
+
+
+def _get(url: str) -> str:
+    with urllib.request.urlopen(url, timeout=10) as response:
+        return response.read().decode("utf-8")
+
+
+def _wait_for(predicate, timeout_s: float = 60.0) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.2)
+    return False
+
+
+def test_serve_builds_serves_and_rebuilds_on_content_change(tmp_path):
+    make_study_store(tmp_path / "results", with_geometry=False)
+    pages = tmp_path / "content" / "pages"
+    pages.mkdir(parents=True)
+    # A project page overrides sitegen's own (Pelican-style); editing it must trigger a rebuild.
+    (pages / "index.md").write_text("---\ntitle: Overview\n---\nFirst version.\n", encoding="utf-8")
+    config = site_config(tmp_path)
+    config = dataclasses.replace(config, paths=dataclasses.replace(
+        config.paths, catalog=STUDY_CATALOG, results=tmp_path / "results", site=tmp_path / "site"))
+    stop = threading.Event()
+    ready: list[str] = []
+    result: list[int] = []
+    thread = threading.Thread(target=lambda: result.append(
+        serve(config, 0, stop=stop, poll_s=0.2, on_ready=ready.append)), daemon=True)
+    thread.start()
+    try:
+        assert _wait_for(lambda: bool(ready)), "server never came up"
+        url = ready[0]
+        assert url.startswith("http://127.0.0.1:")
+        assert "First version." in _get(url + "index.html")
+        assert "Methods" in _get(url + "methods.html")
+        time.sleep(0.05)  # a distinct mtime even on coarse file systems
+        (pages / "index.md").write_text("---\ntitle: Overview\n---\nSecond version.\n", encoding="utf-8")
+        assert _wait_for(lambda: "Second version." in _get(url + "index.html")), "no rebuild"
+        # A broken edit keeps the previous site up.
+        (pages / "index.md").write_text("{{ undefined_name }}", encoding="utf-8")
+        time.sleep(1.5)
+        assert "Second version." in _get(url + "index.html")
+    finally:
+        stop.set()
+        thread.join(timeout=30)
+    assert result == [0]
+
+
+def test_snapshot_sees_changes_and_ignores_temporaries(tmp_path):
+    (tmp_path / "a.md").write_text("x")
+    (tmp_path / ".a.md.123.tmp").write_text("x")
+    first = snapshot([tmp_path])
+    assert list(first) == [str(tmp_path / "a.md")]
+    (tmp_path / "a.md").write_text("longer")
+    assert snapshot([tmp_path]) != first
+
+
+def test_serve_refuses_a_bad_port(tmp_path):
+    with pytest.raises(ValueError, match="Invalid port"):
+        serve(site_config(tmp_path), 70000)

@@ -1,0 +1,191 @@
+"""Unit tests of the site's small modules: links, MathML, GLB colours and budget, Neuroglancer."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import neuroglancer
+import numpy as np
+import pygltflib
+import pytest
+from matplotlib import colormaps
+
+from sitegen.render import glb
+from sitegen.render import neuroglancer as ng
+from sitegen.render.mathml import restore_math, stash_math, to_mathml
+from sitegen.render.urls import relative_url, site_path
+
+
+# --- relative_url: table-tested like MkDocs's get_relative_url --------------------------------
+
+@pytest.mark.parametrize("from_page, to_path, expected", [
+    ("index.html", "index.html", "index.html"),
+    ("index.html", "methods.html", "methods.html"),
+    ("index.html", "crops/crop1.html", "crops/crop1.html"),
+    ("crops/crop1.html", "index.html", "../index.html"),
+    ("crops/crop1.html", "crops/crop2.html", "crop2.html"),
+    ("crops/crop1.html", "gallery/crop1/curvature.glb", "../gallery/crop1/curvature.glb"),
+    ("a/b/c.html", "a/x/y.png", "../x/y.png"),
+    ("index.html", "./", "./"),
+    ("crops/crop1.html", "./", "../"),
+    ("index.html", "vendor/", "vendor/"),
+    ("crops/crop1.html", "gallery.html#card-crop1", "../gallery.html#card-crop1"),
+    ("methods.html", "#ref-3", "#ref-3"),
+])
+def test_relative_url_table(from_page, to_path, expected):
+    assert relative_url(from_page, to_path) == expected
+
+
+def test_site_path_refuses_to_leave_the_site():
+    with pytest.raises(ValueError, match="inside the site root"):
+        site_path("../outside.html")
+    with pytest.raises(ValueError, match="inside the site root"):
+        relative_url("index.html", "/abs/path.html")
+
+
+# --- MathML ----------------------------------------------------------------------------------
+
+def test_math_is_converted_and_protected_from_markdown():
+    text, found = stash_math(r"inline \(a_i\) and $$ H_i = \frac{x_1}{2 A_i} $$ end")
+    assert "_" not in text  # Markdown never sees the TeX's underscores
+    html = restore_math(f"<p>{text}</p>", found)
+    assert html.count("<math") == 2 and 'display="block"' in html
+    assert "<mfrac>" in html and "$$" not in html
+
+
+def test_bad_tex_fails_loudly():
+    with pytest.raises(ValueError, match="cannot convert TeX"):
+        to_mathml(r"\frac{1}{")
+
+
+# --- GLB colours -----------------------------------------------------------------------------
+
+def test_srgb_to_linear_known_points():
+    # The transfer function's fixed points and its published mid-grey (0.5 sRGB = 0.214 linear).
+    out = glb.srgb_to_linear(np.array([0.0, 0.04045, 0.5, 1.0]))
+    assert out[0] == 0.0 and out[3] == 1.0
+    assert out[1] == pytest.approx(0.04045 / 12.92)
+    assert out[2] == pytest.approx(((0.5 + 0.055) / 1.055) ** 2.4)
+    assert 0.21 < out[2] < 0.22
+
+
+def _sphere(n=2000):
+    import trimesh
+    mesh = trimesh.creation.icosphere(subdivisions=4, radius=400.0)
+    return np.asarray(mesh.vertices), np.asarray(mesh.faces)
+
+
+def test_glb_holds_linear_colours_and_an_unlit_double_sided_material():
+    v, f = _sphere()
+    values = v[:, 0] / 400.0 * 0.01          # H from -0.01 to 0.01 across the sphere
+    style = glb.CHANNELS["curvature"]
+    srgb = glb.channel_colors(values, style, -0.01, 0.01)
+    data = glb.glb_bytes(v, f, srgb)
+    gltf = pygltflib.GLTF2.load_from_bytes(data)
+    assert "KHR_materials_unlit" in gltf.extensionsUsed
+    material = gltf.materials[gltf.meshes[0].primitives[0].material]
+    assert "KHR_materials_unlit" in material.extensions and material.doubleSided
+    assert material.pbrMetallicRoughness.baseColorFactor == [1.0, 1.0, 1.0, 1.0]
+    accessor = gltf.accessors[gltf.meshes[0].primitives[0].attributes.COLOR_0]
+    assert accessor.normalized and accessor.componentType == pygltflib.UNSIGNED_BYTE
+    view = gltf.bufferViews[accessor.bufferView]
+    blob = gltf.binary_blob()
+    rgba = np.frombuffer(blob[view.byteOffset + (accessor.byteOffset or 0):][:accessor.count * 4],
+                         np.uint8).reshape(-1, 4)
+    # Stored = round(255 * linear(sRGB of RdBu_r)): within half a step of the exact conversion,
+    # and measurably darker than the sRGB value where the colour is not black or white.
+    expected = glb.srgb_to_linear(srgb) * 255
+    assert np.abs(rgba[:, :3] - expected).max() <= 0.5 + 1e-9
+    mid = (srgb > 0.2) & (srgb < 0.8)
+    assert (rgba[:, :3][mid] < srgb[mid] * 255 - 10).all()
+
+
+def test_dropped_values_are_neutral_grey_and_range_is_checked():
+    style = glb.CHANNELS["gap"]
+    rgb = glb.channel_colors(np.array([np.nan, 10.0, 100.0]), style, 10.0, 100.0)
+    assert tuple(rgb[0]) == glb.NEUTRAL_SRGB
+    assert np.allclose(rgb[1], colormaps["viridis"](0.0)[:3])
+    assert np.allclose(rgb[2], colormaps["viridis"](1.0)[:3])
+    with pytest.raises(ValueError, match="Invalid colour range"):
+        glb.channel_colors(np.zeros(2), style, 5.0, 5.0)
+
+
+def test_glb_frame_reverses_winding_so_normals_stay_outward():
+    import trimesh
+    v, f = _sphere()
+    xyz, tri = glb.to_gltf_frame(v, f)
+    mesh = trimesh.Trimesh(xyz, tri, process=False)
+    centre_to_face = mesh.triangles_center - mesh.centroid
+    assert (np.einsum("ij,ij->i", mesh.face_normals, centre_to_face) > 0).all()
+
+
+@pytest.mark.parametrize("budget", [200, 1000, 5000])
+def test_decimation_meets_the_budget_and_keeps_the_shape(budget):
+    v, f = _sphere()
+    values = {"curvature": np.full(len(v), 1 / 400.0), "gap": np.where(v[:, 0] > 0, np.nan, 5.0)}
+    nv, nf, nvals = glb.decimate(v, f, values, max_faces=budget)
+    assert len(nf) <= budget
+    # Coarse enough is not too coarse: the 1.1 growth step keeps at least ~budget/1.3 faces.
+    assert len(nf) >= budget / 1.5 or len(f) <= budget
+    # Cluster means of points on a sphere lie inside it, by at most a few percent at this budget.
+    r = np.linalg.norm(nv, axis=1)
+    assert (r <= 400.0 + 1e-6).all() and r.min() > 400.0 * 0.9
+    assert np.allclose(nvals["curvature"], 1 / 400.0)
+    assert np.isnan(nvals["gap"]).any() and np.isfinite(nvals["gap"]).any()
+
+
+# --- Neuroglancer ----------------------------------------------------------------------------
+
+def test_bucket_link_layers_sources_and_position():
+    source = ("s3://janelia-cosem-datasets/jrc_mus-liver-3/jrc_mus-liver-3.zarr/recon-1/labels/"
+              "groundtruth/crop1044")
+    geometry = ng.crop_geometry({"source": {"voxel_size_nm": [16, 16, 16],
+                                            "translation_nm": [108, 208, 308],
+                                            "shape": [10, 20, 30], "cell_ids": [3, 1, 2]}})
+    url = ng.crop_link(dataset="jrc_mus-liver-3", source=source, geometry=geometry)
+    state = neuroglancer.parse_url(url)
+    assert list(state.dimensions.names) == ["z", "y", "x"]
+    # Neuroglancer stores coordinate spaces in SI units: 1 nm is (1e-9, "m").
+    assert list(state.dimensions.units) == ["m"] * 3
+    assert list(state.dimensions.scales) == pytest.approx([1e-9] * 3)
+    assert [layer.name for layer in state.layers] == ["em", "ecs", "cells"]
+    assert state.layers["em"].type == "image"
+    assert state.layers["em"].source[0].url == (
+        "zarr://s3://janelia-cosem-datasets/jrc_mus-liver-3/jrc_mus-liver-3.zarr/recon-1/em/fibsem-uint8")
+    assert state.layers["ecs"].source[0].url == f"zarr://{source}/ecs"
+    assert state.layers["cells"].source[0].url == f"zarr://{source}/cell"
+    assert sorted(int(s) for s in state.layers["cells"].segments) == [1, 2, 3]
+    # Centre = corner + extent / 2; corner = translation - voxel / 2.
+    expected = [108 - 8 + 10 * 8, 208 - 8 + 20 * 8, 308 - 8 + 30 * 8]
+    assert list(state.position) == pytest.approx(expected)
+
+
+def test_phantom_link_points_at_the_sites_meshes_only(tmp_path):
+    geometry = ng.crop_geometry(None)
+    url = ng.crop_link(dataset="phantom_x", source="phantom:sphere?radius_nm=400", geometry=geometry,
+                       mesh_url="http://127.0.0.1:8000/neuroglancer/crop1", mesh_ids=(7,))
+    state = neuroglancer.parse_url(url)
+    assert [layer.name for layer in state.layers] == ["cells"]
+    assert [s.url for s in state.layers["cells"].source] == [
+        "precomputed://http://127.0.0.1:8000/neuroglancer/crop1"]
+    assert [int(s) for s in state.layers["cells"].segments] == [7]
+    assert state.position is None or len(state.position) == 0  # no geometry known: none invented
+
+
+def test_precomputed_mesh_round_trip(tmp_path):
+    v, f = _sphere()
+    ng.write_precomputed_meshes(tmp_path, {5: (v, f)})
+    assert json.loads((tmp_path / "info").read_text()) == {"@type": "neuroglancer_legacy_mesh"}
+    assert json.loads((tmp_path / "5:0").read_text()) == {"fragments": ["5.frag"]}
+    xyz, tri = ng.read_legacy_fragment(tmp_path / "5.frag")
+    assert np.allclose(xyz, v[:, ::-1], atol=1e-3)       # float32, nm, x y z
+    assert np.array_equal(tri, f[:, ::-1])
+
+
+def test_crop_geometry_rejects_malformed_triples():
+    with pytest.raises(ValueError, match="expected 3 values"):
+        ng.crop_geometry({"voxel_size_nm": [8, 8]})
+    assert ng.crop_geometry({}).centre_nm is None
+    assert math.isclose(ng.crop_geometry({"offset_nm": [0, 0, 0], "voxel_size_nm": [2, 2, 2],
+                                          "shape": [4, 4, 4]}).centre_nm[0], 4.0)

@@ -37,8 +37,8 @@ from sitegen.config import Config
 from sitegen.errors import SitegenError
 from sitegen.latex import escape_latex
 from sitegen.render.paper import NUMBERS_FILE, QUANTITIES_FILE, read_numbers
-from sitegen.render.quantities import FIGURES_PATH, TABLE_KEYS, collect_quantities, column_kind
-from sitegen.render.format import fmt
+from sitegen.render.quantities import FIGURES_PATH, TABLE_KEYS, collect_quantities
+from sitegen.render.format import fmt, kind_of
 from sitegen.render.stamp import changed_files, newer_than, read_stamp
 from sitegen.store import Store
 
@@ -271,7 +271,7 @@ def _store_text(store: Store, tables: dict, table: str, key: str, column: str) -
     row = rows.get(key) if rows is not None else None
     if row is None or column not in row.index:
         return None
-    return fmt(row[column], column_kind(column))
+    return fmt(row[column], kind_of(column))
 
 
 def _site_problems(config: Config, store: Store, records: list[dict],

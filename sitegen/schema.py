@@ -284,3 +284,17 @@ def column_doc(table: str, column: str) -> Column:
     if table == "per_crop":
         return PER_CROP_COLUMNS[column]
     return TABLE_COLUMNS[table][column]
+
+
+#: Key columns of every table, in order: they identify a row. A row's ``data-key`` on the site and
+#: its identity in the paper's quantities are these values joined by '|'.
+TABLE_KEYS: Mapping[str, tuple[str, ...]] = {
+    "per_crop": ("crop",),
+    "overall": ("tissue", "prep"),
+    "overall_no_outliers": ("tissue", "prep"),
+    "region_matched": ("tissue", "region_group", "prep"),
+    "region_matched_no_outliers": ("tissue", "region_group", "prep"),
+    "outliers": ("crop",),
+    "sensitivity": ("tissue", "region_group"),
+    "effect_sizes": ("tissue", "region_group", "metric"),
+}

@@ -17,9 +17,9 @@ import pytest
 
 from paper_support import STUDY_CATALOG, StoreValues, aggregate, study_config, study_store
 from sitegen.check import check, run_check, site_numbers
-from sitegen.render.format import fmt
+from sitegen.render.format import fmt, kind_of
 from sitegen.render.paper import NUMBERS_FILE, render_paper
-from sitegen.render.quantities import FIGURES, FIGURES_PATH, TABLE_KEYS, column_kind
+from sitegen.render.quantities import FIGURES, FIGURES_PATH, TABLE_KEYS
 from sitegen.render.stamp import STAMP_FILE, write_stamp
 from sitegen.store import crop_entry
 
@@ -38,7 +38,7 @@ def write_site(site_dir, store):
         frame = store.read_per_crop() if table == "per_crop" else store.read_table(table)
         for _, row in frame.iterrows():
             key = "|".join(str(row[k]) for k in TABLE_KEYS[table])
-            text = fmt(values.value(table, key, column, TABLE_KEYS[table]), column_kind(column))
+            text = fmt(values.value(table, key, column, TABLE_KEYS[table]), kind_of(column))
             cells.append(f'<td data-table="{table}" data-key="{key}" data-column="{column}">'
                          f'{text}</td>')
     n_crops = fmt(len(store.read_per_crop()), "count")
@@ -126,7 +126,7 @@ def test_a_site_number_that_differs_from_its_macro(tmp_path):
     row = store.read_table("overall").iloc[0]
     key = f"{row['tissue']}|{row['prep']}"
     column = "abs_curvature_p50_nm-1_median"
-    right = fmt(row[column], column_kind(column))
+    right = fmt(row[column], kind_of(column))
     html = page.read_text()
     cell = f'data-key="{key}" data-column="{column}">{right}<'
     assert cell in html
@@ -142,7 +142,7 @@ def test_a_site_number_without_macro_is_checked_against_the_store(tmp_path):
     page = config.path("site") / "results.html"
     row = store.read_per_crop().iloc[0]
     column = "abs_deviation_p50_nm"
-    right = fmt(row[column], column_kind(column))
+    right = fmt(row[column], kind_of(column))
     html = page.read_text()
     cell = f'data-key="{row["crop"]}" data-column="{column}">{right}<'
     page.write_text(html.replace(cell, f'data-key="{row["crop"]}" data-column="{column}">-1.00<'))

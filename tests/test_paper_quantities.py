@@ -8,9 +8,9 @@ import pytest
 
 from paper_support import StoreValues, study_store
 from sitegen.analysis.params import Params
-from sitegen.render.format import MISSING, fmt
+from sitegen.render.format import MISSING, fmt, kind_of
 from sitegen.render.quantities import (FIGURES, FIGURES_PATH, READING_GUIDE, TABLE_KEYS,
-                                       QuantityError, collect_quantities, column_kind,
+                                       QuantityError, collect_quantities,
                                        figure_quantities, has_all_figures, macro_word)
 
 
@@ -61,7 +61,7 @@ def test_table_quantities_are_fmt_of_the_store_value(study):
     values = StoreValues(store)
     for q in table_qs:
         value = values.value(q.table, q.data_key, q.column, TABLE_KEYS[q.table])
-        assert q.text == fmt(value, column_kind(q.column)), q.macro
+        assert q.text == fmt(value, kind_of(q.column)), q.macro
 
 
 def test_counts_come_from_the_store(study):

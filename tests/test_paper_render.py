@@ -15,12 +15,11 @@ import pytest
 
 from paper_support import SPECIAL_ANATOMY, StoreValues, study_config, study_store
 from sitegen.render import paper
-from sitegen.render.format import fmt
+from sitegen.render.format import fmt, kind_of
 from sitegen.render.paper import (NUMBERS_FILE, QUANTITIES_FILE, TABLE_FILES, PaperError,
                                   compile_pdf, latex_log_problems, read_numbers, render_paper,
                                   table_cells)
-from sitegen.render.quantities import (FIGURES, FIGURES_PATH, TABLE_KEYS, collect_quantities,
-                                       column_kind)
+from sitegen.render.quantities import FIGURES, FIGURES_PATH, TABLE_KEYS, collect_quantities
 from sitegen.render.stamp import STAMP_FILE
 
 needs_tex = pytest.mark.skipif(shutil.which("latexmk") is None,
@@ -59,7 +58,7 @@ def test_table_cells_are_fmt_of_the_store_and_appear_in_order(rendered):
             for cell, tex in zip(row, tex_row):
                 if cell.is_number:
                     expected = fmt(values.value(cell.table, "|".join(cell.key), cell.column,
-                                                TABLE_KEYS[cell.table]), column_kind(cell.column))
+                                                TABLE_KEYS[cell.table]), kind_of(cell.column))
                     assert cell.text == expected
                     # An S column braces what is not a plain number (n/a).
                     assert tex in (expected, "{" + expected + "}")

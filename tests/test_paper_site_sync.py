@@ -81,6 +81,4 @@ def test_site_and_paper_share_row_keys_and_reading_guide():
     from sitegen.render import quantities
 
     assert dict(site.TABLE_KEYS) == dict(quantities.TABLE_KEYS)
-    site_guide = [tuple(row)[0] if not hasattr(row, "h_per_nm") else row.h_per_nm
-                  for row in site.READING_GUIDE]
-    assert site_guide == [entry.h_per_nm for entry in quantities.READING_GUIDE]
+    assert site.READING_GUIDE is quantities.READING_GUIDE

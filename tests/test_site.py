@@ -27,7 +27,8 @@ from sitegen.errors import StoreError  # noqa: E402
 from sitegen.render import glb  # noqa: E402
 from sitegen.render import neuroglancer as ng  # noqa: E402
 from sitegen.render.format import fmt  # noqa: E402
-from sitegen.render.site import PAGES, TABLE_KEYS, display_kind, render_site  # noqa: E402
+from sitegen.render.format import kind_of
+from sitegen.render.site import PAGES, TABLE_KEYS, render_site  # noqa: E402
 
 XHTML = "{http://www.w3.org/1999/xhtml}"
 LINK_ATTRS = ("href", "src", "poster", "data-src", "data-glb", "data-poster")
@@ -186,7 +187,7 @@ def test_every_rendered_number_equals_the_store_value_formatted(kind, tmp_path_f
         assert table in frames, (page, table)
         assert key in lookup[table], f"{page.name}: key {key!r} not in table {table!r}"
         value = frames[table].iloc[lookup[table][key]][column]
-        assert _text(el) == fmt(value, display_kind(column)), (page.name, table, key, column)
+        assert _text(el) == fmt(value, kind_of(column)), (page.name, table, key, column)
         seen_tables.add(table)
         n += 1
     # Measurement figures: data-figure + data-field is the path under manifest["store"].

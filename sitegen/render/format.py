@@ -85,6 +85,7 @@ COLUMN_KINDS: dict[str, str] = {
     "mean_edge_nm": "length",
     "voxel_nm": "parameter",
     "native_voxel_nm": "parameter",
+    "native_voxel_": "parameter",
     "working_voxel_nm": "parameter",
 }
 

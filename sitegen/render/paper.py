@@ -37,9 +37,9 @@ from pylatex import MultiColumn, NoEscape, Tabular
 from sitegen.config import Config
 from sitegen.errors import SitegenError, StoreError
 from sitegen.latex import escape_latex
-from sitegen.render.format import fmt
+from sitegen.render.format import fmt, kind_of
 from sitegen.render.quantities import (QUANTITY_TABLES, TABLE_KEYS, Quantity, collect_quantities,
-                                       column_kind, has_all_figures)
+                                       has_all_figures)
 from sitegen.render.stamp import write_stamp
 from sitegen.store import Store, atomic_writer
 
@@ -99,7 +99,7 @@ def _label(row: pd.Series, column: str) -> Cell:
 
 def _number(table: str, row: pd.Series, column: str) -> Cell:
     key = tuple(str(row[k]) for k in TABLE_KEYS[table])
-    return Cell(fmt(row[column], column_kind(column)), table=table, key=key, column=column)
+    return Cell(fmt(row[column], kind_of(column)), table=table, key=key, column=column)
 
 
 @dataclass(frozen=True)

@@ -45,58 +45,19 @@ import pandas as pd
 from sitegen.analysis.params import Params
 from sitegen.errors import SitegenError
 from sitegen.render.format import fmt, kind_of
-from sitegen.schema import METRICS, SUMMARY_COLUMNS
+from sitegen.render.references import READING_GUIDE, GuideEntry
+from sitegen.schema import METRICS, SUMMARY_COLUMNS, TABLE_KEYS
 from sitegen.stats import (CONFIDENCE, OUTLIER_HIGH, OUTLIER_LOW, OUTLIER_MIN_N, PREP_CHEMICAL,
                            PREP_HPF)
 from sitegen.store import Store
 
-__all__ = ["Quantity", "QuantityError", "READING_GUIDE", "FIGURES", "TABLE_KEYS", "column_kind",
+__all__ = ["Quantity", "QuantityError", "READING_GUIDE", "FIGURES", "TABLE_KEYS",
            "macro_word", "collect_quantities", "parameter_quantities", "guide_quantities"]
 
 
 class QuantityError(SitegenError):
     """Two quantities share a macro name, or a name cannot be made from a label."""
 
-
-#: The key columns of each store table, in order: a row's ``data-key`` is their values joined by
-#: '|' (the contract with the site's ``data-key`` attribute).
-TABLE_KEYS: Mapping[str, tuple[str, ...]] = {
-    "per_crop": ("crop",),
-    "overall": ("tissue", "prep"),
-    "overall_no_outliers": ("tissue", "prep"),
-    "region_matched": ("tissue", "region_group", "prep"),
-    "region_matched_no_outliers": ("tissue", "region_group", "prep"),
-    "outliers": ("crop",),
-    "sensitivity": ("tissue", "region_group"),
-    "effect_sizes": ("tissue", "region_group", "metric"),
-}
-
-# Columns that sitegen.render.format.COLUMN_KINDS does not declare yet (asked for on issue 6):
-# their kind is what the column's unit in sitegen.schema says. Used only where kind_of raises.
-_PENDING_KINDS: Mapping[str, str] = {
-    "group_median_H": "curvature",
-    "group_median_d": "length",
-    "group_n": "count",
-    "cliffs_delta": "delta",
-    "ci95_lo": "delta",
-    "ci95_hi": "delta",
-}
-
-
-def column_kind(column: str) -> str:
-    """The display kind of a store column: :func:`kind_of`, or a pending declaration.
-
-    Raises
-    ------
-    KeyError
-        If neither declares the column.
-    """
-    try:
-        return kind_of(column)
-    except KeyError:
-        if column in _PENDING_KINDS:
-            return _PENDING_KINDS[column]
-        raise
 
 
 @dataclass(frozen=True)
@@ -221,31 +182,6 @@ def _prep_word(prep: str) -> str:
 # ---------------------------------------------------------------------------------------------
 # Constants and parameters
 # ---------------------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class GuideEntry:
-    """One line of the H reading guide (SPEC 1.5): a curvature and what it looks like."""
-
-    name: str
-    h_per_nm: float
-    meaning: str
-
-    @property
-    def radius_nm(self) -> float:
-        """R = 1 / |H|, nm."""
-        return 1.0 / self.h_per_nm
-
-
-#: SPEC section 1, step 5: the reading guide of |H| values (1/nm). Defined once, here.
-READING_GUIDE: tuple[GuideEntry, ...] = (
-    GuideEntry("Flat", 0.001, "flat"),
-    GuideEntry("GentleBend", 0.005, "gentle bend"),
-    GuideEntry("CellBody", 0.010, "cell body"),
-    GuideEntry("MicrovillusShaft", 0.020, "microvillus shaft"),
-    GuideEntry("MicrovillusTip", 0.050, "sharp microvillus tip"),
-    GuideEntry("Spike", 0.100, "very sharp spike"),
-)
-
 
 def guide_quantities() -> list[Quantity]:
     """``\\HGuide<Name>`` (1/nm) and ``\\RGuide<Name>`` (R = 1/|H|, nm) for each guide line."""
@@ -379,7 +315,7 @@ def figure_quantities(manifest: Mapping[str, Any]) -> list[Quantity]:
 
 def _cell(table: str, row: pd.Series, column: str, macro: str, what: str) -> Quantity:
     key = tuple(str(row[k]) for k in TABLE_KEYS[table])
-    return _quantity(macro, row[column], column_kind(column), what, "table", table=table, key=key,
+    return _quantity(macro, row[column], kind_of(column), what, "table", table=table, key=key,
                      column=column)
 
 

@@ -3,16 +3,36 @@ and its numbered reference list."""
 
 from __future__ import annotations
 
-__all__ = ["READING_GUIDE", "REFERENCES"]
+from dataclasses import dataclass
 
-#: SPEC's reading guide of |H| (definitions, not results): value in 1/nm and what it looks like.
-READING_GUIDE: tuple[tuple[float, str], ...] = (
-    (0.001, "flat membrane"),
-    (0.005, "gentle bend"),
-    (0.010, "cell body"),
-    (0.020, "microvillus shaft"),
-    (0.050, "sharp microvillus tip"),
-    (0.100, "very sharp spike"),
+__all__ = ["GuideEntry", "READING_GUIDE", "REFERENCES"]
+
+@dataclass(frozen=True)
+class GuideEntry:
+    """One line of the H reading guide (SPEC 1.5): a curvature and what it looks like.
+
+    ``name`` is the letters-only stem of the paper's macros (``\\HGuideFlat``).
+    """
+
+    name: str
+    h_per_nm: float
+    meaning: str
+
+    @property
+    def radius_nm(self) -> float:
+        """R = 1 / |H|, nm."""
+        return 1.0 / self.h_per_nm
+
+
+#: SPEC section 1, step 5: the reading guide of |H| values (1/nm), definitions rather than
+#: results. Defined once, here; the site and the paper both read it.
+READING_GUIDE: tuple[GuideEntry, ...] = (
+    GuideEntry("Flat", 0.001, "flat"),
+    GuideEntry("GentleBend", 0.005, "gentle bend"),
+    GuideEntry("CellBody", 0.010, "cell body"),
+    GuideEntry("MicrovillusShaft", 0.020, "microvillus shaft"),
+    GuideEntry("MicrovillusTip", 0.050, "sharp microvillus tip"),
+    GuideEntry("Spike", 0.100, "very sharp spike"),
 )
 
 #: SPEC's reference list: (authors, title, venue and year, DOI or None, URL when no DOI).

@@ -36,8 +36,8 @@ Sync contract (``sitegen check`` and ``sitegen paper`` rely on it)
   ``data-param="stats.<constant>"``, formatted by ``fmt`` too.
 * Derived numbers that are not a store value (the lower end of a symmetric colour range, -hi) carry
   no ``data-*`` attributes and are formatted by the same ``fmt``.
-* :func:`display_kind` is ``kind_of``, falling back to :data:`SITE_KINDS` for the few columns
-  ``format.COLUMN_KINDS`` does not declare yet.
+* The kind of every column comes from :func:`sitegen.render.format.kind_of`, the one declaration
+  the paper uses too.
 """
 
 from __future__ import annotations
@@ -60,19 +60,19 @@ from markupsafe import Markup
 from sitegen.errors import StoreError
 from sitegen.render import figures as figs
 from sitegen.render import glb
-from sitegen.render.format import fmt
+from sitegen.render.format import fmt, kind_of
 from sitegen.render.gallery import CropAssets, build_crop_assets
 from sitegen.render.mathml import restore_math, stash_math
 from sitegen.render.references import READING_GUIDE, REFERENCES
 from sitegen.render.urls import relative_url
-from sitegen.render.views import (CROP_STAT_COLUMNS, SITE_KINDS, TABLE_KEYS, RowView,
-                                  column_header, display_kind, measured_span, measured_value,
+from sitegen.render.views import (CROP_STAT_COLUMNS, TABLE_KEYS, RowView,
+                                  column_header, measured_span, measured_value,
                                   number_attrs, number_text, row_key, table_rows, table_view)
 from sitegen.stats import build_tables
 
-# TABLE_KEYS, SITE_KINDS, display_kind and READING_GUIDE live in views / references; they are
+# TABLE_KEYS (sitegen.schema) and READING_GUIDE (references) are defined once elsewhere; they are
 # re-exported here because the site's sync contract is documented (and imported) here.
-__all__ = ["render_site", "TABLE_KEYS", "SITE_KINDS", "display_kind", "READING_GUIDE", "PAGES",
+__all__ = ["render_site", "TABLE_KEYS", "READING_GUIDE", "PAGES",
            "REPO_ROOT", "DEFAULT_LOCAL_BASE", "SiteData", "gather"]
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -265,12 +265,12 @@ def _card(ctx: _Context, entry, page: str) -> dict[str, Any]:
     assets = ctx.assets[entry.crop]
     channels = []
     for name, ch in assets.channels.items():
-        lo_text = (Markup("<span>{}</span>").format(fmt(ch.lo, display_kind(ch.hi_column)))
+        lo_text = (Markup("<span>{}</span>").format(fmt(ch.lo, kind_of(ch.hi_column)))
                    if ch.lo_column is None else
                    Markup("<span {}>{}</span>").format(number_attrs("per_crop", entry.crop, ch.lo_column),
                                                        number_text(ch.lo, ch.lo_column)))
         hi_attrs = number_attrs("per_crop", entry.crop, ch.hi_column)
-        hi_text = (Markup("<span>{}</span>").format(fmt(ch.hi, display_kind(ch.hi_column)))
+        hi_text = (Markup("<span>{}</span>").format(fmt(ch.hi, kind_of(ch.hi_column)))
                    if ch.widened else
                    Markup("<span {}>{}</span>").format(hi_attrs, number_text(ch.hi, ch.hi_column)))
         channels.append({
@@ -317,8 +317,8 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         return render_block("_gallery.html", cards=cards, filters=_filters(data.entries))
 
     def reading_guide() -> Markup:
-        rows = [{"h": fmt(h, "curvature"), "r": fmt(1.0 / h, "sigma"), "what": what}
-                for h, what in READING_GUIDE]
+        rows = [{"h": fmt(e.h_per_nm, "curvature"), "r": fmt(e.radius_nm, "sigma"), "what": e.meaning}
+                for e in READING_GUIDE]
         return render_block("_reading_guide.html", rows=rows)
 
     def references() -> Markup:

@@ -16,40 +16,12 @@ import pandas as pd
 from markupsafe import Markup
 
 from sitegen.render.format import MISSING, fmt, kind_of
-from sitegen.schema import PER_CROP_COLUMNS, TABLE_COLUMNS
+from sitegen.schema import PER_CROP_COLUMNS, TABLE_COLUMNS, TABLE_KEYS
 
-__all__ = ["TABLE_KEYS", "SITE_KINDS", "SHOWN_COLUMNS", "CROP_STAT_COLUMNS", "display_kind",
+__all__ = ["TABLE_KEYS", "SHOWN_COLUMNS", "CROP_STAT_COLUMNS",
            "column_header", "is_text_column", "row_key", "number_attrs", "number_text", "RowView",
            "table_rows", "table_view", "FIGURES_PATH", "measured_value", "measured_span", "MISSING"]
 
-#: Key columns of every table a page shows, in the order data-key joins them.
-TABLE_KEYS: dict[str, tuple[str, ...]] = {
-    "per_crop": ("crop",),
-    "overall": ("tissue", "prep"),
-    "overall_no_outliers": ("tissue", "prep"),
-    "region_matched": ("tissue", "region_group", "prep"),
-    "region_matched_no_outliers": ("tissue", "region_group", "prep"),
-    "outliers": ("crop",),
-    "sensitivity": ("tissue", "region_group"),
-    "effect_sizes": ("tissue", "region_group", "metric"),
-}
-
-#: Display kinds of columns that ``format.COLUMN_KINDS`` does not declare (reported to the lead;
-#: :func:`display_kind` prefers ``kind_of`` so that adding them there changes nothing here).
-SITE_KINDS: dict[str, str] = {
-    "group_median_H": "curvature",
-    "group_median_d": "length",
-    "group_n": "count",
-    "cliffs_delta": "delta",
-    "ci95_lo": "delta",
-    "ci95_hi": "delta",
-    "mann_whitney_p": "fraction",
-    "voxel_nm": "sigma",
-    "cell_id": "count",
-    "native_voxel_z_nm": "length",
-    "native_voxel_y_nm": "length",
-    "native_voxel_x_nm": "length",
-}
 
 #: Columns shown in each rendered table (the CSV download has them all).
 _SUMMARY_SHOWN = ("abs_curvature_p50_nm-1", "abs_deviation_p50_nm", "gap_p50_nm", "gap_bounded_frac")
@@ -89,22 +61,6 @@ _SHORT = {
 _STAT = {"median": "median", "iqr_lo": "Q1", "iqr_hi": "Q3"}
 
 
-def display_kind(column: str) -> str:
-    """The formatter kind of ``column``: ``kind_of``, else :data:`SITE_KINDS`.
-
-    Raises
-    ------
-    KeyError
-        If neither declares the column (a new column must be given a kind before it is shown).
-    """
-    try:
-        return kind_of(column)
-    except KeyError:
-        if column in SITE_KINDS:
-            return SITE_KINDS[column]
-        raise
-
-
 def is_text_column(table: str, column: str) -> bool:
     docs = PER_CROP_COLUMNS if table == "per_crop" else TABLE_COLUMNS.get(table, {})
     doc = docs.get(column)
@@ -135,7 +91,7 @@ def number_attrs(table: str, key: str, column: str) -> Markup:
 
 
 def number_text(value: Any, column: str) -> str:
-    return fmt(value, display_kind(column))
+    return fmt(value, kind_of(column))
 
 
 class RowView:

@@ -39,6 +39,7 @@ import numpy as np
 import pandas as pd
 
 from sitegen.errors import StoreError
+from sitegen.render.format import fmt
 from sitegen.schema import METRICS, SUMMARY_COLUMNS, TABLE_COLUMNS
 
 PREP_CHEMICAL = "Chemical"
@@ -239,12 +240,13 @@ def region_matched(per_crop: pd.DataFrame, *, exclude: Iterable[str] = ()) -> pd
 
 def _reason(symbol: str, value: float, ratio: float, region: str, prep: str, median: float,
             n: int) -> str:
-    # The study's sentence: |H| with 4 decimals, |d| with 2 decimals and its unit, ratio 2 decimals.
+    # The study's sentence. Its numbers are rounded by the one formatter, whose curvature (4
+    # decimals), length (2) and ratio (2) kinds are the precision the study's sentences print.
     if symbol == "H":
-        return (f"|H| {value:.4f} is {ratio:.2f}\u00d7 the {region} {prep} median "
-                f"({median:.4f}, n={n})")
-    return (f"|d| {value:.2f} nm is {ratio:.2f}\u00d7 the {region} {prep} median "
-            f"({median:.2f} nm, n={n})")
+        return (f"|H| {fmt(value, 'curvature')} is {fmt(ratio, 'ratio')}\u00d7 the {region} {prep} "
+                f"median ({fmt(median, 'curvature')}, n={fmt(n, 'count')})")
+    return (f"|d| {fmt(value, 'length')} nm is {fmt(ratio, 'ratio')}\u00d7 the {region} {prep} "
+            f"median ({fmt(median, 'length')} nm, n={fmt(n, 'count')})")
 
 
 def _flagged(ratio: float) -> bool:

@@ -167,7 +167,9 @@ def analyze_entry(config: Config, catalog: Catalog, entry: CatalogEntry) -> Anal
         "gap_kept": result.gap_kept,
         "ecs_facing": result.ecs_facing,
     }
-    meshes: dict[str, bytes] = {}
+    from .render.gallery import channel_meshes
+
+    meshes = {f"{name}.glb": mesh.glb for name, mesh in channel_meshes(arrays, row).items()}
     crop_meta = {
         "url": crop.url,
         "shape": list(crop.shape),

@@ -67,6 +67,11 @@ def test_build_reads_a_catalog_and_reports_a_bad_crop(tmp_path, capsys):
     assert list(store.read_per_crop()["crop"]) == ["crop1"]
     assert set(store.read_manifest()["crops"]) == {"crop1"}
     assert (tmp_path / "site" / "index.html").is_file()
+    # The store keeps each channel's GLB; the site serves the same bytes.
+    for channel in ("curvature", "protrusion", "gap"):
+        stored = store.read_bytes("crop1", f"{channel}.glb")
+        assert stored[:4] == b"glTF"
+        assert stored == (tmp_path / "site" / "gallery" / "crop1" / f"{channel}.glb").read_bytes()
     assert (tmp_path / "paper" / "generated" / "numbers.tex").is_file()
 
 

@@ -31,7 +31,8 @@ from sitegen.errors import StoreError
 from sitegen.render import glb, neuroglancer as ng
 from sitegen.render.posters import poster_png
 
-__all__ = ["ChannelAsset", "CropAssets", "channel_range", "build_crop_assets", "RANGE_COLUMNS"]
+__all__ = ["ChannelAsset", "ChannelMesh", "CropAssets", "channel_meshes", "channel_range",
+           "build_crop_assets", "RANGE_COLUMNS"]
 
 #: Store columns each channel's colour range is read from: (lo column or None for -hi, hi column).
 RANGE_COLUMNS: dict[str, tuple[tuple[str | None, str], ...]] = {
@@ -118,6 +119,38 @@ def channel_range(row: Mapping[str, Any], name: str) -> tuple[float, float, str 
     return math.nan, math.nan, lo_col, hi_col, False
 
 
+@dataclass(frozen=True)
+class ChannelMesh:
+    """One channel's coloured, decimated patch mesh and its GLB."""
+
+    vertices_nm: np.ndarray
+    faces: np.ndarray
+    colours: np.ndarray
+    glb: bytes
+
+
+def channel_meshes(arrays: Mapping[str, np.ndarray], row: Mapping[str, Any], *,
+                   face_budget: int = glb.FACE_BUDGET) -> dict[str, ChannelMesh]:
+    """The patch mesh of a crop, decimated to ``face_budget`` faces and coloured per channel.
+
+    One function makes the GLBs for both the results store (``crops/<crop>/<channel>.glb``,
+    written by the build) and the site, so the two are the same bytes. Colours follow
+    :func:`channel_range` of the crop's row; a channel without a finite range is drawn grey.
+    """
+    vertices, faces, values = glb.patch_mesh(dict(arrays))
+    vertices, faces, values = glb.decimate(vertices, faces, values, max_faces=face_budget)
+    out = {}
+    for name, style in glb.CHANNELS.items():
+        lo, hi, *_ = channel_range(row, name)
+        v = values.get(name, np.full(len(vertices), np.nan))
+        if math.isfinite(lo) and math.isfinite(hi):
+            colours = glb.channel_colors(v, style, lo, hi)
+        else:
+            colours = np.tile(np.asarray(glb.NEUTRAL_SRGB), (len(vertices), 1))
+        out[name] = ChannelMesh(vertices, faces, colours, glb.glb_bytes(vertices, faces, colours))
+    return out
+
+
 def _cell_meshes(store, crop: str, arrays: Mapping[str, np.ndarray], cell_id: int | None):
     meshes: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     if cell_id is not None and "vertices" in arrays and "faces" in arrays:
@@ -162,18 +195,13 @@ def build_crop_assets(*, store, entry, row: Mapping[str, Any], manifest_entry: M
     mesh_folder = None
     mesh_ids: tuple[int, ...] = ()
     if arrays is not None and "vertices" in arrays and "faces" in arrays:
-        vertices, faces, values = glb.patch_mesh(arrays)
-        vertices, faces, values = glb.decimate(vertices, faces, values, max_faces=face_budget)
+        meshes = channel_meshes(arrays, row, face_budget=face_budget)
         gallery_dir = out_dir / "gallery" / crop
         gallery_dir.mkdir(parents=True, exist_ok=True)
         for name, style in glb.CHANNELS.items():
             lo, hi, lo_col, hi_col, widened = ranges[name]
-            v = values.get(name, np.full(len(vertices), np.nan))
-            if math.isfinite(lo) and math.isfinite(hi):
-                colours = glb.channel_colors(v, style, lo, hi)
-            else:
-                colours = np.tile(np.asarray(glb.NEUTRAL_SRGB), (len(vertices), 1))
-            data = glb.glb_bytes(vertices, faces, colours)
+            mesh = meshes[name]
+            vertices, faces, colours, data = mesh.vertices_nm, mesh.faces, mesh.colours, mesh.glb
             path = gallery_dir / f"{name}.glb"
             path.write_bytes(data)
             poster = gallery_dir / f"{name}.png"

@@ -136,6 +136,7 @@ class AnalysedCrop:
     entry: CatalogEntry
     row: dict[str, Any]
     arrays: dict[str, np.ndarray]
+    cells: dict[str, np.ndarray]
     meshes: dict[str, bytes]
     crop_meta: dict[str, Any]
     seconds: float
@@ -170,6 +171,7 @@ def analyze_entry(config: Config, catalog: Catalog, entry: CatalogEntry) -> Anal
     from .render.gallery import channel_meshes
 
     meshes = {f"{name}.glb": mesh.glb for name, mesh in channel_meshes(arrays, row).items()}
+    neighbourhood = _cell_arrays(crop, config)
     crop_meta = {
         "url": crop.url,
         "shape": list(crop.shape),
@@ -183,7 +185,27 @@ def analyze_entry(config: Config, catalog: Catalog, entry: CatalogEntry) -> Anal
         "cell_ids": [int(c) for c in np.unique(crop.cells) if c != 0],
         "timings_s": {k: round(float(v), 4) for k, v in result.timings_s.items()},
     }
-    return AnalysedCrop(entry, row, arrays, meshes, crop_meta, time.perf_counter() - start)
+    return AnalysedCrop(entry, row, arrays, neighbourhood, meshes, crop_meta,
+                        time.perf_counter() - start)
+
+
+#: Face budget of each neighbouring cell's mesh in the store (for Neuroglancer, not for measuring).
+CELL_MESH_FACES = 3000
+
+
+def _cell_arrays(crop: Crop, config: Config) -> dict[str, np.ndarray]:
+    """Every cell's surface, decimated for display: ``vertices_<id>``, ``faces_<id>``."""
+    from .analysis.cells import cell_surfaces
+    from .render.glb import decimate
+
+    out = {}
+    for cid, (vertices, faces) in cell_surfaces(crop.cells, crop.voxel_size_nm,
+                                                 offset_nm=crop.offset_nm,
+                                                 params=config.analysis).items():
+        vertices, faces, _ = decimate(vertices, faces, {}, max_faces=CELL_MESH_FACES)
+        out[f"vertices_{cid}"] = vertices.astype(np.float32)
+        out[f"faces_{cid}"] = faces.astype(np.int32)
+    return out
 
 
 def _analyze_job(args: tuple[Config, Catalog, CatalogEntry]) -> AnalysedCrop | CropOutcome:
@@ -206,6 +228,7 @@ def _record(store, config: Config, done: AnalysedCrop, fingerprint: str, version
 
     crop = done.entry.crop
     store.write_arrays(crop, done.arrays)
+    store.write_arrays(crop, done.cells, name="cells")
     for name, data in done.meshes.items():
         store.write_bytes(crop, name, data)
     store.upsert_per_crop(pd.DataFrame([done.row]))

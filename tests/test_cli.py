@@ -67,6 +67,9 @@ def test_build_reads_a_catalog_and_reports_a_bad_crop(tmp_path, capsys):
     assert list(store.read_per_crop()["crop"]) == ["crop1"]
     assert set(store.read_manifest()["crops"]) == {"crop1"}
     assert (tmp_path / "site" / "index.html").is_file()
+    # Every cell's surface is kept for the Neuroglancer view (the sphere phantom has one cell).
+    cells = store.read_arrays("crop1", name="cells")
+    assert sorted(cells) == ["faces_1", "vertices_1"]
     # The store keeps each channel's GLB; the site serves the same bytes.
     for channel in ("curvature", "protrusion", "gap"):
         stored = store.read_bytes("crop1", f"{channel}.glb")

@@ -22,7 +22,9 @@ the ECS: H > 0; d > 0 sticks out into the ECS; g is sampled on the ECS side).
 from __future__ import annotations
 
 import functools
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
@@ -147,6 +149,21 @@ def validate_inputs(cells, ecs, voxel_size_nm, offset_nm):
     return np.ascontiguousarray(cells), np.ascontiguousarray(ecs), tuple(vox), tuple(off)
 
 
+_BACKGROUND: dict[int, ThreadPoolExecutor] = {}
+
+
+def _background() -> ThreadPoolExecutor:
+    """This process's one background thread for the robust curvature (see analyze_crop).
+
+    Keyed by process id: a process forked from one whose executor already has a thread inherits
+    the executor but not the thread, and would wait for it forever.
+    """
+    pid = os.getpid()
+    if pid not in _BACKGROUND:
+        _BACKGROUND[pid] = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sitegen-robust-h")
+    return _BACKGROUND[pid]
+
+
 @functools.lru_cache(maxsize=8)
 def _calibrated_sign(params: Params) -> float:
     return float(_curv.calibrate_sign(params))
@@ -228,8 +245,10 @@ def analyze_crop(
     normals = sign * _curv.vertex_normals(verts, faces)
     h_pub = sign * _curv.cotan_mean_curvature(verts, faces)
     lap("curvature")
-    h_rob = sign * _curv.robust_mean_curvature(verts, faces, rings=params.robust_rings)
-    lap("curvature_robust")
+    # The robust estimator is the longest mesh stage and shares nothing with protrusion, gap and
+    # patch: run it on a second thread (its KD-tree search and numpy work release the GIL), so the
+    # two cores overlap it with those stages. "curvature_robust" then times only the wait.
+    robust = _background().submit(_curv.robust_mean_curvature, verts, faces, rings=params.robust_rings)
 
     adjacency = edge_adjacency(faces, len(verts))
     efficiency = 1.0
@@ -259,6 +278,8 @@ def analyze_crop(
     curv_kept = patch & ~near_band[faces].any(axis=1)
     gap_kept = patch & np.isfinite(gap)[faces].all(axis=1)
     lap("patch")
+    h_rob = sign * robust.result()
+    lap("curvature_robust")
 
     stats = crop_stats(
         cell_id=cid, faces=faces, curvature=h_pub, curvature_robust=h_rob, protrusion=d, gap=gap,

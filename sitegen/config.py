@@ -105,7 +105,7 @@ class Config:
     def path(self, name: str) -> Path:
         """The absolute path of ``[paths] name``."""
         value = getattr(self.paths, name)
-        return value if value.is_absolute() else (self.root / value)
+        return value if value.is_absolute() else (self.root / value).resolve()
 
     def with_paths(self, **overrides: Path | str | None) -> "Config":
         """A copy with some ``[paths]`` replaced (CLI overrides; None leaves a path as it is)."""

@@ -105,11 +105,14 @@ def _stale(what: str, folder: Path, store: Store) -> list[str]:
         if changed:
             return [f"{what} {folder} is stale: the store changed since it was rendered "
                     f"({_listing(changed)})"]
-        return []
+    # An output older than the store is stale even when the hashes agree (a touched or copied
+    # store): a render is cheap, and a check that waves through an output older than its
+    # source would not be the check its users expect. The message says the content is the same.
     newer = newer_than(folder, store)
     if newer:
-        return [f"{what} {folder} is older than the store (no stamp; newer store files: "
-                f"{_listing(newer)})"]
+        same = " (their content is unchanged)" if stamp is not None else " (no stamp)"
+        return [f"{what} {folder} is older than the store: modified after the render: "
+                f"{_listing(newer)}{same}; run `sitegen build --render-only`"]
     return []
 
 

@@ -92,12 +92,22 @@ def test_a_store_change_names_the_stale_outputs(tmp_path):
     assert any("AbsH" in p and "the store gives" in p for p in problems)
 
 
-def test_touching_without_changing_is_not_stale(tmp_path):
-    # Content decides, not mtimes: a copy or an identical rebuild must not fail the check.
+def test_touching_the_store_makes_the_outputs_stale(tmp_path):
+    # An output older than its store is stale even when no number changed; the message says so.
     config, store = fresh(tmp_path)
-    later = os.stat(store.per_crop_path).st_mtime + 3600
-    for path in store.root.rglob("*"):
-        os.utime(path, (later, later))
+    # As if the store were touched an hour after the render: the outputs are an hour older.
+    earlier = os.stat(store.per_crop_path).st_mtime - 3600
+    for what in ("site", "paper"):
+        for path in config.path(what).rglob("*"):
+            os.utime(path, (earlier, earlier))
+    problems = check(config)
+    for what in ("site", "paper"):
+        assert any(p.startswith(f"{what} {config.path(what)} is older than the store: modified "
+                                "after the render: ") and "membrane_topology_per_crop.csv" in p
+                   and "(their content is unchanged)" in p for p in problems), problems
+    # Rendering again makes it pass: an identical rebuild is not stale.
+    render_paper(config, store, config.path("paper"))
+    write_site(config.path("site"), store)
     assert check(config) == []
 
 

@@ -114,8 +114,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.verb == "paper":
             return _paper(config, pdf=args.pdf)
         if args.verb == "serve":
+            from .build import build
             from .render.serve import serve
 
+            # Bring the store up to date first (only stale crops are analysed); after that a
+            # change of content, templates or results re-renders the site from the store.
+            build(config)
             return serve(config, args.port)
         if args.verb == "check":
             from .check import run_check

@@ -175,7 +175,7 @@ def main(argv=None) -> int:
         t = time.perf_counter()
         ref_t, ref = reference(cells, ecs, vox, offset, params)
         ref_total = time.perf_counter() - t
-        print(f"\nreference (whole crop, scipy EDT):")
+        print("\nreference (whole crop, scipy EDT):")
         for name, sec in ref_t.items():
             print(f"{name:<18}{sec:>14.3f}")
         print(f"{'TOTAL':<18}{ref_total:>14.3f}")

@@ -45,7 +45,7 @@ import pandas as pd
 from sitegen.analysis.params import Params
 from sitegen.errors import SitegenError
 from sitegen.render.format import fmt, kind_of
-from sitegen.render.references import READING_GUIDE, GuideEntry
+from sitegen.render.references import READING_GUIDE
 from sitegen.schema import METRICS, SUMMARY_COLUMNS, TABLE_KEYS
 from sitegen.stats import (CONFIDENCE, OUTLIER_HIGH, OUTLIER_LOW, OUTLIER_MIN_N, PREP_CHEMICAL,
                            PREP_HPF)

@@ -1,0 +1,235 @@
+"""The phantom record, the recipe registry, and the parsing of catalog source strings."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import inspect
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping
+from urllib.parse import parse_qsl
+
+import numpy as np
+
+from ..errors import PhantomError
+
+CELL_DTYPE = np.uint32
+
+
+@dataclass(frozen=True)
+class Phantom:
+    """A synthetic crop and the ground truth it was built from.
+
+    Attributes
+    ----------
+    recipe : str
+        Name of the recipe that made it.
+    params : mapping
+        The recipe's parameters, defaults filled in.
+    cells : (Z, Y, X) uint32 array
+        Instance ids, 0 = no cell.
+    ecs : (Z, Y, X) bool array
+        Extracellular space.
+    voxel_size_nm : (3,) tuple of float
+        Native voxel size, z, y, x, in nm.
+    offset_nm : (3,) tuple of float
+        Physical position of the corner of voxel 0, z, y, x, in nm.
+    truth : mapping
+        Recipe-specific ground truth in the local frame (nm from the corner of voxel 0).
+    """
+
+    recipe: str
+    params: Mapping[str, Any]
+    cells: np.ndarray
+    ecs: np.ndarray
+    voxel_size_nm: tuple[float, float, float]
+    offset_nm: tuple[float, float, float]
+    truth: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def translation_nm(self) -> tuple[float, float, float]:
+        """OME-NGFF translation: the centre of voxel 0, ``offset_nm + voxel_size_nm / 2`` (nm)."""
+        return tuple(float(o + v / 2) for o, v in zip(self.offset_nm, self.voxel_size_nm))
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(self.cells.shape)
+
+
+# --------------------------------------------------------------------------------------------
+# Recipe registry and helpers
+
+
+RECIPES: dict[str, Callable[..., Phantom]] = {}
+
+
+def recipe(func: Callable[..., Phantom]) -> Callable[..., Phantom]:
+    """Register ``func`` as a recipe under its name without the ``recipe_`` prefix.
+
+    The registered function records its parameters, defaults filled in, in ``Phantom.params``.
+    """
+    name = func.__name__.removeprefix("recipe_")
+    sig = inspect.signature(func)
+
+    @functools.wraps(func)
+    def wrapper(**kwargs: Any) -> Phantom:
+        bound = sig.bind(**kwargs)
+        bound.apply_defaults()
+        result = func(**bound.arguments)
+        params = {k: _jsonable(v) for k, v in bound.arguments.items()}
+        return dataclasses.replace(result, params=params)
+
+    RECIPES[name] = wrapper
+    return wrapper
+
+
+def _voxel(voxel_nm: Any) -> tuple[float, float, float]:
+    """Normalise a voxel size given as a number, a 'z,y,x' string or a 3-sequence."""
+    if isinstance(voxel_nm, str):
+        parts = [p for p in voxel_nm.replace("x", ",").split(",") if p.strip()]
+        voxel_nm = [float(p) for p in parts]
+    if np.isscalar(voxel_nm):
+        voxel_nm = [float(voxel_nm)] * 3
+    vox = tuple(float(v) for v in voxel_nm)
+    if len(vox) != 3 or not all(v > 0 for v in vox):
+        raise PhantomError(f"voxel_nm must be a positive number or three of them, got {voxel_nm!r}")
+    return vox
+
+
+def _shape_for(extent_nm: Any, vox: tuple[float, float, float]) -> tuple[int, int, int]:
+    ext = np.broadcast_to(np.asarray(extent_nm, dtype=float), (3,))
+    shape = tuple(int(max(1, round(e / v))) for e, v in zip(ext, vox))
+    return shape
+
+
+def _centres(shape: tuple[int, int, int], vox: tuple[float, float, float]):
+    """Open grids of voxel-centre coordinates (local nm), broadcastable to ``shape``."""
+    z = (np.arange(shape[0]) + 0.5) * vox[0]
+    y = (np.arange(shape[1]) + 0.5) * vox[1]
+    x = (np.arange(shape[2]) + 0.5) * vox[2]
+    return z[:, None, None], y[None, :, None], x[None, None, :]
+
+
+def _offset(seed: int, vox: tuple[float, float, float]) -> tuple[float, float, float]:
+    """A non-zero, seed-dependent crop corner (whole voxels, as in the bucket)."""
+    rng = np.random.default_rng([seed, 7919])
+    steps = rng.integers(100, 4000, size=3)
+    return tuple(float(s * v) for s, v in zip(steps, vox))
+
+
+def _subvoxel(seed: int, vox: tuple[float, float, float], jitter: bool) -> np.ndarray:
+    """A seed-dependent sub-voxel shift of an analytic centre (nm), or zero."""
+    if not jitter:
+        return np.zeros(3)
+    rng = np.random.default_rng([seed, 104729])
+    return rng.uniform(-0.5, 0.5, size=3) * np.asarray(vox)
+
+
+def _finish(name: str, cells: np.ndarray, ecs: np.ndarray, vox, seed: int, truth) -> Phantom:
+    cells = np.ascontiguousarray(cells, dtype=CELL_DTYPE)
+    ecs = np.ascontiguousarray(ecs, dtype=bool)
+    return Phantom(
+        recipe=name,
+        params={},  # filled in by the @recipe wrapper
+        cells=cells,
+        ecs=ecs,
+        voxel_size_nm=vox,
+        offset_nm=_offset(seed, vox),
+        truth=dict(truth),
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Recipe parameters: defaults, parsing of catalog source strings
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, (tuple, list, np.ndarray)):
+        return [float(v) for v in value]
+    return value
+
+
+def _floats(value: Any, n: int | None, name: str) -> list[float]:
+    if isinstance(value, str):
+        value = [float(p) for p in value.replace("x", ",").split(",") if p.strip()]
+    if np.isscalar(value):
+        value = [float(value)]
+    out = [float(v) for v in value]
+    if n is not None and len(out) != n:
+        raise PhantomError(f"{name} needs {n} numbers, got {value!r}")
+    return out
+
+
+def _coerce(recipe_name: str, key: str, text: str, default: Any) -> Any:
+    """Convert a source-string value to the type of the recipe parameter's default."""
+    try:
+        if isinstance(default, bool):
+            if text.lower() in ("1", "true", "yes"):
+                return True
+            if text.lower() in ("0", "false", "no"):
+                return False
+            raise ValueError(text)
+        if isinstance(default, int):
+            return int(text)
+        if isinstance(default, float):
+            return float(text)
+        if isinstance(default, (tuple, list)):
+            return tuple(_floats(text, len(default), key))
+        return text  # voxel_nm and size_nm accept a number or 'z,y,x'
+    except (ValueError, PhantomError) as exc:
+        raise PhantomError(
+            f"phantom recipe {recipe_name!r}: parameter {key!r} has a bad value {text!r} ({exc})"
+        ) from None
+
+
+#: Writer options a source string may carry besides the recipe's own parameters.
+WRITER_OPTIONS = {"zarr_format": 2, "ngff": "0.4"}
+
+
+def parse_source(source: str) -> tuple[str, dict[str, Any], dict[str, Any]]:
+    """Split ``phantom:<recipe>?k=v&...`` into (recipe, recipe params, writer options).
+
+    Writer options are ``zarr_format`` (2 or 3) and ``ngff`` ('0.4' or '0.5').
+    Raises :class:`PhantomError` naming the recipe and key for anything unknown or malformed.
+    """
+    if not source.startswith("phantom:"):
+        raise PhantomError(f"not a phantom source: {source!r} (expected 'phantom:<recipe>?...')")
+    body = source[len("phantom:"):]
+    name, _, query = body.partition("?")
+    if name not in RECIPES:
+        raise PhantomError(f"unknown phantom recipe {name!r} (known: {', '.join(sorted(RECIPES))})")
+    sig = inspect.signature(RECIPES[name]).parameters
+    params: dict[str, Any] = {}
+    options = dict(WRITER_OPTIONS)
+    for key, text in parse_qsl(query, keep_blank_values=True, strict_parsing=bool(query)):
+        if key in WRITER_OPTIONS:
+            options[key] = int(text) if key == "zarr_format" else text
+        elif key in sig:
+            params[key] = _coerce(name, key, text, sig[key].default)
+        else:
+            raise PhantomError(
+                f"phantom recipe {name!r} has no parameter {key!r} "
+                f"(known: {', '.join(list(sig) + list(WRITER_OPTIONS))})"
+            )
+    _check_writer_options(options)
+    return name, params, options
+
+
+def make(name: str, **params: Any) -> Phantom:
+    """Build phantom ``name`` with ``params`` (unknown names or parameters raise PhantomError)."""
+    if name not in RECIPES:
+        raise PhantomError(f"unknown phantom recipe {name!r} (known: {', '.join(sorted(RECIPES))})")
+    sig = inspect.signature(RECIPES[name]).parameters
+    unknown = sorted(set(params) - set(sig))
+    if unknown:
+        raise PhantomError(f"phantom recipe {name!r} has no parameter(s) {', '.join(unknown)}")
+    return RECIPES[name](**params)
+
+
+def _check_writer_options(options: Mapping[str, Any]) -> None:
+    if options.get("zarr_format") not in (2, 3):
+        raise PhantomError(f"zarr_format must be 2 or 3, got {options.get('zarr_format')!r}")
+    if options.get("ngff") not in ("0.4", "0.5"):
+        raise PhantomError(f"ngff must be '0.4' or '0.5', got {options.get('ngff')!r}")
+    if options.get("ngff") == "0.5" and options.get("zarr_format") != 3:
+        raise PhantomError("OME-NGFF 0.5 is defined on zarr v3 only (use zarr_format=3)")

@@ -1,0 +1,153 @@
+"""Tissue-like crops: packed cells with gaps of known width, microvilli, partial contacts."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..errors import PhantomError
+from .base import (CELL_DTYPE, Phantom, _centres, _finish, _floats, _shape_for, _subvoxel, _voxel,
+                   recipe)
+
+
+# --------------------------------------------------------------------------------------------
+# Tissue-like crops
+
+
+@recipe
+def recipe_packed_cells(
+    *, n_cells: int = 24, size_nm: Any = 1200.0, gap_nm: float = 40.0, gap_log_sd: float = 0.4,
+    voxel_nm: Any = 8.0, seed: int = 0,
+) -> Phantom:
+    """Cells packed as a Voronoi tessellation of random seeds, with ECS gaps between them.
+
+    Every pair of neighbouring cells (a, b) gets its own gap width w_ab, drawn from a log-normal
+    distribution of median ``gap_nm`` and log-sd ``gap_log_sd`` (0 gives a constant gap). A voxel
+    is ECS when its distance to the bisector plane of its two nearest seeds is below w_ab / 2, so
+    the membranes of a and b stand w_ab apart along the plane's normal. Cells fill the crop to its
+    faces, as tissue does. Truth: ``seeds_nm``, ``pair_gap_nm`` {"a-b": w_ab}, ``gap_nm``.
+    """
+    vox = _voxel(voxel_nm)
+    ext = np.broadcast_to(np.asarray(_floats(size_nm, None, "size_nm"), float), (3,))
+    shape = _shape_for(ext, vox)
+    if n_cells < 2:
+        raise PhantomError(f"packed_cells: n_cells must be >= 2, got {n_cells}")
+    rng = np.random.default_rng(seed)
+    seeds = rng.uniform(0, 1, size=(n_cells, 3)) * np.asarray(shape) * np.asarray(vox)
+    # One width per unordered pair, drawn in a fixed order so the result does not depend on
+    # which pairs turn out to be neighbours.
+    widths = gap_nm * np.exp(gap_log_sd * rng.standard_normal((n_cells, n_cells)))
+    widths = np.triu(widths, 1)
+    widths = widths + widths.T
+
+    cells = np.zeros(shape, CELL_DTYPE)
+    ecs = np.zeros(shape, bool)
+    _, y, x = _centres(shape, vox)
+    yy, xx = np.broadcast_arrays(y[0], x[0])
+    plane = np.stack([yy.ravel(), xx.ravel()], axis=1)
+    for k in range(shape[0]):
+        zc = (k + 0.5) * vox[0]
+        pts = np.column_stack([np.full(len(plane), zc), plane])
+        d2 = ((pts[:, None, :] - seeds[None, :, :]) ** 2).sum(axis=2)
+        two = np.argpartition(d2, 1, axis=1)[:, :2]
+        rows = np.arange(len(pts))
+        swap = d2[rows, two[:, 0]] > d2[rows, two[:, 1]]
+        two[swap] = two[swap][:, ::-1]
+        a, b = two[:, 0], two[:, 1]
+        sep = np.linalg.norm(seeds[a] - seeds[b], axis=1)
+        dist_plane = (d2[rows, b] - d2[rows, a]) / (2 * sep)
+        in_gap = dist_plane < widths[a, b] / 2
+        cells[k] = np.where(in_gap, 0, a + 1).reshape(shape[1:])
+        ecs[k] = in_gap.reshape(shape[1:])
+    present = np.unique(cells[cells > 0])
+    pair_gap = {
+        f"{i + 1}-{j + 1}": float(widths[i, j])
+        for i in range(n_cells) for j in range(i + 1, n_cells)
+    }
+    truth = {
+        "seeds_nm": seeds.tolist(),
+        "pair_gap_nm": pair_gap,
+        "gap_nm": gap_nm,
+        "cell_ids": present.tolist(),
+    }
+    return _finish("packed_cells", cells, ecs, vox, seed, truth)
+
+
+@recipe
+def recipe_microvilli(
+    *, radius_nm: float = 50.0, length_nm: float = 300.0, spacing_nm: float = 240.0,
+    base_nm: float = 240.0, lumen_nm: float = 520.0, width_nm: float = 960.0,
+    opposite_cell: bool = True, voxel_nm: Any = 8.0, seed: int = 0,
+) -> Phantom:
+    """A brush border: microvilli on a flat cell reaching into an ECS lumen.
+
+    Cell 1 is a slab of thickness ``base_nm`` (membrane at z = base_nm). On a square lattice of
+    pitch ``spacing_nm`` stand cylinders of radius ``radius_nm`` whose total length, hemispherical
+    tip included, is ``length_nm`` above the membrane. Above them is an ECS lumen; with
+    ``opposite_cell`` the lumen is closed by a second cell (id 2) at the top, ``lumen_nm`` above
+    the membrane. Truth: the villus axes (y, x), ``tip_z_nm``, ``membrane_z_nm``.
+    """
+    vox = _voxel(voxel_nm)
+    depth = base_nm + lumen_nm + (base_nm if opposite_cell else 0.0)
+    shape = _shape_for((depth, width_nm, width_nm), vox)
+    z, y, x = _centres(shape, vox)
+    if length_nm < radius_nm:
+        raise PhantomError("microvilli: length_nm must be at least radius_nm")
+    ny = max(1, int(shape[1] * vox[1] // spacing_nm))
+    nx = max(1, int(shape[2] * vox[2] // spacing_nm))
+    ys = (np.arange(ny) + 0.5) * (shape[1] * vox[1] / ny)
+    xs = (np.arange(nx) + 0.5) * (shape[2] * vox[2] / nx)
+    shaft_top = base_nm + length_nm - radius_nm
+    inside = np.broadcast_to(z < base_nm, shape).copy()
+    for vy in ys:
+        for vx in xs:
+            r2 = (y - vy) ** 2 + (x - vx) ** 2
+            shaft = (r2 <= radius_nm**2) & (z >= base_nm - vox[0]) & (z <= shaft_top)
+            tip = r2 + (z - shaft_top) ** 2 <= radius_nm**2
+            inside |= shaft | tip
+    cells = inside.astype(CELL_DTYPE)
+    if opposite_cell:
+        cells[np.broadcast_to(z >= base_nm + lumen_nm, shape)] = 2
+    ecs = cells == 0
+    truth = {
+        "membrane_z_nm": base_nm,
+        "tip_z_nm": base_nm + length_nm,
+        "shaft_top_z_nm": shaft_top,
+        "axes_yx_nm": [[float(a), float(b)] for a in ys for b in xs],
+        "radius_nm": radius_nm,
+    }
+    return _finish("microvilli", cells, ecs, vox, seed, truth)
+
+
+@recipe
+def recipe_sphere_contact(
+    *, radius_nm: float = 480.0, contact_nm: float = 0.0, margin_nm: float = 160.0,
+    voxel_nm: Any = 16.0, seed: int = 0,
+) -> Phantom:
+    """A ball (cell 1) whose lower part is pressed into a second cell (id 2), the rest in ECS.
+
+    Cell 2 fills every voxel below the plane z = z_c + contact_nm (z_c the ball's centre) that
+    is not in the ball; ECS fills the rest. The ball's membrane is against cell 2 below the plane
+    and against ECS above it. By Archimedes' hat-box theorem the ECS-facing share of the ball's
+    area is (R - contact_nm) / (2 R). Truth: ``ecs_area_frac``, ``centre_nm``, ``radius_nm``.
+    """
+    vox = _voxel(voxel_nm)
+    if not -radius_nm < contact_nm < radius_nm:
+        raise PhantomError("sphere_contact: contact_nm must lie strictly within +-radius_nm")
+    side = 2 * (radius_nm + margin_nm)
+    shape = _shape_for(side, vox)
+    centre = np.asarray(shape) * np.asarray(vox) / 2 + _subvoxel(seed, vox, True)
+    z, y, x = _centres(shape, vox)
+    ball = (z - centre[0]) ** 2 + (y - centre[1]) ** 2 + (x - centre[2]) ** 2 <= radius_nm**2
+    below = np.broadcast_to(z < centre[0] + contact_nm, shape)
+    cells = np.zeros(shape, CELL_DTYPE)
+    cells[below & ~ball] = 2
+    cells[ball] = 1
+    truth = {
+        "centre_nm": centre.tolist(),
+        "radius_nm": radius_nm,
+        "contact_nm": contact_nm,
+        "ecs_area_frac": (radius_nm - contact_nm) / (2 * radius_nm),
+    }
+    return _finish("sphere_contact", cells, cells == 0, vox, seed, truth)

@@ -322,8 +322,7 @@ def aggregate(store) -> Any:
         raise StoreError(f"{store.per_crop_path}: no per-crop table: nothing to aggregate "
                          "(run a build without --render-only first)")
     tables = build_tables(store.read_per_crop())
-    for name, table in tables.as_mapping().items():
-        store.write_table(name, table)
+    store.write_tables(tables.as_mapping())
     return tables
 
 

@@ -37,6 +37,7 @@ import json
 import math
 import os
 import re
+import shutil
 import tempfile
 import zipfile
 from pathlib import Path
@@ -418,6 +419,49 @@ class Store:
             handle.write(_format_csv(typed))
         return path
 
+    def write_tables(self, tables: Mapping[str, pd.DataFrame]) -> list[Path]:
+        """Replace the whole set of aggregate tables at once.
+
+        The tables are written into a staging folder beside ``tables/``, which is then renamed
+        into place; the previous set is moved aside first and deleted last. A reader therefore
+        sees the old set or the new one, never a mix of tables computed from two different
+        per-crop tables. A crash between the two renames leaves no ``tables/`` at all (the next
+        ``sitegen build --render-only`` recomputes it); a crash before them leaves the old set
+        and a staging folder that :meth:`remove_temp_files` removes. Tables of the old set that
+        are not in ``tables`` are gone afterwards.
+
+        Returns
+        -------
+        list of Path
+            The table files, in the order given.
+        """
+        self.root.mkdir(parents=True, exist_ok=True)
+        folder = self.root / TABLES_DIR
+        staging = Path(tempfile.mkdtemp(prefix=f".{TABLES_DIR}.", suffix=_TEMP_SUFFIX, dir=self.root))
+        try:
+            written = []
+            for name, table in tables.items():
+                path = staging / f"{validate_name(name, what='table name')}.csv"
+                _check_unique_columns(self.table_path(name), table)
+                typed = _typed_for_csv(self.table_path(name), table, TABLE_COLUMNS.get(name, {}))
+                with atomic_writer(path, mode="w") as handle:
+                    handle.write(_format_csv(typed))
+                written.append(folder / path.name)
+            os.chmod(staging, 0o777 & ~_UMASK)
+            retired = None
+            if folder.exists():
+                retired = Path(tempfile.mkdtemp(prefix=f".{TABLES_DIR}.old.", suffix=_TEMP_SUFFIX,
+                                                dir=self.root))
+                os.replace(folder, retired / TABLES_DIR)
+            os.replace(staging, folder)
+            _fsync_dir(self.root)
+        except BaseException:
+            shutil.rmtree(staging, ignore_errors=True)
+            raise
+        if retired is not None:
+            shutil.rmtree(retired, ignore_errors=True)
+        return written
+
     def read_table(self, name: str) -> pd.DataFrame:
         """Read ``results/tables/<name>.csv``, typed by :data:`sitegen.schema.TABLE_COLUMNS`.
 
@@ -610,17 +654,20 @@ class Store:
     # -- housekeeping --------------------------------------------------------------------------
 
     def temp_files(self) -> list[Path]:
-        """Temporary files left by interrupted writes, sorted."""
+        """Temporary files and staging folders left by interrupted writes, sorted."""
         if not self.root.is_dir():
             return []
-        return sorted(p for p in self.root.rglob(f".*{_TEMP_SUFFIX}") if p.is_file())
+        return sorted(p for p in self.root.rglob(f".*{_TEMP_SUFFIX}") if p.is_file() or p.is_dir())
 
     def remove_temp_files(self) -> list[Path]:
         """Delete :meth:`temp_files` (only while no writer runs) and return what was removed."""
         removed = self.temp_files()
         for path in removed:
-            with contextlib.suppress(FileNotFoundError):
-                path.unlink()
+            if path.is_dir():
+                shutil.rmtree(path, ignore_errors=True)
+            else:
+                with contextlib.suppress(FileNotFoundError):
+                    path.unlink()
         return removed
 
 

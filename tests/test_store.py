@@ -22,6 +22,7 @@ import pandas as pd
 import pytest
 
 from sitegen import stats
+from sitegen import store as store_module
 from sitegen.errors import StoreError
 from sitegen.schema import (EXTRA_PER_CROP_COLUMNS, PER_CROP_COLUMNS, PUBLISHED_PER_CROP_COLUMNS,
                             TABLE_COLUMNS)
@@ -506,3 +507,38 @@ def test_every_column_the_analysis_writes_is_documented():
     )
     names = ["crop", "tissue", "prep", "region_group", "anatomy", *row, "dataset"]
     assert [n for n in names if n not in PER_CROP_COLUMNS] == []
+
+
+def test_tables_are_replaced_as_one_set(published_store):
+    """A reader sees the old set of tables or the new one, never a mix of the two."""
+    per_crop = published_store.read_per_crop()
+    tables = stats.build_tables(per_crop).as_mapping()
+    published_store.write_tables(tables)
+    assert published_store.list_tables() == sorted(tables)
+    # A new set without one of the old tables: the stale one does not linger.
+    fewer = {k: v for k, v in tables.items() if k != "effect_sizes"}
+    published_store.write_tables(fewer)
+    assert published_store.list_tables() == sorted(fewer)
+    assert published_store.temp_files() == []
+
+
+def test_a_failed_table_set_leaves_the_previous_set(published_store, monkeypatch):
+    tables = stats.build_tables(published_store.read_per_crop()).as_mapping()
+    published_store.write_tables(tables)
+    before = {name: published_store.table_path(name).read_bytes() for name in tables}
+    calls = {"n": 0}
+    real = store_module._format_csv
+
+    def failing(df):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise OSError("disk full")
+        return real(df)
+
+    monkeypatch.setattr(store_module, "_format_csv", failing)
+    changed = {name: table.iloc[::-1] for name, table in tables.items()}
+    with pytest.raises(OSError, match="disk full"):
+        published_store.write_tables(changed)
+    after = {name: published_store.table_path(name).read_bytes() for name in tables}
+    assert after == before
+    assert published_store.temp_files() == []

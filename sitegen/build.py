@@ -215,6 +215,10 @@ def _analyze_job(args: tuple[Config, Catalog, CatalogEntry]) -> AnalysedCrop | C
         return analyze_entry(config, catalog, entry)
     except SitegenError as exc:
         return CropOutcome(entry.crop, False, str(exc), time.perf_counter() - start)
+    except Exception as exc:  # a bug met by one crop must not stop the others; it is reported
+        return CropOutcome(entry.crop, False, f"unexpected {type(exc).__name__}: {exc} "
+                           "(a sitegen bug: please report it with this crop)",
+                           time.perf_counter() - start)
 
 
 def _is_fresh(store, entry: CatalogEntry, fingerprint: str, manifest: dict, rows: set[str]) -> bool:

@@ -169,7 +169,11 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
     except KeyError:
         raise CropReadError(f"{url}: class {name!r}: array {scale_path!r} is listed in the "
                             "metadata but missing") from None
-    data = np.asarray(array[...])
+    try:
+        data = np.asarray(array[...])
+    except Exception as exc:  # a codec, a truncated chunk or the network: all mean "unreadable"
+        raise CropReadError(f"{url}: class {name!r}: cannot read array {scale_path!r} "
+                            f"({type(exc).__name__}: {exc})") from None
     if data.ndim != 3:
         raise CropReadError(f"{url}: class {name!r}: array is {data.ndim}-D, expected 3-D (z, y, x)")
     return _Level(data, voxel, translation, version, array.attrs.asdict())

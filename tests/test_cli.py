@@ -81,3 +81,28 @@ def test_build_reads_a_catalog_and_reports_a_bad_crop(tmp_path, capsys):
 def test_unknown_crop_filter(tmp_path, capsys):
     assert main(["build", "--crop", "crop77"]) == 2
     assert "--crop names crop(s) not in" in capsys.readouterr().err
+
+
+def test_an_unexpected_error_in_one_crop_does_not_stop_the_others(tmp_path, capsys, monkeypatch):
+    import sitegen.analysis
+
+    real = sitegen.analysis.analyze_crop
+
+    def flaky(cells, *args, **kwargs):
+        if cells.shape == (20, 20, 20):  # the 128 nm ball of crop2
+            raise ZeroDivisionError("boom")
+        return real(cells, *args, **kwargs)
+
+    monkeypatch.setattr(sitegen.analysis, "analyze_crop", flaky)
+    catalog = tmp_path / "crops.csv"
+    catalog.write_text(
+        "crop,dataset,tissue,prep,region_group,anatomy,source\n"
+        "crop1,ph-1,Liver,Chemical,,ball,phantom:sphere?radius_nm=96&margin_nm=32&voxel_nm=16\n"
+        "crop2,ph-1,Liver,Rapid HPF,,ball,phantom:sphere?radius_nm=128&margin_nm=32&voxel_nm=16\n"
+    )
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text('[paths]\nphantom_cache = "cache"\n')
+    assert main(["build", "--config", str(cfg), "--catalog", str(catalog)]) == 1
+    err = capsys.readouterr().err
+    assert "crop2: FAILED: unexpected ZeroDivisionError: boom (a sitegen bug" in err
+    assert list(Store(tmp_path / "results").read_per_crop()["crop"]) == ["crop1"]

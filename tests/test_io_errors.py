@@ -116,3 +116,11 @@ def test_array_listed_but_missing(tmp_path, phantom):
     with pytest.raises(CropReadError, match=r"class 'cell': array 's0' is listed in the metadata "
                                             r"but missing"):
         open_crop(path)
+
+
+def test_corrupt_chunk(tmp_path, phantom):
+    path = _write(phantom, tmp_path)
+    chunk = next(p for p in (path / "cell" / "s0").rglob("*") if p.is_file() and not p.name.startswith("."))
+    chunk.write_bytes(b"not a chunk")
+    with pytest.raises(CropReadError, match=r"crop5: class 'cell': cannot read array 's0' \("):
+        open_crop(path)

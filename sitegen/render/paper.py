@@ -368,8 +368,11 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
     """
     missing = [name for name in QUANTITY_TABLES if name not in store.list_tables()]
     if missing:
+        # Without per-crop rows there is nothing to aggregate yet: the analysis has to run first.
+        hint = ("`sitegen build --render-only` computes them" if store.has_per_crop()
+                else "the store has no per-crop table either: run `sitegen build` first")
         raise StoreError(f"{store.root}: no aggregate table(s) {', '.join(missing)} to render the "
-                         "paper from (run `sitegen build --render-only` to compute them)")
+                         f"paper from ({hint})")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     header = _header_comment(store)

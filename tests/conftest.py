@@ -7,12 +7,24 @@ from __future__ import annotations
 
 import functools
 import http.server
+import os
 import threading
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+
+#: Set by scripts/test (and so by CI), which installs every tool the suite uses: there a missing
+#: tool is a failed install, and the tests that need it fail instead of skipping.
+STRICT = os.environ.get("SITEGEN_STRICT_TESTS") == "1"
+
+
+def missing_tool(reason: str, *, module_level: bool = False) -> None:
+    """Skip a test whose tool (a browser, TeX, node) is not installed, or fail under STRICT."""
+    if STRICT:
+        pytest.fail(f"{reason} (scripts/test installs it)", pytrace=False)
+    pytest.skip(reason, allow_module_level=module_level)
 
 
 class _QuietHandler(http.server.SimpleHTTPRequestHandler):

@@ -21,10 +21,12 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from site_demo import HOSTILE, built_site  # noqa: E402
 
-playwright_api = pytest.importorskip("playwright.sync_api")
+import playwright.sync_api as playwright_api  # noqa: E402
+from conftest import missing_tool  # noqa: E402
+
 CHROMIUM = Path("/usr/bin/chromium")
 if not CHROMIUM.exists():  # pragma: no cover - the project's machines have it
-    pytest.skip("Debian's /usr/bin/chromium is not installed", allow_module_level=True)
+    missing_tool("Debian's /usr/bin/chromium is not installed", module_level=True)
 
 REPO = "sitegen-companion"          # the sub-path a GitHub Pages project site lives under
 TIMEOUT_MS = 20_000

@@ -99,8 +99,8 @@ def test_ecs_is_the_union_of_the_configured_classes(tmp_path):
 
 def test_s3_read_through_a_loopback_s3_server(tmp_path, slab_phantom):
     """s3:// goes through fsspec/s3fs; moto's server on 127.0.0.1 stands in for the bucket."""
-    moto_server = pytest.importorskip("moto.server")
-    s3fs = pytest.importorskip("s3fs")
+    import moto.server as moto_server  # test extra
+    import s3fs
     server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
     server.start()
     try:

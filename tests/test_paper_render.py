@@ -21,9 +21,15 @@ from sitegen.render.paper import (NUMBERS_FILE, QUANTITIES_FILE, TABLE_FILES, Pa
                                   table_cells)
 from sitegen.render.quantities import FIGURES, FIGURES_PATH, TABLE_KEYS, collect_quantities
 from sitegen.render.stamp import STAMP_FILE
+from conftest import missing_tool  # noqa: E402
 
-needs_tex = pytest.mark.skipif(shutil.which("latexmk") is None,
-                               reason="TeX not installed (scripts/test installs it)")
+@pytest.fixture
+def needs_tex_fixture():
+    if shutil.which("latexmk") is None:
+        missing_tool("TeX (latexmk) is not installed")
+
+
+needs_tex = pytest.mark.usefixtures("needs_tex_fixture")
 
 
 @pytest.fixture(scope="module")
@@ -141,7 +147,7 @@ def test_compile_says_clearly_when_latexmk_is_missing(rendered, monkeypatch):
 def test_compile_reports_the_latex_error(rendered, tmp_path):
     config, _, _ = rendered
     if shutil.which("latexmk") is None:
-        pytest.skip("TeX not installed")
+        missing_tool("TeX (latexmk) is not installed")
     broken = tmp_path / "generated"
     shutil.copytree(config.path("paper"), broken)
     numbers = broken / NUMBERS_FILE

@@ -1,6 +1,6 @@
 """The site and the paper, rendered from one store, show every shared number identically.
 
-Uses the real site renderer; skipped only while ``sitegen.render.site`` does not exist.
+Uses the real site renderer and the real paper renderer on the study's store.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from sitegen.check import check, site_numbers
 from sitegen.render.paper import NUMBERS_FILE, read_numbers, render_paper
 from sitegen.render.quantities import FIGURES_PATH, collect_quantities
 
-site = pytest.importorskip("sitegen.render.site")
+from sitegen.render import site
 
 
 @pytest.fixture(scope="module")
@@ -76,8 +76,8 @@ def test_check_passes_on_the_fresh_render(both):
 
 
 def test_site_and_paper_share_row_keys_and_reading_guide():
-    # Both renderers must join data-key from the same key columns and quote the same SPEC guide;
-    # until they import one definition, this keeps the two copies equal.
+    # Both renderers join data-key from the same key columns and quote the same SPEC guide: one
+    # definition each (sitegen.schema.TABLE_KEYS, sitegen.render.references.READING_GUIDE).
     from sitegen.render import quantities
 
     assert dict(site.TABLE_KEYS) == dict(quantities.TABLE_KEYS)

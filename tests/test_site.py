@@ -29,6 +29,7 @@ from sitegen.render import neuroglancer as ng  # noqa: E402
 from sitegen.render.format import fmt  # noqa: E402
 from sitegen.render.format import kind_of
 from sitegen.render.site import PAGES, TABLE_KEYS, render_site  # noqa: E402
+from conftest import missing_tool  # noqa: E402
 
 XHTML = "{http://www.w3.org/1999/xhtml}"
 LINK_ATTRS = ("href", "src", "poster", "data-src", "data-glb", "data-poster")
@@ -368,7 +369,7 @@ def _actionlint(path: Path) -> list[dict]:
     node = shutil.which("node")
     npm = shutil.which("npm")
     if not (node and npm):
-        pytest.skip("neither actionlint nor node/npm is installed")
+        missing_tool("neither actionlint nor node/npm is installed")
     tools = ROOT / ".cache" / "tools" / "actionlint"
     module = tools / "node_modules" / "actionlint"
     if not module.is_dir():

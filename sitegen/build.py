@@ -243,6 +243,20 @@ def _record(store, config: Config, done: AnalysedCrop, fingerprint: str, version
     ))
 
 
+def _forget_failed(store, crop: str, manifest: dict) -> None:
+    """A stale crop whose analysis failed must not be published with its earlier results.
+
+    Results this store computed earlier (the crop has a manifest entry) came from other inputs,
+    parameters or code: they are removed. A row imported without a manifest entry (such as the
+    study's published table) is kept, and the log says so.
+    """
+    if crop in manifest.get("crops", {}):
+        if store.remove_crops([crop]):
+            _log(f"  {crop}: its earlier results no longer match and are removed from the store")
+    elif store.has_per_crop() and crop in set(store.read_per_crop()["crop"]):
+        _log(f"  {crop}: keeps its imported row (not computed by this store)")
+
+
 def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEntry], store, *,
                   workers: int = 1, force: bool = False) -> list[CropOutcome]:
     """Analyse the stale crops among ``entries`` and write each to the store as it finishes."""
@@ -264,6 +278,7 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         if isinstance(result, CropOutcome):
             outcomes.append(result)
             _log(f"  {result.crop}: FAILED: {result.message}")
+            _forget_failed(store, result.crop, manifest)
             return
         crop = result.entry.crop
         try:
@@ -318,6 +333,46 @@ def _jsonable(value: Any) -> Any:
 # Aggregation and rendering
 
 
+#: Per-crop columns whose value is the catalog's, not the analysis's.
+CATALOG_COLUMNS = ("tissue", "prep", "region_group", "anatomy", "dataset")
+
+
+def sync_with_catalog(store, catalog: Catalog) -> list[str]:
+    """Make the store describe exactly the catalog's crops, as the catalog describes them.
+
+    Rows of crops the catalog no longer lists are removed (with their arrays and manifest
+    entries), and the label columns of the remaining rows are rewritten from the catalog, so a
+    relabelled crop moves to its new group without being re-analysed (labels do not enter the
+    analysis). The table is rewritten only when something changed. Returns what was done, a
+    line each.
+    """
+    if not store.has_per_crop():
+        return []
+    entries = {e.crop: e for e in catalog}
+    rows = store.read_per_crop()
+    done = []
+    gone = sorted(set(rows["crop"]) - set(entries))
+    if gone:
+        store.remove_crops(gone)
+        done.append(f"removed {len(gone)} crop(s) the catalog no longer lists: {', '.join(gone)}")
+        rows = store.read_per_crop()
+    changed = []
+    for column in CATALOG_COLUMNS:
+        if column not in rows.columns:
+            continue
+        want = rows["crop"].map(lambda c: getattr(entries[c], column))
+        have = rows[column].astype("string").fillna("")
+        differ = (have != want).to_numpy()
+        if differ.any():
+            rows[column] = rows[column].astype(object)
+            rows.loc[differ, column] = want[differ]
+            changed += [f"{c}.{column}" for c in rows.loc[differ, "crop"]]
+    if changed:
+        store.write_per_crop(rows)
+        done.append(f"relabelled from the catalog: {', '.join(changed)}")
+    return done
+
+
 def aggregate(store) -> Any:
     """Recompute every table from the store's per-crop rows and write them back."""
     from .stats import build_tables
@@ -363,6 +418,8 @@ def build(config: Config, *, render_only: bool = False, crops: Iterable[str] | N
     else:
         _log("render-only: the store is taken as it is; no crop is read or analysed")
 
+    for line in sync_with_catalog(store, catalog):
+        _log(f"store: {line}")
     tables = aggregate(store)
     _log(f"tables: {', '.join(tables.as_mapping())} ({tables.n_ungrouped} crops in no region group)")
     render(config, store, catalog)

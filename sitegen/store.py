@@ -639,6 +639,37 @@ class Store:
             self.write_manifest(manifest)
         return manifest
 
+    def remove_crops(self, crops) -> list[str]:
+        """Remove crops from the store: their rows, their ``crops/<crop>/`` folders and their
+        manifest entries (each file rewritten atomically). Returns the crops that were present.
+
+        The row goes first, so a crop interrupted half-way is at worst a folder without a row,
+        which no renderer shows.
+        """
+        crops = sorted({validate_name(c) for c in crops})
+        present: set[str] = set()
+        with self._locked("per_crop"):
+            if self.has_per_crop():
+                table = self.read_per_crop()
+                hit = table["crop"].isin(crops)
+                present |= set(table.loc[hit, "crop"])
+                if hit.any():
+                    self.write_per_crop(table[~hit].reset_index(drop=True))
+        with self._locked("manifest"):
+            manifest = self.read_manifest()
+            known = [c for c in crops if c in manifest["crops"]]
+            if known:
+                for crop in known:
+                    del manifest["crops"][crop]
+                self.write_manifest(manifest)
+            present |= set(known)
+        for crop in crops:
+            folder = self.crop_dir(crop)
+            if folder.is_dir():
+                shutil.rmtree(folder)
+                present.add(crop)
+        return sorted(present)
+
     @contextlib.contextmanager
     def _locked(self, what: str) -> Iterator[None]:
         # An flock on a dot-file beside the data serialises read-modify-write cycles between

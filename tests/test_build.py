@@ -1,0 +1,96 @@
+"""The build keeps the store in step with the catalog: relabelled, removed and failing crops."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from sitegen.check import check
+from sitegen.cli import main
+from sitegen.config import load_config
+from sitegen.store import Store
+
+ROOT = Path(__file__).resolve().parents[1]
+HEADER = "crop,dataset,tissue,prep,region_group,anatomy,source\n"
+BALL = "phantom:sphere?radius_nm={r}&margin_nm=32&voxel_nm=16"
+
+
+def _project(tmp_path, rows):
+    (tmp_path / "crops.csv").write_text(HEADER + "".join(rows))
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text('[paths]\ncatalog = "crops.csv"\nphantom_cache = "cache"\n')
+    return cfg
+
+
+def _build(cfg, *extra):
+    return main(["build", "--config", str(cfg), *extra])
+
+
+def test_relabelling_and_removing_crops_follow_the_catalog(tmp_path, capsys):
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
+            f"crop2,ph-1,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
+    store = Store(tmp_path / "results")
+    before = store.read_per_crop().set_index("crop")
+
+    # crop2 becomes a Kidney crop: no re-analysis (labels do not enter it), but a new group.
+    (tmp_path / "crops.csv").write_text(HEADER + rows[0] + rows[1].replace("Liver", "Kidney"))
+    capsys.readouterr()
+    assert _build(cfg) == 0
+    err = capsys.readouterr().err
+    assert "analysis: 0 stale crop(s), 2 fresh" in err
+    assert "relabelled from the catalog: crop2.tissue" in err
+    after = store.read_per_crop().set_index("crop")
+    assert after.loc["crop2", "tissue"] == "Kidney"
+    assert after.loc["crop2", "abs_curvature_p50_nm-1"] == before.loc["crop2", "abs_curvature_p50_nm-1"]
+    assert set(store.read_table("overall")["tissue"]) == {"Liver", "Kidney"}
+    assert check(load_config(cfg)) == []
+
+    # crop1 leaves the catalog: its row, arrays and manifest entry leave the store.
+    (tmp_path / "crops.csv").write_text(HEADER + rows[1].replace("Liver", "Kidney"))
+    capsys.readouterr()
+    assert _build(cfg) == 0
+    assert "removed 1 crop(s) the catalog no longer lists: crop1" in capsys.readouterr().err
+    assert list(store.read_per_crop()["crop"]) == ["crop2"]
+    assert "crop1" not in store.read_manifest()["crops"]
+    assert store.list_crops() == ["crop2"]
+    assert int(store.read_table("overall")["n_crops"].sum()) == 1
+    assert check(load_config(cfg)) == []
+
+
+def test_a_crop_that_fails_its_reanalysis_is_not_published_with_old_results(tmp_path, capsys):
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
+            f"crop2,ph-1,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
+    # crop2's source moves somewhere that does not exist: stale, and its analysis fails.
+    (tmp_path / "crops.csv").write_text(HEADER + rows[0] + f"crop2,ph-1,Liver,Rapid HPF,,b,{tmp_path}/gone/crop2\n")
+    capsys.readouterr()
+    assert _build(cfg) == 1
+    err = capsys.readouterr().err
+    assert "crop2: FAILED:" in err
+    assert "crop2: its earlier results no longer match and are removed from the store" in err
+    store = Store(tmp_path / "results")
+    assert list(store.read_per_crop()["crop"]) == ["crop1"]
+    assert int(store.read_table("overall")["n_crops"].sum()) == 1
+
+
+def test_imported_rows_are_kept_when_their_crops_cannot_be_read(tmp_path, capsys):
+    """A store seeded with published rows (no manifest) keeps them when a full build cannot
+    reach the crops, and says so: the shipped study example survives an offline full build."""
+    published = pd.read_csv(ROOT / "reference" / "ecs-analysis" / "results"
+                            / "membrane_topology_per_crop.csv", keep_default_na=False)
+    seed = published[published["crop"].isin(["crop1033", "crop1034"])]
+    results = tmp_path / "results"
+    results.mkdir()
+    seed.to_csv(results / "membrane_topology_per_crop.csv", index=False)
+    lines = [f"{r.crop},jrc_mus-cortex-3,{r.tissue},{r.prep},{r.region_group},\"{r.anatomy}\","
+             f"{tmp_path}/offline/{r.crop}\n" for r in seed.itertuples()]
+    cfg = _project(tmp_path, lines)
+    assert _build(cfg) == 1
+    err = capsys.readouterr().err
+    for crop in ("crop1033", "crop1034"):
+        assert f"{crop}: keeps its imported row (not computed by this store)" in err
+    assert sorted(Store(results).read_per_crop()["crop"]) == ["crop1033", "crop1034"]

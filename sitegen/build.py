@@ -87,18 +87,27 @@ def read_crop(config: Config, catalog: Catalog, entry: CatalogEntry) -> Crop:
 # Fingerprints: what a crop's results depend on
 
 
-def code_version() -> str:
-    """sitegen's version and a hash of the analysis code, which alone decides per-crop results.
-
-    Hashing the source of ``sitegen/analysis`` rather than taking a git commit means that editing
-    the site's templates does not make every crop stale, while any change to the numerics does.
-    """
-    folder = Path(__file__).resolve().parent / "analysis"
+def _source_hash(*parts: str) -> str:
+    """SHA-256 (12 hex digits) of the Python sources under ``sitegen/<part>`` (file or folder)."""
+    package = Path(__file__).resolve().parent
     digest = hashlib.sha256()
-    for path in sorted(folder.glob("*.py")):
-        digest.update(path.name.encode())
-        digest.update(path.read_bytes())
-    return f"{__version__}+analysis.{digest.hexdigest()[:12]}"
+    for part in parts:
+        target = package / part
+        files = sorted(target.rglob("*.py")) if target.is_dir() else [target]
+        for path in files:
+            digest.update(path.relative_to(package).as_posix().encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:12]
+
+
+def code_version() -> str:
+    """sitegen's version and a hash of the code that decides per-crop results.
+
+    That code is the analysis and the reader (how labels, ECS classes and offsets are read).
+    Hashing their sources rather than taking a git commit means that editing the site's templates
+    does not make every crop stale, while any change to the numerics or the reading does.
+    """
+    return f"{__version__}+analysis.{_source_hash('analysis', 'io.py')}"
 
 
 def _params_dict(config: Config) -> dict[str, Any]:
@@ -107,12 +116,18 @@ def _params_dict(config: Config) -> dict[str, Any]:
 
 def source_identity(entry: CatalogEntry, config: Config) -> dict[str, Any]:
     """What identifies the crop's input: its source, and which classes and level are read."""
-    return {
+    identity = {
         "source": entry.source,
         "dataset": entry.dataset,
         "ecs_classes": list(config.data.ecs_classes),
         "scale": config.data.scale,
     }
+    if entry.is_phantom:
+        # A phantom is made by code: a change to the generator is a change of the input.
+        from .phantoms.layout import generator_hash
+
+        identity["generator"] = generator_hash()
+    return identity
 
 
 def crop_fingerprint(entry: CatalogEntry, config: Config, version: str | None = None) -> str:

@@ -125,9 +125,18 @@ def write_crop(
     return path
 
 
+def generator_hash() -> str:
+    """Hash of this package's sources: a cached phantom from other generator code is rebuilt."""
+    digest = hashlib.sha256()
+    for path in sorted(Path(__file__).resolve().parent.glob("*.py")):
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
 def _fingerprint(recipe_name: str, params: Mapping[str, Any], options: Mapping[str, Any]) -> str:
-    text = json.dumps({"recipe": recipe_name, "params": params, "options": options}, sort_keys=True,
-                      default=str)
+    text = json.dumps({"recipe": recipe_name, "params": params, "options": options,
+                       "generator": generator_hash()}, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

@@ -29,7 +29,7 @@ import hashlib
 import json
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Sequence
@@ -309,7 +309,13 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
 
     if workers > 1 and len(jobs) > 1:
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            for result in pool.map(_analyze_job, jobs):
+            futures = {pool.submit(_analyze_job, job): job[2].crop for job in jobs}
+            for future in as_completed(futures):
+                try:
+                    result = future.result()
+                except Exception as exc:  # a worker that died (e.g. killed for memory)
+                    result = CropOutcome(futures[future], False,
+                                         f"its worker process died ({type(exc).__name__}: {exc})")
                 handle(result)
     else:
         for job in jobs:

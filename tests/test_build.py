@@ -94,3 +94,17 @@ def test_imported_rows_are_kept_when_their_crops_cannot_be_read(tmp_path, capsys
     for crop in ("crop1033", "crop1034"):
         assert f"{crop}: keeps its imported row (not computed by this store)" in err
     assert sorted(Store(results).read_per_crop()["crop"]) == ["crop1033", "crop1034"]
+
+
+def test_parallel_build_matches_the_serial_one(tmp_path):
+    rows = [f"crop{i},ph-1,Liver,{'Chemical' if i % 2 else 'Rapid HPF'},,a,{BALL.format(r=80 + 16 * i)}\n"
+            for i in range(1, 4)]
+    (tmp_path / "serial").mkdir()
+    (tmp_path / "parallel").mkdir()
+    serial = _project(tmp_path / "serial", rows)
+    parallel = _project(tmp_path / "parallel", rows)
+    assert _build(serial) == 0
+    assert _build(parallel, "--workers", "2") == 0
+    a = Store(tmp_path / "serial" / "results").read_per_crop().sort_values("crop").reset_index(drop=True)
+    b = Store(tmp_path / "parallel" / "results").read_per_crop().sort_values("crop").reset_index(drop=True)
+    pd.testing.assert_frame_equal(a, b)

@@ -121,10 +121,13 @@ def _transforms(url: str, name: str, dataset: Mapping[str, Any], multiscale: Map
             scale = transform.get("scale")
         elif transform.get("type") == "translation":
             translation = transform.get("translation")
-    # NGFF allows a multiscale-wide transform applied after the dataset's own.
+    # NGFF allows a multiscale-wide transform applied after the dataset's own, in its order:
+    # x = S2 (S1 i + T1) + T2, so a later scale also scales the translation so far.
     for transform in multiscale.get("coordinateTransformations", []) or []:
         if transform.get("type") == "scale" and scale is not None:
             scale = [a * b for a, b in zip(scale, transform["scale"])]
+            if translation is not None:
+                translation = [t * b for t, b in zip(translation, transform["scale"])]
         elif transform.get("type") == "translation":
             base = translation or [0.0, 0.0, 0.0]
             translation = [a + b for a, b in zip(base, transform["translation"])]
@@ -137,6 +140,42 @@ def _transforms(url: str, name: str, dataset: Mapping[str, Any], multiscale: Map
     if not all(float(s) > 0 for s in scale):
         raise CropReadError(f"{url}: class {name!r}: voxel size must be positive, got {scale!r}")
     return tuple(float(s) for s in scale), tuple(float(t) for t in translation)
+
+
+def _encoding(attributes: Mapping[str, Any]) -> Mapping[str, int]:
+    """The ``cellmap.annotation.annotation_type.encoding`` of an array ({} when absent)."""
+    try:
+        encoding = attributes["cellmap"]["annotation"]["annotation_type"]["encoding"]
+    except (KeyError, TypeError):
+        return {}
+    return {str(k): int(v) for k, v in encoding.items()} if isinstance(encoding, Mapping) else {}
+
+
+def semantic_mask(data: np.ndarray, attributes: Mapping[str, Any]) -> np.ndarray:
+    """Where a semantic class is present: the voxels holding its encoding's ``present`` value.
+
+    CellMap arrays state their encoding (``absent``, ``present``, and ``unknown`` where part of
+    the crop was not annotated); unknown voxels are not the class. Without an encoding, any
+    non-zero value is taken as present.
+    """
+    encoding = _encoding(attributes)
+    if "present" in encoding:
+        return data == encoding["present"]
+    mask = data > 0
+    if "unknown" in encoding:
+        mask &= data != encoding["unknown"]
+    return mask
+
+
+def instance_ids(data: np.ndarray, attributes: Mapping[str, Any]) -> np.ndarray:
+    """Instance ids with the encoding's ``absent`` and ``unknown`` values both mapped to 0."""
+    encoding = _encoding(attributes)
+    special = [encoding[k] for k in ("absent", "unknown") if k in encoding and encoding[k] != 0]
+    if not special:
+        return data
+    data = data.copy()
+    data[np.isin(data, special)] = 0
+    return data
 
 
 def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Level:
@@ -236,9 +275,10 @@ def open_crop(
         if not np.allclose(level.translation_nm, cell.translation_nm, rtol=0, atol=1e-6):
             raise CropReadError(f"{url}: offsets disagree: 'cell' is at {cell.translation_nm} nm, "
                                 f"{name!r} at {level.translation_nm} nm")
-        ecs |= level.data > 0
+        ecs |= semantic_mask(level.data, level.attributes)
         class_attrs[name] = level.attributes
-    if not np.any(cell.data):
+    cells = instance_ids(cell.data, cell.attributes)
+    if not np.any(cells):
         raise CropReadError(f"{url}: the 'cell' array is empty (no voxel belongs to a cell)")
 
     offset = tuple(t - v / 2 for t, v in zip(cell.translation_nm, cell.voxel_size_nm))
@@ -254,7 +294,7 @@ def open_crop(
     return Crop(
         url=url,
         name=name,
-        cells=cell.data,
+        cells=cells,
         ecs=ecs,
         voxel_size_nm=cell.voxel_size_nm,
         offset_nm=offset,  # type: ignore[arg-type]

@@ -124,3 +124,47 @@ def test_corrupt_chunk(tmp_path, phantom):
     chunk.write_bytes(b"not a chunk")
     with pytest.raises(CropReadError, match=r"crop5: class 'cell': cannot read array 's0' \("):
         open_crop(path)
+
+
+def test_multiscale_wide_transform_applies_after_the_dataset_transform(tmp_path, phantom):
+    """NGFF: x = S2 (S1 i + T1) + T2 for a dataset transform (S1, T1) then a multiscale one."""
+    path = _write(phantom, tmp_path)
+    s1 = phantom.voxel_size_nm
+    t1 = phantom.translation_nm
+    s2, t2 = (2.0, 1.0, 0.5), (10.0, -20.0, 30.0)
+
+    def add_global(attrs):
+        attrs["multiscales"][0]["coordinateTransformations"] = [
+            {"type": "scale", "scale": list(s2)}, {"type": "translation", "translation": list(t2)}]
+        return attrs
+
+    for name in ("cell", "ecs"):
+        _edit_attrs(path / name, add_global)
+    crop = open_crop(path)
+    voxel = tuple(a * b for a, b in zip(s1, s2))
+    assert crop.voxel_size_nm == pytest.approx(voxel)
+    assert crop.translation_nm == pytest.approx(tuple(b * t + c for t, b, c in zip(t1, s2, t2)))
+    assert crop.offset_nm == pytest.approx(tuple(t - v / 2 for t, v in zip(crop.translation_nm, voxel)))
+
+
+def _set_array_encoding(array_path, encoding):
+    def edit(attrs):
+        attrs["cellmap"]["annotation"]["annotation_type"]["encoding"] = encoding
+        return attrs
+    _edit_attrs(array_path, edit)
+
+
+def test_unknown_voxels_are_neither_ecs_nor_cell(tmp_path, phantom):
+    """CellMap encodings may mark unannotated voxels 'unknown': they count as nothing."""
+    ecs = phantom.ecs.astype(np.uint8)
+    cells = phantom.cells.copy()
+    unknown = np.zeros(ecs.shape, bool)
+    unknown[:, :3, :] = True                     # a strip of the crop left unannotated
+    ecs[unknown] = 255
+    cells[unknown] = 4_000_000_000
+    path = _write(phantom, tmp_path, classes={"cell": cells, "ecs": ecs}, levels=1)
+    _set_array_encoding(path / "ecs" / "s0", {"absent": 0, "present": 1, "unknown": 255})
+    _set_array_encoding(path / "cell" / "s0", {"absent": 0, "unknown": 4_000_000_000})
+    crop = open_crop(path)
+    np.testing.assert_array_equal(crop.ecs, phantom.ecs & ~unknown)
+    np.testing.assert_array_equal(crop.cells, np.where(unknown, 0, phantom.cells))

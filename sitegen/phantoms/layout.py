@@ -52,9 +52,11 @@ def _multiscales(name: str, vox, translation, version: str, levels: int) -> dict
 def _annotation_attrs(class_name: str, data: np.ndarray, instance: bool) -> dict:
     present = int(np.count_nonzero(data))
     kind = "instance_segmentation" if instance else "semantic_segmentation"
+    # Instance arrays name only their background; a semantic class also its "present" value.
+    encoding = {"absent": 0} if instance else {"absent": 0, "present": 1}
     attrs = {
         "class_name": class_name,
-        "annotation_type": {"type": kind, "encoding": {"absent": 0, "present": 1}},
+        "annotation_type": {"type": kind, "encoding": encoding},
         "complement_counts": {"absent": int(data.size - present)},
     }
     return {"cellmap": {"annotation": attrs}}

@@ -167,10 +167,27 @@ def _saturated(rgb: np.ndarray) -> int:
     return int(((rgb.max(axis=2) - rgb.min(axis=2)) > 60).sum())
 
 
-def _greenish(rgb: np.ndarray) -> int:
-    """Pixels where green leads both other channels: viridis has many, RdBu_r has none."""
-    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
-    return int(((g > r + 15) & (g > b + 5)).sum())
+def _palette(name: str) -> np.ndarray:
+    from matplotlib import colormaps
+
+    return np.round(colormaps[name](np.linspace(0, 1, 256))[:, :3] * 255).astype(np.float32)
+
+
+def _closer_to(rgb: np.ndarray, name: str, other: str, margin: float = 12.0) -> int:
+    """Coloured pixels nearer to colormap ``name`` than to ``other`` by ``margin`` (RGB units).
+
+    The GLBs are unlit and drawn without tone mapping, so a mesh pixel is a colormap colour (up to
+    anti-aliasing): classifying pixels by their nearest palette tells which channel is shown.
+    """
+    pixels = rgb.reshape(-1, 3)
+    pixels = pixels[(pixels.max(axis=1) - pixels.min(axis=1)) > 40].astype(np.float32)
+    if not len(pixels):
+        return 0
+
+    def nearest(palette):
+        return np.sqrt(((pixels[:, None, :] - palette[None, :, :]) ** 2).sum(axis=2)).min(axis=1)
+
+    return int((nearest(_palette(name)) + margin < nearest(_palette(other))).sum())
 
 
 def test_each_gallery_viewer_fires_load_once_revealed(server, page, tmp_path_factory):
@@ -186,8 +203,11 @@ def test_each_gallery_viewer_fires_load_once_revealed(server, page, tmp_path_fac
 
 def test_viewer_shows_coloured_mesh_and_channel_switch_changes_it(server, page, tmp_path_factory):
     """A revealed viewer's pixels are the coloured mesh (not the poster, not blank); switching to
-    the gap channel changes src, fires a second load and turns the mesh viridis."""
-    crop = built_site("demo", tmp_path_factory).catalog.entries[0].crop
+    the gap channel changes src, fires a second load and turns the mesh viridis (pixels are
+    classified by their nearest colormap colour)."""
+    built = built_site("demo", tmp_path_factory)
+    # The crop whose gap channel is most complete (lowest bd-clip), so its viridis shows.
+    crop = built.store.read_per_crop().sort_values(["gap_bounded_frac", "crop"])["crop"].iloc[0]
     _open_gallery(page, server)
     viewer = page.locator(f"#card-{crop} model-viewer")
     viewer.scroll_into_view_if_needed()
@@ -201,7 +221,7 @@ def test_viewer_shows_coloured_mesh_and_channel_switch_changes_it(server, page, 
     curvature = _png(shot)
     assert _saturated(curvature) > 2000, "no coloured mesh pixels in the viewer"
     assert np.abs(curvature - poster).mean() > 1.0, "the viewer still shows the poster"
-    assert _greenish(curvature) < 0.01 * curvature[..., 0].size
+    assert _closer_to(curvature, "RdBu_r", "viridis") > 10 * _closer_to(curvature, "viridis", "RdBu_r")
 
     src_before = viewer.get_attribute("src")
     page.locator(f"#card-{crop} button.channel[data-channel='gap']").click()
@@ -210,7 +230,8 @@ def test_viewer_shows_coloured_mesh_and_channel_switch_changes_it(server, page, 
     page.wait_for_timeout(300)
     gap = _png(viewer.screenshot())
     (out.parent / "viewer-gap.png").write_bytes(viewer.screenshot())
-    assert _greenish(gap) > 1000, "gap channel is not drawn in viridis"
+    assert _closer_to(gap, "viridis", "RdBu_r") > 1000, "gap channel is not drawn in viridis"
+    assert _closer_to(gap, "viridis", "RdBu_r") > 10 * _closer_to(gap, "RdBu_r", "viridis")
     assert np.abs(gap - curvature).mean() > 1.0
     # The colour bar follows the channel.
     visible = page.locator(f"#card-{crop} .colorbar:not([hidden])")

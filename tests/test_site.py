@@ -279,7 +279,7 @@ def test_demo_neuroglancer_links_point_at_the_sites_own_meshes(demo):
         arrays = demo.store.read_arrays(entry.crop)
         assert np.allclose(xyz, arrays["vertices"][:, ::-1], atol=1e-2)
         assert len(tri) == len(arrays["faces"])
-        src = manifest[entry.crop]["source"]
+        src = manifest[entry.crop]["crop"]  # the crop's metadata, as the build records it
         centre = (np.asarray(src["offset_nm"]) + np.asarray(src["shape"]) * np.asarray(src["voxel_size_nm"]) / 2)
         assert np.allclose(state.position, centre)
 

@@ -162,7 +162,8 @@ def _cell_meshes(store, crop: str, arrays: Mapping[str, np.ndarray], cell_id: in
     except StoreError:
         others = {}
     for key in others:
-        if key.startswith("vertices_") and f"faces_{key[9:]}" in others:
+        # The analysed cell keeps its full mesh; the others come decimated from cells.npz.
+        if key.startswith("vertices_") and f"faces_{key[9:]}" in others and int(key[9:]) not in meshes:
             meshes[int(key[9:])] = (others[key], others[f"faces_{key[9:]}"])
     return meshes
 

@@ -6,8 +6,9 @@ gives the exit status. It looks at four things, each from files alone (it render
 1. **Staleness.** ``site/`` and ``paper/generated/`` each hold a stamp (:mod:`sitegen.render.stamp`)
    with the SHA-256 of every store file they were rendered from; a store file that changed,
    appeared or disappeared since makes that output stale, and the line names the output and the
-   files. Content, not modification times, decides, so a copy or an identical rebuild is not
-   stale; an output without a stamp falls back to modification times.
+   files. An output older than the store (a store touched or copied after the render) is stale
+   too, and the line says the content is the same; an output without a stamp is a render that
+   did not finish (both renderers write their stamp last).
 2. **Paper numbers.** Every macro of ``numbers.tex`` must equal ``fmt`` of the store value of its
    quantity, recomputed now (:func:`sitegen.render.quantities.collect_quantities`).
 3. **Site numbers.** Every number the site marks with the sync attributes (``data-table`` /
@@ -100,19 +101,21 @@ def _stale(what: str, folder: Path, store: Store) -> list[str]:
     if not folder.is_dir() or not any(folder.iterdir()):
         return [f"{what} {folder}: not rendered (run `sitegen build`)"]
     stamp = read_stamp(folder)
-    if stamp is not None:
-        changed = changed_files(stamp, store)
-        if changed:
-            return [f"{what} {folder} is stale: the store changed since it was rendered "
-                    f"({_listing(changed)})"]
+    if stamp is None:
+        # Both renderers write their stamp last: without one, the render did not finish.
+        return [f"{what} {folder} has no stamp: its render did not finish (or it predates "
+                "stamps); run `sitegen build --render-only`"]
+    changed = changed_files(stamp, store)
+    if changed:
+        return [f"{what} {folder} is stale: the store changed since it was rendered "
+                f"({_listing(changed)})"]
     # An output older than the store is stale even when the hashes agree (a touched or copied
     # store): a render is cheap, and a check that waves through an output older than its
     # source would not be the check its users expect. The message says the content is the same.
     newer = newer_than(folder, store)
     if newer:
-        same = " (their content is unchanged)" if stamp is not None else " (no stamp)"
         return [f"{what} {folder} is older than the store: modified after the render: "
-                f"{_listing(newer)}{same}; run `sitegen build --render-only`"]
+                f"{_listing(newer)} (their content is unchanged); run `sitegen build --render-only`"]
     return []
 
 

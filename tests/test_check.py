@@ -111,15 +111,28 @@ def test_touching_the_store_makes_the_outputs_stale(tmp_path):
     assert check(config) == []
 
 
-def test_without_a_stamp_modification_times_decide(tmp_path):
+def test_an_output_without_its_stamp_is_reported(tmp_path):
+    """Renderers write the stamp last, so a folder without one is an unfinished render."""
     config, store = fresh(tmp_path)
     (config.path("site") / STAMP_FILE).unlink()
-    assert check(config) == []
-    later = os.stat(config.path("site") / "results.html").st_mtime + 3600
-    os.utime(store.per_crop_path, (later, later))
     problems = check(config)
-    assert any(p.startswith(f"site {config.path('site')} is older than the store")
-               and "membrane_topology_per_crop.csv" in p for p in problems)
+    assert any(p.startswith(f"site {config.path('site')} has no stamp: its render did not finish")
+               for p in problems), problems
+    assert not any(p.startswith("paper ") for p in problems)
+
+
+def test_an_interrupted_paper_render_leaves_no_stamp(tmp_path, monkeypatch):
+    config, store = fresh(tmp_path)
+    import sitegen.render.paper as paper
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("interrupted")
+
+    monkeypatch.setattr(paper, "write_stamp", broken)
+    with pytest.raises(RuntimeError, match="interrupted"):
+        render_paper(config, store, config.path("paper"))
+    assert not (config.path("paper") / STAMP_FILE).exists()
+    assert any(p.startswith(f"paper {config.path('paper')} has no stamp") for p in check(config))
 
 
 def test_missing_outputs_are_named(tmp_path):

@@ -40,7 +40,7 @@ from sitegen.latex import escape_latex
 from sitegen.render.format import fmt, kind_of
 from sitegen.render.quantities import (QUANTITY_TABLES, TABLE_KEYS, Quantity, collect_quantities,
                                        has_all_figures)
-from sitegen.render.stamp import write_stamp
+from sitegen.render.stamp import STAMP_FILE, write_stamp
 from sitegen.store import Store, atomic_writer
 
 __all__ = ["render_paper", "compile_pdf", "table_cells", "Cell", "PaperError", "numbers_tex",
@@ -375,6 +375,9 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
                          f"paper from ({hint})")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    # The stamp goes first and comes back last: a render interrupted half-way leaves none, and
+    # sitegen check reports the folder as incompletely rendered instead of trusting it.
+    (out / STAMP_FILE).unlink(missing_ok=True)
     header = _header_comment(store)
     written = []
     for name, (columns, rows) in _table_parts(store).items():

@@ -61,6 +61,7 @@ from sitegen.errors import StoreError
 from sitegen.render import figures as figs
 from sitegen.render import glb
 from sitegen.render.format import fmt, kind_of
+from sitegen.render.stamp import write_stamp
 from sitegen.render.gallery import CropAssets, build_crop_assets
 from sitegen.render.mathml import restore_math, stash_math
 from sitegen.render.references import READING_GUIDE, REFERENCES
@@ -508,6 +509,8 @@ def render_site(config, store, catalog, site_dir: Path | str, *, base_url: str |
     tmp.mkdir()
     try:
         written = _render_into(tmp, config, store, data, _site_base_url(base_url), say)
+        # Last, inside the new site: which store state it shows (sitegen check compares).
+        written.append(write_stamp(tmp, store, what="site"))
         _swap_in(tmp, site_dir)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

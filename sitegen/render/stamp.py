@@ -4,11 +4,10 @@ A renderer writes ``sitegen-stamp.json`` into its output folder (``site/``, ``pa
 after everything else, holding the SHA-256 of every file of the store it read. ``sitegen check``
 hashes the store again and names each file that changed, appeared or disappeared since.
 
-Why content hashes rather than modification times: a copy, a ``git checkout`` or a rebuild that
-writes identical tables changes mtimes without changing a single number, and must not fail the
-check; a changed number must fail it even when clocks or copies make the output look newer. An
-output folder without a stamp falls back to comparing modification times (see
-:func:`newer_than`).
+Content hashes catch a changed number even when clocks or copies make the output look newer; the
+check also compares modification times (:func:`newer_than`), so an output older than its store
+is reported too, saying that the content is the same. The stamp is written last (the paper's is
+removed first), so a folder without one is a render that did not finish.
 """
 
 from __future__ import annotations

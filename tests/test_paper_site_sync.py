@@ -14,6 +14,7 @@ from sitegen.catalog import load_catalog
 from sitegen.check import check, site_numbers
 from sitegen.render.paper import NUMBERS_FILE, read_numbers, render_paper
 from sitegen.render.quantities import FIGURES_PATH, collect_quantities
+from sitegen.render.views import SHOWN_COLUMNS
 
 from sitegen.render import site
 
@@ -58,16 +59,19 @@ def test_every_macro_reads_as_the_site_shows_it(both):
     config, store = both
     macros = read_numbers(config.path("paper") / NUMBERS_FILE)
     shown = _shown(config)
-    matched = 0
+    matched, unshown = 0, []
     for q in collect_quantities(store, config.analysis):
         texts = shown.get(_identity(q))
         if texts is None:
-            continue  # the site does not show this quantity
+            # Only quantities the site has no place for may be missing from it: a column the
+            # results tables show must be on the site for every row.
+            if q.table in SHOWN_COLUMNS and q.column in SHOWN_COLUMNS[q.table]:
+                unshown.append(q.macro)
+            continue
         assert texts == {macros[q.macro]}, q.macro
         matched += 1
-    # The site's results tables show at least the overall medians of |H|: all must have matched.
-    overall = store.read_table("overall")
-    assert matched >= len(overall)
+    assert unshown == []
+    assert matched >= sum(len(store.read_table(t)) for t in ("overall", "region_matched", "sensitivity"))
 
 
 def test_check_passes_on_the_fresh_render(both):

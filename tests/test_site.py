@@ -202,7 +202,8 @@ def test_every_rendered_number_equals_the_store_value_formatted(kind, tmp_path_f
                     node = node.get(part) if isinstance(node, dict) else None
                 assert _text(el) == fmt(node, el.get("data-kind")), (page.name, el.attrib)
                 figures += 1
-    assert figures > 0 if kind == "demo" else True
+    if kind == "demo":  # the study store holds no measurement figures
+        assert figures > 0
     results = _parse(built.site / "results.html")
     td = [el for el in results.iter("td") if el.get("data-table")]
     assert td and all(el.get("data-column") for el in td)

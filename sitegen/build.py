@@ -246,6 +246,10 @@ def _record(store, config: Config, done: AnalysedCrop, fingerprint: str, version
     from .store import crop_entry
 
     crop = done.entry.crop
+    # The crop's old record goes first: until its new row is written the crop is simply absent
+    # (no renderer shows a crop without a row), so an interruption never pairs new meshes with
+    # an old row; the next build finds it stale and analyses it again.
+    store.remove_crops([crop])
     store.write_arrays(crop, done.arrays)
     store.write_arrays(crop, done.cells, name="cells")
     for name, data in done.meshes.items():

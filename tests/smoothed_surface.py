@@ -194,3 +194,107 @@ def grid_reference(
     div = (g2 * np.trace(hess, axis1=1, axis2=2) - np.einsum("ni,nij,nj->n", g, hess, g))
     div = div / g2**1.5
     return -0.5 * div
+
+
+# --------------------------------------------------------------------------------------------
+# The meshed surface's own curvature (no estimator in between)
+
+
+def meshed_surface_reference(
+    mask: np.ndarray,
+    voxel_nm: float,
+    offset_nm,
+    points_nm: np.ndarray,
+    *,
+    sigma_vox: float = SIGMA_NM / 16.0,
+    level: float = 0.5,
+    newton_steps: int = 3,
+) -> np.ndarray:
+    """Exact mean curvature of the surface the pipeline meshes, at (near) each point (1/nm).
+
+    The pipeline blurs the binary working-grid mask with a sampled Gaussian and runs marching
+    cubes on the samples. Those samples are the samples of the continuous field
+    f(x) = sum_i B_i G_sigma(x - x_i), one normalised Gaussian per inside voxel centre x_i
+    (the pipeline cuts its kernel at 4 sigma, a change of at most 3e-4 of the peak that moves
+    the level set by about 1e-3 voxel; here the kernel runs to 8 sigma, so that the field is a
+    true sum of Gaussians and its derivatives are consistent: cut at 4 sigma, the second
+    derivative kernels lose 0.1 % of their moment and a plane reads |H| ~ 1e-5 /nm). Marching
+    cubes interpolates the samples linearly, so its 0.5 level set is this field's to within a
+    fraction of a nm. This function differentiates f exactly at the grid points (the mask
+    filtered with sampled derivatives of the Gaussian) and interpolates each derivative between
+    them with quintic B-splines; f is band-limited by the blur, and the helper's own error is
+    measured in the tests (about 1e-8 /nm on a plane, 0.08 % on a sphere of 28 nm). Each point is
+    first moved onto f = level by Newton steps along grad f.
+
+    What it returns is the curvature of the blurred *binary* mask's surface, ripple included: the
+    best any estimator that measures the meshed surface could do. Comparing it with
+    :func:`grid_reference` (the blurred *analytic* shape) separates what the binary data already
+    lack from what an estimator adds.
+
+    Parameters
+    ----------
+    mask : (Z, Y, X) bool or float array
+        The binary working-grid mask the mesh was made from.
+    voxel_nm : float
+        Isotropic voxel size (nm).
+    offset_nm : (3,) floats
+        Physical position of the corner of voxel 0 (the mesh's frame: voxel centre i at
+        ``offset_nm + (i + 0.5) * voxel_nm``).
+    points_nm : (N, 3) array
+        Query points (mesh vertices), physical nm.
+    """
+    truncate = 8.0
+    pad = int(np.ceil(truncate * sigma_vox)) + 2  # zeros beyond the kernel's reach
+    # A float array is taken as given (weights per voxel centre); the tests use that to feed
+    # smooth fields whose blurred level set is known exactly.
+    field = np.pad(np.asarray(mask, dtype=np.float64), pad)
+    orders = {
+        "f": (0, 0, 0), "z": (1, 0, 0), "y": (0, 1, 0), "x": (0, 0, 1),
+        "zz": (2, 0, 0), "yy": (0, 2, 0), "xx": (0, 0, 2),
+        "zy": (1, 1, 0), "zx": (1, 0, 1), "yx": (0, 1, 1),
+    }
+    coeffs = {
+        name: ndimage.spline_filter(
+            ndimage.gaussian_filter(field, sigma_vox, order=o, mode="constant", truncate=truncate),
+            order=5, mode="mirror",
+        )
+        for name, o in orders.items()
+    }
+
+    def at(name, p):
+        return ndimage.map_coordinates(coeffs[name], p.T, order=5, prefilter=False, mode="mirror")
+
+    p = (np.asarray(points_nm, float) - np.asarray(offset_nm, float)) / voxel_nm - 0.5 + pad
+    for _ in range(newton_steps):
+        g = np.stack([at(k, p) for k in "zyx"], axis=1)
+        p = p - ((at("f", p) - level) / np.sum(g * g, axis=1))[:, None] * g
+    g = np.stack([at(k, p) for k in "zyx"], axis=1)
+    names = (("zz", "zy", "zx"), ("zy", "yy", "yx"), ("zx", "yx", "xx"))
+    hess = np.stack([np.stack([at(names[i][j], p) for j in range(3)], axis=1)
+                     for i in range(3)], axis=1)
+    g2 = np.sum(g * g, axis=1)
+    div = (g2 * np.trace(hess, axis1=1, axis2=2) - np.einsum("ni,nij,nj->n", g, hess, g))
+    return -0.5 * div / g2**1.5 / voxel_nm
+
+
+def ball_mean(vertices_nm, faces, values, radius_nm) -> np.ndarray:
+    """Area-weighted mean of a per-vertex quantity over the vertices within ``radius_nm`` whose
+    normals face the same way: the pooling of :func:`sitegen.analysis.curvature.
+    robust_mean_curvature`, applied to any per-vertex field, computed independently here."""
+    from scipy.spatial import cKDTree
+
+    v = np.asarray(vertices_nm, float)
+    f = np.asarray(faces)
+    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    area = np.zeros(len(v))
+    normal = np.zeros((len(v), 3))
+    for k in range(3):
+        np.add.at(area, f[:, k], np.linalg.norm(cross, axis=1) / 6.0)
+        np.add.at(normal, f[:, k], cross)
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    out = np.empty(len(v))
+    for i, nbrs in enumerate(cKDTree(v).query_ball_point(v, radius_nm)):
+        nbrs = np.asarray(nbrs)
+        nbrs = nbrs[normal[nbrs] @ normal[i] > 0]
+        out[i] = np.sum(area[nbrs] * values[nbrs]) / np.sum(area[nbrs])
+    return out

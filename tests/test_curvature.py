@@ -239,8 +239,10 @@ SIGN_SPHERES = [
 
 @pytest.mark.parametrize("radius,seed", [
     p if p.values[0] < 600 else pytest.param(
-        *p.values, marks=_xfail("measured: 96 % of vertices positive at R = 600, 91-92 % at 800 "
-                                "(the 1-ring noise exceeds 1/R on a fraction of vertices)"))
+        *p.values, marks=_xfail("measured: 96 % of vertices positive at R = 600, 91-92 % at 800. "
+                                "Out of any estimator's reach: the meshed surface itself is "
+                                "concave at 2.9-3.1 % (600) and 5.4-6.4 % (800) of vertices "
+                                "(test_curvature_floor)"))
     for p in SIGN_SPHERES
 ])
 def test_published_sign_on_spheres(radius, seed):
@@ -255,7 +257,9 @@ def test_published_sign_on_spheres(radius, seed):
 @pytest.mark.parametrize("radius,seed", [
     p if p.values[0] < 800 else pytest.param(
         *p.values, marks=_xfail("measured: median -5.4 % to -5.6 % at R = 800: sign flips of noisy "
-                                "vertices pull the median down"))
+                                "vertices pull the median down (the meshed surface's own "
+                                "median is +2.0 to +2.7 %: this one is the 1-ring's noise, "
+                                "fixed by SPEC)"))
     for p in SIGN_SPHERES
 ])
 def test_published_median_on_spheres(radius, seed):
@@ -281,7 +285,9 @@ def test_published_median_on_thin_cylinder(seed):
 @pytest.mark.parametrize("shape", [
     pytest.param("torus", marks=_xfail("measured: median -9 % (1-ring noise on a skewed H "
                                        "distribution moves its median)")),
-    pytest.param("ellipsoid", marks=_xfail("measured: median +7 %")),
+    pytest.param("ellipsoid", marks=_xfail(
+        "measured: median +7 % (+12 % at another placement). Out of any estimator's reach: the "
+        "meshed surface's own median is +7.4 and +10.6 % (test_curvature_floor)")),
 ])
 def test_published_median_on_torus_and_ellipsoid(shape):
     """Median within 3 % (the issue's figure): these shapes are smooth on the voxel scale, so no
@@ -302,12 +308,14 @@ ROBUST_CASES = [
     pytest.param("sphere", 800.0, marks=_xfail(
         "measured: median 6.7 %, p90 18 % (6.7-6.9 % over placements); the ripple the binary "
         "mask leaves on the blurred surface is longer than 100 nm, which a 64 nm support cannot "
-        "average out; 27 further candidates measured, none passes both this and the ellipsoid "
-        "(curvature module docstring)")),
+        "average out: pooling the meshed surface's exact H over the same ball errs 6.9 % "
+        "(test_curvature_floor); 28 candidates measured, none passes both this and the "
+        "ellipsoid within 64 nm and the time budget (curvature module docstring)")),
     pytest.param("cylinder", 50.0), pytest.param("torus", 0.0),
     pytest.param("ellipsoid", 0.0, marks=_xfail(
         "measured: median 7.1 %, p90 15 %; 4.9 % of it is the 64 nm pooling's own resolution bias "
-        "on a shape whose H varies seven-fold; a window with less bias passes here but fails the "
+        "on a shape whose H varies seven-fold, and pooling the meshed surface's exact H errs "
+        "6.9 % (test_curvature_floor); a window with less bias passes here but fails the "
         "800 nm sphere (curvature module docstring)")),
 ]
 
@@ -359,7 +367,8 @@ def test_robust_median_on_thin_cylinder(seed):
         "though the per-vertex signed median is +2.7 %: it is the pooling bias, which lifts the "
         "many low-H vertices of the flat sides and with them the median of this skewed H "
         "distribution (the 64 nm ball applied to the reference itself moves its median +6.3 %, "
-        "+8.8 % at the other placement)")),
+        "+8.8 % at the other placement); the meshed surface's own median is already +7.4 and "
+        "+10.6 % (test_curvature_floor)")),
 ])
 def test_robust_median_on_torus_and_ellipsoid(shape):
     """The published channel's criterion (median within 3 %) for the robust channel. Measured on

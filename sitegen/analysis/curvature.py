@@ -106,6 +106,28 @@ re-amplifies the long-wavelength ripple it was averaging (transfer 1 - (1 - K)^2
 total support near 64 nm the ball it corrects is too small; (e) the 1-ring divergence pooled over
 66 nm equals a flat ball of about 72 nm (same trade-off).
 
+Third round: what the binary data allow (``tests/test_curvature_floor.py``). The exact curvature
+of the surface the pipeline meshes (the level-set curvature of the blurred binary mask,
+differentiated analytically, no mesh in between) already misses several criteria against the
+smoothed analytic surface: it is concave at 5.4-6.4 % of the vertices of an 800 nm sphere (2.9-3.1 %
+at 600 nm), and its median on the ellipsoid is +7.4 and +10.6 % at two placements. Pooling that
+exact curvature over the chosen ball errs per vertex as much as this estimator does (6.9 against
+6.7 % at 800 nm, 6.9 against 7.1 % on the ellipsoid, the two agreeing per vertex to about 1 %): the
+estimator has reached the data's limit for a pooled estimate of the meshed surface. Beating it
+needs an estimate of the *unrasterised* shape. One was measured: the smoothest field consistent
+with the binary mask (a thin-plate energy on the grid, each voxel centre kept on its side of the
+surface, solved by L-BFGS-B in a 3-voxel band; after Lempitsky, CVPR 2010), blurred by the same
+24 nm and its level-set curvature read at the vertices::
+
+    candidate                        R100  R200  R400   R800  cyl50  torus  ellips  s (R800)
+    constrained thin-plate field     1/3   3/7   5/14  9.1/24  12/27  3/9   4.7/14    10
+    same, 2-voxel band               -     4/10  -    13.7/37   5/7   -     6.2/23     5
+
+It is the only candidate under 6 % on the ellipsoid (median bias +2.4 and +5.9 % at two
+placements), but the surface's position inside the band is set by the energy, not the data, so
+the 50 nm cylinder comes out 12-19 % too curved, and at 10 s for the 800 nm sphere (0.5 s here)
+it would spend ten times the whole crop's time budget. Not adopted.
+
 What limits every candidate is not the triangulation: on a mesh of the *exactly* blurred ball
 (no binary mask) the 4-ring ratio of sums errs by 1.9/4.3 % and a ring-4 quadric by 0.5/1.8 % at
 R = 800 nm. The blurred binary mask carries a terrace ripple whose curvature peaks near 100 nm

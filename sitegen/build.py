@@ -10,7 +10,11 @@
    :func:`sitegen.analysis.analyze_crop`, and written to the store: arrays first, then its row,
    then its manifest entry, each write atomic. An interrupted build therefore leaves every crop
    either complete or stale, never half-recorded. A crop that fails is reported with its name and
-   reason and skipped; the others go on.
+   reason and skipped; the others go on. Crops are analysed one after the other, in local
+   processes (``workers``), or on a Dask cluster (``scheduler``, the address of a
+   ``dask.distributed`` scheduler): only the analysis runs remotely; every result comes back to
+   this process, which alone writes the store, so the store's atomicity does not depend on the
+   cluster.
 3. **Measurement figures** of the pipeline itself (noise floor of |H|, thin-feature bias,
    effective protrusion scale), recomputed when the parameters change, kept in the manifest.
 4. **Aggregation**: the per-crop rows become the tables (:func:`sitegen.stats.build_tables`),
@@ -277,8 +281,18 @@ def _forget_failed(store, crop: str, manifest: dict) -> None:
 
 
 def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEntry], store, *,
-                  workers: int = 1, force: bool = False) -> list[CropOutcome]:
-    """Analyse the stale crops among ``entries`` and write each to the store as it finishes."""
+                  workers: int = 1, force: bool = False, scheduler: str | None = None,
+                  connect_timeout_s: float = 30.0) -> list[CropOutcome]:
+    """Analyse the stale crops among ``entries`` and write each to the store as it finishes.
+
+    ``workers`` > 1 runs them in that many local processes; ``scheduler`` (a Dask scheduler
+    address, e.g. ``tcp://10.0.0.5:8786``) runs them on that cluster's workers instead, which must
+    be able to import sitegen and read the crops' sources. Either way the results are written
+    here, one crop at a time, as they arrive.
+    """
+    if scheduler and workers > 1:
+        raise SitegenError("choose either --workers (local processes) or --scheduler (a Dask "
+                           "cluster), not both")
     version = code_version()
     manifest = store.read_manifest()
     rows = set(store.read_per_crop()["crop"]) if store.has_per_crop() else set()
@@ -311,7 +325,9 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         _log(f"  {crop}: cell {stats.get('cell_id')}, {stats.get('patch_faces')} patch faces, "
              f"bd-clip {stats.get('gap_bounded_frac', float('nan')):.3f} ({result.seconds:.1f} s)")
 
-    if workers > 1 and len(jobs) > 1:
+    if scheduler and jobs:
+        _run_on_dask(scheduler, jobs, handle, connect_timeout_s)
+    elif workers > 1 and len(jobs) > 1:
         with ProcessPoolExecutor(max_workers=workers) as pool:
             futures = {pool.submit(_analyze_job, job): job[2].crop for job in jobs}
             for future in as_completed(futures):
@@ -325,6 +341,39 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         for job in jobs:
             handle(_analyze_job(job))
     return outcomes
+
+
+def _run_on_dask(address: str, jobs: list, handle, connect_timeout_s: float) -> None:
+    """Submit one task per crop to the Dask scheduler at ``address``; hand each result to
+    ``handle`` as it completes. A task whose worker died fails only its own crop."""
+    import uuid
+
+    try:
+        from distributed import Client
+        from distributed import as_completed as completed
+    except ImportError as exc:  # pragma: no cover - distributed is a declared dependency
+        raise SitegenError("--scheduler needs the 'distributed' package") from exc
+    try:
+        client = Client(address, timeout=connect_timeout_s, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise SitegenError(f"cannot reach the Dask scheduler at {address}: {exc}") from exc
+    with client:
+        n = len(client.scheduler_info().get("workers", {}))
+        _log(f"analysis on the Dask cluster at {address} ({n} worker(s))")
+        run = uuid.uuid4().hex[:8]
+        futures = {
+            client.submit(_analyze_job, job, key=f"sitegen-analyse-{job[2].crop}-{run}",
+                          pure=False): job[2].crop
+            for job in jobs
+        }
+        for future in completed(list(futures), loop=client.loop):
+            try:
+                result = future.result()
+            except Exception as exc:  # the worker died or the task could not run there
+                result = CropOutcome(futures[future], False,
+                                     f"its Dask task failed ({type(exc).__name__}: {exc})")
+            future.release()
+            handle(result)
 
 
 def _measurements(config: Config, store) -> None:
@@ -422,7 +471,7 @@ def render(config: Config, store, catalog: Catalog | None) -> None:
 
 
 def build(config: Config, *, render_only: bool = False, crops: Iterable[str] | None = None,
-          workers: int = 1, force: bool = False) -> int:
+          workers: int = 1, force: bool = False, scheduler: str | None = None) -> int:
     """Run the build; returns the process exit status (0 when every crop went through)."""
     from .store import Store
 
@@ -437,7 +486,8 @@ def build(config: Config, *, render_only: bool = False, crops: Iterable[str] | N
 
     failed: list[CropOutcome] = []
     if not render_only:
-        outcomes = analyse_stale(config, catalog, entries, store, workers=workers, force=force)
+        outcomes = analyse_stale(config, catalog, entries, store, workers=workers, force=force,
+                                 scheduler=scheduler)
         failed = [o for o in outcomes if not o.ok]
         _measurements(config, store)
     else:

@@ -57,6 +57,9 @@ def make_parser() -> argparse.ArgumentParser:
                        help="analyse only this crop (repeatable)")
     build.add_argument("--workers", type=int, default=1, metavar="N",
                        help="analyse crops in N local processes (default 1)")
+    build.add_argument("--scheduler", metavar="ADDRESS",
+                       help="analyse crops on the Dask cluster whose scheduler is at ADDRESS "
+                            "(e.g. tcp://10.0.0.5:8786); the store is written locally")
     build.add_argument("--force", action="store_true",
                        help="re-analyse every crop, fresh or not")
 
@@ -110,7 +113,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             from .build import build
 
             return build(config, render_only=args.render_only, crops=args.crops,
-                         workers=args.workers, force=args.force)
+                         workers=args.workers, force=args.force, scheduler=args.scheduler)
         if args.verb == "paper":
             return _paper(config, pdf=args.pdf)
         if args.verb == "serve":

@@ -1,0 +1,87 @@
+"""``sitegen build --scheduler``: the analysis on a Dask cluster (DESIGN: serially, in local
+processes, or on a Dask cluster), here a real ``distributed`` cluster of worker processes on
+127.0.0.1. Only the analysis runs there; the store is written by the building process."""
+
+from __future__ import annotations
+
+import socket
+
+import pandas as pd
+import pytest
+from distributed import LocalCluster
+
+from sitegen import build as build_mod
+from sitegen.catalog import load_catalog
+from sitegen.config import load_config
+from sitegen.errors import SitegenError
+from sitegen.store import Store
+from test_build import BALL, _build, _project
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """Two single-threaded worker processes (spawned: they import sitegen afresh, as a remote
+    worker would), listening on the loopback interface only."""
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as c:
+        yield c
+
+
+def _rows(n):
+    return [f"crop{i},ph-1,Liver,{'Chemical' if i % 2 else 'Rapid HPF'},,a,"
+            f"{BALL.format(r=80 + 16 * i)}\n" for i in range(1, n + 1)]
+
+
+def test_dask_build_matches_the_serial_one(tmp_path, cluster, capsys):
+    rows = _rows(3)
+    (tmp_path / "serial").mkdir()
+    (tmp_path / "dask").mkdir()
+    serial = _project(tmp_path / "serial", rows)
+    on_dask = _project(tmp_path / "dask", rows)
+    assert _build(serial) == 0
+    capsys.readouterr()
+    assert _build(on_dask, "--scheduler", cluster.scheduler_address) == 0
+    err = capsys.readouterr().err
+    assert f"analysis on the Dask cluster at {cluster.scheduler_address} (2 worker(s))" in err
+    a = Store(tmp_path / "serial" / "results")
+    b = Store(tmp_path / "dask" / "results")
+    pd.testing.assert_frame_equal(
+        a.read_per_crop().sort_values("crop").reset_index(drop=True),
+        b.read_per_crop().sort_values("crop").reset_index(drop=True))
+    assert b.list_crops() == ["crop1", "crop2", "crop3"]
+    # A second run finds everything fresh and sends nothing to the cluster.
+    capsys.readouterr()
+    assert _build(on_dask, "--scheduler", cluster.scheduler_address) == 0
+    err = capsys.readouterr().err
+    assert "analysis: 0 stale crop(s), 3 fresh" in err
+    assert "analysis on the Dask cluster" not in err
+
+
+def test_a_crop_that_fails_on_the_cluster_fails_alone(tmp_path, cluster, capsys):
+    rows = _rows(2) + [f"crop9,ph-1,Liver,Chemical,,a,{tmp_path}/no/such/crop9\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg, "--scheduler", cluster.scheduler_address) == 1
+    err = capsys.readouterr().err
+    assert "crop9: FAILED:" in err and "crop9" in err.split("FAILED:")[1].splitlines()[0]
+    assert "1 of 3 crops failed: crop9" in err
+    assert sorted(Store(tmp_path / "results").read_per_crop()["crop"]) == ["crop1", "crop2"]
+
+
+def test_an_unreachable_scheduler_is_one_clear_error(tmp_path):
+    with socket.socket() as s:  # a loopback port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    cfg = _project(tmp_path, _rows(1))
+    config = load_config(cfg)
+    catalog = load_catalog(config.path("catalog"))
+    address = f"tcp://127.0.0.1:{port}"
+    with pytest.raises(SitegenError, match=f"cannot reach the Dask scheduler at {address}"):
+        build_mod.analyse_stale(config, catalog, list(catalog), Store(tmp_path / "results"),
+                                scheduler=address, connect_timeout_s=2)
+    assert not (tmp_path / "results" / "membrane_topology_per_crop.csv").exists()
+
+
+def test_workers_and_scheduler_together_are_refused(tmp_path, capsys):
+    cfg = _project(tmp_path, _rows(1))
+    assert _build(cfg, "--workers", "2", "--scheduler", "tcp://127.0.0.1:1") == 2
+    assert "choose either --workers (local processes) or --scheduler" in capsys.readouterr().err

@@ -258,7 +258,7 @@ def test_published_sign_on_spheres(radius, seed):
     p if p.values[0] < 800 else pytest.param(
         *p.values, marks=_xfail("measured: median -5.4 % to -5.6 % at R = 800: sign flips of noisy "
                                 "vertices pull the median down (the meshed surface's own "
-                                "median is +2.0 to +2.7 %: this one is the 1-ring's noise, "
+                                "median is +1.1 to +1.6 %: this one is the 1-ring's noise, "
                                 "fixed by SPEC)"))
     for p in SIGN_SPHERES
 ])
@@ -284,7 +284,8 @@ def test_published_median_on_thin_cylinder(seed):
 
 @pytest.mark.parametrize("shape", [
     pytest.param("torus", marks=_xfail("measured: median -9 % (1-ring noise on a skewed H "
-                                       "distribution moves its median)")),
+                                       "distribution moves its median; the meshed surface's own "
+                                       "median is -2.4 %, test_curvature_floor)")),
     pytest.param("ellipsoid", marks=_xfail(
         "measured: median +7 % (+12 % at another placement). Out of any estimator's reach: the "
         "meshed surface's own median is +7.4 and +10.6 % (test_curvature_floor)")),

@@ -156,6 +156,19 @@ def test_meshed_ellipsoid_has_a_median_curvature_beyond_three_percent(seed):
     assert shift > 0.03
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_meshed_torus_and_800_nm_sphere_medians_are_within_reach(seed):
+    """The contrast to the ellipsoid: on the torus and the 800 nm sphere the meshed surface's own
+    median is within the issue's 3 and 4 % (measured -2.4/-1.8 % and +1.6/+1.1 %), so the published
+    estimator's misses there (-9 % and -5.5 %) are the 1-ring's noise, which SPEC fixes, not the
+    data's."""
+    for shape, size, bound in (("torus", 0.0, 0.03), ("sphere", 800.0, 0.04)):
+        c = case(shape, size, seed)
+        shift = np.median(surface_h(shape, size, seed)) / np.median(c.h_ref) - 1
+        print(f"\n{shape} {size:g} seed {seed}: meshed surface median {100 * shift:+.1f} %")
+        assert abs(shift) < bound
+
+
 @pytest.mark.parametrize("shape,size", [("sphere", 800.0), ("ellipsoid", 0.0)])
 def test_robust_estimator_errs_as_much_as_pooling_the_surface_itself(shape, size):
     """The robust channel's two per-vertex misses (module test_curvature) are the data's, not the

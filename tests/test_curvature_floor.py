@@ -136,6 +136,9 @@ def test_large_spheres_mesh_to_a_surface_that_is_concave_in_places(radius, seed)
           f"vertices, 1-ring estimate at {100 * concave_1ring:.2f} %")
     assert concave > 0.01
     assert concave_1ring > concave
+    # Judged against the surface it measures, the 1-ring keeps the sign within 3 points of it
+    # (measured 1.2 points at 600 nm, 2.5-2.6 at 800 nm): the criterion proposed on the issue.
+    assert concave_1ring - concave < 0.03
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -154,6 +157,9 @@ def test_meshed_ellipsoid_has_a_median_curvature_beyond_three_percent(seed):
     print(f"\nellipsoid seed {seed}: meshed surface median {100 * shift:+.1f} %, 1-ring "
           f"{100 * shift_1ring:+.1f} % against the smoothed surface")
     assert shift > 0.03
+    # Judged against the surface it measures, the 1-ring's median is within 3 % of that surface's
+    # (measured 0.3 and 1.0 points): the criterion proposed on the issue.
+    assert abs(shift_1ring - shift) < 0.03
 
 
 @pytest.mark.parametrize("seed", [0, 1])

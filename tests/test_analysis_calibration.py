@@ -17,14 +17,18 @@ def figures():
     return measurement_figures(Params())
 
 
+#: Calibrated / published iteration count implied by SPEC's "about 4x ... reach 50-58 nm" for 60 nm.
+CAL_RATIO = (4 * (60 / 58) ** 2, 4 * (60 / 50) ** 2)
+
+
 def test_published_count_smooths_well_below_sigma_d(figures):
     # SPEC 6 / the issue: the published N (~12 at h ~ 17 nm) attenuates sinusoids as a Gaussian of
-    # 25-30 nm, not 60 nm. It is reported (the Methods page quotes it); the band is asserted a
-    # little wider (22-33 nm) since the fit depends on the wavelengths chosen.
+    # 25-30 nm, not 60 nm (SPEC and the issue both measured that band; here 27.5 nm). It is
+    # reported (the Methods page quotes it) and held to the measured band.
     pub = figures["protrusion_sigma_eff_published_nm"]
     n_pub = figures["protrusion_iterations_published"]
     print(f"effective sigma, published N={n_pub}: {pub:.1f} nm")
-    assert 22.0 <= pub <= 33.0
+    assert 25.0 <= pub <= 30.0
     assert 10 <= figures["protrusion_iterations_published"] <= 13
 
 
@@ -37,8 +41,10 @@ def test_calibrated_count_smooths_at_sigma_d_on_unseen_surfaces():
     print(f"calibrated N={cal['iterations']}, efficiency {eff['efficiency']:.3f}: "
           f"sigma {cal['sigma_nm']:.1f} nm, per wavelength {cal['sigma_by_wavelength_nm']}")
     assert cal["sigma_nm"] == pytest.approx(60.0, rel=0.10)
-    # Several times the published count (SPEC: "about 4x as many iterations reach 50-58 nm").
-    assert 3.5 * 12 <= cal["iterations"][0] <= 7 * 12
+    # SPEC: "about 4x as many iterations reach 50-58 nm". A diffusion's scale grows as sqrt(N), so
+    # reaching 60 nm takes 4 (60/58)^2 = 4.3 to 4 (60/50)^2 = 5.8 times the published count by
+    # SPEC's own figures (measured 64 / 12 = 5.3).
+    assert CAL_RATIO[0] * 12 <= cal["iterations"][0] <= CAL_RATIO[1] * 12
 
 
 def test_calibrated_option_in_the_pipeline_uses_the_calibrated_count():
@@ -47,7 +53,7 @@ def test_calibrated_option_in_the_pipeline_uses_the_calibrated_count():
     res = analyze_crop(ph.cells, ph.ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm, params=params)
     pub = analyze_crop(ph.cells, ph.ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm)
     ratio = res.stats["protrusion_iterations"] / pub.stats["protrusion_iterations"]
-    assert 3.5 <= ratio <= 7.0
+    assert CAL_RATIO[0] <= ratio <= CAL_RATIO[1]  # measured 63 / 12 = 5.25
     assert res.stats["protrusion_iterations_rule"] == "calibrated"
 
 

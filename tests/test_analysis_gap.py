@@ -79,6 +79,9 @@ def test_restricted_edt_equals_whole_crop_scipy_edt_where_kept(margin_vox):
     ref = ref_field[idx[:, 0], idx[:, 1], idx[:, 2]]
     d_wall = wall_distance_nm(res.vertices_nm, ph.offset_nm, extent)
     ref_gap = np.where(ref <= d_wall, ref, np.nan)
+    # The edt package works in float32 (rounding ~1e-7 relative, below 1e-3 nm at these
+    # sub-micron distances); scipy's is float64. Both are exact EDTs, so the tolerance only
+    # absorbs that precision.
     np.testing.assert_allclose(gap, ref_gap, rtol=1e-5, atol=1e-3)
     np.testing.assert_allclose(res.gap, ref_gap, rtol=1e-5, atol=1e-3)
     assert np.isfinite(gap).sum() > 100

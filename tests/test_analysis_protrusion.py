@@ -73,6 +73,8 @@ def test_dimple_is_an_indentation():
     on = (np.abs(np.linalg.norm(v - c, axis=1) - 150.0) < 20.0)
     on &= v[:, 0] < ph.truth["membrane_z_nm"] - 40.0
     assert on.sum() > 100
+    # Beyond what a flat membrane may read (the flat-slab bound, median |d| < 1 nm),
+    # so the sign is the dimple's, not noise (measured -3.9 nm).
     assert np.median(res.protrusion[on]) < -1.0
 
 

@@ -8,6 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import smoothed_surface as ss
+
 from sitegen import phantoms
 from sitegen.analysis import analyze_crop
 from sitegen.analysis.gap import wall_distance_nm
@@ -110,7 +112,12 @@ def test_coarse_crop_is_analysed_as_is_and_flagged():
     assert grid.cells is ph.cells
     res = analyze_crop(ph.cells, ph.ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm)
     assert res.stats["coarse_flag"] is True and res.stats["voxel_nm"] == 32.0
-    assert res.stats["abs_curvature_p50_nm-1"] == pytest.approx(1 / 320.0, rel=0.15)
+    # Analysed at its own 32 nm, the blur is 1.5 of those voxels (48 nm), so the reference is the
+    # 320 nm ball blurred by 48 nm (exact, smoothed_surface.radial_reference). At R / voxel = 10
+    # this is the 16 nm pipeline's 160 nm sphere in voxel units, where the published median lies
+    # within the 4 % (+-2.5 % from sub-voxel placement plus 1.5 % of estimator bias).
+    reference = ss.radial_reference("sphere", 320.0, sigma_nm=48.0)
+    assert res.stats["abs_curvature_p50_nm-1"] == pytest.approx(reference, rel=0.04)
 
 
 # --------------------------------------------------------------------------------------------

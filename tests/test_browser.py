@@ -161,10 +161,16 @@ def _png(data: bytes) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(data)).convert("RGB")).astype(int)
 
 
+#: A pixel "has a hue" when its channels spread by more than this (8-bit RGB). The viewer's
+#: background and the grey of dropped vertices spread by 0-10 and lossless PNG adds no noise;
+#: RdBu_r and viridis spread by 40-200 except RdBu_r's near-white middle (|H| ~ 0), which is
+#: rightly not counted as colour.
+HUE_MIN = 40
+
+
 def _saturated(rgb: np.ndarray) -> int:
-    """Pixels with a clear hue: max - min channel > 60 (grey background, grey dropped vertices and
-    anti-aliased edges stay below it)."""
-    return int(((rgb.max(axis=2) - rgb.min(axis=2)) > 60).sum())
+    """Pixels with a clear hue (channel spread > HUE_MIN)."""
+    return int(((rgb.max(axis=2) - rgb.min(axis=2)) > HUE_MIN).sum())
 
 
 def _palette(name: str) -> np.ndarray:
@@ -177,10 +183,13 @@ def _closer_to(rgb: np.ndarray, name: str, other: str, margin: float = 12.0) -> 
     """Coloured pixels nearer to colormap ``name`` than to ``other`` by ``margin`` (RGB units).
 
     The GLBs are unlit and drawn without tone mapping, so a mesh pixel is a colormap colour (up to
-    anti-aliasing): classifying pixels by their nearest palette tells which channel is shown.
+    anti-aliasing): classifying pixels by their nearest palette tells which channel is shown. The
+    margin, 12 levels (5 % of the range), is well above the 1-2 levels of 8-bit and sRGB rounding,
+    so a pixel counts only when it clearly belongs to one palette; blends of mesh and background
+    at the silhouette, which may sit between the palettes, are left out.
     """
     pixels = rgb.reshape(-1, 3)
-    pixels = pixels[(pixels.max(axis=1) - pixels.min(axis=1)) > 40].astype(np.float32)
+    pixels = pixels[(pixels.max(axis=1) - pixels.min(axis=1)) > HUE_MIN].astype(np.float32)
     if not len(pixels):
         return 0
 
@@ -219,9 +228,19 @@ def test_viewer_shows_coloured_mesh_and_channel_switch_changes_it(server, page, 
     out = Path(tmp_path_factory.getbasetemp()) / "viewer-curvature.png"
     out.write_bytes(shot)
     curvature = _png(shot)
-    assert _saturated(curvature) > 2000, "no coloured mesh pixels in the viewer"
-    assert np.abs(curvature - poster).mean() > 1.0, "the viewer still shows the poster"
-    assert _closer_to(curvature, "RdBu_r", "viridis") > 10 * _closer_to(curvature, "viridis", "RdBu_r")
+    area = curvature.shape[0] * curvature.shape[1]
+    changed = (np.abs(curvature - poster).max(axis=2) > 30).mean()
+    rdbu, viridis = _closer_to(curvature, "RdBu_r", "viridis"), _closer_to(curvature, "viridis", "RdBu_r")
+    print(f"\nviewer {curvature.shape[1]}x{curvature.shape[0]}: coloured "
+          f"{_saturated(curvature) / area:.3f} of the pixels, changed from the poster {changed:.3f}; "
+          f"nearest RdBu_r {rdbu}, nearest viridis {viridis}")
+    # Bounds well under what was measured (coloured 0.056, changed 0.375 of the pixels), so
+    # another crop or renderer version passes, while a blank, grey or poster-only viewer (0) fails.
+    assert _saturated(curvature) > 0.02 * area, "no coloured mesh pixels in the viewer"
+    assert changed > 0.15, "the viewer still shows the poster"
+    # Curvature is RdBu_r: at least 90 % of the classified pixels (measured 100 %); the rest allows
+    # for silhouette blends that happen to fall nearer viridis.
+    assert rdbu > 9 * viridis
 
     src_before = viewer.get_attribute("src")
     page.locator(f"#card-{crop} button.channel[data-channel='gap']").click()
@@ -230,9 +249,14 @@ def test_viewer_shows_coloured_mesh_and_channel_switch_changes_it(server, page, 
     page.wait_for_timeout(300)
     gap = _png(viewer.screenshot())
     (out.parent / "viewer-gap.png").write_bytes(viewer.screenshot())
-    assert _closer_to(gap, "viridis", "RdBu_r") > 1000, "gap channel is not drawn in viridis"
-    assert _closer_to(gap, "viridis", "RdBu_r") > 10 * _closer_to(gap, "RdBu_r", "viridis")
-    assert np.abs(gap - curvature).mean() > 1.0
+    viridis, rdbu = _closer_to(gap, "viridis", "RdBu_r"), _closer_to(gap, "RdBu_r", "viridis")
+    redrawn = (np.abs(gap - curvature).max(axis=2) > 30).mean()
+    print(f"gap: nearest viridis {viridis / area:.3f} of the pixels, nearest RdBu_r {rdbu}, "
+          f"changed from the curvature view {redrawn:.3f}")
+    # Measured: 0.12 of the pixels viridis, 99 % of the classified ones; bounds as above.
+    assert viridis > 0.05 * area, "gap channel is not drawn in viridis"
+    assert viridis > 9 * rdbu
+    assert redrawn > 0.05
     # The colour bar follows the channel.
     visible = page.locator(f"#card-{crop} .colorbar:not([hidden])")
     assert visible.count() == 1 and visible.get_attribute("data-channel") == "gap"

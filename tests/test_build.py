@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from sitegen import build as build_mod
 from sitegen.check import check
 from sitegen.cli import main
 from sitegen.config import load_config
@@ -34,6 +35,7 @@ def test_relabelling_and_removing_crops_follow_the_catalog(tmp_path, capsys):
     assert _build(cfg) == 0
     store = Store(tmp_path / "results")
     before = store.read_per_crop().set_index("crop")
+    mesh = store.crop_file("crop2", "mesh.npz").stat()
 
     # crop2 becomes a Kidney crop: no re-analysis (labels do not enter it), but a new group.
     (tmp_path / "crops.csv").write_text(HEADER + rows[0] + rows[1].replace("Liver", "Kidney"))
@@ -45,6 +47,9 @@ def test_relabelling_and_removing_crops_follow_the_catalog(tmp_path, capsys):
     after = store.read_per_crop().set_index("crop")
     assert after.loc["crop2", "tissue"] == "Kidney"
     assert after.loc["crop2", "abs_curvature_p50_nm-1"] == before.loc["crop2", "abs_curvature_p50_nm-1"]
+    # Not re-analysed: its arrays are the same file (atomic rewrites would give a new inode).
+    again = store.crop_file("crop2", "mesh.npz").stat()
+    assert (again.st_ino, again.st_mtime_ns) == (mesh.st_ino, mesh.st_mtime_ns)
     assert set(store.read_table("overall")["tissue"]) == {"Liver", "Kidney"}
     assert check(load_config(cfg)) == []
 
@@ -96,7 +101,7 @@ def test_imported_rows_are_kept_when_their_crops_cannot_be_read(tmp_path, capsys
     assert sorted(Store(results).read_per_crop()["crop"]) == ["crop1033", "crop1034"]
 
 
-def test_parallel_build_matches_the_serial_one(tmp_path):
+def test_parallel_build_matches_the_serial_one(tmp_path, monkeypatch):
     rows = [f"crop{i},ph-1,Liver,{'Chemical' if i % 2 else 'Rapid HPF'},,a,{BALL.format(r=80 + 16 * i)}\n"
             for i in range(1, 4)]
     (tmp_path / "serial").mkdir()
@@ -104,7 +109,16 @@ def test_parallel_build_matches_the_serial_one(tmp_path):
     serial = _project(tmp_path / "serial", rows)
     parallel = _project(tmp_path / "parallel", rows)
     assert _build(serial) == 0
+    pools = []
+
+    class CountingPool(build_mod.ProcessPoolExecutor):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            pools.append(kwargs.get("max_workers"))
+
+    monkeypatch.setattr(build_mod, "ProcessPoolExecutor", CountingPool)
     assert _build(parallel, "--workers", "2") == 0
+    assert pools == [2]  # the crops really went through a pool of two processes
     a = Store(tmp_path / "serial" / "results").read_per_crop().sort_values("crop").reset_index(drop=True)
     b = Store(tmp_path / "parallel" / "results").read_per_crop().sort_values("crop").reset_index(drop=True)
     pd.testing.assert_frame_equal(a, b)

@@ -79,8 +79,15 @@ def test_build_reads_a_catalog_and_reports_a_bad_crop(tmp_path, capsys):
 
 
 def test_unknown_crop_filter(tmp_path, capsys):
-    assert main(["build", "--crop", "crop77"]) == 2
-    assert "--crop names crop(s) not in" in capsys.readouterr().err
+    catalog = tmp_path / "crops.csv"
+    catalog.write_text("crop,dataset,tissue,prep,region_group,anatomy,source\n"
+                       "crop1,ph-1,Liver,Chemical,,a,phantom:sphere?radius_nm=96&voxel_nm=16\n")
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text('[paths]\ncatalog = "crops.csv"\n')
+    assert main(["build", "--config", str(cfg), "--crop", "crop77"]) == 2
+    err = capsys.readouterr().err
+    assert f"--crop names crop(s) not in {catalog}: crop77" in err
+    assert not (tmp_path / "results").exists()  # refused before any work
 
 
 def test_an_unexpected_error_in_one_crop_does_not_stop_the_others(tmp_path, capsys, monkeypatch):

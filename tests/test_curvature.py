@@ -140,7 +140,10 @@ def report(c: Case, name: str, h: np.ndarray) -> tuple[float, float]:
 
 
 def _xfail(reason: str):
-    return pytest.mark.xfail(strict=True, reason=reason)
+    """A documented miss: it must fail by an assertion (any other exception is a real failure),
+    and it fails loudly (strict) the day it passes. How far it may miss is bounded separately, by
+    test_documented_misses_stay_bounded below and by test_curvature_floor."""
+    return pytest.mark.xfail(strict=True, raises=AssertionError, reason=reason)
 
 
 # --------------------------------------------------------------------------------------------
@@ -380,6 +383,27 @@ def test_robust_median_on_torus_and_ellipsoid(shape):
     h = est["robust"]
     report(c, "robust", h)
     assert abs(np.median(h) / np.median(c.h_ref) - 1) < 0.03
+
+
+@pytest.mark.parametrize("estimator,shape,size,seed,low,high", [
+    # measured -5.4 and -5.6 %; the placement spread is 0.2 points, the margin 1.5 points
+    ("published", "sphere", 800.0, 0, -0.07, 0.0),
+    ("published", "sphere", 800.0, 1, -0.07, 0.0),
+    # measured -8.8 %; the other placement gives -7.2 %, so 1.6 points of spread, the same margin
+    ("published", "torus", 0.0, 0, -0.105, 0.0),
+    # measured +6.6 %; four placements give +4.9 to +10.2 %, but this case is placement 0 only
+    ("robust", "ellipsoid", 0.0, 0, 0.0, 0.08),
+])
+def test_documented_misses_stay_bounded(estimator, shape, size, seed, low, high):
+    """The strict xfails above only say that a case misses its target; these bounds say by how
+    much it may, so that a regression inside an xfail cannot pass unseen. Each bound is the
+    measured miss plus the margin noted beside it (the other xfails are bounded against the
+    meshed surface in test_curvature_floor)."""
+    c = case(shape, size, seed)
+    h = estimates(shape, size, seed)[estimator]
+    shift = np.median(h) / np.median(c.h_ref) - 1
+    print(f"\n{estimator} {shape} {size:g} seed {seed}: median {100 * shift:+.1f} %")
+    assert low < shift < high
 
 
 def test_robust_estimator_is_fast():

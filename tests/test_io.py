@@ -127,3 +127,38 @@ def test_phantoms_are_deterministic():
     np.testing.assert_array_equal(a.cells, b.cells)
     assert a.offset_nm == b.offset_nm
     assert not np.array_equal(a.cells, c.cells)
+
+
+def test_hand_written_ngff_attributes_are_read_by_the_book(tmp_path):
+    """The other tests read what sitegen's own writer wrote, so a convention both got wrong would
+    pass. Here the metadata is typed out literally from the OME-NGFF 0.4 text: axes z, y, x,
+    per-axis scale (8, 4, 2 nm, all different so an axis swap shows) and a translation that is
+    the centre of voxel 0. The corner of voxel 0 is then translation - scale / 2."""
+    import json
+
+    import zarr
+
+    crop = tmp_path / "jrc_hand-1" / "jrc_hand-1.zarr" / "recon-1" / "labels" / "groundtruth" / "crop7"
+    cells = np.zeros((3, 4, 5), np.uint16)
+    cells[0, :, :] = 1          # a layer at low z
+    cells[:, :, 4] = 2          # a column at high x
+    ecs = cells == 0
+    zarr.open_group(str(crop), mode="w", zarr_format=2)
+    for name, data in (("cell", cells), ("ecs", ecs.astype(np.uint8))):
+        group = zarr.open_group(str(crop / name), mode="w", zarr_format=2)
+        arr = group.create_array("s0", shape=data.shape, dtype=data.dtype, chunks=(2, 2, 2))
+        arr[...] = data
+        (crop / name / ".zattrs").write_text(json.dumps({"multiscales": [{
+            "version": "0.4",
+            "axes": [{"name": a, "type": "space", "unit": "nanometer"} for a in "zyx"],
+            "datasets": [{"path": "s0", "coordinateTransformations": [
+                {"type": "scale", "scale": [8.0, 4.0, 2.0]},
+                {"type": "translation", "translation": [104.0, 52.0, 21.0]},
+            ]}],
+        }]}))
+    got = open_crop(str(crop))
+    assert got.voxel_size_nm == (8.0, 4.0, 2.0)
+    assert got.translation_nm == (104.0, 52.0, 21.0)
+    assert got.offset_nm == (100.0, 50.0, 20.0)
+    np.testing.assert_array_equal(got.cells, cells)
+    np.testing.assert_array_equal(got.ecs, ecs)

@@ -78,7 +78,15 @@ def test_counts_come_from_the_store(study):
 def test_reading_guide_is_the_spec_constants_through_fmt(study):
     _, quantities = study
     by_name = {q.macro: q for q in quantities}
-    assert [e.meaning for e in READING_GUIDE][0] == "flat"
+    # SPEC section 1, step 5, typed out here so that a changed constant is caught: "0.001 flat
+    # (1000 nm), 0.005 gentle bend, 0.010 cell body, 0.020 microvillus shaft (50 nm), 0.050 sharp
+    # microvillus tip, 0.100 very sharp spike".
+    spec = [(0.001, "flat"), (0.005, "gentle bend"), (0.010, "cell body"),
+            (0.020, "microvillus shaft"), (0.050, "sharp microvillus tip"),
+            (0.100, "very sharp spike")]
+    assert [(e.h_per_nm, e.meaning) for e in READING_GUIDE] == spec
+    assert by_name["RGuideFlat"].text == fmt(1000.0, "sigma")
+    assert by_name["RGuideMicrovillusShaft"].text == fmt(50.0, "sigma")
     for entry in READING_GUIDE:
         assert by_name[f"HGuide{entry.name}"].text == fmt(entry.h_per_nm, "curvature")
         assert by_name[f"RGuide{entry.name}"].text == fmt(1.0 / entry.h_per_nm, "sigma")

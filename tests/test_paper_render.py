@@ -12,6 +12,7 @@ import shutil
 import subprocess
 
 import pytest
+from pylatex.utils import escape_latex
 
 from paper_support import SPECIAL_ANATOMY, StoreValues, study_config, study_store
 from sitegen.render import paper
@@ -61,7 +62,12 @@ def test_table_cells_are_fmt_of_the_store_and_appear_in_order(rendered):
         tex_rows = _body_rows(config.path("paper") / TABLE_FILES[name])
         assert len(tex_rows) == len(rows)
         for row, tex_row in zip(rows, tex_rows):
+            assert len(row) == len(tex_row), (name, row, tex_row)
             for cell, tex in zip(row, tex_row):
+                if not cell.is_number:
+                    # Labels are LaTeX-escaped text; pylatex starts each row after "%" + newline.
+                    assert tex.removeprefix("%\n").strip() == escape_latex(cell.text), (name, tex)
+                    continue
                 if cell.is_number:
                     expected = fmt(values.value(cell.table, "|".join(cell.key), cell.column,
                                                 TABLE_KEYS[cell.table]), kind_of(cell.column))

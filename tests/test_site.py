@@ -127,7 +127,11 @@ def test_glb_budget_and_measured_total(demo):
 @pytest.mark.parametrize("kind", ["demo", "study"])
 def test_every_page_parses_strictly(kind, tmp_path_factory):
     """html5lib's strict parser accepts every page (it raises on the first parse error)."""
-    for page in _pages(built_site(kind, tmp_path_factory).site):
+    built = built_site(kind, tmp_path_factory)
+    pages = list(_pages(built.site))
+    # Every fixed page and one page per catalogued crop, at least: an empty site must not pass.
+    assert len(pages) >= len(PAGES) + len(built.catalog), [p.name for p in pages]
+    for page in pages:
         _parse(page)
 
 
@@ -200,6 +204,8 @@ def test_every_rendered_number_equals_the_store_value_formatted(kind, tmp_path_f
                 node = manifest["store"].get(el.get("data-figure"), {})
                 for part in el.get("data-field").split("."):
                     node = node.get(part) if isinstance(node, dict) else None
+                if kind == "demo":  # every figure the demo's pages quote is in its store
+                    assert node is not None, (page.name, el.attrib)
                 assert _text(el) == fmt(node, el.get("data-kind")), (page.name, el.attrib)
                 figures += 1
     if kind == "demo":  # the study store holds no measurement figures
@@ -278,6 +284,8 @@ def test_demo_neuroglancer_links_point_at_the_sites_own_meshes(demo):
         assert json.loads((folder / "info").read_text()) == {"@type": "neuroglancer_legacy_mesh"}
         xyz, tri = ng.read_legacy_fragment(folder / f"{int(row['cell_id'])}.frag")
         arrays = demo.store.read_arrays(entry.crop)
+        # The fragment stores float32 nm: coordinates below 2^17 nm round by at most
+        # 2^17 x 2^-24 = 0.008 nm.
         assert np.allclose(xyz, arrays["vertices"][:, ::-1], atol=1e-2)
         assert len(tri) == len(arrays["faces"])
         src = manifest[entry.crop]["crop"]  # the crop's metadata, as the build records it

@@ -31,7 +31,7 @@ def _wait_for(predicate, timeout_s: float = 60.0) -> bool:
     return False
 
 
-def test_serve_builds_serves_and_rebuilds_on_content_change(tmp_path):
+def test_serve_builds_serves_and_rebuilds_on_content_change(tmp_path, capsys):
     make_study_store(tmp_path / "results", with_geometry=False)
     pages = tmp_path / "content" / "pages"
     pages.mkdir(parents=True)
@@ -55,9 +55,15 @@ def test_serve_builds_serves_and_rebuilds_on_content_change(tmp_path):
         time.sleep(0.05)  # a distinct mtime even on coarse file systems
         (pages / "index.md").write_text("---\ntitle: Overview\n---\nSecond version.\n", encoding="utf-8")
         assert _wait_for(lambda: "Second version." in _get(url + "index.html")), "no rebuild"
-        # A broken edit keeps the previous site up.
+        # A broken edit keeps the previous site up: wait until serve has tried the rebuild and
+        # said it failed, then the old page must still be served.
+        capsys.readouterr()
         (pages / "index.md").write_text("{{ undefined_name }}", encoding="utf-8")
-        time.sleep(1.5)
+        log: list[str] = []
+        assert _wait_for(lambda: log.append(capsys.readouterr().err) or
+                         "rebuild failed, still serving the previous site" in "".join(log)), \
+            "serve never reported the failed rebuild"
+        assert "undefined_name" in "".join(log)
         assert "Second version." in _get(url + "index.html")
     finally:
         stop.set()

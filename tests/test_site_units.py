@@ -126,7 +126,10 @@ def test_decimation_meets_the_budget_and_keeps_the_shape(budget):
     values = {"curvature": np.full(len(v), 1 / 400.0), "gap": np.where(v[:, 0] > 0, np.nan, 5.0)}
     nv, nf, nvals = glb.decimate(v, f, values, max_faces=budget)
     assert len(nf) <= budget
-    # Coarse enough is not too coarse: the 1.1 growth step keeps at least ~budget/1.3 faces.
+    # Coarse enough is not too coarse. The cluster cell grows by 1.1 per step, so one step past
+    # the budget removes about 1.1^2 = 1.21x of the faces of an evenly meshed surface; on this
+    # small sphere vertex clustering lands 1.15-1.31x under (measured at these budgets), and
+    # 1.5 leaves room for that unevenness.
     assert len(nf) >= budget / 1.5 or len(f) <= budget
     # Cluster means of points on a sphere lie inside it, by at most a few percent at this budget.
     r = np.linalg.norm(nv, axis=1)

@@ -324,6 +324,27 @@ def test_monte_carlo_fallback_is_reproducible():
     assert -1 <= first[0] <= first[1] <= 1
 
 
+@pytest.mark.parametrize("seed", [3, 4, 5])
+def test_monte_carlo_fallback_agrees_with_the_exact_interval(seed, monkeypatch):
+    """Forced onto the Monte Carlo path, a case small enough to enumerate must land on the exact
+    interval to within its Monte Carlo error. With B = 20000 resamples the tail probability of a
+    2.5 % quantile is estimated to sqrt(0.025 x 0.975 / B) = 0.0011; the bootstrap distribution of
+    delta for 5 x 6 crops moves in steps of 1/30 that each hold 0.5-2 % of the mass near the tails,
+    so the estimate can miss by at most one step (the bound allows one step plus rounding)."""
+    rng = np.random.default_rng(seed)
+    x, y = rng.normal(size=5), rng.normal(size=6)
+    exact = stats.cliffs_delta_interval(x, y, label="g")
+    assert exact[2] == "exact bootstrap"
+    assert -1 < exact[0] < exact[1] < 1  # both ends inside, so both are really compared
+    monkeypatch.setattr(stats, "EXACT_BOOTSTRAP_MAX_PAIRS", 0)
+    mc = stats.cliffs_delta_interval(x, y, label="g")
+    assert mc[2].startswith("bootstrap B=20000")
+    print(f"\nseed {seed}: exact [{exact[0]:.4f}, {exact[1]:.4f}], Monte Carlo "
+          f"[{mc[0]:.4f}, {mc[1]:.4f}]")
+    assert mc[0] == pytest.approx(exact[0], abs=1 / 30 + 1e-9)
+    assert mc[1] == pytest.approx(exact[1], abs=1 / 30 + 1e-9)
+
+
 @pytest.mark.parametrize("n1, n2", [(2, 2), (3, 4), (5, 6)])
 def test_mann_whitney_p_equals_scipy_exact_without_ties(n1, n2):
     rng = np.random.default_rng(n1 * 10 + n2)

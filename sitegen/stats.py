@@ -253,6 +253,15 @@ def _flagged(ratio: float) -> bool:
     return math.isfinite(ratio) and (ratio > OUTLIER_HIGH or ratio < OUTLIER_LOW)
 
 
+def screened_groups(per_crop: pd.DataFrame) -> int:
+    """How many (tissue, region group, prep) groups the outlier screen looks at: those with a
+    region group and at least :data:`OUTLIER_MIN_N` crops (the groups :func:`outliers` walks)."""
+    df = _checked(per_crop)
+    df = df[df["region_group"] != ""]
+    sizes = df.groupby(["tissue", "region_group", "prep"], sort=True).size()
+    return int((sizes >= OUTLIER_MIN_N).sum())
+
+
 def outliers(per_crop: pd.DataFrame) -> pd.DataFrame:
     """Outlier candidates: crops far from their (tissue, region group, prep) group median.
 

@@ -355,6 +355,11 @@ def test_methods_has_mathml_reading_guide_and_doi_references(demo):
     assert "$$" not in raw and "\\frac" not in raw and "\\(" not in raw
     guide = next(t for t in tree.iter("table") if "reading-guide" in (t.get("class") or ""))
     assert len(list(guide.iter("tr"))) == 7
+    # Each line: |H|, the sphere radius 1/|H| and the cylinder radius 1/(2|H|) (SPEC's 0.020 /nm
+    # "microvillus shaft (50 nm)" is a 25 nm cylinder).
+    shaft = next(tr for tr in guide.iter("tr") if "microvillus shaft" in _text(tr))
+    assert [_text(td) for td in shaft.iter("td")][:3] == [fmt(0.02, "curvature"), fmt(50.0, "sigma"),
+                                                        fmt(25.0, "sigma")]
     refs = [a.get("href") for a in tree.iter("a") if (a.get("href") or "").startswith("https://doi.org/")]
     assert len(refs) >= 10 and "https://doi.org/10.1145/37401.37422" in refs
     cited = {a.get("href") for a in tree.iter("a") if (a.get("href") or "").startswith("#ref-")}
@@ -417,3 +422,34 @@ def test_colour_ranges_on_cards_come_from_the_store(demo):
         lo = next(s for s in bars["curvature"].iter("span") if s.get("class") == "lo")
         assert _text(lo) == fmt(-value, "curvature")
         assert not math.isnan(value)
+
+
+def test_empty_outlier_table_says_how_many_groups_were_screened(demo):
+    """No candidate is a finding: the Results page says how many (tissue, region group, prep)
+    groups of three or more crops were screened (counted here from the per-crop table)."""
+    from collections import Counter
+
+    per_crop = demo.store.read_per_crop()
+    groups = Counter((r.tissue, r.region_group, r.prep)
+                     for r in per_crop.itertuples() if r.region_group)
+    screened = sum(1 for n in groups.values() if n >= 3)
+    results = (demo.site / "results.html").read_text(encoding="utf-8")
+    # The demo's phantom groups are regular, so the screen flags nothing there.
+    assert len(demo.store.read_table("outliers")) == 0 and screened > 0
+    assert f"No crop flagged: {fmt(screened, 'count')} group(s) of 3 or more crops" in results
+    assert "No rows: no group qualifies." not in results.split('id="table-outliers"')[1].split("</table>")[0]
+
+
+def test_gap_colour_bar_is_na_where_no_gap_was_kept(demo):
+    """A crop with bd-clip 1 keeps no gap: its gap colour bar reads n/a at both ends, though the
+    store holds the default range [0, 120] nm for it (gallery.channel_range)."""
+    per_crop = demo.store.read_per_crop()
+    none_kept = per_crop.loc[~np.isfinite(per_crop["gap_p50_nm"].astype(float)), "crop"].tolist()
+    assert none_kept, "the demo should hold a crop without any kept gap (a lone cell)"
+    gallery = _parse(demo.site / "gallery.html")
+    for crop in none_kept:
+        card = next(el for el in gallery.iter() if el.get("id") == f"card-{crop}")
+        bar = next(el for el in card.iter() if el.get("class") == "colorbar"
+                   and el.get("data-channel") == "gap")
+        ends = [_text(el) for el in bar.iter() if el.get("class") in ("lo", "hi")]
+        assert ends == ["n/a", "n/a"], (crop, ends)

@@ -192,3 +192,20 @@ def test_crop_geometry_rejects_malformed_triples():
     assert ng.crop_geometry({}).centre_nm is None
     assert math.isclose(ng.crop_geometry({"offset_nm": [0, 0, 0], "voxel_size_nm": [2, 2, 2],
                                           "shape": [4, 4, 4]}).centre_nm[0], 4.0)
+
+
+def test_a_crop_without_any_kept_gap_has_no_gap_colour_range():
+    """bd-clip 1 (every gap vertex boundary-uncertain): the store keeps its default gap range
+    [0, 120] nm, but no vertex is coloured by it, so the card's range is n/a (NaN), while a crop
+    with kept gaps uses its adaptive range and one without the adaptive columns (the published
+    table) falls back to p10..p90."""
+    from sitegen.render.gallery import channel_range
+
+    none_kept = {"gap_clim_lo_nm": 0.0, "gap_clim_hi_nm": 120.0, "gap_p10_nm": float("nan"),
+                 "gap_p50_nm": float("nan"), "gap_p90_nm": float("nan")}
+    lo, hi, *_ = channel_range(none_kept, "gap")
+    assert math.isnan(lo) and math.isnan(hi)
+    kept = dict(none_kept, gap_p10_nm=16.0, gap_p50_nm=22.6, gap_p90_nm=48.0)
+    assert channel_range(kept, "gap")[:2] == (0.0, 120.0)
+    published = {"gap_p10_nm": 16.0, "gap_p50_nm": 22.6, "gap_p90_nm": 48.0}
+    assert channel_range(published, "gap")[:2] == (16.0, 48.0)

@@ -34,7 +34,7 @@ matplotlib.rcParams["svg.hashsalt"] = "sitegen"
 PREP_COLOURS = {PREP_CHEMICAL: "#c0392b", PREP_HPF: "#2471a3"}
 
 STRIP_METRICS = (
-    ("curvature_p50_nm-1", "median H (1/nm)"),
+    ("curvature_p50_nm-1", "median signed H (1/nm)"),
     ("abs_deviation_p50_nm", "median |d| (nm)"),
     ("frac_protrusion", "protrusion fraction"),
 )
@@ -102,7 +102,9 @@ def _strip(per_crop: pd.DataFrame, out_dir: Path) -> Figure:
            "median |d|, protrusion fraction); each dot is one crop, red Chemical, blue Rapid HPF, "
            f"black bars the medians. Crops per tissue: {counts}.")
     return Figure("strip", "Per-crop values by tissue and preparation", alt,
-                  "One dot per crop; black bars are medians across crops.", svg, png)
+                  "One dot per crop; black bars are medians across crops. Curvature is signed "
+                  "here (convex > 0, so convex and concave parts of a patch offset each other), "
+                  "while the tables report |H|.", svg, png)
 
 
 def _delta_matrix(effects: pd.DataFrame, out_dir: Path) -> Figure:
@@ -210,7 +212,7 @@ def crop_histograms(values: dict, out_dir: Path, crop: str) -> Figure | None:
     axes[0][0].set_ylabel("vertices")
     fig.tight_layout()
     svg, png = _save(fig, out_dir, f"{crop}-histograms", prefix="crops")
-    alt = (f"Histograms of the per-vertex channels of crop {crop} over its ECS-facing patch "
+    alt = (f"Histograms of the per-vertex channels of {crop} over its ECS-facing patch "
            f"({'; '.join(counts)}); vertices a channel dropped are left out.")
     return Figure(f"{crop}-histograms", f"{crop}: per-vertex distributions", alt,
                   "Per-vertex values over the patch (decimated meshes are not used here).",

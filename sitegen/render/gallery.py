@@ -94,8 +94,14 @@ def _value(row: Mapping[str, Any], column: str) -> float:
 def channel_range(row: Mapping[str, Any], name: str) -> tuple[float, float, str | None, str, bool]:
     """(lo, hi, lo column, hi column, widened) of channel ``name`` for one per-crop row.
 
-    lo and hi are NaN when the row holds no finite value for any of the channel's range columns.
+    lo and hi are NaN when the row holds no finite value for any of the channel's range columns,
+    and for the gap channel of a crop that kept no gap at all (no finite ``gap_p50_nm``: every
+    vertex boundary-uncertain, bd-clip 1): the store still records its default range [0, 120],
+    but no vertex is coloured by it, so its colour bar must say n/a rather than show a range.
     """
+    if name == "gap" and not math.isfinite(_value(row, "gap_p50_nm")):
+        lo_col, hi_col = RANGE_COLUMNS[name][0]
+        return math.nan, math.nan, lo_col, hi_col, False
     for lo_col, hi_col in RANGE_COLUMNS[name]:
         hi = _value(row, hi_col)
         lo = -hi if lo_col is None else _value(row, lo_col)

@@ -184,7 +184,8 @@ def _prep_word(prep: str) -> str:
 # ---------------------------------------------------------------------------------------------
 
 def guide_quantities() -> list[Quantity]:
-    """``\\HGuide<Name>`` (1/nm) and ``\\RGuide<Name>`` (R = 1/|H|, nm) for each guide line."""
+    """``\\HGuide<Name>`` (1/nm), ``\\RGuide<Name>`` (R = 1/|H|, nm) and ``\\CGuide<Name>``
+    (the cylinder radius 1/(2|H|), nm) for each guide line."""
     out = []
     for entry in READING_GUIDE:
         out.append(_quantity(f"HGuide{entry.name}", entry.h_per_nm, "curvature",
@@ -192,6 +193,9 @@ def guide_quantities() -> list[Quantity]:
         # A radius in whole nm: the 'sigma' kind is the formatter's whole-nm length.
         out.append(_quantity(f"RGuide{entry.name}", entry.radius_nm, "sigma",
                              f"reading guide: R = 1/|H| of a {entry.meaning} (nm)", "constant"))
+        out.append(_quantity(f"CGuide{entry.name}", entry.cylinder_radius_nm, "sigma",
+                             f"reading guide: cylinder radius 1/(2|H|) of a {entry.meaning} (nm)",
+                             "constant"))
     return out
 
 

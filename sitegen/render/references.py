@@ -20,8 +20,16 @@ class GuideEntry:
 
     @property
     def radius_nm(self) -> float:
-        """R = 1 / |H|, nm."""
+        """R = 1 / |H|, nm: the radius of a sphere with this mean curvature."""
         return 1.0 / self.h_per_nm
+
+    @property
+    def cylinder_radius_nm(self) -> float:
+        """1 / (2 |H|), nm: the radius of a cylinder (a microvillus shaft, a tubule) with this mean
+        curvature, half the sphere's, since a cylinder is curved in one direction only. SPEC's
+        guide quotes R = 1/|H| throughout, so its "microvillus shaft (50 nm)" at 0.020 /nm is a
+        shaft of 25 nm radius; a 50 nm shaft reads 0.010 /nm. Both radii are shown."""
+        return 0.5 / self.h_per_nm
 
 
 #: SPEC section 1, step 5: the reading guide of |H| values (1/nm), definitions rather than

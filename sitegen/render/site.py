@@ -42,6 +42,8 @@ Sync contract (``sitegen check`` and ``sitegen paper`` rely on it)
 
 from __future__ import annotations
 
+import math
+
 import contextlib
 import datetime as _dt
 import os
@@ -266,13 +268,17 @@ def _card(ctx: _Context, entry, page: str) -> dict[str, Any]:
     assets = ctx.assets[entry.crop]
     channels = []
     for name, ch in assets.channels.items():
+        # A range the card does not take from the store as it stands is plain text, without the
+        # attributes that tie a number to its store cell: a symmetric lo (-hi), a widened hi, and
+        # the n/a of a channel that has no range (no kept gap, though the store has a default).
+        no_range = not (math.isfinite(ch.lo) and math.isfinite(ch.hi))
         lo_text = (Markup("<span>{}</span>").format(fmt(ch.lo, kind_of(ch.hi_column)))
-                   if ch.lo_column is None else
+                   if ch.lo_column is None or no_range else
                    Markup("<span {}>{}</span>").format(number_attrs("per_crop", entry.crop, ch.lo_column),
                                                        number_text(ch.lo, ch.lo_column)))
         hi_attrs = number_attrs("per_crop", entry.crop, ch.hi_column)
         hi_text = (Markup("<span>{}</span>").format(fmt(ch.hi, kind_of(ch.hi_column)))
-                   if ch.widened else
+                   if ch.widened or no_range else
                    Markup("<span {}>{}</span>").format(hi_attrs, number_text(ch.hi, ch.hi_column)))
         channels.append({
             "name": name, "label": ch.label, "lo": lo_text, "hi": hi_text, "widened": ch.widened,
@@ -307,7 +313,8 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         return stash.block(ctx.env.get_template(template).render(**_base_vars(ctx, page), **kw))
 
     def results_table(name: str, caption: str = "") -> Markup:
-        return render_block("_table.html", table=table_view(data.tables[name], name), caption=caption)
+        return render_block("_table.html", table=table_view(data.tables[name], name), caption=caption,
+                            empty=_empty_table_text(name, data.per_crop))
 
     def figure(key: str) -> Markup:
         fig = next(f for f in ctx.figures if f.key == key)
@@ -318,7 +325,8 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         return render_block("_gallery.html", cards=cards, filters=_filters(data.entries))
 
     def reading_guide() -> Markup:
-        rows = [{"h": fmt(e.h_per_nm, "curvature"), "r": fmt(e.radius_nm, "sigma"), "what": e.meaning}
+        rows = [{"h": fmt(e.h_per_nm, "curvature"), "r": fmt(e.radius_nm, "sigma"),
+                 "rc": fmt(e.cylinder_radius_nm, "sigma"), "what": e.meaning}
                 for e in READING_GUIDE]
         return render_block("_reading_guide.html", rows=rows)
 
@@ -365,6 +373,23 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "glb_budget": fmt(glb.FACE_BUDGET, "count"),
         "site_title": ctx.config.site.title,
     }
+
+
+def _empty_table_text(name: str, per_crop) -> str:
+    """What an empty results table means. An empty outlier table is a finding (the screened groups
+    hold no candidate), not an absence of groups, so it says how many groups were screened."""
+    if name != "outliers":
+        return "No rows: no group qualifies."
+    from sitegen import stats
+
+    n = stats.screened_groups(per_crop) if len(per_crop) else 0
+    if n == 0:
+        return (f"No group (tissue, region group, preparation) holds {stats.OUTLIER_MIN_N} or more "
+                "crops, so none was screened.")
+    return (f"No crop flagged: {fmt(n, 'count')} group(s) of {stats.OUTLIER_MIN_N} or more crops "
+            f"were screened, and every crop's |H| and |d| lie within "
+            f"{fmt(stats.OUTLIER_LOW, 'ratio')}-{fmt(stats.OUTLIER_HIGH, 'ratio')} times its group "
+            "median.")
 
 
 def _filters(entries) -> dict[str, list[str]]:

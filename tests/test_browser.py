@@ -320,3 +320,19 @@ def test_pages_work_from_file_urls(page, tmp_path_factory):
         if name.startswith("crops/"):
             assert page.locator("img.poster-only").count() == 1
             assert page.locator(".reveal:visible").count() == 0
+
+
+@pytest.mark.parametrize("name", ["index", "methods", "results", "figures", "gallery"])
+def test_pages_fit_a_phone_screen(server, page, name):
+    """At a phone's 390 px no page is wider than the screen: wide tables scroll inside their own
+    box (the results tables keep their first column in view), figures shrink to fit."""
+    page.set_viewport_size({"width": 390, "height": 844})
+    page.goto(f"{server}/demo/{REPO}/{name}.html", wait_until="load")
+    width = page.evaluate("() => document.documentElement.scrollWidth")
+    print(f"\n{name}: document {width} px wide at a 390 px viewport")
+    assert width <= 390
+    if name == "results":
+        sticky = page.evaluate(
+            "() => getComputedStyle(document.querySelector('.table-scroll td')).position")
+        assert sticky == "sticky"
+    assert page.watch.errors == []

@@ -51,6 +51,10 @@ def test_serve_builds_serves_and_rebuilds_on_content_change(tmp_path, capsys):
         url = ready[0]
         assert url.startswith("http://127.0.0.1:")
         assert "First version." in _get(url + "index.html")
+        # Neuroglancer, on another origin, may fetch the site's files (CORS), fresh each time.
+        with urllib.request.urlopen(url + "index.html", timeout=10) as response:
+            assert response.headers["Access-Control-Allow-Origin"] == "*"
+            assert response.headers["Cache-Control"] == "no-store"
         assert "Methods" in _get(url + "methods.html")
         time.sleep(0.05)  # a distinct mtime even on coarse file systems
         (pages / "index.md").write_text("---\ntitle: Overview\n---\nSecond version.\n", encoding="utf-8")

@@ -83,6 +83,10 @@ class _Handler(http.server.SimpleHTTPRequestHandler):
     def end_headers(self):
         # A preview must show the latest build, never a cached page.
         self.send_header("Cache-Control", "no-store")
+        # Neuroglancer runs on its own origin and fetches the crop meshes the site holds
+        # (neuroglancer/<crop>/): without this header the browser refuses it the files. The
+        # server listens on 127.0.0.1 only, so this exposes nothing beyond this machine.
+        self.send_header("Access-Control-Allow-Origin", "*")
         super().end_headers()
 
 

@@ -78,6 +78,13 @@ def column_header(table: str, column: str) -> tuple[str, str]:
             if column == f"{base}_{suffix}":
                 label = f"{short} {stat}"
     label = label.replace("_ratio_chem_over_hpf", " Chem/HPF").replace("_no_outliers", " (excl.)")
+    if label.startswith(tuple(_SHORT)):  # e.g. a ratio column: "|H| Chem/HPF"
+        base = max((b for b in _SHORT if label.startswith(b)), key=len)
+        label = _SHORT[base] + label[len(base):]
+    # A dimensioned column says its unit in the header itself, not only in the tooltip (which a
+    # touch screen never shows). Ratios, fractions and counts are dimensionless.
+    if doc is not None and doc.unit in ("nm", "1/nm") and "_ratio_" not in column:
+        label = f"{label} ({doc.unit})"
     return label, tip
 
 

@@ -68,7 +68,7 @@ from sitegen.render.gallery import CropAssets, build_crop_assets
 from sitegen.render.mathml import restore_math, stash_math
 from sitegen.render.references import READING_GUIDE, REFERENCES
 from sitegen.render.urls import relative_url
-from sitegen.render.views import (CROP_STAT_COLUMNS, TABLE_KEYS, RowView,
+from sitegen.render.views import (CROP_STAT_COLUMNS, TABLE_KEYS, RowView, is_text_column,
                                   column_header, measured_span, measured_value,
                                   number_attrs, number_text, row_key, table_rows, table_view)
 from sitegen.stats import build_tables
@@ -436,6 +436,11 @@ def _render_crop_page(ctx: _Context, entry, hist) -> str:
     for c in CROP_STAT_COLUMNS:
         if c in row:
             label, tip = column_header("per_crop", c)
+            if is_text_column("per_crop", c):  # e.g. the native voxel 'z,y,x', the coarse flag
+                value = row[c]
+                text = ("yes" if value else "no") if isinstance(value, (bool, np.bool_)) else str(value)
+                stats.append({"label": label, "tip": tip, "attrs": None, "text": text})
+                continue
             stats.append({"label": label, "tip": tip, "attrs": number_attrs("per_crop", view.key, c),
                           "text": number_text(row[c], c)})
     return ctx.env.get_template("crop.html").render(

@@ -45,7 +45,7 @@ SHOWN_COLUMNS["overall_no_outliers"] = SHOWN_COLUMNS["overall"]
 SHOWN_COLUMNS["region_matched_no_outliers"] = SHOWN_COLUMNS["region_matched"]
 
 CROP_STAT_COLUMNS = (
-    "voxel_nm", "patch_faces", "total_faces", "ecs_facing_frac", "ecs_frac", "gap_bounded_frac",
+    "voxel_nm", "native_voxel_nm", "coarse_flag", "patch_faces", "total_faces", "ecs_facing_frac", "ecs_frac", "gap_bounded_frac",
     "n_curvature_kept", "n_gap_kept", "curvature_p10_nm-1", "curvature_p50_nm-1",
     "curvature_p90_nm-1", "abs_curvature_p50_nm-1", "abs_curvature_p90_nm-1", "frac_convex",
     "frac_concave", "deviation_p10_nm", "deviation_p50_nm", "deviation_p90_nm",
@@ -78,9 +78,9 @@ def column_header(table: str, column: str) -> tuple[str, str]:
             if column == f"{base}_{suffix}":
                 label = f"{short} {stat}"
     label = label.replace("_ratio_chem_over_hpf", " Chem/HPF").replace("_no_outliers", " (excl.)")
-    if label.startswith(tuple(_SHORT)):  # e.g. a ratio column: "|H| Chem/HPF"
-        base = max((b for b in _SHORT if label.startswith(b)), key=len)
-        label = _SHORT[base] + label[len(base):]
+    for base, short in _SHORT.items():  # a ratio column, "|H| Chem/HPF"; bd-clip by its name
+        if label.startswith(base + " ") or (label == base == "gap_bounded_frac"):
+            label = short + label[len(base):]
     # A dimensioned column says its unit in the header itself, not only in the tooltip (which a
     # touch screen never shows). Ratios, fractions and counts are dimensionless.
     if doc is not None and doc.unit in ("nm", "1/nm") and "_ratio_" not in column:

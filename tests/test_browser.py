@@ -246,6 +246,9 @@ def test_viewer_shows_coloured_mesh_and_channel_switch_changes_it(server, page, 
     page.locator(f"#card-{crop} button.channel[data-channel='gap']").click()
     page.wait_for_function("([c, n]) => (window.__loads[c] || 0) >= n", arg=[crop, 2])
     assert viewer.get_attribute("src") != src_before and viewer.get_attribute("src").endswith("gap.glb")
+    # The alt text names the channel as its colour bar does, unit included.
+    label = page.locator(f"#card-{crop} button.channel[data-channel='gap']").get_attribute("data-label")
+    assert "nm" in label and viewer.get_attribute("alt").endswith(f"coloured by {label}")
     page.wait_for_timeout(300)
     gap = _png(viewer.screenshot())
     (out.parent / "viewer-gap.png").write_bytes(viewer.screenshot())

@@ -453,3 +453,28 @@ def test_gap_colour_bar_is_na_where_no_gap_was_kept(demo):
                    and el.get("data-channel") == "gap")
         ends = [_text(el) for el in bar.iter() if el.get("class") in ("lo", "hi")]
         assert ends == ["n/a", "n/a"], (crop, ends)
+
+
+@pytest.mark.parametrize("kind", ["demo", "study"])
+def test_every_quoted_parameter_is_the_one_the_code_applies(kind, tmp_path_factory):
+    """Each data-param span (Methods and Results quote the pipeline's parameters and rules) reads
+    fmt of the value the code uses: the analysis parameters of the build's configuration, the
+    statistics' rules in sitegen.stats, the summary's in sitegen.analysis.summary."""
+    import sitegen.analysis.summary as summary_module
+    import sitegen.stats as stats_module
+    from sitegen.analysis.params import Params
+
+    built = built_site(kind, tmp_path_factory)
+    seen = set()
+    for page in _pages(built.site):
+        for el in _parse(page).iter():
+            name = el.get("data-param") if isinstance(el.tag, str) else None
+            if name is None:
+                continue
+            source, _, attr = name.rpartition(".")
+            value = getattr({"stats": stats_module, "summary": summary_module,
+                             "": Params()}[source], attr)
+            assert _text(el) == fmt(value, el.get("data-kind")), (page.name, name)
+            seen.add(name)
+    print(f"\n{kind}: {len(seen)} distinct parameters quoted")
+    assert {"working_voxel_nm", "stats.CONFIDENCE", "summary.GAP_CLIM_FLOOR_NM"} <= seen

@@ -350,15 +350,23 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
 
     def param(name: str, kind: str) -> Markup:
         # Analysis parameters come from the configuration, so the Methods text follows a change.
-        return stash.put(Markup('<span data-param="{}">{}</span>').format(
-            name, fmt(getattr(ctx.config.analysis, name), kind)))
+        return stash.put(Markup('<span data-param="{}" data-kind="{}">{}</span>').format(
+            name, kind, fmt(getattr(ctx.config.analysis, name), kind)))
 
     def stat_param(name: str, kind: str) -> Markup:
         # The across-crop rules (outlier thresholds, interval level) as sitegen.stats applies them.
         import sitegen.stats as stats_module
 
-        return stash.put(Markup('<span data-param="stats.{}">{}</span>').format(
-            name, fmt(getattr(stats_module, name), kind)))
+        return stash.put(Markup('<span data-param="stats.{}" data-kind="{}">{}</span>').format(
+            name, kind, fmt(getattr(stats_module, name), kind)))
+
+    def summary_param(name: str, kind: str) -> Markup:
+        # The per-crop summary's fixed rules (the gap colour range) as sitegen.analysis.summary
+        # applies them.
+        import sitegen.analysis.summary as summary_module
+
+        return stash.put(Markup('<span data-param="summary.{}" data-kind="{}">{}</span>').format(
+            name, kind, fmt(getattr(summary_module, name), kind)))
 
     def has_measured(*keys: str) -> bool:
         return all(measured_value(data.manifest, k) is not None for k in keys)
@@ -367,7 +375,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "value": value, "rows": lambda t: table_rows(data.per_crop if t == "per_crop" else data.tables[t], t, stash.put), "results_table": results_table,
         "figure": figure, "gallery": gallery, "reading_guide": reading_guide,
         "references": references, "cite": cite, "count": count, "measured": measured,
-        "has_measured": has_measured, "param": param, "stat_param": stat_param, "tables_from_store": data.tables_from_store,
+        "has_measured": has_measured, "param": param, "stat_param": stat_param, "summary_param": summary_param, "tables_from_store": data.tables_from_store,
         "ungrouped": tuple(sorted(data.per_crop.loc[data.per_crop["region_group"] == "", "crop"])),
         "outlier_crops": tuple(ctx.outlier_crops), "n_figures": len(ctx.figures),
         "glb_budget": fmt(glb.FACE_BUDGET, "count"),

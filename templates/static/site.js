@@ -44,7 +44,7 @@
     if (viewer && button.dataset.glb) {
       viewer.dataset.src = button.dataset.glb;
       viewer.setAttribute("poster", button.dataset.poster);
-      viewer.setAttribute("alt", viewer.getAttribute("alt").replace(/coloured by .*/, "coloured by " + name));
+      viewer.setAttribute("alt", viewer.getAttribute("alt").replace(/coloured by .*/, "coloured by " + (button.dataset.label || name)));
       if (viewer.getAttribute("src")) { viewer.setAttribute("src", button.dataset.glb); }
     }
   }

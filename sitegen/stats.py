@@ -240,11 +240,12 @@ def region_matched(per_crop: pd.DataFrame, *, exclude: Iterable[str] = ()) -> pd
 
 def _reason(symbol: str, value: float, ratio: float, region: str, prep: str, median: float,
             n: int) -> str:
-    # The study's sentence. Its numbers are rounded by the one formatter, whose curvature (4
-    # decimals), length (2) and ratio (2) kinds are the precision the study's sentences print.
+    # The study's sentence, character for character. Its numbers are rounded by the one
+    # formatter, with the kinds that print the study's precision: study_h (4 decimals), length
+    # (2) and ratio (2).
     if symbol == "H":
-        return (f"|H| {fmt(value, 'curvature')} is {fmt(ratio, 'ratio')}\u00d7 the {region} {prep} "
-                f"median ({fmt(median, 'curvature')}, n={fmt(n, 'count')})")
+        return (f"|H| {fmt(value, 'study_h')} is {fmt(ratio, 'ratio')}\u00d7 the {region} {prep} "
+                f"median ({fmt(median, 'study_h')}, n={fmt(n, 'count')})")
     return (f"|d| {fmt(value, 'length')} nm is {fmt(ratio, 'ratio')}\u00d7 the {region} {prep} "
             f"median ({fmt(median, 'length')} nm, n={fmt(n, 'count')})")
 

@@ -11,9 +11,12 @@ from sitegen.schema import PER_CROP_COLUMNS, TABLE_COLUMNS
 
 
 @pytest.mark.parametrize("value,kind,text", [
-    (0.0030754625, "curvature", "0.0031"),
-    (-0.00667, "curvature", "-0.0067"),
-    (-0.00665, "curvature", "-0.0066"),  # -0.00665 is -0.0066499999... in binary: rounds up
+    (0.0030754625, "curvature", "0.00308"),
+    (-0.00667, "curvature", "-0.00667"),
+    (0.000593, "curvature", "0.000593"),  # a flat liver membrane: three digits, not 0.0006
+    (0.0123, "curvature", "0.0123"),
+    (0.0009996, "curvature", "0.00100"),  # rounds up a decade: still three digits
+    (0.1, "curvature", "0.100"),
     (2.304794, "length", "2.30"),
     (48.0, "gap", "48.0"),
     (0.1825, "fraction", "0.182"),      # 0.1825 is 0.18249999... in binary: rounds down
@@ -30,12 +33,17 @@ from sitegen.schema import PER_CROP_COLUMNS, TABLE_COLUMNS
 def test_rounding(value, kind, text):
     assert fmt(value, kind) == text
     # The text is what Python's own fixed-point rounding gives: one rule, no second formatter.
-    if kind not in ("count", "parameter", "percent"):
+    if kind == "curvature":
+        # Significant digits: Python's alternate-form 'g' rounding agrees where it prints
+        # fixed-point (|x| >= 1e-4; below, it switches to an exponent, which the site must not).
+        assert text == f"{value:#.{KINDS[kind]}g}"
+    elif kind not in ("count", "parameter", "percent"):
         assert text == f"{value:.{KINDS[kind]}f}"
 
 
 def test_negative_zero_is_zero():
-    assert fmt(-0.00001, "curvature") == "0.0000"
+    assert fmt(-0.0, "curvature") == "0.000"
+    assert fmt(-0.00001, "curvature") == "-0.0000100"  # small, not zero: three digits, no exponent
     assert fmt(-0.004, "length") == "0.00"
 
 

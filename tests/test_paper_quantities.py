@@ -89,7 +89,7 @@ def test_reading_guide_is_the_spec_constants_through_fmt(study):
     assert by_name["RGuideMicrovillusShaft"].text == fmt(50.0, "sigma")
     assert by_name["CGuideMicrovillusShaft"].text == fmt(25.0, "sigma")
     for entry in READING_GUIDE:
-        assert by_name[f"HGuide{entry.name}"].text == fmt(entry.h_per_nm, "curvature")
+        assert by_name[f"HGuide{entry.name}"].text == fmt(entry.h_per_nm, "parameter")
         assert by_name[f"RGuide{entry.name}"].text == fmt(1.0 / entry.h_per_nm, "sigma")
         # A cylinder is curved one way only: H = 1/(2r), so its radius is half the sphere's.
         assert by_name[f"CGuide{entry.name}"].text == fmt(0.5 / entry.h_per_nm, "sigma")

@@ -358,7 +358,7 @@ def test_methods_has_mathml_reading_guide_and_doi_references(demo):
     # Each line: |H|, the sphere radius 1/|H| and the cylinder radius 1/(2|H|) (SPEC's 0.020 /nm
     # "microvillus shaft (50 nm)" is a 25 nm cylinder).
     shaft = next(tr for tr in guide.iter("tr") if "microvillus shaft" in _text(tr))
-    assert [_text(td) for td in shaft.iter("td")][:3] == [fmt(0.02, "curvature"), fmt(50.0, "sigma"),
+    assert [_text(td) for td in shaft.iter("td")][:3] == ["0.02", fmt(50.0, "sigma"),
                                                         fmt(25.0, "sigma")]
     refs = [a.get("href") for a in tree.iter("a") if (a.get("href") or "").startswith("https://doi.org/")]
     assert len(refs) >= 10 and "https://doi.org/10.1145/37401.37422" in refs

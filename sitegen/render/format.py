@@ -9,7 +9,8 @@ Kinds and their rounding (chosen for the precision the data carry, not for looks
 ========== ============================================ ==========================
 kind       what                                         rounding
 ========== ============================================ ==========================
-curvature  mean curvature H, 1/nm (typ. 0.001-0.1)       4 decimals (0.0031)
+curvature  mean curvature H, 1/nm (typ. 0.0005-0.1)      3 significant digits (0.00308)
+study_h    H inside the study's own outlier sentences    4 decimals (0.0031), as the study printed
 length     protrusion d and other sub-voxel lengths, nm  2 decimals (2.30)
 gap        contact gap g, nm (multiples of ~1 nm)        1 decimal (48.0)
 fraction   fractions in [0, 1] (bd-clip, convex share)   3 decimals (0.183)
@@ -21,6 +22,12 @@ percent    a fraction shown as a percentage              1 decimal, no % sign
 pvalue     p-values                                      3 decimals (0.057)
 parameter  a configured parameter (lambda, 1.5 voxels)   as few digits as exact (1.5)
 ========== ============================================ ==========================
+
+Curvature alone is rounded to significant digits, not decimals: per-crop medians of |H| span
+two decades (0.0005 on flat liver membranes to 0.05 on microvilli), so fixed decimals either
+print 0.0006 for two groups whose ratio is 0.89 or pad the large values with digits the data do
+not carry. Three digits match the precision of a per-crop median (about 1 % for the thousands
+of vertices of a patch).
 
 Negative numbers use the ASCII hyphen-minus, so the same string is valid in HTML and in a
 siunitx column. A missing value (None or NaN) formats as :data:`MISSING`.
@@ -35,9 +42,10 @@ __all__ = ["fmt", "KINDS", "MISSING", "COLUMN_KINDS", "kind_of"]
 
 MISSING = "n/a"
 
-#: Decimal places per kind.
+#: Decimal places per kind (significant digits for the kinds in :data:`SIGNIFICANT`).
 KINDS: dict[str, int] = {
-    "curvature": 4,
+    "curvature": 3,
+    "study_h": 4,
     "length": 2,
     "gap": 1,
     "fraction": 3,
@@ -49,6 +57,9 @@ KINDS: dict[str, int] = {
     "pvalue": 3,
     "parameter": -1,  # shortest exact form, see fmt
 }
+
+#: Kinds rounded to KINDS[kind] significant digits rather than decimal places.
+SIGNIFICANT = frozenset({"curvature"})
 
 #: The kind of every per-crop column and table column that is shown, by name or name prefix.
 COLUMN_KINDS: dict[str, str] = {
@@ -109,7 +120,7 @@ def fmt(value: Any, kind: str) -> str:
     """Round ``value`` for display as a quantity of ``kind`` (see the module table).
 
     >>> fmt(0.0030754625, "curvature"), fmt(-2.304794, "length"), fmt(7, "count")
-    ('0.0031', '-2.30', '7')
+    ('0.00308', '-2.30', '7')
     >>> fmt(float("nan"), "gap")
     'n/a'
     """
@@ -130,7 +141,13 @@ def fmt(value: Any, kind: str) -> str:
         if number != round(number):
             raise ValueError(f"a count must be a whole number, got {value!r}")
         return str(int(round(number)))
-    text = f"{number:.{KINDS[kind]}f}"
+    places = KINDS[kind]
+    if kind in SIGNIFICANT and number != 0:
+        # Round to the significant digits first (0.0009996 becomes 0.00100, not 0.001000), then
+        # print that value with exactly as many decimals as those digits need.
+        rounded = float(f"{number:.{places - 1}e}")
+        places = max(0, places - 1 - math.floor(math.log10(abs(rounded))))
+    text = f"{number:.{places}f}"
     # Never show "-0.00": a value that rounds to zero is zero.
     if text.lstrip("-").strip("0.") == "":
         text = text.lstrip("-")

@@ -188,7 +188,8 @@ def guide_quantities() -> list[Quantity]:
     (the cylinder radius 1/(2|H|), nm) for each guide line."""
     out = []
     for entry in READING_GUIDE:
-        out.append(_quantity(f"HGuide{entry.name}", entry.h_per_nm, "curvature",
+        # The guide's values are definitions (SPEC), printed exactly as SPEC gives them.
+        out.append(_quantity(f"HGuide{entry.name}", entry.h_per_nm, "parameter",
                              f"reading guide: |H| of a {entry.meaning} (1/nm)", "constant"))
         # A radius in whole nm: the 'sigma' kind is the formatter's whole-nm length.
         out.append(_quantity(f"RGuide{entry.name}", entry.radius_nm, "sigma",

@@ -325,7 +325,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         return render_block("_gallery.html", cards=cards, filters=_filters(data.entries))
 
     def reading_guide() -> Markup:
-        rows = [{"h": fmt(e.h_per_nm, "curvature"), "r": fmt(e.radius_nm, "sigma"),
+        rows = [{"h": fmt(e.h_per_nm, "parameter"), "r": fmt(e.radius_nm, "sigma"),
                  "rc": fmt(e.cylinder_radius_nm, "sigma"), "what": e.meaning}
                 for e in READING_GUIDE]
         return render_block("_reading_guide.html", rows=rows)

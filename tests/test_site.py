@@ -260,6 +260,10 @@ def test_study_neuroglancer_links_match_crop_metadata(study):
         assert [s.url for s in state.layers["ecs"].source] == [f"zarr://{entry.source}/ecs"]
         assert [s.url for s in state.layers["cells"].source] == [f"zarr://{entry.source}/cell"]
         assert sorted(int(s) for s in state.layers["cells"].segments) == sorted(src["cell_ids"])
+        # The published table does not say which cell the study analysed, so no cell is
+        # highlighted rather than a guessed one.
+        assert "cell_id" not in study.store.read_per_crop().columns
+        assert dict(state.layers["cells"].segment_colors) == {}
         vox = np.asarray(src["voxel_size_nm"], float)
         centre = np.asarray(src["translation_nm"], float) - vox / 2 + np.asarray(src["shape"]) * vox / 2
         assert list(state.dimensions.names) == ["z", "y", "x"]
@@ -280,6 +284,8 @@ def test_demo_neuroglancer_links_point_at_the_sites_own_meshes(demo):
         row = demo.store.read_per_crop().set_index("crop").loc[entry.crop]
         segments = sorted(int(s) for s in state.layers["cells"].segments)
         assert int(row["cell_id"]) in segments
+        # The analysed cell stands out; the others keep Neuroglancer's colours.
+        assert dict(state.layers["cells"].segment_colors) == {int(row["cell_id"]): ng.ANALYSED_COLOUR}
         folder = demo.site / "neuroglancer" / entry.crop
         assert json.loads((folder / "info").read_text()) == {"@type": "neuroglancer_legacy_mesh"}
         xyz, tri = ng.read_legacy_fragment(folder / f"{int(row['cell_id'])}.frag")

@@ -233,8 +233,10 @@ def build_crop_assets(*, store, entry, row: Mapping[str, Any], manifest_entry: M
             lo, hi, lo_col, hi_col, widened = ranges[name]
             channels[name] = ChannelAsset(name, style.label, style.cmap, lo, hi, lo_col, hi_col, widened)
     geometry = ng.crop_geometry(manifest_entry)
+    analysed = _value(row, "cell_id")
     link = ng.crop_link(dataset=entry.dataset, source=entry.source, geometry=geometry,
                         mesh_url=(site_base_url.rstrip("/") + "/" + mesh_folder) if mesh_folder else None,
-                        mesh_ids=mesh_ids)
+                        mesh_ids=mesh_ids,
+                        analysed_cell=int(analysed) if math.isfinite(analysed) else None)
     return CropAssets(crop=crop, channels=channels, neuroglancer_url=link, mesh_folder=mesh_folder,
                       files=tuple(files))

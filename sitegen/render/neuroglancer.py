@@ -20,7 +20,8 @@ translation minus half a voxel) and ``extent = shape * voxel size``. Layers:
     selected, so Neuroglancer shows all of them; plus, where the store holds meshes, a second
     source ``precomputed://<site>/neuroglancer/<crop>`` with those meshes (the bucket's ground
     truth crops carry no meshes of their own). A phantom crop has no bucket sources: its link
-    holds the site's meshes only.
+    holds the site's meshes only. The analysed cell (the one whose membrane the gallery shows)
+    is drawn in :data:`ANALYSED_COLOUR`; the others keep Neuroglancer's own colours.
 
 Where the crop's geometry comes from
 ------------------------------------
@@ -57,6 +58,9 @@ BUCKET = "janelia-cosem-datasets"
 _BUCKET_PREFIXES = (f"s3://{BUCKET}/", f"https://{BUCKET}.s3.amazonaws.com/",
                     f"http://{BUCKET}.s3.amazonaws.com/")
 EM_ARRAY = "recon-1/em/fibsem-uint8"
+#: Colour of the analysed cell in the cells layer: a saturated yellow that none of Neuroglancer's
+#: pastel segment colours is likely to match.
+ANALYSED_COLOUR = "#ffd000"
 
 
 @dataclass(frozen=True)
@@ -131,7 +135,8 @@ def em_source(dataset: str) -> str:
 
 
 def crop_link(*, dataset: str, source: str, geometry: CropGeometry,
-              mesh_url: str | None = None, mesh_ids: tuple[int, ...] = ()) -> str:
+              mesh_url: str | None = None, mesh_ids: tuple[int, ...] = (),
+              analysed_cell: int | None = None) -> str:
     """The Neuroglancer URL of one crop (see the module docstring for what it holds).
 
     Parameters
@@ -145,6 +150,8 @@ def crop_link(*, dataset: str, source: str, geometry: CropGeometry,
         Absolute URL of the folder :func:`write_precomputed_meshes` wrote, if any.
     mesh_ids : tuple of int
         Segment ids that folder holds.
+    analysed_cell : int, optional
+        The analysed cell's id; coloured :data:`ANALYSED_COLOUR` when the link shows it.
     """
     state = neuroglancer.ViewerState()
     state.dimensions = neuroglancer.CoordinateSpace(names=["z", "y", "x"], units="nm",
@@ -160,8 +167,11 @@ def crop_link(*, dataset: str, source: str, geometry: CropGeometry,
     if mesh_url is not None:
         cell_sources.append(f"precomputed://{mesh_url.rstrip('/')}")
     if cell_sources:
+        colours = ({analysed_cell: ANALYSED_COLOUR}
+                   if analysed_cell is not None and analysed_cell in segments else {})
         state.layers["cells"] = neuroglancer.SegmentationLayer(source=cell_sources,
-                                                               segments=segments)
+                                                               segments=segments,
+                                                               segment_colors=colours)
         state.selected_layer.layer = "cells"
     centre = geometry.centre_nm
     if centre is not None:

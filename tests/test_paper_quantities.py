@@ -73,6 +73,10 @@ def test_counts_come_from_the_store(study):
     assert by_name["NOutlierCandidates"].text == fmt(len(store.read_table("outliers")), "count")
     n_matched = len(store.read_table("sensitivity"))
     assert by_name["NMatchedRegionGroups"].text == fmt(n_matched, "count")
+    # The study store holds the published rows, none computed by it and none synthetic: the
+    # methods text then says the values are imported (paper/methods_membrane_topology.tex).
+    assert by_name["NCropsImported"].text == fmt(len(per_crop), "count") == "55"
+    assert by_name["NCropsSynthetic"].text == "0"
 
 
 def test_reading_guide_is_the_spec_constants_through_fmt(study):

@@ -100,12 +100,26 @@ def _assert_clean_log(pdf):
     assert latex_log_problems(log) == []
 
 
+def _pdf_words(pdf) -> str:
+    """The PDF's text with all whitespace removed (lines wrap anywhere)."""
+    if shutil.which("pdftotext") is None:
+        pytest.fail("pdftotext missing: install Debian poppler-utils (scripts/test's apt list)")
+    text = subprocess.run(["pdftotext", "-enc", "UTF-8", str(pdf), "-"], capture_output=True,
+                          text=True, check=True).stdout
+    return re.sub(r"\s+", "", text)
+
+
 @needs_tex
 def test_methods_compile_on_the_study(rendered):
     config, _, _ = rendered
     pdf = compile_pdf(config.path("paper"))
     assert pdf.is_file() and pdf.stat().st_size > 0
     _assert_clean_log(pdf)
+    # The study store holds the published rows: the text says they are imported, not measured
+    # here, and says nothing of phantoms.
+    words = _pdf_words(pdf)
+    assert "Theper-cropvaluesof55cropsarethestudy'spublishedones,imported" in words.replace("’", "'")
+    assert "syntheticphantoms" not in words
 
 
 @needs_tex
@@ -192,4 +206,7 @@ def test_methods_compile_on_a_small_demo_store(tmp_path):
     aggregate(store)
     assert store.read_table("outliers").empty
     render_paper(config, store, config.path("paper"))
-    _assert_clean_log(compile_pdf(config.path("paper")))
+    pdf = compile_pdf(config.path("paper"))
+    _assert_clean_log(pdf)
+    # Both crops are phantoms: the text says so, in bold, where it names the data.
+    assert "Inthisbuild,2ofthe2cropsaresyntheticphantoms" in _pdf_words(pdf)

@@ -484,3 +484,26 @@ def test_every_quoted_parameter_is_the_one_the_code_applies(kind, tmp_path_facto
             seen.add(name)
     print(f"\n{kind}: {len(seen)} distinct parameters quoted")
     assert {"working_voxel_nm", "stats.CONFIDENCE", "summary.GAP_CLIM_FLOOR_NM"} <= seen
+
+
+@pytest.mark.parametrize("kind", ["demo", "study"])
+def test_pages_say_where_the_per_crop_numbers_come_from(kind, tmp_path_factory):
+    """The demo must not pass its phantoms off as CellMap data, nor the study build the published
+    values as its own measurements: Overview and Methods say which it is, counted from the
+    catalog's sources (phantom:...) and from the manifest (rows without a fingerprint were not
+    computed by this store)."""
+    built = built_site(kind, tmp_path_factory)
+    phantoms_n = sum(e.source.startswith("phantom:") for e in built.catalog)
+    manifest = built.store.read_manifest().get("crops", {})
+    rows = built.store.read_per_crop()["crop"]
+    imported = sum(1 for c in rows if not manifest.get(c, {}).get("fingerprint"))
+    expected = (f"computed={len(rows) - imported},imported={imported},rows={len(rows)},"
+                f"synthetic={phantoms_n if kind == 'demo' else 0}")
+    for name in ("index.html", "methods.html"):
+        note = [el for el in _parse(built.site / name).iter() if el.get("class") == "provenance"]
+        assert len(note) == 1 and note[0].get("data-provenance") == expected, (name, expected)
+        text = _text(note[0])
+        if kind == "demo":
+            assert phantoms_n == len(rows) and "synthetic phantoms" in text
+        else:
+            assert imported == len(rows) == 55 and "imported" in text

@@ -18,7 +18,8 @@ Letters only (TeX control words cannot hold digits or punctuation), CamelCase, b
 - sensitivity: ``<Tissue><Region><Metric>Ratio`` (Chem/HPF), e.g.
   ``\\HeartIntercalatedDiscGapRatio``, and ``...RatioNoOutliers``.
 - effect sizes: ``<Tissue><Region><Metric>CliffsDelta`` and ``...CliffsDeltaLo`` / ``...Hi``.
-- counts: ``\\NCrops``, ``\\NCropsChemical``, ``\\NCropsHPF``, ``\\NUngroupedCrops``,
+- counts: ``\\NCrops``, ``\\NCropsChemical``, ``\\NCropsHPF``, ``\\NCropsSynthetic``,
+  ``\\NCropsImported``, ``\\NUngroupedCrops``,
   ``\\NMatchedRegionGroups``, ``\\NOutlierCandidates``, ``\\NSensitivityChanged``.
 - the H reading guide (SPEC 1.5): ``\\HGuideFlat`` ... ``\\HGuideSpike`` and the radii
   ``\\RGuideFlat`` ... (R = 1/|H|, nm).
@@ -372,9 +373,18 @@ def _effect_quantities(df: pd.DataFrame) -> list[Quantity]:
     return out
 
 
-def _count_quantities(per_crop: pd.DataFrame, tables: Mapping[str, pd.DataFrame]) -> list[Quantity]:
+def _count_quantities(per_crop: pd.DataFrame, tables: Mapping[str, pd.DataFrame],
+                      manifest: Mapping[str, Any] | None = None) -> list[Quantity]:
+    from sitegen.render.views import crop_provenance
+
     prep = per_crop["prep"].astype(str)
+    origin = crop_provenance(per_crop, manifest or {})
     rows = [
+        ("NCropsSynthetic", origin["synthetic"],
+         "crops whose rows this store computed from synthetic phantom crops", None),
+        ("NCropsImported", origin["imported"],
+         "per-crop rows the store holds without having computed them (e.g. the published table)",
+         None),
         ("NCrops", len(per_crop), "crops in the per-crop table", "per_crop"),
         ("NCropsChemical", int((prep == PREP_CHEMICAL).sum()), "Chemical crops", None),
         ("NCropsHPF", int((prep == PREP_HPF).sum()), "Rapid HPF crops", None),
@@ -427,7 +437,7 @@ def collect_quantities(store: Store, params: Params) -> tuple[Quantity, ...]:
     tables = {name: store.read_table(name) for name in QUANTITY_TABLES}
     per_crop = store.read_per_crop()
     quantities = [
-        *_count_quantities(per_crop, tables),
+        *_count_quantities(per_crop, tables, store.read_manifest()),
         *_summary_quantities("overall", tables["overall"], ""),
         *_summary_quantities("overall_no_outliers", tables["overall_no_outliers"], "NoOutliers"),
         *_summary_quantities("region_matched", tables["region_matched"], ""),

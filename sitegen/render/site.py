@@ -68,7 +68,8 @@ from sitegen.render.gallery import CropAssets, build_crop_assets
 from sitegen.render.mathml import restore_math, stash_math
 from sitegen.render.references import READING_GUIDE, REFERENCES
 from sitegen.render.urls import relative_url
-from sitegen.render.views import (CROP_STAT_COLUMNS, TABLE_KEYS, RowView, is_text_column,
+from sitegen.render.views import (CROP_STAT_COLUMNS, TABLE_KEYS, RowView, crop_provenance,
+                                  is_text_column,
                                   column_header, measured_span, measured_value,
                                   number_attrs, number_text, row_key, table_rows, table_view)
 from sitegen.stats import build_tables
@@ -368,6 +369,28 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         return stash.put(Markup('<span data-param="summary.{}" data-kind="{}">{}</span>').format(
             name, kind, fmt(getattr(summary_module, name), kind)))
 
+    def provenance_note() -> Markup:
+        # Where this build's per-crop numbers come from; the pages must never present phantoms
+        # as data, or the study's imported values as this pipeline's measurements.
+        origin = crop_provenance(data.per_crop, data.manifest)
+        parts = []
+        if origin["synthetic"]:
+            parts.append(Markup(
+                "<strong>{} of the {} crops of this build are synthetic phantoms</strong>, written in "
+                "the CellMap layout by the companion's generator to stand in for the bucket's crops; "
+                "their numbers demonstrate the pipeline and are not results of the study.").format(
+                fmt(origin["synthetic"], "count"), fmt(origin["rows"], "count")))
+        if origin["imported"]:
+            parts.append(Markup(
+                "<strong>The per-crop values of {} of the {} crops are imported</strong> (the study's "
+                "published per-crop table): this build did not measure them; it computed the tables, "
+                "figures and pages from them.").format(
+                fmt(origin["imported"], "count"), fmt(origin["rows"], "count")))
+        if not parts:
+            return Markup("")
+        return stash.block(Markup('<p class="provenance" data-provenance="{}">{}</p>').format(
+            ",".join(f"{k}={v}" for k, v in sorted(origin.items())), Markup(" ").join(parts)))
+
     def has_measured(*keys: str) -> bool:
         return all(measured_value(data.manifest, k) is not None for k in keys)
 
@@ -375,7 +398,8 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "value": value, "rows": lambda t: table_rows(data.per_crop if t == "per_crop" else data.tables[t], t, stash.put), "results_table": results_table,
         "figure": figure, "gallery": gallery, "reading_guide": reading_guide,
         "references": references, "cite": cite, "count": count, "measured": measured,
-        "has_measured": has_measured, "param": param, "stat_param": stat_param, "summary_param": summary_param, "tables_from_store": data.tables_from_store,
+        "has_measured": has_measured, "param": param, "stat_param": stat_param, "summary_param": summary_param,
+        "provenance_note": provenance_note, "tables_from_store": data.tables_from_store,
         "ungrouped": tuple(sorted(data.per_crop.loc[data.per_crop["region_group"] == "", "crop"])),
         "outlier_crops": tuple(ctx.outlier_crops), "n_figures": len(ctx.figures),
         "glb_budget": fmt(glb.FACE_BUDGET, "count"),

@@ -18,7 +18,7 @@ from markupsafe import Markup
 from sitegen.render.format import MISSING, fmt, kind_of
 from sitegen.schema import PER_CROP_COLUMNS, TABLE_COLUMNS, TABLE_KEYS
 
-__all__ = ["TABLE_KEYS", "SHOWN_COLUMNS", "CROP_STAT_COLUMNS",
+__all__ = ["TABLE_KEYS", "SHOWN_COLUMNS", "CROP_STAT_COLUMNS", "crop_provenance",
            "column_header", "is_text_column", "row_key", "number_attrs", "number_text", "RowView",
            "table_rows", "table_view", "FIGURES_PATH", "measured_value", "measured_span", "MISSING"]
 
@@ -170,4 +170,26 @@ def measured_span(manifest: Mapping[str, Any], key: str, kind: str) -> Markup:
         FIGURES_PATH[0], ".".join((*FIGURES_PATH[1:], key)), kind,
         fmt(measured_value(manifest, key), kind))
 
+
+def crop_provenance(per_crop: pd.DataFrame, manifest: Mapping[str, Any]) -> dict[str, int]:
+    """Where the per-crop rows of a store come from, counted for the pages that must say so.
+
+    ``computed``: rows this store's build analysed (their manifest entry has a fingerprint);
+    ``synthetic``: those of them whose source is a phantom recipe (the offline demo's stand-ins
+    for CellMap crops); ``imported``: rows the store holds without having computed them, such as
+    the published study's table. ``rows`` is their total.
+    """
+    entries = manifest.get("crops", {}) if isinstance(manifest, Mapping) else {}
+    computed = synthetic = 0
+    for crop in per_crop["crop"].astype(str) if "crop" in per_crop.columns else ():
+        entry = entries.get(crop)
+        if not isinstance(entry, Mapping) or not entry.get("fingerprint"):
+            continue
+        computed += 1
+        source = entry.get("source", {})
+        text = source.get("source", "") if isinstance(source, Mapping) else ""
+        synthetic += str(text).startswith("phantom:")
+    rows = int(len(per_crop))
+    return {"rows": rows, "computed": computed, "synthetic": synthetic,
+            "imported": rows - computed}
 

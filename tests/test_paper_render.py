@@ -12,7 +12,6 @@ import shutil
 import subprocess
 
 import pytest
-from pylatex.utils import escape_latex
 
 from paper_support import SPECIAL_ANATOMY, StoreValues, study_config, study_store
 from sitegen.render import paper
@@ -65,8 +64,9 @@ def test_table_cells_are_fmt_of_the_store_and_appear_in_order(rendered):
             assert len(row) == len(tex_row), (name, row, tex_row)
             for cell, tex in zip(row, tex_row):
                 if not cell.is_number:
-                    # Labels are LaTeX-escaped text; pylatex starts each row after "%" + newline.
-                    assert tex.removeprefix("%\n").strip() == escape_latex(cell.text), (name, tex)
+                    # A label cell's text is its LaTeX source; pylatex starts each row after "%"
+                    # and a newline.
+                    assert tex.removeprefix("%\n").strip() == cell.text, (name, tex)
                     continue
                 if cell.is_number:
                     expected = fmt(values.value(cell.table, "|".join(cell.key), cell.column,
@@ -210,3 +210,15 @@ def test_methods_compile_on_a_small_demo_store(tmp_path):
     _assert_clean_log(pdf)
     # Both crops are phantoms: the text says so, in bold, where it names the data.
     assert "Inthisbuild,2ofthe2cropsaresyntheticphantoms" in _pdf_words(pdf)
+
+
+def test_every_reference_of_the_methods_section_is_cited():
+    """A bibliography entry that the text never cites is a dangling reference in the manuscript."""
+    from paper_support import ROOT
+
+    tex = (ROOT / "paper" / "methods_membrane_topology.tex").read_text(encoding="utf-8")
+    keys = re.findall(r"\\bibitem\{([^}]+)\}", tex)
+    cited = {k.strip() for group in re.findall(r"\\cite\{([^}]+)\}", tex) for k in group.split(",")}
+    assert len(keys) >= 10
+    assert [k for k in keys if k not in cited] == []
+    assert sorted(cited - set(keys)) == []

@@ -483,7 +483,10 @@ def test_every_quoted_parameter_is_the_one_the_code_applies(kind, tmp_path_facto
             assert _text(el) == fmt(value, el.get("data-kind")), (page.name, name)
             seen.add(name)
     print(f"\n{kind}: {len(seen)} distinct parameters quoted")
-    assert {"working_voxel_nm", "stats.CONFIDENCE", "summary.GAP_CLIM_FLOOR_NM"} <= seen
+    assert {"working_voxel_nm", "stats.CONFIDENCE"} <= seen
+    # The gap colour rule is quoted where the store has the adaptive range (the demo's own
+    # analysis); the published table has none, and Methods then states the p10-p90 fallback.
+    assert ("summary.GAP_CLIM_FLOOR_NM" in seen) == (kind == "demo")
 
 
 @pytest.mark.parametrize("kind", ["demo", "study"])
@@ -507,3 +510,17 @@ def test_pages_say_where_the_per_crop_numbers_come_from(kind, tmp_path_factory):
             assert phantoms_n == len(rows) and "synthetic phantoms" in text
         else:
             assert imported == len(rows) == 55 and "imported" in text
+
+
+@pytest.mark.parametrize("kind", ["demo", "study"])
+def test_methods_describes_what_this_store_holds(kind, tmp_path_factory):
+    """The published table has neither the robust channel nor the adaptive gap range; Methods
+    says so for the study build and describes both for the demo's own analysis."""
+    built = built_site(kind, tmp_path_factory)
+    text = " ".join(_text(_parse(built.site / "methods.html")).split())
+    columns = set(built.store.read_per_crop().columns)
+    has_extras = {"abs_curvature_robust_p50_nm-1", "gap_clim_hi_nm"} <= columns
+    assert has_extras == (kind == "demo")
+    assert ("which has no robust columns" in text) == (not has_extras)
+    assert ("drawn from its 10th to its 90th percentile" in text) == (not has_extras)
+    assert ("th percentile of g, so that crops with tight contacts share one scale" in text) == has_extras

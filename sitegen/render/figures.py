@@ -26,7 +26,7 @@ import pandas as pd  # noqa: E402
 
 from sitegen.render.format import fmt, kind_of  # noqa: E402
 from sitegen.schema import PER_CROP_COLUMNS, SUMMARY_COLUMNS  # noqa: E402
-from sitegen.stats import PREP_CHEMICAL, PREP_HPF  # noqa: E402
+from sitegen.stats import CONFIDENCE, PREP_CHEMICAL, PREP_HPF  # noqa: E402
 
 __all__ = ["Figure", "render_figures", "PREP_COLOURS"]
 
@@ -115,13 +115,18 @@ def _delta_matrix(effects: pd.DataFrame, out_dir: Path) -> Figure:
     for _, row in effects.iterrows():
         i = groups.index((row["tissue"], row["region_group"]))
         j = metrics.index(row["metric"])
-        grid[i, j] = row["cliffs_delta"]
+        # With one crop on a side there is no spread to resample: the cell is drawn grey, not in
+        # a saturated colour that would look like a strong effect.
+        single = min(int(row["n_chem"]), int(row["n_hpf"])) < 2
+        if not single:
+            grid[i, j] = row["cliffs_delta"]
         interval = (f"[{fmt(row['ci95_lo'], 'delta')}, {fmt(row['ci95_hi'], 'delta')}]"
                     if np.isfinite(row["ci95_lo"]) and np.isfinite(row["ci95_hi"]) else "(n < 2)")
         text = f"{fmt(row['cliffs_delta'], 'delta')}\n{interval}"
         ax.text(j, i, text, ha="center", va="center", fontsize=7,
-                color="white" if abs(row["cliffs_delta"]) > 0.6 else "black")
-    image = ax.imshow(grid, cmap="RdBu_r", vmin=-1, vmax=1, aspect="auto")
+                color="white" if (not single and abs(row["cliffs_delta"]) > 0.6) else "black")
+    cmap = matplotlib.colormaps["RdBu_r"].with_extremes(bad="#d5d8dc")
+    image = ax.imshow(np.ma.masked_invalid(grid), cmap=cmap, vmin=-1, vmax=1, aspect="auto")
     ax.set_xticks(range(len(metrics)), [f"|{m}|" if m in ("H", "d") else m for m in metrics])
     if groups:
         ax.set_yticks(range(len(groups)), [f"{t}: {g}" for t, g in groups])
@@ -132,11 +137,14 @@ def _delta_matrix(effects: pd.DataFrame, out_dir: Path) -> Figure:
     fig.colorbar(image, ax=ax, label="Cliff's delta (warm = Chemical higher)", shrink=0.8)
     fig.tight_layout()
     svg, png = _save(fig, out_dir, "cliffs_delta")
+    level = fmt(CONFIDENCE, "percent")
     alt = (f"Heat map of Cliff's delta, Chemical against Rapid HPF, for {len(groups)} matched region "
            f"groups (rows) and {len(metrics)} metrics (columns); red means Chemical higher, blue "
-           "HPF higher; each cell states delta and its 95% interval.")
+           f"HPF higher, grey a group with a single crop on one side; each cell states delta and "
+           f"its {level} % interval.")
     return Figure("cliffs_delta", "Effect sizes: Cliff's delta, Chemical vs HPF", alt,
-                  "Each cell: delta and [95% interval]; the Results page has the same numbers.",
+                  f"Each cell: delta and [{level} % interval]; grey cells have a single crop on one "
+                  "side, so no interval. The Results page has the same numbers and the p-values.",
                   svg, png)
 
 
@@ -167,7 +175,7 @@ def _region_panel(matched: pd.DataFrame, out_dir: Path) -> Figure:
     alt = (f"Dot-and-whisker panels, one per metric ({', '.join(METRIC_LABELS[c] for c in SUMMARY_COLUMNS)}), "
            f"for {len(groups)} matched region groups: the median across crops (dot) and the "
            "interquartile range (whiskers), red Chemical and blue Rapid HPF.")
-    return Figure("region_matched", "Region-matched comparison across the metric suite", alt,
+    return Figure("region_matched", "Region-matched comparison of the membrane measures", alt,
                   "Medians across crops with [Q1, Q3]; only region groups holding both preparations.",
                   svg, png)
 

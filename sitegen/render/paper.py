@@ -55,6 +55,7 @@ TABLE_FILES = {
     "region_matched": "table-region-matched.tex",
     "outliers": "table-outliers.tex",
     "sensitivity": "table-sensitivity.tex",
+    "effect_sizes": "table-effect-sizes.tex",
 }
 WRAPPER = "wrapper.tex"
 #: The repository's paper/ folder (wrapper and methods section), next to the package.
@@ -190,6 +191,19 @@ def _sensitivity_columns() -> list[Column]:
     return cols
 
 
+def _effect_size_columns() -> list[Column]:
+    metric = {"H": "$|H|$", "d": "$|d|$", "g": "$g$"}
+    return [Column("tissue", False, lambda r: _label(r, "tissue")),
+            Column("region group", False, lambda r: _label(r, "region_group")),
+            Column("metric", False, lambda r: Cell(metric.get(str(r["metric"]),
+                                                              escape_latex(str(r["metric"]))))),
+            Column("$n$ Chem/HPF", False, _n_pair("")),
+            Column(r"$\delta$", True, lambda r: _number("effect_sizes", r, "cliffs_delta")),
+            Column("low", True, lambda r: _number("effect_sizes", r, "ci95_lo"), group="interval"),
+            Column("high", True, lambda r: _number("effect_sizes", r, "ci95_hi"), group="interval"),
+            Column("$p$", True, lambda r: _number("effect_sizes", r, "mann_whitney_p"))]
+
+
 def _layouts(per_crop: pd.DataFrame) -> dict[str, list[Column]]:
     return {
         "overall": _summary_columns("overall", (("tissue", "tissue"), ("prep", "prep"))),
@@ -198,6 +212,7 @@ def _layouts(per_crop: pd.DataFrame) -> dict[str, list[Column]]:
                                ("prep", "prep"))),
         "outliers": _outlier_columns(per_crop),
         "sensitivity": _sensitivity_columns(),
+        "effect_sizes": _effect_size_columns(),
     }
 
 
@@ -259,7 +274,10 @@ def _tabular(columns: Sequence[Column], rows: Sequence[Sequence[Cell]]) -> str:
     specs = []
     for j, col in enumerate(columns):
         if col.numeric:
-            specs.append(f"S[table-format={_table_format([r[j].text for r in rows])}]")
+            # Digits are not grouped (siunitx would print 0.002 63): the site prints 0.00263, and the
+            # two must read alike.
+            specs.append(f"S[table-format={_table_format([r[j].text for r in rows])},"
+                         "group-digits=none]")
         elif col.wrap:
             specs.append(r">{\raggedright\arraybackslash}p{3.2cm}")
         else:

@@ -391,6 +391,11 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         return stash.block(Markup('<p class="provenance" data-provenance="{}">{}</p>').format(
             ",".join(f"{k}={v}" for k, v in sorted(origin.items())), Markup(" ").join(parts)))
 
+    def has_column(*columns: str) -> bool:
+        # What this store's per-crop table holds: a render-only build of the published table
+        # lacks the extras (robust channel, adaptive gap range), and the text must follow.
+        return all(c in data.per_crop.columns for c in columns)
+
     def has_measured(*keys: str) -> bool:
         return all(measured_value(data.manifest, k) is not None for k in keys)
 
@@ -399,7 +404,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "figure": figure, "gallery": gallery, "reading_guide": reading_guide,
         "references": references, "cite": cite, "count": count, "measured": measured,
         "has_measured": has_measured, "param": param, "stat_param": stat_param, "summary_param": summary_param,
-        "provenance_note": provenance_note, "tables_from_store": data.tables_from_store,
+        "provenance_note": provenance_note, "has_column": has_column, "tables_from_store": data.tables_from_store,
         "ungrouped": tuple(sorted(data.per_crop.loc[data.per_crop["region_group"] == "", "crop"])),
         "outlier_crops": tuple(ctx.outlier_crops), "n_figures": len(ctx.figures),
         "glb_budget": fmt(glb.FACE_BUDGET, "count"),

@@ -1,9 +1,14 @@
-"""Derive content/crops_study.csv, the catalog of the study's 55 crops, from its published data.
+"""Derive content/crops_study.csv, the catalog of the study's 55 crops, and the geometry record of
+study/results/manifest.json, from its published data.
 
 Inputs (copied into the project with their provenance, reference/ecs-analysis/PROVENANCE.md):
 - results/membrane_topology_per_crop.csv: the 55 analysed crops with tissue, prep, region group
   and anatomy, as the published per-crop table has them;
-- dataset_crop_manifest.csv: which CellMap dataset each crop belongs to.
+- dataset_crop_manifest.csv: which CellMap dataset each crop belongs to;
+- docs/membranes/manifest_inspect.json: the study's inspection record of each crop (translation,
+  working-grid shape, cell ids, analysed cell), written into the study store's manifest as its
+  imported geometry, so that the offline study site's Neuroglancer links centre on each crop,
+  select its cells and highlight the one analysed.
 
 Each crop's source is its ground-truth group in the public CellMap bucket. Run from the repository
 root: ``python scripts/make_study_catalog.py``.
@@ -32,6 +37,18 @@ def main() -> None:
             writer.writerow([crop, dataset, row["tissue"], row["prep"], row["region_group"],
                              row["anatomy"], source])
     print(f"wrote {out} ({len(rows)} crops)")
+
+    import json
+
+    from sitegen.render.neuroglancer import IMPORTED_GEOMETRY, imported_geometry
+    from sitegen.store import Store
+
+    records = json.loads((REF / "docs" / "membranes" / "manifest_inspect.json").read_text("utf-8"))
+    store = Store(ROOT / "study" / "results")
+    store.update_manifest(key=IMPORTED_GEOMETRY, entry=imported_geometry(
+        records, provenance="reference/ecs-analysis/docs/membranes/manifest_inspect.json (the "
+                            "study's inspection manifest; see reference/ecs-analysis/PROVENANCE.md)"))
+    print(f"wrote {store.manifest_path} (imported geometry of {len(records)} crops)")
 
 
 if __name__ == "__main__":

@@ -16,7 +16,8 @@ from sitegen import phantoms
 from sitegen.catalog import load_catalog
 from sitegen.config import parse_config
 from sitegen.stats import build_tables
-from sitegen.store import Store, crop_entry
+from sitegen.render import neuroglancer as ng
+from sitegen.store import Store
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO_CATALOG = ROOT / "content" / "crops_demo.csv"
@@ -104,12 +105,9 @@ def make_study_store(root: Path, *, with_tables: bool = True, with_geometry: boo
         for name, table in build_tables(store.read_per_crop()).as_mapping().items():
             store.write_table(name, table)
     if with_geometry:
-        for item in json.loads(STUDY_INSPECT.read_text(encoding="utf-8")):
-            vox = float(item["voxel_nm"])
-            store.update_manifest(crop=item["crop"], entry=crop_entry(
-                source={"voxel_size_nm": [vox] * 3, "translation_nm": item["translation_nm"],
-                        "shape": item["crop_shape_vox"], "cell_ids": item["cell_ids"]},
-                params={}, code_version="published"))
+        # As the shipped study store holds it (scripts/make_study_catalog.py).
+        store.update_manifest(key=ng.IMPORTED_GEOMETRY, entry=ng.imported_geometry(
+            json.loads(STUDY_INSPECT.read_text(encoding="utf-8")), provenance="test"))
     return store
 
 

@@ -244,14 +244,17 @@ def _ng_links(site: Path) -> dict[str, str]:
 
 
 def test_study_neuroglancer_links_match_crop_metadata(study):
-    """Each study link parses, and its layers, sources, segments and position are the crop's
-    (read field by field against the store manifest and the catalog)."""
-    manifest = study.store.read_manifest()["crops"]
+    """Each study link parses, and its layers, sources, segments, highlighted cell and position
+    are the crop's, read field by field against the study's own inspection records (which the
+    store carries as imported geometry) and the catalog."""
+    records = {r["crop"]: r for r in json.loads(
+        (ROOT / "reference" / "ecs-analysis" / "docs" / "membranes" / "manifest_inspect.json")
+        .read_text(encoding="utf-8"))}
     links = _ng_links(study.site)
     assert set(links) == {e.crop for e in study.catalog}
     for entry in study.catalog:
         state = neuroglancer.parse_url(links[entry.crop])
-        src = manifest[entry.crop]["source"]
+        rec = records[entry.crop]
         assert [layer.name for layer in state.layers] == ["em", "ecs", "cells"]
         assert state.layers["em"].type == "image"
         assert [s.url for s in state.layers["em"].source] == [
@@ -259,13 +262,13 @@ def test_study_neuroglancer_links_match_crop_metadata(study):
         assert state.layers["ecs"].type == "segmentation"
         assert [s.url for s in state.layers["ecs"].source] == [f"zarr://{entry.source}/ecs"]
         assert [s.url for s in state.layers["cells"].source] == [f"zarr://{entry.source}/cell"]
-        assert sorted(int(s) for s in state.layers["cells"].segments) == sorted(src["cell_ids"])
-        # The published table does not say which cell the study analysed, so no cell is
-        # highlighted rather than a guessed one.
+        assert sorted(int(s) for s in state.layers["cells"].segments) == sorted(rec["cell_ids"])
+        # The published table has no cell_id; the inspection record names the analysed cell.
         assert "cell_id" not in study.store.read_per_crop().columns
-        assert dict(state.layers["cells"].segment_colors) == {}
-        vox = np.asarray(src["voxel_size_nm"], float)
-        centre = np.asarray(src["translation_nm"], float) - vox / 2 + np.asarray(src["shape"]) * vox / 2
+        assert dict(state.layers["cells"].segment_colors) == {int(rec["cell"]): ng.ANALYSED_COLOUR}
+        vox = np.full(3, float(rec["voxel_nm"]))
+        centre = (np.asarray(rec["translation_nm"], float) - vox / 2
+                  + np.asarray(rec["crop_shape_vox"]) * vox / 2)
         assert list(state.dimensions.names) == ["z", "y", "x"]
         assert np.allclose(state.dimensions.scales, 1e-9)
         assert np.allclose(state.position, centre)
@@ -524,3 +527,18 @@ def test_methods_describes_what_this_store_holds(kind, tmp_path_factory):
     assert ("which has no robust columns" in text) == (not has_extras)
     assert ("drawn from its 10th to its 90th percentile" in text) == (not has_extras)
     assert ("th percentile of g, so that crops with tight contacts share one scale" in text) == has_extras
+
+
+def test_the_shipped_study_store_carries_the_studys_geometry():
+    """study/results/manifest.json is scripts/make_study_catalog.py's output: the imported
+    geometry of all 55 crops, equal to what the study's inspection records give, and no crop
+    entry (the rows are imported, not computed, so a full build may never drop them)."""
+    import sitegen.render.neuroglancer as ngm
+
+    records = json.loads((ROOT / "reference" / "ecs-analysis" / "docs" / "membranes"
+                          / "manifest_inspect.json").read_text(encoding="utf-8"))
+    manifest = json.loads((ROOT / "study" / "results" / "manifest.json").read_text(encoding="utf-8"))
+    shipped = manifest["store"][ngm.IMPORTED_GEOMETRY]
+    assert shipped["crops"] == ngm.imported_geometry(records, provenance="")["crops"]
+    assert len(shipped["crops"]) == 55 and manifest.get("crops", {}) == {}
+    assert "manifest_inspect.json" in shipped["provenance"]

@@ -175,7 +175,8 @@ def _cell_meshes(store, crop: str, arrays: Mapping[str, np.ndarray], cell_id: in
 
 
 def build_crop_assets(*, store, entry, row: Mapping[str, Any], manifest_entry: Mapping[str, Any] | None,
-                      out_dir: Path, site_base_url: str, face_budget: int = glb.FACE_BUDGET) -> CropAssets:
+                      out_dir: Path, site_base_url: str, face_budget: int = glb.FACE_BUDGET,
+                      imported_cell: int | None = None) -> CropAssets:
     """Write one crop's GLBs, poster and Neuroglancer meshes under ``out_dir`` (the site root).
 
     Parameters
@@ -185,11 +186,13 @@ def build_crop_assets(*, store, entry, row: Mapping[str, Any], manifest_entry: M
     row : mapping
         The crop's per-crop row.
     manifest_entry : mapping or None
-        ``manifest["crops"][crop]`` (geometry for the Neuroglancer link).
+        ``manifest["crops"][crop]``, or the crop's imported geometry (for the Neuroglancer link).
     out_dir : Path
         The site root being written.
     site_base_url : str
         Absolute URL of the site root, for the precomputed mesh source of the link.
+    imported_cell : int, optional
+        The analysed cell as an imported record has it, for rows without a ``cell_id``.
     """
     crop = entry.crop
     ranges = {name: channel_range(row, name) for name in glb.CHANNELS}
@@ -234,6 +237,8 @@ def build_crop_assets(*, store, entry, row: Mapping[str, Any], manifest_entry: M
             channels[name] = ChannelAsset(name, style.label, style.cmap, lo, hi, lo_col, hi_col, widened)
     geometry = ng.crop_geometry(manifest_entry)
     analysed = _value(row, "cell_id")
+    if not math.isfinite(analysed) and imported_cell is not None:
+        analysed = float(imported_cell)  # the study's record of which cell it analysed
     link = ng.crop_link(dataset=entry.dataset, source=entry.source, geometry=geometry,
                         mesh_url=(site_base_url.rstrip("/") + "/" + mesh_folder) if mesh_folder else None,
                         mesh_ids=mesh_ids,

@@ -30,7 +30,11 @@ from its ``crop`` mapping (what ``sitegen build`` records), its ``source`` mappi
 itself: ``voxel_size_nm`` (z, y, x), ``translation_nm``
 (OME-NGFF: centre of voxel 0) or ``offset_nm`` (corner of voxel 0), ``shape`` (voxels, z, y, x)
 and ``cell_ids``. Without them the link has no position (Neuroglancer then centres on the data)
-and selects no segment; nothing is guessed.
+and selects no segment; nothing is guessed. A store whose rows were imported rather than computed
+(the published study's table) can carry the same facts as *imported geometry*, one store-level
+manifest entry (:data:`IMPORTED_GEOMETRY`, made by :func:`imported_geometry` from the study's own
+inspection manifest): the gallery falls back on it for crops the build did not record, and takes
+the analysed cell from it where the per-crop row has no ``cell_id``.
 
 Meshes are written in Neuroglancer's legacy precomputed mesh format: ``info`` =
 ``{"@type": "neuroglancer_legacy_mesh"}``, per segment a manifest ``<id>:0`` listing one fragment,
@@ -50,8 +54,12 @@ import numpy as np
 
 __all__ = [
     "NEUROGLANCER_APP", "BUCKET", "CropGeometry", "crop_geometry", "bucket_crop", "em_source",
-    "crop_link", "write_precomputed_meshes", "read_legacy_fragment",
+    "crop_link", "write_precomputed_meshes", "read_legacy_fragment", "IMPORTED_GEOMETRY",
+    "imported_geometry", "imported_geometry_of",
 ]
+
+#: Store-level manifest key of the geometry of imported crops (``manifest["store"][...]``).
+IMPORTED_GEOMETRY = "imported_geometry"
 
 NEUROGLANCER_APP = "https://neuroglancer-demo.appspot.com/"
 BUCKET = "janelia-cosem-datasets"
@@ -119,6 +127,36 @@ def crop_geometry(entry: Mapping[str, Any] | None) -> CropGeometry:
     shape = _triple(fields.get("shape"), int)
     cells = tuple(sorted(int(c) for c in fields.get("cell_ids", ()) if int(c) != 0))
     return CropGeometry(offset_nm=offset, voxel_size_nm=voxel, shape=shape, cell_ids=cells)
+
+
+def imported_geometry(records, *, provenance: str) -> dict[str, Any]:
+    """The store-level entry holding the geometry of crops whose rows were imported.
+
+    ``records`` are the study's inspection records (``docs/membranes/manifest_inspect.json``):
+    per crop ``voxel_nm`` (isotropic), ``translation_nm``, ``crop_shape_vox``, ``cell_ids`` and
+    ``cell`` (the analysed cell). Returns ``{"provenance": ..., "crops": {crop: entry}}`` with each
+    entry in the keys :func:`crop_geometry` reads, plus ``analysed_cell``.
+    """
+    crops = {}
+    for item in records:
+        vox = float(item["voxel_nm"])
+        crops[str(item["crop"])] = {
+            "voxel_size_nm": [vox] * 3,
+            "translation_nm": [float(t) for t in item["translation_nm"]],
+            "shape": [int(s) for s in item["crop_shape_vox"]],
+            "cell_ids": sorted(int(c) for c in item["cell_ids"]),
+            "analysed_cell": int(item["cell"]),
+        }
+    return {"provenance": provenance, "crops": crops}
+
+
+def imported_geometry_of(manifest: Mapping[str, Any], crop: str) -> Mapping[str, Any] | None:
+    """The imported geometry entry of ``crop`` in a store manifest, or None."""
+    store = manifest.get("store", {}) if isinstance(manifest, Mapping) else {}
+    entry = store.get(IMPORTED_GEOMETRY, {}) if isinstance(store, Mapping) else {}
+    crops = entry.get("crops", {}) if isinstance(entry, Mapping) else {}
+    found = crops.get(crop)
+    return found if isinstance(found, Mapping) else None
 
 
 def bucket_crop(source: str) -> str | None:

@@ -62,6 +62,7 @@ from markupsafe import Markup
 from sitegen.errors import StoreError
 from sitegen.render import figures as figs
 from sitegen.render import glb
+from sitegen.render import neuroglancer as ng_module
 from sitegen.render.format import fmt, kind_of
 from sitegen.render.stamp import write_stamp
 from sitegen.render.gallery import CropAssets, build_crop_assets
@@ -597,9 +598,14 @@ def _render_into(out: Path, config, store, data: SiteData, base_url: str, say) -
     written += [out / f.svg for f in figure_list] + [out / f.png for f in figure_list]
     assets: dict[str, CropAssets] = {}
     for entry in data.entries:
+        # A crop the build recorded has its own manifest entry; an imported row may have the
+        # study's recorded geometry instead (neuroglancer.imported_geometry).
+        recorded = data.manifest.get("crops", {}).get(entry.crop)
+        imported = ng_module.imported_geometry_of(data.manifest, entry.crop)
         a = build_crop_assets(store=store, entry=entry, row=data.row(entry.crop),
-                              manifest_entry=data.manifest.get("crops", {}).get(entry.crop),
-                              out_dir=out, site_base_url=base_url)
+                              manifest_entry=recorded if recorded is not None else imported,
+                              out_dir=out, site_base_url=base_url,
+                              imported_cell=(imported or {}).get("analysed_cell"))
         assets[entry.crop] = a
         written += list(a.files)
     n_meshed = sum(a.has_mesh for a in assets.values())

@@ -120,6 +120,11 @@ def test_methods_compile_on_the_study(rendered):
     words = _pdf_words(pdf)
     assert "Theper-cropvaluesof55cropsarethestudy'spublishedones,imported" in words.replace("’", "'")
     assert "syntheticphantoms" not in words
+    # Table numbers print as the site prints them: siunitx must not group digits (0.002 63).
+    text = subprocess.run(["pdftotext", "-layout", str(pdf), "-"], capture_output=True, text=True,
+                          check=True).stdout
+    assert re.search(r"\b0\.00\d{3}\b", text)
+    assert not re.search(r"\b\d\.\d{3} \d{1,3}\b", text)
 
 
 @needs_tex

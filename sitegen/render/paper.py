@@ -277,7 +277,7 @@ def _tabular(columns: Sequence[Column], rows: Sequence[Sequence[Cell]]) -> str:
             # Digits are not grouped (siunitx would print 0.002 63): the site prints 0.00263, and the
             # two must read alike.
             specs.append(f"S[table-format={_table_format([r[j].text for r in rows])},"
-                         "group-digits=none]")
+                         "group-digits=false]")
         elif col.wrap:
             specs.append(r">{\raggedright\arraybackslash}p{3.2cm}")
         else:

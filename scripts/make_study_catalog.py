@@ -50,6 +50,18 @@ def main() -> None:
                             "study's inspection manifest; see reference/ecs-analysis/PROVENANCE.md)"))
     print(f"wrote {store.manifest_path} (imported geometry of {len(records)} crops)")
 
+    # The study's published per-tissue tables, kept beside the recomputed ones so that the site
+    # can say row by row how they compare (sitegen.store.PUBLISHED_FILES).
+    import shutil
+
+    from sitegen.store import PUBLISHED_DIR, PUBLISHED_FILES
+
+    folder = store.root / PUBLISHED_DIR
+    folder.mkdir(exist_ok=True)
+    for file in PUBLISHED_FILES.values():
+        shutil.copyfile(REF / "results" / file, folder / file)
+        print(f"copied {file} into {folder}")
+
 
 if __name__ == "__main__":
     main()

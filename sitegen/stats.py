@@ -33,7 +33,7 @@ import zlib
 from dataclasses import dataclass
 from fractions import Fraction
 from itertools import combinations, combinations_with_replacement
-from typing import Iterable, Mapping
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -621,3 +621,33 @@ def build_tables(per_crop: pd.DataFrame) -> Tables:
         effect_sizes=effect_sizes(df),
         ungrouped_crops=ungrouped,
     )
+
+
+def differences_from_published(ours: pd.DataFrame, published: pd.DataFrame,
+                               keys: Sequence[str]) -> list[dict[str, Any]]:
+    """Rows of a recomputed table that differ from the published table of the same name.
+
+    Rows are matched on ``keys``. A row differs when it is in one table only, or when a numeric
+    column both tables have differs by more than float rounding (relative 1e-9). Each difference
+    is ``{"key": (...), "column": name or None, "ours": value, "published": value}``, with
+    column None for a row missing on one side (its value then says which side has it).
+    """
+    def index(frame):
+        return {tuple(str(r[k]) for k in keys): r for r in frame.to_dict("records")}
+
+    mine, theirs = index(ours), index(published)
+    columns = [c for c in ours.columns if c in published.columns and c not in keys
+               and pd.api.types.is_numeric_dtype(ours[c]) and pd.api.types.is_numeric_dtype(published[c])]
+    out: list[dict[str, Any]] = []
+    for key in sorted(set(mine) | set(theirs)):
+        if key not in theirs or key not in mine:
+            out.append({"key": key, "column": None, "ours": key in mine, "published": key in theirs})
+            continue
+        for column in columns:
+            a, b = float(mine[key][column]), float(theirs[key][column])
+            if math.isnan(a) and math.isnan(b):
+                continue
+            if not math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12):
+                out.append({"key": key, "column": column, "ours": a, "published": b})
+    return out
+

@@ -53,6 +53,14 @@ PER_CROP_FILE = "membrane_topology_per_crop.csv"
 TABLES_DIR = "tables"
 CROPS_DIR = "crops"
 MANIFEST_FILE = "manifest.json"
+#: Optional folder of a store with the aggregate tables a study published, under their published
+#: file names, kept to be compared with the tables recomputed here (never rendered as results).
+PUBLISHED_DIR = "published"
+#: Published file name of each store table that :meth:`Store.read_published` can compare.
+PUBLISHED_FILES = {
+    "overall": "membrane_topology_by_tissue.csv",
+    "overall_no_outliers": "membrane_topology_by_tissue_no_outliers.csv",
+}
 MESH_NAME = "mesh"
 MANIFEST_FORMAT = 1
 
@@ -476,6 +484,17 @@ class Store:
         missing = [c for c in docs if c not in raw.columns]
         if missing:
             raise StoreError(f"{path}: missing column {missing[0]!r} of table {name!r}")
+        return _parse_table(path, raw, docs)
+
+    def read_published(self, name: str) -> pd.DataFrame | None:
+        """The published version of table ``name`` (``published/<file>``), typed like
+        :meth:`read_table`, or None when the store holds none."""
+        file = PUBLISHED_FILES.get(name)
+        path = self.root / PUBLISHED_DIR / file if file else None
+        if path is None or not path.is_file():
+            return None
+        raw = _read_csv_text(path)
+        docs = {c: d for c, d in TABLE_COLUMNS.get(name, {}).items() if c in raw.columns}
         return _parse_table(path, raw, docs)
 
     def list_tables(self) -> list[str]:

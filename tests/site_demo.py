@@ -104,6 +104,13 @@ def make_study_store(root: Path, *, with_tables: bool = True, with_geometry: boo
     if with_tables:
         for name, table in build_tables(store.read_per_crop()).as_mapping().items():
             store.write_table(name, table)
+    # As the shipped study store holds them (scripts/make_study_catalog.py): the published
+    # per-tissue tables, to be compared with the recomputed ones.
+    from sitegen.store import PUBLISHED_DIR, PUBLISHED_FILES
+
+    (root / PUBLISHED_DIR).mkdir(exist_ok=True)
+    for file in PUBLISHED_FILES.values():
+        shutil.copyfile(STUDY_PER_CROP.parent / file, root / PUBLISHED_DIR / file)
     if with_geometry:
         # As the shipped study store holds it (scripts/make_study_catalog.py).
         store.update_manifest(key=ng.IMPORTED_GEOMETRY, entry=ng.imported_geometry(

@@ -542,3 +542,34 @@ def test_the_shipped_study_store_carries_the_studys_geometry():
     assert shipped["crops"] == ngm.imported_geometry(records, provenance="")["crops"]
     assert len(shipped["crops"]) == 55 and manifest.get("crops", {}) == {}
     assert "manifest_inspect.json" in shipped["provenance"]
+
+
+def test_study_results_say_how_they_compare_with_the_published_tables(study):
+    """The store keeps the study's published per-tissue tables; Results says, row by row, where
+    the recomputed table differs. Independently of the renderer: counting the published table's
+    n against the per-crop table finds exactly one stale row (Cortex / Rapid HPF, published 2,
+    per-crop 5), and every other row agrees."""
+    import pandas as pd
+
+    published = pd.read_csv(ROOT / "reference" / "ecs-analysis" / "results"
+                            / "membrane_topology_by_tissue.csv")
+    per_crop = study.store.read_per_crop()
+    stale = [(r.tissue, r.prep, r.n_crops, int(((per_crop["tissue"] == r.tissue)
+                                                 & (per_crop["prep"] == r.prep)).sum()))
+             for r in published.itertuples() if r.n_crops != ((per_crop["tissue"] == r.tissue)
+                                                              & (per_crop["prep"] == r.prep)).sum()]
+    assert stale == [("Cortex", "Rapid HPF", 2, 5)]
+    page = _parse(study.site / "results.html")
+    notes = {el.get("data-published-table"): " ".join(_text(el).split()) for el in page.iter()
+             if el.get("class") == "published-check"}
+    assert set(notes) == {"overall", "overall_no_outliers"}
+    for text in notes.values():
+        assert f"{fmt(len(published) - 1, 'count')} of the {fmt(len(published), 'count')} rows here agree" in text
+        assert ("Cortex / Rapid HPF differs: n = 5 here, 2 in the published table, while the "
+                "per-crop table holds 5 such crops") in text
+        assert text.count(" differs") == 1
+
+
+def test_demo_results_have_no_published_comparison(demo):
+    page = _parse(demo.site / "results.html")
+    assert not [el for el in page.iter() if el.get("class") == "published-check"]

@@ -532,3 +532,17 @@ def test_written_tables_equal_the_published_files_line_for_line(tables, tmp_path
             assert line in ours, line
     for line in ours - theirs:
         assert (fields(line)["tissue"], fields(line).get("prep")) == STALE_ROW, line
+
+
+def test_differences_from_published_rows_columns_and_rounding():
+    """A value off by float rounding agrees; a changed value and a row on one side only differ."""
+    ours = pd.DataFrame({"tissue": ["A", "B", "C"], "n_crops": [3, 5, 2],
+                         "gap_p50_nm_median": [10.0, 20.0, 30.0]})
+    published = pd.DataFrame({"tissue": ["A", "B", "D"], "n_crops": [3, 2, 1],
+                              "gap_p50_nm_median": [10.0 * (1 + 1e-12), 20.0, 40.0]})
+    diffs = stats.differences_from_published(ours, published, ("tissue",))
+    assert diffs == [
+        {"key": ("B",), "column": "n_crops", "ours": 5.0, "published": 2.0},
+        {"key": ("C",), "column": None, "ours": True, "published": False},
+        {"key": ("D",), "column": None, "ours": False, "published": True},
+    ]

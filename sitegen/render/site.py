@@ -49,7 +49,7 @@ import datetime as _dt
 import os
 import secrets
 import shutil
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
@@ -63,6 +63,7 @@ from sitegen.errors import StoreError
 from sitegen.render import figures as figs
 from sitegen.render import glb
 from sitegen.render import neuroglancer as ng_module
+from sitegen.store import PUBLISHED_FILES
 from sitegen.render.format import fmt, kind_of
 from sitegen.render.stamp import write_stamp
 from sitegen.render.gallery import CropAssets, build_crop_assets
@@ -115,6 +116,9 @@ class SiteData:
     catalog : sitegen.catalog.Catalog
     entries : tuple
         Catalog entries that have a per-crop row, in catalog order.
+    published : mapping of str to DataFrame
+        The published versions of tables the store keeps for comparison
+        (:meth:`sitegen.store.Store.read_published`), by table name.
     """
 
     per_crop: pd.DataFrame
@@ -123,6 +127,7 @@ class SiteData:
     manifest: Mapping[str, Any]
     catalog: Any
     entries: tuple
+    published: Mapping[str, pd.DataFrame] = field(default_factory=dict)
 
     def row(self, crop: str) -> dict[str, Any]:
         hit = self.per_crop[self.per_crop["crop"] == crop]
@@ -158,8 +163,10 @@ def gather(store, catalog) -> SiteData:
     else:
         tables = dict(build_tables(per_crop).as_mapping())
         from_store = False
+    published = {n: t for n in PUBLISHED_FILES if (t := store.read_published(n)) is not None}
     return SiteData(per_crop=per_crop, tables=tables, tables_from_store=from_store,
-                    manifest=store.read_manifest(), catalog=catalog, entries=entries)
+                    manifest=store.read_manifest(), catalog=catalog, entries=entries,
+                    published=published)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -397,6 +404,41 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         # lacks the extras (robust channel, adaptive gap range), and the text must follow.
         return all(c in data.per_crop.columns for c in columns)
 
+    def published_check(name: str) -> Markup:
+        # Where the store keeps a study's published version of a table, say how the recomputed
+        # one compares, row by row: a reader holding the paper's table must not be left to find a
+        # difference alone.
+        published = data.published.get(name)
+        if published is None:
+            return Markup("")
+        from sitegen import stats as stats_module
+
+        keys = TABLE_KEYS[name]
+        diffs = stats_module.differences_from_published(data.tables[name], published, keys)
+        rows = {d["key"] for d in diffs}
+        # Rows of this table that differ (in both with other values, or here only).
+        ours_differ = {d["key"] for d in diffs if d["column"] is not None or d["ours"]}
+        n = len(data.tables[name])
+        parts = [Markup("Compared with the study's published <code>{}</code> (kept in the store): "
+                        "{} of the {} rows here agree with it to float rounding.").format(
+            PUBLISHED_FILES[name], fmt(n - len(ours_differ), "count"), fmt(n, "count"))]
+        for key in sorted(rows):
+            label = " / ".join(key)
+            n_diff = next((d for d in diffs if d["key"] == key and d["column"] == "n_crops"), None)
+            if n_diff is not None:
+                parts.append(Markup("{} differs: n = {} here, {} in the published table, while the "
+                                    "per-crop table holds {} such crops; the row here is computed "
+                                    "from them.").format(
+                    label, fmt(n_diff["ours"], "count"), fmt(n_diff["published"], "count"),
+                    fmt(int((data.per_crop[list(keys)].astype(str).apply(tuple, axis=1)
+                             == key).sum()), "count")))
+            else:
+                columns = sorted({d["column"] for d in diffs if d["key"] == key and d["column"]})
+                parts.append(Markup("{} differs in {}.").format(
+                    label, ", ".join(columns) if columns else "its presence"))
+        return stash.block(Markup('<p class="published-check" data-published-table="{}">{}</p>').format(
+            name, Markup(" ").join(parts)))
+
     def has_measured(*keys: str) -> bool:
         return all(measured_value(data.manifest, k) is not None for k in keys)
 
@@ -405,7 +447,8 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "figure": figure, "gallery": gallery, "reading_guide": reading_guide,
         "references": references, "cite": cite, "count": count, "measured": measured,
         "has_measured": has_measured, "param": param, "stat_param": stat_param, "summary_param": summary_param,
-        "provenance_note": provenance_note, "has_column": has_column, "tables_from_store": data.tables_from_store,
+        "provenance_note": provenance_note, "has_column": has_column,
+        "published_check": published_check, "tables_from_store": data.tables_from_store,
         "ungrouped": tuple(sorted(data.per_crop.loc[data.per_crop["region_group"] == "", "crop"])),
         "outlier_crops": tuple(ctx.outlier_crops), "n_figures": len(ctx.figures),
         "glb_budget": fmt(glb.FACE_BUDGET, "count"),

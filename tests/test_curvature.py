@@ -59,18 +59,31 @@ def _physical(ph: phantoms.Phantom, local) -> np.ndarray:
     return np.asarray(local, float) + np.asarray(ph.offset_nm)
 
 
+def phantom(shape: str, size: float = 0.0, seed: int = 0) -> phantoms.Phantom:
+    """The binary 16 nm phantom of one analytic test shape (size: radius; unused for the torus
+    (300, 100) and the ellipsoid (400, 250, 150))."""
+    if shape == "torus":
+        return phantoms.make("torus", major_nm=300.0, minor_nm=100.0, voxel_nm=VOXEL_NM, seed=seed)
+    if shape == "ellipsoid":
+        return phantoms.make("ellipsoid", semi_axes_nm=(400.0, 250.0, 150.0), voxel_nm=VOXEL_NM,
+                             seed=seed)
+    if shape in ("sphere", "cylinder", "dimple"):
+        return phantoms.make(shape, radius_nm=size, voxel_nm=VOXEL_NM, seed=seed)
+    raise ValueError(shape)  # pragma: no cover - a typo in a parametrisation
+
+
 @functools.lru_cache(maxsize=None)
 def case(shape: str, size: float = 0.0, seed: int = 0) -> Case:
     """One analytic shape at 16 nm, meshed, with its references (cached: tests share meshes)."""
     if shape == "sphere":
-        ph = phantoms.make("sphere", radius_nm=size, voxel_nm=VOXEL_NM, seed=seed)
+        ph = phantom(shape, size, seed)
         v, f = _mesh(ph)
         keep = np.ones(len(v), bool)
         # A ball's blurred field is radially symmetric: the exact reference needs no grid.
         h_ref = np.full(keep.sum(), ss.radial_reference("sphere", size))
         h_ana = np.full(keep.sum(), 1.0 / size)
     elif shape == "cylinder":
-        ph = phantoms.make("cylinder", radius_nm=size, voxel_nm=VOXEL_NM, seed=seed)
+        ph = phantom(shape, size, seed)
         v, f = _mesh(ph)
         # The cylinder spans the crop in x; the pad closes it with caps whose blur reaches about
         # 3 sigma inward. Compare only vertices farther than that plus the robust support.
@@ -81,7 +94,7 @@ def case(shape: str, size: float = 0.0, seed: int = 0) -> Case:
         h_ref = np.full(keep.sum(), ss.radial_reference("cylinder", size))
         h_ana = np.full(keep.sum(), 1.0 / (2 * size))
     elif shape == "torus":
-        ph = phantoms.make("torus", major_nm=300.0, minor_nm=100.0, voxel_nm=VOXEL_NM, seed=seed)
+        ph = phantom(shape, size, seed)
         v, f = _mesh(ph)
         keep = np.ones(len(v), bool)
         c = _physical(ph, ph.truth["centre_nm"])
@@ -89,14 +102,14 @@ def case(shape: str, size: float = 0.0, seed: int = 0) -> Case:
         h_ana = ss.torus_h(v, c, 300.0, 100.0)
     elif shape == "ellipsoid":
         axes = (400.0, 250.0, 150.0)
-        ph = phantoms.make("ellipsoid", semi_axes_nm=axes, voxel_nm=VOXEL_NM, seed=seed)
+        ph = phantom(shape, size, seed)
         v, f = _mesh(ph)
         keep = np.ones(len(v), bool)
         c = _physical(ph, ph.truth["centre_nm"])
         h_ref = ss.grid_reference(ss.ellipsoid_sd(c, axes), v)
         h_ana = ss.ellipsoid_h(v, c, axes)
     elif shape == "dimple":
-        ph = phantoms.make("dimple", radius_nm=size, voxel_nm=VOXEL_NM, seed=seed)
+        ph = phantom(shape, size, seed)
         v, f = _mesh(ph)
         c = _physical(ph, ph.truth["centre_nm"])
         membrane_z = ph.offset_nm[0] + ph.truth["membrane_z_nm"]

@@ -21,32 +21,17 @@ import pytest
 from scipy import stats
 
 import smoothed_surface as ss
-from sitegen import phantoms
 from sitegen.analysis import curvature
-from test_curvature import case, rel_error
+from test_curvature import case, phantom, rel_error
 
 VOXEL_NM = 16.0
-
-
-def _phantom(shape: str, size: float, seed: int) -> phantoms.Phantom:
-    if shape == "sphere":
-        return phantoms.make("sphere", radius_nm=size, voxel_nm=VOXEL_NM, seed=seed)
-    if shape == "cylinder":
-        return phantoms.make("cylinder", radius_nm=size, voxel_nm=VOXEL_NM, seed=seed)
-    if shape == "torus":
-        return phantoms.make("torus", major_nm=300.0, minor_nm=100.0, voxel_nm=VOXEL_NM,
-                             seed=seed)
-    if shape == "ellipsoid":
-        return phantoms.make("ellipsoid", semi_axes_nm=(400.0, 250.0, 150.0),
-                             voxel_nm=VOXEL_NM, seed=seed)
-    raise ValueError(shape)  # pragma: no cover - a typo in a parametrisation
 
 
 @functools.lru_cache(maxsize=None)
 def surface_h(shape: str, size: float, seed: int) -> np.ndarray:
     """The meshed surface's own H at the compared vertices of ``case(shape, size, seed)``."""
     c = case(shape, size, seed)
-    ph = _phantom(shape, size, seed)
+    ph = phantom(shape, size, seed)
     h = ss.meshed_surface_reference(ph.cells == 1, VOXEL_NM, ph.offset_nm, c.vertices)
     return h[c.keep]
 

@@ -141,8 +141,6 @@ def test_methods_compile_with_measurement_figures(tmp_path):
 
 @needs_tex
 def test_catalog_specials_compile_and_print_as_written(tmp_path):
-    if shutil.which("pdftotext") is None:
-        pytest.fail("pdftotext missing: install Debian poppler-utils (scripts/test's apt list)")
     store = study_store(tmp_path / "results")
     candidate = store.read_table("outliers")["crop"].iloc[0]
 
@@ -155,11 +153,8 @@ def test_catalog_specials_compile_and_print_as_written(tmp_path):
     render_paper(config, store, config.path("paper"))
     pdf = compile_pdf(config.path("paper"))
     _assert_clean_log(pdf)
-    text = subprocess.run(["pdftotext", "-enc", "UTF-8", str(pdf), "-"], capture_output=True,
-                          text=True, check=True).stdout
     # The anatomy column wraps, so compare with all whitespace removed.
-    squeeze = re.compile(r"\s+")
-    assert squeeze.sub("", SPECIAL_ANATOMY) in squeeze.sub("", text)
+    assert re.sub(r"\s+", "", SPECIAL_ANATOMY) in _pdf_words(pdf)
 
 
 def test_compile_says_clearly_when_latexmk_is_missing(rendered, monkeypatch):

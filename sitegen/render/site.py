@@ -71,7 +71,7 @@ from sitegen.render.mathml import restore_math, stash_math
 from sitegen.render.references import READING_GUIDE, REFERENCES
 from sitegen.render.urls import relative_url
 from sitegen.render.views import (CROP_STAT_COLUMNS, TABLE_KEYS, RowView, crop_provenance,
-                                  is_text_column,
+                                  is_text_column, text_cell,
                                   column_header, measured_span, measured_value,
                                   number_attrs, number_text, row_key, table_rows, table_view)
 from sitegen.stats import build_tables
@@ -357,25 +357,27 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
     def measured(key: str, kind: str) -> Markup:
         return stash.put(measured_span(data.manifest, key, kind))
 
+    def quoted(label: str, value: Any, kind: str) -> Markup:
+        # A parameter or rule quoted in the text, tagged so a test can trace it to the code.
+        return stash.put(Markup('<span data-param="{}" data-kind="{}">{}</span>').format(
+            label, kind, fmt(value, kind)))
+
     def param(name: str, kind: str) -> Markup:
         # Analysis parameters come from the configuration, so the Methods text follows a change.
-        return stash.put(Markup('<span data-param="{}" data-kind="{}">{}</span>').format(
-            name, kind, fmt(getattr(ctx.config.analysis, name), kind)))
+        return quoted(name, getattr(ctx.config.analysis, name), kind)
 
     def stat_param(name: str, kind: str) -> Markup:
         # The across-crop rules (outlier thresholds, interval level) as sitegen.stats applies them.
         import sitegen.stats as stats_module
 
-        return stash.put(Markup('<span data-param="stats.{}" data-kind="{}">{}</span>').format(
-            name, kind, fmt(getattr(stats_module, name), kind)))
+        return quoted(f"stats.{name}", getattr(stats_module, name), kind)
 
     def summary_param(name: str, kind: str) -> Markup:
         # The per-crop summary's fixed rules (the gap colour range) as sitegen.analysis.summary
         # applies them.
         import sitegen.analysis.summary as summary_module
 
-        return stash.put(Markup('<span data-param="summary.{}" data-kind="{}">{}</span>').format(
-            name, kind, fmt(getattr(summary_module, name), kind)))
+        return quoted(f"summary.{name}", getattr(summary_module, name), kind)
 
     def provenance_note() -> Markup:
         # Where this build's per-crop numbers come from; the pages must never present phantoms
@@ -518,9 +520,7 @@ def _render_crop_page(ctx: _Context, entry, hist) -> str:
         if c in row:
             label, tip = column_header("per_crop", c)
             if is_text_column("per_crop", c):  # e.g. the native voxel 'z,y,x', the coarse flag
-                value = row[c]
-                text = ("yes" if value else "no") if isinstance(value, (bool, np.bool_)) else str(value)
-                stats.append({"label": label, "tip": tip, "attrs": None, "text": text})
+                stats.append({"label": label, "tip": tip, "attrs": None, "text": text_cell(row[c])})
                 continue
             stats.append({"label": label, "tip": tip, "attrs": number_attrs("per_crop", view.key, c),
                           "text": number_text(row[c], c)})

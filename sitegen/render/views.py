@@ -19,7 +19,7 @@ from sitegen.render.format import MISSING, fmt, kind_of
 from sitegen.schema import PER_CROP_COLUMNS, TABLE_COLUMNS, TABLE_KEYS
 
 __all__ = ["TABLE_KEYS", "SHOWN_COLUMNS", "CROP_STAT_COLUMNS", "crop_provenance",
-           "column_header", "is_text_column", "row_key", "number_attrs", "number_text", "RowView",
+           "column_header", "is_text_column", "text_cell", "row_key", "number_attrs", "number_text", "RowView",
            "table_rows", "table_view", "FIGURES_PATH", "measured_value", "measured_span", "MISSING"]
 
 
@@ -65,6 +65,11 @@ def is_text_column(table: str, column: str) -> bool:
     docs = PER_CROP_COLUMNS if table == "per_crop" else TABLE_COLUMNS.get(table, {})
     doc = docs.get(column)
     return doc is not None and doc.dtype in ("str", "bool")
+
+
+def text_cell(value: Any) -> str:
+    """The shown text of a text or flag column: yes / no for a flag, the value as written else."""
+    return ("yes" if value else "no") if isinstance(value, (bool, np.bool_)) else str(value)
 
 
 def column_header(table: str, column: str) -> tuple[str, str]:
@@ -140,9 +145,7 @@ def table_view(frame: pd.DataFrame, table: str) -> dict[str, Any]:
         cells = []
         for c in columns:
             if is_text_column(table, c):
-                value = record[c]
-                text = ("yes" if value else "no") if isinstance(value, (bool, np.bool_)) else str(value)
-                cells.append({"text": text, "attrs": None, "column": c})
+                cells.append({"text": text_cell(record[c]), "attrs": None, "column": c})
             else:
                 cells.append({"text": number_text(record[c], c),
                               "attrs": number_attrs(table, key, c), "column": c})

@@ -46,6 +46,7 @@ from .catalog import Catalog, CatalogEntry, load_catalog
 from .config import Config
 from .errors import SitegenError, StoreError
 from .io import Crop, open_crop
+from .store import SUITE_CROP_FILE
 
 __all__ = ["build", "locate", "read_crop", "analyze_entry", "crop_fingerprint", "code_version"]
 
@@ -138,7 +139,7 @@ def crop_fingerprint(entry: CatalogEntry, config: Config, version: str | None = 
     """A hash of everything a crop's stored results depend on."""
     text = json.dumps(
         {"source": source_identity(entry, config), "params": _params_dict(config),
-         "code": version or code_version()},
+         "suite": dataclasses.asdict(config.suite), "code": version or code_version()},
         sort_keys=True,
     )
     return hashlib.sha256(text.encode()).hexdigest()[:20]
@@ -159,17 +160,22 @@ class AnalysedCrop:
     meshes: dict[str, bytes]
     crop_meta: dict[str, Any]
     seconds: float
+    suite: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
 
 
 def analyze_entry(config: Config, catalog: Catalog, entry: CatalogEntry) -> AnalysedCrop:
     """Read and analyse one crop; everything the store needs, nothing written yet."""
     from .analysis import analyze_crop
+    from .analysis.suite import suite_rows
 
     start = time.perf_counter()
     crop = read_crop(config, catalog, entry)
     try:
         result = analyze_crop(crop.cells, crop.ecs, crop.voxel_size_nm, offset_nm=crop.offset_nm,
                               params=config.analysis)
+        suite_start = time.perf_counter()
+        suite = suite_rows(crop.cells, crop.ecs, crop.voxel_size_nm, params=config.suite)
+        suite_s = time.perf_counter() - suite_start
     except SitegenError as exc:
         raise type(exc)(f"{entry.crop}: {exc}") from None
     row: dict[str, Any] = {k: getattr(entry, k) for k in ROW_LABELS}
@@ -202,10 +208,11 @@ def analyze_entry(config: Config, catalog: Catalog, entry: CatalogEntry) -> Anal
         "ecs_classes_found": list(crop.metadata.get("ecs_classes", ())),
         "cell_id": int(result.cell_id),
         "cell_ids": [int(c) for c in np.unique(crop.cells) if c != 0],
-        "timings_s": {k: round(float(v), 4) for k, v in result.timings_s.items()},
+        "timings_s": {**{k: round(float(v), 4) for k, v in result.timings_s.items()},
+                      "suite": round(suite_s, 4)},
     }
     return AnalysedCrop(entry, row, arrays, neighbourhood, meshes, crop_meta,
-                        time.perf_counter() - start)
+                        time.perf_counter() - start, suite)
 
 
 #: Face budget of each neighbouring cell's mesh in the store (for Neuroglancer, not for measuring).
@@ -243,7 +250,8 @@ def _analyze_job(args: tuple[Config, Catalog, CatalogEntry]) -> AnalysedCrop | C
 def _is_fresh(store, entry: CatalogEntry, fingerprint: str, manifest: dict, rows: set[str]) -> bool:
     recorded = manifest.get("crops", {}).get(entry.crop, {})
     return (recorded.get("fingerprint") == fingerprint and entry.crop in rows
-            and store.crop_file(entry.crop, "mesh.npz").is_file())
+            and store.crop_file(entry.crop, "mesh.npz").is_file()
+            and store.crop_file(entry.crop, SUITE_CROP_FILE).is_file())
 
 
 def _record(store, config: Config, done: AnalysedCrop, fingerprint: str, version: str) -> None:
@@ -258,6 +266,7 @@ def _record(store, config: Config, done: AnalysedCrop, fingerprint: str, version
     store.write_arrays(crop, done.cells, name="cells")
     for name, data in done.meshes.items():
         store.write_bytes(crop, name, data)
+    store.write_crop_suite(crop, done.suite)
     store.upsert_per_crop(pd.DataFrame([done.row]))
     store.update_manifest(crop=crop, entry=crop_entry(
         source=source_identity(done.entry, config), params=_params_dict(config),
@@ -459,6 +468,47 @@ def aggregate(store) -> Any:
     return tables
 
 
+def aggregate_suite(store, per_crop: pd.DataFrame | None = None) -> dict[str, pd.DataFrame]:
+    """Collect the wider suite's per-crop rows and recompute its statistics; write ``suite/``.
+
+    A crop's rows come from its ``crops/<crop>/suite.json`` (computed by this store) or, for a
+    crop without one, from the rows already in ``suite/`` (imported, such as the study's
+    published tables). Only crops of the per-crop table are kept, under its labels (which
+    follow the catalog). Nothing is written when no crop has suite rows.
+    """
+    from .schema import SUITE_COLUMNS, SUITE_SCOPES
+    from .suite_stats import consilience, suite_stats
+
+    per_crop = store.read_per_crop() if per_crop is None else per_crop
+    labels = per_crop.set_index("crop")[["tissue", "prep", "region_group"]]
+    names = [n for n in SUITE_COLUMNS if n.split("_", 1)[0] in SUITE_SCOPES]
+    computed = {crop: store.read_crop_suite(crop) for crop in per_crop["crop"]}
+    tables: dict[str, pd.DataFrame] = {}
+    for name in names:
+        imported = store.read_suite(name)
+        imported = {} if imported is None else {r["crop"]: r for r in imported.to_dict("records")}
+        rows = []
+        for crop in per_crop["crop"]:
+            own = (computed.get(crop) or {}).get(name)
+            row = ({"crop": crop, **own} if own is not None
+                   else dict(imported[crop]) if crop in imported else None)
+            if row is None:
+                continue
+            row.update({k: labels.at[crop, k] for k in labels.columns})
+            rows.append(row)
+        if rows:
+            frame = pd.DataFrame(rows)
+            order = [c for c in SUITE_COLUMNS[name] if c in frame.columns]
+            tables[name] = frame[order + [c for c in frame.columns if c not in order]]
+    if not tables:
+        return {}
+    for scope in SUITE_SCOPES:
+        tables[f"stats_{scope}"] = suite_stats(tables, scope=scope)
+    tables["consilience"] = consilience(tables.get("native_voronoi_gap"), per_crop)
+    store.write_suite(tables)
+    return tables
+
+
 def render(config: Config, store, catalog: Catalog | None) -> None:
     """Render the site and the paper's generated files from the store alone."""
     from .render.paper import render_paper
@@ -497,6 +547,9 @@ def build(config: Config, *, render_only: bool = False, crops: Iterable[str] | N
         _log(f"store: {line}")
     tables = aggregate(store)
     _log(f"tables: {', '.join(tables.as_mapping())} ({tables.n_ungrouped} crops in no region group)")
+    suite = aggregate_suite(store)
+    if suite:
+        _log(f"wider suite: {len(suite)} tables in {store.root / 'suite'}")
     render(config, store, catalog)
     if failed:
         _log(f"{len(failed)} of {len(entries)} crops failed: {', '.join(o.crop for o in failed)}")

@@ -1,6 +1,6 @@
 """``sitegen.toml``: the project's configuration, validated once into frozen dataclasses.
 
-The file has four tables; every key is optional and its default lives on the schema below::
+The file has five tables; every key is optional and its default lives on the schema below::
 
     [paths]      # relative paths are relative to the folder holding the configuration file
     catalog = "content/crops_demo.csv"
@@ -15,6 +15,9 @@ The file has four tables; every key is optional and its default lives on the sch
 
     [analysis]   # every field of sitegen.analysis.params.Params, SPEC defaults
     working_voxel_nm = 16.0
+
+    [suite]      # every field of sitegen.analysis.suite.SuiteParams (SPEC section 2's wider suite)
+    matched_voxel_nm = 8.0
 
     [site]
     title = "..."
@@ -32,6 +35,7 @@ from pathlib import Path
 from typing import Any, get_args, get_origin, get_type_hints
 
 from .analysis.params import Params
+from .analysis.suite import SuiteParams
 from .errors import ConfigError
 
 __all__ = ["Config", "PathsConfig", "DataConfig", "SiteConfig", "load_config", "DEFAULT_CONFIG_NAME"]
@@ -101,6 +105,7 @@ class Config:
     data: DataConfig
     analysis: Params
     site: SiteConfig
+    suite: SuiteParams = field(default_factory=SuiteParams)
 
     def path(self, name: str) -> Path:
         """The absolute path of ``[paths] name``."""
@@ -118,7 +123,8 @@ class Config:
         return dataclasses.replace(self, paths=dataclasses.replace(self.paths, **given))
 
 
-_SECTIONS = {"paths": PathsConfig, "data": DataConfig, "analysis": Params, "site": SiteConfig}
+_SECTIONS = {"paths": PathsConfig, "data": DataConfig, "analysis": Params, "suite": SuiteParams,
+             "site": SiteConfig}
 
 
 def _describe(tp: Any) -> str:
@@ -133,7 +139,7 @@ def _describe(tp: Any) -> str:
     if tp is Path:
         return "a path (string)"
     if get_origin(tp) is tuple:
-        return "a list of strings"
+        return "a list of numbers" if get_args(tp)[0] is float else "a list of strings"
     return str(tp)
 
 
@@ -157,6 +163,10 @@ def _coerce(tp: Any, value: Any) -> Any:
     elif get_origin(tp) is tuple and get_args(tp)[0] is str:
         if isinstance(value, list) and all(isinstance(v, str) for v in value):
             return tuple(value)
+    elif get_origin(tp) is tuple and get_args(tp)[0] is float:
+        if isinstance(value, list) and value and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+            return tuple(float(v) for v in value)
     raise TypeError(f"expected {_describe(tp)}, got {value!r}")
 
 

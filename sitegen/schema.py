@@ -298,3 +298,162 @@ TABLE_KEYS: Mapping[str, tuple[str, ...]] = {
     "sensitivity": ("tissue", "region_group"),
     "effect_sizes": ("tissue", "region_group", "metric"),
 }
+
+
+# ---------------------------------------------------------------------------------------------
+# The wider metric suite (SPEC section 2): results/suite/
+
+_LABELS = {k: PER_CROP_COLUMNS[k] for k in ("crop", "tissue", "prep", "region_group")}
+_VOXEL = {"voxel_nm": _c("Voxel edge the metric was measured on (the largest edge on an "
+                         "anisotropic grid).", "nm")}
+_MATCHED = {
+    "native_voxel_nm": _c("The crop's native voxel edge (largest edge).", "nm"),
+    "analysis_voxel_nm": _c("The matched grid's voxel edge (largest edge): the common 8 nm, or "
+                            "the crop's own where it is coarser.", "nm"),
+    "coarse": _c("True when the crop is coarser than the matched voxel and was kept as it is.",
+                 "1", "bool"),
+}
+
+
+def _pcts(prefix: str, what: str, unit: str = "nm") -> dict[str, Column]:
+    return {f"{prefix}_p{q}": _c(f"{q}th percentile (numpy linear) of {what}.", unit)
+            for q in (10, 25, 50, 75, 90)}
+
+
+_SUITE_METRIC_COLUMNS: Mapping[str, Mapping[str, Column]] = {
+    "volume_fraction": {
+        "total_voxels": _c("Voxels of the crop.", "count", "int"),
+        "ecs_voxels": _c("ECS voxels (the configured ECS classes).", "count", "int"),
+        "cell_voxels": _c("Voxels labelled as a cell and not ECS. The study's own table counts "
+                          "every non-ECS voxel here.", "count", "int"),
+        "unlabelled_voxels": _c("Voxels that are neither ECS nor a cell.", "count", "int"),
+        "ecs_fraction": _c("ECS voxels / all voxels.", "1"),
+        "cell_fraction": _c("Cell voxels / all voxels.", "1"),
+        "ecs_volume_um3": _c("ECS volume.", "um^3"),
+        "cell_volume_um3": _c("Cell volume.", "um^3"),
+        "total_volume_um3": _c("Crop volume.", "um^3"),
+    },
+    "ecs_width": {
+        "n_ecs_voxels": _c("ECS voxels.", "count", "int"),
+        "n_narrow_voxels": _c("ECS voxels whose width w is below the narrow threshold (200 nm).",
+                              "count", "int"),
+        "narrow_fraction": _c("n_narrow_voxels / n_ecs_voxels.", "1"),
+        **_pcts("full_percentiles_nm", "the ECS width w over every ECS voxel (distance to the "
+                "nearest non-ECS voxel, a half-width)"),
+        **_pcts("narrow_percentiles_nm", "w over the narrow ECS voxels"),
+        "narrow_mean_nm": _c("Mean w over the narrow ECS voxels.", "nm"),
+        "narrow_std_nm": _c("Standard deviation (ddof 0) of w over the narrow ECS voxels.", "nm"),
+    },
+    "voronoi_gap": {
+        "n_boundary_faces": _c("Faces between two ECS voxels owned by different cells (each "
+                               "voxel owned by its nearest cell).", "count", "int"),
+        "gap_min_nm": _c("Smallest boundary-face gap w(v1) + s + w(v2); at least 3 voxels.", "nm"),
+        "gap_mean_nm": _c("Mean boundary-face gap.", "nm"),
+        "gap_std_nm": _c("Standard deviation (ddof 0) of the boundary-face gap.", "nm"),
+        **_pcts("percentiles_nm", "the boundary-face gap"),
+        **{f"contact_fractions_p{t}": _c(f"Share of boundary faces with a gap below {t} nm.", "1")
+           for t in (20, 40, 80, 160, 320)},
+    },
+    "sa_v": {
+        "n_cells_total": _c("Cells in the crop.", "count", "int"),
+        "n_cells_passing": _c("Cells of at least the minimum volume (2.56e6 nm^3).", "count", "int"),
+        "total_cell_volume_nm3": _c("Volume of the passing cells.", "nm^3"),
+        "total_ecs_facing_sa_nm2": _c("Voxel-face area of the passing cells against ECS.", "nm^2"),
+        "total_cell_cell_sa_nm2": _c("Voxel-face area of the passing cells against another cell "
+                                     "(each face counted for both cells).", "nm^2"),
+        "total_outer_sa_nm2": _c("Voxel-face area of the passing cells on the crop's faces.",
+                                 "nm^2"),
+        "cell_density_per_um3": _c("Passing cells per um^3 of crop.", "1/um^3"),
+        "sa_v_ecs_per_nm": _c("total_ecs_facing_sa_nm2 / total_cell_volume_nm3.", "1/nm"),
+    },
+    "topology": {
+        "fraction_convex": _c("Share of membrane vertices with H > 0 (the study's multi-cell "
+                              "mesh; imported, not computed here).", "1"),
+        "fraction_concave": _c("Share of membrane vertices with H < 0 (imported).", "1"),
+        "fraction_flat": _c("Share of membrane vertices the study counted as flat (imported).", "1"),
+        "curvature_std_per_nm": _c("Standard deviation of H over the membrane (imported).", "1/nm"),
+        "roughness_rms_nm_p30": _c("Area-weighted RMS deviation of the membrane from itself "
+                                   "smoothed at 30 nm (imported).", "nm"),
+        "roughness_rms_nm_p60": _c("The same, smoothed at 60 nm (imported).", "nm"),
+        "roughness_rms_nm_p120": _c("The same, smoothed at 120 nm (imported).", "nm"),
+        "protrusion_density_per_um2": _c("Local maxima above 10 nm of the deviation from a 200 nm "
+                                         "smoothed surface, per um^2 of ECS-facing membrane "
+                                         "(imported).", "1/um^2"),
+        "indentation_density_per_um2": _c("Local minima below -10 nm of the same deviation, per "
+                                          "um^2 (imported).", "1/um^2"),
+        "n_cells_considered": _c("Cells the study's mesh analysis looked at (imported).", "count",
+                                 "int"),
+        "n_cells_included": _c("Cells it kept (imported).", "count", "int"),
+        "protrusion_count": _c("Protrusions counted (imported).", "count", "int"),
+        "indentation_count": _c("Indentations counted (imported).", "count", "int"),
+    },
+}
+
+#: Scopes of the suite's per-crop tables: the crop's own voxel, and the common matched voxel.
+SUITE_SCOPES = ("native", "matched")
+
+_STATS_DOCS: Mapping[str, Column] = {
+    "metric": _c("The suite metric (its per-crop table).", "text", "str"),
+    "column": _c("The per-crop column compared.", "text", "str"),
+    "label": _c("Short label of the column.", "text", "str"),
+    "group_type": _c("'tissue' or 'region_group'.", "text", "str"),
+    "group_value": _c("The tissue or the region group.", "text", "str"),
+    "n_chem": _c("Chemical crops with a finite value.", "count", "int"),
+    "n_hpf": _c("Rapid HPF crops with a finite value.", "count", "int"),
+    "chem_median": _c("Median over the Chemical crops.", "column's"),
+    "chem_ci_lo": _c("Lower end of the exact 95% percentile-bootstrap interval of chem_median.",
+                     "column's"),
+    "chem_ci_hi": _c("Upper end of that interval.", "column's"),
+    "hpf_median": _c("Median over the Rapid HPF crops.", "column's"),
+    "hpf_ci_lo": _c("Lower end of the exact 95% bootstrap interval of hpf_median.", "column's"),
+    "hpf_ci_hi": _c("Upper end of that interval.", "column's"),
+    "diff_median": _c("chem_median - hpf_median.", "column's"),
+    "diff_ci_lo": _c("Lower end of the exact 95% bootstrap interval of the difference (the two "
+                     "preps resampled independently).", "column's"),
+    "diff_ci_hi": _c("Upper end of that interval.", "column's"),
+    "mw_u": _c("Mann-Whitney U of the Chemical crops: pairs where Chemical is higher, ties 1/2.",
+               "1"),
+    "mw_p": _c("Two-sided exact permutation p-value of the Mann-Whitney test (ties handled "
+               "exactly). The study's table gives scipy's default here (a normal approximation "
+               "when there are ties or 8 or more crops).", "1"),
+    "cliff_delta": _c("Cliff's delta 2U/(n_chem n_hpf) - 1; > 0: Chemical higher.", "1"),
+    "direction": _c("'approx' when |delta| < 0.147, else 'Chem>HPF' or 'HPF>Chem'.", "text", "str"),
+    "ci_method": _c("How the intervals were obtained ('exact bootstrap').", "text", "str"),
+    "p_method": _c("How the p-value was obtained ('exact').", "text", "str"),
+}
+
+_CONSILIENCE_DOCS: Mapping[str, Column] = {
+    "tissue": PER_CROP_COLUMNS["tissue"],
+    "region_group": _c("Region group holding both preps.", "text", "str"),
+    "n_chem": _c("Chemical crops of the group.", "count", "int"),
+    "n_hpf": _c("Rapid HPF crops of the group.", "count", "int"),
+    "m5_chem_nm": _c("Median over the Chemical crops of the per-crop median Voronoi gap "
+                     "(Metric 5, native percentiles_nm_p50).", "nm"),
+    "m5_hpf_nm": _c("The same over the Rapid HPF crops.", "nm"),
+    "m8_chem_nm": _c("Median over the Chemical crops of the per-crop median contact gap g "
+                     "(Metric 8, gap_p50_nm).", "nm"),
+    "m8_hpf_nm": _c("The same over the Rapid HPF crops.", "nm"),
+    "m5_over_m8_chem": _c("m5_chem_nm / m8_chem_nm.", "1"),
+    "m5_over_m8_hpf": _c("m5_hpf_nm / m8_hpf_nm.", "1"),
+    "m5_delta": _c("Cliff's delta, Chemical vs HPF, of Metric 5.", "1"),
+    "m8_delta": _c("Cliff's delta, Chemical vs HPF, of Metric 8.", "1"),
+    "agree": _c("Whether the two deltas give the same direction ('approx' below 0.147 in "
+                "absolute value, else the sign).", "1", "bool"),
+}
+
+
+def _suite_docs() -> dict[str, Mapping[str, Column]]:
+    out: dict[str, Mapping[str, Column]] = {}
+    for scope in SUITE_SCOPES:
+        for metric, columns in _SUITE_METRIC_COLUMNS.items():
+            extra = _MATCHED if scope == "matched" else {}
+            out[f"{scope}_{metric}"] = {**_LABELS, **_VOXEL, **columns, **extra}
+        out[f"stats_{scope}"] = _STATS_DOCS
+    out["consilience"] = _CONSILIENCE_DOCS
+    return out
+
+
+#: Columns of every table under results/suite/ (per-crop metric tables in the study's schema,
+#: their statistics, and the consilience table). The study's own files carry a few more
+#: columns (e.g. ``ecs_bm_voxels``), read by inference.
+SUITE_COLUMNS: Mapping[str, Mapping[str, Column]] = _suite_docs()

@@ -32,7 +32,7 @@ import math
 import zlib
 from dataclasses import dataclass
 from fractions import Fraction
-from itertools import combinations, combinations_with_replacement
+from itertools import combinations_with_replacement
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
@@ -474,42 +474,58 @@ def cliffs_delta_interval(x: Iterable[float], y: Iterable[float], *,
     return float(lo), float(hi), f"bootstrap B={BOOTSTRAP_B} seed={seed}"
 
 
+def _labelling_counts(r: np.ndarray, k: int) -> tuple[np.ndarray, int]:
+    """How many k-subsets of the scores ``r`` (integers) have each sum, exactly.
+
+    A subset-sum count, item by item: after item i, ``count[j, s]`` is the number of j-subsets of
+    the first i items with sum ``s - offset``. Python integers (object arrays), so the counts
+    are exact however large C(n, k) is. Returns (count of each sum, offset).
+    """
+    offset = int(np.abs(r).sum())
+    count = np.zeros((k + 1, 2 * offset + 1), dtype=object)
+    count[:] = 0
+    count[0, offset] = 1
+    for score in (int(v) for v in r):
+        # Descending j, so each item is used at most once.
+        for j in range(k, 0, -1):
+            if score >= 0:
+                count[j, score:] = count[j, score:] + count[j - 1, :count.shape[1] - score]
+            else:
+                count[j, :score] = count[j, :score] + count[j - 1, -score:]
+    return count[k], offset
+
+
 def mann_whitney_p(x: Iterable[float], y: Iterable[float], *, label: str = "") -> tuple[float, str]:
-    """Two-sided permutation p-value of the Mann-Whitney test, exact where enumeration is cheap.
+    """Two-sided permutation p-value of the Mann-Whitney test, exact for any sample sizes.
 
     The statistic is |Cliff's delta| (equivalently |U - n_x n_y / 2|); the p-value is the share of
     the C(n_x + n_y, n_x) relabellings of the pooled values whose statistic reaches the observed one,
-    which handles ties exactly. It complements the bootstrap interval, which collapses to a point
-    when two small groups do not overlap (every resample is then separated too): two crops per prep
-    that do not overlap give delta = 1 with interval [1, 1], but p = 1/3.
+    which handles ties exactly. The relabellings are counted, not listed: n_x n_y delta of a
+    labelling is the sum of integer scores r_i = sum_j sign(z_i - z_j) over the values labelled x,
+    so a subset-sum count gives how many labellings reach each value (:func:`_labelling_counts`).
+    It complements the bootstrap interval, which collapses to a point when two small groups do
+    not overlap (every resample is then separated too): two crops per prep that do not overlap
+    give delta = 1 with interval [1, 1], but p = 1/3. ``label`` is accepted for symmetry with the
+    interval functions; the p-value needs no seed.
 
     Returns
     -------
     p : float
         NaN when either sample has no finite value.
     method : str
-        'exact' (complete enumeration, up to :data:`EXACT_BOOTSTRAP_MAX_PAIRS` relabellings) or
-        'permutation B=<B> seed=<seed>' (Monte Carlo, p = (hits + 1) / (B + 1)).
+        'exact', or 'none (empty group)'.
     """
     a, b = _finite_sorted(x), _finite_sorted(y)
     n1, n2 = a.size, b.size
     if n1 == 0 or n2 == 0:
         return math.nan, "none (empty group)"
     z = np.concatenate([a, b])
-    # With S the antisymmetric sign matrix of the pooled values, n_x n_y delta of a labelling e is
-    # e^T S (1 - e) = sum over the x-labelled values of r_i = sum_j sign(z_i - z_j).
     r = np.sign(z[:, None] - z[None, :]).astype(np.int64).sum(axis=1)
     observed = abs(int(r[:n1].sum()))
-    n_total = math.comb(n1 + n2, n1)
-    if n_total <= EXACT_BOOTSTRAP_MAX_PAIRS:
-        idx = np.array(list(combinations(range(n1 + n2), n1)), dtype=np.int64)
-        stat = np.abs(r[idx].sum(axis=1))
-        return float(np.count_nonzero(stat >= observed)) / float(n_total), "exact"
-    seed = _seed("mann-whitney|" + label)
-    rng = np.random.default_rng(seed)
-    perms = rng.permuted(np.tile(np.arange(n1 + n2), (BOOTSTRAP_B, 1)), axis=1)[:, :n1]
-    hits = np.count_nonzero(np.abs(r[perms].sum(axis=1)) >= observed)
-    return (hits + 1) / (BOOTSTRAP_B + 1), f"permutation B={BOOTSTRAP_B} seed={seed}"
+    counts, offset = _labelling_counts(r, n1)
+    sums = np.arange(counts.size) - offset
+    hits = sum(counts[np.abs(sums) >= observed])
+    return float(Fraction(int(hits), math.comb(n1 + n2, n1))), "exact"
 
 
 def effect_sizes(per_crop: pd.DataFrame) -> pd.DataFrame:

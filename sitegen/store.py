@@ -7,6 +7,9 @@ Layout (every column is documented in :mod:`sitegen.schema`)::
       tables/<name>.csv                aggregate tables (sitegen.stats), raw unrounded values
       crops/<crop>/mesh.npz            per-vertex / per-face arrays of one crop
       crops/<crop>/<name>              other per-crop files, e.g. curvature.glb
+      crops/<crop>/suite.json          the crop's wider-suite rows (native and matched)
+      suite/<scope>_<metric>.csv       the wider suite per crop, in the study's file names
+      suite/stats_<scope>.csv          its Chemical-vs-HPF statistics; suite/consilience.csv
       manifest.json                    what was computed from what, and when
 
 A folder holding only a per-crop CSV in the published schema is a valid store: a render-only build
@@ -47,10 +50,13 @@ import numpy as np
 import pandas as pd
 
 from sitegen.errors import StoreError
-from sitegen.schema import PER_CROP_COLUMNS, PUBLISHED_PER_CROP_COLUMNS, TABLE_COLUMNS
+from sitegen.schema import (PER_CROP_COLUMNS, PUBLISHED_PER_CROP_COLUMNS, SUITE_COLUMNS,
+                            TABLE_COLUMNS)
 
 PER_CROP_FILE = "membrane_topology_per_crop.csv"
 TABLES_DIR = "tables"
+SUITE_DIR = "suite"
+SUITE_CROP_FILE = "suite.json"
 CROPS_DIR = "crops"
 MANIFEST_FILE = "manifest.json"
 #: Optional folder of a store with the aggregate tables a study published, under their published
@@ -60,6 +66,7 @@ PUBLISHED_DIR = "published"
 PUBLISHED_FILES = {
     "overall": "membrane_topology_by_tissue.csv",
     "overall_no_outliers": "membrane_topology_by_tissue_no_outliers.csv",
+    "stats_native": "stats_native.csv",
 }
 MESH_NAME = "mesh"
 MANIFEST_FORMAT = 1
@@ -443,24 +450,34 @@ class Store:
         list of Path
             The table files, in the order given.
         """
+        return self._write_set(TABLES_DIR, tables, TABLE_COLUMNS)
+
+    def write_suite(self, tables: Mapping[str, pd.DataFrame]) -> list[Path]:
+        """Replace the whole set of ``suite/`` tables at once, as :meth:`write_tables` does."""
+        return self._write_set(SUITE_DIR, tables, SUITE_COLUMNS)
+
+    def _write_set(self, folder_name: str, tables: Mapping[str, pd.DataFrame],
+                   docs: Mapping[str, Mapping[str, Any]]) -> list[Path]:
         self.root.mkdir(parents=True, exist_ok=True)
-        folder = self.root / TABLES_DIR
-        staging = Path(tempfile.mkdtemp(prefix=f".{TABLES_DIR}.", suffix=_TEMP_SUFFIX, dir=self.root))
+        folder = self.root / folder_name
+        staging = Path(tempfile.mkdtemp(prefix=f".{folder_name}.", suffix=_TEMP_SUFFIX,
+                                        dir=self.root))
         try:
             written = []
             for name, table in tables.items():
                 path = staging / f"{validate_name(name, what='table name')}.csv"
-                _check_unique_columns(self.table_path(name), table)
-                typed = _typed_for_csv(self.table_path(name), table, TABLE_COLUMNS.get(name, {}))
+                target = folder / path.name
+                _check_unique_columns(target, table)
+                typed = _typed_for_csv(target, table, docs.get(name, {}))
                 with atomic_writer(path, mode="w") as handle:
                     handle.write(_format_csv(typed))
-                written.append(folder / path.name)
+                written.append(target)
             os.chmod(staging, 0o777 & ~_UMASK)
             retired = None
             if folder.exists():
-                retired = Path(tempfile.mkdtemp(prefix=f".{TABLES_DIR}.old.", suffix=_TEMP_SUFFIX,
+                retired = Path(tempfile.mkdtemp(prefix=f".{folder_name}.old.", suffix=_TEMP_SUFFIX,
                                                 dir=self.root))
-                os.replace(folder, retired / TABLES_DIR)
+                os.replace(folder, retired / folder_name)
             os.replace(staging, folder)
             _fsync_dir(self.root)
         except BaseException:
@@ -494,7 +511,8 @@ class Store:
         if path is None or not path.is_file():
             return None
         raw = _read_csv_text(path)
-        docs = {c: d for c, d in TABLE_COLUMNS.get(name, {}).items() if c in raw.columns}
+        known = TABLE_COLUMNS.get(name) or SUITE_COLUMNS.get(name, {})
+        docs = {c: d for c, d in known.items() if c in raw.columns}
         return _parse_table(path, raw, docs)
 
     def list_tables(self) -> list[str]:
@@ -503,6 +521,52 @@ class Store:
         if not folder.is_dir():
             return []
         return sorted(p.stem for p in folder.glob("*.csv") if not p.name.startswith("."))
+
+    def list_suite(self) -> list[str]:
+        """Names of the ``suite/`` tables present, sorted."""
+        folder = self.root / SUITE_DIR
+        if not folder.is_dir():
+            return []
+        return sorted(p.stem for p in folder.glob("*.csv") if not p.name.startswith("."))
+
+    def read_suite(self, name: str) -> pd.DataFrame | None:
+        """``suite/<name>.csv`` typed by :data:`sitegen.schema.SUITE_COLUMNS` (columns the file
+        lacks are simply absent: the study's topology tables hold only its own), or None."""
+        path = self.root / SUITE_DIR / f"{validate_name(name, what='table name')}.csv"
+        if not path.is_file():
+            return None
+        raw = _read_csv_text(path)
+        docs = {c: d for c, d in SUITE_COLUMNS.get(name, {}).items() if c in raw.columns}
+        return _parse_table(path, raw, docs)
+
+    def write_crop_suite(self, crop: str, rows: Mapping[str, Mapping[str, Any]]) -> Path:
+        """Write a crop's suite rows (``<scope>_<metric>`` -> columns) to ``crops/<crop>/suite.json``."""
+        def plain(value: Any) -> Any:
+            if isinstance(value, (np.bool_, bool)):
+                return bool(value)
+            if isinstance(value, (np.integer,)):
+                return int(value)
+            if isinstance(value, (float, np.floating)):
+                v = float(value)
+                return v if math.isfinite(v) else None
+            return value
+
+        data = {k: {c: plain(v) for c, v in row.items()} for k, row in rows.items()}
+        text = json.dumps(data, indent=1, sort_keys=True, allow_nan=False)
+        return self.write_bytes(crop, SUITE_CROP_FILE, text.encode("utf-8"))
+
+    def read_crop_suite(self, crop: str) -> dict[str, dict[str, Any]] | None:
+        """A crop's suite rows (None for a missing value), or None when it has none."""
+        path = self.crop_file(crop, SUITE_CROP_FILE)
+        if not path.is_file():
+            return None
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise StoreError(f"{path}: not readable JSON ({exc})") from None
+        if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
+            raise StoreError(f"{path}: expected an object of tables, each an object of columns")
+        return data
 
     # -- per-crop arrays and files -------------------------------------------------------------
 

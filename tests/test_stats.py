@@ -546,3 +546,34 @@ def test_differences_from_published_rows_columns_and_rounding():
         {"key": ("C",), "column": None, "ours": True, "published": False},
         {"key": ("D",), "column": None, "ours": False, "published": True},
     ]
+
+
+@pytest.mark.parametrize("n1, n2", [(3, 4), (7, 8), (6, 6)])
+def test_mann_whitney_p_with_ties_equals_brute_force_relabelling(n1, n2):
+    # Independent: list every relabelling of the pooled values and compare |delta| directly.
+    from itertools import combinations
+
+    rng = np.random.default_rng(n1 * 100 + n2)
+    x = rng.integers(0, 4, size=n1).astype(float)    # few distinct values: many ties
+    y = rng.integers(1, 5, size=n2).astype(float)
+    pooled = np.concatenate([x, y])
+    observed = abs(stats.cliffs_delta(x, y))
+    hits = total = 0
+    for chosen in combinations(range(n1 + n2), n1):
+        mask = np.zeros(n1 + n2, bool)
+        mask[list(chosen)] = True
+        total += 1
+        hits += abs(stats.cliffs_delta(pooled[mask], pooled[~mask])) >= observed - 1e-12
+    p, method = stats.mann_whitney_p(x, y)
+    assert method == "exact"
+    assert p == pytest.approx(hits / total, rel=1e-12)
+
+
+def test_mann_whitney_p_is_exact_for_large_groups():
+    # C(60, 30) ~ 1.2e17 relabellings are counted, not listed; without ties it equals scipy's
+    # exact distribution.
+    rng = np.random.default_rng(5)
+    x, y = rng.normal(size=30), rng.normal(0.5, size=30)
+    p, method = stats.mann_whitney_p(x, y)
+    assert method == "exact"
+    assert p == pytest.approx(scipy.stats.mannwhitneyu(x, y, method="exact").pvalue, rel=1e-9)

@@ -1,0 +1,395 @@
+"""The wider metric suite the study compares Metric 8 with (SPEC section 2), one row per crop.
+
+Voxel metrics of the whole crop, each computed at the crop's *native* voxel size and
+*resolution-matched* (every crop brought to one common voxel, :attr:`SuiteParams.matched_voxel_nm`,
+8 nm in the study, so that a difference between crops is not a voxel-size effect). The column
+names are the study's (``reference/ecs-analysis/results/native_*.csv``), so a published table is a
+valid store table and the project's own rows can be set beside it.
+
+Volume fraction (``volume_fraction``)
+    ECS voxels / all voxels, and the cell fraction: voxels labelled as a cell (and not ECS) / all
+    voxels. Voxels that are neither are counted apart (``unlabelled_voxels``); in the study's own
+    table cell + ECS = all for 54 of its 55 crops.
+
+ECS width (``ecs_width``)
+    w(v), for every ECS voxel v: the Euclidean distance (nm, voxel centre to voxel centre) to the
+    nearest voxel that is not ECS, exact (Maurer et al. 2003, the ``edt`` package). An ECS voxel
+    beside a membrane has w = one voxel edge, so w is a half-width rounded up to the grid. Crop
+    faces are not walls: the distance runs to the nearest non-ECS voxel *inside* the crop, and
+    what lies beyond a face is unknown, so near a face w can only overestimate (a wall just
+    outside is unseen); nothing is clipped. Percentiles p10/p25/p50/p75/p90 over every ECS voxel
+    and over the "narrow" ones (w < :attr:`SuiteParams.narrow_width_nm`, 200 nm), the narrow ones'
+    mean and standard deviation (population, ddof = 0), and the narrow fraction. A crop that is
+    ECS throughout has no w (NaN).
+
+Voronoi gap, "Metric 5" (``voronoi_gap``)
+    Every voxel is given the id of its nearest cell voxel (Euclidean, scipy's exact feature
+    transform; ties go to the voxel scipy's transform returns). Every pair of face-adjacent ECS
+    voxels owned by different cells is a *boundary face*, with gap = w(v1) + s + w(v2), s the
+    voxel edge across the face. Two flat membranes with n ECS voxels between them read (n + 1) s:
+    the distance between the two cells' voxel centres, one voxel more than the n s of ECS, so the
+    figure is an upper bound, and since a boundary face needs two ECS voxels its floor is 3 s
+    (24 nm at 8 nm). Per crop: the faces' min, mean, SD (ddof = 0), percentiles, and the fraction
+    of faces with gap strictly below each of :attr:`SuiteParams.contact_thresholds_nm`
+    (20, 40, 80, 160 and 320 nm; column ``contact_fractions_p<T>``).
+
+Surface to volume (``sa_v``)
+    For every cell, its volume (voxels x voxel volume) and its membrane area counted in voxel
+    faces (6-neighbourhood, each face its own area on an anisotropic grid): faces against an ECS
+    voxel not of the same cell (ECS-facing), against another cell (cell-cell), and on the crop's
+    own faces (outer). S/V = the ECS-facing area / the cell volume, both pooled over the cells of
+    at least :attr:`SuiteParams.min_cell_volume_nm3` (2.56e6 nm^3, a cube of about 137 nm, so
+    fragments cut by the crop faces do not dominate); cell density = those cells per um^3 of crop.
+
+Numbers are computed in float64 and percentiles with numpy's default (linear) rule, as the
+per-crop statistics of Metric 8. Everything here is a pure function of arrays.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import edt
+import numpy as np
+from scipy import ndimage
+
+from ..errors import AnalysisError
+from .grid import to_working_grid
+
+__all__ = [
+    "SuiteParams",
+    "SUITE_METRICS",
+    "PERCENTILES",
+    "volume_fraction",
+    "ecs_width",
+    "nearest_cell",
+    "voronoi_gap",
+    "surface_to_volume",
+    "matched_grid",
+    "suite_rows",
+]
+
+#: The percentiles reported for the ECS width and the Voronoi gap.
+PERCENTILES = (10, 25, 50, 75, 90)
+
+
+def _doc(text: str, **kw: Any) -> Any:
+    return field(metadata={"doc": text}, **kw)
+
+
+@dataclass(frozen=True)
+class SuiteParams:
+    """Parameters of the wider metric suite; each default is the study's (SPEC section 2)."""
+
+    matched_voxel_nm: float = _doc(
+        "The common voxel edge every crop is brought to for the resolution-matched metrics (nm). "
+        "Finer crops are box-downsampled as for the working grid (block mean of the binary masks "
+        "thresholded at 0.5, cell ids by block majority); coarser crops stay as they are.",
+        default=8.0,
+    )
+    narrow_width_nm: float = _doc(
+        "ECS voxels with a width w below this are the 'narrow' ones, summarised apart (nm).",
+        default=200.0,
+    )
+    min_cell_volume_nm3: float = _doc(
+        "Cells smaller than this are left out of the surface-to-volume ratio and the cell "
+        "density (nm^3).",
+        default=2.56e6,
+    )
+    contact_thresholds_nm: tuple[float, ...] = _doc(
+        "The Voronoi gap's contact fractions: the share of boundary faces with a gap below each "
+        "of these (nm).",
+        default=(20.0, 40.0, 80.0, 160.0, 320.0),
+    )
+
+    @classmethod
+    def field_docs(cls) -> dict[str, str]:
+        """Each parameter's name and meaning, in declaration order."""
+        return {f.name: f.metadata.get("doc", "") for f in fields(cls)}
+
+    def __post_init__(self) -> None:
+        for name in ("matched_voxel_nm", "narrow_width_nm", "min_cell_volume_nm3"):
+            value = getattr(self, name)
+            if not value > 0:
+                raise ValueError(f"{name} must be > 0, got {value!r}")
+        t = tuple(float(v) for v in self.contact_thresholds_nm)
+        if not t or any(not v > 0 for v in t) or list(t) != sorted(set(t)):
+            raise ValueError("contact_thresholds_nm must be positive and increasing, got "
+                             f"{self.contact_thresholds_nm!r}")
+        object.__setattr__(self, "contact_thresholds_nm", t)
+
+
+#: The suite's metrics, in the order of the study's tables.
+SUITE_METRICS = ("volume_fraction", "ecs_width", "voronoi_gap", "sa_v")
+
+
+def _spacing(voxel_size_nm) -> np.ndarray:
+    s = np.asarray(voxel_size_nm, float)
+    if s.shape != (3,) or not np.all(s > 0):
+        raise AnalysisError(f"voxel_size_nm must be three positive numbers, got {voxel_size_nm!r}")
+    return s
+
+
+def _voxel_nm(s: np.ndarray) -> float:
+    # The column the study calls voxel_nm: the edge of its isotropic voxels. On an anisotropic
+    # grid the largest edge is given (it sets the gap floor along that axis).
+    return float(s.max())
+
+
+def _pct(values: np.ndarray, prefix: str) -> dict[str, float]:
+    if values.size == 0:
+        return {f"{prefix}_p{q}": float("nan") for q in PERCENTILES}
+    got = np.percentile(values, PERCENTILES)
+    return {f"{prefix}_p{q}": float(v) for q, v in zip(PERCENTILES, got)}
+
+
+def _masks(cells, ecs) -> tuple[np.ndarray, np.ndarray]:
+    cells = np.asarray(cells)
+    ecs = np.asarray(ecs, dtype=bool)
+    if cells.ndim != 3 or ecs.shape != cells.shape:
+        raise AnalysisError(f"cells and ecs must be 3-D arrays of one shape, got {cells.shape} "
+                            f"and {ecs.shape}")
+    return cells, ecs
+
+
+# ---------------------------------------------------------------------------------------------
+# Volume fraction
+
+def volume_fraction(cells, ecs, voxel_size_nm) -> dict[str, float]:
+    """ECS and cell volume fractions of a crop (see the module docstring)."""
+    cells, ecs = _masks(cells, ecs)
+    s = _spacing(voxel_size_nm)
+    total = int(ecs.size)
+    n_ecs = int(np.count_nonzero(ecs))
+    n_cell = int(np.count_nonzero((cells != 0) & ~ecs))
+    um3 = float(np.prod(s)) / 1e9
+    return {
+        "voxel_nm": _voxel_nm(s),
+        "total_voxels": total,
+        "ecs_voxels": n_ecs,
+        "cell_voxels": n_cell,
+        "unlabelled_voxels": total - n_ecs - n_cell,
+        "ecs_fraction": n_ecs / total,
+        "cell_fraction": n_cell / total,
+        "ecs_volume_um3": n_ecs * um3,
+        "cell_volume_um3": n_cell * um3,
+        "total_volume_um3": total * um3,
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# ECS width
+
+def _width_field(ecs: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """w at every voxel (0 outside the ECS; inf everywhere when the crop is all ECS).
+
+    The squared distance is taken from ``edt`` and the root in float64, so that w on an
+    isotropic grid is exactly s sqrt(k) (k an integer, exact in float32 below 2^24), as the
+    study's float64 figures are.
+    """
+    field = np.ascontiguousarray(ecs, dtype=bool)
+    if field.all():
+        return np.full(field.shape, np.inf)
+    sq = edt.edtsq(field, anisotropy=tuple(float(v) for v in s), black_border=False, parallel=2)
+    return np.sqrt(sq, dtype=np.float64)
+
+
+def ecs_width(ecs, voxel_size_nm, *, params: SuiteParams | None = None,
+              width: np.ndarray | None = None) -> dict[str, float]:
+    """Percentiles of the ECS half-width w over the crop's ECS voxels (see the module docstring).
+
+    ``width`` may pass a precomputed :func:`_width_field` (the Voronoi gap uses the same one).
+    """
+    p = params or SuiteParams()
+    ecs = np.asarray(ecs, dtype=bool)
+    s = _spacing(voxel_size_nm)
+    w_all = _width_field(ecs, s) if width is None else width
+    w = w_all[ecs]
+    w = w[np.isfinite(w)]
+    narrow = w[w < p.narrow_width_nm]
+    n = int(np.count_nonzero(ecs))
+    row: dict[str, float] = {
+        "voxel_nm": _voxel_nm(s),
+        "n_ecs_voxels": n,
+        "n_narrow_voxels": int(narrow.size),
+        "narrow_fraction": narrow.size / n if n else float("nan"),
+    }
+    row.update(_pct(w, "full_percentiles_nm"))
+    row.update(_pct(narrow, "narrow_percentiles_nm"))
+    row["narrow_mean_nm"] = float(narrow.mean()) if narrow.size else float("nan")
+    row["narrow_std_nm"] = float(narrow.std()) if narrow.size else float("nan")
+    return row
+
+
+# ---------------------------------------------------------------------------------------------
+# Voronoi gap ("Metric 5")
+
+def nearest_cell(cells, voxel_size_nm) -> np.ndarray:
+    """The id of the nearest cell voxel at every voxel (Euclidean, in nm); 0 when no cell exists.
+
+    A cell voxel owns itself. Uses scipy's exact feature transform with int32 indices (12 bytes
+    a voxel).
+    """
+    cells = np.asarray(cells)
+    s = _spacing(voxel_size_nm)
+    inside = cells != 0
+    if not inside.any():
+        return np.zeros(cells.shape, dtype=cells.dtype)
+    indices = np.empty((3, *cells.shape), dtype=np.int32)
+    ndimage.distance_transform_edt(~inside, sampling=s, return_distances=False,
+                                   return_indices=True, indices=indices)
+    return cells[indices[0], indices[1], indices[2]]
+
+
+def _boundary_faces(ecs: np.ndarray, owner: np.ndarray, w: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Gap (nm) of every face between two ECS voxels owned by different cells."""
+    gaps = []
+    for axis in range(3):
+        lo = [slice(None)] * 3
+        hi = [slice(None)] * 3
+        lo[axis] = slice(None, -1)
+        hi[axis] = slice(1, None)
+        lo, hi = tuple(lo), tuple(hi)
+        face = ecs[lo] & ecs[hi] & (owner[lo] != owner[hi]) & (owner[lo] != 0) & (owner[hi] != 0)
+        gaps.append(w[lo][face] + s[axis] + w[hi][face])
+    return np.concatenate(gaps) if gaps else np.empty(0)
+
+
+def voronoi_gap(cells, ecs, voxel_size_nm, *, params: SuiteParams | None = None,
+                width: np.ndarray | None = None) -> dict[str, float]:
+    """Metric 5: the gap across every ECS face that separates two cells' Voronoi regions."""
+    p = params or SuiteParams()
+    cells, ecs = _masks(cells, ecs)
+    s = _spacing(voxel_size_nm)
+    w = _width_field(ecs, s) if width is None else width
+    owner = nearest_cell(cells, s)
+    gap = _boundary_faces(ecs, owner, w, s)
+    gap = gap[np.isfinite(gap)]
+    row: dict[str, float] = {"voxel_nm": _voxel_nm(s), "n_boundary_faces": int(gap.size)}
+    empty = gap.size == 0
+    row["gap_min_nm"] = float("nan") if empty else float(gap.min())
+    row["gap_mean_nm"] = float("nan") if empty else float(gap.mean())
+    row["gap_std_nm"] = float("nan") if empty else float(gap.std())
+    row.update(_pct(gap, "percentiles_nm"))
+    for t in p.contact_thresholds_nm:
+        row[f"contact_fractions_p{t:g}"] = float("nan") if empty else float(np.mean(gap < t))
+    return row
+
+
+# ---------------------------------------------------------------------------------------------
+# Surface to volume
+
+def _compact_ids(cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(ids present, sorted; each voxel's index into them), without sorting the whole volume
+    when the ids are small enough for a look-up table."""
+    lo, hi = int(cells.min()), int(cells.max())
+    if lo >= 0 and hi < (1 << 24):
+        present = np.bincount(cells.ravel(), minlength=hi + 1) > 0
+        ids = np.flatnonzero(present).astype(cells.dtype)
+        lut = np.zeros(hi + 1, dtype=np.int32)
+        lut[ids] = np.arange(ids.size, dtype=np.int32)
+        return ids, lut[cells]
+    ids, compact = np.unique(cells, return_inverse=True)
+    return ids, compact.reshape(cells.shape).astype(np.int32)
+
+
+def surface_to_volume(cells, ecs, voxel_size_nm, *,
+                      params: SuiteParams | None = None) -> dict[str, float]:
+    """ECS-facing membrane area over cell volume, pooled over the cells that pass the size cut."""
+    p = params or SuiteParams()
+    cells, ecs = _masks(cells, ecs)
+    s = _spacing(voxel_size_nm)
+    ids, compact = _compact_ids(cells)
+    k = ids.size
+    face_area = np.array([s[1] * s[2], s[0] * s[2], s[0] * s[1]])
+    ecs_faces = np.zeros(k)
+    cell_faces = np.zeros(k)
+    outer = np.zeros(k)
+    for axis in range(3):
+        lo = [slice(None)] * 3
+        hi = [slice(None)] * 3
+        lo[axis] = slice(None, -1)
+        hi[axis] = slice(1, None)
+        a, b = compact[tuple(lo)], compact[tuple(hi)]
+        ea, eb = ecs[tuple(lo)], ecs[tuple(hi)]
+        differ = a != b
+        # A cell voxel's face against an ECS voxel that is not the same cell; face by face.
+        ecs_faces += face_area[axis] * (np.bincount(a[differ & eb], minlength=k)
+                                        + np.bincount(b[differ & ea], minlength=k))
+        both = differ & (ids[a] != 0) & (ids[b] != 0)
+        cell_faces += face_area[axis] * (np.bincount(a[both], minlength=k)
+                                         + np.bincount(b[both], minlength=k))
+        first = [slice(None)] * 3
+        last = [slice(None)] * 3
+        first[axis] = 0
+        last[axis] = -1
+        outer += face_area[axis] * (np.bincount(compact[tuple(first)].ravel(), minlength=k)
+                                    + np.bincount(compact[tuple(last)].ravel(), minlength=k))
+    volume = np.bincount(compact.ravel(), minlength=k) * float(np.prod(s))
+    is_cell = ids != 0
+    passing = is_cell & (volume >= p.min_cell_volume_nm3)
+    total_volume_um3 = cells.size * float(np.prod(s)) / 1e9
+    v = float(volume[passing].sum())
+    sa = float(ecs_faces[passing].sum())
+    return {
+        "voxel_nm": _voxel_nm(s),
+        "n_cells_total": int(is_cell.sum()),
+        "n_cells_passing": int(passing.sum()),
+        "total_cell_volume_nm3": v,
+        "total_ecs_facing_sa_nm2": sa,
+        "total_cell_cell_sa_nm2": float(cell_faces[passing].sum()),
+        "total_outer_sa_nm2": float(outer[passing].sum()),
+        "cell_density_per_um3": int(passing.sum()) / total_volume_um3,
+        "sa_v_ecs_per_nm": sa / v if v > 0 else float("nan"),
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# Native and resolution-matched rows
+
+def matched_grid(cells, ecs, voxel_size_nm, *, params: SuiteParams | None = None):
+    """The crop on the matched grid: (cells, ecs, voxel_size_nm, coarse)."""
+    p = params or SuiteParams()
+    grid = to_working_grid(np.asarray(cells), np.asarray(ecs, dtype=bool), voxel_size_nm,
+                           working_voxel_nm=p.matched_voxel_nm)
+    return grid.cells, grid.ecs, tuple(grid.voxel_size_nm), grid.coarse
+
+
+def _rows_at(cells, ecs, s, p: SuiteParams) -> dict[str, dict[str, float]]:
+    w = _width_field(ecs, s)
+    return {
+        "volume_fraction": volume_fraction(cells, ecs, s),
+        "ecs_width": ecs_width(ecs, s, params=p, width=w),
+        "voronoi_gap": voronoi_gap(cells, ecs, s, params=p, width=w),
+        "sa_v": surface_to_volume(cells, ecs, s, params=p),
+    }
+
+
+def suite_rows(cells, ecs, voxel_size_nm, *,
+               params: SuiteParams | None = None) -> dict[str, dict[str, float]]:
+    """Every suite metric of one crop, native and resolution-matched.
+
+    Returns
+    -------
+    dict
+        ``"native_<metric>"`` and ``"matched_<metric>"`` (metric in :data:`SUITE_METRICS`) ->
+        that metric's columns. Every row carries ``voxel_nm`` (the grid it was measured on); the
+        matched rows also carry ``native_voxel_nm``, ``analysis_voxel_nm`` and ``coarse`` (the
+        crop's native voxel is coarser than the matched one, so it was left as it is).
+    """
+    p = params or SuiteParams()
+    cells, ecs = _masks(cells, ecs)
+    s = _spacing(voxel_size_nm)
+    native = _rows_at(cells, ecs, s, p)
+    out = {f"native_{k}": v for k, v in native.items()}
+    mc, me, ms, coarse = matched_grid(cells, ecs, s, params=p)
+    ms = np.asarray(ms, float)
+    # A crop already at (or coarser than) the matched voxel is its own matched grid.
+    same = np.array_equal(ms, s)
+    matched = {k: dict(v) for k, v in native.items()} if same else _rows_at(mc, me, ms, p)
+    for k, v in matched.items():
+        v.update({"native_voxel_nm": _voxel_nm(s), "analysis_voxel_nm": _voxel_nm(ms),
+                  "coarse": bool(coarse)})
+        out[f"matched_{k}"] = v
+    return out

@@ -1,0 +1,325 @@
+"""Statistics of the wider metric suite (SPEC section 2): Chemical vs Rapid HPF, per metric.
+
+For every metric of :data:`STATS_METRICS` whose per-crop table is in the store, and every tissue
+and every region group with at least :data:`MIN_N` crops of each prep, one row in the study's
+``stats_native.csv`` schema:
+
+- the median of each prep, with a 95% percentile-bootstrap interval;
+- the difference of the medians (Chemical - HPF), with its interval (the two preps resampled
+  independently);
+- the Mann-Whitney U of the Chemical crops (pairs where Chemical is higher, ties 1/2) and the
+  two-sided p-value (:func:`sitegen.stats.mann_whitney_p`, exact permutation);
+- Cliff's delta 2U/(n_chem n_hpf) - 1, and a direction: ``approx`` when |delta| is below
+  :data:`NEGLIGIBLE_DELTA` (0.147, the conventional "negligible" bound, which reproduces every
+  direction of the study's table), else ``Chem>HPF`` or ``HPF>Chem``.
+
+The bootstrap law of a median is computed exactly, not sampled: a resample's median is one or
+the mean of two order statistics, whose joint law follows from binomial counts
+(:func:`_median_position_law`), with integer weights summing to n^n. The intervals therefore have
+no Monte Carlo error and need no seed, for any n. Their ends are the 2.5% and 97.5% quantiles
+(inverse of the distribution function) of the resampled medians, or of the difference of two
+independent resampled medians.
+
+The consilience table (:func:`consilience`) sets Metric 5 (the Voronoi gap, all appositions of a
+crop) beside Metric 8 (the contact gap g of one cell's patch) per region group.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import math
+from fractions import Fraction
+from typing import Iterable, Mapping
+
+import numpy as np
+import pandas as pd
+
+from sitegen.stats import CONFIDENCE, PREP_CHEMICAL, PREP_HPF, _finite_sorted, cliffs_delta, mann_whitney_p
+
+__all__ = ["STATS_METRICS", "MIN_N", "NEGLIGIBLE_DELTA", "median_interval",
+           "median_difference_interval", "suite_stats", "consilience", "STATS_COLUMNS",
+           "CONSILIENCE_COLUMNS"]
+
+#: (metric table, column, label) of every statistic, in the study's order. The table is the
+#: per-crop suite table ``<scope>_<metric>``; topology's columns exist only where imported.
+STATS_METRICS: tuple[tuple[str, str, str], ...] = (
+    ("volume_fraction", "ecs_fraction", "ECS frac"),
+    ("volume_fraction", "cell_fraction", "cell frac"),
+    ("ecs_width", "narrow_percentiles_nm_p25", "width p25 nm"),
+    ("ecs_width", "narrow_percentiles_nm_p50", "width p50 nm"),
+    ("ecs_width", "narrow_percentiles_nm_p75", "width p75 nm"),
+    ("ecs_width", "narrow_fraction", "frac <200nm"),
+    ("voronoi_gap", "percentiles_nm_p25", "gap p25 nm"),
+    ("voronoi_gap", "percentiles_nm_p50", "gap p50 nm"),
+    ("voronoi_gap", "percentiles_nm_p75", "gap p75 nm"),
+    ("voronoi_gap", "contact_fractions_p40", "contact<40nm"),
+    ("voronoi_gap", "contact_fractions_p80", "contact<80nm"),
+    ("sa_v", "sa_v_ecs_per_nm", "SA:V /nm"),
+    ("sa_v", "cell_density_per_um3", "cells/um3"),
+    ("topology", "fraction_convex", "frac convex"),
+    ("topology", "fraction_concave", "frac concave"),
+    ("topology", "fraction_flat", "frac flat"),
+    ("topology", "curvature_std_per_nm", "|H| std /nm"),
+    ("topology", "roughness_rms_nm_p30", "rough 30nm"),
+    ("topology", "roughness_rms_nm_p60", "rough 60nm"),
+    ("topology", "roughness_rms_nm_p120", "rough 120nm"),
+    ("topology", "protrusion_density_per_um2", "prot/um2"),
+    ("topology", "indentation_density_per_um2", "ind/um2"),
+)
+
+#: Fewest crops of each prep for a group to get a row (a median of one crop has no interval).
+MIN_N = 2
+#: |Cliff's delta| below this reads 'approx' (Romano et al. 2006's "negligible").
+NEGLIGIBLE_DELTA = 0.147
+
+STATS_COLUMNS = ("metric", "column", "label", "group_type", "group_value", "n_chem", "n_hpf",
+                 "chem_median", "chem_ci_lo", "chem_ci_hi", "hpf_median", "hpf_ci_lo",
+                 "hpf_ci_hi", "diff_median", "diff_ci_lo", "diff_ci_hi", "mw_u", "mw_p",
+                 "cliff_delta", "direction", "ci_method", "p_method")
+
+CONSILIENCE_COLUMNS = ("tissue", "region_group", "n_chem", "n_hpf", "m5_chem_nm", "m5_hpf_nm",
+                       "m8_chem_nm", "m8_hpf_nm", "m5_over_m8_chem", "m5_over_m8_hpf",
+                       "m5_delta", "m8_delta", "agree")
+
+
+def _alpha(confidence: float) -> Fraction:
+    return Fraction(1 - Fraction(confidence).limit_denominator(10**6)) / 2
+
+
+@functools.lru_cache(maxsize=None)
+def _median_position_law(n: int) -> tuple[tuple[int, int, int], ...]:
+    """The exact bootstrap law of the median of n sorted values, by positions.
+
+    A resample draws n positions uniformly with replacement; N(t), the draws at positions <= t,
+    is Binomial(n, t/n). For odd n = 2m - 1 the median is the order statistic X(m), and
+    P(X(m) <= a) = P(N(a) >= m). For even n = 2m it is (X(m) + X(m+1)) / 2, and for a <= b
+    P(X(m) <= a, X(m+1) > b) = P(N(a) = m, no draw in (a, b]) = C(2m, m) (a/n)^m ((n-b)/n)^m,
+    so P(X(m) <= a, X(m+1) <= b) follows, and the joint law is its second difference.
+
+    Returns ``(a, b, weight)`` triples (1-based positions of the two middle order statistics,
+    a = b for odd n) with integer weights summing to n^n: exact, whatever n.
+    """
+    total = n ** n
+
+    def at_least(k: int, t: int) -> int:
+        # n^n P(N(t) >= k), N(t) ~ Binomial(n, t/n): sum_j C(n, j) t^j (n - t)^(n - j).
+        return sum(math.comb(n, j) * t ** j * (n - t) ** (n - j) for j in range(k, n + 1))
+
+    if n % 2:
+        m = (n + 1) // 2
+        cdf = [at_least(m, t) for t in range(n + 1)]
+        return tuple((a, a, cdf[a] - cdf[a - 1]) for a in range(1, n + 1) if cdf[a] > cdf[a - 1])
+    m = n // 2
+    f_m = [at_least(m, t) for t in range(n + 1)]
+    f_m1 = [at_least(m + 1, t) for t in range(n + 1)]
+    both = math.comb(2 * m, m)
+
+    def joint(a: int, b: int) -> int:
+        # n^n P(X(m) <= a, X(m+1) <= b).
+        if a <= 0 or b <= 0:
+            return 0
+        if a <= b:
+            return f_m[a] - both * a ** m * (n - b) ** m
+        return f_m1[b]
+
+    out = []
+    for a in range(1, n + 1):
+        for b in range(a, n + 1):
+            w = joint(a, b) - joint(a - 1, b) - joint(a, b - 1) + joint(a - 1, b - 1)
+            if w:
+                out.append((a, b, w))
+    assert sum(w for _, _, w in out) == total
+    return tuple(out)
+
+
+def _median_distribution(x: np.ndarray) -> tuple[np.ndarray, list[int]]:
+    """Values and exact integer weights of the bootstrap distribution of the median of ``x``
+    (sorted), merged over equal values."""
+    law = _median_position_law(x.size)
+    merged: dict[float, int] = {}
+    for a, b, w in law:
+        v = float((x[a - 1] + x[b - 1]) / 2.0)
+        merged[v] = merged.get(v, 0) + w
+    values = sorted(merged)
+    return np.array(values), [merged[v] for v in values]
+
+
+def _quantiles(values: np.ndarray, weights: list[int], confidence: float) -> tuple[float, float]:
+    """The alpha and 1 - alpha quantiles (inverse of the distribution function) of a discrete
+    law with exact integer weights, ``values`` sorted."""
+    alpha = _alpha(confidence)
+    total = sum(weights)
+    cum = list(itertools.accumulate(weights))
+
+    def inverse_cdf(p: Fraction) -> float:
+        # Smallest value whose cumulative weight reaches p * total, in exact integers.
+        for v, c in zip(values, cum):
+            if c * p.denominator >= p.numerator * total:
+                return float(v)
+        return float(values[-1])
+
+    return inverse_cdf(alpha), inverse_cdf(1 - alpha)
+
+
+def median_interval(values: Iterable[float], *, confidence: float = CONFIDENCE,
+                    label: str = "") -> tuple[float, float, float, str]:
+    """Median of ``values`` (finite ones) and its percentile-bootstrap interval.
+
+    Returns (median, lo, hi, method); NaN interval with fewer than 2 values.
+    """
+    x = _finite_sorted(values)
+    if x.size == 0:
+        return math.nan, math.nan, math.nan, "none (empty)"
+    med = float(np.median(x))
+    if x.size < 2:
+        return med, math.nan, math.nan, "none (n < 2)"
+    v, w = _median_distribution(x)
+    lo, hi = _quantiles(v, w, confidence)
+    return med, lo, hi, "exact bootstrap"
+
+
+def median_difference_interval(x: Iterable[float], y: Iterable[float], *,
+                               confidence: float = CONFIDENCE,
+                               label: str = "") -> tuple[float, float, float, str]:
+    """median(x) - median(y) and the percentile-bootstrap interval of that difference."""
+    a, b = _finite_sorted(x), _finite_sorted(y)
+    if a.size == 0 or b.size == 0:
+        return math.nan, math.nan, math.nan, "none (empty)"
+    diff = float(np.median(a) - np.median(b))
+    if a.size < 2 or b.size < 2:
+        return diff, math.nan, math.nan, "none (n < 2)"
+    va, wa = _median_distribution(a)
+    vb, wb = _median_distribution(b)
+    # Independent resamples: the difference's law is the product of the two laws.
+    merged: dict[float, int] = {}
+    for x, u in zip(va, wa):
+        for y, v in zip(vb, wb):
+            key = float(x - y)
+            merged[key] = merged.get(key, 0) + u * v
+    values = sorted(merged)
+    weights = [merged[v] for v in values]
+    method = "exact bootstrap"
+    lo, hi = _quantiles(values, weights, confidence)
+    return diff, lo, hi, method
+
+
+def _mann_whitney_u(x: np.ndarray, y: np.ndarray) -> float:
+    signs = np.sign(x[:, None] - y[None, :])
+    return float(np.count_nonzero(signs > 0) + 0.5 * np.count_nonzero(signs == 0))
+
+
+def _direction(delta: float) -> str:
+    if not math.isfinite(delta):
+        return ""
+    if abs(delta) < NEGLIGIBLE_DELTA:
+        return "approx"
+    return "Chem>HPF" if delta > 0 else "HPF>Chem"
+
+
+def _groups(df: pd.DataFrame) -> list[tuple[str, str]]:
+    out = []
+    for group_type in ("tissue", "region_group"):
+        labels = df[group_type].fillna("").astype(str)
+        for value in sorted(set(labels) - {""}):
+            sub = df[labels == value]
+            n = sub["prep"].value_counts()
+            if n.get(PREP_CHEMICAL, 0) >= MIN_N and n.get(PREP_HPF, 0) >= MIN_N:
+                out.append((group_type, value))
+    return out
+
+
+def _row(metric: str, column: str, label: str, group_type: str, value: str,
+         chem: np.ndarray, hpf: np.ndarray) -> dict:
+    tag = f"{metric}|{column}|{group_type}|{value}"
+    cm, clo, chi, method = median_interval(chem, label=tag + "|chem")
+    hm, hlo, hhi, _ = median_interval(hpf, label=tag + "|hpf")
+    dm, dlo, dhi, _ = median_difference_interval(chem, hpf, label=tag)
+    delta = cliffs_delta(chem, hpf)
+    p, p_method = mann_whitney_p(chem, hpf, label=tag)
+    return {
+        "metric": metric, "column": column, "label": label, "group_type": group_type,
+        "group_value": value, "n_chem": int(chem.size), "n_hpf": int(hpf.size),
+        "chem_median": cm, "chem_ci_lo": clo, "chem_ci_hi": chi,
+        "hpf_median": hm, "hpf_ci_lo": hlo, "hpf_ci_hi": hhi,
+        "diff_median": dm, "diff_ci_lo": dlo, "diff_ci_hi": dhi,
+        "mw_u": _mann_whitney_u(chem, hpf) if chem.size and hpf.size else math.nan,
+        "mw_p": p, "cliff_delta": delta, "direction": _direction(delta),
+        "ci_method": method, "p_method": p_method,
+    }
+
+
+def suite_stats(tables: Mapping[str, pd.DataFrame], *, scope: str = "native") -> pd.DataFrame:
+    """The Chemical-vs-HPF statistics of every suite metric at one ``scope``.
+
+    Parameters
+    ----------
+    tables : mapping
+        Per-crop suite tables by name (``<scope>_<metric>``), each with the columns crop, tissue,
+        prep and region_group besides the metric's own.
+    scope : 'native' or 'matched'
+
+    Returns
+    -------
+    DataFrame
+        Columns :data:`STATS_COLUMNS`, rows in :data:`STATS_METRICS` order, tissues first, then
+        region groups, each sorted by name. Empty (with the columns) when no table is present.
+    """
+    rows = []
+    for metric, column, label in STATS_METRICS:
+        table = tables.get(f"{scope}_{metric}")
+        if table is None or column not in table.columns or table.empty:
+            continue
+        values = pd.to_numeric(table[column], errors="coerce")
+        for group_type, value in _groups(table):
+            hit = table[group_type].fillna("").astype(str) == value
+            chem = _finite_sorted(values[hit & (table["prep"] == PREP_CHEMICAL)].to_numpy(float))
+            hpf = _finite_sorted(values[hit & (table["prep"] == PREP_HPF)].to_numpy(float))
+            rows.append(_row(metric, column, label, group_type, value, chem, hpf))
+    return pd.DataFrame(rows, columns=list(STATS_COLUMNS))
+
+
+def consilience(voronoi: pd.DataFrame | None, per_crop: pd.DataFrame) -> pd.DataFrame:
+    """Metric 5 beside Metric 8, per region group holding both preps.
+
+    Metric 5 is each crop's median Voronoi gap (``percentiles_nm_p50`` of the native Voronoi
+    table), Metric 8 each crop's median contact gap (``gap_p50_nm`` of the per-crop table). Per
+    (tissue, region group) with both preps: the median over the crops of each prep, their ratio
+    Metric 5 / Metric 8 per prep, Cliff's delta Chemical vs HPF of each metric, and ``agree``:
+    whether both deltas point the same way (both within +-0.147 counts as agreeing; NA when a
+    delta is undefined).
+    """
+    empty = pd.DataFrame(columns=list(CONSILIENCE_COLUMNS))
+    if voronoi is None or voronoi.empty or "gap_p50_nm" not in per_crop.columns:
+        return empty
+    m5 = voronoi.set_index("crop")["percentiles_nm_p50"]
+    df = per_crop[["crop", "tissue", "region_group", "prep", "gap_p50_nm"]].copy()
+    df["m5"] = df["crop"].map(m5)
+    df["region_group"] = df["region_group"].fillna("").astype(str)
+    rows = []
+    keys = sorted({(t, r) for t, r in zip(df["tissue"], df["region_group"]) if r})
+    for tissue, region in keys:
+        sub = df[(df["tissue"] == tissue) & (df["region_group"] == region)]
+        chem, hpf = sub[sub["prep"] == PREP_CHEMICAL], sub[sub["prep"] == PREP_HPF]
+        if chem.empty or hpf.empty:
+            continue
+
+        def med(frame: pd.DataFrame, col: str) -> float:
+            v = _finite_sorted(frame[col].to_numpy(float))
+            return float(np.median(v)) if v.size else math.nan
+
+        d5 = cliffs_delta(chem["m5"].to_numpy(float), hpf["m5"].to_numpy(float))
+        d8 = cliffs_delta(chem["gap_p50_nm"].to_numpy(float), hpf["gap_p50_nm"].to_numpy(float))
+        agree = (pd.NA if not (math.isfinite(d5) and math.isfinite(d8))
+                 else _direction(d5) == _direction(d8))
+        m5c, m5h = med(chem, "m5"), med(hpf, "m5")
+        m8c, m8h = med(chem, "gap_p50_nm"), med(hpf, "gap_p50_nm")
+        rows.append({
+            "tissue": tissue, "region_group": region,
+            "n_chem": len(chem), "n_hpf": len(hpf),
+            "m5_chem_nm": m5c, "m5_hpf_nm": m5h, "m8_chem_nm": m8c, "m8_hpf_nm": m8h,
+            "m5_over_m8_chem": m5c / m8c if m8c else math.nan,
+            "m5_over_m8_hpf": m5h / m8h if m8h else math.nan,
+            "m5_delta": d5, "m8_delta": d8, "agree": agree,
+        })
+    return pd.DataFrame(rows, columns=list(CONSILIENCE_COLUMNS)) if rows else empty

@@ -1,0 +1,168 @@
+"""The wider suite's statistics, against the study's published ``stats_native.csv``.
+
+The study's per-crop suite tables (``reference/ecs-analysis/results/native_*.csv``) are the input;
+its statistics table is the expected output. Medians, U, Cliff's delta and the direction are
+deterministic and must agree to float rounding. The study's intervals are Monte Carlo bootstrap
+estimates of quantiles that we compute exactly, and its p-values are scipy's default (a normal
+approximation with ties), so those are compared as argued in each test.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import scipy.stats
+
+from sitegen import suite_stats as S
+from sitegen.stats import PREP_CHEMICAL, PREP_HPF
+
+RESULTS = Path(__file__).resolve().parents[1] / "reference" / "ecs-analysis" / "results"
+METRIC_TABLES = ("volume_fraction", "ecs_width", "voronoi_gap", "sa_v", "topology")
+KEYS = ["metric", "column", "group_type", "group_value"]
+
+
+def _read(name: str) -> pd.DataFrame:
+    return pd.read_csv(RESULTS / name, keep_default_na=False, na_values=[""]).fillna(
+        {"region_group": "", "group_value": ""})
+
+
+@pytest.fixture(scope="module")
+def published_inputs() -> dict[str, pd.DataFrame]:
+    return {f"native_{m}": _read(f"native_{m}.csv") for m in METRIC_TABLES}
+
+
+@pytest.fixture(scope="module")
+def merged(published_inputs) -> pd.DataFrame:
+    ours = S.suite_stats(published_inputs, scope="native")
+    theirs = _read("stats_native.csv")
+    both = ours.merge(theirs, on=KEYS, suffixes=("", "_pub"), how="outer", indicator=True)
+    return both
+
+
+def test_every_published_row_is_recomputed(merged):
+    # 22 columns x (4 tissues + 5 region groups with >= 2 crops of each prep) = 198 rows.
+    assert (merged["_merge"] == "both").all()
+    assert len(merged) == 198
+
+
+@pytest.mark.parametrize("column", ["n_chem", "n_hpf", "chem_median", "hpf_median", "diff_median",
+                                    "mw_u", "cliff_delta"])
+def test_deterministic_columns_equal_the_published_ones(merged, column):
+    ours, theirs = merged[column].astype(float), merged[f"{column}_pub"].astype(float)
+    assert np.allclose(ours, theirs, rtol=1e-9, atol=1e-15)
+
+
+def test_directions_equal_the_published_ones(merged):
+    assert (merged["direction"] == merged["direction_pub"]).all()
+
+
+def test_published_p_values_are_scipys_default_and_ours_are_exact(merged, published_inputs):
+    # The study's p is scipy's default mannwhitneyu (exact without ties below 8 crops, else a
+    # normal approximation); ours is the exact permutation p. They must coincide where scipy is
+    # exact, and scipy's default must reproduce every published p (so the difference is only
+    # the method).
+    same_method = 0
+    for _, r in merged.iterrows():
+        table = published_inputs[f"native_{r['metric']}"]
+        hit = table[r["group_type"]].astype(str) == r["group_value"]
+        x = table.loc[hit & (table["prep"] == PREP_CHEMICAL), r["column"]].dropna().to_numpy(float)
+        y = table.loc[hit & (table["prep"] == PREP_HPF), r["column"]].dropna().to_numpy(float)
+        default = scipy.stats.mannwhitneyu(x, y, alternative="two-sided").pvalue
+        assert default == pytest.approx(r["mw_p_pub"], rel=1e-9)
+        pooled = np.concatenate([x, y])
+        if len(np.unique(pooled)) == pooled.size and max(x.size, y.size) < 8:
+            same_method += 1
+            assert r["mw_p"] == pytest.approx(r["mw_p_pub"], rel=1e-9)
+    assert same_method >= 50     # the comparison above is not vacuous
+
+
+def test_published_intervals_are_monte_carlo_estimates_of_ours(merged, published_inputs):
+    # A Monte Carlo percentile lands on a support point of the bootstrap law next to the exact
+    # quantile. So every published end must be a value the exact law can take, and nearly all
+    # must be the exact quantile itself (measured: 198/198 Chemical, 197 and 196/198 HPF).
+    exact = total = 0
+    for _, r in merged.iterrows():
+        table = published_inputs[f"native_{r['metric']}"]
+        hit = table[r["group_type"]].astype(str) == r["group_value"]
+        for prep, name in ((PREP_CHEMICAL, "chem"), (PREP_HPF, "hpf")):
+            x = np.sort(table.loc[hit & (table["prep"] == prep), r["column"]].dropna().to_numpy(float))
+            support, _ = S._median_distribution(x)
+            for end in ("ci_lo", "ci_hi"):
+                theirs = r[f"{name}_{end}_pub"]
+                assert np.isclose(support, theirs, rtol=1e-9).any(), (r["label"], name, end)
+                total += 1
+                exact += bool(np.isclose(r[f"{name}_{end}"], theirs, rtol=1e-9))
+    assert exact / total >= 0.99
+
+
+@pytest.mark.parametrize("n", range(1, 8))
+def test_exact_median_law_equals_brute_force_resampling(n):
+    law = {(a, b): w for a, b, w in S._median_position_law(n)}
+    counts = Counter()
+    for draw in itertools.product(range(1, n + 1), repeat=n):
+        d = sorted(draw)
+        counts[(d[(n - 1) // 2], d[n // 2])] += 1
+    assert law == dict(counts)
+
+
+def test_median_interval_with_ties_equals_brute_force_quantiles():
+    x = np.array([1.0, 2.0, 2.0, 5.0, 9.0])
+    meds = sorted(float(np.median(x[list(c)])) for c in itertools.product(range(5), repeat=5))
+    k = len(meds)
+    # Inverse distribution function: the smallest value whose share reaches p.
+    lo = meds[math.ceil(0.025 * k) - 1]
+    hi = meds[math.ceil(0.975 * k) - 1]
+    med, got_lo, got_hi, method = S.median_interval(x)
+    assert (med, got_lo, got_hi, method) == (2.0, lo, hi, "exact bootstrap")
+
+
+def test_median_difference_interval_equals_brute_force():
+    x, y = np.array([3.0, 4.0, 8.0]), np.array([1.0, 2.5, 2.5, 6.0])
+    mx = [float(np.median(x[list(c)])) for c in itertools.product(range(3), repeat=3)]
+    my = [float(np.median(y[list(c)])) for c in itertools.product(range(4), repeat=4)]
+    diffs = sorted(a - b for a in mx for b in my)
+    k = len(diffs)
+    diff, lo, hi, _ = S.median_difference_interval(x, y)
+    assert diff == pytest.approx(4.0 - 2.5)
+    assert lo == pytest.approx(diffs[math.ceil(0.025 * k) - 1])
+    assert hi == pytest.approx(diffs[math.ceil(0.975 * k) - 1])
+
+
+def test_groups_need_two_crops_of_each_prep(published_inputs):
+    out = S.suite_stats(published_inputs, scope="native")
+    groups = set(out.loc[out["group_type"] == "region_group", "group_value"])
+    # DCT base (1 Chemical vs 3) and PCT lateral (1 vs 1) hold both preps but too few crops.
+    assert "DCT base" not in groups and "PCT lateral" not in groups
+    assert groups == {"Bile canaliculus", "Cardiac interstitial", "Glomerular",
+                      "Hepatocyte lateral", "Intercalated disc"}
+
+
+def test_missing_tables_give_no_rows_and_the_columns():
+    out = S.suite_stats({}, scope="matched")
+    assert out.empty and list(out.columns) == list(S.STATS_COLUMNS)
+
+
+def test_consilience_sets_the_two_gaps_side_by_side():
+    per_crop = pd.DataFrame({
+        "crop": ["a", "b", "c", "d", "e"],
+        "tissue": ["T"] * 5,
+        "region_group": ["R", "R", "R", "R", ""],
+        "prep": [PREP_CHEMICAL, PREP_CHEMICAL, PREP_HPF, PREP_HPF, PREP_HPF],
+        "gap_p50_nm": [20.0, 30.0, 60.0, 50.0, 99.0],
+    })
+    voronoi = pd.DataFrame({"crop": ["a", "b", "c", "d", "e"],
+                            "percentiles_nm_p50": [30.0, 40.0, 70.0, 90.0, 1.0]})
+    out = S.consilience(voronoi, per_crop)
+    assert len(out) == 1
+    row = out.iloc[0]
+    assert (row["n_chem"], row["n_hpf"]) == (2, 2)
+    assert row["m5_chem_nm"] == 35.0 and row["m5_hpf_nm"] == 80.0
+    assert row["m8_chem_nm"] == 25.0 and row["m8_hpf_nm"] == 55.0
+    assert row["m5_over_m8_chem"] == pytest.approx(35 / 25)
+    assert row["m5_delta"] == -1.0 and row["m8_delta"] == -1.0 and bool(row["agree"])

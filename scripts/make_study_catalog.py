@@ -5,6 +5,8 @@ Inputs (copied into the project with their provenance, reference/ecs-analysis/PR
 - results/membrane_topology_per_crop.csv: the 55 analysed crops with tissue, prep, region group
   and anatomy, as the published per-crop table has them;
 - dataset_crop_manifest.csv: which CellMap dataset each crop belongs to;
+- results/native_*.csv, results/matched_*.csv: the study's wider metric suite per crop (SPEC
+  section 2), copied into study/results/suite/ under the same names, as imported rows;
 - docs/membranes/manifest_inspect.json: the study's inspection record of each crop (translation,
   working-grid shape, cell ids, analysed cell), written into the study store's manifest as its
   imported geometry, so that the offline study site's Neuroglancer links centre on each crop,
@@ -61,6 +63,17 @@ def main() -> None:
     for file in PUBLISHED_FILES.values():
         shutil.copyfile(REF / "results" / file, folder / file)
         print(f"copied {file} into {folder}")
+
+    # The study's wider metric suite per crop: imported rows of the store's suite tables, from
+    # which the build recomputes the statistics (and compares them with stats_native.csv above).
+    from sitegen.schema import SUITE_COLUMNS, SUITE_SCOPES
+
+    suite = store.root / "suite"
+    suite.mkdir(exist_ok=True)
+    for name in SUITE_COLUMNS:
+        if name.split("_", 1)[0] in SUITE_SCOPES and (REF / "results" / f"{name}.csv").is_file():
+            shutil.copyfile(REF / "results" / f"{name}.csv", suite / f"{name}.csv")
+            print(f"copied {name}.csv into {suite}")
 
 
 if __name__ == "__main__":

@@ -457,56 +457,77 @@ def sync_with_catalog(store, catalog: Catalog) -> list[str]:
 
 
 def aggregate(store) -> Any:
-    """Recompute every table from the store's per-crop rows and write them back."""
+    """Recompute every table from the store's per-crop rows and write them back.
+
+    The wider suite's per-crop tables are collected first (:func:`collect_suite`), so that its
+    statistics land in ``tables/`` in the same atomic set as Metric 8's.
+    """
     from .stats import build_tables
 
     if not store.has_per_crop():
         raise StoreError(f"{store.per_crop_path}: no per-crop table: nothing to aggregate "
                          "(run a build without --render-only first)")
-    tables = build_tables(store.read_per_crop())
-    store.write_tables(tables.as_mapping())
+    per_crop = store.read_per_crop()
+    tables = build_tables(per_crop)
+    suite = collect_suite(store, per_crop)
+    store.write_tables({**tables.as_mapping(), **suite_tables(suite, per_crop)})
     return tables
 
 
-def aggregate_suite(store, per_crop: pd.DataFrame | None = None) -> dict[str, pd.DataFrame]:
-    """Collect the wider suite's per-crop rows and recompute its statistics; write ``suite/``.
+def collect_suite(store, per_crop: pd.DataFrame) -> dict[str, pd.DataFrame]:
+    """The wider suite's per-crop tables, brought up to date in ``suite/``.
 
     A crop's rows come from its ``crops/<crop>/suite.json`` (computed by this store) or, for a
     crop without one, from the rows already in ``suite/`` (imported, such as the study's
     published tables). Only crops of the per-crop table are kept, under its labels (which
-    follow the catalog). Nothing is written when no crop has suite rows.
+    follow the catalog). ``suite/`` is rewritten only when that changes something, so a store
+    of imported rows (the shipped study store) keeps its files as they were published.
     """
-    from .schema import SUITE_COLUMNS, SUITE_SCOPES
-    from .suite_stats import consilience, suite_stats
+    from .schema import SUITE_COLUMNS
 
-    per_crop = store.read_per_crop() if per_crop is None else per_crop
     labels = per_crop.set_index("crop")[["tissue", "prep", "region_group"]]
-    names = [n for n in SUITE_COLUMNS if n.split("_", 1)[0] in SUITE_SCOPES]
     computed = {crop: store.read_crop_suite(crop) for crop in per_crop["crop"]}
     tables: dict[str, pd.DataFrame] = {}
-    for name in names:
-        imported = store.read_suite(name)
-        imported = {} if imported is None else {r["crop"]: r for r in imported.to_dict("records")}
+    changed = set(store.list_suite()) - set(SUITE_COLUMNS)
+    for name in SUITE_COLUMNS:
+        existing = store.read_suite(name)
+        imported = {} if existing is None else {r["crop"]: r for r in existing.to_dict("records")}
         rows = []
         for crop in per_crop["crop"]:
             own = (computed.get(crop) or {}).get(name)
-            row = ({"crop": crop, **own} if own is not None
-                   else dict(imported[crop]) if crop in imported else None)
-            if row is None:
+            if own is not None:
+                row = {"crop": crop, **own}
+                changed.add(name)
+            elif crop in imported:
+                row = dict(imported[crop])
+            else:
                 continue
-            row.update({k: labels.at[crop, k] for k in labels.columns})
+            for k in labels.columns:
+                if str(row.get(k, "")) != str(labels.at[crop, k]):
+                    row[k] = labels.at[crop, k]
+                    changed.add(name)
             rows.append(row)
+        if existing is not None and len(rows) != len(existing):
+            changed.add(name)
         if rows:
             frame = pd.DataFrame(rows)
             order = [c for c in SUITE_COLUMNS[name] if c in frame.columns]
             tables[name] = frame[order + [c for c in frame.columns if c not in order]]
-    if not tables:
-        return {}
-    for scope in SUITE_SCOPES:
-        tables[f"stats_{scope}"] = suite_stats(tables, scope=scope)
-    tables["consilience"] = consilience(tables.get("native_voronoi_gap"), per_crop)
-    store.write_suite(tables)
+    if changed:
+        store.write_suite(tables)
     return tables
+
+
+def suite_tables(suite: dict[str, pd.DataFrame], per_crop: pd.DataFrame) -> dict[str, pd.DataFrame]:
+    """The suite's aggregate tables (statistics per scope, consilience), empty without a suite."""
+    from .schema import SUITE_SCOPES
+    from .suite_stats import consilience, suite_stats
+
+    if not suite:
+        return {}
+    out = {f"suite_stats_{scope}": suite_stats(suite, scope=scope) for scope in SUITE_SCOPES}
+    out["consilience"] = consilience(suite.get("native_voronoi_gap"), per_crop)
+    return out
 
 
 def render(config: Config, store, catalog: Catalog | None) -> None:
@@ -547,9 +568,8 @@ def build(config: Config, *, render_only: bool = False, crops: Iterable[str] | N
         _log(f"store: {line}")
     tables = aggregate(store)
     _log(f"tables: {', '.join(tables.as_mapping())} ({tables.n_ungrouped} crops in no region group)")
-    suite = aggregate_suite(store)
-    if suite:
-        _log(f"wider suite: {len(suite)} tables in {store.root / 'suite'}")
+    if store.list_suite():
+        _log(f"wider suite: {len(store.list_suite())} per-crop tables in {store.root / 'suite'}")
     render(config, store, catalog)
     if failed:
         _log(f"{len(failed)} of {len(entries)} crops failed: {', '.join(o.crop for o in failed)}")

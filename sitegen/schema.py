@@ -448,12 +448,18 @@ def _suite_docs() -> dict[str, Mapping[str, Column]]:
         for metric, columns in _SUITE_METRIC_COLUMNS.items():
             extra = _MATCHED if scope == "matched" else {}
             out[f"{scope}_{metric}"] = {**_LABELS, **_VOXEL, **columns, **extra}
-        out[f"stats_{scope}"] = _STATS_DOCS
-    out["consilience"] = _CONSILIENCE_DOCS
     return out
 
 
-#: Columns of every table under results/suite/ (per-crop metric tables in the study's schema,
-#: their statistics, and the consilience table). The study's own files carry a few more
-#: columns (e.g. ``ecs_bm_voxels``), read by inference.
+#: Columns of the per-crop tables under results/suite/ (``<scope>_<metric>``, the study's file
+#: names and columns). The study's own files carry a few more columns (e.g. ``ecs_bm_voxels``),
+#: read by inference.
 SUITE_COLUMNS: Mapping[str, Mapping[str, Column]] = _suite_docs()
+
+#: Columns of the suite's aggregate tables, written under results/tables/ beside the Metric 8
+#: tables: the statistics per scope (the study's ``stats_native.csv`` schema, plus how each
+#: figure was obtained) and the consilience table.
+SUITE_TABLE_COLUMNS: Mapping[str, Mapping[str, Column]] = {
+    **{f"suite_stats_{scope}": _STATS_DOCS for scope in SUITE_SCOPES},
+    "consilience": _CONSILIENCE_DOCS,
+}

@@ -9,7 +9,7 @@ Layout (every column is documented in :mod:`sitegen.schema`)::
       crops/<crop>/<name>              other per-crop files, e.g. curvature.glb
       crops/<crop>/suite.json          the crop's wider-suite rows (native and matched)
       suite/<scope>_<metric>.csv       the wider suite per crop, in the study's file names
-      suite/stats_<scope>.csv          its Chemical-vs-HPF statistics; suite/consilience.csv
+      tables/suite_stats_<scope>.csv   its Chemical-vs-HPF statistics; tables/consilience.csv
       manifest.json                    what was computed from what, and when
 
 A folder holding only a per-crop CSV in the published schema is a valid store: a render-only build
@@ -51,7 +51,11 @@ import pandas as pd
 
 from sitegen.errors import StoreError
 from sitegen.schema import (PER_CROP_COLUMNS, PUBLISHED_PER_CROP_COLUMNS, SUITE_COLUMNS,
-                            TABLE_COLUMNS)
+                            SUITE_TABLE_COLUMNS)
+from sitegen.schema import TABLE_COLUMNS as _METRIC8_TABLE_COLUMNS
+
+#: Documented columns of every table under tables/: Metric 8's and the wider suite's.
+TABLE_COLUMNS = {**_METRIC8_TABLE_COLUMNS, **SUITE_TABLE_COLUMNS}
 
 PER_CROP_FILE = "membrane_topology_per_crop.csv"
 TABLES_DIR = "tables"
@@ -66,7 +70,7 @@ PUBLISHED_DIR = "published"
 PUBLISHED_FILES = {
     "overall": "membrane_topology_by_tissue.csv",
     "overall_no_outliers": "membrane_topology_by_tissue_no_outliers.csv",
-    "stats_native": "stats_native.csv",
+    "suite_stats_native": "stats_native.csv",
 }
 MESH_NAME = "mesh"
 MANIFEST_FORMAT = 1
@@ -511,7 +515,7 @@ class Store:
         if path is None or not path.is_file():
             return None
         raw = _read_csv_text(path)
-        known = TABLE_COLUMNS.get(name) or SUITE_COLUMNS.get(name, {})
+        known = TABLE_COLUMNS.get(name, {})
         docs = {c: d for c, d in known.items() if c in raw.columns}
         return _parse_table(path, raw, docs)
 

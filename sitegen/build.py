@@ -503,9 +503,9 @@ def collect_suite(store, per_crop: pd.DataFrame) -> dict[str, pd.DataFrame]:
             else:
                 continue
             for k in labels.columns:
-                if str(row.get(k, "")) != str(labels.at[crop, k]):
-                    row[k] = labels.at[crop, k]
+                if k not in row or str(row[k]) != str(labels.at[crop, k]):
                     changed.add(name)
+                row[k] = labels.at[crop, k]
             rows.append(row)
         if existing is not None and len(rows) != len(existing):
             changed.add(name)

@@ -12,7 +12,11 @@ Tables
 ``tables/<name>.csv`` (:data:`TABLE_COLUMNS`)
     The aggregate tables of :mod:`sitegen.stats` (SPEC section 2), raw unrounded values:
     ``overall``, ``overall_no_outliers``, ``region_matched``, ``region_matched_no_outliers``,
-    ``outliers``, ``sensitivity``, ``effect_sizes``.
+    ``outliers``, ``sensitivity``, ``effect_sizes`` (:data:`METRIC8_TABLE_COLUMNS`); and those of
+    the wider suite (:mod:`sitegen.suite_stats`): ``suite_stats_native``, ``suite_stats_matched``,
+    ``consilience`` (:data:`SUITE_TABLE_COLUMNS`).
+``suite/<scope>_<metric>.csv`` (:data:`SUITE_COLUMNS`)
+    The wider suite per crop, in the study's file names and columns.
 
 Units: ``nm`` nanometres, ``1/nm`` inverse nanometres, ``1`` dimensionless, ``count`` a count,
 ``text`` a label.
@@ -217,8 +221,8 @@ def _ratio_block() -> dict[str, Column]:
     return order_map
 
 
-#: Columns of every aggregate table, in the order the tables carry them.
-TABLE_COLUMNS: Mapping[str, Mapping[str, Column]] = {
+#: Columns of every Metric 8 aggregate table (sitegen.stats), in the order the tables carry them.
+METRIC8_TABLE_COLUMNS: Mapping[str, Mapping[str, Column]] = {
     "overall": {**_KEY_TISSUE, **_summary_block("(tissue, prep) group")},
     "overall_no_outliers": {
         **_KEY_TISSUE,
@@ -297,6 +301,9 @@ TABLE_KEYS: Mapping[str, tuple[str, ...]] = {
     "outliers": ("crop",),
     "sensitivity": ("tissue", "region_group"),
     "effect_sizes": ("tissue", "region_group", "metric"),
+    "suite_stats_native": ("metric", "column", "group_type", "group_value"),
+    "suite_stats_matched": ("metric", "column", "group_type", "group_value"),
+    "consilience": ("tissue", "region_group"),
 }
 
 
@@ -463,3 +470,6 @@ SUITE_TABLE_COLUMNS: Mapping[str, Mapping[str, Column]] = {
     **{f"suite_stats_{scope}": _STATS_DOCS for scope in SUITE_SCOPES},
     "consilience": _CONSILIENCE_DOCS,
 }
+
+#: Columns of every table under results/tables/: Metric 8's and the wider suite's.
+TABLE_COLUMNS: Mapping[str, Mapping[str, Column]] = {**METRIC8_TABLE_COLUMNS, **SUITE_TABLE_COLUMNS}

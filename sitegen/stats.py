@@ -40,7 +40,7 @@ import pandas as pd
 
 from sitegen.errors import StoreError
 from sitegen.render.format import fmt
-from sitegen.schema import METRICS, SUMMARY_COLUMNS, TABLE_COLUMNS
+from sitegen.schema import METRICS, METRIC8_TABLE_COLUMNS, SUMMARY_COLUMNS, TABLE_COLUMNS
 
 PREP_CHEMICAL = "Chemical"
 PREP_HPF = "Rapid HPF"
@@ -603,7 +603,7 @@ class Tables:
 
 
 #: Names of the aggregate tables, as written under results/tables/<name>.csv.
-TABLE_NAMES: tuple[str, ...] = tuple(TABLE_COLUMNS)
+TABLE_NAMES: tuple[str, ...] = tuple(METRIC8_TABLE_COLUMNS)
 
 
 def build_tables(per_crop: pd.DataFrame) -> Tables:

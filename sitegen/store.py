@@ -50,12 +50,7 @@ import numpy as np
 import pandas as pd
 
 from sitegen.errors import StoreError
-from sitegen.schema import (PER_CROP_COLUMNS, PUBLISHED_PER_CROP_COLUMNS, SUITE_COLUMNS,
-                            SUITE_TABLE_COLUMNS)
-from sitegen.schema import TABLE_COLUMNS as _METRIC8_TABLE_COLUMNS
-
-#: Documented columns of every table under tables/: Metric 8's and the wider suite's.
-TABLE_COLUMNS = {**_METRIC8_TABLE_COLUMNS, **SUITE_TABLE_COLUMNS}
+from sitegen.schema import PER_CROP_COLUMNS, PUBLISHED_PER_CROP_COLUMNS, SUITE_COLUMNS, TABLE_COLUMNS
 
 PER_CROP_FILE = "membrane_topology_per_crop.csv"
 TABLES_DIR = "tables"

@@ -15,7 +15,6 @@ from pathlib import Path
 from sitegen import phantoms
 from sitegen.catalog import load_catalog
 from sitegen.config import parse_config
-from sitegen.stats import build_tables
 from sitegen.render import neuroglancer as ng
 from sitegen.store import Store
 
@@ -101,16 +100,23 @@ def make_study_store(root: Path, *, with_tables: bool = True, with_geometry: boo
     root.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(STUDY_PER_CROP, root / "membrane_topology_per_crop.csv")
     store = Store(root)
-    if with_tables:
-        for name, table in build_tables(store.read_per_crop()).as_mapping().items():
-            store.write_table(name, table)
     # As the shipped study store holds them (scripts/make_study_catalog.py): the published
-    # per-tissue tables, to be compared with the recomputed ones.
-    from sitegen.store import PUBLISHED_DIR, PUBLISHED_FILES
+    # per-tissue tables and statistics, to be compared with the recomputed ones, and the
+    # study's wider suite per crop (imported rows).
+    from sitegen.schema import SUITE_COLUMNS
+    from sitegen.store import PUBLISHED_DIR, PUBLISHED_FILES, SUITE_DIR
 
     (root / PUBLISHED_DIR).mkdir(exist_ok=True)
     for file in PUBLISHED_FILES.values():
         shutil.copyfile(STUDY_PER_CROP.parent / file, root / PUBLISHED_DIR / file)
+    (root / SUITE_DIR).mkdir(exist_ok=True)
+    for name in SUITE_COLUMNS:
+        if (STUDY_PER_CROP.parent / f"{name}.csv").is_file():
+            shutil.copyfile(STUDY_PER_CROP.parent / f"{name}.csv", root / SUITE_DIR / f"{name}.csv")
+    if with_tables:
+        from sitegen.build import aggregate
+
+        aggregate(store)
     if with_geometry:
         # As the shipped study store holds it (scripts/make_study_catalog.py).
         store.update_manifest(key=ng.IMPORTED_GEOMETRY, entry=ng.imported_geometry(

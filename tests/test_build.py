@@ -122,3 +122,45 @@ def test_parallel_build_matches_the_serial_one(tmp_path, monkeypatch):
     a = Store(tmp_path / "serial" / "results").read_per_crop().sort_values("crop").reset_index(drop=True)
     b = Store(tmp_path / "parallel" / "results").read_per_crop().sort_values("crop").reset_index(drop=True)
     pd.testing.assert_frame_equal(a, b)
+
+
+def test_the_wider_suite_follows_each_crop_through_the_store(tmp_path, capsys):
+    """Each analysed crop gets its suite rows (native and matched), they land in suite/ under
+    the catalog's labels, a crop without them is stale, and a removed crop leaves suite/."""
+    from sitegen.analysis.suite import suite_rows
+    from sitegen.io import open_crop
+    from sitegen.schema import SUITE_COLUMNS
+
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
+            f"crop2,ph-1,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
+    store = Store(tmp_path / "results")
+    computed = [n for n in SUITE_COLUMNS if not n.endswith("_topology")]
+    assert store.list_suite() == sorted(computed)
+    # The stored rows are the suite of the crop as read (an independent call on the same crop).
+    config = load_config(cfg)
+    source = build_mod.locate(config, build_mod.load_catalog(config.path("catalog")),
+                              build_mod.load_catalog(config.path("catalog"))["crop2"])
+    crop = open_crop(source)
+    direct = suite_rows(crop.cells, crop.ecs, crop.voxel_size_nm)
+    table = store.read_suite("native_sa_v").set_index("crop")
+    assert table.loc["crop2", "sa_v_ecs_per_nm"] == direct["native_sa_v"]["sa_v_ecs_per_nm"]
+    assert table.loc["crop2", "prep"] == "Rapid HPF"
+    assert list(store.read_suite("matched_voronoi_gap")["analysis_voxel_nm"]) == [16.0, 16.0]
+    assert "suite_stats_native" in store.list_tables() and "consilience" in store.list_tables()
+
+    # A crop whose suite file is gone is stale: analysed again, and its rows come back.
+    store.crop_file("crop1", "suite.json").unlink()
+    capsys.readouterr()
+    assert _build(cfg) == 0
+    assert "analysis: 1 stale crop(s), 1 fresh" in capsys.readouterr().err
+    assert store.read_crop_suite("crop1") is not None
+
+    # A removed crop leaves the suite tables too; a relabelled one changes group there.
+    (tmp_path / "crops.csv").write_text(HEADER + rows[1].replace("Liver", "Kidney"))
+    assert _build(cfg) == 0
+    for name in computed:
+        frame = store.read_suite(name)
+        assert list(frame["crop"]) == ["crop2"] and list(frame["tissue"]) == ["Kidney"], name
+    assert check(load_config(cfg)) == []

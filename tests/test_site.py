@@ -224,12 +224,17 @@ def test_results_cells_cover_every_row_of_each_table(demo):
     for name in TABLE_KEYS:
         if name == "per_crop":
             continue
-        table = next((el for el in results.iter("table") if el.get("data-store-table") == name), None)
-        assert table is not None, name
-        keys = [tr.get("data-key") for tr in table.iter("tr") if tr.get("data-key") is not None]
+        tables = [el for el in results.iter("table") if el.get("data-store-table") == name]
+        assert tables, name
+        keys = [tr.get("data-key") for t in tables for tr in t.iter("tr") if tr.get("data-key") is not None]
         frame = demo.store.read_table(name)
         expected = ["|".join(str(v) for v in row) for row in frame[list(TABLE_KEYS[name])].itertuples(index=False)]
-        assert keys == expected, name
+        if len(tables) == 1:
+            assert keys == expected, name
+        else:
+            # Shown in parts (the suite's statistics: per tissue, then per region group): every
+            # row once, across the parts.
+            assert sorted(keys) == sorted(expected), name
 
 
 # --- Neuroglancer -------------------------------------------------------------------------------
@@ -471,7 +476,9 @@ def test_every_quoted_parameter_is_the_one_the_code_applies(kind, tmp_path_facto
     statistics' rules in sitegen.stats, the summary's in sitegen.analysis.summary."""
     import sitegen.analysis.summary as summary_module
     import sitegen.stats as stats_module
+    import sitegen.suite_stats as suite_stats_module
     from sitegen.analysis.params import Params
+    from sitegen.analysis.suite import SuiteParams
 
     built = built_site(kind, tmp_path_factory)
     seen = set()
@@ -480,13 +487,20 @@ def test_every_quoted_parameter_is_the_one_the_code_applies(kind, tmp_path_facto
             name = el.get("data-param") if isinstance(el.tag, str) else None
             if name is None:
                 continue
+            if name.startswith("suite.contact_thresholds_nm."):
+                value = SuiteParams().contact_thresholds_nm[int(name.rsplit(".", 1)[1])]
+                assert _text(el) == fmt(value, el.get("data-kind")), (page.name, name)
+                seen.add(name)
+                continue
             source, _, attr = name.rpartition(".")
             value = getattr({"stats": stats_module, "summary": summary_module,
+                             "suite_stats": suite_stats_module, "suite": SuiteParams(),
                              "": Params()}[source], attr)
             assert _text(el) == fmt(value, el.get("data-kind")), (page.name, name)
             seen.add(name)
     print(f"\n{kind}: {len(seen)} distinct parameters quoted")
-    assert {"working_voxel_nm", "stats.CONFIDENCE"} <= seen
+    assert {"working_voxel_nm", "stats.CONFIDENCE", "suite.matched_voxel_nm",
+            "suite_stats.NEGLIGIBLE_DELTA", "suite.contact_thresholds_nm.4"} <= seen
     # The gap colour rule is quoted where the store has the adaptive range (the demo's own
     # analysis); the published table has none, and Methods then states the p10-p90 fallback.
     assert ("summary.GAP_CLIM_FLOOR_NM" in seen) == (kind == "demo")
@@ -562,7 +576,12 @@ def test_study_results_say_how_they_compare_with_the_published_tables(study):
     page = _parse(study.site / "results.html")
     notes = {el.get("data-published-table"): " ".join(_text(el).split()) for el in page.iter()
              if el.get("class") == "published-check"}
-    assert set(notes) == {"overall", "overall_no_outliers"}
+    assert set(notes) == {"overall", "overall_no_outliers", "suite_stats_native"}
+    suite_note = notes.pop("suite_stats_native")
+    n_stats = len(pd.read_csv(ROOT / "reference" / "ecs-analysis" / "results" / "stats_native.csv"))
+    # Deterministic columns all agree (tests/test_suite_stats.py checks them one by one).
+    assert (f"agree to float rounding in {fmt(n_stats, 'count')} of the {fmt(n_stats, 'count')} "
+            "rows here") in suite_note
     for text in notes.values():
         assert f"{fmt(len(published) - 1, 'count')} of the {fmt(len(published), 'count')} rows here agree" in text
         assert ("Cortex / Rapid HPF differs: n = 5 here, 2 in the published table, while the "

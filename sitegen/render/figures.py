@@ -6,6 +6,8 @@
   higher, each cell annotated with delta and its 95% interval.
 * ``region_matched``: per matched region group, the Chemical and HPF medians with their
   interquartile ranges, one panel per summarised metric.
+* ``suite_region``: the wider metric suite across region groups, one panel per metric: each
+  prep's median with its exact 95% bootstrap interval (drawn where the store has the suite).
 
 Every number drawn as text goes through :func:`sitegen.render.format.fmt`. Output is made
 reproducible (no date in the SVG metadata, a fixed hash salt) so an unchanged store rebuilds
@@ -180,15 +182,79 @@ def _region_panel(matched: pd.DataFrame, out_dir: Path) -> Figure:
                   svg, png)
 
 
+#: The suite metrics drawn in the ``suite_region`` panel (stats column, axis label).
+SUITE_PANEL = (
+    ("ecs_fraction", "ECS volume fraction"),
+    ("narrow_percentiles_nm_p50", "median ECS width w (nm)"),
+    ("percentiles_nm_p50", "median Voronoi gap (nm)"),
+    ("contact_fractions_p40", "faces with gap < 40 nm"),
+    ("sa_v_ecs_per_nm", "ECS-facing S/V (1/nm)"),
+    ("cell_density_per_um3", "cells per um^3"),
+    ("roughness_rms_nm_p60", "roughness at 60 nm (nm)"),
+    ("protrusion_density_per_um2", "protrusions per um^2"),
+)
+
+
+def _suite_panel(stats: pd.DataFrame, out_dir: Path, scope: str) -> Figure | None:
+    regions = stats[stats["group_type"] == "region_group"]
+    panels = [(c, label) for c, label in SUITE_PANEL if (regions["column"] == c).any()]
+    if not panels:
+        return None
+    groups = sorted(set(regions["group_value"]))
+    ncol = 4 if len(panels) > 6 else 3
+    nrow = int(np.ceil(len(panels) / ncol))
+    fig, axes = plt.subplots(nrow, ncol, squeeze=False,
+                             figsize=(3.3 * ncol, 0.34 * max(len(groups), 1) * nrow + 1.6 * nrow))
+    y = np.arange(len(groups))
+    for k, (column, label) in enumerate(panels):
+        ax = axes[k // ncol][k % ncol]
+        sub = regions[regions["column"] == column].set_index("group_value")
+        for shift, prep, name in ((-0.15, PREP_CHEMICAL, "chem"), (0.15, PREP_HPF, "hpf")):
+            med = np.array([sub.at[g, f"{name}_median"] if g in sub.index else np.nan for g in groups])
+            lo = np.array([sub.at[g, f"{name}_ci_lo"] if g in sub.index else np.nan for g in groups])
+            hi = np.array([sub.at[g, f"{name}_ci_hi"] if g in sub.index else np.nan for g in groups])
+            ax.errorbar(med, y + shift, xerr=[med - lo, hi - med], fmt="o", ms=4, capsize=2,
+                        color=PREP_COLOURS[prep], label=prep)
+        ax.set_yticks(y, groups if k % ncol == 0 else [""] * len(groups))
+        ax.set_xlabel(label, fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.invert_yaxis()
+    for k in range(len(panels), nrow * ncol):
+        axes[k // ncol][k % ncol].axis("off")
+    axes[0][0].legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    key = f"suite_region_{scope}"
+    svg, png = _save(fig, out_dir, key)
+    level = fmt(100 * CONFIDENCE, "sigma")
+    where = "at each crop's native voxel" if scope == "native" else "matched to one common voxel"
+    alt = (f"Dot-and-whisker panels, one per metric of the wider suite "
+           f"({', '.join(label for _, label in panels)}), measured {where}, for {len(groups)} "
+           f"region groups with at least two crops of each preparation: the median across crops "
+           f"(dot) and its {level} % bootstrap interval (whiskers), red Chemical and blue Rapid HPF.")
+    return Figure(key, f"The wider metric suite across region groups ({scope})", alt,
+                  f"Medians across crops with exact {level} % bootstrap intervals; region groups "
+                  "with at least two crops of each preparation.", svg, png)
+
+
 def render_figures(per_crop: pd.DataFrame, region_matched: pd.DataFrame,
-                   effect_sizes: pd.DataFrame, out_dir: Path) -> list[Figure]:
-    """Draw every figure into ``out_dir`` (the site's ``figures/`` folder)."""
+                   effect_sizes: pd.DataFrame, out_dir: Path,
+                   suite_stats: dict[str, pd.DataFrame] | None = None) -> list[Figure]:
+    """Draw every figure into ``out_dir`` (the site's ``figures/`` folder).
+
+    ``suite_stats`` maps a scope ('native', 'matched') to its suite statistics table; a panel
+    is drawn for each that has region-group rows.
+    """
     # kind_of is consulted so that a metric without a declared display kind fails here, loudly.
     for column, _ in STRIP_METRICS:
         kind_of(column)
         PER_CROP_COLUMNS[column]
-    return [_strip(per_crop, out_dir), _delta_matrix(effect_sizes, out_dir),
-            _region_panel(region_matched, out_dir)]
+    out = [_strip(per_crop, out_dir), _delta_matrix(effect_sizes, out_dir),
+           _region_panel(region_matched, out_dir)]
+    for scope, table in (suite_stats or {}).items():
+        fig = _suite_panel(table, out_dir, scope)
+        if fig is not None:
+            out.append(fig)
+    return out
 
 
 HIST_CHANNELS = (

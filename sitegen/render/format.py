@@ -20,6 +20,7 @@ count      counts (n, faces)                             integer, no separator
 sigma      smoothing scales and radii, nm                0 decimals (27)
 percent    a fraction shown as a percentage              1 decimal, no % sign
 pvalue     p-values                                      3 decimals (0.057)
+value      a wider-suite metric in its own unit           3 significant digits (0.0211, 48.5)
 parameter  a configured parameter (lambda, 1.5 voxels)   as few digits as exact (1.5)
 ========== ============================================ ==========================
 
@@ -55,11 +56,12 @@ KINDS: dict[str, int] = {
     "sigma": 0,
     "percent": 1,
     "pvalue": 3,
+    "value": 3,
     "parameter": -1,  # shortest exact form, see fmt
 }
 
 #: Kinds rounded to KINDS[kind] significant digits rather than decimal places.
-SIGNIFICANT = frozenset({"curvature"})
+SIGNIFICANT = frozenset({"curvature", "value"})
 
 #: The kind of every per-crop column and table column that is shown, by name or name prefix.
 COLUMN_KINDS: dict[str, str] = {
@@ -98,6 +100,22 @@ COLUMN_KINDS: dict[str, str] = {
     "native_voxel_nm": "parameter",
     "native_voxel_": "parameter",
     "working_voxel_nm": "parameter",
+    # The wider suite's statistics: medians and intervals in each metric's own unit (fractions,
+    # nm, 1/nm, cells per um^3), so significant digits; the consilience table's gaps in nm.
+    "chem_median": "value",
+    "chem_ci_": "value",
+    "hpf_median": "value",
+    "hpf_ci_": "value",
+    "diff_median": "value",
+    "diff_ci_": "value",
+    "mw_u": "parameter",
+    "mw_p": "pvalue",
+    "cliff_delta": "delta",
+    "m5_": "gap",
+    "m8_": "gap",
+    "m5_over_m8_": "ratio",
+    "m5_delta": "delta",
+    "m8_delta": "delta",
 }
 
 

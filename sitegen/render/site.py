@@ -155,14 +155,19 @@ def gather(store, catalog) -> SiteData:
     per_crop = per_crop[per_crop["crop"].isin(known)].reset_index(drop=True)
     if "dataset" not in per_crop.columns:
         per_crop["dataset"] = [catalog[c].dataset for c in per_crop["crop"]]
-    names = [n for n in TABLE_KEYS if n != "per_crop"]
+    from sitegen.schema import SUITE_TABLE_COLUMNS
+    from sitegen.stats import TABLE_NAMES
+
     present = set(store.list_tables())
-    if all(n in present for n in names):
-        tables = {n: store.read_table(n) for n in names}
+    if all(n in present for n in TABLE_NAMES):
+        tables = {n: store.read_table(n) for n in TABLE_NAMES}
         from_store = True
     else:
         tables = dict(build_tables(per_crop).as_mapping())
         from_store = False
+    # The wider suite's tables, where the store has them (a published per-crop table alone
+    # has no suite).
+    tables.update({n: store.read_table(n) for n in SUITE_TABLE_COLUMNS if n in present})
     published = {n: t for n in PUBLISHED_FILES if (t := store.read_published(n)) is not None}
     return SiteData(per_crop=per_crop, tables=tables, tables_from_store=from_store,
                     manifest=store.read_manifest(), catalog=catalog, entries=entries,
@@ -270,6 +275,7 @@ class _Context:
     glb_faces_total: int
     glb_bytes_total: int
     base_url: str
+    suite_files: tuple[str, ...] = ()
 
 
 def _card(ctx: _Context, entry, page: str) -> dict[str, Any]:
@@ -321,9 +327,20 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
     def render_block(template: str, **kw: Any) -> Markup:
         return stash.block(ctx.env.get_template(template).render(**_base_vars(ctx, page), **kw))
 
-    def results_table(name: str, caption: str = "") -> Markup:
-        return render_block("_table.html", table=table_view(data.tables[name], name), caption=caption,
+    def results_table(name: str, caption: str = "", **where: str) -> Markup:
+        # ``where`` keeps the rows whose columns equal the values given (e.g. one group type of
+        # the suite's statistics); the CSV download is always the whole table.
+        frame = data.tables[name]
+        for column, value in where.items():
+            frame = frame[frame[column].astype(str) == str(value)]
+        return render_block("_table.html", table=table_view(frame, name), caption=caption,
                             empty=_empty_table_text(name, data.per_crop))
+
+    def has_table(name: str) -> bool:
+        return name in data.tables
+
+    def has_figure(key: str) -> bool:
+        return any(f.key == key for f in ctx.figures)
 
     def figure(key: str) -> Markup:
         fig = next(f for f in ctx.figures if f.key == key)
@@ -444,17 +461,71 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
     def has_measured(*keys: str) -> bool:
         return all(measured_value(data.manifest, k) is not None for k in keys)
 
+    def suite_param(name: str, kind: str) -> Markup:
+        # The wider suite's parameters come from the configuration ([suite]).
+        return quoted(f"suite.{name}", getattr(ctx.config.suite, name), kind)
+
+    def suite_thresholds() -> Markup:
+        # The Voronoi gap's contact thresholds, each quoted from the configuration.
+        spans = [quoted(f"suite.contact_thresholds_nm.{i}", t, "sigma")
+                 for i, t in enumerate(ctx.config.suite.contact_thresholds_nm)]
+        return (Markup(", ").join(spans[:-1]) + Markup(" and ") + spans[-1]) if len(spans) > 1 \
+            else Markup("").join(spans)
+
+    def suite_stat_param(name: str, kind: str) -> Markup:
+        import sitegen.suite_stats as suite_stats_module
+
+        return quoted(f"suite_stats.{name}", getattr(suite_stats_module, name), kind)
+
+    def suite_published_check(name: str) -> Markup:
+        # The suite's statistics against the study's published table: the deterministic columns
+        # must agree; the intervals and p-values were obtained differently, and the text says how.
+        published = data.published.get(name)
+        if published is None or name not in data.tables:
+            return Markup("")
+        from sitegen import stats as stats_module
+
+        ours, keys = data.tables[name], TABLE_KEYS[name]
+        n = len(ours)
+
+        def agreeing(columns: tuple[str, ...]) -> int:
+            diffs = stats_module.differences_from_published(
+                ours[[*keys, *columns]], published[[*keys, *columns]], keys)
+            return n - len({d["key"] for d in diffs if d["column"] is not None or d["ours"]})
+
+        exact = agreeing(("n_chem", "n_hpf", "chem_median", "hpf_median", "diff_median", "mw_u",
+                          "cliff_delta"))
+        same_direction = int((ours.merge(published, on=list(keys), suffixes=("", "_pub"))
+                              .pipe(lambda m: (m["direction"] == m["direction_pub"]).sum())))
+        ends = agreeing(("chem_ci_lo", "chem_ci_hi", "hpf_ci_lo", "hpf_ci_hi"))
+        p_rows = agreeing(("mw_p",))
+        text = Markup(
+            "Compared with the study's published <code>{}</code> (kept in the store): the counts, "
+            "medians, U and Cliff's delta agree to float rounding in {} of the {} rows here, and the "
+            "direction in {}. The intervals of each preparation's median agree exactly in {} rows: "
+            "the study drew Monte Carlo resamples, which land next to the exact quantile now and "
+            "then. The p-values agree in {} rows: the study's are scipy's default, a normal "
+            "approximation when values tie or a group holds 8 or more crops; the ones here are "
+            "exact.").format(PUBLISHED_FILES[name], fmt(exact, "count"), fmt(n, "count"),
+                             fmt(same_direction, "count"), fmt(ends, "count"), fmt(p_rows, "count"))
+        return stash.block(Markup('<p class="published-check" data-published-table="{}">{}</p>')
+                           .format(name, text))
+
     return {
         "value": value, "rows": lambda t: table_rows(data.per_crop if t == "per_crop" else data.tables[t], t, stash.put), "results_table": results_table,
         "figure": figure, "gallery": gallery, "reading_guide": reading_guide,
         "references": references, "cite": cite, "count": count, "measured": measured,
         "has_measured": has_measured, "param": param, "stat_param": stat_param, "summary_param": summary_param,
         "provenance_note": provenance_note, "has_column": has_column,
+        "has_table": has_table, "has_figure": has_figure, "suite_param": suite_param,
+        "suite_thresholds": suite_thresholds,
+        "suite_stat_param": suite_stat_param, "suite_published_check": suite_published_check,
         "published_check": published_check, "tables_from_store": data.tables_from_store,
         "ungrouped": tuple(sorted(data.per_crop.loc[data.per_crop["region_group"] == "", "crop"])),
         "outlier_crops": tuple(ctx.outlier_crops), "n_figures": len(ctx.figures),
         "glb_budget": fmt(glb.FACE_BUDGET, "count"),
         "site_title": ctx.config.site.title,
+        "suite_files": tuple(ctx.suite_files),
     }
 
 
@@ -561,6 +632,12 @@ def _write_tables(out: Path, store, data: SiteData) -> list[Path]:
     target = folder / "per_crop.csv"
     shutil.copyfile(store.per_crop_path, target)
     written.append(target)
+    # The wider suite per crop, the store's files as they are (the study's own, where imported).
+    for name in store.list_suite():
+        target = folder / "suite" / f"{name}.csv"
+        target.parent.mkdir(exist_ok=True)
+        shutil.copyfile(store.root / "suite" / f"{name}.csv", target)
+        written.append(target)
     return written
 
 
@@ -636,8 +713,11 @@ def _render_into(out: Path, config, store, data: SiteData, base_url: str, say) -
     written += _write_tables(out, store, data)
     say(f"site: tables {', '.join(data.tables)} "
         f"({'from the store' if data.tables_from_store else 'computed from the per-crop rows'})")
+    suite_stats = {scope: data.tables[f"suite_stats_{scope}"] for scope in ("native", "matched")
+                   if f"suite_stats_{scope}" in data.tables}
     figure_list = figs.render_figures(data.per_crop, data.tables["region_matched"],
-                                      data.tables["effect_sizes"], out / "figures")
+                                      data.tables["effect_sizes"], out / "figures",
+                                      suite_stats=suite_stats)
     written += [out / f.svg for f in figure_list] + [out / f.png for f in figure_list]
     assets: dict[str, CropAssets] = {}
     for entry in data.entries:
@@ -660,7 +740,8 @@ def _render_into(out: Path, config, store, data: SiteData, base_url: str, say) -
                    outlier_crops=outliers, env=env,
                    built=_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
                    glb_faces_total=sum(c.n_faces for a in assets.values() for c in a.channels.values()),
-                   glb_bytes_total=glb_bytes, base_url=base_url)
+                   glb_bytes_total=glb_bytes, base_url=base_url,
+                   suite_files=tuple(store.list_suite()))
     for stem, page, _ in PAGES:
         target = out / page
         target.write_text(_render_markdown_page(ctx, stem, page), encoding="utf-8")

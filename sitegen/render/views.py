@@ -41,6 +41,12 @@ SHOWN_COLUMNS: dict[str, tuple[str, ...]] = {
     "effect_sizes": ("tissue", "region_group", "metric", "n_chem", "n_hpf", "cliffs_delta",
                      "ci95_lo", "ci95_hi", "mann_whitney_p", "ci_method"),
 }
+SHOWN_COLUMNS["suite_stats_native"] = SHOWN_COLUMNS["suite_stats_matched"] = (
+    "label", "group_value", "n_chem", "n_hpf", "chem_median", "chem_ci_lo", "chem_ci_hi",
+    "hpf_median", "hpf_ci_lo", "hpf_ci_hi", "cliff_delta", "mw_p", "direction")
+SHOWN_COLUMNS["consilience"] = (
+    "tissue", "region_group", "n_chem", "n_hpf", "m5_chem_nm", "m5_hpf_nm", "m8_chem_nm",
+    "m8_hpf_nm", "m5_delta", "m8_delta", "agree")
 SHOWN_COLUMNS["overall_no_outliers"] = SHOWN_COLUMNS["overall"]
 SHOWN_COLUMNS["region_matched_no_outliers"] = SHOWN_COLUMNS["region_matched"]
 
@@ -59,6 +65,15 @@ _SHORT = {
     "gap_bounded_frac": "bd-clip", "frac_convex": "convex", "frac_protrusion": "protrusion",
 }
 _STAT = {"median": "median", "iqr_lo": "Q1", "iqr_hi": "Q3"}
+#: Headers of the wider suite's tables, whose column names are the study's.
+_PLAIN = {
+    "label": "measure", "group_value": "group", "chem_median": "Chem median",
+    "chem_ci_lo": "Chem 95% lo", "chem_ci_hi": "Chem 95% hi", "hpf_median": "HPF median",
+    "hpf_ci_lo": "HPF 95% lo", "hpf_ci_hi": "HPF 95% hi", "cliff_delta": "delta",
+    "mw_p": "p", "m5_chem_nm": "Metric 5 Chem", "m5_hpf_nm": "Metric 5 HPF",
+    "m8_chem_nm": "Metric 8 Chem", "m8_hpf_nm": "Metric 8 HPF", "m5_delta": "delta 5",
+    "m8_delta": "delta 8",
+}
 
 
 def is_text_column(table: str, column: str) -> bool:
@@ -77,7 +92,7 @@ def column_header(table: str, column: str) -> tuple[str, str]:
     docs = PER_CROP_COLUMNS if table == "per_crop" else TABLE_COLUMNS.get(table, {})
     doc = docs.get(column)
     tip = f"{column}: {doc.meaning} [{doc.unit}]" if doc else column
-    label = column
+    label = _PLAIN.get(column, column)
     for base, short in _SHORT.items():
         for suffix, stat in _STAT.items():
             if column == f"{base}_{suffix}":

@@ -142,9 +142,23 @@ def test_tables_round_trip_bit_exact(published_store):
     tables = stats.build_tables(published_store.read_per_crop())
     for name, table in tables.as_mapping().items():
         published_store.write_table(name, table)
-    assert published_store.list_tables() == sorted(TABLE_COLUMNS)
+    assert published_store.list_tables() == sorted(stats.TABLE_NAMES)
     for name, table in tables.as_mapping().items():
         pd.testing.assert_frame_equal(published_store.read_table(name), table, check_exact=True)
+
+
+def test_suite_statistics_round_trip_bit_exact(tmp_path):
+    # The wider suite's statistics table (floats, ints, text) survives the store unchanged.
+    from sitegen.suite_stats import suite_stats
+
+    results = Path(__file__).resolve().parents[1] / "reference" / "ecs-analysis" / "results"
+    inputs = {f"native_{m}": pd.read_csv(results / f"native_{m}.csv").fillna({"region_group": ""})
+              for m in ("volume_fraction", "sa_v")}
+    table = suite_stats(inputs, scope="native")
+    store = Store(tmp_path)
+    store.write_tables({"suite_stats_native": table})
+    assert set(table.columns) == set(TABLE_COLUMNS["suite_stats_native"])
+    pd.testing.assert_frame_equal(store.read_table("suite_stats_native"), table, check_exact=True)
 
 
 def test_arrays_and_bytes_round_trip(tmp_path):

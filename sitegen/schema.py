@@ -374,25 +374,26 @@ _SUITE_METRIC_COLUMNS: Mapping[str, Mapping[str, Column]] = {
         "sa_v_ecs_per_nm": _c("total_ecs_facing_sa_nm2 / total_cell_volume_nm3.", "1/nm"),
     },
     "topology": {
-        "fraction_convex": _c("Share of membrane vertices with H > 0 (the study's multi-cell "
-                              "mesh; imported, not computed here).", "1"),
-        "fraction_concave": _c("Share of membrane vertices with H < 0 (imported).", "1"),
-        "fraction_flat": _c("Share of membrane vertices the study counted as flat (imported).", "1"),
-        "curvature_std_per_nm": _c("Standard deviation of H over the membrane (imported).", "1/nm"),
+        "n_cells_considered": _c("Cells in the crop.", "count", "int"),
+        "n_cells_included": _c("Cells of the minimum volume with ECS-facing membrane away from "
+                               "the crop's faces.", "count", "int"),
+        "total_ecs_surface_nm2": _c("Mesh area of the crop's ECS-facing membrane.", "nm^2"),
         "roughness_rms_nm_p30": _c("Area-weighted RMS deviation of the membrane from itself "
-                                   "smoothed at 30 nm (imported).", "nm"),
-        "roughness_rms_nm_p60": _c("The same, smoothed at 60 nm (imported).", "nm"),
-        "roughness_rms_nm_p120": _c("The same, smoothed at 120 nm (imported).", "nm"),
-        "protrusion_density_per_um2": _c("Local maxima above 10 nm of the deviation from a 200 nm "
-                                         "smoothed surface, per um^2 of ECS-facing membrane "
-                                         "(imported).", "1/um^2"),
+                                   "smoothed at 30 nm (Gaussian scale).", "nm"),
+        "roughness_rms_nm_p60": _c("The same, smoothed at 60 nm.", "nm"),
+        "roughness_rms_nm_p120": _c("The same, smoothed at 120 nm.", "nm"),
+        "protrusion_density_per_um2": _c("Local maxima above 10 nm (within 100 nm) of the "
+                                         "deviation from a 200 nm smoothing, per um^2 of "
+                                         "membrane.", "1/um^2"),
         "indentation_density_per_um2": _c("Local minima below -10 nm of the same deviation, per "
-                                          "um^2 (imported).", "1/um^2"),
-        "n_cells_considered": _c("Cells the study's mesh analysis looked at (imported).", "count",
-                                 "int"),
-        "n_cells_included": _c("Cells it kept (imported).", "count", "int"),
-        "protrusion_count": _c("Protrusions counted (imported).", "count", "int"),
-        "indentation_count": _c("Indentations counted (imported).", "count", "int"),
+                                          "um^2.", "1/um^2"),
+        "protrusion_count": _c("Protrusions counted.", "count", "int"),
+        "indentation_count": _c("Indentations counted.", "count", "int"),
+        "fraction_convex": _c("Share of membrane vertices with H > 0 on the study's multi-cell "
+                              "meshes (in the study's table only).", "1"),
+        "fraction_concave": _c("Share with H < 0 (the study's table only).", "1"),
+        "fraction_flat": _c("Share the study counted as flat (the study's table only).", "1"),
+        "curvature_std_per_nm": _c("Standard deviation of H (the study's table only).", "1/nm"),
     },
 }
 

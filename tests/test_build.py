@@ -136,7 +136,7 @@ def test_the_wider_suite_follows_each_crop_through_the_store(tmp_path, capsys):
     cfg = _project(tmp_path, rows)
     assert _build(cfg) == 0
     store = Store(tmp_path / "results")
-    computed = [n for n in SUITE_COLUMNS if not n.endswith("_topology")]
+    computed = list(SUITE_COLUMNS)
     assert store.list_suite() == sorted(computed)
     # The stored rows are the suite of the crop as read (an independent call on the same crop).
     config = load_config(cfg)

@@ -476,6 +476,7 @@ def test_every_quoted_parameter_is_the_one_the_code_applies(kind, tmp_path_facto
     statistics' rules in sitegen.stats, the summary's in sitegen.analysis.summary."""
     import sitegen.analysis.summary as summary_module
     import sitegen.stats as stats_module
+    import sitegen.analysis.roughness as roughness_module
     import sitegen.suite_stats as suite_stats_module
     from sitegen.analysis.params import Params
     from sitegen.analysis.suite import SuiteParams
@@ -487,14 +488,16 @@ def test_every_quoted_parameter_is_the_one_the_code_applies(kind, tmp_path_facto
             name = el.get("data-param") if isinstance(el.tag, str) else None
             if name is None:
                 continue
-            if name.startswith("suite.contact_thresholds_nm."):
-                value = SuiteParams().contact_thresholds_nm[int(name.rsplit(".", 1)[1])]
+            if name.startswith(("suite.contact_thresholds_nm.", "suite.roughness_scales_nm.")):
+                field, index = name.split(".")[1], int(name.rsplit(".", 1)[1])
+                value = getattr(SuiteParams(), field)[index]
                 assert _text(el) == fmt(value, el.get("data-kind")), (page.name, name)
                 seen.add(name)
                 continue
             source, _, attr = name.rpartition(".")
             value = getattr({"stats": stats_module, "summary": summary_module,
                              "suite_stats": suite_stats_module, "suite": SuiteParams(),
+                             "roughness": roughness_module,
                              "": Params()}[source], attr)
             assert _text(el) == fmt(value, el.get("data-kind")), (page.name, name)
             seen.add(name)

@@ -41,6 +41,13 @@ Surface to volume (``sa_v``)
     at least :attr:`SuiteParams.min_cell_volume_nm3` (2.56e6 nm^3, a cube of about 137 nm, so
     fragments cut by the crop faces do not dominate); cell density = those cells per um^3 of crop.
 
+Roughness and protrusion density (``topology``)
+    The crop's ECS-facing membrane, every cell of the minimum volume surfaced as Metric 8
+    surfaces its one cell: the RMS deviation from itself smoothed at 30, 60 and 120 nm, and the
+    local extremes of the deviation from a 200 nm smoothing, per um^2 (see
+    :mod:`sitegen.analysis.roughness`). The study's topology table has more columns (curvature
+    fractions of its multi-cell meshes); those are not computed here.
+
 Numbers are computed in float64 and percentiles with numpy's default (linear) rule, as the
 per-crop statistics of Metric 8. Everything here is a pure function of arrays.
 """
@@ -56,6 +63,7 @@ from scipy import ndimage
 
 from ..errors import AnalysisError
 from .grid import to_working_grid
+from .roughness import membrane_topology
 
 __all__ = [
     "SuiteParams",
@@ -102,6 +110,24 @@ class SuiteParams:
         "of these (nm).",
         default=(20.0, 40.0, 80.0, 160.0, 320.0),
     )
+    roughness_scales_nm: tuple[float, ...] = _doc(
+        "Roughness: the RMS deviation of the membrane from itself smoothed at each of these "
+        "Gaussian scales (nm).",
+        default=(30.0, 60.0, 120.0),
+    )
+    protrusion_smoothing_nm: float = _doc(
+        "Protrusions and indentations are extremes of the deviation from the membrane smoothed "
+        "at this Gaussian scale (nm).",
+        default=200.0,
+    )
+    protrusion_amplitude_nm: float = _doc(
+        "A protrusion (indentation) deviates by more than this outward (inward) (nm).",
+        default=10.0,
+    )
+    protrusion_radius_nm: float = _doc(
+        "... and is the largest (smallest) deviation within this distance (nm).",
+        default=100.0,
+    )
 
     @classmethod
     def field_docs(cls) -> dict[str, str]:
@@ -109,7 +135,8 @@ class SuiteParams:
         return {f.name: f.metadata.get("doc", "") for f in fields(cls)}
 
     def __post_init__(self) -> None:
-        for name in ("matched_voxel_nm", "narrow_width_nm", "min_cell_volume_nm3"):
+        for name in ("matched_voxel_nm", "narrow_width_nm", "min_cell_volume_nm3",
+                     "protrusion_smoothing_nm", "protrusion_amplitude_nm", "protrusion_radius_nm"):
             value = getattr(self, name)
             if not value > 0:
                 raise ValueError(f"{name} must be > 0, got {value!r}")
@@ -118,10 +145,15 @@ class SuiteParams:
             raise ValueError("contact_thresholds_nm must be positive and increasing, got "
                              f"{self.contact_thresholds_nm!r}")
         object.__setattr__(self, "contact_thresholds_nm", t)
+        r = tuple(float(v) for v in self.roughness_scales_nm)
+        if not r or any(not v > 0 for v in r) or list(r) != sorted(set(r)):
+            raise ValueError("roughness_scales_nm must be positive and increasing, got "
+                             f"{self.roughness_scales_nm!r}")
+        object.__setattr__(self, "roughness_scales_nm", r)
 
 
 #: The suite's metrics, in the order of the study's tables.
-SUITE_METRICS = ("volume_fraction", "ecs_width", "voronoi_gap", "sa_v")
+SUITE_METRICS = ("volume_fraction", "ecs_width", "voronoi_gap", "sa_v", "topology")
 
 
 def _spacing(voxel_size_nm) -> np.ndarray:
@@ -363,6 +395,7 @@ def _rows_at(cells, ecs, s, p: SuiteParams) -> dict[str, dict[str, float]]:
         "ecs_width": ecs_width(ecs, s, params=p, width=w),
         "voronoi_gap": voronoi_gap(cells, ecs, s, params=p, width=w),
         "sa_v": surface_to_volume(cells, ecs, s, params=p),
+        "topology": membrane_topology(cells, ecs, s, p),
     }
 
 

@@ -472,6 +472,18 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         return (Markup(", ").join(spans[:-1]) + Markup(" and ") + spans[-1]) if len(spans) > 1 \
             else Markup("").join(spans)
 
+    def roughness_param(name: str, kind: str) -> Markup:
+        import sitegen.analysis.roughness as roughness_module
+
+        return quoted(f"roughness.{name}", getattr(roughness_module, name), kind)
+
+    def suite_scales() -> Markup:
+        # The roughness scales, each quoted from the configuration.
+        spans = [quoted(f"suite.roughness_scales_nm.{i}", t, "sigma")
+                 for i, t in enumerate(ctx.config.suite.roughness_scales_nm)]
+        return (Markup(", ").join(spans[:-1]) + Markup(" and ") + spans[-1]) if len(spans) > 1 \
+            else Markup("").join(spans)
+
     def suite_stat_param(name: str, kind: str) -> Markup:
         import sitegen.suite_stats as suite_stats_module
 
@@ -518,7 +530,8 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "has_measured": has_measured, "param": param, "stat_param": stat_param, "summary_param": summary_param,
         "provenance_note": provenance_note, "has_column": has_column,
         "has_table": has_table, "has_figure": has_figure, "suite_param": suite_param,
-        "suite_thresholds": suite_thresholds,
+        "suite_thresholds": suite_thresholds, "suite_scales": suite_scales,
+        "roughness_param": roughness_param,
         "suite_stat_param": suite_stat_param, "suite_published_check": suite_published_check,
         "published_check": published_check, "tables_from_store": data.tables_from_store,
         "ungrouped": tuple(sorted(data.per_crop.loc[data.per_crop["region_group"] == "", "crop"])),

@@ -1,0 +1,249 @@
+"""Membrane roughness and protrusion density of a whole crop (SPEC section 2, the wider suite).
+
+Every cell of at least :attr:`SuiteParams.min_cell_volume_nm3` is surfaced as Metric 8 surfaces
+its one cell (Gaussian of 1.5 voxels, marching cubes at 0.5), and its ECS-facing vertices (an ECS
+voxel within one voxel, max-norm) form the crop's membrane. On it:
+
+Deviation from the membrane smoothed at scale s
+    The membrane "smoothed at s" is the 0.5 level set of the cell's indicator blurred with a
+    Gaussian of sigma s: a sinusoid of wavelength L keeps exp(-2 pi^2 s^2 / L^2) of its amplitude,
+    exactly the attenuation that defines a Gaussian scale (the protrusion channel's calibrated
+    count aims at the same one on the mesh). The deviation d_s(v) of a vertex is its signed
+    distance to that surface, positive outside (sticking into the ECS). Near the surface, where
+    the blurred indicator f_s(v) lies in [0.05, 0.95], d_s = -s Phi^-1(f_s(v)) (Phi the normal
+    distribution function): exact for a plane, sub-voxel everywhere, since f_s is interpolated
+    with cubic splines. Farther away (|d_s| > 1.64 s) the plane model no longer holds and d_s is the
+    distance to the nearest vertex of the smoothed surface's own mesh, signed by f_s; there the
+    mesh spacing (one voxel) is small beside |d_s|.
+
+Roughness
+    The area-weighted RMS of d_s over the membrane, for s in :attr:`SuiteParams.roughness_scales_nm`
+    (30, 60 and 120 nm), vertex areas one third of the adjacent faces' areas.
+
+Protrusions and indentations
+    A protrusion is a vertex whose deviation from the membrane smoothed at
+    :attr:`SuiteParams.protrusion_smoothing_nm` (200 nm) exceeds
+    :attr:`SuiteParams.protrusion_amplitude_nm` (10 nm) and is the largest within
+    :attr:`SuiteParams.protrusion_radius_nm` (100 nm, Euclidean, on the same cell; ties to the
+    lower vertex index); an indentation is the same below -10 nm. Densities are counts per um^2
+    of membrane.
+
+Volume faces
+    The blur treats a crop face as a mirror of the voxels just inside (scipy's ``nearest`` mode),
+    so a membrane that runs into a face is not capped there, and marching cubes leaves the surface
+    open at the face. A mirror still bends a membrane that meets the face at a slant, within
+    about the blur's reach, so each scale s is read only on vertices farther than
+    :data:`TRIM_SCALES` s from every face (and always :data:`FACE_TRIM_VOX` voxels, Metric 8's cap
+    trim). Measured on a tilted slab: without the band the 120 nm roughness of a flat membrane
+    reads 4.8 nm; with 1 s 1.1 nm, with 1.5 s 0.44 nm (the band chosen), with 2 s 0.15 nm but
+    too little membrane left in a 1 um crop for the 200 nm scale.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from scipy import ndimage, special
+from scipy.spatial import cKDTree
+from skimage import measure
+
+__all__ = ["membrane_topology", "deviation_from_smoothed", "local_extrema", "NEAR_F"]
+
+#: f_s within [NEAR_F, 1 - NEAR_F] uses the plane model d = -s Phi^-1(f): |d| < 1.64 s.
+NEAR_F = 0.05
+#: The blur runs on coarse voxels of at most scale / COARSEN (two of them per sigma; 1.5 is a
+#: third faster and lifts the tilted-plane floor at 120 nm from 0.44 to 0.55 nm).
+COARSEN = 3.0
+#: Sigma of the surface's own Gaussian, in voxels (SPEC section 1, step 3).
+SURFACE_SIGMA_VOX = 1.5
+#: Vertices this many voxels or fewer from a crop face are left out (Metric 8's cap trim).
+FACE_TRIM_VOX = 2.0
+#: A scale s is measured on the membrane farther than TRIM_SCALES * s from every crop face.
+TRIM_SCALES = 1.5
+
+
+def _grow(bbox: tuple[slice, ...], pad: int, shape) -> tuple[slice, ...]:
+    """A bounding box grown by ``pad`` voxels, clipped to the array."""
+    return tuple(slice(max(0, b.start - pad), min(n, b.stop + pad)) for b, n in zip(bbox, shape))
+
+
+def _bounding_boxes(cells: np.ndarray) -> dict[int, tuple[slice, ...]]:
+    """Each cell id's bounding box, in one pass over the crop."""
+    ids, inverse = np.unique(cells, return_inverse=True)
+    first = 1 if ids[0] == 0 else 0          # labels 1.. for the cells, 0 for no cell
+    labels = inverse.reshape(cells.shape).astype(np.int32) + (1 - first)
+    boxes = ndimage.find_objects(labels)
+    return {int(ids[j]): boxes[j - first] for j in range(first, ids.size)}
+
+
+def _blurred(indicator: np.ndarray, scale_nm: float, voxel_nm: np.ndarray):
+    """The indicator blurred at ``scale_nm``, on a grid coarsened by a whole factor m per axis.
+
+    A Gaussian of several voxels is smooth on a coarser grid, so the indicator is block-averaged
+    by m (coarse voxels at most half the scale) and blurred there with the Gaussian that, composed
+    with the m-voxel box (variance m^2 / 12), has the variance of the asked one. The cost falls by
+    about m^4; the field is read back with cubic splines, whose error on a Gaussian sampled at
+    half its sigma is below 1e-3 of the field. Returns (field, m, offset): coarse voxel j is
+    centred on fine coordinate j m + offset.
+    """
+    m = np.maximum(1, np.floor(scale_nm / (COARSEN * voxel_nm)).astype(int))
+    field = indicator.astype(np.float32)
+    if np.any(m > 1):
+        padded = np.pad(field, [(0, (-n) % k) for n, k in zip(field.shape, m)], mode="edge")
+        shape = [n // k for n, k in zip(padded.shape, m)]
+        field = padded.reshape(shape[0], m[0], shape[1], m[1], shape[2], m[2]).mean(axis=(1, 3, 5))
+    sigma_fine = scale_nm / voxel_nm
+    sigma = np.sqrt(np.maximum(sigma_fine**2 - m**2 / 12.0, 0.0)) / m
+    field = ndimage.gaussian_filter(field, sigma=sigma, mode="nearest", truncate=4.0)
+    return field, m, (m - 1) / 2.0
+
+
+def deviation_from_smoothed(indicator: np.ndarray, points_vox: np.ndarray, scale_nm: float,
+                            voxel_nm: np.ndarray) -> np.ndarray:
+    """Signed distance (nm, positive outside) of points to the indicator's surface smoothed at
+    ``scale_nm`` (see the module docstring). ``points_vox`` are (N, 3) voxel coordinates in the
+    indicator's array (voxel centres at integers)."""
+    voxel_nm = np.asarray(voxel_nm, float)
+    f, m, offset = _blurred(indicator, scale_nm, voxel_nm)
+    coarse = (points_vox - offset) / m
+    fv = ndimage.map_coordinates(f, coarse.T, order=3, mode="nearest").astype(np.float64)
+    d = -scale_nm * special.ndtri(np.clip(fv, NEAR_F, 1 - NEAR_F))
+    far = (fv < NEAR_F) | (fv > 1 - NEAR_F)
+    if far.any() and (f.min() < 0.5 < f.max()):
+        verts, _, _, _ = measure.marching_cubes(f, 0.5)
+        verts_nm = (verts * m + offset) * voxel_nm
+        dist, _ = cKDTree(verts_nm).query(points_vox[far] * voxel_nm)
+        d[far] = np.where(fv[far] < 0.5, dist, -dist)
+    return d
+
+
+def local_extrema(points_nm: np.ndarray, values: np.ndarray, threshold: float,
+                  radius_nm: float) -> np.ndarray:
+    """Indices of the points whose value exceeds ``threshold`` and is the largest within
+    ``radius_nm`` (ties to the lower index), sorted.
+
+    Only points above the threshold can beat one that is, so the search runs among them. They
+    are binned into cubes of side radius / sqrt(3), inside which any two points are within the
+    radius, so only each cube's largest point can be an extreme; those few are then checked
+    against every point of their ball.
+    """
+    cand = np.flatnonzero(values > threshold)
+    if cand.size == 0:
+        return cand
+    pts, val = points_nm[cand], values[cand]
+    cube = np.floor(pts / (radius_nm / math.sqrt(3.0))).astype(np.int64)
+    _, group = np.unique(cube, axis=0, return_inverse=True)
+    group = group.ravel()
+    # Within each cube: largest value first, ties to the lower index.
+    order = np.lexsort((cand, -val, group))
+    heads = order[np.r_[True, group[order][1:] != group[order][:-1]]]
+    tree = cKDTree(pts)
+    out = []
+    for h, near in zip(heads, tree.query_ball_point(pts[heads], radius_nm)):
+        near = np.asarray(near, dtype=np.int64)
+        rival = (val[near] > val[h]) | ((val[near] == val[h]) & (cand[near] < cand[h]))
+        if not rival.any():
+            out.append(cand[h])
+    return np.sort(np.asarray(out, dtype=np.int64))
+
+
+def _deviation_in_own_box(cells: np.ndarray, cid: int, bbox: tuple[slice, ...],
+                          points_crop_vox: np.ndarray, scale_nm: float,
+                          voxel_nm: np.ndarray) -> np.ndarray:
+    """:func:`deviation_from_smoothed` on the cell's box grown by 4 s (the blur's reach)."""
+    if points_crop_vox.size == 0:
+        return np.empty(0)
+    box = _grow(bbox, int(math.ceil(4.0 * scale_nm / voxel_nm.min())) + 1, cells.shape)
+    origin = np.array([b.start for b in box], float)
+    return deviation_from_smoothed(cells[box] == cid, points_crop_vox - origin, scale_nm, voxel_nm)
+
+
+def _vertex_areas(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    a, b, c = verts[faces[:, 0]], verts[faces[:, 1]], verts[faces[:, 2]]
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    out = np.zeros(len(verts))
+    for k in range(3):
+        np.add.at(out, faces[:, k], area / 3.0)
+    return out
+
+
+def membrane_topology(cells, ecs, voxel_size_nm, params: Any) -> dict[str, float]:
+    """Roughness and protrusion / indentation density of a crop's ECS-facing membrane.
+
+    ``params`` is a :class:`sitegen.analysis.suite.SuiteParams`. Returns the study's column names
+    for these quantities (``roughness_rms_nm_p<s>``, ``protrusion_density_per_um2``, ...), plus
+    ``n_cells_considered`` (cells in the crop), ``n_cells_included`` (cells of the minimum volume
+    with ECS-facing membrane) and ``total_ecs_surface_nm2`` (the membrane's mesh area).
+    """
+    cells = np.asarray(cells)
+    ecs = np.asarray(ecs, dtype=bool)
+    vox = np.asarray(voxel_size_nm, float)
+    scales = tuple(float(s) for s in params.roughness_scales_nm)
+    near_ecs = ndimage.maximum_filter(ecs, size=3, mode="constant", cval=False)
+    boxes = _bounding_boxes(cells)
+    ids = sorted(boxes)
+    voxel_volume = float(np.prod(vox))
+    extent = np.asarray(cells.shape, float)
+
+    sum_w = 0.0
+    sum_wd2 = {s: 0.0 for s in scales}
+    sum_ws = {s: 0.0 for s in scales}
+    sum_wp = 0.0
+    n_prot = n_ind = included = 0
+    for cid in ids:
+        bbox = boxes[cid]
+        if np.count_nonzero(cells[bbox] == cid) * voxel_volume < params.min_cell_volume_nm3:
+            continue
+        # The surface needs a few voxels around the cell; each scale's blur its own 4 s.
+        box = _grow(bbox, int(math.ceil(4 * SURFACE_SIGMA_VOX)) + 1, cells.shape)
+        mask = cells[box] == cid
+        field = ndimage.gaussian_filter(mask.astype(np.float32), sigma=SURFACE_SIGMA_VOX,
+                                        mode="nearest", truncate=4.0)
+        if not field.min() < 0.5 < field.max():
+            continue
+        verts_vox, faces, _, _ = measure.marching_cubes(field, 0.5)
+        origin = np.array([s.start for s in box], float)
+        crop_vox = verts_vox + origin
+        idx = np.clip(np.rint(crop_vox).astype(np.int64), 0, np.asarray(cells.shape) - 1)
+        facing = near_ecs[idx[:, 0], idx[:, 1], idx[:, 2]]
+        # Away from the crop's faces (Metric 8's cap trim), measured from the voxel-centre grid.
+        wall = np.minimum(crop_vox + 0.5, extent - 0.5 - crop_vox).min(axis=1)
+        keep = facing & (wall > FACE_TRIM_VOX)
+        if not keep.any():
+            continue
+        verts_nm = verts_vox * vox
+        area = _vertex_areas(verts_nm, faces)
+        wall_nm = wall * vox.min()
+        included += 1
+        sum_w += float(area[keep].sum())
+        for s in scales:
+            # Each scale over the membrane at least TRIM_SCALES * s from the crop's faces, where
+            # the blur no longer sees past them.
+            inner = keep & (wall_nm > TRIM_SCALES * s)
+            d = _deviation_in_own_box(cells, cid, bbox, crop_vox[inner], s, vox)
+            sum_wd2[s] += float(np.sum(area[inner] * d * d))
+            sum_ws[s] += float(area[inner].sum())
+        big_s = float(params.protrusion_smoothing_nm)
+        inner = keep & (wall_nm > TRIM_SCALES * big_s)
+        sum_wp += float(area[inner].sum())
+        d200 = _deviation_in_own_box(cells, cid, bbox, crop_vox[inner], big_s, vox)
+        pts = verts_nm[inner]
+        n_prot += local_extrema(pts, d200, params.protrusion_amplitude_nm,
+                                params.protrusion_radius_nm).size
+        n_ind += local_extrema(pts, -d200, params.protrusion_amplitude_nm,
+                               params.protrusion_radius_nm).size
+    um2 = sum_wp / 1e6
+    row: dict[str, float] = {
+        "n_cells_considered": len(ids),
+        "n_cells_included": included,
+        "total_ecs_surface_nm2": sum_w,
+    }
+    for s in scales:
+        row[f"roughness_rms_nm_p{s:g}"] = math.sqrt(sum_wd2[s] / sum_ws[s]) if sum_ws[s] else math.nan
+    row["protrusion_density_per_um2"] = n_prot / um2 if um2 else math.nan
+    row["indentation_density_per_um2"] = n_ind / um2 if um2 else math.nan
+    row["protrusion_count"] = n_prot
+    row["indentation_count"] = n_ind
+    return row

@@ -1,0 +1,134 @@
+"""Roughness and protrusion density (SPEC section 2) on phantoms whose answer is known.
+
+The sinusoid's expected roughness is analytic: a Gaussian of sigma s keeps exp(-2 pi^2 s^2 / L^2)
+of a ripple of wavelength L. Its amplitude is the one the meshed membrane really has, fitted by
+least squares to the mesh's own vertices (the binary 8 nm mask does not hold a 24 nm cosine
+exactly), so the test checks the smoothing, not the phantom's digitisation.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import ndimage
+from skimage import measure
+
+from sitegen.analysis import roughness as R
+from sitegen.analysis.suite import SuiteParams
+from sitegen.phantoms import make
+
+P = SuiteParams()
+
+
+def _rough(row):
+    return [row[f"roughness_rms_nm_p{s:g}"] for s in P.roughness_scales_nm]
+
+
+def test_axis_aligned_flat_membranes_have_no_roughness_and_no_extremes():
+    # Exactly 0 where the blur runs on the voxels themselves (30 nm); at 60 and 120 nm it runs on
+    # coarser blocks, whose box-and-Gaussian is Gaussian to within 1 % of a deviation (next
+    # tests): measured 0.05 and 0.13 nm.
+    ph = make("slabs", voxel_nm=8)
+    row = R.membrane_topology(ph.cells, ph.ecs, (8, 8, 8), P)
+    assert row["n_cells_included"] == 2
+    assert row["roughness_rms_nm_p30"] < 1e-9
+    assert max(_rough(row)) < 0.2
+    assert row["protrusion_count"] == row["indentation_count"] == 0
+
+
+def test_a_tilted_flat_membrane_stays_below_the_floor():
+    # The staircase of a plane tilted to the grid is all a flat membrane can show: measured
+    # 0.12, 0.20 and 0.44 nm at 30, 60 and 120 nm.
+    ph = make("tilted_slab", voxel_nm=8)
+    row = R.membrane_topology(ph.cells, ph.ecs, (8, 8, 8), P)
+    print("\ntilted slab roughness (nm):", [round(v, 3) for v in _rough(row)])
+    assert max(_rough(row)) < 0.6
+    assert row["protrusion_count"] == row["indentation_count"] == 0
+
+
+def _mesh_amplitude(ph, wavelength):
+    f = ndimage.gaussian_filter((ph.cells == 1).astype(np.float32), R.SURFACE_SIGMA_VOX,
+                                mode="nearest")
+    verts, _, _, _ = measure.marching_cubes(f, 0.5, spacing=(8.0, 8.0, 8.0))
+    top = verts[verts[:, 0] > ph.truth["membrane_z_nm"] - 3 * ph.truth["amplitude_nm"]]
+    x = top[:, 2] + 4.0                      # voxel-centre frame to the crop's corner
+    a = np.c_[np.ones_like(x), np.cos(2 * np.pi * x / wavelength), np.sin(2 * np.pi * x / wavelength)]
+    coef, *_ = np.linalg.lstsq(a, top[:, 0], rcond=None)
+    return math.hypot(coef[1], coef[2])
+
+
+def test_a_sinusoid_is_attenuated_as_a_gaussian_of_the_scale():
+    lam = 480.0
+    ph = make("wavy_slab", amplitude_nm=24, wavelength_nm=lam, thickness_nm=320, width_nm=960,
+              above_nm=480, voxel_nm=8)
+    row = R.membrane_topology(ph.cells, ph.ecs, (8, 8, 8), P)
+    amp = _mesh_amplitude(ph, lam)
+
+    def keep(s):
+        return math.exp(-2 * math.pi ** 2 * s ** 2 / lam ** 2)
+
+    s0 = R.SURFACE_SIGMA_VOX * 8.0
+    for s, got in zip(P.roughness_scales_nm, _rough(row)):
+        expected = amp * (1 - keep(s) / keep(s0)) / math.sqrt(2)
+        print(f"\ns = {s:g} nm: roughness {got:.2f} nm, Gaussian attenuation {expected:.2f} nm")
+        if s >= 60:      # at 30 nm the ripple's 1.1 nm is near the tilted-plane floor
+            assert got == pytest.approx(expected, rel=0.10)
+
+
+def test_every_microvillus_tip_away_from_the_faces_is_one_protrusion():
+    ph = make("microvilli", voxel_nm=8)
+    row = R.membrane_topology(ph.cells, ph.ecs, (8, 8, 8), P)
+    extent = np.asarray(ph.cells.shape) * 8.0
+    band = R.TRIM_SCALES * P.protrusion_smoothing_nm
+    tips = [np.array([ph.truth["tip_z_nm"], y, x]) for y, x in ph.truth["axes_yx_nm"]]
+    inside = [t for t in tips if np.minimum(t, extent - t).min() > band]
+    assert len(inside) >= 1
+    assert row["protrusion_count"] == len(inside)
+    assert row["protrusion_density_per_um2"] > 0
+
+
+def test_a_dimple_is_one_indentation():
+    ph = make("dimple", voxel_nm=8)
+    row = R.membrane_topology(ph.cells, ph.ecs, (8, 8, 8), P)
+    assert row["indentation_count"] == 1 and row["protrusion_count"] == 0
+
+
+def test_a_shallow_ripple_has_no_extreme_above_the_amplitude():
+    # A 12 nm ripple of 480 nm keeps about 8 nm of deviation from the 200 nm smoothing: below
+    # the 10 nm threshold, so no protrusion or indentation is counted.
+    ph = make("wavy_slab", amplitude_nm=12, wavelength_nm=480, thickness_nm=320, width_nm=960,
+              above_nm=480, voxel_nm=8)
+    row = R.membrane_topology(ph.cells, ph.ecs, (8, 8, 8), P)
+    assert row["protrusion_count"] == row["indentation_count"] == 0
+
+
+def test_local_extrema_equal_a_brute_force_search():
+    rng = np.random.default_rng(4)
+    pts = rng.uniform(0, 1000, size=(400, 3))
+    vals = rng.normal(10, 6, size=400)
+    vals[::50] = vals[1::50]              # some ties
+    got = set(R.local_extrema(pts, vals, 10.0, 100.0))
+    expected = set()
+    for i in range(len(pts)):
+        if vals[i] <= 10.0:
+            continue
+        near = np.linalg.norm(pts - pts[i], axis=1) <= 100.0
+        rivals = np.flatnonzero(near)
+        if all(vals[i] > vals[j] or (vals[i] == vals[j] and i <= j) for j in rivals):
+            expected.add(i)
+    assert got == expected and expected
+
+
+def test_deviation_of_a_plane_is_its_exact_offset():
+    # A half-space indicator; points at known heights above and below its face.
+    mask = np.zeros((400, 16, 16), bool)
+    mask[:200] = True                      # face between voxel rows 199 and 200: z = 199.5 voxels
+    z = 199.5 + np.array([0.0, 1.5, -2.5, 12.0, -20.0])
+    pts = np.c_[z, np.full(5, 10.0), np.full(5, 10.0)]
+    # Within 1 % of the offset (plus 0.05 nm): the blur on coarse blocks is a box composed with
+    # a Gaussian of the same variance, not a Gaussian exactly.
+    for s in (16.0, 30.0, 120.0):
+        d = R.deviation_from_smoothed(mask, pts, s, np.array([4.0, 4.0, 4.0]))
+        assert d == pytest.approx((z - 199.5) * 4.0, rel=0.01, abs=0.05), s

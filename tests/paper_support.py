@@ -12,7 +12,6 @@ from pathlib import Path
 import pandas as pd
 
 from sitegen.config import Config, parse_config
-from sitegen.stats import build_tables
 from sitegen.store import Store
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -25,22 +24,35 @@ SPECIAL_ANATOMY = r"Lobule 3 & portal_tract: 50% {zone} #2 $x$ a~b c^d back\slas
 
 
 def aggregate(store: Store) -> None:
-    """Recompute and write every table from the store's per-crop rows (as the build does)."""
-    for name, table in build_tables(store.read_per_crop()).as_mapping().items():
-        store.write_table(name, table)
+    """Recompute and write every table from the store's per-crop rows, as the build does
+    (Metric 8's tables and, where the store holds the wider suite, its statistics)."""
+    from sitegen.build import aggregate as build_aggregate
+
+    build_aggregate(store)
 
 
-def study_store(folder: Path, *, edit=None) -> Store:
+def study_store(folder: Path, *, edit=None, suite: bool = True) -> Store:
     """A store in ``folder`` holding the published per-crop table and its aggregate tables.
 
     Parameters
     ----------
     edit : callable, optional
         ``edit(per_crop) -> per_crop`` applied before the tables are built (e.g. an anatomy text).
+    suite : bool
+        Also hold the study's wider suite per crop, as the shipped study store does.
     """
     store = Store(folder)
     folder.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(PUBLISHED_PER_CROP, store.per_crop_path)
+    if suite:
+        from sitegen.schema import SUITE_COLUMNS
+        from sitegen.store import SUITE_DIR
+
+        (folder / SUITE_DIR).mkdir(exist_ok=True)
+        for name in SUITE_COLUMNS:
+            source = PUBLISHED_PER_CROP.parent / f"{name}.csv"
+            if source.is_file():
+                shutil.copyfile(source, folder / SUITE_DIR / source.name)
     if edit is not None:
         store.write_per_crop(edit(store.read_per_crop()))
     aggregate(store)

@@ -16,7 +16,7 @@ import pytest
 from paper_support import SPECIAL_ANATOMY, StoreValues, study_config, study_store
 from sitegen.render import paper
 from sitegen.render.format import fmt, kind_of
-from sitegen.render.paper import (NUMBERS_FILE, QUANTITIES_FILE, TABLE_FILES, PaperError,
+from sitegen.render.paper import (NUMBERS_FILE, QUANTITIES_FILE, TABLE_FILES, PaperError, shown_rows,
                                   compile_pdf, latex_log_problems, read_numbers, render_paper,
                                   table_cells)
 from sitegen.render.quantities import FIGURES, FIGURES_PATH, TABLE_KEYS, collect_quantities
@@ -52,12 +52,22 @@ def test_writes_every_table_numbers_and_the_stamp_last(rendered):
         assert r"\toprule" in text and r"\bottomrule" in text and "S[table-format=" in text
 
 
+def test_a_store_without_the_suite_renders_without_its_tables(tmp_path):
+    from sitegen.render.paper import OPTIONAL_TABLES
+
+    store = study_store(tmp_path / "results", suite=False)
+    config = study_config(tmp_path, store)
+    written = {p.name for p in render_paper(config, store, config.path("paper"))}
+    optional = {TABLE_FILES[n] for n in OPTIONAL_TABLES}
+    assert written == {*TABLE_FILES.values(), NUMBERS_FILE, QUANTITIES_FILE, STAMP_FILE} - optional
+
+
 def test_table_cells_are_fmt_of_the_store_and_appear_in_order(rendered):
     config, store, _ = rendered
     values = StoreValues(store)
     cells = table_cells(store)
     for name, rows in cells.items():
-        assert len(rows) == len(store.read_table(name)), name
+        assert len(rows) == len(shown_rows(name, store.read_table(name))), name
         tex_rows = _body_rows(config.path("paper") / TABLE_FILES[name])
         assert len(tex_rows) == len(rows)
         for row, tex_row in zip(rows, tex_rows):

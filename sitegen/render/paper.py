@@ -6,6 +6,10 @@
     table-region-matched.tex   per matched region group and prep, the same columns
     table-outliers.tex         the outlier candidates with their values, ratios, group medians, n
     table-sensitivity.tex      Chem/HPF ratios with all crops and with the candidates excluded
+    table-effect-sizes.tex     Cliff's delta per matched region group, its interval and p
+    table-suite-region.tex     the wider suite per region group: medians, intervals, delta, p
+                               (where the store has the suite; its tissue rows are on the site)
+    table-consilience.tex      Metric 5 beside Metric 8 per region group (idem)
     numbers.tex                one \\newcommand per quoted number (sitegen.render.quantities)
     quantities.json            each macro's identity (store table, row key, column / figure key)
     sitegen-stamp.json         the store content the files were made from (sitegen.render.stamp)
@@ -45,7 +49,7 @@ from sitegen.store import Store, atomic_writer
 
 __all__ = ["render_paper", "compile_pdf", "table_cells", "Cell", "PaperError", "numbers_tex",
            "read_numbers", "latex_log_problems", "NUMBERS_FILE", "QUANTITIES_FILE", "TABLE_FILES",
-           "WRAPPER", "PAPER_DIR"]
+           "WRAPPER", "PAPER_DIR", "OPTIONAL_TABLES", "shown_rows"]
 
 NUMBERS_FILE = "numbers.tex"
 QUANTITIES_FILE = "quantities.json"
@@ -56,7 +60,12 @@ TABLE_FILES = {
     "outliers": "table-outliers.tex",
     "sensitivity": "table-sensitivity.tex",
     "effect_sizes": "table-effect-sizes.tex",
+    "suite_stats_native": "table-suite-region.tex",
+    "consilience": "table-consilience.tex",
 }
+#: Tables written only when the store holds them (a published per-crop table alone has no
+#: wider suite), and the rows of each that the paper shows (column -> value).
+OPTIONAL_TABLES = {"suite_stats_native": {"group_type": "region_group"}, "consilience": {}}
 WRAPPER = "wrapper.tex"
 #: The repository's paper/ folder (wrapper and methods section), next to the package.
 PAPER_DIR = Path(__file__).resolve().parents[2] / "paper"
@@ -204,6 +213,44 @@ def _effect_size_columns() -> list[Column]:
             Column("$p$", True, lambda r: _number("effect_sizes", r, "mann_whitney_p"))]
 
 
+def _suite_columns() -> list[Column]:
+    t = "suite_stats_native"
+
+    def n(r: pd.Series) -> Cell:
+        return Cell(f"{fmt(r['n_chem'], 'count')}/{fmt(r['n_hpf'], 'count')}")
+
+    cols = [Column("measure", False, lambda r: _label(r, "label")),
+            Column("region group", False, lambda r: _label(r, "group_value")),
+            Column("$n$ Chem/HPF", False, n)]
+    for prep, group in (("chem", "Chemical"), ("hpf", "Rapid HPF")):
+        for stat, header in (("median", "median"), ("ci_lo", "low"), ("ci_hi", "high")):
+            cols.append(Column(header, True, lambda r, c=f"{prep}_{stat}": _number(t, r, c),
+                               group=group))
+    cols += [Column(r"$\delta$", True, lambda r: _number(t, r, "cliff_delta")),
+             Column("$p$", True, lambda r: _number(t, r, "mw_p"))]
+    return cols
+
+
+def _consilience_columns() -> list[Column]:
+    t = "consilience"
+
+    def n(r: pd.Series) -> Cell:
+        return Cell(f"{fmt(r['n_chem'], 'count')}/{fmt(r['n_hpf'], 'count')}")
+
+    cols = [Column("tissue", False, lambda r: _label(r, "tissue")),
+            Column("region group", False, lambda r: _label(r, "region_group")),
+            Column("$n$ Chem/HPF", False, n)]
+    for metric, group in (("m5", r"Metric 5 (\si{\nano\metre})"), ("m8", r"Metric 8 (\si{\nano\metre})")):
+        for prep, header in (("chem", "Chem"), ("hpf", "HPF")):
+            cols.append(Column(header, True, lambda r, c=f"{metric}_{prep}_nm": _number(t, r, c),
+                               group=group))
+    cols += [Column(r"$\delta_5$", True, lambda r: _number(t, r, "m5_delta")),
+             Column(r"$\delta_8$", True, lambda r: _number(t, r, "m8_delta")),
+             Column("agree", False, lambda r: Cell("n/a" if pd.isna(r["agree"])
+                                                   else ("yes" if bool(r["agree"]) else "no")))]
+    return cols
+
+
 def _layouts(per_crop: pd.DataFrame) -> dict[str, list[Column]]:
     return {
         "overall": _summary_columns("overall", (("tissue", "tissue"), ("prep", "prep"))),
@@ -213,14 +260,27 @@ def _layouts(per_crop: pd.DataFrame) -> dict[str, list[Column]]:
         "outliers": _outlier_columns(per_crop),
         "sensitivity": _sensitivity_columns(),
         "effect_sizes": _effect_size_columns(),
+        "suite_stats_native": _suite_columns(),
+        "consilience": _consilience_columns(),
     }
+
+
+def shown_rows(name: str, df: pd.DataFrame) -> pd.DataFrame:
+    """The rows of store table ``name`` that its generated table shows (all, except where
+    :data:`OPTIONAL_TABLES` selects some)."""
+    for column, value in OPTIONAL_TABLES.get(name, {}).items():
+        df = df[df[column].astype(str) == value]
+    return df
 
 
 def _table_parts(store: Store) -> dict[str, tuple[list[Column], list[list[Cell]]]]:
     per_crop = store.read_per_crop()
+    present = set(store.list_tables())
     out = {}
     for name, columns in _layouts(per_crop).items():
-        df = store.read_table(name)
+        if name in OPTIONAL_TABLES and name not in present:
+            continue
+        df = shown_rows(name, store.read_table(name))
         out[name] = (columns, [[col.cell(row) for col in columns] for _, row in df.iterrows()])
     return out
 

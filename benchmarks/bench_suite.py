@@ -29,6 +29,7 @@ sys.path.insert(0, str(ROOT))
 
 from sitegen import phantoms  # noqa: E402
 from sitegen.analysis import suite  # noqa: E402
+from sitegen.analysis.roughness import membrane_topology  # noqa: E402
 from sitegen.suite_stats import suite_stats  # noqa: E402
 
 
@@ -58,19 +59,21 @@ def main() -> None:
     ap.add_argument("--voxel", type=float, default=8.0)
     ap.add_argument("--cells", type=int, default=40)
     ap.add_argument("--seed", type=int, default=7)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=2)
     args = ap.parse_args()
     cells, ecs = load(args.size_nm, args.voxel, args.cells, args.seed)
     s = np.full(3, args.voxel)
     print(f"phantom: {cells.shape} voxels at {args.voxel:g} nm, {args.cells} cells, "
           f"ECS fraction {ecs.mean():.3f}")
     w = suite._width_field(ecs, s)
+    params = suite.SuiteParams()
     stages = {
         "volume fraction": lambda: suite.volume_fraction(cells, ecs, s),
         "ECS width (EDT + percentiles)": lambda: suite.ecs_width(ecs, s),
         "nearest cell (feature transform)": lambda: suite.nearest_cell(cells, s),
         "Voronoi gap (given w)": lambda: suite.voronoi_gap(cells, ecs, s, width=w),
         "surface to volume": lambda: suite.surface_to_volume(cells, ecs, s),
+        "roughness and protrusions (meshes)": lambda: membrane_topology(cells, ecs, s, params),
         "suite_rows (native + matched)": lambda: suite.suite_rows(cells, ecs, s),
     }
     for name, fn in stages.items():

@@ -108,7 +108,11 @@ def deviation_from_smoothed(indicator: np.ndarray, points_vox: np.ndarray, scale
     voxel_nm = np.asarray(voxel_nm, float)
     f, m, offset = _blurred(indicator, scale_nm, voxel_nm)
     coarse = (points_vox - offset) / m
-    fv = ndimage.map_coordinates(f, coarse.T, order=3, mode="nearest").astype(np.float64)
+    # Cubic splines on a coarsened field; on the voxels themselves (m = 1, a Gaussian of at least
+    # two voxels) trilinear reading is within 1 % of a deviation and saves the spline prefilter,
+    # which costs as much as the blur.
+    order = 1 if np.all(m == 1) else 3
+    fv = ndimage.map_coordinates(f, coarse.T, order=order, mode="nearest").astype(np.float64)
     d = -scale_nm * special.ndtri(np.clip(fv, NEAR_F, 1 - NEAR_F))
     far = (fv < NEAR_F) | (fv > 1 - NEAR_F)
     if far.any() and (f.min() < 0.5 < f.max()):
@@ -134,8 +138,9 @@ def local_extrema(points_nm: np.ndarray, values: np.ndarray, threshold: float,
         return cand
     pts, val = points_nm[cand], values[cand]
     cube = np.floor(pts / (radius_nm / math.sqrt(3.0))).astype(np.int64)
-    _, group = np.unique(cube, axis=0, return_inverse=True)
-    group = group.ravel()
+    cube -= cube.min(axis=0)
+    span = cube.max(axis=0) + 1
+    group = (cube[:, 0] * span[1] + cube[:, 1]) * span[2] + cube[:, 2]
     # Within each cube: largest value first, ties to the lower index.
     order = np.lexsort((cand, -val, group))
     heads = order[np.r_[True, group[order][1:] != group[order][:-1]]]

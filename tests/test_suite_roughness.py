@@ -132,3 +132,17 @@ def test_deviation_of_a_plane_is_its_exact_offset():
     for s in (16.0, 30.0, 120.0):
         d = R.deviation_from_smoothed(mask, pts, s, np.array([4.0, 4.0, 4.0]))
         assert d == pytest.approx((z - 199.5) * 4.0, rel=0.01, abs=0.05), s
+
+
+def test_a_crop_without_ecs_or_without_large_cells_gives_nan_not_a_crash():
+    cells = np.zeros((30, 30, 30), np.uint32)
+    cells[:, :, :15] = 1
+    cells[:, :, 15:] = 2
+    row = R.membrane_topology(cells, np.zeros(cells.shape, bool), (8, 8, 8), P)
+    assert row["n_cells_considered"] == 2 and row["n_cells_included"] == 0
+    assert all(math.isnan(v) for v in _rough(row))
+    assert math.isnan(row["protrusion_density_per_um2"]) and row["protrusion_count"] == 0
+    tiny = np.zeros((30, 30, 30), np.uint32)
+    tiny[10:13, 10:13, 10:13] = 5                   # 27 voxels: below the volume cut
+    row = R.membrane_topology(tiny, tiny == 0, (8, 8, 8), P)
+    assert row["n_cells_included"] == 0 and math.isnan(row["roughness_rms_nm_p60"])

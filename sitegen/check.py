@@ -39,6 +39,7 @@ from sitegen.errors import SitegenError
 from sitegen.latex import escape_latex
 from sitegen.render.paper import NUMBERS_FILE, QUANTITIES_FILE, read_numbers
 from sitegen.render.quantities import FIGURES_PATH, TABLE_KEYS, collect_quantities
+from sitegen.schema import SUITE_COLUMNS
 from sitegen.render.format import fmt, kind_of
 from sitegen.render.stamp import changed_files, newer_than, read_stamp
 from sitegen.store import Store
@@ -262,6 +263,7 @@ def _store_text(store: Store, tables: dict, table: str, key: str, column: str) -
     if table not in tables:
         try:
             frame = (store.read_per_crop() if table == "per_crop"
+                     else store.read_suite(table) if table in SUITE_COLUMNS
                      else store.read_table(table))
         except SitegenError:
             frame = None

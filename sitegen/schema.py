@@ -307,6 +307,11 @@ TABLE_KEYS: Mapping[str, tuple[str, ...]] = {
 }
 
 
+def _suite_keys() -> dict[str, tuple[str, ...]]:
+    return {name: ("crop",) for name in SUITE_COLUMNS}
+
+
+
 # ---------------------------------------------------------------------------------------------
 # The wider metric suite (SPEC section 2): results/suite/
 
@@ -474,3 +479,7 @@ SUITE_TABLE_COLUMNS: Mapping[str, Mapping[str, Column]] = {
 
 #: Columns of every table under results/tables/: Metric 8's and the wider suite's.
 TABLE_COLUMNS: Mapping[str, Mapping[str, Column]] = {**METRIC8_TABLE_COLUMNS, **SUITE_TABLE_COLUMNS}
+
+
+#: The per-crop suite tables are keyed by crop like the per-crop table (a crop page quotes them).
+TABLE_KEYS = {**TABLE_KEYS, **_suite_keys()}

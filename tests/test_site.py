@@ -29,6 +29,7 @@ from sitegen.render import neuroglancer as ng  # noqa: E402
 from sitegen.render.format import fmt  # noqa: E402
 from sitegen.render.format import kind_of
 from sitegen.render.site import PAGES, TABLE_KEYS, render_site  # noqa: E402
+from sitegen.render.views import CROP_SUITE_COLUMNS  # noqa: E402
 from conftest import missing_tool  # noqa: E402
 
 XHTML = "{http://www.w3.org/1999/xhtml}"
@@ -78,9 +79,15 @@ def test_complete_site_is_written(kind, tmp_path_factory):
         assert (site / page).is_file(), page
     for entry in built.catalog:
         assert (site / "crops" / f"{entry.crop}.html").is_file(), entry.crop
+    from sitegen.schema import SUITE_COLUMNS
+
     for name in [*TABLE_KEYS]:
+        if name in SUITE_COLUMNS:       # the wider suite per crop: its own folder, where held
+            assert (site / "tables" / "suite" / f"{name}.csv").is_file() == (
+                name in built.store.list_suite()), name
+            continue
         assert (site / "tables" / f"{name}.csv").is_file(), name
-    for fig in ("strip", "cliffs_delta", "region_matched"):
+    for fig in ("strip", "cliffs_delta", "region_matched", "suite_region_native"):
         assert (site / "figures" / f"{fig}.svg").is_file() and (site / "figures" / f"{fig}.png").is_file()
     assert (site / "vendor" / "model-viewer.min.js").stat().st_size > 100_000
     assert (site / "vendor" / "MODEL_VIEWER_VERSION.txt").is_file()
@@ -177,9 +184,14 @@ def test_every_rendered_number_equals_the_store_value_formatted(kind, tmp_path_f
     The store is read afresh here (Store.read_table / read_per_crop), not from the renderer's
     memory, and each row is found by its key columns.
     """
+    from sitegen.schema import SUITE_COLUMNS
+
     built = built_site(kind, tmp_path_factory)
-    frames = {name: built.store.read_table(name) for name in TABLE_KEYS if name != "per_crop"}
+    frames = {name: built.store.read_table(name) for name in TABLE_KEYS
+              if name != "per_crop" and name not in SUITE_COLUMNS}
     frames["per_crop"] = built.store.read_per_crop()
+    # The wider suite per crop, quoted on the crop pages.
+    frames.update({name: built.store.read_suite(name) for name in built.store.list_suite()})
     lookup = {
         name: {"|".join(str(v) for v in row): i
                for i, row in enumerate(frame[list(TABLE_KEYS[name])].itertuples(index=False))}
@@ -214,15 +226,22 @@ def test_every_rendered_number_equals_the_store_value_formatted(kind, tmp_path_f
     td = [el for el in results.iter("td") if el.get("data-table")]
     assert td and all(el.get("data-column") for el in td)
     # Every table with rows on the Results page is exercised.
-    assert {t for t in TABLE_KEYS if t != "per_crop" and len(frames[t])} <= seen_tables
+    assert {t for t in TABLE_KEYS if t != "per_crop" and t not in SUITE_COLUMNS
+            and len(frames[t])} <= seen_tables
+    # ... and every per-crop suite table a crop page quotes from.
+    quoted = {f"{scope}_{metric}" for scope in ("native", "matched")
+              for metric, _, _ in CROP_SUITE_COLUMNS} & set(built.store.list_suite())
+    assert quoted and quoted <= seen_tables
     assert n > 200
 
 
 def test_results_cells_cover_every_row_of_each_table(demo):
     """Each results table shows each of the store's rows once (no row lost or duplicated)."""
+    from sitegen.schema import SUITE_COLUMNS
+
     results = _parse(demo.site / "results.html")
     for name in TABLE_KEYS:
-        if name == "per_crop":
+        if name == "per_crop" or name in SUITE_COLUMNS:   # per-crop tables: downloads, crop pages
             continue
         tables = [el for el in results.iter("table") if el.get("data-store-table") == name]
         assert tables, name

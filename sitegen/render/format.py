@@ -116,6 +116,20 @@ COLUMN_KINDS: dict[str, str] = {
     "m5_over_m8_": "ratio",
     "m5_delta": "delta",
     "m8_delta": "delta",
+    # The wider suite per crop (crop pages).
+    "full_percentiles_nm": "gap",
+    "narrow_percentiles_nm": "gap",
+    "narrow_mean_nm": "gap",
+    "narrow_std_nm": "gap",
+    "percentiles_nm": "gap",
+    "narrow_fraction": "fraction",
+    "contact_fractions": "fraction",
+    "cell_fraction": "fraction",
+    "sa_v_ecs_per_nm": "value",
+    "cell_density_per_um3": "value",
+    "roughness_rms_nm": "length",
+    "protrusion_density_per_um2": "value",
+    "indentation_density_per_um2": "value",
 }
 
 

@@ -70,7 +70,7 @@ from sitegen.render.gallery import CropAssets, build_crop_assets
 from sitegen.render.mathml import restore_math, stash_math
 from sitegen.render.references import READING_GUIDE, REFERENCES
 from sitegen.render.urls import relative_url
-from sitegen.render.views import (CROP_STAT_COLUMNS, TABLE_KEYS, RowView, crop_provenance,
+from sitegen.render.views import (CROP_STAT_COLUMNS, CROP_SUITE_COLUMNS, TABLE_KEYS, RowView, crop_provenance,
                                   is_text_column, text_cell,
                                   column_header, measured_span, measured_value,
                                   number_attrs, number_text, row_key, table_rows, table_view)
@@ -128,6 +128,15 @@ class SiteData:
     catalog: Any
     entries: tuple
     published: Mapping[str, pd.DataFrame] = field(default_factory=dict)
+    suite: Mapping[str, pd.DataFrame] = field(default_factory=dict)
+
+    def suite_row(self, name: str, crop: str) -> dict[str, Any] | None:
+        """The crop's row of per-crop suite table ``name``, or None."""
+        frame = self.suite.get(name)
+        if frame is None:
+            return None
+        hit = frame[frame["crop"] == crop]
+        return None if hit.empty else hit.iloc[0].to_dict()
 
     def row(self, crop: str) -> dict[str, Any]:
         hit = self.per_crop[self.per_crop["crop"] == crop]
@@ -169,9 +178,10 @@ def gather(store, catalog) -> SiteData:
     # has no suite).
     tables.update({n: store.read_table(n) for n in SUITE_TABLE_COLUMNS if n in present})
     published = {n: t for n in PUBLISHED_FILES if (t := store.read_published(n)) is not None}
+    suite = {n: t for n in store.list_suite() if (t := store.read_suite(n)) is not None}
     return SiteData(per_crop=per_crop, tables=tables, tables_from_store=from_store,
                     manifest=store.read_manifest(), catalog=catalog, entries=entries,
-                    published=published)
+                    published=published, suite=suite)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -595,6 +605,14 @@ def _render_markdown_page(ctx: _Context, stem: str, page: str) -> str:
         content=Markup(converted), page_class=stem)
 
 
+def column_doc_text(table: str, column: str) -> str:
+    """A column's tooltip: its name, meaning and unit from :mod:`sitegen.schema`."""
+    from sitegen.schema import SUITE_COLUMNS
+
+    doc = SUITE_COLUMNS.get(table, {}).get(column)
+    return f"{column}: {doc.meaning} [{doc.unit}]" if doc else column
+
+
 def _render_crop_page(ctx: _Context, entry, hist) -> str:
     page = f"crops/{entry.crop}.html"
     row = ctx.data.row(entry.crop)
@@ -608,10 +626,24 @@ def _render_crop_page(ctx: _Context, entry, hist) -> str:
                 continue
             stats.append({"label": label, "tip": tip, "attrs": number_attrs("per_crop", view.key, c),
                           "text": number_text(row[c], c)})
+    suite_rows = []
+    for metric, column, label in CROP_SUITE_COLUMNS:
+        cells = []
+        for scope in ("native", "matched"):
+            name = f"{scope}_{metric}"
+            srow = ctx.data.suite_row(name, entry.crop)
+            if srow is None or column not in srow:
+                cells.append(None)
+                continue
+            cells.append({"attrs": number_attrs(name, entry.crop, column),
+                          "text": number_text(srow[column], column)})
+        if any(cells):
+            tip = column_doc_text(f"native_{metric}", column)
+            suite_rows.append({"label": label, "tip": tip, "cells": cells})
     return ctx.env.get_template("crop.html").render(
         **_base_vars(ctx, page), page_title=f"{entry.crop}: {entry.tissue}, {entry.prep}",
         card=_card(ctx, entry, page), stats=stats, hist=hist, entry=entry,
-        csv=relative_url(page, "tables/per_crop.csv"), page_class="crop")
+        csv=relative_url(page, "tables/per_crop.csv"), page_class="crop", suite_rows=suite_rows)
 
 
 def _copy_assets(out: Path, config) -> list[Path]:

@@ -18,7 +18,7 @@ from markupsafe import Markup
 from sitegen.render.format import MISSING, fmt, kind_of
 from sitegen.schema import PER_CROP_COLUMNS, TABLE_COLUMNS, TABLE_KEYS
 
-__all__ = ["TABLE_KEYS", "SHOWN_COLUMNS", "CROP_STAT_COLUMNS", "crop_provenance",
+__all__ = ["TABLE_KEYS", "SHOWN_COLUMNS", "CROP_STAT_COLUMNS", "CROP_SUITE_COLUMNS", "crop_provenance",
            "column_header", "is_text_column", "text_cell", "row_key", "number_attrs", "number_text", "RowView",
            "table_rows", "table_view", "FIGURES_PATH", "measured_value", "measured_span", "MISSING"]
 
@@ -58,6 +58,21 @@ CROP_STAT_COLUMNS = (
     "abs_deviation_p50_nm", "abs_deviation_p90_nm", "frac_protrusion", "frac_indent",
     "gap_p10_nm", "gap_p50_nm", "gap_p90_nm", "gap_clim_lo_nm", "gap_clim_hi_nm", "cell_id",
     "n_cells",
+)
+
+#: The wider suite's values on a crop page: (metric table, column, label), native and matched.
+CROP_SUITE_COLUMNS = (
+    ("volume_fraction", "ecs_fraction", "ECS volume fraction"),
+    ("ecs_width", "narrow_percentiles_nm_p50", "median ECS width w (nm)"),
+    ("voronoi_gap", "percentiles_nm_p50", "median Voronoi gap (nm)"),
+    ("voronoi_gap", "contact_fractions_p40", "faces with gap < 40 nm"),
+    ("sa_v", "sa_v_ecs_per_nm", "ECS-facing S/V (1/nm)"),
+    ("sa_v", "cell_density_per_um3", "cells per um^3"),
+    ("topology", "roughness_rms_nm_p30", "roughness at 30 nm (nm)"),
+    ("topology", "roughness_rms_nm_p60", "roughness at 60 nm (nm)"),
+    ("topology", "roughness_rms_nm_p120", "roughness at 120 nm (nm)"),
+    ("topology", "protrusion_density_per_um2", "protrusions per um^2"),
+    ("topology", "indentation_density_per_um2", "indentations per um^2"),
 )
 
 _SHORT = {

@@ -480,8 +480,9 @@ def collect_suite(store, per_crop: pd.DataFrame) -> dict[str, pd.DataFrame]:
     A crop's rows come from its ``crops/<crop>/suite.json`` (computed by this store) or, for a
     crop without one, from the rows already in ``suite/`` (imported, such as the study's
     published tables). Only crops of the per-crop table are kept, under its labels (which
-    follow the catalog). ``suite/`` is rewritten only when that changes something, so a store
-    of imported rows (the shipped study store) keeps its files as they were published.
+    follow the catalog). ``suite/`` is rewritten whenever a crop has computed rows, and for a
+    store of imported rows only when a crop or a label changes, so the shipped study store
+    keeps its files as they were published.
     """
     from .schema import SUITE_COLUMNS
 

@@ -283,11 +283,13 @@ def consilience(voronoi: pd.DataFrame | None, per_crop: pd.DataFrame) -> pd.Data
     """Metric 5 beside Metric 8, per region group holding both preps.
 
     Metric 5 is each crop's median Voronoi gap (``percentiles_nm_p50`` of the native Voronoi
-    table), Metric 8 each crop's median contact gap (``gap_p50_nm`` of the per-crop table). Per
-    (tissue, region group) with both preps: the median over the crops of each prep, their ratio
-    Metric 5 / Metric 8 per prep, Cliff's delta Chemical vs HPF of each metric, and ``agree``:
-    whether both deltas point the same way (both within +-0.147 counts as agreeing; NA when a
-    delta is undefined).
+    table), Metric 8 each crop's median contact gap (``gap_p50_nm`` of the per-crop table). Only
+    crops with both values are used, so the two metrics are compared on the same crops and
+    ``n_chem`` / ``n_hpf`` count exactly those. Per (tissue, region group) with both preps: the
+    median over the crops of each prep, their ratio Metric 5 / Metric 8 per prep, Cliff's delta
+    Chemical vs HPF of each metric, and ``agree``: whether the two deltas get the same direction
+    label ('approx' below 0.147 in absolute value, else 'Chem>HPF' or 'HPF>Chem'), so +0.15
+    against +0.14 does not agree; NA when a delta is undefined.
     """
     empty = pd.DataFrame(columns=list(CONSILIENCE_COLUMNS))
     if voronoi is None or voronoi.empty or "gap_p50_nm" not in per_crop.columns:
@@ -296,6 +298,7 @@ def consilience(voronoi: pd.DataFrame | None, per_crop: pd.DataFrame) -> pd.Data
     df = per_crop[["crop", "tissue", "region_group", "prep", "gap_p50_nm"]].copy()
     df["m5"] = df["crop"].map(m5)
     df["region_group"] = df["region_group"].fillna("").astype(str)
+    df = df[np.isfinite(df["m5"].astype(float)) & np.isfinite(df["gap_p50_nm"].astype(float))]
     rows = []
     keys = sorted({(t, r) for t, r in zip(df["tissue"], df["region_group"]) if r})
     for tissue, region in keys:

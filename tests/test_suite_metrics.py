@@ -98,6 +98,7 @@ def test_a_crop_without_a_wall_or_without_cells_gives_nan_not_a_crash():
     ecs = np.ones((5, 5, 5), bool)
     row = ecs_width(ecs, (8, 8, 8))
     assert row["n_ecs_voxels"] == 125 and math.isnan(row["full_percentiles_nm_p50"])
+    assert math.isnan(row["narrow_fraction"])
     cells = np.zeros((5, 5, 5), np.uint32)
     gap = voronoi_gap(cells, ecs, (8, 8, 8))
     assert gap["n_boundary_faces"] == 0 and math.isnan(gap["gap_mean_nm"])
@@ -259,13 +260,31 @@ def test_matched_rows_bring_a_fine_crop_to_the_common_voxel():
 
 
 def test_matched_rows_of_a_crop_at_the_common_voxel_equal_its_native_rows():
+    # suite_rows reuses the native rows when the matched grid is the native one; that rests on
+    # the matched grid of an 8 nm crop being the crop itself, checked here on the arrays.
+    from sitegen.analysis.suite import matched_grid
+
     cells, ecs = _random_crop(3, shape=(12, 12, 12))
+    mc, me, ms, coarse = matched_grid(cells, ecs, (8.0, 8.0, 8.0))
+    assert np.array_equal(mc, cells) and np.array_equal(me, ecs) and ms == (8.0, 8.0, 8.0)
+    assert coarse is False
     rows = suite_rows(cells, ecs, (8.0, 8.0, 8.0))
     for metric in ("volume_fraction", "ecs_width", "voronoi_gap", "sa_v"):
         native, matched = rows[f"native_{metric}"], rows[f"matched_{metric}"]
         for key, value in native.items():
             assert matched[key] == pytest.approx(value, nan_ok=True), (metric, key)
         assert matched["coarse"] is False
+
+
+def test_the_matched_grid_keeps_whole_voxels_only():
+    # A 4 nm crop 21 voxels wide is 84 nm: ten whole 8 nm voxels (80 nm) are kept, and the
+    # volume they stand for is exactly theirs.
+    cells, ecs, _ = slabs(8, depth=6, side=21, vox=(4.0, 4.0, 4.0))   # x: 6 + 8 + 6 = 20 voxels
+    rows = suite_rows(cells, ecs, (4.0, 4.0, 4.0))
+    native, matched = rows["native_volume_fraction"], rows["matched_volume_fraction"]
+    assert native["total_volume_um3"] == pytest.approx(21 * 21 * 20 * 64 / 1e9)
+    assert matched["total_volume_um3"] == pytest.approx(10 * 10 * 10 * 512 / 1e9)
+    assert matched["ecs_fraction"] == pytest.approx(native["ecs_fraction"])   # slabs along x
 
 
 def test_a_coarse_crop_is_kept_and_flagged():

@@ -112,13 +112,51 @@ def test_local_extrema_equal_a_brute_force_search():
     got = set(R.local_extrema(pts, vals, 10.0, 100.0))
     expected = set()
     for i in range(len(pts)):
-        if vals[i] <= 10.0:
-            continue
-        near = np.linalg.norm(pts - pts[i], axis=1) <= 100.0
-        rivals = np.flatnonzero(near)
-        if all(vals[i] > vals[j] or (vals[i] == vals[j] and i <= j) for j in rivals):
+        ball = np.flatnonzero(np.linalg.norm(pts - pts[i], axis=1) <= 100.0)
+        largest = all(vals[i] > vals[j] or (vals[i] == vals[j] and i <= j) for j in ball)
+        if largest and vals[i] - vals[ball].min() > 10.0:
             expected.add(i)
     assert got == expected and expected
+
+
+def test_a_smooth_ball_has_no_extremes_and_reads_its_curvature_shift():
+    # A ball of radius R smoothed at s shrinks by about s^2 / R (its mesh, already smoothed at
+    # the surface's sigma0, by sigma0^2 / R): every vertex deviates by (s^2 - sigma0^2) / R,
+    # 20 nm at 120 nm for R = 700 nm. That is the roughness; no vertex stands out of its
+    # neighbourhood, so no protrusion or indentation is counted although all exceed 10 nm.
+    r = 700.0
+    ph = make("sphere", radius_nm=r, margin_nm=400, voxel_nm=8)
+    row = R.membrane_topology(ph.cells, ph.ecs, (8, 8, 8), P)
+    s0 = R.SURFACE_SIGMA_VOX * 8.0
+    for s, got in zip(P.roughness_scales_nm, _rough(row)):
+        assert got == pytest.approx((s * s - s0 * s0) / r, rel=0.05), s
+    assert row["protrusion_count"] == row["indentation_count"] == 0
+
+
+def test_anisotropic_voxels_measure_the_same_ripple():
+    # The same 24 nm ripple with 4 nm voxels across it: the face band is measured in nm per
+    # axis, so the same membrane is kept (measured 4.35 vs 4.17 nm at 60, 12.8 vs 12.9 at 120).
+    iso = make("wavy_slab", amplitude_nm=24, wavelength_nm=480, thickness_nm=320, width_nm=960,
+               above_nm=480, voxel_nm=8)
+    aniso = make("wavy_slab", amplitude_nm=24, wavelength_nm=480, thickness_nm=320, width_nm=960,
+                 above_nm=480, voxel_nm=(8, 8, 4))
+    a = R.membrane_topology(iso.cells, iso.ecs, (8, 8, 8), P)
+    b = R.membrane_topology(aniso.cells, aniso.ecs, (8, 8, 4), P)
+    for s in (60, 120):
+        assert b[f"roughness_rms_nm_p{s}"] == pytest.approx(a[f"roughness_rms_nm_p{s}"], rel=0.06)
+    assert b["protrusion_density_per_um2"] == pytest.approx(a["protrusion_density_per_um2"])
+
+
+def test_a_cell_that_vanishes_at_a_scale_is_left_out_of_it():
+    # A 144 nm cube disappears when blurred at 120 nm (its blurred mask stays below 0.5): it
+    # has no smoothed surface there, so it adds nothing to that scale instead of a clipped value.
+    cells = np.zeros((100, 100, 100), np.uint32)      # 800 nm: the cube is far from the faces
+    cells[41:59, 41:59, 41:59] = 1
+    row = R.membrane_topology(cells, cells == 0, (8, 8, 8),
+                              SuiteParams(min_cell_volume_nm3=1.0))
+    assert row["roughness_rms_nm_p30"] > 0
+    assert math.isnan(row["roughness_rms_nm_p120"])
+    assert math.isnan(row["protrusion_density_per_um2"]) and row["protrusion_count"] == 0
 
 
 def test_deviation_of_a_plane_is_its_exact_offset():

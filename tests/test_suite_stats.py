@@ -166,3 +166,20 @@ def test_consilience_sets_the_two_gaps_side_by_side():
     assert row["m8_chem_nm"] == 25.0 and row["m8_hpf_nm"] == 55.0
     assert row["m5_over_m8_chem"] == pytest.approx(35 / 25)
     assert row["m5_delta"] == -1.0 and row["m8_delta"] == -1.0 and bool(row["agree"])
+
+
+def test_consilience_uses_the_crops_with_both_gaps_and_three_way_directions():
+    per_crop = pd.DataFrame({
+        "crop": list("abcdefg"), "tissue": ["T"] * 7, "region_group": ["R"] * 7,
+        "prep": [PREP_CHEMICAL] * 3 + [PREP_HPF] * 4,
+        "gap_p50_nm": [10.0, 20.0, 30.0, 25.0, 26.0, 35.0, float("nan")],
+    })
+    # Crop g has no Metric 8 and crop f no Metric 5: both are left out of the group.
+    voronoi = pd.DataFrame({"crop": list("abcdeg"),
+                            "percentiles_nm_p50": [40.0, 50.0, 60.0, 45.0, 55.0, 99.0]})
+    row = S.consilience(voronoi, per_crop).iloc[0]
+    assert (row["n_chem"], row["n_hpf"]) == (3, 2)
+    # Metric 5: Chem {40, 50, 60} vs HPF {45, 55}: signs (-,-), (+,-), (+,+): delta 0 -> approx
+    # Metric 8: Chem {10, 20, 30} vs HPF {25, 26}: signs (-,-), (-,-), (+,+): delta -1/3 -> HPF>Chem
+    assert row["m5_delta"] == pytest.approx(0.0) and row["m8_delta"] == pytest.approx(-1 / 3)
+    assert not bool(row["agree"])

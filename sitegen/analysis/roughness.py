@@ -7,14 +7,16 @@ voxel within one voxel, max-norm) form the crop's membrane. On it:
 Deviation from the membrane smoothed at scale s
     The membrane "smoothed at s" is the 0.5 level set of the cell's indicator blurred with a
     Gaussian of sigma s: a sinusoid of wavelength L keeps exp(-2 pi^2 s^2 / L^2) of its amplitude,
-    exactly the attenuation that defines a Gaussian scale (the protrusion channel's calibrated
-    count aims at the same one on the mesh). The deviation d_s(v) of a vertex is its signed
+    the attenuation that defines a Gaussian scale (for a flat membrane; a curved one also shrinks,
+    see below). The deviation d_s(v) of a vertex is its signed
     distance to that surface, positive outside (sticking into the ECS). Near the surface, where
     the blurred indicator f_s(v) lies in [0.05, 0.95], d_s = -s Phi^-1(f_s(v)) (Phi the normal
     distribution function): exact for a plane, sub-voxel everywhere, since f_s is interpolated
-    with cubic splines. Farther away (|d_s| > 1.64 s) the plane model no longer holds and d_s is the
-    distance to the nearest vertex of the smoothed surface's own mesh, signed by f_s; there the
-    mesh spacing (one voxel) is small beside |d_s|.
+    (cubic splines on a coarsened grid, trilinear on the voxels). Farther away (|d_s| > 1.64 s)
+    the plane model no longer holds and d_s is the distance to the nearest vertex of the smoothed
+    surface's own mesh, signed by f_s; that mesh is cut on the blur's grid (at most s / 3 a
+    side), small beside |d_s|. A cell that vanishes at scale s (its blurred mask never reaches
+    0.5) has no smoothed surface there and is left out of that scale.
 
 Roughness
     The area-weighted RMS of d_s over the membrane, for s in :attr:`SuiteParams.roughness_scales_nm`
@@ -22,11 +24,20 @@ Roughness
 
 Protrusions and indentations
     A protrusion is a vertex whose deviation from the membrane smoothed at
-    :attr:`SuiteParams.protrusion_smoothing_nm` (200 nm) exceeds
-    :attr:`SuiteParams.protrusion_amplitude_nm` (10 nm) and is the largest within
+    :attr:`SuiteParams.protrusion_smoothing_nm` (200 nm) is the largest within
     :attr:`SuiteParams.protrusion_radius_nm` (100 nm, Euclidean, on the same cell; ties to the
-    lower vertex index); an indentation is the same below -10 nm. Densities are counts per um^2
-    of membrane.
+    lower vertex index) and exceeds the lowest deviation of that ball by more than
+    :attr:`SuiteParams.protrusion_amplitude_nm` (10 nm): the amplitude is read within 100 nm, not
+    from zero, because the smoothed surface of a curved cell lies inside it (a smooth ball of
+    1 um reads +40 nm everywhere, see :func:`local_extrema`). An indentation is the same inward.
+    Extremes are counted on the membrane measured at 200 nm (below) and judged against their
+    whole ball, which may reach into the band beyond; the densities are counts per um^2 of the
+    counted membrane.
+
+    The roughness keeps the curvature shift: the deviation of a smooth ball of radius R at
+    scale s is about s^2 / R, so larger scales read curved cells as rougher. That is what
+    "deviation from itself smoothed" means (a mesh smoothed by Laplacian steps shrinks the same
+    way); compare crops of like cell size.
 
 Volume faces
     The blur treats a crop face as a mirror of the voxels just inside (scipy's ``nearest`` mode),
@@ -113,9 +124,12 @@ def deviation_from_smoothed(indicator: np.ndarray, points_vox: np.ndarray, scale
     # which costs as much as the blur.
     order = 1 if np.all(m == 1) else 3
     fv = ndimage.map_coordinates(f, coarse.T, order=order, mode="nearest").astype(np.float64)
+    if not f.min() < 0.5 < f.max():
+        # The cell vanishes (or fills everything) at this scale: it has no smoothed surface.
+        return np.full(len(points_vox), np.nan)
     d = -scale_nm * special.ndtri(np.clip(fv, NEAR_F, 1 - NEAR_F))
     far = (fv < NEAR_F) | (fv > 1 - NEAR_F)
-    if far.any() and (f.min() < 0.5 < f.max()):
+    if far.any():
         verts, _, _, _ = measure.marching_cubes(f, 0.5)
         verts_nm = (verts * m + offset) * voxel_nm
         dist, _ = cKDTree(verts_nm).query(points_vox[far] * voxel_nm)
@@ -123,34 +137,37 @@ def deviation_from_smoothed(indicator: np.ndarray, points_vox: np.ndarray, scale
     return d
 
 
-def local_extrema(points_nm: np.ndarray, values: np.ndarray, threshold: float,
+def local_extrema(points_nm: np.ndarray, values: np.ndarray, amplitude: float,
                   radius_nm: float) -> np.ndarray:
-    """Indices of the points whose value exceeds ``threshold`` and is the largest within
-    ``radius_nm`` (ties to the lower index), sorted.
+    """Indices of the points that are the largest within ``radius_nm`` (ties to the lower index)
+    and stand more than ``amplitude`` above the lowest point of that ball, sorted.
 
-    Only points above the threshold can beat one that is, so the search runs among them. They
-    are binned into cubes of side radius / sqrt(3), inside which any two points are within the
-    radius, so only each cube's largest point can be an extreme; those few are then checked
-    against every point of their ball.
+    The amplitude is taken within the ball, not from zero: the smoothed surface of a curved
+    membrane lies inside it (a sphere of radius R smoothed at s shrinks by about s^2 / R, 40 nm
+    for R = 1 um at 200 nm), so every vertex of a smooth cell deviates outward by more than 10 nm
+    and a threshold on the deviation itself would count its noise as protrusions. Points are
+    binned into cubes of side radius / sqrt(3), inside which any two points are within the
+    radius, so only each cube's largest point can be an extreme; those few are checked against
+    every point of their ball.
     """
-    cand = np.flatnonzero(values > threshold)
-    if cand.size == 0:
-        return cand
-    pts, val = points_nm[cand], values[cand]
-    cube = np.floor(pts / (radius_nm / math.sqrt(3.0))).astype(np.int64)
+    if len(values) == 0:
+        return np.empty(0, dtype=np.int64)
+    cube = np.floor(points_nm / (radius_nm / math.sqrt(3.0))).astype(np.int64)
     cube -= cube.min(axis=0)
     span = cube.max(axis=0) + 1
     group = (cube[:, 0] * span[1] + cube[:, 1]) * span[2] + cube[:, 2]
+    index = np.arange(len(values))
     # Within each cube: largest value first, ties to the lower index.
-    order = np.lexsort((cand, -val, group))
+    order = np.lexsort((index, -values, group))
     heads = order[np.r_[True, group[order][1:] != group[order][:-1]]]
-    tree = cKDTree(pts)
+    tree = cKDTree(points_nm)
     out = []
-    for h, near in zip(heads, tree.query_ball_point(pts[heads], radius_nm)):
+    for h, near in zip(heads, tree.query_ball_point(points_nm[heads], radius_nm)):
         near = np.asarray(near, dtype=np.int64)
-        rival = (val[near] > val[h]) | ((val[near] == val[h]) & (cand[near] < cand[h]))
-        if not rival.any():
-            out.append(cand[h])
+        v = values[near]
+        rival = (v > values[h]) | ((v == values[h]) & (near < h))
+        if not rival.any() and values[h] - v.min() > amplitude:
+            out.append(h)
     return np.sort(np.asarray(out, dtype=np.int64))
 
 
@@ -213,14 +230,16 @@ def membrane_topology(cells, ecs, voxel_size_nm, params: Any) -> dict[str, float
         crop_vox = verts_vox + origin
         idx = np.clip(np.rint(crop_vox).astype(np.int64), 0, np.asarray(cells.shape) - 1)
         facing = near_ecs[idx[:, 0], idx[:, 1], idx[:, 2]]
-        # Away from the crop's faces (Metric 8's cap trim), measured from the voxel-centre grid.
-        wall = np.minimum(crop_vox + 0.5, extent - 0.5 - crop_vox).min(axis=1)
+        # Away from the crop's faces (Metric 8's cap trim), measured from the voxel-centre grid,
+        # in voxels and in nm along each axis (the edges may differ).
+        to_face = np.minimum(crop_vox + 0.5, extent - 0.5 - crop_vox)
+        wall = to_face.min(axis=1)
+        wall_nm = (to_face * vox).min(axis=1)
         keep = facing & (wall > FACE_TRIM_VOX)
         if not keep.any():
             continue
         verts_nm = verts_vox * vox
         area = _vertex_areas(verts_nm, faces)
-        wall_nm = wall * vox.min()
         included += 1
         sum_w += float(area[keep].sum())
         for s in scales:
@@ -228,17 +247,28 @@ def membrane_topology(cells, ecs, voxel_size_nm, params: Any) -> dict[str, float
             # the blur no longer sees past them.
             inner = keep & (wall_nm > TRIM_SCALES * s)
             d = _deviation_in_own_box(cells, cid, bbox, crop_vox[inner], s, vox)
-            sum_wd2[s] += float(np.sum(area[inner] * d * d))
-            sum_ws[s] += float(area[inner].sum())
+            ok = np.isfinite(d)          # NaN: the cell has no surface left at this scale
+            sum_wd2[s] += float(np.sum(area[inner][ok] * d[ok] ** 2))
+            sum_ws[s] += float(area[inner][ok].sum())
         big_s = float(params.protrusion_smoothing_nm)
-        inner = keep & (wall_nm > TRIM_SCALES * big_s)
-        sum_wp += float(area[inner].sum())
-        d200 = _deviation_in_own_box(cells, cid, bbox, crop_vox[inner], big_s, vox)
-        pts = verts_nm[inner]
-        n_prot += local_extrema(pts, d200, params.protrusion_amplitude_nm,
-                                params.protrusion_radius_nm).size
-        n_ind += local_extrema(pts, -d200, params.protrusion_amplitude_nm,
-                               params.protrusion_radius_nm).size
+        radius = float(params.protrusion_radius_nm)
+        # Extremes are counted on the membrane farther than TRIM_SCALES * s from the faces, and
+        # judged against every vertex of their ball, which reaches `radius` beyond that region:
+        # a slope at the region's edge then has its rivals and makes no false extreme.
+        judged = keep & (wall_nm > TRIM_SCALES * big_s - radius)
+        d200 = _deviation_in_own_box(cells, cid, bbox, crop_vox[judged], big_s, vox)
+        if not np.isfinite(d200).all():
+            continue
+        counted = wall_nm[judged] > TRIM_SCALES * big_s
+        sum_wp += float(area[judged][counted].sum())
+        pts = verts_nm[judged]
+        for sign in (1.0, -1.0):
+            found = local_extrema(pts, sign * d200, params.protrusion_amplitude_nm, radius)
+            n = int(np.count_nonzero(counted[found]))
+            if sign > 0:
+                n_prot += n
+            else:
+                n_ind += n
     um2 = sum_wp / 1e6
     row: dict[str, float] = {
         "n_cells_considered": len(ids),

@@ -54,6 +54,7 @@ per-crop statistics of Metric 8. Everything here is a pure function of arrays.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -245,7 +246,7 @@ def ecs_width(ecs, voxel_size_nm, *, params: SuiteParams | None = None,
         "voxel_nm": _voxel_nm(s),
         "n_ecs_voxels": n,
         "n_narrow_voxels": int(narrow.size),
-        "narrow_fraction": narrow.size / n if n else float("nan"),
+        "narrow_fraction": narrow.size / w.size if w.size else float("nan"),
     }
     row.update(_pct(w, "full_percentiles_nm"))
     row.update(_pct(narrow, "narrow_percentiles_nm"))
@@ -381,9 +382,27 @@ def surface_to_volume(cells, ecs, voxel_size_nm, *,
 # Native and resolution-matched rows
 
 def matched_grid(cells, ecs, voxel_size_nm, *, params: SuiteParams | None = None):
-    """The crop on the matched grid: (cells, ecs, voxel_size_nm, coarse)."""
+    """The crop on the matched grid: (cells, ecs, voxel_size_nm, coarse).
+
+    Only whole matched voxels are kept: along an axis whose extent is not a whole number of
+    matched edges, the native voxels beyond the last whole one (less than one matched edge,
+    e.g. 4 nm of a 4 nm crop 21 voxels wide) are left out, so that every matched voxel stands
+    for its full volume in the fractions, areas and densities. With a whole factor (2, 4, 8 nm
+    native) that is exact; with a fractional one the last kept native voxel may straddle the
+    edge and is shared by overlap, as the working grid does.
+    """
     p = params or SuiteParams()
-    grid = to_working_grid(np.asarray(cells), np.asarray(ecs, dtype=bool), voxel_size_nm,
+    cells, ecs = np.asarray(cells), np.asarray(ecs, dtype=bool)
+    native = np.asarray(voxel_size_nm, float)
+    keep = []
+    for n, a in zip(cells.shape, native):
+        if a >= p.matched_voxel_nm:
+            keep.append(n)
+            continue
+        whole = math.floor(n * a / p.matched_voxel_nm + 1e-9) * p.matched_voxel_nm
+        keep.append(max(1, int(math.ceil(whole / a - 1e-9))))
+    box = tuple(slice(0, k) for k in keep)
+    grid = to_working_grid(cells[box], ecs[box], voxel_size_nm,
                            working_voxel_nm=p.matched_voxel_nm)
     return grid.cells, grid.ecs, tuple(grid.voxel_size_nm), grid.coarse
 

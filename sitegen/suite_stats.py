@@ -1,7 +1,7 @@
 """Statistics of the wider metric suite (SPEC section 2): Chemical vs Rapid HPF, per metric.
 
 For every metric of :data:`STATS_METRICS` whose per-crop table is in the store, and every tissue
-and every region group with at least :data:`MIN_N` crops of each prep, one row in the study's
+and every region group with at least :data:`MIN_N` crops of each prep that have a value, one row in the study's
 ``stats_native.csv`` schema:
 
 - the median of each prep, with a 95% percentile-bootstrap interval;
@@ -275,6 +275,10 @@ def suite_stats(tables: Mapping[str, pd.DataFrame], *, scope: str = "native") ->
             hit = table[group_type].fillna("").astype(str) == value
             chem = _finite_sorted(values[hit & (table["prep"] == PREP_CHEMICAL)].to_numpy(float))
             hpf = _finite_sorted(values[hit & (table["prep"] == PREP_HPF)].to_numpy(float))
+            if chem.size < MIN_N or hpf.size < MIN_N:
+                # Too few crops with a value (e.g. no membrane far enough from the faces for
+                # the 200 nm scale): the group has no row for this column.
+                continue
             rows.append(_row(metric, column, label, group_type, value, chem, hpf))
     return pd.DataFrame(rows, columns=list(STATS_COLUMNS))
 

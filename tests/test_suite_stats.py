@@ -143,6 +143,16 @@ def test_groups_need_two_crops_of_each_prep(published_inputs):
                       "Hepatocyte lateral", "Intercalated disc"}
 
 
+def test_a_group_needs_two_values_of_each_prep_not_just_two_crops():
+    table = pd.DataFrame({"crop": list("abcd"), "tissue": ["T"] * 4, "region_group": ["R"] * 4,
+                          "prep": [PREP_CHEMICAL, PREP_CHEMICAL, PREP_HPF, PREP_HPF],
+                          "ecs_fraction": [0.1, 0.2, 0.3, 0.4],
+                          "cell_fraction": [0.9, float("nan"), 0.7, 0.6]})
+    out = S.suite_stats({"native_volume_fraction": table}, scope="native")
+    assert set(out["column"]) == {"ecs_fraction"}          # cell_fraction: one Chemical value
+    assert set(out["group_value"]) == {"T", "R"}
+
+
 def test_missing_tables_give_no_rows_and_the_columns():
     out = S.suite_stats({}, scope="matched")
     assert out.empty and list(out.columns) == list(S.STATS_COLUMNS)

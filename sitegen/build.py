@@ -174,7 +174,8 @@ def analyze_entry(config: Config, catalog: Catalog, entry: CatalogEntry) -> Anal
         result = analyze_crop(crop.cells, crop.ecs, crop.voxel_size_nm, offset_nm=crop.offset_nm,
                               params=config.analysis)
         suite_start = time.perf_counter()
-        suite = suite_rows(crop.cells, crop.ecs, crop.voxel_size_nm, params=config.suite)
+        suite = suite_rows(crop.cells, crop.ecs, crop.voxel_size_nm, params=config.suite,
+                           surface_sigma_vox=config.analysis.surface_sigma_vox)
         suite_s = time.perf_counter() - suite_start
     except SitegenError as exc:
         raise type(exc)(f"{entry.crop}: {exc}") from None

@@ -184,3 +184,13 @@ def test_a_crop_without_ecs_or_without_large_cells_gives_nan_not_a_crash():
     tiny[10:13, 10:13, 10:13] = 5                   # 27 voxels: below the volume cut
     row = R.membrane_topology(tiny, tiny == 0, (8, 8, 8), P)
     assert row["n_cells_included"] == 0 and math.isnan(row["roughness_rms_nm_p60"])
+
+
+def test_the_surface_sigma_is_the_configured_one():
+    # A smoother surface (2.5 voxels instead of 1.5) is closer to its own 30 nm smoothing: for
+    # the 24 nm ripple the Gaussian attenuation predicts 0.041 instead of 0.063 of the amplitude.
+    ph = make("wavy_slab", amplitude_nm=24, wavelength_nm=480, thickness_nm=320, width_nm=960,
+              above_nm=480, voxel_nm=8)
+    narrow = R.membrane_topology(ph.cells, ph.ecs, (8, 8, 8), P, surface_sigma_vox=1.5)
+    wide = R.membrane_topology(ph.cells, ph.ecs, (8, 8, 8), P, surface_sigma_vox=2.5)
+    assert wide["roughness_rms_nm_p30"] < narrow["roughness_rms_nm_p30"]

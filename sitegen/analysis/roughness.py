@@ -67,7 +67,8 @@ NEAR_F = 0.05
 #: The blur runs on coarse voxels of at most scale / COARSEN (two of them per sigma; 1.5 is a
 #: third faster and lifts the tilted-plane floor at 120 nm from 0.44 to 0.55 nm).
 COARSEN = 3.0
-#: Sigma of the surface's own Gaussian, in voxels (SPEC section 1, step 3).
+#: Sigma of the surface's own Gaussian, in voxels (SPEC section 1, step 3): the default of
+#: ``surface_sigma_vox``, which the build takes from ``[analysis] surface_sigma_vox``.
 SURFACE_SIGMA_VOX = 1.5
 #: Vertices this many voxels or fewer from a crop face are left out (Metric 8's cap trim).
 FACE_TRIM_VOX = 2.0
@@ -191,13 +192,15 @@ def _vertex_areas(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return out
 
 
-def membrane_topology(cells, ecs, voxel_size_nm, params: Any) -> dict[str, float]:
+def membrane_topology(cells, ecs, voxel_size_nm, params: Any, *,
+                      surface_sigma_vox: float = SURFACE_SIGMA_VOX) -> dict[str, float]:
     """Roughness and protrusion / indentation density of a crop's ECS-facing membrane.
 
     ``params`` is a :class:`sitegen.analysis.suite.SuiteParams`. Returns the study's column names
     for these quantities (``roughness_rms_nm_p<s>``, ``protrusion_density_per_um2``, ...), plus
     ``n_cells_considered`` (cells in the crop), ``n_cells_included`` (cells of the minimum volume
     with ECS-facing membrane) and ``total_ecs_surface_nm2`` (the membrane's mesh area).
+    ``surface_sigma_vox`` is the surface's Gaussian in voxels, as Metric 8 smooths its cell.
     """
     cells = np.asarray(cells)
     ecs = np.asarray(ecs, dtype=bool)
@@ -219,9 +222,9 @@ def membrane_topology(cells, ecs, voxel_size_nm, params: Any) -> dict[str, float
         if np.count_nonzero(cells[bbox] == cid) * voxel_volume < params.min_cell_volume_nm3:
             continue
         # The surface needs a few voxels around the cell; each scale's blur its own 4 s.
-        box = _grow(bbox, int(math.ceil(4 * SURFACE_SIGMA_VOX)) + 1, cells.shape)
+        box = _grow(bbox, int(math.ceil(4 * surface_sigma_vox)) + 1, cells.shape)
         mask = cells[box] == cid
-        field = ndimage.gaussian_filter(mask.astype(np.float32), sigma=SURFACE_SIGMA_VOX,
+        field = ndimage.gaussian_filter(mask.astype(np.float32), sigma=surface_sigma_vox,
                                         mode="nearest", truncate=4.0)
         if not field.min() < 0.5 < field.max():
             continue

@@ -407,20 +407,23 @@ def matched_grid(cells, ecs, voxel_size_nm, *, params: SuiteParams | None = None
     return grid.cells, grid.ecs, tuple(grid.voxel_size_nm), grid.coarse
 
 
-def _rows_at(cells, ecs, s, p: SuiteParams) -> dict[str, dict[str, float]]:
+def _rows_at(cells, ecs, s, p: SuiteParams, sigma: float) -> dict[str, dict[str, float]]:
     w = _width_field(ecs, s)
     return {
         "volume_fraction": volume_fraction(cells, ecs, s),
         "ecs_width": ecs_width(ecs, s, params=p, width=w),
         "voronoi_gap": voronoi_gap(cells, ecs, s, params=p, width=w),
         "sa_v": surface_to_volume(cells, ecs, s, params=p),
-        "topology": membrane_topology(cells, ecs, s, p),
+        "topology": membrane_topology(cells, ecs, s, p, surface_sigma_vox=sigma),
     }
 
 
-def suite_rows(cells, ecs, voxel_size_nm, *,
-               params: SuiteParams | None = None) -> dict[str, dict[str, float]]:
+def suite_rows(cells, ecs, voxel_size_nm, *, params: SuiteParams | None = None,
+               surface_sigma_vox: float = 1.5) -> dict[str, dict[str, float]]:
     """Every suite metric of one crop, native and resolution-matched.
+
+    ``surface_sigma_vox`` is the Gaussian (in voxels of each grid) with which the roughness
+    surfaces every cell, Metric 8's ``[analysis] surface_sigma_vox`` in a build.
 
     Returns
     -------
@@ -433,13 +436,13 @@ def suite_rows(cells, ecs, voxel_size_nm, *,
     p = params or SuiteParams()
     cells, ecs = _masks(cells, ecs)
     s = _spacing(voxel_size_nm)
-    native = _rows_at(cells, ecs, s, p)
+    native = _rows_at(cells, ecs, s, p, surface_sigma_vox)
     out = {f"native_{k}": v for k, v in native.items()}
     mc, me, ms, coarse = matched_grid(cells, ecs, s, params=p)
     ms = np.asarray(ms, float)
     # A crop already at (or coarser than) the matched voxel is its own matched grid.
     same = np.array_equal(ms, s)
-    matched = {k: dict(v) for k, v in native.items()} if same else _rows_at(mc, me, ms, p)
+    matched = {k: dict(v) for k, v in native.items()} if same else _rows_at(mc, me, ms, p, surface_sigma_vox)
     for k, v in matched.items():
         v.update({"native_voxel_nm": _voxel_nm(s), "analysis_voxel_nm": _voxel_nm(ms),
                   "coarse": bool(coarse)})

@@ -55,8 +55,7 @@ per-crop statistics of Metric 8. Everything here is a pure function of arrays.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
-from typing import Any
+from dataclasses import dataclass, fields
 
 import edt
 import numpy as np
@@ -64,6 +63,7 @@ from scipy import ndimage
 
 from ..errors import AnalysisError
 from .grid import to_working_grid
+from .params import _doc
 from .roughness import membrane_topology
 
 __all__ = [
@@ -81,10 +81,6 @@ __all__ = [
 
 #: The percentiles reported for the ECS width and the Voronoi gap.
 PERCENTILES = (10, 25, 50, 75, 90)
-
-
-def _doc(text: str, **kw: Any) -> Any:
-    return field(metadata={"doc": text}, **kw)
 
 
 @dataclass(frozen=True)
@@ -141,16 +137,12 @@ class SuiteParams:
             value = getattr(self, name)
             if not value > 0:
                 raise ValueError(f"{name} must be > 0, got {value!r}")
-        t = tuple(float(v) for v in self.contact_thresholds_nm)
-        if not t or any(not v > 0 for v in t) or list(t) != sorted(set(t)):
-            raise ValueError("contact_thresholds_nm must be positive and increasing, got "
-                             f"{self.contact_thresholds_nm!r}")
-        object.__setattr__(self, "contact_thresholds_nm", t)
-        r = tuple(float(v) for v in self.roughness_scales_nm)
-        if not r or any(not v > 0 for v in r) or list(r) != sorted(set(r)):
-            raise ValueError("roughness_scales_nm must be positive and increasing, got "
-                             f"{self.roughness_scales_nm!r}")
-        object.__setattr__(self, "roughness_scales_nm", r)
+        for name in ("contact_thresholds_nm", "roughness_scales_nm"):
+            values = tuple(float(v) for v in getattr(self, name))
+            if not values or any(not v > 0 for v in values) or list(values) != sorted(set(values)):
+                raise ValueError(f"{name} must be positive and increasing, got "
+                                 f"{getattr(self, name)!r}")
+            object.__setattr__(self, name, values)
 
 
 #: The suite's metrics, in the order of the study's tables.

@@ -215,13 +215,9 @@ def _effect_size_columns() -> list[Column]:
 
 def _suite_columns() -> list[Column]:
     t = "suite_stats_native"
-
-    def n(r: pd.Series) -> Cell:
-        return Cell(f"{fmt(r['n_chem'], 'count')}/{fmt(r['n_hpf'], 'count')}")
-
     cols = [Column("measure", False, lambda r: _label(r, "label")),
             Column("region group", False, lambda r: _label(r, "group_value")),
-            Column("$n$ Chem/HPF", False, n)]
+            Column("$n$ Chem/HPF", False, _n_pair(""))]
     for prep, group in (("chem", "Chemical"), ("hpf", "Rapid HPF")):
         for stat, header in (("median", "median"), ("ci_lo", "low"), ("ci_hi", "high")):
             cols.append(Column(header, True, lambda r, c=f"{prep}_{stat}": _number(t, r, c),
@@ -233,13 +229,9 @@ def _suite_columns() -> list[Column]:
 
 def _consilience_columns() -> list[Column]:
     t = "consilience"
-
-    def n(r: pd.Series) -> Cell:
-        return Cell(f"{fmt(r['n_chem'], 'count')}/{fmt(r['n_hpf'], 'count')}")
-
     cols = [Column("tissue", False, lambda r: _label(r, "tissue")),
             Column("region group", False, lambda r: _label(r, "region_group")),
-            Column("$n$ Chem/HPF", False, n)]
+            Column("$n$ Chem/HPF", False, _n_pair(""))]
     for metric, group in (("m5", r"Metric 5 (\si{\nano\metre})"), ("m8", r"Metric 8 (\si{\nano\metre})")):
         for prep, header in (("chem", "Chem"), ("hpf", "HPF")):
             cols.append(Column(header, True, lambda r, c=f"{metric}_{prep}_nm": _number(t, r, c),

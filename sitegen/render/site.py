@@ -475,12 +475,16 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         # The wider suite's parameters come from the configuration ([suite]).
         return quoted(f"suite.{name}", getattr(ctx.config.suite, name), kind)
 
-    def suite_thresholds() -> Markup:
-        # The Voronoi gap's contact thresholds, each quoted from the configuration.
-        spans = [quoted(f"suite.contact_thresholds_nm.{i}", t, "sigma")
-                 for i, t in enumerate(ctx.config.suite.contact_thresholds_nm)]
+    def suite_list(name: str) -> Markup:
+        # A list parameter of [suite] ("20, 40 and 80"), each value quoted from the configuration.
+        spans = [quoted(f"suite.{name}.{i}", t, "sigma")
+                 for i, t in enumerate(getattr(ctx.config.suite, name))]
         return (Markup(", ").join(spans[:-1]) + Markup(" and ") + spans[-1]) if len(spans) > 1 \
             else Markup("").join(spans)
+
+    def suite_thresholds() -> Markup:
+        # The Voronoi gap's contact thresholds.
+        return suite_list("contact_thresholds_nm")
 
     def roughness_param(name: str, kind: str) -> Markup:
         import sitegen.analysis.roughness as roughness_module
@@ -488,11 +492,8 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         return quoted(f"roughness.{name}", getattr(roughness_module, name), kind)
 
     def suite_scales() -> Markup:
-        # The roughness scales, each quoted from the configuration.
-        spans = [quoted(f"suite.roughness_scales_nm.{i}", t, "sigma")
-                 for i, t in enumerate(ctx.config.suite.roughness_scales_nm)]
-        return (Markup(", ").join(spans[:-1]) + Markup(" and ") + spans[-1]) if len(spans) > 1 \
-            else Markup("").join(spans)
+        # The roughness scales.
+        return suite_list("roughness_scales_nm")
 
     def suite_stat_param(name: str, kind: str) -> Markup:
         import sitegen.suite_stats as suite_stats_module

@@ -383,6 +383,22 @@ _SUITE_METRIC_COLUMNS: Mapping[str, Mapping[str, Column]] = {
         "n_cells_included": _c("Cells of the minimum volume with ECS-facing membrane away from "
                                "the crop's faces.", "count", "int"),
         "total_ecs_surface_nm2": _c("Mesh area of the crop's ECS-facing membrane.", "nm^2"),
+        "curvature_abs_median_per_nm": _c("Median |H| over the membrane's vertices farther than "
+                                          "60 nm from the crop's faces (Metric 8's 1-ring "
+                                          "cotangent H, pooled over the cells).", "1/nm"),
+        "curvature_abs_p25_per_nm": _c("25th percentile of that |H|.", "1/nm"),
+        "curvature_abs_p75_per_nm": _c("75th percentile of that |H|.", "1/nm"),
+        "curvature_signed_median_per_nm": _c("Median of the signed H (> 0: convex, bulging into "
+                                             "the ECS).", "1/nm"),
+        "curvature_signed_p10_per_nm": _c("10th percentile of the signed H.", "1/nm"),
+        "curvature_signed_p90_per_nm": _c("90th percentile of the signed H.", "1/nm"),
+        "curvature_std_per_nm": _c("Standard deviation of |H| (the study's label: '|H| std').",
+                                   "1/nm"),
+        "curvature_iqr_per_nm": _c("curvature_abs_p75_per_nm - curvature_abs_p25_per_nm.",
+                                   "1/nm"),
+        "fraction_convex": _c("Share of those vertices with H > 0.002 /nm.", "1"),
+        "fraction_concave": _c("Share with H < -0.002 /nm.", "1"),
+        "fraction_flat": _c("Share with |H| <= 0.002 /nm.", "1"),
         "roughness_rms_nm_p30": _c("Area-weighted RMS deviation of the membrane from itself "
                                    "smoothed at 30 nm (Gaussian scale).", "nm"),
         "roughness_rms_nm_p60": _c("The same, smoothed at 60 nm.", "nm"),
@@ -394,11 +410,6 @@ _SUITE_METRIC_COLUMNS: Mapping[str, Mapping[str, Column]] = {
                                           "um^2.", "1/um^2"),
         "protrusion_count": _c("Protrusions counted.", "count", "int"),
         "indentation_count": _c("Indentations counted.", "count", "int"),
-        "fraction_convex": _c("Share of membrane vertices with H > 0 on the study's multi-cell "
-                              "meshes (in the study's table only).", "1"),
-        "fraction_concave": _c("Share with H < 0 (the study's table only).", "1"),
-        "fraction_flat": _c("Share the study counted as flat (the study's table only).", "1"),
-        "curvature_std_per_nm": _c("Standard deviation of H (the study's table only).", "1/nm"),
     },
 }
 

@@ -42,7 +42,7 @@ __all__ = ["STATS_METRICS", "MIN_N", "NEGLIGIBLE_DELTA", "median_interval",
            "CONSILIENCE_COLUMNS"]
 
 #: (metric table, column, label) of every statistic, in the study's order. The table is the
-#: per-crop suite table ``<scope>_<metric>``; topology's columns exist only where imported.
+#: per-crop suite table ``<scope>_<metric>``.
 STATS_METRICS: tuple[tuple[str, str, str], ...] = (
     ("volume_fraction", "ecs_fraction", "ECS frac"),
     ("volume_fraction", "cell_fraction", "cell frac"),

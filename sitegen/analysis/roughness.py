@@ -34,6 +34,15 @@ Protrusions and indentations
     whole ball, which may reach into the band beyond; the densities are counts per um^2 of the
     counted membrane.
 
+Curvature shares
+    The published mean curvature H of Metric 8 (1-ring cotangent, sign calibrated on a 400 nm
+    sphere pushed through this module's own surface step) at every membrane vertex farther than
+    :attr:`SuiteParams.curvature_face_trim_nm` (60 nm, Metric 8's curvature trim) from each crop
+    face, pooled over the crop's cells, one value per vertex as in Metric 8's per-crop
+    statistics: the percentiles of |H| and of H, the standard deviation of |H| (the study labels
+    its column "|H| std"), the |H| interquartile range, and the shares of convex
+    (H > :attr:`SuiteParams.flat_curvature_per_nm`), concave (H < -that) and flat vertices.
+
     The roughness keeps the curvature shift: the deviation of a smooth ball of radius R at
     scale s is about s^2 / R, so larger scales read curved cells as rougher. That is what
     "deviation from itself smoothed" means (a mesh smoothed by Laplacian steps shrinks the same
@@ -52,6 +61,7 @@ Volume faces
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -60,7 +70,10 @@ from scipy import ndimage, special
 from scipy.spatial import cKDTree
 from skimage import measure
 
-__all__ = ["membrane_topology", "deviation_from_smoothed", "local_extrema", "NEAR_F"]
+from .curvature import cotan_mean_curvature, curvature_sign
+
+__all__ = ["membrane_topology", "deviation_from_smoothed", "local_extrema", "curvature_shares",
+           "NEAR_F", "CURVATURE_COLUMNS"]
 
 #: f_s within [NEAR_F, 1 - NEAR_F] uses the plane model d = -s Phi^-1(f): |d| < 1.64 s.
 NEAR_F = 0.05
@@ -74,6 +87,16 @@ SURFACE_SIGMA_VOX = 1.5
 FACE_TRIM_VOX = 2.0
 #: A scale s is measured on the membrane farther than TRIM_SCALES * s from every crop face.
 TRIM_SCALES = 1.5
+#: The curvature columns, in the study's order (:func:`curvature_shares`).
+CURVATURE_COLUMNS = (
+    "curvature_abs_median_per_nm", "curvature_abs_p25_per_nm", "curvature_abs_p75_per_nm",
+    "curvature_signed_median_per_nm", "curvature_signed_p10_per_nm",
+    "curvature_signed_p90_per_nm", "curvature_std_per_nm", "curvature_iqr_per_nm",
+    "fraction_convex", "fraction_concave", "fraction_flat",
+)
+#: Radius (nm) and voxel (nm) of the sphere that fixes the sign of H (SPEC section 1, step 4).
+CALIBRATION_RADIUS_NM = 400.0
+CALIBRATION_VOXEL_NM = 16.0
 
 
 def _grow(bbox: tuple[slice, ...], pad: int, shape) -> tuple[slice, ...]:
@@ -183,6 +206,54 @@ def _deviation_in_own_box(cells: np.ndarray, cid: int, bbox: tuple[slice, ...],
     return deviation_from_smoothed(cells[box] == cid, points_crop_vox - origin, scale_nm, voxel_nm)
 
 
+def _cell_surface(mask: np.ndarray, sigma_vox: float):
+    """A cell's surface: its mask blurred by ``sigma_vox`` (a crop face mirrors the voxels
+    inside, so the surface stays open there) and marching cubes at 0.5. Returns vertices in
+    voxel coordinates of ``mask`` and faces wound outward, or None when the blurred mask never
+    reaches 0.5."""
+    field = ndimage.gaussian_filter(mask.astype(np.float32), sigma=sigma_vox, mode="nearest",
+                                    truncate=4.0)
+    if not field.min() < 0.5 < field.max():
+        return None
+    verts, faces, _, _ = measure.marching_cubes(field, 0.5)
+    # scikit-image winds a bright object's faces inward; the sign of H is still calibrated.
+    return verts, np.ascontiguousarray(faces[:, ::-1], dtype=np.int64)
+
+
+@functools.lru_cache(maxsize=8)
+def _curvature_sign(sigma_vox: float) -> int:
+    """The factor that makes a convex 400 nm sphere, surfaced by :func:`_cell_surface`, come out
+    with positive H (SPEC section 1, step 4, for this module's own surface step)."""
+    r = CALIBRATION_RADIUS_NM / CALIBRATION_VOXEL_NM
+    n = int(2 * r + 8 * sigma_vox + 4)
+    z, y, x = np.ogrid[:n, :n, :n]
+    c = (n - 1) / 2.0
+    ball = (z - c) ** 2 + (y - c) ** 2 + (x - c) ** 2 <= r * r
+    verts, faces = _cell_surface(ball, sigma_vox)
+    return curvature_sign(cotan_mean_curvature(verts * CALIBRATION_VOXEL_NM, faces))
+
+
+def curvature_shares(h: np.ndarray, flat_per_nm: float) -> dict[str, float]:
+    """The study's curvature columns (:data:`CURVATURE_COLUMNS`) of per-vertex H values (1/nm):
+    percentiles by numpy's linear rule, the population standard deviation of |H|, the |H|
+    interquartile range, and the shares with H above ``flat_per_nm`` (convex), below its
+    negative (concave) and between (flat, ends included). All NaN without a finite value."""
+    h = np.asarray(h, dtype=np.float64)
+    h = h[np.isfinite(h)]
+    if h.size == 0:
+        return dict.fromkeys(CURVATURE_COLUMNS, math.nan)
+    a = np.abs(h)
+    a25, a50, a75 = np.percentile(a, [25, 50, 75])
+    s10, s50, s90 = np.percentile(h, [10, 50, 90])
+    convex = float(np.mean(h > flat_per_nm))
+    concave = float(np.mean(h < -flat_per_nm))
+    return dict(zip(CURVATURE_COLUMNS, (
+        float(a50), float(a25), float(a75), float(s50), float(s10), float(s90),
+        float(np.std(a)), float(a75 - a25), convex, concave,
+        float(np.mean(a <= flat_per_nm)),
+    )))
+
+
 def _vertex_areas(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
     a, b, c = verts[faces[:, 0]], verts[faces[:, 1]], verts[faces[:, 2]]
     area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
@@ -217,18 +288,18 @@ def membrane_topology(cells, ecs, voxel_size_nm, params: Any, *,
     sum_ws = {s: 0.0 for s in scales}
     sum_wp = 0.0
     n_prot = n_ind = included = 0
+    h_parts: list[np.ndarray] = []
+    sign = _curvature_sign(float(surface_sigma_vox))
     for cid in ids:
         bbox = boxes[cid]
         if np.count_nonzero(cells[bbox] == cid) * voxel_volume < params.min_cell_volume_nm3:
             continue
         # The surface needs a few voxels around the cell; each scale's blur its own 4 s.
         box = _grow(bbox, int(math.ceil(4 * surface_sigma_vox)) + 1, cells.shape)
-        mask = cells[box] == cid
-        field = ndimage.gaussian_filter(mask.astype(np.float32), sigma=surface_sigma_vox,
-                                        mode="nearest", truncate=4.0)
-        if not field.min() < 0.5 < field.max():
+        surface = _cell_surface(cells[box] == cid, surface_sigma_vox)
+        if surface is None:
             continue
-        verts_vox, faces, _, _ = measure.marching_cubes(field, 0.5)
+        verts_vox, faces = surface
         origin = np.array([s.start for s in box], float)
         crop_vox = verts_vox + origin
         idx = np.clip(np.rint(crop_vox).astype(np.int64), 0, np.asarray(cells.shape) - 1)
@@ -245,6 +316,9 @@ def membrane_topology(cells, ecs, voxel_size_nm, params: Any, *,
         area = _vertex_areas(verts_nm, faces)
         included += 1
         sum_w += float(area[keep].sum())
+        bent = keep & (wall_nm > params.curvature_face_trim_nm)
+        if bent.any():
+            h_parts.append(sign * cotan_mean_curvature(verts_nm, faces)[bent])
         for s in scales:
             # Each scale over the membrane at least TRIM_SCALES * s from the crop's faces, where
             # the blur no longer sees past them.
@@ -284,4 +358,6 @@ def membrane_topology(cells, ecs, voxel_size_nm, params: Any, *,
     row["indentation_density_per_um2"] = n_ind / um2 if um2 else math.nan
     row["protrusion_count"] = n_prot
     row["indentation_count"] = n_ind
+    h = np.concatenate(h_parts) if h_parts else np.empty(0)
+    row.update(curvature_shares(h, params.flat_curvature_per_nm))
     return row

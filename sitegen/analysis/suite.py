@@ -45,8 +45,8 @@ Roughness and protrusion density (``topology``)
     The crop's ECS-facing membrane, every cell of the minimum volume surfaced as Metric 8
     surfaces its one cell: the RMS deviation from itself smoothed at 30, 60 and 120 nm, and the
     local extremes of the deviation from a 200 nm smoothing, per um^2 (see
-    :mod:`sitegen.analysis.roughness`). The study's topology table has more columns (curvature
-    fractions of its multi-cell meshes); those are not computed here.
+    :mod:`sitegen.analysis.roughness`), and the curvature shares of the study's table: the
+    percentiles of Metric 8's 1-ring H on that membrane and its convex, concave and flat shares.
 
 Numbers are computed in float64 and percentiles with numpy's default (linear) rule, as the
 per-crop statistics of Metric 8. Everything here is a pure function of arrays.
@@ -125,6 +125,18 @@ class SuiteParams:
         "... and is the largest (smallest) deviation within this distance (nm).",
         default=100.0,
     )
+    flat_curvature_per_nm: float = _doc(
+        "Membrane with |H| at or below this counts as flat in the curvature shares; above it, "
+        "convex (H > 0) or concave (H < 0) (1/nm). The study does not state its cut; its table "
+        "fixes it: in every one of its 55 crops the flat share lies between the |H| quartiles "
+        "only for a cut between 0.0019998 and 0.0020117 /nm.",
+        default=0.002,
+    )
+    curvature_face_trim_nm: float = _doc(
+        "The curvature shares are read on membrane farther than this from every crop face, "
+        "Metric 8's trim of its curvature channel (sigma_d) (nm).",
+        default=60.0,
+    )
 
     @classmethod
     def field_docs(cls) -> dict[str, str]:
@@ -133,10 +145,14 @@ class SuiteParams:
 
     def __post_init__(self) -> None:
         for name in ("matched_voxel_nm", "narrow_width_nm", "min_cell_volume_nm3",
-                     "protrusion_smoothing_nm", "protrusion_amplitude_nm", "protrusion_radius_nm"):
+                     "protrusion_smoothing_nm", "protrusion_amplitude_nm", "protrusion_radius_nm",
+                     "flat_curvature_per_nm"):
             value = getattr(self, name)
             if not value > 0:
                 raise ValueError(f"{name} must be > 0, got {value!r}")
+        if not self.curvature_face_trim_nm >= 0:
+            raise ValueError(f"curvature_face_trim_nm must be >= 0, got "
+                             f"{self.curvature_face_trim_nm!r}")
         for name in ("contact_thresholds_nm", "roughness_scales_nm"):
             values = tuple(float(v) for v in getattr(self, name))
             if not values or any(not v > 0 for v in values) or list(values) != sorted(set(values)):

@@ -130,6 +130,7 @@ COLUMN_KINDS: dict[str, str] = {
     "roughness_rms_nm": "length",
     "protrusion_density_per_um2": "value",
     "indentation_density_per_um2": "value",
+    "fraction_": "fraction",
 }
 
 

@@ -73,6 +73,9 @@ CROP_SUITE_COLUMNS = (
     ("topology", "roughness_rms_nm_p120", "roughness at 120 nm (nm)"),
     ("topology", "protrusion_density_per_um2", "protrusions per um^2"),
     ("topology", "indentation_density_per_um2", "indentations per um^2"),
+    ("topology", "curvature_abs_median_per_nm", "median |H| of the membrane (1/nm)"),
+    ("topology", "fraction_convex", "convex share of the membrane"),
+    ("topology", "fraction_concave", "concave share of the membrane"),
 )
 
 _SHORT = {

@@ -152,6 +152,30 @@ def test_the_shares_equal_libigl_on_metric_8s_surfaces():
             assert abs(row[name] - expected[name]) <= tol, name
 
 
+def test_every_cell_keeps_the_calibrated_sign():
+    # Two copies of one ball, whole voxels apart, have the same meshes: the crop's shares must be
+    # the single ball's. The balls (R 400 nm at 16 nm) survive the 200 nm smoothing (the blurred
+    # ball's centre holds P(chi2_3 <= 4) = 0.74 > 0.5), so each one passes through the
+    # protrusion count before the next one's H is read (a loop variable there once flipped the
+    # sign of every cell after the first: half convex, half concave).
+    n = 64
+    z, y, x = np.ogrid[:n, :n, :n]
+    ball = (z - 31.7) ** 2 + (y - 32.2) ** 2 + (x - 31.9) ** 2 <= 25.0 ** 2
+    one = ball.astype(np.uint32)
+    two = np.zeros((n, n, 2 * n), np.uint32)
+    two[:, :, :n][ball] = 4
+    two[:, :, n:][ball] = 9
+    alone = R.membrane_topology(one, one == 0, (16, 16, 16), P)
+    both = R.membrane_topology(two, two == 0, (16, 16, 16), P)
+    assert both["n_cells_included"] == 2
+    print(f"\nball alone: convex {alone['fraction_convex']:.3f}, "
+          f"concave {alone['fraction_concave']:.4f}; two balls: convex "
+          f"{both['fraction_convex']:.3f}, concave {both['fraction_concave']:.4f}")
+    for name in ("fraction_convex", "fraction_concave", "fraction_flat"):
+        assert both[name] == pytest.approx(alone[name], abs=1e-12), name
+    assert both["fraction_concave"] < 0.01
+
+
 def test_the_face_trim_is_the_configured_one():
     # With no trim the cut ball's open rim (no 1-ring across the face) joins the vertices read.
     cells, ecs = _two_cells()

@@ -62,6 +62,7 @@ Volume faces
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 from typing import Any
 
@@ -106,6 +107,11 @@ def _grow(bbox: tuple[slice, ...], pad: int, shape) -> tuple[slice, ...]:
 
 def _bounding_boxes(cells: np.ndarray) -> dict[int, tuple[slice, ...]]:
     """Each cell id's bounding box, in one pass over the crop."""
+    top = int(cells.max()) if cells.size else 0
+    if top <= max(1 << 16, cells.size):
+        # Ids as labels directly: scipy lists a box per id up to the largest (None where absent).
+        boxes = ndimage.find_objects(cells.astype(np.int64, copy=False), max_label=top)
+        return {i + 1: b for i, b in enumerate(boxes) if b is not None}
     ids, inverse = np.unique(cells, return_inverse=True)
     first = 1 if ids[0] == 0 else 0          # labels 1.. for the cells, 0 for no cell
     labels = inverse.reshape(cells.shape).astype(np.int32) + (1 - first)
@@ -113,26 +119,63 @@ def _bounding_boxes(cells: np.ndarray) -> dict[int, tuple[slice, ...]]:
     return {int(ids[j]): boxes[j - first] for j in range(first, ids.size)}
 
 
-def _blurred(indicator: np.ndarray, scale_nm: float, voxel_nm: np.ndarray):
-    """The indicator blurred at ``scale_nm``, on a grid coarsened by a whole factor m per axis.
+def _blurred(labels: np.ndarray, value, region: tuple[slice, ...], scale_nm: float,
+             voxel_nm: np.ndarray):
+    """The indicator ``labels == value`` blurred at ``scale_nm``, where the indicator is zero
+    outside ``region``, on a grid coarsened by a whole factor m per axis.
 
     A Gaussian of several voxels is smooth on a coarser grid, so the indicator is block-averaged
-    by m (coarse voxels at most half the scale) and blurred there with the Gaussian that, composed
-    with the m-voxel box (variance m^2 / 12), has the variance of the asked one. The cost falls by
-    about m^4; the field is read back with cubic splines, whose error on a Gaussian sampled at
-    half its sigma is below 1e-3 of the field. Returns (field, m, offset): coarse voxel j is
-    centred on fine coordinate j m + offset.
+    by m (coarse voxels at most a third of the scale; blocks aligned to voxel 0 of ``labels``)
+    and blurred there with the Gaussian that, composed with the m-voxel box (variance
+    m^2 / 12), has the variance of the asked one. The cost falls by about m^4; the field is read
+    back with cubic splines, whose error on a Gaussian sampled at a third of its sigma is below
+    1e-3 of the field. Only the region's blocks are averaged; zeros stand around them as far as
+    the blur reaches or the array goes, and beyond an array face the field continues as its
+    last block (scipy's ``nearest``), so a cell's blur costs its own box, not the crop.
+    Returns (field, m, origin): coarse voxel j is centred on fine coordinate j m + origin.
     """
     m = np.maximum(1, np.floor(scale_nm / (COARSEN * voxel_nm)).astype(int))
-    field = indicator.astype(np.float32)
+    sigma = np.sqrt(np.maximum((scale_nm / voxel_nm) ** 2 - m**2 / 12.0, 0.0)) / m
+    reach = np.ceil(4.0 * sigma).astype(int) + 1      # gaussian_filter's radius at truncate=4
+    shape = np.asarray(labels.shape)
+    lo = np.array([r.start for r in region]) // m     # first block of the region
+    hi = -(-np.array([r.stop for r in region]) // m)  # one past its last block
+    blocks = -(-shape // m)
+    field = (labels[tuple(slice(a * k, min(b * k, n)) for a, b, k, n in zip(lo, hi, m, shape))]
+             == value).astype(np.float32)
     if np.any(m > 1):
-        padded = np.pad(field, [(0, (-n) % k) for n, k in zip(field.shape, m)], mode="edge")
-        shape = [n // k for n, k in zip(padded.shape, m)]
-        field = padded.reshape(shape[0], m[0], shape[1], m[1], shape[2], m[2]).mean(axis=(1, 3, 5))
-    sigma_fine = scale_nm / voxel_nm
-    sigma = np.sqrt(np.maximum(sigma_fine**2 - m**2 / 12.0, 0.0)) / m
+        # A partial last block (at the array's far face) is completed with its face voxels.
+        field = np.pad(field, [(0, (-n) % k) for n, k in zip(field.shape, m)], mode="edge")
+        c = [n // k for n, k in zip(field.shape, m)]
+        field = field.reshape(c[0], m[0], c[1], m[1], c[2], m[2]).sum(axis=5).sum(axis=3)
+        field = field.sum(axis=1) / float(np.prod(m))
+    before, after = np.minimum(lo, reach), np.minimum(blocks - hi, reach)
+    field = np.pad(field, list(zip(before, after)))
     field = ndimage.gaussian_filter(field, sigma=sigma, mode="nearest", truncate=4.0)
-    return field, m, (m - 1) / 2.0
+    return field, m, (lo - before) * m + (m - 1) / 2.0
+
+
+def _deviation(field: np.ndarray, m: np.ndarray, origin: np.ndarray, points_vox: np.ndarray,
+               scale_nm: float, voxel_nm: np.ndarray) -> np.ndarray:
+    """The deviation of points (fine voxel coordinates) from the 0.5 level set of a field of
+    :func:`_blurred`."""
+    coarse = (points_vox - origin) / m
+    # Cubic splines on a coarsened field; on the voxels themselves (m = 1, a Gaussian of at least
+    # two voxels) trilinear reading is within 1 % of a deviation and saves the spline prefilter,
+    # which costs as much as the blur.
+    order = 1 if np.all(m == 1) else 3
+    fv = ndimage.map_coordinates(field, coarse.T, order=order, mode="nearest").astype(np.float64)
+    if not field.min() < 0.5 < field.max():
+        # The cell vanishes (or fills everything) at this scale: it has no smoothed surface.
+        return np.full(len(points_vox), np.nan)
+    d = -scale_nm * special.ndtri(np.clip(fv, NEAR_F, 1 - NEAR_F))
+    far = (fv < NEAR_F) | (fv > 1 - NEAR_F)
+    if far.any():
+        verts, _, _, _ = measure.marching_cubes(field, 0.5)
+        verts_nm = (verts * m + origin) * voxel_nm
+        dist, _ = cKDTree(verts_nm).query(points_vox[far] * voxel_nm)
+        d[far] = np.where(fv[far] < 0.5, dist, -dist)
+    return d
 
 
 def deviation_from_smoothed(indicator: np.ndarray, points_vox: np.ndarray, scale_nm: float,
@@ -141,24 +184,10 @@ def deviation_from_smoothed(indicator: np.ndarray, points_vox: np.ndarray, scale
     ``scale_nm`` (see the module docstring). ``points_vox`` are (N, 3) voxel coordinates in the
     indicator's array (voxel centres at integers)."""
     voxel_nm = np.asarray(voxel_nm, float)
-    f, m, offset = _blurred(indicator, scale_nm, voxel_nm)
-    coarse = (points_vox - offset) / m
-    # Cubic splines on a coarsened field; on the voxels themselves (m = 1, a Gaussian of at least
-    # two voxels) trilinear reading is within 1 % of a deviation and saves the spline prefilter,
-    # which costs as much as the blur.
-    order = 1 if np.all(m == 1) else 3
-    fv = ndimage.map_coordinates(f, coarse.T, order=order, mode="nearest").astype(np.float64)
-    if not f.min() < 0.5 < f.max():
-        # The cell vanishes (or fills everything) at this scale: it has no smoothed surface.
-        return np.full(len(points_vox), np.nan)
-    d = -scale_nm * special.ndtri(np.clip(fv, NEAR_F, 1 - NEAR_F))
-    far = (fv < NEAR_F) | (fv > 1 - NEAR_F)
-    if far.any():
-        verts, _, _, _ = measure.marching_cubes(f, 0.5)
-        verts_nm = (verts * m + offset) * voxel_nm
-        dist, _ = cKDTree(verts_nm).query(points_vox[far] * voxel_nm)
-        d[far] = np.where(fv[far] < 0.5, dist, -dist)
-    return d
+    indicator = np.asarray(indicator, dtype=bool)
+    whole = tuple(slice(0, n) for n in indicator.shape)
+    f, m, origin = _blurred(indicator, True, whole, scale_nm, voxel_nm)
+    return _deviation(f, m, origin, np.asarray(points_vox, float), scale_nm, voxel_nm)
 
 
 def local_extrema(points_nm: np.ndarray, values: np.ndarray, amplitude: float,
@@ -186,24 +215,31 @@ def local_extrema(points_nm: np.ndarray, values: np.ndarray, amplitude: float,
     heads = order[np.r_[True, group[order][1:] != group[order][:-1]]]
     tree = cKDTree(points_nm)
     out = []
-    for h, near in zip(heads, tree.query_ball_point(points_nm[heads], radius_nm)):
-        near = np.asarray(near, dtype=np.int64)
+    for chunk in np.array_split(heads, max(1, len(heads) // 2048)):
+        # Each head's ball, flattened: `owner` says which head a neighbour belongs to.
+        balls = tree.query_ball_point(points_nm[chunk], radius_nm, return_sorted=False)
+        sizes = np.fromiter(map(len, balls), dtype=np.int64, count=len(balls))
+        near = np.fromiter(itertools.chain.from_iterable(balls), dtype=np.int64,
+                           count=int(sizes.sum()))
+        owner = np.repeat(np.arange(len(chunk)), sizes)
+        top = values[chunk]
         v = values[near]
-        rival = (v > values[h]) | ((v == values[h]) & (near < h))
-        if not rival.any() and values[h] - v.min() > amplitude:
-            out.append(h)
-    return np.sort(np.asarray(out, dtype=np.int64))
+        rival = (v > top[owner]) | ((v == top[owner]) & (near < chunk[owner]))
+        beaten = np.bincount(owner, weights=rival, minlength=len(chunk)) > 0
+        # Every ball holds its own head, so none is empty.
+        lowest = np.minimum.reduceat(v, np.r_[0, np.cumsum(sizes)[:-1]])
+        out.append(chunk[~beaten & (top - lowest > amplitude)])
+    return np.sort(np.concatenate(out).astype(np.int64))
 
 
-def _deviation_in_own_box(cells: np.ndarray, cid: int, bbox: tuple[slice, ...],
-                          points_crop_vox: np.ndarray, scale_nm: float,
-                          voxel_nm: np.ndarray) -> np.ndarray:
-    """:func:`deviation_from_smoothed` on the cell's box grown by 4 s (the blur's reach)."""
+def _cell_deviation(cells: np.ndarray, cid: int, bbox: tuple[slice, ...],
+                    points_crop_vox: np.ndarray, scale_nm: float,
+                    voxel_nm: np.ndarray) -> np.ndarray:
+    """:func:`deviation_from_smoothed` of cell ``cid`` (inside ``bbox``) in the whole crop."""
     if points_crop_vox.size == 0:
         return np.empty(0)
-    box = _grow(bbox, int(math.ceil(4.0 * scale_nm / voxel_nm.min())) + 1, cells.shape)
-    origin = np.array([b.start for b in box], float)
-    return deviation_from_smoothed(cells[box] == cid, points_crop_vox - origin, scale_nm, voxel_nm)
+    f, m, origin = _blurred(cells, cid, bbox, scale_nm, voxel_nm)
+    return _deviation(f, m, origin, points_crop_vox, scale_nm, voxel_nm)
 
 
 def _cell_surface(mask: np.ndarray, sigma_vox: float):
@@ -289,7 +325,7 @@ def membrane_topology(cells, ecs, voxel_size_nm, params: Any, *,
     sum_wp = 0.0
     n_prot = n_ind = included = 0
     h_parts: list[np.ndarray] = []
-    sign = _curvature_sign(float(surface_sigma_vox))
+    h_sign = _curvature_sign(float(surface_sigma_vox))
     for cid in ids:
         bbox = boxes[cid]
         if np.count_nonzero(cells[bbox] == cid) * voxel_volume < params.min_cell_volume_nm3:
@@ -318,12 +354,12 @@ def membrane_topology(cells, ecs, voxel_size_nm, params: Any, *,
         sum_w += float(area[keep].sum())
         bent = keep & (wall_nm > params.curvature_face_trim_nm)
         if bent.any():
-            h_parts.append(sign * cotan_mean_curvature(verts_nm, faces)[bent])
+            h_parts.append(h_sign * cotan_mean_curvature(verts_nm, faces)[bent])
         for s in scales:
             # Each scale over the membrane at least TRIM_SCALES * s from the crop's faces, where
             # the blur no longer sees past them.
             inner = keep & (wall_nm > TRIM_SCALES * s)
-            d = _deviation_in_own_box(cells, cid, bbox, crop_vox[inner], s, vox)
+            d = _cell_deviation(cells, cid, bbox, crop_vox[inner], s, vox)
             ok = np.isfinite(d)          # NaN: the cell has no surface left at this scale
             sum_wd2[s] += float(np.sum(area[inner][ok] * d[ok] ** 2))
             sum_ws[s] += float(area[inner][ok].sum())
@@ -333,16 +369,16 @@ def membrane_topology(cells, ecs, voxel_size_nm, params: Any, *,
         # judged against every vertex of their ball, which reaches `radius` beyond that region:
         # a slope at the region's edge then has its rivals and makes no false extreme.
         judged = keep & (wall_nm > TRIM_SCALES * big_s - radius)
-        d200 = _deviation_in_own_box(cells, cid, bbox, crop_vox[judged], big_s, vox)
+        d200 = _cell_deviation(cells, cid, bbox, crop_vox[judged], big_s, vox)
         if not np.isfinite(d200).all():
             continue
         counted = wall_nm[judged] > TRIM_SCALES * big_s
         sum_wp += float(area[judged][counted].sum())
         pts = verts_nm[judged]
-        for sign in (1.0, -1.0):
-            found = local_extrema(pts, sign * d200, params.protrusion_amplitude_nm, radius)
+        for outward in (1.0, -1.0):
+            found = local_extrema(pts, outward * d200, params.protrusion_amplitude_nm, radius)
             n = int(np.count_nonzero(counted[found]))
-            if sign > 0:
+            if outward > 0:
                 n_prot += n
             else:
                 n_ind += n

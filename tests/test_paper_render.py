@@ -87,8 +87,13 @@ def test_table_cells_are_fmt_of_the_store_and_appear_in_order(rendered):
 
 
 def _body_rows(path):
-    """The cells of each body row of a generated tabular (between \\midrule and \\bottomrule)."""
-    body = path.read_text().split(r"\midrule%", 1)[1].split(r"\bottomrule", 1)[0]
+    """The cells of each body row of a generated tabular (between \\midrule and \\bottomrule),
+    or of a longtable (after its head and feet, which end at \\endlastfoot)."""
+    text = path.read_text()
+    if r"\begin{longtable}" in text:
+        body = text.split(r"\endlastfoot%", 1)[1].split(r"\end{longtable}", 1)[0]
+    else:
+        body = text.split(r"\midrule%", 1)[1].split(r"\bottomrule", 1)[0]
     rows = [r.strip().rstrip("%").strip() for r in body.split("\\\\")]
     return [r.split("&") for r in rows if r]
 
@@ -108,6 +113,8 @@ def _assert_clean_log(pdf):
     assert "Undefined control sequence" not in log
     assert not [line for line in log.splitlines() if line.startswith("! ")]
     assert latex_log_problems(log) == []
+    # A table wider than the text: the adjustbox tables shrink to fit, the longtable cannot.
+    assert "in alignment" not in " ".join(l for l in log.splitlines() if l.startswith("Overfull"))
 
 
 def _pdf_words(pdf) -> str:
@@ -134,7 +141,8 @@ def test_methods_compile_on_the_study(rendered):
     text = subprocess.run(["pdftotext", "-layout", str(pdf), "-"], capture_output=True, text=True,
                           check=True).stdout
     assert re.search(r"\b0\.00\d{3}\b", text)
-    assert not re.search(r"\b\d\.\d{3} \d{1,3}\b", text)
+    # (A grouped number ends its column; two adjacent flush-right cells read "0.143 1.00".)
+    assert not re.search(r"\b\d\.\d{3} \d{1,3}(?![\d.])", text)
 
 
 @needs_tex

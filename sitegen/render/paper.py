@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 import pandas as pd
-from pylatex import MultiColumn, NoEscape, Tabular
+from pylatex import LongTable, MultiColumn, NoEscape, Tabular
 
 from sitegen.config import Config
 from sitegen.errors import SitegenError, StoreError
@@ -66,6 +66,9 @@ TABLE_FILES = {
 #: Tables written only when the store holds them (a published per-crop table alone has no
 #: wider suite), and the rows of each that the paper shows (column -> value).
 OPTIONAL_TABLES = {"suite_stats_native": {"group_type": "region_group"}, "consilience": {}}
+#: Tables long enough to need pages of their own: written as a ``longtable`` (caption macro,
+#: label), not a tabular for a float. The suite has some twenty measures per region group.
+LONG_TABLES = {"suite_stats_native": ("SitegenSuiteRegionCaption", "tab:suite-region")}
 WRAPPER = "wrapper.tex"
 #: The repository's paper/ folder (wrapper and methods section), next to the package.
 PAPER_DIR = Path(__file__).resolve().parents[2] / "paper"
@@ -116,8 +119,12 @@ def _number(table: str, row: pd.Series, column: str) -> Cell:
 class Column:
     """One column of a generated table: header, alignment, and how a row fills it.
 
-    ``numeric`` columns are siunitx ``S`` columns; ``wrap`` columns hold free text that wraps in
-    a fixed width instead of widening the table; ``group`` is a header spanning a run of columns.
+    ``numeric`` columns are siunitx ``S`` columns, aligned on the decimal point, unless
+    ``mixed``: a column whose rows hold quantities of different units and magnitudes (0.00263
+    /nm above 172 nm) is set flush right instead, since one decimal format would be as wide as
+    the widest integer part plus the longest fraction. ``wrap`` columns hold free text that wraps
+    in a fixed width instead of widening the table; ``group`` is a header spanning a run of
+    columns.
     """
 
     header: str
@@ -125,6 +132,7 @@ class Column:
     cell: Callable[[pd.Series], Cell]
     group: str = ""
     wrap: bool = False
+    mixed: bool = False
 
 
 _METRIC_HEADERS = (
@@ -221,7 +229,7 @@ def _suite_columns() -> list[Column]:
     for prep, group in (("chem", "Chemical"), ("hpf", "Rapid HPF")):
         for stat, header in (("median", "median"), ("ci_lo", "low"), ("ci_hi", "high")):
             cols.append(Column(header, True, lambda r, c=f"{prep}_{stat}": _number(t, r, c),
-                               group=group))
+                               group=group, mixed=True))
     cols += [Column(r"$\delta$", True, lambda r: _number(t, r, "cliff_delta")),
              Column("$p$", True, lambda r: _number(t, r, "mw_p"))]
     return cols
@@ -305,7 +313,7 @@ def _table_format(texts: Sequence[str]) -> str:
 
 def _tex_cell(cell: Cell, numeric: bool) -> str:
     # In an S column anything that is not a plain number (n/a, a header) must be braced, or
-    # siunitx tries to parse it.
+    # siunitx tries to parse it (braces are harmless in a flush-right column).
     if numeric and not _NUMBER_RE.match(cell.text):
         return "{" + cell.text + "}"
     return cell.text
@@ -322,10 +330,12 @@ def _group_spans(columns: Sequence[Column]) -> list[tuple[str, int, int]]:
     return spans
 
 
-def _tabular(columns: Sequence[Column], rows: Sequence[Sequence[Cell]]) -> str:
+def _column_spec(columns: Sequence[Column], rows: Sequence[Sequence[Cell]]) -> str:
     specs = []
     for j, col in enumerate(columns):
-        if col.numeric:
+        if col.numeric and col.mixed:
+            specs.append("r")
+        elif col.numeric:
             # Digits are not grouped (siunitx would print 0.002 63): the site prints 0.00263, and the
             # two must read alike.
             specs.append(f"S[table-format={_table_format([r[j].text for r in rows])},"
@@ -334,7 +344,11 @@ def _tabular(columns: Sequence[Column], rows: Sequence[Sequence[Cell]]) -> str:
             specs.append(r">{\raggedright\arraybackslash}p{3.2cm}")
         else:
             specs.append("l")
-    table = Tabular(NoEscape(" ".join(specs)), width=len(columns), booktabs=True)
+    return " ".join(specs)
+
+
+def _header_rows(table, columns: Sequence[Column]) -> None:
+    """The group headers (with their rules) and the column headers, added to ``table``."""
     spans = _group_spans(columns)
     if spans:
         header: list = []
@@ -347,9 +361,41 @@ def _tabular(columns: Sequence[Column], rows: Sequence[Sequence[Cell]]) -> str:
         table.add_row(header)
         table.append(NoEscape("".join(rf"\cmidrule(lr){{{a}-{b}}}" for _, a, b in spans)))
     table.add_row([NoEscape("{" + c.header + "}" if c.numeric else c.header) for c in columns])
-    table.add_hline()
+    table.append(NoEscape(r"\midrule"))
+
+
+def _body_rows(table, columns: Sequence[Column], rows: Sequence[Sequence[Cell]]) -> None:
     for row in rows:
         table.add_row([NoEscape(_tex_cell(cell, col.numeric)) for cell, col in zip(row, columns)])
+
+
+def _tabular(columns: Sequence[Column], rows: Sequence[Sequence[Cell]]) -> str:
+    table = Tabular(NoEscape(_column_spec(columns, rows)), width=len(columns), booktabs=True)
+    _header_rows(table, columns)
+    _body_rows(table, columns, rows)
+    return table.dumps()
+
+
+def _longtable(columns: Sequence[Column], rows: Sequence[Sequence[Cell]], caption_macro: str,
+               label: str) -> str:
+    """A ``longtable`` that breaks across pages, its header repeated on each. The caption is the
+    manuscript's own words: the methods text defines ``caption_macro`` before the input."""
+    n = len(columns)
+    # Rules by hand: pylatex's booktabs option would put its top rule above the caption.
+    table = LongTable(NoEscape(_column_spec(columns, rows)), width=n)
+    table.append(NoEscape(rf"\caption{{\{caption_macro}}}\label{{{label}}}\\"))
+    table.append(NoEscape(r"\toprule"))
+    _header_rows(table, columns)
+    table.append(NoEscape(r"\endfirsthead"))
+    table.append(NoEscape(rf"\multicolumn{{{n}}}{{l}}{{\emph{{Table~\ref{{{label}}}, "
+                          r"continued}}\\"))
+    table.append(NoEscape(r"\toprule"))
+    _header_rows(table, columns)
+    table.append(NoEscape(r"\endhead"))
+    table.append(NoEscape(rf"\midrule\multicolumn{{{n}}}{{r}}{{\emph{{continued on the next "
+                          r"page}}\\\endfoot"))
+    table.append(NoEscape(r"\bottomrule\endlastfoot"))
+    _body_rows(table, columns, rows)
     return table.dumps()
 
 
@@ -451,7 +497,9 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
     header = _header_comment(store)
     written = []
     for name, (columns, rows) in _table_parts(store).items():
-        text = header + _tabular(columns, rows) + "\n"
+        body = (_longtable(columns, rows, *LONG_TABLES[name]) if name in LONG_TABLES
+                else _tabular(columns, rows))
+        text = header + body + "\n"
         written.append(_write_text(out / TABLE_FILES[name], text))
     quantities = collect_quantities(store, config.analysis)
     measured = has_all_figures(store.read_manifest())
@@ -466,11 +514,13 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
 
 
 def latex_log_problems(log_text: str) -> list[str]:
-    """Error lines of a LaTeX log ('! ...', undefined control sequences), each with the next."""
+    """Error lines of a LaTeX log ('! ...', undefined control sequences) and floats too large
+    for their page (LaTeX then prints them cut, losing rows), each with the next line."""
     lines = log_text.splitlines()
     problems = []
     for i, line in enumerate(lines):
-        if line.startswith("! ") or "Undefined control sequence" in line:
+        if line.startswith("! ") or "Undefined control sequence" in line \
+                or "Float too large for page" in line:
             context = lines[i + 1].strip() if i + 1 < len(lines) else ""
             problems.append(f"{line.strip()} {context}".strip())
     return problems

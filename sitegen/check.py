@@ -147,7 +147,7 @@ def _paper_numbers(config: Config, store: Store) -> tuple[list[dict], dict[str, 
                         if folder.is_dir() else [])
     macros = read_numbers(numbers)
     try:
-        current = [q.to_json() for q in collect_quantities(store, config.analysis)]
+        current = [q.to_json() for q in collect_quantities(store, config.analysis, config.suite)]
     except SitegenError as exc:
         return [], macros, [f"paper {folder}: cannot recompute its numbers from the store: {exc}"]
     mismatches = []

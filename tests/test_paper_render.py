@@ -101,7 +101,7 @@ def _body_rows(path):
 def test_numbers_tex_defines_every_quantity_as_formatted(rendered):
     config, store, _ = rendered
     macros = read_numbers(config.path("paper") / NUMBERS_FILE)
-    quantities = collect_quantities(store, config.analysis)
+    quantities = collect_quantities(store, config.analysis, config.suite)
     assert macros == {q.macro: q.text for q in quantities}
     # The measurement figures are absent from a render-only store: the text is told so.
     text = (config.path("paper") / NUMBERS_FILE).read_text()

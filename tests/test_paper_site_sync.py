@@ -60,7 +60,7 @@ def test_every_macro_reads_as_the_site_shows_it(both):
     macros = read_numbers(config.path("paper") / NUMBERS_FILE)
     shown = _shown(config)
     matched, unshown = 0, []
-    for q in collect_quantities(store, config.analysis):
+    for q in collect_quantities(store, config.analysis, config.suite):
         texts = shown.get(_identity(q))
         if texts is None:
             # Only quantities the site has no place for may be missing from it: a column the

@@ -185,13 +185,14 @@ def _region_panel(matched: pd.DataFrame, out_dir: Path) -> Figure:
 #: The suite metrics drawn in the ``suite_region`` panel (stats column, axis label).
 SUITE_PANEL = (
     ("ecs_fraction", "ECS volume fraction"),
-    ("narrow_percentiles_nm_p50", "median ECS width w (nm)"),
+    ("narrow_percentiles_nm_p50", "median half-width w of the narrow ECS (nm)"),
     ("percentiles_nm_p50", "median Voronoi gap (nm)"),
     ("contact_fractions_p40", "faces with gap < 40 nm"),
     ("sa_v_ecs_per_nm", "ECS-facing S/V (1/nm)"),
     ("cell_density_per_um3", "cells per um^3"),
     ("roughness_rms_nm_p60", "roughness at 60 nm (nm)"),
     ("protrusion_density_per_um2", "protrusions per um^2"),
+    ("fraction_convex", "convex share of the membrane"),
 )
 
 
@@ -222,11 +223,13 @@ def _suite_panel(stats: pd.DataFrame, out_dir: Path, scope: str) -> Figure | Non
     for k in range(len(panels), nrow * ncol):
         axes[k // ncol][k % ncol].axis("off")
     axes[0][0].legend(fontsize=7, loc="best")
+    where = "at each crop's native voxel" if scope == "native" else "matched to one common voxel"
+    # The two scopes look alike: the image itself says which it is.
+    fig.suptitle(f"Wider metric suite, {where}", fontsize=9)
     fig.tight_layout()
     key = f"suite_region_{scope}"
     svg, png = _save(fig, out_dir, key)
     level = fmt(100 * CONFIDENCE, "sigma")
-    where = "at each crop's native voxel" if scope == "native" else "matched to one common voxel"
     alt = (f"Dot-and-whisker panels, one per metric of the wider suite "
            f"({', '.join(label for _, label in panels)}), measured {where}, for {len(groups)} "
            f"region groups with at least two crops of each preparation: the median across crops "

@@ -131,6 +131,8 @@ COLUMN_KINDS: dict[str, str] = {
     "protrusion_density_per_um2": "value",
     "indentation_density_per_um2": "value",
     "fraction_": "fraction",
+    "protrusion_count": "count",
+    "indentation_count": "count",
 }
 
 

@@ -501,7 +501,7 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
                 else _tabular(columns, rows))
         text = header + body + "\n"
         written.append(_write_text(out / TABLE_FILES[name], text))
-    quantities = collect_quantities(store, config.analysis)
+    quantities = collect_quantities(store, config.analysis, config.suite)
     measured = has_all_figures(store.read_manifest())
     written.append(_write_text(out / NUMBERS_FILE, numbers_tex(quantities, measured=measured,
                                                                header=header)))

@@ -44,6 +44,7 @@ from typing import Any, Iterable, Mapping
 import pandas as pd
 
 from sitegen.analysis.params import Params
+from sitegen.analysis.suite import SuiteParams
 from sitegen.errors import SitegenError
 from sitegen.render.format import fmt, kind_of
 from sitegen.render.references import READING_GUIDE
@@ -53,7 +54,8 @@ from sitegen.stats import (CONFIDENCE, OUTLIER_HIGH, OUTLIER_LOW, OUTLIER_MIN_N,
 from sitegen.store import Store
 
 __all__ = ["Quantity", "QuantityError", "READING_GUIDE", "FIGURES", "TABLE_KEYS",
-           "macro_word", "collect_quantities", "parameter_quantities", "guide_quantities"]
+           "macro_word", "collect_quantities", "parameter_quantities", "suite_parameter_quantities",
+           "guide_quantities"]
 
 
 class QuantityError(SitegenError):
@@ -237,6 +239,30 @@ def parameter_quantities(params: Params) -> list[Quantity]:
     return [_quantity(name, value, kind, what, "parameter") for name, value, kind, what in rows]
 
 
+def suite_parameter_quantities(suite: SuiteParams) -> list[Quantity]:
+    """The wider suite's parameters (``[suite]``) the methods text quotes, lengths in whole nm."""
+    rows = [
+        ("SuiteMatchedVoxelNm", suite.matched_voxel_nm, "sigma",
+         "the common voxel edge of the resolution-matched suite (nm)"),
+        ("SuiteNarrowWidthNm", suite.narrow_width_nm, "sigma",
+         "ECS widths below this are the narrow ones (nm)"),
+        ("SuiteProtrusionSmoothingNm", suite.protrusion_smoothing_nm, "sigma",
+         "protrusions are extremes of the deviation from this Gaussian smoothing (nm)"),
+        ("SuiteProtrusionRadiusNm", suite.protrusion_radius_nm, "sigma",
+         "a protrusion is the largest deviation within this distance (nm)"),
+        ("SuiteProtrusionAmplitudeNm", suite.protrusion_amplitude_nm, "sigma",
+         "a protrusion stands this far above its neighbourhood's lowest deviation (nm)"),
+        ("SuiteFlatCurvature", suite.flat_curvature_per_nm, "parameter",
+         "|H| at or below this is flat in the curvature shares (1/nm)"),
+        ("SuiteCurvatureTrimNm", suite.curvature_face_trim_nm, "sigma",
+         "the curvature shares are read this far from the crop's faces (nm)"),
+    ]
+    rows += [(f"SuiteRoughnessScale{_DIGITS[i + 1]}Nm", scale, "sigma",
+              f"roughness scale {i + 1}: Gaussian sigma of the smoothing (nm)")
+             for i, scale in enumerate(suite.roughness_scales_nm[:len(_DIGITS) - 1])]
+    return [_quantity(name, value, kind, what, "parameter") for name, value, kind, what in rows]
+
+
 # ---------------------------------------------------------------------------------------------
 # Manifest figures
 # ---------------------------------------------------------------------------------------------
@@ -417,7 +443,8 @@ def check_unique(quantities: Iterable[Quantity]) -> None:
         seen[q.macro] = q
 
 
-def collect_quantities(store: Store, params: Params) -> tuple[Quantity, ...]:
+def collect_quantities(store: Store, params: Params,
+                       suite: SuiteParams | None = None) -> tuple[Quantity, ...]:
     """Every named quantity of the store, the parameters and the SPEC constants, in a fixed order.
 
     Parameters
@@ -447,6 +474,7 @@ def collect_quantities(store: Store, params: Params) -> tuple[Quantity, ...]:
         *_effect_quantities(tables["effect_sizes"]),
         *guide_quantities(),
         *parameter_quantities(params),
+        *suite_parameter_quantities(suite if suite is not None else SuiteParams()),
         *figure_quantities(store.read_manifest()),
     ]
     check_unique(quantities)

@@ -63,7 +63,7 @@ CROP_STAT_COLUMNS = (
 #: The wider suite's values on a crop page: (metric table, column, label), native and matched.
 CROP_SUITE_COLUMNS = (
     ("volume_fraction", "ecs_fraction", "ECS volume fraction"),
-    ("ecs_width", "narrow_percentiles_nm_p50", "median ECS width w (nm)"),
+    ("ecs_width", "narrow_percentiles_nm_p50", "median half-width w of the narrow ECS (nm)"),
     ("voronoi_gap", "percentiles_nm_p50", "median Voronoi gap (nm)"),
     ("voronoi_gap", "contact_fractions_p40", "faces with gap < 40 nm"),
     ("sa_v", "sa_v_ecs_per_nm", "ECS-facing S/V (1/nm)"),
@@ -73,9 +73,14 @@ CROP_SUITE_COLUMNS = (
     ("topology", "roughness_rms_nm_p120", "roughness at 120 nm (nm)"),
     ("topology", "protrusion_density_per_um2", "protrusions per um^2"),
     ("topology", "indentation_density_per_um2", "indentations per um^2"),
-    ("topology", "curvature_abs_median_per_nm", "median |H| of the membrane (1/nm)"),
-    ("topology", "fraction_convex", "convex share of the membrane"),
-    ("topology", "fraction_concave", "concave share of the membrane"),
+    ("topology", "protrusion_count", "protrusions counted"),
+    ("topology", "indentation_count", "indentations counted"),
+    # The whole crop's membrane at the suite's voxel, with a flat class: not the analysed
+    # cell's frac_convex (H > 0 on its patch at 16 nm) shown above them.
+    ("topology", "curvature_abs_median_per_nm", "median |H|, membrane of all cells (1/nm)"),
+    ("topology", "fraction_convex", "convex share, membrane of all cells"),
+    ("topology", "fraction_flat", "flat share, membrane of all cells"),
+    ("topology", "fraction_concave", "concave share, membrane of all cells"),
 )
 
 _SHORT = {

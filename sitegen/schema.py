@@ -384,8 +384,9 @@ _SUITE_METRIC_COLUMNS: Mapping[str, Mapping[str, Column]] = {
                                "the crop's faces.", "count", "int"),
         "total_ecs_surface_nm2": _c("Mesh area of the crop's ECS-facing membrane.", "nm^2"),
         "curvature_abs_median_per_nm": _c("Median |H| over the membrane's vertices farther than "
-                                          "60 nm from the crop's faces (Metric 8's 1-ring "
-                                          "cotangent H, pooled over the cells).", "1/nm"),
+                                          "[suite] curvature_face_trim_nm (60 nm by default) "
+                                          "from the crop's faces (Metric 8's 1-ring cotangent "
+                                          "H, pooled over the cells).", "1/nm"),
         "curvature_abs_p25_per_nm": _c("25th percentile of that |H|.", "1/nm"),
         "curvature_abs_p75_per_nm": _c("75th percentile of that |H|.", "1/nm"),
         "curvature_signed_median_per_nm": _c("Median of the signed H (> 0: convex, bulging into "
@@ -396,9 +397,10 @@ _SUITE_METRIC_COLUMNS: Mapping[str, Mapping[str, Column]] = {
                                    "1/nm"),
         "curvature_iqr_per_nm": _c("curvature_abs_p75_per_nm - curvature_abs_p25_per_nm.",
                                    "1/nm"),
-        "fraction_convex": _c("Share of those vertices with H > 0.002 /nm.", "1"),
-        "fraction_concave": _c("Share with H < -0.002 /nm.", "1"),
-        "fraction_flat": _c("Share with |H| <= 0.002 /nm.", "1"),
+        "fraction_convex": _c("Share of those vertices with H above the flat cut ([suite] "
+                              "flat_curvature_per_nm, 0.002 /nm by default).", "1"),
+        "fraction_concave": _c("Share with H below minus the flat cut.", "1"),
+        "fraction_flat": _c("Share with |H| at most the flat cut.", "1"),
         "roughness_rms_nm_p30": _c("Area-weighted RMS deviation of the membrane from itself "
                                    "smoothed at 30 nm (Gaussian scale).", "nm"),
         "roughness_rms_nm_p60": _c("The same, smoothed at 60 nm.", "nm"),

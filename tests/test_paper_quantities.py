@@ -141,3 +141,19 @@ def test_colliding_region_names_are_an_error(tmp_path):
     assert set(store.read_table("sensitivity")["region_group"]) >= {"Glomerular", "glomerular"}
     with pytest.raises(QuantityError, match=r"share the macro \\KidneyGlomerular"):
         collect_quantities(store, Params())
+
+
+def test_suite_parameters_read_exactly_and_the_scales_as_one_phrase():
+    # The methods text quotes the scales as one macro, so any number of them reads right; a
+    # configured length that is not a whole nm is printed as configured.
+    from sitegen.analysis.suite import SuiteParams
+    from sitegen.render.quantities import suite_parameter_quantities
+
+    texts = {q.macro: q.text for q in suite_parameter_quantities(
+        SuiteParams(roughness_scales_nm=(30.0, 60.0), matched_voxel_nm=12.5))}
+    assert texts["SuiteRoughnessScalesNm"] == "30 and 60"
+    assert texts["SuiteMatchedVoxelNm"] == "12.5"
+    assert texts["SuiteFlatCurvature"] == "0.002"
+    default = {q.macro: q.text for q in suite_parameter_quantities(SuiteParams())}
+    assert default["SuiteRoughnessScalesNm"] == "30, 60 and 120"
+    assert all(name.isalpha() for name in default)

@@ -177,7 +177,8 @@ def test_every_cell_keeps_the_calibrated_sign():
 
 
 def test_the_face_trim_is_the_configured_one():
-    # With no trim the cut ball's open rim (no 1-ring across the face) joins the vertices read.
+    # With no trim the cut ball's membrane between the cap trim (2 voxels, 16 nm) and 60 nm of
+    # the face, where the mirror at the face bends the surface, joins the vertices read.
     cells, ecs = _two_cells()
     trimmed = R.membrane_topology(cells, ecs, (8, 8, 8), P)
     untrimmed = R.membrane_topology(cells, ecs, (8, 8, 8),

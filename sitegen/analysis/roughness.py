@@ -106,8 +106,11 @@ def _grow(bbox: tuple[slice, ...], pad: int, shape) -> tuple[slice, ...]:
 
 
 def _bounding_boxes(cells: np.ndarray) -> dict[int, tuple[slice, ...]]:
-    """Each cell id's bounding box, in one pass over the crop."""
+    """Each cell id's bounding box, in one pass over the crop. Ids are positive; 0 (and
+    anything below) is no cell."""
     top = int(cells.max()) if cells.size else 0
+    if top <= 0:
+        return {}
     if top <= max(1 << 16, cells.size):
         # Ids as labels directly: scipy lists a box per id up to the largest (None where absent).
         boxes = ndimage.find_objects(cells.astype(np.int64, copy=False), max_label=top)

@@ -240,27 +240,33 @@ def parameter_quantities(params: Params) -> list[Quantity]:
 
 
 def suite_parameter_quantities(suite: SuiteParams) -> list[Quantity]:
-    """The wider suite's parameters (``[suite]``) the methods text quotes, lengths in whole nm."""
+    """The wider suite's parameters (``[suite]``) the methods text quotes, each in the shortest
+    form that is exact (a configured 12.5 nm reads 12.5, not 12)."""
     rows = [
-        ("SuiteMatchedVoxelNm", suite.matched_voxel_nm, "sigma",
+        ("SuiteMatchedVoxelNm", suite.matched_voxel_nm, "parameter",
          "the common voxel edge of the resolution-matched suite (nm)"),
-        ("SuiteNarrowWidthNm", suite.narrow_width_nm, "sigma",
+        ("SuiteNarrowWidthNm", suite.narrow_width_nm, "parameter",
          "ECS widths below this are the narrow ones (nm)"),
-        ("SuiteProtrusionSmoothingNm", suite.protrusion_smoothing_nm, "sigma",
+        ("SuiteProtrusionSmoothingNm", suite.protrusion_smoothing_nm, "parameter",
          "protrusions are extremes of the deviation from this Gaussian smoothing (nm)"),
-        ("SuiteProtrusionRadiusNm", suite.protrusion_radius_nm, "sigma",
+        ("SuiteProtrusionRadiusNm", suite.protrusion_radius_nm, "parameter",
          "a protrusion is the largest deviation within this distance (nm)"),
-        ("SuiteProtrusionAmplitudeNm", suite.protrusion_amplitude_nm, "sigma",
+        ("SuiteProtrusionAmplitudeNm", suite.protrusion_amplitude_nm, "parameter",
          "a protrusion stands this far above its neighbourhood's lowest deviation (nm)"),
         ("SuiteFlatCurvature", suite.flat_curvature_per_nm, "parameter",
          "|H| at or below this is flat in the curvature shares (1/nm)"),
-        ("SuiteCurvatureTrimNm", suite.curvature_face_trim_nm, "sigma",
+        ("SuiteCurvatureTrimNm", suite.curvature_face_trim_nm, "parameter",
          "the curvature shares are read this far from the crop's faces (nm)"),
     ]
-    rows += [(f"SuiteRoughnessScale{_DIGITS[i + 1]}Nm", scale, "sigma",
-              f"roughness scale {i + 1}: Gaussian sigma of the smoothing (nm)")
-             for i, scale in enumerate(suite.roughness_scales_nm[:len(_DIGITS) - 1])]
-    return [_quantity(name, value, kind, what, "parameter") for name, value, kind, what in rows]
+    out = [_quantity(name, value, kind, what, "parameter") for name, value, kind, what in rows]
+    # The roughness scales as one phrase ("30, 60 and 120"), however many are configured, so
+    # that the text quoting them cannot lose or lack one; each value as the formatter prints it.
+    scales = [fmt(v, "parameter") for v in suite.roughness_scales_nm]
+    phrase = scales[0] if len(scales) == 1 else ", ".join(scales[:-1]) + " and " + scales[-1]
+    out.append(Quantity(macro="SuiteRoughnessScalesNm", kind="parameter", value=None,
+                        text=phrase, what="the roughness scales: Gaussian sigmas of the "
+                        "smoothing (nm)", origin="parameter"))
+    return out
 
 
 # ---------------------------------------------------------------------------------------------

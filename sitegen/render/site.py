@@ -477,7 +477,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
 
     def suite_list(name: str) -> Markup:
         # A list parameter of [suite] ("20, 40 and 80"), each value quoted from the configuration.
-        spans = [quoted(f"suite.{name}.{i}", t, "sigma")
+        spans = [quoted(f"suite.{name}.{i}", t, "parameter")
                  for i, t in enumerate(getattr(ctx.config.suite, name))]
         return (Markup(", ").join(spans[:-1]) + Markup(" and ") + spans[-1]) if len(spans) > 1 \
             else Markup("").join(spans)

@@ -223,17 +223,22 @@ def volume_fraction(cells, ecs, voxel_size_nm) -> dict[str, float]:
 # ECS width
 
 def _width_field(ecs: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """w at every voxel (0 outside the ECS; inf everywhere when the crop is all ECS).
+    """w squared at every voxel, float32 (0 outside the ECS; inf everywhere when the crop is all
+    ECS): read it with :func:`_root`.
 
-    The squared distance is taken from ``edt`` and the root in float64, so that w on an
-    isotropic grid is exactly s sqrt(k) (k an integer, exact in float32 below 2^24), as the
-    study's float64 figures are.
+    The squared distance comes from ``edt``; its root is taken in float64 only where a value is
+    read, so that w on an isotropic grid is exactly s sqrt(k) (k an integer, exact in float32
+    below 2^24), as the study's float64 figures are, while the field costs 4 bytes a voxel.
     """
     field = np.ascontiguousarray(ecs, dtype=bool)
     if field.all():
-        return np.full(field.shape, np.inf)
-    sq = edt.edtsq(field, anisotropy=tuple(float(v) for v in s), black_border=False, parallel=2)
-    return np.sqrt(sq, dtype=np.float64)
+        return np.full(field.shape, np.inf, dtype=np.float32)
+    return edt.edtsq(field, anisotropy=tuple(float(v) for v in s), black_border=False, parallel=2)
+
+
+def _root(squared: np.ndarray) -> np.ndarray:
+    """w from values of :func:`_width_field`, in float64."""
+    return np.sqrt(squared, dtype=np.float64)
 
 
 def ecs_width(ecs, voxel_size_nm, *, params: SuiteParams | None = None,
@@ -246,7 +251,7 @@ def ecs_width(ecs, voxel_size_nm, *, params: SuiteParams | None = None,
     ecs = np.asarray(ecs, dtype=bool)
     s = _spacing(voxel_size_nm)
     w_all = _width_field(ecs, s) if width is None else width
-    w = w_all[ecs]
+    w = _root(w_all[ecs])
     w = w[np.isfinite(w)]
     narrow = w[w < p.narrow_width_nm]
     n = int(np.count_nonzero(ecs))
@@ -270,7 +275,7 @@ def nearest_cell(cells, voxel_size_nm) -> np.ndarray:
     """The id of the nearest cell voxel at every voxel (Euclidean, in nm); 0 when no cell exists.
 
     A cell voxel owns itself. Uses scipy's exact feature transform with int32 indices (12 bytes
-    a voxel).
+    a voxel), gathered plane by plane.
     """
     cells = np.asarray(cells)
     s = _spacing(voxel_size_nm)
@@ -280,11 +285,17 @@ def nearest_cell(cells, voxel_size_nm) -> np.ndarray:
     indices = np.empty((3, *cells.shape), dtype=np.int32)
     ndimage.distance_transform_edt(~inside, sampling=s, return_distances=False,
                                    return_indices=True, indices=indices)
-    return cells[indices[0], indices[1], indices[2]]
+    # Gathered one plane at a time: fancy indexing widens the int32 indices to 8 bytes each, 24
+    # bytes a voxel for the whole crop at once.
+    owner = np.empty(cells.shape, dtype=cells.dtype)
+    for z in range(cells.shape[0]):
+        owner[z] = cells[indices[0, z], indices[1, z], indices[2, z]]
+    return owner
 
 
 def _boundary_faces(ecs: np.ndarray, owner: np.ndarray, w: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Gap (nm) of every face between two ECS voxels owned by different cells."""
+    """Gap (nm) of every face between two ECS voxels owned by different cells (``w`` squared, as
+    :func:`_width_field` gives it)."""
     gaps = []
     for axis in range(3):
         lo = [slice(None)] * 3
@@ -293,7 +304,7 @@ def _boundary_faces(ecs: np.ndarray, owner: np.ndarray, w: np.ndarray, s: np.nda
         hi[axis] = slice(1, None)
         lo, hi = tuple(lo), tuple(hi)
         face = ecs[lo] & ecs[hi] & (owner[lo] != owner[hi]) & (owner[lo] != 0) & (owner[hi] != 0)
-        gaps.append(w[lo][face] + s[axis] + w[hi][face])
+        gaps.append(_root(w[lo][face]) + s[axis] + _root(w[hi][face]))
     return np.concatenate(gaps) if gaps else np.empty(0)
 
 

@@ -202,7 +202,7 @@ def _suite_panel(stats: pd.DataFrame, out_dir: Path, scope: str) -> Figure | Non
     if not panels:
         return None
     groups = sorted(set(regions["group_value"]))
-    ncol = 4 if len(panels) > 6 else 3
+    ncol = 3 if len(panels) <= 9 else 4      # nine panels fill a 3 x 3 grid
     nrow = int(np.ceil(len(panels) / ncol))
     fig, axes = plt.subplots(nrow, ncol, squeeze=False,
                              figsize=(3.3 * ncol, 0.34 * max(len(groups), 1) * nrow + 1.6 * nrow))

@@ -116,21 +116,22 @@ COLUMN_KINDS: dict[str, str] = {
     "m5_over_m8_": "ratio",
     "m5_delta": "delta",
     "m8_delta": "delta",
-    # The wider suite per crop (crop pages).
+    # The wider suite per crop (crop pages). Its shares in significant digits, as the suite's
+    # tables print their medians: a share of 0.000685 must not read 0.001.
     "full_percentiles_nm": "gap",
     "narrow_percentiles_nm": "gap",
     "narrow_mean_nm": "gap",
     "narrow_std_nm": "gap",
     "percentiles_nm": "gap",
-    "narrow_fraction": "fraction",
-    "contact_fractions": "fraction",
-    "cell_fraction": "fraction",
+    "narrow_fraction": "value",
+    "contact_fractions": "value",
+    "cell_fraction": "value",
     "sa_v_ecs_per_nm": "value",
     "cell_density_per_um3": "value",
     "roughness_rms_nm": "length",
     "protrusion_density_per_um2": "value",
     "indentation_density_per_um2": "value",
-    "fraction_": "fraction",
+    "fraction_": "value",
     "protrusion_count": "count",
     "indentation_count": "count",
 }

@@ -1,4 +1,5 @@
-"""Membrane roughness and protrusion density of a whole crop (SPEC section 2, the wider suite).
+"""Membrane roughness, protrusion density and curvature shares of a whole crop (SPEC section 2,
+the wider suite).
 
 Every cell of at least :attr:`SuiteParams.min_cell_volume_nm3` is surfaced as Metric 8 surfaces
 its one cell (Gaussian of 1.5 voxels, marching cubes at 0.5), and its ECS-facing vertices (an ECS
@@ -34,6 +35,11 @@ Protrusions and indentations
     whole ball, which may reach into the band beyond; the densities are counts per um^2 of the
     counted membrane.
 
+    The roughness keeps the curvature shift: the deviation of a smooth ball of radius R at
+    scale s is about s^2 / R, so larger scales read curved cells as rougher. That is what
+    "deviation from itself smoothed" means (a mesh smoothed by Laplacian steps shrinks the same
+    way); compare crops of like cell size.
+
 Curvature shares
     The published mean curvature H of Metric 8 (1-ring cotangent, sign calibrated on a 400 nm
     sphere pushed through this module's own surface step) at every membrane vertex farther than
@@ -42,11 +48,8 @@ Curvature shares
     statistics: the percentiles of |H| and of H, the standard deviation of |H| (the study labels
     its column "|H| std"), the |H| interquartile range, and the shares of convex
     (H > :attr:`SuiteParams.flat_curvature_per_nm`), concave (H < -that) and flat vertices.
-
-    The roughness keeps the curvature shift: the deviation of a smooth ball of radius R at
-    scale s is about s^2 / R, so larger scales read curved cells as rougher. That is what
-    "deviation from itself smoothed" means (a mesh smoothed by Laplacian steps shrinks the same
-    way); compare crops of like cell size.
+    The standard deviation follows the rare vertices of marching cubes' sliver triangles, whose
+    tiny area gives an |H| of up to hundreds per nm; the IQR is the robust spread.
 
 Volume faces
     The blur treats a crop face as a mirror of the voxels just inside (scipy's ``nearest`` mode),

@@ -287,6 +287,23 @@ def test_the_matched_grid_keeps_whole_voxels_only():
     assert matched["ecs_fraction"] == pytest.approx(native["ecs_fraction"])   # slabs along x
 
 
+@pytest.mark.parametrize("n,a", [(77, 5.0), (66, 6.0), (100, 3.0), (64, 6.0), (33, 2.5)])
+def test_a_fractional_factor_keeps_whole_matched_voxels_only(n, a):
+    # 77 voxels of 5 nm are 385 nm: 48 whole 8 nm voxels (384 nm), never the 49th the
+    # resampling starts beyond them (it once made the matched volume 392 nm long, 5.6 % more
+    # than the crop's native volume).
+    from sitegen.analysis.suite import matched_grid
+
+    cells = np.zeros((n, 6, 6), np.uint32)
+    cells[: n // 2] = 1
+    mc, _, ms, coarse = matched_grid(cells, cells == 0, (a, 8.0, 8.0))
+    assert not coarse and ms[0] == 8.0
+    assert mc.shape[0] == math.floor(n * a / 8.0 + 1e-9)
+    assert mc.shape[0] * 8.0 <= n * a
+    # The half-filled axis keeps its cell share to within one matched voxel.
+    assert abs(np.mean(mc != 0) - (n // 2) / n) <= 1.0 / mc.shape[0]
+
+
 def test_a_coarse_crop_is_kept_and_flagged():
     cells, ecs, _ = slabs(3, vox=(16.0, 16.0, 16.0))
     rows = suite_rows(cells, ecs, (16.0, 16.0, 16.0))

@@ -404,26 +404,31 @@ def matched_grid(cells, ecs, voxel_size_nm, *, params: SuiteParams | None = None
     """The crop on the matched grid: (cells, ecs, voxel_size_nm, coarse).
 
     Only whole matched voxels are kept: along an axis whose extent is not a whole number of
-    matched edges, the native voxels beyond the last whole one (less than one matched edge,
-    e.g. 4 nm of a 4 nm crop 21 voxels wide) are left out, so that every matched voxel stands
-    for its full volume in the fractions, areas and densities. With a whole factor (2, 4, 8 nm
-    native) that is exact; with a fractional one the last kept native voxel may straddle the
-    edge and is shared by overlap, as the working grid does.
+    matched edges, what lies beyond the last whole one (less than one matched edge, e.g. 4 nm
+    of a 4 nm crop 21 voxels wide, or 1 nm of a 5 nm crop 77 voxels wide) is left out, so that
+    every matched voxel stands for its full volume in the fractions, areas and densities. With
+    a whole factor (2, 4, 8 nm native) that is exact; with a fractional one the last whole
+    matched voxel is resampled from the native voxels that overlap it, the one straddling its
+    far edge included, as the working grid does, and the partial matched voxel the resampling
+    makes beyond it is dropped.
     """
     p = params or SuiteParams()
     cells, ecs = np.asarray(cells), np.asarray(ecs, dtype=bool)
     native = np.asarray(voxel_size_nm, float)
-    keep = []
+    keep, whole = [], []
     for n, a in zip(cells.shape, native):
         if a >= p.matched_voxel_nm:
             keep.append(n)
+            whole.append(None)
             continue
-        whole = math.floor(n * a / p.matched_voxel_nm + 1e-9) * p.matched_voxel_nm
-        keep.append(max(1, int(math.ceil(whole / a - 1e-9))))
+        count = max(1, math.floor(n * a / p.matched_voxel_nm + 1e-9))
+        whole.append(count)
+        keep.append(min(n, max(1, int(math.ceil(count * p.matched_voxel_nm / a - 1e-9)))))
     box = tuple(slice(0, k) for k in keep)
     grid = to_working_grid(cells[box], ecs[box], voxel_size_nm,
                            working_voxel_nm=p.matched_voxel_nm)
-    return grid.cells, grid.ecs, tuple(grid.voxel_size_nm), grid.coarse
+    cut = tuple(slice(0, k) for k in whole)
+    return grid.cells[cut], grid.ecs[cut], tuple(grid.voxel_size_nm), grid.coarse
 
 
 def _rows_at(cells, ecs, s, p: SuiteParams, sigma: float) -> dict[str, dict[str, float]]:

@@ -66,8 +66,19 @@ def test_bad_type(tmp_path):
 
 
 def test_bad_value(tmp_path):
-    with pytest.raises(ConfigError, match=r"analysis\.surface_sigma_vox must be > 0, got -1\.0"):
+    with pytest.raises(ConfigError, match=r"analysis\.surface_sigma_vox must be a finite number > 0, "
+                                          r"got -1\.0"):
         load_config(_cfg(tmp_path, "[analysis]\nsurface_sigma_vox = -1\n"))
+    # TOML spells infinity 'inf': refused before any crop is touched (it once reached the
+    # analysis and failed every crop as "a sitegen bug").
+    with pytest.raises(ConfigError, match=r"analysis\.working_voxel_nm must be a finite number > 0, "
+                                          r"got inf"):
+        load_config(_cfg(tmp_path, "[analysis]\nworking_voxel_nm = inf\n"))
+    with pytest.raises(ConfigError, match=r"suite\.matched_voxel_nm must be a finite number > 0, "
+                                          r"got inf"):
+        load_config(_cfg(tmp_path, "[suite]\nmatched_voxel_nm = inf\n"))
+    with pytest.raises(ConfigError, match=r"suite\.roughness_scales_nm"):
+        load_config(_cfg(tmp_path, "[suite]\nroughness_scales_nm = [30.0, inf]\n"))
     with pytest.raises(ConfigError, match=r"analysis\.protrusion_iterations must be 'published' or "
                                           r"'calibrated', got 'many'"):
         load_config(_cfg(tmp_path, '[analysis]\nprotrusion_iterations = "many"\n'))

@@ -6,6 +6,8 @@ Every default equals the published study's value (SPEC section 1). Each field ca
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -98,18 +100,17 @@ class Params:
         )
         for name in positive:
             value = getattr(self, name)
-            if not value > 0:
-                raise ValueError(f"{name} must be > 0, got {value!r}")
+            if not (value > 0 and math.isfinite(value)):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
         for name in ("downsample_threshold", "surface_level", "patch_face_vertex_frac"):
             value = getattr(self, name)
             if not 0 < value <= 1:
                 raise ValueError(f"{name} must lie in (0, 1], got {value!r}")
-        for name in ("bbox_pad_vox", "ecs_facing_radius_vox", "ecs_dilate_rings", "robust_rings"):
+        for name in ("bbox_pad_vox", "ecs_facing_radius_vox", "ecs_dilate_rings", "robust_rings",
+                     "cap_trim_vox"):
             value = getattr(self, name)
-            if value < 0:
-                raise ValueError(f"{name} must be >= 0, got {value!r}")
-        if self.cap_trim_vox < 0:
-            raise ValueError(f"cap_trim_vox must be >= 0, got {self.cap_trim_vox!r}")
+            if not (value >= 0 and math.isfinite(value)):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         if self.protrusion_iterations not in ("published", "calibrated"):
             raise ValueError(
                 "protrusion_iterations must be 'published' or 'calibrated', "

@@ -148,14 +148,15 @@ class SuiteParams:
                      "protrusion_smoothing_nm", "protrusion_amplitude_nm", "protrusion_radius_nm",
                      "flat_curvature_per_nm"):
             value = getattr(self, name)
-            if not value > 0:
-                raise ValueError(f"{name} must be > 0, got {value!r}")
-        if not self.curvature_face_trim_nm >= 0:
-            raise ValueError(f"curvature_face_trim_nm must be >= 0, got "
+            if not (value > 0 and math.isfinite(value)):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        if not (self.curvature_face_trim_nm >= 0 and math.isfinite(self.curvature_face_trim_nm)):
+            raise ValueError(f"curvature_face_trim_nm must be a finite number >= 0, got "
                              f"{self.curvature_face_trim_nm!r}")
         for name in ("contact_thresholds_nm", "roughness_scales_nm"):
             values = tuple(float(v) for v in getattr(self, name))
-            if not values or any(not v > 0 for v in values) or list(values) != sorted(set(values)):
+            if not values or any(not (v > 0 and math.isfinite(v)) for v in values) \
+                    or list(values) != sorted(set(values)):
                 raise ValueError(f"{name} must be positive and increasing, got "
                                  f"{getattr(self, name)!r}")
             object.__setattr__(self, name, values)

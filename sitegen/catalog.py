@@ -18,6 +18,7 @@ file, the row number (as a spreadsheet shows it, the header being row 1), the cr
 from __future__ import annotations
 
 import csv
+import io
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -134,8 +135,18 @@ def load_catalog(path: Path | str) -> Catalog:
         text = path.read_text(encoding="utf-8-sig")
     except OSError as exc:
         raise CatalogError(f"{path}: cannot read the catalog ({exc.strerror})") from None
-    reader = csv.DictReader(text.splitlines())
+    except UnicodeDecodeError as exc:
+        line = path.read_bytes()[:exc.start].count(b"\n") + 1
+        raise CatalogError(f"{path}: line {line} is not UTF-8 text (byte "
+                           f"{exc.object[exc.start:exc.start + 1]!r}); save the catalog as "
+                           "UTF-8") from None
+    # A quoted field may hold a line break: the csv module reads the text as one stream.
+    reader = csv.DictReader(io.StringIO(text, newline=""))
     header = reader.fieldnames or []
+    doubled = sorted({c for c in header if header.count(c) > 1})
+    if doubled:
+        raise CatalogError(f"{path}: column(s) {', '.join(doubled)} appear more than once in "
+                           "the header row")
     missing = [c for c in REQUIRED_COLUMNS if c not in header]
     if missing:
         raise CatalogError(f"{path}: missing column(s) {', '.join(missing)} in the header row")

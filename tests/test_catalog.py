@@ -113,6 +113,36 @@ def test_bad_phantom_recipe(tmp_path):
         load_catalog(path)
 
 
+def test_a_bad_writer_option_is_a_catalog_error(tmp_path):
+    path = _write(tmp_path, "crop1,ds-1,Liver,Chemical,,x,phantom:sphere?zarr_format=x\n")
+    with pytest.raises(CatalogError, match=r"row 2 \(crop1\): field 'source': .*zarr_format must "
+                                           r"be 2 or 3, got 'x'"):
+        load_catalog(path)
+
+
+def test_a_catalog_that_is_not_utf8_names_its_line(tmp_path):
+    path = tmp_path / "crops.csv"
+    path.write_bytes((HEADER + GOOD + "crop2,ds-1,C\xf6rtex,Chemical,,x,phantom:sphere\n")
+                     .encode("latin-1"))
+    with pytest.raises(CatalogError, match=r"line 3 is not UTF-8 text .*save the catalog as UTF-8"):
+        load_catalog(path)
+
+
+def test_a_doubled_header_column_is_refused(tmp_path):
+    # The csv module would keep the last of two 'crop' columns silently.
+    path = _write(tmp_path, "crop1,ds-1,Liver,Chemical,,x,phantom:sphere,y\n",
+                  header="crop,dataset,tissue,prep,region_group,anatomy,source,crop\n")
+    with pytest.raises(CatalogError, match=r"column\(s\) crop appear more than once"):
+        load_catalog(path)
+
+
+def test_a_quoted_line_break_stays_in_its_field(tmp_path):
+    path = _write(tmp_path, 'crop1,ds-1,Liver,Chemical,,"two\nlines",phantom:sphere\n',
+                  GOOD.replace('crop1', 'crop2'))
+    catalog = load_catalog(path)
+    assert catalog["crop1"].anatomy == "two\nlines"
+
+
 def test_relative_source_resolves_against_the_catalog(tmp_path):
     path = _write(tmp_path, "crop1,ds-1,Liver,Chemical,,x,data/ds-1/crop1\n")
     catalog = load_catalog(path)

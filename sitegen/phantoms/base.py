@@ -203,6 +203,9 @@ def parse_source(source: str) -> tuple[str, dict[str, Any], dict[str, Any]]:
     options = dict(WRITER_OPTIONS)
     for key, text in parse_qsl(query, keep_blank_values=True, strict_parsing=bool(query)):
         if key in WRITER_OPTIONS:
+            if key == "zarr_format" and not text.strip().lstrip("+-").isdigit():
+                raise PhantomError(f"phantom recipe {name!r}: zarr_format must be 2 or 3, "
+                                   f"got {text!r}")
             options[key] = int(text) if key == "zarr_format" else text
         elif key in sig:
             params[key] = _coerce(name, key, text, sig[key].default)

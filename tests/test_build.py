@@ -157,6 +157,16 @@ def test_the_wider_suite_follows_each_crop_through_the_store(tmp_path, capsys):
     assert "analysis: 1 stale crop(s), 1 fresh" in capsys.readouterr().err
     assert store.read_crop_suite("crop1") is not None
 
+    # So is one whose suite file or mesh archive is damaged (cut short): it once stopped every
+    # later build with "not readable JSON".
+    for name in ("suite.json", "mesh.npz"):
+        path = store.crop_file("crop1", name)
+        path.write_bytes(path.read_bytes()[:40])
+        capsys.readouterr()
+        assert _build(cfg) == 0, name
+        assert "analysis: 1 stale crop(s), 1 fresh" in capsys.readouterr().err, name
+        assert store.read_crop_suite("crop1") is not None and store.read_arrays("crop1")
+
     # A removed crop leaves the suite tables too; a relabelled one changes group there.
     (tmp_path / "crops.csv").write_text(HEADER + rows[1].replace("Liver", "Kidney"))
     assert _build(cfg) == 0

@@ -179,6 +179,8 @@ def test_faces_near_the_volume_faces_are_trimmed_as_spec_says():
         (np.ones((6, 6, 6), np.uint8), np.zeros((6, 6, 6), bool), 16.0, "no cell touches the ECS"),
         (np.ones((6, 6, 6), np.uint8), np.zeros((6, 6, 6), bool), (16.0, -1.0, 16.0),
          "voxel_size_nm"),
+        (np.full((6, 6, 6), 2**63 + 5, np.uint64), np.zeros((6, 6, 6), bool), 16.0,
+         r"an id of 2\^63 or more"),
     ],
 )
 def test_bad_input_raises_analysis_error(cells, ecs, vox, message):

@@ -138,6 +138,10 @@ def validate_inputs(cells, ecs, voxel_size_nm, offset_nm):
         ecs = ecs.astype(bool)
     if cells.dtype.kind == "i" and cells.min() < 0:
         raise AnalysisError(f"cells holds a negative id ({cells.min()})")
+    if cells.dtype.kind == "u" and cells.dtype.itemsize == 8 and int(cells.max()) >= 2**63:
+        # Ids are handled as int64 (they index tables and name mesh segments).
+        raise AnalysisError(f"cells holds an id of 2^63 or more ({int(cells.max())}); ids must "
+                            "fit a signed 64-bit integer")
     vox = np.broadcast_to(np.asarray(voxel_size_nm, dtype=float), (3,)) \
         if np.ndim(voxel_size_nm) == 0 else np.asarray(voxel_size_nm, dtype=float)
     if vox.shape != (3,) or not np.all(np.isfinite(vox)) or not np.all(vox > 0):

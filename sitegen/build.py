@@ -45,7 +45,7 @@ import pandas as pd
 from . import __version__
 from .catalog import Catalog, CatalogEntry, load_catalog
 from .config import Config
-from .errors import SitegenError, StoreError
+from .errors import CatalogError, SitegenError, StoreError
 from .io import Crop, open_crop
 from .store import SUITE_CROP_FILE
 
@@ -564,6 +564,11 @@ def build(config: Config, *, render_only: bool = False, crops: Iterable[str] | N
     from .store import Store
 
     catalog = load_catalog(config.path("catalog"))
+    from .render.quantities import catalog_label_problem
+
+    problem = catalog_label_problem(catalog)
+    if problem is not None:
+        raise CatalogError(f"{catalog.path}: {problem}")
     crops = list(crops or ())
     unknown = sorted(set(crops) - {e.crop for e in catalog})
     if unknown:

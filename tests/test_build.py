@@ -174,3 +174,16 @@ def test_the_wider_suite_follows_each_crop_through_the_store(tmp_path, capsys):
         frame = store.read_suite(name)
         assert list(frame["crop"]) == ["crop2"] and list(frame["tissue"]) == ["Kidney"], name
     assert check(load_config(cfg)) == []
+
+
+def test_labels_the_paper_cannot_tell_apart_stop_the_build_before_any_analysis(tmp_path, capsys):
+    # 'Cortex' and 'cortex' would give one macro \CortexChemicalN: found at render time, after
+    # the whole analysis, it once failed the paper for every crop.
+    rows = [f"crop1,ph-1,Cortex,Chemical,,a,{BALL.format(r=96)}\n",
+            f"crop2,ph-1,cortex,Rapid HPF,,a,{BALL.format(r=96)}\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 2
+    err = capsys.readouterr().err
+    assert ("row 3 (crop2): field 'tissue': 'cortex' and 'Cortex' (row 2) read alike in the "
+            "paper's macros (Cortex)") in err
+    assert not (tmp_path / "results" / "membrane_topology_per_crop.csv").exists()

@@ -54,8 +54,8 @@ from sitegen.stats import (CONFIDENCE, OUTLIER_HIGH, OUTLIER_LOW, OUTLIER_MIN_N,
 from sitegen.store import Store
 
 __all__ = ["Quantity", "QuantityError", "READING_GUIDE", "FIGURES", "TABLE_KEYS",
-           "macro_word", "collect_quantities", "parameter_quantities", "suite_parameter_quantities",
-           "guide_quantities"]
+           "macro_word", "catalog_label_problem", "collect_quantities", "parameter_quantities",
+           "suite_parameter_quantities", "guide_quantities"]
 
 
 class QuantityError(SitegenError):
@@ -176,6 +176,30 @@ def macro_word(label: str) -> str:
         raise QuantityError(f"cannot make a macro name from the label {label!r}: it has no letter "
                             "or digit")
     return name
+
+
+def catalog_label_problem(entries: Iterable[Any]) -> str | None:
+    """The first catalog label the paper could not name, or None: a tissue or region group with
+    no letter or digit, or two spellings of one field that give the same macro word ('Cortex'
+    and 'cortex'). Checked before any analysis, so that the paper cannot fail at the end of a
+    build; ``entries`` are catalog entries (``tissue``, ``region_group``, ``row``)."""
+    for field_name in ("tissue", "region_group"):
+        words: dict[str, tuple[str, int]] = {}
+        for entry in entries:
+            label = getattr(entry, field_name)
+            if field_name == "region_group" and not label:
+                continue
+            try:
+                word = macro_word(label)
+            except QuantityError:
+                return (f"row {entry.row} ({entry.crop}): field {field_name!r}: {label!r} has no "
+                        "letter or digit, so the paper's macros cannot name it")
+            first = words.setdefault(word, (label, entry.row))
+            if first[0] != label:
+                return (f"row {entry.row} ({entry.crop}): field {field_name!r}: {label!r} and "
+                        f"{first[0]!r} (row {first[1]}) read alike in the paper's macros "
+                        f"({word}); spell them the same or apart")
+    return None
 
 
 def _prep_word(prep: str) -> str:

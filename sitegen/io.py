@@ -13,6 +13,8 @@ Voxel size and offset are read from each crop's own metadata, never from a table
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -137,8 +139,12 @@ def _transforms(url: str, name: str, dataset: Mapping[str, Any], multiscale: Map
     translation = translation if translation is not None else [0.0, 0.0, 0.0]
     if len(translation) != 3:
         raise CropReadError(f"{url}: class {name!r}: translation is not 3-D: {translation!r}")
-    if not all(float(s) > 0 for s in scale):
-        raise CropReadError(f"{url}: class {name!r}: voxel size must be positive, got {scale!r}")
+    if not all(float(s) > 0 and math.isfinite(float(s)) for s in scale):
+        raise CropReadError(f"{url}: class {name!r}: voxel size must be positive and finite, "
+                            f"got {scale!r}")
+    if not all(math.isfinite(float(t)) for t in translation):
+        raise CropReadError(f"{url}: class {name!r}: translation must be finite, got "
+                            f"{translation!r}")
     return tuple(float(s) for s in scale), tuple(float(t) for t in translation)
 
 
@@ -178,17 +184,8 @@ def instance_ids(data: np.ndarray, attributes: Mapping[str, Any]) -> np.ndarray:
     return data
 
 
-def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Level:
-    """Read level ``scale_path`` of the multiscale class group ``name`` of an open crop group."""
-    import zarr
-
-    try:
-        sub = group[name]
-    except KeyError:
-        raise CropReadError(f"{url}: no {name!r} array in this crop") from None
-    if not isinstance(sub, zarr.Group):
-        raise CropReadError(f"{url}: {name!r} is an array, expected a multiscale group")
-    attrs = sub.attrs.asdict()
+def _geometry(url: str, name: str, attrs: Mapping[str, Any], scale_path: str):
+    """(voxel size, translation, NGFF version) of level ``scale_path`` from a class's attributes."""
     found = _multiscales(attrs)
     if found is None or not found[0]:
         raise CropReadError(f"{url}: class {name!r} has no multiscales metadata "
@@ -203,6 +200,27 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
         raise CropReadError(f"{url}: class {name!r}: no multiscales dataset {scale_path!r} "
                             f"(has {', '.join(map(str, datasets)) or 'none'})")
     voxel, translation = _transforms(url, name, datasets[scale_path], multiscale)
+    return voxel, translation, version
+
+
+def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Level:
+    """Read level ``scale_path`` of the multiscale class group ``name`` of an open crop group."""
+    import zarr
+
+    try:
+        sub = group[name]
+    except KeyError:
+        raise CropReadError(f"{url}: no {name!r} array in this crop") from None
+    if not isinstance(sub, zarr.Group):
+        raise CropReadError(f"{url}: {name!r} is an array, expected a multiscale group")
+    attrs = sub.attrs.asdict()
+    try:
+        voxel, translation, version = _geometry(url, name, attrs, scale_path)
+    except (ValueError, TypeError, AttributeError, KeyError) as exc:
+        # Metadata of the wrong shape (a string where a list belongs, a scale that is no
+        # number): one error naming the class, not a crash inside the parsing.
+        raise CropReadError(f"{url}: class {name!r}: malformed multiscales metadata "
+                            f"({type(exc).__name__}: {exc})") from None
     try:
         array = sub[scale_path]
     except KeyError:

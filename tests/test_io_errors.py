@@ -97,6 +97,36 @@ def test_no_multiscales_metadata(tmp_path, phantom):
         open_crop(path)
 
 
+def _set_transform(kind, value):
+    def edit(attrs):
+        ms = attrs["ome"]["multiscales"] if "ome" in attrs else attrs["multiscales"]
+        for t in ms[0]["datasets"][0]["coordinateTransformations"]:
+            if t["type"] == kind:
+                t[kind] = value
+        return attrs
+    return edit
+
+
+@pytest.mark.parametrize("edit, message", [
+    (_set_transform("scale", ["a", 8, 8]), r"class 'cell': malformed multiscales metadata "
+                                           r"\(ValueError: could not convert string"),
+    (_set_transform("translation", "abc"), r"class 'cell': (malformed multiscales metadata|"
+                                           r"translation is not 3-D)"),
+    (lambda attrs: {"multiscales": "nonsense"}, r"class 'cell': malformed multiscales metadata"),
+    (_set_transform("scale", [float("inf"), 8, 8]), r"class 'cell': voxel size must be positive "
+                                                    r"and finite"),
+    (_set_transform("translation", [float("nan"), 0, 0]), r"class 'cell': translation must be "
+                                                          r"finite"),
+])
+def test_malformed_geometry_is_one_read_error(tmp_path, phantom, edit, message):
+    # Each once surfaced as an "unexpected ... (a sitegen bug)" or a misleading "offsets
+    # disagree"; now one error naming the crop and the class.
+    path = _write(phantom, tmp_path)
+    _edit_attrs(path / "cell", edit)
+    with pytest.raises(CropReadError, match=r"crop5: " + message):
+        open_crop(path)
+
+
 def test_empty_cell_array(tmp_path, phantom):
     classes = {"cell": np.zeros_like(phantom.cells), "ecs": phantom.ecs.astype(np.uint8)}
     path = _write(phantom, tmp_path, classes=classes)

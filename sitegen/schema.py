@@ -410,8 +410,10 @@ _SUITE_METRIC_COLUMNS: Mapping[str, Mapping[str, Column]] = {
                                          "membrane.", "1/um^2"),
         "indentation_density_per_um2": _c("Local minima below -10 nm of the same deviation, per "
                                           "um^2.", "1/um^2"),
-        "protrusion_count": _c("Protrusions counted.", "count", "int"),
-        "indentation_count": _c("Indentations counted.", "count", "int"),
+        "protrusion_count": _c("Protrusions counted (empty where no membrane lay far enough "
+                               "from the crop's faces to count them: not looked for, not none).",
+                               "count", "int"),
+        "indentation_count": _c("Indentations counted (empty likewise).", "count", "int"),
     },
 }
 

@@ -79,3 +79,13 @@ def test_every_numeric_per_crop_column_has_a_kind():
         # Columns documented as counts are shown as counts, never with decimals.
         if PER_CROP_COLUMNS[column].unit == "count":
             assert kind_of(column) == "count", column
+
+
+def test_a_missing_value_of_a_nullable_integer_column_reads_n_a():
+    # The suite's counts are empty where nothing was counted; pandas reads them as pd.NA.
+    import pandas as pd
+
+    from sitegen.render.format import MISSING, fmt
+
+    assert fmt(pd.NA, "count") == MISSING
+    assert fmt(pd.array([3, None], dtype="Int64")[0], "count") == "3"

@@ -156,7 +156,7 @@ def test_a_cell_that_vanishes_at_a_scale_is_left_out_of_it():
                               SuiteParams(min_cell_volume_nm3=1.0))
     assert row["roughness_rms_nm_p30"] > 0
     assert math.isnan(row["roughness_rms_nm_p120"])
-    assert math.isnan(row["protrusion_density_per_um2"]) and row["protrusion_count"] == 0
+    assert math.isnan(row["protrusion_density_per_um2"]) and math.isnan(row["protrusion_count"])
 
 
 def test_deviation_of_a_plane_is_its_exact_offset():
@@ -179,7 +179,7 @@ def test_a_crop_without_ecs_or_without_large_cells_gives_nan_not_a_crash():
     row = R.membrane_topology(cells, np.zeros(cells.shape, bool), (8, 8, 8), P)
     assert row["n_cells_considered"] == 2 and row["n_cells_included"] == 0
     assert all(math.isnan(v) for v in _rough(row))
-    assert math.isnan(row["protrusion_density_per_um2"]) and row["protrusion_count"] == 0
+    assert math.isnan(row["protrusion_density_per_um2"]) and math.isnan(row["protrusion_count"])
     tiny = np.zeros((30, 30, 30), np.uint32)
     tiny[10:13, 10:13, 10:13] = 5                   # 27 voxels: below the volume cut
     row = R.membrane_topology(tiny, tiny == 0, (8, 8, 8), P)

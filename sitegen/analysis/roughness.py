@@ -398,8 +398,9 @@ def membrane_topology(cells, ecs, voxel_size_nm, params: Any, *,
         row[f"roughness_rms_nm_p{s:g}"] = math.sqrt(sum_wd2[s] / sum_ws[s]) if sum_ws[s] else math.nan
     row["protrusion_density_per_um2"] = n_prot / um2 if um2 else math.nan
     row["indentation_density_per_um2"] = n_ind / um2 if um2 else math.nan
-    row["protrusion_count"] = n_prot
-    row["indentation_count"] = n_ind
+    # No membrane counted: the extremes were not looked for, which is not finding none.
+    row["protrusion_count"] = n_prot if um2 else math.nan
+    row["indentation_count"] = n_ind if um2 else math.nan
     h = np.concatenate(h_parts) if h_parts else np.empty(0)
     row.update(curvature_shares(h, params.flat_curvature_per_nm))
     return row

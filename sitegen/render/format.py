@@ -39,6 +39,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import pandas as pd
+
 __all__ = ["fmt", "KINDS", "MISSING", "COLUMN_KINDS", "kind_of"]
 
 MISSING = "n/a"
@@ -162,7 +164,7 @@ def fmt(value: Any, kind: str) -> str:
     """
     if kind not in KINDS:
         raise KeyError(f"unknown number kind {kind!r} (known: {', '.join(KINDS)})")
-    if value is None:
+    if value is None or value is pd.NA:   # pd.NA: a missing value of a nullable integer column
         return MISSING
     number = float(value)
     if math.isnan(number):

@@ -33,7 +33,6 @@ import hashlib
 import json
 import sys
 import time
-import zipfile
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,7 +46,6 @@ from .catalog import Catalog, CatalogEntry, load_catalog
 from .config import Config
 from .errors import CatalogError, SitegenError, StoreError
 from .io import Crop, open_crop
-from .store import SUITE_CROP_FILE
 
 __all__ = ["build", "locate", "read_crop", "analyze_entry", "crop_fingerprint", "code_version"]
 
@@ -252,22 +250,7 @@ def _analyze_job(args: tuple[Config, Catalog, CatalogEntry]) -> AnalysedCrop | C
 def _is_fresh(store, entry: CatalogEntry, fingerprint: str, manifest: dict, rows: set[str]) -> bool:
     recorded = manifest.get("crops", {}).get(entry.crop, {})
     return (recorded.get("fingerprint") == fingerprint and entry.crop in rows
-            and _files_readable(store, entry.crop))
-
-
-def _files_readable(store, crop: str) -> bool:
-    """Whether the crop's mesh archive and suite rows can be read back: a damaged file (cut
-    short by a full disk, edited by hand) makes the crop stale, so it is analysed again rather
-    than stopping every later build."""
-    mesh = store.crop_file(crop, "mesh.npz")
-    if not (mesh.is_file() and store.crop_file(crop, SUITE_CROP_FILE).is_file()):
-        return False
-    try:
-        store.read_crop_suite(crop)
-        with np.load(mesh, allow_pickle=False) as archive:   # the zip directory only
-            return bool(archive.files)
-    except (StoreError, OSError, ValueError, zipfile.BadZipFile, EOFError):
-        return False
+            and store.crop_files_readable(entry.crop))
 
 
 def _record(store, config: Config, done: AnalysedCrop, fingerprint: str, version: str) -> None:

@@ -567,6 +567,20 @@ class Store:
             raise StoreError(f"{path}: expected an object of tables, each an object of columns")
         return data
 
+    def crop_files_readable(self, crop: str) -> bool:
+        """Whether the crop's mesh archive and suite rows can be read back: a damaged file (cut
+        short by a full disk, edited by hand) makes the crop stale, so that the build analyses
+        it again rather than stopping at it every time. Reads the archive's directory only."""
+        mesh = self.crop_file(crop, f"{MESH_NAME}.npz")
+        if not (mesh.is_file() and self.crop_file(crop, SUITE_CROP_FILE).is_file()):
+            return False
+        try:
+            self.read_crop_suite(crop)
+            with np.load(mesh, allow_pickle=False) as archive:
+                return bool(archive.files)
+        except (StoreError, OSError, ValueError, zipfile.BadZipFile, EOFError):
+            return False
+
     # -- per-crop arrays and files -------------------------------------------------------------
 
     def write_arrays(self, crop: str, arrays: Mapping[str, np.ndarray], *,

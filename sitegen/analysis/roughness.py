@@ -266,12 +266,11 @@ def _cell_surface(mask: np.ndarray, sigma_vox: float):
 def _curvature_sign(sigma_vox: float) -> int:
     """The factor that makes a convex 400 nm sphere, surfaced by :func:`_cell_surface`, come out
     with positive H (SPEC section 1, step 4, for this module's own surface step)."""
-    r = CALIBRATION_RADIUS_NM / CALIBRATION_VOXEL_NM
-    n = int(2 * r + 8 * sigma_vox + 4)
-    z, y, x = np.ogrid[:n, :n, :n]
-    c = (n - 1) / 2.0
-    ball = (z - c) ** 2 + (y - c) ** 2 + (x - c) ** 2 <= r * r
-    verts, faces = _cell_surface(ball, sigma_vox)
+    from .. import phantoms  # the package's synthetic shapes, as Metric 8's calibration uses
+
+    sphere = phantoms.make("sphere", radius_nm=CALIBRATION_RADIUS_NM,
+                           voxel_nm=CALIBRATION_VOXEL_NM, seed=0, jitter=False)
+    verts, faces = _cell_surface(sphere.cells > 0, sigma_vox)
     return curvature_sign(cotan_mean_curvature(verts * CALIBRATION_VOXEL_NM, faces))
 
 

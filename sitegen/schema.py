@@ -144,6 +144,8 @@ EXTRA_PER_CROP_COLUMNS: Mapping[str, Column] = {
     "mean_edge_nm": _c("Mean edge length h of the cell's mesh.", "nm"),
     "edt_voxels": _c("Voxels the gap channel's distance transform ran on (all passes).",
                      "count", "int"),
+    "ecs_cell_overlap_voxels": _c("Native voxels labelled both as a cell and as ECS (an annotation "
+                                  "conflict; kept in both masks as annotated).", "count", "int"),
 }
 
 PER_CROP_COLUMNS: Mapping[str, Column] = {**PUBLISHED_PER_CROP_COLUMNS, **EXTRA_PER_CROP_COLUMNS}

@@ -69,3 +69,19 @@ def test_submesh_cuts_the_patch_with_its_channels():
     np.testing.assert_array_equal(sub["curvature"], res.curvature[sub["vertex_index"]])
     np.testing.assert_array_equal(sub["vertices_nm"][sub["faces"]],
                                   res.vertices_nm[res.faces[res.patch]])
+
+
+def test_voxels_labelled_both_cell_and_ecs_are_counted_not_resolved():
+    """An annotation conflict is reported, and the masks are used as annotated (Methods section 1).
+
+    The phantom's masks are disjoint (0 conflicts). Marking one cell's interior voxels as ECS too
+    must report exactly that many, and the count must not depend on anything but the labels."""
+    ph = phantoms.make("sphere_contact", radius_nm=320.0, contact_nm=0.0, voxel_nm=16.0)
+    assert not np.any(ph.ecs & (ph.cells != 0))
+    clean = analyze_crop(ph.cells, ph.ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm)
+    assert clean.stats["ecs_cell_overlap_voxels"] == 0
+    ecs = ph.ecs.copy()
+    inside = np.argwhere(ph.cells != 0)[::50]
+    ecs[tuple(inside.T)] = True
+    conflicted = analyze_crop(ph.cells, ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm)
+    assert conflicted.stats["ecs_cell_overlap_voxels"] == len(inside) > 0

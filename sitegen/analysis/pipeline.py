@@ -295,6 +295,9 @@ def analyze_crop(
             "protrusion_iterations_rule": str(params.protrusion_iterations),
             "mean_edge_nm": float(h_edge),
             "edt_voxels": int(gap_info["edt_voxels"]),
+            # Annotation check: a voxel should be a cell or ECS, not both. Such voxels are kept
+            # in both masks as annotated; their count says whether that choice matters.
+            "ecs_cell_overlap_voxels": int(np.count_nonzero(ecs & (cells != 0))),
         },
     )
     lap("stats")

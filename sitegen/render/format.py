@@ -97,6 +97,7 @@ COLUMN_KINDS: dict[str, str] = {
     "patch_vertices": "count",
     "protrusion_iterations": "count",
     "edt_voxels": "count",
+    "ecs_cell_overlap_voxels": "count",
     "mean_edge_nm": "length",
     "voxel_nm": "parameter",
     "native_voxel_nm": "parameter",

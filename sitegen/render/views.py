@@ -57,7 +57,7 @@ CROP_STAT_COLUMNS = (
     "frac_concave", "deviation_p10_nm", "deviation_p50_nm", "deviation_p90_nm",
     "abs_deviation_p50_nm", "abs_deviation_p90_nm", "frac_protrusion", "frac_indent",
     "gap_p10_nm", "gap_p50_nm", "gap_p90_nm", "gap_clim_lo_nm", "gap_clim_hi_nm", "cell_id",
-    "n_cells",
+    "n_cells", "ecs_cell_overlap_voxels",
 )
 
 #: The wider suite's values on a crop page: (metric table, column, label), native and matched.

@@ -194,3 +194,25 @@ def test_the_surface_sigma_is_the_configured_one():
     narrow = R.membrane_topology(ph.cells, ph.ecs, (8, 8, 8), P, surface_sigma_vox=1.5)
     wide = R.membrane_topology(ph.cells, ph.ecs, (8, 8, 8), P, surface_sigma_vox=2.5)
     assert wide["roughness_rms_nm_p30"] < narrow["roughness_rms_nm_p30"]
+
+
+def test_ecs_facing_membrane_does_not_depend_on_the_parity_of_its_voxel_index():
+    """The suite's membrane is Metric 8's ECS-facing rule (an ECS voxel centre within one voxel,
+    max-norm). A cell whose top is covered on one half by a one-voxel sheet of another cell has
+    its ECS 1.5 voxels away there (not facing) and 0.5 voxel away on the other half (facing).
+    Moving the whole scene up one voxel must not change the facing area: rounding the half-voxel
+    vertices of a flat face first (to the even index) used to count the covered half on one
+    parity only, doubling the area. The sheet itself is below the minimum cell volume."""
+    size = 40
+    areas = []
+    for k in (20, 21):
+        cells = np.zeros((size + 2, size, size), np.int32)
+        cells[:k] = 1
+        cells[k, :, : size // 2] = 2
+        ecs = cells == 0
+        row = R.membrane_topology(cells, ecs, (8.0, 8.0, 8.0), P)
+        assert row["n_cells_included"] == 1
+        areas.append(row["total_ecs_surface_nm2"])
+    print(f"\nECS-facing area at z = 19.5 and 20.5 voxels: {areas[0]:.0f}, {areas[1]:.0f} nm^2")
+    # The same mesh translated by one voxel: equal to rounding (1e-9 relative).
+    assert areas[0] == pytest.approx(areas[1], rel=1e-9)

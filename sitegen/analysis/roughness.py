@@ -75,6 +75,7 @@ from scipy.spatial import cKDTree
 from skimage import measure
 
 from .curvature import cotan_mean_curvature, curvature_sign
+from .patch import ecs_facing_vertices
 
 __all__ = ["membrane_topology", "deviation_from_smoothed", "local_extrema", "curvature_shares",
            "NEAR_F", "CURVATURE_COLUMNS"]
@@ -318,7 +319,6 @@ def membrane_topology(cells, ecs, voxel_size_nm, params: Any, *,
     ecs = np.asarray(ecs, dtype=bool)
     vox = np.asarray(voxel_size_nm, float)
     scales = tuple(float(s) for s in params.roughness_scales_nm)
-    near_ecs = ndimage.maximum_filter(ecs, size=3, mode="constant", cval=False)
     boxes = _bounding_boxes(cells)
     ids = sorted(boxes)
     voxel_volume = float(np.prod(vox))
@@ -343,8 +343,10 @@ def membrane_topology(cells, ecs, voxel_size_nm, params: Any, *,
         verts_vox, faces = surface
         origin = np.array([s.start for s in box], float)
         crop_vox = verts_vox + origin
-        idx = np.clip(np.rint(crop_vox).astype(np.int64), 0, np.asarray(cells.shape) - 1)
-        facing = near_ecs[idx[:, 0], idx[:, 1], idx[:, 2]]
+        # Metric 8's own test (an ECS voxel centre within one voxel, max-norm). Rounding the
+        # vertex first would not do: a vertex of a flat face lies half-way between two voxels,
+        # and which third voxel the rounding adds would depend on the parity of its index.
+        facing = ecs_facing_vertices((crop_vox + 0.5) * vox, ecs, vox, (0.0, 0.0, 0.0))
         # Away from the crop's faces (Metric 8's cap trim), measured from the voxel-centre grid,
         # in voxels and in nm along each axis (the edges may differ).
         to_face = np.minimum(crop_vox + 0.5, extent - 0.5 - crop_vox)

@@ -187,3 +187,16 @@ def test_labels_the_paper_cannot_tell_apart_stop_the_build_before_any_analysis(t
     assert ("row 3 (crop2): field 'tissue': 'cortex' and 'Cortex' (row 2) read alike in the "
             "paper's macros (Cortex)") in err
     assert not (tmp_path / "results" / "membrane_topology_per_crop.csv").exists()
+
+
+def test_a_region_group_name_in_two_tissues_stops_the_build_before_any_analysis(tmp_path, capsys):
+    # The suite's statistics key region groups by name (the study's schema): 'Interstitial' in
+    # Heart and in Kidney would have been pooled into one group silently.
+    rows = [f"crop1,ph-1,Heart,Chemical,Interstitial,a,{BALL.format(r=96)}\n",
+            f"crop2,ph-1,Kidney,Rapid HPF,Interstitial,a,{BALL.format(r=96)}\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 2
+    err = capsys.readouterr().err
+    assert ("row 3 (crop2): field 'region_group': 'Interstitial' is a region group of 'Heart' "
+            "(row 2) and of 'Kidney'") in err
+    assert not (tmp_path / "results" / "membrane_topology_per_crop.csv").exists()

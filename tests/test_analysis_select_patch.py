@@ -165,6 +165,27 @@ def test_faces_near_the_volume_faces_are_trimmed_as_spec_says():
     assert res.stats["ecs_facing_frac"] == pytest.approx(res.patch.sum() / len(res.faces))
 
 
+def test_the_robust_channel_does_not_pool_the_cap_band_into_kept_vertices():
+    """A flat membrane running into the crop's faces (true H = 0). Its surface bends into the
+    marching-cubes cap within about 2 sigma of the faces, which the sigma_d = 60 nm trim removes
+    from the published channel. The robust channel pools a ball of about 66 nm, so a kept vertex
+    at 70 nm used to average the bend in (mean H +0.0029 /nm at 70-80 nm, measured, three times
+    the reading guide's 'flat'); pooling only kept vertices leaves it below half of 'flat'
+    (measured 0.00015 /nm)."""
+    ph = phantoms.make("slabs", lone=True, gap_nm=320.0, thickness_nm=480.0, width_nm=1600.0,
+                       voxel_nm=8.0)
+    res = analyze_crop(ph.cells, ph.ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm)
+    kept = np.unique(res.faces[res.curvature_kept])
+    extent = np.asarray(ph.cells.shape) * np.asarray(ph.voxel_size_nm)
+    d_wall = wall_distance_nm(res.vertices_nm[kept], ph.offset_nm, extent)
+    band = (d_wall > 60.0) & (d_wall <= 100.0)
+    assert band.sum() > 100
+    h_band = np.abs(res.curvature_robust[kept][band])
+    print(f"\nflat slab, kept vertices 60-100 nm from the faces: mean |robust H| "
+          f"{h_band.mean():.5f} /nm, 1-ring {np.abs(res.curvature[kept][band]).mean():.5f} /nm")
+    assert h_band.mean() < 0.0005
+
+
 # --------------------------------------------------------------------------------------------
 # Errors and the per-crop row
 

@@ -364,7 +364,8 @@ def median_edge_length(vertices_nm, faces) -> float:
 # The robust estimator
 
 
-def robust_mean_curvature(vertices_nm, faces, *, rings: int = 4, radius_nm: float | None = None):
+def robust_mean_curvature(vertices_nm, faces, *, rings: int = 4, radius_nm: float | None = None,
+                          pooled=None):
     """Signed mean curvature pooled over a ball of about ``rings`` mesh rings (1/nm).
 
     The area-weighted mean of the cotangent mean curvature over the surface within a ball of
@@ -397,6 +398,12 @@ def robust_mean_curvature(vertices_nm, faces, *, rings: int = 4, radius_nm: floa
         normal. Keep it small: wider pooling averages a dimple with its convex rim.
     radius_nm : float, optional
         rho in nm, overriding ``rings``.
+    pooled : (V,) bool, optional
+        The vertices whose terms enter their neighbours' averages (default: all). The pipeline
+        leaves out the band within sigma_d of the crop's faces, where the surface bends into the
+        marching-cubes cap: a ball reaching into it would carry the cap's curvature up to rho
+        farther in than the published channel's trim (SPEC step 9). A vertex's own term always
+        counts.
 
     Returns
     -------
@@ -428,6 +435,12 @@ def robust_mean_curvature(vertices_nm, faces, *, rings: int = 4, radius_nm: floa
         i, j = i[same_side], j[same_side]
         ends = np.concatenate([i, j])
         others = np.concatenate([j, i])
+        if pooled is not None:
+            pooled = np.asarray(pooled, bool)
+            if pooled.shape != (len(v),):
+                raise ValueError(f"pooled must be a ({len(v)},) bool mask, got {pooled.shape}")
+            used = pooled[others]
+            ends, others = ends[used], others[used]
         num += np.bincount(ends, integrated[others], minlength=len(v))
         den += np.bincount(ends, area[others], minlength=len(v))
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -252,7 +252,11 @@ def analyze_crop(
     # The robust estimator is the longest mesh stage and shares nothing with protrusion, gap and
     # patch: run it on a second thread (its KD-tree search and numpy work release the GIL), so the
     # two cores overlap it with those stages. "curvature_robust" then times only the wait.
-    robust = _background().submit(_curv.robust_mean_curvature, verts, faces, rings=params.robust_rings)
+    # Only vertices the curvature channel keeps (beyond sigma_d of the faces) are pooled.
+    d_wall = wall_distance_nm(verts, offset, grid.extent_nm)
+    robust = _background().submit(_curv.robust_mean_curvature, verts, faces,
+                                  rings=params.robust_rings,
+                                  pooled=d_wall > params.protrusion_sigma_nm)
 
     adjacency = edge_adjacency(faces, len(verts))
     efficiency = 1.0
@@ -277,7 +281,6 @@ def analyze_crop(
         radius_vox=params.ecs_facing_radius_vox, rings=params.ecs_dilate_rings,
         frac=params.patch_face_vertex_frac, cap_trim_vox=params.cap_trim_vox, adjacency=adjacency,
     )
-    d_wall = wall_distance_nm(verts, offset, extent)
     near_band = d_wall <= params.protrusion_sigma_nm
     curv_kept = patch & ~near_band[faces].any(axis=1)
     gap_kept = patch & np.isfinite(gap)[faces].all(axis=1)

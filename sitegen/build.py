@@ -190,6 +190,7 @@ def analyze_entry(config: Config, catalog: Catalog, entry: CatalogEntry) -> Anal
         "gap": result.gap.astype(np.float32),
         "patch": result.patch,
         "curvature_kept": result.curvature_kept,
+        "deviation_kept": result.deviation_kept,
         "gap_kept": result.gap_kept,
         "ecs_facing": result.ecs_facing,
     }

@@ -80,8 +80,8 @@ PUBLISHED_PER_CROP_COLUMNS: Mapping[str, Column] = {
         "printed it rounded to 3 decimals.", "1"),
     "n_curvature_kept": _c("Patch vertices kept in the curvature channel after the sigma_d wall trim.",
                            "count", "int"),
-    "n_deviation_kept": _c("Patch vertices kept in the protrusion channel after the sigma_d wall trim.",
-                           "count", "int"),
+    "n_deviation_kept": _c("Patch vertices kept in the protrusion channel after its wall trim "
+                           "(protrusion_trim_nm).", "count", "int"),
     "n_gap_kept": _c("Patch vertices kept in the gap channel (boundary-uncertain ones dropped).",
                      "count", "int"),
     "curvature_p10_nm-1": _c(f"10th percentile of signed mean curvature H {_KEPT}; convex > 0.", "1/nm"),
@@ -141,6 +141,8 @@ EXTRA_PER_CROP_COLUMNS: Mapping[str, Column] = {
                                 "count", "int"),
     "protrusion_iterations_rule": _c("How N was chosen: 'published' (round(sigma_d^2 / (2 h^2 "
                                      "lambda))) or 'calibrated' (SPEC 1.6).", "text", "str"),
+    "protrusion_trim_nm": _c("The protrusion channel's wall trim: sigma_d for the published "
+                             "count, sigma_d sqrt(N / N_published) for a calibrated one.", "nm"),
     "mean_edge_nm": _c("Mean edge length h of the cell's mesh.", "nm"),
     "edt_voxels": _c("Voxels the gap channel's distance transform ran on (all passes).",
                      "count", "int"),

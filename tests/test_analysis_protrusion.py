@@ -43,6 +43,30 @@ def test_flat_slab_has_no_protrusion():
     assert res.stats["abs_deviation_p50_nm"] < 1.0
 
 
+@pytest.mark.parametrize("rule", ["published", "calibrated"])
+def test_flat_slab_into_the_faces_reads_flat_with_either_count(rule):
+    """A flat membrane running into the crop's faces: the walk carries the surface's bend into
+    the marching-cubes cap some way in, the farther the more iterations. The trim follows the
+    walk's reach (sigma_d sqrt(N / N_published)): with the published count it is SPEC's 60 nm
+    and the channel's faces are the curvature channel's; the calibrated count (about 5x the
+    iterations) trims some 140 nm. Before, a shared 60 nm trim left the calibrated |d| p90 at
+    3.3 nm on this flat membrane (measured), above the smallest p90 of any crop of the study
+    (1.44 nm) and so indistinguishable from real membrane; bound: a third of that."""
+    ph, res = _run("slabs", lone=True, gap_nm=320.0, thickness_nm=480.0, width_nm=1600.0,
+                   voxel_nm=8.0, params=Params(protrusion_iterations=rule))
+    s = res.stats
+    print(f"\n{rule}: N = {s['protrusion_iterations']}, trim {s['protrusion_trim_nm']:.0f} nm, "
+          f"|d| p90 {s['abs_deviation_p90_nm']:.3f} nm on {s['n_deviation_kept']} vertices")
+    assert s["abs_deviation_p90_nm"] < 1.44 / 3
+    if rule == "published":
+        assert s["protrusion_trim_nm"] == 60.0
+        np.testing.assert_array_equal(res.deviation_kept, res.curvature_kept)
+    else:
+        ratio = s["protrusion_iterations"] / round(60.0**2 / (2 * s["mean_edge_nm"] ** 2 * 0.5))
+        assert s["protrusion_trim_nm"] == pytest.approx(60.0 * np.sqrt(ratio), rel=1e-12)
+        assert 0 < s["n_deviation_kept"] < s["n_curvature_kept"]
+
+
 def test_microvillus_tip_protrudes_more_than_its_shaft():
     # One villus (r 50 nm, 300 nm tall) on a slab. With the published count (sigma_eff ~ 27 nm)
     # the issue measured ~12 nm at the tip and ~5 nm on the shaft: the tip sticks out of its

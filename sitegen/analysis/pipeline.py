@@ -22,6 +22,7 @@ the ECS: H > 0; d > 0 sticks out into the ECS; g is sampled on the ECS side).
 from __future__ import annotations
 
 import functools
+import math
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -36,7 +37,7 @@ from .gap import contact_gap, wall_distance_nm
 from .grid import cell_mask_on_grid, to_working_grid
 from .params import Params
 from .patch import patch_faces, vertices_of
-from .protrusion import edge_adjacency, protrusion
+from .protrusion import edge_adjacency, protrusion, published_iterations
 from .select import cell_ids_present, choose_cell
 from .summary import crop_stats
 from .surface import mesh_mask
@@ -67,8 +68,11 @@ class CropResult:
     patch : (F,) bool
         Faces of the ECS-facing patch (cap faces at the volume faces removed).
     curvature_kept : (F,) bool
-        Patch faces kept in the curvature and protrusion channels (no vertex within sigma_d of a
-        volume face).
+        Patch faces kept in the curvature channel (no vertex within sigma_d of a volume face).
+    deviation_kept : (F,) bool
+        Patch faces kept in the protrusion channel: the same rule with the trim widened by
+        sqrt(N / N_published) (``stats['protrusion_trim_nm']``), so equal to ``curvature_kept``
+        with the published count.
     gap_kept : (F,) bool
         Patch faces kept in the gap channel (all three vertices have a gap).
     ecs_facing : (V,) bool
@@ -91,6 +95,7 @@ class CropResult:
     gap: np.ndarray
     patch: np.ndarray
     curvature_kept: np.ndarray
+    deviation_kept: np.ndarray
     gap_kept: np.ndarray
     ecs_facing: np.ndarray
     stats: Mapping[str, Any]
@@ -283,6 +288,12 @@ def analyze_crop(
     )
     near_band = d_wall <= params.protrusion_sigma_nm
     curv_kept = patch & ~near_band[faces].any(axis=1)
+    # The protrusion channel's trim follows its smoothing's reach, which grows as sqrt(N): SPEC's
+    # sigma_d for the published count, wider for a calibrated count (about 4x the iterations,
+    # whose walk carries the cap's bend some 140 nm in; measured on a flat slab).
+    n_pub = published_iterations(params.protrusion_sigma_nm, h_edge, params.protrusion_lambda)
+    dev_trim = params.protrusion_sigma_nm * math.sqrt(max(1.0, n_iter / n_pub))
+    dev_kept = patch & ~(d_wall <= dev_trim)[faces].any(axis=1)
     gap_kept = patch & np.isfinite(gap)[faces].all(axis=1)
     lap("patch")
     h_rob = sign * robust.result()
@@ -290,12 +301,14 @@ def analyze_crop(
 
     stats = crop_stats(
         cell_id=cid, faces=faces, curvature=h_pub, curvature_robust=h_rob, protrusion=d, gap=gap,
-        patch=patch, curvature_kept=curv_kept, gap_kept=gap_kept, voxel_size_nm=vox,
+        patch=patch, curvature_kept=curv_kept, deviation_kept=dev_kept, gap_kept=gap_kept,
+        voxel_size_nm=vox,
         native_voxel_nm=native_vox, coarse=grid.coarse, n_cells=len(ids),
         ecs_volume_frac=float(np.count_nonzero(ecs)) / ecs.size,
         extras={
             "protrusion_iterations": int(n_iter),
             "protrusion_iterations_rule": str(params.protrusion_iterations),
+            "protrusion_trim_nm": float(dev_trim),
             "mean_edge_nm": float(h_edge),
             "edt_voxels": int(gap_info["edt_voxels"]),
             # Annotation check: a voxel should be a cell or ECS, not both. Such voxels are kept
@@ -306,8 +319,8 @@ def analyze_crop(
     lap("stats")
     return CropResult(
         cell_id=cid, vertices_nm=verts, faces=faces, curvature=h_pub, curvature_robust=h_rob,
-        protrusion=d, gap=gap, patch=patch, curvature_kept=curv_kept, gap_kept=gap_kept,
-        ecs_facing=facing, stats=stats, timings_s=timings,
+        protrusion=d, gap=gap, patch=patch, curvature_kept=curv_kept, deviation_kept=dev_kept,
+        gap_kept=gap_kept, ecs_facing=facing, stats=stats, timings_s=timings,
         diagnostics={"edt_voxels": int(gap_info["edt_voxels"]),
                      "edt_passes": int(gap_info["edt_passes"])},
     )

@@ -11,8 +11,9 @@ equals its ``gap_bounded_frac`` for every crop; so ``n_curvature_kept``, ``n_dev
 ``total_faces`` count faces. The same here:
 
 - patch vertices: the vertices of the patch faces;
-- ``n_curvature_kept`` = ``n_deviation_kept``: vertices of the patch faces kept by the sigma_d rule
-  (curvature and protrusion share it);
+- ``n_curvature_kept``: vertices of the patch faces kept by the sigma_d rule; ``n_deviation_kept``
+  the same for the protrusion channel, equal with the published count (a calibrated count's
+  wider smoothing widens its trim, see ``protrusion_trim_nm``);
 - ``n_gap_kept``: patch vertices whose gap is not boundary-uncertain; ``gap_bounded_frac`` (bd-clip)
   = 1 - n_gap_kept / patch vertices; ``gap_faces``: patch faces whose three vertices keep a gap;
 - ``ecs_facing_frac`` = patch_faces / total_faces (0.419 = 19700 / 47000 in the study's manifest);
@@ -100,18 +101,19 @@ def channel_stats(values: np.ndarray, *, name: str, unit: str, positive: str, ne
 def crop_stats(
     *, cell_id: int, faces: np.ndarray, curvature: np.ndarray, curvature_robust: np.ndarray,
     protrusion: np.ndarray, gap: np.ndarray, patch: np.ndarray, curvature_kept: np.ndarray,
-    gap_kept: np.ndarray, voxel_size_nm, native_voxel_nm, coarse: bool, n_cells: int,
+    gap_kept: np.ndarray, deviation_kept: np.ndarray | None = None, voxel_size_nm, native_voxel_nm, coarse: bool, n_cells: int,
     ecs_volume_frac: float, extras: dict | None = None,
 ) -> dict:
     """The per-crop row (see the module docstring for every definition).
 
-    Per-vertex channels are (V,) arrays over the whole cell mesh; ``patch``, ``curvature_kept``
-    and ``gap_kept`` are (F,) face masks.
+    Per-vertex channels are (V,) arrays over the whole cell mesh; ``patch``, ``curvature_kept``,
+    ``deviation_kept`` (default: ``curvature_kept``) and ``gap_kept`` are (F,) face masks.
     """
     faces = np.asarray(faces)
     n_vertices = len(curvature)
     patch_v = _vertices_of(patch, faces, n_vertices)
     curv_v = _vertices_of(curvature_kept, faces, n_vertices)
+    dev_v = curv_v if deviation_kept is None else _vertices_of(deviation_kept, faces, n_vertices)
     gap_v = patch_v & np.isfinite(gap)
     n_patch_v = int(patch_v.sum())
     n_gap_kept = int(gap_v.sum())
@@ -126,12 +128,12 @@ def crop_stats(
         "ecs_frac": float(ecs_volume_frac),
         "gap_bounded_frac": (1.0 - n_gap_kept / n_patch_v) if n_patch_v else float("nan"),
         "n_curvature_kept": int(curv_v.sum()),
-        "n_deviation_kept": int(curv_v.sum()),
+        "n_deviation_kept": int(dev_v.sum()),
         "n_gap_kept": n_gap_kept,
     }
     row.update(channel_stats(curvature[curv_v], name="curvature", unit="nm-1",
                              positive="frac_convex", negative="frac_concave"))
-    row.update(channel_stats(protrusion[curv_v], name="deviation", unit="nm",
+    row.update(channel_stats(protrusion[dev_v], name="deviation", unit="nm",
                              positive="frac_protrusion", negative="frac_indent"))
     g = gap[gap_v]
     row.update({"gap_p10_nm": _pct(g, 10), "gap_p50_nm": _pct(g, 50), "gap_p90_nm": _pct(g, 90)})

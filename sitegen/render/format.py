@@ -99,6 +99,7 @@ COLUMN_KINDS: dict[str, str] = {
     "edt_voxels": "count",
     "ecs_cell_overlap_voxels": "count",
     "mean_edge_nm": "length",
+    "protrusion_trim_nm": "length",
     "voxel_nm": "parameter",
     "native_voxel_nm": "parameter",
     "native_voxel_": "parameter",

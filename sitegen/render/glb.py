@@ -104,8 +104,9 @@ def patch_mesh(arrays: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, d
     arrays : dict
         ``Store.read_arrays(crop)``: ``vertices`` (V, 3) nm z, y, x; ``faces`` (F, 3); per-vertex
         ``curvature``, ``protrusion``, ``gap`` (NaN where dropped); optional per-face ``patch``
-        (bool; all faces when absent) and ``curvature_kept`` (bool; faces kept in the curvature
-        and protrusion channels after the wall trim).
+        (bool; all faces when absent), ``curvature_kept`` and ``deviation_kept`` (bool; faces
+        kept in the curvature and the protrusion channel after their wall trims; the protrusion
+        channel uses ``curvature_kept`` when its own is absent).
 
     Returns
     -------
@@ -122,14 +123,15 @@ def patch_mesh(arrays: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, d
     for name in CHANNELS:
         if name in arrays:
             values[name] = np.asarray(arrays[name], dtype=float).copy()
-    kept = arrays.get("curvature_kept")
-    if kept is not None:
-        # A vertex keeps its curvature / protrusion only when it belongs to a kept face.
+    # A vertex keeps its curvature / protrusion only when it belongs to a face kept in that
+    # channel (the protrusion channel's own mask when stored, older stores share the curvature's).
+    for name, key in (("curvature", "curvature_kept"), ("protrusion", "deviation_kept")):
+        kept = arrays.get(key, arrays.get("curvature_kept"))
+        if kept is None or name not in values:
+            continue
         on_kept = np.zeros(len(vertices), bool)
         on_kept[faces[np.asarray(kept, bool)].ravel()] = True
-        for name in ("curvature", "protrusion"):
-            if name in values:
-                values[name][~on_kept] = np.nan
+        values[name][~on_kept] = np.nan
     sub = faces[patch]
     used, inverse = np.unique(sub.ravel(), return_inverse=True)
     return vertices[used], inverse.reshape(-1, 3), {k: v[used] for k, v in values.items()}

@@ -420,9 +420,14 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         if origin["imported"]:
             parts.append(Markup(
                 "<strong>The per-crop values of {} of the {} crops are imported</strong> (the study's "
-                "published per-crop table): this build did not measure them; it computed the tables, "
-                "figures and pages from them.").format(
-                fmt(origin["imported"], "count"), fmt(origin["rows"], "count")))
+                "published per-crop table{}): this build did not measure them; it computed the "
+                "tables, figures and pages from them. The Methods describe how <code>sitegen</code> "
+                "measures a crop when it analyses one; the imported values were measured by the "
+                "study's own scripts, which follow the same specification but may differ where "
+                "these pages name a choice of <code>sitegen</code>'s (such as where the contact "
+                "gap is sampled, or the suite's flat cut).").format(
+                fmt(origin["imported"], "count"), fmt(origin["rows"], "count"),
+                Markup(", and its wider metric suite") if data.suite else Markup("")))
         if not parts:
             return Markup("")
         return stash.block(Markup('<p class="provenance" data-provenance="{}">{}</p>').format(
@@ -588,6 +593,9 @@ def _base_vars(ctx: _Context, page: str) -> dict[str, Any]:
         "nav": [{"label": label, "href": url(path), "current": path == page}
                 for _, path, label in PAGES],
         "root": url("./"), "ng_base": ctx.base_url,
+        # Whether any crop of this store has a mesh: a render-only build of a published table
+        # has none, and the pages must neither promise the 3D view nor load its viewer.
+        "any_mesh": any(a.has_mesh for a in ctx.assets.values()),
     }
 
 

@@ -469,8 +469,9 @@ _CONSILIENCE_DOCS: Mapping[str, Column] = {
     "m5_over_m8_hpf": _c("m5_hpf_nm / m8_hpf_nm.", "1"),
     "m5_delta": _c("Cliff's delta, Chemical vs HPF, of Metric 5.", "1"),
     "m8_delta": _c("Cliff's delta, Chemical vs HPF, of Metric 8.", "1"),
-    "agree": _c("Whether the two deltas give the same direction ('approx' below 0.147 in "
-                "absolute value, else the sign).", "1", "bool"),
+    "agree": _c("Whether the two deltas give the same direction label (negligible, 'approx', "
+                "below 0.147 in absolute value, else the sign); empty when a preparation has "
+                "fewer than two crops.", "1", "bool"),
 }
 
 

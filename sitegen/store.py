@@ -264,8 +264,8 @@ def _typed_for_csv(path: Path, df: pd.DataFrame, docs: Mapping[str, Any]) -> pd.
                 raise StoreError(f"{path}: column {name!r}: expected integers, got {float(bad)!r}")
             out[name] = column.astype("Int64")
         elif doc.dtype == "bool" and column.dtype == object:
-            values = [None if (v is None or (isinstance(v, float) and math.isnan(v))) else v
-                      for v in column]
+            values = [None if (v is None or v is pd.NA or (isinstance(v, float) and math.isnan(v)))
+                      else v for v in column]
             if any(v not in (True, False, None) for v in values):
                 bad = next(v for v in values if v not in (True, False, None))
                 raise StoreError(f"{path}: column {name!r}: expected True or False, got {bad!r}")

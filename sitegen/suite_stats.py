@@ -293,7 +293,9 @@ def consilience(voronoi: pd.DataFrame | None, per_crop: pd.DataFrame) -> pd.Data
     median over the crops of each prep, their ratio Metric 5 / Metric 8 per prep, Cliff's delta
     Chemical vs HPF of each metric, and ``agree``: whether the two deltas get the same direction
     label ('approx' below 0.147 in absolute value, else 'Chem>HPF' or 'HPF>Chem'), so +0.15
-    against +0.14 does not agree; NA when a delta is undefined.
+    against +0.14 does not agree and two negligible deltas do; NA when a delta is undefined or a
+    preparation holds fewer than ``MIN_N`` crops (one crop a side gives delta +-1 by
+    construction). Metric 5 is read at each crop's native voxel, Metric 8 on the 16 nm grid.
     """
     empty = pd.DataFrame(columns=list(CONSILIENCE_COLUMNS))
     if voronoi is None or voronoi.empty or "gap_p50_nm" not in per_crop.columns:
@@ -317,8 +319,10 @@ def consilience(voronoi: pd.DataFrame | None, per_crop: pd.DataFrame) -> pd.Data
 
         d5 = cliffs_delta(chem["m5"].to_numpy(float), hpf["m5"].to_numpy(float))
         d8 = cliffs_delta(chem["gap_p50_nm"].to_numpy(float), hpf["gap_p50_nm"].to_numpy(float))
-        agree = (pd.NA if not (math.isfinite(d5) and math.isfinite(d8))
-                 else _direction(d5) == _direction(d8))
+        # A preparation of one crop gives a delta of +-1 by construction: shown, not judged
+        # (the suite's statistics need MIN_N crops per preparation too).
+        judged = min(len(chem), len(hpf)) >= MIN_N and math.isfinite(d5) and math.isfinite(d8)
+        agree = _direction(d5) == _direction(d8) if judged else pd.NA
         m5c, m5h = med(chem, "m5"), med(hpf, "m5")
         m8c, m8h = med(chem, "gap_p50_nm"), med(hpf, "gap_p50_nm")
         rows.append({

@@ -193,3 +193,22 @@ def test_consilience_uses_the_crops_with_both_gaps_and_three_way_directions():
     # Metric 8: Chem {10, 20, 30} vs HPF {25, 26}: signs (-,-), (-,-), (+,+): delta -1/3 -> HPF>Chem
     assert row["m5_delta"] == pytest.approx(0.0) and row["m8_delta"] == pytest.approx(-1 / 3)
     assert not bool(row["agree"])
+
+
+def test_consilience_judges_negligible_pairs_as_agreeing_and_single_crops_not_at_all():
+    per_crop = pd.DataFrame({
+        "crop": list("abcdefghij"), "tissue": ["T"] * 6 + ["U"] * 4,
+        "region_group": ["R"] * 6 + ["Q"] * 4,
+        "prep": [PREP_CHEMICAL] * 3 + [PREP_HPF] * 3 + [PREP_CHEMICAL] + [PREP_HPF] * 3,
+        "gap_p50_nm": [10.0, 20.0, 30.0, 10.0, 20.0, 30.0, 50.0, 10.0, 20.0, 30.0],
+    })
+    voronoi = pd.DataFrame({"crop": list("abcdefghij"),
+                            "percentiles_nm_p50": [1.0, 2.0, 3.0, 3.0, 2.0, 1.0,
+                                                   90.0, 10.0, 20.0, 30.0]})
+    out = S.consilience(voronoi, per_crop).set_index("region_group")
+    # R: identical samples per metric, delta 0 for both: both negligible, which agrees.
+    assert out.loc["R", "m5_delta"] == 0.0 and out.loc["R", "m8_delta"] == 0.0
+    assert bool(out.loc["R", "agree"])
+    # Q: one Chemical crop above every HPF one: delta +1 for both by construction, not judged.
+    assert out.loc["Q", "m5_delta"] == 1.0 and out.loc["Q", "m8_delta"] == 1.0
+    assert pd.isna(out.loc["Q", "agree"])

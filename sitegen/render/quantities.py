@@ -295,6 +295,10 @@ def suite_parameter_quantities(suite: SuiteParams) -> list[Quantity]:
          "the curvature shares are read this far from the crop's faces (nm)"),
     ]
     out = [_quantity(name, value, kind, what, "parameter") for name, value, kind, what in rows]
+    from sitegen.suite_stats import NEGLIGIBLE_DELTA
+
+    out.append(_quantity("SuiteNegligibleDelta", NEGLIGIBLE_DELTA, "parameter",
+                         "|Cliff's delta| below this is negligible ('approx')", "constant"))
     # The roughness scales as one phrase ("30, 60 and 120"), however many are configured, so
     # that the text quoting them cannot lose or lack one; each value as the formatter prints it.
     scales = [fmt(v, "parameter") for v in suite.roughness_scales_nm]

@@ -30,9 +30,11 @@ SHOWN_COLUMNS: dict[str, tuple[str, ...]] = {
                 *[f"{c}_{s}" for c in _SUMMARY_SHOWN for s in ("median", "iqr_lo", "iqr_hi")
                   if not (c == "gap_bounded_frac" and s != "median")]),
     "region_matched": ("tissue", "region_group", "prep", "n_crops",
-                       *[f"{c}_{s}" for c in _SUMMARY_SHOWN[:3] for s in ("median", "iqr_lo", "iqr_hi")]),
+                       *[f"{c}_{s}" for c in _SUMMARY_SHOWN[:3] for s in ("median", "iqr_lo", "iqr_hi")],
+                       "gap_bounded_frac_median"),
+    # The study's sentence carries the crop's own |H| and |d| beside the ratios.
     "outliers": ("crop", "tissue", "region_group", "prep", "channel", "H_ratio", "group_median_H",
-                 "d_ratio", "group_median_d", "group_n"),
+                 "d_ratio", "group_median_d", "group_n", "reason"),
     "sensitivity": ("tissue", "region_group", "n_chem", "n_hpf", "H_ratio_chem_over_hpf",
                     "d_ratio_chem_over_hpf", "g_ratio_chem_over_hpf", "n_chem_no_outliers",
                     "n_hpf_no_outliers", "H_ratio_chem_over_hpf_no_outliers",
@@ -96,6 +98,9 @@ _PLAIN = {
     "mw_p": "p", "m5_chem_nm": "Metric 5 Chem", "m5_hpf_nm": "Metric 5 HPF",
     "m8_chem_nm": "Metric 8 Chem", "m8_hpf_nm": "Metric 8 HPF", "m5_delta": "delta 5",
     "m8_delta": "delta 8",
+    # The outlier table: ratios and medians of the per-crop |H| and |d| (never the signed H).
+    "H_ratio": "|H| ratio", "d_ratio": "|d| ratio", "group_median_H": "group median |H|",
+    "group_median_d": "group median |d|", "group_n": "group n",
 }
 
 
@@ -121,6 +126,8 @@ def column_header(table: str, column: str) -> tuple[str, str]:
             if column == f"{base}_{suffix}":
                 label = f"{short} {stat}"
     label = label.replace("_ratio_chem_over_hpf", " Chem/HPF").replace("_no_outliers", " (excl.)")
+    if label.startswith(("H Chem/HPF", "d Chem/HPF")):  # ratios of the medians of |H| and |d|
+        label = f"|{label[0]}|{label[1:]}"
     for base, short in _SHORT.items():  # a ratio column, "|H| Chem/HPF"; bd-clip by its name
         if label.startswith(base + " ") or (label == base == "gap_bounded_frac"):
             label = short + label[len(base):]

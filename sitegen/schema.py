@@ -271,6 +271,10 @@ METRIC8_TABLE_COLUMNS: Mapping[str, Mapping[str, Column]] = {
         "ci95_hi": _c("Upper end of the 95% percentile-bootstrap interval of Cliff's delta.", "1"),
         "ci_method": _c("How the interval was obtained: 'exact bootstrap' (complete enumeration), "
                         "'bootstrap B=<B> seed=<seed>' (Monte Carlo) or 'none (n < 2)'.", "text", "str"),
+        "score95_lo": _c("Lower end of Newcombe's 95% score interval of Cliff's delta (2006, "
+                         "method 5); unlike the bootstrap it does not collapse when the preps do "
+                         "not overlap. NaN when a prep has fewer than 2 crops.", "1"),
+        "score95_hi": _c("Upper end of Newcombe's 95% score interval of Cliff's delta.", "1"),
         "mann_whitney_p": _c("Two-sided permutation p-value of the Mann-Whitney test (statistic "
                              "|delta|, ties handled exactly). Read it beside the interval: with two "
                              "crops per prep the interval of separated groups is a point, p is 1/3.",

@@ -528,6 +528,61 @@ def mann_whitney_p(x: Iterable[float], y: Iterable[float], *, label: str = "") -
     return float(Fraction(int(hits), math.comb(n1 + n2, n1))), "exact"
 
 
+def cliffs_delta_score_interval(x: Iterable[float], y: Iterable[float], *,
+                                confidence: float = CONFIDENCE) -> tuple[float, float]:
+    """Newcombe's score interval of Cliff's delta (Newcombe 2006, Part 2, method 5).
+
+    The percentile bootstrap (:func:`cliffs_delta_interval`) collapses to the point +1 or -1
+    when the two preparations do not overlap, however few crops they hold; this interval stays
+    as wide as the group sizes warrant. It is set on theta = P(X > Y) + P(X = Y) / 2 =
+    (delta + 1) / 2, the Mann-Whitney effect size, as the two roots of
+
+        (theta - theta_hat)^2 = z^2 V(theta),
+        V(theta) = theta (1 - theta) / (m n) [(2N - 1) - 3 (N - 1) / ((2 - theta)(1 + theta))],
+
+    Hanley and McNeil's variance with both group sizes replaced by their mean N = (m + n) / 2,
+    and mapped back to delta = 2 theta - 1. A score interval solves for theta with the variance
+    *at* theta, so it never degenerates at theta_hat = 0 or 1. Ties enter through theta_hat
+    only (the variance is the continuous one), as in Newcombe's treatment. For two separated
+    crops per preparation it reads about [-0.23, 1] at 95 %, which holds 0 as the exact p-value of
+    1/3 says it should.
+
+    Returns (lo, hi) within [-1, 1]; NaN when a preparation has fewer than 2 finite values (the
+    bootstrap interval's rule, so both intervals exist for the same groups).
+    """
+    from scipy.optimize import brentq
+    from scipy.stats import norm
+
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"Invalid confidence {confidence!r}. Should be in (0, 1).")
+    a, b = _finite_sorted(x), _finite_sorted(y)
+    m, n = a.size, b.size
+    if m < 2 or n < 2:
+        return math.nan, math.nan
+    theta_hat = (cliffs_delta(a, b) + 1.0) / 2.0
+    z2 = float(norm.ppf((1.0 + confidence) / 2.0)) ** 2
+    big_n = (m + n) / 2.0
+
+    def bracket(t: float) -> float:  # V(theta) m n / (theta (1 - theta))
+        return (2 * big_n - 1) - 3 * (big_n - 1) / ((2 - t) * (1 + t))
+
+    # (theta - theta_hat)^2 - z^2 V(theta), with the factor (1 - theta) or theta divided out
+    # at the ends, so that the root is bracketed by a strict change of sign.
+    def lower(t: float) -> float:
+        if theta_hat == 1.0:
+            return (1 - t) - z2 * t * bracket(t) / (m * n)
+        return (t - theta_hat) ** 2 - z2 * t * (1 - t) * bracket(t) / (m * n)
+
+    def upper(t: float) -> float:
+        if theta_hat == 0.0:
+            return t - z2 * (1 - t) * bracket(t) / (m * n)
+        return (t - theta_hat) ** 2 - z2 * t * (1 - t) * bracket(t) / (m * n)
+
+    lo = 0.0 if theta_hat == 0.0 else brentq(lower, 0.0, theta_hat, xtol=1e-14)
+    hi = 1.0 if theta_hat == 1.0 else brentq(upper, theta_hat, 1.0, xtol=1e-14)
+    return 2.0 * lo - 1.0, 2.0 * hi - 1.0
+
+
 def effect_sizes(per_crop: pd.DataFrame) -> pd.DataFrame:
     """Cliff's delta, Chemical vs HPF, per matched region group and metric, with a 95% interval.
 
@@ -535,9 +590,11 @@ def effect_sizes(per_crop: pd.DataFrame) -> pd.DataFrame:
     -------
     DataFrame
         Columns tissue, region_group, metric ('H', 'd', 'g'), column, n_chem, n_hpf, cliffs_delta,
-        ci95_lo, ci95_hi, ci_method, mann_whitney_p, p_method; sorted by (tissue, region_group),
+        ci95_lo, ci95_hi, ci_method, score95_lo, score95_hi, mann_whitney_p, p_method; sorted by (tissue, region_group),
         metrics in the order H, d, g. Positive delta: Chemical higher. See
-        :func:`cliffs_delta_interval` for the interval and :func:`mann_whitney_p` for the p-value.
+        :func:`cliffs_delta_interval` for the bootstrap interval,
+        :func:`cliffs_delta_score_interval` for the score interval and :func:`mann_whitney_p`
+        for the p-value.
     """
     df = _checked(per_crop)
     rows = []
@@ -548,12 +605,14 @@ def effect_sizes(per_crop: pd.DataFrame) -> pd.DataFrame:
             hpf = _finite_sorted(group.loc[group["prep"] == PREP_HPF, col].to_numpy(float))
             label = f"{tissue}|{region}|{metric}"
             lo, hi, method = cliffs_delta_interval(chem, hpf, label=label)
+            score_lo, score_hi = cliffs_delta_score_interval(chem, hpf)
             p_value, p_method = mann_whitney_p(chem, hpf, label=label)
             rows.append({
                 "tissue": tissue, "region_group": region, "metric": metric, "column": col,
                 "n_chem": int(chem.size), "n_hpf": int(hpf.size),
                 "cliffs_delta": cliffs_delta(chem, hpf),
                 "ci95_lo": lo, "ci95_hi": hi, "ci_method": method,
+                "score95_lo": score_lo, "score95_hi": score_hi,
                 "mann_whitney_p": p_value, "p_method": p_method,
             })
     return _frame(rows, "effect_sizes")

@@ -577,3 +577,69 @@ def test_mann_whitney_p_is_exact_for_large_groups():
     p, method = stats.mann_whitney_p(x, y)
     assert method == "exact"
     assert p == pytest.approx(scipy.stats.mannwhitneyu(x, y, method="exact").pvalue, rel=1e-9)
+
+
+# --------------------------------------------------------------------------------------------
+# Newcombe's score interval of Cliff's delta
+
+
+def _score_roots_by_grid(x, y, z=1.959963984540054):
+    """The same equation solved independently: sign changes of (theta - theta_hat)^2 -
+    z^2 V(theta) on a fine grid, V written out from Hanley and McNeil's Q1, Q2 with both group
+    sizes set to N = (m + n) / 2 (not from the simplified bracket the module uses)."""
+    m, n = len(x), len(y)
+    signs = np.sign(np.subtract.outer(np.asarray(x, float), np.asarray(y, float)))
+    theta_hat = (signs.mean() + 1) / 2
+    big_n = (m + n) / 2
+    t = np.linspace(1e-9, 1 - 1e-9, 2_000_001)
+    q1, q2 = t / (2 - t), 2 * t**2 / (1 + t)
+    v = (t * (1 - t) + (big_n - 1) * (q1 - t**2) + (big_n - 1) * (q2 - t**2)) / (m * n)
+    f = (t - theta_hat) ** 2 - z**2 * v
+    inside = f <= 0
+    return 2 * t[inside].min() - 1, 2 * t[inside].max() - 1
+
+
+@pytest.mark.parametrize("x,y", [([3.0, 4.0], [1.0, 2.0]), ([5.0, 6.0, 7.0], [1.0, 2.0, 3.0, 4.0]),
+                                 ([1.0, 3.0, 5.0, 7.0, 9.0, 11.0], [2.0, 4, 6, 8, 10, 12]),
+                                 ([1.0, 2.0, 2.0, 5.0], [2.0, 3.0, 0.5])])
+def test_score_interval_solves_newcombes_equation(x, y):
+    # Grid step 5e-7 in theta, so the two solutions agree to 1e-6 in delta.
+    lo, hi = stats.cliffs_delta_score_interval(x, y)
+    glo, ghi = _score_roots_by_grid(x, y)
+    assert lo == pytest.approx(glo, abs=1e-6) and hi == pytest.approx(ghi, abs=1e-6)
+    # Swapping the preparations mirrors the interval.
+    mlo, mhi = stats.cliffs_delta_score_interval(y, x)
+    assert (mlo, mhi) == pytest.approx((-hi, -lo), abs=1e-12)
+
+
+def test_score_interval_does_not_collapse_where_the_bootstrap_does():
+    # Two separated crops per preparation: the bootstrap is the point -1; the score interval
+    # holds 0, as the exact two-sided p-value of 1/3 says it must.
+    chem, hpf = [1.0, 2.0], [3.0, 4.0]
+    lo, hi, _ = stats.cliffs_delta_interval(chem, hpf)
+    assert lo == hi == -1.0
+    slo, shi = stats.cliffs_delta_score_interval(chem, hpf)
+    assert slo == -1.0 and 0.0 < shi < 1.0
+    assert math.isnan(stats.cliffs_delta_score_interval([1.0], [2.0, 3.0])[0])
+
+
+@pytest.mark.parametrize("m,n", [(6, 6), (4, 4)])
+def test_score_interval_covers_the_true_delta_at_its_level(m, n):
+    """Coverage by simulation: normal samples a shift of 1 SD apart, true delta =
+    2 Phi(1 / sqrt 2) - 1 = 0.5205. 2000 replicates give a Monte Carlo SE of 0.005 at 95 %; the
+    bound [0.93, 0.985] allows 3 SE plus the method's own small-sample departure (measured
+    0.958 for both; the percentile bootstrap covers about 0.87 and 0.82 here, printed)."""
+    from scipy.stats import norm
+
+    rng = np.random.default_rng(20261213)
+    true = 2 * norm.cdf(1 / math.sqrt(2)) - 1
+    hits = boot_hits = 0
+    for k in range(2000):
+        x, y = rng.normal(1.0, 1.0, m), rng.normal(0.0, 1.0, n)
+        lo, hi = stats.cliffs_delta_score_interval(x, y)
+        hits += lo <= true <= hi
+        if k < 300:
+            blo, bhi, _ = stats.cliffs_delta_interval(x, y)
+            boot_hits += blo <= true <= bhi
+    print(f"\nm = {m}, n = {n}: score coverage {hits / 2000:.3f}, bootstrap {boot_hits / 300:.3f}")
+    assert 0.93 <= hits / 2000 <= 0.985

@@ -122,8 +122,10 @@ def _delta_matrix(effects: pd.DataFrame, out_dir: Path) -> Figure:
         single = min(int(row["n_chem"]), int(row["n_hpf"])) < 2
         if not single:
             grid[i, j] = row["cliffs_delta"]
-        interval = (f"[{fmt(row['ci95_lo'], 'delta')}, {fmt(row['ci95_hi'], 'delta')}]"
-                    if np.isfinite(row["ci95_lo"]) and np.isfinite(row["ci95_hi"]) else "(n < 2)")
+        # The score interval: the bootstrap's collapses to a point when the preps do not overlap.
+        lo_key, hi_key = ("score95_lo", "score95_hi") if "score95_lo" in row else ("ci95_lo", "ci95_hi")
+        interval = (f"[{fmt(row[lo_key], 'delta')}, {fmt(row[hi_key], 'delta')}]"
+                    if np.isfinite(row[lo_key]) and np.isfinite(row[hi_key]) else "(n < 2)")
         text = f"{fmt(row['cliffs_delta'], 'delta')}\n{interval}"
         ax.text(j, i, text, ha="center", va="center", fontsize=7,
                 color="white" if (not single and abs(row["cliffs_delta"]) > 0.6) else "black")
@@ -143,10 +145,11 @@ def _delta_matrix(effects: pd.DataFrame, out_dir: Path) -> Figure:
     alt = (f"Heat map of Cliff's delta, Chemical against Rapid HPF, for {len(groups)} matched region "
            f"groups (rows) and {len(metrics)} metrics (columns); red means Chemical higher, blue "
            f"HPF higher, grey a group with a single crop on one side; each cell states delta and "
-           f"its {level} % interval.")
+           f"its {level} % score interval.")
     return Figure("cliffs_delta", "Effect sizes: Cliff's delta, Chemical vs HPF", alt,
-                  f"Each cell: delta and [{level} % interval]; grey cells have a single crop on one "
-                  "side, so no interval. The Results page has the same numbers and the p-values.",
+                  f"Each cell: delta and [{level} % score interval (Newcombe)]; grey cells have a "
+                  "single crop on one side, so no interval. The Results page has the same numbers, "
+                  "the bootstrap intervals and the p-values.",
                   svg, png)
 
 

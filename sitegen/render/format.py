@@ -88,6 +88,7 @@ COLUMN_KINDS: dict[str, str] = {
     "delta": "delta",
     "cliffs_delta": "delta",
     "ci95_": "delta",
+    "score95_": "delta",
     "group_median_H": "curvature",
     "group_median_d": "length",
     "group_n": "count",

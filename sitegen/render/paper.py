@@ -216,8 +216,14 @@ def _effect_size_columns() -> list[Column]:
                                                               escape_latex(str(r["metric"]))))),
             Column("$n$ Chem/HPF", False, _n_pair("")),
             Column(r"$\delta$", True, lambda r: _number("effect_sizes", r, "cliffs_delta")),
-            Column("low", True, lambda r: _number("effect_sizes", r, "ci95_lo"), group="interval"),
-            Column("high", True, lambda r: _number("effect_sizes", r, "ci95_hi"), group="interval"),
+            Column("low", True, lambda r: _number("effect_sizes", r, "score95_lo"),
+                   group="score interval"),
+            Column("high", True, lambda r: _number("effect_sizes", r, "score95_hi"),
+                   group="score interval"),
+            Column("low", True, lambda r: _number("effect_sizes", r, "ci95_lo"),
+                   group="bootstrap interval"),
+            Column("high", True, lambda r: _number("effect_sizes", r, "ci95_hi"),
+                   group="bootstrap interval"),
             Column("$p$", True, lambda r: _number("effect_sizes", r, "mann_whitney_p"))]
 
 

@@ -72,6 +72,9 @@ REFERENCES: tuple[tuple[str, str, str, str | None, str | None], ...] = (
      "Nature 2021", "10.1038/s41586-021-03992-4", None),
     ("Harris et al.", "Array programming with NumPy", "Nature 2020",
      "10.1038/s41586-020-2649-2", None),
+    ("Newcombe", "Confidence intervals for an effect size measure based on the Mann-Whitney "
+     "statistic. Part 2: asymptotic methods and evaluation", "Statistics in Medicine 2006",
+     "10.1002/sim.2324", None),
 )
 
 

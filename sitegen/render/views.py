@@ -41,7 +41,8 @@ SHOWN_COLUMNS: dict[str, tuple[str, ...]] = {
                     "d_ratio_chem_over_hpf_no_outliers", "g_ratio_chem_over_hpf_no_outliers",
                     "n_changed"),
     "effect_sizes": ("tissue", "region_group", "metric", "n_chem", "n_hpf", "cliffs_delta",
-                     "ci95_lo", "ci95_hi", "mann_whitney_p", "ci_method"),
+                     "score95_lo", "score95_hi", "ci95_lo", "ci95_hi", "mann_whitney_p",
+                     "ci_method"),
 }
 SHOWN_COLUMNS["suite_stats_native"] = SHOWN_COLUMNS["suite_stats_matched"] = (
     "label", "group_value", "n_chem", "n_hpf", "chem_median", "chem_ci_lo", "chem_ci_hi",
@@ -101,6 +102,8 @@ _PLAIN = {
     # The outlier table: ratios and medians of the per-crop |H| and |d| (never the signed H).
     "H_ratio": "|H| ratio", "d_ratio": "|d| ratio", "group_median_H": "group median |H|",
     "group_median_d": "group median |d|", "group_n": "group n",
+    "score95_lo": "score 95% lo", "score95_hi": "score 95% hi",
+    "ci95_lo": "bootstrap 95% lo", "ci95_hi": "bootstrap 95% hi",
 }
 
 

@@ -44,7 +44,7 @@ import pandas as pd
 from . import __version__
 from .catalog import Catalog, CatalogEntry, load_catalog
 from .config import Config
-from .errors import CatalogError, SitegenError, StoreError
+from .errors import CatalogError, ConfigError, SitegenError, StoreError
 from .io import Crop, open_crop
 
 __all__ = ["build", "locate", "read_crop", "analyze_entry", "crop_fingerprint", "code_version"]
@@ -547,6 +547,9 @@ def build(config: Config, *, render_only: bool = False, crops: Iterable[str] | N
     """Run the build; returns the process exit status (0 when every crop went through)."""
     from .store import Store
 
+    problem = config.output_problem()
+    if problem is not None:
+        raise ConfigError(problem)
     catalog = load_catalog(config.path("catalog"))
     from .render.quantities import catalog_label_problem
 

@@ -1,8 +1,8 @@
 """The ``sitegen`` command line: ``build``, ``paper``, ``serve``, ``check``.
 
 Each verb is a thin wrapper: it loads the configuration (``--config``, default ``./sitegen.toml``),
-applies the path overrides of this one run (``--catalog``, ``--results``, ``--site``), and calls one
-function. Domain errors become one line on stderr and exit status 2; nothing prints a traceback at a
+applies the path overrides of this one run (``--catalog``, ``--results``, ``--site``, ``--paper``),
+and calls one function. Domain errors become one line on stderr and exit status 2; nothing prints a traceback at a
 user for bad input.
 """
 
@@ -32,6 +32,8 @@ def _common(parser: argparse.ArgumentParser) -> None:
                         help="results store for this run (overrides [paths] results)")
     parser.add_argument("--site", type=Path, metavar="DIR",
                         help="site output folder for this run (overrides [paths] site)")
+    parser.add_argument("--paper", type=Path, metavar="DIR",
+                        help="the paper's generated folder for this run (overrides [paths] paper)")
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -90,7 +92,8 @@ def make_parser() -> argparse.ArgumentParser:
 
 def _config(args: argparse.Namespace) -> Config:
     config = load_config(args.config)
-    return config.with_paths(catalog=args.catalog, results=args.results, site=args.site)
+    return config.with_paths(catalog=args.catalog, results=args.results, site=args.site,
+                             paper=args.paper)
 
 
 def _paper(config: Config, *, pdf: bool) -> int:

@@ -112,6 +112,41 @@ class Config:
         value = getattr(self.paths, name)
         return value if value.is_absolute() else (self.root / value).resolve()
 
+    def output_problem(self) -> str | None:
+        """Why the site or paper folder may not be written as configured, or None.
+
+        The site folder is replaced as a whole, so it must not be, or hold, the results store,
+        the catalog, the configuration, the project folder or the phantom cache, and an existing
+        folder must be a site sitegen wrote (its ``sitegen-stamp.json``) or empty; the paper's
+        generated folder must not be the store either. Checked before any analysis.
+        """
+        from .render.stamp import STAMP_FILE
+
+        site, paper = self.path("site"), self.path("paper")
+        protected = {"the results store": self.path("results"), "the catalog": self.path("catalog"),
+                     "the phantom cache": self.path("phantom_cache"),
+                     "the project folder": self.root.resolve()}
+        if self.source is not None:
+            protected["the configuration"] = Path(self.source).resolve()
+        for what, path in protected.items():
+            if path == site or site in path.parents:
+                return (f"[paths] site = {site}: the site folder is replaced as a whole on every "
+                        f"build, and it {'is' if path == site else 'holds'} {what} ({path}); "
+                        "choose a folder of its own")
+        if paper == self.path("results") or paper in self.path("results").parents:
+            return (f"[paths] paper = {paper}: it {'is' if paper == self.path('results') else 'holds'} "
+                    f"the results store; choose a folder of its own")
+        if site.exists():
+            if not site.is_dir():
+                return f"[paths] site = {site}: it is a file, not a folder"
+            # What a fresh clone's site/ holds (its README), or what a build wrote (the stamp).
+            others = {p.name for p in site.iterdir()} - {"README.md", ".nojekyll"}
+            if others and not (site / STAMP_FILE).is_file():
+                return (f"[paths] site = {site}: the folder holds files sitegen did not write (no "
+                        f"{STAMP_FILE}, e.g. {sorted(others)[0]!r}), and a build replaces the "
+                        "whole folder; choose an empty or new folder, or remove it yourself")
+        return None
+
     def with_paths(self, **overrides: Path | str | None) -> "Config":
         """A copy with some ``[paths]`` replaced (CLI overrides; None leaves a path as it is)."""
         given = {k: Path(v) for k, v in overrides.items() if v is not None}

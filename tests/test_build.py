@@ -200,3 +200,31 @@ def test_a_region_group_name_in_two_tissues_stops_the_build_before_any_analysis(
     assert ("row 3 (crop2): field 'region_group': 'Interstitial' is a region group of 'Heart' "
             "(row 2) and of 'Kidney'") in err
     assert not (tmp_path / "results" / "membrane_topology_per_crop.csv").exists()
+
+
+def test_a_site_folder_that_is_not_a_site_is_never_replaced(tmp_path, capsys):
+    """The site folder is replaced as a whole. Pointed at a folder of a user's files, at the
+    store's parent, or at the store itself, the build refuses before any analysis, naming the
+    path and why, and every file stays where it was."""
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n"]
+    cfg = _project(tmp_path, rows)
+    notes = tmp_path / "notes"
+    notes.mkdir()
+    (notes / "my_notes.txt").write_text("keep")
+    assert _build(cfg, "--site", str(notes)) == 2
+    err = capsys.readouterr().err
+    assert f"[paths] site = {notes}: the folder holds files sitegen did not write" in err
+    assert "'my_notes.txt'" in err
+    assert (notes / "my_notes.txt").read_text() == "keep"
+    assert not (tmp_path / "results").exists()  # refused before the analysis
+
+    # A good build, then a site folder that would swallow the store (or be it).
+    assert _build(cfg) == 0
+    capsys.readouterr()
+    for site in (tmp_path, tmp_path / "results"):
+        assert _build(cfg, "--site", str(site), "--render-only") == 2
+        err = capsys.readouterr().err
+        assert f"[paths] site = {site}: the site folder is replaced as a whole" in err
+        assert Store(tmp_path / "results").read_per_crop()["crop"].tolist() == ["crop1"]
+    # The build's own site (stamped) is replaced as before.
+    assert _build(cfg, "--render-only") == 0

@@ -59,7 +59,7 @@ import numpy as np
 import pandas as pd
 from markupsafe import Markup
 
-from sitegen.errors import StoreError
+from sitegen.errors import ConfigError, StoreError
 from sitegen.render import figures as figs
 from sitegen.render import glb
 from sitegen.render import neuroglancer as ng_module
@@ -745,6 +745,10 @@ def render_site(config, store, catalog, site_dir: Path | str, *, base_url: str |
     """
     say = log or (lambda message: None)
     site_dir = Path(site_dir).resolve()
+    # The folder is replaced as a whole: never one holding the store, the inputs or a user's files.
+    problem = config.with_paths(site=site_dir).output_problem()
+    if problem is not None:
+        raise ConfigError(problem)
     data = gather(store, catalog)
     site_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = site_dir.with_name(f".{site_dir.name}.tmp-{secrets.token_hex(4)}")

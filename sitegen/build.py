@@ -34,6 +34,7 @@ import json
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Sequence
@@ -275,13 +276,19 @@ def _record(store, config: Config, done: AnalysedCrop, fingerprint: str, version
     ))
 
 
-def _forget_failed(store, crop: str, manifest: dict) -> None:
+def _forget_failed(store, crop: str, manifest: dict, *, still_valid: bool = False) -> None:
     """A stale crop whose analysis failed must not be published with its earlier results.
 
     Results this store computed earlier (the crop has a manifest entry) came from other inputs,
     parameters or code: they are removed. A row imported without a manifest entry (such as the
-    study's published table) is kept, and the log says so.
+    study's published table) is kept, and the log says so. ``still_valid``: the earlier results
+    match this crop's inputs, parameters and code (the crop was re-run by ``--force``, and the
+    failure was this run's, e.g. a read error or a worker that died): they are kept.
     """
+    if still_valid:
+        _log(f"  {crop}: keeps its earlier results, which still match its inputs, parameters and "
+             "code")
+        return
     if crop in manifest.get("crops", {}):
         if store.remove_crops([crop]):
             _log(f"  {crop}: its earlier results no longer match and are removed from the store")
@@ -306,12 +313,16 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
     manifest = store.read_manifest()
     rows = set(store.read_per_crop()["crop"]) if store.has_per_crop() else set()
     todo, outcomes = [], []
+    valid: set[str] = set()  # forced crops whose stored results still match
     for entry in entries:
         fp = crop_fingerprint(entry, config, version)
-        if not force and _is_fresh(store, entry, fp, manifest, rows):
+        fresh = _is_fresh(store, entry, fp, manifest, rows)
+        if fresh and not force:
             outcomes.append(CropOutcome(entry.crop, True, "fresh"))
-        else:
-            todo.append((entry, fp))
+            continue
+        if fresh:
+            valid.add(entry.crop)
+        todo.append((entry, fp))
     _log(f"analysis: {len(todo)} stale crop(s), {len(entries) - len(todo)} fresh")
     fingerprints = {e.crop: fp for e, fp in todo}
     jobs = [(config, catalog, e) for e, _ in todo]
@@ -320,7 +331,7 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         if isinstance(result, CropOutcome):
             outcomes.append(result)
             _log(f"  {result.crop}: FAILED: {result.message}")
-            _forget_failed(store, result.crop, manifest)
+            _forget_failed(store, result.crop, manifest, still_valid=result.crop in valid)
             return
         crop = result.entry.crop
         try:
@@ -337,15 +348,33 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
     if scheduler and jobs:
         _run_on_dask(scheduler, jobs, handle, connect_timeout_s)
     elif workers > 1 and len(jobs) > 1:
+        # A worker that dies (killed for memory, say) breaks the whole pool: every crop still
+        # queued fails with it. Those crops are run again, each in a process of its own, so
+        # that only the one that kills its process fails.
+        lost = []
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(_analyze_job, job): job[2].crop for job in jobs}
+            futures = {pool.submit(_analyze_job, job): job for job in jobs}
             for future in as_completed(futures):
                 try:
                     result = future.result()
-                except Exception as exc:  # a worker that died (e.g. killed for memory)
-                    result = CropOutcome(futures[future], False,
-                                         f"its worker process died ({type(exc).__name__}: {exc})")
+                except BrokenProcessPool:
+                    lost.append(futures[future])
+                    continue
+                except Exception as exc:  # e.g. a result that could not be sent back
+                    result = CropOutcome(futures[future][2].crop, False,
+                                         f"its worker failed ({type(exc).__name__}: {exc})")
                 handle(result)
+        if lost:
+            _log(f"analysis: a worker process died; {len(lost)} crop(s) it took down with it run "
+                 "again, one process each")
+        for job in lost:
+            with ProcessPoolExecutor(max_workers=1) as alone:
+                try:
+                    result = alone.submit(_analyze_job, job).result()
+                except BrokenProcessPool as exc:  # this crop kills its process
+                    result = CropOutcome(job[2].crop, False,
+                                         f"its worker process died ({type(exc).__name__}: {exc})")
+            handle(result)
     else:
         for job in jobs:
             handle(_analyze_job(job))

@@ -228,3 +228,41 @@ def test_a_site_folder_that_is_not_a_site_is_never_replaced(tmp_path, capsys):
         assert Store(tmp_path / "results").read_per_crop()["crop"].tolist() == ["crop1"]
     # The build's own site (stamped) is replaced as before.
     assert _build(cfg, "--render-only") == 0
+
+
+_ANALYZE_JOB = build_mod._analyze_job
+
+
+def _job_that_kills_its_worker_on_crop2(args):
+    # Stands in for a crop that gets its process killed (for memory, say): no exception, the
+    # process is simply gone, which breaks the whole process pool.
+    import os
+
+    if args[2].crop == "crop2":
+        os._exit(137)
+    return _ANALYZE_JOB(args)
+
+
+def test_a_dying_worker_fails_its_own_crop_only_and_keeps_valid_results(tmp_path, monkeypatch, capsys):
+    """One worker that dies used to fail every crop still queued and then delete their earlier
+    results as 'no longer matching'. Now the crops the broken pool took down run again, one
+    process each, only the culprit fails, and under --force its earlier results, which still
+    match its inputs, parameters and code, stay in the store."""
+    rows = [f"crop{i},ph-1,Liver,{'Chemical' if i % 2 else 'Rapid HPF'},,a,{BALL.format(r=80 + 16 * i)}\n"
+            for i in range(1, 5)]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
+    before = Store(tmp_path / "results").read_per_crop().set_index("crop")
+    capsys.readouterr()
+
+    monkeypatch.setattr(build_mod, "_analyze_job", _job_that_kills_its_worker_on_crop2)
+    assert _build(cfg, "--workers", "2", "--force") == 1
+    err = capsys.readouterr().err
+    assert "crop2: FAILED: its worker process died" in err
+    assert "crop2: keeps its earlier results, which still match" in err
+    for crop in ("crop1", "crop3", "crop4"):
+        assert f"{crop}: FAILED" not in err
+    after = Store(tmp_path / "results").read_per_crop().set_index("crop")
+    assert sorted(after.index) == ["crop1", "crop2", "crop3", "crop4"]
+    assert after.loc["crop2", "patch_faces"] == before.loc["crop2", "patch_faces"]
+    assert check(load_config(cfg)) == []

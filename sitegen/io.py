@@ -233,7 +233,33 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
                             f"({type(exc).__name__}: {exc})") from None
     if data.ndim != 3:
         raise CropReadError(f"{url}: class {name!r}: array is {data.ndim}-D, expected 3-D (z, y, x)")
-    return _Level(data, voxel, translation, version, array.attrs.asdict())
+    array_attrs = array.attrs.asdict()
+    if scale_path == "s0":
+        _check_counts(url, name, scale_path, data, array_attrs)
+    return _Level(data, voxel, translation, version, array_attrs)
+
+
+def _check_counts(url: str, name: str, scale_path: str, data: np.ndarray,
+                  attributes: Mapping[str, Any]) -> None:
+    """The voxels read against the array's own ``cellmap.annotation.complement_counts``.
+
+    A chunk that a server does not deliver (404) reads as the fill value, which zarr cannot tell
+    from a chunk never written: the crop would be analysed with part of a cell or of the ECS
+    missing, silently. CellMap arrays state how many of their voxels are ``absent``; where they
+    do, the count read must match. Checked at s0 only, whose counts are surely its own.
+    """
+    try:
+        counts = attributes["cellmap"]["annotation"]["complement_counts"]
+        expected = int(counts["absent"])
+    except (KeyError, TypeError, ValueError):
+        return
+    absent_value = _encoding(attributes).get("absent", 0)
+    found = int(np.count_nonzero(data == absent_value))
+    if found != expected:
+        raise CropReadError(
+            f"{url}: class {name!r}: array {scale_path!r} reads {found} absent voxels (value "
+            f"{absent_value}), its metadata's complement_counts says {expected}: part of the "
+            "array is missing or unreadable (a chunk the server did not deliver reads as absent)")
 
 
 def open_crop(

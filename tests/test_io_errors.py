@@ -198,3 +198,25 @@ def test_unknown_voxels_are_neither_ecs_nor_cell(tmp_path, phantom):
     crop = open_crop(path)
     np.testing.assert_array_equal(crop.ecs, phantom.ecs & ~unknown)
     np.testing.assert_array_equal(crop.cells, np.where(unknown, 0, phantom.cells))
+
+
+@pytest.mark.parametrize("zarr_format", [2, 3])
+def test_a_chunk_the_server_does_not_deliver_is_an_error_not_background(http_root, phantom,
+                                                                        zarr_format):
+    """A 404 for a chunk reads as the fill value, which zarr cannot tell from a chunk never
+    written: the crop would lose part of a cell silently. The array's own complement_counts
+    (CellMap metadata, written by the phantom generator too) catch it."""
+    folder, base = http_root
+    path = _write(phantom, folder, zarr_format=zarr_format, chunks=8)
+    url = f"{base}/{path.relative_to(folder).as_posix()}"
+    intact = open_crop(url)
+    np.testing.assert_array_equal(intact.cells, phantom.cells)
+    level = path / "cell" / "s0"
+    meta = {".zarray", ".zattrs", "zarr.json", ".zgroup"}
+    chunks = [p for p in level.rglob("*") if p.is_file() and p.name not in meta]
+    # The chunk holding the most cell voxels: compressed size grows with its content.
+    max(chunks, key=lambda p: p.stat().st_size).unlink()
+    with pytest.raises(CropReadError, match=r"class 'cell': array 's0' reads \d+ absent voxels "
+                                            r"\(value 0\), its metadata's complement_counts says "
+                                            r"\d+: part of the array is missing or unreadable"):
+        open_crop(url)

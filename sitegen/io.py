@@ -209,11 +209,14 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
 
     try:
         sub = group[name]
+        attrs = sub.attrs.asdict()
     except KeyError:
         raise CropReadError(f"{url}: no {name!r} array in this crop") from None
+    except _UNREADABLE as exc:
+        raise CropReadError(f"{url}: class {name!r}: cannot read its metadata "
+                            f"({type(exc).__name__}: {exc})") from None
     if not isinstance(sub, zarr.Group):
         raise CropReadError(f"{url}: {name!r} is an array, expected a multiscale group")
-    attrs = sub.attrs.asdict()
     try:
         voxel, translation, version = _geometry(url, name, attrs, scale_path)
     except (ValueError, TypeError, AttributeError, KeyError) as exc:
@@ -226,6 +229,9 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
     except KeyError:
         raise CropReadError(f"{url}: class {name!r}: array {scale_path!r} is listed in the "
                             "metadata but missing") from None
+    except _UNREADABLE as exc:
+        raise CropReadError(f"{url}: class {name!r}: cannot read the metadata of array "
+                            f"{scale_path!r} ({type(exc).__name__}: {exc})") from None
     try:
         data = np.asarray(array[...])
     except Exception as exc:  # a codec, a truncated chunk or the network: all mean "unreadable"
@@ -294,6 +300,34 @@ def open_crop(
     url = str(url)
     if not ecs_classes:
         raise CropReadError(f"{url}: ecs_classes is empty: name at least one ECS label class")
+    try:
+        return _read_crop(url, ecs_classes, scale, storage_options)
+    except CropReadError:
+        raise
+    except _UNREADABLE as exc:
+        # Metadata that is no JSON (an HTML error page served with status 200), a server error
+        # on a metadata file, a local file that cannot be read: the crop is unreadable, which is
+        # bad input, not a bug.
+        raise CropReadError(f"{url}: cannot read the crop's metadata ({type(exc).__name__}: "
+                            f"{exc})") from None
+
+
+def _unreadable_errors() -> tuple[type[BaseException], ...]:
+    errors: list[type[BaseException]] = [ValueError, OSError]
+    try:
+        import aiohttp
+
+        errors.append(aiohttp.ClientError)
+    except ImportError:  # only the HTTP and S3 readers bring it
+        pass
+    return tuple(errors)
+
+
+_UNREADABLE = _unreadable_errors()
+
+
+def _read_crop(url: str, ecs_classes: Sequence[str], scale: str,
+               storage_options: Mapping[str, Any] | None) -> Crop:
     group = _open_root(url, storage_options)
     cell = read_multiscale(group, url, "cell", scale)
     if not np.issubdtype(cell.data.dtype, np.integer):

@@ -220,3 +220,19 @@ def test_a_chunk_the_server_does_not_deliver_is_an_error_not_background(http_roo
                                             r"\(value 0\), its metadata's complement_counts says "
                                             r"\d+: part of the array is missing or unreadable"):
         open_crop(url)
+
+
+@pytest.mark.parametrize("zarr_format,meta", [(2, ".zattrs"), (3, "zarr.json")])
+def test_metadata_that_is_no_json_is_a_read_error(http_root, phantom, zarr_format, meta):
+    # What a misconfigured server sends with status 200: an HTML page where JSON belongs. It
+    # used to surface as an unexpected JSONDecodeError, reported as a bug in sitegen.
+    folder, base = http_root
+    path = _write(phantom, folder, zarr_format=zarr_format)
+    (path / "ecs" / meta).write_text("<html><body>Service unavailable</body></html>")
+    for url in (str(path), f"{base}/{path.relative_to(folder).as_posix()}"):
+        # Listing the crop's classes already parses the broken file, so the error may name the
+        # crop rather than the class; either way one error naming the crop and the cause.
+        with pytest.raises(CropReadError, match=re.escape(url) + r": (class 'ecs': cannot read its "
+                                                r"metadata|cannot read the crop's metadata) "
+                                                r"\(JSONDecodeError: "):
+            open_crop(url)

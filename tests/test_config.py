@@ -84,6 +84,19 @@ def test_bad_value(tmp_path):
         load_config(_cfg(tmp_path, '[analysis]\nprotrusion_iterations = "many"\n'))
 
 
+@pytest.mark.parametrize("line,message", [
+    # Each passed validation and then broke the build: no surface at level 1 (every crop
+    # failed), a walk that diverged for minutes, a calibration sphere too small to mesh.
+    ("surface_level = 1.0", r"analysis\.surface_level must lie in \(0, 1\), got 1\.0"),
+    ("protrusion_lambda = 5", r"analysis\.protrusion_lambda must lie in \(0, 1\], got 5"),
+    ("calibration_radius_nm = 0.001", r"analysis\.calibration_radius_nm must be at least 4 "
+                                      r"working voxels \(64 nm\), got 0\.001"),
+])
+def test_values_the_analysis_cannot_run_with_are_refused(tmp_path, line, message):
+    with pytest.raises(ConfigError, match=message):
+        load_config(_cfg(tmp_path, f"[analysis]\n{line}\n"))
+
+
 def test_not_toml(tmp_path):
     with pytest.raises(ConfigError, match=r"not valid TOML"):
         load_config(_cfg(tmp_path, "[analysis\n"))

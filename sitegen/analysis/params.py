@@ -102,10 +102,22 @@ class Params:
             value = getattr(self, name)
             if not (value > 0 and math.isfinite(value)):
                 raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-        for name in ("downsample_threshold", "surface_level", "patch_face_vertex_frac"):
+        for name in ("downsample_threshold", "patch_face_vertex_frac"):
             value = getattr(self, name)
             if not 0 < value <= 1:
                 raise ValueError(f"{name} must lie in (0, 1], got {value!r}")
+        # The blurred mask takes values in [0, 1]: an iso-level of 0 or 1 has no surface.
+        if not 0 < self.surface_level < 1:
+            raise ValueError(f"surface_level must lie in (0, 1), got {self.surface_level!r}")
+        # The random-walk step v - lambda (v - mean of neighbours) overshoots beyond 1 and
+        # diverges beyond 2; 1 moves each vertex onto its neighbours' mean.
+        if not self.protrusion_lambda <= 1:
+            raise ValueError(f"protrusion_lambda must lie in (0, 1], got {self.protrusion_lambda!r}")
+        # The calibration sphere must be meshable on the working grid, with room for the blur.
+        least = 4 * self.working_voxel_nm
+        if not self.calibration_radius_nm >= least:
+            raise ValueError(f"calibration_radius_nm must be at least 4 working voxels "
+                             f"({least:g} nm), got {self.calibration_radius_nm!r}")
         for name in ("bbox_pad_vox", "ecs_facing_radius_vox", "ecs_dilate_rings", "robust_rings",
                      "cap_trim_vox"):
             value = getattr(self, name)

@@ -604,6 +604,12 @@ def build(config: Config, *, render_only: bool = False, crops: Iterable[str] | N
 
     for line in sync_with_catalog(store, catalog):
         _log(f"store: {line}")
+    if failed and (not store.has_per_crop() or store.read_per_crop().empty):
+        # Nothing went through and nothing was there before: say so, with the reasons above,
+        # rather than that the tables have nothing to aggregate.
+        raise SitegenError(f"all {len(failed)} crop(s) failed ({', '.join(o.crop for o in failed)}"
+                           f"; their reasons are above) and the store holds no earlier results, "
+                           "so there is nothing to render")
     tables = aggregate(store)
     _log(f"tables: {', '.join(tables.as_mapping())} ({tables.n_ungrouped} crops in no region group)")
     if store.list_suite():

@@ -266,3 +266,16 @@ def test_a_dying_worker_fails_its_own_crop_only_and_keeps_valid_results(tmp_path
     assert sorted(after.index) == ["crop1", "crop2", "crop3", "crop4"]
     assert after.loc["crop2", "patch_faces"] == before.loc["crop2", "patch_faces"]
     assert check(load_config(cfg)) == []
+
+
+def test_when_every_crop_fails_the_build_says_so(tmp_path, capsys):
+    # It used to end with "nothing to aggregate (run a build without --render-only first)".
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{tmp_path}/nowhere/crop1\n",
+            f"crop2,ph-1,Liver,Rapid HPF,,a,{tmp_path}/nowhere/crop2\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 2
+    err = capsys.readouterr().err
+    assert "crop1: FAILED: " in err and "crop2: FAILED: " in err
+    assert ("all 2 crop(s) failed (crop1, crop2; their reasons are above) and the store holds no "
+            "earlier results, so there is nothing to render") in err
+    assert "--render-only" not in err

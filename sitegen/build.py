@@ -592,7 +592,19 @@ def build(config: Config, *, render_only: bool = False, crops: Iterable[str] | N
     entries = [e for e in catalog if not crops or e.crop in crops]
     store = Store(config.path("results"))
     _log(f"catalog {catalog.path}: {len(catalog)} crops; store {store.root}")
+    with store.exclusive("build"):
+        return _build_held(config, store, catalog, entries, render_only=render_only,
+                           workers=workers, force=force, scheduler=scheduler)
 
+
+def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEntry], *,
+                render_only: bool, workers: int, force: bool, scheduler: str | None) -> int:
+    """The build proper, while this process holds the store."""
+    # Whatever an interrupted writer left (a staging folder, a half-written table) is no one's
+    # now: this build holds the store.
+    leftovers = store.remove_temp_files()
+    if leftovers:
+        _log(f"store: removed {len(leftovers)} temporary file(s) an interrupted run left")
     failed: list[CropOutcome] = []
     if not render_only:
         outcomes = analyse_stale(config, catalog, entries, store, workers=workers, force=force,

@@ -134,6 +134,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SitegenError as exc:
         print(f"sitegen {args.verb}: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
+    except OSError as exc:
+        # The file system refused (a --results that is a file, a full disk, no permission):
+        # one line naming the path, not a traceback.
+        print(f"sitegen {args.verb}: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
     raise AssertionError(f"unhandled verb {args.verb!r}")  # argparse restricts the choices
 
 

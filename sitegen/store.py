@@ -778,6 +778,33 @@ class Store:
             finally:
                 fcntl.flock(lock, fcntl.LOCK_UN)
 
+    @contextlib.contextmanager
+    def exclusive(self, what: str = "build") -> Iterator[None]:
+        """Hold the store for one writer (a build) or refuse at once.
+
+        Per-operation locks keep two writers from corrupting a file, but two builds would still
+        remove and rewrite each other's crops; the second is refused with one clear error, the
+        first's process id in it. The lock is an ``flock``, so a killed build releases it.
+        """
+        self.root.mkdir(parents=True, exist_ok=True)
+        with open(self.root / f".{what}.lock", "a+") as lock:
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                lock.seek(0)
+                holder = lock.read().strip() or "unknown"
+                raise StoreError(f"{self.root}: another sitegen {what} is writing this store "
+                                 f"(process {holder}); wait for it to finish or use another "
+                                 "--results") from None
+            try:
+                lock.seek(0)
+                lock.truncate()
+                lock.write(str(os.getpid()))
+                lock.flush()
+                yield
+            finally:
+                fcntl.flock(lock, fcntl.LOCK_UN)
+
     # -- housekeeping --------------------------------------------------------------------------
 
     def temp_files(self) -> list[Path]:

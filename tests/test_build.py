@@ -279,3 +279,27 @@ def test_when_every_crop_fails_the_build_says_so(tmp_path, capsys):
     assert ("all 2 crop(s) failed (crop1, crop2; their reasons are above) and the store holds no "
             "earlier results, so there is nothing to render") in err
     assert "--render-only" not in err
+
+
+def test_a_second_build_on_a_busy_store_is_refused_and_leftovers_are_cleared(tmp_path, capsys):
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
+    store = Store(tmp_path / "results")
+    capsys.readouterr()
+    # Another build holds the store (this process, standing in for it): refused at once.
+    import os
+
+    with store.exclusive("build"):
+        assert _build(cfg, "--render-only") == 2
+    err = capsys.readouterr().err
+    assert (f"{store.root}: another sitegen build is writing this store (process {os.getpid()})"
+            in err)
+    # What a killed run leaves (a half-written table, a staging folder beside the site) is
+    # removed by the next build, which holds the store.
+    (store.root / ".tables.x.tmp").write_text("half")
+    (tmp_path / ".site.tmp-dead").mkdir()
+    assert _build(cfg, "--render-only") == 0
+    assert "store: removed 1 temporary file(s) an interrupted run left" in capsys.readouterr().err
+    assert not (store.root / ".tables.x.tmp").exists() and not (tmp_path / ".site.tmp-dead").exists()
+    assert check(load_config(cfg)) == []

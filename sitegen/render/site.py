@@ -751,6 +751,11 @@ def render_site(config, store, catalog, site_dir: Path | str, *, base_url: str |
         raise ConfigError(problem)
     data = gather(store, catalog)
     site_dir.parent.mkdir(parents=True, exist_ok=True)
+    # Staging folders of a render that was killed (never a live one: a build holds its store,
+    # and serve renders in its own process).
+    for stale in (*site_dir.parent.glob(f".{site_dir.name}.tmp-*"),
+                  *site_dir.parent.glob(f".{site_dir.name}.old-*")):
+        shutil.rmtree(stale, ignore_errors=True) if stale.is_dir() else stale.unlink(missing_ok=True)
     tmp = site_dir.with_name(f".{site_dir.name}.tmp-{secrets.token_hex(4)}")
     tmp.mkdir()
     try:

@@ -85,7 +85,7 @@ def locate(config: Config, catalog: Catalog, entry: CatalogEntry) -> str:
 def read_crop(config: Config, catalog: Catalog, entry: CatalogEntry) -> Crop:
     """Locate and read one catalog crop with the configured ECS classes and scale level."""
     return open_crop(locate(config, catalog, entry), ecs_classes=config.data.ecs_classes,
-                     scale=config.data.scale)
+                     scale=config.data.scale, timeout_s=config.data.read_timeout_s)
 
 
 # ---------------------------------------------------------------------------------------------

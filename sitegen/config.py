@@ -29,6 +29,7 @@ names the file and the key (``sitegen.toml: analysis.surface_sigma_vox: must be 
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -73,8 +74,15 @@ class DataConfig:
         default=("ecs",),
     )
     scale: str = _doc("Multiscale level read (s0 = native resolution).", default="s0")
+    read_timeout_s: float = _doc(
+        "Seconds a remote read (HTTP or S3) may wait for the server before the crop fails; it "
+        "does not enter the results.",
+        default=60.0,
+    )
 
     def __post_init__(self) -> None:
+        if not (self.read_timeout_s > 0 and math.isfinite(self.read_timeout_s)):
+            raise ValueError(f"read_timeout_s must be a finite number > 0, got {self.read_timeout_s!r}")
         if not self.ecs_classes:
             raise ValueError("ecs_classes: must name at least one label class")
         if any(not c for c in self.ecs_classes):

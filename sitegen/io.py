@@ -75,13 +75,24 @@ class _Level:
     attributes: Mapping[str, Any]
 
 
-def _open_root(url: str, storage_options: Mapping[str, Any] | None):
-    """Open the crop group at ``url`` read-only, whatever the scheme and zarr format."""
+def _open_root(url: str, storage_options: Mapping[str, Any] | None, timeout_s: float = 60.0):
+    """Open the crop group at ``url`` read-only, whatever the scheme and zarr format.
+
+    Remote reads wait at most ``timeout_s`` for a connection or for the next bytes (the client
+    libraries' own defaults let a stalled server hold a crop for five minutes).
+    """
     import zarr
 
     parsed = urlparse(url)
     scheme = parsed.scheme.lower()
     options = dict(storage_options or {})
+    if scheme in ("http", "https") and "client_kwargs" not in options:
+        import aiohttp
+
+        options["client_kwargs"] = {"timeout": aiohttp.ClientTimeout(
+            total=None, sock_connect=timeout_s, sock_read=timeout_s)}
+    elif scheme == "s3" and "config_kwargs" not in options:
+        options["config_kwargs"] = {"connect_timeout": timeout_s, "read_timeout": timeout_s}
     if scheme in ("", "file") or (len(scheme) == 1 and url[1:3] == ":\\"):
         target: Any = unquote(parsed.path) if scheme == "file" else url
         if not Path(target).exists():
@@ -234,6 +245,10 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
                             f"{scale_path!r} ({type(exc).__name__}: {exc})") from None
     try:
         data = np.asarray(array[...])
+    except TimeoutError:
+        raise CropReadError(f"{url}: class {name!r}: cannot read array {scale_path!r}: the "
+                            "server sent nothing for longer than the read timeout ([data] "
+                            "read_timeout_s)") from None
     except Exception as exc:  # a codec, a truncated chunk or the network: all mean "unreadable"
         raise CropReadError(f"{url}: class {name!r}: cannot read array {scale_path!r} "
                             f"({type(exc).__name__}: {exc})") from None
@@ -274,6 +289,7 @@ def open_crop(
     ecs_classes: Sequence[str] = ("ecs",),
     scale: str = "s0",
     storage_options: Mapping[str, Any] | None = None,
+    timeout_s: float = 60.0,
 ) -> Crop:
     """Read a CellMap crop's ``cell`` instance labels and its ECS mask.
 
@@ -289,6 +305,8 @@ def open_crop(
         Multiscale level to read (``s0`` = native).
     storage_options : mapping, optional
         Passed to fsspec for remote URLs (e.g. an ``endpoint_url`` for an S3-compatible server).
+    timeout_s : float
+        How long a remote read may wait for the server (connection, or the next bytes).
 
     Raises
     ------
@@ -301,7 +319,7 @@ def open_crop(
     if not ecs_classes:
         raise CropReadError(f"{url}: ecs_classes is empty: name at least one ECS label class")
     try:
-        return _read_crop(url, ecs_classes, scale, storage_options)
+        return _read_crop(url, ecs_classes, scale, storage_options, timeout_s)
     except CropReadError:
         raise
     except _UNREADABLE as exc:
@@ -327,8 +345,8 @@ _UNREADABLE = _unreadable_errors()
 
 
 def _read_crop(url: str, ecs_classes: Sequence[str], scale: str,
-               storage_options: Mapping[str, Any] | None) -> Crop:
-    group = _open_root(url, storage_options)
+               storage_options: Mapping[str, Any] | None, timeout_s: float) -> Crop:
+    group = _open_root(url, storage_options, timeout_s)
     cell = read_multiscale(group, url, "cell", scale)
     if not np.issubdtype(cell.data.dtype, np.integer):
         raise CropReadError(f"{url}: 'cell' holds {cell.data.dtype}, expected integer instance ids")

@@ -236,3 +236,43 @@ def test_metadata_that_is_no_json_is_a_read_error(http_root, phantom, zarr_forma
                                                 r"metadata|cannot read the crop's metadata) "
                                                 r"\(JSONDecodeError: "):
             open_crop(url)
+
+
+def test_a_stalled_server_fails_the_crop_within_the_read_timeout(tmp_path, phantom):
+    """A server that accepts the connection and then sends nothing for a chunk used to hold the
+    crop for the client's default five minutes and fail it as 'TimeoutError: '."""
+    import functools
+    import http.server
+    import threading
+    import time
+
+    folder = tmp_path / "bucket"
+    path = _write(phantom, folder)
+
+    class Stalling(http.server.SimpleHTTPRequestHandler):
+        def do_GET(self):  # noqa: N802 - the base class's name
+            name = self.path.rsplit("/", 1)[-1]
+            if "/cell/s0/" in self.path and not name.startswith((".z", "zarr.json")):
+                time.sleep(5)  # longer than the timeout below; the client gives up first
+                return
+            super().do_GET()
+
+        def log_message(self, format, *args):  # noqa: A002
+            pass
+
+    server = http.server.ThreadingHTTPServer(
+        ("127.0.0.1", 0), functools.partial(Stalling, directory=str(folder)))
+    server.daemon_threads = True
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        url = f"http://127.0.0.1:{server.server_address[1]}/{path.relative_to(folder).as_posix()}"
+        start = time.perf_counter()
+        with pytest.raises(CropReadError, match=r"class 'cell': cannot read array 's0': the server "
+                                                r"sent nothing for longer than the read timeout "
+                                                r"\(\[data\] read_timeout_s\)"):
+            open_crop(url, timeout_s=0.5)
+        # One stalled chunk at a time, at most a few in flight: well under the 5 s stall.
+        assert time.perf_counter() - start < 4.5
+    finally:
+        server.shutdown()
+        server.server_close()

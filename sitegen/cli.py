@@ -57,7 +57,7 @@ def make_parser() -> argparse.ArgumentParser:
                        help="do not analyse: recompute the tables and render from the existing store")
     build.add_argument("--crop", action="append", metavar="CROP", dest="crops",
                        help="analyse only this crop (repeatable)")
-    build.add_argument("--workers", type=int, default=1, metavar="N",
+    build.add_argument("--workers", type=_positive_int, default=1, metavar="N",
                        help="analyse crops in N local processes (default 1)")
     build.add_argument("--scheduler", metavar="ADDRESS",
                        help="analyse crops on the Dask cluster whose scheduler is at ADDRESS "
@@ -123,6 +123,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             from .build import build
             from .render.serve import serve
 
+            # The port first: a busy or impossible one must not wait for a whole build.
+            _check_port(args.port)
             # Bring the store up to date first (only stale crops are analysed); after that a
             # change of content, templates or results re-renders the site from the store.
             build(config)
@@ -140,6 +142,29 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"sitegen {args.verb}: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
     raise AssertionError(f"unhandled verb {args.verb!r}")  # argparse restricts the choices
+
+
+def _check_port(port: int) -> None:
+    import socket
+
+    from .render.serve import HOST
+
+    if not 0 <= port <= 65535:
+        raise SitegenError(f"--port {port}: a port lies in 0..65535")
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            probe.bind((HOST, port))
+        except OSError as exc:
+            raise SitegenError(f"--port {port}: cannot serve on {HOST}:{port} ({exc.strerror}); "
+                               "choose another port") from None
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be 1 or more, got {value}")
+    return value
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -113,3 +113,35 @@ def test_an_unexpected_error_in_one_crop_does_not_stop_the_others(tmp_path, caps
     err = capsys.readouterr().err
     assert "crop2: FAILED: unexpected ZeroDivisionError: boom (a sitegen bug" in err
     assert list(Store(tmp_path / "results").read_per_crop()["crop"]) == ["crop1"]
+
+
+def test_serve_on_a_busy_port_fails_before_any_build(tmp_path, capsys, monkeypatch):
+    import socket
+
+    from sitegen import build as build_mod
+
+    def no_build(*args, **kwargs):
+        raise AssertionError("the build ran before the port was checked")
+
+    monkeypatch.setattr(build_mod, "build", no_build)
+    (tmp_path / "sitegen.toml").write_text("")
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen(1)
+        port = busy.getsockname()[1]
+        assert main(["serve", "--config", str(tmp_path / "sitegen.toml"), "--port", str(port)]) == 2
+    err = capsys.readouterr().err
+    assert f"--port {port}: cannot serve on 127.0.0.1:{port}" in err
+
+
+@pytest.mark.parametrize("value", ["0", "-3"])
+def test_workers_must_be_positive(value, capsys):
+    with pytest.raises(SystemExit):
+        main(["build", "--workers", value])
+    assert f"argument --workers: must be 1 or more, got {int(value)}" in capsys.readouterr().err
+
+
+def test_python_dash_m_runs_the_command_line():
+    out = subprocess.run([sys.executable, "-m", "sitegen", "--help"], capture_output=True,
+                         text=True, check=True)
+    assert out.stdout.startswith("usage: sitegen")

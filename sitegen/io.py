@@ -116,6 +116,10 @@ def _open_root(url: str, storage_options: Mapping[str, Any] | None, timeout_s: f
         raise CropReadError(f"{url}: cannot open the crop group ({type(exc).__name__}: {exc})") from None
 
 
+#: The largest |translation| or voxel edge accepted (nm): one metre.
+MAX_TRANSLATION_NM = 1e9
+
+
 def _multiscales(attrs: Mapping[str, Any]) -> tuple[list, str] | None:
     """The multiscales list and its NGFF version from v0.4 or v0.5 attributes, or None."""
     if "ome" in attrs and isinstance(attrs["ome"], Mapping) and "multiscales" in attrs["ome"]:
@@ -156,6 +160,12 @@ def _transforms(url: str, name: str, dataset: Mapping[str, Any], multiscale: Map
     if not all(math.isfinite(float(t)) for t in translation):
         raise CropReadError(f"{url}: class {name!r}: translation must be finite, got "
                             f"{translation!r}")
+    # nm in float64 resolve a voxel only up to about 1e12 nm; any real volume lies far inside a
+    # metre (1e9 nm), and an offset beyond it is a unit or a metadata error.
+    if not all(abs(float(t)) < MAX_TRANSLATION_NM for t in translation) or \
+            not all(float(s) < MAX_TRANSLATION_NM for s in scale):
+        raise CropReadError(f"{url}: class {name!r}: translation {translation!r} or voxel size "
+                            f"{scale!r} lies beyond 1 m (1e9 nm): a unit or metadata error")
     return tuple(float(s) for s in scale), tuple(float(t) for t in translation)
 
 
@@ -245,6 +255,10 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
                             f"{scale_path!r} ({type(exc).__name__}: {exc})") from None
     try:
         data = np.asarray(array[...])
+    except MemoryError:
+        raise CropReadError(f"{url}: class {name!r}: array {scale_path!r} of shape "
+                            f"{tuple(array.shape)} ({array.nbytes / 2**30:.1f} GiB) does not fit "
+                            "in memory") from None
     except TimeoutError:
         raise CropReadError(f"{url}: class {name!r}: cannot read array {scale_path!r}: the "
                             "server sent nothing for longer than the read timeout ([data] "
@@ -254,6 +268,9 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
                             f"({type(exc).__name__}: {exc})") from None
     if data.ndim != 3:
         raise CropReadError(f"{url}: class {name!r}: array is {data.ndim}-D, expected 3-D (z, y, x)")
+    if not (np.issubdtype(data.dtype, np.integer) or data.dtype == bool):
+        raise CropReadError(f"{url}: class {name!r}: array {scale_path!r} holds {data.dtype}, "
+                            "expected integer labels")
     array_attrs = array.attrs.asdict()
     if scale_path == "s0":
         _check_counts(url, name, scale_path, data, array_attrs)

@@ -117,6 +117,9 @@ def _set_transform(kind, value):
                                                     r"and finite"),
     (_set_transform("translation", [float("nan"), 0, 0]), r"class 'cell': translation must be "
                                                           r"finite"),
+    # Beyond what float64 nm resolve to a voxel: it once failed as a ZeroDivisionError bug.
+    (_set_transform("translation", [1e20, 0, 0]), r"class 'cell': translation .* lies beyond "
+                                                  r"1 m \(1e9 nm\): a unit or metadata error"),
 ])
 def test_malformed_geometry_is_one_read_error(tmp_path, phantom, edit, message):
     # Each once surfaced as an "unexpected ... (a sitegen bug)" or a misleading "offsets
@@ -276,3 +279,13 @@ def test_a_stalled_server_fails_the_crop_within_the_read_timeout(tmp_path, phant
     finally:
         server.shutdown()
         server.server_close()
+
+
+def test_a_label_array_of_floats_is_refused(tmp_path, phantom):
+    # A float ECS array holding NaN was read as "0 ECS voxels" and failed as a cell problem.
+    ecs = phantom.ecs.astype(np.float32)
+    ecs[0, 0, 0] = np.nan
+    path = _write(phantom, tmp_path, classes={"cell": phantom.cells, "ecs": ecs})
+    with pytest.raises(CropReadError, match=r"crop5: class 'ecs': array 's0' holds float32, "
+                                            r"expected integer labels"):
+        open_crop(path)

@@ -290,6 +290,44 @@ def test_filters_hide_and_show_cards(server, page, tmp_path_factory):
     assert page.watch.errors == []
 
 
+def test_filters_still_hold_after_going_back_from_a_crop_page(server, page, tmp_path_factory):
+    """The browser restores the selects' values on Back after the page's first filtering ran;
+    the cards must follow the controls, not show all crops under 'Heart'."""
+    catalog = built_site("demo", tmp_path_factory).catalog
+    page.goto(f"{server}/demo/{REPO}/gallery.html", wait_until="load")
+    page.select_option("#filter-tissue", "Heart")
+    first = next(e.crop for e in catalog if e.tissue == "Heart")
+    page.locator(f"#card-{first} h2 a").click()
+    page.wait_for_url(f"**/crops/{first}.html")
+    page.go_back(wait_until="load")
+    visible = "() => [...document.querySelectorAll('.cards .card')].filter(c => !c.hidden).map(c => c.dataset.crop)"
+    tissue = page.evaluate("() => document.querySelector('#filter-tissue').value")
+    shown = sorted(page.evaluate(visible))
+    wanted = sorted(e.crop for e in catalog if not tissue or e.tissue == tissue)
+    assert shown == wanted, (tissue, shown)
+    count = page.locator("#filter-count").inner_text()
+    assert count == f"{len(wanted)} of {len(catalog)} crops shown"
+
+
+def test_without_webgl_the_cards_show_still_images_and_say_why(server, page):
+    """With no WebGL the viewer stayed an empty grey box after 'Show 3D'. Now each card keeps
+    its poster as an image with one line saying why, and the channel buttons switch the image
+    and its text alternative."""
+    page.add_init_script("HTMLCanvasElement.prototype.getContext = () => null;")
+    page.goto(f"{server}/demo/{REPO}/gallery.html", wait_until="load")
+    n_cards = page.locator(".cards .card").count()
+    assert page.locator("model-viewer").count() == 0
+    assert page.locator("img.poster-only").count() == n_cards
+    assert page.locator(".reveal:visible").count() == 0
+    assert page.locator(".no-3d").first.inner_text().startswith("3D needs WebGL")
+    card = page.locator(".cards .card").first
+    card.locator(".channel[data-channel=gap]").click()
+    still = card.locator("img.poster-only")
+    assert still.get_attribute("src").endswith("gap.png")
+    assert "coloured by" in still.get_attribute("alt") and "curvature" not in still.get_attribute("alt")
+    assert page.watch.errors == []
+
+
 def test_hostile_catalog_text_never_runs(server, page):
     """The catalog's <script> is shown as text on the gallery and the crop page, never run."""
     for name in ("gallery.html", "crops/crop9003.html"):
@@ -317,6 +355,9 @@ def test_pages_work_from_file_urls(page, tmp_path_factory):
     site = built_site("demo", tmp_path_factory).site
     for name in ("index.html", "gallery.html", "crops/crop9001.html", "methods.html"):
         page.goto((site / name).as_uri(), wait_until="load")
+        # Posters load lazily: bring each into view, as a reader scrolling the page does.
+        for k in range(page.evaluate("() => document.images.length")):
+            page.evaluate(f"() => document.images[{k}].scrollIntoView()")
         page.wait_for_function("() => [...document.images].every(i => i.complete)")
         assert page.evaluate("() => [...document.images].filter(i => !i.naturalWidth).length") == 0
         assert page.watch.errors == [], f"{name}: {page.watch.errors}"

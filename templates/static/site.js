@@ -28,6 +28,8 @@
     if (!viewer.getAttribute("src")) { viewer.setAttribute("src", viewer.dataset.src); }
     var button = card.querySelector(".reveal");
     if (button) { button.hidden = true; }
+    // The button that had focus is gone: keyboard users continue on the model (arrow keys turn it).
+    viewer.focus();
   }
 
   function selectChannel(card, button) {
@@ -39,7 +41,10 @@
       bar.hidden = bar.dataset.channel !== name;
     });
     var still = card.querySelector("img.poster-only");
-    if (still && button.dataset.poster) { still.src = button.dataset.poster; }
+    if (still && button.dataset.poster) {
+      still.src = button.dataset.poster;
+      still.alt = still.alt.replace(/coloured by .*/, "coloured by " + (button.dataset.label || name));
+    }
     var viewer = card.querySelector("model-viewer");
     if (viewer && button.dataset.glb) {
       viewer.dataset.src = button.dataset.glb;
@@ -64,20 +69,42 @@
     });
   }
 
+  function hasWebGL() {
+    try {
+      var canvas = document.createElement("canvas");
+      return !!(canvas.getContext("webgl2") || canvas.getContext("webgl"));
+    } catch (e) { return false; }
+  }
+
+  function stillImages(why) {
+    // Each viewer becomes its poster image (the channel buttons keep switching it), the 3D
+    // buttons go, and one line under each says why.
+    document.querySelectorAll("model-viewer").forEach(function (viewer) {
+      var img = document.createElement("img");
+      img.className = "viewer poster-only";
+      img.src = viewer.getAttribute("poster");
+      img.alt = viewer.getAttribute("alt");
+      img.loading = "lazy";
+      viewer.replaceWith(img);
+      if (why) {
+        var note = document.createElement("p");
+        note.className = "no-3d";
+        note.textContent = why;
+        img.insertAdjacentElement("afterend", note);
+      }
+    });
+    document.querySelectorAll(".reveal").forEach(function (b) { b.hidden = true; });
+  }
+
   function loadViewer() {
     // model-viewer is an ES module; browsers refuse modules (and fetch) from file://, so there
-    // the cards keep their poster images and the 3D buttons are hidden.
+    // the cards keep their poster images and the 3D buttons are hidden; so too without WebGL,
+    // where the viewer would stay an empty box.
     var src = document.documentElement.dataset.modelViewer;
     if (!src) { return; }
-    if (location.protocol === "file:") {
-      document.querySelectorAll("model-viewer").forEach(function (viewer) {
-        var img = document.createElement("img");
-        img.className = "viewer poster-only";
-        img.src = viewer.getAttribute("poster");
-        img.alt = viewer.getAttribute("alt");
-        viewer.replaceWith(img);
-      });
-      document.querySelectorAll(".reveal").forEach(function (b) { b.hidden = true; });
+    if (location.protocol === "file:") { stillImages(""); return; }
+    if (!hasWebGL()) {
+      stillImages("3D needs WebGL, which this browser does not offer: a still image is shown.");
       return;
     }
     var script = document.createElement("script");
@@ -100,5 +127,10 @@
       });
     });
     rewriteNeuroglancer();
+  });
+  // Back from a crop page, the browser restores the filters' values after DOMContentLoaded:
+  // filter again, so that the cards always follow the controls.
+  window.addEventListener("pageshow", function () {
+    if (document.querySelector("select[data-filter]")) { applyFilters(); }
   });
 })();

@@ -41,6 +41,15 @@ def test_rounding(value, kind, text):
         assert text == f"{value:.{KINDS[kind]}f}"
 
 
+@pytest.mark.parametrize("value,text", [(1.0048e-13, "1.00e-13"), (-2e-9, "-2.00e-09"),
+                                        (9.99e-7, "9.99e-07"), (1.2e-6, "0.00000120")])
+def test_float_noise_around_zero_prints_in_scientific_notation(value, text):
+    # crop9041's median H of 1e-13 (a flat patch) printed as 0.000000000000100, wide enough to
+    # push its crop page off a phone's screen. Below 1e-6 (a radius of a millimetre) the
+    # significant-digit kinds switch to an exponent, with the same three digits.
+    assert fmt(value, "curvature") == text and fmt(value, "value") == text
+
+
 def test_negative_zero_is_zero():
     assert fmt(-0.0, "curvature") == "0.000"
     assert fmt(-0.00001, "curvature") == "-0.0000100"  # small, not zero: three digits, no exponent

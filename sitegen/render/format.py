@@ -64,6 +64,8 @@ KINDS: dict[str, int] = {
 
 #: Kinds rounded to KINDS[kind] significant digits rather than decimal places.
 SIGNIFICANT = frozenset({"curvature", "value"})
+#: Below this magnitude the significant-digit kinds print in scientific notation (1.00e-13).
+SCIENTIFIC_BELOW = 1e-6
 
 #: The kind of every per-crop column and table column that is shown, by name or name prefix.
 COLUMN_KINDS: dict[str, str] = {
@@ -183,6 +185,10 @@ def fmt(value: Any, kind: str) -> str:
             raise ValueError(f"a count must be a whole number, got {value!r}")
         return str(int(round(number)))
     places = KINDS[kind]
+    if kind in SIGNIFICANT and 0 < abs(number) < SCIENTIFIC_BELOW:
+        # Float noise around zero (a median H of 1e-13 on a flat patch) in fixed point would be
+        # a row of zeros wide enough to push a table off a phone's screen.
+        return f"{number:.{places - 1}e}"
     if kind in SIGNIFICANT and number != 0:
         # Round to the significant digits first (0.0009996 becomes 0.00100, not 0.001000), then
         # print that value with exactly as many decimals as those digits need.

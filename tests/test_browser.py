@@ -328,6 +328,25 @@ def test_without_webgl_the_cards_show_still_images_and_say_why(server, page):
     assert page.watch.errors == []
 
 
+def test_posters_load_as_their_cards_come_into_view(server, page):
+    """All twenty posters (1.2 MB) used to load with the page, whatever was on screen."""
+    posters = []
+    page.on("request", lambda r: posters.append(r.url) if r.url.endswith(".png") and "/gallery/" in r.url else None)
+    page.set_viewport_size({"width": 390, "height": 844})
+    page.goto(f"{server}/demo/{REPO}/gallery.html", wait_until="load")
+    page.wait_for_timeout(1000)
+    n_cards = page.locator(".cards .card").count()
+    early = len(set(posters))
+    for k in range(n_cards):
+        page.locator(".cards .card").nth(k).scroll_into_view_if_needed()
+    page.wait_for_function("() => [...document.querySelectorAll('model-viewer')].every(v => v.getAttribute('poster'))")
+    page.wait_for_timeout(500)
+    print(f"\nposters fetched on load: {early} of {n_cards}; after scrolling: {len(set(posters))}")
+    assert 0 < early < n_cards / 2
+    assert len(set(posters)) == n_cards
+    assert page.watch.errors == []
+
+
 def test_hostile_catalog_text_never_runs(server, page):
     """The catalog's <script> is shown as text on the gallery and the crop page, never run."""
     for name in ("gallery.html", "crops/crop9003.html"):

@@ -82,7 +82,7 @@
     document.querySelectorAll("model-viewer").forEach(function (viewer) {
       var img = document.createElement("img");
       img.className = "viewer poster-only";
-      img.src = viewer.getAttribute("poster");
+      img.src = viewer.getAttribute("poster") || viewer.dataset.poster;
       img.alt = viewer.getAttribute("alt");
       img.loading = "lazy";
       viewer.replaceWith(img);
@@ -106,6 +106,22 @@
     if (!hasWebGL()) {
       stillImages("3D needs WebGL, which this browser does not offer: a still image is shown.");
       return;
+    }
+    // A poster is fetched only when its card comes near the screen (model-viewer would fetch
+    // every card's at once: 1.2 MB for the demo gallery before any interaction).
+    var viewers = document.querySelectorAll("model-viewer[data-poster]");
+    var show = function (viewer) {
+      if (!viewer.getAttribute("poster")) { viewer.setAttribute("poster", viewer.dataset.poster); }
+    };
+    if ("IntersectionObserver" in window) {
+      var seen = new IntersectionObserver(function (entries) {
+        entries.forEach(function (e) {
+          if (e.isIntersecting) { show(e.target); seen.unobserve(e.target); }
+        });
+      }, { rootMargin: "300px" });
+      viewers.forEach(function (v) { seen.observe(v); });
+    } else {
+      viewers.forEach(show);
     }
     var script = document.createElement("script");
     script.type = "module";

@@ -165,6 +165,8 @@ def test_offline_link_check(kind, tmp_path_factory):
         if parts.scheme in ("http", "https", "mailto"):
             assert attr == "href", f"{page}: {attr}={value!r} loads from outside the site"
             continue
+        if value == "data:,":  # the empty favicon: it stops the browser asking for /favicon.ico
+            continue
         assert not parts.scheme and not parts.netloc and not value.startswith("/"), (page, value)
         target = page if not parts.path else (page.parent / unquote(parts.path)).resolve()
         assert site.resolve() in target.parents or target == site.resolve(), (page, value)

@@ -55,7 +55,7 @@ _KEPT = ("over the patch vertices kept in the curvature channel (those of faces 
          "a volume face dropped)")
 _KEPT_D = ("over the patch vertices kept in the protrusion channel (those of faces within sigma_d "
            "of a volume face dropped)")
-_KEPT_G = "over the patch vertices kept in the gap channel (boundary-uncertain ones dropped, SPEC 1.9)"
+_KEPT_G = "over the patch vertices kept in the gap channel (boundary-uncertain ones dropped, Methods section 7)"
 
 #: The published per-crop columns, in the published order (the compatibility contract).
 PUBLISHED_PER_CROP_COLUMNS: Mapping[str, Column] = {
@@ -70,10 +70,10 @@ PUBLISHED_PER_CROP_COLUMNS: Mapping[str, Column] = {
     "anatomy": _c("Free-text anatomy of the crop (may be empty).", "text", "str"),
     "voxel_nm": _c("Voxel edge of the grid the crop was analysed on (16 nm unless the crop is coarser).",
                    "nm"),
-    "patch_faces": _c("Faces of the ECS-facing patch (untrimmed, SPEC 1.8).", "count", "int"),
+    "patch_faces": _c("Faces of the ECS-facing patch (untrimmed, Methods section 7).", "count", "int"),
     "ecs_frac": _c(
         "The crop's ECS volume fraction (ECS voxels / all voxels). Not the ECS-facing fraction of the "
-        "membrane, despite the published name (SPEC 1.10); that one is 'ecs_facing_frac'.", "1"),
+        "membrane, despite the study's column name; that one is 'ecs_facing_frac'.", "1"),
     "gap_bounded_frac": _c(
         "bd-clip: fraction of the patch's vertices dropped from the gap channel because the nearest "
         "other cell may lie outside the crop (g_EDT > distance to the nearest volume face). The study "
@@ -122,14 +122,14 @@ EXTRA_PER_CROP_COLUMNS: Mapping[str, Column] = {
     "patch_vertices": _c("Vertices of the patch faces (the denominator of gap_bounded_frac).",
                          "count", "int"),
     "ecs_facing_frac": _c("ECS-facing fraction of the cell's mesh: patch_faces / total_faces "
-                          "(untrimmed, SPEC 1.8).", "1"),
+                          "(untrimmed, Methods section 7).", "1"),
     "gap_clim_lo_nm": _c("Lower end of the adaptive colour range of the gap channel.", "nm"),
     "gap_clim_hi_nm": _c("Upper end of the adaptive colour range of the gap channel.", "nm"),
     "native_voxel_nm": _c("The crop's native voxel size 'z,y,x', read from its own metadata.",
                           "nm", "str"),
     "working_voxel_nm": _c("Voxel size 'z,y,x' of the grid the crop was analysed on.", "nm", "str"),
     "coarse_flag": _c("True when the crop is coarser than the working grid and was analysed at its "
-                      "own voxel size (SPEC 1.2).", "1", "bool"),
+                      "own voxel size (Methods section 2).", "1", "bool"),
     "curvature_robust_p10_nm-1": _c(f"10th percentile of signed H {_ROBUST}.", "1/nm"),
     "curvature_robust_p50_nm-1": _c(f"Median of signed H {_ROBUST}.", "1/nm"),
     "curvature_robust_p90_nm-1": _c(f"90th percentile of signed H {_ROBUST}.", "1/nm"),
@@ -140,7 +140,7 @@ EXTRA_PER_CROP_COLUMNS: Mapping[str, Column] = {
     "protrusion_iterations": _c("Laplacian smoothing iterations N used for the protrusion channel.",
                                 "count", "int"),
     "protrusion_iterations_rule": _c("How N was chosen: 'published' (round(sigma_d^2 / (2 h^2 "
-                                     "lambda))) or 'calibrated' (SPEC 1.6).", "text", "str"),
+                                     "lambda))) or 'calibrated' (Methods section 5).", "text", "str"),
     "protrusion_trim_nm": _c("The protrusion channel's wall trim: sigma_d for the published "
                              "count, sigma_d sqrt(N / N_published) for a calibrated one.", "nm"),
     "mean_edge_nm": _c("Mean edge length h of the cell's mesh.", "nm"),

@@ -74,7 +74,7 @@ from sitegen.render.views import (CROP_STAT_COLUMNS, CROP_SUITE_COLUMNS, TABLE_K
                                   is_text_column, text_cell,
                                   column_header, measured_span, measured_value,
                                   number_attrs, number_text, row_key, table_rows, table_view)
-from sitegen.stats import build_tables
+from sitegen.stats import PREP_CHEMICAL, PREP_HPF, build_tables
 
 # TABLE_KEYS (sitegen.schema) and READING_GUIDE (references) are defined once elsewhere; they are
 # re-exported here because the site's sync contract is documented (and imported) here.
@@ -473,6 +473,23 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         return stash.block(Markup('<p class="published-check" data-published-table="{}">{}</p>').format(
             name, Markup(" ").join(parts)))
 
+    def native_voxel_mismatches() -> list[dict[str, str]]:
+        # Tissues whose two preparations were imaged at different native voxels: there a native
+        # width or gap percentile can be the voxel floor itself, and the text must say so.
+        frame = data.suite.get("native_ecs_width")
+        if frame is None or "voxel_nm" not in frame.columns:
+            return []
+        out = []
+        for tissue, sub in frame.groupby("tissue", sort=True):
+            sizes = {prep: sorted(set(pd.to_numeric(sub.loc[sub["prep"] == prep, "voxel_nm"],
+                                                    errors="coerce").dropna()))
+                     for prep in (PREP_CHEMICAL, PREP_HPF)}
+            if all(sizes.values()) and sizes[PREP_CHEMICAL] != sizes[PREP_HPF]:
+                out.append({"tissue": str(tissue), **{
+                    prep: " or ".join(fmt(v, "parameter") for v in v_list)
+                    for prep, v_list in sizes.items()}})
+        return out
+
     def has_measured(*keys: str) -> bool:
         return all(measured_value(data.manifest, k) is not None for k in keys)
 
@@ -550,6 +567,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "roughness_param": roughness_param,
         "suite_stat_param": suite_stat_param, "suite_published_check": suite_published_check,
         "published_check": published_check, "tables_from_store": data.tables_from_store,
+        "native_voxel_mismatches": native_voxel_mismatches,
         "ungrouped": tuple(sorted(data.per_crop.loc[data.per_crop["region_group"] == "", "crop"])),
         "outlier_crops": tuple(ctx.outlier_crops), "n_figures": len(ctx.figures),
         "glb_budget": fmt(glb.FACE_BUDGET, "count"),

@@ -413,11 +413,18 @@ _SUITE_METRIC_COLUMNS: Mapping[str, Mapping[str, Column]] = {
                                    "smoothed at 30 nm (Gaussian scale).", "nm"),
         "roughness_rms_nm_p60": _c("The same, smoothed at 60 nm.", "nm"),
         "roughness_rms_nm_p120": _c("The same, smoothed at 120 nm.", "nm"),
-        "protrusion_density_per_um2": _c("Local maxima above 10 nm (within 100 nm) of the "
-                                         "deviation from a 200 nm smoothing, per um^2 of "
-                                         "membrane.", "1/um^2"),
-        "indentation_density_per_um2": _c("Local minima below -10 nm of the same deviation, per "
-                                          "um^2.", "1/um^2"),
+        "protrusion_density_per_um2": _c("Local maxima of the deviation from a 200 nm "
+                                         "smoothing that stand at least 10 nm above the lowest "
+                                         "deviation within 100 nm, per um^2 of the membrane "
+                                         "they were counted on (extrema_area_um2).", "1/um^2"),
+        "indentation_density_per_um2": _c("Local minima of the same deviation at least 10 nm "
+                                          "below the highest within 100 nm, per um^2 of that "
+                                          "membrane.", "1/um^2"),
+        "extrema_area_um2": _c("Area of the membrane the extrema were counted on: farther than "
+                               "1.5 x the 200 nm smoothing from every crop face, where the "
+                               "smoothing sees whole membrane (the densities' denominator; small "
+                               "in a small crop, where the densities rest on few counts).",
+                               "um^2"),
         "protrusion_count": _c("Protrusions counted (empty where no membrane lay far enough "
                                "from the crop's faces to count them: not looked for, not none).",
                                "count", "int"),

@@ -86,7 +86,11 @@ def test_every_microvillus_tip_away_from_the_faces_is_one_protrusion():
     inside = [t for t in tips if np.minimum(t, extent - t).min() > band]
     assert len(inside) >= 1
     assert row["protrusion_count"] == len(inside)
-    assert row["protrusion_density_per_um2"] > 0
+    # The density is the count over the membrane it was counted on, which the row states: the
+    # membrane farther than the band from every face, a part of the whole.
+    assert row["protrusion_density_per_um2"] == pytest.approx(
+        row["protrusion_count"] / row["extrema_area_um2"], rel=1e-12)
+    assert 0 < row["extrema_area_um2"] < row["total_ecs_surface_nm2"] / 1e6
 
 
 def test_a_dimple_is_one_indentation():

@@ -397,6 +397,7 @@ def membrane_topology(cells, ecs, voxel_size_nm, params: Any, *,
     }
     for s in scales:
         row[f"roughness_rms_nm_p{s:g}"] = math.sqrt(sum_wd2[s] / sum_ws[s]) if sum_ws[s] else math.nan
+    row["extrema_area_um2"] = um2
     row["protrusion_density_per_um2"] = n_prot / um2 if um2 else math.nan
     row["indentation_density_per_um2"] = n_ind / um2 if um2 else math.nan
     # No membrane counted: the extremes were not looked for, which is not finding none.

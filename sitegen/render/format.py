@@ -141,6 +141,7 @@ COLUMN_KINDS: dict[str, str] = {
     "fraction_": "value",
     "protrusion_count": "count",
     "indentation_count": "count",
+    "extrema_area_um2": "value",
 }
 
 

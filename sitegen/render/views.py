@@ -77,6 +77,7 @@ CROP_SUITE_COLUMNS = (
     ("topology", "protrusion_density_per_um2", "protrusions per um^2"),
     ("topology", "indentation_density_per_um2", "indentations per um^2"),
     ("topology", "protrusion_count", "protrusions counted"),
+    ("topology", "extrema_area_um2", "membrane they were counted on (um^2)"),
     ("topology", "indentation_count", "indentations counted"),
     # The whole crop's membrane at the suite's voxel, with a flat class: not the analysed
     # cell's frac_convex (H > 0 on its patch at 16 nm) shown above them.

@@ -606,6 +606,11 @@ def test_study_results_say_how_they_compare_with_the_published_tables(study):
     # Deterministic columns all agree (tests/test_suite_stats.py checks them one by one).
     assert (f"agree to float rounding in {fmt(n_stats, 'count')} of the {fmt(n_stats, 'count')} "
             "rows here") in suite_note
+    # Rows where the exact p and the study's (scipy's default, which reproduces all 198 of its
+    # values, an independent reviewer found) fall on opposite sides of 0.05 are named.
+    assert ("The two fall on opposite sides of 0.05 in 3 row(s): gap p50 nm in Cortex (0.0442 "
+            "here, 0.0509 in the study's); contact<80nm in Cortex (0.0467 here, 0.0509 in the "
+            "study's); cells/um3 in Bile canaliculus (0.0571 here, 0.0497 in the study's).") in suite_note
     for text in notes.values():
         assert f"{fmt(len(published) - 1, 'count')} of the {fmt(len(published), 'count')} rows here agree" in text
         assert ("Cortex / Rapid HPF differs: n = 5 here, 2 in the published table, while the "

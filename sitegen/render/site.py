@@ -553,6 +553,19 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
             "approximation when values tie or a group holds 8 or more crops; the ones here are "
             "exact.").format(PUBLISHED_FILES[name], fmt(exact, "count"), fmt(n, "count"),
                              fmt(same_direction, "count"), fmt(ends, "count"), fmt(p_rows, "count"))
+        # Where the two p-values fall on opposite sides of 0.05, a sentence of the paper of the
+        # form "significant for X" would change: name those rows.
+        both = ours.merge(published, on=list(keys), suffixes=("", "_pub"))
+        ours_p = pd.to_numeric(both["mw_p"], errors="coerce")
+        their_p = pd.to_numeric(both["mw_p_pub"], errors="coerce")
+        crossing = both[(ours_p < 0.05) != (their_p < 0.05)]
+        if len(crossing):
+            items = [Markup("{} in {} ({} here, {} in the study's)").format(
+                r["label"], r["group_value"], fmt(float(op), "value"), fmt(float(tp), "value"))
+                for (_, r), op, tp in zip(crossing.iterrows(), ours_p[crossing.index],
+                                          their_p[crossing.index])]
+            text += Markup(" The two fall on opposite sides of 0.05 in {} row(s): {}.").format(
+                fmt(len(crossing), "count"), Markup("; ").join(items))
         return stash.block(Markup('<p class="published-check" data-published-table="{}">{}</p>')
                            .format(name, text))
 

@@ -240,3 +240,26 @@ def test_every_reference_of_the_methods_section_is_cited():
     assert len(keys) >= 10
     assert [k for k in keys if k not in cited] == []
     assert sorted(cited - set(keys)) == []
+
+
+@needs_tex
+def test_an_empty_outlier_table_says_what_was_screened_and_compiles(tmp_path):
+    # With no candidate the paper's outlier table was headers over nothing, while the site said
+    # how many groups were screened. Every crop's |H| and |d| set to its group's median: no
+    # crop departs from it, so none is flagged, and the table says so in the PDF.
+    from sitegen.stats import METRICS
+
+    def no_outliers(per_crop):
+        for col in (METRICS["H"], METRICS["d"]):
+            per_crop[col] = per_crop.groupby(["tissue", "region_group", "prep"])[col].transform("median")
+        return per_crop
+
+    store = study_store(tmp_path / "results", edit=no_outliers)
+    assert store.read_table("outliers").empty
+    config = study_config(tmp_path, store)
+    render_paper(config, store, config.path("paper"))
+    table = (config.path("paper") / TABLE_FILES["outliers"]).read_text()
+    assert r"\emph{No crop flagged: " in table
+    pdf = compile_pdf(config.path("paper"))
+    _assert_clean_log(pdf)
+    assert "Nocropflagged:" in _pdf_words(pdf)

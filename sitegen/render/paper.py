@@ -45,6 +45,7 @@ from sitegen.render.format import fmt, kind_of
 from sitegen.render.quantities import (QUANTITY_TABLES, TABLE_KEYS, Quantity, collect_quantities,
                                        has_all_figures)
 from sitegen.render.stamp import STAMP_FILE, write_stamp
+from sitegen.render.views import empty_table_text
 from sitegen.store import Store, atomic_writer
 
 __all__ = ["render_paper", "compile_pdf", "table_cells", "Cell", "PaperError", "numbers_tex",
@@ -375,10 +376,15 @@ def _body_rows(table, columns: Sequence[Column], rows: Sequence[Sequence[Cell]])
         table.add_row([NoEscape(_tex_cell(cell, col.numeric)) for cell, col in zip(row, columns)])
 
 
-def _tabular(columns: Sequence[Column], rows: Sequence[Sequence[Cell]]) -> str:
+def _tabular(columns: Sequence[Column], rows: Sequence[Sequence[Cell]], *,
+             empty: str | None = None) -> str:
     table = Tabular(NoEscape(_column_spec(columns, rows)), width=len(columns), booktabs=True)
     _header_rows(table, columns)
     _body_rows(table, columns, rows)
+    if not rows and empty:
+        n = len(columns)
+        table.append(NoEscape(rf"\multicolumn{{{n}}}{{p{{0.8\linewidth}}}}{{\emph{{"
+                              rf"{escape_latex(empty)}}}}}\\"))
     return table.dumps()
 
 
@@ -502,9 +508,15 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
     (out / STAMP_FILE).unlink(missing_ok=True)
     header = _header_comment(store)
     written = []
+    per_crop = store.read_per_crop()
     for name, (columns, rows) in _table_parts(store).items():
-        body = (_longtable(columns, rows, *LONG_TABLES[name]) if name in LONG_TABLES
-                else _tabular(columns, rows))
+        if not rows:
+            # An empty table says what its emptiness means, as the site's does (an empty outlier
+            # table is a finding: no candidate in the groups screened), not headers over nothing.
+            body = _tabular(columns, rows, empty=empty_table_text(name, per_crop))
+        else:
+            body = (_longtable(columns, rows, *LONG_TABLES[name]) if name in LONG_TABLES
+                    else _tabular(columns, rows))
         text = header + body + "\n"
         written.append(_write_text(out / TABLE_FILES[name], text))
     quantities = collect_quantities(store, config.analysis, config.suite)

@@ -71,7 +71,7 @@ from sitegen.render.mathml import restore_math, stash_math
 from sitegen.render.references import READING_GUIDE, REFERENCES
 from sitegen.render.urls import relative_url
 from sitegen.render.views import (CROP_STAT_COLUMNS, CROP_SUITE_COLUMNS, TABLE_KEYS, RowView, crop_provenance,
-                                  is_text_column, text_cell,
+                                  is_text_column, text_cell, empty_table_text,
                                   column_header, measured_span, measured_value,
                                   number_attrs, number_text, row_key, table_rows, table_view)
 from sitegen.stats import PREP_CHEMICAL, PREP_HPF, build_tables
@@ -344,7 +344,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         for column, value in where.items():
             frame = frame[frame[column].astype(str) == str(value)]
         return render_block("_table.html", table=table_view(frame, name), caption=caption,
-                            empty=_empty_table_text(name, data.per_crop))
+                            empty=empty_table_text(name, data.per_crop))
 
     def has_table(name: str) -> bool:
         return name in data.tables
@@ -587,23 +587,6 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "site_title": ctx.config.site.title,
         "suite_files": tuple(ctx.suite_files),
     }
-
-
-def _empty_table_text(name: str, per_crop) -> str:
-    """What an empty results table means. An empty outlier table is a finding (the screened groups
-    hold no candidate), not an absence of groups, so it says how many groups were screened."""
-    if name != "outliers":
-        return "No rows: no group qualifies."
-    from sitegen import stats
-
-    n = stats.screened_groups(per_crop) if len(per_crop) else 0
-    if n == 0:
-        return (f"No group (tissue, region group, preparation) holds {stats.OUTLIER_MIN_N} or more "
-                "crops, so none was screened.")
-    return (f"No crop flagged: {fmt(n, 'count')} group(s) of {stats.OUTLIER_MIN_N} or more crops "
-            f"were screened, and every crop's |H| and |d| lie within "
-            f"{fmt(stats.OUTLIER_LOW, 'ratio')}-{fmt(stats.OUTLIER_HIGH, 'ratio')} times its group "
-            "median.")
 
 
 def _filters(entries) -> dict[str, list[str]]:

@@ -18,7 +18,7 @@ from markupsafe import Markup
 from sitegen.render.format import MISSING, fmt, kind_of
 from sitegen.schema import PER_CROP_COLUMNS, TABLE_COLUMNS, TABLE_KEYS
 
-__all__ = ["TABLE_KEYS", "SHOWN_COLUMNS", "CROP_STAT_COLUMNS", "CROP_SUITE_COLUMNS", "crop_provenance",
+__all__ = ["empty_table_text", "TABLE_KEYS", "SHOWN_COLUMNS", "CROP_STAT_COLUMNS", "CROP_SUITE_COLUMNS", "crop_provenance",
            "column_header", "is_text_column", "text_cell", "row_key", "number_attrs", "number_text", "RowView",
            "table_rows", "table_view", "FIGURES_PATH", "measured_value", "measured_span", "MISSING"]
 
@@ -245,3 +245,19 @@ def crop_provenance(per_crop: pd.DataFrame, manifest: Mapping[str, Any]) -> dict
     return {"rows": rows, "computed": computed, "synthetic": synthetic,
             "imported": rows - computed}
 
+
+def empty_table_text(name: str, per_crop) -> str:
+    """What an empty results table means. An empty outlier table is a finding (the screened groups
+    hold no candidate), not an absence of groups, so it says how many groups were screened."""
+    if name != "outliers":
+        return "No rows: no group qualifies."
+    from sitegen import stats
+
+    n = stats.screened_groups(per_crop) if len(per_crop) else 0
+    if n == 0:
+        return (f"No group (tissue, region group, preparation) holds {stats.OUTLIER_MIN_N} or more "
+                "crops, so none was screened.")
+    return (f"No crop flagged: {fmt(n, 'count')} group(s) of {stats.OUTLIER_MIN_N} or more crops "
+            f"were screened, and every crop's |H| and |d| lie within "
+            f"{fmt(stats.OUTLIER_LOW, 'ratio')}-{fmt(stats.OUTLIER_HIGH, 'ratio')} times its group "
+            "median.")

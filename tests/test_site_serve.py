@@ -87,3 +87,54 @@ def test_snapshot_sees_changes_and_ignores_temporaries(tmp_path):
 def test_serve_refuses_a_bad_port(tmp_path):
     with pytest.raises(ValueError, match="Invalid port"):
         serve(site_config(tmp_path), 70000)
+
+
+def test_serve_follows_a_catalog_relabel_in_the_tables_too(tmp_path, capsys):
+    """A relabelled crop moved on its page but stayed counted under its old tissue in the tables,
+    a site contradicting itself; the rebuild now syncs the store and recomputes the tables, and
+    its own writes to the store do not trigger a rebuild again."""
+    import csv
+
+    make_study_store(tmp_path / "results", with_geometry=False)
+    catalog = tmp_path / "crops.csv"
+    catalog.write_text(Path(STUDY_CATALOG).read_text(encoding="utf-8"), encoding="utf-8")
+    config = site_config(tmp_path)
+    config = dataclasses.replace(config, paths=dataclasses.replace(
+        config.paths, catalog=catalog, results=tmp_path / "results", site=tmp_path / "site"))
+    stop = threading.Event()
+    ready: list[str] = []
+    thread = threading.Thread(target=lambda: serve(config, 0, stop=stop, poll_s=0.2,
+                                                   on_ready=ready.append), daemon=True)
+    thread.start()
+    try:
+        assert _wait_for(lambda: bool(ready)), "server never came up"
+        rows = list(csv.DictReader(catalog.open(encoding="utf-8")))
+        crop = next(r for r in rows if r["tissue"] == "Liver")["crop"]
+        for r in rows:
+            if r["crop"] == crop:
+                r["tissue"] = "Kidney"
+        time.sleep(0.05)
+        with catalog.open("w", newline="", encoding="utf-8") as f:
+            writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
+
+        def moved() -> bool:
+            per_crop = _get(ready[0] + "tables/per_crop.csv")
+            line = next(x for x in per_crop.splitlines() if x.startswith(crop + ","))
+            return ",Kidney," in line
+
+        assert _wait_for(moved), "the relabel never reached the store's table"
+        from sitegen.store import Store
+
+        store = Store(tmp_path / "results")
+        kidney = store.read_per_crop().query("tissue == 'Kidney'")
+        overall = store.read_table("overall")
+        assert crop in set(kidney["crop"])
+        assert overall.query("tissue == 'Kidney'")["n_crops"].sum() == len(kidney)
+        capsys.readouterr()
+        time.sleep(1.5)  # several polls: no rebuild without a change
+        assert "rebuilding" not in capsys.readouterr().err
+    finally:
+        stop.set()
+        thread.join(timeout=30)

@@ -64,14 +64,22 @@ def snapshot(paths: Iterable[Path], *, ignore: Iterable[Path] = ()) -> dict[str,
 
 
 def default_builder(config, base_url: str) -> Callable[[], None]:
-    """Render the site from the store as it is (no analysis: serving is for reading)."""
+    """Render the site from the store as ``build --render-only`` does (no analysis: serving is
+    for reading): the store follows the catalog's labels first and its tables are recomputed, so
+    that a relabelled crop moves in the tables as on its page."""
+    from sitegen.build import aggregate, sync_with_catalog
     from sitegen.catalog import load_catalog
     from sitegen.render.site import render_site
     from sitegen.store import Store
 
     def build() -> None:
-        render_site(config, Store(config.path("results")), load_catalog(config.path("catalog")),
-                    config.path("site"), base_url=base_url, log=_log)
+        store = Store(config.path("results"))
+        catalog = load_catalog(config.path("catalog"))
+        with store.exclusive("build"):
+            for line in sync_with_catalog(store, catalog):
+                _log(f"store: {line}")
+            aggregate(store)
+            render_site(config, store, catalog, config.path("site"), base_url=base_url, log=_log)
 
     return build
 
@@ -143,12 +151,13 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
             changed = sorted(set(now.items()) ^ set(state.items()))
             _log(f"sitegen serve: {len(changed)} change(s), e.g. {os.path.relpath(changed[0][0])}; "
                  "rebuilding")
-            state = now
             try:
                 build()
                 _log("sitegen serve: rebuilt")
             except Exception as exc:  # noqa: BLE001 - a broken edit must not stop the preview
                 _log(f"sitegen serve: rebuild failed, still serving the previous site: {exc}")
+            # After the build: its own writes to the store (the tables) are not a change.
+            state = snapshot(watched, ignore=[site])
     except KeyboardInterrupt:
         pass
     finally:

@@ -106,7 +106,7 @@ def _strip(per_crop: pd.DataFrame, out_dir: Path) -> Figure:
     return Figure("strip", "Per-crop values by tissue and preparation", alt,
                   "One dot per crop; black bars are medians across crops. Curvature is signed "
                   "here (convex > 0, so convex and concave parts of a patch offset each other), "
-                  "while the tables report |H|.", svg, png)
+                  f"while the tables report |H|. Crops per tissue: {counts}.", svg, png)
 
 
 def _delta_matrix(effects: pd.DataFrame, out_dir: Path) -> Figure:
@@ -169,7 +169,8 @@ def _region_panel(matched: pd.DataFrame, out_dir: Path) -> Figure:
             hi = np.array([sub.loc[g, f"{column}_iqr_hi"] if g in sub.index else np.nan for g in groups])
             ax.errorbar(med, y + shift, xerr=[med - lo, hi - med], fmt="o", ms=4, capsize=2,
                         color=PREP_COLOURS[prep], label=prep)
-        ax.set_yticks(y, [f"{t}: {g}" for t, g in groups] if k % ncol == 0 else [""] * len(groups))
+        ax.set_yticks(y, [f"{t}: {g} ({_n_pair(matched, t, g)})" for t, g in groups]
+                      if k % ncol == 0 else [""] * len(groups))
         ax.set_xlabel(METRIC_LABELS.get(column, column))
         ax.invert_yaxis()
     for k in range(len(SUMMARY_COLUMNS), nrow * ncol):
@@ -181,8 +182,16 @@ def _region_panel(matched: pd.DataFrame, out_dir: Path) -> Figure:
            f"for {len(groups)} matched region groups: the median across crops (dot) and the "
            "interquartile range (whiskers), red Chemical and blue Rapid HPF.")
     return Figure("region_matched", "Region-matched comparison of the membrane measures", alt,
-                  "Medians across crops with [Q1, Q3]; only region groups holding both preparations.",
-                  svg, png)
+                  "Medians across crops with [Q1, Q3]; only region groups holding both "
+                  "preparations, their crop counts (Chemical/HPF) beside their names. With one or "
+                  "two crops, [Q1, Q3] is the data itself.", svg, png)
+
+
+def _n_pair(matched: pd.DataFrame, tissue: str, group: str) -> str:
+    """'n_chem/n_hpf' of a region group in the region-matched table."""
+    sub = matched[(matched["tissue"] == tissue) & (matched["region_group"] == group)]
+    n = {prep: int(sub.loc[sub["prep"] == prep, "n_crops"].sum()) for prep in (PREP_CHEMICAL, PREP_HPF)}
+    return f"{n[PREP_CHEMICAL]}/{n[PREP_HPF]}"
 
 
 #: The suite metrics drawn in the ``suite_region`` panel (stats column, axis label).

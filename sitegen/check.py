@@ -85,8 +85,40 @@ def check(config: Config) -> list[str]:
     quantities, macros, numbers_problems = _paper_numbers(config, store)
     problems += numbers_problems
     problems += _site_problems(config, store, quantities, macros)
+    problems += _site_copies(config, store)
     problems += _provenance(config, store)
     return problems
+
+
+def _site_copies(config: Config, store: Store) -> list[str]:
+    """The site's downloads and meshes are the store's files themselves: any other bytes (an
+    edited CSV, a corrupted mesh) are a site that disagrees with its store, whatever the pages
+    say."""
+    import filecmp
+
+    site = config.path("site")
+    if not (site / "tables").is_dir():
+        return []
+    pairs = [(site / "tables" / "per_crop.csv", store.per_crop_path)]
+    pairs += [(site / "tables" / f"{name}.csv", store.table_path(name))
+              for name in store.list_tables()]
+    pairs += [(site / "tables" / "suite" / f"{name}.csv", store.root / "suite" / f"{name}.csv")
+              for name in store.list_suite()]
+    for crop in store.list_crops():
+        for mesh in sorted(store.crop_file(crop, "x").parent.glob("*.glb")):
+            pairs.append((site / "gallery" / crop / mesh.name, mesh))
+    lines = []
+    for copy, original in pairs:
+        where = copy.relative_to(site).as_posix()
+        if not original.is_file():
+            continue
+        if not copy.is_file():
+            lines.append(f"site {where}: missing (the store has {original.relative_to(store.root).as_posix()})")
+        elif not filecmp.cmp(copy, original, shallow=False):
+            lines.append(f"site {where}: differs from the store's "
+                         f"{original.relative_to(store.root).as_posix()}; the site's copy must be "
+                         "the store's file itself")
+    return _capped(lines, "site files that differ from the store")
 
 
 # ---------------------------------------------------------------------------------------------

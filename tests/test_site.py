@@ -621,3 +621,33 @@ def test_study_results_say_how_they_compare_with_the_published_tables(study):
 def test_demo_results_have_no_published_comparison(demo):
     page = _parse(demo.site / "results.html")
     assert not [el for el in page.iter() if el.get("class") == "published-check"]
+
+
+def test_check_names_site_downloads_and_meshes_that_are_not_the_stores(demo, tmp_path):
+    """The site's CSV downloads and GLB meshes are the store's files themselves. An edited
+    download or a corrupted mesh passed `sitegen check` (only the pages' numbers were read)."""
+    import dataclasses
+    import shutil
+
+    from sitegen.check import _site_copies
+
+    copy = tmp_path / "site"
+    shutil.copytree(demo.site, copy)
+    config = site_config(demo.root)
+    config = dataclasses.replace(config, paths=dataclasses.replace(
+        config.paths, results=demo.store.root, site=copy))
+    assert _site_copies(config, demo.store) == []
+    overall = copy / "tables" / "overall.csv"
+    overall.write_text(overall.read_text().replace("Liver", "Livre", 1))
+    mesh = sorted((copy / "gallery").glob("*/curvature.glb"))[0]
+    mesh.write_bytes(mesh.read_bytes()[:-16])
+    (copy / "tables" / "suite" / "native_sa_v.csv").unlink()
+    problems = _site_copies(config, demo.store)
+    crop = mesh.parent.name
+    assert problems == [
+        "site tables/overall.csv: differs from the store's tables/overall.csv; the site's copy "
+        "must be the store's file itself",
+        "site tables/suite/native_sa_v.csv: missing (the store has suite/native_sa_v.csv)",
+        f"site gallery/{crop}/curvature.glb: differs from the store's crops/{crop}/curvature.glb; "
+        "the site's copy must be the store's file itself",
+    ]

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pandas as pd
+import pytest
 
 from sitegen import build as build_mod
 from sitegen.check import check
@@ -176,29 +177,23 @@ def test_the_wider_suite_follows_each_crop_through_the_store(tmp_path, capsys):
     assert check(load_config(cfg)) == []
 
 
-def test_labels_the_paper_cannot_tell_apart_stop_the_build_before_any_analysis(tmp_path, capsys):
+@pytest.mark.parametrize("tissues,region,message", [
     # 'Cortex' and 'cortex' would give one macro \CortexChemicalN: found at render time, after
     # the whole analysis, it once failed the paper for every crop.
-    rows = [f"crop1,ph-1,Cortex,Chemical,,a,{BALL.format(r=96)}\n",
-            f"crop2,ph-1,cortex,Rapid HPF,,a,{BALL.format(r=96)}\n"]
-    cfg = _project(tmp_path, rows)
-    assert _build(cfg) == 2
-    err = capsys.readouterr().err
-    assert ("row 3 (crop2): field 'tissue': 'cortex' and 'Cortex' (row 2) read alike in the "
-            "paper's macros (Cortex)") in err
-    assert not (tmp_path / "results" / "membrane_topology_per_crop.csv").exists()
-
-
-def test_a_region_group_name_in_two_tissues_stops_the_build_before_any_analysis(tmp_path, capsys):
+    (("Cortex", "cortex"), "", "row 3 (crop2): field 'tissue': 'cortex' and 'Cortex' (row 2) "
+                               "read alike in the paper's macros (Cortex)"),
     # The suite's statistics key region groups by name (the study's schema): 'Interstitial' in
     # Heart and in Kidney would have been pooled into one group silently.
-    rows = [f"crop1,ph-1,Heart,Chemical,Interstitial,a,{BALL.format(r=96)}\n",
-            f"crop2,ph-1,Kidney,Rapid HPF,Interstitial,a,{BALL.format(r=96)}\n"]
+    (("Heart", "Kidney"), "Interstitial", "row 3 (crop2): field 'region_group': 'Interstitial' "
+                                          "is a region group of 'Heart' (row 2) and of 'Kidney'"),
+])
+def test_catalog_labels_that_cannot_be_told_apart_stop_the_build_before_any_analysis(
+        tmp_path, capsys, tissues, region, message):
+    rows = [f"crop1,ph-1,{tissues[0]},Chemical,{region},a,{BALL.format(r=96)}\n",
+            f"crop2,ph-1,{tissues[1]},Rapid HPF,{region},a,{BALL.format(r=96)}\n"]
     cfg = _project(tmp_path, rows)
     assert _build(cfg) == 2
-    err = capsys.readouterr().err
-    assert ("row 3 (crop2): field 'region_group': 'Interstitial' is a region group of 'Heart' "
-            "(row 2) and of 'Kidney'") in err
+    assert message in capsys.readouterr().err
     assert not (tmp_path / "results" / "membrane_topology_per_crop.csv").exists()
 
 

@@ -199,11 +199,11 @@ SUITE_PANEL = (
     ("ecs_fraction", "ECS volume fraction"),
     ("narrow_percentiles_nm_p50", "median half-width w of the narrow ECS (nm)"),
     ("percentiles_nm_p50", "median Voronoi gap (nm)"),
-    ("contact_fractions_p40", "faces with gap < 40 nm"),
+    ("contact_fractions_p40", "share of faces with gap < 40 nm"),
     ("sa_v_ecs_per_nm", "ECS-facing S/V (1/nm)"),
-    ("cell_density_per_um3", "cells per um^3"),
+    ("cell_density_per_um3", "cells per µm³"),
     ("roughness_rms_nm_p60", "roughness at 60 nm (nm)"),
-    ("protrusion_density_per_um2", "protrusions per um^2"),
+    ("protrusion_density_per_um2", "protrusions per µm²"),
     ("fraction_convex", "convex share of the membrane"),
 )
 

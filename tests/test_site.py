@@ -651,3 +651,19 @@ def test_check_names_site_downloads_and_meshes_that_are_not_the_stores(demo, tmp
         f"site gallery/{crop}/curvature.glb: differs from the store's crops/{crop}/curvature.glb; "
         "the site's copy must be the store's file itself",
     ]
+
+
+def test_results_say_where_g_rests_on_fewer_crops_than_n(demo):
+    # The overall table's n counts every crop; its g median is over the crops with a gap.
+    import numpy as np
+
+    per_crop = demo.store.read_per_crop()
+    text = " ".join(_text(_parse(demo.site / "results.html")).split())
+    expected = []
+    for (tissue, prep), sub in per_crop.groupby(["tissue", "prep"], sort=True):
+        k = int(np.isfinite(sub["gap_p50_nm"].astype(float)).sum())
+        if k < len(sub):
+            expected.append(f"{tissue} / {prep}, {k} of {len(sub)} crops")
+    assert expected, "the demo holds crops without a gap (crop9041, crop9042)"
+    for item in expected:
+        assert item in text

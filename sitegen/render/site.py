@@ -473,6 +473,21 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         return stash.block(Markup('<p class="published-check" data-published-table="{}">{}</p>').format(
             name, Markup(" ").join(parts)))
 
+    def gapless_groups() -> list[dict[str, str]]:
+        # (tissue, prep) groups where some crops have no median gap (a lone cell, or every
+        # vertex boundary-uncertain): their g is over fewer crops than the table's n says.
+        frame = data.per_crop
+        if "gap_p50_nm" not in frame.columns:
+            return []
+        gap = pd.to_numeric(frame["gap_p50_nm"], errors="coerce")
+        out = []
+        for (tissue, prep), sub in frame.assign(_g=gap).groupby(["tissue", "prep"], sort=True):
+            with_gap = int(np.isfinite(sub["_g"].to_numpy(dtype=float)).sum())
+            if with_gap < len(sub):
+                out.append({"tissue": str(tissue), "prep": str(prep),
+                            "with_gap": fmt(with_gap, "count"), "n": fmt(len(sub), "count")})
+        return out
+
     def native_voxel_mismatches() -> list[dict[str, str]]:
         # Tissues whose two preparations were imaged at different native voxels: there a native
         # width or gap percentile can be the voxel floor itself, and the text must say so.
@@ -580,7 +595,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "roughness_param": roughness_param,
         "suite_stat_param": suite_stat_param, "suite_published_check": suite_published_check,
         "published_check": published_check, "tables_from_store": data.tables_from_store,
-        "native_voxel_mismatches": native_voxel_mismatches,
+        "native_voxel_mismatches": native_voxel_mismatches, "gapless_groups": gapless_groups,
         "ungrouped": tuple(sorted(data.per_crop.loc[data.per_crop["region_group"] == "", "crop"])),
         "outlier_crops": tuple(ctx.outlier_crops), "n_figures": len(ctx.figures),
         "glb_budget": fmt(glb.FACE_BUDGET, "count"),

@@ -68,6 +68,34 @@ STATS_METRICS: tuple[tuple[str, str, str], ...] = (
     ("topology", "indentation_density_per_um2", "ind/um2"),
 )
 
+#: What the pages and the paper print for each measure (by its column): the study's labels
+#: ("width p25 nm", "prot/um2") stay in the tables as their keys, but do not say that the width
+#: is the narrow ECS's half-width or that "gap" is the Voronoi gap of Metric 5.
+DISPLAY_LABELS: dict[str, str] = {
+    "ecs_fraction": "ECS volume fraction",
+    "cell_fraction": "cell volume fraction",
+    "narrow_percentiles_nm_p25": "narrow ECS half-width, p25 (nm)",
+    "narrow_percentiles_nm_p50": "narrow ECS half-width, p50 (nm)",
+    "narrow_percentiles_nm_p75": "narrow ECS half-width, p75 (nm)",
+    "narrow_fraction": "share of ECS narrower than 200 nm",
+    "percentiles_nm_p25": "Voronoi gap (Metric 5), p25 (nm)",
+    "percentiles_nm_p50": "Voronoi gap (Metric 5), p50 (nm)",
+    "percentiles_nm_p75": "Voronoi gap (Metric 5), p75 (nm)",
+    "contact_fractions_p40": "share of Voronoi faces under 40 nm",
+    "contact_fractions_p80": "share of Voronoi faces under 80 nm",
+    "sa_v_ecs_per_nm": "ECS-facing surface / cell volume (1/nm)",
+    "cell_density_per_um3": "cells per µm³",
+    "fraction_convex": "convex share of the membrane",
+    "fraction_concave": "concave share of the membrane",
+    "fraction_flat": "flat share of the membrane",
+    "curvature_std_per_nm": "SD of |H| (1/nm)",
+    "roughness_rms_nm_p30": "roughness at 30 nm (nm)",
+    "roughness_rms_nm_p60": "roughness at 60 nm (nm)",
+    "roughness_rms_nm_p120": "roughness at 120 nm (nm)",
+    "protrusion_density_per_um2": "protrusions per µm²",
+    "indentation_density_per_um2": "indentations per µm²",
+}
+
 #: Fewest crops of each prep for a group to get a row (a median of one crop has no interval).
 MIN_N = 2
 #: |Cliff's delta| below this reads 'approx' (Romano et al. 2006's "negligible").

@@ -667,3 +667,16 @@ def test_results_say_where_g_rests_on_fewer_crops_than_n(demo):
     assert expected, "the demo holds crops without a gap (crop9041, crop9042)"
     for item in expected:
         assert item in text
+
+
+def test_suite_tables_print_what_each_measure_is(study):
+    # The study's labels ("width p25 nm", "prot/um2") key the rows; the page prints what the
+    # measure is (the width is the narrow ECS's half-width, the gap Metric 5's).
+    from sitegen.suite_stats import DISPLAY_LABELS, STATS_METRICS
+
+    assert set(DISPLAY_LABELS) == {column for _, column, _ in STATS_METRICS}
+    text = " ".join(_text(_parse(study.site / "results.html")).split())
+    for label in ("narrow ECS half-width, p25 (nm)", "Voronoi gap (Metric 5), p50 (nm)",
+                  "protrusions per µm²"):
+        assert label in text
+    assert "width p25 nm" not in text

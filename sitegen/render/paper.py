@@ -124,8 +124,8 @@ class Column:
     ``mixed``: a column whose rows hold quantities of different units and magnitudes (0.00263
     /nm above 172 nm) is set flush right instead, since one decimal format would be as wide as
     the widest integer part plus the longest fraction. ``wrap`` columns hold free text that wraps
-    in a fixed width instead of widening the table; ``group`` is a header spanning a run of
-    columns.
+    in a fixed width (``width``) instead of widening the table; ``group`` is a header spanning a
+    run of columns.
     """
 
     header: str
@@ -134,6 +134,7 @@ class Column:
     group: str = ""
     wrap: bool = False
     mixed: bool = False
+    width: str = "3.2cm"
 
 
 _METRIC_HEADERS = (
@@ -230,7 +231,11 @@ def _effect_size_columns() -> list[Column]:
 
 def _suite_columns() -> list[Column]:
     t = "suite_stats_native"
-    cols = [Column("measure", False, lambda r: _label(r, "label")),
+    from sitegen.suite_stats import DISPLAY_LABELS
+
+    cols = [Column("measure", False, lambda r: Cell(escape_latex(
+                DISPLAY_LABELS.get(str(r["column"]), str(r["label"])))), wrap=True,
+                   width="2.3cm"),
             Column("region group", False, lambda r: _label(r, "group_value")),
             Column("$n$ Chem/HPF", False, _n_pair(""))]
     for prep, group in (("chem", "Chemical"), ("hpf", "Rapid HPF")):
@@ -348,7 +353,7 @@ def _column_spec(columns: Sequence[Column], rows: Sequence[Sequence[Cell]]) -> s
             specs.append(f"S[table-format={_table_format([r[j].text for r in rows])},"
                          "group-digits=false]")
         elif col.wrap:
-            specs.append(r">{\raggedright\arraybackslash}p{3.2cm}")
+            specs.append(rf">{{\raggedright\arraybackslash}}p{{{col.width}}}")
         else:
             specs.append("l")
     return " ".join(specs)

@@ -193,7 +193,13 @@ def table_view(frame: pd.DataFrame, table: str) -> dict[str, Any]:
         key = row_key(table, record)
         cells = []
         for c in columns:
-            if is_text_column(table, c):
+            if c == "label" and table.startswith("suite_stats") and "column" in record:
+                # The study's label is the row's key; the page prints what the measure is.
+                from sitegen.suite_stats import DISPLAY_LABELS
+
+                text = DISPLAY_LABELS.get(str(record["column"]), record[c])
+                cells.append({"text": text_cell(text), "attrs": None, "column": c})
+            elif is_text_column(table, c):
                 cells.append({"text": text_cell(record[c]), "attrs": None, "column": c})
             else:
                 cells.append({"text": number_text(record[c], c),

@@ -282,6 +282,12 @@ def test_filters_hide_and_show_cards(server, page, tmp_path_factory):
             assert 0 < len(shown) < len(catalog)
         page.select_option(select, "")
         assert len(page.evaluate(visible)) == len(catalog)
+    # Crops without a region group have their own choice.
+    ungrouped = sorted(e.crop for e in catalog if not e.region_group)
+    if ungrouped:
+        page.select_option("#filter-region", "(none)")
+        assert sorted(page.evaluate(visible)) == ungrouped
+        page.select_option("#filter-region", "")
     # Filters combine.
     page.select_option("#filter-tissue", "Liver")
     page.select_option("#filter-prep", "Chemical")

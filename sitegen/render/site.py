@@ -604,11 +604,13 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
     }
 
 
-def _filters(entries) -> dict[str, list[str]]:
+def _filters(entries) -> dict[str, Any]:
     return {
         "tissue": sorted({e.tissue for e in entries}),
         "prep": sorted({e.prep for e in entries}),
         "region_group": sorted({e.region_group for e in entries if e.region_group}),
+        # Crops without a region group can be picked out too (the gallery's "(none)").
+        "ungrouped": any(not e.region_group for e in entries),
     }
 
 

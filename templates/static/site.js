@@ -13,6 +13,8 @@
     var shown = 0;
     all.forEach(function (card) {
       var ok = Object.keys(wanted).every(function (k) {
+        // "(none)" picks the crops without a value (no region group); a real value never is.
+        if (wanted[k] === "(none)") { return !card.dataset[k]; }
         return !wanted[k] || card.dataset[k] === wanted[k];
       });
       card.hidden = !ok;

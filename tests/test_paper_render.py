@@ -263,3 +263,31 @@ def test_an_empty_outlier_table_says_what_was_screened_and_compiles(tmp_path):
     pdf = compile_pdf(config.path("paper"))
     _assert_clean_log(pdf)
     assert "Nocropflagged:" in _pdf_words(pdf)
+
+
+@needs_tex
+def test_a_manuscript_with_its_own_bibliography_can_drop_the_sections(tmp_path):
+    """\\SitegenNoBibliography before the \\input leaves out the section's thebibliography; the
+    manuscript's own provides the keys, and the document compiles cleanly with one list."""
+    from sitegen.render.paper import PAPER_DIR
+
+    store = study_store(tmp_path / "results")
+    config = study_config(tmp_path, store)
+    render_paper(config, store, config.path("paper"))
+    manuscript = tmp_path / "manuscript"
+    manuscript.mkdir()
+    methods = (PAPER_DIR / "methods_membrane_topology.tex").read_text(encoding="utf-8")
+    (manuscript / "methods_membrane_topology.tex").write_text(methods, encoding="utf-8")
+    keys = re.findall(r"\\bibitem\{([^}]+)\}", methods)
+    assert "newcombe2006" in keys
+    own = "\n".join(rf"\bibitem{{{k}}} Entry {k} of the manuscript's own list." for k in keys)
+    wrapper = (PAPER_DIR / "wrapper.tex").read_text(encoding="utf-8").replace(
+        r"\input{methods_membrane_topology}",
+        "\\newcommand{\\SitegenNoBibliography}{}\n\\input{methods_membrane_topology}\n"
+        f"\\begin{{thebibliography}}{{99}}\n{own}\n\\end{{thebibliography}}")
+    (manuscript / "wrapper.tex").write_text(wrapper, encoding="utf-8")
+    pdf = compile_pdf(config.path("paper"), paper_dir=manuscript)
+    _assert_clean_log(pdf)
+    words = _pdf_words(pdf)
+    assert "Entrynewcombe2006ofthemanuscript" in words
+    assert "Newcombe,Confidenceintervals" not in words  # the section's own list is gone

@@ -31,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -236,6 +237,23 @@ def _cell_arrays(crop: Crop, config: Config) -> dict[str, np.ndarray]:
     return out
 
 
+def _die_with_parent(parent: int) -> None:
+    """Worker initializer: on Linux, the kernel ends this worker when the build that started it
+    dies (a kill -9 of the build left its workers computing, orphaned, for minutes)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        try:
+            PR_SET_PDEATHSIG = 1
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL))
+        except (OSError, AttributeError):  # no prctl here: the worker ends with its queue
+            pass
+        # The parent may have died before the call: then this worker is already an orphan.
+        if os.getppid() != parent:
+            os._exit(1)
+
+
 def _analyze_job(args: tuple[Config, Catalog, CatalogEntry]) -> AnalysedCrop | CropOutcome:
     config, catalog, entry = args
     start = time.perf_counter()
@@ -352,7 +370,8 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         # queued fails with it. Those crops are run again, each in a process of its own, so
         # that only the one that kills its process fails.
         lost = []
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with ProcessPoolExecutor(max_workers=workers, initializer=_die_with_parent,
+                                 initargs=(os.getpid(),)) as pool:
             futures = {pool.submit(_analyze_job, job): job for job in jobs}
             for future in as_completed(futures):
                 try:
@@ -368,7 +387,8 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
             _log(f"analysis: a worker process died; {len(lost)} crop(s) it took down with it run "
                  "again, one process each")
         for job in lost:
-            with ProcessPoolExecutor(max_workers=1) as alone:
+            with ProcessPoolExecutor(max_workers=1, initializer=_die_with_parent,
+                                     initargs=(os.getpid(),)) as alone:
                 try:
                     result = alone.submit(_analyze_job, job).result()
                 except BrokenProcessPool as exc:  # this crop kills its process

@@ -298,3 +298,65 @@ def test_a_second_build_on_a_busy_store_is_refused_and_leftovers_are_cleared(tmp
     assert "store: removed 1 temporary file(s) an interrupted run left" in capsys.readouterr().err
     assert not (store.root / ".tables.x.tmp").exists() and not (tmp_path / ".site.tmp-dead").exists()
     assert check(load_config(cfg)) == []
+
+
+def test_workers_end_with_a_build_that_is_killed(tmp_path):
+    """A kill -9 of the build left its worker processes computing, orphaned. On Linux they now
+    die with it (PR_SET_PDEATHSIG), within moments."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    if not sys.platform.startswith("linux"):
+        pytest.skip("the parent-death signal is Linux's")
+    slow = "phantom:sphere?radius_nm={r}&margin_nm=64&voxel_nm=8"
+    rows = [f"crop{i},ph-1,Liver,Chemical,,a,{slow.format(r=560 + 16 * i)}\n" for i in range(1, 5)]
+    cfg = _project(tmp_path, rows)
+    build = subprocess.Popen([sys.executable, "-m", "sitegen", "build", "--config", str(cfg),
+                              "--workers", "2"], stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
+
+    def children(pid: int) -> list[int]:
+        out = []
+        for entry in os.listdir("/proc"):
+            if entry.isdigit():
+                try:
+                    with open(f"/proc/{entry}/stat") as f:
+                        fields = f.read().rsplit(")", 1)[1].split()
+                except OSError:
+                    continue
+                if int(fields[1]) == pid and fields[0] != "Z":
+                    out.append(int(entry))
+        return out
+
+    try:
+        deadline = time.monotonic() + 60
+        while len(children(build.pid)) < 2 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        workers = children(build.pid)
+        assert len(workers) >= 2, "the pool never started"
+        time.sleep(1.0)  # the workers are inside a crop now
+        os.kill(build.pid, signal.SIGKILL)
+        build.wait(timeout=10)
+
+        def alive(pid: int) -> bool:
+            try:
+                with open(f"/proc/{pid}/stat") as f:
+                    return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+            except OSError:
+                return False
+
+        deadline = time.monotonic() + 10
+        while any(alive(p) for p in workers) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not any(alive(p) for p in workers), "workers outlived the killed build"
+    finally:
+        if build.poll() is None:
+            build.kill()
+        for pid in locals().get("workers", []):  # never leave an orphan behind, pass or fail
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except OSError:
+                pass

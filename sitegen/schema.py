@@ -463,6 +463,9 @@ _STATS_DOCS: Mapping[str, Column] = {
     "direction": _c("'approx' when |delta| < 0.147, else 'Chem>HPF' or 'HPF>Chem'.", "text", "str"),
     "ci_method": _c("How the intervals were obtained ('exact bootstrap').", "text", "str"),
     "p_method": _c("How the p-value was obtained ('exact').", "text", "str"),
+    "mw_q": _c("Benjamini-Hochberg q-value of mw_p over every row of this table (one scope: "
+               "all measures, tissues and region groups): the false-discovery-rate level at "
+               "which the row would count as a difference.", "1"),
 }
 
 _CONSILIENCE_DOCS: Mapping[str, Column] = {

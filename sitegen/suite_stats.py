@@ -104,7 +104,7 @@ NEGLIGIBLE_DELTA = 0.147
 STATS_COLUMNS = ("metric", "column", "label", "group_type", "group_value", "n_chem", "n_hpf",
                  "chem_median", "chem_ci_lo", "chem_ci_hi", "hpf_median", "hpf_ci_lo",
                  "hpf_ci_hi", "diff_median", "diff_ci_lo", "diff_ci_hi", "mw_u", "mw_p",
-                 "cliff_delta", "direction", "ci_method", "p_method")
+                 "cliff_delta", "direction", "ci_method", "p_method", "mw_q")
 
 CONSILIENCE_COLUMNS = ("tissue", "region_group", "n_chem", "n_hpf", "m5_chem_nm", "m5_hpf_nm",
                        "m8_chem_nm", "m8_hpf_nm", "m5_over_m8_chem", "m5_over_m8_hpf",
@@ -308,7 +308,18 @@ def suite_stats(tables: Mapping[str, pd.DataFrame], *, scope: str = "native") ->
                 # the 200 nm scale): the group has no row for this column.
                 continue
             rows.append(_row(metric, column, label, group_type, value, chem, hpf))
-    return pd.DataFrame(rows, columns=list(STATS_COLUMNS))
+    out = pd.DataFrame(rows, columns=list(STATS_COLUMNS))
+    # Some four hundred tests per scope: the q-value says which differences survive a
+    # false-discovery rate, over the whole table (scipy's Benjamini-Hochberg).
+    p = pd.to_numeric(out["mw_p"], errors="coerce").to_numpy(dtype=float)
+    q = np.full(len(p), np.nan)
+    finite = np.isfinite(p)
+    if finite.any():
+        from scipy.stats import false_discovery_control
+
+        q[finite] = false_discovery_control(p[finite], method="bh")
+    out["mw_q"] = q
+    return out
 
 
 def consilience(voronoi: pd.DataFrame | None, per_crop: pd.DataFrame) -> pd.DataFrame:

@@ -680,3 +680,15 @@ def test_suite_tables_print_what_each_measure_is(study):
                   "protrusions per µm²"):
         assert label in text
     assert "width p25 nm" not in text
+
+
+def test_results_say_how_many_suite_rows_survive_a_false_discovery_rate(study):
+    # Counted from the store's table, independently of the page's helper.
+    import pandas as pd
+
+    table = pd.read_csv(study.site / "tables" / "suite_stats_native.csv")
+    p05, q05 = int((table["mw_p"] < 0.05).sum()), int((table["mw_q"] < 0.05).sum())
+    assert p05 > q05  # the study's 19 rows below 0.05 do not survive BH over 198 tests
+    text = " ".join(_text(_parse(study.site / "results.html")).split())
+    assert (f"Of these {len(table)} rows, {p05} have p < 0.05 and {q05} keep q < 0.05, the "
+            "Benjamini-Hochberg q-value over the whole table") in text

@@ -212,3 +212,20 @@ def test_consilience_judges_negligible_pairs_as_agreeing_and_single_crops_not_at
     # Q: one Chemical crop above every HPF one: delta +1 for both by construction, not judged.
     assert out.loc["Q", "m5_delta"] == 1.0 and out.loc["Q", "m8_delta"] == 1.0
     assert pd.isna(out.loc["Q", "agree"])
+
+
+def test_q_values_are_benjamini_hochberg_over_the_whole_table(published_inputs):
+    """The suite tests some two hundred rows per scope without correction; q is BH's adjustment
+    over all of them. Checked against the procedure written out: q_(i) = min over j >= i of
+    p_(j) m / j, capped at 1."""
+    out = S.suite_stats(published_inputs, scope="native")
+    p = out["mw_p"].to_numpy(float)
+    m = len(p)
+    order = np.argsort(p)
+    ranked = p[order] * m / np.arange(1, m + 1)
+    expected = np.empty(m)
+    expected[order] = np.minimum(np.minimum.accumulate(ranked[::-1])[::-1], 1.0)
+    np.testing.assert_allclose(out["mw_q"].to_numpy(float), expected, rtol=1e-12, atol=0)
+    assert (out["mw_q"] >= out["mw_p"]).all()
+    print(f"\n{m} rows: {int((out['mw_p'] < 0.05).sum())} with p < 0.05, "
+          f"{int((out['mw_q'] < 0.05).sum())} with q < 0.05")

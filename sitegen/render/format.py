@@ -117,6 +117,7 @@ COLUMN_KINDS: dict[str, str] = {
     "diff_ci_": "value",
     "mw_u": "parameter",
     "mw_p": "pvalue",
+    "mw_q": "pvalue",
     "cliff_delta": "delta",
     "m5_": "gap",
     "m8_": "gap",

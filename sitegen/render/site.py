@@ -473,6 +473,17 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         return stash.block(Markup('<p class="published-check" data-published-table="{}">{}</p>').format(
             name, Markup(" ").join(parts)))
 
+    def multiple_testing(name: str) -> dict[str, str] | None:
+        # How many rows of a suite statistics table pass p < 0.05, and how many survive a 5 %
+        # false-discovery rate (its q column): the reader of some four hundred tests needs both.
+        frame = data.tables.get(name)
+        if frame is None or frame.empty or "mw_q" not in frame.columns:
+            return None
+        p = pd.to_numeric(frame["mw_p"], errors="coerce")
+        q = pd.to_numeric(frame["mw_q"], errors="coerce")
+        return {"rows": fmt(len(frame), "count"), "p05": fmt(int((p < 0.05).sum()), "count"),
+                "q05": fmt(int((q < 0.05).sum()), "count")}
+
     def gapless_groups() -> list[dict[str, str]]:
         # (tissue, prep) groups where some crops have no median gap (a lone cell, or every
         # vertex boundary-uncertain): their g is over fewer crops than the table's n says.
@@ -596,6 +607,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "suite_stat_param": suite_stat_param, "suite_published_check": suite_published_check,
         "published_check": published_check, "tables_from_store": data.tables_from_store,
         "native_voxel_mismatches": native_voxel_mismatches, "gapless_groups": gapless_groups,
+        "multiple_testing": multiple_testing,
         "ungrouped": tuple(sorted(data.per_crop.loc[data.per_crop["region_group"] == "", "crop"])),
         "outlier_crops": tuple(ctx.outlier_crops), "n_figures": len(ctx.figures),
         "glb_budget": fmt(glb.FACE_BUDGET, "count"),

@@ -46,7 +46,7 @@ SHOWN_COLUMNS: dict[str, tuple[str, ...]] = {
 }
 SHOWN_COLUMNS["suite_stats_native"] = SHOWN_COLUMNS["suite_stats_matched"] = (
     "label", "group_value", "n_chem", "n_hpf", "chem_median", "chem_ci_lo", "chem_ci_hi",
-    "hpf_median", "hpf_ci_lo", "hpf_ci_hi", "cliff_delta", "mw_p", "direction")
+    "hpf_median", "hpf_ci_lo", "hpf_ci_hi", "cliff_delta", "mw_p", "mw_q", "direction")
 SHOWN_COLUMNS["consilience"] = (
     "tissue", "region_group", "n_chem", "n_hpf", "m5_chem_nm", "m5_hpf_nm", "m8_chem_nm",
     "m8_hpf_nm", "m5_delta", "m8_delta", "agree")
@@ -97,7 +97,7 @@ _PLAIN = {
     "label": "measure", "group_value": "group", "chem_median": "Chem median",
     "chem_ci_lo": "Chem 95% lo", "chem_ci_hi": "Chem 95% hi", "hpf_median": "HPF median",
     "hpf_ci_lo": "HPF 95% lo", "hpf_ci_hi": "HPF 95% hi", "cliff_delta": "delta",
-    "mw_p": "p", "m5_chem_nm": "Metric 5 Chem", "m5_hpf_nm": "Metric 5 HPF",
+    "mw_p": "p", "mw_q": "q (BH)", "m5_chem_nm": "Metric 5 Chem", "m5_hpf_nm": "Metric 5 HPF",
     "m8_chem_nm": "Metric 8 Chem", "m8_hpf_nm": "Metric 8 HPF", "m5_delta": "delta 5",
     "m8_delta": "delta 8",
     # The outlier table: ratios and medians of the per-crop |H| and |d| (never the signed H).

@@ -12,6 +12,12 @@ Inputs (copied into the project with their provenance, reference/ecs-analysis/PR
   imported geometry, so that the offline study site's Neuroglancer links centre on each crop,
   select its cells and highlight the one analysed.
 
+Last, it measures the pipeline's own figures into the store (``sitegen measure``: the noise floor,
+the thin-feature bias and the effective protrusion scale, on phantoms at the study's parameters),
+so that the study's Methods page can quote them. They are kept with the analysis code's version:
+after a change to sitegen/analysis/ or sitegen/io.py, run
+``.venv/bin/sitegen measure --config content/study.toml`` (a test says when it is due).
+
 Each crop's source is its ground-truth group in the public CellMap bucket. Run from the repository
 root: ``python scripts/make_study_catalog.py``.
 """
@@ -74,6 +80,11 @@ def main() -> None:
         if name.split("_", 1)[0] in SUITE_SCOPES and (REF / "results" / f"{name}.csv").is_file():
             shutil.copyfile(REF / "results" / f"{name}.csv", suite / f"{name}.csv")
             print(f"copied {name}.csv into {suite}")
+
+    from sitegen.build import measure
+    from sitegen.config import load_config
+
+    measure(load_config(ROOT / "content" / "study.toml"))
 
 
 if __name__ == "__main__":

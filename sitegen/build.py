@@ -434,21 +434,47 @@ def _run_on_dask(address: str, jobs: list, handle, connect_timeout_s: float) -> 
             handle(result)
 
 
-def _measurements(config: Config, store) -> None:
-    """Keep the pipeline's own measured figures in the manifest, for the Methods page."""
+def _measurements(config: Config, store) -> bool:
+    """Keep the pipeline's own measured figures in the manifest, for the Methods page.
+
+    They are measured on phantoms (:mod:`sitegen.analysis.calibration`), not on the catalog's
+    crops, and are kept with the parameters and the analysis code that produced them; they are
+    measured again only when either changed. Returns whether they were (re)measured.
+    """
     from .analysis.calibration import measurement_figures
 
     params = _params_dict(config)
     version = code_version()
     current = store.read_manifest().get("store", {}).get("measurements", {})
     if current.get("params") == params and current.get("code_version") == version:
-        return
+        return False
     _log("measuring the pipeline's noise floor, thin-feature bias and smoothing scale ...")
     figures = measurement_figures(config.analysis)
     store.update_manifest(key="measurements", entry={
         "params": params, "code_version": version,
         "figures": {k: _jsonable(v) for k, v in figures.items()},
     })
+    return True
+
+
+def measure(config: Config) -> int:
+    """Measure the pipeline's own figures into the store, without reading or analysing a crop.
+
+    ``build`` does this after its analysis. A store whose per-crop values were imported (the
+    study's published table) or that is rendered with ``--render-only`` gets its Methods figures
+    (noise floor of |H|, thin-feature bias, effective protrusion scale) this way: they describe
+    the method at the configured parameters, whoever measured the crops.
+    """
+    from .store import Store
+
+    store = Store(config.path("results"))
+    with store.exclusive("build"):
+        if _measurements(config, store):
+            _log(f"measurements: written to {store.manifest_path}")
+        else:
+            _log(f"measurements: {store.manifest_path} already holds them for these parameters "
+                 "and this analysis code")
+    return 0
 
 
 def _jsonable(value: Any) -> Any:

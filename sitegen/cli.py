@@ -1,4 +1,4 @@
-"""The ``sitegen`` command line: ``build``, ``paper``, ``serve``, ``check``.
+"""The ``sitegen`` command line: ``build``, ``paper``, ``serve``, ``check``, ``measure``.
 
 Each verb is a thin wrapper: it loads the configuration (``--config``, default ``./sitegen.toml``),
 applies the path overrides of this one run (``--catalog``, ``--results``, ``--site``, ``--paper``),
@@ -23,17 +23,21 @@ __all__ = ["main", "make_parser"]
 EXIT_INPUT = 2
 
 
-def _common(parser: argparse.ArgumentParser) -> None:
+#: The path overrides of one run: option, metavar, help.
+_PATHS = {
+    "catalog": ("FILE", "crop catalog CSV for this run (overrides [paths] catalog)"),
+    "results": ("DIR", "results store for this run (overrides [paths] results)"),
+    "site": ("DIR", "site output folder for this run (overrides [paths] site)"),
+    "paper": ("DIR", "the paper's generated folder for this run (overrides [paths] paper)"),
+}
+
+
+def _common(parser: argparse.ArgumentParser, paths: Sequence[str] = tuple(_PATHS)) -> None:
     parser.add_argument("--config", type=Path, metavar="FILE",
                         help="configuration file (default: ./sitegen.toml, or built-in defaults)")
-    parser.add_argument("--catalog", type=Path, metavar="FILE",
-                        help="crop catalog CSV for this run (overrides [paths] catalog)")
-    parser.add_argument("--results", type=Path, metavar="DIR",
-                        help="results store for this run (overrides [paths] results)")
-    parser.add_argument("--site", type=Path, metavar="DIR",
-                        help="site output folder for this run (overrides [paths] site)")
-    parser.add_argument("--paper", type=Path, metavar="DIR",
-                        help="the paper's generated folder for this run (overrides [paths] paper)")
+    for name in paths:
+        metavar, text = _PATHS[name]
+        parser.add_argument(f"--{name}", type=Path, metavar=metavar, help=text)
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -87,13 +91,23 @@ def make_parser() -> argparse.ArgumentParser:
                     "not match the catalog and parameters.",
     )
     _common(check)
+
+    measure = verbs.add_parser(
+        "measure", help="measure the pipeline's own figures (noise floor, bias, smoothing scale)",
+        description="Measure the figures the Methods page quotes of the method itself (the noise "
+                    "floor of |H| on a flat membrane, the bias on a thin cylinder, the effective "
+                    "scale of the protrusion smoothing) on phantoms, at the configured "
+                    "parameters, and keep them in the store's manifest. No crop is read. `build` "
+                    "does this itself; run it for a store that is only ever rendered "
+                    "(--render-only), such as an imported one.",
+    )
+    _common(measure, paths=("results",))
     return parser
 
 
 def _config(args: argparse.Namespace) -> Config:
     config = load_config(args.config)
-    return config.with_paths(catalog=args.catalog, results=args.results, site=args.site,
-                             paper=args.paper)
+    return config.with_paths(**{name: getattr(args, name, None) for name in _PATHS})
 
 
 def _paper(config: Config, *, pdf: bool) -> int:
@@ -129,6 +143,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             # change of content, templates or results re-renders the site from the store.
             build(config)
             return serve(config, args.port)
+        if args.verb == "measure":
+            from .build import measure
+
+            return measure(config)
         if args.verb == "check":
             from .check import run_check
 

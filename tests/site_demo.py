@@ -89,7 +89,8 @@ def make_demo_store(root: Path, catalog_path: Path = DEMO_CATALOG) -> tuple[Stor
     return store, catalog_file
 
 
-def make_study_store(root: Path, *, with_tables: bool = True, with_geometry: bool = True) -> Store:
+def make_study_store(root: Path, *, with_tables: bool = True, with_geometry: bool = True,
+                     with_measurements: bool = True) -> Store:
     """A store holding the published per-crop table (and, optionally, its tables and geometry).
 
     The geometry (translation, working-grid shape, cell ids) is the study's own inspection
@@ -121,6 +122,11 @@ def make_study_store(root: Path, *, with_tables: bool = True, with_geometry: boo
         # As the shipped study store holds it (scripts/make_study_catalog.py).
         store.update_manifest(key=ng.IMPORTED_GEOMETRY, entry=ng.imported_geometry(
             json.loads(STUDY_INSPECT.read_text(encoding="utf-8")), provenance="test"))
+    if with_measurements:
+        # As the shipped study store holds them (`sitegen measure`; their being current is
+        # test_site's test_the_shipped_study_store_holds_current_measurement_figures).
+        shipped = json.loads((ROOT / "study" / "results" / "manifest.json").read_text("utf-8"))
+        store.update_manifest(key="measurements", entry=shipped["store"]["measurements"])
     return store
 
 

@@ -12,7 +12,9 @@ from sitegen.cli import main
 from sitegen.store import Store
 
 ROOT = Path(__file__).resolve().parents[1]
-VERBS = ["build", "paper", "serve", "check"]
+VERBS = ["build", "paper", "serve", "check", "measure"]
+#: The path overrides each verb takes (measure reads no catalog and writes no site or paper).
+PATH_OPTIONS = {"measure": ("--config", "--results")}
 
 
 def _run(*args, cwd=ROOT):
@@ -32,8 +34,9 @@ def test_verb_help(verb):
     out = _run(verb, "--help")
     assert out.returncode == 0
     assert f"usage: sitegen {verb}" in out.stdout
-    for option in ("--config", "--catalog", "--results", "--site"):
-        assert option in out.stdout
+    expected = PATH_OPTIONS.get(verb, ("--config", "--catalog", "--results", "--site", "--paper"))
+    for option in ("--config", "--catalog", "--results", "--site", "--paper"):
+        assert (option in out.stdout) == (option in expected), option
 
 
 def test_bad_config_is_one_line(tmp_path, capsys):
@@ -145,3 +148,62 @@ def test_python_dash_m_runs_the_command_line():
     out = subprocess.run([sys.executable, "-m", "sitegen", "--help"], capture_output=True,
                          text=True, check=True)
     assert out.stdout.startswith("usage: sitegen")
+
+
+def test_measure_writes_the_method_figures_into_a_render_only_store(tmp_path, capsys):
+    """`sitegen measure` gives a store that is only ever rendered (here the study's published
+    table, no crop computed) the Methods figures a build would measure, keyed to the parameters
+    and the analysis code; it measures again only when the parameters change, and the rendered
+    Methods page then quotes the figures instead of saying that none are held."""
+    import json
+    import shutil
+
+    from sitegen.analysis.calibration import measurement_figures
+    from sitegen.analysis.params import Params
+    from sitegen.build import code_version
+
+    results = tmp_path / "results"
+    results.mkdir()
+    shutil.copyfile(ROOT / "study" / "results" / "membrane_topology_per_crop.csv",
+                    results / "membrane_topology_per_crop.csv")
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text(f'[paths]\ncatalog = "{ROOT / "content" / "crops_study.csv"}"\n'
+                   f'results = "results"\nsite = "site"\npaper = "paper"\n')
+
+    # Before: the page says that the store holds none, and how to get them.
+    assert main(["build", "--config", str(cfg), "--render-only"]) == 0
+    methods = " ".join((tmp_path / "site" / "methods.html").read_text().split())
+    assert "this store holds no measurement figures yet" in methods
+    assert "<code>sitegen measure</code> for a store that is only rendered" in methods
+
+    assert main(["measure", "--config", str(cfg)]) == 0
+    assert "measurements: written to" in capsys.readouterr().err
+    entry = json.loads((results / "manifest.json").read_text())["store"]["measurements"]
+    assert entry["code_version"] == code_version()
+    assert entry["params"]["protrusion_sigma_nm"] == Params().protrusion_sigma_nm
+    figures = entry["figures"]
+    # The figures are the calibration's at these parameters, and they are the measured kind the
+    # calibration tests check against analytic answers (a published count of about 12 smooths
+    # as sigma 25-30 nm; the 50 nm cylinder reads too curved).
+    expected = measurement_figures(Params())
+    for key in ("protrusion_sigma_eff_published_nm", "cylinder_curvature_bias",
+                "flat_tilted_abs_curvature_p50_nm-1"):
+        assert figures[key] == pytest.approx(expected[key], rel=1e-12)
+    assert 25.0 <= figures["protrusion_sigma_eff_published_nm"] <= 30.0
+
+    assert main(["measure", "--config", str(cfg)]) == 0
+    assert "already holds them" in capsys.readouterr().err
+
+    # Other parameters: measured again, for them.
+    cfg.write_text(cfg.read_text() + "[analysis]\nprotrusion_sigma_nm = 45.0\n")
+    assert main(["measure", "--config", str(cfg)]) == 0
+    assert "measurements: written to" in capsys.readouterr().err
+    entry = json.loads((results / "manifest.json").read_text())["store"]["measurements"]
+    assert entry["params"]["protrusion_sigma_nm"] == 45.0
+    assert entry["figures"]["sigma_d_nm"] == 45.0
+
+    assert main(["build", "--config", str(cfg), "--render-only"]) == 0
+    methods = " ".join((tmp_path / "site" / "methods.html").read_text().split())
+    assert "holds no measurement figures" not in methods
+    assert "measured on test surfaces at this build's parameters" in methods
+    assert main(["check", "--config", str(cfg)]) == 0

@@ -218,12 +218,12 @@ def test_every_rendered_number_equals_the_store_value_formatted(kind, tmp_path_f
                 node = manifest["store"].get(el.get("data-figure"), {})
                 for part in el.get("data-field").split("."):
                     node = node.get(part) if isinstance(node, dict) else None
-                if kind == "demo":  # every figure the demo's pages quote is in its store
-                    assert node is not None, (page.name, el.attrib)
+                # Every figure the pages quote is in the store (the study's as `sitegen measure`
+                # put them there).
+                assert node is not None, (page.name, el.attrib)
                 assert _text(el) == fmt(node, el.get("data-kind")), (page.name, el.attrib)
                 figures += 1
-    if kind == "demo":  # the study store holds no measurement figures
-        assert figures > 0
+    assert figures > 0
     results = _parse(built.site / "results.html")
     td = [el for el in results.iter("td") if el.get("data-table")]
     assert td and all(el.get("data-column") for el in td)
@@ -580,6 +580,22 @@ def test_the_shipped_study_store_carries_the_studys_geometry():
     assert shipped["crops"] == ngm.imported_geometry(records, provenance="")["crops"]
     assert len(shipped["crops"]) == 55 and manifest.get("crops", {}) == {}
     assert "manifest_inspect.json" in shipped["provenance"]
+
+
+def test_the_shipped_study_store_holds_current_measurement_figures():
+    """The study's Methods page quotes sitegen's own figures of the method, kept in
+    study/results/manifest.json with the parameters and the analysis code they were measured with.
+    After a change to the analysis or the reader they are stale, and this test says so."""
+    from sitegen.build import _params_dict, code_version
+    from sitegen.config import load_config
+    from sitegen.render.quantities import has_all_figures
+
+    manifest = json.loads((ROOT / "study" / "results" / "manifest.json").read_text(encoding="utf-8"))
+    measured = manifest["store"]["measurements"]
+    refresh = "run: .venv/bin/sitegen measure --config content/study.toml, and commit the manifest"
+    assert measured["code_version"] == code_version(), f"stale measurement figures; {refresh}"
+    assert measured["params"] == _params_dict(load_config(ROOT / "content" / "study.toml")), refresh
+    assert has_all_figures(manifest)
 
 
 def test_study_results_say_how_they_compare_with_the_published_tables(study):

@@ -68,6 +68,7 @@ from sitegen.render.format import fmt, kind_of
 from sitegen.render.stamp import write_stamp
 from sitegen.render.gallery import CropAssets, build_crop_assets
 from sitegen.render.mathml import restore_math, stash_math
+from sitegen.render.quantities import has_all_figures
 from sitegen.render.references import READING_GUIDE, REFERENCES
 from sitegen.render.urls import relative_url
 from sitegen.render.views import (CROP_STAT_COLUMNS, CROP_SUITE_COLUMNS, TABLE_KEYS, RowView, crop_provenance,
@@ -428,6 +429,12 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
                 "gap is sampled, or the suite's flat cut).").format(
                 fmt(origin["imported"], "count"), fmt(origin["rows"], "count"),
                 Markup(", and its wider metric suite") if data.suite else Markup("")))
+            if has_all_figures(data.manifest):
+                parts.append(Markup(
+                    "The figures the Methods give of the method itself (the noise floor of |H|, "
+                    "the bias on a thin cylinder, the effective scale of the protrusion smoothing) "
+                    "are <code>sitegen</code>'s own, measured on test surfaces at this build's "
+                    "parameters (<code>sitegen measure</code>)."))
         if not parts:
             return Markup("")
         return stash.block(Markup('<p class="provenance" data-provenance="{}">{}</p>').format(

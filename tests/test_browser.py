@@ -405,3 +405,82 @@ def test_pages_fit_a_phone_screen(server, page, name):
             "() => getComputedStyle(document.querySelector('.table-scroll td')).position")
         assert sticky == "sticky"
     assert page.watch.errors == []
+
+
+def test_serve_reloads_open_pages_and_shows_a_failed_rebuild(page, tmp_path):
+    """`sitegen serve` as an author uses it: an open page reloads by itself when an edit is
+    rebuilt, shows a failed rebuild's error over the previous site, and reloads again, the
+    banner gone, once the edit is fixed. (The store: eight crops of the published table, enough
+    for every page, little to render.)"""
+    import csv
+    import dataclasses
+    import time
+
+    from site_demo import STUDY_CATALOG, STUDY_PER_CROP, site_config
+
+    from sitegen.render.serve import serve
+
+    results = tmp_path / "results"
+    results.mkdir()
+    with open(STUDY_PER_CROP, newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    keep = ([r for r in rows if r["prep"] == "Chemical"][:4]
+            + [r for r in rows if r["prep"] == "Rapid HPF"][:4])
+    with open(results / "membrane_topology_per_crop.csv", "w", newline="", encoding="utf-8") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(keep)
+    crops = {r["crop"] for r in keep}
+    with open(STUDY_CATALOG, newline="", encoding="utf-8") as fh:
+        catalog_rows = [r for r in csv.DictReader(fh) if r["crop"] in crops]
+    catalog = tmp_path / "crops.csv"
+    with open(catalog, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(catalog_rows[0]), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(catalog_rows)
+    pages = tmp_path / "content" / "pages"
+    pages.mkdir(parents=True)
+    index = pages / "index.md"
+    index.write_text("---\ntitle: Overview\n---\nFirst version.\n", encoding="utf-8")
+    config = site_config(tmp_path)
+    config = dataclasses.replace(config, paths=dataclasses.replace(
+        config.paths, catalog=catalog, results=results, site=tmp_path / "site"))
+    stop = threading.Event()
+    ready: list[str] = []
+    thread = threading.Thread(target=lambda: serve(config, 0, stop=stop, poll_s=0.2,
+                                                   on_ready=ready.append), daemon=True)
+    thread.start()
+    try:
+        end = time.monotonic() + 60
+        while not ready and time.monotonic() < end:
+            time.sleep(0.1)
+        assert ready, "serve never came up"
+        page.goto(ready[0] + "index.html", wait_until="load")
+        assert "First version." in page.inner_text("main")
+        page.evaluate("() => { window.__before = true; }")
+
+        time.sleep(0.05)  # a distinct mtime even on coarse file systems
+        index.write_text("---\ntitle: Overview\n---\nSecond version.\n", encoding="utf-8")
+        page.wait_for_function("() => !window.__before && document.readyState === 'complete' "
+                               "&& document.body.innerText.includes('Second version.')",
+                               timeout=60_000)
+
+        index.write_text("{{ undefined_name }}", encoding="utf-8")
+        banner = page.wait_for_selector(".sitegen-serve-error", timeout=60_000)
+        assert banner.get_attribute("role") == "alert"
+        text = banner.inner_text()
+        assert "the last rebuild failed; this is the previous site" in text
+        assert "undefined_name" in text
+        assert "Second version." in page.inner_text("main")  # the previous site, still up
+
+        page.evaluate("() => { window.__before = true; }")
+        index.write_text("---\ntitle: Overview\n---\nThird version.\n", encoding="utf-8")
+        page.wait_for_function("() => !window.__before && document.readyState === 'complete' "
+                               "&& document.body.innerText.includes('Third version.')",
+                               timeout=60_000)
+        assert page.query_selector(".sitegen-serve-error") is None
+        assert page.watch.errors == [], page.watch.errors
+        assert page.watch.failed == [], page.watch.failed
+    finally:
+        stop.set()
+        thread.join(timeout=30)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import sys
 import threading
 import time
@@ -15,6 +16,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from site_demo import STUDY_CATALOG, make_study_store, site_config  # noqa: E402
 
 from sitegen.render.serve import serve, snapshot  # noqa: E402
+
+#: The tag serve adds to each HTML page it sends, for build generation {0}.
+LIVE_TAG = '<script data-sitegen-serve="{0}" src="/.sitegen-serve/reload.js" defer></script>'
 
 
 def _get(url: str) -> str:
@@ -56,9 +60,23 @@ def test_serve_builds_serves_and_rebuilds_on_content_change(tmp_path, capsys):
             assert response.headers["Access-Control-Allow-Origin"] == "*"
             assert response.headers["Cache-Control"] == "no-store"
         assert "Methods" in _get(url + "methods.html")
+        # Live reload: every served page names the build it came from (the file on disk does
+        # not), and the state says which build is up.
+        served = _get(url + "methods.html")
+        assert served.count('<script data-sitegen-serve="0" src="/.sitegen-serve/reload.js"') == 1
+        assert served.index("data-sitegen-serve") < served.rindex("</body>")
+        assert "sitegen-serve" not in (tmp_path / "site" / "methods.html").read_text("utf-8")
+        assert served.replace(LIVE_TAG.format(0), "") == (
+            tmp_path / "site" / "methods.html").read_text("utf-8")
+        assert 'data-sitegen-serve="0"' in _get(url)  # the folder's index.html as well
+        assert "location.reload()" in _get(url + ".sitegen-serve/reload.js")
+        assert json.loads(_get(url + ".sitegen-serve/state")) == {"generation": 0, "error": None}
+        assert "sitegen-serve" not in _get(url + "tables/per_crop.csv")
         time.sleep(0.05)  # a distinct mtime even on coarse file systems
         (pages / "index.md").write_text("---\ntitle: Overview\n---\nSecond version.\n", encoding="utf-8")
         assert _wait_for(lambda: "Second version." in _get(url + "index.html")), "no rebuild"
+        assert _wait_for(lambda: json.loads(_get(url + ".sitegen-serve/state"))["generation"] == 1)
+        assert 'data-sitegen-serve="1"' in _get(url + "index.html")
         # A broken edit keeps the previous site up: wait until serve has tried the rebuild and
         # said it failed, then the old page must still be served.
         capsys.readouterr()
@@ -69,6 +87,13 @@ def test_serve_builds_serves_and_rebuilds_on_content_change(tmp_path, capsys):
             "serve never reported the failed rebuild"
         assert "undefined_name" in "".join(log)
         assert "Second version." in _get(url + "index.html")
+        # ... and the open pages are told why: same generation, the error beside it.
+        state = json.loads(_get(url + ".sitegen-serve/state"))
+        assert state["generation"] == 1 and "undefined_name" in state["error"]
+        time.sleep(0.05)
+        (pages / "index.md").write_text("---\ntitle: Overview\n---\nThird version.\n", encoding="utf-8")
+        assert _wait_for(lambda: json.loads(_get(url + ".sitegen-serve/state")) ==
+                         {"generation": 2, "error": None}), "the fixed edit never cleared the error"
     finally:
         stop.set()
         thread.join(timeout=30)

@@ -6,12 +6,20 @@ needed): the project's ``content/`` and ``templates/`` (and sitegen's own, which
 the results store and the catalog file. A rebuild renders into a temporary folder and swaps it in
 (:func:`sitegen.render.site.render_site`), so the server never serves half a site; a rebuild that
 fails prints its error and the previous site stays up.
+
+Live reload, as ``mkdocs serve`` does it: every HTML page the server sends (never the files on
+disk, which stay exactly what the build wrote) carries one script tag naming the build generation
+it was served from. The script polls ``/.sitegen-serve/state`` once a second and reloads the page
+when a newer build is up; while the last rebuild failed it shows the error in a banner over the
+previous site, so an author editing a page sees both without looking at the terminal.
 """
 
 from __future__ import annotations
 
 import functools
 import http.server
+import io
+import json
 import os
 import sys
 import threading
@@ -20,7 +28,7 @@ from typing import Callable, Iterable
 
 from sitegen.errors import SitegenError
 
-__all__ = ["serve", "watched_paths", "snapshot", "default_builder"]
+__all__ = ["serve", "watched_paths", "snapshot", "default_builder", "inject_live_reload", "LiveState"]
 
 HOST = "127.0.0.1"
 
@@ -84,9 +92,116 @@ def default_builder(config, base_url: str) -> Callable[[], None]:
     return build
 
 
+#: Where the live-reload script and the build state are served (not a path a site can hold:
+#: the site's own files never start with a dot).
+LIVE_PREFIX = "/.sitegen-serve/"
+
+#: The live-reload script: it reloads when the build generation differs from the one the page
+#: was served from, and shows the last rebuild's error while there is one. Text only (no HTML
+#: from the error is ever parsed).
+LIVE_SCRIPT = """\
+(function () {
+  "use strict";
+  var tag = document.querySelector("script[data-sitegen-serve]");
+  if (!tag) { return; }
+  var served = tag.getAttribute("data-sitegen-serve");
+  var banner = null;
+  function say(error) {
+    if (!error) {
+      if (banner) { banner.remove(); banner = null; }
+      return;
+    }
+    if (!banner) {
+      banner = document.createElement("div");
+      banner.setAttribute("role", "alert");
+      banner.className = "sitegen-serve-error";
+      banner.style.cssText = "position:fixed;left:0;right:0;bottom:0;z-index:2147483647;" +
+        "margin:0;padding:0.75em 1em;background:#7a1010;color:#fff;font:14px/1.4 monospace;" +
+        "white-space:pre-wrap;max-height:40vh;overflow:auto";
+      document.body.appendChild(banner);
+    }
+    banner.textContent = "sitegen serve: the last rebuild failed; this is the previous site.\\n" + error;
+  }
+  function poll() {
+    fetch("%(state)s", {cache: "no-store"}).then(function (r) { return r.json(); })
+      .then(function (state) {
+        if (String(state.generation) !== served) { location.reload(); return; }
+        say(state.error);
+        setTimeout(poll, 1000);
+      })
+      .catch(function () { setTimeout(poll, 2000); });  /* the server is restarting or gone */
+  }
+  poll();
+})();
+""" % {"state": LIVE_PREFIX + "state"}
+
+
+class LiveState:
+    """The build generation the server is on, and the last rebuild's error (None after a good
+    one); shared by the rebuild loop and the request handlers."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.generation = 0
+        self.error: str | None = None
+
+    def built(self) -> None:
+        with self._lock:
+            self.generation += 1
+            self.error = None
+
+    def failed(self, error: str) -> None:
+        with self._lock:
+            self.error = error
+
+    def as_json(self) -> bytes:
+        with self._lock:
+            return json.dumps({"generation": self.generation, "error": self.error}).encode()
+
+
+def inject_live_reload(html: bytes, generation: int) -> bytes:
+    """``html`` with the live-reload script tag before its last ``</body>`` (or at its end)."""
+    tag = (f'<script data-sitegen-serve="{generation}" src="{LIVE_PREFIX}reload.js" defer>'
+           "</script>").encode()
+    at = html.lower().rfind(b"</body>")
+    return html + tag if at < 0 else html[:at] + tag + html[at:]
+
+
 class _Handler(http.server.SimpleHTTPRequestHandler):
+    def __init__(self, *args, live: LiveState | None = None, **kwargs):
+        self.live = live
+        super().__init__(*args, **kwargs)
+
     def log_message(self, format, *args):  # noqa: A002 - base-class signature
         pass
+
+    def send_head(self):
+        path = self.path.split("?", 1)[0].split("#", 1)[0]
+        if self.live is not None and path.startswith(LIVE_PREFIX):
+            name = path[len(LIVE_PREFIX):]
+            if name == "state":
+                return self._send_bytes(self.live.as_json(), "application/json")
+            if name == "reload.js":
+                return self._send_bytes(LIVE_SCRIPT.encode(), "text/javascript; charset=utf-8")
+            self.send_error(404, "not a sitegen serve resource")
+            return None
+        if self.live is not None:
+            target = Path(self.translate_path(self.path))
+            if target.is_dir() and path.endswith("/"):
+                target = target / "index.html"
+            if target.suffix == ".html" and target.is_file():
+                with self.live._lock:
+                    generation = self.live.generation
+                return self._send_bytes(inject_live_reload(target.read_bytes(), generation),
+                                        "text/html; charset=utf-8")
+        return super().send_head()
+
+    def _send_bytes(self, body: bytes, content_type: str):
+        self.send_response(200)
+        self.send_header("Content-Type", content_type)
+        self.send_header("Content-Length", str(len(body)))
+        self.end_headers()
+        return io.BytesIO(body)
 
     def end_headers(self):
         # A preview must show the latest build, never a cached page.
@@ -125,8 +240,9 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
     if port < 0 or port > 65535:
         raise ValueError(f"Invalid port {port!r}. Should be in 0..65535.")
     site = config.path("site")
+    live = LiveState()
     httpd = http.server.ThreadingHTTPServer(
-        (HOST, port), functools.partial(_Handler, directory=str(site)))
+        (HOST, port), functools.partial(_Handler, directory=str(site), live=live))
     url = f"http://{HOST}:{httpd.server_address[1]}/"
     build = builder or default_builder(config, url)
     watched = watched_paths(config)
@@ -153,8 +269,10 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
                  "rebuilding")
             try:
                 build()
-                _log("sitegen serve: rebuilt")
+                live.built()
+                _log("sitegen serve: rebuilt (open pages reload)")
             except Exception as exc:  # noqa: BLE001 - a broken edit must not stop the preview
+                live.failed(f"{type(exc).__name__}: {exc}")
                 _log(f"sitegen serve: rebuild failed, still serving the previous site: {exc}")
             # After the build: its own writes to the store (the tables) are not a change.
             state = snapshot(watched, ignore=[site])

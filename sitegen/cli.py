@@ -79,7 +79,8 @@ def make_parser() -> argparse.ArgumentParser:
     serve = verbs.add_parser(
         "serve", help="build, serve the site on 127.0.0.1 and rebuild on change",
         description="Build the site, serve it on 127.0.0.1, and rebuild when content, templates or "
-                    "results change.",
+                    "results change; open pages reload themselves after a rebuild, and show the "
+                    "error of one that failed.",
     )
     _common(serve)
     serve.add_argument("--port", type=int, default=8000, help="port on 127.0.0.1 (default 8000)")

@@ -77,7 +77,7 @@ DISPLAY_LABELS: dict[str, str] = {
     "narrow_percentiles_nm_p25": "narrow ECS half-width, p25 (nm)",
     "narrow_percentiles_nm_p50": "narrow ECS half-width, p50 (nm)",
     "narrow_percentiles_nm_p75": "narrow ECS half-width, p75 (nm)",
-    "narrow_fraction": "share of ECS narrower than 200 nm",
+    "narrow_fraction": "share of ECS voxels of half-width under 200 nm",
     "percentiles_nm_p25": "Voronoi gap (Metric 5), p25 (nm)",
     "percentiles_nm_p50": "Voronoi gap (Metric 5), p50 (nm)",
     "percentiles_nm_p75": "Voronoi gap (Metric 5), p75 (nm)",

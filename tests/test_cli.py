@@ -168,12 +168,17 @@ def test_measure_writes_the_method_figures_into_a_render_only_store(tmp_path, ca
                     results / "membrane_topology_per_crop.csv")
     cfg = tmp_path / "sitegen.toml"
     cfg.write_text(f'[paths]\ncatalog = "{ROOT / "content" / "crops_study.csv"}"\n'
-                   f'results = "results"\nsite = "site"\npaper = "paper"\n')
+                   f'results = "results"\nsite = "site"\npaper = "paper"\n'
+                   '[data]\necs_classes = ["ecs", "bm"]\n')
 
     # Before: the page says that the store holds none, and how to get them.
     assert main(["build", "--config", str(cfg), "--render-only"]) == 0
     methods = " ".join((tmp_path / "site" / "methods.html").read_text().split())
     assert "this store holds no measurement figures yet" in methods
+    # The ECS classes are the configuration's, and Methods says what the study's choice means.
+    assert ('<span data-ecs-classes="ecs,bm"><code>ecs</code> and <code>bm</code></span> label '
+            'arrays') in methods
+    assert "basement membrane counts as ECS where it is annotated" in methods
     assert "<code>sitegen measure</code> for a store that is only rendered" in methods
 
     assert main(["measure", "--config", str(cfg)]) == 0

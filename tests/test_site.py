@@ -563,6 +563,11 @@ def test_methods_describes_what_this_store_holds(kind, tmp_path_factory):
     has_extras = {"abs_curvature_robust_p50_nm-1", "gap_clim_hi_nm"} <= columns
     assert has_extras == (kind == "demo")
     assert ("which has no robust columns" in text) == (not has_extras)
+    # The test configuration keeps the default ECS classes (ecs alone): Methods names them and
+    # says that the study also counted basement membrane.
+    page = (built.site / "methods.html").read_text(encoding="utf-8")
+    assert '<span data-ecs-classes="ecs"><code>ecs</code></span>' in page
+    assert "the study also counted basement membrane (bm) as ECS" in text
     assert ("drawn from its 10th to its 90th percentile" in text) == (not has_extras)
     assert ("th percentile of g, so that crops with tight contacts share one scale" in text) == has_extras
 

@@ -235,7 +235,7 @@ def _suite_columns() -> list[Column]:
 
     cols = [Column("measure", False, lambda r: Cell(escape_latex(
                 DISPLAY_LABELS.get(str(r["column"]), str(r["label"])))), wrap=True,
-                   width="2.3cm"),
+                   width="1.9cm"),
             Column("region group", False, lambda r: _label(r, "group_value")),
             Column("$n$ Chem/HPF", False, _n_pair(""))]
     for prep, group in (("chem", "Chemical"), ("hpf", "Rapid HPF")):
@@ -243,7 +243,8 @@ def _suite_columns() -> list[Column]:
             cols.append(Column(header, True, lambda r, c=f"{prep}_{stat}": _number(t, r, c),
                                group=group, mixed=True))
     cols += [Column(r"$\delta$", True, lambda r: _number(t, r, "cliff_delta")),
-             Column("$p$", True, lambda r: _number(t, r, "mw_p"))]
+             Column("$p$", True, lambda r: _number(t, r, "mw_p")),
+             Column("$q$", True, lambda r: _number(t, r, "mw_q"))]
     return cols
 
 

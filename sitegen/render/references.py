@@ -43,7 +43,8 @@ READING_GUIDE: tuple[GuideEntry, ...] = (
     GuideEntry("Spike", 0.100, "very sharp spike"),
 )
 
-#: SPEC's reference list: (authors, title, venue and year, DOI or None, URL when no DOI).
+#: SPEC's reference list, then the statistics' sources: (authors, title, venue and year, DOI or
+#: None, URL when there is no DOI; neither for a conference talk with neither).
 REFERENCES: tuple[tuple[str, str, str, str | None, str | None], ...] = (
     ("Lorensen & Cline", "Marching cubes: a high resolution 3D surface construction algorithm",
      "SIGGRAPH 1987", "10.1145/37401.37422", None),
@@ -75,6 +76,19 @@ REFERENCES: tuple[tuple[str, str, str, str | None, str | None], ...] = (
     ("Newcombe", "Confidence intervals for an effect size measure based on the Mann-Whitney "
      "statistic. Part 2: asymptotic methods and evaluation", "Statistics in Medicine 2006",
      "10.1002/sim.2324", None),
+    ("Hanley & McNeil", "The meaning and use of the area under a receiver operating "
+     "characteristic (ROC) curve", "Radiology 1982", "10.1148/radiology.143.1.7063747", None),
+    ("Hyndman & Fan", "Sample quantiles in statistical packages", "The American Statistician 1996",
+     "10.1080/00031305.1996.10473566", None),
+    ("Benjamini & Hochberg", "Controlling the false discovery rate: a practical and powerful "
+     "approach to multiple testing", "Journal of the Royal Statistical Society B 1995",
+     "10.1111/j.2517-6161.1995.tb02031.x", None),
+    ("Romano, Kromrey, Coraggio & Skowronek", "Appropriate statistics for ordinal level data: "
+     "should we really be using t-test and Cohen's d for evaluating group differences on the "
+     "NSSE and other surveys?", "Annual meeting of the Florida Association of Institutional "
+     "Research, 2006", None, None),
+    ("Cliff", "Dominance statistics: ordinal analyses to answer ordinal questions",
+     "Psychological Bulletin 1993", "10.1037/0033-2909.114.3.494", None),
 )
 
 

@@ -537,6 +537,13 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         return (Markup(", ").join(spans[:-1]) + Markup(" and ") + spans[-1]) if len(spans) > 1 \
             else Markup("").join(spans)
 
+    def ecs_classes() -> Markup:
+        # Which label classes make the ECS mask ([data] ecs_classes), and at which level.
+        names = ctx.config.data.ecs_classes
+        listed = Markup(" and ").join(Markup("<code>{}</code>").format(n) for n in names)
+        return stash.put(Markup('<span data-ecs-classes="{}">{}</span>').format(
+            ",".join(names), listed))
+
     def suite_thresholds() -> Markup:
         # The Voronoi gap's contact thresholds.
         return suite_list("contact_thresholds_nm")
@@ -610,6 +617,8 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "provenance_note": provenance_note, "has_column": has_column,
         "has_table": has_table, "has_figure": has_figure, "suite_param": suite_param,
         "suite_thresholds": suite_thresholds, "suite_scales": suite_scales,
+        "ecs_classes": ecs_classes, "ecs_class_names": tuple(ctx.config.data.ecs_classes),
+        "data_scale": ctx.config.data.scale,
         "roughness_param": roughness_param,
         "suite_stat_param": suite_stat_param, "suite_published_check": suite_published_check,
         "published_check": published_check, "tables_from_store": data.tables_from_store,

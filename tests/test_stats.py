@@ -643,3 +643,35 @@ def test_score_interval_covers_the_true_delta_at_its_level(m, n):
             boot_hits += blo <= true <= bhi
     print(f"\nm = {m}, n = {n}: score coverage {hits / 2000:.3f}, bootstrap {boot_hits / 300:.3f}")
     assert 0.93 <= hits / 2000 <= 0.985
+
+
+def test_three_separated_crops_against_four_as_the_pages_say():
+    """Methods, Results and the paper say: three Chemical crops all above four HPF crops give
+    delta = 1, a score interval that excludes zero, and an exact two-sided p of 2/35 (the two
+    complete separations out of C(7, 3) = 35 equally likely labellings)."""
+    chem, hpf = [5.0, 6.0, 7.0], [1.0, 2.0, 3.0, 4.0]
+    assert stats.cliffs_delta(chem, hpf) == 1.0
+    lo, hi = stats.cliffs_delta_score_interval(chem, hpf)
+    assert 0.0 < lo < 1.0 and hi == 1.0
+    p, _ = stats.mann_whitney_p(chem, hpf)
+    assert p == pytest.approx(2 / math.comb(7, 3), rel=1e-12)
+    assert 0.05 < p < 0.06
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 5])
+def test_a_small_groups_median_interval_stays_inside_its_range(n):
+    """The pages say a median's percentile-bootstrap interval never leaves [min, max] of the n
+    crops, so it covers the true median at most as often as that range does, 1 - 2^(1-n) (the
+    median lies outside the range only if all n values fall on one side of it). Checked here on
+    the interval itself, and the range's coverage by simulation (4000 normal samples; SE about
+    0.008 at n = 2)."""
+    from sitegen.suite_stats import median_interval
+
+    rng = np.random.default_rng(n)
+    for _ in range(20):
+        x = rng.normal(size=n)
+        _, lo, hi, _ = median_interval(x)
+        assert x.min() <= lo <= hi <= x.max()
+    samples = rng.normal(size=(4000, n))
+    covered = ((samples.min(axis=1) <= 0) & (samples.max(axis=1) >= 0)).mean()
+    assert covered == pytest.approx(1 - 2.0 ** (1 - n), abs=0.03)

@@ -17,19 +17,36 @@ def _run(name, **kw):
     return ph, analyze_crop(ph.cells, ph.ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm)
 
 
+def _oriented(cells, ecs, orientation):
+    """The slab crop as built (membranes across z, the analysed cell's facing +z), mirrored in z
+    (facing -z), or turned so that the membranes lie across x (facing -x)."""
+    if orientation == "as built":
+        return cells, ecs
+    if orientation == "mirrored":
+        return cells[::-1].copy(), ecs[::-1].copy()
+    return np.ascontiguousarray(cells.transpose(2, 1, 0)[:, :, ::-1]), \
+        np.ascontiguousarray(ecs.transpose(2, 1, 0)[:, :, ::-1])
+
+
+@pytest.mark.parametrize("orientation", ["as built", "mirrored", "across x"])
 @pytest.mark.parametrize("gap_nm", [32.0, 64.0, 128.0])
-def test_slab_gap_median_reads_the_designed_gap(gap_nm):
+def test_slab_gap_median_reads_the_designed_gap(gap_nm, orientation):
     # Native 8 nm, so the working grid is a real 2x downsampling. The gaps are whole working
     # voxels, and with SPEC's tie rule (sample half a voxel outward, on the ECS side) the EDT
     # between voxel centres reads the gap exactly on the flat part; the issue's 8 nm tolerance is
     # half a working voxel, the most a wrong tie choice could not explain (it costs 16 nm).
-    ph, res = _run("slabs", gap_nm=gap_nm, thickness_nm=320.0, width_nm=640.0, voxel_nm=8.0)
+    # The membrane faces +z, -z and -x in turn: for a membrane facing +z plain rounding of the
+    # vertex happens to land on the ECS side, for one facing -z on the cell side, so only the
+    # three orientations together show that the tie rule, not luck, reads the gap.
+    ph = phantoms.make("slabs", gap_nm=gap_nm, thickness_nm=320.0, width_nm=640.0, voxel_nm=8.0)
+    cells, ecs = _oriented(ph.cells, ph.ecs, orientation)
+    res = analyze_crop(cells, ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm)
     s = res.stats
     assert res.cell_id == 1  # equal interfaces: ties go to the lowest id
     assert s["n_gap_kept"] > 100
     assert abs(s["gap_p50_nm"] - gap_nm) <= 8.0, s["gap_p50_nm"]
     # Every kept value is bounded by the wall distance (SPEC 9): no vertex keeps g > d_wall.
-    d_wall = wall_distance_nm(res.vertices_nm, ph.offset_nm, np.asarray(ph.shape) * 8.0)
+    d_wall = wall_distance_nm(res.vertices_nm, ph.offset_nm, np.asarray(cells.shape) * 8.0)
     kept = np.isfinite(res.gap)
     assert np.all(res.gap[kept] <= d_wall[kept])
 
@@ -75,7 +92,12 @@ def test_restricted_edt_equals_whole_crop_scipy_edt_where_kept(margin_vox):
                                    margin_vox=margin_vox)
     not_other = (ph.cells == 0) | (ph.cells == res.cell_id)
     ref_field = ndimage.distance_transform_edt(not_other, sampling=ph.voxel_size_nm)
-    idx = sample_voxels(res.vertices_nm, normals, ph.voxel_size_nm, ph.offset_nm, ph.shape)
+    # The sampling voxel, computed here from SPEC's rule rather than by sample_voxels: the voxel
+    # holding the point half a voxel out along the normal (offset_nm is voxel 0's corner).
+    idx = np.floor((res.vertices_nm + 8.0 * normals - np.asarray(ph.offset_nm)) / 16.0)
+    idx = np.clip(idx.astype(int), 0, np.asarray(ph.shape) - 1)
+    assert np.array_equal(idx, sample_voxels(res.vertices_nm, normals, ph.voxel_size_nm,
+                                             ph.offset_nm, ph.shape))
     ref = ref_field[idx[:, 0], idx[:, 1], idx[:, 2]]
     d_wall = wall_distance_nm(res.vertices_nm, ph.offset_nm, extent)
     ref_gap = np.where(ref <= d_wall, ref, np.nan)

@@ -140,6 +140,67 @@ def test_ecs_facing_fraction_matches_the_designed_area(contact_nm):
     assert np.array_equal(res.curvature_kept, res.patch)
 
 
+#: A triangle strip of 8 vertices: faces (i, i+1, i+2), so the edges join i to i+1 and i+2.
+STRIP_FACES = np.array([[i, i + 1, i + 2] for i in range(6)])
+
+
+def test_dilation_grows_the_set_ring_by_ring_along_the_edges():
+    # By hand on the strip: from vertex 0, one ring reaches 1 and 2; two rings reach 3 and 4.
+    start = np.zeros(8, bool)
+    start[0] = True
+    assert np.flatnonzero(dilate_on_mesh(start, STRIP_FACES, 0)).tolist() == [0]
+    assert np.flatnonzero(dilate_on_mesh(start, STRIP_FACES, 1)).tolist() == [0, 1, 2]
+    assert np.flatnonzero(dilate_on_mesh(start, STRIP_FACES, 2)).tolist() == [0, 1, 2, 3, 4]
+    # A single-vertex dropout (vertex 4 of an otherwise facing run) is closed by one ring.
+    run = np.ones(8, bool)
+    run[4] = False
+    assert dilate_on_mesh(run, STRIP_FACES, 1).all()
+
+
+def test_a_patch_face_needs_half_of_its_vertices():
+    # Faces (0,1,2), (1,2,3), ...: with vertices 0 and 1 set, the first face holds 2 of 3, the
+    # second 1 of 3, the rest none. SPEC's 50 % takes 2 of 3; 1/3 would take one; all three, none.
+    mask = np.zeros(8, bool)
+    mask[[0, 1]] = True
+    assert faces_with_fraction(mask, STRIP_FACES, 0.5).tolist() == [True] + [False] * 5
+    assert faces_with_fraction(mask, STRIP_FACES, 1 / 3).tolist() == [True, True] + [False] * 4
+    assert not faces_with_fraction(mask, STRIP_FACES, 1.0).any()
+
+
+def test_ecs_facing_is_an_ecs_voxel_centre_within_one_voxel_in_the_max_norm():
+    # One ECS voxel, index (2, 2, 2) of a 16 nm grid whose voxel 0 has its corner at the origin:
+    # its centre is at (40, 40, 40) nm. Within one voxel edge on every axis (max-norm, the edge
+    # itself included) a vertex faces it; a hair beyond, on any axis, it does not.
+    ecs = np.zeros((5, 5, 5), bool)
+    ecs[2, 2, 2] = True
+    points = np.array([[40.0, 40.0, 40.0],          # at the centre
+                       [56.0, 56.0, 24.0],          # one edge away on all three axes (a corner)
+                       [56.5, 40.0, 40.0],          # beyond by half a nm on z
+                       [40.0, 23.0, 40.0],          # beyond on y
+                       [48.0, 48.0, 48.0]])         # on the voxel's own corner
+    facing = ecs_facing_vertices(points, ecs, (16.0, 16.0, 16.0), (0.0, 0.0, 0.0))
+    assert facing.tolist() == [True, True, False, False, True]
+    # The radius is in voxels: two voxels reach the half-nm-beyond point too.
+    assert ecs_facing_vertices(points, ecs, (16.0,) * 3, (0.0,) * 3, radius_vox=2)[2]
+
+
+def test_the_pipelines_patch_is_the_three_rules_applied_in_turn():
+    """The analysed patch is exactly: raw ECS-facing vertices, dilated by two rings, faces with
+    two of three vertices set, minus faces within two voxels of a volume face. Each step is
+    checked by hand above; here, that analyze_crop applies all of them (leaving one out changes
+    the patch of this crop)."""
+    ph = phantoms.make("sphere_contact", radius_nm=480.0, contact_nm=-240.0, voxel_nm=16.0)
+    res = analyze_crop(ph.cells, ph.ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm)
+    raw = ecs_facing_vertices(res.vertices_nm, ph.ecs, ph.voxel_size_nm, ph.offset_nm)
+    d_wall = wall_distance_nm(res.vertices_nm, ph.offset_nm, np.asarray(ph.shape) * 16.0)
+    away = d_wall[res.faces].min(axis=1) > 32.0
+    spec = faces_with_fraction(dilate_on_mesh(raw, res.faces, 2), res.faces, 0.5) & away
+    assert np.array_equal(res.patch, spec)
+    undilated = faces_with_fraction(raw, res.faces, 0.5) & away
+    one_of_three = faces_with_fraction(dilate_on_mesh(raw, res.faces, 2), res.faces, 1 / 3) & away
+    assert (spec != undilated).sum() > 0 and (spec != one_of_three).sum() > 0
+
+
 def test_faces_near_the_volume_faces_are_trimmed_as_spec_says():
     ph = phantoms.make("slabs", gap_nm=64.0, thickness_nm=320.0, width_nm=640.0, voxel_nm=16.0)
     res = analyze_crop(ph.cells, ph.ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm)

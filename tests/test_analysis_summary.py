@@ -85,3 +85,39 @@ def test_voxels_labelled_both_cell_and_ecs_are_counted_not_resolved():
     ecs[tuple(inside.T)] = True
     conflicted = analyze_crop(ph.cells, ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm)
     assert conflicted.stats["ecs_cell_overlap_voxels"] == len(inside) > 0
+
+
+def test_per_crop_percentiles_are_over_each_channels_own_kept_vertices():
+    """A flat membrane running into the crop's side faces: its surface bends into the
+    marching-cubes caps there, which SPEC step 9 leaves out of the curvature and protrusion
+    summaries (faces within sigma_d of a volume face) but not out of the patch. Each summary is
+    recomputed here with numpy from the result's arrays and its own face mask, and the trim is
+    seen to matter: over the untrimmed patch the |H| p90 would be many times larger than over the
+    kept vertices, where the flat membrane reads near zero."""
+    ph = phantoms.make("slabs", lone=True, gap_nm=320.0, thickness_nm=480.0, width_nm=1600.0,
+                       voxel_nm=16.0)
+    res = analyze_crop(ph.cells, ph.ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm)
+    s = res.stats
+
+    def of(face_mask):
+        out = np.zeros(len(res.vertices_nm), bool)
+        out[res.faces[face_mask].ravel()] = True
+        return out
+
+    curv_v, dev_v, patch_v = of(res.curvature_kept), of(res.deviation_kept), of(res.patch)
+    assert curv_v.sum() < patch_v.sum()  # the trim removed something
+    h, d = res.curvature[curv_v], res.protrusion[dev_v]
+    for q in (10, 50, 90):
+        assert s[f"curvature_p{q}_nm-1"] == pytest.approx(np.percentile(h, q), abs=1e-15)
+        assert s[f"deviation_p{q}_nm"] == pytest.approx(np.percentile(d, q), abs=1e-12)
+    assert s["abs_curvature_p90_nm-1"] == pytest.approx(np.percentile(np.abs(h), 90), abs=1e-15)
+    assert s["abs_deviation_p50_nm"] == pytest.approx(np.percentile(np.abs(d), 50), abs=1e-12)
+    assert s["curvature_robust_p50_nm-1"] == pytest.approx(
+        np.percentile(res.curvature_robust[curv_v], 50), abs=1e-15)
+    assert s["frac_convex"] == pytest.approx((h > 0).mean())
+    assert s["frac_protrusion"] == pytest.approx((d > 0).mean())
+    assert s["n_curvature_kept"] == curv_v.sum() and s["n_deviation_kept"] == dev_v.sum()
+    # The flat membrane is flat where it is summarised (the reading guide's "flat" is 0.001 /nm),
+    # and the caps the trim left out are not.
+    assert s["abs_curvature_p90_nm-1"] < 1e-4
+    assert np.percentile(np.abs(res.curvature[patch_v]), 90) > 10 * s["abs_curvature_p90_nm-1"]

@@ -66,6 +66,37 @@ def test_relabelling_and_removing_crops_follow_the_catalog(tmp_path, capsys):
     assert check(load_config(cfg)) == []
 
 
+def test_a_change_of_parameters_or_analysis_code_makes_every_crop_stale(tmp_path, capsys,
+                                                                       monkeypatch):
+    """The store must never republish numbers computed with other parameters or other code:
+    either makes every crop stale, the parameters' results differ, and the next build with
+    nothing changed finds all fresh again."""
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
+            f"crop2,ph-1,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
+    store = Store(tmp_path / "results")
+    before = store.read_per_crop().set_index("crop")
+
+    cfg.write_text(cfg.read_text() + "[analysis]\nprotrusion_sigma_nm = 40.0\n")
+    capsys.readouterr()
+    assert _build(cfg) == 0
+    assert "analysis: 2 stale crop(s), 0 fresh" in capsys.readouterr().err
+    after = store.read_per_crop().set_index("crop")
+    # sigma_d sets the protrusion smoothing and the trim: the protrusion figures move.
+    assert (after["abs_deviation_p50_nm"] != before["abs_deviation_p50_nm"]).all()
+    capsys.readouterr()
+    assert _build(cfg) == 0
+    assert "analysis: 0 stale crop(s), 2 fresh" in capsys.readouterr().err
+
+    monkeypatch.setattr(build_mod, "code_version", lambda: "0+analysis.changed")
+    capsys.readouterr()
+    assert _build(cfg) == 0
+    assert "analysis: 2 stale crop(s), 0 fresh" in capsys.readouterr().err
+    assert {e["code_version"] for e in store.read_manifest()["crops"].values()} == {
+        "0+analysis.changed"}
+
+
 def test_a_crop_that_fails_its_reanalysis_is_not_published_with_old_results(tmp_path, capsys):
     rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
             f"crop2,ph-1,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"]

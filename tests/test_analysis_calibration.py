@@ -79,3 +79,43 @@ def test_noise_floor_and_thin_feature_bias_are_measured(figures):
             continue
         assert isinstance(value, (int, float, list, str)), key
         assert np.all(np.isfinite(np.asarray(value, float))), key
+
+
+def test_an_inward_winding_changes_no_result(monkeypatch):
+    """SPEC step 4: the sign convention rests on the calibration sphere, not on the library's face
+    orientation. With every mesh wound inward (as scikit-image winds a bright object), the
+    calibration factor turns to -1 and the pipeline's results stay what they were: H, d and g all
+    use the calibrated sign (d and g through the outward normals)."""
+    from sitegen.analysis import curvature as curv
+    from sitegen.analysis import pipeline
+    from sitegen.analysis.surface import mesh_mask
+
+    ph = phantoms.make("packed_cells", n_cells=8, size_nm=960.0, gap_nm=48.0, voxel_nm=16.0,
+                       seed=5)
+    outward = analyze_crop(ph.cells, ph.ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm)
+
+    def inward(*args, **kwargs):
+        vertices, faces = mesh_mask(*args, **kwargs)
+        return vertices, faces[:, ::-1].copy()
+
+    monkeypatch.setattr(pipeline, "mesh_mask", inward)
+    monkeypatch.setattr(curv, "mesh_mask", inward)
+    # Both caches of the factor (the curvature module's and the pipeline's) measure again.
+    caches = (curv._calibrated_sign, pipeline._calibrated_sign)
+    for cache in caches:
+        cache.cache_clear()
+    try:
+        assert curv.calibrate_sign(Params()) == -1
+        flipped = analyze_crop(ph.cells, ph.ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm)
+    finally:
+        for cache in caches:
+            cache.cache_clear()
+    for key in ("curvature_p50_nm-1", "curvature_p90_nm-1", "curvature_robust_p50_nm-1",
+                "deviation_p10_nm", "deviation_p50_nm", "deviation_p90_nm", "frac_convex",
+                "frac_protrusion", "gap_p50_nm", "gap_bounded_frac", "patch_faces"):
+        assert flipped.stats[key] == pytest.approx(outward.stats[key], rel=1e-9, abs=1e-12), key
+    np.testing.assert_allclose(flipped.protrusion, outward.protrusion, rtol=1e-9, atol=1e-9)
+    # Both signs occur, so a sign error could not hide: convex and concave vertices, protrusions
+    # and indentations, and gaps kept.
+    assert 0 < outward.stats["frac_convex"] < 1 and 0 < outward.stats["frac_protrusion"] < 1
+    assert outward.stats["n_gap_kept"] > 100

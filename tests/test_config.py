@@ -34,6 +34,32 @@ def test_defaults_are_specs():
     assert all(doc for doc in Params.field_docs().values())
 
 
+def test_suite_defaults_are_specs():
+    """SPEC section 2's constants of the wider suite, each as the specification states it."""
+    from sitegen.analysis.suite import SuiteParams
+
+    p = SuiteParams()
+    assert p.matched_voxel_nm == 8.0                      # "8 nm in the study"
+    assert p.narrow_width_nm == 200.0                     # "narrow ones below 200 nm"
+    assert p.min_cell_volume_nm3 == 2.56e6                # "cells of at least 2.56e6 nm^3"
+    assert p.contact_thresholds_nm == (20.0, 40.0, 80.0, 160.0, 320.0)
+    assert p.roughness_scales_nm == (30.0, 60.0, 120.0)
+    assert p.protrusion_smoothing_nm == 200.0             # "a 200 nm-smoothed surface"
+    assert p.protrusion_amplitude_nm == 10.0              # "amplitude above 10 nm"
+    assert p.protrusion_radius_nm == 100.0                # "within 100 nm"
+    # Not in SPEC: the flat cut is read off the study's published table (Methods), and the
+    # curvature trim follows the analysed cell's sigma_d.
+    assert p.flat_curvature_per_nm == 0.002 and p.curvature_face_trim_nm == Params().protrusion_sigma_nm
+
+
+def test_the_study_configuration_counts_basement_membrane_as_ecs():
+    """SPEC "Data": the study counted bm as ECS, and its configuration must do the same."""
+    config = load_config(ROOT / "content" / "study.toml")
+    assert config.data.ecs_classes == ("ecs", "bm")
+    assert config.data.scale == "s0"
+    assert config.analysis == Params()
+
+
 def test_project_config_loads_and_is_frozen():
     config = load_config(ROOT / "sitegen.toml")
     assert config.path("catalog") == ROOT / "content" / "crops_demo.csv"

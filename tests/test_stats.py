@@ -675,3 +675,23 @@ def test_a_small_groups_median_interval_stays_inside_its_range(n):
     samples = rng.normal(size=(4000, n))
     covered = ((samples.min(axis=1) <= 0) & (samples.max(axis=1) >= 0)).mean()
     assert covered == pytest.approx(1 - 2.0 ** (1 - n), abs=0.03)
+
+
+@pytest.mark.parametrize("value,flagged", [(1.71, True), (1.69, False), (0.59, True),
+                                           (0.61, False)])
+@pytest.mark.parametrize("column", ["abs_curvature_p50_nm-1", "abs_deviation_p50_nm"])
+def test_outlier_thresholds_are_specs_1_7_and_0_6(value, flagged, column):
+    """SPEC: flagged above 1.7x or below 0.6x the group median. A group of three crops at 1, 1 and
+    ``value`` has median 1, so the third crop's ratio is ``value`` itself: just either side of
+    each threshold, in each of the two measures (the published data leave 1.27-2.35 empty, so
+    they cannot pin the upper one)."""
+    rows = []
+    for i, v in enumerate([1.0, 1.0, value]):
+        row = {"crop": f"crop{i}", "tissue": "Liver", "prep": stats.PREP_CHEMICAL,
+               "region_group": "A"}
+        for c in SUMMARY_COLUMNS:
+            row[c] = 1.0
+        row[column] = v
+        rows.append(row)
+    found = stats.outliers(pd.DataFrame(rows))
+    assert list(found["crop"]) == (["crop2"] if flagged else [])

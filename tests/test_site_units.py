@@ -209,3 +209,44 @@ def test_a_crop_without_any_kept_gap_has_no_gap_colour_range():
     assert channel_range(kept, "gap")[:2] == (0.0, 120.0)
     published = {"gap_p10_nm": 16.0, "gap_p50_nm": 22.6, "gap_p90_nm": 48.0}
     assert channel_range(published, "gap")[:2] == (16.0, 48.0)
+
+
+def test_channel_colours_follow_specs_conventions():
+    """SPEC section 3: curvature and protrusion on RdBu_r (red = convex / outward, blue = concave
+    / inward), gap on viridis (dark violet = tight, yellow = wide). Checked on the colours
+    themselves, not on the colormap's name."""
+    for name in ("curvature", "protrusion"):
+        neg, mid, pos = glb.channel_colors(np.array([-1.0, 0.0, 1.0]), glb.CHANNELS[name], -1.0, 1.0)
+        # RdBu_r's ends are a dark red and a dark blue.
+        assert pos[0] > 0.35 and pos[0] > 2 * pos[2] and pos[1] < 0.1, (name, pos)  # red
+        assert neg[2] > 0.3 and neg[2] > 2 * neg[1] > 0 and neg[0] < 0.1, (name, neg)  # blue
+        assert min(mid) > 0.9  # near white at zero
+    low, high = glb.channel_colors(np.array([0.0, 1.0]), glb.CHANNELS["gap"], 0.0, 1.0)
+    assert low[2] > low[1] and max(low) < 0.4          # dark violet
+    assert high[0] > 0.9 and high[1] > 0.85 and high[2] < 0.2  # yellow
+
+
+def test_the_delta_matrix_is_warm_where_chemical_is_higher(tmp_path):
+    """SPEC section 2: the Cliff's-delta matrix is warm where Chemical is higher. One group, |H|
+    at +0.9 and |d| at -0.9: the left cell is red, the right blue (pixels of the saved PNG)."""
+    import pandas as pd
+    from PIL import Image
+
+    from sitegen.render.figures import _delta_matrix
+
+    effects = pd.DataFrame([
+        {"tissue": "Liver", "region_group": "A", "metric": m, "cliffs_delta": delta,
+         "n_chem": 4, "n_hpf": 4, "score95_lo": delta - 0.3, "score95_hi": min(delta + 0.3, 1.0),
+         "ci95_lo": delta - 0.2, "ci95_hi": min(delta + 0.2, 1.0)}
+        for m, delta in (("H", 0.9), ("d", -0.9))])
+    figure = _delta_matrix(effects, tmp_path)
+    rgb = np.asarray(Image.open(tmp_path / "cliffs_delta.png").convert("RGB"), dtype=int)
+    red = (rgb[..., 0] > 90) & (rgb[..., 0] - rgb[..., 2] > 60) & (rgb[..., 1] < 80)
+    blue = (rgb[..., 2] > 90) & (rgb[..., 2] - rgb[..., 0] > 60) & (rgb[..., 0] < 80)
+    assert red.sum() > 500 and blue.sum() > 500
+    # The matrix cells (not the colour bar at the right, which holds both): red left of blue.
+    cells = slice(0, int(rgb.shape[1] * 0.6))
+    ys, xs_red = np.nonzero(red[:, cells])
+    _, xs_blue = np.nonzero(blue[:, cells])
+    assert xs_red.mean() < xs_blue.mean()
+    assert "red means Chemical higher" in figure.alt

@@ -459,6 +459,29 @@ def test_colour_ranges_on_cards_come_from_the_store(demo):
         assert not math.isnan(value)
 
 
+def test_every_card_shows_its_bd_clip_and_the_flagged_ones_their_badge(study):
+    """SPEC section 3: bd-clip on every gallery card, an outlier badge where flagged. Counted from
+    the store: each card holds exactly one bd-clip value, equal to fmt of its gap_bounded_frac,
+    and the badge is on exactly the outlier table's crops (the study flags four)."""
+    per_crop = study.store.read_per_crop().set_index("crop")
+    flagged = set(study.store.read_table("outliers")["crop"])
+    assert len(flagged) == 4
+    tree = _parse(study.site / "gallery.html")
+    cards = list(tree.iter("article"))
+    assert {c.get("data-crop") for c in cards} == set(per_crop.index)
+    badged = set()
+    for card in cards:
+        crop = card.get("data-crop")
+        (stats,) = [p for p in card.iter("p") if p.get("class") == "card-stats"]
+        values = [el for el in stats.iter() if el.get("data-column") == "gap_bounded_frac"]
+        assert len(values) == 1, crop
+        assert _text(values[0]) == fmt(per_crop.loc[crop, "gap_bounded_frac"], "fraction"), crop
+        assert _text(stats).startswith("bd-clip ")
+        if any("outlier" in (s.get("class") or "").split() for s in card.iter("span")):
+            badged.add(crop)
+    assert badged == flagged
+
+
 def test_empty_outlier_table_says_how_many_groups_were_screened(demo):
     """No candidate is a finding: the Results page says how many (tissue, region group, prep)
     groups of three or more crops were screened (counted here from the per-crop table)."""

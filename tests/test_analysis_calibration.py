@@ -64,8 +64,16 @@ def test_noise_floor_and_thin_feature_bias_are_measured(figures):
         assert figures[f"flat_aligned_abs_{est}_p50_nm-1"] < 1e-4
         floor = figures[f"flat_tilted_abs_{est}_p50_nm-1"]
         assert 0 < floor < 0.002
-    # The 24 nm blur thins a 50 nm-radius cylinder: the issue measured ~ +15 %; asserted as a
-    # clearly positive bias below 30 %.
+    # The 24 nm blur thins a 50 nm-radius cylinder. Its exact size: the 0.5 level set of the
+    # blurred infinite cylinder has H = 1/(2 rho0) (tests/smoothed_surface.py, +14.9 % over
+    # 1/(2r)). The measured median must be that smoothed surface's H within the issue's 8 %
+    # (the cylinder's own allowance), both for the published and for the robust channel.
+    import smoothed_surface as ss
+
+    smoothed = ss.radial_reference("cylinder", figures["cylinder_radius_nm"])
+    assert smoothed * 2 * figures["cylinder_radius_nm"] - 1 == pytest.approx(0.149, abs=0.002)
+    for key in ("cylinder_curvature_p50_nm-1", "cylinder_curvature_robust_p50_nm-1"):
+        assert figures[key] == pytest.approx(smoothed, rel=0.08), key
     bias = figures["cylinder_curvature_bias"]
     print(f"noise floor |H| (tilted slab): {figures['flat_tilted_abs_curvature_p50_nm-1']:.2e} /nm "
           f"published, {figures['flat_tilted_abs_curvature_robust_p50_nm-1']:.2e} /nm robust; "

@@ -652,9 +652,48 @@ def test_study_results_say_how_they_compare_with_the_published_tables(study):
             "rows here") in suite_note
     # Rows where the exact p and the study's (scipy's default, which reproduces all 198 of its
     # values, an independent reviewer found) fall on opposite sides of 0.05 are named.
-    assert ("The two fall on opposite sides of 0.05 in 3 row(s): gap p50 nm in Cortex (0.0442 "
-            "here, 0.0509 in the study's); contact<80nm in Cortex (0.0467 here, 0.0509 in the "
-            "study's); cells/um3 in Bile canaliculus (0.0571 here, 0.0497 in the study's).") in suite_note
+    # "Here" is the exact permutation p, recomputed below by brute force over every labelling;
+    # "the study's" is its stats_native.csv.
+    import itertools
+
+    def exact_p(file, column, group_column, group):
+        table = pd.read_csv(ROOT / "study" / "results" / "suite" / file)
+        table = table[table[group_column] == group]
+        values = table[column].to_numpy(float)
+        chem = (table["prep"] == "Chemical").to_numpy()
+        n, k = len(values), int(chem.sum())
+
+        def u(mask):
+            a, b = values[mask], values[~mask]
+            return ((a[:, None] > b[None, :]).sum() + 0.5 * (a[:, None] == b[None, :]).sum())
+
+        centre = k * (n - k) / 2
+        observed = abs(u(chem) - centre)
+        hits = total = 0
+        for pick in itertools.combinations(range(n), k):
+            mask = np.zeros(n, bool)
+            mask[list(pick)] = True
+            hits += abs(u(mask) - centre) >= observed - 1e-9
+            total += 1
+        return hits / total
+
+    study_p = pd.read_csv(ROOT / "reference" / "ecs-analysis" / "results" / "stats_native.csv")
+
+    def theirs(metric, group):
+        (p,) = study_p[(study_p["label"] == metric) & (study_p["group_value"] == group)]["mw_p"]
+        return p
+
+    crossing = [("gap p50 nm", "Cortex", exact_p("native_voronoi_gap.csv", "percentiles_nm_p50",
+                                                   "tissue", "Cortex")),
+                ("contact<80nm", "Cortex", exact_p("native_voronoi_gap.csv",
+                                                     "contact_fractions_p80", "tissue", "Cortex")),
+                ("cells/um3", "Bile canaliculus", exact_p("native_sa_v.csv", "cell_density_per_um3",
+                                                          "region_group", "Bile canaliculus"))]
+    expected = "; ".join(f"{m} in {g} ({fmt(p, 'value')} here, {fmt(theirs(m, g), 'value')} in the study's)"
+                         for m, g, p in crossing)
+    assert f"The two fall on opposite sides of 0.05 in 3 row(s): {expected}." in suite_note
+    for m, g, p in crossing:
+        assert (p < 0.05) != (theirs(m, g) < 0.05)
     for text in notes.values():
         assert f"{fmt(len(published) - 1, 'count')} of the {fmt(len(published), 'count')} rows here agree" in text
         assert ("Cortex / Rapid HPF differs: n = 5 here, 2 in the published table, while the "

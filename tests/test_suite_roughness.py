@@ -197,7 +197,14 @@ def test_the_surface_sigma_is_the_configured_one():
               above_nm=480, voxel_nm=8)
     narrow = R.membrane_topology(ph.cells, ph.ecs, (8, 8, 8), P, surface_sigma_vox=1.5)
     wide = R.membrane_topology(ph.cells, ph.ecs, (8, 8, 8), P, surface_sigma_vox=2.5)
-    assert wide["roughness_rms_nm_p30"] < narrow["roughness_rms_nm_p30"]
+    # The prediction: the surface keeps A exp(-2 pi^2 s0^2 / l^2) of the ripple, the 30 nm
+    # smoothing A exp(-2 pi^2 30^2 / l^2), and the RMS of their difference is that amplitude
+    # over sqrt(2): 1.05 nm at s0 = 12 nm, 0.69 nm at 20 nm. Within 8 %: the staircase of the
+    # 8 nm mask adds its own small ripple (measured +1.9 % and -3.5 %).
+    k = 2 * np.pi**2 / 480.0**2
+    for row, s0 in ((narrow, 12.0), (wide, 20.0)):
+        predicted = 24.0 * (np.exp(-k * s0**2) - np.exp(-k * 30.0**2)) / np.sqrt(2)
+        assert row["roughness_rms_nm_p30"] == pytest.approx(predicted, rel=0.08), s0
 
 
 def test_ecs_facing_membrane_does_not_depend_on_the_parity_of_its_voxel_index():

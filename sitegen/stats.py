@@ -665,6 +665,43 @@ class Tables:
 TABLE_NAMES: tuple[str, ...] = tuple(METRIC8_TABLE_COLUMNS)
 
 
+def channel_concordance(per_crop: pd.DataFrame) -> tuple[float, int]:
+    """Spearman's rank correlation, across crops, of the per-crop median |H| and median |d|.
+
+    At the published iteration count the protrusion smoothing displaces a gently curved membrane
+    by about sigma_eff^2 H, so the two medians rank the crops nearly alike: a strong correlation
+    says that |H| and |d| are not two independent lines of evidence. Returns (rho, n crops with
+    both values); rho is NaN with fewer than three such crops or no variation.
+    """
+    from scipy.stats import spearmanr
+
+    h = pd.to_numeric(per_crop["abs_curvature_p50_nm-1"], errors="coerce").to_numpy(float)
+    d = pd.to_numeric(per_crop["abs_deviation_p50_nm"], errors="coerce").to_numpy(float)
+    both = np.isfinite(h) & np.isfinite(d)
+    n = int(both.sum())
+    if n < 3 or np.ptp(h[both]) == 0 or np.ptp(d[both]) == 0:
+        return math.nan, n
+    return float(spearmanr(h[both], d[both]).statistic), n
+
+
+def gap_at_floor(per_crop: pd.DataFrame, working_voxel_nm: float) -> pd.DataFrame:
+    """Per (tissue, prep): crops with a median gap, and those whose median gap is exactly one
+    working voxel, the smallest non-zero distance between voxel centres the grid can give.
+
+    Such a crop's g says only that its membranes come within one voxel of another cell: its
+    median cannot tell a 5 nm cleft from a 15 nm one. Columns tissue, prep, n_with_gap, at_floor;
+    sorted by tissue and prep.
+    """
+    gap = pd.to_numeric(per_crop["gap_p50_nm"], errors="coerce").to_numpy(float)
+    frame = pd.DataFrame({"tissue": per_crop["tissue"].astype(str).to_numpy(),
+                          "prep": per_crop["prep"].astype(str).to_numpy(),
+                          "has": np.isfinite(gap),
+                          "floor": np.isclose(gap, float(working_voxel_nm), rtol=0, atol=1e-6)})
+    out = (frame.groupby(["tissue", "prep"], sort=True)
+           .agg(n_with_gap=("has", "sum"), at_floor=("floor", "sum")).reset_index())
+    return out.astype({"n_with_gap": int, "at_floor": int})
+
+
 def build_tables(per_crop: pd.DataFrame) -> Tables:
     """Compute every across-crop table of SPEC section 2 from the per-crop rows.
 

@@ -32,7 +32,7 @@ def test_published_count_smooths_well_below_sigma_d(figures):
     assert 10 <= figures["protrusion_iterations_published"] <= 13
 
 
-def test_calibrated_count_smooths_at_sigma_d_on_unseen_surfaces():
+def test_calibrated_count_smooths_at_sigma_d_on_unseen_surfaces(figures):
     # The calibration is fitted on 240/360/480 nm sinusoids from 8 nm masks. Checked here on
     # other wavelengths from 4 nm masks: within 10 % of sigma_d = 60 nm (the bound).
     cal = effective_sigma(Params(), "calibrated", wavelengths_nm=(300.0, 420.0),
@@ -41,6 +41,10 @@ def test_calibrated_count_smooths_at_sigma_d_on_unseen_surfaces():
     print(f"calibrated N={cal['iterations']}, efficiency {eff['efficiency']:.3f}: "
           f"sigma {cal['sigma_nm']:.1f} nm, per wavelength {cal['sigma_by_wavelength_nm']}")
     assert cal["sigma_nm"] == pytest.approx(60.0, rel=0.10)
+    # The figure the Methods page quotes is this held-out measurement, not the fit.
+    assert figures["protrusion_sigma_eff_calibrated_nm"] == pytest.approx(cal["sigma_nm"], rel=1e-12)
+    assert figures["protrusion_wavelengths_held_out_nm"] == [300.0, 420.0]
+    assert figures["protrusion_sigma_eff_calibrated_fit_nm"] == pytest.approx(eff["sigma_nm"])
     # SPEC: "about 4x as many iterations reach 50-58 nm". A diffusion's scale grows as sqrt(N), so
     # reaching 60 nm takes 4 (60/58)^2 = 4.3 to 4 (60/50)^2 = 5.8 times the published count by
     # SPEC's own figures (measured 64 / 12 = 5.3).

@@ -701,6 +701,34 @@ def test_study_results_say_how_they_compare_with_the_published_tables(study):
         assert text.count(" differs") == 1
 
 
+def test_study_results_say_where_g_sits_at_its_floor_and_how_d_follows_h(study):
+    """Counted from the published per-crop table, independently of sitegen: 4 of the 7 Cortex
+    Chemical crops have a median gap of exactly one working voxel (16 nm), and across the 55
+    crops the median |d| follows the median |H| with Spearman's rho 0.98 (scipy on the raw
+    columns). Results says both, and the paper's macros carry the same numbers."""
+    import pandas as pd
+    from scipy.stats import spearmanr
+
+    table = pd.read_csv(ROOT / "reference" / "ecs-analysis" / "results"
+                        / "membrane_topology_per_crop.csv")
+    at = table[table["gap_p50_nm"] == 16.0]
+    assert list(at[["tissue", "prep"]].drop_duplicates().itertuples(index=False, name=None)) == [
+        ("Cortex", "Chemical")]
+    n_cortex = int(((table["tissue"] == "Cortex") & (table["prep"] == "Chemical")).sum())
+    rho = spearmanr(table["abs_curvature_p50_nm-1"], table["abs_deviation_p50_nm"]).statistic
+    text = " ".join(_text(_parse(study.site / "results.html")).split())
+    assert (f"{len(at)} of the {table['gap_p50_nm'].notna().sum()} crops with a median gap sit "
+            f"exactly at that floor (Cortex / Chemical: {len(at)} of {n_cortex})") in text
+    assert f"Across the 55 crops the median |d| ranks the crops almost as the median |H| does " \
+           f"(Spearman's rho {fmt(rho, 'delta')})" in text
+    from sitegen.render.quantities import collect_quantities
+    from sitegen.analysis.params import Params
+
+    macros = {q.macro: q.text for q in collect_quantities(study.store, Params())}
+    assert macros["NCropsGapAtFloor"] == fmt(len(at), "count")
+    assert macros["AbsHAbsDSpearman"] == fmt(rho, "delta") == "0.98"
+
+
 def test_demo_results_have_no_published_comparison(demo):
     page = _parse(demo.site / "results.html")
     assert not [el for el in page.iter() if el.get("class") == "published-check"]

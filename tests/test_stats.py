@@ -695,3 +695,30 @@ def test_outlier_thresholds_are_specs_1_7_and_0_6(value, flagged, column):
         rows.append(row)
     found = stats.outliers(pd.DataFrame(rows))
     assert list(found["crop"]) == (["crop2"] if flagged else [])
+
+
+def test_channel_concordance_is_spearmans_rho_of_the_two_medians():
+    # Perfectly monotone: +1; reversed: -1; by hand otherwise (Pearson of the ranks, no ties).
+    h = [0.001, 0.002, 0.003, 0.004, 0.005]
+    frame = pd.DataFrame({"abs_curvature_p50_nm-1": h, "abs_deviation_p50_nm": [1, 2, 3, 4, 5]})
+    assert stats.channel_concordance(frame) == (pytest.approx(1.0), 5)
+    frame["abs_deviation_p50_nm"] = [5, 4, 3, 2, 1]
+    assert stats.channel_concordance(frame)[0] == pytest.approx(-1.0)
+    frame["abs_deviation_p50_nm"] = [2, 1, 4, 5, 3]          # ranks 2 1 4 5 3
+    d2 = sum((a - b) ** 2 for a, b in zip([1, 2, 3, 4, 5], [2, 1, 4, 5, 3]))
+    assert stats.channel_concordance(frame)[0] == pytest.approx(1 - 6 * d2 / (5 * (25 - 1)))
+    # A crop without a value is left out; fewer than three crops give no correlation.
+    frame.loc[0, "abs_deviation_p50_nm"] = float("nan")
+    assert stats.channel_concordance(frame)[1] == 4
+    assert math.isnan(stats.channel_concordance(frame.iloc[:3])[0])
+
+
+def test_gap_at_floor_counts_medians_of_exactly_one_working_voxel():
+    frame = pd.DataFrame({"tissue": ["Cortex"] * 4 + ["Liver"] * 2,
+                          "prep": [stats.PREP_CHEMICAL] * 3 + [stats.PREP_HPF] * 3,
+                          "gap_p50_nm": [16.0, 16.0, 22.627, float("nan"), 16.0, 32.0]})
+    out = stats.gap_at_floor(frame, 16.0)
+    assert out.to_dict("records") == [
+        {"tissue": "Cortex", "prep": stats.PREP_CHEMICAL, "n_with_gap": 3, "at_floor": 2},
+        {"tissue": "Cortex", "prep": stats.PREP_HPF, "n_with_gap": 0, "at_floor": 0},
+        {"tissue": "Liver", "prep": stats.PREP_HPF, "n_with_gap": 2, "at_floor": 1}]

@@ -16,6 +16,9 @@ pipeline (:func:`sitegen.analysis.analyze_crop`), with the caller's parameters:
   ratio r(k) of smoothed to original surface is fitted; a Gaussian of sigma attenuates a sinusoid
   by exp(-sigma^2 k^2 / 2), so sigma^2 is the least-squares slope of -ln r against k^2 / 2.
   Expected: 25-30 nm for the published count, sigma_d = 60 nm (within 10 %) for the calibrated one.
+  The calibrated count is fitted on :data:`WAVELENGTHS_NM` (:func:`walk_efficiency`) and its
+  reported sigma is measured on :data:`HELD_OUT_WAVELENGTHS_NM` from finer masks, which the fit
+  never saw.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from .protrusion import (calibrated_iterations, mean_edge_length, published_iter
 
 __all__ = [
     "WAVELENGTHS_NM",
+    "HELD_OUT_WAVELENGTHS_NM",
     "run_phantom",
     "flat_noise_floor",
     "cylinder_bias",
@@ -50,6 +54,11 @@ WAVELENGTHS_NM = (240.0, 360.0, 480.0)
 AMPLITUDE_NM = 24.0
 #: Native voxel of the calibration phantoms (nm): finer than the working grid, as in the data.
 NATIVE_VOXEL_NM = 8.0
+#: The surfaces on which the calibrated count is *checked* and its reported sigma measured: other
+#: wavelengths, from finer masks, than the ones it is fitted on, so that the figure is a test of
+#: the calibration and not its fit.
+HELD_OUT_WAVELENGTHS_NM = (300.0, 420.0)
+HELD_OUT_NATIVE_VOXEL_NM = 4.0
 
 
 def run_phantom(
@@ -241,7 +250,8 @@ def measurement_figures(params: Params | None = None) -> dict:
     figures.update(flat_noise_floor(params))
     figures.update(cylinder_bias(params))
     pub = effective_sigma(params, "published")
-    cal = effective_sigma(params, "calibrated")
+    cal = effective_sigma(params, "calibrated", wavelengths_nm=HELD_OUT_WAVELENGTHS_NM,
+                          native_voxel_nm=HELD_OUT_NATIVE_VOXEL_NM)
     eff = walk_efficiency(params)
     figures.update({
         "protrusion_walk_efficiency": eff["efficiency"],
@@ -252,6 +262,9 @@ def measurement_figures(params: Params | None = None) -> dict:
         "protrusion_mean_edge_nm": pub["mean_edge_nm"],
         "protrusion_wavelengths_nm": pub["wavelengths_nm"],
         "protrusion_attenuation_published": pub["attenuation"],
+        "protrusion_sigma_eff_calibrated_fit_nm": eff["sigma_nm"],
+        "protrusion_wavelengths_held_out_nm": cal["wavelengths_nm"],
+        "protrusion_native_voxel_held_out_nm": HELD_OUT_NATIVE_VOXEL_NM,
         "protrusion_attenuation_calibrated": cal["attenuation"],
         "protrusion_sigma_by_wavelength_published_nm": pub["sigma_by_wavelength_nm"],
         "protrusion_sigma_by_wavelength_calibrated_nm": cal["sigma_by_wavelength_nm"],

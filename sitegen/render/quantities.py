@@ -449,8 +449,11 @@ def _count_quantities(per_crop: pd.DataFrame, tables: Mapping[str, pd.DataFrame]
                       manifest: Mapping[str, Any] | None = None) -> list[Quantity]:
     from sitegen.render.views import crop_provenance
 
+    from sitegen.stats import channel_concordance
+
     prep = per_crop["prep"].astype(str)
     origin = crop_provenance(per_crop, manifest or {})
+    rho, n_rho = channel_concordance(per_crop)
     rows = [
         ("NCropsSynthetic", origin["synthetic"],
          "crops whose rows this store computed from synthetic phantom crops", None),
@@ -468,8 +471,25 @@ def _count_quantities(per_crop: pd.DataFrame, tables: Mapping[str, pd.DataFrame]
         ("NSensitivityChanged", int(tables["sensitivity"]["n_changed"].astype(bool).sum()),
          "region groups whose n changes when the candidates are excluded", None),
     ]
-    return [_quantity(name, value, "count", what, "derived", count_of=count_of)
-            for name, value, what, count_of in rows]
+    return [*(_quantity(name, value, "count", what, "derived", count_of=count_of)
+              for name, value, what, count_of in rows),
+            _quantity("AbsHAbsDSpearman", rho, "delta",
+                      "Spearman rank correlation across crops of the median |H| and median |d|",
+                      "derived"),
+            _quantity("AbsHAbsDSpearmanN", n_rho, "count",
+                      "crops with both a median |H| and a median |d|", "derived")]
+
+
+def _floor_quantities(per_crop: pd.DataFrame, params: Params) -> list[Quantity]:
+    from sitegen.stats import gap_at_floor
+
+    if "gap_p50_nm" not in per_crop.columns:  # no gap column: no crop has a median gap
+        per_crop = per_crop.assign(gap_p50_nm=math.nan)
+    table = gap_at_floor(per_crop, params.working_voxel_nm)
+    return [_quantity("NCropsGapAtFloor", int(table["at_floor"].sum()), "count",
+                      "crops whose median gap is exactly one working voxel", "derived"),
+            _quantity("NCropsWithGap", int(table["n_with_gap"].sum()), "count",
+                      "crops with a median gap", "derived")]
 
 
 #: The store tables :func:`collect_quantities` reads.
@@ -511,6 +531,7 @@ def collect_quantities(store: Store, params: Params,
     per_crop = store.read_per_crop()
     quantities = [
         *_count_quantities(per_crop, tables, store.read_manifest()),
+        *_floor_quantities(per_crop, params),
         *_summary_quantities("overall", tables["overall"], ""),
         *_summary_quantities("overall_no_outliers", tables["overall_no_outliers"], "NoOutliers"),
         *_summary_quantities("region_matched", tables["region_matched"], ""),

@@ -480,6 +480,34 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         return stash.block(Markup('<p class="published-check" data-published-table="{}">{}</p>').format(
             name, Markup(" ").join(parts)))
 
+    def gap_floor() -> dict[str, Any] | None:
+        # Crops whose median gap is one working voxel, the least the grid can read (the paper
+        # quotes the total as \NCropsGapAtFloor).
+        from sitegen.stats import gap_at_floor
+
+        if "gap_p50_nm" not in data.per_crop.columns:
+            return None
+        voxel = ctx.config.analysis.working_voxel_nm
+        table = gap_at_floor(data.per_crop, voxel)
+        if not table["at_floor"].sum():
+            return None
+        groups = [{"tissue": r.tissue, "prep": r.prep, "at": fmt(int(r.at_floor), "count"),
+                   "n": fmt(int(r.n_with_gap), "count")}
+                  for r in table.itertuples() if r.at_floor]
+        return {"voxel": fmt(voxel, "parameter"), "next": fmt(voxel * math.sqrt(2), "gap"),
+                "at": fmt(int(table["at_floor"].sum()), "count"),
+                "n": fmt(int(table["n_with_gap"].sum()), "count"), "groups": groups}
+
+    def concordance() -> dict[str, str] | None:
+        # How closely the crops' median |d| follows their median |H| (sitegen.stats; the paper
+        # quotes the same figure as \AbsHAbsDSpearman).
+        from sitegen.stats import channel_concordance
+
+        rho, n = channel_concordance(data.per_crop)
+        if not math.isfinite(rho):
+            return None
+        return {"rho": fmt(rho, "delta"), "n": fmt(n, "count"), "strong": abs(rho) >= 0.8}
+
     def multiple_testing(name: str) -> dict[str, str] | None:
         # How many rows of a suite statistics table pass p < 0.05, and how many survive a 5 %
         # false-discovery rate (its q column): the reader of some four hundred tests needs both.
@@ -623,7 +651,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "suite_stat_param": suite_stat_param, "suite_published_check": suite_published_check,
         "published_check": published_check, "tables_from_store": data.tables_from_store,
         "native_voxel_mismatches": native_voxel_mismatches, "gapless_groups": gapless_groups,
-        "multiple_testing": multiple_testing,
+        "multiple_testing": multiple_testing, "concordance": concordance, "gap_floor": gap_floor,
         "ungrouped": tuple(sorted(data.per_crop.loc[data.per_crop["region_group"] == "", "crop"])),
         "outlier_crops": tuple(ctx.outlier_crops), "n_figures": len(ctx.figures),
         "glb_budget": fmt(glb.FACE_BUDGET, "count"),

@@ -28,6 +28,7 @@ per-crop CSV in the published schema is enough).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
@@ -252,6 +253,21 @@ def _die_with_parent(parent: int) -> None:
         # The parent may have died before the call: then this worker is already an orphan.
         if os.getppid() != parent:
             os._exit(1)
+    # Ctrl-C reaches the whole process group: the build stops its workers itself (_stop_pool),
+    # rather than every worker printing its own KeyboardInterrupt traceback.
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Cancel a pool's queued crops and end its running workers at once (the build was
+    interrupted: a crop half analysed is not kept, so there is nothing to wait for)."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        with contextlib.suppress(Exception):
+            process.terminate()
 
 
 def _analyze_job(args: tuple[Config, Catalog, CatalogEntry]) -> AnalysedCrop | CropOutcome:
@@ -373,16 +389,20 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         with ProcessPoolExecutor(max_workers=workers, initializer=_die_with_parent,
                                  initargs=(os.getpid(),)) as pool:
             futures = {pool.submit(_analyze_job, job): job for job in jobs}
-            for future in as_completed(futures):
-                try:
-                    result = future.result()
-                except BrokenProcessPool:
-                    lost.append(futures[future])
-                    continue
-                except Exception as exc:  # e.g. a result that could not be sent back
-                    result = CropOutcome(futures[future][2].crop, False,
-                                         f"its worker failed ({type(exc).__name__}: {exc})")
-                handle(result)
+            try:
+                for future in as_completed(futures):
+                    try:
+                        result = future.result()
+                    except BrokenProcessPool:
+                        lost.append(futures[future])
+                        continue
+                    except Exception as exc:  # e.g. a result that could not be sent back
+                        result = CropOutcome(futures[future][2].crop, False,
+                                             f"its worker failed ({type(exc).__name__}: {exc})")
+                    handle(result)
+            except KeyboardInterrupt:
+                _stop_pool(pool)
+                raise
         if lost:
             _log(f"analysis: a worker process died; {len(lost)} crop(s) it took down with it run "
                  "again, one process each")

@@ -21,6 +21,8 @@ __all__ = ["main", "make_parser"]
 
 #: Exit status for "the tool could not do what was asked because of the input" (bad config, crop).
 EXIT_INPUT = 2
+#: Exit status after Ctrl-C (128 + SIGINT, as a shell reports it).
+EXIT_INTERRUPTED = 130
 
 
 #: The path overrides of one run: option, metavar, help.
@@ -160,6 +162,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         # one line naming the path, not a traceback.
         print(f"sitegen {args.verb}: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
+    except KeyboardInterrupt:
+        # Every write is atomic and each crop is recorded whole: what finished is kept, and the
+        # next run takes up the rest.
+        print(f"sitegen {args.verb}: interrupted; what was finished is kept (crops already "
+              "analysed are in the store), and the next run goes on from there", file=sys.stderr)
+        return EXIT_INTERRUPTED
     raise AssertionError(f"unhandled verb {args.verb!r}")  # argparse restricts the choices
 
 

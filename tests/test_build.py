@@ -391,3 +391,48 @@ def test_workers_end_with_a_build_that_is_killed(tmp_path):
                 os.kill(pid, signal.SIGKILL)
             except OSError:
                 pass
+
+
+def test_ctrl_c_stops_the_build_and_its_workers_with_one_line(tmp_path):
+    """Ctrl-C sends SIGINT to the terminal's whole process group: the build and its workers. It
+    used to end in some forty lines of KeyboardInterrupt traceback from every process. Now the
+    build stops its workers itself and says so in one line, exit 130; the store stays whole, and
+    the next build finishes the rest."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    slow = "phantom:sphere?radius_nm={r}&margin_nm=64&voxel_nm=8"
+    rows = [f"crop{i},ph-1,Liver,Chemical,,a,{slow.format(r=560 + 16 * i)}\n" for i in range(1, 5)]
+    cfg = _project(tmp_path, rows)
+    # A process group of its own (as a shell gives a job), with SIGINT at its default.
+    build = subprocess.Popen([sys.executable, "-m", "sitegen", "build", "--config", str(cfg),
+                              "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True, start_new_session=True,
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        deadline = time.monotonic() + 60
+        err_lines: list[str] = []
+        while time.monotonic() < deadline:
+            if os.path.exists(tmp_path / "cache"):
+                break
+            time.sleep(0.1)
+        time.sleep(4.0)  # the pool is up and inside a crop
+        os.killpg(build.pid, signal.SIGINT)
+        _, err = build.communicate(timeout=60)
+        err_lines = err.strip().splitlines()
+    finally:
+        if build.poll() is None:
+            os.killpg(build.pid, signal.SIGKILL)
+    assert build.returncode == 130, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert err_lines[-1].startswith("sitegen build: interrupted; what was finished is kept")
+    # Nothing of the group is left running.
+    time.sleep(0.5)
+    with pytest.raises(ProcessLookupError):
+        os.killpg(build.pid, 0)
+    assert _build(cfg) == 0
+    assert sorted(Store(tmp_path / "results").read_per_crop()["crop"]) == [
+        "crop1", "crop2", "crop3", "crop4"]

@@ -803,3 +803,42 @@ def test_results_say_how_many_suite_rows_survive_a_false_discovery_rate(study):
     text = " ".join(_text(_parse(study.site / "results.html")).split())
     assert (f"Of these {len(table)} rows, {p05} have p < 0.05 and {q05} keep q < 0.05, the "
             "Benjamini-Hochberg q-value over the whole table") in text
+
+
+@pytest.mark.parametrize("body,line,message", [
+    ("Intro.\n\n{{ results_table(\"overal\") }}\n", 7,
+     "LookupError: no table 'overal' (tables: per_crop, consilience, "),
+    ("Intro.\n{{ provenance_notes() }}\n", 6, "UndefinedError: 'provenance_notes' is undefined"),
+    ("Intro.\n\n\n{% if %}\n", 8, "TemplateSyntaxError: Expected an expression"),
+])
+def test_a_mistake_in_a_page_is_one_error_naming_its_file_and_line(tmp_path, body, line, message):
+    """An author's mistake in a content page: one error with the page's path, the line in the
+    file (front matter counted) and what is wrong, not a traceback from inside the renderer."""
+    store = make_study_store(tmp_path / "results", with_geometry=False)
+    pages = tmp_path / "content" / "pages"
+    pages.mkdir(parents=True)
+    page = pages / "index.md"
+    page.write_text("---\ntitle: Overview\nauthor: x\n---\n" + body, encoding="utf-8")
+    from sitegen.errors import ConfigError
+
+    with pytest.raises(ConfigError) as caught:
+        render_site(site_config(tmp_path), store, load_catalog(ROOT / "content" / "crops_study.csv"),
+                    tmp_path / "site")
+    text = str(caught.value)
+    assert "\n" not in text
+    assert text.startswith(f"{page}:{line}: {message}"), text
+    assert not (tmp_path / "site").exists()  # nothing half-rendered is left
+
+
+def test_a_mistake_in_a_template_names_the_template_file(tmp_path):
+    store = make_study_store(tmp_path / "results", with_geometry=False)
+    templates = tmp_path / "templates"
+    templates.mkdir()
+    (templates / "page.html").write_text("<html><body>{{ content }}{{ page_title.nosuch() }}"
+                                         "</body></html>\n", encoding="utf-8")
+    from sitegen.errors import ConfigError
+
+    with pytest.raises(ConfigError) as caught:
+        render_site(site_config(tmp_path), store, load_catalog(ROOT / "content" / "crops_study.csv"),
+                    tmp_path / "site")
+    assert str(caught.value).startswith(f"{templates / 'page.html'}:1: UndefinedError: "), caught.value

@@ -49,6 +49,7 @@ import datetime as _dt
 import os
 import secrets
 import shutil
+import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
@@ -328,8 +329,17 @@ def _card(ctx: _Context, entry, page: str) -> dict[str, Any]:
 def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
     data = ctx.data
 
+    def frame_of(table: str) -> pd.DataFrame:
+        # A page names a table: say which exist when it is not one of them.
+        if table == "per_crop":
+            return data.per_crop
+        if table not in data.tables:
+            raise LookupError(f"no table {table!r} (tables: per_crop, "
+                              f"{', '.join(sorted(data.tables))})")
+        return data.tables[table]
+
     def value(table: str, key: str, column: str) -> Markup:
-        frame = data.per_crop if table == "per_crop" else data.tables[table]
+        frame = frame_of(table)
         hits = [r for r in frame.to_dict("records") if row_key(table, r) == key]
         if len(hits) != 1:
             raise KeyError(f"table {table!r} has {len(hits)} rows with key {key!r}")
@@ -341,7 +351,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
     def results_table(name: str, caption: str = "", **where: str) -> Markup:
         # ``where`` keeps the rows whose columns equal the values given (e.g. one group type of
         # the suite's statistics); the CSV download is always the whole table.
-        frame = data.tables[name]
+        frame = frame_of(name)
         for column, value in where.items():
             frame = frame[frame[column].astype(str) == str(value)]
         return render_block("_table.html", table=table_view(frame, name), caption=caption,
@@ -638,7 +648,8 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
                            .format(name, text))
 
     return {
-        "value": value, "rows": lambda t: table_rows(data.per_crop if t == "per_crop" else data.tables[t], t, stash.put), "results_table": results_table,
+        "value": value, "rows": lambda t: table_rows(frame_of(t), t, stash.put),
+        "results_table": results_table,
         "figure": figure, "gallery": gallery, "reading_guide": reading_guide,
         "references": references, "cite": cite, "count": count, "measured": measured,
         "has_measured": has_measured, "param": param, "stat_param": stat_param, "summary_param": summary_param,
@@ -686,19 +697,67 @@ def _base_vars(ctx: _Context, page: str) -> dict[str, Any]:
     }
 
 
+#: What an author's mistake in a page or a template raises while it renders: a syntax error, an
+#: undefined name, a table, column or key that is not there, a helper called wrongly.
+_AUTHOR_ERRORS = (jinja2.TemplateError, LookupError, TypeError, ValueError, AttributeError)
+
+
+def _where_in_template(exc: BaseException, source: Path, line_offset: int) -> str:
+    """``path:line`` of the innermost template line ``exc`` passed through.
+
+    A syntax error knows its line; a runtime error is located from the traceback, whose frames
+    Jinja rewrites to the template's own lines (``<template>`` for a page's body, the file name
+    for a template file).
+    """
+    if isinstance(exc, jinja2.TemplateSyntaxError) and exc.lineno:
+        name = exc.filename or "<template>"
+        path = source if name == "<template>" else Path(name)
+        return f"{path}:{exc.lineno + (line_offset if name == '<template>' else 0)}"
+    where = None
+    for frame, lineno in traceback.walk_tb(exc.__traceback__):
+        name = frame.f_code.co_filename
+        if name == "<template>":
+            where = f"{source}:{lineno + line_offset}"
+        elif name.endswith(".html") and Path(name).is_file():
+            where = f"{name}:{lineno}"
+    return where or str(source)
+
+
+def _author_problem(exc: BaseException, source: Path, line_offset: int = 0) -> ConfigError:
+    what = exc.message if isinstance(exc, jinja2.TemplateError) and exc.message else str(exc)
+    if isinstance(exc, KeyError):
+        what = f"no such key {exc.args[0]!r}" if exc.args else "a key that is not there"
+    return ConfigError(f"{_where_in_template(exc, source, line_offset)}: {type(exc).__name__}: "
+                       f"{what}")
+
+
 def _render_markdown_page(ctx: _Context, stem: str, page: str) -> str:
     source = _find_page(ctx.config, stem)
-    meta, body = _split_front_matter(source.read_text(encoding="utf-8"))
+    text = source.read_text(encoding="utf-8")
+    meta, body = _split_front_matter(text)
+    # The body's first line is this many lines into the file (after the front matter).
+    line_offset = text[:len(text) - len(body)].count("\n")
     body, maths = stash_math(body)
     stash = _Stash()
-    template = ctx.env.from_string(body)
-    expanded = template.render(**_base_vars(ctx, page), **_page_globals(ctx, page, stash))
+    try:
+        template = ctx.env.from_string(body)
+        expanded = template.render(**_base_vars(ctx, page), **_page_globals(ctx, page, stash))
+    except _AUTHOR_ERRORS as exc:
+        raise _author_problem(exc, source, line_offset) from exc
     converted = markdown.markdown(expanded, extensions=["tables", "attr_list", "toc"],
                                   output_format="html")
     converted = restore_math(stash.restore(converted), maths)
-    return ctx.env.get_template("page.html").render(
-        **_base_vars(ctx, page), page_title=meta.get("title", stem.title()),
-        content=Markup(converted), page_class=stem)
+    return _render_template(ctx, "page.html", **_base_vars(ctx, page),
+                            page_title=meta.get("title", stem.title()),
+                            content=Markup(converted), page_class=stem)
+
+
+def _render_template(ctx: _Context, name: str, **variables: Any) -> str:
+    """A template file rendered; an author's mistake in it is one error naming file and line."""
+    try:
+        return ctx.env.get_template(name).render(**variables)
+    except _AUTHOR_ERRORS as exc:
+        raise _author_problem(exc, Path(name)) from exc
 
 
 def column_doc_text(table: str, column: str) -> str:
@@ -736,8 +795,9 @@ def _render_crop_page(ctx: _Context, entry, hist) -> str:
         if any(cells):
             tip = column_doc_text(f"native_{metric}", column)
             suite_rows.append({"label": label, "tip": tip, "cells": cells})
-    return ctx.env.get_template("crop.html").render(
-        **_base_vars(ctx, page), page_title=f"{entry.crop}: {entry.tissue}, {entry.prep}",
+    return _render_template(
+        ctx, "crop.html", **_base_vars(ctx, page),
+        page_title=f"{entry.crop}: {entry.tissue}, {entry.prep}",
         card=_card(ctx, entry, page), stats=stats, hist=hist, entry=entry,
         csv=relative_url(page, "tables/per_crop.csv"), page_class="crop", suite_rows=suite_rows)
 

@@ -638,8 +638,13 @@ def render(config: Config, store, catalog: Catalog | None) -> None:
 
 
 def build(config: Config, *, render_only: bool = False, crops: Iterable[str] | None = None,
-          workers: int = 1, force: bool = False, scheduler: str | None = None) -> int:
-    """Run the build; returns the process exit status (0 when every crop went through)."""
+          workers: int = 1, force: bool = False, scheduler: str | None = None,
+          render_outputs: bool = True) -> int:
+    """Run the build; returns the process exit status (0 when every crop went through).
+
+    ``render_outputs=False`` stops after the tables (``serve`` renders the site itself, for the
+    address it serves it at).
+    """
     from .store import Store
 
     problem = config.output_problem()
@@ -660,11 +665,13 @@ def build(config: Config, *, render_only: bool = False, crops: Iterable[str] | N
     _log(f"catalog {catalog.path}: {len(catalog)} crops; store {store.root}")
     with store.exclusive("build"):
         return _build_held(config, store, catalog, entries, render_only=render_only,
-                           workers=workers, force=force, scheduler=scheduler)
+                           workers=workers, force=force, scheduler=scheduler,
+                           render_outputs=render_outputs)
 
 
 def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEntry], *,
-                render_only: bool, workers: int, force: bool, scheduler: str | None) -> int:
+                render_only: bool, workers: int, force: bool, scheduler: str | None,
+                render_outputs: bool = True) -> int:
     """The build proper, while this process holds the store."""
     # Whatever an interrupted writer left (a staging folder, a half-written table) is no one's
     # now: this build holds the store.
@@ -692,7 +699,8 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
     _log(f"tables: {', '.join(tables.as_mapping())} ({tables.n_ungrouped} crops in no region group)")
     if store.list_suite():
         _log(f"wider suite: {len(store.list_suite())} per-crop tables in {store.root / 'suite'}")
-    render(config, store, catalog)
+    if render_outputs:
+        render(config, store, catalog)
     if failed:
         _log(f"{len(failed)} of {len(entries)} crops failed: {', '.join(o.crop for o in failed)}")
         return 1

@@ -86,6 +86,11 @@ def make_parser() -> argparse.ArgumentParser:
     )
     _common(serve)
     serve.add_argument("--port", type=int, default=8000, help="port on 127.0.0.1 (default 8000)")
+    serve.add_argument("--render-only", action="store_true",
+                       help="do not analyse stale crops first: serve the store as it is (e.g. the "
+                            "study's imported store, whose crops are in the bucket)")
+    serve.add_argument("--workers", type=_positive_int, default=1, metavar="N",
+                       help="analyse stale crops in N local processes before serving (default 1)")
 
     check = verbs.add_parser(
         "check", help="fail when the site or the paper is stale or disagrees with the store",
@@ -142,9 +147,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             # The port first: a busy or impossible one must not wait for a whole build.
             _check_port(args.port)
-            # Bring the store up to date first (only stale crops are analysed); after that a
-            # change of content, templates or results re-renders the site from the store.
-            build(config)
+            # Bring the store up to date first (only stale crops are analysed, none with
+            # --render-only); serve then renders the site for the address it serves it at, and
+            # after that a change of content, templates or results re-renders it from the store.
+            build(config, render_only=args.render_only, workers=args.workers,
+                  render_outputs=False)
             return serve(config, args.port)
         if args.verb == "measure":
             from .build import measure

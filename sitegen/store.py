@@ -459,17 +459,22 @@ class Store:
                    docs: Mapping[str, Mapping[str, Any]]) -> list[Path]:
         self.root.mkdir(parents=True, exist_ok=True)
         folder = self.root / folder_name
+        texts: dict[Path, str] = {}
+        for name, table in tables.items():
+            target = folder / f"{validate_name(name, what='table name')}.csv"
+            _check_unique_columns(target, table)
+            texts[target] = _format_csv(_typed_for_csv(target, table, docs.get(name, {})))
+        if self._same_set(folder, texts):
+            # Nothing changed: the files keep their times, so a render made from them is not
+            # taken for stale (a re-aggregation of the same rows rewrote every table).
+            return list(texts)
         staging = Path(tempfile.mkdtemp(prefix=f".{folder_name}.", suffix=_TEMP_SUFFIX,
                                         dir=self.root))
         try:
             written = []
-            for name, table in tables.items():
-                path = staging / f"{validate_name(name, what='table name')}.csv"
-                target = folder / path.name
-                _check_unique_columns(target, table)
-                typed = _typed_for_csv(target, table, docs.get(name, {}))
-                with atomic_writer(path, mode="w") as handle:
-                    handle.write(_format_csv(typed))
+            for target, text in texts.items():
+                with atomic_writer(staging / target.name, mode="w") as handle:
+                    handle.write(text)
                 written.append(target)
             os.chmod(staging, 0o777 & ~_UMASK)
             retired = None
@@ -485,6 +490,19 @@ class Store:
         if retired is not None:
             shutil.rmtree(retired, ignore_errors=True)
         return written
+
+    @staticmethod
+    def _same_set(folder: Path, texts: Mapping[Path, str]) -> bool:
+        """Whether ``folder`` holds exactly these files with exactly these contents."""
+        if not folder.is_dir():
+            return False
+        present = {p for p in folder.iterdir() if p.is_file() and not p.name.startswith(".")}
+        if present != set(texts):
+            return False
+        try:
+            return all(p.read_bytes() == text.encode("utf-8") for p, text in texts.items())
+        except OSError:
+            return False
 
     def read_table(self, name: str) -> pd.DataFrame:
         """Read ``results/tables/<name>.csv``, typed by :data:`sitegen.schema.TABLE_COLUMNS`.

@@ -163,3 +163,57 @@ def test_serve_follows_a_catalog_relabel_in_the_tables_too(tmp_path, capsys):
     finally:
         stop.set()
         thread.join(timeout=30)
+
+
+def test_serve_render_only_previews_an_imported_store_and_check_agrees(tmp_path):
+    """`sitegen serve --render-only` serves a store whose crops cannot be read here (the study's
+    imported table: its sources are in the bucket) without trying to analyse any, renders the
+    site once, for the address it serves, and the paper beside it; after a rebuild on an edit,
+    `sitegen check` still finds site, paper and store in agreement (a re-aggregation of the same
+    rows no longer rewrites the tables)."""
+    import os
+    import signal
+    import subprocess
+
+    make_study_store(tmp_path / "results", with_geometry=False)
+    pages = tmp_path / "content" / "pages"
+    pages.mkdir(parents=True)
+    (pages / "index.md").write_text("---\ntitle: Overview\n---\nFirst.\n", encoding="utf-8")
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text(f'[paths]\ncatalog = "{STUDY_CATALOG}"\nresults = "results"\nsite = "site"\n'
+                   'paper = "paper"\n', encoding="utf-8")
+    serve_proc = subprocess.Popen(
+        [sys.executable, "-m", "sitegen", "serve", "--config", str(cfg), "--render-only",
+         "--port", "0"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    log: list[str] = []
+    try:
+        url = None
+        deadline = time.monotonic() + 120
+        while url is None and time.monotonic() < deadline:
+            line = serve_proc.stderr.readline()
+            if not line:
+                break
+            log.append(line)
+            if line.startswith("sitegen serve: http://127.0.0.1:"):
+                url = line.split()[2]
+        assert url, "".join(log)
+        text = "".join(log)
+        assert "render-only: the store is taken as it is" in text
+        assert text.count("site: gallery of") == 1  # rendered once, by serve
+        assert "First." in _get(url + "index.html")
+        from sitegen.check import check
+        from sitegen.config import load_config
+
+        assert check(load_config(cfg)) == []
+        time.sleep(0.05)
+        (pages / "index.md").write_text("---\ntitle: Overview\n---\nSecond.\n", encoding="utf-8")
+        assert _wait_for(lambda: "Second." in _get(url + "index.html")), "no rebuild"
+        assert _wait_for(lambda: check(load_config(cfg)) == [], timeout_s=30), check(load_config(cfg))
+    finally:
+        os.killpg(serve_proc.pid, signal.SIGINT)
+        try:
+            serve_proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(serve_proc.pid, signal.SIGKILL)
+    assert serve_proc.returncode == 0

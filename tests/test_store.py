@@ -556,3 +556,22 @@ def test_a_failed_table_set_leaves_the_previous_set(published_store, monkeypatch
     after = {name: published_store.table_path(name).read_bytes() for name in tables}
     assert after == before
     assert published_store.temp_files() == []
+
+
+def test_an_unchanged_set_of_tables_is_not_rewritten(published_store):
+    """Re-aggregating the same rows gives the same bytes: the files keep their times (a render
+    made from them must not look stale to `sitegen check`); any change rewrites the set."""
+    import os
+
+    per_crop = published_store.read_per_crop()
+    tables = stats.build_tables(per_crop).as_mapping()
+    published_store.write_tables(tables)
+    path = published_store.table_path("overall")
+    old = 1_000_000_000_000_000_000
+    os.utime(path, ns=(old, old))
+    published_store.write_tables(tables)
+    assert path.stat().st_mtime_ns == old
+    changed = stats.build_tables(per_crop.iloc[1:]).as_mapping()
+    published_store.write_tables(changed)
+    assert path.stat().st_mtime_ns != old
+    assert published_store.read_table("overall")["n_crops"].sum() == len(per_crop) - 1

@@ -72,11 +72,13 @@ def snapshot(paths: Iterable[Path], *, ignore: Iterable[Path] = ()) -> dict[str,
 
 
 def default_builder(config, base_url: str) -> Callable[[], None]:
-    """Render the site from the store as ``build --render-only`` does (no analysis: serving is
-    for reading): the store follows the catalog's labels first and its tables are recomputed, so
-    that a relabelled crop moves in the tables as on its page."""
+    """Render the site and the paper from the store as ``build --render-only`` does (no
+    analysis: serving is for reading): the store follows the catalog's labels first and its
+    tables are recomputed, so that a relabelled crop moves in the tables as on its page. The
+    paper is rendered too, so that ``sitegen check`` agrees after a rebuild as after a build."""
     from sitegen.build import aggregate, sync_with_catalog
     from sitegen.catalog import load_catalog
+    from sitegen.render.paper import render_paper
     from sitegen.render.site import render_site
     from sitegen.store import Store
 
@@ -88,6 +90,7 @@ def default_builder(config, base_url: str) -> Callable[[], None]:
                 _log(f"store: {line}")
             aggregate(store)
             render_site(config, store, catalog, config.path("site"), base_url=base_url, log=_log)
+            render_paper(config, store, config.path("paper"))
 
     return build
 

@@ -699,6 +699,12 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
     _log(f"tables: {', '.join(tables.as_mapping())} ({tables.n_ungrouped} crops in no region group)")
     if store.list_suite():
         _log(f"wider suite: {len(store.list_suite())} per-crop tables in {store.root / 'suite'}")
+    missing = sorted(set(e.crop for e in catalog) - set(store.read_per_crop()["crop"]))
+    if missing:
+        _log(f"warning: {len(missing)} of the catalog's {len(catalog)} crops have no results in "
+             f"the store and are left out of the site and the paper: {', '.join(missing[:10])}"
+             + (", ..." if len(missing) > 10 else "")
+             + " (a build without --render-only and --crop analyses them)")
     if render_outputs:
         render(config, store, catalog)
     if failed:

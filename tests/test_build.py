@@ -436,3 +436,22 @@ def test_ctrl_c_stops_the_build_and_its_workers_with_one_line(tmp_path):
     assert _build(cfg) == 0
     assert sorted(Store(tmp_path / "results").read_per_crop()["crop"]) == [
         "crop1", "crop2", "crop3", "crop4"]
+
+
+def test_catalog_crops_without_results_are_named_not_dropped_silently(tmp_path, capsys):
+    """A build of one crop into a new store publishes one crop of the catalog's two: the build
+    warns, naming the other, and the Overview says that the site shows fewer than the catalog."""
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
+            f"crop2,ph-1,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg, "--crop", "crop1") == 0
+    err = capsys.readouterr().err
+    assert ("warning: 1 of the catalog's 2 crops have no results in the store and are left out "
+            "of the site and the paper: crop2") in err
+    index = " ".join((tmp_path / "site" / "index.html").read_text(encoding="utf-8").split())
+    assert ("holds <span data-count-of=\"per_crop\">1</span> crop, of the catalog's 2: 1 catalog "
+            "crop has no results in it and is not shown (crop2).") in index
+    assert _build(cfg) == 0
+    assert "warning:" not in capsys.readouterr().err
+    index = " ".join((tmp_path / "site" / "index.html").read_text(encoding="utf-8").split())
+    assert "holds <span data-count-of=\"per_crop\">2</span> crops." in index

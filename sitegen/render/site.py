@@ -664,6 +664,12 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "native_voxel_mismatches": native_voxel_mismatches, "gapless_groups": gapless_groups,
         "multiple_testing": multiple_testing, "concordance": concordance, "gap_floor": gap_floor,
         "ungrouped": tuple(sorted(data.per_crop.loc[data.per_crop["region_group"] == "", "crop"])),
+        # Catalog crops the store has no row for (a build of some crops into a new store, a
+        # crop whose results were lost): the pages say the site shows fewer than the catalog.
+        "n_per_crop": len(data.per_crop),
+        "catalog_missing": tuple(e.crop for e in (data.catalog or ())
+                                 if e.crop not in set(data.per_crop["crop"])),
+        "n_catalog": len(data.catalog) if data.catalog is not None else len(data.per_crop),
         "outlier_crops": tuple(ctx.outlier_crops), "n_figures": len(ctx.figures),
         "glb_budget": fmt(glb.FACE_BUDGET, "count"),
         "site_title": ctx.config.site.title,

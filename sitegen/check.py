@@ -51,8 +51,10 @@ MAX_LINES = 20
 _LABELS = ("tissue", "prep", "region_group", "anatomy")
 
 
-def run_check(config: Config, *, out: TextIO = sys.stdout) -> int:
-    """Print :func:`check`'s problems, one a line; 0 when there is none, else 1."""
+def run_check(config: Config, *, out: TextIO | None = None) -> int:
+    """Print :func:`check`'s problems, one a line (to ``out``, default the current stdout); 0
+    when there is none, else 1."""
+    out = sys.stdout if out is None else out
     problems = check(config)
     for line in problems:
         print(line, file=out)

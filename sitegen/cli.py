@@ -15,7 +15,7 @@ from typing import Sequence
 
 from . import __version__
 from .config import Config, load_config
-from .errors import SitegenError
+from .errors import ConfigError, SitegenError
 
 __all__ = ["main", "make_parser"]
 
@@ -75,7 +75,7 @@ def make_parser() -> argparse.ArgumentParser:
         "paper", help="write LaTeX tables and number macros from the results store",
         description="Write paper/generated/ (LaTeX tables and number macros) from the store.",
     )
-    _common(paper)
+    _common(paper, paths=("results", "paper"))
     paper.add_argument("--pdf", action="store_true", help="also compile the methods section with latexmk")
 
     serve = verbs.add_parser(
@@ -114,6 +114,11 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 def _config(args: argparse.Namespace) -> Config:
+    if args.config is None and not Path("sitegen.toml").is_file():
+        # Run from the wrong folder, every path would silently point somewhere else.
+        print(f"sitegen {args.verb}: no sitegen.toml in {Path.cwd()}: using the built-in "
+              "defaults, with paths relative to this folder (--config FILE names another)",
+              file=sys.stderr)
     config = load_config(args.config)
     return config.with_paths(**{name: getattr(args, name, None) for name in _PATHS})
 
@@ -122,6 +127,9 @@ def _paper(config: Config, *, pdf: bool) -> int:
     from .render.paper import compile_pdf, render_paper
     from .store import Store
 
+    problem = config.results_problem() or config.paper_problem()
+    if problem is not None:
+        raise ConfigError(problem)
     out = config.path("paper")
     written = render_paper(config, Store(config.path("results")), out)
     print(f"sitegen paper: wrote {len(written)} files to {out}", file=sys.stderr)
@@ -136,6 +144,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         config = _config(args)
         if args.verb == "build":
             from .build import build
+
+            if args.render_only and (args.crops or args.force):
+                raise ConfigError("--render-only analyses no crop, so --crop and --force would "
+                                  "do nothing; leave them out, or leave out --render-only")
 
             return build(config, render_only=args.render_only, crops=args.crops,
                          workers=args.workers, force=args.force, scheduler=args.scheduler)
@@ -195,7 +207,10 @@ def _check_port(port: int) -> None:
 
 
 def _positive_int(text: str) -> int:
-    value = int(text)
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be 1 or more, got {value}")
     return value

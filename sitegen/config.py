@@ -130,7 +130,7 @@ class Config:
         """
         from .render.stamp import STAMP_FILE
 
-        site, paper = self.path("site"), self.path("paper")
+        site = self.path("site")
         protected = {"the results store": self.path("results"), "the catalog": self.path("catalog"),
                      "the phantom cache": self.path("phantom_cache"),
                      "the project folder": self.root.resolve()}
@@ -141,9 +141,9 @@ class Config:
                 return (f"[paths] site = {site}: the site folder is replaced as a whole on every "
                         f"build, and it {'is' if path == site else 'holds'} {what} ({path}); "
                         "choose a folder of its own")
-        if paper == self.path("results") or paper in self.path("results").parents:
-            return (f"[paths] paper = {paper}: it {'is' if paper == self.path('results') else 'holds'} "
-                    f"the results store; choose a folder of its own")
+        problem = self.results_problem() or self.paper_problem()
+        if problem is not None:
+            return problem
         if site.exists():
             if not site.is_dir():
                 return f"[paths] site = {site}: it is a file, not a folder"
@@ -153,6 +153,41 @@ class Config:
                 return (f"[paths] site = {site}: the folder holds files sitegen did not write (no "
                         f"{STAMP_FILE}, e.g. {sorted(others)[0]!r}), and a build replaces the "
                         "whole folder; choose an empty or new folder, or remove it yourself")
+        return None
+
+    def results_problem(self) -> str | None:
+        """Why the results store folder cannot be one, or None."""
+        results = self.path("results")
+        if results.exists() and not results.is_dir():
+            return f"[paths] results = {results}: it is a file, not a results store folder"
+        return None
+
+    def paper_problem(self) -> str | None:
+        """Why the paper's generated folder may not be written as configured, or None.
+
+        It must not be, or hold, the results store, the site, the catalog, the configuration or
+        the project folder, and an existing folder must be one sitegen wrote (its stamp) or empty:
+        ``sitegen paper`` rewrites its files.
+        """
+        from .render.stamp import STAMP_FILE
+
+        paper = self.path("paper")
+        protected = {"the results store": self.path("results"), "the site": self.path("site"),
+                     "the catalog": self.path("catalog"), "the project folder": self.root.resolve()}
+        if self.source is not None:
+            protected["the configuration"] = Path(self.source).resolve()
+        for what, path in protected.items():
+            if path == paper or paper in path.parents:
+                return (f"[paths] paper = {paper}: it {'is' if path == paper else 'holds'} {what} "
+                        f"({path}); choose a folder of its own")
+        if paper.exists():
+            if not paper.is_dir():
+                return f"[paths] paper = {paper}: it is a file, not a folder"
+            others = {p.name for p in paper.iterdir()} - {"README.md"}
+            if others and not (paper / STAMP_FILE).is_file():
+                return (f"[paths] paper = {paper}: the folder holds files sitegen did not write (no "
+                        f"{STAMP_FILE}, e.g. {sorted(others)[0]!r}), and `sitegen paper` rewrites "
+                        "its files; choose an empty or new folder")
         return None
 
     def with_paths(self, **overrides: Path | str | None) -> "Config":

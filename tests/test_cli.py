@@ -14,7 +14,7 @@ from sitegen.store import Store
 ROOT = Path(__file__).resolve().parents[1]
 VERBS = ["build", "paper", "serve", "check", "measure"]
 #: The path overrides each verb takes (measure reads no catalog and writes no site or paper).
-PATH_OPTIONS = {"measure": ("--config", "--results")}
+PATH_OPTIONS = {"measure": ("--config", "--results"), "paper": ("--config", "--results", "--paper")}
 
 
 def _run(*args, cwd=ROOT):
@@ -212,3 +212,45 @@ def test_measure_writes_the_method_figures_into_a_render_only_store(tmp_path, ca
     assert "holds no measurement figures" not in methods
     assert "measured on test surfaces at this build's parameters" in methods
     assert main(["check", "--config", str(cfg)]) == 0
+
+
+def test_options_that_would_do_nothing_are_refused(tmp_path, capsys):
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text("")
+    assert main(["build", "--config", str(cfg), "--render-only", "--force"]) == 2
+    assert "--render-only analyses no crop, so --crop and --force would do nothing" in \
+        capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["paper", "--config", str(cfg), "--catalog", "x.csv"])
+    assert "unrecognized arguments: --catalog" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["build", "--workers", "abc"])
+    assert "--workers: must be a whole number, got 'abc'" in capsys.readouterr().err
+
+
+def test_output_folders_that_are_not_theirs_are_refused(tmp_path, capsys):
+    """--results that is a file, and a paper folder that is the site, holds the project or holds
+    files sitegen did not write: one error each, before any work."""
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text("")
+    (tmp_path / "notes.txt").write_text("mine")
+    assert main(["build", "--config", str(cfg), "--results", str(tmp_path / "notes.txt")]) == 2
+    assert f"[paths] results = {tmp_path / 'notes.txt'}: it is a file, not a results store " \
+           "folder" in capsys.readouterr().err
+    site = tmp_path / "site"
+    assert main(["build", "--config", str(cfg), "--site", str(site), "--paper", str(site)]) == 2
+    assert f"[paths] paper = {site}: it is the site" in capsys.readouterr().err
+    pages = tmp_path / "pages"
+    pages.mkdir()
+    (pages / "index.md").write_text("mine")
+    assert main(["paper", "--config", str(cfg), "--paper", str(pages)]) == 2
+    assert "the folder holds files sitegen did not write" in capsys.readouterr().err
+    assert (pages / "index.md").read_text() == "mine" and len(list(pages.iterdir())) == 1
+    assert main(["paper", "--config", str(cfg), "--paper", str(tmp_path)]) == 2
+    assert "it holds the results store" in capsys.readouterr().err
+
+
+def test_a_run_without_a_config_says_which_defaults_it_uses(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["check"]) != 0
+    assert f"no sitegen.toml in {tmp_path}: using the built-in defaults" in capsys.readouterr().err

@@ -389,6 +389,12 @@ def test_pages_work_from_file_urls(page, tmp_path_factory):
         if name.startswith("crops/"):
             assert page.locator("img.poster-only").count() == 1
             assert page.locator(".reveal:visible").count() == 0
+        # Where a 3D view would have been offered, one note says why there are only stills.
+        notes = page.locator(".file-note")
+        if name in ("gallery.html",) or name.startswith("crops/"):
+            assert notes.count() == 1 and "sitegen serve" in notes.inner_text()
+        else:
+            assert notes.count() == 0
 
 
 @pytest.mark.parametrize("name", ["index", "methods", "results", "figures", "gallery"])

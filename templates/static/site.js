@@ -104,7 +104,20 @@
     // where the viewer would stay an empty box.
     var src = document.documentElement.dataset.modelViewer;
     if (!src) { return; }
-    if (location.protocol === "file:") { stillImages(""); return; }
+    if (location.protocol === "file:") {
+      // One note for the page, where the 3D view would have been promised.
+      if (document.querySelector("model-viewer")) {
+        var note = document.createElement("p");
+        note.className = "no-3d file-note";
+        note.setAttribute("role", "note");
+        note.textContent = "Opened from a file, this page shows still images: browsers load the " +
+          "3D view only from a web server (run `sitegen serve`, or open the published site).";
+        var main = document.querySelector("main") || document.body;
+        main.insertBefore(note, main.firstChild);
+      }
+      stillImages("");
+      return;
+    }
     if (!hasWebGL()) {
       stillImages("3D needs WebGL, which this browser does not offer: a still image is shown.");
       return;

@@ -656,6 +656,10 @@ def build(config: Config, *, render_only: bool = False, crops: Iterable[str] | N
     problem = catalog_label_problem(catalog)
     if problem is not None:
         raise CatalogError(f"{catalog.path}: {problem}")
+    from .render.quantities import unfamiliar_tissues
+
+    for line in unfamiliar_tissues(catalog):
+        _log(f"warning: {catalog.path}: {line}")
     crops = list(crops or ())
     unknown = sorted(set(crops) - {e.crop for e in catalog})
     if unknown:

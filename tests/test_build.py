@@ -455,3 +455,14 @@ def test_catalog_crops_without_results_are_named_not_dropped_silently(tmp_path, 
     assert "warning:" not in capsys.readouterr().err
     index = " ".join((tmp_path / "site" / "index.html").read_text(encoding="utf-8").split())
     assert "holds <span data-count-of=\"per_crop\">2</span> crops." in index
+
+
+def test_an_unfamiliar_tissue_is_a_warning_that_suggests_the_study_tissue(tmp_path, capsys):
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
+            f"crop2,ph-1,Kidny,Rapid HPF,,b,{BALL.format(r=128)}\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
+    err = capsys.readouterr().err
+    assert ("tissue 'Kidny' (1 crop(s): crop2) is not one of the study's tissues (Cortex, Heart, "
+            "Kidney, Liver); it makes a group of its own; did you mean 'Kidney'?") in err
+    assert "tissue 'Liver'" not in err

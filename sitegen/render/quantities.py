@@ -210,8 +210,32 @@ def catalog_label_problem(entries: Iterable[Any]) -> str | None:
             return (f"row {entry.row} ({entry.crop}): field 'region_group': "
                     f"{entry.region_group!r} is a region group of {first[0]!r} (row {first[1]}) "
                     f"and of {entry.tissue!r}; region groups are compared by name, so give "
-                    "each tissue's its own name")
+                    "each tissue's its own name (or, if one tissue name is misspelt, correct it)")
     return None
+
+
+#: The tissues of the study (SPEC): a catalog may hold others, but one outside this list is
+#: more often a typo, which would make a group (and a row of every table) of its own.
+STUDY_TISSUES = ("Cortex", "Heart", "Kidney", "Liver")
+
+
+def unfamiliar_tissues(entries: Iterable[Any]) -> list[str]:
+    """One line per catalog tissue that is not one of :data:`STUDY_TISSUES` (a warning, not an
+    error), naming its crops and the study tissue it most resembles, if any."""
+    import difflib
+
+    crops: dict[str, list[str]] = {}
+    for entry in entries:
+        if entry.tissue not in STUDY_TISSUES:
+            crops.setdefault(entry.tissue, []).append(entry.crop)
+    lines = []
+    for tissue, names in sorted(crops.items()):
+        close = difflib.get_close_matches(tissue, STUDY_TISSUES, n=1, cutoff=0.6)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        lines.append(f"tissue {tissue!r} ({len(names)} crop(s): {', '.join(names[:5])}"
+                     f"{', ...' if len(names) > 5 else ''}) is not one of the study's tissues "
+                     f"({', '.join(STUDY_TISSUES)}); it makes a group of its own{hint}")
+    return lines
 
 
 def _prep_word(prep: str) -> str:

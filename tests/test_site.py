@@ -842,3 +842,19 @@ def test_a_mistake_in_a_template_names_the_template_file(tmp_path):
         render_site(site_config(tmp_path), store, load_catalog(ROOT / "content" / "crops_study.csv"),
                     tmp_path / "site")
     assert str(caught.value).startswith(f"{templates / 'page.html'}:1: UndefinedError: "), caught.value
+
+
+def test_page_warnings_name_an_unplaced_page_and_an_unknown_front_matter_key(tmp_path):
+    from sitegen.render.site import page_warnings
+
+    pages = tmp_path / "content" / "pages"
+    pages.mkdir(parents=True)
+    (pages / "about.md").write_text("---\ntitle: About\n---\nHi.\n", encoding="utf-8")
+    (pages / "index.md").write_text("---\ntitel: Overview\n---\nHi.\n", encoding="utf-8")
+    lines = page_warnings(site_config(tmp_path))
+    assert lines == [
+        f"{pages / 'about.md'}: not one of the site's pages (index, methods, results, figures, "
+        "gallery), so it is not rendered",
+        f"{pages / 'index.md'}: front matter 'titel' is not a key a page has (title); it is ignored"]
+    # sitegen's own pages raise nothing.
+    assert page_warnings(site_config(tmp_path / "elsewhere")) == []

@@ -258,7 +258,9 @@ def _find_page(config, stem: str) -> Path:
         path = folder / f"{stem}.md"
         if path.is_file():
             return path
-    raise StoreError(f"content page {stem}.md not found under content/pages/")
+    looked = ", ".join(str(f) for f in _search_dirs(config, "content", "pages"))
+    raise ConfigError(f"content page {stem}.md not found (looked in {looked}); sitegen runs "
+                      "from its checkout, whose content/pages/ holds its own pages")
 
 
 def _split_front_matter(text: str) -> tuple[dict[str, str], str]:
@@ -922,8 +924,36 @@ def render_site(config, store, catalog, site_dir: Path | str, *, base_url: str |
     return [site_dir / p.relative_to(tmp) for p in written]
 
 
+#: Front-matter keys a content page may set.
+FRONT_MATTER_KEYS = ("title",)
+
+
+def page_warnings(config) -> list[str]:
+    """What an author of the project's pages should hear: a page the site has no place for (the
+    navigation is :data:`PAGES`), a front-matter key it does not know (a typo would be dropped)."""
+    stems = [stem for stem, _, _ in PAGES]
+    lines = []
+    own = REPO_ROOT / "content" / "pages"
+    for folder in _search_dirs(config, "content", "pages"):
+        if not folder.is_dir():
+            continue
+        for path in sorted(folder.glob("*.md")):
+            if path.stem not in stems:
+                if folder.resolve() != own.resolve():
+                    lines.append(f"{path}: not one of the site's pages ({', '.join(stems)}), so it "
+                                 "is not rendered")
+                continue
+            meta, _ = _split_front_matter(path.read_text(encoding="utf-8"))
+            for key in sorted(set(meta) - set(FRONT_MATTER_KEYS)):
+                lines.append(f"{path}: front matter {key!r} is not a key a page has "
+                             f"({', '.join(FRONT_MATTER_KEYS)}); it is ignored")
+    return lines
+
+
 def _render_into(out: Path, config, store, data: SiteData, base_url: str, say) -> list[Path]:
     written: list[Path] = []
+    for line in page_warnings(config):
+        say(f"warning: {line}")
     env = _environment(_search_dirs(config, "templates"))
     written += _copy_assets(out, config)
     written += _write_tables(out, store, data)

@@ -61,6 +61,9 @@ class PathsConfig:
                        default=Path("paper/generated"))
     phantom_cache: Path = _doc("Where phantom crops of the catalog are generated on first use.",
                                default=Path(".cache/phantoms"))
+    render_cache: Path = _doc("Where drawn images (posters, histograms) are kept by the hash of "
+                              "what they are drawn from, so a re-render redraws only what "
+                              "changed.", default=Path(".cache/render"))
 
 
 @dataclass(frozen=True)
@@ -133,6 +136,7 @@ class Config:
         site = self.path("site")
         protected = {"the results store": self.path("results"), "the catalog": self.path("catalog"),
                      "the phantom cache": self.path("phantom_cache"),
+                     "the render cache": self.path("render_cache"),
                      "the project folder": self.root.resolve()}
         if self.source is not None:
             protected["the configuration"] = Path(self.source).resolve()

@@ -858,3 +858,17 @@ def test_page_warnings_name_an_unplaced_page_and_an_unknown_front_matter_key(tmp
         f"{pages / 'index.md'}: front matter 'titel' is not a key a page has (title); it is ignored"]
     # sitegen's own pages raise nothing.
     assert page_warnings(site_config(tmp_path / "elsewhere")) == []
+
+
+def test_a_second_render_draws_nothing_and_writes_the_same_images(demo, tmp_path):
+    """The render cache: rendering the demo store again draws no image (every poster, histogram
+    and figure comes from the cache the first render filled) and writes the same bytes."""
+    logs: list[str] = []
+    again = tmp_path / "again"
+    render_site(site_config(demo.root), demo.store, demo.catalog, again, log=logs.append)
+    line = next(x for x in logs if "from the render cache" in x)
+    assert line.split(" drawn")[0].endswith(", 0"), line
+    images = sorted(p.relative_to(demo.site) for p in demo.site.rglob("*.png"))
+    assert len(images) > 60
+    for rel in images:
+        assert (again / rel).read_bytes() == (demo.site / rel).read_bytes(), rel

@@ -250,3 +250,35 @@ def test_the_delta_matrix_is_warm_where_chemical_is_higher(tmp_path):
     _, xs_blue = np.nonzero(blue[:, cells])
     assert xs_red.mean() < xs_blue.mean()
     assert "red means Chemical higher" in figure.alt
+
+
+def test_render_cache_keys_entries_and_prunes(tmp_path):
+    import os
+
+    from sitegen.render.cache import RenderCache, cache_key
+
+    a = np.arange(6.0).reshape(2, 3)
+    code = [glb.__file__]
+    key = cache_key("poster", a, "label", code=code)
+    assert key == cache_key("poster", a.copy(), "label", code=code)       # same inputs, same key
+    assert key != cache_key("poster", a + 1e-12, "label", code=code)      # any value
+    assert key != cache_key("poster", a.reshape(3, 2), "label", code=code)  # the shape
+    assert key != cache_key("poster", a.astype(np.float32), "label", code=code)  # the dtype
+    assert key != cache_key("poster", a, "other", code=code)
+    assert key != cache_key("histograms", a, "label", code=code)
+    drawing_code = tmp_path / "draw.py"
+    drawing_code.write_text("x = 1\n")
+    before = cache_key("poster", a, code=[str(drawing_code)])
+    drawing_code.write_text("x = 2\n")
+    assert cache_key("poster", a, code=[str(drawing_code)]) != before       # the drawing code
+
+    cache = RenderCache(tmp_path / "cache")
+    assert cache.get(key, ["p.png"]) is None
+    cache.put(key, {"p.png": b"png", "p.svg": b"svg"})
+    assert cache.get(key, ["p.png", "p.svg"]) == {"p.png": b"png", "p.svg": b"svg"}
+    assert cache.get(key, ["p.png", "missing.svg"]) is None                 # partial: a miss
+    assert (cache.hits, cache.misses) == (1, 2)
+    old = 1_000_000_000
+    os.utime(tmp_path / "cache" / key, (old, old))
+    assert cache.prune() == 1 and cache.get(key, ["p.png"]) is None
+    assert RenderCache(None).get(key, ["p.png"]) is None                    # no folder, no cache

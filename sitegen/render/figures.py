@@ -16,6 +16,7 @@ byte-identical figures.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,6 +27,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from sitegen.render.cache import RenderCache, cache_key  # noqa: E402
 from sitegen.render.format import fmt, kind_of  # noqa: E402
 from sitegen.schema import PER_CROP_COLUMNS, SUMMARY_COLUMNS  # noqa: E402
 from sitegen.stats import CONFIDENCE, PREP_CHEMICAL, PREP_HPF  # noqa: E402
@@ -253,12 +255,42 @@ def _suite_panel(stats: pd.DataFrame, out_dir: Path, scope: str) -> Figure | Non
 
 def render_figures(per_crop: pd.DataFrame, region_matched: pd.DataFrame,
                    effect_sizes: pd.DataFrame, out_dir: Path,
-                   suite_stats: dict[str, pd.DataFrame] | None = None) -> list[Figure]:
+                   suite_stats: dict[str, pd.DataFrame] | None = None,
+                   cache: RenderCache | None = None) -> list[Figure]:
     """Draw every figure into ``out_dir`` (the site's ``figures/`` folder).
 
     ``suite_stats`` maps a scope ('native', 'matched') to its suite statistics table; a panel
-    is drawn for each that has region-group rows.
+    is drawn for each that has region-group rows. With a ``cache``, the whole set is taken from it
+    when the same tables were drawn before by the same code.
     """
+    import json
+
+    cache = cache or RenderCache(None)
+    tables = [per_crop, region_matched, effect_sizes,
+              *(t for _, t in sorted((suite_stats or {}).items()))]
+    key = cache_key("figures", sorted((suite_stats or {})),
+                    *(t.to_csv(index=False) for t in tables), code=[__file__])
+    index = cache.get(key, ["figures.json"])
+    if index is not None:
+        listed = [Figure(**f) for f in json.loads(index["figures.json"])]
+        names = [Path(p).name for f in listed for p in (f.svg, f.png)]
+        files = cache.get(key, names)
+        if files is not None:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            for name, data in files.items():
+                (out_dir / name).write_bytes(data)
+            return listed
+    drawn = _draw_figures(per_crop, region_matched, effect_sizes, out_dir, suite_stats)
+    files = {Path(p).name: (out_dir / Path(p).name).read_bytes()
+             for f in drawn for p in (f.svg, f.png)}
+    files["figures.json"] = json.dumps([dataclasses.asdict(f) for f in drawn]).encode()
+    cache.put(key, files)
+    return drawn
+
+
+def _draw_figures(per_crop: pd.DataFrame, region_matched: pd.DataFrame,
+                  effect_sizes: pd.DataFrame, out_dir: Path,
+                  suite_stats: dict[str, pd.DataFrame] | None = None) -> list[Figure]:
     # kind_of is consulted so that a metric without a declared display kind fails here, loudly.
     for column, _ in STRIP_METRICS:
         kind_of(column)
@@ -279,28 +311,44 @@ HIST_CHANNELS = (
 )
 
 
-def crop_histograms(values: dict, out_dir: Path, crop: str) -> Figure | None:
+def crop_histograms(values: dict, out_dir: Path, crop: str,
+                    cache: RenderCache | None = None) -> Figure | None:
     """Histograms of one crop's per-vertex H, d and g over its patch (NaN = dropped, left out).
 
-    Returns None when the crop has no per-vertex values in the store.
+    Returns None when the crop has no per-vertex values in the store. With a ``cache``, the
+    images are taken from it when the same values were drawn before by the same code.
     """
     present = [(k, label) for k, label in HIST_CHANNELS
                if k in values and np.isfinite(np.asarray(values[k], float)).any()]
     if not present:
         return None
-    fig, axes = plt.subplots(1, len(present), figsize=(3.0 * len(present), 2.3), squeeze=False)
-    counts = []
-    for ax, (name, label) in zip(axes[0], present):
-        v = np.asarray(values[name], float)
-        v = v[np.isfinite(v)]
-        counts.append(f"{label.split(' ')[0]} {fmt(len(v), 'count')} vertices")
-        ax.hist(v, bins=40, color="#5d6d7e")
-        if name != "gap":
-            ax.axvline(0.0, color="#c0392b", lw=0.8)
-        ax.set_xlabel(label)
-    axes[0][0].set_ylabel("vertices")
-    fig.tight_layout()
-    svg, png = _save(fig, out_dir, f"{crop}-histograms", prefix="crops")
+    finite = {name: np.asarray(values[name], float) for name, _ in present}
+    finite = {name: v[np.isfinite(v)] for name, v in finite.items()}
+    counts = [f"{label.split(' ')[0]} {fmt(len(finite[name]), 'count')} vertices"
+              for name, label in present]
+    key_name = f"{crop}-histograms"
+    names = [f"{key_name}.svg", f"{key_name}.png"]
+    cache = cache or RenderCache(None)
+    key = cache_key("histograms", tuple(present), *finite.values(), code=[__file__])
+    hit = cache.get(key, ["histograms.svg", "histograms.png"])
+    if hit is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / names[0]).write_bytes(hit["histograms.svg"])
+        (out_dir / names[1]).write_bytes(hit["histograms.png"])
+        svg, png = f"crops/{names[0]}", f"crops/{names[1]}"
+    else:
+        fig, axes = plt.subplots(1, len(present), figsize=(3.0 * len(present), 2.3),
+                                 squeeze=False)
+        for ax, (name, label) in zip(axes[0], present):
+            ax.hist(finite[name], bins=40, color="#5d6d7e")
+            if name != "gap":
+                ax.axvline(0.0, color="#c0392b", lw=0.8)
+            ax.set_xlabel(label)
+        axes[0][0].set_ylabel("vertices")
+        fig.tight_layout()
+        svg, png = _save(fig, out_dir, key_name, prefix="crops")
+        cache.put(key, {"histograms.svg": (out_dir / names[0]).read_bytes(),
+                        "histograms.png": (out_dir / names[1]).read_bytes()})
     alt = (f"Histograms of the per-vertex channels of {crop} over its ECS-facing patch "
            f"({'; '.join(counts)}); vertices a channel dropped are left out.")
     return Figure(f"{crop}-histograms", f"{crop}: per-vertex distributions", alt,

@@ -29,6 +29,7 @@ import numpy as np
 
 from sitegen.errors import StoreError
 from sitegen.render import glb, neuroglancer as ng
+from sitegen.render.cache import RenderCache, cache_key
 from sitegen.render.posters import poster_png
 
 __all__ = ["ChannelAsset", "ChannelMesh", "CropAssets", "channel_meshes", "channel_range",
@@ -174,9 +175,26 @@ def _cell_meshes(store, crop: str, arrays: Mapping[str, np.ndarray], cell_id: in
     return meshes
 
 
+def _cached_poster(cache: RenderCache | None, vertices, faces, colours) -> bytes:
+    """The poster PNG, drawn or taken from the render cache (keyed by the mesh, its colours
+    and the poster code)."""
+    import sitegen.render.posters as posters_module
+
+    cache = cache or RenderCache(None)
+    key = cache_key("poster", np.asarray(vertices), np.asarray(faces), np.asarray(colours),
+                    code=[posters_module.__file__])
+    hit = cache.get(key, ["poster.png"])
+    if hit is not None:
+        return hit["poster.png"]
+    data = poster_png(vertices, faces, colours)
+    cache.put(key, {"poster.png": data})
+    return data
+
+
 def build_crop_assets(*, store, entry, row: Mapping[str, Any], manifest_entry: Mapping[str, Any] | None,
                       out_dir: Path, site_base_url: str, face_budget: int = glb.FACE_BUDGET,
-                      imported_cell: int | None = None) -> CropAssets:
+                      imported_cell: int | None = None,
+                      cache: RenderCache | None = None) -> CropAssets:
     """Write one crop's GLBs, poster and Neuroglancer meshes under ``out_dir`` (the site root).
 
     Parameters
@@ -215,7 +233,7 @@ def build_crop_assets(*, store, entry, row: Mapping[str, Any], manifest_entry: M
             path = gallery_dir / f"{name}.glb"
             path.write_bytes(data)
             poster = gallery_dir / f"{name}.png"
-            poster.write_bytes(poster_png(vertices, faces, colours))
+            poster.write_bytes(_cached_poster(cache, vertices, faces, colours))
             files += [path, poster]
             channels[name] = ChannelAsset(name, style.label, style.cmap, lo, hi, lo_col, hi_col,
                                           widened, glb=f"gallery/{crop}/{name}.glb",

@@ -954,6 +954,9 @@ def _render_into(out: Path, config, store, data: SiteData, base_url: str, say) -
     written: list[Path] = []
     for line in page_warnings(config):
         say(f"warning: {line}")
+    from sitegen.render.cache import RenderCache
+
+    cache = RenderCache(config.path("render_cache"))
     env = _environment(_search_dirs(config, "templates"))
     written += _copy_assets(out, config)
     written += _write_tables(out, store, data)
@@ -963,7 +966,7 @@ def _render_into(out: Path, config, store, data: SiteData, base_url: str, say) -
                    if f"suite_stats_{scope}" in data.tables}
     figure_list = figs.render_figures(data.per_crop, data.tables["region_matched"],
                                       data.tables["effect_sizes"], out / "figures",
-                                      suite_stats=suite_stats)
+                                      suite_stats=suite_stats, cache=cache)
     written += [out / f.svg for f in figure_list] + [out / f.png for f in figure_list]
     assets: dict[str, CropAssets] = {}
     for entry in data.entries:
@@ -971,7 +974,7 @@ def _render_into(out: Path, config, store, data: SiteData, base_url: str, say) -
         # study's recorded geometry instead (neuroglancer.imported_geometry).
         recorded = data.manifest.get("crops", {}).get(entry.crop)
         imported = ng_module.imported_geometry_of(data.manifest, entry.crop)
-        a = build_crop_assets(store=store, entry=entry, row=data.row(entry.crop),
+        a = build_crop_assets(store=store, entry=entry, row=data.row(entry.crop), cache=cache,
                               manifest_entry=recorded if recorded is not None else imported,
                               out_dir=out, site_base_url=base_url,
                               imported_cell=(imported or {}).get("analysed_cell"))
@@ -999,12 +1002,16 @@ def _render_into(out: Path, config, store, data: SiteData, base_url: str, say) -
             arrays = store.read_arrays(entry.crop)
             if "vertices" in arrays and "faces" in arrays:
                 _, _, values = glb.patch_mesh(arrays)
-                hist = figs.crop_histograms(values, out / "crops", entry.crop)
+                hist = figs.crop_histograms(values, out / "crops", entry.crop, cache=cache)
         if hist is not None:
             written += [out / hist.svg, out / hist.png]
         target = out / "crops" / f"{entry.crop}.html"
         target.write_text(_render_crop_page(ctx, entry, hist), encoding="utf-8")
         written.append(target)
+    if cache.hits or cache.misses:
+        say(f"site: {cache.hits} image(s) from the render cache, {cache.misses} drawn "
+            f"({cache.folder})")
+    cache.prune()
     nojekyll = out / ".nojekyll"
     nojekyll.write_text("", encoding="utf-8")  # GitHub Pages: serve files as they are
     written.append(nojekyll)

@@ -1,0 +1,110 @@
+"""A content-addressed cache of rendered images, so that a re-render redraws only what changed.
+
+Drawing is most of a render's time (matplotlib: each crop's histograms and its three posters; of a
+render-only build of the 20-crop demo, some 60 %), and most renders draw the same images again:
+``sitegen serve`` after an edit of a page, a build after one crop changed. Each image is kept under
+a key that hashes everything it is drawn from (the arrays, the labels, the source of the module
+that draws it and the matplotlib version), so a changed input or drawing code is a new key, never
+a stale image.
+
+Entries are folders ``<key>/`` holding the files, written to a temporary folder and renamed into
+place, so a reader sees a whole entry or none. An entry's time is refreshed when it is used, and
+:meth:`RenderCache.prune` removes those unused for :data:`MAX_AGE_DAYS`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+from typing import Iterable, Mapping
+
+import numpy as np
+
+__all__ = ["RenderCache", "cache_key", "MAX_AGE_DAYS"]
+
+#: Entries not used for this long are removed by :meth:`RenderCache.prune`.
+MAX_AGE_DAYS = 30
+
+
+def _module_source(module_file: str) -> bytes:
+    return Path(module_file).read_bytes()
+
+
+def cache_key(kind: str, *parts: object, code: Iterable[str] = ()) -> str:
+    """A hex key of ``parts`` (arrays by dtype, shape and bytes; anything else by ``repr``), the
+    source of the ``code`` files and matplotlib's version."""
+    import matplotlib
+
+    h = hashlib.sha256()
+    h.update(kind.encode())
+    h.update(matplotlib.__version__.encode())
+    for path in code:
+        h.update(_module_source(path))
+    for part in parts:
+        if isinstance(part, np.ndarray):
+            a = np.ascontiguousarray(part)
+            h.update(f"{a.dtype.str}{a.shape}".encode())
+            h.update(a.tobytes())
+        else:
+            h.update(repr(part).encode())
+        h.update(b"\x00")
+    return h.hexdigest()[:32]
+
+
+class RenderCache:
+    """Rendered files by key in ``folder``; ``RenderCache(None)`` keeps nothing."""
+
+    def __init__(self, folder: Path | str | None) -> None:
+        self.folder = None if folder is None else Path(folder)
+        self.hits = 0
+        self.misses = 0
+
+    def get(self, key: str, names: Iterable[str]) -> dict[str, bytes] | None:
+        """The files ``names`` of entry ``key``, or None when the entry is missing or partial."""
+        if self.folder is None:
+            return None
+        entry = self.folder / key
+        try:
+            files = {name: (entry / name).read_bytes() for name in names}
+        except OSError:
+            self.misses += 1
+            return None
+        with contextlib.suppress(OSError):
+            os.utime(entry)
+        self.hits += 1
+        return files
+
+    def put(self, key: str, files: Mapping[str, bytes]) -> None:
+        """Keep ``files`` as entry ``key`` (whole or not at all; a failure only costs the cache)."""
+        if self.folder is None:
+            return
+        entry = self.folder / key
+        if entry.is_dir():
+            return
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            staging = Path(tempfile.mkdtemp(prefix=f".{key}.", dir=self.folder))
+            for name, data in files.items():
+                (staging / name).write_bytes(data)
+            os.replace(staging, entry)
+        except OSError:
+            with contextlib.suppress(Exception):
+                shutil.rmtree(staging, ignore_errors=True)
+
+    def prune(self, max_age_days: float = MAX_AGE_DAYS) -> int:
+        """Remove entries (and staging leftovers) unused for ``max_age_days``; returns how many."""
+        if self.folder is None or not self.folder.is_dir():
+            return 0
+        cutoff = time.time() - max_age_days * 86400
+        removed = 0
+        for entry in self.folder.iterdir():
+            with contextlib.suppress(OSError):
+                if entry.stat().st_mtime < cutoff:
+                    shutil.rmtree(entry, ignore_errors=True)
+                    removed += 1
+        return removed

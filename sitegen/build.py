@@ -357,7 +357,8 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         if fresh:
             valid.add(entry.crop)
         todo.append((entry, fp))
-    _log(f"analysis: {len(todo)} stale crop(s), {len(entries) - len(todo)} fresh")
+    asked = "" if len(entries) == len(catalog) else f" (of the {len(entries)} asked for)"
+    _log(f"analysis: {len(todo)} stale crop(s), {len(entries) - len(todo)} fresh{asked}")
     fingerprints = {e.crop: fp for e, fp in todo}
     jobs = [(config, catalog, e) for e, _ in todo]
 

@@ -29,6 +29,8 @@ from sitegen.schema import PER_CROP_COLUMNS, TABLE_COLUMNS
     (0.0571, "pvalue", "0.057"),
     (0.5, "parameter", "0.5"),
     (400.0, "parameter", "400"),
+    (0.95, "percent_parameter", "95"),   # a set level, not a measurement: no spurious ".0"
+    (0.5, "percent_parameter", "50"),
 ])
 def test_rounding(value, kind, text):
     assert fmt(value, kind) == text
@@ -37,7 +39,7 @@ def test_rounding(value, kind, text):
         # Significant digits: Python's alternate-form 'g' rounding agrees where it prints
         # fixed-point (|x| >= 1e-4; below, it switches to an exponent, which the site must not).
         assert text == f"{value:#.{KINDS[kind]}g}"
-    elif kind not in ("count", "parameter", "percent"):
+    elif kind not in ("count", "parameter", "percent", "percent_parameter"):
         assert text == f"{value:.{KINDS[kind]}f}"
 
 

@@ -143,7 +143,7 @@ def _delta_matrix(effects: pd.DataFrame, out_dir: Path) -> Figure:
     fig.colorbar(image, ax=ax, label="Cliff's delta (warm = Chemical higher)", shrink=0.8)
     fig.tight_layout()
     svg, png = _save(fig, out_dir, "cliffs_delta")
-    level = fmt(CONFIDENCE, "percent")
+    level = fmt(CONFIDENCE, "percent_parameter")
     alt = (f"Heat map of Cliff's delta, Chemical against Rapid HPF, for {len(groups)} matched region "
            f"groups (rows) and {len(metrics)} metrics (columns); red means Chemical higher, blue "
            f"HPF higher, grey a group with a single crop on one side; each cell states delta and "

@@ -60,6 +60,7 @@ KINDS: dict[str, int] = {
     "pvalue": 3,
     "value": 3,
     "parameter": -1,  # shortest exact form, see fmt
+    "percent_parameter": -1,  # a set level in percent, shortest form: 0.95 -> 95
 }
 
 #: Kinds rounded to KINDS[kind] significant digits rather than decimal places.
@@ -178,9 +179,9 @@ def fmt(value: Any, kind: str) -> str:
         return MISSING
     if math.isinf(number):
         return "inf" if number > 0 else "-inf"
-    if kind == "percent":
+    if kind in ("percent", "percent_parameter"):
         number *= 100.0
-    if kind == "parameter":
+    if kind in ("parameter", "percent_parameter"):
         return f"{number:g}"
     if kind == "count":
         if number != round(number):

@@ -287,14 +287,15 @@ def parameter_quantities(params: Params) -> list[Quantity]:
         ("EcsFacingRadiusNm", p.ecs_facing_radius_vox * p.working_voxel_nm, "sigma",
          "an ECS voxel within this distance makes a vertex ECS-facing (nm, max-norm)"),
         ("EcsDilateRings", p.ecs_dilate_rings, "count", "ring steps of the ECS-facing dilation"),
-        ("PatchFaceVertexPercent", p.patch_face_vertex_frac, "percent",
+        ("PatchFaceVertexPercent", p.patch_face_vertex_frac, "percent_parameter",
          "share of ECS-facing vertices that puts a face in the patch (%)"),
         ("CapTrimNm", p.cap_trim_vox * p.working_voxel_nm, "sigma",
          "patch faces this close to a volume face are dropped (nm)"),
         ("OutlierHigh", OUTLIER_HIGH, "ratio", "outlier screen: above this multiple of the median"),
         ("OutlierLow", OUTLIER_LOW, "ratio", "outlier screen: below this multiple of the median"),
         ("OutlierMinN", OUTLIER_MIN_N, "count", "outlier screen: smallest group screened"),
-        ("ConfidencePercent", CONFIDENCE, "percent", "level of the Cliff's delta intervals (%)"),
+        ("ConfidencePercent", CONFIDENCE, "percent_parameter",
+         "level of the Cliff's delta intervals (%)"),
     ]
     return [_quantity(name, value, kind, what, "parameter") for name, value, kind, what in rows]
 

@@ -267,9 +267,11 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
             now = snapshot(watched, ignore=[site])
             if now == state:
                 continue
-            changed = sorted(set(now.items()) ^ set(state.items()))
-            _log(f"sitegen serve: {len(changed)} change(s), e.g. {os.path.relpath(changed[0][0])}; "
-                 "rebuilding")
+            # A file added, removed or modified (a modified one differs in both snapshots).
+            changed = sorted({path for path in set(now) | set(state)
+                              if now.get(path) != state.get(path)})
+            _log(f"sitegen serve: {len(changed)} file(s) changed, e.g. "
+                 f"{os.path.relpath(changed[0])}; rebuilding")
             try:
                 build()
                 live.built()

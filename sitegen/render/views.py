@@ -105,6 +105,11 @@ _PLAIN = {
     "group_median_d": "group median |d|", "group_n": "group n",
     "score95_lo": "score 95% lo", "score95_hi": "score 95% hi",
     "ci95_lo": "bootstrap 95% lo", "ci95_hi": "bootstrap 95% hi",
+    # Plain words for the remaining identifiers (the CSV keeps the names, the tooltip both).
+    "n_crops": "crops", "region_group": "region group", "n_chem": "n Chem", "n_hpf": "n HPF",
+    "n_chem_no_outliers": "n Chem (excl.)", "n_hpf_no_outliers": "n HPF (excl.)",
+    "n_changed": "n changed", "cliffs_delta": "delta", "mann_whitney_p": "p",
+    "ci_method": "interval method",
 }
 
 

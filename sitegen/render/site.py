@@ -577,6 +577,20 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         return (Markup(", ").join(spans[:-1]) + Markup(" and ") + spans[-1]) if len(spans) > 1 \
             else Markup("").join(spans)
 
+    def suite_derived() -> dict[str, str]:
+        # Figures the suite's text derives from its parameters, computed rather than typed: the
+        # edge of a cube of the minimum cell volume, the shrinkage s^2/R of a smooth cell of
+        # radius 1 um at the protrusion smoothing s, and what of a 1 um crop lies farther than
+        # TRIM_SCALES s from its faces.
+        import sitegen.analysis.roughness as roughness_module
+
+        suite = ctx.config.suite
+        s = suite.protrusion_smoothing_nm
+        return {"cube_edge": fmt(suite.min_cell_volume_nm3 ** (1 / 3), "sigma"),
+                "shrink_1um": fmt(s**2 / 1000.0, "sigma"), "smoothing": fmt(s, "parameter"),
+                "central_1um": fmt(max(0.0, 1000.0 - 2 * roughness_module.TRIM_SCALES * s),
+                                   "sigma")}
+
     def ecs_classes() -> Markup:
         # Which label classes make the ECS mask ([data] ecs_classes), and at which level.
         names = ctx.config.data.ecs_classes
@@ -659,6 +673,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "has_table": has_table, "has_figure": has_figure, "suite_param": suite_param,
         "suite_thresholds": suite_thresholds, "suite_scales": suite_scales,
         "ecs_classes": ecs_classes, "ecs_class_names": tuple(ctx.config.data.ecs_classes),
+        "suite_derived": suite_derived,
         "data_scale": ctx.config.data.scale,
         "roughness_param": roughness_param,
         "suite_stat_param": suite_stat_param, "suite_published_check": suite_published_check,

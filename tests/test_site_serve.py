@@ -210,6 +210,18 @@ def test_serve_render_only_previews_an_imported_store_and_check_agrees(tmp_path)
         (pages / "index.md").write_text("---\ntitle: Overview\n---\nSecond.\n", encoding="utf-8")
         assert _wait_for(lambda: "Second." in _get(url + "index.html")), "no rebuild"
         assert _wait_for(lambda: check(load_config(cfg)) == [], timeout_s=30), check(load_config(cfg))
+        # An edit of the configuration is not applied behind the author's back: it is reported.
+        import select
+
+        with cfg.open("a", encoding="utf-8") as fh:
+            fh.write('[site]\ntitle = "Another title"\n')
+        said = ""
+        deadline = time.monotonic() + 30
+        while "changed; stop and start serve again" not in said and time.monotonic() < deadline:
+            ready, _, _ = select.select([serve_proc.stderr], [], [], 1.0)
+            if ready:
+                said += serve_proc.stderr.readline()
+        assert f"sitegen serve: {cfg} changed; stop and start serve again to apply it" in said
     finally:
         os.killpg(serve_proc.pid, signal.SIGINT)
         try:

@@ -256,6 +256,10 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
         httpd.server_close()
         return 2
     state = snapshot(watched, ignore=[site])
+    # The configuration itself is not reloaded (the command line's overrides are part of it):
+    # an edit of it is reported, with what to do.
+    source = Path(config.source) if getattr(config, "source", None) else None
+    config_state = snapshot([source]) if source is not None else {}
     thread = threading.Thread(target=httpd.serve_forever, daemon=True)
     thread.start()
     _log(f"sitegen serve: {url} (Ctrl-C to stop); watching {', '.join(map(str, watched))}")
@@ -264,6 +268,10 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
     stop = stop or threading.Event()
     try:
         while not stop.wait(poll_s):
+            if source is not None and snapshot([source]) != config_state:
+                config_state = snapshot([source])
+                _log(f"sitegen serve: {source} changed; stop and start serve again to apply it "
+                     "(this preview keeps the configuration it started with)")
             now = snapshot(watched, ignore=[site])
             if now == state:
                 continue

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 import math
 
 import neuroglancer
@@ -266,6 +267,11 @@ def test_render_cache_keys_entries_and_prunes(tmp_path):
     assert key != cache_key("poster", a.astype(np.float32), "label", code=code)  # the dtype
     assert key != cache_key("poster", a, "other", code=code)
     assert key != cache_key("histograms", a, "label", code=code)
+    # By default the key covers every module of sitegen.render and the labels' sources.
+    from sitegen.render.cache import drawing_code as default_code
+
+    names = {Path(f).name for f in default_code()}
+    assert {"figures.py", "posters.py", "glb.py", "format.py", "stats.py", "suite_stats.py"} <= names
     drawing_code = tmp_path / "draw.py"
     drawing_code.write_text("x = 1\n")
     before = cache_key("poster", a, code=[str(drawing_code)])

@@ -35,15 +35,26 @@ def _module_source(module_file: str) -> bytes:
     return Path(module_file).read_bytes()
 
 
-def cache_key(kind: str, *parts: object, code: Iterable[str] = ()) -> str:
+def drawing_code() -> tuple[str, ...]:
+    """The source files an image may depend on: every module of :mod:`sitegen.render` (the
+    drawing code, the number formatter, the mesh frame), and the statistics, schema and suite
+    labels the figures print. Erring wide: an edit of any of them redraws every image once,
+    which costs a render; a missing one would leave a stale image."""
+    package = Path(__file__).resolve().parents[1]
+    files = sorted((package / "render").glob("*.py"))
+    files += [package / name for name in ("stats.py", "schema.py", "suite_stats.py")]
+    return tuple(str(f) for f in files)
+
+
+def cache_key(kind: str, *parts: object, code: Iterable[str] | None = None) -> str:
     """A hex key of ``parts`` (arrays by dtype, shape and bytes; anything else by ``repr``), the
-    source of the ``code`` files and matplotlib's version."""
+    source of the ``code`` files (default :func:`drawing_code`) and matplotlib's version."""
     import matplotlib
 
     h = hashlib.sha256()
     h.update(kind.encode())
     h.update(matplotlib.__version__.encode())
-    for path in code:
+    for path in (drawing_code() if code is None else code):
         h.update(_module_source(path))
     for part in parts:
         if isinstance(part, np.ndarray):

@@ -273,7 +273,7 @@ def render_figures(per_crop: pd.DataFrame, region_matched: pd.DataFrame,
     tables = [per_crop, region_matched, effect_sizes,
               *(t for _, t in sorted((suite_stats or {}).items()))]
     key = cache_key("figures", sorted((suite_stats or {})),
-                    *(t.to_csv(index=False) for t in tables), code=[__file__])
+                    *(t.to_csv(index=False) for t in tables))
     index = cache.get(key, ["figures.json"])
     if index is not None:
         listed = [Figure(**f) for f in json.loads(index["figures.json"])]
@@ -333,7 +333,7 @@ def crop_histograms(values: dict, out_dir: Path, crop: str,
     key_name = f"{crop}-histograms"
     names = [f"{key_name}.svg", f"{key_name}.png"]
     cache = cache or RenderCache(None)
-    key = cache_key("histograms", tuple(present), *finite.values(), code=[__file__])
+    key = cache_key("histograms", tuple(present), *finite.values())
     hit = cache.get(key, ["histograms.svg", "histograms.png"])
     if hit is not None:
         out_dir.mkdir(parents=True, exist_ok=True)

@@ -177,12 +177,9 @@ def _cell_meshes(store, crop: str, arrays: Mapping[str, np.ndarray], cell_id: in
 
 def _cached_poster(cache: RenderCache | None, vertices, faces, colours) -> bytes:
     """The poster PNG, drawn or taken from the render cache (keyed by the mesh, its colours
-    and the poster code)."""
-    import sitegen.render.posters as posters_module
-
+    and the drawing code)."""
     cache = cache or RenderCache(None)
-    key = cache_key("poster", np.asarray(vertices), np.asarray(faces), np.asarray(colours),
-                    code=[posters_module.__file__])
+    key = cache_key("poster", np.asarray(vertices), np.asarray(faces), np.asarray(colours))
     hit = cache.get(key, ["poster.png"])
     if hit is not None:
         return hit["poster.png"]

@@ -275,8 +275,9 @@ def test_render_cache_keys_entries_and_prunes(tmp_path):
     drawing_code = tmp_path / "draw.py"
     drawing_code.write_text("x = 1\n")
     before = cache_key("poster", a, code=[str(drawing_code)])
-    drawing_code.write_text("x = 2\n")
-    assert cache_key("poster", a, code=[str(drawing_code)]) != before       # the drawing code
+    other_code = tmp_path / "draw2.py"
+    other_code.write_text("x = 2\n")
+    assert cache_key("poster", a, code=[str(other_code)]) != before         # the drawing code
 
     cache = RenderCache(tmp_path / "cache")
     assert cache.get(key, ["p.png"]) is None

@@ -15,6 +15,7 @@ place, so a reader sees a whole entry or none. An entry's time is refreshed when
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import os
 import shutil
@@ -31,8 +32,14 @@ __all__ = ["RenderCache", "cache_key", "MAX_AGE_DAYS"]
 MAX_AGE_DAYS = 30
 
 
-def _module_source(module_file: str) -> bytes:
-    return Path(module_file).read_bytes()
+@functools.lru_cache(maxsize=None)
+def _code_digest(files: tuple[str, ...]) -> bytes:
+    """One digest of the files' sources, read once per process: the code that runs is the code
+    that was imported, whatever is edited on disk meanwhile."""
+    h = hashlib.sha256()
+    for path in files:
+        h.update(Path(path).read_bytes())
+    return h.digest()
 
 
 def drawing_code() -> tuple[str, ...]:
@@ -54,8 +61,7 @@ def cache_key(kind: str, *parts: object, code: Iterable[str] | None = None) -> s
     h = hashlib.sha256()
     h.update(kind.encode())
     h.update(matplotlib.__version__.encode())
-    for path in (drawing_code() if code is None else code):
-        h.update(_module_source(path))
+    h.update(_code_digest(tuple(drawing_code() if code is None else code)))
     for part in parts:
         if isinstance(part, np.ndarray):
             a = np.ascontiguousarray(part)

@@ -121,3 +121,18 @@ def test_per_crop_percentiles_are_over_each_channels_own_kept_vertices():
     # and the caps the trim left out are not.
     assert s["abs_curvature_p90_nm-1"] < 1e-4
     assert np.percentile(np.abs(res.curvature[patch_v]), 90) > 10 * s["abs_curvature_p90_nm-1"]
+
+
+def test_the_published_ecs_frac_is_near_but_not_the_native_ecs_fraction():
+    """What the ecs_frac tooltip says of the study's column: against the study's own native
+    ECS fraction (its suite's volume fraction table) it differs beyond its 4-decimal rounding
+    (half a unit of the 4th decimal) in 50 of the 55 crops, by at most 0.0031."""
+    import pandas as pd
+
+    ours = pd.read_csv(REF / "results" / "membrane_topology_per_crop.csv")[["crop", "ecs_frac"]]
+    native = pd.read_csv(REF / "results" / "native_volume_fraction.csv")[["crop", "ecs_fraction"]]
+    both = ours.merge(native, on="crop")
+    diff = (both["ecs_frac"] - both["ecs_fraction"]).abs()
+    assert len(both) == 55
+    assert int((diff > 5e-5).sum()) == 50
+    assert diff.max() == pytest.approx(0.0031, abs=0.0001)

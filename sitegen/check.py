@@ -35,7 +35,7 @@ from typing import Any, Mapping, TextIO
 
 from sitegen.catalog import load_catalog
 from sitegen.config import Config
-from sitegen.errors import SitegenError
+from sitegen.errors import SitegenError, StoreError
 from sitegen.latex import escape_latex
 from sitegen.render.paper import NUMBERS_FILE, QUANTITIES_FILE, read_numbers
 from sitegen.render.quantities import FIGURES_PATH, TABLE_KEYS, collect_quantities
@@ -81,7 +81,23 @@ def check(config: Config) -> list[str]:
     if not store.has_per_crop():
         return [f"store {store.root}: no per-crop table ({store.per_crop_path.name}); run "
                 "`sitegen build` first"]
+    try:
+        store.read_per_crop()
+    except StoreError as exc:
+        # Nothing can be compared with a store that cannot be read: say that, and only that.
+        return [f"store {store.root}: {exc}; nothing can be checked against it"]
     problems: list[str] = []
+    # An output rendered from another store would differ from this one in every file: name the
+    # cause once instead of listing the thousands of numbers it explains.
+    for what, folder in (("site", config.path("site")), ("paper", config.path("paper"))):
+        stamp = read_stamp(folder) if folder.is_dir() else None
+        rendered_from = (stamp or {}).get("store")
+        if rendered_from and Path(rendered_from) != store.root.resolve():
+            problems.append(f"{what} {folder} was rendered from the store {rendered_from}, not "
+                            f"from {store.root.resolve()}; render it from this one "
+                            "(`sitegen build --render-only`) or check it with its own --results")
+    if problems:
+        return problems
     problems += _stale("site", config.path("site"), store)
     problems += _stale("paper", config.path("paper"), store)
     quantities, macros, numbers_problems = _paper_numbers(config, store)

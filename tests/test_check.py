@@ -241,3 +241,21 @@ def test_site_numbers_reads_nested_markup(tmp_path, attrs, text):
     (tmp_path / "p.html").write_text(f"<div><td {attrs}><b>{text}</b></td><td>1</td></div>")
     found = site_numbers(tmp_path)
     assert [(n.page, n.text) for n in found] == [("p.html", text.strip())]
+
+
+def test_an_unreadable_store_or_another_stores_output_is_one_cause_not_thousands(tmp_path):
+    """A --results that is no store, or a site rendered from another store, used to flood the
+    check with every number of the site; each now gives one line with the cause."""
+    config, store = fresh(tmp_path / "a")
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "membrane_topology_per_crop.csv").write_text("a,b\n1,2\n")
+    bad = config.with_paths(results=tmp_path / "bad")
+    (line,) = check(bad)
+    assert line.startswith(f"store {(tmp_path / 'bad').resolve()}: ")
+    assert line.endswith("; nothing can be checked against it")
+    other = study_store(tmp_path / "other")
+    lines = check(config.with_paths(results=other.root))
+    assert lines == [
+        f"{what} {config.path(what)} was rendered from the store {store.root.resolve()}, not from "
+        f"{other.root.resolve()}; render it from this one (`sitegen build --render-only`) or "
+        "check it with its own --results" for what in ("site", "paper")]

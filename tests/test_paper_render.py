@@ -106,6 +106,7 @@ def test_numbers_tex_defines_every_quantity_as_formatted(rendered):
     # The measurement figures are absent from a render-only store: the text is told so.
     text = (config.path("paper") / NUMBERS_FILE).read_text()
     assert "\\SitegenMeasuredfalse" in text
+    assert "\\SitegenEcsHasBmtrue" in text  # the study's configuration: ecs and bm
 
 
 def _assert_clean_log(pdf):
@@ -137,6 +138,8 @@ def test_methods_compile_on_the_study(rendered):
     words = _pdf_words(pdf)
     assert "Theper-cropvaluesof55cropsarethestudy'spublishedones,imported" in words.replace("’", "'")
     assert "syntheticphantoms" not in words
+    # The study's configuration counts basement membrane as ECS, and the text says so.
+    assert "togetherwiththebasementmembranewhereitisannotated,whichthestudycountedasECS" in words
     # Table numbers print as the site prints them: siunitx must not group digits (0.002 63).
     text = subprocess.run(["pdftotext", "-layout", str(pdf), "-"], capture_output=True, text=True,
                           check=True).stdout

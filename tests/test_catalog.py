@@ -113,6 +113,23 @@ def test_bad_phantom_recipe(tmp_path):
         load_catalog(path)
 
 
+@pytest.mark.parametrize("query,message", [
+    ("voxel_nm=-8", "voxel_nm must be positive, got -8"),
+    ("radius_nm=0", "radius_nm must be positive, got 0"),
+])
+def test_a_phantom_size_that_is_not_positive_is_refused_with_the_catalog(tmp_path, query, message):
+    path = _write(tmp_path, f"crop1,ds-1,Liver,Chemical,,x,phantom:sphere?{query}\n")
+    with pytest.raises(CatalogError, match=rf"row 2 \(crop1\): field 'source': phantom recipe "
+                                           rf"'sphere': {message}"):
+        load_catalog(path)
+    path = _write(tmp_path, "crop1,ds-1,Liver,Chemical,,x,phantom:packed_cells?n_cells=0\n")
+    with pytest.raises(CatalogError, match=r"n_cells must be at least 1, got 0"):
+        load_catalog(path)
+    # A signed offset stays free: a ball pressed into its neighbour has contact_nm < 0.
+    load_catalog(_write(tmp_path, "crop1,ds-1,Liver,Chemical,,x,"
+                                  "phantom:sphere_contact?contact_nm=-240\n"))
+
+
 def test_a_bad_writer_option_is_a_catalog_error(tmp_path):
     path = _write(tmp_path, "crop1,ds-1,Liver,Chemical,,x,phantom:sphere?zarr_format=x\n")
     with pytest.raises(CatalogError, match=r"row 2 \(crop1\): field 'source': .*zarr_format must "

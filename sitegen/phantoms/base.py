@@ -215,7 +215,24 @@ def parse_source(source: str) -> tuple[str, dict[str, Any], dict[str, Any]]:
                 f"(known: {', '.join(list(sig) + list(WRITER_OPTIONS))})"
             )
     _check_writer_options(options)
+    for key, value in params.items():
+        _check_value(name, key, value)
     return name, params, options
+
+
+#: Recipe parameters that are sizes (strictly positive) or counts (at least one), by name.
+_POSITIVE_PREFIXES = ("voxel", "radius", "size", "width", "length", "thickness", "spacing")
+
+
+def _check_value(recipe: str, key: str, value: Any) -> None:
+    """A size that is not positive or a count below one is refused when the catalog is read,
+    not when the crop is generated in the middle of a build."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return
+    if key.startswith(_POSITIVE_PREFIXES) and not value > 0:
+        raise PhantomError(f"phantom recipe {recipe!r}: {key} must be positive, got {value!r}")
+    if key.startswith("n_") and value < 1:
+        raise PhantomError(f"phantom recipe {recipe!r}: {key} must be at least 1, got {value!r}")
 
 
 def make(name: str, **params: Any) -> Phantom:

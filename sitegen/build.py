@@ -463,16 +463,20 @@ def _measurements(config: Config, store) -> bool:
     measured again only when either changed. Returns whether they were (re)measured.
     """
     from .analysis.calibration import measurement_figures
+    from .phantoms.layout import generator_hash
 
     params = _params_dict(config)
     version = code_version()
+    # The figures are measured on phantoms: the generator's code is an input as well.
+    phantoms = generator_hash()
     current = store.read_manifest().get("store", {}).get("measurements", {})
-    if current.get("params") == params and current.get("code_version") == version:
+    if (current.get("params") == params and current.get("code_version") == version
+            and current.get("phantoms") == phantoms):
         return False
     _log("measuring the pipeline's noise floor, thin-feature bias and smoothing scale ...")
     figures = measurement_figures(config.analysis)
     store.update_manifest(key="measurements", entry={
-        "params": params, "code_version": version,
+        "params": params, "code_version": version, "phantoms": phantoms,
         "figures": {k: _jsonable(v) for k, v in figures.items()},
     })
     return True
@@ -488,6 +492,12 @@ def measure(config: Config) -> int:
     """
     from .store import Store
 
+    problem = config.results_problem()
+    if problem is None and config.path("results") in (config.path("site"), config.path("paper")):
+        problem = (f"[paths] results = {config.path('results')}: that is the site or the paper "
+                   "folder, not a results store")
+    if problem is not None:
+        raise ConfigError(problem)
     store = Store(config.path("results"))
     with store.exclusive("build"):
         if _measurements(config, store):
@@ -632,7 +642,7 @@ def render(config: Config, store, catalog: Catalog | None) -> None:
     from .render.paper import render_paper
     from .render.site import render_site
 
-    written = render_site(config, store, catalog, config.path("site"))
+    written = render_site(config, store, catalog, config.path("site"), log=_log)
     _log(f"site: {len(written)} files in {config.path('site')}")
     written = render_paper(config, store, config.path("paper"))
     _log(f"paper: {len(written)} files in {config.path('paper')}")

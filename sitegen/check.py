@@ -467,4 +467,10 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
         if "code_version" in measured and measured["code_version"] != version:
             lines.append(f"manifest {store.manifest_path}: the measurement figures were computed "
                          f"by analysis code {measured['code_version']}, the code is now {version}")
+        from sitegen.phantoms.layout import generator_hash
+
+        if "phantoms" in measured and measured["phantoms"] != generator_hash():
+            lines.append(f"manifest {store.manifest_path}: the measurement figures were computed "
+                         f"on phantoms of generator {measured['phantoms']}, the generator is now "
+                         f"{generator_hash()}; run `sitegen measure`")
     return lines

@@ -145,9 +145,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.verb == "build":
             from .build import build
 
-            if args.render_only and (args.crops or args.force):
-                raise ConfigError("--render-only analyses no crop, so --crop and --force would "
-                                  "do nothing; leave them out, or leave out --render-only")
+            if args.render_only and (args.crops or args.force or args.workers != 1
+                                     or args.scheduler):
+                raise ConfigError("--render-only analyses no crop, so --crop, --force, "
+                                  "--workers and --scheduler would do nothing; leave them out, "
+                                  "or leave out --render-only")
+            if args.scheduler and args.workers != 1:
+                raise ConfigError("choose either --workers (local processes) or --scheduler "
+                                  "(a Dask cluster), not both")
 
             return build(config, render_only=args.render_only, crops=args.crops,
                          workers=args.workers, force=args.force, scheduler=args.scheduler)
@@ -162,6 +167,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             # Bring the store up to date first (only stale crops are analysed, none with
             # --render-only); serve then renders the site for the address it serves it at, and
             # after that a change of content, templates or results re-renders it from the store.
+            if args.render_only and args.workers != 1:
+                raise ConfigError("--render-only analyses no crop, so --workers would do "
+                                  "nothing; leave one of them out")
             build(config, render_only=args.render_only, workers=args.workers,
                   render_outputs=False)
             return serve(config, args.port)
@@ -184,8 +192,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         # Every write is atomic and each crop is recorded whole: what finished is kept, and the
         # next run takes up the rest.
-        print(f"sitegen {args.verb}: interrupted; what was finished is kept (crops already "
-              "analysed are in the store), and the next run goes on from there", file=sys.stderr)
+        kept = (" (crops already analysed are in the store)"
+                if args.verb in ("build", "serve") else "")
+        print(f"sitegen {args.verb}: interrupted; what was finished is kept{kept}, and the next "
+              "run goes on from there", file=sys.stderr)
         return EXIT_INTERRUPTED
     raise AssertionError(f"unhandled verb {args.verb!r}")  # argparse restricts the choices
 

@@ -145,7 +145,7 @@ class Config:
                 return (f"[paths] site = {site}: the site folder is replaced as a whole on every "
                         f"build, and it {'is' if path == site else 'holds'} {what} ({path}); "
                         "choose a folder of its own")
-        problem = self.results_problem() or self.paper_problem()
+        problem = self.results_problem() or self.paper_problem() or self.cache_problem()
         if problem is not None:
             return problem
         if site.exists():
@@ -157,6 +157,19 @@ class Config:
                 return (f"[paths] site = {site}: the folder holds files sitegen did not write (no "
                         f"{STAMP_FILE}, e.g. {sorted(others)[0]!r}), and a build replaces the "
                         "whole folder; choose an empty or new folder, or remove it yourself")
+        return None
+
+    def cache_problem(self) -> str | None:
+        """Why the render cache folder may not be used as configured, or None: it must not be,
+        or hold, the project folder, the store, the catalog, the site or the paper folder."""
+        cache = self.path("render_cache")
+        protected = {"the project folder": self.root.resolve(), "the results store":
+                     self.path("results"), "the catalog": self.path("catalog"),
+                     "the site": self.path("site"), "the paper folder": self.path("paper")}
+        for what, path in protected.items():
+            if path == cache or cache in path.parents:
+                return (f"[paths] render_cache = {cache}: it {'is' if path == cache else 'holds'} "
+                        f"{what} ({path}); give the cache a folder of its own")
         return None
 
     def results_problem(self) -> str | None:
@@ -187,7 +200,13 @@ class Config:
         if paper.exists():
             if not paper.is_dir():
                 return f"[paths] paper = {paper}: it is a file, not a folder"
-            others = {p.name for p in paper.iterdir()} - {"README.md"}
+            # What sitegen writes there: an interrupted render leaves them without the stamp
+            # (written last), and must not lock the folder.
+            from .render.paper import NUMBERS_FILE, QUANTITIES_FILE, TABLE_FILES
+
+            ours = {NUMBERS_FILE, QUANTITIES_FILE, *TABLE_FILES.values(), "README.md"}
+            others = {p.name for p in paper.iterdir()
+                      if p.name not in ours and not p.name.startswith("wrapper.")}
             if others and not (paper / STAMP_FILE).is_file():
                 return (f"[paths] paper = {paper}: the folder holds files sitegen did not write (no "
                         f"{STAMP_FILE}, e.g. {sorted(others)[0]!r}), and `sitegen paper` rewrites "

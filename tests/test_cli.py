@@ -218,7 +218,7 @@ def test_options_that_would_do_nothing_are_refused(tmp_path, capsys):
     cfg = tmp_path / "sitegen.toml"
     cfg.write_text("")
     assert main(["build", "--config", str(cfg), "--render-only", "--force"]) == 2
-    assert "--render-only analyses no crop, so --crop and --force would do nothing" in \
+    assert "--render-only analyses no crop, so --crop, --force, --workers and --scheduler would" in \
         capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["paper", "--config", str(cfg), "--catalog", "x.csv"])
@@ -254,3 +254,38 @@ def test_a_run_without_a_config_says_which_defaults_it_uses(tmp_path, monkeypatc
     monkeypatch.chdir(tmp_path)
     assert main(["check"]) != 0
     assert f"no sitegen.toml in {tmp_path}: using the built-in defaults" in capsys.readouterr().err
+
+
+def test_a_render_cache_that_holds_the_project_is_refused(tmp_path, capsys):
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text('[paths]\nrender_cache = "."\n')
+    assert main(["build", "--config", str(cfg), "--render-only"]) == 2
+    assert f"[paths] render_cache = {tmp_path}: it is the project folder" in capsys.readouterr().err
+
+
+def test_an_interrupted_paper_render_does_not_lock_its_folder(tmp_path):
+    """The stamp is written last, so an interrupted paper render leaves the folder without one;
+    it still holds only sitegen's own files, and the next run may write there."""
+    from sitegen.config import load_config
+
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text("")
+    paper = tmp_path / "paper" / "generated"
+    paper.mkdir(parents=True)
+    for name in ("numbers.tex", "quantities.json", "table-overall.tex", "wrapper.fdb_latexmk"):
+        (paper / name).write_text("partial")
+    assert load_config(cfg).paper_problem() is None
+    (paper / "notes.txt").write_text("mine")
+    assert "holds files sitegen did not write" in load_config(cfg).paper_problem()
+
+
+@pytest.mark.parametrize("argv", [["build", "--render-only", "--workers", "2"],
+                                  ["build", "--render-only", "--scheduler", "tcp://127.0.0.1:1"],
+                                  ["build", "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"],
+                                  ["serve", "--render-only", "--workers", "2", "--port", "0"]])
+def test_more_options_that_would_do_nothing_are_refused(tmp_path, capsys, argv):
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text("")
+    assert main([argv[0], "--config", str(cfg), *argv[1:]]) == 2
+    err = capsys.readouterr().err
+    assert "would do nothing" in err or "not both" in err

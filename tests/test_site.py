@@ -622,6 +622,9 @@ def test_the_shipped_study_store_holds_current_measurement_figures():
     measured = manifest["store"]["measurements"]
     refresh = "run: .venv/bin/sitegen measure --config content/study.toml, and commit the manifest"
     assert measured["code_version"] == code_version(), f"stale measurement figures; {refresh}"
+    from sitegen.phantoms.layout import generator_hash
+
+    assert measured["phantoms"] == generator_hash(), f"phantoms changed since; {refresh}"
     assert measured["params"] == _params_dict(load_config(ROOT / "content" / "study.toml")), refresh
     assert has_all_figures(manifest)
 
@@ -872,3 +875,16 @@ def test_a_second_render_draws_nothing_and_writes_the_same_images(demo, tmp_path
     assert len(images) > 60
     for rel in images:
         assert (again / rel).read_bytes() == (demo.site / rel).read_bytes(), rel
+
+
+def test_an_unclosed_front_matter_is_an_error_not_an_empty_page(tmp_path):
+    store = make_study_store(tmp_path / "results", with_geometry=False)
+    pages = tmp_path / "content" / "pages"
+    pages.mkdir(parents=True)
+    page = pages / "methods.md"
+    page.write_text("---\ntitle: X\n\n# Methods\n\nImportant text.\n", encoding="utf-8")
+    from sitegen.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=rf"^{page}:1: front matter opened by '---' is never closed"):
+        render_site(site_config(tmp_path), store, load_catalog(ROOT / "content" / "crops_study.csv"),
+                    tmp_path / "site")

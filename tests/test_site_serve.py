@@ -71,6 +71,9 @@ def test_serve_builds_serves_and_rebuilds_on_content_change(tmp_path, capsys):
         assert 'data-sitegen-serve="0"' in _get(url)  # the folder's index.html as well
         assert "location.reload()" in _get(url + ".sitegen-serve/reload.js")
         assert json.loads(_get(url + ".sitegen-serve/state")) == {"generation": 0, "error": None}
+        # The state (a failed build's error names local paths) is for the site's own pages only.
+        with urllib.request.urlopen(url + ".sitegen-serve/state", timeout=10) as response:
+            assert response.headers["Access-Control-Allow-Origin"] is None
         assert "sitegen-serve" not in _get(url + "tables/per_crop.csv")
         time.sleep(0.05)  # a distinct mtime even on coarse file systems
         (pages / "index.md").write_text("---\ntitle: Overview\n---\nSecond version.\n", encoding="utf-8")

@@ -285,7 +285,40 @@ def test_render_cache_keys_entries_and_prunes(tmp_path):
     assert cache.get(key, ["p.png", "p.svg"]) == {"p.png": b"png", "p.svg": b"svg"}
     assert cache.get(key, ["p.png", "missing.svg"]) is None                 # partial: a miss
     assert (cache.hits, cache.misses) == (1, 2)
+    assert not (tmp_path / "cache" / key).exists()  # ... and not kept: it is written whole
+    cache.put(key, {"p.png": b"png", "p.svg": b"svg"})
     old = 1_000_000_000
     os.utime(tmp_path / "cache" / key, (old, old))
     assert cache.prune() == 1 and cache.get(key, ["p.png"]) is None
     assert RenderCache(None).get(key, ["p.png"]) is None                    # no folder, no cache
+
+
+def test_render_cache_touches_only_its_own_folders_and_drops_damaged_entries(tmp_path):
+    """Its prune once removed any folder older than 30 days in whatever folder it was given; a
+    damaged entry (a file cut short) was served as it was."""
+    import os
+
+    import matplotlib
+
+    from sitegen.render.cache import RenderCache, cache_key
+
+    mine = tmp_path / "notes" / "drafts"
+    mine.mkdir(parents=True)
+    (mine / "chapter1.tex").write_text("important")
+    key = cache_key("poster", np.zeros(3))
+    cache = RenderCache(tmp_path)
+    cache.put(key, {"poster.png": b"\x89PNG data"})
+    old = 1_000_000_000
+    for folder in (tmp_path / "notes", mine, tmp_path / key):
+        os.utime(folder, (old, old))
+    assert cache.prune() == 1
+    assert (mine / "chapter1.tex").read_text() == "important"
+    # A damaged file: a miss, the entry removed, and the next put writes it whole again.
+    cache.put(key, {"poster.png": b"\x89PNG data"})
+    (tmp_path / key / "poster.png").write_bytes(b"\x89PN")
+    assert cache.get(key, ["poster.png"]) is None and not (tmp_path / key).exists()
+    cache.put(key, {"poster.png": b"\x89PNG data"})
+    assert cache.get(key, ["poster.png"]) == {"poster.png": b"\x89PNG data"}
+    # matplotlib's settings are part of the key (a matplotlibrc changes every drawing).
+    with matplotlib.rc_context({"axes.facecolor": "yellow"}):
+        assert cache_key("poster", np.zeros(3)) != key

@@ -17,7 +17,9 @@ from __future__ import annotations
 import contextlib
 import functools
 import hashlib
+import json
 import os
+import re
 import shutil
 import tempfile
 import time
@@ -30,6 +32,11 @@ __all__ = ["RenderCache", "cache_key", "MAX_AGE_DAYS"]
 
 #: Entries not used for this long are removed by :meth:`RenderCache.prune`.
 MAX_AGE_DAYS = 30
+#: The names of the cache's own folders: an entry (a key) and an entry being written.
+_KEY_RE = re.compile(r"^[0-9a-f]{32}$")
+_STAGING_RE = re.compile(r"^\.[0-9a-f]{32}\..+$")
+#: Each entry's file of sha256 digests, written last: an entry without it is not whole.
+DIGESTS = "digests.json"
 
 
 @functools.lru_cache(maxsize=None)
@@ -55,12 +62,15 @@ def drawing_code() -> tuple[str, ...]:
 
 def cache_key(kind: str, *parts: object, code: Iterable[str] | None = None) -> str:
     """A hex key of ``parts`` (arrays by dtype, shape and bytes; anything else by ``repr``), the
-    source of the ``code`` files (default :func:`drawing_code`) and matplotlib's version."""
+    source of the ``code`` files (default :func:`drawing_code`), matplotlib's version and its
+    current settings (``rcParams``)."""
     import matplotlib
 
     h = hashlib.sha256()
     h.update(kind.encode())
     h.update(matplotlib.__version__.encode())
+    # The settings a drawing obeys (a matplotlibrc in the project folder, MPLCONFIGDIR).
+    h.update(repr(sorted(matplotlib.rcParams.items())).encode())
     h.update(_code_digest(tuple(drawing_code() if code is None else code)))
     for part in parts:
         if isinstance(part, np.ndarray):
@@ -82,14 +92,22 @@ class RenderCache:
         self.misses = 0
 
     def get(self, key: str, names: Iterable[str]) -> dict[str, bytes] | None:
-        """The files ``names`` of entry ``key``, or None when the entry is missing or partial."""
+        """The files ``names`` of entry ``key``, or None when the entry is missing, partial or
+        damaged (each file is checked against the digest written with it; a damaged entry is
+        removed, so that the next :meth:`put` writes it again)."""
         if self.folder is None:
             return None
         entry = self.folder / key
         try:
+            digests = json.loads((entry / DIGESTS).read_text(encoding="utf-8"))
             files = {name: (entry / name).read_bytes() for name in names}
-        except OSError:
+            if any(hashlib.sha256(data).hexdigest() != digests.get(name)
+                   for name, data in files.items()):
+                raise ValueError("damaged entry")
+        except (OSError, ValueError, TypeError, AttributeError):
             self.misses += 1
+            if entry.is_dir():
+                shutil.rmtree(entry, ignore_errors=True)
             return None
         with contextlib.suppress(OSError):
             os.utime(entry)
@@ -101,27 +119,41 @@ class RenderCache:
         if self.folder is None:
             return
         entry = self.folder / key
-        if entry.is_dir():
+        if (entry / DIGESTS).is_file():
             return
+        staging = None
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
             staging = Path(tempfile.mkdtemp(prefix=f".{key}.", dir=self.folder))
             for name, data in files.items():
-                (staging / name).write_bytes(data)
+                with open(staging / name, "wb") as fh:
+                    fh.write(data)
+                    fh.flush()
+                    os.fsync(fh.fileno())
+            digests = {name: hashlib.sha256(data).hexdigest() for name, data in files.items()}
+            (staging / DIGESTS).write_text(json.dumps(digests), encoding="utf-8")
+            if entry.exists():  # an entry without its digests: a damaged one, replaced
+                shutil.rmtree(entry, ignore_errors=True)
             os.replace(staging, entry)
         except OSError:
-            with contextlib.suppress(Exception):
+            if staging is not None:
                 shutil.rmtree(staging, ignore_errors=True)
 
     def prune(self, max_age_days: float = MAX_AGE_DAYS) -> int:
-        """Remove entries (and staging leftovers) unused for ``max_age_days``; returns how many."""
+        """Remove entries (and staging leftovers) unused for ``max_age_days``; returns how many.
+
+        Only folders named as this cache names them (a key, or a staging folder of one) are ever
+        touched: whatever else the folder holds is not the cache's to remove.
+        """
         if self.folder is None or not self.folder.is_dir():
             return 0
         cutoff = time.time() - max_age_days * 86400
         removed = 0
         for entry in self.folder.iterdir():
+            if not (_KEY_RE.match(entry.name) or _STAGING_RE.match(entry.name)):
+                continue
             with contextlib.suppress(OSError):
-                if entry.stat().st_mtime < cutoff:
+                if entry.is_dir() and not entry.is_symlink() and entry.stat().st_mtime < cutoff:
                     shutil.rmtree(entry, ignore_errors=True)
                     removed += 1
         return removed

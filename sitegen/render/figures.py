@@ -275,8 +275,13 @@ def render_figures(per_crop: pd.DataFrame, region_matched: pd.DataFrame,
     key = cache_key("figures", sorted((suite_stats or {})),
                     *(t.to_csv(index=False) for t in tables))
     index = cache.get(key, ["figures.json"])
+    listed = None
     if index is not None:
-        listed = [Figure(**f) for f in json.loads(index["figures.json"])]
+        try:
+            listed = [Figure(**f) for f in json.loads(index["figures.json"])]
+        except (ValueError, TypeError):  # the digest held, but not what this code reads
+            listed = None
+    if listed is not None:
         names = [Path(p).name for f in listed for p in (f.svg, f.png)]
         files = cache.get(key, names)
         if files is not None:

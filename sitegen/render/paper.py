@@ -597,7 +597,11 @@ def compile_pdf(out_dir: Path | str, *, paper_dir: Path | str | None = None,
     if re.search(r"[\s%#~\\{}$&^]", str(out)):
         raise PaperError(f"{out}: the generated folder's path holds a space or a LaTeX special "
                          "character, which TeX cannot take as a file name; use another folder")
-    command = [latexmk, "-pdf", "-interaction=nonstopmode", "-halt-on-error", "-file-line-error",
+    # -g: compile whatever latexmk's database says; after an interrupted compile it would
+    # otherwise record the killed run as an error and refuse ("Nothing to do") until its
+    # database was removed by hand.
+    command = [latexmk, "-pdf", "-g", "-interaction=nonstopmode", "-halt-on-error",
+               "-file-line-error",
                f"-outdir={out}", rf"-usepretex=\def\SitegenGenerated{{{out}/}}", WRAPPER]
     try:
         result = subprocess.run(command, cwd=paper, capture_output=True, text=True,

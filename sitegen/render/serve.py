@@ -71,6 +71,11 @@ def snapshot(paths: Iterable[Path], *, ignore: Iterable[Path] = ()) -> dict[str,
     return state
 
 
+def _inside(path: str, folder: Path) -> bool:
+    resolved = Path(path).resolve()
+    return resolved == folder or folder in resolved.parents
+
+
 def default_builder(config, base_url: str) -> Callable[[], None]:
     """Render the site and the paper from the store as ``build --render-only`` does (no
     analysis: serving is for reading): the store follows the catalog's labels first and its
@@ -192,10 +197,14 @@ class _Handler(http.server.SimpleHTTPRequestHandler):
             target = Path(self.translate_path(self.path))
             if target.is_dir() and path.endswith("/"):
                 target = target / "index.html"
-            if target.suffix == ".html" and target.is_file():
+            if target.suffix == ".html":
                 with self.live._lock:
                     generation = self.live.generation
-                return self._send_bytes(inject_live_reload(target.read_bytes(), generation),
+                try:
+                    page = target.read_bytes()
+                except OSError:  # not there, or the site is being swapped: the plain answer
+                    return super().send_head()
+                return self._send_bytes(inject_live_reload(page, generation),
                                         "text/html; charset=utf-8")
         return super().send_head()
 
@@ -211,8 +220,10 @@ class _Handler(http.server.SimpleHTTPRequestHandler):
         self.send_header("Cache-Control", "no-store")
         # Neuroglancer runs on its own origin and fetches the crop meshes the site holds
         # (neuroglancer/<crop>/): without this header the browser refuses it the files. The
-        # server listens on 127.0.0.1 only, so this exposes nothing beyond this machine.
-        self.send_header("Access-Control-Allow-Origin", "*")
+        # server listens on 127.0.0.1 only. The build state (its error text names local paths)
+        # is for the site's own pages: no other origin may read it.
+        if not self.path.startswith(LIVE_PREFIX):
+            self.send_header("Access-Control-Allow-Origin", "*")
         super().end_headers()
 
 
@@ -287,8 +298,14 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
             except Exception as exc:  # noqa: BLE001 - a broken edit must not stop the preview
                 live.failed(f"{type(exc).__name__}: {exc}")
                 _log(f"sitegen serve: rebuild failed, still serving the previous site: {exc}")
-            # After the build: its own writes to the store (the tables) are not a change.
-            state = snapshot(watched, ignore=[site])
+            # The inputs as they were when the build started, so that an edit saved while it
+            # ran still triggers the next one; only the store is taken as the build left it
+            # (its own writes there, the tables, are not a change).
+            after = snapshot(watched, ignore=[site])
+            results = Path(config.path("results")).resolve()
+            state = {path: value for path, value in now.items()
+                     if not _inside(path, results)}
+            state.update({path: value for path, value in after.items() if _inside(path, results)})
     except KeyboardInterrupt:
         pass
     finally:

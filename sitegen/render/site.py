@@ -253,6 +253,14 @@ def _search_dirs(config, *parts: str) -> list[Path]:
     return out
 
 
+def _read_page(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start}); save the page as "
+                          "UTF-8") from None
+
+
 def _find_page(config, stem: str) -> Path:
     for folder in _search_dirs(config, "content", "pages"):
         path = folder / f"{stem}.md"
@@ -263,10 +271,14 @@ def _find_page(config, stem: str) -> Path:
                       "from its checkout, whose content/pages/ holds its own pages")
 
 
-def _split_front_matter(text: str) -> tuple[dict[str, str], str]:
+def _split_front_matter(text: str, source: Path | None = None) -> tuple[dict[str, str], str]:
     meta: dict[str, str] = {}
     if text.startswith("---\n"):
-        head, _, body = text[4:].partition("\n---\n")
+        head, found, body = text[4:].partition("\n---\n")
+        if not found:
+            # Without its closing line the whole page would be read as front matter, silently.
+            raise ConfigError(f"{source or 'a content page'}:1: front matter opened by '---' is "
+                              "never closed (a line '---' after it)")
         for line in head.splitlines():
             if ":" in line:
                 k, v = line.split(":", 1)
@@ -756,8 +768,8 @@ def _author_problem(exc: BaseException, source: Path, line_offset: int = 0) -> C
 
 def _render_markdown_page(ctx: _Context, stem: str, page: str) -> str:
     source = _find_page(ctx.config, stem)
-    text = source.read_text(encoding="utf-8")
-    meta, body = _split_front_matter(text)
+    text = _read_page(source)
+    meta, body = _split_front_matter(text, source)
     # The body's first line is this many lines into the file (after the front matter).
     line_offset = text[:len(text) - len(body)].count("\n")
     body, maths = stash_math(body)
@@ -958,7 +970,7 @@ def page_warnings(config) -> list[str]:
                     lines.append(f"{path}: not one of the site's pages ({', '.join(stems)}), so it "
                                  "is not rendered")
                 continue
-            meta, _ = _split_front_matter(path.read_text(encoding="utf-8"))
+            meta, _ = _split_front_matter(_read_page(path), path)
             for key in sorted(set(meta) - set(FRONT_MATTER_KEYS)):
                 lines.append(f"{path}: front matter {key!r} is not a key a page has "
                              f"({', '.join(FRONT_MATTER_KEYS)}); it is ignored")

@@ -30,3 +30,8 @@ class StoreError(SitegenError):
 
 class AnalysisError(SitegenError):
     """A crop cannot be analysed (names the crop and the reason)."""
+
+
+class PageError(SitegenError, LookupError):
+    """A content page or template asks a page helper for something that is not there (a table,
+    a column, a figure): the author's mistake, reported with the page's file and line."""

@@ -810,7 +810,11 @@ def test_results_say_how_many_suite_rows_survive_a_false_discovery_rate(study):
 
 @pytest.mark.parametrize("body,line,message", [
     ("Intro.\n\n{{ results_table(\"overal\") }}\n", 7,
-     "LookupError: no table 'overal' (tables: per_crop, consilience, "),
+     "PageError: no table 'overal' (tables: per_crop, consilience, "),
+    ("Intro.\n{% for r in rows(\"overall\") %}{{ r.num(\"n_crop\") }}{% endfor %}\n", 6,
+     "PageError: table 'overall' has no column 'n_crop' (columns: tissue, prep, n_crops, "),
+    ("Intro.\n\n{{ 1 / 0 }}\n", 7, "ZeroDivisionError: division by zero"),
+    ("{{ figure(\"nope\") }}\n", 5, "PageError: no figure 'nope' (figures: strip, "),
     ("Intro.\n{{ provenance_notes() }}\n", 6, "UndefinedError: 'provenance_notes' is undefined"),
     ("Intro.\n\n\n{% if %}\n", 8, "TemplateSyntaxError: Expected an expression"),
 ])
@@ -831,6 +835,23 @@ def test_a_mistake_in_a_page_is_one_error_naming_its_file_and_line(tmp_path, bod
     assert "\n" not in text
     assert text.startswith(f"{page}:{line}: {message}"), text
     assert not (tmp_path / "site").exists()  # nothing half-rendered is left
+
+
+def test_a_fault_inside_sitegen_keeps_its_traceback_rather_than_blaming_the_page(tmp_path,
+                                                                                 monkeypatch):
+    """A KeyError raised inside a helper's own code is sitegen's bug: it must not be reported as
+    a mistake on the page line that called the helper."""
+    import sitegen.render.site as site_module
+
+    store = make_study_store(tmp_path / "results", with_geometry=False)
+
+    def broken(*args, **kwargs):
+        return {}["rows"]
+
+    monkeypatch.setattr(site_module, "table_view", broken)
+    with pytest.raises(KeyError, match="rows"):
+        render_site(site_config(tmp_path), store, load_catalog(ROOT / "content" / "crops_study.csv"),
+                    tmp_path / "site")
 
 
 def test_a_mistake_in_a_template_names_the_template_file(tmp_path):

@@ -60,7 +60,7 @@ import numpy as np
 import pandas as pd
 from markupsafe import Markup
 
-from sitegen.errors import ConfigError, StoreError
+from sitegen.errors import ConfigError, PageError, StoreError
 from sitegen.render import figures as figs
 from sitegen.render import glb
 from sitegen.render import neuroglancer as ng_module
@@ -348,15 +348,15 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         if table == "per_crop":
             return data.per_crop
         if table not in data.tables:
-            raise LookupError(f"no table {table!r} (tables: per_crop, "
-                              f"{', '.join(sorted(data.tables))})")
+            raise PageError(f"no table {table!r} (tables: per_crop, "
+                            f"{', '.join(sorted(data.tables))})")
         return data.tables[table]
 
     def value(table: str, key: str, column: str) -> Markup:
         frame = frame_of(table)
         hits = [r for r in frame.to_dict("records") if row_key(table, r) == key]
         if len(hits) != 1:
-            raise KeyError(f"table {table!r} has {len(hits)} rows with key {key!r}")
+            raise PageError(f"table {table!r} has {len(hits)} rows with key {key!r}")
         return RowView(table, hits[0], stash.put).num(column)
 
     def render_block(template: str, **kw: Any) -> Markup:
@@ -378,7 +378,10 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         return any(f.key == key for f in ctx.figures)
 
     def figure(key: str) -> Markup:
-        fig = next(f for f in ctx.figures if f.key == key)
+        fig = next((f for f in ctx.figures if f.key == key), None)
+        if fig is None:
+            raise PageError(f"no figure {key!r} (figures: "
+                            f"{', '.join(f.key for f in ctx.figures)})")
         return render_block("_figure.html", fig=fig)
 
     def gallery() -> Markup:
@@ -402,7 +405,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         if table == "ungrouped":
             frame = data.per_crop[data.per_crop["region_group"] == ""]
         else:
-            frame = data.per_crop if table == "per_crop" else data.tables[table]
+            frame = frame_of(table)
         return stash.put(Markup('<span data-count-of="{}">{}</span>').format(
             table, fmt(len(frame), "count")))
 
@@ -733,8 +736,28 @@ def _base_vars(ctx: _Context, page: str) -> dict[str, Any]:
 
 
 #: What an author's mistake in a page or a template raises while it renders: a syntax error, an
-#: undefined name, a table, column or key that is not there, a helper called wrongly.
-_AUTHOR_ERRORS = (jinja2.TemplateError, LookupError, TypeError, ValueError, AttributeError)
+#: undefined name, a table, column or figure that is not there (PageError, from the helpers),
+#: and, raised by the template's own expressions, the errors of Python's operators.
+_AUTHOR_ERRORS = (jinja2.TemplateError, PageError, ArithmeticError, LookupError, TypeError,
+                  ValueError, AttributeError, RecursionError)
+
+
+def _is_author_error(exc: BaseException) -> bool:
+    """Whether ``exc`` is the page's or template's own mistake rather than a fault of sitegen.
+
+    Jinja's errors and the helpers' PageError always are. Any other error is, only when the
+    innermost frame it came from is the template's own code (``{{ 1 / 0 }}``) or Jinja's (a macro
+    called with a wrong argument): raised inside sitegen's code, it is sitegen's bug, and keeps
+    its traceback.
+    """
+    if isinstance(exc, (jinja2.TemplateError, PageError)):
+        return True
+    frames = list(traceback.walk_tb(exc.__traceback__))
+    if not frames:
+        return False
+    name = frames[-1][0].f_code.co_filename
+    return (name == "<template>" or name.endswith(".html")
+            or f"{os.sep}jinja2{os.sep}" in name or isinstance(exc, RecursionError))
 
 
 def _where_in_template(exc: BaseException, source: Path, line_offset: int) -> str:
@@ -778,6 +801,8 @@ def _render_markdown_page(ctx: _Context, stem: str, page: str) -> str:
         template = ctx.env.from_string(body)
         expanded = template.render(**_base_vars(ctx, page), **_page_globals(ctx, page, stash))
     except _AUTHOR_ERRORS as exc:
+        if not _is_author_error(exc):
+            raise
         raise _author_problem(exc, source, line_offset) from exc
     converted = markdown.markdown(expanded, extensions=["tables", "attr_list", "toc"],
                                   output_format="html")
@@ -792,6 +817,8 @@ def _render_template(ctx: _Context, name: str, **variables: Any) -> str:
     try:
         return ctx.env.get_template(name).render(**variables)
     except _AUTHOR_ERRORS as exc:
+        if not _is_author_error(exc):
+            raise
         raise _author_problem(exc, Path(name)) from exc
 
 

@@ -176,6 +176,11 @@ class RowView:
         return "" if value is None or (isinstance(value, float) and math.isnan(value)) else str(value)
 
     def num(self, column: str) -> Markup:
+        if column not in self._row:
+            from sitegen.errors import PageError
+
+            raise PageError(f"table {self.table!r} has no column {column!r} (columns: "
+                            f"{', '.join(map(str, self._row))})")
         return self._wrap(Markup("<span {}>{}</span>").format(
             number_attrs(self.table, self.key, column), number_text(self._row[column], column)))
 

@@ -14,7 +14,7 @@ import secrets
 
 from latex2mathml.converter import convert
 
-__all__ = ["to_mathml", "stash_math", "restore_math"]
+__all__ = ["to_mathml", "stash_math", "stash_math_lines", "restore_math"]
 
 _DISPLAY = re.compile(r"\$\$(.+?)\$\$", re.DOTALL)
 _INLINE = re.compile(r"\\\((.+?)\\\)", re.DOTALL)
@@ -53,6 +53,50 @@ def stash_math(text: str) -> tuple[str, dict[str, str]]:
         f'<div class="equation">{to_mathml(m.group(1), display=True)}</div>') + "\n\n", text)
     text = _INLINE.sub(lambda m: keep(to_mathml(m.group(1))), text)
     return text, found
+
+
+def _sub_lines(pattern: re.Pattern, text: str, repl) -> tuple[str, list[int]]:
+    """``pattern.sub(repl, text)``, and for each line of the result the line of ``text`` it
+    came from (0-based; the lines a replacement adds map to the line where it was made)."""
+    out: list[str] = []
+    mapping: list[int] = []
+    line = 0      # the line of ``text`` at the current position
+    at = 0
+
+    def copy(stretch: str) -> None:
+        nonlocal line
+        out.append(stretch)
+        for _ in range(stretch.count("\n")):
+            mapping.append(line)
+            line += 1
+
+    for match in pattern.finditer(text):
+        copy(text[at:match.start()])
+        replacement = repl(match)
+        out.append(replacement)
+        mapping.extend([line] * replacement.count("\n"))
+        line += match.group(0).count("\n")
+        at = match.end()
+    copy(text[at:])
+    mapping.append(line)  # the last line, which no newline ends
+    return "".join(out), mapping
+
+
+def stash_math_lines(text: str) -> tuple[str, dict[str, str], list[int]]:
+    """:func:`stash_math`, with the 0-based line of ``text`` each line of the result came from,
+    so that an error on a line of the stashed text can be reported on the page's own line."""
+    tag = "MATHSTASH" + secrets.token_hex(4).upper()
+    found: dict[str, str] = {}
+
+    def keep(html: str) -> str:
+        key = f"{tag}X{len(found)}X"
+        found[key] = html
+        return key
+
+    first, map1 = _sub_lines(_DISPLAY, text, lambda m: "\n\n" + keep(
+        f'<div class="equation">{to_mathml(m.group(1), display=True)}</div>') + "\n\n")
+    second, map2 = _sub_lines(_INLINE, first, lambda m: keep(to_mathml(m.group(1))))
+    return second, found, [map1[i] for i in map2]
 
 
 def restore_math(html: str, found: dict[str, str]) -> str:

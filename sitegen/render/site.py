@@ -68,7 +68,7 @@ from sitegen.store import PUBLISHED_FILES
 from sitegen.render.format import fmt, kind_of
 from sitegen.render.stamp import write_stamp
 from sitegen.render.gallery import CropAssets, build_crop_assets
-from sitegen.render.mathml import restore_math, stash_math
+from sitegen.render.mathml import restore_math, stash_math_lines
 from sitegen.render.quantities import has_all_figures
 from sitegen.render.references import READING_GUIDE, REFERENCES
 from sitegen.render.urls import relative_url
@@ -760,32 +760,42 @@ def _is_author_error(exc: BaseException) -> bool:
             or f"{os.sep}jinja2{os.sep}" in name or isinstance(exc, RecursionError))
 
 
-def _where_in_template(exc: BaseException, source: Path, line_offset: int) -> str:
+def _where_in_template(exc: BaseException, source: Path, line_offset: int,
+                       line_map: Sequence[int] | None = None) -> str:
     """``path:line`` of the innermost template line ``exc`` passed through.
 
     A syntax error knows its line; a runtime error is located from the traceback, whose frames
     Jinja rewrites to the template's own lines (``<template>`` for a page's body, the file name
-    for a template file).
+    for a template file). ``line_map`` gives, per line of a page's rendered body, the body's own
+    line (equations are swapped for placeholders first, which moves lines).
     """
+
+    def own(lineno: int) -> int:
+        if line_map is not None and 0 < lineno <= len(line_map):
+            lineno = line_map[lineno - 1] + 1
+        return lineno + line_offset
+
     if isinstance(exc, jinja2.TemplateSyntaxError) and exc.lineno:
         name = exc.filename or "<template>"
         path = source if name == "<template>" else Path(name)
-        return f"{path}:{exc.lineno + (line_offset if name == '<template>' else 0)}"
+        return f"{path}:{own(exc.lineno) if name == '<template>' else exc.lineno}"
     where = None
     for frame, lineno in traceback.walk_tb(exc.__traceback__):
         name = frame.f_code.co_filename
         if name == "<template>":
-            where = f"{source}:{lineno + line_offset}"
+            where = f"{source}:{own(lineno)}"
         elif name.endswith(".html") and Path(name).is_file():
             where = f"{name}:{lineno}"
     return where or str(source)
 
 
-def _author_problem(exc: BaseException, source: Path, line_offset: int = 0) -> ConfigError:
+def _author_problem(exc: BaseException, source: Path, line_offset: int = 0,
+                    line_map: Sequence[int] | None = None) -> ConfigError:
     what = exc.message if isinstance(exc, jinja2.TemplateError) and exc.message else str(exc)
     if isinstance(exc, KeyError):
         what = f"no such key {exc.args[0]!r}" if exc.args else "a key that is not there"
-    return ConfigError(f"{_where_in_template(exc, source, line_offset)}: {type(exc).__name__}: "
+    return ConfigError(f"{_where_in_template(exc, source, line_offset, line_map)}: "
+                       f"{type(exc).__name__}: "
                        f"{what}")
 
 
@@ -795,7 +805,7 @@ def _render_markdown_page(ctx: _Context, stem: str, page: str) -> str:
     meta, body = _split_front_matter(text, source)
     # The body's first line is this many lines into the file (after the front matter).
     line_offset = text[:len(text) - len(body)].count("\n")
-    body, maths = stash_math(body)
+    body, maths, line_map = stash_math_lines(body)
     stash = _Stash()
     try:
         template = ctx.env.from_string(body)
@@ -803,7 +813,7 @@ def _render_markdown_page(ctx: _Context, stem: str, page: str) -> str:
     except _AUTHOR_ERRORS as exc:
         if not _is_author_error(exc):
             raise
-        raise _author_problem(exc, source, line_offset) from exc
+        raise _author_problem(exc, source, line_offset, line_map) from exc
     converted = markdown.markdown(expanded, extensions=["tables", "attr_list", "toc"],
                                   output_format="html")
     converted = restore_math(stash.restore(converted), maths)

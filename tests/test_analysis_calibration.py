@@ -61,6 +61,12 @@ def test_calibrated_option_in_the_pipeline_uses_the_calibrated_count():
     assert res.stats["protrusion_iterations_rule"] == "calibrated"
 
 
+def test_the_figure_keys_are_the_figures_measured(figures):
+    from sitegen.analysis.calibration import FIGURE_KEYS
+
+    assert set(figures) == FIGURE_KEYS
+
+
 def test_noise_floor_and_thin_feature_bias_are_measured(figures):
     # A grid-aligned slab meshes to an exactly flat surface (|H| ~ 0); a tilted one shows the
     # staircase floor, which must stay far below a gentle bend (0.005 /nm in SPEC's guide).

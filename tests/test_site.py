@@ -929,3 +929,20 @@ def test_a_page_mistake_after_display_equations_is_on_its_own_line(tmp_path):
         render_site(site_config(tmp_path), store, load_catalog(ROOT / "content" / "crops_study.csv"),
                     tmp_path / "site")
     assert str(caught.value).startswith(f"{page}:300: UndefinedError: 'nope_at_300' is undefined")
+
+
+def test_a_misspelt_measured_figure_is_an_error_where_the_store_has_figures(tmp_path):
+    """A store with the method's figures and a page asking for one it lacks: a misspelt key,
+    named with the page's line, not an 'n/a' in the text (a store without any figures keeps its
+    n/a and the Methods page's note)."""
+    store = make_study_store(tmp_path / "results", with_geometry=False)
+    pages = tmp_path / "content" / "pages"
+    pages.mkdir(parents=True)
+    page = pages / "index.md"
+    page.write_text("---\ntitle: Overview\n---\n{{ measured(\"noise_flor\", \"curvature\") }}\n",
+                    encoding="utf-8")
+    from sitegen.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=rf"^{page}:4: PageError: no measured figure 'noise_flor'"):
+        render_site(site_config(tmp_path), store, load_catalog(ROOT / "content" / "crops_study.csv"),
+                    tmp_path / "site")

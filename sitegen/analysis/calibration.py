@@ -38,6 +38,7 @@ from .protrusion import (calibrated_iterations, mean_edge_length, published_iter
 __all__ = [
     "WAVELENGTHS_NM",
     "HELD_OUT_WAVELENGTHS_NM",
+    "FIGURE_KEYS",
     "run_phantom",
     "flat_noise_floor",
     "cylinder_bias",
@@ -233,6 +234,26 @@ def effective_sigma(
         "iterations": counts,
         "mean_edge_nm": float(np.mean(edges)),
     }
+
+
+#: Every key :func:`measurement_figures` returns (a page may quote only these; a test keeps the
+#: list and the function in step).
+FIGURE_KEYS = frozenset({
+    "sigma_d_nm", "protrusion_lambda", "params",
+    *(f"flat_{kind}_{what}" for kind in ("aligned", "tilted")
+      for what in ("abs_curvature_p50_nm-1", "abs_curvature_robust_p50_nm-1",
+                   "abs_deviation_p50_nm", "vertices")),
+    "cylinder_radius_nm", "cylinder_true_curvature_nm-1", "cylinder_curvature_p50_nm-1",
+    "cylinder_curvature_robust_p50_nm-1", "cylinder_curvature_bias",
+    "cylinder_curvature_robust_bias",
+    "protrusion_walk_efficiency", "protrusion_sigma_eff_published_nm",
+    "protrusion_sigma_eff_calibrated_nm", "protrusion_sigma_eff_calibrated_fit_nm",
+    "protrusion_iterations_published", "protrusion_iterations_calibrated",
+    "protrusion_mean_edge_nm", "protrusion_wavelengths_nm", "protrusion_wavelengths_held_out_nm",
+    "protrusion_native_voxel_held_out_nm", "protrusion_attenuation_published",
+    "protrusion_attenuation_calibrated", "protrusion_sigma_by_wavelength_published_nm",
+    "protrusion_sigma_by_wavelength_calibrated_nm",
+})
 
 
 def measurement_figures(params: Params | None = None) -> dict:

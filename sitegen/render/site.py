@@ -410,6 +410,13 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
             table, fmt(len(frame), "count")))
 
     def measured(key: str, kind: str) -> Markup:
+        # A key no measurement gives is a misspelling (one the store lacks reads "n/a": a store
+        # measured by older code, or one never measured).
+        from sitegen.analysis.calibration import FIGURE_KEYS
+
+        if key not in FIGURE_KEYS:
+            raise PageError(f"no measured figure {key!r} (figures: "
+                            f"{', '.join(sorted(FIGURE_KEYS - {'params'}))})")
         return stash.put(measured_span(data.manifest, key, kind))
 
     def quoted(label: str, value: Any, kind: str) -> Markup:

@@ -41,18 +41,8 @@ def stash_math(text: str) -> tuple[str, dict[str, str]]:
     Displayed equations become their own paragraph-level ``<div class="equation">``.
     """
     # A random tag: a page cannot contain it by accident, and Markdown leaves letters alone.
-    tag = "MATHSTASH" + secrets.token_hex(4).upper()
-    found: dict[str, str] = {}
-
-    def keep(html: str) -> str:
-        key = f"{tag}X{len(found)}X"
-        found[key] = html
-        return key
-
-    text = _DISPLAY.sub(lambda m: "\n\n" + keep(
-        f'<div class="equation">{to_mathml(m.group(1), display=True)}</div>') + "\n\n", text)
-    text = _INLINE.sub(lambda m: keep(to_mathml(m.group(1))), text)
-    return text, found
+    stashed, found, _ = stash_math_lines(text)
+    return stashed, found
 
 
 def _sub_lines(pattern: re.Pattern, text: str, repl) -> tuple[str, list[int]]:
@@ -85,6 +75,7 @@ def _sub_lines(pattern: re.Pattern, text: str, repl) -> tuple[str, list[int]]:
 def stash_math_lines(text: str) -> tuple[str, dict[str, str], list[int]]:
     """:func:`stash_math`, with the 0-based line of ``text`` each line of the result came from,
     so that an error on a line of the stashed text can be reported on the page's own line."""
+    # A random tag: a page cannot contain it by accident, and Markdown leaves letters alone.
     tag = "MATHSTASH" + secrets.token_hex(4).upper()
     found: dict[str, str] = {}
 

@@ -134,17 +134,12 @@ class Config:
         from .render.stamp import STAMP_FILE
 
         site = self.path("site")
-        protected = {"the results store": self.path("results"), "the catalog": self.path("catalog"),
-                     "the phantom cache": self.path("phantom_cache"),
-                     "the render cache": self.path("render_cache"),
-                     "the project folder": self.root.resolve()}
-        if self.source is not None:
-            protected["the configuration"] = Path(self.source).resolve()
-        for what, path in protected.items():
-            if path == site or site in path.parents:
-                return (f"[paths] site = {site}: the site folder is replaced as a whole on every "
-                        f"build, and it {'is' if path == site else 'holds'} {what} ({path}); "
-                        "choose a folder of its own")
+        clash = self._clash(site, "results", "catalog", "phantom_cache", "render_cache",
+                            "project", "configuration")
+        if clash is not None:
+            verb, what, path = clash
+            return (f"[paths] site = {site}: the site folder is replaced as a whole on every "
+                    f"build, and it {verb} {what} ({path}); choose a folder of its own")
         problem = self.results_problem() or self.paper_problem() or self.cache_problem()
         if problem is not None:
             return problem
@@ -163,13 +158,32 @@ class Config:
         """Why the render cache folder may not be used as configured, or None: it must not be,
         or hold, the project folder, the store, the catalog, the site or the paper folder."""
         cache = self.path("render_cache")
-        protected = {"the project folder": self.root.resolve(), "the results store":
-                     self.path("results"), "the catalog": self.path("catalog"),
-                     "the site": self.path("site"), "the paper folder": self.path("paper")}
-        for what, path in protected.items():
-            if path == cache or cache in path.parents:
-                return (f"[paths] render_cache = {cache}: it {'is' if path == cache else 'holds'} "
-                        f"{what} ({path}); give the cache a folder of its own")
+        clash = self._clash(cache, "project", "results", "catalog", "site", "paper")
+        if clash is not None:
+            verb, what, path = clash
+            return (f"[paths] render_cache = {cache}: it {verb} {what} ({path}); give the cache "
+                    "a folder of its own")
+        return None
+
+    #: How :meth:`_clash` names each protected path.
+    _PROTECTED = {"results": "the results store", "catalog": "the catalog",
+                  "phantom_cache": "the phantom cache", "render_cache": "the render cache",
+                  "site": "the site", "paper": "the paper folder",
+                  "project": "the project folder", "configuration": "the configuration"}
+
+    def _clash(self, folder: Path, *names: str) -> tuple[str, str, Path] | None:
+        """The first of the named paths that ``folder`` is or holds, as (verb, what, path)."""
+        for name in names:
+            if name == "project":
+                path = self.root.resolve()
+            elif name == "configuration":
+                if self.source is None:
+                    continue
+                path = Path(self.source).resolve()
+            else:
+                path = self.path(name)
+            if path == folder or folder in path.parents:
+                return ("is" if path == folder else "holds"), self._PROTECTED[name], path
         return None
 
     def results_problem(self) -> str | None:
@@ -189,14 +203,11 @@ class Config:
         from .render.stamp import STAMP_FILE
 
         paper = self.path("paper")
-        protected = {"the results store": self.path("results"), "the site": self.path("site"),
-                     "the catalog": self.path("catalog"), "the project folder": self.root.resolve()}
-        if self.source is not None:
-            protected["the configuration"] = Path(self.source).resolve()
-        for what, path in protected.items():
-            if path == paper or paper in path.parents:
-                return (f"[paths] paper = {paper}: it {'is' if path == paper else 'holds'} {what} "
-                        f"({path}); choose a folder of its own")
+        clash = self._clash(paper, "results", "site", "catalog", "project", "configuration")
+        if clash is not None:
+            verb, what, path = clash
+            return (f"[paths] paper = {paper}: it {verb} {what} ({path}); choose a folder of its "
+                    "own")
         if paper.exists():
             if not paper.is_dir():
                 return f"[paths] paper = {paper}: it is a file, not a folder"

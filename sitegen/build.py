@@ -459,8 +459,9 @@ def _measurements(config: Config, store) -> bool:
     """Keep the pipeline's own measured figures in the manifest, for the Methods page.
 
     They are measured on phantoms (:mod:`sitegen.analysis.calibration`), not on the catalog's
-    crops, and are kept with the parameters and the analysis code that produced them; they are
-    measured again only when either changed. Returns whether they were (re)measured.
+    crops, and are kept with the parameters, the analysis code and the phantom generator that
+    produced them; they are measured again when any of the three changed. Returns whether they
+    were (re)measured.
     """
     from .analysis.calibration import measurement_figures
     from .phantoms.layout import generator_hash
@@ -503,8 +504,8 @@ def measure(config: Config) -> int:
         if _measurements(config, store):
             _log(f"measurements: written to {store.manifest_path}")
         else:
-            _log(f"measurements: {store.manifest_path} already holds them for these parameters "
-                 "and this analysis code")
+            _log(f"measurements: {store.manifest_path} already holds them for these parameters, "
+                 "this analysis code and these phantoms")
     return 0
 
 

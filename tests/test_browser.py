@@ -380,10 +380,11 @@ def test_pages_work_from_file_urls(page, tmp_path_factory):
     site = built_site("demo", tmp_path_factory).site
     for name in ("index.html", "gallery.html", "crops/crop9001.html", "methods.html"):
         page.goto((site / name).as_uri(), wait_until="load")
-        # Posters load lazily: bring each into view, as a reader scrolling the page does.
+        # Posters load lazily: bring each into view, as a reader scrolling the page does, and
+        # wait for it there (scrolled past at once, a lazy image may never start, under load).
         for k in range(page.evaluate("() => document.images.length")):
             page.evaluate(f"() => document.images[{k}].scrollIntoView()")
-        page.wait_for_function("() => [...document.images].every(i => i.complete)")
+            page.wait_for_function(f"() => document.images[{k}].complete")
         assert page.evaluate("() => [...document.images].filter(i => !i.naturalWidth).length") == 0
         assert page.watch.errors == [], f"{name}: {page.watch.errors}"
         if name.startswith("crops/"):

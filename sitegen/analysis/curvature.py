@@ -148,6 +148,7 @@ about 0.5 s on one slow core.
 from __future__ import annotations
 
 import functools
+from typing import NamedTuple
 
 import numpy as np
 from scipy import sparse
@@ -158,6 +159,8 @@ from .params import Params
 from .surface import mesh_mask
 
 __all__ = [
+    "CotanTerms",
+    "cotan_terms",
     "vertex_normals",
     "cotan_laplacian",
     "vertex_areas",
@@ -284,14 +287,43 @@ def _barycentric(n_vertices: int, f: np.ndarray, dbl_area: np.ndarray) -> np.nda
     return sum(np.bincount(f[:, k], weights=third, minlength=n_vertices) for k in range(3))
 
 
-def _cotan_terms(v: np.ndarray, f: np.ndarray):
-    """(L V) (V, 3), barycentric areas (V,), area-weighted unit normals (V, 3)."""
+class CotanTerms(NamedTuple):
+    """The per-vertex quantities both curvature estimators are made of (see :func:`cotan_terms`)."""
+
+    lv: np.ndarray
+    """(V, 3) (L V)_i with L the cotangent Laplacian: 2 A_i H_i n_i (nm)."""
+    area: np.ndarray
+    """(V,) barycentric vertex areas A_i (nm^2)."""
+    normal: np.ndarray
+    """(V, 3) area-weighted unit vertex normals (as :func:`vertex_normals`)."""
+
+
+def cotan_terms(vertices_nm, faces) -> CotanTerms:
+    """The cotangent Laplacian of the positions, the vertex areas and the vertex normals, from one
+    pass over the faces. Both estimators are made of these; the pipeline computes them once and
+    hands them to both (``terms=``)."""
+    v, f = _check_mesh(vertices_nm, faces)
+    return _cotan_terms(v, f)
+
+
+def _cotan_terms(v: np.ndarray, f: np.ndarray) -> CotanTerms:
     cross, dbl_area, cot = _face_geometry(v, f)
     lap = _laplacian(len(v), f, cot)
-    return lap @ v, _barycentric(len(v), f, dbl_area), _normals_from_cross(len(v), f, cross)
+    return CotanTerms(lap @ v, _barycentric(len(v), f, dbl_area),
+                      _normals_from_cross(len(v), f, cross))
 
 
-def cotan_mean_curvature(vertices_nm, faces) -> np.ndarray:
+def _given_terms(terms, v: np.ndarray, f: np.ndarray) -> CotanTerms:
+    if terms is None:
+        return _cotan_terms(v, f)
+    if not isinstance(terms, CotanTerms):
+        raise TypeError(f"terms must come from cotan_terms(), got {type(terms).__name__}")
+    if not (terms.lv.shape == terms.normal.shape == v.shape and terms.area.shape == (len(v),)):
+        raise ValueError(f"terms are for a mesh of {len(terms.area)} vertices, not {len(v)}")
+    return terms
+
+
+def cotan_mean_curvature(vertices_nm, faces, *, terms: CotanTerms | None = None) -> np.ndarray:
     """Signed mean curvature by the cotangent formula (the published estimator, SPEC step 5).
 
     H_i n_i = (L V)_i / (2 A_i), with L the cotangent Laplacian of :func:`cotan_laplacian`
@@ -305,6 +337,8 @@ def cotan_mean_curvature(vertices_nm, faces) -> np.ndarray:
         Vertex positions, z, y, x, in nm.
     faces : (F, 3) array of int
         Triangles wound outward (counter-clockwise seen from outside).
+    terms : CotanTerms, optional
+        :func:`cotan_terms` of this mesh, when already computed.
 
     Returns
     -------
@@ -313,7 +347,7 @@ def cotan_mean_curvature(vertices_nm, faces) -> np.ndarray:
         winding flips the sign). NaN for a vertex without area (unused or on degenerate faces only).
     """
     v, f = _check_mesh(vertices_nm, faces)
-    lv, area, normal = _cotan_terms(v, f)
+    lv, area, normal = _given_terms(terms, v, f)
     with np.errstate(divide="ignore", invalid="ignore"):
         h = np.linalg.norm(lv, axis=1) / (2.0 * area)
     sign = np.sign(np.einsum("ij,ij->i", lv, normal))
@@ -365,7 +399,7 @@ def median_edge_length(vertices_nm, faces) -> float:
 
 
 def robust_mean_curvature(vertices_nm, faces, *, rings: int = 4, radius_nm: float | None = None,
-                          pooled=None):
+                          pooled=None, terms: CotanTerms | None = None):
     """Signed mean curvature pooled over a ball of about ``rings`` mesh rings (1/nm).
 
     The area-weighted mean of the cotangent mean curvature over the surface within a ball of
@@ -404,6 +438,8 @@ def robust_mean_curvature(vertices_nm, faces, *, rings: int = 4, radius_nm: floa
         marching-cubes cap: a ball reaching into it would carry the cap's curvature up to rho
         farther in than the published channel's trim (SPEC step 9). A vertex's own term always
         counts.
+    terms : CotanTerms, optional
+        :func:`cotan_terms` of this mesh, when already computed.
 
     Returns
     -------
@@ -420,29 +456,29 @@ def robust_mean_curvature(vertices_nm, faces, *, rings: int = 4, radius_nm: floa
         radius = float(radius_nm)
         if not radius >= 0:
             raise ValueError(f"radius_nm must be >= 0, got {radius_nm!r}")
-    lv, area, normal = _cotan_terms(v, f)
+    if pooled is not None:
+        pooled = np.asarray(pooled, bool)
+        if pooled.shape != (len(v),):
+            raise ValueError(f"pooled must be a ({len(v)},) bool mask, got {pooled.shape}")
+    lv, area, normal = _given_terms(terms, v, f)
     integrated = np.einsum("ij,ij->i", lv, normal)  # 2 A_j H_j
     num = integrated.copy()
     den = area.copy()
     if radius > 0:
-        # Each unordered pair once, in C: far cheaper than powers of the adjacency matrix
-        # (0.14 s against 0.7 s for 4 rings on a 100k-vertex mesh).
-        i, j = np.ascontiguousarray(
-            cKDTree(v).query_pairs(radius, output_type="ndarray").T.astype(np.int32)
-        )
-        nz, ny, nx = np.ascontiguousarray(normal.T, dtype=np.float32)
-        same_side = nz[i] * nz[j] + ny[i] * ny[j] + nx[i] * nx[j] > 0
-        i, j = i[same_side], j[same_side]
-        ends = np.concatenate([i, j])
-        others = np.concatenate([j, i])
+        # Each unordered pair (i, j) once, found in C (far cheaper than powers of the adjacency
+        # matrix: 0.14 s against 0.7 s for 4 rings on a 100k-vertex mesh), and added both ways. A
+        # vertex left out of the pooling gives its neighbours a zero term, so no pair is dropped
+        # on its account and the pair list is filtered once, by the normals.
+        pairs = cKDTree(v).query_pairs(radius, output_type="ndarray")
+        n32 = normal.astype(np.float32)
+        same_side = np.einsum("ij,ij->i", n32[pairs[:, 0]], n32[pairs[:, 1]]) > 0
+        i, j = pairs[same_side].T
+        give_h, give_a = integrated, area
         if pooled is not None:
-            pooled = np.asarray(pooled, bool)
-            if pooled.shape != (len(v),):
-                raise ValueError(f"pooled must be a ({len(v)},) bool mask, got {pooled.shape}")
-            used = pooled[others]
-            ends, others = ends[used], others[used]
-        num += np.bincount(ends, integrated[others], minlength=len(v))
-        den += np.bincount(ends, area[others], minlength=len(v))
+            give_h, give_a = np.where(pooled, integrated, 0.0), np.where(pooled, area, 0.0)
+        n = len(v)
+        num += np.bincount(i, give_h[j], n) + np.bincount(j, give_h[i], n)
+        den += np.bincount(i, give_a[j], n) + np.bincount(j, give_a[i], n)
     with np.errstate(divide="ignore", invalid="ignore"):
         h = num / (2.0 * den)
     h[~(den > 0)] = np.nan

@@ -251,8 +251,9 @@ def analyze_crop(
 
     sign = _calibrated_sign(params)
     lap("sign")
-    normals = sign * _curv.vertex_normals(verts, faces)
-    h_pub = sign * _curv.cotan_mean_curvature(verts, faces)
+    terms = _curv.cotan_terms(verts, faces)  # shared by both estimators and the normals
+    normals = sign * terms.normal
+    h_pub = sign * _curv.cotan_mean_curvature(verts, faces, terms=terms)
     lap("curvature")
     # The robust estimator is the longest mesh stage and shares nothing with protrusion, gap and
     # patch: run it on a second thread (its KD-tree search and numpy work release the GIL), so the
@@ -261,7 +262,7 @@ def analyze_crop(
     d_wall = wall_distance_nm(verts, offset, grid.extent_nm)
     robust = _background().submit(_curv.robust_mean_curvature, verts, faces,
                                   rings=params.robust_rings,
-                                  pooled=d_wall > params.protrusion_sigma_nm)
+                                  pooled=d_wall > params.protrusion_sigma_nm, terms=terms)
 
     adjacency = edge_adjacency(faces, len(verts))
     efficiency = 1.0

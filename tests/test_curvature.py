@@ -227,6 +227,55 @@ def test_published_estimator_equals_libigl(shape, size):
     np.testing.assert_allclose(curvature.vertex_areas(v, f), mass, rtol=1e-9)
 
 
+def test_robust_estimator_equals_a_brute_force_ball_mean():
+    """The robust estimator written out vertex by vertex, from libigl's operators: for each
+    vertex i, the ratio of sum (L V)_j . n_j to 2 sum A_j over the vertices j within rho whose
+    normal faces the same way (n_i . n_j > 0), a j outside ``pooled`` counting only as its own
+    vertex. Two meshes: the dimple (both signs of H, and the box caps) and a sheet 48 nm thick,
+    whose two faces lie within rho of each other with opposite normals. A third of the vertices
+    are left out of the pooling at random, so that rule is exercised everywhere. Passing the
+    shared terms (``cotan_terms``, as the pipeline does) must give the same numbers. 1e-9
+    relative leaves room for summation order only, plus 1e-12 /nm absolute (1e-10 of the
+    dimple's H) for the vertices where the sum cancels to near zero, between dimple and rim."""
+    c = case("dimple", 150.0)
+    expected, _ = _check_ball_mean(c.vertices, c.faces)
+    assert np.sum(expected < 0) > 10 and np.sum(expected > 0) > 10
+    sheet = np.zeros((12, 14, 14), bool)
+    sheet[4:7, 2:12, 2:12] = True
+    _, opposite = _check_ball_mean(*mesh_mask(sheet, (16.0,) * 3))
+    assert opposite > 10
+
+
+def _check_ball_mean(v, f, rho=64.0):
+    """Compare on 400 vertices; return their expected H and how many have an opposite-facing
+    vertex within rho."""
+    lv = -(igl.cotmatrix(v, f) @ v)
+    area = igl.massmatrix(v, f, igl.MASSMATRIX_TYPE_BARYCENTRIC).diagonal()
+    normals = igl.per_vertex_normals(v, f, igl.PER_VERTEX_NORMALS_WEIGHTING_TYPE_AREA)
+    integrated = np.einsum("ij,ij->i", lv, normals)
+    pooled = np.random.default_rng(3).random(len(v)) > 1 / 3
+    sample = np.random.default_rng(4).choice(len(v), min(400, len(v)), replace=False)
+    expected, opposite = [], 0
+    for i in sample:
+        within = np.linalg.norm(v - v[i], axis=1) <= rho
+        near = within & (normals @ normals[i] > 0) & pooled
+        near[i] = True
+        expected.append(integrated[near].sum() / (2 * area[near].sum()))
+        opposite += bool(np.any(within & (normals @ normals[i] <= 0)))
+    for terms in (None, curvature.cotan_terms(v, f)):
+        h = curvature.robust_mean_curvature(v, f, radius_nm=rho, pooled=pooled, terms=terms)
+        np.testing.assert_allclose(h[sample], expected, rtol=1e-9, atol=1e-12)
+    return np.asarray(expected), opposite
+
+
+def test_robust_estimator_refuses_another_meshs_terms():
+    c = case("dimple", 150.0)
+    v, f = c.vertices, c.faces
+    with pytest.raises(ValueError, match="terms are for a mesh of"):
+        curvature.robust_mean_curvature(v[:-1], f[f.max(axis=1) < len(v) - 1],
+                                        terms=curvature.cotan_terms(v, f))
+
+
 def test_estimators_are_exact_on_a_fine_icosphere():
     """On a finely tessellated true sphere (no marching-cubes jitter) the cotangent formula with
     half weights gives 1/R: the check that the weights are halved (full weights double H) and the

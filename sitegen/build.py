@@ -530,22 +530,41 @@ CATALOG_COLUMNS = ("tissue", "prep", "region_group", "anatomy", "dataset")
 def sync_with_catalog(store, catalog: Catalog) -> list[str]:
     """Make the store describe exactly the catalog's crops, as the catalog describes them.
 
-    Rows of crops the catalog no longer lists are removed (with their arrays and manifest
-    entries), and the label columns of the remaining rows are rewritten from the catalog, so a
-    relabelled crop moves to its new group without being re-analysed (labels do not enter the
-    analysis). The table is rewritten only when something changed. Returns what was done, a
+    Crops the catalog does not list are set aside, whole, in the store's ``set_aside/`` area
+    (:attr:`sitegen.store.Store.set_aside`), not deleted: a narrower catalog, even for one run,
+    costs nothing that took a download and an analysis to make. Set-aside crops the catalog lists
+    again are moved back; whether they are still fresh is then decided as for any crop, from
+    their manifest entry. The label columns of the remaining rows are rewritten from the catalog,
+    so a relabelled crop moves to its new group without being re-analysed (labels do not enter
+    the analysis). A table is rewritten only when something changed. Returns what was done, a
     line each.
     """
+    from .store import move_crops, settle_crops
+
+    listed = {e.crop for e in catalog}
+    aside = store.set_aside
+    here, there = store.crops_with_rows(), aside.crops_with_rows()
+    done = []
+    back = sorted((there & listed) - here)
+    move_crops(aside, store, back)
+    gone = sorted(here - listed)
+    move_crops(store, aside, gone)
+    # What an interrupted move left in the store that does not own the crop (the one without its
+    # row; a crop with a row in both belongs where the catalog says).
+    here, there = store.crops_with_rows(), aside.crops_with_rows()
+    both = here & there
+    settle_crops(store, aside, (both & listed) | ((aside.crops_held() - there) & here))
+    settle_crops(aside, store, (both - listed) | ((store.crops_held() - here) & there))
+    if gone:
+        done.append(f"set aside {len(gone)} crop(s) the catalog does not list, in {aside.root} "
+                    f"(kept whole; they come back when a catalog lists them): {_few(gone)}")
+    if back:
+        done.append(f"brought back from {aside.root} {len(back)} crop(s) the catalog lists "
+                    f"again: {_few(back)}")
     if not store.has_per_crop():
-        return []
+        return done
     entries = {e.crop: e for e in catalog}
     rows = store.read_per_crop()
-    done = []
-    gone = sorted(set(rows["crop"]) - set(entries))
-    if gone:
-        store.remove_crops(gone)
-        done.append(f"removed {len(gone)} crop(s) the catalog no longer lists: {', '.join(gone)}")
-        rows = store.read_per_crop()
     changed = []
     for column in CATALOG_COLUMNS:
         if column not in rows.columns:
@@ -561,6 +580,10 @@ def sync_with_catalog(store, catalog: Catalog) -> list[str]:
         store.write_per_crop(rows)
         done.append(f"relabelled from the catalog: {', '.join(changed)}")
     return done
+
+
+def _few(names: list[str], n: int = 10) -> str:
+    return ", ".join(names[:n]) + (f", ... ({len(names) - n} more)" if len(names) > n else "")
 
 
 def aggregate(store) -> Any:
@@ -694,6 +717,10 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
     leftovers = store.remove_temp_files()
     if leftovers:
         _log(f"store: removed {len(leftovers)} temporary file(s) an interrupted run left")
+    # Before the analysis: a crop the catalog lists again comes back from set_aside/ and is then
+    # analysed only if it is stale.
+    for line in sync_with_catalog(store, catalog):
+        _log(f"store: {line}")
     failed: list[CropOutcome] = []
     if not render_only:
         outcomes = analyse_stale(config, catalog, entries, store, workers=workers, force=force,
@@ -703,8 +730,6 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
     else:
         _log("render-only: the store is taken as it is; no crop is read or analysed")
 
-    for line in sync_with_catalog(store, catalog):
-        _log(f"store: {line}")
     if failed and (not store.has_per_crop() or store.read_per_crop().empty):
         # Nothing went through and nothing was there before: say so, with the reasons above,
         # rather than that the tables have nothing to aggregate.

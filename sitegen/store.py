@@ -11,6 +11,9 @@ Layout (every column is documented in :mod:`sitegen.schema`)::
       suite/<scope>_<metric>.csv       the wider suite per crop, in the study's file names
       tables/suite_stats_<scope>.csv   its Chemical-vs-HPF statistics; tables/consilience.csv
       manifest.json                    what was computed from what, and when
+      set_aside/                       crops a catalog no longer lists, laid out as a store of
+                                       their own (rows, crops/, suite/, manifest), kept whole
+                                       until a catalog lists them again (Store.set_aside)
 
 A folder holding only a per-crop CSV in the published schema is a valid store: a render-only build
 reads it and recomputes the tables.
@@ -57,6 +60,7 @@ TABLES_DIR = "tables"
 SUITE_DIR = "suite"
 SUITE_CROP_FILE = "suite.json"
 CROPS_DIR = "crops"
+SET_ASIDE_DIR = "set_aside"
 MANIFEST_FILE = "manifest.json"
 #: Optional folder of a store with the aggregate tables a study published, under their published
 #: file names, kept to be compared with the tables recomputed here (never rendered as results).
@@ -784,6 +788,70 @@ class Store:
                 present.add(crop)
         return sorted(present)
 
+    # -- crops a catalog no longer lists -------------------------------------------------------
+
+    @property
+    def set_aside(self) -> "Store":
+        """The ``set_aside/`` area: a store of its own, for the crops a catalog no longer lists.
+
+        Narrowing a catalog (or pointing a run at a smaller one) must not destroy results that
+        took a bucket download and minutes of analysis to make, nor imported rows that cannot be
+        made again. Such crops are moved here whole (:func:`move_crop`): their row, their
+        ``crops/<crop>/`` folder, their manifest entry and their rows of the wider suite; a
+        catalog that lists them again moves them back, and the build then decides from their
+        manifest entry, as for any crop, whether they are still fresh. Renderers never read it.
+        """
+        return Store(self.root / SET_ASIDE_DIR)
+
+    def crops_with_rows(self) -> set[str]:
+        """The crops of the per-crop table (empty without one)."""
+        return set(self.read_per_crop()["crop"]) if self.has_per_crop() else set()
+
+    def crops_held(self) -> set[str]:
+        """Every crop of which the store holds anything: a row, a folder, a manifest entry or
+        a row of the wider suite."""
+        held = self.crops_with_rows() | set(self.list_crops())
+        if self.manifest_path.is_file():
+            held |= set(self.read_manifest()["crops"])
+        for name in self.list_suite():
+            table = self.read_suite(name)
+            if table is not None and "crop" in table.columns:
+                held |= set(table["crop"])
+        return held
+
+    def suite_rows(self, crops) -> dict[str, pd.DataFrame]:
+        """The rows of ``crops`` in each ``suite/`` table that has any, by table name."""
+        crops = set(crops)
+        out = {}
+        for name in self.list_suite():
+            table = self.read_suite(name)
+            if table is not None and "crop" in table.columns:
+                hit = table[table["crop"].isin(crops)]
+                if len(hit):
+                    out[name] = hit
+        return out
+
+    def _replace_suite_rows(self, crops, rows: Mapping[str, pd.DataFrame]) -> None:
+        """Rewrite the ``suite/`` set with the rows of ``crops`` replaced by ``rows`` (none:
+        removed). Nothing is written when the set would not change."""
+        crops = set(crops)
+        names = self.list_suite()
+        tables = {name: self.read_suite(name) for name in names}
+        if not rows and not any(t is not None and "crop" in t.columns and t["crop"].isin(crops).any()
+                                for t in tables.values()):
+            return
+        out = {}
+        for name in sorted(set(names) | set(rows)):
+            table = tables.get(name)
+            if table is not None and "crop" in table.columns:
+                table = table[~table["crop"].isin(crops)]
+            if name in rows:
+                table = rows[name] if table is None else pd.concat(
+                    [table, rows[name]], ignore_index=True, sort=False)
+            if table is not None and len(table):
+                out[name] = table.reset_index(drop=True)
+        self.write_suite(out)
+
     @contextlib.contextmanager
     def _locked(self, what: str) -> Iterator[None]:
         # An flock on a dot-file beside the data serialises read-modify-write cycles between
@@ -841,6 +909,59 @@ class Store:
                 with contextlib.suppress(FileNotFoundError):
                     path.unlink()
         return removed
+
+
+def move_crops(src: Store, dst: Store, crops) -> None:
+    """Move crops, whole, from the store ``src`` to the store ``dst`` (see
+    :attr:`Store.set_aside`).
+
+    Everything is copied to ``dst`` first: the rows, the suite rows and the manifest entries.
+    Then the rows leave ``src``, and from that moment the crops belong to ``dst``, the store that
+    holds their rows; :func:`settle_crops` then moves their folders and removes the rest of
+    ``src``'s copy. An interruption at any point leaves each crop whole in one store, with at
+    most leftovers in the other, which the next :func:`settle_crops` clears.
+    """
+    crops = sorted({validate_name(c) for c in crops})
+    if not crops:
+        return
+    if src.has_per_crop():
+        table = src.read_per_crop()
+        moving = table["crop"].isin(crops)
+        if moving.any():
+            dst.upsert_per_crop(table[moving].reset_index(drop=True))
+            dst._replace_suite_rows(crops, src.suite_rows(crops))
+            entries = {c: e for c, e in src.read_manifest()["crops"].items() if c in crops}
+            if entries:
+                with dst._locked("manifest"):
+                    manifest = dst.read_manifest()
+                    manifest["crops"].update(entries)
+                    dst.write_manifest(manifest)
+            with src._locked("per_crop"):
+                table = src.read_per_crop()
+                src.write_per_crop(table[~table["crop"].isin(crops)].reset_index(drop=True))
+    settle_crops(dst, src, crops)
+
+
+def settle_crops(owner: Store, other: Store, crops) -> None:
+    """Clear what ``other`` still holds of crops whose rows ``owner`` holds: a crop's folder is
+    moved to ``owner`` when ``owner`` has none, otherwise removed, and its manifest entry and
+    suite rows are removed. Writes nothing when ``other`` holds nothing of them."""
+    crops = sorted({validate_name(c) for c in crops})
+    for crop in crops:
+        folder = other.crop_dir(crop)
+        if folder.is_dir():
+            target = owner.crop_dir(crop)
+            if target.is_dir():
+                shutil.rmtree(folder)
+            else:
+                target.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(folder, target)
+                _fsync_dir(target.parent)
+    if other.manifest_path.is_file():
+        recorded = [c for c in crops if c in other.read_manifest()["crops"]]
+        if recorded:
+            other.remove_crops(recorded)
+    other._replace_suite_rows(crops, {})
 
 
 def _check_manifest(path: Path, data: Any) -> None:

@@ -54,15 +54,56 @@ def test_relabelling_and_removing_crops_follow_the_catalog(tmp_path, capsys):
     assert set(store.read_table("overall")["tissue"]) == {"Liver", "Kidney"}
     assert check(load_config(cfg)) == []
 
-    # crop1 leaves the catalog: its row, arrays and manifest entry leave the store.
+    # crop1 leaves the catalog: its row, arrays and manifest entry leave the published store,
+    # whole, for set_aside/ (nothing is deleted).
+    mesh1 = store.crop_file("crop1", "mesh.npz").stat()
+    row1 = before.loc["crop1"]
     (tmp_path / "crops.csv").write_text(HEADER + rows[1].replace("Liver", "Kidney"))
     capsys.readouterr()
     assert _build(cfg) == 0
-    assert "removed 1 crop(s) the catalog no longer lists: crop1" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "set aside 1 crop(s) the catalog does not list" in err and err.rstrip().count("crop1")
     assert list(store.read_per_crop()["crop"]) == ["crop2"]
     assert "crop1" not in store.read_manifest()["crops"]
     assert store.list_crops() == ["crop2"]
     assert int(store.read_table("overall")["n_crops"].sum()) == 1
+    assert check(load_config(cfg)) == []
+    aside = store.set_aside
+    assert list(aside.read_per_crop()["crop"]) == ["crop1"]
+    assert aside.list_crops() == ["crop1"] and "crop1" in aside.read_manifest()["crops"]
+
+    # Listed again, it comes back as it was and is not analysed again: the same mesh file.
+    (tmp_path / "crops.csv").write_text(HEADER + rows[0] + rows[1].replace("Liver", "Kidney"))
+    capsys.readouterr()
+    assert _build(cfg) == 0
+    err = capsys.readouterr().err
+    assert "brought back from" in err and "analysis: 0 stale crop(s), 2 fresh" in err
+    back = store.crop_file("crop1", "mesh.npz").stat()
+    assert (back.st_ino, back.st_mtime_ns) == (mesh1.st_ino, mesh1.st_mtime_ns)
+    pd.testing.assert_series_equal(store.read_per_crop().set_index("crop").loc["crop1"], row1)
+    assert aside.crops_held() == set()
+    assert check(load_config(cfg)) == []
+
+
+def test_a_narrower_catalog_for_one_run_loses_nothing(tmp_path, capsys):
+    """A one-run --catalog (here with --render-only, which takes the store as it is) shows
+    only its crops, and the next build with the project's catalog has every crop back, fresh."""
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
+            f"crop2,ph-1,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
+    store = Store(tmp_path / "results")
+    before = store.read_per_crop()
+    (tmp_path / "one.csv").write_text(HEADER + rows[1])
+    assert _build(cfg, "--render-only", "--catalog", str(tmp_path / "one.csv")) == 0
+    assert list(store.read_per_crop()["crop"]) == ["crop2"]
+    assert "crop1" not in (tmp_path / "site" / "gallery.html").read_text()
+    assert "crop2" in (tmp_path / "site" / "gallery.html").read_text()
+    capsys.readouterr()
+    assert _build(cfg) == 0
+    assert "analysis: 0 stale crop(s), 2 fresh" in capsys.readouterr().err
+    pd.testing.assert_frame_equal(store.read_per_crop().sort_values("crop", ignore_index=True),
+                                  before.sort_values("crop", ignore_index=True))
     assert check(load_config(cfg)) == []
 
 
@@ -466,3 +507,83 @@ def test_an_unfamiliar_tissue_is_a_warning_that_suggests_the_study_tissue(tmp_pa
     assert ("tissue 'Kidny' (1 crop(s): crop2) is not one of the study's tissues (Cortex, Heart, "
             "Kidney, Liver); it makes a group of its own; did you mean 'Kidney'?") in err
     assert "tissue 'Liver'" not in err
+
+
+def test_imported_rows_set_aside_come_back_intact(tmp_path):
+    """The shipped study store (imported rows, no manifest entries, imported suite rows) under
+    a catalog of five of its crops, then under the whole catalog again: every file it had comes
+    back with the same bytes, or, for the tables rewritten in another row order, the same
+    values: the suite's imported rows included, which no analysis could make again."""
+    import shutil
+
+    from sitegen.build import sync_with_catalog
+    from sitegen.catalog import load_catalog
+
+    root = tmp_path / "results"
+    shutil.copytree(ROOT / "study" / "results", root)
+    store = Store(root)
+    def files():
+        return {p.relative_to(root): p.read_bytes() for p in root.rglob("*")
+                if p.is_file() and not p.name.startswith(".") and "set_aside" not in p.parts}
+
+    original = files()
+    full_csv = ROOT / "content" / "crops_study.csv"
+    lines = full_csv.read_text().splitlines(keepends=True)
+    (tmp_path / "five.csv").write_text("".join(lines[:6]))
+    five = load_catalog(tmp_path / "five.csv")
+    done = sync_with_catalog(store, five)
+    assert len(store.read_per_crop()) == 5 and f"set aside {len(lines) - 6} crop(s)" in done[0]
+    assert {len(store.read_suite(n)) for n in store.list_suite()} <= {5}
+    sync_with_catalog(store, load_catalog(full_csv))
+    assert store.set_aside.crops_held() == set()
+    now = files()
+    assert set(now) == set(original)
+    shipped = Store(ROOT / "study" / "results")
+    order = lambda table: table.sort_values("crop", ignore_index=True)  # noqa: E731
+    for path, data in original.items():
+        if path.name == "membrane_topology_per_crop.csv" or path.parts[0] == "suite":
+            continue  # rewritten in another row order (and the suite's CRLF lines as LF)
+        assert now[path] == data, path
+    pd.testing.assert_frame_equal(order(store.read_per_crop()), order(shipped.read_per_crop()))
+    assert store.list_suite() == shipped.list_suite()
+    for name in shipped.list_suite():
+        pd.testing.assert_frame_equal(order(store.read_suite(name)), order(shipped.read_suite(name)))
+
+
+@pytest.mark.parametrize("leaving", [True, False])
+def test_an_interrupted_move_is_finished_by_the_next_build(tmp_path, monkeypatch, capsys, leaving):
+    """Killed between a crop's row moving and its folder following (the widest window), in
+    either direction: the next sync finishes the move, and the crop is whole in one place."""
+    import sitegen.store as store_mod
+
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
+            f"crop2,ph-1,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
+    store = Store(tmp_path / "results")
+    from sitegen.catalog import load_catalog
+
+    (tmp_path / "one.csv").write_text(HEADER + rows[1])
+    narrow, full = load_catalog(tmp_path / "one.csv"), load_catalog(tmp_path / "crops.csv")
+    if not leaving:
+        build_mod.sync_with_catalog(store, narrow)
+    settle = store_mod.settle_crops
+
+    def killed(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(store_mod, "settle_crops", killed)
+    with pytest.raises(KeyboardInterrupt):
+        build_mod.sync_with_catalog(store, narrow if leaving else full)
+    monkeypatch.setattr(store_mod, "settle_crops", settle)
+    owner, other = (store.set_aside, store) if leaving else (store, store.set_aside)
+    assert "crop1" in owner.crops_with_rows() and "crop1" not in other.crops_with_rows()
+    assert other.list_crops().count("crop1") == 1  # the folder is still behind
+    build_mod.sync_with_catalog(store, narrow if leaving else full)
+    assert "crop1" not in other.crops_held()
+    assert owner.list_crops().count("crop1") == 1 and "crop1" in owner.read_manifest()["crops"]
+    if not leaving:  # back in the catalog's store: fresh, not analysed again
+        capsys.readouterr()
+        assert _build(cfg) == 0
+        assert "analysis: 0 stale crop(s), 2 fresh" in capsys.readouterr().err
+        assert check(load_config(cfg)) == []

@@ -17,7 +17,7 @@ import json
 from pathlib import Path
 from typing import Mapping
 
-from sitegen.store import Store, atomic_writer
+from sitegen.store import SET_ASIDE_DIR, Store, atomic_writer
 
 __all__ = ["STAMP_FILE", "store_digest", "write_stamp", "read_stamp", "changed_files",
            "newer_than"]
@@ -27,12 +27,14 @@ STAMP_FORMAT = 1
 
 
 def _store_files(store: Store) -> list[Path]:
-    # Dot-files are the store's temporary files and its manifest lock: not data.
+    # Dot-files are the store's temporary files and its manifest lock: not data. The set-aside
+    # area holds crops the catalog does not list, which no renderer reads.
     if not store.root.is_dir():
         return []
     return sorted(p for p in store.root.rglob("*")
                   if p.is_file() and not any(part.startswith(".")
-                                             for part in p.relative_to(store.root).parts))
+                                             for part in p.relative_to(store.root).parts)
+                  and p.relative_to(store.root).parts[0] != SET_ASIDE_DIR)
 
 
 def store_digest(store: Store) -> dict[str, str]:

@@ -4,7 +4,8 @@ A crop group sits at ``<dataset>/<dataset>.zarr/recon-1/labels/groundtruth/crop<
 multiscale group per label class (``cell`` with instance ids, ``ecs``, ``bm``, ...), each with
 arrays ``s0`` (native), ``s1``, ... and OME-NGFF ``multiscales`` metadata: version 0.4 at the
 group attributes, 0.5 under ``ome``. The metadata's ``scale`` is the voxel size and its
-``translation`` the centre of voxel 0, both in nm, axes z, y, x. :func:`open_crop` returns the
+``translation`` the centre of voxel 0, axes z, y, x, in each axis's ``unit`` (nanometres when none
+is given; any other length is converted, an unknown unit refused). :func:`open_crop` returns the
 offset of the *corner* of voxel 0, ``translation - voxel_size / 2``, which is what the analysis
 works in.
 
@@ -131,7 +132,39 @@ def _multiscales(attrs: Mapping[str, Any]) -> tuple[list, str] | None:
     return None
 
 
-def _transforms(url: str, name: str, dataset: Mapping[str, Any], multiscale: Mapping[str, Any]):
+#: Nanometres per unit, for the OME-NGFF axis units (UDUNITS-2 names) a microscope volume can
+#: come in, and the usual abbreviations. A unit outside this table is refused, never guessed.
+NM_PER_UNIT = {
+    "picometer": 1e-3, "angstrom": 0.1, "nanometer": 1.0, "micrometer": 1e3, "millimeter": 1e6,
+    "centimeter": 1e7, "decimeter": 1e8, "meter": 1e9,
+    "pm": 1e-3, "nm": 1.0, "um": 1e3, "\u00b5m": 1e3, "\u03bcm": 1e3, "micron": 1e3,
+    "mm": 1e6, "cm": 1e7, "m": 1e9,
+}
+
+
+def _nm_per_unit(url: str, name: str, axes: Sequence[Any]) -> tuple[float, float, float]:
+    """Nanometres per unit of each axis. An axis without a unit is in nanometres, CellMap's
+    convention (NGFF recommends a unit but does not require one)."""
+    factors = []
+    for axis in axes or ({},) * 3:
+        unit = axis.get("unit") if isinstance(axis, Mapping) else None
+        if unit is None:
+            factors.append(1.0)
+            continue
+        key = str(unit).strip()
+        key = key if key in NM_PER_UNIT else key.lower()
+        if key not in NM_PER_UNIT:
+            where = axis.get("name", "?")
+            raise CropReadError(
+                f"{url}: class {name!r}: axis {where!r} has unit {unit!r} (axes[].unit), which is "
+                f"not a length sitegen knows; use one of "
+                f"{', '.join(k for k in NM_PER_UNIT if k.isascii() and len(k) > 2)}")
+        factors.append(NM_PER_UNIT[key])
+    return tuple(factors)
+
+
+def _transforms(url: str, name: str, dataset: Mapping[str, Any], multiscale: Mapping[str, Any],
+                nm_per_unit: Sequence[float] = (1.0, 1.0, 1.0)):
     scale = translation = None
     for transform in dataset.get("coordinateTransformations", []):
         if transform.get("type") == "scale":
@@ -154,6 +187,13 @@ def _transforms(url: str, name: str, dataset: Mapping[str, Any], multiscale: Map
     translation = translation if translation is not None else [0.0, 0.0, 0.0]
     if len(translation) != 3:
         raise CropReadError(f"{url}: class {name!r}: translation is not 3-D: {translation!r}")
+    if tuple(nm_per_unit) != (1.0, 1.0, 1.0):
+        try:
+            scale = [float(s) * f for s, f in zip(scale, nm_per_unit)]
+            translation = [float(t) * f for t, f in zip(translation, nm_per_unit)]
+        except (TypeError, ValueError):
+            raise CropReadError(f"{url}: class {name!r}: scale {scale!r} and translation "
+                                f"{translation!r} must be numbers") from None
     if not all(float(s) > 0 and math.isfinite(float(s)) for s in scale):
         raise CropReadError(f"{url}: class {name!r}: voxel size must be positive and finite, "
                             f"got {scale!r}")
@@ -216,11 +256,12 @@ def _geometry(url: str, name: str, attrs: Mapping[str, Any], scale_path: str):
     axes = [a.get("name") if isinstance(a, Mapping) else a for a in multiscale.get("axes", [])]
     if axes and [str(a).lower() for a in axes] != ["z", "y", "x"]:
         raise CropReadError(f"{url}: class {name!r}: axes are {axes}, expected z, y, x")
+    nm_per_unit = _nm_per_unit(url, name, multiscale.get("axes", []))
     datasets = {d.get("path"): d for d in multiscale.get("datasets", [])}
     if scale_path not in datasets:
         raise CropReadError(f"{url}: class {name!r}: no multiscales dataset {scale_path!r} "
                             f"(has {', '.join(map(str, datasets)) or 'none'})")
-    voxel, translation = _transforms(url, name, datasets[scale_path], multiscale)
+    voxel, translation = _transforms(url, name, datasets[scale_path], multiscale, nm_per_unit)
     return voxel, translation, version
 
 

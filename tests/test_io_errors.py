@@ -159,6 +159,47 @@ def test_corrupt_chunk(tmp_path, phantom):
         open_crop(path)
 
 
+def _in_unit(unit, per_nm, axis_units=None):
+    """Restate a class's geometry in another unit: scale and translation times ``per_nm``."""
+    def edit(attrs):
+        ms = attrs["ome"]["multiscales"] if "ome" in attrs else attrs["multiscales"]
+        for i, axis in enumerate(ms[0]["axes"]):
+            axis["unit"] = axis_units[i] if axis_units else unit
+        for t in ms[0]["datasets"][0]["coordinateTransformations"]:
+            t[t["type"]] = [v * f for v, f in zip(t[t["type"]], per_nm)]
+        return attrs
+    return edit
+
+
+@pytest.mark.parametrize("zarr_format,ngff", [(2, "0.4"), (3, "0.5")])
+@pytest.mark.parametrize("unit,axis_units,per_nm", [
+    ("angstrom", None, (10.0, 10.0, 10.0)),
+    ("micrometer", None, (1e-3, 1e-3, 1e-3)),
+    (None, ["micrometer", "nanometer", "angstrom"], (1e-3, 1.0, 10.0)),
+])
+def test_geometry_in_another_unit_is_read_in_nm(tmp_path, phantom, zarr_format, ngff, unit,
+                                                axis_units, per_nm):
+    """The same crop, its metadata restated in angstrom, micrometres, or one unit per axis,
+    reads back with the same voxel size and offset in nm (it was once read as if in nm: an 8 nm
+    crop in angstrom came out 80 nm and gave gaps ten times too wide)."""
+    path = _write(phantom, tmp_path, zarr_format=zarr_format, ngff=ngff)
+    want = open_crop(path)
+    for name in ("cell", "ecs"):
+        _edit_attrs(path / name, _in_unit(unit, per_nm, axis_units))
+    crop = open_crop(path)
+    assert crop.voxel_size_nm == pytest.approx(want.voxel_size_nm, rel=1e-12)
+    assert crop.offset_nm == pytest.approx(want.offset_nm, rel=1e-12, abs=1e-9)
+    np.testing.assert_array_equal(crop.cells, want.cells)
+
+
+def test_an_unknown_axis_unit_is_refused(tmp_path, phantom):
+    path = _write(phantom, tmp_path)
+    _edit_attrs(path / "cell", _in_unit("furlong", (1.0, 1.0, 1.0)))
+    with pytest.raises(CropReadError, match=r"crop5: class 'cell': axis 'z' has unit 'furlong' "
+                                            r"\(axes\[\]\.unit\), which is not a length"):
+        open_crop(path)
+
+
 def test_multiscale_wide_transform_applies_after_the_dataset_transform(tmp_path, phantom):
     """NGFF: x = S2 (S1 i + T1) + T2 for a dataset transform (S1, T1) then a multiscale one."""
     path = _write(phantom, tmp_path)

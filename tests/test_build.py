@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -587,3 +588,35 @@ def test_an_interrupted_move_is_finished_by_the_next_build(tmp_path, monkeypatch
         assert _build(cfg) == 0
         assert "analysis: 0 stale crop(s), 2 fresh" in capsys.readouterr().err
         assert check(load_config(cfg)) == []
+
+
+def test_cell_ids_beyond_a_floats_reach_are_published_exactly(tmp_path):
+    """uint64 instance ids above 2^53 (a float's integers) are legal; the analysed cell's id is
+    shown exactly on its page and highlighted in its Neuroglancer link (it once came out as the
+    nearest float, ...904 for ...913, and the link highlighted nothing)."""
+    import dataclasses
+    import json
+    import re
+    import urllib.parse
+
+    from sitegen import phantoms
+
+    big = 2**62 + 9
+    ph = phantoms.make("slabs", gap_nm=48.0, thickness_nm=96.0, width_nm=256.0, voxel_nm=16.0)
+    cells = ph.cells.astype(np.uint64)
+    cells[cells > 0] += big - 1
+    path = phantoms.write_crop(dataclasses.replace(ph, cells=cells), tmp_path / "bucket",
+                               dataset="ds", crop="crop1")
+    cfg = _project(tmp_path, [f"crop1,ds,Liver,Chemical,,a,{path}\n"])
+    assert _build(cfg) == 0
+    store = Store(tmp_path / "results")
+    analysed = int(store.read_per_crop()["cell_id"].iloc[0])
+    assert analysed in (big, big + 1)
+    page = (tmp_path / "site" / "crops" / "crop1.html").read_text()
+    assert str(analysed) in page and str(int(float(analysed))) not in page
+    link = re.search(r'href="(https://[^"]*neuroglancer[^"]*)"', page) or re.search(
+        r'href="([^"]*#!%7B[^"]*)"', page)
+    state = json.loads(urllib.parse.unquote(link.group(1).split("#!", 1)[1]))
+    cells_layer = next(layer for layer in state["layers"] if layer["name"] == "cells")
+    assert list(cells_layer["segmentColors"]) == [str(analysed)]
+    assert check(load_config(cfg)) == []

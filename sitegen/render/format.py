@@ -39,6 +39,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 __all__ = ["fmt", "KINDS", "MISSING", "COLUMN_KINDS", "kind_of"]
@@ -174,6 +175,8 @@ def fmt(value: Any, kind: str) -> str:
         raise KeyError(f"unknown number kind {kind!r} (known: {', '.join(KINDS)})")
     if value is None or value is pd.NA:   # pd.NA: a missing value of a nullable integer column
         return MISSING
+    if kind == "count" and isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+        return str(int(value))  # exactly: a cell id may exceed the 2^53 a float holds
     number = float(value)
     if math.isnan(number):
         return MISSING

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
+import pandas as pd
 
 from sitegen.errors import StoreError
 from sitegen.render import glb, neuroglancer as ng
@@ -90,6 +91,19 @@ def _value(row: Mapping[str, Any], column: str) -> float:
     except (TypeError, ValueError):
         return math.nan
     return number
+
+
+def _whole(value: Any) -> int | None:
+    """A cell id as an exact int (ids reach 2^63, beyond a float's 2^53), or None if missing."""
+    if value is None or value is pd.NA:
+        return None
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+        return int(value)
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return None
+    return int(number) if math.isfinite(number) and number == round(number) else None
 
 
 def channel_range(row: Mapping[str, Any], name: str) -> tuple[float, float, str | None, str, bool]:
@@ -236,13 +250,8 @@ def build_crop_assets(*, store, entry, row: Mapping[str, Any], manifest_entry: M
                                           widened, glb=f"gallery/{crop}/{name}.glb",
                                           poster=f"gallery/{crop}/{name}.png",
                                           n_faces=int(len(faces)), glb_bytes=len(data))
-        cell_id = row.get("cell_id")
-        try:
-            cell_id = int(cell_id) if cell_id is not None and not (isinstance(cell_id, float)
-                                                                    and math.isnan(cell_id)) else 1
-        except (TypeError, ValueError):
-            cell_id = 1
-        meshes = _cell_meshes(store, crop, arrays, cell_id)
+        cell_id = _whole(row.get("cell_id"))
+        meshes = _cell_meshes(store, crop, arrays, 1 if cell_id is None else cell_id)
         mesh_folder = f"neuroglancer/{crop}"
         files += ng.write_precomputed_meshes(out_dir / mesh_folder, meshes)
         mesh_ids = tuple(sorted(meshes))
@@ -251,12 +260,11 @@ def build_crop_assets(*, store, entry, row: Mapping[str, Any], manifest_entry: M
             lo, hi, lo_col, hi_col, widened = ranges[name]
             channels[name] = ChannelAsset(name, style.label, style.cmap, lo, hi, lo_col, hi_col, widened)
     geometry = ng.crop_geometry(manifest_entry)
-    analysed = _value(row, "cell_id")
-    if not math.isfinite(analysed) and imported_cell is not None:
-        analysed = float(imported_cell)  # the study's record of which cell it analysed
+    analysed = _whole(row.get("cell_id"))
+    if analysed is None and imported_cell is not None:
+        analysed = int(imported_cell)  # the study's record of which cell it analysed
     link = ng.crop_link(dataset=entry.dataset, source=entry.source, geometry=geometry,
                         mesh_url=(site_base_url.rstrip("/") + "/" + mesh_folder) if mesh_folder else None,
-                        mesh_ids=mesh_ids,
-                        analysed_cell=int(analysed) if math.isfinite(analysed) else None)
+                        mesh_ids=mesh_ids, analysed_cell=analysed)
     return CropAssets(crop=crop, channels=channels, neuroglancer_url=link, mesh_folder=mesh_folder,
                       files=tuple(files))

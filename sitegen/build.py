@@ -305,6 +305,7 @@ def _record(store, config: Config, done: AnalysedCrop, fingerprint: str, version
     store.upsert_per_crop(pd.DataFrame([done.row]))
     store.update_manifest(crop=crop, entry=crop_entry(
         source=source_identity(done.entry, config), params=_params_dict(config),
+        suite=dataclasses.asdict(config.suite),
         code_version=version, fingerprint=fingerprint, seconds=round(done.seconds, 3),
         crop=done.crop_meta,
     ))

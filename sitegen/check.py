@@ -381,7 +381,8 @@ def _flat(value: Any, prefix: str = "") -> dict[str, Any]:
         for k, v in value.items():
             out.update(_flat(v, f"{prefix}{k}."))
         return out
-    return {prefix.rstrip("."): value}
+    # A tuple of the configuration is a list once recorded in JSON: the same value.
+    return {prefix.rstrip("."): list(value) if isinstance(value, tuple) else value}
 
 
 def _differences(recorded: Any, current: Any, prefix: str) -> list[tuple[str, str, str]]:
@@ -431,9 +432,10 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
     if not recorded:
         return []  # the published table alone: no provenance recorded, nothing to compare
     # The build's own notion of a crop's inputs, so that check and build agree on freshness.
-    from sitegen.build import code_version, source_identity
+    from sitegen.build import code_version, crop_fingerprint, source_identity
 
     params = dataclasses.asdict(config.analysis)
+    suite = dataclasses.asdict(config.suite)
     version = code_version()
     grouped: dict[tuple[str, str, str], list[str]] = defaultdict(list)
     lines = []
@@ -447,8 +449,16 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
             continue
         diffs = (_differences(got.get("source"), source_identity(entry, config), "source.")
                  + _differences(got.get("params"), params, "analysis."))
+        if "suite" in got:  # recorded since the suite's parameters could differ per crop
+            diffs += _differences(got.get("suite"), suite, "suite.")
         if got.get("code_version") != version:
             diffs.append(("code_version", json.dumps(got.get("code_version")), json.dumps(version)))
+        if not diffs and "fingerprint" in got and \
+                got["fingerprint"] != crop_fingerprint(entry, config, version):
+            # Whatever the entry does not spell out (an older entry without the suite's
+            # parameters): the build's own test of freshness decides.
+            diffs.append(("fingerprint", json.dumps(got.get("fingerprint")),
+                          json.dumps(crop_fingerprint(entry, config, version))))
         for diff in diffs:
             grouped[diff].append(entry.crop)
     for (name, then, now), crops in sorted(grouped.items()):

@@ -620,3 +620,48 @@ def test_cell_ids_beyond_a_floats_reach_are_published_exactly(tmp_path):
     cells_layer = next(layer for layer in state["layers"] if layer["name"] == "cells")
     assert list(cells_layer["segmentColors"]) == [str(analysed)]
     assert check(load_config(cfg)) == []
+
+
+def _quoted(site, name):
+    import re
+
+    found = set(re.findall(rf'data-param="{re.escape(name)}" data-kind="[a-z_]+">([^<]*)<',
+                           (site / "methods.html").read_text()))
+    assert len(found) == 1, found
+    return found.pop()
+
+
+def test_a_render_only_build_quotes_the_parameters_its_numbers_were_computed_with(tmp_path,
+                                                                                 capsys):
+    """After an edit of sitegen.toml, a render-only build shows the store's numbers, so it
+    quotes the parameters they were computed with, and warns; check names the stale
+    parameter, of the analysis or of the suite; a full build brings all in line."""
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n"])
+    assert _build(cfg) == 0
+    site, numbers = tmp_path / "site", tmp_path / "paper" / "generated" / "numbers.tex"
+    assert _quoted(site, "protrusion_sigma_nm") == "60"
+    base = cfg.read_text()
+    cfg.write_text(base + "[analysis]\nprotrusion_sigma_nm = 80.0\n")
+    capsys.readouterr()
+    assert _build(cfg, "--render-only") == 0
+    err = capsys.readouterr().err
+    assert ("warning: the store's results were computed with [analysis] protrusion_sigma_nm = "
+            "60.0 (the configuration: 80.0)") in err
+    assert _quoted(site, "protrusion_sigma_nm") == "60"
+    assert r"\newcommand{\ProtrusionSigmaNm}{60}" in numbers.read_text()
+    assert any("analysis.protrusion_sigma_nm = 60.0" in line for line in check(load_config(cfg)))
+
+    cfg.write_text(base + "[suite]\nmin_cell_volume_nm3 = 5000000.0\n")
+    assert any("suite.min_cell_volume_nm3 = 2560000.0" in line
+               for line in check(load_config(cfg)))
+    # An entry that does not spell the suite's parameters out is judged by its fingerprint.
+    store = Store(tmp_path / "results")
+    manifest = store.read_manifest()
+    del manifest["crops"]["crop1"]["suite"]
+    store.write_manifest(manifest)
+    assert any("fingerprint = " in line for line in check(load_config(cfg)))
+    capsys.readouterr()
+    assert _build(cfg) == 0
+    assert "warning: the store's" not in capsys.readouterr().err
+    assert _quoted(site, "suite.min_cell_volume_nm3") == "5000000"
+    assert check(load_config(cfg)) == []

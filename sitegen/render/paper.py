@@ -43,7 +43,7 @@ from sitegen.errors import SitegenError, StoreError
 from sitegen.latex import escape_latex
 from sitegen.render.format import fmt, kind_of
 from sitegen.render.quantities import (QUANTITY_TABLES, TABLE_KEYS, Quantity, collect_quantities,
-                                       has_all_figures)
+                                       has_all_figures, quoted_parameters)
 from sitegen.render.stamp import STAMP_FILE, write_stamp
 from sitegen.render.views import empty_table_text
 from sitegen.store import Store, atomic_writer
@@ -529,7 +529,8 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
                     else _tabular(columns, rows))
         text = header + body + "\n"
         written.append(_write_text(out / TABLE_FILES[name], text))
-    quantities = collect_quantities(store, config.analysis, config.suite)
+    analysis, suite, _ = quoted_parameters(config.analysis, config.suite, store.read_manifest())
+    quantities = collect_quantities(store, analysis, suite)
     measured = has_all_figures(store.read_manifest())
     written.append(_write_text(out / NUMBERS_FILE, numbers_tex(
         quantities, measured=measured, header=header,

@@ -36,6 +36,8 @@ overwrite.
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 import re
 from dataclasses import dataclass
@@ -55,6 +57,7 @@ from sitegen.store import Store
 
 __all__ = ["Quantity", "QuantityError", "READING_GUIDE", "FIGURES", "TABLE_KEYS",
            "macro_word", "catalog_label_problem", "collect_quantities", "parameter_quantities",
+           "quoted_parameters",
            "suite_parameter_quantities", "guide_quantities"]
 
 
@@ -261,6 +264,56 @@ def guide_quantities() -> list[Quantity]:
                              f"reading guide: cylinder radius 1/(2|H|) of a {entry.meaning} (nm)",
                              "constant"))
     return out
+
+
+def quoted_parameters(analysis: Params, suite: SuiteParams, manifest: Mapping[str, Any]
+                      ) -> tuple[Params, SuiteParams, list[str]]:
+    """The parameters the site and the paper quote: those the store's numbers were computed with.
+
+    They are the configuration's, except when every crop the store computed records other values
+    (a render-only build, or ``serve --render-only``, after an edit of ``sitegen.toml``): then the
+    recorded ones, which describe the numbers shown beside them. Each difference is returned as
+    a line to warn with; so is a store whose crops record different values (a partial rebuild),
+    for which the configuration's are quoted. A store that records none (imported rows) quotes
+    the configuration's.
+
+    Returns
+    -------
+    (Params, SuiteParams, list of str)
+    """
+    entries = [e for e in manifest.get("crops", {}).values() if isinstance(e, Mapping)]
+    notes: list[str] = []
+    out = []
+    for section, current, key in (("analysis", analysis, "params"), ("suite", suite, "suite")):
+        recorded = [e[key] for e in entries if isinstance(e.get(key), Mapping)]
+        if not recorded:
+            out.append(current)
+            continue
+        if len({json.dumps(r, sort_keys=True, default=str) for r in recorded}) > 1:
+            notes.append(f"the store's crops were computed with different [{section}] "
+                         "parameters (a partial rebuild); the pages and the paper quote the "
+                         "configuration's, and a build brings every crop in line with them")
+            out.append(current)
+            continue
+        values = {f.name: tuple(v) if isinstance(v := recorded[0][f.name], list) else v
+                  for f in dataclasses.fields(current) if f.name in recorded[0]}
+        try:
+            quoted = dataclasses.replace(current, **values)
+        except (TypeError, ValueError) as exc:
+            notes.append(f"the store's recorded [{section}] parameters are not valid ({exc}); "
+                         "the pages and the paper quote the configuration's")
+            out.append(current)
+            continue
+        differ = [f"{f.name} = {getattr(quoted, f.name)!r} (the configuration: "
+                  f"{getattr(current, f.name)!r})" for f in dataclasses.fields(current)
+                  if getattr(quoted, f.name) != getattr(current, f.name)]
+        if differ:
+            notes.append(f"the store's results were computed with [{section}] "
+                         f"{'; '.join(differ)}; the site and the paper quote those, which describe "
+                         "the numbers they show (a build without --render-only recomputes with the "
+                         "configuration's)")
+        out.append(quoted)
+    return out[0], out[1], notes
 
 
 def parameter_quantities(params: Params) -> list[Quantity]:

@@ -45,6 +45,7 @@ from __future__ import annotations
 import math
 
 import contextlib
+import dataclasses
 import datetime as _dt
 import os
 import secrets
@@ -976,6 +977,14 @@ def render_site(config, store, catalog, site_dir: Path | str, *, base_url: str |
     if problem is not None:
         raise ConfigError(problem)
     data = gather(store, catalog)
+    # The pages quote the parameters the store's numbers were computed with (normally the
+    # configuration's; see quoted_parameters).
+    from sitegen.render.quantities import quoted_parameters
+
+    analysis, suite, notes = quoted_parameters(config.analysis, config.suite, data.manifest)
+    for note in notes:
+        say(f"warning: {note}")
+    config = dataclasses.replace(config, analysis=analysis, suite=suite)
     site_dir.parent.mkdir(parents=True, exist_ok=True)
     # Staging folders of a render that was killed (never a live one: a build holds its store,
     # and serve renders in its own process).

@@ -41,7 +41,7 @@ from sitegen.render.paper import NUMBERS_FILE, QUANTITIES_FILE, read_numbers
 from sitegen.render.quantities import FIGURES_PATH, TABLE_KEYS, collect_quantities
 from sitegen.schema import SUITE_COLUMNS
 from sitegen.render.format import fmt, kind_of
-from sitegen.render.stamp import changed_files, newer_than, read_stamp
+from sitegen.render.stamp import changed_files, changed_inputs, newer_than, read_stamp
 from sitegen.store import Store
 
 __all__ = ["check", "run_check", "site_numbers", "SiteNumber"]
@@ -98,7 +98,9 @@ def check(config: Config) -> list[str]:
                             "(`sitegen build --render-only`) or check it with its own --results")
     if problems:
         return problems
-    problems += _stale("site", config.path("site"), store)
+    from sitegen.render.site import site_inputs
+
+    problems += _stale("site", config.path("site"), store, site_inputs(config))
     problems += _stale("paper", config.path("paper"), store)
     quantities, macros, numbers_problems = _paper_numbers(config, store)
     problems += numbers_problems
@@ -148,7 +150,8 @@ def _listing(names: list[str], limit: int = 6) -> str:
     return shown + (f" and {len(names) - limit} more" if len(names) > limit else "")
 
 
-def _stale(what: str, folder: Path, store: Store) -> list[str]:
+def _stale(what: str, folder: Path, store: Store,
+           inputs: Mapping[str, str] | None = None) -> list[str]:
     if not folder.is_dir() or not any(folder.iterdir()):
         return [f"{what} {folder}: not rendered (run `sitegen build`)"]
     stamp = read_stamp(folder)
@@ -160,6 +163,10 @@ def _stale(what: str, folder: Path, store: Store) -> list[str]:
     if changed:
         return [f"{what} {folder} is stale: the store changed since it was rendered "
                 f"({_listing(changed)})"]
+    edited = changed_inputs(stamp, inputs) if inputs is not None else []
+    if edited:
+        return [f"{what} {folder} is stale: its pages, templates, catalog or settings changed "
+                f"since it was rendered ({_listing(edited)}); run `sitegen build --render-only`"]
     # An output older than the store is stale even when the hashes agree (a touched or copied
     # store): a render is cheap, and a check that waves through an output older than its
     # source would not be the check its users expect. The message says the content is the same.

@@ -665,3 +665,30 @@ def test_a_render_only_build_quotes_the_parameters_its_numbers_were_computed_wit
     assert "warning: the store's" not in capsys.readouterr().err
     assert _quoted(site, "suite.min_cell_volume_nm3") == "5000000"
     assert check(load_config(cfg)) == []
+
+
+def test_check_finds_the_site_stale_after_an_edit_of_a_page_a_template_or_a_setting(tmp_path):
+    """The site is made from more than the store: an edited page, template, catalog or [site]
+    setting makes it stale for check, as a changed store does, until it is rendered again."""
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n"])
+    assert _build(cfg) == 0
+    assert check(load_config(cfg)) == []
+    pages = tmp_path / "content" / "pages"
+    pages.mkdir(parents=True)
+    index = (ROOT / "content" / "pages" / "index.md").read_text()
+    (pages / "index.md").write_text(index + "\nA sentence of our own.\n")
+    assert any("pages/index.md changed" in line for line in check(load_config(cfg)))
+    assert _build(cfg, "--render-only") == 0
+    assert check(load_config(cfg)) == []
+    assert "A sentence of our own." in (tmp_path / "site" / "index.html").read_text()
+
+    base = cfg.read_text()
+    cfg.write_text(base + '[site]\ntitle = "Our companion"\n')
+    assert any("sitegen.toml [site] changed" in line for line in check(load_config(cfg)))
+    cfg.write_text(base)
+    assert check(load_config(cfg)) == []
+    templates = tmp_path / "templates"
+    templates.mkdir()
+    base_html = (ROOT / "templates" / "base.html").read_text()
+    (templates / "base.html").write_text(base_html.replace("</body>", "<!-- ours --></body>"))
+    assert any("templates/base.html changed" in line for line in check(load_config(cfg)))

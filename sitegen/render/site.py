@@ -254,6 +254,36 @@ def _search_dirs(config, *parts: str) -> list[Path]:
     return out
 
 
+def site_inputs(config) -> dict[str, str]:
+    """SHA-256 of everything besides the store that a site is rendered from: each page as found
+    (a project's own or sitegen's), every template and static file by the path it is used under
+    (a project's overriding sitegen's), the catalog, and the ``[site]`` and ``[data]`` settings.
+    The site's stamp records it, so that ``sitegen check`` finds a site stale after an edit of
+    any of them, as after a change of the store."""
+    import hashlib
+    import json
+
+    def digest(data: bytes) -> str:
+        return hashlib.sha256(data).hexdigest()
+
+    out: dict[str, str] = {}
+    for stem, _, _ in PAGES:
+        with contextlib.suppress(ConfigError):
+            out[f"pages/{stem}.md"] = digest(_find_page(config, stem).read_bytes())
+    for folder in reversed(_search_dirs(config, "templates")):
+        for path in sorted(folder.rglob("*")):
+            if path.is_file() and "__pycache__" not in path.parts:
+                out[f"templates/{path.relative_to(folder).as_posix()}"] = digest(path.read_bytes())
+    catalog = config.path("catalog")
+    if catalog.is_file():
+        out["catalog"] = digest(catalog.read_bytes())
+    for section in ("site", "data"):
+        value = dataclasses.asdict(getattr(config, section))
+        out[f"sitegen.toml [{section}]"] = digest(json.dumps(value, sort_keys=True,
+                                                            default=str).encode())
+    return dict(sorted(out.items()))
+
+
 def _read_page(path: Path) -> str:
     try:
         return path.read_text(encoding="utf-8")
@@ -996,7 +1026,7 @@ def render_site(config, store, catalog, site_dir: Path | str, *, base_url: str |
     try:
         written = _render_into(tmp, config, store, data, _site_base_url(base_url), say)
         # Last, inside the new site: which store state it shows (sitegen check compares).
-        written.append(write_stamp(tmp, store, what="site"))
+        written.append(write_stamp(tmp, store, what="site", inputs=site_inputs(config)))
         _swap_in(tmp, site_dir)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

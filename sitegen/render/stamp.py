@@ -20,7 +20,7 @@ from typing import Mapping
 from sitegen.store import SET_ASIDE_DIR, Store, atomic_writer
 
 __all__ = ["STAMP_FILE", "store_digest", "write_stamp", "read_stamp", "changed_files",
-           "newer_than"]
+           "changed_inputs", "newer_than"]
 
 STAMP_FILE = "sitegen-stamp.json"
 STAMP_FORMAT = 1
@@ -53,7 +53,8 @@ def store_digest(store: Store) -> dict[str, str]:
     return digest
 
 
-def write_stamp(out_dir: Path | str, store: Store, *, what: str) -> Path:
+def write_stamp(out_dir: Path | str, store: Store, *, what: str,
+                inputs: Mapping[str, str] | None = None) -> Path:
     """Write ``<out_dir>/sitegen-stamp.json`` recording the store's current content.
 
     Call it last, after every other file of the output is written, so that a render interrupted
@@ -67,10 +68,15 @@ def write_stamp(out_dir: Path | str, store: Store, *, what: str) -> Path:
         The store the output was rendered from.
     what : str
         What the output is ('site', 'paper'), for people reading the file.
+    inputs : mapping of str to str, optional
+        Digests of what else the output was made from (the site's pages, templates, catalog and
+        settings: :func:`sitegen.render.site.site_inputs`), compared by :func:`changed_inputs`.
     """
     path = Path(out_dir) / STAMP_FILE
     data = {"format": STAMP_FORMAT, "what": what, "store": str(store.root.resolve()),
             "files": store_digest(store)}
+    if inputs is not None:
+        data["inputs"] = dict(inputs)
     with atomic_writer(path, mode="w") as handle:
         handle.write(json.dumps(data, indent=1, sort_keys=True) + "\n")
     return path
@@ -101,6 +107,23 @@ def changed_files(stamp: Mapping, store: Store) -> list[str]:
         elif name not in then:
             out.append(f"{name} added")
         elif then[name] != now[name]:
+            out.append(f"{name} changed")
+    return out
+
+
+def changed_inputs(stamp: Mapping, inputs: Mapping[str, str]) -> list[str]:
+    """Inputs other than the store that differ from the stamp's record of them (none when the
+    stamp records none): ``'<name> changed'``, ``added`` or ``removed``."""
+    then = stamp.get("inputs")
+    if not isinstance(then, Mapping):
+        return []
+    out = []
+    for name in sorted(set(then) | set(inputs)):
+        if name not in inputs:
+            out.append(f"{name} removed")
+        elif name not in then:
+            out.append(f"{name} added")
+        elif then[name] != inputs[name]:
             out.append(f"{name} changed")
     return out
 

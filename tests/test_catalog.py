@@ -130,6 +130,27 @@ def test_a_phantom_size_that_is_not_positive_is_refused_with_the_catalog(tmp_pat
                                   "phantom:sphere_contact?contact_nm=-240\n"))
 
 
+def test_a_phantom_source_may_give_one_size_per_axis(tmp_path):
+    """'voxel_nm=8x4x4' (anisotropic voxels) and 'size_nm=z,y,x' (a box, in a quoted CSV field)
+    are what the recipes take; the crop written from such a source reads back with those
+    voxels."""
+    from sitegen.io import open_crop
+    from sitegen.phantoms.layout import materialize
+
+    source = "phantom:packed_cells?n_cells=3&size_nm=256,320,384&voxel_nm=8x4x4&seed=2"
+    catalog = load_catalog(_write(tmp_path, f'crop1,ds-1,Liver,Chemical,,x,"{source}"\n'))
+    path = materialize(catalog.entries[0].source, tmp_path / "cache", dataset="ds-1", crop="crop1")
+    crop = open_crop(str(path))
+    assert crop.voxel_size_nm == (8.0, 4.0, 4.0)
+    assert crop.shape == (32, 80, 96)
+    bad = _write(tmp_path, "crop1,ds-1,Liver,Chemical,,x,phantom:sphere?voxel_nm=8x0x4\n")
+    with pytest.raises(CatalogError, match=r"'sphere': voxel_nm must be positive, got 0"):
+        load_catalog(bad)
+    bad = _write(tmp_path, "crop1,ds-1,Liver,Chemical,,x,phantom:sphere?voxel_nm=8x4\n")
+    with pytest.raises(CatalogError, match=r"parameter 'voxel_nm' has a bad value '8x4'"):
+        load_catalog(bad)
+
+
 def test_a_bad_writer_option_is_a_catalog_error(tmp_path):
     path = _write(tmp_path, "crop1,ds-1,Liver,Chemical,,x,phantom:sphere?zarr_format=x\n")
     with pytest.raises(CatalogError, match=r"row 2 \(crop1\): field 'source': .*zarr_format must "

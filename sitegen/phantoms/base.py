@@ -160,6 +160,11 @@ def _floats(value: Any, n: int | None, name: str) -> list[float]:
     return out
 
 
+#: Parameters a source string may give as one number or as three, z, y, x: '8,4,4' or '8x4x4' (anisotropic
+#: voxels, a box that is not a cube; '8x4x4' needs no quoting in a catalog's CSV).
+_PER_AXIS = ("voxel_nm", "size_nm")
+
+
 def _coerce(recipe_name: str, key: str, text: str, default: Any) -> Any:
     """Convert a source-string value to the type of the recipe parameter's default."""
     try:
@@ -169,13 +174,15 @@ def _coerce(recipe_name: str, key: str, text: str, default: Any) -> Any:
             if text.lower() in ("0", "false", "no"):
                 return False
             raise ValueError(text)
+        if key in _PER_AXIS and ("," in text or "x" in text):
+            return tuple(_floats(text, 3, key))  # one value per axis, z, y, x
         if isinstance(default, int):
             return int(text)
         if isinstance(default, float):
             return float(text)
         if isinstance(default, (tuple, list)):
             return tuple(_floats(text, len(default), key))
-        return text  # voxel_nm and size_nm accept a number or 'z,y,x'
+        return text
     except (ValueError, PhantomError) as exc:
         raise PhantomError(
             f"phantom recipe {recipe_name!r}: parameter {key!r} has a bad value {text!r} ({exc})"
@@ -227,6 +234,10 @@ _POSITIVE_PREFIXES = ("voxel", "radius", "size", "width", "length", "thickness",
 def _check_value(recipe: str, key: str, value: Any) -> None:
     """A size that is not positive or a count below one is refused when the catalog is read,
     not when the crop is generated in the middle of a build."""
+    if isinstance(value, tuple):
+        for v in value:
+            _check_value(recipe, key, v)
+        return
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         return
     if key.startswith(_POSITIVE_PREFIXES) and not value > 0:

@@ -294,3 +294,38 @@ def test_a_manuscript_with_its_own_bibliography_can_drop_the_sections(tmp_path):
     words = _pdf_words(pdf)
     assert "Entrynewcombe2006ofthemanuscript" in words
     assert "Newcombe,Confidenceintervals" not in words  # the section's own list is gone
+
+
+@needs_tex
+def test_the_section_drops_into_a_plain_article(tmp_path):
+    """A manuscript of the plain article class (its default margins, far narrower than the
+    wrapper's), with labels of its own named as the section's once were: the section's labels
+    (all mt-) clash with none, and with \\SitegenNoSuiteTable the suite's longtable, too wide
+    for this text, is left out and the text points to the companion site instead. The log has
+    no overfull table, no multiply defined or undefined label."""
+    from sitegen.render.paper import PAPER_DIR
+
+    store = study_store(tmp_path / "results")
+    config = study_config(tmp_path, store)
+    render_paper(config, store, config.path("paper"))
+    manuscript = tmp_path / "manuscript"
+    manuscript.mkdir()
+    methods = (PAPER_DIR / "methods_membrane_topology.tex").read_text(encoding="utf-8")
+    (manuscript / "methods_membrane_topology.tex").write_text(methods, encoding="utf-8")
+    wrapper = (PAPER_DIR / "wrapper.tex").read_text(encoding="utf-8")
+    assert r"\usepackage[margin=2cm]{geometry}" in wrapper
+    wrapper = wrapper.replace(r"\usepackage[margin=2cm]{geometry}", "").replace(
+        r"\input{methods_membrane_topology}",
+        "\\section{Our own}\\label{sec:membrane-topology}\n"
+        "\\begin{table}[h]\\caption{Ours}\\label{tab:overall}\\end{table}\n"
+        "Ours: Table~\\ref{tab:overall}; the section's: Table~\\ref{tab:mt-overall}.\n"
+        "\\newcommand{\\SitegenNoSuiteTable}{}\n\\input{methods_membrane_topology}")
+    (manuscript / "wrapper.tex").write_text(wrapper, encoding="utf-8")
+    pdf = compile_pdf(config.path("paper"), paper_dir=manuscript)
+    _assert_clean_log(pdf)
+    log = pdf.with_suffix(".log").read_text(errors="replace")
+    assert "multiply defined" not in log and "undefined" not in log.lower().replace(
+        "undefined control", "")
+    words = _pdf_words(pdf)
+    assert "exactpermutation$p$-value(thecompanionsite)".replace("$p$", "p") in words
+    assert "Table1" in words and "Table2" in words

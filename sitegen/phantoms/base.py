@@ -160,8 +160,8 @@ def _floats(value: Any, n: int | None, name: str) -> list[float]:
     return out
 
 
-#: Parameters a source string may give as one number or as three, z, y, x: '8,4,4' or '8x4x4' (anisotropic
-#: voxels, a box that is not a cube; '8x4x4' needs no quoting in a catalog's CSV).
+#: Parameters a source string may give as one number or as three, z, y, x: '8,4,4' or '8x4x4'
+#: (anisotropic voxels, a box that is not a cube; '8x4x4' needs no quoting in a catalog's CSV).
 _PER_AXIS = ("voxel_nm", "size_nm")
 
 

@@ -69,7 +69,7 @@ TABLE_FILES = {
 OPTIONAL_TABLES = {"suite_stats_native": {"group_type": "region_group"}, "consilience": {}}
 #: Tables long enough to need pages of their own: written as a ``longtable`` (caption macro,
 #: label), not a tabular for a float. The suite has some twenty measures per region group.
-LONG_TABLES = {"suite_stats_native": ("SitegenSuiteRegionCaption", "tab:suite-region")}
+LONG_TABLES = {"suite_stats_native": ("SitegenSuiteRegionCaption", "tab:mt-suite-region")}
 WRAPPER = "wrapper.tex"
 #: The repository's paper/ folder (wrapper and methods section), next to the package.
 PAPER_DIR = Path(__file__).resolve().parents[2] / "paper"
@@ -352,7 +352,7 @@ def _column_spec(columns: Sequence[Column], rows: Sequence[Sequence[Cell]]) -> s
             # Digits are not grouped (siunitx would print 0.002 63): the site prints 0.00263, and the
             # two must read alike.
             specs.append(f"S[table-format={_table_format([r[j].text for r in rows])},"
-                         "group-digits=false]")
+                         "group-digits=none]")
         elif col.wrap:
             specs.append(rf">{{\raggedright\arraybackslash}}p{{{col.width}}}")
         else:
@@ -605,7 +605,10 @@ def compile_pdf(out_dir: Path | str, *, paper_dir: Path | str | None = None,
                "-file-line-error",
                f"-outdir={out}", rf"-usepretex=\def\SitegenGenerated{{{out}/}}", WRAPPER]
     try:
+        # TeX writes its messages in the font's encoding, not UTF-8 (a T1 name in an overfull
+        # box's message is one byte per letter): read them with replacement characters.
         result = subprocess.run(command, cwd=paper, capture_output=True, text=True,
+                                encoding="utf-8", errors="replace",
                                 timeout=timeout_s, env={**os.environ, "max_print_line": "1000"})
     except subprocess.TimeoutExpired:
         raise PaperError(f"latexmk on {paper / WRAPPER} ran past {timeout_s:g} s") from None

@@ -29,6 +29,8 @@ def study(tmp_path_factory):
     ("PCT S1", "PCTSOne"),
     ("zone 10", "ZoneOneZero"),
     ("a&b_c {d}", "ABCD"),
+    ("Rétine & co_1", "RetineCoOne"),  # accents dropped, not the letters (R-tine)
+    ("Müller glia", "MullerGlia"),
 ])
 def test_macro_word(label, word):
     assert macro_word(label) == word

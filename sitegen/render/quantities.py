@@ -40,6 +40,7 @@ import dataclasses
 import json
 import math
 import re
+import unicodedata
 from dataclasses import dataclass
 from typing import Any, Iterable, Mapping
 
@@ -160,15 +161,19 @@ _STAT_WHAT: Mapping[str, str] = {"_median": "median", "_iqr_lo": "first quartile
 def macro_word(label: str) -> str:
     """A label (tissue, region group, prep) as letters-only CamelCase for a macro name.
 
-    Words are split at anything that is not a letter or digit; each word keeps its own letters'
-    case after an upper-cased first letter (so acronyms stay: ``DCT base`` -> ``DCTBase``), and
-    each digit is spelled out (``S1`` -> ``SOne``, ``10`` -> ``OneZero``).
+    Accents are dropped (``Rétine`` -> ``Retine``); words are split at anything that is not a
+    letter or digit; each word keeps its own letters' case after an upper-cased first letter (so
+    acronyms stay: ``DCT base`` -> ``DCTBase``), and each digit is spelled out (``S1`` ->
+    ``SOne``, ``10`` -> ``OneZero``).
 
     Raises
     ------
     QuantityError
         If the label holds no letter or digit at all.
     """
+    # Accented letters lose their accents first (Retine, not R-tine): NFKD splits each into its
+    # base letter and a combining mark, which is then dropped with the other non-ASCII.
+    label = unicodedata.normalize("NFKD", label).encode("ascii", "ignore").decode("ascii")
     out = []
     for word in re.split(r"[^A-Za-z0-9]+", label):
         spelled = "".join(_DIGITS[int(c)] if c.isdigit() else c for c in word)

@@ -694,7 +694,9 @@ def build(config: Config, *, render_only: bool = False, crops: Iterable[str] | N
         raise CatalogError(f"{catalog.path}: {problem}")
     from .render.quantities import unfamiliar_tissues
 
-    for line in unfamiliar_tissues(catalog):
+    from .catalog import dataset_mismatches
+
+    for line in unfamiliar_tissues(catalog) + dataset_mismatches(catalog):
         _log(f"warning: {catalog.path}: {line}")
     crops = list(crops or ())
     unknown = sorted(set(crops) - {e.crop for e in catalog})

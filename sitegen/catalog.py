@@ -128,6 +128,26 @@ def _check_row(path: Path, row_no: int, raw: Mapping[str, str], seen: dict[str, 
     return CatalogEntry(row=row_no, extras=extras, **values)
 
 
+_CELLMAP_SOURCE = re.compile(r"(?:^|/)([^/]+)\.zarr/recon-[^/]+/labels/groundtruth/[^/]+/?$")
+
+
+def dataset_mismatches(catalog: "Catalog") -> list[str]:
+    """Rows whose source lies in another CellMap dataset than their ``dataset`` field names.
+
+    The two are separate columns, so they can disagree by a copy-and-paste slip; the analysis
+    reads the source, but the Neuroglancer link shows the EM of the dataset the field names, so
+    such a row would pair one dataset's segmentation with another's image. One line per row.
+    """
+    out = []
+    for entry in catalog:
+        found = _CELLMAP_SOURCE.search(entry.source)
+        if found and found.group(1) != entry.dataset:
+            out.append(f"row {entry.row} ({entry.crop}): field 'dataset' is {entry.dataset!r} but "
+                       f"its source lies in the dataset {found.group(1)!r}; the Neuroglancer link "
+                       "shows the EM of the dataset the field names")
+    return out
+
+
 def load_catalog(path: Path | str) -> Catalog:
     """Read and validate a catalog CSV (see the module docstring for its columns)."""
     path = Path(path)

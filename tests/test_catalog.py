@@ -193,3 +193,20 @@ def test_text_fields_are_kept_verbatim(tmp_path):
     entry = load_catalog(path)["crop1"]
     assert entry.anatomy == '<script>x</script> "q" 5%'
     assert entry.region_group == "A & B"
+
+
+def test_a_source_in_another_dataset_than_its_row_names_is_reported(tmp_path):
+    """The dataset field decides the Neuroglancer link's EM; a source path in another CellMap
+    dataset (a copy-and-paste slip) is reported, rows that agree are not, and every row of the
+    study's catalog agrees."""
+    from sitegen.catalog import dataset_mismatches
+
+    gt = "recon-1/labels/groundtruth"
+    path = _write(tmp_path, f"crop1,jrc_a-1,Liver,Chemical,,x,s3://b/jrc_a-1/jrc_a-1.zarr/{gt}/crop1\n"
+                            f"crop2,jrc_a-1,Liver,Chemical,,x,/data/jrc_b-2/jrc_b-2.zarr/{gt}/crop7/\n"
+                            "crop3,jrc_a-1,Liver,Chemical,,x,phantom:sphere\n")
+    assert dataset_mismatches(load_catalog(path)) == [
+        "row 3 (crop2): field 'dataset' is 'jrc_a-1' but its source lies in the dataset "
+        "'jrc_b-2'; the Neuroglancer link shows the EM of the dataset the field names"]
+    study = load_catalog(Path(__file__).resolve().parents[1] / "content" / "crops_study.csv")
+    assert len(study) == 55 and dataset_mismatches(study) == []

@@ -692,3 +692,25 @@ def test_check_finds_the_site_stale_after_an_edit_of_a_page_a_template_or_a_sett
     base_html = (ROOT / "templates" / "base.html").read_text()
     (templates / "base.html").write_text(base_html.replace("</body>", "<!-- ours --></body>"))
     assert any("templates/base.html changed" in line for line in check(load_config(cfg)))
+
+
+def test_a_crop_coarser_than_the_working_grid_is_named_and_marked(tmp_path):
+    """SPEC: a crop coarser than 16 nm is analysed at its own size and flagged. The flag is
+    visible: Methods gives the native voxel sizes of these crops and names the coarse one, and
+    its gallery card (only its card) carries the mark."""
+    import re
+
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=160).replace('voxel_nm=16', 'voxel_nm=32')}\n",
+            f"crop2,ph-1,Liver,Rapid HPF,,b,{BALL.format(r=128).replace('voxel_nm=16', 'voxel_nm=8')}\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
+    flags = Store(tmp_path / "results").read_per_crop().set_index("crop")["coarse_flag"]
+    assert bool(flags["crop1"]) and not bool(flags["crop2"])
+    methods = re.sub(r"<[^>]+>", "", (tmp_path / "site" / "methods.html").read_text())
+    methods = " ".join(methods.split())
+    assert "The crops come at native voxel sizes of 8 or 32 nm." in methods
+    assert "Here that is crop1 (32,32,32 nm): it is in the tables with the others" in methods
+    gallery = (tmp_path / "site" / "gallery.html").read_text()
+    cards = dict(re.findall(r'<article class="card" id="card-(crop\d)"(.*?)</article>', gallery,
+                            flags=re.S))
+    assert 'class="badge coarse"' in cards["crop1"] and "badge coarse" not in cards["crop2"]

@@ -359,7 +359,9 @@ def _card(ctx: _Context, entry, page: str) -> dict[str, Any]:
             "poster": relative_url(page, ch.poster) if ch.poster else None,
         })
     outlier = ctx.outlier_crops.get(entry.crop)
+    coarse = row is not None and str(row.get("coarse_flag", "")).lower() == "true"
     return {
+        "coarse": str(row.get("native_voxel_nm", "")) if coarse else None,
         "crop": entry.crop, "dataset": entry.dataset, "tissue": entry.tissue, "prep": entry.prep,
         "region_group": entry.region_group, "anatomy": entry.anatomy,
         "bdclip": RowView("per_crop", row).num("gap_bounded_frac"),
@@ -616,6 +618,36 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
                     for prep, v_list in sizes.items()}})
         return out
 
+    def native_voxels() -> dict[str, Any] | None:
+        # The crops' native voxel sizes, for the text: from the per-crop rows (what this store
+        # read), else from the suite's per-crop tables (an imported store: the study's record).
+        # Crops coarser than the working grid are named, with their voxel.
+        per_crop = data.per_crop
+        sizes: set[float] = set()
+        anisotropic = 0
+        if "native_voxel_nm" in per_crop.columns:
+            for text in per_crop["native_voxel_nm"].astype(str):
+                try:
+                    axes = {float(p) for p in text.split(",") if p.strip()}
+                except ValueError:
+                    continue
+                sizes |= axes
+                anisotropic += len(axes) > 1
+        frame = data.suite.get("native_ecs_width")
+        if not sizes and frame is not None and "voxel_nm" in frame.columns:
+            sizes = set(pd.to_numeric(frame["voxel_nm"], errors="coerce").dropna())
+        sizes = {v for v in sizes if math.isfinite(v) and v > 0}
+        if not sizes:
+            return None
+        words = [fmt(v, "parameter") for v in sorted(sizes)]
+        coarse = []
+        if "coarse_flag" in per_crop.columns:
+            flagged = per_crop[per_crop["coarse_flag"].astype("boolean").fillna(False)]
+            coarse = [{"crop": r["crop"], "voxel": str(r.get("native_voxel_nm", ""))}
+                      for r in flagged.to_dict("records")]
+        return {"sizes": (", ".join(words[:-1]) + " or " + words[-1]) if len(words) > 1
+                else words[0], "n_anisotropic": anisotropic, "coarse": coarse}
+
     def has_measured(*keys: str) -> bool:
         return all(measured_value(data.manifest, k) is not None for k in keys)
 
@@ -732,6 +764,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "suite_stat_param": suite_stat_param, "suite_published_check": suite_published_check,
         "published_check": published_check, "tables_from_store": data.tables_from_store,
         "native_voxel_mismatches": native_voxel_mismatches, "gapless_groups": gapless_groups,
+        "native_voxels": native_voxels,
         "multiple_testing": multiple_testing, "concordance": concordance, "gap_floor": gap_floor,
         "ungrouped": tuple(sorted(data.per_crop.loc[data.per_crop["region_group"] == "", "crop"])),
         # Catalog crops the store has no row for (a build of some crops into a new store, a

@@ -745,10 +745,19 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
         _log(f"wider suite: {len(store.list_suite())} per-crop tables in {store.root / 'suite'}")
     missing = sorted(set(e.crop for e in catalog) - set(store.read_per_crop()["crop"]))
     if missing:
+        tried = {o.crop for o in failed}
+        untried = [c for c in missing if c not in tried]
+        why = []
+        if tried & set(missing):
+            why.append(f"{len(tried & set(missing))} failed in this build (reasons above; a crop "
+                       "that can never be analysed, such as one without cell-ECS contact, "
+                       "belongs out of the catalog)")
+        if untried:
+            why.append(f"{len(untried)} were not analysed (a build without --render-only and "
+                       "--crop analyses them)")
         _log(f"warning: {len(missing)} of the catalog's {len(catalog)} crops have no results in "
-             f"the store and are left out of the site and the paper: {', '.join(missing[:10])}"
-             + (", ..." if len(missing) > 10 else "")
-             + " (a build without --render-only and --crop analyses them)")
+             f"the store and are left out of the site and the paper: {_few(missing)}; "
+             + "; ".join(why))
     if render_outputs:
         render(config, store, catalog)
     if failed:

@@ -151,6 +151,9 @@ def test_a_crop_that_fails_its_reanalysis_is_not_published_with_old_results(tmp_
     err = capsys.readouterr().err
     assert "crop2: FAILED:" in err
     assert "crop2: its earlier results no longer match and are removed from the store" in err
+    # The closing warning says why crop2 is missing: it failed here, not "was not analysed".
+    assert "1 of the catalog's 2 crops have no results in the store" in err
+    assert "1 failed in this build" in err and "were not analysed" not in err
     store = Store(tmp_path / "results")
     assert list(store.read_per_crop()["crop"]) == ["crop1"]
     assert int(store.read_table("overall")["n_crops"].sum()) == 1

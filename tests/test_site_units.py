@@ -139,6 +139,23 @@ def test_decimation_meets_the_budget_and_keeps_the_shape(budget):
     assert np.isnan(nvals["gap"]).any() and np.isfinite(nvals["gap"]).any()
 
 
+def test_decimation_clusters_as_lexicographic_row_uniqueness_does():
+    """The clustering labels cells by one integer key per row; it must order and merge exactly as
+    np.unique over the (z, y, x) rows does, including rows of negative cells, and fall back to
+    it where the keys would overflow."""
+    rng = np.random.default_rng(5)
+    rows = rng.integers(-40, 40, size=(5000, 3))
+    want = np.unique(rows, axis=0, return_inverse=True, return_index=True, return_counts=True)
+    got = glb._unique_rows(rows, return_inverse=True, return_index=True, return_counts=True)
+    for a, b in zip(want[1:], got[1:]):
+        np.testing.assert_array_equal(np.ravel(a), np.ravel(b))
+    wide = np.array([[0, 0, 0], [2**30, 2**30, 2**30], [5, -5, 5], [5, -5, 5]])
+    assert glb._rows_as_keys(wide) is None
+    unique, first = glb._unique_rows(wide, return_index=True)
+    np.testing.assert_array_equal(unique, np.unique(wide, axis=0))
+    np.testing.assert_array_equal(first, [0, 2, 1])
+
+
 # --- Neuroglancer ----------------------------------------------------------------------------
 
 def test_bucket_link_layers_sources_and_position():

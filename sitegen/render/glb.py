@@ -137,28 +137,44 @@ def patch_mesh(arrays: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, d
     return vertices[used], inverse.reshape(-1, 3), {k: v[used] for k, v in values.items()}
 
 
+def _rows_as_keys(rows: np.ndarray) -> np.ndarray | None:
+    """Integer rows (N, 3) as one int64 each, ordered as the rows are lexicographically, or None
+    when their span would overflow int64. np.unique of these keys gives the same labels and
+    first indices as np.unique(rows, axis=0), at a fraction of the cost."""
+    low = rows.min(axis=0)
+    span = rows.max(axis=0) - low + 1
+    if float(span[0]) * float(span[1]) * float(span[2]) >= 2.0**62:
+        return None
+    shifted = rows - low
+    return (shifted[:, 0] * span[1] + shifted[:, 1]) * span[2] + shifted[:, 2]
+
+
+def _unique_rows(rows: np.ndarray, **kw):
+    keys = _rows_as_keys(rows)
+    return np.unique(rows, axis=0, **kw) if keys is None else np.unique(keys, **kw)
+
+
 def _cluster(vertices, faces, values, cell_nm):
     keys = np.floor(vertices / cell_nm).astype(np.int64)
-    _, label, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    _, label, counts = _unique_rows(keys, return_inverse=True, return_counts=True)
     label = label.ravel()
     n = len(counts)
-    new_v = np.zeros((n, 3))
-    np.add.at(new_v, label, vertices)
+    # bincount adds in index order, as np.add.at does: the same sums, bit for bit.
+    new_v = np.stack([np.bincount(label, weights=vertices[:, k], minlength=n) for k in range(3)],
+                     axis=1)
     new_v /= counts[:, None]
     new_vals = {}
     for name, v in values.items():
         finite = np.isfinite(v)
-        total = np.zeros(n)
-        hits = np.zeros(n)
-        np.add.at(total, label[finite], v[finite])
-        np.add.at(hits, label[finite], 1)
+        total = np.bincount(label[finite], weights=v[finite], minlength=n)
+        hits = np.bincount(label[finite], minlength=n).astype(float)
         with np.errstate(invalid="ignore", divide="ignore"):
             # A cluster shows the mean of the values it has; NaN (grey) only if it has none.
             new_vals[name] = np.where(hits > 0, total / np.maximum(hits, 1), np.nan)
     f = label[faces]
     keep = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
     f = f[keep]
-    _, first = np.unique(np.sort(f, axis=1), axis=0, return_index=True)
+    _, first = _unique_rows(np.sort(f, axis=1), return_index=True)
     f = f[np.sort(first)]
     return new_v, f, new_vals
 

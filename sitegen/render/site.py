@@ -47,6 +47,7 @@ import math
 import contextlib
 import dataclasses
 import datetime as _dt
+import functools
 import os
 import secrets
 import shutil
@@ -133,19 +134,31 @@ class SiteData:
     published: Mapping[str, pd.DataFrame] = field(default_factory=dict)
     suite: Mapping[str, pd.DataFrame] = field(default_factory=dict)
 
+    @functools.cached_property
+    def _positions(self) -> dict[str | None, dict[str, int]]:
+        # Row position of each crop's first row, per table (None: the per-crop table), found
+        # once: the pages look rows up by crop tens of times per crop.
+        def first(frame: pd.DataFrame) -> dict[str, int]:
+            out: dict[str, int] = {}
+            for i, crop in enumerate(frame["crop"]):
+                out.setdefault(crop, i)
+            return out
+
+        found = {name: first(frame) for name, frame in self.suite.items()
+                 if frame is not None and "crop" in frame.columns}
+        found[None] = first(self.per_crop)
+        return found
+
     def suite_row(self, name: str, crop: str) -> dict[str, Any] | None:
         """The crop's row of per-crop suite table ``name``, or None."""
-        frame = self.suite.get(name)
-        if frame is None:
-            return None
-        hit = frame[frame["crop"] == crop]
-        return None if hit.empty else hit.iloc[0].to_dict()
+        at = self._positions.get(name, {}).get(crop)
+        return None if at is None else self.suite[name].iloc[at].to_dict()
 
     def row(self, crop: str) -> dict[str, Any]:
-        hit = self.per_crop[self.per_crop["crop"] == crop]
-        if hit.empty:
+        at = self._positions[None].get(crop)
+        if at is None:
             raise KeyError(crop)
-        return hit.iloc[0].to_dict()
+        return self.per_crop.iloc[at].to_dict()
 
 
 def gather(store, catalog) -> SiteData:

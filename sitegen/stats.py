@@ -474,15 +474,19 @@ def cliffs_delta_interval(x: Iterable[float], y: Iterable[float], *,
     return float(lo), float(hi), f"bootstrap B={BOOTSTRAP_B} seed={seed}"
 
 
-def _labelling_counts(r: np.ndarray, k: int) -> tuple[np.ndarray, int]:
+def _labelling_counts(r: np.ndarray, k: int, *, dtype: Any = None) -> tuple[np.ndarray, int]:
     """How many k-subsets of the scores ``r`` (integers) have each sum, exactly.
 
     A subset-sum count, item by item: after item i, ``count[j, s]`` is the number of j-subsets of
-    the first i items with sum ``s - offset``. Python integers (object arrays), so the counts
-    are exact however large C(n, k) is. Returns (count of each sum, offset).
+    the first i items with sum ``s - offset``. No count exceeds the largest binomial coefficient
+    C(n, n // 2), so while that fits in 62 bits the counts are machine integers (exact, and some
+    hundred times faster); beyond it (n > 64) Python integers, exact however large the counts are.
+    Returns (count of each sum, offset). ``dtype`` overrides that choice (tests compare them).
     """
     offset = int(np.abs(r).sum())
-    count = np.zeros((k + 1, 2 * offset + 1), dtype=object)
+    if dtype is None:
+        dtype = np.int64 if math.comb(len(r), len(r) // 2) < 2**62 else object
+    count = np.zeros((k + 1, 2 * offset + 1), dtype=dtype)
     count[:] = 0
     count[0, offset] = 1
     for score in (int(v) for v in r):
@@ -524,7 +528,7 @@ def mann_whitney_p(x: Iterable[float], y: Iterable[float], *, label: str = "") -
     observed = abs(int(r[:n1].sum()))
     counts, offset = _labelling_counts(r, n1)
     sums = np.arange(counts.size) - offset
-    hits = sum(counts[np.abs(sums) >= observed])
+    hits = sum(int(c) for c in counts[np.abs(sums) >= observed])
     return float(Fraction(int(hits), math.comb(n1 + n2, n1))), "exact"
 
 

@@ -219,17 +219,41 @@ def median_difference_interval(x: Iterable[float], y: Iterable[float], *,
         return diff, math.nan, math.nan, "none (n < 2)"
     va, wa = _median_distribution(a)
     vb, wb = _median_distribution(b)
-    # Independent resamples: the difference's law is the product of the two laws.
-    merged: dict[float, int] = {}
-    for x, u in zip(va, wa):
-        for y, v in zip(vb, wb):
-            key = float(x - y)
-            merged[key] = merged.get(key, 0) + u * v
-    values = sorted(merged)
-    weights = [merged[v] for v in values]
-    method = "exact bootstrap"
-    lo, hi = _quantiles(values, weights, confidence)
-    return diff, lo, hi, method
+    alpha = _alpha(confidence)
+    lo, hi = (_difference_quantile(va, wa, vb, wb, p) for p in (alpha, 1 - alpha))
+    return diff, lo, hi, "exact bootstrap"
+
+
+def _difference_quantile(va: np.ndarray, wa: list[int], vb: np.ndarray, wb: list[int],
+                         p: Fraction) -> float:
+    """The p-quantile (inverse distribution function) of X - Y for independent discrete X and Y
+    with sorted values ``va``, ``vb`` and exact integer weights: the smallest difference
+    x_i - y_j (in floating point, as it is printed) whose cumulative weight reaches p.
+
+    The law of X - Y has up to len(va) len(vb) atoms (O(n^4) for medians of n crops); rather than
+    tabulating it, the atoms are sorted as floats and bisected, each step weighing the pairs at or
+    below a candidate exactly: row i of the difference matrix falls as y_j rises, so its pairs at
+    or below d are a suffix of the row, weighed by w_i times a suffix sum of ``wb``.
+    """
+    diffs = va[:, None] - vb[None, :]
+    suffix_b = list(itertools.accumulate(reversed(wb), initial=0))[::-1]  # suffix_b[k] = sum wb[k:]
+    n_b = len(vb)
+    need = p.numerator * (sum(wa) * sum(wb))
+
+    def reaches(d: float) -> bool:
+        below = np.count_nonzero(diffs <= d, axis=1)
+        weight = sum(w * suffix_b[n_b - int(c)] for w, c in zip(wa, below) if c)
+        return weight * p.denominator >= need
+
+    atoms = np.unique(diffs)
+    lo, hi = 0, len(atoms) - 1  # the answer is atoms[hi]: the last atom reaches every p <= 1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if reaches(float(atoms[mid])):
+            hi = mid
+        else:
+            lo = mid + 1
+    return float(atoms[hi])
 
 
 def _mann_whitney_u(x: np.ndarray, y: np.ndarray) -> float:

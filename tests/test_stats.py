@@ -579,6 +579,25 @@ def test_mann_whitney_p_is_exact_for_large_groups():
     assert p == pytest.approx(scipy.stats.mannwhitneyu(x, y, method="exact").pvalue, rel=1e-9)
 
 
+def test_labelling_counts_in_machine_integers_equal_the_python_integer_counts():
+    """Up to 64 values the subset-sum counts run in int64 (no count exceeds C(n, n // 2) <
+    2^62), beyond that in Python integers; both give the same counts, ties included, and they
+    total C(n, k). At 70 values only Python integers hold C(70, 35) ~ 1.1e20."""
+    rng = np.random.default_rng(8)
+    for n, k in ((12, 5), (40, 17), (64, 32)):
+        z = np.round(rng.normal(size=n), 1)  # ties
+        r = np.sign(z[:, None] - z[None, :]).astype(np.int64).sum(axis=1)
+        fast, off_fast = stats._labelling_counts(r, k)
+        slow, off_slow = stats._labelling_counts(r, k, dtype=object)
+        assert fast.dtype == np.int64 and off_fast == off_slow
+        assert [int(c) for c in fast] == list(slow)
+        assert sum(int(c) for c in fast) == math.comb(n, k)
+    z = rng.normal(size=70)
+    r = np.sign(z[:, None] - z[None, :]).astype(np.int64).sum(axis=1)
+    counts, _ = stats._labelling_counts(r, 35)
+    assert counts.dtype == object and sum(counts) == math.comb(70, 35)
+
+
 # --------------------------------------------------------------------------------------------
 # Newcombe's score interval of Cliff's delta
 

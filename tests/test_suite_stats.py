@@ -122,16 +122,25 @@ def test_median_interval_with_ties_equals_brute_force_quantiles():
     assert (med, got_lo, got_hi, method) == (2.0, lo, hi, "exact bootstrap")
 
 
-def test_median_difference_interval_equals_brute_force():
-    x, y = np.array([3.0, 4.0, 8.0]), np.array([1.0, 2.5, 2.5, 6.0])
-    mx = [float(np.median(x[list(c)])) for c in itertools.product(range(3), repeat=3)]
-    my = [float(np.median(y[list(c)])) for c in itertools.product(range(4), repeat=4)]
-    diffs = sorted(a - b for a in mx for b in my)
+@pytest.mark.parametrize("x, y, confidence", [
+    ([3.0, 4.0, 8.0], [1.0, 2.5, 2.5, 6.0], 0.95),
+    ([0.1, 0.7, 0.7, 2.0, 3.5], [0.2, 0.3, 1.1, 1.1], 0.95),  # ties within and across
+    ([0.1, 0.7, 0.7, 2.0, 3.5], [0.2, 0.3, 1.1, 1.1], 0.5),
+    ([5.0, 1.0], [2.0, 2.0, 9.0, 4.0, 4.5], 0.9),
+])
+def test_median_difference_interval_equals_brute_force(x, y, confidence):
+    """Every pair of resamples listed: the interval's ends are the inverse distribution
+    function of the listed differences at alpha and 1 - alpha, exactly (the same floats)."""
+    x, y = np.array(x), np.array(y)
+    mx = [float(np.median(x[list(c)])) for c in itertools.product(range(len(x)), repeat=len(x))]
+    my = [float(np.median(y[list(c)])) for c in itertools.product(range(len(y)), repeat=len(y))]
+    diffs = np.sort(np.subtract.outer(np.array(mx), np.array(my)).ravel())
     k = len(diffs)
-    diff, lo, hi, _ = S.median_difference_interval(x, y)
-    assert diff == pytest.approx(4.0 - 2.5)
-    assert lo == pytest.approx(diffs[math.ceil(0.025 * k) - 1])
-    assert hi == pytest.approx(diffs[math.ceil(0.975 * k) - 1])
+    alpha = (1 - confidence) / 2
+    diff, lo, hi, _ = S.median_difference_interval(x, y, confidence=confidence)
+    assert diff == pytest.approx(np.median(x) - np.median(y))
+    assert lo == diffs[math.ceil(round(alpha * k, 6)) - 1]
+    assert hi == diffs[math.ceil(round((1 - alpha) * k, 6)) - 1]
 
 
 def test_groups_need_two_crops_of_each_prep(published_inputs):

@@ -717,3 +717,26 @@ def test_a_crop_coarser_than_the_working_grid_is_named_and_marked(tmp_path):
     cards = dict(re.findall(r'<article class="card" id="card-(crop\d)"(.*?)</article>', gallery,
                             flags=re.S))
     assert 'class="badge coarse"' in cards["crop1"] and "badge coarse" not in cards["crop2"]
+
+
+def test_a_page_of_the_projects_own_is_rendered_and_in_the_navigation(tmp_path):
+    """As in MkDocs, a Markdown page the project adds is a page of the site: rendered from the
+    store through the same helpers, linked from every page's navigation, and checked."""
+    import re
+
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n"])
+    pages = tmp_path / "content" / "pages"
+    pages.mkdir(parents=True)
+    (pages / "lab-notes.md").write_text(
+        "---\ntitle: Lab notes\n---\n# Lab notes\n\nThe store holds {{ count('per_crop') }} "
+        "crop, analysed at {{ param('working_voxel_nm', 'sigma') }} nm.\n", encoding="utf-8")
+    assert _build(cfg) == 0
+    page = (tmp_path / "site" / "lab-notes.html").read_text()
+    text = " ".join(re.sub(r"<[^>]+>", " ", page).split())
+    assert "The store holds 1 crop, analysed at 16 nm." in text
+    for name in ("index.html", "methods.html", "lab-notes.html"):
+        nav = (tmp_path / "site" / name).read_text().split("<nav", 1)[1].split("</nav>", 1)[0]
+        assert 'href="lab-notes.html"' in nav and ">Lab notes<" in nav
+    assert check(load_config(cfg)) == []
+    (pages / "lab-notes.md").write_text("# Changed\n", encoding="utf-8")
+    assert any("pages/lab-notes.md changed" in line for line in check(load_config(cfg)))

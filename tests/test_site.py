@@ -869,17 +869,22 @@ def test_a_mistake_in_a_template_names_the_template_file(tmp_path):
 
 
 def test_page_warnings_name_an_unplaced_page_and_an_unknown_front_matter_key(tmp_path):
-    from sitegen.render.site import page_warnings
+    from sitegen.render.site import page_warnings, site_pages
 
     pages = tmp_path / "content" / "pages"
     pages.mkdir(parents=True)
     (pages / "about.md").write_text("---\ntitle: About\n---\nHi.\n", encoding="utf-8")
+    (pages / "Our Notes.md").write_text("Hi.\n", encoding="utf-8")
+    (pages / "tables.md").write_text("Hi.\n", encoding="utf-8")
     (pages / "index.md").write_text("---\ntitel: Overview\n---\nHi.\n", encoding="utf-8")
     lines = page_warnings(site_config(tmp_path))
     assert lines == [
-        f"{pages / 'about.md'}: not one of the site's pages (index, methods, results, figures, "
-        "gallery), so it is not rendered",
-        f"{pages / 'index.md'}: front matter 'titel' is not a key a page has (title); it is ignored"]
+        f"{pages / 'Our Notes.md'}: not rendered: a page's name is lower-case letters, digits, '-' "
+        "and '_'",
+        f"{pages / 'index.md'}: front matter 'titel' is not a key a page has (title); it is ignored",
+        f"{pages / 'tables.md'}: not rendered: 'tables' is a folder of the site"]
+    # A page of the project's own is a page of the site, after sitegen's, by its title.
+    assert site_pages(site_config(tmp_path))[-1] == ("about", "about.html", "About")
     # sitegen's own pages raise nothing.
     assert page_warnings(site_config(tmp_path / "elsewhere")) == []
 

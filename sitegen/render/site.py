@@ -49,6 +49,7 @@ import dataclasses
 import datetime as _dt
 import functools
 import os
+import re
 import secrets
 import shutil
 import traceback
@@ -82,7 +83,7 @@ from sitegen.stats import PREP_CHEMICAL, PREP_HPF, build_tables
 
 # TABLE_KEYS (sitegen.schema) and READING_GUIDE (references) are defined once elsewhere; they are
 # re-exported here because the site's sync contract is documented (and imported) here.
-__all__ = ["render_site", "TABLE_KEYS", "READING_GUIDE", "PAGES",
+__all__ = ["render_site", "site_pages", "TABLE_KEYS", "READING_GUIDE", "PAGES",
            "REPO_ROOT", "DEFAULT_LOCAL_BASE", "SiteData", "gather"]
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -94,6 +95,32 @@ PAGES: tuple[tuple[str, str, str], ...] = (
     ("figures", "figures.html", "Figures"),
     ("gallery", "gallery.html", "Gallery"),
 )
+#: The name a project's own page may have (it becomes ``<name>.html`` at the site's root).
+_PAGE_STEM = re.compile(r"^[a-z0-9][a-z0-9_-]*$")
+#: Names a project's own page cannot take: the site's folders and files of those names.
+_RESERVED_STEMS = ("crops", "gallery", "figures", "tables", "static", "vendor", "neuroglancer",
+                   "sitegen-stamp")
+
+
+def site_pages(config) -> tuple[tuple[str, str, str], ...]:
+    """The site's pages in navigation order, as (stem, file, label): :data:`PAGES`, then each page
+    of the project's own ``content/pages/`` that is not one of them, by name, labelled by its
+    front-matter title (as MkDocs adds a page it finds). A name that could not be a page (see
+    :func:`page_warnings`) is left out."""
+    known = {stem for stem, _, _ in PAGES}
+    extra = []
+    own = config.root / "content" / "pages"
+    if own.is_dir() and own.resolve() != (REPO_ROOT / "content" / "pages").resolve():
+        for path in sorted(own.glob("*.md")):
+            stem = path.stem
+            if stem in known or not _PAGE_STEM.match(stem) or stem in _RESERVED_STEMS:
+                continue
+            with contextlib.suppress(ConfigError):
+                meta, _ = _split_front_matter(_read_page(path), path)
+                extra.append((stem, f"{stem}.html", meta.get("title") or stem.replace("-", " ").title()))
+    return PAGES + tuple(extra)
+
+
 #: Where the precomputed meshes of the Neuroglancer links are served when no site URL is known
 #: (``sitegen serve``'s default); the page's script rewrites it to the real site root at run time.
 DEFAULT_LOCAL_BASE = "http://127.0.0.1:8000/"
@@ -280,7 +307,7 @@ def site_inputs(config) -> dict[str, str]:
         return hashlib.sha256(data).hexdigest()
 
     out: dict[str, str] = {}
-    for stem, _, _ in PAGES:
+    for stem, _, _ in site_pages(config):
         with contextlib.suppress(ConfigError):
             out[f"pages/{stem}.md"] = digest(_find_page(config, stem).read_bytes())
     for folder in reversed(_search_dirs(config, "templates")):
@@ -346,6 +373,7 @@ class _Context:
     glb_bytes_total: int
     base_url: str
     suite_files: tuple[str, ...] = ()
+    pages: tuple[tuple[str, str, str], ...] = PAGES
 
 
 def _card(ctx: _Context, entry, page: str) -> dict[str, Any]:
@@ -811,7 +839,7 @@ def _base_vars(ctx: _Context, page: str) -> dict[str, Any]:
         "url": url, "page": page, "title": ctx.config.site.title,
         "description": ctx.config.site.description, "built": ctx.built,
         "nav": [{"label": label, "href": url(path), "current": path == page}
-                for _, path, label in PAGES],
+                for _, path, label in ctx.pages],
         "root": url("./"), "ng_base": ctx.base_url,
         # Whether any crop of this store has a mesh: a render-only build of a published table
         # has none, and the pages must neither promise the 3D view nor load its viewer.
@@ -1085,9 +1113,10 @@ FRONT_MATTER_KEYS = ("title",)
 
 
 def page_warnings(config) -> list[str]:
-    """What an author of the project's pages should hear: a page the site has no place for (the
-    navigation is :data:`PAGES`), a front-matter key it does not know (a typo would be dropped)."""
-    stems = [stem for stem, _, _ in PAGES]
+    """What an author of the project's pages should hear: a page whose name cannot be a page of
+    the site (:func:`site_pages`), a front-matter key it does not know (a typo would be
+    dropped)."""
+    stems = [stem for stem, _, _ in site_pages(config)]
     lines = []
     own = REPO_ROOT / "content" / "pages"
     for folder in _search_dirs(config, "content", "pages"):
@@ -1096,8 +1125,9 @@ def page_warnings(config) -> list[str]:
         for path in sorted(folder.glob("*.md")):
             if path.stem not in stems:
                 if folder.resolve() != own.resolve():
-                    lines.append(f"{path}: not one of the site's pages ({', '.join(stems)}), so it "
-                                 "is not rendered")
+                    why = (f"'{path.stem}' is a folder of the site" if path.stem in _RESERVED_STEMS
+                           else "a page's name is lower-case letters, digits, '-' and '_'")
+                    lines.append(f"{path}: not rendered: {why}")
                 continue
             meta, _ = _split_front_matter(_read_page(path), path)
             for key in sorted(set(meta) - set(FRONT_MATTER_KEYS)):
@@ -1146,8 +1176,8 @@ def _render_into(out: Path, config, store, data: SiteData, base_url: str, say) -
                    built=_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
                    glb_faces_total=sum(c.n_faces for a in assets.values() for c in a.channels.values()),
                    glb_bytes_total=glb_bytes, base_url=base_url,
-                   suite_files=tuple(store.list_suite()))
-    for stem, page, _ in PAGES:
+                   suite_files=tuple(store.list_suite()), pages=site_pages(config))
+    for stem, page, _ in ctx.pages:
         target = out / page
         target.write_text(_render_markdown_page(ctx, stem, page), encoding="utf-8")
         written.append(target)

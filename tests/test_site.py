@@ -814,6 +814,9 @@ def test_results_say_how_many_suite_rows_survive_a_false_discovery_rate(study):
     ("Intro.\n{% for r in rows(\"overall\") %}{{ r.num(\"n_crop\") }}{% endfor %}\n", 6,
      "PageError: table 'overall' has no column 'n_crop' (columns: tissue, prep, n_crops, "),
     ("Intro.\n\n{{ 1 / 0 }}\n", 7, "ZeroDivisionError: division by zero"),
+    ("{{ value(\"overall\", \"Liver\", \"n_crops\") }}\n", 5,
+     "PageError: table 'overall' has 0 rows with key 'Liver' (a key is tissue|prep; keys: "
+     "'Cortex|Chemical', 'Cortex|Rapid HPF', 'Heart|Chemical', "),
     ("{{ figure(\"nope\") }}\n", 5, "PageError: no figure 'nope' (figures: strip, "),
     ("Intro.\n{{ provenance_notes() }}\n", 6, "UndefinedError: 'provenance_notes' is undefined"),
     ("Intro.\n\n\n{% if %}\n", 8, "TemplateSyntaxError: Expected an expression"),

@@ -430,7 +430,10 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         frame = frame_of(table)
         hits = [r for r in frame.to_dict("records") if row_key(table, r) == key]
         if len(hits) != 1:
-            raise PageError(f"table {table!r} has {len(hits)} rows with key {key!r}")
+            keys = sorted({row_key(table, r) for r in frame.to_dict("records")})
+            shown = ", ".join(repr(k) for k in keys[:8]) + (", ..." if len(keys) > 8 else "")
+            raise PageError(f"table {table!r} has {len(hits)} rows with key {key!r} (a key is "
+                            f"{'|'.join(TABLE_KEYS.get(table, ('crop',)))}; keys: {shown})")
         return RowView(table, hits[0], stash.put).num(column)
 
     def render_block(template: str, **kw: Any) -> Markup:

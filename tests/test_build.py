@@ -734,6 +734,8 @@ def test_a_page_of_the_projects_own_is_rendered_and_in_the_navigation(tmp_path):
     page = (tmp_path / "site" / "lab-notes.html").read_text()
     text = " ".join(re.sub(r"<[^>]+>", " ", page).split())
     assert "The store holds 1 crop, analysed at 16 nm." in text
+    assert page.count("<h1") == 1  # its own heading, not the title's as well
+    assert (tmp_path / "site" / "methods.html").read_text().count("<h1") == 1
     for name in ("index.html", "methods.html", "lab-notes.html"):
         nav = (tmp_path / "site" / name).read_text().split("<nav", 1)[1].split("</nav>", 1)[0]
         assert 'href="lab-notes.html"' in nav and ">Lab notes<" in nav

@@ -932,9 +932,12 @@ def _render_markdown_page(ctx: _Context, stem: str, page: str) -> str:
     converted = markdown.markdown(expanded, extensions=["tables", "attr_list", "toc"],
                                   output_format="html")
     converted = restore_math(stash.restore(converted), maths)
+    # A page that opens with its own heading (# Title) has it as its one h1, as in MkDocs; the
+    # template adds the front matter's title only to a page without one.
+    has_h1 = converted.lstrip().startswith("<h1")
     return _render_template(ctx, "page.html", **_base_vars(ctx, page),
                             page_title=meta.get("title", stem.title()),
-                            content=Markup(converted), page_class=stem)
+                            content=Markup(converted), page_class=stem, has_h1=has_h1)
 
 
 def _render_template(ctx: _Context, name: str, **variables: Any) -> str:

@@ -194,6 +194,19 @@ def test_phantom_link_points_at_the_sites_meshes_only(tmp_path):
     assert state.position is None or len(state.position) == 0  # no geometry known: none invented
 
 
+def test_a_crop_served_over_http_links_its_own_labels_without_an_em(tmp_path):
+    source = "http://127.0.0.1:8765/ds/ds.zarr/recon-1/labels/groundtruth/crop3/"
+    url = ng.crop_link(dataset="ds", source=source, geometry=ng.crop_geometry(None),
+                       mesh_url="http://127.0.0.1:8000/neuroglancer/crop3", mesh_ids=(4,))
+    state = neuroglancer.parse_url(url)
+    assert [layer.name for layer in state.layers] == ["ecs", "cells"]
+    assert state.layers["ecs"].source[0].url == f"zarr://{source.rstrip('/')}/ecs"
+    assert [s.url for s in state.layers["cells"].source] == [
+        f"zarr://{source.rstrip('/')}/cell", "precomputed://http://127.0.0.1:8000/neuroglancer/crop3"]
+    local = ng.crop_link(dataset="ds", source=str(tmp_path / "crop3"), geometry=ng.crop_geometry(None))
+    assert [layer.name for layer in neuroglancer.parse_url(local).layers] == []
+
+
 def test_precomputed_mesh_round_trip(tmp_path):
     v, f = _sphere()
     ng.write_precomputed_meshes(tmp_path, {5: (v, f)})

@@ -19,8 +19,10 @@ translation minus half a voxel) and ``extent = shape * voxel size``. Layers:
     The crop's cell instance labels, ``zarr://<crop group>/cell``, with every cell id of the crop
     selected, so Neuroglancer shows all of them; plus, where the store holds meshes, a second
     source ``precomputed://<site>/neuroglancer/<crop>`` with those meshes (the bucket's ground
-    truth crops carry no meshes of their own). A phantom crop has no bucket sources: its link
-    holds the site's meshes only. The analysed cell (the one whose membrane the gallery shows)
+    truth crops carry no meshes of their own). A crop served over HTTP(S) from elsewhere gets
+    ``ecs`` and ``cells`` from its own URL (no ``em``: its EM is not known to be anywhere); a
+    phantom or a local crop has no sources a browser could reach: its link holds the site's meshes
+    only. The analysed cell (the one whose membrane the gallery shows)
     is drawn in :data:`ANALYSED_COLOUR`; the others keep Neuroglancer's own colours.
 
 Where the crop's geometry comes from
@@ -195,13 +197,17 @@ def crop_link(*, dataset: str, source: str, geometry: CropGeometry,
     state.dimensions = neuroglancer.CoordinateSpace(names=["z", "y", "x"], units="nm",
                                                     scales=[1, 1, 1])
     crop_url = bucket_crop(source)
+    # A crop served over HTTP(S) elsewhere: its own labels, without an EM of the bucket's.
+    web_url = source.rstrip("/") if source.startswith(("http://", "https://")) else None
     segments = sorted(set(geometry.cell_ids) | set(mesh_ids))
     cell_sources = []
     if crop_url is not None:
         state.layers["em"] = neuroglancer.ImageLayer(source=em_source(dataset))
-        state.layers["ecs"] = neuroglancer.SegmentationLayer(source=f"zarr://{crop_url}/ecs",
+    if crop_url is not None or web_url is not None:
+        labels = crop_url or web_url
+        state.layers["ecs"] = neuroglancer.SegmentationLayer(source=f"zarr://{labels}/ecs",
                                                              segments=[1])
-        cell_sources.append(f"zarr://{crop_url}/cell")
+        cell_sources.append(f"zarr://{labels}/cell")
     if mesh_url is not None:
         cell_sources.append(f"precomputed://{mesh_url.rstrip('/')}")
     if cell_sources:

@@ -268,10 +268,9 @@ def test_an_empty_outlier_table_says_what_was_screened_and_compiles(tmp_path):
     assert "Nocropflagged:" in _pdf_words(pdf)
 
 
-@needs_tex
-def test_a_manuscript_with_its_own_bibliography_can_drop_the_sections(tmp_path):
-    """\\SitegenNoBibliography before the \\input leaves out the section's thebibliography; the
-    manuscript's own provides the keys, and the document compiles cleanly with one list."""
+def _manuscript(tmp_path):
+    """The study's paper files rendered, and a manuscript folder holding a copy of the methods
+    section: (config, manuscript folder, the section's text)."""
     from sitegen.render.paper import PAPER_DIR
 
     store = study_store(tmp_path / "results")
@@ -281,6 +280,16 @@ def test_a_manuscript_with_its_own_bibliography_can_drop_the_sections(tmp_path):
     manuscript.mkdir()
     methods = (PAPER_DIR / "methods_membrane_topology.tex").read_text(encoding="utf-8")
     (manuscript / "methods_membrane_topology.tex").write_text(methods, encoding="utf-8")
+    return config, manuscript, methods
+
+
+@needs_tex
+def test_a_manuscript_with_its_own_bibliography_can_drop_the_sections(tmp_path):
+    """\\SitegenNoBibliography before the \\input leaves out the section's thebibliography; the
+    manuscript's own provides the keys, and the document compiles cleanly with one list."""
+    from sitegen.render.paper import PAPER_DIR
+
+    config, manuscript, methods = _manuscript(tmp_path)
     keys = re.findall(r"\\bibitem\{([^}]+)\}", methods)
     assert "newcombe2006" in keys
     own = "\n".join(rf"\bibitem{{{k}}} Entry {k} of the manuscript's own list." for k in keys)
@@ -305,13 +314,7 @@ def test_the_section_drops_into_a_plain_article(tmp_path):
     no overfull table, no multiply defined or undefined label."""
     from sitegen.render.paper import PAPER_DIR
 
-    store = study_store(tmp_path / "results")
-    config = study_config(tmp_path, store)
-    render_paper(config, store, config.path("paper"))
-    manuscript = tmp_path / "manuscript"
-    manuscript.mkdir()
-    methods = (PAPER_DIR / "methods_membrane_topology.tex").read_text(encoding="utf-8")
-    (manuscript / "methods_membrane_topology.tex").write_text(methods, encoding="utf-8")
+    config, manuscript, methods = _manuscript(tmp_path)
     wrapper = (PAPER_DIR / "wrapper.tex").read_text(encoding="utf-8")
     assert r"\usepackage[margin=2cm]{geometry}" in wrapper
     wrapper = wrapper.replace(r"\usepackage[margin=2cm]{geometry}", "").replace(

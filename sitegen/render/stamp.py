@@ -96,10 +96,8 @@ def read_stamp(out_dir: Path | str) -> dict | None:
     return data
 
 
-def changed_files(stamp: Mapping, store: Store) -> list[str]:
-    """Store files that differ from the stamp: ``'<path> changed'``, ``added``, ``removed``."""
-    then: Mapping[str, str] = stamp["files"]
-    now = store_digest(store)
+def _differences(then: Mapping[str, str], now: Mapping[str, str]) -> list[str]:
+    """``'<name> changed'``, ``added`` or ``removed`` for each name whose digest differs."""
     out = []
     for name in sorted(set(then) | set(now)):
         if name not in now:
@@ -111,21 +109,16 @@ def changed_files(stamp: Mapping, store: Store) -> list[str]:
     return out
 
 
+def changed_files(stamp: Mapping, store: Store) -> list[str]:
+    """Store files that differ from the stamp: ``'<path> changed'``, ``added``, ``removed``."""
+    return _differences(stamp["files"], store_digest(store))
+
+
 def changed_inputs(stamp: Mapping, inputs: Mapping[str, str]) -> list[str]:
     """Inputs other than the store that differ from the stamp's record of them (none when the
     stamp records none): ``'<name> changed'``, ``added`` or ``removed``."""
     then = stamp.get("inputs")
-    if not isinstance(then, Mapping):
-        return []
-    out = []
-    for name in sorted(set(then) | set(inputs)):
-        if name not in inputs:
-            out.append(f"{name} removed")
-        elif name not in then:
-            out.append(f"{name} added")
-        elif then[name] != inputs[name]:
-            out.append(f"{name} changed")
-    return out
+    return _differences(then, inputs) if isinstance(then, Mapping) else []
 
 
 def newer_than(out_dir: Path | str, store: Store) -> list[str]:

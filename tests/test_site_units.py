@@ -352,3 +352,116 @@ def test_render_cache_touches_only_its_own_folders_and_drops_damaged_entries(tmp
     # matplotlib's settings are part of the key (a matplotlibrc changes every drawing).
     with matplotlib.rc_context({"axes.facecolor": "yellow"}):
         assert cache_key("poster", np.zeros(3)) != key
+
+
+def test_every_drawn_image_is_keyed_on_everything_it_is_drawn_from(tmp_path):
+    """A cache key that misses an input serves a stale image. Each drawing is made twice into one
+    cache, the second time with one input changed: the second must be drawn anew (a miss), and
+    once more with nothing changed it must come from the cache (a hit). The inputs: a poster's
+    colours (its mesh alike), each channel of a crop's histograms, and each table of the figure
+    set."""
+    from sitegen.render import figures as figs
+    from sitegen.render.cache import RenderCache
+    from sitegen.render.gallery import _cached_poster
+
+    cache = RenderCache(tmp_path / "cache")
+    v, f = _sphere()
+    grey = np.full((len(v), 3), 0.5)
+    first = _cached_poster(cache, v, f, grey)
+    assert _cached_poster(cache, v, f, grey * 0.5) != first and cache.misses == 2
+    assert _cached_poster(cache, v, f, grey) == first and cache.hits == 1
+
+    rng = np.random.default_rng(2)
+    values = {"curvature": rng.normal(0.01, 0.003, 500), "protrusion": rng.normal(0, 3, 500),
+              "gap": rng.uniform(16, 80, 500)}
+    cache = RenderCache(tmp_path / "cache-h")
+    figs.crop_histograms(values, tmp_path / "h", "c1", cache=cache)
+    for name in values:
+        changed = dict(values, **{name: values[name] * 1.5})
+        figs.crop_histograms(changed, tmp_path / "h", "c1", cache=cache)
+    assert (cache.misses, cache.hits) == (4, 0)
+    figs.crop_histograms(values, tmp_path / "h", "c1", cache=cache)
+    assert cache.hits == 1
+
+    from site_demo import make_study_store
+
+    store = make_study_store(tmp_path / "results")
+    per_crop, tables = store.read_per_crop(), {n: store.read_table(n) for n in store.list_tables()}
+    suite = {"native": tables["suite_stats_native"]}
+    parts = {"per_crop": per_crop, "region_matched": tables["region_matched"],
+             "effect_sizes": tables["effect_sizes"], "suite": suite}
+    cache = RenderCache(tmp_path / "cache-f")
+
+    def draw(p):
+        figs.render_figures(p["per_crop"], p["region_matched"], p["effect_sizes"],
+                            tmp_path / "f", suite_stats=p["suite"], cache=cache)
+
+    draw(parts)
+    misses = cache.misses
+    for name in ("per_crop", "region_matched", "effect_sizes"):
+        changed = parts[name].copy()
+        floats = [c for c in changed.columns if changed[c].dtype.kind == "f"]
+        changed[floats] = changed[floats] * 1.001  # every bound with its value: still drawable
+        before = cache.misses
+        draw(dict(parts, **{name: changed}))
+        assert cache.misses > before, name
+    changed_suite = tables["suite_stats_native"].copy()
+    floats = [c for c in changed_suite.columns if changed_suite[c].dtype.kind == "f"]
+    changed_suite[floats] = changed_suite[floats] * 1.001
+    before = cache.misses
+    draw(dict(parts, suite={"native": changed_suite}))
+    assert cache.misses > before and misses >= 1
+    hits = cache.hits
+    draw(parts)
+    assert cache.hits > hits
+
+
+def test_the_cache_key_follows_the_drawing_codes_content_and_matplotlib(tmp_path, monkeypatch):
+    """Edited in place (the same path), the drawing code makes new keys once read again (the
+    digest is read once per process, so the test clears it); so does another matplotlib."""
+    import matplotlib
+
+    from sitegen.render import cache as cache_mod
+
+    code = tmp_path / "draw.py"
+    code.write_text("x = 1\n")
+    a = np.zeros(3)
+    before = cache_mod.cache_key("poster", a, code=[str(code)])
+    code.write_text("x = 2\n")
+    cache_mod._code_digest.cache_clear()
+    assert cache_mod.cache_key("poster", a, code=[str(code)]) != before
+    again = cache_mod.cache_key("poster", a, code=[str(code)])
+    monkeypatch.setattr(matplotlib, "__version__", "0.0.1")
+    assert cache_mod.cache_key("poster", a, code=[str(code)]) != again
+    # The labels the figures print come from the schema, stats and suite statistics.
+    names = {Path(f).name for f in cache_mod.drawing_code()}
+    assert {"schema.py", "stats.py", "suite_stats.py"} <= names
+
+
+def test_the_cache_keeps_what_is_used_and_prunes_by_days(tmp_path):
+    """An entry read recently is kept however old it was written; an entry unused for two days is
+    kept by a 30-day prune; a staging folder of an interrupted write is pruned with the old; an
+    entry folder without its digests is replaced by the next put."""
+    import os
+
+    from sitegen.render.cache import RenderCache, cache_key
+
+    cache = RenderCache(tmp_path)
+    used, idle, recent = (cache_key("poster", np.full(3, i)) for i in range(3))
+    for key in (used, idle, recent):
+        cache.put(key, {"p.png": key.encode()})
+    old, two_days = 1_000_000_000, os.path.getmtime(tmp_path / recent) - 2 * 86400
+    for key in (used, idle):
+        os.utime(tmp_path / key, (old, old))
+    os.utime(tmp_path / recent, (two_days, two_days))
+    staging = tmp_path / f".{idle}.x1y2"
+    staging.mkdir()
+    os.utime(staging, (old, old))
+    assert cache.get(used, ["p.png"]) == {"p.png": used.encode()}  # read: used again
+    assert cache.prune() == 2  # idle and the staging folder
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([used, recent])
+    broken = cache_key("poster", np.full(3, 9))
+    (tmp_path / broken).mkdir()
+    (tmp_path / broken / "p.png").write_bytes(b"half")
+    cache.put(broken, {"p.png": b"whole"})
+    assert cache.get(broken, ["p.png"]) == {"p.png": b"whole"}

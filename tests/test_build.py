@@ -742,3 +742,43 @@ def test_a_page_of_the_projects_own_is_rendered_and_in_the_navigation(tmp_path):
     assert check(load_config(cfg)) == []
     (pages / "lab-notes.md").write_text("# Changed\n", encoding="utf-8")
     assert any("pages/lab-notes.md changed" in line for line in check(load_config(cfg)))
+
+
+def test_the_measured_figures_follow_their_three_inputs(tmp_path, monkeypatch, capsys):
+    """The method's figures are kept with the parameters, the analysis code and the phantom
+    generator they were measured with: a change of any one makes `measure` measure again and
+    `check` name it, and nothing changed measures nothing. The measurement itself is stood in
+    for (its numbers are tested in test_analysis_calibration); only the bookkeeping is tested.
+    The store holds imported rows only, as the shipped study store does: its figures are
+    checked all the same."""
+    import shutil
+
+    import sitegen.analysis.calibration as calibration
+    import sitegen.phantoms.layout as layout
+
+    calls = []
+    monkeypatch.setattr(calibration, "measurement_figures",
+                        lambda params: calls.append(params) or {"flat_aligned_vertices": 1})
+    shutil.copytree(ROOT / "study" / "results", tmp_path / "results")
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text(f'[paths]\ncatalog = "{ROOT / "content" / "crops_study.csv"}"\n'
+                   'results = "results"\n')
+
+    def measured_again() -> bool:
+        before = len(calls)
+        assert main(["measure", "--config", str(cfg)]) == 0
+        return len(calls) > before
+
+    def lines():
+        return [x for x in check(load_config(cfg)) if "measurement figures" in x]
+
+    assert not measured_again() and lines() == []  # measured with these parameters: current
+    monkeypatch.setattr(build_mod, "code_version", lambda: "0+analysis.other")
+    assert any("computed by analysis code" in x for x in lines())
+    assert measured_again() and not measured_again()
+    monkeypatch.setattr(layout, "generator_hash", lambda: "f" * 12)
+    assert any("on phantoms of generator" in x and "f" * 12 in x for x in lines())
+    assert measured_again() and not measured_again()
+    cfg.write_text(cfg.read_text() + "[analysis]\nprotrusion_sigma_nm = 50.0\n")
+    assert any("computed with analysis.protrusion_sigma_nm = 60.0" in x for x in lines())
+    assert measured_again() and lines() == []

@@ -132,6 +132,9 @@ def test_a_change_of_parameters_or_analysis_code_makes_every_crop_stale(tmp_path
     assert "analysis: 0 stale crop(s), 2 fresh" in capsys.readouterr().err
 
     monkeypatch.setattr(build_mod, "code_version", lambda: "0+analysis.changed")
+    # check names the cause before the rebuild: the code the crops were computed by.
+    assert any("2 crop(s) were computed with code_version = " in line and "0+analysis.changed"
+               in line for line in check(load_config(cfg)))
     capsys.readouterr()
     assert _build(cfg) == 0
     assert "analysis: 2 stale crop(s), 0 fresh" in capsys.readouterr().err

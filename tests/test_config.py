@@ -137,3 +137,56 @@ def test_overrides_replace_paths(tmp_path):
     config = load_config(ROOT / "sitegen.toml").with_paths(results=tmp_path / "r", site=None)
     assert config.path("results") == tmp_path / "r"
     assert config.path("site") == ROOT / "site"
+
+
+#: (the folder set, the path it is set to, the words of the refusal): every protected pairing of
+#: the site (replaced whole), the paper folder (rewritten) and the render cache (pruned).
+_CLASHES = [
+    ("site", "results", "it is the results store"),
+    ("site", "phantoms", "it is the phantom cache"),
+    ("site", "render", "it is the render cache"),
+    ("site", "crops", "it holds the catalog"),
+    ("site", "proj", "it is the project folder"),
+    ("render_cache", "results", "it is the results store"),
+    ("render_cache", "site", "it is the site"),
+    ("render_cache", "paper", "it is the paper folder"),
+    ("render_cache", "crops", "it holds the catalog"),
+    ("render_cache", "proj", "it is the project folder"),
+    ("paper", "results", "it is the results store"),
+    ("paper", "site", "it is the site"),
+    ("paper", "crops", "it holds the catalog"),
+    ("paper", "proj", "it is the project folder"),
+]
+
+
+@pytest.mark.parametrize("key, value, words", _CLASHES)
+def test_each_output_folder_refuses_what_it_must_not_replace(tmp_path, key, value, words):
+    """Each folder sitegen replaces, rewrites or prunes, pointed at each path it must never
+    touch, is refused by its own check, naming both. Every path lies outside the project folder
+    (proj/) but the configuration, so each pairing is the only clash."""
+    project = tmp_path / "proj"
+    project.mkdir()
+    paths = {"results": "results", "site": "site", "paper": "paper", "catalog": "crops/c.csv",
+             "phantom_cache": "phantoms", "render_cache": "render"}
+    paths = {k: str(tmp_path / v) for k, v in paths.items()}
+    paths[key] = str(tmp_path / value)
+    config = load_config(_cfg(project, "[paths]\n" + "".join(f'{k} = "{v}"\n'
+                                                             for k, v in paths.items())))
+    problem = {"site": config.output_problem, "paper": config.paper_problem,
+               "render_cache": config.cache_problem}[key]()
+    assert problem is not None and problem.startswith(f"[paths] {key} = ") and words in problem, \
+        problem
+
+
+def test_a_site_folder_of_the_users_own_files_is_refused(tmp_path):
+    """Whatever file a folder holds (an index.html as well), without sitegen's stamp it is not a
+    site sitegen wrote; a fresh clone's site/ (its README alone) is."""
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "README.md").write_text("the site is built here\n")
+    config = load_config(_cfg(tmp_path, '[paths]\nsite = "site"\n'))
+    assert config.output_problem() is None
+    (site / "index.html").write_text("<p>my own page</p>\n")
+    problem = config.output_problem()
+    assert problem is not None and "holds files sitegen did not write" in problem
+    assert "'index.html'" in problem

@@ -38,6 +38,8 @@ def test_relabelling_and_removing_crops_follow_the_catalog(tmp_path, capsys):
     store = Store(tmp_path / "results")
     before = store.read_per_crop().set_index("crop")
     mesh = store.crop_file("crop2", "mesh.npz").stat()
+    # A full build measures the method's own figures too (the Methods page quotes them).
+    assert store.read_manifest()["store"]["measurements"]["figures"]
 
     # crop2 becomes a Kidney crop: no re-analysis (labels do not enter it), but a new group.
     (tmp_path / "crops.csv").write_text(HEADER + rows[0] + rows[1].replace("Liver", "Kidney"))

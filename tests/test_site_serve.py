@@ -112,9 +112,38 @@ def test_snapshot_sees_changes_and_ignores_temporaries(tmp_path):
     assert snapshot([tmp_path]) != first
 
 
+def test_snapshot_sees_a_rewrite_of_the_same_time_and_skips_ignored_folders(tmp_path):
+    """An edit that keeps the file's time (a copy with its times, a clock too coarse) still
+    shows by its size; files under an ignored folder (the site being written) never show."""
+    import os
+
+    page = tmp_path / "a.md"
+    page.write_text("x")
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "index.html").write_text("<p>")
+    first = snapshot([tmp_path], ignore=[site])
+    assert list(first) == [str(page)]
+    stamp = page.stat().st_mtime_ns
+    page.write_text("xy")
+    os.utime(page, ns=(stamp, stamp))
+    assert snapshot([tmp_path], ignore=[site]) != first
+
+
+def test_serve_watches_the_projects_pages_templates_store_and_catalog(tmp_path):
+    from sitegen.render.serve import watched_paths
+
+    config = site_config(tmp_path)
+    watched = {p.resolve() for p in watched_paths(config)}
+    for path in (config.root / "content", config.root / "templates", config.path("results"),
+                 config.path("catalog")):
+        assert path.resolve() in watched, path
+
+
 def test_serve_refuses_a_bad_port(tmp_path):
-    with pytest.raises(ValueError, match="Invalid port"):
-        serve(site_config(tmp_path), 70000)
+    for port in (70000, 65536, -1):  # 65535 is the last port there is
+        with pytest.raises(ValueError, match="Invalid port"):
+            serve(site_config(tmp_path), port)
 
 
 def test_serve_follows_a_catalog_relabel_in_the_tables_too(tmp_path, capsys):

@@ -724,7 +724,7 @@ def test_a_crop_coarser_than_the_working_grid_is_named_and_marked(tmp_path):
     assert 'class="badge coarse"' in cards["crop1"] and "badge coarse" not in cards["crop2"]
 
 
-def test_a_page_of_the_projects_own_is_rendered_and_in_the_navigation(tmp_path):
+def test_a_page_of_the_projects_own_is_rendered_and_in_the_navigation(tmp_path, capsys):
     """As in MkDocs, a Markdown page the project adds is a page of the site: rendered from the
     store through the same helpers, linked from every page's navigation, and checked."""
     import re
@@ -733,9 +733,14 @@ def test_a_page_of_the_projects_own_is_rendered_and_in_the_navigation(tmp_path):
     pages = tmp_path / "content" / "pages"
     pages.mkdir(parents=True)
     (pages / "lab-notes.md").write_text(
-        "---\ntitle: Lab notes\n---\n# Lab notes\n\nThe store holds {{ count('per_crop') }} "
-        "crop, analysed at {{ param('working_voxel_nm', 'sigma') }} nm.\n", encoding="utf-8")
+        "---\ntitle: Lab notes\nauthor: us\n---\n# Lab notes\n\nThe store holds "
+        "{{ count('per_crop') }} crop, analysed at {{ param('working_voxel_nm', 'sigma') }} nm.\n",
+        encoding="utf-8")
+    capsys.readouterr()
     assert _build(cfg) == 0
+    # The build tells the author of the key it ignores.
+    assert (f"warning: {pages / 'lab-notes.md'}: front matter 'author' is not a key a page has"
+            in capsys.readouterr().err)
     page = (tmp_path / "site" / "lab-notes.html").read_text()
     text = " ".join(re.sub(r"<[^>]+>", " ", page).split())
     assert "The store holds 1 crop, analysed at 16 nm." in text

@@ -919,16 +919,21 @@ def test_an_unclosed_front_matter_is_an_error_not_an_empty_page(tmp_path):
                     tmp_path / "site")
 
 
-def test_a_page_mistake_after_display_equations_is_on_its_own_line(tmp_path):
+@pytest.mark.parametrize("mistake, message", [
+    ("{{ nope_at_300 }}", "UndefinedError: 'nope_at_300' is undefined"),
+    ("{% if %}", "TemplateSyntaxError: Expected an expression"),  # found while compiling
+])
+def test_a_page_mistake_after_display_equations_is_on_its_own_line(tmp_path, mistake, message):
     """Equations are swapped for placeholders before the page is rendered, which moves lines: a
     mistake below several displayed equations was reported some lines off. Here sitegen's own
-    Methods page (several $$ blocks) with a mistake put on its line 300."""
+    Methods page (several $$ blocks) with a mistake put on its line 300, one that shows when the
+    page runs and one that shows when it is compiled."""
     store = make_study_store(tmp_path / "results", with_geometry=False)
     pages = tmp_path / "content" / "pages"
     pages.mkdir(parents=True)
     lines = (ROOT / "content" / "pages" / "methods.md").read_text(encoding="utf-8").split("\n")
     assert sum(line.count("$$") for line in lines[:299]) >= 6  # equations above the mistake
-    lines.insert(299, "{{ nope_at_300 }}")
+    lines.insert(299, mistake)
     page = pages / "methods.md"
     page.write_text("\n".join(lines), encoding="utf-8")
     from sitegen.errors import ConfigError
@@ -936,7 +941,7 @@ def test_a_page_mistake_after_display_equations_is_on_its_own_line(tmp_path):
     with pytest.raises(ConfigError) as caught:
         render_site(site_config(tmp_path), store, load_catalog(ROOT / "content" / "crops_study.csv"),
                     tmp_path / "site")
-    assert str(caught.value).startswith(f"{page}:300: UndefinedError: 'nope_at_300' is undefined")
+    assert str(caught.value).startswith(f"{page}:300: {message}"), caught.value
 
 
 def test_a_misspelt_measured_figure_is_an_error_where_the_store_has_figures(tmp_path):

@@ -121,6 +121,13 @@ def test_a_change_of_parameters_or_analysis_code_makes_every_crop_stale(tmp_path
     assert _build(cfg) == 0
     store = Store(tmp_path / "results")
     before = store.read_per_crop().set_index("crop")
+    # A row the manifest has no entry for, beside one it has: its provenance is unknown.
+    manifest = store.read_manifest()
+    kept = manifest["crops"].pop("crop1")
+    store.write_manifest(manifest)
+    assert any("no entry for 1 crop(s) (crop1)" in line for line in check(load_config(cfg)))
+    manifest["crops"]["crop1"] = kept
+    store.write_manifest(manifest)
 
     cfg.write_text(cfg.read_text() + "[analysis]\nprotrusion_sigma_nm = 40.0\n")
     capsys.readouterr()

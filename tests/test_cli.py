@@ -250,6 +250,20 @@ def test_output_folders_that_are_not_theirs_are_refused(tmp_path, capsys):
     assert "it holds the results store" in capsys.readouterr().err
 
 
+def test_measure_refuses_a_store_that_is_a_file_or_an_output_folder(tmp_path, capsys):
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text("")
+    (tmp_path / "notes.txt").write_text("mine")
+    assert main(["measure", "--config", str(cfg), "--results", str(tmp_path / "notes.txt")]) == 2
+    assert "it is a file, not a results store folder" in capsys.readouterr().err
+    site = tmp_path / "site"
+    cfg.write_text('[paths]\nsite = "site"\n')
+    assert main(["measure", "--config", str(cfg), "--results", str(site)]) == 2
+    assert f"[paths] results = {site}: that is the site or the paper folder" in \
+        capsys.readouterr().err
+    assert (tmp_path / "notes.txt").read_text() == "mine" and not site.exists()
+
+
 def test_a_run_without_a_config_says_which_defaults_it_uses(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert main(["check"]) != 0
@@ -279,7 +293,8 @@ def test_an_interrupted_paper_render_does_not_lock_its_folder(tmp_path):
     assert "holds files sitegen did not write" in load_config(cfg).paper_problem()
 
 
-@pytest.mark.parametrize("argv", [["build", "--render-only", "--workers", "2"],
+@pytest.mark.parametrize("argv", [["build", "--render-only", "--crop", "crop9001"],
+                                  ["build", "--render-only", "--workers", "2"],
                                   ["build", "--render-only", "--scheduler", "tcp://127.0.0.1:1"],
                                   ["build", "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"],
                                   ["serve", "--render-only", "--workers", "2", "--port", "0"]])

@@ -140,6 +140,19 @@ def test_serve_watches_the_projects_pages_templates_store_and_catalog(tmp_path):
         assert path.resolve() in watched, path
 
 
+def test_the_live_reload_script_goes_before_the_last_body_end():
+    """A page may quote '</body>' in its text (escaped or in a code sample); the script goes
+    before the document's own closing tag, the last, and at the end of a page without one."""
+    from sitegen.render.serve import inject_live_reload
+
+    page = b"<html><body><pre>&lt;/body&gt; or </BODY> in a sample</pre><p>x</p></body></html>"
+    out = inject_live_reload(page, 7)
+    assert out.startswith(page[:page.rindex(b"</body>")])
+    assert out.endswith(b'<script data-sitegen-serve="7" src="/.sitegen-serve/reload.js" defer>'
+                        b"</script></body></html>")
+    assert inject_live_reload(b"<p>bare</p>", 1).startswith(b"<p>bare</p><script")
+
+
 def test_serve_refuses_a_bad_port(tmp_path):
     for port in (70000, 65536, -1):  # 65535 is the last port there is
         with pytest.raises(ValueError, match="Invalid port"):

@@ -820,6 +820,9 @@ def test_results_say_how_many_suite_rows_survive_a_false_discovery_rate(study):
     ("{{ figure(\"nope\") }}\n", 5, "PageError: no figure 'nope' (figures: strip, "),
     ("Intro.\n{{ provenance_notes() }}\n", 6, "UndefinedError: 'provenance_notes' is undefined"),
     ("Intro.\n\n\n{% if %}\n", 8, "TemplateSyntaxError: Expected an expression"),
+    # Line breaks inside a displayed equation and inside inline math both count.
+    ("$$\nx + y\n$$\nb \\(p\n+ q\\)\n{{ nope }}\n", 10, "UndefinedError: 'nope' is undefined"),
+    ("$$\nx + y\n$$\nb \\(p\n+ q\\)\n{% if %}\n", 10, "TemplateSyntaxError: Expected an expression"),
 ])
 def test_a_mistake_in_a_page_is_one_error_naming_its_file_and_line(tmp_path, body, line, message):
     """An author's mistake in a content page: one error with the page's path, the line in the
@@ -838,6 +841,18 @@ def test_a_mistake_in_a_page_is_one_error_naming_its_file_and_line(tmp_path, bod
     assert "\n" not in text
     assert text.startswith(f"{page}:{line}: {message}"), text
     assert not (tmp_path / "site").exists()  # nothing half-rendered is left
+
+
+def test_a_page_that_is_not_utf8_is_one_error(tmp_path):
+    store = make_study_store(tmp_path / "results", with_geometry=False)
+    pages = tmp_path / "content" / "pages"
+    pages.mkdir(parents=True)
+    (pages / "index.md").write_bytes(b"\xff\xfeOverview in another encoding\n")
+    from sitegen.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"index\.md: not UTF-8 text \(byte 0\)"):
+        render_site(site_config(tmp_path), store, load_catalog(ROOT / "content" / "crops_study.csv"),
+                    tmp_path / "site")
 
 
 def test_a_fault_inside_sitegen_keeps_its_traceback_rather_than_blaming_the_page(tmp_path,

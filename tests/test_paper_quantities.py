@@ -159,3 +159,25 @@ def test_suite_parameters_read_exactly_and_the_scales_as_one_phrase():
     default = {q.macro: q.text for q in suite_parameter_quantities(SuiteParams())}
     assert default["SuiteRoughnessScalesNm"] == "30, 60 and 120"
     assert all(name.isalpha() for name in default)
+
+
+def test_gap_floor_macros_count_crops_with_a_gap_at_the_configured_voxel():
+    """\\NCropsWithGap counts the crops that have a median gap (not every crop: a lone cell has
+    none), and \\NCropsGapAtFloor those at exactly one working voxel of the configured grid (8 nm
+    here, so 16 nm is no longer the floor). Counted by hand on four rows."""
+    import math
+
+    import pandas as pd
+
+    from sitegen.render.quantities import _floor_quantities
+
+    per_crop = pd.DataFrame({"crop": ["a", "b", "c", "d"], "tissue": ["Liver"] * 4,
+                             "prep": ["Chemical"] * 4,
+                             "gap_p50_nm": [8.0, 16.0, math.nan, 24.0]})
+    got = {q.macro: q.text for q in _floor_quantities(per_crop, Params(working_voxel_nm=8.0))}
+    assert got == {"NCropsGapAtFloor": "1", "NCropsWithGap": "3"}
+    got = {q.macro: q.text for q in _floor_quantities(per_crop, Params())}
+    assert got == {"NCropsGapAtFloor": "1", "NCropsWithGap": "3"}  # 16 nm, crop b
+    per_crop.loc[1, "gap_p50_nm"] = 32.0
+    got = {q.macro: q.text for q in _floor_quantities(per_crop, Params())}
+    assert got == {"NCropsGapAtFloor": "0", "NCropsWithGap": "3"}

@@ -153,6 +153,69 @@ def test_the_live_reload_script_goes_before_the_last_body_end():
     assert inject_live_reload(b"<p>bare</p>", 1).startswith(b"<p>bare</p><script")
 
 
+def _serving(config, builder):
+    """serve() with ``builder`` on a free port in a thread: (url, stop event, thread, result)."""
+    stop, ready, result = threading.Event(), [], []
+    thread = threading.Thread(target=lambda: result.append(
+        serve(config, 0, builder=builder, stop=stop, poll_s=0.1, on_ready=ready.append)),
+        daemon=True)
+    thread.start()
+    assert _wait_for(lambda: bool(ready) or bool(result), timeout_s=30)
+    return (ready or [None])[0], stop, thread, result
+
+
+def test_an_edit_saved_during_a_rebuild_triggers_the_next_and_a_missing_page_is_404(tmp_path):
+    """The second build (the first rebuild) is slow, and the page is edited while it runs: that
+    edit must bring a third build, not be taken for part of the second. A page that is not there
+    gets a plain 404."""
+    import os
+    import urllib.error
+
+    config = site_config(tmp_path)
+    page = config.root / "content" / "pages" / "index.md"
+    page.parent.mkdir(parents=True)
+    page.write_text("one\n")
+    site = config.path("site")
+    calls: list[float] = []
+
+    def builder():
+        calls.append(time.monotonic())
+        site.mkdir(parents=True, exist_ok=True)
+        (site / "index.html").write_text(f"<html><body>build {len(calls)}</body></html>")
+        if len(calls) == 2:  # an edit while the rebuild runs
+            time.sleep(0.3)
+            page.write_text("three, saved during the second build\n")
+            stamp = time.time_ns() + 10**9
+            os.utime(page, ns=(stamp, stamp))
+            time.sleep(0.3)
+
+    url, stop, thread, result = _serving(config, builder)
+    try:
+        assert url is not None
+        with pytest.raises(urllib.error.HTTPError) as missing:
+            urllib.request.urlopen(url + "nosuch.html", timeout=10)
+        assert missing.value.code == 404
+        time.sleep(0.3)
+        page.write_text("two, a longer edit\n")
+        assert _wait_for(lambda: len(calls) >= 3, timeout_s=20), calls
+    finally:
+        stop.set()
+        thread.join(timeout=30)
+    assert result == [0]
+
+
+def test_serve_stops_with_status_2_when_the_first_build_fails(tmp_path, capsys):
+    from sitegen.errors import SitegenError
+
+    def builder():
+        raise SitegenError("no per-crop table")
+
+    url, stop, thread, result = _serving(site_config(tmp_path), builder)
+    thread.join(timeout=30)
+    assert result == [2] and url is None
+    assert "the first build failed: no per-crop table" in capsys.readouterr().err
+
+
 def test_serve_refuses_a_bad_port(tmp_path):
     for port in (70000, 65536, -1):  # 65535 is the last port there is
         with pytest.raises(ValueError, match="Invalid port"):

@@ -435,17 +435,19 @@ def _provenance(config: Config, store: Store) -> list[str]:
 
 def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], rows: set[str],
                        store: Store) -> list[str]:
-    recorded = manifest.get("crops", {})
-    if not recorded:
-        return []  # the published table alone: no provenance recorded, nothing to compare
     # The build's own notion of a crop's inputs, so that check and build agree on freshness.
     from sitegen.build import code_version, crop_fingerprint, source_identity
 
     params = dataclasses.asdict(config.analysis)
-    suite = dataclasses.asdict(config.suite)
     version = code_version()
+    # The measured figures are checked whoever made the rows (the study's imported store
+    # carries sitegen's own measurements).
+    lines = _measurement_problems(store, manifest, params, version)
+    recorded = manifest.get("crops", {})
+    if not recorded:
+        return lines  # the published table alone: no provenance of its rows to compare
+    suite = dataclasses.asdict(config.suite)
     grouped: dict[tuple[str, str, str], list[str]] = defaultdict(list)
-    lines = []
     unrecorded = [e.crop for e in catalog if e.crop in rows and e.crop not in recorded]
     if unrecorded:
         lines.append(f"manifest {store.manifest_path}: no entry for {len(unrecorded)} crop(s) "
@@ -476,6 +478,12 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
     if orphans:
         lines.append(f"manifest {store.manifest_path}: entries for crop(s) not in the catalog "
                      f"({_listing(orphans)})")
+    return lines
+
+
+def _measurement_problems(store: Store, manifest: Mapping[str, Any], params: Mapping[str, Any],
+                          version: str) -> list[str]:
+    lines: list[str] = []
     measured = manifest.get("store", {}).get(FIGURES_PATH[0])
     if isinstance(measured, Mapping):
         for name, then, now in _differences(measured.get("params"), params, "analysis."):

@@ -722,6 +722,8 @@ def test_study_results_say_where_g_sits_at_its_floor_and_how_d_follows_h(study):
     text = " ".join(_text(_parse(study.site / "results.html")).split())
     assert (f"{len(at)} of the {table['gap_p50_nm'].notna().sum()} crops with a median gap sit "
             f"exactly at that floor (Cortex / Chemical: {len(at)} of {n_cortex})") in text
+    # The next distance between voxel centres is the face diagonal: 16 nm x sqrt(1 + 1).
+    assert "(16 nm), and its next value is 22.6 nm." in text
     assert f"Across the 55 crops the median |d| ranks the crops almost as the median |H| does " \
            f"(Spearman's rho {fmt(rho, 'delta')})" in text
     from sitegen.render.quantities import collect_quantities

@@ -204,6 +204,28 @@ def test_an_edit_saved_during_a_rebuild_triggers_the_next_and_a_missing_page_is_
     assert result == [0]
 
 
+def test_serve_does_not_rebuild_until_something_changes(tmp_path, capsys):
+    """The first build's own writes (the site, the store's tables) are not a change: idle, serve
+    builds once."""
+    config = site_config(tmp_path)
+    site = config.path("site")
+    calls = []
+
+    def builder():
+        calls.append(1)
+        site.mkdir(parents=True, exist_ok=True)
+        (site / "index.html").write_text("<html><body>x</body></html>")
+
+    url, stop, thread, result = _serving(config, builder)
+    try:
+        time.sleep(1.0)  # ten polls
+    finally:
+        stop.set()
+        thread.join(timeout=30)
+    assert result == [0] and calls == [1]
+    assert "rebuilding" not in capsys.readouterr().err
+
+
 def test_serve_stops_with_status_2_when_the_first_build_fails(tmp_path, capsys):
     from sitegen.errors import SitegenError
 

@@ -799,3 +799,13 @@ def test_the_measured_figures_follow_their_three_inputs(tmp_path, monkeypatch, c
     cfg.write_text(cfg.read_text() + "[analysis]\nprotrusion_sigma_nm = 50.0\n")
     assert any("computed with analysis.protrusion_sigma_nm = 60.0" in x for x in lines())
     assert measured_again() and lines() == []
+
+
+def test_a_projects_own_page_with_a_broken_front_matter_is_its_own_error(tmp_path, capsys):
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n"])
+    pages = tmp_path / "content" / "pages"
+    pages.mkdir(parents=True)
+    (pages / "notes.md").write_text("---\ntitle: Notes\nNo closing line.\n", encoding="utf-8")
+    assert _build(cfg) == 2
+    err = capsys.readouterr().err
+    assert f"{pages / 'notes.md'}:1: front matter opened by '---' is never closed" in err

@@ -115,9 +115,12 @@ def site_pages(config) -> tuple[tuple[str, str, str], ...]:
             stem = path.stem
             if stem in known or not _PAGE_STEM.match(stem) or stem in _RESERVED_STEMS:
                 continue
-            with contextlib.suppress(ConfigError):
-                meta, _ = _split_front_matter(_read_page(path), path)
-                extra.append((stem, f"{stem}.html", meta.get("title") or stem.replace("-", " ").title()))
+            label = stem.replace("-", " ").title()
+            try:
+                label = _split_front_matter(_read_page(path), path)[0].get("title") or label
+            except ConfigError:
+                pass  # kept: rendering it then raises the page's own error (file and line)
+            extra.append((stem, f"{stem}.html", label))
     return PAGES + tuple(extra)
 
 

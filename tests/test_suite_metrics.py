@@ -130,6 +130,26 @@ def test_nearest_cell_is_a_nearest_cell(seed):
         assert owner[idx] in nearest
 
 
+@pytest.mark.parametrize("shape,vox", [((64, 64, 64), (8.0, 8.0, 8.0)), ((40, 33, 57), (8.0, 6.0, 4.0))])
+def test_nearest_cell_padding_changes_no_owner(shape, vox):
+    """The padded feature transform (a speed measure) gives, voxel for voxel, the owner of the plain
+    unpadded transform: ties between equidistant cells included, which a packed Voronoi phantom has
+    in plenty on its bisector planes."""
+    from scipy import ndimage
+
+    from sitegen.phantoms import make
+    size = [n * v for n, v in zip(shape, vox)]
+    ph = make("packed_cells", n_cells=12, size_nm=size, voxel_nm=list(vox), seed=3)
+    cells = ph.cells
+    assert cells.shape == shape
+    idx = ndimage.distance_transform_edt(cells == 0, sampling=vox, return_distances=False,
+                                         return_indices=True)
+    plain = cells[idx[0], idx[1], idx[2]]
+    owner = nearest_cell(cells, vox)
+    assert owner.dtype == cells.dtype
+    np.testing.assert_array_equal(owner, plain)
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_voronoi_gap_faces_match_a_brute_force_loop(seed):
     cells, ecs = _random_crop(seed)

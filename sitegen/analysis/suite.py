@@ -272,6 +272,9 @@ def ecs_width(ecs, voxel_size_nm, *, params: SuiteParams | None = None,
 # ---------------------------------------------------------------------------------------------
 # Voronoi gap ("Metric 5")
 
+_FT_PAD = (1, 1, 8)
+
+
 def nearest_cell(cells, voxel_size_nm) -> np.ndarray:
     """The id of the nearest cell voxel at every voxel (Euclidean, in nm); 0 when no cell exists.
 
@@ -283,14 +286,22 @@ def nearest_cell(cells, voxel_size_nm) -> np.ndarray:
     inside = cells != 0
     if not inside.any():
         return np.zeros(cells.shape, dtype=cells.dtype)
-    indices = np.empty((3, *cells.shape), dtype=np.int32)
-    ndimage.distance_transform_edt(~inside, sampling=s, return_distances=False,
+    # The input is padded by (1, 1, 8) voxels that hold no cell. Padding changes no nearest voxel
+    # (the padded voxels are never a feature, and the transform's scan order over the real voxels
+    # is the same), but it keeps the array's strides off powers of two: on a 256^3 or 512^3 crop
+    # the transform's column passes otherwise hit the same cache sets and run about 2.3x slower.
+    # tests/test_suite.py checks the indices against the unpadded transform, voxel for voxel.
+    z, y, x = cells.shape
+    padded = np.ones((z + _FT_PAD[0], y + _FT_PAD[1], x + _FT_PAD[2]), dtype=bool)
+    np.logical_not(inside, out=padded[:z, :y, :x])
+    indices = np.empty((3, *padded.shape), dtype=np.int32)
+    ndimage.distance_transform_edt(padded, sampling=s, return_distances=False,
                                    return_indices=True, indices=indices)
     # Gathered one plane at a time: fancy indexing widens the int32 indices to 8 bytes each, 24
     # bytes a voxel for the whole crop at once.
     owner = np.empty(cells.shape, dtype=cells.dtype)
-    for z in range(cells.shape[0]):
-        owner[z] = cells[indices[0, z], indices[1, z], indices[2, z]]
+    for k in range(z):
+        owner[k] = cells[indices[0, k, :y, :x], indices[1, k, :y, :x], indices[2, k, :y, :x]]
     return owner
 
 

@@ -43,23 +43,24 @@ def recipe_packed_cells(
 
     cells = np.zeros(shape, CELL_DTYPE)
     ecs = np.zeros(shape, bool)
-    _, y, x = _centres(shape, vox)
-    yy, xx = np.broadcast_arrays(y[0], x[0])
-    plane = np.stack([yy.ravel(), xx.ravel()], axis=1)
+    z, y, x = _centres(shape, vox)
+    # Squared distances to every seed, built separably (a plane's y and x terms are computed once)
+    # in the order (dz^2 + dy^2) + dx^2 of a sum over the three axes.
+    dy2 = (y[0, :, :, None] - seeds[:, 1]) ** 2          # (Y, 1, n)
+    dx2 = (x[0, :, :, None] - seeds[:, 2]) ** 2          # (1, X, n)
+    cols = np.arange(n_cells)
     for k in range(shape[0]):
-        zc = (k + 0.5) * vox[0]
-        pts = np.column_stack([np.full(len(plane), zc), plane])
-        d2 = ((pts[:, None, :] - seeds[None, :, :]) ** 2).sum(axis=2)
-        two = np.argpartition(d2, 1, axis=1)[:, :2]
-        rows = np.arange(len(pts))
-        swap = d2[rows, two[:, 0]] > d2[rows, two[:, 1]]
-        two[swap] = two[swap][:, ::-1]
-        a, b = two[:, 0], two[:, 1]
-        sep = np.linalg.norm(seeds[a] - seeds[b], axis=1)
-        dist_plane = (d2[rows, b] - d2[rows, a]) / (2 * sep)
+        d2 = ((z[k, 0, 0] - seeds[:, 0]) ** 2 + dy2) + dx2   # (Y, X, n)
+        a = d2.argmin(axis=2)
+        da = np.take_along_axis(d2, a[..., None], axis=2)[..., 0]
+        d2[a[..., None] == cols] = np.inf
+        b = d2.argmin(axis=2)
+        db = np.take_along_axis(d2, b[..., None], axis=2)[..., 0]
+        sep = np.linalg.norm(seeds[a] - seeds[b], axis=-1)
+        dist_plane = (db - da) / (2 * sep)
         in_gap = dist_plane < widths[a, b] / 2
-        cells[k] = np.where(in_gap, 0, a + 1).reshape(shape[1:])
-        ecs[k] = in_gap.reshape(shape[1:])
+        cells[k] = np.where(in_gap, 0, a + 1)
+        ecs[k] = in_gap
     present = np.unique(cells[cells > 0])
     pair_gap = {
         f"{i + 1}-{j + 1}": float(widths[i, j])

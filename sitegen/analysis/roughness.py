@@ -117,7 +117,9 @@ def _bounding_boxes(cells: np.ndarray) -> dict[int, tuple[slice, ...]]:
         return {}
     if top <= max(1 << 16, cells.size):
         # Ids as labels directly: scipy lists a box per id up to the largest (None where absent).
-        boxes = ndimage.find_objects(cells.astype(np.int64, copy=False), max_label=top)
+        # Integer labels are read as they are (a 512^3 crop's int64 copy would be 1 GiB).
+        labels = cells if cells.dtype.kind in "iu" else cells.astype(np.int64)
+        boxes = ndimage.find_objects(labels, max_label=top)
         return {i + 1: b for i, b in enumerate(boxes) if b is not None}
     ids, inverse = np.unique(cells, return_inverse=True)
     first = 1 if ids[0] == 0 else 0          # labels 1.. for the cells, 0 for no cell
@@ -299,10 +301,8 @@ def curvature_shares(h: np.ndarray, flat_per_nm: float) -> dict[str, float]:
 def _vertex_areas(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
     a, b, c = verts[faces[:, 0]], verts[faces[:, 1]], verts[faces[:, 2]]
     area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    out = np.zeros(len(verts))
-    for k in range(3):
-        np.add.at(out, faces[:, k], area / 3.0)
-    return out
+    # One bincount over the three corners in turn adds in the order np.add.at would, faster.
+    return np.bincount(faces.T.ravel(), weights=np.tile(area / 3.0, 3), minlength=len(verts))
 
 
 def membrane_topology(cells, ecs, voxel_size_nm, params: Any, *,

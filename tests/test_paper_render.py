@@ -287,23 +287,41 @@ def _manuscript(tmp_path):
     return config, manuscript, methods
 
 
+def _wrapper() -> str:
+    """The text of the paper's own wrapper document, which a test edits into a manuscript."""
+    from sitegen.render.paper import PAPER_DIR
+
+    return (PAPER_DIR / "wrapper.tex").read_text(encoding="utf-8")
+
+
+def _before_input(wrapper: str, text: str) -> str:
+    """The wrapper with ``text`` put where the methods section is input (``text`` ends with the
+    \\input itself)."""
+    assert r"\input{methods_membrane_topology}" in wrapper
+    return wrapper.replace(r"\input{methods_membrane_topology}", text)
+
+
+def _compile_manuscript(config, manuscript, wrapper: str):
+    """Write ``wrapper`` into the manuscript folder, compile it with the generated files, check
+    that its log is clean, and return the PDF's path."""
+    (manuscript / "wrapper.tex").write_text(wrapper, encoding="utf-8")
+    pdf = compile_pdf(config.path("paper"), paper_dir=manuscript)
+    _assert_clean_log(pdf)
+    return pdf
+
+
 @needs_tex
 def test_a_manuscript_with_its_own_bibliography_can_drop_the_sections(tmp_path):
     """\\SitegenNoBibliography before the \\input leaves out the section's thebibliography; the
     manuscript's own provides the keys, and the document compiles cleanly with one list."""
-    from sitegen.render.paper import PAPER_DIR
-
     config, manuscript, methods = _manuscript(tmp_path)
     keys = re.findall(r"\\bibitem\{([^}]+)\}", methods)
     assert "newcombe2006" in keys
     own = "\n".join(rf"\bibitem{{{k}}} Entry {k} of the manuscript's own list." for k in keys)
-    wrapper = (PAPER_DIR / "wrapper.tex").read_text(encoding="utf-8").replace(
-        r"\input{methods_membrane_topology}",
+    pdf = _compile_manuscript(config, manuscript, _before_input(
+        _wrapper(),
         "\\newcommand{\\SitegenNoBibliography}{}\n\\input{methods_membrane_topology}\n"
-        f"\\begin{{thebibliography}}{{99}}\n{own}\n\\end{{thebibliography}}")
-    (manuscript / "wrapper.tex").write_text(wrapper, encoding="utf-8")
-    pdf = compile_pdf(config.path("paper"), paper_dir=manuscript)
-    _assert_clean_log(pdf)
+        f"\\begin{{thebibliography}}{{99}}\n{own}\n\\end{{thebibliography}}"))
     words = _pdf_words(pdf)
     assert "Entrynewcombe2006ofthemanuscript" in words
     assert "Newcombe,Confidenceintervals" not in words  # the section's own list is gone
@@ -316,20 +334,15 @@ def test_the_section_drops_into_a_plain_article(tmp_path):
     (all mt-) clash with none, and with \\SitegenNoSuiteTable the suite's longtable, too wide
     for this text, is left out and the text points to the companion site instead. The log has
     no overfull table, no multiply defined or undefined label."""
-    from sitegen.render.paper import PAPER_DIR
-
-    config, manuscript, methods = _manuscript(tmp_path)
-    wrapper = (PAPER_DIR / "wrapper.tex").read_text(encoding="utf-8")
+    config, manuscript, _ = _manuscript(tmp_path)
+    wrapper = _wrapper()
     assert r"\usepackage[margin=2cm]{geometry}" in wrapper
-    wrapper = wrapper.replace(r"\usepackage[margin=2cm]{geometry}", "").replace(
-        r"\input{methods_membrane_topology}",
+    pdf = _compile_manuscript(config, manuscript, _before_input(
+        wrapper.replace(r"\usepackage[margin=2cm]{geometry}", ""),
         "\\section{Our own}\\label{sec:membrane-topology}\n"
         "\\begin{table}[h]\\caption{Ours}\\label{tab:overall}\\end{table}\n"
         "Ours: Table~\\ref{tab:overall}; the section's: Table~\\ref{tab:mt-overall}.\n"
-        "\\newcommand{\\SitegenNoSuiteTable}{}\n\\input{methods_membrane_topology}")
-    (manuscript / "wrapper.tex").write_text(wrapper, encoding="utf-8")
-    pdf = compile_pdf(config.path("paper"), paper_dir=manuscript)
-    _assert_clean_log(pdf)
+        "\\newcommand{\\SitegenNoSuiteTable}{}\n\\input{methods_membrane_topology}"))
     log = pdf.with_suffix(".log").read_text(errors="replace")
     assert "multiply defined" not in log and "undefined" not in log.lower().replace(
         "undefined control", "")
@@ -361,22 +374,19 @@ def test_a_two_column_manuscript_with_its_own_siunitx_settings_prints_the_tables
     macros = read_numbers(config.path("paper") / NUMBERS_FILE)
     negative = next(name for name, text in sorted(macros.items())
                     if text.startswith(r"\ensuremath{-}") and "CliffsDelta" in name)
-    wrapper = (PAPER_DIR / "wrapper.tex").read_text(encoding="utf-8")
-    wrapper = wrapper.replace(r"\documentclass[11pt]{article}", r"\documentclass[twocolumn]{article}")
+    wrapper = _wrapper().replace(r"\documentclass[11pt]{article}",
+                                 r"\documentclass[twocolumn]{article}")
     wrapper = wrapper.replace(r"\usepackage[hidelinks]{hyperref}",
                               r"\usepackage[hidelinks]{hyperref}\usepackage{etoolbox}" "\n"
                               r"\sisetup{round-mode=figures,round-precision=1,group-digits=all,"
                               r"group-minimum-digits=4,output-decimal-marker={,}}")
-    wrapper = wrapper.replace(
-        r"\input{methods_membrane_topology}",
+    pdf = _compile_manuscript(config, manuscript, _before_input(
+        wrapper,
         "\\section{Methods}\nWe quote one effect: $\\delta$ was \\" + negative + "{} here.\n"
         "\\AtBeginEnvironment{table*}{\\typeout{SITEGEN-WIDE}}\n"
         "\\newcommand{\\SitegenSection}{\\subsection}\n"
         "\\newcommand{\\SitegenSubsection}{\\subsubsection}\n"
-        "\\input{methods_membrane_topology}")
-    (manuscript / "wrapper.tex").write_text(wrapper, encoding="utf-8")
-    pdf = compile_pdf(config.path("paper"), paper_dir=manuscript)
-    _assert_clean_log(pdf)
+        "\\input{methods_membrane_topology}"))
     text = subprocess.run(["pdftotext", "-enc", "UTF-8", str(pdf), "-"], capture_output=True,
                           text=True, check=True).stdout
     printed = set(re.findall(r"\d+\.\d+", text))
@@ -402,18 +412,13 @@ def test_a_two_column_manuscript_with_its_own_siunitx_settings_prints_the_tables
 def test_the_suite_longtable_continues_in_the_manuscript_language(tmp_path):
     """The longtable's continuation lines use \\tablename and the two words' macros, so that a
     manuscript in German reads 'Tabelle 7, Fortsetzung', not 'Table 7, continued'."""
-    from sitegen.render.paper import PAPER_DIR
-
     config, manuscript, _ = _manuscript(tmp_path)
-    wrapper = (PAPER_DIR / "wrapper.tex").read_text(encoding="utf-8").replace(
-        r"\input{methods_membrane_topology}",
+    pdf = _compile_manuscript(config, manuscript, _before_input(
+        _wrapper(),
         "\\renewcommand{\\tablename}{Tabelle}\n"
         "\\newcommand{\\SitegenContinued}{Fortsetzung}\n"
         "\\newcommand{\\SitegenContinuedNext}{weiter auf der n\\\"achsten Seite}\n"
-        "\\input{methods_membrane_topology}")
-    (manuscript / "wrapper.tex").write_text(wrapper, encoding="utf-8")
-    pdf = compile_pdf(config.path("paper"), paper_dir=manuscript)
-    _assert_clean_log(pdf)
+        "\\input{methods_membrane_topology}"))
     words = _pdf_words(pdf)
     assert re.search(r"Tabelle\d+,Fortsetzung", words)
     assert "weiteraufdernächstenSeite" in words

@@ -116,7 +116,8 @@ SUITE_ONLY_MODULES = ("suite.py", "roughness.py")
 
 def _analysis_sources(*, suite: bool) -> list[str]:
     package = Path(__file__).resolve().parent / "analysis"
-    names = sorted(p.name for p in package.glob("*.py"))
+    # Every module, in sub-packages too (none yet), named by its path inside the package.
+    names = sorted(p.relative_to(package).as_posix() for p in package.rglob("*.py"))
     return [f"analysis/{n}" for n in names if suite or n not in SUITE_ONLY_MODULES] + ["io.py"]
 
 

@@ -1049,3 +1049,24 @@ def test_a_misspelt_measured_figure_is_an_error_where_the_store_has_figures(tmp_
     with pytest.raises(ConfigError, match=rf"^{page}:4: PageError: no measured figure 'noise_flor'"):
         render_site(site_config(tmp_path), store, load_catalog(ROOT / "content" / "crops_study.csv"),
                     tmp_path / "site")
+
+
+def test_a_table_shown_twice_on_a_page_gets_ids_of_its_own(tmp_path):
+    """An author's page shows one table twice, and two selections that read alike once made an id
+    ("Rapid HPF" and "Rapid-HPF"): every table keeps an id of its own (HTML requires it, and a
+    link lands on the table it names), the first of each the plain one."""
+    store = make_study_store(tmp_path / "results", with_geometry=False)
+    pages = tmp_path / "content" / "pages"
+    pages.mkdir(parents=True)
+    (pages / "index.md").write_text(
+        "---\ntitle: Overview\n---\n"
+        '{{ results_table("overall") }}\n\n{{ results_table("overall") }}\n\n'
+        '{{ results_table("overall", prep="Rapid HPF") }}\n\n'
+        '{{ results_table("overall", prep="Rapid-HPF") }}\n', encoding="utf-8")
+    render_site(site_config(tmp_path), store, load_catalog(ROOT / "content" / "crops_study.csv"),
+                tmp_path / "site")
+    tree = _parse(tmp_path / "site" / "index.html")
+    ids = [el.get("id") for el in tree.iter() if isinstance(el.tag, str)
+           and (el.get("id") or "").startswith("table-overall")]
+    assert ids == ["table-overall", "table-overall-2", "table-overall-Rapid-HPF",
+                   "table-overall-Rapid-HPF-2"], ids

@@ -419,6 +419,7 @@ def _card(ctx: _Context, entry, page: str) -> dict[str, Any]:
 
 def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
     data = ctx.data
+    anchors: set[str] = set()   # the ids this page's tables have taken so far
 
     def frame_of(table: str) -> pd.DataFrame:
         # A page names a table: say which exist when it is not one of them.
@@ -452,6 +453,13 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         # group) gets two ids, as HTML requires.
         anchor = "-".join(["table", name, *(re.sub(r"[^A-Za-z0-9_-]+", "-", str(v))
                                             for v in where.values())])
+        # The same selection twice on a page, or two values that read alike once slugged ("a b"
+        # and "a-b"), get -2, -3, ...: ids stay unique, and the first keeps the plain one.
+        base, k = anchor, 1
+        while anchor in anchors:
+            k += 1
+            anchor = f"{base}-{k}"
+        anchors.add(anchor)
         return render_block("_table.html", table=table_view(frame, name), caption=caption,
                             empty=empty_table_text(name, data.per_crop), anchor=anchor)
 

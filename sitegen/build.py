@@ -872,16 +872,16 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
         outcomes = analyse_stale(config, catalog, entries, store, workers=workers, force=force,
                                  scheduler=scheduler)
         failed = [o for o in outcomes if not o.ok]
+        if failed and (not store.has_per_crop() or store.read_per_crop().empty):
+            # Nothing went through and nothing was there before: say so, with the reasons
+            # above, before the method's figures are measured into a store with nothing else.
+            raise SitegenError(f"all {len(failed)} crop(s) failed "
+                               f"({', '.join(o.crop for o in failed)}; their reasons are above) "
+                               "and the store holds no earlier results, so there is nothing to "
+                               "render")
         _measurements(config, store)
     else:
         _log("render-only: the store is taken as it is; no crop is read or analysed")
-
-    if failed and (not store.has_per_crop() or store.read_per_crop().empty):
-        # Nothing went through and nothing was there before: say so, with the reasons above,
-        # rather than that the tables have nothing to aggregate.
-        raise SitegenError(f"all {len(failed)} crop(s) failed ({', '.join(o.crop for o in failed)}"
-                           f"; their reasons are above) and the store holds no earlier results, "
-                           "so there is nothing to render")
     tables = aggregate(store)
     _log(f"tables: {', '.join(tables.as_mapping())} ({tables.n_ungrouped} crops in no region group)")
     if store.list_suite():

@@ -676,6 +676,14 @@ class Tables:
 TABLE_NAMES: tuple[str, ...] = tuple(METRIC8_TABLE_COLUMNS)
 
 
+#: |rho| at or above this is a strong concordance of the two channels' per-crop medians ...
+CONCORDANCE_STRONG = 0.8
+#: ... when at least this many crops carry it: with 10 crops, |rho| >= 0.8 happens by chance
+#: with probability below 0.01 (two-sided, exact permutation law of Spearman's rho), while with 3
+#: crops a rho of 1 happens one time in six.
+CONCORDANCE_MIN_CROPS = 10
+
+
 def channel_concordance(per_crop: pd.DataFrame) -> tuple[float, int]:
     """Spearman's rank correlation, across crops, of the per-crop median |H| and median |d|.
 

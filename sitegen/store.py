@@ -870,10 +870,14 @@ class Store:
 
         Per-operation locks keep two writers from corrupting a file, but two builds would still
         remove and rewrite each other's crops; the second is refused with one clear error, the
-        first's process id in it. The lock is an ``flock``, so a killed build releases it.
+        first's process id in it. The lock is an ``flock``, so a killed build releases it. A store
+        folder this hold created and nothing else wrote into (a build whose every crop failed)
+        is removed again, lock file and all, so a failed first build leaves no store behind.
         """
+        created = not self.root.exists()
         self.root.mkdir(parents=True, exist_ok=True)
-        with open(self.root / f".{what}.lock", "a+") as lock:
+        path = self.root / f".{what}.lock"
+        with open(path, "a+") as lock:
             try:
                 fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
@@ -889,6 +893,10 @@ class Store:
                 lock.flush()
                 yield
             finally:
+                # Removed while still held, so no other build can take this lock file meanwhile.
+                if created and [p.name for p in self.root.iterdir()] == [path.name]:
+                    path.unlink()
+                    self.root.rmdir()
                 fcntl.flock(lock, fcntl.LOCK_UN)
 
     # -- housekeeping --------------------------------------------------------------------------

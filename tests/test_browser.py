@@ -400,13 +400,14 @@ def test_pages_work_from_file_urls(page, tmp_path_factory):
 
 @pytest.mark.parametrize("name", ["index", "methods", "results", "figures", "gallery"])
 def test_pages_fit_a_phone_screen(server, page, name):
-    """At a phone's 390 px no page is wider than the screen: wide tables scroll inside their own
-    box (the results tables keep their first column in view), figures shrink to fit."""
-    page.set_viewport_size({"width": 390, "height": 844})
+    """At a small phone's 360 px no page is wider than the screen: wide tables scroll inside
+    their own box (the results tables keep their first column in view), figures shrink to fit,
+    and a reference's long DOI or URL breaks (Methods was 383 px wide at 375)."""
+    page.set_viewport_size({"width": 360, "height": 800})
     page.goto(f"{server}/demo/{REPO}/{name}.html", wait_until="load")
     width = page.evaluate("() => document.documentElement.scrollWidth")
-    print(f"\n{name}: document {width} px wide at a 390 px viewport")
-    assert width <= 390
+    print(f"\n{name}: document {width} px wide at a 360 px viewport")
+    assert width <= 360
     if name == "results":
         sticky = page.evaluate(
             "() => getComputedStyle(document.querySelector('.table-scroll td')).position")

@@ -362,6 +362,13 @@ def test_when_every_crop_fails_the_build_says_so(tmp_path, capsys):
     assert ("all 2 crop(s) failed (crop1, crop2; their reasons are above) and the store holds no "
             "earlier results, so there is nothing to render") in err
     assert "--render-only" not in err
+    # Nothing went through, so nothing is left: no store of the method's figures alone (they
+    # are not measured), no lock file, no folder. A store that was there before stays.
+    assert "measuring the pipeline" not in err
+    assert not (tmp_path / "results").exists()
+    (tmp_path / "results").mkdir()
+    assert _build(cfg) == 2
+    assert [p.name for p in (tmp_path / "results").iterdir()] == [".build.lock"]
 
 
 def test_a_second_build_on_a_busy_store_is_refused_and_leftovers_are_cleared(tmp_path, capsys):
@@ -683,8 +690,8 @@ def test_a_render_only_build_quotes_the_parameters_its_numbers_were_computed_wit
 
 
 def test_check_finds_the_site_stale_after_an_edit_of_a_page_a_template_or_a_setting(tmp_path):
-    """The site is made from more than the store: an edited page, template, catalog or [site]
-    setting makes it stale for check, as a changed store does, until it is rendered again."""
+    """The site is made from more than the store: an edited page, template, catalog or setting
+    ([site], or the [analysis] and [suite] parameters Methods quotes) makes it stale for check, as a changed store does, until it is rendered again."""
     cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n"])
     assert _build(cfg) == 0
     assert check(load_config(cfg)) == []
@@ -700,6 +707,14 @@ def test_check_finds_the_site_stale_after_an_edit_of_a_page_a_template_or_a_sett
     base = cfg.read_text()
     cfg.write_text(base + '[site]\ntitle = "Our companion"\n')
     assert any("sitegen.toml [site] changed" in line for line in check(load_config(cfg)))
+    # Methods quotes the parameters from the configuration: a [suite] or [analysis] edit makes
+    # the site stale too, besides the store (the paper's macros are compared on their own).
+    for section, line in (("suite", "flat_curvature_per_nm = 0.003"),
+                          ("analysis", "protrusion_sigma_nm = 80.0")):
+        cfg.write_text(base + f"[{section}]\n{line}\n")
+        assert any(f"site {tmp_path / 'site'} is stale" in problem
+                   and f"sitegen.toml [{section}] changed" in problem
+                   for problem in check(load_config(cfg))), section
     cfg.write_text(base)
     assert check(load_config(cfg)) == []
     templates = tmp_path / "templates"

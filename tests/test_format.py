@@ -45,11 +45,20 @@ def test_rounding(value, kind, text):
 
 @pytest.mark.parametrize("value,text", [(1.0048e-13, "1.00e-13"), (-2e-9, "-2.00e-09"),
                                         (9.99e-7, "9.99e-07"), (1.2e-6, "0.00000120")])
-def test_float_noise_around_zero_prints_in_scientific_notation(value, text):
+def test_tiny_values_print_in_scientific_notation(value, text):
     # crop9041's median H of 1e-13 (a flat patch) printed as 0.000000000000100, wide enough to
-    # push its crop page off a phone's screen. Below 1e-6 (a radius of a millimetre) the
-    # significant-digit kinds switch to an exponent, with the same three digits.
-    assert fmt(value, "curvature") == text and fmt(value, "value") == text
+    # push its crop page off a phone's screen. Below 1e-6 the significant-digit kinds switch to
+    # an exponent, with the same three digits.
+    assert fmt(value, "value") == text
+    assert fmt(value, "curvature") == (text if abs(value) >= 1e-9 else "0.000")
+
+
+@pytest.mark.parametrize("value", [1.0048e-13, -3e-12, 9.9e-10])
+def test_a_curvature_below_a_millimetre_radius_is_zero(value):
+    # A median H of 1e-13 /nm is the rounding noise of H on a flat patch (a reader took 1.00e-13
+    # for a measurement); below 1e-9 /nm (R > 1 mm) a curvature prints as zero, as 0.0 does.
+    assert fmt(value, "curvature") == fmt(0.0, "curvature") == "0.000"
+    assert fmt(1e-9, "curvature") == "1.00e-09"
 
 
 def test_negative_zero_is_zero():

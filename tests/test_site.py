@@ -415,6 +415,13 @@ def test_methods_has_mathml_reading_guide_and_doi_references(demo):
     assert len(refs) >= 10 and "https://doi.org/10.1145/37401.37422" in refs
     cited = {a.get("href") for a in tree.iter("a") if (a.get("href") or "").startswith("#ref-")}
     assert cited and all(c[1:] in {el.get("id") for el in tree.iter("li")} for c in cited)
+    # Numbered by first citation, as a reader expects: the citations in reading order, each
+    # number's first use, run 1, 2, 3, ..., and every reference of the list is cited.
+    order = [int(a.get("href")[len("#ref-"):]) for a in tree.iter("a")
+             if (a.get("href") or "").startswith("#ref-")]
+    first = list(dict.fromkeys(order))
+    listed = [el for el in tree.iter("li") if (el.get("id") or "").startswith("ref-")]
+    assert first == list(range(1, len(listed) + 1)), first
     assert "cdn" not in raw.lower()
 
 
@@ -559,6 +566,7 @@ def test_every_quoted_parameter_is_the_one_the_code_applies(kind, tmp_path_facto
             source, _, attr = name.rpartition(".")
             value = getattr({"stats": stats_module, "summary": summary_module,
                              "suite_stats": suite_stats_module, "suite": SuiteParams(),
+                             "suite_default": SuiteParams(),
                              "roughness": roughness_module,
                              "": Params()}[source], attr)
             assert _text(el) == fmt(value, el.get("data-kind")), (page.name, name)
@@ -753,8 +761,9 @@ def test_study_results_say_where_g_sits_at_its_floor_and_how_d_follows_h(study):
             f"exactly at that floor (Cortex / Chemical: {len(at)} of {n_cortex})") in text
     # The next distance between voxel centres is the face diagonal: 16 nm x sqrt(1 + 1).
     assert "(16 nm), and its next value is 22.6 nm." in text
-    assert f"Across the 55 crops the median |d| ranks the crops almost as the median |H| does " \
-           f"(Spearman's rho {fmt(rho, 'delta')})" in text
+    assert (f"Across the 55 crops, Spearman's rank correlation of the median |d| with the median "
+            f"|H| is rho = {fmt(rho, 'delta')}.") in text
+    assert "alike, and here they do: they are one line of evidence, not two" in text
     from sitegen.render.quantities import collect_quantities
     from sitegen.analysis.params import Params
 
@@ -1070,3 +1079,74 @@ def test_a_table_shown_twice_on_a_page_gets_ids_of_its_own(tmp_path):
            and (el.get("id") or "").startswith("table-overall")]
     assert ids == ["table-overall", "table-overall-2", "table-overall-Rapid-HPF",
                    "table-overall-Rapid-HPF-2"], ids
+
+
+def test_the_text_follows_settings_that_leave_the_studys_defaults(tmp_path):
+    """A build whose suite trim and sigma_d differ, and whose flat cut is not the study's: Methods
+    no longer says the suite's trim is the analysed cell's, and says the flat cut was changed from
+    the default the study's table pins down."""
+    from sitegen.config import parse_config
+
+    store = make_study_store(tmp_path / "results", with_geometry=False)
+    config = parse_config({"analysis": {"protrusion_sigma_nm": 80.0},
+                           "suite": {"flat_curvature_per_nm": 0.003}}, root=tmp_path, where="(test)")
+    render_site(config, store, load_catalog(ROOT / "content" / "crops_study.csv"), tmp_path / "site")
+    methods = " ".join(_text(_parse(tmp_path / "site" / "methods.html")).split())
+    assert ("60 nm from every crop face (the analysed cell's curvature channel is trimmed at "
+            "σd = 80 nm: the two are set apart") in methods
+    assert "as the analysed cell's curvature channel is trimmed" not in methods
+    assert "hence the default, 0.002 /nm; this build sets 0.003 /nm instead." in methods
+
+
+def test_a_rank_correlation_of_three_crops_draws_no_conclusion(tmp_path):
+    """Three crops whose median |d| and |H| rank alike give rho = 1, which happens by chance one
+    time in six: Results gives the value and says it means little, and draws no conclusion."""
+    import pandas as pd
+
+    from sitegen.build import aggregate
+    from sitegen.stats import CONCORDANCE_MIN_CROPS
+
+    store = make_study_store(tmp_path / "results", with_tables=False, with_geometry=False)
+    path = tmp_path / "results" / "membrane_topology_per_crop.csv"
+    table = pd.read_csv(path).sort_values("abs_curvature_p50_nm-1").iloc[[0, 20, 40]]
+    table["abs_deviation_p50_nm"] = [1.0, 2.0, 3.0]   # ranked as |H| is: rho = 1
+    table.to_csv(path, index=False)
+    aggregate(store)
+    assert 3 < CONCORDANCE_MIN_CROPS
+    render_site(site_config(tmp_path), store, load_catalog(ROOT / "content" / "crops_study.csv"),
+                tmp_path / "site")
+    text = " ".join(_text(_parse(tmp_path / "site" / "results.html")).split())
+    assert ("Across the 3 crops, Spearman's rank correlation of the median |d| with the median |H| "
+            "is rho = 1.00.") in text
+    assert "with so few crops the correlation itself says little." in text
+    assert "one line of evidence" not in text
+
+
+def test_a_median_shown_in_two_tables_prints_alike(study):
+    """The consilience table repeats medians that other tables of the same page show: Metric 5's
+    from the suite's statistics (per region group), Metric 8's g from the region-matched table.
+    Each is the same number there (checked here), so it must print the same (104.9 beside 105
+    once read as two results)."""
+    from sitegen.render.format import kind_of
+
+    cons = study.store.read_table("consilience")
+    stats = study.store.read_table("suite_stats_native")
+    stats = stats[(stats["column"] == "percentiles_nm_p50") & (stats["group_type"] == "region_group")
+                  & (stats["metric"] == "voronoi_gap")].set_index("group_value")
+    matched = study.store.read_table("region_matched").set_index(["region_group", "prep"])
+    checked = 0
+    for row in cons.itertuples(index=False):
+        for prep, side in (("Chemical", "chem"), ("Rapid HPF", "hpf")):
+            m5, m8 = getattr(row, f"m5_{side}_nm"), getattr(row, f"m8_{side}_nm")
+            # (The suite's statistics skip a group too small for them: nothing to repeat there.)
+            if np.isfinite(m5) and row.region_group in stats.index:
+                other = stats.loc[row.region_group, f"{side}_median"]
+                assert m5 == pytest.approx(other, rel=1e-12)
+                assert fmt(m5, kind_of(f"m5_{side}_nm")) == fmt(other, kind_of(f"{side}_median"))
+                checked += 1
+            if np.isfinite(m8):
+                other = matched.loc[(row.region_group, prep), "gap_p50_nm_median"]
+                assert m8 == pytest.approx(other, rel=1e-12)
+                assert fmt(m8, kind_of(f"m8_{side}_nm")) == fmt(other, kind_of("gap_p50_nm_median"))
+                checked += 1
+    assert checked >= len(cons)

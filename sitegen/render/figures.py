@@ -108,8 +108,9 @@ def _strip(per_crop: pd.DataFrame, out_dir: Path) -> Figure:
     return Figure("strip", "Per-crop values by tissue and preparation", alt,
                   "One dot per crop; black bars are medians across crops. The three rows: "
                   "signed curvature (the median H; convex > 0, so convex and concave parts "
-                  "of a patch offset each other, while the tables report |H|), roughness (the "
-                  "median |d|, how far the membrane departs from itself smoothed) and protrusion / "
+                  "of a patch offset each other, while the tables report |H|), the median |d| "
+                  "(how far the membrane departs from itself smoothed, which the study plots as "
+                  "roughness; not the wider suite's RMS roughness) and protrusion / "
                   "indentation (the share of vertices with d > 0; the smoothing shrinks a convex "
                   "membrane, which lifts d there, so on a mostly convex patch this share is above "
                   f"one half without any protrusion). Crops per tissue: {counts}.", svg, png)

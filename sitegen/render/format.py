@@ -73,8 +73,13 @@ KINDS: dict[str, int] = {
 
 #: Kinds rounded to KINDS[kind] significant digits rather than decimal places.
 SIGNIFICANT = frozenset({"curvature", "value"})
-#: Below this magnitude the significant-digit kinds print in scientific notation (1.00e-13).
+#: Below this magnitude the significant-digit kinds print in scientific notation (1.00e-07).
 SCIENTIFIC_BELOW = 1e-6
+#: A curvature below this (1/nm: a radius beyond a millimetre, a million times any crop) is zero.
+#: It is well above the rounding noise of H on a flat patch (about 1e-13 /nm: coordinates of
+#: 1e5 nm carry 1e-11 nm of float error, over areas of 16^2 nm^2) and far below the pipeline's
+#: own noise floor of |H| (about 5e-4 /nm), so a median H of 1e-13 reads 0.000, not 1.00e-13.
+CURVATURE_ZERO_BELOW = 1e-9
 
 #: The kind of every per-crop column and table column that is shown, by name or name prefix.
 COLUMN_KINDS: dict[str, str] = {
@@ -128,7 +133,7 @@ COLUMN_KINDS: dict[str, str] = {
     "mw_p": "pvalue",
     "mw_q": "pvalue",
     "cliff_delta": "delta",
-    "m5_": "gap",
+    "m5_": "value",   # as the suite's statistics print the same medians (105, not 104.9)
     "m8_": "gap",
     "m5_over_m8_": "ratio",
     "m5_delta": "delta",
@@ -199,6 +204,8 @@ def fmt(value: Any, kind: str) -> str:
             raise ValueError(f"a count must be a whole number, got {value!r}")
         return str(int(round(number)))
     places = KINDS[kind]
+    if kind == "curvature" and abs(number) < CURVATURE_ZERO_BELOW:
+        number = 0.0
     if kind in SIGNIFICANT and 0 < abs(number) < SCIENTIFIC_BELOW:
         # Float noise around zero (a median H of 1e-13 on a flat patch) in fixed point would be
         # a row of zeros wide enough to push a table off a phone's screen.

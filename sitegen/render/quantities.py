@@ -388,6 +388,11 @@ def suite_parameter_quantities(suite: SuiteParams) -> list[Quantity]:
     out = [_quantity(name, value, kind, what, "parameter") for name, value, kind, what in rows]
     from sitegen.suite_stats import NEGLIGIBLE_DELTA
 
+    from sitegen.analysis.suite import SuiteParams
+
+    out.append(_quantity("SuiteFlatCurvatureDefault", SuiteParams().flat_curvature_per_nm,
+                         "parameter", "the default flat cut, the one the study's published "
+                         "curvature shares pin down (1/nm)", "constant"))
     out.append(_quantity("SuiteNegligibleDelta", NEGLIGIBLE_DELTA, "parameter",
                          "|Cliff's delta| below this is negligible ('approx')", "constant"))
     # The roughness scales as one phrase ("30, 60 and 120"), however many are configured, so

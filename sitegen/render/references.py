@@ -43,8 +43,9 @@ READING_GUIDE: tuple[GuideEntry, ...] = (
     GuideEntry("Spike", 0.100, "very sharp spike"),
 )
 
-#: SPEC's reference list, then the statistics' sources: (authors, title, venue and year, DOI or
-#: None, URL when there is no DOI; neither for a conference talk with neither).
+#: The Methods page's references, numbered in the order the page first cites them (a test
+#: keeps it so): SPEC's list and the statistics' sources, each (authors, title, venue and year,
+#: DOI or None, URL when there is no DOI; neither for a conference talk with neither).
 REFERENCES: tuple[tuple[str, str, str, str | None, str | None], ...] = (
     ("Lorensen & Cline", "Marching cubes: a high resolution 3D surface construction algorithm",
      "SIGGRAPH 1987", "10.1145/37401.37422", None),
@@ -63,6 +64,15 @@ REFERENCES: tuple[tuple[str, str, str, str | None, str | None], ...] = (
      "IEEE TPAMI 2003", "10.1109/TPAMI.2003.1177156", None),
     ("Virtanen et al.", "SciPy 1.0: fundamental algorithms for scientific computing in Python",
      "Nature Methods 2020", "10.1038/s41592-019-0686-2", None),
+    ("Hyndman & Fan", "Sample quantiles in statistical packages", "The American Statistician 1996",
+     "10.1080/00031305.1996.10473566", None),
+    ("Cliff", "Dominance statistics: ordinal analyses to answer ordinal questions",
+     "Psychological Bulletin 1993", "10.1037/0033-2909.114.3.494", None),
+    ("Newcombe", "Confidence intervals for an effect size measure based on the Mann-Whitney "
+     "statistic. Part 2: asymptotic methods and evaluation", "Statistics in Medicine 2006",
+     "10.1002/sim.2324", None),
+    ("Hanley & McNeil", "The meaning and use of the area under a receiver operating "
+     "characteristic (ROC) curve", "Radiology 1982", "10.1148/radiology.143.1.7063747", None),
     ("Dawson-Haggerty et al.", "trimesh", "software", None, "https://github.com/mikedh/trimesh"),
     ("Google", "model-viewer", "software", None, "https://github.com/google/model-viewer"),
     ("Maitin-Shepard et al.", "Neuroglancer", "software", None,
@@ -73,13 +83,6 @@ REFERENCES: tuple[tuple[str, str, str, str | None, str | None], ...] = (
      "Nature 2021", "10.1038/s41586-021-03992-4", None),
     ("Harris et al.", "Array programming with NumPy", "Nature 2020",
      "10.1038/s41586-020-2649-2", None),
-    ("Newcombe", "Confidence intervals for an effect size measure based on the Mann-Whitney "
-     "statistic. Part 2: asymptotic methods and evaluation", "Statistics in Medicine 2006",
-     "10.1002/sim.2324", None),
-    ("Hanley & McNeil", "The meaning and use of the area under a receiver operating "
-     "characteristic (ROC) curve", "Radiology 1982", "10.1148/radiology.143.1.7063747", None),
-    ("Hyndman & Fan", "Sample quantiles in statistical packages", "The American Statistician 1996",
-     "10.1080/00031305.1996.10473566", None),
     ("Benjamini & Hochberg", "Controlling the false discovery rate: a practical and powerful "
      "approach to multiple testing", "Journal of the Royal Statistical Society B 1995",
      "10.1111/j.2517-6161.1995.tb02031.x", None),
@@ -87,8 +90,6 @@ REFERENCES: tuple[tuple[str, str, str, str | None, str | None], ...] = (
      "should we really be using t-test and Cohen's d for evaluating group differences on the "
      "NSSE and other surveys?", "Annual meeting of the Florida Association of Institutional "
      "Research, 2006", None, None),
-    ("Cliff", "Dominance statistics: ordinal analyses to answer ordinal questions",
-     "Psychological Bulletin 1993", "10.1037/0033-2909.114.3.494", None),
 )
 
 

@@ -300,7 +300,8 @@ def _search_dirs(config, *parts: str) -> list[Path]:
 def site_inputs(config) -> dict[str, str]:
     """SHA-256 of everything besides the store that a site is rendered from: each page as found
     (a project's own or sitegen's), every template and static file by the path it is used under
-    (a project's overriding sitegen's), the catalog, and the ``[site]`` and ``[data]`` settings.
+    (a project's overriding sitegen's), the catalog, and the ``[site]``, ``[data]``,
+    ``[analysis]`` and ``[suite]`` settings (Methods quotes the parameters from the configuration).
     The site's stamp records it, so that ``sitegen check`` finds a site stale after an edit of
     any of them, as after a change of the store."""
     import hashlib
@@ -320,7 +321,7 @@ def site_inputs(config) -> dict[str, str]:
     catalog = config.path("catalog")
     if catalog.is_file():
         out["catalog"] = digest(catalog.read_bytes())
-    for section in ("site", "data"):
+    for section in ("site", "data", "analysis", "suite"):
         value = dataclasses.asdict(getattr(config, section))
         out[f"sitegen.toml [{section}]"] = digest(json.dumps(value, sort_keys=True,
                                                             default=str).encode())
@@ -627,12 +628,16 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
     def concordance() -> dict[str, str] | None:
         # How closely the crops' median |d| follows their median |H| (sitegen.stats; the paper
         # quotes the same figure as \AbsHAbsDSpearman).
-        from sitegen.stats import channel_concordance
+        from sitegen.stats import CONCORDANCE_MIN_CROPS, CONCORDANCE_STRONG, channel_concordance
 
         rho, n = channel_concordance(data.per_crop)
         if not math.isfinite(rho):
             return None
-        return {"rho": fmt(rho, "delta"), "n": fmt(n, "count"), "strong": abs(rho) >= 0.8}
+        # "Strong" needs the crops to say it: below CONCORDANCE_MIN_CROPS a rank correlation of
+        # 1 is too likely by chance (1/6 with three crops) to conclude from.
+        few = n < CONCORDANCE_MIN_CROPS
+        return {"rho": fmt(rho, "delta"), "n": fmt(n, "count"), "few": few,
+                "strong": abs(rho) >= CONCORDANCE_STRONG and not few}
 
     def multiple_testing(name: str) -> dict[str, str] | None:
         # How many rows of a suite statistics table pass p < 0.05, and how many survive a 5 %
@@ -713,6 +718,22 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
     def suite_param(name: str, kind: str) -> Markup:
         # The wider suite's parameters come from the configuration ([suite]).
         return quoted(f"suite.{name}", getattr(ctx.config.suite, name), kind)
+
+    def suite_default(name: str, kind: str) -> Markup:
+        # A [suite] parameter's default, quoted where the text says why the default is what it is.
+        from sitegen.analysis.suite import SuiteParams
+
+        return quoted(f"suite_default.{name}", getattr(SuiteParams(), name), kind)
+
+    def suite_is_default(name: str) -> bool:
+        from sitegen.analysis.suite import SuiteParams
+
+        return getattr(ctx.config.suite, name) == getattr(SuiteParams(), name)
+
+    def suite_trim_is_metric8() -> bool:
+        # The suite's curvature shares are trimmed as Metric 8's curvature channel (sigma_d) by
+        # default; the two are separate settings, and the text says so when they differ.
+        return ctx.config.suite.curvature_face_trim_nm == ctx.config.analysis.protrusion_sigma_nm
 
     def suite_list(name: str) -> Markup:
         # A list parameter of [suite] ("20, 40 and 80"), each value quoted from the configuration.
@@ -820,6 +841,8 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "has_measured": has_measured, "param": param, "stat_param": stat_param, "summary_param": summary_param,
         "provenance_note": provenance_note, "has_column": has_column,
         "has_table": has_table, "has_figure": has_figure, "suite_param": suite_param,
+        "suite_default": suite_default, "suite_is_default": suite_is_default,
+        "suite_trim_is_metric8": suite_trim_is_metric8,
         "suite_thresholds": suite_thresholds, "suite_scales": suite_scales,
         "ecs_classes": ecs_classes, "ecs_class_names": tuple(ctx.config.data.ecs_classes),
         "suite_derived": suite_derived,

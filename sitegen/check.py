@@ -98,7 +98,8 @@ def check(config: Config) -> list[str]:
                             "(`sitegen build --render-only`) or check it with its own --results")
     if problems:
         return problems
-    from sitegen.render.site import site_inputs
+    # Not from sitegen.render.site, which would import the renderer's matplotlib and trimesh.
+    from sitegen.render.pages import site_inputs
 
     problems += _stale("site", config.path("site"), store, site_inputs(config))
     problems += _stale("paper", config.path("paper"), store)

@@ -20,6 +20,7 @@ formatter.
 
 from __future__ import annotations
 
+import io
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -172,6 +173,39 @@ def channel_meshes(arrays: Mapping[str, np.ndarray], row: Mapping[str, Any], *,
     return out
 
 
+def _cached_channel_meshes(cache: RenderCache | None, arrays: Mapping[str, np.ndarray],
+                           row: Mapping[str, Any], face_budget: int) -> dict[str, ChannelMesh]:
+    """:func:`channel_meshes`, or its result kept in the render cache: once the images come from
+    the cache, decimating every crop's mesh again is most of a re-render's time.
+
+    Keyed by every stored array (by name), each channel's colour range, the face budget, the
+    versions of numpy and of trimesh (which writes the GLB) and the render code, so a hit is the
+    bytes a fresh decimation would write. Counted apart from ``cache``: its hits and misses (the
+    build's log line) count images."""
+    import trimesh
+
+    cache = RenderCache(None if cache is None else cache.folder)
+    parts: list[Any] = [face_budget, [channel_range(row, name)[:2] for name in glb.CHANNELS],
+                        np.__version__, trimesh.__version__]
+    for name in sorted(arrays):
+        parts += [name, np.asarray(arrays[name])]
+    key = cache_key("channel_meshes", *parts)
+    names = ["mesh.npz", *(f"{name}.glb" for name in glb.CHANNELS)]
+    hit = cache.get(key, names)
+    if hit is not None:
+        with np.load(io.BytesIO(hit["mesh.npz"])) as npz:
+            return {name: ChannelMesh(npz["vertices"], npz["faces"], npz[f"colours_{name}"],
+                                      hit[f"{name}.glb"]) for name in glb.CHANNELS}
+    meshes = channel_meshes(arrays, row, face_budget=face_budget)
+    first = next(iter(meshes.values()))  # every channel shares the decimated mesh
+    buffer = io.BytesIO()
+    np.savez(buffer, vertices=first.vertices_nm, faces=first.faces,
+             **{f"colours_{name}": mesh.colours for name, mesh in meshes.items()})
+    cache.put(key, {"mesh.npz": buffer.getvalue(),
+                    **{f"{name}.glb": mesh.glb for name, mesh in meshes.items()}})
+    return meshes
+
+
 def _cell_meshes(store, crop: str, arrays: Mapping[str, np.ndarray], cell_id: int | None):
     meshes: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     if cell_id is not None and "vertices" in arrays and "faces" in arrays:
@@ -237,7 +271,7 @@ def build_crop_assets(*, store, entry, row: Mapping[str, Any], manifest_entry: M
     mesh_folder = None
     mesh_ids: tuple[int, ...] = ()
     if arrays is not None and "vertices" in arrays and "faces" in arrays:
-        meshes = channel_meshes(arrays, row, face_budget=face_budget)
+        meshes = _cached_channel_meshes(cache, arrays, row, face_budget)
         gallery_dir = out_dir / "gallery" / crop
         gallery_dir.mkdir(parents=True, exist_ok=True)
         for name, style in glb.CHANNELS.items():

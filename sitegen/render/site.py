@@ -72,6 +72,8 @@ from sitegen.render.format import fmt, kind_of
 from sitegen.render.stamp import write_stamp
 from sitegen.render.gallery import CropAssets, build_crop_assets
 from sitegen.render.mathml import restore_math, stash_math_lines
+from sitegen.render.pages import (PAGES, REPO_ROOT, _RESERVED_STEMS, _find_page, _read_page,
+                                  _search_dirs, _split_front_matter, site_inputs, site_pages)
 from sitegen.render.quantities import has_all_figures
 from sitegen.render.references import READING_GUIDE, REFERENCES
 from sitegen.render.urls import relative_url
@@ -82,46 +84,10 @@ from sitegen.render.views import (CROP_STAT_COLUMNS, CROP_SUITE_COLUMNS, TABLE_K
 from sitegen.stats import PREP_CHEMICAL, PREP_HPF, build_tables
 
 # TABLE_KEYS (sitegen.schema) and READING_GUIDE (references) are defined once elsewhere; they are
-# re-exported here because the site's sync contract is documented (and imported) here.
+# re-exported here because the site's sync contract is documented (and imported) here. So are
+# PAGES, REPO_ROOT and site_pages (sitegen.render.pages, which `sitegen check` imports alone).
 __all__ = ["render_site", "site_pages", "TABLE_KEYS", "READING_GUIDE", "PAGES",
            "REPO_ROOT", "DEFAULT_LOCAL_BASE", "SiteData", "gather"]
-
-REPO_ROOT = Path(__file__).resolve().parents[2]
-#: The pages of the site, in navigation order: (content file stem, page path, navigation label).
-PAGES: tuple[tuple[str, str, str], ...] = (
-    ("index", "index.html", "Overview"),
-    ("methods", "methods.html", "Methods"),
-    ("results", "results.html", "Results"),
-    ("figures", "figures.html", "Figures"),
-    ("gallery", "gallery.html", "Gallery"),
-)
-#: The name a project's own page may have (it becomes ``<name>.html`` at the site's root).
-_PAGE_STEM = re.compile(r"^[a-z0-9][a-z0-9_-]*$")
-#: Names a project's own page cannot take: the site's folders and files of those names.
-_RESERVED_STEMS = ("crops", "gallery", "figures", "tables", "static", "vendor", "neuroglancer",
-                   "sitegen-stamp")
-
-
-def site_pages(config) -> tuple[tuple[str, str, str], ...]:
-    """The site's pages in navigation order, as (stem, file, label): :data:`PAGES`, then each page
-    of the project's own ``content/pages/`` that is not one of them, by name, labelled by its
-    front-matter title (as MkDocs adds a page it finds). A name that could not be a page (see
-    :func:`page_warnings`) is left out."""
-    known = {stem for stem, _, _ in PAGES}
-    extra = []
-    own = config.root / "content" / "pages"
-    if own.is_dir() and own.resolve() != (REPO_ROOT / "content" / "pages").resolve():
-        for path in sorted(own.glob("*.md")):
-            stem = path.stem
-            if stem in known or not _PAGE_STEM.match(stem) or stem in _RESERVED_STEMS:
-                continue
-            label = stem.replace("-", " ").title()
-            try:
-                label = _split_front_matter(_read_page(path), path)[0].get("title") or label
-            except ConfigError:
-                pass  # kept: rendering it then raises the page's own error (file and line)
-            extra.append((stem, f"{stem}.html", label))
-    return PAGES + tuple(extra)
 
 
 #: Where the precomputed meshes of the Neuroglancer links are served when no site URL is known
@@ -285,81 +251,6 @@ def _environment(template_dirs: Sequence[Path]) -> jinja2.Environment:
         lstrip_blocks=True,
     )
     return env
-
-
-def _search_dirs(config, *parts: str) -> list[Path]:
-    """The project's folder first, the sitegen checkout's as the default (Pelican-style override)."""
-    dirs = [config.root.joinpath(*parts), REPO_ROOT.joinpath(*parts)]
-    out: list[Path] = []
-    for d in dirs:
-        if d.is_dir() and d.resolve() not in [o.resolve() for o in out]:
-            out.append(d)
-    return out
-
-
-def site_inputs(config) -> dict[str, str]:
-    """SHA-256 of everything besides the store that a site is rendered from: each page as found
-    (a project's own or sitegen's), every template and static file by the path it is used under
-    (a project's overriding sitegen's), the catalog, and the ``[site]``, ``[data]``,
-    ``[analysis]`` and ``[suite]`` settings (Methods quotes the parameters from the configuration).
-    The site's stamp records it, so that ``sitegen check`` finds a site stale after an edit of
-    any of them, as after a change of the store."""
-    import hashlib
-    import json
-
-    def digest(data: bytes) -> str:
-        return hashlib.sha256(data).hexdigest()
-
-    out: dict[str, str] = {}
-    for stem, _, _ in site_pages(config):
-        with contextlib.suppress(ConfigError):
-            out[f"pages/{stem}.md"] = digest(_find_page(config, stem).read_bytes())
-    for folder in reversed(_search_dirs(config, "templates")):
-        for path in sorted(folder.rglob("*")):
-            if path.is_file() and "__pycache__" not in path.parts:
-                out[f"templates/{path.relative_to(folder).as_posix()}"] = digest(path.read_bytes())
-    catalog = config.path("catalog")
-    if catalog.is_file():
-        out["catalog"] = digest(catalog.read_bytes())
-    for section in ("site", "data", "analysis", "suite"):
-        value = dataclasses.asdict(getattr(config, section))
-        out[f"sitegen.toml [{section}]"] = digest(json.dumps(value, sort_keys=True,
-                                                            default=str).encode())
-    return dict(sorted(out.items()))
-
-
-def _read_page(path: Path) -> str:
-    try:
-        return path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start}); save the page as "
-                          "UTF-8") from None
-
-
-def _find_page(config, stem: str) -> Path:
-    for folder in _search_dirs(config, "content", "pages"):
-        path = folder / f"{stem}.md"
-        if path.is_file():
-            return path
-    looked = ", ".join(str(f) for f in _search_dirs(config, "content", "pages"))
-    raise ConfigError(f"content page {stem}.md not found (looked in {looked}); sitegen runs "
-                      "from its checkout, whose content/pages/ holds its own pages")
-
-
-def _split_front_matter(text: str, source: Path | None = None) -> tuple[dict[str, str], str]:
-    meta: dict[str, str] = {}
-    if text.startswith("---\n"):
-        head, found, body = text[4:].partition("\n---\n")
-        if not found:
-            # Without its closing line the whole page would be read as front matter, silently.
-            raise ConfigError(f"{source or 'a content page'}:1: front matter opened by '---' is "
-                              "never closed (a line '---' after it)")
-        for line in head.splitlines():
-            if ":" in line:
-                k, v = line.split(":", 1)
-                meta[k.strip()] = v.strip()
-        return meta, body
-    return meta, text
 
 
 @dataclass

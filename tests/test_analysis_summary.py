@@ -136,3 +136,9 @@ def test_the_published_ecs_frac_is_near_but_not_the_native_ecs_fraction():
     assert len(both) == 55
     assert int((diff > 5e-5).sum()) == 50
     assert diff.max() == pytest.approx(0.0031, abs=0.0001)
+    # And the tooltip says what was counted here (its "up to 0.003" is the maximum to one figure).
+    from sitegen.schema import PER_CROP_COLUMNS
+
+    tooltip = " ".join(PER_CROP_COLUMNS["ecs_frac"].meaning.split())
+    assert (f"by up to {diff.max():.1g} in {int((diff > 5e-5).sum())} of its {len(both)} crops, "
+            "beyond their 4-decimal rounding") in tooltip

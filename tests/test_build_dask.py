@@ -27,6 +27,14 @@ def cluster():
         yield c
 
 
+def _tasks_run(cluster) -> int:
+    """How many of sitegen's analysis tasks a worker of the cluster computed (the scheduler's
+    transitions from processing to memory): the evidence that a crop went to the cluster rather
+    than being analysed in the test process."""
+    return sum(1 for t in cluster.scheduler.transition_log
+               if str(t[0]).startswith("sitegen-analyse-") and t[1:3] == ("processing", "memory"))
+
+
 def _rows(n):
     return [f"crop{i},ph-1,Liver,{'Chemical' if i % 2 else 'Rapid HPF'},,a,"
             f"{BALL.format(r=80 + 16 * i)}\n" for i in range(1, n + 1)]
@@ -40,9 +48,11 @@ def test_dask_build_matches_the_serial_one(tmp_path, cluster, capsys):
     on_dask = _project(tmp_path / "dask", rows)
     assert _build(serial) == 0
     capsys.readouterr()
+    before = _tasks_run(cluster)
     assert _build(on_dask, "--scheduler", cluster.scheduler_address) == 0
     err = capsys.readouterr().err
     assert f"analysis on the Dask cluster at {cluster.scheduler_address} (2 worker(s))" in err
+    assert _tasks_run(cluster) == before + 3   # one task per crop, on the cluster
     a = Store(tmp_path / "serial" / "results")
     b = Store(tmp_path / "dask" / "results")
     pd.testing.assert_frame_equal(
@@ -55,12 +65,15 @@ def test_dask_build_matches_the_serial_one(tmp_path, cluster, capsys):
     err = capsys.readouterr().err
     assert "analysis: 0 stale crop(s), 3 fresh" in err
     assert "analysis on the Dask cluster" not in err
+    assert _tasks_run(cluster) == before + 3
 
 
 def test_a_crop_that_fails_on_the_cluster_fails_alone(tmp_path, cluster, capsys):
     rows = _rows(2) + [f"crop9,ph-1,Liver,Chemical,,a,{tmp_path}/no/such/crop9\n"]
     cfg = _project(tmp_path, rows)
+    before = _tasks_run(cluster)
     assert _build(cfg, "--scheduler", cluster.scheduler_address) == 1
+    assert _tasks_run(cluster) == before + 3   # the failing crop failed there too
     err = capsys.readouterr().err
     assert "crop9: FAILED:" in err and "crop9" in err.split("FAILED:")[1].splitlines()[0]
     assert "1 of 3 crops failed: crop9" in err

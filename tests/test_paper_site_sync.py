@@ -5,11 +5,12 @@ Uses the real site renderer and the real paper renderer on the study's store.
 
 from __future__ import annotations
 
+import json
 from collections import defaultdict
 
 import pytest
 
-from paper_support import study_config, study_store
+from paper_support import ROOT, study_config, study_store
 from sitegen.catalog import load_catalog
 from sitegen.check import check, site_numbers
 from sitegen.render.paper import NUMBERS_FILE, read_numbers, render_paper, tex_number
@@ -23,6 +24,11 @@ from sitegen.render import site
 def both(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("sync")
     store = study_store(tmp / "results")
+    # The method's measured figures too, as `sitegen measure` wrote them into the shipped study
+    # store: without them every figure reads n/a on both sides, and a figure printed with two
+    # roundings would pass unseen.
+    shipped = json.loads((ROOT / "study" / "results" / "manifest.json").read_text(encoding="utf-8"))
+    store.update_manifest(key=FIGURES_PATH[0], entry=shipped["store"][FIGURES_PATH[0]])
     config = study_config(tmp, store)
     site.render_site(config, store, load_catalog(config.path("catalog")), config.path("site"))
     render_paper(config, store, config.path("paper"))
@@ -73,6 +79,13 @@ def test_every_macro_reads_as_the_site_shows_it(both):
         matched += 1
     assert unshown == []
     assert matched >= sum(len(store.read_table(t)) for t in ("overall", "region_matched", "sensitivity"))
+    # Every measured figure the paper quotes is a value here (not n/a on both sides), and those
+    # the site shows too were compared above.
+    from sitegen.render.quantities import FIGURES
+
+    assert [f.macro for f in FIGURES if macros[f.macro] == "n/a"] == []
+    compared = {f.key for f in FIGURES if ("figure", *FIGURES_PATH, f.key) in shown}
+    assert len(compared) >= 5, compared
 
 
 def test_check_passes_on_the_fresh_render(both):

@@ -187,6 +187,27 @@ def test_offline_link_check(kind, tmp_path_factory):
 
 # --- the sync contract -------------------------------------------------------------------------
 
+def _figure_kind(key: str) -> str:
+    """The display kind a measured figure must print with: the paper's (quantities.FIGURES), or
+    for a figure only the site quotes, its unit's, read from its key."""
+    from sitegen.render.quantities import FIGURES
+
+    paper = {f.key: f.kind for f in FIGURES}
+    if key in paper:
+        return paper[key]
+    if key.endswith("_nm-1"):
+        return "curvature"
+    if key.endswith("_bias"):
+        return "percent"
+    if "iterations" in key:
+        return "count"
+    if key.endswith("_voxel_held_out_nm"):
+        return "parameter"   # a voxel size, as every voxel size prints
+    if key.endswith("_sigma_eff_calibrated_nm") or key.endswith("_sigma_eff_published_nm"):
+        return "sigma"
+    raise AssertionError(f"no display kind known for the measured figure {key!r}")
+
+
 @pytest.mark.parametrize("kind", ["demo", "study"])
 def test_every_rendered_number_equals_the_store_value_formatted(kind, tmp_path_factory):
     """Each data-table/data-key/data-column element's text is fmt(store value, kind of column).
@@ -229,7 +250,13 @@ def test_every_rendered_number_equals_the_store_value_formatted(kind, tmp_path_f
                 # Every figure the pages quote is in the store (the study's as `sitegen measure`
                 # put them there).
                 assert node is not None, (page.name, el.attrib)
-                assert _text(el) == fmt(node, el.get("data-kind")), (page.name, el.attrib)
+                key = el.get("data-field").rsplit(".", 1)[-1]
+                kind = el.get("data-kind")
+                # The kind is the page author's: it must be the paper's kind for a figure the
+                # paper quotes too (else the two print one figure differently), and the unit's
+                # for the others.
+                assert kind == _figure_kind(key), (page.name, key, kind)
+                assert _text(el) == fmt(node, kind), (page.name, el.attrib)
                 figures += 1
     assert figures > 0
     results = _parse(built.site / "results.html")

@@ -114,7 +114,8 @@ def _two_cells():
     return cells, cells == 0
 
 
-def test_the_shares_equal_libigl_on_metric_8s_surfaces():
+@pytest.mark.parametrize("trim_nm", [80.0, 120.0])
+def test_the_shares_equal_libigl_on_metric_8s_surfaces(trim_nm):
     # Independent computation: each cell surfaced by Metric 8's mesh_mask (closed by padding,
     # where the suite leaves a face open), H from libigl's cotangent and mass matrices, and the
     # vertices kept by the same rule, farther than the trim from every face. The two fields
@@ -124,8 +125,9 @@ def test_the_shares_equal_libigl_on_metric_8s_surfaces():
     # frames round differently: measured 3e-5 nm apart). That moves the 1-ring H of a vertex
     # by 2e-7 /nm at the median and up to 4e-4 /nm on a sliver triangle; over some 8000
     # vertices each H statistic agrees to 2e-3 of the |H| p75 (measured: 3e-6 /nm at worst, the
-    # IQR, 0.4 of that) and the shares to a few vertices.
-    params = SuiteParams(curvature_face_trim_nm=80.0)
+    # IQR, 0.4 of that) and the shares to a few vertices. Two trims, so that the one applied is
+    # the one configured (the vertices between 80 and 120 nm of a face change every statistic).
+    params = SuiteParams(curvature_face_trim_nm=trim_nm)
     vox = np.array([8.0, 8.0, 8.0])
     cells, ecs = _two_cells()
     extent = np.asarray(cells.shape) * vox
@@ -174,16 +176,6 @@ def test_every_cell_keeps_the_calibrated_sign():
     for name in ("fraction_convex", "fraction_concave", "fraction_flat"):
         assert both[name] == pytest.approx(alone[name], abs=1e-12), name
     assert both["fraction_concave"] < 0.01
-
-
-def test_the_face_trim_is_the_configured_one():
-    # With no trim the cut ball's membrane between the cap trim (2 voxels, 16 nm) and 60 nm of
-    # the face, where the mirror at the face bends the surface, joins the vertices read.
-    cells, ecs = _two_cells()
-    trimmed = R.membrane_topology(cells, ecs, (8, 8, 8), P)
-    untrimmed = R.membrane_topology(cells, ecs, (8, 8, 8),
-                                    SuiteParams(curvature_face_trim_nm=0.0))
-    assert untrimmed["curvature_std_per_nm"] != trimmed["curvature_std_per_nm"]
 
 
 def test_a_crop_without_large_cells_has_no_curvature():

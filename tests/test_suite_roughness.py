@@ -227,3 +227,11 @@ def test_ecs_facing_membrane_does_not_depend_on_the_parity_of_its_voxel_index():
     print(f"\nECS-facing area at z = 19.5 and 20.5 voxels: {areas[0]:.0f}, {areas[1]:.0f} nm^2")
     # The same mesh translated by one voxel: equal to rounding (1e-9 relative).
     assert areas[0] == pytest.approx(areas[1], rel=1e-9)
+    # And the area itself, counted by hand. The cell's top is flat (the sheet is another cell),
+    # its vertices on the voxel-centre grid, each holding one voxel face (64 nm^2) of area. Kept:
+    # vertices more than FACE_TRIM_VOX = 2 voxels from a crop face measured from the voxel-centre
+    # grid, so x and y in 2..37 (36 each); facing: x >= 19, within one voxel of the first ECS
+    # voxel beside the sheet (x = 20), so 19 columns. 36 x 19 voxel faces; the covered half,
+    # counted as well, would be 36 x 36.
+    assert R.FACE_TRIM_VOX == 2
+    assert areas[0] == pytest.approx(36 * 19 * 64.0, rel=1e-9)

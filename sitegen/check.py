@@ -393,14 +393,19 @@ def _flat(value: Any, prefix: str = "") -> dict[str, Any]:
     return {prefix.rstrip("."): list(value) if isinstance(value, tuple) else value}
 
 
+_ABSENT = "<absent>"
+_ABSENT_JSON = json.dumps(_ABSENT)
+
+
 def _differences(recorded: Any, current: Any, prefix: str) -> list[tuple[str, str, str]]:
-    """(field, recorded, current) for each field where two (nested) records differ."""
+    """(field, recorded, current) for each field where two (nested) records differ, as JSON
+    text (``"<absent>"`` where one record lacks the field)."""
     then, now = _flat(recorded, prefix), _flat(current, prefix)
     out = []
     for name in sorted(set(then) | set(now)):
-        if then.get(name, "<absent>") != now.get(name, "<absent>"):
-            out.append((name, json.dumps(then.get(name, "<absent>")),
-                        json.dumps(now.get(name, "<absent>"))))
+        if then.get(name, _ABSENT) != now.get(name, _ABSENT):
+            out.append((name, json.dumps(then.get(name, _ABSENT)),
+                        json.dumps(now.get(name, _ABSENT))))
     return out
 
 
@@ -477,6 +482,12 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
         for diff in diffs:
             grouped[diff].append(entry.crop)
     for (name, then, now), crops in sorted(grouped.items()):
+        if then == _ABSENT_JSON:
+            # An entry written before sitegen recorded this field: say so, not '= "<absent>"'.
+            lines.append(f"manifest {store.manifest_path}: {len(crops)} crop(s) were computed "
+                         f"before the store recorded {name}, which the catalog and configuration "
+                         f"now give as {now} ({_listing(crops)}); rebuild them")
+            continue
         lines.append(f"manifest {store.manifest_path}: {len(crops)} crop(s) were computed with "
                      f"{name} = {then}, the catalog and configuration now give {now} "
                      f"({_listing(crops)}); rebuild them")

@@ -676,8 +676,15 @@ def test_a_render_only_build_quotes_the_parameters_its_numbers_were_computed_wit
     cfg.write_text(base + "[suite]\nmin_cell_volume_nm3 = 5000000.0\n")
     assert any("suite.min_cell_volume_nm3 = 2560000.0" in line
                for line in check(load_config(cfg)))
-    # An entry that does not spell the suite's parameters out is judged by its fingerprint.
+    # An entry written before the store recorded one of the suite's fields says so.
     store = Store(tmp_path / "results")
+    manifest = store.read_manifest()
+    del manifest["crops"]["crop1"]["suite"]["surface_sigma_vox"]
+    store.write_manifest(manifest)
+    assert any("1 crop(s) were computed before the store recorded suite.surface_sigma_vox, "
+               "which the catalog and configuration now give as 1.5 (crop1)" in line
+               for line in check(load_config(cfg)))
+    # An entry that does not spell the suite's parameters out is judged by its fingerprint.
     manifest = store.read_manifest()
     del manifest["crops"]["crop1"]["suite"]
     store.write_manifest(manifest)

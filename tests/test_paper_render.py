@@ -446,3 +446,22 @@ def test_generated_files_carry_the_stores_name_not_the_authors_path(rendered):
         text = tex.read_text(encoding="utf-8")
         assert path not in text, tex.name
         assert f"results store '{store.root.resolve().name}'" in text.splitlines()[0]
+
+
+@needs_tex
+def test_a_text_too_narrow_for_the_suite_table_gets_a_warning_that_says_what_to_do(tmp_path):
+    """At 480 pt of text the suite's longtable (499 pt) overflows; the log then holds a LaTeX
+    warning of sitegen's naming the width and \\SitegenNoSuiteTable, not only an overfull box."""
+    config, manuscript, _ = _manuscript(tmp_path)
+    wrapper = _wrapper()
+    assert r"\usepackage[margin=2cm]{geometry}" in wrapper
+    (manuscript / "wrapper.tex").write_text(wrapper.replace(
+        r"\usepackage[margin=2cm]{geometry}", r"\usepackage[textwidth=480pt]{geometry}"),
+        encoding="utf-8")
+    pdf = compile_pdf(config.path("paper"), paper_dir=manuscript)
+    # TeX folds log lines at 79 characters, so the two are compared without their spaces.
+    log = "".join(pdf.with_suffix(".log").read_text(errors="replace").split())
+    warning = ("LaTeX Warning: sitegen: the wider suite's table needs about 500pt of text width, "
+               "and this text is 480.0pt wide; define \\SitegenNoSuiteTable before the \\input "
+               "of the methods section")
+    assert "".join(warning.split()) in log

@@ -284,7 +284,7 @@ METRIC8_TABLE_COLUMNS: Mapping[str, Mapping[str, Column]] = {
                              "|delta|, ties handled exactly). Read it beside the interval: with two "
                              "crops per prep the interval of separated groups is a point, p is 1/3.",
                              "1"),
-        "p_method": _c("'exact' (all relabellings enumerated) or 'permutation B=<B> seed=<seed>'.",
+        "p_method": _c("'exact' (every relabelling counted, by subset sums) or 'none (empty group)'.",
                        "text", "str"),
     },
 }
@@ -419,12 +419,15 @@ _SUITE_METRIC_COLUMNS: Mapping[str, Mapping[str, Column]] = {
         "roughness_rms_nm_p60": _c("The same, smoothed at 60 nm.", "nm"),
         "roughness_rms_nm_p120": _c("The same, smoothed at 120 nm.", "nm"),
         "protrusion_density_per_um2": _c("Local maxima of the deviation from a 200 nm "
-                                         "smoothing that stand at least 10 nm above the lowest "
+                                         "smoothing that stand more than 10 nm above the lowest "
                                          "deviation within 100 nm, per um^2 of the membrane "
-                                         "they were counted on (extrema_area_um2).", "1/um^2"),
-        "indentation_density_per_um2": _c("Local minima of the same deviation at least 10 nm "
-                                          "below the highest within 100 nm, per um^2 of that "
-                                          "membrane.", "1/um^2"),
+                                         "they were counted on (extrema_area_um2); in rows "
+                                         "imported from the study, which have no such area, "
+                                         "per um^2 of the whole ECS-facing membrane "
+                                         "(total_ecs_surface_nm2).", "1/um^2"),
+        "indentation_density_per_um2": _c("Local minima of the same deviation more than 10 nm "
+                                          "below the highest within 100 nm, per um^2 of the "
+                                          "same membrane.", "1/um^2"),
         "extrema_area_um2": _c("Area of the membrane the extrema were counted on: farther than "
                                "1.5 x the 200 nm smoothing from every crop face, where the "
                                "smoothing sees whole membrane (the densities' denominator; small "
@@ -463,7 +466,7 @@ _STATS_DOCS: Mapping[str, Column] = {
                "1"),
     "mw_p": _c("Two-sided exact permutation p-value of the Mann-Whitney test (ties handled "
                "exactly). The study's table gives scipy's default here (a normal approximation "
-               "when there are ties or 8 or more crops).", "1"),
+               "when values tie or both preparations hold more than 8 crops).", "1"),
     "cliff_delta": _c("Cliff's delta 2U/(n_chem n_hpf) - 1; > 0: Chemical higher.", "1"),
     "direction": _c("'approx' when |delta| < 0.147, else 'Chem>HPF' or 'HPF>Chem'.", "text", "str"),
     "ci_method": _c("How the intervals were obtained ('exact bootstrap').", "text", "str"),

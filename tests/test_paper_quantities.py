@@ -202,3 +202,18 @@ def test_effect_size_macros_name_the_interval_and_the_test_they_hold(study):
             assert (q.table, q.column) == ("effect_sizes", column)
             assert q.text == fmt(row[column], kind_of(column))
     assert not any(m.endswith(("CliffsDeltaLo", "CliffsDeltaHi")) for m in by_macro)
+
+
+def test_numbers_say_which_protrusion_count_the_build_runs(tmp_path):
+    """\\ifSitegenCalibratedCount follows [analysis] protrusion_iterations, so that the methods
+    section neither claims the published count nor the sigma_d trim for a calibrated build."""
+    from paper_support import study_config, study_store
+    from sitegen.render.paper import NUMBERS_FILE, render_paper
+
+    store = study_store(tmp_path / "results")
+    for rule, flag in (("published", r"\SitegenCalibratedCountfalse"),
+                       ("calibrated", r"\SitegenCalibratedCounttrue")):
+        config = study_config(tmp_path / rule, store, analysis={"protrusion_iterations": rule})
+        render_paper(config, store, config.path("paper"))
+        lines = (config.path("paper") / NUMBERS_FILE).read_text(encoding="utf-8").splitlines()
+        assert r"\newif\ifSitegenCalibratedCount" in lines and flag in lines, rule

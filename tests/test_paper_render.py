@@ -465,3 +465,20 @@ def test_a_text_too_narrow_for_the_suite_table_gets_a_warning_that_says_what_to_
                "and this text is 480.0pt wide; define \\SitegenNoSuiteTable before the \\input "
                "of the methods section")
     assert "".join(warning.split()) in log
+
+
+@needs_tex
+def test_a_calibrated_build_says_so_and_widens_its_trim_in_the_section(tmp_path):
+    """With the calibrated protrusion count the section says the band of the curvature and
+    protrusion trim grows with it, and compiles cleanly; the published build's text has no such
+    clause."""
+    store = study_store(tmp_path / "results")
+    words = {}
+    for rule in ("published", "calibrated"):
+        config = study_config(tmp_path / rule, store, analysis={"protrusion_iterations": rule})
+        render_paper(config, store, config.path("paper"))
+        pdf = compile_pdf(config.path("paper"))
+        _assert_clean_log(pdf)
+        words[rule] = _pdf_words(pdf)
+    clause = "withthecalibratedcounttheband"
+    assert clause in words["calibrated"] and clause not in words["published"]

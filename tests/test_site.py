@@ -1177,3 +1177,25 @@ def test_a_median_shown_in_two_tables_prints_alike(study):
                 assert fmt(m8, kind_of(f"m8_{side}_nm")) == fmt(other, kind_of("gap_p50_nm_median"))
                 checked += 1
     assert checked >= len(cons)
+
+
+@pytest.mark.parametrize("kind", ["demo", "study"])
+def test_methods_say_whose_suite_densities_and_cell_fractions_these_are(kind, tmp_path_factory):
+    """The study's imported suite rows divide their extrema by the whole ECS-facing membrane and
+    count every non-ECS voxel as cell (ECS + cell = 1 in its table); sitegen's own rows do
+    neither. Methods says which this build holds, read off the store's rows."""
+    import pandas as pd
+
+    built = built_site(kind, tmp_path_factory)
+    topology = pd.read_csv(built.store.root / "suite" / "native_topology.csv")
+    own = "extrema_area_um2" in topology.columns and topology["extrema_area_um2"].notna().all()
+    assert own == (kind == "demo")
+    if not own:   # the study's densities are counts over the whole membrane, exactly
+        ratio = (topology["protrusion_count"] / topology["protrusion_density_per_um2"]
+                 / (topology["total_ecs_surface_nm2"] / 1e6))
+        assert np.allclose(ratio.dropna(), 1.0)
+    text = " ".join(_text(_parse(built.site / "methods.html")).split())
+    imported_densities = "The densities of this build are the study's own"
+    own_densities = "here the count and the area come from the same region"
+    assert (own_densities in text) == own and (imported_densities in text) == (not own)
+    assert ("counts every voxel that is not ECS as cell" in text) == (not own)

@@ -31,6 +31,7 @@ from sitegen.render.cache import RenderCache, cache_key  # noqa: E402
 from sitegen.render.format import fmt, kind_of  # noqa: E402
 from sitegen.schema import PER_CROP_COLUMNS, SUMMARY_COLUMNS  # noqa: E402
 from sitegen.stats import CONFIDENCE, PREP_CHEMICAL, PREP_HPF  # noqa: E402
+from sitegen.suite_stats import MIN_N  # noqa: E402
 
 __all__ = ["Figure", "render_figures", "PREP_COLOURS"]
 
@@ -251,11 +252,12 @@ def _suite_panel(stats: pd.DataFrame, out_dir: Path, scope: str) -> Figure | Non
     level = fmt(100 * CONFIDENCE, "sigma")
     alt = (f"Dot-and-whisker panels, one per metric of the wider suite "
            f"({', '.join(label for _, label in panels)}), measured {where}, for {len(groups)} "
-           f"region groups with at least two crops of each preparation: the median across crops "
+           f"region groups with at least {fmt(MIN_N, 'count')} crops of each preparation: the "
+           "median across crops "
            f"(dot) and its {level} % bootstrap interval (whiskers), red Chemical and blue Rapid HPF.")
     return Figure(key, f"The wider metric suite across region groups ({scope})", alt,
                   f"Medians across crops with exact {level} % bootstrap intervals; region groups "
-                  "with at least two crops of each preparation.", svg, png)
+                  f"with at least {fmt(MIN_N, 'count')} crops of each preparation.", svg, png)
 
 
 def render_figures(per_crop: pd.DataFrame, region_matched: pd.DataFrame,

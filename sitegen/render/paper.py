@@ -468,17 +468,21 @@ def _identity_comment(q: Quantity) -> str:
 
 
 def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str = "",
-                ecs_has_bm: bool = False) -> str:
+                ecs_has_bm: bool = False, calibrated_count: bool = False) -> str:
     """The text of ``numbers.tex``: one ``\\newcommand`` per quantity, with its identity.
 
     ``\\ifSitegenMeasured`` is true when the manifest holds all the pipeline's measurement figures,
     so that the methods text can quote them or say that a full build measures them;
-    ``\\ifSitegenEcsHasBm`` when the configuration counts basement membrane (``bm``) as ECS.
+    ``\\ifSitegenEcsHasBm`` when the configuration counts basement membrane (``bm``) as ECS;
+    ``\\ifSitegenCalibratedCount`` when the protrusion smoothing runs the calibrated count rather
+    than the published one (its trim then grows with it).
     """
     lines = [header.rstrip("\n"), r"\newif\ifSitegenMeasured",
              r"\SitegenMeasuredtrue" if measured else r"\SitegenMeasuredfalse",
              r"\newif\ifSitegenEcsHasBm",
-             r"\SitegenEcsHasBmtrue" if ecs_has_bm else r"\SitegenEcsHasBmfalse"]
+             r"\SitegenEcsHasBmtrue" if ecs_has_bm else r"\SitegenEcsHasBmfalse",
+             r"\newif\ifSitegenCalibratedCount",
+             r"\SitegenCalibratedCounttrue" if calibrated_count else r"\SitegenCalibratedCountfalse"]
     for q in quantities:
         # '%' in a comment line would end nothing, but a newline inside `what` would; keep one line.
         what = " ".join(q.what.split())
@@ -567,7 +571,8 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
     measured = has_all_figures(store.read_manifest())
     written.append(_write_text(out / NUMBERS_FILE, numbers_tex(
         quantities, measured=measured, header=header,
-        ecs_has_bm="bm" in config.data.ecs_classes)))
+        ecs_has_bm="bm" in config.data.ecs_classes,
+        calibrated_count=analysis.protrusion_iterations == "calibrated")))
     written.append(_write_text(out / QUANTITIES_FILE, json.dumps(
         {"store": str(store.root.resolve()), "quantities": [q.to_json() for q in quantities]},
         indent=1) + "\n"))

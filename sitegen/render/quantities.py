@@ -393,6 +393,10 @@ def suite_parameter_quantities(suite: SuiteParams) -> list[Quantity]:
     out.append(_quantity("SuiteFlatCurvatureDefault", SuiteParams().flat_curvature_per_nm,
                          "parameter", "the default flat cut, the one the study's published "
                          "curvature shares pin down (1/nm)", "constant"))
+    from sitegen.suite_stats import MIN_N
+
+    out.append(_quantity("SuiteMinN", MIN_N, "count", "crops of each preparation a group needs "
+                         "for the suite's statistics", "constant"))
     out.append(_quantity("SuiteNegligibleDelta", NEGLIGIBLE_DELTA, "parameter",
                          "|Cliff's delta| below this is negligible ('approx')", "constant"))
     # The roughness scales as one phrase ("30, 60 and 120"), however many are configured, so

@@ -444,7 +444,8 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
                 "measures a crop when it analyses one; the imported values were measured by the "
                 "study's own scripts, which follow the same specification but may differ where "
                 "these pages name a choice of <code>sitegen</code>'s (such as where the contact "
-                "gap is sampled, or the suite's flat cut).").format(
+                "gap is sampled, the suite's flat cut, or the area its protrusion densities are "
+                "counted on).").format(
                 fmt(origin["imported"], "count"), fmt(origin["rows"], "count"),
                 Markup(", and its wider metric suite") if data.suite else Markup("")))
             if has_all_figures(data.manifest):
@@ -462,6 +463,16 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         # What this store's per-crop table holds: a render-only build of the published table
         # lacks the extras (robust channel, adaptive gap range), and the text must follow.
         return all(c in data.per_crop.columns for c in columns)
+
+    def suite_origin() -> str | None:
+        # Whose wider-suite rows the store holds: sitegen's own (they carry the area its
+        # extremes were counted on), the study's imported ones, or both; None without a suite.
+        frame = data.suite.get("native_topology")
+        if frame is None or frame.empty:
+            return None
+        own = (pd.to_numeric(frame["extrema_area_um2"], errors="coerce").notna()
+               if "extrema_area_um2" in frame.columns else pd.Series(False, index=frame.index))
+        return "computed" if own.all() else "imported" if not own.any() else "mixed"
 
     def published_check(name: str) -> Markup:
         # Where the store keeps a study's published version of a table, say how the recomputed
@@ -700,7 +711,8 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
             "direction in {}. The intervals of each preparation's median agree exactly in {} rows: "
             "the study drew Monte Carlo resamples, which land next to the exact quantile now and "
             "then. The p-values agree in {} rows: the study's are scipy's default, a normal "
-            "approximation when values tie or a group holds 8 or more crops; the ones here are "
+            "approximation when values tie or both preparations hold more than 8 crops; the ones "
+            "here are "
             "exact.").format(PUBLISHED_FILES[name], fmt(exact, "count"), fmt(n, "count"),
                              fmt(same_direction, "count"), fmt(ends, "count"), fmt(p_rows, "count"))
         # Where the two p-values fall on opposite sides of 0.05, a sentence of the paper of the
@@ -730,7 +742,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "figure": figure, "gallery": gallery, "reading_guide": reading_guide,
         "references": references, "cite": cite, "count": count, "measured": measured,
         "has_measured": has_measured, "param": param, "stat_param": stat_param, "summary_param": summary_param,
-        "provenance_note": provenance_note, "has_column": has_column,
+        "provenance_note": provenance_note, "has_column": has_column, "suite_origin": suite_origin,
         "has_table": has_table, "has_figure": has_figure, "suite_param": suite_param,
         "suite_default": suite_default, "suite_is_default": suite_is_default,
         "suite_trim_is_metric8": suite_trim_is_metric8,

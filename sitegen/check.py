@@ -488,6 +488,12 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
                          f"before the store recorded {name}, which the catalog and configuration "
                          f"now give as {now} ({_listing(crops)}); rebuild them")
             continue
+        if now == _ABSENT_JSON:
+            # A field the entry recorded that this sitegen no longer has.
+            lines.append(f"manifest {store.manifest_path}: {len(crops)} crop(s) were computed "
+                         f"with {name} = {then}, which this sitegen no longer records "
+                         f"({_listing(crops)}); rebuild them")
+            continue
         lines.append(f"manifest {store.manifest_path}: {len(crops)} crop(s) were computed with "
                      f"{name} = {then}, the catalog and configuration now give {now} "
                      f"({_listing(crops)}); rebuild them")

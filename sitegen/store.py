@@ -893,10 +893,13 @@ class Store:
                 lock.flush()
                 yield
             finally:
-                # Removed while still held, so no other build can take this lock file meanwhile.
+                # Removed while still held, so no other build can take this lock file meanwhile
+                # (one that opened the folder in between keeps it: the rmdir then fails, quietly,
+                # rather than hiding why this build stopped).
                 if created and [p.name for p in self.root.iterdir()] == [path.name]:
                     path.unlink()
-                    self.root.rmdir()
+                    with contextlib.suppress(OSError):
+                        self.root.rmdir()
                 fcntl.flock(lock, fcntl.LOCK_UN)
 
     # -- housekeeping --------------------------------------------------------------------------

@@ -681,9 +681,19 @@ def test_a_render_only_build_quotes_the_parameters_its_numbers_were_computed_wit
     manifest = store.read_manifest()
     del manifest["crops"]["crop1"]["suite"]["surface_sigma_vox"]
     store.write_manifest(manifest)
+    problems = check(load_config(cfg))
     assert any("1 crop(s) were computed before the store recorded suite.surface_sigma_vox, "
                "which the catalog and configuration now give as 1.5 (crop1)" in line
-               for line in check(load_config(cfg)))
+               for line in problems)
+    assert not any('"<absent>"' in line for line in problems), problems
+    # And one that recorded a field this sitegen no longer has.
+    manifest = store.read_manifest()
+    manifest["crops"]["crop1"]["suite"]["retired_knob"] = 3
+    store.write_manifest(manifest)
+    problems = check(load_config(cfg))
+    assert any("1 crop(s) were computed with suite.retired_knob = 3, which this sitegen no "
+               "longer records (crop1)" in line for line in problems), problems
+    assert not any('"<absent>"' in line for line in problems), problems
     # An entry that does not spell the suite's parameters out is judged by its fingerprint.
     manifest = store.read_manifest()
     del manifest["crops"]["crop1"]["suite"]
@@ -717,7 +727,8 @@ def test_check_finds_the_site_stale_after_an_edit_of_a_page_a_template_or_a_sett
     # Methods quotes the parameters from the configuration: a [suite] or [analysis] edit makes
     # the site stale too, besides the store (the paper's macros are compared on their own).
     for section, line in (("suite", "flat_curvature_per_nm = 0.003"),
-                          ("analysis", "protrusion_sigma_nm = 80.0")):
+                          ("analysis", "protrusion_sigma_nm = 80.0"),
+                          ("data", "ecs_classes = [\"ecs\", \"bm\"]")):
         cfg.write_text(base + f"[{section}]\n{line}\n")
         assert any(f"site {tmp_path / 'site'} is stale" in problem
                    and f"sitegen.toml [{section}] changed" in problem

@@ -119,6 +119,8 @@ def _assert_clean_log(pdf):
     assert latex_log_problems(log) == []
     # A table wider than the text: the adjustbox tables shrink to fit, the longtable cannot.
     assert "in alignment" not in " ".join(l for l in log.splitlines() if l.startswith("Overfull"))
+    # Nor does a text wide enough for the suite's table get sitegen's warning that it is not.
+    assert "sitegen: the wider suite's table" not in log
 
 
 def _pdf_words(pdf) -> str:

@@ -1097,6 +1097,7 @@ def test_a_table_shown_twice_on_a_page_gets_ids_of_its_own(tmp_path):
     (pages / "index.md").write_text(
         "---\ntitle: Overview\n---\n"
         '{{ results_table("overall") }}\n\n{{ results_table("overall") }}\n\n'
+        '{{ results_table("overall") }}\n\n'
         '{{ results_table("overall", prep="Rapid HPF") }}\n\n'
         '{{ results_table("overall", prep="Rapid-HPF") }}\n', encoding="utf-8")
     render_site(site_config(tmp_path), store, load_catalog(ROOT / "content" / "crops_study.csv"),
@@ -1104,8 +1105,8 @@ def test_a_table_shown_twice_on_a_page_gets_ids_of_its_own(tmp_path):
     tree = _parse(tmp_path / "site" / "index.html")
     ids = [el.get("id") for el in tree.iter() if isinstance(el.tag, str)
            and (el.get("id") or "").startswith("table-overall")]
-    assert ids == ["table-overall", "table-overall-2", "table-overall-Rapid-HPF",
-                   "table-overall-Rapid-HPF-2"], ids
+    assert ids == ["table-overall", "table-overall-2", "table-overall-3",
+                   "table-overall-Rapid-HPF", "table-overall-Rapid-HPF-2"], ids
 
 
 def test_the_text_follows_settings_that_leave_the_studys_defaults(tmp_path):
@@ -1123,30 +1124,50 @@ def test_the_text_follows_settings_that_leave_the_studys_defaults(tmp_path):
             "σd = 80 nm: the two are set apart") in methods
     assert "as the analysed cell's curvature channel is trimmed" not in methods
     assert "hence the default, 0.002 /nm; this build sets 0.003 /nm instead." in methods
+    # And at the defaults, the plain sentences.
+    render_site(site_config(tmp_path), store, load_catalog(ROOT / "content" / "crops_study.csv"),
+                tmp_path / "site-defaults")
+    default = " ".join(_text(_parse(tmp_path / "site-defaults" / "methods.html")).split())
+    assert "60 nm from every crop face, as the analysed cell's curvature channel is trimmed" in default
+    assert "0.0020117 /nm, hence the default here." in default
 
 
-def test_a_rank_correlation_of_three_crops_draws_no_conclusion(tmp_path):
-    """Three crops whose median |d| and |H| rank alike give rho = 1, which happens by chance one
-    time in six: Results gives the value and says it means little, and draws no conclusion."""
+@pytest.mark.parametrize("n,order,strong,few", [
+    (3, "alike", False, True),       # rho = 1 by chance one time in six: says so
+    (10, "alike", True, False),      # the smallest group that may conclude
+    (12, "reversed", False, False),  # rho = -1: not the concordance the text explains
+    (12, "shuffled", False, False),  # a weak rho: neither conclusion nor warning
+])
+def test_the_rank_correlation_sentence_concludes_only_where_the_crops_allow(tmp_path, n, order,
+                                                                             strong, few):
+    """Results gives Spearman's rho of the crops' median |d| and |H| and concludes that the two
+    are one line of evidence only for a strong positive rho over at least CONCORDANCE_MIN_CROPS
+    crops (10: |rho| >= 0.8 then happens by chance with probability 0.007); with fewer it says
+    the correlation means little."""
     import pandas as pd
+    from scipy.stats import spearmanr
 
     from sitegen.build import aggregate
-    from sitegen.stats import CONCORDANCE_MIN_CROPS
+    from sitegen.stats import CONCORDANCE_MIN_CROPS, CONCORDANCE_STRONG
 
+    assert (CONCORDANCE_MIN_CROPS, CONCORDANCE_STRONG) == (10, 0.8)
     store = make_study_store(tmp_path / "results", with_tables=False, with_geometry=False)
     path = tmp_path / "results" / "membrane_topology_per_crop.csv"
-    table = pd.read_csv(path).sort_values("abs_curvature_p50_nm-1").iloc[[0, 20, 40]]
-    table["abs_deviation_p50_nm"] = [1.0, 2.0, 3.0]   # ranked as |H| is: rho = 1
+    table = pd.read_csv(path).sort_values("abs_curvature_p50_nm-1").iloc[:: 55 // n][:n].copy()
+    ranks = {"alike": np.arange(n), "reversed": np.arange(n)[::-1],
+             "shuffled": np.array([3, 0, 7, 1, 9, 4, 11, 2, 5, 10, 6, 8])[:n]}[order]
+    table["abs_deviation_p50_nm"] = 1.0 + ranks
     table.to_csv(path, index=False)
     aggregate(store)
-    assert 3 < CONCORDANCE_MIN_CROPS
+    rho = spearmanr(table["abs_curvature_p50_nm-1"], table["abs_deviation_p50_nm"]).statistic
     render_site(site_config(tmp_path), store, load_catalog(ROOT / "content" / "crops_study.csv"),
                 tmp_path / "site")
     text = " ".join(_text(_parse(tmp_path / "site" / "results.html")).split())
-    assert ("Across the 3 crops, Spearman's rank correlation of the median |d| with the median |H| "
-            "is rho = 1.00.") in text
-    assert "with so few crops the correlation itself says little." in text
-    assert "one line of evidence" not in text
+    assert (f"Across the {n} crops, Spearman's rank correlation of the median |d| with the median "
+            f"|H| is rho = {fmt(rho, 'delta')}.") in text
+    assert ("and here they do: they are one line of evidence, not two" in text) == strong
+    assert ("with so few crops the correlation itself says little." in text) == few
+
 
 
 def test_a_median_shown_in_two_tables_prints_alike(study):

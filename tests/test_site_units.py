@@ -465,3 +465,43 @@ def test_the_cache_keeps_what_is_used_and_prunes_by_days(tmp_path):
     (tmp_path / broken / "p.png").write_bytes(b"half")
     cache.put(broken, {"p.png": b"whole"})
     assert cache.get(broken, ["p.png"]) == {"p.png": b"whole"}
+
+
+# --- the render cache of the gallery's meshes (a review's mutations of its key survived) ----------
+
+def _icosphere_arrays():
+    import trimesh
+
+    m = trimesh.creation.icosphere(subdivisions=3, radius=400.0)
+    v = np.asarray(m.vertices)
+    return {"vertices": v, "faces": np.asarray(m.faces), "curvature": v[:, 0] / 4e4,
+            "protrusion": v[:, 1] / 100.0, "gap": 16.0 + np.abs(v[:, 2]) / 10.0}
+
+
+_MESH_ROW = {"abs_curvature_p90_nm-1": 0.008, "abs_deviation_p90_nm": 3.0, "gap_p50_nm": 40.0,
+             "gap_clim_lo_nm": 16.0, "gap_clim_hi_nm": 80.0, "voxel_nm": 16.0}
+
+
+def test_a_changed_input_is_never_served_from_the_mesh_cache(tmp_path):
+    """Each channel mesh from the cache is the one a fresh decimation draws: after a hit, and
+    after a change of any input it is drawn from (an array, a colour range, the face budget)."""
+    from sitegen.render.cache import RenderCache
+    from sitegen.render.gallery import _cached_channel_meshes, channel_meshes
+
+    def same(a, b):
+        return a.keys() == b.keys() and all(
+            a[n].glb == b[n].glb and np.array_equal(a[n].colours, b[n].colours) for n in a)
+
+    cache = RenderCache(tmp_path / "cache")
+    arrays = _icosphere_arrays()
+    first = _cached_channel_meshes(cache, arrays, _MESH_ROW, 4000)
+    assert same(first, channel_meshes(arrays, _MESH_ROW, face_budget=4000))
+    assert any((tmp_path / "cache").rglob("*.glb"))                      # it was stored ...
+    assert same(_cached_channel_meshes(cache, arrays, _MESH_ROW, 4000), first)   # ... and read
+    for changed_arrays, row, budget in [
+            (dict(arrays, gap=arrays["gap"] + 5.0), _MESH_ROW, 4000),
+            (arrays, dict(_MESH_ROW, gap_clim_hi_nm=120.0), 4000),
+            (arrays, dict(_MESH_ROW, **{"abs_curvature_p90_nm-1": 0.02}), 4000),
+            (arrays, _MESH_ROW, 500)]:
+        assert same(_cached_channel_meshes(cache, changed_arrays, row, budget),
+                    channel_meshes(changed_arrays, row, face_budget=budget))

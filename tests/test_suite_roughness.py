@@ -235,3 +235,14 @@ def test_ecs_facing_membrane_does_not_depend_on_the_parity_of_its_voxel_index():
     # counted as well, would be 36 x 36.
     assert R.FACE_TRIM_VOX == 2
     assert areas[0] == pytest.approx(36 * 19 * 64.0, rel=1e-9)
+
+
+def test_vertex_areas_are_a_third_of_each_adjacent_face_and_zero_for_a_lone_vertex():
+    """Each vertex holds a third of the area of every face it belongs to; a vertex of no face (the
+    last one here) holds none, and the array still has one entry per vertex."""
+    verts = np.array([[0, 0, 0], [4, 0, 0], [0, 3, 0], [0, 0, 5], [9, 9, 9]], float)
+    faces = np.array([[0, 1, 2], [0, 1, 3]])
+    areas = R._vertex_areas(verts, faces)
+    first, second = 0.5 * 4 * 3, 0.5 * 4 * 5          # right triangles: 6 and 10
+    np.testing.assert_allclose(areas, [(first + second) / 3, (first + second) / 3, first / 3,
+                                       second / 3, 0.0], rtol=1e-15)

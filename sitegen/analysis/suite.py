@@ -290,7 +290,8 @@ def nearest_cell(cells, voxel_size_nm) -> np.ndarray:
     # (the padded voxels are never a feature, and the transform's scan order over the real voxels
     # is the same), but it keeps the array's strides off powers of two: on a 256^3 or 512^3 crop
     # the transform's column passes otherwise hit the same cache sets and run about 2.3x slower.
-    # tests/test_suite.py checks the indices against the unpadded transform, voxel for voxel.
+    # tests/test_suite_metrics.py checks the owners against the unpadded transform, voxel for
+    # voxel.
     z, y, x = cells.shape
     padded = np.ones((z + _FT_PAD[0], y + _FT_PAD[1], x + _FT_PAD[2]), dtype=bool)
     np.logical_not(inside, out=padded[:z, :y, :x])

@@ -536,10 +536,11 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         if not math.isfinite(rho):
             return None
         # "Strong" needs the crops to say it: below CONCORDANCE_MIN_CROPS a rank correlation of
-        # 1 is too likely by chance (1/6 with three crops) to conclude from.
+        # 1 is too likely by chance (1/6 with three crops) to conclude from. Only a positive one
+        # is the concordance the text explains (|d| ranking the crops as |H| does).
         few = n < CONCORDANCE_MIN_CROPS
         return {"rho": fmt(rho, "delta"), "n": fmt(n, "count"), "few": few,
-                "strong": abs(rho) >= CONCORDANCE_STRONG and not few}
+                "strong": rho >= CONCORDANCE_STRONG and not few}
 
     def multiple_testing(name: str) -> dict[str, str] | None:
         # How many rows of a suite statistics table pass p < 0.05, and how many survive a 5 %

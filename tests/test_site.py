@@ -1220,3 +1220,16 @@ def test_methods_say_whose_suite_densities_and_cell_fractions_these_are(kind, tm
     own_densities = "here the count and the area come from the same region"
     assert (own_densities in text) == own and (imported_densities in text) == (not own)
     assert ("counts every voxel that is not ECS as cell" in text) == (not own)
+
+
+@pytest.mark.parametrize("kind", ["demo", "study"])
+def test_no_page_shows_markdown_that_did_not_render(kind, tmp_path_factory):
+    """A template tag that swallows a line break (Jinja's trim_blocks after an {% endif %}) joins
+    a list item to the line before it, and its '- **Name**' then shows as typed; no page's text
+    may hold Markdown's bold or list markers."""
+    built = built_site(kind, tmp_path_factory)
+    for page in _pages(built.site):
+        text = _text(_parse(page))
+        assert "**" not in text, page.name
+        joined = re.search(r".{0,60}[.;:)]- [A-Z*].{0,40}", text, re.S)
+        assert joined is None, (page.name, joined and joined.group(0))

@@ -202,6 +202,13 @@ class AnalysedCrop:
     suite: dict[str, dict[str, Any]] | None = dataclasses.field(default_factory=dict)
 
 
+#: A crop whose cell and ECS masks overlap on more than this share of its cell voxels is named
+#: in the build's log: beyond a boundary slip of the annotation, the overlap decides what the
+#: membrane faces, and Metric 8 (cells from their labels) and the suite (ECS first) read it
+#: differently.
+OVERLAP_WARN_FRACTION = 0.01
+
+
 def analyze_entry(config: Config, catalog: Catalog, entry: CatalogEntry, *,
                   suite: bool = True) -> AnalysedCrop:
     """Read and analyse one crop; everything the store needs, nothing written yet.
@@ -251,6 +258,7 @@ def analyze_entry(config: Config, catalog: Catalog, entry: CatalogEntry, *,
         "ecs_classes_found": list(crop.metadata.get("ecs_classes", ())),
         "cell_id": int(result.cell_id),
         "cell_ids": [int(c) for c in np.unique(crop.cells) if c != 0],
+        "cell_voxels": int(np.count_nonzero(crop.cells)),
         "timings_s": {**{k: round(float(v), 4) for k, v in result.timings_s.items()},
                       **({"suite": round(suite_s, 4)} if suite else {})},
     }
@@ -439,8 +447,9 @@ def _forget_failed(store, crop: str, manifest: dict, *, still_valid: bool = Fals
     failure was this run's, e.g. a read error or a worker that died): they are kept.
     """
     if still_valid:
-        _log(f"  {crop}: keeps its earlier results, which still match its inputs, parameters and "
-             "code")
+        _log(f"  {crop}: keeps its earlier results, which still match its source, parameters "
+             "and code (the data behind a source are not compared: rebuild the crop with --force "
+             "once it reads)")
         return
     if crop in manifest.get("crops", {}):
         if store.remove_crops([crop]):
@@ -521,6 +530,13 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         outcomes.append(CropOutcome(crop, True, "analysed", result.seconds))
         _log(f"  {crop}: cell {stats.get('cell_id')}, {stats.get('patch_faces')} patch faces, "
              f"bd-clip {stats.get('gap_bounded_frac', float('nan')):.3f} ({result.seconds:.1f} s)")
+        overlap, cell_voxels = stats.get("ecs_cell_overlap_voxels"), result.crop_meta.get("cell_voxels")
+        if overlap and cell_voxels and overlap > OVERLAP_WARN_FRACTION * cell_voxels:
+            _log(f"  {crop}: warning: {overlap} voxels ({overlap / cell_voxels:.1%} of the cell "
+                 "voxels) are labelled both as a cell and as ECS (ecs_cell_overlap_voxels); "
+                 "Metric 8 surfaces each cell from its label while the wider suite counts "
+                 "those voxels as ECS, so the two read them differently: check the crop's "
+                 "annotation")
 
     if scheduler and jobs:
         _run_on_dask(scheduler, jobs, handle, connect_timeout_s)

@@ -138,12 +138,19 @@ def dataset_mismatches(catalog: "Catalog") -> list[str]:
     reads the source, but the Neuroglancer link shows the EM of the dataset the field names, so
     such a row would pair one dataset's segmentation with another's image. One line per row.
     """
+    from urllib.parse import unquote
+
     out = []
     for entry in catalog:
         found = _CELLMAP_SOURCE.search(entry.source)
-        if found and found.group(1) != entry.dataset:
+        if not found:
+            continue
+        # A URL's path is percent-encoded ('my%20data' is the folder 'my data'); a plain path
+        # is taken as written.
+        named = unquote(found.group(1)) if "://" in entry.source else found.group(1)
+        if named != entry.dataset:
             out.append(f"row {entry.row} ({entry.crop}): field 'dataset' is {entry.dataset!r} but "
-                       f"its source lies in the dataset {found.group(1)!r}; the Neuroglancer link "
+                       f"its source lies in the dataset {named!r}; the Neuroglancer link "
                        "shows the EM of the dataset the field names")
     return out
 

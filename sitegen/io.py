@@ -209,13 +209,25 @@ def _transforms(url: str, name: str, dataset: Mapping[str, Any], multiscale: Map
     return tuple(float(s) for s in scale), tuple(float(t) for t in translation)
 
 
+_ENCODING_FIELD = "cellmap.annotation.annotation_type.encoding"
+
+
 def _encoding(attributes: Mapping[str, Any]) -> Mapping[str, int]:
-    """The ``cellmap.annotation.annotation_type.encoding`` of an array ({} when absent)."""
+    """The ``cellmap.annotation.annotation_type.encoding`` of an array ({} when absent).
+
+    Raises ValueError naming the entry when a value is not a whole number."""
     try:
         encoding = attributes["cellmap"]["annotation"]["annotation_type"]["encoding"]
     except (KeyError, TypeError):
         return {}
-    return {str(k): int(v) for k, v in encoding.items()} if isinstance(encoding, Mapping) else {}
+    if not isinstance(encoding, Mapping):
+        return {}
+    out = {}
+    for key, value in encoding.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value):
+            raise ValueError(f"has {_ENCODING_FIELD}[{str(key)!r}] = {value!r}, not an integer")
+        out[str(key)] = int(value)
+    return out
 
 
 def semantic_mask(data: np.ndarray, attributes: Mapping[str, Any]) -> np.ndarray:
@@ -223,10 +235,19 @@ def semantic_mask(data: np.ndarray, attributes: Mapping[str, Any]) -> np.ndarray
 
     CellMap arrays state their encoding (``absent``, ``present``, and ``unknown`` where part of
     the crop was not annotated); unknown voxels are not the class. Without an encoding, any
-    non-zero value is taken as present.
+    non-zero value is taken as present. A value the encoding does not name (a mask written as
+    0/255 under an encoding of present = 1) raises ValueError rather than reading as absent.
     """
     encoding = _encoding(attributes)
     if "present" in encoding:
+        # A comparison per named value (two or three), then the unnamed values themselves.
+        stray_voxels = ~np.isin(data, np.array(sorted(set(encoding.values()))))
+        if stray_voxels.any():
+            stray = np.unique(data[stray_voxels])
+            shown = ", ".join(str(v) for v in stray[:5].tolist()) + (", ..." if stray.size > 5 else "")
+            raise ValueError(f"holds values {{{shown}}} that its encoding ({_ENCODING_FIELD}: "
+                             + ", ".join(f"{k}={v}" for k, v in encoding.items())
+                             + ") does not name")
         return data == encoding["present"]
     mask = data > 0
     if "unknown" in encoding:
@@ -332,7 +353,10 @@ def _check_counts(url: str, name: str, scale_path: str, data: np.ndarray,
         expected = int(counts["absent"])
     except (KeyError, TypeError, ValueError):
         return
-    absent_value = _encoding(attributes).get("absent", 0)
+    try:
+        absent_value = _encoding(attributes).get("absent", 0)
+    except ValueError as exc:
+        raise CropReadError(f"{url}: class {name!r}: array {scale_path!r} {exc}") from None
     found = int(np.count_nonzero(data == absent_value))
     if found != expected:
         raise CropReadError(
@@ -409,12 +433,18 @@ def _read_crop(url: str, ecs_classes: Sequence[str], scale: str,
     if not np.issubdtype(cell.data.dtype, np.integer):
         raise CropReadError(f"{url}: 'cell' holds {cell.data.dtype}, expected integer instance ids")
 
-    members = set(group.group_keys()) if hasattr(group, "group_keys") else set(group.keys())
-    present = [c for c in ecs_classes if c in members]
+    # Asked one by one, not listed: an HTTP server or object store that serves files but does
+    # not list folders (most do not) answers a member's own metadata, and a listing there is
+    # empty. A member that is an array, not a multiscale group, is then named as such below.
+    present = [c for c in ecs_classes if c in group]
     if not present:
+        try:
+            members = ", ".join(sorted(group.keys())) or "nothing that its store lists"
+        except Exception:  # noqa: BLE001 - the listing only words the message
+            members = "no members its store can list"
         raise CropReadError(
             f"{url}: no ECS array in this crop (looked for {', '.join(map(repr, ecs_classes))}; "
-            f"the crop has {', '.join(sorted(members)) or 'nothing'})"
+            f"the crop has {members})"
         )
     ecs = np.zeros(cell.data.shape, dtype=bool)
     class_attrs = {"cell": cell.attributes}
@@ -429,9 +459,15 @@ def _read_crop(url: str, ecs_classes: Sequence[str], scale: str,
         if not np.allclose(level.translation_nm, cell.translation_nm, rtol=0, atol=1e-6):
             raise CropReadError(f"{url}: offsets disagree: 'cell' is at {cell.translation_nm} nm, "
                                 f"{name!r} at {level.translation_nm} nm")
-        ecs |= semantic_mask(level.data, level.attributes)
+        try:
+            ecs |= semantic_mask(level.data, level.attributes)
+        except ValueError as exc:
+            raise CropReadError(f"{url}: class {name!r}: array {scale!r} {exc}") from None
         class_attrs[name] = level.attributes
-    cells = instance_ids(cell.data, cell.attributes)
+    try:
+        cells = instance_ids(cell.data, cell.attributes)
+    except ValueError as exc:
+        raise CropReadError(f"{url}: class 'cell': array {scale!r} {exc}") from None
     if not np.any(cells):
         raise CropReadError(f"{url}: the 'cell' array is empty (no voxel belongs to a cell)")
 

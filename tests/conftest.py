@@ -28,13 +28,21 @@ def missing_tool(reason: str, *, module_level: bool = False) -> None:
 
 
 class _QuietHandler(http.server.SimpleHTTPRequestHandler):
+    """Files only, as the bucket serves them over HTTPS: a folder's URL is 404, not a listing
+    (an object store lists nothing over plain HTTP; a reader that needs a listing fails there)."""
+
     def log_message(self, format, *args):  # noqa: A002 - the base class's name
         pass
+
+    def list_directory(self, path):
+        self.send_error(404, "no listing")
+        return None
 
 
 @pytest.fixture
 def http_root(tmp_path):
-    """Serve ``tmp_path / 'bucket'`` over HTTP on 127.0.0.1; yields (folder, base URL)."""
+    """Serve ``tmp_path / 'bucket'`` over HTTP on 127.0.0.1, files only (no folder listing);
+    yields (folder, base URL)."""
     folder = tmp_path / "bucket"
     folder.mkdir()
     handler = functools.partial(_QuietHandler, directory=str(folder))

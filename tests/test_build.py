@@ -342,7 +342,7 @@ def test_a_dying_worker_fails_its_own_crop_only_and_keeps_valid_results(tmp_path
     assert _build(cfg, "--workers", "2", "--force") == 1
     err = capsys.readouterr().err
     assert "crop2: FAILED: its worker process died" in err
-    assert "crop2: keeps its earlier results, which still match" in err
+    assert "crop2: keeps its earlier results, which still match its source" in err
     for crop in ("crop1", "crop3", "crop4"):
         assert f"{crop}: FAILED" not in err
     after = Store(tmp_path / "results").read_per_crop().set_index("crop")
@@ -1017,3 +1017,26 @@ def test_the_suite_code_version_hashes_every_analysis_module_and_check_names_a_m
     manifest["crops"]["crop1"].pop("suite_fingerprint")
     store.write_manifest(manifest)
     assert any("suite_fingerprint" in x and "crop1" in x for x in check(load_config(cfg)))
+
+
+def test_a_crop_whose_ecs_covers_its_cells_is_named_in_the_log(tmp_path, capsys):
+    """Voxels labelled both cell and ECS are kept as annotated; beyond 1 % of the cell voxels
+    the build says so, with the count and the share, while the crop is still analysed. A crop
+    without such voxels gets no warning."""
+    from sitegen import phantoms
+
+    ph = phantoms.make("packed_cells", n_cells=6, size_nm=640.0, gap_nm=48.0, voxel_nm=16.0, seed=2)
+    covered = ph.ecs | (ph.cells == ph.cells[20, 20, 20])      # one whole cell also marked ECS
+    bad = phantoms.write_crop(ph, tmp_path / "data", dataset="ds", crop="crop1",
+                              classes={"cell": ph.cells, "ecs": covered}, levels=1)
+    good = phantoms.write_crop(ph, tmp_path / "data", dataset="ds", crop="crop2", levels=1)
+    cfg = _project(tmp_path, [f"crop1,ds,Liver,Chemical,,a,{bad}\n",
+                              f"crop2,ds,Liver,Rapid HPF,,a,{good}\n"])
+    assert _build(cfg) == 0
+    err = capsys.readouterr().err
+    n = int(np.count_nonzero(covered & (ph.cells != 0)))
+    share = n / np.count_nonzero(ph.cells)
+    assert 0.01 < share < 1
+    assert (f"crop1: warning: {n} voxels ({share:.1%} of the cell voxels) are labelled both as "
+            "a cell and as ECS (ecs_cell_overlap_voxels)") in err
+    assert "crop2: warning" not in err

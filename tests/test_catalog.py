@@ -210,3 +210,9 @@ def test_a_source_in_another_dataset_than_its_row_names_is_reported(tmp_path):
         "'jrc_b-2'; the Neuroglancer link shows the EM of the dataset the field names"]
     study = load_catalog(Path(__file__).resolve().parents[1] / "content" / "crops_study.csv")
     assert len(study) == 55 and dataset_mismatches(study) == []
+    # A URL's path may be percent-encoded: 'jrc%5Fa-1' is the dataset 'jrc_a-1', not another.
+    path = _write(tmp_path, f"crop1,jrc_a-1,Liver,Chemical,,x,file:///d/jrc%5Fa-1/jrc%5Fa-1.zarr/{gt}/crop1\n"
+                            f"crop2,jrc_a-1,Liver,Chemical,,x,http://127.0.0.1/jrc%5Fb-2/jrc%5Fb-2.zarr/{gt}/crop2\n")
+    assert dataset_mismatches(load_catalog(path)) == [
+        "row 3 (crop2): field 'dataset' is 'jrc_a-1' but its source lies in the dataset "
+        "'jrc_b-2'; the Neuroglancer link shows the EM of the dataset the field names"]

@@ -330,3 +330,25 @@ def test_a_label_array_of_floats_is_refused(tmp_path, phantom):
     with pytest.raises(CropReadError, match=r"crop5: class 'ecs': array 's0' holds float32, "
                                             r"expected integer labels"):
         open_crop(path)
+
+
+def test_a_mask_value_its_encoding_does_not_name_is_an_error(tmp_path, phantom):
+    """An ECS mask written as 0/255 under an encoding of present = 1 would read as no ECS at all
+    (and fail later as 'no cell touches the ECS'); the reader names the class, the array, the
+    stray value and the encoding instead."""
+    ecs = phantom.ecs.astype(np.uint8) * 255
+    path = _write(phantom, tmp_path, classes={"cell": phantom.cells, "ecs": ecs}, levels=1)
+    _set_array_encoding(path / "ecs" / "s0", {"absent": 0, "present": 1})
+    with pytest.raises(CropReadError, match=re.escape(
+            f"{path}: class 'ecs': array 's0' holds values {{255}} that its encoding "
+            "(cellmap.annotation.annotation_type.encoding: absent=0, present=1) does not name")):
+        open_crop(path)
+
+
+def test_an_encoding_value_that_is_not_a_number_is_named(tmp_path, phantom):
+    path = _write(phantom, tmp_path, levels=1)
+    _set_array_encoding(path / "ecs" / "s0", {"absent": "zero", "present": 1})
+    with pytest.raises(CropReadError, match=re.escape(
+            f"{path}: class 'ecs': array 's0' has cellmap.annotation.annotation_type.encoding"
+            "['absent'] = 'zero', not an integer")):
+        open_crop(path)

@@ -303,3 +303,22 @@ def test_stats_hold_every_published_column_and_the_extras():
     assert s["gap_clim_lo_nm"] == 0.0 and s["gap_clim_hi_nm"] >= 120.0
     # A ball: convex almost everywhere.
     assert s["frac_convex"] > 0.99
+
+
+@pytest.mark.parametrize("dtype,value,message", [
+    (np.int32, -5, "the 'cell' labels hold a negative id (-5); ids are 0 (no cell) or positive"),
+    (np.uint64, 2**63, "the 'cell' labels hold an id of 2^63 or more (9223372036854775808)"),
+])
+def test_ids_the_analysis_cannot_hold_are_named(dtype, value, message):
+    """Negative ids, and ids beyond a signed 64-bit integer, are refused before any work, in
+    words that name the class the reader's messages name."""
+    import re
+
+    from sitegen.analysis import analyze_crop
+    from sitegen.errors import AnalysisError
+
+    cells = np.zeros((8, 8, 8), dtype)
+    cells[2:6, 2:6, 2:6] = 1
+    cells[0, 0, 0] = value
+    with pytest.raises(AnalysisError, match=re.escape(message)):
+        analyze_crop(cells, cells == 0, (16.0, 16.0, 16.0))

@@ -134,7 +134,8 @@ def validate_inputs(cells, ecs, voxel_size_nm, offset_nm):
         raise AnalysisError(f"ecs has shape {ecs.shape}, cells {cells.shape}: they must match")
     if min(cells.shape) < 2:
         raise AnalysisError(
-            f"the crop must be at least 2 voxels along every axis, got {cells.shape}")
+            f"the crop must be at least 2 voxels along every axis, got {cells.shape} (the "
+            "shape of its 'cell' and 'ecs' arrays)")
     if not np.issubdtype(cells.dtype, np.integer):
         raise AnalysisError(f"cells must hold integer ids, got dtype {cells.dtype}")
     if ecs.dtype != bool:
@@ -142,11 +143,12 @@ def validate_inputs(cells, ecs, voxel_size_nm, offset_nm):
             raise AnalysisError(f"ecs must be a bool (or 0/1) mask, got dtype {ecs.dtype}")
         ecs = ecs.astype(bool)
     if cells.dtype.kind == "i" and cells.min() < 0:
-        raise AnalysisError(f"cells holds a negative id ({cells.min()})")
+        raise AnalysisError(f"the 'cell' labels hold a negative id ({cells.min()}); ids are "
+                            "0 (no cell) or positive")
     if cells.dtype.kind == "u" and cells.dtype.itemsize == 8 and int(cells.max()) >= 2**63:
         # Ids are handled as int64 (they index tables and name mesh segments).
-        raise AnalysisError(f"cells holds an id of 2^63 or more ({int(cells.max())}); ids must "
-                            "fit a signed 64-bit integer")
+        raise AnalysisError(f"the 'cell' labels hold an id of 2^63 or more ({int(cells.max())}); "
+                            "ids must fit a signed 64-bit integer")
     vox = np.broadcast_to(np.asarray(voxel_size_nm, dtype=float), (3,)) \
         if np.ndim(voxel_size_nm) == 0 else np.asarray(voxel_size_nm, dtype=float)
     if vox.shape != (3,) or not np.all(np.isfinite(vox)) or not np.all(vox > 0):

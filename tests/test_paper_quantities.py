@@ -217,3 +217,10 @@ def test_numbers_say_which_protrusion_count_the_build_runs(tmp_path):
         render_paper(config, store, config.path("paper"))
         lines = (config.path("paper") / NUMBERS_FILE).read_text(encoding="utf-8").splitlines()
         assert r"\newif\ifSitegenCalibratedCount" in lines and flag in lines, rule
+        # The study's store holds its imported suite rows, whose densities the text qualifies.
+        assert r"\SitegenSuiteImportedtrue" in lines, rule
+    bare = study_store(tmp_path / "bare", suite=False)
+    config = study_config(tmp_path / "bare-out", bare)
+    render_paper(config, bare, config.path("paper"))
+    assert r"\SitegenSuiteImportedfalse" in (config.path("paper") / NUMBERS_FILE).read_text(
+        encoding="utf-8").splitlines()

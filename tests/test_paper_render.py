@@ -146,6 +146,8 @@ def test_methods_compile_on_the_study(rendered):
     assert "syntheticphantoms" not in words
     # The study's configuration counts basement membrane as ECS, and the text says so.
     assert "togetherwiththebasementmembranewhereitisannotated,whichthestudycountedasECS" in words
+    # Its suite rows are the study's too: their densities have the study's denominator.
+    assert "thedensitiesofthecropsimportedherearethestudy'sown" in words.replace("’", "'")
     # Table numbers print as the site prints them: siunitx must not group digits (0.002 63).
     text = subprocess.run(["pdftotext", "-layout", str(pdf), "-"], capture_output=True, text=True,
                           check=True).stdout
@@ -349,7 +351,7 @@ def test_the_section_drops_into_a_plain_article(tmp_path):
     assert "multiply defined" not in log and "undefined" not in log.lower().replace(
         "undefined control", "")
     words = _pdf_words(pdf)
-    assert "exactpermutation$p$-value(thecompanionsite)".replace("$p$", "p") in words
+    assert "permutationp-value(thecompanionsite)" in words   # (TeX may hyphenate "ex-act")
     assert "Table1" in words and "Table2" in words
 
 
@@ -399,7 +401,7 @@ def test_a_two_column_manuscript_with_its_own_siunitx_settings_prints_the_tables
     assert f"was\u2212{value}here" in words
     # The longtable is left out (LaTeX stops on one in two columns), and the text points to the
     # site instead.
-    assert "exactpermutationp-value(thecompanionsite)" in words
+    assert "permutationp-value(thecompanionsite)" in words   # (TeX may hyphenate "ex-act")
     assert "Thewidermetricsuiteateachcrop" not in words.replace("’", "'")
     # Every table of the section is a float across both columns (table*).
     log = pdf.with_suffix(".log").read_text(errors="replace")

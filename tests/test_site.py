@@ -449,6 +449,8 @@ def test_methods_has_mathml_reading_guide_and_doi_references(demo):
     first = list(dict.fromkeys(order))
     listed = [el for el in tree.iter("li") if (el.get("id") or "").startswith("ref-")]
     assert first == list(range(1, len(listed) + 1)), first
+    # A title that ends in a question mark takes no full stop after it.
+    assert not [_text(li) for li in listed if "?." in _text(li)]
     assert "cdn" not in raw.lower()
 
 
@@ -628,8 +630,10 @@ def test_pages_say_where_the_per_crop_numbers_come_from(kind, tmp_path_factory):
         text = _text(note[0])
         if kind == "demo":
             assert phantoms_n == len(rows) and "synthetic phantoms" in text
+            assert f"All {len(rows)} crops of this build are synthetic phantoms" in text
         else:
             assert imported == len(rows) == 55 and "imported" in text
+            assert "The per-crop values of all 55 crops are imported" in text
 
 
 @pytest.mark.parametrize("kind", ["demo", "study"])
@@ -758,7 +762,7 @@ def test_study_results_say_how_they_compare_with_the_published_tables(study):
              "cells/um3": "cells per µm³"}
     expected = "; ".join(f"{shown[m]} in {g} ({fmt(p, 'value')} here, {fmt(theirs(m, g), 'value')} "
                          "in the study's)" for m, g, p in crossing)
-    assert f"The two fall on opposite sides of 0.05 in 3 row(s): {expected}." in suite_note
+    assert f"The two fall on opposite sides of 0.05 in 3 rows: {expected}." in suite_note
     for m, g, p in crossing:
         assert (p < 0.05) != (theirs(m, g) < 0.05)
     for text in notes.values():

@@ -45,7 +45,7 @@ from sitegen.render.format import fmt, kind_of
 from sitegen.render.quantities import (QUANTITY_TABLES, TABLE_KEYS, Quantity, collect_quantities,
                                        has_all_figures, quoted_parameters)
 from sitegen.render.stamp import STAMP_FILE, write_stamp
-from sitegen.render.views import empty_table_text
+from sitegen.render.views import empty_table_text, suite_origin
 from sitegen.store import Store, atomic_writer
 
 __all__ = ["render_paper", "compile_pdf", "table_cells", "Cell", "PaperError", "numbers_tex",
@@ -468,21 +468,26 @@ def _identity_comment(q: Quantity) -> str:
 
 
 def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str = "",
-                ecs_has_bm: bool = False, calibrated_count: bool = False) -> str:
+                ecs_has_bm: bool = False, calibrated_count: bool = False,
+                suite_imported: bool = False) -> str:
     """The text of ``numbers.tex``: one ``\\newcommand`` per quantity, with its identity.
 
     ``\\ifSitegenMeasured`` is true when the manifest holds all the pipeline's measurement figures,
     so that the methods text can quote them or say that a full build measures them;
     ``\\ifSitegenEcsHasBm`` when the configuration counts basement membrane (``bm``) as ECS;
     ``\\ifSitegenCalibratedCount`` when the protrusion smoothing runs the calibrated count rather
-    than the published one (its trim then grows with it).
+    than the published one (its trim then grows with it); ``\\ifSitegenSuiteImported`` when some
+    of the wider suite's rows are the study's imported ones (their densities have another
+    denominator).
     """
     lines = [header.rstrip("\n"), r"\newif\ifSitegenMeasured",
              r"\SitegenMeasuredtrue" if measured else r"\SitegenMeasuredfalse",
              r"\newif\ifSitegenEcsHasBm",
              r"\SitegenEcsHasBmtrue" if ecs_has_bm else r"\SitegenEcsHasBmfalse",
              r"\newif\ifSitegenCalibratedCount",
-             r"\SitegenCalibratedCounttrue" if calibrated_count else r"\SitegenCalibratedCountfalse"]
+             r"\SitegenCalibratedCounttrue" if calibrated_count else r"\SitegenCalibratedCountfalse",
+             r"\newif\ifSitegenSuiteImported",
+             r"\SitegenSuiteImportedtrue" if suite_imported else r"\SitegenSuiteImportedfalse"]
     for q in quantities:
         # '%' in a comment line would end nothing, but a newline inside `what` would; keep one line.
         what = " ".join(q.what.split())
@@ -572,7 +577,8 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
     written.append(_write_text(out / NUMBERS_FILE, numbers_tex(
         quantities, measured=measured, header=header,
         ecs_has_bm="bm" in config.data.ecs_classes,
-        calibrated_count=analysis.protrusion_iterations == "calibrated")))
+        calibrated_count=analysis.protrusion_iterations == "calibrated",
+        suite_imported=suite_origin(store.read_suite("native_topology")) in ("imported", "mixed"))))
     written.append(_write_text(out / QUANTITIES_FILE, json.dumps(
         {"store": str(store.root.resolve()), "quantities": [q.to_json() for q in quantities]},
         indent=1) + "\n"))

@@ -81,6 +81,7 @@ from sitegen.render.views import (CROP_STAT_COLUMNS, CROP_SUITE_COLUMNS, TABLE_K
                                   is_text_column, text_cell, empty_table_text, display_units,
                                   column_header, measured_span, measured_value,
                                   number_attrs, number_text, row_key, table_rows, table_view)
+from sitegen.render.views import suite_origin as views_suite_origin
 from sitegen.stats import PREP_CHEMICAL, PREP_HPF, build_tables
 
 # TABLE_KEYS (sitegen.schema) and READING_GUIDE (references) are defined once elsewhere; they are
@@ -309,6 +310,12 @@ def _card(ctx: _Context, entry, page: str) -> dict[str, Any]:
     }
 
 
+def _some_of(part: int, whole: int) -> str:
+    """'all 20' or '3 of the 20' (a count of crops), for the provenance note."""
+    return f"all {fmt(whole, 'count')}" if part == whole else \
+        f"{fmt(part, 'count')} of the {fmt(whole, 'count')}"
+
+
 def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
     data = ctx.data
     anchors: set[str] = set()   # the ids this page's tables have taken so far
@@ -432,13 +439,13 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         parts = []
         if origin["synthetic"]:
             parts.append(Markup(
-                "<strong>{} of the {} crops of this build are synthetic phantoms</strong>, written in "
+                "<strong>{} crops of this build are synthetic phantoms</strong>, written in "
                 "the CellMap layout by the companion's generator to stand in for the bucket's crops; "
                 "their numbers demonstrate the pipeline and are not results of the study.").format(
-                fmt(origin["synthetic"], "count"), fmt(origin["rows"], "count")))
+                _some_of(origin["synthetic"], origin["rows"]).capitalize()))
         if origin["imported"]:
             parts.append(Markup(
-                "<strong>The per-crop values of {} of the {} crops are imported</strong> (the study's "
+                "<strong>The per-crop values of {} crops are imported</strong> (the study's "
                 "published per-crop table{}): this build did not measure them; it computed the "
                 "tables, figures and pages from them. The Methods describe how <code>sitegen</code> "
                 "measures a crop when it analyses one; the imported values were measured by the "
@@ -446,7 +453,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
                 "these pages name a choice of <code>sitegen</code>'s (such as where the contact "
                 "gap is sampled, the suite's flat cut, or the area its protrusion densities are "
                 "counted on).").format(
-                fmt(origin["imported"], "count"), fmt(origin["rows"], "count"),
+                _some_of(origin["imported"], origin["rows"]),
                 Markup(", and its wider metric suite") if data.suite else Markup("")))
             if has_all_figures(data.manifest):
                 parts.append(Markup(
@@ -465,14 +472,8 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         return all(c in data.per_crop.columns for c in columns)
 
     def suite_origin() -> str | None:
-        # Whose wider-suite rows the store holds: sitegen's own (they carry the area its
-        # extremes were counted on), the study's imported ones, or both; None without a suite.
-        frame = data.suite.get("native_topology")
-        if frame is None or frame.empty:
-            return None
-        own = (pd.to_numeric(frame["extrema_area_um2"], errors="coerce").notna()
-               if "extrema_area_um2" in frame.columns else pd.Series(False, index=frame.index))
-        return "computed" if own.all() else "imported" if not own.any() else "mixed"
+        # Whose wider-suite rows the store holds (views.suite_origin, as the paper reads it).
+        return views_suite_origin(data.suite.get("native_topology"))
 
     def published_check(name: str) -> Markup:
         # Where the store keeps a study's published version of a table, say how the recomputed
@@ -732,8 +733,9 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
                 fmt(float(tp), "value"))
                 for (_, r), op, tp in zip(crossing.iterrows(), ours_p[crossing.index],
                                           their_p[crossing.index])]
-            text += Markup(" The two fall on opposite sides of 0.05 in {} row(s): {}.").format(
-                fmt(len(crossing), "count"), Markup("; ").join(items))
+            text += Markup(" The two fall on opposite sides of 0.05 in {} {}: {}.").format(
+                fmt(len(crossing), "count"), "row" if len(crossing) == 1 else "rows",
+                Markup("; ").join(items))
         return stash.block(Markup('<p class="published-check" data-published-table="{}">{}</p>')
                            .format(name, text))
 

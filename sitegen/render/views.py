@@ -293,3 +293,15 @@ def empty_table_text(name: str, per_crop) -> str:
             f"were screened, and every crop's |H| and |d| lie within "
             f"{fmt(stats.OUTLIER_LOW, 'ratio')}-{fmt(stats.OUTLIER_HIGH, 'ratio')} times its group "
             "median.")
+
+
+def suite_origin(topology: pd.DataFrame | None) -> str | None:
+    """Whose wider-suite rows a store holds, read off its ``native_topology`` table: sitegen's own
+    (``"computed"``: they carry the area their extremes were counted on), the study's imported
+    ones (``"imported"``), both (``"mixed"``), or None without a suite. The site's Methods and the
+    paper's ``\\ifSitegenSuiteImported`` both follow it."""
+    if topology is None or topology.empty:
+        return None
+    own = (pd.to_numeric(topology["extrema_area_um2"], errors="coerce").notna()
+           if "extrema_area_um2" in topology.columns else pd.Series(False, index=topology.index))
+    return "computed" if own.all() else "imported" if not own.any() else "mixed"

@@ -174,6 +174,12 @@ def _transforms(url: str, name: str, dataset: Mapping[str, Any], multiscale: Map
     # NGFF allows a multiscale-wide transform applied after the dataset's own, in its order:
     # x = S2 (S1 i + T1) + T2, so a later scale also scales the translation so far.
     for transform in multiscale.get("coordinateTransformations", []) or []:
+        kind = transform.get("type")
+        values = transform.get(kind) if kind in ("scale", "translation") else None
+        if kind in ("scale", "translation") and (not isinstance(values, list) or len(values) != 3):
+            # zip would silently cut a 3-D dataset transform to the length of this one.
+            raise CropReadError(f"{url}: class {name!r}: the multiscale-wide {kind} transform is "
+                                f"not 3-D: {values!r}")
         if transform.get("type") == "scale" and scale is not None:
             scale = [a * b for a, b in zip(scale, transform["scale"])]
             if translation is not None:
@@ -349,10 +355,17 @@ def _check_counts(url: str, name: str, scale_path: str, data: np.ndarray,
     do, the count read must match. Checked at s0 only, whose counts are surely its own.
     """
     try:
-        counts = attributes["cellmap"]["annotation"]["complement_counts"]
-        expected = int(counts["absent"])
-    except (KeyError, TypeError, ValueError):
+        stated = attributes["cellmap"]["annotation"]["complement_counts"]["absent"]
+    except (KeyError, TypeError):
         return
+    try:
+        expected = int(stated)
+    except (TypeError, ValueError):
+        # Stated but unreadable: the check that catches a missing chunk cannot run, and a crop
+        # read without it could silently lack part of a cell.
+        raise CropReadError(f"{url}: class {name!r}: array {scale_path!r} has "
+                            f"cellmap.annotation.complement_counts['absent'] = {stated!r}, not a "
+                            "count") from None
     try:
         absent_value = _encoding(attributes).get("absent", 0)
     except ValueError as exc:

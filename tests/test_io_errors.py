@@ -352,3 +352,32 @@ def test_an_encoding_value_that_is_not_a_number_is_named(tmp_path, phantom):
             f"{path}: class 'ecs': array 's0' has cellmap.annotation.annotation_type.encoding"
             "['absent'] = 'zero', not an integer")):
         open_crop(path)
+
+
+def test_a_complement_count_that_is_not_a_number_is_named(tmp_path, phantom):
+    """complement_counts is what catches a chunk the server did not deliver; stated but not a
+    number, it is an error naming the class and array, not a check silently skipped."""
+    path = _write(phantom, tmp_path, levels=1)
+
+    def edit(attrs):
+        attrs["cellmap"]["annotation"]["complement_counts"]["absent"] = "many"
+        return attrs
+    _edit_attrs(path / "cell" / "s0", edit)
+    with pytest.raises(CropReadError, match=re.escape(
+            f"{path}: class 'cell': array 's0' has cellmap.annotation.complement_counts"
+            "['absent'] = 'many', not a count")):
+        open_crop(path)
+
+
+def test_a_multiscale_wide_transform_that_is_not_3d_is_named(tmp_path, phantom):
+    """A multiscale-wide scale of two entries used to cut the dataset's own 3-D scale to two, and
+    the error then blamed the dataset."""
+    path = _write(phantom, tmp_path, levels=1)
+
+    def edit(attrs):
+        attrs["multiscales"][0]["coordinateTransformations"] = [{"type": "scale", "scale": [1, 1]}]
+        return attrs
+    _edit_attrs(path / "ecs", edit)
+    with pytest.raises(CropReadError, match=re.escape(
+            f"{path}: class 'ecs': the multiscale-wide scale transform is not 3-D: [1, 1]")):
+        open_crop(path)

@@ -80,8 +80,8 @@ from sitegen.render.urls import relative_url
 from sitegen.render.views import (CROP_STAT_COLUMNS, CROP_SUITE_COLUMNS, TABLE_KEYS, RowView, crop_provenance,
                                   is_text_column, text_cell, empty_table_text, display_units,
                                   column_header, measured_span, measured_value,
-                                  number_attrs, number_text, row_key, table_rows, table_view)
-from sitegen.render.views import suite_origin as views_suite_origin
+                                  number_attrs, number_text, row_key, table_rows, table_view,
+                                  suite_origin as views_suite_origin)
 from sitegen.stats import PREP_CHEMICAL, PREP_HPF, build_tables
 
 # TABLE_KEYS (sitegen.schema) and READING_GUIDE (references) are defined once elsewhere; they are

@@ -51,7 +51,7 @@ from . import __version__
 from .catalog import Catalog, CatalogEntry, load_catalog
 from .config import Config
 from .errors import CatalogError, ConfigError, SitegenError, StoreError
-from .io import Crop, open_crop
+from .io import Crop, data_changed, data_record, open_crop
 
 __all__ = ["build", "locate", "read_crop", "analyze_entry", "crop_fingerprint", "code_version"]
 
@@ -85,6 +85,11 @@ def locate(config: Config, catalog: Catalog, entry: CatalogEntry) -> str:
         return str(materialize(entry.source, config.path("phantom_cache"),
                                dataset=entry.dataset, crop=entry.crop))
     return catalog.resolve_source(entry)
+
+
+def data_classes(config: Config) -> list[str]:
+    """The label classes a build reads from each crop: ``cell`` and the ECS classes."""
+    return ["cell", *config.data.ecs_classes]
 
 
 def read_crop(config: Config, catalog: Catalog, entry: CatalogEntry) -> Crop:
@@ -200,6 +205,9 @@ class AnalysedCrop:
     seconds: float
     #: The wider suite's rows; None when they were not run (the stored ones are fresh).
     suite: dict[str, dict[str, Any]] | None = dataclasses.field(default_factory=dict)
+    #: The local crop's :func:`sitegen.io.data_record`, taken before it was read; None for a
+    #: phantom (its generator is in the fingerprint) or a remote source.
+    data: dict[str, str] | None = None
 
 
 #: A crop whose cell and ECS masks overlap on more than this share of its cell voxels is named
@@ -217,6 +225,10 @@ def analyze_entry(config: Config, catalog: Catalog, entry: CatalogEntry, *,
     from .analysis.suite import suite_rows
 
     start = time.perf_counter()
+    # Taken before the read: an edit made while the crop is read moves the record past it, and
+    # the next build reads the crop again.
+    data = None if entry.is_phantom else data_record(
+        catalog.resolve_source(entry), data_classes(config), config.data.scale)
     crop = read_crop(config, catalog, entry)
     try:
         result = analyze_crop(crop.cells, crop.ecs, crop.voxel_size_nm, offset_nm=crop.offset_nm,
@@ -263,7 +275,7 @@ def analyze_entry(config: Config, catalog: Catalog, entry: CatalogEntry, *,
                       **({"suite": round(suite_s, 4)} if suite else {})},
     }
     return AnalysedCrop(entry, row, arrays, neighbourhood, meshes, crop_meta,
-                        time.perf_counter() - start, suite_out)
+                        time.perf_counter() - start, suite_out, data)
 
 
 @dataclass(frozen=True)
@@ -376,6 +388,26 @@ def _freshness(store, entry: CatalogEntry, fingerprints: tuple[str, str], manife
             recorded.get("suite_fingerprint") == fingerprints[1])
 
 
+def local_data_changed(config: Config, catalog: Catalog, entry: CatalogEntry,
+                       recorded: dict) -> tuple[bool, dict[str, str] | None]:
+    """Whether a local crop's data changed in place since its results were computed, by the
+    :func:`sitegen.io.data_record` its manifest entry keeps. Returns ``(changed, record)``:
+    ``record`` is one to keep in the entry (the old one refreshed, or a first one for an entry
+    written before sitegen kept it), else None. Phantoms and remote sources: never changed (a
+    phantom's generator is in its fingerprint; a remote crop's files are not listed). A crop
+    whose files cannot be looked at counts as changed: reading it again reports why."""
+    if entry.is_phantom:
+        return False, None
+    url, classes, scale = (catalog.resolve_source(entry), data_classes(config),
+                           config.data.scale)
+    try:
+        if "data" not in recorded:
+            return False, data_record(url, classes, scale)
+        return data_changed(url, classes, scale, recorded["data"])
+    except OSError:
+        return True, None
+
+
 def _record(store, config: Config, done: AnalysedCrop, fingerprints: tuple[str, str],
             versions: tuple[str, str]) -> None:
     from .store import crop_entry
@@ -404,6 +436,7 @@ def _record(store, config: Config, done: AnalysedCrop, fingerprints: tuple[str, 
         source=source_identity(done.entry, config), params=_params_dict(config),
         code_version=versions[0], fingerprint=fingerprints[0], **kept,
         seconds=round(done.seconds, 3), crop=meta,
+        **({"data": done.data} if done.data is not None else {}),
     ))
 
 
@@ -448,8 +481,7 @@ def _forget_failed(store, crop: str, manifest: dict, *, still_valid: bool = Fals
     """
     if still_valid:
         _log(f"  {crop}: keeps its earlier results, which still match its source, parameters "
-             "and code (the data behind a source are not compared: rebuild the crop with --force "
-             "once it reads)")
+             "and code (and a local crop's data; rebuild the crop with --force once it reads)")
         return
     if crop in manifest.get("crops", {}):
         if store.remove_crops([crop]):
@@ -476,10 +508,22 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
     rows = set(store.read_per_crop()["crop"]) if store.has_per_crop() else set()
     todo, outcomes = [], []
     valid: set[str] = set()  # forced crops whose stored results still match
+    edited, adopted = [], []
     for entry in entries:
         fps = (crop_fingerprint(entry, config, versions[0]),
                suite_fingerprint(entry, config, versions[1]))
         metric8, suite = _freshness(store, entry, fps, manifest, rows)
+        if metric8 or suite:
+            recorded = manifest["crops"][entry.crop]
+            changed, record = local_data_changed(config, catalog, entry, recorded)
+            if changed:
+                edited.append(entry.crop)
+                metric8 = suite = False
+            elif record is not None:
+                # Same bytes, or a first record: the entry vouches for them from now on.
+                if "data" not in recorded:
+                    adopted.append(entry.crop)
+                store.update_manifest(crop=entry.crop, entry={**recorded, "data": record})
         if metric8 and suite and not force:
             outcomes.append(CropOutcome(entry.crop, True, "fresh"))
             continue
@@ -488,6 +532,12 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         # Only the stale part runs again: the suite is most of a crop's time.
         part = "all" if force or metric8 == suite else "suite" if metric8 else "metric8"
         todo.append((entry, fps, part))
+    if edited:
+        _log(f"analysis: the data of {len(edited)} crop(s) changed in place since they were "
+             f"analysed: {_few(edited)}")
+    if adopted:
+        _log(f"analysis: {len(adopted)} crop(s) were analysed before sitegen recorded their "
+             f"local data; their data as they are now are recorded: {_few(adopted)}")
     asked = "" if len(entries) == len(catalog) else f" (of the {len(entries)} asked for)"
     alone = [f"{n} for {what} alone" for what, n in (
         ("Metric 8", sum(p == "metric8" for *_, p in todo)),

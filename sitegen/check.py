@@ -18,7 +18,8 @@ gives the exit status. It looks at four things, each from files alone (it render
 4. **Provenance.** The store's per-crop rows must be the catalog's crops with the catalog's labels,
    and each crop's manifest entry must record the source, parameters and analysis code the build
    would use now, for Metric 8 and for the wider suite (the same identities
-   :func:`sitegen.build.crop_fingerprint` and :func:`sitegen.build.suite_fingerprint` hash). A store
+   :func:`sitegen.build.crop_fingerprint` and :func:`sitegen.build.suite_fingerprint` hash), and a
+   local crop's files must still be those it was analysed from (:func:`sitegen.io.data_record`). A store
    without per-crop manifest entries (the published table alone, for a render-only build) has no
    recorded provenance: only its rows are checked.
 """
@@ -442,8 +443,8 @@ def _provenance(config: Config, store: Store) -> list[str]:
 def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], rows: set[str],
                        store: Store) -> list[str]:
     # The build's own notion of a crop's inputs, so that check and build agree on freshness.
-    from sitegen.build import (_suite_dict, code_version, crop_fingerprint, source_identity,
-                               suite_code_version, suite_fingerprint)
+    from sitegen.build import (_suite_dict, code_version, crop_fingerprint, local_data_changed,
+                               source_identity, suite_code_version, suite_fingerprint)
 
     params = dataclasses.asdict(config.analysis)
     version = code_version()
@@ -456,6 +457,7 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
     suite = _suite_dict(config)
     suite_version = suite_code_version()
     grouped: dict[tuple[str, str, str], list[str]] = defaultdict(list)
+    edited: list[str] = []
     unrecorded = [e.crop for e in catalog if e.crop in rows and e.crop not in recorded]
     if unrecorded:
         lines.append(f"manifest {store.manifest_path}: no entry for {len(unrecorded)} crop(s) "
@@ -481,6 +483,8 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
                 diffs.append((key, json.dumps(got.get(key)), json.dumps(now)))
         for diff in diffs:
             grouped[diff].append(entry.crop)
+        if not diffs and local_data_changed(config, catalog, entry, got)[0]:
+            edited.append(entry.crop)
     for (name, then, now), crops in sorted(grouped.items()):
         if then == _ABSENT_JSON:
             # An entry written before sitegen recorded this field: say so, not '= "<absent>"'.
@@ -497,6 +501,9 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
         lines.append(f"manifest {store.manifest_path}: {len(crops)} crop(s) were computed with "
                      f"{name} = {then}, the catalog and configuration now give {now} "
                      f"({_listing(crops)}); rebuild them")
+    if edited:
+        lines.append(f"manifest {store.manifest_path}: the data of {len(edited)} crop(s) changed "
+                     f"in place since they were analysed ({_listing(edited)}); rebuild them")
     orphans = sorted(set(recorded) - {e.crop for e in catalog})
     if orphans:
         lines.append(f"manifest {store.manifest_path}: entries for crop(s) not in the catalog "

@@ -14,7 +14,9 @@ Voxel size and offset are read from each crop's own metadata, never from a table
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
 
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -76,6 +78,94 @@ class _Level:
     attributes: Mapping[str, Any]
 
 
+def local_path(url: str) -> Path | None:
+    """The folder a local crop source names (a path, a ``file://`` URL or a Windows drive path);
+    None for a remote one (``http(s)://``, ``s3://``, any other scheme)."""
+    parsed = urlparse(url)
+    scheme = parsed.scheme.lower()
+    if scheme == "file":
+        return Path(unquote(parsed.path))
+    if scheme == "" or (len(scheme) == 1 and url[1:3] == ":\\"):
+        return Path(url)
+    return None
+
+
+#: The files of a zarr node that hold its metadata (zarr v2 and v3).
+_METADATA_FILES = (".zgroup", ".zattrs", ".zarray", "zarr.json")
+
+
+def crop_files(url: str, classes: Sequence[str], scale: str) -> list[Path] | None:
+    """The files :func:`open_crop` reads from a local crop: the crop group's metadata, each
+    class group's metadata, and everything under the class's ``scale`` array (its metadata and
+    chunks), for ``classes`` that the crop has. Sorted; None for a remote source, whose files a
+    build does not list (an HTTP server need not list folders)."""
+    root = local_path(url)
+    if root is None:
+        return None
+    found = [root / name for name in _METADATA_FILES if (root / name).is_file()]
+    for name in classes:
+        group = root / name
+        found += [group / m for m in _METADATA_FILES if (group / m).is_file()]
+        for folder, _dirs, files in os.walk(group / scale):
+            found += [Path(folder, f) for f in files]
+    return sorted(found)
+
+
+def data_record(url: str, classes: Sequence[str], scale: str) -> dict[str, str] | None:
+    """What a build keeps to tell, next time, whether a local crop's data changed in place.
+
+    ``stamp`` hashes each file's path, size and modification time: cheap, and it moves with any
+    write. ``digest`` hashes each file's path and bytes: it decides when the stamp has moved but
+    the data may not have (a copy that did not keep modification times). None for a remote
+    source. Paths are relative to the crop group and written with ``/``, so a copied mirror
+    keeps its digest.
+    """
+    files = crop_files(url, classes, scale)
+    if files is None:
+        return None
+    return {"stamp": _files_stamp(url, files), "digest": _files_digest(url, files)}
+
+
+def data_changed(url: str, classes: Sequence[str], scale: str,
+                 recorded: Mapping[str, Any]) -> tuple[bool, dict[str, str] | None]:
+    """Compare a local crop's data with its recorded :func:`data_record`.
+
+    Returns ``(changed, refreshed)``: ``refreshed`` is a record to keep in place of the old one
+    when only the stamp moved (the bytes are the same), else None.
+    """
+    files = crop_files(url, classes, scale)
+    if files is None:
+        return False, None
+    stamp = _files_stamp(url, files)
+    if stamp == recorded.get("stamp"):
+        return False, None
+    digest = _files_digest(url, files)
+    if digest != recorded.get("digest"):
+        return True, None
+    return False, {"stamp": stamp, "digest": digest}
+
+
+def _relative(url: str, path: Path) -> str:
+    return path.relative_to(local_path(url)).as_posix()  # type: ignore[arg-type]
+
+
+def _files_stamp(url: str, files: Sequence[Path]) -> str:
+    h = hashlib.sha256()
+    for path in files:
+        st = path.stat()
+        h.update(f"{_relative(url, path)}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
+    return h.hexdigest()[:32]
+
+
+def _files_digest(url: str, files: Sequence[Path]) -> str:
+    h = hashlib.sha256()
+    for path in files:
+        h.update(f"{_relative(url, path)}\0".encode())
+        with open(path, "rb") as fh:
+            h.update(hashlib.file_digest(fh, "sha256").digest())
+    return h.hexdigest()[:32]
+
+
 def _open_root(url: str, storage_options: Mapping[str, Any] | None, timeout_s: float = 60.0):
     """Open the crop group at ``url`` read-only, whatever the scheme and zarr format.
 
@@ -94,9 +184,10 @@ def _open_root(url: str, storage_options: Mapping[str, Any] | None, timeout_s: f
             total=None, sock_connect=timeout_s, sock_read=timeout_s)}
     elif scheme == "s3" and "config_kwargs" not in options:
         options["config_kwargs"] = {"connect_timeout": timeout_s, "read_timeout": timeout_s}
-    if scheme in ("", "file") or (len(scheme) == 1 and url[1:3] == ":\\"):
-        target: Any = unquote(parsed.path) if scheme == "file" else url
-        if not Path(target).exists():
+    local = local_path(url)
+    if local is not None:
+        target: Any = str(local)
+        if not local.exists():
             raise CropReadError(f"{url}: no such crop (the folder does not exist)")
         kwargs: dict[str, Any] = {}
     elif scheme in ("http", "https"):

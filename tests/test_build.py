@@ -1040,3 +1040,70 @@ def test_a_crop_whose_ecs_covers_its_cells_is_named_in_the_log(tmp_path, capsys)
     assert (f"crop1: warning: {n} voxels ({share:.1%} of the cell voxels) are labelled both as "
             "a cell and as ECS (ecs_cell_overlap_voxels)") in err
     assert "crop2: warning" not in err
+
+
+def test_a_local_crop_edited_in_place_is_analysed_again_and_a_copy_is_not(tmp_path, capsys):
+    """A local crop is compared by its files: an edit of its labels under the same path makes it
+    stale (and `check` says so before the rebuild); the same bytes with new modification times
+    (a copy that did not keep them) and a class the build does not read leave it fresh."""
+    import os
+
+    import zarr
+
+    from sitegen.phantoms.layout import materialize
+
+    group = materialize(BALL.format(r=128), tmp_path / "mirror", dataset="ph-1", crop="crop1")
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{group}\n"])
+    assert _build(cfg) == 0
+    store = Store(tmp_path / "results")
+    record = store.read_manifest()["crops"]["crop1"]["data"]
+    mesh = store.crop_file("crop1", "mesh.npz").stat()
+    rows_before = store.read_per_crop()
+
+    def fresh():
+        capsys.readouterr()
+        assert _build(cfg) == 0
+        err = capsys.readouterr().err
+        return "analysis: 0 stale crop(s), 1 fresh" in err, err
+
+    # New modification times, same bytes: fresh, not analysed again, the stamp is renewed.
+    for path in sorted((group / "cell").rglob("*")):
+        if path.is_file():
+            os.utime(path, ns=(path.stat().st_atime_ns, path.stat().st_mtime_ns + 10**9))
+    assert fresh()[0]
+    renewed = store.read_manifest()["crops"]["crop1"]["data"]
+    assert renewed["digest"] == record["digest"] and renewed["stamp"] != record["stamp"]
+    again = store.crop_file("crop1", "mesh.npz").stat()
+    assert (again.st_ino, again.st_mtime_ns) == (mesh.st_ino, mesh.st_mtime_ns)
+
+    # A class the build does not read: fresh.
+    (group / "mito" / "s0").mkdir(parents=True)
+    (group / "mito" / "s0" / "0.0.0").write_bytes(b"\x01" * 64)
+    assert fresh()[0]
+    assert check(load_config(cfg)) == []
+
+    # The cell's labels edited in place: half the ball becomes a second cell. check names the
+    # crop; the build analyses it again and its numbers change.
+    cell = zarr.open_array(str(group / "cell" / "s0"), mode="r+")
+    labels = cell[:]
+    top = labels[: labels.shape[0] // 2]
+    top[top > 0] = labels.max() + 1
+    cell[:] = labels
+    problems = check(load_config(cfg))
+    assert any("the data of 1 crop(s) changed in place" in p and "crop1" in p for p in problems)
+    ok, err = fresh()
+    assert not ok and "the data of 1 crop(s) changed in place since they were analysed: crop1" in err
+    after = store.read_per_crop()
+    assert after.loc[0, "patch_faces"] < rows_before.loc[0, "patch_faces"]
+    assert store.read_manifest()["crops"]["crop1"]["data"]["digest"] != record["digest"]
+    assert check(load_config(cfg)) == []
+    assert fresh()[0]
+
+    # An entry written before sitegen kept the record: the data as they are now are adopted.
+    manifest = store.read_manifest()
+    del manifest["crops"]["crop1"]["data"]
+    store.write_manifest(manifest)
+    ok, err = fresh()
+    assert ok and "1 crop(s) were analysed before sitegen recorded their local data" in err
+    assert "data" in store.read_manifest()["crops"]["crop1"]
+    assert check(load_config(cfg)) == []

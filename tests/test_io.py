@@ -162,3 +162,40 @@ def test_hand_written_ngff_attributes_are_read_by_the_book(tmp_path):
     assert got.offset_nm == (100.0, 50.0, 20.0)
     np.testing.assert_array_equal(got.cells, cells)
     np.testing.assert_array_equal(got.ecs, ecs)
+
+
+@pytest.mark.parametrize("zarr_format,ngff", FLAVOURS)
+def test_data_record_follows_the_read_files_and_survives_a_copy(tmp_path, slab_phantom,
+                                                                zarr_format, ngff):
+    """The record a build keeps of a local crop (sitegen.io.data_record): its files are the
+    crop's and the read classes' metadata and the read level's arrays, nothing of a class or a
+    level it does not read; a copy with new modification times keeps the digest and moves the
+    stamp; the same crop named by a percent-encoded file:// URL has the same record; a remote
+    source has none."""
+    import shutil
+    import urllib.parse
+
+    from sitegen.io import crop_files, data_record
+
+    path = phantoms.write_crop(slab_phantom, tmp_path / "a b", dataset="jrc_phantom-1",
+                               crop="crop7", zarr_format=zarr_format, ngff=ngff)
+    files = crop_files(str(path), ["cell", "ecs", "absent_class"], "s0")
+    names = {f.relative_to(path).as_posix() for f in files}
+    assert {n.split("/")[0] for n in names if "/" in n} == {"cell", "ecs"}
+    every = {f.relative_to(path).as_posix() for f in path.rglob("*") if f.is_file()}
+    expected = {n for n in every if n.count("/") == 0
+                or (n.split("/")[0] in ("cell", "ecs")
+                    and (n.count("/") == 1 or n.split("/")[1] == "s0"))}
+    assert names == expected
+    assert any("/s0/" in n and not n.endswith((".zarray", ".zattrs", "zarr.json")) for n in names)
+    assert not any(n.split("/")[1:2] == ["s1"] for n in names)
+
+    record = data_record(str(path), ["cell", "ecs"], "s0")
+    copy = tmp_path / "copy" / path.name
+    shutil.copytree(path, copy, copy_function=shutil.copy)  # new modification times
+    moved = data_record(str(copy), ["cell", "ecs"], "s0")
+    assert moved["digest"] == record["digest"] and moved["stamp"] != record["stamp"]
+    url = "file://" + urllib.parse.quote(str(path))
+    assert "%20" in url and data_record(url, ["cell", "ecs"], "s0") == record
+    assert data_record("http://127.0.0.1:9/x/crop7", ["cell"], "s0") is None
+    assert data_record("s3://bucket/x/crop7", ["cell"], "s0") is None

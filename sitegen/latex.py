@@ -5,14 +5,19 @@ before it reaches a ``.tex`` file, so that a region called ``PCT S1 & S2 (50% br
 as written instead of breaking the compile. Numbers never come here: they are formatted by
 :func:`sitegen.render.format.fmt` and are plain ASCII digits, '.', '-' and 'n/a'.
 
-The replacements assume the T1 font encoding (``\\usepackage[T1]{fontenc}``, which the wrapper and
-any modern manuscript load), where ``<``, ``>`` and ``|`` print as themselves; under the old OT1
-encoding they would print as other glyphs.
+The replacements assume the T1 font encoding under pdfLaTeX (``\\usepackage[T1]{fontenc}``, which
+the wrapper and any modern manuscript load) or the Unicode one of fontspec under LuaLaTeX and
+XeLaTeX, where ``<``, ``>`` and ``|`` print as themselves; under the old OT1 encoding they would
+print as other glyphs. The non-ASCII signs sitegen's own labels use (``µ``, ``²``, ``³``) and a few
+a catalog may hold are written as text commands (:data:`LATEX_TEXT_SIGNS`), which print the same
+under every engine; under LuaLaTeX with T1 (a manuscript that kept pdfLaTeX's font set-up) the raw
+characters would print as other T1 glyphs (``µm³`` as ``ţmş``). Any other non-ASCII character is
+written as it is (UTF-8).
 """
 
 from __future__ import annotations
 
-__all__ = ["escape_latex", "LATEX_SPECIALS"]
+__all__ = ["escape_latex", "LATEX_SPECIALS", "LATEX_TEXT_SIGNS"]
 
 #: Each LaTeX special character and what is written instead. The braces after the text commands
 #: end the control word, so ``\textasciitilde{}a`` never reads as a longer command name and a
@@ -30,6 +35,20 @@ LATEX_SPECIALS: dict[str, str] = {
     "^": r"\textasciicircum{}",
 }
 
+#: Non-ASCII signs written as text commands that print them under pdfLaTeX (T1) and
+#: LuaLaTeX / XeLaTeX (fontspec) alike.
+LATEX_TEXT_SIGNS: dict[str, str] = {
+    "\u00b5": r"\textmu{}",            # micro sign (µm)
+    "\u03bc": r"\textmu{}",            # Greek small mu, often typed for it
+    "\u00b2": r"\textsuperscript{2}",
+    "\u00b3": r"\textsuperscript{3}",
+    "\u00b1": r"\textpm{}",
+    "\u00d7": r"\texttimes{}",
+    "\u00b0": r"\textdegree{}",
+    "\u2013": r"\textendash{}",
+    "\u2014": r"\textemdash{}",
+}
+
 
 def escape_latex(text: str) -> str:
     """Return ``text`` as LaTeX source that typesets exactly ``text``.
@@ -43,7 +62,8 @@ def escape_latex(text: str) -> str:
     Returns
     -------
     str
-        The text with each of ``\\ { } & % $ # _ ~ ^`` replaced as in :data:`LATEX_SPECIALS`.
+        The text with each of ``\\ { } & % $ # _ ~ ^`` replaced as in :data:`LATEX_SPECIALS`, and
+        the signs of :data:`LATEX_TEXT_SIGNS` by their text commands.
 
     Examples
     --------
@@ -58,5 +78,5 @@ def escape_latex(text: str) -> str:
     for char in text:
         if char in "\r\n\t":
             char = " "
-        out.append(LATEX_SPECIALS.get(char, char))
+        out.append(LATEX_SPECIALS.get(char) or LATEX_TEXT_SIGNS.get(char, char))
     return "".join(out)

@@ -48,3 +48,19 @@ def test_line_breaks_become_spaces():
 def test_non_text_is_refused():
     with pytest.raises(TypeError, match="needs a str"):
         escape_latex(3.5)
+
+
+@pytest.mark.parametrize("char, expected", [
+    ("\u00b5", r"\textmu{}"), ("\u03bc", r"\textmu{}"), ("\u00b2", r"\textsuperscript{2}"),
+    ("\u00b3", r"\textsuperscript{3}"), ("\u00b1", r"\textpm{}"), ("\u00d7", r"\texttimes{}"),
+    ("\u00b0", r"\textdegree{}"), ("\u2013", r"\textendash{}"), ("\u2014", r"\textemdash{}"),
+])
+def test_non_ascii_signs_become_text_commands(char, expected):
+    """Under LuaLaTeX with T1 fonts a raw µ or ³ prints as another T1 glyph (µm³ as ţmş): the
+    signs sitegen's labels use, and a few a catalog may hold, are written as text commands,
+    which every engine prints right (test_paper_render compiles them with both)."""
+    assert escape_latex(f"a{char}b") == f"a{expected}b"
+
+
+def test_other_non_ascii_text_is_kept_as_utf8():
+    assert escape_latex("Kupffer-Zelle, périportal") == "Kupffer-Zelle, périportal"

@@ -486,3 +486,113 @@ def test_a_calibrated_build_says_so_and_widens_its_trim_in_the_section(tmp_path)
         words[rule] = _pdf_words(pdf)
     clause = "withthecalibratedcounttheband"
     assert clause in words["calibrated"] and clause not in words["published"]
+
+
+@needs_tex
+@pytest.mark.parametrize("engine", ["pdflatex", "lualatex"])
+def test_the_units_print_right_under_pdflatex_and_lualatex(tmp_path, engine):
+    """The suite's labels carry µm³ and µm²: under either engine the PDF reads them so (a raw µ
+    under LuaLaTeX with T1 fonts printed as ţ), and the reading guide's caveat quotes the
+    whole cell's radius and |H| from numbers.tex."""
+    from sitegen.render.references import WHOLE_CELL_RADIUS_NM
+
+    config, manuscript, _ = _manuscript(tmp_path)
+    (manuscript / "wrapper.tex").write_text(_wrapper(), encoding="utf-8")
+    pdf = compile_pdf(config.path("paper"), paper_dir=manuscript, engine=engine)
+    _assert_clean_log(pdf)
+    words = _pdf_words(pdf)
+    assert "cellsperµm3" in words and "protrusionsperµm2" in words
+    assert not re.search("[ţşš]", words)
+    radius, h = fmt(WHOLE_CELL_RADIUS_NM / 1000, "count"), fmt(1 / WHOLE_CELL_RADIUS_NM, "parameter")
+    assert f"aradiusof{radius}µmgives{h}nm" in words
+
+
+@needs_tex
+def test_the_section_compiles_on_a_store_without_liver_crops(tmp_path):
+    """The section quotes liver as its example when the store has liver crops of both
+    preparations; a store without them (the numbers.tex defines no \\Liver... macros) drops the
+    example sentence and still compiles."""
+    store = study_store(tmp_path / "results",
+                        edit=lambda rows: rows[rows["tissue"] != "Liver"].reset_index(drop=True))
+    config = study_config(tmp_path, store)
+    render_paper(config, store, config.path("paper"))
+    assert "LiverChemicalAbsHMedian" not in read_numbers(config.path("paper") / NUMBERS_FILE)
+    pdf = compile_pdf(config.path("paper"))
+    _assert_clean_log(pdf)
+    words = _pdf_words(pdf)
+    assert "Inliver,forexample" not in words and "Aper-tissuecontrastmixesregions" in words
+
+
+def test_the_liver_example_reads_on_the_study(rendered):
+    """...and on the study, whose store has them, the example is there (compiled by
+    test_methods_compile_on_the_study; here its source branch is checked)."""
+    config, _, _ = rendered
+    macros = read_numbers(config.path("paper") / NUMBERS_FILE)
+    assert "LiverChemicalAbsHMedian" in macros and "LiverHPFAbsHMedian" in macros
+
+
+@needs_tex
+def test_a_manuscript_in_multicols_gets_page_wide_tables_and_no_longtable(tmp_path):
+    """Inside a multicols environment (package multicol), which takes only starred floats and
+    no longtable: the tables are table* floats and all print, the suite's longtable is left to
+    the companion site, and the log is clean (a plain table float there is dropped with a
+    warning, a longtable stops the compile)."""
+    from sitegen.render.paper import PAPER_DIR
+
+    config, manuscript, _ = _manuscript(tmp_path)
+    wrapper = _wrapper().replace(r"\usepackage[hidelinks]{hyperref}",
+                                 r"\usepackage{multicol}\usepackage{etoolbox}"
+                                 r"\usepackage[hidelinks]{hyperref}")
+    pdf = _compile_manuscript(config, manuscript, _before_input(
+        wrapper, "\\AtBeginEnvironment{table*}{\\typeout{SITEGEN-WIDE}}\n"
+                 "\\begin{multicols}{2}\n\\input{methods_membrane_topology}\n\\end{multicols}"))
+    log = pdf.with_suffix(".log").read_text(errors="replace")
+    assert "not allowed" not in log
+    tables = (PAPER_DIR / "methods_membrane_topology.tex").read_text(
+        encoding="utf-8").count(r"\begin{SitegenTable}")
+    assert log.count("SITEGEN-WIDE") == tables
+    words = _pdf_words(pdf)
+    assert "permutationp-value(thecompanionsite)" in words
+    # Every table's caption is in the PDF (a dropped float leaves none).
+    assert words.count("Table") >= tables and "Outliercandidates" in words
+
+
+@needs_tex
+def test_a_manuscript_without_hyperref_compiles_and_lists_short_captions(tmp_path):
+    """Without hyperref the references' links print as their text; a \\listoftables lists each
+    table by its short caption, not by its whole caption."""
+    config, manuscript, _ = _manuscript(tmp_path)
+    wrapper = _wrapper().replace(r"\usepackage[hidelinks]{hyperref}", "")
+    pdf = _compile_manuscript(config, manuscript, _before_input(
+        wrapper, "\\listoftables\n\\input{methods_membrane_topology}"))
+    words = _pdf_words(pdf)
+    assert "doi:10.1145/37401.37422" in words
+    lot = pdf.with_suffix(".lot").read_text(errors="replace")
+    entries = [e.replace("{\\ignorespaces ", "").strip("{}") for e in re.findall(
+        r"\\contentsline \{table\}\{\\numberline \{\d+\}(.*)\}\{\d+\}", lot)]
+    assert len(entries) >= 7
+    assert all(len(e) < 80 for e in entries), entries
+    assert any(e.startswith("The wider metric suite per region group") for e in entries)
+
+
+@needs_tex
+def test_a_second_sets_suite_table_can_take_a_label_of_its_own(tmp_path):
+    """Two generated sets in one manuscript (the study in the text, a second store's suite
+    table in an appendix): renaming the long table's label macro before the second table's
+    \\input keeps the labels apart, and each continuation line refers to its own table."""
+    config, manuscript, _ = _manuscript(tmp_path)
+    second = tmp_path / "second"
+    second_store = study_store(tmp_path / "results-2")
+    render_paper(study_config(tmp_path, second_store), second_store, second)
+    pdf = _compile_manuscript(config, manuscript, _before_input(
+        _wrapper(),
+        "\\input{methods_membrane_topology}\n\\clearpage\\appendix\n"
+        "\\renewcommand{\\SitegenSuiteRegionLabel}{tab:second-suite-region}\n"
+        "See Table~\\ref{tab:second-suite-region}.\n"
+        f"{{\\footnotesize\\setlength{{\\tabcolsep}}{{2.5pt}}\\input{{{second}/table-suite-region}}}}"))
+    log = pdf.with_suffix(".log").read_text(errors="replace")
+    assert "multiply defined" not in log
+    aux = pdf.with_suffix(".aux").read_text(errors="replace")
+    first = re.search(r"\\newlabel\{tab:mt-suite-region\}\{\{(\d+)\}", aux)
+    other = re.search(r"\\newlabel\{tab:second-suite-region\}\{\{(\d+)\}", aux)
+    assert first and other and first.group(1) != other.group(1)

@@ -69,12 +69,24 @@ TABLE_FILES = {
 OPTIONAL_TABLES = {"suite_stats_native": {"group_type": "region_group"}, "consilience": {}}
 #: Tables long enough to need pages of their own: written as a ``longtable`` (caption macro,
 #: label), not a tabular for a float. The suite has some twenty measures per region group.
-LONG_TABLES = {"suite_stats_native": ("SitegenSuiteRegionCaption", "tab:mt-suite-region")}
+LONG_TABLES = {"suite_stats_native": ("SitegenSuiteRegionCaption", "SitegenSuiteRegionLabel")}
+
+#: Each long table's label, which the methods text refers to through the same macro: a
+#: manuscript that sets a second generated set's table beside the first renames it before the
+#: second \input (``\renewcommand{\SitegenSuiteRegionLabel}{tab:demo-suite-region}``).
+LONG_TABLE_LABELS = {"SitegenSuiteRegionLabel": "tab:mt-suite-region"}
+
+
+def short_caption_macro(caption_macro: str) -> str:
+    """The macro of a long table's short caption (its line in a list of tables):
+    ``SitegenSuiteRegionCaption`` -> ``SitegenSuiteRegionShortCaption``."""
+    return caption_macro.removesuffix("Caption") + "ShortCaption"
 WRAPPER = "wrapper.tex"
 #: The repository's paper/ folder (wrapper and methods section), next to the package.
 PAPER_DIR = Path(__file__).resolve().parents[2] / "paper"
 
-_TEX_PACKAGES = ("texlive-latex-recommended texlive-latex-extra texlive-science lmodern latexmk")
+_TEX_PACKAGES = ("texlive-latex-recommended texlive-latex-extra texlive-science lmodern latexmk "
+                 "texlive-luatex")
 
 
 class PaperError(SitegenError):
@@ -419,13 +431,15 @@ def _tabular(columns: Sequence[Column], rows: Sequence[Sequence[Cell]], *,
 
 
 def _longtable(columns: Sequence[Column], rows: Sequence[Sequence[Cell]], caption_macro: str,
-               label: str) -> str:
+               label_macro: str) -> str:
     """A ``longtable`` that breaks across pages, its header repeated on each. The caption is the
     manuscript's own words: the methods text defines ``caption_macro`` before the input."""
     n = len(columns)
+    label = "\\" + label_macro
     # Rules by hand: pylatex's booktabs option would put its top rule above the caption.
     table = LongTable(NoEscape(_column_spec(columns, rows)), width=n)
-    table.append(NoEscape(rf"\caption{{\{caption_macro}}}\label{{{label}}}\\"))
+    table.append(NoEscape(rf"\caption[\{short_caption_macro(caption_macro)}]{{\{caption_macro}}}"
+                          rf"\label{{{label}}}\\"))
     table.append(NoEscape(r"\toprule"))
     _header_rows(table, columns)
     table.append(NoEscape(r"\endfirsthead"))
@@ -445,7 +459,9 @@ def _longtable(columns: Sequence[Column], rows: Sequence[Sequence[Cell]], captio
 
 #: The longtable's continuation notes, in English unless the manuscript defined them first.
 _LONGTABLE_WORDS = ("\\providecommand{\\SitegenContinued}{continued}\n"
-                    "\\providecommand{\\SitegenContinuedNext}{continued on the next page}\n")
+                    "\\providecommand{\\SitegenContinuedNext}{continued on the next page}\n"
+                    + "".join(f"\\providecommand{{\\{macro}}}{{{label}}}\n"
+                              for macro, label in LONG_TABLE_LABELS.items()))
 
 
 def _header_comment(store: Store) -> str:
@@ -600,9 +616,13 @@ def latex_log_problems(log_text: str) -> list[str]:
     return problems
 
 
+#: The TeX engines :func:`compile_pdf` drives, as latexmk's option for each.
+ENGINES = {"pdflatex": "-pdf", "lualatex": "-lualatex", "xelatex": "-xelatex"}
+
+
 def compile_pdf(out_dir: Path | str, *, paper_dir: Path | str | None = None,
-                timeout_s: float = 120.0) -> Path:
-    """Compile ``paper_dir/wrapper.tex`` with ``latexmk -pdf`` against the generated ``out_dir``.
+                timeout_s: float = 120.0, engine: str = "pdflatex") -> Path:
+    """Compile ``paper_dir/wrapper.tex`` with latexmk against the generated ``out_dir``.
 
     Parameters
     ----------
@@ -615,6 +635,9 @@ def compile_pdf(out_dir: Path | str, *, paper_dir: Path | str | None = None,
         when it holds a wrapper, else the repository's ``paper/``.
     timeout_s : float
         Wall-clock limit of the compile.
+    engine : str
+        ``pdflatex`` (default), ``lualatex`` or ``xelatex`` (the wrapper loads fontspec under the
+        last two).
 
     Returns
     -------
@@ -627,6 +650,8 @@ def compile_pdf(out_dir: Path | str, *, paper_dir: Path | str | None = None,
         If latexmk is not installed, the generated files are missing, or the compile fails or
         leaves an error or undefined control sequence in the log (the lines are quoted).
     """
+    if engine not in ENGINES:
+        raise PaperError(f"unknown TeX engine {engine!r} (one of {', '.join(ENGINES)})")
     out = Path(out_dir).resolve()
     if paper_dir is None:
         paper_dir = out.parent if (out.parent / WRAPPER).is_file() else PAPER_DIR
@@ -645,7 +670,7 @@ def compile_pdf(out_dir: Path | str, *, paper_dir: Path | str | None = None,
     # -g: compile whatever latexmk's database says; after an interrupted compile it would
     # otherwise record the killed run as an error and refuse ("Nothing to do") until its
     # database was removed by hand.
-    command = [latexmk, "-pdf", "-g", "-interaction=nonstopmode", "-halt-on-error",
+    command = [latexmk, ENGINES[engine], "-g", "-interaction=nonstopmode", "-halt-on-error",
                "-file-line-error",
                f"-outdir={out}", rf"-usepretex=\def\SitegenGenerated{{{out}/}}", WRAPPER]
     try:
@@ -661,7 +686,7 @@ def compile_pdf(out_dir: Path | str, *, paper_dir: Path | str | None = None,
         if log.is_file() else []
     if result.returncode != 0 or problems:
         detail = "; ".join(problems[:5]) or (result.stdout + result.stderr).strip()[-800:]
-        raise PaperError(f"latexmk -pdf {paper / WRAPPER} failed (exit {result.returncode}), "
+        raise PaperError(f"latexmk {ENGINES[engine]} {paper / WRAPPER} failed (exit {result.returncode}), "
                          f"see {log}: {detail}")
     return out / "wrapper.pdf"
 

@@ -58,7 +58,7 @@ from sitegen.analysis.params import Params
 from sitegen.analysis.suite import SuiteParams
 from sitegen.errors import SitegenError
 from sitegen.render.format import fmt, kind_of
-from sitegen.render.references import READING_GUIDE
+from sitegen.render.references import READING_GUIDE, WHOLE_CELL_RADIUS_NM
 from sitegen.schema import METRICS, SUMMARY_COLUMNS, TABLE_KEYS
 from sitegen.stats import (CONFIDENCE, OUTLIER_HIGH, OUTLIER_LOW, OUTLIER_MIN_N, PREP_CHEMICAL,
                            PREP_HPF)
@@ -276,6 +276,12 @@ def guide_quantities() -> list[Quantity]:
         out.append(_quantity(f"CGuide{entry.name}", entry.cylinder_radius_nm, "sigma",
                              f"reading guide: cylinder radius 1/(2|H|) of a {entry.meaning} (nm)",
                              "constant"))
+    # The caveat on "cell body": a whole cell's radius, and its far smaller |H|.
+    out.append(_quantity("GuideWholeCellRadiusUm", WHOLE_CELL_RADIUS_NM / 1000, "count",
+                         "reading guide: radius of a whole cell body (um)", "constant"))
+    out.append(_quantity("GuideWholeCellAbsH", 1 / WHOLE_CELL_RADIUS_NM, "parameter",
+                         "reading guide: |H| of a sphere of a whole cell body's radius (1/nm)",
+                         "constant"))
     return out
 
 

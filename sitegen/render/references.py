@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["GuideEntry", "READING_GUIDE", "REFERENCES"]
+__all__ = ["GuideEntry", "READING_GUIDE", "REFERENCES", "WHOLE_CELL_RADIUS_NM"]
 
 @dataclass(frozen=True)
 class GuideEntry:
@@ -42,6 +42,10 @@ READING_GUIDE: tuple[GuideEntry, ...] = (
     GuideEntry("MicrovillusTip", 0.050, "sharp microvillus tip"),
     GuideEntry("Spike", 0.100, "very sharp spike"),
 )
+
+#: The radius (nm) of the whole cell body that the guide's caveat on "cell body" compares with:
+#: a cell is microns across, so its body is far flatter than the guide's line of that name.
+WHOLE_CELL_RADIUS_NM = 5000.0
 
 #: The Methods page's references, numbered in the order the page first cites them (a test
 #: keeps it so): SPEC's list and the statistics' sources, each (authors, title, venue and year,

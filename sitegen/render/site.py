@@ -75,7 +75,7 @@ from sitegen.render.mathml import restore_math, stash_math_lines
 from sitegen.render.pages import (PAGES, REPO_ROOT, _RESERVED_STEMS, _find_page, _read_page,
                                   _search_dirs, _split_front_matter, site_inputs, site_pages)
 from sitegen.render.quantities import has_all_figures
-from sitegen.render.references import READING_GUIDE, REFERENCES
+from sitegen.render.references import READING_GUIDE, REFERENCES, WHOLE_CELL_RADIUS_NM
 from sitegen.render.urls import relative_url
 from sitegen.render.views import (CROP_STAT_COLUMNS, CROP_SUITE_COLUMNS, TABLE_KEYS, RowView, crop_provenance,
                                   is_text_column, text_cell, empty_table_text, display_units,
@@ -743,6 +743,9 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "value": value, "rows": lambda t: table_rows(frame_of(t), t, stash.put),
         "results_table": results_table,
         "figure": figure, "gallery": gallery, "reading_guide": reading_guide,
+        # The guide's caveat on "cell body", as the paper's \GuideWholeCell... macros print it.
+        "whole_cell_radius_um": fmt(WHOLE_CELL_RADIUS_NM / 1000, "count"),
+        "whole_cell_abs_h": fmt(1 / WHOLE_CELL_RADIUS_NM, "parameter"),
         "references": references, "cite": cite, "count": count, "measured": measured,
         "has_measured": has_measured, "param": param, "stat_param": stat_param, "summary_param": summary_param,
         "provenance_note": provenance_note, "has_column": has_column, "suite_origin": suite_origin,

@@ -409,9 +409,61 @@ def test_pages_fit_a_phone_screen(server, page, name):
     print(f"\n{name}: document {width} px wide at a 360 px viewport")
     assert width <= 360
     if name == "results":
-        sticky = page.evaluate(
-            "() => getComputedStyle(document.querySelector('.table-scroll td')).position")
-        assert sticky == "sticky"
+        # A table keyed by several columns shows their merged label instead, and keeps it in
+        # view; the separate key columns are hidden (on a wide screen it is the other way).
+        shown = page.evaluate("""() => {
+          const t = document.querySelector('.table-scroll.merged');
+          const label = t.querySelector('tbody .row-label'), key = t.querySelector('tbody .key');
+          return [getComputedStyle(label).display, getComputedStyle(label).position,
+                  getComputedStyle(key).display];
+        }""")
+        assert shown == ["table-cell", "sticky", "none"]
+    assert page.watch.errors == []
+
+
+def test_gallery_fits_320_px_and_results_show_separate_keys_when_wide(server, page):
+    """At 320 px (a small phone, or 400 % zoom of a 1280 px window, WCAG 1.4.10) the gallery's
+    cards shrink to the screen; on a wide screen the results tables show their key columns,
+    the first one kept in view, and not the merged label."""
+    page.set_viewport_size({"width": 320, "height": 800})
+    page.goto(f"{server}/demo/{REPO}/gallery.html", wait_until="load")
+    assert page.evaluate("() => document.documentElement.scrollWidth") <= 320
+    page.set_viewport_size({"width": 1280, "height": 900})
+    page.goto(f"{server}/demo/{REPO}/results.html", wait_until="load")
+    shown = page.evaluate("""() => {
+      const t = document.querySelector('.table-scroll.merged');
+      const label = t.querySelector('tbody .row-label'), key = t.querySelector('tbody .key-first');
+      return [getComputedStyle(label).display, getComputedStyle(key).display,
+              getComputedStyle(key).position];
+    }""")
+    assert shown == ["none", "table-cell", "sticky"]
+    assert page.watch.errors == []
+
+
+def test_each_card_has_one_keyboard_stop_per_action_and_targets_a_finger_can_hit(
+        server, page, tmp_path_factory):
+    """From a card's title the next Tab is Show 3D: model-viewer's own poster button, which does
+    nothing without a model, is no stop of its own. A click on the poster shows the model all
+    the same. The buttons are at least 24 x 24 px (WCAG 2.2, 2.5.8)."""
+    crop = built_site("demo", tmp_path_factory).catalog.entries[0].crop
+    _open_gallery(page, server)
+    card = page.locator(f"#card-{crop}")
+    card.scroll_into_view_if_needed()
+    page.wait_for_function("c => { const v = document.querySelector(`#card-${c} model-viewer`);"
+                           " const p = v.shadowRoot && v.shadowRoot.querySelector('#default-poster');"
+                           " return p && p.tabIndex === -1; }", arg=crop)
+    card.locator(".card-title a").focus()
+    page.keyboard.press("Tab")
+    focused = page.evaluate("() => [document.activeElement.className,"
+                            " document.activeElement.closest('.card').dataset.crop]")
+    assert focused == ["reveal", crop]
+    sizes = page.evaluate("c => [...document.querySelectorAll(`#card-${c} button`)]"
+                          ".map(b => [b.getBoundingClientRect().width, b.getBoundingClientRect().height])",
+                          arg=crop)
+    assert sizes and all(w >= 24 and h >= 24 for w, h in sizes), sizes
+    card.locator("model-viewer").click()
+    page.wait_for_function("([c, n]) => (window.__loads[c] || 0) >= n", arg=[crop, 1])
+    assert card.locator(".reveal").is_hidden()
     assert page.watch.errors == []
 
 

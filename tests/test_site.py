@@ -891,7 +891,10 @@ def test_every_results_table_defines_its_columns_in_the_page(study):
     blocks = [el for el in tree.iter("div") if "table-block" in (el.get("class") or "")]
     assert len(blocks) >= 10
     for block in blocks:
-        heads = [(_text(th), th.get("title")) for th in block.iter("th")]
+        # The column headers (not the rows' headers, nor the merged label a narrow screen shows
+        # in place of the key columns).
+        heads = [(_text(th), th.get("title")) for th in block.find(".//thead").iter("th")
+                 if "row-label" not in (th.get("class") or "")]
         details = next(d for d in block.iter("details") if "definitions" in (d.get("class") or ""))
         terms = [_text(dt) for dt in details.iter("dt")]
         meanings = [_text(dd) for dd in details.iter("dd")]
@@ -1237,3 +1240,120 @@ def test_no_page_shows_markdown_that_did_not_render(kind, tmp_path_factory):
         assert "**" not in text, page.name
         joined = re.search(r".{0,60}[.;:)]- [A-Z*].{0,40}", text, re.S)
         assert joined is None, (page.name, joined and joined.group(0))
+
+
+# --- accessibility of tables, boxes and cards ---------------------------------------------------
+
+@pytest.mark.parametrize("kind", ["demo", "study"])
+def test_results_rows_are_named_by_row_headers_and_a_merged_label(kind, tmp_path_factory):
+    """Each results row's key cells are row headers (a screen reader announces them with every
+    cell), and a table keyed by several columns also carries the merged label a narrow screen
+    keeps in view: the key cells' texts joined by ' · ', in a header of its own. Every
+    scrolling box is a named region reachable by keyboard, and so is each table."""
+    from sitegen.render.views import is_text_column
+
+    built = built_site(kind, tmp_path_factory)
+    results = _parse(built.site / "results.html")
+    merged_tables = 0
+    for table in (t for t in results.iter("table") if "results" in (t.get("class") or "")):
+        name = table.get("data-store-table")
+        box = next(d for d in results.iter("div") if table in list(d))
+        assert box.get("role") == "region" and box.get("tabindex") == "0", name
+        assert box.get("aria-labelledby") or box.get("aria-label"), name
+        assert table.get("aria-labelledby") or table.get("aria-label"), name
+        for labelled in (box, table):
+            if labelled.get("aria-labelledby"):
+                target = [e for e in results.iter() if e.get("id") == labelled.get("aria-labelledby")]
+                assert len(target) == 1 and _text(target[0]).strip(), name
+        header = [th for th in table.find("thead").iter("th")]
+        keys = [th for th in header if "key" in (th.get("class") or "").split()]
+        columns = [th for th in header if "row-label" not in (th.get("class") or "")]
+        frame_columns = [c for c in built.store.read_table(name).columns]
+        n_keys = len(keys)
+        assert n_keys >= 1, name
+        for tr in table.find("tbody").iter("tr"):
+            cells = [c for c in tr if c.tag in ("th", "td")]
+            if len(cells) == 1 and "empty" in (cells[0].get("class") or ""):
+                continue
+            labels = [c for c in cells if "row-label" in (c.get("class") or "")]
+            key_cells = [c for c in cells if "key" in (c.get("class") or "").split()]
+            assert len(key_cells) == n_keys and all(
+                c.tag == "th" and c.get("scope") == "row" for c in key_cells), name
+            assert all(c.tag == "td" for c in cells if c not in labels and c not in key_cells)
+            if n_keys > 1:
+                assert len(labels) == 1 and labels[0].get("scope") == "row"
+                assert _text(labels[0]) == " · ".join(
+                    t for t in (_text(c) for c in key_cells) if t), name
+            else:
+                assert labels == []
+        merged_tables += n_keys > 1
+        assert len(columns) == len(header) - (1 if n_keys > 1 else 0)
+        assert frame_columns  # the table is in the store
+    assert merged_tables > 0
+    # A page's own Markdown table (the index's) scrolls in a named region too.
+    index = _parse(built.site / "index.html")
+    for table in index.iter("table"):
+        box = next(d for d in index.iter("div") if table in list(d))
+        assert box.get("role") == "region" and box.get("tabindex") == "0"
+    methods = _parse(built.site / "methods.html")
+    equations = [d for d in methods.iter("div") if d.get("class") == "equation"]
+    assert equations and all(d.get("role") == "region" and d.get("tabindex") == "0"
+                             and d.get("aria-label") for d in equations)
+
+
+@pytest.mark.parametrize("kind", ["demo", "study"])
+def test_cards_name_their_channel_group_and_crop_pages_do_not_link_to_themselves(
+        kind, tmp_path_factory):
+    """Each card's channel buttons are a group named after its crop; a card without a mesh has
+    no buttons (there is nothing to recolour) and lists its three ranges instead; on a crop's
+    own page the card links neither its title nor a 'crop page' to the page itself."""
+    built = built_site(kind, tmp_path_factory)
+    gallery = _parse(built.site / "gallery.html")
+    cards = [a for a in gallery.iter("article") if "card" in (a.get("class") or "")]
+    assert cards
+    for card in cards:
+        crop = card.get("data-crop")
+        groups = [d for d in card.iter("div") if d.get("role") == "group"]
+        bars = [d for d in card.iter("div") if d.get("class") == "colorbar"]
+        has_mesh = any(el.tag == "model-viewer" for el in card.iter())
+        if has_mesh:
+            assert len(groups) == 1 and groups[0].get("aria-label") == f"Colour channel of {crop}"
+            assert sum(b.get("hidden") is None for b in bars) == 1
+        else:
+            assert groups == [] and not [b for b in card.iter("button")]
+            assert len(bars) == 3 and all(b.get("hidden") is None for b in bars)
+    assert any(any(el.tag == "model-viewer" for el in c.iter()) for c in cards) == (kind == "demo")
+    for entry in built.catalog.entries:
+        page = _parse(built.site / "crops" / f"{entry.crop}.html")
+        hrefs = [a.get("href") for a in page.iter("a")]
+        assert f"{entry.crop}.html" not in hrefs and not any(
+            (h or "").startswith(f"{entry.crop}.html#") for h in hrefs)
+
+
+def test_neuroglancer_links_hold_no_raw_hash_in_their_fragment(demo):
+    """HTML allows no '#' inside a URL's fragment; the package leaves the one of a segment
+    colour raw. The links escape it, and read back to the same colours."""
+    gallery = _parse(demo.site / "gallery.html")
+    links = [a.get("href") for a in gallery.iter("a") if "ng-link" in (a.get("class") or "")]
+    assert links
+    coloured = 0
+    for href in links:
+        prefix, fragment = href.split("#!", 1)
+        assert "#" not in fragment
+        state = neuroglancer.parse_url(href)
+        for layer in state.layers:
+            colours = getattr(layer.layer, "segment_colors", None) or {}
+            coloured += len(colours)
+            assert all(re.fullmatch(r"#[0-9a-f]{6}", str(c)) for c in colours.values())
+    assert coloured > 0
+
+
+def test_the_reading_guides_caveat_quotes_the_formatter(demo):
+    """The whole-cell caveat of the reading guide prints the radius and |H| as the paper's
+    \\GuideWholeCell... macros do (fmt of the same constants)."""
+    from sitegen.render.references import WHOLE_CELL_RADIUS_NM
+
+    text = " ".join(_text(_parse(demo.site / "methods.html")).split())
+    radius = fmt(WHOLE_CELL_RADIUS_NM / 1000, "count")
+    h = fmt(1 / WHOLE_CELL_RADIUS_NM, "parameter")
+    assert f"a {radius} µm radius gives {h} per nm" in text

@@ -85,7 +85,9 @@ def stash_math_lines(text: str) -> tuple[str, dict[str, str], list[int]]:
         return key
 
     first, map1 = _sub_lines(_DISPLAY, text, lambda m: "\n\n" + keep(
-        f'<div class="equation">{to_mathml(m.group(1), display=True)}</div>') + "\n\n")
+        # A box that may scroll on a narrow screen: reachable by keyboard and named.
+        f'<div class="equation" role="region" tabindex="0" aria-label="Equation">'
+        f'{to_mathml(m.group(1), display=True)}</div>') + "\n\n")
     second, map2 = _sub_lines(_INLINE, first, lambda m: keep(to_mathml(m.group(1))))
     return second, found, [map1[i] for i in map2]
 

@@ -1,8 +1,8 @@
 """Neuroglancer links of the gallery, and the precomputed meshes the site hosts for them.
 
 Every link is built with the ``neuroglancer`` package (:class:`neuroglancer.ViewerState`,
-:func:`neuroglancer.to_url`), never by string pasting, and tests read it back with
-:func:`neuroglancer.parse_url`.
+:func:`neuroglancer.url_state.to_url_fragment`, with the ``#`` it leaves in colours escaped for
+HTML), never by string pasting, and tests read it back with :func:`neuroglancer.parse_url`.
 
 What a link shows
 -----------------
@@ -253,7 +253,11 @@ def crop_link(*, dataset: str, source: str, geometry: CropGeometry,
     if centre is not None:
         state.position = list(centre)
     state.layout = "4panel"
-    return neuroglancer.to_url(state, prefix=NEUROGLANCER_APP)
+    # The package leaves '#' unescaped in the fragment (a segment colour "#ffd000"), which HTML
+    # does not allow in a URL's fragment; %23 reads back the same, here (parse_url) and in the
+    # app, which decodes every escape the package writes (%22 for each quote).
+    fragment = neuroglancer.url_state.to_url_fragment(state).replace("#", "%23")
+    return f"{NEUROGLANCER_APP}#!{fragment}"
 
 
 def write_precomputed_meshes(folder: Path, meshes: Mapping[int, tuple[np.ndarray, np.ndarray]]) -> list[Path]:

@@ -883,6 +883,11 @@ def _render_markdown_page(ctx: _Context, stem: str, page: str) -> str:
         raise _author_problem(exc, source, line_offset, line_map) from exc
     converted = markdown.markdown(expanded, extensions=["tables", "attr_list", "toc"],
                                   output_format="html")
+    # The page's own Markdown tables (the store's are still stashed): each in a box that scrolls
+    # on a narrow screen, reachable by keyboard and named, as the results tables are.
+    converted = converted.replace(
+        "<table>", '<div class="table-scroll" role="region" tabindex="0" aria-label="Table">'
+        "<table>").replace("</table>", "</table></div>")
     converted = restore_math(stash.restore(converted), maths)
     # A page that opens with its own heading (# Title) has it as its one h1, as in MkDocs; the
     # template adds the front matter's title only to a page without one.

@@ -231,7 +231,18 @@ def table_view(frame: pd.DataFrame, table: str) -> dict[str, Any]:
                 cells.append({"text": number_text(record[c], c),
                               "attrs": number_attrs(table, key, c), "column": c})
         rows.append({"key": key, "cells": cells})
-    return {"name": table, "headers": headers, "rows": rows, "csv": f"tables/{table}.csv"}
+    # The leading text columns name the row: row headers for a screen reader, and on a narrow
+    # screen, where only one column stays in view as the table scrolls, one merged label
+    # ("Liver · Chemical") stands in for them.
+    n_keys = next((i for i, c in enumerate(columns) if not is_text_column(table, c)), len(columns))
+    for row in rows:
+        for i, cell in enumerate(row["cells"]):
+            cell["row_header"] = i < n_keys
+            cell["first_key"] = i == 0 < n_keys
+        row["label"] = " · ".join(str(c["text"]) for c in row["cells"][:n_keys] if str(c["text"]))
+    merged = " · ".join(h["label"] for h in headers[:n_keys]) if n_keys > 1 else None
+    return {"name": table, "headers": headers, "rows": rows, "csv": f"tables/{table}.csv",
+            "merged_label": merged, "n_keys": n_keys}
 
 
 

@@ -159,8 +159,22 @@
     document.head.appendChild(script);
   }
 
+  function posterNotATabStop() {
+    // model-viewer's own poster is a <button> inside its shadow root that does nothing until a
+    // model is set: one keyboard stop that acts, Show 3D, not two. A click on the poster shows
+    // the model all the same (see the cards' listeners).
+    if (!window.customElements) { return; }
+    customElements.whenDefined("model-viewer").then(function () {
+      document.querySelectorAll("model-viewer").forEach(function (viewer) {
+        var inner = viewer.shadowRoot && viewer.shadowRoot.querySelector("#default-poster");
+        if (inner) { inner.tabIndex = -1; }
+      });
+    });
+  }
+
   document.addEventListener("DOMContentLoaded", function () {
     loadViewer();
+    posterNotATabStop();
     document.querySelectorAll("select[data-filter]").forEach(function (s) {
       s.addEventListener("change", applyFilters);
     });
@@ -168,6 +182,12 @@
     cards().forEach(function (card) {
       var button = card.querySelector(".reveal");
       if (button) { button.addEventListener("click", function () { reveal(card); }); }
+      var viewer = card.querySelector("model-viewer");
+      if (viewer) {
+        viewer.addEventListener("click", function () {
+          if (!viewer.getAttribute("src")) { reveal(card); }
+        });
+      }
       card.querySelectorAll(".channel").forEach(function (b) {
         b.addEventListener("click", function () { selectChannel(card, b); });
       });

@@ -398,6 +398,17 @@ def test_pages_work_from_file_urls(page, tmp_path_factory):
             assert notes.count() == 0
 
 
+def _merged_table_styles(page) -> dict[str, list[str]]:
+    """(display, position) of the merged row label and of the first key cell, in the first
+    results table keyed by several columns."""
+    return page.evaluate("""() => {
+      const t = document.querySelector('.table-scroll.merged');
+      const style = e => [getComputedStyle(e).display, getComputedStyle(e).position];
+      return {label: style(t.querySelector('tbody .row-label')),
+              key: style(t.querySelector('tbody .key-first'))};
+    }""")
+
+
 @pytest.mark.parametrize("name", ["index", "methods", "results", "figures", "gallery"])
 def test_pages_fit_a_phone_screen(server, page, name):
     """At a small phone's 360 px no page is wider than the screen: wide tables scroll inside
@@ -411,13 +422,8 @@ def test_pages_fit_a_phone_screen(server, page, name):
     if name == "results":
         # A table keyed by several columns shows their merged label instead, and keeps it in
         # view; the separate key columns are hidden (on a wide screen it is the other way).
-        shown = page.evaluate("""() => {
-          const t = document.querySelector('.table-scroll.merged');
-          const label = t.querySelector('tbody .row-label'), key = t.querySelector('tbody .key');
-          return [getComputedStyle(label).display, getComputedStyle(label).position,
-                  getComputedStyle(key).display];
-        }""")
-        assert shown == ["table-cell", "sticky", "none"]
+        assert _merged_table_styles(page) == {"label": ["table-cell", "sticky"],
+                                              "key": ["none", "sticky"]}
     assert page.watch.errors == []
 
 
@@ -430,13 +436,8 @@ def test_gallery_fits_320_px_and_results_show_separate_keys_when_wide(server, pa
     assert page.evaluate("() => document.documentElement.scrollWidth") <= 320
     page.set_viewport_size({"width": 1280, "height": 900})
     page.goto(f"{server}/demo/{REPO}/results.html", wait_until="load")
-    shown = page.evaluate("""() => {
-      const t = document.querySelector('.table-scroll.merged');
-      const label = t.querySelector('tbody .row-label'), key = t.querySelector('tbody .key-first');
-      return [getComputedStyle(label).display, getComputedStyle(key).display,
-              getComputedStyle(key).position];
-    }""")
-    assert shown == ["none", "table-cell", "sticky"]
+    assert _merged_table_styles(page) == {"label": ["none", "sticky"],
+                                          "key": ["table-cell", "sticky"]}
     assert page.watch.errors == []
 
 

@@ -1250,8 +1250,6 @@ def test_results_rows_are_named_by_row_headers_and_a_merged_label(kind, tmp_path
     cell), and a table keyed by several columns also carries the merged label a narrow screen
     keeps in view: the key cells' texts joined by ' · ', in a header of its own. Every
     scrolling box is a named region reachable by keyboard, and so is each table."""
-    from sitegen.render.views import is_text_column
-
     built = built_site(kind, tmp_path_factory)
     results = _parse(built.site / "results.html")
     merged_tables = 0

@@ -98,9 +98,10 @@ def crop_files(url: str, classes: Sequence[str], scale: str) -> list[Path] | Non
     """The files :func:`open_crop` reads from a local crop: the crop group's metadata, each
     class group's metadata, and everything under the class's ``scale`` array (its metadata and
     chunks), for ``classes`` that the crop has. Sorted; None for a remote source, whose files a
-    build does not list (an HTTP server need not list folders)."""
+    build does not list (an HTTP server need not list folders), and for a folder this process
+    cannot see (one that only a cluster's workers mount: their results are kept, as before)."""
     root = local_path(url)
-    if root is None:
+    if root is None or not root.is_dir():
         return None
     found = [root / name for name in _METADATA_FILES if (root / name).is_file()]
     for name in classes:

@@ -175,7 +175,7 @@ def test_data_record_follows_the_read_files_and_survives_a_copy(tmp_path, slab_p
     import shutil
     import urllib.parse
 
-    from sitegen.io import crop_files, data_record
+    from sitegen.io import crop_files, data_changed, data_record
 
     path = phantoms.write_crop(slab_phantom, tmp_path / "a b", dataset="jrc_phantom-1",
                                crop="crop7", zarr_format=zarr_format, ngff=ngff)
@@ -199,3 +199,8 @@ def test_data_record_follows_the_read_files_and_survives_a_copy(tmp_path, slab_p
     assert "%20" in url and data_record(url, ["cell", "ecs"], "s0") == record
     assert data_record("http://127.0.0.1:9/x/crop7", ["cell"], "s0") is None
     assert data_record("s3://bucket/x/crop7", ["cell"], "s0") is None
+    # A folder this process cannot see (a cluster's workers mount it): nothing to compare, so
+    # the build keeps the crop's results rather than finding it changed on every run.
+    assert data_record(str(tmp_path / "elsewhere" / "crop7"), ["cell"], "s0") is None
+    assert data_changed(str(tmp_path / "elsewhere" / "crop7"), ["cell"], "s0", record) == (
+        False, None)

@@ -415,10 +415,14 @@ def test_a_two_column_manuscript_with_its_own_siunitx_settings_prints_the_tables
 @needs_tex
 def test_the_suite_longtable_continues_in_the_manuscript_language(tmp_path):
     """The longtable's continuation lines use \\tablename and the two words' macros, so that a
-    manuscript in German reads 'Tabelle 7, Fortsetzung', not 'Table 7, continued'."""
+    manuscript in German reads 'Tabelle 7, Fortsetzung', not 'Table 7, continued'; a list of
+    numbers (the roughness scales) takes its 'and' from \\SitegenAnd."""
     config, manuscript, _ = _manuscript(tmp_path)
+    scales = read_numbers(config.path("paper") / NUMBERS_FILE)["SuiteRoughnessScalesNm"]
+    assert scales == r"30, 60 \SitegenAnd{} 120"
     pdf = _compile_manuscript(config, manuscript, _before_input(
         _wrapper(),
+        "\\renewcommand{\\SitegenAnd}{und}\n"
         "\\renewcommand{\\tablename}{Tabelle}\n"
         "\\newcommand{\\SitegenContinued}{Fortsetzung}\n"
         "\\newcommand{\\SitegenContinuedNext}{weiter auf der n\\\"achsten Seite}\n"
@@ -427,6 +431,7 @@ def test_the_suite_longtable_continues_in_the_manuscript_language(tmp_path):
     assert re.search(r"Tabelle\d+,Fortsetzung", words)
     assert "weiteraufdernächstenSeite" in words
     assert "continued" not in words
+    assert "Gaussianof30,60und120nm" in words
 
 
 def test_the_paper_readme_lists_every_citation_key_a_manuscript_must_provide():

@@ -339,8 +339,10 @@ def _table_format(texts: Sequence[str]) -> str:
 def tex_number(text: str) -> str:
     """LaTeX source that typesets a formatted number (``fmt``'s text) in running text or in
     math: escaped as any text, and a leading ASCII hyphen-minus made a real minus sign
-    (``\\ensuremath{-}``), which text mode would set as a hyphen."""
-    source = escape_latex(text)
+    (``\\ensuremath{-}``), which text mode would set as a hyphen. A list of numbers ("30, 60
+    and 120", the roughness scales) takes the manuscript's word for "and", ``\\SitegenAnd``
+    (English unless the manuscript defines it first)."""
+    source = escape_latex(text).replace(" and ", r" \SitegenAnd{} ")
     return r"\ensuremath{-}" + source[1:] if source.startswith("-") else source
 
 
@@ -496,7 +498,7 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
     of the wider suite's rows are the study's imported ones (their densities have another
     denominator).
     """
-    lines = [header.rstrip("\n"), r"\newif\ifSitegenMeasured",
+    lines = [header.rstrip("\n"), r"\providecommand{\SitegenAnd}{and}", r"\newif\ifSitegenMeasured",
              r"\SitegenMeasuredtrue" if measured else r"\SitegenMeasuredfalse",
              r"\newif\ifSitegenEcsHasBm",
              r"\SitegenEcsHasBmtrue" if ecs_has_bm else r"\SitegenEcsHasBmfalse",

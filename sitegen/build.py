@@ -51,7 +51,7 @@ from . import __version__
 from .catalog import Catalog, CatalogEntry, load_catalog
 from .config import Config
 from .errors import CatalogError, ConfigError, SitegenError, StoreError
-from .io import Crop, data_changed, data_record, open_crop
+from .io import Crop, crop_files, data_changed, data_record, local_path, open_crop
 
 __all__ = ["build", "locate", "read_crop", "analyze_entry", "crop_fingerprint", "code_version"]
 
@@ -227,8 +227,12 @@ def analyze_entry(config: Config, catalog: Catalog, entry: CatalogEntry, *,
     start = time.perf_counter()
     # Taken before the read: an edit made while the crop is read moves the record past it, and
     # the next build reads the crop again.
-    data = None if entry.is_phantom else data_record(
-        catalog.resolve_source(entry), data_classes(config), config.data.scale)
+    # A file that cannot be looked at is left to the read below, which names what is wrong.
+    data = None
+    if not entry.is_phantom:
+        with contextlib.suppress(OSError):
+            data = data_record(catalog.resolve_source(entry), data_classes(config),
+                               config.data.scale)
     crop = read_crop(config, catalog, entry)
     try:
         result = analyze_crop(crop.cells, crop.ecs, crop.voxel_size_nm, offset_nm=crop.offset_nm,
@@ -388,24 +392,36 @@ def _freshness(store, entry: CatalogEntry, fingerprints: tuple[str, str], manife
             recorded.get("suite_fingerprint") == fingerprints[1])
 
 
+#: What :func:`local_data_changed` finds of a crop's data.
+DATA_SAME, DATA_CHANGED, DATA_UNREADABLE, DATA_UNSEEN = "same", "changed", "unreadable", "unseen"
+
+
 def local_data_changed(config: Config, catalog: Catalog, entry: CatalogEntry,
-                       recorded: dict) -> tuple[bool, dict[str, str] | None]:
+                       recorded: dict) -> tuple[str, dict[str, str] | None]:
     """Whether a local crop's data changed in place since its results were computed, by the
-    :func:`sitegen.io.data_record` its manifest entry keeps. Returns ``(changed, record)``:
-    ``record`` is one to keep in the entry (the old one refreshed, or a first one for an entry
-    written before sitegen kept it), else None. Phantoms and remote sources: never changed (a
-    phantom's generator is in its fingerprint; a remote crop's files are not listed). A crop
-    whose files cannot be looked at counts as changed: reading it again reports why."""
+    :func:`sitegen.io.data_record` its manifest entry keeps. Returns ``(status, record)``:
+    status :data:`DATA_SAME`, :data:`DATA_CHANGED`, or :data:`DATA_UNREADABLE` (a file could not
+    be looked at: the crop is read again, and the read reports why); ``record`` is one to keep
+    in the entry (the old one refreshed, or a first one for an entry written before sitegen
+    kept it, or whose record is not one), else None. Phantoms and remote sources: the same (a
+    phantom's generator is in its fingerprint; a remote crop's files are not listed). A local
+    folder this process does not see as a zarr group (moved away, emptied, or mounted only on a
+    cluster's workers): :data:`DATA_UNSEEN`, whose results a build keeps, unverified."""
     if entry.is_phantom:
-        return False, None
+        return DATA_SAME, None
     url, classes, scale = (catalog.resolve_source(entry), data_classes(config),
                            config.data.scale)
+    if local_path(url) is None:
+        return DATA_SAME, None
     try:
-        if "data" not in recorded:
-            return False, data_record(url, classes, scale)
-        return data_changed(url, classes, scale, recorded["data"])
+        if crop_files(url, classes, scale) is None:
+            return DATA_UNSEEN, None
+        if not isinstance(recorded.get("data"), dict):
+            return DATA_SAME, data_record(url, classes, scale)
+        changed, record = data_changed(url, classes, scale, recorded["data"])
     except OSError:
-        return True, None
+        return DATA_UNREADABLE, None
+    return (DATA_CHANGED if changed else DATA_SAME), record
 
 
 def _record(store, config: Config, done: AnalysedCrop, fingerprints: tuple[str, str],
@@ -508,20 +524,22 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
     rows = set(store.read_per_crop()["crop"]) if store.has_per_crop() else set()
     todo, outcomes = [], []
     valid: set[str] = set()  # forced crops whose stored results still match
-    edited, adopted = [], []
+    edited, unreadable, unseen, adopted = [], [], [], []
     for entry in entries:
         fps = (crop_fingerprint(entry, config, versions[0]),
                suite_fingerprint(entry, config, versions[1]))
         metric8, suite = _freshness(store, entry, fps, manifest, rows)
         if metric8 or suite:
             recorded = manifest["crops"][entry.crop]
-            changed, record = local_data_changed(config, catalog, entry, recorded)
-            if changed:
-                edited.append(entry.crop)
+            status, record = local_data_changed(config, catalog, entry, recorded)
+            if status == DATA_UNSEEN:
+                unseen.append(entry.crop)
+            elif status != DATA_SAME:
+                (edited if status == DATA_CHANGED else unreadable).append(entry.crop)
                 metric8 = suite = False
             elif record is not None:
                 # Same bytes, or a first record: the entry vouches for them from now on.
-                if "data" not in recorded:
+                if not isinstance(recorded.get("data"), dict):
                     adopted.append(entry.crop)
                 store.update_manifest(crop=entry.crop, entry={**recorded, "data": record})
         if metric8 and suite and not force:
@@ -535,6 +553,12 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
     if edited:
         _log(f"analysis: the data of {len(edited)} crop(s) changed in place since they were "
              f"analysed: {_few(edited)}")
+    if unreadable:
+        _log(f"analysis: {len(unreadable)} crop(s) have files that cannot be looked at, and are "
+             f"read again: {_few(unreadable)}")
+    if unseen:
+        _log(f"analysis: {len(unseen)} local crop(s) are not where the catalog says, or hold no "
+             f"zarr group there; their results are kept, unverified: {_few(unseen)}")
     if adopted:
         _log(f"analysis: {len(adopted)} crop(s) were analysed before sitegen recorded their "
              f"local data; their data as they are now are recorded: {_few(adopted)}")

@@ -443,8 +443,9 @@ def _provenance(config: Config, store: Store) -> list[str]:
 def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], rows: set[str],
                        store: Store) -> list[str]:
     # The build's own notion of a crop's inputs, so that check and build agree on freshness.
-    from sitegen.build import (_suite_dict, code_version, crop_fingerprint, local_data_changed,
-                               source_identity, suite_code_version, suite_fingerprint)
+    from sitegen.build import (DATA_CHANGED, DATA_UNREADABLE, _suite_dict, code_version, crop_fingerprint,
+                               local_data_changed, source_identity, suite_code_version,
+                               suite_fingerprint)
 
     params = dataclasses.asdict(config.analysis)
     version = code_version()
@@ -483,7 +484,8 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
                 diffs.append((key, json.dumps(got.get(key)), json.dumps(now)))
         for diff in diffs:
             grouped[diff].append(entry.crop)
-        if not diffs and local_data_changed(config, catalog, entry, got)[0]:
+        if not diffs and local_data_changed(config, catalog, entry, got)[0] in (
+                DATA_CHANGED, DATA_UNREADABLE):
             edited.append(entry.crop)
     for (name, then, now), crops in sorted(grouped.items()):
         if then == _ABSENT_JSON:
@@ -503,7 +505,8 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
                      f"({_listing(crops)}); rebuild them")
     if edited:
         lines.append(f"manifest {store.manifest_path}: the data of {len(edited)} crop(s) changed "
-                     f"in place since they were analysed ({_listing(edited)}); rebuild them")
+                     f"in place since they were analysed, or cannot be looked at "
+                     f"({_listing(edited)}); rebuild them")
     orphans = sorted(set(recorded) - {e.crop for e in catalog})
     if orphans:
         lines.append(f"manifest {store.manifest_path}: entries for crop(s) not in the catalog "

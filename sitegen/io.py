@@ -90,26 +90,46 @@ def local_path(url: str) -> Path | None:
     return None
 
 
-#: The files of a zarr node that hold its metadata (zarr v2 and v3).
-_METADATA_FILES = (".zgroup", ".zattrs", ".zarray", "zarr.json")
+#: The files of a zarr node that hold its metadata (zarr v2, with v2's consolidated metadata,
+#: which zarr reads in place of the others where it exists, and v3).
+_METADATA_FILES = (".zgroup", ".zattrs", ".zarray", ".zmetadata", "zarr.json")
 
 
 def crop_files(url: str, classes: Sequence[str], scale: str) -> list[Path] | None:
     """The files :func:`open_crop` reads from a local crop: the crop group's metadata, each
-    class group's metadata, and everything under the class's ``scale`` array (its metadata and
-    chunks), for ``classes`` that the crop has. Sorted; None for a remote source, whose files a
+    class group's metadata, and the regular files under the class's ``scale`` array (its
+    metadata and chunks, through symbolic links to folders too), for ``classes`` that the crop
+    has. A dot-file that is not zarr metadata (``.DS_Store``), a named pipe or a dangling link
+    is no data of the crop, and is left out. Sorted; None for a remote source, whose files a
     build does not list (an HTTP server need not list folders), and for a folder this process
-    cannot see (one that only a cluster's workers mount: their results are kept, as before)."""
+    does not see as a zarr group (absent, or one only a cluster's workers mount): there is
+    nothing to compare, and a build keeps such a crop's results, as it did before it compared."""
     root = local_path(url)
-    if root is None or not root.is_dir():
+    if root is None or not any((root / m).is_file() for m in _METADATA_FILES):
         return None
     found = [root / name for name in _METADATA_FILES if (root / name).is_file()]
     for name in classes:
         group = root / name
         found += [group / m for m in _METADATA_FILES if (group / m).is_file()]
-        for folder, _dirs, files in os.walk(group / scale):
-            found += [Path(folder, f) for f in files]
+        found += _data_files(group / scale)
     return sorted(found)
+
+
+def _data_files(folder: Path) -> list[Path]:
+    """Regular files under ``folder``, following links to folders once each (no loop)."""
+    found, seen = [], set()
+    for here, dirs, files in os.walk(folder, followlinks=True):
+        real = os.path.realpath(here)
+        if real in seen:
+            dirs[:] = []
+            continue
+        seen.add(real)
+        dirs[:] = [d for d in dirs if not d.startswith(".")]
+        for name in files:
+            path = Path(here, name)
+            if (not name.startswith(".") or name in _METADATA_FILES) and path.is_file():
+                found.append(path)
+    return found
 
 
 def data_record(url: str, classes: Sequence[str], scale: str) -> dict[str, str] | None:

@@ -1107,3 +1107,49 @@ def test_a_local_crop_edited_in_place_is_analysed_again_and_a_copy_is_not(tmp_pa
     assert ok and "1 crop(s) were analysed before sitegen recorded their local data" in err
     assert "data" in store.read_manifest()["crops"]["crop1"]
     assert check(load_config(cfg)) == []
+
+
+def test_a_local_crop_out_of_sight_keeps_its_results_and_the_log_says_why(tmp_path, capsys,
+                                                                          monkeypatch):
+    """A local crop whose folder is gone, or holds no zarr group, is not where the catalog says:
+    its results are kept (as before sitegen compared data), and the log names it. A record that
+    is no record (a hand-merged manifest's null) is replaced by one, not a crash; a crop whose
+    files cannot be looked at is read again, and the log says so, not that it changed."""
+    import shutil
+
+    from sitegen.phantoms.layout import materialize
+
+    group = materialize(BALL.format(r=128), tmp_path / "mirror", dataset="ph-1", crop="crop1")
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{group}\n"])
+    assert _build(cfg) == 0
+    store = Store(tmp_path / "results")
+    rows = store.read_per_crop()
+
+    def build_log():
+        capsys.readouterr()
+        assert _build(cfg) == 0
+        return capsys.readouterr().err
+
+    shutil.move(str(group), str(tmp_path / "away"))
+    group.mkdir()
+    err = build_log()
+    assert "1 local crop(s) are not where the catalog says" in err and "crop1" in err
+    assert "analysis: 0 stale crop(s), 1 fresh" in err
+    pd.testing.assert_frame_equal(store.read_per_crop(), rows)
+    assert check(load_config(cfg)) == []
+    group.rmdir()
+    shutil.move(str(tmp_path / "away"), str(group))
+
+    manifest = store.read_manifest()
+    manifest["crops"]["crop1"]["data"] = None
+    store.write_manifest(manifest)
+    assert "were analysed before sitegen recorded their local data" in build_log()
+    assert isinstance(store.read_manifest()["crops"]["crop1"]["data"], dict)
+
+    def unreadable(*args, **kwargs):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(build_mod, "data_changed", unreadable)
+    err = build_log()
+    assert "1 crop(s) have files that cannot be looked at, and are read again: crop1" in err
+    assert "changed in place" not in err and "1 stale crop(s)" in err

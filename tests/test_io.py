@@ -204,3 +204,51 @@ def test_data_record_follows_the_read_files_and_survives_a_copy(tmp_path, slab_p
     assert data_record(str(tmp_path / "elsewhere" / "crop7"), ["cell"], "s0") is None
     assert data_changed(str(tmp_path / "elsewhere" / "crop7"), ["cell"], "s0", record) == (
         False, None)
+
+
+def test_data_record_sees_what_zarr_reads_and_nothing_else(tmp_path, slab_phantom):
+    """The record follows the files zarr reads, and no other: v2's consolidated metadata (which
+    zarr reads in place of the rest), chunks behind a linked folder; not a Finder .DS_Store, a
+    named pipe (which would block a read) or a folder that is no zarr group (emptied)."""
+    import os
+    import shutil
+
+    import zarr
+
+    from sitegen.io import crop_files, data_changed, data_record
+
+    classes, scale = ["cell", "ecs"], "s0"
+    v2 = phantoms.write_crop(slab_phantom, tmp_path / "v2", dataset="jrc_phantom-1",
+                             crop="crop7", zarr_format=2, ngff="0.4")
+    zarr.consolidate_metadata(str(v2))
+    record = data_record(str(v2), classes, scale)
+    meta = v2 / ".zmetadata"
+    meta.write_text(meta.read_text().replace('"scale"', '"scale" ', 1))
+    assert data_changed(str(v2), classes, scale, record)[0]
+
+    v3 = phantoms.write_crop(slab_phantom, tmp_path / "v3", dataset="jrc_phantom-1",
+                             crop="crop7", zarr_format=3, ngff="0.5")
+    chunks = v3 / "cell" / scale / "c"
+    assert chunks.is_dir()
+    before = data_record(str(v3), classes, scale)
+    shutil.move(str(chunks), str(tmp_path / "elsewhere"))
+    chunks.symlink_to(tmp_path / "elsewhere", target_is_directory=True)
+    listed = crop_files(str(v3), classes, scale)
+    assert any(p.parent != chunks and chunks in p.parents for p in listed)
+    assert data_record(str(v3), classes, scale)["digest"] == before["digest"]
+    # A loop of links is walked once.
+    (tmp_path / "elsewhere" / "loop").symlink_to(tmp_path / "elsewhere", target_is_directory=True)
+    assert data_record(str(v3), classes, scale)["digest"] == before["digest"]
+    one = next(p for p in sorted((tmp_path / "elsewhere").rglob("*")) if p.is_file())
+    one.write_bytes(one.read_bytes()[::-1])
+    assert data_changed(str(v3), classes, scale, before)[0]
+
+    record = data_record(str(v3), classes, scale)
+    (v3 / "cell" / scale / ".DS_Store").write_bytes(b"finder")
+    os.mkfifo(v3 / "cell" / scale / "pipe")
+    assert data_record(str(v3), classes, scale) == record
+    assert data_changed(str(v3), classes, scale, record) == (False, None)
+
+    empty = tmp_path / "emptied" / "crop7"
+    empty.mkdir(parents=True)
+    assert crop_files(str(empty), classes, scale) is None

@@ -505,3 +505,31 @@ def test_a_changed_input_is_never_served_from_the_mesh_cache(tmp_path):
             (arrays, _MESH_ROW, 500)]:
         assert same(_cached_channel_meshes(cache, changed_arrays, row, budget),
                     channel_meshes(changed_arrays, row, face_budget=budget))
+
+
+def test_the_no_value_grey_stands_apart_from_every_colour_of_the_maps_and_the_legend_shows_it():
+    """The grey of a dropped vertex is, among the mid greys (sRGB 0.45 to 0.75: a darker one
+    reads as shadow on the lit surface), the one farthest from both colour maps (scanned in
+    steps of 0.01), and at least 25 CIE76 Delta E from every colour of each (about ten times a
+    just-noticeable difference; the former 0.72 grey came within 16 of RdBu_r's pale blue).
+    The legend's swatch (site.css) is the same colour."""
+    import re
+
+    from skimage.color import rgb2lab
+
+    from conftest import ROOT
+
+    maps = {name: rgb2lab(colormaps[name](np.linspace(0, 1, 1024))[:, :3][None])[0]
+            for name in {style.cmap for style in glb.CHANNELS.values()}}
+
+    def nearest(grey: float) -> float:
+        lab = rgb2lab(np.full((1, 1, 3), grey))[0, 0]
+        return min(float(np.min(np.linalg.norm(m - lab, axis=1))) for m in maps.values())
+
+    assert glb.NEUTRAL_SRGB[0] == glb.NEUTRAL_SRGB[1] == glb.NEUTRAL_SRGB[2]
+    scanned = {g: nearest(g) for g in np.round(np.arange(0.45, 0.751, 0.01), 2)}
+    best = max(scanned, key=scanned.get)
+    assert abs(best - glb.NEUTRAL_SRGB[0]) <= 0.02 and nearest(glb.NEUTRAL_SRGB[0]) >= 25
+    css = (ROOT / "templates" / "static" / "site.css").read_text()
+    swatch = re.search(r"\.legend-note \.swatch \{[^}]*background: #([0-9a-f]{6})", css).group(1)
+    assert swatch == "{0:02x}{0:02x}{0:02x}".format(round(glb.NEUTRAL_SRGB[0] * 255))

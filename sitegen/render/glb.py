@@ -39,8 +39,11 @@ __all__ = [
 #: and the 3 x 55 GLBs of the study stay near 20 MB for the whole site.
 FACE_BUDGET = 6000
 
-#: Colour of a vertex the channel dropped (sRGB, 0-1).
-NEUTRAL_SRGB = (0.72, 0.72, 0.72)
+#: Colour of a vertex the channel dropped (sRGB, 0-1): among the mid greys (a dark one reads as
+#: shadow on the lit surface), the one farthest from every colour of both colour maps (CIE76
+#: Delta E at least 27 from RdBu_r and from viridis, for normal vision; the lighter grey used
+#: before, 0.72, came within 16 of RdBu_r's pale blue, too close on a shaded surface).
+NEUTRAL_SRGB = (0.55, 0.55, 0.55)
 
 
 @dataclass(frozen=True)

@@ -453,6 +453,9 @@ def test_each_card_has_one_keyboard_stop_per_action_and_targets_a_finger_can_hit
     page.wait_for_function("c => { const v = document.querySelector(`#card-${c} model-viewer`);"
                            " const p = v.shadowRoot && v.shadowRoot.querySelector('#default-poster');"
                            " return p && p.tabIndex === -1; }", arg=crop)
+    names = page.evaluate("() => [...document.querySelectorAll('model-viewer')].map(v =>"
+                          " v.shadowRoot.querySelector('[role=region]').getAttribute('aria-label'))")
+    assert len(set(names)) == len(names) > 1 and f"Live announcements, {crop}" in names
     card.locator(".card-title a").focus()
     page.keyboard.press("Tab")
     focused = page.evaluate("() => [document.activeElement.className,"

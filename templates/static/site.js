@@ -166,8 +166,14 @@
     if (!window.customElements) { return; }
     customElements.whenDefined("model-viewer").then(function () {
       document.querySelectorAll("model-viewer").forEach(function (viewer) {
-        var inner = viewer.shadowRoot && viewer.shadowRoot.querySelector("#default-poster");
+        var root = viewer.shadowRoot;
+        var inner = root && root.querySelector("#default-poster");
         if (inner) { inner.tabIndex = -1; }
+        // Each viewer's announcements region is a landmark: named by its crop, the gallery's
+        // twenty are told apart.
+        var live = root && root.querySelector("[role=region][aria-label='Live announcements']");
+        var card = viewer.closest(".card");
+        if (live && card) { live.setAttribute("aria-label", "Live announcements, " + card.dataset.crop); }
       });
     });
   }

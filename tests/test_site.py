@@ -1355,3 +1355,12 @@ def test_the_reading_guides_caveat_quotes_the_formatter(demo):
     radius = fmt(WHOLE_CELL_RADIUS_NM / 1000, "count")
     h = fmt(1 / WHOLE_CELL_RADIUS_NM, "parameter")
     assert f"a {radius} µm radius gives {h} per nm" in text
+
+
+def test_heading_ids_are_css_selectable(demo):
+    """A numbered heading's id starts with sec-, not a digit, so that #id is a CSS selector
+    (document.querySelector('#2-a-common-working-grid') throws); ids given in the page stay."""
+    methods = _parse(demo.site / "methods.html")
+    ids = [h.get("id") for h in methods.iter() if h.tag in ("h2", "h3") and h.get("id")]
+    assert "sec-2-a-common-working-grid" in ids and "suite" in ids
+    assert all(re.fullmatch(r"[A-Za-z][\w-]*", i) for i in ids), ids

@@ -882,6 +882,7 @@ def _render_markdown_page(ctx: _Context, stem: str, page: str) -> str:
             raise
         raise _author_problem(exc, source, line_offset, line_map) from exc
     converted = markdown.markdown(expanded, extensions=["tables", "attr_list", "toc"],
+                                  extension_configs={"toc": {"slugify": _heading_id}},
                                   output_format="html")
     # The page's own Markdown tables (the store's are still stashed): each in a box that scrolls
     # on a narrow screen, reachable by keyboard and named, as the results tables are.
@@ -895,6 +896,16 @@ def _render_markdown_page(ctx: _Context, stem: str, page: str) -> str:
     return _render_template(ctx, "page.html", **_base_vars(ctx, page),
                             page_title=meta.get("title", stem.title()),
                             content=Markup(converted), page_class=stem, has_h1=has_h1)
+
+
+def _heading_id(value: str, separator: str) -> str:
+    """A heading's id, as Markdown's table of contents makes it, with ``sec-`` before one that
+    would start with a digit ("## 2. A common working grid"): such an id is valid HTML, but a
+    CSS selector (``#2-a-common...``) cannot name it, and validators flag it."""
+    from markdown.extensions.toc import slugify
+
+    slug = slugify(value, separator)
+    return f"sec-{slug}" if slug[:1].isdigit() else slug
 
 
 def _render_template(ctx: _Context, name: str, **variables: Any) -> str:

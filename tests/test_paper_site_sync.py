@@ -100,3 +100,24 @@ def test_site_and_paper_share_row_keys_and_reading_guide():
 
     assert dict(site.TABLE_KEYS) == dict(quantities.TABLE_KEYS)
     assert site.READING_GUIDE is quantities.READING_GUIDE
+
+
+def test_a_parameter_reads_the_same_on_the_site_and_in_the_paper(both):
+    """Each parameter the Methods page quotes (its data-param spans) and the paper quotes under
+    the same name (SurfaceLevel for surface_level, OutlierHigh for stats.OUTLIER_HIGH) prints
+    the same characters in both: the iso-level once read 0.5 on the site and 0.50 in the
+    paper."""
+    import re
+
+    config, _ = both
+    macros = read_numbers(config.path("paper") / NUMBERS_FILE)
+    html = (config.path("site") / "methods.html").read_text(encoding="utf-8")
+    compared = {}
+    for name, text in re.findall(r'<span data-param="([\w.]+)" data-kind="\w+">([^<]*)</span>',
+                                 html):
+        macro = "".join(w.title() for w in name.split(".")[-1].lower().split("_"))
+        if macro in macros:
+            compared[macro] = (tex_number(text), macros[macro])
+    assert {"SurfaceLevel", "DownsampleThreshold", "ProtrusionLambda", "OutlierHigh",
+            "OutlierLow"} <= set(compared)
+    assert {m: pair for m, pair in compared.items() if pair[0] != pair[1]} == {}

@@ -338,16 +338,17 @@ def quoted_parameters(analysis: Params, suite: SuiteParams, manifest: Mapping[st
 def parameter_quantities(params: Params) -> list[Quantity]:
     """The pipeline's and the statistics' parameters the methods text quotes.
 
-    Lengths in nm use the formatter's whole-nm kind ('sigma'); steps and levels the two-decimal
-    'ratio' kind; shares of vertices 'percent'.
+    Lengths in nm use the formatter's whole-nm kind ('sigma'); levels and steps are printed
+    exactly as configured ('parameter'), as the site prints them; the outlier multiples the
+    two-decimal 'ratio' kind (the site's too); shares of vertices 'percent'.
     """
     p = params
     rows = [
         ("WorkingVoxelNm", p.working_voxel_nm, "sigma", "working grid voxel edge (nm)"),
         ("SurfaceSigmaNm", p.surface_sigma_vox * p.working_voxel_nm, "sigma",
          "Gaussian smoothing of the cell mask before marching cubes (nm)"),
-        ("SurfaceLevel", p.surface_level, "ratio", "marching-cubes iso-level"),
-        ("DownsampleThreshold", p.downsample_threshold, "ratio",
+        ("SurfaceLevel", p.surface_level, "parameter", "marching-cubes iso-level"),
+        ("DownsampleThreshold", p.downsample_threshold, "parameter",
          "block-mean threshold of the box downsampling"),
         ("BBoxPadNm", p.bbox_pad_vox * p.working_voxel_nm, "sigma",
          "padding around the cell's bounding box (nm)"),
@@ -355,7 +356,8 @@ def parameter_quantities(params: Params) -> list[Quantity]:
          "radius of the sign-calibration sphere (nm)"),
         ("ProtrusionSigmaNm", p.protrusion_sigma_nm, "sigma",
          "sigma_d: protrusion smoothing scale and wall band (nm)"),
-        ("ProtrusionLambda", p.protrusion_lambda, "ratio", "random-walk smoothing step lambda"),
+        ("ProtrusionLambda", p.protrusion_lambda, "parameter",
+         "random-walk smoothing step lambda"),
         ("EcsFacingRadiusNm", p.ecs_facing_radius_vox * p.working_voxel_nm, "sigma",
          "an ECS voxel within this distance makes a vertex ECS-facing (nm, max-norm)"),
         ("EcsDilateRings", p.ecs_dilate_rings, "count", "ring steps of the ECS-facing dilation"),

@@ -247,7 +247,9 @@ METRIC8_TABLE_COLUMNS: Mapping[str, Mapping[str, Column]] = {
     "outliers": {
         "crop": PER_CROP_COLUMNS["crop"],
         "reason": _c("One sentence per flagged channel: the crop's value, its ratio to the group "
-                     "median, the group median and n.", "text", "str"),
+                     "median, the group median and n, in the study's own words and rounding "
+                     "(|H| to 4 decimals, where the table's columns give 3 significant "
+                     "figures).", "text", "str"),
         "channel": _c("Which channel flagged the crop: 'H', 'd' or 'both'.", "text", "str"),
         "H_ratio": _c("The crop's |H| (abs_curvature_p50_nm-1) / the group median |H|.", "1"),
         "d_ratio": _c("The crop's |d| (abs_deviation_p50_nm) / the group median |d|.", "1"),
@@ -360,11 +362,11 @@ _SUITE_METRIC_COLUMNS: Mapping[str, Mapping[str, Column]] = {
     },
     "ecs_width": {
         "n_ecs_voxels": _c("ECS voxels.", "count", "int"),
-        "n_narrow_voxels": _c("ECS voxels whose width w is below the narrow threshold (200 nm).",
+        "n_narrow_voxels": _c("ECS voxels whose half-width w is below the narrow threshold (200 nm).",
                               "count", "int"),
         "narrow_fraction": _c("n_narrow_voxels / n_ecs_voxels.", "1"),
-        **_pcts("full_percentiles_nm", "the ECS width w over every ECS voxel (distance to the "
-                "nearest non-ECS voxel, a half-width)"),
+        **_pcts("full_percentiles_nm", "the ECS half-width w over every ECS voxel (distance "
+                "to the nearest non-ECS voxel)"),
         **_pcts("narrow_percentiles_nm", "w over the narrow ECS voxels"),
         "narrow_mean_nm": _c("Mean w over the narrow ECS voxels.", "nm"),
         "narrow_std_nm": _c("Standard deviation (ddof 0) of w over the narrow ECS voxels.", "nm"),

@@ -265,12 +265,14 @@ def _consilience_columns() -> list[Column]:
     cols = [Column("tissue", False, lambda r: _label(r, "tissue")),
             Column("region group", False, lambda r: _label(r, "region_group")),
             Column("$n$ Chem/HPF", False, _n_pair(""))]
-    for metric, group in (("m5", r"Metric 5 (\si{\nano\metre})"), ("m8", r"Metric 8 (\si{\nano\metre})")):
+    # The two gaps by their names: Metric 8 is the whole mesh analysis, g one of its channels.
+    for metric, group in (("m5", r"Voronoi gap, Metric 5 (\si{\nano\metre})"),
+                          ("m8", r"contact gap $g$, Metric 8 (\si{\nano\metre})")):
         for prep, header in (("chem", "Chem"), ("hpf", "HPF")):
             cols.append(Column(header, True, lambda r, c=f"{metric}_{prep}_nm": _number(t, r, c),
                                group=group))
-    cols += [Column(r"$\delta_5$", True, lambda r: _number(t, r, "m5_delta")),
-             Column(r"$\delta_8$", True, lambda r: _number(t, r, "m8_delta")),
+    cols += [Column(r"$\delta$ Voronoi", True, lambda r: _number(t, r, "m5_delta")),
+             Column(r"$\delta$ $g$", True, lambda r: _number(t, r, "m8_delta")),
              Column("agree", False, lambda r: Cell("n/a" if pd.isna(r["agree"])
                                                    else ("yes" if bool(r["agree"]) else "no")))]
     return cols

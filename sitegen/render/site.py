@@ -745,6 +745,9 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "figure": figure, "gallery": gallery, "reading_guide": reading_guide,
         # The guide's caveat on "cell body", as the paper's \GuideWholeCell... macros print it.
         "whole_cell_radius_um": fmt(WHOLE_CELL_RADIUS_NM / 1000, "count"),
+        # Each guide line's |H| and radii as its table prints them, for the text around it.
+        "guide": {e.name: {"h": fmt(e.h_per_nm, "parameter"), "r": fmt(e.radius_nm, "sigma"),
+                           "rc": fmt(e.cylinder_radius_nm, "sigma")} for e in READING_GUIDE},
         "whole_cell_abs_h": fmt(1 / WHOLE_CELL_RADIUS_NM, "parameter"),
         "references": references, "cite": cite, "count": count, "measured": measured,
         "has_measured": has_measured, "param": param, "stat_param": stat_param, "summary_param": summary_param,

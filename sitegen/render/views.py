@@ -97,9 +97,12 @@ _PLAIN = {
     "label": "measure", "group_value": "group", "chem_median": "Chem median",
     "chem_ci_lo": "Chem 95% lo", "chem_ci_hi": "Chem 95% hi", "hpf_median": "HPF median",
     "hpf_ci_lo": "HPF 95% lo", "hpf_ci_hi": "HPF 95% hi", "cliff_delta": "delta",
-    "mw_p": "p", "mw_q": "q (BH)", "m5_chem_nm": "Metric 5 Chem", "m5_hpf_nm": "Metric 5 HPF",
-    "m8_chem_nm": "Metric 8 Chem", "m8_hpf_nm": "Metric 8 HPF", "m5_delta": "delta 5",
-    "m8_delta": "delta 8",
+    "mw_p": "p", "mw_q": "q (BH)",
+    # The consilience table: the two gaps by their names (Metric 8 is the whole mesh analysis,
+    # of which g is one channel).
+    "m5_chem_nm": "Voronoi gap Chem", "m5_hpf_nm": "Voronoi gap HPF",
+    "m8_chem_nm": "g Chem", "m8_hpf_nm": "g HPF", "m5_delta": "delta Voronoi",
+    "m8_delta": "delta g",
     # The outlier table: ratios and medians of the per-crop |H| and |d| (never the signed H).
     "H_ratio": "|H| ratio", "d_ratio": "|d| ratio", "group_median_H": "group median |H|",
     "group_median_d": "group median |d|", "group_n": "group n",

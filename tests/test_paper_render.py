@@ -601,3 +601,11 @@ def test_a_second_sets_suite_table_can_take_a_label_of_its_own(tmp_path):
     first = re.search(r"\\newlabel\{tab:mt-suite-region\}\{\{(\d+)\}", aux)
     other = re.search(r"\\newlabel\{tab:second-suite-region\}\{\{(\d+)\}", aux)
     assert first and other and first.group(1) != other.group(1)
+
+
+def test_the_suite_table_writes_inverse_nanometres_as_the_text_does(rendered):
+    """The suite's labels say (1/nm) on the site; the paper's table writes the unit with
+    siunitx, as its text does (nm^-1 by default), never as 1/nm."""
+    config, _, _ = rendered
+    table = (config.path("paper") / TABLE_FILES["suite_stats_native"]).read_text(encoding="utf-8")
+    assert r"(\si{\per\nano\metre})" in table and "1/nm" not in table

@@ -245,9 +245,10 @@ def _suite_columns() -> list[Column]:
     t = "suite_stats_native"
     from sitegen.suite_stats import DISPLAY_LABELS
 
+    # A label's "(1/nm)" in the paper's unit style (siunitx, as the text's nm^-1).
     cols = [Column("measure", False, lambda r: Cell(escape_latex(
-                DISPLAY_LABELS.get(str(r["column"]), str(r["label"])))), wrap=True,
-                   width="1.9cm"),
+                DISPLAY_LABELS.get(str(r["column"]), str(r["label"]))).replace(
+                    "(1/nm)", r"(\si{\per\nano\metre})")), wrap=True, width="1.9cm"),
             Column("region group", False, lambda r: _label(r, "group_value")),
             Column("$n$ Chem/HPF", False, _n_pair(""))]
     for prep, group in (("chem", "Chemical"), ("hpf", "Rapid HPF")):

@@ -1153,3 +1153,82 @@ def test_a_local_crop_out_of_sight_keeps_its_results_and_the_log_says_why(tmp_pa
     err = build_log()
     assert "1 crop(s) have files that cannot be looked at, and are read again: crop1" in err
     assert "changed in place" not in err and "1 stale crop(s)" in err
+
+
+def test_the_data_record_covers_the_ecs_is_taken_before_the_read_and_never_stops_a_build(
+        tmp_path, capsys, monkeypatch):
+    """The record is of every class the build reads (an ECS chunk's edit is a change too); it is
+    taken before the crop is read, so that an edit made while the crop is read is found by the
+    next build; a record that cannot be taken leaves the crop to the read, which succeeds; a
+    crop whose files cannot be looked at is named by `check` too; a remote crop is never
+    called out of sight."""
+    from sitegen.catalog import load_catalog
+    from sitegen.phantoms.layout import materialize
+
+    group = materialize(BALL.format(r=128), tmp_path / "mirror", dataset="ph-1", crop="crop1")
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{group}\n"])
+    config = load_config(cfg)
+    assert build_mod.data_classes(config) == ["cell", "ecs"]
+
+    # A record that cannot be taken: the build goes on, the crop is analysed, no record kept.
+    real_record = build_mod.data_record
+    monkeypatch.setattr(build_mod, "data_record", lambda *a: (_ for _ in ()).throw(
+        PermissionError(13, "Permission denied")))
+    assert _build(cfg) == 0
+    store = Store(tmp_path / "results")
+    assert "data" not in store.read_manifest()["crops"]["crop1"]
+    monkeypatch.setattr(build_mod, "data_record", real_record)
+
+    # An edit made while the crop is read (after the record was taken).
+    real_read = build_mod.read_crop
+    chunk = next(p for p in sorted((group / "ecs" / "s0").rglob("*")) if p.is_file()
+                 and not p.name.startswith("."))
+
+    def read_then_edit(*args):
+        crop = real_read(*args)
+        chunk.write_bytes(chunk.read_bytes() + b"")  # same bytes, new time: no change
+        return crop
+
+    monkeypatch.setattr(build_mod, "read_crop", read_then_edit)
+    assert _build(cfg, "--force") == 0
+    monkeypatch.setattr(build_mod, "read_crop", real_read)
+    capsys.readouterr()
+    assert _build(cfg) == 0
+    assert "analysis: 0 stale crop(s), 1 fresh" in capsys.readouterr().err
+
+    def read_then_change(*args):
+        crop = real_read(*args)
+        chunk.write_bytes(chunk.read_bytes()[::-1])
+        return crop
+
+    monkeypatch.setattr(build_mod, "read_crop", read_then_change)
+    assert _build(cfg, "--force") == 0
+    monkeypatch.setattr(build_mod, "read_crop", real_read)
+    # The ECS chunk changed after the record: the next look finds it.
+    catalog = load_catalog(config.path("catalog"))
+    recorded = store.read_manifest()["crops"]["crop1"]
+    assert build_mod.local_data_changed(config, catalog, catalog.entries[0], recorded)[0] == \
+        build_mod.DATA_CHANGED
+    assert any("changed in place" in line for line in check(config))
+
+    # Files that cannot be looked at: check names the crop as well.
+    monkeypatch.setattr(build_mod, "data_changed", lambda *a: (_ for _ in ()).throw(
+        PermissionError(13, "Permission denied")))
+    assert any("cannot be looked at" in line and "crop1" in line for line in check(config))
+
+
+def test_a_remote_crop_has_no_data_to_compare(tmp_path):
+    """An http(s) or s3 crop is neither compared nor called out of sight: its data are not
+    listed (README)."""
+    from sitegen.catalog import load_catalog
+
+    cfg = _project(tmp_path, ["crop1,ph-1,Liver,Chemical,,a,"
+                              "http://127.0.0.1:9/ph-1/ph-1.zarr/recon-1/labels/groundtruth/crop1\n",
+                              "crop2,ph-1,Liver,Chemical,,a,"
+                              "s3://bucket/ph-1/ph-1.zarr/recon-1/labels/groundtruth/crop2\n"])
+    config = load_config(cfg)
+    catalog = load_catalog(config.path("catalog"))
+    for entry in catalog.entries:
+        for recorded in ({}, {"data": {"stamp": "x", "digest": "y"}}):
+            assert build_mod.local_data_changed(config, catalog, entry, recorded) == (
+                build_mod.DATA_SAME, None)

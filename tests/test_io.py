@@ -252,3 +252,27 @@ def test_data_record_sees_what_zarr_reads_and_nothing_else(tmp_path, slab_phanto
     empty = tmp_path / "emptied" / "crop7"
     empty.mkdir(parents=True)
     assert crop_files(str(empty), classes, scale) is None
+
+
+def test_data_record_names_each_file_and_lists_them_in_one_order(tmp_path, slab_phantom):
+    """The digest binds each file's bytes to its name (a chunk renamed is a change), the
+    files come sorted (a copy whose folders list in another order keeps its digest), a dangling
+    link is no file of the crop (it cannot be stat'ed), and a dot-folder (a snapshot) is not
+    walked."""
+    from sitegen.io import crop_files, data_changed, data_record
+
+    classes, scale = ["cell", "ecs"], "s0"
+    path = phantoms.write_crop(slab_phantom, tmp_path, dataset="jrc_phantom-1", crop="crop7",
+                               zarr_format=2, ngff="0.4")
+    listed = crop_files(str(path), classes, scale)
+    assert listed == sorted(listed)
+    record = data_record(str(path), classes, scale)
+    level = path / "cell" / scale
+    (level / "dangling").symlink_to(tmp_path / "nowhere")
+    (level / ".snapshot").mkdir()
+    (level / ".snapshot" / "0.0.0").write_bytes(b"old")
+    assert data_record(str(path), classes, scale)["digest"] == record["digest"]
+    # A chunk moved to another place of the array: the same bytes under another name.
+    chunk = next(p for p in sorted(level.iterdir()) if p.is_file() and p.name[0].isdigit())
+    chunk.rename(chunk.with_name(chunk.name + "9"))
+    assert data_changed(str(path), classes, scale, record)[0]

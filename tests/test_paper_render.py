@@ -513,15 +513,23 @@ def test_the_units_print_right_under_pdflatex_and_lualatex(tmp_path, engine):
 
 
 @needs_tex
-def test_the_section_compiles_on_a_store_without_liver_crops(tmp_path):
+@pytest.mark.parametrize("dropped", ["Liver|", "Liver|Rapid HPF"])
+def test_the_section_compiles_on_a_store_without_liver_crops(tmp_path, dropped):
     """The section quotes liver as its example when the store has liver crops of both
-    preparations; a store without them (the numbers.tex defines no \\Liver... macros) drops the
-    example sentence and still compiles."""
-    store = study_store(tmp_path / "results",
-                        edit=lambda rows: rows[rows["tissue"] != "Liver"].reset_index(drop=True))
+    preparations; a store without them, or without the HPF ones (the numbers.tex then defines
+    no \\Liver...HPF macros), drops the example sentence and still compiles."""
+    tissue, prep = dropped.split("|")
+
+    def drop(rows):
+        gone = (rows["tissue"] == tissue) & ((rows["prep"] == prep) if prep else True)
+        return rows[~gone].reset_index(drop=True)
+
+    store = study_store(tmp_path / "results", edit=drop)
     config = study_config(tmp_path, store)
     render_paper(config, store, config.path("paper"))
-    assert "LiverChemicalAbsHMedian" not in read_numbers(config.path("paper") / NUMBERS_FILE)
+    macros = read_numbers(config.path("paper") / NUMBERS_FILE)
+    assert "LiverHPFAbsHMedian" not in macros
+    assert ("LiverChemicalAbsHMedian" in macros) == bool(prep)
     pdf = compile_pdf(config.path("paper"))
     _assert_clean_log(pdf)
     words = _pdf_words(pdf)
@@ -609,3 +617,29 @@ def test_the_suite_table_writes_inverse_nanometres_as_the_text_does(rendered):
     config, _, _ = rendered
     table = (config.path("paper") / TABLE_FILES["suite_stats_native"]).read_text(encoding="utf-8")
     assert r"(\si{\per\nano\metre})" in table and "1/nm" not in table
+
+
+def test_the_long_tables_file_provides_its_own_label(rendered):
+    """The suite's table file defines its label macro itself (a manuscript may input it without
+    the methods section, as the second set of two), and the methods text refers to it by the
+    same macro."""
+    from sitegen.render.paper import PAPER_DIR
+
+    config, _, _ = rendered
+    table = (config.path("paper") / TABLE_FILES["suite_stats_native"]).read_text(encoding="utf-8")
+    assert r"\providecommand{\SitegenSuiteRegionLabel}{tab:mt-suite-region}" in table
+    assert r"\label{\SitegenSuiteRegionLabel}" in table
+    methods = (PAPER_DIR / "methods_membrane_topology.tex").read_text(encoding="utf-8")
+    assert r"\ref{\SitegenSuiteRegionLabel}" in methods and "ref{tab:mt-suite-region}" not in methods
+
+
+def test_the_reading_guides_caption_quotes_its_numbers_from_macros():
+    """The caveat under the reading guide quotes the whole cell's radius and |H| through the
+    macros numbers.tex defines, not as typed numbers."""
+    from sitegen.render.paper import PAPER_DIR
+
+    methods = (PAPER_DIR / "methods_membrane_topology.tex").read_text(encoding="utf-8")
+    caption = methods[methods.index("Reading guide for the mean curvature"):
+                      methods.index(r"\label{tab:mt-reading-guide}")]
+    assert r"\GuideWholeCellRadiusUm" in caption and r"\GuideWholeCellAbsH" in caption
+    assert not re.search(r"(?<![A-Za-z\\])\d", caption.replace(r"\si{", "")), caption

@@ -1364,3 +1364,17 @@ def test_heading_ids_are_css_selectable(demo):
     ids = [h.get("id") for h in methods.iter() if h.tag in ("h2", "h3") and h.get("id")]
     assert "sec-2-a-common-working-grid" in ids and "suite" in ids
     assert all(re.fullmatch(r"[A-Za-z][\w-]*", i) for i in ids), ids
+
+
+def test_an_empty_results_table_spans_its_message_over_every_column(demo):
+    """A table with no rows says so in one cell across all its columns, the merged label's
+    header included (the demo's outlier table has no group large enough to screen)."""
+    results = _parse(demo.site / "results.html")
+    empties = 0
+    for table in results.iter("table"):
+        width = len(list(table.find("thead").iter("th"))) if table.find("thead") is not None else 0
+        for cell in table.iter("td"):
+            if "empty" in (cell.get("class") or ""):
+                empties += 1
+                assert int(cell.get("colspan")) == width, table.get("data-store-table")
+    assert empties >= 1

@@ -1133,7 +1133,8 @@ def test_a_local_crop_out_of_sight_keeps_its_results_and_the_log_says_why(tmp_pa
     shutil.move(str(group), str(tmp_path / "away"))
     group.mkdir()
     err = build_log()
-    assert "1 local crop(s) are not where the catalog says" in err and "crop1" in err
+    assert ("1 local crop(s) are not where the catalog says, or hold no zarr group there; their "
+            "results are kept, unverified: crop1") in err
     assert "analysis: 0 stale crop(s), 1 fresh" in err
     pd.testing.assert_frame_equal(store.read_per_crop(), rows)
     assert check(load_config(cfg)) == []

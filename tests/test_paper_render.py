@@ -146,6 +146,8 @@ def test_methods_compile_on_the_study(rendered):
     assert "syntheticphantoms" not in words
     # The study's configuration counts basement membrane as ECS, and the text says so.
     assert "togetherwiththebasementmembranewhereitisannotated,whichthestudycountedasECS" in words
+    # The study has liver crops of both preparations: the statistics paragraph quotes them.
+    assert "Inliver,forexample,themedian|H|is" in words
     # Its suite rows are the study's too: their densities have the study's denominator.
     assert "thedensitiesofthecropsimportedherearethestudy'sown" in words.replace("’", "'")
     # Table numbers print as the site prints them: siunitx must not group digits (0.002 63).
@@ -566,8 +568,8 @@ def test_a_manuscript_in_multicols_gets_page_wide_tables_and_no_longtable(tmp_pa
     assert log.count("SITEGEN-WIDE") == tables
     words = _pdf_words(pdf)
     assert "permutationp-value(thecompanionsite)" in words
-    # Every table's caption is in the PDF (a dropped float leaves none).
-    assert words.count("Table") >= tables and "Outliercandidates" in words
+    # A dropped float takes its caption with it.
+    assert "Outliercandidates:" in words and "Consilienceofthetwogapmeasures" in words
 
 
 @needs_tex

@@ -1290,6 +1290,7 @@ def test_results_rows_are_named_by_row_headers_and_a_merged_label(kind, tmp_path
     assert merged_tables > 0
     # A page's own Markdown table (the index's) scrolls in a named region too.
     index = _parse(built.site / "index.html")
+    assert len(list(index.iter("table"))) >= 1
     for table in index.iter("table"):
         box = next(d for d in index.iter("div") if table in list(d))
         assert box.get("role") == "region" and box.get("tabindex") == "0"
@@ -1323,6 +1324,9 @@ def test_cards_name_their_channel_group_and_crop_pages_do_not_link_to_themselves
     assert any(any(el.tag == "model-viewer" for el in c.iter()) for c in cards) == (kind == "demo")
     for entry in built.catalog.entries:
         page = _parse(built.site / "crops" / f"{entry.crop}.html")
+        boxes = [d for d in page.iter("div") if "table-scroll" in (d.get("class") or "")]
+        assert boxes and all(d.get("role") == "region" and d.get("tabindex") == "0"
+                             and d.get("aria-label") for d in boxes), entry.crop
         hrefs = [a.get("href") for a in page.iter("a")]
         assert f"{entry.crop}.html" not in hrefs and not any(
             (h or "").startswith(f"{entry.crop}.html#") for h in hrefs)

@@ -414,11 +414,12 @@ def local_data_changed(config: Config, catalog: Catalog, entry: CatalogEntry,
     if local_path(url) is None:
         return DATA_SAME, None
     try:
-        if crop_files(url, classes, scale) is None:
+        files = crop_files(url, classes, scale)   # listed once, for every look below
+        if files is None:
             return DATA_UNSEEN, None
         if not isinstance(recorded.get("data"), dict):
-            return DATA_SAME, data_record(url, classes, scale)
-        changed, record = data_changed(url, classes, scale, recorded["data"])
+            return DATA_SAME, data_record(url, classes, scale, files)
+        changed, record = data_changed(url, classes, scale, recorded["data"], files)
     except OSError:
         return DATA_UNREADABLE, None
     return (DATA_CHANGED if changed else DATA_SAME), record

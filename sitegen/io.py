@@ -132,29 +132,31 @@ def _data_files(folder: Path) -> list[Path]:
     return found
 
 
-def data_record(url: str, classes: Sequence[str], scale: str) -> dict[str, str] | None:
+def data_record(url: str, classes: Sequence[str], scale: str,
+                files: list[Path] | None = None) -> dict[str, str] | None:
     """What a build keeps to tell, next time, whether a local crop's data changed in place.
 
     ``stamp`` hashes each file's path, size and modification time: cheap, and it moves with any
     write. ``digest`` hashes each file's path and bytes: it decides when the stamp has moved but
     the data may not have (a copy that did not keep modification times). None for a remote
     source. Paths are relative to the crop group and written with ``/``, so a copied mirror
-    keeps its digest.
+    keeps its digest. ``files``: the crop's :func:`crop_files`, when the caller has them.
     """
-    files = crop_files(url, classes, scale)
+    files = files if files is not None else crop_files(url, classes, scale)
     if files is None:
         return None
     return {"stamp": _files_stamp(url, files), "digest": _files_digest(url, files)}
 
 
-def data_changed(url: str, classes: Sequence[str], scale: str,
-                 recorded: Mapping[str, Any]) -> tuple[bool, dict[str, str] | None]:
+def data_changed(url: str, classes: Sequence[str], scale: str, recorded: Mapping[str, Any],
+                 files: list[Path] | None = None) -> tuple[bool, dict[str, str] | None]:
     """Compare a local crop's data with its recorded :func:`data_record`.
 
     Returns ``(changed, refreshed)``: ``refreshed`` is a record to keep in place of the old one
-    when only the stamp moved (the bytes are the same), else None.
+    when only the stamp moved (the bytes are the same), else None. ``files`` as for
+    :func:`data_record`.
     """
-    files = crop_files(url, classes, scale)
+    files = files if files is not None else crop_files(url, classes, scale)
     if files is None:
         return False, None
     stamp = _files_stamp(url, files)

@@ -225,9 +225,9 @@ def analyze_entry(config: Config, catalog: Catalog, entry: CatalogEntry, *,
     from .analysis.suite import suite_rows
 
     start = time.perf_counter()
-    # Taken before the read: an edit made while the crop is read moves the record past it, and
-    # the next build reads the crop again.
-    # A file that cannot be looked at is left to the read below, which names what is wrong.
+    # The data record is taken before the read, so that an edit made while the crop is read is
+    # found by the next build; a file that cannot be looked at is left to the read, which names
+    # what is wrong.
     data = None
     if not entry.is_phantom:
         with contextlib.suppress(OSError):

@@ -443,9 +443,9 @@ def _provenance(config: Config, store: Store) -> list[str]:
 def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], rows: set[str],
                        store: Store) -> list[str]:
     # The build's own notion of a crop's inputs, so that check and build agree on freshness.
-    from sitegen.build import (DATA_CHANGED, DATA_UNREADABLE, _suite_dict, code_version, crop_fingerprint,
-                               local_data_changed, source_identity, suite_code_version,
-                               suite_fingerprint)
+    from sitegen.build import (DATA_CHANGED, DATA_UNREADABLE, _suite_dict, code_version,
+                               crop_fingerprint, local_data_changed, source_identity,
+                               suite_code_version, suite_fingerprint)
 
     params = dataclasses.asdict(config.analysis)
     version = code_version()

@@ -39,7 +39,7 @@ from sitegen.catalog import load_catalog
 from sitegen.config import Config
 from sitegen.errors import SitegenError, StoreError
 from sitegen.render.paper import NUMBERS_FILE, QUANTITIES_FILE, read_numbers, tex_number
-from sitegen.render.quantities import FIGURES_PATH, TABLE_KEYS, collect_quantities
+from sitegen.render.quantities import FIGURES_PATH, TABLE_KEYS, collect_quantities, quoted_parameters
 from sitegen.schema import SUITE_COLUMNS
 from sitegen.render.format import fmt, kind_of
 from sitegen.render.stamp import changed_files, changed_inputs, newer_than, read_stamp
@@ -102,13 +102,17 @@ def check(config: Config) -> list[str]:
     # Not from sitegen.render.site, which would import the renderer's matplotlib and trimesh.
     from sitegen.render.pages import site_inputs
 
-    problems += _stale("site", config.path("site"), store, site_inputs(config))
-    problems += _stale("paper", config.path("paper"), store)
+    # The store against the catalog and the configuration first: where it is stale, that is the
+    # cause of what follows, and only a build (not a render of the store as it is) mends it.
+    provenance = _provenance(config, store)
+    problems += provenance
+    fix = "sitegen build" if provenance else "sitegen build --render-only"
+    problems += _stale("site", config.path("site"), store, site_inputs(config), fix=fix)
+    problems += _stale("paper", config.path("paper"), store, fix=fix)
     quantities, macros, numbers_problems = _paper_numbers(config, store)
     problems += numbers_problems
     problems += _site_problems(config, store, quantities, macros)
     problems += _site_copies(config, store)
-    problems += _provenance(config, store)
     return problems
 
 
@@ -153,14 +157,15 @@ def _listing(names: list[str], limit: int = 6) -> str:
 
 
 def _stale(what: str, folder: Path, store: Store,
-           inputs: Mapping[str, str] | None = None) -> list[str]:
+           inputs: Mapping[str, str] | None = None,
+           fix: str = "sitegen build --render-only") -> list[str]:
     if not folder.is_dir() or not any(folder.iterdir()):
         return [f"{what} {folder}: not rendered (run `sitegen build`)"]
     stamp = read_stamp(folder)
     if stamp is None:
         # Both renderers write their stamp last: without one, the render did not finish.
         return [f"{what} {folder} has no stamp: its render did not finish (or it predates "
-                "stamps); run `sitegen build --render-only`"]
+                f"stamps); run `{fix}`"]
     changed = changed_files(stamp, store)
     if changed:
         return [f"{what} {folder} is stale: the store changed since it was rendered "
@@ -168,14 +173,14 @@ def _stale(what: str, folder: Path, store: Store,
     edited = changed_inputs(stamp, inputs) if inputs is not None else []
     if edited:
         return [f"{what} {folder} is stale: its pages, templates, catalog or settings changed "
-                f"since it was rendered ({_listing(edited)}); run `sitegen build --render-only`"]
+                f"since it was rendered ({_listing(edited)}); run `{fix}`"]
     # An output older than the store is stale even when the hashes agree (a touched or copied
     # store): a render is cheap, and a check that waves through an output older than its
     # source would not be the check its users expect. The message says the content is the same.
     newer = newer_than(folder, store)
     if newer:
         return [f"{what} {folder} is older than the store: modified after the render: "
-                f"{_listing(newer)} (their content is unchanged); run `sitegen build --render-only`"]
+                f"{_listing(newer)} (their content is unchanged); run `{fix}`"]
     return []
 
 
@@ -206,7 +211,11 @@ def _paper_numbers(config: Config, store: Store) -> tuple[list[dict], dict[str, 
                         if folder.is_dir() else [])
     macros = read_numbers(numbers)
     try:
-        current = [q.to_json() for q in collect_quantities(store, config.analysis, config.suite)]
+        # The parameters the render quotes (the store's own, after an edit of sitegen.toml that
+        # no build has applied yet), so that the check compares the paper with what a render
+        # of this store writes.
+        analysis, suite, _ = quoted_parameters(config.analysis, config.suite, store.read_manifest())
+        current = [q.to_json() for q in collect_quantities(store, analysis, suite)]
     except SitegenError as exc:
         return [], macros, [f"paper {folder}: cannot recompute its numbers from the store: {exc}"]
     mismatches = []
@@ -394,6 +403,9 @@ def _flat(value: Any, prefix: str = "") -> dict[str, Any]:
     return {prefix.rstrip("."): list(value) if isinstance(value, tuple) else value}
 
 
+#: Keys of the suite's record that are [analysis] keys of sitegen.toml (build._suite_dict).
+_SHARED = {"suite.surface_sigma_vox": "analysis.surface_sigma_vox"}
+
 _ABSENT = "<absent>"
 _ABSENT_JSON = json.dumps(_ABSENT)
 
@@ -470,7 +482,11 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
         diffs = (_differences(got.get("source"), source_identity(entry, config), "source.")
                  + _differences(got.get("params"), params, "analysis."))
         if "suite" in got:  # recorded since the suite's parameters could differ per crop
-            diffs += _differences(got.get("suite"), suite, "suite.")
+            # The suite's record holds the [analysis] key it shares (surface_sigma_vox): named
+            # by its table, and once where both records hold the change.
+            diffs += [d for d in ((_SHARED.get(n, n), then, now) for n, then, now
+                                  in _differences(got.get("suite"), suite, "suite."))
+                      if d not in diffs]
         if got.get("code_version") != version:
             diffs.append(("code_version", json.dumps(got.get("code_version")), json.dumps(version)))
         if "suite_code_version" in got and got["suite_code_version"] != suite_version:

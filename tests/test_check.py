@@ -201,6 +201,34 @@ def test_manifest_parameters_that_differ_are_named(tmp_path):
                "and configuration now give 30.0" in p for p in problems)
 
 
+def test_a_store_behind_the_configuration_is_named_first_with_the_fix_that_mends_it(tmp_path):
+    """After an edit of sitegen.toml that no build has applied, the store is the cause: check
+    names it first, by the key of sitegen.toml (surface_sigma_vox is an [analysis] key, which the
+    suite's record holds too: named once, by its table), and the outputs' advice is a build, since
+    a render of the store as it is cannot mend them. The paper, rendered from that store, quotes
+    the store's parameters, and check compares it with those, not with the configuration's."""
+    from sitegen.build import _suite_dict
+
+    config, store = fresh(tmp_path, manifest=True)
+    manifest = store.read_manifest()
+    for crop, entry in manifest["crops"].items():
+        store.update_manifest(crop=crop, entry={**entry, "suite": _suite_dict(config)})
+    changed = study_config(tmp_path, store, analysis={"surface_sigma_vox": 1.625})
+    render_paper(changed, store, changed.path("paper"))  # what `build --render-only` writes
+    (changed.path("paper") / STAMP_FILE).unlink()
+    problems = check(changed)
+    n = len(manifest["crops"])
+    assert problems[0] == (f"manifest {store.manifest_path}: {n} crop(s) were computed with "
+                           "analysis.surface_sigma_vox = 1.5, the catalog and configuration now "
+                           f"give 1.625 ({problems[0].split('(')[-1]}")
+    assert not [p for p in problems if "suite.surface_sigma_vox" in p]
+    assert sum("surface_sigma_vox" in p for p in problems) == 1
+    assert not [p for p in problems if "SurfaceSigma" in p], problems
+    (stale,) = [p for p in problems if p.startswith("paper ")]
+    assert stale.endswith("has no stamp: its render did not finish (or it predates stamps); "
+                          "run `sitegen build`")
+
+
 def test_catalog_that_differs_from_the_store_is_named(tmp_path):
     config, store = fresh(tmp_path, manifest=True)
     with open(STUDY_CATALOG, newline="", encoding="utf-8") as handle:

@@ -139,7 +139,13 @@ def _paper(config: Config, *, pdf: bool) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = make_parser().parse_args(argv)
+    parser = make_parser()
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        # An option the verb does not take is the verb's error, with the verb's own usage line
+        # (argparse would report it with the top-level one, which lists no option).
+        verbs = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        verbs.choices[args.verb].error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         config = _config(args)
         if args.verb == "build":

@@ -222,7 +222,11 @@ def test_options_that_would_do_nothing_are_refused(tmp_path, capsys):
         capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["paper", "--config", str(cfg), "--catalog", "x.csv"])
-    assert "unrecognized arguments: --catalog" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "unrecognized arguments: --catalog" in err
+    # The verb's own usage line, which lists the options it does take.
+    assert err.startswith("usage: sitegen paper [-h] [--config FILE] [--results DIR] [--paper DIR]")
+    assert "sitegen paper: error: unrecognized arguments: --catalog x.csv" in err
     with pytest.raises(SystemExit):
         main(["build", "--workers", "abc"])
     assert "--workers: must be a whole number, got 'abc'" in capsys.readouterr().err

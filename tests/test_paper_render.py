@@ -237,10 +237,29 @@ def test_methods_compile_on_a_small_demo_store(tmp_path):
     aggregate(store)
     assert store.read_table("outliers").empty
     render_paper(config, store, config.path("paper"))
+    # One crop a side: no region group qualifies for the wider suite's table, which is then not
+    # placed, and the text points to the companion site instead of printing "Table ??" (the
+    # log check below fails on an undefined reference).
+    assert "\\SitegenSuiteRegionRowsfalse" in (config.path("paper") / NUMBERS_FILE).read_text()
     pdf = compile_pdf(config.path("paper"))
     _assert_clean_log(pdf)
+    words = _pdf_words(pdf)
     # Both crops are phantoms: the text says so, in bold, where it names the data.
-    assert "Inthisbuild,2ofthe2cropsaresyntheticphantoms" in _pdf_words(pdf)
+    assert "Inthisbuild,2ofthe2cropsaresyntheticphantoms" in words
+    assert "permutationp-value(thecompanionsite)" in words
+    assert "??" not in words
+
+
+def test_an_undefined_reference_is_a_problem_of_the_log():
+    """latexmk exits 0 on a reference left undefined, and the PDF prints "??": the log check
+    names it, as it names errors."""
+    log = ("LaTeX Warning: Reference `tab:mt-suite-region' on page 4 undefined on input line 322.\n"
+           "LaTeX Warning: Citation `nosuch' on page 2 undefined on input line 10.\n"
+           "LaTeX Warning: There were undefined references.\n"
+           "LaTeX Warning: Label(s) may have changed. Rerun to get cross-references right.\n")
+    problems = latex_log_problems(log)
+    assert len(problems) == 2
+    assert "tab:mt-suite-region" in problems[0] and "nosuch" in problems[1]
 
 
 def test_every_reference_of_the_methods_section_is_cited():

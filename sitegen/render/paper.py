@@ -490,7 +490,7 @@ def _identity_comment(q: Quantity) -> str:
 
 def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str = "",
                 ecs_has_bm: bool = False, calibrated_count: bool = False,
-                suite_imported: bool = False) -> str:
+                suite_imported: bool = False, suite_region_rows: bool = True) -> str:
     """The text of ``numbers.tex``: one ``\\newcommand`` per quantity, with its identity.
 
     ``\\ifSitegenMeasured`` is true when the manifest holds all the pipeline's measurement figures,
@@ -499,7 +499,9 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
     ``\\ifSitegenCalibratedCount`` when the protrusion smoothing runs the calibrated count rather
     than the published one (its trim then grows with it); ``\\ifSitegenSuiteImported`` when some
     of the wider suite's rows are the study's imported ones (their densities have another
-    denominator).
+    denominator); ``\\ifSitegenSuiteRegionRows`` when the wider suite's table per region group
+    has rows (a store with no group of enough crops has none: the table is then not placed, and
+    the text points to the companion site, rather than to a table without a label).
     """
     lines = [header.rstrip("\n"), r"\providecommand{\SitegenAnd}{and}", r"\newif\ifSitegenMeasured",
              r"\SitegenMeasuredtrue" if measured else r"\SitegenMeasuredfalse",
@@ -508,7 +510,9 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
              r"\newif\ifSitegenCalibratedCount",
              r"\SitegenCalibratedCounttrue" if calibrated_count else r"\SitegenCalibratedCountfalse",
              r"\newif\ifSitegenSuiteImported",
-             r"\SitegenSuiteImportedtrue" if suite_imported else r"\SitegenSuiteImportedfalse"]
+             r"\SitegenSuiteImportedtrue" if suite_imported else r"\SitegenSuiteImportedfalse",
+             r"\newif\ifSitegenSuiteRegionRows",
+             r"\SitegenSuiteRegionRowstrue" if suite_region_rows else r"\SitegenSuiteRegionRowsfalse"]
     for q in quantities:
         # '%' in a comment line would end nothing, but a newline inside `what` would; keep one line.
         what = " ".join(q.what.split())
@@ -582,7 +586,8 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
     header = _header_comment(store)
     written = []
     per_crop = store.read_per_crop()
-    for name, (columns, rows) in _table_parts(store).items():
+    parts = _table_parts(store)
+    for name, (columns, rows) in parts.items():
         if not rows:
             # An empty table says what its emptiness means, as the site's does (an empty outlier
             # table is a finding: no candidate in the groups screened), not headers over nothing.
@@ -599,7 +604,8 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
         quantities, measured=measured, header=header,
         ecs_has_bm="bm" in config.data.ecs_classes,
         calibrated_count=analysis.protrusion_iterations == "calibrated",
-        suite_imported=suite_origin(store.read_suite("native_topology")) in ("imported", "mixed"))))
+        suite_imported=suite_origin(store.read_suite("native_topology")) in ("imported", "mixed"),
+        suite_region_rows=bool(parts.get("suite_stats_native", ((), ()))[1]))))
     written.append(_write_text(out / QUANTITIES_FILE, json.dumps(
         {"store": str(store.root.resolve()), "quantities": [q.to_json() for q in quantities]},
         indent=1) + "\n"))
@@ -608,14 +614,19 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
     return written
 
 
+#: A reference or citation still undefined after latexmk's last pass: the PDF prints "??".
+_UNDEFINED_REF = re.compile(r"LaTeX Warning: (Reference|Citation) .* undefined")
+
+
 def latex_log_problems(log_text: str) -> list[str]:
-    """Error lines of a LaTeX log ('! ...', undefined control sequences) and floats too large
-    for their page (LaTeX then prints them cut, losing rows), each with the next line."""
+    """Error lines of a LaTeX log ('! ...', undefined control sequences), floats too large for
+    their page (LaTeX then prints them cut, losing rows) and references or citations left
+    undefined (printed "??"), each with the next line."""
     lines = log_text.splitlines()
     problems = []
     for i, line in enumerate(lines):
         if line.startswith("! ") or "Undefined control sequence" in line \
-                or "Float too large for page" in line:
+                or "Float too large for page" in line or _UNDEFINED_REF.search(line):
             context = lines[i + 1].strip() if i + 1 < len(lines) else ""
             problems.append(f"{line.strip()} {context}".strip())
     return problems

@@ -176,7 +176,12 @@ def load_catalog(path: Path | str) -> Catalog:
                            "the header row")
     missing = [c for c in REQUIRED_COLUMNS if c not in header]
     if missing:
-        raise CatalogError(f"{path}: missing column(s) {', '.join(missing)} in the header row")
+        first = text.split("\n", 1)[0]
+        other = next((name for sep, name in ((";", "semicolons"), ("\t", "tabs"))
+                      if len(header) == 1 and sep in first), None)
+        hint = (f" (the header row is separated by {other}; a catalog is comma-separated)"
+                if other else "")
+        raise CatalogError(f"{path}: missing column(s) {', '.join(missing)} in the header row{hint}")
     seen: dict[str, int] = {}
     entries = []
     for row_no, raw in enumerate(reader, start=2):

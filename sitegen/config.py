@@ -307,8 +307,15 @@ def _section(cls: type, table: Any, where: str, name: str) -> Any:
 
 def parse_config(data: dict[str, Any], *, root: Path, where: str, source: Path | None = None) -> Config:
     """Validate a parsed TOML mapping into a :class:`Config` (``where`` names it in errors)."""
-    for key in data:
+    for key, value in data.items():
         if key not in _SECTIONS:
+            if not isinstance(value, dict):
+                # `title = "x"` above every table: a key that belongs in one of them.
+                owners = [name for name, cls in _SECTIONS.items()
+                          if key in {f.name for f in dataclasses.fields(cls)}]
+                hint = f"; it is a key of [{owners[0]}]" if owners else ""
+                raise ConfigError(f"{where}: key {key!r} is outside any table: every key goes "
+                                  f"under one of {', '.join(f'[{n}]' for n in _SECTIONS)}{hint}")
             raise ConfigError(
                 f"{where}: unknown table '[{key}]' (known tables: {', '.join(_SECTIONS)})"
             )

@@ -100,6 +100,15 @@ def test_missing_column(tmp_path):
         load_catalog(path)
 
 
+def test_a_catalog_of_another_separator_is_named_so(tmp_path):
+    path = tmp_path / "semicolons.csv"
+    path.write_text("crop;dataset;tissue;prep;region_group;anatomy;source\n"
+                    "crop1;ds;Liver;Chemical;;x;phantom:sphere\n", encoding="utf-8")
+    with pytest.raises(CatalogError, match=r"in the header row \(the header row is separated by "
+                                           r"semicolons; a catalog is comma-separated\)$"):
+        load_catalog(path)
+
+
 def test_bad_phantom_recipe(tmp_path):
     path = _write(tmp_path, "crop1,ds-1,Liver,Chemical,,x,phantom:sphere?radius=3\n")
     with pytest.raises(CatalogError, match=r"row 2 \(crop1\): field 'source': phantom recipe "

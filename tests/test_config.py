@@ -84,6 +84,18 @@ def test_unknown_table(tmp_path):
         load_config(_cfg(tmp_path, "[analysys]\nx = 1\n"))
 
 
+def test_a_key_outside_every_table_is_named_so(tmp_path):
+    path = _cfg(tmp_path, 'title = "x"\n[analysis]\nsurface_sigma_vox = 1.5\n')
+    with pytest.raises(ConfigError) as caught:
+        load_config(path)
+    assert str(caught.value) == (f"{path}: key 'title' is outside any table: every key goes under "
+                                 "one of [paths], [data], [analysis], [suite], [site]; it is a key "
+                                 "of [site]")
+    with pytest.raises(ConfigError, match=r"key 'nosuch' is outside any table: every key goes "
+                                          r"under one of \[paths\], .*\[site\]$"):
+        load_config(_cfg(tmp_path, "nosuch = 1\n"))
+
+
 def test_bad_type(tmp_path):
     with pytest.raises(ConfigError, match=r"analysis\.working_voxel_nm: expected a number, got 'x'"):
         load_config(_cfg(tmp_path, '[analysis]\nworking_voxel_nm = "x"\n'))

@@ -38,11 +38,12 @@ import json
 import os
 import sys
 import time
+from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -392,6 +393,41 @@ def _freshness(store, entry: CatalogEntry, fingerprints: tuple[str, str], manife
             recorded.get("suite_fingerprint") == fingerprints[1])
 
 
+def _changed_keys(recorded: Any, current: Mapping[str, Any], table: str) -> list[str]:
+    """'table.key then -> now' for each key whose recorded value differs (JSON-compared)."""
+    if not isinstance(recorded, Mapping):
+        return []
+    out = []
+    for key in sorted(set(recorded) | set(current)):
+        then, now = recorded.get(key), current.get(key)
+        if json.dumps(then, default=str) != json.dumps(list(now) if isinstance(now, tuple) else now,
+                                                       default=str):
+            out.append(f"{table}.{key} {json.dumps(then, default=str)} -> "
+                       f"{json.dumps(list(now) if isinstance(now, tuple) else now, default=str)}")
+    return out
+
+
+def stale_reasons(config: Config, entry: CatalogEntry, recorded: Mapping[str, Any] | None,
+                  versions: tuple[str, str]) -> list[str]:
+    """Why a crop with stale results is analysed again, in a user's words: what its manifest
+    entry recorded that the catalog, the configuration or the code now give otherwise."""
+    if not isinstance(recorded, Mapping) or "fingerprint" not in recorded:
+        return ["not analysed before"]
+    reasons = []
+    if recorded.get("source") != source_identity(entry, config):
+        reasons.append("its source changed")
+    reasons += _changed_keys(recorded.get("params"), _params_dict(config), "analysis")
+    suite = {k: v for k, v in _suite_dict(config).items() if k != "surface_sigma_vox"}
+    reasons += _changed_keys({k: v for k, v in (recorded.get("suite") or {}).items()
+                              if k != "surface_sigma_vox"} if "suite" in recorded else None,
+                             suite, "suite")
+    if recorded.get("code_version") != versions[0]:
+        reasons.append("the analysis code changed")
+    if "suite_code_version" in recorded and recorded["suite_code_version"] != versions[1]:
+        reasons.append("the suite's code changed")
+    return reasons or ["its stored files are incomplete"]
+
+
 #: What :func:`local_data_changed` finds of a crop's data.
 DATA_SAME, DATA_CHANGED, DATA_UNREADABLE, DATA_UNSEEN = "same", "changed", "unreadable", "unseen"
 
@@ -526,6 +562,7 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
     todo, outcomes = [], []
     valid: set[str] = set()  # forced crops whose stored results still match
     edited, unreadable, unseen, adopted = [], [], [], []
+    why: dict[str, list[str]] = defaultdict(list)  # reason -> the stale crops it applies to
     for entry in entries:
         fps = (crop_fingerprint(entry, config, versions[0]),
                suite_fingerprint(entry, config, versions[1]))
@@ -551,6 +588,10 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         # Only the stale part runs again: the suite is most of a crop's time.
         part = "all" if force or metric8 == suite else "suite" if metric8 else "metric8"
         todo.append((entry, fps, part))
+        if not (metric8 and suite) and entry.crop not in (*edited, *unreadable):
+            for reason in stale_reasons(config, entry, manifest.get("crops", {}).get(entry.crop),
+                                        versions):
+                why[reason].append(entry.crop)
     if edited:
         _log(f"analysis: the data of {len(edited)} crop(s) changed in place since they were "
              f"analysed: {_few(edited)}")
@@ -570,6 +611,10 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
     alone_note = f"; {', '.join(alone)}" if alone else ""
     _log(f"analysis: {len(todo)} stale crop(s), {len(entries) - len(todo)} fresh{asked}"
          f"{alone_note}")
+    for reason, crops in why.items():
+        _log(f"  {reason}: {len(crops)} crop(s) ({_few(crops)})")
+    if force:
+        _log("  --force: every asked-for crop is analysed again")
     fingerprints = {e.crop: fps for e, fps, _ in todo}
     parts = {e.crop: part for e, _, part in todo}
     jobs = [(config, catalog, e, part) for e, _, part in todo]
@@ -974,7 +1019,7 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
     else:
         _log("render-only: the store is taken as it is; no crop is read or analysed")
     tables = aggregate(store)
-    _log(f"tables: {', '.join(tables.as_mapping())} ({tables.n_ungrouped} crops in no region group)")
+    _log(f"tables: {', '.join(tables.as_mapping())} ({tables.n_ungrouped} crop{'' if tables.n_ungrouped == 1 else 's'} in no region group)")
     if store.list_suite():
         _log(f"wider suite: {len(store.list_suite())} per-crop tables in {store.root / 'suite'}")
     missing = sorted(set(e.crop for e in catalog) - set(store.read_per_crop()["crop"]))

@@ -482,10 +482,12 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
         diffs = (_differences(got.get("source"), source_identity(entry, config), "source.")
                  + _differences(got.get("params"), params, "analysis."))
         if "suite" in got:  # recorded since the suite's parameters could differ per crop
-            # The suite's record holds the [analysis] key it shares (surface_sigma_vox): named
-            # by its table, and once where both records hold the change.
-            diffs += [d for d in ((_SHARED.get(n, n), then, now) for n, then, now
-                                  in _differences(got.get("suite"), suite, "suite."))
+            # The suite's record holds the [analysis] key it shares (surface_sigma_vox): a change
+            # of its value is named by its table, and once where both records hold it (a
+            # record without the field is the suite record's own story, named as such).
+            diffs += [d for d in ((_SHARED.get(n, n) if _ABSENT_JSON not in (then, now) else n,
+                                   then, now)
+                                  for n, then, now in _differences(got.get("suite"), suite, "suite."))
                       if d not in diffs]
         if got.get("code_version") != version:
             diffs.append(("code_version", json.dumps(got.get("code_version")), json.dumps(version)))

@@ -874,7 +874,11 @@ def test_each_half_of_a_crop_runs_again_only_when_its_own_inputs_change(tmp_path
                for x in check(load_config(cfg)))
     capsys.readouterr()
     assert _build(cfg) == 0
-    assert "2 stale crop(s), 0 fresh; 2 for the wider suite alone" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "2 stale crop(s), 0 fresh; 2 for the wider suite alone" in err
+    # The log says why, by the key of sitegen.toml, and nothing else is given as a reason.
+    assert "\n  suite.narrow_width_nm 200.0 -> 50.0: 2 crop(s) (crop1, crop2)\n" in err
+    assert "analysis." not in err and "code changed" not in err
     mesh1, suite1, rows1, fp1 = state()
     assert mesh1 == mesh0
     pd.testing.assert_frame_equal(rows1, rows0)
@@ -893,7 +897,9 @@ def test_each_half_of_a_crop_runs_again_only_when_its_own_inputs_change(tmp_path
                    "[analysis]\nprotrusion_sigma_nm = 40.0\n")
     capsys.readouterr()
     assert _build(cfg) == 0
-    assert "2 stale crop(s), 0 fresh; 2 for Metric 8 alone" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "2 stale crop(s), 0 fresh; 2 for Metric 8 alone" in err
+    assert "\n  analysis.protrusion_sigma_nm 60.0 -> 40.0: 2 crop(s) (crop1, crop2)\n" in err
     mesh2, suite2, rows2, fp2 = state()
     assert suite2 == suite1
     assert all(mesh2[c] != mesh1[c] for c in mesh2)
@@ -920,6 +926,9 @@ def test_each_half_of_a_crop_runs_again_only_when_its_own_inputs_change(tmp_path
     assert _build(cfg) == 0
     err = capsys.readouterr().err
     assert "analysis: 2 stale crop(s), 0 fresh\n" in err and "alone" not in err
+    # One key of sitegen.toml, named once (the suite's record holds it too).
+    assert err.count("surface_sigma_vox") == 1
+    assert "\n  analysis.surface_sigma_vox 1.5 -> 1.25: 2 crop(s) (crop1, crop2)\n" in err
     assert check(load_config(cfg)) == []
 
     # Code only the suite runs: check names it, and the build runs the suite alone.
@@ -928,7 +937,9 @@ def test_each_half_of_a_crop_runs_again_only_when_its_own_inputs_change(tmp_path
                for x in check(load_config(cfg)))
     capsys.readouterr()
     assert _build(cfg) == 0
-    assert "2 for the wider suite alone" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "2 for the wider suite alone" in err
+    assert "\n  the suite's code changed: 2 crop(s) (crop1, crop2)\n" in err
     assert check(load_config(cfg)) == []
 
 

@@ -49,7 +49,7 @@ import numpy as np
 import pandas as pd
 
 from . import __version__
-from .catalog import Catalog, CatalogEntry, load_catalog
+from .catalog import Catalog, CatalogEntry
 from .config import Config
 from .errors import CatalogError, ConfigError, SitegenError, StoreError
 from .io import Crop, crop_files, data_changed, data_record, local_path, open_crop
@@ -965,7 +965,7 @@ def build(config: Config, *, render_only: bool = False, crops: Iterable[str] | N
     problem = config.output_problem()
     if problem is not None:
         raise ConfigError(problem)
-    catalog = load_catalog(config.path("catalog"))
+    catalog = config.load_catalog()
     from .render.quantities import catalog_label_problem
 
     problem = catalog_label_problem(catalog)

@@ -35,7 +35,6 @@ from html.parser import HTMLParser
 from pathlib import Path
 from typing import Any, Mapping, TextIO
 
-from sitegen.catalog import load_catalog
 from sitegen.config import Config
 from sitegen.errors import SitegenError, StoreError
 from sitegen.render.paper import NUMBERS_FILE, QUANTITIES_FILE, read_numbers, tex_number
@@ -424,7 +423,7 @@ def _differences(recorded: Any, current: Any, prefix: str) -> list[tuple[str, st
 
 def _provenance(config: Config, store: Store) -> list[str]:
     try:
-        catalog = load_catalog(config.path("catalog"))
+        catalog = config.load_catalog()
         per_crop = store.read_per_crop()
         manifest = store.read_manifest()
     except SitegenError as exc:

@@ -186,6 +186,22 @@ class Config:
                 return ("is" if path == folder else "holds"), self._PROTECTED[name], path
         return None
 
+    def load_catalog(self):
+        """The catalog of ``[paths] catalog`` (:func:`sitegen.catalog.load_catalog`); where that
+        key is not set and the default is not there, the error says that it was the default."""
+        from .catalog import load_catalog
+        from .errors import CatalogError
+
+        try:
+            return load_catalog(self.path("catalog"))
+        except CatalogError as exc:
+            if self.paths.catalog == PathsConfig().catalog and not self.path("catalog").exists():
+                raise CatalogError(
+                    f"{exc}; [paths] catalog is not set, so this is its default, the demo's "
+                    f"catalog under {self.root}: set [paths] catalog in sitegen.toml, or pass "
+                    "--catalog") from None
+            raise
+
     def results_problem(self) -> str | None:
         """Why the results store folder cannot be one, or None."""
         results = self.path("results")

@@ -229,8 +229,8 @@ def test_the_wider_suite_follows_each_crop_through_the_store(tmp_path, capsys):
     assert store.list_suite() == sorted(computed)
     # The stored rows are the suite of the crop as read (an independent call on the same crop).
     config = load_config(cfg)
-    source = build_mod.locate(config, build_mod.load_catalog(config.path("catalog")),
-                              build_mod.load_catalog(config.path("catalog"))["crop2"])
+    source = build_mod.locate(config, config.load_catalog(),
+                              config.load_catalog()["crop2"])
     crop = open_crop(source)
     direct = suite_rows(crop.cells, crop.ecs, crop.voxel_size_nm)
     table = store.read_suite("native_sa_v").set_index("crop")

@@ -274,6 +274,23 @@ def test_a_run_without_a_config_says_which_defaults_it_uses(tmp_path, monkeypatc
     assert f"no sitegen.toml in {tmp_path}: using the built-in defaults" in capsys.readouterr().err
 
 
+def test_a_missing_default_catalog_is_named_as_the_default(tmp_path, capsys):
+    """A sitegen.toml without [paths] catalog, in a folder without the demo's catalog: the error
+    says the path was the default, and how to name another; a catalog set by the user that is not
+    there gets the plain error."""
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text("[analysis]\nsurface_sigma_vox = 1.5\n")
+    assert main(["build", "--config", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert (f"{tmp_path / 'content' / 'crops_demo.csv'}: cannot read the catalog (No such file or "
+            f"directory); [paths] catalog is not set, so this is its default, the demo's catalog "
+            f"under {tmp_path}: set [paths] catalog in sitegen.toml, or pass --catalog") in err
+    cfg.write_text('[paths]\ncatalog = "mine.csv"\n')
+    assert main(["build", "--config", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert "cannot read the catalog" in err and "is not set" not in err
+
+
 def test_a_render_cache_that_holds_the_project_is_refused(tmp_path, capsys):
     cfg = tmp_path / "sitegen.toml"
     cfg.write_text('[paths]\nrender_cache = "."\n')

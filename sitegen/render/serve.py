@@ -82,14 +82,13 @@ def default_builder(config, base_url: str) -> Callable[[], None]:
     tables are recomputed, so that a relabelled crop moves in the tables as on its page. The
     paper is rendered too, so that ``sitegen check`` agrees after a rebuild as after a build."""
     from sitegen.build import aggregate, sync_with_catalog
-    from sitegen.catalog import load_catalog
     from sitegen.render.paper import render_paper
     from sitegen.render.site import render_site
     from sitegen.store import Store
 
     def build() -> None:
         store = Store(config.path("results"))
-        catalog = load_catalog(config.path("catalog"))
+        catalog = config.load_catalog()
         with store.exclusive("build"):
             for line in sync_with_catalog(store, catalog):
                 _log(f"store: {line}")

@@ -32,7 +32,7 @@ import math
 import zlib
 from dataclasses import dataclass
 from fractions import Fraction
-from itertools import combinations_with_replacement
+from itertools import combinations, combinations_with_replacement
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
@@ -752,6 +752,47 @@ def build_tables(per_crop: pd.DataFrame) -> Tables:
         effect_sizes=effect_sizes(df),
         ungrouped_crops=ungrouped,
     )
+
+
+#: The most subsets :func:`published_subsets` tries (C(12, 6) = 924; C(20, 10) = 184,756 is not).
+MAX_SUBSETS = 20_000
+
+
+def published_subsets(per_crop: pd.DataFrame, keys: Sequence[str], key: Sequence[str],
+                      published_row: Mapping[str, Any]) -> list[tuple[str, ...]]:
+    """The sets of a group's crops whose summary row reproduces a published row of another n.
+
+    A published table older than the per-crop table can hold a group with fewer crops (the
+    study's Cortex / Rapid HPF row: n = 2 against 5). Every subset of the group's crops of the
+    published n is summarised as the tables summarise a group (:func:`summarize`); the subsets
+    whose every summary column the published row has agree with it to float rounding are
+    returned (crop names sorted), so that a reader can be told which crops the published row
+    holds. Empty when none does, or when there are more than :data:`MAX_SUBSETS` to try.
+    """
+    n = int(published_row.get("n_crops", -1))
+    mask = np.ones(len(per_crop), bool)
+    for column, value in zip(keys, key):
+        mask &= (per_crop[column].astype(str) == str(value)).to_numpy()
+    group = per_crop[mask]
+    if not 0 < n < len(group) or math.comb(len(group), n) > MAX_SUBSETS:
+        return []
+    columns = [c for c in SUMMARY_COLUMNS if f"{c}_median" in published_row]
+    values = {c: pd.to_numeric(group[c], errors="coerce").to_numpy(dtype=float) for c in columns}
+    crops = group["crop"].astype(str).to_numpy()
+    found = []
+    for combo in combinations(range(len(group)), n):
+        pick = list(combo)
+        if all(_close(got, published_row.get(f"{c}_{stat}"))
+               for c in columns
+               for stat, got in zip(("median", "iqr_lo", "iqr_hi"), summarize(values[c][pick]))
+               if f"{c}_{stat}" in published_row):
+            found.append(tuple(sorted(crops[pick])))
+    return found
+
+
+def _close(a: float, b: Any) -> bool:
+    b = float(b) if b is not None else math.nan
+    return (math.isnan(a) and math.isnan(b)) or math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
 
 
 def differences_from_published(ours: pd.DataFrame, published: pd.DataFrame,

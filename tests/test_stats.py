@@ -548,6 +548,37 @@ def test_differences_from_published_rows_columns_and_rounding():
     ]
 
 
+def test_published_subsets_find_the_crops_a_smaller_published_row_holds():
+    """A published row of n = 2 made from two of five crops (summarised here by numpy's
+    'weibull' quantiles, the tables' type 6, as an independent computation): the one pair that
+    reproduces it is found, and a row no pair reproduces finds none."""
+    rng = np.random.default_rng(7)
+    per_crop = pd.DataFrame({"crop": [f"c{i}" for i in range(5)], "tissue": "T", "prep": "P",
+                             **{c: rng.uniform(1, 2, 5) for c in SUMMARY_COLUMNS}})
+    pick = per_crop.iloc[[1, 3]]
+    row = {"tissue": "T", "prep": "P", "n_crops": 2}
+    for c in SUMMARY_COLUMNS:
+        q1, med, q3 = np.quantile(pick[c].to_numpy(), [0.25, 0.5, 0.75], method="weibull")
+        row.update({f"{c}_median": med, f"{c}_iqr_lo": q1, f"{c}_iqr_hi": q3})
+    assert stats.published_subsets(per_crop, ("tissue", "prep"), ("T", "P"), row) == [("c1", "c3")]
+    row[f"{SUMMARY_COLUMNS[0]}_median"] += 1e-3
+    assert stats.published_subsets(per_crop, ("tissue", "prep"), ("T", "P"), row) == []
+    # As many crops as the group holds, or more: nothing to choose.
+    assert stats.published_subsets(per_crop, ("tissue", "prep"), ("T", "P"),
+                                   {**row, "n_crops": 5}) == []
+
+
+def test_published_subsets_on_the_study(published):
+    """The study's published per-tissue Cortex / Rapid HPF row (n = 2) is crop1116 and crop1141,
+    as its PROVENANCE records: the only pair of the five that reproduces it."""
+    reference = pd.read_csv(RESULTS / "membrane_topology_by_tissue.csv")
+    row = reference[(reference["tissue"] == "Cortex") & (reference["prep"] == "Rapid HPF")]
+    (row,) = row.to_dict("records")
+    assert row["n_crops"] == 2
+    assert stats.published_subsets(published, ("tissue", "prep"), ("Cortex", "Rapid HPF"),
+                                   row) == [("crop1116", "crop1141")]
+
+
 @pytest.mark.parametrize("n1, n2", [(3, 4), (7, 8), (6, 6)])
 def test_mann_whitney_p_with_ties_equals_brute_force_relabelling(n1, n2):
     # Independent: list every relabelling of the pooled values and compare |delta| directly.

@@ -177,16 +177,28 @@ METRICS: Mapping[str, str] = {
 _QUARTILES = "Hyndman-Fan type 6 (numpy method='weibull')"
 
 
+#: What each summarised per-crop column is, in a reader's words (the column's name follows it).
+SUMMARY_WORDS: Mapping[str, str] = {
+    "abs_curvature_p50_nm-1": "each crop's median |H| over its kept patch",
+    "abs_deviation_p50_nm": "each crop's median |d| over its kept patch",
+    "gap_p50_nm": "each crop's median contact gap g over its kept patch",
+    "frac_convex": "each crop's convex share (H > 0)",
+    "frac_protrusion": "each crop's protrusion share (d > 0)",
+    "gap_bounded_frac": "each crop's bd-clip (the share of its patch dropped from the gap channel)",
+}
+
+
 def _summary_block(scope: str) -> dict[str, Column]:
     out: dict[str, Column] = {
         "n_crops": _c(f"Crops in the {scope}.", "count", "int"),
     }
     for name in SUMMARY_COLUMNS:
         base = PER_CROP_COLUMNS[name]
-        out[f"{name}_median"] = _c(f"Median across the {scope}'s crops of '{name}'.", base.unit)
-        out[f"{name}_iqr_lo"] = _c(f"First quartile across the {scope}'s crops of '{name}' "
+        what = f"{SUMMARY_WORDS[name]} ('{name}')"
+        out[f"{name}_median"] = _c(f"Median across the {scope}'s crops of {what}.", base.unit)
+        out[f"{name}_iqr_lo"] = _c(f"First quartile across the {scope}'s crops of {what} "
                                    f"({_QUARTILES}).", base.unit)
-        out[f"{name}_iqr_hi"] = _c(f"Third quartile across the {scope}'s crops of '{name}' "
+        out[f"{name}_iqr_hi"] = _c(f"Third quartile across the {scope}'s crops of {what} "
                                    f"({_QUARTILES}).", base.unit)
     return out
 
@@ -211,8 +223,11 @@ def _ratio_block() -> dict[str, Column]:
         out[f"n_hpf{suffix}"] = _c(f"Rapid HPF crops of the region group{note}.", "count", "int")
         for metric, column in METRICS.items():
             unit = PER_CROP_COLUMNS[column].unit
-            out[f"{metric}_chem{suffix}"] = _c(f"Median '{column}' of the Chemical crops{note}.", unit)
-            out[f"{metric}_hpf{suffix}"] = _c(f"Median '{column}' of the Rapid HPF crops{note}.", unit)
+            what = f"{SUMMARY_WORDS[column]} ('{column}')"
+            out[f"{metric}_chem{suffix}"] = _c(f"Median across the Chemical crops{note} of {what}.",
+                                               unit)
+            out[f"{metric}_hpf{suffix}"] = _c(f"Median across the Rapid HPF crops{note} of {what}.",
+                                              unit)
             out[f"{metric}_ratio_chem_over_hpf{suffix}"] = _c(
                 f"{metric}_chem{suffix} / {metric}_hpf{suffix}; NaN where either median is missing "
                 "or the denominator is zero.", "1")

@@ -514,7 +514,8 @@ def test_colour_ranges_on_cards_come_from_the_store(demo):
 def test_every_card_shows_its_bd_clip_and_the_flagged_ones_their_badge(study):
     """SPEC section 3: bd-clip on every gallery card, an outlier badge where flagged. Counted from
     the store: each card holds exactly one bd-clip value, equal to fmt of its gap_bounded_frac,
-    and the badge is on exactly the outlier table's crops (the study flags four)."""
+    beside the crop's three headline medians (|H|, |d|, g, each fmt of its store cell), and the
+    badge is on exactly the outlier table's crops (the study flags four)."""
     per_crop = study.store.read_per_crop().set_index("crop")
     flagged = set(study.store.read_table("outliers")["crop"])
     assert len(flagged) == 4
@@ -528,7 +529,11 @@ def test_every_card_shows_its_bd_clip_and_the_flagged_ones_their_badge(study):
         values = [el for el in stats.iter() if el.get("data-column") == "gap_bounded_frac"]
         assert len(values) == 1, crop
         assert _text(values[0]) == fmt(per_crop.loc[crop, "gap_bounded_frac"], "fraction"), crop
-        assert _text(stats).startswith("bd-clip ")
+        medians = [(el.get("data-column"), _text(el)) for el in stats.iter()
+                   if el.get("data-table") == "per_crop" and el.get("data-column") != "gap_bounded_frac"]
+        assert medians == [(c, fmt(per_crop.loc[crop, c], kind_of(c)))
+                           for c in ("abs_curvature_p50_nm-1", "abs_deviation_p50_nm", "gap_p50_nm")]
+        assert _text(stats).startswith("median |H| ") and " · bd-clip " in _text(stats)
         if any("outlier" in (s.get("class") or "").split() for s in card.iter("span")):
             badged.add(crop)
     assert badged == flagged
@@ -770,6 +775,10 @@ def test_study_results_say_how_they_compare_with_the_published_tables(study):
         assert ("Cortex / Rapid HPF differs: n = 5 here, 2 in the published table, while the "
                 "per-crop table holds 5 such crops") in text
         assert text.count(" differs") == 1
+        # Which two: the study's PROVENANCE (reference/ecs-analysis) names crop1116 and crop1141
+        # as the published row's, found here by summarising every pair of the five.
+        assert ("Its published values are those of crop1116 and crop1141 alone, summarised as "
+                "here: the published table leaves out crop1140, crop1142 and crop1143.") in text
 
 
 def test_study_results_say_where_g_sits_at_its_floor_and_how_d_follows_h(study):
@@ -941,6 +950,19 @@ def test_results_say_how_many_suite_rows_survive_a_false_discovery_rate(study):
     # Line breaks inside a displayed equation and inside inline math both count.
     ("$$\nx + y\n$$\nb \\(p\n+ q\\)\n{{ nope }}\n", 10, "UndefinedError: 'nope' is undefined"),
     ("$$\nx + y\n$$\nb \\(p\n+ q\\)\n{% if %}\n", 10, "TemplateSyntaxError: Expected an expression"),
+    # A helper's misspelt name or kind, and a kind where the column decides it.
+    ("Intro.\n{{ param(\"working_voxel\", \"parameter\") }}\n", 6,
+     "PageError: no [analysis] parameter 'working_voxel' ([analysis] parameters: "),
+    ("{{ param(\"working_voxel_nm\", \"bogus\") }}\n", 5,
+     "PageError: unknown number kind 'bogus' (kinds: curvature, study_h, length, gap, "),
+    ("{{ measured(\"flat_tilted_abs_curvature_p50_nm-1\", \"bogus\") }}\n", 5,
+     "PageError: unknown number kind 'bogus' (kinds: "),
+    ("{{ stat_param(\"OUTLIER_HIGHER\", \"ratio\") }}\n", 5,
+     "PageError: no statistics rule 'stats.OUTLIER_HIGHER' (statistics rules: "),
+    ("{{ value(\"overall\", \"Liver|Chemical\", \"gap_p50_nm_median\", \"gap\") }}\n", 5,
+     "PageError: a table's number is rounded as its column's kind ('gap_p50_nm_median': 'gap', "),
+    ("{% for r in rows(\"overall\") %}{{ r.num(\"n_crops\", \"count\") }}{% endfor %}\n", 5,
+     "PageError: a table's number is rounded as its column's kind ('n_crops': 'count', "),
 ])
 def test_a_mistake_in_a_page_is_one_error_naming_its_file_and_line(tmp_path, body, line, message):
     """An author's mistake in a content page: one error with the page's path, the line in the
@@ -1037,6 +1059,47 @@ def test_a_second_render_draws_nothing_and_writes_the_same_images(demo, tmp_path
     assert len(images) > 60
     for rel in images:
         assert (again / rel).read_bytes() == (demo.site / rel).read_bytes(), rel
+
+
+def test_a_render_that_changes_nothing_leaves_the_site_as_it_was(tmp_path):
+    """A second render of the same store and pages changes no file of the site (only the footer's
+    build time would differ): the pages keep their bytes, times and footer, the stamp is renewed
+    (so check, which compares the stamp with the store, passes), and an edit of a page does
+    replace the site."""
+    import os
+
+    from sitegen.check import check
+    from sitegen.render.stamp import STAMP_FILE
+
+    store = make_study_store(tmp_path / "results", with_geometry=False)
+    config = site_config(tmp_path)
+    catalog = load_catalog(ROOT / "content" / "crops_study.csv")
+    site = config.path("site")
+    render_site(config, store, catalog, site)
+    pages = sorted(site.rglob("*.html"))
+    old = b"Built 2000-01-01 00:00 UTC."
+    for page in pages:  # as if the first render had been long ago
+        text = page.read_bytes()
+        assert text.count(b"Built ") == 1
+        page.write_bytes(re.sub(rb"Built [0-9-]+ [0-9:]+ UTC\.", old, text))
+        os.utime(page, ns=(1_000_000_000, 1_000_000_000))
+    before = {p: p.read_bytes() for p in pages}
+    stamp_before = (site / STAMP_FILE).stat().st_mtime_ns
+    logs: list[str] = []
+    render_site(config, store, catalog, site, log=logs.append)
+    assert f"site: {site} unchanged (its pages keep the time of the build that made them)" in logs
+    assert sorted(site.rglob("*.html")) == pages
+    assert all(p.read_bytes() == before[p] and p.stat().st_mtime_ns == 1_000_000_000 for p in pages)
+    assert (site / STAMP_FILE).stat().st_mtime_ns > stamp_before
+    assert not [p for p in check(config) if p.startswith("site ")]
+    # A page edited: the site is rendered anew, with this build's time in its footer.
+    own = tmp_path / "content" / "pages"
+    own.mkdir(parents=True)
+    index = (ROOT / "content" / "pages" / "index.md").read_text(encoding="utf-8")
+    (own / "index.md").write_text(index + "\nOne more sentence.\n", encoding="utf-8")
+    render_site(config, store, catalog, site)
+    assert old not in (site / "index.html").read_bytes()
+    assert b"One more sentence." in (site / "index.html").read_bytes()
 
 
 def test_an_unclosed_front_matter_is_an_error_not_an_empty_page(tmp_path):
@@ -1304,7 +1367,8 @@ def test_results_rows_are_named_by_row_headers_and_a_merged_label(kind, tmp_path
 def test_cards_name_their_channel_group_and_crop_pages_do_not_link_to_themselves(
         kind, tmp_path_factory):
     """Each card's channel buttons are a group named after its crop; a card without a mesh has
-    no buttons (there is nothing to recolour) and lists its three ranges instead; on a crop's
+    no buttons and no colour bars (there is nothing to recolour, nor a view to read a bar
+    against: its medians are in its statistics line); on a crop's
     own page the card links neither its title nor a 'crop page' to the page itself."""
     built = built_site(kind, tmp_path_factory)
     gallery = _parse(built.site / "gallery.html")
@@ -1320,7 +1384,7 @@ def test_cards_name_their_channel_group_and_crop_pages_do_not_link_to_themselves
             assert sum(b.get("hidden") is None for b in bars) == 1
         else:
             assert groups == [] and not [b for b in card.iter("button")]
-            assert len(bars) == 3 and all(b.get("hidden") is None for b in bars)
+            assert bars == []
     assert any(any(el.tag == "model-viewer" for el in c.iter()) for c in cards) == (kind == "demo")
     for entry in built.catalog.entries:
         page = _parse(built.site / "crops" / f"{entry.crop}.html")

@@ -533,3 +533,30 @@ def test_the_no_value_grey_stands_apart_from_every_colour_of_the_maps_and_the_le
     css = (ROOT / "templates" / "static" / "site.css").read_text()
     swatch = re.search(r"\.legend-note \.swatch \{[^}]*background: #([0-9a-f]{6})", css).group(1)
     assert swatch == "{0:02x}{0:02x}{0:02x}".format(round(glb.NEUTRAL_SRGB[0] * 255))
+
+
+def test_figures_count_once_in_the_cache_and_state_their_size(tmp_path):
+    """One drawing, one count: the figure set is one cache entry (its index and its files), so a
+    first render counts one miss and a second one hit, as the build's log line reports them.
+    Each figure carries its SVG's size in CSS pixels (96 px per 72 pt), read here from the SVG's
+    root element, so that the page's <img> has it before the image loads."""
+    import xml.etree.ElementTree as ET
+
+    from paper_support import study_store
+    from sitegen.render.cache import RenderCache
+    from sitegen.render.figures import render_figures
+
+    store = study_store(tmp_path / "results")
+    tables = (store.read_per_crop(), store.read_table("region_matched"),
+              store.read_table("effect_sizes"))
+    cache = RenderCache(tmp_path / "cache")
+    first = render_figures(*tables, tmp_path / "one", cache=cache)
+    assert (cache.hits, cache.misses) == (0, 1)
+    second = render_figures(*tables, tmp_path / "two", cache=cache)
+    assert (cache.hits, cache.misses) == (1, 1)
+    assert second == first and len(first) >= 3
+    for fig in first:
+        root = ET.parse(tmp_path / "one" / Path(fig.svg).name).getroot()
+        width, height = (float(root.get(a).removesuffix("pt")) * 4 / 3 for a in ("width", "height"))
+        assert (fig.width, fig.height) == (round(width), round(height)), fig.key
+        assert fig.width > 200 and fig.height > 100

@@ -91,10 +91,14 @@ class RenderCache:
         self.hits = 0
         self.misses = 0
 
-    def get(self, key: str, names: Iterable[str]) -> dict[str, bytes] | None:
+    def get(self, key: str, names: Iterable[str], *, count: bool = True) -> dict[str, bytes] | None:
         """The files ``names`` of entry ``key``, or None when the entry is missing, partial or
         damaged (each file is checked against the digest written with it; a damaged entry is
-        removed, so that the next :meth:`put` writes it again)."""
+        removed, so that the next :meth:`put` writes it again).
+
+        Each call counts one hit or one miss, unless ``count`` is false: a caller that reads one
+        entry in two calls (an index, then the files it names) counts the second only, so that
+        a render's hits and misses each count drawings."""
         if self.folder is None:
             return None
         entry = self.folder / key
@@ -105,13 +109,13 @@ class RenderCache:
                    for name, data in files.items()):
                 raise ValueError("damaged entry")
         except (OSError, ValueError, TypeError, AttributeError):
-            self.misses += 1
+            self.misses += count
             if entry.is_dir():
                 shutil.rmtree(entry, ignore_errors=True)
             return None
         with contextlib.suppress(OSError):
             os.utime(entry)
-        self.hits += 1
+        self.hits += count
         return files
 
     def put(self, key: str, files: Mapping[str, bytes]) -> None:

@@ -17,6 +17,7 @@ byte-identical figures.
 from __future__ import annotations
 
 import dataclasses
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -63,6 +64,29 @@ class Figure:
     caption: str
     svg: str
     png: str
+    #: The SVG's own size in CSS pixels, written on the page's <img> so that the page lays out
+    #: before the image arrives (no shift as lazy images load); 0 where it is unknown.
+    width: int = 0
+    height: int = 0
+
+
+_SVG_SIZE = re.compile(rb'<svg\b[^>]*?\swidth="([0-9.]+)pt"[^>]*?\sheight="([0-9.]+)pt"')
+
+
+def svg_size(path: Path) -> tuple[int, int]:
+    """(width, height) in CSS pixels of a matplotlib SVG (its root's size in points, 96 px per
+    72 pt), or (0, 0) for an SVG that does not state its size so."""
+    with open(path, "rb") as f:
+        head = f.read(4096)
+    m = _SVG_SIZE.search(head)
+    if m is None:
+        return 0, 0
+    return tuple(round(float(v) * 96 / 72) for v in m.groups())  # type: ignore[return-value]
+
+
+def _sized(fig: Figure, out_dir: Path) -> Figure:
+    width, height = svg_size(out_dir / Path(fig.svg).name)
+    return dataclasses.replace(fig, width=width, height=height)
 
 
 def _save(fig, out_dir: Path, key: str, prefix: str = "figures") -> tuple[str, str]:
@@ -75,7 +99,8 @@ def _save(fig, out_dir: Path, key: str, prefix: str = "figures") -> tuple[str, s
 
 def _strip(per_crop: pd.DataFrame, out_dir: Path) -> Figure:
     tissues = sorted(set(per_crop["tissue"]))
-    fig, axes = plt.subplots(len(STRIP_METRICS), len(tissues), squeeze=False,
+    # One y-axis per row: side by side, the tissues' columns compare at a glance.
+    fig, axes = plt.subplots(len(STRIP_METRICS), len(tissues), squeeze=False, sharey="row",
                              figsize=(2.2 * len(tissues) + 1, 2.1 * len(STRIP_METRICS)))
     rng = np.random.default_rng(0)  # fixed jitter: the figure must not change between builds
     for col, tissue in enumerate(tissues):
@@ -121,7 +146,10 @@ def _delta_matrix(effects: pd.DataFrame, out_dir: Path) -> Figure:
     metrics = list(dict.fromkeys(effects["metric"])) or ["H", "d", "g"]
     groups = list(dict.fromkeys(zip(effects["tissue"], effects["region_group"])))
     grid = np.full((max(len(groups), 1), len(metrics)), np.nan)
-    fig, ax = plt.subplots(figsize=(1.6 * len(metrics) + 3.2, 0.55 * max(len(groups), 1) + 1.4))
+    # Each group's crop counts (Chemical/HPF), as the region-matched figure gives them.
+    counts = {(r["tissue"], r["region_group"]): f"{fmt(int(r['n_chem']), 'count')}/"
+              f"{fmt(int(r['n_hpf']), 'count')}" for _, r in effects.iterrows()}
+    fig, ax = plt.subplots(figsize=(1.9 * len(metrics) + 3.6, 0.62 * max(len(groups), 1) + 1.4))
     for _, row in effects.iterrows():
         i = groups.index((row["tissue"], row["region_group"]))
         j = metrics.index(row["metric"])
@@ -135,13 +163,13 @@ def _delta_matrix(effects: pd.DataFrame, out_dir: Path) -> Figure:
         interval = (f"[{fmt(row[lo_key], 'delta')}, {fmt(row[hi_key], 'delta')}]"
                     if np.isfinite(row[lo_key]) and np.isfinite(row[hi_key]) else "(n < 2)")
         text = f"{fmt(row['cliffs_delta'], 'delta')}\n{interval}"
-        ax.text(j, i, text, ha="center", va="center", fontsize=7,
+        ax.text(j, i, text, ha="center", va="center", fontsize=8.5,
                 color="white" if (not single and abs(row["cliffs_delta"]) > 0.6) else "black")
     cmap = matplotlib.colormaps["RdBu_r"].with_extremes(bad="#d5d8dc")
     image = ax.imshow(np.ma.masked_invalid(grid), cmap=cmap, vmin=-1, vmax=1, aspect="auto")
     ax.set_xticks(range(len(metrics)), [f"|{m}|" if m in ("H", "d") else m for m in metrics])
     if groups:
-        ax.set_yticks(range(len(groups)), [f"{t}: {g}" for t, g in groups])
+        ax.set_yticks(range(len(groups)), [f"{t}: {g} ({counts[t, g]})" for t, g in groups])
     else:
         # No region group holds both preps: an empty matrix that says so, not a crash.
         ax.set_yticks([])
@@ -155,7 +183,8 @@ def _delta_matrix(effects: pd.DataFrame, out_dir: Path) -> Figure:
            f"HPF higher, grey a group with a single crop on one side; each cell states delta and "
            f"its {level} % score interval.")
     return Figure("cliffs_delta", "Effect sizes: Cliff's delta, Chemical vs HPF", alt,
-                  f"Each cell: delta and [{level} % score interval (Newcombe)]; grey cells have a "
+                  f"Each cell: delta and [{level} % score interval (Newcombe)]; each row's crop "
+                  "counts (Chemical/HPF) are beside its name; grey cells have a "
                   "single crop on one side, so no interval. The Results page has the same numbers, "
                   "the bootstrap intervals and the p-values.",
                   svg, png)
@@ -277,7 +306,9 @@ def render_figures(per_crop: pd.DataFrame, region_matched: pd.DataFrame,
               *(t for _, t in sorted((suite_stats or {}).items()))]
     key = cache_key("figures", sorted((suite_stats or {})),
                     *(t.to_csv(index=False) for t in tables))
-    index = cache.get(key, ["figures.json"])
+    # The index is the first of the entry's two reads, counted by the second (the files it
+    # lists) or, where there is none, as a miss here: one drawing, one count.
+    index = cache.get(key, ["figures.json"], count=False)
     listed = None
     if index is not None:
         try:
@@ -292,6 +323,8 @@ def render_figures(per_crop: pd.DataFrame, region_matched: pd.DataFrame,
             for name, data in files.items():
                 (out_dir / name).write_bytes(data)
             return listed
+    else:
+        cache.misses += 1
     drawn = _draw_figures(per_crop, region_matched, effect_sizes, out_dir, suite_stats)
     files = {Path(p).name: (out_dir / Path(p).name).read_bytes()
              for f in drawn for p in (f.svg, f.png)}
@@ -313,7 +346,7 @@ def _draw_figures(per_crop: pd.DataFrame, region_matched: pd.DataFrame,
         fig = _suite_panel(table, out_dir, scope)
         if fig is not None:
             out.append(fig)
-    return out
+    return [_sized(f, out_dir) for f in out]
 
 
 HIST_CHANNELS = (
@@ -363,6 +396,6 @@ def crop_histograms(values: dict, out_dir: Path, crop: str,
                         "histograms.png": (out_dir / names[1]).read_bytes()})
     alt = (f"Histograms of the per-vertex channels of {crop} over its ECS-facing patch "
            f"({'; '.join(counts)}); vertices a channel dropped are left out.")
-    return Figure(f"{crop}-histograms", f"{crop}: per-vertex distributions", alt,
-                  "Per-vertex values over the patch (decimated meshes are not used here).",
-                  svg, png)
+    return _sized(Figure(f"{crop}-histograms", f"{crop}: per-vertex distributions", alt,
+                         "Per-vertex values over the patch (decimated meshes are not used here).",
+                         svg, png), out_dir)

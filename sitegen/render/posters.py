@@ -1,7 +1,9 @@
 """Poster images of the gallery meshes: what a card shows before its 3D viewer is revealed.
 
 A poster is an orthographic view of the same decimated, coloured mesh the GLB holds, seen the way
-model-viewer first shows it (from +z in glTF's frame, y up), drawn back to front with matplotlib.
+model-viewer first shows it (from +z in glTF's frame, y up: the cards set its camera-orbit to
+"0deg 90deg", level with the mesh, rather than its default 15 degrees from above), drawn back to
+front with matplotlib.
 Colours are the sRGB ones of the colour bar, so poster and viewer agree.
 """
 

@@ -68,8 +68,8 @@ from sitegen.render import figures as figs
 from sitegen.render import glb
 from sitegen.render import neuroglancer as ng_module
 from sitegen.store import PUBLISHED_FILES
-from sitegen.render.format import fmt, kind_of
-from sitegen.render.stamp import write_stamp
+from sitegen.render.format import KINDS, fmt, kind_of
+from sitegen.render.stamp import STAMP_FILE, write_stamp
 from sitegen.render.gallery import CropAssets, build_crop_assets
 from sitegen.render.mathml import restore_math, stash_math_lines
 from sitegen.render.pages import (PAGES, REPO_ROOT, _RESERVED_STEMS, _find_page, _read_page,
@@ -80,7 +80,8 @@ from sitegen.render.urls import relative_url
 from sitegen.render.views import (CROP_STAT_COLUMNS, CROP_SUITE_COLUMNS, TABLE_KEYS, RowView, crop_provenance,
                                   is_text_column, text_cell, empty_table_text, display_units,
                                   column_header, measured_span, measured_value,
-                                  number_attrs, number_text, row_key, table_rows, table_view,
+                                  no_kind_choice, number_attrs, number_text, row_key, table_rows,
+                                  table_view,
                                   suite_origin as views_suite_origin)
 from sitegen.stats import PREP_CHEMICAL, PREP_HPF, build_tables
 
@@ -302,12 +303,19 @@ def _card(ctx: _Context, entry, page: str) -> dict[str, Any]:
         "crop": entry.crop, "dataset": entry.dataset, "tissue": entry.tissue, "prep": entry.prep,
         "region_group": entry.region_group, "anatomy": entry.anatomy,
         "bdclip": RowView("per_crop", row).num("gap_bounded_frac"),
+        "view": RowView("per_crop", row),
         "outlier": outlier,
         "outlier_view": RowView("outliers", outlier) if outlier is not None else None,
         "channels": channels, "has_mesh": assets.has_mesh,
         "neuroglancer": assets.neuroglancer_url,
         "page": relative_url(page, f"crops/{entry.crop}.html"),
     }
+
+
+def _and(names: Sequence[str]) -> str:
+    """'a', 'a and b', 'a, b and c'."""
+    names = list(names)
+    return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} and {names[-1]}"
 
 
 def _some_of(part: int, whole: int) -> str:
@@ -329,7 +337,9 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
                             f"{', '.join(sorted(data.tables))})")
         return data.tables[table]
 
-    def value(table: str, key: str, column: str) -> Markup:
+    def value(table: str, key: str, column: str, kind: str | None = None) -> Markup:
+        if kind is not None:
+            raise PageError(no_kind_choice(column))
         frame = frame_of(table)
         hits = [r for r in frame.to_dict("records") if row_key(table, r) == key]
         if len(hits) != 1:
@@ -408,29 +418,47 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         if key not in FIGURE_KEYS:
             raise PageError(f"no measured figure {key!r} (figures: "
                             f"{', '.join(sorted(FIGURE_KEYS - {'params'}))})")
+        known_kind(kind)
         return stash.put(measured_span(data.manifest, key, kind))
+
+    def known_kind(kind: str) -> None:
+        if kind not in KINDS:
+            raise PageError(f"unknown number kind {kind!r} (kinds: {', '.join(KINDS)}; "
+                            "sitegen.render.format)")
+
+    def named(where: Any, name: str, what: str, prefix: str = "") -> Any:
+        # A helper's name that the code does not define: the page's misspelling, named with the
+        # names it could have meant.
+        if not isinstance(name, str) or name.startswith("_") or not hasattr(where, name):
+            known = (sorted(f.name for f in dataclasses.fields(where))
+                     if dataclasses.is_dataclass(where) else
+                     sorted(n for n in vars(where) if n.isupper() and not n.startswith("_")))
+            raise PageError(f"no {what} {str(prefix) + str(name)!r} ({what}s: {', '.join(known)})")
+        return getattr(where, name)
 
     def quoted(label: str, value: Any, kind: str) -> Markup:
         # A parameter or rule quoted in the text, tagged so a test can trace it to the code.
+        known_kind(kind)
         return stash.put(Markup('<span data-param="{}" data-kind="{}">{}</span>').format(
             label, kind, fmt(value, kind)))
 
     def param(name: str, kind: str) -> Markup:
         # Analysis parameters come from the configuration, so the Methods text follows a change.
-        return quoted(name, getattr(ctx.config.analysis, name), kind)
+        return quoted(name, named(ctx.config.analysis, name, "[analysis] parameter"), kind)
 
     def stat_param(name: str, kind: str) -> Markup:
         # The across-crop rules (outlier thresholds, interval level) as sitegen.stats applies them.
         import sitegen.stats as stats_module
 
-        return quoted(f"stats.{name}", getattr(stats_module, name), kind)
+        return quoted(f"stats.{name}", named(stats_module, name, "statistics rule", "stats."), kind)
 
     def summary_param(name: str, kind: str) -> Markup:
         # The per-crop summary's fixed rules (the gap colour range) as sitegen.analysis.summary
         # applies them.
         import sitegen.analysis.summary as summary_module
 
-        return quoted(f"summary.{name}", getattr(summary_module, name), kind)
+        return quoted(f"summary.{name}", named(summary_module, name, "summary rule", "summary."),
+                      kind)
 
     def provenance_note() -> Markup:
         # Where this build's per-crop numbers come from; the pages must never present phantoms
@@ -438,11 +466,15 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         origin = crop_provenance(data.per_crop, data.manifest)
         parts = []
         if origin["synthetic"]:
+            one = origin["synthetic"] == 1
             parts.append(Markup(
-                "<strong>{} crops of this build are synthetic phantoms</strong>, written in "
+                "<strong>{} {} of this build {}</strong>, written in "
                 "the CellMap layout by the companion's generator to stand in for the bucket's crops; "
-                "their numbers demonstrate the pipeline and are not results of the study.").format(
-                _some_of(origin["synthetic"], origin["rows"]).capitalize()))
+                "{} numbers demonstrate the pipeline and are not results of the study.").format(
+                _some_of(origin["synthetic"], origin["rows"]).capitalize(),
+                "crop" if origin["rows"] == 1 else "crops",
+                "is a synthetic phantom" if one else "are synthetic phantoms",
+                "its" if one else "their"))
         if origin["imported"]:
             parts.append(Markup(
                 "<strong>The per-crop values of {} crops are imported</strong> (the study's "
@@ -503,6 +535,17 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
                     label, fmt(n_diff["ours"], "count"), fmt(n_diff["published"], "count"),
                     fmt(int((data.per_crop[list(keys)].astype(str).apply(tuple, axis=1)
                              == key).sum()), "count")))
+                # Which of them the published row holds, where one set of them reproduces it.
+                row = next(r for r in published.to_dict("records")
+                           if tuple(str(r[k]) for k in keys) == key)
+                subsets = stats_module.published_subsets(data.per_crop, keys, key, row)
+                if len(subsets) == 1:
+                    group = data.per_crop[(data.per_crop[list(keys)].astype(str)
+                                           .apply(tuple, axis=1) == key)]
+                    others = sorted(set(group["crop"].astype(str)) - set(subsets[0]))
+                    parts.append(Markup("Its published values are those of {} alone, summarised "
+                                        "as here: the published table leaves out {}.").format(
+                        _and(subsets[0]), _and(others)))
             else:
                 columns = sorted({d["column"] for d in diffs if d["key"] == key and d["column"]})
                 parts.append(Markup("{} differs in {}.").format(
@@ -621,13 +664,14 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
 
     def suite_param(name: str, kind: str) -> Markup:
         # The wider suite's parameters come from the configuration ([suite]).
-        return quoted(f"suite.{name}", getattr(ctx.config.suite, name), kind)
+        return quoted(f"suite.{name}", named(ctx.config.suite, name, "[suite] parameter"), kind)
 
     def suite_default(name: str, kind: str) -> Markup:
         # A [suite] parameter's default, quoted where the text says why the default is what it is.
         from sitegen.analysis.suite import SuiteParams
 
-        return quoted(f"suite_default.{name}", getattr(SuiteParams(), name), kind)
+        return quoted(f"suite_default.{name}", named(SuiteParams(), name, "[suite] parameter"),
+                      kind)
 
     def suite_is_default(name: str) -> bool:
         from sitegen.analysis.suite import SuiteParams
@@ -683,7 +727,8 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
     def suite_stat_param(name: str, kind: str) -> Markup:
         import sitegen.suite_stats as suite_stats_module
 
-        return quoted(f"suite_stats.{name}", getattr(suite_stats_module, name), kind)
+        return quoted(f"suite_stats.{name}",
+                      named(suite_stats_module, name, "suite statistics rule", "suite_stats."), kind)
 
     def suite_published_check(name: str) -> Markup:
         # The suite's statistics against the study's published table: the deterministic columns
@@ -884,9 +929,15 @@ def _render_markdown_page(ctx: _Context, stem: str, page: str) -> str:
         if not _is_author_error(exc):
             raise
         raise _author_problem(exc, source, line_offset, line_map) from exc
+    # A page may place "[TOC]": a list of its sections (h2), as a navigation landmark.
     converted = markdown.markdown(expanded, extensions=["tables", "attr_list", "toc"],
-                                  extension_configs={"toc": {"slugify": _heading_id}},
+                                  extension_configs={"toc": {"slugify": _heading_id,
+                                                             "toc_depth": "2",
+                                                             "title": TOC_TITLE}},
                                   output_format="html")
+    converted = _TOC_RE.sub(lambda m: f'<nav class="toc" aria-label="{TOC_TITLE}">'
+                            f'<p class="toctitle">{TOC_TITLE}</p>{m.group(1)}</ul>\n</nav>',
+                            converted)
     # The page's own Markdown tables (the store's are still stashed): each in a box that scrolls
     # on a narrow screen, reachable by keyboard and named, as the results tables are.
     converted = converted.replace(
@@ -899,6 +950,11 @@ def _render_markdown_page(ctx: _Context, stem: str, page: str) -> str:
     return _render_template(ctx, "page.html", **_base_vars(ctx, page),
                             page_title=meta.get("title", stem.title()),
                             content=Markup(converted), page_class=stem, has_h1=has_h1)
+
+
+TOC_TITLE = "On this page"
+_TOC_RE = re.compile(r'<div class="toc"><span class="toctitle">' + TOC_TITLE + r'</span>(.*?)</ul>\n</div>',
+                     re.S)
 
 
 def _heading_id(value: str, separator: str) -> str:
@@ -1008,6 +1064,33 @@ def _site_base_url(base_url: str | None) -> str:
     return base if base.endswith("/") else base + "/"
 
 
+#: The footer's time of the build (base.html), the one part of a page that a build of the same
+#: store and inputs changes.
+_BUILT_TIME = re.compile(rb"Built \d{4}-\d{2}-\d{2} \d{2}:\d{2} UTC\.")
+
+
+def _same_site(new: Path, old: Path) -> bool:
+    """Whether the rendered ``new`` holds the files of ``old``, byte for byte but for the
+    footer's build time and the stamp (and a hand-written README.md that ``old`` keeps)."""
+    if not old.is_dir():
+        return False
+
+    def listing(root: Path) -> set[str]:
+        return {p.relative_to(root).as_posix() for p in root.rglob("*") if not p.is_dir()}
+
+    ours, theirs = listing(new) - {STAMP_FILE}, listing(old) - {STAMP_FILE}
+    if "README.md" not in ours:
+        theirs.discard("README.md")
+    if ours != theirs:
+        return False
+    for rel in ours:
+        a, b = (new / rel).read_bytes(), (old / rel).read_bytes()
+        if a != b and not (rel.endswith(".html")
+                           and _BUILT_TIME.sub(b"", a) == _BUILT_TIME.sub(b"", b)):
+            return False
+    return True
+
+
 def _swap_in(tmp: Path, site_dir: Path) -> None:
     old = site_dir.with_name(f".{site_dir.name}.old-{secrets.token_hex(4)}")
     if site_dir.exists():
@@ -1078,7 +1161,15 @@ def render_site(config, store, catalog, site_dir: Path | str, *, base_url: str |
         written = _render_into(tmp, config, store, data, _site_base_url(base_url), say)
         # Last, inside the new site: which store state it shows (sitegen check compares).
         written.append(write_stamp(tmp, store, what="site", inputs=site_inputs(config)))
-        _swap_in(tmp, site_dir)
+        if _same_site(tmp, site_dir):
+            # Nothing a reader sees changed, only the time the footer would give: the site stays
+            # as it was, byte for byte (a published or committed site does not change on a build
+            # that changed nothing), and only its stamp is renewed, which check reads.
+            os.replace(tmp / STAMP_FILE, site_dir / STAMP_FILE)
+            shutil.rmtree(tmp, ignore_errors=True)
+            say(f"site: {site_dir} unchanged (its pages keep the time of the build that made them)")
+        else:
+            _swap_in(tmp, site_dir)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -1173,7 +1264,7 @@ def _render_into(out: Path, config, store, data: SiteData, base_url: str, say) -
         target.write_text(_render_crop_page(ctx, entry, hist), encoding="utf-8")
         written.append(target)
     if cache.hits or cache.misses:
-        say(f"site: {cache.hits} image(s) from the render cache, {cache.misses} drawn "
+        say(f"site: {cache.hits} drawing(s) from the render cache, {cache.misses} drawn "
             f"({cache.folder})")
     cache.prune()
     nojekyll = out / ".nojekyll"

@@ -114,6 +114,24 @@ _PLAIN = {
     "n_changed": "n changed", "cliffs_delta": "delta", "mann_whitney_p": "p",
     "ci_method": "interval method",
 }
+#: Plain labels of the per-crop columns a crop page lists (the column's name is in its tooltip).
+_PLAIN_PER_CROP = {
+    "voxel_nm": "working voxel", "native_voxel_nm": "native voxel z,y,x",
+    "coarse_flag": "coarser than the working grid", "patch_faces": "patch faces",
+    "total_faces": "faces of the whole cell's mesh", "ecs_facing_frac": "ECS-facing share of the mesh",
+    "ecs_frac": "ECS volume fraction", "n_curvature_kept": "vertices kept for H",
+    "n_deviation_kept": "vertices kept for d", "n_gap_kept": "vertices kept for g",
+    "curvature_p10_nm-1": "H p10", "curvature_p50_nm-1": "H median", "curvature_p90_nm-1": "H p90",
+    "abs_curvature_p50_nm-1": "|H| median", "abs_curvature_p90_nm-1": "|H| p90",
+    "frac_convex": "convex share (H > 0)", "frac_concave": "concave share (H < 0)",
+    "deviation_p10_nm": "d p10", "deviation_p50_nm": "d median", "deviation_p90_nm": "d p90",
+    "abs_deviation_p50_nm": "|d| median", "abs_deviation_p90_nm": "|d| p90",
+    "frac_protrusion": "protrusion share (d > 0)", "frac_indent": "indentation share (d < 0)",
+    "gap_p10_nm": "g p10", "gap_p50_nm": "g median", "gap_p90_nm": "g p90",
+    "gap_clim_lo_nm": "g colour scale, low end", "gap_clim_hi_nm": "g colour scale, high end",
+    "cell_id": "analysed cell (id)", "n_cells": "cells in the crop",
+    "ecs_cell_overlap_voxels": "voxels labelled both ECS and cell",
+}
 
 
 def is_text_column(table: str, column: str) -> bool:
@@ -149,6 +167,8 @@ def column_header(table: str, column: str) -> tuple[str, str]:
     doc = docs.get(column)
     tip = display_units(f"{column}: {doc.meaning} [{doc.unit}]") if doc else column
     label = _PLAIN.get(column, column)
+    if table == "per_crop":
+        label = _PLAIN_PER_CROP.get(column, label)
     for base, short in _SHORT.items():
         for suffix, stat in _STAT.items():
             if column == f"{base}_{suffix}":
@@ -165,6 +185,14 @@ def column_header(table: str, column: str) -> tuple[str, str]:
         label = f"{label} ({doc.unit})"
     return label, tip
 
+
+
+def no_kind_choice(column: str) -> str:
+    """Why a page cannot pass a kind with a store number: the site and the paper print a column
+    the same way everywhere, so its kind is the column's own."""
+    return (f"a table's number is rounded as its column's kind ({column!r}: "
+            f"{kind_of(column)!r}, sitegen.render.format.COLUMN_KINDS), the same on every page and "
+            "in the paper; leave out the kind")
 
 
 def row_key(table: str, row: Mapping[str, Any]) -> str:
@@ -194,10 +222,12 @@ class RowView:
         value = self._row.get(column, "")
         return "" if value is None or (isinstance(value, float) and math.isnan(value)) else str(value)
 
-    def num(self, column: str) -> Markup:
-        if column not in self._row:
-            from sitegen.errors import PageError
+    def num(self, column: str, kind: str | None = None) -> Markup:
+        from sitegen.errors import PageError
 
+        if kind is not None:
+            raise PageError(no_kind_choice(column))
+        if column not in self._row:
             raise PageError(f"table {self.table!r} has no column {column!r} (columns: "
                             f"{', '.join(map(str, self._row))})")
         return self._wrap(Markup("<span {}>{}</span>").format(

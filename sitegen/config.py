@@ -117,6 +117,9 @@ class Config:
     analysis: Params
     site: SiteConfig
     suite: SuiteParams = field(default_factory=SuiteParams)
+    #: The ``[paths]`` keys the configuration file or the command line set (the others are
+    #: defaults), so that an error about a default path can say it is one.
+    paths_given: frozenset[str] = frozenset()
 
     def path(self, name: str) -> Path:
         """The absolute path of ``[paths] name``."""
@@ -195,7 +198,7 @@ class Config:
         try:
             return load_catalog(self.path("catalog"))
         except CatalogError as exc:
-            if self.paths.catalog == PathsConfig().catalog and not self.path("catalog").exists():
+            if "catalog" not in self.paths_given and not self.path("catalog").exists():
                 raise CatalogError(
                     f"{exc}; [paths] catalog is not set, so this is its default, the demo's "
                     f"catalog under {self.root}: set [paths] catalog in sitegen.toml, or pass "
@@ -248,7 +251,8 @@ class Config:
             raise ConfigError(f"unknown path override(s): {', '.join(sorted(unknown))}")
         # Overrides come from the command line: relative to the current folder, not the config's.
         given = {k: v.resolve() for k, v in given.items()}
-        return dataclasses.replace(self, paths=dataclasses.replace(self.paths, **given))
+        return dataclasses.replace(self, paths=dataclasses.replace(self.paths, **given),
+                                   paths_given=self.paths_given | set(given))
 
 
 _SECTIONS = {"paths": PathsConfig, "data": DataConfig, "analysis": Params, "suite": SuiteParams,
@@ -336,7 +340,8 @@ def parse_config(data: dict[str, Any], *, root: Path, where: str, source: Path |
                 f"{where}: unknown table '[{key}]' (known tables: {', '.join(_SECTIONS)})"
             )
     parts = {name: _section(cls, data.get(name, {}), where, name) for name, cls in _SECTIONS.items()}
-    return Config(root=root.resolve(), source=source, **parts)
+    return Config(root=root.resolve(), source=source, **parts,
+                  paths_given=frozenset(data.get("paths", {})))
 
 
 def load_config(path: Path | str | None = None) -> Config:

@@ -285,10 +285,21 @@ def test_a_missing_default_catalog_is_named_as_the_default(tmp_path, capsys):
     assert (f"{tmp_path / 'content' / 'crops_demo.csv'}: cannot read the catalog (No such file or "
             f"directory); [paths] catalog is not set, so this is its default, the demo's catalog "
             f"under {tmp_path}: set [paths] catalog in sitegen.toml, or pass --catalog") in err
-    cfg.write_text('[paths]\ncatalog = "mine.csv"\n')
+    # Set by the user, in the file or on the command line (even to the default's own path), or
+    # there but unreadable as a catalog: the plain error.
+    for text, argv in (('[paths]\ncatalog = "mine.csv"\n', []),
+                       ('[paths]\ncatalog = "content/crops_demo.csv"\n', []),
+                       ("", ["--catalog", str(tmp_path / "content" / "crops_demo.csv")])):
+        cfg.write_text(text)
+        assert main(["build", "--config", str(cfg), *argv]) == 2
+        err = capsys.readouterr().err
+        assert "cannot read the catalog" in err and "is not set" not in err, (text, argv)
+    (tmp_path / "content").mkdir()
+    (tmp_path / "content" / "crops_demo.csv").write_text("crop;dataset\n")
+    cfg.write_text("")
     assert main(["build", "--config", str(cfg)]) == 2
     err = capsys.readouterr().err
-    assert "cannot read the catalog" in err and "is not set" not in err
+    assert "missing column(s)" in err and "is not set" not in err
 
 
 def test_a_render_cache_that_holds_the_project_is_refused(tmp_path, capsys):

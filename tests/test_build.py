@@ -1104,6 +1104,8 @@ def test_a_local_crop_edited_in_place_is_analysed_again_and_a_copy_is_not(tmp_pa
     assert any("the data of 1 crop(s) changed in place" in p and "crop1" in p for p in problems)
     ok, err = fresh()
     assert not ok and "the data of 1 crop(s) changed in place since they were analysed: crop1" in err
+    # That is its one reason: it is not also listed under another.
+    assert not [line for line in err.splitlines() if line.startswith("  ") and "crop(s) (" in line]
     after = store.read_per_crop()
     assert after.loc[0, "patch_faces"] < rows_before.loc[0, "patch_faces"]
     assert store.read_manifest()["crops"]["crop1"]["data"]["digest"] != record["digest"]
@@ -1244,3 +1246,39 @@ def test_a_remote_crop_has_no_data_to_compare(tmp_path):
         for recorded in ({}, {"data": {"stamp": "x", "digest": "y"}}):
             assert build_mod.local_data_changed(config, catalog, entry, recorded) == (
                 build_mod.DATA_SAME, None)
+
+
+def test_the_log_says_why_each_crop_runs_again(tmp_path, capsys, monkeypatch):
+    """One reason line per cause, with the crops it applies to: a crop never analysed, a crop
+    whose source changed, changed analysis code, and --force, which gives no other reason for
+    crops that were fresh. One crop in no region group is "1 crop", not "1 crops"."""
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
+            f"crop2,ph-1,Liver,Rapid HPF,g,b,{BALL.format(r=128)}\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
+    err = capsys.readouterr().err
+    assert "\n  not analysed before: 2 crop(s) (crop1, crop2)\n" in err
+    assert "(1 crop in no region group)" in err
+
+    # A third crop, and crop1 from another recipe.
+    (tmp_path / "crops.csv").write_text(HEADER + rows[0].replace("r=96", "r=80").replace(
+        "radius_nm=96", "radius_nm=80") + rows[1]
+        + f"crop3,ph-1,Liver,Chemical,g,c,{BALL.format(r=112)}\n")
+    assert _build(cfg) == 0
+    err = capsys.readouterr().err
+    assert "analysis: 2 stale crop(s), 1 fresh" in err
+    reasons = [line for line in err.splitlines() if line.startswith("  ") and ": " in line
+               and "crop(s) (" in line]
+    assert reasons == ["  its source changed: 1 crop(s) (crop1)",
+                       "  not analysed before: 1 crop(s) (crop3)"]
+
+    monkeypatch.setattr(build_mod, "code_version", lambda: "0+analysis.changed")
+    assert _build(cfg) == 0
+    err = capsys.readouterr().err
+    assert "\n  the analysis code changed: 3 crop(s) (crop1, crop2, crop3)\n" in err
+
+    assert _build(cfg, "--force") == 0
+    err = capsys.readouterr().err
+    assert "analysis: 3 stale crop(s), 0 fresh" in err
+    assert "\n  --force: every asked-for crop is analysed again\n" in err
+    assert not [line for line in err.splitlines() if "crop(s) (" in line and line.startswith("  ")]

@@ -107,6 +107,16 @@ def test_a_catalog_of_another_separator_is_named_so(tmp_path):
     with pytest.raises(CatalogError, match=r"in the header row \(the header row is separated by "
                                            r"semicolons; a catalog is comma-separated\)$"):
         load_catalog(path)
+    path.write_text("crop\tdataset\ttissue\tprep\tregion_group\tanatomy\tsource\n", encoding="utf-8")
+    with pytest.raises(CatalogError, match=r"separated by tabs; a catalog is comma-separated\)$"):
+        load_catalog(path)
+    # A comma-separated header that lacks a column is told so plainly, though a header name or a
+    # row holds a semicolon.
+    path.write_text("crop,dataset,tissue,prep,region_group,anatomy;notes\n"
+                    "crop1,ds;x,Liver,Chemical,,a;b\n", encoding="utf-8")
+    with pytest.raises(CatalogError, match=r"missing column\(s\) anatomy, source in the header "
+                                           r"row$"):
+        load_catalog(path)
 
 
 def test_bad_phantom_recipe(tmp_path):

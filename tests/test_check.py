@@ -218,15 +218,28 @@ def test_a_store_behind_the_configuration_is_named_first_with_the_fix_that_mends
     (changed.path("paper") / STAMP_FILE).unlink()
     problems = check(changed)
     n = len(manifest["crops"])
+    crops = [e.crop for e in changed.load_catalog()]  # the catalog's order, as check lists them
     assert problems[0] == (f"manifest {store.manifest_path}: {n} crop(s) were computed with "
                            "analysis.surface_sigma_vox = 1.5, the catalog and configuration now "
-                           f"give 1.625 ({problems[0].split('(')[-1]}")
+                           f"give 1.625 ({', '.join(crops[:6])} and {n - 6} more); rebuild them")
     assert not [p for p in problems if "suite.surface_sigma_vox" in p]
     assert sum("surface_sigma_vox" in p for p in problems) == 1
     assert not [p for p in problems if "SurfaceSigma" in p], problems
     (stale,) = [p for p in problems if p.startswith("paper ")]
     assert stale.endswith("has no stamp: its render did not finish (or it predates stamps); "
                           "run `sitegen build`")
+    # The site's advice is the same, whichever way it is stale: older than the store ...
+    site = changed.path("site")
+    write_stamp(site, store, what="site")
+    for f in site.rglob("*"):
+        os.utime(f, ns=(1_000_000_000, 1_000_000_000))
+    (stale,) = [p for p in check(changed) if p.startswith("site ")]
+    assert "is older than the store" in stale and stale.endswith("; run `sitegen build`")
+    # ... or rendered from other pages or settings.
+    write_stamp(site, store, what="site", inputs={"content/pages/index.md": "0" * 64})
+    (stale,) = [p for p in check(changed) if p.startswith("site ")]
+    assert "its pages, templates, catalog or settings changed" in stale
+    assert stale.endswith("; run `sitegen build`")
 
 
 def test_catalog_that_differs_from_the_store_is_named(tmp_path):

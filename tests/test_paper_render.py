@@ -150,6 +150,11 @@ def test_methods_compile_on_the_study(rendered):
     assert "Inliver,forexample,themedian|H|is" in words
     # Its suite rows are the study's too: their densities have the study's denominator.
     assert "thedensitiesofthecropsimportedherearethestudy'sown" in words.replace("’", "'")
+    # Region groups qualify for the suite's table: it is placed, and the text refers to it.
+    assert "\\SitegenSuiteRegionRowstrue" in (config.path("paper") / NUMBERS_FILE).read_text()
+    assert re.search(r"permutationp-value\(Table\d+\)", words)
+    assert "Thewidermetricsuiteateachcrop'snativevoxel" in words.replace("’", "'")
+    assert "Theanalysiscovers55crops" in words
     # Table numbers print as the site prints them: siunitx must not group digits (0.002 63).
     text = subprocess.run(["pdftotext", "-layout", str(pdf), "-"], capture_output=True, text=True,
                           check=True).stdout
@@ -245,9 +250,20 @@ def test_methods_compile_on_a_small_demo_store(tmp_path):
     _assert_clean_log(pdf)
     words = _pdf_words(pdf)
     # Both crops are phantoms: the text says so, in bold, where it names the data.
-    assert "Inthisbuild,2ofthe2cropsaresyntheticphantoms" in words
+    assert "Inthisbuild,2ofthe2cropsaresyntheticphantoms" in words and "theirnumbers" in words
+    assert "Theanalysiscovers2crops" in words
     assert "permutationp-value(thecompanionsite)" in words
     assert "??" not in words
+    assert "Thewidermetricsuiteateachcrop'snativevoxel" not in words.replace("’", "'")
+    # One phantom of the two (numbers.tex as a store of one phantom and one measured crop
+    # writes it): singular verb and pronoun.
+    numbers = config.path("paper") / NUMBERS_FILE
+    text = numbers.read_text()
+    assert "\\newcommand{\\NCropsSynthetic}{2}" in text
+    numbers.write_text(text.replace("\\newcommand{\\NCropsSynthetic}{2}",
+                                    "\\newcommand{\\NCropsSynthetic}{1}"))
+    words = _pdf_words(compile_pdf(config.path("paper")))
+    assert "Inthisbuild,1ofthe2cropsisasyntheticphantom" in words and "itsnumbers" in words
 
 
 def test_an_undefined_reference_is_a_problem_of_the_log():
@@ -664,3 +680,11 @@ def test_the_reading_guides_caption_quotes_its_numbers_from_macros():
                       methods.index(r"\label{tab:mt-reading-guide}")]
     assert r"\GuideWholeCellRadiusUm" in caption and r"\GuideWholeCellAbsH" in caption
     assert not re.search(r"(?<![A-Za-z\\])\d", caption.replace(r"\si{", "")), caption
+
+
+def test_numbers_tex_says_whether_the_suite_table_has_rows():
+    """The flag the methods section reads to place the suite's table or point to the site:
+    true unless told otherwise."""
+    assert "\\SitegenSuiteRegionRowstrue" in paper.numbers_tex([], measured=False)
+    assert "\\SitegenSuiteRegionRowsfalse" in paper.numbers_tex([], measured=False,
+                                                                 suite_region_rows=False)

@@ -572,3 +572,54 @@ def test_show_3d_from_the_keyboard_leaves_the_focus_on_the_model_and_the_arrows_
     page.wait_for_function("([v, t]) => Math.abs(v.getCameraOrbit().theta - t) > 0.05",
                            arg=[viewer, before])
     assert page.watch.errors == []
+
+
+def test_printed_results_keep_every_column_and_the_definitions(server, page):
+    """On paper nothing scrolls: printed at an A4 page's width (print media), no table of the
+    study's Results is wider than its box (so no column is cut off, as the outlier table's
+    reason column and the per-tissue bd-clip were), the column definitions are shown though
+    closed, and the navigation (the site's and the page's list of sections) is left out."""
+    page.set_viewport_size({"width": 794, "height": 1123})  # A4 at 96 px per inch
+    page.goto(f"{server}/study/{REPO}/results.html", wait_until="load")
+    page.emulate_media(media="print")
+    clipped = page.evaluate("""() => [...document.querySelectorAll('.table-scroll')]
+        .filter(box => box.scrollWidth > box.clientWidth + 1)
+        .map(box => box.getAttribute('aria-label') + ': ' + box.scrollWidth + ' > ' + box.clientWidth)""")
+    assert clipped == []
+    # A closed box is as tall as its summary line; one that shows its list is taller.
+    shown = """() => [...document.querySelectorAll('details.definitions')].map(d =>
+        d.getBoundingClientRect().height > d.querySelector('summary').getBoundingClientRect().height + 10)"""
+    printed = page.evaluate(shown)
+    assert printed and all(printed)
+    assert page.evaluate("""() => [...document.querySelectorAll('nav')]
+        .every(n => getComputedStyle(n).display === 'none')""")
+    # On screen the same tables scroll, and the definitions stay closed until asked for.
+    page.emulate_media(media="screen")
+    assert page.evaluate("""() => [...document.querySelectorAll('.table-scroll')]
+        .some(box => box.scrollWidth > box.clientWidth + 1)""")
+    assert not any(page.evaluate(shown))
+
+
+@pytest.mark.parametrize("name", ["methods", "results"])
+def test_long_pages_list_their_sections(server, page, name):
+    """Methods and Results open with a list of their sections, a navigation landmark whose links
+    are the page's own h2 headings, in order."""
+    page.goto(f"{server}/study/{REPO}/{name}.html", wait_until="load")
+    toc = page.locator("nav.toc")
+    assert toc.count() == 1 and toc.get_attribute("aria-label") == "On this page"
+    links = toc.locator("a").evaluate_all("as => as.map(a => a.getAttribute('href'))")
+    headings = page.locator("main h2[id]").evaluate_all("hs => hs.map(h => '#' + h.id)")
+    assert links == headings and len(links) >= 5
+
+
+def test_a_figure_on_a_phone_says_it_scrolls(server, page):
+    """At 390 px a figure keeps its legible size and scrolls in its own box, which its caption
+    says; on a wide screen the hint is not shown and the figure fits."""
+    page.set_viewport_size({"width": 390, "height": 844})
+    page.goto(f"{server}/study/{REPO}/figures.html", wait_until="load")
+    box = page.locator(".figure-scroll").first
+    assert box.evaluate("b => b.scrollWidth > b.clientWidth")
+    assert page.locator(".narrow-hint").first.is_visible()
+    page.set_viewport_size({"width": 1280, "height": 900})
+    assert not page.locator(".narrow-hint").first.is_visible()
+    assert box.evaluate("b => b.scrollWidth <= b.clientWidth + 1")

@@ -1446,3 +1446,29 @@ def test_an_empty_results_table_spans_its_message_over_every_column(demo):
                 empties += 1
                 assert int(cell.get("colspan")) == width, table.get("data-store-table")
     assert empties >= 1
+
+
+def test_crop_pages_name_their_rows_in_words(study):
+    """A crop page's statistics are labelled as a reader reads them ('|H| median (1/nm)'), with
+    the column's name kept in its tooltip and its definition, never as the bare column name."""
+    from sitegen.render.views import CROP_STAT_COLUMNS
+
+    page = _parse(study.site / "crops" / "crop1044.html")
+    (table,) = [t for t in page.iter("table") if t.get("data-store-table") == "per_crop"]
+    rows = {}
+    for th in table.iter("th"):
+        (cell,) = [td for td in table.iter("td") if td in list(_parent_row(table, th))]
+        rows[cell.get("data-column") or _text(th)] = (_text(th), th.get("title") or "")
+    shown = [c for c in CROP_STAT_COLUMNS if c in rows]
+    assert len(shown) >= 20
+    for column in shown:
+        label, tip = rows[column]
+        assert label != column and column not in label, (column, label)
+        assert tip.startswith(f"{column}: "), (column, tip)
+    assert rows["abs_curvature_p50_nm-1"][0] == "|H| median (1/nm)"
+    assert rows["gap_p50_nm"][0] == "g median (nm)"
+    assert rows["gap_bounded_frac"][0] == "bd-clip"
+
+
+def _parent_row(table, cell):
+    return next(tr for tr in table.iter("tr") if cell in list(tr))

@@ -560,3 +560,36 @@ def test_figures_count_once_in_the_cache_and_state_their_size(tmp_path):
         width, height = (float(root.get(a).removesuffix("pt")) * 4 / 3 for a in ("width", "height"))
         assert (fig.width, fig.height) == (round(width), round(height)), fig.key
         assert fig.width > 200 and fig.height > 100
+
+
+def test_strip_rows_share_their_axis_and_effect_rows_give_their_counts(tmp_path, monkeypatch):
+    """The strip plot's tissues compare at a glance (each row one y-axis, shared by its
+    columns), and each row of the effect-size matrix gives its crop counts (Chemical/HPF), read
+    here from the study's effect-size table."""
+    from paper_support import study_store
+    from sitegen.render import figures
+
+    drawn = {}
+    save = figures._save
+
+    def keep(fig, out_dir, key, prefix="figures"):
+        drawn[key] = fig  # each figure as drawn, before it is saved and closed
+        return save(fig, out_dir, key, prefix)
+
+    monkeypatch.setattr(figures, "_save", keep)
+    store = study_store(tmp_path / "results")
+    effects = store.read_table("effect_sizes")
+    figures.render_figures(store.read_per_crop(), store.read_table("region_matched"), effects,
+                           tmp_path / "figs")
+    strip = drawn["strip"]
+    rows = strip.axes[0].get_gridspec().nrows
+    cols = strip.axes[0].get_gridspec().ncols
+    grid = [[strip.axes[r * cols + c] for c in range(cols)] for r in range(rows)]
+    for r in range(rows):
+        for c in range(1, cols):
+            assert grid[r][0].get_shared_y_axes().joined(grid[r][0], grid[r][c])
+    assert not grid[0][0].get_shared_y_axes().joined(grid[0][0], grid[1][0])
+    labels = [t.get_text() for t in drawn["cliffs_delta"].axes[0].get_yticklabels()]
+    expected = [f"{r.tissue}: {r.region_group} ({r.n_chem}/{r.n_hpf})"
+                for r in effects.drop_duplicates(["tissue", "region_group"]).itertuples()]
+    assert labels == expected

@@ -155,6 +155,33 @@ def dataset_mismatches(catalog: "Catalog") -> list[str]:
     return out
 
 
+def shared_sources(catalog: "Catalog") -> list[str]:
+    """Rows that read the same data as an earlier row: the same source once a relative path is
+    made absolute and a ``file://`` URL is a path (or the same phantom recipe). Each would be
+    analysed, and counted in the tables, as a crop of its own. One line per such row."""
+    from urllib.parse import unquote, urlparse
+
+    def identity(entry) -> str:
+        source = catalog.resolve_source(entry)
+        parsed = urlparse(source)
+        if parsed.scheme.lower() == "file":
+            source = unquote(parsed.path)
+        if "://" not in source and not entry.is_phantom:
+            source = str(Path(source).resolve())
+        return source.rstrip("/")
+
+    first: dict[str, str] = {}
+    out = []
+    for entry in catalog:
+        key = identity(entry)
+        if key in first:
+            out.append(f"row {entry.row} ({entry.crop}) reads the same data as {first[key]} "
+                       f"({key}); both are analysed and counted as crops of their own")
+        else:
+            first[key] = entry.crop
+    return out
+
+
 def load_catalog(path: Path | str) -> Catalog:
     """Read and validate a catalog CSV (see the module docstring for its columns)."""
     path = Path(path)

@@ -1282,3 +1282,13 @@ def test_the_log_says_why_each_crop_runs_again(tmp_path, capsys, monkeypatch):
     assert "analysis: 3 stale crop(s), 0 fresh" in err
     assert "\n  --force: every asked-for crop is analysed again\n" in err
     assert not [line for line in err.splitlines() if "crop(s) (" in line and line.startswith("  ")]
+
+
+def test_a_build_warns_of_two_rows_that_read_the_same_data(tmp_path, capsys):
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
+            f"crop2,ph-1,Liver,Rapid HPF,,b,{BALL.format(r=96)}\n"]
+    cfg = _project(tmp_path, rows)
+    _build(cfg, "--render-only")  # the catalog is read (and warned about) before anything else
+    err = capsys.readouterr().err
+    assert (f"warning: {tmp_path / 'crops.csv'}: row 3 (crop2) reads the same data as crop1 "
+            f"({BALL.format(r=96)}); both are analysed and counted as crops of their own") in err

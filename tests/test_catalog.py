@@ -235,3 +235,30 @@ def test_a_source_in_another_dataset_than_its_row_names_is_reported(tmp_path):
     assert dataset_mismatches(load_catalog(path)) == [
         "row 3 (crop2): field 'dataset' is 'jrc_a-1' but its source lies in the dataset "
         "'jrc_b-2'; the Neuroglancer link shows the EM of the dataset the field names"]
+
+
+def test_rows_that_read_the_same_data_are_named(tmp_path):
+    """A crop listed twice under two names (a relative path, the same folder as an absolute
+    path and as a file:// URL, or one phantom recipe twice) would be analysed and counted twice:
+    each later row is named with the first; distinct sources and the shipped catalogs give none."""
+    from sitegen.catalog import shared_sources
+
+    folder = tmp_path / "data" / "ds.zarr" / "recon-1" / "labels" / "groundtruth" / "crop1"
+    path = _write(tmp_path,
+                  "crop1,ds,Liver,Chemical,,a,data/ds.zarr/recon-1/labels/groundtruth/crop1\n",
+                  f"crop2,ds,Liver,Chemical,,a,{folder}/\n",
+                  f"crop3,ds,Liver,Chemical,,a,{folder.as_uri()}\n",
+                  "crop4,ds,Liver,Chemical,,a,data/ds.zarr/recon-1/labels/groundtruth/crop4\n",
+                  "crop5,ph-1,Liver,Chemical,,a,phantom:sphere?radius_nm=96\n",
+                  "crop6,ph-1,Liver,Chemical,,a,phantom:sphere?radius_nm=96\n",
+                  "crop7,ph-1,Liver,Chemical,,a,phantom:sphere?radius_nm=97\n")
+    lines = shared_sources(load_catalog(path))
+    assert lines == [
+        f"row 3 (crop2) reads the same data as crop1 ({folder}); both are analysed and counted "
+        "as crops of their own",
+        f"row 4 (crop3) reads the same data as crop1 ({folder}); both are analysed and counted "
+        "as crops of their own",
+        "row 7 (crop6) reads the same data as crop5 (phantom:sphere?radius_nm=96); both are "
+        "analysed and counted as crops of their own"]
+    for shipped in ("crops_demo.csv", "crops_study.csv"):
+        assert shared_sources(load_catalog(ROOT / "content" / shipped)) == []

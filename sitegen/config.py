@@ -23,7 +23,8 @@ The file has five tables; every key is optional and its default lives on the sch
     title = "..."
 
 An unknown table or key, or a value of the wrong type or range, is one :class:`ConfigError` that
-names the file and the key (``sitegen.toml: analysis.surface_sigma_vox: must be > 0, got -1``).
+names the file and the key (``sitegen.toml: analysis.surface_sigma_vox must be a finite number > 0,
+got -1``).
 """
 
 from __future__ import annotations
@@ -299,7 +300,7 @@ def _coerce(tp: Any, value: Any) -> Any:
         if isinstance(value, list) and value and all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
             return tuple(float(v) for v in value)
-    raise TypeError(f"expected {_describe(tp)}, got {value!r}")
+    raise TypeError(f"must be {_describe(tp)}, got {value!r}")
 
 
 def _section(cls: type, table: Any, where: str, name: str) -> Any:
@@ -317,7 +318,8 @@ def _section(cls: type, table: Any, where: str, name: str) -> Any:
         try:
             values[key] = _coerce(hints[key], value)
         except TypeError as exc:
-            raise ConfigError(f"{where}: {name}.{key}: {exc}") from None
+            # Worded as the validators word a bad value: "<table>.<key> must be ..., got ...".
+            raise ConfigError(f"{where}: {name}.{key} {exc}") from None
     try:
         return cls(**values)
     except ValueError as exc:

@@ -623,3 +623,24 @@ def test_a_figure_on_a_phone_says_it_scrolls(server, page):
     page.set_viewport_size({"width": 1280, "height": 900})
     assert not page.locator(".narrow-hint").first.is_visible()
     assert box.evaluate("b => b.scrollWidth <= b.clientWidth + 1")
+    # So does a crop page's histogram figure.
+    page.set_viewport_size({"width": 390, "height": 844})
+    page.goto(f"{server}/demo/{REPO}/crops/crop9001.html", wait_until="load")
+    box = page.locator(".figure-scroll").first
+    box.scroll_into_view_if_needed()
+    assert box.evaluate("b => b.scrollWidth > b.clientWidth")
+    assert page.locator("figure .narrow-hint").first.is_visible()
+
+
+def test_printing_opens_the_definitions_and_closes_them_after(server, page):
+    """For a browser without print rules for <details>, the page's script opens the closed
+    column definitions before printing and closes them after (those a reader opened stay)."""
+    page.goto(f"{server}/study/{REPO}/results.html", wait_until="load")
+    page.evaluate("() => { document.querySelector('details.definitions').open = true; }")
+    state = "() => [...document.querySelectorAll('details.definitions')].map(d => d.open)"
+    before = page.evaluate(state)
+    assert before[0] and not any(before[1:])
+    page.evaluate("() => window.dispatchEvent(new Event('beforeprint'))")
+    assert all(page.evaluate(state))
+    page.evaluate("() => window.dispatchEvent(new Event('afterprint'))")
+    assert page.evaluate(state) == before

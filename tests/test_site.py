@@ -1361,6 +1361,10 @@ def test_results_rows_are_named_by_row_headers_and_a_merged_label(kind, tmp_path
     equations = [d for d in methods.iter("div") if d.get("class") == "equation"]
     assert equations and all(d.get("role") == "region" and d.get("tabindex") == "0"
                              and d.get("aria-label") for d in equations)
+    # Each its own name (regions of one name are landmarks no one can tell apart: axe's
+    # landmark-unique), numbered in the page's order.
+    assert [d.get("aria-label") for d in equations] == [
+        f"Equation {i}" for i in range(1, len(equations) + 1)]
 
 
 @pytest.mark.parametrize("kind", ["demo", "study"])

@@ -84,9 +84,12 @@ def stash_math_lines(text: str) -> tuple[str, dict[str, str], list[int]]:
         found[key] = html
         return key
 
+    shown = iter(range(1, 10**6))
+
+    # A box that may scroll on a narrow screen: reachable by keyboard and named, each by its
+    # number on the page (regions of one name would be landmarks a reader cannot tell apart).
     first, map1 = _sub_lines(_DISPLAY, text, lambda m: "\n\n" + keep(
-        # A box that may scroll on a narrow screen: reachable by keyboard and named.
-        f'<div class="equation" role="region" tabindex="0" aria-label="Equation">'
+        f'<div class="equation" role="region" tabindex="0" aria-label="Equation {next(shown)}">'
         f'{to_mathml(m.group(1), display=True)}</div>') + "\n\n")
     second, map2 = _sub_lines(_INLINE, first, lambda m: keep(to_mathml(m.group(1))))
     return second, found, [map1[i] for i in map2]

@@ -200,6 +200,18 @@
     });
     rewriteNeuroglancer();
   });
+  // On paper the column definitions are shown: a browser without print rules for a closed
+  // <details> (site.css opens them where it can) gets them opened here, and closed again after.
+  var openedForPrint = [];
+  window.addEventListener("beforeprint", function () {
+    openedForPrint = Array.prototype.filter.call(
+      document.querySelectorAll("details.definitions:not([open])"),
+      function (d) { d.open = true; return true; });
+  });
+  window.addEventListener("afterprint", function () {
+    openedForPrint.forEach(function (d) { d.open = false; });
+    openedForPrint = [];
+  });
   // Back from a crop page, the browser restores the filters' values after DOMContentLoaded:
   // filter again, so that the cards always follow the controls.
   window.addEventListener("pageshow", function () {

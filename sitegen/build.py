@@ -393,34 +393,27 @@ def _freshness(store, entry: CatalogEntry, fingerprints: tuple[str, str], manife
             recorded.get("suite_fingerprint") == fingerprints[1])
 
 
-def _changed_keys(recorded: Any, current: Mapping[str, Any], table: str) -> list[str]:
-    """'table.key then -> now' for each key whose recorded value differs (JSON-compared)."""
-    if not isinstance(recorded, Mapping):
-        return []
-    out = []
-    for key in sorted(set(recorded) | set(current)):
-        then, now = recorded.get(key), current.get(key)
-        if json.dumps(then, default=str) != json.dumps(list(now) if isinstance(now, tuple) else now,
-                                                       default=str):
-            out.append(f"{table}.{key} {json.dumps(then, default=str)} -> "
-                       f"{json.dumps(list(now) if isinstance(now, tuple) else now, default=str)}")
-    return out
-
-
 def stale_reasons(config: Config, entry: CatalogEntry, recorded: Mapping[str, Any] | None,
                   versions: tuple[str, str]) -> list[str]:
     """Why a crop with stale results is analysed again, in a user's words: what its manifest
     entry recorded that the catalog, the configuration or the code now give otherwise."""
     if not isinstance(recorded, Mapping) or "fingerprint" not in recorded:
         return ["not analysed before"]
+    from .records import field_differences
+
     reasons = []
     if recorded.get("source") != source_identity(entry, config):
         reasons.append("its source changed")
-    reasons += _changed_keys(recorded.get("params"), _params_dict(config), "analysis")
-    suite = {k: v for k, v in _suite_dict(config).items() if k != "surface_sigma_vox"}
-    reasons += _changed_keys({k: v for k, v in (recorded.get("suite") or {}).items()
-                              if k != "surface_sigma_vox"} if "suite" in recorded else None,
-                             suite, "suite")
+    compared = [(recorded.get("params"), _params_dict(config), "analysis.")]
+    if isinstance(recorded.get("suite"), Mapping):
+        # The suite's record holds the [analysis] key it shares, named once, as analysis.*.
+        def own(record):
+            return {k: v for k, v in record.items() if k != "surface_sigma_vox"}
+
+        compared.append((own(recorded["suite"]), own(_suite_dict(config)), "suite."))
+    reasons += [f"{name} {then} -> {now}" for then_record, now_record, prefix in compared
+                if isinstance(then_record, Mapping)
+                for name, then, now in field_differences(then_record, now_record, prefix)]
     if recorded.get("code_version") != versions[0]:
         reasons.append("the analysis code changed")
     if "suite_code_version" in recorded and recorded["suite_code_version"] != versions[1]:

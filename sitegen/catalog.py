@@ -159,16 +159,12 @@ def shared_sources(catalog: "Catalog") -> list[str]:
     """Rows that read the same data as an earlier row: the same source once a relative path is
     made absolute and a ``file://`` URL is a path (or the same phantom recipe). Each would be
     analysed, and counted in the tables, as a crop of its own. One line per such row."""
-    from urllib.parse import unquote, urlparse
+    from .io import local_path
 
     def identity(entry) -> str:
         source = catalog.resolve_source(entry)
-        parsed = urlparse(source)
-        if parsed.scheme.lower() == "file":
-            source = unquote(parsed.path)
-        if "://" not in source and not entry.is_phantom:
-            source = str(Path(source).resolve())
-        return source.rstrip("/")
+        folder = None if entry.is_phantom else local_path(source)
+        return str(folder.resolve()) if folder is not None else source.rstrip("/")
 
     first: dict[str, str] = {}
     out = []

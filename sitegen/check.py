@@ -41,6 +41,7 @@ from sitegen.render.paper import NUMBERS_FILE, QUANTITIES_FILE, read_numbers, te
 from sitegen.render.quantities import FIGURES_PATH, TABLE_KEYS, collect_quantities, quoted_parameters
 from sitegen.schema import SUITE_COLUMNS
 from sitegen.render.format import fmt, kind_of
+from sitegen.records import ABSENT_JSON, field_differences
 from sitegen.render.stamp import changed_files, changed_inputs, newer_than, read_stamp
 from sitegen.store import Store
 
@@ -392,34 +393,8 @@ def _site_problems(config: Config, store: Store, records: list[dict],
 # 4. Provenance: store rows and manifest against the catalog and the parameters
 # ---------------------------------------------------------------------------------------------
 
-def _flat(value: Any, prefix: str = "") -> dict[str, Any]:
-    if isinstance(value, Mapping):
-        out: dict[str, Any] = {}
-        for k, v in value.items():
-            out.update(_flat(v, f"{prefix}{k}."))
-        return out
-    # A tuple of the configuration is a list once recorded in JSON: the same value.
-    return {prefix.rstrip("."): list(value) if isinstance(value, tuple) else value}
-
-
 #: Keys of the suite's record that are [analysis] keys of sitegen.toml (build._suite_dict).
 _SHARED = {"suite.surface_sigma_vox": "analysis.surface_sigma_vox"}
-
-_ABSENT = "<absent>"
-_ABSENT_JSON = json.dumps(_ABSENT)
-
-
-def _differences(recorded: Any, current: Any, prefix: str) -> list[tuple[str, str, str]]:
-    """(field, recorded, current) for each field where two (nested) records differ, as JSON
-    text (``"<absent>"`` where one record lacks the field)."""
-    then, now = _flat(recorded, prefix), _flat(current, prefix)
-    out = []
-    for name in sorted(set(then) | set(now)):
-        if then.get(name, _ABSENT) != now.get(name, _ABSENT):
-            out.append((name, json.dumps(then.get(name, _ABSENT)),
-                        json.dumps(now.get(name, _ABSENT))))
-    return out
-
 
 def _provenance(config: Config, store: Store) -> list[str]:
     try:
@@ -478,15 +453,15 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
         got = recorded.get(entry.crop)
         if got is None:
             continue
-        diffs = (_differences(got.get("source"), source_identity(entry, config), "source.")
-                 + _differences(got.get("params"), params, "analysis."))
+        diffs = (field_differences(got.get("source"), source_identity(entry, config), "source.")
+                 + field_differences(got.get("params"), params, "analysis."))
         if "suite" in got:  # recorded since the suite's parameters could differ per crop
             # The suite's record holds the [analysis] key it shares (surface_sigma_vox): a change
             # of its value is named by its table, and once where both records hold it (a
             # record without the field is the suite record's own story, named as such).
-            diffs += [d for d in ((_SHARED.get(n, n) if _ABSENT_JSON not in (then, now) else n,
+            diffs += [d for d in ((_SHARED.get(n, n) if ABSENT_JSON not in (then, now) else n,
                                    then, now)
-                                  for n, then, now in _differences(got.get("suite"), suite, "suite."))
+                                  for n, then, now in field_differences(got.get("suite"), suite, "suite."))
                       if d not in diffs]
         if got.get("code_version") != version:
             diffs.append(("code_version", json.dumps(got.get("code_version")), json.dumps(version)))
@@ -505,13 +480,13 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
                 DATA_CHANGED, DATA_UNREADABLE):
             edited.append(entry.crop)
     for (name, then, now), crops in sorted(grouped.items()):
-        if then == _ABSENT_JSON:
+        if then == ABSENT_JSON:
             # An entry written before sitegen recorded this field: say so, not '= "<absent>"'.
             lines.append(f"manifest {store.manifest_path}: {len(crops)} crop(s) were computed "
                          f"before the store recorded {name}, which the catalog and configuration "
                          f"now give as {now} ({_listing(crops)}); rebuild them")
             continue
-        if now == _ABSENT_JSON:
+        if now == ABSENT_JSON:
             # A field the entry recorded that this sitegen no longer has.
             lines.append(f"manifest {store.manifest_path}: {len(crops)} crop(s) were computed "
                          f"with {name} = {then}, which this sitegen no longer records "
@@ -536,7 +511,7 @@ def _measurement_problems(store: Store, manifest: Mapping[str, Any], params: Map
     lines: list[str] = []
     measured = manifest.get("store", {}).get(FIGURES_PATH[0])
     if isinstance(measured, Mapping):
-        for name, then, now in _differences(measured.get("params"), params, "analysis."):
+        for name, then, now in field_differences(measured.get("params"), params, "analysis."):
             lines.append(f"manifest {store.manifest_path}: the measurement figures were computed "
                          f"with {name} = {then}, the configuration now gives {now}")
         if "code_version" in measured and measured["code_version"] != version:

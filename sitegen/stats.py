@@ -791,6 +791,7 @@ def published_subsets(per_crop: pd.DataFrame, keys: Sequence[str], key: Sequence
 
 
 def _close(a: float, b: Any) -> bool:
+    """Equal to float rounding (relative 1e-9), or both missing."""
     b = float(b) if b is not None else math.nan
     return (math.isnan(a) and math.isnan(b)) or math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
 
@@ -817,9 +818,7 @@ def differences_from_published(ours: pd.DataFrame, published: pd.DataFrame,
             continue
         for column in columns:
             a, b = float(mine[key][column]), float(theirs[key][column])
-            if math.isnan(a) and math.isnan(b):
-                continue
-            if not math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12):
+            if not _close(a, b):
                 out.append({"key": key, "column": column, "ours": a, "published": b})
     return out
 

@@ -50,7 +50,7 @@ import math
 import re
 import unicodedata
 from dataclasses import dataclass
-from typing import Any, Iterable, Mapping
+from typing import Any, Iterable, Mapping, Sequence
 
 import pandas as pd
 
@@ -66,7 +66,7 @@ from sitegen.store import Store
 
 __all__ = ["Quantity", "QuantityError", "READING_GUIDE", "FIGURES", "TABLE_KEYS",
            "macro_word", "catalog_label_problem", "collect_quantities", "parameter_quantities",
-           "quoted_parameters",
+           "quoted_parameters", "and_list",
            "suite_parameter_quantities", "guide_quantities"]
 
 
@@ -285,6 +285,12 @@ def guide_quantities() -> list[Quantity]:
     return out
 
 
+def and_list(items: Sequence[str]) -> str:
+    """'a', 'a and b', 'a, b and c'."""
+    items = list(items)
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+
+
 def quoted_parameters(analysis: Params, suite: SuiteParams, manifest: Mapping[str, Any]
                       ) -> tuple[Params, SuiteParams, list[str]]:
     """The parameters the site and the paper quote: those the store's numbers were computed with.
@@ -410,7 +416,7 @@ def suite_parameter_quantities(suite: SuiteParams) -> list[Quantity]:
     # The roughness scales as one phrase ("30, 60 and 120"), however many are configured, so
     # that the text quoting them cannot lose or lack one; each value as the formatter prints it.
     scales = [fmt(v, "parameter") for v in suite.roughness_scales_nm]
-    phrase = scales[0] if len(scales) == 1 else ", ".join(scales[:-1]) + " and " + scales[-1]
+    phrase = and_list(scales)
     out.append(Quantity(macro="SuiteRoughnessScalesNm", kind="parameter", value=None,
                         text=phrase, what="the roughness scales: Gaussian sigmas of the "
                         "smoothing (nm)", origin="parameter"))

@@ -74,7 +74,7 @@ from sitegen.render.gallery import CropAssets, build_crop_assets
 from sitegen.render.mathml import restore_math, stash_math_lines
 from sitegen.render.pages import (PAGES, REPO_ROOT, _RESERVED_STEMS, _find_page, _read_page,
                                   _search_dirs, _split_front_matter, site_inputs, site_pages)
-from sitegen.render.quantities import has_all_figures
+from sitegen.render.quantities import and_list, has_all_figures
 from sitegen.render.references import READING_GUIDE, REFERENCES, WHOLE_CELL_RADIUS_NM
 from sitegen.render.urls import relative_url
 from sitegen.render.views import (CROP_STAT_COLUMNS, CROP_SUITE_COLUMNS, TABLE_KEYS, RowView, crop_provenance,
@@ -312,12 +312,6 @@ def _card(ctx: _Context, entry, page: str) -> dict[str, Any]:
     }
 
 
-def _and(names: Sequence[str]) -> str:
-    """'a', 'a and b', 'a, b and c'."""
-    names = list(names)
-    return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} and {names[-1]}"
-
-
 def _some_of(part: int, whole: int) -> str:
     """'all 20' or '3 of the 20' (a count of crops), for the provenance note."""
     return f"all {fmt(whole, 'count')}" if part == whole else \
@@ -529,23 +523,22 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
             label = " / ".join(key)
             n_diff = next((d for d in diffs if d["key"] == key and d["column"] == "n_crops"), None)
             if n_diff is not None:
+                group = data.per_crop[data.per_crop[list(keys)].astype(str).apply(tuple, axis=1)
+                                      == key]
                 parts.append(Markup("{} differs: n = {} here, {} in the published table, while the "
                                     "per-crop table holds {} such crops; the row here is computed "
                                     "from them.").format(
                     label, fmt(n_diff["ours"], "count"), fmt(n_diff["published"], "count"),
-                    fmt(int((data.per_crop[list(keys)].astype(str).apply(tuple, axis=1)
-                             == key).sum()), "count")))
+                    fmt(len(group), "count")))
                 # Which of them the published row holds, where one set of them reproduces it.
                 row = next(r for r in published.to_dict("records")
                            if tuple(str(r[k]) for k in keys) == key)
                 subsets = stats_module.published_subsets(data.per_crop, keys, key, row)
                 if len(subsets) == 1:
-                    group = data.per_crop[(data.per_crop[list(keys)].astype(str)
-                                           .apply(tuple, axis=1) == key)]
                     others = sorted(set(group["crop"].astype(str)) - set(subsets[0]))
                     parts.append(Markup("Its published values are those of {} alone, summarised "
                                         "as here: the published table leaves out {}.").format(
-                        _and(subsets[0]), _and(others)))
+                        and_list(subsets[0]), and_list(others)))
             else:
                 columns = sorted({d["column"] for d in diffs if d["key"] == key and d["column"]})
                 parts.append(Markup("{} differs in {}.").format(

@@ -8,6 +8,7 @@ from __future__ import annotations
 import functools
 import http.server
 import os
+import socket
 import threading
 from pathlib import Path
 
@@ -27,6 +28,65 @@ def missing_tool(reason: str, *, module_level: bool = False) -> None:
     pytest.skip(reason, allow_module_level=module_level)
 
 
+# ---------------------------------------------------------------------------------------------
+# No traffic beyond the loopback interface: a test that would look up or connect to any other
+# host is refused at the socket (as an unreachable host is, so the code under test goes its
+# offline way) and then failed, naming the host. The crops' real bucket is never contacted.
+
+_LOOPBACK_NAMES = {"localhost", "::1", "0.0.0.0", ""}
+_refused: list[str] = []
+
+
+def _is_loopback(host) -> bool:
+    name = host.decode() if isinstance(host, bytes) else str(host) if host is not None else ""
+    return name in _LOOPBACK_NAMES or name.startswith("127.")
+
+
+_real_getaddrinfo = socket.getaddrinfo
+_real_connect = socket.socket.connect
+_real_connect_ex = socket.socket.connect_ex
+
+
+def _getaddrinfo(host, *args, **kwargs):
+    if not _is_loopback(host):
+        _refused.append(f"lookup of {host}")
+        raise socket.gaierror(socket.EAI_NONAME, f"the test suite reaches 127.0.0.1 only ({host})")
+    return _real_getaddrinfo(host, *args, **kwargs)
+
+
+def _refuse(sock, address) -> None:
+    if sock.family in (socket.AF_INET, socket.AF_INET6) and not _is_loopback(address[0]):
+        _refused.append(f"connection to {address[0]}")
+        raise ConnectionRefusedError(f"the test suite reaches 127.0.0.1 only ({address[0]})")
+
+
+def _connect(self, address):
+    _refuse(self, address)
+    return _real_connect(self, address)
+
+
+def _connect_ex(self, address):
+    _refuse(self, address)
+    return _real_connect_ex(self, address)
+
+
+socket.getaddrinfo = _getaddrinfo
+socket.socket.connect = _connect
+socket.socket.connect_ex = _connect_ex
+
+
+@pytest.fixture(autouse=True)
+def _loopback_only():
+    """Fail a test that tried to reach a host other than 127.0.0.1 (it was refused)."""
+    del _refused[:]
+    yield
+    if _refused:
+        tried = sorted(set(_refused))
+        del _refused[:]
+        pytest.fail(f"the test tried to reach beyond 127.0.0.1: {', '.join(tried)}",
+                    pytrace=False)
+
+
 class _QuietHandler(http.server.SimpleHTTPRequestHandler):
     """Files only, as the bucket serves them over HTTPS: a folder's URL is 404, not a listing
     (an object store lists nothing over plain HTTP; a reader that needs a listing fails there)."""
@@ -39,19 +99,41 @@ class _QuietHandler(http.server.SimpleHTTPRequestHandler):
         return None
 
 
+class _Server:
+    """A loopback file server of ``folder``, files only; ``stop()`` takes it down (a bucket
+    out of reach) for a test that needs that, and the fixture stops it in any case."""
+
+    def __init__(self, folder: Path):
+        handler = functools.partial(_QuietHandler, directory=str(folder))
+        self._server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+        self._thread = threading.Thread(target=self._server.serve_forever, daemon=True)
+        self._thread.start()
+        self.base = f"http://127.0.0.1:{self._server.server_address[1]}"
+        self._up = True
+
+    def stop(self) -> None:
+        if self._up:
+            self._up = False
+            self._server.shutdown()
+            self._server.server_close()
+            self._thread.join(timeout=5)
+
+
 @pytest.fixture
-def http_root(tmp_path):
+def http_server(tmp_path):
     """Serve ``tmp_path / 'bucket'`` over HTTP on 127.0.0.1, files only (no folder listing);
-    yields (folder, base URL)."""
+    yields (folder, server), the server's URL being ``server.base``."""
     folder = tmp_path / "bucket"
     folder.mkdir()
-    handler = functools.partial(_QuietHandler, directory=str(folder))
-    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
-    thread = threading.Thread(target=server.serve_forever, daemon=True)
-    thread.start()
+    server = _Server(folder)
     try:
-        yield folder, f"http://127.0.0.1:{server.server_address[1]}"
+        yield folder, server
     finally:
-        server.shutdown()
-        server.server_close()
-        thread.join(timeout=5)
+        server.stop()
+
+
+@pytest.fixture
+def http_root(http_server):
+    """As :func:`http_server`; yields (folder, base URL)."""
+    folder, server = http_server
+    yield folder, server.base

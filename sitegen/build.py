@@ -39,7 +39,7 @@ import os
 import sys
 import time
 from collections import defaultdict
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,7 +52,8 @@ from . import __version__
 from .catalog import Catalog, CatalogEntry
 from .config import Config
 from .errors import CatalogError, ConfigError, SitegenError, StoreError
-from .io import Crop, crop_files, data_changed, data_record, local_path, open_crop
+from .io import Crop, crop_files, data_changed, data_record, open_crop
+from .remote import REMOTE_ERRORS, is_remote, metadata_record
 
 __all__ = ["build", "locate", "read_crop", "analyze_entry", "crop_fingerprint", "code_version"]
 
@@ -206,8 +207,9 @@ class AnalysedCrop:
     seconds: float
     #: The wider suite's rows; None when they were not run (the stored ones are fresh).
     suite: dict[str, dict[str, Any]] | None = dataclasses.field(default_factory=dict)
-    #: The local crop's :func:`sitegen.io.data_record`, taken before it was read; None for a
-    #: phantom (its generator is in the fingerprint) or a remote source.
+    #: The crop's data record (:func:`sitegen.io.data_record`, or for a remote crop
+    #: :func:`sitegen.remote.metadata_record`), taken before it was read; None for a phantom (its
+    #: generator is in the fingerprint) or a source that could not be looked at.
     data: dict[str, str] | None = None
 
 
@@ -231,9 +233,14 @@ def analyze_entry(config: Config, catalog: Catalog, entry: CatalogEntry, *,
     # what is wrong.
     data = None
     if not entry.is_phantom:
-        with contextlib.suppress(OSError):
-            data = data_record(catalog.resolve_source(entry), data_classes(config),
-                               config.data.scale)
+        source, classes = catalog.resolve_source(entry), data_classes(config)
+        if is_remote(source):
+            with contextlib.suppress(*REMOTE_ERRORS):
+                data = metadata_record(source, classes, config.data.scale,
+                                       timeout_s=config.data.read_timeout_s)
+        else:
+            with contextlib.suppress(OSError):
+                data = data_record(source, classes, config.data.scale)
     crop = read_crop(config, catalog, entry)
     try:
         result = analyze_crop(crop.cells, crop.ecs, crop.voxel_size_nm, offset_nm=crop.offset_nm,
@@ -421,34 +428,48 @@ def stale_reasons(config: Config, entry: CatalogEntry, recorded: Mapping[str, An
     return reasons or ["its stored files are incomplete"]
 
 
-#: What :func:`local_data_changed` finds of a crop's data.
-DATA_SAME, DATA_CHANGED, DATA_UNREADABLE, DATA_UNSEEN = "same", "changed", "unreadable", "unseen"
+#: What :func:`crop_data_changed` finds of a crop's data.
+DATA_SAME, DATA_CHANGED, DATA_UNREADABLE, DATA_UNSEEN, DATA_UNREACHED = (
+    "same", "changed", "unreadable", "unseen", "unreached")
 
 
-def local_data_changed(config: Config, catalog: Catalog, entry: CatalogEntry,
-                       recorded: dict) -> tuple[str, dict[str, str] | None]:
-    """Whether a local crop's data changed in place since its results were computed, by the
-    :func:`sitegen.io.data_record` its manifest entry keeps. Returns ``(status, record)``:
-    status :data:`DATA_SAME`, :data:`DATA_CHANGED`, or :data:`DATA_UNREADABLE` (a file could not
-    be looked at: the crop is read again, and the read reports why); ``record`` is one to keep
-    in the entry (the old one refreshed, or a first one for an entry written before sitegen
-    kept it, or whose record is not one), else None. Phantoms and remote sources: the same (a
-    phantom's generator is in its fingerprint; a remote crop's files are not listed). A local
-    folder this process does not see as a zarr group (moved away, emptied, or mounted only on a
-    cluster's workers): :data:`DATA_UNSEEN`, whose results a build keeps, unverified."""
+def crop_data_changed(config: Config, catalog: Catalog, entry: CatalogEntry,
+                      recorded: dict, *, remote: bool = True) -> tuple[str, dict[str, str] | None]:
+    """Whether a crop's data changed in place since its results were computed, by the record
+    its manifest entry keeps (:func:`sitegen.io.data_record`, or for a remote crop
+    :func:`sitegen.remote.metadata_record`). Returns ``(status, record)``:
+    status :data:`DATA_SAME`, :data:`DATA_CHANGED`, or :data:`DATA_UNREADABLE` (a local file
+    could not be looked at: the crop is read again, and the read reports why); ``record`` is one
+    to keep in the entry (the old one refreshed, or a first one for an entry written before
+    sitegen kept it, or whose record is not one), else None. A phantom: the same (its generator
+    is in its fingerprint). A local folder this process does not see as a zarr group (moved
+    away, emptied, or mounted only on a cluster's workers): :data:`DATA_UNSEEN`, whose results
+    a build keeps, unverified. A remote crop is compared by its metadata documents; one whose
+    server cannot be reached, or answers with an error: :data:`DATA_UNREACHED`, whose results a
+    build keeps, unverified (an offline build still renders). ``remote=False``: a remote crop
+    is not looked at (:data:`DATA_SAME`, no record), for a caller that stays offline."""
     if entry.is_phantom:
         return DATA_SAME, None
     url, classes, scale = (catalog.resolve_source(entry), data_classes(config),
                            config.data.scale)
-    if local_path(url) is None:
-        return DATA_SAME, None
+    recorded_data = recorded.get("data")
+    if is_remote(url):
+        if not remote:
+            return DATA_SAME, None
+        try:
+            now = metadata_record(url, classes, scale, timeout_s=config.data.read_timeout_s)
+        except REMOTE_ERRORS:
+            return DATA_UNREACHED, None
+        if not (isinstance(recorded_data, dict) and "metadata" in recorded_data):
+            return DATA_SAME, now
+        return (DATA_SAME if now == {"metadata": recorded_data["metadata"]} else DATA_CHANGED), None
     try:
         files = crop_files(url, classes, scale)   # listed once, for every look below
         if files is None:
             return DATA_UNSEEN, None
-        if not isinstance(recorded.get("data"), dict):
+        if not isinstance(recorded_data, dict):
             return DATA_SAME, data_record(url, classes, scale, files)
-        changed, record = data_changed(url, classes, scale, recorded["data"], files)
+        changed, record = data_changed(url, classes, scale, recorded_data, files)
     except OSError:
         return DATA_UNREADABLE, None
     return (DATA_CHANGED if changed else DATA_SAME), record
@@ -554,17 +575,28 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
     rows = set(store.read_per_crop()["crop"]) if store.has_per_crop() else set()
     todo, outcomes = [], []
     valid: set[str] = set()  # forced crops whose stored results still match
-    edited, unreadable, unseen, adopted = [], [], [], []
+    edited, unreadable, unseen, unreached, adopted = [], [], [], [], []
     why: dict[str, list[str]] = defaultdict(list)  # reason -> the stale crops it applies to
+    looked = []
     for entry in entries:
         fps = (crop_fingerprint(entry, config, versions[0]),
                suite_fingerprint(entry, config, versions[1]))
-        metric8, suite = _freshness(store, entry, fps, manifest, rows)
+        looked.append((entry, fps, *_freshness(store, entry, fps, manifest, rows)))
+    # Each crop with fresh results has its data compared with the record; a remote crop's look
+    # waits on its server, so the looks run side by side.
+    to_compare = [entry for entry, _, metric8, suite in looked if metric8 or suite]
+    with ThreadPoolExecutor(max_workers=max(1, min(8, len(to_compare)))) as pool:
+        data_looks = dict(zip((e.crop for e in to_compare), pool.map(
+            lambda e: crop_data_changed(config, catalog, e, manifest["crops"][e.crop]),
+            to_compare)))
+    for entry, fps, metric8, suite in looked:
         if metric8 or suite:
             recorded = manifest["crops"][entry.crop]
-            status, record = local_data_changed(config, catalog, entry, recorded)
+            status, record = data_looks[entry.crop]
             if status == DATA_UNSEEN:
                 unseen.append(entry.crop)
+            elif status == DATA_UNREACHED:
+                unreached.append(entry.crop)
             elif status != DATA_SAME:
                 (edited if status == DATA_CHANGED else unreadable).append(entry.crop)
                 metric8 = suite = False
@@ -594,9 +626,13 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
     if unseen:
         _log(f"analysis: {len(unseen)} local crop(s) are not where the catalog says, or hold no "
              f"zarr group there; their results are kept, unverified: {_few(unseen)}")
+    if unreached:
+        _log(f"analysis: the metadata of {len(unreached)} remote crop(s) could not be fetched to "
+             f"compare with what was analysed; their results are kept, unverified: "
+             f"{_few(unreached)}")
     if adopted:
         _log(f"analysis: {len(adopted)} crop(s) were analysed before sitegen recorded their "
-             f"local data; their data as they are now are recorded: {_few(adopted)}")
+             f"data; their data as they are now are recorded: {_few(adopted)}")
     asked = "" if len(entries) == len(catalog) else f" (of the {len(entries)} asked for)"
     alone = [f"{n} for {what} alone" for what, n in (
         ("Metric 8", sum(p == "metric8" for *_, p in todo)),

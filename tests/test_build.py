@@ -1117,7 +1117,7 @@ def test_a_local_crop_edited_in_place_is_analysed_again_and_a_copy_is_not(tmp_pa
     del manifest["crops"]["crop1"]["data"]
     store.write_manifest(manifest)
     ok, err = fresh()
-    assert ok and "1 crop(s) were analysed before sitegen recorded their local data" in err
+    assert ok and "1 crop(s) were analysed before sitegen recorded their data" in err
     assert "data" in store.read_manifest()["crops"]["crop1"]
     assert check(load_config(cfg)) == []
 
@@ -1157,7 +1157,7 @@ def test_a_local_crop_out_of_sight_keeps_its_results_and_the_log_says_why(tmp_pa
     manifest = store.read_manifest()
     manifest["crops"]["crop1"]["data"] = None
     store.write_manifest(manifest)
-    assert "were analysed before sitegen recorded their local data" in build_log()
+    assert "were analysed before sitegen recorded their data" in build_log()
     assert isinstance(store.read_manifest()["crops"]["crop1"]["data"], dict)
 
     def unreadable(*args, **kwargs):
@@ -1186,7 +1186,7 @@ def test_the_data_record_covers_the_ecs_is_taken_before_the_read_and_never_stops
 
     # A record that cannot be taken: the build goes on, the crop is analysed, no record kept.
     real_record = build_mod.data_record
-    monkeypatch.setattr(build_mod, "data_record", lambda *a: (_ for _ in ()).throw(
+    monkeypatch.setattr(build_mod, "data_record", lambda *a, **k: (_ for _ in ()).throw(
         PermissionError(13, "Permission denied")))
     assert _build(cfg) == 0
     store = Store(tmp_path / "results")
@@ -1221,7 +1221,7 @@ def test_the_data_record_covers_the_ecs_is_taken_before_the_read_and_never_stops
     # The ECS chunk changed after the record: the next look finds it.
     catalog = load_catalog(config.path("catalog"))
     recorded = store.read_manifest()["crops"]["crop1"]
-    assert build_mod.local_data_changed(config, catalog, catalog.entries[0], recorded)[0] == \
+    assert build_mod.crop_data_changed(config, catalog, catalog.entries[0], recorded)[0] == \
         build_mod.DATA_CHANGED
     assert any("changed in place" in line for line in check(config))
 
@@ -1231,21 +1231,54 @@ def test_the_data_record_covers_the_ecs_is_taken_before_the_read_and_never_stops
     assert any("cannot be looked at" in line and "crop1" in line for line in check(config))
 
 
-def test_a_remote_crop_has_no_data_to_compare(tmp_path):
-    """An http(s) or s3 crop is neither compared nor called out of sight: its data are not
-    listed (README)."""
-    from sitegen.catalog import load_catalog
+def test_a_remote_crop_re_exported_is_analysed_again_and_one_out_of_reach_is_kept(
+        tmp_path, http_server, capsys):
+    """A crop read over HTTP is compared by its metadata documents: fresh while they stay as
+    they were; re-exported with an edit (its voxel counts move), the build analyses it again
+    (`check`, which stays offline, does not look); with the server down, the build keeps its
+    results, unverified, says so, and still renders."""
+    import shutil
 
-    cfg = _project(tmp_path, ["crop1,ph-1,Liver,Chemical,,a,"
-                              "http://127.0.0.1:9/ph-1/ph-1.zarr/recon-1/labels/groundtruth/crop1\n",
-                              "crop2,ph-1,Liver,Chemical,,a,"
-                              "s3://bucket/ph-1/ph-1.zarr/recon-1/labels/groundtruth/crop2\n"])
-    config = load_config(cfg)
-    catalog = load_catalog(config.path("catalog"))
-    for entry in catalog.entries:
-        for recorded in ({}, {"data": {"stamp": "x", "digest": "y"}}):
-            assert build_mod.local_data_changed(config, catalog, entry, recorded) == (
-                build_mod.DATA_SAME, None)
+    from sitegen.phantoms import make, write_crop
+
+    folder, server = http_server
+    ball = make("sphere", radius_nm=128, margin_nm=32, voxel_nm=16)
+    path = write_crop(ball, folder, dataset="ph-1", crop="crop1")
+    url = f"{server.base}/{path.relative_to(folder).as_posix()}"
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{url}\n"])
+    assert _build(cfg) == 0
+    store = Store(tmp_path / "results")
+    assert set(store.read_manifest()["crops"]["crop1"]["data"]) == {"metadata"}
+    faces_before = store.read_per_crop().loc[0, "patch_faces"]
+
+    def log():
+        capsys.readouterr()
+        assert _build(cfg) == 0
+        return capsys.readouterr().err
+
+    assert "analysis: 0 stale crop(s), 1 fresh" in log()
+    assert check(load_config(cfg)) == []
+
+    # Re-exported: the ECS of the crop's upper half is annotated as cell-free background.
+    ecs = ball.ecs.copy()
+    ecs[: ecs.shape[0] // 2] = False
+    shutil.rmtree(path)
+    write_crop(ball, folder, dataset="ph-1", crop="crop1",
+               classes={"cell": ball.cells, "ecs": ecs.astype("uint8")})
+    # check stays offline: the build is the one to look.
+    assert check(load_config(cfg)) == []
+    err = log()
+    assert "the data of 1 crop(s) changed in place since they were analysed: crop1" in err
+    assert store.read_per_crop().loc[0, "patch_faces"] < faces_before
+    assert "analysis: 0 stale crop(s), 1 fresh" in log()
+
+    # The bucket out of reach: the results are kept, the site is rendered, check is content.
+    server.stop()
+    err = log()
+    assert ("the metadata of 1 remote crop(s) could not be fetched to compare with what was "
+            "analysed; their results are kept, unverified: crop1") in err
+    assert "analysis: 0 stale crop(s), 1 fresh" in err
+    assert check(load_config(cfg)) == []
 
 
 def test_the_log_says_why_each_crop_runs_again(tmp_path, capsys, monkeypatch):

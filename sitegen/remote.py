@@ -1,0 +1,126 @@
+"""What a build keeps of a remote crop (``http(s)://``, ``s3://``) to tell whether its data changed.
+
+A local crop's files are listed and hashed (:func:`sitegen.io.data_record`); a remote one cannot
+be listed (an HTTP server or object store need not list folders), and fetching every chunk on
+each build would cost what reading the crop costs. Its record is a hash of its *metadata
+documents* instead, byte for byte as the server sends them: the crop group's, and for each
+class the build reads, the class group's and its level array's (shape, chunks, codecs and
+attributes). A CellMap array's attributes count its voxels of each label
+(``cellmap.annotation.complement_counts``), so a re-exported annotation moves them; an edit of
+chunks alone, behind documents left as they were, is not seen (README).
+
+This module is apart from :mod:`sitegen.io` on purpose: the reader's source is part of every
+crop's code version (:func:`sitegen.build.code_version`), and how a build *compares* remote data
+does not change how a crop is *read*.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from typing import Any, Mapping, Sequence
+from urllib.parse import urlparse
+
+from .io import _UNREADABLE, local_path
+
+__all__ = ["REMOTE_ERRORS", "is_remote", "metadata_record", "metadata_digest"]
+
+
+def _remote_errors() -> tuple[type[BaseException], ...]:
+    errors = list(_UNREADABLE)
+    try:
+        import botocore.exceptions
+
+        # An S3 endpoint out of reach, or its refusal: s3fs passes botocore's errors on.
+        errors += [botocore.exceptions.BotoCoreError, botocore.exceptions.ClientError]
+    except ImportError:  # only the S3 reader brings it
+        pass
+    return tuple(errors)
+
+
+#: What fetching a remote crop's documents raises when its server cannot answer: no server, a
+#: connection refused or timed out, an HTTP error other than 404, an S3 endpoint out of reach.
+REMOTE_ERRORS = _remote_errors()
+
+#: The metadata documents hashed, by zarr format: the crop group's, each class group's
+#: (``{class}``) and its level array's (``{class}/{scale}``). zarr v2 also keeps consolidated
+#: metadata at the crop group, which a reader may use in place of the others.
+_DOCUMENTS = {
+    3: (("zarr.json",), ("{class}/zarr.json",), ("{class}/{scale}/zarr.json",)),
+    2: ((".zgroup", ".zattrs", ".zmetadata"), ("{class}/.zgroup", "{class}/.zattrs"),
+        ("{class}/{scale}/.zarray", "{class}/{scale}/.zattrs")),
+}
+
+
+def is_remote(url: str) -> bool:
+    """Whether ``url`` names a crop on a server (anything but a local path or ``file://``)."""
+    return local_path(url) is None
+
+
+def _options(url: str, storage_options: Mapping[str, Any] | None,
+             timeout_s: float) -> dict[str, Any]:
+    """fsspec options as :func:`sitegen.io.open_crop` reads with: the caller's, read timeouts,
+    and anonymous S3 access (the public bucket) unless the caller says otherwise."""
+    scheme = urlparse(url).scheme.lower()
+    options = dict(storage_options or {})
+    if scheme in ("http", "https") and "client_kwargs" not in options:
+        import aiohttp
+
+        options["client_kwargs"] = {"timeout": aiohttp.ClientTimeout(
+            total=None, sock_connect=timeout_s, sock_read=timeout_s)}
+    elif scheme == "s3":
+        if "config_kwargs" not in options:
+            options["config_kwargs"] = {"connect_timeout": timeout_s, "read_timeout": timeout_s}
+        options.setdefault("anon", True)
+    return options
+
+
+def metadata_digest(url: str, classes: Sequence[str], scale: str, *,
+                    storage_options: Mapping[str, Any] | None = None,
+                    timeout_s: float = 60.0) -> str:
+    """A hash of a remote crop's metadata documents (see the module's docstring). A document
+    the server does not have (404) is hashed as absent, so a class added or removed, or the
+    crop gone, counts as a change. Paths are relative to the crop group, so a mirror elsewhere
+    has the same digest.
+
+    Each format's documents are asked for at once, zarr v3's first (one, the crop group's;
+    where it has none, v2's). Raises one of :data:`REMOTE_ERRORS` when the server answers
+    anything but a document or a 404.
+    """
+    import fsspec
+
+    fs, root = fsspec.core.url_to_fs(url, **_options(url, storage_options, timeout_s))
+    root = root.rstrip("/")
+
+    def fetch(names: list[str]) -> dict[str, bytes | None]:
+        got = fs.cat([f"{root}/{n}" for n in names], on_error="return")
+        out: dict[str, bytes | None] = {}
+        for name in names:
+            value = got.get(f"{root}/{name}", FileNotFoundError(name))
+            if isinstance(value, FileNotFoundError):
+                out[name] = None
+            elif isinstance(value, BaseException):
+                raise value
+            else:
+                out[name] = bytes(value)
+        return out
+
+    documents = fetch(list(_DOCUMENTS[3][0]))
+    fmt = 3 if documents["zarr.json"] is not None else 2
+    top, groups, arrays = _DOCUMENTS[fmt]
+    names = [] if fmt == 3 else list(top)
+    names += [n.format(**{"class": c, "scale": scale}) for c in classes for n in (*groups, *arrays)]
+    documents.update(fetch(names))
+    h = hashlib.sha256()
+    for name in sorted(documents):
+        body = documents[name]
+        h.update(f"{name}\0".encode())
+        h.update(b"absent" if body is None else hashlib.sha256(body).digest())
+    return h.hexdigest()[:32]
+
+
+def metadata_record(url: str, classes: Sequence[str], scale: str, *,
+                    storage_options: Mapping[str, Any] | None = None,
+                    timeout_s: float = 60.0) -> dict[str, str]:
+    """The record a build keeps of a remote crop's data: ``{"metadata": metadata_digest}``."""
+    return {"metadata": metadata_digest(url, classes, scale, storage_options=storage_options,
+                                        timeout_s=timeout_s)}

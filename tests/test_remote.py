@@ -1,0 +1,151 @@
+"""What a build keeps of a remote crop to tell whether its data changed (sitegen.remote), over a
+loopback HTTP server standing in for the bucket."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sitegen import phantoms
+from sitegen.io import open_crop
+
+FLAVOURS = [(2, "0.4"), (3, "0.4"), (3, "0.5")]
+
+
+@pytest.fixture(scope="module")
+def slab_phantom():
+    return phantoms.make("slabs", gap_nm=48.0, thickness_nm=96.0, width_nm=256.0, voxel_nm=8.0,
+                         seed=5)
+
+
+@pytest.mark.parametrize("zarr_format,ngff", FLAVOURS)
+def test_a_remote_crop_is_recorded_by_its_metadata_documents(http_root, slab_phantom,
+                                                            zarr_format, ngff):
+    """A remote crop's record hashes its metadata documents as the
+    server sends them: a mirror under another path has the same record; an annotation edit
+    re-exported with its attributes (CellMap's voxel counts move), a class added, and the crop
+    gone are changes; an edit of a chunk alone, behind unchanged documents, is not seen (the
+    chunks are not fetched, README)."""
+    import shutil
+
+    import zarr
+
+    from sitegen.remote import metadata_record
+
+    folder, base = http_root
+    classes = ["cell", "ecs", "bm"]
+
+    def write(where, ecs=None, bm=None):
+        arrays = {"cell": slab_phantom.cells, "ecs": (slab_phantom.ecs if ecs is None else ecs)}
+        if bm is not None:
+            arrays["bm"] = bm
+        path = phantoms.write_crop(slab_phantom, folder / where, dataset="jrc_phantom-1",
+                                   crop="crop7", zarr_format=zarr_format, ngff=ngff,
+                                   classes={k: v.astype(np.uint8) if v.dtype == bool else v
+                                            for k, v in arrays.items()})
+        return path, f"{base}/{path.relative_to(folder).as_posix()}"
+
+    path, url = write("a")
+    record = metadata_record(url, classes, "s0")
+    assert set(record) == {"metadata"}
+    assert metadata_record(write("mirror")[1], classes, "s0") == record
+    assert metadata_record(url, classes, "s0") == record
+
+    # A chunk rewritten alone, its voxel counts kept (an ECS voxel and a voxel outside the ECS
+    # swap values; the read's count check passes), behind unchanged documents: not seen.
+    ecs = zarr.open_array(str(path / "ecs" / "s0"), mode="r+")
+    swapped = ecs[:]
+    inside, outside = np.argwhere(swapped == 1)[0], np.argwhere(swapped == 0)[0]
+    swapped[tuple(inside)], swapped[tuple(outside)] = 0, 1
+    ecs[:] = swapped
+    assert not np.array_equal(open_crop(url).ecs, slab_phantom.ecs)
+    assert metadata_record(url, classes, "s0") == record
+
+    # The annotation re-exported: fewer ECS voxels, and the array's counts say so.
+    edited = slab_phantom.ecs.copy()
+    edited[: edited.shape[0] // 2] = False
+    shutil.rmtree(folder / "a")
+    write("a", ecs=edited)
+    assert metadata_record(url, classes, "s0") != record
+
+    # A class added where the build reads it.
+    shutil.rmtree(folder / "a")
+    write("a", bm=np.zeros_like(slab_phantom.ecs))
+    assert metadata_record(url, classes, "s0") != record
+
+    # The crop gone from the bucket: every document absent, a change (the read then says why).
+    shutil.rmtree(folder / "a")
+    assert metadata_record(url, classes, "s0") != record
+
+
+def test_a_remote_record_raises_when_the_server_cannot_answer(http_root, slab_phantom):
+    """No server, or one that answers with an error: the record raises one of remote.REMOTE_ERRORS
+    (what a build catches to keep the crop's results unverified), never a record of nothing."""
+    import http.server
+    import threading
+
+    from sitegen.remote import REMOTE_ERRORS, metadata_record
+
+    with pytest.raises(REMOTE_ERRORS):
+        metadata_record("http://127.0.0.1:9/jrc_phantom-1/crop7", ["cell"], "s0", timeout_s=5)
+
+    class Failing(http.server.BaseHTTPRequestHandler):
+        def do_GET(self):  # noqa: N802 - the base class's name
+            self.send_error(503, "busy")
+
+        def log_message(self, *args):
+            pass
+
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Failing)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        with pytest.raises(REMOTE_ERRORS):
+            metadata_record(f"http://127.0.0.1:{server.server_address[1]}/ds/crop7", ["cell"], "s0",
+                        timeout_s=5)
+    finally:
+        server.shutdown()
+        server.server_close()
+
+
+def test_an_s3_crop_is_recorded_the_same_way(tmp_path, slab_phantom):
+    """Through s3fs, with moto's server on 127.0.0.1 standing in for the bucket: a key the
+    bucket lacks is an absent document (not an error), a re-export with an edit is a change,
+    and the same bytes uploaded again are not."""
+    import moto.server as moto_server  # test extra
+    import s3fs
+
+    from sitegen.remote import metadata_record
+
+    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
+    server.start()
+    try:
+        host, port = server.get_host_and_port()
+        options = {"anon": False, "key": "testing", "secret": "testing",
+                   "client_kwargs": {"endpoint_url": f"http://{host}:{port}",
+                                     "region_name": "eu-west-1"}}
+        fs = s3fs.S3FileSystem(**options)
+        fs.mkdir("phantom-bucket")
+
+        def upload(ecs):
+            local = tmp_path / "export"
+            if local.exists():
+                import shutil
+                shutil.rmtree(local)
+            path = phantoms.write_crop(slab_phantom, local, dataset="jrc_phantom-3", crop="crop9",
+                                       zarr_format=2, classes={"cell": slab_phantom.cells,
+                                                               "ecs": ecs.astype(np.uint8)})
+            if fs.exists("phantom-bucket/jrc_phantom-3"):
+                fs.rm("phantom-bucket/jrc_phantom-3", recursive=True)
+            fs.put(str(local / "jrc_phantom-3"), "phantom-bucket/", recursive=True)
+            return f"s3://phantom-bucket/{path.relative_to(local).as_posix()}"
+
+        url = upload(slab_phantom.ecs)
+        record = metadata_record(url, ["cell", "ecs", "bm"], "s0", storage_options=options)
+        assert metadata_record(upload(slab_phantom.ecs), ["cell", "ecs", "bm"], "s0",
+                               storage_options=options) == record
+        edited = slab_phantom.ecs.copy()
+        edited[: edited.shape[0] // 2] = False
+        assert metadata_record(upload(edited), ["cell", "ecs", "bm"], "s0",
+                               storage_options=options) != record
+    finally:
+        server.stop()

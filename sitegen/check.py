@@ -19,7 +19,8 @@ gives the exit status. It looks at four things, each from files alone (it render
    and each crop's manifest entry must record the source, parameters and analysis code the build
    would use now, for Metric 8 and for the wider suite (the same identities
    :func:`sitegen.build.crop_fingerprint` and :func:`sitegen.build.suite_fingerprint` hash), and a
-   local crop's files must still be those it was analysed from (:func:`sitegen.io.data_record`). A store
+   local crop's files must still be those it was analysed from (:func:`sitegen.io.data_record`;
+   check stays offline, so a remote crop's data are compared by the next build alone). A store
    without per-crop manifest entries (the published table alone, for a render-only build) has no
    recorded provenance: only its rows are checked.
 """
@@ -43,6 +44,7 @@ from sitegen.schema import SUITE_COLUMNS
 from sitegen.render.format import fmt, kind_of
 from sitegen.records import ABSENT_JSON, field_differences
 from sitegen.render.stamp import changed_files, changed_inputs, newer_than, read_stamp
+from sitegen.render.views import measured_value
 from sitegen.store import Store
 
 __all__ = ["check", "run_check", "site_numbers", "SiteNumber"]
@@ -358,6 +360,7 @@ def _site_problems(config: Config, store: Store, records: list[dict],
     by_cell = {(q["table"], q["key"], q["column"]): q for q in records if q.get("table")}
     by_figure = {(*FIGURES_PATH, q["figure"]): q for q in records if q.get("figure")}
     by_count = {q["count_of"]: q for q in records if q.get("count_of")}
+    manifest = store.read_manifest()
     tables: dict = {}
     lines = []
     for number in site_numbers(folder):
@@ -374,19 +377,51 @@ def _site_problems(config: Config, store: Store, records: list[dict],
                 lines.append(f"site {number.page}: {number.where()} shows '{number.text}', the "
                              f"paper's \\{q['macro']} is '{macro_text}'")
             continue
+        # No macro of its own: the number is compared with the store's value.
         if "data-table" in a:
             try:
                 expected = _store_text(store, tables, a["data-table"], a.get("data-key", ""),
                                        a.get("data-column", ""))
             except KeyError:
                 continue  # a column without a declared kind: nothing to compare it with
-            if expected is None:
-                lines.append(f"site {number.page}: {number.where()} shows '{number.text}', but the "
-                             "store has no such value")
-            elif expected != number.text:
-                lines.append(f"site {number.page}: {number.where()} shows '{number.text}', the "
-                             f"store gives '{expected}'")
+        elif "data-figure" in a:
+            path = _figure_path(a)
+            if path[:-1] != FIGURES_PATH:
+                continue  # no figure of the measurements: nothing the store keeps
+            try:
+                expected = fmt(measured_value(manifest, path[-1]), a.get("data-kind", ""))
+            except KeyError:
+                lines.append(f"site {number.page}: {number.where()} has no number kind the site "
+                             f"knows (data-kind {a.get('data-kind', '')!r})")
+                continue
+        else:
+            expected = _store_count(store, a.get("data-count-of", ""))
+        if expected is None:
+            lines.append(f"site {number.page}: {number.where()} shows '{number.text}', but the "
+                         "store has no such value")
+        elif expected != number.text:
+            lines.append(f"site {number.page}: {number.where()} shows '{number.text}', the "
+                         f"store gives '{expected}'")
     return _capped(lines, "site numbers that differ")
+
+
+def _store_count(store: Store, table: str) -> str | None:
+    """fmt of the number of rows of a store table (``ungrouped``: the crops without a region
+    group, as the site's ``count`` helper counts them); None when the store has no such table."""
+    try:
+        if table in ("per_crop", "ungrouped"):
+            frame = store.read_per_crop()
+            if table == "ungrouped":
+                frame = frame[frame["region_group"].fillna("") == ""]
+        elif table in SUITE_COLUMNS:
+            frame = store.read_suite(table)
+        elif table in TABLE_KEYS:
+            frame = store.read_table(table)
+        else:
+            return None
+    except SitegenError:
+        return None
+    return fmt(len(frame), "count")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -430,7 +465,7 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
                        store: Store) -> list[str]:
     # The build's own notion of a crop's inputs, so that check and build agree on freshness.
     from sitegen.build import (DATA_CHANGED, DATA_UNREADABLE, _suite_dict, code_version,
-                               crop_fingerprint, local_data_changed, source_identity,
+                               crop_fingerprint, crop_data_changed, source_identity,
                                suite_code_version, suite_fingerprint)
 
     params = dataclasses.asdict(config.analysis)
@@ -476,7 +511,7 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
                 diffs.append((key, json.dumps(got.get(key)), json.dumps(now)))
         for diff in diffs:
             grouped[diff].append(entry.crop)
-        if not diffs and local_data_changed(config, catalog, entry, got)[0] in (
+        if not diffs and crop_data_changed(config, catalog, entry, got, remote=False)[0] in (
                 DATA_CHANGED, DATA_UNREADABLE):
             edited.append(entry.crop)
     for (name, then, now), crops in sorted(grouped.items()):

@@ -300,3 +300,44 @@ def test_an_unreadable_store_or_another_stores_output_is_one_cause_not_thousands
         f"{what} {config.path(what)} was rendered from the store {store.root.resolve()}, not from "
         f"{other.root.resolve()}; render it from this one (`sitegen build --render-only`) or "
         "check it with its own --results" for what in ("site", "paper")]
+
+
+def test_a_site_figure_or_count_without_a_macro_is_checked_against_the_store(tmp_path):
+    """A measurement figure or a row count the paper has no macro for is compared with the
+    store all the same: fmt of the manifest's figure in the span's own kind, and the number of
+    the table's rows (ungrouped: the crops without a region group). (The figure is written into
+    the manifest by hand, which check's look at the measurements names: only the site's lines
+    are read here.)"""
+    config, store = fresh(tmp_path)
+    manifest = store.read_manifest()
+    manifest["store"].setdefault("measurements", {}).setdefault("figures", {})[
+        "cylinder_curvature_robust_bias"] = 0.1127
+    store.write_manifest(manifest)
+    per_crop = store.read_per_crop()
+    ungrouped = fmt(int((per_crop["region_group"].fillna("") == "").sum()), "count")
+    page = config.path("site") / "results.html"
+
+    def spans(bias: str, count: str, kind: str = "percent") -> None:
+        extra = (f'<p><span data-figure="measurements" data-field="figures.'
+                 f'cylinder_curvature_robust_bias" data-kind="{kind}">{bias}</span> '
+                 f'<span data-count-of="ungrouped">{count}</span></p>')
+        page.write_text(original.replace("</body>", extra + "</body>"), encoding="utf-8")
+        write_stamp(config.path("site"), store, what="site")
+
+    original = page.read_text(encoding="utf-8")
+    write_stamp(config.path("paper"), store, what="paper")
+    def site_lines():
+        return [p for p in check(config) if p.startswith("site ")]
+
+    spans("11.3", ungrouped)
+    assert site_lines() == []
+    spans("99.9", "7" if ungrouped != "7" else "8")
+    problems = site_lines()
+    assert ("site results.html: figure measurements.figures.cylinder_curvature_robust_bias shows "
+            "'99.9', the store gives '11.3'") in problems
+    assert any(p.startswith("site results.html: count of ungrouped shows '") and
+               p.endswith(f"the store gives '{ungrouped}'") for p in problems)
+    spans("11.3", ungrouped, kind="furlongs")
+    assert site_lines() == ["site results.html: figure measurements.figures."
+                             "cylinder_curvature_robust_bias has no number kind the site knows "
+                             "(data-kind 'furlongs')"]

@@ -708,6 +708,9 @@ class Store:
         except json.JSONDecodeError as exc:
             raise StoreError(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: "
                              f"{exc.msg})") from None
+        except UnicodeDecodeError as exc:
+            raise StoreError(f"{path}: not UTF-8 text (at byte offset {exc.start}), so not a "
+                             "manifest sitegen wrote") from None
         _check_manifest(path, data)
         return data
 

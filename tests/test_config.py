@@ -140,6 +140,14 @@ def test_not_toml(tmp_path):
         load_config(_cfg(tmp_path, "[analysis\n"))
 
 
+def test_a_configuration_file_not_in_utf8_is_one_error(tmp_path):
+    path = tmp_path / "sitegen.toml"
+    path.write_bytes('[site]\ntitle = "Zellmembran \u00fcber alles"\n'.encode("latin-1"))
+    with pytest.raises(ConfigError, match=r"sitegen\.toml: not UTF-8 text \(at byte offset 28\); "
+                                          r"TOML files are UTF-8"):
+        load_config(path)
+
+
 def test_missing_file(tmp_path):
     with pytest.raises(ConfigError, match=r"nope\.toml: cannot read the configuration file"):
         load_config(tmp_path / "nope.toml")

@@ -412,6 +412,19 @@ def test_failed_render_leaves_the_previous_site(tmp_path, study, monkeypatch):
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".site.")]
 
 
+def test_a_malformed_crop_geometry_in_the_manifest_is_one_error_naming_the_crop(tmp_path):
+    """A hand-edited geometry (a shape of two values) stops the render with one error naming
+    the manifest, the crop and the field, not a traceback from inside the link's maker."""
+    store = make_study_store(tmp_path / "results")
+    manifest = store.read_manifest()
+    manifest["store"]["imported_geometry"]["crops"]["crop1029"]["shape"] = [100, 75]
+    store.write_manifest(manifest)
+    catalog = load_catalog(ROOT / "content" / "crops_study.csv")
+    with pytest.raises(StoreError, match=r"manifest\.json: crop crop1029: shape: expected 3 values "
+                                         r"\(z, y, x\), got \[100, 75\]$"):
+        render_site(site_config(tmp_path), store, catalog, tmp_path / "site")
+
+
 def test_render_only_store_without_tables_computes_them(tmp_path):
     """A store holding only the published per-crop CSV renders; the tables are computed from it."""
     store = make_study_store(tmp_path / "results", with_tables=False, with_geometry=False)

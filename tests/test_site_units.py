@@ -218,8 +218,15 @@ def test_precomputed_mesh_round_trip(tmp_path):
 
 
 def test_crop_geometry_rejects_malformed_triples():
-    with pytest.raises(ValueError, match="expected 3 values"):
+    """Each malformed field is named (the gallery adds the manifest and the crop)."""
+    with pytest.raises(ValueError, match=r"^voxel_size_nm: expected 3 values \(z, y, x\), got "
+                                         r"\[8, 8\]$"):
         ng.crop_geometry({"voxel_size_nm": [8, 8]})
+    with pytest.raises(ValueError, match=r"^shape: expected 3 numbers \(z, y, x\), got 'abc'$"):
+        ng.crop_geometry({"shape": "abc"})
+    with pytest.raises(ValueError, match=r"^cell_ids: expected a list of whole numbers, got "
+                                         r"\[1, 'x'\]$"):
+        ng.crop_geometry({"cell_ids": [1, "x"]})
     assert ng.crop_geometry({}).centre_nm is None
     assert math.isclose(ng.crop_geometry({"offset_nm": [0, 0, 0], "voxel_size_nm": [2, 2, 2],
                                           "shape": [4, 4, 4]}).centre_nm[0], 4.0)

@@ -480,6 +480,13 @@ def test_malformed_manifest(tmp_path, text, message):
         store.read_manifest()
 
 
+def test_a_manifest_not_in_utf8_is_one_error(tmp_path):
+    store = Store(tmp_path)
+    store.manifest_path.write_bytes(b'{"crops": {}, "store": {"note": "\xe9"}}')
+    with pytest.raises(StoreError, match=r"manifest\.json: not UTF-8 text \(at byte offset 33\)"):
+        store.read_manifest()
+
+
 def test_manifest_write_errors(tmp_path):
     store = Store(tmp_path)
     with pytest.raises(StoreError, match=r"manifest\.json: manifest is not JSON-serialisable"):

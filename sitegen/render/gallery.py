@@ -296,7 +296,10 @@ def build_crop_assets(*, store, entry, row: Mapping[str, Any], manifest_entry: M
         for name, style in glb.CHANNELS.items():
             lo, hi, lo_col, hi_col, widened = ranges[name]
             channels[name] = ChannelAsset(name, style.label, style.cmap, lo, hi, lo_col, hi_col, widened)
-    geometry = ng.crop_geometry(manifest_entry)
+    try:
+        geometry = ng.crop_geometry(manifest_entry)
+    except ValueError as exc:
+        raise StoreError(f"{store.manifest_path}: crop {crop}: {exc}") from None
     analysed = _whole(row.get("cell_id"))
     if analysed is None and imported_cell is not None:
         analysed = int(imported_cell)  # the study's record of which cell it analysed

@@ -108,17 +108,23 @@ class CropGeometry:
                      for o, n, v in zip(self.offset_nm, self.shape, self.voxel_size_nm))
 
 
-def _triple(value: Any, cast) -> tuple | None:
+def _triple(value: Any, cast, name: str) -> tuple | None:
     if value is None:
         return None
-    values = tuple(cast(v) for v in value)
+    try:
+        values = tuple(cast(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected 3 numbers (z, y, x), got {value!r}") from None
     if len(values) != 3:
-        raise ValueError(f"expected 3 values (z, y, x), got {value!r}")
+        raise ValueError(f"{name}: expected 3 values (z, y, x), got {value!r}")
     return values
 
 
 def crop_geometry(entry: Mapping[str, Any] | None) -> CropGeometry:
-    """The geometry of a crop from its manifest entry (see the module docstring for the keys)."""
+    """The geometry of a crop from its manifest entry (see the module docstring for the keys).
+
+    Raises ``ValueError`` naming the field that is not what it should be (a shape of two
+    values, a cell id that is no number)."""
     entry = dict(entry or {})
     fields: dict[str, Any] = {}
     # The build records the crop's metadata under "crop"; a hand-made store may put it in
@@ -127,13 +133,18 @@ def crop_geometry(entry: Mapping[str, Any] | None) -> CropGeometry:
         if isinstance(entry.get(part), Mapping):
             fields.update(entry[part])
     fields.update({k: v for k, v in entry.items() if k not in ("source", "crop")})
-    voxel = _triple(fields.get("voxel_size_nm"), float)
-    offset = _triple(fields.get("offset_nm"), float)
+    voxel = _triple(fields.get("voxel_size_nm"), float, "voxel_size_nm")
+    offset = _triple(fields.get("offset_nm"), float, "offset_nm")
     if offset is None and fields.get("translation_nm") is not None and voxel is not None:
         # OME-NGFF translation is the centre of voxel 0.
-        offset = tuple(t - v / 2.0 for t, v in zip(_triple(fields["translation_nm"], float), voxel))
-    shape = _triple(fields.get("shape"), int)
-    cells = tuple(sorted(int(c) for c in fields.get("cell_ids", ()) if int(c) != 0))
+        offset = tuple(t - v / 2.0 for t, v in zip(
+            _triple(fields["translation_nm"], float, "translation_nm"), voxel))
+    shape = _triple(fields.get("shape"), int, "shape")
+    try:
+        cells = tuple(sorted(int(c) for c in fields.get("cell_ids", ()) if int(c) != 0))
+    except (TypeError, ValueError):
+        raise ValueError(f"cell_ids: expected a list of whole numbers, got "
+                         f"{fields.get('cell_ids')!r}") from None
     # The build records the classes it found in the crop; an imported record, those it had.
     found = fields.get("ecs_classes_found", fields.get("ecs_classes"))
     classes = tuple(str(c) for c in found) if isinstance(found, (list, tuple)) else None

@@ -190,9 +190,11 @@ def load_catalog(path: Path | str) -> Catalog:
         raise CatalogError(f"{path}: line {line} is not UTF-8 text (byte "
                            f"{exc.object[exc.start:exc.start + 1]!r}); save the catalog as "
                            "UTF-8") from None
-    # A quoted field may hold a line break: the csv module reads the text as one stream.
-    reader = csv.DictReader(io.StringIO(text, newline=""))
-    header = reader.fieldnames or []
+    # A quoted field may hold a line break: the csv module reads the text as one stream. A
+    # blank line is a row of its own, as a spreadsheet shows it, so rows are counted here
+    # rather than by csv.DictReader, which skips blank lines.
+    reader = csv.reader(io.StringIO(text, newline=""))
+    header = next(reader, [])
     doubled = sorted({c for c in header if header.count(c) > 1})
     if doubled:
         raise CatalogError(f"{path}: column(s) {', '.join(doubled)} appear more than once in "
@@ -207,9 +209,17 @@ def load_catalog(path: Path | str) -> Catalog:
         raise CatalogError(f"{path}: missing column(s) {', '.join(missing)} in the header row{hint}")
     seen: dict[str, int] = {}
     entries = []
-    for row_no, raw in enumerate(reader, start=2):
-        if None in raw:
-            raise CatalogError(f"{path}: row {row_no}: more fields than the header has columns")
+    for row_no, values in enumerate(reader, start=2):
+        if not values:
+            continue  # a blank line: an empty row
+        raw: dict[str, str | None] = dict(zip(header, values))
+        raw.update({c: None for c in header[len(values):]})  # a row cut short
+        if len(values) > len(header):
+            crop = raw.get("crop") or "no crop name"
+            raise CatalogError(f"{path}: row {row_no} ({crop}): more fields than the header has "
+                               f"columns ({len(values)} for {len(header)}; the extra: "
+                               f"{', '.join(map(repr, values[len(header):]))}); a field holding "
+                               "a comma must be quoted")
         entry = _check_row(path, row_no, raw, seen)
         seen[entry.crop] = row_no
         entries.append(entry)

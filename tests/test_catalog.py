@@ -66,6 +66,32 @@ def test_unknown_prep(tmp_path):
         load_catalog(path)
 
 
+def test_rows_are_numbered_as_a_spreadsheet_shows_them_blank_lines_included(tmp_path):
+    """A blank line is a row of the spreadsheet, and a quoted field holding a line break is one
+    row: the bad row below, after a blank row and a row of two lines, is row 5."""
+    path = _write(tmp_path, GOOD, "\n", 'crop2,ds-1,Liver,Chemical,,"two\nlines",phantom:sphere\n',
+                  "crop3,ds-1,Liver,chemical,,x,phantom:sphere\n")
+    with pytest.raises(CatalogError, match=re.escape(f"{path}: row 5 (crop3): field 'prep'")):
+        load_catalog(path)
+    path = _write(tmp_path, GOOD, "\n", "\n")
+    assert [e.crop for e in load_catalog(path)] == ["crop1"]
+
+
+def test_a_row_with_more_fields_than_columns_names_the_crop_and_the_extra(tmp_path):
+    path = _write(tmp_path, GOOD, "crop2,ds-1,Liver,Chemical,,Bile canaliculus, lateral,"
+                                  "phantom:sphere\n")
+    with pytest.raises(CatalogError, match=re.escape(
+            f"{path}: row 3 (crop2): more fields than the header has columns (8 for 7; the "
+            "extra: 'phantom:sphere'); a field holding a comma must be quoted")):
+        load_catalog(path)
+
+
+def test_a_row_cut_short_is_missing_its_fields(tmp_path):
+    path = _write(tmp_path, "crop2,ds-1,Liver\n")
+    with pytest.raises(CatalogError, match=re.escape(f"{path}: row 2 (crop2): field 'prep'")):
+        load_catalog(path)
+
+
 def test_missing_source(tmp_path):
     path = _write(tmp_path, "crop7,ds-1,Heart,Rapid HPF,,x,\n")
     with pytest.raises(CatalogError, match=r"row 2 \(crop7\): field 'source' is missing"):

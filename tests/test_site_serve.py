@@ -226,6 +226,43 @@ def test_serve_does_not_rebuild_until_something_changes(tmp_path, capsys):
     assert "rebuilding" not in capsys.readouterr().err
 
 
+def test_the_drawings_a_build_caches_are_not_a_change_where_they_lie_under_content(tmp_path,
+                                                                                     capsys):
+    """A configuration whose render cache lies in a watched folder (content/, as one kept in
+    content/ would put it by default): an edit brings one rebuild, whose own new drawings there
+    do not bring another."""
+    from sitegen.config import parse_config
+
+    config = parse_config({"paths": {"render_cache": "content/.cache/render"}}, root=tmp_path,
+                          where="(test)")
+    assert config.path("render_cache") == tmp_path / "content" / ".cache" / "render"
+    site = config.path("site")
+    calls = []
+
+    def builder():
+        calls.append(1)
+        site.mkdir(parents=True, exist_ok=True)
+        (site / "index.html").write_text("<html><body>x</body></html>")
+        drawing = config.path("render_cache") / f"{len(calls)}.png"
+        drawing.parent.mkdir(parents=True, exist_ok=True)
+        drawing.write_bytes(b"png")
+
+    page = tmp_path / "content" / "pages" / "index.md"
+    page.parent.mkdir(parents=True)
+    page.write_text("one\n")
+    url, stop, thread, result = _serving(config, builder)
+    try:
+        time.sleep(0.3)
+        page.write_text("two, edited\n")
+        assert _wait_for(lambda: len(calls) >= 2, timeout_s=20), calls
+        time.sleep(1.0)  # ten polls
+    finally:
+        stop.set()
+        thread.join(timeout=30)
+    assert result == [0] and calls == [1, 1]
+    assert capsys.readouterr().err.count("rebuilding") == 1
+
+
 def test_serve_stops_with_status_2_when_the_first_build_fails(tmp_path, capsys):
     from sitegen.errors import SitegenError
 

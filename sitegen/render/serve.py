@@ -265,7 +265,10 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
         _log(f"sitegen serve: error: the first build failed: {exc}")
         httpd.server_close()
         return 2
-    state = snapshot(watched, ignore=[site])
+    # What a build writes itself: the site, and the drawings it caches (which may lie under a
+    # watched folder, as a configuration kept in content/ would put them by default).
+    ignored = [site, config.path("render_cache")]
+    state = snapshot(watched, ignore=ignored)
     # The configuration itself is not reloaded (the command line's overrides are part of it):
     # an edit of it is reported, with what to do.
     source = Path(config.source) if getattr(config, "source", None) else None
@@ -282,7 +285,7 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
                 config_state = snapshot([source])
                 _log(f"sitegen serve: {source} changed; stop and start serve again to apply it "
                      "(this preview keeps the configuration it started with)")
-            now = snapshot(watched, ignore=[site])
+            now = snapshot(watched, ignore=ignored)
             if now == state:
                 continue
             # A file added, removed or modified (a modified one differs in both snapshots).
@@ -300,7 +303,7 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
             # The inputs as they were when the build started, so that an edit saved while it
             # ran still triggers the next one; only the store is taken as the build left it
             # (its own writes there, the tables, are not a change).
-            after = snapshot(watched, ignore=[site])
+            after = snapshot(watched, ignore=ignored)
             results = Path(config.path("results")).resolve()
             state = {path: value for path, value in now.items()
                      if not _inside(path, results)}

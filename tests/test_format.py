@@ -30,6 +30,12 @@ from sitegen.schema import PER_CROP_COLUMNS, TABLE_COLUMNS
     (0.5, "parameter", "0.5"),
     (400.0, "parameter", "400"),
     (0.95, "percent_parameter", "95"),   # a set level, not a measurement: no spurious ".0"
+    (0.07, "percent_parameter", "7"),    # 0.07 * 100 is 7.000000000000001 in floating point
+    (0.1234567, "parameter", "0.1234567"),  # exact, not 6 significant digits (0.123457)
+    (2.56e6, "parameter", "2560000"),    # fixed point, not 2.56e+06
+    (-12.5, "parameter", "-12.5"),
+    (0.0, "parameter", "0"),
+    (1e-7, "parameter", "1e-07"),
     (0.5, "percent_parameter", "50"),
 ])
 def test_rounding(value, kind, text):

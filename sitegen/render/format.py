@@ -21,7 +21,7 @@ sigma      smoothing scales and radii, nm                0 decimals (27)
 percent    a fraction shown as a percentage              1 decimal, no % sign
 pvalue     p-values                                      3 decimals (0.057)
 value      a wider-suite metric in its own unit           3 significant digits (0.0211, 48.5)
-parameter  a configured parameter (lambda, 1.5 voxels)   as few digits as exact (1.5)
+parameter  a configured parameter (lambda, 1.5 voxels)   as few digits as exact, to 12 (1.5)
 ========== ============================================ ==========================
 
 Curvature alone is rounded to significant digits, not decimals: per-crop medians of |H| span
@@ -67,7 +67,7 @@ KINDS: dict[str, int] = {
     "percent": 1,
     "pvalue": 3,
     "value": 3,
-    "parameter": -1,  # shortest exact form, see fmt
+    "parameter": -1,  # shortest exact form (to PARAMETER_DIGITS significant digits), see fmt
     "percent_parameter": -1,  # a set level in percent, shortest form: 0.95 -> 95
 }
 
@@ -176,6 +176,21 @@ def kind_of(column: str) -> str:
     return best[1]
 
 
+#: Significant digits a parameter keeps: all a configured value can mean (a float carries 15 to
+#: 17), less the last few, which hold the noise of a scaling such as 0.07 * 100 = 7.000000000000001.
+PARAMETER_DIGITS = 12
+
+
+def _shortest(number: float) -> str:
+    """A parameter in the shortest form that gives its value to :data:`PARAMETER_DIGITS`
+    significant digits, in fixed point (0.1234567, 2560000, 95) unless it is very small or
+    large (1e-07, 2.5e+16)."""
+    rounded = float(f"{number:.{PARAMETER_DIGITS}g}")
+    if rounded == 0 or 1e-6 <= abs(rounded) < 1e15:
+        return np.format_float_positional(rounded, trim="-")
+    return f"{rounded:.{PARAMETER_DIGITS}g}"
+
+
 def fmt(value: Any, kind: str) -> str:
     """Round ``value`` for display as a quantity of ``kind`` (see the module table).
 
@@ -198,7 +213,7 @@ def fmt(value: Any, kind: str) -> str:
     if kind in ("percent", "percent_parameter"):
         number *= 100.0
     if kind in ("parameter", "percent_parameter"):
-        return f"{number:g}"
+        return _shortest(number)
     if kind == "count":
         if number != round(number):
             raise ValueError(f"a count must be a whole number, got {value!r}")

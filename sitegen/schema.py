@@ -18,14 +18,20 @@ Tables
 ``suite/<scope>_<metric>.csv`` (:data:`SUITE_COLUMNS`)
     The wider suite per crop, in the study's file names and columns.
 
-Units: ``nm`` nanometres, ``1/nm`` inverse nanometres, ``1`` dimensionless, ``count`` a count,
-``text`` a label.
+Units: ``nm`` nanometres, ``1/nm`` inverse nanometres, ``nm^2``, ``nm^3``, ``um^2``, ``um^3``,
+``1/um^2`` and ``1/um^3`` (the wider suite's areas, volumes and densities), ``1`` dimensionless,
+``count`` a count, ``text`` a label, and :data:`ROW_UNIT` for a statistic of a table whose rows
+are measures of different units (the row's measure gives it).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Mapping
+
+
+#: The unit of a statistic whose table holds one measure per row: the row's measure's own.
+ROW_UNIT = "the row's measure's unit"
 
 
 @dataclass(frozen=True)
@@ -37,7 +43,7 @@ class Column:
     meaning : str
         What the value is, in one or two sentences.
     unit : str
-        ``nm``, ``1/nm``, ``1`` (dimensionless), ``count`` or ``text``.
+        One of the units of the module's docstring.
     dtype : str
         ``str``, ``int``, ``float`` or ``bool``: how the store parses the column when it reads it.
     """
@@ -307,19 +313,6 @@ METRIC8_TABLE_COLUMNS: Mapping[str, Mapping[str, Column]] = {
 }
 
 
-def column_doc(table: str, column: str) -> Column:
-    """The documentation of ``column`` of ``table`` ('per_crop' or a name of TABLE_COLUMNS).
-
-    Raises
-    ------
-    KeyError
-        If the table or the column is not documented.
-    """
-    if table == "per_crop":
-        return PER_CROP_COLUMNS[column]
-    return TABLE_COLUMNS[table][column]
-
-
 #: Key columns of every table, in order: they identify a row. A row's ``data-key`` on the site and
 #: its identity in the paper's quantities are these values joined by '|'.
 TABLE_KEYS: Mapping[str, tuple[str, ...]] = {
@@ -468,17 +461,17 @@ _STATS_DOCS: Mapping[str, Column] = {
     "group_value": _c("The tissue or the region group.", "text", "str"),
     "n_chem": _c("Chemical crops with a finite value.", "count", "int"),
     "n_hpf": _c("Rapid HPF crops with a finite value.", "count", "int"),
-    "chem_median": _c("Median over the Chemical crops.", "column's"),
+    "chem_median": _c("Median over the Chemical crops.", ROW_UNIT),
     "chem_ci_lo": _c("Lower end of the exact 95% percentile-bootstrap interval of chem_median.",
-                     "column's"),
-    "chem_ci_hi": _c("Upper end of that interval.", "column's"),
-    "hpf_median": _c("Median over the Rapid HPF crops.", "column's"),
-    "hpf_ci_lo": _c("Lower end of the exact 95% bootstrap interval of hpf_median.", "column's"),
-    "hpf_ci_hi": _c("Upper end of that interval.", "column's"),
-    "diff_median": _c("chem_median - hpf_median.", "column's"),
+                     ROW_UNIT),
+    "chem_ci_hi": _c("Upper end of that interval.", ROW_UNIT),
+    "hpf_median": _c("Median over the Rapid HPF crops.", ROW_UNIT),
+    "hpf_ci_lo": _c("Lower end of the exact 95% bootstrap interval of hpf_median.", ROW_UNIT),
+    "hpf_ci_hi": _c("Upper end of that interval.", ROW_UNIT),
+    "diff_median": _c("chem_median - hpf_median.", ROW_UNIT),
     "diff_ci_lo": _c("Lower end of the exact 95% bootstrap interval of the difference (the two "
-                     "preps resampled independently).", "column's"),
-    "diff_ci_hi": _c("Upper end of that interval.", "column's"),
+                     "preps resampled independently).", ROW_UNIT),
+    "diff_ci_hi": _c("Upper end of that interval.", ROW_UNIT),
     "mw_u": _c("Mann-Whitney U of the Chemical crops: pairs where Chemical is higher, ties 1/2.",
                "1"),
     "mw_p": _c("Two-sided exact permutation p-value of the Mann-Whitney test (ties handled "

@@ -600,3 +600,20 @@ def test_strip_rows_share_their_axis_and_effect_rows_give_their_counts(tmp_path,
     expected = [f"{r.tissue}: {r.region_group} ({r.n_chem}/{r.n_hpf})"
                 for r in effects.drop_duplicates(["tissue", "region_group"]).itertuples()]
     assert labels == expected
+
+
+def test_a_columns_tooltip_words_its_unit():
+    """A label has no unit in its tooltip, a dimensionless value says so, and a statistic of a
+    table of several measures names the row's measure as its unit."""
+    from sitegen.render.views import column_tip
+    from sitegen.schema import PER_CROP_COLUMNS, ROW_UNIT, SUITE_TABLE_COLUMNS
+
+    assert column_tip("tissue", PER_CROP_COLUMNS["tissue"]) == (
+        f"tissue: {PER_CROP_COLUMNS['tissue'].meaning}")
+    assert column_tip("frac_convex", PER_CROP_COLUMNS["frac_convex"]).endswith(" [dimensionless]")
+    assert column_tip("gap_p50_nm", PER_CROP_COLUMNS["gap_p50_nm"]).endswith(" [nm]")
+    doc = SUITE_TABLE_COLUMNS["suite_stats_native"]["chem_median"]
+    assert doc.unit == ROW_UNIT
+    assert column_tip("chem_median", doc) == (
+        "chem_median: Median over the Chemical crops. [the row's measure's unit]")
+    assert column_tip("nothing", None) == "nothing"

@@ -78,7 +78,7 @@ from sitegen.render.quantities import and_list, has_all_figures
 from sitegen.render.references import READING_GUIDE, REFERENCES, WHOLE_CELL_RADIUS_NM
 from sitegen.render.urls import relative_url
 from sitegen.render.views import (CROP_STAT_COLUMNS, CROP_SUITE_COLUMNS, TABLE_KEYS, RowView, crop_provenance,
-                                  is_text_column, text_cell, empty_table_text, display_units,
+                                  column_tip, is_text_column, text_cell, empty_table_text,
                                   column_header, measured_span, measured_value,
                                   no_kind_choice, number_attrs, number_text, row_key, table_rows,
                                   table_view,
@@ -108,8 +108,8 @@ class SiteData:
     Attributes
     ----------
     per_crop : DataFrame
-        The store's per-crop table, rows in catalog order, with the catalog's dataset added where
-        the table lacks it.
+        The store's per-crop table, rows in the store's order (the catalog's crops only), with
+        the catalog's dataset added where the table lacks it.
     tables : mapping of str to DataFrame
         The aggregate tables, as the store holds them (``results/tables/``); computed with
         :func:`sitegen.stats.build_tables` when the store has none (``tables_from_store`` False).
@@ -266,8 +266,6 @@ class _Context:
     outlier_crops: dict[str, Mapping[str, Any]]
     env: jinja2.Environment
     built: str
-    glb_faces_total: int
-    glb_bytes_total: int
     base_url: str
     suite_files: tuple[str, ...] = ()
     pages: tuple[tuple[str, str, str], ...] = PAGES
@@ -810,9 +808,8 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "catalog_missing": tuple(e.crop for e in (data.catalog or ())
                                  if e.crop not in set(data.per_crop["crop"])),
         "n_catalog": len(data.catalog) if data.catalog is not None else len(data.per_crop),
-        "outlier_crops": tuple(ctx.outlier_crops), "n_figures": len(ctx.figures),
+        "outlier_crops": tuple(ctx.outlier_crops),
         "glb_budget": fmt(glb.FACE_BUDGET, "count"),
-        "site_title": ctx.config.site.title,
         "suite_files": tuple(ctx.suite_files),
     }
 
@@ -974,8 +971,7 @@ def column_doc_text(table: str, column: str) -> str:
     """A column's tooltip: its name, meaning and unit from :mod:`sitegen.schema`."""
     from sitegen.schema import SUITE_COLUMNS
 
-    doc = SUITE_COLUMNS.get(table, {}).get(column)
-    return display_units(f"{column}: {doc.meaning} [{doc.unit}]") if doc else column
+    return column_tip(column, SUITE_COLUMNS.get(table, {}).get(column))
 
 
 def _render_crop_page(ctx: _Context, entry, hist) -> str:
@@ -1047,7 +1043,7 @@ def _write_tables(out: Path, store, data: SiteData) -> list[Path]:
     for name in store.list_suite():
         target = folder / "suite" / f"{name}.csv"
         target.parent.mkdir(exist_ok=True)
-        shutil.copyfile(store.root / "suite" / f"{name}.csv", target)
+        shutil.copyfile(store.suite_path(name), target)
         written.append(target)
     return written
 
@@ -1125,7 +1121,12 @@ def render_site(config, store, catalog, site_dir: Path | str, *, base_url: str |
     Raises
     ------
     StoreError
-        If the store has no usable per-crop table or a table is malformed (nothing is written).
+        If the store has no usable per-crop table, a table is malformed, or a crop's manifest
+        entry is (nothing is written).
+    ConfigError
+        If the site folder may not be written as configured (:meth:`Config.output_problem`), or
+        a page of the project is wrong (its file and line are named; a
+        :class:`sitegen.errors.PageError`, raised as a ConfigError).
     """
     say = log or (lambda message: None)
     site_dir = Path(site_dir).resolve()
@@ -1236,8 +1237,7 @@ def _render_into(out: Path, config, store, data: SiteData, base_url: str, say) -
     ctx = _Context(config=config, data=data, figures=figure_list, assets=assets,
                    outlier_crops=outliers, env=env,
                    built=_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-                   glb_faces_total=sum(c.n_faces for a in assets.values() for c in a.channels.values()),
-                   glb_bytes_total=glb_bytes, base_url=base_url,
+                   base_url=base_url,
                    suite_files=tuple(store.list_suite()), pages=site_pages(config))
     for stem, page, _ in ctx.pages:
         target = out / page

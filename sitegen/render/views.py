@@ -161,11 +161,25 @@ def display_units(text: str) -> str:
     return text
 
 
+#: How a column's unit reads in its tooltip and definition: a label has none, and a
+#: dimensionless value says so (the schema writes it "1").
+_UNIT_WORDS = {"text": None, "1": "dimensionless"}
+
+
+def column_tip(column: str, doc) -> str:
+    """A column's tooltip: its name, its meaning and its unit, from its schema ``doc`` (a
+    :class:`sitegen.schema.Column`; None: the name alone)."""
+    if doc is None:
+        return column
+    unit = _UNIT_WORDS.get(doc.unit, doc.unit)
+    return display_units(f"{column}: {doc.meaning}" + (f" [{unit}]" if unit else ""))
+
+
 def column_header(table: str, column: str) -> tuple[str, str]:
     """(short label, tooltip) of a column, from :mod:`sitegen.schema`."""
     docs = PER_CROP_COLUMNS if table == "per_crop" else TABLE_COLUMNS.get(table, {})
     doc = docs.get(column)
-    tip = display_units(f"{column}: {doc.meaning} [{doc.unit}]") if doc else column
+    tip = column_tip(column, doc)
     label = _PLAIN.get(column, column)
     if table == "per_crop":
         label = _PLAIN_PER_CROP.get(column, label)

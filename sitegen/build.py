@@ -4,7 +4,9 @@
    after an hour of analysis.
 2. **Analysis** of the crops whose stored results are stale. A crop is fresh when the manifest's
    entry for it has the same *fingerprint* (source identity, ECS classes and scale read, analysis
-   parameters, analysis code) as now and its row and arrays are in the store. Its wider-suite
+   parameters, analysis code) as now, its row and arrays are in the store, and its data are
+   those it was analysed from (a local crop's files, a remote crop's metadata documents:
+   :func:`crop_data_changed`). Its wider-suite
    rows have a fingerprint of their own (the same source, ``[suite]``, the surface's Gaussian and
    the suite's code): when only that one differs, the crop is read again and the suite alone is
    run, which is most of a crop's time. Each stale crop is
@@ -19,7 +21,8 @@
    this process, which alone writes the store, so the store's atomicity does not depend on the
    cluster.
 3. **Measurement figures** of the pipeline itself (noise floor of |H|, thin-feature bias,
-   effective protrusion scale), recomputed when the parameters change, kept in the manifest.
+   effective protrusion scale), kept in the manifest with what they were measured with, and
+   measured again when the parameters, the analysis code or the phantom generator change.
 4. **Aggregation**: the per-crop rows become the tables (:func:`sitegen.stats.build_tables`),
    written back to the store.
 5. **Rendering**: the site and the paper's generated files, from the store alone. They come last

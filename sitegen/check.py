@@ -1,7 +1,7 @@
 """``sitegen check``: is what was published still what the store says?
 
 :func:`check` returns one line per problem (empty: all is well); :func:`run_check` prints them and
-gives the exit status. It looks at four things, each from files alone (it renders nothing):
+gives the exit status. It looks at five things, each from files alone (it renders nothing):
 
 1. **Staleness.** ``site/`` and ``paper/generated/`` each hold a stamp (:mod:`sitegen.render.stamp`)
    with the SHA-256 of every store file they were rendered from; a store file that changed,
@@ -23,6 +23,8 @@ gives the exit status. It looks at four things, each from files alone (it render
    check stays offline, so a remote crop's data are compared by the next build alone). A store
    without per-crop manifest entries (the published table alone, for a render-only build) has no
    recorded provenance: only its rows are checked.
+5. **Copies.** The site's downloads (the tables' CSV files) and meshes (the GLBs) must be the
+   store's files byte for byte.
 """
 
 from __future__ import annotations
@@ -130,10 +132,10 @@ def _site_copies(config: Config, store: Store) -> list[str]:
     pairs = [(site / "tables" / "per_crop.csv", store.per_crop_path)]
     pairs += [(site / "tables" / f"{name}.csv", store.table_path(name))
               for name in store.list_tables()]
-    pairs += [(site / "tables" / "suite" / f"{name}.csv", store.root / "suite" / f"{name}.csv")
+    pairs += [(site / "tables" / "suite" / f"{name}.csv", store.suite_path(name))
               for name in store.list_suite()]
     for crop in store.list_crops():
-        for mesh in sorted(store.crop_file(crop, "x").parent.glob("*.glb")):
+        for mesh in sorted(store.crop_dir(crop).glob("*.glb")):
             pairs.append((site / "gallery" / crop / mesh.name, mesh))
     lines = []
     for copy, original in pairs:

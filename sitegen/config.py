@@ -131,7 +131,8 @@ class Config:
         """Why the site or paper folder may not be written as configured, or None.
 
         The site folder is replaced as a whole, so it must not be, or hold, the results store,
-        the catalog, the configuration, the project folder or the phantom cache, and an existing
+        the catalog, the configuration, the project folder, the phantom cache or the render
+        cache, and an existing
         folder must be a site sitegen wrote (its ``sitegen-stamp.json``) or empty; the paper's
         generated folder must not be the store either. Checked before any analysis.
         """

@@ -352,6 +352,10 @@ class Store:
         """``<root>/tables/<name>.csv``; ``name`` is validated."""
         return self.root / TABLES_DIR / f"{validate_name(name, what='table name')}.csv"
 
+    def suite_path(self, name: str) -> Path:
+        """``<root>/suite/<name>.csv``; ``name`` is validated. The file need not exist."""
+        return self.root / SUITE_DIR / f"{validate_name(name, what='table name')}.csv"
+
     def crop_dir(self, crop: str) -> Path:
         """``<root>/crops/<crop>/``; ``crop`` is validated."""
         return self.root / CROPS_DIR / validate_name(crop)
@@ -553,7 +557,7 @@ class Store:
     def read_suite(self, name: str) -> pd.DataFrame | None:
         """``suite/<name>.csv`` typed by :data:`sitegen.schema.SUITE_COLUMNS` (columns the file
         lacks are simply absent: the study's topology tables hold only its own), or None."""
-        path = self.root / SUITE_DIR / f"{validate_name(name, what='table name')}.csv"
+        path = self.suite_path(name)
         if not path.is_file():
             return None
         raw = _read_csv_text(path)
@@ -799,7 +803,7 @@ class Store:
 
         Narrowing a catalog (or pointing a run at a smaller one) must not destroy results that
         took a bucket download and minutes of analysis to make, nor imported rows that cannot be
-        made again. Such crops are moved here whole (:func:`move_crop`): their row, their
+        made again. Such crops are moved here whole (:func:`move_crops`): their row, their
         ``crops/<crop>/`` folder, their manifest entry and their rows of the wider suite; a
         catalog that lists them again moves them back, and the build then decides from their
         manifest entry, as for any crop, whether they are still fresh. Renderers never read it.

@@ -6,8 +6,9 @@
   higher, each cell annotated with delta and its 95% interval.
 * ``region_matched``: per matched region group, the Chemical and HPF medians with their
   interquartile ranges, one panel per summarised metric.
-* ``suite_region``: the wider metric suite across region groups, one panel per metric: each
-  prep's median with its exact 95% bootstrap interval (drawn where the store has the suite).
+* ``suite_region_native`` and ``suite_region_matched``: the wider metric suite across region
+  groups, at native resolution and resolution-matched, one panel per metric: each prep's median
+  with its exact 95% bootstrap interval (drawn where the store has the suite).
 
 Every number drawn as text goes through :func:`sitegen.render.format.fmt`. Output is made
 reproducible (no date in the SVG metadata, a fixed hash salt) so an unchanged store rebuilds

@@ -40,7 +40,6 @@ def stash_math(text: str) -> tuple[str, dict[str, str]]:
 
     Displayed equations become their own paragraph-level ``<div class="equation">``.
     """
-    # A random tag: a page cannot contain it by accident, and Markdown leaves letters alone.
     stashed, found, _ = stash_math_lines(text)
     return stashed, found
 

@@ -122,7 +122,9 @@ def changed_inputs(stamp: Mapping, inputs: Mapping[str, str]) -> list[str]:
 
 
 def newer_than(out_dir: Path | str, store: Store) -> list[str]:
-    """Store files modified after the newest file of ``out_dir`` (the fallback without a stamp)."""
+    """Store files modified after the newest file of ``out_dir``: a store touched or copied after
+    the render, whose files' hashes still match its stamp (check then says the content is the
+    same)."""
     outputs = [p for p in Path(out_dir).rglob("*") if p.is_file()]
     if not outputs:
         return []

@@ -99,13 +99,20 @@ class _QuietHandler(http.server.SimpleHTTPRequestHandler):
         return None
 
 
+class _Backlogged(http.server.ThreadingHTTPServer):
+    # A bucket takes many connections at once, as zarr's and fsspec's concurrent reads open
+    # them; http.server's backlog of 5 would leave the rest to retry their connection (1 s).
+    request_queue_size = 128
+    daemon_threads = True
+
+
 class _Server:
     """A loopback file server of ``folder``, files only; ``stop()`` takes it down (a bucket
     out of reach) for a test that needs that, and the fixture stops it in any case."""
 
     def __init__(self, folder: Path):
         handler = functools.partial(_QuietHandler, directory=str(folder))
-        self._server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+        self._server = _Backlogged(("127.0.0.1", 0), handler)
         self._thread = threading.Thread(target=self._server.serve_forever, daemon=True)
         self._thread.start()
         self.base = f"http://127.0.0.1:{self._server.server_address[1]}"

@@ -210,6 +210,63 @@ def test_each_gallery_viewer_fires_load_once_revealed(server, page, tmp_path_fac
     assert page.watch.errors == []
 
 
+def _silhouette(rgb: np.ndarray) -> tuple[int, int, int, int]:
+    """Bounding box (x0, y0, x1, y1) of the pixels that differ from the viewer's background
+    (#f4f4f2) by more than 12 levels in some channel: the mesh, whatever its colours."""
+    mask = (np.abs(rgb - np.array([0xF4, 0xF4, 0xF2])).max(axis=2) > 12)
+    ys, xs = np.nonzero(mask)
+    assert len(xs), "nothing but background"
+    return int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1
+
+
+def test_the_3d_view_replaces_the_poster_at_its_size_and_nothing_moves(server, page,
+                                                                       tmp_path_factory):
+    """The poster is drawn with the viewer's own camera: once 'Show 3D' has loaded, the mesh
+    fills the same box as on the poster (within 3 % of its width and height, and its centre
+    within 3 px; measured 0-2 % over every demo card before this test was written, against
+    13-43 % smaller with the orthographic poster), and the card's content under the viewer
+    stays where it was (the button keeps its room once hidden; it moved up 36.8 px). The gap
+    channel is compared: curvature's pale middle is too near the background to outline."""
+    built = built_site("demo", tmp_path_factory)
+    crops = built.store.read_per_crop().sort_values(["gap_bounded_frac", "crop"])["crop"][:3]
+    _open_gallery(page, server)
+    for n, crop in enumerate(crops):
+        card = page.locator(f"#card-{crop}")
+        card.scroll_into_view_if_needed()
+        card.locator("button.channel[data-channel='gap']").click()
+        viewer = card.locator("model-viewer")
+        page.wait_for_function("v => v.getAttribute('poster') && v.getAttribute('poster')"
+                               ".endsWith('gap.png')", arg=viewer.element_handle())
+        page.wait_for_timeout(500)
+        below = "el => el.getBoundingClientRect().top - el.closest('.card').getBoundingClientRect().top"
+        stats_before = card.locator(".card-stats").evaluate(below)
+        page.mouse.move(0, 0)
+        poster = _silhouette(_png(viewer.screenshot()))
+        _reveal(page, crop)
+        page.wait_for_function("v => v.modelIsVisible", arg=viewer.element_handle())
+        # model-viewer's progress bar, a line across the top, has faded out (1.3 s after the
+        # load), and the poster's fade is over.
+        page.wait_for_function("v => { const b = v.shadowRoot.querySelector("
+                               "'#default-progress-bar > .bar'); return !b || "
+                               "getComputedStyle(b).opacity === '0' || "
+                               "b.getBoundingClientRect().width === 0; }",
+                               arg=viewer.element_handle(), timeout=30000)
+        page.wait_for_timeout(500)
+        assert card.locator(".card-stats").evaluate(below) == stats_before, crop
+        page.mouse.move(0, 0)  # no pointer over the viewer
+        shot = viewer.screenshot()
+        (Path(tmp_path_factory.getbasetemp()) / f"viewer-{crop}-3d.png").write_bytes(shot)
+        view = _silhouette(_png(shot))
+        size = [(v[2] - v[0]) / (p[2] - p[0]) for v, p in ((view, poster),)] + \
+               [(view[3] - view[1]) / (poster[3] - poster[1])]
+        centre = [abs((view[i] + view[i + 2]) - (poster[i] + poster[i + 2])) / 2 for i in (0, 1)]
+        print(f"\n{crop}: poster box {poster}, 3D box {view}: width x{size[0]:.3f}, height "
+              f"x{size[1]:.3f}, centre off by {centre}")
+        assert all(0.97 <= r <= 1.03 for r in size), (crop, poster, view)
+        assert max(centre) <= 3, (crop, poster, view)
+    assert page.watch.errors == []
+
+
 def test_viewer_shows_coloured_mesh_and_channel_switch_changes_it(server, page, tmp_path_factory):
     """A revealed viewer's pixels are the coloured mesh (not the poster, not blank); switching to
     the gap channel changes src, fires a second load and turns the mesh viridis (pixels are
@@ -234,10 +291,12 @@ def test_viewer_shows_coloured_mesh_and_channel_switch_changes_it(server, page, 
     print(f"\nviewer {curvature.shape[1]}x{curvature.shape[0]}: coloured "
           f"{_saturated(curvature) / area:.3f} of the pixels, changed from the poster {changed:.3f}; "
           f"nearest RdBu_r {rdbu}, nearest viridis {viridis}")
-    # Bounds well under what was measured (coloured 0.056, changed 0.375 of the pixels), so
+    # Bounds well under what was measured (coloured 0.056, changed 0.115 of the pixels: the poster
+    # is drawn with the viewer's camera, so only its shading differs from the unlit view), so
     # another crop or renderer version passes, while a blank, grey or poster-only viewer (0) fails.
     assert _saturated(curvature) > 0.02 * area, "no coloured mesh pixels in the viewer"
-    assert changed > 0.15, "the viewer still shows the poster"
+    assert changed > 0.05, "the viewer still shows the poster"
+    assert viewer.evaluate("v => !v.shadowRoot.querySelector('.slot.poster').classList.contains('show')")
     # Curvature is RdBu_r: at least 90 % of the classified pixels (measured 100 %); the rest allows
     # for silhouette blends that happen to fall nearer viridis.
     assert rdbu > 9 * viridis

@@ -110,7 +110,9 @@
         img.insertAdjacentElement("afterend", note);
       }
     });
-    document.querySelectorAll(".reveal").forEach(function (b) { b.hidden = true; });
+    // No 3D view will replace the image: the buttons go, and their room with them (a hidden one
+    // keeps its room, see site.css).
+    document.querySelectorAll(".reveal").forEach(function (b) { b.remove(); });
   }
 
   function loadViewer() {

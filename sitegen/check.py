@@ -396,6 +396,10 @@ def _site_problems(config: Config, store: Store, records: list[dict],
                 lines.append(f"site {number.page}: {number.where()} has no number kind the site "
                              f"knows (data-kind {a.get('data-kind', '')!r})")
                 continue
+            except ValueError as exc:  # a kind the value cannot be (a count of 2.5)
+                lines.append(f"site {number.page}: {number.where()} cannot be shown as data-kind "
+                             f"{a.get('data-kind', '')!r} ({exc})")
+                continue
         else:
             expected = _store_count(store, a.get("data-count-of", ""))
         if expected is None:
@@ -416,14 +420,14 @@ def _store_count(store: Store, table: str) -> str | None:
             if table == "ungrouped":
                 frame = frame[frame["region_group"].fillna("") == ""]
         elif table in SUITE_COLUMNS:
-            frame = store.read_suite(table)
+            frame = store.read_suite(table)  # None where the store has no such file
         elif table in TABLE_KEYS:
             frame = store.read_table(table)
         else:
             return None
     except SitegenError:
         return None
-    return fmt(len(frame), "count")
+    return None if frame is None else fmt(len(frame), "count")
 
 
 # ---------------------------------------------------------------------------------------------

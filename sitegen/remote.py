@@ -74,17 +74,27 @@ def _options(url: str, storage_options: Mapping[str, Any] | None,
     return options
 
 
+def _absent(answer: Any) -> bool:
+    """Whether a server's answer to one document says it has none: a 404, or a 403, which a
+    bucket that does not let anonymous readers list it sends for a key it does not hold. (A
+    403 for every document, credentials gone, then reads as a crop whose documents all went:
+    a change, and the crop's read says why.)"""
+    if isinstance(answer, (FileNotFoundError, PermissionError)):
+        return True
+    return getattr(answer, "status", None) in (403, 404) and isinstance(answer, BaseException)
+
+
 def metadata_digest(url: str, classes: Sequence[str], scale: str, *,
                     storage_options: Mapping[str, Any] | None = None,
                     timeout_s: float = 60.0) -> str:
     """A hash of a remote crop's metadata documents (see the module's docstring). A document
-    the server does not have (404) is hashed as absent, so a class added or removed, or the
-    crop gone, counts as a change. Paths are relative to the crop group, so a mirror elsewhere
-    has the same digest.
+    the server does not have (404, or 403 from a bucket that hides what it lacks) is hashed as
+    absent, so a class added or removed, or the crop gone, counts as a change. Paths are
+    relative to the crop group, so a mirror elsewhere has the same digest.
 
     Each format's documents are asked for at once, zarr v3's first (one, the crop group's;
     where it has none, v2's). Raises one of :data:`REMOTE_ERRORS` when the server answers
-    anything but a document or a 404.
+    anything but a document, a 404 or a 403 (see :func:`_absent`).
     """
     import fsspec
 
@@ -96,7 +106,7 @@ def metadata_digest(url: str, classes: Sequence[str], scale: str, *,
         out: dict[str, bytes | None] = {}
         for name in names:
             value = got.get(f"{root}/{name}", FileNotFoundError(name))
-            if isinstance(value, FileNotFoundError):
+            if _absent(value):
                 out[name] = None
             elif isinstance(value, BaseException):
                 raise value

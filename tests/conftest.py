@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import functools
 import http.server
+import ipaddress
 import os
 import socket
 import threading
@@ -33,25 +34,35 @@ def missing_tool(reason: str, *, module_level: bool = False) -> None:
 # host is refused at the socket (as an unreachable host is, so the code under test goes its
 # offline way) and then failed, naming the host. The crops' real bucket is never contacted.
 
-_LOOPBACK_NAMES = {"localhost", "::1", "0.0.0.0", ""}
+_LOOPBACK_NAMES = {"localhost", ""}
 _refused: list[str] = []
 
 
 def _is_loopback(host) -> bool:
+    """A name that needs no look-up beyond this machine: localhost, or a loopback address
+    (127.0.0.0/8, ::1) written as one (not a name such as '127.example.org')."""
     name = host.decode() if isinstance(host, bytes) else str(host) if host is not None else ""
-    return name in _LOOPBACK_NAMES or name.startswith("127.")
+    if name in _LOOPBACK_NAMES:
+        return True
+    try:
+        address = ipaddress.ip_address(name.split("%", 1)[0])
+    except ValueError:
+        return False
+    return address.is_loopback or address.is_unspecified
 
 
-_real_getaddrinfo = socket.getaddrinfo
 _real_connect = socket.socket.connect
 _real_connect_ex = socket.socket.connect_ex
 
 
-def _getaddrinfo(host, *args, **kwargs):
-    if not _is_loopback(host):
-        _refused.append(f"lookup of {host}")
-        raise socket.gaierror(socket.EAI_NONAME, f"the test suite reaches 127.0.0.1 only ({host})")
-    return _real_getaddrinfo(host, *args, **kwargs)
+def _guard_lookup(real):
+    def guarded(host, *args, **kwargs):
+        if not _is_loopback(host):
+            _refused.append(f"lookup of {host}")
+            raise socket.gaierror(socket.EAI_NONAME,
+                                  f"the test suite reaches 127.0.0.1 only ({host})")
+        return real(host, *args, **kwargs)
+    return guarded
 
 
 def _refuse(sock, address) -> None:
@@ -70,7 +81,10 @@ def _connect_ex(self, address):
     return _real_connect_ex(self, address)
 
 
-socket.getaddrinfo = _getaddrinfo
+socket.getaddrinfo = _guard_lookup(socket.getaddrinfo)
+socket.gethostbyname = _guard_lookup(socket.gethostbyname)
+socket.gethostbyname_ex = _guard_lookup(socket.gethostbyname_ex)
+socket.gethostbyaddr = _guard_lookup(socket.gethostbyaddr)
 socket.socket.connect = _connect
 socket.socket.connect_ex = _connect_ex
 

@@ -43,6 +43,16 @@ class _Quiet(http.server.SimpleHTTPRequestHandler):
         pass
 
 
+class _Server(http.server.ThreadingHTTPServer):
+    daemon_threads = True
+
+    def handle_error(self, request, client_address):
+        # A page left while a mesh or poster was still coming closes its connection: the
+        # browser's choice, not a fault of the site (a test's own checks report real ones).
+        if not isinstance(sys.exc_info()[1], ConnectionError):
+            super().handle_error(request, client_address)
+
+
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     """Both sites under http://127.0.0.1:<port>/<kind>/<REPO>/ (symlinks into the built sites)."""
@@ -51,7 +61,7 @@ def server(tmp_path_factory):
         (root / kind).mkdir()
         (root / kind / REPO).symlink_to(built_site(kind, tmp_path_factory).site, target_is_directory=True)
     handler = functools.partial(_Quiet, directory=str(root))
-    httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    httpd = _Server(("127.0.0.1", 0), handler)
     thread = threading.Thread(target=httpd.serve_forever, daemon=True)
     thread.start()
     yield f"http://127.0.0.1:{httpd.server_address[1]}"

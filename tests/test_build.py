@@ -1259,6 +1259,16 @@ def test_a_remote_crop_re_exported_is_analysed_again_and_one_out_of_reach_is_kep
     assert "analysis: 0 stale crop(s), 1 fresh" in log()
     assert check(load_config(cfg)) == []
 
+    # An entry written before sitegen kept the record: the documents as they are are adopted.
+    record = store.read_manifest()["crops"]["crop1"]["data"]
+    manifest = store.read_manifest()
+    del manifest["crops"]["crop1"]["data"]
+    store.write_manifest(manifest)
+    err = log()
+    assert "analysis: 0 stale crop(s), 1 fresh" in err
+    assert "1 crop(s) were analysed before sitegen recorded their data" in err
+    assert store.read_manifest()["crops"]["crop1"]["data"] == record
+
     # Re-exported: the ECS of the crop's upper half is annotated as cell-free background.
     ecs = ball.ecs.copy()
     ecs[: ecs.shape[0] // 2] = False

@@ -86,6 +86,14 @@ def test_a_row_with_more_fields_than_columns_names_the_crop_and_the_extra(tmp_pa
         load_catalog(path)
 
 
+def test_a_row_with_more_fields_and_no_crop_name_says_so(tmp_path):
+    path = _write(tmp_path, ",ds-1,Liver,Chemical,,x,phantom:sphere,extra\n")
+    with pytest.raises(CatalogError, match=re.escape(
+            f"{path}: row 2 (no crop name): more fields than the header has columns (8 for 7; "
+            "the extra: 'extra')")):
+        load_catalog(path)
+
+
 def test_a_row_cut_short_is_missing_its_fields(tmp_path):
     path = _write(tmp_path, "crop2,ds-1,Liver\n")
     with pytest.raises(CatalogError, match=re.escape(f"{path}: row 2 (crop2): field 'prep'")):

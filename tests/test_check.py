@@ -341,3 +341,44 @@ def test_a_site_figure_or_count_without_a_macro_is_checked_against_the_store(tmp
     assert site_lines() == ["site results.html: figure measurements.figures."
                              "cylinder_curvature_robust_bias has no number kind the site knows "
                              "(data-kind 'furlongs')"]
+
+
+def test_every_kind_of_row_count_is_checked_and_a_missing_table_is_named(tmp_path):
+    """A count span of the per-crop table (through the paper's macro), of an aggregate table or
+    of a suite table is compared with the number of its rows; one of a table the store lacks (a name no table has,
+    or a suite table whose file is gone) says the store has no such value, and a figure shown
+    in a kind its value cannot be is named, not a traceback."""
+    config, store = fresh(tmp_path)
+    write_stamp(config.path("paper"), store, what="paper")
+    page = config.path("site") / "results.html"
+    original = page.read_text(encoding="utf-8")
+    suite = store.list_suite()[0]
+    counts = {"per_crop": len(store.read_per_crop()), "overall": len(store.read_table("overall")),
+              suite: len(store.read_suite(suite))}
+
+    def site_lines(spans: str) -> list[str]:
+        page.write_text(original.replace("</body>", f"<p>{spans}</p></body>"), encoding="utf-8")
+        write_stamp(config.path("site"), store, what="site")
+        return [p for p in check(config) if p.startswith("site ")]
+
+    right = "".join(f'<span data-count-of="{t}">{n}</span>' for t, n in counts.items())
+    assert site_lines(right) == []
+    wrong = "".join(f'<span data-count-of="{t}">{n + 1}</span>' for t, n in counts.items())
+    # The per-crop count has a macro of the paper's (\NCrops), the others are the store's alone.
+    assert site_lines(wrong) == [
+        f"site results.html: count of {t} shows '{n + 1}', "
+        + (f"the paper's \\NCrops is '{n}'" if t == "per_crop" else f"the store gives '{n}'")
+        for t, n in counts.items()]
+    assert site_lines('<span data-count-of="nope">3</span>') == [
+        "site results.html: count of nope shows '3', but the store has no such value"]
+    store.suite_path(suite).unlink()
+    assert site_lines(f'<span data-count-of="{suite}">3</span>') == [
+        f"site results.html: count of {suite} shows '3', but the store has no such value"]
+    manifest = store.read_manifest()
+    manifest["store"].setdefault("measurements", {}).setdefault("figures", {})[
+        "flat_aligned_vertices"] = 2.5
+    store.write_manifest(manifest)
+    assert site_lines('<span data-figure="measurements" data-field="figures.flat_aligned_vertices" '
+                      'data-kind="count">2</span>') == [
+        "site results.html: figure measurements.figures.flat_aligned_vertices cannot be shown as "
+        "data-kind 'count' (a count must be a whole number, got 2.5)"]

@@ -36,6 +36,9 @@ from sitegen.schema import PER_CROP_COLUMNS, TABLE_COLUMNS
     (-12.5, "parameter", "-12.5"),
     (0.0, "parameter", "0"),
     (1e-7, "parameter", "1e-07"),
+    (1e-5, "parameter", "0.00001"),      # fixed point down to 1e-6
+    (2.5e10, "parameter", "25000000000"),  # and up to 1e15
+    (2.5e16, "parameter", "2.5e+16"),
     (0.5, "percent_parameter", "50"),
 ])
 def test_rounding(value, kind, text):

@@ -109,8 +109,8 @@ def test_a_remote_record_raises_when_the_server_cannot_answer(http_root, slab_ph
 
 def test_an_s3_crop_is_recorded_the_same_way(tmp_path, slab_phantom):
     """Through s3fs, with moto's server on 127.0.0.1 standing in for the bucket: a key the
-    bucket lacks is an absent document (not an error), a re-export with an edit is a change,
-    and the same bytes uploaded again are not."""
+    bucket lacks is an absent document (not an error), a URL with a trailing '/' is the same
+    crop, a re-export with an edit is a change, and the same bytes uploaded again are not."""
     import moto.server as moto_server  # test extra
     import s3fs
 
@@ -124,7 +124,7 @@ def test_an_s3_crop_is_recorded_the_same_way(tmp_path, slab_phantom):
                    "client_kwargs": {"endpoint_url": f"http://{host}:{port}",
                                      "region_name": "eu-west-1"}}
         fs = s3fs.S3FileSystem(**options)
-        fs.mkdir("phantom-bucket")
+        fs.mkdir("record-bucket")  # moto's buckets outlive its server: a name of this test's own
 
         def upload(ecs):
             local = tmp_path / "export"
@@ -134,13 +134,17 @@ def test_an_s3_crop_is_recorded_the_same_way(tmp_path, slab_phantom):
             path = phantoms.write_crop(slab_phantom, local, dataset="jrc_phantom-3", crop="crop9",
                                        zarr_format=2, classes={"cell": slab_phantom.cells,
                                                                "ecs": ecs.astype(np.uint8)})
-            if fs.exists("phantom-bucket/jrc_phantom-3"):
-                fs.rm("phantom-bucket/jrc_phantom-3", recursive=True)
-            fs.put(str(local / "jrc_phantom-3"), "phantom-bucket/", recursive=True)
-            return f"s3://phantom-bucket/{path.relative_to(local).as_posix()}"
+            if fs.exists("record-bucket/jrc_phantom-3"):
+                fs.rm("record-bucket/jrc_phantom-3", recursive=True)
+            fs.put(str(local / "jrc_phantom-3"), "record-bucket/", recursive=True)
+            return f"s3://record-bucket/{path.relative_to(local).as_posix()}"
 
         url = upload(slab_phantom.ecs)
         record = metadata_record(url, ["cell", "ecs", "bm"], "s0", storage_options=options)
+        # A catalog URL ending in '/' names the same group (S3 keys of 'crop9//zarr.json' would
+        # all be absent, and every change unseen).
+        assert metadata_record(url + "/", ["cell", "ecs", "bm"], "s0",
+                               storage_options=options) == record
         assert metadata_record(upload(slab_phantom.ecs), ["cell", "ecs", "bm"], "s0",
                                storage_options=options) == record
         edited = slab_phantom.ecs.copy()
@@ -149,3 +153,87 @@ def test_an_s3_crop_is_recorded_the_same_way(tmp_path, slab_phantom):
                                storage_options=options) != record
     finally:
         server.stop()
+
+
+def test_each_document_counts_the_crop_groups_and_the_class_groups_too(http_root, slab_phantom):
+    """Not only the arrays' documents: an edit of the crop group's attributes, of a class
+    group's multiscales (its voxel size) or of zarr v2's consolidated metadata alone is a
+    change of the record."""
+    import json
+
+    import zarr
+
+    from sitegen.remote import metadata_record
+
+    folder, base = http_root
+    classes = ["cell", "ecs"]
+    for fmt, ngff in ((2, "0.4"), (3, "0.5")):
+        path = phantoms.write_crop(slab_phantom, folder / f"v{fmt}", dataset="jrc_phantom-1",
+                                   crop="crop7", zarr_format=fmt, ngff=ngff)
+        url = f"{base}/{path.relative_to(folder).as_posix()}"
+        if fmt == 2:
+            zarr.consolidate_metadata(str(path))
+        documents = ([path / ".zattrs", path / "ecs" / ".zattrs", path / ".zmetadata"] if fmt == 2
+                     else [path / "zarr.json", path / "ecs" / "zarr.json"])
+        for document in documents:
+            before = metadata_record(url, classes, "s0")
+            text = document.read_text()
+            data = json.loads(text)
+            (data["attributes"] if fmt == 3 else data)["edited"] = document.name
+            document.write_text(json.dumps(data))
+            assert metadata_record(url, classes, "s0") != before, document
+            document.write_text(text)
+            assert metadata_record(url, classes, "s0") == before, document
+
+
+def test_a_bucket_that_answers_403_for_what_it_lacks_is_read_as_one_that_answers_404(tmp_path,
+                                                                                     slab_phantom):
+    """A public bucket that does not let anonymous readers list it answers 403 for a key it
+    does not hold: such documents are absent, as a 404 says, so the record is the same as from
+    a server that answers 404 (a v2 crop, whose zarr.json is asked for first, included)."""
+    import functools
+    import http.server
+    import threading
+
+    from conftest import _QuietHandler
+    from sitegen.remote import metadata_record
+
+    path = phantoms.write_crop(slab_phantom, tmp_path, dataset="jrc_phantom-1", crop="crop7",
+                               zarr_format=2, ngff="0.4")
+    rel = path.relative_to(tmp_path).as_posix()
+
+    class Forbidding(_QuietHandler):
+        def send_error(self, code, message=None, explain=None):
+            super().send_error(403 if code == 404 else code, "AccessDenied")
+
+    records = []
+    for handler in (_QuietHandler, Forbidding):
+        server = http.server.ThreadingHTTPServer(
+            ("127.0.0.1", 0), functools.partial(handler, directory=str(tmp_path)))
+        threading.Thread(target=server.serve_forever, daemon=True).start()
+        try:
+            records.append(metadata_record(f"http://127.0.0.1:{server.server_address[1]}/{rel}",
+                                           ["cell", "ecs", "bm"], "s0", timeout_s=10))
+        finally:
+            server.shutdown()
+            server.server_close()
+    assert records[0] == records[1]
+
+
+def test_an_s3_endpoint_out_of_reach_raises_a_remote_error_and_options_carry_the_timeouts():
+    """botocore's own error for an endpoint nobody answers is one of REMOTE_ERRORS (what the
+    build catches); the options read with the configured timeout, and S3 anonymously unless
+    the caller says otherwise."""
+    from sitegen.remote import REMOTE_ERRORS, _options, metadata_record
+
+    options = {"anon": True, "client_kwargs": {"endpoint_url": "http://127.0.0.1:9"},
+               "config_kwargs": {"connect_timeout": 2, "retries": {"max_attempts": 1}}}
+    with pytest.raises(REMOTE_ERRORS):
+        metadata_record("s3://bucket/ds/crop7", ["cell"], "s0", storage_options=options)
+    http_options = _options("https://example.invalid/crop7", None, 7.0)
+    timeout = http_options["client_kwargs"]["timeout"]
+    assert (timeout.sock_connect, timeout.sock_read, timeout.total) == (7.0, 7.0, None)
+    s3 = _options("s3://bucket/crop7", None, 7.0)
+    assert s3["anon"] is True and s3["config_kwargs"] == {"connect_timeout": 7.0,
+                                                           "read_timeout": 7.0}
+    assert _options("s3://bucket/crop7", {"anon": False}, 7.0)["anon"] is False

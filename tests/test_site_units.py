@@ -227,6 +227,15 @@ def test_crop_geometry_rejects_malformed_triples():
     with pytest.raises(ValueError, match=r"^cell_ids: expected a list of whole numbers, got "
                                          r"\[1, 'x'\]$"):
         ng.crop_geometry({"cell_ids": [1, "x"]})
+    # What raises a TypeError inside (a number where a list belongs, a null) is named too.
+    with pytest.raises(ValueError, match=r"^shape: expected 3 numbers \(z, y, x\), got 5$"):
+        ng.crop_geometry({"shape": 5})
+    with pytest.raises(ValueError, match=r"^voxel_size_nm: expected 3 numbers"):
+        ng.crop_geometry({"voxel_size_nm": [8, None, 8]})
+    with pytest.raises(ValueError, match=r"^cell_ids: expected a list of whole numbers"):
+        ng.crop_geometry({"cell_ids": [1, None]})
+    with pytest.raises(ValueError, match=r"^translation_nm: expected 3 values"):
+        ng.crop_geometry({"translation_nm": [1, 2], "voxel_size_nm": [8, 8, 8]})
     assert ng.crop_geometry({}).centre_nm is None
     assert math.isclose(ng.crop_geometry({"offset_nm": [0, 0, 0], "voxel_size_nm": [2, 2, 2],
                                           "shape": [4, 4, 4]}).centre_nm[0], 4.0)
@@ -617,3 +626,11 @@ def test_a_columns_tooltip_words_its_unit():
     assert column_tip("chem_median", doc) == (
         "chem_median: Median over the Chemical crops. [the row's measure's unit]")
     assert column_tip("nothing", None) == "nothing"
+    # Through what the pages use: a table's header, and the suite's per-crop definitions.
+    from sitegen.render.site import column_doc_text
+    from sitegen.render.views import column_header
+
+    assert column_header("per_crop", "tissue")[1] == column_tip("tissue", PER_CROP_COLUMNS["tissue"])
+    assert column_header("suite_stats_native", "chem_median")[1] == column_tip("chem_median", doc)
+    assert column_doc_text("native_voronoi_gap", "crop") == (
+        "crop: Crop name, 'crop<N>' as in CellMap's ground truth; unique in the table.")

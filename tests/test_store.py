@@ -480,6 +480,13 @@ def test_malformed_manifest(tmp_path, text, message):
         store.read_manifest()
 
 
+def test_a_suite_table_path_refuses_a_name_that_leaves_the_store(tmp_path):
+    store = Store(tmp_path)
+    assert store.suite_path("native_topology") == tmp_path / "suite" / "native_topology.csv"
+    with pytest.raises(StoreError, match=r"table name"):
+        store.suite_path("../x")
+
+
 def test_a_manifest_not_in_utf8_is_one_error(tmp_path):
     store = Store(tmp_path)
     store.manifest_path.write_bytes(b'{"crops": {}, "store": {"note": "\xe9"}}')

@@ -333,12 +333,7 @@ def _store_text(store: Store, tables: dict, table: str, key: str, column: str) -
     if table not in TABLE_KEYS:
         return None
     if table not in tables:
-        try:
-            frame = (store.read_per_crop() if table == "per_crop"
-                     else store.read_suite(table) if table in SUITE_COLUMNS
-                     else store.read_table(table))
-        except SitegenError:
-            frame = None
+        frame = _store_frame(store, table)
         rows: dict[str, Any] | None = None
         if frame is not None:
             keyed = defaultdict(list)
@@ -411,22 +406,27 @@ def _site_problems(config: Config, store: Store, records: list[dict],
     return _capped(lines, "site numbers that differ")
 
 
+def _store_frame(store: Store, table: str):
+    """The store's table named ``table`` (``per_crop``, a suite per-crop table or an aggregate
+    table); None when the store has no such table or cannot read it."""
+    if table not in TABLE_KEYS and table not in SUITE_COLUMNS:
+        return None
+    try:
+        if table == "per_crop":
+            return store.read_per_crop()
+        if table in SUITE_COLUMNS:
+            return store.read_suite(table)  # None where the store has no such file
+        return store.read_table(table)
+    except SitegenError:
+        return None
+
+
 def _store_count(store: Store, table: str) -> str | None:
     """fmt of the number of rows of a store table (``ungrouped``: the crops without a region
     group, as the site's ``count`` helper counts them); None when the store has no such table."""
-    try:
-        if table in ("per_crop", "ungrouped"):
-            frame = store.read_per_crop()
-            if table == "ungrouped":
-                frame = frame[frame["region_group"].fillna("") == ""]
-        elif table in SUITE_COLUMNS:
-            frame = store.read_suite(table)  # None where the store has no such file
-        elif table in TABLE_KEYS:
-            frame = store.read_table(table)
-        else:
-            return None
-    except SitegenError:
-        return None
+    frame = _store_frame(store, "per_crop" if table == "ungrouped" else table)
+    if frame is not None and table == "ungrouped":
+        frame = frame[frame["region_group"].fillna("") == ""]
     return None if frame is None else fmt(len(frame), "count")
 
 

@@ -449,7 +449,8 @@ def crop_data_changed(config: Config, catalog: Catalog, entry: CatalogEntry,
     away, emptied, or mounted only on a cluster's workers): :data:`DATA_UNSEEN`, whose results
     a build keeps, unverified. A remote crop is compared by its metadata documents; one whose
     server cannot be reached, or answers with an error: :data:`DATA_UNREACHED`, whose results a
-    build keeps, unverified (an offline build still renders). ``remote=False``: a remote crop
+    build keeps, unverified (an offline build still renders); its second item is then not a
+    record but the reason, in words (the error's type and message). ``remote=False``: a remote crop
     is not looked at (:data:`DATA_SAME`, no record), for a caller that stays offline."""
     if entry.is_phantom:
         return DATA_SAME, None
@@ -461,8 +462,8 @@ def crop_data_changed(config: Config, catalog: Catalog, entry: CatalogEntry,
             return DATA_SAME, None
         try:
             now = metadata_record(url, classes, scale, timeout_s=config.data.read_timeout_s)
-        except REMOTE_ERRORS:
-            return DATA_UNREACHED, None
+        except REMOTE_ERRORS as exc:
+            return DATA_UNREACHED, f"{type(exc).__name__}: {exc}"  # type: ignore[return-value]
         if not (isinstance(recorded_data, dict) and "metadata" in recorded_data):
             return DATA_SAME, now
         return (DATA_SAME if now == {"metadata": recorded_data["metadata"]} else DATA_CHANGED), None
@@ -578,7 +579,8 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
     rows = set(store.read_per_crop()["crop"]) if store.has_per_crop() else set()
     todo, outcomes = [], []
     valid: set[str] = set()  # forced crops whose stored results still match
-    edited, unreadable, unseen, unreached, adopted = [], [], [], [], []
+    edited, unreadable, unseen, adopted = [], [], [], []
+    unreached: dict[str, list[str]] = defaultdict(list)  # reason -> the remote crops it kept out
     why: dict[str, list[str]] = defaultdict(list)  # reason -> the stale crops it applies to
     looked = []
     for entry in entries:
@@ -599,7 +601,7 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
             if status == DATA_UNSEEN:
                 unseen.append(entry.crop)
             elif status == DATA_UNREACHED:
-                unreached.append(entry.crop)
+                unreached[str(record)].append(entry.crop)
             elif status != DATA_SAME:
                 (edited if status == DATA_CHANGED else unreadable).append(entry.crop)
                 metric8 = suite = False
@@ -630,9 +632,10 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         _log(f"analysis: {len(unseen)} local crop(s) are not where the catalog says, or hold no "
              f"zarr group there; their results are kept, unverified: {_few(unseen)}")
     if unreached:
-        _log(f"analysis: the metadata of {len(unreached)} remote crop(s) could not be fetched to "
+        n = sum(len(crops) for crops in unreached.values())
+        _log(f"analysis: the metadata of {n} remote crop(s) could not be fetched to "
              f"compare with what was analysed; their results are kept, unverified: "
-             f"{_few(unreached)}")
+             + "; ".join(f"{_few(crops)} ({reason})" for reason, crops in unreached.items()))
     if adopted:
         _log(f"analysis: {len(adopted)} crop(s) were analysed before sitegen recorded their "
              f"data; their data as they are now are recorded: {_few(adopted)}")

@@ -1286,7 +1286,10 @@ def test_a_remote_crop_re_exported_is_analysed_again_and_one_out_of_reach_is_kep
     server.stop()
     err = log()
     assert ("the metadata of 1 remote crop(s) could not be fetched to compare with what was "
-            "analysed; their results are kept, unverified: crop1") in err
+            "analysed; their results are kept, unverified: crop1 (") in err
+    # ... with the reason: the error, which names the server it could not reach.
+    reason = err.split("unverified: crop1 (", 1)[1].split("\n", 1)[0]
+    assert server.base.removeprefix("http://") in reason, reason
     assert "analysis: 0 stale crop(s), 1 fresh" in err
     assert check(load_config(cfg)) == []
 

@@ -57,9 +57,19 @@ def test_a_store_without_the_suite_renders_without_its_tables(tmp_path):
 
     store = study_store(tmp_path / "results", suite=False)
     config = study_config(tmp_path, store)
-    written = {p.name for p in render_paper(config, store, config.path("paper"))}
+    out = config.path("paper")
+    # The folder held another store's suite tables (a render of a store with the suite): they
+    # go, or a manuscript would set that store's numbers beside this store's text.
     optional = {TABLE_FILES[n] for n in OPTIONAL_TABLES}
+    out.mkdir(parents=True)
+    for name in optional:
+        (out / name).write_text("% another store's table\n", encoding="utf-8")
+    (out / "notes.tex").write_text("% the author's own file\n", encoding="utf-8")
+    written = {p.name for p in render_paper(config, store, out)}
     assert written == {*TABLE_FILES.values(), NUMBERS_FILE, QUANTITIES_FILE, STAMP_FILE} - optional
+    assert {p.name for p in out.iterdir()} == written | {"notes.tex"}
+    numbers = (out / NUMBERS_FILE).read_text(encoding="utf-8")
+    assert "\\SitegenConsilienceTablefalse" in numbers and "\\SitegenSuiteRegionRowsfalse" in numbers
 
 
 def test_table_cells_are_fmt_of_the_store_and_appear_in_order(rendered):
@@ -120,7 +130,7 @@ def _assert_clean_log(pdf):
     # A table wider than the text: the adjustbox tables shrink to fit, the longtable cannot.
     assert "in alignment" not in " ".join(l for l in log.splitlines() if l.startswith("Overfull"))
     # Nor does a text wide enough for the suite's table get sitegen's warning that it is not.
-    assert "sitegen: the wider suite's table" not in log
+    assert "Package sitegen Warning" not in log
 
 
 def _pdf_words(pdf) -> str:
@@ -284,7 +294,9 @@ def test_every_reference_of_the_methods_section_is_cited():
 
     tex = (ROOT / "paper" / "methods_membrane_topology.tex").read_text(encoding="utf-8")
     keys = re.findall(r"\\bibitem\{([^}]+)\}", tex)
-    cited = {k.strip() for group in re.findall(r"\\cite\{([^}]+)\}", tex) for k in group.split(",")}
+    # The suite table's caption comes with the generated table, and cites from the same list.
+    cites = tex + "".join(paper.LONG_TABLE_CAPTIONS.values())
+    cited = {k.strip() for group in re.findall(r"\\cite\{([^}]+)\}", cites) for k in group.split(",")}
     assert len(keys) >= 10
     assert [k for k in keys if k not in cited] == []
     assert sorted(cited - set(keys)) == []
@@ -424,6 +436,7 @@ def test_a_two_column_manuscript_with_its_own_siunitx_settings_prints_the_tables
     pdf = _compile_manuscript(config, manuscript, _before_input(
         wrapper,
         "\\section{Methods}\nWe quote one effect: $\\delta$ was \\" + negative + "{} here.\n"
+        "The suite's table: \\SitegenSuiteTable.\n"
         "\\AtBeginEnvironment{table*}{\\typeout{SITEGEN-WIDE}}\n"
         "\\newcommand{\\SitegenSection}{\\subsection}\n"
         "\\newcommand{\\SitegenSubsection}{\\subsubsection}\n"
@@ -440,6 +453,8 @@ def test_a_two_column_manuscript_with_its_own_siunitx_settings_prints_the_tables
     # site instead.
     assert "permutationp-value(thecompanionsite)" in words   # (TeX may hyphenate "ex-act")
     assert "Thewidermetricsuiteateachcrop" not in words.replace("’", "'")
+    # ... and so does a reference before the section (it was undefined there).
+    assert "Thesuite\u2019stable:thecompanionsite." in words
     # Every table of the section is a float across both columns (table*).
     log = pdf.with_suffix(".log").read_text(errors="replace")
     assert log.count("SITEGEN-WIDE") == (PAPER_DIR / "methods_membrane_topology.tex").read_text(
@@ -496,8 +511,11 @@ def test_generated_files_carry_the_stores_name_not_the_authors_path(rendered):
 
 @needs_tex
 def test_a_text_too_narrow_for_the_suite_table_gets_a_warning_that_says_what_to_do(tmp_path):
-    """At 480 pt of text the suite's longtable (499 pt) overflows; the log then holds a LaTeX
-    warning of sitegen's naming the width and \\SitegenNoSuiteTable, not only an overfull box."""
+    """The suite's longtable measures itself where it is set: at 480 pt of text in the wrapper's
+    11 pt it overflows, and the log holds sitegen's warning with the table's width and the
+    text's, naming \\SitegenNoSuiteTable, not only an overfull box. In a 10 pt document its
+    fonts are smaller, and at 470 pt (US letter with 1 in margins) it fits: no warning, no
+    overfull table (a fixed 499 pt threshold once warned there)."""
     config, manuscript, _ = _manuscript(tmp_path)
     wrapper = _wrapper()
     assert r"\usepackage[margin=2cm]{geometry}" in wrapper
@@ -507,10 +525,16 @@ def test_a_text_too_narrow_for_the_suite_table_gets_a_warning_that_says_what_to_
     pdf = compile_pdf(config.path("paper"), paper_dir=manuscript)
     # TeX folds log lines at 79 characters, so the two are compared without their spaces.
     log = "".join(pdf.with_suffix(".log").read_text(errors="replace").split())
-    warning = ("LaTeX Warning: sitegen: the wider suite's table needs about 500pt of text width, "
-               "and this text is 480.0pt wide; define \\SitegenNoSuiteTable before the \\input "
-               "of the methods section")
-    assert "".join(warning.split()) in log
+    found = re.search(r"PackagesitegenWarning:thewidersuite'stableperregiongroupis"
+                      r"(\d+\.\d+)ptwide,andthetext480\.0pt:itrunsintothemargin\.", log)
+    assert found, "no width warning"
+    assert 480 < float(found.group(1)) < 600
+    assert "define\\SitegenNoSuiteTablebeforeits\\input" in log
+    # The same table in a 10 pt document at 470 pt of text: it fits.
+    wrapper = wrapper.replace(r"\documentclass[11pt]{article}", r"\documentclass[10pt]{article}")
+    assert r"\documentclass[10pt]{article}" in wrapper
+    _compile_manuscript(config, manuscript, wrapper.replace(
+        r"\usepackage[margin=2cm]{geometry}", r"\usepackage[textwidth=470pt]{geometry}"))
 
 
 @needs_tex
@@ -531,15 +555,23 @@ def test_a_calibrated_build_says_so_and_widens_its_trim_in_the_section(tmp_path)
 
 
 @needs_tex
-@pytest.mark.parametrize("engine", ["pdflatex", "lualatex"])
-def test_the_units_print_right_under_pdflatex_and_lualatex(tmp_path, engine):
+@pytest.mark.parametrize("engine,fonts", [("pdflatex", "wrapper"), ("lualatex", "wrapper"),
+                                          ("lualatex", "T1")])
+def test_the_units_print_right_under_pdflatex_and_lualatex(tmp_path, engine, fonts):
     """The suite's labels carry µm³ and µm²: under either engine the PDF reads them so (a raw µ
     under LuaLaTeX with T1 fonts printed as ţ), and the reading guide's caveat quotes the
-    whole cell's radius and |H| from numbers.tex."""
+    whole cell's radius and |H| from numbers.tex. "T1": a pdfLaTeX preamble (T1 fonts, no
+    fontspec) compiled with LuaLaTeX, where siunitx's \\micro in the caveat printed ţ."""
     from sitegen.render.references import WHOLE_CELL_RADIUS_NM
 
     config, manuscript, _ = _manuscript(tmp_path)
-    (manuscript / "wrapper.tex").write_text(_wrapper(), encoding="utf-8")
+    wrapper = _wrapper()
+    if fonts == "T1":
+        choice = wrapper[wrapper.index(r"\ifPDFTeX"):wrapper.index(r"\fi", wrapper.index(r"\ifPDFTeX"))
+                         + len(r"\fi")]
+        assert "fontspec" in choice
+        wrapper = wrapper.replace(choice, r"\usepackage[T1]{fontenc}\usepackage{lmodern}")
+    (manuscript / "wrapper.tex").write_text(wrapper, encoding="utf-8")
     pdf = compile_pdf(config.path("paper"), paper_dir=manuscript, engine=engine)
     _assert_clean_log(pdf)
     words = _pdf_words(pdf)
@@ -639,13 +671,18 @@ def test_a_second_sets_suite_table_can_take_a_label_of_its_own(tmp_path):
         "\\input{methods_membrane_topology}\n\\clearpage\\appendix\n"
         "\\renewcommand{\\SitegenSuiteRegionLabel}{tab:second-suite-region}\n"
         "See Table~\\ref{tab:second-suite-region}.\n"
-        f"{{\\footnotesize\\setlength{{\\tabcolsep}}{{2.5pt}}\\input{{{second}/table-suite-region}}}}"))
+        f"{{\\footnotesize\\setlength{{\\tabcolsep}}{{2.5pt}}\\input{{{second}/table-suite-region}}}}\n"
+        "Afterwards the first set's is still \\SitegenSuiteTable.\n"))
     log = pdf.with_suffix(".log").read_text(errors="replace")
     assert "multiply defined" not in log
     aux = pdf.with_suffix(".aux").read_text(errors="replace")
     first = re.search(r"\\newlabel\{tab:mt-suite-region\}\{\{(\d+)\}", aux)
     other = re.search(r"\\newlabel\{tab:second-suite-region\}\{\{(\d+)\}", aux)
     assert first and other and first.group(1) != other.group(1)
+    # \SitegenSuiteTable keeps the label its table was placed under (it followed the renamed
+    # macro, and pointed at the second set's table).
+    assert f"Afterwardsthefirstset'sisstillTable{first.group(1)}." in _pdf_words(pdf).replace(
+        "\u2019", "'")
 
 
 def test_the_suite_table_writes_inverse_nanometres_as_the_text_does(rendered):
@@ -656,18 +693,53 @@ def test_the_suite_table_writes_inverse_nanometres_as_the_text_does(rendered):
     assert r"(\si{\per\nano\metre})" in table and "1/nm" not in table
 
 
-def test_the_long_tables_file_provides_its_own_label(rendered):
-    """The suite's table file defines its label macro itself (a manuscript may input it without
-    the methods section, as the second set of two), and the methods text refers to it by the
-    same macro."""
+@needs_tex
+def test_the_suite_table_can_be_set_alone_in_a_supplement(tmp_path):
+    """A supplement that inputs numbers.tex and the suite's table, without the methods section:
+    the table brings its caption and label (they were defined by the methods text, so this was
+    an undefined control sequence), a reference before it reads "Table 1" through
+    \\SitegenSuiteTable (numbers.tex defines it), and the log is clean."""
     from sitegen.render.paper import PAPER_DIR
 
-    config, _, _ = rendered
+    config, manuscript, _ = _manuscript(tmp_path)
     table = (config.path("paper") / TABLE_FILES["suite_stats_native"]).read_text(encoding="utf-8")
-    assert r"\providecommand{\SitegenSuiteRegionLabel}{tab:mt-suite-region}" in table
     assert r"\label{\SitegenSuiteRegionLabel}" in table
     methods = (PAPER_DIR / "methods_membrane_topology.tex").read_text(encoding="utf-8")
-    assert r"\ref{\SitegenSuiteRegionLabel}" in methods and "ref{tab:mt-suite-region}" not in methods
+    assert "ref{tab:mt-suite-region}" not in methods
+    preamble = _wrapper().split(r"\begin{document}")[0]
+    pdf = _compile_manuscript(config, manuscript, preamble + (
+        "\\begin{document}\n"
+        "The suite is in \\SitegenSuiteTable.\n"
+        "{\\footnotesize\\setlength{\\tabcolsep}{2.5pt}\\input{\\SitegenGenerated table-suite-region}}\n"
+        "\\begin{thebibliography}{9}\\bibitem{benjamini1995} Y. Benjamini and Y. Hochberg.\n"
+        "\\end{thebibliography}\n\\end{document}\n"))
+    words = _pdf_words(pdf).replace("\u2019", "'")
+    assert "ThesuiteisinTable1." in words
+    assert "Table1:Thewidermetricsuiteateachcrop'snativevoxel" in words
+
+
+@needs_tex
+def test_endfloat_collects_every_table_of_the_section(tmp_path):
+    """A journal that wants its tables at the end (package endfloat): with the README's two
+    lines (the float environment defined first, then declared to endfloat) the section
+    compiles cleanly, every table is set once, after the references, and the text's
+    references resolve. The section placed a float inside \\IfFileExists's argument, where
+    endfloat cannot find its end (a fatal error)."""
+    if not shutil.which("kpsewhich") or not subprocess.run(
+            ["kpsewhich", "endfloat.sty"], capture_output=True, text=True).stdout.strip():
+        pytest.fail("endfloat.sty missing: install Debian texlive-latex-extra (scripts/test)")
+    config, manuscript, _ = _manuscript(tmp_path)
+    pdf = _compile_manuscript(config, manuscript, _wrapper().replace(
+        r"\usepackage[hidelinks]{hyperref}",
+        r"\usepackage[hidelinks]{hyperref}\usepackage[nomarkers]{endfloat}" "\n"
+        r"\newenvironment{SitegenTable}{\begin{table}[tbp]}{\end{table}}" "\n"
+        r"\DeclareDelayedFloatFlavor{SitegenTable}{table}"))
+    words = _pdf_words(pdf)
+    references = words.index("W.E.LorensenandH.E.Cline")
+    for caption in ("Membranetopologypertissueandpreparation", "Consilienceofthetwogapmeasures",
+                    "Effectsizes,ChemicalagainstHPF"):
+        assert words.count(caption) == 2, caption   # the list of tables' line and the caption
+        assert words.rindex(caption) > references, caption
 
 
 def test_the_reading_guides_caption_quotes_its_numbers_from_macros():
@@ -680,6 +752,25 @@ def test_the_reading_guides_caption_quotes_its_numbers_from_macros():
                       methods.index(r"\label{tab:mt-reading-guide}")]
     assert r"\GuideWholeCellRadiusUm" in caption and r"\GuideWholeCellAbsH" in caption
     assert not re.search(r"(?<![A-Za-z\\])\d", caption.replace(r"\si{", "")), caption
+
+
+def test_a_missing_value_prints_upright_in_math_as_in_text(tmp_path):
+    """A macro without a value is \\textup{n/a}: in math mode (the README's
+    ``$\\delta = \\Macro$``) a bare n/a would be set as three italic variables. Checked by the
+    fonts of a compiled page: the upright text font only, no math italic."""
+    if shutil.which("pdflatex") is None or shutil.which("pdffonts") is None:
+        missing_tool("pdflatex and pdffonts (TeX, poppler-utils)")
+    missing = tex_number("n/a")
+    assert missing == r"\textup{n/a}"
+    (tmp_path / "m.tex").write_text(
+        "\\documentclass{article}\\usepackage[T1]{fontenc}\\usepackage{lmodern}\n"
+        f"\\newcommand{{\\Missing}}{{{missing}}}\n"
+        "\\begin{document}\\pagestyle{empty}$\\Missing$ \\Missing\\end{document}\n", encoding="utf-8")
+    subprocess.run(["pdflatex", "-interaction=nonstopmode", "m.tex"], cwd=tmp_path,
+                   capture_output=True, check=True)
+    fonts = subprocess.run(["pdffonts", "m.pdf"], cwd=tmp_path, capture_output=True, text=True,
+                           check=True).stdout
+    assert "LMRoman10-Regular" in fonts and "Italic" not in fonts, fonts
 
 
 def test_numbers_tex_says_whether_the_suite_table_has_rows():

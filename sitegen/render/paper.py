@@ -41,7 +41,7 @@ from pylatex import LongTable, MultiColumn, NoEscape, Tabular
 from sitegen.config import Config
 from sitegen.errors import SitegenError, StoreError
 from sitegen.latex import escape_latex
-from sitegen.render.format import fmt, kind_of
+from sitegen.render.format import MISSING, fmt, kind_of
 from sitegen.render.quantities import (QUANTITY_TABLES, TABLE_KEYS, Quantity, collect_quantities,
                                        has_all_figures, quoted_parameters)
 from sitegen.render.stamp import STAMP_FILE, write_stamp
@@ -75,6 +75,28 @@ LONG_TABLES = {"suite_stats_native": ("SitegenSuiteRegionCaption", "SitegenSuite
 #: manuscript that sets a second generated set's table beside the first renames it before the
 #: second \input (``\renewcommand{\SitegenSuiteRegionLabel}{tab:demo-suite-region}``).
 LONG_TABLE_LABELS = {"SitegenSuiteRegionLabel": "tab:mt-suite-region"}
+#: The long table, in the words of the warning that it runs into the margin.
+LONG_TABLE_NAMES = {"SitegenSuiteRegionCaption": "the wider suite's table per region group"}
+#: The long table's captions, provided by its own file (unless the manuscript defined them
+#: first), so that it can be input anywhere: in the methods section, a supplement, an appendix.
+#: They quote numbers.tex's macros (the suite's crop minimum, the confidence level) and cite
+#: one of the methods section's references.
+LONG_TABLE_CAPTIONS = {
+    "SitegenSuiteRegionShortCaption": "The wider metric suite per region group",
+    "SitegenSuiteRegionCaption": (
+        "The wider metric suite at each crop's native voxel, per region group with at least "
+        "\\SuiteMinN{} crops of each preparation: median across crops with its exact "
+        "\\ConfidencePercent\\,\\% percentile-bootstrap interval, Cliff's delta "
+        "($\\delta > 0$: Chemical higher), the exact permutation $p$-value and its "
+        "Benjamini--Hochberg $q$-value \\cite{benjamini1995} over every row of the native suite "
+        "statistics (per tissue and per region group, on the companion site). With $n$ crops the "
+        "interval never reaches beyond the smallest and largest of them, which bracket the median "
+        "with probability only $1 - 2^{1-n}$ (75\\,\\% at $n = 3$), so for small groups it shows "
+        "the spread of the crops rather than a \\ConfidencePercent\\,\\% confidence interval. "
+        "Where the two preparations were imaged at different voxel sizes, a difference here can "
+        "be one of voxel size; the values resolution-matched to a common voxel are on the "
+        "companion site."),
+}
 
 
 def short_caption_macro(caption_macro: str) -> str:
@@ -344,7 +366,10 @@ def tex_number(text: str) -> str:
     math: escaped as any text, and a leading ASCII hyphen-minus made a real minus sign
     (``\\ensuremath{-}``), which text mode would set as a hyphen. A list of numbers ("30, 60
     and 120", the roughness scales) takes the manuscript's word for "and", ``\\SitegenAnd``
-    (English unless the manuscript defines it first)."""
+    (English unless the manuscript defines it first). A missing value is ``\\textup{n/a}``."""
+    if text == MISSING:
+        # Upright in math as in text ("n/a" in math mode would be three italic variables).
+        return r"\textup{n/a}"
     source = escape_latex(text).replace(" and ", r" \SitegenAnd{} ")
     return r"\ensuremath{-}" + source[1:] if source.startswith("-") else source
 
@@ -437,8 +462,9 @@ def _tabular(columns: Sequence[Column], rows: Sequence[Sequence[Cell]], *,
 
 def _longtable(columns: Sequence[Column], rows: Sequence[Sequence[Cell]], caption_macro: str,
                label_macro: str) -> str:
-    """A ``longtable`` that breaks across pages, its header repeated on each. The caption is the
-    manuscript's own words: the methods text defines ``caption_macro`` before the input."""
+    """A ``longtable`` that breaks across pages, its header repeated on each. Its caption is the
+    macro ``caption_macro``, which the file provides (:data:`LONG_TABLE_CAPTIONS`) unless the
+    manuscript defined it first."""
     n = len(columns)
     label = "\\" + label_macro
     # Rules by hand: pylatex's booktabs option would put its top rule above the caption.
@@ -459,14 +485,37 @@ def _longtable(columns: Sequence[Column], rows: Sequence[Sequence[Cell]], captio
                           r"\\\endfoot"))
     table.append(NoEscape(r"\bottomrule\endlastfoot"))
     _body_rows(table, columns, rows)
-    return table.dumps()
+    return _width_check(columns, rows, caption_macro) + table.dumps()
 
 
-#: The longtable's continuation notes, in English unless the manuscript defined them first.
-_LONGTABLE_WORDS = ("\\providecommand{\\SitegenContinued}{continued}\n"
-                    "\\providecommand{\\SitegenContinuedNext}{continued on the next page}\n"
-                    + "".join(f"\\providecommand{{\\{macro}}}{{{label}}}\n"
-                              for macro, label in LONG_TABLE_LABELS.items()))
+def _width_check(columns: Sequence[Column], rows: Sequence[Sequence[Cell]],
+                 caption_macro: str) -> str:
+    """LaTeX that sets the long table's header and rows as a plain ``tabular`` in a box that is
+    never placed, and warns when that box, the table's natural width in the fonts in effect
+    where it is input, is wider than the line: a longtable cannot shrink to fit, and LaTeX's own
+    overfull-box messages do not say what to do."""
+    probe = Tabular(NoEscape(_column_spec(columns, rows)), width=len(columns))
+    _header_rows(probe, columns)
+    _body_rows(probe, columns, rows)
+    what = LONG_TABLE_NAMES[caption_macro]
+    return ("\\setbox0=\\hbox{" + probe.dumps() + "}%\n"
+            "\\ifdim\\wd0>\\linewidth\n"
+            f"  \\PackageWarningNoLine{{sitegen}}{{{what} is \\the\\wd0\\space wide, "
+            "and the text \\the\\linewidth: it runs into the margin. In the methods section,\n"
+            "    define \\string\\SitegenNoSuiteTable\\space before its \\string\\input\\space "
+            "to leave the table\n    to the companion site, or set it in a wider text}%\n"
+            "\\fi\n")
+
+
+#: The longtable's continuation notes, label and captions, in English unless the manuscript
+#: defined them first. Defined globally, though the table is input inside a group (its font
+#: size), as a \\providecommand at the top level would be: a manuscript that sets a second
+#: generated set's table after the first renews them (README).
+_LONGTABLE_WORDS = "".join(
+    f"\\ifdefined\\{macro}\\else\\gdef\\{macro}{{{text}}}\\fi\n"
+    for macro, text in {"SitegenContinued": "continued",
+                        "SitegenContinuedNext": "continued on the next page",
+                        **LONG_TABLE_LABELS, **LONG_TABLE_CAPTIONS}.items())
 
 
 def _header_comment(store: Store) -> str:
@@ -490,7 +539,8 @@ def _identity_comment(q: Quantity) -> str:
 
 def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str = "",
                 ecs_has_bm: bool = False, calibrated_count: bool = False,
-                suite_imported: bool = False, suite_region_rows: bool = True) -> str:
+                suite_imported: bool = False, suite_region_rows: bool = True,
+                consilience_table: bool = True) -> str:
     """The text of ``numbers.tex``: one ``\\newcommand`` per quantity, with its identity.
 
     ``\\ifSitegenMeasured`` is true when the manifest holds all the pipeline's measurement figures,
@@ -501,7 +551,18 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
     of the wider suite's rows are the study's imported ones (their densities have another
     denominator); ``\\ifSitegenSuiteRegionRows`` when the wider suite's table per region group
     has rows (a store with no group of enough crops has none: the table is then not placed, and
-    the text points to the companion site, rather than to a table without a label).
+    the text points to the companion site, rather than to a table without a label);
+    ``\\ifSitegenConsilienceTable`` when ``table-consilience.tex`` was written (the store holds
+    the wider suite). The methods section places its floats by these flags, never inside a
+    macro's argument (as ``\\IfFileExists`` would), so that packages that move floats, such as
+    ``endfloat``, can collect them.
+
+    ``\\SitegenSuiteTable`` ("Table N", or "the companion site" where the suite's table is
+    left out: no rows, ``\\SitegenNoSuiteTable``, or two columns) is defined here, so that text
+    before the methods section, or without it, may refer to the table. It refers to the label
+    the methods section placed the table under (``\\SitegenSuiteTableLabel``, taken when it
+    places it), so that renaming ``\\SitegenSuiteRegionLabel`` for a second generated set's
+    table afterwards leaves it pointing at the first.
     """
     lines = [header.rstrip("\n"), r"\providecommand{\SitegenAnd}{and}", r"\newif\ifSitegenMeasured",
              r"\SitegenMeasuredtrue" if measured else r"\SitegenMeasuredfalse",
@@ -512,7 +573,11 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
              r"\newif\ifSitegenSuiteImported",
              r"\SitegenSuiteImportedtrue" if suite_imported else r"\SitegenSuiteImportedfalse",
              r"\newif\ifSitegenSuiteRegionRows",
-             r"\SitegenSuiteRegionRowstrue" if suite_region_rows else r"\SitegenSuiteRegionRowsfalse"]
+             r"\SitegenSuiteRegionRowstrue" if suite_region_rows else r"\SitegenSuiteRegionRowsfalse",
+             r"\newif\ifSitegenConsilienceTable",
+             r"\SitegenConsilienceTabletrue" if consilience_table
+             else r"\SitegenConsilienceTablefalse",
+             *_SUITE_TABLE_REFERENCE]
     for q in quantities:
         # '%' in a comment line would end nothing, but a newline inside `what` would; keep one line.
         what = " ".join(q.what.split())
@@ -521,6 +586,18 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
         # kind cannot break the file, and a negative number's sign set as a minus.
         lines.append(rf"\newcommand{{\{q.macro}}}{{{tex_number(q.text)}}}")
     return "\n".join(line for line in lines if line) + "\n"
+
+
+#: ``\\SitegenSuiteTable``, evaluated where the text uses it (see :func:`numbers_tex`).
+_SUITE_TABLE_REFERENCE = (
+    r"\makeatletter",
+    r"\providecommand{\SitegenSuiteTableLabel}{\ifdefined\SitegenSuiteRegionLabel"
+    r"\SitegenSuiteRegionLabel\else tab:mt-suite-region\fi}",
+    r"\providecommand{\SitegenSuiteTable}{\ifdefined\SitegenNoSuiteTable the companion site"
+    r"\else\if@twocolumn the companion site\else\ifSitegenSuiteRegionRows"
+    r" Table~\ref{\SitegenSuiteTableLabel}\else the companion site\fi\fi\fi}",
+    r"\makeatother",
+)
 
 
 _NEWCOMMAND_RE = re.compile(r"^\\newcommand\{\\([A-Za-z]+)\}\{(.*)\}\s*$")
@@ -597,6 +674,12 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
                     if name in LONG_TABLES else _tabular(columns, rows))
         text = header + body + "\n"
         written.append(_write_text(out / TABLE_FILES[name], text))
+    # A table this store has no rows for (a store without the wider suite) is not left behind
+    # from an earlier render, where a manuscript would set another store's numbers under this
+    # store's text.
+    for name, file_name in TABLE_FILES.items():
+        if name not in parts:
+            (out / file_name).unlink(missing_ok=True)
     analysis, suite, _ = quoted_parameters(config.analysis, config.suite, store.read_manifest())
     quantities = collect_quantities(store, analysis, suite)
     measured = has_all_figures(store.read_manifest())
@@ -605,7 +688,8 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
         ecs_has_bm="bm" in config.data.ecs_classes,
         calibrated_count=analysis.protrusion_iterations == "calibrated",
         suite_imported=suite_origin(store.read_suite("native_topology")) in ("imported", "mixed"),
-        suite_region_rows=bool(parts.get("suite_stats_native", ((), ()))[1]))))
+        suite_region_rows=bool(parts.get("suite_stats_native", ((), ()))[1]),
+        consilience_table="consilience" in parts)))
     written.append(_write_text(out / QUANTITIES_FILE, json.dumps(
         {"store": str(store.root.resolve()), "quantities": [q.to_json() for q in quantities]},
         indent=1) + "\n"))

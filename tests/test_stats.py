@@ -328,9 +328,14 @@ def test_monte_carlo_fallback_is_reproducible():
 def test_monte_carlo_fallback_agrees_with_the_exact_interval(seed, monkeypatch):
     """Forced onto the Monte Carlo path, a case small enough to enumerate must land on the exact
     interval to within its Monte Carlo error. With B = 20000 resamples the tail probability of a
-    2.5 % quantile is estimated to sqrt(0.025 x 0.975 / B) = 0.0011; the bootstrap distribution of
-    delta for 5 x 6 crops moves in steps of 1/30 that each hold 0.5-2 % of the mass near the tails,
-    so the estimate can miss by at most one step (the bound allows one step plus rounding)."""
+    2.5 % quantile is estimated to sqrt(0.025 x 0.975 / B) = 0.0011. Without ties the bootstrap
+    distribution of delta for 5 x 6 crops moves in steps of 2/30, not 1/30: 30 delta =
+    sum c_i c'_j s_ij with every s_ij = +-1 and sum c_i c'_j = 30, so it is even. Near the tails
+    each step holds 0.3-4.9 % of the mass (enumerated for these seeds), so the estimate can miss
+    by one step where the exact share lies within a few 0.1 % of 2.5 %, and by two only
+    beyond about 3 sigma (the bound allows one step plus rounding; it allowed half a step, so
+    that the test held only for the seed it was written with: a review found a seed one higher
+    missing by a step)."""
     rng = np.random.default_rng(seed)
     x, y = rng.normal(size=5), rng.normal(size=6)
     exact = stats.cliffs_delta_interval(x, y, label="g")
@@ -341,8 +346,10 @@ def test_monte_carlo_fallback_agrees_with_the_exact_interval(seed, monkeypatch):
     assert mc[2].startswith("bootstrap B=20000")
     print(f"\nseed {seed}: exact [{exact[0]:.4f}, {exact[1]:.4f}], Monte Carlo "
           f"[{mc[0]:.4f}, {mc[1]:.4f}]")
-    assert mc[0] == pytest.approx(exact[0], abs=1 / 30 + 1e-9)
-    assert mc[1] == pytest.approx(exact[1], abs=1 / 30 + 1e-9)
+    for end in (*exact[:2], *mc[:2]):  # every end is a multiple of the step, 2/30
+        assert abs(end * 15 - round(end * 15)) < 1e-9, end
+    assert mc[0] == pytest.approx(exact[0], abs=2 / 30 + 1e-9)
+    assert mc[1] == pytest.approx(exact[1], abs=2 / 30 + 1e-9)
 
 
 @pytest.mark.parametrize("n1, n2", [(2, 2), (3, 4), (5, 6)])

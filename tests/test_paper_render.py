@@ -21,6 +21,7 @@ from sitegen.render.paper import (NUMBERS_FILE, QUANTITIES_FILE, TABLE_FILES, Pa
                                   table_cells)
 from sitegen.render.quantities import FIGURES, FIGURES_PATH, TABLE_KEYS, collect_quantities
 from sitegen.render.stamp import STAMP_FILE
+from sitegen.store import Store
 from conftest import missing_tool  # noqa: E402
 
 @pytest.fixture
@@ -771,6 +772,40 @@ def test_a_missing_value_prints_upright_in_math_as_in_text(tmp_path):
     fonts = subprocess.run(["pdffonts", "m.pdf"], cwd=tmp_path, capture_output=True, text=True,
                            check=True).stdout
     assert "LMRoman10-Regular" in fonts and "Italic" not in fonts, fonts
+
+
+def test_numbers_tex_names_the_site_where_its_address_is_known():
+    """$SITEGEN_SITE_URL, the address the site's Neuroglancer links use, is quoted as
+    \\SitegenSiteUrl; an address with a character TeX would read as a command or a comment
+    (%, #, ~, &) is left out with a comment, not written into a file that stops the compile."""
+    def lines(url):
+        return paper.numbers_tex([], measured=False, site_url=url).splitlines()
+
+    assert r"\SitegenSiteUrlfalse" in lines(None) and not any("newcommand" in x for x in lines(None))
+    got = lines("https://lab.github.io/ecs-study/")
+    assert r"\SitegenSiteUrltrue" in got
+    assert r"\newcommand{\SitegenSiteUrl}{https://lab.github.io/ecs-study/}" in got
+    for bad in ("https://lab.github.io/a%20b/", "https://lab.org/~me/", "https://x.org/#top",
+                "https://x.org/?a=1&b=2"):
+        got = lines(bad)
+        assert r"\SitegenSiteUrlfalse" in got and not any("newcommand" in x for x in got), bad
+        assert any(x.startswith("% the site's address (SITEGEN_SITE_URL)") for x in got), bad
+
+
+@needs_tex
+def test_the_section_gives_the_sites_address(tmp_path, monkeypatch):
+    """With $SITEGEN_SITE_URL set, the section's software paragraph says where the companion
+    site is; without it, it names none (and compiles cleanly either way)."""
+    config, manuscript, _ = _manuscript(tmp_path)
+    monkeypatch.setenv("SITEGEN_SITE_URL", "https://lab.github.io/ecs-study/")
+    store = Store(config.path("results"))
+    render_paper(config, store, config.path("paper"))
+    words = _pdf_words(_compile_manuscript(config, manuscript, _wrapper()))
+    assert "Thecompanionwebsite(https://lab.github.io/ecs-study/),writtenfrom" in words
+    monkeypatch.delenv("SITEGEN_SITE_URL")
+    render_paper(config, store, config.path("paper"))
+    words = _pdf_words(_compile_manuscript(config, manuscript, _wrapper()))
+    assert "Thecompanionwebsite,writtenfrom" in words
 
 
 def test_numbers_tex_says_whether_the_suite_table_has_rows():

@@ -45,6 +45,7 @@ from sitegen.render.format import MISSING, fmt, kind_of
 from sitegen.render.quantities import (QUANTITY_TABLES, TABLE_KEYS, Quantity, collect_quantities,
                                        has_all_figures, quoted_parameters)
 from sitegen.render.stamp import STAMP_FILE, write_stamp
+from sitegen.render.urls import SITE_URL_ENV
 from sitegen.render.views import empty_table_text, suite_origin
 from sitegen.store import Store, atomic_writer
 
@@ -540,7 +541,7 @@ def _identity_comment(q: Quantity) -> str:
 def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str = "",
                 ecs_has_bm: bool = False, calibrated_count: bool = False,
                 suite_imported: bool = False, suite_region_rows: bool = True,
-                consilience_table: bool = True) -> str:
+                consilience_table: bool = True, site_url: str | None = None) -> str:
     """The text of ``numbers.tex``: one ``\\newcommand`` per quantity, with its identity.
 
     ``\\ifSitegenMeasured`` is true when the manifest holds all the pipeline's measurement figures,
@@ -553,7 +554,9 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
     has rows (a store with no group of enough crops has none: the table is then not placed, and
     the text points to the companion site, rather than to a table without a label);
     ``\\ifSitegenConsilienceTable`` when ``table-consilience.tex`` was written (the store holds
-    the wider suite). The methods section places its floats by these flags, never inside a
+    the wider suite); ``\\ifSitegenSiteUrl`` when the published site's address is known
+    (``site_url``, from ``$SITEGEN_SITE_URL`` as for the site's Neuroglancer links), which
+    ``\\SitegenSiteUrl`` then holds, so the text can say where the companion site is. The methods section places its floats by these flags, never inside a
     macro's argument (as ``\\IfFileExists`` would), so that packages that move floats, such as
     ``endfloat``, can collect them.
 
@@ -577,7 +580,7 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
              r"\newif\ifSitegenConsilienceTable",
              r"\SitegenConsilienceTabletrue" if consilience_table
              else r"\SitegenConsilienceTablefalse",
-             *_SUITE_TABLE_REFERENCE]
+             *_SUITE_TABLE_REFERENCE, *_site_url_lines(site_url)]
     for q in quantities:
         # '%' in a comment line would end nothing, but a newline inside `what` would; keep one line.
         what = " ".join(q.what.split())
@@ -586,6 +589,23 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
         # kind cannot break the file, and a negative number's sign set as a minus.
         lines.append(rf"\newcommand{{\{q.macro}}}{{{tex_number(q.text)}}}")
     return "\n".join(line for line in lines if line) + "\n"
+
+
+#: A site address numbers.tex may hold as it is: TeX would read % # ~ & \\ { } ^ in a macro's
+#: body as commands, comments or alignment, \\url or not.
+_SAFE_URL = re.compile(r"^https?://[A-Za-z0-9._\-/:?=+]+$")
+
+
+def _site_url_lines(site_url: str | None) -> list[str]:
+    """``\\ifSitegenSiteUrl`` and ``\\SitegenSiteUrl`` (see :func:`numbers_tex`). An address
+    with a character TeX cannot hold there is left out, and a comment says so."""
+    lines = [r"\newif\ifSitegenSiteUrl"]
+    if not site_url:
+        return lines + [r"\SitegenSiteUrlfalse"]
+    if not _SAFE_URL.match(site_url):
+        return lines + [f"% the site's address ({SITE_URL_ENV}) holds a character TeX cannot "
+                        "take here, so the text names no address", r"\SitegenSiteUrlfalse"]
+    return lines + [r"\SitegenSiteUrltrue", rf"\newcommand{{\SitegenSiteUrl}}{{{site_url}}}"]
 
 
 #: ``\\SitegenSuiteTable``, evaluated where the text uses it (see :func:`numbers_tex`).
@@ -689,7 +709,8 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
         calibrated_count=analysis.protrusion_iterations == "calibrated",
         suite_imported=suite_origin(store.read_suite("native_topology")) in ("imported", "mixed"),
         suite_region_rows=bool(parts.get("suite_stats_native", ((), ()))[1]),
-        consilience_table="consilience" in parts)))
+        consilience_table="consilience" in parts,
+        site_url=os.environ.get(SITE_URL_ENV) or None)))
     written.append(_write_text(out / QUANTITIES_FILE, json.dumps(
         {"store": str(store.root.resolve()), "quantities": [q.to_json() for q in quantities]},
         indent=1) + "\n"))

@@ -76,7 +76,7 @@ from sitegen.render.pages import (PAGES, REPO_ROOT, _RESERVED_STEMS, _find_page,
                                   _search_dirs, _split_front_matter, site_inputs, site_pages)
 from sitegen.render.quantities import and_list, has_all_figures
 from sitegen.render.references import READING_GUIDE, REFERENCES, WHOLE_CELL_RADIUS_NM
-from sitegen.render.urls import relative_url
+from sitegen.render.urls import SITE_URL_ENV, relative_url
 from sitegen.render.views import (CROP_STAT_COLUMNS, CROP_SUITE_COLUMNS, TABLE_KEYS, RowView, crop_provenance,
                                   column_tip, is_text_column, text_cell, empty_table_text,
                                   column_header, measured_span, measured_value,
@@ -95,7 +95,6 @@ __all__ = ["render_site", "site_pages", "TABLE_KEYS", "READING_GUIDE", "PAGES",
 #: Where the precomputed meshes of the Neuroglancer links are served when no site URL is known
 #: (``sitegen serve``'s default); the page's script rewrites it to the real site root at run time.
 DEFAULT_LOCAL_BASE = "http://127.0.0.1:8000/"
-SITE_URL_ENV = "SITEGEN_SITE_URL"
 
 # ---------------------------------------------------------------------------------------------
 # Gathering

@@ -10,7 +10,12 @@ from __future__ import annotations
 
 import posixpath
 
-__all__ = ["relative_url", "site_path"]
+#: The environment variable that holds the published site's address (e.g.
+#: ``https://<user>.github.io/<repo>/``): the site's Neuroglancer links name their meshes by it,
+#: and the paper's numbers.tex quotes it (``\SitegenSiteUrl``).
+SITE_URL_ENV = "SITEGEN_SITE_URL"
+
+__all__ = ["SITE_URL_ENV", "relative_url", "site_path"]
 
 
 def site_path(*parts: str) -> str:

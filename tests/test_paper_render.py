@@ -324,6 +324,7 @@ def test_an_empty_outlier_table_says_what_was_screened_and_compiles(tmp_path):
     pdf = compile_pdf(config.path("paper"))
     _assert_clean_log(pdf)
     assert "Nocropflagged:" in _pdf_words(pdf)
+    assert "within0.60\u20131.70timesitsgroupmedian" in _pdf_words(pdf)   # a range: an en dash
 
 
 def _manuscript(tmp_path):
@@ -383,16 +384,18 @@ def test_a_manuscript_with_its_own_bibliography_can_drop_the_sections(tmp_path):
 
 @needs_tex
 def test_the_section_drops_into_a_plain_article(tmp_path):
-    """A manuscript of the plain article class (its default margins, far narrower than the
-    wrapper's), with labels of its own named as the section's once were: the section's labels
+    """A manuscript of the plain article class (its default 10 pt and margins, far narrower than
+    the wrapper's), with labels of its own named as the section's once were: the section's labels
     (all mt-) clash with none, and with \\SitegenNoSuiteTable the suite's longtable, too wide
     for this text, is left out and the text points to the companion site instead. The log has
     no overfull table, no multiply defined or undefined label."""
     config, manuscript, _ = _manuscript(tmp_path)
     wrapper = _wrapper()
     assert r"\usepackage[margin=2cm]{geometry}" in wrapper
+    assert r"\documentclass[11pt]{article}" in wrapper
     pdf = _compile_manuscript(config, manuscript, _before_input(
-        wrapper.replace(r"\usepackage[margin=2cm]{geometry}", ""),
+        wrapper.replace(r"\usepackage[margin=2cm]{geometry}", "").replace(
+            r"\documentclass[11pt]{article}", r"\documentclass{article}"),
         "\\section{Our own}\\label{sec:membrane-topology}\n"
         "\\begin{table}[h]\\caption{Ours}\\label{tab:overall}\\end{table}\n"
         "Ours: Table~\\ref{tab:overall}; the section's: Table~\\ref{tab:mt-overall}.\n"
@@ -400,6 +403,9 @@ def test_the_section_drops_into_a_plain_article(tmp_path):
     log = pdf.with_suffix(".log").read_text(errors="replace")
     assert "multiply defined" not in log and "undefined" not in log.lower().replace(
         "undefined control", "")
+    # Nothing runs into the margin, the section's title included (its old wording, "...of the
+    # ECS-facing cell surface", found no break at \Large in this class: 2.9 pt over).
+    assert "Overfull" not in log
     words = _pdf_words(pdf)
     assert "permutationp-value(thecompanionsite)" in words   # (TeX may hyphenate "ex-act")
     assert "Table1" in words and "Table2" in words

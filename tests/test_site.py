@@ -565,6 +565,7 @@ def test_empty_outlier_table_says_how_many_groups_were_screened(demo):
     # The demo's phantom groups are regular, so the screen flags nothing there.
     assert len(demo.store.read_table("outliers")) == 0 and screened > 0
     assert f"No crop flagged: {fmt(screened, 'count')} group(s) of 3 or more crops" in results
+    assert "lie within 0.60\u20131.70 times its group median" in results
     assert "No rows: no group qualifies." not in results.split('id="table-outliers"')[1].split("</table>")[0]
 
 

@@ -338,7 +338,9 @@ def crop_provenance(per_crop: pd.DataFrame, manifest: Mapping[str, Any]) -> dict
 
 def empty_table_text(name: str, per_crop) -> str:
     """What an empty results table means. An empty outlier table is a finding (the screened groups
-    hold no candidate), not an absence of groups, so it says how many groups were screened."""
+    hold no candidate), not an absence of groups, so it says how many groups were screened. The
+    range of the screen is written with an en dash (the paper's escape sets it as
+    ``\\textendash``), as a range is typeset, not with a hyphen."""
     if name != "outliers":
         return "No rows: no group qualifies."
     from sitegen import stats
@@ -349,7 +351,7 @@ def empty_table_text(name: str, per_crop) -> str:
                 "crops, so none was screened.")
     return (f"No crop flagged: {fmt(n, 'count')} group(s) of {stats.OUTLIER_MIN_N} or more crops "
             f"were screened, and every crop's |H| and |d| lie within "
-            f"{fmt(stats.OUTLIER_LOW, 'ratio')}-{fmt(stats.OUTLIER_HIGH, 'ratio')} times its group "
+            f"{fmt(stats.OUTLIER_LOW, 'ratio')}\u2013{fmt(stats.OUTLIER_HIGH, 'ratio')} times its group "
             "median.")
 
 

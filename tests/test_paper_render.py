@@ -204,6 +204,30 @@ def test_catalog_specials_compile_and_print_as_written(tmp_path):
     assert re.sub(r"\s+", "", SPECIAL_ANATOMY) in _pdf_words(pdf)
 
 
+def test_the_outlier_table_has_an_anatomy_column_only_where_it_says_more(tmp_path):
+    """In the study's catalog every flagged crop's anatomy is its region group's name: the
+    paper's outlier table then leaves the column out (it repeated the one beside it, in a table
+    shrunk to fit). A flagged crop whose anatomy says more brings the column back."""
+    def header(store):
+        config = study_config(tmp_path / store.root.name, store)
+        render_paper(config, store, config.path("paper"))
+        table = (config.path("paper") / TABLE_FILES["outliers"]).read_text(encoding="utf-8")
+        return next(line for line in table.splitlines() if line.startswith("crop&"))
+
+    store = study_store(tmp_path / "results")
+    flagged = store.read_table("outliers")["crop"]
+    rows = store.read_per_crop().set_index("crop").loc[flagged]
+    assert len(flagged) and (rows["anatomy"] == rows["region_group"]).all()
+    assert header(store).startswith("crop&tissue&region group&prep&{crop}&")
+
+    def more(per_crop):
+        per_crop.loc[per_crop["crop"] == flagged.iloc[0], "anatomy"] = "Hepatocyte, near a sinusoid"
+        return per_crop
+
+    assert header(study_store(tmp_path / "edited", edit=more)).startswith(
+        "crop&tissue&region group&prep&anatomy&{crop}&")
+
+
 def test_compile_says_clearly_when_latexmk_is_missing(rendered, monkeypatch):
     config, _, _ = rendered
     monkeypatch.setattr(paper.shutil, "which", lambda name: None)
@@ -380,6 +404,58 @@ def test_a_manuscript_with_its_own_bibliography_can_drop_the_sections(tmp_path):
     words = _pdf_words(pdf)
     assert "Entrynewcombe2006ofthemanuscript" in words
     assert "Newcombe,Confidenceintervals" not in words  # the section's own list is gone
+
+
+def _bibitems(methods: str) -> dict[str, str]:
+    """The section's thebibliography: key -> the entry's text."""
+    body = methods[methods.index(r"\begin{thebibliography}"):methods.index(r"\end{thebibliography}")]
+    parts = re.split(r"\\bibitem\{([^}]+)\}", body)[1:]
+    return dict(zip(parts[::2], parts[1::2]))
+
+
+def _bib_entries(bib: str) -> dict[str, str]:
+    """A .bib file: key -> the entry's fields' text."""
+    parts = re.split(r"^@\w+\{([^,]+),", bib, flags=re.M)[1:]
+    return dict(zip(parts[::2], parts[1::2]))
+
+
+def test_the_bibtex_file_holds_the_sections_references():
+    """paper/methods_membrane_topology.bib, for a manuscript with its own bibliography, has the
+    same keys as the section's thebibliography and, entry by entry, the same DOI, year and
+    authors' surnames (read from each list independently)."""
+    from sitegen.render.paper import PAPER_DIR
+
+    items = _bibitems((PAPER_DIR / "methods_membrane_topology.tex").read_text(encoding="utf-8"))
+    entries = _bib_entries((PAPER_DIR / "methods_membrane_topology.bib").read_text(encoding="utf-8"))
+    assert len(items) >= 19 and sorted(items) == sorted(entries)
+    for key, item in items.items():
+        entry = entries[key]
+        doi = re.search(r"doi\.org/([^}]+)\}", item)
+        field = re.search(r"doi\s*=\s*\{([^}]+)\}", entry)
+        assert (doi and doi.group(1)) == (field and field.group(1)), key
+        years = re.findall(r"\b(19\d\d|20\d\d)\b", item.split("doi")[0])
+        year = re.search(r"year\s*=\s*\{(\d{4})\}", entry)
+        assert (years[-1] if years else None) == (year and year.group(1)), key
+        authors = re.search(r"author\s*=\s*\{(.+?)\},\n", entry, flags=re.S).group(1)
+        surnames = [a.split(",")[0].strip("{} ") for a in authors.split(" and ") if a != "others"]
+        for surname in surnames:
+            assert surname.replace("{\\\"o}", '\\"o') in item, (key, surname)
+
+
+@needs_tex
+def test_a_manuscript_can_cite_the_sections_references_from_the_bibtex_file(tmp_path):
+    """\\SitegenNoBibliography and the .bib in the manuscript's \\bibliography: BibTeX resolves
+    every citation of the section (latexmk runs it), and the log is clean."""
+    from sitegen.render.paper import PAPER_DIR
+
+    config, manuscript, _ = _manuscript(tmp_path)
+    shutil.copy(PAPER_DIR / "methods_membrane_topology.bib", manuscript)
+    pdf = _compile_manuscript(config, manuscript, _before_input(
+        _wrapper(),
+        "\\newcommand{\\SitegenNoBibliography}{}\n\\input{methods_membrane_topology}\n"
+        "\\bibliographystyle{plain}\\bibliography{methods_membrane_topology}"))
+    words = _pdf_words(pdf)
+    assert "Newcombe.Confidenceintervals" in words or "R.G.Newcombe.Confidence" in words, words[-3000:]
 
 
 @needs_tex

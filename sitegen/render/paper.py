@@ -223,6 +223,21 @@ def _outlier_columns(per_crop: pd.DataFrame) -> list[Column]:
     ]
 
 
+def _anatomy_adds_nothing(outliers: pd.DataFrame, per_crop: pd.DataFrame) -> bool:
+    """Whether every flagged crop's catalog anatomy is blank or its region group's name (as in
+    the study's catalog): the outlier table then leaves the column out, which only repeated the
+    column beside it and widened a table that is already shrunk to fit."""
+    if "anatomy" not in per_crop.columns or outliers.empty:
+        return True
+    rows = per_crop.set_index("crop", drop=False)
+    for crop in outliers["crop"]:
+        row = rows.loc[crop]
+        anatomy = "" if pd.isna(row.get("anatomy")) else str(row["anatomy"]).strip()
+        if anatomy and anatomy != str(row.get("region_group", "")).strip():
+            return False
+    return True
+
+
 def _n_pair(suffix: str) -> Callable[[pd.Series], Cell]:
     def cell(r: pd.Series) -> Cell:
         chem = fmt(r[f"n_chem{suffix}"], "count")
@@ -332,6 +347,8 @@ def _table_parts(store: Store) -> dict[str, tuple[list[Column], list[list[Cell]]
         if name in OPTIONAL_TABLES and name not in present:
             continue
         df = shown_rows(name, store.read_table(name))
+        if name == "outliers" and _anatomy_adds_nothing(df, per_crop):
+            columns = [c for c in columns if c.header != "anatomy"]
         out[name] = (columns, [[col.cell(row) for col in columns] for _, row in df.iterrows()])
     return out
 

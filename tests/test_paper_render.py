@@ -659,7 +659,7 @@ def test_a_calibrated_build_says_so_and_widens_its_trim_in_the_section(tmp_path)
 
 @needs_tex
 @pytest.mark.parametrize("engine,fonts", [("pdflatex", "wrapper"), ("lualatex", "wrapper"),
-                                          ("lualatex", "T1")])
+                                          ("xelatex", "wrapper"), ("lualatex", "T1")])
 def test_the_units_print_right_under_pdflatex_and_lualatex(tmp_path, engine, fonts):
     """The suite's labels carry µm³ and µm²: under either engine the PDF reads them so (a raw µ
     under LuaLaTeX with T1 fonts printed as ţ), and the reading guide's caveat quotes the

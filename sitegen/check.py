@@ -219,7 +219,8 @@ def _paper_numbers(config: Config, store: Store) -> tuple[list[dict], dict[str, 
         # no build has applied yet), so that the check compares the paper with what a render
         # of this store writes.
         analysis, suite, _ = quoted_parameters(config.analysis, config.suite, store.read_manifest())
-        current = [q.to_json() for q in collect_quantities(store, analysis, suite)]
+        current = [q.to_json() for q in collect_quantities(
+            store, analysis, suite, prefix=config.paper.macro_prefix)]
     except SitegenError as exc:
         return [], macros, [f"paper {folder}: cannot recompute its numbers from the store: {exc}"]
     mismatches = []

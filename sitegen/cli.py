@@ -130,6 +130,12 @@ def _paper(config: Config, *, pdf: bool) -> int:
     problem = config.results_problem() or config.paper_problem()
     if problem is not None:
         raise ConfigError(problem)
+    if pdf and config.paper.macro_prefix:
+        # The methods section quotes the unprefixed names: a prefixed set has nothing to compile.
+        raise ConfigError(f"--pdf compiles the methods section, which quotes the unprefixed "
+                          f"macros; this configuration's [paper] macro_prefix "
+                          f"{config.paper.macro_prefix!r} makes a set of numbers to \\input beside "
+                          "an unprefixed one (compile that one's methods instead)")
     out = config.path("paper")
     written = render_paper(config, Store(config.path("results")), out)
     print(f"sitegen paper: wrote {len(written)} files to {out}", file=sys.stderr)

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -108,6 +109,25 @@ class SiteConfig:
 
 
 @dataclass(frozen=True)
+class PaperConfig:
+    """How the paper's generated files name their numbers."""
+
+    macro_prefix: str = _doc(
+        "Letters put before the name of every number macro of numbers.tex ('Supp' gives "
+        "\\SuppNCrops), so that a second generated set, say a run with other parameters for a "
+        "supplement, can be input beside the first in one manuscript. A prefixed numbers.tex "
+        "holds only its number macros: the methods section and its switches belong to the "
+        "unprefixed set.",
+        default="",
+    )
+
+    def __post_init__(self) -> None:
+        if not re.fullmatch(r"[A-Za-z]*", self.macro_prefix):
+            raise ValueError(f"macro_prefix must be letters only (a TeX macro name), got "
+                             f"{self.macro_prefix!r}")
+
+
+@dataclass(frozen=True)
 class Config:
     """The whole, validated configuration. ``root`` is the folder relative paths start from."""
 
@@ -118,6 +138,7 @@ class Config:
     analysis: Params
     site: SiteConfig
     suite: SuiteParams = field(default_factory=SuiteParams)
+    paper: PaperConfig = field(default_factory=PaperConfig)
     #: The ``[paths]`` keys the configuration file or the command line set (the others are
     #: defaults), so that an error about a default path can say it is one.
     paths_given: frozenset[str] = frozenset()
@@ -258,7 +279,7 @@ class Config:
 
 
 _SECTIONS = {"paths": PathsConfig, "data": DataConfig, "analysis": Params, "suite": SuiteParams,
-             "site": SiteConfig}
+             "site": SiteConfig, "paper": PaperConfig}
 
 
 def _describe(tp: Any) -> str:

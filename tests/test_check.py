@@ -187,6 +187,44 @@ def test_a_hand_edited_macro_is_named(tmp_path):
             in problems)
 
 
+def test_a_prefixed_set_is_checked_under_its_prefixed_names(tmp_path):
+    """[paper] macro_prefix: every macro of numbers.tex carries the prefix (and no switch of the
+    methods section is written), check agrees with the set as written and names a hand-edited
+    prefixed macro by its own name, and a set rendered without the prefix is all missing."""
+    import dataclasses as dc
+
+    from sitegen.config import PaperConfig
+    from sitegen.render.paper import read_numbers
+
+    config, store = fresh(tmp_path)
+    plain = read_numbers(config.path("paper") / NUMBERS_FILE)
+    supp = dc.replace(config, paper=PaperConfig(macro_prefix="Supp"))
+    render_paper(supp, store, supp.path("paper"))
+    numbers = supp.path("paper") / NUMBERS_FILE
+    macros = read_numbers(numbers)
+    assert macros == {"Supp" + name: text for name, text in plain.items()}
+    assert "ifSitegen" not in numbers.read_text(encoding="utf-8")
+    assert check(supp) == []
+    # The plain config reads the prefixed file: every quantity is missing (capped list).
+    assert any("\\NCrops (derived) is missing" in p for p in check(config))
+    n_crops = fmt(len(store.read_per_crop()), "count")
+    numbers.write_text(numbers.read_text(encoding="utf-8").replace(
+        f"\\newcommand{{\\SuppNCrops}}{{{n_crops}}}", "\\newcommand{\\SuppNCrops}{56}"),
+        encoding="utf-8")
+    problems = check(supp)
+    assert f"paper {numbers}: \\SuppNCrops is '56', the store gives '{n_crops}' (derived)" in problems
+
+
+def test_the_macro_prefix_is_letters_only(tmp_path):
+    from sitegen.config import ConfigError, parse_config
+
+    assert parse_config({"paper": {"macro_prefix": "Supp"}}, root=tmp_path,
+                        where="t").paper.macro_prefix == "Supp"
+    for bad in ("S1", "Supp-", "\\Supp", "Süpp"):
+        with pytest.raises(ConfigError, match="macro_prefix must be letters only"):
+            parse_config({"paper": {"macro_prefix": bad}}, root=tmp_path, where="t")
+
+
 def test_manifest_matching_catalog_and_parameters_passes(tmp_path):
     config, _ = fresh(tmp_path, manifest=True)
     assert check(config) == []

@@ -89,10 +89,10 @@ def test_a_key_outside_every_table_is_named_so(tmp_path):
     with pytest.raises(ConfigError) as caught:
         load_config(path)
     assert str(caught.value) == (f"{path}: key 'title' is outside any table: every key goes under "
-                                 "one of [paths], [data], [analysis], [suite], [site]; it is a key "
-                                 "of [site]")
+                                 "one of [paths], [data], [analysis], [suite], [site], [paper]; it "
+                                 "is a key of [site]")
     with pytest.raises(ConfigError, match=r"key 'nosuch' is outside any table: every key goes "
-                                          r"under one of \[paths\], .*\[site\]$"):
+                                          r"under one of \[paths\], .*\[paper\]$"):
         load_config(_cfg(tmp_path, "nosuch = 1\n"))
 
 

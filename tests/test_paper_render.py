@@ -761,6 +761,36 @@ def test_a_manuscript_without_hyperref_compiles_and_lists_short_captions(tmp_pat
 
 
 @needs_tex
+def test_a_prefixed_second_set_is_input_beside_the_first(tmp_path):
+    """Two stores' numbers in one manuscript: the second rendered with [paper] macro_prefix
+    'Supp' is input beside the first's numbers.tex (without the prefix, 101 'already defined'
+    errors), the methods section compiles on the first, and a prefixed macro prints the second
+    store's number (a store of three crops fewer)."""
+    import dataclasses as dc
+
+    from sitegen.config import PaperConfig
+
+    config, manuscript, _ = _manuscript(tmp_path)
+    fewer = study_store(tmp_path / "results-2",
+                        edit=lambda per_crop: per_crop.iloc[3:].reset_index(drop=True))
+    second = dc.replace(study_config(tmp_path / "second", fewer),
+                        paper=PaperConfig(macro_prefix="Supp"))
+    render_paper(second, fewer, second.path("paper"))
+    n_first = read_numbers(config.path("paper") / NUMBERS_FILE)["NCrops"]
+    n_second = read_numbers(second.path("paper") / NUMBERS_FILE)["SuppNCrops"]
+    assert int(n_second) == int(n_first) - 3
+    wrapper = _wrapper().replace(
+        r"\input{\SitegenGenerated numbers}",
+        r"\input{\SitegenGenerated numbers}" "\n" rf"\input{{{second.path('paper')}/numbers}}")
+    pdf = _compile_manuscript(config, manuscript, _before_input(
+        wrapper, "The supplement's run holds \\SuppNCrops{} crops.\n"
+                 "\\input{methods_membrane_topology}"))
+    words = _pdf_words(pdf)
+    assert f"Thesupplement'srunholds{n_second}crops." in words.replace("\u2019", "'")
+    assert f"Theanalysiscovers{n_first}crops" in words
+
+
+@needs_tex
 def test_a_second_sets_suite_table_can_take_a_label_of_its_own(tmp_path):
     """Two generated sets in one manuscript (the study in the text, a second store's suite
     table in an appendix): renaming the long table's label macro before the second table's

@@ -568,7 +568,8 @@ def _identity_comment(q: Quantity) -> str:
 def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str = "",
                 ecs_has_bm: bool = False, calibrated_count: bool = False,
                 suite_imported: bool = False, suite_region_rows: bool = True,
-                consilience_table: bool = True, site_url: str | None = None) -> str:
+                consilience_table: bool = True, site_url: str | None = None,
+                switches: bool = True) -> str:
     """The text of ``numbers.tex``: one ``\\newcommand`` per quantity, with its identity.
 
     ``\\ifSitegenMeasured`` is true when the manifest holds all the pipeline's measurement figures,
@@ -593,21 +594,28 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
     the methods section placed the table under (``\\SitegenSuiteTableLabel``, taken when it
     places it), so that renaming ``\\SitegenSuiteRegionLabel`` for a second generated set's
     table afterwards leaves it pointing at the first.
+
+    ``switches=False`` (a set whose macros carry ``[paper] macro_prefix``) writes the number
+    macros alone: the flags and ``\\SitegenSuiteTable`` are the methods section's, which belongs
+    to the unprefixed set, and a second set's would overwrite them.
     """
-    lines = [header.rstrip("\n"), r"\providecommand{\SitegenAnd}{and}", r"\newif\ifSitegenMeasured",
-             r"\SitegenMeasuredtrue" if measured else r"\SitegenMeasuredfalse",
-             r"\newif\ifSitegenEcsHasBm",
-             r"\SitegenEcsHasBmtrue" if ecs_has_bm else r"\SitegenEcsHasBmfalse",
-             r"\newif\ifSitegenCalibratedCount",
-             r"\SitegenCalibratedCounttrue" if calibrated_count else r"\SitegenCalibratedCountfalse",
-             r"\newif\ifSitegenSuiteImported",
-             r"\SitegenSuiteImportedtrue" if suite_imported else r"\SitegenSuiteImportedfalse",
-             r"\newif\ifSitegenSuiteRegionRows",
-             r"\SitegenSuiteRegionRowstrue" if suite_region_rows else r"\SitegenSuiteRegionRowsfalse",
-             r"\newif\ifSitegenConsilienceTable",
-             r"\SitegenConsilienceTabletrue" if consilience_table
-             else r"\SitegenConsilienceTablefalse",
-             *_SUITE_TABLE_REFERENCE, *_site_url_lines(site_url)]
+    lines = [header.rstrip("\n"), r"\providecommand{\SitegenAnd}{and}"]
+    if switches:
+        lines += [
+            r"\newif\ifSitegenMeasured",
+            r"\SitegenMeasuredtrue" if measured else r"\SitegenMeasuredfalse",
+            r"\newif\ifSitegenEcsHasBm",
+            r"\SitegenEcsHasBmtrue" if ecs_has_bm else r"\SitegenEcsHasBmfalse",
+            r"\newif\ifSitegenCalibratedCount",
+            r"\SitegenCalibratedCounttrue" if calibrated_count else r"\SitegenCalibratedCountfalse",
+            r"\newif\ifSitegenSuiteImported",
+            r"\SitegenSuiteImportedtrue" if suite_imported else r"\SitegenSuiteImportedfalse",
+            r"\newif\ifSitegenSuiteRegionRows",
+            r"\SitegenSuiteRegionRowstrue" if suite_region_rows else r"\SitegenSuiteRegionRowsfalse",
+            r"\newif\ifSitegenConsilienceTable",
+            r"\SitegenConsilienceTabletrue" if consilience_table
+            else r"\SitegenConsilienceTablefalse",
+            *_SUITE_TABLE_REFERENCE, *_site_url_lines(site_url)]
     for q in quantities:
         # '%' in a comment line would end nothing, but a newline inside `what` would; keep one line.
         what = " ".join(q.what.split())
@@ -728,7 +736,8 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
         if name not in parts:
             (out / file_name).unlink(missing_ok=True)
     analysis, suite, _ = quoted_parameters(config.analysis, config.suite, store.read_manifest())
-    quantities = collect_quantities(store, analysis, suite)
+    prefix = config.paper.macro_prefix
+    quantities = collect_quantities(store, analysis, suite, prefix=prefix)
     measured = has_all_figures(store.read_manifest())
     written.append(_write_text(out / NUMBERS_FILE, numbers_tex(
         quantities, measured=measured, header=header,
@@ -737,7 +746,7 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
         suite_imported=suite_origin(store.read_suite("native_topology")) in ("imported", "mixed"),
         suite_region_rows=bool(parts.get("suite_stats_native", ((), ()))[1]),
         consilience_table="consilience" in parts,
-        site_url=os.environ.get(SITE_URL_ENV) or None)))
+        site_url=os.environ.get(SITE_URL_ENV) or None, switches=not prefix)))
     written.append(_write_text(out / QUANTITIES_FILE, json.dumps(
         {"store": str(store.root.resolve()), "quantities": [q.to_json() for q in quantities]},
         indent=1) + "\n"))

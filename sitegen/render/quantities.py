@@ -629,8 +629,8 @@ def check_unique(quantities: Iterable[Quantity]) -> None:
         seen[q.macro] = q
 
 
-def collect_quantities(store: Store, params: Params,
-                       suite: SuiteParams | None = None) -> tuple[Quantity, ...]:
+def collect_quantities(store: Store, params: Params, suite: SuiteParams | None = None, *,
+                       prefix: str = "") -> tuple[Quantity, ...]:
     """Every named quantity of the store, the parameters and the SPEC constants, in a fixed order.
 
     Parameters
@@ -639,6 +639,11 @@ def collect_quantities(store: Store, params: Params,
         A store with its per-crop table and the tables of :data:`QUANTITY_TABLES`.
     params : Params
         The analysis parameters the text quotes (normally ``config.analysis``).
+    suite : SuiteParams, optional
+        The wider suite's parameters the text quotes.
+    prefix : str
+        Letters put before every macro name (``[paper] macro_prefix``), so that a second
+        generated set's numbers can be input beside the first's.
 
     Raises
     ------
@@ -664,5 +669,7 @@ def collect_quantities(store: Store, params: Params,
         *suite_parameter_quantities(suite if suite is not None else SuiteParams()),
         *figure_quantities(store.read_manifest()),
     ]
+    if prefix:
+        quantities = [dataclasses.replace(q, macro=prefix + q.macro) for q in quantities]
     check_unique(quantities)
     return tuple(quantities)

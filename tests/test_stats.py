@@ -352,6 +352,17 @@ def test_monte_carlo_fallback_agrees_with_the_exact_interval(seed, monkeypatch):
     assert mc[1] == pytest.approx(exact[1], abs=2 / 30 + 1e-9)
 
 
+def test_with_three_crops_or_fewer_the_quartiles_are_the_smallest_and_largest():
+    """The region-matched table's caption and figure say so: type 6 puts Q1 at h = (n+1)/4,
+    which is at most 1 for n <= 3 (the first order statistic), and Q3 at 3(n+1)/4 >= n (the
+    last); at n = 4 both fall between order statistics."""
+    for n in (1, 2, 3):
+        x = [10.0 * (i + 1) for i in range(n)]
+        assert (stats.quantile_type6(x, 0.25), stats.quantile_type6(x, 0.75)) == (x[0], x[-1])
+    x = [10.0, 20.0, 30.0, 40.0]
+    assert (stats.quantile_type6(x, 0.25), stats.quantile_type6(x, 0.75)) == (12.5, 37.5)
+
+
 @pytest.mark.parametrize("n1, n2", [(2, 2), (3, 4), (5, 6)])
 def test_mann_whitney_p_equals_scipy_exact_without_ties(n1, n2):
     rng = np.random.default_rng(n1 * 10 + n2)

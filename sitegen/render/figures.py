@@ -221,8 +221,8 @@ def _region_panel(matched: pd.DataFrame, out_dir: Path) -> Figure:
            "interquartile range (whiskers), red Chemical and blue Rapid HPF.")
     return Figure("region_matched", "Region-matched comparison of the membrane measures", alt,
                   "Medians across crops with [Q1, Q3]; only region groups holding both "
-                  "preparations, their crop counts (Chemical/HPF) beside their names. With one or "
-                  "two crops, [Q1, Q3] is the data itself.", svg, png)
+                  "preparations, their crop counts (Chemical/HPF) beside their names. With three or "
+                  "fewer crops, [Q1, Q3] runs from the smallest crop to the largest.", svg, png)
 
 
 def _n_pair(matched: pd.DataFrame, tissue: str, group: str) -> str:

@@ -398,6 +398,9 @@ def suite_parameter_quantities(suite: SuiteParams) -> list[Quantity]:
          "|H| at or below this is flat in the curvature shares (1/nm)"),
         ("SuiteCurvatureTrimNm", suite.curvature_face_trim_nm, "parameter",
          "the curvature shares are read this far from the crop's faces (nm)"),
+        ("SuiteMinCellVolumeNm", suite.min_cell_volume_nm3, "parameter",
+         "cells of at least this volume enter S/V, the cell density and the membrane metrics "
+         "(nm^3)"),
     ]
     out = [_quantity(name, value, kind, what, "parameter") for name, value, kind, what in rows]
     from sitegen.suite_stats import NEGLIGIBLE_DELTA
@@ -407,6 +410,11 @@ def suite_parameter_quantities(suite: SuiteParams) -> list[Quantity]:
     out.append(_quantity("SuiteFlatCurvatureDefault", SuiteParams().flat_curvature_per_nm,
                          "parameter", "the default flat cut, the one the study's published "
                          "curvature shares pin down (1/nm)", "constant"))
+    from sitegen.analysis.roughness import TRIM_SCALES
+
+    out.append(_quantity("SuiteRoughnessFaceTrim", TRIM_SCALES, "parameter",
+                         "a roughness scale s is read farther than this many s from the crop's "
+                         "faces", "constant"))
     from sitegen.suite_stats import MIN_N
 
     out.append(_quantity("SuiteMinN", MIN_N, "count", "crops of each preparation a group needs "

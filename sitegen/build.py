@@ -436,6 +436,17 @@ DATA_SAME, DATA_CHANGED, DATA_UNREADABLE, DATA_UNSEEN, DATA_UNREACHED = (
     "same", "changed", "unreadable", "unseen", "unreached")
 
 
+def _unreached_reason(exc: BaseException) -> str:
+    """A server's error in words that crops refused alike share, so the build log groups them:
+    an HTTP answer by its status and message (aiohttp's text names each document's URL), any
+    other error by its type and message (a connection refused names the host, not the crop)."""
+    status, message = getattr(exc, "status", None), getattr(exc, "message", None)
+    if isinstance(status, int):
+        return f"{type(exc).__name__}: HTTP {status}" + (f" {message}" if message else "")
+    text = str(exc).strip()
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
 def crop_data_changed(config: Config, catalog: Catalog, entry: CatalogEntry,
                       recorded: dict, *, remote: bool = True) -> tuple[str, dict[str, str] | None]:
     """Whether a crop's data changed in place since its results were computed, by the record
@@ -463,7 +474,7 @@ def crop_data_changed(config: Config, catalog: Catalog, entry: CatalogEntry,
         try:
             now = metadata_record(url, classes, scale, timeout_s=config.data.read_timeout_s)
         except REMOTE_ERRORS as exc:
-            return DATA_UNREACHED, f"{type(exc).__name__}: {exc}"  # type: ignore[return-value]
+            return DATA_UNREACHED, _unreached_reason(exc)  # type: ignore[return-value]
         if not (isinstance(recorded_data, dict) and "metadata" in recorded_data):
             return DATA_SAME, now
         return (DATA_SAME if now == {"metadata": recorded_data["metadata"]} else DATA_CHANGED), None

@@ -1294,6 +1294,29 @@ def test_a_remote_crop_re_exported_is_analysed_again_and_one_out_of_reach_is_kep
     assert check(load_config(cfg)) == []
 
 
+def test_remote_crops_refused_alike_are_named_once_with_their_reason(
+        tmp_path, http_server, capsys, monkeypatch):
+    """Two remote crops whose server answers 500: one group, "crop1, crop2 (...: HTTP 500 ...)"
+    (the error's own text names each document's URL, so each crop was a group of its own)."""
+    import conftest
+    from sitegen.phantoms import make, write_crop
+
+    folder, server = http_server
+    ball = make("sphere", radius_nm=128, margin_nm=32, voxel_nm=16)
+    rows = []
+    for crop in ("crop1", "crop2"):
+        path = write_crop(ball, folder, dataset="ph-1", crop=crop)
+        rows.append(f"{crop},ph-1,Liver,Chemical,,a,{server.base}/{path.relative_to(folder).as_posix()}\n")
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
+    monkeypatch.setattr(conftest._QuietHandler, "do_GET", lambda self: self.send_error(500))
+    capsys.readouterr()
+    assert _build(cfg) == 0
+    line = next(x for x in capsys.readouterr().err.splitlines() if "could not be fetched" in x)
+    assert line.endswith("unverified: crop1, crop2 (ClientResponseError: HTTP 500 "
+                         "Internal Server Error)"), line
+
+
 def test_the_log_says_why_each_crop_runs_again(tmp_path, capsys, monkeypatch):
     """One reason line per cause, with the crops it applies to: a crop never analysed, a crop
     whose source changed, changed analysis code, and --force, which gives no other reason for

@@ -215,6 +215,16 @@ def test_a_prefixed_set_is_checked_under_its_prefixed_names(tmp_path):
     assert f"paper {numbers}: \\SuppNCrops is '56', the store gives '{n_crops}' (derived)" in problems
 
 
+def test_check_agrees_with_a_render_that_quotes_the_sites_address(tmp_path, monkeypatch):
+    """The site's address in numbers.tex (SITEGEN_SITE_URL, as the Pages workflow sets it) is
+    not one of the store's numbers: check once named it "not a quantity of the store any
+    more" after every such render."""
+    monkeypatch.setenv("SITEGEN_SITE_URL", "https://lab.github.io/ecs-study/")
+    config, _ = fresh(tmp_path)
+    assert "SitegenSiteUrl" in (config.path("paper") / NUMBERS_FILE).read_text(encoding="utf-8")
+    assert check(config) == []
+
+
 def test_the_macro_prefix_is_letters_only(tmp_path):
     from sitegen.config import ConfigError, parse_config
 

@@ -916,7 +916,7 @@ def test_numbers_tex_names_the_site_where_its_address_is_known():
     assert r"\SitegenSiteUrlfalse" in lines(None) and not any("newcommand" in x for x in lines(None))
     got = lines("https://lab.github.io/ecs-study/")
     assert r"\SitegenSiteUrltrue" in got
-    assert r"\newcommand{\SitegenSiteUrl}{https://lab.github.io/ecs-study/}" in got
+    assert r"\providecommand{\SitegenSiteUrl}{https://lab.github.io/ecs-study/}" in got
     for bad in ("https://lab.github.io/a%20b/", "https://lab.org/~me/", "https://x.org/#top",
                 "https://x.org/?a=1&b=2"):
         got = lines(bad)
@@ -938,6 +938,31 @@ def test_the_section_gives_the_sites_address(tmp_path, monkeypatch):
     render_paper(config, store, config.path("paper"))
     words = _pdf_words(_compile_manuscript(config, manuscript, _wrapper()))
     assert "Thecompanionwebsite,writtenfrom" in words
+
+
+@needs_tex
+def test_an_address_with_an_underscore_compiles_without_hyperref(tmp_path, monkeypatch):
+    """A GitHub Pages project's name may hold an _: in a manuscript without hyperref (the
+    section's own \\url, \\texttt) it printed as a subscript outside math, a fatal error."""
+    config, manuscript, _ = _manuscript(tmp_path)
+    monkeypatch.setenv("SITEGEN_SITE_URL", "https://lab.github.io/ecs_study/")
+    render_paper(config, Store(config.path("results")), config.path("paper"))
+    wrapper = _wrapper().replace(r"\usepackage[hidelinks]{hyperref}", "")
+    assert r"\usepackage[hidelinks]{hyperref}" in _wrapper()
+    words = _pdf_words(_compile_manuscript(config, manuscript, wrapper))
+    assert "(https://lab.github.io/ecs_study/)" in words
+
+
+@needs_tex
+def test_the_section_compiles_cleanly_on_a_store_without_the_suite(tmp_path):
+    """Without the wider suite the consilience table is not placed, and the text no longer
+    refers to it (it read "Table ??")."""
+    store = study_store(tmp_path / "results", suite=False)
+    config = study_config(tmp_path, store)
+    render_paper(config, store, config.path("paper"))
+    pdf = compile_pdf(config.path("paper"))
+    _assert_clean_log(pdf)
+    assert "??" not in _pdf_words(pdf)
 
 
 def test_numbers_tex_says_whether_the_suite_table_has_rows():

@@ -640,7 +640,9 @@ def _site_url_lines(site_url: str | None) -> list[str]:
     if not _SAFE_URL.match(site_url):
         return lines + [f"% the site's address ({SITE_URL_ENV}) holds a character TeX cannot "
                         "take here, so the text names no address", r"\SitegenSiteUrlfalse"]
-    return lines + [r"\SitegenSiteUrltrue", rf"\newcommand{{\SitegenSiteUrl}}{{{site_url}}}"]
+    # \providecommand, not \newcommand: it is not one of the store's numbers (read_numbers and
+    # check read the \newcommand lines as those).
+    return lines + [r"\SitegenSiteUrltrue", rf"\providecommand{{\SitegenSiteUrl}}{{{site_url}}}"]
 
 
 #: ``\\SitegenSuiteTable``, evaluated where the text uses it (see :func:`numbers_tex`).

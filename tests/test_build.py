@@ -1317,6 +1317,36 @@ def test_remote_crops_refused_alike_are_named_once_with_their_reason(
                          "Internal Server Error)"), line
 
 
+def test_unreached_remote_crops_are_counted_and_grouped_by_reason(tmp_path, http_server,
+                                                                 capsys, monkeypatch):
+    """Three remote crops, two refused the same way and one timed out: all three are counted,
+    each once, in groups by reason, each reason with its error's type: 'crop1, crop2
+    (ConnectionRefusedError: ...); crop3 (TimeoutError: ...)'."""
+    from sitegen.phantoms import make, write_crop
+
+    folder, server = http_server
+    ball = make("sphere", radius_nm=128, margin_nm=32, voxel_nm=16)
+    rows = []
+    for crop in ("crop1", "crop2", "crop3"):
+        path = write_crop(ball, folder, dataset="ph-1", crop=crop)
+        rows.append(f"{crop},ph-1,Liver,Chemical,,a,{server.base}/{path.relative_to(folder).as_posix()}\n")
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
+
+    def unreachable(url, *args, **kwargs):
+        if "crop3" in url:
+            raise TimeoutError("the server took too long")
+        raise ConnectionRefusedError("[Errno 111] Connection refused")
+
+    monkeypatch.setattr(build_mod, "metadata_record", unreachable)
+    capsys.readouterr()
+    assert _build(cfg) == 0
+    err = " ".join(capsys.readouterr().err.split())
+    assert ("the metadata of 3 remote crop(s) could not be fetched to compare with what was "
+            "analysed; their results are kept, unverified: crop1, crop2 (ConnectionRefusedError: "
+            "[Errno 111] Connection refused); crop3 (TimeoutError: the server took too long)") in err
+
+
 def test_the_log_says_why_each_crop_runs_again(tmp_path, capsys, monkeypatch):
     """One reason line per cause, with the crops it applies to: a crop never analysed, a crop
     whose source changed, changed analysis code, and --force, which gives no other reason for

@@ -536,16 +536,26 @@ _LONGTABLE_WORDS = "".join(
                         **LONG_TABLE_LABELS, **LONG_TABLE_CAPTIONS}.items())
 
 
+def _project_root(config_root: Path) -> Path:
+    """The project a configuration belongs to: the nearest folder at or above the
+    configuration's that holds a `.git` or a `sitegen.toml` (the study's content/study.toml
+    belongs to the repository above it), else the configuration's own folder. Not simply the
+    folder above it: a store kept beside the project (~/Dropbox/grant/results) would then be
+    named by a path of the author's machine."""
+    for folder in (config_root, *config_root.parents):
+        if (folder / ".git").exists() or (folder / "sitegen.toml").is_file():
+            return folder
+    return config_root
+
+
 def _header_comment(config: Config, store: Store) -> str:
     # The store's path within the project (its folder name when it lies elsewhere), not its
     # absolute path: these files travel with a manuscript's sources (to a journal, to arXiv), and
     # the path of the author's machine is not theirs to carry. Within the project the path tells
-    # two generated sets apart (the demo's `results`, the study's `study/results`). The project
-    # is the configuration's folder, or the one above it for a configuration kept in a
-    # subfolder (the study's content/study.toml).
+    # two generated sets apart (the demo's `results`, the study's `study/results`).
     root = store.root.resolve()
     name = root.name
-    for project in (config.root.resolve(), config.root.resolve().parent):
+    for project in dict.fromkeys((config.root.resolve(), _project_root(config.root.resolve()))):
         if root.is_relative_to(project) and root != project:
             name = root.relative_to(project).as_posix()
             break

@@ -46,7 +46,7 @@ from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_compl
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Iterable, Mapping, NamedTuple, Sequence
 
 import numpy as np
 import pandas as pd
@@ -436,6 +436,15 @@ DATA_SAME, DATA_CHANGED, DATA_UNREADABLE, DATA_UNSEEN, DATA_UNREACHED = (
     "same", "changed", "unreadable", "unseen", "unreached")
 
 
+class DataLook(NamedTuple):
+    """What :func:`crop_data_changed` found: its status (a ``DATA_*``), a record to keep in the
+    crop's manifest entry or None, and, for :data:`DATA_UNREACHED`, why, in words."""
+
+    status: str
+    record: dict[str, str] | None = None
+    reason: str | None = None
+
+
 def _unreached_reason(exc: BaseException) -> str:
     """A server's error in words that crops refused alike share, so the build log groups them:
     an HTTP answer by its status and message (aiohttp's text names each document's URL), any
@@ -448,46 +457,46 @@ def _unreached_reason(exc: BaseException) -> str:
 
 
 def crop_data_changed(config: Config, catalog: Catalog, entry: CatalogEntry,
-                      recorded: dict, *, remote: bool = True) -> tuple[str, dict[str, str] | None]:
+                      recorded: dict, *, remote: bool = True) -> DataLook:
     """Whether a crop's data changed in place since its results were computed, by the record
     its manifest entry keeps (:func:`sitegen.io.data_record`, or for a remote crop
-    :func:`sitegen.remote.metadata_record`). Returns ``(status, record)``:
-    status :data:`DATA_SAME`, :data:`DATA_CHANGED`, or :data:`DATA_UNREADABLE` (a local file
-    could not be looked at: the crop is read again, and the read reports why); ``record`` is one
-    to keep in the entry (the old one refreshed, or a first one for an entry written before
-    sitegen kept it, or whose record is not one), else None. A phantom: the same (its generator
+    :func:`sitegen.remote.metadata_record`), as a :class:`DataLook`: its status
+    :data:`DATA_SAME`, :data:`DATA_CHANGED`, or :data:`DATA_UNREADABLE` (a local file could not
+    be looked at: the crop is read again, and the read reports why); its record one to keep in
+    the entry (the old one refreshed, or a first one for an entry written before sitegen kept
+    it, or whose record is not one), else None. A phantom: the same (its generator
     is in its fingerprint). A local folder this process does not see as a zarr group (moved
     away, emptied, or mounted only on a cluster's workers): :data:`DATA_UNSEEN`, whose results
     a build keeps, unverified. A remote crop is compared by its metadata documents; one whose
     server cannot be reached, or answers with an error: :data:`DATA_UNREACHED`, whose results a
-    build keeps, unverified (an offline build still renders); its second item is then not a
-    record but the reason, in words (the error's type and message). ``remote=False``: a remote crop
+    build keeps, unverified (an offline build still renders), with the reason in words (the
+    error's type and message). ``remote=False``: a remote crop
     is not looked at (:data:`DATA_SAME`, no record), for a caller that stays offline."""
     if entry.is_phantom:
-        return DATA_SAME, None
+        return DataLook(DATA_SAME)
     url, classes, scale = (catalog.resolve_source(entry), data_classes(config),
                            config.data.scale)
     recorded_data = recorded.get("data")
     if is_remote(url):
         if not remote:
-            return DATA_SAME, None
+            return DataLook(DATA_SAME)
         try:
             now = metadata_record(url, classes, scale, timeout_s=config.data.read_timeout_s)
         except REMOTE_ERRORS as exc:
-            return DATA_UNREACHED, _unreached_reason(exc)  # type: ignore[return-value]
+            return DataLook(DATA_UNREACHED, reason=_unreached_reason(exc))
         if not (isinstance(recorded_data, dict) and "metadata" in recorded_data):
-            return DATA_SAME, now
-        return (DATA_SAME if now == {"metadata": recorded_data["metadata"]} else DATA_CHANGED), None
+            return DataLook(DATA_SAME, now)
+        return DataLook(DATA_SAME if now == {"metadata": recorded_data["metadata"]} else DATA_CHANGED)
     try:
         files = crop_files(url, classes, scale)   # listed once, for every look below
         if files is None:
-            return DATA_UNSEEN, None
+            return DataLook(DATA_UNSEEN)
         if not isinstance(recorded_data, dict):
-            return DATA_SAME, data_record(url, classes, scale, files)
+            return DataLook(DATA_SAME, data_record(url, classes, scale, files))
         changed, record = data_changed(url, classes, scale, recorded_data, files)
     except OSError:
-        return DATA_UNREADABLE, None
-    return (DATA_CHANGED if changed else DATA_SAME), record
+        return DataLook(DATA_UNREADABLE)
+    return DataLook(DATA_CHANGED if changed else DATA_SAME, record)
 
 
 def _record(store, config: Config, done: AnalysedCrop, fingerprints: tuple[str, str],
@@ -608,11 +617,11 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
     for entry, fps, metric8, suite in looked:
         if metric8 or suite:
             recorded = manifest["crops"][entry.crop]
-            status, record = data_looks[entry.crop]
+            status, record, reason = data_looks[entry.crop]
             if status == DATA_UNSEEN:
                 unseen.append(entry.crop)
             elif status == DATA_UNREACHED:
-                unreached[str(record)].append(entry.crop)
+                unreached[str(reason)].append(entry.crop)
             elif status != DATA_SAME:
                 (edited if status == DATA_CHANGED else unreadable).append(entry.crop)
                 metric8 = suite = False

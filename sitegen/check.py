@@ -518,7 +518,7 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
                 diffs.append((key, json.dumps(got.get(key)), json.dumps(now)))
         for diff in diffs:
             grouped[diff].append(entry.crop)
-        if not diffs and crop_data_changed(config, catalog, entry, got, remote=False)[0] in (
+        if not diffs and crop_data_changed(config, catalog, entry, got, remote=False).status in (
                 DATA_CHANGED, DATA_UNREADABLE):
             edited.append(entry.crop)
     for (name, then, now), crops in sorted(grouped.items()):

@@ -1221,7 +1221,7 @@ def test_the_data_record_covers_the_ecs_is_taken_before_the_read_and_never_stops
     # The ECS chunk changed after the record: the next look finds it.
     catalog = load_catalog(config.path("catalog"))
     recorded = store.read_manifest()["crops"]["crop1"]
-    assert build_mod.crop_data_changed(config, catalog, catalog.entries[0], recorded)[0] == \
+    assert build_mod.crop_data_changed(config, catalog, catalog.entries[0], recorded).status == \
         build_mod.DATA_CHANGED
     assert any("changed in place" in line for line in check(config))
 

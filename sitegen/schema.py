@@ -281,6 +281,10 @@ METRIC8_TABLE_COLUMNS: Mapping[str, Mapping[str, Column]] = {
         "tissue": PER_CROP_COLUMNS["tissue"],
         "prep": PER_CROP_COLUMNS["prep"],
         "region_group": _KEY_REGION["region_group"],
+        # The crop's own medians, beside its ratios: the tables show these, not the sentence
+        # (which rounds them as the study did, unlike every other number of the site).
+        "abs_curvature_p50_nm-1": _c("The crop's median |H| (its abs_curvature_p50_nm-1).", "1/nm"),
+        "abs_deviation_p50_nm": _c("The crop's median |d| (its abs_deviation_p50_nm).", "nm"),
     },
     "sensitivity": _ratio_block(),
     "effect_sizes": {

@@ -280,7 +280,8 @@ def outliers(per_crop: pd.DataFrame) -> pd.DataFrame:
     DataFrame
         One row per flagged crop with the fields of ``topology_outliers.json`` (crop, reason,
         channel, H_ratio, d_ratio, group_median_H, group_median_d, group_n, tissue, prep,
-        region_group), sorted by (tissue, region_group, prep, crop).
+        region_group), then the crop's own abs_curvature_p50_nm-1 and abs_deviation_p50_nm;
+        sorted by (tissue, region_group, prep, crop).
     """
     df = _checked(per_crop)
     df = df[df["region_group"] != ""]
@@ -318,6 +319,8 @@ def outliers(per_crop: pd.DataFrame) -> pd.DataFrame:
                 "tissue": tissue,
                 "prep": prep,
                 "region_group": region,
+                h_col: float(h),
+                d_col: float(d),
             })
     return _frame(rows, "outliers")
 

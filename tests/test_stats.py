@@ -212,11 +212,15 @@ def test_sensitivity_reproduces_chem_vs_hpf(tables):
             assert bool(mine["n_changed"]) is changed
 
 
-def test_outliers_reproduce_topology_outliers_json(tables):
+def test_outliers_reproduce_topology_outliers_json(tables, per_crop_rows):
     expected = reference_json("topology_outliers.json")
     ours = tables.outliers
     assert list(ours["crop"]) == list(expected)          # same crops, same order
-    assert list(ours.columns) == ["crop", *next(iter(expected.values()))]
+    # The study's fields first, in its order; then the crop's own medians, which the tables
+    # show beside the ratios.
+    own = ["abs_curvature_p50_nm-1", "abs_deviation_p50_nm"]
+    assert list(ours.columns) == ["crop", *next(iter(expected.values())), *own]
+    published = {r["crop"]: r for r in per_crop_rows}
     for crop, fields in expected.items():
         mine = row_by_key(ours, crop=crop)
         for column, value in fields.items():
@@ -224,6 +228,13 @@ def test_outliers_reproduce_topology_outliers_json(tables):
                 assert mine[column] == value, f"{crop} {column}"
             else:
                 assert mine[column] == value, f"{crop} {column}: {mine[column]!r} != {value!r}"
+        for column in own:   # the published per-crop table's value, as read
+            assert mine[column] == float(published[crop][column]), f"{crop} {column}"
+        # Each ratio is the crop's own median over the group's, as the study computed it.
+        assert mine["abs_curvature_p50_nm-1"] / fields["group_median_H"] == pytest.approx(
+            fields["H_ratio"], rel=1e-12)
+        assert mine["abs_deviation_p50_nm"] / fields["group_median_d"] == pytest.approx(
+            fields["d_ratio"], rel=1e-12)
 
 
 def test_ungrouped_crops_are_counted_and_never_matched_or_screened(tables, per_crop_rows):

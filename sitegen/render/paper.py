@@ -198,7 +198,7 @@ def _outlier_columns(per_crop: pd.DataFrame) -> list[Column]:
     rows = per_crop.set_index("crop", drop=False)
 
     def crop_value(column: str) -> Callable[[pd.Series], Cell]:
-        return lambda r: _number("per_crop", rows.loc[r["crop"]], column)
+        return lambda r: _number("outliers", r, column)
 
     def anatomy(r: pd.Series) -> Cell:
         return Cell(escape_latex(str(rows.loc[r["crop"]].get("anatomy", ""))))

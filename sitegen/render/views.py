@@ -32,9 +32,11 @@ SHOWN_COLUMNS: dict[str, tuple[str, ...]] = {
     "region_matched": ("tissue", "region_group", "prep", "n_crops",
                        *[f"{c}_{s}" for c in _SUMMARY_SHOWN[:3] for s in ("median", "iqr_lo", "iqr_hi")],
                        "gap_bounded_frac_median"),
-    # The study's sentence carries the crop's own |H| and |d| beside the ratios.
-    "outliers": ("crop", "tissue", "region_group", "prep", "channel", "H_ratio", "group_median_H",
-                 "d_ratio", "group_median_d", "group_n", "reason"),
+    # The crop's own |H| and |d| beside their ratios, as the paper's table has them; the study's
+    # sentence (its "reason", rounded as the study printed it) is in the CSV download.
+    "outliers": ("crop", "tissue", "region_group", "prep", "channel", "abs_curvature_p50_nm-1",
+                 "H_ratio", "group_median_H", "abs_deviation_p50_nm", "d_ratio", "group_median_d",
+                 "group_n"),
     "sensitivity": ("tissue", "region_group", "n_chem", "n_hpf", "H_ratio_chem_over_hpf",
                     "d_ratio_chem_over_hpf", "g_ratio_chem_over_hpf", "n_chem_no_outliers",
                     "n_hpf_no_outliers", "H_ratio_chem_over_hpf_no_outliers",
@@ -106,6 +108,7 @@ _PLAIN = {
     # The outlier table: ratios and medians of the per-crop |H| and |d| (never the signed H).
     "H_ratio": "|H| ratio", "d_ratio": "|d| ratio", "group_median_H": "group median |H|",
     "group_median_d": "group median |d|", "group_n": "group n",
+    "abs_curvature_p50_nm-1": "crop's |H|", "abs_deviation_p50_nm": "crop's |d|",
     "score95_lo": "score 95% lo", "score95_hi": "score 95% hi",
     "ci95_lo": "bootstrap 95% lo", "ci95_hi": "bootstrap 95% hi",
     # Plain words for the remaining identifiers (the CSV keeps the names, the tooltip both).

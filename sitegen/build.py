@@ -565,18 +565,29 @@ def _forget_failed(store, crop: str, manifest: dict, *, still_valid: bool = Fals
     """A stale crop whose analysis failed must not be published with its earlier results.
 
     Results this store computed earlier (the crop has a manifest entry) came from other inputs,
-    parameters or code: they are removed. A row imported without a manifest entry (such as the
-    study's published table) is kept, and the log says so. ``still_valid``: the earlier results
-    match this crop's inputs, parameters and code (the crop was re-run by ``--force``, and the
-    failure was this run's, e.g. a read error or a worker that died): they are kept.
+    parameters or code: they leave the published store, set aside whole in ``set_aside/``
+    (:func:`sync_with_catalog`), not deleted. A failure is often the configuration's, not the
+    crop's (a mistyped ``[data] scale`` fails every crop alike), and what took a download and
+    an analysis to make must survive a typo: the next build brings them back, and they are
+    fresh again if they match its configuration. A row imported without a manifest entry (such
+    as the study's published table) is kept, and the log says so. ``still_valid``: the earlier
+    results match this crop's inputs, parameters and code (the crop was re-run by ``--force``,
+    and the failure was this run's, e.g. a read error or a worker that died): they are kept.
     """
+    from .store import move_crops
+
     if still_valid:
         _log(f"  {crop}: keeps its earlier results, which still match its source, parameters "
              "and code (and a local crop's data; rebuild the crop with --force once it reads)")
         return
     if crop in manifest.get("crops", {}):
-        if store.remove_crops([crop]):
-            _log(f"  {crop}: its earlier results no longer match and are removed from the store")
+        if crop in store.crops_with_rows():
+            move_crops(store, store.set_aside, [crop])
+            _log(f"  {crop}: its earlier results no longer match and are set aside in "
+                 f"{store.set_aside.root}, out of the site and the paper; a build that they "
+                 "match again (its source, data, parameters and code) takes them back unanalysed")
+        else:
+            store.remove_crops([crop])   # an entry without a row: nothing to keep
     elif store.has_per_crop() and crop in set(store.read_per_crop()["crop"]):
         _log(f"  {crop}: keeps its imported row (not computed by this store)")
 
@@ -893,7 +904,7 @@ def sync_with_catalog(store, catalog: Catalog) -> list[str]:
                     f"(kept whole; they come back when a catalog lists them): {_few(gone)}")
     if back:
         done.append(f"brought back from {aside.root} {len(back)} crop(s) the catalog lists "
-                    f"again: {_few(back)}")
+                    f"(analysed again only if stale): {_few(back)}")
     if not store.has_per_crop():
         return done
     entries = {e.crop: e for e in catalog}
@@ -1054,8 +1065,8 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
     leftovers = store.remove_temp_files()
     if leftovers:
         _log(f"store: removed {len(leftovers)} temporary file(s) an interrupted run left")
-    # Before the analysis: a crop the catalog lists again comes back from set_aside/ and is then
-    # analysed only if it is stale.
+    # Before the analysis: a crop the catalog lists comes back from set_aside/ (where a narrower
+    # catalog, or a failed re-analysis, put it) and is then analysed only if it is stale.
     for line in sync_with_catalog(store, catalog):
         _log(f"store: {line}")
     failed: list[CropOutcome] = []
@@ -1064,12 +1075,16 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
                                  scheduler=scheduler)
         failed = [o for o in outcomes if not o.ok]
         if failed and (not store.has_per_crop() or store.read_per_crop().empty):
-            # Nothing went through and nothing was there before: say so, with the reasons
-            # above, before the method's figures are measured into a store with nothing else.
+            # Nothing went through and no crop has results to publish: say so, with the
+            # reasons above, before the method's figures are measured into a store with nothing
+            # else. The tables are made to describe what the store now holds (no crop), so that
+            # it is never left with the tables of crops it no longer publishes.
+            if store.has_per_crop():
+                aggregate(store)
             raise SitegenError(f"all {len(failed)} crop(s) failed "
                                f"({', '.join(o.crop for o in failed)}; their reasons are above) "
-                               "and the store holds no earlier results, so there is nothing to "
-                               "render")
+                               "and no crop has results that match this build's catalog, "
+                               "parameters and code, so there is nothing to render")
         _measurements(config, store)
     else:
         _log("render-only: the store is taken as it is; no crop is read or analysed")

@@ -162,13 +162,58 @@ def test_a_crop_that_fails_its_reanalysis_is_not_published_with_old_results(tmp_
     assert _build(cfg) == 1
     err = capsys.readouterr().err
     assert "crop2: FAILED:" in err
-    assert "crop2: its earlier results no longer match and are removed from the store" in err
+    store = Store(tmp_path / "results")
+    assert (f"crop2: its earlier results no longer match and are set aside in "
+            f"{store.set_aside.root}, out of the site and the paper") in err
     # The closing warning says why crop2 is missing: it failed here, not "was not analysed".
     assert "1 of the catalog's 2 crops have no results in the store" in err
     assert "1 failed in this build" in err and "were not analysed" not in err
-    store = Store(tmp_path / "results")
     assert list(store.read_per_crop()["crop"]) == ["crop1"]
     assert int(store.read_table("overall")["n_crops"].sum()) == 1
+    # Set aside, not deleted: the catalog put back as it was, crop2 is fresh again, unanalysed.
+    assert list(store.set_aside.read_per_crop()["crop"]) == ["crop2"]
+    (tmp_path / "crops.csv").write_text(HEADER + "".join(rows))
+    assert _build(cfg) == 0
+    err = capsys.readouterr().err
+    assert "brought back from" in err and "analysis: 0 stale crop(s), 2 fresh" in err
+    assert sorted(store.read_per_crop()["crop"]) == ["crop1", "crop2"]
+    assert int(store.read_table("overall")["n_crops"].sum()) == 2
+    assert check(load_config(cfg)) == []
+
+
+def test_a_configuration_typo_that_fails_every_crop_costs_no_results(tmp_path, capsys):
+    """A mistyped [data] scale fails every crop alike. It used to remove every crop's results
+    and stop with 'the store holds no earlier results', leaving tables/ with the numbers of
+    the crops it had removed. The results are set aside, the tables describe what the store
+    now publishes (nothing), and the configuration put right takes them all back unanalysed."""
+    from sitegen.phantoms import make, write_crop
+
+    ball = make("sphere", radius_nm=128, margin_nm=32, voxel_nm=16)
+    rows = []
+    for crop in ("crop1", "crop2"):
+        path = write_crop(ball, tmp_path / "data", dataset="ph-1", crop=crop)
+        rows.append(f"{crop},ph-1,Liver,Chemical,,a,{path}\n")
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
+    store = Store(tmp_path / "results")
+    before = store.read_per_crop().set_index("crop")
+    text = cfg.read_text()
+    cfg.write_text(text + '\n[data]\nscale = "s9"\n')
+    capsys.readouterr()
+    assert _build(cfg) == 2
+    err = capsys.readouterr().err
+    assert ("all 2 crop(s) failed (crop1, crop2; their reasons are above) and no crop has "
+            "results that match this build's catalog, parameters and code") in err
+    assert store.read_per_crop().empty
+    assert int(store.read_table("overall")["n_crops"].sum()) == 0
+    assert sorted(store.set_aside.read_per_crop()["crop"]) == ["crop1", "crop2"]
+
+    cfg.write_text(text)
+    assert _build(cfg) == 0
+    assert "analysis: 0 stale crop(s), 2 fresh" in capsys.readouterr().err
+    after = store.read_per_crop().set_index("crop")
+    assert after["patch_faces"].to_dict() == before["patch_faces"].to_dict()
+    assert check(load_config(cfg)) == []
 
 
 def test_imported_rows_are_kept_when_their_crops_cannot_be_read(tmp_path, capsys):
@@ -359,8 +404,8 @@ def test_when_every_crop_fails_the_build_says_so(tmp_path, capsys):
     assert _build(cfg) == 2
     err = capsys.readouterr().err
     assert "crop1: FAILED: " in err and "crop2: FAILED: " in err
-    assert ("all 2 crop(s) failed (crop1, crop2; their reasons are above) and the store holds no "
-            "earlier results, so there is nothing to render") in err
+    assert ("all 2 crop(s) failed (crop1, crop2; their reasons are above) and no crop has results "
+            "that match this build's catalog, parameters and code, so there is nothing to render") in err
     assert "--render-only" not in err
     # Nothing went through, so nothing is left: no store of the method's figures alone (they
     # are not measured), no lock file, no folder. A store that was there before stays.

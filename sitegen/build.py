@@ -467,7 +467,9 @@ def crop_data_changed(config: Config, catalog: Catalog, entry: CatalogEntry,
     it, or whose record is not one), else None. A phantom: the same (its generator
     is in its fingerprint). A local folder this process does not see as a zarr group (moved
     away, emptied, or mounted only on a cluster's workers): :data:`DATA_UNSEEN`, whose results
-    a build keeps, unverified. A remote crop is compared by its metadata documents; one whose
+    a build keeps, unverified; so is a remote crop whose server holds none of its documents (a
+    moved bucket path, a proxy that answers 404). A remote crop is compared by its metadata
+    documents; one whose
     server cannot be reached, or answers with an error: :data:`DATA_UNREACHED`, whose results a
     build keeps, unverified (an offline build still renders), with the reason in words (the
     error's type and message). ``remote=False``: a remote crop
@@ -484,6 +486,8 @@ def crop_data_changed(config: Config, catalog: Catalog, entry: CatalogEntry,
             now = metadata_record(url, classes, scale, timeout_s=config.data.read_timeout_s)
         except REMOTE_ERRORS as exc:
             return DataLook(DATA_UNREACHED, reason=_unreached_reason(exc))
+        if now is None:   # no document at that address: as a local crop not where it was
+            return DataLook(DATA_UNSEEN)
         if not (isinstance(recorded_data, dict) and "metadata" in recorded_data):
             return DataLook(DATA_SAME, now)
         return DataLook(DATA_SAME if now == {"metadata": recorded_data["metadata"]} else DATA_CHANGED)
@@ -660,8 +664,9 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         _log(f"analysis: {len(unreadable)} crop(s) have files that cannot be looked at, and are "
              f"read again: {_few(unreadable)}")
     if unseen:
-        _log(f"analysis: {len(unseen)} local crop(s) are not where the catalog says, or hold no "
-             f"zarr group there; their results are kept, unverified: {_few(unseen)}")
+        _log(f"analysis: {len(unseen)} crop(s) are not where the catalog says (a local folder "
+             f"missing or holding no zarr group, or a server that holds none of a remote crop's "
+             f"documents); their results are kept, unverified: {_few(unseen)}")
     if unreached:
         n = sum(len(crops) for crops in unreached.values())
         _log(f"analysis: the metadata of {n} remote crop(s) could not be fetched to "

@@ -86,11 +86,12 @@ def _absent(answer: Any) -> bool:
 
 def metadata_digest(url: str, classes: Sequence[str], scale: str, *,
                     storage_options: Mapping[str, Any] | None = None,
-                    timeout_s: float = 60.0) -> str:
+                    timeout_s: float = 60.0) -> str | None:
     """A hash of a remote crop's metadata documents (see the module's docstring). A document
     the server does not have (404, or 403 from a bucket that hides what it lacks) is hashed as
-    absent, so a class added or removed, or the crop gone, counts as a change. Paths are
-    relative to the crop group, so a mirror elsewhere has the same digest.
+    absent, so a class added or removed counts as a change; None when it has none of them (no
+    crop at that address). Paths are relative to the crop group, so a mirror elsewhere has the
+    same digest.
 
     Each format's documents are asked for at once, zarr v3's first (one, the crop group's;
     where it has none, v2's). Raises one of :data:`REMOTE_ERRORS` when the server answers
@@ -120,6 +121,8 @@ def metadata_digest(url: str, classes: Sequence[str], scale: str, *,
     names = [] if fmt == 3 else list(top)
     names += [n.format(**{"class": c, "scale": scale}) for c in classes for n in (*groups, *arrays)]
     documents.update(fetch(names))
+    if all(body is None for body in documents.values()):
+        return None
     h = hashlib.sha256()
     for name in sorted(documents):
         body = documents[name]
@@ -130,7 +133,10 @@ def metadata_digest(url: str, classes: Sequence[str], scale: str, *,
 
 def metadata_record(url: str, classes: Sequence[str], scale: str, *,
                     storage_options: Mapping[str, Any] | None = None,
-                    timeout_s: float = 60.0) -> dict[str, str]:
-    """The record a build keeps of a remote crop's data: ``{"metadata": metadata_digest}``."""
-    return {"metadata": metadata_digest(url, classes, scale, storage_options=storage_options,
-                                        timeout_s=timeout_s)}
+                    timeout_s: float = 60.0) -> dict[str, str] | None:
+    """The record a build keeps of a remote crop's data: ``{"metadata": metadata_digest}``; None
+    when the server holds none of its documents (the crop is not at that address: moved, or a
+    path mistyped), which a build treats as a local crop not where the catalog says."""
+    digest = metadata_digest(url, classes, scale, storage_options=storage_options,
+                             timeout_s=timeout_s)
+    return None if digest is None else {"metadata": digest}

@@ -1191,8 +1191,9 @@ def test_a_local_crop_out_of_sight_keeps_its_results_and_the_log_says_why(tmp_pa
     shutil.move(str(group), str(tmp_path / "away"))
     group.mkdir()
     err = build_log()
-    assert ("1 local crop(s) are not where the catalog says, or hold no zarr group there; their "
-            "results are kept, unverified: crop1") in err
+    assert ("1 crop(s) are not where the catalog says (a local folder missing or holding no zarr "
+            "group, or a server that holds none of a remote crop's documents); their results are "
+            "kept, unverified: crop1") in err
     assert "analysis: 0 stale crop(s), 1 fresh" in err
     pd.testing.assert_frame_equal(store.read_per_crop(), rows)
     assert check(load_config(cfg)) == []
@@ -1390,6 +1391,32 @@ def test_unreached_remote_crops_are_counted_and_grouped_by_reason(tmp_path, http
     assert ("the metadata of 3 remote crop(s) could not be fetched to compare with what was "
             "analysed; their results are kept, unverified: crop1, crop2 (ConnectionRefusedError: "
             "[Errno 111] Connection refused); crop3 (TimeoutError: the server took too long)") in err
+
+
+def test_a_remote_crop_gone_from_its_address_keeps_its_results_unverified(tmp_path, http_server,
+                                                                          capsys):
+    """Every document of a remote crop answered 404 (a bucket path moved, a proxy that lost its
+    way): as a local crop not where the catalog says, its results are kept, unverified, and the
+    log says so; it used to read as a change of its data, then a failed read that removed
+    them."""
+    import shutil
+
+    from sitegen.phantoms import make, write_crop
+
+    folder, server = http_server
+    ball = make("sphere", radius_nm=128, margin_nm=32, voxel_nm=16)
+    path = write_crop(ball, folder, dataset="ph-1", crop="crop1")
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{server.base}/"
+                              f"{path.relative_to(folder).as_posix()}\n"])
+    assert _build(cfg) == 0
+    rows = Store(tmp_path / "results").read_per_crop()
+    shutil.move(str(path), str(tmp_path / "moved"))
+    capsys.readouterr()
+    assert _build(cfg) == 0
+    err = capsys.readouterr().err
+    assert "results are kept, unverified: crop1" in err and "changed in place" not in err
+    assert "analysis: 0 stale crop(s), 1 fresh" in err
+    pd.testing.assert_frame_equal(Store(tmp_path / "results").read_per_crop(), rows)
 
 
 def test_the_log_says_why_each_crop_runs_again(tmp_path, capsys, monkeypatch):

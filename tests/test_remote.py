@@ -73,9 +73,10 @@ def test_a_remote_crop_is_recorded_by_its_metadata_documents(http_root, slab_pha
     write("a", bm=np.zeros_like(slab_phantom.ecs))
     assert metadata_record(url, classes, "s0") != record
 
-    # The crop gone from the bucket: every document absent, a change (the read then says why).
+    # The crop gone from that address (moved, or the path mistyped): no document at all, no
+    # record; a build keeps its results, unverified, as for a local crop not where it was.
     shutil.rmtree(folder / "a")
-    assert metadata_record(url, classes, "s0") != record
+    assert metadata_record(url, classes, "s0") is None
 
 
 def test_a_remote_record_raises_when_the_server_cannot_answer(http_root, slab_phantom):

@@ -181,8 +181,15 @@ class Config:
         return None
 
     def cache_problem(self) -> str | None:
-        """Why the render cache folder may not be used as configured, or None: it must not be,
-        or hold, the project folder, the store, the catalog, the site or the paper folder."""
+        """Why the render cache or the phantom cache may not be used as configured, or None:
+        either must be a folder, or not yet exist (a file there failed each phantom crop with
+        a FileExistsError, and left the render cache silently unused); the render cache must
+        not be, or hold, the project folder, the store, the catalog, the site or the paper
+        folder."""
+        for name in ("phantom_cache", "render_cache"):
+            folder = self.path(name)
+            if folder.exists() and not folder.is_dir():
+                return f"[paths] {name} = {folder}: it is a file, not a folder"
         cache = self.path("render_cache")
         clash = self._clash(cache, "project", "results", "catalog", "site", "paper")
         if clash is not None:

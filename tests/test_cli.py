@@ -254,6 +254,19 @@ def test_output_folders_that_are_not_theirs_are_refused(tmp_path, capsys):
     assert "it holds the results store" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("cache", ["phantom_cache", "render_cache"])
+def test_a_cache_that_is_a_file_is_refused_before_any_work(tmp_path, capsys, cache):
+    """A phantom cache that is a file failed each phantom crop with a FileExistsError (called a
+    sitegen bug), and a render cache that is a file was silently not used: one error, up front."""
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text(f'[paths]\n{cache} = "notes.txt"\n')
+    (tmp_path / "notes.txt").write_text("mine")
+    assert main(["build", "--config", str(cfg)]) == 2
+    assert f"[paths] {cache} = {tmp_path / 'notes.txt'}: it is a file, not a folder" in \
+        capsys.readouterr().err
+    assert not (tmp_path / "results").exists()
+
+
 def test_measure_refuses_a_store_that_is_a_file_or_an_output_folder(tmp_path, capsys):
     cfg = tmp_path / "sitegen.toml"
     cfg.write_text("")

@@ -235,13 +235,15 @@ def _open_root(url: str, storage_options: Mapping[str, Any] | None, timeout_s: f
 MAX_TRANSLATION_NM = 1e9
 
 
-def _multiscales(attrs: Mapping[str, Any]) -> tuple[list, str] | None:
-    """The multiscales list and its NGFF version from v0.4 or v0.5 attributes, or None."""
+def _multiscales(attrs: Mapping[str, Any]) -> tuple[Any, str] | None:
+    """The multiscales value (a list, unless the metadata is malformed: :func:`_geometry` says
+    so) and its NGFF version from v0.4 or v0.5 attributes, or None."""
     if "ome" in attrs and isinstance(attrs["ome"], Mapping) and "multiscales" in attrs["ome"]:
-        return list(attrs["ome"]["multiscales"]), str(attrs["ome"].get("version", "0.5"))
+        return attrs["ome"]["multiscales"], str(attrs["ome"].get("version", "0.5"))
     if "multiscales" in attrs:
-        ms = list(attrs["multiscales"])
-        version = str(ms[0].get("version", "0.4")) if ms else "0.4"
+        ms = attrs["multiscales"]
+        first = ms[0] if isinstance(ms, list) and ms else None
+        version = str(first.get("version", "0.4")) if isinstance(first, Mapping) else "0.4"
         return ms, version
     return None
 
@@ -277,23 +279,54 @@ def _nm_per_unit(url: str, name: str, axes: Sequence[Any]) -> tuple[float, float
     return tuple(factors)
 
 
+def _objects(url: str, name: str, where: str, values: Any) -> list[Mapping[str, Any]]:
+    """``values``, a list of JSON objects (a missing one: empty), or one error naming the field."""
+    values = [] if values is None else values
+    if not isinstance(values, list) or not all(isinstance(v, Mapping) for v in values):
+        raise CropReadError(f"{url}: class {name!r}: {where} must be a list of objects, got "
+                            f"{values!r}"[:300])
+    return values
+
+
+def _numbers(url: str, name: str, where: str, values: Any) -> list[float] | None:
+    """A transform's ``scale`` or ``translation``: three JSON numbers, or None when absent. A
+    string or a boolean is refused by name: Python would multiply "16" by a multiscale-wide 2
+    into "1616", and read true as 1 nm."""
+    if values is None:
+        return None
+    if not (isinstance(values, list) and len(values) == 3 and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)):
+        raise CropReadError(f"{url}: class {name!r}: {where} must be 3 numbers (z, y, x), got "
+                            f"{values!r}"[:300])
+    return [float(v) for v in values]
+
+
 def _transforms(url: str, name: str, dataset: Mapping[str, Any], multiscale: Mapping[str, Any],
                 nm_per_unit: Sequence[float] = (1.0, 1.0, 1.0)):
     scale = translation = None
-    for transform in dataset.get("coordinateTransformations", []):
-        if transform.get("type") == "scale":
-            scale = transform.get("scale")
-        elif transform.get("type") == "translation":
-            translation = transform.get("translation")
+    path = dataset.get("path")
+    for transform in _objects(url, name, f"dataset {path!r}'s coordinateTransformations",
+                              dataset.get("coordinateTransformations")):
+        kind = transform.get("type")
+        if kind in ("scale", "translation"):
+            values = _numbers(url, name, f"dataset {path!r}'s {kind}", transform.get(kind))
+            if kind == "scale":
+                scale = values
+            else:
+                translation = values
     # NGFF allows a multiscale-wide transform applied after the dataset's own, in its order:
     # x = S2 (S1 i + T1) + T2, so a later scale also scales the translation so far.
-    for transform in multiscale.get("coordinateTransformations", []) or []:
+    for transform in _objects(url, name, "the multiscale's coordinateTransformations",
+                              multiscale.get("coordinateTransformations")):
         kind = transform.get("type")
         values = transform.get(kind) if kind in ("scale", "translation") else None
         if kind in ("scale", "translation") and (not isinstance(values, list) or len(values) != 3):
             # zip would silently cut a 3-D dataset transform to the length of this one.
             raise CropReadError(f"{url}: class {name!r}: the multiscale-wide {kind} transform is "
                                 f"not 3-D: {values!r}")
+        if kind in ("scale", "translation"):
+            transform = {"type": kind, kind: _numbers(url, name, f"the multiscale-wide {kind}",
+                                                      values)}
         if transform.get("type") == "scale" and scale is not None:
             scale = [a * b for a, b in zip(scale, transform["scale"])]
             if translation is not None:
@@ -389,16 +422,17 @@ def instance_ids(data: np.ndarray, attributes: Mapping[str, Any]) -> np.ndarray:
 def _geometry(url: str, name: str, attrs: Mapping[str, Any], scale_path: str):
     """(voxel size, translation, NGFF version) of level ``scale_path`` from a class's attributes."""
     found = _multiscales(attrs)
-    if found is None or not found[0]:
+    if found is None or (isinstance(found[0], list) and not found[0]):
         raise CropReadError(f"{url}: class {name!r} has no multiscales metadata "
                             "(neither 'multiscales' nor 'ome.multiscales' in its attributes)")
     multiscales, version = found
-    multiscale = multiscales[0]
+    multiscale = _objects(url, name, "multiscales", multiscales)[0]
     axes = [a.get("name") if isinstance(a, Mapping) else a for a in multiscale.get("axes", [])]
     if axes and [str(a).lower() for a in axes] != ["z", "y", "x"]:
         raise CropReadError(f"{url}: class {name!r}: axes are {axes}, expected z, y, x")
     nm_per_unit = _nm_per_unit(url, name, multiscale.get("axes", []))
-    datasets = {d.get("path"): d for d in multiscale.get("datasets", [])}
+    datasets = {d.get("path"): d for d in _objects(url, name, "the multiscale's datasets",
+                                                   multiscale.get("datasets"))}
     if scale_path not in datasets:
         raise CropReadError(f"{url}: class {name!r}: no multiscales dataset {scale_path!r} "
                             f"(has {', '.join(map(str, datasets)) or 'none'})")

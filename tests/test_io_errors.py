@@ -107,12 +107,36 @@ def _set_transform(kind, value):
     return edit
 
 
+def _multiscale_wide_scale(attrs):
+    ms = attrs["ome"]["multiscales"] if "ome" in attrs else attrs["multiscales"]
+    ms[0]["coordinateTransformations"] = [{"type": "scale", "scale": [2, 2, 2]}]
+    return attrs
+
+
+def _first_multiscale(edit):
+    def apply(attrs):
+        ms = attrs["ome"]["multiscales"] if "ome" in attrs else attrs["multiscales"]
+        edit(ms[0])
+        return attrs
+    return apply
+
+
 @pytest.mark.parametrize("edit, message", [
-    (_set_transform("scale", ["a", 8, 8]), r"class 'cell': malformed multiscales metadata "
-                                           r"\(ValueError: could not convert string"),
-    (_set_transform("translation", "abc"), r"class 'cell': (malformed multiscales metadata|"
-                                           r"translation is not 3-D)"),
-    (lambda attrs: {"multiscales": "nonsense"}, r"class 'cell': malformed multiscales metadata"),
+    (_set_transform("scale", ["a", 8, 8]), r"class 'cell': dataset 's0''s scale must be 3 numbers "
+                                           r"\(z, y, x\), got \['a', 8, 8\]"),
+    # A string scale times a multiscale-wide 2 was "1616" nm, read without a word; a boolean, 1 nm.
+    (lambda attrs: _multiscale_wide_scale(_set_transform("scale", ["16", "16", "16"])(attrs)),
+     r"class 'cell': dataset 's0''s scale must be 3 numbers \(z, y, x\), got \['16', '16', '16'\]"),
+    (_set_transform("scale", [True, True, True]), r"class 'cell': dataset 's0''s scale must be 3 "
+                                                  r"numbers \(z, y, x\), got \[True, True, True\]"),
+    (_set_transform("translation", "abc"), r"class 'cell': dataset 's0''s translation must be 3 "
+                                           r"numbers \(z, y, x\), got 'abc'"),
+    (lambda attrs: {"multiscales": "nonsense"}, r"class 'cell': multiscales must be a list of "
+                                                r"objects, got 'nonsense'"),
+    (_first_multiscale(lambda m: m.update(datasets="s0")), r"class 'cell': the multiscale's "
+                                                          r"datasets must be a list of objects"),
+    (_first_multiscale(lambda m: m["datasets"][0].update(coordinateTransformations=["scale"])),
+     r"class 'cell': dataset 's0''s coordinateTransformations must be a list of objects"),
     (_set_transform("scale", [float("inf"), 8, 8]), r"class 'cell': voxel size must be positive "
                                                     r"and finite"),
     (_set_transform("translation", [float("nan"), 0, 0]), r"class 'cell': translation must be "

@@ -496,6 +496,18 @@ def test_pages_fit_a_phone_screen(server, page, name):
     assert page.watch.errors == []
 
 
+def test_the_methods_equations_fit_a_phone_screen(server, page):
+    """At a phone's 360 px every display equation of Methods fits its box: the smoothing step
+    was 356 px wide in a 342 px box at 390 px, its end hidden behind a sideways scroll."""
+    page.set_viewport_size({"width": 360, "height": 800})
+    page.goto(f"{server}/study/{REPO}/methods.html", wait_until="load")
+    widths = page.evaluate("""() => [...document.querySelectorAll('div.equation')]
+        .map(box => [box.scrollWidth, box.clientWidth])""")
+    print(f"\nequations at 360 px (content, box): {widths}")
+    assert len(widths) >= 3 and all(content <= box + 1 for content, box in widths), widths
+    assert page.watch.errors == []
+
+
 def test_gallery_fits_320_px_and_results_show_separate_keys_when_wide(server, page):
     """At 320 px (a small phone, or 400 % zoom of a 1280 px window, WCAG 1.4.10) the gallery's
     cards shrink to the screen; on a wide screen the results tables show their key columns,

@@ -547,9 +547,40 @@ def test_every_card_shows_its_bd_clip_and_the_flagged_ones_their_badge(study):
         assert medians == [(c, fmt(per_crop.loc[crop, c], kind_of(c)))
                            for c in ("abs_curvature_p50_nm-1", "abs_deviation_p50_nm", "gap_p50_nm")]
         assert _text(stats).startswith("median |H| ") and " · bd-clip " in _text(stats)
+        # Each with its unit as the tables' headers write it (1/nm, not "per nm").
+        h, d, g = (t for _, t in medians)
+        assert f"median |H| {h}\u00a01/nm · |d| {d}\u00a0nm · g {g}\u00a0nm · bd-clip" in _text(stats)
         if any("outlier" in (s.get("class") or "").split() for s in card.iter("span")):
             badged.add(crop)
     assert badged == flagged
+
+
+def test_the_overview_says_over_how_many_crops_its_gap_is_taken(demo):
+    """The headline table counts every crop, but g is the median over the crops with a gap: the
+    Overview says so per group, as Results does (counted here from the per-crop table)."""
+    per_crop = demo.store.read_per_crop()
+    text = " ".join(_text(_parse(demo.site / "index.html")).split())
+    lacking = []
+    for (tissue, prep), group in per_crop.groupby(["tissue", "prep"], sort=True):
+        with_gap = int(group["gap_p50_nm"].notna().sum())
+        if with_gap < len(group):
+            lacking.append(f"{tissue} / {prep}, {with_gap} of {len(group)}")
+    assert lacking, "the demo has a group in which a crop has no gap"
+    assert ("The crops column counts every crop, but g is the median over the crops that have a "
+            "gap: " + "; ".join(lacking) + ".") in text
+    assert "Where bd-clip is high, g rests on the part of the patch far from the crop's faces" in text
+
+
+def test_a_card_without_a_gap_says_n_a_without_a_unit(demo):
+    """A lone cell (bd-clip 1) has no finite gap: its card reads "g n/a", not "g n/a nm"."""
+    per_crop = demo.store.read_per_crop().set_index("crop")
+    lone = [c for c in per_crop.index if not per_crop.loc[c, "gap_p50_nm"] == per_crop.loc[c, "gap_p50_nm"]]
+    assert lone, "the demo has a crop without a finite gap"
+    tree = _parse(demo.site / "gallery.html")
+    for card in tree.iter("article"):
+        if card.get("data-crop") in lone:
+            (stats,) = [p for p in card.iter("p") if p.get("class") == "card-stats"]
+            assert " · g n/a · bd-clip" in _text(stats) and "n/a\u00a0nm" not in _text(stats)
 
 
 def test_empty_outlier_table_says_how_many_groups_were_screened(demo):
@@ -1486,6 +1517,31 @@ def test_crop_pages_name_their_rows_in_words(study):
     assert rows["abs_curvature_p50_nm-1"][0] == "|H| median (1/nm)"
     assert rows["gap_p50_nm"][0] == "g median (nm)"
     assert rows["gap_bounded_frac"][0] == "bd-clip"
+
+
+def test_a_crop_page_shows_the_ecs_volume_fraction_once_or_says_which_is_which(study):
+    """The per-crop table's ECS volume fraction and the wider suite's native one are the same
+    count where sitegen made both, and are then shown once (in the suite's table); an imported
+    row (the study counted on its 16 nm grid) can differ, and is then labelled as the per-crop
+    table's, so that a page never shows two different numbers under one name."""
+    from sitegen.render.format import fmt, kind_of
+
+    per_crop = study.store.read_per_crop().set_index("crop")
+    native = study.store.read_suite("native_volume_fraction").set_index("crop")
+    seen = {"same": 0, "differ": 0}
+    for crop in per_crop.index:
+        ours = fmt(per_crop.loc[crop, "ecs_frac"], kind_of("ecs_frac"))
+        theirs = fmt(native.loc[crop, "ecs_fraction"], kind_of("ecs_fraction"))
+        labels = [_text(th) for th in _parse(study.site / "crops" / f"{crop}.html").iter("th")
+                  if _text(th).startswith("ECS volume fraction")]
+        if ours == theirs:
+            seen["same"] += 1
+            assert labels == ["ECS volume fraction"], (crop, labels)
+        else:
+            seen["differ"] += 1
+            assert labels == ["ECS volume fraction (per-crop table; the wider suite's native "
+                              "count is below)", "ECS volume fraction"], (crop, labels)
+    assert seen["same"] > 0 and seen["differ"] > 0, seen   # the study has both kinds of crop
 
 
 def _parent_row(table, cell):

@@ -20,7 +20,9 @@ count      counts (n, faces)                             integer, no separator
 sigma      smoothing scales and radii, nm                0 decimals (27)
 percent    a fraction shown as a percentage              1 decimal, no % sign
 pvalue     p-values                                      3 decimals (0.057)
-value      a wider-suite metric in its own unit           3 significant digits (0.0211, 48.5)
+value      a wider-suite metric in its own unit           3 significant digits (0.0211, 48.5);
+                                                        just below 1, 2 of its distance to 1
+                                                        (0.99952, not 1.00)
 parameter  a configured parameter (lambda, 1.5 voxels)   as few digits as exact, to 12 (1.5)
 ========== ============================================ ==========================
 
@@ -75,6 +77,8 @@ KINDS: dict[str, int] = {
 SIGNIFICANT = frozenset({"curvature", "value"})
 #: Below this magnitude the significant-digit kinds print in scientific notation (1.00e-07).
 SCIENTIFIC_BELOW = 1e-6
+#: A "value" this close to 1 (float noise of a share that is 1) prints as 3 significant digits.
+NEAR_ONE_BELOW = 1e-9
 #: A curvature below this (1/nm: a radius beyond a millimetre, a million times any crop) is zero.
 #: It is well above the rounding noise of H on a flat patch (about 1e-13 /nm: coordinates of
 #: 1e5 nm carry 1e-11 nm of float error, over areas of 16^2 nm^2) and far below the pipeline's
@@ -138,13 +142,16 @@ COLUMN_KINDS: dict[str, str] = {
     "m5_over_m8_": "ratio",
     "m5_delta": "delta",
     "m8_delta": "delta",
-    # The wider suite per crop (crop pages). Its shares in significant digits, as the suite's
-    # tables print their medians: a share of 0.000685 must not read 0.001.
-    "full_percentiles_nm": "gap",
-    "narrow_percentiles_nm": "gap",
-    "narrow_mean_nm": "gap",
-    "narrow_std_nm": "gap",
-    "percentiles_nm": "gap",
+    # The wider suite per crop (crop pages), in significant digits as the suite's statistics
+    # print their medians and intervals, so that a crop's value and a group's quartile that is
+    # that crop's value read alike on its page and on Results (9.17 nm, not 9.2 beside 9.17):
+    # a share of 0.000685 must not read 0.001 either.
+    "full_percentiles_nm": "value",
+    "narrow_percentiles_nm": "value",
+    "narrow_mean_nm": "value",
+    "narrow_std_nm": "value",
+    "percentiles_nm": "value",
+    "ecs_fraction": "value",
     "narrow_fraction": "value",
     "contact_fractions": "value",
     "cell_fraction": "value",
@@ -230,6 +237,12 @@ def fmt(value: Any, kind: str) -> str:
         # print that value with exactly as many decimals as those digits need.
         rounded = float(f"{number:.{places - 1}e}")
         places = max(0, places - 1 - math.floor(math.log10(abs(rounded))))
+        below = 1.0 - abs(number)
+        if kind == "value" and 0 < below < 0.5 and below >= NEAR_ONE_BELOW:
+            # A share just below 1 (the ECS voxels narrower than 200 nm, 0.99952) would print
+            # 1.00 beside a true 1, and a group's "1.00 [1.00, 1.00]" beside the other's would
+            # contradict the effect size next to it: two significant digits of what it lacks.
+            places = max(places, 1 - math.floor(math.log10(below)))
     text = f"{number:.{places}f}"
     # Never show "-0.00": a value that rounds to zero is zero.
     if text.lstrip("-").strip("0.") == "":

@@ -977,10 +977,21 @@ def _render_crop_page(ctx: _Context, entry, hist) -> str:
     page = f"crops/{entry.crop}.html"
     row = ctx.data.row(entry.crop)
     view = RowView("per_crop", row)
+    # The ECS volume fraction is on the page twice where the wider suite has it too: the
+    # per-crop table's and the suite's native one. sitegen counts both on the native voxels, so
+    # the same number is shown once, in the suite's table; an imported row (the study counted
+    # on its working grid) can differ, and is then labelled as the per-crop table's.
+    native_fraction = ctx.data.suite_row("native_volume_fraction", entry.crop)
+    native_fraction = (None if native_fraction is None or "ecs_fraction" not in native_fraction
+                       else number_text(native_fraction["ecs_fraction"], "ecs_fraction"))
     stats = []
     for c in CROP_STAT_COLUMNS:
         if c in row:
             label, tip = column_header("per_crop", c)
+            if c == "ecs_frac" and native_fraction is not None:
+                if number_text(row[c], c) == native_fraction:
+                    continue
+                label = f"{label} (per-crop table; the wider suite's native count is below)"
             if is_text_column("per_crop", c):  # e.g. the native voxel 'z,y,x', the coarse flag
                 stats.append({"label": label, "tip": tip, "attrs": None, "text": text_cell(row[c])})
                 continue

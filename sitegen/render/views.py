@@ -250,6 +250,14 @@ class RowView:
         return self._wrap(Markup("<span {}>{}</span>").format(
             number_attrs(self.table, self.key, column), number_text(self._row[column], column)))
 
+    def with_unit(self, column: str, unit: str) -> Markup:
+        """:meth:`num` and its unit ('48.0 nm'), written as the tables' headers write it; a
+        missing value is 'n/a' alone, not 'n/a nm'."""
+        number = self.num(column)
+        if number_text(self._row[column], column) == MISSING:
+            return number
+        return number + Markup("\u00a0") + unit
+
     def __getitem__(self, column: str) -> Markup:
         return self.num(column)
 

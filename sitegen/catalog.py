@@ -23,6 +23,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator, Mapping
+from urllib.parse import urlparse
 
 from .errors import CatalogError, PhantomError
 
@@ -30,6 +31,9 @@ __all__ = ["CatalogEntry", "Catalog", "load_catalog", "PREPS", "REQUIRED_COLUMNS
 
 #: The two sample preparations the study compares, as the catalog spells them.
 PREPS = ("Chemical", "Rapid HPF")
+
+#: The URL schemes the reader opens besides a local path or file:// (sitegen.io.open_crop).
+READ_SCHEMES = ("http", "https", "s3")
 
 REQUIRED_COLUMNS = ("crop", "dataset", "tissue", "prep", "region_group", "anatomy", "source")
 
@@ -124,6 +128,14 @@ def _check_row(path: Path, row_no: int, raw: Mapping[str, str], seen: dict[str, 
             parse_source(values["source"])
         except PhantomError as exc:
             raise CatalogError(f"{label}: field 'source': {exc}") from None
+    else:
+        from .io import local_path
+
+        scheme = urlparse(values["source"]).scheme.lower()
+        if local_path(values["source"]) is None and scheme not in READ_SCHEMES:
+            # Refused with the catalog, not crop by crop after the analysis has begun.
+            raise CatalogError(f"{label}: field 'source' has unsupported URL scheme {scheme!r} "
+                               "(use a path, file://, http(s)://, s3:// or a phantom: recipe)")
     extras = {k: (v or "") for k, v in raw.items() if k not in REQUIRED_COLUMNS and k is not None}
     return CatalogEntry(row=row_no, extras=extras, **values)
 

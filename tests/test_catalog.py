@@ -106,6 +106,23 @@ def test_missing_source(tmp_path):
         load_catalog(path)
 
 
+@pytest.mark.parametrize("source", ["ftp://host/ds.zarr/crop7", "gs://bucket/crop7"])
+def test_a_source_of_a_scheme_the_reader_cannot_open_is_refused_with_the_catalog(tmp_path, source):
+    """It used to pass the catalog and fail crop by crop once the analysis had begun."""
+    path = _write(tmp_path, f"crop7,ds-1,Heart,Rapid HPF,,x,{source}\n")
+    scheme = source.split(":", 1)[0]
+    with pytest.raises(CatalogError, match=rf"row 2 \(crop7\): field 'source' has unsupported URL "
+                                           rf"scheme '{scheme}'"):
+        load_catalog(path)
+
+
+@pytest.mark.parametrize("source", ["data/crop7", "/abs/crop7", "file:///abs/crop7",
+                                    "http://127.0.0.1:9/crop7", "HTTPS://x/crop7", "s3://b/crop7"])
+def test_every_source_the_reader_opens_passes_the_catalog(tmp_path, source):
+    path = _write(tmp_path, f"crop7,ds-1,Heart,Rapid HPF,,x,{source}\n")
+    assert [e.source for e in load_catalog(path)] == [source]
+
+
 def test_duplicate_crop_id(tmp_path):
     path = _write(tmp_path, GOOD, GOOD.replace("Chemical", "Rapid HPF"))
     with pytest.raises(CatalogError, match=r"row 3 \(crop1\): duplicate crop id 'crop1' "

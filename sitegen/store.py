@@ -11,9 +11,10 @@ Layout (every column is documented in :mod:`sitegen.schema`)::
       suite/<scope>_<metric>.csv       the wider suite per crop, in the study's file names
       tables/suite_stats_<scope>.csv   its Chemical-vs-HPF statistics; tables/consilience.csv
       manifest.json                    what was computed from what, and when
-      set_aside/                       crops a catalog no longer lists, laid out as a store of
-                                       their own (rows, crops/, suite/, manifest), kept whole
-                                       until a catalog lists them again (Store.set_aside)
+      set_aside/                       crops a catalog no longer lists, or whose re-analysis
+                                       failed, laid out as a store of their own (rows, crops/,
+                                       suite/, manifest), kept whole until a build brings them
+                                       back (Store.set_aside)
 
 A folder holding only a per-crop CSV in the published schema is a valid store: a render-only build
 reads it and recomputes the tables.
@@ -799,11 +800,13 @@ class Store:
 
     @property
     def set_aside(self) -> "Store":
-        """The ``set_aside/`` area: a store of its own, for the crops a catalog no longer lists.
+        """The ``set_aside/`` area: a store of its own, for the crops a catalog no longer lists,
+        and for those whose re-analysis failed (their earlier results no longer match).
 
-        Narrowing a catalog (or pointing a run at a smaller one) must not destroy results that
-        took a bucket download and minutes of analysis to make, nor imported rows that cannot be
-        made again. Such crops are moved here whole (:func:`move_crops`): their row, their
+        Narrowing a catalog (or pointing a run at a smaller one), or a configuration typo that
+        fails every crop, must not destroy results that took a bucket download and minutes of
+        analysis to make, nor imported rows that cannot be made again. Such crops are moved
+        here whole (:func:`move_crops`): their row, their
         ``crops/<crop>/`` folder, their manifest entry and their rows of the wider suite; a
         catalog that lists them again moves them back, and the build then decides from their
         manifest entry, as for any crop, whether they are still fresh. Renderers never read it.

@@ -52,22 +52,6 @@ def test_rounding(value, kind, text):
         assert text == f"{value:.{KINDS[kind]}f}"
 
 
-@pytest.mark.parametrize("value,text", [
-    (0.0211, "0.0211"), (48.54, "48.5"), (159.4, "159"), (0.7, "0.700"), (0.99, "0.990"),
-    # Just below 1, two significant digits of the distance to 1: a share of 0.999524 beside a
-    # true 1 must not read 1.00 as well (the study's Cortex rows, "1.00 [1.00, 1.00]" and an
-    # effect size of -0.43 beside them).
-    (0.999524, "0.99952"), (0.998001, "0.9980"), (0.999974, "0.999974"), (0.995504, "0.9955"),
-    (-0.999524, "-0.99952"), (1.0, "1.00"),
-    (1.0 - 1e-12, "1.00"),     # float noise of a share that is 1
-])
-def test_a_suite_value_keeps_three_digits_and_a_share_just_below_one_shows_it(value, text):
-    assert fmt(value, "value") == text
-    # Never more digits than the value needs to be told from 1, never fewer than three.
-    if abs(value) < 1:
-        assert float(text) != (1.0 if value > 0 else -1.0) or 1 - abs(value) < 1e-9
-
-
 @pytest.mark.parametrize("value,text", [(1.0048e-13, "1.00e-13"), (-2e-9, "-2.00e-09"),
                                         (9.99e-7, "9.99e-07"), (1.2e-6, "0.00000120")])
 def test_tiny_values_print_in_scientific_notation(value, text):

@@ -20,9 +20,7 @@ count      counts (n, faces)                             integer, no separator
 sigma      smoothing scales and radii, nm                0 decimals (27)
 percent    a fraction shown as a percentage              1 decimal, no % sign
 pvalue     p-values                                      3 decimals (0.057)
-value      a wider-suite metric in its own unit           3 significant digits (0.0211, 48.5);
-                                                        just below 1, 2 of its distance to 1
-                                                        (0.99952, not 1.00)
+value      a wider-suite metric in its own unit           3 significant digits (0.0211, 48.5)
 parameter  a configured parameter (lambda, 1.5 voxels)   as few digits as exact, to 12 (1.5)
 ========== ============================================ ==========================
 
@@ -77,8 +75,6 @@ KINDS: dict[str, int] = {
 SIGNIFICANT = frozenset({"curvature", "value"})
 #: Below this magnitude the significant-digit kinds print in scientific notation (1.00e-07).
 SCIENTIFIC_BELOW = 1e-6
-#: A "value" this close to 1 (float noise of a share that is 1) prints as 3 significant digits.
-NEAR_ONE_BELOW = 1e-9
 #: A curvature below this (1/nm: a radius beyond a millimetre, a million times any crop) is zero.
 #: It is well above the rounding noise of H on a flat patch (about 1e-13 /nm: coordinates of
 #: 1e5 nm carry 1e-11 nm of float error, over areas of 16^2 nm^2) and far below the pipeline's
@@ -237,12 +233,6 @@ def fmt(value: Any, kind: str) -> str:
         # print that value with exactly as many decimals as those digits need.
         rounded = float(f"{number:.{places - 1}e}")
         places = max(0, places - 1 - math.floor(math.log10(abs(rounded))))
-        below = 1.0 - abs(number)
-        if kind == "value" and 0 < below < 0.5 and below >= NEAR_ONE_BELOW:
-            # A share just below 1 (the ECS voxels narrower than 200 nm, 0.99952) would print
-            # 1.00 beside a true 1, and a group's "1.00 [1.00, 1.00]" beside the other's would
-            # contradict the effect size next to it: two significant digits of what it lacks.
-            places = max(places, 1 - math.floor(math.log10(below)))
     text = f"{number:.{places}f}"
     # Never show "-0.00": a value that rounds to zero is zero.
     if text.lstrip("-").strip("0.") == "":

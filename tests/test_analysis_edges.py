@@ -25,20 +25,7 @@ from sitegen.analysis.protrusion import (edge_adjacency, mean_edge_length, protr
 from sitegen.analysis.select import ecs_interface_counts
 from sitegen.analysis.summary import crop_stats, gap_colour_range
 from sitegen.analysis.surface import mesh_mask
-
-
-def _brute_force_interface(cells, ecs):
-    """Cell-ECS voxel faces by id, by comparing shifted copies (independent of select.py)."""
-    counts = {}
-    for axis in range(3):
-        a = [slice(None)] * 3
-        b = [slice(None)] * 3
-        a[axis], b[axis] = slice(0, -1), slice(1, None)
-        for ca, eb in ((cells[tuple(a)], ecs[tuple(b)]), (cells[tuple(b)], ecs[tuple(a)])):
-            for cid in np.unique(ca[eb]):
-                if cid:
-                    counts[int(cid)] = counts.get(int(cid), 0) + int(np.sum((ca == cid) & eb))
-    return counts
+from test_analysis_select_patch import _brute_force_interface
 
 
 def _vertices_of(face_mask, faces, n):

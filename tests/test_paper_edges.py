@@ -13,7 +13,7 @@ from paper_support import study_config, study_store
 from sitegen.render import paper
 from sitegen.render.paper import PAPER_DIR, TABLE_FILES, compile_pdf, render_paper
 from sitegen.store import Store
-from test_paper_render import (_assert_clean_log, _before_input, _compile_manuscript, _manuscript,
+from test_paper_render import (_before_input, _compile_manuscript, _manuscript,
                                _pdf_words, _wrapper, needs_tex, needs_tex_fixture)  # noqa: F401
 
 
@@ -38,22 +38,6 @@ def test_a_flagged_crop_with_a_blank_anatomy_brings_no_anatomy_column(tmp_path):
 
     assert _outlier_header(tmp_path, study_store(tmp_path / "blank", edit=blank)).startswith(
         "crop&tissue&region group&prep&{crop}&")
-
-
-def test_an_empty_outlier_table_has_no_anatomy_column(tmp_path):
-    """With no crop flagged no anatomy says more, so the empty table's header has no anatomy
-    column either (as in the flagged case)."""
-    from sitegen.stats import METRICS
-
-    def no_outliers(per_crop):
-        for col in (METRICS["H"], METRICS["d"]):
-            per_crop[col] = per_crop.groupby(["tissue", "region_group", "prep"])[col].transform("median")
-        return per_crop
-
-    store = study_store(tmp_path / "results", edit=no_outliers)
-    assert store.read_table("outliers").empty
-    header = _outlier_header(tmp_path, store)
-    assert header.startswith("crop&tissue&region group&prep&{crop}&") and "anatomy" not in header
 
 
 # --- the stale-table removal -----------------------------------------------------------------
@@ -151,26 +135,6 @@ def test_a_supplement_that_names_its_own_label_refers_to_it(tmp_path):
 
 
 @needs_tex
-def test_the_suite_table_reference_holds_when_the_section_is_set_in_a_group(tmp_path):
-    """A Methods section set in smaller type ({\\small\\input{...}}), then a second set's table
-    under its own label: \\SitegenSuiteTable after the group still refers to the first set's
-    table."""
-    config, manuscript, _ = _manuscript(tmp_path)
-    second = tmp_path / "second"
-    second_store = study_store(tmp_path / "results-2")
-    render_paper(study_config(tmp_path, second_store), second_store, second)
-    pdf = _compile_manuscript(config, manuscript, _before_input(
-        _wrapper(),
-        "{\\small\\input{methods_membrane_topology}}\n\\clearpage\n"
-        "\\def\\SitegenSuiteRegionLabel{tab:second-suite-region}\n"
-        f"{{\\footnotesize\\setlength{{\\tabcolsep}}{{2.5pt}}\\input{{{second}/table-suite-region}}}}\n"
-        "Afterwards the first set's is still \\SitegenSuiteTable.\n"))
-    aux = pdf.with_suffix(".aux").read_text(errors="replace")
-    first = re.search(r"\\newlabel\{tab:mt-suite-region\}\{\{(\d+)\}", aux).group(1)
-    assert f"Afterwardsthefirstset'sisstillTable{first}." in _pdf_words(pdf).replace("\u2019", "'")
-
-
-@needs_tex
 def test_a_section_input_twice_keeps_the_first_tables_label(tmp_path):
     """The section may be input twice (its own comment); \\SitegenSuiteTable keeps the label of
     the first placement."""
@@ -204,7 +168,7 @@ def test_the_suite_table_measures_itself_against_the_line(tmp_path):
     assert "andthetext300.0pt:itrunsintothemargin" in log
 
 
-# --- LaTeX: the site's address and an empty suite table --------------------------------------
+# --- LaTeX: the site's address --------------------------------------
 
 
 @needs_tex
@@ -217,34 +181,3 @@ def test_the_sites_address_prints_with_the_url_package_alone(tmp_path, monkeypat
     wrapper = _wrapper().replace(r"\usepackage[hidelinks]{hyperref}", r"\usepackage{url}")
     words = _pdf_words(_compile_manuscript(config, manuscript, wrapper))
     assert "Thecompanionwebsite(https://lab.github.io/ecs-study/),writtenfrom" in words
-
-
-@needs_tex
-def test_a_store_without_suite_rows_prints_no_bare_suite_table(tmp_path):
-    """A store with no region group of enough crops writes table-suite-region.tex as a
-    captionless tabular saying "No rows: no group qualifies." (render_paper's empty branch); the
-    section must not set it in the text (its caption-less tabular would sit in the running
-    text). The demo flow of test_methods_compile_on_a_small_demo_store."""
-    from sitegen.build import aggregate, analyse_stale
-    from sitegen.catalog import load_catalog
-    from sitegen.config import parse_config
-
-    from paper_support import ROOT
-
-    config = parse_config({"paths": {"results": str(tmp_path / "results"),
-                                     "paper": str(tmp_path / "generated"),
-                                     "catalog": str(ROOT / "content" / "crops_demo.csv"),
-                                     "phantom_cache": str(tmp_path / "phantoms")}},
-                          root=tmp_path, where="demo test config")
-    catalog = load_catalog(config.path("catalog"))
-    entries = [next(e for e in catalog if e.tissue == "Liver" and e.prep == prep and e.region_group)
-               for prep in ("Chemical", "Rapid HPF")]
-    store = Store(config.path("results"))
-    assert all(o.ok for o in analyse_stale(config, catalog, entries, store))
-    aggregate(store)
-    render_paper(config, store, config.path("paper"))
-    assert "No rows: no group qualifies." in (config.path("paper") / TABLE_FILES[
-        "suite_stats_native"]).read_text(encoding="utf-8")
-    pdf = compile_pdf(config.path("paper"))
-    _assert_clean_log(pdf)
-    assert "Norows:nogroupqualifies" not in _pdf_words(pdf)

@@ -290,6 +290,11 @@ def test_methods_compile_on_a_small_demo_store(tmp_path):
     assert "permutationp-value(thecompanionsite)" in words
     assert "??" not in words
     assert "Thewidermetricsuiteateachcrop'snativevoxel" not in words.replace("’", "'")
+    # The suite's table file is then a captionless tabular saying so (render_paper's empty
+    # branch), which must not sit in the running text either.
+    assert "No rows: no group qualifies." in (config.path("paper") / TABLE_FILES[
+        "suite_stats_native"]).read_text(encoding="utf-8")
+    assert "Norows:nogroupqualifies" not in words
     # One phantom of the two (numbers.tex as a store of one phantom and one measured crop
     # writes it): singular verb and pronoun.
     numbers = config.path("paper") / NUMBERS_FILE
@@ -345,6 +350,9 @@ def test_an_empty_outlier_table_says_what_was_screened_and_compiles(tmp_path):
     render_paper(config, store, config.path("paper"))
     table = (config.path("paper") / TABLE_FILES["outliers"]).read_text()
     assert r"\emph{No crop flagged: " in table
+    # No anatomy says more than its region group when no crop is flagged: no anatomy column.
+    header = next(line for line in table.splitlines() if line.startswith("crop&"))
+    assert header.startswith("crop&tissue&region group&prep&{crop}&") and "anatomy" not in header
     pdf = compile_pdf(config.path("paper"))
     _assert_clean_log(pdf)
     assert "Nocropflagged:" in _pdf_words(pdf)
@@ -799,17 +807,21 @@ def test_a_prefixed_second_set_is_input_beside_the_first(tmp_path):
 
 
 @needs_tex
-def test_a_second_sets_suite_table_can_take_a_label_of_its_own(tmp_path):
+@pytest.mark.parametrize("section", [r"\input{methods_membrane_topology}",
+                                     r"{\small\input{methods_membrane_topology}}"])
+def test_a_second_sets_suite_table_can_take_a_label_of_its_own(tmp_path, section):
     """Two generated sets in one manuscript (the study in the text, a second store's suite
     table in an appendix): renaming the long table's label macro before the second table's
-    \\input keeps the labels apart, and each continuation line refers to its own table."""
+    \\input keeps the labels apart, and each continuation line refers to its own table. So it
+    does when the section is set in a group of its own (smaller type): the reference it keeps is
+    global."""
     config, manuscript, _ = _manuscript(tmp_path)
     second = tmp_path / "second"
     second_store = study_store(tmp_path / "results-2")
     render_paper(study_config(tmp_path, second_store), second_store, second)
     pdf = _compile_manuscript(config, manuscript, _before_input(
         _wrapper(),
-        "\\input{methods_membrane_topology}\n\\clearpage\\appendix\n"
+        section + "\n\\clearpage\\appendix\n"
         "\\renewcommand{\\SitegenSuiteRegionLabel}{tab:second-suite-region}\n"
         "See Table~\\ref{tab:second-suite-region}.\n"
         f"{{\\footnotesize\\setlength{{\\tabcolsep}}{{2.5pt}}\\input{{{second}/table-suite-region}}}}\n"

@@ -587,6 +587,8 @@ def _forget_failed(store, crop: str, manifest: dict, *, still_valid: bool = Fals
     if crop in manifest.get("crops", {}):
         if crop in store.crops_with_rows():
             move_crops(store, store.set_aside, [crop])
+            entry = dict(store.set_aside.read_manifest()["crops"][crop])
+            store.set_aside.update_manifest(crop=crop, entry={**entry, FAILED_ASIDE: True})
             _log(f"  {crop}: its earlier results no longer match and are set aside in "
                  f"{store.set_aside.root}, out of the site and the paper; a build that they "
                  "match again (its source, data, parameters and code) takes them back unanalysed")
@@ -876,14 +878,23 @@ def _jsonable(value: Any) -> Any:
 CATALOG_COLUMNS = ("tissue", "prep", "region_group", "anatomy", "dataset")
 
 
-def sync_with_catalog(store, catalog: Catalog) -> list[str]:
+#: The manifest key that marks a crop set aside because its re-analysis failed
+#: (:func:`_forget_failed`): its results no longer matched, so it comes back only in a build
+#: that analyses it, never into a render-only build or one limited by --crop to other crops.
+FAILED_ASIDE = "set_aside_after_failure"
+
+
+def sync_with_catalog(store, catalog: Catalog, *, analysing: Iterable[str] = ()) -> list[str]:
     """Make the store describe exactly the catalog's crops, as the catalog describes them.
 
     Crops the catalog does not list are set aside, whole, in the store's ``set_aside/`` area
     (:attr:`sitegen.store.Store.set_aside`), not deleted: a narrower catalog, even for one run,
     costs nothing that took a download and an analysis to make. Set-aside crops the catalog lists
     again are moved back; whether they are still fresh is then decided as for any crop, from
-    their manifest entry. The label columns of the remaining rows are rewritten from the catalog,
+    their manifest entry. A crop set aside because its re-analysis failed (:data:`FAILED_ASIDE`)
+    comes back only when it is in ``analysing``, the crops this build analyses if stale: a
+    build that only renders would otherwise publish the results its failed build withdrew.
+    The label columns of the remaining rows are rewritten from the catalog,
     so a relabelled crop moves to its new group without being re-analysed (labels do not enter
     the analysis). A table is rewritten only when something changed. Returns what was done, a
     line each.
@@ -895,7 +906,18 @@ def sync_with_catalog(store, catalog: Catalog) -> list[str]:
     here, there = store.crops_with_rows(), aside.crops_with_rows()
     done = []
     back = sorted((there & listed) - here)
+    recorded = aside.read_manifest()["crops"] if aside.manifest_path.is_file() else {}
+    failed = {c for c in back if recorded.get(c, {}).get(FAILED_ASIDE)}
+    held = sorted(failed - set(analysing))
+    back = [c for c in back if c not in held]
     move_crops(aside, store, back)
+    for crop in sorted(failed - set(held)):   # back for this build to decide: the mark is spent
+        entry = dict(store.read_manifest()["crops"][crop])
+        entry.pop(FAILED_ASIDE, None)
+        store.update_manifest(crop=crop, entry=entry)
+    if held:
+        done.append(f"{len(held)} crop(s) whose re-analysis failed stay set aside in "
+                    f"{aside.root} until a build analyses them: {_few(held)}")
     gone = sorted(here - listed)
     move_crops(store, aside, gone)
     # What an interrupted move left in the store that does not own the crop (the one without its
@@ -1072,7 +1094,8 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
         _log(f"store: removed {len(leftovers)} temporary file(s) an interrupted run left")
     # Before the analysis: a crop the catalog lists comes back from set_aside/ (where a narrower
     # catalog, or a failed re-analysis, put it) and is then analysed only if it is stale.
-    for line in sync_with_catalog(store, catalog):
+    for line in sync_with_catalog(store, catalog,
+                                  analysing=() if render_only else [e.crop for e in entries]):
         _log(f"store: {line}")
     failed: list[CropOutcome] = []
     if not render_only:

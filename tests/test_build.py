@@ -170,8 +170,16 @@ def test_a_crop_that_fails_its_reanalysis_is_not_published_with_old_results(tmp_
     assert "1 failed in this build" in err and "were not analysed" not in err
     assert list(store.read_per_crop()["crop"]) == ["crop1"]
     assert int(store.read_table("overall")["n_crops"].sum()) == 1
-    # Set aside, not deleted: the catalog put back as it was, crop2 is fresh again, unanalysed.
+    # Set aside, not deleted. A build that does not analyse crop2 (render-only, or --crop for
+    # another crop) leaves it there: it would publish the results the failed build withdrew.
     assert list(store.set_aside.read_per_crop()["crop"]) == ["crop2"]
+    for extra in (["--render-only"], ["--crop", "crop1"]):
+        assert _build(cfg, *extra) == 0
+        err = capsys.readouterr().err
+        assert "1 crop(s) whose re-analysis failed stay set aside" in err and "brought back" not in err
+        assert list(store.read_per_crop()["crop"]) == ["crop1"]
+        assert not (tmp_path / "site" / "crops" / "crop2.html").exists()
+    # The catalog put back as it was: crop2 comes back, fresh again, unanalysed.
     (tmp_path / "crops.csv").write_text(HEADER + "".join(rows))
     assert _build(cfg) == 0
     err = capsys.readouterr().err

@@ -1519,20 +1519,23 @@ def test_crop_pages_name_their_rows_in_words(study):
     assert rows["gap_bounded_frac"][0] == "bd-clip"
 
 
-def test_a_crop_page_shows_the_ecs_volume_fraction_once_or_says_which_is_which(study):
+@pytest.mark.parametrize("which", ["study", "demo"])
+def test_a_crop_page_shows_the_ecs_volume_fraction_once_or_says_which_is_which(which, request):
     """The per-crop table's ECS volume fraction and the wider suite's native one are the same
-    count where sitegen made both, and are then shown once (in the suite's table); an imported
-    row (the study counted on its 16 nm grid) can differ, and is then labelled as the per-crop
-    table's, so that a page never shows two different numbers under one name."""
-    from sitegen.render.format import fmt, kind_of
+    count where sitegen made both (the demo: every crop, fractions below 0.1 too, which the two
+    columns' kinds round differently), and are then shown once (in the suite's table); an
+    imported row (the study counted on its 16 nm grid) can differ, and is then labelled as the
+    per-crop table's, so that a page never shows two different numbers under one name."""
+    from sitegen.render.format import fmt
 
-    per_crop = study.store.read_per_crop().set_index("crop")
-    native = study.store.read_suite("native_volume_fraction").set_index("crop")
+    built = request.getfixturevalue(which)
+    per_crop = built.store.read_per_crop().set_index("crop")
+    native = built.store.read_suite("native_volume_fraction").set_index("crop")
     seen = {"same": 0, "differ": 0}
     for crop in per_crop.index:
-        ours = fmt(per_crop.loc[crop, "ecs_frac"], kind_of("ecs_frac"))
-        theirs = fmt(native.loc[crop, "ecs_fraction"], kind_of("ecs_fraction"))
-        labels = [_text(th) for th in _parse(study.site / "crops" / f"{crop}.html").iter("th")
+        ours = fmt(per_crop.loc[crop, "ecs_frac"], "value")      # as the suite prints its own
+        theirs = fmt(native.loc[crop, "ecs_fraction"], "value")
+        labels = [_text(th) for th in _parse(built.site / "crops" / f"{crop}.html").iter("th")
                   if _text(th).startswith("ECS volume fraction")]
         if ours == theirs:
             seen["same"] += 1
@@ -1541,7 +1544,27 @@ def test_a_crop_page_shows_the_ecs_volume_fraction_once_or_says_which_is_which(s
             seen["differ"] += 1
             assert labels == ["ECS volume fraction (per-crop table; the wider suite's native "
                               "count is below)", "ECS volume fraction"], (crop, labels)
-    assert seen["same"] > 0 and seen["differ"] > 0, seen   # the study has both kinds of crop
+    if which == "study":   # the study has both kinds of crop
+        assert seen["same"] > 0 and seen["differ"] > 0, seen
+    else:                  # sitegen counts both on the native voxels: always the same
+        assert seen["differ"] == 0, seen
+
+
+@pytest.mark.parametrize("ours, theirs, shown", [
+    (0.0479, 0.0479, False),   # the same count below 0.1: 0.048 and 0.0479 by their own kinds
+    (0.778809, 0.778809, False),
+    (0.646, 0.648, True),      # an imported row, counted on the study's working grid
+    (0.0312, 0.0331, True),
+])
+def test_the_per_crop_ecs_fraction_is_shown_only_where_it_differs_from_the_suites(
+        ours, theirs, shown):
+    from sitegen.render.site import ecs_fraction_label
+
+    label = ecs_fraction_label("ECS volume fraction", ours, theirs)
+    assert (label is not None) == shown
+    if shown:
+        assert label == ("ECS volume fraction (per-crop table; the wider suite's native count "
+                         "is below)")
 
 
 def _parent_row(table, cell):

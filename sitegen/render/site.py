@@ -973,6 +973,17 @@ def column_doc_text(table: str, column: str) -> str:
     return column_tip(column, SUITE_COLUMNS.get(table, {}).get(column))
 
 
+def ecs_fraction_label(label: str, per_crop_value: Any, suite_value: Any) -> str | None:
+    """How a crop page labels the per-crop table's ECS volume fraction beside the wider suite's
+    native one: None (not shown: the suite's table shows the same number) when the two print
+    alike as the suite prints its value, else the label marked as the per-crop table's. They
+    are compared as suite values, not each by its own kind: those round alike only above 0.1
+    (0.0479 is 0.048 as a fraction, 0.0479 as a suite value)."""
+    if number_text(per_crop_value, "ecs_fraction") == number_text(suite_value, "ecs_fraction"):
+        return None
+    return f"{label} (per-crop table; the wider suite's native count is below)"
+
+
 def _render_crop_page(ctx: _Context, entry, hist) -> str:
     page = f"crops/{entry.crop}.html"
     row = ctx.data.row(entry.crop)
@@ -983,15 +994,15 @@ def _render_crop_page(ctx: _Context, entry, hist) -> str:
     # on its working grid) can differ, and is then labelled as the per-crop table's.
     native_fraction = ctx.data.suite_row("native_volume_fraction", entry.crop)
     native_fraction = (None if native_fraction is None or "ecs_fraction" not in native_fraction
-                       else number_text(native_fraction["ecs_fraction"], "ecs_fraction"))
+                       else native_fraction["ecs_fraction"])
     stats = []
     for c in CROP_STAT_COLUMNS:
         if c in row:
             label, tip = column_header("per_crop", c)
             if c == "ecs_frac" and native_fraction is not None:
-                if number_text(row[c], c) == native_fraction:
+                label = ecs_fraction_label(label, row[c], native_fraction)
+                if label is None:
                     continue
-                label = f"{label} (per-crop table; the wider suite's native count is below)"
             if is_text_column("per_crop", c):  # e.g. the native voxel 'z,y,x', the coarse flag
                 stats.append({"label": label, "tip": tip, "attrs": None, "text": text_cell(row[c])})
                 continue

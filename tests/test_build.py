@@ -189,6 +189,26 @@ def test_a_crop_that_fails_its_reanalysis_is_not_published_with_old_results(tmp_
     assert check(load_config(cfg)) == []
 
 
+def test_a_failed_crop_with_an_entry_but_no_row_leaves_no_entry_and_nothing_set_aside(tmp_path):
+    """A manifest entry without its row (an interrupted write) holds nothing to keep: a failed
+    re-analysis removes the entry and sets nothing aside."""
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
+            f"crop2,ph-1,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
+    store = Store(tmp_path / "results")
+    per_crop = store.read_per_crop()
+    store.write_per_crop(per_crop[per_crop["crop"] != "crop2"].reset_index(drop=True))
+    assert "crop2" in store.read_manifest()["crops"]
+    (tmp_path / "crops.csv").write_text(
+        HEADER + rows[0] + f"crop2,ph-1,Liver,Rapid HPF,,b,{tmp_path}/gone/crop2\n")
+    assert _build(cfg) == 1
+    assert "crop2" not in store.read_manifest().get("crops", {})
+    assert "crop2" not in store.set_aside.crops_held()
+    assert not (store.set_aside.has_per_crop()
+                and "crop2" in set(store.set_aside.read_per_crop()["crop"]))
+
+
 def test_a_configuration_typo_that_fails_every_crop_costs_no_results(tmp_path, capsys):
     """A mistyped [data] scale fails every crop alike. It used to remove every crop's results
     and stop with 'the store holds no earlier results', leaving tables/ with the numbers of
@@ -1421,8 +1441,11 @@ def test_a_remote_crop_gone_from_its_address_keeps_its_results_unverified(tmp_pa
     shutil.move(str(path), str(tmp_path / "moved"))
     capsys.readouterr()
     assert _build(cfg) == 0
-    err = capsys.readouterr().err
-    assert "results are kept, unverified: crop1" in err and "changed in place" not in err
+    err = " ".join(capsys.readouterr().err.split())
+    assert ("analysis: 1 crop(s) are not where the catalog says (a local folder missing or "
+            "holding no zarr group, or a server that holds none of a remote crop's documents); "
+            "their results are kept, unverified: crop1") in err
+    assert "changed in place" not in err and "could not be fetched" not in err
     assert "analysis: 0 stale crop(s), 1 fresh" in err
     pd.testing.assert_frame_equal(Store(tmp_path / "results").read_per_crop(), rows)
 

@@ -123,6 +123,12 @@ def test_every_source_the_reader_opens_passes_the_catalog(tmp_path, source):
     assert [e.source for e in load_catalog(path)] == [source]
 
 
+def test_a_windows_drive_path_passes_the_catalog(tmp_path):
+    source = "C:\\data\\ds.zarr\\crop7"
+    path = _write(tmp_path, f"crop7,ds-1,Heart,Rapid HPF,,x,{source}\n")
+    assert [e.source for e in load_catalog(path)] == [source]
+
+
 def test_duplicate_crop_id(tmp_path):
     path = _write(tmp_path, GOOD, GOOD.replace("Chemical", "Rapid HPF"))
     with pytest.raises(CatalogError, match=r"row 3 \(crop1\): duplicate crop id 'crop1' "

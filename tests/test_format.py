@@ -118,3 +118,15 @@ def test_a_missing_value_of_a_nullable_integer_column_reads_n_a():
 
     assert fmt(pd.NA, "count") == MISSING
     assert fmt(pd.array([3, None], dtype="Int64")[0], "count") == "3"
+
+
+@pytest.mark.parametrize("column, value, text", [
+    ("full_percentiles_nm_p50", 9.1734, "9.17"), ("narrow_mean_nm", 9.1734, "9.17"),
+    ("ecs_fraction", 0.047894, "0.0479"), ("narrow_fraction", 0.000685, "0.000685"),
+])
+def test_the_suites_per_crop_values_keep_three_significant_digits(column, value, text):
+    """As the suite's statistics print their medians and intervals (Results), so that a crop's
+    value and a group's quartile that is that value read alike."""
+    from sitegen.render.views import number_text
+
+    assert number_text(value, column) == text

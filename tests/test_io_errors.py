@@ -405,3 +405,48 @@ def test_a_multiscale_wide_transform_that_is_not_3d_is_named(tmp_path, phantom):
     with pytest.raises(CropReadError, match=re.escape(
             f"{path}: class 'ecs': the multiscale-wide scale transform is not 3-D: [1, 1]")):
         open_crop(path)
+
+
+def _ms(attrs):
+    return attrs["ome"]["multiscales"] if "ome" in attrs else attrs["multiscales"]
+
+
+def _wide(value):
+    def edit(attrs):
+        _ms(attrs)[0]["coordinateTransformations"] = [{"type": "scale", "scale": value}]
+        return attrs
+    return edit
+
+
+def _as_dict(attrs):
+    d = _ms(attrs)[0]["datasets"][0]
+    d["coordinateTransformations"] = {str(i): t for i, t in enumerate(d["coordinateTransformations"])}
+    return attrs
+
+
+def _wrap_first(attrs):
+    ms = _ms(attrs)
+    ms[0] = "s0"
+    return attrs
+
+
+@pytest.mark.parametrize("edit, message", [
+    # A multiscale-wide scale of strings or booleans, as the dataset's own.
+    (_wide(["2", "2", "2"]), r"class 'cell': the multiscale-wide scale must be 3 numbers "
+                             r"\(z, y, x\), got \['2', '2', '2'\]"),
+    (_wide([True, 2, 2]), r"class 'cell': the multiscale-wide scale must be 3 numbers"),
+    # Two numbers, not three.
+    (_set_transform("scale", [8, 8]), r"class 'cell': dataset 's0''s scale must be 3 numbers "
+                                      r"\(z, y, x\), got \[8, 8\]"),
+    # An object of objects is not a list of them.
+    (_as_dict, r"class 'cell': dataset 's0''s coordinateTransformations must be a list of "
+               r"objects"),
+    # A multiscales list whose first item is not an object.
+    (_wrap_first, r"class 'cell': multiscales must be a list of objects"),
+])
+def test_more_malformed_geometry_is_one_read_error(tmp_path, edit, message):
+    phantom = phantoms.make("slabs", gap_nm=32.0, thickness_nm=64.0, width_nm=96.0, voxel_nm=8.0)
+    path = _write(phantom, tmp_path)
+    _edit_attrs(path / "cell", edit)
+    with pytest.raises(CropReadError, match=r"crop5: " + message):
+        open_crop(path)

@@ -1569,3 +1569,22 @@ def test_the_per_crop_ecs_fraction_is_shown_only_where_it_differs_from_the_suite
 
 def _parent_row(table, cell):
     return next(tr for tr in table.iter("tr") if cell in list(tr))
+
+
+def test_the_outlier_table_shows_each_crops_value_before_its_ratio_and_not_the_sentence(study):
+    """The outlier table shows the crop's own |H| and |d| before their ratios and group
+    medians, as the paper's table does; the study's sentence is in the CSV only."""
+    page = _parse(study.site / "results.html")
+    rows = {}
+    for td in page.iter("td"):
+        if td.get("data-table") == "outliers":
+            rows.setdefault(td.get("data-key"), []).append(td.get("data-column"))
+    assert rows, "the study flags outlier candidates"
+    for key, columns in rows.items():
+        numeric = [c for c in columns if c in (
+            "abs_curvature_p50_nm-1", "H_ratio", "group_median_H", "abs_deviation_p50_nm",
+            "d_ratio", "group_median_d", "group_n", "reason")]
+        assert numeric == ["abs_curvature_p50_nm-1", "H_ratio", "group_median_H",
+                           "abs_deviation_p50_nm", "d_ratio", "group_median_d", "group_n"], key
+    headers = [_text(th) for th in page.iter("th")]
+    assert "reason" not in headers

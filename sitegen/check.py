@@ -451,8 +451,18 @@ def _provenance(config: Config, store: Store) -> list[str]:
     missing = [e.crop for e in catalog if e.crop not in rows]
     extra = sorted(set(rows) - listed)
     if missing:
+        # A crop whose re-analysis failed is kept in set_aside/ (sitegen.build._forget_failed):
+        # say so, so that its results are not thought lost.
+        from .build import FAILED_ASIDE
+
+        aside = store.set_aside
+        recorded = aside.read_manifest()["crops"] if aside.manifest_path.is_file() else {}
+        failed = [c for c in missing if recorded.get(c, {}).get(FAILED_ASIDE)]
         lines.append(f"store {store.root}: {len(missing)} catalog crop(s) have no row "
-                     f"({_listing(missing)}); catalog {catalog.path}")
+                     f"({_listing(missing)}); catalog {catalog.path}"
+                     + (f"; {len(failed)} of them failed their re-analysis and are kept in "
+                        f"{aside.root} until a build analyses them ({_listing(failed)})"
+                        if failed else ""))
     if extra:
         lines.append(f"store {store.root}: {len(extra)} crop(s) are not in the catalog "
                      f"{catalog.path} ({_listing(extra)})")

@@ -179,6 +179,10 @@ def test_a_crop_that_fails_its_reanalysis_is_not_published_with_old_results(tmp_
         assert "1 crop(s) whose re-analysis failed stay set aside" in err and "brought back" not in err
         assert list(store.read_per_crop()["crop"]) == ["crop1"]
         assert not (tmp_path / "site" / "crops" / "crop2.html").exists()
+    # check names it as missing, and says where its results are kept.
+    assert any("1 catalog crop(s) have no row (crop2)" in line and "1 of them failed their "
+               f"re-analysis and are kept in {store.set_aside.root} until a build analyses them "
+               "(crop2)" in line for line in check(load_config(cfg)))
     # The catalog put back as it was: crop2 comes back, fresh again, unanalysed.
     (tmp_path / "crops.csv").write_text(HEADER + "".join(rows))
     assert _build(cfg) == 0

@@ -572,8 +572,9 @@ def _forget_failed(store, crop: str, manifest: dict, *, still_valid: bool = Fals
     parameters or code: they leave the published store, set aside whole in ``set_aside/``
     (:func:`sync_with_catalog`), not deleted. A failure is often the configuration's, not the
     crop's (a mistyped ``[data] scale`` fails every crop alike), and what took a download and
-    an analysis to make must survive a typo: the next build brings them back, and they are
-    fresh again if they match its configuration. A row imported without a manifest entry (such
+    an analysis to make must survive a typo: the next build that analyses the crop brings them
+    back (:data:`FAILED_ASIDE`; a render-only build does not), and they are fresh again if they
+    match its configuration. A row imported without a manifest entry (such
     as the study's published table) is kept, and the log says so. ``still_valid``: the earlier
     results match this crop's inputs, parameters and code (the crop was re-run by ``--force``,
     and the failure was this run's, e.g. a read error or a worker that died): they are kept.
@@ -884,6 +885,16 @@ CATALOG_COLUMNS = ("tissue", "prep", "region_group", "anatomy", "dataset")
 FAILED_ASIDE = "set_aside_after_failure"
 
 
+def failed_aside(store) -> set[str]:
+    """The crops in ``store``'s set-aside area that were set aside because their re-analysis
+    failed (:data:`FAILED_ASIDE`): what :func:`sync_with_catalog` holds back and what
+    ``sitegen check`` names as kept, not lost."""
+    aside = store.set_aside
+    if not aside.manifest_path.is_file():
+        return set()
+    return {c for c, e in aside.read_manifest()["crops"].items() if e.get(FAILED_ASIDE)}
+
+
 def sync_with_catalog(store, catalog: Catalog, *, analysing: Iterable[str] = ()) -> list[str]:
     """Make the store describe exactly the catalog's crops, as the catalog describes them.
 
@@ -906,8 +917,7 @@ def sync_with_catalog(store, catalog: Catalog, *, analysing: Iterable[str] = ())
     here, there = store.crops_with_rows(), aside.crops_with_rows()
     done = []
     back = sorted((there & listed) - here)
-    recorded = aside.read_manifest()["crops"] if aside.manifest_path.is_file() else {}
-    failed = {c for c in back if recorded.get(c, {}).get(FAILED_ASIDE)}
+    failed = failed_aside(store) & set(back)
     held = sorted(failed - set(analysing))
     back = [c for c in back if c not in held]
     move_crops(aside, store, back)

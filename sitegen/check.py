@@ -453,11 +453,11 @@ def _provenance(config: Config, store: Store) -> list[str]:
     if missing:
         # A crop whose re-analysis failed is kept in set_aside/ (sitegen.build._forget_failed):
         # say so, so that its results are not thought lost.
-        from .build import FAILED_ASIDE
+        from .build import failed_aside
 
         aside = store.set_aside
-        recorded = aside.read_manifest()["crops"] if aside.manifest_path.is_file() else {}
-        failed = [c for c in missing if recorded.get(c, {}).get(FAILED_ASIDE)]
+        held = failed_aside(store)
+        failed = [c for c in missing if c in held]
         lines.append(f"store {store.root}: {len(missing)} catalog crop(s) have no row "
                      f"({_listing(missing)}); catalog {catalog.path}"
                      + (f"; {len(failed)} of them failed their re-analysis and are kept in "

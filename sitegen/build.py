@@ -1117,12 +1117,20 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
             # reasons above, before the method's figures are measured into a store with nothing
             # else. The tables are made to describe what the store now holds (no crop), so that
             # it is never left with the tables of crops it no longer publishes.
+            # The site and the paper an earlier build rendered are left as they are (a reader
+            # may have them open, and the failure is often a typo), but not unnamed: they show
+            # results the store has just withdrawn.
             if store.has_per_crop():
                 aggregate(store)
+            earlier = [f"{what} in {config.path(what)}" for what in ("site", "paper")
+                       if config.path(what).is_dir() and any(config.path(what).iterdir())]
             raise SitegenError(f"all {len(failed)} crop(s) failed "
                                f"({', '.join(o.crop for o in failed)}; their reasons are above) "
                                "and no crop has results that match this build's catalog, "
-                               "parameters and code, so there is nothing to render")
+                               "parameters and code, so there is nothing to render"
+                               + (f"; the {' and the '.join(earlier)} still show the earlier "
+                                  "results, until a build that succeeds renders them again"
+                                  if earlier else ""))
         _measurements(config, store)
     else:
         _log("render-only: the store is taken as it is; no crop is read or analysed")

@@ -236,6 +236,9 @@ def test_a_configuration_typo_that_fails_every_crop_costs_no_results(tmp_path, c
     err = capsys.readouterr().err
     assert ("all 2 crop(s) failed (crop1, crop2; their reasons are above) and no crop has "
             "results that match this build's catalog, parameters and code") in err
+    # The site and the paper of the first build are kept, and said to show what was withdrawn.
+    assert (f"the site in {tmp_path / 'site'} and the paper in {tmp_path / 'paper' / 'generated'} still show "
+            "the earlier results, until a build that succeeds renders them again") in err
     assert store.read_per_crop().empty
     assert int(store.read_table("overall")["n_crops"].sum()) == 0
     assert sorted(store.set_aside.read_per_crop()["crop"]) == ["crop1", "crop2"]
@@ -439,6 +442,7 @@ def test_when_every_crop_fails_the_build_says_so(tmp_path, capsys):
     assert ("all 2 crop(s) failed (crop1, crop2; their reasons are above) and no crop has results "
             "that match this build's catalog, parameters and code, so there is nothing to render") in err
     assert "--render-only" not in err
+    assert "still show the earlier results" not in err   # no site or paper was rendered before
     # Nothing went through, so nothing is left: no store of the method's figures alone (they
     # are not measured), no lock file, no folder. A store that was there before stays.
     assert "measuring the pipeline" not in err

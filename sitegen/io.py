@@ -15,6 +15,7 @@ Voxel size and offset are read from each crop's own metadata, never from a table
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import os
 
@@ -189,6 +190,24 @@ def _files_digest(url: str, files: Sequence[Path]) -> str:
     return h.hexdigest()[:32]
 
 
+def _reach(url: str, options: Mapping[str, Any]) -> None:
+    """Ask a remote crop's server for the crop group's documents once, before zarr does, and
+    raise its error when it answers none of them (no server, a connection refused, an S3
+    endpoint out of reach). zarr asks for them concurrently and abandons the others at the first
+    error; with s3fs those abandoned requests print "Exception ignored" tracebacks at exit, after
+    the build's own one-line reason. Documents the server says it lacks are left to zarr."""
+    import fsspec
+
+    fs, root = fsspec.core.url_to_fs(url, **options)
+    root = root.rstrip("/")
+    got = fs.cat([f"{root}/{n}" for n in ("zarr.json", ".zgroup", ".zattrs")], on_error="return")
+    answers = list(got.values())
+    failures = [a for a in answers if isinstance(a, BaseException)
+                and not isinstance(a, (FileNotFoundError, PermissionError))]
+    if len(failures) == len(answers) == 3:
+        raise failures[0]
+
+
 def _open_root(url: str, storage_options: Mapping[str, Any] | None, timeout_s: float = 60.0):
     """Open the crop group at ``url`` read-only, whatever the scheme and zarr format.
 
@@ -222,13 +241,16 @@ def _open_root(url: str, storage_options: Mapping[str, Any] | None, timeout_s: f
         raise CropReadError(f"{url}: unsupported URL scheme {scheme!r} (use a path, file://, "
                             "http(s):// or s3://)")
     try:
+        if local is None:
+            _reach(target, kwargs["storage_options"] if kwargs else {})
         return zarr.open_group(target, mode="r", **kwargs)
     except (FileNotFoundError, KeyError) as exc:
         raise CropReadError(f"{url}: no such crop (no zarr group there: {exc})") from None
     except Exception as exc:  # zarr raises its own GroupNotFoundError, not a FileNotFoundError
         if type(exc).__name__ in ("GroupNotFoundError", "NodeTypeValidationError"):
             raise CropReadError(f"{url}: no such crop (no zarr group there)") from None
-        raise CropReadError(f"{url}: cannot open the crop group ({type(exc).__name__}: {exc})") from None
+        raise CropReadError(f"{url}: cannot open the crop group{_bad_document(url, '.', exc)} "
+                            f"({type(exc).__name__}: {exc})") from None
 
 
 #: The largest |translation| or voxel edge accepted (nm): one metre.
@@ -440,6 +462,33 @@ def _geometry(url: str, name: str, attrs: Mapping[str, Any], scale_path: str):
     return voxel, translation, version
 
 
+#: The names of zarr's metadata documents (v3, then v2's).
+_DOCUMENT_NAMES = ("zarr.json", ".zgroup", ".zarray", ".zattrs", ".zmetadata")
+
+
+def _bad_document(url: str, node: str | None, exc: BaseException) -> str:
+    """Where a local crop's metadata that is no JSON lies, for the message: `` in
+    cell/s0/.zattrs``, the first of the node's documents (``None``: of the whole crop's) that
+    does not parse; "" otherwise (another error, a remote crop, every document parses). zarr's
+    JSONDecodeError gives the position in the text, not the file."""
+    folder = local_path(url)
+    if folder is None or not isinstance(exc, ValueError):
+        return ""
+    if node is None:
+        paths = sorted(p for p in folder.rglob("*") if p.name in _DOCUMENT_NAMES)
+    else:
+        paths = [folder / node / doc for doc in _DOCUMENT_NAMES]
+    for path in paths:
+        try:
+            json.loads(path.read_bytes())
+        except FileNotFoundError:
+            continue
+        except (OSError, ValueError):
+            if path.is_file():
+                return f" in {path.relative_to(folder).as_posix()}"
+    return ""
+
+
 def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Level:
     """Read level ``scale_path`` of the multiscale class group ``name`` of an open crop group."""
     import zarr
@@ -450,8 +499,9 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
     except KeyError:
         raise CropReadError(f"{url}: no {name!r} array in this crop") from None
     except _UNREADABLE as exc:
-        raise CropReadError(f"{url}: class {name!r}: cannot read its metadata "
-                            f"({type(exc).__name__}: {exc})") from None
+        raise CropReadError(f"{url}: class {name!r}: cannot read its metadata"
+                            f"{_bad_document(url, name, exc)} ({type(exc).__name__}: {exc})"
+                            ) from None
     if not isinstance(sub, zarr.Group):
         raise CropReadError(f"{url}: {name!r} is an array, expected a multiscale group")
     try:
@@ -468,7 +518,8 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
                             "metadata but missing") from None
     except _UNREADABLE as exc:
         raise CropReadError(f"{url}: class {name!r}: cannot read the metadata of array "
-                            f"{scale_path!r} ({type(exc).__name__}: {exc})") from None
+                            f"{scale_path!r}{_bad_document(url, f'{name}/{scale_path}', exc)} "
+                            f"({type(exc).__name__}: {exc})") from None
     try:
         data = np.asarray(array[...])
     except MemoryError:
@@ -569,8 +620,9 @@ def open_crop(
         # Metadata that is no JSON (an HTML error page served with status 200), a server error
         # on a metadata file, a local file that cannot be read: the crop is unreadable, which is
         # bad input, not a bug.
-        raise CropReadError(f"{url}: cannot read the crop's metadata ({type(exc).__name__}: "
-                            f"{exc})") from None
+        raise CropReadError(f"{url}: cannot read the crop's metadata"
+                            f"{_bad_document(url, None, exc)} ({type(exc).__name__}: {exc})"
+                            ) from None
 
 
 def _unreadable_errors() -> tuple[type[BaseException], ...]:

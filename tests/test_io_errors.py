@@ -297,13 +297,24 @@ def test_metadata_that_is_no_json_is_a_read_error(http_root, phantom, zarr_forma
     folder, base = http_root
     path = _write(phantom, folder, zarr_format=zarr_format)
     (path / "ecs" / meta).write_text("<html><body>Service unavailable</body></html>")
-    for url in (str(path), f"{base}/{path.relative_to(folder).as_posix()}"):
+    for url, where in ((str(path), f" in ecs/{meta}"),
+                       (f"{base}/{path.relative_to(folder).as_posix()}", "")):
         # Listing the crop's classes already parses the broken file, so the error may name the
-        # crop rather than the class; either way one error naming the crop and the cause.
+        # crop rather than the class; either way one error naming the crop and the cause, and
+        # for a local crop the file (a remote crop's server is asked nothing more).
         with pytest.raises(CropReadError, match=re.escape(url) + r": (class 'ecs': cannot read its "
-                                                r"metadata|cannot read the crop's metadata) "
-                                                r"\(JSONDecodeError: "):
+                                                r"metadata|cannot read the crop's metadata)"
+                                                + re.escape(where) + r" \(JSONDecodeError: "):
             open_crop(url)
+
+
+@pytest.mark.parametrize("doc", ["cell/.zattrs", "cell/.zgroup", "cell/s0/.zarray",
+                                 "cell/s0/.zattrs", ".zattrs", ".zgroup"])
+def test_a_local_document_that_is_no_json_is_named_by_its_file(tmp_path, phantom, doc):
+    path = _write(phantom, tmp_path, zarr_format=2)
+    (path / doc).write_text("{not json")
+    with pytest.raises(CropReadError, match=re.escape(f" in {doc} (JSONDecodeError: ")):
+        open_crop(str(path))
 
 
 def test_a_stalled_server_fails_the_crop_within_the_read_timeout(tmp_path, phantom):

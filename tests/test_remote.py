@@ -238,3 +238,27 @@ def test_an_s3_endpoint_out_of_reach_raises_a_remote_error_and_options_carry_the
     assert s3["anon"] is True and s3["config_kwargs"] == {"connect_timeout": 7.0,
                                                            "read_timeout": 7.0}
     assert _options("s3://bucket/crop7", {"anon": False}, 7.0)["anon"] is False
+
+
+def test_an_s3_crop_out_of_reach_fails_with_one_line_and_no_tracebacks_at_exit(tmp_path):
+    """zarr asks for a crop group's documents concurrently and abandons the others at the first
+    error; with s3fs those abandoned requests printed three "Exception ignored" tracebacks when
+    the process ended, after the build's one-line reason. The reader now asks once first
+    (sitegen.io._reach). Only a fresh process shows what is printed at exit."""
+    import subprocess
+    import sys
+
+    script = (
+        "from sitegen.io import open_crop, CropReadError\n"
+        "options = {'anon': True, 'client_kwargs': {'endpoint_url': 'http://127.0.0.1:9'},\n"
+        "           'config_kwargs': {'connect_timeout': 2, 'retries': {'max_attempts': 1}}}\n"
+        "try:\n"
+        "    open_crop('s3://bucket/ds/crop7', storage_options=options)\n"
+        "except CropReadError as exc:\n"
+        "    print(exc)\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=120, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("s3://bucket/ds/crop7: cannot open the crop group "
+                                  "(EndpointConnectionError: "), done.stdout
+    assert "Exception ignored" not in done.stderr and "Traceback" not in done.stderr, done.stderr

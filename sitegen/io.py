@@ -86,7 +86,7 @@ def local_path(url: str) -> Path | None:
     scheme = parsed.scheme.lower()
     if scheme == "file":
         return Path(unquote(parsed.path))
-    if scheme == "" or (len(scheme) == 1 and url[1:3] == ":\\"):
+    if scheme == "" or (len(scheme) == 1 and url[1:3] in (":\\", ":/")):   # C:\ or C:/
         return Path(url)
     return None
 

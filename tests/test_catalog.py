@@ -123,10 +123,15 @@ def test_every_source_the_reader_opens_passes_the_catalog(tmp_path, source):
     assert [e.source for e in load_catalog(path)] == [source]
 
 
-def test_a_windows_drive_path_passes_the_catalog(tmp_path):
-    source = "C:\\data\\ds.zarr\\crop7"
+@pytest.mark.parametrize("source", ["C:\\data\\ds.zarr\\crop7", "C:/data/ds.zarr/crop7",
+                                    "d:/data/crop7"])
+def test_a_windows_drive_path_passes_the_catalog(tmp_path, source):
+    # Windows takes either separator; the forward-slash form was refused as URL scheme 'c'.
+    from sitegen.io import local_path
+
     path = _write(tmp_path, f"crop7,ds-1,Heart,Rapid HPF,,x,{source}\n")
     assert [e.source for e in load_catalog(path)] == [source]
+    assert local_path(source) == Path(source)
 
 
 def test_duplicate_crop_id(tmp_path):

@@ -469,10 +469,16 @@ def robust_mean_curvature(vertices_nm, faces, *, rings: int = 4, radius_nm: floa
         # matrix: 0.14 s against 0.7 s for 4 rings on a 100k-vertex mesh), and added both ways. A
         # vertex left out of the pooling gives its neighbours a zero term, so no pair is dropped
         # on its account and the pair list is filtered once, by the normals.
-        pairs = cKDTree(v).query_pairs(radius, output_type="ndarray")
-        n32 = normal.astype(np.float32)
-        same_side = np.einsum("ij,ij->i", n32[pairs[:, 0]], n32[pairs[:, 1]]) > 0
-        i, j = pairs[same_side].T
+        # The pair list's two columns and the normals' three are made contiguous first: every
+        # step below gathers or filters along millions of pairs, and strided columns made the
+        # stage half again as slow (0.47 against 0.30 s on the benchmark's 74k-vertex mesh,
+        # with the same pairs in the same order, so the same sums to the bit).
+        a, b = np.ascontiguousarray(
+            cKDTree(v).query_pairs(radius, output_type="ndarray").T)
+        nz, ny, nx = np.ascontiguousarray(normal.T, dtype=np.float32)
+        same_side = nz[a] * nz[b] + ny[a] * ny[b] + nx[a] * nx[b] > 0
+        i, j = a[same_side], b[same_side]
+        del a, b
         give_h, give_a = integrated, area
         if pooled is not None:
             give_h, give_a = np.where(pooled, integrated, 0.0), np.where(pooled, area, 0.0)

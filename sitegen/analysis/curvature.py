@@ -141,8 +141,8 @@ window's shape). The chosen one is the ratio of sums in a ball of
 ``rings`` x the median edge length: of the supports <= 66 nm the best on every sphere and on the
 torus, 0.7 points behind the 56 nm ball on the cylinder and 1.2 points behind it on the ellipsoid
 (pooling bias), and 2.5 % median on the dimple (concave everywhere on it). Wider supports are one
-argument away (``radius_nm``) where a study can afford the resolution. A 100k-vertex mesh takes
-about 0.5 s on one slow core.
+argument away (``radius_nm``) where a study can afford the resolution. The benchmark's 75k-vertex
+mesh takes about 0.3 s on one core of the 2-core machine (``benchmarks/bench_crop.py``).
 """
 
 from __future__ import annotations

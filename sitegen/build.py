@@ -286,6 +286,7 @@ def analyze_entry(config: Config, catalog: Catalog, entry: CatalogEntry, *,
         "cell_id": int(result.cell_id),
         "cell_ids": [int(c) for c in np.unique(crop.cells) if c != 0],
         "cell_voxels": int(np.count_nonzero(crop.cells)),
+        "read_notes": list(crop.metadata.get("notes", ())),
         "timings_s": {**{k: round(float(v), 4) for k, v in result.timings_s.items()},
                       **({"suite": round(suite_s, 4)} if suite else {})},
     }
@@ -724,6 +725,8 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         outcomes.append(CropOutcome(crop, True, "analysed", result.seconds))
         _log(f"  {crop}: cell {stats.get('cell_id')}, {stats.get('patch_faces')} patch faces, "
              f"bd-clip {stats.get('gap_bounded_frac', float('nan')):.3f} ({result.seconds:.1f} s)")
+        for note in result.crop_meta.get("read_notes", ()):
+            _log(f"  {crop}: warning: {note}")
         overlap, cell_voxels = stats.get("ecs_cell_overlap_voxels"), result.crop_meta.get("cell_voxels")
         if overlap and cell_voxels and overlap > OVERLAP_WARN_FRACTION * cell_voxels:
             _log(f"  {crop}: warning: {overlap} voxels ({overlap / cell_voxels:.1%} of the cell "

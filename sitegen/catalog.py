@@ -89,7 +89,12 @@ class Catalog:
     def resolve_source(self, entry: CatalogEntry) -> str:
         """The entry's source with a relative local path made absolute against the catalog's folder."""
         src = entry.source
-        if entry.is_phantom or "://" in src or Path(src).is_absolute():
+        if entry.is_phantom or "://" in src:
+            return src
+        if src.startswith("~"):
+            # A CSV is no shell: ~ would otherwise be a folder of that name beside the catalog.
+            return str(Path(src).expanduser())
+        if Path(src).is_absolute():
             return src
         return str((self.path.parent / src).resolve())
 
@@ -131,7 +136,14 @@ def _check_row(path: Path, row_no: int, raw: Mapping[str, str], seen: dict[str, 
     else:
         from .io import local_path
 
-        scheme = urlparse(values["source"]).scheme.lower()
+        parsed = urlparse(values["source"])
+        scheme = parsed.scheme.lower()
+        if scheme == "file" and parsed.netloc not in ("", "localhost"):
+            # file://../data/crop1 reads '..' as a host and looks in /data/crop1.
+            raise CatalogError(f"{label}: field 'source' {values['source']!r} names the host "
+                               f"{parsed.netloc!r}: a file:// URL holds an absolute path "
+                               "(file:///path/to/crop, three slashes); a path relative to the "
+                               "catalog is written without file://")
         if local_path(values["source"]) is None and scheme not in READ_SCHEMES:
             # Refused with the catalog, not crop by crop after the analysis has begun.
             raise CatalogError(f"{label}: field 'source' has unsupported URL scheme {scheme!r} "
@@ -140,17 +152,21 @@ def _check_row(path: Path, row_no: int, raw: Mapping[str, str], seen: dict[str, 
     return CatalogEntry(row=row_no, extras=extras, **values)
 
 
-_CELLMAP_SOURCE = re.compile(r"(?:^|/)([^/]+)\.zarr/recon-[^/]+/labels/groundtruth/[^/]+/?$")
+_CELLMAP_SOURCE = re.compile(r"(?:^|/)([^/]+)\.zarr/recon-[^/]+/labels/groundtruth/([^/]+)/?$")
 
 
 def dataset_mismatches(catalog: "Catalog") -> list[str]:
-    """Rows whose source lies in another CellMap dataset than their ``dataset`` field names.
+    """Rows whose source lies in another CellMap dataset, or another crop folder, than their
+    ``dataset`` and ``crop`` fields name.
 
-    The two are separate columns, so they can disagree by a copy-and-paste slip; the analysis
-    reads the source, but the Neuroglancer link shows the EM of the dataset the field names, so
-    such a row would pair one dataset's segmentation with another's image. One line per row.
+    They are separate columns, so they can disagree by a copy-and-paste slip; the analysis
+    reads the source, but the site and the tables name the crop by its fields, and for a crop of
+    the CellMap bucket the Neuroglancer link shows the EM of the dataset the field names, so such
+    a row would pair one dataset's segmentation with another's image. One line per row.
     """
     from urllib.parse import unquote
+
+    from .render.neuroglancer import bucket_crop
 
     out = []
     for entry in catalog:
@@ -159,11 +175,16 @@ def dataset_mismatches(catalog: "Catalog") -> list[str]:
             continue
         # A URL's path is percent-encoded ('my%20data' is the folder 'my data'); a plain path
         # is taken as written.
-        named = unquote(found.group(1)) if "://" in entry.source else found.group(1)
+        named, folder = ((unquote(g) if "://" in entry.source else g) for g in found.groups())
         if named != entry.dataset:
             out.append(f"row {entry.row} ({entry.crop}): field 'dataset' is {entry.dataset!r} but "
-                       f"its source lies in the dataset {named!r}; the Neuroglancer link "
-                       "shows the EM of the dataset the field names")
+                       f"its source lies in the dataset {named!r}; "
+                       + ("the Neuroglancer link shows the EM of the dataset the field names"
+                          if bucket_crop(entry.source) else
+                          "the site and the tables name the dataset the field names"))
+        if folder != entry.crop:
+            out.append(f"row {entry.row} ({entry.crop}): its source is the crop folder "
+                       f"{folder!r}; the site and the tables name it {entry.crop!r}")
     return out
 
 

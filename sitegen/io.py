@@ -53,7 +53,9 @@ class Crop:
         OME-NGFF translation as stored: the centre of voxel 0.
     metadata : mapping
         ``zarr_format``, ``ngff_version``, ``ecs_classes`` (those found), ``scale`` (level read),
-        ``attributes`` (the crop group's), ``class_attributes`` (each class array's).
+        ``attributes`` (the crop group's), ``class_attributes`` (each class array's), and
+        ``notes``: what the build should warn of though the crop reads (a count of absent
+        voxels that is stale, a class the study counted as ECS left out).
     """
 
     url: str
@@ -77,6 +79,8 @@ class _Level:
     translation_nm: tuple[float, float, float]
     ngff_version: str
     attributes: Mapping[str, Any]
+    #: What the build should tell the user about this array, though it reads (a warning each).
+    notes: tuple[str, ...] = ()
 
 
 def local_path(url: str) -> Path | None:
@@ -230,7 +234,8 @@ def _open_root(url: str, storage_options: Mapping[str, Any] | None, timeout_s: f
     if local is not None:
         target: Any = str(local)
         if not local.exists():
-            raise CropReadError(f"{url}: no such crop (the folder does not exist)")
+            raise CropReadError(f"{url}: no such crop (the folder does not exist"
+                                + (f": {local})" if str(local) != url else ")"))
         kwargs: dict[str, Any] = {}
     elif scheme in ("http", "https"):
         target, kwargs = url, {"storage_options": options} if options else {}
@@ -252,6 +257,10 @@ def _open_root(url: str, storage_options: Mapping[str, Any] | None, timeout_s: f
         raise CropReadError(f"{url}: cannot open the crop group{_bad_document(url, '.', exc)} "
                             f"({type(exc).__name__}: {exc})") from None
 
+
+#: The label classes whose union the study took as the ECS (SPEC): a crop that has one the read
+#: leaves out is noted (:func:`open_crop`).
+STUDY_ECS_CLASSES = ("ecs", "bm")
 
 #: The largest |translation| or voxel edge accepted (nm): one metre.
 MAX_TRANSLATION_NM = 1e9
@@ -489,6 +498,14 @@ def _bad_document(url: str, node: str | None, exc: BaseException) -> str:
     return ""
 
 
+def _members(group) -> str:
+    """The crop group's members, for a message that says which class is missing."""
+    try:
+        return ", ".join(sorted(group.keys())) or "nothing that its store lists"
+    except Exception:  # noqa: BLE001 - the listing only words the message
+        return "no members its store can list"
+
+
 def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Level:
     """Read level ``scale_path`` of the multiscale class group ``name`` of an open crop group."""
     import zarr
@@ -497,7 +514,8 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
         sub = group[name]
         attrs = sub.attrs.asdict()
     except KeyError:
-        raise CropReadError(f"{url}: no {name!r} array in this crop") from None
+        raise CropReadError(f"{url}: no {name!r} array in this crop (the crop has "
+                            f"{_members(group)})") from None
     except _UNREADABLE as exc:
         raise CropReadError(f"{url}: class {name!r}: cannot read its metadata"
                             f"{_bad_document(url, name, exc)} ({type(exc).__name__}: {exc})"
@@ -539,19 +557,37 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
         raise CropReadError(f"{url}: class {name!r}: array {scale_path!r} holds {data.dtype}, "
                             "expected integer labels")
     array_attrs = array.attrs.asdict()
+    notes: tuple[str, ...] = ()
     if scale_path == "s0":
-        _check_counts(url, name, scale_path, data, array_attrs)
-    return _Level(data, voxel, translation, version, array_attrs)
+        note = _check_counts(url, name, scale_path, data, array_attrs, array)
+        notes = (note,) if note else ()
+    return _Level(data, voxel, translation, version, array_attrs, notes)
+
+
+def _every_chunk_on_disk(url: str, array) -> bool:
+    """Whether a local array has a file for each of its chunks (so that no voxel read as the
+    fill value came from a chunk that is missing). False for a remote one, which cannot be
+    listed, and when the store cannot say."""
+    if local_path(url) is None:
+        return False
+    try:
+        return int(array.nchunks_initialized) == int(array.nchunks)
+    except Exception:  # noqa: BLE001 - a store that cannot list: not known to be complete
+        return False
 
 
 def _check_counts(url: str, name: str, scale_path: str, data: np.ndarray,
-                  attributes: Mapping[str, Any]) -> None:
+                  attributes: Mapping[str, Any], array=None) -> str | None:
     """The voxels read against the array's own ``cellmap.annotation.complement_counts``.
 
     A chunk that a server does not deliver (404) reads as the fill value, which zarr cannot tell
     from a chunk never written: the crop would be analysed with part of a cell or of the ECS
     missing, silently. CellMap arrays state how many of their voxels are ``absent``; where they
     do, the count read must match. Checked at s0 only, whose counts are surely its own.
+
+    A local array with a file for every chunk cannot have lost one: there a mismatch means the
+    count is stale (the labels were edited, and the attribute was not), and the array is read as
+    it is, with a note (returned) for the build's log.
     """
     try:
         stated = attributes["cellmap"]["annotation"]["complement_counts"]["absent"]
@@ -570,11 +606,18 @@ def _check_counts(url: str, name: str, scale_path: str, data: np.ndarray,
     except ValueError as exc:
         raise CropReadError(f"{url}: class {name!r}: array {scale_path!r} {exc}") from None
     found = int(np.count_nonzero(data == absent_value))
-    if found != expected:
-        raise CropReadError(
-            f"{url}: class {name!r}: array {scale_path!r} reads {found} absent voxels (value "
-            f"{absent_value}), its metadata's complement_counts says {expected}: part of the "
-            "array is missing or unreadable (a chunk the server did not deliver reads as absent)")
+    if found == expected:
+        return None
+    told = (f"class {name!r}: array {scale_path!r} reads {found} absent voxels (value "
+            f"{absent_value}), its metadata's complement_counts says {expected}")
+    if array is not None and _every_chunk_on_disk(url, array):
+        return (f"{told}; every chunk is on disk, so the count is stale (labels edited without "
+                "updating cellmap.annotation.complement_counts): read as it is")
+    where = ("a chunk the server did not deliver reads as absent" if local_path(url) is None
+             else "a chunk file that is missing reads as absent")
+    raise CropReadError(
+        f"{url}: {told}: part of the array is missing or unreadable ({where}), or the labels "
+        "were edited without updating cellmap.annotation.complement_counts")
 
 
 def open_crop(
@@ -651,14 +694,19 @@ def _read_crop(url: str, ecs_classes: Sequence[str], scale: str,
     # empty. A member that is an array, not a multiscale group, is then named as such below.
     present = [c for c in ecs_classes if c in group]
     if not present:
-        try:
-            members = ", ".join(sorted(group.keys())) or "nothing that its store lists"
-        except Exception:  # noqa: BLE001 - the listing only words the message
-            members = "no members its store can list"
         raise CropReadError(
             f"{url}: no ECS array in this crop (looked for {', '.join(map(repr, ecs_classes))}; "
-            f"the crop has {members})"
+            f"the crop has {_members(group)})"
         )
+    notes = list(cell.notes)
+    # A class the study counts as ECS that this read leaves out changes the ECS, and with it the
+    # chosen cell and its patch: said, not assumed (checked by name, as above).
+    for name in STUDY_ECS_CLASSES:
+        if name not in ecs_classes and name in group:
+            notes.append(f"the crop has class {name!r}, which the ECS classes asked for "
+                         f"({', '.join(map(repr, ecs_classes))}) leave out of the ECS; the "
+                         "study counted it as ECS (ecs_classes = ["
+                         + ", ".join(f'"{c}"' for c in STUDY_ECS_CLASSES) + "])")
     ecs = np.zeros(cell.data.shape, dtype=bool)
     class_attrs = {"cell": cell.attributes}
     for name in present:
@@ -677,6 +725,7 @@ def _read_crop(url: str, ecs_classes: Sequence[str], scale: str,
         except ValueError as exc:
             raise CropReadError(f"{url}: class {name!r}: array {scale!r} {exc}") from None
         class_attrs[name] = level.attributes
+        notes.extend(level.notes)
     try:
         cells = instance_ids(cell.data, cell.attributes)
     except ValueError as exc:
@@ -692,6 +741,7 @@ def _read_crop(url: str, ecs_classes: Sequence[str], scale: str,
         "scale": scale,
         "attributes": group.attrs.asdict(),
         "class_attributes": class_attrs,
+        "notes": tuple(notes),
     }
     name = url.rstrip("/").rsplit("/", 1)[-1]
     return Crop(

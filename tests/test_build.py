@@ -1502,3 +1502,20 @@ def test_a_build_warns_of_two_rows_that_read_the_same_data(tmp_path, capsys):
     err = capsys.readouterr().err
     assert (f"warning: {tmp_path / 'crops.csv'}: row 3 (crop2) reads the same data as crop1 "
             f"({BALL.format(r=96)}); both are analysed and counted as crops of their own") in err
+
+
+def test_what_a_read_notes_is_a_warning_in_the_build_log(tmp_path, capsys):
+    """A crop that has a bm class, read with the default ECS classes (ecs alone), is analysed on
+    part of what the study counted as ECS: the build says so, naming the crop."""
+    import numpy as np
+
+    from sitegen.phantoms import make, write_crop
+
+    ball = make("sphere", radius_nm=128, margin_nm=32, voxel_nm=16)
+    classes = {"cell": ball.cells, "ecs": ball.ecs.astype(np.uint8),
+               "bm": np.zeros(ball.ecs.shape, np.uint8)}
+    path = write_crop(ball, tmp_path / "data", dataset="ph-1", crop="crop1", classes=classes)
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{path}\n"])
+    assert _build(cfg) == 0
+    assert ("  crop1: warning: the crop has class 'bm', which the ECS classes asked for ('ecs') "
+            "leave out of the ECS") in capsys.readouterr().err

@@ -277,26 +277,36 @@ def test_text_fields_are_kept_verbatim(tmp_path):
 
 
 def test_a_source_in_another_dataset_than_its_row_names_is_reported(tmp_path):
-    """The dataset field decides the Neuroglancer link's EM; a source path in another CellMap
-    dataset (a copy-and-paste slip) is reported, rows that agree are not, and every row of the
-    study's catalog agrees."""
+    """The dataset field names the crop's dataset on the site, and for a crop of the bucket it
+    decides the Neuroglancer link's EM; a source path in another CellMap dataset or crop folder
+    (a copy-and-paste slip) is reported, rows that agree are not, and every row of the study's
+    catalog agrees."""
     from sitegen.catalog import dataset_mismatches
 
     gt = "recon-1/labels/groundtruth"
+    bucket = "s3://janelia-cosem-datasets"
     path = _write(tmp_path, f"crop1,jrc_a-1,Liver,Chemical,,x,s3://b/jrc_a-1/jrc_a-1.zarr/{gt}/crop1\n"
                             f"crop2,jrc_a-1,Liver,Chemical,,x,/data/jrc_b-2/jrc_b-2.zarr/{gt}/crop7/\n"
-                            "crop3,jrc_a-1,Liver,Chemical,,x,phantom:sphere\n")
+                            "crop3,jrc_a-1,Liver,Chemical,,x,phantom:sphere\n"
+                            f"crop4,jrc_a-1,Liver,Chemical,,x,{bucket}/jrc_b-2/jrc_b-2.zarr/{gt}/crop4\n")
+    # Only a crop of the bucket has an EM layer in its link; the crop's own folder is checked
+    # against its name as well.
     assert dataset_mismatches(load_catalog(path)) == [
         "row 3 (crop2): field 'dataset' is 'jrc_a-1' but its source lies in the dataset "
+        "'jrc_b-2'; the site and the tables name the dataset the field names",
+        "row 3 (crop2): its source is the crop folder 'crop7'; the site and the tables name it "
+        "'crop2'",
+        "row 5 (crop4): field 'dataset' is 'jrc_a-1' but its source lies in the dataset "
         "'jrc_b-2'; the Neuroglancer link shows the EM of the dataset the field names"]
     study = load_catalog(Path(__file__).resolve().parents[1] / "content" / "crops_study.csv")
     assert len(study) == 55 and dataset_mismatches(study) == []
     # A URL's path may be percent-encoded: 'jrc%5Fa-1' is the dataset 'jrc_a-1', not another.
     path = _write(tmp_path, f"crop1,jrc_a-1,Liver,Chemical,,x,file:///d/jrc%5Fa-1/jrc%5Fa-1.zarr/{gt}/crop1\n"
-                            f"crop2,jrc_a-1,Liver,Chemical,,x,http://127.0.0.1/jrc%5Fb-2/jrc%5Fb-2.zarr/{gt}/crop2\n")
+                            f"crop2,jrc_a-1,Liver,Chemical,,x,http://127.0.0.1/jrc%5Fb-2/jrc%5Fb-2.zarr/{gt}/crop2\n"
+                            f"crop3,jrc_a-1,Liver,Chemical,,x,http://127.0.0.1/jrc_a-1/jrc_a-1.zarr/{gt}/crop%33\n")
     assert dataset_mismatches(load_catalog(path)) == [
         "row 3 (crop2): field 'dataset' is 'jrc_a-1' but its source lies in the dataset "
-        "'jrc_b-2'; the Neuroglancer link shows the EM of the dataset the field names"]
+        "'jrc_b-2'; the site and the tables name the dataset the field names"]
 
 
 def test_rows_that_read_the_same_data_are_named(tmp_path):
@@ -324,3 +334,18 @@ def test_rows_that_read_the_same_data_are_named(tmp_path):
         "analysed and counted as crops of their own"]
     for shipped in ("crops_demo.csv", "crops_study.csv"):
         assert shared_sources(load_catalog(ROOT / "content" / shipped)) == []
+
+
+def test_a_file_url_with_a_host_is_refused_and_a_home_path_is_expanded(tmp_path, monkeypatch):
+    # file://../data/crop7 reads '..' as a host and looked in /data/crop7.
+    path = _write(tmp_path, "crop7,ds-1,Heart,Rapid HPF,,x,file://../data/crop7\n")
+    with pytest.raises(CatalogError, match=re.escape(
+            "row 2 (crop7): field 'source' 'file://../data/crop7' names the host '..': a file:// "
+            "URL holds an absolute path (file:///path/to/crop, three slashes)")):
+        load_catalog(path)
+    for fine in ("file:///data/crop7", "file://localhost/data/crop7"):
+        assert load_catalog(_write(tmp_path, f"crop7,ds-1,Heart,Rapid HPF,,x,{fine}\n"))
+    # A CSV is no shell: ~ is the user's home, not a folder named ~ beside the catalog.
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    catalog = load_catalog(_write(tmp_path, "crop7,ds-1,Heart,Rapid HPF,,x,~/data/crop7\n"))
+    assert catalog.resolve_source(next(iter(catalog))) == str(tmp_path / "home" / "data" / "crop7")

@@ -25,8 +25,13 @@ def _write(phantom, root, crop="crop5", **kw):
 
 def test_no_such_crop(tmp_path):
     url = str(tmp_path / "ds" / "ds.zarr" / "recon-1" / "labels" / "groundtruth" / "crop404")
-    with pytest.raises(CropReadError, match=re.escape(url) + r": no such crop"):
+    with pytest.raises(CropReadError, match=re.escape(url) + r": no such crop \(the folder does "
+                                            r"not exist\)$"):
         open_crop(url)
+    # A file:// URL names the folder it looked in, which the URL as written may not show.
+    with pytest.raises(CropReadError, match=re.escape(f"file://{url}: no such crop (the folder "
+                                                      f"does not exist: {url})")):
+        open_crop(f"file://{url}")
 
 
 def test_no_such_crop_over_http(http_root):
@@ -43,7 +48,7 @@ def test_unsupported_scheme():
 
 def test_missing_cell_array(tmp_path, phantom):
     path = _write(phantom, tmp_path, classes={"ecs": phantom.ecs.astype(np.uint8)})
-    with pytest.raises(CropReadError, match=r"crop5: no 'cell' array in this crop"):
+    with pytest.raises(CropReadError, match=r"crop5: no 'cell' array in this crop \(the crop has ecs\)"):
         open_crop(path)
 
 
@@ -461,3 +466,50 @@ def test_more_malformed_geometry_is_one_read_error(tmp_path, edit, message):
     _edit_attrs(path / "cell", edit)
     with pytest.raises(CropReadError, match=r"crop5: " + message):
         open_crop(path)
+
+
+def test_labels_edited_in_place_read_with_a_note_when_every_chunk_is_on_disk(tmp_path, phantom):
+    """A proofreader erases a cell and leaves complement_counts as it was. With a file for every
+    chunk no chunk can be missing, so the count is stale: the crop is read as it is, and the note
+    says why the count disagrees. Where a chunk file is missing, the same disagreement could be a
+    lost chunk, and the read fails, naming both causes."""
+    import zarr
+
+    path = _write(phantom, tmp_path)
+    array = zarr.open_array(str(path / "cell" / "s0"), mode="r+")
+    data = array[...]
+    erased = int(np.count_nonzero(data == data.max()))
+    data[data == data.max()] = 0
+    array[...] = data
+    assert array.nchunks_initialized == array.nchunks
+    crop = open_crop(str(path))
+    np.testing.assert_array_equal(crop.cells, data)
+    stated = int(np.count_nonzero(phantom.cells == 0))
+    assert crop.metadata["notes"] == (
+        f"class 'cell': array 's0' reads {stated + erased} absent voxels (value 0), its "
+        f"metadata's complement_counts says {stated}; every chunk is on disk, so the count is "
+        "stale (labels edited without updating cellmap.annotation.complement_counts): read as "
+        "it is",)
+    assert open_crop(str(_write(phantom, tmp_path / "intact"))).metadata["notes"] == ()
+
+    sparse = _write(phantom, tmp_path / "sparse", chunks=4)
+    array = zarr.open_array(str(sparse / "cell" / "s0"), mode="r+")
+    data = array[...]
+    data[data == data.max()] = 0
+    array[...] = data      # chunks now all absent are not written (zarr's default): removed
+    assert array.nchunks_initialized < array.nchunks
+    with pytest.raises(CropReadError, match=re.escape(
+            "part of the array is missing or unreadable (a chunk file that is missing reads as "
+            "absent), or the labels were edited without updating "
+            "cellmap.annotation.complement_counts")):
+        open_crop(str(sparse))
+
+
+def test_a_class_the_study_counted_as_ecs_left_out_is_noted(tmp_path, phantom):
+    bm = np.zeros(phantom.ecs.shape, np.uint8)
+    classes = {"cell": phantom.cells, "ecs": phantom.ecs.astype(np.uint8), "bm": bm}
+    path = _write(phantom, tmp_path, classes=classes)
+    assert open_crop(str(path)).metadata["notes"] == (
+        "the crop has class 'bm', which the ECS classes asked for ('ecs') leave out of the ECS; "
+        'the study counted it as ECS (ecs_classes = ["ecs", "bm"])',)
+    assert open_crop(str(path), ecs_classes=("ecs", "bm")).metadata["notes"] == ()

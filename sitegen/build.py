@@ -74,8 +74,36 @@ class CropOutcome:
     seconds: float = 0.0
 
 
+def identical_results(per_crop) -> list[str]:
+    """Crops whose measured values are all the same, to the bit: the same data listed twice
+    (a copy under another name, with its ids renumbered), which the tables would count as two
+    crops. Compared over the row's real-valued columns, which no two crops of different data
+    share; one line per set of such crops."""
+    columns = [c for c in per_crop.columns if per_crop[c].dtype.kind == "f"]
+    if not columns or len(per_crop) < 2:
+        return []
+    same = per_crop[per_crop.duplicated(subset=columns, keep=False)]
+    out = []
+    for _, group in same.groupby(columns, dropna=False, sort=False):
+        crops = sorted(str(c) for c in group["crop"])
+        out.append(f"crops {', '.join(crops)} have identical results (all {len(columns)} "
+                   "measured values): the same data listed twice? The tables count them as "
+                   f"{len(crops)} crops")
+    return sorted(out)
+
+
+def _crops(n: int) -> str:
+    """'1 crop', '2 crops'."""
+    return f"{n} crop{'' if n == 1 else 's'}"
+
+
 def _log(message: str) -> None:
-    print(message, file=sys.stderr, flush=True)
+    try:
+        print(message, file=sys.stderr, flush=True)
+    except BrokenPipeError:
+        # The log's reader went away (`sitegen build 2>&1 | head`): the build goes on unlogged,
+        # rather than stopping half-way through a crop.
+        sys.stderr = open(os.devnull, "w")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1089,7 +1117,7 @@ def build(config: Config, *, render_only: bool = False, crops: Iterable[str] | N
         raise SitegenError(f"--crop names crop(s) not in {catalog.path}: {', '.join(unknown)}")
     entries = [e for e in catalog if not crops or e.crop in crops]
     store = Store(config.path("results"))
-    _log(f"catalog {catalog.path}: {len(catalog)} crops; store {store.root}")
+    _log(f"catalog {catalog.path}: {_crops(len(catalog))}; store {store.root}")
     with store.exclusive("build"):
         return _build_held(config, store, catalog, entries, render_only=render_only,
                            workers=workers, force=force, scheduler=scheduler,
@@ -1138,9 +1166,14 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
     else:
         _log("render-only: the store is taken as it is; no crop is read or analysed")
     tables = aggregate(store)
-    _log(f"tables: {', '.join(tables.as_mapping())} ({tables.n_ungrouped} crop{'' if tables.n_ungrouped == 1 else 's'} in no region group)")
+    for line in identical_results(store.read_per_crop()):
+        _log(f"warning: {line}")
+    grouped = (f"{_crops(tables.n_ungrouped)} in no region group" if tables.n_ungrouped
+               else "every crop in a region group")
+    _log(f"tables: {', '.join(tables.as_mapping())} ({grouped})")
     if store.list_suite():
-        _log(f"wider suite: {len(store.list_suite())} per-crop tables in {store.root / 'suite'}")
+        _log(f"wider suite: {len(store.list_suite())} tables of per-crop values in "
+             f"{store.root / 'suite'}")
     missing = sorted(set(e.crop for e in catalog) - set(store.read_per_crop()["crop"]))
     if missing:
         tried = {o.crop for o in failed}

@@ -45,7 +45,8 @@ from sitegen.render.quantities import FIGURES_PATH, TABLE_KEYS, collect_quantiti
 from sitegen.schema import SUITE_COLUMNS
 from sitegen.render.format import fmt, kind_of
 from sitegen.records import ABSENT_JSON, field_differences
-from sitegen.render.stamp import changed_files, changed_inputs, newer_than, read_stamp
+from sitegen.render.stamp import (changed_files, changed_inputs, newer_than, read_stamp,
+                                  rendered_from_elsewhere)
 from sitegen.render.views import measured_value
 from sitegen.store import Store
 
@@ -95,9 +96,8 @@ def check(config: Config) -> list[str]:
     # An output rendered from another store would differ from this one in every file: name the
     # cause once instead of listing the thousands of numbers it explains.
     for what, folder in (("site", config.path("site")), ("paper", config.path("paper"))):
-        stamp = read_stamp(folder) if folder.is_dir() else None
-        rendered_from = (stamp or {}).get("store")
-        if rendered_from and Path(rendered_from) != store.root.resolve():
+        rendered_from = rendered_from_elsewhere(folder, store)
+        if rendered_from:
             problems.append(f"{what} {folder} was rendered from the store {rendered_from}, not "
                             f"from {store.root.resolve()}; render it from this one "
                             "(`sitegen build --render-only`) or check it with its own --results")

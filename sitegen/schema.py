@@ -66,7 +66,8 @@ _KEPT_G = "over the patch vertices kept in the gap channel (boundary-uncertain o
 #: The published per-crop columns, in the published order (the compatibility contract).
 PUBLISHED_PER_CROP_COLUMNS: Mapping[str, Column] = {
     "crop": _c("Crop name, 'crop<N>' as in CellMap's ground truth; unique in the table.", "text", "str"),
-    "tissue": _c("Tissue: Cortex, Heart, Kidney or Liver.", "text", "str"),
+    "tissue": _c("Tissue, as the catalog names it (the study's are Cortex, Heart, Kidney and "
+                 "Liver).", "text", "str"),
     "prep": _c("Sample preparation: 'Chemical' (fixation) or 'Rapid HPF' (high-pressure freezing).",
                "text", "str"),
     "region_group": _c(

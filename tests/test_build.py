@@ -1519,3 +1519,61 @@ def test_what_a_read_notes_is_a_warning_in_the_build_log(tmp_path, capsys):
     assert _build(cfg) == 0
     assert ("  crop1: warning: the crop has class 'bm', which the ECS classes asked for ('ecs') "
             "leave out of the ECS") in capsys.readouterr().err
+
+
+def test_anisotropic_voxels_are_named_whole_on_the_site(tmp_path):
+    """The per-crop voxel_nm and the suite's voxel_nm hold a grid's largest edge (the study's
+    columns); where the edges differ, a crop page shows the working voxel z,y,x, and the Results
+    page names the native voxels of the two preparations whole, not by their largest edge."""
+    rows = ["crop1,ph-1,Liver,Chemical,,a,phantom:sphere?radius_nm=160&margin_nm=48&voxel_nm=24x8x8\n",
+            "crop2,ph-1,Liver,Rapid HPF,,a,phantom:sphere?radius_nm=160&margin_nm=48&voxel_nm=8\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
+    page = (tmp_path / "site" / "crops" / "crop1.html").read_text()
+    assert "working voxel z,y,x" in page and "24,16,16" in page
+    assert "working voxel z,y,x" not in (tmp_path / "site" / "crops" / "crop2.html").read_text()
+    results = " ".join((tmp_path / "site" / "results.html").read_text().split())
+    assert ("Liver crops have label voxels of 24 × 8 × 8 nm (z, y, x) (Chemical) and 8 nm "
+            "(Rapid HPF)") in results
+
+
+def test_crops_with_identical_results_are_warned_of(tmp_path, capsys):
+    """The same data under two names (here a copy in another folder, which no source check can
+    see) would count twice in the tables: their results agree to the bit, and the build says so.
+    Two crops of different data give no such line. (And a region group of one preparation,
+    which the region-matched table leaves out, is named on the Results page.)"""
+    from sitegen.phantoms import make, write_crop
+
+    rows = []
+    for crop, radius, group in (("crop1", 128, ""), ("crop2", 128, ""), ("crop3", 112, "Lobule")):
+        ball = make("sphere", radius_nm=radius, margin_nm=32, voxel_nm=16)
+        path = write_crop(ball, tmp_path / crop, dataset="ph-1", crop=crop)
+        rows.append(f"{crop},ph-1,Liver,Chemical,{group},a,{path}\n")
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
+    err = capsys.readouterr().err
+    lines = [x for x in err.splitlines() if "identical results" in x]
+    assert len(lines) == 1 and lines[0].startswith("warning: crops crop1, crop2 have identical "
+                                                   "results (all "), lines
+    assert lines[0].endswith("measured values): the same data listed twice? The tables count "
+                             "them as 2 crops")
+    results = " ".join((tmp_path / "site" / "results.html").read_text().split())
+    assert ("Not in this table, because their crops are of one preparation only: Liver Lobule "
+            "(1 Chemical crop).") in results
+
+
+def test_a_build_whose_log_reader_goes_away_still_finishes(tmp_path):
+    """`sitegen build 2>&1 | head -1`: once head has its line, each further log line met a
+    closed pipe, and the build stopped half-way with a BrokenPipeError. It now goes on, unlogged,
+    and ends as it would have."""
+    import subprocess
+    import sys
+
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n"])
+    child = subprocess.Popen([sys.executable, "-m", "sitegen", "build", "--config", str(cfg)],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=tmp_path)
+    child.stderr.readline()
+    child.stderr.close()
+    assert child.wait(timeout=600) == 0
+    assert (tmp_path / "site" / "index.html").is_file()
+    assert check(load_config(cfg)) == []

@@ -12,6 +12,7 @@ import csv
 import dataclasses
 import io
 import os
+import shutil
 
 import pytest
 
@@ -430,3 +431,18 @@ def test_every_kind_of_row_count_is_checked_and_a_missing_table_is_named(tmp_pat
                       'data-kind="count">2</span>') == [
         "site results.html: figure measurements.figures.flat_aligned_vertices cannot be shown as "
         "data-kind 'count' (a count must be a whole number, got 2.5)"]
+
+
+def test_a_project_moved_whole_is_still_checked_against_its_own_store(tmp_path):
+    """Site, paper and store moved together (a copy of the project, a clone of a repository that
+    holds them) are the same outputs of the same store: the stamps name the store by its path
+    from each output too. Another store at the old path's place is still told apart."""
+    from sitegen.store import Store
+
+    config, _ = fresh(tmp_path / "a")
+    shutil.copytree(tmp_path / "a", tmp_path / "moved")
+    moved = study_config(tmp_path / "moved", Store(tmp_path / "moved" / "results"))
+    assert check(moved) == []
+    # The copy's store is not the original's, though both are stores of the same results.
+    lines = check(config.with_paths(results=tmp_path / "moved" / "results"))
+    assert len(lines) == 2 and all("was rendered from the store" in line for line in lines)

@@ -602,20 +602,61 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
                             "with_gap": fmt(with_gap, "count"), "n": fmt(len(sub), "count")})
         return out
 
+    def one_prep_groups() -> list[dict[str, str]]:
+        # Region groups whose crops are all of one preparation: the region-matched table leaves
+        # them out, so the page names them rather than let them vanish.
+        per_crop = data.per_crop
+        grouped = per_crop[per_crop["region_group"].astype(str) != ""]
+        out = []
+        for (tissue, group), sub in grouped.groupby(["tissue", "region_group"], sort=True):
+            preps = sorted(set(sub["prep"].astype(str)))
+            if len(preps) == 1:
+                out.append({"tissue": str(tissue), "region_group": str(group), "prep": preps[0],
+                            "n": len(sub)})
+        return out
+
     def native_voxel_mismatches() -> list[dict[str, str]]:
         # Tissues whose two preparations were imaged at different native voxels: there a native
         # width or gap percentile can be the voxel floor itself, and the text must say so.
         frame = data.suite.get("native_ecs_width")
         if frame is None or "voxel_nm" not in frame.columns:
             return []
+        # The suite's voxel_nm is the largest edge; where this store read the crop, its native
+        # voxel z,y,x says whether the edges differ, and a voxel is then named whole.
+        edges: dict[str, tuple[float, ...]] = {}
+        per_crop = data.per_crop
+        if "native_voxel_nm" in per_crop.columns:
+            for crop, text in zip(per_crop["crop"].astype(str), per_crop["native_voxel_nm"]):
+                try:
+                    axes = tuple(float(p) for p in str(text).split(",") if p.strip())
+                except ValueError:
+                    continue
+                if len(axes) == 3 and all(math.isfinite(a) and a > 0 for a in axes):
+                    edges[crop] = axes
+
+        def voxel(crop: str, largest: float) -> tuple[float, ...]:
+            axes = edges.get(crop)
+            return axes if axes is not None and len(set(axes)) > 1 else (largest,)
+
+        def words(axes: tuple[float, ...]) -> str:
+            return (f"{fmt(axes[0], 'parameter')} nm" if len(axes) == 1 else
+                    " × ".join(fmt(a, "parameter") for a in axes) + " nm (z, y, x)")
+
         out = []
         for tissue, sub in frame.groupby("tissue", sort=True):
-            sizes = {prep: sorted(set(pd.to_numeric(sub.loc[sub["prep"] == prep, "voxel_nm"],
-                                                    errors="coerce").dropna()))
-                     for prep in (PREP_CHEMICAL, PREP_HPF)}
+            sizes = {}
+            for prep in (PREP_CHEMICAL, PREP_HPF):
+                mine = sub[sub["prep"] == prep]
+                largest = pd.to_numeric(mine["voxel_nm"], errors="coerce")
+                sizes[prep] = sorted({voxel(str(c), float(v)) for c, v in
+                                      zip(mine.get("crop", pd.Series("", index=mine.index)),
+                                          largest) if math.isfinite(v)},
+                                     key=lambda axes: (max(axes), axes))
             if all(sizes.values()) and sizes[PREP_CHEMICAL] != sizes[PREP_HPF]:
                 out.append({"tissue": str(tissue), **{
-                    prep: " or ".join(fmt(v, "parameter") for v in v_list)
+                    prep: (" or ".join(fmt(a[0], "parameter") for a in v_list) + " nm"
+                           if all(len(a) == 1 for a in v_list) else
+                           " or ".join(words(a) for a in v_list))
                     for prep, v_list in sizes.items()}})
         return out
 
@@ -798,6 +839,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "suite_stat_param": suite_stat_param, "suite_published_check": suite_published_check,
         "published_check": published_check, "tables_from_store": data.tables_from_store,
         "native_voxel_mismatches": native_voxel_mismatches, "gapless_groups": gapless_groups,
+        "one_prep_groups": one_prep_groups,
         "native_voxels": native_voxels,
         "multiple_testing": multiple_testing, "concordance": concordance, "gap_floor": gap_floor,
         "ungrouped": tuple(sorted(data.per_crop.loc[data.per_crop["region_group"] == "", "crop"])),
@@ -984,6 +1026,15 @@ def ecs_fraction_label(label: str, per_crop_value: Any, suite_value: Any) -> str
     return f"{label} (per-crop table; the wider suite's native count is below)"
 
 
+def _anisotropic(voxel: Any) -> bool:
+    """Whether a 'z,y,x' voxel text has edges that differ."""
+    try:
+        edges = {float(p) for p in str(voxel).split(",") if p.strip()}
+    except ValueError:
+        return False
+    return len(edges) > 1
+
+
 def _render_crop_page(ctx: _Context, entry, hist) -> str:
     page = f"crops/{entry.crop}.html"
     row = ctx.data.row(entry.crop)
@@ -997,6 +1048,10 @@ def _render_crop_page(ctx: _Context, entry, hist) -> str:
                        else native_fraction["ecs_fraction"])
     stats = []
     for c in CROP_STAT_COLUMNS:
+        if c == "voxel_nm" and _anisotropic(row.get("working_voxel_nm")):
+            # voxel_nm holds the largest edge (the study's column); a grid whose edges differ
+            # is shown whole, z,y,x, as the native voxel is.
+            c = "working_voxel_nm"
         if c in row:
             label, tip = column_header("per_crop", c)
             if c == "ecs_frac" and native_fraction is not None:
@@ -1252,7 +1307,8 @@ def _render_into(out: Path, config, store, data: SiteData, base_url: str, say) -
         written += list(a.files)
     n_meshed = sum(a.has_mesh for a in assets.values())
     glb_bytes = sum(a.glb_total_bytes for a in assets.values())
-    say(f"site: gallery of {len(assets)} crops, {n_meshed} with meshes, "
+    say(f"site: gallery of {len(assets)} crop{'' if len(assets) == 1 else 's'}, {n_meshed} "
+        f"with meshes, "
         f"GLBs {glb_bytes / 1e6:.1f} MB in all (budget {glb.FACE_BUDGET} faces per mesh)")
     outliers = {r["crop"]: r for r in data.tables["outliers"].to_dict("records")}
     ctx = _Context(config=config, data=data, figures=figure_list, assets=assets,

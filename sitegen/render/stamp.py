@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from pathlib import Path
 from typing import Mapping
 
@@ -73,13 +74,33 @@ def write_stamp(out_dir: Path | str, store: Store, *, what: str,
         settings: :func:`sitegen.render.site.site_inputs`), compared by :func:`changed_inputs`.
     """
     path = Path(out_dir) / STAMP_FILE
+    # The store by its absolute path, and by its path from the output folder: a project moved
+    # or cloned whole (site, paper and store together) is still the same store.
     data = {"format": STAMP_FORMAT, "what": what, "store": str(store.root.resolve()),
+            "store_from_output": Path(os.path.relpath(store.root.resolve(),
+                                                      Path(out_dir).resolve())).as_posix(),
             "files": store_digest(store)}
     if inputs is not None:
         data["inputs"] = dict(inputs)
     with atomic_writer(path, mode="w") as handle:
         handle.write(json.dumps(data, indent=1, sort_keys=True) + "\n")
     return path
+
+
+def rendered_from_elsewhere(out_dir: Path | str, store) -> str | None:
+    """The store an output's stamp names when it is not ``store`` (neither by its absolute path
+    nor by its path from the output folder), else None (also without a stamp)."""
+    stamp = read_stamp(out_dir) if Path(out_dir).is_dir() else None
+    recorded = (stamp or {}).get("store")
+    if not recorded:
+        return None
+    here = store.root.resolve()
+    if Path(recorded) == here:
+        return None
+    relative = stamp.get("store_from_output")
+    if isinstance(relative, str) and (Path(out_dir).resolve() / relative).resolve() == here:
+        return None
+    return str(recorded)
 
 
 def read_stamp(out_dir: Path | str) -> dict | None:

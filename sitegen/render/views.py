@@ -119,7 +119,8 @@ _PLAIN = {
 }
 #: Plain labels of the per-crop columns a crop page lists (the column's name is in its tooltip).
 _PLAIN_PER_CROP = {
-    "voxel_nm": "working voxel", "native_voxel_nm": "native voxel z,y,x",
+    "voxel_nm": "working voxel", "working_voxel_nm": "working voxel z,y,x",
+    "native_voxel_nm": "native voxel z,y,x",
     "coarse_flag": "coarser than the working grid", "patch_faces": "patch faces",
     "total_faces": "faces of the whole cell's mesh", "ecs_facing_frac": "ECS-facing share of the mesh",
     "ecs_frac": "ECS volume fraction", "n_curvature_kept": "vertices kept for H",

@@ -55,7 +55,7 @@ from . import __version__
 from .catalog import Catalog, CatalogEntry
 from .config import Config
 from .errors import CatalogError, ConfigError, SitegenError, StoreError
-from .io import Crop, crop_files, data_changed, data_record, open_crop
+from .io import Crop, crop_files, data_changed, data_record, local_path, open_crop
 from .remote import REMOTE_ERRORS, is_remote, metadata_record
 
 __all__ = ["build", "locate", "read_crop", "analyze_entry", "crop_fingerprint", "code_version"]
@@ -421,6 +421,43 @@ def _analyze_job(args: tuple[Config, Catalog, CatalogEntry, str]
                            time.perf_counter() - start)
 
 
+def _same_folder_rewritten(store, catalog: Catalog, config: Config, entry: CatalogEntry,
+                           fingerprints: tuple[str, str], versions: tuple[str, str],
+                           manifest: dict) -> bool:
+    """A local crop whose source is written otherwise than when it was analysed (``../data/c1``
+    for ``/home/me/data/c1``, a ``file://`` URL for a path) but names the same folder is the same
+    input: its entry takes the new writing and the fingerprints that go with it, so that only
+    what else changed (parameters, code, the data themselves) can make it stale. True when the
+    entry was rewritten."""
+    recorded = manifest.get("crops", {}).get(entry.crop)
+    if (not isinstance(recorded, Mapping) or entry.is_phantom
+            or not isinstance(recorded.get("source"), Mapping)):
+        return False
+    before = recorded["source"].get("source")
+    if not isinstance(before, str) or before == entry.source or before.startswith("phantom:"):
+        return False
+    was = dataclasses.replace(entry, source=before)
+    now_folder, was_folder = (local_path(catalog.resolve_source(e)) for e in (entry, was))
+    if now_folder is None or was_folder is None or (
+            os.path.normpath(now_folder.absolute()) != os.path.normpath(was_folder.absolute())):
+        return False
+    if recorded["source"] != source_identity(was, config):
+        return False      # something else of its identity changed too (classes, level)
+    updated = dict(recorded)
+    updated["source"] = source_identity(entry, config)
+    changed = False
+    for key, fingerprint, new in (("fingerprint", crop_fingerprint, fingerprints[0]),
+                                  ("suite_fingerprint", suite_fingerprint, fingerprints[1])):
+        version = versions[0] if key == "fingerprint" else versions[1]
+        if recorded.get(key) is not None and recorded.get(key) == fingerprint(was, config, version):
+            updated[key] = new
+            changed = True
+    if not changed:
+        return False      # stale for another reason as well: analysed again, as it would be
+    store.update_manifest(crop=entry.crop, entry=updated)
+    return True
+
+
 def _freshness(store, entry: CatalogEntry, fingerprints: tuple[str, str], manifest: dict,
                rows: set[str]) -> tuple[bool, bool]:
     """Whether the crop's stored (Metric 8 results, wider-suite rows) are fresh: each needs its
@@ -650,10 +687,18 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
     unreached: dict[str, list[str]] = defaultdict(list)  # reason -> the remote crops it kept out
     why: dict[str, list[str]] = defaultdict(list)  # reason -> the stale crops it applies to
     looked = []
+    rewritten = []   # crops whose source names the folder it named, written another way
     for entry in entries:
         fps = (crop_fingerprint(entry, config, versions[0]),
                suite_fingerprint(entry, config, versions[1]))
+        if _same_folder_rewritten(store, catalog, config, entry, fps, versions, manifest):
+            rewritten.append(entry.crop)
+            manifest = store.read_manifest()
         looked.append((entry, fps, *_freshness(store, entry, fps, manifest, rows)))
+    if rewritten:
+        _log(f"analysis: {len(rewritten)} crop(s) name the folder they named before, written "
+             f"another way (a relative path made absolute, or the reverse): their results are "
+             f"kept, and the new writing recorded: {_few(rewritten)}")
     # Each crop with fresh results has its data compared with the record; a remote crop's look
     # waits on its server, so the looks run side by side.
     to_compare = [entry for entry, _, metric8, suite in looked if metric8 or suite]

@@ -1577,3 +1577,36 @@ def test_a_build_whose_log_reader_goes_away_still_finishes(tmp_path):
     assert child.wait(timeout=600) == 0
     assert (tmp_path / "site" / "index.html").is_file()
     assert check(load_config(cfg)) == []
+
+
+def test_a_source_written_another_way_for_the_same_folder_keeps_its_results(tmp_path, capsys):
+    """../data/crop1, its absolute path and its file:// URL name one folder: rewriting the
+    catalog from one to another keeps the results (the entry takes the new writing), where it
+    used to analyse the crop again as 'its source changed'. A copy in another folder is another
+    source, and is analysed again."""
+    import shutil
+
+    from sitegen.phantoms import make, write_crop
+
+    ball = make("sphere", radius_nm=128, margin_nm=32, voxel_nm=16)
+    path = write_crop(ball, tmp_path / "data", dataset="ph-1", crop="crop1")
+    relative = Path(path).relative_to(tmp_path).as_posix()
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{relative}\n"])
+    assert _build(cfg) == 0
+    faces = Store(tmp_path / "results").read_per_crop()["patch_faces"].tolist()
+    for source in (str(path), Path(path).as_uri(), f"./{relative}"):
+        _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{source}\n"])
+        capsys.readouterr()
+        assert _build(cfg) == 0
+        err = capsys.readouterr().err
+        assert "analysis: 0 stale crop(s), 1 fresh" in err, (source, err)
+        assert ("analysis: 1 crop(s) name the folder they named before, written another way"
+                in err), source
+        assert check(load_config(cfg)) == []
+    shutil.copytree(tmp_path / "data", tmp_path / "copy")
+    _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,copy/{Path(relative).relative_to('data')}\n"])
+    capsys.readouterr()
+    assert _build(cfg) == 0
+    err = capsys.readouterr().err
+    assert "its source changed: 1 crop(s) (crop1)" in err and "named before" not in err
+    assert Store(tmp_path / "results").read_per_crop()["patch_faces"].tolist() == faces

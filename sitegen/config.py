@@ -332,32 +332,39 @@ def _coerce(tp: Any, value: Any) -> Any:
     raise TypeError(f"must be {_describe(tp)}, got {value!r}")
 
 
-def _section(cls: type, table: Any, where: str, name: str) -> Any:
+def _section(cls: type, table: Any, where: str, name: str, problems: list[str]) -> Any:
+    """The table ``[name]`` as a ``cls``; what is wrong with it goes to ``problems`` (one line
+    each, and then None), so that one run names every mistake of the file, not the first."""
     if not isinstance(table, dict):
-        raise ConfigError(f"{where}: [{name}] must be a table, got {table!r}")
+        problems.append(f"{where}: [{name}] must be a table, got {table!r}")
+        return None
     hints = get_type_hints(cls)
     known = {f.name: f for f in fields(cls)}
-    for key in table:
-        if key not in known:
-            raise ConfigError(
-                f"{where}: unknown key '{name}.{key}' (known keys of [{name}]: {', '.join(known)})"
-            )
+    before = len(problems)
     values = {}
     for key, value in table.items():
+        if key not in known:
+            problems.append(f"{where}: unknown key '{name}.{key}' (known keys of [{name}]: "
+                            f"{', '.join(known)})")
+            continue
         try:
             values[key] = _coerce(hints[key], value)
         except TypeError as exc:
             # Worded as the validators word a bad value: "<table>.<key> must be ..., got ...".
-            raise ConfigError(f"{where}: {name}.{key} {exc}") from None
+            problems.append(f"{where}: {name}.{key} {exc}")
     try:
-        return cls(**values)
+        section = cls(**values)
     except ValueError as exc:
         # Validators name the field first ("surface_sigma_vox must be > 0, got -1").
-        raise ConfigError(f"{where}: {name}.{exc}") from None
+        problems.append(f"{where}: {name}.{exc}")
+        return None
+    return section if len(problems) == before else None
 
 
 def parse_config(data: dict[str, Any], *, root: Path, where: str, source: Path | None = None) -> Config:
-    """Validate a parsed TOML mapping into a :class:`Config` (``where`` names it in errors)."""
+    """Validate a parsed TOML mapping into a :class:`Config` (``where`` names it in errors).
+    Every problem of the file is named, a line each, in one :class:`ConfigError`."""
+    problems: list[str] = []
     for key, value in data.items():
         if key not in _SECTIONS:
             if not isinstance(value, dict):
@@ -365,12 +372,15 @@ def parse_config(data: dict[str, Any], *, root: Path, where: str, source: Path |
                 owners = [name for name, cls in _SECTIONS.items()
                           if key in {f.name for f in dataclasses.fields(cls)}]
                 hint = f"; it is a key of [{owners[0]}]" if owners else ""
-                raise ConfigError(f"{where}: key {key!r} is outside any table: every key goes "
-                                  f"under one of {', '.join(f'[{n}]' for n in _SECTIONS)}{hint}")
-            raise ConfigError(
-                f"{where}: unknown table '[{key}]' (known tables: {', '.join(_SECTIONS)})"
-            )
-    parts = {name: _section(cls, data.get(name, {}), where, name) for name, cls in _SECTIONS.items()}
+                problems.append(f"{where}: key {key!r} is outside any table: every key goes "
+                                f"under one of {', '.join(f'[{n}]' for n in _SECTIONS)}{hint}")
+            else:
+                problems.append(f"{where}: unknown table '[{key}]' (known tables: "
+                                f"{', '.join(_SECTIONS)})")
+    parts = {name: _section(cls, data.get(name, {}), where, name, problems)
+             for name, cls in _SECTIONS.items()}
+    if problems:
+        raise ConfigError("\n".join(problems))
     return Config(root=root.resolve(), source=source, **parts,
                   paths_given=frozenset(data.get("paths", {})))
 

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from sitegen.analysis.params import Params
+from sitegen import config as sitegen_config
 from sitegen.config import load_config
 from sitegen.errors import ConfigError
 
@@ -210,3 +211,20 @@ def test_a_site_folder_of_the_users_own_files_is_refused(tmp_path):
     problem = config.output_problem()
     assert problem is not None and "holds files sitegen did not write" in problem
     assert "'index.html'" in problem
+
+
+def test_every_mistake_of_a_configuration_is_named_at_once(tmp_path):
+    """Three mistakes in three tables: one run names all three, a line each (it used to name
+    the first, and the next run the second)."""
+    path = tmp_path / "sitegen.toml"
+    path.write_text('[paths]\ncatalogue = "crops.csv"\n\n[data]\nscale = 3\n\n'
+                    '[analysis]\nsurface_sigma_vox = -1.0\n\n[analysys]\n')
+    with pytest.raises(ConfigError) as caught:
+        load_config(path)
+    lines = str(caught.value).splitlines()
+    assert len(lines) == 4, lines
+    assert lines[0] == (f"{path}: unknown table '[analysys]' (known tables: "
+                        + ", ".join(sitegen_config._SECTIONS) + ")")
+    assert lines[1].startswith(f"{path}: unknown key 'paths.catalogue' (known keys of [paths]: ")
+    assert lines[2].startswith(f"{path}: data.scale ")
+    assert lines[3] == f"{path}: analysis.surface_sigma_vox must be a finite number > 0, got -1.0"

@@ -91,9 +91,14 @@ class Catalog:
         src = entry.source
         if entry.is_phantom or "://" in src:
             return src
-        if src.startswith("~"):
+        if src == "~" or src.startswith(("~/", "~\\")):
             # A CSV is no shell: ~ would otherwise be a folder of that name beside the catalog.
-            return str(Path(src).expanduser())
+            # Only the user's own ~ (a ~name folder beside the catalog stays one); without a
+            # home to expand to, the path is taken as written and its read says it is missing.
+            try:
+                return str(Path(src).expanduser())
+            except RuntimeError:
+                pass
         if Path(src).is_absolute():
             return src
         return str((self.path.parent / src).resolve())

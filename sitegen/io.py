@@ -566,8 +566,8 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
 
 def _every_chunk_on_disk(url: str, array) -> bool:
     """Whether a local array has a file for each of its chunks (so that no voxel read as the
-    fill value came from a chunk that is missing). False for a remote one, which cannot be
-    listed, and when the store cannot say."""
+    fill value came from a chunk that is missing). False for a remote one, whose listing (where
+    a server gives one) need not match what it then delivers, and when the store cannot say."""
     if local_path(url) is None:
         return False
     try:

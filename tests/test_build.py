@@ -1610,3 +1610,76 @@ def test_a_source_written_another_way_for_the_same_folder_keeps_its_results(tmp_
     err = capsys.readouterr().err
     assert "its source changed: 1 crop(s) (crop1)" in err and "named before" not in err
     assert Store(tmp_path / "results").read_per_crop()["patch_faces"].tolist() == faces
+
+
+def test_REV_identical_results_compares_the_real_valued_columns_of_any_two_crops():
+    """Two crops are enough; the ids (integers, renumbered in a copy) do not enter; NaN equals
+    NaN; a crop that differs in one real value is not named."""
+    from sitegen.build import identical_results
+
+    nan = float("nan")
+    rows = pd.DataFrame({"crop": ["crop1", "crop2"], "patch_faces": [100, 101],
+                         "ecs_frac": [0.25, 0.25], "gap_p50_nm": [nan, nan]})
+    assert identical_results(rows) == [
+        "crops crop1, crop2 have identical results (all 2 measured values): the same data "
+        "listed twice? The tables count them as 2 crops"]
+    rows.loc[1, "ecs_frac"] = 0.26
+    assert identical_results(rows) == []
+    assert identical_results(rows.iloc[:1]) == []
+
+
+def test_REV_region_groups_of_one_preparation_and_mixed_native_voxels_are_named(tmp_path, capsys):
+    """A group that holds both preparations is in the matched table and not listed as of one
+    preparation; a preparation whose crops have an isotropic and an anisotropic voxel names each
+    as it is; no kidney group, no PCT/DCT gloss; every crop grouped, the log says so."""
+    rows = ["crop1,ph-1,Liver,Chemical,Lobule,a,phantom:sphere?radius_nm=160&margin_nm=48&voxel_nm=24x8x8\n",
+            "crop2,ph-1,Liver,Rapid HPF,Lobule,a,phantom:sphere?radius_nm=160&margin_nm=48&voxel_nm=8\n",
+            "crop3,ph-1,Liver,Chemical,Zone,a,phantom:sphere?radius_nm=160&margin_nm=48&voxel_nm=16\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
+    assert "(every crop in a region group)" in capsys.readouterr().err
+    results = " ".join((tmp_path / "site" / "results.html").read_text().split())
+    assert ("Not in this table, because their crops are of one preparation only: Liver Zone "
+            "(1 Chemical crop).") in results
+    assert ("Liver crops have label voxels of 16 nm or 24 × 8 × 8 nm (z, y, x) (Chemical) and "
+            "8 nm (Rapid HPF)") in results
+    assert "proximal and the distal convoluted tubule" not in results
+
+
+def test_REV_empty_site_and_paper_folders_are_not_said_to_show_earlier_results(tmp_path, capsys):
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{tmp_path}/nowhere/crop1\n"]
+    cfg = _project(tmp_path, rows)
+    (tmp_path / "site").mkdir()
+    (tmp_path / "paper" / "generated").mkdir(parents=True)
+    assert _build(cfg) == 2
+    err = capsys.readouterr().err
+    assert "all 1 crop(s) failed" in err and "still show the earlier results" not in err
+
+
+def test_REV_a_failing_build_whose_log_reader_is_gone_still_exits_with_its_status(tmp_path):
+    """The reader closes the pipe before the first line: every later line, and the error that
+    closes the build, go nowhere, and the exit status is still the input error's (2)."""
+    import subprocess
+    import sys
+
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{tmp_path}/nowhere/crop1\n"])
+    child = subprocess.Popen([sys.executable, "-m", "sitegen", "build", "--config", str(cfg)],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=tmp_path)
+    child.stderr.close()
+    assert child.wait(timeout=600) == 2
+
+
+def test_REV_a_render_only_build_brings_back_a_crop_the_catalog_lists_again(tmp_path, capsys):
+    """Only a crop set aside because its re-analysis failed is held back from a build that does
+    not analyse it: one set aside because the catalog left it out comes back with --render-only."""
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
+            f"crop2,ph-1,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
+    (tmp_path / "crops.csv").write_text(HEADER + rows[1])
+    assert _build(cfg, "--render-only") == 0
+    (tmp_path / "crops.csv").write_text(HEADER + "".join(rows))
+    capsys.readouterr()
+    assert _build(cfg, "--render-only") == 0
+    assert "brought back from" in capsys.readouterr().err
+    assert sorted(Store(tmp_path / "results").read_per_crop()["crop"]) == ["crop1", "crop2"]

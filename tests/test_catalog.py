@@ -349,3 +349,17 @@ def test_a_file_url_with_a_host_is_refused_and_a_home_path_is_expanded(tmp_path,
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
     catalog = load_catalog(_write(tmp_path, "crop7,ds-1,Heart,Rapid HPF,,x,~/data/crop7\n"))
     assert catalog.resolve_source(next(iter(catalog))) == str(tmp_path / "home" / "data" / "crop7")
+
+
+def test_only_the_users_own_home_is_expanded(tmp_path, monkeypatch):
+    """~name is no home of the user's: a folder '~backup' beside the catalog stays one (expanding
+    it raised RuntimeError for a user who does not exist, and the build ended in a traceback),
+    and without a home to expand to, ~/x is left as written."""
+    path = _write(tmp_path, "crop7,ds-1,Heart,Rapid HPF,,x,~nosuchuser_xyz/data/crop7\n")
+    catalog = load_catalog(path)
+    assert catalog.resolve_source(next(iter(catalog))) == str(
+        (tmp_path / "~nosuchuser_xyz" / "data" / "crop7").resolve())
+    monkeypatch.setattr(Path, "expanduser", lambda self: (_ for _ in ()).throw(
+        RuntimeError("Could not determine home directory.")))
+    catalog = load_catalog(_write(tmp_path, "crop7,ds-1,Heart,Rapid HPF,,x,~/data/crop7\n"))
+    assert catalog.resolve_source(next(iter(catalog))) == str((tmp_path / "~" / "data" / "crop7").resolve())

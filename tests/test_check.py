@@ -446,3 +446,52 @@ def test_a_project_moved_whole_is_still_checked_against_its_own_store(tmp_path):
     # The copy's store is not the original's, though both are stores of the same results.
     lines = check(config.with_paths(results=tmp_path / "moved" / "results"))
     assert len(lines) == 2 and all("was rendered from the store" in line for line in lines)
+
+
+def test_REV_a_stamp_written_before_store_from_output_still_names_its_own_store(tmp_path):
+    """Outputs stamped by an earlier sitegen (the store by its absolute path only) are still
+    of this store."""
+    import json
+
+    from sitegen.render.stamp import STAMP_FILE
+
+    config, _ = fresh(tmp_path)
+    for what in ("site", "paper"):
+        path = config.path(what) / STAMP_FILE
+        stamp = json.loads(path.read_text())
+        del stamp["store_from_output"]
+        path.write_text(json.dumps(stamp))
+    assert check(config) == []
+
+
+def test_REV_check_counts_only_the_missing_crops_whose_re_analysis_failed(tmp_path):
+    from sitegen.build import FAILED_ASIDE
+    from sitegen.store import move_crops
+
+    config, store = fresh(tmp_path)
+    first, second = sorted(store.read_per_crop()["crop"])[:2]
+    move_crops(store, store.set_aside, [first, second])
+    store.set_aside.update_manifest(crop=first, entry={FAILED_ASIDE: True})
+    lines = [line for line in check(config) if "catalog crop(s) have no row" in line]
+    assert len(lines) == 1 and "2 catalog crop(s) have no row" in lines[0], lines
+    assert "; 1 of them failed their re-analysis and are kept in" in lines[0], lines
+
+
+def test_a_store_on_another_drive_than_its_output_is_stamped_by_its_path_alone(tmp_path,
+                                                                               monkeypatch):
+    """On Windows a store on D: has no path from a site on C: (os.path.relpath raises
+    ValueError): the stamp then names it by its absolute path alone, and the render goes on."""
+    import json
+
+    import sitegen.render.stamp as stamp_mod
+    from sitegen.render.stamp import STAMP_FILE
+
+    def across_drives(path, start=None):
+        raise ValueError("path is on mount 'D:', start on mount 'C:'")
+
+    monkeypatch.setattr(stamp_mod.os.path, "relpath", across_drives)
+    config, _ = fresh(tmp_path)
+    monkeypatch.undo()
+    for what in ("site", "paper"):
+        assert "store_from_output" not in json.loads((config.path(what) / STAMP_FILE).read_text())
+    assert check(config) == []

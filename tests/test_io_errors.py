@@ -513,3 +513,80 @@ def test_a_class_the_study_counted_as_ecs_left_out_is_noted(tmp_path, phantom):
         "the crop has class 'bm', which the ECS classes asked for ('ecs') leave out of the ECS; "
         'the study counted it as ECS (ecs_classes = ["ecs", "bm"])',)
     assert open_crop(str(path), ecs_classes=("ecs", "bm")).metadata["notes"] == ()
+
+
+def test_REV_an_empty_crop_group_says_it_lists_nothing(tmp_path):
+    import zarr
+
+    path = tmp_path / "ds" / "crop5"
+    zarr.open_group(str(path), mode="w")
+    with pytest.raises(CropReadError, match=re.escape(
+            "no 'cell' array in this crop (the crop has nothing that its store lists)")):
+        open_crop(str(path))
+
+
+def test_REV_ecs_labels_edited_in_place_are_noted_too(tmp_path, phantom):
+    """The stale-count note of an ECS class reaches the crop's notes, as the cell's does."""
+    import zarr
+
+    path = _write(phantom, tmp_path)
+    array = zarr.open_array(str(path / "ecs" / "s0"), mode="r+")
+    data = array[...]
+    data[: data.shape[0] // 2] = 0
+    array[...] = data
+    assert array.nchunks_initialized == array.nchunks
+    notes = open_crop(str(path)).metadata["notes"]
+    assert len(notes) == 1 and notes[0].startswith("class 'ecs': array 's0' reads ")
+    assert notes[0].endswith("so the count is stale (labels edited without updating "
+                             "cellmap.annotation.complement_counts): read as it is")
+
+
+def test_REV_one_missing_chunk_file_of_a_local_crop_is_an_error(tmp_path, phantom):
+    """A local crop that lost a single chunk file (not a writer's left-out empty chunk) fails:
+    not every chunk is on disk, so the count cannot be called stale."""
+    path = _write(phantom, tmp_path, chunks=8)
+    level = path / "cell" / "s0"
+    meta = {".zarray", ".zattrs", "zarr.json", ".zgroup"}
+    chunks = [p for p in level.rglob("*") if p.is_file() and p.name not in meta]
+    max(chunks, key=lambda p: p.stat().st_size).unlink()
+    with pytest.raises(CropReadError, match=re.escape(
+            "part of the array is missing or unreadable (a chunk file that is missing reads as "
+            "absent)")):
+        open_crop(str(path))
+
+
+def test_REV_a_remote_chunk_the_listing_shows_but_the_server_withholds_is_an_error(tmp_path,
+                                                                                   phantom):
+    """A server whose folder listing names every chunk but answers 404 for one: a remote crop
+    is never taken to have every chunk (its listing is not its delivery)."""
+    import functools
+    import http.server
+    import threading
+
+    path = _write(phantom, tmp_path, chunks=8)
+    level = path / "cell" / "s0"
+    meta = {".zarray", ".zattrs", "zarr.json", ".zgroup"}
+    chunks = [p for p in level.rglob("*") if p.is_file() and p.name not in meta]
+    withheld = "/" + max(chunks, key=lambda p: p.stat().st_size).relative_to(tmp_path).as_posix()
+
+    class Withholding(http.server.SimpleHTTPRequestHandler):   # lists folders, as many do
+        def log_message(self, *args):
+            pass
+
+        def send_head(self):
+            if self.path.split("?")[0] == withheld:
+                self.send_error(404, "withheld")
+                return None
+            return super().send_head()
+
+    server = http.server.ThreadingHTTPServer(
+        ("127.0.0.1", 0), functools.partial(Withholding, directory=str(tmp_path)))
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        url = f"http://127.0.0.1:{server.server_address[1]}/{path.relative_to(tmp_path).as_posix()}"
+        with pytest.raises(CropReadError, match=re.escape(
+                "(a chunk the server did not deliver reads as absent)")):
+            open_crop(url, timeout_s=10)
+    finally:
+        server.shutdown()
+        server.server_close()

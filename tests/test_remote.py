@@ -262,3 +262,29 @@ def test_an_s3_crop_out_of_reach_fails_with_one_line_and_no_tracebacks_at_exit(t
     assert done.stdout.startswith("s3://bucket/ds/crop7: cannot open the crop group "
                                   "(EndpointConnectionError: "), done.stdout
     assert "Exception ignored" not in done.stderr and "Traceback" not in done.stderr, done.stderr
+
+
+@pytest.mark.parametrize("answers, raises", [
+    ((ConnectionError("refused"),) * 3, True),
+    ((ConnectionError("refused"), FileNotFoundError("zarr.json"), FileNotFoundError(".zattrs")), False),
+    ((PermissionError("403"),) * 3, False),
+    ((ConnectionError("refused"), b"{}", b"{}"), False),
+])
+def test_REV_reach_raises_only_when_the_server_answers_no_document(monkeypatch, answers, raises):
+    """_reach raises the server's error only where all three documents failed, and none for
+    being absent (404) or withheld (403, which a bucket that is not listable says of a key it
+    lacks): those are left to zarr."""
+    import fsspec
+
+    from sitegen import io as sio
+
+    class Fake:
+        def cat(self, paths, on_error):
+            return dict(zip(paths, answers))
+
+    monkeypatch.setattr(fsspec.core, "url_to_fs", lambda url, **kw: (Fake(), "bucket/crop7/"))
+    if raises:
+        with pytest.raises(ConnectionError):
+            sio._reach("s3://bucket/crop7/", {})
+    else:
+        sio._reach("s3://bucket/crop7/", {})

@@ -1588,3 +1588,18 @@ def test_the_outlier_table_shows_each_crops_value_before_its_ratio_and_not_the_s
                            "abs_deviation_p50_nm", "d_ratio", "group_median_d", "group_n"], key
     headers = [_text(th) for th in page.iter("th")]
     assert "reason" not in headers
+
+
+def test_REV_the_pct_dct_gloss_appears_with_the_kidney_groups(study):
+    text = " ".join(_text(_parse(study.site / "results.html")).split())
+    assert ("In the kidney's group names, PCT and DCT are the proximal and the distal convoluted "
+            "tubule.") in text
+
+
+@pytest.mark.parametrize("voxel, anisotropic", [
+    ("16,16,24", True), ("16,16,16", False), ("16", False), ("nan,nan,nan", False),
+    ("16,nan,16", False), ("", False), ("a,b,c", False), (None, False)])
+def test_a_working_voxel_is_anisotropic_only_with_finite_edges_that_differ(voxel, anisotropic):
+    from sitegen.render.site import _anisotropic
+
+    assert _anisotropic(voxel) is anisotropic

@@ -1032,7 +1032,7 @@ def _anisotropic(voxel: Any) -> bool:
         edges = {float(p) for p in str(voxel).split(",") if p.strip()}
     except ValueError:
         return False
-    return len(edges) > 1
+    return len(edges) > 1 and all(math.isfinite(e) for e in edges)
 
 
 def _render_crop_page(ctx: _Context, entry, hist) -> str:

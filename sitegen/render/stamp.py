@@ -77,9 +77,12 @@ def write_stamp(out_dir: Path | str, store: Store, *, what: str,
     # The store by its absolute path, and by its path from the output folder: a project moved
     # or cloned whole (site, paper and store together) is still the same store.
     data = {"format": STAMP_FORMAT, "what": what, "store": str(store.root.resolve()),
-            "store_from_output": Path(os.path.relpath(store.root.resolve(),
-                                                      Path(out_dir).resolve())).as_posix(),
             "files": store_digest(store)}
+    try:
+        data["store_from_output"] = Path(os.path.relpath(store.root.resolve(),
+                                                         Path(out_dir).resolve())).as_posix()
+    except ValueError:   # Windows: the store on another drive has no path from the output
+        pass
     if inputs is not None:
         data["inputs"] = dict(inputs)
     with atomic_writer(path, mode="w") as handle:
@@ -89,7 +92,9 @@ def write_stamp(out_dir: Path | str, store: Store, *, what: str,
 
 def rendered_from_elsewhere(out_dir: Path | str, store) -> str | None:
     """The store an output's stamp names when it is not ``store`` (neither by its absolute path
-    nor by its path from the output folder), else None (also without a stamp)."""
+    nor by its path from the output folder), else None (also without a stamp). An output copied
+    alone beside another store at the same relative place is taken as that store's: its files'
+    digests then tell them apart, number by number, rather than this one line."""
     stamp = read_stamp(out_dir) if Path(out_dir).is_dir() else None
     recorded = (stamp or {}).get("store")
     if not recorded:

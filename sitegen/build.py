@@ -446,9 +446,9 @@ def _same_folder_rewritten(store, catalog: Catalog, config: Config, entry: Catal
     updated = dict(recorded)
     updated["source"] = source_identity(entry, config)
     changed = False
-    for key, fingerprint, new in (("fingerprint", crop_fingerprint, fingerprints[0]),
-                                  ("suite_fingerprint", suite_fingerprint, fingerprints[1])):
-        version = versions[0] if key == "fingerprint" else versions[1]
+    for key, fingerprint, new, version in (
+            ("fingerprint", crop_fingerprint, fingerprints[0], versions[0]),
+            ("suite_fingerprint", suite_fingerprint, fingerprints[1], versions[1])):
         if recorded.get(key) is not None and recorded.get(key) == fingerprint(was, config, version):
             updated[key] = new
             changed = True
@@ -1192,10 +1192,10 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
             # Nothing went through and no crop has results to publish: say so, with the
             # reasons above, before the method's figures are measured into a store with nothing
             # else. The tables are made to describe what the store now holds (no crop), so that
-            # it is never left with the tables of crops it no longer publishes.
-            # The site and the paper an earlier build rendered are left as they are (a reader
-            # may have them open, and the failure is often a typo), but not unnamed: they show
-            # results the store has just withdrawn.
+            # it is never left with the tables of crops it no longer publishes. The site and the
+            # paper an earlier build rendered are left as they are (a reader may have them open,
+            # and the failure is often a typo), but not unnamed: they show results the store has
+            # just withdrawn.
             if store.has_per_crop():
                 aggregate(store)
             earlier = [f"{what} in {config.path(what)}" for what in ("site", "paper")

@@ -627,11 +627,8 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         per_crop = data.per_crop
         if "native_voxel_nm" in per_crop.columns:
             for crop, text in zip(per_crop["crop"].astype(str), per_crop["native_voxel_nm"]):
-                try:
-                    axes = tuple(float(p) for p in str(text).split(",") if p.strip())
-                except ValueError:
-                    continue
-                if len(axes) == 3 and all(math.isfinite(a) and a > 0 for a in axes):
+                axes = _voxel_edges(text)
+                if axes is not None:
                     edges[crop] = axes
 
         def voxel(crop: str, largest: float) -> tuple[float, ...]:
@@ -1026,13 +1023,22 @@ def ecs_fraction_label(label: str, per_crop_value: Any, suite_value: Any) -> str
     return f"{label} (per-crop table; the wider suite's native count is below)"
 
 
+def _voxel_edges(voxel: Any) -> tuple[float, float, float] | None:
+    """The three edges of a 'z,y,x' voxel text (the per-crop tables' voxel columns), or None
+    when it is not three finite positive numbers."""
+    try:
+        edges = tuple(float(p) for p in str(voxel).split(",") if p.strip())
+    except ValueError:
+        return None
+    if len(edges) != 3 or not all(math.isfinite(e) and e > 0 for e in edges):
+        return None
+    return edges  # type: ignore[return-value]
+
+
 def _anisotropic(voxel: Any) -> bool:
     """Whether a 'z,y,x' voxel text has edges that differ."""
-    try:
-        edges = {float(p) for p in str(voxel).split(",") if p.strip()}
-    except ValueError:
-        return False
-    return len(edges) > 1 and all(math.isfinite(e) for e in edges)
+    edges = _voxel_edges(voxel)
+    return edges is not None and len(set(edges)) > 1
 
 
 def _render_crop_page(ctx: _Context, entry, hist) -> str:

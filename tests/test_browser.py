@@ -264,9 +264,17 @@ def test_the_3d_view_replaces_the_poster_at_its_size_and_nothing_moves(server, p
         page.wait_for_timeout(500)
         assert card.locator(".card-stats").evaluate(below) == stats_before, crop
         page.mouse.move(0, 0)  # no pointer over the viewer
+        # On a slow machine the software renderer can still be drawing its first frames: the
+        # view is read once two screenshots in a row outline the same box (at most 10 s).
         shot = viewer.screenshot()
+        view, previous = _silhouette(_png(shot)), None
+        for _ in range(20):
+            if view == previous:
+                break
+            page.wait_for_timeout(500)
+            previous, shot = view, viewer.screenshot()
+            view = _silhouette(_png(shot))
         (Path(tmp_path_factory.getbasetemp()) / f"viewer-{crop}-3d.png").write_bytes(shot)
-        view = _silhouette(_png(shot))
         size = [(v[2] - v[0]) / (p[2] - p[0]) for v, p in ((view, poster),)] + \
                [(view[3] - view[1]) / (poster[3] - poster[1])]
         centre = [abs((view[i] + view[i + 2]) - (poster[i] + poster[i + 2])) / 2 for i in (0, 1)]

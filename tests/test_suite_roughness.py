@@ -108,6 +108,23 @@ def test_a_shallow_ripple_has_no_extreme_above_the_amplitude():
     assert row["protrusion_count"] == row["indentation_count"] == 0
 
 
+@pytest.mark.parametrize("pad, sigma", [
+    ([(5, 7), (0, 3), (9, 0)], (1.5, 1.5, 1.5)),      # a face without padding: `nearest` there
+    ([(17, 17), (17, 17), (17, 17)], (3.75, 3.75, 3.75)),
+    ([(4, 4), (6, 2), (0, 0)], (1.2, 2.6, 0.0)),      # an axis left unblurred
+])
+def test_the_padded_gaussian_is_the_gaussian_of_the_padded_core_to_the_bit(pad, sigma):
+    # Padding each axis just before its own pass must change nothing, not even the last bit:
+    # the roughness and the surfaces are then those of the plain blur of the padded box.
+    rng = np.random.default_rng(2)
+    core = rng.uniform(size=(23, 19, 29)) > 0.6
+    expected = ndimage.gaussian_filter(np.pad(core.astype(np.float32), pad), sigma=sigma,
+                                       mode="nearest", truncate=4.0)
+    got = R._padded_gaussian(core, pad, sigma)
+    assert got.dtype == np.float32 and got.shape == expected.shape
+    assert np.array_equal(got, expected)
+
+
 def test_local_extrema_equal_a_brute_force_search():
     rng = np.random.default_rng(4)
     pts = rng.uniform(0, 1000, size=(400, 3))
@@ -121,6 +138,34 @@ def test_local_extrema_equal_a_brute_force_search():
         if largest and vals[i] - vals[ball].min() > 10.0:
             expected.add(i)
     assert got == expected and expected
+
+
+def test_local_extrema_on_a_membrane_equal_a_brute_force_search():
+    # A membrane-like case: a sheet of vertices 8 nm apart carrying smooth bumps, rounded to
+    # whole nm so that many heads tie. Most heads are then outranked by a neighbouring head,
+    # the shortcut the search takes before it reads whole balls; the extremes must be those of
+    # a search over every point's ball.
+    from scipy.spatial import cKDTree
+
+    g = np.arange(0.0, 1000.0, 8.0)
+    y, x = np.meshgrid(g, g, indexing="ij")
+    z = 3.0 * np.sin(x / 37.0) * np.cos(y / 53.0)          # a ripple in z, not flat
+    pts = np.column_stack([z.ravel(), y.ravel(), x.ravel()])
+    rng = np.random.default_rng(7)
+    centres = rng.uniform(0, 1000, size=(12, 2))
+    vals = np.zeros(len(pts))
+    for cy, cx in centres:
+        vals += 30.0 * np.exp(-((pts[:, 1] - cy) ** 2 + (pts[:, 2] - cx) ** 2) / (2 * 60.0**2))
+    vals = np.round(vals + rng.normal(0, 0.4, len(pts)))
+    tree = cKDTree(pts)
+    expected = set()
+    for i, ball in enumerate(tree.query_ball_point(pts, 100.0)):
+        ball = np.asarray(ball)
+        rivals = (vals[ball] > vals[i]) | ((vals[ball] == vals[i]) & (ball < i))
+        if not rivals.any() and vals[i] - vals[ball].min() > 10.0:
+            expected.add(i)
+    got = R.local_extrema(pts, vals, 10.0, 100.0)
+    assert list(got) == sorted(got) and set(got) == expected and len(expected) >= 5
 
 
 def test_a_smooth_ball_has_no_extremes_and_reads_its_curvature_shift():

@@ -128,6 +128,26 @@ def _bounding_boxes(cells: np.ndarray) -> dict[int, tuple[slice, ...]]:
     return {int(ids[j]): boxes[j - first] for j in range(first, ids.size)}
 
 
+def _padded_gaussian(core: np.ndarray, pad, sigma) -> np.ndarray:
+    """``gaussian_filter(np.pad(core, pad), sigma, mode="nearest", truncate=4.0)`` in float32,
+    the same to the bit, with each axis padded only just before its own pass.
+
+    The padding is zeros, and a line of zeros stays zeros under a blur along it, so a pass need
+    not run over the zeros that stand beside the core in the axes still to come: the first pass
+    runs on the core padded along its own axis alone, and so on. For a cell's box padded by the
+    reach of the 30 nm blur this saves about a quarter of the work."""
+    field = np.asarray(core, dtype=np.float32)
+    sigma = np.broadcast_to(np.asarray(sigma, float), (field.ndim,))
+    for axis in range(field.ndim):
+        width = [(0, 0)] * field.ndim
+        width[axis] = tuple(int(w) for w in pad[axis])
+        field = np.pad(field, width)
+        if sigma[axis] > 1e-15:       # gaussian_filter's own rule for an axis left as it is
+            field = ndimage.gaussian_filter1d(field, sigma[axis], axis=axis, mode="nearest",
+                                              truncate=4.0)
+    return field
+
+
 def _blurred(labels: np.ndarray, value, region: tuple[slice, ...], scale_nm: float,
              voxel_nm: np.ndarray):
     """The indicator ``labels == value`` blurred at ``scale_nm``, where the indicator is zero
@@ -159,8 +179,7 @@ def _blurred(labels: np.ndarray, value, region: tuple[slice, ...], scale_nm: flo
         field = field.reshape(c[0], m[0], c[1], m[1], c[2], m[2]).sum(axis=5).sum(axis=3)
         field = field.sum(axis=1) / float(np.prod(m))
     before, after = np.minimum(lo, reach), np.minimum(blocks - hi, reach)
-    field = np.pad(field, list(zip(before, after)))
-    field = ndimage.gaussian_filter(field, sigma=sigma, mode="nearest", truncate=4.0)
+    field = _padded_gaussian(field, list(zip(before, after)), sigma)
     return field, m, (lo - before) * m + (m - 1) / 2.0
 
 
@@ -209,8 +228,9 @@ def local_extrema(points_nm: np.ndarray, values: np.ndarray, amplitude: float,
     for R = 1 um at 200 nm), so every vertex of a smooth cell deviates outward by more than 10 nm
     and a threshold on the deviation itself would count its noise as protrusions. Points are
     binned into cubes of side radius / sqrt(3), inside which any two points are within the
-    radius, so only each cube's largest point can be an extreme; those few are checked against
-    every point of their ball.
+    radius, so only each cube's largest point can be an extreme. A head that another head
+    within the radius outranks is no extreme either (that head is a point of its ball), which a
+    search among the few heads settles; the rest are checked against every point of their ball.
     """
     if len(values) == 0:
         return np.empty(0, dtype=np.int64)
@@ -222,6 +242,16 @@ def local_extrema(points_nm: np.ndarray, values: np.ndarray, amplitude: float,
     # Within each cube: largest value first, ties to the lower index.
     order = np.lexsort((index, -values, group))
     heads = order[np.r_[True, group[order][1:] != group[order][:-1]]]
+    # Heads among themselves: of two within the radius, the lower (ties: the higher index) loses.
+    # On the suite benchmark's membranes this leaves 1.3 % of them for the ball searches below,
+    # which were the cost (3.1 s to 0.9 s over its 78 calls, the same extremes).
+    pairs = cKDTree(points_nm[heads]).query_pairs(radius_nm, output_type="ndarray")
+    if len(pairs):
+        a, b = heads[pairs[:, 0]], heads[pairs[:, 1]]
+        a_wins = (values[a] > values[b]) | ((values[a] == values[b]) & (a < b))
+        lost = np.zeros(len(values), dtype=bool)
+        lost[np.where(a_wins, b, a)] = True
+        heads = heads[~lost[heads]]
     tree = cKDTree(points_nm)
     out = []
     for chunk in np.array_split(heads, max(1, len(heads) // 2048)):
@@ -251,13 +281,12 @@ def _cell_deviation(cells: np.ndarray, cid: int, bbox: tuple[slice, ...],
     return _deviation(f, m, origin, points_crop_vox, scale_nm, voxel_nm)
 
 
-def _cell_surface(mask: np.ndarray, sigma_vox: float):
-    """A cell's surface: its mask blurred by ``sigma_vox`` (a crop face mirrors the voxels
-    inside, so the surface stays open there) and marching cubes at 0.5. Returns vertices in
-    voxel coordinates of ``mask`` and faces wound outward, or None when the blurred mask never
-    reaches 0.5."""
-    field = ndimage.gaussian_filter(mask.astype(np.float32), sigma=sigma_vox, mode="nearest",
-                                    truncate=4.0)
+def _cell_surface(mask: np.ndarray, sigma_vox: float, pad=((0, 0),) * 3):
+    """A cell's surface: its mask, with ``pad`` voxels of background around it, blurred by
+    ``sigma_vox`` (a crop face mirrors the voxels inside, so the surface stays open there) and
+    marching cubes at 0.5. Returns vertices in voxel coordinates of the padded mask and faces
+    wound outward, or None when the blurred mask never reaches 0.5."""
+    field = _padded_gaussian(mask, pad, sigma_vox)
     if not field.min() < 0.5 < field.max():
         return None
     verts, faces, _, _ = measure.marching_cubes(field, 0.5)
@@ -337,7 +366,8 @@ def membrane_topology(cells, ecs, voxel_size_nm, params: Any, *,
             continue
         # The surface needs a few voxels around the cell; each scale's blur its own 4 s.
         box = _grow(bbox, int(math.ceil(4 * surface_sigma_vox)) + 1, cells.shape)
-        surface = _cell_surface(cells[box] == cid, surface_sigma_vox)
+        pad = [(b.start - g.start, g.stop - b.stop) for b, g in zip(bbox, box)]
+        surface = _cell_surface(cells[bbox] == cid, surface_sigma_vox, pad)
         if surface is None:
             continue
         verts_vox, faces = surface

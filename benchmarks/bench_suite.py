@@ -53,6 +53,42 @@ def best(fn, repeat: int) -> float:
     return min(times)
 
 
+def roughness_parts(cells, ecs, s, params) -> dict[str, float]:
+    """Seconds spent in each step of :func:`membrane_topology` over one run: the module's steps
+    are wrapped with a clock for that run and restored after."""
+    from sitegen.analysis import roughness
+
+    spent: dict[str, float] = {}
+    steps = {"_cell_surface": "cell surfaces (blur + meshing)", "_blurred": "blur at scale s",
+             "_deviation": "deviation (interpolation)", "local_extrema": "extremum search"}
+    originals = {name: getattr(roughness, name) for name in steps}
+
+    def clocked(name):
+        def run(*args, **kwargs):
+            t = time.perf_counter()
+            try:
+                return originals[name](*args, **kwargs)
+            finally:
+                label = steps[name]
+                if name == "_blurred":
+                    label = f"blur at {args[3]:g} nm"
+                spent[label] = spent.get(label, 0.0) + time.perf_counter() - t
+        return run
+
+    try:
+        for name in steps:
+            setattr(roughness, name, clocked(name))
+        t = time.perf_counter()
+        membrane_topology(cells, ecs, s, params)
+        total = time.perf_counter() - t
+    finally:
+        for name, fn in originals.items():
+            setattr(roughness, name, fn)
+    spent["rest (curvature, patch, areas)"] = total - sum(spent.values())
+    spent["total"] = total
+    return spent
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size-nm", type=float, default=2048.0)
@@ -78,6 +114,9 @@ def main() -> None:
     }
     for name, fn in stages.items():
         print(f"  {name:34s} {best(fn, args.repeat):7.3f} s")
+    print("  roughness and protrusions, by part (one run, each step of the module timed):")
+    for part, seconds in roughness_parts(cells, ecs, s, params).items():
+        print(f"    {part:32s} {seconds:7.3f} s")
     tracemalloc.start()
     suite.suite_rows(cells, ecs, s)
     _, peak = tracemalloc.get_traced_memory()

@@ -8,6 +8,7 @@ exactly), so the test checks the smoothing, not the phantom's digitisation.
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -123,6 +124,37 @@ def test_the_padded_gaussian_is_the_gaussian_of_the_padded_core_to_the_bit(pad, 
     got = R._padded_gaussian(core, pad, sigma)
     assert got.dtype == np.float32 and got.shape == expected.shape
     assert np.array_equal(got, expected)
+
+
+def test_the_coarse_blur_is_the_block_mean_blurred_as_the_docstring_says():
+    # An independent reading of _blurred's contract: block means of the indicator (blocks of m
+    # voxels from voxel 0; a partial last block completed with its face voxels), zeros around
+    # the region's blocks as far as the blur reaches, `nearest` beyond the array, and the
+    # Gaussian whose variance plus the box's m^2 / 12 is the asked one.
+    rng = np.random.default_rng(5)
+    labels = rng.integers(0, 3, size=(37, 29, 41))
+    labels[20:, 10:, 30:] = 2                       # the cell runs into the far faces
+    region = (slice(12, 37), slice(8, 29), slice(25, 41))
+    vox = np.array([8.0, 8.0, 16.0])
+    scale = 60.0
+    field, m, origin = R._blurred(labels, 2, region, scale, vox)
+    assert list(m) == [2, 2, 1]
+    shape = np.array(labels.shape)
+    blocks = -(-shape // m)
+    ind = np.pad(labels == 2, [(0, b * k - n) for b, k, n in zip(blocks, m, shape)], mode="edge")
+    lo = np.array([r.start for r in region]) // m
+    hi = -(-np.array([r.stop for r in region]) // m)
+    means = np.zeros(blocks)
+    for j in itertools.product(*(range(a, b) for a, b in zip(lo, hi))):
+        block = ind[tuple(slice(i * k, (i + 1) * k) for i, k in zip(j, m))]
+        means[j] = block.mean()
+    sigma = np.sqrt((scale / vox) ** 2 - m**2 / 12.0) / m
+    reach = np.ceil(4.0 * sigma).astype(int) + 1
+    a, b = np.maximum(lo - reach, 0), np.minimum(hi + reach, blocks)
+    expected = ndimage.gaussian_filter(means[tuple(slice(i, k) for i, k in zip(a, b))],
+                                       sigma=sigma, mode="nearest", truncate=4.0)
+    np.testing.assert_allclose(field, expected, rtol=0, atol=1e-6)   # float32 against float64
+    np.testing.assert_array_equal(origin, a * m + (m - 1) / 2.0)
 
 
 def test_local_extrema_equal_a_brute_force_search():

@@ -170,14 +170,20 @@ def _blurred(labels: np.ndarray, value, region: tuple[slice, ...], scale_nm: flo
     lo = np.array([r.start for r in region]) // m     # first block of the region
     hi = -(-np.array([r.stop for r in region]) // m)  # one past its last block
     blocks = -(-shape // m)
-    field = (labels[tuple(slice(a * k, min(b * k, n)) for a, b, k, n in zip(lo, hi, m, shape))]
-             == value).astype(np.float32)
+    inside = labels[tuple(slice(a * k, min(b * k, n)) for a, b, k, n in zip(lo, hi, m, shape))] \
+        == value
     if np.any(m > 1):
         # A partial last block (at the array's far face) is completed with its face voxels.
-        field = np.pad(field, [(0, (-n) % k) for n, k in zip(field.shape, m)], mode="edge")
-        c = [n // k for n, k in zip(field.shape, m)]
-        field = field.reshape(c[0], m[0], c[1], m[1], c[2], m[2]).sum(axis=5).sum(axis=3)
-        field = field.sum(axis=1) / float(np.prod(m))
+        inside = np.pad(inside, [(0, (-n) % k) for n, k in zip(inside.shape, m)], mode="edge")
+        c = [n // k for n, k in zip(inside.shape, m)]
+        # Each block's count of cell voxels, summed in integers over the outer axes first (the
+        # cheap order): a count is a whole number, so the float32 mean is the same to the bit
+        # in any order of summation.
+        counts = inside.view(np.uint8).reshape(c[0], m[0], c[1], m[1], c[2], m[2])
+        counts = counts.sum(axis=1, dtype=np.int32).sum(axis=2).sum(axis=3)
+        field = counts.astype(np.float32) / float(np.prod(m))
+    else:
+        field = inside.astype(np.float32)
     before, after = np.minimum(lo, reach), np.minimum(blocks - hi, reach)
     field = _padded_gaussian(field, list(zip(before, after)), sigma)
     return field, m, (lo - before) * m + (m - 1) / 2.0

@@ -29,6 +29,7 @@ from __future__ import annotations
 import functools
 import itertools
 import math
+from collections import Counter
 from fractions import Fraction
 from typing import Iterable, Mapping
 
@@ -269,15 +270,27 @@ def _direction(delta: float) -> str:
     return "Chem>HPF" if delta > 0 else "HPF>Chem"
 
 
-def _groups(df: pd.DataFrame) -> list[tuple[str, str]]:
+def _groups(df: pd.DataFrame) -> list[tuple[str, str, pd.Series]]:
+    """(group_type, group_value, rows) of every group holding both preps with MIN_N crops each:
+    tissues by name, then region groups, each sorted.
+
+    A region group is a (tissue, region_group) pair, as Metric 8's tables key it: two tissues
+    may each have a region of one name, and their crops are not pooled. Such a shared name is
+    given with its tissue, "lateral (Kidney)"; a name of one tissue alone (the study's case) is
+    given as it is."""
+    tissue = df["tissue"].fillna("").astype(str)
+    region = df["region_group"].fillna("").astype(str)
+    keys = [("tissue", t, tissue == t) for t in sorted(set(tissue) - {""})]
+    pairs = sorted({(r, t) for r, t in zip(region, tissue) if r})
+    tissues_of = Counter(r for r, _ in pairs)
+    for r, t in pairs:
+        value = f"{r} ({t})" if tissues_of[r] > 1 else r
+        keys.append(("region_group", value, (region == r) & (tissue == t)))
     out = []
-    for group_type in ("tissue", "region_group"):
-        labels = df[group_type].fillna("").astype(str)
-        for value in sorted(set(labels) - {""}):
-            sub = df[labels == value]
-            n = sub["prep"].value_counts()
-            if n.get(PREP_CHEMICAL, 0) >= MIN_N and n.get(PREP_HPF, 0) >= MIN_N:
-                out.append((group_type, value))
+    for group_type, value, hit in keys:
+        n = df.loc[hit, "prep"].value_counts()
+        if n.get(PREP_CHEMICAL, 0) >= MIN_N and n.get(PREP_HPF, 0) >= MIN_N:
+            out.append((group_type, value, hit))
     return out
 
 
@@ -323,8 +336,7 @@ def suite_stats(tables: Mapping[str, pd.DataFrame], *, scope: str = "native") ->
         if table is None or column not in table.columns or table.empty:
             continue
         values = pd.to_numeric(table[column], errors="coerce")
-        for group_type, value in _groups(table):
-            hit = table[group_type].fillna("").astype(str) == value
+        for group_type, value, hit in _groups(table):
             chem = _finite_sorted(values[hit & (table["prep"] == PREP_CHEMICAL)].to_numpy(float))
             hpf = _finite_sorted(values[hit & (table["prep"] == PREP_HPF)].to_numpy(float))
             if chem.size < MIN_N or hpf.size < MIN_N:

@@ -6,7 +6,8 @@ A catalog is a CSV file with one row per crop and these columns (more columns ar
     dataset       CellMap dataset, e.g. jrc_mus-liver-3 (same character rule)
     tissue        Cortex, Heart, Kidney, Liver, ...
     prep          'Chemical' or 'Rapid HPF'
-    region_group  anatomical group used to match crops across preps ('' = none)
+    region_group  anatomical group used to match crops across preps ('' = none), named within
+                  its tissue (two tissues' groups of one name are two groups)
     anatomy       free text describing the crop's region
     source        where the crop group is: a local path, file://, http(s)://, s3:// URL of
                   .../labels/groundtruth/crop<N>, or a phantom recipe 'phantom:<recipe>?k=v&...'

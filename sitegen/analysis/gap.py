@@ -80,6 +80,14 @@ def edt_in_box(not_other: np.ndarray, voxel_size_nm, *, threads: int = 2) -> np.
                    black_border=False, parallel=threads)
 
 
+def _grown_margin(g_box: np.ndarray, d_wall: np.ndarray, vox: np.ndarray) -> np.ndarray:
+    """The next pass's margin (voxels) of a vertex the box left unsettled. The distance that
+    decides it is at most min(g_box, d_wall): the box's distance bounds it from above, and one
+    beyond d_wall is dropped anyway. The margin covers that far from the sampled voxel, plus a
+    voxel, in voxels of the finest axis so that every axis reaches it."""
+    return np.ceil((np.minimum(g_box, d_wall) + vox.max()) / vox.min())
+
+
 def contact_gap(
     vertices_nm, normals, cells, cell_id: int, voxel_size_nm, *, offset_nm, extent_nm,
     margin_vox: int = 6, threads: int = 2, others_present: bool | None = None,
@@ -143,6 +151,11 @@ def contact_gap(
         hi = np.minimum(hi, shape)
         if lo_box is not None:  # grow, never shrink, so a pass always adds information
             lo, hi = np.minimum(lo, lo_box), np.maximum(hi, hi_box)
+            if np.array_equal(lo, lo_box) and np.array_equal(hi, hi_box):
+                # The same box would give the same distances and leave the same vertices
+                # unsettled, for ever; the growth rule above makes this unreachable.
+                raise RuntimeError(f"contact_gap: the EDT box {lo}..{hi} stopped growing with "
+                                   f"{int(todo.sum())} vertices unsettled")
         lo_box, hi_box = lo, hi
         box = tuple(slice(a, b) for a, b in zip(lo, hi))
         sub = cells[box]
@@ -164,7 +177,6 @@ def contact_gap(
         todo[sel[done]] = False
         left = sel[~done]
         if len(left):
-            need_nm = np.minimum(g_box[~done], d_wall[left]) + vox.max()
-            radius[left] = np.ceil(need_nm / vox.min())
+            radius[left] = _grown_margin(g_box[~done], d_wall[left], vox)
     gap = np.where(g <= d_wall, g, np.nan)
     return gap, g, info

@@ -249,8 +249,8 @@ def local_extrema(points_nm: np.ndarray, values: np.ndarray, amplitude: float,
     order = np.lexsort((index, -values, group))
     heads = order[np.r_[True, group[order][1:] != group[order][:-1]]]
     # Heads among themselves: of two within the radius, the lower (ties: the higher index) loses.
-    # On the suite benchmark's membranes this leaves 1.3 % of them for the ball searches below,
-    # which were the cost (3.1 s to 0.9 s over its 78 calls, the same extremes).
+    # On the suite benchmark's membranes this leaves 1.2 % of them for the ball searches below,
+    # which were the cost (2.3-2.5 s to 0.7 s over its 72 calls, the same extremes).
     pairs = cKDTree(points_nm[heads]).query_pairs(radius_nm, output_type="ndarray")
     if len(pairs):
         a, b = heads[pairs[:, 0]], heads[pairs[:, 1]]

@@ -121,3 +121,32 @@ def test_a_parameter_reads_the_same_on_the_site_and_in_the_paper(both):
     assert {"SurfaceLevel", "DownsampleThreshold", "ProtrusionLambda", "OutlierHigh",
             "OutlierLow"} <= set(compared)
     assert {m: pair for m, pair in compared.items() if pair[0] != pair[1]} == {}
+
+
+def test_configured_parameters_are_printed_exactly_on_the_site_and_in_the_paper(tmp_path):
+    """A parameter is quoted as configured, not rounded to a measurement's digits: with a
+    12.5 nm working voxel, a Gaussian of 1.25 of its voxels and sigma_d = 62.5 nm, the Methods
+    page and the paper read 12.5, 1.25, 62.5, and the lengths made of voxels 1.25 x 12.5 =
+    15.625 nm (smoothing), 4 x 12.5 = 50 nm (padding), 2 x 12.5 = 25 nm (cap trim). A whole-nm
+    reading once printed 12, 16 and 62, and the site's 1.2 voxels of 12 nm implied 14.4 nm."""
+    import re
+
+    store = study_store(tmp_path / "results")
+    config = study_config(tmp_path, store, analysis={
+        "working_voxel_nm": 12.5, "surface_sigma_vox": 1.25, "protrusion_sigma_nm": 62.5})
+    site.render_site(config, store, load_catalog(config.path("catalog")), config.path("site"))
+    render_paper(config, store, config.path("paper"))
+    html = (config.path("site") / "methods.html").read_text(encoding="utf-8")
+    shown = {}
+    for name, text in re.findall(r'<span data-param="([\w.]+)" data-kind="\w+">([^<]*)</span>',
+                                 html):
+        shown.setdefault(name, set()).add(text)
+    assert {k: shown[k] for k in ("working_voxel_nm", "surface_sigma_vox",
+                                  "protrusion_sigma_nm")} == {
+        "working_voxel_nm": {"12.5"}, "surface_sigma_vox": {"1.25"},
+        "protrusion_sigma_nm": {"62.5"}}
+    macros = read_numbers(config.path("paper") / NUMBERS_FILE)
+    assert {k: macros[k] for k in ("WorkingVoxelNm", "SurfaceSigmaNm", "ProtrusionSigmaNm",
+                                   "BBoxPadNm", "CapTrimNm", "EcsFacingRadiusNm")} == {
+        "WorkingVoxelNm": "12.5", "SurfaceSigmaNm": "15.625", "ProtrusionSigmaNm": "62.5",
+        "BBoxPadNm": "50", "CapTrimNm": "25", "EcsFacingRadiusNm": "12.5"}

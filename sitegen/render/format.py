@@ -20,7 +20,8 @@ count      counts (n, faces)                             integer, no separator
 sigma      smoothing scales and radii, nm                0 decimals (27)
 percent    a fraction shown as a percentage              1 decimal, no % sign
 pvalue     p-values                                      3 decimals (0.057)
-value      a wider-suite metric in its own unit           3 significant digits (0.0211, 48.5)
+value      a wider-suite metric in its own unit           3 significant digits (0.0211, 48.5;
+                                                            every integer digit: 12345)
 parameter  a configured parameter (lambda, 1.5 voxels)   as few digits as exact, to 12 (1.5)
 ========== ============================================ ==========================
 
@@ -188,7 +189,7 @@ def _shortest(number: float) -> str:
     """A parameter in the shortest form that gives its value to :data:`PARAMETER_DIGITS`
     significant digits, in fixed point (0.1234567, 2560000, 95) unless it is very small or
     large (1e-07, 2.5e+16)."""
-    rounded = float(f"{number:.{PARAMETER_DIGITS}g}")
+    rounded = float(f"{number:.{PARAMETER_DIGITS}g}") + 0.0   # + 0.0: never "-0"
     if rounded == 0 or 1e-6 <= abs(rounded) < 1e15:
         return np.format_float_positional(rounded, trim="-")
     return f"{rounded:.{PARAMETER_DIGITS}g}"

@@ -344,32 +344,34 @@ def quoted_parameters(analysis: Params, suite: SuiteParams, manifest: Mapping[st
 def parameter_quantities(params: Params) -> list[Quantity]:
     """The pipeline's and the statistics' parameters the methods text quotes.
 
-    Lengths in nm use the formatter's whole-nm kind ('sigma'); levels and steps are printed
-    exactly as configured ('parameter'), as the site prints them; the outlier multiples the
-    two-decimal 'ratio' kind (the site's too); shares of vertices 'percent'.
+    Each is printed in the shortest form that is exact ('parameter'), as the site prints it: a
+    configured 12.5 nm voxel reads 12.5, and the smoothing of 1.25 of those voxels 15.625 nm
+    (a whole-nm reading would give 12 and 16, and the site's 1.2 voxels of 12 nm would imply
+    14.4). Counts are counts; the outlier multiples the two-decimal 'ratio' kind (the site's
+    too); shares of vertices 'percent'.
     """
     p = params
     rows = [
-        ("WorkingVoxelNm", p.working_voxel_nm, "sigma", "working grid voxel edge (nm)"),
-        ("SurfaceSigmaNm", p.surface_sigma_vox * p.working_voxel_nm, "sigma",
+        ("WorkingVoxelNm", p.working_voxel_nm, "parameter", "working grid voxel edge (nm)"),
+        ("SurfaceSigmaNm", p.surface_sigma_vox * p.working_voxel_nm, "parameter",
          "Gaussian smoothing of the cell mask before marching cubes (nm)"),
         ("SurfaceLevel", p.surface_level, "parameter", "marching-cubes iso-level"),
         ("DownsampleThreshold", p.downsample_threshold, "parameter",
          "block-mean threshold of the box downsampling"),
-        ("BBoxPadNm", p.bbox_pad_vox * p.working_voxel_nm, "sigma",
+        ("BBoxPadNm", p.bbox_pad_vox * p.working_voxel_nm, "parameter",
          "padding around the cell's bounding box (nm)"),
-        ("CalibrationRadiusNm", p.calibration_radius_nm, "sigma",
+        ("CalibrationRadiusNm", p.calibration_radius_nm, "parameter",
          "radius of the sign-calibration sphere (nm)"),
-        ("ProtrusionSigmaNm", p.protrusion_sigma_nm, "sigma",
+        ("ProtrusionSigmaNm", p.protrusion_sigma_nm, "parameter",
          "sigma_d: protrusion smoothing scale and wall band (nm)"),
         ("ProtrusionLambda", p.protrusion_lambda, "parameter",
          "random-walk smoothing step lambda"),
-        ("EcsFacingRadiusNm", p.ecs_facing_radius_vox * p.working_voxel_nm, "sigma",
+        ("EcsFacingRadiusNm", p.ecs_facing_radius_vox * p.working_voxel_nm, "parameter",
          "an ECS voxel within this distance makes a vertex ECS-facing (nm, max-norm)"),
         ("EcsDilateRings", p.ecs_dilate_rings, "count", "ring steps of the ECS-facing dilation"),
         ("PatchFaceVertexPercent", p.patch_face_vertex_frac, "percent_parameter",
          "share of ECS-facing vertices that puts a face in the patch (%)"),
-        ("CapTrimNm", p.cap_trim_vox * p.working_voxel_nm, "sigma",
+        ("CapTrimNm", p.cap_trim_vox * p.working_voxel_nm, "parameter",
          "patch faces this close to a volume face are dropped (nm)"),
         ("OutlierHigh", OUTLIER_HIGH, "ratio", "outlier screen: above this multiple of the median"),
         ("OutlierLow", OUTLIER_LOW, "ratio", "outlier screen: below this multiple of the median"),

@@ -120,12 +120,24 @@ def check(config: Config) -> list[str]:
     return problems
 
 
+def _same_bytes(a: Path, b: Path, block: int = 1 << 20) -> bool:
+    """Whether two files hold the same bytes, read block by block (meshes run to megabytes)."""
+    if a.stat().st_size != b.stat().st_size:
+        return False
+    with open(a, "rb") as fa, open(b, "rb") as fb:
+        while True:
+            x, y = fa.read(block), fb.read(block)
+            if x != y:
+                return False
+            if not x:
+                return True
+
+
 def _site_copies(config: Config, store: Store) -> list[str]:
     """The site's downloads and meshes are the store's files themselves: any other bytes (an
     edited CSV, a corrupted mesh) are a site that disagrees with its store, whatever the pages
-    say."""
-    import filecmp
-
+    say. The bytes are compared each time (filecmp's verdicts are cached by size and time
+    within a process, and a same-size edit with the original's times would pass)."""
     site = config.path("site")
     if not (site / "tables").is_dir():
         return []
@@ -144,7 +156,7 @@ def _site_copies(config: Config, store: Store) -> list[str]:
             continue
         if not copy.is_file():
             lines.append(f"site {where}: missing (the store has {original.relative_to(store.root).as_posix()})")
-        elif not filecmp.cmp(copy, original, shallow=False):
+        elif not _same_bytes(copy, original):
             lines.append(f"site {where}: differs from the store's "
                          f"{original.relative_to(store.root).as_posix()}; the site's copy must be "
                          "the store's file itself")

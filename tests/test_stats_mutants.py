@@ -21,20 +21,10 @@ import scipy.stats
 from sitegen import stats
 from sitegen import suite_stats as S
 from sitegen.schema import SUMMARY_COLUMNS
+from test_stats_edges import _rows  # a table of crops: (crop, tissue, region, prep, values)
 
 H, D, G = "abs_curvature_p50_nm-1", "abs_deviation_p50_nm", "gap_p50_nm"
 CHEM, HPF = stats.PREP_CHEMICAL, stats.PREP_HPF
-
-
-def _rows(spec):
-    """spec: list of (crop, tissue, region, prep, {column: value}); other columns 1.0."""
-    rows = []
-    for crop, tissue, region, prep, values in spec:
-        row = {"crop": crop, "tissue": tissue, "region_group": region, "prep": prep}
-        row.update({c: 1.0 for c in SUMMARY_COLUMNS})
-        row.update(values)
-        rows.append(row)
-    return pd.DataFrame(rows)
 
 
 # ------------------------------------------------------------------ stats.py: quantiles, n

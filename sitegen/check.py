@@ -120,19 +120,6 @@ def check(config: Config) -> list[str]:
     return problems
 
 
-def _same_bytes(a: Path, b: Path, block: int = 1 << 20) -> bool:
-    """Whether two files hold the same bytes, read block by block (meshes run to megabytes)."""
-    if a.stat().st_size != b.stat().st_size:
-        return False
-    with open(a, "rb") as fa, open(b, "rb") as fb:
-        while True:
-            x, y = fa.read(block), fb.read(block)
-            if x != y:
-                return False
-            if not x:
-                return True
-
-
 def _site_copies(config: Config, store: Store) -> list[str]:
     """The site's downloads and meshes are the store's files themselves: any other bytes (an
     edited CSV, a corrupted mesh) are a site that disagrees with its store, whatever the pages
@@ -156,7 +143,7 @@ def _site_copies(config: Config, store: Store) -> list[str]:
             continue
         if not copy.is_file():
             lines.append(f"site {where}: missing (the store has {original.relative_to(store.root).as_posix()})")
-        elif not _same_bytes(copy, original):
+        elif copy.read_bytes() != original.read_bytes():
             lines.append(f"site {where}: differs from the store's "
                          f"{original.relative_to(store.root).as_posix()}; the site's copy must be "
                          "the store's file itself")

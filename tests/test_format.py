@@ -130,3 +130,14 @@ def test_the_suites_per_crop_values_keep_three_significant_digits(column, value,
     from sitegen.render.views import number_text
 
     assert number_text(value, column) == text
+
+
+@pytest.mark.parametrize("p, text", [
+    (0.0004999, "<0.001"),   # rounds to 0.000 at three decimals, and is not zero
+    (3.1e-6, "<0.001"),      # the least exact p of 12 against 10 crops, 2 / C(22, 10)
+    (0.0005, "0.001"),       # stored just above 0.0005: rounds up to a printable 0.001
+    (0.0, "0.000"),          # a zero stays what it is (no permutation test gives one)
+    (0.0025252525, "0.003"),  # the study's least p (6 against 6 crops), three decimals
+])
+def test_a_p_value_too_small_for_three_decimals_prints_as_below_a_thousandth(p, text):
+    assert fmt(p, "pvalue") == text

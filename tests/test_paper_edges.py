@@ -210,3 +210,31 @@ def test_the_sites_address_prints_with_the_url_package_alone(tmp_path, monkeypat
     wrapper = _wrapper().replace(r"\usepackage[hidelinks]{hyperref}", r"\usepackage{url}")
     words = _pdf_words(_compile_manuscript(config, manuscript, wrapper))
     assert "Thecompanionwebsite(https://lab.github.io/ecs-study/),writtenfrom" in words
+
+
+# --- a p-value below the table's three decimals ---------------------------------------------
+
+
+@needs_tex
+def test_a_p_value_below_a_thousandth_prints_as_less_than_it_in_table_and_pdf(tmp_path):
+    """A permutation p-value is never zero, so one that rounds to 0.000 at three decimals is
+    written "<0.001" (format's pvalue kind), in the effect-size table as a braced text cell of its
+    S column, and the compiled PDF reads it so (T1 prints "<" as itself)."""
+    store = study_store(tmp_path / "results")
+    effects = store.read_table("effect_sizes")
+    effects["mann_whitney_p"] = effects["mann_whitney_p"].astype(float)
+    row = effects.index[0]
+    effects.loc[row, "mann_whitney_p"] = 3.1e-6   # 2 / C(22, 10): separated groups of 12 and 10
+    store.write_table("effect_sizes", effects)
+    config = study_config(tmp_path, store)
+    render_paper(config, store, config.path("paper"))
+    table = (config.path("paper") / TABLE_FILES["effect_sizes"]).read_text(encoding="utf-8")
+    lines = [line for line in table.splitlines() if "{<0.001}" in line]
+    assert len(lines) == 1 and lines[0].endswith(r"&{<0.001}\\%")   # the row's last cell
+    assert "0.000" not in table
+    manuscript = tmp_path / "manuscript"
+    manuscript.mkdir()
+    (manuscript / "methods_membrane_topology.tex").write_text(
+        (PAPER_DIR / "methods_membrane_topology.tex").read_text(encoding="utf-8"), encoding="utf-8")
+    words = _pdf_words(_compile_manuscript(config, manuscript, _wrapper()))
+    assert words.count("<0.001") == 1

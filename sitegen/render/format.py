@@ -19,7 +19,7 @@ delta      Cliff's delta in [-1, 1]                      2 decimals (-0.33)
 count      counts (n, faces)                             integer, no separator
 sigma      smoothing scales and radii, nm                0 decimals (27)
 percent    a fraction shown as a percentage              1 decimal, no % sign
-pvalue     p-values                                      3 decimals (0.057)
+pvalue     p-values                                      3 decimals (0.057); <0.001 below
 value      a wider-suite metric in its own unit           3 significant digits (0.0211, 48.5;
                                                             every integer digit: 12345)
 parameter  a configured parameter (lambda, 1.5 voxels)   as few digits as exact, to 12 (1.5)
@@ -30,6 +30,10 @@ two decades (0.0005 on flat liver membranes to 0.05 on microvilli), so fixed dec
 print 0.0006 for two groups whose ratio is 0.89 or pad the large values with digits the data do
 not carry. Three digits match the precision of a per-crop median (about 1 % for the thousands
 of vertices of a patch).
+
+A p-value that rounds to 0.000 but is not zero prints ``<0.001``: a permutation test's p is never
+zero (its least value is one over the number of arrangements), so "0.000" would claim what the
+test cannot show.
 
 Negative numbers use the ASCII hyphen-minus, so the same string is valid in HTML and in a
 siunitx column (the paper's macros make it a minus sign). A missing value (None or NaN) formats
@@ -81,6 +85,8 @@ SCIENTIFIC_BELOW = 1e-6
 #: 1e5 nm carry 1e-11 nm of float error, over areas of 16^2 nm^2) and far below the pipeline's
 #: own noise floor of |H| (about 5e-4 /nm), so a median H of 1e-13 reads 0.000, not 1.00e-13.
 CURVATURE_ZERO_BELOW = 1e-9
+#: A positive p-value too small for the pvalue kind's three decimals.
+P_BELOW = "<0.001"
 
 #: The kind of every per-crop column and table column that is shown, by name or name prefix.
 COLUMN_KINDS: dict[str, str] = {
@@ -235,6 +241,8 @@ def fmt(value: Any, kind: str) -> str:
         rounded = float(f"{number:.{places - 1}e}")
         places = max(0, places - 1 - math.floor(math.log10(abs(rounded))))
     text = f"{number:.{places}f}"
+    if kind == "pvalue" and number > 0 and float(text) == 0:
+        return P_BELOW
     # Never show "-0.00": a value that rounds to zero is zero.
     if text.lstrip("-").strip("0.") == "":
         text = text.lstrip("-")

@@ -148,7 +148,9 @@ def _label(row: pd.Series, column: str) -> Cell:
 
 def _number(table: str, row: pd.Series, column: str) -> Cell:
     key = tuple(str(row[k]) for k in TABLE_KEYS[table])
-    return Cell(fmt(row[column], kind_of(column)), table=table, key=key, column=column)
+    # Escaped: a formatted number is digits, a point and a sign, except the p-value "<0.001".
+    text = escape_latex(fmt(row[column], kind_of(column)))
+    return Cell(text, table=table, key=key, column=column)
 
 
 @dataclass(frozen=True)

@@ -62,6 +62,14 @@ def test_tiny_values_print_in_scientific_notation(value, text):
     assert fmt(value, "curvature") == (text if abs(value) >= 1e-9 else "0.000")
 
 
+@pytest.mark.parametrize("value", [9.9996e-7, -9.9996e-7, 9.9951e-7])
+def test_the_switch_to_an_exponent_reads_the_rounded_value(value):
+    # 9.9996e-07 rounds to the three digits of 1e-06, which prints in fixed point; it prints
+    # alike, not as "1.00e-06" beside a "0.00000100" of the same three digits.
+    same = fmt(math.copysign(1e-6, value), "value")
+    assert fmt(value, "value") == same == ("-" if value < 0 else "") + "0.00000100"
+
+
 @pytest.mark.parametrize("value", [1.0048e-13, -3e-12, 9.9e-10])
 def test_a_curvature_below_a_millimetre_radius_is_zero(value):
     # A median H of 1e-13 /nm is the rounding noise of H on a flat patch (a reader took 1.00e-13

@@ -231,14 +231,15 @@ def fmt(value: Any, kind: str) -> str:
     places = KINDS[kind]
     if kind == "curvature" and abs(number) < CURVATURE_ZERO_BELOW:
         number = 0.0
-    if kind in SIGNIFICANT and 0 < abs(number) < SCIENTIFIC_BELOW:
-        # Float noise around zero (a median H of 1e-13 on a flat patch) in fixed point would be
-        # a row of zeros wide enough to push a table off a phone's screen.
-        return f"{number:.{places - 1}e}"
     if kind in SIGNIFICANT and number != 0:
         # Round to the significant digits first (0.0009996 becomes 0.00100, not 0.001000), then
         # print that value with exactly as many decimals as those digits need.
         rounded = float(f"{number:.{places - 1}e}")
+        if abs(rounded) < SCIENTIFIC_BELOW:
+            # Float noise around zero (a median H of 1e-13 on a flat patch) in fixed point would
+            # be a row of zeros wide enough to push a table off a phone's screen. The rounded
+            # value decides, so 9.9996e-07 and 1e-06, the same three digits, print alike.
+            return f"{number:.{places - 1}e}"
         places = max(0, places - 1 - math.floor(math.log10(abs(rounded))))
     text = f"{number:.{places}f}"
     if kind == "pvalue" and number > 0 and float(text) == 0:

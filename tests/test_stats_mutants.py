@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 import zlib
 from fractions import Fraction
 
@@ -315,3 +316,48 @@ def test_a_region_name_of_two_tissues_is_two_groups_in_the_suite_statistics():
            zip(region["group_value"], region["n_chem"], region["n_hpf"], region["cliff_delta"])}
     assert got == {"hilum": (2, 2, -1.0), "lateral (Kidney)": (2, 2, 1.0),
                    "lateral (Liver)": (2, 2, -1.0)}
+
+
+# ------------------------------------------------------------------ stats.py: Monte Carlo draws
+
+def _seven_and_seven():
+    rng = np.random.default_rng(21)
+    return rng.normal(size=7), rng.normal(0.6, 1.0, size=7)   # 1716^2 resample pairs
+
+
+def test_monte_carlo_interval_lies_within_one_step_of_the_exact_one(monkeypatch):
+    """The Monte Carlo fallback estimates the same bootstrap quantiles the enumeration computes.
+    With B = 20000 draws the 2.5 % quantile's probability errs by sqrt(0.025 * 0.975 / B), about
+    0.001, less than the bootstrap mass of one value of delta near either end (0.006-0.01 here),
+    so each end is the exact one or a neighbour. With 7 against 7 tie-free values, 49 delta is a
+    sum of 49 signs, always odd, so neighbours are 2/49 apart. The exact interval is computed here
+    by raising the enumeration's cap."""
+    x, y = _seven_and_seven()
+    lo, hi, method = stats.cliffs_delta_interval(x, y, label="Liver|A|H")
+    assert method.startswith("bootstrap B=")
+    monkeypatch.setattr(stats, "EXACT_BOOTSTRAP_MAX_PAIRS", 1716 ** 2)
+    exact_lo, exact_hi, exact_method = stats.cliffs_delta_interval(x, y, label="Liver|A|H")
+    assert exact_method == "exact bootstrap"
+    assert abs(lo - exact_lo) <= 2 / 49 + 1e-12 and abs(hi - exact_hi) <= 2 / 49 + 1e-12
+
+
+def test_monte_carlo_interval_is_redrawn_from_its_method_string():
+    """The method string names the draws ('bootstrap B=<B> seed=<seed>'), so a reader redraws
+    the interval with numpy alone: B multinomial resamples of each prep from
+    default_rng(seed), Chemical first, and the inverted-CDF quantiles of delta. A change to the
+    number of draws, or to the stream, breaks the string's promise."""
+    x, y = _seven_and_seven()
+    lo, hi, method = stats.cliffs_delta_interval(x, y, label="Liver|A|H")
+    b, seed = (int(v) for v in re.fullmatch(r"bootstrap B=(\d+) seed=(\d+)", method).groups())
+    rng = np.random.default_rng(seed)
+    cx = rng.multinomial(7, [1 / 7] * 7, size=b)
+    cy = rng.multinomial(7, [1 / 7] * 7, size=b)
+    a, c = np.sort(x), np.sort(y)
+    deltas = [np.sign(np.repeat(a, i)[:, None] - np.repeat(c, j)[None, :]).mean()
+              for i, j in zip(cx[:2000], cy[:2000])]
+    # The first 2000 redrawn resamples, with delta computed pair by pair, give the spread the
+    # whole set's quantiles come from; the full set's quantiles are computed in integers.
+    full = np.einsum("bi,ij,bj->b", cx, np.sign(a[:, None] - c[None, :]), cy) / 49
+    assert np.allclose(full[:2000], deltas, atol=1e-12)
+    want = np.quantile(full, [0.025, 0.975], method="inverted_cdf")
+    assert (lo, hi) == (float(want[0]), float(want[1]))

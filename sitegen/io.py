@@ -279,14 +279,22 @@ def _multiscales(attrs: Mapping[str, Any]) -> tuple[Any, str] | None:
     return None
 
 
-#: Nanometres per unit, for the OME-NGFF axis units (UDUNITS-2 names) a microscope volume can
-#: come in, and the usual abbreviations. A unit outside this table is refused, never guessed.
-NM_PER_UNIT = {
+#: Nanometres per unit, for the OME-NGFF axis units (UDUNITS-2 names, in either spelling) a
+#: microscope volume can come in. A name is matched in any case ("Micrometer").
+NM_PER_UNIT_NAME = {
     "picometer": 1e-3, "angstrom": 0.1, "nanometer": 1.0, "micrometer": 1e3, "millimeter": 1e6,
-    "centimeter": 1e7, "decimeter": 1e8, "meter": 1e9,
-    "pm": 1e-3, "nm": 1.0, "um": 1e3, "\u00b5m": 1e3, "\u03bcm": 1e3, "micron": 1e3,
-    "mm": 1e6, "cm": 1e7, "m": 1e9,
+    "centimeter": 1e7, "decimeter": 1e8, "meter": 1e9, "micron": 1e3,
+    "picometre": 1e-3, "nanometre": 1.0, "micrometre": 1e3, "millimetre": 1e6,
+    "centimetre": 1e7, "decimetre": 1e8, "metre": 1e9,
 }
+#: The usual symbols, matched exactly: in a symbol the case is the prefix ("Mm" is a megametre,
+#: "PM" a petametre), so "Mm" is refused rather than read as millimetres.
+NM_PER_UNIT_SYMBOL = {
+    "pm": 1e-3, "nm": 1.0, "um": 1e3, "\u00b5m": 1e3, "\u03bcm": 1e3, "mm": 1e6, "cm": 1e7,
+    "m": 1e9,
+}
+#: Every unit sitegen reads. A unit outside these tables is refused, never guessed.
+NM_PER_UNIT = {**NM_PER_UNIT_NAME, **NM_PER_UNIT_SYMBOL}
 
 
 def _nm_per_unit(url: str, name: str, axes: Sequence[Any]) -> tuple[float, float, float]:
@@ -299,14 +307,15 @@ def _nm_per_unit(url: str, name: str, axes: Sequence[Any]) -> tuple[float, float
             factors.append(1.0)
             continue
         key = str(unit).strip()
-        key = key if key in NM_PER_UNIT else key.lower()
-        if key not in NM_PER_UNIT:
+        factor = NM_PER_UNIT_SYMBOL.get(key, NM_PER_UNIT_NAME.get(key.lower()))
+        if factor is None:
             where = axis.get("name", "?")
             raise CropReadError(
                 f"{url}: class {name!r}: axis {where!r} has unit {unit!r} (axes[].unit), which is "
                 f"not a length sitegen knows; use one of "
-                f"{', '.join(k for k in NM_PER_UNIT if k.isascii() and len(k) > 2)}")
-        factors.append(NM_PER_UNIT[key])
+                f"{', '.join(k for k in NM_PER_UNIT_NAME if not k.endswith('metre'))}"
+                f" (a symbol such as nm or um must be in lower case)")
+        factors.append(factor)
     return tuple(factors)
 
 
@@ -386,8 +395,8 @@ def _transforms(url: str, name: str, dataset: Mapping[str, Any], multiscale: Map
                             f"{translation!r}")
     # nm in float64 resolve a voxel only up to about 1e12 nm; any real volume lies far inside a
     # metre (1e9 nm), and an offset beyond it is a unit or a metadata error.
-    if not all(abs(float(t)) < MAX_TRANSLATION_NM for t in translation) or \
-            not all(float(s) < MAX_TRANSLATION_NM for s in scale):
+    if not all(abs(float(t)) <= MAX_TRANSLATION_NM for t in translation) or \
+            not all(float(s) <= MAX_TRANSLATION_NM for s in scale):
         raise CropReadError(f"{url}: class {name!r}: translation {translation!r} or voxel size "
                             f"{scale!r} lies beyond 1 m (1e9 nm): a unit or metadata error")
     return tuple(float(s) for s in scale), tuple(float(t) for t in translation)
@@ -433,9 +442,10 @@ def semantic_mask(data: np.ndarray, attributes: Mapping[str, Any]) -> np.ndarray
                              + ", ".join(f"{k}={v}" for k, v in encoding.items())
                              + ") does not name")
         return data == encoding["present"]
-    mask = data > 0
-    if "unknown" in encoding:
-        mask &= data != encoding["unknown"]
+    mask = data != 0
+    for special in ("absent", "unknown"):
+        if special in encoding:
+            mask &= data != encoding[special]
     return mask
 
 

@@ -276,3 +276,14 @@ def test_data_record_names_each_file_and_lists_them_in_one_order(tmp_path, slab_
     chunk = next(p for p in sorted(level.iterdir()) if p.is_file() and p.name[0].isdigit())
     chunk.rename(chunk.with_name(chunk.name + "9"))
     assert data_changed(str(path), classes, scale, record)[0]
+
+
+def test_a_mask_without_an_encoding_takes_every_non_zero_value_as_present():
+    """semantic_mask: 'Without an encoding, any non-zero value is taken as present', negative
+    ones of a signed array too; an encoding's absent and unknown values are not present."""
+    from sitegen.io import semantic_mask
+
+    data = np.array([-1, 0, 1, 2, 255], dtype=np.int16)
+    assert semantic_mask(data, {}).tolist() == [True, False, True, True, True]
+    encoded = {"cellmap": {"annotation": {"annotation_type": {"encoding": {"unknown": 255}}}}}
+    assert semantic_mask(data, encoded).tolist() == [True, False, True, True, False]

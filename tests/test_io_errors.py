@@ -221,6 +221,44 @@ def test_geometry_in_another_unit_is_read_in_nm(tmp_path, phantom, zarr_format, 
     np.testing.assert_array_equal(crop.cells, want.cells)
 
 
+@pytest.mark.parametrize("unit,per_nm", [("Micrometre", 1e-3), ("NANOMETER", 1.0), ("um", 1e-3),
+                                         ("\u00b5m", 1e-3), ("Angstrom", 10.0)])
+def test_a_unit_name_reads_in_any_case_and_spelling(tmp_path, phantom, unit, per_nm):
+    """A unit's name is matched in any case and in either spelling (UDUNITS-2 reads both
+    "micrometer" and "micrometre"); a symbol is matched as written."""
+    path = _write(phantom, tmp_path)
+    want = open_crop(path)
+    for name in ("cell", "ecs"):
+        _edit_attrs(path / name, _in_unit(unit, (per_nm,) * 3))
+    assert open_crop(path).voxel_size_nm == pytest.approx(want.voxel_size_nm, rel=1e-12)
+
+
+@pytest.mark.parametrize("unit", ["Mm", "PM", "NM", "Um"])
+def test_a_unit_symbol_in_another_case_is_refused_not_guessed(tmp_path, phantom, unit):
+    """In a symbol the case is the prefix: "Mm" is a megametre and "PM" a petametre, not a
+    millimetre and a picometre. Read as lower case, an 8 nm crop written as 8e-15 Mm came out
+    8e-09 nm without an error; each is refused, and the message says symbols are lower case."""
+    path = _write(phantom, tmp_path)
+    _edit_attrs(path / "cell", _in_unit(unit, (1.0, 1.0, 1.0)))
+    with pytest.raises(CropReadError, match=rf"crop5: class 'cell': axis 'z' has unit '{unit}' "
+                                            r"\(axes\[\]\.unit\), which is not a length.*"
+                                            r"must be in lower case"):
+        open_crop(path)
+
+
+def test_a_translation_of_exactly_one_metre_is_accepted(tmp_path, phantom):
+    """MAX_TRANSLATION_NM is 'the largest |translation| ... accepted: one metre'; 1e9 nm itself
+    reads (only beyond it is a unit or metadata error)."""
+    path = _write(phantom, tmp_path)
+    want = open_crop(path).offset_nm
+    moved = (1e9, 0.0, -1e9)
+    for name in ("cell", "ecs"):
+        _edit_attrs(path / name, _set_transform("translation", list(moved)))
+    # The offset moves with the translation by as much as the translation moved.
+    shift = np.subtract(moved, phantom.translation_nm)
+    assert open_crop(path).offset_nm == pytest.approx(np.add(want, shift), rel=1e-12)
+
+
 def test_an_unknown_axis_unit_is_refused(tmp_path, phantom):
     path = _write(phantom, tmp_path)
     _edit_attrs(path / "cell", _in_unit("furlong", (1.0, 1.0, 1.0)))

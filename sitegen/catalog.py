@@ -18,6 +18,7 @@ file, the row number (as a spreadsheet shows it, the header being row 1), the cr
 
 from __future__ import annotations
 
+import codecs
 import csv
 import io
 import re
@@ -90,8 +91,8 @@ class Catalog:
     def resolve_source(self, entry: CatalogEntry) -> str:
         """The entry's source with a relative local path made absolute against the catalog's folder."""
         src = entry.source
-        if entry.is_phantom or "://" in src:
-            return src
+        if entry.is_phantom or "://" in src or urlparse(src).scheme.lower() == "file":
+            return src   # a URL (file:/data/crop1, one slash, too): its path is absolute
         if src == "~" or src.startswith(("~/", "~\\")):
             # A CSV is no shell: ~ would otherwise be a folder of that name beside the catalog.
             # Only the user's own ~ (a ~name folder beside the catalog stays one); without a
@@ -150,6 +151,11 @@ def _check_row(path: Path, row_no: int, raw: Mapping[str, str], seen: dict[str, 
                                f"{parsed.netloc!r}: a file:// URL holds an absolute path "
                                "(file:///path/to/crop, three slashes); a path relative to the "
                                "catalog is written without file://")
+        if scheme == "file" and not parsed.path.startswith("/"):
+            raise CatalogError(f"{label}: field 'source' {values['source']!r} is a file: URL of a "
+                               "relative path; a file: URL holds an absolute path "
+                               "(file:///path/to/crop), and a path relative to the catalog is "
+                               "written without file:")
         if local_path(values["source"]) is None and scheme not in READ_SCHEMES:
             # Refused with the catalog, not crop by crop after the analysis has begun.
             raise CatalogError(f"{label}: field 'source' has unsupported URL scheme {scheme!r} "
@@ -221,11 +227,16 @@ def load_catalog(path: Path | str) -> Catalog:
     """Read and validate a catalog CSV (see the module docstring for its columns)."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8-sig")
+        data = path.read_bytes()
     except OSError as exc:
         raise CatalogError(f"{path}: cannot read the catalog ({exc.strerror})") from None
+    # A spreadsheet's "CSV UTF-8" starts with a byte order mark, no part of the first column's
+    # name. It is cut off before decoding, so that a bad byte's offset counts lines of the text.
+    body = data[len(codecs.BOM_UTF8):] if data.startswith(codecs.BOM_UTF8) else data
+    try:
+        text = body.decode("utf-8")
     except UnicodeDecodeError as exc:
-        line = path.read_bytes()[:exc.start].count(b"\n") + 1
+        line = body[:exc.start].count(b"\n") + 1
         raise CatalogError(f"{path}: line {line} is not UTF-8 text (byte "
                            f"{exc.object[exc.start:exc.start + 1]!r}); save the catalog as "
                            "UTF-8") from None
@@ -234,7 +245,10 @@ def load_catalog(path: Path | str) -> Catalog:
     # rather than by csv.DictReader, which skips blank lines.
     reader = csv.reader(io.StringIO(text, newline=""))
     header = next(reader, [])
-    doubled = sorted({c for c in header if header.count(c) > 1})
+    # Columns without a name: a spreadsheet exports its empty trailing columns as ",,". They
+    # are left out, as long as no row holds a value there.
+    unnamed = [i for i, c in enumerate(header) if not c.strip()]
+    doubled = sorted({c for c in header if c.strip() and header.count(c) > 1})
     if doubled:
         raise CatalogError(f"{path}: column(s) {', '.join(doubled)} appear more than once in "
                            "the header row")
@@ -259,6 +273,13 @@ def load_catalog(path: Path | str) -> Catalog:
                                f"columns ({len(values)} for {len(header)}; the extra: "
                                f"{', '.join(map(repr, values[len(header):]))}); a field holding "
                                "a comma must be quoted")
+        for i in unnamed:
+            if i < len(values) and values[i].strip():
+                crop = raw.get("crop") or "no crop name"
+                raise CatalogError(f"{path}: row {row_no} ({crop}): column {i + 1} has no name in "
+                                   f"the header row but holds {values[i]!r}; name the column or "
+                                   "leave it empty")
+            raw.pop(header[i], None)
         entry = _check_row(path, row_no, raw, seen)
         seen[entry.crop] = row_no
         entries.append(entry)

@@ -145,8 +145,9 @@ class Config:
 
     def path(self, name: str) -> Path:
         """The absolute path of ``[paths] name``."""
-        value = getattr(self.paths, name)
-        return value if value.is_absolute() else (self.root / value).resolve()
+        # Resolved when absolute too: "/p/sub/../results" is the store, and the clash checks
+        # compare resolved paths.
+        return (self.root / getattr(self.paths, name)).resolve()
 
     def output_problem(self) -> str | None:
         """Why the site or paper folder may not be written as configured, or None.
@@ -307,6 +308,13 @@ def _describe(tp: Any) -> str:
 
 def _coerce(tp: Any, value: Any) -> Any:
     """Check ``value`` (parsed TOML) against field type ``tp``; return it converted, or raise."""
+    for number in (value if isinstance(value, list) else [value]):
+        if isinstance(number, int) and not isinstance(number, bool) and \
+                not -2**63 <= number < 2**63:
+            # TOML's integers are 64-bit; Python's parser reads any length, and float() of a
+            # 400-digit one would fail as an OverflowError, not as the value's mistake.
+            raise TypeError(f"must be {_describe(tp)}, got an integer of "
+                            f"{len(str(abs(number)))} digits, beyond TOML's 64 bits")
     if tp is bool:
         if isinstance(value, bool):
             return value

@@ -270,6 +270,9 @@ def build_crop_assets(*, store, entry, row: Mapping[str, Any], manifest_entry: M
     channels: dict[str, ChannelAsset] = {}
     mesh_folder = None
     mesh_ids: tuple[int, ...] = ()
+    analysed = _whole(row.get("cell_id"))
+    if analysed is None and imported_cell is not None:
+        analysed = int(imported_cell)  # the study's record of which cell it analysed
     if arrays is not None and "vertices" in arrays and "faces" in arrays:
         meshes = _cached_channel_meshes(cache, arrays, row, face_budget)
         gallery_dir = out_dir / "gallery" / crop
@@ -287,8 +290,9 @@ def build_crop_assets(*, store, entry, row: Mapping[str, Any], manifest_entry: M
                                           widened, glb=f"gallery/{crop}/{name}.glb",
                                           poster=f"gallery/{crop}/{name}.png",
                                           n_faces=int(len(faces)), glb_bytes=len(data))
-        cell_id = _whole(row.get("cell_id"))
-        meshes = _cell_meshes(store, crop, arrays, 1 if cell_id is None else cell_id)
+        # The analysed cell's mesh goes under the id the link highlights; with no id known it
+        # is left out of the link's source (under a made-up id it would pose as another cell).
+        meshes = _cell_meshes(store, crop, arrays, analysed)
         mesh_folder = f"neuroglancer/{crop}"
         files += ng.write_precomputed_meshes(out_dir / mesh_folder, meshes)
         mesh_ids = tuple(sorted(meshes))
@@ -300,9 +304,6 @@ def build_crop_assets(*, store, entry, row: Mapping[str, Any], manifest_entry: M
         geometry = ng.crop_geometry(manifest_entry)
     except ValueError as exc:
         raise StoreError(f"{store.manifest_path}: crop {crop}: {exc}") from None
-    analysed = _whole(row.get("cell_id"))
-    if analysed is None and imported_cell is not None:
-        analysed = int(imported_cell)  # the study's record of which cell it analysed
     link = ng.crop_link(dataset=entry.dataset, source=entry.source, geometry=geometry,
                         mesh_url=(site_base_url.rstrip("/") + "/" + mesh_folder) if mesh_folder else None,
                         mesh_ids=mesh_ids, analysed_cell=analysed, ecs_classes=ecs_classes)

@@ -85,9 +85,11 @@ def srgb_to_linear(srgb: np.ndarray) -> np.ndarray:
 
 
 def channel_colors(values: np.ndarray, style: ChannelStyle, lo: float, hi: float) -> np.ndarray:
-    """sRGB colours (N, 3) in [0, 1] of ``values`` on ``style``'s map over [lo, hi]; NaN -> grey.
+    """sRGB colours (N, 3) in [0, 1] of ``values`` on ``style``'s map over [lo, hi]; a value
+    that is not finite -> grey: NaN (dropped) and inf (a gap with no cell across it) are no
+    measurement to colour.
 
-    Values outside the range take the end colours (the colour bar says "clipped at").
+    Finite values outside the range take the end colours (the colour bar says "clipped at").
     """
     if not (np.isfinite(lo) and np.isfinite(hi)) or hi <= lo:
         raise ValueError(f"Invalid colour range [{lo!r}, {hi!r}] for {style.name}. "

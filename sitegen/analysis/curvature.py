@@ -361,7 +361,8 @@ def cotan_mean_curvature(vertices_nm, faces, *, terms: CotanTerms | None = None)
 
 
 def ring_matrix(faces, n_vertices: int, rings: int) -> sparse.csr_matrix:
-    """Boolean (V, V) CSR matrix: entry (i, j) is set when j is at most ``rings`` edges from i.
+    """(V, V) CSR matrix of 0/1 (float32 ones where set, so that it multiplies vertex values
+    directly): entry (i, j) is set when j is at most ``rings`` edges from i.
 
     Computed as the sparsity pattern of (I + A)^rings, A the mesh's vertex adjacency, so no
     per-vertex graph search runs in Python. The diagonal is always set.

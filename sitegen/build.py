@@ -585,8 +585,11 @@ def _record(store, config: Config, done: AnalysedCrop, fingerprints: tuple[str, 
             k: v for k, v in before.get("crop", {}).get("timings_s", {}).items() if k == "suite"}}}
     # The crop's old record goes first: until its new row is written the crop is simply absent
     # (no renderer shows a crop without a row), so an interruption never pairs new meshes with
-    # an old row; the next build finds it stale and analyses it again.
-    store.remove_crops([crop])
+    # an old row. A record this store computed is set aside whole, marked as after a failure,
+    # not deleted: if the new one cannot be written (a full disk, a folder it may not write),
+    # :func:`_unrecord` puts it back or leaves it aside, and after an interruption the next
+    # build that analyses the crop brings it back and decides again whether it is fresh.
+    _set_aside_for_replacement(store, crop)
     store.write_arrays(crop, done.arrays)
     store.write_arrays(crop, done.cells, name="cells")
     for name, data in done.meshes.items():
@@ -599,6 +602,47 @@ def _record(store, config: Config, done: AnalysedCrop, fingerprints: tuple[str, 
         seconds=round(done.seconds, 3), crop=meta,
         **({"data": done.data} if done.data is not None else {}),
     ))
+    store.set_aside.remove_crops([crop])   # the new record is whole: the old one is spent
+
+
+def _set_aside_for_replacement(store, crop: str) -> None:
+    """Move the crop's current record (row, folder, manifest entry, suite rows) to the set-aside
+    area before a new one is written; one without a manifest entry of this store (an imported
+    row, or leftovers of an interrupted write) is removed, as before."""
+    from .store import move_crops
+
+    if crop in store.crops_with_rows() and crop in store.read_manifest()["crops"]:
+        move_crops(store, store.set_aside, [crop])
+        entry = dict(store.set_aside.read_manifest()["crops"][crop])
+        store.set_aside.update_manifest(crop=crop, entry={**entry, FAILED_ASIDE: True})
+    store.remove_crops([crop])
+
+
+def _unrecord(store, crop: str, *, still_valid: bool) -> None:
+    """A crop whose new record could not be written: its partial record is removed, and the
+    earlier one, set aside by :func:`_record`, comes back when it still matches the crop's
+    inputs (``still_valid``, a --force re-run) or else stays aside, as after a failed
+    analysis (:func:`_forget_failed`)."""
+    from .store import move_crops
+
+    try:
+        store.remove_crops([crop])
+    except (SitegenError, OSError) as exc:
+        _log(f"  {crop}: its partial record could not be removed ({exc}); the next build "
+             "analyses it again")
+        return
+    if crop not in store.set_aside.crops_with_rows():
+        return
+    if still_valid:
+        move_crops(store.set_aside, store, [crop])
+        entry = dict(store.read_manifest()["crops"][crop])
+        entry.pop(FAILED_ASIDE, None)
+        store.update_manifest(crop=crop, entry=entry)
+        _log(f"  {crop}: keeps its earlier results, which still match its source, parameters "
+             "and code")
+    else:
+        _log(f"  {crop}: its earlier results no longer match and stay set aside in "
+             f"{store.set_aside.root}, out of the site and the paper")
 
 
 def _record_suite(store, config: Config, done: AnalysedSuite, fingerprint: str,
@@ -783,11 +827,15 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
                 _record_suite(store, config, result, fingerprints[crop][1], versions[1])
             else:
                 _record(store, config, result, fingerprints[crop], versions)
-        except SitegenError as exc:
+        except (SitegenError, OSError) as exc:
+            # OSError: the store's own writes (a full disk, a folder it may not write, a file
+            # where the crop's folder should be) fail this crop, not the build.
             outcomes.append(CropOutcome(crop, False, str(exc), result.seconds))
             _log(f"  {crop}: FAILED while storing: {exc}")
             if isinstance(result, AnalysedSuite):
                 _forget_suite(store, crop)
+            else:
+                _unrecord(store, crop, still_valid=crop in valid)
             return
         if isinstance(result, AnalysedSuite):
             outcomes.append(CropOutcome(crop, True, "analysed", result.seconds))
@@ -996,6 +1044,11 @@ def sync_with_catalog(store, catalog: Catalog, *, analysing: Iterable[str] = ())
     failed = failed_aside(store) & set(back)
     held = sorted(failed - set(analysing))
     back = [c for c in back if c not in held]
+    # What the store holds of them without a row is what an interrupted write left (a new
+    # record cut short after the old one was set aside): the set-aside record is the whole one.
+    leftovers = [c for c in back if c in store.crops_held()]
+    if leftovers:
+        store.remove_crops(leftovers)
     move_crops(aside, store, back)
     for crop in sorted(failed - set(held)):   # back for this build to decide: the mark is spent
         entry = dict(store.read_manifest()["crops"][crop])

@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 import re
 import shutil
-from pathlib import Path, PureWindowsPath
+from pathlib import PureWindowsPath
 
 import numpy as np
 import pytest

@@ -1,0 +1,319 @@
+"""Contracts of ``sitegen build`` (sitegen/build.py) that the rest of the suite left unpinned:
+each test states the documented behaviour it holds the build to.
+
+Most tests start from one small two-crop phantom project, built once for the module and copied
+for each test, so that each costs a build or two of already-analysed crops."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from sitegen import build as build_mod
+from sitegen.check import check
+from sitegen.config import load_config
+from sitegen.store import Store
+from test_build import BALL, HEADER, _build, _project
+
+ROWS = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
+        f"crop2,ph-1,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"]
+
+
+@pytest.fixture(scope="module")
+def _built(tmp_path_factory):
+    root = tmp_path_factory.mktemp("built")
+    cfg = _project(root, ROWS)
+    assert _build(cfg) == 0
+    return root
+
+
+@pytest.fixture
+def project(_built, tmp_path):
+    """A copy of the built two-crop project: (its folder, its sitegen.toml)."""
+    root = tmp_path / "p"
+    shutil.copytree(_built, root, symlinks=True)
+    return root, root / "sitegen.toml"
+
+
+def _log(capsys, cfg, *extra, status=0):
+    capsys.readouterr()
+    assert _build(cfg, *extra) == status
+    return capsys.readouterr().err
+
+
+def test_an_analysis_key_the_suite_does_not_use_runs_metric8_alone(project, capsys,
+                                                                    monkeypatch):
+    """README: 'an [analysis] key the suite does not use runs Metric 8 alone': the wider suite
+    (most of a crop's time) is not computed at all, and its stored rows are kept."""
+    import sitegen.analysis.suite as suite_mod
+
+    root, cfg = project
+    store = Store(root / "results")
+    suite_before = {c: store.read_crop_suite(c) for c in ("crop1", "crop2")}
+    calls = []
+    real = suite_mod.suite_rows
+    monkeypatch.setattr(suite_mod, "suite_rows",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    cfg.write_text(cfg.read_text() + "[analysis]\nprotrusion_sigma_nm = 40.0\n")
+    err = _log(capsys, cfg)
+    assert "2 for Metric 8 alone" in err
+    assert calls == []
+    assert {c: store.read_crop_suite(c) for c in suite_before} == suite_before
+
+
+@pytest.mark.parametrize("killed_at", ["write_arrays", "write_crop_suite"])
+def test_a_crop_interrupted_while_its_results_are_written_is_not_published(project, capsys,
+                                                                           monkeypatch,
+                                                                           killed_at):
+    """Module docstring: arrays first, then the row, then the manifest entry, so an interrupted
+    build leaves every crop complete or stale, never half-recorded; and (_record) 'until its
+    new row is written the crop is simply absent ... an interruption never pairs new meshes with
+    an old row'. Killed before its arrays or after them (before its row), the crop re-analysed
+    has no row in the store, and the next build analyses it again and leaves a consistent
+    store."""
+    root, cfg = project
+    store = Store(root / "results")
+    real = getattr(Store, killed_at)
+
+    def killed(self, crop, *args, **kwargs):
+        if crop == "crop1" and self.root == store.root:
+            raise KeyboardInterrupt
+        return real(self, crop, *args, **kwargs)
+
+    cfg.write_text(cfg.read_text() + "[analysis]\nprotrusion_sigma_nm = 40.0\n")
+    monkeypatch.setattr(Store, killed_at, killed)
+    _log(capsys, cfg, "--crop", "crop1", status=130)
+    monkeypatch.setattr(Store, killed_at, real)
+    assert "crop1" not in set(store.read_per_crop()["crop"])
+    assert "crop1" not in store.read_manifest()["crops"]
+    assert "analysis: 2 stale crop(s), 0 fresh" in _log(capsys, cfg)
+    assert sorted(store.read_per_crop()["crop"]) == ["crop1", "crop2"]
+    assert check(load_config(cfg)) == []
+
+
+def test_a_suite_run_interrupted_before_its_record_is_not_taken_for_the_old_one(
+        project, capsys, monkeypatch):
+    """_record_suite: the entry stops vouching for the suite's rows before they change, so an
+    interruption between the two writes leaves the rows stale (run again next time), never
+    mislabelled. Interrupted just after the new rows ([suite] edited) are written, then built
+    with the old [suite] again: the rows of the edited parameters must not pass for those of
+    the old ones; the suite runs again and the old rows come back."""
+    root, cfg = project
+    store = Store(root / "results")
+    base = cfg.read_text()
+    original = store.read_crop_suite("crop1")
+    real = Store.write_crop_suite
+
+    def then_killed(self, crop, rows):
+        out = real(self, crop, rows)
+        if crop == "crop1" and rows:
+            raise KeyboardInterrupt
+        return out
+
+    cfg.write_text(base + "[suite]\nnarrow_width_nm = 50.0\n")
+    monkeypatch.setattr(Store, "write_crop_suite", then_killed)
+    _log(capsys, cfg, "--crop", "crop1", status=130)
+    monkeypatch.setattr(Store, "write_crop_suite", real)
+    assert store.read_crop_suite("crop1") != original   # the edited parameters' rows
+    cfg.write_text(base)
+    err = _log(capsys, cfg)
+    assert "1 stale crop(s), 1 fresh; 1 for the wider suite alone" in err
+    assert store.read_crop_suite("crop1") == original
+    assert check(load_config(cfg)) == []
+
+
+def test_force_on_a_stale_crop_that_fails_sets_its_results_aside(project, capsys):
+    """_forget_failed: earlier results are kept after a failure only when they still match the
+    crop's source, parameters and code (a --force re-run of a fresh crop). A crop that is stale
+    (its source moved) and fails under --force must not be published with its old results:
+    they are set aside, as without --force."""
+    root, cfg = project
+    store = Store(root / "results")
+    (root / "crops.csv").write_text(
+        HEADER + ROWS[0] + f"crop2,ph-1,Liver,Rapid HPF,,b,{root}/gone/crop2\n")
+    err = _log(capsys, cfg, "--force", "--crop", "crop2", status=1)
+    assert "crop2: FAILED:" in err
+    assert "crop2: keeps its earlier results" not in err
+    assert list(store.read_per_crop()["crop"]) == ["crop1"]
+    assert list(store.set_aside.read_per_crop()["crop"]) == ["crop2"]
+
+
+def test_a_crop_whose_row_is_gone_is_analysed_again(project, capsys):
+    """Module docstring: a crop is fresh only when its manifest entry matches *and its row* and
+    arrays are in the store. A crop whose row alone was lost (its entry and files intact) is
+    stale, analysed again, and its row comes back."""
+    root, cfg = project
+    store = Store(root / "results")
+    rows = store.read_per_crop()
+    store.write_per_crop(rows[rows["crop"] != "crop2"].reset_index(drop=True))
+    err = _log(capsys, cfg)
+    assert "analysis: 1 stale crop(s), 1 fresh" in err
+    assert sorted(store.read_per_crop()["crop"]) == ["crop1", "crop2"]
+    assert check(load_config(cfg)) == []
+
+
+def test_the_fingerprint_covers_the_classes_and_level_read_and_the_phantom_generator(
+        project, monkeypatch):
+    """The fingerprint holds the source identity: the ECS classes and the scale level read
+    (module docstring, source_identity), and for a phantom its generator's code ('a change to
+    the generator is a change of the input'). Each changes both fingerprints."""
+    import dataclasses
+
+    import sitegen.phantoms.layout as layout
+
+    _, cfg = project
+    config = load_config(cfg)
+    entry = config.load_catalog()["crop1"]
+
+    def fps(c):
+        return (build_mod.crop_fingerprint(entry, c, "v"),
+                build_mod.suite_fingerprint(entry, c, "v"))
+
+    base = fps(config)
+    for change in ({"ecs_classes": ("ecs", "bm")}, {"scale": "s1"}):
+        other = dataclasses.replace(config, data=dataclasses.replace(config.data, **change))
+        now = fps(other)
+        assert now[0] != base[0] and now[1] != base[1], change
+    monkeypatch.setattr(layout, "generator_hash", lambda: "f" * 12)
+    now = fps(config)
+    assert now[0] != base[0] and now[1] != base[1]
+
+
+def test_force_analyses_both_halves_of_a_crop_whose_suite_alone_is_stale(project, capsys):
+    """README/log: '--force: every asked-for crop is analysed again': after a [suite] edit
+    (which alone would run the suite only), --force runs Metric 8 too: the crop's mesh is
+    written anew, and the log gives no crop as run for one half alone."""
+    root, cfg = project
+    store = Store(root / "results")
+    mesh = store.crop_file("crop1", "mesh.npz").stat().st_mtime_ns
+    cfg.write_text(cfg.read_text() + "[suite]\nnarrow_width_nm = 50.0\n")
+    err = _log(capsys, cfg, "--force", "--crop", "crop1")
+    assert "analysis: 1 stale crop(s), 0 fresh (of the 1 asked for)\n" in err
+    assert "alone" not in err
+    assert store.crop_file("crop1", "mesh.npz").stat().st_mtime_ns != mesh
+
+
+def test_a_build_with_nothing_changed_does_not_rewrite_the_per_crop_table(project):
+    """sync_with_catalog: 'A table is rewritten only when something changed': with the same
+    catalog, the per-crop table is left as it is (the same file)."""
+    root, cfg = project
+    store = Store(root / "results")
+    before = store.per_crop_path.stat()
+    config = load_config(cfg)
+    assert build_mod.sync_with_catalog(store, config.load_catalog()) == []
+    after = store.per_crop_path.stat()
+    assert (after.st_ino, after.st_mtime_ns) == (before.st_ino, before.st_mtime_ns)
+
+
+def test_an_error_while_storing_one_crop_fails_that_crop_only(tmp_path, capsys, monkeypatch):
+    """README: a crop that cannot be read or analysed is named with its reason and skipped; the
+    others go on, and the exit status says that one failed. The same holds for a crop whose
+    results cannot be written to the store: it is named, with the store's error, the others
+    are published, and the build exits 1."""
+    from sitegen.errors import StoreError
+
+    cfg = _project(tmp_path, ROWS)
+    real = Store.write_bytes
+
+    def refuse(self, crop, name, data):
+        if crop == "crop2":
+            raise StoreError(f"{crop}/{name}: the disk refused it")
+        return real(self, crop, name, data)
+
+    monkeypatch.setattr(Store, "write_bytes", refuse)
+    err = _log(capsys, cfg, status=1)
+    assert "crop2: FAILED while storing: crop2/" in err and "the disk refused it" in err
+    assert "1 of 2 crops failed: crop2" in err
+    assert list(Store(tmp_path / "results").read_per_crop()["crop"]) == ["crop1"]
+    assert (tmp_path / "site" / "index.html").is_file()
+
+
+def _written_crop(tmp_path):
+    from sitegen.phantoms import make, write_crop
+
+    ball = make("sphere", radius_nm=96, margin_nm=32, voxel_nm=16)
+    return Path(write_crop(ball, tmp_path / "data", dataset="ph-1", crop="crop1"))
+
+
+def test_a_source_written_with_dot_dot_for_the_same_folder_keeps_its_results(tmp_path, capsys):
+    """README: a local source written another way for the same folder is the same source, its
+    results kept. An absolute path through '..' (data/../data/crop1) names the folder that
+    data/crop1 names."""
+    path = _written_crop(tmp_path)
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{path}\n"])
+    assert _build(cfg) == 0
+    detour = path.parent / ".." / path.parent.name / path.name
+    assert detour.is_dir() and str(detour) != str(path)
+    _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{detour}\n"])
+    err = _log(capsys, cfg)
+    assert "analysis: 0 stale crop(s), 1 fresh" in err
+    assert "1 crop(s) name the folder they named before, written another way" in err
+
+
+def test_a_source_rewritten_together_with_a_parameter_is_still_analysed_again(tmp_path,
+                                                                             capsys):
+    """Only the writing of the source is forgiven (_same_folder_rewritten: 'only what else
+    changed (parameters, code, the data themselves) can make it stale'): a relative path made
+    absolute in the same edit as a parameter change leaves the crop stale for the parameter."""
+    path = _written_crop(tmp_path)
+    relative = path.relative_to(tmp_path).as_posix()
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{relative}\n"])
+    assert _build(cfg) == 0
+    store = Store(tmp_path / "results")
+    before = store.read_per_crop().loc[0, "abs_deviation_p50_nm"]
+    _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{path}\n"])
+    cfg.write_text(cfg.read_text() + "[analysis]\nprotrusion_sigma_nm = 40.0\n")
+    err = _log(capsys, cfg)
+    assert "analysis: 1 stale crop(s), 0 fresh" in err
+    assert "analysis.protrusion_sigma_nm 60.0 -> 40.0: 1 crop(s) (crop1)" in err
+    assert store.read_per_crop().loc[0, "abs_deviation_p50_nm"] != before
+    assert check(load_config(cfg)) == []
+
+
+def test_a_failed_crop_taken_back_by_a_build_is_no_longer_held_back(project, capsys):
+    """FAILED_ASIDE holds a crop back from builds that do not analyse it only until a build
+    that analyses it takes it back (sync_with_catalog: 'the mark is spent'). After that it is a
+    crop like any other: set aside by a narrower catalog, it comes back with --render-only."""
+    root, cfg = project
+    store = Store(root / "results")
+    catalog = root / "crops.csv"
+    catalog.write_text(HEADER + ROWS[0] + f"crop2,ph-1,Liver,Rapid HPF,,b,{root}/gone/crop2\n")
+    _log(capsys, cfg, status=1)
+    assert list(store.set_aside.read_per_crop()["crop"]) == ["crop2"]
+    catalog.write_text(HEADER + "".join(ROWS))
+    assert "analysis: 0 stale crop(s), 2 fresh" in _log(capsys, cfg)
+    catalog.write_text(HEADER + ROWS[0])
+    _log(capsys, cfg, "--render-only")
+    assert list(store.read_per_crop()["crop"]) == ["crop1"]
+    catalog.write_text(HEADER + "".join(ROWS))
+    err = _log(capsys, cfg, "--render-only")
+    assert "brought back from" in err and "stay set aside" not in err
+    assert sorted(store.read_per_crop()["crop"]) == ["crop1", "crop2"]
+
+
+def test_a_crop_whose_metric8_alone_run_fails_is_not_published_with_its_old_results(
+        project, capsys, monkeypatch):
+    """An [analysis] edit the suite does not use runs Metric 8 alone; when that run fails for a
+    crop, its Metric 8 results (of the old parameters) no longer match and must leave the site
+    and the paper, set aside (README: 'Its earlier results, if they no longer match, leave the
+    site and the paper but are set aside'); only a failed *suite-alone* run keeps them."""
+    import sitegen.analysis
+    from sitegen.errors import AnalysisError
+
+    root, cfg = project
+    store = Store(root / "results")
+    real = sitegen.analysis.analyze_crop
+
+    def fails_on_crop2(cells, *args, **kwargs):
+        if cells.shape == (20, 20, 20):      # the 128 nm ball of crop2
+            raise AnalysisError("no membrane here")
+        return real(cells, *args, **kwargs)
+
+    monkeypatch.setattr(sitegen.analysis, "analyze_crop", fails_on_crop2)
+    cfg.write_text(cfg.read_text() + "[analysis]\nprotrusion_sigma_nm = 40.0\n")
+    err = _log(capsys, cfg, status=1)
+    assert "2 for Metric 8 alone" in err and "crop2: FAILED: crop2: no membrane here" in err
+    assert list(store.read_per_crop()["crop"]) == ["crop1"]
+    assert list(store.set_aside.read_per_crop()["crop"]) == ["crop2"]

@@ -609,12 +609,8 @@ def _set_aside_for_replacement(store, crop: str) -> None:
     """Move the crop's current record (row, folder, manifest entry, suite rows) to the set-aside
     area before a new one is written; one without a manifest entry of this store (an imported
     row, or leftovers of an interrupted write) is removed, as before."""
-    from .store import move_crops
-
     if crop in store.crops_with_rows() and crop in store.read_manifest()["crops"]:
-        move_crops(store, store.set_aside, [crop])
-        entry = dict(store.set_aside.read_manifest()["crops"][crop])
-        store.set_aside.update_manifest(crop=crop, entry={**entry, FAILED_ASIDE: True})
+        _move_aside_marked(store, crop)
     store.remove_crops([crop])
 
 
@@ -635,9 +631,7 @@ def _unrecord(store, crop: str, *, still_valid: bool) -> None:
         return
     if still_valid:
         move_crops(store.set_aside, store, [crop])
-        entry = dict(store.read_manifest()["crops"][crop])
-        entry.pop(FAILED_ASIDE, None)
-        store.update_manifest(crop=crop, entry=entry)
+        _clear_failed_mark(store, crop)
         _log(f"  {crop}: keeps its earlier results, which still match its source, parameters "
              "and code")
     else:
@@ -689,17 +683,13 @@ def _forget_failed(store, crop: str, manifest: dict, *, still_valid: bool = Fals
     results match this crop's inputs, parameters and code (the crop was re-run by ``--force``,
     and the failure was this run's, e.g. a read error or a worker that died): they are kept.
     """
-    from .store import move_crops
-
     if still_valid:
         _log(f"  {crop}: keeps its earlier results, which still match its source, parameters "
              "and code (and a local crop's data; rebuild the crop with --force once it reads)")
         return
     if crop in manifest.get("crops", {}):
         if crop in store.crops_with_rows():
-            move_crops(store, store.set_aside, [crop])
-            entry = dict(store.set_aside.read_manifest()["crops"][crop])
-            store.set_aside.update_manifest(crop=crop, entry={**entry, FAILED_ASIDE: True})
+            _move_aside_marked(store, crop)
             _log(f"  {crop}: its earlier results no longer match and are set aside in "
                  f"{store.set_aside.root}, out of the site and the paper; a build that they "
                  "match again (its source, data, parameters and code) takes them back unanalysed")
@@ -1009,6 +999,22 @@ CATALOG_COLUMNS = ("tissue", "prep", "region_group", "anatomy", "dataset")
 FAILED_ASIDE = "set_aside_after_failure"
 
 
+def _move_aside_marked(store, crop: str) -> None:
+    """Move a crop's whole record to ``store``'s set-aside area, marked :data:`FAILED_ASIDE`."""
+    from .store import move_crops
+
+    move_crops(store, store.set_aside, [crop])
+    entry = dict(store.set_aside.read_manifest()["crops"][crop])
+    store.set_aside.update_manifest(crop=crop, entry={**entry, FAILED_ASIDE: True})
+
+
+def _clear_failed_mark(store, crop: str) -> None:
+    """Drop the :data:`FAILED_ASIDE` mark of a crop brought back into ``store``."""
+    entry = dict(store.read_manifest()["crops"][crop])
+    entry.pop(FAILED_ASIDE, None)
+    store.update_manifest(crop=crop, entry=entry)
+
+
 def failed_aside(store) -> set[str]:
     """The crops in ``store``'s set-aside area that were set aside because their re-analysis
     failed (:data:`FAILED_ASIDE`): what :func:`sync_with_catalog` holds back and what
@@ -1051,9 +1057,7 @@ def sync_with_catalog(store, catalog: Catalog, *, analysing: Iterable[str] = ())
         store.remove_crops(leftovers)
     move_crops(aside, store, back)
     for crop in sorted(failed - set(held)):   # back for this build to decide: the mark is spent
-        entry = dict(store.read_manifest()["crops"][crop])
-        entry.pop(FAILED_ASIDE, None)
-        store.update_manifest(crop=crop, entry=entry)
+        _clear_failed_mark(store, crop)
     if held:
         done.append(f"{len(held)} crop(s) whose re-analysis failed stay set aside in "
                     f"{aside.root} until a build analyses them: {_few(held)}")

@@ -881,6 +881,9 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
                 except BrokenProcessPool as exc:  # this crop kills its process
                     result = CropOutcome(job[2].crop, False,
                                          f"its worker process died ({type(exc).__name__}: {exc})")
+                except KeyboardInterrupt:   # as in the pool: its worker ignores SIGINT
+                    _stop_pool(alone)
+                    raise
             handle(result)
     else:
         for job in jobs:

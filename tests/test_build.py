@@ -654,6 +654,83 @@ def test_imported_rows_set_aside_come_back_intact(tmp_path):
         pd.testing.assert_frame_equal(order(store.read_suite(name)), order(shipped.read_suite(name)))
 
 
+def _job_that_breaks_the_pool_then_hangs(args):
+    # crop2 kills its process (the pool breaks, every crop runs again alone); crop1 and crop3
+    # record each start in the marker folder and then take far longer than the test waits.
+    import os
+    import time
+
+    crop = args[2].crop
+    if crop == "crop2":
+        os._exit(137)
+    marker = os.environ["SITEGEN_TEST_MARKERS"]
+    with open(os.path.join(marker, f"{crop}.{os.getpid()}"), "w"):
+        pass
+    time.sleep(120)
+    return _ANALYZE_JOB(args)
+
+
+def test_ctrl_c_while_a_crop_runs_again_alone_stops_its_process_at_once(tmp_path, monkeypatch,
+                                                                      capsys):
+    """After a worker died, the crops it took down run again one process each. A Ctrl-C then
+    ends that process and the build at once, as it does in the pool, rather than waiting for
+    the crop to finish (its worker ignores SIGINT: the build stops its workers itself)."""
+    import os
+    import signal
+    import threading
+    import time
+
+    rows = [f"crop{i},ph-1,Liver,Chemical,,a,{BALL.format(r=80 + 16 * i)}\n" for i in range(1, 4)]
+    cfg = _project(tmp_path, rows)
+    markers = tmp_path / "markers"
+    markers.mkdir()
+    monkeypatch.setenv("SITEGEN_TEST_MARKERS", str(markers))
+    monkeypatch.setattr(build_mod, "_analyze_job", _job_that_breaks_the_pool_then_hangs)
+
+    def lone_worker() -> int | None:
+        # A crop started in a second process: its lone re-run (the pool's start was the first).
+        starts: dict[str, list[int]] = {}
+        for path in markers.iterdir():
+            crop, pid = path.name.split(".")
+            starts.setdefault(crop, []).append(int(pid))
+        again = [pids for pids in starts.values() if len(pids) >= 2]
+        return max(again[0]) if again else None
+
+    seen: dict[str, int] = {}
+
+    def interrupt_when_a_crop_runs_alone():
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            pid = lone_worker()
+            if pid is not None:
+                seen["pid"] = pid
+                time.sleep(0.5)
+                os.kill(os.getpid(), signal.SIGINT)
+                return
+            time.sleep(0.05)
+
+    watcher = threading.Thread(target=interrupt_when_a_crop_runs_alone, daemon=True)
+    start = time.monotonic()
+    watcher.start()
+    code = _build(cfg, "--workers", "2")
+    elapsed = time.monotonic() - start
+    watcher.join(timeout=5)
+    assert "pid" in seen, "no crop ran again alone"
+    assert code == 130
+    assert "interrupted; what was finished is kept" in capsys.readouterr().err
+    # Its crop would take 120 s: the build did not wait for it, and its process is gone.
+    assert elapsed < 60
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        try:
+            os.kill(seen["pid"], 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)
+    else:
+        pytest.fail(f"the lone worker {seen['pid']} still runs")
+
+
 @pytest.mark.parametrize("leaving", [True, False])
 def test_an_interrupted_move_is_finished_by_the_next_build(tmp_path, monkeypatch, capsys, leaving):
     """Killed between a crop's row moving and its folder following (the widest window), in

@@ -122,8 +122,9 @@ def _bounding_boxes(cells: np.ndarray) -> dict[int, tuple[slice, ...]]:
         boxes = ndimage.find_objects(labels, max_label=top)
         return {i + 1: b for i, b in enumerate(boxes) if b is not None}
     ids, inverse = np.unique(cells, return_inverse=True)
-    first = 1 if ids[0] == 0 else 0          # labels 1.. for the cells, 0 for no cell
-    labels = inverse.reshape(cells.shape).astype(np.int32) + (1 - first)
+    first = int(np.searchsorted(ids, 0, side="right"))   # ids[first:] are the cells
+    # Labels 1.. for the cells; no cell (0 and anything below) at or below 0, which scipy skips.
+    labels = (inverse.reshape(cells.shape) - (first - 1)).astype(np.int32)
     boxes = ndimage.find_objects(labels)
     return {int(ids[j]): boxes[j - first] for j in range(first, ids.size)}
 

@@ -451,7 +451,8 @@ def _rows_at(cells, ecs, s, p: SuiteParams, sigma: float) -> dict[str, dict[str,
         "ecs_width": ecs_width(ecs, s, params=p, width=w),
         "voronoi_gap": voronoi_gap(cells, ecs, s, params=p, width=w),
         "sa_v": surface_to_volume(cells, ecs, s, params=p),
-        "topology": membrane_topology(cells, ecs, s, p, surface_sigma_vox=sigma),
+        "topology": {"voxel_nm": _voxel_nm(s),
+                     **membrane_topology(cells, ecs, s, p, surface_sigma_vox=sigma)},
     }
 
 
@@ -472,6 +473,10 @@ def suite_rows(cells, ecs, voxel_size_nm, *, params: SuiteParams | None = None,
     """
     p = params or SuiteParams()
     cells, ecs = _masks(cells, ecs)
+    if cells.size and cells.dtype.kind in "if" and cells.min() < 0:
+        # As Metric 8 refuses them: each metric would otherwise read a negative id its own way.
+        raise AnalysisError(f"the 'cell' labels hold a negative id ({cells.min()}); ids are "
+                            "0 (no cell) or positive")
     s = _spacing(voxel_size_nm)
     native = _rows_at(cells, ecs, s, p, surface_sigma_vox)
     out = {f"native_{k}": v for k, v in native.items()}

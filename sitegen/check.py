@@ -504,8 +504,14 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
         got = recorded.get(entry.crop)
         if got is None:
             continue
-        diffs = (field_differences(got.get("source"), source_identity(entry, config), "source.")
-                 + field_differences(got.get("params"), params, "analysis."))
+        diffs = []
+        for key, what, now_record, prefix in (
+                ("source", "the source", source_identity(entry, config), "source."),
+                ("params", "the [analysis] parameters", params, "analysis.")):
+            if isinstance(got.get(key), Mapping):
+                diffs += field_differences(got[key], now_record, prefix)
+            else:   # one cause, not a line for every field the record would hold
+                diffs.append((f"no record of {what}", "", ""))
         if "suite" in got:  # recorded since the suite's parameters could differ per crop
             # The suite's record holds the [analysis] key it shares (surface_sigma_vox): a change
             # of its value is named by its table, and once where both records hold it (a
@@ -531,6 +537,10 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
                 DATA_CHANGED, DATA_UNREADABLE):
             edited.append(entry.crop)
     for (name, then, now), crops in sorted(grouped.items()):
+        if name.startswith("no record of "):
+            lines.append(f"manifest {store.manifest_path}: the entries of {len(crops)} crop(s) "
+                         f"hold {name} ({_listing(crops)}); rebuild them")
+            continue
         if then == ABSENT_JSON:
             # An entry written before sitegen recorded this field: say so, not '= "<absent>"'.
             lines.append(f"manifest {store.manifest_path}: {len(crops)} crop(s) were computed "

@@ -495,3 +495,19 @@ def test_a_store_on_another_drive_than_its_output_is_stamped_by_its_path_alone(t
     for what in ("site", "paper"):
         assert "store_from_output" not in json.loads((config.path(what) / STAMP_FILE).read_text())
     assert check(config) == []
+
+
+@pytest.mark.parametrize("key, what", [("params", "the [analysis] parameters"),
+                                       ("source", "the source")])
+def test_an_entry_without_a_record_is_named_once_not_field_by_field(tmp_path, key, what):
+    """A (hand-edited or truncated) entry that holds no params or source record: one line names
+    it, rather than a false 'analysis = null, which this sitegen no longer records' and a line
+    for every field the record would hold."""
+    config, store = fresh(tmp_path, manifest=True)
+    m = store.read_manifest()
+    crop = sorted(m["crops"])[0]
+    del m["crops"][crop][key]
+    store.write_manifest(m)
+    lines = [line for line in check(config) if line.startswith("manifest")]
+    assert lines == [f"manifest {store.manifest_path}: the entries of 1 crop(s) hold no record "
+                     f"of {what} ({crop}); rebuild them"]

@@ -634,3 +634,79 @@ def test_a_columns_tooltip_words_its_unit():
     assert column_header("suite_stats_native", "chem_median")[1] == column_tip("chem_median", doc)
     assert column_doc_text("native_voronoi_gap", "crop") == (
         "crop: Crop name, 'crop<N>' as in CellMap's ground truth; unique in the table.")
+
+
+def _page_context(root, per_crop, **extra):
+    import pandas as pd
+
+    from sitegen.config import parse_config
+    from sitegen.render import pages, site
+
+    config = parse_config({}, root=root, where="(test)")
+    data = site.SiteData(per_crop=pd.DataFrame(per_crop), tables={}, tables_from_store=True,
+                         manifest={}, catalog=[], entries=(), suite={})
+    return site._Context(config=config, data=data, figures=[], assets={}, outlier_crops={},
+                         env=site._environment(pages._search_dirs(config, "templates")),
+                         built="x", base_url=site.DEFAULT_LOCAL_BASE, **extra)
+
+
+def test_methods_counts_anisotropic_voxels_as_the_crop_pages_do(tmp_path):
+    """A native voxel that is not three finite edges ('nan,nan,nan', '16,nan,16') is not
+    'not equal along the three axes': Methods once counted it (NaN is unequal to itself), while
+    the crop pages (_anisotropic) said no."""
+    from sitegen.render import site
+
+    ctx = _page_context(tmp_path, {
+        "crop": ["c1", "c2", "c3", "c4"], "tissue": "Liver", "prep": "Chemical",
+        "region_group": "", "native_voxel_nm": ["nan,nan,nan", "16,nan,16", "8,8,8", "4,4,8"]})
+    got = site._page_globals(ctx, "methods.html", site._Stash())["native_voxels"]()
+    assert got["n_anisotropic"] == 1          # 4,4,8 alone
+    assert [site._anisotropic(t) for t in ctx.data.per_crop["native_voxel_nm"]] == [
+        False, False, False, True]
+
+
+def test_an_untitled_page_has_one_name_in_the_navigation_and_as_its_heading(tmp_path):
+    """content/pages/lab-notes.md without a title: 'Lab Notes' in the navigation, the <title>
+    and the <h1> (the heading once read 'Lab-Notes'); an empty title counts as none."""
+    import re
+
+    from sitegen.render import pages, site
+
+    own = tmp_path / "content" / "pages"
+    own.mkdir(parents=True)
+    (own / "lab-notes.md").write_text("Words.\n", encoding="utf-8")
+    (own / "field-log.md").write_text("---\ntitle:\n---\nMore words.\n", encoding="utf-8")
+    from sitegen.config import parse_config
+
+    ctx = _page_context(tmp_path, {"crop": ["c1"], "tissue": "Liver", "prep": "Chemical",
+                                   "region_group": ""},
+                        pages=pages.site_pages(parse_config({}, root=tmp_path, where="(test)")))
+    labels = {stem: label for stem, _, label in ctx.pages}
+    assert labels["lab-notes"] == "Lab Notes" and labels["field-log"] == "Field Log"
+    for stem, name in (("lab-notes", "Lab Notes"), ("field-log", "Field Log")):
+        html = site._render_markdown_page(ctx, stem, f"{stem}.html")
+        assert re.search(r"<title>\s*" + name + r"\b", html), stem
+        assert re.findall(r"<h1>([^<]*)</h1>", html) == [name], stem
+
+
+@pytest.mark.parametrize("text, meta, body", [
+    ("---\n---\nBody\n", {}, "Body\n"),                     # empty, as MkDocs reads it
+    ("---\ntitle: T\n---\nBody\n", {"title": "T"}, "Body\n"),
+    ("---\ntitle: T\n---", {"title": "T"}, ""),             # closed on the file's last line
+    ("No front matter\n---\n", {}, "No front matter\n---\n"),
+])
+def test_front_matter_is_read_between_two_lines_of_three_dashes(text, meta, body):
+    from sitegen.render.pages import _split_front_matter
+
+    assert _split_front_matter(text) == (meta, body)
+
+
+def test_front_matter_without_its_closing_line_is_refused_naming_the_file():
+    from pathlib import Path
+
+    from sitegen.errors import ConfigError
+    from sitegen.render.pages import _split_front_matter
+
+    with pytest.raises(ConfigError, match=r"^notes\.md:1: front matter opened by '---' is never "
+                                          r"closed"):
+        _split_front_matter("---\ntitle: T\nBody\n", Path("notes.md"))

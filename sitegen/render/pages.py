@@ -33,6 +33,12 @@ _RESERVED_STEMS = ("crops", "gallery", "figures", "tables", "static", "vendor", 
                    "sitegen-stamp")
 
 
+def page_title(stem: str, meta: dict[str, str]) -> str:
+    """A content page's name, in the navigation and as its heading: its front matter's title,
+    else its file name in words ('lab-notes' -> 'Lab Notes')."""
+    return meta.get("title") or stem.replace("-", " ").title()
+
+
 def site_pages(config) -> tuple[tuple[str, str, str], ...]:
     """The site's pages in navigation order, as (stem, file, label): :data:`PAGES`, then each page
     of the project's own ``content/pages/`` that is not one of them, by name, labelled by its
@@ -46,11 +52,11 @@ def site_pages(config) -> tuple[tuple[str, str, str], ...]:
             stem = path.stem
             if stem in known or not _PAGE_STEM.match(stem) or stem in _RESERVED_STEMS:
                 continue
-            label = stem.replace("-", " ").title()
             try:
-                label = _split_front_matter(_read_page(path), path)[0].get("title") or label
+                label = page_title(stem, _split_front_matter(_read_page(path), path)[0])
             except ConfigError:
-                pass  # kept: rendering it then raises the page's own error (file and line)
+                # kept: rendering it then raises the page's own error (file and line)
+                label = page_title(stem, {})
             extra.append((stem, f"{stem}.html", label))
     return PAGES + tuple(extra)
 
@@ -116,15 +122,16 @@ def _find_page(config, stem: str) -> Path:
 
 def _split_front_matter(text: str, source: Path | None = None) -> tuple[dict[str, str], str]:
     meta: dict[str, str] = {}
-    if text.startswith("---\n"):
-        head, found, body = text[4:].partition("\n---\n")
-        if not found:
+    lines = text.splitlines(keepends=True)
+    if lines and lines[0].rstrip("\n") == "---":
+        close = next((i for i in range(1, len(lines)) if lines[i].rstrip("\n") == "---"), None)
+        if close is None:
             # Without its closing line the whole page would be read as front matter, silently.
             raise ConfigError(f"{source or 'a content page'}:1: front matter opened by '---' is "
                               "never closed (a line '---' after it)")
-        for line in head.splitlines():
+        for line in lines[1:close]:   # none at all is an empty front matter, as in MkDocs
             if ":" in line:
                 k, v = line.split(":", 1)
                 meta[k.strip()] = v.strip()
-        return meta, body
+        return meta, "".join(lines[close + 1:])
     return meta, text

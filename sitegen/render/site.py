@@ -73,7 +73,8 @@ from sitegen.render.stamp import STAMP_FILE, write_stamp
 from sitegen.render.gallery import CropAssets, build_crop_assets
 from sitegen.render.mathml import restore_math, stash_math_lines
 from sitegen.render.pages import (PAGES, REPO_ROOT, _RESERVED_STEMS, _find_page, _read_page,
-                                  _search_dirs, _split_front_matter, site_inputs, site_pages)
+                                  _search_dirs, _split_front_matter, page_title, site_inputs,
+                                  site_pages)
 from sitegen.render.quantities import and_list, has_all_figures
 from sitegen.render.references import READING_GUIDE, REFERENCES, WHOLE_CELL_RADIUS_NM
 from sitegen.render.urls import SITE_URL_ENV, relative_url
@@ -671,7 +672,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
                 except ValueError:
                     continue
                 sizes |= axes
-                anisotropic += len(axes) > 1
+                anisotropic += _anisotropic(text)   # as the crop pages decide it
         frame = data.suite.get("native_ecs_width")
         if not sizes and frame is not None and "voxel_nm" in frame.columns:
             sizes = set(pd.to_numeric(frame["voxel_nm"], errors="coerce").dropna())
@@ -976,7 +977,7 @@ def _render_markdown_page(ctx: _Context, stem: str, page: str) -> str:
     # template adds the front matter's title only to a page without one.
     has_h1 = converted.lstrip().startswith("<h1")
     return _render_template(ctx, "page.html", **_base_vars(ctx, page),
-                            page_title=meta.get("title", stem.title()),
+                            page_title=page_title(stem, meta),
                             content=Markup(converted), page_class=stem, has_h1=has_h1)
 
 

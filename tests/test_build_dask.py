@@ -98,3 +98,70 @@ def test_workers_and_scheduler_together_are_refused(tmp_path, capsys):
     cfg = _project(tmp_path, _rows(1))
     assert _build(cfg, "--workers", "2", "--scheduler", "tcp://127.0.0.1:1") == 2
     assert "choose either --workers (local processes) or --scheduler" in capsys.readouterr().err
+
+
+def test_ctrl_c_during_a_dask_build_stops_it_at_once_and_releases_its_tasks(tmp_path, monkeypatch,
+                                                                          capsys):
+    """A Ctrl-C while a crop runs on the cluster ends the build at once (exit 130, one line),
+    keeps the crop that had finished, records nothing of the one cut short, and leaves no task of
+    this build on the scheduler: closing the client releases them, so a cluster shared with
+    others is not left computing a result nobody will collect. The cluster is the test's own,
+    since its worker goes on sleeping in the cut-short task until the cluster is closed."""
+    import os
+    import signal
+    import threading
+    import time
+
+    real = build_mod._analyze_job
+
+    def job(args, real=real):
+        # crop2 takes far longer than the test waits (a worker thread cannot be interrupted);
+        # crop1 is analysed as usual. Defined here so that it travels to the worker by value.
+        import time as _time
+        if args[2].crop == "crop2":
+            _time.sleep(90)
+        return real(args)
+
+    monkeypatch.setattr(build_mod, "_analyze_job", job)
+    cfg = _project(tmp_path, _rows(2))
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as own:
+        scheduler = own.scheduler
+
+        def ours(crop: str) -> list:
+            return [t for key, t in list(scheduler.tasks.items())
+                    if str(key).startswith(f"sitegen-analyse-{crop}-")]
+
+        fired = threading.Event()
+
+        def interrupt_when_crop1_is_in_and_crop2_runs():
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline:
+                # crop1's task is released once its result was handled (stored); crop2's runs.
+                if (any(t.state == "processing" for t in ours("crop2"))
+                        and not ours("crop1") and "crop1" in Store(tmp_path / "results").list_crops()):
+                    time.sleep(0.5)
+                    fired.set()
+                    os.kill(os.getpid(), signal.SIGINT)
+                    return
+                time.sleep(0.05)
+
+        watcher = threading.Thread(target=interrupt_when_crop1_is_in_and_crop2_runs, daemon=True)
+        watcher.start()
+        start = time.monotonic()
+        code = _build(cfg, "--scheduler", own.scheduler_address)
+        elapsed = time.monotonic() - start
+        watcher.join(timeout=5)
+        assert fired.is_set(), "crop2 never ran on the cluster while crop1 was stored"
+        assert code == 130
+        err = capsys.readouterr().err
+        assert "interrupted; what was finished is kept" in err
+        assert "Traceback" not in err
+        assert elapsed < 60   # crop2 alone would have taken 90 s
+        deadline = time.monotonic() + 10
+        while ours("crop2") and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not ours("crop2"), [t.state for t in ours("crop2")]
+    store = Store(tmp_path / "results")
+    assert store.list_crops() == ["crop1"]
+    assert list(store.read_per_crop()["crop"]) == ["crop1"]

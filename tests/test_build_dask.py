@@ -138,8 +138,9 @@ def test_ctrl_c_during_a_dask_build_stops_it_at_once_and_releases_its_tasks(tmp_
             deadline = time.monotonic() + 120
             while time.monotonic() < deadline:
                 # crop1's task is released once its result was handled (stored); crop2's runs.
+                stored = Store(tmp_path / "results").list_crops()
                 if (any(t.state == "processing" for t in ours("crop2"))
-                        and not ours("crop1") and "crop1" in Store(tmp_path / "results").list_crops()):
+                        and not ours("crop1") and "crop1" in stored):
                     time.sleep(0.5)
                     fired.set()
                     os.kill(os.getpid(), signal.SIGINT)

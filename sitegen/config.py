@@ -1,6 +1,6 @@
 """``sitegen.toml``: the project's configuration, validated once into frozen dataclasses.
 
-The file has five tables; every key is optional and its default lives on the schema below::
+The file has six tables; every key is optional and its default lives on the schema below::
 
     [paths]      # relative paths are relative to the folder holding the configuration file
     catalog = "content/crops_demo.csv"
@@ -21,6 +21,9 @@ The file has five tables; every key is optional and its default lives on the sch
 
     [site]
     title = "..."
+
+    [paper]
+    macro_prefix = ""        # letters before every number macro of numbers.tex
 
 An unknown table or key, or a value of the wrong type or range, is one :class:`ConfigError` that
 names the file and the key (``sitegen.toml: analysis.surface_sigma_vox must be a finite number > 0,

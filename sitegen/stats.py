@@ -542,6 +542,19 @@ def mann_whitney_p(x: Iterable[float], y: Iterable[float], *, label: str = "") -
     return float(Fraction(int(hits), math.comb(n1 + n2, n1))), "exact"
 
 
+def smallest_mann_whitney_p(n1: int, n2: int) -> float:
+    """The least two-sided p :func:`mann_whitney_p` can give groups of ``n1`` and ``n2`` values:
+    2 / C(n1 + n2, n1), the two labellings that separate the groups completely (at most 1).
+
+    Ties only raise it. Two crops per preparation can never read below 1/3, three against four
+    not below 2/35 (about 0.057): a row whose least p is at or above a level can never pass it,
+    whatever the data, so it cannot add to the rows that pass by chance. NaN for an empty group.
+    """
+    if n1 <= 0 or n2 <= 0:
+        return math.nan
+    return float(min(Fraction(1), Fraction(2, math.comb(n1 + n2, n1))))
+
+
 def cliffs_delta_score_interval(x: Iterable[float], y: Iterable[float], *,
                                 confidence: float = CONFIDENCE) -> tuple[float, float]:
     """Newcombe's score interval of Cliff's delta (Newcombe 2006, Part 2, method 5).

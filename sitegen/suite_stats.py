@@ -345,7 +345,7 @@ def suite_stats(tables: Mapping[str, pd.DataFrame], *, scope: str = "native") ->
                 continue
             rows.append(_row(metric, column, label, group_type, value, chem, hpf))
     out = pd.DataFrame(rows, columns=list(STATS_COLUMNS))
-    # Some four hundred tests per scope: the q-value says which differences survive a
+    # Some two hundred tests per scope: the q-value says which differences survive a
     # false-discovery rate, over the whole table (scipy's Benjamini-Hochberg).
     p = pd.to_numeric(out["mw_p"], errors="coerce").to_numpy(dtype=float)
     q = np.full(len(p), np.nan)

@@ -272,7 +272,7 @@ def test_the_suite_panel_draws_region_groups_with_their_bootstrap_intervals(tmp_
     assert fig.axes[0].get_gridspec().ncols == 3 and fig.axes[0].get_gridspec().nrows == 3
     assert where in fig._suptitle.get_text() and where in figure.alt
     assert f"({scope})" in figure.title
-    assert "exact 95 % bootstrap intervals" in figure.caption
+    assert "95 % percentile-bootstrap intervals (computed exactly" in figure.caption
     assert "95 % bootstrap interval" in figure.alt
     ax = fig.axes[0]
     labels = [t.get_text() for t in ax.get_yticklabels()]

@@ -167,10 +167,12 @@ def walk_efficiency(params: Params | None = None) -> dict:
     its steps says (a heterogeneous graph's effective diffusivity is below its arithmetic mean:
     short edges act as bottlenecks), so N = sigma_d^2 / (lambda s^2) smooths at about 0.85 sigma_d
     (51 nm for 60 nm at 16 nm; c ~ 0.72).
-    The efficiency c = sigma_eff^2 / (N lambda s^2) is measured here, once per parameter set:
-    the N that brings the fitted sigma of :data:`WAVELENGTHS_NM` closest to sigma_d is found by a
-    few secant steps (sigma^2 is nearly proportional to N), and c follows from it. A crop's
-    calibrated count is then round(sigma_d^2 / (c lambda s^2)) with its own mesh's s^2.
+    The efficiency c is measured here, once per parameter set: the N that brings the fitted
+    sigma of :data:`WAVELENGTHS_NM` closest to sigma_d is found by a few secant steps (sigma^2 is
+    nearly proportional to N), and c = sigma_d^2 / (N lambda s^2) at that N, so that the
+    calibrated rule gives that N back on these meshes. (The walk's own sigma_eff^2 / (N lambda
+    s^2) differs from c by the fit's miss of sigma_d at that N: 60.2 nm, 0.7 %, at the defaults.)
+    A crop's calibrated count is then round(sigma_d^2 / (c lambda s^2)) with its own mesh's s^2.
 
     Returns ``efficiency`` (c), ``iterations`` (the N found on the calibration meshes),
     ``sigma_nm`` (their fitted sigma at that N) and ``step_variance_nm2`` (their mean s^2).

@@ -1,8 +1,8 @@
 """Contact gap g (nm) and its volume-boundary rule (SPEC section 1, steps 7 and 9).
 
 g at a vertex is the Euclidean distance (nm) from the vertex's sampling voxel to the nearest voxel
-of any *other* cell: the exact EDT (Maurer et al. 2003; the ``edt`` package) of the "not another
-cell" field on the working grid, voxel centre to voxel centre. The sampling voxel is the one that
+of any *other* cell: the exact EDT of the "not another cell" field on the working grid, voxel
+centre to voxel centre (the ``edt`` package: Felzenszwalb & Huttenlocher's parabola envelopes). The sampling voxel is the one that
 contains the point half a voxel outward along the vertex normal (on the ECS side): a vertex of a
 flat face sits exactly between a cell voxel and an ECS voxel, where plain rounding would pick either
 and the gap would jump by a voxel; half a voxel outward is the centre of the first ECS voxel, so

@@ -13,8 +13,8 @@ Volume fraction (``volume_fraction``)
 
 ECS width (``ecs_width``)
     w(v), for every ECS voxel v: the Euclidean distance (nm, voxel centre to voxel centre) to the
-    nearest voxel that is not ECS, exact (Maurer et al. 2003, the ``edt`` package). An ECS voxel
-    beside a membrane has w = one voxel edge, so w is a half-width rounded up to the grid. Crop
+    nearest voxel that is not ECS, exact (the ``edt`` package, after Felzenszwalb & Huttenlocher
+    2012). An ECS voxel beside a membrane has w = one voxel edge, so w is a half-width rounded up to the grid. Crop
     faces are not walls: the distance runs to the nearest non-ECS voxel *inside* the crop, and
     what lies beyond a face is unknown, so near a face w can only overestimate (a wall just
     outside is unseen); nothing is clipped. Percentiles p10/p25/p50/p75/p90 over every ECS voxel

@@ -8,7 +8,8 @@
   interquartile ranges, one panel per summarised metric.
 * ``suite_region_native`` and ``suite_region_matched``: the wider metric suite across region
   groups, at native resolution and resolution-matched, one panel per metric: each prep's median
-  with its exact 95% bootstrap interval (drawn where the store has the suite).
+  with its 95% percentile-bootstrap interval, computed exactly (drawn where the store has the
+  suite).
 
 Every number drawn as text goes through :func:`sitegen.render.format.fmt`. Output is made
 reproducible (no date in the SVG metadata, a fixed hash salt) so an unchanged store rebuilds
@@ -286,8 +287,10 @@ def _suite_panel(stats: pd.DataFrame, out_dir: Path, scope: str) -> Figure | Non
            "median across crops "
            f"(dot) and its {level} % bootstrap interval (whiskers), red Chemical and blue Rapid HPF.")
     return Figure(key, f"The wider metric suite across region groups ({scope})", alt,
-                  f"Medians across crops with exact {level} % bootstrap intervals; region groups "
-                  f"with at least {fmt(MIN_N, 'count')} crops of each preparation.", svg, png)
+                  f"Medians across crops with {level} % percentile-bootstrap intervals (computed "
+                  "exactly; with a few crops they show the crops' spread and cover the median "
+                  "less often than that: Methods, section 10); region groups with at least "
+                  f"{fmt(MIN_N, 'count')} crops of each preparation.", svg, png)
 
 
 def render_figures(per_crop: pd.DataFrame, region_matched: pd.DataFrame,

@@ -578,15 +578,32 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
                 "strong": rho >= CONCORDANCE_STRONG and not few}
 
     def multiple_testing(name: str) -> dict[str, str] | None:
-        # How many rows of a suite statistics table pass p < 0.05, and how many survive a 5 %
-        # false-discovery rate (its q column): the reader of some four hundred tests needs both.
+        # How many rows of a suite statistics table pass p < 0.05, how many survive a 5 %
+        # false-discovery rate (its q column), and how many could pass at all: an exact p of a
+        # few crops has a floor (two per preparation: 1/3), so chance alone makes at most one in
+        # twenty of those rows, not of every row, read p < 0.05.
+        from sitegen.stats import smallest_mann_whitney_p
+
         frame = data.tables.get(name)
         if frame is None or frame.empty or "mw_q" not in frame.columns:
             return None
         p = pd.to_numeric(frame["mw_p"], errors="coerce")
         q = pd.to_numeric(frame["mw_q"], errors="coerce")
+        sizes = zip(pd.to_numeric(frame["n_chem"], errors="coerce").fillna(0).astype(int),
+                    pd.to_numeric(frame["n_hpf"], errors="coerce").fillna(0).astype(int))
+        reachable = sum(1 for n1, n2 in sizes if smallest_mann_whitney_p(n1, n2) < 0.05)
         return {"rows": fmt(len(frame), "count"), "p05": fmt(int((p < 0.05).sum()), "count"),
-                "q05": fmt(int((q < 0.05).sum()), "count")}
+                "q05": fmt(int((q < 0.05).sum()), "count"),
+                "reachable": fmt(reachable, "count"),
+                "by_chance": fmt(0.05 * reachable, "gap")}  # a row count to one decimal
+
+    def volumes() -> dict[str, str]:
+        # How many (tissue, preparation) groups draw all their crops from one dataset (one
+        # FIB-SEM volume): there the preparation cannot be told apart from the sample.
+        frame = data.per_crop
+        per_group = frame.groupby(["tissue", "prep"], sort=True)["dataset"].nunique()
+        return {"groups": fmt(len(per_group), "count"),
+                "one": fmt(int((per_group == 1).sum()), "count")}
 
     def gapless_groups() -> list[dict[str, str]]:
         # (tissue, prep) groups where some crops have no median gap (a lone cell, or every
@@ -837,7 +854,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "suite_stat_param": suite_stat_param, "suite_published_check": suite_published_check,
         "published_check": published_check, "tables_from_store": data.tables_from_store,
         "native_voxel_mismatches": native_voxel_mismatches, "gapless_groups": gapless_groups,
-        "one_prep_groups": one_prep_groups,
+        "one_prep_groups": one_prep_groups, "volumes": volumes,
         "native_voxels": native_voxels,
         "multiple_testing": multiple_testing, "concordance": concordance, "gap_floor": gap_floor,
         "ungrouped": tuple(sorted(data.per_crop.loc[data.per_crop["region_group"] == "", "crop"])),

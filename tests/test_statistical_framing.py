@@ -1,0 +1,88 @@
+"""What the pages say about the reach of their own statistics: the floor of an exact p-value
+of a few crops, how many rows of a table could read p < 0.05 at all (and so how many would by
+chance), and how many tissue-preparation groups draw every crop from one FIB-SEM volume, where
+the preparation cannot be told apart from the sample.
+
+Expected values come from scipy's exact Mann-Whitney test, from enumerating labellings, from
+binomial coefficients (``math.comb``) on the table the site offers for download, and from the
+catalog read with pandas: never from the renderer's own helpers.
+"""
+
+from __future__ import annotations
+
+import html
+import itertools
+import math
+import re
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats as sps
+
+from sitegen import stats
+from site_demo import STUDY_CATALOG, built_site
+
+
+@pytest.mark.parametrize("n1,n2", [(1, 1), (1, 3), (2, 2), (2, 3), (3, 3), (3, 4), (4, 4),
+                                   (2, 7), (5, 6)])
+def test_the_smallest_exact_p_is_that_of_two_separated_groups(n1, n2):
+    """2 / C(n1 + n2, n1), capped at 1: scipy's exact two-sided test of two groups that do not
+    overlap gives it, and no labelling of distinct values gives less (enumerated)."""
+    x = np.arange(n1) + 100.0
+    y = np.arange(n2, dtype=float)
+    scipy_p = sps.mannwhitneyu(x, y, alternative="two-sided", method="exact").pvalue
+    assert stats.smallest_mann_whitney_p(n1, n2) == pytest.approx(scipy_p, rel=1e-12)
+    pooled = np.arange(n1 + n2, dtype=float)
+    least = min(stats.mann_whitney_p(pooled[list(c)], np.delete(pooled, list(c)))[0]
+                for c in itertools.combinations(range(n1 + n2), n1))
+    assert stats.smallest_mann_whitney_p(n1, n2) == pytest.approx(least, rel=1e-12)
+
+
+def test_the_smallest_p_of_the_pages_examples_and_of_an_empty_group():
+    """The Methods page's two figures: two crops a side cannot go below 1/3, three against four
+    not below 2/35; an empty group has no p."""
+    assert stats.smallest_mann_whitney_p(2, 2) == pytest.approx(1 / 3, rel=1e-15)
+    assert stats.smallest_mann_whitney_p(3, 4) == pytest.approx(2 / 35, rel=1e-15)
+    assert math.isnan(stats.smallest_mann_whitney_p(0, 4))
+
+
+def _words(path) -> str:
+    text = re.sub(r"<[^>]+>", " ", path.read_text(encoding="utf-8"))
+    return re.sub(r"\s+", " ", html.unescape(text))
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    return built_site("study", tmp_path_factory)
+
+
+def test_the_results_page_counts_the_rows_that_could_pass_by_chance(study):
+    """The sentence under the native suite table: how many rows have groups large enough for an
+    exact p below 0.05 (counted here from the downloadable table by 2 / C(n1 + n2, n1) < 0.05),
+    and one in twenty of those. The study's tables hold many two-against-two rows, so the count
+    is well below the row count, and the page must not say 'one row in twenty' of every row."""
+    table = pd.read_csv(study.site / "tables" / "suite_stats_native.csv")
+    n1 = table["n_chem"].astype(int)
+    n2 = table["n_hpf"].astype(int)
+    reachable = int(sum(2 / math.comb(a + b, a) < 0.05 for a, b in zip(n1, n2)))
+    assert 0 < reachable < len(table)
+    words = _words(study.site / "results.html")
+    assert (f"Of these {len(table)} rows, {int((table['mw_p'] < 0.05).sum())} have p < 0.05"
+            in words)
+    assert f"Only {reachable} of the rows have groups large enough" in words
+    assert f"about {0.05 * reachable:.1f} rows, below 0.05" in words
+    assert "one row in twenty reads p < 0.05" not in words
+
+
+def test_the_methods_page_names_the_groups_drawn_from_one_volume(study):
+    """Section 8 says how many tissue-preparation groups take all their crops from one dataset
+    (one FIB-SEM volume), counted here from the study's catalog: there a preparation effect is
+    also a sample effect."""
+    catalog = pd.read_csv(STUDY_CATALOG)
+    per_group = catalog.groupby(["tissue", "prep"])["dataset"].nunique()
+    assert 1 <= (per_group == 1).sum() < len(per_group)   # the study: all but Cortex / Rapid HPF
+    words = _words(study.site / "methods.html")
+    assert (f"{int((per_group == 1).sum())} of this build's {len(per_group)} tissue-preparation "
+            "groups draw all their crops from a single volume") in words
+    assert "The unit of these comparisons is the crop" in words

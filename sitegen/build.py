@@ -731,7 +731,7 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         looked.append((entry, fps, *_freshness(store, entry, fps, manifest, rows)))
     if rewritten:
         _log(f"analysis: {len(rewritten)} crop(s) name the folder they named before, written "
-             f"another way (a relative path made absolute, or the reverse): their results are "
+             f"another way (relative or absolute, a path or a file:// URL): their results are "
              f"kept, and the new writing recorded: {_few(rewritten)}")
     # Each crop with fresh results has its data compared with the record; a remote crop's look
     # waits on its server, so the looks run side by side.
@@ -966,6 +966,13 @@ def measure(config: Config) -> int:
     if problem is None and config.path("results") in (config.path("site"), config.path("paper")):
         problem = (f"[paths] results = {config.path('results')}: that is the site or the paper "
                    "folder, not a results store")
+    if problem is None and not (config.path("results").is_dir()
+                                and any(config.path("results").iterdir())):
+        # The figures belong to a store's numbers: a mistyped --results would otherwise make a
+        # new store of one manifest, silently.
+        problem = (f"[paths] results = {config.path('results')}: no results store there; "
+                   "`sitegen build` makes one, and `measure` adds its figures to a store that "
+                   "is only rendered")
     if problem is not None:
         raise ConfigError(problem)
     store = Store(config.path("results"))
@@ -1204,6 +1211,10 @@ def build(config: Config, *, render_only: bool = False, crops: Iterable[str] | N
     problem = config.output_problem()
     if problem is not None:
         raise ConfigError(problem)
+    if render_outputs:
+        from .render.urls import site_url_from_env
+
+        site_url_from_env()   # a malformed address stops the build before any analysis
     catalog = config.load_catalog()
     from .render.quantities import catalog_label_problem
 
@@ -1238,6 +1249,18 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
     leftovers = store.remove_temp_files()
     if leftovers:
         _log(f"store: removed {len(leftovers)} temporary file(s) an interrupted run left")
+    if render_only:
+        # A render of a store that holds rows but none of this catalog's crops (another
+        # project's --results, or its store without its --config) would set every one of them
+        # aside and then have nothing to render: refuse before anything moves.
+        listed = {e.crop for e in catalog}
+        held = store.crops_with_rows()
+        if held and not (held & listed) and not (store.set_aside.crops_with_rows() & listed):
+            raise ConfigError(
+                f"--render-only: the store {store.root} holds {len(held)} crop(s), none of them "
+                f"in the catalog {catalog.path} (e.g. {sorted(held)[0]}), so there is nothing "
+                "to render; is it the store of another configuration (--config, --results, "
+                "--catalog)? Nothing was moved")
     # Before the analysis: a crop the catalog lists comes back from set_aside/ (where a narrower
     # catalog, or a failed re-analysis, put it) and is then analysed only if it is stale.
     for line in sync_with_catalog(store, catalog,
@@ -1289,10 +1312,12 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
                        "that can never be analysed, such as one without cell-ECS contact, "
                        "belongs out of the catalog)")
         if untried:
-            why.append(f"{len(untried)} were not analysed (a build without --render-only and "
-                       "--crop analyses them)")
-        _log(f"warning: {len(missing)} of the catalog's {len(catalog)} crops have no results in "
-             f"the store and are left out of the site and the paper: {_few(missing)}; "
+            why.append(f"{len(untried)} {'was' if len(untried) == 1 else 'were'} not analysed (a "
+                       "build without --render-only and --crop analyses them)")
+        _log(f"warning: {len(missing)} of the catalog's {len(catalog)} crops "
+             f"{'has' if len(missing) == 1 else 'have'} no results in "
+             f"the store and {'is' if len(missing) == 1 else 'are'} left out of the site and the "
+             f"paper: {_few(missing)}; "
              + "; ".join(why))
     if render_outputs:
         render(config, store, catalog)

@@ -8,7 +8,8 @@ gives the exit status. It looks at five things, each from files alone (it render
    appeared or disappeared since makes that output stale, and the line names the output and the
    files. An output older than the store (a store touched or copied after the render) is stale
    too, and the line says the content is the same; an output without a stamp is a render that
-   did not finish (both renderers write their stamp last).
+   did not finish (both renderers write their stamp last). The stamp also holds the digest of
+   every file the renderer wrote: one edited, corrupted or deleted since is named.
 2. **Paper numbers.** Every macro of ``numbers.tex`` must equal ``fmt`` of the store value of its
    quantity, recomputed now (:func:`sitegen.render.quantities.collect_quantities`).
 3. **Site numbers.** Every number the site marks with the sync attributes (``data-table`` /
@@ -45,8 +46,8 @@ from sitegen.render.quantities import FIGURES_PATH, TABLE_KEYS, collect_quantiti
 from sitegen.schema import SUITE_COLUMNS
 from sitegen.render.format import fmt, kind_of
 from sitegen.records import ABSENT_JSON, field_differences
-from sitegen.render.stamp import (changed_files, changed_inputs, newer_than, read_stamp,
-                                  rendered_from_elsewhere)
+from sitegen.render.stamp import (changed_files, changed_inputs, changed_outputs, newer_than,
+                                  read_stamp, rendered_from_elsewhere)
 from sitegen.render.views import measured_value
 from sitegen.store import Store
 
@@ -117,7 +118,28 @@ def check(config: Config) -> list[str]:
     problems += numbers_problems
     problems += _site_problems(config, store, quantities, macros)
     problems += _site_copies(config, store)
-    return problems
+    return _for_this_configuration(problems, config)
+
+
+def _for_this_configuration(lines: list[str], config: Config) -> list[str]:
+    """The lines with their advice fitted to a configuration other than ``./sitegen.toml``: each
+    suggested command gets its ``--config``, and a changed setting is named in that file, so
+    that the advice, run as written, renders this project and not the one beside it."""
+    import re
+
+    if config.source is None:
+        return lines
+    source = Path(config.source).resolve()
+    if source == (Path.cwd() / "sitegen.toml").resolve():
+        return lines
+    try:
+        shown = source.relative_to(Path.cwd().resolve()).as_posix()
+    except ValueError:
+        shown = str(source)
+    command = re.compile(r"`sitegen (build|paper|measure)([^`]*)`")
+    return [command.sub(lambda m: f"`sitegen {m[1]}{m[2]} --config {shown}`",
+                        line.replace("sitegen.toml [", f"{source.name} ["))
+            for line in lines]
 
 
 def _site_copies(config: Config, store: Store) -> list[str]:
@@ -168,23 +190,28 @@ def _stale(what: str, folder: Path, store: Store,
     if stamp is None:
         # Both renderers write their stamp last: without one, the render did not finish.
         return [f"{what} {folder} has no stamp: its render did not finish (or it predates "
-                f"stamps); run `{fix}`"]
+                f"stamps, or sitegen did not write it); run `{fix}`"]
+    # Files of the output edited, corrupted or deleted since the renderer wrote them: a line of
+    # their own, beside any other reason the output is stale.
+    altered = changed_outputs(stamp, folder)
+    touched = ([f"{what} {folder}: {len(altered)} file(s) differ from what sitegen wrote "
+                f"({_listing(altered)}); run `{fix}` to write them again"] if altered else [])
     changed = changed_files(stamp, store)
     if changed:
         return [f"{what} {folder} is stale: the store changed since it was rendered "
-                f"({_listing(changed)})"]
+                f"({_listing(changed)})", *touched]
     edited = changed_inputs(stamp, inputs) if inputs is not None else []
     if edited:
         return [f"{what} {folder} is stale: its pages, templates, catalog or settings changed "
-                f"since it was rendered ({_listing(edited)}); run `{fix}`"]
+                f"since it was rendered ({_listing(edited)}); run `{fix}`", *touched]
     # An output older than the store is stale even when the hashes agree (a touched or copied
     # store): a render is cheap, and a check that waves through an output older than its
     # source would not be the check its users expect. The message says the content is the same.
     newer = newer_than(folder, store)
     if newer:
         return [f"{what} {folder} is older than the store: modified after the render: "
-                f"{_listing(newer)} (their content is unchanged); run `{fix}`"]
-    return []
+                f"{_listing(newer)} (their content is unchanged); run `{fix}`", *touched]
+    return touched
 
 
 # ---------------------------------------------------------------------------------------------
@@ -461,7 +488,8 @@ def _provenance(config: Config, store: Store) -> list[str]:
                      f"({_listing(missing)}); catalog {catalog.path}"
                      + (f"; {len(failed)} of them failed their re-analysis and are kept in "
                         f"{aside.root} until a build analyses them ({_listing(failed)})"
-                        if failed else ""))
+                        if failed else "")
+                     + "; `sitegen build` analyses them, or names why a crop fails")
     if extra:
         lines.append(f"store {store.root}: {len(extra)} crop(s) are not in the catalog "
                      f"{catalog.path} ({_listing(extra)})")

@@ -69,7 +69,7 @@ def make_parser() -> argparse.ArgumentParser:
                        help="analyse crops on the Dask cluster whose scheduler is at ADDRESS "
                             "(e.g. tcp://10.0.0.5:8786); the store is written locally")
     build.add_argument("--force", action="store_true",
-                       help="re-analyse every crop, fresh or not")
+                       help="re-analyse every crop (every --crop, if given), fresh or not")
 
     paper = verbs.add_parser(
         "paper", help="write LaTeX tables and number macros from the results store",
@@ -80,9 +80,9 @@ def make_parser() -> argparse.ArgumentParser:
 
     serve = verbs.add_parser(
         "serve", help="build, serve the site on 127.0.0.1 and rebuild on change",
-        description="Build the site, serve it on 127.0.0.1, and rebuild when content, templates or "
-                    "results change; open pages reload themselves after a rebuild, and show the "
-                    "error of one that failed.",
+        description="Build the site, serve it on 127.0.0.1, and rebuild the site and the paper's "
+                    "files when content, templates or results change; open pages reload "
+                    "themselves after a rebuild, and show the error of one that failed.",
     )
     _common(serve)
     serve.add_argument("--port", type=int, default=8000, help="port on 127.0.0.1 (default 8000)")
@@ -95,8 +95,9 @@ def make_parser() -> argparse.ArgumentParser:
     check = verbs.add_parser(
         "check", help="fail when the site or the paper is stale or disagrees with the store",
         description="Exit non-zero, with a list, when the site or paper/generated/ is older than the "
-                    "store, when a number differs between them, or when the store's manifest does "
-                    "not match the catalog and parameters.",
+                    "store, when a number differs between them, when one of their files is not as "
+                    "sitegen wrote it, or when the store's manifest does not match the catalog and "
+                    "parameters.",
     )
     _common(check)
 

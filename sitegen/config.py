@@ -170,6 +170,9 @@ class Config:
             verb, what, path = clash
             return (f"[paths] site = {site}: the site folder is replaced as a whole on every "
                     f"build, and it {verb} {what} ({path}); choose a folder of its own")
+        inside = self._inside_store(site)
+        if inside is not None:
+            return f"[paths] site = {site}: {inside}"
         problem = self.results_problem() or self.paper_problem() or self.cache_problem()
         if problem is not None:
             return problem
@@ -200,6 +203,9 @@ class Config:
             verb, what, path = clash
             return (f"[paths] render_cache = {cache}: it {verb} {what} ({path}); give the cache "
                     "a folder of its own")
+        inside = self._inside_store(cache)
+        if inside is not None:
+            return f"[paths] render_cache = {cache}: {inside}"
         return None
 
     #: How :meth:`_clash` names each protected path.
@@ -221,6 +227,17 @@ class Config:
                 path = self.path(name)
             if path == folder or folder in path.parents:
                 return ("is" if path == folder else "holds"), self._PROTECTED[name], path
+        return None
+
+    def _inside_store(self, folder: Path) -> str | None:
+        """Why an output folder (or the render cache) may not lie inside the results store, or
+        None: its files would be hashed as the store's, so that each render would leave the
+        other output stale and check could never pass."""
+        results = self.path("results")
+        if results in folder.parents:
+            return (f"it lies inside the results store ({results}), whose every file the outputs' "
+                    "stamps record, so each render would make the other output stale; choose a "
+                    "folder outside it")
         return None
 
     def load_catalog(self):
@@ -261,6 +278,9 @@ class Config:
             verb, what, path = clash
             return (f"[paths] paper = {paper}: it {verb} {what} ({path}); choose a folder of its "
                     "own")
+        inside = self._inside_store(paper)
+        if inside is not None:
+            return f"[paths] paper = {paper}: {inside}"
         if paper.exists():
             if not paper.is_dir():
                 return f"[paths] paper = {paper}: it is a file, not a folder"
@@ -366,8 +386,22 @@ def _section(cls: type, table: Any, where: str, name: str, problems: list[str]) 
     try:
         section = cls(**values)
     except ValueError as exc:
-        # Validators name the field first ("surface_sigma_vox must be > 0, got -1").
-        problems.append(f"{where}: {name}.{exc}")
+        # A validator stops at its table's first bad value: each value is tried alone, beside
+        # the defaults, so that every one of them is named; the whole table's message stands
+        # when only the values together are wrong. Validators name the field first
+        # ("surface_sigma_vox must be > 0, got -1").
+        alone = []
+        for key, value in values.items():
+            try:
+                cls(**{key: value})
+            except ValueError as one:
+                # Kept only when it is about this value: beside the defaults, a value can fail
+                # another field's check (a coarse voxel against the default sphere), which
+                # is the table's own message to give, with the values the file sets.
+                if str(one).startswith(key):
+                    alone.append(str(one))
+        for message in dict.fromkeys(alone or [str(exc)]):
+            problems.append(f"{where}: {name}.{message}")
         return None
     return section if len(problems) == before else None
 

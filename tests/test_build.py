@@ -166,7 +166,7 @@ def test_a_crop_that_fails_its_reanalysis_is_not_published_with_old_results(tmp_
     assert (f"crop2: its earlier results no longer match and are set aside in "
             f"{store.set_aside.root}, out of the site and the paper") in err
     # The closing warning says why crop2 is missing: it failed here, not "was not analysed".
-    assert "1 of the catalog's 2 crops have no results in the store" in err
+    assert "1 of the catalog's 2 crops has no results in the store" in err
     assert "1 failed in this build" in err and "were not analysed" not in err
     assert list(store.read_per_crop()["crop"]) == ["crop1"]
     assert int(store.read_table("overall")["n_crops"].sum()) == 1
@@ -591,8 +591,8 @@ def test_catalog_crops_without_results_are_named_not_dropped_silently(tmp_path, 
     cfg = _project(tmp_path, rows)
     assert _build(cfg, "--crop", "crop1") == 0
     err = capsys.readouterr().err
-    assert ("warning: 1 of the catalog's 2 crops have no results in the store and are left out "
-            "of the site and the paper: crop2") in err
+    assert ("warning: 1 of the catalog's 2 crops has no results in the store and is left out "
+            "of the site and the paper: crop2; 1 was not analysed") in err
     index = " ".join((tmp_path / "site" / "index.html").read_text(encoding="utf-8").split())
     assert ("holds <span data-count-of=\"per_crop\">1</span> crop, of the catalog's 2: 1 catalog "
             "crop has no results in it and is not shown (crop2).") in index
@@ -1760,3 +1760,86 @@ def test_REV_a_render_only_build_brings_back_a_crop_the_catalog_lists_again(tmp_
     assert _build(cfg, "--render-only") == 0
     assert "brought back from" in capsys.readouterr().err
     assert sorted(Store(tmp_path / "results").read_per_crop()["crop"]) == ["crop1", "crop2"]
+
+
+def test_a_render_only_build_quotes_the_data_settings_its_crops_were_read_with(tmp_path,
+                                                                              capsys):
+    """The [data] settings too: after an edit of ecs_classes or scale, a render-only build shows
+    numbers read with the old ones, so Methods and the paper's switch quote those, with a
+    warning, rather than describe a reading that never happened; check names the stale
+    source; a crop that recorded none (imported rows) quotes the configuration."""
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n"])
+    assert _build(cfg) == 0
+    methods = tmp_path / "site" / "methods.html"
+    numbers = tmp_path / "paper" / "generated" / "numbers.tex"
+    assert 'data-ecs-classes="ecs"' in methods.read_text(encoding="utf-8")
+    cfg.write_text(cfg.read_text() + '[data]\necs_classes = ["ecs", "bm"]\nscale = "s1"\n')
+    capsys.readouterr()
+    assert _build(cfg, "--render-only") == 0
+    err = capsys.readouterr().err
+    assert ("warning: the store's crops were read with [data] ecs_classes = ('ecs',) (the "
+            "configuration: ('ecs', 'bm'))") in err
+    assert ("warning: the store's crops were read with [data] scale = 's0' (the configuration: "
+            "'s1')") in err
+    page = methods.read_text(encoding="utf-8")
+    assert 'data-ecs-classes="ecs"' in page and "read at level <code>s0</code>" in page
+    assert "basement membrane\ncounts as ECS where it is annotated" not in page
+    assert r"\SitegenEcsHasBmfalse" in numbers.read_text()
+    assert any("source.ecs_classes" in line for line in check(load_config(cfg)))
+    # Without records (the store's entries gone, as for imported rows) the configuration speaks.
+    store = Store(tmp_path / "results")
+    manifest = store.read_manifest()
+    for entry in manifest["crops"].values():
+        del entry["source"]
+    store.write_manifest(manifest)
+    capsys.readouterr()
+    assert _build(cfg, "--render-only") == 0
+    assert "[data]" not in capsys.readouterr().err
+    page = methods.read_text(encoding="utf-8")
+    assert 'data-ecs-classes="ecs,bm"' in page and "read at level <code>s1</code>" in page
+    assert "basement membrane\ncounts as ECS where it is annotated" in page
+    assert r"\SitegenEcsHasBmtrue" in numbers.read_text()
+
+
+@pytest.mark.parametrize("url", ["user.github.io/repo/", "http://", "ftp://lab.org/site/",
+                                 "https:///repo/"])
+def test_a_malformed_site_address_stops_the_build_before_any_analysis(tmp_path, monkeypatch,
+                                                                      capsys, url):
+    """SITEGEN_SITE_URL names the published site: the Neuroglancer links' mesh source and the
+    paper's address. One without an http(s) scheme and a host used to give broken links
+    ('precomputed://user.github.io/repo/...') and a paper without the address, silently."""
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n"])
+    monkeypatch.setenv("SITEGEN_SITE_URL", url)
+    assert _build(cfg) == 2
+    err = capsys.readouterr().err
+    assert f"SITEGEN_SITE_URL = {url!r}: not the address of a site" in err
+    assert "Traceback" not in err and "analysis:" not in err
+    assert not (tmp_path / "results" / "membrane_topology_per_crop.csv").exists()
+    monkeypatch.setenv("SITEGEN_SITE_URL", "https://lab.github.io/ecs-study/")
+    assert _build(cfg) == 0
+
+
+def test_a_render_of_a_store_that_holds_none_of_the_catalogs_crops_moves_nothing(tmp_path,
+                                                                               capsys):
+    """--render-only with another project's store (a --results without its --config) used to
+    set every crop of it aside and then fail with nothing to render; now it is refused first,
+    and the store is left exactly as it was."""
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n"])
+    assert _build(cfg) == 0
+    other = tmp_path / "other.csv"
+    other.write_text(HEADER + f"crop7,ph-1,Liver,Chemical,,a,{BALL.format(r=80)}\n")
+    store = Store(tmp_path / "results")
+    before = {p.relative_to(store.root): p.read_bytes() for p in store.root.rglob("*")
+              if p.is_file()}
+    capsys.readouterr()
+    assert _build(cfg, "--render-only", "--catalog", str(other)) == 2
+    err = capsys.readouterr().err
+    assert (f"--render-only: the store {store.root} holds 1 crop(s), none of them in the "
+            f"catalog {other} (e.g. crop1), so there is nothing to render") in err
+    assert "Nothing was moved" in err and "set aside" not in err
+    after = {p.relative_to(store.root): p.read_bytes() for p in store.root.rglob("*")
+             if p.is_file()}
+    assert after == before
+    # A full build with that catalog is a new study in the same store: crop1 is set aside.
+    assert _build(cfg, "--catalog", str(other)) == 0
+    assert store.list_crops() == ["crop7"]

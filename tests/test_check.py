@@ -275,8 +275,8 @@ def test_a_store_behind_the_configuration_is_named_first_with_the_fix_that_mends
     assert sum("surface_sigma_vox" in p for p in problems) == 1
     assert not [p for p in problems if "SurfaceSigma" in p], problems
     (stale,) = [p for p in problems if p.startswith("paper ")]
-    assert stale.endswith("has no stamp: its render did not finish (or it predates stamps); "
-                          "run `sitegen build`")
+    assert stale.endswith("has no stamp: its render did not finish (or it predates stamps, "
+                          "or sitegen did not write it); run `sitegen build`")
     # The site's advice is the same, whichever way it is stale: older than the store ...
     site = changed.path("site")
     write_stamp(site, store, what="site")
@@ -511,3 +511,79 @@ def test_an_entry_without_a_record_is_named_once_not_field_by_field(tmp_path, ke
     lines = [line for line in check(config) if line.startswith("manifest")]
     assert lines == [f"manifest {store.manifest_path}: the entries of 1 crop(s) hold no record "
                      f"of {what} ({crop}); rebuild them"]
+
+
+def test_a_paper_file_edited_or_deleted_after_the_render_is_named(tmp_path):
+    """The numbers check reads numbers.tex alone: a table edited by hand, or deleted, passed it.
+    The stamp records every file the renderer wrote, so check names them; latexmk's PDF and
+    its by-products beside them are not the renderer's and stay out of it."""
+    config, _ = fresh(tmp_path)
+    paper_dir = config.path("paper")
+    (paper_dir / "wrapper.pdf").write_bytes(b"%PDF-1.5 a compile's output")
+    (paper_dir / "wrapper.aux").write_text("\\relax\n")
+    assert check(config) == []
+    overall = paper_dir / "table-overall.tex"
+    overall.write_text(overall.read_text().replace("0.00", "0.99", 1))
+    (paper_dir / "table-outliers.tex").unlink()
+    lines = [p for p in check(config) if p.startswith(f"paper {paper_dir}: ")]
+    assert lines == [f"paper {paper_dir}: 2 file(s) differ from what sitegen wrote "
+                     "(table-outliers.tex removed, table-overall.tex changed); run "
+                     "`sitegen build --render-only` to write them again"]
+
+
+def test_a_site_file_edited_corrupted_or_deleted_after_the_render_is_named(tmp_path):
+    """A rendered site (the real renderer, on the study store): a hand-edited Methods page (a
+    parameter changed in its prose, which no number mark covers), a deleted crop page and a
+    truncated figure are each named; a second render that changes nothing (the site kept
+    byte for byte, only its stamp renewed) passes."""
+    from sitegen.catalog import load_catalog
+    from sitegen.render.site import render_site
+
+    config, store = fresh(tmp_path)
+    site_dir = config.path("site")
+    shutil.rmtree(site_dir)
+    render_site(config, store, load_catalog(config.path("catalog")), site_dir)
+    render_site(config, store, load_catalog(config.path("catalog")), site_dir)
+    assert check(config) == []
+    methods = site_dir / "methods.html"
+    text = methods.read_text(encoding="utf-8")
+    quoted = 'data-param="working_voxel_nm" data-kind="parameter">16<'
+    assert quoted in text
+    methods.write_text(text.replace(quoted, quoted.replace(">16<", ">12<"), 1), encoding="utf-8")
+    crop_page = sorted((site_dir / "crops").glob("*.html"))[0]
+    crop_page.unlink()
+    figure = sorted((site_dir / "figures").glob("*.svg"))[0]
+    figure.write_bytes(figure.read_bytes()[:100])
+    lines = [p for p in check(config) if p.startswith(f"site {site_dir}: ")]
+    assert len(lines) == 1, lines
+    assert lines[0].startswith(f"site {site_dir}: 3 file(s) differ from what sitegen wrote (")
+    for name in (f"crops/{crop_page.name} removed", f"figures/{figure.name} changed",
+                 "methods.html changed"):
+        assert name in lines[0]
+
+
+def test_the_advice_names_the_configuration_in_use(tmp_path, monkeypatch):
+    """With a configuration other than ./sitegen.toml, every command check suggests carries its
+    --config (run as written, it would otherwise render the project of ./sitegen.toml), and a
+    changed setting is named in that file; with ./sitegen.toml the advice is left as it is."""
+    from sitegen.check import _for_this_configuration
+
+    config, store = fresh(tmp_path)
+    (store.root / "membrane_topology_per_crop.csv").touch()
+    other = dataclasses.replace(config, source=tmp_path / "conf" / "study2.toml")
+    lines = ["site /x is stale: its pages, templates, catalog or settings changed since it was "
+             "rendered (sitegen.toml [site] changed); run `sitegen build --render-only`",
+             "store /r: 1 catalog crop(s) have no row (c1); `sitegen build` analyses them"]
+    monkeypatch.chdir(tmp_path)
+    assert _for_this_configuration(lines, other) == [
+        "site /x is stale: its pages, templates, catalog or settings changed since it was "
+        "rendered (study2.toml [site] changed); run `sitegen build --render-only --config "
+        "conf/study2.toml`",
+        "store /r: 1 catalog crop(s) have no row (c1); `sitegen build --config conf/study2.toml` "
+        "analyses them"]
+    here = dataclasses.replace(config, source=tmp_path / "sitegen.toml")
+    assert _for_this_configuration(lines, here) == lines
+    # And check itself: a store touched after the render, advice for this configuration.
+    problems = check(other)
+    assert any(p.endswith("run `sitegen build --render-only --config conf/study2.toml`")
+               for p in problems), problems

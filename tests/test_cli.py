@@ -349,3 +349,18 @@ def test_more_options_that_would_do_nothing_are_refused(tmp_path, capsys, argv):
     assert main([argv[0], "--config", str(cfg), *argv[1:]]) == 2
     err = capsys.readouterr().err
     assert "would do nothing" in err or "not both" in err
+
+
+def test_measure_refuses_a_results_folder_that_holds_no_store(tmp_path, capsys):
+    """A mistyped --results used to become a new store of one manifest.json, silently: measure
+    adds figures to a store, so a folder that is missing or empty is named instead."""
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text("")
+    for folder in (tmp_path / "no-such-store", tmp_path / "empty"):
+        if folder.name == "empty":
+            folder.mkdir()
+        assert main(["measure", "--config", str(cfg), "--results", str(folder)]) == 2
+        assert (f"[paths] results = {folder}: no results store there; `sitegen build` makes one"
+                in capsys.readouterr().err)
+    assert not (tmp_path / "no-such-store").exists()
+    assert not any((tmp_path / "empty").iterdir())

@@ -177,6 +177,11 @@ _CLASHES = [
     ("paper", "site", "it is the site"),
     ("paper", "crops", "it holds the catalog"),
     ("paper", "proj", "it is the project folder"),
+    # Inside the store, an output's files would be hashed as the store's: each render would
+    # make the other output stale, and check could never pass.
+    ("site", "results/www", "it lies inside the results store"),
+    ("paper", "results/generated", "it lies inside the results store"),
+    ("render_cache", "results/cache", "it lies inside the results store"),
 ]
 
 
@@ -228,3 +233,33 @@ def test_every_mistake_of_a_configuration_is_named_at_once(tmp_path):
     assert lines[1].startswith(f"{path}: unknown key 'paths.catalogue' (known keys of [paths]: ")
     assert lines[2].startswith(f"{path}: data.scale ")
     assert lines[3] == f"{path}: analysis.surface_sigma_vox must be a finite number > 0, got -1.0"
+
+
+def test_every_bad_value_of_one_table_is_named_not_only_the_first(tmp_path):
+    """The README: 'a file with several mistakes has them all named at once, a line each'. Each
+    table's validator stops at its first bad value, so three in [analysis] and two in [data]
+    used to give one line each table."""
+    cfg = _cfg(tmp_path, "[analysis]\nsurface_sigma_vox = -1.0\nprotrusion_sigma_nm = 0.0\n"
+                         'protrusion_iterations = "publish"\n'
+                         "[data]\nread_timeout_s = 0.0\necs_classes = []\n")
+    with pytest.raises(ConfigError) as caught:
+        load_config(cfg)
+    lines = str(caught.value).splitlines()
+    where = str(cfg)
+    assert lines == [   # the tables in their documented order, the keys in the file's
+        f"{where}: data.read_timeout_s must be a finite number > 0, got 0.0",
+        f"{where}: data.ecs_classes: must name at least one label class",
+        f"{where}: analysis.surface_sigma_vox must be a finite number > 0, got -1.0",
+        f"{where}: analysis.protrusion_sigma_nm must be a finite number > 0, got 0.0",
+        f"{where}: analysis.protrusion_iterations must be 'published' or 'calibrated', got "
+        "'publish'",
+    ]
+
+
+def test_values_wrong_only_together_are_named_by_the_tables_own_check(tmp_path):
+    """A working voxel of 200 nm is fine alone with a calibration sphere of 1000 nm, and a sphere
+    of 700 nm is fine alone with the default 16 nm voxel; together the sphere is under 4 voxels."""
+    cfg = _cfg(tmp_path, "[analysis]\nworking_voxel_nm = 200.0\ncalibration_radius_nm = 700.0\n")
+    with pytest.raises(ConfigError, match=r"analysis\.calibration_radius_nm must be at least 4 "
+                                          r"working voxels \(800 nm\), got 700\.0"):
+        load_config(cfg)

@@ -423,10 +423,18 @@ def _add_macros(config, names) -> Path:
     return numbers
 
 
+def _edited_numbers_line(config) -> str:
+    # The hand edit of numbers.tex is itself named (the stamp records the file as written).
+    return (f"paper {config.path('paper')}: 1 file(s) differ from what sitegen wrote "
+            f"({NUMBERS_FILE} changed); run `sitegen build --render-only` to write them again")
+
+
 def test_check_names_a_macro_that_is_no_quantity_of_the_store(project):
     config, _ = project
     numbers = _add_macros(config, ["BogusNumber"])
-    assert check(config) == [f"paper {numbers}: \\BogusNumber is not a quantity of the store any more"]
+    assert check(config) == [
+        _edited_numbers_line(config),
+        f"paper {numbers}: \\BogusNumber is not a quantity of the store any more"]
 
 
 def test_check_caps_each_kind_of_line_at_max_lines(project):
@@ -436,9 +444,11 @@ def test_check_caps_each_kind_of_line_at_max_lines(project):
     letters = "ABCDEFGHIJKLMNOPQRSTUVWXYZ"
     _add_macros(config, [f"Bogus{letters[i]}" for i in range(MAX_LINES)])
     lines = check(config)
+    assert lines[0] == _edited_numbers_line(config)
+    lines = lines[1:]
     assert len(lines) == MAX_LINES and not any("more paper numbers" in p for p in lines), lines
     _add_macros(config, ["BogusExtra"])
-    lines = check(config)
+    lines = check(config)[1:]
     assert len(lines) == MAX_LINES + 1
     assert lines[-1] == "... and 1 more paper numbers that differ from the store"
 

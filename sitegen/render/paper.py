@@ -43,9 +43,9 @@ from sitegen.errors import SitegenError, StoreError
 from sitegen.latex import escape_latex
 from sitegen.render.format import MISSING, fmt, kind_of
 from sitegen.render.quantities import (QUANTITY_TABLES, TABLE_KEYS, Quantity, collect_quantities,
-                                       has_all_figures, quoted_parameters)
+                                       has_all_figures, quoted_data, quoted_parameters)
 from sitegen.render.stamp import STAMP_FILE, write_stamp
-from sitegen.render.urls import SITE_URL_ENV
+from sitegen.render.urls import SITE_URL_ENV, site_url_from_env
 from sitegen.render.views import empty_table_text, suite_origin
 from sitegen.store import Store, atomic_writer
 
@@ -750,22 +750,24 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
         if name not in parts:
             (out / file_name).unlink(missing_ok=True)
     analysis, suite, _ = quoted_parameters(config.analysis, config.suite, store.read_manifest())
+    read_with, _ = quoted_data(config.data, store.read_manifest())
     prefix = config.paper.macro_prefix
     quantities = collect_quantities(store, analysis, suite, prefix=prefix)
     measured = has_all_figures(store.read_manifest())
     written.append(_write_text(out / NUMBERS_FILE, numbers_tex(
         quantities, measured=measured, header=header,
-        ecs_has_bm="bm" in config.data.ecs_classes,
+        ecs_has_bm="bm" in read_with.ecs_classes,
         calibrated_count=analysis.protrusion_iterations == "calibrated",
         suite_imported=suite_origin(store.read_suite("native_topology")) in ("imported", "mixed"),
         suite_region_rows=bool(parts.get("suite_stats_native", ((), ()))[1]),
         consilience_table="consilience" in parts,
-        site_url=os.environ.get(SITE_URL_ENV) or None, switches=not prefix)))
+        site_url=site_url_from_env(), switches=not prefix)))
     written.append(_write_text(out / QUANTITIES_FILE, json.dumps(
         {"store": str(store.root.resolve()), "quantities": [q.to_json() for q in quantities]},
         indent=1) + "\n"))
     # The stamp goes last: a render interrupted before this line leaves no claim of freshness.
-    written.append(write_stamp(out, store, what="paper"))
+    written.append(write_stamp(out, store, what="paper",
+                               outputs=[p.relative_to(out).as_posix() for p in written]))
     return written
 
 

@@ -66,7 +66,7 @@ from sitegen.store import Store
 
 __all__ = ["Quantity", "QuantityError", "READING_GUIDE", "FIGURES", "TABLE_KEYS",
            "macro_word", "catalog_label_problem", "collect_quantities", "parameter_quantities",
-           "quoted_parameters", "and_list",
+           "quoted_parameters", "quoted_data", "and_list",
            "suite_parameter_quantities", "guide_quantities"]
 
 
@@ -339,6 +339,48 @@ def quoted_parameters(analysis: Params, suite: SuiteParams, manifest: Mapping[st
                          "configuration's)")
         out.append(quoted)
     return out[0], out[1], notes
+
+
+def quoted_data(data: Any, manifest: Mapping[str, Any]) -> tuple[Any, list[str]]:
+    """The ``[data]`` settings the site and the paper quote: the ECS classes and the scale level
+    the store's crops were read with.
+
+    As :func:`quoted_parameters` does for the analysis: the configuration's, except when every
+    crop the store computed records another value of a key (a render-only build after an edit of
+    ``[data]``), whose recorded value then describes the numbers and is quoted, with a line to
+    warn with. Crops that record different values (a partial rebuild), or none at all
+    (imported rows), leave the configuration's, the former with a line.
+
+    Returns
+    -------
+    (DataConfig, list of str)
+    """
+    entries = [e["source"] for e in manifest.get("crops", {}).values()
+               if isinstance(e, Mapping) and isinstance(e.get("source"), Mapping)]
+    notes: list[str] = []
+    values: dict[str, Any] = {}
+    for key in ("ecs_classes", "scale"):
+        recorded = {json.dumps(e[key]) for e in entries if key in e}
+        if not recorded:
+            continue
+        if len(recorded) > 1:
+            notes.append(f"the store's crops were read with different [data] {key} (a partial "
+                         "rebuild); the pages and the paper quote the configuration's, and a "
+                         "build brings every crop in line with it")
+            continue
+        value = json.loads(next(iter(recorded)))
+        value = tuple(value) if isinstance(value, list) else value
+        if value != getattr(data, key):
+            values[key] = value
+            notes.append(f"the store's crops were read with [data] {key} = {value!r} (the "
+                         f"configuration: {getattr(data, key)!r}); the site and the paper quote "
+                         "that, which describes the numbers they show (a build without "
+                         "--render-only reads the crops again with the configuration's)")
+    try:
+        return (dataclasses.replace(data, **values) if values else data), notes
+    except (TypeError, ValueError) as exc:
+        return data, [f"the store's recorded [data] settings are not valid ({exc}); the pages "
+                      "and the paper quote the configuration's"]
 
 
 def parameter_quantities(params: Params) -> list[Quantity]:

@@ -77,7 +77,7 @@ from sitegen.render.pages import (PAGES, REPO_ROOT, _RESERVED_STEMS, _find_page,
                                   site_pages)
 from sitegen.render.quantities import and_list, has_all_figures
 from sitegen.render.references import READING_GUIDE, REFERENCES, WHOLE_CELL_RADIUS_NM
-from sitegen.render.urls import SITE_URL_ENV, relative_url
+from sitegen.render.urls import relative_url, site_url_from_env
 from sitegen.render.views import (CROP_STAT_COLUMNS, CROP_SUITE_COLUMNS, TABLE_KEYS, RowView, crop_provenance,
                                   column_tip, is_text_column, text_cell, empty_table_text,
                                   column_header, measured_span, measured_value,
@@ -1149,7 +1149,7 @@ def _write_tables(out: Path, store, data: SiteData) -> list[Path]:
 
 
 def _site_base_url(base_url: str | None) -> str:
-    base = base_url or os.environ.get(SITE_URL_ENV) or DEFAULT_LOCAL_BASE
+    base = base_url or site_url_from_env() or DEFAULT_LOCAL_BASE
     return base if base.endswith("/") else base + "/"
 
 
@@ -1237,12 +1237,13 @@ def render_site(config, store, catalog, site_dir: Path | str, *, base_url: str |
     data = gather(store, catalog)
     # The pages quote the parameters the store's numbers were computed with (normally the
     # configuration's; see quoted_parameters).
-    from sitegen.render.quantities import quoted_parameters
+    from sitegen.render.quantities import quoted_data, quoted_parameters
 
     analysis, suite, notes = quoted_parameters(config.analysis, config.suite, data.manifest)
-    for note in notes:
+    read_with, data_notes = quoted_data(config.data, data.manifest)
+    for note in (*notes, *data_notes):
         say(f"warning: {note}")
-    config = dataclasses.replace(config, analysis=analysis, suite=suite)
+    config = dataclasses.replace(config, analysis=analysis, suite=suite, data=read_with)
     site_dir.parent.mkdir(parents=True, exist_ok=True)
     # Staging folders of a render that was killed (never a live one: a build holds its store,
     # and serve renders in its own process).
@@ -1253,13 +1254,19 @@ def render_site(config, store, catalog, site_dir: Path | str, *, base_url: str |
     tmp.mkdir()
     try:
         written = _render_into(tmp, config, store, data, _site_base_url(base_url), say)
+        # Every file of the new site is the renderer's: the stamp records them all, so that
+        # check finds one edited or deleted later.
+        outputs = [p.relative_to(tmp).as_posix() for p in tmp.rglob("*") if p.is_file()]
         # Last, inside the new site: which store state it shows (sitegen check compares).
-        written.append(write_stamp(tmp, store, what="site", inputs=site_inputs(config)))
+        written.append(write_stamp(tmp, store, what="site", inputs=site_inputs(config),
+                                   outputs=outputs))
         if _same_site(tmp, site_dir):
             # Nothing a reader sees changed, only the time the footer would give: the site stays
             # as it was, byte for byte (a published or committed site does not change on a build
-            # that changed nothing), and only its stamp is renewed, which check reads.
-            os.replace(tmp / STAMP_FILE, site_dir / STAMP_FILE)
+            # that changed nothing), and only its stamp is renewed, which check reads. Its
+            # outputs are digested as they stand in the site (their footers keep the old time).
+            write_stamp(site_dir, store, what="site", inputs=site_inputs(config),
+                        outputs=outputs)
             shutil.rmtree(tmp, ignore_errors=True)
             say(f"site: {site_dir} unchanged (its pages keep the time of the build that made them)")
         else:

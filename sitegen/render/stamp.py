@@ -8,6 +8,13 @@ Content hashes catch a changed number even when clocks or copies make the output
 check also compares modification times (:func:`newer_than`), so an output older than its store
 is reported too, saying that the content is the same. The stamp is written last (the paper's is
 removed first), so a folder without one is a render that did not finish.
+
+The stamp also holds the SHA-256 of every file the renderer wrote (``outputs``), so that check
+finds a page, a table or a mesh edited, corrupted or deleted after the render
+(:func:`changed_outputs`): the numbers check reads only the numbers the pages mark, and nothing
+else would notice a hand-edited paragraph, a truncated mesh or a missing figure. Files the
+renderer did not write (latexmk's PDF and its by-products beside the paper's files) are not
+its outputs and are left alone.
 """
 
 from __future__ import annotations
@@ -16,12 +23,12 @@ import hashlib
 import json
 import os
 from pathlib import Path
-from typing import Mapping
+from typing import Iterable, Mapping
 
 from sitegen.store import SET_ASIDE_DIR, Store, atomic_writer
 
-__all__ = ["STAMP_FILE", "store_digest", "write_stamp", "read_stamp", "changed_files",
-           "changed_inputs", "newer_than"]
+__all__ = ["STAMP_FILE", "store_digest", "output_digest", "write_stamp", "read_stamp",
+           "changed_files", "changed_inputs", "changed_outputs", "newer_than"]
 
 STAMP_FILE = "sitegen-stamp.json"
 STAMP_FORMAT = 1
@@ -54,8 +61,17 @@ def store_digest(store: Store) -> dict[str, str]:
     return digest
 
 
+def output_digest(out_dir: Path | str, names: Iterable[str]) -> dict[str, str]:
+    """SHA-256 of each of ``names`` (paths relative to ``out_dir``, '/'-separated) that exists
+    as a file there, by name, sorted."""
+    root = Path(out_dir)
+    return {name: hashlib.sha256((root / name).read_bytes()).hexdigest()
+            for name in sorted(set(names)) if (root / name).is_file()}
+
+
 def write_stamp(out_dir: Path | str, store: Store, *, what: str,
-                inputs: Mapping[str, str] | None = None) -> Path:
+                inputs: Mapping[str, str] | None = None,
+                outputs: Iterable[str] | None = None) -> Path:
     """Write ``<out_dir>/sitegen-stamp.json`` recording the store's current content.
 
     Call it last, after every other file of the output is written, so that a render interrupted
@@ -72,6 +88,9 @@ def write_stamp(out_dir: Path | str, store: Store, *, what: str,
     inputs : mapping of str to str, optional
         Digests of what else the output was made from (the site's pages, templates, catalog and
         settings: :func:`sitegen.render.site.site_inputs`), compared by :func:`changed_inputs`.
+    outputs : iterable of str, optional
+        The files the renderer wrote, relative to ``out_dir``: their digests, taken now, are
+        compared by :func:`changed_outputs`. The stamp itself is never among them.
     """
     path = Path(out_dir) / STAMP_FILE
     # The store by its absolute path, and by its path from the output folder: a project moved
@@ -85,6 +104,8 @@ def write_stamp(out_dir: Path | str, store: Store, *, what: str,
         pass
     if inputs is not None:
         data["inputs"] = dict(inputs)
+    if outputs is not None:
+        data["outputs"] = output_digest(out_dir, (n for n in outputs if n != STAMP_FILE))
     with atomic_writer(path, mode="w") as handle:
         handle.write(json.dumps(data, indent=1, sort_keys=True) + "\n")
     return path
@@ -145,6 +166,16 @@ def changed_inputs(stamp: Mapping, inputs: Mapping[str, str]) -> list[str]:
     stamp records none): ``'<name> changed'``, ``added`` or ``removed``."""
     then = stamp.get("inputs")
     return _differences(then, inputs) if isinstance(then, Mapping) else []
+
+
+def changed_outputs(stamp: Mapping, out_dir: Path | str) -> list[str]:
+    """The renderer's files that differ from the stamp's record of them: ``'<name> changed'`` or
+    ``'<name> removed'`` (none when the stamp records no outputs, as a stamp written before
+    sitegen recorded them does not)."""
+    then = stamp.get("outputs")
+    if not isinstance(then, Mapping):
+        return []
+    return _differences(then, output_digest(out_dir, then))
 
 
 def newer_than(out_dir: Path | str, store: Store) -> list[str]:

@@ -8,14 +8,39 @@ leading slash (``crops/crop1.html``, ``vendor/model-viewer.min.js``).
 
 from __future__ import annotations
 
+import os
 import posixpath
+from urllib.parse import urlsplit
 
 #: The environment variable that holds the published site's address (e.g.
 #: ``https://<user>.github.io/<repo>/``): the site's Neuroglancer links name their meshes by it,
 #: and the paper's numbers.tex quotes it (``\SitegenSiteUrl``).
 SITE_URL_ENV = "SITEGEN_SITE_URL"
 
-__all__ = ["SITE_URL_ENV", "relative_url", "site_path"]
+__all__ = ["SITE_URL_ENV", "relative_url", "site_path", "site_url_from_env"]
+
+
+def site_url_from_env() -> str | None:
+    """The published site's address from :data:`SITE_URL_ENV`, or None when it is unset or empty.
+
+    Raises
+    ------
+    ConfigError
+        If it is not an http(s) address with a host: "user.github.io/repo/" or "http://" would
+        otherwise give the Neuroglancer links a broken mesh source and the paper no address,
+        silently.
+    """
+    from sitegen.errors import ConfigError
+
+    value = os.environ.get(SITE_URL_ENV, "").strip()
+    if not value:
+        return None
+    parts = urlsplit(value)
+    if parts.scheme not in ("http", "https") or not parts.hostname:
+        raise ConfigError(f"{SITE_URL_ENV} = {value!r}: not the address of a site; give it in "
+                          "full, as http(s)://host/path/ (e.g. https://<user>.github.io/<repo>/), "
+                          "or unset it")
+    return value
 
 
 def site_path(*parts: str) -> str:

@@ -185,6 +185,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                   "nothing; leave one of them out")
             build(config, render_only=args.render_only, workers=args.workers,
                   render_outputs=False)
+            # (An edit saved during that build is seen by serve's first build, which renders.)
             return serve(config, args.port)
         if args.verb == "measure":
             from .build import measure

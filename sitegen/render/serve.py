@@ -226,6 +226,21 @@ class _Handler(http.server.SimpleHTTPRequestHandler):
         super().end_headers()
 
 
+def _ignored(config) -> list[Path]:
+    # What a build writes itself: the site, and the drawings it caches (which may lie under a
+    # watched folder, as a configuration kept in content/ would put them by default).
+    return [config.path("site"), config.path("render_cache")]
+
+
+def _as_built(before: dict, after: dict, results: Path) -> dict:
+    """The inputs as a build saw them: as they were when it started (``before``), so that an edit
+    saved while it ran triggers the next one, except the store, taken as the build left it
+    (``after``): its own writes there, the tables, are not a change."""
+    state = {path: value for path, value in before.items() if not _inside(path, results)}
+    state.update({path: value for path, value in after.items() if _inside(path, results)})
+    return state
+
+
 def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None,
           stop: threading.Event | None = None, poll_s: float = 1.0,
           on_ready: Callable[[str], None] | None = None) -> int:
@@ -259,16 +274,18 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
     url = f"http://{HOST}:{httpd.server_address[1]}/"
     build = builder or default_builder(config, url)
     watched = watched_paths(config)
+    ignored = _ignored(config)
+    results = Path(config.path("results")).resolve()
+    # The inputs as the first build starts: an edit saved while it runs is then built next, as
+    # after any rebuild.
+    before = snapshot(watched, ignore=ignored)
     try:
         build()
     except (SitegenError, OSError, ValueError) as exc:
         _log(f"sitegen serve: error: the first build failed: {exc}")
         httpd.server_close()
         return 2
-    # What a build writes itself: the site, and the drawings it caches (which may lie under a
-    # watched folder, as a configuration kept in content/ would put them by default).
-    ignored = [site, config.path("render_cache")]
-    state = snapshot(watched, ignore=ignored)
+    state = _as_built(before, snapshot(watched, ignore=ignored), results)
     # The configuration itself is not reloaded (the command line's overrides are part of it):
     # an edit of it is reported, with what to do.
     source = Path(config.source) if getattr(config, "source", None) else None
@@ -300,14 +317,7 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
             except Exception as exc:  # noqa: BLE001 - a broken edit must not stop the preview
                 live.failed(f"{type(exc).__name__}: {exc}")
                 _log(f"sitegen serve: rebuild failed, still serving the previous site: {exc}")
-            # The inputs as they were when the build started, so that an edit saved while it
-            # ran still triggers the next one; only the store is taken as the build left it
-            # (its own writes there, the tables, are not a change).
-            after = snapshot(watched, ignore=ignored)
-            results = Path(config.path("results")).resolve()
-            state = {path: value for path, value in now.items()
-                     if not _inside(path, results)}
-            state.update({path: value for path, value in after.items() if _inside(path, results)})
+            state = _as_built(now, snapshot(watched, ignore=ignored), results)
     except KeyboardInterrupt:
         pass
     finally:

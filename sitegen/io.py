@@ -475,8 +475,11 @@ def _geometry(url: str, name: str, attrs: Mapping[str, Any], scale_path: str):
     datasets = {d.get("path"): d for d in _objects(url, name, "the multiscale's datasets",
                                                    multiscale.get("datasets"))}
     if scale_path not in datasets:
+        # The level is the configuration's ([data] scale): say so, since every crop of the
+        # catalog fails alike when it is mistyped.
         raise CropReadError(f"{url}: class {name!r}: no multiscales dataset {scale_path!r} "
-                            f"(has {', '.join(map(str, datasets)) or 'none'})")
+                            f"(has {', '.join(map(str, datasets)) or 'none'}; the level read is "
+                            "[data] scale)")
     voxel, translation = _transforms(url, name, datasets[scale_path], multiscale, nm_per_unit)
     return voxel, translation, version
 

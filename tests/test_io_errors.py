@@ -168,7 +168,8 @@ def test_empty_cell_array(tmp_path, phantom):
 
 def test_missing_scale_level(tmp_path, phantom):
     path = _write(phantom, tmp_path, levels=1)
-    with pytest.raises(CropReadError, match=r"class 'cell': no multiscales dataset 's1' \(has s0\)"):
+    with pytest.raises(CropReadError, match=r"class 'cell': no multiscales dataset 's1' \(has s0; "
+                                            r"the level read is \[data\] scale\)"):
         open_crop(path, scale="s1")
 
 

@@ -964,13 +964,13 @@ def measure(config: Config) -> int:
 
     problem = config.results_problem()
     if problem is None and config.path("results") in (config.path("site"), config.path("paper")):
-        problem = (f"[paths] results = {config.path('results')}: that is the site or the paper "
+        problem = (f"{config.named('results')}: that is the site or the paper "
                    "folder, not a results store")
     if problem is None and not (config.path("results").is_dir()
                                 and any(config.path("results").iterdir())):
         # The figures belong to a store's numbers: a mistyped --results would otherwise make a
         # new store of one manifest, silently.
-        problem = (f"[paths] results = {config.path('results')}: no results store there; "
+        problem = (f"{config.named('results')}: no results store there; "
                    "`sitegen build` makes one, and `measure` adds its figures to a store that "
                    "is only rendered")
     if problem is not None:

@@ -130,6 +130,12 @@ class PaperConfig:
                              f"{self.macro_prefix!r}")
 
 
+def _example(names) -> str:
+    """The name to show of a folder's files: the first in order, a hidden one (a lock or a
+    temporary file) only when there is no other."""
+    return min(names, key=lambda n: (n.startswith("."), n))
+
+
 @dataclass(frozen=True)
 class Config:
     """The whole, validated configuration. ``root`` is the folder relative paths start from."""
@@ -145,6 +151,8 @@ class Config:
     #: The ``[paths]`` keys the configuration file or the command line set (the others are
     #: defaults), so that an error about a default path can say it is one.
     paths_given: frozenset[str] = frozenset()
+    #: The paths given on the command line (``--site``, ...): errors name them so.
+    paths_overridden: frozenset[str] = frozenset()
 
     def path(self, name: str) -> Path:
         """The absolute path of ``[paths] name``."""
@@ -168,22 +176,22 @@ class Config:
                             "project", "configuration")
         if clash is not None:
             verb, what, path = clash
-            return (f"[paths] site = {site}: the site folder is replaced as a whole on every "
+            return (f"{self.named('site')}: the site folder is replaced as a whole on every "
                     f"build, and it {verb} {what} ({path}); choose a folder of its own")
         inside = self._inside_store(site)
         if inside is not None:
-            return f"[paths] site = {site}: {inside}"
+            return f"{self.named('site')}: {inside}"
         problem = self.results_problem() or self.paper_problem() or self.cache_problem()
         if problem is not None:
             return problem
         if site.exists():
             if not site.is_dir():
-                return f"[paths] site = {site}: it is a file, not a folder"
+                return f"{self.named('site')}: it is a file, not a folder"
             # What a fresh clone's site/ holds (its README), or what a build wrote (the stamp).
             others = {p.name for p in site.iterdir()} - {"README.md", ".nojekyll"}
             if others and not (site / STAMP_FILE).is_file():
-                return (f"[paths] site = {site}: the folder holds files sitegen did not write (no "
-                        f"{STAMP_FILE}, e.g. {sorted(others)[0]!r}), and a build replaces the "
+                return (f"{self.named('site')}: the folder holds files sitegen did not write (no "
+                        f"{STAMP_FILE}, e.g. {_example(others)!r}), and a build replaces the "
                         "whole folder; choose an empty or new folder, or remove it yourself")
         return None
 
@@ -196,16 +204,16 @@ class Config:
         for name in ("phantom_cache", "render_cache"):
             folder = self.path(name)
             if folder.exists() and not folder.is_dir():
-                return f"[paths] {name} = {folder}: it is a file, not a folder"
+                return f"{self.named(name)}: it is a file, not a folder"
         cache = self.path("render_cache")
         clash = self._clash(cache, "project", "results", "catalog", "site", "paper")
         if clash is not None:
             verb, what, path = clash
-            return (f"[paths] render_cache = {cache}: it {verb} {what} ({path}); give the cache "
+            return (f"{self.named('render_cache')}: it {verb} {what} ({path}); give the cache "
                     "a folder of its own")
         inside = self._inside_store(cache)
         if inside is not None:
-            return f"[paths] render_cache = {cache}: {inside}"
+            return f"{self.named('render_cache')}: {inside}"
         return None
 
     #: How :meth:`_clash` names each protected path.
@@ -228,6 +236,13 @@ class Config:
             if path == folder or folder in path.parents:
                 return ("is" if path == folder else "holds"), self._PROTECTED[name], path
         return None
+
+    def named(self, name: str) -> str:
+        """How an error names path ``name``: as the command line gave it (``--site /x``), or as
+        the configuration sets it (``[paths] site = /x``)."""
+        if name in self.paths_overridden:
+            return f"--{name.replace('_', '-')} {self.path(name)}"
+        return f"[paths] {name} = {self.path(name)}"
 
     def _inside_store(self, folder: Path) -> str | None:
         """Why an output folder (or the render cache) may not lie inside the results store, or
@@ -260,7 +275,7 @@ class Config:
         """Why the results store folder cannot be one, or None."""
         results = self.path("results")
         if results.exists() and not results.is_dir():
-            return f"[paths] results = {results}: it is a file, not a results store folder"
+            return f"{self.named('results')}: it is a file, not a results store folder"
         return None
 
     def paper_problem(self) -> str | None:
@@ -276,14 +291,14 @@ class Config:
         clash = self._clash(paper, "results", "site", "catalog", "project", "configuration")
         if clash is not None:
             verb, what, path = clash
-            return (f"[paths] paper = {paper}: it {verb} {what} ({path}); choose a folder of its "
+            return (f"{self.named('paper')}: it {verb} {what} ({path}); choose a folder of its "
                     "own")
         inside = self._inside_store(paper)
         if inside is not None:
-            return f"[paths] paper = {paper}: {inside}"
+            return f"{self.named('paper')}: {inside}"
         if paper.exists():
             if not paper.is_dir():
-                return f"[paths] paper = {paper}: it is a file, not a folder"
+                return f"{self.named('paper')}: it is a file, not a folder"
             # What sitegen writes there: an interrupted render leaves them without the stamp
             # (written last), and must not lock the folder.
             from .render.paper import NUMBERS_FILE, QUANTITIES_FILE, TABLE_FILES
@@ -292,8 +307,8 @@ class Config:
             others = {p.name for p in paper.iterdir()
                       if p.name not in ours and not p.name.startswith("wrapper.")}
             if others and not (paper / STAMP_FILE).is_file():
-                return (f"[paths] paper = {paper}: the folder holds files sitegen did not write (no "
-                        f"{STAMP_FILE}, e.g. {sorted(others)[0]!r}), and `sitegen paper` rewrites "
+                return (f"{self.named('paper')}: the folder holds files sitegen did not write (no "
+                        f"{STAMP_FILE}, e.g. {_example(others)!r}), and `sitegen paper` rewrites "
                         "its files; choose an empty or new folder")
         return None
 
@@ -306,7 +321,8 @@ class Config:
         # Overrides come from the command line: relative to the current folder, not the config's.
         given = {k: v.resolve() for k, v in given.items()}
         return dataclasses.replace(self, paths=dataclasses.replace(self.paths, **given),
-                                   paths_given=self.paths_given | set(given))
+                                   paths_given=self.paths_given | set(given),
+                                   paths_overridden=self.paths_overridden | set(given))
 
 
 _SECTIONS = {"paths": PathsConfig, "data": DataConfig, "analysis": Params, "suite": SuiteParams,

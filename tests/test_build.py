@@ -376,7 +376,7 @@ def test_a_site_folder_that_is_not_a_site_is_never_replaced(tmp_path, capsys):
     (notes / "my_notes.txt").write_text("keep")
     assert _build(cfg, "--site", str(notes)) == 2
     err = capsys.readouterr().err
-    assert f"[paths] site = {notes}: the folder holds files sitegen did not write" in err
+    assert f"--site {notes}: the folder holds files sitegen did not write" in err
     assert "'my_notes.txt'" in err
     assert (notes / "my_notes.txt").read_text() == "keep"
     assert not (tmp_path / "results").exists()  # refused before the analysis
@@ -387,7 +387,7 @@ def test_a_site_folder_that_is_not_a_site_is_never_replaced(tmp_path, capsys):
     for site in (tmp_path, tmp_path / "results"):
         assert _build(cfg, "--site", str(site), "--render-only") == 2
         err = capsys.readouterr().err
-        assert f"[paths] site = {site}: the site folder is replaced as a whole" in err
+        assert f"--site {site}: the site folder is replaced as a whole" in err
         assert Store(tmp_path / "results").read_per_crop()["crop"].tolist() == ["crop1"]
     # The build's own site (stamped) is replaced as before.
     assert _build(cfg, "--render-only") == 0

@@ -239,11 +239,11 @@ def test_output_folders_that_are_not_theirs_are_refused(tmp_path, capsys):
     cfg.write_text("")
     (tmp_path / "notes.txt").write_text("mine")
     assert main(["build", "--config", str(cfg), "--results", str(tmp_path / "notes.txt")]) == 2
-    assert f"[paths] results = {tmp_path / 'notes.txt'}: it is a file, not a results store " \
+    assert f"--results {tmp_path / 'notes.txt'}: it is a file, not a results store " \
            "folder" in capsys.readouterr().err
     site = tmp_path / "site"
     assert main(["build", "--config", str(cfg), "--site", str(site), "--paper", str(site)]) == 2
-    assert f"[paths] paper = {site}: it is the site" in capsys.readouterr().err
+    assert f"--paper {site}: it is the site" in capsys.readouterr().err
     pages = tmp_path / "pages"
     pages.mkdir()
     (pages / "index.md").write_text("mine")
@@ -276,7 +276,7 @@ def test_measure_refuses_a_store_that_is_a_file_or_an_output_folder(tmp_path, ca
     site = tmp_path / "site"
     cfg.write_text('[paths]\nsite = "site"\n')
     assert main(["measure", "--config", str(cfg), "--results", str(site)]) == 2
-    assert f"[paths] results = {site}: that is the site or the paper folder" in \
+    assert f"--results {site}: that is the site or the paper folder" in \
         capsys.readouterr().err
     assert (tmp_path / "notes.txt").read_text() == "mine" and not site.exists()
 
@@ -360,7 +360,27 @@ def test_measure_refuses_a_results_folder_that_holds_no_store(tmp_path, capsys):
         if folder.name == "empty":
             folder.mkdir()
         assert main(["measure", "--config", str(cfg), "--results", str(folder)]) == 2
-        assert (f"[paths] results = {folder}: no results store there; `sitegen build` makes one"
+        assert (f"--results {folder}: no results store there; `sitegen build` makes one"
                 in capsys.readouterr().err)
     assert not (tmp_path / "no-such-store").exists()
     assert not any((tmp_path / "empty").iterdir())
+
+
+def test_a_path_given_on_the_command_line_is_named_as_it_was_given(tmp_path, capsys):
+    """A folder the user passed as --site is refused as '--site DIR', not as the '[paths] site'
+    they never set; the file it names is one they wrote, not a hidden lock file."""
+    (tmp_path / "sitegen.toml").write_text("")
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    (other / ".build.lock").write_text("")
+    assert main(["build", "--config", str(tmp_path / "sitegen.toml"), "--render-only",
+                 "--results", str(tmp_path / "r"), "--site", str(other)]) == 2
+    err = capsys.readouterr().err
+    assert f"--site {other}: the folder holds files sitegen did not write" in err
+    assert "e.g. 'notes.txt'" in err and "[paths] site" not in err
+    # Set in the file, it is named as the file sets it.
+    (tmp_path / "sitegen.toml").write_text(f'[paths]\nsite = "{other}"\n')
+    assert main(["build", "--config", str(tmp_path / "sitegen.toml"), "--render-only",
+                 "--results", str(tmp_path / "r")]) == 2
+    assert f"[paths] site = {other}: the folder holds files" in capsys.readouterr().err

@@ -570,7 +570,7 @@ def test_paper_passes_pdf_and_refuses_a_results_store_that_is_a_file(tmp_path, m
     monkeypatch.undo()
     (tmp_path / "notes.txt").write_text("mine")
     assert main(["paper", "--config", str(cfg), "--results", str(tmp_path / "notes.txt")]) == 2
-    assert (f"sitegen paper: error: [paths] results = {tmp_path / 'notes.txt'}: it is a file, "
+    assert (f"sitegen paper: error: --results {tmp_path / 'notes.txt'}: it is a file, "
             "not a results store folder") in capsys.readouterr().err
 
 

@@ -620,6 +620,11 @@ def test_a_columns_tooltip_words_its_unit():
     assert column_tip("tissue", PER_CROP_COLUMNS["tissue"]) == (
         f"tissue: {PER_CROP_COLUMNS['tissue'].meaning}")
     assert column_tip("frac_convex", PER_CROP_COLUMNS["frac_convex"]).endswith(" [dimensionless]")
+    # A flag (stored True / False) says yes or no, not 'dimensionless'.
+    flags = [name for name, doc in PER_CROP_COLUMNS.items() if doc.dtype == "bool"]
+    assert flags
+    for name in flags:
+        assert column_tip(name, PER_CROP_COLUMNS[name]).endswith(" [yes/no]"), name
     assert column_tip("gap_p50_nm", PER_CROP_COLUMNS["gap_p50_nm"]).endswith(" [nm]")
     doc = SUITE_TABLE_COLUMNS["suite_stats_native"]["chem_median"]
     assert doc.unit == ROW_UNIT

@@ -175,7 +175,8 @@ def column_tip(column: str, doc) -> str:
     :class:`sitegen.schema.Column`; None: the name alone)."""
     if doc is None:
         return column
-    unit = _UNIT_WORDS.get(doc.unit, doc.unit)
+    # A flag's unit is no unit at all: it says yes or no (stored as True / False).
+    unit = "yes/no" if doc.dtype == "bool" else _UNIT_WORDS.get(doc.unit, doc.unit)
     return display_units(f"{column}: {doc.meaning}" + (f" [{unit}]" if unit else ""))
 
 

@@ -715,3 +715,26 @@ def test_front_matter_without_its_closing_line_is_refused_naming_the_file():
     with pytest.raises(ConfigError, match=r"^notes\.md:1: front matter opened by '---' is never "
                                           r"closed"):
         _split_front_matter("---\ntitle: T\nBody\n", Path("notes.md"))
+
+
+def test_the_effect_size_table_names_the_measures_its_deltas_compare():
+    """Cliff's delta is taken on each crop's median |H| and |d| (and g): the table's metric
+    column says |H|, |d| and g, as the paper's table ($|H|$, $|d|$, $g$) and the heat map do,
+    not the bare keys 'H' and 'd' the CSV keeps, which read as the signed curvature."""
+    import pandas as pd
+
+    from sitegen.render.views import table_view
+    from sitegen.schema import TABLE_COLUMNS
+
+    columns = list(TABLE_COLUMNS["effect_sizes"])
+    rows = []
+    for metric, column in (("H", "abs_curvature_p50_nm-1"), ("d", "abs_deviation_p50_nm"),
+                           ("g", "gap_p50_nm")):
+        row = {c: 0.5 for c in columns}
+        row.update(tissue="Liver", region_group="apical", metric=metric, column=column,
+                   n_chem=3, n_hpf=4, ci_method="exact bootstrap", p_method="exact")
+        rows.append(row)
+    view = table_view(pd.DataFrame(rows, columns=columns), "effect_sizes")
+    shown = [next(cell["text"] for cell in row["cells"] if cell["column"] == "metric")
+             for row in view["rows"]]
+    assert shown == ["|H|", "|d|", "g"]

@@ -367,6 +367,12 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
     def has_table(name: str) -> bool:
         return name in data.tables
 
+    def has_suite(name: str) -> bool:
+        # Whether the store holds the wider suite's per-crop table ``name`` with rows (the
+        # study's imported suite has no matched volume fractions, for one).
+        frame = data.suite.get(name)
+        return frame is not None and not frame.empty
+
     def has_figure(key: str) -> bool:
         return any(f.key == key for f in ctx.figures)
 
@@ -843,7 +849,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "references": references, "cite": cite, "count": count, "measured": measured,
         "has_measured": has_measured, "param": param, "stat_param": stat_param, "summary_param": summary_param,
         "provenance_note": provenance_note, "has_column": has_column, "suite_origin": suite_origin,
-        "has_table": has_table, "has_figure": has_figure, "suite_param": suite_param,
+        "has_table": has_table, "has_figure": has_figure, "has_suite": has_suite, "suite_param": suite_param,
         "suite_default": suite_default, "suite_is_default": suite_is_default,
         "suite_trim_is_metric8": suite_trim_is_metric8,
         "suite_thresholds": suite_thresholds, "suite_scales": suite_scales,

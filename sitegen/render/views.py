@@ -144,6 +144,10 @@ def is_text_column(table: str, column: str) -> bool:
     return doc is not None and doc.dtype in ("str", "bool")
 
 
+#: How the effect-size table's metric keys are shown: the measures its deltas compare.
+EFFECT_METRIC_LABELS = {"H": "|H|", "d": "|d|", "g": "g"}
+
+
 def text_cell(value: Any) -> str:
     """The shown text of a text or flag column: yes / no for a flag, the value as written else,
     and a missing value (None, NaN, pandas' NA) as the formatter's :data:`MISSING`, as the
@@ -284,6 +288,11 @@ def table_view(frame: pd.DataFrame, table: str) -> dict[str, Any]:
                 from sitegen.suite_stats import DISPLAY_LABELS
 
                 text = DISPLAY_LABELS.get(str(record["column"]), record[c])
+                cells.append({"text": text_cell(text), "attrs": None, "column": c})
+            elif c == "metric" and table == "effect_sizes":
+                # The deltas compare the crops' |H| and |d| (the CSV keeps the key 'H', 'd'),
+                # as the paper's table and the heat map name them.
+                text = EFFECT_METRIC_LABELS.get(str(record[c]), record[c])
                 cells.append({"text": text_cell(text), "attrs": None, "column": c})
             elif is_text_column(table, c):
                 cells.append({"text": text_cell(record[c]), "attrs": None, "column": c})

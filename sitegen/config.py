@@ -406,7 +406,7 @@ def _section(cls: type, table: Any, where: str, name: str, problems: list[str]) 
         # the defaults, so that every one of them is named; the whole table's message stands
         # when only the values together are wrong. Validators name the field first
         # ("surface_sigma_vox must be > 0, got -1").
-        alone = []
+        alone, bad = [], set()
         for key, value in values.items():
             try:
                 cls(**{key: value})
@@ -416,6 +416,12 @@ def _section(cls: type, table: Any, where: str, name: str, problems: list[str]) 
                 # is the table's own message to give, with the values the file sets.
                 if str(one).startswith(key):
                     alone.append(str(one))
+                    bad.add(key)
+        # The other values together: a clash among them is named as well.
+        try:
+            cls(**{k: v for k, v in values.items() if k not in bad})
+        except ValueError as rest:
+            alone.append(str(rest))
         for message in dict.fromkeys(alone or [str(exc)]):
             problems.append(f"{where}: {name}.{message}")
         return None

@@ -1802,7 +1802,8 @@ def test_a_render_only_build_quotes_the_data_settings_its_crops_were_read_with(t
 
 
 @pytest.mark.parametrize("url", ["user.github.io/repo/", "http://", "ftp://lab.org/site/",
-                                 "https:///repo/"])
+                                 "https:///repo/", "https://[lab.org/site/",
+                                 "https://lab.org:99999/site/"])
 def test_a_malformed_site_address_stops_the_build_before_any_analysis(tmp_path, monkeypatch,
                                                                       capsys, url):
     """SITEGEN_SITE_URL names the published site: the Neuroglancer links' mesh source and the

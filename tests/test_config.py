@@ -263,3 +263,16 @@ def test_values_wrong_only_together_are_named_by_the_tables_own_check(tmp_path):
     with pytest.raises(ConfigError, match=r"analysis\.calibration_radius_nm must be at least 4 "
                                           r"working voxels \(800 nm\), got 700\.0"):
         load_config(cfg)
+
+
+def test_a_clash_among_the_other_values_is_named_beside_a_bad_value(tmp_path):
+    """A bad value of a table does not hide a clash between its other values: a 300 nm working
+    voxel leaves fewer than 4 voxels across the default 400 nm calibration sphere, named beside
+    the negative sigma (it used to appear only on the next run, once the sigma was mended)."""
+    cfg = _cfg(tmp_path, "[analysis]\nworking_voxel_nm = 300.0\nsurface_sigma_vox = -1.0\n")
+    with pytest.raises(ConfigError) as caught:
+        load_config(cfg)
+    assert str(caught.value).splitlines() == [
+        f"{cfg}: analysis.surface_sigma_vox must be a finite number > 0, got -1.0",
+        f"{cfg}: analysis.calibration_radius_nm must be at least 4 working voxels (1200 nm), "
+        "got 400.0"]

@@ -35,8 +35,13 @@ def site_url_from_env() -> str | None:
     value = os.environ.get(SITE_URL_ENV, "").strip()
     if not value:
         return None
-    parts = urlsplit(value)
-    if parts.scheme not in ("http", "https") or not parts.hostname:
+    try:
+        parts = urlsplit(value)
+        _ = parts.port   # raises for a port out of range or not a number
+        good = parts.scheme in ("http", "https") and bool(parts.hostname)
+    except ValueError:   # "https://[lab.org/": an unclosed IPv6 bracket, a bad port
+        good = False
+    if not good:
         raise ConfigError(f"{SITE_URL_ENV} = {value!r}: not the address of a site; give it in "
                           "full, as http(s)://host/path/ (e.g. https://<user>.github.io/<repo>/), "
                           "or unset it")

@@ -602,7 +602,8 @@ def test_empty_outlier_table_says_how_many_groups_were_screened(demo):
 
 def test_gap_colour_bar_is_na_where_no_gap_was_kept(demo):
     """A crop with bd-clip 1 keeps no gap: its gap colour bar reads n/a at both ends, though the
-    store holds the default range [0, 120] nm for it (gallery.channel_range)."""
+    store holds the default range [0, 120] nm for it (gallery.channel_range), and shows the
+    mesh's grey with a note of why, not a gradient labelled n/a to n/a."""
     per_crop = demo.store.read_per_crop()
     none_kept = per_crop.loc[~np.isfinite(per_crop["gap_p50_nm"].astype(float)), "crop"].tolist()
     assert none_kept, "the demo should hold a crop without any kept gap (a lone cell)"
@@ -613,6 +614,19 @@ def test_gap_colour_bar_is_na_where_no_gap_was_kept(demo):
                    and el.get("data-channel") == "gap")
         ends = [_text(el) for el in bar.iter() if el.get("class") in ("lo", "hi")]
         assert ends == ["n/a", "n/a"], (crop, ends)
+        # No gradient to read: the bar is the mesh's grey, and the note says why.
+        (strip,) = [el for el in bar.iter() if "bar" in (el.get("class") or "").split()]
+        assert strip.get("class") == "bar empty" and strip.get("style") is None
+        note = " ".join(_text(next(el for el in bar.iter() if el.get("class") == "legend-note"))
+                        .split())
+        bd_clip = fmt(per_crop.set_index("crop").loc[crop, "gap_bounded_frac"], "fraction")
+        assert note == ("no value anywhere: every vertex is grey (no other cell lies within the "
+                        f"crop's reach of this one: bd-clip {bd_clip})"), note
+    # That grey is the meshes' own (glb.NEUTRAL_SRGB), in the stylesheet.
+    css = (demo.site / "static" / "site.css").read_text(encoding="utf-8")
+    rule = css.split(".colorbar .bar.empty {", 1)[1].split("}", 1)[0]
+    grey = "#" + "".join(f"{round(255 * c):02x}" for c in glb.NEUTRAL_SRGB)
+    assert f"background: {grey};" in rule, (rule, grey)
 
 
 @pytest.mark.parametrize("kind", ["demo", "study"])

@@ -290,7 +290,7 @@ def _card(ctx: _Context, entry, page: str) -> dict[str, Any]:
                    Markup("<span {}>{}</span>").format(hi_attrs, number_text(ch.hi, ch.hi_column)))
         channels.append({
             "name": name, "label": ch.label, "lo": lo_text, "hi": hi_text, "widened": ch.widened,
-            "gradient": _gradient(ch.cmap),
+            "gradient": _gradient(ch.cmap), "empty": no_range,
             "glb": relative_url(page, ch.glb) if ch.glb else None,
             "poster": relative_url(page, ch.poster) if ch.poster else None,
         })

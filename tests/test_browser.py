@@ -501,6 +501,11 @@ def test_pages_fit_a_phone_screen(server, page, name):
         # view; the separate key columns are hidden (on a wide screen it is the other way).
         assert _merged_table_styles(page) == {"label": ["table-cell", "sticky"],
                                               "key": ["none", "sticky"]}
+        # The label kept in view casts a shadow on what scrolls under it, so that a number cut
+        # off beside it does not read as a column of its own.
+        shadow = page.evaluate("""() => getComputedStyle(
+            document.querySelector('.table-scroll.merged tbody .row-label')).boxShadow""")
+        assert shadow not in ("", "none"), shadow
     assert page.watch.errors == []
 
 

@@ -86,6 +86,20 @@ def _site_builder(site: Path, calls: list):
     return build
 
 
+def _assert_one_edit_rebuilds_once(config, builder, page: Path, calls: list, capsys) -> None:
+    """Serve with ``builder``, edit ``page`` once, and see exactly one rebuild follow it."""
+    server = _Serving(config, builder)
+    try:
+        time.sleep(0.3)
+        page.write_text("two, edited\n")
+        assert _wait_for(lambda: len(calls) >= 2)
+        time.sleep(0.6)  # a dozen polls
+    finally:
+        server.close()
+    assert calls == [1, 1]
+    assert capsys.readouterr().err.count("rebuilding") == 1
+
+
 @pytest.fixture(scope="module")
 def running(tmp_path_factory):
     """One server of a tiny site (a page, a folder with its own page, a stylesheet)."""
@@ -331,16 +345,8 @@ def test_a_site_inside_a_watched_folder_is_not_a_change(tmp_path, capsys, site):
     page.parent.mkdir(parents=True)
     page.write_text("one\n")
     calls: list = []
-    server = _Serving(config, _site_builder(config.path("site"), calls))
-    try:
-        time.sleep(0.3)
-        page.write_text("two, edited\n")
-        assert _wait_for(lambda: len(calls) >= 2)
-        time.sleep(0.6)  # a dozen polls
-    finally:
-        server.close()
-    assert calls == [1, 1]
-    assert capsys.readouterr().err.count("rebuilding") == 1
+    _assert_one_edit_rebuilds_once(config, _site_builder(config.path("site"), calls), page, calls,
+                                   capsys)
 
 
 def test_the_stores_own_writes_in_a_rebuild_bring_no_other(tmp_path, capsys):
@@ -366,16 +372,7 @@ def test_the_stores_own_writes_in_a_rebuild_bring_no_other(tmp_path, capsys):
         else:
             stale.unlink(missing_ok=True)
 
-    server = _Serving(config, builder)
-    try:
-        time.sleep(0.3)
-        page.write_text("two, edited\n")
-        assert _wait_for(lambda: len(calls) >= 2)
-        time.sleep(0.6)  # a dozen polls
-    finally:
-        server.close()
-    assert calls == [1, 1]
-    assert capsys.readouterr().err.count("rebuilding") == 1
+    _assert_one_edit_rebuilds_once(config, builder, page, calls, capsys)
 
 
 def test_the_default_build_renders_the_site_for_the_address_served(tmp_path, monkeypatch):

@@ -92,6 +92,29 @@ def identical_results(per_crop) -> list[str]:
     return sorted(out)
 
 
+def failure_reason(outcome: CropOutcome) -> str:
+    """A failed crop's message without the leading parts that name the crop itself (its name,
+    or the path or URL it was read from), so that crops failing for one reason read alike: a
+    mistyped ``[data] scale`` fails every crop with "class 'cell': no multiscales dataset
+    's9' ...", each after its own path."""
+    reason = outcome.message
+    while True:
+        head, sep, rest = reason.partition(": ")
+        if not sep or outcome.crop not in head or not rest:
+            return reason
+        reason = rest
+
+
+def shared_failures(failed: Sequence[CropOutcome]) -> list[tuple[str, list[str]]]:
+    """The reasons that two or more of ``failed`` share, with their crops, most crops first:
+    what one fix (a configuration key, a server) would mend at once."""
+    by_reason: dict[str, list[str]] = defaultdict(list)
+    for outcome in failed:
+        by_reason[failure_reason(outcome)].append(outcome.crop)
+    return sorted(((r, c) for r, c in by_reason.items() if len(c) > 1),
+                  key=lambda rc: (-len(rc[1]), rc[0]))
+
+
 def _crops(n: int) -> str:
     """'1 crop', '2 crops'."""
     return f"{n} crop{'' if n == 1 else 's'}"
@@ -421,28 +444,39 @@ def _analyze_job(args: tuple[Config, Catalog, CatalogEntry, str]
                            time.perf_counter() - start)
 
 
-def _same_folder_rewritten(store, catalog: Catalog, config: Config, entry: CatalogEntry,
-                           fingerprints: tuple[str, str], versions: tuple[str, str],
-                           manifest: dict) -> bool:
-    """A local crop whose source is written otherwise than when it was analysed (``../data/c1``
-    for ``/home/me/data/c1``, a ``file://`` URL for a path) but names the same folder is the same
-    input: its entry takes the new writing and the fingerprints that go with it, so that only
-    what else changed (parameters, code, the data themselves) can make it stale. True when the
-    entry was rewritten."""
-    recorded = manifest.get("crops", {}).get(entry.crop)
+def recorded_spelling(catalog: Catalog, config: Config, entry: CatalogEntry,
+                      recorded: Any) -> CatalogEntry | None:
+    """``entry`` as its manifest record ``recorded`` spells its source, when that spelling
+    differs from the catalog's but names the same local folder (``../data/c1`` for
+    ``/home/me/data/c1``, a ``file://`` URL for a path) and nothing else of the source's
+    identity changed; None otherwise. Such a crop is the same input, written another way."""
     if (not isinstance(recorded, Mapping) or entry.is_phantom
             or not isinstance(recorded.get("source"), Mapping)):
-        return False
+        return None
     before = recorded["source"].get("source")
     if not isinstance(before, str) or before == entry.source or before.startswith("phantom:"):
-        return False
+        return None
     was = dataclasses.replace(entry, source=before)
     now_folder, was_folder = (local_path(catalog.resolve_source(e)) for e in (entry, was))
     if now_folder is None or was_folder is None or (
             os.path.normpath(now_folder.absolute()) != os.path.normpath(was_folder.absolute())):
-        return False
+        return None
     if recorded["source"] != source_identity(was, config):
-        return False      # something else of its identity changed too (classes, level)
+        return None       # something else of its identity changed too (classes, level)
+    return was
+
+
+def _same_folder_rewritten(store, catalog: Catalog, config: Config, entry: CatalogEntry,
+                           fingerprints: tuple[str, str], versions: tuple[str, str],
+                           manifest: dict) -> bool:
+    """A local crop whose source is written otherwise than when it was analysed but names the
+    same folder (:func:`recorded_spelling`) is the same input: its entry takes the new writing
+    and the fingerprints that go with it, so that only what else changed (parameters, code,
+    the data themselves) can make it stale. True when the entry was rewritten."""
+    recorded = manifest.get("crops", {}).get(entry.crop)
+    was = recorded_spelling(catalog, config, entry, recorded)
+    if was is None:
+        return False
     updated = dict(recorded)
     updated["source"] = source_identity(entry, config)
     changed = False
@@ -1283,9 +1317,14 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
                 aggregate(store)
             earlier = [f"{what} in {config.path(what)}" for what in ("site", "paper")
                        if config.path(what).is_dir() and any(config.path(what).iterdir())]
-            raise SitegenError(f"all {len(failed)} crop(s) failed "
-                               f"({', '.join(o.crop for o in failed)}; their reasons are above) "
-                               "and no crop has results that match this build's catalog, "
+            shared = shared_failures(failed)
+            if len(failed) > 1 and shared and len(shared[0][1]) == len(failed):
+                what = (f"all {len(failed)} crops failed, every one for the same reason: "
+                        f"{shared[0][0]} ({_few(shared[0][1])})")
+            else:
+                what = (f"all {len(failed)} crop(s) failed "
+                        f"({', '.join(o.crop for o in failed)}; their reasons are above)")
+            raise SitegenError(f"{what} and no crop has results that match this build's catalog, "
                                "parameters and code, so there is nothing to render"
                                + (f"; the {' and the '.join(earlier)} still show the earlier "
                                   "results, until a build that succeeds renders them again"
@@ -1323,5 +1362,7 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
         render(config, store, catalog)
     if failed:
         _log(f"{len(failed)} of {len(entries)} crops failed: {', '.join(o.crop for o in failed)}")
+        for reason, crops in shared_failures(failed):
+            _log(f"  {len(crops)} of them for one reason: {reason} ({_few(crops)})")
         return 1
     return 0

@@ -234,8 +234,10 @@ def test_a_configuration_typo_that_fails_every_crop_costs_no_results(tmp_path, c
     capsys.readouterr()
     assert _build(cfg) == 2
     err = capsys.readouterr().err
-    assert ("all 2 crop(s) failed (crop1, crop2; their reasons are above) and no crop has "
-            "results that match this build's catalog, parameters and code") in err
+    # One reason, said once, without each crop's path in front of it.
+    assert ("all 2 crops failed, every one for the same reason: class 'cell': no multiscales "
+            "dataset 's9' (has s0, s1; the level read is [data] scale) (crop1, crop2) and no "
+            "crop has results that match this build's catalog, parameters and code") in err
     # The site and the paper of the first build are kept, and said to show what was withdrawn.
     assert (f"the site in {tmp_path / 'site'} and the paper in {tmp_path / 'paper' / 'generated'} still show "
             "the earlier results, until a build that succeeds renders them again") in err
@@ -439,8 +441,9 @@ def test_when_every_crop_fails_the_build_says_so(tmp_path, capsys):
     assert _build(cfg) == 2
     err = capsys.readouterr().err
     assert "crop1: FAILED: " in err and "crop2: FAILED: " in err
-    assert ("all 2 crop(s) failed (crop1, crop2; their reasons are above) and no crop has results "
-            "that match this build's catalog, parameters and code, so there is nothing to render") in err
+    assert ("all 2 crops failed, every one for the same reason: no such crop (the folder does "
+            "not exist) (crop1, crop2) and no crop has results that match this build's catalog, "
+            "parameters and code, so there is nothing to render") in err
     assert "--render-only" not in err
     assert "still show the earlier results" not in err   # no site or paper was rendered before
     # Nothing went through, so nothing is left: no store of the method's figures alone (they
@@ -450,6 +453,41 @@ def test_when_every_crop_fails_the_build_says_so(tmp_path, capsys):
     (tmp_path / "results").mkdir()
     assert _build(cfg) == 2
     assert [p.name for p in (tmp_path / "results").iterdir()] == [".build.lock"]
+
+
+def test_crops_failing_for_one_reason_are_grouped_under_it(tmp_path, capsys):
+    """Two crops missing and one that reads: each failure keeps its own line as it happens, and
+    the end of the log says once what the two share, without their paths in front of it."""
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{tmp_path}/nowhere/crop1\n",
+            f"crop2,ph-1,Liver,Rapid HPF,,a,{tmp_path}/nowhere/crop2\n",
+            f"crop3,ph-1,Liver,Rapid HPF,,a,{BALL.format(r=96)}\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 1
+    err = capsys.readouterr().err
+    assert f"crop1: FAILED: {tmp_path}/nowhere/crop1: no such crop" in err
+    assert err.rstrip().endswith(
+        "2 of 3 crops failed: crop1, crop2\n"
+        "  2 of them for one reason: no such crop (the folder does not exist) (crop1, crop2)")
+
+
+def test_a_failure_reason_drops_only_the_parts_that_name_the_crop():
+    from sitegen.build import CropOutcome, failure_reason, shared_failures
+
+    def out(crop, message):
+        return CropOutcome(crop, False, message)
+
+    assert failure_reason(out("c1", "/d/c1: class 'cell': no dataset 's9'")) == \
+        "class 'cell': no dataset 's9'"
+    assert failure_reason(out("c1", "c1: /d/c1/cell: bad: zero voxels")) == "bad: zero voxels"
+    # A part that does not name the crop stays, and so does a message that is only the crop.
+    assert failure_reason(out("c1", "server said 503: try later (c1)")) == \
+        "server said 503: try later (c1)"
+    assert failure_reason(out("c1", "c1: ")) == "c1: "
+    groups = shared_failures([out("a", "/x/a: gone"), out("b", "/x/b: gone"),
+                              out("c", "/x/c: other"), out("d", "/y/d: other"),
+                              out("e", "/z/e: gone"), out("f", "lonely")])
+    assert groups == [("gone", ["a", "b", "e"]), ("other", ["c", "d"])]
+    assert shared_failures([out("a", "one"), out("b", "two")]) == []
 
 
 def test_a_second_build_on_a_busy_store_is_refused_and_leftovers_are_cleared(tmp_path, capsys):
@@ -1671,8 +1709,19 @@ def test_a_source_written_another_way_for_the_same_folder_keeps_its_results(tmp_
     cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{relative}\n"])
     assert _build(cfg) == 0
     faces = Store(tmp_path / "results").read_per_crop()["patch_faces"].tolist()
+    manifest = tmp_path / "results" / "manifest.json"
     for source in (str(path), Path(path).as_uri(), f"./{relative}"):
         _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{source}\n"])
+        # check, before the build, says what the build will do (it used to say "rebuild them",
+        # naming the source as a changed input); the rest is the rendered outputs, which
+        # stamped the catalog's old text.
+        lines = check(load_config(cfg))
+        assert lines[0] == (
+            f"manifest {manifest}: the catalog writes the source of 1 crop(s) another way than "
+            "when they were analysed, naming the same folder (crop1); a build records the new "
+            "writing and keeps their results, analysing nothing again"), source
+        assert lines[1:] and all("is stale" in line and "catalog" in line and "rebuild" not in line
+                                 for line in lines[1:]), lines
         capsys.readouterr()
         assert _build(cfg) == 0
         err = capsys.readouterr().err
@@ -1682,6 +1731,9 @@ def test_a_source_written_another_way_for_the_same_folder_keeps_its_results(tmp_
         assert check(load_config(cfg)) == []
     shutil.copytree(tmp_path / "data", tmp_path / "copy")
     _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,copy/{Path(relative).relative_to('data')}\n"])
+    # A copy is another source: check asks for the crop to be rebuilt.
+    assert any("crop(s) were computed with source.source" in line and "rebuild them" in line
+               for line in check(load_config(cfg)))
     capsys.readouterr()
     assert _build(cfg) == 0
     err = capsys.readouterr().err

@@ -509,8 +509,8 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
                        store: Store) -> list[str]:
     # The build's own notion of a crop's inputs, so that check and build agree on freshness.
     from sitegen.build import (DATA_CHANGED, DATA_UNREADABLE, _suite_dict, code_version,
-                               crop_fingerprint, crop_data_changed, source_identity,
-                               suite_code_version, suite_fingerprint)
+                               crop_fingerprint, crop_data_changed, recorded_spelling,
+                               source_identity, suite_code_version, suite_fingerprint)
 
     params = dataclasses.asdict(config.analysis)
     version = code_version()
@@ -524,6 +524,7 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
     suite_version = suite_code_version()
     grouped: dict[tuple[str, str, str], list[str]] = defaultdict(list)
     edited: list[str] = []
+    respelled: list[str] = []
     unrecorded = [e.crop for e in catalog if e.crop in rows and e.crop not in recorded]
     if unrecorded:
         lines.append(f"manifest {store.manifest_path}: no entry for {len(unrecorded)} crop(s) "
@@ -532,9 +533,15 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
         got = recorded.get(entry.crop)
         if got is None:
             continue
+        # The same folder written another way is the same input: the build records the new
+        # writing and analyses nothing again, so what else differs is judged as recorded.
+        was = recorded_spelling(catalog, config, entry, got)
+        if was is not None:
+            respelled.append(entry.crop)
+        judged = was or entry
         diffs = []
         for key, what, now_record, prefix in (
-                ("source", "the source", source_identity(entry, config), "source."),
+                ("source", "the source", source_identity(judged, config), "source."),
                 ("params", "the [analysis] parameters", params, "analysis.")):
             if isinstance(got.get(key), Mapping):
                 diffs += field_differences(got[key], now_record, prefix)
@@ -555,8 +562,8 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
                           json.dumps(suite_version)))
         # Whatever the entry does not spell out (an older entry without the suite's parameters
         # or fingerprint): the build's own test of freshness decides.
-        for key, now in (("fingerprint", crop_fingerprint(entry, config, version)),
-                         ("suite_fingerprint", suite_fingerprint(entry, config, suite_version))):
+        for key, now in (("fingerprint", crop_fingerprint(judged, config, version)),
+                         ("suite_fingerprint", suite_fingerprint(judged, config, suite_version))):
             if not diffs and "fingerprint" in got and got.get(key) != now:
                 diffs.append((key, json.dumps(got.get(key)), json.dumps(now)))
         for diff in diffs:
@@ -588,6 +595,11 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
         lines.append(f"manifest {store.manifest_path}: the data of {len(edited)} crop(s) changed "
                      f"in place since they were analysed, or cannot be looked at "
                      f"({_listing(edited)}); rebuild them")
+    if respelled:
+        lines.append(f"manifest {store.manifest_path}: the catalog writes the source of "
+                     f"{len(respelled)} crop(s) another way than when they were analysed, naming "
+                     f"the same folder ({_listing(respelled)}); a build records the new writing "
+                     "and keeps their results, analysing nothing again")
     orphans = sorted(set(recorded) - {e.crop for e in catalog})
     if orphans:
         lines.append(f"manifest {store.manifest_path}: entries for crop(s) not in the catalog "

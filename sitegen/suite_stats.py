@@ -272,7 +272,8 @@ def _direction(delta: float) -> str:
 
 def _groups(df: pd.DataFrame) -> list[tuple[str, str, pd.Series]]:
     """(group_type, group_value, rows) of every group holding both preps with MIN_N crops each:
-    tissues by name, then region groups, each sorted.
+    tissues by name, then region groups by tissue and then by name, as Metric 8's tables
+    order them.
 
     A region group is a (tissue, region_group) pair, as Metric 8's tables key it: two tissues
     may each have a region of one name, and their crops are not pooled. Such a shared name is
@@ -281,7 +282,7 @@ def _groups(df: pd.DataFrame) -> list[tuple[str, str, pd.Series]]:
     tissue = df["tissue"].fillna("").astype(str)
     region = df["region_group"].fillna("").astype(str)
     keys = [("tissue", t, tissue == t) for t in sorted(set(tissue) - {""})]
-    pairs = sorted({(r, t) for r, t in zip(region, tissue) if r})
+    pairs = sorted({(r, t) for r, t in zip(region, tissue) if r}, key=lambda rt: (rt[1], rt[0]))
     tissues_of = Counter(r for r, _ in pairs)
     for r, t in pairs:
         value = f"{r} ({t})" if tissues_of[r] > 1 else r
@@ -328,7 +329,7 @@ def suite_stats(tables: Mapping[str, pd.DataFrame], *, scope: str = "native") ->
     -------
     DataFrame
         Columns :data:`STATS_COLUMNS`, rows in :data:`STATS_METRICS` order, tissues first, then
-        region groups, each sorted by name. Empty (with the columns) when no table is present.
+        region groups by tissue and then by name. Empty (with the columns) when no table is present.
     """
     rows = []
     for metric, column, label in STATS_METRICS:

@@ -243,7 +243,7 @@ def _suite_stats(columns=None) -> pd.DataFrame:
 
     rows = []
     for k, (column, _) in enumerate(columns or SUITE_PANEL):
-        for g, group in enumerate(("lateral (Kidney)", "apical (Liver)")):
+        for g, group in enumerate(("lateral", "apical", "unplaced")):
             base = 100.0 * (k + 1) + 10.0 * g
             rows.append({"metric": "m", "column": column, "label": column,
                          "group_type": "region_group", "group_value": group,
@@ -261,13 +261,17 @@ def _suite_stats(columns=None) -> pd.DataFrame:
                                          ("matched", "matched to one common voxel")])
 def test_the_suite_panel_draws_region_groups_with_their_bootstrap_intervals(tmp_path, drawn,
                                                                             scope, where):
-    """Nine panels on a 3 x 3 grid; only region-group rows (not a tissue row) as groups, sorted;
-    each dot at its group's labelled place, at that prep's median, whiskers its interval; the
-    image, the alt text and the title say which scope it is; the caption says 95 %."""
+    """Nine panels on a 3 x 3 grid; only region-group rows (not a tissue row) as groups, in the
+    other figures' order and labels (by tissue, "Tissue: group"; it used to sort them by name
+    alone, mixing the tissues), a group no crop places last; each dot at its group's labelled
+    place, at that prep's median, whiskers its interval; the image, the alt text and the title
+    say which scope it is; the caption says 95 %."""
     from sitegen.render.figures import SUITE_PANEL, _suite_panel
 
     stats = _suite_stats()
-    figure = _suite_panel(stats, tmp_path, scope)
+    per_crop = pd.DataFrame({"crop": ["c1", "c2", "c3"], "tissue": ["Liver", "Kidney", "Kidney"],
+                             "region_group": ["apical", "lateral", "lateral"]})
+    figure = _suite_panel(stats, per_crop, tmp_path, scope)
     fig = drawn[f"suite_region_{scope}"]
     assert fig.axes[0].get_gridspec().ncols == 3 and fig.axes[0].get_gridspec().nrows == 3
     assert where in fig._suptitle.get_text() and where in figure.alt
@@ -276,7 +280,8 @@ def test_the_suite_panel_draws_region_groups_with_their_bootstrap_intervals(tmp_
     assert "95 % bootstrap interval" in figure.alt
     ax = fig.axes[0]
     labels = [t.get_text() for t in ax.get_yticklabels()]
-    assert labels == ["apical (Liver)", "lateral (Kidney)"]
+    assert labels == ["Kidney: lateral", "Liver: apical", "unplaced"]
+    names = dict(zip(labels, ["lateral", "apical", "unplaced"]))
     ticks = ax.get_yticks()
     for k, (column, _) in enumerate(SUITE_PANEL):
         bars = _errorbars(fig.axes[k])
@@ -284,9 +289,9 @@ def test_the_suite_panel_draws_region_groups_with_their_bootstrap_intervals(tmp_
         sub = sub.set_index("group_value")
         for prep, name in ((CHEM, "chem"), (HPF, "hpf")):
             x, y, whiskers = bars[prep]
-            assert len(x) == 2
+            assert len(x) == 3
             for xi, yi, (lo, hi) in zip(x, y, whiskers):
-                group = labels[int(np.argmin(np.abs(ticks - yi)))]
+                group = names[labels[int(np.argmin(np.abs(ticks - yi)))]]
                 assert xi == sub.at[group, f"{name}_median"], (column, prep, group)
                 assert (lo, hi) == pytest.approx((sub.at[group, f"{name}_ci_lo"],
                                                   sub.at[group, f"{name}_ci_hi"]))
@@ -878,3 +883,16 @@ def test_materialize_reuses_a_current_copy_and_rewrites_for_other_options_or_cod
     monkeypatch.setattr(layout, "generator_hash", lambda: "another-generator")
     layout.materialize(source + "&zarr_format=3", tmp_path, dataset="ds", crop="crop1")
     assert not marker.exists()
+
+
+def test_suite_groups_place_a_shared_region_name_in_each_of_its_tissues():
+    """Where two tissues share a region name the suite table names each "region (Tissue)":
+    the figure places each under its own tissue, labelled as the other figures label it."""
+    from sitegen.render.figures import _suite_groups
+
+    regions = pd.DataFrame({"group_value": ["lateral (Liver)", "hilum", "lateral (Kidney)"]})
+    per_crop = pd.DataFrame({"tissue": ["Liver", "Kidney", "Liver", None],
+                             "region_group": ["lateral", "lateral", "hilum", "hilum"]})
+    assert _suite_groups(regions, per_crop) == (
+        ["lateral (Kidney)", "hilum", "lateral (Liver)"],
+        ["Kidney: lateral", "Liver: hilum", "Liver: lateral"])

@@ -249,19 +249,27 @@ def test_consilience_ratios_of_both_preparations():
     assert row["m5_over_m8_hpf"] == pytest.approx(80 / 55)
 
 
-def test_suite_rows_list_tissues_then_region_groups_each_sorted():
-    """suite_stats docstring: 'rows in STATS_METRICS order, tissues first, then region groups,
-    each sorted by name'. (Catches U16.)"""
+def test_suite_rows_list_tissues_then_region_groups_by_tissue():
+    """suite_stats docstring: 'rows in STATS_METRICS order, tissues first by name, then region
+    groups by tissue and then by name', the order of Metric 8's tables (it used to sort the
+    region groups by name alone, mixing the tissues). (Catches U16.)"""
     inputs = {f"native_{m}": pd.read_csv(RESULTS / f"native_{m}.csv", keep_default_na=False,
                                          na_values=[""]).fillna({"region_group": ""})
               for m in ("volume_fraction", "ecs_width", "voronoi_gap", "sa_v", "topology")}
     out = S.suite_stats(inputs, scope="native")
     columns = [c for _, c, _ in S.STATS_METRICS]
     assert list(dict.fromkeys(out["column"])) == [c for c in columns if c in set(out["column"])]
+    tissue_of = {r: t for table in inputs.values()
+                 for r, t in zip(table["region_group"], table["tissue"]) if r}
     for _, block in out.groupby("column", sort=False):
-        pairs = list(zip(block["group_type"] != "tissue", block["group_value"]))
-        assert pairs == sorted(pairs)
+        keys = [(False, v, "") if kind == "tissue" else (True, tissue_of[v], v)
+                for kind, v in zip(block["group_type"], block["group_value"])]
+        assert keys == sorted(keys)
         assert block["group_type"].iloc[0] == "tissue"
+    # The study's region groups are not in alphabetical order once ordered by tissue, so the
+    # order above is not the names' order by accident.
+    regions = list(dict.fromkeys(out.loc[out["group_type"] == "region_group", "group_value"]))
+    assert regions != sorted(regions)
 
 
 # ------------------------------------------------------------------ render/quantities.py

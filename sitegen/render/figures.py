@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -247,12 +248,30 @@ SUITE_PANEL = (
 )
 
 
-def _suite_panel(stats: pd.DataFrame, out_dir: Path, scope: str) -> Figure | None:
+def _suite_groups(regions: pd.DataFrame, per_crop: pd.DataFrame) -> tuple[list[str], list[str]]:
+    """The suite table's region groups in the order the other figures give them (by tissue,
+    then by name) and their labels, "Tissue: group" as there. The table names a group by its
+    region alone, or as "region (Tissue)" where two tissues share the name; a group the
+    per-crop table does not place sorts last, by its name, labelled as the table names it."""
+    placed: dict[str, tuple[str, str]] = {}   # table's name -> (tissue, label)
+    if {"tissue", "region_group"} <= set(per_crop.columns):
+        pairs = {(str(r), str(t)) for r, t in zip(per_crop["region_group"], per_crop["tissue"])
+                 if isinstance(r, str) and r and isinstance(t, str) and t}
+        tissues_of = Counter(r for r, _ in pairs)
+        for r, t in pairs:
+            placed[f"{r} ({t})" if tissues_of[r] > 1 else r] = (t, f"{t}: {r}")
+    groups = sorted({str(g) for g in regions["group_value"]},
+                    key=lambda g: (g not in placed, placed.get(g, ("", ""))[0], g))
+    return groups, [placed[g][1] if g in placed else g for g in groups]
+
+
+def _suite_panel(stats: pd.DataFrame, per_crop: pd.DataFrame, out_dir: Path,
+                 scope: str) -> Figure | None:
     regions = stats[stats["group_type"] == "region_group"]
     panels = [(c, label) for c, label in SUITE_PANEL if (regions["column"] == c).any()]
     if not panels:
         return None
-    groups = sorted(set(regions["group_value"]))
+    groups, labels = _suite_groups(regions, per_crop)
     ncol = 3 if len(panels) <= 9 else 4      # nine panels fill a 3 x 3 grid
     nrow = int(np.ceil(len(panels) / ncol))
     fig, axes = plt.subplots(nrow, ncol, squeeze=False,
@@ -260,14 +279,15 @@ def _suite_panel(stats: pd.DataFrame, out_dir: Path, scope: str) -> Figure | Non
     y = np.arange(len(groups))
     for k, (column, label) in enumerate(panels):
         ax = axes[k // ncol][k % ncol]
-        sub = regions[regions["column"] == column].set_index("group_value")
+        sub = regions[regions["column"] == column].assign(
+            group_value=lambda t: t["group_value"].astype(str)).set_index("group_value")
         for shift, prep, name in ((-0.15, PREP_CHEMICAL, "chem"), (0.15, PREP_HPF, "hpf")):
             med = np.array([sub.at[g, f"{name}_median"] if g in sub.index else np.nan for g in groups])
             lo = np.array([sub.at[g, f"{name}_ci_lo"] if g in sub.index else np.nan for g in groups])
             hi = np.array([sub.at[g, f"{name}_ci_hi"] if g in sub.index else np.nan for g in groups])
             ax.errorbar(med, y + shift, xerr=[med - lo, hi - med], fmt="o", ms=4, capsize=2,
                         color=PREP_COLOURS[prep], label=prep)
-        ax.set_yticks(y, groups if k % ncol == 0 else [""] * len(groups))
+        ax.set_yticks(y, labels if k % ncol == 0 else [""] * len(groups))
         ax.set_xlabel(label, fontsize=8)
         ax.tick_params(labelsize=7)
         ax.invert_yaxis()
@@ -347,7 +367,7 @@ def _draw_figures(per_crop: pd.DataFrame, region_matched: pd.DataFrame,
     out = [_strip(per_crop, out_dir), _delta_matrix(effect_sizes, out_dir),
            _region_panel(region_matched, out_dir)]
     for scope, table in (suite_stats or {}).items():
-        fig = _suite_panel(table, out_dir, scope)
+        fig = _suite_panel(table, per_crop, out_dir, scope)
         if fig is not None:
             out.append(fig)
     return [_sized(f, out_dir) for f in out]

@@ -714,6 +714,11 @@ def test_a_figure_on_a_phone_says_it_scrolls(server, page):
     box = page.locator(".figure-scroll").first
     assert box.evaluate("b => b.scrollWidth > b.clientWidth")
     assert page.locator(".narrow-hint").first.is_visible()
+    # Each figure is drawn at the size it was made for (its width attribute, where its 7 pt
+    # labels are 9.3 px), not shrunk: at a fixed 36rem the widest one's labels were 5-6 px.
+    scales = page.locator("figure.plot img").evaluate_all(
+        "imgs => imgs.map(i => i.getBoundingClientRect().width / Number(i.getAttribute('width')))")
+    assert len(scales) == 5 and all(abs(s - 1) < 0.01 for s in scales), scales
     page.set_viewport_size({"width": 1280, "height": 900})
     assert not page.locator(".narrow-hint").first.is_visible()
     assert box.evaluate("b => b.scrollWidth <= b.clientWidth + 1")

@@ -56,7 +56,7 @@ from .catalog import Catalog, CatalogEntry
 from .config import Config
 from .errors import CatalogError, ConfigError, SitegenError, StoreError
 from .io import Crop, crop_files, data_changed, data_record, local_path, open_crop
-from .remote import REMOTE_ERRORS, is_remote, metadata_record
+from .remote import REMOTE_ERRORS, is_remote, metadata_record, server_of, unreachable_servers
 
 __all__ = ["build", "locate", "read_crop", "analyze_entry", "crop_fingerprint", "code_version"]
 
@@ -833,12 +833,33 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         _log("  --force: every asked-for crop is analysed again")
     fingerprints = {e.crop: fps for e, fps, _ in todo}
     parts = {e.crop: part for e, _, part in todo}
-    jobs = [(config, catalog, e, part) for e, _, part in todo]
+    # A server that cannot be reached from here fails its crops at once, in one look, rather
+    # than each crop waiting out the read timeout again. (A Dask cluster's workers may reach a
+    # server this machine does not: there the workers are left to try.)
+    dead: dict[str, str] = {}    # crop -> its failure
+    if not scheduler:
+        sources = {e.crop: catalog.resolve_source(e) for e, _, _ in todo if not e.is_phantom}
+        remote = {crop: url for crop, url in sources.items() if is_remote(url)}
+        unreachable = unreachable_servers(list(remote.values()), data_classes(config),
+                                          config.data.scale, timeout_s=config.data.read_timeout_s)
+        for server, (_, exc) in unreachable.items():
+            crops = [c for c, url in remote.items() if server_of(url) == server]
+            reason = (f"its server {server} could not be reached "
+                      f"({_unreached_reason(exc)}); none of the {len(crops)} stale crop(s) it "
+                      "holds was read, and a later build tries them again")
+            _log(f"analysis: the server {server} could not be reached "
+                 f"({_unreached_reason(exc)}, [data] read_timeout_s = "
+                 f"{config.data.read_timeout_s:g} s); its {len(crops)} stale crop(s) are not "
+                 f"read: {_few(crops)}")
+            dead.update({c: f"{remote[c]}: {reason}" for c in crops})
+    jobs = [(config, catalog, e, part) for e, _, part in todo if e.crop not in dead]
 
-    def handle(result: AnalysedCrop | AnalysedSuite | CropOutcome) -> None:
+    def handle(result: AnalysedCrop | AnalysedSuite | CropOutcome, *, said: bool = False) -> None:
+        """Store one crop's result, or take its failure (logged here unless ``said``)."""
         if isinstance(result, CropOutcome):
             outcomes.append(result)
-            _log(f"  {result.crop}: FAILED: {result.message}")
+            if not said:
+                _log(f"  {result.crop}: FAILED: {result.message}")
             if parts.get(result.crop) == "suite":
                 # Its Metric 8 results are fresh and stay; only its stale suite rows go.
                 _forget_suite(store, result.crop)
@@ -880,6 +901,8 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
                  "those voxels as ECS, so the two read them differently: check the crop's "
                  "annotation")
 
+    for crop, message in dead.items():   # each said above, with its server
+        handle(CropOutcome(crop, False, message), said=True)
     if scheduler and jobs:
         _run_on_dask(scheduler, jobs, handle, connect_timeout_s)
     elif workers > 1 and len(jobs) > 1:

@@ -22,7 +22,8 @@ from urllib.parse import urlparse
 
 from .io import _UNREADABLE, local_path
 
-__all__ = ["REMOTE_ERRORS", "is_remote", "metadata_record", "metadata_digest"]
+__all__ = ["REMOTE_ERRORS", "is_remote", "metadata_record", "metadata_digest", "server_of",
+           "connection_failure", "unreachable_servers"]
 
 
 def _remote_errors() -> tuple[type[BaseException], ...]:
@@ -140,3 +141,70 @@ def metadata_record(url: str, classes: Sequence[str], scale: str, *,
     digest = metadata_digest(url, classes, scale, storage_options=storage_options,
                              timeout_s=timeout_s)
     return None if digest is None else {"metadata": digest}
+
+
+def server_of(url: str) -> str:
+    """The server a remote crop is read from, as its URL names it: ``https://host:port`` or
+    ``s3://bucket``; the crops of one server share its reachability."""
+    parts = urlparse(url)
+    return f"{parts.scheme.lower()}://{parts.netloc}"
+
+
+def connection_failure(exc: BaseException) -> bool:
+    """Whether ``exc`` says the server itself could not be reached (no such host, a connection
+    refused, reset or timed out), rather than that it answered with an error for one document:
+    the former holds for every crop of that server, the latter may be one crop's own."""
+    if isinstance(exc, (TimeoutError, ConnectionError)):
+        return True
+    try:
+        import aiohttp
+
+        if isinstance(exc, aiohttp.ClientConnectionError):
+            return True
+    except ImportError:  # pragma: no cover - fsspec's HTTP reader brings it
+        pass
+    try:
+        import botocore.exceptions
+
+        # EndpointConnectionError, ConnectTimeoutError, ReadTimeoutError, ConnectionClosedError
+        if isinstance(exc, botocore.exceptions.HTTPClientError):
+            return True
+    except ImportError:  # only the S3 reader brings it
+        pass
+    return False
+
+
+def unreachable_servers(urls: Sequence[str], classes: Sequence[str], scale: str, *,
+                        timeout_s: float = 60.0) -> dict[str, tuple[str, BaseException]]:
+    """The servers among those of ``urls`` that cannot be reached, each with the URL it was
+    tried with and the error. One crop's metadata (its first URL) is asked of each server, the
+    servers side by side, and where that fails to connect, a second crop's (a server may stall
+    on one path alone); a server that answers anything, an error for that crop included, is
+    reachable. A build does not read the other crops of a server that is not: each would wait
+    out the read timeout again (twice or more per crop), offline, for nothing."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    by_server: dict[str, list[str]] = {}
+    for url in urls:
+        tried = by_server.setdefault(server_of(url), [])
+        if len(tried) < 2 and url not in tried:
+            tried.append(url)
+
+    def probe(server: str) -> tuple[str, BaseException] | None:
+        failure = None
+        for url in by_server[server]:
+            try:
+                metadata_digest(url, classes, scale, timeout_s=timeout_s)
+            except REMOTE_ERRORS as exc:
+                if not connection_failure(exc):
+                    return None
+                failure = failure or (url, exc)
+                continue
+            return None
+        return failure
+
+    if not by_server:
+        return {}
+    with ThreadPoolExecutor(max_workers=min(8, len(by_server))) as pool:
+        answers = dict(zip(by_server, pool.map(probe, by_server)))
+    return {server: answer for server, answer in answers.items() if answer is not None}

@@ -288,3 +288,113 @@ def test_REV_reach_raises_only_when_the_server_answers_no_document(monkeypatch, 
             sio._reach("s3://bucket/crop7/", {})
     else:
         sio._reach("s3://bucket/crop7/", {})
+
+
+class _Stalling:
+    """A loopback file server of ``folder`` that records every path asked of it and answers
+    nothing, for longer than the reader's timeout, to a path that names a crop in ``stall``."""
+
+    def __init__(self, folder, stall, delay_s=3.0):
+        import functools
+        import http.server
+        import threading
+        import time
+
+        seen = self.seen = []
+
+        class Handler(http.server.SimpleHTTPRequestHandler):
+            def log_message(self, format, *args):  # noqa: A002 - the base class's name
+                pass
+
+            def list_directory(self, path):
+                self.send_error(404, "no listing")
+
+            def do_GET(self):
+                seen.append(self.path)
+                if any(f"/{crop}/" in f"{self.path}/" for crop in stall):
+                    time.sleep(delay_s)
+                    return
+                super().do_GET()
+
+        class Server(http.server.ThreadingHTTPServer):
+            daemon_threads = True
+            request_queue_size = 128
+
+        self._server = Server(("127.0.0.1", 0), functools.partial(Handler, directory=str(folder)))
+        threading.Thread(target=self._server.serve_forever, daemon=True).start()
+        self.base = f"http://127.0.0.1:{self._server.server_address[1]}"
+
+    def close(self):
+        self._server.shutdown()
+        self._server.server_close()
+
+
+def _remote_project(tmp_path, rows):
+    cfg = tmp_path / "sitegen.toml"
+    (tmp_path / "crops.csv").write_text("crop,dataset,tissue,prep,region_group,anatomy,source\n"
+                                        + "".join(rows))
+    cfg.write_text('[paths]\ncatalog = "crops.csv"\nphantom_cache = "cache"\n'
+                   '[data]\nread_timeout_s = 1.0\n')
+    return cfg
+
+
+def test_a_server_out_of_reach_fails_its_crops_in_one_look(tmp_path, capsys):
+    """A server that answers nothing (stalling on every path), and a port where no server
+    listens: each is looked at once, with two of its crops' metadata, and its other crops are
+    not read at all, where each used to wait out the read timeout twice over (about 2 s a
+    crop here, 2 min a crop at the default 60 s: hours for an offline study). The phantom
+    crop is analysed; the log says each server's reason once."""
+    import socket
+
+    from sitegen.cli import main
+
+    silent = _Stalling(tmp_path, stall=[f"crop{i}" for i in range(1, 5)])
+    spare = socket.socket()
+    spare.bind(("127.0.0.1", 0))
+    closed = f"http://127.0.0.1:{spare.getsockname()[1]}"
+    spare.close()
+    path = "ds.zarr/recon-1/labels/groundtruth"
+    rows = [f"crop{i},ds,Liver,Chemical,,a,{silent.base}/{path}/crop{i}\n" for i in range(1, 5)]
+    rows += [f"crop{i},ds,Liver,Chemical,,a,{closed}/{path}/crop{i}\n" for i in (5, 6)]
+    rows += ["crop7,ph,Liver,Rapid HPF,,a,phantom:sphere?radius_nm=96&margin_nm=32&voxel_nm=16\n"]
+    try:
+        assert main(["build", "--config", str(_remote_project(tmp_path, rows))]) == 1
+    finally:
+        silent.close()
+    err = capsys.readouterr().err
+    asked = {p.split("/groundtruth/")[1].split("/")[0] for p in silent.seen}
+    assert asked == {"crop1", "crop2"}, silent.seen
+    assert (f"analysis: the server {silent.base} could not be reached (SocketTimeoutError: "
+            "Timeout on reading data from socket, [data] read_timeout_s = 1 s); its 4 stale "
+            "crop(s) are not read: crop1, crop2, crop3, crop4") in err
+    assert f"analysis: the server {closed} could not be reached (ClientConnectorError: " in err
+    assert "FAILED" not in err                       # said once per server, not per crop
+    assert "crop7: cell 1," in err
+    assert (f"  4 of them for one reason: its server {silent.base} could not be reached "
+            "(SocketTimeoutError: Timeout on reading data from socket); none of the 4 stale "
+            "crop(s) it holds was read, and a later build tries them again (crop1, crop2, "
+            "crop3, crop4)") in err
+    assert "  2 of them for one reason: its server " in err
+
+
+def test_a_server_that_stalls_on_one_crop_is_still_read_for_the_others(tmp_path, capsys,
+                                                                       slab_phantom):
+    """The first crop's metadata never comes, the second's does: the server is reachable, the
+    second crop is analysed, and the first fails on its own, with its own reason."""
+    from sitegen.cli import main
+
+    folder = tmp_path / "bucket"
+    for crop in ("crop1", "crop2"):
+        phantoms.write_crop(slab_phantom, folder, dataset="ds", crop=crop)
+    server = _Stalling(folder, stall=["crop1"])
+    path = "ds/ds.zarr/recon-1/labels/groundtruth"
+    rows = [f"{crop},ds,Liver,Chemical,,a,{server.base}/{path}/{crop}\n"
+            for crop in ("crop1", "crop2")]
+    try:
+        assert main(["build", "--config", str(_remote_project(tmp_path, rows))]) == 1
+    finally:
+        server.close()
+    err = capsys.readouterr().err
+    assert "could not be reached" not in err
+    assert "crop2: cell " in err
+    assert f"crop1: FAILED: {server.base}/{path}/crop1: " in err and "Timeout" in err

@@ -521,6 +521,30 @@ def test_the_methods_equations_fit_a_phone_screen(server, page):
     assert page.watch.errors == []
 
 
+def test_the_methods_equations_sit_in_the_text_column_with_tight_bars(server, page):
+    """On a wide screen a display equation is centred on the text it belongs to (it was
+    centred on the 80rem page, to the right of the 48rem column), and an absolute value's bars
+    touch what they enclose: an inner bar was spaced as an infix operator, "1 / | H|"."""
+    page.set_viewport_size({"width": 1280, "height": 900})
+    page.goto(f"{server}/study/{REPO}/methods.html", wait_until="load")
+    centres = page.evaluate("""() => [...document.querySelectorAll('div.equation')].map(box => {
+        const m = box.querySelector('math').getBoundingClientRect();
+        const p = box.previousElementSibling.getBoundingClientRect();
+        return [(m.left + m.right) / 2, (p.left + p.right) / 2]; })""")
+    assert len(centres) >= 3 and all(abs(m - p) < 2 for m, p in centres), centres
+    # Every bar's gap to its neighbour on the enclosed side (the next element for an opening
+    # bar, the previous one for a closing bar), in px, at a 16 px font: a relation's space
+    # is 0.28 em, 4.5 px.
+    gaps = page.evaluate("""() => [...document.querySelectorAll('main math mo')]
+        .filter(mo => mo.textContent === '|').map(mo => {
+          const row = [...mo.parentElement.children], at = row.indexOf(mo);
+          const bars = row.filter(e => e.textContent === '|'), opening = bars.indexOf(mo) % 2 === 0;
+          const other = row[opening ? at + 1 : at - 1], a = mo.getBoundingClientRect();
+          const b = other.getBoundingClientRect();
+          return opening ? b.left - a.right : a.left - b.right; })""")
+    assert len(gaps) >= 4 and all(g < 1.5 for g in gaps), gaps
+
+
 def test_gallery_fits_320_px_and_results_show_separate_keys_when_wide(server, page):
     """At 320 px (a small phone, or 400 % zoom of a 1280 px window, WCAG 1.4.10) the gallery's
     cards shrink to the screen; on a wide screen the results tables show their key columns,

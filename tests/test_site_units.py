@@ -55,6 +55,21 @@ def test_math_is_converted_and_protected_from_markdown():
     assert "<mfrac>" in html and "$$" not in html
 
 
+@pytest.mark.parametrize("tex, bars", [
+    (r"R = 1/\lvert H \rvert", 2), (r"|H| = 1/(2r)", 2), (r"\lVert v \rVert", 2),
+    (r"\lvert H_i \rvert", 2)])
+def test_absolute_value_bars_are_fences_without_operator_space(tex, bars):
+    """latex2mathml writes a bar as a plain <mo>, which a browser spaces as an infix operator
+    wherever it is not first or last in its row ("1 / | H|", "|H | ="): each bar is given no
+    space of its own, and no other operator is touched."""
+    import re
+
+    html = to_mathml(tex)
+    found = re.findall(r"<mo([^>]*)>(&#x0007C;|&#x02016;)</mo>", html)
+    assert len(found) == bars and all('lspace="0em" rspace="0em"' in a for a, _ in found), html
+    assert all("lspace" not in a for a in re.findall(r"<mo([^>]*)>(?!&#x0007C;|&#x02016;)", html))
+
+
 def test_bad_tex_fails_loudly():
     with pytest.raises(ValueError, match="cannot convert TeX"):
         to_mathml(r"\frac{1}{")
@@ -738,3 +753,43 @@ def test_the_effect_size_table_names_the_measures_its_deltas_compare():
     shown = [next(cell["text"] for cell in row["cells"] if cell["column"] == "metric")
              for row in view["rows"]]
     assert shown == ["|H|", "|d|", "g"]
+
+
+@pytest.mark.parametrize("analysis, clauses", [
+    ({}, []),
+    ({"surface_level": 0.4}, ["the suite's own level, where a smoothed flat membrane stays in "
+                              "place, not section 3's 0.4"]),
+    ({"ecs_facing_radius_vox": 2}, ["the test of section 7 at its default radius, not the 2 "
+                                    "voxels set there"]),
+])
+def test_methods_names_the_suites_own_surface_where_metric8s_settings_differ(
+        tmp_path, analysis, clauses):
+    """The suite surfaces its cells at its own level and ECS radius (roughness.SURFACE_LEVEL,
+    ECS_FACING_RADIUS_VOX), whatever [analysis] sets for Metric 8; Methods said "as in section
+    3 ... at 0.5" and "within one voxel, the test of section 7" as typed text, which a changed
+    [analysis] surface_level or ecs_facing_radius_vox made untrue of section 3 and 7."""
+    import dataclasses
+    import re
+
+    from sitegen.analysis.params import Params
+    from sitegen.render import site
+
+    from sitegen.catalog import load_catalog
+    from sitegen.store import Store
+
+    # The study's own store and catalog, as the project keeps them.
+    root = Path(__file__).resolve().parents[1]
+    ctx = _page_context(tmp_path, {"crop": []})
+    ctx = dataclasses.replace(ctx, data=site.gather(Store(root / "study" / "results"),
+                                                    load_catalog(root / "content" / "crops_study.csv")))
+    ctx = dataclasses.replace(ctx, config=dataclasses.replace(
+        ctx.config, analysis=dataclasses.replace(Params(), **analysis)))
+    html = site._render_markdown_page(ctx, "methods", "methods.html")
+    text = " ".join(re.sub(r"<[^>]+>", "", html).split())
+    suite = text.split("Roughness and protrusion density")[1]
+    assert "marching cubes at 0.5" in suite and "within 1 voxel (max-norm, the test of section 7" \
+        in suite
+    for clause in ("the suite's own level", "at its default radius"):
+        assert (clause in suite) == any(clause in c for c in clauses), clause
+    for clause in clauses:
+        assert clause in suite, clause

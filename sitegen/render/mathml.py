@@ -20,6 +20,13 @@ _DISPLAY = re.compile(r"\$\$(.+?)\$\$", re.DOTALL)
 _INLINE = re.compile(r"\\\((.+?)\\\)", re.DOTALL)
 
 
+#: A bar (``|``, ``\lvert``, ``\rvert``; ``\|`` and ``\lVert`` for a norm) that latex2mathml
+#: writes as a plain ``<mo>``. A browser spaces such an operator by its place in the row: one
+#: inside the row counts as infix and gets a relation's space on both sides, so "1/|H|" read
+#: "1 / | H|" and "|H| = r" "|H | = r". Absolute values and norms are fences, with no space.
+_BAR = re.compile(r'<mo((?: stretchy="false")?)>(&#x0007C;|&#x02016;)</mo>')
+
+
 def to_mathml(tex: str, *, display: bool = False) -> str:
     """Convert one TeX formula to a ``<math>`` element.
 
@@ -30,9 +37,10 @@ def to_mathml(tex: str, *, display: bool = False) -> str:
         fails the build instead of showing raw TeX.
     """
     try:
-        return convert(tex.strip(), display="block" if display else "inline")
+        mathml = convert(tex.strip(), display="block" if display else "inline")
     except Exception as exc:  # latex2mathml raises several unrelated types for bad TeX
         raise ValueError(f"cannot convert TeX {tex.strip()!r} to MathML: {exc}") from None
+    return _BAR.sub(r'<mo\1 lspace="0em" rspace="0em">\2</mo>', mathml)
 
 
 def stash_math(text: str) -> tuple[str, dict[str, str]]:

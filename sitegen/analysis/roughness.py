@@ -88,6 +88,13 @@ COARSEN = 3.0
 #: Sigma of the surface's own Gaussian, in voxels (SPEC section 1, step 3): the default of
 #: ``surface_sigma_vox``, which the build takes from ``[analysis] surface_sigma_vox``.
 SURFACE_SIGMA_VOX = 1.5
+#: The iso-level of the suite's cell surfaces: the level at which a blurred flat membrane
+#: stays where it was, as the "smoothed at s" surfaces are 0.5 level sets too. The suite's own,
+#: whatever ``[analysis] surface_level`` (Metric 8's) says.
+SURFACE_LEVEL = 0.5
+#: A vertex faces the ECS when an ECS voxel centre lies within this many voxels (max-norm):
+#: Metric 8's test at its default radius, whatever ``[analysis] ecs_facing_radius_vox`` says.
+ECS_FACING_RADIUS_VOX = 1
 #: Vertices this many voxels or fewer from a crop face are left out (Metric 8's cap trim).
 FACE_TRIM_VOX = 2.0
 #: A scale s is measured on the membrane farther than TRIM_SCALES * s from every crop face.
@@ -291,12 +298,12 @@ def _cell_deviation(cells: np.ndarray, cid: int, bbox: tuple[slice, ...],
 def _cell_surface(mask: np.ndarray, sigma_vox: float, pad=((0, 0),) * 3):
     """A cell's surface: its mask, with ``pad`` voxels of background around it, blurred by
     ``sigma_vox`` (a crop face mirrors the voxels inside, so the surface stays open there) and
-    marching cubes at 0.5. Returns vertices in voxel coordinates of the padded mask and faces
-    wound outward, or None when the blurred mask never reaches 0.5."""
+    marching cubes at :data:`SURFACE_LEVEL`. Returns vertices in voxel coordinates of the padded
+    mask and faces wound outward, or None when the blurred mask never reaches that level."""
     field = _padded_gaussian(mask, pad, sigma_vox)
-    if not field.min() < 0.5 < field.max():
+    if not field.min() < SURFACE_LEVEL < field.max():
         return None
-    verts, faces, _, _ = measure.marching_cubes(field, 0.5)
+    verts, faces, _, _ = measure.marching_cubes(field, SURFACE_LEVEL)
     # scikit-image winds a bright object's faces inward; the sign of H is still calibrated.
     return verts, np.ascontiguousarray(faces[:, ::-1], dtype=np.int64)
 
@@ -380,10 +387,12 @@ def membrane_topology(cells, ecs, voxel_size_nm, params: Any, *,
         verts_vox, faces = surface
         origin = np.array([s.start for s in box], float)
         crop_vox = verts_vox + origin
-        # Metric 8's own test (an ECS voxel centre within one voxel, max-norm). Rounding the
+        # Metric 8's own test (an ECS voxel centre within ECS_FACING_RADIUS_VOX voxels,
+        # max-norm). Rounding the
         # vertex first would not do: a vertex of a flat face lies half-way between two voxels,
         # and which third voxel the rounding adds would depend on the parity of its index.
-        facing = ecs_facing_vertices((crop_vox + 0.5) * vox, ecs, vox, (0.0, 0.0, 0.0))
+        facing = ecs_facing_vertices((crop_vox + 0.5) * vox, ecs, vox, (0.0, 0.0, 0.0),
+                                     radius_vox=ECS_FACING_RADIUS_VOX)
         # Away from the crop's faces (Metric 8's cap trim), measured from the voxel-centre grid,
         # in voxels and in nm along each axis (the edges may differ).
         to_face = np.minimum(crop_vox + 0.5, extent - 0.5 - crop_vox)

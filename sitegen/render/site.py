@@ -772,6 +772,14 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
 
         return quoted(f"roughness.{name}", getattr(roughness_module, name), kind)
 
+    def roughness_differs(name: str, analysis_name: str) -> bool:
+        # The suite's own fixed choice against the [analysis] key Metric 8's section quotes:
+        # where they differ, the suite's text names both rather than "as in section 3".
+        import sitegen.analysis.roughness as roughness_module
+
+        return getattr(roughness_module, name) != named(ctx.config.analysis, analysis_name,
+                                                        "[analysis] parameter")
+
     def suite_scales() -> Markup:
         # The roughness scales.
         return suite_list("roughness_scales_nm")
@@ -857,6 +865,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "suite_derived": suite_derived,
         "data_scale": ctx.config.data.scale,
         "roughness_param": roughness_param,
+        "roughness_differs": roughness_differs,
         "suite_stat_param": suite_stat_param, "suite_published_check": suite_published_check,
         "published_check": published_check, "tables_from_store": data.tables_from_store,
         "native_voxel_mismatches": native_voxel_mismatches, "gapless_groups": gapless_groups,

@@ -67,6 +67,19 @@ def test_the_figure_keys_are_the_figures_measured(figures):
     assert set(figures) == FIGURE_KEYS
 
 
+def test_the_tilted_membranes_angle_and_voxel_are_those_it_was_drawn_with(figures):
+    """The Methods page quotes the angle and voxel from the store: they are the recipe's own
+    defaults (read from its signature), recovered from the phantom's normal to float rounding."""
+    import inspect
+
+    from sitegen.analysis.calibration import NATIVE_VOXEL_NM
+    from sitegen.phantoms.shapes import recipe_tilted_slab
+
+    drawn = inspect.signature(recipe_tilted_slab).parameters["tilt_deg"].default
+    assert figures["flat_tilted_tilt_deg"] == pytest.approx(drawn, abs=1e-9)
+    assert figures["flat_native_voxel_nm"] == NATIVE_VOXEL_NM
+
+
 def test_noise_floor_and_thin_feature_bias_are_measured(figures):
     # A grid-aligned slab meshes to an exactly flat surface (|H| ~ 0); a tilted one shows the
     # staircase floor, which must stay far below a gentle bend (0.005 /nm in SPEC's guide).

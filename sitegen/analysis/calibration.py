@@ -76,7 +76,11 @@ def flat_noise_floor(params: Params | None = None) -> dict:
     out = {}
     aligned, _ = run_phantom("slabs", params, lone=True, gap_nm=64.0, thickness_nm=320.0,
                              width_nm=960.0, voxel_nm=NATIVE_VOXEL_NM)
-    tilted, _ = run_phantom("tilted_slab", params, voxel_nm=NATIVE_VOXEL_NM)
+    tilted, truth = run_phantom("tilted_slab", params, voxel_nm=NATIVE_VOXEL_NM)
+    # What the pages say of the membranes: their native voxel, and the tilted one's angle to the
+    # grid (its normal's to z), from the phantom itself.
+    out["flat_native_voxel_nm"] = float(NATIVE_VOXEL_NM)
+    out["flat_tilted_tilt_deg"] = float(np.degrees(np.arccos(abs(truth["normal"][0]))))
     for key, res in (("flat_aligned", aligned), ("flat_tilted", tilted)):
         out[f"{key}_abs_curvature_p50_nm-1"] = res.stats["abs_curvature_p50_nm-1"]
         out[f"{key}_abs_curvature_robust_p50_nm-1"] = res.stats["abs_curvature_robust_p50_nm-1"]
@@ -241,7 +245,7 @@ def effective_sigma(
 #: Every key :func:`measurement_figures` returns (a page may quote only these; a test keeps the
 #: list and the function in step).
 FIGURE_KEYS = frozenset({
-    "sigma_d_nm", "protrusion_lambda", "params",
+    "sigma_d_nm", "protrusion_lambda", "params", "flat_native_voxel_nm", "flat_tilted_tilt_deg",
     *(f"flat_{kind}_{what}" for kind in ("aligned", "tilted")
       for what in ("abs_curvature_p50_nm-1", "abs_curvature_robust_p50_nm-1",
                    "abs_deviation_p50_nm", "vertices")),

@@ -793,3 +793,31 @@ def test_methods_names_the_suites_own_surface_where_metric8s_settings_differ(
         assert (clause in suite) == any(clause in c for c in clauses), clause
     for clause in clauses:
         assert clause in suite, clause
+
+
+@pytest.mark.parametrize("confidence, enough, short", [
+    (0.95, "six", "50 % with two crops, 75 % with three, 88 % with four, 94 % with five"),
+    (0.90, "five", "50 % with two crops, 75 % with three, 88 % with four"),
+    (0.70, "three", "50 % with two crops"),
+])
+def test_the_bootstrap_coverage_sentence_follows_the_confidence_level(tmp_path, monkeypatch,
+                                                                      confidence, enough, short):
+    """Methods and Results said "below about six crops" and listed the coverages as typed
+    text; they follow sitegen.stats.CONFIDENCE. The coverage of [min, max] for the median of n
+    continuous draws is 1 - P(all n on one side) = 1 - 2 (1/2)^n, counted here from the
+    binomial law, independently of the helper's closed form."""
+    from math import comb
+
+    import sitegen.stats as stats_module
+    from sitegen.render import site
+
+    monkeypatch.setattr(stats_module, "CONFIDENCE", confidence)
+    ctx = _page_context(tmp_path, {"crop": ["c1"], "tissue": "Liver", "prep": "Chemical",
+                                   "region_group": ""})
+    got = site._page_globals(ctx, "methods.html", site._Stash())["bootstrap_coverage"]()
+    assert got == {"enough": enough, "short": short}
+    cover = {n: 1 - sum(comb(n, k) for k in (0, n)) / 2**n for n in range(2, 12)}
+    fewest = min(n for n, c in cover.items() if c >= confidence)
+    assert enough == ["two", "three", "four", "five", "six", "seven"][fewest - 2]
+    assert [f"{100 * cover[n]:.0f} %" for n in range(2, fewest)] == \
+        [part.split(" with")[0].lstrip("and ") for part in short.split(", ")]

@@ -450,6 +450,24 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
 
         return quoted(f"stats.{name}", named(stats_module, name, "statistics rule", "stats."), kind)
 
+    def bootstrap_coverage() -> dict[str, str]:
+        # How often a median's percentile-bootstrap interval can cover the true median with n
+        # crops: the interval never leaves [min, max], which brackets the median with probability
+        # 1 - 2^(1-n). "enough" is the fewest crops that reach the nominal level (six at 95 %),
+        # "short" the coverage of each smaller n from two, computed rather than typed.
+        import sitegen.stats as stats_module
+
+        words = dict(enumerate(("zero", "one", "two", "three", "four", "five", "six", "seven",
+                                "eight", "nine", "ten")))
+        n, short = 2, []
+        while 1 - 2.0 ** (1 - n) < stats_module.CONFIDENCE:
+            short.append(f"{100 * (1 - 2.0 ** (1 - n)):.0f} % with "
+                         + (f"{words.get(n, n)} crops" if n == 2 else f"{words.get(n, n)}"))
+            n += 1
+        return {"enough": str(words.get(n, n)),
+                "short": ", ".join(short[:-1]) + (", " if len(short) > 2 else " and ") + short[-1]
+                if len(short) > 1 else "".join(short)}
+
     def summary_param(name: str, kind: str) -> Markup:
         # The per-crop summary's fixed rules (the gap colour range) as sitegen.analysis.summary
         # applies them.
@@ -865,7 +883,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "suite_derived": suite_derived,
         "data_scale": ctx.config.data.scale,
         "roughness_param": roughness_param,
-        "roughness_differs": roughness_differs,
+        "roughness_differs": roughness_differs, "bootstrap_coverage": bootstrap_coverage,
         "suite_stat_param": suite_stat_param, "suite_published_check": suite_published_check,
         "published_check": published_check, "tables_from_store": data.tables_from_store,
         "native_voxel_mismatches": native_voxel_mismatches, "gapless_groups": gapless_groups,

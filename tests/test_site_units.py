@@ -821,3 +821,24 @@ def test_the_bootstrap_coverage_sentence_follows_the_confidence_level(tmp_path, 
     assert enough == ["two", "three", "four", "five", "six", "seven"][fewest - 2]
     assert [f"{100 * cover[n]:.0f} %" for n in range(2, fewest)] == \
         [part.split(" with")[0].lstrip("and ") for part in short.split(", ")]
+
+
+def test_methods_counts_the_measures_the_suite_statistics_test(tmp_path):
+    """"some twenty measures" was typed; the page now says how many measures the suite's
+    statistics test, which is how many distinct measures the study's own suite table holds."""
+    import dataclasses
+    import re
+
+    from sitegen.catalog import load_catalog
+    from sitegen.render import site
+    from sitegen.store import Store
+
+    root = Path(__file__).resolve().parents[1]
+    store = Store(root / "study" / "results")
+    ctx = _page_context(tmp_path, {"crop": []})
+    ctx = dataclasses.replace(ctx, data=site.gather(store, load_catalog(
+        root / "content" / "crops_study.csv")))
+    html = site._render_markdown_page(ctx, "methods", "methods.html")
+    said = re.search(r"The tables test up to (\d+)\s+measures", re.sub(r"<[^>]+>", "", html))
+    published = store.read_published("suite_stats_native")
+    assert said and int(said.group(1)) == published["column"].nunique() == 22, said

@@ -468,6 +468,12 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
                 "short": ", ".join(short[:-1]) + (", " if len(short) > 2 else " and ") + short[-1]
                 if len(short) > 1 else "".join(short)}
 
+    def suite_measures() -> str:
+        # How many per-crop measures the suite's statistics test (sitegen.suite_stats).
+        from sitegen.suite_stats import STATS_METRICS
+
+        return fmt(len(STATS_METRICS), "count")
+
     def summary_param(name: str, kind: str) -> Markup:
         # The per-crop summary's fixed rules (the gap colour range) as sitegen.analysis.summary
         # applies them.
@@ -884,6 +890,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "data_scale": ctx.config.data.scale,
         "roughness_param": roughness_param,
         "roughness_differs": roughness_differs, "bootstrap_coverage": bootstrap_coverage,
+        "suite_measures": suite_measures,
         "suite_stat_param": suite_stat_param, "suite_published_check": suite_published_check,
         "published_check": published_check, "tables_from_store": data.tables_from_store,
         "native_voxel_mismatches": native_voxel_mismatches, "gapless_groups": gapless_groups,

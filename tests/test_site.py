@@ -201,8 +201,10 @@ def _figure_kind(key: str) -> str:
         return "percent"
     if "iterations" in key:
         return "count"
-    if key.endswith("_voxel_held_out_nm"):
+    if key.endswith("_voxel_held_out_nm") or key.endswith("_native_voxel_nm"):
         return "parameter"   # a voxel size, as every voxel size prints
+    if key.endswith("_deg"):
+        return "parameter"   # an angle a phantom was drawn at
     if key.endswith("_sigma_eff_calibrated_nm") or key.endswith("_sigma_eff_published_nm"):
         return "sigma"
     raise AssertionError(f"no display kind known for the measured figure {key!r}")

@@ -607,11 +607,15 @@ def test_the_flat_floors_name_each_slab_and_its_kept_vertices(monkeypatch):
         stats = {"abs_curvature_p50_nm-1": tag, "abs_curvature_robust_p50_nm-1": 10 * tag,
                  "abs_deviation_p50_nm": 100 * tag, "n_curvature_kept": int(1000 * tag),
                  "n_deviation_kept": -1}
-        return type("Result", (), {"stats": stats})(), {}
+        truth = {"normal": [0.6, 0.0, 0.8]} if name == "tilted_slab" else {}
+        return type("Result", (), {"stats": stats})(), truth
 
     monkeypatch.setattr(C, "run_phantom", fake)
     out = C.flat_noise_floor(Params())
     assert sorted(seen) == ["slabs", "tilted_slab"]
+    # The tilted slab's angle is its normal's to z (arccos 0.6 = 53.13 degrees).
+    assert out["flat_tilted_tilt_deg"] == pytest.approx(53.130102354155978)
+    assert out["flat_native_voxel_nm"] == C.NATIVE_VOXEL_NM
     for kind, tag in (("aligned", 1.0), ("tilted", 2.0)):
         assert out[f"flat_{kind}_abs_curvature_p50_nm-1"] == tag
         assert out[f"flat_{kind}_abs_curvature_robust_p50_nm-1"] == 10 * tag

@@ -75,7 +75,8 @@ PUBLISHED_PER_CROP_COLUMNS: Mapping[str, Column] = {
         "Empty: the crop belongs to no region group (never matched, never screened for outliers).",
         "text", "str"),
     "anatomy": _c("Free-text anatomy of the crop (may be empty).", "text", "str"),
-    "voxel_nm": _c("Voxel edge of the grid the crop was analysed on (16 nm unless the crop is coarser).",
+    "voxel_nm": _c("Voxel edge of the grid the crop was analysed on ([analysis] working_voxel_nm, "
+                   "16 nm by default, or the crop's own voxel where that is coarser).",
                    "nm"),
     "patch_faces": _c("Faces of the ECS-facing patch (untrimmed, Methods section 7).", "count", "int"),
     "ecs_frac": _c(
@@ -375,7 +376,8 @@ _SUITE_METRIC_COLUMNS: Mapping[str, Mapping[str, Column]] = {
     },
     "ecs_width": {
         "n_ecs_voxels": _c("ECS voxels.", "count", "int"),
-        "n_narrow_voxels": _c("ECS voxels whose half-width w is below the narrow threshold (200 nm).",
+        "n_narrow_voxels": _c("ECS voxels whose half-width w is below the narrow threshold "
+                              "([suite] narrow_width_nm, 200 nm by default).",
                               "count", "int"),
         "narrow_fraction": _c("n_narrow_voxels / n_ecs_voxels.", "1"),
         **_pcts("full_percentiles_nm", "the ECS half-width w over every ECS voxel (distance "
@@ -435,7 +437,9 @@ _SUITE_METRIC_COLUMNS: Mapping[str, Mapping[str, Column]] = {
         "roughness_rms_nm_p120": _c("The same, smoothed at 120 nm.", "nm"),
         "protrusion_density_per_um2": _c("Local maxima of the deviation from a 200 nm "
                                          "smoothing that stand more than 10 nm above the lowest "
-                                         "deviation within 100 nm, per um^2 of the membrane "
+                                         "deviation within 100 nm (by default: [suite] "
+                                         "protrusion_smoothing_nm, protrusion_amplitude_nm, "
+                                         "protrusion_radius_nm), per um^2 of the membrane "
                                          "they were counted on (extrema_area_um2); in rows "
                                          "imported from the study, which have no such area, "
                                          "per um^2 of the whole ECS-facing membrane "
@@ -444,7 +448,7 @@ _SUITE_METRIC_COLUMNS: Mapping[str, Mapping[str, Column]] = {
                                           "below the highest within 100 nm, per um^2 of the "
                                           "same membrane.", "1/um^2"),
         "extrema_area_um2": _c("Area of the membrane the extrema were counted on: farther than "
-                               "1.5 x the 200 nm smoothing from every crop face, where the "
+                               "1.5 x the 200 nm smoothing (by default) from every crop face, where the "
                                "smoothing sees whole membrane (the densities' denominator; small "
                                "in a small crop, where the densities rest on few counts).",
                                "um^2"),

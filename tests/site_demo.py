@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import shutil
+import time
 from pathlib import Path
 
 
@@ -26,6 +27,17 @@ STUDY_INSPECT = ROOT / "reference" / "ecs-analysis" / "docs" / "membranes" / "ma
 
 #: Text no page may ever run or mangle (the catalog is authored by people, in a spreadsheet).
 HOSTILE = "<script>window.__pwned = 1</script> & \"double\" 'single' <b>bold</b>"
+
+
+def wait_for(predicate, timeout_s: float = 60.0, every_s: float = 0.05) -> bool:
+    """Whether ``predicate()`` came true within ``timeout_s``, asked every ``every_s``: what a
+    test of a server or a watcher in another thread waits on."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(every_s)
+    return False
 
 
 def demo_catalog(folder: Path, *, hostile_crop: str = "crop9003") -> Path:

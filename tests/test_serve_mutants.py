@@ -24,19 +24,14 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from site_demo import STUDY_CATALOG, site_config  # noqa: E402
+from site_demo import STUDY_CATALOG, site_config, wait_for  # noqa: E402
 
 from sitegen.render import serve as serve_mod  # noqa: E402
 from sitegen.render.serve import inject_live_reload, serve, snapshot, watched_paths  # noqa: E402
 
 
 def _wait_for(predicate, timeout_s: float = 20.0) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return False
+    return wait_for(predicate, timeout_s)
 
 
 def _free_port() -> int:

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from site_demo import STUDY_CATALOG, make_study_store, site_config  # noqa: E402
+from site_demo import STUDY_CATALOG, make_study_store, site_config, wait_for  # noqa: E402
 
 from sitegen.render.serve import serve, snapshot  # noqa: E402
 
@@ -27,12 +27,7 @@ def _get(url: str) -> str:
 
 
 def _wait_for(predicate, timeout_s: float = 60.0) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.2)
-    return False
+    return wait_for(predicate, timeout_s, every_s=0.2)
 
 
 def test_serve_builds_serves_and_rebuilds_on_content_change(tmp_path, capsys):

@@ -552,6 +552,17 @@ def test_gallery_fits_320_px_and_results_show_separate_keys_when_wide(server, pa
     page.set_viewport_size({"width": 320, "height": 800})
     page.goto(f"{server}/demo/{REPO}/gallery.html", wait_until="load")
     assert page.evaluate("() => document.documentElement.scrollWidth") <= 320
+    # A card's statistics wrap between statistics, never inside one: "bd-" and "clip 0.97"
+    # on two lines read as two things. Every fragment of a statistic (its label, value and
+    # unit) sits on one line: their boxes' bottoms agree.
+    lines = page.evaluate("""() => [...document.querySelectorAll('.card-stats .stat')]
+        .map(s => { const b = [...s.getClientRects()].map(r => r.bottom);
+                    return [s.textContent, Math.max(...b) - Math.min(...b)]; })""")
+    assert len(lines) >= 4 * 20 and all(spread < 4 for _, spread in lines), \
+        [t for t, spread in lines if spread >= 4]
+    wrapped = page.evaluate("""() => [...document.querySelectorAll('.card-stats')]
+        .filter(p => p.getClientRects().length && p.getBoundingClientRect().height > 30).length""")
+    assert wrapped > 0          # at 320 px the statistics do need more than one line
     page.set_viewport_size({"width": 1280, "height": 900})
     page.goto(f"{server}/demo/{REPO}/results.html", wait_until="load")
     assert _merged_table_styles(page) == {"label": ["none", "sticky"],

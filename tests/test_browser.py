@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from site_demo import HOSTILE, built_site  # noqa: E402
+from site_demo import HOSTILE, built_site, wait_for  # noqa: E402
 
 import playwright.sync_api as playwright_api  # noqa: E402
 from conftest import missing_tool  # noqa: E402
@@ -370,6 +370,32 @@ def test_filters_hide_and_show_cards(server, page, tmp_path_factory):
     page.select_option("#filter-prep", "Chemical")
     assert sorted(page.evaluate(visible)) == sorted(
         e.crop for e in catalog if e.tissue == "Liver" and e.prep == "Chemical")
+    assert page.watch.errors == []
+
+
+def test_a_filter_offers_only_choices_that_leave_a_crop(server, page, tmp_path_factory):
+    """With a tissue chosen, the region groups of other tissues are greyed out (Kidney and
+    Neuropil together gave an empty gallery with "0 of 20 crops shown" and no hint); a
+    combination that still comes out empty (set by a script, or restored on Back) says what to
+    do."""
+    catalog = built_site("demo", tmp_path_factory).catalog
+    page.goto(f"{server}/demo/{REPO}/gallery.html", wait_until="load")
+    options = ("() => Object.fromEntries([...document.querySelectorAll('#filter-region option')]"
+               ".filter(o => o.value).map(o => [o.value, o.disabled]))")
+    assert not any(page.evaluate(options).values())
+    tissue = next(e.tissue for e in catalog if e.region_group)
+    page.select_option("#filter-tissue", tissue)
+    theirs = {e.region_group or "(none)" for e in catalog if e.tissue == tissue}
+    assert page.evaluate(options) == {v: v not in theirs for v in page.evaluate(options)}
+    assert any(page.evaluate(options).values())   # some region group is of another tissue
+    # The tissue select itself still offers every tissue (each leaves crops under "all").
+    assert not page.evaluate("() => [...document.querySelectorAll('#filter-tissue option')]"
+                             ".some(o => o.disabled)")
+    other = next(v for v, off in page.evaluate(options).items() if off)
+    page.evaluate("v => { const s = document.querySelector('#filter-region'); s.value = v;"
+                  " s.dispatchEvent(new Event('change')); }", other)
+    assert page.locator("#filter-count").inner_text() == (
+        f"0 of {len(catalog)} crops shown: no crop has all of these; set a filter back to all")
     assert page.watch.errors == []
 
 
@@ -754,6 +780,16 @@ def test_a_figure_on_a_phone_says_it_scrolls(server, page):
     scales = page.locator("figure.plot img").evaluate_all(
         "imgs => imgs.map(i => i.getBoundingClientRect().width / Number(i.getAttribute('width')))")
     assert len(scales) == 5 and all(abs(s - 1) < 0.01 for s in scales), scales
+    # A keyboard scrolls it too: each box is a labelled stop of its own (as a crop page's
+    # histogram box was; the figures' boxes were not), and an arrow key moves it.
+    labels = page.locator(".figure-scroll").evaluate_all(
+        "bs => bs.map(b => [b.tabIndex, b.getAttribute('role'), b.getAttribute('aria-label')])")
+    titles = page.locator("figure.plot figcaption strong").evaluate_all(
+        "ss => ss.map(s => s.textContent.replace(/\\.$/, ''))")
+    assert labels == [[0, "region", t] for t in titles], labels
+    box.focus()
+    page.keyboard.press("ArrowRight")
+    assert wait_for(lambda: box.evaluate("b => b.scrollLeft > 0"), 5.0)
     page.set_viewport_size({"width": 1280, "height": 900})
     assert not page.locator(".narrow-hint").first.is_visible()
     assert box.evaluate("b => b.scrollWidth <= b.clientWidth + 1")

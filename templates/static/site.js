@@ -5,23 +5,40 @@
 
   function cards() { return Array.prototype.slice.call(document.querySelectorAll(".card")); }
 
+  function matches(card, wanted) {
+    return Object.keys(wanted).every(function (k) {
+      // "(none)" picks the crops without a value (no region group); a real value never is.
+      if (wanted[k] === "(none)") { return !card.dataset[k]; }
+      return !wanted[k] || card.dataset[k] === wanted[k];
+    });
+  }
+
   function applyFilters() {
     var selects = document.querySelectorAll("select[data-filter]");
     var wanted = {};
     selects.forEach(function (s) { wanted[s.dataset.filter] = s.value; });
-    var all = document.querySelectorAll(".cards .card");
+    var all = Array.prototype.slice.call(document.querySelectorAll(".cards .card"));
     var shown = 0;
     all.forEach(function (card) {
-      var ok = Object.keys(wanted).every(function (k) {
-        // "(none)" picks the crops without a value (no region group); a real value never is.
-        if (wanted[k] === "(none)") { return !card.dataset[k]; }
-        return !wanted[k] || card.dataset[k] === wanted[k];
-      });
+      var ok = matches(card, wanted);
       card.hidden = !ok;
       if (ok) { shown += 1; }
     });
+    // An option no crop has together with the other filters' choices is greyed out, so that
+    // "Kidney" and "Neuropil" cannot be picked together into an empty gallery.
+    selects.forEach(function (s) {
+      Array.prototype.forEach.call(s.options, function (o) {
+        if (!o.value || o.selected) { o.disabled = false; return; }
+        var trial = Object.assign({}, wanted);
+        trial[s.dataset.filter] = o.value;
+        o.disabled = !all.some(function (card) { return matches(card, trial); });
+      });
+    });
     var out = document.getElementById("filter-count");
-    if (out) { out.textContent = shown + " of " + all.length + " crops shown"; }
+    if (out) {
+      out.textContent = shown + " of " + all.length + " crops shown" +
+        (shown === 0 && all.length ? ": no crop has all of these; set a filter back to all" : "");
+    }
   }
 
   function reveal(card) {

@@ -374,6 +374,28 @@ def test_histograms_leave_out_dropped_vertices_and_count_the_rest(tmp_path):
     assert crop_histograms({"curvature": np.full(3, np.nan)}, tmp_path, "crop8") is None
 
 
+@pytest.mark.parametrize("channels, said", [
+    (("curvature", "protrusion", "gap"),
+     " The red line marks zero (H: a flat membrane; d: no protrusion or indentation), not a median."),
+    (("curvature", "gap"), " The red line marks zero (H: a flat membrane), not a median."),
+    (("gap",), None),
+])
+def test_the_histograms_red_line_is_drawn_at_zero_and_said_to_be(tmp_path, drawn, channels, said):
+    """The red line in the H and d panels is zero, not the median a reader may take it for:
+    the caption and the alt text say so, for the signed channels drawn; g has no such line."""
+    from matplotlib.colors import to_hex
+
+    from sitegen.render.figures import crop_histograms
+
+    values = {c: np.linspace(-3.0, 5.0, 30) + (20.0 if c == "gap" else 0.0) for c in channels}
+    fig = crop_histograms(values, tmp_path, "crop9")
+    for text in (fig.caption, fig.alt):
+        assert (said in text) if said else ("red line" not in text), text
+    for ax, channel in zip(drawn["crop9-histograms"].axes, channels):
+        red = [ln.get_xdata()[0] for ln in ax.get_lines() if to_hex(ln.get_color()) == "#c0392b"]
+        assert red == ([] if channel == "gap" else [0.0]), channel
+
+
 def test_histograms_from_the_cache_are_those_a_fresh_drawing_makes(tmp_path):
     """Drawn for one crop into a cache, the same values for another crop come from the cache:
     under that crop's name, in crops/, the SVG an SVG and the PNG a PNG, byte for byte what a

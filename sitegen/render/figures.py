@@ -418,8 +418,13 @@ def crop_histograms(values: dict, out_dir: Path, crop: str,
         svg, png = _save(fig, out_dir, key_name, prefix="crops")
         cache.put(key, {"histograms.svg": (out_dir / names[0]).read_bytes(),
                         "histograms.png": (out_dir / names[1]).read_bytes()})
+    # The red line at zero of the signed channels, said in words: it is no median.
+    meaning = {"curvature": "a flat membrane", "protrusion": "no protrusion or indentation"}
+    marked = [(label.split(" (")[0], meaning[name]) for name, label in present if name in meaning]
+    zero = (f" The red line marks zero ({'; '.join(f'{m}: {w}' for m, w in marked)}), not a "
+            "median." if marked else "")
     alt = (f"Histograms of the per-vertex channels of {crop} over its ECS-facing patch "
-           f"({'; '.join(counts)}); vertices a channel dropped are left out.")
+           f"({'; '.join(counts)}); vertices a channel dropped are left out.{zero}")
     return _sized(Figure(f"{crop}-histograms", f"{crop}: per-vertex distributions", alt,
-                         "Per-vertex values over the patch (decimated meshes are not used here).",
-                         svg, png), out_dir)
+                         "Per-vertex values over the patch (decimated meshes are not used "
+                         f"here).{zero}", svg, png), out_dir)

@@ -218,17 +218,30 @@ def test_a_crop_page_names_an_anisotropic_working_grid_whole(tmp_path):
 
 
 def test_a_suite_measure_held_at_one_voxel_only_is_listed_with_n_a_for_the_other(tmp_path):
-    """A crop page lists a wider-suite measure where either scope has it: a crop the store holds
-    only at its native voxel shows that value and n/a for the matched one."""
-    per_crop = _per_crop([{"crop": "c1", "ecs_frac": 0.25}])
-    native = pd.DataFrame([{"crop": "c1", "tissue": "Liver", "prep": "Chemical",
-                            "ecs_fraction": 0.25}])
-    ctx = _ctx(tmp_path, per_crop, suite={"native_volume_fraction": native})
-    tree = _parse(site._render_crop_page(ctx, ctx.data.entries[0], None))
-    suites = [t for t in tree.iter("table") if "suite" in (t.get("class") or "").split()]
-    assert len(suites) == 1
-    rows = [[_text(c) for c in tr] for tr in suites[0].find("tbody").iter("tr")]
-    assert rows == [["ECS volume fraction", fmt(0.25, "value"), "n/a"]]
+    """A crop page lists a wider-suite measure where either scope has it. A store that holds
+    no matched table at all (the study's imported suite) shows "not in store" there and says
+    once, under the table, which table it lacks (the study's 55 crop pages read a bare "n/a",
+    unexplained); a matched table that lacks only this crop shows n/a, and no such note."""
+    per_crop = _per_crop([{"crop": "c1", "ecs_frac": 0.25}, {"crop": "c2", "ecs_frac": 0.5}])
+    native = pd.DataFrame([{"crop": c, "tissue": "Liver", "prep": "Chemical",
+                            "ecs_fraction": v} for c, v in (("c1", 0.25), ("c2", 0.5))])
+
+    def shown(suite):
+        ctx = _ctx(tmp_path, per_crop, suite=suite)
+        tree = _parse(site._render_crop_page(ctx, ctx.data.entries[0], None))
+        suites = [t for t in tree.iter("table") if "suite" in (t.get("class") or "").split()]
+        assert len(suites) == 1
+        notes = [_text(p) for p in tree.iter("p") if _text(p).startswith('"Not in store"')]
+        return [[_text(c) for c in tr] for tr in suites[0].find("tbody").iter("tr")], notes
+
+    rows, notes = shown({"native_volume_fraction": native})
+    assert rows == [["ECS volume fraction", fmt(0.25, "value"), "not in store"]]
+    assert notes == ['"Not in store": the store holds no matched_volume_fraction table for any '
+                     "crop, so the page has nothing to show there (n/a, by contrast, is a value "
+                     "this crop lacks in a table the store holds)."]
+    matched = native[native["crop"] == "c2"]
+    rows, notes = shown({"native_volume_fraction": native, "matched_volume_fraction": matched})
+    assert rows == [["ECS volume fraction", fmt(0.25, "value"), "n/a"]] and notes == []
 
 
 # ---------------------------------------------------------------------------------------------

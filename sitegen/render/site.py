@@ -1128,24 +1128,33 @@ def _render_crop_page(ctx: _Context, entry, hist) -> str:
             stats.append({"label": label, "tip": tip, "attrs": number_attrs("per_crop", view.key, c),
                           "text": number_text(row[c], c)})
     suite_rows = []
+    absent: list[str] = []   # suite tables the store does not hold at all, whose cells are empty
     for metric, column, label in CROP_SUITE_COLUMNS:
-        cells = []
+        cells, missing = [], []
         for scope in ("native", "matched"):
             name = f"{scope}_{metric}"
+            frame = ctx.data.suite.get(name)
+            if frame is None or frame.empty or column not in frame.columns:
+                # Not this crop's gap but the store's: said once under the table, by name.
+                cells.append({"absent": True})
+                missing.append(name)
+                continue
             srow = ctx.data.suite_row(name, entry.crop)
             if srow is None or column not in srow:
                 cells.append(None)
                 continue
             cells.append({"attrs": number_attrs(name, entry.crop, column),
                           "text": number_text(srow[column], column)})
-        if any(cells):
+        if any(c and not c.get("absent") for c in cells):
             tip = column_doc_text(f"native_{metric}", column)
             suite_rows.append({"label": label, "tip": tip, "cells": cells})
+            absent += [n for n in missing if n not in absent]
     return _render_template(
         ctx, "crop.html", **_base_vars(ctx, page),
         page_title=f"{entry.crop}: {entry.tissue}, {entry.prep}",
         card=_card(ctx, entry, page), stats=stats, hist=hist, entry=entry,
-        csv=relative_url(page, "tables/per_crop.csv"), page_class="crop", suite_rows=suite_rows)
+        csv=relative_url(page, "tables/per_crop.csv"), page_class="crop", suite_rows=suite_rows,
+        suite_absent=absent)
 
 
 def _copy_assets(out: Path, config) -> list[Path]:

@@ -247,7 +247,7 @@ def _suite_stats(columns=None) -> pd.DataFrame:
             base = 100.0 * (k + 1) + 10.0 * g
             rows.append({"metric": "m", "column": column, "label": column,
                          "group_type": "region_group", "group_value": group,
-                         "n_chem": 3, "n_hpf": 3,
+                         "n_chem": 3 + g, "n_hpf": 2 + k % 2,
                          "chem_median": base, "chem_ci_lo": base - 2.0, "chem_ci_hi": base + 3.0,
                          "hpf_median": base + 5.0, "hpf_ci_lo": base + 4.0, "hpf_ci_hi": base + 9.0})
         rows.append({"metric": "m", "column": column, "label": column, "group_type": "tissue",
@@ -280,7 +280,9 @@ def test_the_suite_panel_draws_region_groups_with_their_bootstrap_intervals(tmp_
     assert "95 % bootstrap interval" in figure.alt
     ax = fig.axes[0]
     labels = [t.get_text() for t in ax.get_yticklabels()]
-    assert labels == ["Kidney: lateral", "Liver: apical", "unplaced"]
+    # With each group's crop counts, the most any measure has (Chemical 3 + g; HPF 2 or 3).
+    assert labels == ["Kidney: lateral (3/3)", "Liver: apical (4/3)", "unplaced (5/3)"]
+    assert "crop counts (Chemical/HPF) beside its name" in figure.caption
     names = dict(zip(labels, ["lateral", "apical", "unplaced"]))
     ticks = ax.get_yticks()
     for k, (column, _) in enumerate(SUITE_PANEL):
@@ -918,3 +920,44 @@ def test_suite_groups_place_a_shared_region_name_in_each_of_its_tissues():
     assert _suite_groups(regions, per_crop) == (
         ["lateral (Kidney)", "hilum", "lateral (Liver)"],
         ["Kidney: lateral", "Liver: hilum", "Liver: lateral"])
+
+
+def _label_gaps(ax) -> list[float]:
+    """Pixels between the value axis's adjacent tick labels, as drawn."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(ax.figure)   # the figure was saved and closed: draw it anew
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    boxes = sorted((t.get_window_extent(renderer) for t in ax.get_xticklabels()
+                    if t.get_visible() and t.get_text()), key=lambda b: b.x0)
+    return [b.x0 - a.x1 for a, b in zip(boxes, boxes[1:])]
+
+
+def test_the_panels_value_axes_carry_few_labels_that_do_not_touch(tmp_path, drawn):
+    """The study's |H| panel showed seven labels 0.002 ... 0.008 nearly edge to edge: each
+    panel of the region-matched and suite figures now has at most six, with room between."""
+    from sitegen.render.figures import SUITE_PANEL, _region_panel, _suite_panel
+
+    matched = _matched()
+    for column in [c for c in matched.columns if c.endswith("_median")]:
+        # Four-decimal values spread as the study's |H| medians are (0.0016 to 0.0078).
+        lo, hi = matched[column].min(), matched[column].max()
+        scale = (0.0078 - 0.0016) / (hi - lo) if hi > lo else 1.0
+        for suffix in ("_median", "_iqr_lo", "_iqr_hi"):
+            base = column[:-len("_median")] + suffix
+            if base in matched:
+                matched[base] = 0.0016 + (matched[base] - lo) * scale
+    _region_panel(matched, tmp_path)
+    stats = _suite_stats()
+    for col in ("chem_median", "chem_ci_lo", "chem_ci_hi", "hpf_median", "hpf_ci_lo", "hpf_ci_hi"):
+        stats[col] = stats[col] * 1e-5
+    _suite_panel(stats, pd.DataFrame(), tmp_path, "native")
+    for key in ("region_matched", "suite_region_native"):
+        axes = [ax for ax in drawn[key].axes if ax.get_visible() and ax.axison]
+        assert len(axes) >= 6, key
+        for ax in axes:
+            lo, hi = sorted(ax.get_xlim())
+            ticks = [t for t in ax.get_xticks() if lo <= t <= hi]
+            assert 2 <= len(ticks) <= 6, (key, ax.get_xlabel(), ticks)
+            assert all(gap > 4 for gap in _label_gaps(ax)), (key, ax.get_xlabel(), _label_gaps(ax))

@@ -87,6 +87,15 @@ def svg_size(path: Path) -> tuple[int, int]:
     return tuple(round(float(v) * 96 / 72) for v in m.groups())  # type: ignore[return-value]
 
 
+def _few_ticks(ax) -> None:
+    """At most five ticks on a panel's value axis: matplotlib's own choice put seven
+    four-decimal labels ("0.002 0.003 ... 0.008") edge to edge under a panel a third of the
+    figure wide."""
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(nbins=5, steps=[1, 2, 2.5, 5, 10]))
+
+
 def _sized(fig: Figure, out_dir: Path) -> Figure:
     width, height = svg_size(out_dir / Path(fig.svg).name)
     return dataclasses.replace(fig, width=width, height=height)
@@ -212,6 +221,7 @@ def _region_panel(matched: pd.DataFrame, out_dir: Path) -> Figure:
         ax.set_yticks(y, [f"{t}: {g} ({_n_pair(matched, t, g)})" for t, g in groups]
                       if k % ncol == 0 else [""] * len(groups))
         ax.set_xlabel(METRIC_LABELS.get(column, column))
+        _few_ticks(ax)
         ax.invert_yaxis()
     for k in range(len(SUMMARY_COLUMNS), nrow * ncol):
         axes[k // ncol][k % ncol].axis("off")
@@ -272,6 +282,13 @@ def _suite_panel(stats: pd.DataFrame, per_crop: pd.DataFrame, out_dir: Path,
     if not panels:
         return None
     groups, labels = _suite_groups(regions, per_crop)
+    # Each group's crop counts (Chemical/HPF) beside its name, as the other figures give them:
+    # the most crops any of the panel's measures has there (a measure can lack a crop).
+    counts = regions[regions["column"].isin([c for c, _ in panels])].assign(
+        group_value=lambda t: t["group_value"].astype(str)).groupby("group_value")[
+        ["n_chem", "n_hpf"]].max()
+    labels = [f"{label} ({fmt(int(counts.at[g, 'n_chem']), 'count')}/"
+              f"{fmt(int(counts.at[g, 'n_hpf']), 'count')})" for g, label in zip(groups, labels)]
     ncol = 3 if len(panels) <= 9 else 4      # nine panels fill a 3 x 3 grid
     nrow = int(np.ceil(len(panels) / ncol))
     fig, axes = plt.subplots(nrow, ncol, squeeze=False,
@@ -290,6 +307,7 @@ def _suite_panel(stats: pd.DataFrame, per_crop: pd.DataFrame, out_dir: Path,
         ax.set_yticks(y, labels if k % ncol == 0 else [""] * len(groups))
         ax.set_xlabel(label, fontsize=8)
         ax.tick_params(labelsize=7)
+        _few_ticks(ax)
         ax.invert_yaxis()
     for k in range(len(panels), nrow * ncol):
         axes[k // ncol][k % ncol].axis("off")
@@ -310,7 +328,8 @@ def _suite_panel(stats: pd.DataFrame, per_crop: pd.DataFrame, out_dir: Path,
                   f"Medians across crops with {level} % percentile-bootstrap intervals (computed "
                   "exactly; with a few crops they show the crops' spread and cover the median "
                   "less often than that: Methods, section 10); region groups with at least "
-                  f"{fmt(MIN_N, 'count')} crops of each preparation.", svg, png)
+                  f"{fmt(MIN_N, 'count')} crops of each preparation, each with its crop counts "
+                  "(Chemical/HPF) beside its name.", svg, png)
 
 
 def render_figures(per_crop: pd.DataFrame, region_matched: pd.DataFrame,

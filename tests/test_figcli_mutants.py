@@ -937,7 +937,7 @@ def _label_gaps(ax) -> list[float]:
 def test_the_panels_value_axes_carry_few_labels_that_do_not_touch(tmp_path, drawn):
     """The study's |H| panel showed seven labels 0.002 ... 0.008 nearly edge to edge: each
     panel of the region-matched and suite figures now has at most six, with room between."""
-    from sitegen.render.figures import SUITE_PANEL, _region_panel, _suite_panel
+    from sitegen.render.figures import _region_panel, _suite_panel
 
     matched = _matched()
     for column in [c for c in matched.columns if c.endswith("_median")]:

@@ -589,6 +589,15 @@ def test_gallery_fits_320_px_and_results_show_separate_keys_when_wide(server, pa
     wrapped = page.evaluate("""() => [...document.querySelectorAll('.card-stats')]
         .filter(p => p.getClientRects().length && p.getBoundingClientRect().height > 30).length""")
     assert wrapped > 0          # at 320 px the statistics do need more than one line
+    # Each shown colour bar keeps its two end values on one line at the bar's ends, and its
+    # label on one line of its own below them (squeezed between them it took three lines).
+    bars = page.evaluate("""() => [...document.querySelectorAll('.colorbar:not([hidden])')]
+        .filter(c => c.getClientRects().length).map(c => {
+          const [lo, what, hi] = ['.lo', '.what', '.hi'].map(s => c.querySelector(s).getBoundingClientRect());
+          const bar = c.querySelector('.bar').getBoundingClientRect();
+          return {same: Math.abs(lo.top - hi.top) < 2, below: what.top >= lo.bottom - 1,
+                  ends: Math.abs(lo.left - bar.left) < 2 && Math.abs(hi.right - bar.right) < 2}; })""")
+    assert len(bars) >= 20 and all(b["same"] and b["below"] and b["ends"] for b in bars), bars[:3]
     page.set_viewport_size({"width": 1280, "height": 900})
     page.goto(f"{server}/demo/{REPO}/results.html", wait_until="load")
     assert _merged_table_styles(page) == {"label": ["none", "sticky"],

@@ -744,9 +744,14 @@ def test_a_manuscript_in_multicols_gets_page_wide_tables_and_no_longtable(tmp_pa
     wrapper = _wrapper().replace(r"\usepackage[hidelinks]{hyperref}",
                                  r"\usepackage{multicol}\usepackage{etoolbox}"
                                  r"\usepackage[hidelinks]{hyperref}")
+    # The manuscript's own references to the suite's table, before the section and after its
+    # multicols group, say where it is as the section's do: they read "Table ??" (the section
+    # left it out within its group only).
     pdf = _compile_manuscript(config, manuscript, _before_input(
         wrapper, "\\AtBeginEnvironment{table*}{\\typeout{SITEGEN-WIDE}}\n"
-                 "\\begin{multicols}{2}\n\\input{methods_membrane_topology}\n\\end{multicols}"))
+                 "Before: see \\SitegenSuiteTable.\n\n"
+                 "\\begin{multicols}{2}\n\\input{methods_membrane_topology}\n\\end{multicols}\n"
+                 "After: see \\SitegenSuiteTable.\n"))
     log = pdf.with_suffix(".log").read_text(errors="replace")
     assert "not allowed" not in log
     tables = (PAPER_DIR / "methods_membrane_topology.tex").read_text(
@@ -754,6 +759,8 @@ def test_a_manuscript_in_multicols_gets_page_wide_tables_and_no_longtable(tmp_pa
     assert log.count("SITEGEN-WIDE") == tables
     words = _pdf_words(pdf)
     assert "permutationp-value(thecompanionsite)" in words
+    assert "Before:seethecompanionsite." in words and "After:seethecompanionsite." in words
+    assert "undefined" not in log
     # A dropped float takes its caption with it.
     assert "Outliercandidates:" in words and "Consilienceofthetwogapmeasures" in words
 

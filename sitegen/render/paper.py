@@ -663,8 +663,9 @@ _SUITE_TABLE_REFERENCE = (
     r"\providecommand{\SitegenSuiteTableLabel}{\ifdefined\SitegenSuiteRegionLabel"
     r"\SitegenSuiteRegionLabel\else tab:mt-suite-region\fi}",
     r"\providecommand{\SitegenSuiteTable}{\ifdefined\SitegenNoSuiteTable the companion site"
+    r"\else\ifdefined\SitegenSuiteTableOmitted the companion site"
     r"\else\if@twocolumn the companion site\else\ifSitegenSuiteRegionRows"
-    r" Table~\ref{\SitegenSuiteTableLabel}\else the companion site\fi\fi\fi}",
+    r" Table~\ref{\SitegenSuiteTableLabel}\else the companion site\fi\fi\fi\fi}",
     r"\makeatother",
 )
 

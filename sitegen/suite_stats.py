@@ -270,6 +270,14 @@ def _direction(delta: float) -> str:
     return "Chem>HPF" if delta > 0 else "HPF>Chem"
 
 
+def region_group_names(pairs) -> dict[tuple[str, str], str]:
+    """The name the statistics give each (region, tissue) pair of ``pairs``: the region's own,
+    or "region (Tissue)" where two tissues share it (see :func:`_groups`)."""
+    pairs = set(pairs)
+    tissues_of = Counter(r for r, _ in pairs)
+    return {(r, t): f"{r} ({t})" if tissues_of[r] > 1 else r for r, t in pairs}
+
+
 def _groups(df: pd.DataFrame) -> list[tuple[str, str, pd.Series]]:
     """(group_type, group_value, rows) of every group holding both preps with MIN_N crops each:
     tissues by name, then region groups by tissue and then by name, as Metric 8's tables
@@ -283,10 +291,9 @@ def _groups(df: pd.DataFrame) -> list[tuple[str, str, pd.Series]]:
     region = df["region_group"].fillna("").astype(str)
     keys = [("tissue", t, tissue == t) for t in sorted(set(tissue) - {""})]
     pairs = sorted({(r, t) for r, t in zip(region, tissue) if r}, key=lambda rt: (rt[1], rt[0]))
-    tissues_of = Counter(r for r, _ in pairs)
+    names = region_group_names(pairs)
     for r, t in pairs:
-        value = f"{r} ({t})" if tissues_of[r] > 1 else r
-        keys.append(("region_group", value, (region == r) & (tissue == t)))
+        keys.append(("region_group", names[r, t], (region == r) & (tissue == t)))
     out = []
     for group_type, value, hit in keys:
         n = df.loc[hit, "prep"].value_counts()

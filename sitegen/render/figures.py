@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import dataclasses
 import re
-from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -88,9 +87,9 @@ def svg_size(path: Path) -> tuple[int, int]:
 
 
 def _few_ticks(ax) -> None:
-    """At most five ticks on a panel's value axis: matplotlib's own choice put seven
-    four-decimal labels ("0.002 0.003 ... 0.008") edge to edge under a panel a third of the
-    figure wide."""
+    """Five intervals at most (six labels) on a panel's value axis: matplotlib's own choice put
+    seven four-decimal labels ("0.002 0.003 ... 0.008") edge to edge under a panel a third of
+    the figure wide."""
     from matplotlib.ticker import MaxNLocator
 
     ax.xaxis.set_major_locator(MaxNLocator(nbins=5, steps=[1, 2, 2.5, 5, 10]))
@@ -263,13 +262,13 @@ def _suite_groups(regions: pd.DataFrame, per_crop: pd.DataFrame) -> tuple[list[s
     then by name) and their labels, "Tissue: group" as there. The table names a group by its
     region alone, or as "region (Tissue)" where two tissues share the name; a group the
     per-crop table does not place sorts last, by its name, labelled as the table names it."""
+    from sitegen.suite_stats import region_group_names
+
     placed: dict[str, tuple[str, str]] = {}   # table's name -> (tissue, label)
     if {"tissue", "region_group"} <= set(per_crop.columns):
-        pairs = {(str(r), str(t)) for r, t in zip(per_crop["region_group"], per_crop["tissue"])
+        pairs = {(r, t) for r, t in zip(per_crop["region_group"], per_crop["tissue"])
                  if isinstance(r, str) and r and isinstance(t, str) and t}
-        tissues_of = Counter(r for r, _ in pairs)
-        for r, t in pairs:
-            placed[f"{r} ({t})" if tissues_of[r] > 1 else r] = (t, f"{t}: {r}")
+        placed = {name: (t, f"{t}: {r}") for (r, t), name in region_group_names(pairs).items()}
     groups = sorted({str(g) for g in regions["group_value"]},
                     key=lambda g: (g not in placed, placed.get(g, ("", ""))[0], g))
     return groups, [placed[g][1] if g in placed else g for g in groups]

@@ -69,7 +69,7 @@ TABLE_FILES = {
 #: wider suite), and the rows of each that the paper shows (column -> value).
 OPTIONAL_TABLES = {"suite_stats_native": {"group_type": "region_group"}, "consilience": {}}
 #: Tables long enough to need pages of their own: written as a ``longtable`` (caption macro,
-#: label), not a tabular for a float. The suite has 22 measures (suite_stats.STATS_METRICS) per region group.
+#: label), not a tabular for a float: a row per measure of suite_stats.STATS_METRICS per group.
 LONG_TABLES = {"suite_stats_native": ("SitegenSuiteRegionCaption", "SitegenSuiteRegionLabel")}
 
 #: Each long table's label, which the methods text refers to through the same macro: a

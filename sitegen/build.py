@@ -172,7 +172,7 @@ def _source_hash(*parts: str) -> str:
 
 
 #: Modules only the wider suite runs: editing them leaves Metric 8's results fresh.
-SUITE_ONLY_MODULES = ("suite.py", "roughness.py")
+SUITE_ONLY_MODULES = ("suite.py", "roughness.py", "suite_calibration.py")
 
 
 def _analysis_sources(*, suite: bool) -> list[str]:
@@ -984,26 +984,45 @@ def _run_on_dask(address: str, jobs: list, handle, connect_timeout_s: float) -> 
 def _measurements(config: Config, store) -> bool:
     """Keep the pipeline's own measured figures in the manifest, for the Methods page.
 
-    They are measured on phantoms (:mod:`sitegen.analysis.calibration`), not on the catalog's
-    crops, and are kept with the parameters, the analysis code and the phantom generator that
-    produced them; they are measured again when any of the three changed. Returns whether they
-    were (re)measured.
+    They are measured on phantoms (:mod:`sitegen.analysis.calibration` for Metric 8,
+    :mod:`sitegen.analysis.suite_calibration` for the wider suite), not on the catalog's crops,
+    and are kept with what produced them: the ``[analysis]`` parameters, the analysis code and
+    the phantom generator for Metric 8's; the suite's parameters (:func:`_suite_dict`) and code,
+    and the generator, for the suite's. Each half is measured again when one of its inputs
+    changed, the other kept. Returns whether either was (re)measured.
     """
     from .analysis.calibration import measurement_figures
+    from .analysis.suite_calibration import SUITE_FIGURE_KEYS, suite_figures
     from .phantoms.layout import generator_hash
 
-    params = _params_dict(config)
-    version = code_version()
+    # As the manifest holds them (JSON: a tuple of scales reads back as a list).
+    params = json.loads(json.dumps(_params_dict(config)))
+    suite = json.loads(json.dumps(_suite_dict(config)))
+    version, suite_version = code_version(), suite_code_version()
     # The figures are measured on phantoms: the generator's code is an input as well.
     phantoms = generator_hash()
     current = store.read_manifest().get("store", {}).get("measurements", {})
-    if (current.get("params") == params and current.get("code_version") == version
-            and current.get("phantoms") == phantoms):
+    kept = current.get("figures", {}) if isinstance(current.get("figures"), dict) else {}
+    metric8_fresh = (current.get("params") == params and current.get("code_version") == version
+                     and current.get("phantoms") == phantoms)
+    suite_fresh = (current.get("suite") == suite
+                   and current.get("suite_code_version") == suite_version
+                   and current.get("phantoms") == phantoms
+                   and SUITE_FIGURE_KEYS <= set(kept))
+    if metric8_fresh and suite_fresh:
         return False
-    _log("measuring the pipeline's noise floor, thin-feature bias and smoothing scale ...")
-    figures = measurement_figures(config.analysis)
+    figures = {k: v for k, v in kept.items()
+               if (k in SUITE_FIGURE_KEYS and suite_fresh)
+               or (k not in SUITE_FIGURE_KEYS and metric8_fresh)}
+    if not metric8_fresh:
+        _log("measuring the pipeline's noise floor, thin-feature bias and smoothing scale ...")
+        figures.update(measurement_figures(config.analysis))
+    if not suite_fresh:
+        _log("measuring the suite's floors on a flat, a sinusoidal and a round membrane ...")
+        figures.update(suite_figures(config.suite, config.analysis.surface_sigma_vox))
     store.update_manifest(key="measurements", entry={
         "params": params, "code_version": version, "phantoms": phantoms,
+        "suite": suite, "suite_code_version": suite_version,
         "figures": {k: _jsonable(v) for k, v in figures.items()},
     })
     return True

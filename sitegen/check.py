@@ -516,7 +516,8 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
     version = code_version()
     # The measured figures are checked whoever made the rows (the study's imported store
     # carries sitegen's own measurements).
-    lines = _measurement_problems(store, manifest, params, version)
+    lines = _measurement_problems(store, manifest, params, version,
+                                  _suite_dict(config), suite_code_version())
     recorded = manifest.get("crops", {})
     if not recorded:
         return lines  # the published table alone: no provenance of its rows to compare
@@ -608,7 +609,7 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
 
 
 def _measurement_problems(store: Store, manifest: Mapping[str, Any], params: Mapping[str, Any],
-                          version: str) -> list[str]:
+                          version: str, suite: Mapping[str, Any], suite_version: str) -> list[str]:
     lines: list[str] = []
     measured = manifest.get("store", {}).get(FIGURES_PATH[0])
     if isinstance(measured, Mapping):
@@ -618,6 +619,22 @@ def _measurement_problems(store: Store, manifest: Mapping[str, Any], params: Map
         if "code_version" in measured and measured["code_version"] != version:
             lines.append(f"manifest {store.manifest_path}: the measurement figures were computed "
                          f"by analysis code {measured['code_version']}, the code is now {version}")
+        # The suite's figures (recorded since the store kept them): its own table and code. The
+        # [analysis] key its record shares is named once, by the line above.
+        if "suite" in measured:
+            for name, then, now in field_differences(measured.get("suite"), suite, "suite."):
+                if name in _SHARED and ABSENT_JSON not in (then, now):
+                    continue
+                lines.append(f"manifest {store.manifest_path}: the suite's measurement figures "
+                             f"were computed with {name} = {then}, the configuration now gives "
+                             f"{now}")
+        elif "figures" in measured:
+            lines.append(f"manifest {store.manifest_path}: the measurement figures hold none of "
+                         "the suite's (measured before the store kept them); run `sitegen measure`")
+        if "suite_code_version" in measured and measured["suite_code_version"] != suite_version:
+            lines.append(f"manifest {store.manifest_path}: the suite's measurement figures were "
+                         f"computed by suite code {measured['suite_code_version']}, the code is "
+                         f"now {suite_version}")
         from sitegen.phantoms.layout import generator_hash
 
         if "phantoms" in measured and measured["phantoms"] != generator_hash():

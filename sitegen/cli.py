@@ -102,10 +102,13 @@ def make_parser() -> argparse.ArgumentParser:
     _common(check)
 
     measure = verbs.add_parser(
-        "measure", help="measure the pipeline's own figures (noise floor, bias, smoothing scale)",
+        "measure", help="measure the pipeline's own figures (noise floor, bias, smoothing scale, "
+                        "the suite's floors)",
         description="Measure the figures the Methods page quotes of the method itself (the noise "
                     "floor of |H| on a flat membrane, the bias on a thin cylinder, the effective "
-                    "scale of the protrusion smoothing) on phantoms, at the configured "
+                    "scale of the protrusion smoothing, and the wider suite's floors: a flat "
+                    "membrane's roughness and flat share, a sinusoid's roughness against its "
+                    "prediction, a ball's voxel-face area) on phantoms, at the configured "
                     "parameters, and keep them in the store's manifest. No crop is read. `build` "
                     "does this itself; run it for a store that is only ever rendered "
                     "(--render-only), such as an imported one.",

@@ -1030,6 +1030,83 @@ def test_the_measured_figures_follow_their_three_inputs(tmp_path, monkeypatch, c
     assert measured_again() and lines() == []
 
 
+def test_the_suites_figures_follow_their_own_inputs(tmp_path, monkeypatch):
+    """The suite's figures are kept with the [suite] table (and the surface's Gaussian, an
+    [analysis] key it shares) and the suite's code: a change of either measures them again and
+    keeps Metric 8's, a change of an [analysis] key the suite does not use measures Metric 8's
+    alone, and `check` names each. Both measurements are stood in for (their numbers are tested
+    in test_analysis_calibration and test_suite_calibration)."""
+    import shutil
+
+    import sitegen.analysis.calibration as calibration
+    import sitegen.analysis.suite_calibration as suite_calibration
+    from sitegen.analysis.suite_calibration import SUITE_FIGURE_KEYS
+
+    calls = {"metric8": 0, "suite": 0}
+
+    def metric8(params):
+        calls["metric8"] += 1
+        return {"flat_aligned_vertices": calls["metric8"]}
+
+    def suite(params, sigma):
+        calls["suite"] += 1
+        return dict.fromkeys(SUITE_FIGURE_KEYS, float(params.flat_curvature_per_nm))
+
+    monkeypatch.setattr(calibration, "measurement_figures", metric8)
+    monkeypatch.setattr(suite_calibration, "suite_figures", suite)
+    shutil.copytree(ROOT / "study" / "results", tmp_path / "results")
+    cfg = tmp_path / "sitegen.toml"
+    base = (f'[paths]\ncatalog = "{ROOT / "content" / "crops_study.csv"}"\n'
+            'results = "results"\n')
+    cfg.write_text(base)
+    store = Store(tmp_path / "results")
+
+    def measure() -> tuple[int, int]:
+        before = dict(calls)
+        assert main(["measure", "--config", str(cfg)]) == 0
+        return calls["metric8"] - before["metric8"], calls["suite"] - before["suite"]
+
+    def figures():
+        return store.read_manifest()["store"]["measurements"]["figures"]
+
+    def lines():
+        return [x for x in check(load_config(cfg)) if "measurement figures" in x]
+
+    assert measure() == (0, 0) and lines() == []   # the shipped store is current
+    cfg.write_text(base + "[suite]\nflat_curvature_per_nm = 0.001\n")
+    assert lines() == [f"manifest {store.manifest_path}: the suite's measurement figures were "
+                       "computed with suite.flat_curvature_per_nm = 0.002, the configuration "
+                       "now gives 0.001"]
+    shipped = figures()["flat_tilted_abs_curvature_p50_nm-1"]
+    assert measure() == (0, 1) and measure() == (0, 0) and lines() == []
+    assert figures()["suite_tilted_fraction_flat"] == 0.001
+    assert figures()["flat_tilted_abs_curvature_p50_nm-1"] == shipped   # Metric 8's kept
+    cfg.write_text(base + "[suite]\nflat_curvature_per_nm = 0.001\n"
+                   "[analysis]\nprotrusion_sigma_nm = 50.0\n")
+    assert measure() == (1, 0)
+    assert figures()["suite_tilted_fraction_flat"] == 0.001             # the suite's kept
+    assert "flat_tilted_abs_curvature_p50_nm-1" not in figures()       # the stand-in's own
+    # The surface's Gaussian is both halves' input, and named once, as an [analysis] key.
+    cfg.write_text(base + "[suite]\nflat_curvature_per_nm = 0.001\n"
+                   "[analysis]\nprotrusion_sigma_nm = 50.0\nsurface_sigma_vox = 2.0\n")
+    assert [x.split(": ", 1)[1] for x in lines()] == [
+        "the measurement figures were computed with analysis.surface_sigma_vox = 1.5, "
+        "the configuration now gives 2.0"]
+    assert measure() == (1, 1) and lines() == []
+    monkeypatch.setattr(build_mod, "suite_code_version", lambda: "0+suite.other")
+    assert any("the suite's measurement figures were computed by suite code" in x
+               and "0+suite.other" in x for x in lines())
+    assert measure() == (0, 1) and lines() == []
+    # A store measured before it kept the suite's figures is told to measure them.
+    manifest = store.read_manifest()["store"]["measurements"]
+    store.update_manifest(key="measurements", entry={
+        k: v for k, v in manifest.items() if k not in ("suite", "suite_code_version")})
+    assert lines() == [f"manifest {store.manifest_path}: the measurement figures hold none of "
+                       "the suite's (measured before the store kept them); run `sitegen measure "
+                       f"--config {cfg}`"]
+    assert measure() == (0, 1) and lines() == []
+
+
 def test_a_projects_own_page_with_a_broken_front_matter_is_its_own_error(tmp_path, capsys):
     cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n"])
     pages = tmp_path / "content" / "pages"

@@ -207,6 +207,17 @@ def _figure_kind(key: str) -> str:
         return "parameter"   # an angle a phantom was drawn at
     if key.endswith("_sigma_eff_calibrated_nm") or key.endswith("_sigma_eff_published_nm"):
         return "sigma"
+    # The suite's figures (sitegen.analysis.suite_calibration): the phantoms' own sizes print
+    # as parameters, a roughness as a length, a share or a relative error as a percentage, and
+    # an area over the true area as a ratio.
+    if key in ("suite_voxel_nm", "suite_sphere_radius_nm", "suite_sinusoid_wavelength_nm"):
+        return "parameter"
+    if key == "suite_tilted_roughness_max_nm":
+        return "length"
+    if key.startswith("suite_tilted_fraction_") or key == "suite_sinusoid_error_max":
+        return "percent"
+    if key == "suite_sphere_area_factor":
+        return "ratio"
     raise AssertionError(f"no display kind known for the measured figure {key!r}")
 
 
@@ -755,8 +766,16 @@ def test_the_shipped_study_store_holds_current_measurement_figures():
     from sitegen.phantoms.layout import generator_hash
 
     assert measured["phantoms"] == generator_hash(), f"phantoms changed since; {refresh}"
-    assert measured["params"] == _params_dict(load_config(ROOT / "content" / "study.toml")), refresh
+    config = load_config(ROOT / "content" / "study.toml")
+    assert measured["params"] == _params_dict(config), refresh
     assert has_all_figures(manifest)
+    # ... and the suite's, with its own table and code.
+    from sitegen.analysis.suite_calibration import SUITE_FIGURE_KEYS
+    from sitegen.build import _suite_dict, suite_code_version
+
+    assert measured["suite_code_version"] == suite_code_version(), f"stale suite figures; {refresh}"
+    assert measured["suite"] == json.loads(json.dumps(_suite_dict(config))), refresh
+    assert SUITE_FIGURE_KEYS <= set(measured["figures"])
 
 
 def test_study_results_say_how_they_compare_with_the_published_tables(study):
@@ -1261,6 +1280,37 @@ def test_the_text_follows_settings_that_leave_the_studys_defaults(tmp_path):
     default = " ".join(_text(_parse(tmp_path / "site-defaults" / "methods.html")).split())
     assert "60 nm from every crop face, as the analysed cell's curvature channel is trimmed" in default
     assert "0.0020117 /nm, hence the default here." in default
+
+
+def test_the_suites_floors_are_the_stores_measured_figures(tmp_path):
+    """Methods quotes the suite's floors (a tilted flat membrane's roughness and flat share, a
+    sinusoid's agreement with the Gaussian prediction, a ball's voxel-face area) from the store,
+    rounded as their kinds say; a store that never measured them says less, not "n/a"."""
+    from sitegen.render.format import fmt
+
+    store = make_study_store(tmp_path / "results", with_geometry=False)
+    figures = store.read_manifest()["store"]["measurements"]["figures"]
+    render_site(site_config(tmp_path), store, load_catalog(ROOT / "content" / "crops_study.csv"),
+                tmp_path / "site")
+    methods = " ".join(_text(_parse(tmp_path / "site" / "methods.html")).split())
+    for sentence in (
+            f"a ball of radius 480 nm digitised at 8 nm reads "
+            f"{fmt(figures['suite_sphere_area_factor'], 'ratio')} times its true area",
+            f"a flat membrane tilted to the grid, at 8 nm, then reads at most "
+            f"{fmt(figures['suite_tilted_roughness_max_nm'], 'length')} nm at any scale, and a "
+            f"sinusoid of wavelength 480 nm keeps the roughness predicted above to within "
+            f"{fmt(figures['suite_sinusoid_error_max'], 'percent')} % at every scale.",
+            f"a flat membrane tilted to the grid, at 8 nm, reads only "
+            f"{fmt(figures['suite_tilted_fraction_flat'], 'percent')} % flat."):
+        assert sentence in methods
+    unmeasured = make_study_store(tmp_path / "bare", with_geometry=False, with_measurements=False)
+    render_site(site_config(tmp_path), unmeasured,
+                load_catalog(ROOT / "content" / "crops_study.csv"), tmp_path / "site-bare")
+    bare = " ".join(_text(_parse(tmp_path / "site-bare" / "methods.html")).split())
+    assert "even a flat membrane tilted to the grid reads partly curved." in bare
+    assert "over directions). For one membrane" in bare
+    assert "against its whole neighbourhood). A cell" in bare
+    assert "times its true area" not in bare and "at any scale" not in bare
 
 
 @pytest.mark.parametrize("n,order,strong,few", [

@@ -594,8 +594,14 @@ def test_check_names_stale_measurement_figures(project):
     params = dataclasses.asdict(config.analysis)
     old = {**params, "protrusion_sigma_nm": params["protrusion_sigma_nm"] + 1.0}
     manifest = store.read_manifest()
+    # The suite's half is current (its lines are test_build's
+    # test_the_suites_figures_follow_their_own_inputs).
+    from sitegen.build import _suite_dict, suite_code_version
+
     manifest["store"]["measurements"] = {"params": old, "code_version": "0.0.1+analysis.old",
-                                         "phantoms": "old-generator", "figures": {}}
+                                         "phantoms": "old-generator", "figures": {},
+                                         "suite": json.loads(json.dumps(_suite_dict(config))),
+                                         "suite_code_version": suite_code_version()}
     store.write_manifest(manifest)
     _restamp(config, store)
     lines = [p for p in check(config) if "measurement figures" in p]

@@ -412,10 +412,11 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         # A key no measurement gives is a misspelling (one the store lacks reads "n/a": a store
         # measured by older code, or one never measured).
         from sitegen.analysis.calibration import FIGURE_KEYS
+        from sitegen.analysis.suite_calibration import SUITE_FIGURE_KEYS
 
-        if key not in FIGURE_KEYS:
-            raise PageError(f"no measured figure {key!r} (figures: "
-                            f"{', '.join(sorted(FIGURE_KEYS - {'params'}))})")
+        keys = (FIGURE_KEYS - {"params"}) | SUITE_FIGURE_KEYS
+        if key not in keys:
+            raise PageError(f"no measured figure {key!r} (figures: {', '.join(sorted(keys))})")
         known_kind(kind)
         return stash.put(measured_span(data.manifest, key, kind))
 
@@ -510,11 +511,16 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
                 _some_of(origin["imported"], origin["rows"]),
                 Markup(", and its wider metric suite") if data.suite else Markup("")))
             if has_all_figures(data.manifest):
+                suite_floors = all(measured_value(data.manifest, k) is not None for k in (
+                    "suite_tilted_roughness_max_nm", "suite_tilted_fraction_flat",
+                    "suite_sinusoid_error_max", "suite_sphere_area_factor"))
                 parts.append(Markup(
                     "The figures the Methods give of the method itself (the noise floor of |H|, "
-                    "the bias on a thin cylinder, the effective scale of the protrusion smoothing) "
+                    "the bias on a thin cylinder, the effective scale of the protrusion smoothing{}) "
                     "are <code>sitegen</code>'s own, measured on test surfaces at this build's "
-                    "parameters (<code>sitegen measure</code>)."))
+                    "parameters (<code>sitegen measure</code>).").format(
+                    Markup(", the floors of the wider suite's membrane measures")
+                    if suite_floors else Markup("")))
         if not parts:
             return Markup("")
         return stash.block(Markup('<p class="provenance" data-provenance="{}">{}</p>').format(

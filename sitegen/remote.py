@@ -166,8 +166,12 @@ def connection_failure(exc: BaseException) -> bool:
     try:
         import botocore.exceptions
 
-        # EndpointConnectionError, ConnectTimeoutError, ReadTimeoutError, ConnectionClosedError
-        if isinstance(exc, botocore.exceptions.HTTPClientError):
+        # ConnectionError: EndpointConnectionError (refused, no such host), ConnectTimeoutError,
+        # ProxyConnectionError; HTTPClientError: ReadTimeoutError, ConnectionClosedError. The
+        # two are separate branches of botocore's tree (an endpoint nobody answers raises the
+        # first, and was once taken for a server that answered).
+        if isinstance(exc, (botocore.exceptions.ConnectionError,
+                            botocore.exceptions.HTTPClientError)):
             return True
     except ImportError:  # only the S3 reader brings it
         pass
@@ -175,13 +179,15 @@ def connection_failure(exc: BaseException) -> bool:
 
 
 def unreachable_servers(urls: Sequence[str], classes: Sequence[str], scale: str, *,
+                        storage_options: Mapping[str, Any] | None = None,
                         timeout_s: float = 60.0) -> dict[str, tuple[str, BaseException]]:
     """The servers among those of ``urls`` that cannot be reached, each with the URL it was
     tried with and the error. One crop's metadata (its first URL) is asked of each server, the
     servers side by side, and where that fails to connect, a second crop's (a server may stall
     on one path alone); a server that answers anything, an error for that crop included, is
     reachable. A build does not read the other crops of a server that is not: each would wait
-    out the read timeout again (twice or more per crop), offline, for nothing."""
+    out the read timeout again (twice or more per crop), offline, for nothing.
+    ``storage_options`` are fsspec's, as :func:`metadata_digest` takes them."""
     from concurrent.futures import ThreadPoolExecutor
 
     by_server: dict[str, list[str]] = {}
@@ -194,7 +200,8 @@ def unreachable_servers(urls: Sequence[str], classes: Sequence[str], scale: str,
         failure = None
         for url in by_server[server]:
             try:
-                metadata_digest(url, classes, scale, timeout_s=timeout_s)
+                metadata_digest(url, classes, scale, storage_options=storage_options,
+                                timeout_s=timeout_s)
             except REMOTE_ERRORS as exc:
                 if not connection_failure(exc):
                     return None

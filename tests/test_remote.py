@@ -240,6 +240,52 @@ def test_an_s3_endpoint_out_of_reach_raises_a_remote_error_and_options_carry_the
     assert _options("s3://bucket/crop7", {"anon": False}, 7.0)["anon"] is False
 
 
+def test_an_s3_endpoint_out_of_reach_is_a_server_that_cannot_be_reached(tmp_path, slab_phantom):
+    """botocore's error for an endpoint nobody answers (EndpointConnectionError, a branch of
+    its tree apart from the read timeouts) is a connection failure: a build looks at such a
+    bucket once instead of reading each of its crops (about 11 s a crop with botocore's own
+    retries, measured on a closed loopback port). A bucket that answers, with moto's server on
+    127.0.0.1, is reachable, whether it holds the crop or not."""
+    import socket
+
+    import botocore.exceptions
+    import moto.server as moto_server  # test extra
+    import s3fs
+
+    from sitegen.remote import connection_failure, unreachable_servers
+
+    spare = socket.socket()
+    spare.bind(("127.0.0.1", 0))
+    closed = f"http://127.0.0.1:{spare.getsockname()[1]}"
+    spare.close()
+    options = {"anon": True, "client_kwargs": {"endpoint_url": closed},
+               "config_kwargs": {"connect_timeout": 2, "retries": {"max_attempts": 1}}}
+    urls = ["s3://bucket/ds/crop1", "s3://bucket/ds/crop2"]
+    found = unreachable_servers(urls, ["cell"], "s0", storage_options=options)
+    assert list(found) == ["s3://bucket"]
+    url, exc = found["s3://bucket"]
+    assert url == "s3://bucket/ds/crop1"
+    assert isinstance(exc, botocore.exceptions.EndpointConnectionError) and connection_failure(exc)
+    assert not isinstance(exc, botocore.exceptions.HTTPClientError)   # the branch once missed
+
+    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
+    server.start()
+    try:
+        host, port = server.get_host_and_port()
+        options = {"anon": False, "key": "testing", "secret": "testing",
+                   "client_kwargs": {"endpoint_url": f"http://{host}:{port}",
+                                     "region_name": "eu-west-1"}}
+        fs = s3fs.S3FileSystem(**options)
+        fs.mkdir("reach-bucket")
+        phantoms.write_crop(slab_phantom, tmp_path / "export", dataset="ds", crop="crop1")
+        fs.put(str(tmp_path / "export" / "ds"), "reach-bucket/", recursive=True)
+        held = "s3://reach-bucket/ds/ds.zarr/recon-1/labels/groundtruth/crop1"
+        assert unreachable_servers([held, "s3://reach-bucket/ds/nothing-here"], ["cell"], "s0",
+                                   storage_options=options) == {}
+    finally:
+        server.stop()
+
+
 def test_an_s3_crop_out_of_reach_fails_with_one_line_and_no_tracebacks_at_exit(tmp_path):
     """zarr asks for a crop group's documents concurrently and abandons the others at the first
     error; with s3fs those abandoned requests printed three "Exception ignored" tracebacks when

@@ -535,6 +535,24 @@ def test_pages_fit_a_phone_screen(server, page, name):
     assert page.watch.errors == []
 
 
+@pytest.mark.parametrize("width", [375, 390])
+def test_the_navigation_stays_on_one_line_on_a_phone(server, page, width):
+    """On the commonest phone widths the study site's five links share one line: at the
+    laptop's margins and spacing "Gallery" wrapped alone onto a second one at 390 px. The
+    page's text starts where the header's does."""
+    page.set_viewport_size({"width": width, "height": 800})
+    page.goto(f"{server}/study/{REPO}/index.html", wait_until="load")
+    links = page.evaluate("""() => [...document.querySelectorAll('nav li a')].map(a => {
+        const r = a.getBoundingClientRect(); return [a.textContent, r.top, r.right]; })""")
+    print(f"\nnavigation at {width} px: {links}")
+    assert len(links) == 5 and len({round(top) for _, top, _ in links}) == 1, links
+    assert max(right for _, _, right in links) <= width
+    lefts = page.evaluate("""() => [document.querySelector('.site-title').getBoundingClientRect().left,
+        document.querySelector('main h1').getBoundingClientRect().left]""")
+    assert lefts[0] == lefts[1], lefts
+    assert page.watch.errors == []
+
+
 def test_the_methods_equations_fit_a_phone_screen(server, page):
     """At a phone's 360 px every display equation of Methods fits its box: the smoothing step
     was 356 px wide in a 342 px box at 390 px, its end hidden behind a sideways scroll."""

@@ -1298,8 +1298,8 @@ def test_the_suites_floors_are_the_stores_measured_figures(tmp_path):
             f"{fmt(figures['suite_sphere_area_factor'], 'ratio')} times its true area",
             f"a flat membrane tilted to the grid, at 8 nm, then reads at most "
             f"{fmt(figures['suite_tilted_roughness_max_nm'], 'length')} nm at any scale, and a "
-            f"sinusoid of wavelength 480 nm keeps the roughness predicted above to within "
-            f"{fmt(figures['suite_sinusoid_error_max'], 'percent')} % at every scale.",
+            f"sinusoid of wavelength 480 nm reads the roughness that this attenuation predicts "
+            f"to within {fmt(figures['suite_sinusoid_error_max'], 'percent')} % at every scale.",
             f"a flat membrane tilted to the grid, at 8 nm, reads only "
             f"{fmt(figures['suite_tilted_fraction_flat'], 'percent')} % flat."):
         assert sentence in methods

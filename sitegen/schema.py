@@ -543,5 +543,25 @@ SUITE_TABLE_COLUMNS: Mapping[str, Mapping[str, Column]] = {
 TABLE_COLUMNS: Mapping[str, Mapping[str, Column]] = {**METRIC8_TABLE_COLUMNS, **SUITE_TABLE_COLUMNS}
 
 
+def suite_column_doc(table: str, column: str) -> Column | None:
+    """The doc of ``column`` of the per-crop suite table ``table``: :data:`SUITE_COLUMNS`', or for
+    a roughness scale or contact threshold of a build's own ``[suite]`` (``roughness_rms_nm_p40``,
+    ``contact_fractions_p25``), one written for it; None for a column the suite does not write."""
+    doc = SUITE_COLUMNS.get(table, {}).get(column)
+    if doc is not None or table not in SUITE_COLUMNS:
+        return doc
+    from sitegen.suite_stats import CONTACT_PREFIX, ROUGHNESS_PREFIX, scale_of
+
+    scale = scale_of(column, ROUGHNESS_PREFIX)
+    if scale is not None and table.endswith("_topology"):
+        return _c("Area-weighted RMS deviation of the membrane from itself smoothed at "
+                  f"{scale:g} nm (Gaussian scale; [suite] roughness_scales_nm).", "nm")
+    threshold = scale_of(column, CONTACT_PREFIX)
+    if threshold is not None and table.endswith("_voronoi_gap"):
+        return _c(f"Share of boundary faces with a gap below {threshold:g} nm ([suite] "
+                  "contact_thresholds_nm).", "1")
+    return None
+
+
 #: The per-crop suite tables are keyed by crop like the per-crop table (a crop page quotes them).
 TABLE_KEYS = {**TABLE_KEYS, **_suite_keys()}

@@ -1,6 +1,7 @@
 """Statistics of the wider metric suite (SPEC section 2): Chemical vs Rapid HPF, per metric.
 
-For every metric of :data:`STATS_METRICS` whose per-crop table is in the store, and every tissue
+For every metric of :func:`stats_metrics` (:data:`STATS_METRICS` at the study's roughness scales and
+contact thresholds) whose per-crop table is in the store, and every tissue
 and every region group with at least :data:`MIN_N` crops of each prep that have a value, one row in the study's
 ``stats_native.csv`` schema:
 
@@ -40,11 +41,21 @@ from sitegen.stats import CONFIDENCE, PREP_CHEMICAL, PREP_HPF, _finite_sorted, c
 
 __all__ = ["STATS_METRICS", "MIN_N", "NEGLIGIBLE_DELTA", "median_interval",
            "median_difference_interval", "suite_stats", "consilience", "STATS_COLUMNS",
-           "CONSILIENCE_COLUMNS"]
+           "CONSILIENCE_COLUMNS", "stats_metrics", "metrics_of_tables", "display_label",
+           "ROUGHNESS_PREFIX", "CONTACT_PREFIX", "TESTED_CONTACT_NM", "scale_of"]
 
-#: (metric table, column, label) of every statistic, in the study's order. The table is the
-#: per-crop suite table ``<scope>_<metric>``.
-STATS_METRICS: tuple[tuple[str, str, str], ...] = (
+#: The columns of the measures whose parameter is configured: the roughness at each scale of
+#: ``[suite] roughness_scales_nm`` and the share of Voronoi faces under each threshold of
+#: ``[suite] contact_thresholds_nm`` (``roughness_rms_nm_p30``, ``contact_fractions_p40``).
+ROUGHNESS_PREFIX = "roughness_rms_nm_p"
+CONTACT_PREFIX = "contact_fractions_p"
+#: The contact thresholds whose shares the study tests (of its five, 20 to 320 nm).
+TESTED_CONTACT_NM = (40.0, 80.0)
+
+#: (metric table, column, label) of every statistic at the study's scales and thresholds, in
+#: its order (:func:`stats_metrics` gives them at others). The table is the per-crop suite
+#: table ``<scope>_<metric>``.
+_STUDY_METRICS: tuple[tuple[str, str, str], ...] = (
     ("volume_fraction", "ecs_fraction", "ECS frac"),
     ("volume_fraction", "cell_fraction", "cell frac"),
     ("ecs_width", "narrow_percentiles_nm_p25", "width p25 nm"),
@@ -69,6 +80,67 @@ STATS_METRICS: tuple[tuple[str, str, str], ...] = (
     ("topology", "indentation_density_per_um2", "ind/um2"),
 )
 
+
+def scale_of(column: str, prefix: str) -> float | None:
+    """The scale or threshold (nm) a column of ``prefix`` is measured at, None for another
+    column: ``roughness_rms_nm_p40.5`` -> 40.5 (the suite writes it with ``:g``)."""
+    if not column.startswith(prefix):
+        return None
+    try:
+        value = float(column[len(prefix):])
+    except ValueError:
+        return None
+    return value if math.isfinite(value) and f"{value:g}" == column[len(prefix):] else None
+
+
+def stats_metrics(scales: Iterable[float] = (30.0, 60.0, 120.0),
+                  thresholds: Iterable[float] = (20.0, 40.0, 80.0, 160.0, 320.0),
+                  ) -> tuple[tuple[str, str, str], ...]:
+    """The measures the statistics test, at the suite's configured ``scales`` (roughness) and
+    ``thresholds`` (contact shares), in the study's order: at its own values, its 22.
+
+    The roughness is tested at every scale, as the study tests it at each of its three. The
+    contact shares are tested under :data:`TESTED_CONTACT_NM` (40 and 80 nm), the two of its
+    five thresholds the study tests, where the thresholds hold them; thresholds that hold
+    neither are all tested (a build that chose its own has no study's choice to follow).
+    """
+    scales = sorted({float(v) for v in scales})
+    thresholds = sorted({float(v) for v in thresholds})
+    tested = [t for t in thresholds if t in TESTED_CONTACT_NM] or thresholds
+    out: list[tuple[str, str, str]] = []
+    for metric, column, label in _STUDY_METRICS:
+        if column.startswith(CONTACT_PREFIX):
+            if column == f"{CONTACT_PREFIX}{TESTED_CONTACT_NM[0]:g}":
+                out += [(metric, f"{CONTACT_PREFIX}{t:g}", f"contact<{t:g}nm") for t in tested]
+        elif column.startswith(ROUGHNESS_PREFIX):
+            if column == f"{ROUGHNESS_PREFIX}30":
+                out += [(metric, f"{ROUGHNESS_PREFIX}{v:g}", f"rough {v:g}nm") for v in scales]
+        else:
+            out.append((metric, column, label))
+    return tuple(out)
+
+
+#: The statistics at the study's scales and thresholds (the defaults of ``[suite]``).
+STATS_METRICS: tuple[tuple[str, str, str], ...] = stats_metrics()
+
+
+def metrics_of_tables(tables: Mapping[str, pd.DataFrame], scope: str) -> tuple[
+        tuple[str, str, str], ...]:
+    """:func:`stats_metrics` at the scales and thresholds a store's per-crop tables were
+    measured at, read from their columns (a store of the study's own tables holds its values);
+    the defaults where a table is absent."""
+    def found(metric: str, prefix: str) -> list[float] | None:
+        frame = tables.get(f"{scope}_{metric}")
+        if frame is None:
+            return None
+        values = [v for v in (scale_of(str(c), prefix) for c in frame.columns) if v is not None]
+        return values or None
+
+    scales = found("topology", ROUGHNESS_PREFIX)
+    thresholds = found("voronoi_gap", CONTACT_PREFIX)
+    return stats_metrics(*([scales] if scales else []),
+                         **({"thresholds": thresholds} if thresholds else {}))
+
 #: What the pages and the paper print for each measure (by its column): the study's labels
 #: ("width p25 nm", "prot/um2") stay in the tables as their keys, but do not say that the width
 #: is the narrow ECS's half-width or that "gap" is the Voronoi gap of Metric 5.
@@ -90,12 +162,24 @@ DISPLAY_LABELS: dict[str, str] = {
     "fraction_concave": "concave share of the membrane",
     "fraction_flat": "flat share of the membrane",
     "curvature_std_per_nm": "SD of |H| (1/nm)",
-    "roughness_rms_nm_p30": "roughness at 30 nm (nm)",
-    "roughness_rms_nm_p60": "roughness at 60 nm (nm)",
-    "roughness_rms_nm_p120": "roughness at 120 nm (nm)",
     "protrusion_density_per_um2": "protrusions per µm²",
     "indentation_density_per_um2": "indentations per µm²",
 }
+
+
+def display_label(column: str, label: str | None = None) -> str:
+    """What the pages and the paper print for the measure of ``column``
+    (:data:`DISPLAY_LABELS`, and the roughness and contact shares at any scale or threshold);
+    ``label`` (the study's), or the column, for any other."""
+    if column in DISPLAY_LABELS:
+        return DISPLAY_LABELS[column]
+    scale = scale_of(column, ROUGHNESS_PREFIX)
+    if scale is not None:
+        return f"roughness at {scale:g} nm (nm)"
+    threshold = scale_of(column, CONTACT_PREFIX)
+    if threshold is not None:
+        return f"share of Voronoi faces under {threshold:g} nm"
+    return column if label is None else label
 
 #: Fewest crops of each prep for a group to get a row (a median of one crop has no interval).
 MIN_N = 2
@@ -335,11 +419,12 @@ def suite_stats(tables: Mapping[str, pd.DataFrame], *, scope: str = "native") ->
     Returns
     -------
     DataFrame
-        Columns :data:`STATS_COLUMNS`, rows in :data:`STATS_METRICS` order, tissues first, then
+        Columns :data:`STATS_COLUMNS`, rows in the order of :func:`metrics_of_tables` (the
+        measures at the scales and thresholds the tables were measured at), tissues first, then
         region groups by tissue and then by name. Empty (with the columns) when no table is present.
     """
     rows = []
-    for metric, column, label in STATS_METRICS:
+    for metric, column, label in metrics_of_tables(tables, scope):
         table = tables.get(f"{scope}_{metric}")
         if table is None or column not in table.columns or table.empty:
             continue

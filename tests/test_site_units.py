@@ -842,3 +842,38 @@ def test_methods_counts_the_measures_the_suite_statistics_test(tmp_path):
     said = re.search(r"The tables test up to (\d+)\s+measures", re.sub(r"<[^>]+>", "", html))
     published = store.read_published("suite_stats_native")
     assert said and int(said.group(1)) == published["column"].nunique() == 22, said
+
+
+def test_the_suite_figure_and_the_crop_pages_follow_the_scales_the_store_holds():
+    """At the study's scales and thresholds the suite figure's panels and a crop page's suite
+    rows are the study's; at a build's own, the figure draws the roughness at the middle of its
+    scales (the study's 60 of 30, 60, 120) and the contact share under its smallest threshold,
+    or 40 nm where that is one of them, and a crop page shows the roughness at every scale."""
+    import pandas as pd
+
+    from sitegen.render.figures import SUITE_PANEL, suite_panels
+    from sitegen.render.views import CROP_SUITE_COLUMNS, crop_suite_columns
+
+    study = {c for c, _ in SUITE_PANEL}
+    assert suite_panels(study) == list(SUITE_PANEL)
+    own = (study - {"roughness_rms_nm_p60", "contact_fractions_p40"}) | {
+        "roughness_rms_nm_p40", "roughness_rms_nm_p80", "roughness_rms_nm_p160",
+        "contact_fractions_p25", "contact_fractions_p50"}
+    panels = dict(suite_panels(own))
+    assert panels["roughness_rms_nm_p80"] == "roughness at 80 nm (nm)"
+    assert panels["contact_fractions_p25"] == "share of faces with gap < 25 nm"
+    assert len(panels) == len(SUITE_PANEL)
+    assert "roughness_rms_nm_p60" not in dict(suite_panels(study - {"roughness_rms_nm_p60"}))
+
+    def tables(scales, thresholds):
+        return {"native_topology": pd.DataFrame(columns=[f"roughness_rms_nm_p{s:g}" for s in scales]),
+                "matched_voronoi_gap": pd.DataFrame(
+                    columns=[f"contact_fractions_p{t:g}" for t in thresholds])}
+
+    assert crop_suite_columns(tables((30, 60, 120), (20, 40, 80, 160, 320))) == list(CROP_SUITE_COLUMNS)
+    assert crop_suite_columns({}) == list(CROP_SUITE_COLUMNS)
+    columns = [c for _, c, _ in crop_suite_columns(tables((40.5, 80), (25, 50)))]
+    assert [c for c in columns if c.startswith("roughness")] == ["roughness_rms_nm_p40.5",
+                                                                 "roughness_rms_nm_p80"]
+    assert [c for c in columns if c.startswith("contact")] == ["contact_fractions_p25"]
+    assert len(columns) == len(CROP_SUITE_COLUMNS) - 1

@@ -238,3 +238,61 @@ def test_q_values_are_benjamini_hochberg_over_the_whole_table(published_inputs):
     assert (out["mw_q"] >= out["mw_p"]).all()
     print(f"\n{m} rows: {int((out['mw_p'] < 0.05).sum())} with p < 0.05, "
           f"{int((out['mw_q'] < 0.05).sum())} with q < 0.05")
+
+
+def test_the_tested_measures_follow_the_scales_and_thresholds_the_tables_hold(published_inputs):
+    """At the study's scales and thresholds the measures are its 22, in its order (the
+    published table's own list); a build whose [suite] sets other roughness scales gets its
+    roughness tested at each of them, and other contact thresholds get their shares tested
+    (the study tests 40 and 80 nm, of its five). A roughness the tables hold at 40 and 80 nm
+    used to have no row at all: the list named only the study's 30, 60 and 120 nm."""
+    published = _read("stats_native.csv")
+    order = list(dict.fromkeys(zip(published["metric"], published["column"], published["label"])))
+    assert list(S.STATS_METRICS) == order and len(S.STATS_METRICS) == 22
+    assert S.metrics_of_tables(published_inputs, "native") == S.STATS_METRICS
+    assert S.metrics_of_tables({}, "native") == S.STATS_METRICS
+
+    # The study's tables with the roughness measured at 40.5 and 80 nm and contact thresholds
+    # of 25 and 50 nm: the column names the suite writes for them.
+    tables = dict(published_inputs)
+    tables["native_topology"] = published_inputs["native_topology"].rename(columns={
+        "roughness_rms_nm_p30": "roughness_rms_nm_p40.5", "roughness_rms_nm_p60": "roughness_rms_nm_p80"}
+    ).drop(columns=["roughness_rms_nm_p120"])
+    gap = published_inputs["native_voronoi_gap"]
+    tables["native_voronoi_gap"] = gap.drop(columns=[c for c in gap.columns
+                                                     if c.startswith("contact_fractions_p")]).assign(
+        contact_fractions_p25=gap["contact_fractions_p20"], contact_fractions_p50=gap["contact_fractions_p40"])
+    metrics = S.metrics_of_tables(tables, "native")
+    columns = [c for _, c, _ in metrics]
+    assert [c for c in columns if c.startswith("roughness")] == ["roughness_rms_nm_p40.5",
+                                                                 "roughness_rms_nm_p80"]
+    assert [c for c in columns if c.startswith("contact")] == ["contact_fractions_p25",
+                                                               "contact_fractions_p50"]
+    assert len(metrics) == 21
+    stats = S.suite_stats(tables, scope="native")
+    # The renamed columns carry the published values: their rows are the published rows of
+    # the columns they came from, under the new names.
+    for new, old in (("roughness_rms_nm_p40.5", "roughness_rms_nm_p30"),
+                     ("roughness_rms_nm_p80", "roughness_rms_nm_p60"),
+                     ("contact_fractions_p50", "contact_fractions_p40")):
+        mine = stats[stats["column"] == new]
+        theirs = published[published["column"] == old]
+        both = mine.merge(theirs, on=["group_type", "group_value"], suffixes=("", "_pub"))
+        assert len(both) == len(mine) == len(theirs) > 0, new
+        np.testing.assert_allclose(both["chem_median"], both["chem_median_pub"], rtol=1e-12)
+        np.testing.assert_allclose(both["cliff_delta"], both["cliff_delta_pub"], rtol=1e-12)
+    # Thresholds that hold 40 or 80 nm test only those, as the study does.
+    assert [c for _, c, _ in S.stats_metrics(thresholds=(10.0, 40.0, 300.0))
+            if c.startswith("contact")] == ["contact_fractions_p40"]
+
+
+def test_a_measure_at_any_scale_prints_what_it_is():
+    assert S.display_label("roughness_rms_nm_p60") == "roughness at 60 nm (nm)"
+    assert S.display_label("roughness_rms_nm_p40.5") == "roughness at 40.5 nm (nm)"
+    assert S.display_label("contact_fractions_p25") == "share of Voronoi faces under 25 nm"
+    assert S.display_label("ecs_fraction") == "ECS volume fraction"
+    assert S.display_label("something_else", "its label") == "its label"
+    # A column whose number is not written as the suite writes it is not a scale.
+    assert S.scale_of("roughness_rms_nm_p060", S.ROUGHNESS_PREFIX) is None
+    assert S.scale_of("roughness_rms_nm_pinf", S.ROUGHNESS_PREFIX) is None
+    assert S.scale_of("roughness_rms_nm_p1000", S.ROUGHNESS_PREFIX) == 1000.0

@@ -257,6 +257,35 @@ SUITE_PANEL = (
 )
 
 
+def suite_panels(columns: set[str]) -> list[tuple[str, str]]:
+    """The :data:`SUITE_PANEL` measures among ``columns`` (those the statistics hold), with the
+    roughness at the middle of the scales it was tested at and the contact share under the
+    smallest threshold tested, where the build's [suite] scales or thresholds are not the
+    study's (its 60 nm and 40 nm)."""
+    from sitegen.suite_stats import CONTACT_PREFIX, ROUGHNESS_PREFIX, scale_of
+
+    def pick(prefix: str, middle: bool) -> float | None:
+        found = sorted(v for c in columns if (v := scale_of(c, prefix)) is not None)
+        return (found[(len(found) - 1) // 2 if middle else 0]) if found else None
+
+    rough, contact = pick(ROUGHNESS_PREFIX, True), pick(CONTACT_PREFIX, False)
+    chosen = {
+        f"{ROUGHNESS_PREFIX}60": None if rough is None else (
+            f"{ROUGHNESS_PREFIX}{rough:g}", f"roughness at {rough:g} nm (nm)"),
+        f"{CONTACT_PREFIX}40": None if contact is None else (
+            f"{CONTACT_PREFIX}{contact:g}", f"share of faces with gap < {contact:g} nm"),
+    }
+    out = []
+    for column, label in SUITE_PANEL:
+        if column in chosen:
+            if chosen[column] is None:
+                continue
+            column, label = chosen[column]
+        if column in columns:
+            out.append((column, label))
+    return out
+
+
 def _suite_groups(regions: pd.DataFrame, per_crop: pd.DataFrame) -> tuple[list[str], list[str]]:
     """The suite table's region groups in the order the other figures give them (by tissue,
     then by name) and their labels, "Tissue: group" as there. The table names a group by its
@@ -277,7 +306,7 @@ def _suite_groups(regions: pd.DataFrame, per_crop: pd.DataFrame) -> tuple[list[s
 def _suite_panel(stats: pd.DataFrame, per_crop: pd.DataFrame, out_dir: Path,
                  scope: str) -> Figure | None:
     regions = stats[stats["group_type"] == "region_group"]
-    panels = [(c, label) for c, label in SUITE_PANEL if (regions["column"] == c).any()]
+    panels = suite_panels(set(regions["column"].astype(str)))
     if not panels:
         return None
     groups, labels = _suite_groups(regions, per_crop)

@@ -283,11 +283,11 @@ def _effect_size_columns() -> list[Column]:
 
 def _suite_columns() -> list[Column]:
     t = "suite_stats_native"
-    from sitegen.suite_stats import DISPLAY_LABELS
+    from sitegen.suite_stats import display_label
 
     # A label's "(1/nm)" in the paper's unit style (siunitx, as the text's nm^-1).
     cols = [Column("measure", False, lambda r: Cell(escape_latex(
-                DISPLAY_LABELS.get(str(r["column"]), str(r["label"]))).replace(
+                display_label(str(r["column"]), str(r["label"]))).replace(
                     "(1/nm)", r"(\si{\per\nano\metre})")), wrap=True, width="1.9cm"),
             Column("region group", False, lambda r: _label(r, "group_value")),
             Column("$n$ Chem/HPF", False, _n_pair(""))]

@@ -78,7 +78,8 @@ from sitegen.render.pages import (PAGES, REPO_ROOT, _RESERVED_STEMS, _find_page,
 from sitegen.render.quantities import and_list, has_all_figures
 from sitegen.render.references import READING_GUIDE, REFERENCES, WHOLE_CELL_RADIUS_NM
 from sitegen.render.urls import relative_url, site_url_from_env
-from sitegen.render.views import (CROP_STAT_COLUMNS, CROP_SUITE_COLUMNS, TABLE_KEYS, RowView, crop_provenance,
+from sitegen.render.views import (CROP_STAT_COLUMNS, TABLE_KEYS, RowView, crop_provenance,
+                                  crop_suite_columns,
                                   column_tip, is_text_column, text_cell, empty_table_text,
                                   column_header, measured_span, measured_value,
                                   no_kind_choice, number_attrs, number_text, row_key, table_rows,
@@ -470,10 +471,11 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
                 if len(short) > 1 else "".join(short)}
 
     def suite_measures() -> str:
-        # How many per-crop measures the suite's statistics test (sitegen.suite_stats).
-        from sitegen.suite_stats import STATS_METRICS
+        # How many per-crop measures the suite's statistics test (sitegen.suite_stats), at the
+        # scales and thresholds the store's tables were measured at (22 at the study's).
+        from sitegen.suite_stats import metrics_of_tables
 
-        return fmt(len(STATS_METRICS), "count")
+        return fmt(len(metrics_of_tables(data.suite, "native")), "count")
 
     def summary_param(name: str, kind: str) -> Markup:
         # The per-crop summary's fixed rules (the gap colour range) as sitegen.analysis.summary
@@ -860,9 +862,10 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         crossing = both[(ours_p < 0.05) != (their_p < 0.05)]
         if len(crossing):
             # Each row by the name the table above prints for it, not the study's label.
-            from sitegen.suite_stats import DISPLAY_LABELS, STATS_METRICS
+            from sitegen.suite_stats import display_label, metrics_of_tables
 
-            shown = {label: DISPLAY_LABELS.get(column, label) for _, column, label in STATS_METRICS}
+            shown = {label: display_label(column, label)
+                     for _, column, label in metrics_of_tables(data.suite, "native")}
             items = [Markup("{} in {} ({} here, {} in the study's)").format(
                 shown.get(r["label"], r["label"]), r["group_value"], fmt(float(op), "value"),
                 fmt(float(tp), "value"))
@@ -1071,9 +1074,9 @@ def _render_template(ctx: _Context, name: str, **variables: Any) -> str:
 
 def column_doc_text(table: str, column: str) -> str:
     """A column's tooltip: its name, meaning and unit from :mod:`sitegen.schema`."""
-    from sitegen.schema import SUITE_COLUMNS
+    from sitegen.schema import suite_column_doc
 
-    return column_tip(column, SUITE_COLUMNS.get(table, {}).get(column))
+    return column_tip(column, suite_column_doc(table, column))
 
 
 def ecs_fraction_label(label: str, per_crop_value: Any, suite_value: Any) -> str | None:
@@ -1135,7 +1138,7 @@ def _render_crop_page(ctx: _Context, entry, hist) -> str:
                           "text": number_text(row[c], c)})
     suite_rows = []
     absent: list[str] = []   # suite tables the store does not hold at all, whose cells are empty
-    for metric, column, label in CROP_SUITE_COLUMNS:
+    for metric, column, label in crop_suite_columns(ctx.data.suite):
         cells, missing = [], []
         for scope in ("native", "matched"):
             name = f"{scope}_{metric}"

@@ -18,7 +18,7 @@ from markupsafe import Markup
 from sitegen.render.format import MISSING, fmt, kind_of
 from sitegen.schema import PER_CROP_COLUMNS, TABLE_COLUMNS, TABLE_KEYS
 
-__all__ = ["empty_table_text", "TABLE_KEYS", "SHOWN_COLUMNS", "CROP_STAT_COLUMNS", "CROP_SUITE_COLUMNS", "crop_provenance",
+__all__ = ["empty_table_text", "TABLE_KEYS", "SHOWN_COLUMNS", "CROP_STAT_COLUMNS", "CROP_SUITE_COLUMNS", "crop_suite_columns", "crop_provenance",
            "column_header", "display_units", "is_text_column", "text_cell", "row_key", "number_attrs", "number_text", "RowView",
            "table_rows", "table_view", "FIGURES_PATH", "measured_value", "measured_span", "MISSING"]
 
@@ -88,6 +88,36 @@ CROP_SUITE_COLUMNS = (
     ("topology", "fraction_flat", "flat share, membrane of all cells"),
     ("topology", "fraction_concave", "concave share, membrane of all cells"),
 )
+
+
+def crop_suite_columns(suite: Mapping[str, pd.DataFrame]) -> list[tuple[str, str, str]]:
+    """:data:`CROP_SUITE_COLUMNS` for a store's per-crop suite tables (``suite``, by name):
+    the roughness at each scale the tables hold and the contact share under the smallest
+    threshold they hold, where the build's [suite] scales or thresholds are not the study's
+    (30, 60 and 120 nm; 40 nm)."""
+    from sitegen.suite_stats import CONTACT_PREFIX, ROUGHNESS_PREFIX, scale_of
+
+    def held(metric: str, prefix: str) -> list[float]:
+        found: set[float] = set()
+        for scope in ("native", "matched"):
+            frame = suite.get(f"{scope}_{metric}")
+            if frame is not None:
+                found |= {v for c in frame.columns if (v := scale_of(str(c), prefix)) is not None}
+        return sorted(found)
+
+    scales, thresholds = held("topology", ROUGHNESS_PREFIX), held("voronoi_gap", CONTACT_PREFIX)
+    out: list[tuple[str, str, str]] = []
+    for metric, column, label in CROP_SUITE_COLUMNS:
+        if column.startswith(ROUGHNESS_PREFIX) and scales:
+            if column == f"{ROUGHNESS_PREFIX}30":
+                out += [(metric, f"{ROUGHNESS_PREFIX}{v:g}", f"roughness at {v:g} nm (nm)")
+                        for v in scales]
+        elif column.startswith(CONTACT_PREFIX) and thresholds:
+            t = 40.0 if 40.0 in thresholds else thresholds[0]
+            out.append((metric, f"{CONTACT_PREFIX}{t:g}", f"faces with gap < {t:g} nm"))
+        else:
+            out.append((metric, column, label))
+    return out
 
 _SHORT = {
     "abs_curvature_p50_nm-1": "|H|", "abs_deviation_p50_nm": "|d|", "gap_p50_nm": "g",
@@ -285,9 +315,9 @@ def table_view(frame: pd.DataFrame, table: str) -> dict[str, Any]:
         for c in columns:
             if c == "label" and table.startswith("suite_stats") and "column" in record:
                 # The study's label is the row's key; the page prints what the measure is.
-                from sitegen.suite_stats import DISPLAY_LABELS
+                from sitegen.suite_stats import display_label
 
-                text = DISPLAY_LABELS.get(str(record["column"]), record[c])
+                text = display_label(str(record["column"]), record[c])
                 cells.append({"text": text_cell(text), "attrs": None, "column": c})
             elif c == "metric" and table == "effect_sizes":
                 # The deltas compare the crops' |H| and |d| (the CSV keeps the key 'H', 'd'),

@@ -376,6 +376,9 @@ def _coerce(tp: Any, value: Any) -> Any:
         if isinstance(value, list) and value and all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
             return tuple(float(v) for v in value)
+        if isinstance(value, list) and not value:
+            # [] is a list of numbers: what it lacks is one.
+            raise TypeError("must list at least one number, got []")
     raise TypeError(f"must be {_describe(tp)}, got {value!r}")
 
 

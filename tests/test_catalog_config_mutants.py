@@ -209,6 +209,8 @@ def test_ecs_classes_must_name_label_classes(tmp_path, value, message):
                                             "got '30'"),
     ("[suite]\nroughness_scales_nm = [true, 60.0]", "suite.roughness_scales_nm must be a list of "
                                                      "numbers, got [True, 60.0]"),
+    ("[suite]\nroughness_scales_nm = []", "suite.roughness_scales_nm must list at least one "
+                                           "number, got []"),
 ])
 def test_a_value_of_the_wrong_type_is_named_with_the_type_it_must_be(tmp_path, line, message):
     """TOML's true is no number, 1.5 no integer, "" no path: each is refused, naming the key and

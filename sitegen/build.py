@@ -991,7 +991,7 @@ def _measurements(config: Config, store) -> bool:
     and the generator, for the suite's. Each half is measured again when one of its inputs
     changed, the other kept. Returns whether either was (re)measured.
     """
-    from .analysis.calibration import measurement_figures
+    from .analysis.calibration import FIGURE_KEYS, measurement_figures
     from .analysis.suite_calibration import SUITE_FIGURE_KEYS, suite_figures
     from .phantoms.layout import generator_hash
 
@@ -1011,9 +1011,10 @@ def _measurements(config: Config, store) -> bool:
                    and SUITE_FIGURE_KEYS <= set(kept))
     if metric8_fresh and suite_fresh:
         return False
+    # The fresh half's figures are kept; a key neither half gives (since renamed) is not.
     figures = {k: v for k, v in kept.items()
                if (k in SUITE_FIGURE_KEYS and suite_fresh)
-               or (k not in SUITE_FIGURE_KEYS and metric8_fresh)}
+               or (k in FIGURE_KEYS and metric8_fresh)}
     if not metric8_fresh:
         _log("measuring the pipeline's noise floor, thin-feature bias and smoothing scale ...")
         figures.update(measurement_figures(config.analysis))

@@ -629,8 +629,9 @@ def _measurement_problems(store: Store, manifest: Mapping[str, Any], params: Map
                              f"were computed with {name} = {then}, the configuration now gives "
                              f"{now}")
         elif "figures" in measured:
-            lines.append(f"manifest {store.manifest_path}: the measurement figures hold none of "
-                         "the suite's (measured before the store kept them); run `sitegen measure`")
+            lines.append(f"manifest {store.manifest_path}: the suite's measurement figures are "
+                         "missing or record no parameters (measured before the store kept them); "
+                         "run `sitegen measure`")
         if "suite_code_version" in measured and measured["suite_code_version"] != suite_version:
             lines.append(f"manifest {store.manifest_path}: the suite's measurement figures were "
                          f"computed by suite code {measured['suite_code_version']}, the code is "

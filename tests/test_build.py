@@ -1101,9 +1101,9 @@ def test_the_suites_figures_follow_their_own_inputs(tmp_path, monkeypatch):
     manifest = store.read_manifest()["store"]["measurements"]
     store.update_manifest(key="measurements", entry={
         k: v for k, v in manifest.items() if k not in ("suite", "suite_code_version")})
-    assert lines() == [f"manifest {store.manifest_path}: the measurement figures hold none of "
-                       "the suite's (measured before the store kept them); run `sitegen measure "
-                       f"--config {cfg}`"]
+    assert lines() == [f"manifest {store.manifest_path}: the suite's measurement figures are "
+                       "missing or record no parameters (measured before the store kept them); "
+                       f"run `sitegen measure --config {cfg}`"]
     assert measure() == (0, 1) and lines() == []
 
 
@@ -1973,3 +1973,92 @@ def test_a_render_of_a_store_that_holds_none_of_the_catalogs_crops_moves_nothing
     # A full build with that catalog is a new study in the same store: crop1 is set aside.
     assert _build(cfg, "--catalog", str(other)) == 0
     assert store.list_crops() == ["crop7"]
+
+
+def test_a_build_at_its_own_roughness_scales_tests_and_shows_them(tmp_path):
+    """[suite] roughness_scales_nm = [40, 80]: the suite's statistics test the roughness at 40
+    and 80 nm, and the crop pages show both, each with its own tooltip; before, every table
+    and page named only the study's 30, 60 and 120 nm, so the roughness dropped out of the
+    statistics, the figure and the crop pages without a word. The Methods page counts the
+    measures the tables test (21: the study's 22 with two scales for its three)."""
+    import re
+
+    ball = "phantom:sphere?radius_nm={r}&margin_nm=160&voxel_nm=16&seed={s}"
+    rows = [f"crop{k},ph-1,Liver,{prep},,a,{ball.format(r=r, s=k)}\n"
+            for k, (prep, r) in enumerate((("Chemical", 160), ("Chemical", 176),
+                                           ("Rapid HPF", 192), ("Rapid HPF", 208)), start=1)]
+    cfg = _project(tmp_path, rows)
+    cfg.write_text(cfg.read_text() + "[suite]\nroughness_scales_nm = [40.0, 80.0]\n")
+    assert _build(cfg) == 0
+    stats = pd.read_csv(tmp_path / "results" / "tables" / "suite_stats_native.csv")
+    rough = stats[stats["column"].str.startswith("roughness")]
+    assert set(rough["column"]) == {"roughness_rms_nm_p40", "roughness_rms_nm_p80"}
+    assert set(rough["label"]) == {"rough 40nm", "rough 80nm"}
+    page = (tmp_path / "site" / "crops" / "crop1.html").read_text(encoding="utf-8")
+    for scale in (40, 80):
+        assert f"roughness at {scale} nm (nm)" in page
+        assert f"smoothed at {scale} nm (Gaussian scale; [suite] roughness_scales_nm)" in page
+    assert "roughness at 30 nm" not in page and "roughness at 60 nm" not in page
+    results = (tmp_path / "site" / "results.html").read_text(encoding="utf-8")
+    assert "roughness at 40 nm (nm)" in results
+    methods = re.sub(r"<[^>]+>", "", (tmp_path / "site" / "methods.html").read_text("utf-8"))
+    assert "The tables test up to 21 measures" in " ".join(methods.split())
+    assert check(load_config(cfg)) == []
+
+
+def test_the_suites_figures_are_measured_again_when_one_is_missing_or_the_phantoms_changed(
+        tmp_path, monkeypatch):
+    """A suite figure the store lacks (records current) measures the suite's half alone again;
+    the phantom generator is both halves' input; the suite is measured at the configured
+    surface Gaussian. (Both measurements stood in for, as in the test above.)"""
+    import shutil
+
+    import sitegen.analysis.calibration as calibration
+    import sitegen.analysis.suite_calibration as suite_calibration
+    import sitegen.phantoms.layout as layout
+    from sitegen.analysis.suite_calibration import SUITE_FIGURE_KEYS
+
+    calls = {"metric8": 0, "suite": 0}
+    sigmas = []
+
+    def metric8(params):
+        calls["metric8"] += 1
+        return {"flat_aligned_vertices": calls["metric8"]}
+
+    def suite(params, sigma):
+        calls["suite"] += 1
+        sigmas.append(sigma)
+        return dict.fromkeys(SUITE_FIGURE_KEYS, 0.5)
+
+    monkeypatch.setattr(calibration, "measurement_figures", metric8)
+    monkeypatch.setattr(suite_calibration, "suite_figures", suite)
+    shutil.copytree(ROOT / "study" / "results", tmp_path / "results")
+    cfg = tmp_path / "sitegen.toml"
+    base = (f'[paths]\ncatalog = "{ROOT / "content" / "crops_study.csv"}"\n'
+            'results = "results"\n')
+    cfg.write_text(base)
+    store = Store(tmp_path / "results")
+
+    def measure():
+        before = dict(calls)
+        assert main(["measure", "--config", str(cfg)]) == 0
+        return calls["metric8"] - before["metric8"], calls["suite"] - before["suite"]
+
+    assert measure() == (0, 0)
+    entry = store.read_manifest()["store"]["measurements"]
+    entry["figures"].pop("suite_sphere_area_factor")
+    store.update_manifest(key="measurements", entry=entry)
+    assert measure() == (0, 1) and measure() == (0, 0)
+    monkeypatch.setattr(layout, "generator_hash", lambda: "f" * 12)
+    assert measure() == (1, 1) and measure() == (0, 0)
+    cfg.write_text(base + "[analysis]\nsurface_sigma_vox = 2.0\n")
+    assert measure() == (1, 1) and sigmas[-1] == 2.0
+    # A figure of neither half's (a key since renamed) is not carried along.
+    entry = store.read_manifest()["store"]["measurements"]
+    entry["figures"]["suite_renamed_long_ago"] = 1.0
+    entry["figures"]["flat_renamed_long_ago"] = 1.0
+    entry["suite_code_version"] = "0+suite.old"
+    store.update_manifest(key="measurements", entry=entry)
+    assert measure() == (0, 1)
+    figures = store.read_manifest()["store"]["measurements"]["figures"]
+    assert "suite_renamed_long_ago" not in figures and "flat_renamed_long_ago" not in figures

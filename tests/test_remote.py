@@ -444,3 +444,22 @@ def test_a_server_that_stalls_on_one_crop_is_still_read_for_the_others(tmp_path,
     assert "could not be reached" not in err
     assert "crop2: cell " in err
     assert f"crop1: FAILED: {server.base}/{path}/crop1: " in err and "Timeout" in err
+
+
+@pytest.mark.parametrize("name,kw", [
+    ("EndpointConnectionError", {"endpoint_url": "http://127.0.0.1:1"}),
+    ("ConnectTimeoutError", {"endpoint_url": "http://127.0.0.1:1"}),
+    ("ProxyConnectionError", {"proxy_url": "http://127.0.0.1:1"}),
+    ("ReadTimeoutError", {"endpoint_url": "http://127.0.0.1:1"}),
+    ("ConnectionClosedError", {"endpoint_url": "http://127.0.0.1:1"}),
+])
+def test_each_of_botocores_connection_errors_is_a_connection_failure(name, kw):
+    """Both branches of botocore's tree (ConnectionError: refused, timed out, a proxy out of
+    reach; HTTPClientError: a read that timed out, a connection closed), and not an error the
+    server's answer or the client's own set-up gives."""
+    import botocore.exceptions
+
+    from sitegen.remote import connection_failure
+
+    assert connection_failure(getattr(botocore.exceptions, name)(**kw))
+    assert not connection_failure(botocore.exceptions.NoCredentialsError())

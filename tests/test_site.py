@@ -993,9 +993,12 @@ def test_every_results_table_defines_its_columns_in_the_page(study):
 def test_suite_tables_print_what_each_measure_is(study):
     # The study's labels ("width p25 nm", "prot/um2") key the rows; the page prints what the
     # measure is (the width is the narrow ECS's half-width, the gap Metric 5's).
-    from sitegen.suite_stats import DISPLAY_LABELS, STATS_METRICS
+    from sitegen.suite_stats import DISPLAY_LABELS, STATS_METRICS, display_label
 
-    assert set(DISPLAY_LABELS) == {column for _, column, _ in STATS_METRICS}
+    # Every measure has its own words: the fixed ones by name, the roughness at any scale.
+    assert set(DISPLAY_LABELS) == {column for _, column, _ in STATS_METRICS
+                                   if not column.startswith("roughness")}
+    assert all(display_label(column) != label for _, column, label in STATS_METRICS)
     text = " ".join(_text(_parse(study.site / "results.html")).split())
     for label in ("narrow ECS half-width, p25 (nm)", "Voronoi gap (Metric 5), p50 (nm)",
                   "protrusions per µm²"):
@@ -1311,6 +1314,53 @@ def test_the_suites_floors_are_the_stores_measured_figures(tmp_path):
     assert "over directions). For one membrane" in bare
     assert "against its whole neighbourhood). A cell" in bare
     assert "times its true area" not in bare and "at any scale" not in bare
+
+
+def test_the_provenance_note_names_the_suites_floors_only_when_all_are_measured(tmp_path):
+    """The study's provenance note says the suite's floors are sitegen's own measurements only
+    where the store holds every one the page quotes; one missing (the flat share) drops the
+    clause, and Methods then says what it can without an 'n/a %' share."""
+    catalog = load_catalog(ROOT / "content" / "crops_study.csv")
+    clause = "the floors of the wider suite's membrane measures"
+
+    def note(store, name):
+        render_site(site_config(tmp_path), store, catalog, tmp_path / name)
+        page = _parse(tmp_path / name / "methods.html")
+        el = [e for e in page.iter() if e.get("class") == "provenance"]
+        return " ".join(_text(el[0]).split()), " ".join(_text(page).split())
+
+    full = make_study_store(tmp_path / "full", with_geometry=False)
+    text, _ = note(full, "site-full")
+    assert clause in text
+    one_short = make_study_store(tmp_path / "short", with_geometry=False)
+    entry = one_short.read_manifest()["store"]["measurements"]
+    entry["figures"].pop("suite_tilted_fraction_flat")
+    one_short.update_manifest(key="measurements", entry=entry)
+    text, methods = note(one_short, "site-short")
+    assert clause not in text
+    assert "even a flat membrane tilted to the grid reads partly curved." in methods
+    assert "n/a % flat" not in methods
+    none = make_study_store(tmp_path / "none", with_geometry=False)
+    entry = none.read_manifest()["store"]["measurements"]
+    entry["figures"] = {k: v for k, v in entry["figures"].items() if not k.startswith("suite_")}
+    none.update_manifest(key="measurements", entry=entry)
+    text, _ = note(none, "site-none")
+    assert "the effective scale of the protrusion smoothing)" in text and clause not in text
+
+
+def test_params_is_no_measured_figure(tmp_path):
+    # The measurements' own record of their parameters is not a number a page may quote.
+    from sitegen.errors import ConfigError
+
+    store = make_study_store(tmp_path / "results", with_geometry=False)
+    pages = tmp_path / "content" / "pages"
+    pages.mkdir(parents=True)
+    page = pages / "index.md"
+    page.write_text('---\ntitle: Overview\n---\n{{ measured("params", "parameter") }}\n',
+                    encoding="utf-8")
+    with pytest.raises(ConfigError, match=rf"^{page}:4: PageError: no measured figure 'params'"):
+        render_site(site_config(tmp_path), store, load_catalog(ROOT / "content" / "crops_study.csv"),
+                    tmp_path / "site")
 
 
 @pytest.mark.parametrize("n,order,strong,few", [

@@ -651,3 +651,30 @@ def test_the_papers_own_identities_decide_what_a_site_number_is_compared_with(pr
     lines = check(config)
     assert [p for p in lines if p.startswith("site ")] == [], lines
     assert any(f"\\{record['macro']} is '-7', the store gives" in p for p in lines), lines
+
+
+def test_check_names_a_suite_record_lacking_the_key_it_shares_with_analysis(project):
+    """The suite's record without surface_sigma_vox names it as the suite's (the [analysis]
+    line cannot, the key being in that record); a record of Metric 8's figures alone, with no
+    figures held, says nothing of the suite."""
+    config, store = project
+    from sitegen.build import _params_dict, _suite_dict, code_version, suite_code_version
+    from sitegen.phantoms.layout import generator_hash
+
+    suite = json.loads(json.dumps(_suite_dict(config)))
+    del suite["surface_sigma_vox"]
+    manifest = store.read_manifest()
+    current = {"params": json.loads(json.dumps(_params_dict(config))),
+               "code_version": code_version(), "phantoms": generator_hash()}
+    manifest["store"]["measurements"] = {**current, "figures": {}, "suite": suite,
+                                         "suite_code_version": suite_code_version()}
+    store.write_manifest(manifest)
+    _restamp(config, store)
+    lines = [p for p in check(config) if "measurement figures" in p]
+    assert lines == [f"manifest {store.manifest_path}: the suite's measurement figures were "
+                     f'computed with suite.surface_sigma_vox = "<absent>", the configuration now '
+                     f"gives {json.dumps(config.analysis.surface_sigma_vox)}"], lines
+    manifest["store"]["measurements"] = dict(current)
+    store.write_manifest(manifest)
+    _restamp(config, store)
+    assert [p for p in check(config) if "measurement figures" in p] == []

@@ -122,3 +122,74 @@ def test_a_scale_the_membrane_cannot_hold_reads_none():
     got = SC.suite_figures(SuiteParams(roughness_scales_nm=(30.0, 2000.0)))
     assert got["suite_tilted_roughness_nm"][1] is None
     assert got["suite_tilted_roughness_max_nm"] == got["suite_tilted_roughness_nm"][0]
+
+
+def test_each_share_is_the_suite_tables_own():
+    # Each of the three shares, not only the flat one (a swap of convex and concave would
+    # still sum to one and split evenly).
+    p = SuiteParams()
+    got = SC.suite_figures(p)
+    ph = make("tilted_slab", voxel_nm=SC.VOXEL_NM)
+    row = R.membrane_topology(ph.cells, ph.ecs, (SC.VOXEL_NM,) * 3, p)
+    for share in ("flat", "convex", "concave"):
+        assert got[f"suite_tilted_fraction_{share}"] == row[f"fraction_{share}"], share
+
+
+def test_the_surface_gaussian_reaches_every_phantom():
+    # [analysis] surface_sigma_vox = 2: the flat membrane's figures are the suite's table at
+    # that Gaussian, and the sinusoid's amplitude is fitted to the surface it gives.
+    p = SuiteParams()
+    wide = SC.suite_figures(surface_sigma_vox=2.0)
+    ph = make("tilted_slab", voxel_nm=SC.VOXEL_NM)
+    row = R.membrane_topology(ph.cells, ph.ecs, (SC.VOXEL_NM,) * 3, p, surface_sigma_vox=2.0)
+    assert wide["suite_tilted_roughness_nm"] == [row[f"roughness_rms_nm_p{s:g}"]
+                                                 for s in p.roughness_scales_nm]
+    assert wide["suite_tilted_fraction_flat"] == row["fraction_flat"]
+    w = make("wavy_slab", amplitude_nm=SC.SINUSOID_AMPLITUDE_NM, wavelength_nm=480.0,
+             thickness_nm=320, width_nm=960, above_nm=480, voxel_nm=SC.VOXEL_NM)
+    f = ndimage.gaussian_filter((w.cells == 1).astype(np.float32), 2.0, mode="nearest")
+    verts, _, _, _ = measure.marching_cubes(f, 0.5, spacing=(SC.VOXEL_NM,) * 3)
+    top = verts[verts[:, 0] > w.truth["membrane_z_nm"] - 3 * w.truth["amplitude_nm"]]
+    x = top[:, 2] + SC.VOXEL_NM / 2
+    a = np.c_[np.ones_like(x), np.cos(2 * np.pi * x / 480.0), np.sin(2 * np.pi * x / 480.0)]
+    coef, *_ = np.linalg.lstsq(a, top[:, 0], rcond=None)
+    assert wide["suite_sinusoid_mesh_amplitude_nm"] == pytest.approx(math.hypot(*coef[1:]),
+                                                                     rel=1e-6)
+
+
+def test_the_ball_is_its_exact_face_count():
+    # The lattice ball of radius 60 voxels about a voxel centre (every voxel within R, R
+    # included), clear of the crop's faces, its voxel faces counted by np.diff: each 64 nm^2.
+    i = np.arange(126) - 63
+    z, y, x = np.meshgrid(i, i, i, indexing="ij")
+    ball = ((z * z + y * y + x * x) <= 3600).astype(np.int8)
+    faces = sum(np.count_nonzero(np.diff(ball, axis=a)) for a in range(3))
+    got = SC.suite_figures()["suite_sphere_area_factor"]
+    assert got == pytest.approx(faces * 64.0 / (4 * math.pi * 480.0 ** 2), rel=1e-12)
+
+
+def test_a_size_cut_above_the_ball_still_measures_its_faces():
+    # The voxel-face factor is a property of the count, not of the size cut: a cut of 1 um^3
+    # (above the 0.46 um^3 ball) must not make it read 0, as it once did. The flat membrane's
+    # cells fall under that cut too: its figures are then not given (None), not 0.
+    got = SC.suite_figures(SuiteParams(min_cell_volume_nm3=1e9))
+    assert got["suite_sphere_area_factor"] == SC.suite_figures()["suite_sphere_area_factor"]
+    assert got["suite_tilted_fraction_flat"] is None and got["suite_tilted_roughness_max_nm"] is None
+
+
+def test_a_scale_finer_than_the_surfaces_own_gaussian_is_compared_too():
+    # At s below the surface's s0 (12 nm) the membrane smoothed at s is rougher than the mesh,
+    # and the deviation's amplitude is A |1 - keep(s) / keep(s0)|: a positive prediction, so
+    # every scale is judged, as the page's "at every scale" says.
+    got = SC.suite_figures(SuiteParams(roughness_scales_nm=(8.0, 30.0)))
+    lam, amp, s0 = 480.0, got["suite_sinusoid_mesh_amplitude_nm"], R.SURFACE_SIGMA_VOX * SC.VOXEL_NM
+
+    def keep(s):
+        return math.exp(-2 * math.pi ** 2 * s ** 2 / lam ** 2)
+
+    assert got["suite_sinusoid_predicted_nm"][0] == pytest.approx(
+        amp * (keep(8.0) / keep(s0) - 1) / math.sqrt(2), rel=1e-12)
+    assert got["suite_sinusoid_predicted_nm"][0] > 0
+    errors = [abs(g / p - 1) for g, p in zip(got["suite_sinusoid_roughness_nm"],
+                                             got["suite_sinusoid_predicted_nm"])]
+    assert got["suite_sinusoid_error_max"] == max(errors)

@@ -17,7 +17,7 @@ The phantoms are drawn at 8 nm, the study's common (matched) voxel:
 * a sinusoidal membrane (wavelength 480 nm, amplitude 24 nm): a Gaussian of sigma s keeps
   ``exp(-2 pi^2 s^2 / L^2)`` of a ripple of wavelength L, so a ripple of amplitude A that the
   surface's own Gaussian s0 has already smoothed has, at scale s, the RMS deviation
-  ``A (1 - keep(s) / keep(s0)) / sqrt(2)``. A is fitted by least squares to the meshed surface's
+  ``A |1 - keep(s) / keep(s0)| / sqrt(2)``. A is fitted by least squares to the meshed surface's
   own vertices (the binary mask does not hold a 24 nm cosine exactly), so the figure judges the
   smoothing, not the digitisation;
 * a digitised ball (radius 480 nm), whose voxel-face area over 4 pi R^2 should be 3/2, the mean
@@ -26,6 +26,7 @@ The phantoms are drawn at 8 nm, the study's common (matched) voxel:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -116,8 +117,11 @@ def suite_figures(params: SuiteParams | None = None,
     def keep(s: float) -> float:
         return math.exp(-2 * math.pi ** 2 * s ** 2 / SINUSOID_WAVELENGTH_NM ** 2)
 
+    # Below the surface's own Gaussian (s < s0) the membrane smoothed at s keeps more of the
+    # ripple than the mesh does, and the deviation is as large the other way: its amplitude is
+    # A |1 - keep(s) / keep(s0)|, so every scale is judged.
     s0 = sigma * VOXEL_NM
-    predicted = [amplitude * (1 - keep(s) / keep(s0)) / math.sqrt(2) for s in scales]
+    predicted = [amplitude * abs(1 - keep(s) / keep(s0)) / math.sqrt(2) for s in scales]
     got = _roughness(wavy_row, scales)
     errors = [abs(g / p - 1) for g, p in zip(got, predicted) if math.isfinite(g) and p > 0]
 
@@ -125,7 +129,10 @@ def suite_figures(params: SuiteParams | None = None,
     z, y, x = np.indices((n, n, n)) * VOXEL_NM
     c = n / 2 * VOXEL_NM
     ball = (((z - c) ** 2 + (y - c) ** 2 + (x - c) ** 2) <= SPHERE_RADIUS_NM ** 2).astype(np.uint32)
-    faces = surface_to_volume(ball, ball == 0, vox, params=params)
+    # The factor is the count's own, whatever size cut [suite] sets: every cell counts here
+    # (a cut above the ball's 0.46 um^3 read 0).
+    faces = surface_to_volume(ball, ball == 0, vox,
+                              params=dataclasses.replace(params, min_cell_volume_nm3=1.0))
 
     figures = {
         "suite_voxel_nm": VOXEL_NM,

@@ -199,7 +199,7 @@ def _stale(what: str, folder: Path, store: Store,
     changed = changed_files(stamp, store)
     if changed:
         return [f"{what} {folder} is stale: the store changed since it was rendered "
-                f"({_listing(changed)})", *touched]
+                f"({_listing(changed)}); run `{fix}`", *touched]
     edited = changed_inputs(stamp, inputs) if inputs is not None else []
     if edited:
         return [f"{what} {folder} is stale: its pages, templates, catalog or settings changed "

@@ -69,7 +69,8 @@ def test_an_edited_output_is_named_beside_a_changed_store(tmp_path):
     (store.root / "membrane_topology_per_crop.csv").write_text("crop\nc2\n")
     lines = _stale("site", out, store, fix="FIX")
     assert len(lines) == 2, lines
-    assert lines[0].startswith(f"site {out} is stale: the store changed since it was rendered")
+    assert lines[0] == (f"site {out} is stale: the store changed since it was rendered "
+                        "(membrane_topology_per_crop.csv changed); run `FIX`")
     assert lines[1] == _altered(out)
 
 

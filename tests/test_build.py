@@ -1030,47 +1030,63 @@ def test_the_measured_figures_follow_their_three_inputs(tmp_path, monkeypatch, c
     assert measured_again() and lines() == []
 
 
+class _StoodInMeasurements:
+    """The shipped study store in ``tmp_path``, with both measurements stood in for (their
+    numbers are tested in test_analysis_calibration and test_suite_calibration): Metric 8's
+    returns one figure, the suite's every key at its flat cut; each call is counted, and the
+    suite's Gaussian kept. ``measure()`` runs `sitegen measure` and says how many times each
+    half was measured."""
+
+    def __init__(self, tmp_path, monkeypatch):
+        import shutil
+
+        import sitegen.analysis.calibration as calibration
+        import sitegen.analysis.suite_calibration as suite_calibration
+        from sitegen.analysis.suite_calibration import SUITE_FIGURE_KEYS
+
+        self.calls = {"metric8": 0, "suite": 0}
+        self.sigmas: list[float] = []
+
+        def metric8(params):
+            self.calls["metric8"] += 1
+            return {"flat_aligned_vertices": self.calls["metric8"]}
+
+        def suite(params, sigma):
+            self.calls["suite"] += 1
+            self.sigmas.append(sigma)
+            return dict.fromkeys(SUITE_FIGURE_KEYS, float(params.flat_curvature_per_nm))
+
+        monkeypatch.setattr(calibration, "measurement_figures", metric8)
+        monkeypatch.setattr(suite_calibration, "suite_figures", suite)
+        shutil.copytree(ROOT / "study" / "results", tmp_path / "results")
+        self.cfg = tmp_path / "sitegen.toml"
+        self.base = (f'[paths]\ncatalog = "{ROOT / "content" / "crops_study.csv"}"\n'
+                     'results = "results"\n')
+        self.cfg.write_text(self.base)
+        self.store = Store(tmp_path / "results")
+
+    def measure(self) -> tuple[int, int]:
+        before = dict(self.calls)
+        assert main(["measure", "--config", str(self.cfg)]) == 0
+        return (self.calls["metric8"] - before["metric8"],
+                self.calls["suite"] - before["suite"])
+
+    def figures(self) -> dict:
+        return self.store.read_manifest()["store"]["measurements"]["figures"]
+
+    def lines(self) -> list[str]:
+        return [x for x in check(load_config(self.cfg)) if "measurement figures" in x]
+
+
 def test_the_suites_figures_follow_their_own_inputs(tmp_path, monkeypatch):
     """The suite's figures are kept with the [suite] table (and the surface's Gaussian, an
     [analysis] key it shares) and the suite's code: a change of either measures them again and
     keeps Metric 8's, a change of an [analysis] key the suite does not use measures Metric 8's
     alone, and `check` names each. Both measurements are stood in for (their numbers are tested
     in test_analysis_calibration and test_suite_calibration)."""
-    import shutil
-
-    import sitegen.analysis.calibration as calibration
-    import sitegen.analysis.suite_calibration as suite_calibration
-    from sitegen.analysis.suite_calibration import SUITE_FIGURE_KEYS
-
-    calls = {"metric8": 0, "suite": 0}
-
-    def metric8(params):
-        calls["metric8"] += 1
-        return {"flat_aligned_vertices": calls["metric8"]}
-
-    def suite(params, sigma):
-        calls["suite"] += 1
-        return dict.fromkeys(SUITE_FIGURE_KEYS, float(params.flat_curvature_per_nm))
-
-    monkeypatch.setattr(calibration, "measurement_figures", metric8)
-    monkeypatch.setattr(suite_calibration, "suite_figures", suite)
-    shutil.copytree(ROOT / "study" / "results", tmp_path / "results")
-    cfg = tmp_path / "sitegen.toml"
-    base = (f'[paths]\ncatalog = "{ROOT / "content" / "crops_study.csv"}"\n'
-            'results = "results"\n')
-    cfg.write_text(base)
-    store = Store(tmp_path / "results")
-
-    def measure() -> tuple[int, int]:
-        before = dict(calls)
-        assert main(["measure", "--config", str(cfg)]) == 0
-        return calls["metric8"] - before["metric8"], calls["suite"] - before["suite"]
-
-    def figures():
-        return store.read_manifest()["store"]["measurements"]["figures"]
-
-    def lines():
-        return [x for x in check(load_config(cfg)) if "measurement figures" in x]
+    stood = _StoodInMeasurements(tmp_path, monkeypatch)
+    cfg, base, store = stood.cfg, stood.base, stood.store
+    measure, figures, lines = stood.measure, stood.figures, stood.lines
 
     assert measure() == (0, 0) and lines() == []   # the shipped store is current
     cfg.write_text(base + "[suite]\nflat_curvature_per_nm = 0.001\n")
@@ -2011,39 +2027,11 @@ def test_the_suites_figures_are_measured_again_when_one_is_missing_or_the_phanto
     """A suite figure the store lacks (records current) measures the suite's half alone again;
     the phantom generator is both halves' input; the suite is measured at the configured
     surface Gaussian. (Both measurements stood in for, as in the test above.)"""
-    import shutil
-
-    import sitegen.analysis.calibration as calibration
-    import sitegen.analysis.suite_calibration as suite_calibration
     import sitegen.phantoms.layout as layout
-    from sitegen.analysis.suite_calibration import SUITE_FIGURE_KEYS
 
-    calls = {"metric8": 0, "suite": 0}
-    sigmas = []
-
-    def metric8(params):
-        calls["metric8"] += 1
-        return {"flat_aligned_vertices": calls["metric8"]}
-
-    def suite(params, sigma):
-        calls["suite"] += 1
-        sigmas.append(sigma)
-        return dict.fromkeys(SUITE_FIGURE_KEYS, 0.5)
-
-    monkeypatch.setattr(calibration, "measurement_figures", metric8)
-    monkeypatch.setattr(suite_calibration, "suite_figures", suite)
-    shutil.copytree(ROOT / "study" / "results", tmp_path / "results")
-    cfg = tmp_path / "sitegen.toml"
-    base = (f'[paths]\ncatalog = "{ROOT / "content" / "crops_study.csv"}"\n'
-            'results = "results"\n')
-    cfg.write_text(base)
-    store = Store(tmp_path / "results")
-
-    def measure():
-        before = dict(calls)
-        assert main(["measure", "--config", str(cfg)]) == 0
-        return calls["metric8"] - before["metric8"], calls["suite"] - before["suite"]
-
+    stood = _StoodInMeasurements(tmp_path, monkeypatch)
+    cfg, base, store, measure, sigmas = (stood.cfg, stood.base, stood.store, stood.measure,
+                                         stood.sigmas)
     assert measure() == (0, 0)
     entry = store.read_manifest()["store"]["measurements"]
     entry["figures"].pop("suite_sphere_area_factor")

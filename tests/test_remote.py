@@ -3,11 +3,34 @@ loopback HTTP server standing in for the bucket."""
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import pytest
 
 from sitegen import phantoms
 from sitegen.io import open_crop
+
+
+@contextlib.contextmanager
+def _moto_bucket(bucket: str):
+    """moto's S3 server on 127.0.0.1 with ``bucket`` made, standing in for the CellMap bucket:
+    yields an s3fs filesystem on it and the storage options that reach it."""
+    import moto.server as moto_server  # test extra
+    import s3fs
+
+    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
+    server.start()
+    try:
+        host, port = server.get_host_and_port()
+        options = {"anon": False, "key": "testing", "secret": "testing",
+                   "client_kwargs": {"endpoint_url": f"http://{host}:{port}",
+                                     "region_name": "eu-west-1"}}
+        fs = s3fs.S3FileSystem(**options)
+        fs.mkdir(bucket)  # moto's buckets outlive its server: each test names its own
+        yield fs, options
+    finally:
+        server.stop()
 
 FLAVOURS = [(2, "0.4"), (3, "0.4"), (3, "0.5")]
 
@@ -112,20 +135,9 @@ def test_an_s3_crop_is_recorded_the_same_way(tmp_path, slab_phantom):
     """Through s3fs, with moto's server on 127.0.0.1 standing in for the bucket: a key the
     bucket lacks is an absent document (not an error), a URL with a trailing '/' is the same
     crop, a re-export with an edit is a change, and the same bytes uploaded again are not."""
-    import moto.server as moto_server  # test extra
-    import s3fs
-
     from sitegen.remote import metadata_record
 
-    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
-    server.start()
-    try:
-        host, port = server.get_host_and_port()
-        options = {"anon": False, "key": "testing", "secret": "testing",
-                   "client_kwargs": {"endpoint_url": f"http://{host}:{port}",
-                                     "region_name": "eu-west-1"}}
-        fs = s3fs.S3FileSystem(**options)
-        fs.mkdir("record-bucket")  # moto's buckets outlive its server: a name of this test's own
+    with _moto_bucket("record-bucket") as (fs, options):
 
         def upload(ecs):
             local = tmp_path / "export"
@@ -152,8 +164,6 @@ def test_an_s3_crop_is_recorded_the_same_way(tmp_path, slab_phantom):
         edited[: edited.shape[0] // 2] = False
         assert metadata_record(upload(edited), ["cell", "ecs", "bm"], "s0",
                                storage_options=options) != record
-    finally:
-        server.stop()
 
 
 def test_each_document_counts_the_crop_groups_and_the_class_groups_too(http_root, slab_phantom):
@@ -249,8 +259,6 @@ def test_an_s3_endpoint_out_of_reach_is_a_server_that_cannot_be_reached(tmp_path
     import socket
 
     import botocore.exceptions
-    import moto.server as moto_server  # test extra
-    import s3fs
 
     from sitegen.remote import connection_failure, unreachable_servers
 
@@ -268,22 +276,12 @@ def test_an_s3_endpoint_out_of_reach_is_a_server_that_cannot_be_reached(tmp_path
     assert isinstance(exc, botocore.exceptions.EndpointConnectionError) and connection_failure(exc)
     assert not isinstance(exc, botocore.exceptions.HTTPClientError)   # the branch once missed
 
-    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
-    server.start()
-    try:
-        host, port = server.get_host_and_port()
-        options = {"anon": False, "key": "testing", "secret": "testing",
-                   "client_kwargs": {"endpoint_url": f"http://{host}:{port}",
-                                     "region_name": "eu-west-1"}}
-        fs = s3fs.S3FileSystem(**options)
-        fs.mkdir("reach-bucket")
+    with _moto_bucket("reach-bucket") as (fs, options):
         phantoms.write_crop(slab_phantom, tmp_path / "export", dataset="ds", crop="crop1")
         fs.put(str(tmp_path / "export" / "ds"), "reach-bucket/", recursive=True)
         held = "s3://reach-bucket/ds/ds.zarr/recon-1/labels/groundtruth/crop1"
         assert unreachable_servers([held, "s3://reach-bucket/ds/nothing-here"], ["cell"], "s0",
                                    storage_options=options) == {}
-    finally:
-        server.stop()
 
 
 def test_an_s3_crop_out_of_reach_fails_with_one_line_and_no_tracebacks_at_exit(tmp_path):

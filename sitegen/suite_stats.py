@@ -42,7 +42,7 @@ from sitegen.stats import CONFIDENCE, PREP_CHEMICAL, PREP_HPF, _finite_sorted, c
 __all__ = ["STATS_METRICS", "MIN_N", "NEGLIGIBLE_DELTA", "median_interval",
            "median_difference_interval", "suite_stats", "consilience", "STATS_COLUMNS",
            "CONSILIENCE_COLUMNS", "stats_metrics", "metrics_of_tables", "display_label",
-           "ROUGHNESS_PREFIX", "CONTACT_PREFIX", "TESTED_CONTACT_NM", "scale_of"]
+           "ROUGHNESS_PREFIX", "CONTACT_PREFIX", "TESTED_CONTACT_NM", "scale_of", "scales_in"]
 
 #: The columns of the measures whose parameter is configured: the roughness at each scale of
 #: ``[suite] roughness_scales_nm`` and the share of Voronoi faces under each threshold of
@@ -93,6 +93,11 @@ def scale_of(column: str, prefix: str) -> float | None:
     return value if math.isfinite(value) and f"{value:g}" == column[len(prefix):] else None
 
 
+def scales_in(columns: Iterable[object], prefix: str) -> list[float]:
+    """The scales or thresholds (nm) that ``columns`` hold a ``prefix`` column of, ascending."""
+    return sorted({v for c in columns if (v := scale_of(str(c), prefix)) is not None})
+
+
 def stats_metrics(scales: Iterable[float] = (30.0, 60.0, 120.0),
                   thresholds: Iterable[float] = (20.0, 40.0, 80.0, 160.0, 320.0),
                   ) -> tuple[tuple[str, str, str], ...]:
@@ -133,8 +138,7 @@ def metrics_of_tables(tables: Mapping[str, pd.DataFrame], scope: str) -> tuple[
         frame = tables.get(f"{scope}_{metric}")
         if frame is None:
             return None
-        values = [v for v in (scale_of(str(c), prefix) for c in frame.columns) if v is not None]
-        return values or None
+        return scales_in(frame.columns, prefix) or None
 
     scales = found("topology", ROUGHNESS_PREFIX)
     thresholds = found("voronoi_gap", CONTACT_PREFIX)

@@ -1223,19 +1223,21 @@ def test_a_page_mistake_after_display_equations_is_on_its_own_line(tmp_path, mis
     assert str(caught.value).startswith(f"{page}:300: {message}"), caught.value
 
 
-def test_a_misspelt_measured_figure_is_an_error_where_the_store_has_figures(tmp_path):
+@pytest.mark.parametrize("key", ["noise_flor", "params"])
+def test_a_misspelt_measured_figure_is_an_error_where_the_store_has_figures(tmp_path, key):
     """A store with the method's figures and a page asking for one it lacks: a misspelt key,
     named with the page's line, not an 'n/a' in the text (a store without any figures keeps its
-    n/a and the Methods page's note)."""
+    n/a and the Methods page's note). The measurements' own record of their parameters
+    ("params") is no figure a page may quote either."""
     store = make_study_store(tmp_path / "results", with_geometry=False)
     pages = tmp_path / "content" / "pages"
     pages.mkdir(parents=True)
     page = pages / "index.md"
-    page.write_text("---\ntitle: Overview\n---\n{{ measured(\"noise_flor\", \"curvature\") }}\n",
+    page.write_text(f"---\ntitle: Overview\n---\n{{{{ measured(\"{key}\", \"curvature\") }}}}\n",
                     encoding="utf-8")
     from sitegen.errors import ConfigError
 
-    with pytest.raises(ConfigError, match=rf"^{page}:4: PageError: no measured figure 'noise_flor'"):
+    with pytest.raises(ConfigError, match=rf"^{page}:4: PageError: no measured figure '{key}'"):
         render_site(site_config(tmp_path), store, load_catalog(ROOT / "content" / "crops_study.csv"),
                     tmp_path / "site")
 
@@ -1346,21 +1348,6 @@ def test_the_provenance_note_names_the_suites_floors_only_when_all_are_measured(
     none.update_manifest(key="measurements", entry=entry)
     text, _ = note(none, "site-none")
     assert "the effective scale of the protrusion smoothing)" in text and clause not in text
-
-
-def test_params_is_no_measured_figure(tmp_path):
-    # The measurements' own record of their parameters is not a number a page may quote.
-    from sitegen.errors import ConfigError
-
-    store = make_study_store(tmp_path / "results", with_geometry=False)
-    pages = tmp_path / "content" / "pages"
-    pages.mkdir(parents=True)
-    page = pages / "index.md"
-    page.write_text('---\ntitle: Overview\n---\n{{ measured("params", "parameter") }}\n',
-                    encoding="utf-8")
-    with pytest.raises(ConfigError, match=rf"^{page}:4: PageError: no measured figure 'params'"):
-        render_site(site_config(tmp_path), store, load_catalog(ROOT / "content" / "crops_study.csv"),
-                    tmp_path / "site")
 
 
 @pytest.mark.parametrize("n,order,strong,few", [

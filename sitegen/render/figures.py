@@ -262,16 +262,16 @@ def suite_panels(columns: set[str]) -> list[tuple[str, str]]:
     roughness at the middle of the scales it was tested at and the contact share under the
     smallest threshold tested, where the build's [suite] scales or thresholds are not the
     study's (its 60 nm and 40 nm)."""
-    from sitegen.suite_stats import CONTACT_PREFIX, ROUGHNESS_PREFIX, scale_of
+    from sitegen.suite_stats import CONTACT_PREFIX, ROUGHNESS_PREFIX, display_label, scales_in
 
     def pick(prefix: str, middle: bool) -> float | None:
-        found = sorted(v for c in columns if (v := scale_of(c, prefix)) is not None)
+        found = scales_in(columns, prefix)
         return (found[(len(found) - 1) // 2 if middle else 0]) if found else None
 
     rough, contact = pick(ROUGHNESS_PREFIX, True), pick(CONTACT_PREFIX, False)
     chosen = {
         f"{ROUGHNESS_PREFIX}60": None if rough is None else (
-            f"{ROUGHNESS_PREFIX}{rough:g}", f"roughness at {rough:g} nm (nm)"),
+            f"{ROUGHNESS_PREFIX}{rough:g}", display_label(f"{ROUGHNESS_PREFIX}{rough:g}")),
         f"{CONTACT_PREFIX}40": None if contact is None else (
             f"{CONTACT_PREFIX}{contact:g}", f"share of faces with gap < {contact:g} nm"),
     }

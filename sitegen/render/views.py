@@ -95,23 +95,19 @@ def crop_suite_columns(suite: Mapping[str, pd.DataFrame]) -> list[tuple[str, str
     the roughness at each scale the tables hold and the contact share under the smallest
     threshold they hold, where the build's [suite] scales or thresholds are not the study's
     (30, 60 and 120 nm; 40 nm)."""
-    from sitegen.suite_stats import CONTACT_PREFIX, ROUGHNESS_PREFIX, scale_of
+    from sitegen.suite_stats import CONTACT_PREFIX, ROUGHNESS_PREFIX, display_label, scales_in
 
     def held(metric: str, prefix: str) -> list[float]:
-        found: set[float] = set()
-        for scope in ("native", "matched"):
-            frame = suite.get(f"{scope}_{metric}")
-            if frame is not None:
-                found |= {v for c in frame.columns if (v := scale_of(str(c), prefix)) is not None}
-        return sorted(found)
+        return scales_in([c for scope in ("native", "matched")
+                          for c in getattr(suite.get(f"{scope}_{metric}"), "columns", ())], prefix)
 
     scales, thresholds = held("topology", ROUGHNESS_PREFIX), held("voronoi_gap", CONTACT_PREFIX)
     out: list[tuple[str, str, str]] = []
     for metric, column, label in CROP_SUITE_COLUMNS:
         if column.startswith(ROUGHNESS_PREFIX) and scales:
             if column == f"{ROUGHNESS_PREFIX}30":
-                out += [(metric, f"{ROUGHNESS_PREFIX}{v:g}", f"roughness at {v:g} nm (nm)")
-                        for v in scales]
+                out += [(metric, f"{ROUGHNESS_PREFIX}{v:g}",
+                         display_label(f"{ROUGHNESS_PREFIX}{v:g}")) for v in scales]
         elif column.startswith(CONTACT_PREFIX) and thresholds:
             t = 40.0 if 40.0 in thresholds else thresholds[0]
             out.append((metric, f"{CONTACT_PREFIX}{t:g}", f"faces with gap < {t:g} nm"))

@@ -176,7 +176,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _paper(config, pdf=args.pdf)
         if args.verb == "serve":
             from .build import build
-            from .render.serve import serve
+            from .render.serve import once_the_store_is_free, serve
 
             # The port first: a busy or impossible one must not wait for a whole build.
             _check_port(args.port)
@@ -186,8 +186,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             if args.render_only and args.workers != 1:
                 raise ConfigError("--render-only analyses no crop, so --workers would do "
                                   "nothing; leave one of them out")
-            build(config, render_only=args.render_only, workers=args.workers,
-                  render_outputs=False)
+            # A build already writing the store brings it up to date itself: serve waits for
+            # it, where a second `sitegen build` is refused.
+            once_the_store_is_free(
+                lambda: build(config, render_only=args.render_only, workers=args.workers,
+                              render_outputs=False),
+                then="brings the store up to date and builds the site")
             # (An edit saved during that build is seen by serve's first build, which renders.)
             return serve(config, args.port)
         if args.verb == "measure":

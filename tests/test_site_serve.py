@@ -242,6 +242,128 @@ def test_a_rebuild_that_finds_another_build_writing_the_store_waits_for_it(tmp_p
     assert "serve rebuilds once it has finished" in err and err.count("rebuilding") == 1, err
 
 
+def _held_store(store):
+    """Another build holding ``store`` in a thread: (held, release, thread)."""
+    held, release = threading.Event(), threading.Event()
+
+    def other():
+        with store.exclusive():
+            held.set()
+            release.wait(60)
+
+    thread = threading.Thread(target=other, daemon=True)
+    thread.start()
+    assert held.wait(10)
+    return held, release, thread
+
+
+def test_a_first_build_that_finds_another_build_writing_the_store_waits_for_it(tmp_path,
+                                                                               capsys):
+    """serve started while a `sitegen build` writes the store: it says once that it waits, and
+    builds and serves as soon as that build is done (it once gave up with status 2, nothing
+    served, though the other build was bringing the store up to date for it)."""
+    from sitegen.store import Store
+
+    config = site_config(tmp_path)
+    site, store = config.path("site"), Store(config.path("results"))
+    calls = []
+
+    def builder():   # takes the store as a build does
+        with store.exclusive():
+            calls.append(1)
+            site.mkdir(parents=True, exist_ok=True)
+            (site / "index.html").write_text("<html><body>first build</body></html>")
+
+    _, release, other = _held_store(store)
+    stop, ready, result = threading.Event(), [], []
+    thread = threading.Thread(target=lambda: result.append(
+        serve(config, 0, builder=builder, stop=stop, poll_s=0.1, on_ready=ready.append)),
+        daemon=True)
+    thread.start()
+    try:
+        time.sleep(1.0)   # ten tries, each refused
+        assert (ready, result, calls) == ([], [], [])
+        release.set()
+        other.join(timeout=10)
+        assert _wait_for(lambda: bool(ready) or bool(result), timeout_s=20)
+        assert ready, result
+        assert "first build" in _get(ready[0] + "index.html")
+    finally:
+        release.set()
+        stop.set()
+        thread.join(timeout=30)
+    assert result == [0] and calls == [1]
+    err = capsys.readouterr().err
+    assert err.count("another sitegen build is writing this store") == 1, err
+    assert "serve builds the site once it has finished" in err, err
+    assert "the first build failed" not in err, err
+
+
+def test_serve_stopped_while_its_first_build_waits_for_the_store_ends_cleanly(tmp_path):
+    """Stopped while waiting for another build: status 0, nothing built, and the port it had
+    taken is given back."""
+    import socket
+
+    from sitegen.store import Store
+
+    config = site_config(tmp_path)
+    store = Store(config.path("results"))
+    calls = []
+    _, release, other = _held_store(store)
+    def builder():
+        with store.exclusive():
+            calls.append(1)
+
+    stop, result = threading.Event(), []
+    with socket.socket() as probe:   # a free port
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    thread = threading.Thread(target=lambda: result.append(
+        serve(config, port, builder=builder, stop=stop, poll_s=0.1)), daemon=True)
+    try:
+        thread.start()
+        time.sleep(0.5)
+        stop.set()
+        thread.join(timeout=10)
+        assert result == [0] and calls == []
+        with socket.socket() as probe:   # bound again at once: serve closed its socket
+            probe.bind(("127.0.0.1", port))
+    finally:
+        release.set()
+        other.join(timeout=10)
+
+
+def test_the_serve_verb_waits_for_a_build_that_holds_the_store_then_serves(tmp_path,
+                                                                          monkeypatch, capsys):
+    """`sitegen serve` brings the store up to date before serving; where another build is doing
+    that already, it waits for it (once said) rather than exiting with the store's lock error,
+    and then goes on to serve."""
+    from sitegen import build as build_mod
+    from sitegen.cli import main
+    from sitegen.render import serve as serve_mod
+    from sitegen.store import Store
+
+    (tmp_path / "sitegen.toml").write_text("")
+    store = Store(tmp_path / "results")
+    seen = []
+
+    def build(config, **kwargs):   # takes the store as the real build does
+        with Store(config.path("results")).exclusive():
+            seen.append("build")
+        return 0
+
+    monkeypatch.setattr(build_mod, "build", build)
+    monkeypatch.setattr(serve_mod, "serve", lambda config, port, **k: seen.append("serve") or 0)
+    _, release, other = _held_store(store)
+    threading.Timer(1.0, release.set).start()
+    assert main(["serve", "--config", str(tmp_path / "sitegen.toml"), "--port", "0"]) == 0
+    other.join(timeout=10)
+    assert seen == ["build", "serve"]
+    err = capsys.readouterr().err
+    assert err.count("another sitegen build is writing this store") == 1, err
+    assert "serve brings the store up to date and builds the site once it has finished" in err
+
+
 def test_serve_does_not_rebuild_until_something_changes(tmp_path, capsys):
     """The first build's own writes (the site, the store's tables) are not a change: idle, serve
     builds once."""

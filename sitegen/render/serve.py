@@ -28,13 +28,38 @@ from typing import Callable, Iterable
 
 from sitegen.errors import SitegenError, StoreBusyError
 
-__all__ = ["serve", "watched_paths", "snapshot", "default_builder", "inject_live_reload", "LiveState"]
+__all__ = ["serve", "watched_paths", "snapshot", "default_builder", "inject_live_reload", "LiveState",
+           "once_the_store_is_free"]
 
 HOST = "127.0.0.1"
 
 
 def _log(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
+
+
+def once_the_store_is_free(action: Callable[[], None], *, then: str,
+                           stop: threading.Event | None = None, poll_s: float = 1.0) -> bool:
+    """Run ``action``; while another build holds the store, wait for it and try again.
+
+    ``sitegen build`` refuses a store that another build is writing (two builds would redo and
+    overwrite each other's crops). A preview started beside a build has no such reason to
+    refuse: it says once that it waits, and what it will do then (``then``), and goes on as
+    soon as that build is done. Returns True once ``action`` has run, False if ``stop`` was set
+    meanwhile. Ctrl-C stops the wait like any other.
+    """
+    stop = stop or threading.Event()
+    told = False
+    while True:
+        try:
+            action()
+            return True
+        except StoreBusyError as exc:
+            if not told:
+                _log(f"sitegen serve: {exc}; serve {then} once it has finished")
+                told = True
+        if stop.wait(poll_s):
+            return False
 
 
 def watched_paths(config) -> list[Path]:
@@ -263,7 +288,8 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
     Returns
     -------
     int
-        0 after a clean stop; 2 when the first build fails (nothing to serve).
+        0 after a clean stop (also one while the first build still waits for another build
+        that holds the store); 2 when the first build fails (nothing to serve).
     """
     if port < 0 or port > 65535:
         raise ValueError(f"Invalid port {port!r}. Should be in 0..65535.")
@@ -276,15 +302,29 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
     watched = watched_paths(config)
     ignored = _ignored(config)
     results = Path(config.path("results")).resolve()
-    # The inputs as the first build starts: an edit saved while it runs is then built next, as
-    # after any rebuild.
-    before = snapshot(watched, ignore=ignored)
-    try:
+    stop = stop or threading.Event()
+    before: dict = {}
+
+    def first_build() -> None:
+        # The inputs as the first build starts: an edit saved while it runs is then built next,
+        # as after any rebuild.
+        before.clear()
+        before.update(snapshot(watched, ignore=ignored))
         build()
+
+    try:
+        built = once_the_store_is_free(first_build, then="builds the site", stop=stop,
+                                       poll_s=poll_s)
     except (SitegenError, OSError, ValueError) as exc:
         _log(f"sitegen serve: error: the first build failed: {exc}")
         httpd.server_close()
         return 2
+    except KeyboardInterrupt:
+        httpd.server_close()
+        return 0
+    if not built:   # stopped while waiting for another build
+        httpd.server_close()
+        return 0
     state = _as_built(before, snapshot(watched, ignore=ignored), results)
     # The configuration itself is not reloaded (the command line's overrides are part of it):
     # an edit of it is reported, with what to do.
@@ -295,7 +335,6 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
     _log(f"sitegen serve: {url} (Ctrl-C to stop); watching {', '.join(map(str, watched))}")
     if on_ready:
         on_ready(url)
-    stop = stop or threading.Event()
     waiting = False   # for another build that holds the store, to rebuild once it is done
     try:
         while not stop.wait(poll_s):

@@ -733,9 +733,8 @@ def _record_suite(store, config: Config, done: AnalysedSuite, fingerprint: str,
     entry.pop("suite_fingerprint", None)
     store.update_manifest(crop=crop, entry=entry)
     store.write_crop_suite(crop, done.suite)
-    per_crop = store.read_per_crop()
-    _publish_suite_rows(store, crop, done.suite,
-                        per_crop.loc[per_crop["crop"] == crop].iloc[0].to_dict())
+    # Under the catalog's labels, which its row carries too (sync_with_catalog wrote them).
+    _publish_suite_rows(store, crop, done.suite, dataclasses.asdict(done.entry))
     meta = dict(entry.get("crop", {}))
     meta["timings_s"] = {**meta.get("timings_s", {}), "suite": round(done.suite_s, 4)}
     entry.update(suite=_suite_dict(config), suite_code_version=version,

@@ -43,7 +43,7 @@ from sitegen.errors import SitegenError, StoreError
 from sitegen.latex import escape_latex
 from sitegen.render.format import MISSING, fmt, kind_of
 from sitegen.render.quantities import (QUANTITY_TABLES, TABLE_KEYS, Quantity, collect_quantities,
-                                       has_all_figures, quoted_data, quoted_parameters)
+                                       has_all_figures, quoted_config)
 from sitegen.render.stamp import STAMP_FILE, write_stamp
 from sitegen.render.urls import SITE_URL_ENV, site_url_from_env
 from sitegen.render.views import empty_table_text, suite_origin
@@ -750,8 +750,9 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
     for name, file_name in TABLE_FILES.items():
         if name not in parts:
             (out / file_name).unlink(missing_ok=True)
-    analysis, suite, _ = quoted_parameters(config.analysis, config.suite, store.read_manifest())
-    read_with, _ = quoted_data(config.data, store.read_manifest())
+    # The settings as the site quotes them: the store's, where it was computed with others.
+    quoted, _ = quoted_config(config, store.read_manifest())
+    analysis, suite, read_with = quoted.analysis, quoted.suite, quoted.data
     prefix = config.paper.macro_prefix
     quantities = collect_quantities(store, analysis, suite, prefix=prefix)
     measured = has_all_figures(store.read_manifest())

@@ -266,9 +266,10 @@ def test_a_first_build_that_finds_another_build_writing_the_store_waits_for_it(t
 
     config = site_config(tmp_path)
     site, store = config.path("site"), Store(config.path("results"))
-    calls = []
+    tries, calls = [], []
 
     def builder():   # takes the store as a build does
+        tries.append(1)
         with store.exclusive():
             calls.append(1)
             site.mkdir(parents=True, exist_ok=True)
@@ -281,7 +282,7 @@ def test_a_first_build_that_finds_another_build_writing_the_store_waits_for_it(t
         daemon=True)
     thread.start()
     try:
-        time.sleep(1.0)   # ten tries, each refused
+        assert _wait_for(lambda: len(tries) >= 5, timeout_s=20)   # tried again and again
         assert (ready, result, calls) == ([], [], [])
         release.set()
         other.join(timeout=10)
@@ -333,6 +334,25 @@ def test_serve_stopped_while_its_first_build_waits_for_the_store_ends_cleanly(tm
         other.join(timeout=10)
 
 
+def test_ctrl_c_during_the_first_build_reaches_the_command_line_and_frees_the_port(tmp_path):
+    """Ctrl-C while the first build runs is not a clean stop (status 0): it goes on to the
+    command line, which says what was kept (status 130), and the port is given back."""
+    import socket
+
+    config = site_config(tmp_path)
+    with socket.socket() as probe:   # a free port
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+
+    def builder():
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        serve(config, port, builder=builder, poll_s=0.1)
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", port))
+
+
 def test_the_serve_verb_waits_for_a_build_that_holds_the_store_then_serves(tmp_path,
                                                                           monkeypatch, capsys):
     """`sitegen serve` brings the store up to date before serving; where another build is doing
@@ -345,9 +365,13 @@ def test_the_serve_verb_waits_for_a_build_that_holds_the_store_then_serves(tmp_p
 
     (tmp_path / "sitegen.toml").write_text("")
     store = Store(tmp_path / "results")
-    seen = []
+    seen, tries = [], []
 
     def build(config, **kwargs):   # takes the store as the real build does
+        tries.append(1)
+        if len(tries) == 3:        # the other build finishes after two refusals
+            release.set()
+            other.join(timeout=10)
         with Store(config.path("results")).exclusive():
             seen.append("build")
         return 0
@@ -355,10 +379,11 @@ def test_the_serve_verb_waits_for_a_build_that_holds_the_store_then_serves(tmp_p
     monkeypatch.setattr(build_mod, "build", build)
     monkeypatch.setattr(serve_mod, "serve", lambda config, port, **k: seen.append("serve") or 0)
     _, release, other = _held_store(store)
-    threading.Timer(1.0, release.set).start()
-    assert main(["serve", "--config", str(tmp_path / "sitegen.toml"), "--port", "0"]) == 0
-    other.join(timeout=10)
-    assert seen == ["build", "serve"]
+    try:
+        assert main(["serve", "--config", str(tmp_path / "sitegen.toml"), "--port", "0"]) == 0
+    finally:
+        release.set()
+    assert seen == ["build", "serve"] and len(tries) == 3
     err = capsys.readouterr().err
     assert err.count("another sitegen build is writing this store") == 1, err
     assert "serve brings the store up to date and builds the site once it has finished" in err

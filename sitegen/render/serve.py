@@ -319,9 +319,9 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
         _log(f"sitegen serve: error: the first build failed: {exc}")
         httpd.server_close()
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:   # the command line says what was kept
         httpd.server_close()
-        return 0
+        raise
     if not built:   # stopped while waiting for another build
         httpd.server_close()
         return 0

@@ -1312,7 +1312,11 @@ def suite_tables(suite: dict[str, pd.DataFrame], per_crop: pd.DataFrame) -> dict
     if not suite:
         return {}
     out = {f"suite_stats_{scope}": suite_stats(suite, scope=scope) for scope in SUITE_SCOPES}
-    out["consilience"] = consilience(suite.get("native_voronoi_gap"), per_crop)
+    # Metric 5 at the matched voxel: its native floor (three voxels) and its one voxel too many
+    # scale with the voxel, and the preparations of a tissue were often imaged at different
+    # voxels (Kidney Chemical at 4 nm, HPF at 8 nm), so a native comparison reads the voxel.
+    # Metric 8 is on one working grid for every crop.
+    out["consilience"] = consilience(suite.get("matched_voronoi_gap"), per_crop)
     return out
 
 

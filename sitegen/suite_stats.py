@@ -458,8 +458,8 @@ def suite_stats(tables: Mapping[str, pd.DataFrame], *, scope: str = "native") ->
 def consilience(voronoi: pd.DataFrame | None, per_crop: pd.DataFrame) -> pd.DataFrame:
     """Metric 5 beside Metric 8, per region group holding both preps.
 
-    Metric 5 is each crop's median Voronoi gap (``percentiles_nm_p50`` of the native Voronoi
-    table), Metric 8 each crop's median contact gap (``gap_p50_nm`` of the per-crop table). Only
+    Metric 5 is each crop's median Voronoi gap (``percentiles_nm_p50`` of the Voronoi table
+    given: the build gives the resolution-matched one, see below), Metric 8 each crop's median contact gap (``gap_p50_nm`` of the per-crop table). Only
     crops with both values are used, so the two metrics are compared on the same crops and
     ``n_chem`` / ``n_hpf`` count exactly those. Per (tissue, region group) with both preps: the
     median over the crops of each prep, their ratio Metric 5 / Metric 8 per prep, Cliff's delta
@@ -467,7 +467,11 @@ def consilience(voronoi: pd.DataFrame | None, per_crop: pd.DataFrame) -> pd.Data
     label ('approx' below 0.147 in absolute value, else 'Chem>HPF' or 'HPF>Chem'), so +0.15
     against +0.14 does not agree and two negligible deltas do; NA when a delta is undefined or a
     preparation holds fewer than ``MIN_N`` crops (one crop a side gives delta +-1 by
-    construction). Metric 5 is read at each crop's native voxel, Metric 8 on the 16 nm grid.
+    construction). Metric 8 is read on one working grid (16 nm) for every crop; Metric 5 at the
+    matched voxel (8 nm), since at its native voxel its floor of three voxels and its one voxel
+    too many scale with the voxel, and the two preparations of a tissue were often imaged at
+    different voxels (the study's Kidney: Chemical at 4 nm, HPF at 8 nm), so that a native
+    comparison would read the voxel sizes.
     """
     empty = pd.DataFrame(columns=list(CONSILIENCE_COLUMNS))
     if voronoi is None or voronoi.empty or "gap_p50_nm" not in per_crop.columns:

@@ -985,8 +985,9 @@ def test_every_results_table_defines_its_columns_in_the_page(study):
         heads = [(_text(th), th.get("title")) for th in block.find(".//thead").iter("th")
                  if "row-label" not in (th.get("class") or "")]
         details = next(d for d in block.iter("details") if "definitions" in (d.get("class") or ""))
-        terms = [_text(dt) for dt in details.iter("dt")]
-        meanings = [_text(dd) for dd in details.iter("dd")]
+        shown = details.find("dl")   # the shown columns' list (the file's others follow it)
+        terms = [_text(dt) for dt in shown.iter("dt")]
+        meanings = [_text(dd) for dd in shown.iter("dd")]
         assert list(zip(terms, meanings)) == heads, block.get("id")
 
 
@@ -1390,13 +1391,13 @@ def test_the_rank_correlation_sentence_concludes_only_where_the_crops_allow(tmp_
 
 def test_a_median_shown_in_two_tables_prints_alike(study):
     """The consilience table repeats medians that other tables of the same page show: Metric 5's
-    from the suite's statistics (per region group), Metric 8's g from the region-matched table.
-    Each is the same number there (checked here), so it must print the same (104.9 beside 105
-    once read as two results)."""
+    from the suite's resolution-matched statistics (per region group), Metric 8's g from the
+    region-matched table. Each is the same number there (checked here), so it must print the same
+    (104.9 beside 105 once read as two results)."""
     from sitegen.render.format import kind_of
 
     cons = study.store.read_table("consilience")
-    stats = study.store.read_table("suite_stats_native")
+    stats = study.store.read_table("suite_stats_matched")
     stats = stats[(stats["column"] == "percentiles_nm_p50") & (stats["group_type"] == "region_group")
                   & (stats["metric"] == "voronoi_gap")].set_index("group_value")
     matched = study.store.read_table("region_matched").set_index(["region_group", "prep"])
@@ -1706,3 +1707,39 @@ def test_a_working_voxel_is_anisotropic_only_with_finite_edges_that_differ(voxel
     from sitegen.render.site import _anisotropic
 
     assert _anisotropic(voxel) is anisotropic
+
+
+@pytest.mark.parametrize("kind", ["demo", "study"])
+def test_every_column_of_a_tables_download_is_defined_beside_it(kind, tmp_path_factory):
+    """The line under a table says each column of its CSV download is defined above it: the
+    shown ones in their definitions, and the file's others (the per-tissue tables' convex and
+    protrusion shares, the bootstrap's method of the suite's statistics) by their names in the
+    file, with the schema's meaning. It once defined the shown columns alone."""
+    from sitegen.schema import TABLE_COLUMNS
+
+    built = built_site(kind, tmp_path_factory)
+    checked, tables = 0, set()
+    for page in _pages(built.site):
+        for block in _parse(page).iter("div"):
+            if "table-block" not in (block.get("class") or "").split():
+                continue
+            link = next(a for a in block.iter("a") if a.get("download") is not None)
+            name = Path(link.get("href")).stem
+            assert "each of its columns is defined above" in _text(block)
+            columns = pd.read_csv(built.site / "tables" / f"{name}.csv", nrows=0).columns
+            definitions = next(d for d in block.iter("details")
+                               if "definitions" in (d.get("class") or ""))
+            named = _text(definitions)
+            for column in columns:
+                assert f"{column}:" in named or f"{column}\n" in named or \
+                    any(_text(c) == column for c in definitions.iter("code")), (page.name, name, column)
+                doc = TABLE_COLUMNS.get(name, {}).get(column)
+                if doc is not None:
+                    assert doc.meaning.split(" (")[0][:40] in named.replace("µm²", "um^2")\
+                        .replace("µm³", "um^3").replace("nm²", "nm^2").replace("nm³", "nm^3"), \
+                        (name, column)
+                checked += 1
+            tables.add(name)
+    assert checked and {"overall", "region_matched", "effect_sizes", "outliers"} <= tables
+    if kind == "study":
+        assert {"suite_stats_native", "suite_stats_matched", "consilience"} <= tables

@@ -187,6 +187,29 @@ def test_consilience_sets_the_two_gaps_side_by_side():
     assert row["m5_delta"] == -1.0 and row["m8_delta"] == -1.0 and bool(row["agree"])
 
 
+def test_the_build_sets_metric_8_beside_metric_5_resolution_matched():
+    """Metric 5's floor of three voxels and its one voxel too many scale with the voxel: a
+    Chemical crop at 4 nm beside an HPF one at 8 nm reads narrower for its voxel alone (the
+    study's Kidney). Metric 8 reads every crop on one grid, so the consilience table takes
+    Metric 5 resolution-matched; here the native table says Chemical is lower, the matched one
+    says the reverse, and the table follows the matched one."""
+    from sitegen.build import suite_tables
+
+    per_crop = pd.DataFrame({
+        "crop": ["a", "b", "c", "d"], "tissue": ["T"] * 4, "region_group": ["R"] * 4,
+        "prep": [PREP_CHEMICAL, PREP_CHEMICAL, PREP_HPF, PREP_HPF],
+        "gap_p50_nm": [40.0, 42.0, 30.0, 32.0],
+    })
+    native = pd.DataFrame({"crop": list("abcd"), "tissue": ["T"] * 4, "region_group": ["R"] * 4,
+                           "prep": list(per_crop["prep"]), "voxel_nm": [4.0, 4.0, 8.0, 8.0],
+                           "percentiles_nm_p50": [20.0, 22.0, 41.0, 43.0]})
+    matched = native.assign(voxel_nm=8.0, percentiles_nm_p50=[50.0, 52.0, 41.0, 43.0])
+    row = suite_tables({"native_voronoi_gap": native, "matched_voronoi_gap": matched},
+                       per_crop)["consilience"].iloc[0]
+    assert (row["m5_chem_nm"], row["m5_hpf_nm"]) == (51.0, 42.0)
+    assert row["m5_delta"] == 1.0 and row["m8_delta"] == 1.0 and bool(row["agree"])
+
+
 def test_consilience_uses_the_crops_with_both_gaps_and_three_way_directions():
     per_crop = pd.DataFrame({
         "crop": list("abcdefg"), "tissue": ["T"] * 7, "region_group": ["R"] * 7,

@@ -210,6 +210,15 @@ def column_tip(column: str, doc) -> str:
     return display_units(f"{column}: {doc.meaning}" + (f" [{unit}]" if unit else ""))
 
 
+def column_meaning(column: str, doc) -> str:
+    """A column's meaning and unit, as its tooltip gives them after its name; for a column the
+    schema does not document, "not documented" (every column of a store table is, see
+    :mod:`sitegen.schema`, and a test holds them to it)."""
+    if doc is None:
+        return "not documented"
+    return column_tip(column, doc)[len(column) + 2:]
+
+
 def column_header(table: str, column: str) -> tuple[str, str]:
     """(short label, tooltip) of a column, from :mod:`sitegen.schema`."""
     docs = PER_CROP_COLUMNS if table == "per_crop" else TABLE_COLUMNS.get(table, {})
@@ -336,8 +345,14 @@ def table_view(frame: pd.DataFrame, table: str) -> dict[str, Any]:
             cell["first_key"] = i == 0 < n_keys
         row["label"] = " · ".join(str(c["text"]) for c in row["cells"][:n_keys] if str(c["text"]))
     merged = " · ".join(h["label"] for h in headers[:n_keys]) if n_keys > 1 else None
+    # The download holds every column of the store's table, the shown ones and the rest (the
+    # convex shares of the per-tissue tables, the bootstrap's method...): each is defined on the
+    # page too, by its name in the file.
+    docs = PER_CROP_COLUMNS if table == "per_crop" else TABLE_COLUMNS.get(table, {})
+    more = [{"column": str(c), "meaning": column_meaning(str(c), docs.get(c))}
+            for c in frame.columns if c not in columns]
     return {"name": table, "headers": headers, "rows": rows, "csv": f"tables/{table}.csv",
-            "merged_label": merged, "n_keys": n_keys}
+            "merged_label": merged, "n_keys": n_keys, "more": more}
 
 
 

@@ -1743,3 +1743,18 @@ def test_every_column_of_a_tables_download_is_defined_beside_it(kind, tmp_path_f
     assert checked and {"overall", "region_matched", "effect_sizes", "outliers"} <= tables
     if kind == "study":
         assert {"suite_stats_native", "suite_stats_matched", "consilience"} <= tables
+
+
+def test_the_results_page_states_the_rounding_rule_as_the_formatter_applies_it(study):
+    """Results says how a half is rounded (by the side of it the stored binary value lies on),
+    with two medians of three-decimal values; the formatter rounds them as the page says."""
+    from sitegen.render.format import fmt
+
+    text = " ".join(_text(_parse(study.site / "results.html").find(".//main")).split())
+    from decimal import Decimal
+
+    assert ("the median of 0.184 and 0.185 is held just below 0.1845 and shows 0.184, that of "
+            "0.190 and 0.191 just above 0.1905 and shows 0.191.") in text
+    low, high = float(np.median([0.184, 0.185])), float(np.median([0.190, 0.191]))
+    assert Decimal(low) < Decimal("0.1845") and Decimal(high) > Decimal("0.1905")
+    assert fmt(low, "fraction") == "0.184" and fmt(high, "fraction") == "0.191"

@@ -471,3 +471,22 @@ def test_robust_rings_reach_the_pipeline():
     n = igl.per_vertex_normals(v, f, igl.PER_VERTEX_NORMALS_WEIGHTING_TYPE_AREA)
     np.testing.assert_allclose(res.curvature_robust, np.einsum("ij,ij->i", lv, n) / (2 * area),
                                rtol=1e-6, atol=1e-12)
+
+
+def test_a_cell_whose_ecs_vanishes_on_the_working_grid_is_one_clear_error():
+    """A cell that touches the ECS in its native 8 nm voxels (one ECS voxel: the cell choice
+    finds its faces), whose ECS is gone on the 16 nm working grid (a 2^3 block with one ECS
+    voxel in eight is not ECS at the 0.5 threshold): no face of the mesh is ECS-facing, so the
+    patch is empty. That is an AnalysisError naming the cell and why, not a crop analysed into
+    NaN statistics and an empty mesh (whose GLB export failed with numpy's "zero-size array to
+    reduction operation", reported as a sitegen bug)."""
+    from sitegen.errors import AnalysisError
+
+    cells = np.zeros((48, 48, 48), np.uint32)
+    cells[8:40, 8:40, 8:40] = 5
+    ecs = np.zeros(cells.shape, bool)
+    ecs[24, 24, 40] = True          # one voxel against the cube's +x face
+    with pytest.raises(AnalysisError, match=r"^cell 5 has no ECS-facing membrane on the 16 nm "
+                       r"working grid: none of its \d+ surface faces .*\(no ECS voxel is left "
+                       r"on that grid: ECS thinner than half a working voxel vanishes"):
+        analyze_crop(cells, ecs, (8.0, 8.0, 8.0))

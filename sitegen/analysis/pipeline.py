@@ -298,6 +298,19 @@ def analyze_crop(
     dev_trim = params.protrusion_sigma_nm * math.sqrt(max(1.0, n_iter / n_pub))
     dev_kept = patch & ~(d_wall <= dev_trim)[faces].any(axis=1)
     gap_kept = patch & np.isfinite(gap)[faces].all(axis=1)
+    if not patch.any():
+        # The cell touches the ECS in the native voxels (choose_cell), but on the working grid
+        # no face of its surface is ECS-facing away from the volume's faces: every statistic
+        # would be of nothing.
+        n_ecs = int(np.count_nonzero(grid.ecs))
+        why = ("no ECS voxel is left on that grid: ECS thinner than half a working voxel "
+               "vanishes when the crop is brought to it" if n_ecs == 0
+               else f"the ECS holds {n_ecs} working voxel(s)")
+        raise AnalysisError(
+            f"cell {cid} has no ECS-facing membrane on the {params.working_voxel_nm:g} nm working "
+            f"grid: none of its {len(faces)} surface faces has an ECS voxel within "
+            f"{params.ecs_facing_radius_vox:g} voxel(s) farther than {params.cap_trim_vox:g} "
+            f"voxels from the volume's faces ({why})")
     lap("patch")
     h_rob = sign * robust.result()
     lap("curvature_robust")

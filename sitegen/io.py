@@ -496,7 +496,7 @@ def _bad_document(url: str, node: str | None, exc: BaseException) -> str:
     does not parse; "" otherwise (another error, a remote crop, every document parses). zarr's
     JSONDecodeError gives the position in the text, not the file."""
     folder = local_path(url)
-    if folder is None or not isinstance(exc, ValueError):
+    if folder is None or not isinstance(exc, (ValueError, TypeError)):
         return ""
     if node is None:
         paths = sorted(p for p in folder.rglob("*") if p.name in _DOCUMENT_NAMES)
@@ -504,13 +504,26 @@ def _bad_document(url: str, node: str | None, exc: BaseException) -> str:
         paths = [folder / node / doc for doc in _DOCUMENT_NAMES]
     for path in paths:
         try:
-            json.loads(path.read_bytes())
+            document = json.loads(path.read_bytes())
         except FileNotFoundError:
             continue
         except (OSError, ValueError):
             if path.is_file():
                 return f" in {path.relative_to(folder).as_posix()}"
+            continue
+        where = path.relative_to(folder).as_posix()
+        if not isinstance(document, dict):   # JSON, but a string or a number, not an object
+            return f" in {where} (a JSON {_json_type(document)}, not an object)"
+        if "attributes" in document and not isinstance(document["attributes"], dict):
+            return (f" in {where} (its attributes are a JSON "
+                    f"{_json_type(document['attributes'])}, not an object)")
     return ""
+
+
+def _json_type(value: Any) -> str:
+    """JSON's name for the type of a parsed value (a Python list is a JSON array)."""
+    return {str: "string", list: "array", bool: "boolean", type(None): "null"}.get(
+        type(value), "number")
 
 
 def _members(group) -> str:
@@ -684,7 +697,9 @@ def open_crop(
 
 
 def _unreadable_errors() -> tuple[type[BaseException], ...]:
-    errors: list[type[BaseException]] = [ValueError, OSError]
+    # TypeError: zarr's answer to a document that is JSON but not an object ("hello" as a
+    # .zattrs: "Expected dict with string keys"), which the readers meet only in metadata.
+    errors: list[type[BaseException]] = [ValueError, OSError, TypeError]
     try:
         import aiohttp
 

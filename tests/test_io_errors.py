@@ -361,6 +361,27 @@ def test_a_local_document_that_is_no_json_is_named_by_its_file(tmp_path, phantom
         open_crop(str(path))
 
 
+@pytest.mark.parametrize("zarr_format, doc, text, said", [
+    (2, "cell/.zattrs", '"hello"', "a JSON string, not an object"),
+    (2, "ecs/.zattrs", "7", "a JSON number, not an object"),
+    (2, ".zattrs", "[1, 2]", "a JSON array, not an object"),
+    (3, "cell/zarr.json", None, "its attributes are a JSON string, not an object"),
+])
+def test_a_metadata_document_that_is_json_but_no_object_is_named_by_its_file(
+        tmp_path, phantom, zarr_format, doc, text, said):
+    """A document that parses, but as a string, a number or a list where zarr needs an object:
+    zarr raises TypeError ("Expected dict with string keys"), which was reported as a sitegen
+    bug naming neither the class nor the file."""
+    path = _write(phantom, tmp_path, zarr_format=zarr_format)
+    if text is None:   # zarr v3: the attributes inside the node's zarr.json
+        node = json.loads((path / doc).read_text())
+        node["attributes"] = "hello"
+        text = json.dumps(node)
+    (path / doc).write_text(text)
+    with pytest.raises(CropReadError, match=re.escape(f" in {doc} ({said})")):
+        open_crop(str(path))
+
+
 def test_a_stalled_server_fails_the_crop_within_the_read_timeout(tmp_path, phantom):
     """A server that accepts the connection and then sends nothing for a chunk used to hold the
     crop for the client's default five minutes and fail it as 'TimeoutError: '."""

@@ -58,6 +58,7 @@ from .errors import CatalogError, ConfigError, SitegenError, StoreError
 from .io import Crop, crop_files, data_changed, data_record, local_path, open_crop
 from .remote import (REMOTE_ERRORS, em_array, is_remote, metadata_record, server_of,
                      unreachable_servers)
+from .store import CELLS_NAME
 
 __all__ = ["build", "locate", "read_crop", "analyze_entry", "crop_fingerprint", "code_version"]
 
@@ -655,7 +656,7 @@ def _record(store, config: Config, done: AnalysedCrop, fingerprints: tuple[str, 
     # build that analyses the crop brings it back and decides again whether it is fresh.
     _set_aside_for_replacement(store, crop)
     store.write_arrays(crop, done.arrays)
-    store.write_arrays(crop, done.cells, name="cells")
+    store.write_arrays(crop, done.cells, name=CELLS_NAME)
     for name, data in done.meshes.items():
         store.write_bytes(crop, name, data)
     store.write_crop_suite(crop, suite)

@@ -538,6 +538,16 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
     if unrecorded:
         lines.append(f"manifest {store.manifest_path}: no entry for {len(unrecorded)} crop(s) "
                      f"({_listing(unrecorded)})")
+    # The build's own test: a crop whose mesh, cells' meshes or suite rows are gone or damaged
+    # is analysed again (a removed cells.npz left its Neuroglancer link naming cells whose
+    # meshes the site no longer had, and check said all agreed).
+    # (An entry without a fingerprint is an imported record, the study's, with no files.)
+    damaged = [e.crop for e in catalog if e.crop in rows
+               and "fingerprint" in (recorded.get(e.crop) or {})
+               and not store.crop_files_readable(e.crop)]
+    if damaged:
+        lines.append(f"store {store.root}: the stored files of {len(damaged)} crop(s) are "
+                     f"missing or cannot be read ({_listing(damaged)}); rebuild them")
     for entry in catalog:
         got = recorded.get(entry.crop)
         if got is None:

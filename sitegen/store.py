@@ -73,6 +73,8 @@ PUBLISHED_FILES = {
     "suite_stats_native": "stats_native.csv",
 }
 MESH_NAME = "mesh"
+#: The crop's cells' meshes (``vertices_<id>`` / ``faces_<id>``), for the Neuroglancer links.
+CELLS_NAME = "cells"
 MANIFEST_FORMAT = 1
 
 _TEMP_SUFFIX = ".tmp"
@@ -595,14 +597,20 @@ class Store:
         return data
 
     def crop_files_readable(self, crop: str) -> bool:
-        """Whether the crop's mesh archive and suite rows can be read back: a damaged file (cut
-        short by a full disk, edited by hand) makes the crop stale, so that the build analyses
-        it again rather than stopping at it every time. Reads the archive's directory only."""
+        """Whether the crop's mesh archive, its cells' meshes and its suite rows can be read
+        back: a damaged or missing file (cut short by a full disk, edited or removed by hand)
+        makes the crop stale, so that the build analyses it again rather than stopping at it
+        every time, or publishing a Neuroglancer link to cells whose meshes are gone. Reads the
+        archives' directories only."""
         mesh = self.crop_file(crop, f"{MESH_NAME}.npz")
-        if not (mesh.is_file() and self.crop_file(crop, SUITE_CROP_FILE).is_file()):
+        cells = self.crop_file(crop, f"{CELLS_NAME}.npz")
+        if not (mesh.is_file() and cells.is_file()
+                and self.crop_file(crop, SUITE_CROP_FILE).is_file()):
             return False
         try:
             self.read_crop_suite(crop)
+            with np.load(cells, allow_pickle=False):
+                pass   # a crop without other cells has an empty one
             with np.load(mesh, allow_pickle=False) as archive:
                 return bool(archive.files)
         except (StoreError, OSError, ValueError, zipfile.BadZipFile, EOFError):

@@ -2103,3 +2103,28 @@ def test_the_suites_figures_are_measured_again_when_one_is_missing_or_the_phanto
     assert measure() == (0, 1)
     figures = store.read_manifest()["store"]["measurements"]["figures"]
     assert "suite_renamed_long_ago" not in figures and "flat_renamed_long_ago" not in figures
+
+
+def test_a_crop_whose_cells_meshes_are_gone_is_named_by_check_and_analysed_again(tmp_path,
+                                                                                   capsys):
+    """crops/<crop>/cells.npz holds the crop's cells' meshes for its Neuroglancer link. Removed
+    by hand, the build took the crop for fresh and the site's link named cells whose meshes it
+    no longer had, and check said all agreed. Now check names the crop, and the next build
+    analyses it again (one crop; the other is left as it is)."""
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
+            f"crop2,ph-1,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
+    store = Store(tmp_path / "results")
+    kept = store.crop_file("crop1", "mesh.npz").stat()
+    store.crop_file("crop2", "cells.npz").unlink()
+    assert (f"store {store.root}: the stored files of 1 crop(s) are missing or cannot be read "
+            "(crop2); rebuild them") in check(load_config(cfg))
+    capsys.readouterr()
+    assert _build(cfg) == 0
+    err = capsys.readouterr().err
+    assert "analysis: 1 stale crop(s), 1 fresh" in err and "its stored files are incomplete" in err
+    assert store.crop_file("crop2", "cells.npz").is_file()
+    again = store.crop_file("crop1", "mesh.npz").stat()
+    assert (again.st_ino, again.st_mtime_ns) == (kept.st_ino, kept.st_mtime_ns)
+    assert check(load_config(cfg)) == []

@@ -288,13 +288,20 @@ def test_settle_crops_keeps_the_owners_folder(tmp_path):
     assert other.list_crops() == [] and other.read_manifest()["crops"] == {}
 
 
-def test_crop_files_readable_needs_a_readable_mesh_and_suite(tmp_path):
-    """A crop whose mesh archive or suite rows are missing or damaged is not readable (the
-    build then analyses it again)."""
+def test_crop_files_readable_needs_a_readable_mesh_cells_and_suite(tmp_path):
+    """A crop whose mesh archive, cells' meshes or suite rows are missing or damaged is not
+    readable (the build then analyses it again, and check names it)."""
     store = Store(tmp_path)
     store.write_arrays("crop1", {"vertices": np.zeros((1, 3))})
+    store.write_arrays("crop1", {}, name="cells")           # a crop of one cell: none other
     assert not store.crop_files_readable("crop1")           # no suite.json
     store.write_crop_suite("crop1", {"native_sa_v": {"sa_v": 1.0}})
+    assert store.crop_files_readable("crop1")
+    store.crop_file("crop1", "cells.npz").unlink()
+    assert not store.crop_files_readable("crop1")           # no cells.npz
+    store.write_bytes("crop1", "cells.npz", b"PK cut short")
+    assert not store.crop_files_readable("crop1")           # damaged cells.npz
+    store.write_arrays("crop1", {"vertices_2": np.zeros((1, 3))}, name="cells")
     assert store.crop_files_readable("crop1")
     store.write_bytes("crop1", "suite.json", b"{not json")
     assert not store.crop_files_readable("crop1")            # damaged suite rows

@@ -33,6 +33,7 @@ from sitegen.errors import StoreError
 from sitegen.render import glb, neuroglancer as ng
 from sitegen.render.cache import RenderCache, cache_key
 from sitegen.render.posters import poster_png
+from sitegen.store import CELLS_NAME
 
 __all__ = ["ChannelAsset", "ChannelMesh", "CropAssets", "channel_meshes", "channel_range",
            "build_crop_assets", "RANGE_COLUMNS"]
@@ -213,7 +214,7 @@ def _cell_meshes(store, crop: str, arrays: Mapping[str, np.ndarray], cell_id: in
     # Other cells' meshes, where the analysis stored them: crops/<crop>/cells.npz with
     # vertices_<id> / faces_<id>.
     try:
-        others = store.read_arrays(crop, name="cells")
+        others = store.read_arrays(crop, name=CELLS_NAME)
     except StoreError:
         others = {}
     for key in others:

@@ -264,6 +264,14 @@ STUDY_ECS_CLASSES = ("ecs", "bm")
 
 #: The largest |translation| or voxel edge accepted (nm): one metre.
 MAX_TRANSLATION_NM = 1e9
+#: The voxel edges (nm) of a volume that resolves membranes: from an angstrom to a micrometre.
+#: CellMap's are 2 to 8 nm, and a FIB-SEM or serial-section volume stays within tens of nm. An
+#: edge outside is a unit mistake (8 written with the unit "micrometer" is 8000 nm; 0.008 with
+#: the unit left out, 0.008 nm), whose results would be pooled with the others'.
+VOXEL_RANGE_NM = (0.1, 1000.0)
+#: The transform types a multiscales dataset may list (OME-NGFF 0.4 and 0.5): at most one
+#: scale, then at most one translation; "identity" changes nothing.
+_TRANSFORM_TYPES = ("scale", "translation", "identity")
 
 
 def _multiscales(attrs: Mapping[str, Any]) -> tuple[Any, str] | None:
@@ -347,8 +355,13 @@ def _transforms(url: str, name: str, dataset: Mapping[str, Any], multiscale: Map
                 nm_per_unit: Sequence[float] = (1.0, 1.0, 1.0)):
     scale = translation = None
     path = dataset.get("path")
-    for transform in _objects(url, name, f"the coordinateTransformations of dataset {path!r}",
-                              dataset.get("coordinateTransformations")):
+    own = _objects(url, name, f"the coordinateTransformations of dataset {path!r}",
+                   dataset.get("coordinateTransformations"))
+    _check_transform_list(url, name, f"dataset {path!r}", own)
+    _check_transform_list(url, name, "the multiscale",
+                          _objects(url, name, "the multiscale's coordinateTransformations",
+                                   multiscale.get("coordinateTransformations")))
+    for transform in own:
         kind = transform.get("type")
         if kind in ("scale", "translation"):
             values = _numbers(url, name, f"the {kind} of dataset {path!r}", transform.get(kind))
@@ -401,7 +414,43 @@ def _transforms(url: str, name: str, dataset: Mapping[str, Any], multiscale: Map
             not all(float(s) <= MAX_TRANSLATION_NM for s in scale):
         raise CropReadError(f"{url}: class {name!r}: translation {translation!r} or voxel size "
                             f"{scale!r} lies beyond 1 m (1e9 nm): a unit or metadata error")
+    low, high = VOXEL_RANGE_NM
+    if not all(low <= float(s) <= high for s in scale):
+        units = sorted({str(a.get("unit")) for a in multiscale.get("axes", [])
+                        if isinstance(a, Mapping) and a.get("unit") is not None})
+        said = (f"the axes' unit {' and '.join(map(repr, units))}" if units
+                else "no unit on the axes, so nm")
+        raise CropReadError(
+            f"{url}: class {name!r}: the scale of dataset {path!r} gives a voxel of "
+            f"{', '.join(f'{float(s):g}' for s in scale)} nm (z, y, x; {said}), outside "
+            f"{low:g}-{high:g} nm, the voxels of a volume that resolves membranes: is the "
+            "scale in another unit than the axes say?")
     return tuple(float(s) for s in scale), tuple(float(t) for t in translation)
+
+
+def _check_transform_list(url: str, name: str, where: str, transforms) -> None:
+    """A list of coordinate transformations as OME-NGFF allows it: scale, translation or
+    identity, at most one scale and at most one translation, the scale first. Anything else (an
+    affine, a rotation, a scale given by the path of a binary array, two scales) would be
+    ignored or misread: the crop's voxels would be placed and sized wrong, silently."""
+    kinds = [t.get("type") for t in transforms]
+    for t, kind in zip(transforms, kinds):
+        if kind not in _TRANSFORM_TYPES:
+            raise CropReadError(f"{url}: class {name!r}: {where} lists a coordinate transformation "
+                                f"of type {kind!r}; sitegen reads scale, translation and identity "
+                                "only (OME-NGFF 0.4 and 0.5), and would misplace the voxels")
+        if kind in ("scale", "translation") and kind not in t and "path" in t:
+            raise CropReadError(f"{url}: class {name!r}: {where} gives its {kind} by the path "
+                                f"{t['path']!r} of a binary array; give the {kind} as its "
+                                "numbers (sitegen does not read transforms from arrays)")
+    for kind in ("scale", "translation"):
+        if kinds.count(kind) > 1:
+            raise CropReadError(f"{url}: class {name!r}: {where} lists {kinds.count(kind)} "
+                                f"{kind} transformations; OME-NGFF allows one")
+    if "scale" in kinds and "translation" in kinds and kinds.index("translation") < kinds.index("scale"):
+        raise CropReadError(f"{url}: class {name!r}: {where} lists its translation before its "
+                            "scale; OME-NGFF puts the scale first (the translation is in "
+                            "physical units, after the scale)")
 
 
 _ENCODING_FIELD = "cellmap.annotation.annotation_type.encoding"

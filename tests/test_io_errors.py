@@ -382,6 +382,79 @@ def test_a_metadata_document_that_is_json_but_no_object_is_named_by_its_file(
         open_crop(str(path))
 
 
+def _dataset_transforms(transforms):
+    return _first_multiscale(lambda m: m["datasets"][0].update(coordinateTransformations=transforms))
+
+
+def _wide_transforms(transforms):
+    return _first_multiscale(lambda m: m.update(coordinateTransformations=transforms))
+
+
+_S8 = {"type": "scale", "scale": [8.0, 8.0, 8.0]}
+_T0 = {"type": "translation", "translation": [0.0, 0.0, 0.0]}
+
+
+@pytest.mark.parametrize("edit, message", [
+    # Read as 8 nm, the affine and the rotation ignored: the voxels misplaced without a word.
+    (_wide_transforms([{"type": "affine", "affine": [[2, 0, 0, 0], [0, 2, 0, 0], [0, 0, 2, 0]]}]),
+     r"class 'cell': the multiscale lists a coordinate transformation of type 'affine'; sitegen "
+     r"reads scale, translation and identity only"),
+    (_dataset_transforms([_S8, {"type": "rotation", "rotation": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}]),
+     r"class 'cell': dataset 's0' lists a coordinate transformation of type 'rotation'"),
+    # Two scales: the last one was taken (16 nm), silently.
+    (_dataset_transforms([_S8, {"type": "scale", "scale": [16.0, 16.0, 16.0]}]),
+     r"class 'cell': dataset 's0' lists 2 scale transformations; OME-NGFF allows one"),
+    (_dataset_transforms([_T0, _S8]),
+     r"class 'cell': dataset 's0' lists its translation before its scale; OME-NGFF puts the "
+     r"scale first"),
+    (_dataset_transforms([{"type": "scale", "path": "scale.bin"}]),
+     r"class 'cell': dataset 's0' gives its scale by the path 'scale.bin' of a binary array"),
+])
+def test_coordinate_transformations_ngff_does_not_allow_are_refused(tmp_path, phantom, edit,
+                                                                     message):
+    path = _write(phantom, tmp_path)
+    _edit_attrs(path / "cell", edit)
+    with pytest.raises(CropReadError, match=message):
+        open_crop(path)
+
+
+@pytest.mark.parametrize("scale, unit, said", [
+    # 8 nm written with the unit "micrometer": 8000 nm voxels, which were analysed and pooled.
+    ([8.0, 8.0, 8.0], "micrometer", "8000, 8000, 8000 nm (z, y, x; the axes' unit 'micrometer')"),
+    # Micrometres with the unit left out: 0.008 nm voxels, which failed as "cell 4 vanishes on
+    # the 16 nm working grid".
+    ([0.008, 0.008, 0.008], None, "0.008, 0.008, 0.008 nm (z, y, x; no unit on the axes, so nm)"),
+    ([8.0, 8.0, 2000.0], "nanometer", "8, 8, 2000 nm"),
+])
+def test_a_voxel_no_membrane_volume_has_is_a_unit_mistake_named_as_such(tmp_path, phantom, scale,
+                                                                          unit, said):
+    path = _write(phantom, tmp_path)
+    for name in ("cell", "ecs"):
+        def edit(attrs):
+            attrs = _set_transform("scale", scale)(attrs)
+            for axis in attrs["multiscales"][0]["axes"]:
+                axis.pop("unit", None)
+                if unit is not None:
+                    axis["unit"] = unit
+            return attrs
+        _edit_attrs(path / name, edit)
+    with pytest.raises(CropReadError, match=r"class 'cell': the scale of dataset 's0' gives a "
+                       r"voxel of " + re.escape(said) + r".*, outside 0.1-1000 nm, the voxels of "
+                       r"a volume that resolves membranes: is the scale in another unit"):
+        open_crop(path)
+
+
+def test_the_edges_of_the_voxel_range_are_accepted(tmp_path, phantom):
+    """0.1 nm and 1000 nm themselves are voxels (VOXEL_RANGE_NM is inclusive)."""
+    from sitegen.io import VOXEL_RANGE_NM
+
+    assert VOXEL_RANGE_NM == (0.1, 1000.0)
+    path = _write(phantom, tmp_path)
+    for name in ("cell", "ecs"):
+        _edit_attrs(path / name, _set_transform("scale", [0.1, 1000.0, 8.0]))
+    assert open_crop(path).voxel_size_nm == pytest.approx((0.1, 1000.0, 8.0))
+
+
 def test_a_stalled_server_fails_the_crop_within_the_read_timeout(tmp_path, phantom):
     """A server that accepts the connection and then sends nothing for a chunk used to hold the
     crop for the client's default five minutes and fail it as 'TimeoutError: '."""

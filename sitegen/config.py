@@ -95,6 +95,14 @@ class DataConfig:
             raise ValueError("ecs_classes: must name at least one label class")
         if any(not c for c in self.ecs_classes):
             raise ValueError("ecs_classes: class names must be non-empty")
+        if "cell" in self.ecs_classes:
+            # The cells' own labels as ECS: every cell voxel would be ECS too.
+            raise ValueError("ecs_classes: 'cell' is the crop's cell instance labels, not an "
+                             "ECS class (the study's are 'ecs' and 'bm')")
+        odd = [c for c in self.ecs_classes if "/" in c or "\\" in c or c in (".", "..")]
+        if odd:
+            raise ValueError(f"ecs_classes: {', '.join(map(repr, odd))}: a class is a group "
+                             "of the crop, named without a path")
 
 
 @dataclass(frozen=True)

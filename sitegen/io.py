@@ -672,6 +672,9 @@ def _check_counts(url: str, name: str, scale_path: str, data: np.ndarray,
         return
     try:
         expected = int(stated)
+        # 1.5 is no count (int() cut it to 1, and the mismatch then named "1"); nor is True.
+        if isinstance(stated, bool) or (isinstance(stated, float) and not stated.is_integer()):
+            raise ValueError(stated)
     except (TypeError, ValueError):
         # Stated but unreadable: the check that catches a missing chunk cannot run, and a crop
         # read without it could silently lack part of a cell.

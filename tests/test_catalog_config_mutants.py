@@ -192,6 +192,13 @@ def test_the_read_timeout_must_be_a_finite_positive_number(tmp_path, value, show
     ("[]", "data.ecs_classes: must name at least one label class"),
     ('["ecs", ""]', "data.ecs_classes: class names must be non-empty"),
     ('["ecs", 1]', "data.ecs_classes must be a list of strings, got ['ecs', 1]"),
+    # The cells' own labels as ECS: the build ran, every cell voxel also ECS, with a warning
+    # per crop, and another cell chosen.
+    ('["ecs", "cell"]', "data.ecs_classes: 'cell' is the crop's cell instance labels, not an "
+                        "ECS class (the study's are 'ecs' and 'bm')"),
+    # A path: every crop failed alike on zarr's "The path '../cell' is invalid".
+    ('["ecs", "../cell"]', "data.ecs_classes: '../cell': a class is a group of the crop, named "
+                           "without a path"),
 ])
 def test_ecs_classes_must_name_label_classes(tmp_path, value, message):
     path = _cfg(tmp_path, f"[data]\necs_classes = {value}\n")

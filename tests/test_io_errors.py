@@ -542,6 +542,21 @@ def test_a_complement_count_that_is_not_a_number_is_named(tmp_path, phantom):
         open_crop(path)
 
 
+@pytest.mark.parametrize("stated", [1.5, True])
+def test_a_complement_count_that_is_not_whole_is_not_a_count(tmp_path, phantom, stated):
+    """1.5 was cut to 1 by int(), and the mismatch then said the metadata "says 1"."""
+    path = _write(phantom, tmp_path, levels=1)
+
+    def edit(attrs):
+        attrs["cellmap"]["annotation"]["complement_counts"]["absent"] = stated
+        return attrs
+    _edit_attrs(path / "cell" / "s0", edit)
+    with pytest.raises(CropReadError, match=re.escape(
+            f"{path}: class 'cell': array 's0' has cellmap.annotation.complement_counts"
+            f"['absent'] = {stated!r}, not a count")):
+        open_crop(path)
+
+
 def test_a_multiscale_wide_transform_that_is_not_3d_is_named(tmp_path, phantom):
     """A multiscale-wide scale of two entries used to cut the dataset's own 3-D scale to two, and
     the error then blamed the dataset."""

@@ -1758,3 +1758,16 @@ def test_the_results_page_states_the_rounding_rule_as_the_formatter_applies_it(s
     low, high = float(np.median([0.184, 0.185])), float(np.median([0.190, 0.191]))
     assert Decimal(low) < Decimal("0.1845") and Decimal(high) > Decimal("0.1905")
     assert fmt(low, "fraction") == "0.184" and fmt(high, "fraction") == "0.191"
+
+
+def test_the_outlier_table_is_followed_by_its_rule(study):
+    """The rule a candidate meets stands under its table (a reader found it in Methods alone),
+    with the statistics' own thresholds."""
+    from sitegen import stats
+    from sitegen.render.format import fmt
+
+    text = " ".join(_text(_parse(study.site / "results.html").find(".//main")).split())
+    assert (f"A crop is a candidate when its median |H| or |d| is more than "
+            f"{fmt(stats.OUTLIER_HIGH, 'ratio')} times, or less than {fmt(stats.OUTLIER_LOW, 'ratio')} "
+            "times, the median of its (tissue, region group, preparation) group of at least "
+            f"{stats.OUTLIER_MIN_N} crops, the crop itself counted in that median") in text

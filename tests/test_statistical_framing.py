@@ -75,6 +75,21 @@ def test_the_results_page_counts_the_rows_that_could_pass_by_chance(study):
     assert "one row in twenty reads p < 0.05" not in words
 
 
+def test_the_matched_tables_are_counted_as_the_native_ones_are(study):
+    """The resolution-matched suite tables get their own count (a reader saw 19 native rows
+    below 0.05, 15 of them Cortex at 2 nm against 8 nm, and no word on the matched ones): rows
+    below 0.05, rows that keep q < 0.05, and rows that could pass at all, counted here from the
+    downloadable table."""
+    table = pd.read_csv(study.site / "tables" / "suite_stats_matched.csv")
+    reachable = int(sum(2 / math.comb(int(a) + int(b), int(a)) < 0.05
+                        for a, b in zip(table["n_chem"], table["n_hpf"])))
+    words = _words(study.site / "results.html")
+    assert (f"Of these {len(table)} rows, {int((table['mw_p'] < 0.05).sum())} have p < 0.05 and "
+            f"{int((table['mw_q'] < 0.05).sum())} keep q < 0.05; {reachable} have groups large "
+            "enough for an exact p to fall below 0.05, of which chance alone would bring about "
+            f"{0.05 * reachable:.1f} there.") in words
+
+
 def test_the_methods_page_names_the_groups_drawn_from_one_volume(study):
     """Section 8 says how many tissue-preparation groups take all their crops from one dataset
     (one FIB-SEM volume), counted here from the study's catalog: there a preparation effect is
@@ -85,4 +100,7 @@ def test_the_methods_page_names_the_groups_drawn_from_one_volume(study):
     words = _words(study.site / "methods.html")
     assert (f"{int((per_group == 1).sum())} of this build's {len(per_group)} tissue-preparation "
             "groups draw all their crops from a single volume") in words
+    # ... and names the others, with their count of volumes.
+    others = " and ".join(f"{t} {p}, from {n} volumes" for (t, p), n in per_group.items() if n > 1)
+    assert f"from a single volume (its dataset) (all but {others})." in words
     assert "The unit of these comparisons is the crop" in words

@@ -641,8 +641,11 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         # FIB-SEM volume): there the preparation cannot be told apart from the sample.
         frame = data.per_crop
         per_group = frame.groupby(["tissue", "prep"], sort=True)["dataset"].nunique()
+        several = [f"{tissue} {prep}, from {fmt(int(n), 'count')} volumes"
+                   for (tissue, prep), n in per_group.items() if n > 1]
         return {"groups": fmt(len(per_group), "count"),
-                "one": fmt(int((per_group == 1).sum()), "count")}
+                "one": fmt(int((per_group == 1).sum()), "count"),
+                "several": and_list(several) if len(several) < len(per_group) else ""}
 
     def gapless_groups() -> list[dict[str, str]]:
         # (tissue, prep) groups where some crops have no median gap (a lone cell, or every

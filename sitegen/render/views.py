@@ -141,7 +141,7 @@ _PLAIN = {
     "n_crops": "crops", "region_group": "region group", "n_chem": "n Chem", "n_hpf": "n HPF",
     "n_chem_no_outliers": "n Chem (excl.)", "n_hpf_no_outliers": "n HPF (excl.)",
     "n_changed": "n changed", "cliffs_delta": "delta", "mann_whitney_p": "p",
-    "ci_method": "interval method",
+    "ci_method": "bootstrap method",
 }
 #: Plain labels of the per-crop columns a crop page lists (the column's name is in its tooltip).
 _PLAIN_PER_CROP = {

@@ -24,7 +24,8 @@ import pygltflib
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from site_demo import HOSTILE, ROOT, built_site, make_study_store, site_config  # noqa: E402
+from site_demo import (HOSTILE, ROOT, STUDY_CATALOG, built_site, make_study_store,  # noqa: E402
+                       site_config)
 
 from sitegen.catalog import load_catalog  # noqa: E402
 from sitegen.errors import StoreError  # noqa: E402
@@ -1771,3 +1772,28 @@ def test_the_outlier_table_is_followed_by_its_rule(study):
             f"{fmt(stats.OUTLIER_HIGH, 'ratio')} times, or less than {fmt(stats.OUTLIER_LOW, 'ratio')} "
             "times, the median of its (tissue, region group, preparation) group of at least "
             f"{stats.OUTLIER_MIN_N} crops, the crop itself counted in that median") in text
+
+
+def test_a_card_names_the_anatomy_only_where_it_says_more_than_the_region_group(study):
+    """In 30 of the study's 55 crops the anatomy is the region group's own words ("Hepatocyte
+    lateral"), which each such card printed twice; a card without a mesh says so in one short
+    line (the gallery's introduction says why)."""
+    catalog = pd.read_csv(STUDY_CATALOG, keep_default_na=False)
+    same = catalog[catalog["anatomy"] == catalog["region_group"]]
+    other = catalog[(catalog["anatomy"] != catalog["region_group"]) & (catalog["anatomy"] != "")]
+    assert len(same) and len(other)
+    tree = _parse(study.site / "gallery.html")
+    cards = {a.get("data-crop"): a for a in tree.iter("article")}
+    assert set(cards) == set(catalog["crop"])
+
+    def anatomy(crop):
+        return [_text(p) for p in cards[crop].iter("p") if "card-anatomy" in (p.get("class") or "")]
+
+    for row in same.itertuples():
+        assert anatomy(row.crop) == [] and row.region_group in _text(cards[row.crop])
+    for row in other.itertuples():
+        assert anatomy(row.crop) == [row.anatomy]
+    notes = {" ".join(_text(p).split()) for card in cards.values() for p in card.iter("p")
+             if "no-mesh" in (p.get("class") or "")}
+    assert notes == {"No mesh in the results store for this crop; its statistics and its "
+                     "Neuroglancer link are below."}

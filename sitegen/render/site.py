@@ -645,7 +645,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
                    for (tissue, prep), n in per_group.items() if n > 1]
         return {"groups": fmt(len(per_group), "count"),
                 "one": fmt(int((per_group == 1).sum()), "count"),
-                "several": and_list(several) if len(several) < len(per_group) else ""}
+                "several": and_list(several) if 0 < len(several) < len(per_group) else ""}
 
     def gapless_groups() -> list[dict[str, str]]:
         # (tissue, prep) groups where some crops have no median gap (a lone cell, or every

@@ -104,3 +104,31 @@ def test_the_methods_page_names_the_groups_drawn_from_one_volume(study):
     others = " and ".join(f"{t} {p}, from {n} volumes" for (t, p), n in per_group.items() if n > 1)
     assert f"from a single volume (its dataset) (all but {others})." in words
     assert "The unit of these comparisons is the crop" in words
+
+
+@pytest.mark.parametrize("kind", ["study", "demo"])
+def test_a_cell_fraction_that_mirrors_the_ecs_fraction_is_said_to(kind, tmp_path_factory):
+    """Where each crop's cell fraction is one minus its ECS fraction (the study's table holds
+    them so, to 3e-8), the cell fraction's rows are the ECS fraction's with delta negated and
+    the same p (checked here, row by row): the page says it is one measure counted twice. A
+    store where they differ gets no such sentence."""
+    built = built_site(kind, tmp_path_factory)
+    per_crop = pd.read_csv(built.site / "tables" / "suite" / "native_volume_fraction.csv")
+    mirrored = bool(((per_crop["ecs_fraction"] + per_crop["cell_fraction"] - 1).abs() < 1e-6).all())
+    words = _words(built.site / "results.html")
+    said = (f"In this store each of the {len(per_crop)} crops has a cell volume fraction of one "
+            "minus its ECS fraction (to within 10-6), so the cell fraction's rows mirror the ECS "
+            "fraction's (delta negated, the same p): one measure, which counts twice among the "
+            "rows and their q-values.")
+    assert (said in words.replace("10 -6", "10-6").replace("10-6 )", "10-6)")) == mirrored
+    if kind == "study":
+        assert mirrored
+        stats = pd.read_csv(built.site / "tables" / "suite_stats_native.csv")
+        rows = stats[stats["metric"] == "volume_fraction"].set_index(
+            ["group_type", "group_value", "column"])
+        groups = {k[:2] for k in rows.index}
+        assert groups
+        for g in groups:
+            ecs, cell = rows.loc[(*g, "ecs_fraction")], rows.loc[(*g, "cell_fraction")]
+            assert cell["cliff_delta"] == pytest.approx(-ecs["cliff_delta"], abs=1e-12)
+            assert cell["mw_p"] == pytest.approx(ecs["mw_p"], rel=1e-12)

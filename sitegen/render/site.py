@@ -378,6 +378,20 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
     def has_figure(key: str) -> bool:
         return any(f.key == key for f in ctx.figures)
 
+    def cell_fraction_mirror() -> dict[str, str] | None:
+        # Whether every crop's cell volume fraction is one minus its ECS fraction (to 1e-6; the
+        # study's table holds them so): then the two rows of the suite's statistics are one measure, delta negated
+        # and the same p, yet both are rows of the table and of its q-values.
+        frame = data.suite.get("native_volume_fraction")
+        if frame is None or frame.empty or not {"ecs_fraction", "cell_fraction"} <= set(frame):
+            return None
+        both = frame[["ecs_fraction", "cell_fraction"]].apply(pd.to_numeric, errors="coerce")
+        both = both.dropna()
+        mirrored = int((abs(both["ecs_fraction"] + both["cell_fraction"] - 1.0) < 1e-6).sum())
+        if not both.size or mirrored < len(both):
+            return None
+        return {"crops": fmt(mirrored, "count")}
+
     def figure(key: str) -> Markup:
         fig = next((f for f in ctx.figures if f.key == key), None)
         if fig is None:
@@ -895,6 +909,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "has_measured": has_measured, "param": param, "stat_param": stat_param, "summary_param": summary_param,
         "provenance_note": provenance_note, "has_column": has_column, "suite_origin": suite_origin,
         "has_table": has_table, "has_figure": has_figure, "has_suite": has_suite, "suite_param": suite_param,
+        "cell_fraction_mirror": cell_fraction_mirror,
         "suite_default": suite_default, "suite_is_default": suite_is_default,
         "suite_trim_is_metric8": suite_trim_is_metric8,
         "suite_thresholds": suite_thresholds, "suite_scales": suite_scales,

@@ -882,6 +882,13 @@ def test_study_results_say_where_g_sits_at_its_floor_and_how_d_follows_h(study):
             f"exactly at that floor (Cortex / Chemical: {len(at)} of {n_cortex})") in text
     # The next distance between voxel centres is the face diagonal: 16 nm x sqrt(1 + 1).
     assert "(16 nm), and its next value is 22.6 nm." in text
+    # The Overview's headline table shows those groups' g too, so it says the same under it
+    # (a reader took Cortex's 16.0 against 27.7 for a measured difference).
+    overview = " ".join(_text(_parse(study.site / "index.html")).split())
+    assert (f"g cannot read below one working voxel (16 nm, next 22.6 nm), and {len(at)} of the "
+            f"{table['gap_p50_nm'].notna().sum()} crops with a median gap sit at that floor "
+            f"(Cortex / Chemical: {len(at)} of {n_cortex}): there a difference of one grid step "
+            "is the grid's resolution.") in overview
     assert (f"Across the 55 crops, Spearman's rank correlation of the median |d| with the median "
             f"|H| is rho = {fmt(rho, 'delta')}.") in text
     assert "alike, and here they do: they are one line of evidence, not two" in text

@@ -254,8 +254,10 @@ def test_the_rows_that_could_pass_are_those_whose_least_p_is_below_005():
 
 def test_the_groups_drawn_from_one_volume_are_counted_by_tissue_and_preparation():
     """(Liver, Chemical) draws from d1 and d2, (Liver, Rapid HPF) from d3 alone, (Heart,
-    Chemical) three crops from d4 alone: three groups, two of them from one volume."""
-    assert _globals(_per_crop(), {})["volumes"]() == {"groups": "3", "one": "2"}
+    Chemical) three crops from d4 alone: three groups, two of them from one volume, and the
+    other named with its count of volumes."""
+    assert _globals(_per_crop(), {})["volumes"]() == {
+        "groups": "3", "one": "2", "several": "Liver Chemical, from 2 volumes"}
 
 
 # -- config.py: _section's per-value messages -------------------------------------------------

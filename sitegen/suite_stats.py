@@ -459,7 +459,8 @@ def consilience(voronoi: pd.DataFrame | None, per_crop: pd.DataFrame) -> pd.Data
     """Metric 5 beside Metric 8, per region group holding both preps.
 
     Metric 5 is each crop's median Voronoi gap (``percentiles_nm_p50`` of the Voronoi table
-    given: the build gives the resolution-matched one, see below), Metric 8 each crop's median contact gap (``gap_p50_nm`` of the per-crop table). Only
+    given: the build gives the resolution-matched one, see below), Metric 8 each crop's median
+    contact gap (``gap_p50_nm`` of the per-crop table). Only
     crops with both values are used, so the two metrics are compared on the same crops and
     ``n_chem`` / ``n_hpf`` count exactly those. Per (tissue, region group) with both preps: the
     median over the crops of each prep, their ratio Metric 5 / Metric 8 per prep, Cliff's delta

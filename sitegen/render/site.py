@@ -380,17 +380,16 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
 
     def cell_fraction_mirror() -> dict[str, str] | None:
         # Whether every crop's cell volume fraction is one minus its ECS fraction (to 1e-6; the
-        # study's table holds them so): then the two rows of the suite's statistics are one measure, delta negated
-        # and the same p, yet both are rows of the table and of its q-values.
+        # study's table holds them so): then the two rows of the suite's statistics are one
+        # measure, delta negated and the same p, yet both are rows of the table and its q-values.
         frame = data.suite.get("native_volume_fraction")
-        if frame is None or frame.empty or not {"ecs_fraction", "cell_fraction"} <= set(frame):
+        if frame is None or not {"ecs_fraction", "cell_fraction"} <= set(frame):
             return None
         both = frame[["ecs_fraction", "cell_fraction"]].apply(pd.to_numeric, errors="coerce")
         both = both.dropna()
-        mirrored = int((abs(both["ecs_fraction"] + both["cell_fraction"] - 1.0) < 1e-6).sum())
-        if not both.size or mirrored < len(both):
+        if both.empty or not ((both["ecs_fraction"] + both["cell_fraction"] - 1.0).abs() < 1e-6).all():
             return None
-        return {"crops": fmt(mirrored, "count")}
+        return {"crops": fmt(len(both), "count")}
 
     def figure(key: str) -> Markup:
         fig = next((f for f in ctx.figures if f.key == key), None)

@@ -164,9 +164,13 @@ _PLAIN_PER_CROP = {
 }
 
 
+def _column_docs(table: str) -> Mapping[str, Any]:
+    """The schema's documentation of a store table's columns, by column name."""
+    return PER_CROP_COLUMNS if table == "per_crop" else TABLE_COLUMNS.get(table, {})
+
+
 def is_text_column(table: str, column: str) -> bool:
-    docs = PER_CROP_COLUMNS if table == "per_crop" else TABLE_COLUMNS.get(table, {})
-    doc = docs.get(column)
+    doc = _column_docs(table).get(column)
     return doc is not None and doc.dtype in ("str", "bool")
 
 
@@ -221,8 +225,7 @@ def column_meaning(column: str, doc) -> str:
 
 def column_header(table: str, column: str) -> tuple[str, str]:
     """(short label, tooltip) of a column, from :mod:`sitegen.schema`."""
-    docs = PER_CROP_COLUMNS if table == "per_crop" else TABLE_COLUMNS.get(table, {})
-    doc = docs.get(column)
+    doc = _column_docs(table).get(column)
     tip = column_tip(column, doc)
     label = _PLAIN.get(column, column)
     if table == "per_crop":
@@ -348,7 +351,7 @@ def table_view(frame: pd.DataFrame, table: str) -> dict[str, Any]:
     # The download holds every column of the store's table, the shown ones and the rest (the
     # convex shares of the per-tissue tables, the bootstrap's method...): each is defined on the
     # page too, by its name in the file.
-    docs = PER_CROP_COLUMNS if table == "per_crop" else TABLE_COLUMNS.get(table, {})
+    docs = _column_docs(table)
     more = [{"column": str(c), "meaning": column_meaning(str(c), docs.get(c))}
             for c in frame.columns if c not in columns]
     return {"name": table, "headers": headers, "rows": rows, "csv": f"tables/{table}.csv",

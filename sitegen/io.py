@@ -18,6 +18,8 @@ import hashlib
 import json
 import math
 import os
+import re
+import stat
 
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -118,6 +120,46 @@ def crop_files(url: str, classes: Sequence[str], scale: str) -> list[Path] | Non
         found += [group / m for m in _METADATA_FILES if (group / m).is_file()]
         found += _data_files(group / scale)
     return sorted(found)
+
+
+#: A path, relative to an array's folder, at which zarr looks for a chunk: "0.0.0" or "0/0/0"
+#: (zarr v2, either separator), "c/0/0/0" or "c.0.0.0" (v3's default encoding).
+_CHUNK_KEY = re.compile(r"(c[/.])?\d+([/.]\d+)*")
+#: What a file at a path zarr reads may be, other than a regular file, and what reading it does.
+_SPECIAL_FILES = ((stat.S_ISFIFO, "a named pipe: a read of it waits for a writer, forever"),
+                  (stat.S_ISSOCK, "a socket"),
+                  (stat.S_ISCHR, "a character device: a read of it may never end"),
+                  (stat.S_ISBLK, "a block device"))
+
+
+def _refuse_special_files(url: str, classes: Sequence[str], scale: str) -> None:
+    """Refuse a local crop in which zarr would read something that is not a file: a named pipe
+    (or a link to one) at a metadata document's name or a chunk's, where the read would hang the
+    build, or a device such as ``/dev/zero``, whose read never ends. Such a thing elsewhere (a
+    pipe called ``pipe`` beside the chunks) is never read, and is left alone."""
+    root = local_path(url)
+    if root is None or not root.is_dir():
+        return
+    places = [(root, "the crop group")]
+    for name in classes:
+        places += [(root / name, f"class {name!r}"),
+                   (root / name / scale, f"class {name!r}: array {scale!r}")]
+    for folder, where in places:
+        candidates = [(folder / m, m) for m in _METADATA_FILES]
+        if folder.name == scale and folder.is_dir():
+            for here, _dirs, files in os.walk(folder, followlinks=True):
+                for file in files:
+                    rel = Path(here, file).relative_to(folder).as_posix()
+                    if _CHUNK_KEY.fullmatch(rel):
+                        candidates.append((Path(here, file), f"chunk {rel!r}"))
+        for path, what in candidates:
+            try:
+                mode = os.stat(path).st_mode
+            except OSError:   # absent, or a dangling link: zarr finds no file there either
+                continue
+            for test, meaning in _SPECIAL_FILES:
+                if test(mode):
+                    raise CropReadError(f"{url}: {where}: {what} is not a file but {meaning}")
 
 
 def _data_files(folder: Path) -> list[Path]:
@@ -512,7 +554,39 @@ def instance_ids(data: np.ndarray, attributes: Mapping[str, Any]) -> np.ndarray:
 
 
 def _geometry(url: str, name: str, attrs: Mapping[str, Any], scale_path: str):
-    """(voxel size, translation, NGFF version) of level ``scale_path`` from a class's attributes."""
+    """(voxel size, translation, NGFF version) of level ``scale_path`` from a class's attributes.
+
+    Attributes that hold the metadata twice, as NGFF 0.4 (``multiscales``) and as 0.5
+    (``ome.multiscales``, a converter's output that kept the old copy), are read only where the
+    two give the same geometry: which one is stale cannot be told, and reading either silently
+    could place or scale the crop wrongly.
+    """
+    ome = attrs.get("ome")
+    if "multiscales" in attrs and isinstance(ome, Mapping) and "multiscales" in ome:
+        copies = {}
+        for key, only in (("ome.multiscales", {"ome": ome}),
+                          ("multiscales", {"multiscales": attrs["multiscales"]})):
+            try:
+                copies[key] = _one_geometry(url, name, only, scale_path)
+            except CropReadError as exc:
+                raise CropReadError(f"{exc} (in {key!r}: the attributes hold both "
+                                    "'ome.multiscales' and 'multiscales')") from None
+        (v5, t5, n5), (v4, t4, n4) = copies["ome.multiscales"], copies["multiscales"]
+        if not (np.allclose(v5, v4, rtol=1e-9, atol=0) and np.allclose(t5, t4, rtol=0, atol=1e-6)):
+            raise CropReadError(
+                f"{url}: class {name!r}: the attributes hold two multiscales metadata that "
+                f"disagree on level {scale_path!r}: 'ome.multiscales' (NGFF {n5}) gives voxel "
+                f"{_nm(v5)} nm at {_nm(t5)} nm, 'multiscales' (NGFF {n4}) gives voxel {_nm(v4)} "
+                f"nm at {_nm(t4)} nm; remove the stale one")
+        return copies["ome.multiscales"]
+    return _one_geometry(url, name, attrs, scale_path)
+
+
+def _nm(values) -> str:
+    return "(" + ", ".join(f"{v:g}" for v in values) + ")"
+
+
+def _one_geometry(url: str, name: str, attrs: Mapping[str, Any], scale_path: str):
     found = _multiscales(attrs)
     if found is None or (isinstance(found[0], list) and not found[0]):
         raise CropReadError(f"{url}: class {name!r} has no multiscales metadata "
@@ -766,6 +840,7 @@ _UNREADABLE = _unreadable_errors()
 
 def _read_crop(url: str, ecs_classes: Sequence[str], scale: str,
                storage_options: Mapping[str, Any] | None, timeout_s: float) -> Crop:
+    _refuse_special_files(url, ["cell", *ecs_classes], scale)
     group = _open_root(url, storage_options, timeout_s)
     cell = read_multiscale(group, url, "cell", scale)
     if not np.issubdtype(cell.data.dtype, np.integer):

@@ -738,3 +738,138 @@ def test_REV_a_remote_chunk_the_listing_shows_but_the_server_withholds_is_an_err
     finally:
         server.shutdown()
         server.server_close()
+
+
+_OPEN_IN_A_CHILD = """
+import sys
+from sitegen.errors import CropReadError
+from sitegen.io import open_crop
+try:
+    open_crop(sys.argv[1])
+except CropReadError as exc:
+    print(exc)
+else:
+    print("READ")
+"""
+
+
+def _open_in_a_child(path):
+    """open_crop in a child process, bounded in time: a read that hangs (the old behaviour on a
+    pipe) is killed, and the test fails rather than hanging the suite."""
+    import subprocess
+    import sys
+
+    try:
+        done = subprocess.run([sys.executable, "-c", _OPEN_IN_A_CHILD, str(path)],
+                              capture_output=True, text=True, timeout=60)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"open_crop({path}) did not return within 60 s")
+    assert done.returncode == 0, done.stderr
+    return done.stdout.strip()
+
+
+@pytest.mark.parametrize("zarr_format", [2, 3])
+@pytest.mark.parametrize("what", ["chunk", "document", "device"])
+def test_a_pipe_or_a_device_where_zarr_reads_is_refused_not_read(tmp_path, phantom, zarr_format,
+                                                                 what):
+    """A named pipe at a chunk's or a metadata document's name would hang the build (a read of
+    it waits for a writer), and a chunk linked to /dev/zero would be read without end: the crop
+    is refused, naming the class, the array, the file and what it is."""
+    import os
+
+    path = _write(phantom, tmp_path, zarr_format=zarr_format)
+    level = path / "ecs" / "s0"
+    meta = {".zarray", ".zattrs", "zarr.json", ".zgroup"}
+    chunk = min(p for p in level.rglob("*") if p.is_file() and p.name not in meta)
+    key = chunk.relative_to(level).as_posix()
+    if what == "document":
+        doc = path / "cell" / ("zarr.json" if zarr_format == 3 else ".zattrs")
+        doc.unlink()
+        os.mkfifo(doc)
+        expected = (f"crop5: class 'cell': {doc.name} is not a file but a named pipe: a read of "
+                    "it waits for a writer, forever")
+    elif what == "chunk":
+        chunk.unlink()
+        os.mkfifo(chunk)
+        expected = (f"crop5: class 'ecs': array 's0': chunk {key!r} is not a file but a named "
+                    "pipe")
+    else:
+        chunk.unlink()
+        chunk.symlink_to("/dev/zero")
+        expected = (f"crop5: class 'ecs': array 's0': chunk {key!r} is not a file but a "
+                    "character device: a read of it may never end")
+    said = _open_in_a_child(path)
+    assert expected in said, said
+
+
+def test_a_pipe_zarr_never_reads_is_left_alone(tmp_path, phantom):
+    """A pipe whose name is no chunk's (``pipe`` beside the chunks) is not read by zarr, so it
+    does not stop the crop."""
+    import os
+
+    path = _write(phantom, tmp_path, zarr_format=2)
+    os.mkfifo(path / "cell" / "s0" / "pipe")
+    os.mkfifo(path / "cell" / "s0" / "0.0.x")
+    assert _open_in_a_child(path) == "READ"
+
+
+def _both_copies(change=None, drop_level=False):
+    """Attributes holding the multiscales twice: the NGFF 0.4 copy is kept and a 0.5 copy is
+    added under ``ome`` (as a converter that kept the old one writes them), the 0.5 copy
+    changed by ``change``."""
+    import copy
+
+    def edit(attrs):
+        ms = copy.deepcopy(attrs["multiscales"])
+        for m in ms:
+            m.pop("version", None)
+        if change:
+            change(ms[0]["datasets"][0]["coordinateTransformations"])
+        if drop_level:
+            ms[0]["datasets"] = ms[0]["datasets"][1:]
+        attrs["ome"] = {"version": "0.5", "multiscales": ms}
+        return attrs
+    return edit
+
+
+def test_two_multiscales_copies_that_agree_are_read(tmp_path, phantom):
+    path = _write(phantom, tmp_path, zarr_format=2, ngff="0.4")
+    alone = open_crop(path)
+    _edit_attrs(path / "cell", _both_copies())
+    _edit_attrs(path / "ecs", _both_copies())
+    read = open_crop(path)
+    assert read.voxel_size_nm == alone.voxel_size_nm == (8.0, 8.0, 8.0)
+    assert read.offset_nm == alone.offset_nm
+    np.testing.assert_array_equal(read.cells, alone.cells)
+
+
+@pytest.mark.parametrize("field", ["scale", "translation"])
+def test_two_multiscales_copies_that_disagree_are_refused(tmp_path, phantom, field):
+    """Which copy is stale cannot be told: the crop is refused, both geometries named, rather
+    than read at either (the 0.5 copy alone was read before, whatever the 0.4 one said)."""
+    at = "(" + ", ".join(f"{t:g}" for t in phantom.translation_nm) + ")"
+    moved = [t + 100.0 for t in phantom.translation_nm]
+
+    def change(transforms):
+        for t in transforms:
+            if t["type"] == field:
+                t[field] = [16.0, 16.0, 16.0] if field == "scale" else moved
+    five = (f"voxel (16, 16, 16) nm at {at} nm" if field == "scale" else
+            "voxel (8, 8, 8) nm at (" + ", ".join(f"{t:g}" for t in moved) + ") nm")
+    path = _write(phantom, tmp_path, zarr_format=2, ngff="0.4")
+    _edit_attrs(path / "ecs", _both_copies(change))
+    with pytest.raises(CropReadError, match=re.escape(
+            "crop5: class 'ecs': the attributes hold two multiscales metadata that disagree on "
+            f"level 's0': 'ome.multiscales' (NGFF 0.5) gives {five}, 'multiscales' (NGFF 0.4) "
+            f"gives voxel (8, 8, 8) nm at {at} nm; remove the stale one")):
+        open_crop(path)
+
+
+def test_a_multiscales_copy_without_the_level_is_named(tmp_path, phantom):
+    path = _write(phantom, tmp_path, zarr_format=2, ngff="0.4", levels=2)
+    _edit_attrs(path / "cell", _both_copies(drop_level=True))
+    with pytest.raises(CropReadError, match=re.escape(
+            "crop5: class 'cell': no multiscales dataset 's0' (has s1; the level read is [data] "
+            "scale) (in 'ome.multiscales': the attributes hold both 'ome.multiscales' and "
+            "'multiscales')")):
+        open_crop(path)

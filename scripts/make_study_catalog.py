@@ -4,7 +4,9 @@ study/results/manifest.json, from its published data.
 Inputs (copied into the project with their provenance, reference/ecs-analysis/PROVENANCE.md):
 - results/membrane_topology_per_crop.csv: the 55 analysed crops with tissue, prep, region group
   and anatomy, as the published per-crop table has them;
-- dataset_crop_manifest.csv: which CellMap dataset each crop belongs to;
+- dataset_crop_manifest.csv: which CellMap dataset each crop belongs to, and the anatomy of
+  the two crops whose anatomy the per-crop table leaves blank (crop1116, crop1141: Cortex Rapid
+  HPF), from its anatomical_region column (anatomy is a label, which no number depends on);
 - results/native_*.csv, results/matched_*.csv: the study's wider metric suite per crop (SPEC
   section 2), copied into study/results/suite/ under the same names, as imported rows;
 - docs/membranes/manifest_inspect.json: the study's inspection record of each crop (translation,
@@ -32,7 +34,7 @@ BUCKET = "s3://janelia-cosem-datasets"
 
 def main() -> None:
     with open(REF / "dataset_crop_manifest.csv", newline="", encoding="utf-8") as fh:
-        dataset_of = {row["crop"]: row["dataset"] for row in csv.DictReader(fh)}
+        manifest = {row["crop"]: row for row in csv.DictReader(fh)}
     with open(REF / "results" / "membrane_topology_per_crop.csv", newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
     out = ROOT / "content" / "crops_study.csv"
@@ -40,10 +42,11 @@ def main() -> None:
         writer = csv.writer(fh, lineterminator="\n")
         writer.writerow(["crop", "dataset", "tissue", "prep", "region_group", "anatomy", "source"])
         for row in rows:
-            crop, dataset = row["crop"], dataset_of[row["crop"]]
+            crop, dataset = row["crop"], manifest[row["crop"]]["dataset"]
             source = f"{BUCKET}/{dataset}/{dataset}.zarr/recon-1/labels/groundtruth/{crop}"
+            anatomy = row["anatomy"] or manifest[crop]["anatomical_region"]
             writer.writerow([crop, dataset, row["tissue"], row["prep"], row["region_group"],
-                             row["anatomy"], source])
+                             anatomy, source])
     print(f"wrote {out} ({len(rows)} crops)")
 
     import json

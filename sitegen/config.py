@@ -117,6 +117,12 @@ class SiteConfig:
         "One sentence under the title.",
         default="Membrane topology of CellMap FIB-SEM crops: curvature, protrusion and contact gap.",
     )
+    crops_note: str = _doc(
+        "Markdown said on the Overview after the count of crops: where the catalog's crops come "
+        "from, and which crops of their source it leaves out, and why (the study's manifest lists "
+        "60 crops, of which its published results hold 55). Empty: nothing is said.",
+        default="",
+    )
 
 
 @dataclass(frozen=True)

@@ -146,9 +146,19 @@ def make_study_store(root: Path, *, with_tables: bool = True, with_geometry: boo
     return store
 
 
-def site_config(root: Path):
-    """A configuration rooted at ``root`` (templates and pages come from the checkout)."""
-    return parse_config({}, root=root, where="(test)")
+def site_config(root: Path, site: dict | None = None):
+    """A configuration rooted at ``root`` (templates and pages come from the checkout), with
+    ``site`` as its [site] table."""
+    return parse_config({"site": site} if site else {}, root=root, where="(test)")
+
+
+def study_site_table() -> dict:
+    """The [site] table of the study's configuration (content/study.toml), which the study site
+    is rendered with (its crops_note)."""
+    import tomllib
+
+    with open(ROOT / "content" / "study.toml", "rb") as fh:
+        return tomllib.load(fh)["site"]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -181,6 +191,7 @@ def built_site(kind: str, tmp_path_factory) -> BuiltSite:
         else:
             raise ValueError(f"unknown site kind {kind!r}")
         site = root / "site"
-        files = render_site(site_config(root), store, load_catalog(catalog_path), site)
+        config = site_config(root, study_site_table() if kind == "study" else None)
+        files = render_site(config, store, load_catalog(catalog_path), site)
         _BUILT[kind] = BuiltSite(root, store, catalog_path, site, files)
     return _BUILT[kind]

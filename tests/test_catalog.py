@@ -34,8 +34,9 @@ def test_study_catalog_counts():
 
 
 def test_study_catalog_agrees_with_the_published_tables():
-    """Every crop's tissue, prep, region group and anatomy as the published per-crop table has them,
-    its dataset as the study's manifest has it, and its source in the CellMap bucket's layout."""
+    """Every crop's tissue, prep, region group and anatomy as the published per-crop table has them
+    (an anatomy it leaves blank, crop1116's and crop1141's, as the study's manifest names it), its
+    dataset as the study's manifest has it, and its source in the CellMap bucket's layout."""
     ref = ROOT / "reference" / "ecs-analysis"
     with open(ref / "results" / "membrane_topology_per_crop.csv", newline="") as fh:
         published = {r["crop"]: r for r in csv.DictReader(fh)}
@@ -45,11 +46,40 @@ def test_study_catalog_agrees_with_the_published_tables():
     assert {e.crop for e in catalog} == set(published)
     for e in catalog:
         row = published[e.crop]
+        anatomy = row["anatomy"] or manifest[e.crop]["anatomical_region"]
         assert (e.tissue, e.prep, e.region_group, e.anatomy) == (
-            row["tissue"], row["prep"], row["region_group"], row["anatomy"])
+            row["tissue"], row["prep"], row["region_group"], anatomy)
         assert e.dataset == manifest[e.crop]["dataset"]
         assert e.source == (f"s3://janelia-cosem-datasets/{e.dataset}/{e.dataset}.zarr/recon-1/"
                             f"labels/groundtruth/{e.crop}")
+
+
+def test_the_study_overview_says_which_crops_of_the_manifest_are_not_here():
+    """The study's crops_note ([site], said on the Overview) agrees with the study's data: the
+    manifest's count, each crop it leaves out of the analysis, and each crop it marks for
+    analysis that the published per-crop table has no row of (the note's words are read
+    against the manifest, not the other way round)."""
+    from sitegen.config import load_config
+
+    ref = ROOT / "reference" / "ecs-analysis"
+    with open(ref / "dataset_crop_manifest.csv", newline="") as fh:
+        manifest = list(csv.DictReader(fh))
+    with open(ref / "results" / "membrane_topology_per_crop.csv", newline="") as fh:
+        published = {r["crop"] for r in csv.DictReader(fh)}
+    note = " ".join(load_config(ROOT / "content" / "study.toml").site.crops_note.split())
+    left_out = [r["crop"] for r in manifest if r["in_analysis"] != "yes"]
+    unreported = [r["crop"] for r in manifest
+                  if r["in_analysis"] == "yes" and r["crop"] not in published]
+    assert len(manifest) - len(left_out) - len(unreported) == len(published) == 55
+    assert f"Its crop manifest lists {len(manifest)}:" in note
+    assert left_out == ["crop1113", "crop1114", "crop1115"] and unreported == ["crop1117", "crop1139"]
+    assert all(r["label_export_pending"] == "yes" for r in manifest if r["crop"] in left_out)
+    assert ("three Cortex Rapid HPF crops (crop1113, crop1114 and crop1115), whose labels were "
+            "still to be exported") in note
+    assert ("two more that it marks for analysis (crop1117 and crop1139, also Cortex Rapid "
+            "HPF) have no row in the published results") in note
+    assert {(r["tissue"], r["prep"]) for r in manifest
+            if r["crop"] in left_out + unreported} == {("Cortex", "Rapid HPF")}
 
 
 def test_demo_catalog_covers_every_tissue_and_prep():

@@ -1804,3 +1804,21 @@ def test_a_card_names_the_anatomy_only_where_it_says_more_than_the_region_group(
              if "no-mesh" in (p.get("class") or "")}
     assert notes == {"No mesh in the results store for this crop; its statistics and its "
                      "Neuroglancer link are below."}
+
+
+def test_the_overview_says_what_the_configuration_notes_of_the_crops(study, demo):
+    """[site] crops_note is a paragraph of its own after the crop count on the Overview, its
+    markdown rendered; without one (the demo) the Overview goes on to the provenance note."""
+    from sitegen.config import load_config
+
+    note = " ".join(load_config(ROOT / "content" / "study.toml").site.crops_note.split())
+    assert note.startswith("These are the crops of the study's published per-crop results.")
+    paragraphs = [" ".join(_text(p).split()) for p in _parse(study.site / "index.html").iter("p")]
+    at = next(i for i, p in enumerate(paragraphs) if "This build's results store holds 55" in p)
+    assert paragraphs[at + 1] == note
+    assert paragraphs[at + 2].startswith("The per-crop values of all 55 crops are imported")
+    demo_paragraphs = [" ".join(_text(p).split())
+                       for p in _parse(demo.site / "index.html").iter("p")]
+    at = next(i for i, p in enumerate(demo_paragraphs) if "This build's results store holds" in p)
+    assert "are synthetic phantoms" in demo_paragraphs[at + 1]
+    assert not any("crop manifest" in p for p in demo_paragraphs)

@@ -963,6 +963,7 @@ def _base_vars(ctx: _Context, page: str) -> dict[str, Any]:
     return {
         "url": url, "page": page, "title": ctx.config.site.title,
         "description": ctx.config.site.description, "built": ctx.built,
+        "crops_note": ctx.config.site.crops_note.strip(),
         "nav": [{"label": label, "href": url(path), "current": path == page}
                 for _, path, label in ctx.pages],
         "root": url("./"), "ng_base": ctx.base_url,

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from sitegen.build import sync_with_catalog
+from sitegen.catalog import load_catalog
 from sitegen.config import Config, parse_config
 from sitegen.store import Store
 
@@ -53,6 +55,9 @@ def study_store(folder: Path, *, edit=None, suite: bool = True) -> Store:
             source = PUBLISHED_PER_CROP.parent / f"{name}.csv"
             if source.is_file():
                 shutil.copyfile(source, folder / SUITE_DIR / source.name)
+    # Labelled from the study's catalog, as a build labels the store's rows (two crops take
+    # their anatomy from the study's manifest where the published table leaves it blank).
+    sync_with_catalog(store, load_catalog(STUDY_CATALOG))
     if edit is not None:
         store.write_per_crop(edit(store.read_per_crop()))
     aggregate(store)

@@ -113,6 +113,11 @@ def make_study_store(root: Path, *, with_tables: bool = True, with_geometry: boo
     root.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(STUDY_PER_CROP, root / "membrane_topology_per_crop.csv")
     store = Store(root)
+    # Labelled from the study's catalog, as a build labels the store's rows (two crops take
+    # their anatomy from the study's manifest where the published table leaves it blank).
+    from sitegen.build import sync_with_catalog
+
+    sync_with_catalog(store, load_catalog(STUDY_CATALOG))
     # As the shipped study store holds them (scripts/make_study_catalog.py): the published
     # per-tissue tables and statistics, to be compared with the recomputed ones, and the
     # study's wider suite per crop (imported rows).

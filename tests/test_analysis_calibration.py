@@ -80,6 +80,15 @@ def test_the_tilted_membranes_angle_and_voxel_are_those_it_was_drawn_with(figure
     assert figures["flat_native_voxel_nm"] == NATIVE_VOXEL_NM
 
 
+def test_a_flat_membrane_leans_neither_way(figures):
+    """Results reads the crops' convex and protrusion shares against the tilted flat membrane's:
+    its H is staircase noise whose bumps and dents balance, so its convex share is one half
+    within 0.05; its d is noise too, plus the small outward lean of a closed cell that the
+    smoothing shrinks (so within 0.15 of one half, never below 0.45)."""
+    assert 0.45 < figures["flat_tilted_frac_convex"] < 0.55
+    assert 0.45 < figures["flat_tilted_frac_protrusion"] < 0.65
+
+
 def test_noise_floor_and_thin_feature_bias_are_measured(figures):
     # A grid-aligned slab meshes to an exactly flat surface (|H| ~ 0); a tilted one shows the
     # staircase floor, which must stay far below a gentle bend (0.005 /nm in SPEC's guide).

@@ -219,6 +219,8 @@ def _figure_kind(key: str) -> str:
         return "percent"
     if key == "suite_sphere_area_factor":
         return "ratio"
+    if key in ("flat_tilted_frac_convex", "flat_tilted_frac_protrusion"):
+        return "fraction"   # a share of vertices, as the tables print the crops' shares
     raise AssertionError(f"no display kind known for the measured figure {key!r}")
 
 
@@ -1037,6 +1039,10 @@ def test_results_say_how_many_suite_rows_survive_a_false_discovery_rate(study):
      "PageError: table 'overall' has 0 rows with key 'Liver' (a key is tissue|prep; keys: "
      "'Cortex|Chemical', 'Cortex|Rapid HPF', 'Heart|Chemical', "),
     ("{{ figure(\"nope\") }}\n", 5, "PageError: no figure 'nope' (figures: strip, "),
+    # A view of a table that it lacks names the views it has.
+    ("{{ results_table(\"overall\", view=\"share\") }}\n", 5,
+     "PageError: results_table('overall', view='share'): table 'overall' has no view 'share' "
+     "(it has 'shares')"),
     ("Intro.\n{{ provenance_notes() }}\n", 6, "UndefinedError: 'provenance_notes' is undefined"),
     ("Intro.\n\n\n{% if %}\n", 8, "TemplateSyntaxError: Expected an expression"),
     # Line breaks inside a displayed equation and inside inline math both count.
@@ -1822,3 +1828,25 @@ def test_the_overview_says_what_the_configuration_notes_of_the_crops(study, demo
     at = next(i for i, p in enumerate(demo_paragraphs) if "This build's results store holds" in p)
     assert "are synthetic phantoms" in demo_paragraphs[at + 1]
     assert not any("crop manifest" in p for p in demo_paragraphs)
+
+
+def test_results_show_the_convex_and_protrusion_shares_per_tissue(study):
+    """The per-tissue shares of convex (H > 0) and protruding (d > 0) vertices were in
+    overall.csv and the paper's macros only: Results shows them per (tissue, prep), every row of
+    the store's table once, beside the flat membrane's shares that read as "no lean"."""
+    results = _parse(study.site / "results.html")
+    block = next(d for d in results.iter("div") if d.get("id") == "table-overall-shares")
+    (table,) = list(block.iter("table"))
+    assert table.get("data-store-table") == "overall"
+    columns = {el.get("data-column") for el in table.iter("td") if el.get("data-column")}
+    assert columns == {"n_crops"} | {f"{c}_{s}" for c in ("frac_convex", "frac_protrusion")
+                                     for s in ("median", "iqr_lo", "iqr_hi")}
+    keys = [tr.get("data-key") for tr in table.iter("tr") if tr.get("data-key") is not None]
+    overall = study.store.read_table("overall")
+    assert sorted(keys) == sorted(f"{t}|{p}" for t, p in zip(overall["tissue"], overall["prep"]))
+    figures = study.store.read_manifest()["store"]["measurements"]["figures"]
+    text = " ".join(_text(results.find(".//main")).split())
+    assert ("(the flat membrane tilted to the grid of the Methods reads "
+            f"{fmt(figures['flat_tilted_frac_convex'], 'fraction')} convex and "
+            f"{fmt(figures['flat_tilted_frac_protrusion'], 'fraction')} protruding)") in text
+

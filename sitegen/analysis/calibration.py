@@ -72,7 +72,8 @@ def run_phantom(
 
 
 def flat_noise_floor(params: Params | None = None) -> dict:
-    """Median |H| (1/nm, both estimators) of a grid-aligned and of a tilted flat membrane."""
+    """Median |H| (1/nm, both estimators) and |d| of a grid-aligned and of a tilted flat
+    membrane, and the tilted one's shares of convex (H > 0) and protruding (d > 0) vertices."""
     out = {}
     aligned, _ = run_phantom("slabs", params, lone=True, gap_nm=64.0, thickness_nm=320.0,
                              width_nm=960.0, voxel_nm=NATIVE_VOXEL_NM)
@@ -86,6 +87,11 @@ def flat_noise_floor(params: Params | None = None) -> dict:
         out[f"{key}_abs_curvature_robust_p50_nm-1"] = res.stats["abs_curvature_robust_p50_nm-1"]
         out[f"{key}_abs_deviation_p50_nm"] = res.stats["abs_deviation_p50_nm"]
         out[f"{key}_vertices"] = res.stats["n_curvature_kept"]
+    # The shares of convex and protruding vertices a flat membrane reads, the reference by which
+    # Results reads the crops' shares. The tilted one only: on the grid-aligned slab H and d are
+    # exactly 0 at most vertices, which count as neither.
+    out["flat_tilted_frac_convex"] = tilted.stats["frac_convex"]
+    out["flat_tilted_frac_protrusion"] = tilted.stats["frac_protrusion"]
     return out
 
 
@@ -249,6 +255,7 @@ FIGURE_KEYS = frozenset({
     *(f"flat_{kind}_{what}" for kind in ("aligned", "tilted")
       for what in ("abs_curvature_p50_nm-1", "abs_curvature_robust_p50_nm-1",
                    "abs_deviation_p50_nm", "vertices")),
+    "flat_tilted_frac_convex", "flat_tilted_frac_protrusion",
     "cylinder_radius_nm", "cylinder_true_curvature_nm-1", "cylinder_curvature_p50_nm-1",
     "cylinder_curvature_robust_p50_nm-1", "cylinder_curvature_bias",
     "cylinder_curvature_robust_bias",

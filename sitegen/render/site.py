@@ -78,7 +78,8 @@ from sitegen.render.pages import (PAGES, REPO_ROOT, _RESERVED_STEMS, _find_page,
 from sitegen.render.quantities import and_list, has_all_figures
 from sitegen.render.references import READING_GUIDE, REFERENCES, WHOLE_CELL_RADIUS_NM
 from sitegen.render.urls import relative_url, site_url_from_env
-from sitegen.render.views import (CROP_STAT_COLUMNS, TABLE_KEYS, RowView, crop_provenance,
+from sitegen.render.views import (CROP_STAT_COLUMNS, SHOWN_COLUMNS, TABLE_KEYS, RowView,
+                                  crop_provenance,
                                   crop_suite_columns,
                                   column_tip, is_text_column, text_cell, empty_table_text,
                                   column_header, measured_span, measured_value,
@@ -346,16 +347,21 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
     def render_block(template: str, **kw: Any) -> Markup:
         return stash.block(ctx.env.get_template(template).render(**_base_vars(ctx, page), **kw))
 
-    def results_table(name: str, caption: str = "", **where: str) -> Markup:
+    def results_table(name: str, caption: str = "", view: str | None = None,
+                      **where: str) -> Markup:
         # ``where`` keeps the rows whose columns equal the values given (e.g. one group type of
-        # the suite's statistics); the CSV download is always the whole table.
+        # the suite's statistics); the CSV download is always the whole table. ``view`` shows
+        # another set of its columns (views.SHOWN_COLUMNS["<name>:<view>"]).
+        if view is not None and f"{name}:{view}" not in SHOWN_COLUMNS:
+            raise PageError(f"results_table({name!r}, view={view!r}): table {name!r} has no view "
+                            f"{view!r}" + _views_of(name))
         frame = frame_of(name)
         for column, value in where.items():
             frame = frame[frame[column].astype(str) == str(value)]
         # The anchor names the selection too: one table shown twice (per tissue, per region
         # group) gets two ids, as HTML requires.
         anchor = "-".join(["table", name, *(re.sub(r"[^A-Za-z0-9_-]+", "-", str(v))
-                                            for v in where.values())])
+                                            for v in ((view,) if view else ()) + tuple(where.values()))])
         # The same selection twice on a page, or two values that read alike once slugged ("a b"
         # and "a-b"), get -2, -3, ...: ids stay unique, and the first keeps the plain one.
         base, k = anchor, 1
@@ -363,7 +369,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
             k += 1
             anchor = f"{base}-{k}"
         anchors.add(anchor)
-        return render_block("_table.html", table=table_view(frame, name), caption=caption,
+        return render_block("_table.html", table=table_view(frame, name, view), caption=caption,
                             empty=empty_table_text(name, data.per_crop), anchor=anchor)
 
     def has_table(name: str) -> bool:
@@ -935,6 +941,13 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "glb_budget": fmt(glb.FACE_BUDGET, "count"),
         "suite_files": tuple(ctx.suite_files),
     }
+
+
+def _views_of(table: str) -> str:
+    """The views of ``table`` its error names (" (it has 'shares')"), for a results_table call
+    that asks for another."""
+    views = [k.split(":", 1)[1] for k in SHOWN_COLUMNS if k.startswith(f"{table}:")]
+    return f" (it has {', '.join(map(repr, views))})" if views else " (it has none)"
 
 
 def _region_names(entries) -> dict[tuple[str, str], str]:

@@ -53,6 +53,11 @@ SHOWN_COLUMNS["consilience"] = (
     "tissue", "region_group", "n_chem", "n_hpf", "m5_chem_nm", "m5_hpf_nm", "m8_chem_nm",
     "m8_hpf_nm", "m5_delta", "m8_delta", "agree")
 SHOWN_COLUMNS["overall_no_outliers"] = SHOWN_COLUMNS["overall"]
+#: A second view of a table, ``"<table>:<view>"`` (Results' ``results_table(..., view=...)``):
+#: the per-tissue shares of convex and protruding vertices, which the headline table leaves out.
+SHOWN_COLUMNS["overall:shares"] = (
+    "tissue", "prep", "n_crops",
+    *[f"{c}_{s}" for c in ("frac_convex", "frac_protrusion") for s in ("median", "iqr_lo", "iqr_hi")])
 SHOWN_COLUMNS["region_matched_no_outliers"] = SHOWN_COLUMNS["region_matched"]
 
 CROP_STAT_COLUMNS = (
@@ -312,9 +317,10 @@ def table_rows(frame: pd.DataFrame, table: str, wrap=None) -> list[RowView]:
     return [RowView(table, r, wrap) for r in frame.to_dict("records")]
 
 
-def table_view(frame: pd.DataFrame, table: str) -> dict[str, Any]:
-    """Headers and cells of a rendered table; each number cell carries the sync attributes."""
-    columns = [c for c in SHOWN_COLUMNS[table] if c in frame.columns]
+def table_view(frame: pd.DataFrame, table: str, view: str | None = None) -> dict[str, Any]:
+    """Headers and cells of a rendered table; each number cell carries the sync attributes.
+    ``view`` picks another set of the table's columns (``SHOWN_COLUMNS["<table>:<view>"]``)."""
+    columns = [c for c in SHOWN_COLUMNS[f"{table}:{view}" if view else table] if c in frame.columns]
     headers = [dict(zip(("label", "tip"), column_header(table, c)), column=c) for c in columns]
     rows = []
     for record in frame.to_dict("records"):

@@ -1,7 +1,7 @@
 """The site's figures (matplotlib; SVG for the page, PNG for download), each with alt text.
 
 * ``strip``: per tissue, one dot per crop, Chemical against Rapid HPF, of signed median
-  curvature, median |d| and the protrusion fraction (SPEC section 2).
+  curvature, median |d| and the protrusion share (SPEC section 2).
 * ``cliffs_delta``: the Cliff's delta matrix, matched region groups by metric, warm = Chemical
   higher, each cell annotated with delta and its 95% interval.
 * ``region_matched``: per matched region group, the Chemical and HPF medians with their
@@ -44,14 +44,14 @@ PREP_COLOURS = {PREP_CHEMICAL: "#c0392b", PREP_HPF: "#2471a3"}
 STRIP_METRICS = (
     ("curvature_p50_nm-1", "median signed H (1/nm)"),
     ("abs_deviation_p50_nm", "median |d| (nm)"),
-    ("frac_protrusion", "protrusion fraction"),
+    ("frac_protrusion", "protrusion share (d > 0)"),
 )
 METRIC_LABELS = {
     "abs_curvature_p50_nm-1": "|H| (1/nm)",
     "abs_deviation_p50_nm": "|d| (nm)",
     "gap_p50_nm": "g (nm)",
-    "frac_convex": "convex fraction",
-    "frac_protrusion": "protrusion fraction",
+    "frac_convex": "convex share (H > 0)",
+    "frac_protrusion": "protrusion share (d > 0)",
     "gap_bounded_frac": "bd-clip",
 }
 
@@ -140,7 +140,7 @@ def _strip(per_crop: pd.DataFrame, out_dir: Path) -> Figure:
         f" Chemical / {fmt(int(((per_crop['tissue'] == t) & (per_crop['prep'] == PREP_HPF)).sum()), 'count')}"
         " HPF" for t in tissues)
     alt = ("Strip plots, one column per tissue and one row per metric (median signed curvature H, "
-           "median |d|, protrusion fraction); each dot is one crop, red Chemical, blue Rapid HPF, "
+           "median |d|, protrusion share); each dot is one crop, red Chemical, blue Rapid HPF, "
            f"black bars the medians. Crops per tissue: {counts}.")
     return Figure("strip", "Per-crop values by tissue and preparation", alt,
                   "One dot per crop; black bars are medians across crops. The three rows: "
@@ -224,7 +224,7 @@ def _region_panel(matched: pd.DataFrame, out_dir: Path) -> Figure:
         ax.invert_yaxis()
     for k in range(len(SUMMARY_COLUMNS), nrow * ncol):
         axes[k // ncol][k % ncol].axis("off")
-    axes[0][0].legend(fontsize=7, loc="best")
+    axes[0][0].legend(fontsize=9, loc="best")
     fig.tight_layout()
     svg, png = _save(fig, out_dir, "region_matched")
     alt = (f"Dot-and-whisker panels, one per metric ({', '.join(METRIC_LABELS[c] for c in SUMMARY_COLUMNS)}), "
@@ -320,7 +320,7 @@ def _suite_panel(stats: pd.DataFrame, per_crop: pd.DataFrame, out_dir: Path,
     ncol = 3 if len(panels) <= 9 else 4      # nine panels fill a 3 x 3 grid
     nrow = int(np.ceil(len(panels) / ncol))
     fig, axes = plt.subplots(nrow, ncol, squeeze=False,
-                             figsize=(3.3 * ncol, 0.34 * max(len(groups), 1) * nrow + 1.6 * nrow))
+                             figsize=(3.6 * ncol, 0.36 * max(len(groups), 1) * nrow + 1.7 * nrow))
     y = np.arange(len(groups))
     for k, (column, label) in enumerate(panels):
         ax = axes[k // ncol][k % ncol]
@@ -333,16 +333,17 @@ def _suite_panel(stats: pd.DataFrame, per_crop: pd.DataFrame, out_dir: Path,
             ax.errorbar(med, y + shift, xerr=[med - lo, hi - med], fmt="o", ms=4, capsize=2,
                         color=PREP_COLOURS[prep], label=prep)
         ax.set_yticks(y, labels if k % ncol == 0 else [""] * len(groups))
-        ax.set_xlabel(label, fontsize=8)
-        ax.tick_params(labelsize=7)
+        # Sizes read on a screen at the page's width (a reader found 7 pt ticks too small).
+        ax.set_xlabel(label, fontsize=9.5)
+        ax.tick_params(labelsize=8.5)
         _few_ticks(ax)
         ax.invert_yaxis()
     for k in range(len(panels), nrow * ncol):
         axes[k // ncol][k % ncol].axis("off")
-    axes[0][0].legend(fontsize=7, loc="best")
+    axes[0][0].legend(fontsize=8.5, loc="best")
     where = "at each crop's native voxel" if scope == "native" else "matched to one common voxel"
     # The two scopes look alike: the image itself says which it is.
-    fig.suptitle(f"Wider metric suite, {where}", fontsize=9)
+    fig.suptitle(f"Wider metric suite, {where}", fontsize=11)
     fig.tight_layout()
     key = f"suite_region_{scope}"
     svg, png = _save(fig, out_dir, key)

@@ -831,13 +831,22 @@ def test_printed_results_keep_every_column_and_the_definitions(server, page):
 @pytest.mark.parametrize("name", ["methods", "results"])
 def test_long_pages_list_their_sections(server, page, name):
     """Methods and Results open with a list of their sections, a navigation landmark whose links
-    are the page's own h2 headings, in order."""
+    are the page's own h2 headings, in order, each with its h3 subsections listed under it
+    (Results' "Consilience" and the suite's two scopes were not listed)."""
     page.goto(f"{server}/study/{REPO}/{name}.html", wait_until="load")
     toc = page.locator("nav.toc")
     assert toc.count() == 1 and toc.get_attribute("aria-label") == "On this page"
-    links = toc.locator("a").evaluate_all("as => as.map(a => a.getAttribute('href'))")
+    top = toc.locator(":scope > ul > li > a").evaluate_all(
+        "as => as.map(a => a.getAttribute('href'))")
     headings = page.locator("main h2[id]").evaluate_all("hs => hs.map(h => '#' + h.id)")
-    assert links == headings and len(links) >= 5
+    assert top == headings and len(top) >= 5
+    nested = toc.locator("a").evaluate_all("as => as.map(a => [a.getAttribute('href'), "
+                                           "a.closest('ul').closest('li') === null ? 2 : 3])")
+    sections = page.locator("main h2[id], main h3[id]").evaluate_all(
+        "hs => hs.map(h => ['#' + h.id, Number(h.tagName[1])])")
+    assert nested == sections
+    if name == "results":
+        assert ["#consilience", 3] in nested and ["#shares", 3] in nested
 
 
 def test_a_figure_on_a_phone_says_it_scrolls(server, page):

@@ -1065,10 +1065,11 @@ def _render_markdown_page(ctx: _Context, stem: str, page: str) -> str:
         if not _is_author_error(exc):
             raise
         raise _author_problem(exc, source, line_offset, line_map) from exc
-    # A page may place "[TOC]": a list of its sections (h2), as a navigation landmark.
+    # A page may place "[TOC]": a list of its sections (h2) and, under each, its subsections
+    # (h3), as a navigation landmark.
     converted = markdown.markdown(expanded, extensions=["tables", "attr_list", "toc"],
                                   extension_configs={"toc": {"slugify": _heading_id,
-                                                             "toc_depth": "2",
+                                                             "toc_depth": "2-3",
                                                              "title": TOC_TITLE}},
                                   output_format="html")
     converted = _TOC_RE.sub(lambda m: f'<nav class="toc" aria-label="{TOC_TITLE}">'

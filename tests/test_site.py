@@ -1850,3 +1850,22 @@ def test_results_show_the_convex_and_protrusion_shares_per_tissue(study):
             f"{fmt(figures['flat_tilted_frac_convex'], 'fraction')} convex and "
             f"{fmt(figures['flat_tilted_frac_protrusion'], 'fraction')} protruding)") in text
 
+
+
+def test_methods_say_which_contact_share_the_voronoi_floor_empties(study):
+    """A Voronoi gap reads at least three voxels, so the share of faces below 20 nm counts no
+    face at the matched 8 nm voxel: Methods says so, and the study's own rows bear it out (every
+    matched crop, and every crop at a native voxel of 8 nm, reads 0), where at 2 and 4 nm they
+    do not."""
+    text = " ".join(_text(_parse(study.site / "methods.html").find(".//main")).split())
+    assert ("A share under a threshold at or below the floor counts no face, by construction: at "
+            "the matched voxel of 8 nm the floor is 24 nm, so the share below 20 nm is zero in "
+            "every crop there, and in every crop whose native voxel is as coarse.") in text
+    matched = study.store.read_suite("matched_voronoi_gap")
+    native = study.store.read_suite("native_voronoi_gap")
+    assert len(matched) == 55 and (matched["contact_fractions_p20"] == 0).all()
+    coarse = native[native["voxel_nm"] >= 8]
+    fine = native[native["voxel_nm"] < 8]
+    assert len(coarse) and (coarse["contact_fractions_p20"] == 0).all()
+    assert len(fine) and (fine["contact_fractions_p20"] > 0).all()
+    assert (matched["gap_min_nm"] >= 24 - 1e-9).all()

@@ -822,6 +822,21 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         # The Voronoi gap's contact thresholds.
         return suite_list("contact_thresholds_nm")
 
+    def suite_gap_floor() -> dict[str, Any] | None:
+        # The Voronoi gap cannot read below three voxels (w >= one voxel on either side, plus
+        # the face's own): a contact share under a threshold at or below that floor counts no
+        # face, by construction, at the matched voxel (and at any native voxel as coarse).
+        # None when every threshold lies above the matched voxel's floor.
+        suite = ctx.config.suite
+        floor = 3 * suite.matched_voxel_nm
+        under = [t for t in suite.contact_thresholds_nm if t <= floor]
+        if not under:
+            return None
+        words = [fmt(t, "parameter") for t in under]
+        return {"voxel": fmt(suite.matched_voxel_nm, "parameter"), "floor": fmt(floor, "parameter"),
+                "under": (", ".join(words[:-1]) + " and " + words[-1]) if len(words) > 1
+                else words[0], "n": len(under)}
+
     def roughness_param(name: str, kind: str) -> Markup:
         import sitegen.analysis.roughness as roughness_module
 
@@ -917,7 +932,8 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "cell_fraction_mirror": cell_fraction_mirror,
         "suite_default": suite_default, "suite_is_default": suite_is_default,
         "suite_trim_is_metric8": suite_trim_is_metric8,
-        "suite_thresholds": suite_thresholds, "suite_scales": suite_scales,
+        "suite_thresholds": suite_thresholds, "suite_gap_floor": suite_gap_floor,
+        "suite_scales": suite_scales,
         "ecs_classes": ecs_classes, "ecs_class_names": tuple(ctx.config.data.ecs_classes),
         "suite_derived": suite_derived,
         "data_scale": ctx.config.data.scale,

@@ -502,7 +502,8 @@ _CONSILIENCE_DOCS: Mapping[str, Column] = {
     "n_chem": _c("Chemical crops of the group.", "count", "int"),
     "n_hpf": _c("Rapid HPF crops of the group.", "count", "int"),
     "m5_chem_nm": _c("Median over the Chemical crops of the per-crop median Voronoi gap "
-                     "(Metric 5, native percentiles_nm_p50).", "nm"),
+                     "(Metric 5, percentiles_nm_p50 of matched_voronoi_gap: every crop on one voxel, as "
+                     "Metric 8 is).", "nm"),
     "m5_hpf_nm": _c("The same over the Rapid HPF crops.", "nm"),
     "m8_chem_nm": _c("Median over the Chemical crops of the per-crop median contact gap g "
                      "(Metric 8, gap_p50_nm).", "nm"),

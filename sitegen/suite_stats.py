@@ -162,9 +162,11 @@ DISPLAY_LABELS: dict[str, str] = {
     "contact_fractions_p80": "share of Voronoi faces under 80 nm",
     "sa_v_ecs_per_nm": "ECS-facing surface / cell volume (1/nm)",
     "cell_density_per_um3": "cells per µm³",
-    "fraction_convex": "convex share of the membrane",
-    "fraction_concave": "concave share of the membrane",
-    "fraction_flat": "flat share of the membrane",
+    # All cells' membrane, cut at [suite] flat_curvature_per_nm: not Metric 8's frac_convex
+    # (one cell's patch, H > 0), which the Results page shows too.
+    "fraction_convex": "convex share, all cells (H > flat cut)",
+    "fraction_concave": "concave share, all cells (H < -flat cut)",
+    "fraction_flat": "flat share, all cells (|H| <= flat cut)",
     "curvature_std_per_nm": "SD of |H| (1/nm)",
     "protrusion_density_per_um2": "protrusions per µm²",
     "indentation_density_per_um2": "indentations per µm²",

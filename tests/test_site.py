@@ -289,18 +289,30 @@ def test_every_rendered_number_equals_the_store_value_formatted(kind, tmp_path_f
 
 
 def test_results_cells_cover_every_row_of_each_table(demo):
-    """Each results table shows each of the store's rows once (no row lost or duplicated)."""
+    """Each results table shows each of the store's rows once (no row lost or duplicated); a
+    second view of a table's columns (views.SHOWN_COLUMNS["<table>:<view>"]) shows them all
+    again, once."""
+    from sitegen.render.views import SHOWN_COLUMNS
     from sitegen.schema import SUITE_COLUMNS
 
     results = _parse(demo.site / "results.html")
+    blocks = [(d.get("id"), next(d.iter("table")))
+              for d in results.iter("div") if "table-block" in (d.get("class") or "").split()]
+    views = {f"table-{k.replace(':', '-')}" for k in SHOWN_COLUMNS if ":" in k}
+    assert views and views <= {anchor for anchor, _ in blocks}
     for name in TABLE_KEYS:
         if name == "per_crop" or name in SUITE_COLUMNS:   # per-crop tables: downloads, crop pages
             continue
-        tables = [el for el in results.iter("table") if el.get("data-store-table") == name]
-        assert tables, name
-        keys = [tr.get("data-key") for t in tables for tr in t.iter("tr") if tr.get("data-key") is not None]
         frame = demo.store.read_table(name)
         expected = ["|".join(str(v) for v in row) for row in frame[list(TABLE_KEYS[name])].itertuples(index=False)]
+        for anchor, table in blocks:
+            if anchor in views and table.get("data-store-table") == name:
+                assert [tr.get("data-key") for tr in table.iter("tr")
+                        if tr.get("data-key") is not None] == expected, anchor
+        tables = [t for anchor, t in blocks
+                  if t.get("data-store-table") == name and anchor not in views]
+        assert tables, name
+        keys = [tr.get("data-key") for t in tables for tr in t.iter("tr") if tr.get("data-key") is not None]
         if len(tables) == 1:
             assert keys == expected, name
         else:
@@ -1869,3 +1881,28 @@ def test_methods_say_which_contact_share_the_voronoi_floor_empties(study):
     assert len(coarse) and (coarse["contact_fractions_p20"] == 0).all()
     assert len(fine) and (fine["contact_fractions_p20"] > 0).all()
     assert (matched["gap_min_nm"] >= 24 - 1e-9).all()
+
+
+def test_the_consilience_definitions_name_the_matched_voronoi_gap_they_read(study):
+    """Consilience reads Metric 5 resolution-matched, and its column definition says so (it said
+    "native" after the table had moved to the matched rows). Each m5 median is recomputed here
+    from the matched per-crop rows of the group's crops, and differs from the native one."""
+    consilience = study.store.read_table("consilience")
+    matched = study.store.read_suite("matched_voronoi_gap")
+    native = study.store.read_suite("native_voronoi_gap")
+    differs = 0
+    for row in consilience.itertuples():
+        for prep, column in (("Chemical", "m5_chem_nm"), ("Rapid HPF", "m5_hpf_nm")):
+            def median(frame):
+                sub = frame[(frame["tissue"] == row.tissue) & (frame["region_group"] == row.region_group)
+                            & (frame["prep"] == prep)]
+                return float(np.median(sub["percentiles_nm_p50"].dropna()))
+            assert getattr(row, column) == pytest.approx(median(matched), rel=1e-12)
+            differs += median(native) != pytest.approx(median(matched), rel=1e-6)
+    assert differs > 0
+    results = _parse(study.site / "results.html")
+    block = next(d for d in results.iter("div") if d.get("id") == "table-consilience")
+    definitions = " ".join(_text(next(block.iter("details"))).split())
+    assert ("m5_chem_nm: Median over the Chemical crops of the per-crop median Voronoi gap "
+            "(Metric 5, percentiles_nm_p50 of matched_voronoi_gap") in definitions
+    assert "native" not in definitions

@@ -147,8 +147,8 @@ def _strip(per_crop: pd.DataFrame, out_dir: Path) -> Figure:
                   "signed curvature (the median H; convex > 0, so convex and concave parts "
                   "of a patch offset each other, while the tables report |H|), the median |d| "
                   "(how far the membrane departs from itself smoothed, which the study plots as "
-                  "roughness; not the wider suite's RMS roughness) and protrusion / "
-                  "indentation (the share of vertices with d > 0; the smoothing shrinks a convex "
+                  "roughness; not the wider suite's RMS roughness) and the protrusion share "
+                  "(the share of vertices with d > 0; the smoothing shrinks a convex "
                   "membrane, which lifts d there, so on a mostly convex patch this share is above "
                   f"one half without any protrusion). Crops per tissue: {counts}.", svg, png)
 
@@ -253,7 +253,7 @@ SUITE_PANEL = (
     ("cell_density_per_um3", "cells per µm³"),
     ("roughness_rms_nm_p60", "roughness at 60 nm (nm)"),
     ("protrusion_density_per_um2", "protrusions per µm²"),
-    ("fraction_convex", "convex share of the membrane"),
+    ("fraction_convex", "convex share, all cells (H > flat cut)"),
 )
 
 

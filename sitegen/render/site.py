@@ -694,9 +694,11 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
                             "n": len(sub)})
         return out
 
-    def native_voxel_mismatches() -> list[dict[str, str]]:
+    def native_voxel_mismatches(alike: bool = False) -> list[dict[str, str]]:
         # Tissues whose two preparations were imaged at different native voxels: there a native
-        # width or gap percentile can be the voxel floor itself, and the text must say so.
+        # width or gap percentile can be the voxel floor itself, and the text must say so. With
+        # ``alike``, the tissues whose two preparations share their voxels instead, so that the
+        # text names every tissue.
         frame = data.suite.get("native_ecs_width")
         if frame is None or "voxel_nm" not in frame.columns:
             return []
@@ -728,7 +730,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
                                       zip(mine.get("crop", pd.Series("", index=mine.index)),
                                           largest) if math.isfinite(v)},
                                      key=lambda axes: (max(axes), axes))
-            if all(sizes.values()) and sizes[PREP_CHEMICAL] != sizes[PREP_HPF]:
+            if all(sizes.values()) and (sizes[PREP_CHEMICAL] == sizes[PREP_HPF]) == alike:
                 out.append({"tissue": str(tissue), **{
                     prep: (" or ".join(fmt(a[0], "parameter") for a in v_list) + " nm"
                            if all(len(a) == 1 for a in v_list) else

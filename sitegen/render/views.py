@@ -89,9 +89,9 @@ CROP_SUITE_COLUMNS = (
     # The whole crop's membrane at the suite's voxel, with a flat class: not the analysed
     # cell's frac_convex (H > 0 on its patch at 16 nm) shown above them.
     ("topology", "curvature_abs_median_per_nm", "median |H|, membrane of all cells (1/nm)"),
-    ("topology", "fraction_convex", "convex share, membrane of all cells"),
-    ("topology", "fraction_flat", "flat share, membrane of all cells"),
-    ("topology", "fraction_concave", "concave share, membrane of all cells"),
+    ("topology", "fraction_convex", "convex share, all cells (H > flat cut)"),
+    ("topology", "fraction_flat", "flat share, all cells (|H| <= flat cut)"),
+    ("topology", "fraction_concave", "concave share, all cells (H < -flat cut)"),
 )
 
 

@@ -315,6 +315,10 @@ METRIC8_TABLE_COLUMNS: Mapping[str, Mapping[str, Column]] = {
                              "1"),
         "p_method": _c("'exact' (every relabelling counted, by subset sums) or 'none (empty group)'.",
                        "text", "str"),
+        "mann_whitney_q": _c("Benjamini-Hochberg q-value of mann_whitney_p over every row of this "
+                             "table with a p (scipy's false_discovery_control): the groups and "
+                             "measures tested together. A row with q < 0.05 survives a 5% false "
+                             "discovery rate; NaN where p is.", "1"),
     },
 }
 

@@ -642,7 +642,24 @@ def effect_sizes(per_crop: pd.DataFrame) -> pd.DataFrame:
                 "score95_lo": score_lo, "score95_hi": score_hi,
                 "mann_whitney_p": p_value, "p_method": p_method,
             })
-    return _frame(rows, "effect_sizes")
+    out = _frame(rows, "effect_sizes")
+    # A table of groups x measures tested together: the q-value says which differences survive
+    # a false-discovery rate over all of them, as the wider suite's statistics do.
+    out["mann_whitney_q"] = bh_q_values(out["mann_whitney_p"])
+    return out
+
+
+def bh_q_values(p_values) -> np.ndarray:
+    """Benjamini-Hochberg q-values of ``p_values`` (scipy's ``false_discovery_control``) over
+    the finite ones; NaN where p is not finite."""
+    p = pd.to_numeric(pd.Series(p_values), errors="coerce").to_numpy(dtype=float)
+    q = np.full(len(p), np.nan)
+    finite = np.isfinite(p)
+    if finite.any():
+        from scipy.stats import false_discovery_control
+
+        q[finite] = false_discovery_control(p[finite], method="bh")
+    return q
 
 
 # ---------------------------------------------------------------------------------------------

@@ -37,7 +37,8 @@ from typing import Iterable, Mapping
 import numpy as np
 import pandas as pd
 
-from sitegen.stats import CONFIDENCE, PREP_CHEMICAL, PREP_HPF, _finite_sorted, cliffs_delta, mann_whitney_p
+from sitegen.stats import (CONFIDENCE, PREP_CHEMICAL, PREP_HPF, _finite_sorted, bh_q_values,
+                           cliffs_delta, mann_whitney_p)
 
 __all__ = ["STATS_METRICS", "MIN_N", "NEGLIGIBLE_DELTA", "median_interval",
            "median_difference_interval", "suite_stats", "consilience", "STATS_COLUMNS",
@@ -446,14 +447,7 @@ def suite_stats(tables: Mapping[str, pd.DataFrame], *, scope: str = "native") ->
     out = pd.DataFrame(rows, columns=list(STATS_COLUMNS))
     # Some two hundred tests per scope: the q-value says which differences survive a
     # false-discovery rate, over the whole table (scipy's Benjamini-Hochberg).
-    p = pd.to_numeric(out["mw_p"], errors="coerce").to_numpy(dtype=float)
-    q = np.full(len(p), np.nan)
-    finite = np.isfinite(p)
-    if finite.any():
-        from scipy.stats import false_discovery_control
-
-        q[finite] = false_discovery_control(p[finite], method="bh")
-    out["mw_q"] = q
+    out["mw_q"] = bh_q_values(out["mw_p"])
     return out
 
 

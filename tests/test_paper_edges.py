@@ -11,6 +11,7 @@ import pytest
 
 from paper_support import study_config, study_store
 from sitegen.render import paper
+from sitegen.render.format import fmt
 from sitegen.render.paper import PAPER_DIR, TABLE_FILES, compile_pdf, render_paper
 from sitegen.store import Store
 from test_paper_render import (_before_input, _compile_manuscript, _manuscript,
@@ -230,7 +231,9 @@ def test_a_p_value_below_a_thousandth_prints_as_less_than_it_in_table_and_pdf(tm
     render_paper(config, store, config.path("paper"))
     table = (config.path("paper") / TABLE_FILES["effect_sizes"]).read_text(encoding="utf-8")
     lines = [line for line in table.splitlines() if "{<0.001}" in line]
-    assert len(lines) == 1 and lines[0].endswith(r"&{<0.001}\\%")   # the row's last cell
+    # The row's p cell, before its q (which the store's q, unedited here, gives).
+    q = fmt(effects.loc[row, "mann_whitney_q"], "pvalue")
+    assert len(lines) == 1 and lines[0].endswith(rf"&{{<0.001}}&{q}\\%")
     assert "0.000" not in table
     manuscript = tmp_path / "manuscript"
     manuscript.mkdir()

@@ -246,7 +246,8 @@ def test_the_sensitivity_table_gives_all_crops_first_then_the_candidates_exclude
 
 def test_the_effect_size_table_names_each_metric_and_keeps_its_two_intervals_apart(study):
     """table-effect-sizes: the metric 'H' is |H|, 'd' |d|, 'g' g (schema); the score interval's
-    columns hold score95_lo/hi, the bootstrap interval's ci95_lo/hi, and p the Mann-Whitney p."""
+    columns hold score95_lo/hi, the bootstrap interval's ci95_lo/hi, p the Mann-Whitney p and q
+    its Benjamini-Hochberg q-value over the table."""
     _, config, store = study
     names = {"H": "$|H|$", "d": "$|d|$", "g": "$g$"}
     layout = [("", "tissue", ("label", "tissue")), ("", "region group", ("label", "region_group")),
@@ -257,7 +258,8 @@ def test_the_effect_size_table_names_each_metric_and_keeps_its_two_intervals_apa
               ("score interval", "high", ("number", "score95_hi")),
               ("bootstrap interval", "low", ("number", "ci95_lo")),
               ("bootstrap interval", "high", ("number", "ci95_hi")),
-              ("", "$p$", ("number", "mann_whitney_p"))]
+              ("", "$p$", ("number", "mann_whitney_p")),
+              ("", "$q$", ("number", "mann_whitney_q"))]
     frame = store.read_table("effect_sizes")
     # The two intervals differ somewhere, or the test could not tell them apart.
     assert (frame["score95_lo"] != frame["ci95_lo"]).any()

@@ -1906,3 +1906,22 @@ def test_the_consilience_definitions_name_the_matched_voronoi_gap_they_read(stud
     assert ("m5_chem_nm: Median over the Chemical crops of the per-crop median Voronoi gap "
             "(Metric 5, percentiles_nm_p50 of matched_voronoi_gap") in definitions
     assert "native" not in definitions
+
+
+def test_results_count_the_effect_sizes_p_and_q_below_five_percent(study):
+    """Metric 8's effect-size table gives each p its Benjamini-Hochberg q over the table, as the
+    suite's statistics do, and Results counts both, and the rows that could reach p < 0.05 at all
+    (the smallest exact p of the group's sizes), from the table itself."""
+    from sitegen.stats import smallest_mann_whitney_p
+
+    table = pd.read_csv(study.site / "tables" / "effect_sizes.csv")
+    assert "mann_whitney_q" in table.columns
+    p05 = int((table["mann_whitney_p"] < 0.05).sum())
+    q05 = int((table["mann_whitney_q"] < 0.05).sum())
+    reachable = sum(smallest_mann_whitney_p(int(a), int(b)) < 0.05
+                    for a, b in zip(table["n_chem"], table["n_hpf"]))
+    assert 0 < reachable < len(table)
+    text = " ".join(_text(_parse(study.site / "results.html").find(".//main")).split())
+    assert (f"Of these {len(table)} rows (region groups times |H|, |d| and g), {p05} have "
+            f"p < 0.05 and {q05} keep q < 0.05, the Benjamini-Hochberg q-value over the whole "
+            f"table (column \"q (BH)\"); {reachable} of them have groups large enough") in text

@@ -305,6 +305,23 @@ def test_effect_sizes_match_mann_whitney_u(tables, published):
             assert -1 <= row["ci95_lo"] <= row["ci95_hi"] <= 1
 
 
+def test_effect_sizes_carry_the_benjamini_hochberg_q_of_their_p_over_the_table(tables):
+    """q = min over j >= rank of p_(j) m / j, capped at 1 (Benjamini and Hochberg 1995), over the
+    m rows with a p: computed here by its definition, not by scipy, on the study's table."""
+    table = tables.effect_sizes
+    p = table["mann_whitney_p"].to_numpy(float)
+    finite = np.isfinite(p)
+    m = int(finite.sum())
+    assert m >= 10
+    order = np.argsort(p[finite], kind="stable")
+    ranked = p[finite][order] * m / np.arange(1, m + 1)
+    q_sorted = np.minimum(np.minimum.accumulate(ranked[::-1])[::-1], 1.0)
+    expected = np.full(len(p), np.nan)
+    expected[np.flatnonzero(finite)[order]] = q_sorted
+    np.testing.assert_allclose(table["mann_whitney_q"].to_numpy(float), expected, rtol=1e-12)
+    assert (table["mann_whitney_q"][finite] >= table["mann_whitney_p"][finite]).all()
+
+
 def _brute_force_bootstrap(x, y, confidence=0.95):
     """Every ordered resample of x and of y, with the inverse-CDF percentile interval."""
     deltas = [stats.cliffs_delta(np.asarray(x)[list(i)], np.asarray(y)[list(j)])

@@ -116,6 +116,7 @@ COLUMN_KINDS: dict[str, str] = {
     "group_median_d": "length",
     "group_n": "count",
     "mann_whitney_p": "pvalue",
+    "mann_whitney_q": "pvalue",
     "gap_faces": "count",
     "cell_id": "count",
     "patch_vertices": "count",

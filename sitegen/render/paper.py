@@ -278,7 +278,8 @@ def _effect_size_columns() -> list[Column]:
                    group="bootstrap interval"),
             Column("high", True, lambda r: _number("effect_sizes", r, "ci95_hi"),
                    group="bootstrap interval"),
-            Column("$p$", True, lambda r: _number("effect_sizes", r, "mann_whitney_p"))]
+            Column("$p$", True, lambda r: _number("effect_sizes", r, "mann_whitney_p")),
+            Column("$q$", True, lambda r: _number("effect_sizes", r, "mann_whitney_q"))]
 
 
 def _suite_columns() -> list[Column]:

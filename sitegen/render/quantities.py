@@ -616,6 +616,8 @@ def _effect_quantities(df: pd.DataFrame) -> list[Quantity]:
                              f"{label}: upper end of its {what}"))
         out.append(_cell("effect_sizes", row, "mann_whitney_p", f"{stem}MannWhitneyP",
                          f"{label}: exact permutation p-value of the Mann-Whitney test"))
+        out.append(_cell("effect_sizes", row, "mann_whitney_q", f"{stem}MannWhitneyQ",
+                         f"{label}: Benjamini-Hochberg q-value of that p over the table"))
     return out
 
 

@@ -636,17 +636,21 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
                 "strong": rho >= CONCORDANCE_STRONG and not few}
 
     def multiple_testing(name: str) -> dict[str, str] | None:
-        # How many rows of a suite statistics table pass p < 0.05, how many survive a 5 %
+        # How many rows of a statistics table (the suite's, or Metric 8's effect sizes) pass
+        # p < 0.05, how many survive a 5 %
         # false-discovery rate (its q column), and how many could pass at all: an exact p of a
         # few crops has a floor (two per preparation: 1/3), so chance alone makes at most one in
         # twenty of those rows, not of every row, read p < 0.05.
         from sitegen.stats import smallest_mann_whitney_p
 
         frame = data.tables.get(name)
-        if frame is None or frame.empty or "mw_q" not in frame.columns:
+        # The suite's statistics name them mw_p / mw_q, Metric 8's effect sizes in full.
+        p_col, q_col = (("mann_whitney_p", "mann_whitney_q") if name == "effect_sizes"
+                        else ("mw_p", "mw_q"))
+        if frame is None or frame.empty or q_col not in frame.columns:
             return None
-        p = pd.to_numeric(frame["mw_p"], errors="coerce")
-        q = pd.to_numeric(frame["mw_q"], errors="coerce")
+        p = pd.to_numeric(frame[p_col], errors="coerce")
+        q = pd.to_numeric(frame[q_col], errors="coerce")
         sizes = zip(pd.to_numeric(frame["n_chem"], errors="coerce").fillna(0).astype(int),
                     pd.to_numeric(frame["n_hpf"], errors="coerce").fillna(0).astype(int))
         reachable = sum(1 for n1, n2 in sizes if smallest_mann_whitney_p(n1, n2) < 0.05)

@@ -43,7 +43,7 @@ SHOWN_COLUMNS: dict[str, tuple[str, ...]] = {
                     "d_ratio_chem_over_hpf_no_outliers", "g_ratio_chem_over_hpf_no_outliers",
                     "n_changed"),
     "effect_sizes": ("tissue", "region_group", "metric", "n_chem", "n_hpf", "cliffs_delta",
-                     "score95_lo", "score95_hi", "ci95_lo", "ci95_hi", "mann_whitney_p",
+                     "score95_lo", "score95_hi", "ci95_lo", "ci95_hi", "mann_whitney_p", "mann_whitney_q",
                      "ci_method"),
 }
 SHOWN_COLUMNS["suite_stats_native"] = SHOWN_COLUMNS["suite_stats_matched"] = (
@@ -146,6 +146,7 @@ _PLAIN = {
     "n_crops": "crops", "region_group": "region group", "n_chem": "n Chem", "n_hpf": "n HPF",
     "n_chem_no_outliers": "n Chem (excl.)", "n_hpf_no_outliers": "n HPF (excl.)",
     "n_changed": "n changed", "cliffs_delta": "delta", "mann_whitney_p": "p",
+    "mann_whitney_q": "q (BH)",
     "ci_method": "bootstrap method",
 }
 #: Plain labels of the per-crop columns a crop page lists (the column's name is in its tooltip).

@@ -400,9 +400,9 @@ def _transforms(url: str, name: str, dataset: Mapping[str, Any], multiscale: Map
     own = _objects(url, name, f"the coordinateTransformations of dataset {path!r}",
                    dataset.get("coordinateTransformations"))
     _check_transform_list(url, name, f"dataset {path!r}", own)
-    _check_transform_list(url, name, "the multiscale",
-                          _objects(url, name, "the multiscale's coordinateTransformations",
-                                   multiscale.get("coordinateTransformations")))
+    wide = _objects(url, name, "the multiscale's coordinateTransformations",
+                    multiscale.get("coordinateTransformations"))
+    _check_transform_list(url, name, "the multiscale", wide)
     for transform in own:
         kind = transform.get("type")
         if kind in ("scale", "translation"):
@@ -413,8 +413,7 @@ def _transforms(url: str, name: str, dataset: Mapping[str, Any], multiscale: Map
                 translation = values
     # NGFF allows a multiscale-wide transform applied after the dataset's own, in its order:
     # x = S2 (S1 i + T1) + T2, so a later scale also scales the translation so far.
-    for transform in _objects(url, name, "the multiscale's coordinateTransformations",
-                              multiscale.get("coordinateTransformations")):
+    for transform in wide:
         kind = transform.get("type")
         values = transform.get(kind) if kind in ("scale", "translation") else None
         if kind in ("scale", "translation") and (not isinstance(values, list) or len(values) != 3):

@@ -472,7 +472,7 @@ _STATS_DOCS: Mapping[str, Column] = {
     "label": _c("Short label of the column.", "text", "str"),
     "group_type": _c("'tissue' or 'region_group'.", "text", "str"),
     "group_value": _c("The tissue or the region group (a region group's name that two tissues "
-                      "share is followed by its tissue, as in 'lateral (Kidney)').", "text", "str"),
+                      "share would be followed by its tissue, as in 'lateral (Kidney)').", "text", "str"),
     "n_chem": _c("Chemical crops with a finite value.", "count", "int"),
     "n_hpf": _c("Rapid HPF crops with a finite value.", "count", "int"),
     "chem_median": _c("Median over the Chemical crops.", ROW_UNIT),

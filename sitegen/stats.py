@@ -617,8 +617,9 @@ def effect_sizes(per_crop: pd.DataFrame) -> pd.DataFrame:
     -------
     DataFrame
         Columns tissue, region_group, metric ('H', 'd', 'g'), column, n_chem, n_hpf, cliffs_delta,
-        ci95_lo, ci95_hi, ci_method, score95_lo, score95_hi, mann_whitney_p, p_method; sorted by (tissue, region_group),
-        metrics in the order H, d, g. Positive delta: Chemical higher. See
+        ci95_lo, ci95_hi, ci_method, score95_lo, score95_hi, mann_whitney_p, p_method,
+        mann_whitney_q (Benjamini-Hochberg over the table's rows); sorted by (tissue,
+        region_group), metrics in the order H, d, g. Positive delta: Chemical higher. See
         :func:`cliffs_delta_interval` for the bootstrap interval,
         :func:`cliffs_delta_score_interval` for the score interval and :func:`mann_whitney_p`
         for the p-value.

@@ -130,7 +130,8 @@ def _effects() -> pd.DataFrame:
         rows.append({"tissue": "Liver", "region_group": "A", "metric": metric,
                      "cliffs_delta": delta, "n_chem": 4, "n_hpf": 5,
                      "score95_lo": delta - 0.31, "score95_hi": min(delta + 0.27, 1.0),
-                     "ci95_lo": delta - 0.11, "ci95_hi": min(delta + 0.07, 1.0)})
+                     "ci95_lo": delta - 0.11, "ci95_hi": min(delta + 0.07, 1.0),
+                     "mann_whitney_p": abs(delta) / 3})
     for metric, delta in (("H", 1.0), ("d", 1.0), ("g", -1.0)):
         rows.append({"tissue": "Kidney", "region_group": "B", "metric": metric,
                      "cliffs_delta": delta, "n_chem": 3, "n_hpf": 1,
@@ -159,7 +160,8 @@ def test_the_delta_matrix_states_each_cells_score_interval_and_greys_single_crop
         if i == 0:
             # Every number drawn goes through fmt (the module's docstring), 'delta': 2 decimals.
             assert text == (f"{fmt(r['cliffs_delta'], 'delta')}\n"
-                            f"[{fmt(r['score95_lo'], 'delta')}, {fmt(r['score95_hi'], 'delta')}]")
+                            f"[{fmt(r['score95_lo'], 'delta')}, {fmt(r['score95_hi'], 'delta')}]\n"
+                            f"p = {fmt(r['mann_whitney_p'], 'pvalue')}")
         else:
             assert text.endswith("\n(n < 2)"), text
             assert texts[(i, j)].get_color() == "black"

@@ -1925,3 +1925,17 @@ def test_results_count_the_effect_sizes_p_and_q_below_five_percent(study):
     assert (f"Of these {len(table)} rows (region groups times |H|, |d| and g), {p05} have "
             f"p < 0.05 and {q05} keep q < 0.05, the Benjamini-Hochberg q-value over the whole "
             f"table (column \"q (BH)\"); {reachable} of them have groups large enough") in text
+
+
+def test_a_region_group_of_one_crop_is_said_to_show_no_spread(study):
+    """Q1 = Q3 = the median in a group of one crop: Results names those groups, from the table,
+    so that a zero-width quartile range is not read as crops that agree."""
+    table = study.store.read_table("region_matched")
+    singles = [f"{r.tissue} {r.region_group} {r.prep}" for r in table.itertuples() if r.n_crops == 1]
+    assert singles == ["Kidney DCT base Chemical", "Kidney PCT lateral Chemical",
+                       "Kidney PCT lateral Rapid HPF"]
+    one = table[table["n_crops"] == 1]
+    assert (one["abs_curvature_p50_nm-1_iqr_lo"] == one["abs_curvature_p50_nm-1_iqr_hi"]).all()
+    text = " ".join(_text(_parse(study.site / "results.html").find(".//main")).split())
+    assert (f"Where a group holds one crop ({', '.join(singles)}), its median, Q1 and Q3 are that "
+            "crop's value: they show no spread because there is none to measure") in text

@@ -174,6 +174,11 @@ def _delta_matrix(effects: pd.DataFrame, out_dir: Path) -> Figure:
         interval = (f"[{fmt(row[lo_key], 'delta')}, {fmt(row[hi_key], 'delta')}]"
                     if np.isfinite(row[lo_key]) and np.isfinite(row[hi_key]) else "(n < 2)")
         text = f"{fmt(row['cliffs_delta'], 'delta')}\n{interval}"
+        # And its exact p, so that a saturated cell of two crops a side (delta -1, p 1/3) does
+        # not read as a strong finding by its colour alone.
+        p = row.get("mann_whitney_p", np.nan)
+        if not single and np.isfinite(p):
+            text += f"\np = {fmt(p, 'pvalue')}"
         ax.text(j, i, text, ha="center", va="center", fontsize=8.5,
                 color="white" if (not single and abs(row["cliffs_delta"]) > 0.6) else "black")
     cmap = matplotlib.colormaps["RdBu_r"].with_extremes(bad="#d5d8dc")
@@ -191,13 +196,14 @@ def _delta_matrix(effects: pd.DataFrame, out_dir: Path) -> Figure:
     level = fmt(CONFIDENCE, "percent_parameter")
     alt = (f"Heat map of Cliff's delta, Chemical against Rapid HPF, for {len(groups)} matched region "
            f"groups (rows) and {len(metrics)} metrics (columns); red means Chemical higher, blue "
-           f"HPF higher, grey a group with a single crop on one side; each cell states delta and "
-           f"its {level} % score interval.")
+           f"HPF higher, grey a group with a single crop on one side; each cell states delta, "
+           f"its {level} % score interval and the exact p-value.")
     return Figure("cliffs_delta", "Effect sizes: Cliff's delta, Chemical vs HPF", alt,
-                  f"Each cell: delta and [{level} % score interval (Newcombe)]; each row's crop "
-                  "counts (Chemical/HPF) are beside its name; grey cells have a "
-                  "single crop on one side, so no interval. The Results page has the same numbers, "
-                  "the bootstrap intervals and the p-values.",
+                  f"Each cell: delta, [{level} % score interval (Newcombe)] and the exact "
+                  "permutation p (with two crops a side it cannot go below 1/3, however "
+                  "saturated the colour); each row's crop counts (Chemical/HPF) are beside its "
+                  "name; grey cells have a single crop on one side, so no interval. The Results "
+                  "page has the same numbers, the bootstrap intervals and the q-values.",
                   svg, png)
 
 

@@ -637,10 +637,10 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
 
     def multiple_testing(name: str) -> dict[str, str] | None:
         # How many rows of a statistics table (the suite's, or Metric 8's effect sizes) pass
-        # p < 0.05, how many survive a 5 %
-        # false-discovery rate (its q column), and how many could pass at all: an exact p of a
-        # few crops has a floor (two per preparation: 1/3), so chance alone makes at most one in
-        # twenty of those rows, not of every row, read p < 0.05.
+        # p < 0.05, how many survive a 5 % false-discovery rate (its q column), and how many
+        # could pass at all: an exact p of a few crops has a floor (two per preparation: 1/3),
+        # so chance alone makes at most one in twenty of those rows, not of every row, read
+        # p < 0.05.
         from sitegen.stats import smallest_mann_whitney_p
 
         frame = data.tables.get(name)
@@ -841,7 +841,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         words = [fmt(t, "parameter") for t in under]
         return {"voxel": fmt(suite.matched_voxel_nm, "parameter"), "floor": fmt(floor, "parameter"),
                 "under": (", ".join(words[:-1]) + " and " + words[-1]) if len(words) > 1
-                else words[0], "n": len(under)}
+                else words[0]}
 
     def roughness_param(name: str, kind: str) -> Markup:
         import sitegen.analysis.roughness as roughness_module

@@ -43,8 +43,8 @@ SHOWN_COLUMNS: dict[str, tuple[str, ...]] = {
                     "d_ratio_chem_over_hpf_no_outliers", "g_ratio_chem_over_hpf_no_outliers",
                     "n_changed"),
     "effect_sizes": ("tissue", "region_group", "metric", "n_chem", "n_hpf", "cliffs_delta",
-                     "score95_lo", "score95_hi", "ci95_lo", "ci95_hi", "mann_whitney_p", "mann_whitney_q",
-                     "ci_method"),
+                     "score95_lo", "score95_hi", "ci95_lo", "ci95_hi", "mann_whitney_p",
+                     "mann_whitney_q", "ci_method"),
 }
 SHOWN_COLUMNS["suite_stats_native"] = SHOWN_COLUMNS["suite_stats_matched"] = (
     "label", "group_value", "n_chem", "n_hpf", "chem_median", "chem_ci_lo", "chem_ci_hi",

@@ -598,7 +598,8 @@ def test_the_cylinder_bias_is_each_median_over_the_truth_minus_one():
 
 def test_the_flat_floors_name_each_slab_and_its_kept_vertices(monkeypatch):
     """flat_noise_floor reads the aligned slab's and the tilted slab's own statistics, the
-    vertex count being the curvature channel's kept vertices."""
+    vertex count being the curvature channel's kept vertices, and the shares of convex and
+    protruding vertices the tilted slab's alone."""
     seen = []
 
     def fake(name, params=None, **kw):
@@ -606,7 +607,7 @@ def test_the_flat_floors_name_each_slab_and_its_kept_vertices(monkeypatch):
         tag = {"slabs": 1.0, "tilted_slab": 2.0}[name]
         stats = {"abs_curvature_p50_nm-1": tag, "abs_curvature_robust_p50_nm-1": 10 * tag,
                  "abs_deviation_p50_nm": 100 * tag, "n_curvature_kept": int(1000 * tag),
-                 "n_deviation_kept": -1}
+                 "n_deviation_kept": -1, "frac_convex": 0.1 * tag, "frac_protrusion": 0.2 * tag}
         truth = {"normal": [0.6, 0.0, 0.8]} if name == "tilted_slab" else {}
         return type("Result", (), {"stats": stats})(), truth
 
@@ -621,6 +622,8 @@ def test_the_flat_floors_name_each_slab_and_its_kept_vertices(monkeypatch):
         assert out[f"flat_{kind}_abs_curvature_robust_p50_nm-1"] == 10 * tag
         assert out[f"flat_{kind}_abs_deviation_p50_nm"] == 100 * tag
         assert out[f"flat_{kind}_vertices"] == int(1000 * tag)
+    assert (out["flat_tilted_frac_convex"], out["flat_tilted_frac_protrusion"]) == (0.2, 0.4)
+    assert "flat_aligned_frac_convex" not in out
 
 
 def test_measurement_figures_take_each_figure_from_its_own_measurement(monkeypatch):

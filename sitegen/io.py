@@ -147,11 +147,10 @@ def _refuse_special_files(url: str, classes: Sequence[str], scale: str) -> None:
     for folder, where in places:
         candidates = [(folder / m, m) for m in _METADATA_FILES]
         if folder.name == scale and folder.is_dir():
-            for here, _dirs, files in os.walk(folder, followlinks=True):
-                for file in files:
-                    rel = Path(here, file).relative_to(folder).as_posix()
-                    if _CHUNK_KEY.fullmatch(rel):
-                        candidates.append((Path(here, file), f"chunk {rel!r}"))
+            for path in _walk_files(folder):
+                rel = path.relative_to(folder).as_posix()
+                if _CHUNK_KEY.fullmatch(rel):
+                    candidates.append((path, f"chunk {rel!r}"))
         for path, what in candidates:
             try:
                 mode = os.stat(path).st_mode
@@ -162,9 +161,11 @@ def _refuse_special_files(url: str, classes: Sequence[str], scale: str) -> None:
                     raise CropReadError(f"{url}: {where}: {what} is not a file but {meaning}")
 
 
-def _data_files(folder: Path) -> list[Path]:
-    """Regular files under ``folder``, following links to folders once each (no loop)."""
-    found, seen = [], set()
+def _walk_files(folder: Path):
+    """Every entry but a folder under ``folder`` (files, pipes, links...), following links to
+    folders once each (no loop) and skipping dot-folders (a snapshot), as zarr finds none of its
+    keys there."""
+    seen = set()
     for here, dirs, files in os.walk(folder, followlinks=True):
         real = os.path.realpath(here)
         if real in seen:
@@ -172,11 +173,14 @@ def _data_files(folder: Path) -> list[Path]:
             continue
         seen.add(real)
         dirs[:] = [d for d in dirs if not d.startswith(".")]
-        for name in files:
-            path = Path(here, name)
-            if (not name.startswith(".") or name in _METADATA_FILES) and path.is_file():
-                found.append(path)
-    return found
+        yield from (Path(here, name) for name in files)
+
+
+def _data_files(folder: Path) -> list[Path]:
+    """Regular files under ``folder`` (:func:`_walk_files`); a dot-file only if it is zarr
+    metadata."""
+    return [path for path in _walk_files(folder)
+            if (not path.name.startswith(".") or path.name in _METADATA_FILES) and path.is_file()]
 
 
 def data_record(url: str, classes: Sequence[str], scale: str,

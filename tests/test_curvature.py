@@ -468,6 +468,22 @@ def test_documented_misses_stay_bounded(estimator, shape, size, seed, low, high)
     assert low < shift < high
 
 
+@pytest.mark.parametrize("shape,size,median_below", [
+    # measured median 6.7 % (6.7-6.9 % over placements), p90 18 %
+    ("sphere", 800.0, 0.08),
+    # measured median 7.1 %, p90 15 %
+    ("ellipsoid", 0.0, 0.085),
+])
+def test_robust_per_vertex_misses_stay_bounded(shape, size, median_below):
+    """The two robust per-vertex xfails fail on their median, so their p90 is never reached
+    there: here the p90 is held to the issue's 25 %, which both meet, and the median to the
+    measured miss plus about 1.3 points (the placement spread of the sphere is 0.2 points)."""
+    c = case(shape, size)
+    med, p90 = report(c, "robust", estimates(shape, size)["robust"])
+    assert med < median_below
+    assert p90 <= 0.25
+
+
 def test_robust_estimator_is_fast():
     """A 100k-vertex mesh in well under a second (issue). Printed, and bounded at 3 s only, since
     the cores are shared: the bound catches a Python loop over vertices, not a slow neighbour."""

@@ -24,6 +24,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from conftest import missing_tool  # noqa: E402
 from site_demo import STUDY_CATALOG, site_config, wait_for  # noqa: E402
 
 from sitegen.render import serve as serve_mod  # noqa: E402
@@ -589,7 +590,7 @@ eval(source);
 def run_script(tmp_path_factory):
     node = shutil.which("node")
     if node is None:
-        pytest.skip("node is not installed")
+        missing_tool("node is not installed")
     folder = tmp_path_factory.mktemp("js")
     (folder / "harness.js").write_text(_HARNESS)
     (folder / "reload.js").write_text(serve_mod.LIVE_SCRIPT)

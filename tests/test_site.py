@@ -121,7 +121,10 @@ def test_glb_budget_and_measured_total(demo):
     """
     total = 0
     faces = 0
-    for path in sorted((demo.site / "gallery").rglob("*.glb")):
+    paths = sorted((demo.site / "gallery").rglob("*.glb"))
+    # One GLB per channel (curvature, protrusion, gap) of every crop: no file, no budget kept.
+    assert len(paths) == 3 * len(demo.catalog), [p.name for p in paths]
+    for path in paths:
         gltf = pygltflib.GLTF2.load(str(path))
         prim = gltf.meshes[0].primitives[0]
         n_faces = gltf.accessors[prim.indices].count // 3
@@ -539,7 +542,10 @@ def test_colour_ranges_on_cards_come_from_the_store(demo):
     """The colour bar's upper end is the store's value (symmetric channels: lo = -hi)."""
     per_crop = demo.store.read_per_crop().set_index("crop")
     tree = _parse(demo.site / "gallery.html")
-    for card in tree.iter("article"):
+    cards = list(tree.iter("article"))
+    # A card for every crop of the store: an empty gallery must not pass.
+    assert sorted(c.get("data-crop") for c in cards) == sorted(per_crop.index)
+    for card in cards:
         crop = card.get("data-crop")
         bars = {d.get("data-channel"): d for d in card.iter("div") if "colorbar" in (d.get("class") or "")}
         hi = next(s for s in bars["curvature"].iter("span") if s.get("class") == "hi")
@@ -605,10 +611,13 @@ def test_a_card_without_a_gap_says_n_a_without_a_unit(demo):
     lone = [c for c in per_crop.index if not per_crop.loc[c, "gap_p50_nm"] == per_crop.loc[c, "gap_p50_nm"]]
     assert lone, "the demo has a crop without a finite gap"
     tree = _parse(demo.site / "gallery.html")
+    seen = []
     for card in tree.iter("article"):
         if card.get("data-crop") in lone:
+            seen.append(card.get("data-crop"))
             (stats,) = [p for p in card.iter("p") if p.get("class") == "card-stats"]
             assert " · g n/a · bd-clip" in _text(stats) and "n/a\u00a0nm" not in _text(stats)
+    assert sorted(seen) == sorted(lone)
 
 
 def test_empty_outlier_table_says_how_many_groups_were_screened(demo):

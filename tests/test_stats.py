@@ -478,8 +478,10 @@ def test_groups_of_fewer_than_three_are_never_flagged(table):
     sizes = table.groupby(["tissue", "region_group", "prep"]).size()
     for _, row in flagged.iterrows():
         assert row["region_group"] != ""
-        assert sizes[(row["tissue"], row["region_group"], row["prep"])] >= stats.OUTLIER_MIN_N
-        assert row["group_n"] >= stats.OUTLIER_MIN_N
+        # SPEC: groups of one or two are skipped (3, not the module's constant, which a
+        # mutation could lower).
+        assert sizes[(row["tissue"], row["region_group"], row["prep"])] >= 3
+        assert row["group_n"] >= 3
 
 
 def test_small_groups_are_skipped_however_extreme():
@@ -759,8 +761,8 @@ def test_a_small_groups_median_interval_stays_inside_its_range(n):
     """The pages say a median's percentile-bootstrap interval never leaves [min, max] of the n
     crops, so it covers the true median at most as often as that range does, 1 - 2^(1-n) (the
     median lies outside the range only if all n values fall on one side of it). Checked here on
-    the interval itself, and the range's coverage by simulation (4000 normal samples; SE about
-    0.008 at n = 2)."""
+    the interval itself; the coverages the pages print are checked against the binomial law in
+    test_site_units (test_the_bootstrap_coverage_sentence_follows_the_confidence_level)."""
     from sitegen.suite_stats import median_interval
 
     rng = np.random.default_rng(n)
@@ -768,9 +770,6 @@ def test_a_small_groups_median_interval_stays_inside_its_range(n):
         x = rng.normal(size=n)
         _, lo, hi, _ = median_interval(x)
         assert x.min() <= lo <= hi <= x.max()
-    samples = rng.normal(size=(4000, n))
-    covered = ((samples.min(axis=1) <= 0) & (samples.max(axis=1) >= 0)).mean()
-    assert covered == pytest.approx(1 - 2.0 ** (1 - n), abs=0.03)
 
 
 @pytest.mark.parametrize("value,flagged", [(1.71, True), (1.69, False), (0.59, True),

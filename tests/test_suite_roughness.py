@@ -253,6 +253,29 @@ def test_deviation_of_a_plane_is_its_exact_offset():
         assert d == pytest.approx((z - 199.5) * 4.0, rel=0.01, abs=0.05), s
 
 
+def test_deviation_far_from_a_curved_surface_is_its_distance_to_it():
+    # Beyond |d| = 1.64 s (f_s outside [NEAR_F, 1 - NEAR_F]) the plane model no longer holds
+    # and d is the distance to the smoothed surface's mesh. On a ball of 300 nm blurred at
+    # 60 nm, whose 0.5 level set has the exact radius r05 (non-central chi-square,
+    # smoothed_surface.radial_reference), points 2-3 s off it along three directions are
+    # within 2 % of rho - r05: measured 0.9 % at worst (4 nm voxels digitise the ball; the
+    # smoothed mesh is cut on 20 nm blocks). The plane model there errs by up to 44 % (it
+    # reads a curved field as a flat one), so a switch moved outward is caught.
+    from smoothed_surface import radial_reference
+
+    v, radius, s, n = 4.0, 300.0, 60.0, 200
+    c = (n - 1) / 2
+    z, y, x = np.ogrid[:n, :n, :n]
+    mask = ((z - c) ** 2 + (y - c) ** 2 + (x - c) ** 2) * v * v <= radius**2
+    r05 = 1.0 / radial_reference("sphere", radius, s)
+    rho = r05 + np.array([-2.5, -2.0, 2.0, 2.5, 3.0]) * s
+    dirs = np.array([[1.0, 0.0, 0.0], [0.6, 0.8, 0.0], [0.48, 0.6, 0.64]])
+    pts = np.concatenate([c + np.outer(rho, u) / v for u in dirs])
+    expected = np.tile(rho - r05, len(dirs))
+    d = R.deviation_from_smoothed(mask, pts, s, np.array([v, v, v]))
+    assert d == pytest.approx(expected, rel=0.02)
+
+
 def test_a_crop_without_ecs_or_without_large_cells_gives_nan_not_a_crash():
     cells = np.zeros((30, 30, 30), np.uint32)
     cells[:, :, :15] = 1

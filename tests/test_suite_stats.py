@@ -101,6 +101,38 @@ def test_published_intervals_are_monte_carlo_estimates_of_ours(merged, published
     assert exact / total >= 0.99
 
 
+def test_published_difference_intervals_are_monte_carlo_estimates_of_ours(merged, published_inputs):
+    # The interval of the difference of medians, Chem - HPF. Its exact law has an atom for each
+    # pair of a Chemical and an HPF median value (O(n^4) atoms, against the median's O(n^2)),
+    # so a Monte Carlo percentile lands on the exact quantile less often than for the medians
+    # above, and 18 of the 396 published ends lie between two atoms (a percentile interpolated
+    # between draws). What holds for every end: the exact distribution function at the
+    # published value is within 1 percentage point of the nominal 2.5 % (97.5 %); measured, the
+    # farthest is 0.54 points off, about what the study's Monte Carlo spread allows. And our
+    # ends are the exact quantiles: measured, 152 of 198 low ends and 159 of 198 high ends
+    # equal the published ones to 1e-9, so at least 70 % must. Ends swapped, or the interval at
+    # another confidence, match almost none (and break lo <= difference <= hi).
+    exact = {"diff_ci_lo": 0, "diff_ci_hi": 0}
+    for _, r in merged.iterrows():
+        table = published_inputs[f"native_{r['metric']}"]
+        hit = table[r["group_type"]].astype(str) == r["group_value"]
+        sides = [np.sort(table.loc[hit & (table["prep"] == prep), r["column"]].dropna()
+                         .to_numpy(float)) for prep in (PREP_CHEMICAL, PREP_HPF)]
+        (va, wa), (vb, wb) = (S._median_distribution(x) for x in sides)
+        atoms = np.subtract.outer(va, vb).ravel()
+        weight = np.outer(np.array(wa, float), np.array(wb, float)).ravel()
+        weight /= weight.sum()
+        assert r["diff_ci_lo"] <= r["diff_median"] <= r["diff_ci_hi"], r["label"]
+        for end, level in (("diff_ci_lo", 0.025), ("diff_ci_hi", 0.975)):
+            theirs = r[f"{end}_pub"]
+            slack = 1e-12 * max(1.0, abs(theirs))
+            below, at_most = weight[atoms < theirs - slack].sum(), weight[atoms <= theirs + slack].sum()
+            off = 0.0 if below <= level <= at_most else min(abs(level - below), abs(level - at_most))
+            assert off <= 0.01, (r["label"], r["group_value"], end, off)
+            exact[end] += bool(np.isclose(r[end], theirs, rtol=1e-9, atol=1e-15))
+    assert min(exact.values()) / len(merged) >= 0.70, exact
+
+
 @pytest.mark.parametrize("n", range(1, 8))
 def test_exact_median_law_equals_brute_force_resampling(n):
     law = {(a, b): w for a, b, w in S._median_position_law(n)}

@@ -238,6 +238,22 @@ def test_the_region_panel_draws_each_preps_median_and_quartiles_for_its_group(tm
                                                    sub.loc[g, f"{column}_iqr_hi"]) for g in groups])
 
 
+def test_a_region_panel_without_any_group_says_so_in_every_panel(tmp_path, drawn):
+    """No region group holds both preparations (a catalog without region groups): each metric's
+    panel keeps its axis name and says there is nothing to show, as the delta matrix does, and
+    no legend names dots that are not drawn."""
+    from sitegen.render.figures import _region_panel
+    from sitegen.schema import SUMMARY_COLUMNS
+
+    figure = _region_panel(_matched().iloc[0:0], tmp_path)
+    axes = drawn["region_matched"].axes
+    for k in range(len(SUMMARY_COLUMNS)):
+        assert [t.get_text() for t in axes[k].texts] == ["no matched region groups"], k
+        assert axes[k].get_xlabel() and not axes[k].get_xticks().size
+    assert all(ax.get_legend() is None for ax in axes)
+    assert "for 0 matched region groups" in figure.alt
+
+
 def _suite_stats(columns=None) -> pd.DataFrame:
     """Region-group rows for two groups of every suite panel metric, and a tissue row that is no
     region group."""

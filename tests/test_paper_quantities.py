@@ -224,3 +224,43 @@ def test_numbers_say_which_protrusion_count_the_build_runs(tmp_path):
     render_paper(config, bare, config.path("paper"))
     assert r"\SitegenSuiteImportedfalse" in (config.path("paper") / NUMBERS_FILE).read_text(
         encoding="utf-8").splitlines()
+
+
+def test_gap_counts_say_over_how_many_crops_each_groups_g_is_taken():
+    """A group's N counts its crops; its g quartiles are over those with a median gap. Counted
+    by hand on seven rows: Liver / Chemical holds three crops, one a lone cell without a gap
+    (and in region group A, which both preps hold); the outlier candidate "c2" leaves the
+    NoOutliers tables."""
+    import math
+
+    import pandas as pd
+
+    from sitegen import stats
+    from sitegen.render.quantities import _gap_count_quantities
+    from sitegen.schema import SUMMARY_COLUMNS
+
+    rows = [("c1", "Liver", "Chemical", "A", 30.0), ("c2", "Liver", "Chemical", "A", 40.0),
+            ("c3", "Liver", "Chemical", "A", math.nan), ("h1", "Liver", "Rapid HPF", "A", 20.0),
+            ("h2", "Liver", "Rapid HPF", "", math.nan), ("k1", "Kidney", "Chemical", "", 50.0),
+            ("k2", "Kidney", "Rapid HPF", "", math.nan)]
+    per_crop = pd.DataFrame(
+        [{"crop": c, "tissue": t, "prep": p, "region_group": r,
+          **{col: 1.0 for col in SUMMARY_COLUMNS}, "gap_p50_nm": g}
+         for c, t, p, r, g in rows])
+    outliers = pd.DataFrame({"crop": ["c2"]})
+    tables = {"overall": stats.overall(per_crop),
+              "overall_no_outliers": stats.overall(per_crop, exclude=["c2"]),
+              "region_matched": stats.region_matched(per_crop),
+              "region_matched_no_outliers": stats.region_matched(per_crop, exclude=["c2"]),
+              "outliers": outliers}
+    got = {q.macro: q.text for q in _gap_count_quantities(per_crop, tables)}
+    assert got == {
+        "KidneyChemicalGapN": "1", "KidneyHPFGapN": "0", "LiverChemicalGapN": "2",
+        "LiverHPFGapN": "1",
+        "KidneyChemicalGapNNoOutliers": "1", "KidneyHPFGapNNoOutliers": "0",
+        "LiverChemicalGapNNoOutliers": "1", "LiverHPFGapNNoOutliers": "1",
+        "LiverAChemicalGapN": "2", "LiverAHPFGapN": "1",
+        "LiverAChemicalGapNNoOutliers": "1", "LiverAHPFGapNNoOutliers": "1",
+    }
+    # N beside it counts every crop: the gap count is the smaller one where a crop lacks g.
+    assert tables["overall"].set_index(["tissue", "prep"]).loc[("Liver", "Chemical"), "n_crops"] == 3

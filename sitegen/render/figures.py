@@ -226,11 +226,19 @@ def _region_panel(matched: pd.DataFrame, out_dir: Path) -> Figure:
         ax.set_yticks(y, [f"{t}: {g} ({_n_pair(matched, t, g)})" for t, g in groups]
                       if k % ncol == 0 else [""] * len(groups))
         ax.set_xlabel(METRIC_LABELS.get(column, column))
+        if not groups:
+            # No region group holds both preps: each panel says so, as the heat map does,
+            # rather than showing empty axes around nothing.
+            ax.set_xticks([])
+            ax.text(0.5, 0.5, "no matched region groups", ha="center", va="center",
+                    transform=ax.transAxes)
+            continue
         _few_ticks(ax)
         ax.invert_yaxis()
     for k in range(len(SUMMARY_COLUMNS), nrow * ncol):
         axes[k // ncol][k % ncol].axis("off")
-    axes[0][0].legend(fontsize=9, loc="best")
+    if groups:
+        axes[0][0].legend(fontsize=9, loc="best")
     fig.tight_layout()
     svg, png = _save(fig, out_dir, "region_matched")
     alt = (f"Dot-and-whisker panels, one per metric ({', '.join(METRIC_LABELS[c] for c in SUMMARY_COLUMNS)}), "

@@ -13,8 +13,10 @@ Letters only (TeX control words cannot hold digits or punctuation), CamelCase, b
 - overall table, per (tissue, prep): ``<Tissue><Prep><Metric><Stat>`` and ``<Tissue><Prep>N``,
   e.g. ``\\LiverChemicalAbsHMedian``, ``\\CortexHPFGapIqrHi``, ``\\HeartChemicalBdClipMedian``,
   ``\\KidneyHPFN``; the table without outlier candidates appends ``NoOutliers``.
+  ``<Tissue><Prep>GapN`` counts the group's crops that have a median gap, which g's quartiles
+  are taken over (``N`` counts them all).
 - region-matched table: ``<Tissue><Region><Prep><Metric><Stat>``, e.g.
-  ``\\LiverHepatocyteLateralChemicalAbsDMedian``; ``...NoOutliers`` likewise.
+  ``\\LiverHepatocyteLateralChemicalAbsDMedian``; ``...NoOutliers`` and ``...GapN`` likewise.
 - sensitivity: ``<Tissue><Region><Metric>Ratio`` (Chem/HPF), e.g.
   ``\\HeartIntercalatedDiscGapRatio``, and ``...RatioNoOutliers``.
 - effect sizes: ``<Tissue><Region><Metric>CliffsDelta``, its score interval
@@ -52,6 +54,7 @@ import unicodedata
 from dataclasses import dataclass
 from typing import Any, Iterable, Mapping, Sequence
 
+import numpy as np
 import pandas as pd
 
 from sitegen.analysis.params import Params
@@ -668,6 +671,39 @@ def _floor_quantities(per_crop: pd.DataFrame, params: Params) -> list[Quantity]:
                       "crops with a median gap", "derived")]
 
 
+def _gap_count_quantities(per_crop: pd.DataFrame,
+                          tables: Mapping[str, pd.DataFrame]) -> list[Quantity]:
+    """``<group>GapN``: the crops of each row of the summary tables that have a median gap.
+
+    A group's ``N`` counts its crops, but its g quartiles are taken over the crops with a
+    finite median gap (a lone cell has none), so a manuscript quoting g beside n needs this
+    count too (the site says it in words). Counted from the per-crop table, the outlier
+    candidates left out for the ``NoOutliers`` tables as they are there."""
+    rows = per_crop.assign(
+        _gap=np.isfinite(pd.to_numeric(per_crop.get("gap_p50_nm", math.nan), errors="coerce")),
+        _tissue=per_crop["tissue"].astype(str), _prep=per_crop["prep"].astype(str),
+        _region=per_crop["region_group"].fillna("").astype(str))
+    candidates = set(tables["outliers"]["crop"].astype(str)) if len(tables["outliers"]) else set()
+    out = []
+    for table, suffix in (("overall", ""), ("overall_no_outliers", "NoOutliers"),
+                          ("region_matched", ""), ("region_matched_no_outliers", "NoOutliers")):
+        pool = rows[~rows["crop"].astype(str).isin(candidates)] if suffix else rows
+        regional = "region_group" in TABLE_KEYS[table]
+        for _, row in tables[table].iterrows():
+            hit = (pool["_tissue"] == str(row["tissue"])) & (pool["_prep"] == str(row["prep"]))
+            stem, label = macro_word(row["tissue"]), str(row["tissue"])
+            if regional:
+                hit &= pool["_region"] == str(row["region_group"])
+                stem += macro_word(row["region_group"])
+                label += f" / {row['region_group']}"
+            stem += _prep_word(row["prep"])
+            label += f" / {row['prep']}{' (outlier candidates excluded)' if suffix else ''}"
+            out.append(_quantity(f"{stem}GapN{suffix}", int(pool.loc[hit, "_gap"].sum()), "count",
+                                 f"{label}: crops with a median gap (g's quartiles are over them)",
+                                 "derived"))
+    return out
+
+
 #: The store tables :func:`collect_quantities` reads.
 QUANTITY_TABLES = ("overall", "overall_no_outliers", "region_matched", "region_matched_no_outliers",
                    "outliers", "sensitivity", "effect_sizes")
@@ -718,6 +754,7 @@ def collect_quantities(store: Store, params: Params, suite: SuiteParams | None =
         *_summary_quantities("region_matched", tables["region_matched"], ""),
         *_summary_quantities("region_matched_no_outliers", tables["region_matched_no_outliers"],
                              "NoOutliers"),
+        *_gap_count_quantities(per_crop, tables),
         *_sensitivity_quantities(tables["sensitivity"]),
         *_effect_quantities(tables["effect_sizes"]),
         *guide_quantities(),

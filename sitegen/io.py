@@ -598,7 +598,9 @@ def _one_geometry(url: str, name: str, attrs: Mapping[str, Any], scale_path: str
     multiscale = _objects(url, name, "multiscales", multiscales)[0]
     axes = [a.get("name") if isinstance(a, Mapping) else a for a in multiscale.get("axes", [])]
     if axes and [str(a).lower() for a in axes] != ["z", "y", "x"]:
-        raise CropReadError(f"{url}: class {name!r}: axes are {axes}, expected z, y, x")
+        raise CropReadError(f"{url}: class {name!r}: axes are {axes}, expected z, y, x (the "
+                            "reader does not reorder axes: write the array transposed to z, y, "
+                            "x, and list its axes in that order)")
     nm_per_unit = _nm_per_unit(url, name, multiscale.get("axes", []))
     datasets = {d.get("path"): d for d in _objects(url, name, "the multiscale's datasets",
                                                    multiscale.get("datasets"))}
@@ -709,7 +711,8 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
         raise CropReadError(f"{url}: class {name!r}: array is {data.ndim}-D, expected 3-D (z, y, x)")
     if not (np.issubdtype(data.dtype, np.integer) or data.dtype == bool):
         raise CropReadError(f"{url}: class {name!r}: array {scale_path!r} holds {data.dtype}, "
-                            "expected integer labels")
+                            "expected integer labels (write instance ids as an integer type, "
+                            "e.g. uint32; a mask may also be boolean)")
     array_attrs = array.attrs.asdict()
     notes: tuple[str, ...] = ()
     if scale_path == "s0":

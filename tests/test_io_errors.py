@@ -501,7 +501,9 @@ def test_a_label_array_of_floats_is_refused(tmp_path, phantom):
     ecs[0, 0, 0] = np.nan
     path = _write(phantom, tmp_path, classes={"cell": phantom.cells, "ecs": ecs})
     with pytest.raises(CropReadError, match=r"crop5: class 'ecs': array 's0' holds float32, "
-                                            r"expected integer labels"):
+                                            r"expected integer labels \(write instance ids as "
+                                            r"an integer type, e\.g\. uint32; a mask may also "
+                                            r"be boolean\)$"):
         open_crop(path)
 
 

@@ -222,7 +222,9 @@ def test_axes_other_than_z_y_x_are_refused_and_their_case_does_not_matter(tmp_pa
     path = _write(phantom, tmp_path)
     _edit_attrs(path / "cell", _axis_names("xyz"))
     with pytest.raises(CropReadError, match=re.escape(
-            "crop5: class 'cell': axes are ['x', 'y', 'z'], expected z, y, x")):
+            "crop5: class 'cell': axes are ['x', 'y', 'z'], expected z, y, x (the reader does "
+            "not reorder axes: write the array transposed to z, y, x, and list its axes in that "
+            "order)")):
         open_crop(path)
     upper = _write(phantom, tmp_path / "upper")
     _both(upper, _axis_names("ZYX"))

@@ -11,6 +11,7 @@ from __future__ import annotations
 import functools
 import http.server
 import io
+import math
 import sys
 import threading
 from pathlib import Path
@@ -23,6 +24,7 @@ from site_demo import HOSTILE, built_site, wait_for  # noqa: E402
 
 import playwright.sync_api as playwright_api  # noqa: E402
 from conftest import missing_tool  # noqa: E402
+from sitegen.render.format import fmt  # noqa: E402
 
 CHROMIUM = Path("/usr/bin/chromium")
 if not CHROMIUM.exists():  # pragma: no cover - the project's machines have it
@@ -896,3 +898,46 @@ def test_printing_opens_the_definitions_and_closes_them_after(server, page):
     assert all(page.evaluate(state))
     page.evaluate("() => window.dispatchEvent(new Event('afterprint'))")
     assert page.evaluate(state) == before
+
+
+def test_a_results_table_sorts_by_the_column_clicked_and_back(server, page, tmp_path_factory):
+    """Clicking a column's name sorts the rows by it, numbers by value with n/a last either
+    way, a second click reverses them, and ties keep the page's order; the header says which
+    way (aria-sort). The expected orders are the store's values sorted here; the demo holds
+    crops without a gap (n/a) and tied g values. The name is a button, so the keyboard
+    reaches it; a table of fewer than three rows gets none."""
+    demo = built_site("demo", tmp_path_factory)
+    per_crop = demo.store.read_per_crop()
+    page.goto(f"{server}/demo/{REPO}/results.html", wait_until="load")
+    table = page.locator('table[data-store-table="per_crop"]')
+    keys = lambda: table.locator("tbody tr").evaluate_all("rows => rows.map(r => r.dataset.key)")  # noqa: E731
+    written = list(per_crop["crop"].astype(str))
+    assert keys() == written
+    header = table.get_by_role("columnheader", name="g median (nm)", exact=True)
+    gap = dict(zip(written, per_crop["gap_p50_nm"].astype(float)))
+    shown = {c: float(fmt(g, "gap")) if math.isfinite(g) else None for c, g in gap.items()}
+    assert any(v is None for v in shown.values()) and len(set(shown.values())) < len(shown)
+    position = {c: i for i, c in enumerate(written)}
+
+    def expected(sign):
+        have = sorted((c for c in written if shown[c] is not None),
+                      key=lambda c: (sign * shown[c], position[c]))
+        return have + [c for c in written if shown[c] is None]
+
+    header.locator("button").click()
+    assert header.get_attribute("aria-sort") == "ascending"
+    assert keys() == expected(1)
+    header.locator("button").press("Enter")
+    assert header.get_attribute("aria-sort") == "descending"
+    assert keys() == expected(-1)
+    # Another column takes over; a text column sorts alphabetically.
+    tissue = table.get_by_role("columnheader", name="tissue", exact=True)
+    tissue.locator("button").click()
+    assert header.get_attribute("aria-sort") is None
+    order = keys()
+    assert [per_crop.set_index("crop").loc[c, "tissue"] for c in order] == \
+        sorted(per_crop["tissue"].astype(str))
+    small = page.evaluate("""() => [...document.querySelectorAll('.table-block table.results')]
+        .filter(t => t.tBodies[0].rows.length < 3).map(t => t.querySelectorAll('button.sort').length)""")
+    assert small and all(n == 0 for n in small)
+    assert page.watch.errors == []

@@ -1513,7 +1513,8 @@ def test_results_rows_are_named_by_row_headers_and_a_merged_label(kind, tmp_path
         header = [th for th in table.find("thead").iter("th")]
         keys = [th for th in header if "key" in (th.get("class") or "").split()]
         columns = [th for th in header if "row-label" not in (th.get("class") or "")]
-        frame_columns = [c for c in built.store.read_table(name).columns]
+        frame = built.store.read_per_crop() if name == "per_crop" else built.store.read_table(name)
+        frame_columns = list(frame.columns)
         n_keys = len(keys)
         assert n_keys >= 1, name
         for tr in table.find("tbody").iter("tr"):
@@ -1522,8 +1523,11 @@ def test_results_rows_are_named_by_row_headers_and_a_merged_label(kind, tmp_path
                 continue
             labels = [c for c in cells if "row-label" in (c.get("class") or "")]
             key_cells = [c for c in cells if "key" in (c.get("class") or "").split()]
+            # A key cell with no text (a crop in no region group) is a plain cell: a header
+            # must name something (axe's empty-table-header).
             assert len(key_cells) == n_keys and all(
-                c.tag == "th" and c.get("scope") == "row" for c in key_cells), name
+                (c.tag == "th" and c.get("scope") == "row") if _text(c) else c.tag == "td"
+                for c in key_cells), name
             assert all(c.tag == "td" for c in cells if c not in labels and c not in key_cells)
             if n_keys > 1:
                 assert len(labels) == 1 and labels[0].get("scope") == "row"
@@ -1948,3 +1952,29 @@ def test_a_region_group_of_one_crop_is_said_to_show_no_spread(study):
     text = " ".join(_text(_parse(study.site / "results.html").find(".//main")).split())
     assert (f"Where a group holds one crop ({', '.join(singles)}), its median, Q1 and Q3 are that "
             "crop's value: they show no spread because there is none to measure") in text
+
+
+@pytest.mark.parametrize("kind", ["demo", "study"])
+def test_results_list_every_crop_each_linking_to_its_page(kind, tmp_path_factory):
+    """Results' per-crop table has one row per crop of the store, in the store's order, each
+    crop's name a link to its own page (a file the build wrote, in both the key cell and the
+    narrow screen's merged label), and the headline medians, bd-clip and shares as fmt of the
+    store's cells."""
+    built = built_site(kind, tmp_path_factory)
+    per_crop = built.store.read_per_crop()
+    tree = _parse(built.site / "results.html")
+    (table,) = [t for t in tree.iter("table") if t.get("data-store-table") == "per_crop"]
+    rows = list(table.find("tbody").iter("tr"))
+    assert [r.get("data-key") for r in rows] == list(per_crop["crop"].astype(str))
+    shown = ("abs_curvature_p50_nm-1", "abs_deviation_p50_nm", "gap_p50_nm", "gap_bounded_frac",
+             "frac_convex", "frac_protrusion")
+    by_crop = per_crop.set_index("crop")
+    for row in rows:
+        crop = row.get("data-key")
+        links = [a.get("href") for a in row.iter("a")]
+        assert links == [f"crops/{crop}.html"] * 2, crop
+        assert (built.site / "crops" / f"{crop}.html").is_file()
+        cells = {td.get("data-column"): _text(td) for td in row.iter("td") if td.get("data-column")}
+        assert list(cells) == list(shown), crop
+        for column in shown:
+            assert cells[column] == fmt(by_crop.loc[crop, column], kind_of(column)), (crop, column)

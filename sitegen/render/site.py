@@ -369,7 +369,12 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
             k += 1
             anchor = f"{base}-{k}"
         anchors.add(anchor)
-        return render_block("_table.html", table=table_view(frame, name, view), caption=caption,
+        # The per-crop table's names link to the crops' own pages (every crop of the store has
+        # one).
+        links = ({e.crop: relative_url(page, f"crops/{e.crop}.html") for e in data.entries}
+                 if name == "per_crop" else None)
+        return render_block("_table.html", table=table_view(frame, name, view, links),
+                            caption=caption,
                             empty=empty_table_text(name, data.per_crop), anchor=anchor)
 
     def has_table(name: str) -> bool:

@@ -59,6 +59,10 @@ SHOWN_COLUMNS["overall:shares"] = (
     "tissue", "prep", "n_crops",
     *[f"{c}_{s}" for c in ("frac_convex", "frac_protrusion") for s in ("median", "iqr_lo", "iqr_hi")])
 SHOWN_COLUMNS["region_matched_no_outliers"] = SHOWN_COLUMNS["region_matched"]
+#: Every crop's row on Results, its name linking to its page: the headline medians and bd-clip,
+#: as the gallery's cards give them, in one table a reader can sort.
+SHOWN_COLUMNS["per_crop"] = ("crop", "tissue", "prep", "region_group", *_SUMMARY_SHOWN[:3],
+                             "gap_bounded_frac", "frac_convex", "frac_protrusion")
 
 CROP_STAT_COLUMNS = (
     "voxel_nm", "native_voxel_nm", "coarse_flag", "patch_faces", "total_faces", "ecs_facing_frac", "ecs_frac", "gap_bounded_frac",
@@ -318,9 +322,11 @@ def table_rows(frame: pd.DataFrame, table: str, wrap=None) -> list[RowView]:
     return [RowView(table, r, wrap) for r in frame.to_dict("records")]
 
 
-def table_view(frame: pd.DataFrame, table: str, view: str | None = None) -> dict[str, Any]:
+def table_view(frame: pd.DataFrame, table: str, view: str | None = None,
+               links: Mapping[str, str] | None = None) -> dict[str, Any]:
     """Headers and cells of a rendered table; each number cell carries the sync attributes.
-    ``view`` picks another set of the table's columns (``SHOWN_COLUMNS["<table>:<view>"]``)."""
+    ``view`` picks another set of the table's columns (``SHOWN_COLUMNS["<table>:<view>"]``);
+    ``links`` maps a ``crop`` cell's text to the URL its name links to (a crop's page)."""
     columns = [c for c in SHOWN_COLUMNS[f"{table}:{view}" if view else table] if c in frame.columns]
     headers = [dict(zip(("label", "tip"), column_header(table, c)), column=c) for c in columns]
     rows = []
@@ -340,7 +346,8 @@ def table_view(frame: pd.DataFrame, table: str, view: str | None = None) -> dict
                 text = EFFECT_METRIC_LABELS.get(str(record[c]), record[c])
                 cells.append({"text": text_cell(text), "attrs": None, "column": c})
             elif is_text_column(table, c):
-                cells.append({"text": text_cell(record[c]), "attrs": None, "column": c})
+                cells.append({"text": text_cell(record[c]), "attrs": None, "column": c,
+                              "href": (links or {}).get(str(record[c])) if c == "crop" else None})
             else:
                 cells.append({"text": number_text(record[c], c),
                               "attrs": number_attrs(table, key, c), "column": c})
@@ -353,7 +360,10 @@ def table_view(frame: pd.DataFrame, table: str, view: str | None = None) -> dict
         for i, cell in enumerate(row["cells"]):
             cell["row_header"] = i < n_keys
             cell["first_key"] = i == 0 < n_keys
+            cell.setdefault("href", None)
         row["label"] = " · ".join(str(c["text"]) for c in row["cells"][:n_keys] if str(c["text"]))
+        # The merged label (a narrow screen's only key cell) links where its crop's name does.
+        row["href"] = next((c["href"] for c in row["cells"][:n_keys] if c.get("href")), None)
     merged = " · ".join(h["label"] for h in headers[:n_keys]) if n_keys > 1 else None
     # The download holds every column of the store's table, the shown ones and the rest (the
     # convex shares of the per-tissue tables, the bootstrap's method...): each is defined on the

@@ -197,7 +197,56 @@
     });
   }
 
+  // A results table of three rows or more sorts by a column when its name is clicked (numbers
+  // by value, n/a last either way; text alphabetically), and back the other way on a second
+  // click. Ties keep the order the page gave them. Without script the table is as written.
+  function sortKey(cell) {
+    if (!cell) { return { text: "" }; }
+    var text = cell.textContent.trim();
+    if (cell.classList.contains("num")) {
+      var v = parseFloat(text.replace(/^</, ""));   // "<0.001" sorts as 0.001; "n/a" as NaN
+      return { num: isNaN(v) ? null : v };
+    }
+    return { text: text };
+  }
+
+  function compareKeys(a, b, sign) {
+    if ("num" in a || "num" in b) {
+      var x = "num" in a ? a.num : null, y = "num" in b ? b.num : null;
+      if (x === null || y === null) { return x === y ? 0 : (x === null ? 1 : -1); }
+      return sign * (x - y);
+    }
+    return sign * a.text.localeCompare(b.text, undefined, { numeric: true });
+  }
+
+  function sortableTables() {
+    document.querySelectorAll(".table-block table.results").forEach(function (table) {
+      var body = table.tBodies[0];
+      if (!table.tHead || !body || body.rows.length < 3 || body.querySelector("td.empty")) { return; }
+      var order = Array.prototype.slice.call(body.rows);
+      var heads = Array.prototype.slice.call(table.tHead.rows[0].cells);
+      heads.forEach(function (th, column) {
+        var button = document.createElement("button");
+        button.type = "button";
+        button.className = "sort";
+        while (th.firstChild) { button.appendChild(th.firstChild); }
+        th.appendChild(button);
+        button.addEventListener("click", function () {
+          var sign = th.getAttribute("aria-sort") === "ascending" ? -1 : 1;
+          heads.forEach(function (h) { h.removeAttribute("aria-sort"); });
+          th.setAttribute("aria-sort", sign > 0 ? "ascending" : "descending");
+          var rows = order.map(function (row, i) {
+            return { row: row, i: i, key: sortKey(row.cells[column]) };
+          });
+          rows.sort(function (a, b) { return compareKeys(a.key, b.key, sign) || a.i - b.i; });
+          rows.forEach(function (r) { body.appendChild(r.row); });
+        });
+      });
+    });
+  }
+
   document.addEventListener("DOMContentLoaded", function () {
+    sortableTables();
     loadViewer();
     posterNotATabStop();
     document.querySelectorAll("select[data-filter]").forEach(function (s) {

@@ -755,6 +755,19 @@ def gap_at_floor(per_crop: pd.DataFrame, working_voxel_nm: float) -> pd.DataFram
     return out.astype({"n_with_gap": int, "at_floor": int})
 
 
+def gap_counts(per_crop: pd.DataFrame, by: Sequence[str], *,
+               exclude: Iterable[str] = ()) -> pd.DataFrame:
+    """Per group of the ``by`` columns (as the summary tables group them, labels stripped):
+    ``n_crops`` and ``n_with_gap``, the crops with a finite median gap, which a group's g
+    quartiles are taken over (a lone cell has none). ``exclude`` leaves crops out, as the
+    tables without the outlier candidates do. Sorted by the ``by`` columns."""
+    df = _excluding(_checked(per_crop), exclude)
+    df = df.assign(_has=np.isfinite(df["gap_p50_nm"].to_numpy(float)))
+    out = (df.groupby(list(by), sort=True)
+           .agg(n_crops=("crop", "size"), n_with_gap=("_has", "sum")).reset_index())
+    return out.astype({"n_crops": int, "n_with_gap": int})
+
+
 def build_tables(per_crop: pd.DataFrame) -> Tables:
     """Compute every across-crop table of SPEC section 2 from the per-crop rows.
 

@@ -54,7 +54,6 @@ import unicodedata
 from dataclasses import dataclass
 from typing import Any, Iterable, Mapping, Sequence
 
-import numpy as np
 import pandas as pd
 
 from sitegen.analysis.params import Params
@@ -677,28 +676,28 @@ def _gap_count_quantities(per_crop: pd.DataFrame,
 
     A group's ``N`` counts its crops, but its g quartiles are taken over the crops with a
     finite median gap (a lone cell has none), so a manuscript quoting g beside n needs this
-    count too (the site says it in words). Counted from the per-crop table, the outlier
-    candidates left out for the ``NoOutliers`` tables as they are there."""
-    rows = per_crop.assign(
-        _gap=np.isfinite(pd.to_numeric(per_crop.get("gap_p50_nm", math.nan), errors="coerce")),
-        _tissue=per_crop["tissue"].astype(str), _prep=per_crop["prep"].astype(str),
-        _region=per_crop["region_group"].fillna("").astype(str))
-    candidates = set(tables["outliers"]["crop"].astype(str)) if len(tables["outliers"]) else set()
+    count too (the site says it in words). Counted by :func:`sitegen.stats.gap_counts`, the
+    outlier candidates left out for the ``NoOutliers`` tables as they are there."""
+    from sitegen.stats import gap_counts
+
+    candidates = set(tables["outliers"]["crop"].astype(str))
     out = []
     for table, suffix in (("overall", ""), ("overall_no_outliers", "NoOutliers"),
                           ("region_matched", ""), ("region_matched_no_outliers", "NoOutliers")):
-        pool = rows[~rows["crop"].astype(str).isin(candidates)] if suffix else rows
-        regional = "region_group" in TABLE_KEYS[table]
+        keys = list(TABLE_KEYS[table])
+        counts = gap_counts(per_crop, keys, exclude=candidates if suffix else ())
+        with_gap = {tuple(map(str, k)): int(n) for *k, n in
+                    counts[[*keys, "n_with_gap"]].itertuples(index=False)}
         for _, row in tables[table].iterrows():
-            hit = (pool["_tissue"] == str(row["tissue"])) & (pool["_prep"] == str(row["prep"]))
-            stem, label = macro_word(row["tissue"]), str(row["tissue"])
-            if regional:
-                hit &= pool["_region"] == str(row["region_group"])
+            stem = macro_word(row["tissue"])
+            label = str(row["tissue"])
+            if "region_group" in keys:
                 stem += macro_word(row["region_group"])
                 label += f" / {row['region_group']}"
             stem += _prep_word(row["prep"])
             label += f" / {row['prep']}{' (outlier candidates excluded)' if suffix else ''}"
-            out.append(_quantity(f"{stem}GapN{suffix}", int(pool.loc[hit, "_gap"].sum()), "count",
+            n = with_gap.get(tuple(str(row[k]) for k in keys), 0)
+            out.append(_quantity(f"{stem}GapN{suffix}", n, "count",
                                  f"{label}: crops with a median gap (g's quartiles are over them)",
                                  "derived"))
     return out

@@ -86,7 +86,7 @@ from sitegen.render.views import (CROP_STAT_COLUMNS, SHOWN_COLUMNS, TABLE_KEYS, 
                                   no_kind_choice, number_attrs, number_text, row_key, table_rows,
                                   table_view,
                                   suite_origin as views_suite_origin)
-from sitegen.stats import PREP_CHEMICAL, PREP_HPF, build_tables
+from sitegen.stats import PREP_CHEMICAL, PREP_HPF, build_tables, gap_counts
 
 # TABLE_KEYS (sitegen.schema) and READING_GUIDE (references) are defined once elsewhere; they are
 # re-exported here because the site's sync contract is documented (and imported) here. So are
@@ -678,17 +678,12 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
     def gapless_groups() -> list[dict[str, str]]:
         # (tissue, prep) groups where some crops have no median gap (a lone cell, or every
         # vertex boundary-uncertain): their g is over fewer crops than the table's n says.
-        frame = data.per_crop
-        if "gap_p50_nm" not in frame.columns:
+        if "gap_p50_nm" not in data.per_crop.columns:
             return []
-        gap = pd.to_numeric(frame["gap_p50_nm"], errors="coerce")
-        out = []
-        for (tissue, prep), sub in frame.assign(_g=gap).groupby(["tissue", "prep"], sort=True):
-            with_gap = int(np.isfinite(sub["_g"].to_numpy(dtype=float)).sum())
-            if with_gap < len(sub):
-                out.append({"tissue": str(tissue), "prep": str(prep),
-                            "with_gap": fmt(with_gap, "count"), "n": fmt(len(sub), "count")})
-        return out
+        counts = gap_counts(data.per_crop, ["tissue", "prep"])
+        return [{"tissue": r.tissue, "prep": r.prep, "with_gap": fmt(r.n_with_gap, "count"),
+                 "n": fmt(r.n_crops, "count")}
+                for r in counts.itertuples(index=False) if r.n_with_gap < r.n_crops]
 
     def one_prep_groups() -> list[dict[str, str]]:
         # Region groups whose crops are all of one preparation: the region-matched table leaves

@@ -198,6 +198,26 @@ def test_the_suite_table_measures_itself_against_the_line(tmp_path):
     assert "andthetext300.0pt:itrunsintothemargin" in log
 
 
+@needs_tex
+def test_the_per_crop_table_measures_itself_and_says_what_to_do(tmp_path):
+    """The per-crop longtable warns, as the suite's does, where the line is narrower than it,
+    and its advice is its own (a smaller font, a wider text, the site), not the suite's
+    \\SitegenNoSuiteTable, which the methods section reads and which would not leave it out."""
+    config, manuscript, _ = _manuscript(tmp_path)
+    preamble = _wrapper().split(r"\begin{document}")[0]
+    (manuscript / "wrapper.tex").write_text(preamble + (
+        "\\begin{document}\n{\\footnotesize\\setlength{\\linewidth}{300pt}"
+        "\\input{\\SitegenGenerated table-per-crop}}\n\\end{document}\n"), encoding="utf-8")
+    pdf = compile_pdf(config.path("paper"), paper_dir=manuscript)
+    log = "".join(pdf.with_suffix(".log").read_text(errors="replace").splitlines())
+    found = re.search(r"Package sitegen Warning: the per-crop table is (\d+\.\d+)pt wide, and the "
+                      r"text 300\.0pt: it runs into the margin\. Input it in a smaller +font "
+                      r"\(\\footnotesize\) or a wider text, or leave it to the companion site", log)
+    assert found, "no width warning"
+    assert 300 < float(found.group(1)) < 600
+    assert "SitegenNoSuiteTable" not in log
+
+
 # --- LaTeX: the site's address --------------------------------------
 
 

@@ -209,6 +209,24 @@ def test_the_summary_tables_put_each_statistic_under_its_own_header(study):
                   store.read_table("region_matched"))
 
 
+def test_the_per_crop_table_gives_each_crops_own_medians_in_the_stores_order(study):
+    """table-per-crop: a row per crop of the store, in its order; the crop and its labels, then
+    under 'median' the crop's median |H|, |d| and g, its bd-clip, and under 'share' its convex
+    and protruding shares, each fmt of its own per-crop cell in an S column."""
+    _, config, store = study
+    layout = [("", "crop", ("label", "crop")), ("", "tissue", ("label", "tissue")),
+              ("", "prep", ("label", "prep")), ("", "region group", ("label", "region_group")),
+              ("median", _H, ("number", "abs_curvature_p50_nm-1")),
+              ("median", _D, ("number", "abs_deviation_p50_nm")),
+              ("median", _G, ("number", "gap_p50_nm")),
+              ("", "bd-clip", ("number", "gap_bounded_frac")),
+              ("share", "convex", ("number", "frac_convex")),
+              ("share", "protruding", ("number", "frac_protrusion"))]
+    per_crop = store.read_per_crop()
+    assert len(per_crop) == 55 and (per_crop["region_group"] == "").any()
+    _check_layout(_table(config, "per_crop"), layout, per_crop)
+
+
 def test_the_outlier_table_gives_the_crops_own_values_beside_its_ratios(study):
     """table-outliers: under |H| and |d|, 'crop' is the crop's own median (its per-crop row),
     'x median' its ratio to the group median, 'group median' the group's; n the group's size."""

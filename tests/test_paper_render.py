@@ -78,7 +78,8 @@ def test_table_cells_are_fmt_of_the_store_and_appear_in_order(rendered):
     values = StoreValues(store)
     cells = table_cells(store)
     for name, rows in cells.items():
-        assert len(rows) == len(shown_rows(name, store.read_table(name))), name
+        frame = store.read_per_crop() if name == "per_crop" else store.read_table(name)
+        assert len(rows) == len(shown_rows(name, frame)), name
         tex_rows = _body_rows(config.path("paper") / TABLE_FILES[name])
         assert len(tex_rows) == len(rows)
         for row, tex_row in zip(rows, tex_rows):
@@ -123,8 +124,16 @@ def test_numbers_tex_defines_every_quantity_as_formatted(rendered):
     assert "\\SitegenEcsHasBmtrue" in text  # the study's configuration: ecs and bm
 
 
-def _assert_clean_log(pdf):
+def _assert_clean_log(pdf, *, left_out: str = ""):
+    """No error, no undefined reference, no table running into the margin, and no warning of
+    sitegen's, except, where ``left_out`` names a long table, the one that it is left out of a
+    text in columns."""
     log = pdf.with_suffix(".log").read_text(errors="replace")
+    if left_out:
+        warning = (f"Package sitegen Warning: {left_out} is left out here: a longtable cannot be "
+                   "set in two columns.")
+        assert warning in log
+        log = log.replace(warning, "")
     assert "Undefined control sequence" not in log
     assert not [line for line in log.splitlines() if line.startswith("! ")]
     assert latex_log_problems(log) == []
@@ -166,6 +175,12 @@ def test_methods_compile_on_the_study(rendered):
     assert re.search(r"permutationp-value\(Table\d+\)", words)
     assert "Thewidermetricsuiteateachcrop'snativevoxel" in words.replace("’", "'")
     assert "Theanalysiscovers55crops" in words
+    # The wrapper's supplement: the per-crop longtable, a row per crop of the store, over two
+    # pages (its header repeated under "Table N, continued").
+    assert "Membranetopologyofeverycrop,thevaluestheothertablessummarise" in words
+    store_crops = list(rendered[1].read_per_crop()["crop"])
+    assert len(store_crops) == 55 and all(crop in words for crop in store_crops)
+    assert re.search(r"Table\d+,continued", words)
     # The text is wide enough for the mean-curvature display's one line (its narrow form is
     # for a column: test_a_manuscript_in_multicols_...).
     assert "(cotαij+cotβij)(vi−vj)," in words and "wij=" not in words
@@ -391,13 +406,24 @@ def _before_input(wrapper: str, text: str) -> str:
     return wrapper.replace(r"\input{methods_membrane_topology}", text)
 
 
-def _compile_manuscript(config, manuscript, wrapper: str):
+def _compile_manuscript(config, manuscript, wrapper: str, *, left_out: str = ""):
     """Write ``wrapper`` into the manuscript folder, compile it with the generated files, check
-    that its log is clean, and return the PDF's path."""
+    that its log is clean (``left_out``: see _assert_clean_log), and return the PDF's path."""
     (manuscript / "wrapper.tex").write_text(wrapper, encoding="utf-8")
     pdf = compile_pdf(config.path("paper"), paper_dir=manuscript)
-    _assert_clean_log(pdf)
+    _assert_clean_log(pdf, left_out=left_out)
     return pdf
+
+
+#: The wrapper's supplement: the per-crop table after the methods section.
+_PER_CROP_INPUT = ("\\clearpage\n{\\footnotesize\\setlength{\\tabcolsep}{3pt}"
+                   "\\input{\\SitegenGenerated table-per-crop}}\n")
+
+
+def _without_per_crop(wrapper: str) -> str:
+    """The wrapper as a manuscript without its supplement, the per-crop table."""
+    assert _PER_CROP_INPUT in wrapper
+    return wrapper.replace(_PER_CROP_INPUT, "")
 
 
 @needs_tex
@@ -481,7 +507,7 @@ def test_the_section_drops_into_a_plain_article(tmp_path):
     assert r"\usepackage[margin=2cm]{geometry}" in wrapper
     assert r"\documentclass[11pt]{article}" in wrapper
     pdf = _compile_manuscript(config, manuscript, _before_input(
-        wrapper.replace(r"\usepackage[margin=2cm]{geometry}", "").replace(
+        _without_per_crop(wrapper).replace(r"\usepackage[margin=2cm]{geometry}", "").replace(
             r"\documentclass[11pt]{article}", r"\documentclass{article}"),
         "\\section{Our own}\\label{sec:membrane-topology}\n"
         "\\begin{table}[h]\\caption{Ours}\\label{tab:overall}\\end{table}\n"
@@ -534,7 +560,7 @@ def test_a_two_column_manuscript_with_its_own_siunitx_settings_prints_the_tables
         "\\AtBeginEnvironment{table*}{\\typeout{SITEGEN-WIDE}}\n"
         "\\newcommand{\\SitegenSection}{\\subsection}\n"
         "\\newcommand{\\SitegenSubsection}{\\subsubsection}\n"
-        "\\input{methods_membrane_topology}"))
+        "\\input{methods_membrane_topology}"), left_out="the per-crop table")
     text = subprocess.run(["pdftotext", "-enc", "UTF-8", str(pdf), "-"], capture_output=True,
                           text=True, check=True).stdout
     printed = set(re.findall(r"\d+\.\d+", text))
@@ -547,6 +573,9 @@ def test_a_two_column_manuscript_with_its_own_siunitx_settings_prints_the_tables
     # site instead.
     assert "permutationp-value(thecompanionsite)" in words   # (TeX may hyphenate "ex-act")
     assert "Thewidermetricsuiteateachcrop" not in words.replace("’", "'")
+    # The wrapper's supplement, the per-crop longtable, is left out as well, and says so (the
+    # log check above): neither its caption nor a crop's row prints.
+    assert "Membranetopologyofeverycrop" not in words and "crop1033" not in words
     # ... and so does a reference before the section (it was undefined there).
     assert "Thesuite\u2019stable:thecompanionsite." in words
     # Every table of the section is a float across both columns (table*).
@@ -652,6 +681,10 @@ def test_a_text_too_narrow_for_the_suite_table_gets_a_warning_that_says_what_to_
     assert found, "no width warning"
     assert 480 < float(found.group(1)) < 600
     assert "define\\SitegenNoSuiteTablebeforeits\\input" in log
+    # Unfolded (a fold adds no character), the message reads as a sentence: the width is
+    # followed by a space (a \\space right after \\wd0 ended the box number and was eaten).
+    unfolded = "".join(pdf.with_suffix(".log").read_text(errors="replace").splitlines())
+    assert f"is {found.group(1)}pt wide, and the text 480.0pt: it runs into the margin." in unfolded
     # The same table in a 10 pt document at 470 pt of text: it fits.
     wrapper = wrapper.replace(r"\documentclass[11pt]{article}", r"\documentclass[10pt]{article}")
     assert r"\documentclass[10pt]{article}" in wrapper
@@ -746,17 +779,19 @@ def test_a_manuscript_in_multicols_gets_page_wide_tables_and_no_longtable(tmp_pa
     from sitegen.render.paper import PAPER_DIR
 
     config, manuscript, _ = _manuscript(tmp_path)
-    wrapper = _wrapper().replace(r"\usepackage[hidelinks]{hyperref}",
-                                 r"\usepackage{multicol}\usepackage{etoolbox}"
-                                 r"\usepackage[hidelinks]{hyperref}")
+    wrapper = _without_per_crop(_wrapper()).replace(
+        r"\usepackage[hidelinks]{hyperref}",
+        r"\usepackage{multicol}\usepackage{etoolbox}\usepackage[hidelinks]{hyperref}")
     # The manuscript's own references to the suite's table, before the section and after its
     # multicols group, say where it is as the section's do: they read "Table ??" (the section
     # left it out within its group only).
     pdf = _compile_manuscript(config, manuscript, _before_input(
         wrapper, "\\AtBeginEnvironment{table*}{\\typeout{SITEGEN-WIDE}}\n"
                  "Before: see \\SitegenSuiteTable.\n\n"
-                 "\\begin{multicols}{3}\n\\input{methods_membrane_topology}\n\\end{multicols}\n"
-                 "After: see \\SitegenSuiteTable.\n"))
+                 "\\begin{multicols}{3}\n\\input{methods_membrane_topology}\n"
+                 # The per-crop longtable, input in the columns too, leaves itself out.
+                 "{\\footnotesize\\input{\\SitegenGenerated table-per-crop}}\n\\end{multicols}\n"
+                 "After: see \\SitegenSuiteTable.\n"), left_out="the per-crop table")
     log = pdf.with_suffix(".log").read_text(errors="replace")
     assert "not allowed" not in log
     assert [line for line in log.splitlines() if line.startswith("Overfull \\hbox")] == []
@@ -771,6 +806,7 @@ def test_a_manuscript_in_multicols_gets_page_wide_tables_and_no_longtable(tmp_pa
     assert "undefined" not in log
     # A dropped float takes its caption with it.
     assert "Outliercandidates:" in words and "Consilienceofthetwogapmeasures" in words
+    assert "Membranetopologyofeverycrop" not in words and "crop1033" not in words
 
 
 @needs_tex

@@ -1978,3 +1978,32 @@ def test_results_list_every_crop_each_linking_to_its_page(kind, tmp_path_factory
         assert list(cells) == list(shown), crop
         for column in shown:
             assert cells[column] == fmt(by_crop.loc[crop, column], kind_of(column)), (crop, column)
+
+
+@pytest.mark.parametrize("kind", ["demo", "study"])
+def test_the_papers_per_crop_table_is_the_sites_every_crop_table(kind, tmp_path_factory):
+    """The paper's table-per-crop.tex and Results' "Every crop" table, rendered from one store,
+    hold the same rows in the same order and the same text in every cell, label or number
+    (the paper's cells escaped for LaTeX), column for column."""
+    from sitegen.latex import escape_latex
+    from sitegen.render.paper import table_cells
+    from sitegen.render.views import SHOWN_COLUMNS
+
+    built = built_site(kind, tmp_path_factory)
+    paper_rows = table_cells(built.store)["per_crop"]
+    tree = _parse(built.site / "results.html")
+    (table,) = [t for t in tree.iter("table") if t.get("data-store-table") == "per_crop"]
+    site_rows = list(table.find("tbody").iter("tr"))
+    assert len(paper_rows) == len(site_rows) == len(built.store.read_per_crop())
+    for paper_row, site_row in zip(paper_rows, site_rows):
+        crop = site_row.get("data-key")
+        # The row's key cells (crop, tissue, prep, region group; the narrow screen's merged
+        # label is not one), then its numbers, each named by its store column.
+        keys = [" ".join(_text(c).split()) for c in site_row
+                if "key" in c.get("class", "").split()]
+        numbers = [(td.get("data-column"), _text(td)) for td in site_row.iter("td")
+                   if td.get("data-column")]
+        assert [c for c, _ in numbers] == list(SHOWN_COLUMNS["per_crop"][len(keys):]), crop
+        assert keys[0] == crop and len(keys) == 4
+        assert [cell.text for cell in paper_row] == [
+            escape_latex(text) for text in keys + [t for _, t in numbers]], crop

@@ -10,6 +10,9 @@
     table-suite-region.tex     the wider suite per region group: medians, intervals, delta, p
                                (where the store has the suite; its tissue rows are on the site)
     table-consilience.tex      Metric 5 beside Metric 8 per region group (idem)
+    table-per-crop.tex         every crop: its medians of |H|, |d| and g, bd-clip and the two
+                               shares, the rows of the site's "Every crop" table (a longtable
+                               for a supplement; the methods section does not place it)
     numbers.tex                one \\newcommand per quoted number (sitegen.render.quantities)
     quantities.json            each macro's identity (store table, row key, column / figure key)
     sitegen-stamp.json         the store content the files were made from (sitegen.render.stamp)
@@ -64,20 +67,35 @@ TABLE_FILES = {
     "effect_sizes": "table-effect-sizes.tex",
     "suite_stats_native": "table-suite-region.tex",
     "consilience": "table-consilience.tex",
+    "per_crop": "table-per-crop.tex",
 }
 #: Tables written only when the store holds them (a published per-crop table alone has no
 #: wider suite), and the rows of each that the paper shows (column -> value).
 OPTIONAL_TABLES = {"suite_stats_native": {"group_type": "region_group"}, "consilience": {}}
 #: Tables long enough to need pages of their own: written as a ``longtable`` (caption macro,
-#: label), not a tabular for a float: a row per measure of suite_stats.STATS_METRICS per group.
-LONG_TABLES = {"suite_stats_native": ("SitegenSuiteRegionCaption", "SitegenSuiteRegionLabel")}
+#: label), not a tabular for a float: a row per measure of suite_stats.STATS_METRICS per group,
+#: and a row per crop.
+LONG_TABLES = {"suite_stats_native": ("SitegenSuiteRegionCaption", "SitegenSuiteRegionLabel"),
+               "per_crop": ("SitegenPerCropCaption", "SitegenPerCropLabel")}
 
 #: Each long table's label, which the methods text refers to through the same macro: a
 #: manuscript that sets a second generated set's table beside the first renames it before the
 #: second \input (``\renewcommand{\SitegenSuiteRegionLabel}{tab:demo-suite-region}``).
-LONG_TABLE_LABELS = {"SitegenSuiteRegionLabel": "tab:mt-suite-region"}
-#: The long table, in the words of the warning that it runs into the margin.
-LONG_TABLE_NAMES = {"SitegenSuiteRegionCaption": "the wider suite's table per region group"}
+LONG_TABLE_LABELS = {"SitegenSuiteRegionLabel": "tab:mt-suite-region",
+                     "SitegenPerCropLabel": "tab:mt-per-crop"}
+#: Each long table in the words of the warnings that it runs into the margin or cannot be set in
+#: columns, and what the manuscript can do about the first.
+LONG_TABLE_NAMES = {
+    "SitegenSuiteRegionCaption": (
+        "the wider suite's table per region group",
+        "In the methods section,\n    define \\string\\SitegenNoSuiteTable\\space before its "
+        "\\string\\input\\space to leave the table\n    to the companion site, or set it in a "
+        "wider text"),
+    "SitegenPerCropCaption": (
+        "the per-crop table",
+        "Input it in a smaller\n    font (\\string\\footnotesize) or a wider text, or leave it "
+        "to the companion site"),
+}
 #: The long table's captions, provided by its own file (unless the manuscript defined them
 #: first), so that it can be input anywhere: in the methods section, a supplement, an appendix.
 #: They quote numbers.tex's macros (the suite's crop minimum, the confidence level) and cite
@@ -97,6 +115,14 @@ LONG_TABLE_CAPTIONS = {
         "Where the two preparations were imaged at different voxel sizes, a difference here can "
         "be one of voxel size; the values resolution-matched to a common voxel are on the "
         "companion site."),
+    "SitegenPerCropShortCaption": "Membrane topology of every crop",
+    "SitegenPerCropCaption": (
+        "Membrane topology of every crop, the values the other tables summarise: the median over "
+        "the crop's patch of $|H|$, $|d|$ and $g$, its bd-clip (the fraction of the patch's "
+        "vertices dropped from the gap channel) and the shares of its vertices that are convex "
+        "($H > 0$) and protruding ($d > 0$). A crop without a region group is matched with no "
+        "other and screened for no outlier. n/a: no vertex kept for that channel (a lone cell "
+        "has no finite gap)."),
 }
 
 
@@ -320,6 +346,20 @@ def _consilience_columns() -> list[Column]:
     return cols
 
 
+def _per_crop_columns() -> list[Column]:
+    """The site's "Every crop" table (views.SHOWN_COLUMNS["per_crop"]), column for column."""
+    t = "per_crop"
+    cols = [Column(header, False, lambda r, c=col: _label(r, c))
+            for col, header in (("crop", "crop"), ("tissue", "tissue"), ("prep", "prep"),
+                                ("region_group", "region group"))]
+    cols += [Column(header, True, lambda r, c=metric: _number(t, r, c), group="median")
+             for metric, header in _METRIC_HEADERS]
+    cols.append(Column("bd-clip", True, lambda r: _number(t, r, "gap_bounded_frac")))
+    cols += [Column(header, True, lambda r, c=column: _number(t, r, c), group="share")
+             for column, header in (("frac_convex", "convex"), ("frac_protrusion", "protruding"))]
+    return cols
+
+
 def _layouts(per_crop: pd.DataFrame) -> dict[str, list[Column]]:
     return {
         "overall": _summary_columns("overall", (("tissue", "tissue"), ("prep", "prep"))),
@@ -331,6 +371,7 @@ def _layouts(per_crop: pd.DataFrame) -> dict[str, list[Column]]:
         "effect_sizes": _effect_size_columns(),
         "suite_stats_native": _suite_columns(),
         "consilience": _consilience_columns(),
+        "per_crop": _per_crop_columns(),
     }
 
 
@@ -349,7 +390,7 @@ def _table_parts(store: Store) -> dict[str, tuple[list[Column], list[list[Cell]]
     for name, columns in _layouts(per_crop).items():
         if name in OPTIONAL_TABLES and name not in present:
             continue
-        df = shown_rows(name, store.read_table(name))
+        df = per_crop if name == "per_crop" else shown_rows(name, store.read_table(name))
         if name == "outliers" and _anatomy_adds_nothing(df, per_crop):
             columns = [c for c in columns if c.header != "anatomy"]
         out[name] = (columns, [[col.cell(row) for col in columns] for _, row in df.iterrows()])
@@ -518,25 +559,42 @@ def _width_check(columns: Sequence[Column], rows: Sequence[Sequence[Cell]],
     probe = Tabular(NoEscape(_column_spec(columns, rows)), width=len(columns))
     _header_rows(probe, columns)
     _body_rows(probe, columns, rows)
-    what = LONG_TABLE_NAMES[caption_macro]
+    what, advice = LONG_TABLE_NAMES[caption_macro]
     return ("\\setbox0=\\hbox{" + probe.dumps() + "}%\n"
             "\\ifdim\\wd0>\\linewidth\n"
-            f"  \\PackageWarningNoLine{{sitegen}}{{{what} is \\the\\wd0\\space wide, "
-            "and the text \\the\\linewidth: it runs into the margin. In the methods section,\n"
-            "    define \\string\\SitegenNoSuiteTable\\space before its \\string\\input\\space "
-            "to leave the table\n    to the companion site, or set it in a wider text}%\n"
+            f"  \\PackageWarningNoLine{{sitegen}}{{{what} is \\the\\wd0 \\space wide, "
+            f"and the text \\the\\linewidth: it runs into the margin. {advice}}}%\n"
             "\\fi\n")
 
 
-#: The longtable's continuation notes, label and captions, in English unless the manuscript
-#: defined them first. Defined globally, though the table is input inside a group (its font
-#: size), as a \\providecommand at the top level would be: a manuscript that sets a second
-#: generated set's table after the first renews them (README).
-_LONGTABLE_WORDS = "".join(
-    f"\\ifdefined\\{macro}\\else\\gdef\\{macro}{{{text}}}\\fi\n"
-    for macro, text in {"SitegenContinued": "continued",
-                        "SitegenContinuedNext": "continued on the next page",
-                        **LONG_TABLE_LABELS, **LONG_TABLE_CAPTIONS}.items())
+def _in_one_column(caption_macro: str, body: str) -> str:
+    """``body`` (a long table) set only where the text runs in one column: LaTeX cannot set a
+    longtable in two columns (``\\twocolumn``, ``multicols``) and stops with an error there, so
+    the file then sets nothing and says so, naming the table (a supplement in one column, or
+    the companion site, has it)."""
+    what, _ = LONG_TABLE_NAMES[caption_macro]
+    # The kernel's names by \csname, so that the file leaves the catcode of @ as it found it
+    # (\ifcsname, unlike \csname, does not define col@number where multicol is not loaded).
+    return ("\\ifnum\\csname if@twocolumn\\endcsname 2 \\else\\ifcsname col@number\\endcsname"
+            "\\csname col@number\\endcsname\\else 1 \\fi\\fi>1\n"
+            f"  \\PackageWarningNoLine{{sitegen}}{{{what} is left out here: a longtable cannot "
+            "be set in\n    two columns. Input it where the text runs in one (a supplement), or "
+            "leave it to the\n    companion site}%\n"
+            "\\else\n" + body + "\\fi\n")
+
+
+def _longtable_words(caption_macro: str, label_macro: str) -> str:
+    """The longtable's continuation notes, label and captions, in English unless the manuscript
+    defined them first. Defined globally, though the table is input inside a group (its font
+    size), as a \\providecommand at the top level would be: a manuscript that sets a second
+    generated set's table after the first renews them (README)."""
+    short = short_caption_macro(caption_macro)
+    words = {"SitegenContinued": "continued",
+             "SitegenContinuedNext": "continued on the next page",
+             label_macro: LONG_TABLE_LABELS[label_macro],
+             short: LONG_TABLE_CAPTIONS[short], caption_macro: LONG_TABLE_CAPTIONS[caption_macro]}
+    return "".join(f"\\ifdefined\\{macro}\\else\\gdef\\{macro}{{{text}}}\\fi\n"
+                   for macro, text in words.items())
 
 
 def _project_root(config_root: Path) -> Path:
@@ -741,7 +799,8 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
             # table is a finding: no candidate in the groups screened), not headers over nothing.
             body = _tabular(columns, rows, empty=empty_table_text(name, per_crop))
         else:
-            body = (_LONGTABLE_WORDS + _longtable(columns, rows, *LONG_TABLES[name])
+            body = (_longtable_words(*LONG_TABLES[name]) + _in_one_column(
+                        LONG_TABLES[name][0], _longtable(columns, rows, *LONG_TABLES[name]))
                     if name in LONG_TABLES else _tabular(columns, rows))
         text = header + body + "\n"
         written.append(_write_text(out / TABLE_FILES[name], text))

@@ -138,17 +138,21 @@ def _supplement(config, manuscript, body):
 
 
 @needs_tex
-def test_a_second_sets_table_takes_a_caption_of_its_own_as_the_readme_says(tmp_path):
+@pytest.mark.parametrize("file_name, macro", [("table-suite-region", "SuiteRegion"),
+                                              ("table-per-crop", "PerCrop")])
+def test_a_second_sets_table_takes_a_caption_of_its_own_as_the_readme_says(tmp_path, file_name,
+                                                                          macro):
     """paper/README says the second set's \\renewcommand of the caption macros comes after the
     first set's \\input; the first table, input in a group, must leave them defined (a \\def
     would leave \\renewcommand on an undefined macro, a LaTeX error)."""
     config, manuscript, _ = _manuscript(tmp_path)
-    table = "{\\footnotesize\\setlength{\\tabcolsep}{2.5pt}\\input{\\SitegenGenerated table-suite-region}}\n"
+    table = ("{\\footnotesize\\setlength{\\tabcolsep}{2.5pt}\\input{\\SitegenGenerated "
+             + file_name + "}}\n")
     pdf = _supplement(config, manuscript, table + "\\clearpage\n"
-                      "\\renewcommand{\\SitegenSuiteRegionLabel}{tab:second-suite-region}\n"
-                      "\\renewcommand{\\SitegenSuiteRegionCaption}{The second set's suite.}\n"
-                      "\\renewcommand{\\SitegenSuiteRegionShortCaption}{Second suite}\n" + table)
-    assert "Table2:Thesecondset'ssuite." in _pdf_words(pdf).replace("\u2019", "'")
+                      f"\\renewcommand{{\\Sitegen{macro}Label}}{{tab:second-{file_name}}}\n"
+                      f"\\renewcommand{{\\Sitegen{macro}Caption}}{{The second set's table.}}\n"
+                      f"\\renewcommand{{\\Sitegen{macro}ShortCaption}}{{Second table}}\n" + table)
+    assert "Table2:Thesecondset'stable." in _pdf_words(pdf).replace("\u2019", "'")
 
 
 @needs_tex

@@ -2128,3 +2128,24 @@ def test_a_crop_whose_cells_meshes_are_gone_is_named_by_check_and_analysed_again
     again = store.crop_file("crop1", "mesh.npz").stat()
     assert (again.st_ino, again.st_mtime_ns) == (kept.st_ino, kept.st_mtime_ns)
     assert check(load_config(cfg)) == []
+
+
+def test_crops_read_from_a_folder_are_said_to_come_from_outside_the_bucket(tmp_path, capsys):
+    """A project's own crop, on disk, is counted apart from the phantoms and from CellMap's
+    bucket (crop_provenance's 'elsewhere'): the site's provenance note and the paper's count,
+    which the methods text reads to say whether the data are CellMap's, both say 1 of the 2."""
+    from sitegen.phantoms import make, write_crop
+    from sitegen.render.paper import read_numbers
+
+    ball = make("sphere", radius_nm=128, margin_nm=32, voxel_nm=16)
+    path = write_crop(ball, tmp_path / "data", dataset="ph-1", crop="crop1")
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{path}\n",
+                              f"crop2,ph-1,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"])
+    assert _build(cfg) == 0
+    numbers = read_numbers(tmp_path / "paper" / "generated" / "numbers.tex")
+    assert (numbers["NCropsElsewhere"], numbers["NCropsSynthetic"], numbers["NCrops"]) == (
+        "1", "1", "2")
+    html = (tmp_path / "site" / "methods.html").read_text(encoding="utf-8")
+    note = " ".join(html.split(' class="provenance"', 1)[1].split("</p>", 1)[0].split())
+    assert ("1 of the 2 crops of this build was read from outside the CellMap bucket, from the "
+            "sources its catalog names (in CellMap's layout).") in note

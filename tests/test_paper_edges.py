@@ -265,3 +265,31 @@ def test_a_p_value_below_a_thousandth_prints_as_less_than_it_in_table_and_pdf(tm
         (PAPER_DIR / "methods_membrane_topology.tex").read_text(encoding="utf-8"), encoding="utf-8")
     words = _pdf_words(_compile_manuscript(config, manuscript, _wrapper()))
     assert words.count("<0.001") == 1
+
+
+# --- LaTeX: where the crops come from ---------------------------------------------------------
+
+@needs_tex
+@pytest.mark.parametrize("elsewhere, expected", [
+    (0, "fromCellMapground-truthsegmentations[13,14].Thismesh-basedanalysis"),
+    (55, "fromground-truthsegmentationsinthelayoutofCellMap'scrops[13,14],readfromthesources"
+         "thisproject'scatalognames.Thismesh"),
+    (1, "fromCellMapground-truthsegmentations[13,14];1ofthemwasreadfromothersourcesthat"
+        "thisproject'scatalognames,inthesamelayout.Thismesh"),
+    (2, "[13,14];2ofthemwerereadfromothersources"),
+])
+def test_crops_read_from_outside_the_bucket_are_not_called_cellmaps(tmp_path, elsewhere,
+                                                                    expected):
+    """\\NCropsElsewhere (crop_provenance: crops read from outside the CellMap bucket) decides
+    what the section says of the data's source: CellMap's segmentations where there are none,
+    their layout alone where every crop is the project's own, both where some are. The count
+    is set in the rendered numbers.tex (the study's 55 rows are imported: 0 of its own)."""
+    config, _, _ = _manuscript(tmp_path)
+    numbers = config.path("paper") / "numbers.tex"
+    text = numbers.read_text(encoding="utf-8")
+    assert "\\newcommand{\\NCropsElsewhere}{0}" in text and "\\newcommand{\\NCrops}{55}" in text
+    numbers.write_text(text.replace("\\newcommand{\\NCropsElsewhere}{0}",
+                                    f"\\newcommand{{\\NCropsElsewhere}}{{{elsewhere}}}"),
+                       encoding="utf-8")
+    words = _pdf_words(compile_pdf(config.path("paper"))).replace("\u2019", "'")
+    assert expected in words

@@ -723,7 +723,7 @@ def test_pages_say_where_the_per_crop_numbers_come_from(kind, tmp_path_factory):
     manifest = built.store.read_manifest().get("crops", {})
     rows = built.store.read_per_crop()["crop"]
     imported = sum(1 for c in rows if not manifest.get(c, {}).get("fingerprint"))
-    expected = (f"computed={len(rows) - imported},imported={imported},rows={len(rows)},"
+    expected = (f"computed={len(rows) - imported},elsewhere=0,imported={imported},rows={len(rows)},"
                 f"synthetic={phantoms_n if kind == 'demo' else 0}")
     for name in ("index.html", "methods.html"):
         note = [el for el in _parse(built.site / name).iter() if el.get("class") == "provenance"]

@@ -605,13 +605,20 @@ def test_a_flag_in_the_manifest_is_no_measured_figure():
 
 def test_a_manifest_entry_without_a_fingerprint_is_not_a_computed_crop():
     """crop_provenance: 'computed: rows this store's build analysed (their manifest entry has a
-    fingerprint)'; synthetic: those of them whose source is a phantom recipe."""
-    per_crop = pd.DataFrame({"crop": ["a", "b", "c", "d"]})
+    fingerprint)'; synthetic: those of them whose source is a phantom recipe; elsewhere: those
+    read from outside the CellMap bucket (another bucket, a folder), whichever way the bucket's
+    address is written."""
+    bucket = "janelia-cosem-datasets/jrc_mus-liver/jrc_mus-liver.zarr/recon-1/labels/groundtruth"
+    per_crop = pd.DataFrame({"crop": ["a", "b", "c", "d", "e", "f", "g"]})
     manifest = {"crops": {"a": {"fingerprint": "1", "source": {"source": "phantom:sheets?x=1"}},
                           "b": {"fingerprint": "2", "source": {"source": "s3://b/c"}},
-                          "c": {"source": {"source": "phantom:sheets"}}}}
-    assert views.crop_provenance(per_crop, manifest) == {"rows": 4, "computed": 2, "synthetic": 1,
-                                                         "imported": 2}
+                          "c": {"source": {"source": "phantom:sheets"}},
+                          "e": {"fingerprint": "3", "source": {"source": f"s3://{bucket}/crop1"}},
+                          "f": {"fingerprint": "4", "source": {
+                              "source": f"https://{bucket.replace('/', '.s3.amazonaws.com/', 1)}/crop2"}},
+                          "g": {"fingerprint": "5", "source": {"source": "/data/crops/g.zarr"}}}}
+    assert views.crop_provenance(per_crop, manifest) == {
+        "rows": 7, "computed": 5, "synthetic": 1, "elsewhere": 2, "imported": 2}
 
 
 def test_an_empty_outlier_table_counts_a_single_screened_group():

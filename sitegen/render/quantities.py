@@ -23,7 +23,7 @@ Letters only (TeX control words cannot hold digits or punctuation), CamelCase, b
   ``...CliffsDeltaScoreLo`` / ``...ScoreHi``, its bootstrap interval ``...CliffsDeltaBootLo`` /
   ``...BootHi``, and ``<Tissue><Region><Metric>MannWhitneyP``.
 - counts: ``\\NCrops``, ``\\NCropsChemical``, ``\\NCropsHPF``, ``\\NCropsSynthetic``,
-  ``\\NCropsImported``, ``\\NUngroupedCrops``,
+  ``\\NCropsElsewhere``, ``\\NCropsImported``, ``\\NUngroupedCrops``,
   ``\\NMatchedRegionGroups``, ``\\NOutlierCandidates``, ``\\NSensitivityChanged``,
   ``\\NCropsWithGap`` and ``\\NCropsGapAtFloor`` (crops with a median gap, and those whose
   median gap is one working voxel).
@@ -635,6 +635,8 @@ def _count_quantities(per_crop: pd.DataFrame, tables: Mapping[str, pd.DataFrame]
     rows = [
         ("NCropsSynthetic", origin["synthetic"],
          "crops whose rows this store computed from synthetic phantom crops", None),
+        ("NCropsElsewhere", origin["elsewhere"],
+         "crops whose rows this store computed from sources outside the CellMap bucket", None),
         ("NCropsImported", origin["imported"],
          "per-crop rows the store holds without having computed them (e.g. the published table)",
          None),

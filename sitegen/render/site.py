@@ -525,6 +525,14 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
                 "crop" if origin["rows"] == 1 else "crops",
                 "is a synthetic phantom" if one else "are synthetic phantoms",
                 "its" if one else "their"))
+        if origin["elsewhere"]:
+            # A project's own crops: what the pages say of CellMap's data is not said of them.
+            parts.append(Markup(
+                "{} {} of this build {} read from outside the CellMap bucket, from the sources "
+                "its catalog names (in CellMap's layout).").format(
+                _some_of(origin["elsewhere"], origin["rows"]).capitalize(),
+                "crop" if origin["rows"] == 1 else "crops",
+                "was" if origin["elsewhere"] == 1 else "were"))
         if origin["imported"]:
             parts.append(Markup(
                 "<strong>The per-crop values of {} crops are imported</strong> (the study's "

@@ -401,21 +401,28 @@ def crop_provenance(per_crop: pd.DataFrame, manifest: Mapping[str, Any]) -> dict
 
     ``computed``: rows this store's build analysed (their manifest entry has a fingerprint);
     ``synthetic``: those of them whose source is a phantom recipe (the offline demo's stand-ins
-    for CellMap crops); ``imported``: rows the store holds without having computed them, such as
-    the published study's table. ``rows`` is their total.
+    for CellMap crops); ``elsewhere``: those read from a source outside the CellMap bucket (a
+    project's own crops, on disk or another server; a copy of a bucket crop kept elsewhere
+    counts here too, since the source alone cannot tell); ``imported``: rows the store holds
+    without having computed them, such as the published study's table. ``rows`` is their total.
     """
+    from sitegen.render.neuroglancer import bucket_crop
+
     entries = manifest.get("crops", {}) if isinstance(manifest, Mapping) else {}
-    computed = synthetic = 0
+    computed = synthetic = elsewhere = 0
     for crop in per_crop["crop"].astype(str) if "crop" in per_crop.columns else ():
         entry = entries.get(crop)
         if not isinstance(entry, Mapping) or not entry.get("fingerprint"):
             continue
         computed += 1
         source = entry.get("source", {})
-        text = source.get("source", "") if isinstance(source, Mapping) else ""
-        synthetic += str(text).startswith("phantom:")
+        text = str(source.get("source", "") if isinstance(source, Mapping) else "")
+        if text.startswith("phantom:"):
+            synthetic += 1
+        elif bucket_crop(text) is None:
+            elsewhere += 1
     rows = int(len(per_crop))
-    return {"rows": rows, "computed": computed, "synthetic": synthetic,
+    return {"rows": rows, "computed": computed, "synthetic": synthetic, "elsewhere": elsewhere,
             "imported": rows - computed}
 
 

@@ -1,4 +1,4 @@
-"""The ``sitegen`` command line: ``build``, ``paper``, ``serve``, ``check``, ``measure``.
+"""The ``sitegen`` command line: ``build``, ``paper``, ``serve``, ``check``, ``measure``, ``new``.
 
 Each verb is a thin wrapper: it loads the configuration (``--config``, default ``./sitegen.toml``),
 applies the path overrides of this one run (``--catalog``, ``--results``, ``--site``, ``--paper``),
@@ -114,6 +114,16 @@ def make_parser() -> argparse.ArgumentParser:
                     "(--render-only), such as an imported one.",
     )
     _common(measure, paths=("results",))
+
+    new = verbs.add_parser(
+        "new", help="start a project: a sitegen.toml and a catalog of two phantom crops",
+        description="Write sitegen.toml and crops.csv into FOLDER (default: this folder), a "
+                    "project that builds at once: its catalog holds two phantom crops, one per "
+                    "preparation, which stand in for yours until you replace their rows. "
+                    "Nothing is overwritten.",
+    )
+    new.add_argument("folder", nargs="?", type=Path, default=Path("."), metavar="FOLDER",
+                     help="the project's folder (created if missing; default: this folder)")
     return parser
 
 
@@ -148,6 +158,21 @@ def _paper(config: Config, *, pdf: bool) -> int:
     return 0
 
 
+def _new(folder: Path) -> int:
+    import shlex
+
+    from .scaffold import new_project
+
+    written = new_project(folder)
+    where = folder.resolve()
+    print(f"sitegen new: wrote {' and '.join(str(p) for p in written)}", file=sys.stderr)
+    go = "" if where == Path.cwd().resolve() else f"cd {shlex.quote(str(where))} && "
+    print(f"sitegen new: next, `{go}sitegen build` analyses the two phantom crops of crops.csv, "
+          "which stand in for yours: replace their rows with your crops (README, \"Catalogs\"), "
+          "and `sitegen serve` shows the site as you edit", file=sys.stderr)
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = make_parser()
     args, extra = parser.parse_known_args(argv)
@@ -157,6 +182,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         verbs = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
         verbs.choices[args.verb].error(f"unrecognized arguments: {' '.join(extra)}")
     try:
+        if args.verb == "new":
+            return _new(args.folder)
         config = _config(args)
         if args.verb == "build":
             from .build import build

@@ -282,7 +282,7 @@ class Config:
                 raise CatalogError(
                     f"{exc}; [paths] catalog is not set, so this is its default, the demo's "
                     f"catalog under {self.root}: set [paths] catalog in sitegen.toml, or pass "
-                    "--catalog") from None
+                    "--catalog (`sitegen new` starts a project with a catalog of its own)") from None
             raise
 
     def results_problem(self) -> str | None:

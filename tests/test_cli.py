@@ -12,9 +12,11 @@ from sitegen.cli import main
 from sitegen.store import Store
 
 ROOT = Path(__file__).resolve().parents[1]
-VERBS = ["build", "paper", "serve", "check", "measure"]
-#: The path overrides each verb takes (measure reads no catalog and writes no site or paper).
-PATH_OPTIONS = {"measure": ("--config", "--results"), "paper": ("--config", "--results", "--paper")}
+VERBS = ["build", "paper", "serve", "check", "measure", "new"]
+#: The path overrides each verb takes (measure reads no catalog and writes no site or paper;
+#: new writes a configuration, and reads none).
+PATH_OPTIONS = {"measure": ("--config", "--results"), "paper": ("--config", "--results", "--paper"),
+                "new": ()}
 
 
 def _run(*args, cwd=ROOT):
@@ -297,7 +299,8 @@ def test_a_missing_default_catalog_is_named_as_the_default(tmp_path, capsys):
     err = capsys.readouterr().err
     assert (f"{tmp_path / 'content' / 'crops_demo.csv'}: cannot read the catalog (No such file or "
             f"directory); [paths] catalog is not set, so this is its default, the demo's catalog "
-            f"under {tmp_path}: set [paths] catalog in sitegen.toml, or pass --catalog") in err
+            f"under {tmp_path}: set [paths] catalog in sitegen.toml, or pass --catalog "
+            "(`sitegen new` starts a project with a catalog of its own)") in err
     # Set by the user, in the file or on the command line (even to the default's own path), or
     # there but unreadable as a catalog: the plain error.
     for text, argv in (('[paths]\ncatalog = "mine.csv"\n', []),

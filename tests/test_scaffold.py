@@ -1,0 +1,94 @@
+"""`sitegen new`: a project folder that builds at once, whose commented keys are true defaults."""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import tomllib
+
+import pytest
+
+from sitegen.catalog import load_catalog
+from sitegen.check import check
+from sitegen.cli import main
+from sitegen.config import load_config, parse_config
+from sitegen.scaffold import CONFIG_TEXT
+from sitegen.store import Store
+
+
+@pytest.mark.slow
+def test_a_new_project_builds_and_checks_clean_and_says_what_comes_next(tmp_path, capsys):
+    """`sitegen new FOLDER` writes sitegen.toml and crops.csv; `sitegen build` with that
+    configuration analyses the catalog's two phantoms (one per preparation, one region group,
+    so that the region-matched table has a row) and `sitegen check` finds site, paper and store
+    in agreement."""
+    project = tmp_path / "my study"
+    assert main(["new", str(project)]) == 0
+    err = capsys.readouterr().err
+    assert sorted(p.name for p in project.iterdir()) == ["crops.csv", "sitegen.toml"]
+    assert f"cd '{project}' && sitegen build" in err
+    config = load_config(project / "sitegen.toml")
+    assert config.path("catalog") == project / "crops.csv"
+    entries = list(load_catalog(config.path("catalog")))
+    assert sorted(e.prep for e in entries) == ["Chemical", "Rapid HPF"]
+    assert len({(e.tissue, e.region_group) for e in entries}) == 1 and entries[0].region_group
+    assert all(e.is_phantom for e in entries)
+
+    assert main(["build", "--config", str(project / "sitegen.toml")]) == 0
+    assert (project / "site" / "index.html").is_file()
+    assert (project / "paper" / "generated" / "numbers.tex").is_file()
+    assert sorted(Store(config.path("results")).read_per_crop()["crop"]) == ["example1",
+                                                                            "example2"]
+    assert check(config) == []
+
+
+def test_a_folder_that_holds_a_project_already_is_left_as_it_is(tmp_path, capsys):
+    """Nothing is overwritten: a folder with either file is refused, naming it, and the other
+    file is not written either; a path that is a file is refused too."""
+    (tmp_path / "sitegen.toml").write_text("[paths]\n", encoding="utf-8")
+    assert main(["new", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert f"sitegen new: error: {tmp_path}: already holds sitegen.toml;" in err
+    assert "(nothing was written)" in err
+    assert (tmp_path / "sitegen.toml").read_text(encoding="utf-8") == "[paths]\n"
+    assert not (tmp_path / "crops.csv").exists()
+    afile = tmp_path / "notes.txt"
+    afile.write_text("x", encoding="utf-8")
+    assert main(["new", str(afile)]) == 2
+    assert f"{afile}: is a file, not a folder for a new project" in capsys.readouterr().err
+
+
+def test_new_writes_into_this_folder_by_default(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["new"]) == 0
+    assert (tmp_path / "sitegen.toml").is_file() and (tmp_path / "crops.csv").is_file()
+    # Already there: the next step is a plain `sitegen build`, no cd.
+    assert "next, `sitegen build` analyses" in capsys.readouterr().err
+
+
+#: A commented-out key of the template: "# key = value", maybe with a comment after it.
+_COMMENTED = re.compile(r"^# ([a-z_]+) = (\"[^\"]*\"|\[[^\]]*\])")
+
+
+def test_every_key_the_template_shows_commented_out_is_a_real_key_at_its_default(tmp_path):
+    """Uncommenting any one key line of the template's sitegen.toml changes nothing: each is
+    a key of its table, and the value shown is its default (a template that showed a stale
+    default, or a key that no longer exists, would mislead whoever uncomments it)."""
+    lines = CONFIG_TEXT.splitlines()
+    base = parse_config(tomllib.loads(CONFIG_TEXT), root=tmp_path, where="template")
+    table = None
+    shown = []
+    for i, line in enumerate(lines):
+        if line.startswith("["):
+            table = line.strip("[]")
+        found = _COMMENTED.match(line)
+        if not found:
+            continue
+        shown.append((table, found.group(1)))
+        edited = "\n".join(lines[:i] + [line[2:]] + lines[i + 1:])
+        config = parse_config(tomllib.loads(edited), root=tmp_path, where=f"template {line!r}")
+        # (The configuration records which paths a file set, for its messages; nothing else.)
+        assert dataclasses.replace(config, paths_given=base.paths_given) == base, line
+    assert set(shown) == {("paths", "results"), ("paths", "site"), ("paths", "paper"),
+                          ("data", "ecs_classes"), ("data", "scale"), ("site", "title"),
+                          ("site", "description"), ("site", "crops_note")}

@@ -272,8 +272,8 @@ def test_a_p_value_below_a_thousandth_prints_as_less_than_it_in_table_and_pdf(tm
 @needs_tex
 @pytest.mark.parametrize("elsewhere, expected", [
     (0, "fromCellMapground-truthsegmentations[13,14].Thismesh-basedanalysis"),
-    (55, "fromground-truthsegmentationsinthelayoutofCellMap'scrops[13,14],readfromthesources"
-         "thisproject'scatalognames.Thismesh"),
+    (55, "fromthesegmentationsthisproject'scatalognames,storedinthelayoutofCellMap'scrops"
+         "[13,14].Thismesh"),
     (1, "fromCellMapground-truthsegmentations[13,14];1ofthemwasreadfromothersourcesthat"
         "thisproject'scatalognames,inthesamelayout.Thismesh"),
     (2, "[13,14];2ofthemwerereadfromothersources"),
@@ -293,3 +293,15 @@ def test_crops_read_from_outside_the_bucket_are_not_called_cellmaps(tmp_path, el
                        encoding="utf-8")
     words = _pdf_words(compile_pdf(config.path("paper"))).replace("\u2019", "'")
     assert expected in words
+
+
+@needs_tex
+def test_one_crop_is_one_crop(tmp_path):
+    """\\NCrops of 1 reads "covers 1 crop", not "1 crops" (a project's first crop)."""
+    config, _, _ = _manuscript(tmp_path)
+    numbers = config.path("paper") / "numbers.tex"
+    text = numbers.read_text(encoding="utf-8")
+    assert "\\newcommand{\\NCrops}{55}" in text
+    numbers.write_text(text.replace("\\newcommand{\\NCrops}{55}", "\\newcommand{\\NCrops}{1}"),
+                       encoding="utf-8")
+    assert "Theanalysiscovers1crop,30chemicallyfixed" in _pdf_words(compile_pdf(config.path("paper")))

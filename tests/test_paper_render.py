@@ -175,6 +175,8 @@ def test_methods_compile_on_the_study(rendered):
     assert re.search(r"permutationp-value\(Table\d+\)", words)
     assert "Thewidermetricsuiteateachcrop'snativevoxel" in words.replace("’", "'")
     assert "Theanalysiscovers55crops" in words
+    # Its region groups name the kidney's tubules, so the region-matched caption spells them out.
+    assert "PCTandDCT:theproximalandthedistalconvolutedtubuleofthekidney." in words
     # The wrapper's supplement: the per-crop longtable, a row per crop of the store, over two
     # pages (its header repeated under "Table N, continued").
     assert "Membranetopologyofeverycrop,thevaluestheothertablessummarise" in words
@@ -305,6 +307,9 @@ def test_methods_compile_on_a_small_demo_store(tmp_path):
     # Both crops are phantoms: the text says so, in bold, where it names the data.
     assert "Inthisbuild,2ofthe2cropsaresyntheticphantoms" in words and "theirnumbers" in words
     assert "Theanalysiscovers2crops" in words
+    # Two liver crops: no kidney tubule to spell out.
+    assert "\\SitegenTubuleGroupsfalse" in (config.path("paper") / NUMBERS_FILE).read_text()
+    assert "PCTandDCT" not in words
     assert "permutationp-value(thecompanionsite)" in words
     assert "??" not in words
     assert "Thewidermetricsuiteateachcrop'snativevoxel" not in words.replace("’", "'")

@@ -731,3 +731,12 @@ def test_the_stamps_inputs_follow_the_suite_the_catalog_and_an_overriding_templa
     (tmp_path / "templates" / "page.html").write_text("{{ content }}\n", encoding="utf-8")
     assert pages.site_inputs(config)["templates/page.html"] == hashlib.sha256(
         b"{{ content }}\n").hexdigest()
+
+
+def test_the_tubule_abbreviations_are_spelled_out_only_where_a_group_names_them():
+    """names_tubules: PCT or DCT as a word of a region group's name (the study's "PCT lateral",
+    "DCT base"), not as part of another word, nor for groups of other tissues."""
+    assert views.names_tubules(["Hepatocyte lateral", "PCT lateral"])
+    assert views.names_tubules(pd.Series(["DCT base"]))
+    assert not views.names_tubules(["Hepatocyte lateral", "PCTX", "Glomerular", ""])
+    assert not views.names_tubules([])

@@ -49,7 +49,7 @@ from sitegen.render.quantities import (QUANTITY_TABLES, TABLE_KEYS, Quantity, co
                                        has_all_figures, quoted_config)
 from sitegen.render.stamp import STAMP_FILE, write_stamp
 from sitegen.render.urls import SITE_URL_ENV, site_url_from_env
-from sitegen.render.views import empty_table_text, suite_origin
+from sitegen.render.views import empty_table_text, names_tubules, suite_origin
 from sitegen.store import Store, atomic_writer
 
 __all__ = ["render_paper", "compile_pdf", "table_cells", "Cell", "PaperError", "numbers_tex",
@@ -640,7 +640,7 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
                 ecs_has_bm: bool = False, calibrated_count: bool = False,
                 suite_imported: bool = False, suite_region_rows: bool = True,
                 consilience_table: bool = True, site_url: str | None = None,
-                switches: bool = True) -> str:
+                switches: bool = True, tubule_groups: bool = False) -> str:
     """The text of ``numbers.tex``: one ``\\newcommand`` per quantity, with its identity.
 
     ``\\ifSitegenMeasured`` is true when the manifest holds all the pipeline's measurement figures,
@@ -653,7 +653,9 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
     has rows (a store with no group of enough crops has none: the table is then not placed, and
     the text points to the companion site, rather than to a table without a label);
     ``\\ifSitegenConsilienceTable`` when ``table-consilience.tex`` was written (the store holds
-    the wider suite); ``\\ifSitegenSiteUrl`` when the published site's address is known
+    the wider suite); ``\\ifSitegenTubuleGroups`` when a region group of the region-matched
+    table names the kidney's PCT or DCT (its caption then spells them out, as Results does);
+    ``\\ifSitegenSiteUrl`` when the published site's address is known
     (``site_url``, from ``$SITEGEN_SITE_URL`` as for the site's Neuroglancer links), which
     ``\\SitegenSiteUrl`` then holds, so the text can say where the companion site is. The methods section places its floats by these flags, never inside a
     macro's argument (as ``\\IfFileExists`` would), so that packages that move floats, such as
@@ -686,6 +688,8 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
             r"\newif\ifSitegenConsilienceTable",
             r"\SitegenConsilienceTabletrue" if consilience_table
             else r"\SitegenConsilienceTablefalse",
+            r"\newif\ifSitegenTubuleGroups",
+            r"\SitegenTubuleGroupstrue" if tubule_groups else r"\SitegenTubuleGroupsfalse",
             *_SUITE_TABLE_REFERENCE, *_site_url_lines(site_url)]
     for q in quantities:
         # '%' in a comment line would end nothing, but a newline inside `what` would; keep one line.
@@ -823,6 +827,7 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
         suite_imported=suite_origin(store.read_suite("native_topology")) in ("imported", "mixed"),
         suite_region_rows=bool(parts.get("suite_stats_native", ((), ()))[1]),
         consilience_table="consilience" in parts,
+        tubule_groups=names_tubules(store.read_table("region_matched")["region_group"]),
         site_url=site_url_from_env(), switches=not prefix)))
     written.append(_write_text(out / QUANTITIES_FILE, json.dumps(
         {"store": str(store.root.resolve()), "quantities": [q.to_json() for q in quantities]},

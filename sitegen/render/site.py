@@ -79,7 +79,7 @@ from sitegen.render.quantities import and_list, has_all_figures
 from sitegen.render.references import READING_GUIDE, REFERENCES, WHOLE_CELL_RADIUS_NM
 from sitegen.render.urls import relative_url, site_url_from_env
 from sitegen.render.views import (CROP_STAT_COLUMNS, SHOWN_COLUMNS, TABLE_KEYS, RowView,
-                                  crop_provenance,
+                                  crop_provenance, names_tubules,
                                   crop_suite_columns,
                                   column_tip, is_text_column, text_cell, empty_table_text,
                                   column_header, measured_span, measured_value,
@@ -961,6 +961,9 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "native_voxels": native_voxels,
         "multiple_testing": multiple_testing, "concordance": concordance, "gap_floor": gap_floor,
         "ungrouped": tuple(sorted(data.per_crop.loc[data.per_crop["region_group"] == "", "crop"])),
+        # Whether the region-matched table names the kidney's PCT or DCT (spelled out once).
+        "tubule_groups": names_tubules(data.tables["region_matched"]["region_group"])
+        if "region_matched" in data.tables else False,
         # Catalog crops the store has no row for (a build of some crops into a new store, a
         # crop whose results were lost): the pages say the site shows fewer than the catalog.
         "n_per_crop": len(data.per_crop),

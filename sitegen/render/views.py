@@ -9,6 +9,7 @@ A template never rounds or computes: it receives, from here, the text ``fmt`` ma
 from __future__ import annotations
 
 import math
+import re
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -424,6 +425,16 @@ def crop_provenance(per_crop: pd.DataFrame, manifest: Mapping[str, Any]) -> dict
     rows = int(len(per_crop))
     return {"rows": rows, "computed": computed, "synthetic": synthetic, "elsewhere": elsewhere,
             "imported": rows - computed}
+
+
+#: The kidney's tubule abbreviations of the study's region group names ("PCT lateral", "DCT
+#: base"), which a page or caption spells out where a table names them.
+TUBULE_ABBREVIATIONS = re.compile(r"\b(PCT|DCT)\b")
+
+
+def names_tubules(region_groups) -> bool:
+    """Whether a region group name among ``region_groups`` holds PCT or DCT as a word."""
+    return any(TUBULE_ABBREVIATIONS.search(str(name)) for name in region_groups)
 
 
 def empty_table_text(name: str, per_crop) -> str:

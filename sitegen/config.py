@@ -115,7 +115,7 @@ class SiteConfig:
     )
     description: str = _doc(
         "One sentence under the title.",
-        default="Membrane topology of CellMap FIB-SEM crops: curvature, protrusion and contact gap.",
+        default="Membrane topology of FIB-SEM crops: curvature, protrusion and contact gap.",
     )
     crops_note: str = _doc(
         "Markdown said on the Overview after the count of crops: where the catalog's crops come "

@@ -45,7 +45,7 @@ catalog = "crops.csv"             # one row per crop: README, "Catalogs"
 
 [site]
 # title = "Extracellular-space preservation: Chemical fixation vs Rapid HPF"
-# description = "Membrane topology of CellMap FIB-SEM crops: curvature, protrusion and contact gap."
+# description = "Membrane topology of FIB-SEM crops: curvature, protrusion and contact gap."
 # crops_note = ""                 # Markdown, said on the Overview after the count of crops
 """
 

@@ -2133,7 +2133,8 @@ def test_a_crop_whose_cells_meshes_are_gone_is_named_by_check_and_analysed_again
 def test_crops_read_from_a_folder_are_said_to_come_from_outside_the_bucket(tmp_path, capsys):
     """A project's own crop, on disk, is counted apart from the phantoms and from CellMap's
     bucket (crop_provenance's 'elsewhere'): the site's provenance note and the paper's count,
-    which the methods text reads to say whether the data are CellMap's, both say 1 of the 2."""
+    which the methods text reads to say whether the data are CellMap's, both say 1 of the 2;
+    and with both crops its own, the Overview no longer says it shows CellMap's volumes."""
     from sitegen.phantoms import make, write_crop
     from sitegen.render.paper import read_numbers
 
@@ -2149,3 +2150,18 @@ def test_crops_read_from_a_folder_are_said_to_come_from_outside_the_bucket(tmp_p
     note = " ".join(html.split(' class="provenance"', 1)[1].split("</p>", 1)[0].split())
     assert ("1 of the 2 crops of this build was read from outside the CellMap bucket, from the "
             "sources its catalog names (in CellMap's layout).") in note
+    # One crop of the two is CellMap-like (a phantom in its layout): the Overview still names
+    # CellMap's volumes. With both crops of its own it names the catalog's instead.
+    overview = " ".join((tmp_path / "site" / "index.html").read_text(encoding="utf-8").split())
+    assert "in CellMap FIB-SEM" in overview
+    path2 = write_crop(make("sphere", radius_nm=96, margin_nm=32, voxel_nm=16), tmp_path / "data",
+                       dataset="ph-1", crop="crop2")
+    (tmp_path / "crops.csv").write_text(
+        "crop,dataset,tissue,prep,region_group,anatomy,source\n"
+        f"crop1,ph-1,Liver,Chemical,,a,{path}\ncrop2,ph-1,Liver,Rapid HPF,,b,{path2}\n")
+    assert _build(cfg) == 0
+    overview = " ".join((tmp_path / "site" / "index.html").read_text(encoding="utf-8").split())
+    assert ("the extracellular space (ECS) in the volumes this project's catalog names, prepared "
+            "by") in overview.replace("&#39;", "'")
+    assert "CellMap FIB-SEM" not in overview
+    assert "Both crops of this build were read from outside the CellMap bucket" in overview

@@ -740,3 +740,14 @@ def test_the_tubule_abbreviations_are_spelled_out_only_where_a_group_names_them(
     assert views.names_tubules(pd.Series(["DCT base"]))
     assert not views.names_tubules(["Hepatocyte lateral", "PCTX", "Glomerular", ""])
     assert not views.names_tubules([])
+
+
+def test_the_provenance_note_counts_crops_in_words_that_fit_the_count():
+    """_some_of: part of the crops by number; all of them as 'all 20 crops', and two or one
+    as 'both crops' and 'the crop' ('All 2 crops of this build' read oddly)."""
+    from sitegen.render.site import _some_of
+
+    assert _some_of(3, 20) == "3 of the 20 crops" and _some_of(1, 20) == "1 of the 20 crops"
+    assert _some_of(20, 20) == "all 20 crops" and _some_of(1000, 1000) == "all 1000 crops"
+    assert _some_of(2, 2) == "both crops" and _some_of(1, 2) == "1 of the 2 crops"
+    assert _some_of(1, 1) == "the crop"

@@ -314,9 +314,11 @@ def _card(ctx: _Context, entry, page: str) -> dict[str, Any]:
 
 
 def _some_of(part: int, whole: int) -> str:
-    """'all 20' or '3 of the 20' (a count of crops), for the provenance note."""
-    return f"all {fmt(whole, 'count')}" if part == whole else \
-        f"{fmt(part, 'count')} of the {fmt(whole, 'count')}"
+    """'3 of the 20 crops', or where they are all: 'all 20 crops', 'both crops', 'the crop'
+    (for the provenance note)."""
+    if part != whole:
+        return f"{fmt(part, 'count')} of the {fmt(whole, 'count')} crop{'' if whole == 1 else 's'}"
+    return {1: "the crop", 2: "both crops"}.get(whole, f"all {fmt(whole, 'count')} crops")
 
 
 def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
@@ -518,24 +520,22 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         if origin["synthetic"]:
             one = origin["synthetic"] == 1
             parts.append(Markup(
-                "<strong>{} {} of this build {}</strong>, written in "
+                "<strong>{} of this build {}</strong>, written in "
                 "the CellMap layout by the companion's generator to stand in for the bucket's crops; "
                 "{} numbers demonstrate the pipeline and are not results of the study.").format(
                 _some_of(origin["synthetic"], origin["rows"]).capitalize(),
-                "crop" if origin["rows"] == 1 else "crops",
                 "is a synthetic phantom" if one else "are synthetic phantoms",
                 "its" if one else "their"))
         if origin["elsewhere"]:
             # A project's own crops: what the pages say of CellMap's data is not said of them.
             parts.append(Markup(
-                "{} {} of this build {} read from outside the CellMap bucket, from the sources "
+                "{} of this build {} read from outside the CellMap bucket, from the sources "
                 "its catalog names (in CellMap's layout).").format(
                 _some_of(origin["elsewhere"], origin["rows"]).capitalize(),
-                "crop" if origin["rows"] == 1 else "crops",
                 "was" if origin["elsewhere"] == 1 else "were"))
         if origin["imported"]:
             parts.append(Markup(
-                "<strong>The per-crop values of {} crops are imported</strong> (the study's "
+                "<strong>The per-crop values of {} are imported</strong> (the study's "
                 "published per-crop table{}): this build did not measure them; it computed the "
                 "tables, figures and pages from them. The Methods describe how <code>sitegen</code> "
                 "measures a crop when it analyses one; the imported values were measured by the "
@@ -961,6 +961,9 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "native_voxels": native_voxels,
         "multiple_testing": multiple_testing, "concordance": concordance, "gap_floor": gap_floor,
         "ungrouped": tuple(sorted(data.per_crop.loc[data.per_crop["region_group"] == "", "crop"])),
+        # Where the per-crop rows come from (views.crop_provenance): a project whose crops
+        # are all its own is not said to show CellMap's mouse volumes.
+        "crop_origin": crop_provenance(data.per_crop, data.manifest),
         # Whether the region-matched table names the kidney's PCT or DCT (spelled out once).
         "tubule_groups": names_tubules(data.tables["region_matched"]["region_group"])
         if "region_matched" in data.tables else False,

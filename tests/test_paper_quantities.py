@@ -264,3 +264,23 @@ def test_gap_counts_say_over_how_many_crops_each_groups_g_is_taken():
     }
     # N beside it counts every crop: the gap count is the smaller one where a crop lacks g.
     assert tables["overall"].set_index(["tissue", "prep"]).loc[("Liver", "Chemical"), "n_crops"] == 3
+
+
+def test_a_tissue_of_ones_own_is_no_slip_but_one_like_another_is():
+    """unfamiliar_tissues warns of a tissue that resembles a study tissue ('Kidny', 'liver') or
+    a larger tissue of the same catalog ('retina' beside 'Retina'), naming it; a project's own
+    tissue that resembles none ('Retina', 'Lung' alone) gets no warning at every build."""
+    from types import SimpleNamespace
+
+    from sitegen.render.quantities import unfamiliar_tissues
+
+    def lines(*rows):
+        return unfamiliar_tissues([SimpleNamespace(tissue=t, crop=c) for t, c in rows])
+
+    assert lines(("Retina", "r1"), ("Retina", "r2"), ("Lung", "l1"), ("Liver", "v1")) == []
+    assert lines(("liver", "c1")) == [
+        "tissue 'liver' (1 crop(s): c1) is not one of the study's tissues (Cortex, Heart, Kidney, "
+        "Liver); it makes a group of its own; did you mean 'Liver'?"]
+    assert lines(("Retina", "r1"), ("Retina", "r2"), ("retina", "r3")) == [
+        "tissue 'retina' (1 crop(s): r3) makes a group of its own, apart from 'Retina' "
+        "(2 crop(s)); did you mean 'Retina'?"]

@@ -222,27 +222,45 @@ def catalog_label_problem(entries: Iterable[Any]) -> str | None:
     return None
 
 
-#: The tissues of the study (SPEC): a catalog may hold others, but one outside this list is
-#: more often a typo, which would make a group (and a row of every table) of its own.
+#: The tissues of the study (SPEC): a catalog may hold others, and one that resembles one of
+#: these is more often a typo, which would make a group (and a row of every table) of its own.
 STUDY_TISSUES = ("Cortex", "Heart", "Kidney", "Liver")
 
 
 def unfamiliar_tissues(entries: Iterable[Any]) -> list[str]:
-    """One line per catalog tissue that is not one of :data:`STUDY_TISSUES` (a warning, not an
-    error), naming its crops and the study tissue it most resembles, if any."""
+    """One line per catalog tissue that looks like a slip for another (a warning, not an
+    error): not one of :data:`STUDY_TISSUES` but close to one of them ('Kidny', 'liver'), or
+    close to another tissue of the catalog with at least as many crops ('retina' beside
+    'Retina'). Each line names the tissue's crops and the tissue it resembles. A tissue of a
+    project's own that resembles none ('Retina' alone) is no slip and gets no line: a project
+    of its own is not warned at every build for not being the study."""
     import difflib
 
     crops: dict[str, list[str]] = {}
     for entry in entries:
-        if entry.tissue not in STUDY_TISSUES:
-            crops.setdefault(entry.tissue, []).append(entry.crop)
+        crops.setdefault(entry.tissue, []).append(entry.crop)
     lines = []
     for tissue, names in sorted(crops.items()):
-        close = difflib.get_close_matches(tissue, STUDY_TISSUES, n=1, cutoff=0.6)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
-        lines.append(f"tissue {tissue!r} ({len(names)} crop(s): {', '.join(names[:5])}"
-                     f"{', ...' if len(names) > 5 else ''}) is not one of the study's tissues "
-                     f"({', '.join(STUDY_TISSUES)}); it makes a group of its own{hint}")
+        if tissue in STUDY_TISSUES:
+            continue
+        ours = [t for t in sorted(crops) if t != tissue and t not in STUDY_TISSUES
+                and len(crops[t]) >= len(names)]
+        for candidates, where in ((STUDY_TISSUES, "study"), (ours, "catalog")):
+            close = ([t for t in candidates if t.casefold() == tissue.casefold()]
+                     or difflib.get_close_matches(tissue, candidates, n=1, cutoff=0.6))
+            if close:
+                break
+        if not close:
+            continue
+        listed = f"{len(names)} crop(s): {', '.join(names[:5])}{', ...' if len(names) > 5 else ''}"
+        if where == "study":
+            lines.append(f"tissue {tissue!r} ({listed}) is not one of the study's tissues "
+                         f"({', '.join(STUDY_TISSUES)}); it makes a group of its own; did you "
+                         f"mean {close[0]!r}?")
+        else:
+            lines.append(f"tissue {tissue!r} ({listed}) makes a group of its own, apart from "
+                         f"{close[0]!r} ({len(crops[close[0]])} crop(s)); did you mean "
+                         f"{close[0]!r}?")
     return lines
 
 

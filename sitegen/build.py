@@ -1357,9 +1357,10 @@ def build(config: Config, *, render_only: bool = False, crops: Iterable[str] | N
         raise CatalogError(f"{catalog.path}: {problem}")
     from .render.quantities import unfamiliar_tissues
 
-    from .catalog import dataset_mismatches, shared_sources
+    from .catalog import dataset_mismatches, mixed_preparation_datasets, shared_sources
 
-    for line in unfamiliar_tissues(catalog) + dataset_mismatches(catalog) + shared_sources(catalog):
+    for line in (unfamiliar_tissues(catalog) + dataset_mismatches(catalog)
+                 + mixed_preparation_datasets(catalog) + shared_sources(catalog)):
         _log(f"warning: {catalog.path}: {line}")
     crops = list(crops or ())
     unknown = sorted(set(crops) - {e.crop for e in catalog})

@@ -3,7 +3,8 @@
 A catalog is a CSV file with one row per crop and these columns (more columns are kept as extras)::
 
     crop          crop name, e.g. crop1033; used in file paths, so letters, digits, '_' and '-' only
-    dataset       CellMap dataset, e.g. jrc_mus-liver-3 (same character rule)
+    dataset       the volume the crop was cut from, e.g. CellMap's jrc_mus-liver-3 (same
+                  character rule): one sample, prepared one way (:func:`mixed_preparation_datasets`)
     tissue        Cortex, Heart, Kidney, Liver, ...
     prep          'Chemical' or 'Rapid HPF'
     region_group  anatomical group used to match crops across preps ('' = none), named within
@@ -202,6 +203,25 @@ def dataset_mismatches(catalog: "Catalog") -> list[str]:
     return out
 
 
+def mixed_preparation_datasets(catalog: "Catalog") -> list[str]:
+    """Datasets that hold crops of both preparations, one line each. A dataset is one volume,
+    of one sample prepared one way, and Methods counts a group's volumes by it to say how
+    independent its crops are; a name shared by a Chemical and an HPF crop is a slip (a copied
+    row, a name for a whole project) that would count two volumes as one."""
+    preps: dict[str, dict[str, list[str]]] = {}
+    for entry in catalog:
+        preps.setdefault(entry.dataset, {}).setdefault(entry.prep, []).append(entry.crop)
+    out = []
+    for dataset, by_prep in preps.items():
+        if len(by_prep) > 1:
+            held = "; ".join(f"{prep}: {', '.join(crops[:3])}{', ...' if len(crops) > 3 else ''}"
+                             for prep, crops in sorted(by_prep.items()))
+            out.append(f"dataset {dataset!r} holds crops of both preparations ({held}); a "
+                       "dataset names one volume, prepared one way: give each volume a name of "
+                       "its own")
+    return out
+
+
 def shared_sources(catalog: "Catalog") -> list[str]:
     """Rows that read the same data as an earlier row: the same source once a relative path is
     made absolute and a ``file://`` URL is a path (or the same phantom recipe). Each would be
@@ -256,6 +276,27 @@ def _catalog_row(path: Path, row_no: int, header: list[str], unnamed: list[int],
                            "(an empty field still needs its comma)") from None
 
 
+def _misnamed_columns(missing: list[str], header: list[str]) -> str:
+    """A hint naming, for each missing column, a column of the header that may be it under
+    another spelling ('Source', 'region'), or '' where none resembles one: a column the catalog
+    does not know is otherwise kept as an extra, so its name alone is no mistake."""
+    import difflib
+
+    others = [c for c in header if c.strip() and c not in REQUIRED_COLUMNS]
+    pairs = []
+    for name in missing:
+        close = ([c for c in others if c.strip().casefold() == name]
+                 or difflib.get_close_matches(name, others, n=1, cutoff=0.6))
+        if close:
+            others.remove(close[0])
+            pairs.append(f"{close[0]!r} may be {name!r}")
+    if not pairs:
+        return ""
+    listed = pairs[0] if len(pairs) == 1 else f"{', '.join(pairs[:-1])} and {pairs[-1]}"
+    return (f" ({listed} misspelt: column names are exact, lower case and without spaces; a "
+            "column of another name is kept as an extra)")
+
+
 def load_catalog(path: Path | str) -> Catalog:
     """Read and validate a catalog CSV (see the module docstring for its columns)."""
     path = Path(path)
@@ -291,7 +332,7 @@ def load_catalog(path: Path | str) -> Catalog:
         other = next((name for sep, name in ((";", "semicolons"), ("\t", "tabs"))
                       if len(header) == 1 and sep in first), None)
         hint = (f" (the header row is separated by {other}; a catalog is comma-separated)"
-                if other else "")
+                if other else _misnamed_columns(missing, header))
         raise CatalogError(f"{path}: missing column(s) {', '.join(missing)} in the header row{hint}")
     seen: dict[str, int] = {}
     entries = []

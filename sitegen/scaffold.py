@@ -28,8 +28,8 @@ CONFIG_TEXT = """\
 # A sitegen project. In this folder, `sitegen build` analyses the crops of crops.csv and writes
 # results/ (the store), site/ (the web companion) and paper/generated/ (the manuscript's
 # tables and numbers). Every key is optional, and each analysis default is the published
-# study's: sitegen/config.py, sitegen/analysis/params.py and sitegen/analysis/suite.py document
-# them all. Paths are taken from this file's folder.
+# study's; in sitegen's own checkout, sitegen/config.py, sitegen/analysis/params.py and
+# sitegen/analysis/suite.py document them all. Paths are taken from this file's folder.
 
 [paths]
 catalog = "crops.csv"             # one row per crop: README, "Catalogs"
@@ -55,8 +55,8 @@ catalog = "crops.csv"             # one row per crop: README, "Catalogs"
 #: two cores.
 CATALOG_TEXT = """\
 crop,dataset,tissue,prep,region_group,anatomy,source
-example1,example,Liver,Chemical,Example group,A phantom standing in for a crop of yours,phantom:packed_cells?n_cells=12&size_nm=768&gap_nm=32&gap_log_sd=0.3&voxel_nm=16&seed=1
-example2,example,Liver,Rapid HPF,Example group,A phantom standing in for a crop of yours,phantom:packed_cells?n_cells=12&size_nm=768&gap_nm=48&gap_log_sd=0.3&voxel_nm=16&seed=2
+example1,example-chem,Liver,Chemical,Example group,A phantom standing in for a crop of yours,phantom:packed_cells?n_cells=12&size_nm=768&gap_nm=32&gap_log_sd=0.3&voxel_nm=16&seed=1
+example2,example-hpf,Liver,Rapid HPF,Example group,A phantom standing in for a crop of yours,phantom:packed_cells?n_cells=12&size_nm=768&gap_nm=48&gap_log_sd=0.3&voxel_nm=16&seed=2
 """
 
 _FILES = {"sitegen.toml": CONFIG_TEXT, "crops.csv": CATALOG_TEXT}

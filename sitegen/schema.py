@@ -65,7 +65,7 @@ _KEPT_G = "over the patch vertices kept in the gap channel (boundary-uncertain o
 
 #: The published per-crop columns, in the published order (the compatibility contract).
 PUBLISHED_PER_CROP_COLUMNS: Mapping[str, Column] = {
-    "crop": _c("Crop name, 'crop<N>' as in CellMap's ground truth; unique in the table.", "text", "str"),
+    "crop": _c("Crop name, unique in the table (CellMap's are 'crop<N>').", "text", "str"),
     "tissue": _c("Tissue, as the catalog names it (the study's are Cortex, Heart, Kidney and "
                  "Liver).", "text", "str"),
     "prep": _c("Sample preparation: 'Chemical' (fixation) or 'Rapid HPF' (high-pressure freezing).",
@@ -125,7 +125,9 @@ PUBLISHED_PER_CROP_COLUMNS: Mapping[str, Column] = {
 _ROBUST = ("of the robust curvature estimator (sitegen.analysis.curvature.robust_mean_curvature), "
            "same vertices and sign convention as the published one")
 EXTRA_PER_CROP_COLUMNS: Mapping[str, Column] = {
-    "dataset": _c("CellMap dataset the crop belongs to, e.g. 'jrc_mus-liver-zon-1'.", "text", "str"),
+    "dataset": _c("The volume (FIB-SEM dataset) the crop was cut from, e.g. CellMap's "
+                  "'jrc_mus-liver-zon-1'; crops of one volume share its sample and preparation.",
+                  "text", "str"),
     "cell_id": _c("Instance id of the analysed cell in the crop's 'cell' labels.", "count", "int"),
     "n_cells": _c("Number of cells (non-zero instance ids) in the crop.", "count", "int"),
     "total_faces": _c("Faces of the chosen cell's whole surface mesh (full-cell face count).",

@@ -657,7 +657,7 @@ def test_catalog_crops_without_results_are_named_not_dropped_silently(tmp_path, 
     """A build of one crop into a new store publishes one crop of the catalog's two: the build
     warns, naming the other, and the Overview says that the site shows fewer than the catalog."""
     rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
-            f"crop2,ph-1,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"]
+            f"crop2,ph-2,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"]
     cfg = _project(tmp_path, rows)
     assert _build(cfg, "--crop", "crop1") == 0
     err = capsys.readouterr().err
@@ -670,6 +670,21 @@ def test_catalog_crops_without_results_are_named_not_dropped_silently(tmp_path, 
     assert "warning:" not in capsys.readouterr().err
     index = " ".join((tmp_path / "site" / "index.html").read_text(encoding="utf-8").split())
     assert "holds <span data-count-of=\"per_crop\">2</span> crops." in index
+
+
+def test_a_dataset_of_both_preparations_is_a_warning_naming_its_crops(tmp_path, capsys):
+    """A dataset is one volume, prepared one way (catalog.mixed_preparation_datasets): a name
+    shared by crops of both preparations is warned of, with the crops of each."""
+    rows = [f"crop1,vol-a,Liver,Chemical,,a,{BALL.format(r=96)}\n",
+            f"crop2,vol-a,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n",
+            f"crop3,vol-b,Liver,Rapid HPF,,b,{BALL.format(r=112)}\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
+    err = capsys.readouterr().err
+    assert (f"warning: {tmp_path / 'crops.csv'}: dataset 'vol-a' holds crops of both "
+            "preparations (Chemical: crop1; Rapid HPF: crop2); a dataset names one volume, "
+            "prepared one way: give each volume a name of its own") in err
+    assert "'vol-b'" not in err
 
 
 def test_an_unfamiliar_tissue_is_a_warning_that_suggests_the_study_tissue(tmp_path, capsys):

@@ -221,8 +221,26 @@ def test_a_catalog_of_another_separator_is_named_so(tmp_path):
     path.write_text("crop,dataset,tissue,prep,region_group,anatomy;notes\n"
                     "crop1,ds;x,Liver,Chemical,,a;b\n", encoding="utf-8")
     with pytest.raises(CatalogError, match=r"missing column\(s\) anatomy, source in the header "
-                                           r"row$"):
+                                           r"row \('anatomy;notes' may be 'anatomy' misspelt: "):
         load_catalog(path)
+
+
+def test_a_misspelt_column_is_named_beside_the_one_it_may_be(tmp_path):
+    """A header column that resembles a missing one ('region' for region_group, 'Source' for
+    source) is named with it; a column like none of them (an extra) is not."""
+    path = _write(tmp_path, "crop1,ds,Liver,Chemical,,x,phantom:sphere,n\n",
+                  header="crop,dataset,tissue,prep,region,anatomy,Source,notes\n")
+    with pytest.raises(CatalogError) as info:
+        load_catalog(path)
+    assert str(info.value) == (
+        f"{path}: missing column(s) region_group, source in the header row ('region' may be "
+        "'region_group' and 'Source' may be 'source' misspelt: column names are exact, lower "
+        "case and without spaces; a column of another name is kept as an extra)")
+    path = _write(tmp_path, "crop1,ds,Liver,Chemical,x,phantom:sphere,n\n",
+                  header="crop,dataset,tissue,prep,anatomy,source,notes\n")
+    with pytest.raises(CatalogError) as info:
+        load_catalog(path)
+    assert str(info.value) == f"{path}: missing column(s) region_group in the header row"
 
 
 def test_bad_phantom_recipe(tmp_path):

@@ -653,7 +653,7 @@ def test_a_columns_tooltip_words_its_unit():
     assert column_header("per_crop", "tissue")[1] == column_tip("tissue", PER_CROP_COLUMNS["tissue"])
     assert column_header("suite_stats_native", "chem_median")[1] == column_tip("chem_median", doc)
     assert column_doc_text("native_voronoi_gap", "crop") == (
-        "crop: Crop name, 'crop<N>' as in CellMap's ground truth; unique in the table.")
+        "crop: Crop name, unique in the table (CellMap's are 'crop<N>').")
 
 
 def _page_context(root, per_crop, **extra):

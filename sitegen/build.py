@@ -152,8 +152,26 @@ def data_classes(config: Config) -> list[str]:
 
 def read_crop(config: Config, catalog: Catalog, entry: CatalogEntry) -> Crop:
     """Locate and read one catalog crop with the configured ECS classes and scale level."""
-    return open_crop(locate(config, catalog, entry), ecs_classes=config.data.ecs_classes,
-                     scale=config.data.scale, timeout_s=config.data.read_timeout_s)
+    from .errors import CropReadError
+
+    try:
+        return open_crop(locate(config, catalog, entry), ecs_classes=config.data.ecs_classes,
+                         scale=config.data.scale, timeout_s=config.data.read_timeout_s)
+    except CropReadError as exc:
+        # A relative path written from where the user stood, not from the catalog's folder,
+        # reads as a missing crop: say where it was taken from (in words that name no crop,
+        # so that several crops missing alike are one reason in the build's summary).
+        if _relative_source(entry) and "no such crop (the folder does not exist" in str(exc):
+            raise CropReadError(f"{exc}; a relative source is taken from the catalog's folder, "
+                                f"{catalog.path.parent}") from None
+        raise
+
+
+def _relative_source(entry: CatalogEntry) -> bool:
+    """Whether the entry's source is a relative local path (no URL, not absolute, no ~)."""
+    src = entry.source
+    return not (entry.is_phantom or "://" in src or src.startswith(("~", "file:"))
+                or Path(src).is_absolute())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1448,9 +1466,9 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
         untried = [c for c in missing if c not in tried]
         why = []
         if tried & set(missing):
-            why.append(f"{len(tried & set(missing))} failed in this build (reasons above; a crop "
-                       "that can never be analysed, such as one without cell-ECS contact, "
-                       "belongs out of the catalog)")
+            why.append(f"{len(tried & set(missing))} failed in this build (reasons above: a "
+                       "source or a setting to put right, or a crop that can never be analysed, "
+                       "such as one without cell-ECS contact, which belongs out of the catalog)")
         if untried:
             why.append(f"{len(untried)} {'was' if len(untried) == 1 else 'were'} not analysed (a "
                        "build without --render-only and --crop analyses them)")

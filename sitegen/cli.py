@@ -228,9 +228,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.verb == "check":
             from .check import run_check
 
-            return run_check(config)
+            status = run_check(config)
+            if status and _no_config_hint(args):
+                print(f"sitegen check: note: {_no_config_hint(args)}", file=sys.stderr)
+            return status
     except SitegenError as exc:
-        print(f"sitegen {args.verb}: error: {exc}", file=sys.stderr)
+        hint = _no_config_hint(args)
+        print(f"sitegen {args.verb}: error: {exc}" + (f" ({hint})" if hint else ""),
+              file=sys.stderr)
         return EXIT_INPUT
     except OSError as exc:
         # The file system refused (a --results that is a file, a full disk, no permission):
@@ -246,6 +251,15 @@ def main(argv: Sequence[str] | None = None) -> int:
               "run goes on from there", file=sys.stderr)
         return EXIT_INTERRUPTED
     raise AssertionError(f"unhandled verb {args.verb!r}")  # argparse restricts the choices
+
+
+def _no_config_hint(args: argparse.Namespace) -> str:
+    """Where a verb that found no sitegen.toml fails, what is most often wrong: the folder (a
+    store or catalog 'missing' under the defaults is one of another folder)."""
+    if args.verb == "new" or args.config is not None or Path("sitegen.toml").is_file():
+        return ""
+    return (f"no sitegen.toml in {Path.cwd()}, so this ran on the built-in defaults: run "
+            "sitegen in the project's folder, or name its file with --config")
 
 
 def _check_port(port: int) -> None:

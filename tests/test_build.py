@@ -502,6 +502,29 @@ def test_crops_failing_for_one_reason_are_grouped_under_it(tmp_path, capsys):
         "  2 of them for one reason: no such crop (the folder does not exist) (crop1, crop2)")
 
 
+def test_a_relative_source_that_is_missing_says_where_it_was_taken_from(tmp_path, capsys):
+    """A relative path written from the user's folder, not the catalog's, reads as a missing
+    crop: the error says a relative source is taken from the catalog's folder (naming it), in
+    words that name no crop, so two such crops are still one reason in the summary; the
+    summary's hint names a source to put right before a crop that can never be analysed."""
+    catalog_dir = tmp_path / "project"
+    catalog_dir.mkdir()
+    rows = ["crop1,ph-1,Liver,Chemical,,a,data/crop1\n",
+            "crop2,ph-2,Liver,Rapid HPF,,a,data/crop2\n",
+            f"crop3,ph-2,Liver,Rapid HPF,,a,{BALL.format(r=96)}\n"]
+    cfg = _project(catalog_dir, rows)
+    assert _build(cfg) == 1
+    err = capsys.readouterr().err
+    where = f"a relative source is taken from the catalog's folder, {catalog_dir}"
+    assert (f"crop1: FAILED: {catalog_dir / 'data' / 'crop1'}: no such crop (the folder does not "
+            f"exist); {where}") in err
+    assert err.rstrip().endswith(
+        f"  2 of them for one reason: no such crop (the folder does not exist); {where} "
+        "(crop1, crop2)")
+    assert ("2 failed in this build (reasons above: a source or a setting to put right, or a "
+            "crop that can never be analysed") in err
+
+
 def test_a_failure_reason_drops_only_the_parts_that_name_the_crop():
     from sitegen.build import CropOutcome, failure_reason, shared_failures
 

@@ -284,9 +284,22 @@ def test_measure_refuses_a_store_that_is_a_file_or_an_output_folder(tmp_path, ca
 
 
 def test_a_run_without_a_config_says_which_defaults_it_uses(tmp_path, monkeypatch, capsys):
+    """Run outside a project, a verb says first that it uses the defaults, and its error then
+    says what is most likely wrong (the folder), not only what the defaults lack; with a
+    sitegen.toml there, or --config, the error is the plain one."""
     monkeypatch.chdir(tmp_path)
-    assert main(["check"]) != 0
-    assert f"no sitegen.toml in {tmp_path}: using the built-in defaults" in capsys.readouterr().err
+    for verb, status in (("check", 1), ("paper", 2)):
+        assert main([verb]) == status
+        err = capsys.readouterr().err
+        assert f"no sitegen.toml in {tmp_path}: using the built-in defaults" in err
+        error = err.rstrip().splitlines()[-1]
+        assert error.startswith(f"sitegen {verb}: ")
+        hint = (f"no sitegen.toml in {tmp_path}, so this ran on the built-in defaults: run "
+                "sitegen in the project's folder, or name its file with --config")
+        assert error.endswith(f"note: {hint}" if verb == "check" else f" ({hint})"), error
+    (tmp_path / "sitegen.toml").write_text("", encoding="utf-8")
+    assert main(["paper"]) == 2
+    assert "so this ran on the built-in defaults" not in capsys.readouterr().err
 
 
 def test_a_missing_default_catalog_is_named_as_the_default(tmp_path, capsys):

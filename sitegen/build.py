@@ -1344,8 +1344,10 @@ def render(config: Config, store, catalog: Catalog | None) -> None:
     from .render.paper import render_paper
     from .render.site import render_site
 
-    written = render_site(config, store, catalog, config.path("site"), log=_log)
-    _log(f"site: {len(written)} files in {config.path('site')}")
+    site = config.path("site")
+    written = render_site(config, store, catalog, site, log=_log)
+    # Where to look: the pages open from the folder as they are (every link is relative).
+    _log(f"site: {len(written)} files in {site} (open {site / 'index.html'}, or `sitegen serve`)")
     written = render_paper(config, store, config.path("paper"))
     _log(f"paper: {len(written)} files in {config.path('paper')}")
 

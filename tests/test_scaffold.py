@@ -36,8 +36,10 @@ def test_a_new_project_builds_and_checks_clean_and_says_what_comes_next(tmp_path
 
     assert main(["build", "--config", str(project / "sitegen.toml")]) == 0
     # A project as it was written builds without a warning (its phantoms are of two volumes,
-    # its tissue one of the study's).
-    assert "warning" not in capsys.readouterr().err
+    # its tissue one of the study's), and the log ends by saying where to look.
+    err = capsys.readouterr().err
+    assert "warning" not in err
+    assert f"files in {project / 'site'} (open {project / 'site' / 'index.html'}, or `sitegen serve`)" in err
     assert (project / "site" / "index.html").is_file()
     assert (project / "paper" / "generated" / "numbers.tex").is_file()
     assert sorted(Store(config.path("results")).read_per_crop()["crop"]) == ["example1",

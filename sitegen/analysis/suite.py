@@ -272,7 +272,9 @@ def ecs_width(ecs, voxel_size_nm, *, params: SuiteParams | None = None,
 # ---------------------------------------------------------------------------------------------
 # Voronoi gap ("Metric 5")
 
-_FT_PAD = (1, 1, 8)
+#: Padding (voxels, along axes 0, 1, 2) of the feature transform's arrays: it holds no cell,
+#: and keeps their strides off powers of two (see :func:`nearest_cell`).
+_FT_PAD = (1, 1, 0)
 
 
 def nearest_cell(cells, voxel_size_nm) -> np.ndarray:
@@ -286,19 +288,26 @@ def nearest_cell(cells, voxel_size_nm) -> np.ndarray:
     inside = cells != 0
     if not inside.any():
         return np.zeros(cells.shape, dtype=cells.dtype)
-    # The input is padded by (1, 1, 8) voxels that hold no cell. Padding changes no nearest voxel
-    # (the padded voxels are never a feature, and the transform's scan order over the real voxels
-    # is the same), but it keeps the array's strides off powers of two: on a 256^3 or 512^3 crop
-    # the transform's column passes otherwise hit the same cache sets and run about 2.3x slower.
-    # tests/test_suite_metrics.py checks the owners against the unpadded transform, voxel for
-    # voxel.
+    # The transform's arrays keep the crop's logical axes (z, y, x) but lie in memory as
+    # (x, z, y), each voxel's three indices side by side. scipy's transform runs its passes along
+    # axes 0 and 1 within planes of fixed x and its last pass along x, a line per (z, y), so this
+    # order keeps each pass's memory local: 1.5-2.1x faster on benchmarks/bench_suite.py's 512^3
+    # crop than C order. The transform works on logical indices and coordinates alone, so its
+    # scan order, its ties and its indices are those of the plain C-order transform. The
+    # padding, which holds no cell and so changes no nearest voxel, keeps the strides off powers
+    # of two, which otherwise hit the same cache sets (about 2.3x slower on a 256^3 or 512^3
+    # crop). tests/test_suite_metrics.py checks the owners against the plain transform, voxel
+    # for voxel.
     z, y, x = cells.shape
-    padded = np.ones((z + _FT_PAD[0], y + _FT_PAD[1], x + _FT_PAD[2]), dtype=bool)
-    np.logical_not(inside, out=padded[:z, :y, :x])
-    indices = np.empty((3, *padded.shape), dtype=np.int32)
-    ndimage.distance_transform_edt(padded, sampling=s, return_distances=False,
+    shape = (z + _FT_PAD[0], y + _FT_PAD[1], x + _FT_PAD[2])
+    field = np.ones((shape[2], shape[0], shape[1]), dtype=bool).transpose(1, 2, 0)
+    np.logical_not(inside, out=field[:z, :y, :x])
+    indices = np.empty((shape[2], shape[0], shape[1], 3), dtype=np.int32).transpose(3, 1, 2, 0)
+    ndimage.distance_transform_edt(field, sampling=s, return_distances=False,
                                    return_indices=True, indices=indices)
-    # Gathered one plane at a time: fancy indexing widens the int32 indices to 8 bytes each, 24
+    del field
+    # The owners are allocated once the transform's own temporaries are gone (its peak), and
+    # gathered one plane at a time: fancy indexing widens the int32 indices to 8 bytes each, 24
     # bytes a voxel for the whole crop at once.
     owner = np.empty(cells.shape, dtype=cells.dtype)
     for k in range(z):

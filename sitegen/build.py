@@ -161,17 +161,13 @@ def read_crop(config: Config, catalog: Catalog, entry: CatalogEntry) -> Crop:
         # A relative path written from where the user stood, not from the catalog's folder,
         # reads as a missing crop: say where it was taken from (in words that name no crop,
         # so that several crops missing alike are one reason in the build's summary).
-        if _relative_source(entry) and "no such crop (the folder does not exist" in str(exc):
+        # (A relative path is the one source resolve_source changes, but for a ~ it expands.)
+        relative = (catalog.resolve_source(entry) != entry.source
+                    and not entry.source.startswith("~"))
+        if relative and "no such crop (the folder does not exist" in str(exc):
             raise CropReadError(f"{exc}; a relative source is taken from the catalog's folder, "
                                 f"{catalog.path.parent}") from None
         raise
-
-
-def _relative_source(entry: CatalogEntry) -> bool:
-    """Whether the entry's source is a relative local path (no URL, not absolute, no ~)."""
-    src = entry.source
-    return not (entry.is_phantom or "://" in src or src.startswith(("~", "file:"))
-                or Path(src).is_absolute())
 
 
 # ---------------------------------------------------------------------------------------------

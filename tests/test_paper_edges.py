@@ -41,6 +41,42 @@ def test_a_flagged_crop_with_a_blank_anatomy_brings_no_anatomy_column(tmp_path):
         "crop&tissue&region group&prep&{crop}&")
 
 
+# --- the per-crop table's candidate mark -----------------------------------------------------
+
+def _per_crop_tex(tmp_path, store):
+    config = study_config(tmp_path / store.root.name, store)
+    render_paper(config, store, config.path("paper"))
+    return (config.path("paper") / TABLE_FILES["per_crop"]).read_text(encoding="utf-8")
+
+
+def test_the_per_crop_table_marks_the_outlier_candidates_and_says_what_the_mark_means(tmp_path):
+    """Each crop of the outlier table, and no other, has the dagger after its name in the
+    per-crop table, and the caption then says what it means; a store whose screen flags no crop
+    (every crop's |H| and |d| at its group's median) marks none and leaves the sentence out."""
+    store = study_store(tmp_path / "results")
+    candidates = set(store.read_table("outliers")["crop"].astype(str))
+    assert len(candidates) == 4   # the study's screen (topology_outliers.json has these four)
+    tex = _per_crop_tex(tmp_path, store)
+    # The longtable's own rows (the width probe before it sets them too, in a box never placed).
+    body = tex.split("\\endlastfoot")[1]
+    rows = [line for line in body.splitlines() if line.startswith("crop1")]
+    assert len(rows) == len(store.read_per_crop())
+    marked = {line.split("&")[0].removesuffix(paper.CANDIDATE_MARK)
+              for line in rows if line.split("&")[0].endswith(paper.CANDIDATE_MARK)}
+    assert marked == candidates
+    assert paper.CANDIDATE_NOTE + "}" in tex   # the caption's last words
+
+    def flat(per_crop):
+        per_crop["abs_curvature_p50_nm-1"] = 0.003
+        per_crop["abs_deviation_p50_nm"] = 2.0
+        return per_crop
+
+    flat_store = study_store(tmp_path / "flat", edit=flat)
+    assert flat_store.read_table("outliers").empty
+    tex = _per_crop_tex(tmp_path, flat_store)
+    assert "dagger" not in tex and "outlier candidate," not in tex
+
+
 # --- the stale-table removal -----------------------------------------------------------------
 
 def test_a_suite_less_render_keeps_the_authors_files_named_like_tables(tmp_path):

@@ -73,6 +73,19 @@ def _text(el) -> str:
     return "".join(el.itertext())
 
 
+def _badges(el) -> list[str]:
+    """The texts of the badges (links of class badge) in ``el``."""
+    return [_text(a) for a in el.iter("a") if "badge" in (a.get("class") or "").split()]
+
+
+def _unbadged(el) -> str:
+    """``el``'s text without its badges (and the space before one)."""
+    text = _text(el)
+    for badge in _badges(el):
+        text = text.replace(" " + badge, "", 1)
+    return text
+
+
 # --- completeness -------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("kind", ["demo", "study"])
@@ -740,7 +753,7 @@ def test_pages_say_where_the_per_crop_numbers_come_from(kind, tmp_path_factory):
 @pytest.mark.parametrize("kind", ["demo", "study"])
 def test_methods_describes_what_this_store_holds(kind, tmp_path_factory):
     """The published table has neither the robust channel nor the adaptive gap range; Methods
-    says so for the study build and describes both for the demo's own analysis."""
+    says the first for the study build and describes both for the demo's own analysis."""
     built = built_site(kind, tmp_path_factory)
     text = " ".join(_text(_parse(built.site / "methods.html")).split())
     columns = set(built.store.read_per_crop().columns)
@@ -752,8 +765,12 @@ def test_methods_describes_what_this_store_holds(kind, tmp_path_factory):
     page = (built.site / "methods.html").read_text(encoding="utf-8")
     assert '<span data-ecs-classes="ecs"><code>ecs</code></span>' in page
     assert "the study also counted basement membrane (bm) as ECS" in text
-    assert ("drawn from its 10th to its 90th percentile" in text) == (not has_extras)
-    assert ("th percentile of g, so that crops with tight contacts share one scale" in text) == has_extras
+    # The gap's colour range: the demo's meshes are drawn over the adaptive range its store
+    # holds; the study's store has none and no meshes, so Methods describes the range a build
+    # from the crops would draw, not a fallback that draws nothing.
+    assert "drawn from its 10th to its 90th percentile" not in text
+    assert "th percentile of g, so that crops with tight contacts share one scale" in text
+    assert ("This build's store holds no meshes" in text) == (kind == "study")
 
 
 def test_the_shipped_study_store_carries_the_studys_geometry():
@@ -1530,9 +1547,12 @@ def test_results_rows_are_named_by_row_headers_and_a_merged_label(kind, tmp_path
                 for c in key_cells), name
             assert all(c.tag == "td" for c in cells if c not in labels and c not in key_cells)
             if n_keys > 1:
+                # The label joins the key cells' texts; a badge (an outlier candidate's) follows
+                # the label as it follows the crop's name, so it is left out of both sides.
                 assert len(labels) == 1 and labels[0].get("scope") == "row"
-                assert _text(labels[0]) == " · ".join(
-                    t for t in (_text(c) for c in key_cells) if t), name
+                assert _unbadged(labels[0]) == " · ".join(
+                    t for t in (_unbadged(c) for c in key_cells) if t), name
+                assert _badges(labels[0]) == _badges(key_cells[0]), name
             else:
                 assert labels == []
         merged_tables += n_keys > 1
@@ -1660,6 +1680,21 @@ def test_crop_pages_name_their_rows_in_words(study):
     assert rows["abs_curvature_p50_nm-1"][0] == "|H| median (1/nm)"
     assert rows["gap_p50_nm"][0] == "g median (nm)"
     assert rows["gap_bounded_frac"][0] == "bd-clip"
+
+
+def test_a_crop_without_a_kept_gap_says_its_colour_scale_is_unused(demo):
+    """A crop whose gap channel kept no vertex (the demo's lone cells) is stored with a default
+    colour range that draws nothing, as its card says (n/a); its page's two rows of that range
+    say so. A crop with a gap shows them plainly."""
+    per_crop = demo.store.read_per_crop().set_index("crop")
+    lone = set(per_crop.index[per_crop["n_gap_kept"] == 0])
+    assert lone, "the demo should hold a crop without a gap"
+    for crop in per_crop.index:
+        labels = [_text(th) for th in _parse(demo.site / "crops" / f"{crop}.html").iter("th")
+                  if _text(th).startswith("g colour scale")]
+        suffix = " (unused: no vertex kept for g)" if crop in lone else ""
+        assert labels == [f"g colour scale, low end (nm){suffix}",
+                          f"g colour scale, high end (nm){suffix}"], crop
 
 
 @pytest.mark.parametrize("which", ["study", "demo"])
@@ -1969,10 +2004,20 @@ def test_results_list_every_crop_each_linking_to_its_page(kind, tmp_path_factory
     shown = ("abs_curvature_p50_nm-1", "abs_deviation_p50_nm", "gap_p50_nm", "gap_bounded_frac",
              "frac_convex", "frac_protrusion")
     by_crop = per_crop.set_index("crop")
+    candidates = set(built.store.read_table("outliers")["crop"].astype(str))
+    # The study's screen flags crops (4 of them); the check below would hold vacuously otherwise.
+    assert kind == "demo" or len(candidates) == 4
     for row in rows:
         crop = row.get("data-key")
         links = [a.get("href") for a in row.iter("a")]
-        assert links == [f"crops/{crop}.html"] * 2, crop
+        # An outlier candidate's name is followed, in both cells, by the cards' badge, a link to
+        # the candidates' table on this page; no other crop has one.
+        page = [f"crops/{crop}.html"]
+        badge = ["results.html#outlier-candidates"] if crop in candidates else []
+        assert links == (page + badge) * 2, crop
+        for a in row.iter("a"):
+            if "badge" in a.get("class", "").split():
+                assert _text(a) == "outlier candidate" and "outlier" in a.get("class").split()
         assert (built.site / "crops" / f"{crop}.html").is_file()
         cells = {td.get("data-column"): _text(td) for td in row.iter("td") if td.get("data-column")}
         assert list(cells) == list(shown), crop
@@ -1989,6 +2034,8 @@ def test_the_papers_per_crop_table_is_the_sites_every_crop_table(kind, tmp_path_
     from sitegen.render.paper import table_cells
     from sitegen.render.views import SHOWN_COLUMNS
 
+    from sitegen.render.paper import CANDIDATE_MARK
+
     built = built_site(kind, tmp_path_factory)
     paper_rows = table_cells(built.store)["per_crop"]
     tree = _parse(built.site / "results.html")
@@ -1998,9 +2045,14 @@ def test_the_papers_per_crop_table_is_the_sites_every_crop_table(kind, tmp_path_
     for paper_row, site_row in zip(paper_rows, site_rows):
         crop = site_row.get("data-key")
         # The row's key cells (crop, tissue, prep, region group; the narrow screen's merged
-        # label is not one), then its numbers, each named by its store column.
-        keys = [" ".join(_text(c).split()) for c in site_row
-                if "key" in c.get("class", "").split()]
+        # label is not one), then its numbers, each named by its store column. The site marks
+        # an outlier candidate with a badge after its name, the paper with a dagger.
+        key_cells = [c for c in site_row if "key" in c.get("class", "").split()]
+        badged = bool(_badges(key_cells[0]))
+        assert paper_row[0].text.endswith(CANDIDATE_MARK) == badged, crop
+        paper_row = [type(paper_row[0])(paper_row[0].text.removesuffix(CANDIDATE_MARK)),
+                     *paper_row[1:]]
+        keys = [" ".join(_unbadged(c).split()) for c in key_cells]
         numbers = [(td.get("data-column"), _text(td)) for td in site_row.iter("td")
                    if td.get("data-column")]
         assert [c for c, _ in numbers] == list(SHOWN_COLUMNS["per_crop"][len(keys):]), crop

@@ -647,12 +647,12 @@ def test_a_suite_of_both_origins_is_mixed():
 
 
 def test_each_crop_suite_label_names_the_threshold_or_scale_of_its_column():
-    """CROP_SUITE_COLUMNS: a label that names a distance ('faces with gap < 40 nm', 'roughness
-    at 60 nm') shows the column of that threshold or scale (contact_fractions_p40,
+    """CROP_SUITE_COLUMNS: a label that names a distance ('Voronoi faces under 40 nm',
+    'roughness at 60 nm') shows the column of that threshold or scale (contact_fractions_p40,
     roughness_rms_nm_p60)."""
     checked = 0
     for metric, column, label in views.CROP_SUITE_COLUMNS:
-        said = re.search(r"(?:< |at )(\d+) nm", label)
+        said = re.search(r"(?:under |at )(\d+) nm", label)
         if said:
             assert column.endswith(f"_p{said.group(1)}"), (column, label)
             checked += 1

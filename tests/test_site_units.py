@@ -861,7 +861,7 @@ def test_the_suite_figure_and_the_crop_pages_follow_the_scales_the_store_holds()
         "contact_fractions_p25", "contact_fractions_p50"}
     panels = dict(suite_panels(own))
     assert panels["roughness_rms_nm_p80"] == "roughness at 80 nm (nm)"
-    assert panels["contact_fractions_p25"] == "share of faces with gap < 25 nm"
+    assert panels["contact_fractions_p25"] == "share of Voronoi faces under 25 nm"
     assert len(panels) == len(SUITE_PANEL)
     assert "roughness_rms_nm_p60" not in dict(suite_panels(study - {"roughness_rms_nm_p60"}))
 

@@ -52,9 +52,10 @@ Curvature shares
     tiny area gives an |H| of up to hundreds per nm; the IQR is the robust spread.
 
 Volume faces
-    The blur treats a crop face as a mirror of the voxels just inside (scipy's ``nearest`` mode),
-    so a membrane that runs into a face is not capped there, and marching cubes leaves the surface
-    open at the face. A mirror still bends a membrane that meets the face at a slant, within
+    The blur extends the crop beyond a face by repeating the voxels on it (scipy's ``nearest``
+    mode, edge replication), so a membrane that runs into a face is not capped there, and
+    marching cubes leaves the surface open at the face. The replication still bends a membrane
+    that meets the face at a slant, within
     about the blur's reach, so each scale s is read only on vertices farther than
     :data:`TRIM_SCALES` s from every face (and always :data:`FACE_TRIM_VOX` voxels, Metric 8's cap
     trim). Measured on a tilted slab: without the band the 120 nm roughness of a flat membrane
@@ -304,7 +305,8 @@ def _cell_deviation(cells: np.ndarray, cid: int, bbox: tuple[slice, ...],
 
 def _cell_surface(mask: np.ndarray, sigma_vox: float, pad=((0, 0),) * 3):
     """A cell's surface: its mask, with ``pad`` voxels of background around it, blurred by
-    ``sigma_vox`` (a crop face mirrors the voxels inside, so the surface stays open there) and
+    ``sigma_vox`` (beyond a crop face the voxels on it are repeated, so the surface stays open
+    there) and
     marching cubes at :data:`SURFACE_LEVEL`. Returns vertices in voxel coordinates of the padded
     mask and faces wound outward, or None when the blurred mask never reaches that level."""
     field = _padded_gaussian(mask, pad, sigma_vox)

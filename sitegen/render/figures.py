@@ -197,13 +197,15 @@ def _delta_matrix(effects: pd.DataFrame, out_dir: Path) -> Figure:
     alt = (f"Heat map of Cliff's delta, Chemical against Rapid HPF, for {len(groups)} matched region "
            f"groups (rows) and {len(metrics)} metrics (columns); red means Chemical higher, blue "
            f"HPF higher, grey a group with a single crop on one side; each cell states delta, "
-           f"its {level} % score interval and the exact p-value.")
+           f"and where both sides have two crops or more its {level} % score interval and the "
+           f"exact p-value.")
     return Figure("cliffs_delta", "Effect sizes: Cliff's delta, Chemical vs HPF", alt,
                   f"Each cell: delta, [{level} % score interval (Newcombe)] and the exact "
                   "permutation p (with two crops a side it cannot go below 1/3, however "
                   "saturated the colour); each row's crop counts (Chemical/HPF) are beside its "
-                  "name; grey cells have a single crop on one side, so no interval. The Results "
-                  "page has the same numbers, the bootstrap intervals and the q-values.",
+                  "name; grey cells have a single crop on one side: their delta is given, "
+                  "without an interval or p. The Results page has the same numbers, the p of "
+                  "the grey cells, the bootstrap intervals and the q-values.",
                   svg, png)
 
 
@@ -262,7 +264,7 @@ SUITE_PANEL = (
     ("ecs_fraction", "ECS volume fraction"),
     ("narrow_percentiles_nm_p50", "median half-width w of the narrow ECS (nm)"),
     ("percentiles_nm_p50", "median Voronoi gap (nm)"),
-    ("contact_fractions_p40", "share of faces with gap < 40 nm"),
+    ("contact_fractions_p40", "share of Voronoi faces under 40 nm"),
     ("sa_v_ecs_per_nm", "ECS-facing S/V (1/nm)"),
     ("cell_density_per_um3", "cells per µm³"),
     ("roughness_rms_nm_p60", "roughness at 60 nm (nm)"),
@@ -287,7 +289,7 @@ def suite_panels(columns: set[str]) -> list[tuple[str, str]]:
         f"{ROUGHNESS_PREFIX}60": None if rough is None else (
             f"{ROUGHNESS_PREFIX}{rough:g}", display_label(f"{ROUGHNESS_PREFIX}{rough:g}")),
         f"{CONTACT_PREFIX}40": None if contact is None else (
-            f"{CONTACT_PREFIX}{contact:g}", f"share of faces with gap < {contact:g} nm"),
+            f"{CONTACT_PREFIX}{contact:g}", display_label(f"{CONTACT_PREFIX}{contact:g}")),
     }
     out = []
     for column, label in SUITE_PANEL:

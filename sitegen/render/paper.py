@@ -346,12 +346,27 @@ def _consilience_columns() -> list[Column]:
     return cols
 
 
-def _per_crop_columns() -> list[Column]:
-    """The site's "Every crop" table (views.SHOWN_COLUMNS["per_crop"]), column for column."""
+#: The mark after an outlier candidate's name in the per-crop table (the site's badge), and
+#: the sentence its caption then adds.
+CANDIDATE_MARK = r"$^{\dagger}$"
+CANDIDATE_NOTE = (f" {CANDIDATE_MARK}: an outlier candidate, never rejected automatically "
+                  "but left out of the summaries without the candidates.")
+
+
+def _per_crop_columns(candidates: frozenset[str] = frozenset()) -> list[Column]:
+    """The site's "Every crop" table (views.SHOWN_COLUMNS["per_crop"]), column for column; the
+    outlier ``candidates`` carry :data:`CANDIDATE_MARK` after their names, as the site's rows
+    carry a badge."""
     t = "per_crop"
-    cols = [Column(header, False, lambda r, c=col: _label(r, c))
-            for col, header in (("crop", "crop"), ("tissue", "tissue"), ("prep", "prep"),
-                                ("region_group", "region group"))]
+
+    def crop(r: pd.Series) -> Cell:
+        name = _label(r, "crop")
+        return Cell(name.text + CANDIDATE_MARK) if str(r["crop"]) in candidates else name
+
+    cols = [Column("crop", False, crop)]
+    cols += [Column(header, False, lambda r, c=col: _label(r, c))
+             for col, header in (("tissue", "tissue"), ("prep", "prep"),
+                                 ("region_group", "region group"))]
     cols += [Column(header, True, lambda r, c=metric: _number(t, r, c), group="median")
              for metric, header in _METRIC_HEADERS]
     cols.append(Column("bd-clip", True, lambda r: _number(t, r, "gap_bounded_frac")))
@@ -360,7 +375,8 @@ def _per_crop_columns() -> list[Column]:
     return cols
 
 
-def _layouts(per_crop: pd.DataFrame) -> dict[str, list[Column]]:
+def _layouts(per_crop: pd.DataFrame,
+             candidates: frozenset[str] = frozenset()) -> dict[str, list[Column]]:
     return {
         "overall": _summary_columns("overall", (("tissue", "tissue"), ("prep", "prep"))),
         "region_matched": _summary_columns(
@@ -371,7 +387,7 @@ def _layouts(per_crop: pd.DataFrame) -> dict[str, list[Column]]:
         "effect_sizes": _effect_size_columns(),
         "suite_stats_native": _suite_columns(),
         "consilience": _consilience_columns(),
-        "per_crop": _per_crop_columns(),
+        "per_crop": _per_crop_columns(candidates),
     }
 
 
@@ -387,7 +403,7 @@ def _table_parts(store: Store) -> dict[str, tuple[list[Column], list[list[Cell]]
     per_crop = store.read_per_crop()
     present = set(store.list_tables())
     out = {}
-    for name, columns in _layouts(per_crop).items():
+    for name, columns in _layouts(per_crop, outlier_candidates(store)).items():
         if name in OPTIONAL_TABLES and name not in present:
             continue
         df = per_crop if name == "per_crop" else shown_rows(name, store.read_table(name))
@@ -395,6 +411,13 @@ def _table_parts(store: Store) -> dict[str, tuple[list[Column], list[list[Cell]]
             columns = [c for c in columns if c.header != "anatomy"]
         out[name] = (columns, [[col.cell(row) for col in columns] for _, row in df.iterrows()])
     return out
+
+
+def outlier_candidates(store: Store) -> frozenset[str]:
+    """The crops of the store's outlier table (none where it has no such table yet)."""
+    if "outliers" not in store.list_tables():
+        return frozenset()
+    return frozenset(store.read_table("outliers")["crop"].astype(str))
 
 
 def table_cells(store: Store) -> dict[str, list[list[Cell]]]:
@@ -583,16 +606,18 @@ def _in_one_column(caption_macro: str, body: str) -> str:
             "\\else\n" + body + "\\fi\n")
 
 
-def _longtable_words(caption_macro: str, label_macro: str) -> str:
+def _longtable_words(caption_macro: str, label_macro: str, note: str = "") -> str:
     """The longtable's continuation notes, label and captions, in English unless the manuscript
-    defined them first. Defined globally, though the table is input inside a group (its font
-    size), as a \\providecommand at the top level would be: a manuscript that sets a second
-    generated set's table after the first renews them (README)."""
+    defined them first; ``note`` ends the caption (what a mark in its rows means). Defined
+    globally, though the table is input inside a group (its font size), as a \\providecommand
+    at the top level would be: a manuscript that sets a second generated set's table after the
+    first renews them (README)."""
     short = short_caption_macro(caption_macro)
     words = {"SitegenContinued": "continued",
              "SitegenContinuedNext": "continued on the next page",
              label_macro: LONG_TABLE_LABELS[label_macro],
-             short: LONG_TABLE_CAPTIONS[short], caption_macro: LONG_TABLE_CAPTIONS[caption_macro]}
+             short: LONG_TABLE_CAPTIONS[short],
+             caption_macro: LONG_TABLE_CAPTIONS[caption_macro] + note}
     return "".join(f"\\ifdefined\\{macro}\\else\\gdef\\{macro}{{{text}}}\\fi\n"
                    for macro, text in words.items())
 
@@ -803,7 +828,10 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
             # table is a finding: no candidate in the groups screened), not headers over nothing.
             body = _tabular(columns, rows, empty=empty_table_text(name, per_crop))
         else:
-            body = (_longtable_words(*LONG_TABLES[name]) + _in_one_column(
+            # The per-crop caption says what its candidates' mark means, where one is marked.
+            marked = name == "per_crop" and any(r[0].text.endswith(CANDIDATE_MARK) for r in rows)
+            body = (_longtable_words(*LONG_TABLES[name], note=CANDIDATE_NOTE if marked else "")
+                    + _in_one_column(
                         LONG_TABLES[name][0], _longtable(columns, rows, *LONG_TABLES[name]))
                     if name in LONG_TABLES else _tabular(columns, rows))
         text = header + body + "\n"

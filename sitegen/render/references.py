@@ -76,6 +76,8 @@ REFERENCES: tuple[tuple[str, str, str, str | None, str | None], ...] = (
      "10.1002/sim.2324", None),
     ("Hanley & McNeil", "The meaning and use of the area under a receiver operating "
      "characteristic (ROC) curve", "Radiology 1982", "10.1148/radiology.143.1.7063747", None),
+    ("The Khronos Group", "glTF 2.0 specification", "specification, 2021", None,
+     "https://registry.khronos.org/glTF/specs/2.0/glTF-2.0.html"),
     ("Dawson-Haggerty et al.", "trimesh", "software", None, "https://github.com/mikedh/trimesh"),
     ("Google", "model-viewer", "software", None, "https://github.com/google/model-viewer"),
     ("Maitin-Shepard et al.", "Neuroglancer", "software", None,
@@ -87,7 +89,8 @@ REFERENCES: tuple[tuple[str, str, str, str | None, str | None], ...] = (
     ("Harris et al.", "Array programming with NumPy", "Nature 2020",
      "10.1038/s41586-020-2649-2", None),
     ("Maurer, Qi & Raghavan",
-     "A linear time algorithm for computing exact Euclidean distance transforms",
+     "A linear time algorithm for computing exact Euclidean distance transforms of binary "
+     "images in arbitrary dimensions",
      "IEEE TPAMI 2003", "10.1109/TPAMI.2003.1177156", None),
     ("Virtanen et al.", "SciPy 1.0: fundamental algorithms for scientific computing in Python",
      "Nature Methods 2020", "10.1038/s41592-019-0686-2", None),

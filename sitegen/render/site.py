@@ -273,6 +273,13 @@ class _Context:
     pages: tuple[tuple[str, str, str], ...] = PAGES
 
 
+def flagged_on(outlier: Mapping[str, Any]) -> str:
+    """What an outlier candidate was flagged on, in the page's words: '|H|', '|d|' or '|H| and
+    |d|' (the outliers table's ``channel``: H, d or both)."""
+    channel = str(outlier["channel"])
+    return {"H": "|H|", "d": "|d|", "both": "|H| and |d|"}.get(channel, channel)
+
+
 def _card(ctx: _Context, entry, page: str) -> dict[str, Any]:
     row = ctx.data.row(entry.crop)
     assets = ctx.assets[entry.crop]
@@ -306,6 +313,7 @@ def _card(ctx: _Context, entry, page: str) -> dict[str, Any]:
         "bdclip": RowView("per_crop", row).num("gap_bounded_frac"),
         "view": RowView("per_crop", row),
         "outlier": outlier,
+        "flagged_on": flagged_on(outlier) if outlier is not None else None,
         "outlier_view": RowView("outliers", outlier) if outlier is not None else None,
         "channels": channels, "has_mesh": assets.has_mesh,
         "neuroglancer": assets.neuroglancer_url,
@@ -375,7 +383,16 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         # one).
         links = ({e.crop: relative_url(page, f"crops/{e.crop}.html") for e in data.entries}
                  if name == "per_crop" else None)
-        return render_block("_table.html", table=table_view(frame, name, view, links),
+        # Its outlier candidates carry the cards' badge, linking to the candidates' table: the
+        # rows the tables "without the candidates" leave out are seen where every crop is.
+        badges = ({crop: {"text": "outlier candidate", "href": relative_url(
+                       page, "results.html#outlier-candidates"),
+                   "title": f"Outlier candidate (flagged on {flagged_on(o)}): "
+                            "never rejected automatically; left out of the tables without the "
+                            "candidates"}
+                   for crop, o in ctx.outlier_crops.items()}
+                  if name == "per_crop" else None)
+        return render_block("_table.html", table=table_view(frame, name, view, links, badges),
                             caption=caption,
                             empty=empty_table_text(name, data.per_crop), anchor=anchor)
 
@@ -1186,6 +1203,13 @@ def _anisotropic(voxel: Any) -> bool:
     return edges is not None and len(set(edges)) > 1
 
 
+def _no_kept_gap(row: Mapping[str, Any]) -> bool:
+    """Whether a per-crop row kept no vertex for the gap channel (a lone cell; every vertex
+    dropped by the boundary rule)."""
+    kept = pd.to_numeric(pd.Series([row.get("n_gap_kept")]), errors="coerce").iloc[0]
+    return bool(kept == 0)
+
+
 def _render_crop_page(ctx: _Context, entry, hist) -> str:
     page = f"crops/{entry.crop}.html"
     row = ctx.data.row(entry.crop)
@@ -1209,6 +1233,9 @@ def _render_crop_page(ctx: _Context, entry, hist) -> str:
                 label = ecs_fraction_label(label, row[c], native_fraction)
                 if label is None:
                     continue
+            if c.startswith("gap_clim_") and _no_kept_gap(row):
+                # The range a crop without a gap is stored with draws nothing: its card says n/a.
+                label += " (unused: no vertex kept for g)"
             if is_text_column("per_crop", c):  # e.g. the native voxel 'z,y,x', the coarse flag
                 stats.append({"label": label, "tip": tip, "attrs": None, "text": text_cell(row[c])})
                 continue

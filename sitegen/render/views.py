@@ -80,7 +80,7 @@ CROP_SUITE_COLUMNS = (
     ("volume_fraction", "ecs_fraction", "ECS volume fraction"),
     ("ecs_width", "narrow_percentiles_nm_p50", "median half-width w of the narrow ECS (nm)"),
     ("voronoi_gap", "percentiles_nm_p50", "median Voronoi gap (nm)"),
-    ("voronoi_gap", "contact_fractions_p40", "faces with gap < 40 nm"),
+    ("voronoi_gap", "contact_fractions_p40", "share of Voronoi faces under 40 nm"),
     ("sa_v", "sa_v_ecs_per_nm", "ECS-facing S/V (1/nm)"),
     ("sa_v", "cell_density_per_um3", "cells per µm³"),
     ("topology", "roughness_rms_nm_p30", "roughness at 30 nm (nm)"),
@@ -120,7 +120,8 @@ def crop_suite_columns(suite: Mapping[str, pd.DataFrame]) -> list[tuple[str, str
                          display_label(f"{ROUGHNESS_PREFIX}{v:g}")) for v in scales]
         elif column.startswith(CONTACT_PREFIX) and thresholds:
             t = 40.0 if 40.0 in thresholds else thresholds[0]
-            out.append((metric, f"{CONTACT_PREFIX}{t:g}", f"faces with gap < {t:g} nm"))
+            contact = f"{CONTACT_PREFIX}{t:g}"
+            out.append((metric, contact, display_label(contact)))
         else:
             out.append((metric, column, label))
     return out
@@ -324,10 +325,13 @@ def table_rows(frame: pd.DataFrame, table: str, wrap=None) -> list[RowView]:
 
 
 def table_view(frame: pd.DataFrame, table: str, view: str | None = None,
-               links: Mapping[str, str] | None = None) -> dict[str, Any]:
+               links: Mapping[str, str] | None = None,
+               badges: Mapping[str, Mapping[str, str]] | None = None) -> dict[str, Any]:
     """Headers and cells of a rendered table; each number cell carries the sync attributes.
     ``view`` picks another set of the table's columns (``SHOWN_COLUMNS["<table>:<view>"]``);
-    ``links`` maps a ``crop`` cell's text to the URL its name links to (a crop's page)."""
+    ``links`` maps a ``crop`` cell's text to the URL its name links to (a crop's page);
+    ``badges`` maps it to a badge set after the name (``text``, ``title``, ``href``: the
+    outlier candidates of the every-crop table, linking to the candidates' table)."""
     columns = [c for c in SHOWN_COLUMNS[f"{table}:{view}" if view else table] if c in frame.columns]
     headers = [dict(zip(("label", "tip"), column_header(table, c)), column=c) for c in columns]
     rows = []
@@ -348,7 +352,8 @@ def table_view(frame: pd.DataFrame, table: str, view: str | None = None,
                 cells.append({"text": text_cell(text), "attrs": None, "column": c})
             elif is_text_column(table, c):
                 cells.append({"text": text_cell(record[c]), "attrs": None, "column": c,
-                              "href": (links or {}).get(str(record[c])) if c == "crop" else None})
+                              "href": (links or {}).get(str(record[c])) if c == "crop" else None,
+                              "badge": (badges or {}).get(str(record[c])) if c == "crop" else None})
             else:
                 cells.append({"text": number_text(record[c], c),
                               "attrs": number_attrs(table, key, c), "column": c})
@@ -362,9 +367,11 @@ def table_view(frame: pd.DataFrame, table: str, view: str | None = None,
             cell["row_header"] = i < n_keys
             cell["first_key"] = i == 0 < n_keys
             cell.setdefault("href", None)
+            cell.setdefault("badge", None)
         row["label"] = " · ".join(str(c["text"]) for c in row["cells"][:n_keys] if str(c["text"]))
         # The merged label (a narrow screen's only key cell) links where its crop's name does.
         row["href"] = next((c["href"] for c in row["cells"][:n_keys] if c.get("href")), None)
+        row["badge"] = next((c["badge"] for c in row["cells"][:n_keys] if c.get("badge")), None)
     merged = " · ".join(h["label"] for h in headers[:n_keys]) if n_keys > 1 else None
     # The download holds every column of the store's table, the shown ones and the rest (the
     # convex shares of the per-tissue tables, the bootstrap's method...): each is defined on the

@@ -123,6 +123,19 @@ class SiteConfig:
         "60 crops, of which its published results hold 55). Empty: nothing is said.",
         default="",
     )
+    published_url: str = _doc(
+        "Where the values a store imports were published (an http(s) address, e.g. the study's "
+        "results repository): the provenance note of Overview and Methods links the imported "
+        "per-crop table to it, so that a reader can trace its numbers. Empty: no link.",
+        default="",
+    )
+
+    def __post_init__(self) -> None:
+        from sitegen.render.urls import is_web_address
+
+        if self.published_url.strip() and not is_web_address(self.published_url.strip()):
+            raise ValueError(f"published_url must be an http(s) address with a host, got "
+                             f"{self.published_url!r}")
 
 
 @dataclass(frozen=True)

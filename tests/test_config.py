@@ -123,6 +123,17 @@ def test_bad_value(tmp_path):
         load_config(_cfg(tmp_path, '[analysis]\nprotrusion_iterations = "many"\n'))
 
 
+@pytest.mark.parametrize("value", ["github.com/avweigel/ecs-analysis", "ftp://lab.org/results",
+                                   "https://", "https://lab.org:port/"])
+def test_a_published_url_that_is_not_a_web_address_is_refused(tmp_path, value):
+    """[site] published_url becomes a link of the provenance note: an address without its
+    scheme or host (which a browser would resolve inside the site) is refused, naming the key."""
+    with pytest.raises(ConfigError, match=r"site\.published_url must be an http\(s\) address "
+                                          r"with a host, got '" + re.escape(value) + "'"):
+        load_config(_cfg(tmp_path, f'[site]\npublished_url = "{value}"\n'))
+    assert load_config(_cfg(tmp_path, '[site]\npublished_url = ""\n')).site.published_url == ""
+
+
 @pytest.mark.parametrize("line,message", [
     # Each passed validation and then broke the build: no surface at level 1 (every crop
     # failed), a walk that diverged for minutes, a calibration sphere too small to mesh.

@@ -212,9 +212,14 @@ def test_the_summary_tables_put_each_statistic_under_its_own_header(study):
 def test_the_per_crop_table_gives_each_crops_own_medians_in_the_stores_order(study):
     """table-per-crop: a row per crop of the store, in its order; the crop and its labels, then
     under 'median' the crop's median |H|, |d| and g, its bd-clip, and under 'share' its convex
-    and protruding shares, each fmt of its own per-crop cell in an S column."""
+    and protruding shares, each fmt of its own per-crop cell in an S column. An outlier
+    candidate's name (one of the study's four) carries the dagger."""
     _, config, store = study
-    layout = [("", "crop", ("label", "crop")), ("", "tissue", ("label", "tissue")),
+    candidates = set(store.read_table("outliers")["crop"])
+    assert len(candidates) == 4
+    layout = [("", "crop", lambda r: escape_latex(r["crop"]) + (
+                  paper.CANDIDATE_MARK if r["crop"] in candidates else "")),
+              ("", "tissue", ("label", "tissue")),
               ("", "prep", ("label", "prep")), ("", "region group", ("label", "region_group")),
               ("median", _H, ("number", "abs_curvature_p50_nm-1")),
               ("median", _D, ("number", "abs_deviation_p50_nm")),

@@ -720,9 +720,9 @@ def test_every_quoted_parameter_is_the_one_the_code_applies(kind, tmp_path_facto
     assert {n: t for n, t in texts.items() if len(t) > 1} == {}
     assert {"working_voxel_nm", "stats.CONFIDENCE", "suite.matched_voxel_nm",
             "suite_stats.NEGLIGIBLE_DELTA", "suite.contact_thresholds_nm.4"} <= seen
-    # The gap colour rule is quoted where the store has the adaptive range (the demo's own
-    # analysis); the published table has none, and Methods then states the p10-p90 fallback.
-    assert ("summary.GAP_CLIM_FLOOR_NM" in seen) == (kind == "demo")
+    # The gap colour rule is quoted in both: the demo's meshes are drawn over it, and the
+    # study's store (no meshes, no adaptive range) describes what a build from its crops draws.
+    assert "summary.GAP_CLIM_FLOOR_NM" in seen
 
 
 @pytest.mark.parametrize("kind", ["demo", "study"])
@@ -742,12 +742,17 @@ def test_pages_say_where_the_per_crop_numbers_come_from(kind, tmp_path_factory):
         note = [el for el in _parse(built.site / name).iter() if el.get("class") == "provenance"]
         assert len(note) == 1 and note[0].get("data-provenance") == expected, (name, expected)
         text = _text(note[0])
+        links = [a for a in note[0].iter("a") if "published per-crop table" in _text(a)]
         if kind == "demo":
             assert phantoms_n == len(rows) and "synthetic phantoms" in text
             assert f"All {len(rows)} crops of this build are synthetic phantoms" in text
+            assert links == []
         else:
             assert imported == len(rows) == 55 and "imported" in text
             assert "The per-crop values of all 55 crops are imported" in text
+            # The study's [site] published_url: the imported table links to where it was
+            # published, so a reader can trace its numbers.
+            assert [a.get("href") for a in links] == ["https://github.com/avweigel/ecs-analysis"]
 
 
 @pytest.mark.parametrize("kind", ["demo", "study"])

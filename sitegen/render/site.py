@@ -551,16 +551,18 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
                 _some_of(origin["elsewhere"], origin["rows"]).capitalize(),
                 "was" if origin["elsewhere"] == 1 else "were"))
         if origin["imported"]:
+            published = ctx.config.site.published_url.strip()
+            table = (Markup('<a href="{}">the study\'s published per-crop table</a>').format(
+                published) if published else Markup("the study's published per-crop table"))
             parts.append(Markup(
-                "<strong>The per-crop values of {} are imported</strong> (the study's "
-                "published per-crop table{}): this build did not measure them; it computed the "
+                "<strong>The per-crop values of {} are imported</strong> ({}{}): this build did not measure them; it computed the "
                 "tables, figures and pages from them. The Methods describe how <code>sitegen</code> "
                 "measures a crop when it analyses one; the imported values were measured by the "
                 "study's own scripts, which follow the same specification but may differ where "
                 "these pages name a choice of <code>sitegen</code>'s (such as where the contact "
                 "gap is sampled, the suite's flat cut, or the area its protrusion densities are "
                 "counted on).").format(
-                _some_of(origin["imported"], origin["rows"]),
+                _some_of(origin["imported"], origin["rows"]), table,
                 Markup(", and its wider metric suite") if data.suite else Markup("")))
             if has_all_figures(data.manifest):
                 suite_floors = all(measured_value(data.manifest, k) is not None for k in (

@@ -17,7 +17,17 @@ from urllib.parse import urlsplit
 #: and the paper's numbers.tex quotes it (``\SitegenSiteUrl``).
 SITE_URL_ENV = "SITEGEN_SITE_URL"
 
-__all__ = ["SITE_URL_ENV", "relative_url", "site_path", "site_url_from_env"]
+__all__ = ["SITE_URL_ENV", "is_web_address", "relative_url", "site_path", "site_url_from_env"]
+
+
+def is_web_address(value: str) -> bool:
+    """Whether ``value`` is an http(s) address with a host (and, if any, a valid port)."""
+    try:
+        parts = urlsplit(value)
+        _ = parts.port   # raises for a port out of range or not a number
+        return parts.scheme in ("http", "https") and bool(parts.hostname)
+    except ValueError:   # "https://[lab.org/": an unclosed IPv6 bracket, a bad port
+        return False
 
 
 def site_url_from_env() -> str | None:
@@ -35,13 +45,7 @@ def site_url_from_env() -> str | None:
     value = os.environ.get(SITE_URL_ENV, "").strip()
     if not value:
         return None
-    try:
-        parts = urlsplit(value)
-        _ = parts.port   # raises for a port out of range or not a number
-        good = parts.scheme in ("http", "https") and bool(parts.hostname)
-    except ValueError:   # "https://[lab.org/": an unclosed IPv6 bracket, a bad port
-        good = False
-    if not good:
+    if not is_web_address(value):
         raise ConfigError(f"{SITE_URL_ENV} = {value!r}: not the address of a site; give it in "
                           "full, as http(s)://host/path/ (e.g. https://<user>.github.io/<repo>/), "
                           "or unset it")

@@ -247,7 +247,9 @@ def _hash(obj: Any) -> str:
 
 
 def crop_fingerprint(entry: CatalogEntry, config: Config, version: str | None = None) -> str:
-    """A hash of everything a crop's Metric 8 results (row, arrays, meshes) depend on."""
+    """A hash of everything a crop's Metric 8 row and arrays depend on. Its stored GLBs and
+    decimated cell meshes are made by :mod:`sitegen.render` code outside the hash
+    (:func:`code_version`), so after an edit there they follow only with ``--force``."""
     return _hash({"source": source_identity(entry, config), "params": _params_dict(config),
                   "code": version or code_version()})
 
@@ -775,7 +777,7 @@ def _forget_failed(store, crop: str, manifest: dict, *, still_valid: bool = Fals
 
     Results this store computed earlier (the crop has a manifest entry) came from other inputs,
     parameters or code: they leave the published store, set aside whole in ``set_aside/``
-    (:func:`sync_with_catalog`), not deleted. A failure is often the configuration's, not the
+    (:func:`_move_aside_marked`), not deleted. A failure is often the configuration's, not the
     crop's (a mistyped ``[data] scale`` fails every crop alike), and what took a download and
     an analysis to make must survive a typo: the next build that analyses the crop brings them
     back (:data:`FAILED_ASIDE`; a render-only build does not), and they are fresh again if they

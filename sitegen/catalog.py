@@ -92,7 +92,8 @@ class Catalog:
         return out
 
     def resolve_source(self, entry: CatalogEntry) -> str:
-        """The entry's source with a relative local path made absolute against the catalog's folder."""
+        """The entry's source with a relative local path made absolute against the catalog's
+        folder, and a leading ``~`` expanded to the user's home."""
         src = entry.source
         if entry.is_phantom or "://" in src or urlparse(src).scheme.lower() == "file":
             return src   # a URL (file:/data/crop1, one slash, too): its path is absolute

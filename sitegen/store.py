@@ -600,8 +600,8 @@ class Store:
         """Whether the crop's mesh archive, its cells' meshes and its suite rows can be read
         back: a damaged or missing file (cut short by a full disk, edited or removed by hand)
         makes the crop stale, so that the build analyses it again rather than stopping at it
-        every time, or publishing a Neuroglancer link to cells whose meshes are gone. Reads the
-        archives' directories only."""
+        every time, or publishing a Neuroglancer link to cells whose meshes are gone. Parses
+        ``suite.json`` and reads the two archives' directories only."""
         mesh = self.crop_file(crop, f"{MESH_NAME}.npz")
         cells = self.crop_file(crop, f"{CELLS_NAME}.npz")
         if not (mesh.is_file() and cells.is_file()

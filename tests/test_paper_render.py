@@ -908,6 +908,18 @@ def test_the_suite_table_writes_inverse_nanometres_as_the_text_does(rendered):
     assert r"(\si{\per\nano\metre})" in table and "1/nm" not in table
 
 
+def test_the_suite_table_sets_the_flat_cuts_comparisons_in_math(rendered):
+    """The curvature shares' labels compare H with the flat cut: the paper sets them in math
+    (a less-or-equal sign, a minus), never as the site's ASCII '<=' or a hyphen for the minus."""
+    config, _, _ = rendered
+    table = (config.path("paper") / TABLE_FILES["suite_stats_native"]).read_text(encoding="utf-8")
+    for label in (r"flat share, all cells ($|H| \le{}$ flat cut)",
+                  r"concave share, all cells ($H < -$flat cut)",
+                  r"convex share, all cells ($H >{}$ flat cut)"):
+        assert label in table, label
+    assert "<=" not in table and "(H < -flat" not in table
+
+
 @needs_tex
 def test_the_suite_table_can_be_set_alone_in_a_supplement(tmp_path):
     """A supplement that inputs numbers.tex and the suite's table, without the methods section:

@@ -6,8 +6,8 @@
     table-region-matched.tex   per matched region group and prep, the same columns
     table-outliers.tex         the outlier candidates with their values, ratios, group medians, n
     table-sensitivity.tex      Chem/HPF ratios with all crops and with the candidates excluded
-    table-effect-sizes.tex     Cliff's delta per matched region group, its interval and p
-    table-suite-region.tex     the wider suite per region group: medians, intervals, delta, p
+    table-effect-sizes.tex     Cliff's delta per matched region group, its two intervals, p, q
+    table-suite-region.tex     the wider suite per region group: medians, intervals, delta, p, q
                                (where the store has the suite; its tissue rows are on the site)
     table-consilience.tex      Metric 5 beside Metric 8 per region group (idem)
     table-per-crop.tex         every crop: its medians of |H|, |d| and g, bd-clip and the two
@@ -17,7 +17,9 @@
     quantities.json            each macro's identity (store table, row key, column / figure key)
     sitegen-stamp.json         the store content the files were made from (sitegen.render.stamp)
 
-Each table is a bare booktabs ``tabular`` (the manuscript chooses float, caption and size), with
+Each table is a bare booktabs ``tabular`` (the manuscript chooses float, caption and size),
+except the long ones (:data:`LONG_TABLES`: the suite's per region group and the per-crop table),
+which are ``longtable``\ s with their own caption and label macros; all are set with
 siunitx ``S`` columns whose ``table-format`` is read off the formatted numbers themselves. Every
 number is ``fmt(value, kind)`` of a store value, the same call the site makes; every text from the
 catalog or the store's label columns goes through :func:`sitegen.latex.escape_latex`.
@@ -104,8 +106,9 @@ LONG_TABLE_CAPTIONS = {
     "SitegenSuiteRegionShortCaption": "The wider metric suite per region group",
     "SitegenSuiteRegionCaption": (
         "The wider metric suite at each crop's native voxel, per region group with at least "
-        "\\SuiteMinN{} crops of each preparation: median across crops with its exact "
-        "\\ConfidencePercent\\,\\% percentile-bootstrap interval, Cliff's delta "
+        "\\SuiteMinN{} crops of each preparation: median across crops with its "
+        "percentile-bootstrap interval at a nominal \\ConfidencePercent\\,\\% (low, high; "
+        "computed exactly, not resampled), Cliff's delta "
         "($\\delta > 0$: Chemical higher), the exact permutation $p$-value and its "
         "Benjamini--Hochberg $q$-value \\cite{benjamini1995} over every row of the native suite "
         "statistics (per tissue and per region group, on the companion site). With $n$ crops the "
@@ -113,8 +116,9 @@ LONG_TABLE_CAPTIONS = {
         "with probability only $1 - 2^{1-n}$ (75\\,\\% at $n = 3$), so for small groups it shows "
         "the spread of the crops rather than a \\ConfidencePercent\\,\\% confidence interval. "
         "Where the two preparations were imaged at different voxel sizes, a difference here can "
-        "be one of voxel size; the values resolution-matched to a common voxel are on the "
-        "companion site."),
+        "be one of voxel size (the curvature shares above all, which describe the estimator on "
+        "the crop's grid as much as the membrane); the values resolution-matched to a common "
+        "voxel are on the companion site."),
     "SitegenPerCropShortCaption": "Membrane topology of every crop",
     "SitegenPerCropCaption": (
         "Membrane topology of every crop, the values the other tables summarise: the median over "
@@ -308,14 +312,21 @@ def _effect_size_columns() -> list[Column]:
             Column("$q$", True, lambda r: _number("effect_sizes", r, "mann_whitney_q"))]
 
 
+def _measure_label(text: str) -> str:
+    """A suite measure's label in the paper's typesetting: its "(1/nm)" in siunitx, as the
+    text's nm^-1, and the flat cut's comparisons in math ("|H| <= flat cut" with a real less-or-
+    equal sign, "-flat cut" with a minus, not a hyphen)."""
+    out = escape_latex(text).replace("(1/nm)", r"(\si{\per\nano\metre})")
+    return (out.replace("|H| <= ", r"$|H| \le{}$ ").replace("H < -", r"$H < -$")
+            .replace("H > ", r"$H >{}$ "))
+
+
 def _suite_columns() -> list[Column]:
     t = "suite_stats_native"
     from sitegen.suite_stats import display_label
 
-    # A label's "(1/nm)" in the paper's unit style (siunitx, as the text's nm^-1).
-    cols = [Column("measure", False, lambda r: Cell(escape_latex(
-                display_label(str(r["column"]), str(r["label"]))).replace(
-                    "(1/nm)", r"(\si{\per\nano\metre})")), wrap=True, width="1.9cm"),
+    cols = [Column("measure", False, lambda r: Cell(_measure_label(
+                display_label(str(r["column"]), str(r["label"])))), wrap=True, width="1.9cm"),
             Column("region group", False, lambda r: _label(r, "group_value")),
             Column("$n$ Chem/HPF", False, _n_pair(""))]
     for prep, group in (("chem", "Chemical"), ("hpf", "Rapid HPF")):
@@ -668,7 +679,8 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
                 switches: bool = True, tubule_groups: bool = False) -> str:
     """The text of ``numbers.tex``: one ``\\newcommand`` per quantity, with its identity.
 
-    ``\\ifSitegenMeasured`` is true when the manifest holds all the pipeline's measurement figures,
+    ``\\ifSitegenMeasured`` is true when the manifest holds every figure of
+    :data:`sitegen.render.quantities.FIGURES` (Metric 8's; the suite's floors are not required),
     so that the methods text can quote them or say that a full build measures them;
     ``\\ifSitegenEcsHasBm`` when the configuration counts basement membrane (``bm``) as ECS;
     ``\\ifSitegenCalibratedCount`` when the protrusion smoothing runs the calibrated count rather
@@ -720,7 +732,8 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
         # '%' in a comment line would end nothing, but a newline inside `what` would; keep one line.
         what = " ".join(q.what.split())
         lines.append(f"% {what} [{_identity_comment(q)}]")
-        # fmt() yields digits, '.', '-', 'inf' or 'n/a': escaped all the same so that a future
+        # fmt() yields digits, '.', '-', 'inf', 'n/a' or '<0.001' (and a list such as '30, 60
+        # and 120'): escaped all the same so that a future
         # kind cannot break the file, and a negative number's sign set as a minus.
         lines.append(rf"\newcommand{{\{q.macro}}}{{{tex_number(q.text)}}}")
     return "\n".join(line for line in lines if line) + "\n"
@@ -787,7 +800,9 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
     Parameters
     ----------
     config : Config
-        Its ``analysis`` parameters are the ones the methods text quotes.
+        Its ``[analysis]``, ``[suite]`` and ``[data]`` are quoted as :func:`quoted_config` gives
+        them: the store's recorded values where every computed crop records other ones, else
+        the configuration's.
     store : Store
         The results store, with its per-crop table and aggregate tables
         (:func:`sitegen.build.aggregate` writes them).

@@ -21,7 +21,8 @@ Letters only (TeX control words cannot hold digits or punctuation), CamelCase, b
   ``\\HeartIntercalatedDiscGapRatio``, and ``...RatioNoOutliers``.
 - effect sizes: ``<Tissue><Region><Metric>CliffsDelta``, its score interval
   ``...CliffsDeltaScoreLo`` / ``...ScoreHi``, its bootstrap interval ``...CliffsDeltaBootLo`` /
-  ``...BootHi``, and ``<Tissue><Region><Metric>MannWhitneyP``.
+  ``...BootHi``, ``<Tissue><Region><Metric>MannWhitneyP`` and its Benjamini-Hochberg
+  ``...MannWhitneyQ``.
 - counts: ``\\NCrops``, ``\\NCropsChemical``, ``\\NCropsHPF``, ``\\NCropsSynthetic``,
   ``\\NCropsElsewhere``, ``\\NCropsImported``, ``\\NUngroupedCrops``,
   ``\\NMatchedRegionGroups``, ``\\NOutlierCandidates``, ``\\NSensitivityChanged``,
@@ -32,7 +33,8 @@ Letters only (TeX control words cannot hold digits or punctuation), CamelCase, b
 - the H reading guide (SPEC 1.5): ``\\HGuideFlat`` ... ``\\HGuideSpike``, the sphere radii
   ``\\RGuideFlat`` ... (R = 1/|H|, nm) and the cylinder radii ``\\CGuideFlat`` ... (1/(2|H|),
   nm); the shapes are ``Flat``, ``GentleBend``, ``CellBody``, ``MicrovillusShaft``,
-  ``MicrovillusTip`` and ``Spike``.
+  ``MicrovillusTip`` and ``Spike``; ``\\GuideWholeCellRadiusUm`` and ``\\GuideWholeCellAbsH``, a
+  whole cell body's radius (um) and its |H| (1/nm), for the guide's caption.
 - parameters: ``\\WorkingVoxelNm``, ``\\ProtrusionSigmaNm``, ... (see :func:`parameter_quantities`).
 - manifest figures: see :data:`FIGURES`.
 
@@ -412,7 +414,7 @@ def parameter_quantities(params: Params) -> list[Quantity]:
     configured 12.5 nm voxel reads 12.5, and the smoothing of 1.25 of those voxels 15.625 nm
     (a whole-nm reading would give 12 and 16, and the site's 1.2 voxels of 12 nm would imply
     14.4). Counts are counts; the outlier multiples the two-decimal 'ratio' kind (the site's
-    too); shares of vertices 'percent'.
+    too); a set share of vertices 'percent_parameter' (shortest form: 50, not 50.0).
     """
     p = params
     rows = [
@@ -749,7 +751,9 @@ def collect_quantities(store: Store, params: Params, suite: SuiteParams | None =
     store : Store
         A store with its per-crop table and the tables of :data:`QUANTITY_TABLES`.
     params : Params
-        The analysis parameters the text quotes (normally ``config.analysis``).
+        The analysis parameters the text quotes (as ``quoted_config`` gives them: normally
+        ``config.analysis``, the store's recorded values after a render-only build of an edited
+        configuration).
     suite : SuiteParams, optional
         The wider suite's parameters the text quotes.
     prefix : str

@@ -176,7 +176,8 @@ def gather(store, catalog) -> SiteData:
         raise StoreError(f"{store.per_crop_path}: none of the catalog's {len(catalog)} crops has a "
                          "row in the store")
     # Crops of the store that the catalog does not list are not shown: the catalog says what the
-    # study is. Their count is printed on the overview page.
+    # study is (a build sets them aside first, sync_with_catalog). The overview names the
+    # opposite case, catalog crops the store has no row for (catalog_missing).
     per_crop = per_crop[per_crop["crop"].isin(known)].reset_index(drop=True)
     if "dataset" not in per_crop.columns:
         per_crop["dataset"] = [catalog[c].dataset for c in per_crop["crop"]]

@@ -102,9 +102,8 @@ CROP_SUITE_COLUMNS = (
 
 def crop_suite_columns(suite: Mapping[str, pd.DataFrame]) -> list[tuple[str, str, str]]:
     """:data:`CROP_SUITE_COLUMNS` for a store's per-crop suite tables (``suite``, by name):
-    the roughness at each scale the tables hold and the contact share under the smallest
-    threshold they hold, where the build's [suite] scales or thresholds are not the study's
-    (30, 60 and 120 nm; 40 nm)."""
+    the roughness at each scale the tables hold, and the contact share under 40 nm where the
+    tables hold it, else under the smallest threshold they hold."""
     from sitegen.suite_stats import CONTACT_PREFIX, ROUGHNESS_PREFIX, display_label, scales_in
 
     def held(metric: str, prefix: str) -> list[float]:

@@ -286,6 +286,13 @@ def _format_csv(df: pd.DataFrame) -> str:
     return buffer.getvalue()
 
 
+def table_csv(path: Path | str, name: str, table: pd.DataFrame) -> str:
+    """An aggregate table ``name`` as the store writes it (``path`` names it in errors):
+    documented integer and boolean columns typed back, floats in round-trip form. The site's
+    download of a table computed at render time is the same text."""
+    return _format_csv(_typed_for_csv(Path(path), table, TABLE_COLUMNS.get(name, {})))
+
+
 def _check_unique_columns(path: Path | str, df: pd.DataFrame) -> None:
     seen: set[str] = set()
     for name in map(str, df.columns):
@@ -439,9 +446,9 @@ class Store:
         """Write ``results/tables/<name>.csv`` atomically, raw values in round-trip form."""
         path = self.table_path(name)
         _check_unique_columns(path, table)
-        typed = _typed_for_csv(path, table, TABLE_COLUMNS.get(name, {}))
+        text = table_csv(path, name, table)
         with atomic_writer(path, mode="w") as handle:
-            handle.write(_format_csv(typed))
+            handle.write(text)
         return path
 
     def write_tables(self, tables: Mapping[str, pd.DataFrame]) -> list[Path]:

@@ -266,7 +266,7 @@ def test_measurement_figures_read_in_their_units():
 
 
 def test_a_boolean_is_not_a_measured_figure():
-    """_figure_value: a figure 'as a number'; true/false in a manifest is not one."""
+    """figure_value: a figure 'as a number'; true/false in a manifest is not one."""
     manifest = {"store": {FIGURES_PATH[0]: {FIGURES_PATH[1]: {"cylinder_radius_nm": True}}}}
     texts = {q.macro: q.text for q in figure_quantities(manifest)}
     assert texts["CylinderRadiusNm"] == "n/a"

@@ -77,6 +77,38 @@ def test_the_per_crop_table_marks_the_outlier_candidates_and_says_what_the_mark_
     assert "dagger" not in tex and "outlier candidate," not in tex
 
 
+# --- the cell fraction that mirrors the ECS fraction -----------------------------------------
+
+def test_the_paper_says_when_the_cell_fraction_only_mirrors_the_ecs_fraction(tmp_path):
+    """The study's suite holds every crop's cell volume fraction as one minus its ECS fraction,
+    so its two rows of the suite's statistics are one measure counted twice among the q-values:
+    \\ifSitegenCellFractionMirror is true and the methods text says so. One crop whose fractions
+    do not add to one (a voxel neither ECS nor cell) makes it false; so does a store without
+    the suite."""
+    import pandas as pd
+
+    from sitegen.render.paper import NUMBERS_FILE
+
+    def switch(store):
+        config = study_config(tmp_path / store.root.name, store)
+        render_paper(config, store, config.path("paper"))
+        text = (config.path("paper") / NUMBERS_FILE).read_text(encoding="utf-8")
+        (line,) = [ln for ln in text.splitlines() if ln.startswith("\\SitegenCellFractionMirror")]
+        return line.endswith("true")
+
+    store = study_store(tmp_path / "results")
+    assert switch(store)
+    path = store.suite_path("native_volume_fraction")
+    frame = pd.read_csv(path)
+    frame.loc[0, "cell_fraction"] = 1.0 - frame.loc[0, "ecs_fraction"] - 0.01
+    frame.to_csv(path, index=False)
+    assert not switch(store)
+    assert not switch(study_store(tmp_path / "no-suite", suite=False))
+    methods = (paper.PAPER_DIR / "methods_membrane_topology.tex").read_text(encoding="utf-8")
+    assert ("\\ifSitegenCellFractionMirror{}\nEvery crop's cell volume fraction here is one minus "
+            "its ECS fraction") in methods
+
+
 # --- the stale-table removal -----------------------------------------------------------------
 
 def test_a_suite_less_render_keeps_the_authors_files_named_like_tables(tmp_path):

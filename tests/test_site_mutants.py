@@ -159,6 +159,20 @@ def test_a_store_missing_one_of_its_tables_has_them_all_computed(tmp_path):
     assert set(TABLE_NAMES) <= set(data.tables)
 
 
+def test_tables_computed_at_render_time_download_as_the_store_writes_them(tmp_path):
+    """A store that lost a table has the set computed by the site (above); the downloads are
+    then written by the store's own serialiser (store.table_csv), so each is the text the
+    store itself wrote for the same rows, byte for byte."""
+    store, catalog_path = _small_store(tmp_path / "results", crops=12)
+    written = {p.name: p.read_text(encoding="utf-8")
+               for p in store.table_path("overall").parent.glob("*.csv")}
+    store.table_path("sensitivity").unlink()
+    site.render_site(site_config(tmp_path), store, load_catalog(catalog_path), tmp_path / "site")
+    assert len(written) >= 7
+    for name, text in written.items():
+        assert (tmp_path / "site" / "tables" / name).read_text(encoding="utf-8") == text, name
+
+
 def test_a_crop_without_a_suite_row_reads_none():
     """SiteData.suite_row: 'The crop's row of per-crop suite table name, or None' (a store whose
     suite lacks the table too)."""

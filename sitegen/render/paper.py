@@ -19,7 +19,7 @@
 
 Each table is a bare booktabs ``tabular`` (the manuscript chooses float, caption and size),
 except the long ones (:data:`LONG_TABLES`: the suite's per region group and the per-crop table),
-which are ``longtable``\ s with their own caption and label macros; all are set with
+which are each a ``longtable`` with its own caption and label macros; all are set with
 siunitx ``S`` columns whose ``table-format`` is read off the formatted numbers themselves. Every
 number is ``fmt(value, kind)`` of a store value, the same call the site makes; every text from the
 catalog or the store's label columns goes through :func:`sitegen.latex.escape_latex`.
@@ -51,7 +51,7 @@ from sitegen.render.quantities import (QUANTITY_TABLES, TABLE_KEYS, Quantity, co
                                        has_all_figures, quoted_config)
 from sitegen.render.stamp import STAMP_FILE, write_stamp
 from sitegen.render.urls import SITE_URL_ENV, site_url_from_env
-from sitegen.render.views import empty_table_text, names_tubules, suite_origin
+from sitegen.render.views import cell_fraction_mirror, empty_table_text, names_tubules, suite_origin
 from sitegen.store import Store, atomic_writer
 
 __all__ = ["render_paper", "compile_pdf", "table_cells", "Cell", "PaperError", "numbers_tex",
@@ -676,7 +676,8 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
                 ecs_has_bm: bool = False, calibrated_count: bool = False,
                 suite_imported: bool = False, suite_region_rows: bool = True,
                 consilience_table: bool = True, site_url: str | None = None,
-                switches: bool = True, tubule_groups: bool = False) -> str:
+                switches: bool = True, tubule_groups: bool = False,
+                cell_fraction_mirror: bool = False) -> str:
     """The text of ``numbers.tex``: one ``\\newcommand`` per quantity, with its identity.
 
     ``\\ifSitegenMeasured`` is true when the manifest holds every figure of
@@ -692,6 +693,9 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
     ``\\ifSitegenConsilienceTable`` when ``table-consilience.tex`` was written (the store holds
     the wider suite); ``\\ifSitegenTubuleGroups`` when a region group of the region-matched
     table names the kidney's PCT or DCT (its caption then spells them out, as Results does);
+    ``\\ifSitegenCellFractionMirror`` when the suite's table has rows and every crop's cell
+    volume fraction is one minus its ECS fraction (:func:`views.cell_fraction_mirror`: the two
+    measures' rows are then one measure, counted twice among the q-values, as Results says);
     ``\\ifSitegenSiteUrl`` when the published site's address is known
     (``site_url``, from ``$SITEGEN_SITE_URL`` as for the site's Neuroglancer links), which
     ``\\SitegenSiteUrl`` then holds, so the text can say where the companion site is. The methods section places its floats by these flags, never inside a
@@ -727,6 +731,9 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
             else r"\SitegenConsilienceTablefalse",
             r"\newif\ifSitegenTubuleGroups",
             r"\SitegenTubuleGroupstrue" if tubule_groups else r"\SitegenTubuleGroupsfalse",
+            r"\newif\ifSitegenCellFractionMirror",
+            r"\SitegenCellFractionMirrortrue" if cell_fraction_mirror
+            else r"\SitegenCellFractionMirrorfalse",
             *_SUITE_TABLE_REFERENCE, *_site_url_lines(site_url)]
     for q in quantities:
         # '%' in a comment line would end nothing, but a newline inside `what` would; keep one line.
@@ -871,6 +878,8 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
         suite_region_rows=bool(parts.get("suite_stats_native", ((), ()))[1]),
         consilience_table="consilience" in parts,
         tubule_groups=names_tubules(store.read_table("region_matched")["region_group"]),
+        cell_fraction_mirror=bool(parts.get("suite_stats_native", ((), ()))[1])
+        and cell_fraction_mirror(store.read_suite("native_volume_fraction")) is not None,
         site_url=site_url_from_env(), switches=not prefix)))
     written.append(_write_text(out / QUANTITIES_FILE, json.dumps(
         {"store": str(store.root.resolve()), "quantities": [q.to_json() for q in quantities]},

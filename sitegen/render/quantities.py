@@ -552,7 +552,9 @@ def measurement_figures(manifest: Mapping[str, Any]) -> Mapping[str, Any]:
     return node if isinstance(node, Mapping) else {}
 
 
-def _figure_value(figures: Mapping[str, Any], key: str) -> float | None:
+def figure_value(figures: Mapping[str, Any], key: str) -> float | None:
+    """One figure of :func:`measurement_figures` as a float, or None where it was not measured
+    (or is not a number)."""
     value = figures.get(key)
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         return float(value)
@@ -562,7 +564,7 @@ def _figure_value(figures: Mapping[str, Any], key: str) -> float | None:
 def has_all_figures(manifest: Mapping[str, Any]) -> bool:
     """Whether the manifest holds every figure of :data:`FIGURES` as a number."""
     figures = measurement_figures(manifest)
-    return all(_figure_value(figures, fig.key) is not None for fig in FIGURES)
+    return all(figure_value(figures, fig.key) is not None for fig in FIGURES)
 
 
 def figure_quantities(manifest: Mapping[str, Any]) -> list[Quantity]:
@@ -573,7 +575,7 @@ def figure_quantities(manifest: Mapping[str, Any]) -> list[Quantity]:
     the store holds no measurements.
     """
     figures = measurement_figures(manifest)
-    return [_quantity(fig.macro, _figure_value(figures, fig.key), fig.kind, fig.what, "figure",
+    return [_quantity(fig.macro, figure_value(figures, fig.key), fig.kind, fig.what, "figure",
                       figure=fig.key) for fig in FIGURES]
 
 

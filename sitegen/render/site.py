@@ -67,7 +67,7 @@ from sitegen.errors import ConfigError, PageError, StoreError
 from sitegen.render import figures as figs
 from sitegen.render import glb
 from sitegen.render import neuroglancer as ng_module
-from sitegen.store import PUBLISHED_FILES
+from sitegen.store import PUBLISHED_FILES, table_csv
 from sitegen.render.format import KINDS, fmt, kind_of
 from sitegen.render.stamp import STAMP_FILE, write_stamp
 from sitegen.render.gallery import CropAssets, build_crop_assets
@@ -78,6 +78,7 @@ from sitegen.render.pages import (PAGES, REPO_ROOT, _RESERVED_STEMS, _find_page,
 from sitegen.render.quantities import and_list, has_all_figures
 from sitegen.render.references import READING_GUIDE, REFERENCES, WHOLE_CELL_RADIUS_NM
 from sitegen.render.urls import relative_url, site_url_from_env
+from sitegen.render.views import cell_fraction_mirror as mirrored_cell_fraction
 from sitegen.render.views import (CROP_STAT_COLUMNS, SHOWN_COLUMNS, TABLE_KEYS, RowView,
                                   crop_provenance, names_tubules,
                                   crop_suite_columns,
@@ -410,17 +411,9 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         return any(f.key == key for f in ctx.figures)
 
     def cell_fraction_mirror() -> dict[str, str] | None:
-        # Whether every crop's cell volume fraction is one minus its ECS fraction (to 1e-6; the
-        # study's table holds them so): then the two rows of the suite's statistics are one
-        # measure, delta negated and the same p, yet both are rows of the table and its q-values.
-        frame = data.suite.get("native_volume_fraction")
-        if frame is None or not {"ecs_fraction", "cell_fraction"} <= set(frame):
-            return None
-        both = frame[["ecs_fraction", "cell_fraction"]].apply(pd.to_numeric, errors="coerce")
-        both = both.dropna()
-        if both.empty or not ((both["ecs_fraction"] + both["cell_fraction"] - 1.0).abs() < 1e-6).all():
-            return None
-        return {"crops": fmt(len(both), "count")}
+        # Whether the suite's cell-fraction rows mirror its ECS-fraction rows (views).
+        crops = mirrored_cell_fraction(data.suite.get("native_volume_fraction"))
+        return None if crops is None else {"crops": fmt(crops, "count")}
 
     def figure(key: str) -> Markup:
         fig = next((f for f in ctx.figures if f.key == key), None)
@@ -1299,8 +1292,8 @@ def _write_tables(out: Path, store, data: SiteData) -> list[Path]:
             # The download is the store's file itself: raw values, nothing re-serialised.
             shutil.copyfile(store.table_path(name), target)
         else:
-            frame.to_csv(target, index=False, lineterminator="\n",
-                         float_format=lambda v: repr(float(v)))
+            # Computed here, written as the store writes its tables (integers as integers).
+            target.write_text(table_csv(target, name, frame), encoding="utf-8")
         written.append(target)
     target = folder / "per_crop.csv"
     shutil.copyfile(store.per_crop_path, target)

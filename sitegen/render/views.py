@@ -21,7 +21,7 @@ from sitegen.schema import PER_CROP_COLUMNS, TABLE_COLUMNS, TABLE_KEYS
 
 __all__ = ["empty_table_text", "TABLE_KEYS", "SHOWN_COLUMNS", "CROP_STAT_COLUMNS", "CROP_SUITE_COLUMNS", "crop_suite_columns", "crop_provenance",
            "column_header", "display_units", "is_text_column", "text_cell", "row_key", "number_attrs", "number_text", "RowView",
-           "table_rows", "table_view", "FIGURES_PATH", "measured_value", "measured_span", "MISSING"]
+           "table_rows", "table_view", "measured_value", "measured_span", "MISSING"]
 
 
 #: Columns shown in each rendered table (the CSV download has them all).
@@ -383,21 +383,33 @@ def table_view(frame: pd.DataFrame, table: str, view: str | None = None,
 
 
 
-#: Where the build keeps the pipeline's measurement figures: manifest["store"][...][...].
-FIGURES_PATH = ("measurements", "figures")
+def cell_fraction_mirror(frame: pd.DataFrame | None) -> int | None:
+    """The crops of a ``native_volume_fraction`` table when every one of them has a cell volume
+    fraction of one minus its ECS fraction (to 1e-6; the study's table holds them so), else
+    None. The two rows of the suite's statistics are then one measure, delta negated and the
+    same p, though both are rows of the table and of its q-values: the site and the paper say
+    so."""
+    if frame is None or not {"ecs_fraction", "cell_fraction"} <= set(frame):
+        return None
+    both = frame[["ecs_fraction", "cell_fraction"]].apply(pd.to_numeric, errors="coerce").dropna()
+    if both.empty or not ((both["ecs_fraction"] + both["cell_fraction"] - 1.0).abs() < 1e-6).all():
+        return None
+    return len(both)
 
 
 def measured_value(manifest: Mapping[str, Any], key: str) -> float | None:
-    """``manifest["store"]["measurements"]["figures"][key]``, or None when not measured."""
-    node: Any = manifest.get("store", {})
-    for part in (*FIGURES_PATH, key):
-        node = node.get(part) if isinstance(node, Mapping) else None
-    return node if isinstance(node, (int, float)) and not isinstance(node, bool) else None
+    """``manifest["store"]["measurements"]["figures"][key]``, or None when not measured (the
+    lookup the paper's numbers make, :func:`sitegen.render.quantities.measurement_figures`)."""
+    from sitegen.render.quantities import figure_value, measurement_figures
+
+    return figure_value(measurement_figures(manifest), key)
 
 
 def measured_span(manifest: Mapping[str, Any], key: str, kind: str) -> Markup:
     """A measurement figure as ``<span data-figure="measurements" data-field="figures.<key>">``;
     its text is ``fmt`` of the value (MISSING when the store has not measured it)."""
+    from sitegen.render.quantities import FIGURES_PATH
+
     return Markup('<span data-figure="{}" data-field="{}" data-kind="{}">{}</span>').format(
         FIGURES_PATH[0], ".".join((*FIGURES_PATH[1:], key)), kind,
         fmt(measured_value(manifest, key), kind))

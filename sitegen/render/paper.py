@@ -851,7 +851,8 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
             body = _tabular(columns, rows, empty=empty_table_text(name, per_crop))
         else:
             # The per-crop caption says what its candidates' mark means, where one is marked.
-            marked = name == "per_crop" and any(r[0].text.endswith(CANDIDATE_MARK) for r in rows)
+            marked = name == "per_crop" and bool(
+                outlier_candidates(store) & set(per_crop["crop"].astype(str)))
             body = (_longtable_words(*LONG_TABLES[name], note=CANDIDATE_NOTE if marked else "")
                     + _in_one_column(
                         LONG_TABLES[name][0], _longtable(columns, rows, *LONG_TABLES[name]))

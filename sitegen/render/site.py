@@ -1202,8 +1202,7 @@ def _anisotropic(voxel: Any) -> bool:
 def _no_kept_gap(row: Mapping[str, Any]) -> bool:
     """Whether a per-crop row kept no vertex for the gap channel (a lone cell; every vertex
     dropped by the boundary rule)."""
-    kept = pd.to_numeric(pd.Series([row.get("n_gap_kept")]), errors="coerce").iloc[0]
-    return bool(kept == 0)
+    return bool(pd.to_numeric(row.get("n_gap_kept"), errors="coerce") == 0)
 
 
 def _render_crop_page(ctx: _Context, entry, hist) -> str:

@@ -2009,12 +2009,12 @@ def test_a_render_only_build_quotes_the_data_settings_its_crops_were_read_with(t
     methods = tmp_path / "site" / "methods.html"
     numbers = tmp_path / "paper" / "generated" / "numbers.tex"
     assert 'data-ecs-classes="ecs"' in methods.read_text(encoding="utf-8")
-    cfg.write_text(cfg.read_text() + '[data]\necs_classes = ["ecs", "bm"]\nscale = "s1"\n')
+    cfg.write_text(cfg.read_text() + '[data]\necs_classes = ["ecs", "bm", "ld"]\nscale = "s1"\n')
     capsys.readouterr()
     assert _build(cfg, "--render-only") == 0
     err = capsys.readouterr().err
     assert ("warning: the store's crops were read with [data] ecs_classes = ('ecs',) (the "
-            "configuration: ('ecs', 'bm'))") in err
+            "configuration: ('ecs', 'bm', 'ld'))") in err
     assert ("warning: the store's crops were read with [data] scale = 's0' (the configuration: "
             "'s1')") in err
     page = methods.read_text(encoding="utf-8")
@@ -2032,7 +2032,9 @@ def test_a_render_only_build_quotes_the_data_settings_its_crops_were_read_with(t
     assert _build(cfg, "--render-only") == 0
     assert "[data]" not in capsys.readouterr().err
     page = methods.read_text(encoding="utf-8")
-    assert 'data-ecs-classes="ecs,bm"' in page and "read at level <code>s1</code>" in page
+    assert 'data-ecs-classes="ecs,bm,ld"' in page and "read at level <code>s1</code>" in page
+    # Three classes are listed as a sentence lists them, not "a and b and c".
+    assert "<code>ecs</code>, <code>bm</code> and <code>ld</code>" in page
     assert "basement membrane\ncounts as ECS where it is annotated" in page
     assert r"\SitegenEcsHasBmtrue" in numbers.read_text()
 

@@ -877,3 +877,17 @@ def test_the_suite_figure_and_the_crop_pages_follow_the_scales_the_store_holds()
                                                                  "roughness_rms_nm_p80"]
     assert [c for c in columns if c.startswith("contact")] == ["contact_fractions_p25"]
     assert len(columns) == len(CROP_SUITE_COLUMNS) - 1
+
+
+def test_and_list_joins_text_and_markup_as_a_sentence_does():
+    """One helper lists things in prose everywhere: 'a', 'a and b', 'a, b and c'; a list of
+    markup stays markup, and a plain string in it is escaped rather than injected."""
+    from markupsafe import Markup
+
+    from sitegen.render.quantities import and_list
+
+    assert [and_list(x) for x in ([], ["a"], ["a", "b"], ["a", "b", "c"])] == [
+        "", "a", "a and b", "a, b and c"]
+    listed = and_list([Markup("<code>x</code>"), "<y>", Markup("<code>z</code>")])
+    assert isinstance(listed, Markup)
+    assert listed == "<code>x</code>, &lt;y&gt; and <code>z</code>"

@@ -298,9 +298,13 @@ def guide_quantities() -> list[Quantity]:
 
 
 def and_list(items: Sequence[str]) -> str:
-    """'a', 'a and b', 'a, b and c'."""
+    """'a', 'a and b', 'a, b and c'. The separators take the first item's type, so a list of
+    markupsafe ``Markup`` spans stays markup (and plain strings among them are escaped)."""
     items = list(items)
-    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+    if len(items) < 2:
+        return items[0] if items else ""
+    kind = type(items[0])
+    return kind(", ").join(items[:-1]) + kind(" and ") + items[-1]
 
 
 def quoted_parameters(analysis: Params, suite: SuiteParams, manifest: Mapping[str, Any]

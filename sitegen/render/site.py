@@ -821,8 +821,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         # A list parameter of [suite] ("20, 40 and 80"), each value quoted from the configuration.
         spans = [quoted(f"suite.{name}.{i}", t, "parameter")
                  for i, t in enumerate(getattr(ctx.config.suite, name))]
-        return (Markup(", ").join(spans[:-1]) + Markup(" and ") + spans[-1]) if len(spans) > 1 \
-            else Markup("").join(spans)
+        return Markup(and_list(spans)) if spans else Markup("")
 
     def suite_derived() -> dict[str, str]:
         # Figures the suite's text derives from its parameters, computed rather than typed: the
@@ -841,7 +840,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
     def ecs_classes() -> Markup:
         # Which label classes make the ECS mask ([data] ecs_classes), and at which level.
         names = ctx.config.data.ecs_classes
-        listed = Markup(" and ").join(Markup("<code>{}</code>").format(n) for n in names)
+        listed = and_list([Markup("<code>{}</code>").format(n) for n in names])
         return stash.put(Markup('<span data-ecs-classes="{}">{}</span>').format(
             ",".join(names), listed))
 
@@ -861,8 +860,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
             return None
         words = [fmt(t, "parameter") for t in under]
         return {"voxel": fmt(suite.matched_voxel_nm, "parameter"), "floor": fmt(floor, "parameter"),
-                "under": (", ".join(words[:-1]) + " and " + words[-1]) if len(words) > 1
-                else words[0]}
+                "under": and_list(words)}
 
     def roughness_param(name: str, kind: str) -> Markup:
         import sitegen.analysis.roughness as roughness_module

@@ -888,6 +888,7 @@ def test_and_list_joins_text_and_markup_as_a_sentence_does():
 
     assert [and_list(x) for x in ([], ["a"], ["a", "b"], ["a", "b", "c"])] == [
         "", "a", "a and b", "a, b and c"]
+    assert and_list(["8", "16", "32"], "or") == "8, 16 or 32"
     listed = and_list([Markup("<code>x</code>"), "<y>", Markup("<code>z</code>")])
     assert isinstance(listed, Markup)
     assert listed == "<code>x</code>, &lt;y&gt; and <code>z</code>"

@@ -297,14 +297,15 @@ def guide_quantities() -> list[Quantity]:
     return out
 
 
-def and_list(items: Sequence[str]) -> str:
-    """'a', 'a and b', 'a, b and c'. The separators take the first item's type, so a list of
-    markupsafe ``Markup`` spans stays markup (and plain strings among them are escaped)."""
+def and_list(items: Sequence[str], conjunction: str = "and") -> str:
+    """'a', 'a and b', 'a, b and c' (or, with ``conjunction="or"``, 'a, b or c'). The
+    separators take the first item's type, so a list of markupsafe ``Markup`` spans stays markup
+    (and plain strings among them are escaped)."""
     items = list(items)
     if len(items) < 2:
         return items[0] if items else ""
     kind = type(items[0])
-    return kind(", ").join(items[:-1]) + kind(" and ") + items[-1]
+    return kind(", ").join(items[:-1]) + kind(f" {conjunction} ") + items[-1]
 
 
 def quoted_parameters(analysis: Params, suite: SuiteParams, manifest: Mapping[str, Any]

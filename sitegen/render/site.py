@@ -757,9 +757,9 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
                                      key=lambda axes: (max(axes), axes))
             if all(sizes.values()) and (sizes[PREP_CHEMICAL] == sizes[PREP_HPF]) == alike:
                 out.append({"tissue": str(tissue), **{
-                    prep: (" or ".join(fmt(a[0], "parameter") for a in v_list) + " nm"
+                    prep: (and_list([fmt(a[0], "parameter") for a in v_list], "or") + " nm"
                            if all(len(a) == 1 for a in v_list) else
-                           " or ".join(words(a) for a in v_list))
+                           and_list([words(a) for a in v_list], "or"))
                     for prep, v_list in sizes.items()}})
         return out
 
@@ -771,13 +771,11 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         sizes: set[float] = set()
         anisotropic = 0
         if "native_voxel_nm" in per_crop.columns:
-            for text in per_crop["native_voxel_nm"].astype(str):
-                try:
-                    axes = {float(p) for p in text.split(",") if p.strip()}
-                except ValueError:
-                    continue
-                sizes |= axes
-                anisotropic += _anisotropic(text)   # as the crop pages decide it
+            for text in per_crop["native_voxel_nm"]:
+                axes = _voxel_edges(text)
+                if axes is not None:
+                    sizes |= set(axes)
+                    anisotropic += len(set(axes)) > 1   # as the crop pages decide it
         frame = data.suite.get("native_ecs_width")
         if not sizes and frame is not None and "voxel_nm" in frame.columns:
             sizes = set(pd.to_numeric(frame["voxel_nm"], errors="coerce").dropna())
@@ -790,8 +788,8 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
             flagged = per_crop[per_crop["coarse_flag"].astype("boolean").fillna(False)]
             coarse = [{"crop": r["crop"], "voxel": str(r.get("native_voxel_nm", ""))}
                       for r in flagged.to_dict("records")]
-        return {"sizes": (", ".join(words[:-1]) + " or " + words[-1]) if len(words) > 1
-                else words[0], "n_anisotropic": anisotropic, "coarse": coarse}
+        return {"sizes": and_list(words, "or"), "n_anisotropic": anisotropic,
+                "coarse": coarse}
 
     def has_measured(*keys: str) -> bool:
         return all(measured_value(data.manifest, k) is not None for k in keys)

@@ -58,7 +58,7 @@ from .errors import CatalogError, ConfigError, SitegenError, StoreError
 from .io import Crop, crop_files, data_changed, data_record, local_path, open_crop
 from .remote import (REMOTE_ERRORS, em_array, is_remote, metadata_record, server_of,
                      unreachable_servers)
-from .store import CELLS_NAME
+from .store import CELLS_NAME, json_plain
 
 __all__ = ["build", "locate", "read_crop", "analyze_entry", "crop_fingerprint", "code_version"]
 
@@ -1093,7 +1093,7 @@ def _measurements(config: Config, store) -> bool:
     store.update_manifest(key="measurements", entry={
         "params": params, "code_version": version, "phantoms": phantoms,
         "suite": suite, "suite_code_version": suite_version,
-        "figures": {k: _jsonable(v) for k, v in figures.items()},
+        "figures": json_plain(figures),
     })
     return True
 
@@ -1129,16 +1129,6 @@ def measure(config: Config) -> int:
             _log(f"measurements: {store.manifest_path} already holds them for these parameters, "
                  "this analysis code and these phantoms")
     return 0
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    if isinstance(value, dict):
-        return {k: _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    return value
 
 
 # ---------------------------------------------------------------------------------------------

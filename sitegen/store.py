@@ -331,6 +331,24 @@ def per_crop_column_order(columns: list[str]) -> list[str]:
 # The store
 # ---------------------------------------------------------------------------------------------
 
+def json_plain(value: Any) -> Any:
+    """``value`` with numpy scalars made Python ones, recursively through dicts, lists and
+    tuples, and a non-finite float made None: what the store's JSON files hold (written with
+    ``allow_nan=False``, since NaN is not JSON), and a reader takes None as "not measured"."""
+    if isinstance(value, Mapping):
+        return {k: json_plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_plain(v) for v in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        return v if math.isfinite(v) else None
+    return value
+
+
 class Store:
     """A results store rooted at a folder (normally ``results/``).
 
@@ -576,17 +594,7 @@ class Store:
 
     def write_crop_suite(self, crop: str, rows: Mapping[str, Mapping[str, Any]]) -> Path:
         """Write a crop's suite rows (``<scope>_<metric>`` -> columns) to ``crops/<crop>/suite.json``."""
-        def plain(value: Any) -> Any:
-            if isinstance(value, (np.bool_, bool)):
-                return bool(value)
-            if isinstance(value, (np.integer,)):
-                return int(value)
-            if isinstance(value, (float, np.floating)):
-                v = float(value)
-                return v if math.isfinite(v) else None
-            return value
-
-        data = {k: {c: plain(v) for c, v in row.items()} for k, row in rows.items()}
+        data = json_plain(rows)
         text = json.dumps(data, indent=1, sort_keys=True, allow_nan=False)
         return self.write_bytes(crop, SUITE_CROP_FILE, text.encode("utf-8"))
 

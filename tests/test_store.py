@@ -589,3 +589,24 @@ def test_an_unchanged_set_of_tables_is_not_rewritten(published_store):
     published_store.write_tables(changed)
     assert path.stat().st_mtime_ns != old
     assert published_store.read_table("overall")["n_crops"].sum() == len(per_crop) - 1
+
+
+def test_json_plain_makes_numpy_values_json_and_a_non_finite_float_none():
+    """The store's JSON (suite rows, the manifest's measured figures) is written with
+    allow_nan=False: numpy scalars become Python ones at any depth, and NaN or inf becomes None,
+    which the readers take as "not measured"."""
+    import json
+
+    import numpy as np
+
+    from sitegen.store import json_plain
+
+    value = {"a": np.float32(0.5), "b": [np.int64(3), (np.bool_(True), np.nan)],
+             "c": {"d": np.float64(np.inf), "e": "text", "f": None, "g": 2}}
+    plain = json_plain(value)
+    assert plain == {"a": 0.5, "b": [3, [True, None]], "c": {"d": None, "e": "text", "f": None,
+                                                            "g": 2}}
+    assert type(plain["b"][0]) is int and type(plain["b"][1][0]) is bool
+    json.dumps(plain, allow_nan=False)   # raises on the input itself
+    with pytest.raises(TypeError):
+        json.dumps(value, allow_nan=False)

@@ -1329,7 +1329,7 @@ def suite_tables(suite: dict[str, pd.DataFrame], per_crop: pd.DataFrame) -> dict
 
 def render(config: Config, store, catalog: Catalog | None) -> None:
     """Render the site and the paper's generated files from the store alone."""
-    from .render.paper import render_paper
+    from .render.paper import PDF_FILE, pdf_staleness, render_paper
     from .render.site import render_site
 
     site = config.path("site")
@@ -1338,6 +1338,10 @@ def render(config: Config, store, catalog: Catalog | None) -> None:
     _log(f"site: {len(written)} files in {site} (open {site / 'index.html'}, or `sitegen serve`)")
     written = render_paper(config, store, config.path("paper"))
     _log(f"paper: {len(written)} files in {config.path('paper')}")
+    stale_pdf = pdf_staleness(config.path("paper"))
+    if stale_pdf:   # not compiled here: the build needs no TeX
+        _log(f"warning: {config.path('paper') / PDF_FILE} {stale_pdf}; `sitegen paper --pdf` "
+             "compiles it again")
 
 
 def build(config: Config, *, render_only: bool = False, crops: Iterable[str] | None = None,

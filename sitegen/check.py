@@ -41,7 +41,8 @@ from typing import Any, Mapping, TextIO
 
 from sitegen.config import Config
 from sitegen.errors import SitegenError, StoreError
-from sitegen.render.paper import NUMBERS_FILE, QUANTITIES_FILE, read_numbers, tex_number
+from sitegen.render.paper import (NUMBERS_FILE, PDF_FILE, QUANTITIES_FILE, pdf_staleness,
+                                  read_numbers, tex_number)
 from sitegen.render.quantities import (FIGURES_PATH, TABLE_KEYS, collect_quantities,
                                        quoted_config, quoted_parameters)
 from sitegen.schema import SUITE_COLUMNS
@@ -122,6 +123,10 @@ def check(config: Config) -> list[str]:
         quoted = config
     problems += _stale("site", config.path("site"), store, site_inputs(quoted), fix=fix)
     problems += _stale("paper", config.path("paper"), store, fix=fix)
+    stale_pdf = pdf_staleness(config.path("paper"))
+    if stale_pdf:
+        problems.append(f"paper {config.path('paper') / PDF_FILE} {stale_pdf}; compile it again "
+                        "(`sitegen paper --pdf`) or delete it")
     quantities, macros, numbers_problems = _paper_numbers(config, store)
     problems += numbers_problems
     problems += _site_problems(config, store, quantities, macros)

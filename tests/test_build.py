@@ -2205,3 +2205,17 @@ def test_crops_read_from_a_folder_are_said_to_come_from_outside_the_bucket(tmp_p
             "by") in overview.replace("&#39;", "'")
     assert "CellMap FIB-SEM" not in overview
     assert "Both crops of this build were read from outside the CellMap bucket" in overview
+
+
+def test_a_build_warns_that_a_compiled_pdf_shows_other_numbers(tmp_path, capsys):
+    """The build writes the paper's .tex files but compiles nothing (it needs no TeX): a
+    wrapper.pdf beside them that it cannot vouch for is named, with the command that compiles
+    it again, rather than left to pass for the new numbers."""
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n"])
+    assert _build(cfg) == 0
+    assert "wrapper.pdf" not in capsys.readouterr().err
+    (tmp_path / "paper" / "generated" / "wrapper.pdf").write_bytes(b"%PDF-1.5 older numbers")
+    assert _build(cfg, "--render-only") == 0
+    assert ("generated/wrapper.pdf has no readable record of what it was compiled from "
+            "(wrapper.inputs.json), so it may show other numbers than the .tex files beside it; "
+            "`sitegen paper --pdf` compiles it again") in capsys.readouterr().err

@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
+import json
 import os
 import shutil
 
@@ -545,11 +546,19 @@ def test_an_entry_without_a_record_is_named_once_not_field_by_field(tmp_path, ke
 def test_a_paper_file_edited_or_deleted_after_the_render_is_named(tmp_path):
     """The numbers check reads numbers.tex alone: a table edited by hand, or deleted, passed it.
     The stamp records every file the renderer wrote, so check names them; latexmk's PDF and
-    its by-products beside them are not the renderer's and stay out of it."""
+    its by-products beside them are not the renderer's and stay out of it (the PDF is judged
+    by its own record of what it was compiled from, test_paper_render)."""
+    import hashlib
+
+    from sitegen.render.paper import PDF_INPUTS_FILE
+
     config, _ = fresh(tmp_path)
     paper_dir = config.path("paper")
     (paper_dir / "wrapper.pdf").write_bytes(b"%PDF-1.5 a compile's output")
     (paper_dir / "wrapper.aux").write_text("\\relax\n")
+    numbers = paper_dir / "numbers.tex"
+    (paper_dir / PDF_INPUTS_FILE).write_text(json.dumps({"files": {
+        str(numbers): hashlib.sha256(numbers.read_bytes()).hexdigest()}}))
     assert check(config) == []
     overall = paper_dir / "table-overall.tex"
     overall.write_text(overall.read_text().replace("0.00", "0.99", 1))

@@ -7,9 +7,11 @@ The print check reads the PDF's text with ``pdftotext`` (Debian poppler-utils).
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 import subprocess
+from pathlib import Path
 
 import pytest
 
@@ -1067,3 +1069,42 @@ def test_numbers_tex_says_whether_the_suite_table_has_rows():
     assert "\\SitegenSuiteRegionRowstrue" in paper.numbers_tex([], measured=False)
     assert "\\SitegenSuiteRegionRowsfalse" in paper.numbers_tex([], measured=False,
                                                                  suite_region_rows=False)
+
+
+def test_a_pdf_of_older_numbers_or_an_older_methods_text_is_named_stale(tmp_path,
+                                                                       needs_tex_fixture):
+    """`sitegen paper --pdf` records the files the PDF was compiled from; a later render of
+    other numbers, or an edit of the methods section, makes `sitegen check` (and the build's
+    log) name the PDF stale, with the file that moved, until it is compiled again. A PDF
+    without the record cannot be vouched for."""
+    from sitegen.check import check
+    from sitegen.render.paper import PDF_INPUTS_FILE, pdf_staleness
+
+    config, manuscript, methods = _manuscript(tmp_path)
+    out = config.path("paper")
+    (manuscript / "wrapper.tex").write_text(_wrapper(), encoding="utf-8")
+    assert pdf_staleness(out) is None   # no PDF: nothing to say
+    compile_pdf(out, paper_dir=manuscript)
+    record = json.loads((out / PDF_INPUTS_FILE).read_text())
+    read = {Path(p).name for p in record["files"]}
+    assert {NUMBERS_FILE, "wrapper.tex", "methods_membrane_topology.tex",
+            *TABLE_FILES.values()} <= read
+    assert not any(name.endswith(".aux") for name in read)   # the compile's own output
+    assert pdf_staleness(out) is None
+    assert not any("wrapper.pdf" in line for line in check(config))
+    # A render that writes the same numbers again leaves the PDF current.
+    render_paper(config, Store(config.path("results")), out)
+    assert pdf_staleness(out) is None
+    numbers = out / NUMBERS_FILE
+    numbers.write_text(numbers.read_text() + "% another render\n")
+    assert pdf_staleness(out) == f"was compiled from another version of {NUMBERS_FILE}"
+    assert any(line.startswith(f"paper {out / 'wrapper.pdf'} was compiled from another version "
+                               f"of {NUMBERS_FILE}; compile it again (`sitegen paper --pdf`)")
+               for line in check(config))
+    (manuscript / "methods_membrane_topology.tex").write_text(methods + "% edited\n")
+    assert pdf_staleness(out) == ("was compiled from another version of "
+                                  f"{NUMBERS_FILE} and methods_membrane_topology.tex")
+    compile_pdf(out, paper_dir=manuscript)
+    assert pdf_staleness(out) is None
+    (out / PDF_INPUTS_FILE).unlink()
+    assert "no readable record" in pdf_staleness(out)

@@ -47,14 +47,14 @@ from sitegen.config import Config
 from sitegen.errors import SitegenError, StoreError
 from sitegen.latex import escape_latex
 from sitegen.render.format import MISSING, fmt, kind_of
-from sitegen.render.quantities import (QUANTITY_TABLES, TABLE_KEYS, Quantity, collect_quantities,
-                                       has_all_figures, quoted_config)
+from sitegen.render.quantities import (QUANTITY_TABLES, TABLE_KEYS, Quantity, and_list,
+                                       collect_quantities, has_all_figures, quoted_config)
 from sitegen.render.stamp import STAMP_FILE, write_stamp
 from sitegen.render.urls import SITE_URL_ENV, site_url_from_env
 from sitegen.render.views import cell_fraction_mirror, empty_table_text, names_tubules, suite_origin
 from sitegen.store import Store, atomic_writer
 
-__all__ = ["render_paper", "compile_pdf", "table_cells", "Cell", "PaperError", "numbers_tex",
+__all__ = ["render_paper", "compile_pdf", "pdf_staleness", "table_cells", "Cell", "PaperError", "numbers_tex",
            "read_numbers", "tex_number", "latex_log_problems", "NUMBERS_FILE", "QUANTITIES_FILE", "TABLE_FILES",
            "WRAPPER", "PAPER_DIR", "OPTIONAL_TABLES", "shown_rows"]
 
@@ -135,6 +135,11 @@ def short_caption_macro(caption_macro: str) -> str:
     ``SitegenSuiteRegionCaption`` -> ``SitegenSuiteRegionShortCaption``."""
     return caption_macro.removesuffix("Caption") + "ShortCaption"
 WRAPPER = "wrapper.tex"
+#: What :func:`compile_pdf` writes into the generated folder: the PDF, and the record of the
+#: files it was compiled from (each file's SHA-256), by which :func:`pdf_staleness` tells a PDF
+#: of older numbers from a current one.
+PDF_FILE = "wrapper.pdf"
+PDF_INPUTS_FILE = "wrapper.inputs.json"
 #: The repository's paper/ folder (wrapper and methods section), next to the package.
 PAPER_DIR = Path(__file__).resolve().parents[2] / "paper"
 
@@ -963,8 +968,10 @@ def compile_pdf(out_dir: Path | str, *, paper_dir: Path | str | None = None,
     # -g: compile whatever latexmk's database says; after an interrupted compile it would
     # otherwise record the killed run as an error and refuse ("Nothing to do") until its
     # database was removed by hand.
-    command = [latexmk, ENGINES[engine], "-g", "-interaction=nonstopmode", "-halt-on-error",
-               "-file-line-error",
+    # A compile that fails leaves the last record, of another PDF's inputs, which then no longer
+    # match: the record is rewritten only when this compile succeeds.
+    command = [latexmk, ENGINES[engine], "-g", "-recorder", "-interaction=nonstopmode",
+               "-halt-on-error", "-file-line-error",
                f"-outdir={out}", rf"-usepretex=\def\SitegenGenerated{{{out}/}}", WRAPPER]
     try:
         # TeX writes its messages in the font's encoding, not UTF-8 (a T1 name in an overfull
@@ -981,5 +988,68 @@ def compile_pdf(out_dir: Path | str, *, paper_dir: Path | str | None = None,
         detail = "; ".join(problems[:5]) or (result.stdout + result.stderr).strip()[-800:]
         raise PaperError(f"latexmk {ENGINES[engine]} {paper / WRAPPER} failed (exit {result.returncode}), "
                          f"see {log}: {detail}")
-    return out / "wrapper.pdf"
+    files = _compile_inputs(out, paper)
+    with atomic_writer(out / PDF_INPUTS_FILE, mode="w") as handle:
+        json.dump({"paper_dir": str(paper), "files": files}, handle, indent=1, sort_keys=True)
+        handle.write("\n")
+    return out / PDF_FILE
+
+
+def _sha256(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _compile_inputs(out: Path, paper: Path) -> dict[str, str]:
+    """The project's files the compile read, by absolute path, with their SHA-256: what TeX's
+    recorder (``wrapper.fls``) lists as read from the generated folder or the paper folder (the
+    numbers, the tables, the wrapper and the methods section, whatever they input), less what
+    the compile itself wrote (the .aux), and, where the document read a BibTeX .bbl, the paper
+    folder's .bib files, which BibTeX read for it."""
+    fls = out / "wrapper.fls"
+    read: set[Path] = set()
+    written: set[Path] = set()
+    pwd = paper
+    lines = fls.read_text(encoding="utf-8", errors="replace").splitlines() \
+        if fls.is_file() else []
+    for line in lines:
+        kind, _, name = line.partition(" ")
+        if kind == "PWD":
+            pwd = Path(name)
+        elif kind in ("INPUT", "OUTPUT"):
+            (read if kind == "INPUT" else written).add((pwd / name).resolve())
+    if any(p.suffix == ".bbl" for p in read):   # BibTeX made the bibliography from these
+        read |= set(paper.glob("*.bib"))
+    if not lines:   # no recorder's list: the files sitegen writes and the paper folder's sources
+        read |= {out / name for name in (NUMBERS_FILE, *TABLE_FILES.values())}
+        read |= set(paper.glob("*.tex"))
+    mine = [p for p in read - written
+            if p.is_file() and any(p.is_relative_to(root) for root in (out, paper))]
+    return {str(p): _sha256(p) for p in sorted(mine)}
+
+
+def pdf_staleness(out_dir: Path | str) -> str | None:
+    """Why ``out_dir``'s compiled PDF does not show the files it was compiled from as they
+    stand (the numbers of a later render, an edited methods section), or None where it does or
+    where there is no PDF. :func:`compile_pdf` records those files; a PDF without the record
+    (compiled by hand) cannot be vouched for, and says so."""
+    out = Path(out_dir)
+    if not (out / PDF_FILE).is_file():
+        return None
+    try:
+        record = json.loads((out / PDF_INPUTS_FILE).read_text(encoding="utf-8"))
+        files = record["files"]
+        if not isinstance(files, dict) or not files:
+            raise ValueError("no files")
+    except (OSError, ValueError, KeyError, TypeError):
+        return (f"has no readable record of what it was compiled from ({PDF_INPUTS_FILE}), so it "
+                "may show other numbers than the .tex files beside it")
+    changed = [Path(name) for name, digest in files.items()
+               if not Path(name).is_file() or _sha256(Path(name)) != digest]
+    if not changed:
+        return None
+    names = [p.name for p in changed]
+    shown = and_list(names[:4] + ([f"{len(names) - 4} more"] if len(names) > 4 else []))
+    return f"was compiled from another version of {shown}"
 

@@ -556,6 +556,10 @@ def stale_reasons(config: Config, entry: CatalogEntry, recorded: Mapping[str, An
         parts = (field_differences(then_source, now_source, "source.")
                  if isinstance(then_source, Mapping) else [("source.source", "", "")])
         for name, then, now in parts:
+            if name == "source.generator" and not (
+                    isinstance(then_source, Mapping) and "generator" in then_source
+                    and "generator" in now_source):
+                continue   # a phantom replaced by data (or back): its source changed, no more
             reason = {"source.source": "its source changed",
                       "source.generator": "the phantom generator changed"}.get(
                           name, f"{name} {then} -> {now}")

@@ -1784,6 +1784,18 @@ def test_the_log_says_why_each_crop_runs_again(tmp_path, capsys, monkeypatch):
     assert build_mod.stale_reasons(config, entry, recorded, (build_mod.code_version(),
                                                              suite_code_version())) == [
         "the phantom generator changed", "the analysis code changed"]
+    # A phantom replaced by real data (a new project's first step) only changed its source.
+    import dataclasses
+
+    now_data = dataclasses.replace(entry, source=str(tmp_path / "data" / "crop1"))
+    recorded = {"fingerprint": "x", "source": source_identity(entry, config)}
+    assert "generator" in recorded["source"]
+    assert build_mod.stale_reasons(config, now_data, recorded, (build_mod.code_version(),
+                                                                suite_code_version())) == [
+        "its source changed"]
+    assert build_mod.stale_reasons(config, entry, {**recorded, "source": source_identity(
+        now_data, config)}, (build_mod.code_version(), suite_code_version())) == [
+        "its source changed"]
     # A [data] edit is named by its key, as check names it, not as "its source changed".
     cfg.write_text(cfg.read_text() + '[data]\necs_classes = ["ecs", "bm"]\n')
     assert _build(cfg) == 0

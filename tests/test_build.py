@@ -1792,10 +1792,10 @@ def test_the_log_says_why_each_crop_runs_again(tmp_path, capsys, monkeypatch):
     assert "generator" in recorded["source"]
     assert build_mod.stale_reasons(config, now_data, recorded, (build_mod.code_version(),
                                                                 suite_code_version())) == [
-        "its source changed"]
+        "its source changed", "the analysis code changed"]
     assert build_mod.stale_reasons(config, entry, {**recorded, "source": source_identity(
         now_data, config)}, (build_mod.code_version(), suite_code_version())) == [
-        "its source changed"]
+        "its source changed", "the analysis code changed"]
     # A [data] edit is named by its key, as check names it, not as "its source changed".
     cfg.write_text(cfg.read_text() + '[data]\necs_classes = ["ecs", "bm"]\n')
     assert _build(cfg) == 0

@@ -892,3 +892,21 @@ def test_and_list_joins_text_and_markup_as_a_sentence_does():
     listed = and_list([Markup("<code>x</code>"), "<y>", Markup("<code>z</code>")])
     assert isinstance(listed, Markup)
     assert listed == "<code>x</code>, &lt;y&gt; and <code>z</code>"
+
+
+def test_a_missing_page_names_every_folder_tried_even_one_that_does_not_exist(tmp_path,
+                                                                           monkeypatch):
+    """A sitegen installed away from its checkout has no content/pages/ of its own: the error
+    lists that folder too, marked as missing, rather than an empty list."""
+    from sitegen.config import load_config
+    from sitegen.errors import ConfigError
+    from sitegen.render import pages
+
+    (tmp_path / "sitegen.toml").write_text("")
+    config = load_config(tmp_path / "sitegen.toml")
+    monkeypatch.setattr(pages, "REPO_ROOT", tmp_path / "site-packages")
+    with pytest.raises(ConfigError) as err:
+        pages._find_page(config, "index")
+    assert str(err.value).startswith(
+        f"content page index.md not found (looked in {tmp_path / 'content' / 'pages'} (no such "
+        f"folder) and {tmp_path / 'site-packages' / 'content' / 'pages'} (no such folder)); ")

@@ -116,9 +116,18 @@ def _find_page(config, stem: str) -> Path:
         path = folder / f"{stem}.md"
         if path.is_file():
             return path
-    looked = ", ".join(str(f) for f in _search_dirs(config, "content", "pages"))
+    # Every folder tried, whether or not it exists: a sitegen installed away from its checkout
+    # (a non-editable pip install) has no content/pages/ beside it, and that is the news.
+    from sitegen.render.quantities import and_list
+
+    tried = [config.root / "content" / "pages", REPO_ROOT / "content" / "pages"]
+    if tried[0].resolve() == tried[1].resolve():
+        tried = tried[:1]
+    looked = and_list([str(folder) + ("" if folder.is_dir() else " (no such folder)")
+                       for folder in tried])
     raise ConfigError(f"content page {stem}.md not found (looked in {looked}); sitegen runs "
-                      "from its checkout, whose content/pages/ holds its own pages")
+                      "from its checkout, whose content/pages/ holds its own pages (install it "
+                      "with `pip install -e` from there)")
 
 
 def _split_front_matter(text: str, source: Path | None = None) -> tuple[dict[str, str], str]:

@@ -287,3 +287,38 @@ def test_a_clash_among_the_other_values_is_named_beside_a_bad_value(tmp_path):
         f"{cfg}: analysis.surface_sigma_vox must be a finite number > 0, got -1.0",
         f"{cfg}: analysis.calibration_radius_nm must be at least 4 working voxels (1200 nm), "
         "got 400.0"]
+
+
+def test_the_readme_lists_every_key_of_the_tables_it_documents_with_its_default():
+    """README's Configuration table is a user's reference for [paths], [data], [site] and
+    [paper] (the analysis and suite keys are documented in their modules): every key of those
+    tables is in it, with its default as sitegen.config has it."""
+    import dataclasses
+    import re
+    from pathlib import Path
+
+    from sitegen import config as config_module
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    rows = {m[1]: m[2] for m in re.finditer(r"^\| (`\[\w+\] \w+`(?:, `\[\w+\] \w+`)*) \| ([^|]*) \|",
+                                             readme, re.M)}
+    named = {key: default for keys, default in rows.items()
+             for key in re.findall(r"`(\[\w+\] \w+)`", keys)}
+    for table, cls in (("paths", config_module.PathsConfig), ("data", config_module.DataConfig),
+                       ("site", config_module.SiteConfig), ("paper", config_module.PaperConfig)):
+        for field in dataclasses.fields(cls):
+            key = f"[{table}] {field.name}"
+            assert key in named, f"README's Configuration table has no row for {key}"
+            default = field.default
+            if isinstance(default, Path):
+                assert named[key] == f"`{default.as_posix()}`", key
+            elif default == "":
+                assert named[key] == "empty", key
+            elif isinstance(default, (int, float)) and not isinstance(default, bool):
+                assert named[key] == f"`{default:g}`", key
+            elif isinstance(default, tuple):
+                assert named[key] == "`[" + ", ".join(f'"{v}"' for v in default) + "]`", key
+            elif table == "site":   # the title and description: the study's own words
+                assert named[key] == "the study's", key
+            else:
+                assert named[key] == f'`"{default}"`', key

@@ -15,6 +15,7 @@ a fraction of the reference's, and the time per 100k vertices.
 
 from __future__ import annotations
 
+import argparse
 import sys
 import time
 from pathlib import Path
@@ -292,6 +293,12 @@ def fmt(rows, per100k):
 
 
 def main(argv):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0],
+                                 epilog="Without a substring every candidate is measured "
+                                        "(minutes on 2 cores).")
+    ap.add_argument("names", nargs="*", metavar="candidate-substring",
+                    help="measure only the candidates whose name holds one of these")
+    argv = ap.parse_args(argv).names
     cases = load_cases()
     print(f"{'candidate':<44}" + "  ".join(f"{n[:9]:>9}" for n in ORDER)
           + "  dimp150/70   t/100k")

@@ -57,6 +57,8 @@ __all__ = ["check", "run_check", "site_numbers", "SiteNumber"]
 
 #: At most this many lines per kind of number mismatch; the rest are counted in one line.
 MAX_LINES = 20
+#: What :func:`_stale` says of an output rendered from an earlier state of the store.
+STORE_MOVED = "the store changed since it was rendered"
 _LABELS = ("tissue", "prep", "region_group", "anatomy")
 
 
@@ -121,16 +123,21 @@ def check(config: Config) -> list[str]:
         quoted, _ = quoted_config(config, store.read_manifest())
     except SitegenError:   # a manifest that cannot be read: the lines above say why
         quoted = config
-    problems += _stale("site", config.path("site"), store, site_inputs(quoted), fix=fix)
-    problems += _stale("paper", config.path("paper"), store, fix=fix)
+    site_stale = _stale("site", config.path("site"), store, site_inputs(quoted), fix=fix)
+    paper_stale = _stale("paper", config.path("paper"), store, fix=fix)
+    problems += site_stale + paper_stale
     stale_pdf = pdf_staleness(config.path("paper"))
     if stale_pdf:
         problems.append(f"paper {config.path('paper') / PDF_FILE} {stale_pdf}; compile it again "
                         "(`sitegen paper --pdf`) or delete it")
-    quantities, macros, numbers_problems = _paper_numbers(config, store)
+    # An output rendered from an earlier store differs from this one in many numbers, which its
+    # line above explains: a few of them are shown, as examples, and the rest counted.
+    quantities, macros, numbers_problems = _paper_numbers(
+        config, store, explained=_store_moved(paper_stale))
     problems += numbers_problems
-    problems += _site_problems(config, store, quantities, macros)
-    problems += _site_copies(config, store)
+    problems += _site_problems(config, store, quantities, macros,
+                               explained=_store_moved(site_stale))
+    problems += _site_copies(config, store, explained=_store_moved(site_stale))
     return _for_this_configuration(problems, config)
 
 
@@ -155,7 +162,7 @@ def _for_this_configuration(lines: list[str], config: Config) -> list[str]:
             for line in lines]
 
 
-def _site_copies(config: Config, store: Store) -> list[str]:
+def _site_copies(config: Config, store: Store, explained: bool = False) -> list[str]:
     """The site's downloads and meshes are the store's files themselves: any other bytes (an
     edited CSV, a corrupted mesh) are a site that disagrees with its store, whatever the pages
     say. The bytes are compared each time (filecmp's verdicts are cached by size and time
@@ -182,7 +189,7 @@ def _site_copies(config: Config, store: Store) -> list[str]:
             lines.append(f"site {where}: differs from the store's "
                          f"{original.relative_to(store.root).as_posix()}; the site's copy must be "
                          "the store's file itself")
-    return _capped(lines, "site files that differ from the store")
+    return _capped(lines, "site files that differ from the store", explained)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -211,7 +218,7 @@ def _stale(what: str, folder: Path, store: Store,
                 f"({_listing(altered)}); run `{fix}` to write them again"] if altered else [])
     changed = changed_files(stamp, store)
     if changed:
-        return [f"{what} {folder} is stale: the store changed since it was rendered "
+        return [f"{what} {folder} is stale: {STORE_MOVED} "
                 f"({_listing(changed)}); run `{fix}`", *touched]
     edited = changed_inputs(stamp, inputs) if inputs is not None else []
     if edited:
@@ -231,10 +238,23 @@ def _stale(what: str, folder: Path, store: Store,
 # 2. Paper numbers
 # ---------------------------------------------------------------------------------------------
 
-def _capped(lines: list[str], what: str) -> list[str]:
-    if len(lines) <= MAX_LINES:
+#: How many number lines are shown where a stale render (named on its own line) explains them.
+EXPLAINED_LINES = 3
+
+
+def _store_moved(stale_lines: list[str]) -> bool:
+    """Whether :func:`_stale`'s lines say the store changed since the output was rendered."""
+    return any(STORE_MOVED in line for line in stale_lines)
+
+
+def _capped(lines: list[str], what: str, explained: bool = False) -> list[str]:
+    """At most :data:`MAX_LINES` of ``lines`` and a count of the rest; where ``explained`` (the
+    output is stale, as a line of its own says), only :data:`EXPLAINED_LINES` of them."""
+    limit = EXPLAINED_LINES if explained else MAX_LINES
+    if len(lines) <= limit:
         return lines
-    return lines[:MAX_LINES] + [f"... and {len(lines) - MAX_LINES} more {what}"]
+    why = ", as a render of the store as it is would write them" if explained else ""
+    return lines[:limit] + [f"... and {len(lines) - limit} more {what}{why}"]
 
 
 def _identity(q: Mapping[str, Any]) -> str:
@@ -245,8 +265,10 @@ def _identity(q: Mapping[str, Any]) -> str:
     return str(q.get("origin", ""))
 
 
-def _paper_numbers(config: Config, store: Store) -> tuple[list[dict], dict[str, str], list[str]]:
-    """(the generated quantities' records, numbers.tex's macros, problems)."""
+def _paper_numbers(config: Config, store: Store, explained: bool = False
+                   ) -> tuple[list[dict], dict[str, str], list[str]]:
+    """(the generated quantities' records, numbers.tex's macros, problems); ``explained``: see
+    :func:`_capped`."""
     folder = config.path("paper")
     numbers = folder / NUMBERS_FILE
     if not numbers.is_file():
@@ -282,7 +304,8 @@ def _paper_numbers(config: Config, store: Store) -> tuple[list[dict], dict[str, 
             records = json.loads(path.read_text(encoding="utf-8"))["quantities"]
         except (json.JSONDecodeError, KeyError, TypeError):
             mismatches.append(f"paper {path}: not a readable quantities file")
-    return records, macros, _capped(mismatches, "paper numbers that differ from the store")
+    return records, macros, _capped(mismatches, "paper numbers that differ from the store",
+                                    explained)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -390,7 +413,7 @@ def _store_text(store: Store, tables: dict, table: str, key: str, column: str) -
 
 
 def _site_problems(config: Config, store: Store, records: list[dict],
-                   macros: Mapping[str, str]) -> list[str]:
+                   macros: Mapping[str, str], explained: bool = False) -> list[str]:
     folder = config.path("site")
     if not folder.is_dir():
         return []
@@ -443,7 +466,7 @@ def _site_problems(config: Config, store: Store, records: list[dict],
         elif expected != number.text:
             lines.append(f"site {number.page}: {number.where()} shows '{number.text}', the "
                          f"store gives '{expected}'")
-    return _capped(lines, "site numbers that differ")
+    return _capped(lines, "site numbers that differ", explained)
 
 
 def _store_frame(store: Store, table: str):

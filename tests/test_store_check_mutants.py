@@ -460,6 +460,33 @@ def test_check_caps_each_kind_of_line_at_max_lines(project):
     assert lines[-1] == "... and 1 more paper numbers that differ from the store"
 
 
+def test_a_render_of_an_earlier_store_shows_a_few_of_its_numbers_under_its_stale_line(project):
+    """Where the store changed since the outputs were rendered (their own line says so), the
+    numbers that differ follow from it: a few are shown as examples and the rest counted,
+    rather than MAX_LINES of each kind burying the cause; the same differences under a fresh
+    stamp (nothing else to explain them) are listed up to MAX_LINES."""
+    from sitegen.check import EXPLAINED_LINES
+
+    config, store = project
+    for name in store.list_tables():   # every aggregate doubled: hundreds of numbers move
+        table = store.read_table(name)
+        for column in table.select_dtypes("float").columns:
+            table[column] = table[column] * 2
+        store.write_table(name, table)
+    lines = check(config)
+    assert any(line.startswith(f"paper {config.path('paper')} is stale: the store changed "
+                               "since it was rendered") for line in lines)
+    numbers = [line for line in lines if line.startswith(f"paper {config.path('paper')}/")]
+    more = [line for line in lines if line.startswith("... and ")]
+    assert len(numbers) == EXPLAINED_LINES
+    assert any(line.endswith("more paper numbers that differ from the store, as a render of "
+                             "the store as it is would write them") for line in more)
+    _restamp(config, store)
+    numbers = [line for line in check(config)
+               if line.startswith(f"paper {config.path('paper')}/")]
+    assert len(numbers) == MAX_LINES
+
+
 def test_a_key_two_rows_share_compares_with_nothing(project):
     """_store_text: 'A key that two rows share identifies neither: it compares with nothing.'"""
     config, store = project

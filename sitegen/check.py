@@ -90,6 +90,11 @@ def check(config: Config) -> list[str]:
     """
     store = Store(config.path("results"))
     if not store.has_per_crop():
+        if config.source is None and not config.path("catalog").is_file():
+            # No project here at all: a build would fail on the default catalog too.
+            return [f"store {store.root}: no per-crop table ({store.per_crop_path.name}), and no "
+                    "sitegen.toml or catalog to build one from: run sitegen in the project's "
+                    "folder (or name its file with --config), or start one with `sitegen new`"]
         return [f"store {store.root}: no per-crop table ({store.per_crop_path.name}); run "
                 "`sitegen build` first"]
     try:

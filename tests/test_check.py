@@ -625,3 +625,20 @@ def test_the_advice_names_the_configuration_in_use(tmp_path, monkeypatch):
     problems = check(other)
     assert any(p.endswith("run `sitegen build --render-only --config conf/study2.toml`")
                for p in problems), problems
+
+
+def test_a_folder_without_a_store_is_told_what_would_make_one(tmp_path, monkeypatch):
+    """No store: `sitegen build` makes one, where there is a project to build; in a folder with
+    no sitegen.toml and no catalog that advice would fail too, so the line says where to run
+    sitegen instead."""
+    from sitegen.config import load_config
+
+    monkeypatch.chdir(tmp_path)
+    assert check(load_config(None)) == [
+        f"store {tmp_path / 'results'}: no per-crop table (membrane_topology_per_crop.csv), and "
+        "no sitegen.toml or catalog to build one from: run sitegen in the project's folder (or "
+        "name its file with --config), or start one with `sitegen new`"]
+    (tmp_path / "sitegen.toml").write_text("")
+    assert check(load_config(tmp_path / "sitegen.toml")) == [
+        f"store {tmp_path / 'results'}: no per-crop table (membrane_topology_per_crop.csv); run "
+        "`sitegen build` first"]

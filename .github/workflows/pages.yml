@@ -31,7 +31,9 @@ jobs:
       - id: pages
         uses: actions/configure-pages@v5
       - name: Install sitegen
-        run: python -m pip install .
+        # Editable, as the quick start installs it: sitegen reads its pages, templates and paper
+        # folder from the checkout it was installed from.
+        run: python -m pip install -e .
       - name: Build the site
         env:
           # Absolute URL of the published site: Neuroglancer links fetch the site's meshes from it.

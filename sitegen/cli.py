@@ -127,8 +127,8 @@ def make_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _config(args: argparse.Namespace) -> Config:
-    if args.config is None and not Path("sitegen.toml").is_file():
+def _config(args: argparse.Namespace, quiet: bool = False) -> Config:
+    if args.config is None and not Path("sitegen.toml").is_file() and not quiet:
         # Run from the wrong folder, every path would silently point somewhere else.
         print(f"sitegen {args.verb}: no sitegen.toml in {Path.cwd()}: using the built-in "
               "defaults, with paths relative to this folder (--config FILE names another)",
@@ -215,12 +215,17 @@ def main(argv: Sequence[str] | None = None) -> int:
                                   "nothing; leave one of them out")
             # A build already writing the store brings it up to date itself: serve waits for
             # it, where a second `sitegen build` is refused.
-            once_the_store_is_free(
-                lambda: build(config, render_only=args.render_only, workers=args.workers,
-                              render_outputs=False),
-                then="brings the store up to date and builds the site")
+            def bring_up_to_date(cfg) -> None:
+                build(cfg, render_only=args.render_only, workers=args.workers,
+                      render_outputs=False)
+
+            once_the_store_is_free(lambda: bring_up_to_date(config),
+                                   then="brings the store up to date and builds the site")
             # (An edit saved during that build is seen by serve's first build, which renders.)
-            return serve(config, args.port)
+            # An edit of sitegen.toml is applied as it is saved: read again with this command
+            # line's overrides, the store brought up to date with it, then rendered.
+            return serve(config, args.port, reload=lambda: _config(args, quiet=True),
+                         prepare=bring_up_to_date)
         if args.verb == "measure":
             from .build import measure
 

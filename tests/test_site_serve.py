@@ -562,18 +562,33 @@ def test_serve_render_only_previews_an_imported_store_and_check_agrees(tmp_path)
         (pages / "index.md").write_text("---\ntitle: Overview\n---\nSecond.\n", encoding="utf-8")
         assert _wait_for(lambda: "Second." in _get(url + "index.html")), "no rebuild"
         assert _wait_for(lambda: check(load_config(cfg)) == [], timeout_s=30), check(load_config(cfg))
-        # An edit of the configuration is not applied behind the author's back: it is reported.
-        import select
-
+        # An edit of the configuration is applied as it is saved, as MkDocs's serve does: the
+        # pages show the new title, and check agrees with the configuration as it now is.
         with cfg.open("a", encoding="utf-8") as fh:
             fh.write('[site]\ntitle = "Another title"\n')
+        assert _wait_for(lambda: "Another title" in _get(url + "index.html")), "not applied"
+        assert _wait_for(lambda: check(load_config(cfg)) == [], timeout_s=30), check(load_config(cfg))
+        # An edit that does not load leaves the site up and says why over it; a [paths] edit
+        # needs a restart (the server serves the folder it started on), and is not applied.
+        good = cfg.read_text(encoding="utf-8")
+        cfg.write_text(good.replace("[site]\n", "[site]\nbogus = 1\n"), encoding="utf-8")
+        assert _wait_for(lambda: "bogus" in (json.loads(_get(url + ".sitegen-serve/state"))
+                                             ["error"] or "")), "a broken edit was not shown"
+        assert "Another title" in _get(url + "index.html")
+        cfg.write_text(good.replace('site = "site"', 'site = "elsewhere"').replace(
+            "Another title", "A third title"), encoding="utf-8")
+        import select
+
         said = ""
         deadline = time.monotonic() + 30
-        while "changed; stop and start serve again" not in said and time.monotonic() < deadline:
+        while "stop and start serve again" not in said and time.monotonic() < deadline:
             ready, _, _ = select.select([serve_proc.stderr], [], [], 1.0)
             if ready:
                 said += serve_proc.stderr.readline()
-        assert f"sitegen serve: {cfg} changed; stop and start serve again to apply it" in said
+        assert (f"sitegen serve: {cfg} changed its [paths]; stop and start serve again to apply "
+                f"them (this preview serves {tmp_path / 'site'})") in said
+        assert "A third title" not in _get(url + "index.html")
+        assert not (tmp_path / "elsewhere").exists()
     finally:
         os.killpg(serve_proc.pid, signal.SIGINT)
         try:
@@ -581,3 +596,59 @@ def test_serve_render_only_previews_an_imported_store_and_check_agrees(tmp_path)
         except subprocess.TimeoutExpired:
             os.killpg(serve_proc.pid, signal.SIGKILL)
     assert serve_proc.returncode == 0
+
+
+def test_a_settings_edit_brings_the_store_up_to_date_before_the_rebuild_and_a_failure_waits(
+        tmp_path, capsys):
+    """An edit of sitegen.toml: serve reads it again and runs ``prepare`` (the command line's
+    store update, which analyses the crops an [analysis] edit made stale) with the new settings,
+    then rebuilds. A prepare that fails is shown as a failed rebuild and tried again on the next
+    change, not on every look."""
+    from sitegen.config import load_config
+    from sitegen.errors import SitegenError
+
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text('[paths]\nsite = "site"\n', encoding="utf-8")
+    config = load_config(cfg)
+    site = config.path("site")
+    events: list[str] = []
+    failures = [1]
+
+    def builder():
+        events.append("build")
+        site.mkdir(parents=True, exist_ok=True)
+        (site / "index.html").write_text(f"<html><body>build {events.count('build')}</body></html>")
+
+    def prepare(new):
+        events.append(f"prepare sigma={new.analysis.protrusion_sigma_nm:g}")
+        if failures:
+            failures.pop()
+            raise SitegenError("a crop's data cannot be read just now")
+
+    stop, ready, result = threading.Event(), [], []
+    thread = threading.Thread(target=lambda: result.append(serve(
+        config, 0, builder=builder, stop=stop, poll_s=0.1, on_ready=ready.append,
+        reload=lambda: load_config(cfg), prepare=prepare)), daemon=True)
+    thread.start()
+    try:
+        assert _wait_for(lambda: bool(ready), timeout_s=30)
+        assert events == ["build"]
+        time.sleep(0.05)
+        cfg.write_text('[paths]\nsite = "site"\n[analysis]\nprotrusion_sigma_nm = 70.0\n',
+                       encoding="utf-8")
+        assert _wait_for(lambda: "a crop's data cannot be read just now" in (
+            json.loads(_get(ready[0] + ".sitegen-serve/state"))["error"] or ""), timeout_s=20)
+        time.sleep(1.0)   # ten looks: the failure is not retried until something changes
+        assert events == ["build", "prepare sigma=70"]
+        page = tmp_path / "content" / "pages" / "index.md"
+        page.parent.mkdir(parents=True)
+        page.write_text("an edit\n")
+        assert _wait_for(lambda: events.count("build") == 2, timeout_s=20), events
+        assert events == ["build", "prepare sigma=70", "prepare sigma=70", "build"]
+        assert json.loads(_get(ready[0] + ".sitegen-serve/state")) == {"generation": 1,
+                                                                        "error": None}
+    finally:
+        stop.set()
+        thread.join(timeout=30)
+    assert result == [0]
+    assert f"sitegen serve: {cfg} changed; rebuilding with it" in capsys.readouterr().err

@@ -3,7 +3,9 @@
 The server only ever binds the loopback interface: it is a preview for the author, not a host.
 Inputs watched (by polling modification times once a second, so no file-watching dependency is
 needed): the project's ``content/`` and ``templates/`` (and sitegen's own, which they override),
-the results store and the catalog file. A rebuild renders into a temporary folder and swaps it in
+the results store and the catalog file; and the configuration file, whose edit is applied as a
+build would apply it (the store brought up to date with it first), except one of ``[paths]``,
+which needs a restart. A rebuild renders into a temporary folder and swaps it in
 (:func:`sitegen.render.site.render_site`), so the server never serves half a site; a rebuild that
 fails prints its error and the previous site stays up.
 
@@ -268,7 +270,9 @@ def _as_built(before: dict, after: dict, results: Path) -> dict:
 
 def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None,
           stop: threading.Event | None = None, poll_s: float = 1.0,
-          on_ready: Callable[[str], None] | None = None) -> int:
+          on_ready: Callable[[str], None] | None = None,
+          reload: Callable[[], object] | None = None,
+          prepare: Callable[[object], None] | None = None) -> int:
     """Build, serve ``config.path("site")`` on http://127.0.0.1:<port>/, rebuild on change.
 
     Parameters
@@ -284,6 +288,16 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
         Seconds between two looks at the inputs.
     on_ready : callable, optional
         Called with the site's URL once the first build is served.
+    reload : callable, optional
+        Reads the configuration again (its file, with the command line's overrides) when its file
+        changes: the next build renders with it, after ``prepare``. A configuration that does
+        not load is shown as a failed rebuild, and the previous one stays; one whose
+        ``[paths]`` moved needs a restart (the server serves the folder it started on), and
+        serve says so. Without it, an edit of the file is only reported.
+    prepare : callable, optional
+        Run with a reloaded configuration before its first build: the command line's
+        ``build`` that brings the store up to date (an ``[analysis]`` edit makes its crops
+        stale), as before the first build.
 
     Returns
     -------
@@ -326,10 +340,12 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
         httpd.server_close()
         return 0
     state = _as_built(before, snapshot(watched, ignore=ignored), results)
-    # The configuration itself is not reloaded (the command line's overrides are part of it):
-    # an edit of it is reported, with what to do.
+    # The configuration's file: an edit of it is applied through ``reload`` (else reported).
     source = Path(config.source) if getattr(config, "source", None) else None
     config_state = snapshot([source]) if source is not None else {}
+    # After a reload: the store is to be brought up to date (``prepare``) before the next build,
+    # and that build runs whatever else changed.
+    unprepared = force = False
     thread = threading.Thread(target=httpd.serve_forever, daemon=True)
     thread.start()
     _log(f"sitegen serve: {url} (Ctrl-C to stop); watching {', '.join(map(str, watched))}")
@@ -340,18 +356,45 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
         while not stop.wait(poll_s):
             if source is not None and snapshot([source]) != config_state:
                 config_state = snapshot([source])
-                _log(f"sitegen serve: {source} changed; stop and start serve again to apply it "
-                     "(this preview keeps the configuration it started with)")
+                if reload is None:
+                    _log(f"sitegen serve: {source} changed; stop and start serve again to apply "
+                         "it (this preview keeps the configuration it started with)")
+                else:
+                    try:
+                        new = reload()
+                    except SitegenError as exc:
+                        live.failed(str(exc))
+                        _log(f"sitegen serve: {source} changed but does not load, still serving "
+                             f"with the configuration before the edit: {exc}")
+                        continue
+                    if new.paths != config.paths or new.root != config.root:
+                        _log(f"sitegen serve: {source} changed its [paths]; stop and start serve "
+                             f"again to apply them (this preview serves {site})")
+                    else:
+                        config, watched = new, watched_paths(new)
+                        if builder is None:
+                            build = default_builder(new, url)
+                        force, unprepared = True, prepare is not None
+                        _log(f"sitegen serve: {source} changed; rebuilding with it")
             now = snapshot(watched, ignore=ignored)
-            if now == state and not waiting:   # (waiting: try again, whatever changed since)
+            if now == state and not waiting and not force:
+                # (waiting: try again, whatever changed since)
                 continue
             # A file added, removed or modified (a modified one differs in both snapshots).
             changed = sorted({path for path in set(now) | set(state)
                               if now.get(path) != state.get(path)})
-            if not waiting:
+            if not waiting and changed:
                 _log(f"sitegen serve: {len(changed)} file(s) changed, e.g. "
                      f"{os.path.relpath(changed[0])}; rebuilding")
+            force = False
             try:
+                if unprepared:
+                    # The store first (its crops stale after an [analysis] edit are analysed,
+                    # as before the first build), then the site and the paper; until both are
+                    # done the previous site is served, and a failure is retried on the next
+                    # change.
+                    prepare(config)
+                    unprepared = False
                 build()
                 live.built()
                 waiting = False

@@ -674,7 +674,7 @@ def _record(store, config: Config, done: AnalysedCrop, fingerprints: tuple[str, 
     # not deleted: if the new one cannot be written (a full disk, a folder it may not write),
     # :func:`_unrecord` puts it back or leaves it aside, and after an interruption the next
     # build that analyses the crop brings it back and decides again whether it is fresh.
-    _set_aside_for_replacement(store, crop)
+    _set_aside_or_keep(store, crop)
     store.write_arrays(crop, done.arrays)
     store.write_arrays(crop, done.cells, name=CELLS_NAME)
     for name, data in done.meshes.items():
@@ -717,6 +717,47 @@ def _set_aside_for_replacement(store, crop: str) -> None:
     if crop in store.crops_with_rows() and crop in store.read_manifest()["crops"]:
         _move_aside_marked(store, crop)
     store.remove_crops([crop])
+
+
+class _NotSetAside(StoreError):
+    """The crop's earlier record could not be set aside to make room for its new one (a folder
+    the store may not move): nothing new was written, and the earlier record is where it was."""
+
+
+def _set_aside_or_keep(store, crop: str) -> None:
+    """:func:`_set_aside_for_replacement`, or, where that fails half-way (the row and entry
+    copied aside, the crop's folder not movable), the earlier record put back whole and
+    :class:`_NotSetAside` raised: the crop then fails with its earlier results kept as they
+    were, rather than split between the two stores or deleted by the clean-up of a new record
+    that was never written."""
+    from .store import move_crops, settle_crops
+
+    had_record = crop in store.crops_with_rows() and crop in store.read_manifest()["crops"]
+    try:
+        _set_aside_for_replacement(store, crop)
+    except (SitegenError, OSError) as exc:
+        if not had_record:
+            raise
+        aside = store.set_aside
+        try:
+            if crop in store.crops_with_rows():
+                # Stopped before the store handed the row over: the crop is still the store's,
+                # and what was copied aside goes (settle_crops leaves the row, so it goes first).
+                if crop in aside.crops_with_rows():
+                    table = aside.read_per_crop()
+                    aside.write_per_crop(table[table["crop"] != crop].reset_index(drop=True))
+                settle_crops(store, aside, [crop])
+            elif crop in aside.crops_with_rows():
+                move_crops(aside, store, [crop])
+            if crop in store.read_manifest()["crops"]:
+                _clear_failed_mark(store, crop)
+        except (SitegenError, OSError) as again:
+            raise _NotSetAside(f"its earlier results could not be set aside to write the new "
+                               f"ones ({exc}), nor put back ({again}); they are in "
+                               f"{store.root} and {store.set_aside.root}, and the next build "
+                               "that can write both settles them") from None
+        raise _NotSetAside(f"its earlier results could not be set aside to write the new ones "
+                           f"({exc}); they are kept as they were") from None
 
 
 def _unrecord(store, crop: str, *, still_valid: bool) -> None:
@@ -950,6 +991,8 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
             # where the crop's folder should be) fail this crop, not the build.
             outcomes.append(CropOutcome(crop, False, str(exc), result.seconds))
             _log(f"  {crop}: FAILED while storing: {exc}")
+            if isinstance(exc, _NotSetAside):   # nothing new was written: nothing to undo
+                return
             if isinstance(result, AnalysedSuite):
                 _forget_suite(store, crop)
             else:

@@ -122,3 +122,42 @@ def test_a_set_aside_record_survives_an_interrupted_replacement(project, monkeyp
     assert _build() == 0
     assert sorted(store.read_per_crop()["crop"]) == ["crop1", "crop2"]
     assert sorted(p.name for p in store.crop_dir("crop2").iterdir()) == files
+
+
+def test_earlier_results_stay_whole_when_their_folder_cannot_be_set_aside(project, monkeypatch,
+                                                                          capsys):
+    """--force on a crop whose folder cannot be moved (a read-only folder: renaming a directory
+    needs write access to it and to its parent): setting its record aside fails half-way, after
+    its row and entry were copied aside. The crop fails with its earlier record put back whole,
+    in the published store, with every file; nothing of it is deleted, none is left aside, and
+    the site and paper still agree with the store (a build once left the row aside and the
+    folder behind, or emptied the folder while cleaning up a record that was never written)."""
+    import os
+
+    from sitegen import store as store_module
+    from sitegen.check import check
+    from sitegen.config import load_config
+
+    assert _build() == 0
+    store = Store(project / "results")
+    entry = store.read_manifest()["crops"]["crop2"]
+    files = {p.name: p.read_bytes() for p in store.crop_dir("crop2").iterdir()}
+    real = os.replace
+
+    def refuse_the_folder(src, dst, *args, **kwargs):
+        if os.path.isdir(src) and os.path.basename(src) == "crop2":
+            raise PermissionError(13, "Permission denied", str(src))
+        return real(src, dst, *args, **kwargs)
+
+    monkeypatch.setattr(store_module.os, "replace", refuse_the_folder)
+    assert _build("--force", "--crop", "crop2") == 1
+    err = capsys.readouterr().err
+    assert ("crop2: FAILED while storing: its earlier results could not be set aside to write "
+            "the new ones ([Errno 13] Permission denied: ") in err
+    assert "they are kept as they were" in err and "partial record" not in err
+    monkeypatch.setattr(store_module.os, "replace", real)
+    assert sorted(store.read_per_crop()["crop"]) == ["crop1", "crop2"]
+    assert store.read_manifest()["crops"]["crop2"] == entry
+    assert {p.name: p.read_bytes() for p in store.crop_dir("crop2").iterdir()} == files
+    assert store.set_aside.crops_held() == set()
+    assert check(load_config(project / "sitegen.toml")) == []

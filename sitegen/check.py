@@ -48,8 +48,9 @@ from sitegen.render.quantities import (FIGURES_PATH, TABLE_KEYS, collect_quantit
 from sitegen.schema import SUITE_COLUMNS
 from sitegen.render.format import fmt, kind_of
 from sitegen.records import ABSENT_JSON, field_differences
-from sitegen.render.stamp import (changed_files, changed_inputs, changed_outputs, newer_than,
-                                  read_stamp, rendered_from_elsewhere)
+from sitegen.render.stamp import (KEPT_IN_SITE, added_outputs, changed_files, changed_inputs,
+                                  changed_outputs, newer_than, read_stamp,
+                                  rendered_from_elsewhere)
 from sitegen.render.views import measured_value
 from sitegen.store import Store
 
@@ -129,6 +130,7 @@ def check(config: Config) -> list[str]:
     except SitegenError:   # a manifest that cannot be read: the lines above say why
         quoted = config
     site_stale = _stale("site", config.path("site"), store, site_inputs(quoted), fix=fix)
+    site_stale += _added_to_site(config.path("site"))
     paper_stale = _stale("paper", config.path("paper"), store, fix=fix)
     problems += site_stale + paper_stale
     stale_pdf = pdf_staleness(config.path("paper"))
@@ -204,6 +206,18 @@ def _site_copies(config: Config, store: Store, explained: bool = False) -> list[
 def _listing(names: list[str], limit: int = 6) -> str:
     shown = ", ".join(names[:limit])
     return shown + (f" and {len(names) - limit} more" if len(names) > limit else "")
+
+
+def _added_to_site(folder: Path) -> list[str]:
+    """Files put into a rendered site by hand: they are not what sitegen wrote, and a build,
+    which replaces the whole folder, refuses it while they are there."""
+    stamp = read_stamp(folder) if folder.is_dir() else None
+    added = added_outputs(stamp or {}, folder, keep=KEPT_IN_SITE)
+    if not added:
+        return []
+    return [f"site {folder}: {len(added)} file(s) that its render did not write "
+            f"({_listing(added)}); a build replaces the whole folder, so it refuses to while "
+            "they are there: move them out, or delete them"]
 
 
 def _stale(what: str, folder: Path, store: Store,

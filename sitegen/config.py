@@ -220,6 +220,16 @@ class Config:
                 return (f"{self.named('site')}: the folder holds files sitegen did not write (no "
                         f"{STAMP_FILE}, e.g. {_example(others)!r}), and a build replaces the "
                         "whole folder; choose an empty or new folder, or remove it yourself")
+            from .render.stamp import KEPT_IN_SITE, added_outputs, read_stamp
+
+            added = added_outputs(read_stamp(site) or {}, site, keep=KEPT_IN_SITE)
+            if added:
+                # Files put into a built site by hand: the swap of the whole folder would
+                # delete them without a word.
+                return (f"{self.named('site')}: the folder holds {len(added)} file(s) its last "
+                        f"build did not write (e.g. {added[0]!r}), and a build replaces the whole "
+                        "folder; move them out (a file the site should carry goes in the "
+                        "project's templates/static/), or delete them")
         return None
 
     def cache_problem(self) -> str | None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -2231,3 +2232,31 @@ def test_a_build_warns_that_a_compiled_pdf_shows_other_numbers(tmp_path, capsys)
     assert ("generated/wrapper.pdf has no readable record of what it was compiled from "
             "(wrapper.inputs.json), so it may show other numbers than the .tex files beside it; "
             "`sitegen paper --pdf` compiles it again") in capsys.readouterr().err
+
+
+def test_files_added_to_a_built_site_are_named_by_check_and_never_deleted_by_a_build(tmp_path,
+                                                                                   capsys):
+    """A build replaces the whole site folder: a page or a folder put into a built site by hand
+    would go without a word. check names them, and a build refuses the folder, before any
+    analysis, until they are moved out; the tracked README is not such a file."""
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n"])
+    assert _build(cfg) == 0
+    site = tmp_path / "site"
+    (site / "README.md").write_text("the site is built here\n")
+    assert check(load_config(cfg)) == []
+    (site / "extra.html").write_text("<p>mine</p>")
+    (site / "notes").mkdir()
+    (site / "notes" / "a.txt").write_text("mine too")
+    assert check(load_config(cfg)) == [
+        f"site {site}: 2 file(s) that its render did not write (extra.html, notes/a.txt); a "
+        "build replaces the whole folder, so it refuses to while they are there: move them "
+        "out, or delete them"]
+    capsys.readouterr()
+    assert _build(cfg, "--render-only") == 2
+    assert ("the folder holds 2 file(s) its last build did not write (e.g. 'extra.html')"
+            in capsys.readouterr().err)
+    assert (site / "extra.html").is_file() and (site / "notes" / "a.txt").is_file()
+    (site / "extra.html").unlink()
+    shutil.rmtree(site / "notes")
+    assert _build(cfg, "--render-only") == 0
+    assert (site / "README.md").read_text() == "the site is built here\n"

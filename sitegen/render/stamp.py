@@ -28,7 +28,8 @@ from typing import Iterable, Mapping
 from sitegen.store import SET_ASIDE_DIR, Store, atomic_writer
 
 __all__ = ["STAMP_FILE", "store_digest", "output_digest", "write_stamp", "read_stamp",
-           "changed_files", "changed_inputs", "changed_outputs", "newer_than"]
+           "changed_files", "changed_inputs", "changed_outputs", "added_outputs", "newer_than",
+           "KEPT_IN_SITE"]
 
 STAMP_FILE = "sitegen-stamp.json"
 STAMP_FORMAT = 1
@@ -176,6 +177,25 @@ def changed_outputs(stamp: Mapping, out_dir: Path | str) -> list[str]:
     if not isinstance(then, Mapping):
         return []
     return _differences(then, output_digest(out_dir, then))
+
+
+#: Files of a site folder that are not the render's and that a render keeps: the hand-written
+#: README a repository tracks there.
+KEPT_IN_SITE = ("README.md",)
+
+
+def added_outputs(stamp: Mapping, out_dir: Path | str, keep: Iterable[str] = ()) -> list[str]:
+    """Files of ``out_dir`` that the render recorded in ``stamp`` did not write (a page or a
+    folder added by hand after it), by '/'-separated path, sorted; ``keep`` and the stamp
+    itself are left out. None are named where the stamp records no outputs."""
+    then = stamp.get("outputs")
+    if not isinstance(then, Mapping):
+        return []
+    root = Path(out_dir)
+    skip = {STAMP_FILE, *keep}
+    return sorted(name for name in (p.relative_to(root).as_posix() for p in root.rglob("*")
+                                    if p.is_file())
+                  if name not in then and name not in skip)
 
 
 def newer_than(out_dir: Path | str, store: Store) -> list[str]:

@@ -476,6 +476,11 @@ def _analyze_job(args: tuple[Config, Catalog, CatalogEntry, str]
         return analyze_entry(config, catalog, entry, suite=part == "all")
     except SitegenError as exc:
         return CropOutcome(entry.crop, False, str(exc), time.perf_counter() - start)
+    except MemoryError as exc:
+        return CropOutcome(entry.crop, False, f"out of memory ({exc or 'an allocation failed'}): "
+                           "this crop, at these parameters (a [analysis] bbox_pad_vox or "
+                           "[data] scale that makes its arrays larger), needs more memory than "
+                           "this machine has", time.perf_counter() - start)
     except Exception as exc:  # a bug met by one crop must not stop the others; it is reported
         return CropOutcome(entry.crop, False, f"unexpected {type(exc).__name__}: {exc} "
                            "(a sitegen bug: please report it with this crop)",
@@ -1133,16 +1138,35 @@ def _measurements(config: Config, store) -> bool:
                or (k in FIGURE_KEYS and metric8_fresh)}
     if not metric8_fresh:
         _log("measuring the pipeline's noise floor, thin-feature bias and smoothing scale ...")
-        figures.update(measurement_figures(config.analysis))
+        with _measuring("Metric 8's figures", "[analysis]"):
+            figures.update(measurement_figures(config.analysis))
     if not suite_fresh:
         _log("measuring the suite's floors on a flat, a sinusoidal and a round membrane ...")
-        figures.update(suite_figures(config.suite, config.analysis.surface_sigma_vox))
+        with _measuring("the wider suite's floors", "[suite] and [analysis]"):
+            figures.update(suite_figures(config.suite, config.analysis.surface_sigma_vox))
     store.update_manifest(key="measurements", entry={
         "params": params, "code_version": version, "phantoms": phantoms,
         "suite": suite, "suite_code_version": suite_version,
         "figures": json_plain(figures),
     })
     return True
+
+
+@contextlib.contextmanager
+def _measuring(what: str, sections: str):
+    """A measurement on phantoms that fails (parameters that leave a phantom without a surface,
+    an allocation past the machine's memory) is named as this step, with the settings it ran
+    at, rather than as an error of a crop of the calibration phantoms ("cell 1 has no
+    ECS-facing membrane") or a traceback."""
+    try:
+        yield
+    except Exception as exc:  # noqa: BLE001 - reported as the step's failure, with its cause
+        detail = (str(exc) if isinstance(exc, (SitegenError, ValueError))
+                  else "out of memory" if isinstance(exc, MemoryError)
+                  else f"{type(exc).__name__}: {exc}")
+        raise SitegenError(f"measuring {what} on sitegen's phantoms failed at this "
+                           f"configuration's {sections} values, which the catalog's crops are "
+                           f"analysed with too ({detail}); check those values") from None
 
 
 def measure(config: Config) -> int:

@@ -2260,3 +2260,49 @@ def test_files_added_to_a_built_site_are_named_by_check_and_never_deleted_by_a_b
     shutil.rmtree(site / "notes")
     assert _build(cfg, "--render-only") == 0
     assert (site / "README.md").read_text() == "the site is built here\n"
+
+
+def test_a_measurement_that_fails_is_named_as_that_step_with_its_settings(tmp_path, capsys,
+                                                                         monkeypatch):
+    """The method's own figures are measured on sitegen's phantoms after the crops: where the
+    settings leave a phantom without a surface, the error named "cell 1", a cell of no crop of
+    the catalog; it now names the step and the settings it ran at."""
+    from sitegen.analysis import calibration
+    from sitegen.errors import SitegenError
+
+    def no_patch(params):
+        raise SitegenError("cell 1 has no ECS-facing membrane (the ECS holds 86400 working "
+                           "voxel(s))")
+
+    monkeypatch.setattr(calibration, "measurement_figures", no_patch)
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n"])
+    assert _build(cfg) == 2
+    err = capsys.readouterr().err
+    assert ("sitegen build: error: measuring Metric 8's figures on sitegen's phantoms failed at "
+            "this configuration's [analysis] values, which the catalog's crops are analysed with "
+            "too (cell 1 has no ECS-facing membrane (the ECS holds 86400 working voxel(s))); "
+            "check those values") in err
+    assert "Traceback" not in err
+
+
+def test_a_crop_that_runs_out_of_memory_is_told_so_not_called_a_bug(tmp_path, capsys,
+                                                                   monkeypatch):
+    """A parameter that passes validation can still ask for more memory than the machine has (a
+    bbox_pad_vox of 3000 asked for 819 GiB): the crop fails with that said, and without the
+    "sitegen bug" wording kept for what no input explains; the other crops go on."""
+    real = build_mod.analyze_entry
+
+    def hungry(config, catalog, entry, **kwargs):
+        if entry.crop == "crop2":
+            raise MemoryError("Unable to allocate 819. GiB for an array")
+        return real(config, catalog, entry, **kwargs)
+
+    monkeypatch.setattr(build_mod, "analyze_entry", hungry)
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
+                              f"crop2,ph-2,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"])
+    assert _build(cfg) == 1
+    err = capsys.readouterr().err
+    assert ("crop2: FAILED: out of memory (Unable to allocate 819. GiB for an array): this crop, "
+            "at these parameters") in err
+    assert "sitegen bug" not in err
+    assert sorted(Store(tmp_path / "results").read_per_crop()["crop"]) == ["crop1"]

@@ -118,6 +118,17 @@ def test_bad_value(tmp_path):
         load_config(_cfg(tmp_path, "[suite]\nmatched_voxel_nm = inf\n"))
     with pytest.raises(ConfigError, match=r"suite\.roughness_scales_nm"):
         load_config(_cfg(tmp_path, "[suite]\nroughness_scales_nm = [30.0, inf]\n"))
+    # A smoothing that asks for millions of random-walk steps ran for hours on one crop without
+    # a word: N = sigma^2 / (2 h^2 lambda) is bounded, and the message gives the count.
+    with pytest.raises(ConfigError, match=r"analysis\.protrusion_sigma_nm = 100000 with "
+                                          r"protrusion_lambda = 0\.5 at working_voxel_nm = 16 "
+                                          r"asks for sigma\^2 / \(2 h\^2 lambda\) = 3\.91e\+07 "
+                                          r"smoothing steps, more than the 10000"):
+        load_config(_cfg(tmp_path, "[analysis]\nprotrusion_sigma_nm = 100000.0\n"))
+    with pytest.raises(ConfigError, match=r"protrusion_lambda = 1e-09 .* = 7\.03e\+09"):
+        load_config(_cfg(tmp_path, "[analysis]\nprotrusion_lambda = 1e-9\n"))
+    # ... and the study's own values, 14 steps, pass, as does a sigma four times theirs.
+    load_config(_cfg(tmp_path, "[analysis]\nprotrusion_sigma_nm = 240.0\n"))
     with pytest.raises(ConfigError, match=r"analysis\.protrusion_iterations must be 'published' or "
                                           r"'calibrated', got 'many'"):
         load_config(_cfg(tmp_path, '[analysis]\nprotrusion_iterations = "many"\n'))

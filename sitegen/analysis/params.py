@@ -11,6 +11,9 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+#: The most random-walk steps the protrusion smoothing may ask for (the study's values ask 14).
+MAX_PROTRUSION_STEPS = 10_000
+
 
 def _doc(text: str, **kw: Any) -> Any:
     """A dataclass field whose docstring lives in its metadata (shown in errors and docs)."""
@@ -123,6 +126,17 @@ class Params:
             value = getattr(self, name)
             if not (value >= 0 and math.isfinite(value)):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        # The random walk runs N = sigma^2 / (2 h^2 lambda) steps (14 at the study's values):
+        # a count in the millions, from a sigma in micrometres or a tiny lambda, would run for
+        # hours on one crop without a word.
+        steps = self.protrusion_sigma_nm ** 2 / (2 * self.working_voxel_nm ** 2
+                                                 * self.protrusion_lambda)
+        if steps > MAX_PROTRUSION_STEPS:
+            raise ValueError(
+                f"protrusion_sigma_nm = {self.protrusion_sigma_nm:g} with protrusion_lambda = "
+                f"{self.protrusion_lambda:g} at working_voxel_nm = {self.working_voxel_nm:g} "
+                f"asks for sigma^2 / (2 h^2 lambda) = {steps:.3g} smoothing steps, more than "
+                f"the {MAX_PROTRUSION_STEPS} sitegen runs (the study's values ask for 14)")
         if self.protrusion_iterations not in ("published", "calibrated"):
             raise ValueError(
                 "protrusion_iterations must be 'published' or 'calibrated', "

@@ -20,6 +20,7 @@ import math
 import os
 import re
 import stat
+import warnings
 
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -666,16 +667,30 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
     """Read level ``scale_path`` of the multiscale class group ``name`` of an open crop group."""
     import zarr
 
-    try:
-        sub = group[name]
-        attrs = sub.attrs.asdict()
-    except KeyError:
-        raise CropReadError(f"{url}: no {name!r} array in this crop (the crop has "
-                            f"{_members(group)})") from None
-    except _UNREADABLE as exc:
-        raise CropReadError(f"{url}: class {name!r}: cannot read its metadata"
-                            f"{_bad_document(url, name, exc)} ({type(exc).__name__}: {exc})"
-                            ) from None
+    # zarr words what it cannot read as warnings (a class whose zarr.json names no node type
+    # it knows): they are kept for the error, not printed around it as a library's traceback.
+    with warnings.catch_warnings(record=True) as said:
+        warnings.simplefilter("always")
+        try:
+            sub = group[name]
+            attrs = sub.attrs.asdict()
+            missing = False
+        except KeyError:
+            missing, members = True, _members(group)
+        except _UNREADABLE as exc:
+            raise CropReadError(f"{url}: class {name!r}: cannot read its metadata"
+                                f"{_bad_document(url, name, exc)} ({type(exc).__name__}: {exc})"
+                                ) from None
+    if missing:
+        folder = local_path(url)
+        there = folder is not None and (folder / name).is_dir()
+        notes = sorted({str(w.message) for w in said})
+        raise CropReadError(
+            f"{url}: " + (f"class {name!r}: its folder is there, but zarr reads no group from "
+                          "its metadata" if there else f"no {name!r} array in this crop")
+            + f" (the crop has {members})" + (f"; zarr says: {'; '.join(notes)}" if notes else ""))
+    for w in said:   # a read that went through keeps its warnings
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     if not isinstance(sub, zarr.Group):
         raise CropReadError(f"{url}: {name!r} is an array, expected a multiscale group")
     try:

@@ -875,3 +875,23 @@ def test_a_multiscales_copy_without_the_level_is_named(tmp_path, phantom):
             "scale) (in 'ome.multiscales': the attributes hold both 'ome.multiscales' and "
             "'multiscales')")):
         open_crop(path)
+
+
+def test_a_class_whose_metadata_zarr_cannot_read_is_named_so_with_zarrs_words(tmp_path, phantom,
+                                                                              recwarn):
+    """A zarr v3 class folder whose zarr.json names a node type that does not fit it: zarr
+    lists no such member and says why in a warning. The error says the folder is there and
+    carries zarr's words, rather than 'no cell array' beside a library warning printed on its
+    own."""
+    import json
+
+    path = _write(phantom, tmp_path, zarr_format=3)
+    doc = path / "cell" / "zarr.json"
+    meta = json.loads(doc.read_text())
+    meta["node_type"] = "array"
+    doc.write_text(json.dumps(meta))
+    with pytest.raises(CropReadError, match=re.escape(
+            f"{path}: class 'cell': its folder is there, but zarr reads no group from its "
+            "metadata (the crop has ecs); zarr says: ")):
+        open_crop(str(path)).read()
+    assert not [w for w in recwarn if "zarr" in str(w.filename)]

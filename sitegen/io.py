@@ -592,9 +592,13 @@ def _nm(values) -> str:
 
 def _one_geometry(url: str, name: str, attrs: Mapping[str, Any], scale_path: str):
     found = _multiscales(attrs)
-    if found is None or (isinstance(found[0], list) and not found[0]):
+    if found is None:
         raise CropReadError(f"{url}: class {name!r} has no multiscales metadata "
                             "(neither 'multiscales' nor 'ome.multiscales' in its attributes)")
+    if isinstance(found[0], list) and not found[0]:
+        key = "ome.multiscales" if isinstance(attrs.get("ome"), Mapping) else "multiscales"
+        raise CropReadError(f"{url}: class {name!r} has no multiscales metadata (its {key!r} "
+                            "is an empty list)")
     multiscales, version = found
     multiscale = _objects(url, name, "multiscales", multiscales)[0]
     axes = [a.get("name") if isinstance(a, Mapping) else a for a in multiscale.get("axes", [])]

@@ -138,6 +138,9 @@ def _first_multiscale(edit):
                                            r"numbers \(z, y, x\), got 'abc'"),
     (lambda attrs: {"multiscales": "nonsense"}, r"class 'cell': multiscales must be a list of "
                                                 r"objects, got 'nonsense'"),
+    # An empty list is there, and said so, not "neither key in its attributes".
+    (lambda attrs: {"multiscales": []}, r"class 'cell' has no multiscales metadata \(its "
+                                        r"'multiscales' is an empty list\)$"),
     (_first_multiscale(lambda m: m.update(datasets="s0")), r"class 'cell': the multiscale's "
                                                           r"datasets must be a list of objects"),
     (_first_multiscale(lambda m: m["datasets"][0].update(coordinateTransformations=["scale"])),

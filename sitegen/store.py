@@ -235,9 +235,24 @@ def _read_csv_text(path: Path) -> pd.DataFrame:
     try:
         # Everything as text first: the store, not pandas, decides each column's type, so an empty
         # region_group stays '' and floats are parsed by float() (correctly rounded).
-        return pd.read_csv(path, dtype=str, keep_default_na=False, na_filter=False)
+        table = pd.read_csv(path, dtype=str, keep_default_na=False, na_filter=False)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         raise StoreError(f"{path}: not a readable CSV ({exc})") from None
+    # Every row has the header's fields, as the store wrote it: pandas pads a short row with
+    # empty values, so a quote left unclosed by a hand edit, which swallows the row's next
+    # fields, would surface as a misleading value of some later column.
+    try:
+        with open(path, newline="", encoding="utf-8") as handle:
+            records = list(csv.reader(handle))
+    except csv.Error as exc:
+        raise StoreError(f"{path}: not a readable CSV ({exc})") from None
+    for number, record in enumerate(records[1:], start=1):
+        if record and len(record) != len(header):
+            raise StoreError(
+                f"{path}: row {number} has {len(record)} field(s) where the header has "
+                f"{len(header)}" + ("; a quote (\") left unclosed?"
+                                    if any("," in v for v in record) else ""))
+    return table
 
 
 def _parse_table(path: Path, raw: pd.DataFrame, docs: Mapping[str, Any]) -> pd.DataFrame:

@@ -409,6 +409,27 @@ def test_unreadable_csv(tmp_path, data):
         store.read_per_crop()
 
 
+def test_a_quote_left_unclosed_is_named_by_its_row_not_by_a_later_column(published_store):
+    """A hand edit that opens a quote swallows the row's next fields up to the next quote
+    (the store quotes values that hold commas); pandas pads the short row, and the error once
+    named some later column's value ('expected a number, got ...'). The row is named, with
+    its field count against the header's."""
+    path = published_store.per_crop_path
+    lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
+    header = lines[0].rstrip("\r\n").split(",")
+    # The quote closes four fields on, where a later value's own quote would (the study's
+    # table has none; sitegen's quotes its 'z,y,x' voxels): the row comes out three short.
+    fields = lines[3].split(",")
+    fields[1], fields[4] = '"' + fields[1], fields[4] + '"'
+    lines[3] = ",".join(fields)
+    path.write_text("".join(lines), encoding="utf-8")
+    with pytest.raises(StoreError) as err:
+        published_store.read_per_crop()
+    said = str(err.value)
+    assert said == (f"{path}: row 3 has {len(header) - 3} field(s) where the header has "
+                    f"{len(header)}; a quote (\") left unclosed?")
+
+
 def test_missing_published_column_on_write(tmp_path):
     table = Store(PER_CROP_CSV.parent).read_per_crop().drop(columns=["anatomy"])
     with pytest.raises(StoreError, match=r"missing published column 'anatomy'"):

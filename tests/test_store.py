@@ -631,3 +631,20 @@ def test_json_plain_makes_numpy_values_json_and_a_non_finite_float_none():
     json.dumps(plain, allow_nan=False)   # raises on the input itself
     with pytest.raises(TypeError):
         json.dumps(value, allow_nan=False)
+
+
+def test_a_write_that_fails_names_the_file_it_was_writing(tmp_path):
+    """A full disk fails the write itself, whose error names no file ('[Errno 28] No space
+    left on device'): the store's writer names the file, and leaves neither it nor a
+    temporary file behind."""
+    import errno
+
+    from sitegen.store import atomic_writer
+
+    target = tmp_path / "tables" / "overall.csv"
+    with pytest.raises(OSError) as err:
+        with atomic_writer(target, mode="w"):
+            raise OSError(errno.ENOSPC, "No space left on device")
+    assert err.value.errno == errno.ENOSPC
+    assert str(err.value) == f"[Errno 28] No space left on device: '{target}'"
+    assert list(target.parent.iterdir()) == []

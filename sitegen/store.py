@@ -926,9 +926,16 @@ class Store:
         is removed again, lock file and all, so a failed first build leaves no store behind.
         """
         created = not self.root.exists()
-        self.root.mkdir(parents=True, exist_ok=True)
         path = self.root / f".{what}.lock"
-        with open(path, "a+") as lock:
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+            lock = open(path, "a+")
+        except PermissionError as exc:
+            raise StoreError(f"{self.root}: the results store cannot be written here "
+                             f"({exc.strerror}: {exc.filename}); a build writes its results "
+                             "there: give it a folder it may write ([paths] results, or "
+                             "--results)") from None
+        with lock:
             try:
                 fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:

@@ -648,3 +648,27 @@ def test_a_write_that_fails_names_the_file_it_was_writing(tmp_path):
     assert err.value.errno == errno.ENOSPC
     assert str(err.value) == f"[Errno 28] No space left on device: '{target}'"
     assert list(target.parent.iterdir()) == []
+
+
+def test_a_store_folder_that_may_not_be_written_is_said_so(tmp_path, monkeypatch):
+    """A read-only results folder: the build's first write, its lock, is refused. The error
+    says what it means for the store, and what to do, not only the lock file's errno."""
+    import builtins
+
+    store = Store(tmp_path / "results")
+    (tmp_path / "results").mkdir()
+    real = builtins.open
+
+    def refuse(path, *args, **kwargs):
+        if str(path).endswith(".build.lock"):
+            raise PermissionError(13, "Permission denied", str(path))
+        return real(path, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "open", refuse)
+    with pytest.raises(StoreError) as err:
+        with store.exclusive():
+            pass
+    assert str(err.value) == (
+        f"{store.root}: the results store cannot be written here (Permission denied: "
+        f"{store.root / '.build.lock'}); a build writes its results there: give it a folder it "
+        "may write ([paths] results, or --results)")

@@ -127,8 +127,8 @@ def make_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _config(args: argparse.Namespace, quiet: bool = False) -> Config:
-    if args.config is None and not Path("sitegen.toml").is_file() and not quiet:
+def _config(args: argparse.Namespace) -> Config:
+    if args.config is None and not Path("sitegen.toml").is_file():
         # Run from the wrong folder, every path would silently point somewhere else.
         print(f"sitegen {args.verb}: no sitegen.toml in {Path.cwd()}: using the built-in "
               "defaults, with paths relative to this folder (--config FILE names another)",
@@ -219,13 +219,18 @@ def main(argv: Sequence[str] | None = None) -> int:
                 build(cfg, render_only=args.render_only, workers=args.workers,
                       render_outputs=False)
 
+            # An edit of sitegen.toml is applied as it is saved, also one saved while the store
+            # is brought up to date: the file as it was read is remembered now, and read again
+            # from the same path with this command line's overrides.
+            from .render.serve import snapshot
+
+            seen = snapshot([Path(config.source)]) if config.source else None
             once_the_store_is_free(lambda: bring_up_to_date(config),
                                    then="brings the store up to date and builds the site")
             # (An edit saved during that build is seen by serve's first build, which renders.)
-            # An edit of sitegen.toml is applied as it is saved: read again with this command
-            # line's overrides, the store brought up to date with it, then rendered.
-            return serve(config, args.port, reload=lambda: _config(args, quiet=True),
-                         prepare=bring_up_to_date)
+            return serve(config, args.port, prepare=bring_up_to_date, config_seen=seen,
+                         reload=lambda: load_config(config.source).with_paths(
+                             **{name: getattr(args, name, None) for name in _PATHS}))
         if args.verb == "measure":
             from .build import measure
 

@@ -587,6 +587,7 @@ def test_serve_render_only_previews_an_imported_store_and_check_agrees(tmp_path)
                 said += serve_proc.stderr.readline()
         assert (f"sitegen serve: {cfg} changed its [paths]; stop and start serve again to apply "
                 f"them (this preview serves {tmp_path / 'site'})") in said
+        time.sleep(2.0)   # two looks more: it stays unapplied, not applied a moment late
         assert "A third title" not in _get(url + "index.html")
         assert not (tmp_path / "elsewhere").exists()
     finally:
@@ -652,3 +653,64 @@ def test_a_settings_edit_brings_the_store_up_to_date_before_the_rebuild_and_a_fa
         thread.join(timeout=30)
     assert result == [0]
     assert f"sitegen serve: {cfg} changed; rebuilding with it" in capsys.readouterr().err
+
+
+def test_a_site_only_edit_renders_without_a_store_update_and_a_broken_one_stays_said(
+        tmp_path, capsys):
+    """A [site] edit changes no crop: serve renders without running ``prepare`` (a store
+    update, remote probes and all). An edit saved before serve started (while the command line
+    brought the store up to date) is applied at once. A configuration that does not load stays
+    said over the site through a rebuild for another edit, until a load succeeds."""
+    from sitegen.config import load_config
+    from sitegen.render.serve import snapshot
+
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text('[paths]\nsite = "site"\n', encoding="utf-8")
+    config = load_config(cfg)
+    seen = snapshot([cfg])
+    site = config.path("site")
+    events: list[str] = []
+    current = [config]
+
+    def builder():
+        events.append("build")
+        site.mkdir(parents=True, exist_ok=True)
+        (site / "index.html").write_text("<html><body>built</body></html>")
+
+    def reload():
+        current[0] = load_config(cfg)
+        return current[0]
+
+    time.sleep(0.05)
+    cfg.write_text('[paths]\nsite = "site"\n[site]\ntitle = "Saved meanwhile"\n', encoding="utf-8")
+    stop, ready, result = threading.Event(), [], []
+    thread = threading.Thread(target=lambda: result.append(serve(
+        config, 0, builder=builder, stop=stop, poll_s=0.1, on_ready=ready.append,
+        reload=reload, prepare=lambda new: events.append("prepare"), config_seen=seen)),
+        daemon=True)
+    thread.start()
+    try:
+        assert _wait_for(lambda: bool(ready), timeout_s=30)
+        assert _wait_for(lambda: events.count("build") == 2, timeout_s=20), events
+        assert events == ["build", "build"] and current[0].site.title == "Saved meanwhile"
+        state = ready[0] + ".sitegen-serve/state"
+        time.sleep(0.05)
+        cfg.write_text('[paths]\nsite = "site"\n[site]\ntitle = 3\n', encoding="utf-8")
+        assert _wait_for(lambda: "site.title" in (json.loads(_get(state))["error"] or ""),
+                         timeout_s=20)
+        page = tmp_path / "content" / "pages" / "index.md"
+        page.parent.mkdir(parents=True)
+        page.write_text("an edit\n")
+        assert _wait_for(lambda: events.count("build") == 3, timeout_s=20), events
+        time.sleep(0.3)
+        after = json.loads(_get(state))
+        assert after["generation"] == 2 and "site.title" in after["error"]
+        time.sleep(0.05)
+        cfg.write_text('[paths]\nsite = "site"\n[site]\ntitle = "Fixed"\n', encoding="utf-8")
+        assert _wait_for(lambda: json.loads(_get(state)) == {"generation": 3, "error": None},
+                         timeout_s=20)
+        assert "prepare" not in events
+    finally:
+        stop.set()
+        thread.join(timeout=30)
+    assert result == [0]

@@ -272,7 +272,8 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
           stop: threading.Event | None = None, poll_s: float = 1.0,
           on_ready: Callable[[str], None] | None = None,
           reload: Callable[[], object] | None = None,
-          prepare: Callable[[object], None] | None = None) -> int:
+          prepare: Callable[[object], None] | None = None,
+          config_seen: dict | None = None) -> int:
     """Build, serve ``config.path("site")`` on http://127.0.0.1:<port>/, rebuild on change.
 
     Parameters
@@ -295,9 +296,13 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
         ``[paths]`` moved needs a restart (the server serves the folder it started on), and
         serve says so. Without it, an edit of the file is only reported.
     prepare : callable, optional
-        Run with a reloaded configuration before its first build: the command line's
-        ``build`` that brings the store up to date (an ``[analysis]`` edit makes its crops
-        stale), as before the first build.
+        Run with a reloaded configuration before its first build, where its ``[analysis]``,
+        ``[suite]`` or ``[data]`` changed: the command line's ``build`` that brings the store
+        up to date (such an edit makes crops stale), as before the first build.
+    config_seen : dict, optional
+        The configuration file's :func:`snapshot` when ``config`` was read (the command line
+        reads it before the store is brought up to date): an edit saved since is applied at
+        once. Default: as the first build ends.
 
     Returns
     -------
@@ -342,7 +347,11 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
     state = _as_built(before, snapshot(watched, ignore=ignored), results)
     # The configuration's file: an edit of it is applied through ``reload`` (else reported).
     source = Path(config.source) if getattr(config, "source", None) else None
-    config_state = snapshot([source]) if source is not None else {}
+    config_state = (config_seen if config_seen is not None
+                    else snapshot([source]) if source is not None else {})
+    # A reload that failed: said over every rebuild's site until one succeeds (a rebuild for
+    # another edit, with the configuration before, must not clear it as if all were well).
+    config_error: str | None = None
     # After a reload: the store is to be brought up to date (``prepare``) before the next build,
     # and that build runs whatever else changed.
     unprepared = force = False
@@ -362,19 +371,25 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
                 else:
                     try:
                         new = reload()
-                    except SitegenError as exc:
-                        live.failed(str(exc))
+                    except Exception as exc:  # noqa: BLE001 - a broken edit must not stop the preview
+                        config_error = (f"{source}: {exc}" if isinstance(exc, SitegenError)
+                                        else f"{source}: {type(exc).__name__}: {exc}")
+                        live.failed(config_error)
                         _log(f"sitegen serve: {source} changed but does not load, still serving "
                              f"with the configuration before the edit: {exc}")
                         continue
+                    config_error = None
                     if new.paths != config.paths or new.root != config.root:
                         _log(f"sitegen serve: {source} changed its [paths]; stop and start serve "
                              f"again to apply them (this preview serves {site})")
                     else:
+                        stale = (new.analysis, new.suite, new.data) != (
+                            config.analysis, config.suite, config.data)
                         config, watched = new, watched_paths(new)
                         if builder is None:
                             build = default_builder(new, url)
-                        force, unprepared = True, prepare is not None
+                        force = True
+                        unprepared = unprepared or (stale and prepare is not None)
                         _log(f"sitegen serve: {source} changed; rebuilding with it")
             now = snapshot(watched, ignore=ignored)
             if now == state and not waiting and not force:
@@ -397,6 +412,8 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
                     unprepared = False
                 build()
                 live.built()
+                if config_error is not None:
+                    live.failed(config_error)
                 waiting = False
                 _log("sitegen serve: rebuilt (open pages reload)")
             except StoreBusyError as exc:

@@ -557,8 +557,9 @@ def test_a_paper_file_edited_or_deleted_after_the_render_is_named(tmp_path):
     (paper_dir / "wrapper.pdf").write_bytes(b"%PDF-1.5 a compile's output")
     (paper_dir / "wrapper.aux").write_text("\\relax\n")
     numbers = paper_dir / "numbers.tex"
-    (paper_dir / PDF_INPUTS_FILE).write_text(json.dumps({"files": {
-        str(numbers): hashlib.sha256(numbers.read_bytes()).hexdigest()}}))
+    (paper_dir / PDF_INPUTS_FILE).write_text(json.dumps({
+        "paper_dir": str(paper_dir), "paper_from_out": ".",
+        "files": {"out/numbers.tex": hashlib.sha256(numbers.read_bytes()).hexdigest()}}))
     assert check(config) == []
     overall = paper_dir / "table-overall.tex"
     overall.write_text(overall.read_text().replace("0.00", "0.99", 1))

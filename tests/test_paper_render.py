@@ -1106,5 +1106,17 @@ def test_a_pdf_of_older_numbers_or_an_older_methods_text_is_named_stale(tmp_path
                                   f"{NUMBERS_FILE} and methods_membrane_topology.tex")
     compile_pdf(out, paper_dir=manuscript)
     assert pdf_staleness(out) is None
+    # A project copied whole keeps its PDF current: the record names each file from its folder
+    # (an edit of the original's methods text does not reach the copy).
+    copy = tmp_path.parent / f"{tmp_path.name}-copy"
+    shutil.copytree(tmp_path, copy)
+    (manuscript / "methods_membrane_topology.tex").write_text(methods + "% again\n")
+    assert pdf_staleness(copy / out.relative_to(tmp_path)) is None
+    assert pdf_staleness(out) == ("was compiled from another version of "
+                                  "methods_membrane_topology.tex")
+    (out / "table-overall.tex").unlink()
+    assert pdf_staleness(out) == ("was compiled from another version of "
+                                  "methods_membrane_topology.tex; it was compiled from "
+                                  "table-overall.tex, no longer there")
     (out / PDF_INPUTS_FILE).unlink()
     assert "no readable record" in pdf_staleness(out)

@@ -989,8 +989,10 @@ def compile_pdf(out_dir: Path | str, *, paper_dir: Path | str | None = None,
         raise PaperError(f"latexmk {ENGINES[engine]} {paper / WRAPPER} failed (exit {result.returncode}), "
                          f"see {log}: {detail}")
     files = _compile_inputs(out, paper)
+    record = {"paper_dir": str(paper), "paper_from_out": os.path.relpath(paper, out),
+              "files": files}
     with atomic_writer(out / PDF_INPUTS_FILE, mode="w") as handle:
-        json.dump({"paper_dir": str(paper), "files": files}, handle, indent=1, sort_keys=True)
+        json.dump(record, handle, indent=1, sort_keys=True)
         handle.write("\n")
     return out / PDF_FILE
 
@@ -1024,9 +1026,15 @@ def _compile_inputs(out: Path, paper: Path) -> dict[str, str]:
     if not lines:   # no recorder's list: the files sitegen writes and the paper folder's sources
         read |= {out / name for name in (NUMBERS_FILE, *TABLE_FILES.values())}
         read |= set(paper.glob("*.tex"))
-    mine = [p for p in read - written
-            if p.is_file() and any(p.is_relative_to(root) for root in (out, paper))]
-    return {str(p): _sha256(p) for p in sorted(mine)}
+    # By the folder each lies in and the path from it ("out/numbers.tex", "paper/wrapper.tex"),
+    # so that a project moved or cloned whole keeps a current PDF current.
+    files = {}
+    for p in sorted(read - written):
+        for key, root in (("out", out), ("paper", paper)):
+            if p.is_file() and p.is_relative_to(root):
+                files[f"{key}/{p.relative_to(root).as_posix()}"] = _sha256(p)
+                break
+    return files
 
 
 def pdf_staleness(out_dir: Path | str) -> str | None:
@@ -1042,14 +1050,30 @@ def pdf_staleness(out_dir: Path | str) -> str | None:
         files = record["files"]
         if not isinstance(files, dict) or not files:
             raise ValueError("no files")
+        # The paper folder as seen from the generated one (a project moved whole), else where
+        # it was (sitegen's own paper/, for a project elsewhere).
+        seen_from = [out / record["paper_from_out"], Path(record["paper_dir"])]
+        roots = {"out": out, "paper": next((p for p in seen_from if p.is_dir()), seen_from[0])}
+        paths = {}
+        for key in files:
+            root, name = key.split("/", 1)
+            paths[key] = roots[root] / name
     except (OSError, ValueError, KeyError, TypeError):
         return (f"has no readable record of what it was compiled from ({PDF_INPUTS_FILE}), so it "
                 "may show other numbers than the .tex files beside it")
-    changed = [Path(name) for name, digest in files.items()
-               if not Path(name).is_file() or _sha256(Path(name)) != digest]
-    if not changed:
+    missing = [p.name for key, p in paths.items() if not p.is_file()]
+    changed = [p.name for key, p in paths.items()
+               if p.is_file() and _sha256(p) != files[key]]
+    if not missing and not changed:
         return None
-    names = [p.name for p in changed]
-    shown = and_list(names[:4] + ([f"{len(names) - 4} more"] if len(names) > 4 else []))
-    return f"was compiled from another version of {shown}"
+
+    def few(names: list[str]) -> str:
+        return and_list(names[:4] + ([f"{len(names) - 4} more"] if len(names) > 4 else []))
+
+    said = []
+    if changed:
+        said.append(f"was compiled from another version of {few(changed)}")
+    if missing:
+        said.append(f"was compiled from {few(missing)}, no longer there")
+    return "; it ".join(said)
 

@@ -477,7 +477,7 @@ def _analyze_job(args: tuple[Config, Catalog, CatalogEntry, str]
     except SitegenError as exc:
         return CropOutcome(entry.crop, False, str(exc), time.perf_counter() - start)
     except MemoryError as exc:
-        return CropOutcome(entry.crop, False, f"out of memory ({exc or 'an allocation failed'}): "
+        return CropOutcome(entry.crop, False, f"out of memory ({str(exc) or 'an allocation failed'}): "
                            "this crop, at these parameters (a [analysis] bbox_pad_vox or "
                            "[data] scale that makes its arrays larger), needs more memory than "
                            "this machine has", time.perf_counter() - start)
@@ -561,9 +561,8 @@ def stale_reasons(config: Config, entry: CatalogEntry, recorded: Mapping[str, An
         parts = (field_differences(then_source, now_source, "source.")
                  if isinstance(then_source, Mapping) else [("source.source", "", "")])
         for name, then, now in parts:
-            if name == "source.generator" and not (
-                    isinstance(then_source, Mapping) and "generator" in then_source
-                    and "generator" in now_source):
+            if (name == "source.generator" and isinstance(then_source, Mapping)
+                    and then_source.get("source") != now_source.get("source")):
                 continue   # a phantom replaced by data (or back): its source changed, no more
             reason = {"source.source": "its source changed",
                       "source.generator": "the phantom generator changed"}.get(
@@ -997,6 +996,10 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
             outcomes.append(CropOutcome(crop, False, str(exc), result.seconds))
             _log(f"  {crop}: FAILED while storing: {exc}")
             if isinstance(exc, _NotSetAside):   # nothing new was written: nothing to undo
+                if crop not in valid:
+                    _log(f"  {crop}: its earlier results no longer match its inputs but could "
+                         "not be set aside either: they stay published, and check names them "
+                         "stale, until a build can store the crop")
                 return
             if isinstance(result, AnalysedSuite):
                 _forget_suite(store, crop)
@@ -1161,9 +1164,11 @@ def _measuring(what: str, sections: str):
     try:
         yield
     except Exception as exc:  # noqa: BLE001 - reported as the step's failure, with its cause
-        detail = (str(exc) if isinstance(exc, (SitegenError, ValueError))
-                  else "out of memory" if isinstance(exc, MemoryError)
-                  else f"{type(exc).__name__}: {exc}")
+        if not isinstance(exc, (SitegenError, ValueError, MemoryError)):
+            raise SitegenError(f"measuring {what} on sitegen's phantoms met an unexpected "
+                               f"{type(exc).__name__}: {exc} (a sitegen bug: please report it "
+                               f"with this configuration's {sections} values)") from exc
+        detail = "out of memory" if isinstance(exc, MemoryError) else str(exc)
         raise SitegenError(f"measuring {what} on sitegen's phantoms failed at this "
                            f"configuration's {sections} values, which the catalog's crops are "
                            f"analysed with too ({detail}); check those values") from None

@@ -659,6 +659,27 @@ def _json_type(value: Any) -> str:
         type(value), "number")
 
 
+#: The warnings :func:`_reissue` has issued again: each once, as the warnings module's default
+#: shows a warning once per place (its own registry is reset by every catch_warnings, which
+#: :func:`read_multiscale` enters for each class it reads).
+_REISSUED: set[tuple[str, str, str, int]] = set()
+
+
+def _reissue(caught: warnings.WarningMessage) -> None:
+    """Issue a recorded warning again as its own module would have: under that module's name
+    (so that a filter by module, ``-W ignore::UserWarning:zarr``, applies) and once."""
+    import sys
+
+    key = (str(caught.message), caught.category.__name__, caught.filename, caught.lineno)
+    if key in _REISSUED:
+        return
+    _REISSUED.add(key)
+    module = next((name for name, mod in list(sys.modules.items())
+                   if getattr(mod, "__file__", None) == caught.filename), None)
+    warnings.warn_explicit(caught.message, caught.category, caught.filename, caught.lineno,
+                           module=module)
+
+
 def _members(group) -> str:
     """The crop group's members, for a message that says which class is missing."""
     try:
@@ -682,8 +703,10 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
         except KeyError:
             missing, members = True, _members(group)
         except _UNREADABLE as exc:
+            notes = sorted({str(w.message) for w in said})
             raise CropReadError(f"{url}: class {name!r}: cannot read its metadata"
                                 f"{_bad_document(url, name, exc)} ({type(exc).__name__}: {exc})"
+                                + (f"; zarr says: {'; '.join(notes)}" if notes else "")
                                 ) from None
     if missing:
         folder = local_path(url)
@@ -693,8 +716,8 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
             f"{url}: " + (f"class {name!r}: its folder is there, but zarr reads no group from "
                           "its metadata" if there else f"no {name!r} array in this crop")
             + f" (the crop has {members})" + (f"; zarr says: {'; '.join(notes)}" if notes else ""))
-    for w in said:   # a read that went through keeps its warnings
-        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    for w in said:   # a read that went through keeps its warnings, as zarr issued them
+        _reissue(w)
     if not isinstance(sub, zarr.Group):
         raise CropReadError(f"{url}: {name!r} is an array, expected a multiscale group")
     try:

@@ -2258,6 +2258,7 @@ def test_files_added_to_a_built_site_are_named_by_check_and_never_deleted_by_a_b
     assert (site / "extra.html").is_file() and (site / "notes" / "a.txt").is_file()
     (site / "extra.html").unlink()
     shutil.rmtree(site / "notes")
+    (site / ".DS_Store").write_bytes(b"\0")   # a desktop's file: not a page added, and harmless
     assert _build(cfg, "--render-only") == 0
     assert (site / "README.md").read_text() == "the site is built here\n"
 
@@ -2283,6 +2284,13 @@ def test_a_measurement_that_fails_is_named_as_that_step_with_its_settings(tmp_pa
             "too (cell 1 has no ECS-facing membrane (the ECS holds 86400 working voxel(s))); "
             "check those values") in err
     assert "Traceback" not in err
+    # A bug of sitegen's is not blamed on the settings.
+    monkeypatch.setattr(calibration, "measurement_figures",
+                        lambda params: {}["no such figure"])
+    assert _build(cfg) == 2
+    assert ("measuring Metric 8's figures on sitegen's phantoms met an unexpected KeyError: "
+            "'no such figure' (a sitegen bug: please report it with this configuration's "
+            "[analysis] values)") in capsys.readouterr().err
 
 
 def test_a_crop_that_runs_out_of_memory_is_told_so_not_called_a_bug(tmp_path, capsys,
@@ -2295,14 +2303,18 @@ def test_a_crop_that_runs_out_of_memory_is_told_so_not_called_a_bug(tmp_path, ca
     def hungry(config, catalog, entry, **kwargs):
         if entry.crop == "crop2":
             raise MemoryError("Unable to allocate 819. GiB for an array")
+        if entry.crop == "crop3":
+            raise MemoryError()   # Python's own, which says nothing
         return real(config, catalog, entry, **kwargs)
 
     monkeypatch.setattr(build_mod, "analyze_entry", hungry)
     cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
-                              f"crop2,ph-2,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"])
+                              f"crop2,ph-2,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n",
+                              f"crop3,ph-3,Liver,Rapid HPF,,c,{BALL.format(r=112)}\n"])
     assert _build(cfg) == 1
     err = capsys.readouterr().err
     assert ("crop2: FAILED: out of memory (Unable to allocate 819. GiB for an array): this crop, "
             "at these parameters") in err
+    assert "crop3: FAILED: out of memory (an allocation failed): this crop" in err
     assert "sitegen bug" not in err
     assert sorted(Store(tmp_path / "results").read_per_crop()["crop"]) == ["crop1"]

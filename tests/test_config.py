@@ -127,6 +127,13 @@ def test_bad_value(tmp_path):
         load_config(_cfg(tmp_path, "[analysis]\nprotrusion_sigma_nm = 100000.0\n"))
     with pytest.raises(ConfigError, match=r"protrusion_lambda = 1e-09 .* = 7\.03e\+09"):
         load_config(_cfg(tmp_path, "[analysis]\nprotrusion_lambda = 1e-9\n"))
+    # A finite value whose square overflows, or a voxel whose square underflows to 0, is the
+    # same refusal, not an OverflowError's traceback.
+    with pytest.raises(ConfigError, match=r"protrusion_sigma_nm = 1e\+200 .* = inf smoothing"):
+        load_config(_cfg(tmp_path, "[analysis]\nprotrusion_sigma_nm = 1e200\n"))
+    with pytest.raises(ConfigError, match=r"working_voxel_nm = 1e-200 asks .* = inf smoothing"):
+        load_config(_cfg(tmp_path, "[analysis]\nworking_voxel_nm = 1e-200\n"
+                                   "calibration_radius_nm = 100.0\n"))
     # ... and the study's own values, 14 steps, pass, as does a sigma four times theirs.
     load_config(_cfg(tmp_path, "[analysis]\nprotrusion_sigma_nm = 240.0\n"))
     with pytest.raises(ConfigError, match=r"analysis\.protrusion_iterations must be 'published' or "

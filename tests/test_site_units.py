@@ -892,6 +892,9 @@ def test_and_list_joins_text_and_markup_as_a_sentence_does():
     listed = and_list([Markup("<code>x</code>"), "<y>", Markup("<code>z</code>")])
     assert isinstance(listed, Markup)
     assert listed == "<code>x</code>, &lt;y&gt; and <code>z</code>"
+    # Markup anywhere in the list makes it markup, whatever comes first.
+    assert and_list(["<a>", Markup("<b>x</b>"), Markup("<i>y</i>")]) == (
+        "&lt;a&gt;, <b>x</b> and <i>y</i>")
 
 
 def test_a_missing_page_names_every_folder_tried_even_one_that_does_not_exist(tmp_path,

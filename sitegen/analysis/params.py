@@ -129,8 +129,11 @@ class Params:
         # The random walk runs N = sigma^2 / (2 h^2 lambda) steps (14 at the study's values):
         # a count in the millions, from a sigma in micrometres or a tiny lambda, would run for
         # hours on one crop without a word.
-        steps = self.protrusion_sigma_nm ** 2 / (2 * self.working_voxel_nm ** 2
-                                                 * self.protrusion_lambda)
+        try:
+            steps = self.protrusion_sigma_nm ** 2 / (2 * self.working_voxel_nm ** 2
+                                                     * self.protrusion_lambda)
+        except (OverflowError, ZeroDivisionError):   # 1e200 squared; a voxel of 1e-200 nm
+            steps = math.inf
         if steps > MAX_PROTRUSION_STEPS:
             raise ValueError(
                 f"protrusion_sigma_nm = {self.protrusion_sigma_nm:g} with protrusion_lambda = "

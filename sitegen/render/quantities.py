@@ -298,13 +298,15 @@ def guide_quantities() -> list[Quantity]:
 
 
 def and_list(items: Sequence[str], conjunction: str = "and") -> str:
-    """'a', 'a and b', 'a, b and c' (or, with ``conjunction="or"``, 'a, b or c'). The
-    separators take the first item's type, so a list of markupsafe ``Markup`` spans stays markup
-    (and plain strings among them are escaped)."""
+    """'a', 'a and b', 'a, b and c' (or, with ``conjunction="or"``, 'a, b or c'). A list that
+    holds markupsafe ``Markup`` spans stays markup (and plain strings among them are
+    escaped)."""
     items = list(items)
     if len(items) < 2:
         return items[0] if items else ""
-    kind = type(items[0])
+    from markupsafe import Markup
+
+    kind = Markup if any(isinstance(item, Markup) for item in items) else type(items[0])
     return kind(", ").join(items[:-1]) + kind(f" {conjunction} ") + items[-1]
 
 

@@ -186,16 +186,19 @@ KEPT_IN_SITE = ("README.md",)
 
 def added_outputs(stamp: Mapping, out_dir: Path | str, keep: Iterable[str] = ()) -> list[str]:
     """Files of ``out_dir`` that the render recorded in ``stamp`` did not write (a page or a
-    folder added by hand after it), by '/'-separated path, sorted; ``keep`` and the stamp
-    itself are left out. None are named where the stamp records no outputs."""
+    folder added by hand after it), by '/'-separated path, sorted; ``keep``, the stamp itself
+    and dot-files are left out. None are named where the stamp records no outputs."""
     then = stamp.get("outputs")
     if not isinstance(then, Mapping):
         return []
     root = Path(out_dir)
     skip = {STAMP_FILE, *keep}
+    # Dot-files are a desktop's or an editor's (.DS_Store, a swap file), not a page someone
+    # added: a render never writes one it does not record (its .nojekyll is recorded).
     return sorted(name for name in (p.relative_to(root).as_posix() for p in root.rglob("*")
                                     if p.is_file())
-                  if name not in then and name not in skip)
+                  if name not in then and name not in skip
+                  and not any(part.startswith(".") for part in name.split("/")))
 
 
 def newer_than(out_dir: Path | str, store: Store) -> list[str]:

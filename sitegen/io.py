@@ -301,8 +301,12 @@ def _open_root(url: str, storage_options: Mapping[str, Any] | None, timeout_s: f
     except Exception as exc:  # zarr raises its own GroupNotFoundError, not a FileNotFoundError
         if type(exc).__name__ in ("GroupNotFoundError", "NodeTypeValidationError"):
             raise CropReadError(f"{url}: no such crop (no zarr group there)") from None
+        hint = ("; one of its metadata documents is not JSON: the server may have answered "
+                "with a page of its own, such as an error page"
+                if local is None and isinstance(exc, ValueError) and "JSON" in type(exc).__name__
+                else "")
         raise CropReadError(f"{url}: cannot open the crop group{_bad_document(url, '.', exc)} "
-                            f"({type(exc).__name__}: {exc})") from None
+                            f"({type(exc).__name__}: {exc}){hint}") from None
 
 
 #: The label classes whose union the study took as the ECS (SPEC): a crop that has one the read

@@ -898,3 +898,21 @@ def test_a_class_whose_metadata_zarr_cannot_read_is_named_so_with_zarrs_words(tm
             "metadata (the crop has ecs); zarr says: ")):
         open_crop(str(path)).read()
     assert not [w for w in recwarn if "zarr" in str(w.filename)]
+
+
+@pytest.mark.parametrize("zarr_format,meta", [(2, ".zattrs"), (3, "zarr.json")])
+def test_a_remote_crop_group_whose_metadata_is_no_json_says_what_the_server_may_have_sent(
+        http_root, phantom, zarr_format, meta):
+    """A server that answers the crop group's own document with an HTML page (status 200): the
+    document cannot be named from here without asking again, but the error says that one of
+    them is not JSON and what the server may have sent."""
+    folder, base = http_root
+    path = _write(phantom, folder, zarr_format=zarr_format)
+    (path / meta).write_text("<html><body>Service unavailable</body></html>")
+    url = f"{base}/{path.relative_to(folder).as_posix()}"
+    with pytest.raises(CropReadError) as err:
+        open_crop(url)
+    assert str(err.value) == (
+        f"{url}: cannot open the crop group (JSONDecodeError: Expecting value: line 1 column 1 "
+        "(char 0)); one of its metadata documents is not JSON: the server may have answered "
+        "with a page of its own, such as an error page")

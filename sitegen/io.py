@@ -301,8 +301,7 @@ def _open_root(url: str, storage_options: Mapping[str, Any] | None, timeout_s: f
     except Exception as exc:  # zarr raises its own GroupNotFoundError, not a FileNotFoundError
         if type(exc).__name__ in ("GroupNotFoundError", "NodeTypeValidationError"):
             raise CropReadError(f"{url}: no such crop (no zarr group there)") from None
-        hint = ("; one of its metadata documents is not JSON: the server may have answered "
-                "with a page of its own, such as an error page"
+        hint = (_not_json_hint(None, target, url, ".", options)
                 if local is None and isinstance(exc, ValueError) and "JSON" in type(exc).__name__
                 else "")
         raise CropReadError(f"{url}: cannot open the crop group{_bad_document(url, '.', exc)} "
@@ -657,6 +656,62 @@ def _bad_document(url: str, node: str | None, exc: BaseException) -> str:
     return ""
 
 
+#: How much of a document that is not JSON the message quotes.
+QUOTED_CHARS = 40
+
+
+def _not_json_hint(fs: Any, root: str, url: str, node: str,
+                   options: Mapping[str, Any] | None = None) -> str:
+    """For a remote crop whose metadata zarr could not parse as JSON: ask the server once more
+    for the node's documents (through ``fs``, the crop group at ``root``; with ``fs`` None,
+    ``root`` is the group's URL, opened with ``options``) and name the first
+    that is not JSON by its URL, with how it begins (an HTML error page served with status 200,
+    typically). This costs requests only on the error path. Where every document now parses
+    (the server's answer changed) or none can be fetched again, the hint says only that one of
+    them was not JSON."""
+    generic = ("; one of its metadata documents is not JSON: the server may have answered with "
+               "a page of its own, such as an error page")
+    inside = "" if node == "." else f"/{node}"
+    try:
+        if fs is None:
+            import fsspec
+
+            fs, root = fsspec.core.url_to_fs(root, **(options or {}))
+        paths = {f"{root.rstrip('/')}{inside}/{doc}": doc for doc in _DOCUMENT_NAMES}
+        got = fs.cat(list(paths), on_error="return")
+    except Exception:  # noqa: BLE001 - a hint must never replace the error it explains
+        return generic
+    for path, doc in paths.items():
+        body = got.get(path)
+        if not isinstance(body, (bytes, bytearray)):
+            continue   # absent (v2 and v3 documents are all asked for) or not delivered
+        try:
+            json.loads(body)
+        except ValueError:
+            text = bytes(body[:QUOTED_CHARS]).decode("utf-8", "replace")
+            more = "..." if len(body) > QUOTED_CHARS else ""
+            begins = (f"it begins {text.rstrip() + more!r}" if text.strip()
+                      else f"it is {len(body)} bytes of blank text")
+            return (f"; {url.rstrip('/')}{inside}/{doc} is not JSON ({begins}): the server may "
+                    "have answered with a page of its own, such as an error page")
+    return generic
+
+
+def _remote_not_json(group: Any, url: str, node: str, exc: BaseException) -> str:
+    """:func:`_not_json_hint` for a class or array of an open remote crop group, asked with the
+    options the group was opened with; "" for a local crop
+    (:func:`_bad_document` names its file) or another error."""
+    if local_path(url) is not None or not (isinstance(exc, ValueError)
+                                           and "JSON" in type(exc).__name__):
+        return ""
+    # The store's own file system is asynchronous (zarr drives it from its event loop): a
+    # synchronous one is opened on the crop's URL with the same options, timeouts included.
+    fs = getattr(getattr(group, "store", None), "fs", None)
+    options = {k: v for k, v in (getattr(fs, "storage_options", None) or {}).items()
+               if k not in ("asynchronous", "loop")}
+    return _not_json_hint(None, url, url, node, options)
+
+
 def _json_type(value: Any) -> str:
     """JSON's name for the type of a parsed value (a Python list is a JSON array)."""
     return {str: "string", list: "array", bool: "boolean", type(None): "null"}.get(
@@ -711,7 +766,7 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
             raise CropReadError(f"{url}: class {name!r}: cannot read its metadata"
                                 f"{_bad_document(url, name, exc)} ({type(exc).__name__}: {exc})"
                                 + (f"; zarr says: {'; '.join(notes)}" if notes else "")
-                                ) from None
+                                + _remote_not_json(group, url, name, exc)) from None
     if missing:
         folder = local_path(url)
         there = folder is not None and (folder / name).is_dir()
@@ -739,7 +794,8 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
     except _UNREADABLE as exc:
         raise CropReadError(f"{url}: class {name!r}: cannot read the metadata of array "
                             f"{scale_path!r}{_bad_document(url, f'{name}/{scale_path}', exc)} "
-                            f"({type(exc).__name__}: {exc})") from None
+                            f"({type(exc).__name__}: {exc})"
+                            + _remote_not_json(group, url, f"{name}/{scale_path}", exc)) from None
     try:
         data = np.asarray(array[...])
     except MemoryError:

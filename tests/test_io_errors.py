@@ -900,19 +900,58 @@ def test_a_class_whose_metadata_zarr_cannot_read_is_named_so_with_zarrs_words(tm
     assert not [w for w in recwarn if "zarr" in str(w.filename)]
 
 
+PAGE = "<html><body>Service unavailable, please try again later</body></html>"
+
+
 @pytest.mark.parametrize("zarr_format,meta", [(2, ".zattrs"), (3, "zarr.json")])
-def test_a_remote_crop_group_whose_metadata_is_no_json_says_what_the_server_may_have_sent(
-        http_root, phantom, zarr_format, meta):
-    """A server that answers the crop group's own document with an HTML page (status 200): the
-    document cannot be named from here without asking again, but the error says that one of
-    them is not JSON and what the server may have sent."""
+@pytest.mark.parametrize("node", [".", "cell", "cell/s0"])
+def test_a_remote_document_that_is_no_json_is_named_by_its_url(http_root, phantom, zarr_format,
+                                                                 meta, node):
+    """A server that answers one of a crop's metadata documents with an HTML page (status 200):
+    the crop group's own, a class's or an array's. zarr's JSONDecodeError says where in the
+    text, not which document; the error asks again and names the document by its URL, with how
+    it begins (40 characters), and says what the server may have sent."""
     folder, base = http_root
     path = _write(phantom, folder, zarr_format=zarr_format)
-    (path / meta).write_text("<html><body>Service unavailable</body></html>")
+    if node == "cell/s0" and zarr_format == 2:
+        meta = ".zarray"   # a v2 array's own document; its .zattrs may be absent
+    (path / node / meta).write_text(PAGE)
     url = f"{base}/{path.relative_to(folder).as_posix()}"
     with pytest.raises(CropReadError) as err:
-        open_crop(url)
-    assert str(err.value) == (
-        f"{url}: cannot open the crop group (JSONDecodeError: Expecting value: line 1 column 1 "
-        "(char 0)); one of its metadata documents is not JSON: the server may have answered "
-        "with a page of its own, such as an error page")
+        open_crop(url).read()
+    where = url + ("" if node == "." else f"/{node}")
+    said = str(err.value)
+    assert said.startswith(f"{url}: "), said
+    assert said.endswith(
+        f"; {where}/{meta} is not JSON (it begins '<html><body>Service unavailable, please...'"
+        "): the server may have answered with a page of its own, such as an error page"), said
+    assert "JSONDecodeError: Expecting value: line 1 column 1 (char 0)" in said
+
+
+def test_a_remote_document_that_parses_when_asked_again_gets_the_general_hint(monkeypatch):
+    """The second request is a courtesy: where the server now answers every document with JSON
+    (or answers none), the message keeps zarr's error and says only that one of the documents
+    was not JSON."""
+    from sitegen import io as sio
+
+    class Answers:
+        def __init__(self, body):
+            self.body = body
+
+        def cat(self, paths, on_error="raise"):
+            return {p: self.body for p in paths}
+
+    general = ("; one of its metadata documents is not JSON: the server may have answered "
+               "with a page of its own, such as an error page")
+    assert sio._not_json_hint(Answers(b"{}"), "h/crop1", "http://h/crop1", ".") == general
+    assert sio._not_json_hint(Answers(FileNotFoundError("x")), "h/crop1", "http://h/crop1",
+                              "cell") == general
+    named = sio._not_json_hint(Answers(b"  \n"), "h/crop1", "http://h/crop1", "cell")
+    assert named.startswith("; http://h/crop1/cell/zarr.json is not JSON (it is 3 bytes of "
+                            "blank text)"), named
+
+    class Broken:
+        def cat(self, paths, on_error="raise"):
+            raise ConnectionResetError("gone")
+
+    assert sio._not_json_hint(Broken(), "h/crop1", "http://h/crop1", ".") == general

@@ -1120,3 +1120,35 @@ def test_a_pdf_of_older_numbers_or_an_older_methods_text_is_named_stale(tmp_path
                                   "table-overall.tex, no longer there")
     (out / PDF_INPUTS_FILE).unlink()
     assert "no readable record" in pdf_staleness(out)
+
+
+def test_a_compile_without_the_recorders_list_records_what_sitegen_writes_and_the_sources(
+        tmp_path):
+    """Where TeX left no recorder's list (an engine run without -recorder, a .fls deleted
+    mid-compile), the record falls back to the files sitegen writes and the paper folder's .tex
+    sources, each named from its folder; a file outside both folders, or one that is not there,
+    is not recorded, and a .bib counts only where a .bbl was read."""
+    from sitegen.render.paper import _compile_inputs, _sha256
+
+    out, manuscript = tmp_path / "paper" / "generated", tmp_path / "paper"
+    out.mkdir(parents=True)
+    (out / NUMBERS_FILE).write_text("\\newcommand{\\x}{1}\n")
+    present = list(TABLE_FILES.values())[:2]
+    for name in present:
+        (out / name).write_text("% table\n")
+    (manuscript / "wrapper.tex").write_text("\\input{generated/numbers}\n")
+    (manuscript / "refs.bib").write_text("@misc{a, title={A}}\n")
+    files = _compile_inputs(out, manuscript)
+    assert files == {f"out/{NUMBERS_FILE}": _sha256(out / NUMBERS_FILE),
+                     **{f"out/{n}": _sha256(out / n) for n in present},
+                     "paper/wrapper.tex": _sha256(manuscript / "wrapper.tex")}
+    # With a recorder's list, only what it lists as read (less what the compile wrote) counts,
+    # relative to its PWD, and a .bbl read brings the .bib files in.
+    (manuscript / "wrapper.bbl").write_text("\\begin{thebibliography}{1}\\end{thebibliography}\n")
+    (out / "wrapper.fls").write_text(
+        f"PWD {manuscript}\nINPUT wrapper.tex\nINPUT generated/{NUMBERS_FILE}\n"
+        "INPUT wrapper.bbl\nINPUT /usr/share/texmf/tex/latex/base/article.cls\n"
+        "OUTPUT wrapper.aux\nINPUT wrapper.aux\n")
+    (manuscript / "wrapper.aux").write_text("\\relax\n")
+    assert set(_compile_inputs(out, manuscript)) == {
+        "paper/wrapper.tex", f"out/{NUMBERS_FILE}", "paper/wrapper.bbl", "paper/refs.bib"}

@@ -80,6 +80,27 @@ def test_the_study_overview_says_which_crops_of_the_manifest_are_not_here():
             "HPF) have no row in the published results") in note
     assert {(r["tissue"], r["prep"]) for r in manifest
             if r["crop"] in left_out + unreported} == {("Cortex", "Rapid HPF")}
+    # The published crops whose labels the manifest still marks as to be exported, by number
+    # (a run of consecutive numbers written "a to b").
+    pending = sorted(int(r["crop"][4:]) for r in manifest
+                     if r["crop"] in published and r["label_export_pending"] == "yes")
+    runs: list[list[int]] = []
+    for n in pending:
+        if runs and n == runs[-1][-1] + 1:
+            runs[-1].append(n)
+        else:
+            runs.append([n])
+    named = [name for r in runs
+             for name in ([f"crop{r[0]} to crop{r[-1]}"] if len(r) > 2 else [f"crop{n}" for n in r])]
+    listed = ", ".join(named[:-1]) + " and " + named[-1]
+    assert (f"The manifest marks the labels of {len(pending)} of the crops here as still to be "
+            f"exported too ({listed}):") in note, listed
+    # And the two crops labelled from the manifest, where the published table has no anatomy.
+    with open(ref / "results" / "membrane_topology_per_crop.csv", newline="") as fh:
+        blank = sorted(r["crop"] for r in csv.DictReader(fh) if not r["anatomy"].strip())
+    assert blank == ["crop1116", "crop1141"]
+    assert ("Two crops whose anatomy the published table leaves blank (crop1116 and crop1141) "
+            "are labelled from the manifest.") in note
 
 
 def test_demo_catalog_covers_every_tissue_and_prep():
@@ -449,3 +470,27 @@ def test_every_bad_row_is_named_in_one_error(tmp_path):
         load_catalog(many)
     lines = str(err.value).splitlines()
     assert len(lines) == 21 and lines[-1] == f"{many}: ... and 5 more row(s) with problems"
+
+
+def test_the_shipped_study_table_is_the_published_one_with_the_manifests_two_labels():
+    """study/results/ holds the published per-crop table: every number and label as published,
+    except the anatomy of the two crops the published table leaves blank, which the study's
+    crop manifest gives (study/README.md says so, as does the Overview's crops_note)."""
+    import pandas as pd
+
+    ref = ROOT / "reference" / "ecs-analysis"
+    shipped = pd.read_csv(ROOT / "study" / "results" / "membrane_topology_per_crop.csv",
+                          keep_default_na=False)
+    published = pd.read_csv(ref / "results" / "membrane_topology_per_crop.csv",
+                            keep_default_na=False)
+    manifest = pd.read_csv(ref / "dataset_crop_manifest.csv", keep_default_na=False)
+    assert list(shipped.columns) == list(published.columns)
+    shipped, published = (t.set_index("crop").sort_index() for t in (shipped, published))
+    assert list(shipped.index) == list(published.index)
+    relabelled = published.index[published["anatomy"] == ""]
+    assert list(relabelled) == ["crop1116", "crop1141"]
+    expected = published.copy()
+    expected.loc[relabelled, "anatomy"] = manifest.set_index("crop").loc[
+        relabelled, "anatomical_region"].to_numpy()
+    assert (expected.loc[relabelled, "anatomy"] != "").all()
+    pd.testing.assert_frame_equal(shipped, expected)

@@ -149,3 +149,30 @@ def test_the_suites_per_crop_values_keep_three_significant_digits(column, value,
 ])
 def test_a_p_value_too_small_for_three_decimals_prints_as_below_a_thousandth(p, text):
     assert fmt(p, "pvalue") == text
+
+
+@pytest.mark.parametrize("lo,hi,expected", [
+    # The study's flat-cut bracket (Methods): five digits separate its ends within 2 % of width.
+    (0.001999833445805823, 0.0020116956951635296, ("0.0019998", "0.0020117")),
+    # Three digits are the least, and an end already on the grid stays where it is.
+    (0.0019, 0.0021, ("0.00190", "0.00210")),
+    (123.456, 125.01, ("123.45", "125.01")),
+    (1.5, 1.5, ("1.50", "1.50")),
+])
+def test_a_bracket_prints_ends_that_still_hold_it(lo, hi, expected):
+    """Rounded outward (lower end down, upper up), at the fewest significant digits that widen
+    the interval by at most 2 % of its width: the printed ends never exclude a value inside."""
+    from sitegen.render.format import BRACKET_SLACK, fmt_bracket
+
+    low, high = fmt_bracket(lo, hi)
+    assert (low, high) == expected
+    assert float(low) <= lo and float(high) >= hi
+    assert float(high) - float(low) <= (1 + BRACKET_SLACK) * (hi - lo) + 1e-12
+
+
+def test_a_bracket_needs_an_ordered_positive_interval():
+    from sitegen.render.format import fmt_bracket
+
+    for lo, hi in ((0.0, 1.0), (2.0, 1.0), (1.0, math.inf)):
+        with pytest.raises(ValueError, match="fmt_bracket needs 0 < lo <= hi"):
+            fmt_bracket(lo, hi)

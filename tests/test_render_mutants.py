@@ -167,6 +167,9 @@ def test_the_em_layer_names_the_volume_the_build_found(recorded, source):
     state = _state(ng.crop_link(dataset="jrc_mus-liver-3", source=BUCKET_CROP,
                                 geometry=ng.crop_geometry(entry)))
     layers = {layer["name"]: layer for layer in state["layers"]}
+    # Only the volume named without a record is "assumed" (Methods counts those links).
+    assert ng.em_assumed(BUCKET_CROP, ng.crop_geometry(entry)) is (recorded is None)
+    assert not ng.em_assumed("phantom:sphere", ng.crop_geometry(entry))
     if source is None:
         assert "em" not in layers and "cells" in layers
     else:

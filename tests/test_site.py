@@ -2066,3 +2066,68 @@ def test_the_papers_per_crop_table_is_the_sites_every_crop_table(kind, tmp_path_
         assert keys[0] == crop and len(keys) == 4
         assert [cell.text for cell in paper_row] == [
             escape_latex(text) for text in keys + [t for _, t in numbers]], crop
+
+
+def test_methods_states_the_flat_cut_the_suites_rows_allow(demo, study):
+    """The Methods' bracket of the flat cut is read off the store's rows, not typed: on the
+    study's imported rows it is the cut the study left unstated (the default, 0.002 /nm, lies
+    inside), on a store sitegen measured it brackets the cut the rows were measured with."""
+    bracket = re.compile(r"between (0\.\d+) and (0\.\d+) /nm")
+    published = " ".join(_text(_parse(study.site / "methods.html")).split())
+    found = re.search(r"the published flat shares of all 55 crops are consistent only with a cut "
+                      + bracket.pattern, published)
+    assert found, published[:200]
+    lo, hi = map(float, found.groups())
+    assert lo <= 0.002 <= hi and hi - lo < 2e-5
+    own = " ".join(_text(_parse(demo.site / "methods.html")).split())
+    assert "the published flat shares of all" not in own   # the demo's rows are not the study's
+    found = re.search(r"this build's own rows, read the same way, allow cuts " + bracket.pattern,
+                      own)
+    assert found, own
+    lo, hi = map(float, found.groups())
+    assert lo <= 0.002 <= hi
+
+
+def test_methods_says_where_a_links_em_volume_was_not_looked_up(demo, study):
+    """A build records which EM volume a bucket crop's dataset holds; the study's imported rows
+    were never read, so their links name the 8-bit volume unverified, and Methods says so with
+    their count. The demo's phantoms have no EM layer at all, so nothing is said there."""
+    published = " ".join(_text(_parse(study.site / "methods.html")).split())
+    n = len(study.catalog)
+    assert (f"for the {n} crops of this build whose EM no build looked up, the link names the "
+            "8-bit one (fibsem-uint8), which a dataset holding only 16-bit EM lacks") in published
+    own = " ".join(_text(_parse(demo.site / "methods.html")).split())
+    assert "whose EM no build looked up" not in own
+
+
+def test_the_per_tissue_tables_say_they_pool_regions_and_point_to_the_matched_ones(study):
+    """A per-tissue row pools region groups imaged with one preparation only (the study's Liver
+    Space of Disse crops are all Chemical), so the Overview's headline and the Results' first
+    table say so, name those groups (read here from the published table itself) and link the
+    region-matched comparison, as the paper says under its per-tissue table."""
+    import pandas as pd
+
+    from site_demo import STUDY_PER_CROP
+
+    published = pd.read_csv(STUDY_PER_CROP, keep_default_na=False)
+    grouped = published[published["region_group"] != ""]
+    lone = sorted((t, g, sub["prep"].iloc[0], len(sub))
+                  for (t, g), sub in grouped.groupby(["tissue", "region_group"])
+                  if sub["prep"].nunique() == 1)
+    assert ("Liver", "Space of Disse", "Chemical", 3) in lone
+    named = [f"{t} {g} ({n} {p} crop{'' if n == 1 else 's'})" for t, g, p, n in lone]
+    listed = ", ".join(named[:-1]) + " and " + named[-1] if len(named) > 1 else named[0]
+    ungrouped = int((published["region_group"] == "").sum())
+    for page, link in (("index.html", "results.html#region-matched"), ("results.html",
+                                                                        "#region-matched")):
+        root = _parse(study.site / page)
+        text = " ".join(_text(root).split())
+        assert ("A per-tissue row pools the tissue's region groups, so a region imaged with one "
+                f"preparation only can move it. In this build, {listed} were imaged with one "
+                f"preparation only and {ungrouped} crops have no region group, and so no match. "
+                "The region-matched groups, which hold the region fixed, are the comparison to "
+                "read for an effect of the preparation.") in text, page
+        assert any(a.get("href") == link and _text(a) == "region-matched groups"
+                   for a in root.iter("a")), page
+    caption = " ".join(_text(_parse(study.site / "figures.html")).split())
+    assert "A column pools its tissue's region groups" in caption

@@ -913,3 +913,40 @@ def test_a_missing_page_names_every_folder_tried_even_one_that_does_not_exist(tm
     assert str(err.value).startswith(
         f"content page index.md not found (looked in {tmp_path / 'content' / 'pages'} (no such "
         f"folder) and {tmp_path / 'site-packages' / 'content' / 'pages'} (no such folder)); ")
+
+
+def test_the_flat_cut_bracket_holds_the_cut_the_shares_were_counted_at():
+    """Independent of the bracket's rules: crops whose |H| are drawn from log-normal spreads of
+    different scales, each with its quartiles and its flat share counted at a known cut c. The
+    bracket read back holds c, and tightens as crops whose quartiles fall near c are added; rows
+    without numbers, or with a share but no quartiles, bound nothing."""
+    import pandas as pd
+
+    from sitegen.render.views import flat_cut_bracket
+
+    cut = 0.002
+    rng = np.random.default_rng(3)
+    rows = []
+    for i, scale in enumerate(np.geomspace(0.0005, 0.01, 40)):
+        h = np.abs(rng.lognormal(np.log(scale), 0.8, 5000))
+        p25, p50, p75 = np.percentile(h, [25, 50, 75])
+        rows.append({"crop": f"crop{i}", "fraction_flat": float(np.mean(h <= cut)),
+                     "curvature_abs_p25_per_nm": p25, "curvature_abs_median_per_nm": p50,
+                     "curvature_abs_p75_per_nm": p75})
+    table = pd.DataFrame(rows)
+    few = flat_cut_bracket([table.iloc[::8]])
+    many = flat_cut_bracket([table])
+    assert few["lo"] <= cut <= few["hi"] and many["lo"] <= cut <= many["hi"]
+    assert many["hi"] - many["lo"] < few["hi"] - few["lo"]
+    assert many["n"] == 40 and few["n"] == 5
+    # Split over the native and matched tables, the bracket is their intersection.
+    assert flat_cut_bracket([table.iloc[:20], table.iloc[20:]]) == many
+    blank = table.assign(fraction_flat=np.nan)
+    assert flat_cut_bracket([blank]) is None
+    assert flat_cut_bracket([table[["crop", "fraction_flat"]], None]) is None
+    # Rows that contradict each other (a share above 1/2 with a median above another row's
+    # median whose share is below 1/2) allow no cut at all.
+    contradiction = pd.DataFrame([
+        {"crop": "a", "fraction_flat": 0.6, "curvature_abs_median_per_nm": 0.003},
+        {"crop": "b", "fraction_flat": 0.4, "curvature_abs_median_per_nm": 0.001}])
+    assert flat_cut_bracket([contradiction]) is None

@@ -150,7 +150,10 @@ def _strip(per_crop: pd.DataFrame, out_dir: Path) -> Figure:
                   "roughness; not the wider suite's RMS roughness) and the protrusion share "
                   "(the share of vertices with d > 0; the smoothing shrinks a convex "
                   "membrane, which lifts d there, so on a mostly convex patch this share is above "
-                  f"one half without any protrusion). Crops per tissue: {counts}.", svg, png)
+                  "one half without any protrusion). A column pools its tissue's region "
+                  "groups, so a region imaged with one preparation only moves one side of it; "
+                  "the region-matched panel holds the region fixed. "
+                  f"Crops per tissue: {counts}.", svg, png)
 
 
 def _delta_matrix(effects: pd.DataFrame, out_dir: Path) -> Figure:

@@ -54,7 +54,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-__all__ = ["fmt", "KINDS", "MISSING", "COLUMN_KINDS", "kind_of"]
+__all__ = ["fmt", "fmt_bracket", "KINDS", "MISSING", "COLUMN_KINDS", "kind_of"]
 
 MISSING = "n/a"
 
@@ -249,3 +249,24 @@ def fmt(value: Any, kind: str) -> str:
     if text.lstrip("-").strip("0.") == "":
         text = text.lstrip("-")
     return text
+
+
+#: How much wider than the interval itself a printed bracket may be (:func:`fmt_bracket`).
+BRACKET_SLACK = 0.02
+
+
+def fmt_bracket(lo: float, hi: float) -> tuple[str, str]:
+    """An interval [lo, hi] of positive numbers printed as a bracket that still holds it: the
+    lower end rounded down and the upper end rounded up, at the fewest significant digits (3 or
+    more) that widen it by at most :data:`BRACKET_SLACK` of its width. Used where a page states
+    the range a value is pinned to, so that its printed ends never exclude a value inside."""
+    if not (0 < lo <= hi) or not math.isfinite(hi):
+        raise ValueError(f"fmt_bracket needs 0 < lo <= hi, got {lo!r}, {hi!r}")
+    for digits in range(3, 16):
+        exponent = math.floor(math.log10(hi))
+        places = max(0, digits - 1 - exponent)
+        scale = 10.0 ** places
+        low, high = math.floor(lo * scale) / scale, math.ceil(hi * scale) / scale
+        if high - low <= (1 + BRACKET_SLACK) * (hi - lo):
+            break
+    return f"{low:.{places}f}", f"{high:.{places}f}"

@@ -76,6 +76,9 @@ class CropAssets:
     neuroglancer_url: str
     mesh_folder: str | None
     files: tuple[Path, ...] = field(default_factory=tuple)
+    #: Whether the link's EM layer names the dataset's 8-bit volume unlooked-up: a crop of the
+    #: bucket whose record names no EM volume (an imported row; a build records the one found).
+    em_assumed: bool = False
 
     @property
     def has_mesh(self) -> bool:
@@ -309,4 +312,5 @@ def build_crop_assets(*, store, entry, row: Mapping[str, Any], manifest_entry: M
                         mesh_url=(site_base_url.rstrip("/") + "/" + mesh_folder) if mesh_folder else None,
                         mesh_ids=mesh_ids, analysed_cell=analysed, ecs_classes=ecs_classes)
     return CropAssets(crop=crop, channels=channels, neuroglancer_url=link, mesh_folder=mesh_folder,
-                      files=tuple(files))
+                      files=tuple(files),
+                      em_assumed=ng.em_assumed(entry.source, geometry))

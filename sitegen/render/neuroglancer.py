@@ -64,6 +64,7 @@ import numpy as np
 
 __all__ = [
     "NEUROGLANCER_APP", "BUCKET", "CropGeometry", "crop_geometry", "bucket_crop", "em_source",
+    "em_assumed",
     "crop_link", "write_precomputed_meshes", "read_legacy_fragment", "IMPORTED_GEOMETRY",
     "imported_geometry", "imported_geometry_of", "study_ecs_classes",
 ]
@@ -234,6 +235,13 @@ def bucket_crop(source: str) -> str | None:
         if source.startswith(prefix):
             return f"s3://{BUCKET}/" + source[len(prefix):].rstrip("/")
     return None
+
+
+def em_assumed(source: str, geometry: "CropGeometry") -> bool:
+    """Whether :func:`crop_link` names the dataset's 8-bit EM (:data:`EM_ARRAY`) for this crop
+    without a record that it is there: a crop of the bucket whose geometry names no EM volume
+    (an imported row, which no build read; a build records the one it found, or ``""``)."""
+    return bucket_crop(source) is not None and geometry.em_array is None
 
 
 def em_source(dataset: str, array: str = EM_ARRAY) -> str:

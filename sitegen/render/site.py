@@ -68,7 +68,7 @@ from sitegen.render import figures as figs
 from sitegen.render import glb
 from sitegen.render import neuroglancer as ng_module
 from sitegen.store import PUBLISHED_FILES, table_csv
-from sitegen.render.format import KINDS, fmt, kind_of
+from sitegen.render.format import KINDS, fmt, fmt_bracket, kind_of
 from sitegen.render.stamp import STAMP_FILE, write_stamp
 from sitegen.render.gallery import CropAssets, build_crop_assets
 from sitegen.render.mathml import restore_math, stash_math_lines
@@ -85,7 +85,7 @@ from sitegen.render.views import (CROP_STAT_COLUMNS, SHOWN_COLUMNS, TABLE_KEYS, 
                                   column_tip, is_text_column, text_cell, empty_table_text,
                                   column_header, measured_span, measured_value,
                                   no_kind_choice, number_attrs, number_text, row_key, table_rows,
-                                  table_view,
+                                  table_view, flat_cut_bracket,
                                   suite_origin as views_suite_origin)
 from sitegen.stats import PREP_CHEMICAL, PREP_HPF, build_tables, gap_counts
 
@@ -583,6 +583,16 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         # Whose wider-suite rows the store holds (views.suite_origin, as the paper reads it).
         return views_suite_origin(data.suite.get("native_topology"))
 
+    def flat_cut() -> dict[str, str] | None:
+        # The flat cuts the store's suite rows allow (views.flat_cut_bracket), printed as a
+        # bracket that holds them: on the study's imported rows, where its unstated cut lies.
+        found = flat_cut_bracket([data.suite.get("native_topology"),
+                                  data.suite.get("matched_topology")])
+        if found is None or found["lo"] <= 0:
+            return None
+        lo, hi = fmt_bracket(found["lo"], found["hi"])
+        return {"lo": lo, "hi": hi, "n": fmt(found["n"], "count")}
+
     def published_check(name: str) -> Markup:
         # Where the store keeps a study's published version of a table, say how the recomputed
         # one compares, row by row: a reader holding the paper's table must not be left to find a
@@ -718,6 +728,36 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
                 out.append({"tissue": str(tissue), "region_group": str(group), "prep": preps[0],
                             "n": len(sub)})
         return out
+
+    def region_mixing_note(url_of_results: str) -> Markup:
+        # A per-tissue row pools its tissue's region groups, whatever preparations imaged them:
+        # a group imaged with one preparation only weighs on one side of the row's comparison.
+        # The paper says so under its per-tissue table; the pages say it beside theirs.
+        lone = one_prep_groups()
+        ungrouped = int((data.per_crop["region_group"].astype(str) == "").sum())
+        why = []
+        if lone:
+            why.append(Markup("{} {} imaged with one preparation only").format(
+                and_list([Markup("{} {} ({} {} crop{})").format(
+                    g["tissue"], g["region_group"], g["n"], g["prep"],
+                    "" if g["n"] == 1 else "s") for g in lone]),
+                "was" if len(lone) == 1 else "were"))
+        if ungrouped:
+            why.append(Markup("{} crop{} no region group, and so no match").format(
+                ungrouped, " has" if ungrouped == 1 else "s have"))
+        matched = "region_matched" in data.tables and len(data.tables["region_matched"]) > 0
+        text = Markup("A per-tissue row pools the tissue's region groups, so a region imaged "
+                      "with one preparation only can move it.")
+        if why:
+            text += Markup(" In this build, {}.").format(and_list(why))
+        if matched:
+            text += Markup(' The <a href="{}">region-matched groups</a>, which hold the region '
+                           "fixed, are the comparison to read for an effect of the "
+                           "preparation.").format(url_of_results + "#region-matched")
+        else:
+            text += Markup(" This build has no region group imaged with both preparations, "
+                           "so no comparison holds the region fixed.")
+        return text
 
     def native_voxel_mismatches(alike: bool = False) -> list[dict[str, str]]:
         # Tissues whose two preparations were imaged at different native voxels: there a native
@@ -951,6 +991,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "references": references, "cite": cite, "count": count, "measured": measured,
         "has_measured": has_measured, "param": param, "stat_param": stat_param, "summary_param": summary_param,
         "provenance_note": provenance_note, "has_column": has_column, "suite_origin": suite_origin,
+        "flat_cut": flat_cut,
         "has_table": has_table, "has_figure": has_figure, "has_suite": has_suite, "suite_param": suite_param,
         "cell_fraction_mirror": cell_fraction_mirror,
         "suite_default": suite_default, "suite_is_default": suite_is_default,
@@ -967,6 +1008,7 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
         "published_check": published_check, "tables_from_store": data.tables_from_store,
         "native_voxel_mismatches": native_voxel_mismatches, "gapless_groups": gapless_groups,
         "one_prep_groups": one_prep_groups, "volumes": volumes,
+        "region_mixing_note": region_mixing_note,
         "native_voxels": native_voxels,
         "multiple_testing": multiple_testing, "concordance": concordance, "gap_floor": gap_floor,
         "ungrouped": tuple(sorted(data.per_crop.loc[data.per_crop["region_group"] == "", "crop"])),
@@ -1028,6 +1070,8 @@ def _base_vars(ctx: _Context, page: str) -> dict[str, Any]:
         # Whether any crop of this store has a mesh: a render-only build of a published table
         # has none, and the pages must neither promise the 3D view nor load its viewer.
         "any_mesh": any(a.has_mesh for a in ctx.assets.values()),
+        # Bucket crops whose link names the 8-bit EM without a record of it (imported rows).
+        "em_assumed": sum(a.em_assumed for a in ctx.assets.values()),
     }
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import re
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -472,6 +472,40 @@ def empty_table_text(name: str, per_crop) -> str:
             f"were screened, and every crop's |H| and |d| lie within "
             f"{fmt(stats.OUTLIER_LOW, 'ratio')}\u2013{fmt(stats.OUTLIER_HIGH, 'ratio')} times its group "
             "median.")
+
+
+#: The |H| quantile columns of a suite topology row, with the share of vertices below each.
+_ABS_QUARTILES = ((0.25, "curvature_abs_p25_per_nm"), (0.5, "curvature_abs_median_per_nm"),
+                  (0.75, "curvature_abs_p75_per_nm"))
+
+
+def flat_cut_bracket(topologies: Sequence[pd.DataFrame | None]) -> dict[str, Any] | None:
+    """The interval of flat cuts c that every row of the suite's topology tables allows, read
+    off its |H| quartiles and its flat share (the share of vertices with |H| <= c): a row whose
+    flat share is above 1/4 (1/2, 3/4) puts c at or above its first quartile (median, third
+    quartile) of |H|, and one whose share is below puts c below it. Returns ``lo``, ``hi`` and
+    ``n``, the crops read, or None where the rows bound it on one side or none (or
+    contradict each other). Applied to the study's published rows it recovers the cut the study
+    left unstated; applied to sitegen's own it brackets the cut they were measured with."""
+    lo, hi, crops = -np.inf, np.inf, set()
+    for table in topologies:
+        if table is None or "fraction_flat" not in table.columns:
+            continue
+        share = pd.to_numeric(table["fraction_flat"], errors="coerce")
+        for level, column in _ABS_QUARTILES:
+            if column not in table.columns:
+                continue
+            q = pd.to_numeric(table[column], errors="coerce")
+            known = share.notna() & q.notna()
+            above, below = q[known & (share > level)], q[known & (share < level)]
+            if len(above):
+                lo = max(lo, float(above.max()))
+            if len(below):
+                hi = min(hi, float(below.min()))
+            crops |= set(table.loc[known, "crop"].astype(str)) if "crop" in table.columns else set()
+    if not (np.isfinite(lo) and np.isfinite(hi)) or lo > hi:
+        return None
+    return {"lo": lo, "hi": hi, "n": len(crops)}
 
 
 def suite_origin(topology: pd.DataFrame | None) -> str | None:

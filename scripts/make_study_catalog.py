@@ -12,7 +12,8 @@ Inputs (copied into the project with their provenance, reference/ecs-analysis/PR
 - docs/membranes/manifest_inspect.json: the study's inspection record of each crop (translation,
   working-grid shape, cell ids, analysed cell), written into the study store's manifest as its
   imported geometry, so that the offline study site's Neuroglancer links centre on each crop,
-  select its cells and highlight the one analysed.
+  select its cells and highlight the one analysed; and its per-crop statistics that the
+  published table leaves out (sitegen.inspection), added to the store's per-crop rows.
 
 Last, it measures the pipeline's own figures into the store (``sitegen measure``: the noise floor,
 the thin-feature bias and the effective protrusion scale, on phantoms at the study's parameters),
@@ -64,6 +65,14 @@ def main() -> None:
                    "inspection manifest; see reference/ecs-analysis/PROVENANCE.md), with the ECS "
                    "classes of results/native_volume_fraction.csv (bm where ecs_bm_voxels > 0)"))
     print(f"wrote {store.manifest_path} (imported geometry of {len(records)} crops)")
+
+    # The per-crop statistics the same record holds and the published table leaves out (the
+    # analysed cell, the whole mesh's faces, the ECS-facing fraction, the gap channel's faces
+    # and colour range): added to the store's rows as the study's own values.
+    from sitegen.inspection import INSPECTION_COLUMNS, with_inspection
+
+    store.write_per_crop(with_inspection(store.read_per_crop(), records))
+    print(f"added {', '.join(INSPECTION_COLUMNS)} to {store.per_crop_path}")
 
     # The study's published per-tissue tables, kept beside the recomputed ones so that the site
     # can say row by row how they compare (sitegen.store.PUBLISHED_FILES).

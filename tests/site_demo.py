@@ -118,6 +118,12 @@ def make_study_store(root: Path, *, with_tables: bool = True, with_geometry: boo
     from sitegen.build import sync_with_catalog
 
     sync_with_catalog(store, load_catalog(STUDY_CATALOG))
+    # And the statistics of the study's inspection record, as the shipped store's rows have
+    # them (scripts/make_study_catalog.py).
+    from sitegen.inspection import with_inspection
+
+    store.write_per_crop(with_inspection(
+        store.read_per_crop(), json.loads(STUDY_INSPECT.read_text(encoding="utf-8"))))
     # As the shipped study store holds them (scripts/make_study_catalog.py): the published
     # per-tissue tables and statistics, to be compared with the recomputed ones, and the
     # study's wider suite per crop (imported rows).

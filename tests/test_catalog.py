@@ -6,6 +6,7 @@ import csv
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from sitegen.catalog import PREPS, load_catalog
@@ -475,8 +476,13 @@ def test_every_bad_row_is_named_in_one_error(tmp_path):
 def test_the_shipped_study_table_is_the_published_one_with_the_manifests_two_labels():
     """study/results/ holds the published per-crop table: every number and label as published,
     except the anatomy of the two crops the published table leaves blank, which the study's
-    crop manifest gives (study/README.md says so, as does the Overview's crops_note)."""
+    crop manifest gives (study/README.md says so, as does the Overview's crops_note), plus the
+    columns of the study's inspection record that the table leaves out (sitegen.inspection)."""
+    import json
+
     import pandas as pd
+
+    from sitegen.inspection import INSPECTION_COLUMNS, with_inspection
 
     ref = ROOT / "reference" / "ecs-analysis"
     shipped = pd.read_csv(ROOT / "study" / "results" / "membrane_topology_per_crop.csv",
@@ -484,7 +490,14 @@ def test_the_shipped_study_table_is_the_published_one_with_the_manifests_two_lab
     published = pd.read_csv(ref / "results" / "membrane_topology_per_crop.csv",
                             keep_default_na=False)
     manifest = pd.read_csv(ref / "dataset_crop_manifest.csv", keep_default_na=False)
-    assert list(shipped.columns) == list(published.columns)
+    assert list(shipped.columns) == list(published.columns) + list(INSPECTION_COLUMNS)
+    records = json.loads((ref / "docs" / "membranes" / "manifest_inspect.json").read_text())
+    added = with_inspection(published, records).set_index("crop").sort_index()
+    for column in INSPECTION_COLUMNS:
+        np.testing.assert_array_equal(
+            shipped.set_index("crop").sort_index()[column].to_numpy(float),
+            added[column].to_numpy(float), err_msg=column)
+    shipped = shipped[list(published.columns)]
     shipped, published = (t.set_index("crop").sort_index() for t in (shipped, published))
     assert list(shipped.index) == list(published.index)
     relabelled = published.index[published["anatomy"] == ""]

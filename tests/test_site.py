@@ -376,8 +376,10 @@ def test_study_neuroglancer_links_match_crop_metadata(study):
             assert [s.url for s in state.layers[name].source] == [f"zarr://{entry.source}/{name}"]
         assert [s.url for s in state.layers["cells"].source] == [f"zarr://{entry.source}/cell"]
         assert sorted(int(s) for s in state.layers["cells"].segments) == sorted(rec["cell_ids"])
-        # The published table has no cell_id; the inspection record names the analysed cell.
-        assert "cell_id" not in study.store.read_per_crop().columns
+        # The published table has no cell_id; the inspection record names the analysed cell,
+        # which the store's row carries (sitegen.inspection) and the link highlights.
+        row = study.store.read_per_crop().set_index("crop").loc[entry.crop]
+        assert int(row["cell_id"]) == int(rec["cell"])
         assert dict(state.layers["cells"].segment_colors) == {int(rec["cell"]): ng.ANALYSED_COLOUR}
         vox = np.full(3, float(rec["voxel_nm"]))
         centre = (np.asarray(rec["translation_nm"], float) - vox / 2
@@ -2131,3 +2133,16 @@ def test_the_per_tissue_tables_say_they_pool_regions_and_point_to_the_matched_on
                    for a in root.iter("a")), page
     caption = " ".join(_text(_parse(study.site / "figures.html")).split())
     assert "A column pools its tissue's region groups" in caption
+
+
+def test_the_study_crop_pages_show_the_inspection_records_statistics(study):
+    """SPEC section 1.10's per-crop statistics that the published table leaves out come from the
+    study's inspection record (sitegen.inspection): crop1033's page shows its ECS-facing share
+    (0.419 in the record, SPEC's 0.42 beside an ecs_frac of 0.048) and the whole mesh's faces,
+    and the Overview says where those values come from."""
+    page = " ".join(_text(_parse(study.site / "crops" / "crop1033.html")).split())
+    assert "faces of the whole cell's mesh 47000 ECS-facing share of the mesh 0.419" in page
+    assert "analysed cell (id) 2 cells in the crop 22" in page
+    overview = " ".join(_text(_parse(study.site / "index.html")).split())
+    assert ("with the statistics of the study's inspection record that the table leaves out, "
+            "such as the ECS-facing fraction") in overview

@@ -557,7 +557,11 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
                 "gap is sampled, the suite's flat cut, or the area its protrusion densities are "
                 "counted on).").format(
                 _some_of(origin["imported"], origin["rows"]), table,
-                Markup(", and its wider metric suite") if data.suite else Markup("")))
+                # The inspection record's statistics (sitegen.inspection), where rows hold them.
+                (Markup(", with the statistics of the study's inspection record that the table "
+                        "leaves out, such as the ECS-facing fraction")
+                 if "ecs_facing_frac" in data.per_crop.columns else Markup(""))
+                + (Markup(", and its wider metric suite") if data.suite else Markup(""))))
             if has_all_figures(data.manifest):
                 suite_floors = all(measured_value(data.manifest, k) is not None for k in (
                     "suite_tilted_roughness_max_nm", "suite_tilted_fraction_flat",

@@ -2141,8 +2141,8 @@ def test_the_study_crop_pages_show_the_inspection_records_statistics(study):
     (0.419 in the record, SPEC's 0.42 beside an ecs_frac of 0.048) and the whole mesh's faces,
     and the Overview says where those values come from."""
     page = " ".join(_text(_parse(study.site / "crops" / "crop1033.html")).split())
-    assert "faces of the whole cell's mesh 47000 ECS-facing share of the mesh 0.419" in page
-    assert "analysed cell (id) 2 cells in the crop 22" in page
+    assert "faces of the whole cell's mesh47000 ECS-facing share of the mesh0.419" in page
+    assert "analysed cell (id)2 cells in the crop22" in page
     overview = " ".join(_text(_parse(study.site / "index.html")).split())
     assert ("with the statistics of the study's inspection record that the table leaves out, "
             "such as the ECS-facing fraction") in overview

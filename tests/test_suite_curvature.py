@@ -25,7 +25,6 @@ from sitegen.phantoms import make
 P = SuiteParams()
 ROOT = Path(__file__).resolve().parents[1]
 STUDY_SUITE = ROOT / "study" / "results" / "suite"
-METHODS = ROOT / "content" / "pages" / "methods.md"
 
 
 def test_the_shares_split_at_the_flat_cut_with_its_ends_flat():
@@ -55,9 +54,15 @@ def test_the_flat_cut_is_the_one_the_studys_table_implies(scope):
         high = min([high] + [v for q, v in quartiles if q >= r.fraction_flat])
     print(f"\n{scope}: the table allows a flat cut in [{low:.7f}, {high:.7f}] /nm")
     assert low <= P.flat_curvature_per_nm <= high
-    # The Methods page and the parameter's doc quote this bracket.
+    # The Methods page reads this bracket off the store's rows (views.flat_cut_bracket, printed
+    # outward by fmt_bracket), and the parameter's doc quotes it.
+    from sitegen.render.format import fmt_bracket
+    from sitegen.render.views import flat_cut_bracket
+
+    found = flat_cut_bracket([table])
+    assert (found["lo"], found["hi"], found["n"]) == (low, high, 55)
+    assert fmt_bracket(low, high) == (f"{low:.7f}", f"{high:.7f}")
     quoted = f"between {low:.7f} and {high:.7f} /nm"
-    assert quoted in METHODS.read_text(encoding="utf-8")
     assert quoted in SuiteParams.field_docs()["flat_curvature_per_nm"]
     shares = table.fraction_convex + table.fraction_concave + table.fraction_flat
     np.testing.assert_allclose(shares, 1.0, atol=1e-12)

@@ -96,6 +96,13 @@ SURFACE_LEVEL = 0.5
 #: A vertex faces the ECS when an ECS voxel centre lies within this many voxels (max-norm):
 #: Metric 8's test at its default radius, whatever ``[analysis] ecs_facing_radius_vox`` says.
 ECS_FACING_RADIUS_VOX = 1
+#: A cell's surface blur runs (and marching cubes looks) this many voxels beyond the cell's
+#: box, not the whole of its padding: every cube that crosses the level lies within one voxel.
+SURFACE_BAND_VOX = 2
+#: Where a scale's blur runs on the voxels themselves, the blur that a deviation reads keeps
+#: this many voxels around the cell's box (its vertices lie within one voxel of the box, and
+#: the trilinear reading touches the next voxel), not the blur's whole reach.
+DEVIATION_BAND_VOX = 3
 #: Vertices this many voxels or fewer from a crop face are left out (Metric 8's cap trim).
 FACE_TRIM_VOX = 2.0
 #: A scale s is measured on the membrane farther than TRIM_SCALES * s from every crop face.
@@ -137,14 +144,15 @@ def _bounding_boxes(cells: np.ndarray) -> dict[int, tuple[slice, ...]]:
     return {int(ids[j]): boxes[j - first] for j in range(first, ids.size)}
 
 
-def _padded_gaussian(core: np.ndarray, pad, sigma) -> np.ndarray:
+def _padded_gaussian(core: np.ndarray, pad, sigma, out: np.ndarray | None = None) -> np.ndarray:
     """``gaussian_filter(np.pad(core, pad), sigma, mode="nearest", truncate=4.0)`` in float32,
     the same to the bit, with each axis padded only just before its own pass.
 
     The padding is zeros, and a line of zeros stays zeros under a blur along it, so a pass need
     not run over the zeros that stand beside the core in the axes still to come: the first pass
     runs on the core padded along its own axis alone, and so on. For a cell's box padded by the
-    reach of the 30 nm blur this saves about a quarter of the work."""
+    reach of the 30 nm blur this saves about a quarter of the work. ``out``, when given, is a
+    float32 array (or view) of zeros of the padded shape that receives the field."""
     core = np.asarray(core)
     sigma = np.broadcast_to(np.asarray(sigma, float), (core.ndim,))
     pad = [tuple(int(w) for w in p) for p in pad]
@@ -153,7 +161,8 @@ def _padded_gaussian(core: np.ndarray, pad, sigma) -> np.ndarray:
     # axes done so far and of its own, and the core of the axes still to come: the lines that
     # padding axis by axis would have made and blurred, without a copy per axis (about 1.8x
     # faster on a cell's box, the same numbers to the bit).
-    field = np.zeros([n + a + b for n, (a, b) in zip(core.shape, pad)], dtype=np.float32)
+    field = np.zeros([n + a + b for n, (a, b) in zip(core.shape, pad)], dtype=np.float32) \
+        if out is None else out
     inner = tuple(slice(a, a + n) for n, (a, _) in zip(core.shape, pad))
     field[inner] = core
     for axis in range(core.ndim):
@@ -164,8 +173,36 @@ def _padded_gaussian(core: np.ndarray, pad, sigma) -> np.ndarray:
     return field
 
 
+def _block_counts(inside: np.ndarray, m) -> np.ndarray:
+    """Each m-block's count of True voxels (``inside``'s shape a whole number of blocks), by
+    adding the block's slices axis by axis in the narrowest unsigned integer that holds
+    prod(m): whole numbers, so the counts are those of any order of summation (the same to the
+    bit as summing the (c, m, c, m, c, m) view), at a fraction of the cost of numpy's reduction
+    over an inner axis of a cast."""
+    total = int(np.prod(m))
+    dtype = np.uint8 if total <= 0xFF else np.uint16 if total <= 0xFFFF else np.int32
+    x = inside.view(np.uint8)
+    for axis, k in enumerate(int(k) for k in m):
+        if k == 1:
+            continue
+        split = x.reshape(x.shape[:axis] + (x.shape[axis] // k, k) + x.shape[axis + 1:])
+        part = [slice(None)] * split.ndim
+        part[axis + 1] = 0
+        acc = split[tuple(part)].astype(dtype)
+        for j in range(1, k):
+            part[axis + 1] = j
+            acc += split[tuple(part)]
+        x = acc
+    return x
+
+
+def _coarsening(scale_nm: float, voxel_nm: np.ndarray) -> np.ndarray:
+    """The whole factor m per axis by which the blur at ``scale_nm`` coarsens the voxels."""
+    return np.maximum(1, np.floor(scale_nm / (COARSEN * voxel_nm)).astype(int))
+
+
 def _blurred(labels: np.ndarray, value, region: tuple[slice, ...], scale_nm: float,
-             voxel_nm: np.ndarray):
+             voxel_nm: np.ndarray, mask: np.ndarray | None = None, band: int | None = None):
     """The indicator ``labels == value`` blurred at ``scale_nm``, where the indicator is zero
     outside ``region``, on a grid coarsened by a whole factor m per axis.
 
@@ -177,38 +214,53 @@ def _blurred(labels: np.ndarray, value, region: tuple[slice, ...], scale_nm: flo
     1e-3 of the field. Only the region's blocks are averaged; zeros stand around them as far as
     the blur reaches or the array goes, and beyond an array face the field continues as its
     last block (scipy's ``nearest``), so a cell's blur costs its own box, not the crop.
+    ``mask``, when given, is ``labels[region] == value`` with ``region`` the value's bounding
+    box (no voxel of the value outside it): the indicator of the blocks is then that mask with
+    False around it, the same booleans without comparing the labels again at every scale.
+    ``band``, when given, keeps only that many blocks of the zeros around the region (not the
+    blur's whole reach): a pass's lines then end on a zero that ``nearest`` repeats, so the
+    field within the band is the same to the bit, and the field beyond it is left out.
     Returns (field, m, origin): coarse voxel j is centred on fine coordinate j m + origin.
     """
-    m = np.maximum(1, np.floor(scale_nm / (COARSEN * voxel_nm)).astype(int))
+    m = _coarsening(scale_nm, voxel_nm)
     sigma = np.sqrt(np.maximum((scale_nm / voxel_nm) ** 2 - m**2 / 12.0, 0.0)) / m
     reach = np.ceil(4.0 * sigma).astype(int) + 1      # gaussian_filter's radius at truncate=4
     shape = np.asarray(labels.shape)
     lo = np.array([r.start for r in region]) // m     # first block of the region
     hi = -(-np.array([r.stop for r in region]) // m)  # one past its last block
     blocks = -(-shape // m)
-    inside = labels[tuple(slice(a * k, min(b * k, n)) for a, b, k, n in zip(lo, hi, m, shape))] \
-        == value
+    blocks_at = tuple(slice(a * k, min(b * k, n)) for a, b, k, n in zip(lo, hi, m, shape))
+    if mask is None:
+        inside = labels[blocks_at] == value
+    else:
+        inside = np.zeros([b.stop - b.start for b in blocks_at], dtype=bool)
+        inside[tuple(slice(r.start - b.start, r.stop - b.start)
+                     for r, b in zip(region, blocks_at))] = mask
     if np.any(m > 1):
         # A partial last block (at the array's far face) is completed with its face voxels.
-        inside = np.pad(inside, [(0, (-n) % k) for n, k in zip(inside.shape, m)], mode="edge")
-        c = [n // k for n, k in zip(inside.shape, m)]
-        # Each block's count of cell voxels, summed in integers over the outer axes first (the
-        # cheap order): a count is a whole number, so the float32 mean is the same to the bit
-        # in any order of summation.
-        counts = inside.view(np.uint8).reshape(c[0], m[0], c[1], m[1], c[2], m[2])
-        counts = counts.sum(axis=1, dtype=np.int32).sum(axis=2).sum(axis=3)
+        widths = [(0, (-n) % k) for n, k in zip(inside.shape, m)]
+        if any(w for _, w in widths):
+            inside = np.pad(inside, widths, mode="edge")
+        # Each block's count of cell voxels, in integers: a count is a whole number, so the
+        # float32 mean is the same to the bit in any order of summation.
+        counts = _block_counts(inside, m)
         field = counts.astype(np.float32) / float(np.prod(m))
     else:
-        field = inside.astype(np.float32)
+        field = inside          # _padded_gaussian writes it into its float32 field as 0 / 1
+    if band is not None:
+        reach = np.minimum(reach, int(band))
     before, after = np.minimum(lo, reach), np.minimum(blocks - hi, reach)
     field = _padded_gaussian(field, list(zip(before, after)), sigma)
     return field, m, (lo - before) * m + (m - 1) / 2.0
 
 
 def _deviation(field: np.ndarray, m: np.ndarray, origin: np.ndarray, points_vox: np.ndarray,
-               scale_nm: float, voxel_nm: np.ndarray) -> np.ndarray:
+               scale_nm: float, voxel_nm: np.ndarray, banded: bool = False):
     """The deviation of points (fine voxel coordinates) from the 0.5 level set of a field of
-    :func:`_blurred`."""
+    :func:`_blurred`. ``banded``: the field is a band of the whole one (``_blurred``'s
+    ``band``) that holds every voxel the reading touches; None is returned where the answer
+    needs the whole field (the band does not cross 0.5, or a point lies beyond the plane
+    model and needs the smoothed surface's mesh)."""
     coarse = (points_vox - origin) / m
     # Cubic splines on a coarsened field; on the voxels themselves (m = 1, a Gaussian of at least
     # two voxels) trilinear reading is within 1 % of a deviation and saves the spline prefilter,
@@ -216,10 +268,14 @@ def _deviation(field: np.ndarray, m: np.ndarray, origin: np.ndarray, points_vox:
     order = 1 if np.all(m == 1) else 3
     fv = ndimage.map_coordinates(field, coarse.T, order=order, mode="nearest").astype(np.float64)
     if not field.min() < 0.5 < field.max():
+        if banded:
+            return None   # the whole field may still cross 0.5 beyond the band
         # The cell vanishes (or fills everything) at this scale: it has no smoothed surface.
         return np.full(len(points_vox), np.nan)
     d = -scale_nm * special.ndtri(np.clip(fv, NEAR_F, 1 - NEAR_F))
     far = (fv < NEAR_F) | (fv > 1 - NEAR_F)
+    if banded and far.any():
+        return None
     if far.any():
         verts, _, _, _ = measure.marching_cubes(field, 0.5)
         verts_nm = (verts * m + origin) * voxel_nm
@@ -241,7 +297,7 @@ def deviation_from_smoothed(indicator: np.ndarray, points_vox: np.ndarray, scale
 
 
 def local_extrema(points_nm: np.ndarray, values: np.ndarray, amplitude: float,
-                  radius_nm: float) -> np.ndarray:
+                  radius_nm: float, tree: cKDTree | None = None) -> np.ndarray:
     """Indices of the points that are the largest within ``radius_nm`` (ties to the lower index)
     and stand more than ``amplitude`` above the lowest point of that ball, sorted.
 
@@ -253,6 +309,8 @@ def local_extrema(points_nm: np.ndarray, values: np.ndarray, amplitude: float,
     radius, so only each cube's largest point can be an extreme. A head that another head
     within the radius outranks is no extreme either (that head is a point of its ball), which a
     search among the few heads settles; the rest are checked against every point of their ball.
+    ``tree``, when given, is ``cKDTree(points_nm)`` (protrusions and indentations search the
+    same points: one tree serves both, the same balls).
     """
     if len(values) == 0:
         return np.empty(0, dtype=np.int64)
@@ -274,7 +332,8 @@ def local_extrema(points_nm: np.ndarray, values: np.ndarray, amplitude: float,
         lost = np.zeros(len(values), dtype=bool)
         lost[np.where(a_wins, b, a)] = True
         heads = heads[~lost[heads]]
-    tree = cKDTree(points_nm)
+    if tree is None:
+        tree = cKDTree(points_nm)
     out = []
     for chunk in np.array_split(heads, max(1, len(heads) // 2048)):
         # Each head's ball, flattened: `owner` says which head a neighbour belongs to.
@@ -295,11 +354,25 @@ def local_extrema(points_nm: np.ndarray, values: np.ndarray, amplitude: float,
 
 def _cell_deviation(cells: np.ndarray, cid: int, bbox: tuple[slice, ...],
                     points_crop_vox: np.ndarray, scale_nm: float,
-                    voxel_nm: np.ndarray) -> np.ndarray:
-    """:func:`deviation_from_smoothed` of cell ``cid`` (inside ``bbox``) in the whole crop."""
+                    voxel_nm: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    """:func:`deviation_from_smoothed` of cell ``cid`` (inside ``bbox``, its bounding box, where
+    ``mask`` is ``cells[bbox] == cid`` when given) in the whole crop."""
     if points_crop_vox.size == 0:
         return np.empty(0)
-    f, m, origin = _blurred(cells, cid, bbox, scale_nm, voxel_nm)
+    if np.all(_coarsening(scale_nm, voxel_nm) == 1):
+        # On the voxels themselves the reading is trilinear, so it touches the field only at
+        # the voxels around each point, all within one voxel of the cell's box (the membrane's
+        # vertices are): the blur of a band of DEVIATION_BAND_VOX voxels around the box holds
+        # them to the bit (see _blurred's ``band``), at about half the cost of the blur's
+        # whole reach at 30 nm on 8 nm voxels. A band that does not cross 0.5 (the whole field
+        # may) or a point beyond the plane model (which reads the whole field's mesh) falls
+        # back to the whole field, so the deviations are the same to the bit either way.
+        f, m, origin = _blurred(cells, cid, bbox, scale_nm, voxel_nm, mask=mask,
+                                band=DEVIATION_BAND_VOX)
+        d = _deviation(f, m, origin, points_crop_vox, scale_nm, voxel_nm, banded=True)
+        if d is not None:
+            return d
+    f, m, origin = _blurred(cells, cid, bbox, scale_nm, voxel_nm, mask=mask)
     return _deviation(f, m, origin, points_crop_vox, scale_nm, voxel_nm)
 
 
@@ -308,11 +381,29 @@ def _cell_surface(mask: np.ndarray, sigma_vox: float, pad=((0, 0),) * 3):
     ``sigma_vox`` (beyond a crop face the voxels on it are repeated, so the surface stays open
     there) and
     marching cubes at :data:`SURFACE_LEVEL`. Returns vertices in voxel coordinates of the padded
-    mask and faces wound outward, or None when the blurred mask never reaches that level."""
-    field = _padded_gaussian(mask, pad, sigma_vox)
+    mask and faces wound outward, or None when the blurred mask never reaches that level.
+
+    Only the :data:`SURFACE_BAND_VOX` voxels of the padding next to the mask are blurred (the
+    rest stays 0) and marched: outside the mask's array the blurred indicator is at most the
+    kernel's mass on one side of its centre, (1 - w_0) / 2 < 0.5, so every cube that crosses the
+    level has its corners within one voxel of the mask's array, where the band's values are
+    those of the whole padding to the bit (a pass's lines reach zeros either way, and
+    ``nearest`` repeats a zero). Marching cubes meets the same crossing cubes in the same order
+    on the same array shape: the same vertices and faces, to the bit."""
+    pad = [tuple(int(w) for w in p) for p in pad]
+    band = [(min(a, SURFACE_BAND_VOX), min(b, SURFACE_BAND_VOX)) for a, b in pad]
+    cubes = None
+    if band == pad:
+        field = _padded_gaussian(mask, pad, sigma_vox)
+    else:
+        field = np.zeros([n + a + b for n, (a, b) in zip(mask.shape, pad)], dtype=np.float32)
+        region = tuple(slice(a - c, a + n + d) for (a, _), (c, d), n in zip(pad, band, mask.shape))
+        _padded_gaussian(mask, band, sigma_vox, out=field[region])
+        cubes = np.zeros(field.shape, dtype=bool)
+        cubes[region] = True
     if not field.min() < SURFACE_LEVEL < field.max():
         return None
-    verts, faces, _, _ = measure.marching_cubes(field, SURFACE_LEVEL)
+    verts, faces, _, _ = measure.marching_cubes(field, SURFACE_LEVEL, mask=cubes)
     # scikit-image winds a bright object's faces inward; the sign of H is still calibrated.
     return verts, np.ascontiguousarray(faces[:, ::-1], dtype=np.int64)
 
@@ -422,7 +513,7 @@ def membrane_topology(cells, ecs, voxel_size_nm, params: Any, *,
             # Each scale over the membrane at least TRIM_SCALES * s from the crop's faces, where
             # the blur no longer sees past them.
             inner = keep & (wall_nm > TRIM_SCALES * s)
-            d = _cell_deviation(cells, cid, bbox, crop_vox[inner], s, vox)
+            d = _cell_deviation(cells, cid, bbox, crop_vox[inner], s, vox, mask)
             ok = np.isfinite(d)          # NaN: the cell has no surface left at this scale
             sum_wd2[s] += float(np.sum(area[inner][ok] * d[ok] ** 2))
             sum_ws[s] += float(area[inner][ok].sum())
@@ -432,14 +523,16 @@ def membrane_topology(cells, ecs, voxel_size_nm, params: Any, *,
         # judged against every vertex of their ball, which reaches `radius` beyond that region:
         # a slope at the region's edge then has its rivals and makes no false extreme.
         judged = keep & (wall_nm > TRIM_SCALES * big_s - radius)
-        d200 = _cell_deviation(cells, cid, bbox, crop_vox[judged], big_s, vox)
+        d200 = _cell_deviation(cells, cid, bbox, crop_vox[judged], big_s, vox, mask)
         if not np.isfinite(d200).all():
             continue
         counted = wall_nm[judged] > TRIM_SCALES * big_s
         sum_wp += float(area[judged][counted].sum())
         pts = verts_nm[judged]
+        tree = cKDTree(pts) if len(pts) else None
         for outward in (1.0, -1.0):
-            found = local_extrema(pts, outward * d200, params.protrusion_amplitude_nm, radius)
+            found = local_extrema(pts, outward * d200, params.protrusion_amplitude_nm, radius,
+                                  tree=tree)
             n = int(np.count_nonzero(counted[found]))
             if outward > 0:
                 n_prot += n

@@ -302,8 +302,7 @@ def _open_root(url: str, storage_options: Mapping[str, Any] | None, timeout_s: f
         if type(exc).__name__ in ("GroupNotFoundError", "NodeTypeValidationError"):
             raise CropReadError(f"{url}: no such crop (no zarr group there)") from None
         hint = (_not_json_hint(None, target, url, ".", options)
-                if local is None and isinstance(exc, ValueError) and "JSON" in type(exc).__name__
-                else "")
+                if local is None and _is_json_error(exc) else "")
         raise CropReadError(f"{url}: cannot open the crop group{_bad_document(url, '.', exc)} "
                             f"({type(exc).__name__}: {exc}){hint}") from None
 
@@ -656,6 +655,11 @@ def _bad_document(url: str, node: str | None, exc: BaseException) -> str:
     return ""
 
 
+def _is_json_error(exc: BaseException) -> bool:
+    """Whether zarr's error is a document that does not parse as JSON (its JSONDecodeError)."""
+    return isinstance(exc, ValueError) and "JSON" in type(exc).__name__
+
+
 #: How much of a document that is not JSON the message quotes.
 QUOTED_CHARS = 40
 
@@ -701,8 +705,7 @@ def _remote_not_json(group: Any, url: str, node: str, exc: BaseException) -> str
     """:func:`_not_json_hint` for a class or array of an open remote crop group, asked with the
     options the group was opened with; "" for a local crop
     (:func:`_bad_document` names its file) or another error."""
-    if local_path(url) is not None or not (isinstance(exc, ValueError)
-                                           and "JSON" in type(exc).__name__):
+    if local_path(url) is not None or not _is_json_error(exc):
         return ""
     # The store's own file system is asynchronous (zarr drives it from its event loop): a
     # synchronous one is opened on the crop's URL with the same options, timeouts included.

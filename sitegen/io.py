@@ -750,6 +750,19 @@ def _members(group) -> str:
         return "no members its store can list"
 
 
+def _has_class(group, url: str, name: str) -> bool:
+    """Whether the open crop group has the member ``name``. zarr answers by reading the
+    member's metadata, so a class whose documents do not parse fails here, before
+    :func:`read_multiscale`: it is named as that function names it (its file, for a local crop;
+    its document's URL, for a remote one)."""
+    try:
+        return name in group
+    except _UNREADABLE as exc:
+        raise CropReadError(f"{url}: class {name!r}: cannot read its metadata"
+                            f"{_bad_document(url, name, exc)} ({type(exc).__name__}: {exc})"
+                            + _remote_not_json(group, url, name, exc)) from None
+
+
 def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Level:
     """Read level ``scale_path`` of the multiscale class group ``name`` of an open crop group."""
     import zarr
@@ -960,7 +973,7 @@ def _read_crop(url: str, ecs_classes: Sequence[str], scale: str,
     # Asked one by one, not listed: an HTTP server or object store that serves files but does
     # not list folders (most do not) answers a member's own metadata, and a listing there is
     # empty. A member that is an array, not a multiscale group, is then named as such below.
-    present = [c for c in ecs_classes if c in group]
+    present = [c for c in ecs_classes if _has_class(group, url, c)]
     if not present:
         raise CropReadError(
             f"{url}: no ECS array in this crop (looked for {', '.join(map(repr, ecs_classes))}; "
@@ -970,7 +983,7 @@ def _read_crop(url: str, ecs_classes: Sequence[str], scale: str,
     # A class the study counts as ECS that this read leaves out changes the ECS, and with it the
     # chosen cell and its patch: said, not assumed (checked by name, as above).
     for name in STUDY_ECS_CLASSES:
-        if name not in ecs_classes and name in group:
+        if name not in ecs_classes and _has_class(group, url, name):
             notes.append(f"the crop has class {name!r}, which the ECS classes asked for "
                          f"({', '.join(map(repr, ecs_classes))}) leave out of the ECS; the "
                          "study counted it as ECS (ecs_classes = ["

@@ -346,12 +346,12 @@ def test_metadata_that_is_no_json_is_a_read_error(http_root, phantom, zarr_forma
     (path / "ecs" / meta).write_text("<html><body>Service unavailable</body></html>")
     for url, where in ((str(path), f" in ecs/{meta}"),
                        (f"{base}/{path.relative_to(folder).as_posix()}", "")):
-        # Listing the crop's classes already parses the broken file, so the error may name the
-        # crop rather than the class; either way one error naming the crop and the cause, and
-        # for a local crop the file (a remote crop's server is asked nothing more).
-        with pytest.raises(CropReadError, match=re.escape(url) + r": (class 'ecs': cannot read its "
-                                                r"metadata|cannot read the crop's metadata)"
-                                                + re.escape(where) + r" \(JSONDecodeError: "):
+        # Asking whether the crop has the class already parses the broken file: the error names
+        # the crop, the class and the cause, and for a local crop the file (a remote crop's
+        # document is named by its URL: test_a_remote_document_that_is_no_json_is_named_by_its_url).
+        with pytest.raises(CropReadError, match=re.escape(url) + r": class 'ecs': cannot read its "
+                                                r"metadata" + re.escape(where)
+                                                + r" \(JSONDecodeError: "):
             open_crop(url)
 
 
@@ -904,7 +904,7 @@ PAGE = "<html><body>Service unavailable, please try again later</body></html>"
 
 
 @pytest.mark.parametrize("zarr_format,meta", [(2, ".zattrs"), (3, "zarr.json")])
-@pytest.mark.parametrize("node", [".", "cell", "cell/s0"])
+@pytest.mark.parametrize("node", [".", "cell", "cell/s0", "ecs", "ecs/s0"])
 def test_a_remote_document_that_is_no_json_is_named_by_its_url(http_root, phantom, zarr_format,
                                                                  meta, node):
     """A server that answers one of a crop's metadata documents with an HTML page (status 200):
@@ -913,7 +913,7 @@ def test_a_remote_document_that_is_no_json_is_named_by_its_url(http_root, phanto
     it begins (40 characters), and says what the server may have sent."""
     folder, base = http_root
     path = _write(phantom, folder, zarr_format=zarr_format)
-    if node == "cell/s0" and zarr_format == 2:
+    if node.endswith("s0") and zarr_format == 2:
         meta = ".zarray"   # a v2 array's own document; its .zattrs may be absent
     (path / node / meta).write_text(PAGE)
     url = f"{base}/{path.relative_to(folder).as_posix()}"

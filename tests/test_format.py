@@ -176,3 +176,23 @@ def test_a_bracket_needs_an_ordered_positive_interval():
     for lo, hi in ((0.0, 1.0), (2.0, 1.0), (1.0, math.inf)):
         with pytest.raises(ValueError, match="fmt_bracket needs 0 < lo <= hi"):
             fmt_bracket(lo, hi)
+
+
+@pytest.mark.parametrize("lo,hi,expected", [
+    # 3 digits (step 1e-5): 0.00190..0.00202 widens 0.0001114 by 7.7 %; 4 digits (step 1e-6):
+    # 0.001900..0.002012 by 0.54 %. The upper end 0.0020114 must go UP to 0.002012 (a rounding
+    # to nearest would print 0.002011 and exclude hi).
+    (0.0019, 0.0020114, ("0.001900", "0.002012")),
+    # width 0.4998: 3 digits give 5.00..5.51 (+2.04 %, over the 2 % slack), 4 digits
+    # 5.005..5.505 (+0.04 %).
+    (5.0051, 5.5049, ("5.005", "5.505")),
+    # hi >= 1000: 3 significant digits would need negative places (1230..5680); no decimals
+    # are printed instead: 1230..5679 widens 4448.5 by 0.01 %.
+    (1230.4, 5678.9, ("1230", "5679")),
+])
+def test_a_bracket_rounds_outward_at_the_fewest_digits_within_the_slack(lo, hi, expected):
+    from sitegen.render.format import fmt_bracket
+
+    assert fmt_bracket(lo, hi) == expected
+    low, high = map(float, expected)
+    assert low <= lo and high >= hi

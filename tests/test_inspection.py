@@ -71,3 +71,41 @@ def test_a_record_of_another_run_or_without_a_field_is_named(published, records)
     with pytest.raises(ValueError, match=re.escape(
             f"{crop}: field 'gap_faces': the inspection record gives no number for it")):
         with_inspection(rows, [lacking])
+
+
+@pytest.mark.parametrize("column", ["ecs_frac", "gap_bounded_frac"])
+def test_fractions_agree_to_half_a_unit_of_the_records_third_decimal(published, records, column):
+    """The record prints fractions to three decimals: a row within 5e-4 of it is the same run
+    (4e-4 off is accepted), one beyond is not (6e-4 off raises)."""
+    from sitegen.inspection import with_inspection
+
+    rows = published.head(1).copy()
+    record = next(r for r in records if r["crop"] == rows["crop"].iloc[0])
+    rows[column] = float(record[column]) + 4e-4
+    assert with_inspection(rows, [record])["cell_id"].iloc[0] == record["cell"]
+    rows[column] = float(record[column]) + 6e-4
+    with pytest.raises(ValueError, match=re.escape(f"field {column!r}") + ".*not the same run"):
+        with_inspection(rows, [record])
+
+
+def test_a_record_without_a_shared_field_is_not_checked_on_it(published, records):
+    """A shared value only the row holds cannot disagree: the record is used."""
+    from sitegen.inspection import with_inspection
+
+    rows = published.head(1)
+    record = dict(next(r for r in records if r["crop"] == rows["crop"].iloc[0]))
+    del record["gap_bounded_frac"]
+    out = with_inspection(rows, [record])
+    assert out["ecs_facing_frac"].iloc[0] == record["ecs_facing_frac"]
+
+
+def test_a_crop_without_a_record_does_not_stop_the_rows_after_it(published, records):
+    """A crop the record does not hold gets no inspection statistics; the rows after it do."""
+    from sitegen.inspection import with_inspection
+
+    rows = published.head(3)
+    first = rows["crop"].iloc[0]
+    out = with_inspection(rows, [r for r in records if r["crop"] != first])
+    assert out["n_cells"].isna().tolist() == [True, False, False]
+    assert out["n_cells"].iloc[2] == next(r["n_cells"] for r in records
+                                          if r["crop"] == rows["crop"].iloc[2])

@@ -12,6 +12,7 @@ import pytest
 from sitegen import phantoms
 from sitegen.errors import CropReadError
 from sitegen.io import open_crop
+from types import SimpleNamespace
 
 
 @pytest.fixture
@@ -360,8 +361,10 @@ def test_metadata_that_is_no_json_is_a_read_error(http_root, phantom, zarr_forma
 def test_a_local_document_that_is_no_json_is_named_by_its_file(tmp_path, phantom, doc):
     path = _write(phantom, tmp_path, zarr_format=2)
     (path / doc).write_text("{not json")
-    with pytest.raises(CropReadError, match=re.escape(f" in {doc} (JSONDecodeError: ")):
+    with pytest.raises(CropReadError, match=re.escape(f" in {doc} (JSONDecodeError: ")) as err:
         open_crop(str(path))
+    # Its file is named; no server was asked, so none is said to have answered.
+    assert "server" not in str(err.value)
 
 
 @pytest.mark.parametrize("zarr_format, doc, text, said", [
@@ -955,3 +958,65 @@ def test_a_remote_document_that_parses_when_asked_again_gets_the_general_hint(mo
             raise ConnectionResetError("gone")
 
     assert sio._not_json_hint(Broken(), "h/crop1", "http://h/crop1", ".") == general
+
+
+class _Answers:
+    def __init__(self, body):
+        self.body = body
+
+    def cat(self, paths, on_error="raise"):
+        return {p: self.body for p in paths}
+
+
+def test_the_hint_quotes_forty_characters_and_marks_only_a_longer_body():
+    """The hint quotes the first 40 characters of the document, and marks with ... only a body
+    longer than that."""
+    from sitegen import io as sio
+
+    long = sio._not_json_hint(_Answers(b"abcdefghij" * 5), "h/c", "http://h/c", ".")
+    assert f"(it begins '{'abcdefghij' * 4}...')" in long
+    exact = sio._not_json_hint(_Answers(b"abcdefghij" * 4), "h/c", "http://h/c", ".")
+    assert f"(it begins '{'abcdefghij' * 4}')" in exact
+
+
+def test_a_body_that_is_not_text_is_named_not_a_crash():
+    """A gzip page (bytes that are not UTF-8): json.loads raises UnicodeDecodeError, a
+    ValueError that is no JSONDecodeError; the hint must still name the document, never
+    replace the error it explains."""
+    from sitegen import io as sio
+
+    hint = sio._not_json_hint(_Answers(b"\x1f\x8b\x08\x00\xff\xfe"), "h/c", "http://h/c", "cell")
+    assert hint.startswith("; http://h/c/cell/zarr.json is not JSON (it begins ")
+
+
+def test_only_a_json_decode_error_is_a_json_error():
+    """Only a document that does not parse is a JSON error: zarr's other ValueError and
+    TypeError (JSON that is no object) get no second request."""
+    from sitegen import io as sio
+
+    assert sio._is_json_error(json.JSONDecodeError("Expecting value", "<html>", 0))
+    assert not sio._is_json_error(ValueError("Expected dict with string keys"))
+    assert not sio._is_json_error(TypeError("Expected dict with string keys"))
+
+
+def test_the_second_request_uses_the_groups_options_without_its_event_loop(monkeypatch):
+    """The documents are asked for again with the options the group was opened with (its
+    timeouts), less the asynchronous file system's own event loop."""
+    import fsspec
+
+    from sitegen import io as sio
+
+    seen = {}
+
+    def url_to_fs(url, **kwargs):
+        seen.update(url=url, kwargs=kwargs)
+        raise ConnectionError("offline")
+
+    monkeypatch.setattr(fsspec.core, "url_to_fs", url_to_fs)
+    fs = SimpleNamespace(storage_options={"client_kwargs": {"timeout": 7}, "asynchronous": True,
+                                          "loop": object()})
+    group = SimpleNamespace(store=SimpleNamespace(fs=fs))
+    exc = json.JSONDecodeError("Expecting value", "<html>", 0)
+    hint = sio._remote_not_json(group, "http://h/crop1", "cell", exc)
+    assert hint.startswith("; one of its metadata documents is not JSON")
+    assert seen == {"url": "http://h/crop1", "kwargs": {"client_kwargs": {"timeout": 7}}}

@@ -2146,3 +2146,34 @@ def test_the_study_crop_pages_show_the_inspection_records_statistics(study):
     overview = " ".join(_text(_parse(study.site / "index.html")).split())
     assert ("with the statistics of the study's inspection record that the table leaves out, "
             "such as the ECS-facing fraction") in overview
+
+
+def test_the_region_note_in_the_singular_and_without_a_matched_group(tmp_path):
+    """A store of the study's three Liver Space of Disse crops (all Chemical) and one crop
+    without a region group: one lone group ("was"), one ungrouped crop ("has"), and no region
+    imaged with both preparations, so no link to a region-matched comparison."""
+    import html5lib
+    from site_demo import site_config, study_site_table
+
+    from sitegen.build import aggregate
+    from sitegen.catalog import load_catalog
+    from sitegen.render.site import render_site
+
+    store = make_study_store(tmp_path / "results", with_tables=False)
+    rows = store.read_per_crop()
+    disse = rows[(rows["tissue"] == "Liver") & (rows["region_group"] == "Space of Disse")]
+    assert len(disse) == 3 and set(disse["prep"]) == {"Chemical"}
+    one = rows[rows["region_group"] == ""].head(1)
+    store.write_per_crop(pd.concat([disse, one]).reset_index(drop=True))
+    aggregate(store)
+    site = tmp_path / "site"
+    render_site(site_config(tmp_path, study_site_table()), store, load_catalog(STUDY_CATALOG),
+                site)
+    parser = html5lib.HTMLParser(namespaceHTMLElements=False)
+    root = parser.parse((site / "index.html").read_bytes())
+    text = " ".join("".join(root.itertext()).split())
+    assert ("A per-tissue row pools the tissue's region groups, so a region imaged with one "
+            "preparation only can move it. In this build, Liver Space of Disse (3 Chemical crops) "
+            "was imaged with one preparation only and 1 crop has no region group, and so no "
+            "match. This build has no region group imaged with both preparations, so no "
+            "comparison holds the region fixed.") in text

@@ -8,6 +8,7 @@ import math
 
 import neuroglancer
 import numpy as np
+import pandas as pd
 import pygltflib
 import pytest
 from matplotlib import colormaps
@@ -950,3 +951,72 @@ def test_the_flat_cut_bracket_holds_the_cut_the_shares_were_counted_at():
         {"crop": "a", "fraction_flat": 0.6, "curvature_abs_median_per_nm": 0.003},
         {"crop": "b", "fraction_flat": 0.4, "curvature_abs_median_per_nm": 0.001}])
     assert flat_cut_bracket([contradiction]) is None
+
+
+def _row(crop, h, cut):
+    """A suite topology row of |H| values h counted at a flat cut ``cut``."""
+    h = np.asarray(h, float)
+    p25, p50, p75 = np.percentile(h, [25, 50, 75])
+    return {"crop": crop, "fraction_flat": float(np.mean(h <= cut)),
+            "curvature_abs_p25_per_nm": p25, "curvature_abs_median_per_nm": p50,
+            "curvature_abs_p75_per_nm": p75}
+
+
+def test_a_share_equal_to_a_quartiles_level_bounds_nothing_by_that_quartile():
+    """A flat share of exactly 1/2 (2 of 4 vertices at or below c) says c lies between the 2nd
+    and 3rd smallest |H|: the interpolated median may lie on either side of c. Row a's median
+    (2.5e-3) is above c = 2.2e-3, row b's (2.15e-3) below it; neither may bound the cut.
+    By hand: a gives lo >= p25 = 1.75e-3, hi <= p75 = 3.25e-3; b gives lo >= 1.75e-3,
+    hi <= p75 = 2.475e-3."""
+    from sitegen.render.views import flat_cut_bracket
+
+    cut = 2.2e-3
+    table = pd.DataFrame([_row("a", [1e-3, 2e-3, 3e-3, 4e-3], cut),
+                          _row("b", [1.0e-3, 2.0e-3, 2.3e-3, 3.0e-3], cut)])
+    assert list(table["fraction_flat"]) == [0.5, 0.5]
+    found = flat_cut_bracket([table])
+    assert found is not None
+    assert found["lo"] == pytest.approx(1.75e-3) and found["hi"] == pytest.approx(2.475e-3)
+    assert found["lo"] <= cut <= found["hi"] and found["n"] == 2
+
+
+def test_rows_that_bound_the_cut_on_one_side_only_give_none():
+    """Every share below 1/4: each row puts c below its p25, none above anything."""
+    from sitegen.render.views import flat_cut_bracket
+
+    cut = 1e-4
+    table = pd.DataFrame([_row("a", [1e-3, 2e-3, 3e-3, 4e-3], cut),
+                          _row("b", [2e-3, 3e-3, 4e-3, 5e-3], cut)])
+    assert flat_cut_bracket([table]) is None
+
+
+def test_the_crops_counted_are_those_with_a_share_and_a_quartile():
+    """``n`` is printed as "all n crops" on Methods: a row with no quartiles (or no share)
+    bounds nothing and is not counted."""
+    from sitegen.render.views import flat_cut_bracket
+
+    cut = 2.2e-3
+    rows = [_row("a", [1e-3, 2e-3, 3e-3, 4e-3], cut), _row("b", [1e-3, 2e-3, 2.3e-3, 3e-3], cut)]
+    blank = {**_row("c", [1e-3, 2e-3, 3e-3, 4e-3], cut), "curvature_abs_p25_per_nm": np.nan,
+             "curvature_abs_median_per_nm": np.nan, "curvature_abs_p75_per_nm": np.nan}
+    no_share = {**_row("d", [1e-3, 2e-3, 3e-3, 4e-3], cut), "fraction_flat": np.nan}
+    found = flat_cut_bracket([pd.DataFrame(rows + [blank, no_share])])
+    assert found["n"] == 2
+
+
+def test_a_topology_table_without_flat_shares_is_skipped_not_a_crash():
+    """A topology table without flat shares bounds nothing: it is skipped, not a KeyError."""
+    from sitegen.render.views import flat_cut_bracket
+
+    table = pd.DataFrame([_row("a", [1e-3, 2e-3, 3e-3, 4e-3], 2.2e-3)])
+    assert flat_cut_bracket([table.drop(columns="fraction_flat")]) is None
+
+
+def test_rows_that_put_the_cut_at_and_strictly_below_one_value_contradict_each_other():
+    """A share above 1/2 puts c at or above that row's median, a share below 1/2 strictly below
+    its median: two rows with the same median, one above and one below, allow no cut."""
+    from sitegen.render.views import flat_cut_bracket
+
+    rows = [{"crop": "a", "fraction_flat": 0.6, "curvature_abs_median_per_nm": 2e-3},
+            {"crop": "b", "fraction_flat": 0.4, "curvature_abs_median_per_nm": 2e-3}]
+    assert flat_cut_bracket([pd.DataFrame(rows)]) is None

@@ -346,3 +346,51 @@ def test_vertex_areas_are_a_third_of_each_adjacent_face_and_zero_for_a_lone_vert
     first, second = 0.5 * 4 * 3, 0.5 * 4 * 5          # right triangles: 6 and 10
     np.testing.assert_allclose(areas, [(first + second) / 3, (first + second) / 3, first / 3,
                                        second / 3, 0.0], rtol=1e-15)
+
+
+@pytest.mark.parametrize("m", [(8, 8, 4), (7, 7, 7), (3, 1, 5)])
+def test_block_counts_are_the_blocks_true_voxels_past_one_byte(m):
+    """Each block's count of True voxels, by a plain loop over the blocks. Blocks of 256 and 343
+    voxels, all True, count 256 and 343: a count that no longer fits a byte must not wrap."""
+    from sitegen.analysis import roughness as R
+
+    rng = np.random.default_rng(7)
+    c = (2, 3, 2)
+    inside = rng.uniform(size=tuple(a * k for a, k in zip(c, m))) > 0.3
+    inside[:m[0], :m[1], :m[2]] = True                       # one full block
+    got = R._block_counts(inside, np.array(m))
+    expected = np.zeros(c, dtype=np.int64)
+    for j in np.ndindex(*c):
+        expected[j] = inside[tuple(slice(i * k, (i + 1) * k) for i, k in zip(j, m))].sum()
+    assert expected[0, 0, 0] == np.prod(m)
+    np.testing.assert_array_equal(np.asarray(got, dtype=np.int64), expected)
+
+
+@pytest.mark.parametrize("vox,scale", [((8.0, 8.0, 8.0), 30.0), ((8.0, 8.0, 16.0), 48.0),
+                                       ((8.0, 8.0, 8.0), 60.0)])
+def test_a_cells_deviation_is_that_of_its_indicator_in_the_whole_crop(vox, scale):
+    """_cell_deviation's contract: deviation_from_smoothed of the cell's indicator over the
+    whole crop (no box, no band, no mask), whatever blur band and fallbacks it uses inside.
+    At (8, 8, 16) nm and 48 nm the blur coarsens x and y by 2 but not z: a band there would
+    read a spline prefiltered on a truncated field."""
+    from sitegen.analysis import roughness as R
+
+    rng = np.random.default_rng(11)
+    shape = (40, 44, 36)
+    z, y, x = np.indices(shape)
+    cells = np.zeros(shape, dtype=np.int32)
+    cells[(z - 18) ** 2 / 100 + (y - 22) ** 2 / 144 + (x - 17) ** 2 / 64 < 1] = 3
+    cells[(z > 30) & (y > 5) & (y < 20)] = 5                 # a slab on the far face
+    cid = 3
+    bbox = R._bounding_boxes(cells)[cid]
+    mask = cells[bbox] == cid
+    # Points on and near the cell's membrane, and a few well outside it (plane model's far end).
+    pts = np.argwhere(mask ^ np.pad(mask, 1)[2:, 1:-1, 1:-1]).astype(float)
+    pts += np.array([b.start for b in bbox]) + rng.uniform(-0.5, 0.5, size=pts.shape)
+    pts = pts[::3]
+    if vox[2] == vox[0]:    # (far points make the banded reading fall back to the whole field)
+        pts = np.vstack([pts, [[18.0, 22.0, 2.0], [3.0, 40.0, 30.0]]])
+    vox = np.array(vox)
+    expected = R.deviation_from_smoothed(cells == cid, pts, scale, vox)
+    got = R._cell_deviation(cells, cid, bbox, pts, scale, vox, mask)
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-6)

@@ -503,7 +503,9 @@ def flat_cut_bracket(topologies: Sequence[pd.DataFrame | None]) -> dict[str, Any
             if len(below):
                 hi = min(hi, float(below.min()))
             crops |= set(table.loc[known, "crop"].astype(str)) if "crop" in table.columns else set()
-    if not (np.isfinite(lo) and np.isfinite(hi)) or lo > hi:
+    # A share above a level puts c at or above that quantile, one below puts it strictly
+    # below: lo == hi is a contradiction too.
+    if not (np.isfinite(lo) and np.isfinite(hi)) or lo >= hi:
         return None
     return {"lo": lo, "hi": hi, "n": len(crops)}
 

@@ -23,7 +23,7 @@ def cluster():
     """Two single-threaded worker processes (spawned: they import sitegen afresh, as a remote
     worker would), listening on the loopback interface only."""
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as c:
+                      dashboard_address=":0") as c:
         yield c
 
 
@@ -125,7 +125,7 @@ def test_ctrl_c_during_a_dask_build_stops_it_at_once_and_releases_its_tasks(tmp_
     monkeypatch.setattr(build_mod, "_analyze_job", job)
     cfg = _project(tmp_path, _rows(2))
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as own:
+                      dashboard_address=":0") as own:
         scheduler = own.scheduler
 
         def ours(crop: str) -> list:

@@ -23,8 +23,9 @@
 3. **Measurement figures** of the pipeline itself (noise floor of |H|, thin-feature bias,
    effective protrusion scale), kept in the manifest with what they were measured with, and
    measured again when the parameters, the analysis code or the phantom generator change.
-4. **Aggregation**: the per-crop rows become the tables (:func:`sitegen.stats.build_tables`),
-   written back to the store.
+4. **Aggregation**: the per-crop rows, put in the catalog's order (whatever order the crops
+   finished in), become the tables (:func:`sitegen.stats.build_tables`), written back to the
+   store.
 5. **Rendering**: the site and the paper's generated files, from the store alone. They come last
    because every page may quote any table.
 
@@ -1318,6 +1319,27 @@ def sync_with_catalog(store, catalog: Catalog, *, analysing: Iterable[str] = ())
     return done
 
 
+def order_as_catalog(store, catalog: Catalog) -> bool:
+    """Put the store's per-crop rows in the catalog's order, whatever order they were stored in.
+
+    Local workers and a Dask cluster store each crop as it finishes, and a ``--crop`` build
+    adds its crops first; the tables, the paper's per-crop table and the strip plot's jitter
+    follow the rows' order, so without this two builds of one catalog would write different
+    files from the same numbers. Rows of crops the catalog does not list (none, after
+    :func:`sync_with_catalog`) would go last, by name. Returns whether the rows moved.
+    """
+    if not store.has_per_crop():
+        return False
+    rows = store.read_per_crop()
+    rank = {e.crop: i for i, e in enumerate(catalog)}
+    crops = rows["crop"].astype(str).tolist()
+    order = sorted(range(len(crops)), key=lambda i: (rank.get(crops[i], len(rank)), crops[i]))
+    if order == list(range(len(crops))):
+        return False
+    store.write_per_crop(rows.iloc[order].reset_index(drop=True))
+    return True
+
+
 def _few(names: list[str], n: int = 10) -> str:
     return ", ".join(names[:n]) + (f", ... ({len(names) - n} more)" if len(names) > n else "")
 
@@ -1521,6 +1543,7 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
         _measurements(config, store)
     else:
         _log("render-only: the store is taken as it is; no crop is read or analysed")
+    order_as_catalog(store, catalog)
     tables = aggregate(store)
     for line in identical_results(store.read_per_crop()):
         _log(f"warning: {line}")

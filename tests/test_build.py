@@ -2318,3 +2318,32 @@ def test_a_crop_that_runs_out_of_memory_is_told_so_not_called_a_bug(tmp_path, ca
     assert "crop3: FAILED: out of memory (an allocation failed): this crop" in err
     assert "sitegen bug" not in err
     assert sorted(Store(tmp_path / "results").read_per_crop()["crop"]) == ["crop1"]
+
+
+def test_the_rows_follow_the_catalogs_order_whatever_order_the_crops_were_stored_in(tmp_path):
+    """Local workers and a Dask cluster store each crop as it finishes, and a --crop build
+    stores its crops first. The per-crop rows, the suite's rows, the site's per-crop download
+    and the paper's per-crop table follow the catalog's order all the same, so that two builds
+    of one catalog write the same files (the strip plot's jitter follows the rows' order too).
+    A catalog that lists its crops in another order reorders them, even with --render-only."""
+    import pandas as pd
+
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
+            f"crop2,ph-1,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg, "--crop", "crop2") == 0     # crop2 is stored first
+    assert _build(cfg) == 0                        # then crop1
+    store = Store(tmp_path / "results")
+
+    def order() -> dict[str, list[str]]:
+        tex = (tmp_path / "paper" / "generated" / "table-per-crop.tex").read_text()
+        return {"store": store.read_per_crop()["crop"].tolist(),
+                "suite": store.read_suite("native_topology")["crop"].tolist(),
+                "site": pd.read_csv(tmp_path / "site" / "tables" / "per_crop.csv")["crop"].tolist(),
+                "paper": sorted(("crop1", "crop2"), key=tex.index)}
+
+    assert order() == {k: ["crop1", "crop2"] for k in ("store", "suite", "site", "paper")}
+    (tmp_path / "crops.csv").write_text(HEADER + rows[1] + rows[0])
+    assert _build(cfg, "--render-only") == 0
+    assert order() == {k: ["crop2", "crop1"] for k in ("store", "suite", "site", "paper")}
+    assert check(load_config(cfg)) == []

@@ -115,6 +115,21 @@ def _fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
+def write_text_unless_same(path: Path | str, text: str) -> bool:
+    """Write ``text`` to ``path`` atomically (:func:`atomic_writer`, UTF-8), unless the file
+    already holds exactly that text: then it is left as it is, its time included, so a tool
+    that watches it (make, latexmk) sees no change. Returns whether it wrote."""
+    path = Path(path)
+    try:
+        if path.read_bytes() == text.encode("utf-8"):
+            return False
+    except OSError:   # absent or unreadable: written anew
+        pass
+    with atomic_writer(path, mode="w") as handle:
+        handle.write(text)
+    return True
+
+
 @contextlib.contextmanager
 def atomic_writer(path: Path | str, *, mode: str = "wb") -> Iterator[IO[Any]]:
     """Open a temporary file beside ``path``; on success rename it over ``path``.

@@ -373,3 +373,36 @@ def test_one_crop_is_one_crop(tmp_path):
     numbers.write_text(text.replace("\\newcommand{\\NCrops}{55}", "\\newcommand{\\NCrops}{1}"),
                        encoding="utf-8")
     assert "Theanalysiscovers1crop,30chemicallyfixed" in _pdf_words(compile_pdf(config.path("paper")))
+
+
+def test_a_render_that_changes_no_number_leaves_the_papers_files_as_they_were(tmp_path):
+    """A manuscript's own build (make, latexmk -pvc) watches the generated files: a render
+    from the same store keeps each file (its inode and time), and one whose numbers changed
+    rewrites only the files that print them. (The stamp, which no manuscript reads, is
+    removed first and written last by every render, so that an interrupted one leaves none.)"""
+    from sitegen.render.stamp import STAMP_FILE
+
+    store = study_store(tmp_path / "results")
+    config = study_config(tmp_path, store)
+    out = config.path("paper")
+    render_paper(config, store, out)
+
+    def files():
+        return {p.name: (p.stat().st_ino, p.stat().st_mtime_ns, p.read_bytes())
+                for p in out.iterdir() if p.is_file() and p.name != STAMP_FILE}
+
+    before = files()
+    assert TABLE_FILES["per_crop"] in before and len(before) >= 10
+    render_paper(config, store, out)
+    assert files() == before
+
+    # One crop's bd-clip changes in the store's rows, and the aggregates are not recomputed:
+    # only the per-crop table prints it.
+    rows = store.read_per_crop()
+    rows.loc[0, "gap_bounded_frac"] = rows.loc[0, "gap_bounded_frac"] + 0.1
+    store.write_per_crop(rows)
+    render_paper(config, store, out)
+    moved = {name for name, (ino, mtime, _) in files().items() if (ino, mtime) != before[name][:2]}
+    assert TABLE_FILES["per_crop"] in moved
+    assert TABLE_FILES["overall"] not in moved
+    assert all((out / name).read_bytes() != before[name][2] for name in moved)

@@ -52,7 +52,7 @@ from sitegen.render.quantities import (QUANTITY_TABLES, TABLE_KEYS, Quantity, an
 from sitegen.render.stamp import STAMP_FILE, write_stamp
 from sitegen.render.urls import SITE_URL_ENV, site_url_from_env
 from sitegen.render.views import cell_fraction_mirror, empty_table_text, names_tubules, suite_origin
-from sitegen.store import Store, atomic_writer
+from sitegen.store import Store, atomic_writer, write_text_unless_same
 
 __all__ = ["render_paper", "compile_pdf", "pdf_staleness", "table_cells", "Cell", "PaperError", "numbers_tex",
            "read_numbers", "tex_number", "latex_log_problems", "NUMBERS_FILE", "QUANTITIES_FILE", "TABLE_FILES",
@@ -801,8 +801,9 @@ def read_numbers(path: Path | str) -> dict[str, str]:
 # ---------------------------------------------------------------------------------------------
 
 def _write_text(path: Path, text: str) -> Path:
-    with atomic_writer(path, mode="w") as handle:
-        handle.write(text)
+    # An unchanged file keeps its time, so a manuscript's own build (make, ``latexmk -pvc``)
+    # sees no change after a build that changed no number.
+    write_text_unless_same(path, text)
     return path
 
 

@@ -24,3 +24,23 @@ ensure_venv() {
   [ -n "$extras" ] && spec="$ROOT[$extras]"
   "$VENV/bin/python" -m pip install -q -e "$spec"
 }
+
+# One process per core, up to four: what scripts/build gives `sitegen build --workers` and
+# scripts/test gives pytest-xdist.
+cores_up_to_four() {
+  local n
+  n=$(nproc 2>/dev/null || echo 1)
+  [ "$n" -gt 4 ] && n=4
+  echo "$n"
+}
+
+# The options scripts/build adds to `sitegen build ARGS`: --workers, one per core up to four,
+# unless ARGS choose for themselves (--workers, or a Dask cluster's --scheduler) or analyse
+# nothing (--render-only, which refuses --workers).
+build_workers_option() {
+  local arg
+  for arg in "$@"; do
+    case "$arg" in --scheduler|--scheduler=*|--workers|--workers=*|--render-only) return 0 ;; esac
+  done
+  echo "--workers $(cores_up_to_four)"
+}

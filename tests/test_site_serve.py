@@ -512,6 +512,22 @@ def test_serve_follows_a_catalog_relabel_in_the_tables_too(tmp_path, capsys):
         capsys.readouterr()
         time.sleep(1.5)  # several polls: no rebuild without a change
         assert "rebuilding" not in capsys.readouterr().err
+
+        # The catalog's crops in the reverse order: the store's rows, and so the tables, follow
+        # it, as `build --render-only` puts them.
+        time.sleep(0.05)
+        with catalog.open("w", newline="", encoding="utf-8") as f:
+            writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows[::-1])
+        want = [r["crop"] for r in rows[::-1]]
+
+        def reordered() -> bool:
+            served = _get(ready[0] + "tables/per_crop.csv").splitlines()[1:]
+            return [line.split(",", 1)[0] for line in served] == want
+
+        assert _wait_for(reordered), "the catalog's order never reached the store's table"
+        assert store.read_per_crop()["crop"].tolist() == want
     finally:
         stop.set()
         thread.join(timeout=30)

@@ -108,7 +108,7 @@ def default_builder(config, base_url: str) -> Callable[[], None]:
     analysis: serving is for reading): the store follows the catalog's labels first and its
     tables are recomputed, so that a relabelled crop moves in the tables as on its page. The
     paper is rendered too, so that ``sitegen check`` agrees after a rebuild as after a build."""
-    from sitegen.build import aggregate, sync_with_catalog
+    from sitegen.build import aggregate, order_as_catalog, sync_with_catalog
     from sitegen.render.paper import render_paper
     from sitegen.render.site import render_site
     from sitegen.store import Store
@@ -119,6 +119,7 @@ def default_builder(config, base_url: str) -> Callable[[], None]:
         with store.exclusive("build"):
             for line in sync_with_catalog(store, catalog):
                 _log(f"store: {line}")
+            order_as_catalog(store, catalog)
             aggregate(store)
             render_site(config, store, catalog, config.path("site"), base_url=base_url, log=_log)
             render_paper(config, store, config.path("paper"))

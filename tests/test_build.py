@@ -273,9 +273,14 @@ def test_imported_rows_are_kept_when_their_crops_cannot_be_read(tmp_path, capsys
     assert sorted(Store(results).read_per_crop()["crop"]) == ["crop1033", "crop1034"]
 
 
-def test_parallel_build_matches_the_serial_one(tmp_path, monkeypatch):
-    rows = [f"crop{i},ph-1,Liver,{'Chemical' if i % 2 else 'Rapid HPF'},,a,{BALL.format(r=80 + 16 * i)}\n"
-            for i in range(1, 4)]
+def test_parallel_build_writes_the_same_files_as_the_serial_one(tmp_path, monkeypatch):
+    """Two processes store the crops as they finish (here crop1, the largest, likely last), one
+    stores them in the catalog's order: the store's tables, the paper's files, the site's
+    figures and downloads are the same bytes, and its pages differ only in their build time."""
+    import re
+
+    rows = [f"crop{i},ph-1,Liver,{'Chemical' if i % 2 else 'Rapid HPF'},,a,"
+            f"{BALL.format(r=80 + 16 * (4 - i))}\n" for i in range(1, 4)]
     (tmp_path / "serial").mkdir()
     (tmp_path / "parallel").mkdir()
     serial = _project(tmp_path / "serial", rows)
@@ -291,9 +296,27 @@ def test_parallel_build_matches_the_serial_one(tmp_path, monkeypatch):
     monkeypatch.setattr(build_mod, "ProcessPoolExecutor", CountingPool)
     assert _build(parallel, "--workers", "2") == 0
     assert pools == [2]  # the crops really went through a pool of two processes
-    a = Store(tmp_path / "serial" / "results").read_per_crop().sort_values("crop").reset_index(drop=True)
-    b = Store(tmp_path / "parallel" / "results").read_per_crop().sort_values("crop").reset_index(drop=True)
-    pd.testing.assert_frame_equal(a, b)
+
+    def files(project: Path) -> dict[str, bytes]:
+        # What names its own folder or a time: the manifest (timings, absolute sources), the
+        # stamps and quantities.json (the store's absolute path), the build lock.
+        skip = {"manifest.json", "sitegen-stamp.json", "quantities.json", ".build.lock"}
+        out = {}
+        for folder in ("results", "paper/generated", "site"):
+            for path in sorted((project / folder).rglob("*")):
+                if path.is_file() and path.name not in skip:
+                    data = path.read_bytes()
+                    if path.suffix == ".html":
+                        data = re.sub(rb"Built [^<]*\.", b"Built (time).", data)
+                    out[path.relative_to(project).as_posix()] = data
+        return out
+
+    a, b = files(tmp_path / "serial"), files(tmp_path / "parallel")
+    assert sorted(a) == sorted(b)
+    assert [name for name in a if a[name] != b[name]] == []
+    assert any(name.startswith("site/figures/") for name in a)
+    assert Store(tmp_path / "parallel" / "results").read_per_crop()["crop"].tolist() == [
+        "crop1", "crop2", "crop3"]
 
 
 def test_the_wider_suite_follows_each_crop_through_the_store(tmp_path, capsys):

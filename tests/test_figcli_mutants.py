@@ -113,6 +113,35 @@ def test_the_strip_plot_puts_each_crop_in_its_tissues_column_at_its_preps_place(
                 np.testing.assert_allclose(mine[0][:, 1], np.median(expected))
 
 
+def test_a_crop_keeps_its_place_in_every_row_and_the_rows_order_moves_no_dot(tmp_path, drawn):
+    """Each crop's dot has one x in all three rows of its tissue's column, so a reader can follow
+    it from metric to metric: its preparation's place plus an offset spread evenly over
+    +-0.12 in the order of the crops' names (Liver Chemical: crop1, crop2, crop3 at -0.12, 0,
+    +0.12). The store's rows in another order (two builds whose crops finished in another
+    order) draw the same figure, to the byte."""
+    from sitegen.render.figures import PREP_COLOURS, STRIP_METRICS, _strip
+
+    _strip(_per_crop(), tmp_path)
+    fig = drawn["strip"]
+    liver = [fig.axes[r * 2 + 1] for r in range(len(STRIP_METRICS))]   # columns: Kidney, Liver
+    for ax in liver:
+        x, y = _dots(ax, PREP_COLOURS[CHEM])
+        np.testing.assert_allclose(x, [-0.12, 0.0, 0.12], atol=1e-12)
+    # Liver HPF: crop5 has no finite H, so the H row leaves its dot out; the others keep their x.
+    hpf = [_dots(ax, PREP_COLOURS[HPF])[0] for ax in liver]
+    np.testing.assert_allclose(hpf[1], 1 + np.array([-0.12, -0.04, 0.04, 0.12]), atol=1e-12)
+    np.testing.assert_allclose(hpf[0], hpf[1][[0, 2, 3]], atol=1e-12)
+    np.testing.assert_allclose(hpf[2], hpf[1], atol=1e-12)
+    # A lone crop (Kidney HPF) sits at its preparation's place.
+    np.testing.assert_allclose(_dots(fig.axes[0], PREP_COLOURS[HPF])[0], [1.0])
+
+    first = (tmp_path / "strip.png").read_bytes()
+    shuffled = _per_crop().sample(frac=1.0, random_state=3).reset_index(drop=True)
+    assert shuffled["crop"].tolist() != _per_crop()["crop"].tolist()
+    _strip(shuffled, tmp_path / "again")
+    assert (tmp_path / "again" / "strip.png").read_bytes() == first
+
+
 def test_the_strip_plots_text_counts_each_tissues_crops_per_preparation(tmp_path):
     """The alt text and the caption give, per tissue, its number of Chemical and of HPF crops
     (every row, a NaN value included)."""

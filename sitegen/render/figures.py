@@ -22,6 +22,7 @@ import dataclasses
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Sequence
 
 import matplotlib
 
@@ -108,21 +109,39 @@ def _save(fig, out_dir: Path, key: str, prefix: str = "figures") -> tuple[str, s
     return f"{prefix}/{key}.svg", f"{prefix}/{key}.png"
 
 
+#: How far a strip plot's dots spread on either side of their preparation's place (x = 0, 1).
+STRIP_HALF_WIDTH = 0.12
+
+
+def strip_offsets(crops: Sequence[str], half_width: float = STRIP_HALF_WIDTH) -> np.ndarray:
+    """x offsets of one preparation's dots in a strip panel, one per crop: spread evenly over
+    [-half_width, +half_width] in the order of the crops' names. A crop so keeps its place in
+    every row of its tissue's column (a reader can follow it from metric to metric), and the
+    figure does not depend on the order of the store's rows."""
+    n = len(crops)
+    if n < 2:
+        return np.zeros(n)
+    rank = np.argsort(np.argsort(np.asarray(crops, dtype=str), kind="stable"), kind="stable")
+    return -half_width + 2.0 * half_width * rank / (n - 1)
+
+
 def _strip(per_crop: pd.DataFrame, out_dir: Path) -> Figure:
     tissues = sorted(set(per_crop["tissue"]))
     # One y-axis per row: side by side, the tissues' columns compare at a glance.
     fig, axes = plt.subplots(len(STRIP_METRICS), len(tissues), squeeze=False, sharey="row",
                              figsize=(2.2 * len(tissues) + 1, 2.1 * len(STRIP_METRICS)))
-    rng = np.random.default_rng(0)  # fixed jitter: the figure must not change between builds
     for col, tissue in enumerate(tissues):
         sub = per_crop[per_crop["tissue"] == tissue]
         for row, (column, label) in enumerate(STRIP_METRICS):
             ax = axes[row][col]
             for i, prep in enumerate((PREP_CHEMICAL, PREP_HPF)):
-                values = sub.loc[sub["prep"] == prep, column].to_numpy(dtype=float)
-                values = values[np.isfinite(values)]
-                x = i + rng.uniform(-0.12, 0.12, size=len(values))
-                ax.plot(x, values, "o", ms=4, alpha=0.8, color=PREP_COLOURS[prep])
+                group = sub[sub["prep"] == prep]
+                offsets = strip_offsets(group["crop"].astype(str).tolist())
+                values = group[column].to_numpy(dtype=float)
+                finite = np.isfinite(values)
+                values = values[finite]
+                ax.plot(i + offsets[finite], values, "o", ms=4, alpha=0.8,
+                        color=PREP_COLOURS[prep])
                 if len(values):
                     ax.hlines(np.median(values), i - 0.25, i + 0.25, color="k", lw=1.2)
             if column.startswith("curvature"):
@@ -143,7 +162,8 @@ def _strip(per_crop: pd.DataFrame, out_dir: Path) -> Figure:
            "median |d|, protrusion share); each dot is one crop, red Chemical, blue Rapid HPF, "
            f"black bars the medians. Crops per tissue: {counts}.")
     return Figure("strip", "Per-crop values by tissue and preparation", alt,
-                  "One dot per crop; black bars are medians across crops. The three rows: "
+                  "One dot per crop, at the same place in each row; black bars are medians "
+                  "across crops. The three rows: "
                   "signed curvature (the median H; convex > 0, so convex and concave parts "
                   "of a patch offset each other, while the tables report |H|), the median |d| "
                   "(how far the membrane departs from itself smoothed, which the study plots as "

@@ -115,16 +115,21 @@ def _fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
+def _holds_text(path: Path, text: str) -> bool:
+    """Whether the file at ``path`` holds exactly ``text`` (UTF-8); False where it cannot be read."""
+    try:
+        return path.read_bytes() == text.encode("utf-8")
+    except OSError:
+        return False
+
+
 def write_text_unless_same(path: Path | str, text: str) -> bool:
     """Write ``text`` to ``path`` atomically (:func:`atomic_writer`, UTF-8), unless the file
     already holds exactly that text: then it is left as it is, its time included, so a tool
     that watches it (make, latexmk) sees no change. Returns whether it wrote."""
     path = Path(path)
-    try:
-        if path.read_bytes() == text.encode("utf-8"):
-            return False
-    except OSError:   # absent or unreadable: written anew
-        pass
+    if _holds_text(path, text):
+        return False
     with atomic_writer(path, mode="w") as handle:
         handle.write(text)
     return True
@@ -568,10 +573,7 @@ class Store:
         present = {p for p in folder.iterdir() if p.is_file() and not p.name.startswith(".")}
         if present != set(texts):
             return False
-        try:
-            return all(p.read_bytes() == text.encode("utf-8") for p, text in texts.items())
-        except OSError:
-            return False
+        return all(_holds_text(p, text) for p, text in texts.items())
 
     def read_table(self, name: str) -> pd.DataFrame:
         """Read ``results/tables/<name>.csv``, typed by :data:`sitegen.schema.TABLE_COLUMNS`.

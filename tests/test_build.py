@@ -2347,7 +2347,7 @@ def test_the_rows_follow_the_catalogs_order_whatever_order_the_crops_were_stored
     """Local workers and a Dask cluster store each crop as it finishes, and a --crop build
     stores its crops first. The per-crop rows, the suite's rows, the site's per-crop download
     and the paper's per-crop table follow the catalog's order all the same, so that two builds
-    of one catalog write the same files (the strip plot's jitter follows the rows' order too).
+    of one catalog write the same files.
     A catalog that lists its crops in another order reorders them, even with --render-only."""
     import pandas as pd
 

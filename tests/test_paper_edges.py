@@ -38,7 +38,7 @@ def test_a_flagged_crop_with_a_blank_anatomy_brings_no_anatomy_column(tmp_path):
         return per_crop
 
     assert _outlier_header(tmp_path, study_store(tmp_path / "blank", edit=blank)).startswith(
-        "crop&tissue&region group&prep&{crop}&")
+        "crop&tissue&region group&prep&flagged on&{crop}&")
 
 
 # --- the per-crop table's candidate mark -----------------------------------------------------

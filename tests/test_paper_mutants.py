@@ -233,12 +233,19 @@ def test_the_per_crop_table_gives_each_crops_own_medians_in_the_stores_order(stu
 
 
 def test_the_outlier_table_gives_the_crops_own_values_beside_its_ratios(study):
-    """table-outliers: under |H| and |d|, 'crop' is the crop's own median (its per-crop row),
-    'x median' its ratio to the group median, 'group median' the group's; n the group's size."""
+    """table-outliers: 'flagged on' names the channel that flagged the crop, as the site's table
+    does (crop1118 is flagged on |d| alone, its |H| ratio 0.64 inside the thresholds); under |H|
+    and |d|, 'crop' is the crop's own median (its per-crop row), 'x median' its ratio to the group
+    median, 'group median' the group's; n the group's size."""
     _, config, store = study
     per_crop = store.read_per_crop().set_index("crop")
+    outliers = store.read_table("outliers").set_index("crop")
+    assert outliers.loc["crop1118", "channel"] == "d"
+    assert outliers.loc["crop1044", "channel"] == "both"
+    words = {"H": "$|H|$", "d": "$|d|$", "both": "$|H|$ and $|d|$"}
     layout = [("", "crop", ("label", "crop")), ("", "tissue", ("label", "tissue")),
               ("", "region group", ("label", "region_group")), ("", "prep", ("label", "prep")),
+              ("", "flagged on", lambda r: words[r["channel"]]),
               (_H, "crop", lambda r: _s_cell(_value(per_crop.loc[r["crop"]],
                                                      "abs_curvature_p50_nm-1"))),
               (_H, r"$\times$ median", ("number", "H_ratio")),

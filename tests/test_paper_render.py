@@ -246,14 +246,14 @@ def test_the_outlier_table_has_an_anatomy_column_only_where_it_says_more(tmp_pat
     flagged = store.read_table("outliers")["crop"]
     rows = store.read_per_crop().set_index("crop").loc[flagged]
     assert len(flagged) and (rows["anatomy"] == rows["region_group"]).all()
-    assert header(store).startswith("crop&tissue&region group&prep&{crop}&")
+    assert header(store).startswith("crop&tissue&region group&prep&flagged on&{crop}&")
 
     def more(per_crop):
         per_crop.loc[per_crop["crop"] == flagged.iloc[0], "anatomy"] = "Hepatocyte, near a sinusoid"
         return per_crop
 
     assert header(study_store(tmp_path / "edited", edit=more)).startswith(
-        "crop&tissue&region group&prep&anatomy&{crop}&")
+        "crop&tissue&region group&prep&anatomy&flagged on&{crop}&")
 
 
 def test_compile_says_clearly_when_latexmk_is_missing(rendered, monkeypatch):
@@ -383,7 +383,7 @@ def test_an_empty_outlier_table_says_what_was_screened_and_compiles(tmp_path):
     assert r"\emph{No crop flagged: " in table
     # No anatomy says more than its region group when no crop is flagged: no anatomy column.
     header = next(line for line in table.splitlines() if line.startswith("crop&"))
-    assert header.startswith("crop&tissue&region group&prep&{crop}&") and "anatomy" not in header
+    assert header.startswith("crop&tissue&region group&prep&flagged on&{crop}&") and "anatomy" not in header
     pdf = compile_pdf(config.path("paper"))
     _assert_clean_log(pdf)
     assert "Nocropflagged:" in _pdf_words(pdf)

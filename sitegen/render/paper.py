@@ -246,6 +246,7 @@ def _outlier_columns(per_crop: pd.DataFrame) -> list[Column]:
         Column("region group", False, lambda r: _label(r, "region_group")),
         Column("prep", False, lambda r: _label(r, "prep")),
         Column("anatomy", False, anatomy, wrap=True),
+        Column("flagged on", False, _flagged_on),
         Column("crop", True, crop_value("abs_curvature_p50_nm-1"), group=_H_GROUP),
         Column(r"$\times$ median", True, lambda r: _number("outliers", r, "H_ratio"),
                group=_H_GROUP),
@@ -258,6 +259,17 @@ def _outlier_columns(per_crop: pd.DataFrame) -> list[Column]:
                group=r"$|d|$ (\si{\nano\metre})"),
         Column("$n$", True, lambda r: _number("outliers", r, "group_n")),
     ]
+
+
+#: The outliers table's ``channel`` (what the crop was flagged on), as the paper's table says it:
+#: the site's table says the same (site.flagged_on), so a ratio inside the thresholds (a crop
+#: flagged on the other channel) is never read as the reason.
+_FLAGGED_ON = {"H": r"$|H|$", "d": r"$|d|$", "both": r"$|H|$ and $|d|$"}
+
+
+def _flagged_on(row: pd.Series) -> Cell:
+    channel = str(row["channel"])
+    return Cell(_FLAGGED_ON.get(channel) or escape_latex(channel))
 
 
 def _anatomy_adds_nothing(outliers: pd.DataFrame, per_crop: pd.DataFrame) -> bool:

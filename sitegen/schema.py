@@ -78,7 +78,7 @@ PUBLISHED_PER_CROP_COLUMNS: Mapping[str, Column] = {
     "voxel_nm": _c("Voxel edge of the grid the crop was analysed on ([analysis] working_voxel_nm, "
                    "16 nm by default, or the crop's own voxel where that is coarser).",
                    "nm"),
-    "patch_faces": _c("Faces of the ECS-facing patch (untrimmed, Methods section 7).", "count", "int"),
+    "patch_faces": _c("Faces of the ECS-facing patch (after the cap trim, before the channels' trims near the crop's faces; Methods section 7).", "count", "int"),
     "ecs_frac": _c(
         "The crop's ECS volume fraction: ECS voxels / all voxels. sitegen counts them on the "
         "crop's native voxels; the study's published values differ from its own native ECS "
@@ -137,7 +137,7 @@ EXTRA_PER_CROP_COLUMNS: Mapping[str, Column] = {
     "patch_vertices": _c("Vertices of the patch faces (the denominator of gap_bounded_frac).",
                          "count", "int"),
     "ecs_facing_frac": _c("ECS-facing fraction of the cell's mesh: patch_faces / total_faces "
-                          "(untrimmed, Methods section 7).", "1"),
+                          "(after the cap trim, before the channels' trims near the crop's faces; Methods section 7).", "1"),
     "gap_clim_lo_nm": _c("Lower end of the adaptive colour range of the gap channel.", "nm"),
     "gap_clim_hi_nm": _c("Upper end of the adaptive colour range of the gap channel.", "nm"),
     "native_voxel_nm": _c("The crop's native voxel size 'z,y,x', read from its own metadata.",

@@ -852,6 +852,24 @@ def test_study_results_say_how_they_compare_with_the_published_tables(study):
     # Deterministic columns all agree (tests/test_suite_stats.py checks them one by one).
     assert (f"agree to float rounding in {fmt(n_stats, 'count')} of the {fmt(n_stats, 'count')} "
             "rows here") in suite_note
+    # Whether the interval of the difference of medians excludes zero: counted here from the two
+    # files (keyed by metric, label and group), not by the renderer's code. The two intervals were
+    # drawn differently (exact here, Monte Carlo in the study), so their ends differ in many rows,
+    # but, an independent reviewer found, never on which side of zero they lie.
+    ours_stats = study.store.read_table("suite_stats_native")
+    keys = ["metric", "column", "label", "group_type", "group_value"]
+    paired = ours_stats.merge(pd.read_csv(ROOT / "reference" / "ecs-analysis" / "results"
+                                          / "stats_native.csv"), on=keys, suffixes=("", "_pub"))
+    assert len(paired) == n_stats
+
+    def excludes_zero(suffix):
+        return ((paired["diff_ci_lo" + suffix] > 0) | (paired["diff_ci_hi" + suffix] < 0)).to_numpy()
+
+    assert excludes_zero("").any() and not excludes_zero("").all()
+    same_zero = int((excludes_zero("") == excludes_zero("_pub")).sum())
+    assert same_zero == n_stats
+    assert f"and whether it excludes zero in {fmt(same_zero, 'count')}." in suite_note
+    assert "the interval of the difference of medians agrees in" in suite_note
     # Rows where the exact p and the study's (scipy's default, which reproduces all 198 of its
     # values, an independent reviewer found) fall on opposite sides of 0.05 are named.
     # "Here" is the exact permutation p, recomputed below by brute force over every labelling;

@@ -11,7 +11,8 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-#: The most random-walk steps the protrusion smoothing may ask for (the study's values ask 14).
+#: The most random-walk steps the protrusion smoothing may ask for (the study's values ask about
+#: 12, with h the mesh's mean edge length of about 17 nm; 14 with h the 16 nm working voxel).
 MAX_PROTRUSION_STEPS = 10_000
 
 
@@ -126,7 +127,9 @@ class Params:
             value = getattr(self, name)
             if not (value >= 0 and math.isfinite(value)):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        # The random walk runs N = sigma^2 / (2 h^2 lambda) steps (14 at the study's values):
+        # The random walk runs N = sigma^2 / (2 h^2 lambda) steps, h the mesh's mean edge length,
+        # unknown before meshing: the working voxel stands in for it (14 at the study's values,
+        # whose meshes take about 12):
         # a count in the millions, from a sigma in micrometres or a tiny lambda, would run for
         # hours on one crop without a word.
         try:
@@ -139,7 +142,8 @@ class Params:
                 f"protrusion_sigma_nm = {self.protrusion_sigma_nm:g} with protrusion_lambda = "
                 f"{self.protrusion_lambda:g} at working_voxel_nm = {self.working_voxel_nm:g} "
                 f"asks for sigma^2 / (2 h^2 lambda) = {steps:.3g} smoothing steps, more than "
-                f"the {MAX_PROTRUSION_STEPS} sitegen runs (the study's values ask for 14)")
+                f"the {MAX_PROTRUSION_STEPS} sitegen runs (h taken as the working voxel here; the "
+                f"study's values ask for 14 so, and about 12 with the meshes' mean edge length)")
         if self.protrusion_iterations not in ("published", "calibrated"):
             raise ValueError(
                 "protrusion_iterations must be 'published' or 'calibrated', "

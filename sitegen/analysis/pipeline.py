@@ -292,7 +292,7 @@ def analyze_crop(
     near_band = d_wall <= params.protrusion_sigma_nm
     curv_kept = patch & ~near_band[faces].any(axis=1)
     # The protrusion channel's trim follows its smoothing's reach, which grows as sqrt(N): SPEC's
-    # sigma_d for the published count, wider for a calibrated count (about 4x the iterations,
+    # sigma_d for the published count, wider for a calibrated count (about 5x the iterations,
     # whose walk carries the cap's bend some 140 nm in; measured on a flat slab).
     n_pub = published_iterations(params.protrusion_sigma_nm, h_edge, params.protrusion_lambda)
     dev_trim = params.protrusion_sigma_nm * math.sqrt(max(1.0, n_iter / n_pub))

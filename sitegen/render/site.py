@@ -945,23 +945,34 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
 
         exact = agreeing(("n_chem", "n_hpf", "chem_median", "hpf_median", "diff_median", "mw_u",
                           "cliff_delta"))
-        same_direction = int((ours.merge(published, on=list(keys), suffixes=("", "_pub"))
-                              .pipe(lambda m: (m["direction"] == m["direction_pub"]).sum())))
         ends = agreeing(("chem_ci_lo", "chem_ci_hi", "hpf_ci_lo", "hpf_ci_hi"))
+        diff_ends = agreeing(("diff_ci_lo", "diff_ci_hi"))
         p_rows = agreeing(("mw_p",))
+
+        def excludes_zero(frame: pd.DataFrame, suffix: str = "") -> pd.Series:
+            lo = pd.to_numeric(frame["diff_ci_lo" + suffix], errors="coerce")
+            hi = pd.to_numeric(frame["diff_ci_hi" + suffix], errors="coerce")
+            return (lo > 0) | (hi < 0)
+
+        paired = ours.merge(published, on=list(keys), suffixes=("", "_pub"))
+        same_direction = int((paired["direction"] == paired["direction_pub"]).sum())
+        same_zero = int((excludes_zero(paired) == excludes_zero(paired, "_pub")).sum())
         text = Markup(
             "Compared with the study's published <code>{}</code> (kept in the store): the counts, "
             "medians, U and Cliff's delta agree to float rounding in {} of the {} rows here, and the "
             "direction in {}. The intervals of each preparation's median agree exactly in {} rows: "
             "the study drew Monte Carlo resamples, which land next to the exact quantile now and "
-            "then. The p-values agree in {} rows: the study's are scipy's default, a normal "
-            "approximation when values tie or both preparations hold more than 8 crops; the ones "
-            "here are "
+            "then. For the same reason the interval of the difference of medians agrees in {} "
+            "rows, and whether it excludes zero in {}. The p-values agree in {} rows: the study's "
+            "are scipy's default, a normal approximation when values tie or both preparations "
+            "hold more than 8 crops; the ones here are "
             "exact.").format(PUBLISHED_FILES[name], fmt(exact, "count"), fmt(n, "count"),
-                             fmt(same_direction, "count"), fmt(ends, "count"), fmt(p_rows, "count"))
+                             fmt(same_direction, "count"), fmt(ends, "count"),
+                             fmt(diff_ends, "count"), fmt(same_zero, "count"),
+                             fmt(p_rows, "count"))
         # Where the two p-values fall on opposite sides of 0.05, a sentence of the paper of the
         # form "significant for X" would change: name those rows.
-        both = ours.merge(published, on=list(keys), suffixes=("", "_pub"))
+        both = paired
         ours_p = pd.to_numeric(both["mw_p"], errors="coerce")
         their_p = pd.to_numeric(both["mw_p_pub"], errors="coerce")
         crossing = both[(ours_p < 0.05) != (their_p < 0.05)]

@@ -835,6 +835,8 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
     notes: tuple[str, ...] = ()
     if scale_path == "s0":
         note = _check_counts(url, name, scale_path, data, array_attrs, array)
+        if note is None and not _states_counts(array_attrs):
+            note = _left_out_chunks(url, name, scale_path, array)
         notes = (note,) if note else ()
     return _Level(data, voxel, translation, version, array_attrs, notes)
 
@@ -849,6 +851,38 @@ def _every_chunk_on_disk(url: str, array) -> bool:
         return int(array.nchunks_initialized) == int(array.nchunks)
     except Exception:  # noqa: BLE001 - a store that cannot list: not known to be complete
         return False
+
+
+def _states_counts(attributes: Mapping[str, Any]) -> bool:
+    try:
+        attributes["cellmap"]["annotation"]["complement_counts"]["absent"]
+    except (KeyError, TypeError):
+        return False
+    return True
+
+
+def _left_out_chunks(url: str, name: str, scale_path: str, array) -> str | None:
+    """A note for a local array without ``complement_counts`` that has no file for some chunks.
+
+    A writer may leave out a chunk that holds only the fill value (zarr 3 does so by default),
+    and a chunk file lost in a copy reads the same: without the counts the two cannot be told
+    apart, so the read goes on, and the build's log says how many chunks were read so. A
+    remote array cannot be counted (its listing, where a server gives one, is not its delivery).
+    """
+    if local_path(url) is None:
+        return None
+    try:
+        present, total = int(array.nchunks_initialized), int(array.nchunks)
+    except Exception:  # noqa: BLE001 - a store that cannot list: nothing to say
+        return None
+    if present >= total:
+        return None
+    fill = array.fill_value
+    fill = fill.item() if hasattr(fill, "item") else fill   # numpy's scalar, written as a number
+    return (f"class {name!r}: {total - present} of {total} chunks of array {scale_path!r} have "
+            f"no file and read as the fill value ({fill!r}): a writer may leave out "
+            "chunks that hold nothing else, but a lost chunk reads the same, and the array "
+            "states no cellmap.annotation.complement_counts to tell the two apart")
 
 
 def _check_counts(url: str, name: str, scale_path: str, data: np.ndarray,

@@ -1020,3 +1020,40 @@ def test_the_second_request_uses_the_groups_options_without_its_event_loop(monke
     hint = sio._remote_not_json(group, "http://h/crop1", "cell", exc)
     assert hint.startswith("; one of its metadata documents is not JSON")
     assert seen == {"url": "http://h/crop1", "kwargs": {"client_kwargs": {"timeout": 7}}}
+
+
+@pytest.mark.parametrize("zarr_format,ngff", [(2, "0.4"), (3, "0.5")])
+def test_a_local_crop_without_counts_that_lacks_chunk_files_is_read_with_a_note(
+        tmp_path, phantom, zarr_format, ngff):
+    """Without cellmap.annotation.complement_counts a lost chunk file cannot be told from a
+    chunk its writer left out: the crop is read (the voxels as the fill value), and the note
+    says how many chunks of which class have no file. With every chunk on disk there is no
+    note; with the counts stated the same loss is an error (the tests above)."""
+    import zarr
+
+    path = _write(phantom, tmp_path, chunks=8, zarr_format=zarr_format, ngff=ngff)
+    level = path / "cell" / "s0"
+
+    def no_counts(attrs):
+        attrs.get("ome", attrs).pop("cellmap", None)
+        attrs.pop("cellmap", None)
+        return attrs
+
+    _edit_attrs(level, no_counts)
+    array = zarr.open_array(str(level), mode="r")
+    assert "cellmap" not in array.attrs.asdict()
+    total = int(array.nchunks)
+    assert open_crop(str(path)).metadata["notes"] == ()
+    meta = {".zarray", ".zattrs", "zarr.json", ".zgroup"}
+    chunks = [p for p in level.rglob("*") if p.is_file() and p.name not in meta]
+    assert len(chunks) == total
+    lost = max(chunks, key=lambda p: p.stat().st_size)
+    lost.unlink()
+    crop = open_crop(str(path))
+    assert crop.metadata["notes"] == (
+        f"class 'cell': 1 of {total} chunks of array 's0' have no file and read as the fill "
+        "value (0): a writer may leave out chunks that hold nothing else, but a lost chunk reads "
+        "the same, and the array states no cellmap.annotation.complement_counts to tell the two "
+        "apart",)
+    # The voxels of the lost chunk read as the fill value, and only those changed.
+    assert (crop.cells != phantom.cells).any() and (crop.cells[crop.cells != phantom.cells] == 0).all()

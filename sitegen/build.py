@@ -156,7 +156,7 @@ def read_crop(config: Config, catalog: Catalog, entry: CatalogEntry) -> Crop:
     from .errors import CropReadError
 
     try:
-        return open_crop(locate(config, catalog, entry), ecs_classes=config.data.ecs_classes,
+        crop = open_crop(locate(config, catalog, entry), ecs_classes=config.data.ecs_classes,
                          scale=config.data.scale, timeout_s=config.data.read_timeout_s)
     except CropReadError as exc:
         # A relative path written from where the user stood, not from the catalog's folder,
@@ -169,6 +169,16 @@ def read_crop(config: Config, catalog: Catalog, entry: CatalogEntry) -> Crop:
             raise CropReadError(f"{exc}; a relative source is taken from the catalog's folder, "
                                 f"{catalog.path.parent}") from None
         raise
+    cell_voxels = int(np.count_nonzero(crop.cells))
+    overlap = int(np.count_nonzero(crop.ecs & (crop.cells != 0)))
+    if cell_voxels and overlap > OVERLAP_REFUSE_FRACTION * cell_voxels:
+        classes = ", ".join(repr(c) for c in config.data.ecs_classes)
+        raise CropReadError(
+            f"{crop.url}: the ECS ({classes}) covers {overlap} of the {cell_voxels} voxels "
+            f"labelled as a cell ({overlap / cell_voxels:.0%}): with more than "
+            f"{OVERLAP_REFUSE_FRACTION:.0%} of the cells also ECS the masks cannot say where a "
+            "membrane is (an inverted ECS mask, or the wrong class?)")
+    return crop
 
 
 # ---------------------------------------------------------------------------------------------
@@ -291,6 +301,10 @@ class AnalysedCrop:
 #: membrane faces, and Metric 8 (cells from their labels) and the suite (ECS first) read it
 #: differently.
 OVERLAP_WARN_FRACTION = 0.01
+#: ... and one whose ECS covers more than this share of its cell voxels fails: such masks (an
+#: ECS exported inverted, a class that is not the ECS) cannot say where a membrane is, and the
+#: whole cell would read as ECS-facing.
+OVERLAP_REFUSE_FRACTION = 0.5
 
 
 def _em_array(catalog: Catalog, entry: CatalogEntry, config: Config) -> tuple[str | None, list[str]]:

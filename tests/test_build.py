@@ -1433,10 +1433,35 @@ def test_a_crop_whose_ecs_covers_its_cells_is_named_in_the_log(tmp_path, capsys)
     err = capsys.readouterr().err
     n = int(np.count_nonzero(covered & (ph.cells != 0)))
     share = n / np.count_nonzero(ph.cells)
-    assert 0.01 < share < 1
+    assert 0.01 < share < 0.5
     assert (f"crop1: warning: {n} voxels ({share:.1%} of the cell voxels) are labelled both as "
             "a cell and as ECS (ecs_cell_overlap_voxels)") in err
     assert "crop2: warning" not in err
+
+
+def test_a_crop_whose_ecs_covers_most_of_its_cells_fails_and_the_others_go_on(tmp_path, capsys):
+    """An ECS mask over more than half of the cell voxels (here an inverted one: every voxel
+    that is not ECS marked ECS, so every cell voxel) cannot say where a membrane is: the crop
+    fails with the count and the share, before any analysis, and the crop beside it is
+    analysed and published."""
+    from sitegen import phantoms
+
+    ph = phantoms.make("packed_cells", n_cells=6, size_nm=640.0, gap_nm=48.0, voxel_nm=16.0, seed=2)
+    inverted = ~ph.ecs
+    bad = phantoms.write_crop(ph, tmp_path / "data", dataset="ds", crop="crop1",
+                              classes={"cell": ph.cells, "ecs": inverted}, levels=1)
+    good = phantoms.write_crop(ph, tmp_path / "data", dataset="ds", crop="crop2", levels=1)
+    cfg = _project(tmp_path, [f"crop1,ds,Liver,Chemical,,a,{bad}\n",
+                              f"crop2,ds,Liver,Rapid HPF,,a,{good}\n"])
+    assert _build(cfg) == 1
+    err = capsys.readouterr().err
+    cells = int(np.count_nonzero(ph.cells))
+    n = int(np.count_nonzero(inverted & (ph.cells != 0)))
+    assert n == cells
+    assert (f"crop1: FAILED: {bad}: the ECS ('ecs') covers {n} of the {cells} voxels labelled as a "
+            "cell (100%): with more than 50% of the cells also ECS the masks cannot say where a "
+            "membrane is (an inverted ECS mask, or the wrong class?)") in err
+    assert list(Store(tmp_path / "results").read_per_crop()["crop"]) == ["crop2"]
 
 
 def test_a_local_crop_edited_in_place_is_analysed_again_and_a_copy_is_not(tmp_path, capsys):

@@ -1039,6 +1039,16 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
                  "Metric 8 surfaces each cell from its label while the wider suite counts "
                  "those voxels as ECS, so the two read them differently: check the crop's "
                  "annotation")
+        # A patch wholly within the curvature trim's band of the crop's faces (a small crop, or
+        # a cell against a face) keeps no vertex for |H| and |d|: their columns are empty, and
+        # the tables count the crop with them left out. Said here, not found later in a table.
+        empty = [name for name, column in (("curvature", "n_curvature_kept"),
+                                           ("protrusion", "n_deviation_kept"))
+                 if stats.get(column) == 0 and (stats.get("patch_faces") or 0) > 0]
+        if empty:
+            _log(f"  {crop}: warning: no vertex of its {stats.get('patch_faces')} patch faces "
+                 f"is kept for {' and '.join(empty)}: the patch lies within the trim of the "
+                 "crop's faces (sigma_d, Methods section 7), so those columns are empty")
 
     for crop, message in dead.items():   # each said above, with its server
         handle(CropOutcome(crop, False, message), said=True)

@@ -2395,3 +2395,26 @@ def test_the_rows_follow_the_catalogs_order_whatever_order_the_crops_were_stored
     assert _build(cfg, "--render-only") == 0
     assert order() == {k: ["crop2", "crop1"] for k in ("store", "suite", "site", "paper")}
     assert check(load_config(cfg)) == []
+
+
+def test_a_patch_within_the_trim_of_the_crops_faces_is_named_in_the_log(tmp_path, capsys):
+    """Two slabs 96 nm wide: every vertex of the patch lies within sigma_d = 60 nm of a crop
+    face, so no vertex is kept for curvature and protrusion. The crop is still analysed (its
+    gap and geometry stand), and the log says why its |H| and |d| are empty; a ball in the
+    middle of its crop keeps its vertices and gets no such warning."""
+    from sitegen import phantoms
+
+    ph = phantoms.make("slabs", gap_nm=32.0, thickness_nm=64.0, width_nm=96.0, voxel_nm=8.0)
+    thin = phantoms.write_crop(ph, tmp_path / "data", dataset="ds", crop="crop1", levels=1)
+    cfg = _project(tmp_path, [f"crop1,ds,Liver,Chemical,,a,{thin}\n",
+                              f"crop2,ph-1,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"])
+    assert _build(cfg) == 0
+    err = capsys.readouterr().err
+    rows = Store(tmp_path / "results").read_per_crop().set_index("crop")
+    assert rows.loc["crop1", "n_curvature_kept"] == 0 and rows.loc["crop1", "n_deviation_kept"] == 0
+    assert rows.loc["crop1", "patch_faces"] > 0 and pd.isna(rows.loc["crop1", "abs_curvature_p50_nm-1"])
+    assert rows.loc["crop2", "n_curvature_kept"] > 0
+    assert (f"crop1: warning: no vertex of its {rows.loc['crop1', 'patch_faces']} patch faces is "
+            "kept for curvature and protrusion: the patch lies within the trim of the crop's "
+            "faces (sigma_d, Methods section 7), so those columns are empty") in err
+    assert "crop2: warning" not in err

@@ -110,7 +110,8 @@ class Catalog:
         return str((self.path.parent / src).resolve())
 
 
-def _check_row(path: Path, row_no: int, raw: Mapping[str, str], seen: dict[str, int]) -> CatalogEntry:
+def _check_row(path: Path, row_no: int, raw: Mapping[str, str],
+               seen: dict[str, tuple[int, str]]) -> CatalogEntry:
     values = {k: (raw.get(k) or "").strip() for k in REQUIRED_COLUMNS}
     crop = values["crop"]
     label = f"{path}: row {row_no}" + (f" ({crop})" if crop else "")
@@ -122,8 +123,15 @@ def _check_row(path: Path, row_no: int, raw: Mapping[str, str], seen: dict[str, 
             f"{label}: field 'crop' {crop!r} is not a safe name (it is used in file paths: letters, "
             "digits, '_' and '-' only, starting with a letter or digit)"
         )
-    if crop in seen:
-        raise CatalogError(f"{label}: duplicate crop id {crop!r} (first on row {seen[crop]})")
+    if crop.casefold() in seen:
+        first_row, first = seen[crop.casefold()]
+        if first == crop:
+            raise CatalogError(f"{label}: duplicate crop id {crop!r} (first on row {first_row})")
+        # The id names the crop's results folder and its page: on a file system that ignores
+        # case (macOS's and Windows' defaults) two ids that differ only in case are one file.
+        raise CatalogError(f"{label}: crop id {crop!r} differs from {first!r} (row {first_row}) "
+                           "only in case: on a file system that ignores case the two would share "
+                           "one results folder and one page")
     if not values["dataset"]:
         raise CatalogError(f"{label}: field 'dataset' is empty")
     if not SAFE_NAME.match(values["dataset"]):
@@ -247,7 +255,7 @@ def shared_sources(catalog: "Catalog") -> list[str]:
 
 
 def _catalog_row(path: Path, row_no: int, header: list[str], unnamed: list[int],
-                 values: list[str], seen: dict[str, int]) -> CatalogEntry:
+                 values: list[str], seen: dict[str, tuple[int, str]]) -> CatalogEntry:
     """One catalog row's entry, or a :class:`CatalogError` naming the row and its problem."""
     raw: dict[str, str | None] = dict(zip(header, values))
     raw.update({c: None for c in header[len(values):]})  # a row cut short
@@ -335,7 +343,7 @@ def load_catalog(path: Path | str) -> Catalog:
         hint = (f" (the header row is separated by {other}; a catalog is comma-separated)"
                 if other else _misnamed_columns(missing, header))
         raise CatalogError(f"{path}: missing column(s) {', '.join(missing)} in the header row{hint}")
-    seen: dict[str, int] = {}
+    seen: dict[str, tuple[int, str]] = {}
     entries = []
     # Every bad row is named in one error, a line each, as the configuration names every
     # mistake of its file: a catalog with five bad rows took five runs to mend.
@@ -348,7 +356,7 @@ def load_catalog(path: Path | str) -> Catalog:
         except CatalogError as exc:
             problems.append(str(exc))
             continue
-        seen[entry.crop] = row_no
+        seen[entry.crop.casefold()] = (row_no, entry.crop)
         entries.append(entry)
     if problems:
         shown = problems[:MAX_ROW_PROBLEMS]

@@ -207,6 +207,15 @@ def test_duplicate_crop_id(tmp_path):
         load_catalog(path)
 
 
+def test_crop_ids_that_differ_only_in_case_are_refused(tmp_path):
+    """'Crop1' beside 'crop1' names the same results folder and page on macOS and Windows."""
+    path = _write(tmp_path, GOOD, GOOD.replace("crop1,", "Crop1,").replace("Chemical", "Rapid HPF"))
+    with pytest.raises(CatalogError, match=re.escape(
+            "row 3 (Crop1): crop id 'Crop1' differs from 'crop1' (row 2) only in case: on a file "
+            "system that ignores case the two would share one results folder and one page")):
+        load_catalog(path)
+
+
 @pytest.mark.parametrize("name", ["../crop1", "crop/1", "crop 1", ".hidden", "crop1\\x"])
 def test_unsafe_crop_name(tmp_path, name):
     path = _write(tmp_path, f'"{name}",ds-1,Liver,Chemical,,x,phantom:sphere\n')

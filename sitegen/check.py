@@ -96,6 +96,12 @@ def check(config: Config) -> list[str]:
             return [f"store {store.root}: no per-crop table ({store.per_crop_path.name}), and no "
                     "sitegen.toml or catalog to build one from: run sitegen in the project's "
                     "folder (or name its file with --config), or start one with `sitegen new`"]
+        try:
+            config.load_catalog()
+        except SitegenError as exc:
+            # The build this asks for would stop on the catalog: say what it would say.
+            return [f"store {store.root}: no per-crop table ({store.per_crop_path.name}), and the "
+                    f"catalog a build would read it from is refused: {exc}"]
         return [f"store {store.root}: no per-crop table ({store.per_crop_path.name}); run "
                 "`sitegen build` first"]
     try:

@@ -639,7 +639,23 @@ def test_a_folder_without_a_store_is_told_what_would_make_one(tmp_path, monkeypa
         f"store {tmp_path / 'results'}: no per-crop table (membrane_topology_per_crop.csv), and "
         "no sitegen.toml or catalog to build one from: run sitegen in the project's folder (or "
         "name its file with --config), or start one with `sitegen new`"]
+    # A project whose catalog a build would refuse: the line says what the build would say.
     (tmp_path / "sitegen.toml").write_text("")
+    (problem,) = check(load_config(tmp_path / "sitegen.toml"))
+    assert problem.startswith(
+        f"store {tmp_path / 'results'}: no per-crop table (membrane_topology_per_crop.csv), and "
+        "the catalog a build would read it from is refused: "
+        f"{tmp_path / 'content' / 'crops_demo.csv'}: cannot read the catalog"), problem
+    (tmp_path / "sitegen.toml").write_text('[paths]\ncatalog = "crops.csv"\n')
+    header = "crop,dataset,tissue,prep,region_group,anatomy,source\n"
+    good = "crop1,ds,Liver,Chemical,,a,phantom:sphere?radius_nm=96&margin_nm=32&voxel_nm=16\n"
+    (tmp_path / "crops.csv").write_text(header + good + "crop2,ds,Liver,Chemical,,a,\n")
+    assert check(load_config(tmp_path / "sitegen.toml")) == [
+        f"store {tmp_path / 'results'}: no per-crop table (membrane_topology_per_crop.csv), and "
+        "the catalog a build would read it from is refused: "
+        f"{tmp_path / 'crops.csv'}: row 3 (crop2): field 'source' is missing (a crop URL, path "
+        "or phantom recipe)"]
+    (tmp_path / "crops.csv").write_text(header + good)
     assert check(load_config(tmp_path / "sitegen.toml")) == [
         f"store {tmp_path / 'results'}: no per-crop table (membrane_topology_per_crop.csv); run "
         "`sitegen build` first"]

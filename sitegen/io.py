@@ -823,14 +823,16 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
                             "server sent nothing for longer than the read timeout ([data] "
                             "read_timeout_s)") from None
     except Exception as exc:  # a codec, a truncated chunk or the network: all mean "unreadable"
-        raise CropReadError(f"{url}: class {name!r}: cannot read array {scale_path!r} "
-                            f"({type(exc).__name__}: {exc})") from None
+        raise CropReadError(f"{url}: class {name!r}: cannot read array {scale_path!r}"
+                            f"{_unreadable_chunk(array)} ({type(exc).__name__}: {exc})") from None
     if data.ndim != 3:
         raise CropReadError(f"{url}: class {name!r}: array is {data.ndim}-D, expected 3-D (z, y, x)")
     if not (np.issubdtype(data.dtype, np.integer) or data.dtype == bool):
+        # The hint follows the class: the cells are instance ids, every other class a mask.
+        hint = ("write the instance ids as an integer type, e.g. uint32" if name == "cell" else
+                "write the mask as an integer type, e.g. uint8, or as boolean")
         raise CropReadError(f"{url}: class {name!r}: array {scale_path!r} holds {data.dtype}, "
-                            "expected integer labels (write instance ids as an integer type, "
-                            "e.g. uint32; a mask may also be boolean)")
+                            f"expected integer labels ({hint})")
     array_attrs = array.attrs.asdict()
     notes: tuple[str, ...] = ()
     if scale_path == "s0":
@@ -839,6 +841,31 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
             note = _left_out_chunks(url, name, scale_path, array)
         notes = (note,) if note else ()
     return _Level(data, voxel, translation, version, array_attrs, notes)
+
+
+#: The most chunks read one by one to find the one that cannot be read (the failure's path only).
+_CHUNKS_TO_SEARCH = 4096
+
+
+def _unreadable_chunk(array) -> str:
+    """Where an array that failed to read fails: its first chunk that cannot be read, as
+    ``" at chunk (0, 1, 0), voxels z 0-63, y 64-127, x 0-63"``, so that one file can be fetched
+    or written again; "" where every chunk reads alone or there are too many to try."""
+    try:
+        shape, chunks = tuple(array.shape), tuple(array.chunks)
+        grid = tuple(-(-n // c) for n, c in zip(shape, chunks))
+        if len(shape) != 3 or int(np.prod(grid)) > _CHUNKS_TO_SEARCH:
+            return ""
+        for index in np.ndindex(*grid):
+            box = tuple(slice(i * c, min((i + 1) * c, n)) for i, c, n in zip(index, chunks, shape))
+            try:
+                array[box]
+            except Exception:  # noqa: BLE001 - the one being looked for
+                ranges = ", ".join(f"{axis} {b.start}-{b.stop - 1}" for axis, b in zip("zyx", box))
+                return f" at chunk {tuple(int(i) for i in index)}, voxels {ranges}"
+    except Exception:  # noqa: BLE001 - an array that cannot say its chunks: nothing to add
+        return ""
+    return ""
 
 
 def _every_chunk_on_disk(url: str, array) -> bool:

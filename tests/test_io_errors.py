@@ -189,7 +189,29 @@ def test_corrupt_chunk(tmp_path, phantom):
     path = _write(phantom, tmp_path)
     chunk = next(p for p in (path / "cell" / "s0").rglob("*") if p.is_file() and not p.name.startswith("."))
     chunk.write_bytes(b"not a chunk")
-    with pytest.raises(CropReadError, match=r"crop5: class 'cell': cannot read array 's0' \("):
+    with pytest.raises(CropReadError, match=r"crop5: class 'cell': cannot read array 's0' at "
+                                            r"chunk \(\d+, \d+, \d+\), voxels z \d+-\d+, y "):
+        open_crop(path)
+
+
+@pytest.mark.parametrize("zarr_format,ngff", [(2, "0.4"), (3, "0.5")])
+def test_a_corrupt_chunk_is_named_by_its_place(tmp_path, phantom, zarr_format, ngff):
+    """Of a crop's many chunk files, the error names the one that cannot be read, by its index
+    in the chunk grid and the voxels it holds, so that one file can be fetched again."""
+    import zarr
+
+    path = _write(phantom, tmp_path, chunks=8, zarr_format=zarr_format, ngff=ngff)
+    array = zarr.open_array(str(path / "cell" / "s0"), mode="r")
+    assert array.nchunks > 1
+    # The chunk (0, 1, 0): its file, whichever key encoding the format uses.
+    key = "0.1.0" if zarr_format == 2 else "c/0/1/0"
+    chunk = path / "cell" / "s0" / key
+    assert chunk.is_file()
+    chunk.write_bytes(b"not a chunk")
+    c = array.chunks
+    rng = f"z 0-{c[0] - 1}, y {c[1]}-{min(2 * c[1], array.shape[1]) - 1}, x 0-{c[2] - 1}"
+    with pytest.raises(CropReadError, match=re.escape(
+            f"crop5: class 'cell': cannot read array 's0' at chunk (0, 1, 0), voxels {rng} (")):
         open_crop(path)
 
 
@@ -507,10 +529,16 @@ def test_a_label_array_of_floats_is_refused(tmp_path, phantom):
     ecs[0, 0, 0] = np.nan
     path = _write(phantom, tmp_path, classes={"cell": phantom.cells, "ecs": ecs})
     with pytest.raises(CropReadError, match=r"crop5: class 'ecs': array 's0' holds float32, "
-                                            r"expected integer labels \(write instance ids as "
-                                            r"an integer type, e\.g\. uint32; a mask may also "
-                                            r"be boolean\)$"):
+                                            r"expected integer labels \(write the mask as an "
+                                            r"integer type, e\.g\. uint8, or as boolean\)$"):
         open_crop(path)
+    # The cells are instance ids, never a mask: their hint says so.
+    cells = _write(phantom, tmp_path / "cells",
+                   classes={"cell": phantom.cells.astype(np.float64), "ecs": phantom.ecs})
+    with pytest.raises(CropReadError, match=r"crop5: class 'cell': array 's0' holds float64, "
+                                            r"expected integer labels \(write the instance ids "
+                                            r"as an integer type, e\.g\. uint32\)$"):
+        open_crop(cells)
 
 
 def test_a_mask_value_its_encoding_does_not_name_is_an_error(tmp_path, phantom):

@@ -158,6 +158,24 @@ def _paper(config: Config, *, pdf: bool) -> int:
     return 0
 
 
+def _command() -> str:
+    """How the user can call sitegen again, as this run was called: ``sitegen`` where that is
+    the one on PATH, the console script's own path where it is not (the quick start installs
+    into .venv/bin, not on PATH), or ``python -m sitegen``."""
+    import shlex
+    import shutil
+
+    called = Path(sys.argv[0]) if sys.argv and sys.argv[0] else None
+    if called is not None and called.name == "__main__.py" and called.parent.name == "sitegen":
+        return f"{shlex.quote(sys.executable)} -m sitegen"
+    if called is None or called.name != "sitegen":
+        return "sitegen"   # called from Python (a test, a script): the documented name
+    on_path = shutil.which("sitegen")
+    if on_path and Path(on_path).resolve() == called.resolve():
+        return "sitegen"
+    return shlex.quote(str(called.absolute()))
+
+
 def _new(folder: Path) -> int:
     import shlex
 
@@ -167,9 +185,10 @@ def _new(folder: Path) -> int:
     where = folder.resolve()
     print(f"sitegen new: wrote {' and '.join(str(p) for p in written)}", file=sys.stderr)
     go = "" if where == Path.cwd().resolve() else f"cd {shlex.quote(str(where))} && "
-    print(f"sitegen new: next, `{go}sitegen build` analyses the two phantom crops of crops.csv, "
+    command = _command()
+    print(f"sitegen new: next, `{go}{command} build` analyses the two phantom crops of crops.csv, "
           "which stand in for yours: replace their rows with your crops (README, \"Catalogs\"), "
-          "and `sitegen serve` shows the site as you edit", file=sys.stderr)
+          f"and `{command} serve` shows the site as you edit", file=sys.stderr)
     return 0
 
 

@@ -71,6 +71,30 @@ def test_new_writes_into_this_folder_by_default(tmp_path, monkeypatch, capsys):
     assert "next, `sitegen build` analyses" in capsys.readouterr().err
 
 
+def test_new_names_the_command_as_it_was_called(tmp_path, monkeypatch, capsys):
+    """The quick start installs the console script into .venv/bin, which is not on PATH: the
+    next step names it by its path there, `sitegen` only where PATH finds that same script,
+    and `python -m sitegen` where it was run so."""
+    import sys
+
+    script = tmp_path / "venv" / "bin" / "sitegen"
+    script.parent.mkdir(parents=True)
+    script.write_text("#!/bin/sh\n")
+    script.chmod(0o755)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", [str(script), "new", "one"])
+    monkeypatch.setenv("PATH", "/nonexistent")
+    assert main(["new", "one"]) == 0
+    err = capsys.readouterr().err
+    assert f"build` analyses" in err and f"&& {script} build`" in err and f"`{script} serve`" in err
+    monkeypatch.setenv("PATH", str(script.parent))
+    assert main(["new", "two"]) == 0
+    assert "&& sitegen build`" in capsys.readouterr().err
+    monkeypatch.setattr(sys, "argv", [str(tmp_path / "sitegen" / "__main__.py"), "new", "three"])
+    assert main(["new", "three"]) == 0
+    assert f"&& {sys.executable} -m sitegen build`" in capsys.readouterr().err
+
+
 #: A commented-out key of the template: "# key = value", maybe with a comment after it.
 _COMMENTED = re.compile(r"^# ([a-z_]+) = (\"[^\"]*\"|\[[^\]]*\])")
 

@@ -590,6 +590,9 @@ def test_serve_render_only_previews_an_imported_store_and_check_agrees(tmp_path)
         cfg.write_text(good.replace("[site]\n", "[site]\nbogus = 1\n"), encoding="utf-8")
         assert _wait_for(lambda: "bogus" in (json.loads(_get(url + ".sitegen-serve/state"))
                                              ["error"] or "")), "a broken edit was not shown"
+        # The configuration's error begins with its path; the page says it once.
+        shown = json.loads(_get(url + ".sitegen-serve/state"))["error"]
+        assert shown.startswith(f"{cfg}: ") and shown.count(str(cfg)) == 1, shown
         assert "Another title" in _get(url + "index.html")
         cfg.write_text(good.replace('site = "site"', 'site = "elsewhere"').replace(
             "Another title", "A third title"), encoding="utf-8")

@@ -373,8 +373,11 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
                     try:
                         new = reload()
                     except Exception as exc:  # noqa: BLE001 - a broken edit must not stop the preview
-                        config_error = (f"{source}: {exc}" if isinstance(exc, SitegenError)
-                                        else f"{source}: {type(exc).__name__}: {exc}")
+                        said = (str(exc) if isinstance(exc, SitegenError)
+                                else f"{type(exc).__name__}: {exc}")
+                        # The configuration's own errors begin with its path: not said twice.
+                        config_error = (said if said.startswith(str(source))
+                                        else f"{source}: {said}")
                         live.failed(config_error)
                         _log(f"sitegen serve: {source} changed but does not load, still serving "
                              f"with the configuration before the edit: {exc}")

@@ -528,6 +528,23 @@ def test_serve_follows_a_catalog_relabel_in_the_tables_too(tmp_path, capsys):
 
         assert _wait_for(reordered), "the catalog's order never reached the store's table"
         assert store.read_per_crop()["crop"].tolist() == want
+
+        # A crop added to the catalog: serve renders the store as it is, so the crop is left out,
+        # and the log says so and what analyses it.
+        capsys.readouterr()
+        time.sleep(0.05)
+        with catalog.open("a", newline="", encoding="utf-8") as f:
+            f.write("cropnew,ph-1,Liver,Chemical,,a,phantom:sphere?radius_nm=96&voxel_nm=16\n")
+        said = []
+
+        def told() -> bool:
+            said.append(capsys.readouterr().err)
+            return "sitegen serve: 1 of the catalog's" in "".join(said)
+
+        assert _wait_for(told), "".join(said)
+        assert (f"sitegen serve: 1 of the catalog's {len(rows) + 1} crops has no results yet and "
+                "is left out of the preview (cropnew): `sitegen build` analyses it") in "".join(said)
+        assert "cropnew" not in set(store.read_per_crop()["crop"])
     finally:
         stop.set()
         thread.join(timeout=30)

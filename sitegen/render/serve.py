@@ -108,7 +108,7 @@ def default_builder(config, base_url: str) -> Callable[[], None]:
     analysis: serving is for reading): the store follows the catalog's labels first and its
     tables are recomputed, so that a relabelled crop moves in the tables as on its page. The
     paper is rendered too, so that ``sitegen check`` agrees after a rebuild as after a build."""
-    from sitegen.build import aggregate, order_as_catalog, sync_with_catalog
+    from sitegen.build import _few, aggregate, order_as_catalog, sync_with_catalog
     from sitegen.render.paper import render_paper
     from sitegen.render.site import render_site
     from sitegen.store import Store
@@ -120,6 +120,16 @@ def default_builder(config, base_url: str) -> Callable[[], None]:
             for line in sync_with_catalog(store, catalog):
                 _log(f"store: {line}")
             order_as_catalog(store, catalog)
+            # A crop just added to the catalog has no results until a build analyses it: said
+            # on every rebuild, or a new row would vanish from the preview without a word.
+            stored = set(store.read_per_crop()["crop"].astype(str))
+            missing = [e.crop for e in catalog if e.crop not in stored]
+            if missing:
+                _log(f"sitegen serve: {len(missing)} of the catalog's {len(catalog)} crops "
+                     f"{'has' if len(missing) == 1 else 'have'} no results yet and "
+                     f"{'is' if len(missing) == 1 else 'are'} left out of the preview "
+                     f"({_few(missing)}): `sitegen build` analyses "
+                     f"{'it' if len(missing) == 1 else 'them'}")
             aggregate(store)
             render_site(config, store, catalog, config.path("site"), base_url=base_url, log=_log)
             render_paper(config, store, config.path("paper"))

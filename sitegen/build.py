@@ -1363,6 +1363,29 @@ def order_as_catalog(store, catalog: Catalog) -> bool:
     return True
 
 
+def unfound_ecs_classes(config: Config, store, catalog: Catalog) -> list[str]:
+    """A line for each configured ECS class that none of the catalog's analysed crops has.
+
+    A class a crop lacks is no error (CellMap annotates ``bm`` only where there is basement
+    membrane), so the read says nothing; but a class that no crop has at all is most likely a
+    misspelt name ("BM" for "bm"), whose crops are then compared without it. Judged on the
+    crops whose store record says which classes were found (an imported store records none).
+    """
+    crops = store.read_manifest().get("crops", {})
+    listed = {e.crop for e in catalog}
+    found: list[set[str]] = []
+    for crop, record in crops.items():
+        classes = (record.get("crop") or {}).get("ecs_classes_found") if crop in listed else None
+        if isinstance(classes, list):
+            found.append(set(map(str, classes)))
+    if not found:
+        return []
+    seen = set().union(*found)
+    return [f"[data] ecs_classes names {name!r}, which none of the {len(found)} analysed crops "
+            f"has (a misspelt class? the crops have {', '.join(map(repr, sorted(seen))) or 'none'})"
+            for name in config.data.ecs_classes if name not in seen]
+
+
 def _few(names: list[str], n: int = 10) -> str:
     return ", ".join(names[:n]) + (f", ... ({len(names) - n} more)" if len(names) > n else "")
 
@@ -1576,6 +1599,8 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
     if store.list_suite():
         _log(f"wider suite: {len(store.list_suite())} tables of per-crop values in "
              f"{store.root / 'suite'}")
+    for line in unfound_ecs_classes(config, store, catalog):
+        _log(f"warning: {line}")
     missing = sorted(set(e.crop for e in catalog) - set(store.read_per_crop()["crop"]))
     if missing:
         tried = {o.crop for o in failed}

@@ -2418,3 +2418,28 @@ def test_a_patch_within_the_trim_of_the_crops_faces_is_named_in_the_log(tmp_path
             "kept for curvature and protrusion: the patch lies within the trim of the crop's "
             "faces (sigma_d, Methods section 7), so those columns are empty") in err
     assert "crop2: warning" not in err
+
+
+def test_an_ecs_class_that_no_crop_has_is_named_and_one_that_some_crop_has_is_not(tmp_path, capsys):
+    """A class one crop lacks is normal (bm is annotated only where there is basement membrane),
+    but one that no analysed crop has is most likely misspelt: the build says so, naming the
+    classes the crops do have. Here crop2 has a bm class and crop1 has none."""
+    from sitegen import phantoms
+
+    ph = phantoms.make("packed_cells", n_cells=6, size_nm=640.0, gap_nm=48.0, voxel_nm=16.0, seed=2)
+    bm = np.zeros(ph.ecs.shape, np.uint8)
+    bm[:2] = ph.ecs[:2]
+    plain = phantoms.write_crop(ph, tmp_path / "data", dataset="ds", crop="crop1", levels=1)
+    with_bm = phantoms.write_crop(ph, tmp_path / "data", dataset="ds", crop="crop2", levels=1,
+                                  classes={"cell": ph.cells, "ecs": ph.ecs, "bm": bm})
+    cfg = _project(tmp_path, [f"crop1,ds,Liver,Chemical,,a,{plain}\n",
+                              f"crop2,ds,Liver,Rapid HPF,,a,{with_bm}\n"])
+    cfg.write_text(cfg.read_text() + '[data]\necs_classes = ["ecs", "bm", "BM"]\n')
+    assert _build(cfg) == 0
+    err = capsys.readouterr().err
+    assert ("warning: [data] ecs_classes names 'BM', which none of the 2 analysed crops has (a "
+            "misspelt class? the crops have 'bm', 'ecs')") in err
+    assert "names 'bm'" not in err and "names 'ecs'" not in err
+    # A render-only build says the same from the store's records, without reading a crop.
+    assert _build(cfg, "--render-only") == 0
+    assert "ecs_classes names 'BM', which none of the 2 analysed crops has" in capsys.readouterr().err

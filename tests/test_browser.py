@@ -580,6 +580,18 @@ def test_pages_fit_a_phone_screen(server, page, name):
         shadow = page.evaluate("""() => getComputedStyle(
             document.querySelector('.table-scroll.merged tbody .row-label')).boxShadow""")
         assert shadow not in ("", "none"), shadow
+    if name == "index":
+        # The headline table (the page's own Markdown) is wider than the screen and scrolls;
+        # its first column, tissue, is one key of two, so it scrolls away with the rest instead
+        # of standing alone in view as "Cortex, Cortex" (its prep gone), and covers no header.
+        box = page.locator(".table-scroll.page-table").first
+        assert box.get_attribute("aria-label") == "Table: Headline numbers"
+        first = box.locator("tbody td").first
+        before = first.bounding_box()["x"]
+        box.evaluate("b => { b.scrollLeft = 80; }")
+        scrolled = box.evaluate("b => b.scrollLeft")
+        assert scrolled > 0, "the headline table fits: nothing to scroll"
+        assert abs(first.bounding_box()["x"] - (before - scrolled)) < 1
     assert page.watch.errors == []
 
 

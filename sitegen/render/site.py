@@ -48,6 +48,7 @@ import contextlib
 import dataclasses
 import datetime as _dt
 import functools
+import html as _html
 import os
 import re
 import secrets
@@ -61,7 +62,7 @@ import jinja2
 import markdown
 import numpy as np
 import pandas as pd
-from markupsafe import Markup
+from markupsafe import Markup, escape as _escape_html
 
 from sitegen.errors import ConfigError, PageError, StoreError
 from sitegen.render import figures as figs
@@ -1181,9 +1182,7 @@ def _render_markdown_page(ctx: _Context, stem: str, page: str) -> str:
                             converted)
     # The page's own Markdown tables (the store's are still stashed): each in a box that scrolls
     # on a narrow screen, reachable by keyboard and named, as the results tables are.
-    converted = converted.replace(
-        "<table>", '<div class="table-scroll" role="region" tabindex="0" aria-label="Table">'
-        "<table>").replace("</table>", "</table></div>")
+    converted = _box_page_tables(converted)
     converted = restore_math(stash.restore(converted), maths)
     # A page that opens with its own heading (# Title) has it as its one h1, as in MkDocs; the
     # template adds the front matter's title only to a page without one.
@@ -1191,6 +1190,32 @@ def _render_markdown_page(ctx: _Context, stem: str, page: str) -> str:
     return _render_template(ctx, "page.html", **_base_vars(ctx, page),
                             page_title=page_title(stem, meta),
                             content=Markup(converted), page_class=stem, has_h1=has_h1)
+
+
+_HEADING_OR_TABLE_RE = re.compile(r"<h([23])[^>]*>(.*?)</h\1>|<table>", re.S)
+
+
+def _box_page_tables(html: str) -> str:
+    """Put each Markdown table of a page in a scrolling box named by the section it is in.
+
+    The box is a keyboard stop (a region), so its name is what a screen reader announces: the
+    heading above it ("Table" alone, as before, named nothing). Unlike a results table, whose
+    first column is its whole row label, a page table's first column may be one key of
+    several (tissue, then prep): it is not kept in view when the table scrolls (class
+    ``page-table``), where it read "Cortex, Cortex" with the preparation scrolled away.
+    """
+    out, last, section = [], 0, ""
+    for m in _HEADING_OR_TABLE_RE.finditer(html):
+        if m.group(1):
+            section = _html.unescape(re.sub(r"<[^>]+>", "", m.group(2))).strip()
+            continue
+        out.append(html[last:m.start()])
+        name = _escape_html(f"Table: {section}" if section else "Table")
+        out.append(f'<div class="table-scroll page-table" role="region" tabindex="0" '
+                   f'aria-label="{name}"><table>')
+        last = m.end()
+    out.append(html[last:])
+    return "".join(out).replace("</table>", "</table></div>")
 
 
 TOC_TITLE = "On this page"

@@ -913,8 +913,10 @@ def test_study_results_say_how_they_compare_with_the_published_tables(study):
     shown = {"gap p50 nm": "Voronoi gap (Metric 5), p50 (nm)",
              "contact<80nm": "share of Voronoi faces under 80 nm",
              "cells/um3": "cells per µm³"}
-    expected = "; ".join(f"{shown[m]} in {g} ({fmt(p, 'value')} here, {fmt(theirs(m, g), 'value')} "
-                         "in the study's)" for m, g, p in crossing)
+    # In the table's p format (three decimals), as the table above prints the same cells.
+    expected = "; ".join(f"{shown[m]} in {g} ({fmt(p, 'pvalue')} here, "
+                         f"{fmt(theirs(m, g), 'pvalue')} in the study's)" for m, g, p in crossing)
+    assert "0.044 here" in expected and "0.0442" not in expected
     assert f"The two fall on opposite sides of 0.05 in 3 rows: {expected}." in suite_note
     for m, g, p in crossing:
         assert (p < 0.05) != (theirs(m, g) < 0.05)

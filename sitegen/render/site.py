@@ -984,8 +984,10 @@ def _page_globals(ctx: _Context, page: str, stash: _Stash) -> dict[str, Any]:
             shown = {label: display_label(column, label)
                      for _, column, label in metrics_of_tables(data.suite, "native")}
             items = [Markup("{} in {} ({} here, {} in the study's)").format(
-                shown.get(r["label"], r["label"]), r["group_value"], fmt(float(op), "value"),
-                fmt(float(tp), "value"))
+                # In the table's own p format, so that the sentence and the table above it
+                # print one value alike (0.044, not 0.0442 beside it).
+                shown.get(r["label"], r["label"]), r["group_value"],
+                fmt(float(op), kind_of("mw_p")), fmt(float(tp), kind_of("mw_p")))
                 for (_, r), op, tp in zip(crossing.iterrows(), ours_p[crossing.index],
                                           their_p[crossing.index])]
             text += Markup(" The two fall on opposite sides of 0.05 in {} {}: {}.").format(

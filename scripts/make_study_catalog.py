@@ -31,6 +31,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 REF = ROOT / "reference" / "ecs-analysis"
 BUCKET = "s3://janelia-cosem-datasets"
+#: The card note of a crop whose labels the study's manifest marks as still to be exported.
+PENDING_NOTE = ("the study's crop manifest marks this crop's labels as still to be exported: "
+                "CellMap may not publish them yet, so the label layers of its Neuroglancer "
+                "view can be empty")
 
 
 def main() -> None:
@@ -41,13 +45,18 @@ def main() -> None:
     out = ROOT / "content" / "crops_study.csv"
     with open(out, "w", newline="", encoding="utf-8") as fh:
         writer = csv.writer(fh, lineterminator="\n")
-        writer.writerow(["crop", "dataset", "tissue", "prep", "region_group", "anatomy", "source"])
+        writer.writerow(["crop", "dataset", "tissue", "prep", "region_group", "anatomy", "source",
+                         "note"])
         for row in rows:
             crop, dataset = row["crop"], manifest[row["crop"]]["dataset"]
             source = f"{BUCKET}/{dataset}/{dataset}.zarr/recon-1/labels/groundtruth/{crop}"
             anatomy = row["anatomy"] or manifest[crop]["anatomical_region"]
+            # The manifest's label_export_pending: the study measured these crops from its own
+            # copies, and the source above (so the crop's Neuroglancer link) may not hold them yet.
+            note = (PENDING_NOTE if manifest[crop]["label_export_pending"].strip().lower() == "yes"
+                    else "")
             writer.writerow([crop, dataset, row["tissue"], row["prep"], row["region_group"],
-                             anatomy, source])
+                             anatomy, source, note])
     print(f"wrote {out} ({len(rows)} crops)")
 
     import json

@@ -13,6 +13,10 @@ A catalog is a CSV file with one row per crop and these columns (more columns ar
     source        where the crop group is: a local path, file://, http(s)://, s3:// URL of
                   .../labels/groundtruth/crop<N>, or a phantom recipe 'phantom:<recipe>?k=v&...'
 
+One extra column has a meaning: ``note``, free text shown on the crop's gallery card and its page
+(a caveat a reader should see there, as the study's crops whose labels CellMap may not publish
+yet). The others are kept and not used.
+
 Rows are validated when the catalog is loaded; a bad row is one :class:`CatalogError` naming the
 file, the row number (as a spreadsheet shows it, the header being row 1), the crop and the field.
 """
@@ -59,6 +63,11 @@ class CatalogEntry:
     source: str
     row: int
     extras: Mapping[str, str] = field(default_factory=dict)
+
+    @property
+    def note(self) -> str:
+        """The catalog's ``note`` for this crop, shown on its card and page ('' for none)."""
+        return str(self.extras.get("note") or "").strip()
 
     @property
     def is_phantom(self) -> bool:

@@ -2197,3 +2197,32 @@ def test_the_region_note_in_the_singular_and_without_a_matched_group(tmp_path):
             "was imaged with one preparation only and 1 crop has no region group, and so no "
             "match. This build has no region group imaged with both preparations, so no "
             "comparison holds the region fixed.") in text
+
+
+def test_a_catalog_note_is_shown_on_its_crops_card_and_page_and_nowhere_else(study):
+    """The study's catalog notes the 15 crops whose labels its manifest marks as still to be
+    exported (label_export_pending, read here from the reference itself): their gallery cards
+    and crop pages say so beside the Neuroglancer link that may show empty label layers; the
+    other crops' say nothing."""
+    import csv
+
+    with open(ROOT / "reference" / "ecs-analysis" / "dataset_crop_manifest.csv",
+              newline="", encoding="utf-8") as fh:
+        pending = {r["crop"] for r in csv.DictReader(fh) if r["label_export_pending"] == "yes"}
+    crops = set(study.store.read_per_crop()["crop"])
+    assert len(pending & crops) == 15
+
+    def notes(page: Path) -> dict[str, str]:
+        out = {}
+        for card in _parse(page).iter("article"):
+            for p in card.iter("p"):
+                if p.get("class") == "card-note":
+                    out[card.get("data-crop")] = " ".join(_text(p).split())
+        return out
+
+    shown = notes(study.site / "gallery.html")
+    assert set(shown) == pending & crops
+    assert all(text.startswith("Note: the study's crop manifest marks this crop's labels as "
+                               "still to be exported") for text in shown.values())
+    assert notes(study.site / "crops" / "crop1140.html") == {"crop1140": shown["crop1140"]}
+    assert notes(study.site / "crops" / "crop1033.html") == {}

@@ -311,7 +311,7 @@ def _card(ctx: _Context, entry, page: str) -> dict[str, Any]:
     return {
         "coarse": str(row.get("native_voxel_nm", "")) if coarse else None,
         "crop": entry.crop, "dataset": entry.dataset, "tissue": entry.tissue, "prep": entry.prep,
-        "region_group": entry.region_group, "anatomy": entry.anatomy,
+        "region_group": entry.region_group, "anatomy": entry.anatomy, "note": entry.note,
         "region_filter": _region_names(ctx.data.entries).get((entry.region_group, entry.tissue), ""),
         "bdclip": RowView("per_crop", row).num("gap_bounded_frac"),
         "view": RowView("per_crop", row),

@@ -78,7 +78,8 @@ PUBLISHED_PER_CROP_COLUMNS: Mapping[str, Column] = {
     "voxel_nm": _c("Voxel edge of the grid the crop was analysed on ([analysis] working_voxel_nm, "
                    "16 nm by default, or the crop's own voxel where that is coarser).",
                    "nm"),
-    "patch_faces": _c("Faces of the ECS-facing patch (after the cap trim, before the channels' trims near the crop's faces; Methods section 7).", "count", "int"),
+    "patch_faces": _c("Faces of the ECS-facing patch (after the cap trim, before the channels' "
+                      "trims near the crop's faces; Methods section 7).", "count", "int"),
     "ecs_frac": _c(
         "The crop's ECS volume fraction: ECS voxels / all voxels. sitegen counts them on the "
         "crop's native voxels; the study's published values differ from its own native ECS "
@@ -137,7 +138,8 @@ EXTRA_PER_CROP_COLUMNS: Mapping[str, Column] = {
     "patch_vertices": _c("Vertices of the patch faces (the denominator of gap_bounded_frac).",
                          "count", "int"),
     "ecs_facing_frac": _c("ECS-facing fraction of the cell's mesh: patch_faces / total_faces "
-                          "(after the cap trim, before the channels' trims near the crop's faces; Methods section 7).", "1"),
+                          "(after the cap trim, before the channels' trims near the crop's "
+                          "faces; Methods section 7).", "1"),
     "gap_clim_lo_nm": _c("Lower end of the adaptive colour range of the gap channel.", "nm"),
     "gap_clim_hi_nm": _c("Upper end of the adaptive colour range of the gap channel.", "nm"),
     "native_voxel_nm": _c("The crop's native voxel size 'z,y,x', read from its own metadata.",
@@ -220,7 +222,8 @@ _KEY_REGION = {
                        "text", "str"),
     "prep": PER_CROP_COLUMNS["prep"],
 }
-_EXCLUDED = " Outlier candidates (table 'outliers') excluded; a group left empty has n_crops 0 and NaN."
+_EXCLUDED = (" Outlier candidates (table 'outliers') excluded; a group left empty has n_crops 0 "
+             "and n/a (empty in the CSV).")
 
 
 def _ratio_block() -> dict[str, Column]:
@@ -239,8 +242,8 @@ def _ratio_block() -> dict[str, Column]:
             out[f"{metric}_hpf{suffix}"] = _c(f"Median across the Rapid HPF crops{note} of {what}.",
                                               unit)
             out[f"{metric}_ratio_chem_over_hpf{suffix}"] = _c(
-                f"{metric}_chem{suffix} / {metric}_hpf{suffix}; NaN where either median is missing "
-                "or the denominator is zero.", "1")
+                f"{metric}_chem{suffix} / {metric}_hpf{suffix}; n/a (empty in the CSV) where "
+                "either median is missing or the denominator is zero.", "1")
     # Our column order puts both n's before the medians as in the published file; rebuild it so.
     order = ["tissue", "region_group", "n_chem", "n_hpf"]
     for metric in METRICS:
@@ -301,15 +304,17 @@ METRIC8_TABLE_COLUMNS: Mapping[str, Mapping[str, Column]] = {
         "cliffs_delta": _c("Cliff's delta P(Chem > HPF) - P(Chem < HPF) = 2U/(n_chem n_hpf) - 1; "
                            "> 0: Chemical higher.", "1"),
         "ci95_lo": _c("Lower end of the 95% percentile-bootstrap interval of Cliff's delta "
-                      "(NaN when a prep has fewer than 2 crops). When the two preps do not "
-                      "overlap every resample is separated too and the interval is the point "
+                      "(n/a, empty in the CSV, when a prep has fewer than 2 crops). When the "
+                      "two preps do not overlap every resample is separated too and the "
+                      "interval is the point "
                       "+1 or -1: read mann_whitney_p beside it.", "1"),
         "ci95_hi": _c("Upper end of the 95% percentile-bootstrap interval of Cliff's delta.", "1"),
         "ci_method": _c("How the interval was obtained: 'exact bootstrap' (complete enumeration), "
                         "'bootstrap B=<B> seed=<seed>' (Monte Carlo) or 'none (n < 2)'.", "text", "str"),
         "score95_lo": _c("Lower end of Newcombe's 95% score interval of Cliff's delta (2006, "
                          "method 5); unlike the bootstrap it does not collapse when the preps do "
-                         "not overlap. NaN when a prep has fewer than 2 crops.", "1"),
+                         "not overlap. n/a (empty in the CSV) when a prep has fewer than 2 "
+                         "crops.", "1"),
         "score95_hi": _c("Upper end of Newcombe's 95% score interval of Cliff's delta.", "1"),
         "mann_whitney_p": _c("Two-sided permutation p-value of the Mann-Whitney test (statistic "
                              "|delta|, ties handled exactly). Read it beside the interval: with two "
@@ -320,7 +325,7 @@ METRIC8_TABLE_COLUMNS: Mapping[str, Mapping[str, Column]] = {
         "mann_whitney_q": _c("Benjamini-Hochberg q-value of mann_whitney_p over every row of this "
                              "table with a p (scipy's false_discovery_control): the groups and "
                              "measures tested together. A row with q < 0.05 survives a 5% false "
-                             "discovery rate; NaN where p is.", "1"),
+                             "discovery rate; n/a (empty in the CSV) where p is.", "1"),
     },
 }
 
@@ -519,8 +524,8 @@ _CONSILIENCE_DOCS: Mapping[str, Column] = {
     "m5_delta": _c("Cliff's delta, Chemical vs HPF, of Metric 5.", "1"),
     "m8_delta": _c("Cliff's delta, Chemical vs HPF, of Metric 8.", "1"),
     "agree": _c("Whether the two deltas give the same direction label (negligible, 'approx', "
-                "below 0.147 in absolute value, else the sign); empty when a preparation has "
-                "fewer than two crops.", "1", "bool"),
+                "below 0.147 in absolute value, else the sign); n/a (empty in the CSV) when a "
+                "preparation has fewer than two crops.", "1", "bool"),
 }
 
 

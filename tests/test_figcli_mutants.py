@@ -172,7 +172,7 @@ def _effects() -> pd.DataFrame:
 def test_the_delta_matrix_states_each_cells_score_interval_and_greys_single_crop_groups(
         tmp_path, drawn):
     """Each cell: delta and its score interval (the Newcombe one the caption names, not the
-    bootstrap's), or '(n < 2)'; a group with a single crop on one side is grey (masked), its
+    bootstrap's), or '(n = 1 on a side)'; a group with a single crop on one side is grey (masked), its
     saturated delta of 1 notwithstanding; the colour scale is delta's own range, [-1, 1]; the
     columns are |H|, |d| and g; alt and caption name the rows, the columns and the 95 % level."""
     from sitegen.render.figures import _delta_matrix
@@ -192,7 +192,7 @@ def test_the_delta_matrix_states_each_cells_score_interval_and_greys_single_crop
                             f"[{fmt(r['score95_lo'], 'delta')}, {fmt(r['score95_hi'], 'delta')}]\n"
                             f"p = {fmt(r['mann_whitney_p'], 'pvalue')}")
         else:
-            assert text.endswith("\n(n < 2)"), text
+            assert text.endswith("\n(n = 1 on a side)"), text
             assert texts[(i, j)].get_color() == "black"
     image = ax.images[0]
     grid = image.get_array()

@@ -86,7 +86,7 @@ def test_new_names_the_command_as_it_was_called(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("PATH", "/nonexistent")
     assert main(["new", "one"]) == 0
     err = capsys.readouterr().err
-    assert f"build` analyses" in err and f"&& {script} build`" in err and f"`{script} serve`" in err
+    assert "build` analyses" in err and f"&& {script} build`" in err and f"`{script} serve`" in err
     monkeypatch.setenv("PATH", str(script.parent))
     assert main(["new", "two"]) == 0
     assert "&& sitegen build`" in capsys.readouterr().err

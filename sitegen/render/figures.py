@@ -195,7 +195,8 @@ def _delta_matrix(effects: pd.DataFrame, out_dir: Path) -> Figure:
         # The score interval: the bootstrap's collapses to a point when the preps do not overlap.
         lo_key, hi_key = ("score95_lo", "score95_hi") if "score95_lo" in row else ("ci95_lo", "ci95_hi")
         interval = (f"[{fmt(row[lo_key], 'delta')}, {fmt(row[hi_key], 'delta')}]"
-                    if np.isfinite(row[lo_key]) and np.isfinite(row[hi_key]) else "(n < 2)")
+                    if np.isfinite(row[lo_key]) and np.isfinite(row[hi_key])
+                    else "(n = 1 on a side)")   # which side, the row label's counts say
         text = f"{fmt(row['cliffs_delta'], 'delta')}\n{interval}"
         # And its exact p, so that a saturated cell of two crops a side (delta -1, p 1/3) does
         # not read as a strong finding by its colour alone.
@@ -272,7 +273,9 @@ def _region_panel(matched: pd.DataFrame, out_dir: Path) -> Figure:
     return Figure("region_matched", "Region-matched comparison of the membrane measures", alt,
                   "Medians across crops with [Q1, Q3]; only region groups holding both "
                   "preparations, their crop counts (Chemical/HPF) beside their names. With three or "
-                  "fewer crops, [Q1, Q3] runs from the smallest crop to the largest.", svg, png)
+                  "fewer crops, [Q1, Q3] runs from the smallest crop to the largest. bd-clip is the "
+                  "share of a patch's vertices dropped from the gap channel because the nearest "
+                  "other cell may lie outside the crop.", svg, png)
 
 
 def _n_pair(matched: pd.DataFrame, tissue: str, group: str) -> str:
@@ -397,7 +400,8 @@ def _suite_panel(stats: pd.DataFrame, per_crop: pd.DataFrame, out_dir: Path,
                   "exactly; with a few crops they show the crops' spread and cover the median "
                   "less often than that: Methods, section 10); region groups with at least "
                   f"{fmt(MIN_N, 'count')} crops of each preparation, each with its crop counts "
-                  "(Chemical/HPF) beside its name.", svg, png)
+                  "(Chemical/HPF) beside its name. The convex share counts the membrane's "
+                  "vertices whose H exceeds the suite's flat cut (Methods, section 10).", svg, png)
 
 
 def render_figures(per_crop: pd.DataFrame, region_matched: pd.DataFrame,

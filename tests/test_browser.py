@@ -680,7 +680,26 @@ def test_gallery_fits_320_px_and_results_show_separate_keys_when_wide(server, pa
     page.goto(f"{server}/demo/{REPO}/results.html", wait_until="load")
     assert _merged_table_styles(page) == {"label": ["none", "sticky"],
                                           "key": ["table-cell", "sticky"]}
+    # On a wide screen most boxes fit: they are no keyboard stop, and a box that still scrolls
+    # is one (site.js follows each box's own overflow).
+    stops = _scroll_stops(page)
+    assert any(not scrolls for scrolls, _ in stops)
+    assert all(scrolls == stop for scrolls, stop in stops), stops
+    page.set_viewport_size({"width": 390, "height": 844})
+    page.wait_for_timeout(300)
+    narrow = _scroll_stops(page)
+    assert sum(s for s, _ in narrow) > sum(s for s, _ in stops)   # narrower: more boxes scroll
+    assert all(scrolls == stop for scrolls, stop in narrow), narrow
     assert page.watch.errors == []
+
+
+def _scroll_stops(page) -> list[tuple[bool, bool]]:
+    """(does the box scroll, is it a keyboard stop) for each scrolling box of the page."""
+    return [tuple(x) for x in page.evaluate("""() => [...document.querySelectorAll(
+        '.table-scroll[role=region], .figure-scroll[role=region], .equation[role=region]')]
+        .filter(b => b.getClientRects().length)
+        .map(b => [b.scrollWidth > b.clientWidth + 1 || b.scrollHeight > b.clientHeight + 1,
+                   b.getAttribute('tabindex') === '0'])""")]
 
 
 def test_each_card_has_one_keyboard_stop_per_action_and_targets_a_finger_can_hit(

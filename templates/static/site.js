@@ -280,6 +280,30 @@
     openedForPrint.forEach(function (d) { d.open = false; });
     openedForPrint = [];
   });
+  // A box that scrolls (a wide table, a figure at its legible size, a long equation) is a
+  // keyboard stop, so that its hidden part can be reached; one whose content fits is not, so
+  // that the Tab key does not stop on a box with nothing to scroll (sixteen such stops on
+  // Results at 1280 px). The pages are written with every box a stop: without this script
+  // each stays one, which is the safe side.
+  function scrollStops() {
+    document.querySelectorAll(".table-scroll[role=region], .figure-scroll[role=region], " +
+                              ".equation[role=region]").forEach(function (box) {
+      var scrolls = box.scrollWidth > box.clientWidth + 1 || box.scrollHeight > box.clientHeight + 1;
+      if (scrolls) { box.setAttribute("tabindex", "0"); }
+      else if (box !== document.activeElement) { box.removeAttribute("tabindex"); }
+    });
+  }
+  document.addEventListener("DOMContentLoaded", function () {
+    scrollStops();
+    // A box's content changes its width when an image loads or the window is resized.
+    if (window.ResizeObserver) {
+      var observer = new ResizeObserver(scrollStops);
+      document.querySelectorAll(".table-scroll, .figure-scroll, .equation").forEach(function (box) {
+        observer.observe(box);
+      });
+    }
+    window.addEventListener("resize", scrollStops);
+  });
   // Back from a crop page, the browser restores the filters' values after DOMContentLoaded:
   // filter again, so that the cards always follow the controls.
   window.addEventListener("pageshow", function () {

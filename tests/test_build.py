@@ -1049,7 +1049,8 @@ def test_a_crop_coarser_than_the_working_grid_is_named_and_marked(tmp_path):
     assert bool(flags["crop1"]) and not bool(flags["crop2"])
     methods = re.sub(r"<[^>]+>", "", (tmp_path / "site" / "methods.html").read_text())
     methods = " ".join(methods.split())
-    assert "The crops come at native voxel sizes of 8 or 32 nm." in methods
+    assert ("The crops come at native voxel sizes of 8 or 32 nm (the voxels of the "
+            "segmentations, which can be finer than the EM's).") in methods
     assert "Here that is crop1 (32,32,32 nm): it is in the tables with the others" in methods
     gallery = (tmp_path / "site" / "gallery.html").read_text()
     cards = dict(re.findall(r'<article class="card" id="card-(crop\d)"(.*?)</article>', gallery,

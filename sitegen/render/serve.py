@@ -122,7 +122,8 @@ def default_builder(config, base_url: str) -> Callable[[], None]:
             order_as_catalog(store, catalog)
             # A crop just added to the catalog has no results until a build analyses it: said
             # on every rebuild, or a new row would vanish from the preview without a word.
-            stored = set(store.read_per_crop()["crop"].astype(str))
+            stored = (set(store.read_per_crop()["crop"].astype(str)) if store.has_per_crop()
+                      else set())
             missing = [e.crop for e in catalog if e.crop not in stored]
             if missing:
                 _log(f"sitegen serve: {len(missing)} of the catalog's {len(catalog)} crops "

@@ -972,3 +972,67 @@ def test_a_results_table_sorts_by_the_column_clicked_and_back(server, page, tmp_
         .filter(t => t.tBodies[0].rows.length < 3).map(t => t.querySelectorAll('button.sort').length)""")
     assert small and all(n == 0 for n in small)
     assert page.watch.errors == []
+
+
+# Added after a mutation review of the session's changes (see the commit).
+# Kill j4 (the focused box's guard dropped) and j6 (the overflow tolerance widened to 40 px).
+def test_a_focused_box_that_stops_scrolling_stays_a_keyboard_stop(server, page):
+    """site.js drops the tab stop of a box that fits, but not of the box that has the focus:
+    a reader who tabbed into a wide table and then widened the window is not left on an
+    element that is no longer in the Tab order (kills j4, the activeElement guard dropped)."""
+    page.goto(f"{server}/demo/{REPO}/results.html", wait_until="load")
+    page.wait_for_timeout(300)
+    select = """() => [...document.querySelectorAll('.table-scroll[role=region]')]
+        .map((b, i) => [i, b.scrollWidth > b.clientWidth + 1]).filter(x => !x[1]).map(x => x[0])"""
+    fits_wide = page.evaluate(select)
+    assert fits_wide, "no box fits at 1280 px"
+    page.set_viewport_size({"width": 390, "height": 844})
+    page.wait_for_timeout(300)
+    chosen = page.evaluate("""(fits) => {
+        const boxes = [...document.querySelectorAll('.table-scroll[role=region]')];
+        const i = fits.find(k => boxes[k].scrollWidth > boxes[k].clientWidth + 1
+                                 && boxes[k].getAttribute('tabindex') === '0');
+        if (i === undefined) return -1;
+        boxes[i].focus();
+        return document.activeElement === boxes[i] ? i : -2;
+    }""", fits_wide)
+    assert chosen >= 0, chosen
+    page.set_viewport_size({"width": 1280, "height": 900})
+    page.wait_for_timeout(300)
+    state = page.evaluate("""(i) => {
+        const boxes = [...document.querySelectorAll('.table-scroll[role=region]')];
+        const b = boxes[i];
+        return [b.scrollWidth > b.clientWidth + 1, b.getAttribute('tabindex'),
+                document.activeElement === b,
+                boxes.filter((x, k) => k !== i && x.scrollWidth <= x.clientWidth + 1)
+                     .every(x => x.getAttribute('tabindex') === null)];
+    }""", chosen)
+    assert state == [False, "0", True, True], state
+    assert page.watch.errors == []
+
+
+def test_a_box_that_overflows_by_a_few_pixels_is_a_keyboard_stop(server, page):
+    """A box whose content is ten pixels wider than the box scrolls, and is a stop: the
+    tolerance is one pixel (sub-pixel rounding), not a width a reader could miss (kills j6)."""
+    page.goto(f"{server}/demo/{REPO}/results.html", wait_until="load")
+    page.wait_for_timeout(300)
+    i = page.evaluate("""() => {
+        const boxes = [...document.querySelectorAll('.table-scroll[role=region]')];
+        const i = boxes.findIndex(b => b.getClientRects().length && b.scrollWidth <= b.clientWidth
+                                       && b.getAttribute('tabindex') === null);
+        if (i < 0) return i;
+        const wide = document.createElement('div');
+        wide.style.width = (boxes[i].clientWidth + 10) + 'px';
+        wide.style.height = '1px';
+        boxes[i].appendChild(wide);
+        window.dispatchEvent(new Event('resize'));
+        return i;
+    }""")
+    assert i >= 0, "no box fits at 1280 px"
+    page.wait_for_timeout(200)
+    state = page.evaluate("""(i) => {
+        const b = document.querySelectorAll('.table-scroll[role=region]')[i];
+        return [b.scrollWidth - b.clientWidth, b.getAttribute('tabindex')];
+    }""", i)
+    assert 9 <= state[0] <= 11 and state[1] == "0", state
+    assert page.watch.errors == []

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import re
 import shutil
+import types
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +12,8 @@ import pandas as pd
 import pytest
 
 from sitegen import build as build_mod
+from sitegen import phantoms
+from sitegen.errors import CropReadError
 from sitegen.check import check
 from sitegen.cli import main
 from sitegen.config import load_config
@@ -2444,3 +2448,56 @@ def test_an_ecs_class_that_no_crop_has_is_named_and_one_that_some_crop_has_is_no
     # A render-only build says the same from the store's records, without reading a crop.
     assert _build(cfg, "--render-only") == 0
     assert "ecs_classes names 'BM', which none of the 2 analysed crops has" in capsys.readouterr().err
+
+
+# Added after a mutation review of the session's changes (see the commit).
+# Kills b3 (the refusal's '>' made '>=': the limit is "more than half", as the message says) and
+# b5 (every ECS voxel counted, not only those in a cell: a crop whose ECS outside the cells is
+# larger than half its cells, an ordinary crop, would be refused).
+
+def test_an_ecs_over_exactly_half_the_cells_is_read_and_one_voxel_more_fails(monkeypatch):
+    from sitegen import build
+
+    cells = np.zeros((2, 2, 4), np.uint32)
+    cells[0] = 7                                  # 8 cell voxels, the flat indices 0-7
+    held = {}
+
+    def crop_with(k: int):
+        ecs = np.zeros(cells.shape, bool)
+        ecs.flat[:k] = True                       # k of the 8 cell voxels also ECS
+        ecs.flat[8:] = True                       # and all 8 voxels outside the cells
+        return types.SimpleNamespace(cells=cells, ecs=ecs, url="mem://crop1")
+
+    monkeypatch.setattr(build, "locate", lambda *a, **k: "mem://crop1")
+    monkeypatch.setattr(build, "open_crop", lambda *a, **k: held["crop"])
+    config = types.SimpleNamespace(data=types.SimpleNamespace(
+        ecs_classes=["ecs"], scale="s0", read_timeout_s=1.0))
+    held["crop"] = crop_with(4)                   # 4 of 8: exactly half, not more
+    assert build.read_crop(config, None, None) is held["crop"]
+    held["crop"] = crop_with(5)                   # 5 of 8: more than half
+    with pytest.raises(CropReadError, match=re.escape(
+            "mem://crop1: the ECS ('ecs') covers 5 of the 8 voxels labelled as a cell")):
+        build.read_crop(config, None, None)
+
+
+# Added after a mutation review of the session's changes (see the commit).
+# Kills t3 (the protrusion column read from n_curvature_kept): with calibrated iterations the
+# protrusion trim is wider than the curvature's (sigma_d sqrt(N / N_pub)), so a crop can keep
+# vertices for |H| and none for |d|; the log then names protrusion alone. Slabs 192 nm wide
+# keep 16 vertices for curvature and none for protrusion (measured: 98 patch faces).
+
+def test_a_patch_within_the_protrusion_trim_only_is_named_for_protrusion_alone(tmp_path, capsys):
+    from sitegen.store import Store
+
+    ph = phantoms.make("slabs", gap_nm=32.0, thickness_nm=64.0, width_nm=192.0, voxel_nm=8.0)
+    wide = phantoms.write_crop(ph, tmp_path / "data", dataset="ds", crop="crop1", levels=1)
+    cfg = _project(tmp_path, [f"crop1,ds,Liver,Chemical,,a,{wide}\n",
+                              f"crop2,ph-1,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"])
+    cfg.write_text(cfg.read_text() + '[analysis]\nprotrusion_iterations = "calibrated"\n')
+    assert _build(cfg) == 0
+    err = capsys.readouterr().err
+    rows = Store(tmp_path / "results").read_per_crop().set_index("crop")
+    assert rows.loc["crop1", "n_curvature_kept"] > 0 and rows.loc["crop1", "n_deviation_kept"] == 0
+    assert (f"crop1: warning: no vertex of its {rows.loc['crop1', 'patch_faces']} patch faces is "
+            "kept for protrusion: the patch lies within the trim") in err, err
+    assert "kept for curvature" not in err

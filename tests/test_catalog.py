@@ -516,3 +516,38 @@ def test_the_shipped_study_table_is_the_published_one_with_the_manifests_two_lab
         relabelled, "anatomical_region"].to_numpy()
     assert (expected.loc[relabelled, "anatomy"] != "").all()
     pd.testing.assert_frame_equal(shipped, expected)
+
+
+# Added after a mutation review of the session's changes (see the commit).
+# Kills c5 (note's .strip() dropped): a note of blanks is no note (the card would print an empty
+# "Note:"), and a note's surrounding blanks are not kept.
+
+CAT_HEADER = "crop,dataset,tissue,prep,region_group,anatomy,source,note\n"
+CAT_ROW = "crop1,ds-1,Liver,Chemical,Hepatocyte lateral,Lateral membrane,phantom:sphere?radius_nm=200"
+
+
+def test_a_note_of_blanks_is_no_note_and_a_notes_blanks_are_dropped(tmp_path):
+    path = tmp_path / "crops.csv"
+    path.write_text(CAT_HEADER + CAT_ROW + ',"   "\n' + CAT_ROW.replace("crop1", "crop2")
+                    + ',"  labels pending  "\n')
+    one, two = load_catalog(path)
+    assert one.note == ""
+    assert two.note == "labels pending"
+
+
+# Kills c2 (the ids seen kept as written, looked up casefolded): with the capitalised id first,
+# 'crop1' after 'Crop1' was accepted, and so was 'Crop1' twice.
+
+def test_case_clashes_and_duplicates_are_found_whichever_case_comes_first(tmp_path):
+    from sitegen.errors import CatalogError
+
+    row = CAT_ROW + ",\n"
+    path = tmp_path / "crops.csv"
+    path.write_text(CAT_HEADER + row.replace("crop1", "Crop1") + row)
+    with pytest.raises(CatalogError, match=re.escape(
+            "row 3 (crop1): crop id 'crop1' differs from 'Crop1' (row 2) only in case")):
+        load_catalog(path)
+    path.write_text(CAT_HEADER + row.replace("crop1", "Crop1") * 2)
+    with pytest.raises(CatalogError, match=re.escape(
+            "row 3 (Crop1): duplicate crop id 'Crop1' (first on row 2)")):
+        load_catalog(path)

@@ -1008,3 +1008,24 @@ def test_the_panels_value_axes_carry_few_labels_that_do_not_touch(tmp_path, draw
             ticks = [t for t in ax.get_xticks() if lo <= t <= hi]
             assert 2 <= len(ticks) <= 6, (key, ax.get_xlabel(), ticks)
             assert all(gap > 4 for gap in _label_gaps(ax)), (key, ax.get_xlabel(), _label_gaps(ax))
+
+
+# Added after a mutation review of the session's changes (see the commit).
+# Kill f5 and f6 (a caption's new definition dropped): the region panel's caption defines
+# bd-clip, the suite panel's what the convex share counts.
+
+def test_the_region_and_suite_captions_define_bd_clip_and_the_convex_share(tmp_path):
+    import pandas as pd
+
+    from sitegen.render.figures import _region_panel, _suite_panel
+
+    region = _region_panel(_matched(), tmp_path)
+    assert region.caption.endswith(
+        "bd-clip is the share of a patch's vertices dropped from the gap channel because the "
+        "nearest other cell may lie outside the crop.")
+    per_crop = pd.DataFrame({"crop": ["c1", "c2", "c3"], "tissue": ["Liver", "Kidney", "Kidney"],
+                             "region_group": ["apical", "lateral", "lateral"]})
+    suite = _suite_panel(_suite_stats(), per_crop, tmp_path, "native")
+    assert suite.caption.endswith(
+        "The convex share counts the membrane's vertices whose H exceeds the suite's flat cut "
+        "(Methods, section 10).")

@@ -1085,3 +1085,80 @@ def test_a_local_crop_without_counts_that_lacks_chunk_files_is_read_with_a_note(
         "apart",)
     # The voxels of the lost chunk read as the fill value, and only those changed.
     assert (crop.cells != phantom.cells).any() and (crop.cells[crop.cells != phantom.cells] == 0).all()
+
+
+# Added after a mutation review of the session's changes (see the commit).
+# The phantom "slabs" (gap 32, thickness 64, width 96, voxel 8) is 20 x 12 x 12 voxels: with
+# chunks of 8 its grid is 3 x 2 x 2 = 12 chunks, the last (2, 1, 1) cut short in z (16-19).
+
+def _slabs():
+    return phantoms.make("slabs", gap_nm=32.0, thickness_nm=64.0, width_nm=96.0, voxel_nm=8.0)
+
+
+def test_of_two_corrupt_chunks_the_first_in_the_grid_is_named(tmp_path):
+    """Kills i14 (the grid searched in another order)."""
+    path = phantoms.write_crop(_slabs(), tmp_path, dataset="ds", crop="crop5", chunks=8,
+                               zarr_format=2, ngff="0.4")
+    for key in ("0.1.0", "2.0.1"):
+        (path / "cell" / "s0" / key).write_bytes(b"not a chunk")
+    with pytest.raises(CropReadError, match=re.escape(
+            "cannot read array 's0' at chunk (0, 1, 0), voxels z 0-7, y 8-11, x 0-7 (")):
+        open_crop(path)
+
+
+def test_the_chunk_search_stops_above_its_limit_and_not_at_it(tmp_path, monkeypatch):
+    """Kills i3 ('>' made '>='): a grid of exactly _CHUNKS_TO_SEARCH chunks is still searched;
+    one chunk more than the limit, the error says no place."""
+    from sitegen import io as sio
+
+    path = phantoms.write_crop(_slabs(), tmp_path, dataset="ds", crop="crop5", chunks=8,
+                               zarr_format=2, ngff="0.4")
+    (path / "cell" / "s0" / "0.1.0").write_bytes(b"not a chunk")
+    monkeypatch.setattr(sio, "_CHUNKS_TO_SEARCH", 12)
+    with pytest.raises(CropReadError, match=re.escape("cannot read array 's0' at chunk (0, 1, 0)")):
+        open_crop(path)
+    monkeypatch.setattr(sio, "_CHUNKS_TO_SEARCH", 11)
+    with pytest.raises(CropReadError, match=r"class 'cell': cannot read array 's0' \("):
+        open_crop(path)
+
+
+# Kills i10 (the local-path check dropped): a remote array is never counted by its listing
+# (a listing is not what the server delivers), so a bucket crop without counts, one chunk file
+# short, is read without the local note. moto's S3 server on 127.0.0.1 lists its keys.
+
+def test_a_bucket_crop_without_counts_gets_no_left_out_chunk_note(tmp_path):
+    import json
+    from test_remote import _moto_bucket
+
+    local = tmp_path / "export"
+    path = phantoms.write_crop(_slabs(), local, dataset="ds", crop="crop5", chunks=8,
+                               zarr_format=2, ngff="0.4")
+    level = path / "cell" / "s0"
+    attrs = json.loads((level / ".zattrs").read_text()) if (level / ".zattrs").exists() else {}
+    attrs.pop("cellmap", None)
+    (level / ".zattrs").write_text(json.dumps(attrs))
+    (level / "2.1.1").unlink()
+    assert open_crop(path).metadata["notes"][0].startswith("class 'cell': 1 of 12 chunks")
+    with _moto_bucket("left-out-bucket") as (fs, options):
+        fs.put(str(local / "ds"), "left-out-bucket/", recursive=True)
+        url = f"s3://left-out-bucket/{path.relative_to(local).as_posix()}"
+        assert open_crop(url, storage_options=options).metadata["notes"] == ()
+
+
+# Kills i12 (_states_counts without its 'absent' key): counts that do not say how many voxels
+# are absent are no counts (_check_counts reads none), so a lost chunk file is still noted.
+
+def test_counts_without_absent_are_no_counts_and_a_lost_chunk_is_noted(tmp_path):
+    import json
+
+    path = phantoms.write_crop(_slabs(), tmp_path, dataset="ds", crop="crop5", chunks=8,
+                               zarr_format=2, ngff="0.4")
+    level = path / "cell" / "s0"
+    attrs = json.loads((level / ".zattrs").read_text())
+    del attrs["cellmap"]["annotation"]["complement_counts"]["absent"]
+    (level / ".zattrs").write_text(json.dumps(attrs))
+    (level / "2.1.1").unlink()
+    assert open_crop(path).metadata["notes"] == (
+        "class 'cell': 1 of 12 chunks of array 's0' have no file and read as the fill value (0): "
+        "a writer may leave out chunks that hold nothing else, but a lost chunk reads the same, "
+        "and the array states no cellmap.annotation.complement_counts to tell the two apart",)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import re
+import shlex
+import sys
 import tomllib
 
 import pytest
@@ -121,3 +123,23 @@ def test_every_key_the_template_shows_commented_out_is_a_real_key_at_its_default
     assert set(shown) == {("paths", "results"), ("paths", "site"), ("paths", "paper"),
                           ("data", "ecs_classes"), ("data", "scale"), ("site", "title"),
                           ("site", "description"), ("site", "crops_note")}
+
+
+# Added after a mutation review of the session's changes (see the commit).
+# Kills l3 (any `sitegen` on PATH taken as this one) and l6 (the script's path not quoted).
+
+def test_new_names_its_own_script_when_path_finds_another_sitegen(tmp_path, monkeypatch, capsys):
+    script = tmp_path / "my venv" / "bin" / "sitegen"     # a space: the shell needs it quoted
+    other = tmp_path / "elsewhere" / "sitegen"            # another install, first on PATH
+    for s in (script, other):
+        s.parent.mkdir(parents=True)
+        s.write_text("#!/bin/sh\n")
+        s.chmod(0o755)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", [str(script), "new", "one"])
+    monkeypatch.setenv("PATH", str(other.parent))
+    assert main(["new", "one"]) == 0
+    err = capsys.readouterr().err
+    called = shlex.quote(str(script))
+    assert called.startswith("'")
+    assert f"&& {called} build`" in err and f"`{called} serve`" in err, err

@@ -2226,3 +2226,87 @@ def test_a_catalog_note_is_shown_on_its_crops_card_and_page_and_nowhere_else(stu
                                "still to be exported") for text in shown.values())
     assert notes(study.site / "crops" / "crop1140.html") == {"crop1140": shown["crop1140"]}
     assert notes(study.site / "crops" / "crop1033.html") == {}
+
+
+# Added after a mutation review of the session's changes (see the commit).
+# Kills p9 (h3 not a section), p10 (no page-table class), p11 (every box 'Table'), p12 (the
+# heading's markup and entities kept in the name), p13 (the name not escaped in its attribute).
+# Only the browser test covered the name, on the index's one h2 ("Headline numbers").
+
+def test_each_page_table_box_is_named_by_the_heading_above_it():
+    from sitegen.render.site import _box_page_tables
+
+    html = ("<table><tr><td>0</td></tr></table>"
+            '<h2 id="a">Tissue &amp; <code>prep</code> "one"</h2><p>x</p>'
+            "<table><tr><td>1</td></tr></table>"
+            '<h3 id="b">Sub</h3><table><tr><td>2</td></tr></table>'
+            "<h4>Deeper</h4><table><tr><td>3</td></tr></table>")
+    out = _box_page_tables(html)
+    opens = re.findall(r'<div class="table-scroll page-table" role="region" tabindex="0" '
+                       r'aria-label="([^"]*)"><table>', out)
+    assert opens == ["Table", "Table: Tissue &amp; prep &#34;one&#34;", "Table: Sub", "Table: Sub"]
+    assert out.count("</table></div>") == 4
+    assert '<h2 id="a">Tissue &amp; <code>prep</code> "one"</h2>' in out   # headings kept
+
+
+# Added after a mutation review of the session's changes (see the commit).
+# Kills p14 and p15 (a card link's aria-label dropped): the links name their crop.
+
+def test_a_cards_links_name_their_crop_and_the_new_tab(tmp_path_factory):
+    from site_demo import built_site
+
+    study = built_site("study", tmp_path_factory)
+    gallery = (study.site / "gallery.html").read_text(encoding="utf-8")
+    crops = [e.crop for e in study.catalog.entries]
+    for crop in crops:
+        assert gallery.count(f'aria-label="Neuroglancer view of {crop} (opens in a new tab)"') == 1
+        assert gallery.count(f'aria-label="crop page of {crop}"') == 1
+    page = (study.site / "crops" / f"{crops[0]}.html").read_text(encoding="utf-8")
+    assert f'aria-label="Neuroglancer view of {crops[0]} (opens in a new tab)"' in page
+    assert "aria-label=\"crop page of" not in page
+
+
+# Added after a mutation review of the session's changes (see the commit).
+# Kills p3 (lo >= 0 taken as excluding zero), p4 (excludes zero read from lo > 0 alone), p5 (the
+# published side compared with ours itself) and p6 (the interval's agreement read from its lower
+# end alone). On the study's files every row agrees on excluding zero, so the sentence's count was
+# the row count whatever the code; here two published rows are edited: r1 (its interval below zero
+# in both files, ends equal) gets an upper end above zero, r2 (zero inside, ends equal) a wider
+# upper end and a lower end of exactly 0.
+
+def test_the_difference_interval_sentence_follows_the_published_ends(tmp_path):
+    import pandas as pd
+    from site_demo import STUDY_CATALOG, make_study_store, site_config, study_site_table
+
+    from sitegen.render.site import render_site
+
+    store = make_study_store(tmp_path / "results")
+    config = site_config(tmp_path, study_site_table())
+    catalog = load_catalog(STUDY_CATALOG)
+    sentence = re.compile(r"the interval of the difference of medians agrees in (\d+) rows, "
+                          r"and whether it excludes zero in (\d+)\.")
+
+    def counts(name: str) -> tuple[int, int]:
+        render_site(config, store, catalog, tmp_path / name)
+        text = re.sub(r"<[^>]+>", "", (tmp_path / name / "results.html").read_text("utf-8"))
+        (found,) = sentence.findall(" ".join(text.split()))
+        return int(found[0]), int(found[1])
+
+    keys = ["metric", "column", "label", "group_type", "group_value"]
+    published = store.root / "published" / "stats_native.csv"
+    theirs = pd.read_csv(published)
+    both = store.read_table("suite_stats_native").merge(theirs.reset_index(), on=keys,
+                                                        suffixes=("", "_pub"))
+    equal = ((both["diff_ci_lo"] == both["diff_ci_lo_pub"])
+             & (both["diff_ci_hi"] == both["diff_ci_hi_pub"]))
+    below = both[equal & (both["diff_ci_hi"] < 0)]
+    around = both[equal & (both["diff_ci_lo"] < 0) & (both["diff_ci_hi"] > 0)]
+    assert len(below) and len(around)
+    ends, zero = counts("site-before")
+    assert zero == len(both)
+    r1, r2 = int(below["index"].iloc[0]), int(around["index"].iloc[0])
+    theirs.loc[r1, "diff_ci_hi"] = abs(theirs.loc[r1, "diff_ci_hi"]) + 1.0
+    theirs.loc[r2, "diff_ci_hi"] = theirs.loc[r2, "diff_ci_hi"] + 1.0
+    theirs.loc[r2, "diff_ci_lo"] = 0.0       # [0, hi]: touches zero, does not exclude it (p3)
+    theirs.to_csv(published, index=False)
+    assert counts("site-after") == (ends - 2, zero - 1)

@@ -750,3 +750,45 @@ def test_a_site_only_edit_renders_without_a_store_update_and_a_broken_one_stays_
         stop.set()
         thread.join(timeout=30)
     assert result == [0]
+
+
+# Added after a mutation review of the session's changes (see the commit).
+# Kills s4 (the path never added): an error that does not begin with the configuration's path
+# (here not a SitegenError at all) is still said with it, once.
+
+def test_a_reload_error_without_the_path_is_said_with_it(tmp_path):
+    import json
+    import threading
+    import time
+
+    from sitegen.config import load_config
+    from sitegen.render.serve import serve, snapshot
+
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text('[paths]\nsite = "site"\n', encoding="utf-8")
+    config = load_config(cfg)
+    site = config.path("site")
+
+    def builder():
+        site.mkdir(parents=True, exist_ok=True)
+        (site / "index.html").write_text("<html><body>built</body></html>")
+
+    def reload():
+        raise RuntimeError("boom")
+
+    stop, ready, result = threading.Event(), [], []
+    thread = threading.Thread(target=lambda: result.append(serve(
+        config, 0, builder=builder, stop=stop, poll_s=0.1, on_ready=ready.append,
+        reload=reload, prepare=lambda new: None, config_seen=snapshot([cfg]))), daemon=True)
+    thread.start()
+    try:
+        assert _wait_for(lambda: bool(ready), timeout_s=30)
+        state = ready[0] + ".sitegen-serve/state"
+        time.sleep(0.05)
+        cfg.write_text('[paths]\nsite = "site"\n[site]\ntitle = "x"\n', encoding="utf-8")
+        assert _wait_for(lambda: json.loads(_get(state))["error"] is not None, timeout_s=20)
+        assert json.loads(_get(state))["error"] == f"{cfg}: RuntimeError: boom"
+    finally:
+        stop.set()
+        thread.join(timeout=30)
+    assert result == [0]

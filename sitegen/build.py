@@ -1373,17 +1373,26 @@ def unfound_ecs_classes(config: Config, store, catalog: Catalog) -> list[str]:
     """
     crops = store.read_manifest().get("crops", {})
     listed = {e.crop for e in catalog}
-    found: list[set[str]] = []
+    # (classes asked for, classes found) of each crop whose record says both: a crop read with
+    # other [data] settings (a render-only build after an edit, which says so itself) was never
+    # asked for the class, and says nothing of it.
+    reads: list[tuple[set[str], set[str]]] = []
     for crop, record in crops.items():
-        classes = (record.get("crop") or {}).get("ecs_classes_found") if crop in listed else None
-        if isinstance(classes, list):
-            found.append(set(map(str, classes)))
-    if not found:
-        return []
-    seen = set().union(*found)
-    return [f"[data] ecs_classes names {name!r}, which none of the {len(found)} analysed crops "
-            f"has (a misspelt class? the crops have {', '.join(map(repr, sorted(seen))) or 'none'})"
-            for name in config.data.ecs_classes if name not in seen]
+        if crop not in listed:
+            continue
+        asked = (record.get("source") or {}).get("ecs_classes")
+        found = (record.get("crop") or {}).get("ecs_classes_found")
+        if isinstance(asked, list) and isinstance(found, list):
+            reads.append((set(map(str, asked)), set(map(str, found))))
+    lines = []
+    for name in config.data.ecs_classes:
+        asked_for = [found for asked, found in reads if name in asked]
+        if asked_for and not any(name in found for found in asked_for):
+            seen = set().union(*asked_for)
+            lines.append(f"[data] ecs_classes names {name!r}, which none of the "
+                         f"{len(asked_for)} analysed crops has (a misspelt class? the crops "
+                         f"have {', '.join(map(repr, sorted(seen))) or 'none'})")
+    return lines
 
 
 def _few(names: list[str], n: int = 10) -> str:

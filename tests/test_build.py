@@ -2448,6 +2448,13 @@ def test_an_ecs_class_that_no_crop_has_is_named_and_one_that_some_crop_has_is_no
     # A render-only build says the same from the store's records, without reading a crop.
     assert _build(cfg, "--render-only") == 0
     assert "ecs_classes names 'BM', which none of the 2 analysed crops has" in capsys.readouterr().err
+    # A class added since the crops were read was never asked for: a render-only build says the
+    # crops were read with other settings, and does not call the new class misspelt.
+    cfg.write_text(cfg.read_text().replace('"BM"]', '"BM", "ld"]'))
+    assert _build(cfg, "--render-only") == 0
+    err = capsys.readouterr().err
+    assert "the store's crops were read with [data] ecs_classes" in err
+    assert "names 'ld'" not in err and "names 'BM'" in err
 
 
 # Added after a mutation review of the session's changes (see the commit).

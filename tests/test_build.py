@@ -1421,19 +1421,27 @@ def test_the_suite_code_version_hashes_every_analysis_module_and_check_names_a_m
     assert any("suite_fingerprint" in x and "crop1" in x for x in check(load_config(cfg)))
 
 
+def _packed():
+    return phantoms.make("packed_cells", n_cells=6, size_nm=640.0, gap_nm=48.0, voxel_nm=16.0,
+                         seed=2)
+
+
+def _bad_ecs_beside_a_good_crop(tmp_path, ph, ecs):
+    """A project of two crops of one phantom: crop1 with the ECS mask ``ecs``, crop2 as made."""
+    bad = phantoms.write_crop(ph, tmp_path / "data", dataset="ds", crop="crop1",
+                              classes={"cell": ph.cells, "ecs": ecs}, levels=1)
+    good = phantoms.write_crop(ph, tmp_path / "data", dataset="ds", crop="crop2", levels=1)
+    return _project(tmp_path, [f"crop1,ds,Liver,Chemical,,a,{bad}\n",
+                               f"crop2,ds,Liver,Rapid HPF,,a,{good}\n"]), bad
+
+
 def test_a_crop_whose_ecs_covers_its_cells_is_named_in_the_log(tmp_path, capsys):
     """Voxels labelled both cell and ECS are kept as annotated; beyond 1 % of the cell voxels
     the build says so, with the count and the share, while the crop is still analysed. A crop
     without such voxels gets no warning."""
-    from sitegen import phantoms
-
-    ph = phantoms.make("packed_cells", n_cells=6, size_nm=640.0, gap_nm=48.0, voxel_nm=16.0, seed=2)
+    ph = _packed()
     covered = ph.ecs | (ph.cells == ph.cells[20, 20, 20])      # one whole cell also marked ECS
-    bad = phantoms.write_crop(ph, tmp_path / "data", dataset="ds", crop="crop1",
-                              classes={"cell": ph.cells, "ecs": covered}, levels=1)
-    good = phantoms.write_crop(ph, tmp_path / "data", dataset="ds", crop="crop2", levels=1)
-    cfg = _project(tmp_path, [f"crop1,ds,Liver,Chemical,,a,{bad}\n",
-                              f"crop2,ds,Liver,Rapid HPF,,a,{good}\n"])
+    cfg, _ = _bad_ecs_beside_a_good_crop(tmp_path, ph, covered)
     assert _build(cfg) == 0
     err = capsys.readouterr().err
     n = int(np.count_nonzero(covered & (ph.cells != 0)))
@@ -1449,15 +1457,9 @@ def test_a_crop_whose_ecs_covers_most_of_its_cells_fails_and_the_others_go_on(tm
     that is not ECS marked ECS, so every cell voxel) cannot say where a membrane is: the crop
     fails with the count and the share, before any analysis, and the crop beside it is
     analysed and published."""
-    from sitegen import phantoms
-
-    ph = phantoms.make("packed_cells", n_cells=6, size_nm=640.0, gap_nm=48.0, voxel_nm=16.0, seed=2)
+    ph = _packed()
     inverted = ~ph.ecs
-    bad = phantoms.write_crop(ph, tmp_path / "data", dataset="ds", crop="crop1",
-                              classes={"cell": ph.cells, "ecs": inverted}, levels=1)
-    good = phantoms.write_crop(ph, tmp_path / "data", dataset="ds", crop="crop2", levels=1)
-    cfg = _project(tmp_path, [f"crop1,ds,Liver,Chemical,,a,{bad}\n",
-                              f"crop2,ds,Liver,Rapid HPF,,a,{good}\n"])
+    cfg, bad = _bad_ecs_beside_a_good_crop(tmp_path, ph, inverted)
     assert _build(cfg) == 1
     err = capsys.readouterr().err
     cells = int(np.count_nonzero(ph.cells))

@@ -837,7 +837,7 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
     notes: tuple[str, ...] = ()
     if scale_path == "s0":
         note = _check_counts(url, name, scale_path, data, array_attrs, array)
-        if note is None and not _states_counts(array_attrs):
+        if note is None and _stated_absent(array_attrs) is _NO_COUNTS:
             note = _left_out_chunks(url, name, scale_path, array)
         notes = (note,) if note else ()
     return _Level(data, voxel, translation, version, array_attrs, notes)
@@ -880,12 +880,17 @@ def _every_chunk_on_disk(url: str, array) -> bool:
         return False
 
 
-def _states_counts(attributes: Mapping[str, Any]) -> bool:
+#: What :func:`_stated_absent` returns for an array that states no count of absent voxels.
+_NO_COUNTS = object()
+
+
+def _stated_absent(attributes: Mapping[str, Any]) -> Any:
+    """The array's ``cellmap.annotation.complement_counts['absent']`` as written, or
+    :data:`_NO_COUNTS` where it states none."""
     try:
-        attributes["cellmap"]["annotation"]["complement_counts"]["absent"]
+        return attributes["cellmap"]["annotation"]["complement_counts"]["absent"]
     except (KeyError, TypeError):
-        return False
-    return True
+        return _NO_COUNTS
 
 
 def _left_out_chunks(url: str, name: str, scale_path: str, array) -> str | None:
@@ -925,10 +930,9 @@ def _check_counts(url: str, name: str, scale_path: str, data: np.ndarray,
     count is stale (the labels were edited, and the attribute was not), and the array is read as
     it is, with a note (returned) for the build's log.
     """
-    try:
-        stated = attributes["cellmap"]["annotation"]["complement_counts"]["absent"]
-    except (KeyError, TypeError):
-        return
+    stated = _stated_absent(attributes)
+    if stated is _NO_COUNTS:
+        return None
     try:
         expected = int(stated)
         # 1.5 is no count (int() cut it to 1, and the mismatch then named "1"); nor is True.

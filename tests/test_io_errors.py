@@ -1145,7 +1145,7 @@ def test_a_bucket_crop_without_counts_gets_no_left_out_chunk_note(tmp_path):
         assert open_crop(url, storage_options=options).metadata["notes"] == ()
 
 
-# Kills i12 (_states_counts without its 'absent' key): counts that do not say how many voxels
+# Kills i12 (_stated_absent without its 'absent' key): counts that do not say how many voxels
 # are absent are no counts (_check_counts reads none), so a lost chunk file is still noted.
 
 def test_counts_without_absent_are_no_counts_and_a_lost_chunk_is_noted(tmp_path):

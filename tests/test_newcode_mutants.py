@@ -216,13 +216,13 @@ def test_a_render_only_build_whose_listed_crops_are_all_set_aside_brings_them_ba
 def _globals(per_crop, tables):
     from types import SimpleNamespace as NS
 
-    from sitegen.render import site
+    from sitegen.render import page_globals
 
     data = NS(per_crop=per_crop, tables=tables, manifest={}, catalog=None, entries=(),
               published={}, tables_from_store=True)
     ctx = NS(data=data, config=NS(data=DataConfig()), figures=[], assets={}, outlier_crops={},
              env=None, built="", base_url="", suite_files=(), pages=())
-    return site._page_globals(ctx, "results", site._Stash())
+    return page_globals.PageGlobals(ctx, "results", page_globals.Stash()).as_globals()
 
 
 def _per_crop():

@@ -27,7 +27,7 @@ from site_demo import HOSTILE, ROOT, STUDY_CATALOG, STUDY_PER_CROP, site_config 
 from sitegen.catalog import CatalogEntry, load_catalog  # noqa: E402
 from sitegen.config import parse_config  # noqa: E402
 from sitegen.errors import ConfigError, PageError, StoreError  # noqa: E402
-from sitegen.render import pages  # noqa: E402
+from sitegen.render import page_globals, pages  # noqa: E402
 from sitegen.render import site  # noqa: E402
 from sitegen.render import views  # noqa: E402
 from sitegen.render.format import MISSING, fmt  # noqa: E402
@@ -65,15 +65,16 @@ def _ctx(root, per_crop, *, tables=None, suite=None, manifest=None, config=None,
     if assets is None:
         assets = {e.crop: CropAssets(crop=e.crop, channels={}, neuroglancer_url="https://ng.test/#!x",
                                      mesh_folder=None) for e in entries}
-    return site._Context(config=config, data=data, figures=[], assets=assets, outlier_crops={},
-                         env=site._environment(pages._search_dirs(config, "templates")),
-                         built="2000-01-01 00:00 UTC", base_url=site.DEFAULT_LOCAL_BASE,
-                         pages=pages.site_pages(config))
+    return page_globals.Context(config=config, data=data, figures=[], assets=assets,
+                                outlier_crops={},
+                                env=site._environment(pages._search_dirs(config, "templates")),
+                                built="2000-01-01 00:00 UTC", base_url=site.DEFAULT_LOCAL_BASE,
+                                pages=pages.site_pages(config))
 
 
 def _helpers(ctx, page="results.html"):
-    stash = site._Stash()
-    return site._page_globals(ctx, page, stash), stash
+    stash = page_globals.Stash()
+    return page_globals.PageGlobals(ctx, page, stash).as_globals(), stash
 
 
 def _shown(stash, markup) -> str:
@@ -196,9 +197,9 @@ def test_a_colour_bar_gradient_is_the_colour_map_at_eleven_even_stops():
     from matplotlib.colors import to_hex
 
     for cmap in ("viridis", "RdBu_r"):
-        stops = re.findall(r"#[0-9a-f]{6}", site._gradient(cmap))
+        stops = re.findall(r"#[0-9a-f]{6}", page_globals.gradient(cmap))
         assert stops == [to_hex(c) for c in colormaps[cmap](np.linspace(0, 1, 11))], cmap
-    stops = re.findall(r"#[0-9a-f]{6}", site._gradient("viridis"))
+    stops = re.findall(r"#[0-9a-f]{6}", page_globals.gradient("viridis"))
     assert (stops[0], stops[-1]) == ("#440154", "#fde725")
 
 
@@ -209,7 +210,7 @@ def test_a_coarse_crop_has_its_badge_with_its_native_voxel(tmp_path):
                           {"crop": "c2", "native_voxel_nm": "8,8,8"}])
     per_crop["coarse_flag"] = pd.array([True, False], dtype="boolean")
     ctx = _ctx(tmp_path, per_crop)
-    cards = {e.crop: site._card(ctx, e, "gallery.html") for e in ctx.data.entries}
+    cards = {e.crop: page_globals.card(ctx, e, "gallery.html") for e in ctx.data.entries}
     assert cards["c1"]["coarse"] == "24,24,24"
     assert cards["c2"]["coarse"] is None
 
@@ -404,26 +405,26 @@ def test_several_ecs_classes_are_named_each_and_joined_in_words(tmp_path):
 
 
 def test_the_gallery_filters_offer_the_groups_and_none_where_a_crop_has_no_group():
-    """_filters: the gallery's region filter lists the groups there are, and '(none)' picks out
+    """filters: the gallery's region filter lists the groups there are, and '(none)' picks out
     the crops without one whenever one such crop is shown."""
     mixed = [_entry("c1", region_group="Lobule"), _entry("c2", region_group=""),
              _entry("c3", tissue="Heart", prep="Rapid HPF", region_group="Zone")]
-    assert site._filters(mixed) == {"tissue": ["Heart", "Liver"], "prep": ["Chemical", "Rapid HPF"],
+    assert page_globals.filters(mixed) == {"tissue": ["Heart", "Liver"], "prep": ["Chemical", "Rapid HPF"],
                                     "region_group": ["Lobule", "Zone"], "ungrouped": True}
-    assert site._filters(mixed[:1])["ungrouped"] is False
+    assert page_globals.filters(mixed[:1])["ungrouped"] is False
 
 
 def test_the_navigation_marks_the_page_it_is_on(tmp_path):
-    """_base_vars: one navigation entry per page, page-relative, and the current page marked
+    """base_vars: one navigation entry per page, page-relative, and the current page marked
     (aria-current) on that page alone."""
     ctx = _ctx(tmp_path, _per_crop([{"crop": "c1"}]))
-    nav = site._base_vars(ctx, "results.html")["nav"]
+    nav = page_globals.base_vars(ctx, "results.html")["nav"]
     assert [(n["label"], n["href"], n["current"]) for n in nav] == [
         ("Overview", "index.html", False), ("Methods", "methods.html", False),
         ("Results", "results.html", True), ("Figures", "figures.html", False),
         ("Gallery", "gallery.html", False)]
-    assert [n["href"] for n in site._base_vars(ctx, "crops/c1.html")["nav"]][0] == "../index.html"
-    assert not any(n["current"] for n in site._base_vars(ctx, "crops/c1.html")["nav"])
+    assert [n["href"] for n in page_globals.base_vars(ctx, "crops/c1.html")["nav"]][0] == "../index.html"
+    assert not any(n["current"] for n in page_globals.base_vars(ctx, "crops/c1.html")["nav"])
 
 
 def test_text_from_the_catalog_is_escaped_in_a_markdown_page(tmp_path):
@@ -457,8 +458,8 @@ def test_a_page_without_a_title_is_headed_by_its_name(tmp_path):
 
 @pytest.mark.parametrize("voxel", ["16,16,24,8", "0,16,16", "-16,16,16"])
 def test_a_voxel_is_three_positive_edges_or_none(voxel):
-    """_voxel_edges: 'None when it is not three finite positive numbers'."""
-    assert site._voxel_edges(voxel) is None
+    """voxel_edges: 'None when it is not three finite positive numbers'."""
+    assert page_globals.voxel_edges(voxel) is None
     assert site._anisotropic(voxel) is False
 
 
@@ -757,11 +758,11 @@ def test_the_tubule_abbreviations_are_spelled_out_only_where_a_group_names_them(
 
 
 def test_the_provenance_note_counts_crops_in_words_that_fit_the_count():
-    """_some_of: part of the crops by number; all of them as 'all 20 crops', and two or one
+    """some_of: part of the crops by number; all of them as 'all 20 crops', and two or one
     as 'both crops' and 'the crop' ('All 2 crops of this build' read oddly)."""
-    from sitegen.render.site import _some_of
+    from sitegen.render.page_globals import some_of
 
-    assert _some_of(3, 20) == "3 of the 20 crops" and _some_of(1, 20) == "1 of the 20 crops"
-    assert _some_of(20, 20) == "all 20 crops" and _some_of(1000, 1000) == "all 1000 crops"
-    assert _some_of(2, 2) == "both crops" and _some_of(1, 2) == "1 of the 2 crops"
-    assert _some_of(1, 1) == "the crop"
+    assert some_of(3, 20) == "3 of the 20 crops" and some_of(1, 20) == "1 of the 20 crops"
+    assert some_of(20, 20) == "all 20 crops" and some_of(1000, 1000) == "all 1000 crops"
+    assert some_of(2, 2) == "both crops" and some_of(1, 2) == "1 of the 2 crops"
+    assert some_of(1, 1) == "the crop"

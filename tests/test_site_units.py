@@ -661,26 +661,27 @@ def _page_context(root, per_crop, **extra):
     import pandas as pd
 
     from sitegen.config import parse_config
-    from sitegen.render import pages, site
+    from sitegen.render import page_globals, pages, site
 
     config = parse_config({}, root=root, where="(test)")
     data = site.SiteData(per_crop=pd.DataFrame(per_crop), tables={}, tables_from_store=True,
                          manifest={}, catalog=[], entries=(), suite={})
-    return site._Context(config=config, data=data, figures=[], assets={}, outlier_crops={},
-                         env=site._environment(pages._search_dirs(config, "templates")),
-                         built="x", base_url=site.DEFAULT_LOCAL_BASE, **extra)
+    return page_globals.Context(config=config, data=data, figures=[], assets={}, outlier_crops={},
+                                env=site._environment(pages._search_dirs(config, "templates")),
+                                built="x", base_url=site.DEFAULT_LOCAL_BASE, **extra)
 
 
 def test_methods_counts_anisotropic_voxels_as_the_crop_pages_do(tmp_path):
     """A native voxel that is not three finite edges ('nan,nan,nan', '16,nan,16') is not
     'not equal along the three axes': Methods once counted it (NaN is unequal to itself), while
     the crop pages (_anisotropic) said no."""
-    from sitegen.render import site
+    from sitegen.render import page_globals, site
 
     ctx = _page_context(tmp_path, {
         "crop": ["c1", "c2", "c3", "c4"], "tissue": "Liver", "prep": "Chemical",
         "region_group": "", "native_voxel_nm": ["nan,nan,nan", "16,nan,16", "8,8,8", "4,4,8"]})
-    got = site._page_globals(ctx, "methods.html", site._Stash())["native_voxels"]()
+    helpers = page_globals.PageGlobals(ctx, "methods.html", page_globals.Stash()).as_globals()
+    got = helpers["native_voxels"]()
     assert got["n_anisotropic"] == 1          # 4,4,8 alone
     assert [site._anisotropic(t) for t in ctx.data.per_crop["native_voxel_nm"]] == [
         False, False, False, True]
@@ -810,12 +811,13 @@ def test_the_bootstrap_coverage_sentence_follows_the_confidence_level(tmp_path, 
     from math import comb
 
     import sitegen.stats as stats_module
-    from sitegen.render import site
+    from sitegen.render import page_globals
 
     monkeypatch.setattr(stats_module, "CONFIDENCE", confidence)
     ctx = _page_context(tmp_path, {"crop": ["c1"], "tissue": "Liver", "prep": "Chemical",
                                    "region_group": ""})
-    got = site._page_globals(ctx, "methods.html", site._Stash())["bootstrap_coverage"]()
+    helpers = page_globals.PageGlobals(ctx, "methods.html", page_globals.Stash()).as_globals()
+    got = helpers["bootstrap_coverage"]()
     assert got == {"enough": enough, "short": short}
     cover = {n: 1 - sum(comb(n, k) for k in (0, n)) / 2**n for n in range(2, 12)}
     fewest = min(n for n, c in cover.items() if c >= confidence)

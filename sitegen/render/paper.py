@@ -262,7 +262,7 @@ def _outlier_columns(per_crop: pd.DataFrame) -> list[Column]:
 
 
 #: The outliers table's ``channel`` (what the crop was flagged on), as the paper's table says it:
-#: the site's table says the same (site.flagged_on), so a ratio inside the thresholds (a crop
+#: the site's table says the same (page_globals.flagged_on), so a ratio inside the thresholds (a crop
 #: flagged on the other channel) is never read as the reason.
 _FLAGGED_ON = {"H": r"$|H|$", "d": r"$|d|$", "both": r"$|H|$ and $|d|$"}
 

@@ -17,8 +17,10 @@ One extra column has a meaning: ``note``, free text shown on the crop's gallery 
 (a caveat a reader should see there, as the study's crops whose labels CellMap may not publish
 yet). The others are kept and not used.
 
-Rows are validated when the catalog is loaded; a bad row is one :class:`CatalogError` naming the
-file, the row number (as a spreadsheet shows it, the header being row 1), the crop and the field.
+Rows are validated when the catalog is loaded; every bad row is named in one
+:class:`CatalogError`, a line each (the first :data:`MAX_ROW_PROBLEMS`, then a count of the rest),
+with the file, the row number (as a spreadsheet shows it, the header being row 1), the crop and
+the field.
 """
 
 from __future__ import annotations

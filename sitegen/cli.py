@@ -2,8 +2,9 @@
 
 Each verb is a thin wrapper: it loads the configuration (``--config``, default ``./sitegen.toml``),
 applies the path overrides of this one run (``--catalog``, ``--results``, ``--site``, ``--paper``),
-and calls one function. Domain errors become one line on stderr and exit status 2; nothing prints a traceback at a
-user for bad input.
+and calls one function. A domain error becomes one message on stderr (a line per problem: a
+configuration or catalog with several mistakes names each) and exit status 2; nothing prints a
+traceback at a user for bad input.
 """
 
 from __future__ import annotations

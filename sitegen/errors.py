@@ -1,6 +1,7 @@
 """Domain errors. Each carries one message that names what was wrong and where.
 
-The CLI turns any of these into one line on stderr and a non-zero exit status.
+The CLI turns any of these into one message on stderr, without a traceback (a line per problem,
+where a configuration or a catalog has several), and a non-zero exit status.
 """
 
 

@@ -2,8 +2,9 @@
 
 Every text that comes from a catalog or a store's label column passes through :func:`escape_latex`
 before it reaches a ``.tex`` file, so that a region called ``PCT S1 & S2 (50% brush_border)`` prints
-as written instead of breaking the compile. Numbers never come here: they are formatted by
-:func:`sitegen.render.format.fmt` and are plain ASCII digits, '.', '-' and 'n/a'.
+as written instead of breaking the compile. The tables' numbers pass through it too, harmlessly:
+:func:`sitegen.render.format.fmt` writes digits, '.', '-', 'n/a', 'inf', '<0.001' and lists in
+words ("30, 60 and 120").
 
 The replacements assume the T1 font encoding under pdfLaTeX (``\\usepackage[T1]{fontenc}``, which
 the wrapper and any modern manuscript load) or the Unicode one of fontspec under LuaLaTeX and

@@ -490,7 +490,7 @@ def _labelling_counts(r: np.ndarray, k: int, *, dtype: Any = None) -> tuple[np.n
     A subset-sum count, item by item: after item i, ``count[j, s]`` is the number of j-subsets of
     the first i items with sum ``s - offset``. No count exceeds the largest binomial coefficient
     C(n, n // 2), so while that fits in 62 bits the counts are machine integers (exact, and some
-    hundred times faster); beyond it (n > 64) Python integers, exact however large the counts are.
+    hundred times faster); beyond it (n > 65) Python integers, exact however large the counts are.
     Returns (count of each sum, offset). ``dtype`` overrides that choice (tests compare them).
     """
     offset = int(np.abs(r).sum())

@@ -1,4 +1,5 @@
-"""The results store: the only code that reads or writes ``results/``.
+"""The results store: the only code that writes ``results/``, and the one that parses its files (the
+render stamp hashes them, ``check`` compares their bytes, the site copies its CSVs).
 
 Layout (every column is documented in :mod:`sitegen.schema`)::
 
@@ -1069,11 +1070,14 @@ def crop_entry(*, source: Mapping[str, Any] | str, params: Mapping[str, Any], co
     Parameters
     ----------
     source : mapping or str
-        Source identity (e.g. the crop URL and a fingerprint of its arrays / metadata).
+        What identifies the crop's input (:func:`sitegen.build.source_identity`: its source,
+        dataset, the ECS classes and scale read, a phantom's generator hash); the record of its
+        data, by which a build finds an edit in place, is kept apart, under ``data``.
     params : mapping
         The analysis parameters used (``dataclasses.asdict(Params)``).
     code_version : str
-        Version of sitegen (and git commit where known).
+        sitegen's version and a hash of the sources that decide the results
+        (:func:`sitegen.build.code_version`: ``<version>+analysis.<hash>``), not a git commit.
     timestamp : str, optional
         ISO 8601 UTC time; now when omitted.
     **extra

@@ -42,7 +42,7 @@ __all__ = ["SUITE_FIGURE_KEYS", "suite_figures", "VOXEL_NM", "SINUSOID_WAVELENGT
 #: Voxel of the suite's test phantoms (nm): the study's matched voxel.
 VOXEL_NM = 8.0
 #: The sinusoidal membrane: wavelength and amplitude (nm), several voxels high and long against
-#: the largest of the study's scales (120 nm keeps 7 % of it).
+#: the largest of the study's scales (a 120 nm blur keeps 29 % of it, exp(-2 pi^2 s^2 / L^2)).
 SINUSOID_WAVELENGTH_NM = 480.0
 SINUSOID_AMPLITUDE_NM = 24.0
 #: Radius of the digitised ball (nm): 60 voxels, so the count of faces is a smooth average.

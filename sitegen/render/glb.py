@@ -1,6 +1,6 @@
 """Gallery meshes: vertex-coloured glTF 2.0 binaries (GLB) of a crop's ECS-facing patch.
 
-Colour is the data here, so three things keep the colour bar honest (DESIGN.md, "Decisions"):
+Colour is the data here, so three things keep the colour bar honest:
 
 * COLOR_0 holds **linear** RGB. glTF defines vertex colours as linear and the viewer converts to
   sRGB on output; matplotlib's colormaps are sRGB, so they are converted with the sRGB transfer

@@ -5,16 +5,16 @@
 2. **Analysis** of the crops whose stored results are stale. A crop is fresh when the manifest's
    entry for it has the same *fingerprint* (source identity, ECS classes and scale read, analysis
    parameters, analysis code) as now, its row and arrays are in the store, and its data are
-   those it was analysed from (a local crop's files, a remote crop's metadata documents:
-   :func:`crop_data_changed`). Its wider-suite
-   rows have a fingerprint of their own (the same source, ``[suite]``, the surface's Gaussian and
-   the suite's code): when only that one differs, the crop is read again and the suite alone is
-   run, which is most of a crop's time. Each stale crop is
+   those it was analysed from (a local crop's files, a remote crop's metadata documents); how
+   each of these is judged is :mod:`sitegen.freshness`. Its wider-suite rows have a fingerprint
+   of their own (the same source, ``[suite]``, the surface's Gaussian and the suite's code):
+   when only that one differs, the crop is read again and the suite alone is run, which is most
+   of a crop's time. Each stale crop is
    located (a phantom recipe is generated into the phantom cache on first use), read through
    :func:`sitegen.io.open_crop` (the same reader for phantoms and for the bucket), analysed by
    :func:`sitegen.analysis.analyze_crop`, and written to the store: arrays first, then its row,
-   then its manifest entry, each write atomic. An interrupted build therefore leaves every crop
-   either complete or stale, never half-recorded. A crop that fails is reported with its name and
+   then its manifest entry, each write atomic (:mod:`sitegen.recording`). An interrupted build
+   therefore leaves every crop either complete or stale, never half-recorded. A crop that fails is reported with its name and
    reason and skipped; the others go on. Crops are analysed one after the other, in local
    processes (``workers``), or on a Dask cluster (``scheduler``, the address of a
    ``dask.distributed`` scheduler): only the analysis runs remotely; every result comes back to
@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import hashlib
 import json
 import os
 import sys
@@ -46,22 +45,22 @@ from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Any, Iterable, Mapping, NamedTuple, Sequence
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 import pandas as pd
 
-from . import __version__
 from .catalog import Catalog, CatalogEntry
 from .config import Config
 from .errors import CatalogError, ConfigError, SitegenError, StoreError
-from .io import Crop, crop_files, data_changed, data_record, local_path, open_crop
+from .io import Crop, data_record, open_crop
 from .remote import (REMOTE_ERRORS, em_array, is_remote, metadata_record, server_of,
                      unreachable_servers)
-from .store import CELLS_NAME, json_plain
+from . import freshness, recording
+from .console import few, log
+from .store import json_plain
 
-__all__ = ["build", "locate", "read_crop", "analyze_entry", "crop_fingerprint", "code_version"]
+__all__ = ["build", "locate", "read_crop", "analyze_entry", "analyse_stale", "aggregate"]
 
 #: Catalog columns copied into each per-crop row (the published table carries them too).
 ROW_LABELS = ("crop", "tissue", "prep", "region_group", "anatomy")
@@ -123,15 +122,6 @@ def _crops(n: int) -> str:
     return f"{n} crop{'' if n == 1 else 's'}"
 
 
-def _log(message: str) -> None:
-    try:
-        print(message, file=sys.stderr, flush=True)
-    except BrokenPipeError:
-        # The log's reader went away (`sitegen build 2>&1 | head`): the build goes on unlogged,
-        # rather than stopping half-way through a crop.
-        sys.stderr = open(os.devnull, "w")
-
-
 # ---------------------------------------------------------------------------------------------
 # Locating and reading crops
 
@@ -144,11 +134,6 @@ def locate(config: Config, catalog: Catalog, entry: CatalogEntry) -> str:
         return str(materialize(entry.source, config.path("phantom_cache"),
                                dataset=entry.dataset, crop=entry.crop))
     return catalog.resolve_source(entry)
-
-
-def data_classes(config: Config) -> list[str]:
-    """The label classes a build reads from each crop: ``cell`` and the ECS classes."""
-    return ["cell", *config.data.ecs_classes]
 
 
 def read_crop(config: Config, catalog: Catalog, entry: CatalogEntry) -> Crop:
@@ -183,94 +168,6 @@ def read_crop(config: Config, catalog: Catalog, entry: CatalogEntry) -> Crop:
 
 # ---------------------------------------------------------------------------------------------
 # Fingerprints: what a crop's results depend on
-
-
-def _source_hash(*parts: str) -> str:
-    """SHA-256 (12 hex digits) of the Python sources under ``sitegen/<part>`` (file or folder)."""
-    package = Path(__file__).resolve().parent
-    digest = hashlib.sha256()
-    for part in parts:
-        target = package / part
-        files = sorted(target.rglob("*.py")) if target.is_dir() else [target]
-        for path in files:
-            digest.update(path.relative_to(package).as_posix().encode())
-            digest.update(path.read_bytes())
-    return digest.hexdigest()[:12]
-
-
-#: Modules only the wider suite runs: editing them leaves Metric 8's results fresh.
-SUITE_ONLY_MODULES = ("suite.py", "roughness.py", "suite_calibration.py")
-
-
-def _analysis_sources(*, suite: bool) -> list[str]:
-    package = Path(__file__).resolve().parent / "analysis"
-    # Every module, in sub-packages too (none yet), named by its path inside the package.
-    names = sorted(p.relative_to(package).as_posix() for p in package.rglob("*.py"))
-    return [f"analysis/{n}" for n in names if suite or n not in SUITE_ONLY_MODULES] + ["io.py"]
-
-
-def code_version() -> str:
-    """sitegen's version and a hash of the code that decides a crop's Metric 8 results.
-
-    That code is the analysis (less the modules only the wider suite runs,
-    :data:`SUITE_ONLY_MODULES`) and the reader (how labels, ECS classes and offsets are read).
-    Hashing their sources rather than taking a git commit means that editing the site's templates
-    does not make every crop stale, while any change to the numerics or the reading does.
-    """
-    return f"{__version__}+analysis.{_source_hash(*_analysis_sources(suite=False))}"
-
-
-def suite_code_version() -> str:
-    """The same for the wider suite's rows: the whole analysis package (the suite surfaces cells
-    with Metric 8's own steps) and the reader."""
-    return f"{__version__}+suite.{_source_hash(*_analysis_sources(suite=True))}"
-
-
-def _params_dict(config: Config) -> dict[str, Any]:
-    return dataclasses.asdict(config.analysis)
-
-
-def _suite_dict(config: Config) -> dict[str, Any]:
-    """What the suite's rows depend on in the configuration: its own table, and the Gaussian with
-    which it surfaces every cell (Metric 8's ``surface_sigma_vox``)."""
-    return {**dataclasses.asdict(config.suite),
-            "surface_sigma_vox": config.analysis.surface_sigma_vox}
-
-
-def source_identity(entry: CatalogEntry, config: Config) -> dict[str, Any]:
-    """What identifies the crop's input: its source, and which classes and level are read."""
-    identity = {
-        "source": entry.source,
-        "dataset": entry.dataset,
-        "ecs_classes": list(config.data.ecs_classes),
-        "scale": config.data.scale,
-    }
-    if entry.is_phantom:
-        # A phantom is made by code: a change to the generator is a change of the input.
-        from .phantoms.layout import generator_hash
-
-        identity["generator"] = generator_hash()
-    return identity
-
-
-def _hash(obj: Any) -> str:
-    return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()[:20]
-
-
-def crop_fingerprint(entry: CatalogEntry, config: Config, version: str | None = None) -> str:
-    """A hash of everything a crop's Metric 8 row and arrays depend on. Its stored GLBs and
-    decimated cell meshes are made by :mod:`sitegen.render` code outside the hash
-    (:func:`code_version`), so after an edit there they follow only with ``--force``."""
-    return _hash({"source": source_identity(entry, config), "params": _params_dict(config),
-                  "code": version or code_version()})
-
-
-def suite_fingerprint(entry: CatalogEntry, config: Config, version: str | None = None) -> str:
-    """A hash of everything a crop's wider-suite rows depend on. Kept apart from
-    :func:`crop_fingerprint`, so that a change of ``[suite]`` re-runs the suite alone, and a
-    change of an ``[analysis]`` key the suite does not use re-runs Metric 8 alone."""
-    return _hash({"source": source_identity(entry, config), "suite": _suite_dict(config),
-                  "code": version or suite_code_version()})
 
 
 # ---------------------------------------------------------------------------------------------
@@ -338,7 +235,7 @@ def analyze_entry(config: Config, catalog: Catalog, entry: CatalogEntry, *,
     # what is wrong.
     data = None
     if not entry.is_phantom:
-        source, classes = catalog.resolve_source(entry), data_classes(config)
+        source, classes = catalog.resolve_source(entry), freshness.data_classes(config)
         if is_remote(source):
             with contextlib.suppress(*REMOTE_ERRORS):
                 data = metadata_record(source, classes, config.data.scale,
@@ -502,370 +399,6 @@ def _analyze_job(args: tuple[Config, Catalog, CatalogEntry, str]
                            time.perf_counter() - start)
 
 
-def recorded_spelling(catalog: Catalog, config: Config, entry: CatalogEntry,
-                      recorded: Any) -> CatalogEntry | None:
-    """``entry`` as its manifest record ``recorded`` spells its source, when that spelling
-    differs from the catalog's but names the same local folder (``../data/c1`` for
-    ``/home/me/data/c1``, a ``file://`` URL for a path) and nothing else of the source's
-    identity changed; None otherwise. Such a crop is the same input, written another way."""
-    if (not isinstance(recorded, Mapping) or entry.is_phantom
-            or not isinstance(recorded.get("source"), Mapping)):
-        return None
-    before = recorded["source"].get("source")
-    if not isinstance(before, str) or before == entry.source or before.startswith("phantom:"):
-        return None
-    was = dataclasses.replace(entry, source=before)
-    now_folder, was_folder = (local_path(catalog.resolve_source(e)) for e in (entry, was))
-    if now_folder is None or was_folder is None or (
-            os.path.normpath(now_folder.absolute()) != os.path.normpath(was_folder.absolute())):
-        return None
-    if recorded["source"] != source_identity(was, config):
-        return None       # something else of its identity changed too (classes, level)
-    return was
-
-
-def _same_folder_rewritten(store, catalog: Catalog, config: Config, entry: CatalogEntry,
-                           fingerprints: tuple[str, str], versions: tuple[str, str],
-                           manifest: dict) -> bool:
-    """A local crop whose source is written otherwise than when it was analysed but names the
-    same folder (:func:`recorded_spelling`) is the same input: its entry takes the new writing
-    and the fingerprints that go with it, so that only what else changed (parameters, code,
-    the data themselves) can make it stale. True when the entry was rewritten."""
-    recorded = manifest.get("crops", {}).get(entry.crop)
-    was = recorded_spelling(catalog, config, entry, recorded)
-    if was is None:
-        return False
-    updated = dict(recorded)
-    updated["source"] = source_identity(entry, config)
-    changed = False
-    for key, fingerprint, new, version in (
-            ("fingerprint", crop_fingerprint, fingerprints[0], versions[0]),
-            ("suite_fingerprint", suite_fingerprint, fingerprints[1], versions[1])):
-        if recorded.get(key) is not None and recorded.get(key) == fingerprint(was, config, version):
-            updated[key] = new
-            changed = True
-    if not changed:
-        return False      # stale for another reason as well: analysed again, as it would be
-    store.update_manifest(crop=entry.crop, entry=updated)
-    return True
-
-
-def _freshness(store, entry: CatalogEntry, fingerprints: tuple[str, str], manifest: dict,
-               rows: set[str]) -> tuple[bool, bool]:
-    """Whether the crop's stored (Metric 8 results, wider-suite rows) are fresh: each needs its
-    fingerprint, and both need the crop's row and readable files (else the crop is run whole)."""
-    recorded = manifest.get("crops", {}).get(entry.crop, {})
-    if not (entry.crop in rows and store.crop_files_readable(entry.crop)):
-        return False, False
-    return (recorded.get("fingerprint") == fingerprints[0],
-            recorded.get("suite_fingerprint") == fingerprints[1])
-
-
-def stale_reasons(config: Config, entry: CatalogEntry, recorded: Mapping[str, Any] | None,
-                  versions: tuple[str, str]) -> list[str]:
-    """Why a crop with stale results is analysed again, in a user's words: what its manifest
-    entry recorded that the catalog, the configuration or the code now give otherwise."""
-    if not isinstance(recorded, Mapping) or "fingerprint" not in recorded:
-        return ["not analysed before"]
-    from .records import field_differences
-
-    reasons = []
-    then_source, now_source = recorded.get("source"), source_identity(entry, config)
-    if then_source != now_source:
-        # Which part, as check names it: a [data] edit is not "its source changed".
-        parts = (field_differences(then_source, now_source, "source.")
-                 if isinstance(then_source, Mapping) else [("source.source", "", "")])
-        for name, then, now in parts:
-            if (name == "source.generator" and isinstance(then_source, Mapping)
-                    and then_source.get("source") != now_source.get("source")):
-                continue   # a phantom replaced by data (or back): its source changed, no more
-            reason = {"source.source": "its source changed",
-                      "source.generator": "the phantom generator changed"}.get(
-                          name, f"{name} {then} -> {now}")
-            if reason not in reasons:
-                reasons.append(reason)
-    compared = [(recorded.get("params"), _params_dict(config), "analysis.")]
-    if isinstance(recorded.get("suite"), Mapping):
-        # The suite's record holds the [analysis] key it shares, named once, as analysis.*.
-        def own(record):
-            return {k: v for k, v in record.items() if k != "surface_sigma_vox"}
-
-        compared.append((own(recorded["suite"]), own(_suite_dict(config)), "suite."))
-    reasons += [f"{name} {then} -> {now}" for then_record, now_record, prefix in compared
-                if isinstance(then_record, Mapping)
-                for name, then, now in field_differences(then_record, now_record, prefix)]
-    if recorded.get("code_version") != versions[0]:
-        reasons.append("the analysis code changed")
-    if "suite_code_version" in recorded and recorded["suite_code_version"] != versions[1]:
-        reasons.append("the suite's code changed")
-    return reasons or ["its stored files are incomplete"]
-
-
-#: What :func:`crop_data_changed` finds of a crop's data.
-DATA_SAME, DATA_CHANGED, DATA_UNREADABLE, DATA_UNSEEN, DATA_UNREACHED = (
-    "same", "changed", "unreadable", "unseen", "unreached")
-
-
-class DataLook(NamedTuple):
-    """What :func:`crop_data_changed` found: its status (a ``DATA_*``), a record to keep in the
-    crop's manifest entry or None, and, for :data:`DATA_UNREACHED`, why, in words."""
-
-    status: str
-    record: dict[str, str] | None = None
-    reason: str | None = None
-
-
-def _unreached_reason(exc: BaseException) -> str:
-    """A server's error in words that crops refused alike share, so the build log groups them:
-    an HTTP answer by its status and message (aiohttp's text names each document's URL), any
-    other error by its type and message (a connection refused names the host, not the crop)."""
-    status, message = getattr(exc, "status", None), getattr(exc, "message", None)
-    if isinstance(status, int):
-        return f"{type(exc).__name__}: HTTP {status}" + (f" {message}" if message else "")
-    text = str(exc).strip()
-    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
-
-
-def crop_data_changed(config: Config, catalog: Catalog, entry: CatalogEntry,
-                      recorded: dict, *, remote: bool = True) -> DataLook:
-    """Whether a crop's data changed in place since its results were computed, by the record
-    its manifest entry keeps (:func:`sitegen.io.data_record`, or for a remote crop
-    :func:`sitegen.remote.metadata_record`), as a :class:`DataLook`: its status
-    :data:`DATA_SAME`, :data:`DATA_CHANGED`, or :data:`DATA_UNREADABLE` (a local file could not
-    be looked at: the crop is read again, and the read reports why); its record one to keep in
-    the entry (the old one refreshed, or a first one for an entry written before sitegen kept
-    it, or whose record is not one), else None. A phantom: the same (its generator
-    is in its fingerprint). A local folder this process does not see as a zarr group (moved
-    away, emptied, or mounted only on a cluster's workers): :data:`DATA_UNSEEN`, whose results
-    a build keeps, unverified; so is a remote crop whose server holds none of its documents (a
-    moved bucket path, a proxy that answers 404). A remote crop is compared by its metadata
-    documents; one whose
-    server cannot be reached, or answers with an error: :data:`DATA_UNREACHED`, whose results a
-    build keeps, unverified (an offline build still renders), with the reason in words (the
-    error's type and message). ``remote=False``: a remote crop
-    is not looked at (:data:`DATA_SAME`, no record), for a caller that stays offline."""
-    if entry.is_phantom:
-        return DataLook(DATA_SAME)
-    url, classes, scale = (catalog.resolve_source(entry), data_classes(config),
-                           config.data.scale)
-    recorded_data = recorded.get("data")
-    if is_remote(url):
-        if not remote:
-            return DataLook(DATA_SAME)
-        try:
-            now = metadata_record(url, classes, scale, timeout_s=config.data.read_timeout_s)
-        except REMOTE_ERRORS as exc:
-            return DataLook(DATA_UNREACHED, reason=_unreached_reason(exc))
-        if now is None:   # no document at that address: as a local crop not where it was
-            return DataLook(DATA_UNSEEN)
-        if not (isinstance(recorded_data, dict) and "metadata" in recorded_data):
-            return DataLook(DATA_SAME, now)
-        return DataLook(DATA_SAME if now == {"metadata": recorded_data["metadata"]} else DATA_CHANGED)
-    try:
-        files = crop_files(url, classes, scale)   # listed once, for every look below
-        if files is None:
-            return DataLook(DATA_UNSEEN)
-        if not isinstance(recorded_data, dict):
-            return DataLook(DATA_SAME, data_record(url, classes, scale, files))
-        changed, record = data_changed(url, classes, scale, recorded_data, files)
-    except OSError:
-        return DataLook(DATA_UNREADABLE)
-    return DataLook(DATA_CHANGED if changed else DATA_SAME, record)
-
-
-def _record(store, config: Config, done: AnalysedCrop, fingerprints: tuple[str, str],
-            versions: tuple[str, str]) -> None:
-    from .store import crop_entry
-
-    crop = done.entry.crop
-    suite, meta = done.suite, done.crop_meta
-    kept = {"suite": _suite_dict(config), "suite_code_version": versions[1],
-            "suite_fingerprint": fingerprints[1]}
-    if suite is None:  # Metric 8 alone: the crop keeps its (fresh) suite rows and their record
-        suite = store.read_crop_suite(crop) or {}
-        before = store.read_manifest()["crops"].get(crop, {})
-        kept = {k: before.get(k) for k in kept}
-        meta = {**meta, "timings_s": {**meta["timings_s"], **{
-            k: v for k, v in before.get("crop", {}).get("timings_s", {}).items() if k == "suite"}}}
-    # The crop's old record goes first: until its new row is written the crop is simply absent
-    # (no renderer shows a crop without a row), so an interruption never pairs new meshes with
-    # an old row. A record this store computed is set aside whole, marked as after a failure,
-    # not deleted: if the new one cannot be written (a full disk, a folder it may not write),
-    # :func:`_unrecord` puts it back or leaves it aside, and after an interruption the next
-    # build that analyses the crop brings it back and decides again whether it is fresh.
-    _set_aside_or_keep(store, crop)
-    store.write_arrays(crop, done.arrays)
-    store.write_arrays(crop, done.cells, name=CELLS_NAME)
-    for name, data in done.meshes.items():
-        store.write_bytes(crop, name, data)
-    store.write_crop_suite(crop, suite)
-    store.upsert_per_crop(pd.DataFrame([done.row]))
-    _publish_suite_rows(store, crop, suite, done.row)
-    store.update_manifest(crop=crop, entry=crop_entry(
-        source=source_identity(done.entry, config), params=_params_dict(config),
-        code_version=versions[0], fingerprint=fingerprints[0], **kept,
-        seconds=round(done.seconds, 3), crop=meta,
-        **({"data": done.data} if done.data is not None else {}),
-    ))
-    store.set_aside.remove_crops([crop])   # the new record is whole: the old one is spent
-
-
-def _publish_suite_rows(store, crop: str, suite: Mapping[str, Any], labels: Mapping[str, Any]) -> None:
-    """Put the crop's rows of the wider suite into ``suite/`` at once, as its per-crop row is,
-    under its row's labels. The aggregation (:func:`collect_suite`) does the same for every
-    crop, but a build interrupted before it (Ctrl-C, a kill) never gets there: its recorded
-    crops then had their per-crop rows without their suite rows, and the pages of the last
-    render showed suite numbers the store no longer held."""
-    from .schema import SUITE_COLUMNS
-
-    keys = ("tissue", "prep", "region_group")
-    rows = {}
-    for name, values in suite.items():
-        if isinstance(values, Mapping):
-            frame = pd.DataFrame([{"crop": crop, **dict(values), **{k: labels.get(k) for k in keys}}])
-            # In collect_suite's column order, so that a table this row starts reads as it will.
-            order = [c for c in SUITE_COLUMNS.get(name, ()) if c in frame.columns]
-            rows[name] = frame[order + [c for c in frame.columns if c not in order]]
-    store.replace_suite_rows([crop], rows)
-
-
-def _set_aside_for_replacement(store, crop: str) -> None:
-    """Move the crop's current record (row, folder, manifest entry, suite rows) to the set-aside
-    area before a new one is written; one without a manifest entry of this store (an imported
-    row, or leftovers of an interrupted write) is removed, as before."""
-    if crop in store.crops_with_rows() and crop in store.read_manifest()["crops"]:
-        _move_aside_marked(store, crop)
-    store.remove_crops([crop])
-
-
-class _NotSetAside(StoreError):
-    """The crop's earlier record could not be set aside to make room for its new one (a folder
-    the store may not move): nothing new was written, and the earlier record is where it was."""
-
-
-def _set_aside_or_keep(store, crop: str) -> None:
-    """:func:`_set_aside_for_replacement`, or, where that fails half-way (the row and entry
-    copied aside, the crop's folder not movable), the earlier record put back whole and
-    :class:`_NotSetAside` raised: the crop then fails with its earlier results kept as they
-    were, rather than split between the two stores or deleted by the clean-up of a new record
-    that was never written."""
-    from .store import move_crops, settle_crops
-
-    had_record = crop in store.crops_with_rows() and crop in store.read_manifest()["crops"]
-    try:
-        _set_aside_for_replacement(store, crop)
-    except (SitegenError, OSError) as exc:
-        if not had_record:
-            raise
-        aside = store.set_aside
-        try:
-            if crop in store.crops_with_rows():
-                # Stopped before the store handed the row over: the crop is still the store's,
-                # and what was copied aside goes (settle_crops leaves the row, so it goes first).
-                if crop in aside.crops_with_rows():
-                    table = aside.read_per_crop()
-                    aside.write_per_crop(table[table["crop"] != crop].reset_index(drop=True))
-                settle_crops(store, aside, [crop])
-            elif crop in aside.crops_with_rows():
-                move_crops(aside, store, [crop])
-            if crop in store.read_manifest()["crops"]:
-                _clear_failed_mark(store, crop)
-        except (SitegenError, OSError) as again:
-            raise _NotSetAside(f"its earlier results could not be set aside to write the new "
-                               f"ones ({exc}), nor put back ({again}); they are in "
-                               f"{store.root} and {store.set_aside.root}, and the next build "
-                               "that can write both settles them") from None
-        raise _NotSetAside(f"its earlier results could not be set aside to write the new ones "
-                           f"({exc}); they are kept as they were") from None
-
-
-def _unrecord(store, crop: str, *, still_valid: bool) -> None:
-    """A crop whose new record could not be written: its partial record is removed, and the
-    earlier one, set aside by :func:`_record`, comes back when it still matches the crop's
-    inputs (``still_valid``, a --force re-run) or else stays aside, as after a failed
-    analysis (:func:`_forget_failed`)."""
-    from .store import move_crops
-
-    try:
-        store.remove_crops([crop])
-    except (SitegenError, OSError) as exc:
-        _log(f"  {crop}: its partial record could not be removed ({exc}); the next build "
-             "analyses it again")
-        return
-    if crop not in store.set_aside.crops_with_rows():
-        return
-    if still_valid:
-        move_crops(store.set_aside, store, [crop])
-        _clear_failed_mark(store, crop)
-        _log(f"  {crop}: keeps its earlier results, which still match its source, parameters "
-             "and code")
-    else:
-        _log(f"  {crop}: its earlier results no longer match and stay set aside in "
-             f"{store.set_aside.root}, out of the site and the paper")
-
-
-def _record_suite(store, config: Config, done: AnalysedSuite, fingerprint: str,
-                  version: str) -> None:
-    """Replace a crop's wider-suite rows, its Metric 8 results left as they are."""
-    crop = done.entry.crop
-    entry = dict(store.read_manifest()["crops"][crop])
-    # The entry stops vouching for the suite's rows before they change, so an interruption
-    # between the two writes leaves the rows stale (run again next time), never mislabelled.
-    entry.pop("suite_fingerprint", None)
-    store.update_manifest(crop=crop, entry=entry)
-    store.write_crop_suite(crop, done.suite)
-    # Under the catalog's labels, which its row carries too (sync_with_catalog wrote them).
-    _publish_suite_rows(store, crop, done.suite, dataclasses.asdict(done.entry))
-    meta = dict(entry.get("crop", {}))
-    meta["timings_s"] = {**meta.get("timings_s", {}), "suite": round(done.suite_s, 4)}
-    entry.update(suite=_suite_dict(config), suite_code_version=version,
-                 suite_fingerprint=fingerprint, crop=meta)
-    store.update_manifest(crop=crop, entry=entry)
-
-
-def _forget_suite(store, crop: str) -> None:
-    """A crop whose suite alone was run again and failed: its Metric 8 results are fresh and
-    kept, its suite rows (of other parameters or code) are not published. Best effort: what
-    cannot be written now stays stale in the manifest and is run again by the next build."""
-    with contextlib.suppress(SitegenError, OSError, KeyError):
-        entry = dict(store.read_manifest()["crops"][crop])
-        entry.pop("suite_fingerprint", None)
-        store.update_manifest(crop=crop, entry=entry)
-        store.write_crop_suite(crop, {})
-        _log(f"  {crop}: keeps its Metric 8 results, which are fresh; its earlier suite rows no "
-             "longer match and are removed")
-
-
-def _forget_failed(store, crop: str, manifest: dict, *, still_valid: bool = False) -> None:
-    """A stale crop whose analysis failed must not be published with its earlier results.
-
-    Results this store computed earlier (the crop has a manifest entry) came from other inputs,
-    parameters or code: they leave the published store, set aside whole in ``set_aside/``
-    (:func:`_move_aside_marked`), not deleted. A failure is often the configuration's, not the
-    crop's (a mistyped ``[data] scale`` fails every crop alike), and what took a download and
-    an analysis to make must survive a typo: the next build that analyses the crop brings them
-    back (:data:`FAILED_ASIDE`; a render-only build does not), and they are fresh again if they
-    match its configuration. A row imported without a manifest entry (such
-    as the study's published table) is kept, and the log says so. ``still_valid``: the earlier
-    results match this crop's inputs, parameters and code (the crop was re-run by ``--force``,
-    and the failure was this run's, e.g. a read error or a worker that died): they are kept.
-    """
-    if still_valid:
-        _log(f"  {crop}: keeps its earlier results, which still match its source, parameters "
-             "and code (and a local crop's data; rebuild the crop with --force once it reads)")
-        return
-    if crop in manifest.get("crops", {}):
-        if crop in store.crops_with_rows():
-            _move_aside_marked(store, crop)
-            _log(f"  {crop}: its earlier results no longer match and are set aside in "
-                 f"{store.set_aside.root}, out of the site and the paper; a build that they "
-                 "match again (its source, data, parameters and code) takes them back unanalysed")
-        else:
-            store.remove_crops([crop])   # an entry without a row: nothing to keep
-    elif store.has_per_crop() and crop in set(store.read_per_crop()["crop"]):
-        _log(f"  {crop}: keeps its imported row (not computed by this store)")
-
-
 def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEntry], store, *,
                   workers: int = 1, force: bool = False, scheduler: str | None = None,
                   connect_timeout_s: float = 30.0) -> list[CropOutcome]:
@@ -879,7 +412,7 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
     if scheduler and workers > 1:
         raise SitegenError("choose either --workers (local processes) or --scheduler (a Dask "
                            "cluster), not both")
-    versions = (code_version(), suite_code_version())
+    versions = (freshness.code_version(), freshness.suite_code_version())
     manifest = store.read_manifest()
     rows = set(store.read_per_crop()["crop"]) if store.has_per_crop() else set()
     todo, outcomes = [], []
@@ -890,33 +423,33 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
     looked = []
     rewritten = []   # crops whose source names the folder it named, written another way
     for entry in entries:
-        fps = (crop_fingerprint(entry, config, versions[0]),
-               suite_fingerprint(entry, config, versions[1]))
-        if _same_folder_rewritten(store, catalog, config, entry, fps, versions, manifest):
+        fps = (freshness.crop_fingerprint(entry, config, versions[0]),
+               freshness.suite_fingerprint(entry, config, versions[1]))
+        if freshness.same_folder_rewritten(store, catalog, config, entry, fps, versions, manifest):
             rewritten.append(entry.crop)
             manifest = store.read_manifest()
-        looked.append((entry, fps, *_freshness(store, entry, fps, manifest, rows)))
+        looked.append((entry, fps, *freshness.stored_freshness(store, entry, fps, manifest, rows)))
     if rewritten:
-        _log(f"analysis: {len(rewritten)} crop(s) name the folder they named before, written "
+        log(f"analysis: {len(rewritten)} crop(s) name the folder they named before, written "
              f"another way (relative or absolute, a path or a file:// URL): their results are "
-             f"kept, and the new writing recorded: {_few(rewritten)}")
+             f"kept, and the new writing recorded: {few(rewritten)}")
     # Each crop with fresh results has its data compared with the record; a remote crop's look
     # waits on its server, so the looks run side by side.
     to_compare = [entry for entry, _, metric8, suite in looked if metric8 or suite]
     with ThreadPoolExecutor(max_workers=max(1, min(8, len(to_compare)))) as pool:
         data_looks = dict(zip((e.crop for e in to_compare), pool.map(
-            lambda e: crop_data_changed(config, catalog, e, manifest["crops"][e.crop]),
+            lambda e: freshness.crop_data_changed(config, catalog, e, manifest["crops"][e.crop]),
             to_compare)))
     for entry, fps, metric8, suite in looked:
         if metric8 or suite:
             recorded = manifest["crops"][entry.crop]
             status, record, reason = data_looks[entry.crop]
-            if status == DATA_UNSEEN:
+            if status == freshness.DATA_UNSEEN:
                 unseen.append(entry.crop)
-            elif status == DATA_UNREACHED:
+            elif status == freshness.DATA_UNREACHED:
                 unreached[str(reason)].append(entry.crop)
-            elif status != DATA_SAME:
-                (edited if status == DATA_CHANGED else unreadable).append(entry.crop)
+            elif status != freshness.DATA_SAME:
+                (edited if status == freshness.DATA_CHANGED else unreadable).append(entry.crop)
                 metric8 = suite = False
             elif record is not None:
                 # Same bytes, or a first record: the entry vouches for them from now on.
@@ -932,38 +465,38 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         part = "all" if force or metric8 == suite else "suite" if metric8 else "metric8"
         todo.append((entry, fps, part))
         if not (metric8 and suite) and entry.crop not in (*edited, *unreadable):
-            for reason in stale_reasons(config, entry, manifest.get("crops", {}).get(entry.crop),
-                                        versions):
+            recorded = manifest.get("crops", {}).get(entry.crop)
+            for reason in freshness.stale_reasons(config, entry, recorded, versions):
                 why[reason].append(entry.crop)
     if edited:
-        _log(f"analysis: the data of {len(edited)} crop(s) changed in place since they were "
-             f"analysed: {_few(edited)}")
+        log(f"analysis: the data of {len(edited)} crop(s) changed in place since they were "
+             f"analysed: {few(edited)}")
     if unreadable:
-        _log(f"analysis: {len(unreadable)} crop(s) have files that cannot be looked at, and are "
-             f"read again: {_few(unreadable)}")
+        log(f"analysis: {len(unreadable)} crop(s) have files that cannot be looked at, and are "
+             f"read again: {few(unreadable)}")
     if unseen:
-        _log(f"analysis: {len(unseen)} crop(s) are not where the catalog says (a local folder "
+        log(f"analysis: {len(unseen)} crop(s) are not where the catalog says (a local folder "
              f"missing or holding no zarr group, or a server that holds none of a remote crop's "
-             f"documents); their results are kept, unverified: {_few(unseen)}")
+             f"documents); their results are kept, unverified: {few(unseen)}")
     if unreached:
         n = sum(len(crops) for crops in unreached.values())
-        _log(f"analysis: the metadata of {n} remote crop(s) could not be fetched to "
+        log(f"analysis: the metadata of {n} remote crop(s) could not be fetched to "
              f"compare with what was analysed; their results are kept, unverified: "
-             + "; ".join(f"{_few(crops)} ({reason})" for reason, crops in unreached.items()))
+             + "; ".join(f"{few(crops)} ({reason})" for reason, crops in unreached.items()))
     if adopted:
-        _log(f"analysis: {len(adopted)} crop(s) were analysed before sitegen recorded their "
-             f"data; their data as they are now are recorded: {_few(adopted)}")
+        log(f"analysis: {len(adopted)} crop(s) were analysed before sitegen recorded their "
+             f"data; their data as they are now are recorded: {few(adopted)}")
     asked = "" if len(entries) == len(catalog) else f" (of the {len(entries)} asked for)"
     alone = [f"{n} for {what} alone" for what, n in (
         ("Metric 8", sum(p == "metric8" for *_, p in todo)),
         ("the wider suite", sum(p == "suite" for *_, p in todo))) if n]
     alone_note = f"; {', '.join(alone)}" if alone else ""
-    _log(f"analysis: {len(todo)} stale crop(s), {len(entries) - len(todo)} fresh{asked}"
+    log(f"analysis: {len(todo)} stale crop(s), {len(entries) - len(todo)} fresh{asked}"
          f"{alone_note}")
     for reason, crops in why.items():
-        _log(f"  {reason}: {len(crops)} crop(s) ({_few(crops)})")
+        log(f"  {reason}: {len(crops)} crop(s) ({few(crops)})")
     if force:
-        _log("  --force: every asked-for crop is analysed again")
+        log("  --force: every asked-for crop is analysed again")
     fingerprints = {e.crop: fps for e, fps, _ in todo}
     parts = {e.crop: part for e, _, part in todo}
     # A server that cannot be reached from here fails its crops at once, in one look, rather
@@ -973,17 +506,17 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
     if not scheduler:
         sources = {e.crop: catalog.resolve_source(e) for e, _, _ in todo if not e.is_phantom}
         remote = {crop: url for crop, url in sources.items() if is_remote(url)}
-        unreachable = unreachable_servers(list(remote.values()), data_classes(config),
+        unreachable = unreachable_servers(list(remote.values()), freshness.data_classes(config),
                                           config.data.scale, timeout_s=config.data.read_timeout_s)
         for server, (_, exc) in unreachable.items():
             crops = [c for c, url in remote.items() if server_of(url) == server]
             reason = (f"its server {server} could not be reached "
-                      f"({_unreached_reason(exc)}); none of the {len(crops)} stale crop(s) it "
-                      "holds was read, and a later build tries them again")
-            _log(f"analysis: the server {server} could not be reached "
-                 f"({_unreached_reason(exc)}, [data] read_timeout_s = "
+                      f"({freshness.unreached_reason(exc)}); none of the {len(crops)} stale "
+                      "crop(s) it holds was read, and a later build tries them again")
+            log(f"analysis: the server {server} could not be reached "
+                 f"({freshness.unreached_reason(exc)}, [data] read_timeout_s = "
                  f"{config.data.read_timeout_s:g} s); its {len(crops)} stale crop(s) are not "
-                 f"read: {_few(crops)}")
+                 f"read: {few(crops)}")
             dead.update({c: f"{remote[c]}: {reason}" for c in crops})
     jobs = [(config, catalog, e, part) for e, _, part in todo if e.crop not in dead]
 
@@ -992,49 +525,50 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         if isinstance(result, CropOutcome):
             outcomes.append(result)
             if not said:
-                _log(f"  {result.crop}: FAILED: {result.message}")
+                log(f"  {result.crop}: FAILED: {result.message}")
             if parts.get(result.crop) == "suite":
                 # Its Metric 8 results are fresh and stay; only its stale suite rows go.
-                _forget_suite(store, result.crop)
+                recording.forget_suite(store, result.crop)
             else:
-                _forget_failed(store, result.crop, manifest, still_valid=result.crop in valid)
+                recording.forget_failed(store, result.crop, manifest,
+                                        still_valid=result.crop in valid)
             return
         crop = result.entry.crop
         try:
             if isinstance(result, AnalysedSuite):
-                _record_suite(store, config, result, fingerprints[crop][1], versions[1])
+                recording.record_suite(store, config, result, fingerprints[crop][1], versions[1])
             else:
-                _record(store, config, result, fingerprints[crop], versions)
+                recording.record_crop(store, config, result, fingerprints[crop], versions)
         except (SitegenError, OSError) as exc:
             # OSError: the store's own writes (a full disk, a folder it may not write, a file
             # where the crop's folder should be) fail this crop, not the build.
             outcomes.append(CropOutcome(crop, False, str(exc), result.seconds))
-            _log(f"  {crop}: FAILED while storing: {exc}")
-            if isinstance(exc, _NotSetAside):   # nothing new was written: nothing to undo
+            log(f"  {crop}: FAILED while storing: {exc}")
+            if isinstance(exc, recording.NotSetAside):   # nothing new was written: nothing to undo
                 if crop not in valid:
-                    _log(f"  {crop}: its earlier results no longer match its inputs but could "
+                    log(f"  {crop}: its earlier results no longer match its inputs but could "
                          "not be set aside either: they stay published, and check names them "
                          "stale, until a build can store the crop")
                 return
             if isinstance(result, AnalysedSuite):
-                _forget_suite(store, crop)
+                recording.forget_suite(store, crop)
             else:
-                _unrecord(store, crop, still_valid=crop in valid)
+                recording.unrecord(store, crop, still_valid=crop in valid)
             return
         if isinstance(result, AnalysedSuite):
             outcomes.append(CropOutcome(crop, True, "analysed", result.seconds))
-            _log(f"  {crop}: wider suite only, its Metric 8 results are fresh "
+            log(f"  {crop}: wider suite only, its Metric 8 results are fresh "
                  f"({result.seconds:.1f} s)")
             return
         stats = result.row
         outcomes.append(CropOutcome(crop, True, "analysed", result.seconds))
-        _log(f"  {crop}: cell {stats.get('cell_id')}, {stats.get('patch_faces')} patch faces, "
+        log(f"  {crop}: cell {stats.get('cell_id')}, {stats.get('patch_faces')} patch faces, "
              f"bd-clip {stats.get('gap_bounded_frac', float('nan')):.3f} ({result.seconds:.1f} s)")
         for note in result.crop_meta.get("read_notes", ()):
-            _log(f"  {crop}: warning: {note}")
+            log(f"  {crop}: warning: {note}")
         overlap, cell_voxels = stats.get("ecs_cell_overlap_voxels"), result.crop_meta.get("cell_voxels")
         if overlap and cell_voxels and overlap > OVERLAP_WARN_FRACTION * cell_voxels:
-            _log(f"  {crop}: warning: {overlap} voxels ({overlap / cell_voxels:.1%} of the cell "
+            log(f"  {crop}: warning: {overlap} voxels ({overlap / cell_voxels:.1%} of the cell "
                  "voxels) are labelled both as a cell and as ECS (ecs_cell_overlap_voxels); "
                  "Metric 8 surfaces each cell from its label while the wider suite counts "
                  "those voxels as ECS, so the two read them differently: check the crop's "
@@ -1046,7 +580,7 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
                                            ("protrusion", "n_deviation_kept"))
                  if stats.get(column) == 0 and (stats.get("patch_faces") or 0) > 0]
         if empty:
-            _log(f"  {crop}: warning: no vertex of its {stats.get('patch_faces')} patch faces "
+            log(f"  {crop}: warning: no vertex of its {stats.get('patch_faces')} patch faces "
                  f"is kept for {' and '.join(empty)}: the patch lies within the trim of the "
                  "crop's faces (sigma_d, Methods section 7), so those columns are empty")
 
@@ -1077,7 +611,7 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
                 _stop_pool(pool)
                 raise
         if lost:
-            _log(f"analysis: a worker process died; {len(lost)} crop(s) it took down with it run "
+            log(f"analysis: a worker process died; {len(lost)} crop(s) it took down with it run "
                  "again, one process each")
         for job in lost:
             with ProcessPoolExecutor(max_workers=1, initializer=_die_with_parent,
@@ -1113,7 +647,7 @@ def _run_on_dask(address: str, jobs: list, handle, connect_timeout_s: float) -> 
         raise SitegenError(f"cannot reach the Dask scheduler at {address}: {exc}") from exc
     with client:
         n = len(client.scheduler_info().get("workers", {}))
-        _log(f"analysis on the Dask cluster at {address} ({n} worker(s))")
+        log(f"analysis on the Dask cluster at {address} ({n} worker(s))")
         run = uuid.uuid4().hex[:8]
         futures = {
             client.submit(_analyze_job, job, key=f"sitegen-analyse-{job[2].crop}-{run}",
@@ -1136,8 +670,8 @@ def _measurements(config: Config, store) -> bool:
     They are measured on phantoms (:mod:`sitegen.analysis.calibration` for Metric 8,
     :mod:`sitegen.analysis.suite_calibration` for the wider suite), not on the catalog's crops,
     and are kept with what produced them: the ``[analysis]`` parameters, the analysis code and
-    the phantom generator for Metric 8's; the suite's parameters (:func:`_suite_dict`) and code,
-    and the generator, for the suite's. Each half is measured again when one of its inputs
+    the phantom generator for Metric 8's; the suite's parameters
+    (:func:`sitegen.freshness.suite_dict`) and code, and the generator, for the suite's. Each half is measured again when one of its inputs
     changed, the other kept. Returns whether either was (re)measured.
     """
     from .analysis.calibration import FIGURE_KEYS, measurement_figures
@@ -1145,9 +679,9 @@ def _measurements(config: Config, store) -> bool:
     from .phantoms.layout import generator_hash
 
     # As the manifest holds them (JSON: a tuple of scales reads back as a list).
-    params = json.loads(json.dumps(_params_dict(config)))
-    suite = json.loads(json.dumps(_suite_dict(config)))
-    version, suite_version = code_version(), suite_code_version()
+    params = json.loads(json.dumps(freshness.params_dict(config)))
+    suite = json.loads(json.dumps(freshness.suite_dict(config)))
+    version, suite_version = freshness.code_version(), freshness.suite_code_version()
     # The figures are measured on phantoms: the generator's code is an input as well.
     phantoms = generator_hash()
     current = store.read_manifest().get("store", {}).get("measurements", {})
@@ -1165,11 +699,11 @@ def _measurements(config: Config, store) -> bool:
                if (k in SUITE_FIGURE_KEYS and suite_fresh)
                or (k in FIGURE_KEYS and metric8_fresh)}
     if not metric8_fresh:
-        _log("measuring the pipeline's noise floor, thin-feature bias and smoothing scale ...")
+        log("measuring the pipeline's noise floor, thin-feature bias and smoothing scale ...")
         with _measuring("Metric 8's figures", "[analysis]"):
             figures.update(measurement_figures(config.analysis))
     if not suite_fresh:
-        _log("measuring the suite's floors on a flat, a sinusoidal and a round membrane ...")
+        log("measuring the suite's floors on a flat, a sinusoidal and a round membrane ...")
         with _measuring("the wider suite's floors", "[suite] and [analysis]"):
             figures.update(suite_figures(config.suite, config.analysis.surface_sigma_vox))
     store.update_manifest(key="measurements", entry={
@@ -1225,142 +759,15 @@ def measure(config: Config) -> int:
     store = Store(config.path("results"))
     with store.exclusive("build"):
         if _measurements(config, store):
-            _log(f"measurements: written to {store.manifest_path}")
+            log(f"measurements: written to {store.manifest_path}")
         else:
-            _log(f"measurements: {store.manifest_path} already holds them for these parameters, "
+            log(f"measurements: {store.manifest_path} already holds them for these parameters, "
                  "this analysis code and these phantoms")
     return 0
 
 
 # ---------------------------------------------------------------------------------------------
 # Aggregation and rendering
-
-
-#: Per-crop columns whose value is the catalog's, not the analysis's.
-CATALOG_COLUMNS = ("tissue", "prep", "region_group", "anatomy", "dataset")
-
-
-#: The manifest key that marks a crop set aside because its re-analysis failed
-#: (:func:`_forget_failed`): its results no longer matched, so it comes back only in a build
-#: that analyses it, never into a render-only build or one limited by --crop to other crops.
-FAILED_ASIDE = "set_aside_after_failure"
-
-
-def _move_aside_marked(store, crop: str) -> None:
-    """Move a crop's whole record to ``store``'s set-aside area, marked :data:`FAILED_ASIDE`."""
-    from .store import move_crops
-
-    move_crops(store, store.set_aside, [crop])
-    entry = dict(store.set_aside.read_manifest()["crops"][crop])
-    store.set_aside.update_manifest(crop=crop, entry={**entry, FAILED_ASIDE: True})
-
-
-def _clear_failed_mark(store, crop: str) -> None:
-    """Drop the :data:`FAILED_ASIDE` mark of a crop brought back into ``store``."""
-    entry = dict(store.read_manifest()["crops"][crop])
-    entry.pop(FAILED_ASIDE, None)
-    store.update_manifest(crop=crop, entry=entry)
-
-
-def failed_aside(store) -> set[str]:
-    """The crops in ``store``'s set-aside area that were set aside because their re-analysis
-    failed (:data:`FAILED_ASIDE`): what :func:`sync_with_catalog` holds back and what
-    ``sitegen check`` names as kept, not lost."""
-    aside = store.set_aside
-    if not aside.manifest_path.is_file():
-        return set()
-    return {c for c, e in aside.read_manifest()["crops"].items() if e.get(FAILED_ASIDE)}
-
-
-def sync_with_catalog(store, catalog: Catalog, *, analysing: Iterable[str] = ()) -> list[str]:
-    """Make the store describe exactly the catalog's crops, as the catalog describes them.
-
-    Crops the catalog does not list are set aside, whole, in the store's ``set_aside/`` area
-    (:attr:`sitegen.store.Store.set_aside`), not deleted: a narrower catalog, even for one run,
-    costs nothing that took a download and an analysis to make. Set-aside crops the catalog lists
-    again are moved back; whether they are still fresh is then decided as for any crop, from
-    their manifest entry. A crop set aside because its re-analysis failed (:data:`FAILED_ASIDE`)
-    comes back only when it is in ``analysing``, the crops this build analyses if stale: a
-    build that only renders would otherwise publish the results its failed build withdrew.
-    The label columns of the remaining rows are rewritten from the catalog,
-    so a relabelled crop moves to its new group without being re-analysed (labels do not enter
-    the analysis). A table is rewritten only when something changed. Returns what was done, a
-    line each.
-    """
-    from .store import move_crops, settle_crops
-
-    listed = {e.crop for e in catalog}
-    aside = store.set_aside
-    here, there = store.crops_with_rows(), aside.crops_with_rows()
-    done = []
-    back = sorted((there & listed) - here)
-    failed = failed_aside(store) & set(back)
-    held = sorted(failed - set(analysing))
-    back = [c for c in back if c not in held]
-    # What the store holds of them without a row is what an interrupted write left (a new
-    # record cut short after the old one was set aside): the set-aside record is the whole one.
-    leftovers = [c for c in back if c in store.crops_held()]
-    if leftovers:
-        store.remove_crops(leftovers)
-    move_crops(aside, store, back)
-    for crop in sorted(failed - set(held)):   # back for this build to decide: the mark is spent
-        _clear_failed_mark(store, crop)
-    if held:
-        done.append(f"{len(held)} crop(s) whose re-analysis failed stay set aside in "
-                    f"{aside.root} until a build analyses them: {_few(held)}")
-    gone = sorted(here - listed)
-    move_crops(store, aside, gone)
-    # What an interrupted move left in the store that does not own the crop (the one without its
-    # row; a crop with a row in both belongs where the catalog says).
-    here, there = store.crops_with_rows(), aside.crops_with_rows()
-    both = here & there
-    settle_crops(store, aside, (both & listed) | ((aside.crops_held() - there) & here))
-    settle_crops(aside, store, (both - listed) | ((store.crops_held() - here) & there))
-    if gone:
-        done.append(f"set aside {len(gone)} crop(s) the catalog does not list, in {aside.root} "
-                    f"(kept whole; they come back when a catalog lists them): {_few(gone)}")
-    if back:
-        done.append(f"brought back from {aside.root} {len(back)} crop(s) the catalog lists "
-                    f"(analysed again only if stale): {_few(back)}")
-    if not store.has_per_crop():
-        return done
-    entries = {e.crop: e for e in catalog}
-    rows = store.read_per_crop()
-    changed = []
-    for column in CATALOG_COLUMNS:
-        if column not in rows.columns:
-            continue
-        want = rows["crop"].map(lambda c: getattr(entries[c], column))
-        have = rows[column].astype("string").fillna("")
-        differ = (have != want).to_numpy()
-        if differ.any():
-            rows[column] = rows[column].astype(object)
-            rows.loc[differ, column] = want[differ]
-            changed += [f"{c}.{column}" for c in rows.loc[differ, "crop"]]
-    if changed:
-        store.write_per_crop(rows)
-        done.append(f"relabelled from the catalog: {', '.join(changed)}")
-    return done
-
-
-def order_as_catalog(store, catalog: Catalog) -> bool:
-    """Put the store's per-crop rows in the catalog's order, whatever order they were stored in.
-
-    Local workers and a Dask cluster store each crop as it finishes, and a ``--crop`` build
-    adds its crops first; the tables and the paper's per-crop table follow the rows' order, so
-    without this two builds of one catalog would write different files from the same numbers. Rows of crops the catalog does not list (none, after
-    :func:`sync_with_catalog`) would go last, by name. Returns whether the rows moved.
-    """
-    if not store.has_per_crop():
-        return False
-    rows = store.read_per_crop()
-    rank = {e.crop: i for i, e in enumerate(catalog)}
-    crops = rows["crop"].astype(str).tolist()
-    order = sorted(range(len(crops)), key=lambda i: (rank.get(crops[i], len(rank)), crops[i]))
-    if order == list(range(len(crops))):
-        return False
-    store.write_per_crop(rows.iloc[order].reset_index(drop=True))
-    return True
 
 
 def unfound_ecs_classes(config: Config, store, catalog: Catalog) -> list[str]:
@@ -1393,10 +800,6 @@ def unfound_ecs_classes(config: Config, store, catalog: Catalog) -> list[str]:
                          f"{len(asked_for)} analysed crops has (a misspelt class? the crops "
                          f"have {', '.join(map(repr, sorted(seen))) or 'none'})")
     return lines
-
-
-def _few(names: list[str], n: int = 10) -> str:
-    return ", ".join(names[:n]) + (f", ... ({len(names) - n} more)" if len(names) > n else "")
 
 
 def aggregate(store) -> Any:
@@ -1486,14 +889,14 @@ def render(config: Config, store, catalog: Catalog | None) -> None:
     from .render.site import render_site
 
     site = config.path("site")
-    written = render_site(config, store, catalog, site, log=_log)
+    written = render_site(config, store, catalog, site, log=log)
     # Where to look: the pages open from the folder as they are (every link is relative).
-    _log(f"site: {len(written)} files in {site} (open {site / 'index.html'}, or `sitegen serve`)")
+    log(f"site: {len(written)} files in {site} (open {site / 'index.html'}, or `sitegen serve`)")
     written = render_paper(config, store, config.path("paper"))
-    _log(f"paper: {len(written)} files in {config.path('paper')}")
+    log(f"paper: {len(written)} files in {config.path('paper')}")
     stale_pdf = pdf_staleness(config.path("paper"))
     if stale_pdf:   # not compiled here: the build needs no TeX
-        _log(f"warning: {config.path('paper') / PDF_FILE} {stale_pdf}; `sitegen paper --pdf` "
+        log(f"warning: {config.path('paper') / PDF_FILE} {stale_pdf}; `sitegen paper --pdf` "
              "compiles it again")
 
 
@@ -1526,14 +929,14 @@ def build(config: Config, *, render_only: bool = False, crops: Iterable[str] | N
 
     for line in (unfamiliar_tissues(catalog) + dataset_mismatches(catalog)
                  + mixed_preparation_datasets(catalog) + shared_sources(catalog)):
-        _log(f"warning: {catalog.path}: {line}")
+        log(f"warning: {catalog.path}: {line}")
     crops = list(crops or ())
     unknown = sorted(set(crops) - {e.crop for e in catalog})
     if unknown:
         raise SitegenError(f"--crop names crop(s) not in {catalog.path}: {', '.join(unknown)}")
     entries = [e for e in catalog if not crops or e.crop in crops]
     store = Store(config.path("results"))
-    _log(f"catalog {catalog.path}: {_crops(len(catalog))}; store {store.root}")
+    log(f"catalog {catalog.path}: {_crops(len(catalog))}; store {store.root}")
     with store.exclusive("build"):
         return _build_held(config, store, catalog, entries, render_only=render_only,
                            workers=workers, force=force, scheduler=scheduler,
@@ -1548,7 +951,7 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
     # now: this build holds the store.
     leftovers = store.remove_temp_files()
     if leftovers:
-        _log(f"store: removed {len(leftovers)} temporary file(s) an interrupted run left")
+        log(f"store: removed {len(leftovers)} temporary file(s) an interrupted run left")
     if render_only:
         # A render of a store that holds rows but none of this catalog's crops (another
         # project's --results, or its store without its --config) would set every one of them
@@ -1563,9 +966,9 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
                 "--catalog)? Nothing was moved")
     # Before the analysis: a crop the catalog lists comes back from set_aside/ (where a narrower
     # catalog, or a failed re-analysis, put it) and is then analysed only if it is stale.
-    for line in sync_with_catalog(store, catalog,
+    for line in recording.sync_with_catalog(store, catalog,
                                   analysing=() if render_only else [e.crop for e in entries]):
-        _log(f"store: {line}")
+        log(f"store: {line}")
     failed: list[CropOutcome] = []
     if not render_only:
         outcomes = analyse_stale(config, catalog, entries, store, workers=workers, force=force,
@@ -1586,7 +989,7 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
             shared = shared_failures(failed)
             if len(failed) > 1 and shared and len(shared[0][1]) == len(failed):
                 what = (f"all {len(failed)} crops failed, every one for the same reason: "
-                        f"{shared[0][0]} ({_few(shared[0][1])})")
+                        f"{shared[0][0]} ({few(shared[0][1])})")
             else:
                 what = (f"all {len(failed)} crop(s) failed "
                         f"({', '.join(o.crop for o in failed)}; their reasons are above)")
@@ -1597,19 +1000,19 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
                                   if earlier else ""))
         _measurements(config, store)
     else:
-        _log("render-only: the store is taken as it is; no crop is read or analysed")
-    order_as_catalog(store, catalog)
+        log("render-only: the store is taken as it is; no crop is read or analysed")
+    recording.order_as_catalog(store, catalog)
     tables = aggregate(store)
     for line in identical_results(store.read_per_crop()):
-        _log(f"warning: {line}")
+        log(f"warning: {line}")
     grouped = (f"{_crops(tables.n_ungrouped)} in no region group" if tables.n_ungrouped
                else "every crop in a region group")
-    _log(f"tables: {', '.join(tables.as_mapping())} ({grouped})")
+    log(f"tables: {', '.join(tables.as_mapping())} ({grouped})")
     if store.list_suite():
-        _log(f"wider suite: {len(store.list_suite())} tables of per-crop values in "
+        log(f"wider suite: {len(store.list_suite())} tables of per-crop values in "
              f"{store.root / 'suite'}")
     for line in unfound_ecs_classes(config, store, catalog):
-        _log(f"warning: {line}")
+        log(f"warning: {line}")
     missing = sorted(set(e.crop for e in catalog) - set(store.read_per_crop()["crop"]))
     if missing:
         tried = {o.crop for o in failed}
@@ -1622,16 +1025,16 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
         if untried:
             why.append(f"{len(untried)} {'was' if len(untried) == 1 else 'were'} not analysed (a "
                        "build without --render-only and --crop analyses them)")
-        _log(f"warning: {len(missing)} of the catalog's {len(catalog)} crops "
+        log(f"warning: {len(missing)} of the catalog's {len(catalog)} crops "
              f"{'has' if len(missing) == 1 else 'have'} no results in "
              f"the store and {'is' if len(missing) == 1 else 'are'} left out of the site and the "
-             f"paper: {_few(missing)}; "
+             f"paper: {few(missing)}; "
              + "; ".join(why))
     if render_outputs:
         render(config, store, catalog)
     if failed:
-        _log(f"{len(failed)} of {len(entries)} crops failed: {', '.join(o.crop for o in failed)}")
+        log(f"{len(failed)} of {len(entries)} crops failed: {', '.join(o.crop for o in failed)}")
         for reason, crops in shared_failures(failed):
-            _log(f"  {len(crops)} of them for one reason: {reason} ({_few(crops)})")
+            log(f"  {len(crops)} of them for one reason: {reason} ({few(crops)})")
         return 1
     return 0

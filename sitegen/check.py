@@ -19,7 +19,8 @@ gives the exit status. It looks at five things, each from files alone (it render
 4. **Provenance.** The store's per-crop rows must be the catalog's crops with the catalog's labels,
    and each crop's manifest entry must record the source, parameters and analysis code the build
    would use now, for Metric 8 and for the wider suite (the same identities
-   :func:`sitegen.build.crop_fingerprint` and :func:`sitegen.build.suite_fingerprint` hash), and a
+   :func:`sitegen.freshness.crop_fingerprint` and :func:`sitegen.freshness.suite_fingerprint`
+   hash), and a
    local crop's files must still be those it was analysed from (:func:`sitegen.io.data_record`;
    check stays offline, so a remote crop's data are compared by the next build alone). A store
    without per-crop manifest entries (the published table alone, for a render-only build) has no
@@ -522,7 +523,7 @@ def _store_count(store: Store, table: str) -> str | None:
 # 4. Provenance: store rows and manifest against the catalog and the parameters
 # ---------------------------------------------------------------------------------------------
 
-#: Keys of the suite's record that are [analysis] keys of sitegen.toml (build._suite_dict).
+#: Keys of the suite's record that are [analysis] keys of sitegen.toml (freshness.suite_dict).
 _SHARED = {"suite.surface_sigma_vox": "analysis.surface_sigma_vox"}
 
 def _provenance(config: Config, store: Store) -> list[str]:
@@ -538,9 +539,9 @@ def _provenance(config: Config, store: Store) -> list[str]:
     missing = [e.crop for e in catalog if e.crop not in rows]
     extra = sorted(set(rows) - listed)
     if missing:
-        # A crop whose re-analysis failed is kept in set_aside/ (sitegen.build._forget_failed):
+        # A crop whose re-analysis failed is kept in set_aside/ (sitegen.recording.forget_failed):
         # say so, so that its results are not thought lost.
-        from .build import failed_aside
+        from .recording import failed_aside
 
         aside = store.set_aside
         held = failed_aside(store)
@@ -569,20 +570,21 @@ def _provenance(config: Config, store: Store) -> list[str]:
 def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], rows: set[str],
                        store: Store) -> list[str]:
     # The build's own notion of a crop's inputs, so that check and build agree on freshness.
-    from sitegen.build import (DATA_CHANGED, DATA_UNREADABLE, _suite_dict, code_version,
-                               crop_fingerprint, crop_data_changed, recorded_spelling,
-                               source_identity, suite_code_version, suite_fingerprint)
+    from sitegen.freshness import (DATA_CHANGED, DATA_UNREADABLE, code_version,
+                                   crop_data_changed, crop_fingerprint, recorded_spelling,
+                                   source_identity, suite_code_version, suite_dict,
+                                   suite_fingerprint)
 
     params = dataclasses.asdict(config.analysis)
     version = code_version()
     # The measured figures are checked whoever made the rows (the study's imported store
     # carries sitegen's own measurements).
     lines = _measurement_problems(store, manifest, params, version,
-                                  _suite_dict(config), suite_code_version())
+                                  suite_dict(config), suite_code_version())
     recorded = manifest.get("crops", {})
     if not recorded:
         return lines  # the published table alone: no provenance of its rows to compare
-    suite = _suite_dict(config)
+    suite = suite_dict(config)
     suite_version = suite_code_version()
     grouped: dict[tuple[str, str, str], list[str]] = defaultdict(list)
     edited: list[str] = []

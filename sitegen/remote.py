@@ -10,7 +10,7 @@ attributes). A CellMap array's attributes count its voxels of each label
 chunks alone, behind documents left as they were, is not seen (README).
 
 This module is apart from :mod:`sitegen.io` on purpose: the reader's source is part of every
-crop's code version (:func:`sitegen.build.code_version`), and how a build *compares* remote data
+crop's code version (:func:`sitegen.freshness.code_version`), and how a build *compares* remote data
 does not change how a crop is *read*.
 """
 

@@ -1070,14 +1070,14 @@ def crop_entry(*, source: Mapping[str, Any] | str, params: Mapping[str, Any], co
     Parameters
     ----------
     source : mapping or str
-        What identifies the crop's input (:func:`sitegen.build.source_identity`: its source,
+        What identifies the crop's input (:func:`sitegen.freshness.source_identity`: its source,
         dataset, the ECS classes and scale read, a phantom's generator hash); the record of its
         data, by which a build finds an edit in place, is kept apart, under ``data``.
     params : mapping
         The analysis parameters used (``dataclasses.asdict(Params)``).
     code_version : str
         sitegen's version and a hash of the sources that decide the results
-        (:func:`sitegen.build.code_version`: ``<version>+analysis.<hash>``), not a git commit.
+        (:func:`sitegen.freshness.code_version`: ``<version>+analysis.<hash>``), not a git commit.
     timestamp : str, optional
         ISO 8601 UTC time; now when omitted.
     **extra

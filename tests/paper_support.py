@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from sitegen.build import sync_with_catalog
+from sitegen.recording import sync_with_catalog
 from sitegen.catalog import load_catalog
 from sitegen.config import Config, parse_config
 from sitegen.store import Store

@@ -115,7 +115,7 @@ def make_study_store(root: Path, *, with_tables: bool = True, with_geometry: boo
     store = Store(root)
     # Labelled from the study's catalog, as a build labels the store's rows (two crops take
     # their anatomy from the study's manifest where the published table leaves it blank).
-    from sitegen.build import sync_with_catalog
+    from sitegen.recording import sync_with_catalog
 
     sync_with_catalog(store, load_catalog(STUDY_CATALOG))
     # And the statistics of the study's inspection record, as the shipped store's rows have

@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 
 from sitegen import build as build_mod
+from sitegen import freshness, recording
 from sitegen import phantoms
 from sitegen.errors import CropReadError
 from sitegen.check import check
@@ -145,7 +146,7 @@ def test_a_change_of_parameters_or_analysis_code_makes_every_crop_stale(tmp_path
     assert _build(cfg) == 0
     assert "analysis: 0 stale crop(s), 2 fresh" in capsys.readouterr().err
 
-    monkeypatch.setattr(build_mod, "code_version", lambda: "0+analysis.changed")
+    monkeypatch.setattr(freshness, "code_version", lambda: "0+analysis.changed")
     # check names the cause before the rebuild: the code the crops were computed by.
     assert any("2 crop(s) were computed with code_version = " in line and "0+analysis.changed"
                in line for line in check(load_config(cfg)))
@@ -756,7 +757,7 @@ def test_imported_rows_set_aside_come_back_intact(tmp_path):
     values: the suite's imported rows included, which no analysis could make again."""
     import shutil
 
-    from sitegen.build import sync_with_catalog
+    from sitegen.recording import sync_with_catalog
     from sitegen.catalog import load_catalog
 
     root = tmp_path / "results"
@@ -883,7 +884,7 @@ def test_an_interrupted_move_is_finished_by_the_next_build(tmp_path, monkeypatch
     (tmp_path / "one.csv").write_text(HEADER + rows[1])
     narrow, full = load_catalog(tmp_path / "one.csv"), load_catalog(tmp_path / "crops.csv")
     if not leaving:
-        build_mod.sync_with_catalog(store, narrow)
+        recording.sync_with_catalog(store, narrow)
     settle = store_mod.settle_crops
 
     def killed(*args, **kwargs):
@@ -891,12 +892,12 @@ def test_an_interrupted_move_is_finished_by_the_next_build(tmp_path, monkeypatch
 
     monkeypatch.setattr(store_mod, "settle_crops", killed)
     with pytest.raises(KeyboardInterrupt):
-        build_mod.sync_with_catalog(store, narrow if leaving else full)
+        recording.sync_with_catalog(store, narrow if leaving else full)
     monkeypatch.setattr(store_mod, "settle_crops", settle)
     owner, other = (store.set_aside, store) if leaving else (store, store.set_aside)
     assert "crop1" in owner.crops_with_rows() and "crop1" not in other.crops_with_rows()
     assert other.list_crops().count("crop1") == 1  # the folder is still behind
-    build_mod.sync_with_catalog(store, narrow if leaving else full)
+    recording.sync_with_catalog(store, narrow if leaving else full)
     assert "crop1" not in other.crops_held()
     assert owner.list_crops().count("crop1") == 1 and "crop1" in owner.read_manifest()["crops"]
     if not leaving:  # back in the catalog's store: fresh, not analysed again
@@ -1121,7 +1122,7 @@ def test_the_measured_figures_follow_their_three_inputs(tmp_path, monkeypatch, c
         return [x for x in check(load_config(cfg)) if "measurement figures" in x]
 
     assert not measured_again() and lines() == []  # measured with these parameters: current
-    monkeypatch.setattr(build_mod, "code_version", lambda: "0+analysis.other")
+    monkeypatch.setattr(freshness, "code_version", lambda: "0+analysis.other")
     assert any("computed by analysis code" in x for x in lines())
     assert measured_again() and not measured_again()
     monkeypatch.setattr(layout, "generator_hash", lambda: "f" * 12)
@@ -1211,7 +1212,7 @@ def test_the_suites_figures_follow_their_own_inputs(tmp_path, monkeypatch):
         "the measurement figures were computed with analysis.surface_sigma_vox = 1.5, "
         "the configuration now gives 2.0"]
     assert measure() == (1, 1) and lines() == []
-    monkeypatch.setattr(build_mod, "suite_code_version", lambda: "0+suite.other")
+    monkeypatch.setattr(freshness, "suite_code_version", lambda: "0+suite.other")
     assert any("the suite's measurement figures were computed by suite code" in x
                and "0+suite.other" in x for x in lines())
     assert measure() == (0, 1) and lines() == []
@@ -1323,7 +1324,7 @@ def test_each_half_of_a_crop_runs_again_only_when_its_own_inputs_change(tmp_path
     assert check(load_config(cfg)) == []
 
     # Code only the suite runs: check names it, and the build runs the suite alone.
-    monkeypatch.setattr(build_mod, "suite_code_version", lambda: "0+suite.changed")
+    monkeypatch.setattr(freshness, "suite_code_version", lambda: "0+suite.changed")
     assert any("2 crop(s) were computed with suite_code_version = " in x and "0+suite.changed" in x
                for x in check(load_config(cfg)))
     capsys.readouterr()
@@ -1352,10 +1353,10 @@ def test_metric8_runs_none_of_the_modules_its_code_version_leaves_out():
                          check=True, cwd=ROOT).stdout
     loaded = {m.rsplit(".", 1)[1] + ".py" for m in ast.literal_eval(out)}
     assert "pipeline.py" in loaded and "curvature.py" in loaded
-    assert not loaded & set(build_mod.SUITE_ONLY_MODULES)
-    sources = build_mod._analysis_sources(suite=False)
+    assert not loaded & set(freshness.SUITE_ONLY_MODULES)
+    sources = freshness._analysis_sources(suite=False)
     assert "analysis/pipeline.py" in sources and "io.py" in sources
-    assert not {f"analysis/{m}" for m in build_mod.SUITE_ONLY_MODULES} & set(sources)
+    assert not {f"analysis/{m}" for m in freshness.SUITE_ONLY_MODULES} & set(sources)
 
 
 def test_a_failed_suite_only_run_keeps_metric8_and_publishes_no_stale_suite_rows(
@@ -1409,7 +1410,7 @@ def test_the_suite_code_version_hashes_every_analysis_module_and_check_names_a_m
     package and the reader; and an entry without a suite fingerprint (a store of an older
     sitegen) is named by check, not passed."""
     package = ROOT / "sitegen" / "analysis"
-    assert set(build_mod._analysis_sources(suite=True)) == {
+    assert set(freshness._analysis_sources(suite=True)) == {
         f"analysis/{p.name}" for p in package.glob("*.py")} | {"io.py"}
     rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n"]
     cfg = _project(tmp_path, rows)
@@ -1582,7 +1583,7 @@ def test_a_local_crop_out_of_sight_keeps_its_results_and_the_log_says_why(tmp_pa
     def unreadable(*args, **kwargs):
         raise PermissionError(13, "Permission denied")
 
-    monkeypatch.setattr(build_mod, "data_changed", unreadable)
+    monkeypatch.setattr(freshness, "data_changed", unreadable)
     err = build_log()
     assert "1 crop(s) have files that cannot be looked at, and are read again: crop1" in err
     assert "changed in place" not in err and "1 stale crop(s)" in err
@@ -1601,7 +1602,7 @@ def test_the_data_record_covers_the_ecs_is_taken_before_the_read_and_never_stops
     group = materialize(BALL.format(r=128), tmp_path / "mirror", dataset="ph-1", crop="crop1")
     cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{group}\n"])
     config = load_config(cfg)
-    assert build_mod.data_classes(config) == ["cell", "ecs"]
+    assert freshness.data_classes(config) == ["cell", "ecs"]
 
     # A record that cannot be taken: the build goes on, the crop is analysed, no record kept.
     real_record = build_mod.data_record
@@ -1640,12 +1641,12 @@ def test_the_data_record_covers_the_ecs_is_taken_before_the_read_and_never_stops
     # The ECS chunk changed after the record: the next look finds it.
     catalog = load_catalog(config.path("catalog"))
     recorded = store.read_manifest()["crops"]["crop1"]
-    assert build_mod.crop_data_changed(config, catalog, catalog.entries[0], recorded).status == \
-        build_mod.DATA_CHANGED
+    assert freshness.crop_data_changed(config, catalog, catalog.entries[0], recorded).status == \
+        freshness.DATA_CHANGED
     assert any("changed in place" in line for line in check(config))
 
     # Files that cannot be looked at: check names the crop as well.
-    monkeypatch.setattr(build_mod, "data_changed", lambda *a: (_ for _ in ()).throw(
+    monkeypatch.setattr(freshness, "data_changed", lambda *a: (_ for _ in ()).throw(
         PermissionError(13, "Permission denied")))
     assert any("cannot be looked at" in line and "crop1" in line for line in check(config))
 
@@ -1757,7 +1758,7 @@ def test_unreached_remote_crops_are_counted_and_grouped_by_reason(tmp_path, http
             raise TimeoutError("the server took too long")
         raise ConnectionRefusedError("[Errno 111] Connection refused")
 
-    monkeypatch.setattr(build_mod, "metadata_record", unreachable)
+    monkeypatch.setattr(freshness, "metadata_record", unreachable)
     capsys.readouterr()
     assert _build(cfg) == 0
     err = " ".join(capsys.readouterr().err.split())
@@ -1819,7 +1820,7 @@ def test_the_log_says_why_each_crop_runs_again(tmp_path, capsys, monkeypatch):
     assert reasons == ["  its source changed: 1 crop(s) (crop1)",
                        "  not analysed before: 1 crop(s) (crop3)"]
 
-    monkeypatch.setattr(build_mod, "code_version", lambda: "0+analysis.changed")
+    monkeypatch.setattr(freshness, "code_version", lambda: "0+analysis.changed")
     assert _build(cfg) == 0
     err = capsys.readouterr().err
     assert "\n  the analysis code changed: 3 crop(s) (crop1, crop2, crop3)\n" in err
@@ -1831,13 +1832,13 @@ def test_the_log_says_why_each_crop_runs_again(tmp_path, capsys, monkeypatch):
     assert not [line for line in err.splitlines() if "crop(s) (" in line and line.startswith("  ")]
 
     # A changed phantom generator is named as such.
-    from sitegen.build import source_identity, suite_code_version
+    from sitegen.freshness import source_identity, suite_code_version
 
     config = load_config(cfg)
     entry = config.load_catalog().entries[0]
     recorded = {"fingerprint": "x", "source": {**source_identity(entry, config),
                                                "generator": "0" * 12}}
-    assert build_mod.stale_reasons(config, entry, recorded, (build_mod.code_version(),
+    assert freshness.stale_reasons(config, entry, recorded, (freshness.code_version(),
                                                              suite_code_version())) == [
         "the phantom generator changed", "the analysis code changed"]
     # A phantom replaced by real data (a new project's first step) only changed its source.
@@ -1846,11 +1847,11 @@ def test_the_log_says_why_each_crop_runs_again(tmp_path, capsys, monkeypatch):
     now_data = dataclasses.replace(entry, source=str(tmp_path / "data" / "crop1"))
     recorded = {"fingerprint": "x", "source": source_identity(entry, config)}
     assert "generator" in recorded["source"]
-    assert build_mod.stale_reasons(config, now_data, recorded, (build_mod.code_version(),
+    assert freshness.stale_reasons(config, now_data, recorded, (freshness.code_version(),
                                                                 suite_code_version())) == [
         "its source changed", "the analysis code changed"]
-    assert build_mod.stale_reasons(config, entry, {**recorded, "source": source_identity(
-        now_data, config)}, (build_mod.code_version(), suite_code_version())) == [
+    assert freshness.stale_reasons(config, entry, {**recorded, "source": source_identity(
+        now_data, config)}, (freshness.code_version(), suite_code_version())) == [
         "its source changed", "the analysis code changed"]
     # A [data] edit is named by its key, as check names it, not as "its source changed".
     cfg.write_text(cfg.read_text() + '[data]\necs_classes = ["ecs", "bm"]\n')

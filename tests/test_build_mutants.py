@@ -13,6 +13,7 @@ import pandas as pd
 import pytest
 
 from sitegen import build as build_mod
+from sitegen import freshness, recording
 from sitegen.check import check
 from sitegen.config import load_config
 from sitegen.store import Store
@@ -273,8 +274,8 @@ def test_the_fingerprint_covers_the_classes_and_level_read_and_the_phantom_gener
     entry = config.load_catalog()["crop1"]
 
     def fps(c):
-        return (build_mod.crop_fingerprint(entry, c, "v"),
-                build_mod.suite_fingerprint(entry, c, "v"))
+        return (freshness.crop_fingerprint(entry, c, "v"),
+                freshness.suite_fingerprint(entry, c, "v"))
 
     base = fps(config)
     for change in ({"ecs_classes": ("ecs", "bm")}, {"scale": "s1"}):
@@ -307,7 +308,7 @@ def test_a_build_with_nothing_changed_does_not_rewrite_the_per_crop_table(projec
     store = Store(root / "results")
     before = store.per_crop_path.stat()
     config = load_config(cfg)
-    assert build_mod.sync_with_catalog(store, config.load_catalog()) == []
+    assert recording.sync_with_catalog(store, config.load_catalog()) == []
     after = store.per_crop_path.stat()
     assert (after.st_ino, after.st_mtime_ns) == (before.st_ino, before.st_mtime_ns)
 

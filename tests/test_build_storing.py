@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import pytest
 
-from sitegen.build import failed_aside
+from sitegen.recording import failed_aside
 from sitegen.cli import EXIT_INTERRUPTED, main
 from sitegen.errors import StoreError
 from sitegen.store import Store
@@ -108,15 +108,15 @@ def test_a_set_aside_record_survives_an_interrupted_replacement(project, monkeyp
     assert _build() == 0
     store = Store(project / "results")
     files = sorted(p.name for p in store.crop_dir("crop2").iterdir())
-    import sitegen.build as build
+    from sitegen import recording
 
     def interrupted(store_, config, done, fingerprints, versions):
-        build._set_aside_for_replacement(store_, done.entry.crop)
+        recording.set_aside_for_replacement(store_, done.entry.crop)
         store_.write_bytes(done.entry.crop, "partial.bin", b"cut short")
         raise KeyboardInterrupt
 
     with monkeypatch.context() as patched:
-        patched.setattr(build, "_record", interrupted)
+        patched.setattr(recording, "record_crop", interrupted)
         assert _build("--force", "--crop", "crop2") == EXIT_INTERRUPTED
     assert "crop2" not in set(store.read_per_crop()["crop"])
     assert _build() == 0

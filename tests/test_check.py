@@ -61,7 +61,7 @@ def fresh(tmp_path, *, manifest=False, analysis=None):
     store = study_store(tmp_path / "results")
     config = study_config(tmp_path, store, analysis=analysis)
     if manifest:
-        from sitegen.build import code_version, source_identity
+        from sitegen.freshness import code_version, source_identity
         from sitegen.catalog import load_catalog
 
         for entry in load_catalog(config.path("catalog")):
@@ -257,12 +257,12 @@ def test_a_store_behind_the_configuration_is_named_first_with_the_fix_that_mends
     suite's record holds too: named once, by its table), and the outputs' advice is a build, since
     a render of the store as it is cannot mend them. The paper, rendered from that store, quotes
     the store's parameters, and check compares it with those, not with the configuration's."""
-    from sitegen.build import _suite_dict
+    from sitegen.freshness import suite_dict
 
     config, store = fresh(tmp_path, manifest=True)
     manifest = store.read_manifest()
     for crop, entry in manifest["crops"].items():
-        store.update_manifest(crop=crop, entry={**entry, "suite": _suite_dict(config)})
+        store.update_manifest(crop=crop, entry={**entry, "suite": suite_dict(config)})
     changed = study_config(tmp_path, store, analysis={"surface_sigma_vox": 1.625})
     render_paper(changed, store, changed.path("paper"))  # what `build --render-only` writes
     (changed.path("paper") / STAMP_FILE).unlink()
@@ -299,14 +299,14 @@ def test_a_site_rendered_from_a_store_behind_the_configuration_is_not_called_sta
     rendered" just after that render. An edit of [site] after it still makes the site stale."""
     import dataclasses as dc
 
-    from sitegen.build import _suite_dict
+    from sitegen.freshness import suite_dict
     from sitegen.catalog import load_catalog
     from sitegen.render.site import render_site
 
     config, store = fresh(tmp_path, manifest=True)
     manifest = store.read_manifest()
     for crop, entry in manifest["crops"].items():
-        store.update_manifest(crop=crop, entry={**entry, "suite": _suite_dict(config)})
+        store.update_manifest(crop=crop, entry={**entry, "suite": suite_dict(config)})
     changed = dc.replace(config, suite=dc.replace(config.suite, flat_curvature_per_nm=0.003))
     shutil.rmtree(changed.path("site"))
     render_site(changed, store, load_catalog(changed.path("catalog")), changed.path("site"))
@@ -495,7 +495,7 @@ def test_REV_a_stamp_written_before_store_from_output_still_names_its_own_store(
 
 
 def test_REV_check_counts_only_the_missing_crops_whose_re_analysis_failed(tmp_path):
-    from sitegen.build import FAILED_ASIDE
+    from sitegen.recording import FAILED_ASIDE
     from sitegen.store import move_crops
 
     config, store = fresh(tmp_path)

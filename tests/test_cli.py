@@ -162,7 +162,7 @@ def test_measure_writes_the_method_figures_into_a_render_only_store(tmp_path, ca
 
     from sitegen.analysis.calibration import measurement_figures
     from sitegen.analysis.params import Params
-    from sitegen.build import code_version
+    from sitegen.freshness import code_version
 
     results = tmp_path / "results"
     results.mkdir()

@@ -377,11 +377,12 @@ def test_the_default_build_renders_the_site_for_the_address_served(tmp_path, mon
     import dataclasses
 
     import sitegen.build
+    import sitegen.recording
     import sitegen.render.paper
     import sitegen.render.site
 
     seen: list = []
-    monkeypatch.setattr(sitegen.build, "sync_with_catalog", lambda store, catalog: [])
+    monkeypatch.setattr(sitegen.recording, "sync_with_catalog", lambda store, catalog: [])
     monkeypatch.setattr(sitegen.build, "aggregate", lambda store: None)
     monkeypatch.setattr(sitegen.render.paper, "render_paper", lambda *a, **k: [])
 

@@ -805,7 +805,7 @@ def test_the_shipped_study_store_holds_current_measurement_figures():
     """The study's Methods page quotes sitegen's own figures of the method, kept in
     study/results/manifest.json with the parameters and the analysis code they were measured with.
     After a change to the analysis or the reader they are stale, and this test says so."""
-    from sitegen.build import _params_dict, code_version
+    from sitegen.freshness import code_version, params_dict
     from sitegen.config import load_config
     from sitegen.render.quantities import has_all_figures
 
@@ -817,14 +817,14 @@ def test_the_shipped_study_store_holds_current_measurement_figures():
 
     assert measured["phantoms"] == generator_hash(), f"phantoms changed since; {refresh}"
     config = load_config(ROOT / "content" / "study.toml")
-    assert measured["params"] == _params_dict(config), refresh
+    assert measured["params"] == params_dict(config), refresh
     assert has_all_figures(manifest)
     # ... and the suite's, with its own table and code.
     from sitegen.analysis.suite_calibration import SUITE_FIGURE_KEYS
-    from sitegen.build import _suite_dict, suite_code_version
+    from sitegen.freshness import suite_code_version, suite_dict
 
     assert measured["suite_code_version"] == suite_code_version(), f"stale suite figures; {refresh}"
-    assert measured["suite"] == json.loads(json.dumps(_suite_dict(config))), refresh
+    assert measured["suite"] == json.loads(json.dumps(suite_dict(config))), refresh
     assert SUITE_FIGURE_KEYS <= set(measured["figures"])
 
 

@@ -571,7 +571,7 @@ def _edit_entries(store, edit) -> int:
 
 def test_check_names_an_analysis_code_version_that_differs(project):
     config, store = project
-    from sitegen.build import code_version
+    from sitegen.freshness import code_version
 
     n = _edit_entries(store, lambda c, e: e.update(code_version="0.0.1+analysis.old"))
     _restamp(config, store)
@@ -593,7 +593,7 @@ def test_check_falls_back_on_the_builds_fingerprints(project):
     """An entry whose fields all agree but whose fingerprint does not (an input the entry does
     not spell out): the build's fingerprint decides, and check names it."""
     config, store = project
-    from sitegen.build import crop_fingerprint, suite_fingerprint
+    from sitegen.freshness import crop_fingerprint, suite_fingerprint
 
     entries = {e.crop: e for e in config.load_catalog()}
     n = _edit_entries(store, lambda c, e: e.update(
@@ -630,11 +630,11 @@ def test_check_names_stale_measurement_figures(project):
     manifest = store.read_manifest()
     # The suite's half is current (its lines are test_build's
     # test_the_suites_figures_follow_their_own_inputs).
-    from sitegen.build import _suite_dict, suite_code_version
+    from sitegen.freshness import suite_code_version, suite_dict
 
     manifest["store"]["measurements"] = {"params": old, "code_version": "0.0.1+analysis.old",
                                          "phantoms": "old-generator", "figures": {},
-                                         "suite": json.loads(json.dumps(_suite_dict(config))),
+                                         "suite": json.loads(json.dumps(suite_dict(config))),
                                          "suite_code_version": suite_code_version()}
     store.write_manifest(manifest)
     _restamp(config, store)
@@ -692,13 +692,13 @@ def test_check_names_a_suite_record_lacking_the_key_it_shares_with_analysis(proj
     line cannot, the key being in that record); a record of Metric 8's figures alone, with no
     figures held, says nothing of the suite."""
     config, store = project
-    from sitegen.build import _params_dict, _suite_dict, code_version, suite_code_version
+    from sitegen.freshness import code_version, params_dict, suite_code_version, suite_dict
     from sitegen.phantoms.layout import generator_hash
 
-    suite = json.loads(json.dumps(_suite_dict(config)))
+    suite = json.loads(json.dumps(suite_dict(config)))
     del suite["surface_sigma_vox"]
     manifest = store.read_manifest()
-    current = {"params": json.loads(json.dumps(_params_dict(config))),
+    current = {"params": json.loads(json.dumps(params_dict(config))),
                "code_version": code_version(), "phantoms": generator_hash()}
     manifest["store"]["measurements"] = {**current, "figures": {}, "suite": suite,
                                          "suite_code_version": suite_code_version()}

@@ -23,21 +23,17 @@ import http.server
 import io
 import json
 import os
-import sys
 import threading
 from pathlib import Path
 from typing import Callable, Iterable
 
+from sitegen.console import log
 from sitegen.errors import SitegenError, StoreBusyError
 
 __all__ = ["serve", "watched_paths", "snapshot", "default_builder", "inject_live_reload", "LiveState",
            "once_the_store_is_free"]
 
 HOST = "127.0.0.1"
-
-
-def _log(message: str) -> None:
-    print(message, file=sys.stderr, flush=True)
 
 
 def once_the_store_is_free(action: Callable[[], None], *, then: str,
@@ -58,7 +54,7 @@ def once_the_store_is_free(action: Callable[[], None], *, then: str,
             return True
         except StoreBusyError as exc:
             if not told:
-                _log(f"sitegen serve: {exc}; serve {then} once it has finished")
+                log(f"sitegen serve: {exc}; serve {then} once it has finished")
                 told = True
         if stop.wait(poll_s):
             return False
@@ -108,7 +104,9 @@ def default_builder(config, base_url: str) -> Callable[[], None]:
     analysis: serving is for reading): the store follows the catalog's labels first and its
     tables are recomputed, so that a relabelled crop moves in the tables as on its page. The
     paper is rendered too, so that ``sitegen check`` agrees after a rebuild as after a build."""
-    from sitegen.build import _few, aggregate, order_as_catalog, sync_with_catalog
+    from sitegen.build import aggregate
+    from sitegen.console import few
+    from sitegen.recording import order_as_catalog, sync_with_catalog
     from sitegen.render.paper import render_paper
     from sitegen.render.site import render_site
     from sitegen.store import Store
@@ -118,7 +116,7 @@ def default_builder(config, base_url: str) -> Callable[[], None]:
         catalog = config.load_catalog()
         with store.exclusive("build"):
             for line in sync_with_catalog(store, catalog):
-                _log(f"store: {line}")
+                log(f"store: {line}")
             order_as_catalog(store, catalog)
             # A crop just added to the catalog has no results until a build analyses it: said
             # on every rebuild, or a new row would vanish from the preview without a word.
@@ -126,13 +124,13 @@ def default_builder(config, base_url: str) -> Callable[[], None]:
                       else set())
             missing = [e.crop for e in catalog if e.crop not in stored]
             if missing:
-                _log(f"sitegen serve: {len(missing)} of the catalog's {len(catalog)} crops "
+                log(f"sitegen serve: {len(missing)} of the catalog's {len(catalog)} crops "
                      f"{'has' if len(missing) == 1 else 'have'} no results yet and "
                      f"{'is' if len(missing) == 1 else 'are'} left out of the preview "
-                     f"({_few(missing)}): `sitegen build` analyses "
+                     f"({few(missing)}): `sitegen build` analyses "
                      f"{'it' if len(missing) == 1 else 'them'}")
             aggregate(store)
-            render_site(config, store, catalog, config.path("site"), base_url=base_url, log=_log)
+            render_site(config, store, catalog, config.path("site"), base_url=base_url, log=log)
             render_paper(config, store, config.path("paper"))
 
     return build
@@ -347,7 +345,7 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
         built = once_the_store_is_free(first_build, then="builds the site", stop=stop,
                                        poll_s=poll_s)
     except (SitegenError, OSError, ValueError) as exc:
-        _log(f"sitegen serve: error: the first build failed: {exc}")
+        log(f"sitegen serve: error: the first build failed: {exc}")
         httpd.server_close()
         return 2
     except KeyboardInterrupt:   # the command line says what was kept
@@ -369,7 +367,7 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
     unprepared = force = False
     thread = threading.Thread(target=httpd.serve_forever, daemon=True)
     thread.start()
-    _log(f"sitegen serve: {url} (Ctrl-C to stop); watching {', '.join(map(str, watched))}")
+    log(f"sitegen serve: {url} (Ctrl-C to stop); watching {', '.join(map(str, watched))}")
     if on_ready:
         on_ready(url)
     waiting = False   # for another build that holds the store, to rebuild once it is done
@@ -378,7 +376,7 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
             if source is not None and snapshot([source]) != config_state:
                 config_state = snapshot([source])
                 if reload is None:
-                    _log(f"sitegen serve: {source} changed; stop and start serve again to apply "
+                    log(f"sitegen serve: {source} changed; stop and start serve again to apply "
                          "it (this preview keeps the configuration it started with)")
                 else:
                     try:
@@ -390,12 +388,12 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
                         config_error = (said if said.startswith(str(source))
                                         else f"{source}: {said}")
                         live.failed(config_error)
-                        _log(f"sitegen serve: {source} changed but does not load, still serving "
+                        log(f"sitegen serve: {source} changed but does not load, still serving "
                              f"with the configuration before the edit: {exc}")
                         continue
                     config_error = None
                     if new.paths != config.paths or new.root != config.root:
-                        _log(f"sitegen serve: {source} changed its [paths]; stop and start serve "
+                        log(f"sitegen serve: {source} changed its [paths]; stop and start serve "
                              f"again to apply them (this preview serves {site})")
                     else:
                         stale = (new.analysis, new.suite, new.data) != (
@@ -405,7 +403,7 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
                             build = default_builder(new, url)
                         force = True
                         unprepared = unprepared or (stale and prepare is not None)
-                        _log(f"sitegen serve: {source} changed; rebuilding with it")
+                        log(f"sitegen serve: {source} changed; rebuilding with it")
             now = snapshot(watched, ignore=ignored)
             if now == state and not waiting and not force:
                 # (waiting: try again, whatever changed since)
@@ -414,7 +412,7 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
             changed = sorted({path for path in set(now) | set(state)
                               if now.get(path) != state.get(path)})
             if not waiting and changed:
-                _log(f"sitegen serve: {len(changed)} file(s) changed, e.g. "
+                log(f"sitegen serve: {len(changed)} file(s) changed, e.g. "
                      f"{os.path.relpath(changed[0])}; rebuilding")
             force = False
             try:
@@ -430,14 +428,14 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
                 if config_error is not None:
                     live.failed(config_error)
                 waiting = False
-                _log("sitegen serve: rebuilt (open pages reload)")
+                log("sitegen serve: rebuilt (open pages reload)")
             except StoreBusyError as exc:
                 # A build run beside serve holds the store: its writes are not taken as built,
                 # so the next look tries again, until that build is done (serve once stayed on
                 # this error, and on its banner, for good: the other build's last writes, to the
                 # site and the paper, are not inputs it watches).
                 if not waiting:
-                    _log(f"sitegen serve: {exc}; serve rebuilds once it has finished")
+                    log(f"sitegen serve: {exc}; serve rebuilds once it has finished")
                 waiting = True
                 continue
             except Exception as exc:  # noqa: BLE001 - a broken edit must not stop the preview
@@ -447,7 +445,7 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
                 # no help); anything else is unexpected, and its type is part of the news.
                 live.failed(str(exc) if isinstance(exc, SitegenError)
                             else f"{type(exc).__name__}: {exc}")
-                _log(f"sitegen serve: rebuild failed, still serving the previous site: {exc}")
+                log(f"sitegen serve: rebuild failed, still serving the previous site: {exc}")
             state = _as_built(now, snapshot(watched, ignore=ignored), results)
     except KeyboardInterrupt:
         pass

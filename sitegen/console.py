@@ -1,0 +1,24 @@
+"""Lines for the user on stderr: the build's log and its short listings of crops."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+__all__ = ["log", "few"]
+
+
+def few(names: list[str], n: int = 10) -> str:
+    """The first ``n`` names, and how many more there are: 'a, b, ... (3 more)'."""
+    return ", ".join(names[:n]) + (f", ... ({len(names) - n} more)" if len(names) > n else "")
+
+
+def log(message: str) -> None:
+    """One line of the log, on stderr, at once."""
+    try:
+        print(message, file=sys.stderr, flush=True)
+    except BrokenPipeError:
+        # The log's reader went away (`sitegen build 2>&1 | head`): the build goes on unlogged,
+        # rather than stopping half-way through a crop.
+        sys.stderr = open(os.devnull, "w")
+

@@ -885,7 +885,8 @@ def suite_tables(suite: dict[str, pd.DataFrame], per_crop: pd.DataFrame) -> dict
 
 def render(config: Config, store, catalog: Catalog | None) -> None:
     """Render the site and the paper's generated files from the store alone."""
-    from .render.paper import PDF_FILE, pdf_staleness, render_paper
+    from .render.latexmk import PDF_FILE, pdf_staleness
+    from .render.paper import render_paper
     from .render.site import render_site
 
     site = config.path("site")

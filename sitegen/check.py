@@ -42,8 +42,8 @@ from typing import Any, Mapping, TextIO
 
 from sitegen.config import Config
 from sitegen.errors import SitegenError, StoreError
-from sitegen.render.paper import (NUMBERS_FILE, PDF_FILE, QUANTITIES_FILE, pdf_staleness,
-                                  read_numbers, tex_number)
+from sitegen.render.latexmk import PDF_FILE, pdf_staleness
+from sitegen.render.paper import NUMBERS_FILE, QUANTITIES_FILE, read_numbers, tex_number
 from sitegen.render.quantities import (FIGURES_PATH, TABLE_KEYS, collect_quantities,
                                        quoted_config, quoted_parameters)
 from sitegen.schema import SUITE_COLUMNS

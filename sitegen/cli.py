@@ -139,7 +139,8 @@ def _config(args: argparse.Namespace) -> Config:
 
 
 def _paper(config: Config, *, pdf: bool) -> int:
-    from .render.paper import compile_pdf, render_paper
+    from .render.latexmk import compile_pdf
+    from .render.paper import render_paper
     from .store import Store
 
     problem = config.results_problem() or config.paper_problem()

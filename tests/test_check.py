@@ -550,7 +550,7 @@ def test_a_paper_file_edited_or_deleted_after_the_render_is_named(tmp_path):
     by its own record of what it was compiled from, test_paper_render)."""
     import hashlib
 
-    from sitegen.render.paper import PDF_INPUTS_FILE
+    from sitegen.render.latexmk import PDF_INPUTS_FILE
 
     config, _ = fresh(tmp_path)
     paper_dir = config.path("paper")

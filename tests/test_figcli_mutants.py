@@ -617,6 +617,7 @@ def test_check_and_measure_exit_with_their_own_status(cfg, monkeypatch):
 
 
 def test_paper_pdf_with_a_macro_prefix_is_refused_before_any_writing(tmp_path, monkeypatch, capsys):
+    import sitegen.render.latexmk
     import sitegen.render.paper
     from sitegen.cli import main
 
@@ -624,7 +625,7 @@ def test_paper_pdf_with_a_macro_prefix_is_refused_before_any_writing(tmp_path, m
         raise AssertionError("rendered or compiled")
 
     monkeypatch.setattr(sitegen.render.paper, "render_paper", never)
-    monkeypatch.setattr(sitegen.render.paper, "compile_pdf", never)
+    monkeypatch.setattr(sitegen.render.latexmk, "compile_pdf", never)
     cfg = tmp_path / "sitegen.toml"
     cfg.write_text('[paper]\nmacro_prefix = "Supp"\n')
     assert main(["paper", "--config", str(cfg), "--pdf"]) == 2

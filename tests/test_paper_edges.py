@@ -10,9 +10,10 @@ import re
 import pytest
 
 from paper_support import study_config, study_store
-from sitegen.render import paper
+from sitegen.render import latexmk, paper
 from sitegen.render.format import fmt
-from sitegen.render.paper import PAPER_DIR, TABLE_FILES, compile_pdf, render_paper
+from sitegen.render.latexmk import PAPER_DIR, compile_pdf
+from sitegen.render.paper import TABLE_FILES, render_paper
 from sitegen.store import Store
 from test_paper_render import (_before_input, _compile_manuscript, _manuscript,
                                _pdf_words, _wrapper, needs_tex, needs_tex_fixture)  # noqa: F401
@@ -104,7 +105,7 @@ def test_the_paper_says_when_the_cell_fraction_only_mirrors_the_ecs_fraction(tmp
     frame.to_csv(path, index=False)
     assert not switch(store)
     assert not switch(study_store(tmp_path / "no-suite", suite=False))
-    methods = (paper.PAPER_DIR / "methods_membrane_topology.tex").read_text(encoding="utf-8")
+    methods = (latexmk.PAPER_DIR / "methods_membrane_topology.tex").read_text(encoding="utf-8")
     assert ("\\ifSitegenCellFractionMirror{}\nEvery crop's cell volume fraction here is one minus "
             "its ECS fraction") in methods
 

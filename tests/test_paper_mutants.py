@@ -22,10 +22,10 @@ import pytest
 from paper_support import study_config, study_store
 from sitegen.latex import escape_latex
 from sitegen.records import field_differences
-from sitegen.render import paper
+from sitegen.render import latexmk, paper
 from sitegen.render.format import fmt, kind_of
-from sitegen.render.paper import (NUMBERS_FILE, TABLE_FILES, PaperError, compile_pdf,
-                                  latex_log_problems, numbers_tex, render_paper)
+from sitegen.render.latexmk import compile_pdf, latex_log_problems
+from sitegen.render.paper import NUMBERS_FILE, TABLE_FILES, PaperError, numbers_tex, render_paper
 from sitegen.render.quantities import Quantity
 from sitegen.store import Store
 
@@ -637,7 +637,7 @@ def _fake_latexmk(tmp_path, monkeypatch, *, log: str | None, exit_code: int) -> 
     lines.append(f"exit {exit_code}")
     script.write_text("\n".join(lines) + "\n")
     script.chmod(script.stat().st_mode | stat.S_IEXEC)
-    monkeypatch.setattr(paper.shutil, "which", lambda name: str(script) if name == "latexmk" else None)
+    monkeypatch.setattr(latexmk.shutil, "which", lambda name: str(script) if name == "latexmk" else None)
     return record
 
 
@@ -655,12 +655,12 @@ def test_a_compile_that_exits_zero_with_an_error_in_its_log_fails(tmp_path, monk
     _fake_latexmk(tmp_path, monkeypatch, log="! Undefined control sequence.\nl.3 \\Nope\n",
                   exit_code=0)
     with pytest.raises(PaperError, match=r"failed \(exit 0\).*Undefined control sequence"):
-        compile_pdf(out, paper_dir=paper.PAPER_DIR)
+        compile_pdf(out, paper_dir=latexmk.PAPER_DIR)
     _fake_latexmk(tmp_path, monkeypatch, log="all fine\n", exit_code=12)
     with pytest.raises(PaperError, match=r"failed \(exit 12\)"):
-        compile_pdf(out, paper_dir=paper.PAPER_DIR)
+        compile_pdf(out, paper_dir=latexmk.PAPER_DIR)
     _fake_latexmk(tmp_path, monkeypatch, log="all fine\n", exit_code=0)
-    assert compile_pdf(out, paper_dir=paper.PAPER_DIR) == out.resolve() / "wrapper.pdf"
+    assert compile_pdf(out, paper_dir=latexmk.PAPER_DIR) == out.resolve() / "wrapper.pdf"
 
 
 def test_a_wrapper_beside_the_generated_folder_is_the_one_compiled(tmp_path, monkeypatch):
@@ -669,7 +669,7 @@ def test_a_wrapper_beside_the_generated_folder_is_the_one_compiled(tmp_path, mon
     out = _generated(tmp_path)
     record = _fake_latexmk(tmp_path, monkeypatch, log="", exit_code=0)
     compile_pdf(out)
-    assert Path(record.read_text().strip()).resolve() == paper.PAPER_DIR.resolve()
+    assert Path(record.read_text().strip()).resolve() == latexmk.PAPER_DIR.resolve()
     (out.parent / "wrapper.tex").write_text("% the manuscript's own\n", encoding="utf-8")
     compile_pdf(out)
     assert Path(record.read_text().strip()).resolve() == out.parent.resolve()
@@ -682,7 +682,7 @@ def test_a_generated_folder_whose_path_holds_a_space_is_refused_before_tex_runs(
     out = _generated(tmp_path, name="my generated")
     record = _fake_latexmk(tmp_path, monkeypatch, log="", exit_code=0)
     with pytest.raises(PaperError, match="holds a space or a LaTeX special"):
-        compile_pdf(out, paper_dir=paper.PAPER_DIR)
+        compile_pdf(out, paper_dir=latexmk.PAPER_DIR)
     assert not record.exists()
 
 

@@ -16,11 +16,11 @@ from pathlib import Path
 import pytest
 
 from paper_support import SPECIAL_ANATOMY, StoreValues, study_config, study_store
-from sitegen.render import paper
+from sitegen.render import latexmk, paper
 from sitegen.render.format import fmt, kind_of
-from sitegen.render.paper import (NUMBERS_FILE, QUANTITIES_FILE, TABLE_FILES, PaperError, shown_rows,
-                                  compile_pdf, latex_log_problems, read_numbers, render_paper, tex_number,
-                                  table_cells)
+from sitegen.render.latexmk import compile_pdf, latex_log_problems
+from sitegen.render.paper import (NUMBERS_FILE, QUANTITIES_FILE, TABLE_FILES, PaperError,
+                                  read_numbers, render_paper, shown_rows, table_cells, tex_number)
 from sitegen.render.quantities import FIGURES, FIGURES_PATH, TABLE_KEYS, collect_quantities
 from sitegen.render.stamp import STAMP_FILE
 from sitegen.store import Store
@@ -258,7 +258,7 @@ def test_the_outlier_table_has_an_anatomy_column_only_where_it_says_more(tmp_pat
 
 def test_compile_says_clearly_when_latexmk_is_missing(rendered, monkeypatch):
     config, _, _ = rendered
-    monkeypatch.setattr(paper.shutil, "which", lambda name: None)
+    monkeypatch.setattr(latexmk.shutil, "which", lambda name: None)
     with pytest.raises(PaperError, match="latexmk not found.*apt-get install"):
         compile_pdf(config.path("paper"))
 
@@ -274,7 +274,7 @@ def test_compile_reports_the_latex_error(rendered, tmp_path):
     numbers.write_text("\n".join(line for line in numbers.read_text().splitlines()
                                  if not line.startswith(r"\newcommand{\NCrops}")))
     with pytest.raises(PaperError, match="Undefined control sequence"):
-        compile_pdf(broken, paper_dir=paper.PAPER_DIR)
+        compile_pdf(broken, paper_dir=latexmk.PAPER_DIR)
 
 
 @needs_tex
@@ -393,7 +393,7 @@ def test_an_empty_outlier_table_says_what_was_screened_and_compiles(tmp_path):
 def _manuscript(tmp_path):
     """The study's paper files rendered, and a manuscript folder holding a copy of the methods
     section: (config, manuscript folder, the section's text)."""
-    from sitegen.render.paper import PAPER_DIR
+    from sitegen.render.latexmk import PAPER_DIR
 
     store = study_store(tmp_path / "results")
     config = study_config(tmp_path, store)
@@ -407,7 +407,7 @@ def _manuscript(tmp_path):
 
 def _wrapper() -> str:
     """The text of the paper's own wrapper document, which a test edits into a manuscript."""
-    from sitegen.render.paper import PAPER_DIR
+    from sitegen.render.latexmk import PAPER_DIR
 
     return (PAPER_DIR / "wrapper.tex").read_text(encoding="utf-8")
 
@@ -473,7 +473,7 @@ def test_the_bibtex_file_holds_the_sections_references():
     """paper/methods_membrane_topology.bib, for a manuscript with its own bibliography, has the
     same keys as the section's thebibliography and, entry by entry, the same DOI, year and
     authors' surnames (read from each list independently)."""
-    from sitegen.render.paper import PAPER_DIR
+    from sitegen.render.latexmk import PAPER_DIR
 
     items = _bibitems((PAPER_DIR / "methods_membrane_topology.tex").read_text(encoding="utf-8"))
     entries = _bib_entries((PAPER_DIR / "methods_membrane_topology.bib").read_text(encoding="utf-8"))
@@ -496,7 +496,7 @@ def test_the_bibtex_file_holds_the_sections_references():
 def test_a_manuscript_can_cite_the_sections_references_from_the_bibtex_file(tmp_path):
     """\\SitegenNoBibliography and the .bib in the manuscript's \\bibliography: BibTeX resolves
     every citation of the section (latexmk runs it), and the log is clean."""
-    from sitegen.render.paper import PAPER_DIR
+    from sitegen.render.latexmk import PAPER_DIR
 
     config, manuscript, _ = _manuscript(tmp_path)
     shutil.copy(PAPER_DIR / "methods_membrane_topology.bib", manuscript)
@@ -554,7 +554,7 @@ def test_a_two_column_manuscript_with_its_own_siunitx_settings_prints_the_tables
     the suite's longtable (which LaTeX cannot set in two columns) is left to the companion site
     without being asked, the section is a subsection, and a negative macro in running text
     prints a real minus sign (U+2212), not a hyphen."""
-    from sitegen.render.paper import PAPER_DIR
+    from sitegen.render.latexmk import PAPER_DIR
 
     config, manuscript, _ = _manuscript(tmp_path)
     macros = read_numbers(config.path("paper") / NUMBERS_FILE)
@@ -625,7 +625,7 @@ def test_the_suite_longtable_continues_in_the_manuscript_language(tmp_path):
 def test_the_paper_readme_lists_every_citation_key_a_manuscript_must_provide():
     """A manuscript with its own bibliography provides the section's keys: the README's list is
     the section's \\bibitem keys, no more, no fewer."""
-    from sitegen.render.paper import PAPER_DIR
+    from sitegen.render.latexmk import PAPER_DIR
 
     methods = (PAPER_DIR / "methods_membrane_topology.tex").read_text(encoding="utf-8")
     readme = (PAPER_DIR / "README.md").read_text(encoding="utf-8")
@@ -789,7 +789,7 @@ def test_a_manuscript_in_multicols_gets_page_wide_tables_and_no_longtable(tmp_pa
     warning, a longtable stops the compile). In three columns of about 154 pt nothing sticks
     out of its column: the two displays set their narrow forms (one line each was 45 and 52 pt
     too wide) and a DOI breaks after its prefix (five were up to 30 pt too wide)."""
-    from sitegen.render.paper import PAPER_DIR
+    from sitegen.render.latexmk import PAPER_DIR
 
     config, manuscript, _ = _manuscript(tmp_path)
     wrapper = _without_per_crop(_wrapper()).replace(
@@ -928,7 +928,7 @@ def test_the_suite_table_can_be_set_alone_in_a_supplement(tmp_path):
     the table brings its caption and label (they were defined by the methods text, so this was
     an undefined control sequence), a reference before it reads "Table 1" through
     \\SitegenSuiteTable (numbers.tex defines it), and the log is clean."""
-    from sitegen.render.paper import PAPER_DIR
+    from sitegen.render.latexmk import PAPER_DIR
 
     config, manuscript, _ = _manuscript(tmp_path)
     table = (config.path("paper") / TABLE_FILES["suite_stats_native"]).read_text(encoding="utf-8")
@@ -974,7 +974,7 @@ def test_endfloat_collects_every_table_of_the_section(tmp_path):
 def test_the_reading_guides_caption_quotes_its_numbers_from_macros():
     """The caveat under the reading guide quotes the whole cell's radius and |H| through the
     macros numbers.tex defines, not as typed numbers."""
-    from sitegen.render.paper import PAPER_DIR
+    from sitegen.render.latexmk import PAPER_DIR
 
     methods = (PAPER_DIR / "methods_membrane_topology.tex").read_text(encoding="utf-8")
     caption = methods[methods.index("Reading guide for the mean curvature"):
@@ -1078,7 +1078,7 @@ def test_a_pdf_of_older_numbers_or_an_older_methods_text_is_named_stale(tmp_path
     log) name the PDF stale, with the file that moved, until it is compiled again. A PDF
     without the record cannot be vouched for."""
     from sitegen.check import check
-    from sitegen.render.paper import PDF_INPUTS_FILE, pdf_staleness
+    from sitegen.render.latexmk import PDF_INPUTS_FILE, pdf_staleness
 
     config, manuscript, methods = _manuscript(tmp_path)
     out = config.path("paper")
@@ -1128,7 +1128,7 @@ def test_a_compile_without_the_recorders_list_records_what_sitegen_writes_and_th
     mid-compile), the record falls back to the files sitegen writes and the paper folder's .tex
     sources, each named from its folder; a file outside both folders, or one that is not there,
     is not recorded, and a .bib counts only where a .bbl was read."""
-    from sitegen.render.paper import _compile_inputs, _sha256
+    from sitegen.render.latexmk import _compile_inputs, _sha256
 
     out, manuscript = tmp_path / "paper" / "generated", tmp_path / "paper"
     out.mkdir(parents=True)

@@ -688,10 +688,12 @@ def _measurement_problems(store: Store, manifest: Mapping[str, Any], params: Map
     if isinstance(measured, Mapping):
         for name, then, now in field_differences(measured.get("params"), params, "analysis."):
             lines.append(f"manifest {store.manifest_path}: the measurement figures were computed "
-                         f"with {name} = {then}, the configuration now gives {now}")
+                         f"with {name} = {then}, the configuration now gives {now}; run "
+                         "`sitegen measure`")
         if "code_version" in measured and measured["code_version"] != version:
             lines.append(f"manifest {store.manifest_path}: the measurement figures were computed "
-                         f"by analysis code {measured['code_version']}, the code is now {version}")
+                         f"by analysis code {measured['code_version']}, the code is now {version}; "
+                         "run `sitegen measure`")
         # The suite's figures (recorded since the store kept them): its own table and code. The
         # [analysis] key its record shares is named once, by the line above.
         if "suite" in measured:
@@ -700,7 +702,7 @@ def _measurement_problems(store: Store, manifest: Mapping[str, Any], params: Map
                     continue
                 lines.append(f"manifest {store.manifest_path}: the suite's measurement figures "
                              f"were computed with {name} = {then}, the configuration now gives "
-                             f"{now}")
+                             f"{now}; run `sitegen measure`")
         elif "figures" in measured:
             lines.append(f"manifest {store.manifest_path}: the suite's measurement figures are "
                          "missing or record no parameters (measured before the store kept them); "
@@ -708,7 +710,7 @@ def _measurement_problems(store: Store, manifest: Mapping[str, Any], params: Map
         if "suite_code_version" in measured and measured["suite_code_version"] != suite_version:
             lines.append(f"manifest {store.manifest_path}: the suite's measurement figures were "
                          f"computed by suite code {measured['suite_code_version']}, the code is "
-                         f"now {suite_version}")
+                         f"now {suite_version}; run `sitegen measure`")
         from sitegen.phantoms.layout import generator_hash
 
         if "phantoms" in measured and measured["phantoms"] != generator_hash():

@@ -1,9 +1,30 @@
 """Every column of every table in the results store: name -> meaning, unit, type.
 
-This module is the one place where the columns are documented. The names are a contract: the
-renderers, the LaTeX writer and later tools read them, and the published study's per-crop names
+This module is the one place where a column's meaning, unit and type are written (the pages'
+column definitions and tooltips are made from it). The names are a contract: the renderers, the
+LaTeX writer and later tools read them, and the published study's per-crop names
 (``reference/ecs-analysis/results/membrane_topology_per_crop.csv``) are kept verbatim so that a
 table in that schema is a valid store (SPEC 1.10).
+
+Adding a per-crop column
+------------------------
+1. Compute it in :func:`sitegen.analysis.summary.crop_stats` (or the pipeline step it belongs
+   to) and document it here, in :data:`PER_CROP_COLUMNS`, after the published columns.
+2. Give it a display kind in :data:`sitegen.render.format.COLUMN_KINDS`, unless a prefix there
+   already matches it (``kind_of`` names a column it cannot place).
+3. To show it: on each crop's page, :data:`sitegen.render.views.CROP_STAT_COLUMNS` and its
+   plain label in ``views._PLAIN_PER_CROP``; on Results' "Every crop" table,
+   ``views.SHOWN_COLUMNS["per_crop"]``, which the paper's per-crop table follows column for
+   column (``render.paper._per_crop_columns``, its caption, ``content/pages/results.md``'s
+   caption and ``paper/README.md``; a test holds the two tables equal, and another the paper's
+   width to the line). An imported store (the study's published table) has only the published
+   columns and the inspection record's: the site leaves out a shown column the store lacks,
+   while the paper's per-crop table reads every one of its columns, so it shows published ones
+   alone.
+4. An edit under ``sitegen/analysis/`` changes the code version: the shipped study store's
+   measurement figures are then stale (``sitegen check`` says so) until
+   ``sitegen measure --config content/study.toml`` records them again (commit
+   ``study/results/manifest.json``).
 
 Tables
 ------

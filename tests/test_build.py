@@ -1195,7 +1195,7 @@ def test_the_suites_figures_follow_their_own_inputs(tmp_path, monkeypatch):
     cfg.write_text(base + "[suite]\nflat_curvature_per_nm = 0.001\n")
     assert lines() == [f"manifest {store.manifest_path}: the suite's measurement figures were "
                        "computed with suite.flat_curvature_per_nm = 0.002, the configuration "
-                       "now gives 0.001"]
+                       "now gives 0.001; run `sitegen measure`"]
     shipped = figures()["flat_tilted_abs_curvature_p50_nm-1"]
     assert measure() == (0, 1) and measure() == (0, 0) and lines() == []
     assert figures()["suite_tilted_fraction_flat"] == 0.001
@@ -1210,7 +1210,7 @@ def test_the_suites_figures_follow_their_own_inputs(tmp_path, monkeypatch):
                    "[analysis]\nprotrusion_sigma_nm = 50.0\nsurface_sigma_vox = 2.0\n")
     assert [x.split(": ", 1)[1] for x in lines()] == [
         "the measurement figures were computed with analysis.surface_sigma_vox = 1.5, "
-        "the configuration now gives 2.0"]
+        "the configuration now gives 2.0; run `sitegen measure`"]
     assert measure() == (1, 1) and lines() == []
     monkeypatch.setattr(freshness, "suite_code_version", lambda: "0+suite.other")
     assert any("the suite's measurement figures were computed by suite code" in x

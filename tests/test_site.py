@@ -1164,14 +1164,14 @@ def test_a_fault_inside_sitegen_keeps_its_traceback_rather_than_blaming_the_page
                                                                                  monkeypatch):
     """A KeyError raised inside a helper's own code is sitegen's bug: it must not be reported as
     a mistake on the page line that called the helper."""
-    import sitegen.render.site as site_module
+    import sitegen.render.page_globals as page_globals
 
     store = make_study_store(tmp_path / "results", with_geometry=False)
 
     def broken(*args, **kwargs):
         return {}["rows"]
 
-    monkeypatch.setattr(site_module, "table_view", broken)
+    monkeypatch.setattr(page_globals, "table_view", broken)
     with pytest.raises(KeyError, match="rows"):
         render_site(site_config(tmp_path), store, load_catalog(ROOT / "content" / "crops_study.csv"),
                     tmp_path / "site")
@@ -1210,6 +1210,33 @@ def test_page_warnings_name_an_unplaced_page_and_an_unknown_front_matter_key(tmp
     assert site_pages(site_config(tmp_path))[-1] == ("about", "about.html", "About")
     # sitegen's own pages raise nothing.
     assert page_warnings(site_config(tmp_path / "elsewhere")) == []
+
+
+def test_a_page_added_to_sitegens_own_pages_but_not_to_its_list_is_named(tmp_path, monkeypatch):
+    """A page put in sitegen's own content/pages/ (a maintainer's new default page) is not a page
+    of the site until PAGES lists it: the build says so, rather than leaving it out unseen, and
+    points at the list; a project's own folder is read as before. sitegen's root is a copy here,
+    so that no file is added to the checkout."""
+    import shutil
+
+    from sitegen.render import pages as pages_module
+    from sitegen.render import site
+    from sitegen.render.site import page_warnings, site_pages
+
+    root = tmp_path / "sitegen"
+    shutil.copytree(pages_module.REPO_ROOT / "content" / "pages", root / "content" / "pages")
+    (root / "content" / "pages" / "glossary.md").write_text("---\ntitle: Glossary\n---\nHi.\n")
+    monkeypatch.setattr(pages_module, "REPO_ROOT", root)
+    monkeypatch.setattr(site, "REPO_ROOT", root)
+    lines = page_warnings(site_config(root))
+    assert lines == [f"{root / 'content' / 'pages' / 'glossary.md'}: not rendered: sitegen's own "
+                     "pages are those of sitegen/render/pages.py's PAGES (add it there to publish "
+                     "it on every site; a project's own page goes in its own content/pages/)"]
+    assert [stem for stem, _, _ in site_pages(site_config(root))] == [
+        stem for stem, _, _ in pages_module.PAGES]
+    # Another project, whose own folder has no pages, hears of it too: its site falls back to
+    # sitegen's folder, which holds the page.
+    assert page_warnings(site_config(tmp_path / "elsewhere")) == lines
 
 
 def test_a_second_render_draws_nothing_and_writes_the_same_images(demo, tmp_path):

@@ -707,7 +707,8 @@ def test_check_names_a_suite_record_lacking_the_key_it_shares_with_analysis(proj
     lines = [p for p in check(config) if "measurement figures" in p]
     assert lines == [f"manifest {store.manifest_path}: the suite's measurement figures were "
                      f'computed with suite.surface_sigma_vox = "<absent>", the configuration now '
-                     f"gives {json.dumps(config.analysis.surface_sigma_vox)}"], lines
+                     f"gives {json.dumps(config.analysis.surface_sigma_vox)}; run `sitegen "
+                     "measure`"], lines
     manifest["store"]["measurements"] = dict(current)
     store.write_manifest(manifest)
     _restamp(config, store)

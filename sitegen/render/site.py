@@ -627,17 +627,24 @@ FRONT_MATTER_KEYS = ("title",)
 
 def page_warnings(config) -> list[str]:
     """What an author of the project's pages should hear: a page whose name cannot be a page of
-    the site (:func:`site_pages`), a front-matter key it does not know (a typo would be
-    dropped)."""
+    the site (:func:`site_pages`), a page added to sitegen's own ``content/pages/`` that is not
+    one of its :data:`PAGES` (sitegen's defaults are those alone; a project's own page goes in
+    the project's folder), a front-matter key it does not know (a typo would be dropped)."""
     stems = [stem for stem, _, _ in site_pages(config)]
     lines = []
     own = REPO_ROOT / "content" / "pages"
     for folder in _search_dirs(config, "content", "pages"):
         if not folder.is_dir():
             continue
+        sitegens = folder.resolve() == own.resolve()
         for path in sorted(folder.glob("*.md")):
             if path.stem not in stems:
-                if folder.resolve() != own.resolve():
+                if sitegens:
+                    lines.append(f"{path}: not rendered: sitegen's own pages are those of "
+                                 "sitegen/render/pages.py's PAGES (add it there to publish it on "
+                                 "every site; a project's own page goes in its own "
+                                 "content/pages/)")
+                elif not sitegens:
                     why = (f"'{path.stem}' is a folder of the site" if path.stem in _RESERVED_STEMS
                            else "a page's name is lower-case letters, digits, '-' and '_'")
                     lines.append(f"{path}: not rendered: {why}")

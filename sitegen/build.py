@@ -333,8 +333,8 @@ def _cell_arrays(crop: Crop, config: Config) -> dict[str, np.ndarray]:
 
     out = {}
     for cid, (vertices, faces) in cell_surfaces(crop.cells, crop.voxel_size_nm,
-                                                 offset_nm=crop.offset_nm,
-                                                 params=config.analysis).items():
+                                                offset_nm=crop.offset_nm,
+                                                params=config.analysis).items():
         vertices, faces, _ = decimate(vertices, faces, {}, max_faces=CELL_MESH_FACES)
         out[f"vertices_{cid}"] = vertices.astype(np.float32)
         out[f"faces_{cid}"] = faces.astype(np.int32)
@@ -431,8 +431,8 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         looked.append((entry, fps, *freshness.stored_freshness(store, entry, fps, manifest, rows)))
     if rewritten:
         log(f"analysis: {len(rewritten)} crop(s) name the folder they named before, written "
-             f"another way (relative or absolute, a path or a file:// URL): their results are "
-             f"kept, and the new writing recorded: {few(rewritten)}")
+            f"another way (relative or absolute, a path or a file:// URL): their results are "
+            f"kept, and the new writing recorded: {few(rewritten)}")
     # Each crop with fresh results has its data compared with the record; a remote crop's look
     # waits on its server, so the looks run side by side.
     to_compare = [entry for entry, _, metric8, suite in looked if metric8 or suite]
@@ -470,29 +470,29 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
                 why[reason].append(entry.crop)
     if edited:
         log(f"analysis: the data of {len(edited)} crop(s) changed in place since they were "
-             f"analysed: {few(edited)}")
+            f"analysed: {few(edited)}")
     if unreadable:
         log(f"analysis: {len(unreadable)} crop(s) have files that cannot be looked at, and are "
-             f"read again: {few(unreadable)}")
+            f"read again: {few(unreadable)}")
     if unseen:
         log(f"analysis: {len(unseen)} crop(s) are not where the catalog says (a local folder "
-             f"missing or holding no zarr group, or a server that holds none of a remote crop's "
-             f"documents); their results are kept, unverified: {few(unseen)}")
+            f"missing or holding no zarr group, or a server that holds none of a remote crop's "
+            f"documents); their results are kept, unverified: {few(unseen)}")
     if unreached:
         n = sum(len(crops) for crops in unreached.values())
         log(f"analysis: the metadata of {n} remote crop(s) could not be fetched to "
-             f"compare with what was analysed; their results are kept, unverified: "
-             + "; ".join(f"{few(crops)} ({reason})" for reason, crops in unreached.items()))
+            f"compare with what was analysed; their results are kept, unverified: "
+            + "; ".join(f"{few(crops)} ({reason})" for reason, crops in unreached.items()))
     if adopted:
         log(f"analysis: {len(adopted)} crop(s) were analysed before sitegen recorded their "
-             f"data; their data as they are now are recorded: {few(adopted)}")
+            f"data; their data as they are now are recorded: {few(adopted)}")
     asked = "" if len(entries) == len(catalog) else f" (of the {len(entries)} asked for)"
     alone = [f"{n} for {what} alone" for what, n in (
         ("Metric 8", sum(p == "metric8" for *_, p in todo)),
         ("the wider suite", sum(p == "suite" for *_, p in todo))) if n]
     alone_note = f"; {', '.join(alone)}" if alone else ""
     log(f"analysis: {len(todo)} stale crop(s), {len(entries) - len(todo)} fresh{asked}"
-         f"{alone_note}")
+        f"{alone_note}")
     for reason, crops in why.items():
         log(f"  {reason}: {len(crops)} crop(s) ({few(crops)})")
     if force:
@@ -514,9 +514,9 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
                       f"({freshness.unreached_reason(exc)}); none of the {len(crops)} stale "
                       "crop(s) it holds was read, and a later build tries them again")
             log(f"analysis: the server {server} could not be reached "
-                 f"({freshness.unreached_reason(exc)}, [data] read_timeout_s = "
-                 f"{config.data.read_timeout_s:g} s); its {len(crops)} stale crop(s) are not "
-                 f"read: {few(crops)}")
+                f"({freshness.unreached_reason(exc)}, [data] read_timeout_s = "
+                f"{config.data.read_timeout_s:g} s); its {len(crops)} stale crop(s) are not "
+                f"read: {few(crops)}")
             dead.update({c: f"{remote[c]}: {reason}" for c in crops})
     jobs = [(config, catalog, e, part) for e, _, part in todo if e.crop not in dead]
 
@@ -547,8 +547,8 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
             if isinstance(exc, recording.NotSetAside):   # nothing new was written: nothing to undo
                 if crop not in valid:
                     log(f"  {crop}: its earlier results no longer match its inputs but could "
-                         "not be set aside either: they stay published, and check names them "
-                         "stale, until a build can store the crop")
+                        "not be set aside either: they stay published, and check names them "
+                        "stale, until a build can store the crop")
                 return
             if isinstance(result, AnalysedSuite):
                 recording.forget_suite(store, crop)
@@ -558,21 +558,21 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         if isinstance(result, AnalysedSuite):
             outcomes.append(CropOutcome(crop, True, "analysed", result.seconds))
             log(f"  {crop}: wider suite only, its Metric 8 results are fresh "
-                 f"({result.seconds:.1f} s)")
+                f"({result.seconds:.1f} s)")
             return
         stats = result.row
         outcomes.append(CropOutcome(crop, True, "analysed", result.seconds))
         log(f"  {crop}: cell {stats.get('cell_id')}, {stats.get('patch_faces')} patch faces, "
-             f"bd-clip {stats.get('gap_bounded_frac', float('nan')):.3f} ({result.seconds:.1f} s)")
+            f"bd-clip {stats.get('gap_bounded_frac', float('nan')):.3f} ({result.seconds:.1f} s)")
         for note in result.crop_meta.get("read_notes", ()):
             log(f"  {crop}: warning: {note}")
         overlap, cell_voxels = stats.get("ecs_cell_overlap_voxels"), result.crop_meta.get("cell_voxels")
         if overlap and cell_voxels and overlap > OVERLAP_WARN_FRACTION * cell_voxels:
             log(f"  {crop}: warning: {overlap} voxels ({overlap / cell_voxels:.1%} of the cell "
-                 "voxels) are labelled both as a cell and as ECS (ecs_cell_overlap_voxels); "
-                 "Metric 8 surfaces each cell from its label while the wider suite counts "
-                 "those voxels as ECS, so the two read them differently: check the crop's "
-                 "annotation")
+                "voxels) are labelled both as a cell and as ECS (ecs_cell_overlap_voxels); "
+                "Metric 8 surfaces each cell from its label while the wider suite counts "
+                "those voxels as ECS, so the two read them differently: check the crop's "
+                "annotation")
         # A patch wholly within the curvature trim's band of the crop's faces (a small crop, or
         # a cell against a face) keeps no vertex for |H| and |d|: their columns are empty, and
         # the tables count the crop with them left out. Said here, not found later in a table.
@@ -581,8 +581,8 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
                  if stats.get(column) == 0 and (stats.get("patch_faces") or 0) > 0]
         if empty:
             log(f"  {crop}: warning: no vertex of its {stats.get('patch_faces')} patch faces "
-                 f"is kept for {' and '.join(empty)}: the patch lies within the trim of the "
-                 "crop's faces (sigma_d, Methods section 7), so those columns are empty")
+                f"is kept for {' and '.join(empty)}: the patch lies within the trim of the "
+                "crop's faces (sigma_d, Methods section 7), so those columns are empty")
 
     for crop, message in dead.items():   # each said above, with its server
         handle(CropOutcome(crop, False, message), said=True)
@@ -612,7 +612,7 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
                 raise
         if lost:
             log(f"analysis: a worker process died; {len(lost)} crop(s) it took down with it run "
-                 "again, one process each")
+                "again, one process each")
         for job in lost:
             with ProcessPoolExecutor(max_workers=1, initializer=_die_with_parent,
                                      initargs=(os.getpid(),)) as alone:
@@ -762,7 +762,7 @@ def measure(config: Config) -> int:
             log(f"measurements: written to {store.manifest_path}")
         else:
             log(f"measurements: {store.manifest_path} already holds them for these parameters, "
-                 "this analysis code and these phantoms")
+                "this analysis code and these phantoms")
     return 0
 
 
@@ -898,7 +898,7 @@ def render(config: Config, store, catalog: Catalog | None) -> None:
     stale_pdf = pdf_staleness(config.path("paper"))
     if stale_pdf:   # not compiled here: the build needs no TeX
         log(f"warning: {config.path('paper') / PDF_FILE} {stale_pdf}; `sitegen paper --pdf` "
-             "compiles it again")
+            "compiles it again")
 
 
 def build(config: Config, *, render_only: bool = False, crops: Iterable[str] | None = None,
@@ -967,8 +967,8 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
                 "--catalog)? Nothing was moved")
     # Before the analysis: a crop the catalog lists comes back from set_aside/ (where a narrower
     # catalog, or a failed re-analysis, put it) and is then analysed only if it is stale.
-    for line in recording.sync_with_catalog(store, catalog,
-                                  analysing=() if render_only else [e.crop for e in entries]):
+    analysing = () if render_only else [e.crop for e in entries]
+    for line in recording.sync_with_catalog(store, catalog, analysing=analysing):
         log(f"store: {line}")
     failed: list[CropOutcome] = []
     if not render_only:
@@ -1011,7 +1011,7 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
     log(f"tables: {', '.join(tables.as_mapping())} ({grouped})")
     if store.list_suite():
         log(f"wider suite: {len(store.list_suite())} tables of per-crop values in "
-             f"{store.root / 'suite'}")
+            f"{store.root / 'suite'}")
     for line in unfound_ecs_classes(config, store, catalog):
         log(f"warning: {line}")
     missing = sorted(set(e.crop for e in catalog) - set(store.read_per_crop()["crop"]))
@@ -1027,10 +1027,10 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
             why.append(f"{len(untried)} {'was' if len(untried) == 1 else 'were'} not analysed (a "
                        "build without --render-only and --crop analyses them)")
         log(f"warning: {len(missing)} of the catalog's {len(catalog)} crops "
-             f"{'has' if len(missing) == 1 else 'have'} no results in "
-             f"the store and {'is' if len(missing) == 1 else 'are'} left out of the site and the "
-             f"paper: {few(missing)}; "
-             + "; ".join(why))
+            f"{'has' if len(missing) == 1 else 'have'} no results in "
+            f"the store and {'is' if len(missing) == 1 else 'are'} left out of the site and the "
+            f"paper: {few(missing)}; "
+            + "; ".join(why))
     if render_outputs:
         render(config, store, catalog)
     if failed:

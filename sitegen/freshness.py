@@ -77,6 +77,7 @@ def suite_code_version() -> str:
 
 
 def params_dict(config: Config) -> dict[str, Any]:
+    """What Metric 8's results depend on in the configuration: its ``[analysis]`` table."""
     return dataclasses.asdict(config.analysis)
 
 
@@ -146,8 +147,8 @@ def recorded_spelling(catalog: Catalog, config: Config, entry: CatalogEntry,
 
 
 def same_folder_rewritten(store, catalog: Catalog, config: Config, entry: CatalogEntry,
-                           fingerprints: tuple[str, str], versions: tuple[str, str],
-                           manifest: dict) -> bool:
+                          fingerprints: tuple[str, str], versions: tuple[str, str],
+                          manifest: dict) -> bool:
     """A local crop whose source is written otherwise than when it was analysed but names the
     same folder (:func:`recorded_spelling`) is the same input: its entry takes the new writing
     and the fingerprints that go with it, so that only what else changed (parameters, code,
@@ -172,7 +173,7 @@ def same_folder_rewritten(store, catalog: Catalog, config: Config, entry: Catalo
 
 
 def stored_freshness(store, entry: CatalogEntry, fingerprints: tuple[str, str], manifest: dict,
-               rows: set[str]) -> tuple[bool, bool]:
+                     rows: set[str]) -> tuple[bool, bool]:
     """Whether the crop's stored (Metric 8 results, wider-suite rows) are fresh: each needs its
     fingerprint, and both need the crop's row and readable files (else the crop is run whole)."""
     recorded = manifest.get("crops", {}).get(entry.crop, {})

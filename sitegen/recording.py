@@ -32,7 +32,11 @@ __all__ = ["record_crop", "record_suite", "unrecord", "forget_failed", "forget_s
 
 
 def record_crop(store, config: Config, done: AnalysedCrop, fingerprints: tuple[str, str],
-            versions: tuple[str, str]) -> None:
+                versions: tuple[str, str]) -> None:
+    """Write a crop's new analysis to the store in place of its earlier record: arrays, meshes,
+    suite rows, per-crop row, then its manifest entry with the ``fingerprints`` (Metric 8's,
+    the suite's) and code ``versions`` it was made with. A Metric 8 run alone
+    (``done.suite`` None) keeps the crop's fresh suite rows and their record."""
     from .store import crop_entry
 
     crop = done.entry.crop
@@ -68,7 +72,8 @@ def record_crop(store, config: Config, done: AnalysedCrop, fingerprints: tuple[s
     store.set_aside.remove_crops([crop])   # the new record is whole: the old one is spent
 
 
-def _publish_suite_rows(store, crop: str, suite: Mapping[str, Any], labels: Mapping[str, Any]) -> None:
+def _publish_suite_rows(store, crop: str, suite: Mapping[str, Any],
+                        labels: Mapping[str, Any]) -> None:
     """Put the crop's rows of the wider suite into ``suite/`` at once, as its per-crop row is,
     under its row's labels. The aggregation (:func:`sitegen.build.collect_suite`) does the same
     for every crop, but a build interrupted before it (Ctrl-C, a kill) never gets there: its
@@ -130,11 +135,11 @@ def _set_aside_or_keep(store, crop: str) -> None:
                 _clear_failed_mark(store, crop)
         except (SitegenError, OSError) as again:
             raise NotSetAside(f"its earlier results could not be set aside to write the new "
-                               f"ones ({exc}), nor put back ({again}); they are in "
-                               f"{store.root} and {store.set_aside.root}, and the next build "
-                               "that can write both settles them") from None
+                              f"ones ({exc}), nor put back ({again}); they are in "
+                              f"{store.root} and {store.set_aside.root}, and the next build "
+                              "that can write both settles them") from None
         raise NotSetAside(f"its earlier results could not be set aside to write the new ones "
-                           f"({exc}); they are kept as they were") from None
+                          f"({exc}); they are kept as they were") from None
 
 
 def unrecord(store, crop: str, *, still_valid: bool) -> None:
@@ -148,7 +153,7 @@ def unrecord(store, crop: str, *, still_valid: bool) -> None:
         store.remove_crops([crop])
     except (SitegenError, OSError) as exc:
         log(f"  {crop}: its partial record could not be removed ({exc}); the next build "
-             "analyses it again")
+            "analyses it again")
         return
     if crop not in store.set_aside.crops_with_rows():
         return
@@ -156,14 +161,14 @@ def unrecord(store, crop: str, *, still_valid: bool) -> None:
         move_crops(store.set_aside, store, [crop])
         _clear_failed_mark(store, crop)
         log(f"  {crop}: keeps its earlier results, which still match its source, parameters "
-             "and code")
+            "and code")
     else:
         log(f"  {crop}: its earlier results no longer match and stay set aside in "
-             f"{store.set_aside.root}, out of the site and the paper")
+            f"{store.set_aside.root}, out of the site and the paper")
 
 
 def record_suite(store, config: Config, done: AnalysedSuite, fingerprint: str,
-                  version: str) -> None:
+                 version: str) -> None:
     """Replace a crop's wider-suite rows, its Metric 8 results left as they are."""
     crop = done.entry.crop
     entry = dict(store.read_manifest()["crops"][crop])
@@ -191,7 +196,7 @@ def forget_suite(store, crop: str) -> None:
         store.update_manifest(crop=crop, entry=entry)
         store.write_crop_suite(crop, {})
         log(f"  {crop}: keeps its Metric 8 results, which are fresh; its earlier suite rows no "
-             "longer match and are removed")
+            "longer match and are removed")
 
 
 def forget_failed(store, crop: str, manifest: dict, *, still_valid: bool = False) -> None:
@@ -210,14 +215,14 @@ def forget_failed(store, crop: str, manifest: dict, *, still_valid: bool = False
     """
     if still_valid:
         log(f"  {crop}: keeps its earlier results, which still match its source, parameters "
-             "and code (and a local crop's data; rebuild the crop with --force once it reads)")
+            "and code (and a local crop's data; rebuild the crop with --force once it reads)")
         return
     if crop in manifest.get("crops", {}):
         if crop in store.crops_with_rows():
             _move_aside_marked(store, crop)
             log(f"  {crop}: its earlier results no longer match and are set aside in "
-                 f"{store.set_aside.root}, out of the site and the paper; a build that they "
-                 "match again (its source, data, parameters and code) takes them back unanalysed")
+                f"{store.set_aside.root}, out of the site and the paper; a build that they "
+                "match again (its source, data, parameters and code) takes them back unanalysed")
         else:
             store.remove_crops([crop])   # an entry without a row: nothing to keep
     elif store.has_per_crop() and crop in set(store.read_per_crop()["crop"]):

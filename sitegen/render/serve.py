@@ -125,10 +125,10 @@ def default_builder(config, base_url: str) -> Callable[[], None]:
             missing = [e.crop for e in catalog if e.crop not in stored]
             if missing:
                 log(f"sitegen serve: {len(missing)} of the catalog's {len(catalog)} crops "
-                     f"{'has' if len(missing) == 1 else 'have'} no results yet and "
-                     f"{'is' if len(missing) == 1 else 'are'} left out of the preview "
-                     f"({few(missing)}): `sitegen build` analyses "
-                     f"{'it' if len(missing) == 1 else 'them'}")
+                    f"{'has' if len(missing) == 1 else 'have'} no results yet and "
+                    f"{'is' if len(missing) == 1 else 'are'} left out of the preview "
+                    f"({few(missing)}): `sitegen build` analyses "
+                    f"{'it' if len(missing) == 1 else 'them'}")
             aggregate(store)
             render_site(config, store, catalog, config.path("site"), base_url=base_url, log=log)
             render_paper(config, store, config.path("paper"))
@@ -377,7 +377,7 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
                 config_state = snapshot([source])
                 if reload is None:
                     log(f"sitegen serve: {source} changed; stop and start serve again to apply "
-                         "it (this preview keeps the configuration it started with)")
+                        "it (this preview keeps the configuration it started with)")
                 else:
                     try:
                         new = reload()
@@ -389,12 +389,12 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
                                         else f"{source}: {said}")
                         live.failed(config_error)
                         log(f"sitegen serve: {source} changed but does not load, still serving "
-                             f"with the configuration before the edit: {exc}")
+                            f"with the configuration before the edit: {exc}")
                         continue
                     config_error = None
                     if new.paths != config.paths or new.root != config.root:
                         log(f"sitegen serve: {source} changed its [paths]; stop and start serve "
-                             f"again to apply them (this preview serves {site})")
+                            f"again to apply them (this preview serves {site})")
                     else:
                         stale = (new.analysis, new.suite, new.data) != (
                             config.analysis, config.suite, config.data)
@@ -413,7 +413,7 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
                               if now.get(path) != state.get(path)})
             if not waiting and changed:
                 log(f"sitegen serve: {len(changed)} file(s) changed, e.g. "
-                     f"{os.path.relpath(changed[0])}; rebuilding")
+                    f"{os.path.relpath(changed[0])}; rebuilding")
             force = False
             try:
                 if unprepared:

@@ -562,8 +562,10 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
             return
         stats = result.row
         outcomes.append(CropOutcome(crop, True, "analysed", result.seconds))
+        alone = "; Metric 8 alone, its wider-suite rows are fresh" if result.suite is None else ""
         log(f"  {crop}: cell {stats.get('cell_id')}, {stats.get('patch_faces')} patch faces, "
-            f"bd-clip {stats.get('gap_bounded_frac', float('nan')):.3f} ({result.seconds:.1f} s)")
+            f"bd-clip {stats.get('gap_bounded_frac', float('nan')):.3f}{alone} "
+            f"({result.seconds:.1f} s)")
         for note in result.crop_meta.get("read_notes", ()):
             log(f"  {crop}: warning: {note}")
         overlap, cell_voxels = stats.get("ecs_cell_overlap_voxels"), result.crop_meta.get("cell_voxels")

@@ -1292,6 +1292,9 @@ def test_each_half_of_a_crop_runs_again_only_when_its_own_inputs_change(tmp_path
     err = capsys.readouterr().err
     assert "2 stale crop(s), 0 fresh; 2 for Metric 8 alone" in err
     assert "\n  analysis.protrusion_sigma_nm 60.0 -> 40.0: 2 crop(s) (crop1, crop2)\n" in err
+    # Each crop's line says which part ran, as a suite-only crop's does.
+    assert all(re.search(rf"\n  {c}: cell \d+, .*; Metric 8 alone, its wider-suite rows are "
+                         r"fresh \(", err) for c in ("crop1", "crop2")), err
     mesh2, suite2, rows2, fp2 = state()
     assert suite2 == suite1
     assert all(mesh2[c] != mesh1[c] for c in mesh2)

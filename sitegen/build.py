@@ -14,8 +14,8 @@
    :func:`sitegen.io.open_crop` (the same reader for phantoms and for the bucket), analysed by
    :func:`sitegen.analysis.analyze_crop`, and written to the store: arrays first, then its row,
    then its manifest entry, each write atomic (:mod:`sitegen.recording`). An interrupted build
-   therefore leaves every crop either complete or stale, never half-recorded. A crop that fails is reported with its name and
-   reason and skipped; the others go on. Crops are analysed one after the other, in local
+   therefore leaves every crop either complete or stale, never half-recorded. A crop that fails
+   is reported with its name and reason and skipped; the others go on. Crops are analysed one after the other, in local
    processes (``workers``), or on a Dask cluster (``scheduler``, the address of a
    ``dask.distributed`` scheduler): only the analysis runs remotely; every result comes back to
    this process, which alone writes the store, so the store's atomicity does not depend on the
@@ -673,8 +673,8 @@ def _measurements(config: Config, store) -> bool:
     :mod:`sitegen.analysis.suite_calibration` for the wider suite), not on the catalog's crops,
     and are kept with what produced them: the ``[analysis]`` parameters, the analysis code and
     the phantom generator for Metric 8's; the suite's parameters
-    (:func:`sitegen.freshness.suite_dict`) and code, and the generator, for the suite's. Each half is measured again when one of its inputs
-    changed, the other kept. Returns whether either was (re)measured.
+    (:func:`sitegen.freshness.suite_dict`) and code, and the generator, for the suite's. Each
+    half is measured again when one of its inputs changed, the other kept. Returns whether either was (re)measured.
     """
     from .analysis.calibration import FIGURE_KEYS, measurement_figures
     from .analysis.suite_calibration import SUITE_FIGURE_KEYS, suite_figures

@@ -341,8 +341,9 @@ def order_as_catalog(store, catalog: Catalog) -> bool:
 
     Local workers and a Dask cluster store each crop as it finishes, and a ``--crop`` build
     adds its crops first; the tables and the paper's per-crop table follow the rows' order, so
-    without this two builds of one catalog would write different files from the same numbers. Rows of crops the catalog does not list (none, after
-    :func:`sync_with_catalog`) would go last, by name. Returns whether the rows moved.
+    without this two builds of one catalog would write different files from the same numbers.
+    Rows of crops the catalog does not list (none, after :func:`sync_with_catalog`) would go
+    last, by name. Returns whether the rows moved.
     """
     if not store.has_per_crop():
         return False

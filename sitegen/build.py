@@ -167,10 +167,6 @@ def read_crop(config: Config, catalog: Catalog, entry: CatalogEntry) -> Crop:
 
 
 # ---------------------------------------------------------------------------------------------
-# Fingerprints: what a crop's results depend on
-
-
-# ---------------------------------------------------------------------------------------------
 # The analysis stage
 
 
@@ -425,7 +421,7 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
     for entry in entries:
         fps = (freshness.crop_fingerprint(entry, config, versions[0]),
                freshness.suite_fingerprint(entry, config, versions[1]))
-        if freshness.same_folder_rewritten(store, catalog, config, entry, fps, versions, manifest):
+        if recording.same_folder_rewritten(store, catalog, config, entry, fps, versions, manifest):
             rewritten.append(entry.crop)
             manifest = store.read_manifest()
         looked.append((entry, fps, *freshness.stored_freshness(store, entry, fps, manifest, rows)))

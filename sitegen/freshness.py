@@ -26,8 +26,11 @@ from .config import Config
 from .io import crop_files, data_changed, data_record, local_path
 from .remote import REMOTE_ERRORS, is_remote, metadata_record
 
-__all__ = ["code_version", "suite_code_version", "source_identity", "crop_fingerprint",
-           "suite_fingerprint", "stale_reasons", "crop_data_changed", "DataLook"]
+__all__ = ["code_version", "suite_code_version", "SUITE_ONLY_MODULES", "source_identity",
+           "params_dict", "suite_dict", "data_classes", "crop_fingerprint", "suite_fingerprint",
+           "recorded_spelling", "stored_freshness", "stale_reasons", "crop_data_changed",
+           "DataLook", "DATA_SAME", "DATA_CHANGED", "DATA_UNREADABLE", "DATA_UNSEEN",
+           "DATA_UNREACHED", "unreached_reason"]
 
 
 def data_classes(config: Config) -> list[str]:
@@ -144,32 +147,6 @@ def recorded_spelling(catalog: Catalog, config: Config, entry: CatalogEntry,
     if recorded["source"] != source_identity(was, config):
         return None       # something else of its identity changed too (classes, level)
     return was
-
-
-def same_folder_rewritten(store, catalog: Catalog, config: Config, entry: CatalogEntry,
-                          fingerprints: tuple[str, str], versions: tuple[str, str],
-                          manifest: dict) -> bool:
-    """A local crop whose source is written otherwise than when it was analysed but names the
-    same folder (:func:`recorded_spelling`) is the same input: its entry takes the new writing
-    and the fingerprints that go with it, so that only what else changed (parameters, code,
-    the data themselves) can make it stale. True when the entry was rewritten."""
-    recorded = manifest.get("crops", {}).get(entry.crop)
-    was = recorded_spelling(catalog, config, entry, recorded)
-    if was is None:
-        return False
-    updated = dict(recorded)
-    updated["source"] = source_identity(entry, config)
-    changed = False
-    for key, fingerprint, new, version in (
-            ("fingerprint", crop_fingerprint, fingerprints[0], versions[0]),
-            ("suite_fingerprint", suite_fingerprint, fingerprints[1], versions[1])):
-        if recorded.get(key) is not None and recorded.get(key) == fingerprint(was, config, version):
-            updated[key] = new
-            changed = True
-    if not changed:
-        return False      # stale for another reason as well: analysed again, as it would be
-    store.update_manifest(crop=entry.crop, entry=updated)
-    return True
 
 
 def stored_freshness(store, entry: CatalogEntry, fingerprints: tuple[str, str], manifest: dict,

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any, Iterable, Mapping
 import pandas as pd
 
 from . import freshness
-from .catalog import Catalog
+from .catalog import Catalog, CatalogEntry
 from .config import Config
 from .console import few, log
 from .errors import SitegenError, StoreError
@@ -27,8 +27,36 @@ from .store import CELLS_NAME
 if TYPE_CHECKING:
     from .build import AnalysedCrop, AnalysedSuite
 
-__all__ = ["record_crop", "record_suite", "unrecord", "forget_failed", "forget_suite",
-           "sync_with_catalog", "order_as_catalog", "failed_aside", "FAILED_ASIDE"]
+__all__ = ["same_folder_rewritten", "record_crop", "record_suite", "unrecord", "NotSetAside",
+           "forget_failed", "forget_suite", "set_aside_for_replacement", "sync_with_catalog",
+           "order_as_catalog", "failed_aside", "FAILED_ASIDE"]
+
+
+def same_folder_rewritten(store, catalog: Catalog, config: Config, entry: CatalogEntry,
+                          fingerprints: tuple[str, str], versions: tuple[str, str],
+                          manifest: dict) -> bool:
+    """A local crop whose source is written otherwise than when it was analysed but names the
+    same folder (:func:`sitegen.freshness.recorded_spelling`) is the same input: its manifest
+    entry takes the new writing and the fingerprints that go with it, so that only what else
+    changed (parameters, code, the data themselves) can make it stale. True when the entry was
+    rewritten."""
+    recorded = manifest.get("crops", {}).get(entry.crop)
+    was = freshness.recorded_spelling(catalog, config, entry, recorded)
+    if was is None:
+        return False
+    updated = dict(recorded)
+    updated["source"] = freshness.source_identity(entry, config)
+    changed = False
+    for key, fingerprint, new, version in (
+            ("fingerprint", freshness.crop_fingerprint, fingerprints[0], versions[0]),
+            ("suite_fingerprint", freshness.suite_fingerprint, fingerprints[1], versions[1])):
+        if recorded.get(key) is not None and recorded.get(key) == fingerprint(was, config, version):
+            updated[key] = new
+            changed = True
+    if not changed:
+        return False      # stale for another reason as well: analysed again, as it would be
+    store.update_manifest(crop=entry.crop, entry=updated)
+    return True
 
 
 def record_crop(store, config: Config, done: AnalysedCrop, fingerprints: tuple[str, str],

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import re
 import shutil
 import types
@@ -1193,9 +1194,14 @@ def test_the_suites_figures_follow_their_own_inputs(tmp_path, monkeypatch):
 
     assert measure() == (0, 0) and lines() == []   # the shipped store is current
     cfg.write_text(base + "[suite]\nflat_curvature_per_nm = 0.001\n")
+    # check's advice names this configuration, which is not ./sitegen.toml (by its path from the
+    # working folder where it lies below it).
+    shown = cfg.resolve()
+    with contextlib.suppress(ValueError):
+        shown = shown.relative_to(Path.cwd().resolve()).as_posix()
     assert lines() == [f"manifest {store.manifest_path}: the suite's measurement figures were "
                        "computed with suite.flat_curvature_per_nm = 0.002, the configuration "
-                       "now gives 0.001; run `sitegen measure`"]
+                       f"now gives 0.001; run `sitegen measure --config {shown}`"]
     shipped = figures()["flat_tilted_abs_curvature_p50_nm-1"]
     assert measure() == (0, 1) and measure() == (0, 0) and lines() == []
     assert figures()["suite_tilted_fraction_flat"] == 0.001
@@ -1210,7 +1216,7 @@ def test_the_suites_figures_follow_their_own_inputs(tmp_path, monkeypatch):
                    "[analysis]\nprotrusion_sigma_nm = 50.0\nsurface_sigma_vox = 2.0\n")
     assert [x.split(": ", 1)[1] for x in lines()] == [
         "the measurement figures were computed with analysis.surface_sigma_vox = 1.5, "
-        "the configuration now gives 2.0; run `sitegen measure`"]
+        f"the configuration now gives 2.0; run `sitegen measure --config {shown}`"]
     assert measure() == (1, 1) and lines() == []
     monkeypatch.setattr(freshness, "suite_code_version", lambda: "0+suite.other")
     assert any("the suite's measurement figures were computed by suite code" in x

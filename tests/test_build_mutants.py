@@ -70,7 +70,7 @@ def test_a_crop_interrupted_while_its_results_are_written_is_not_published(proje
                                                                            monkeypatch,
                                                                            killed_at):
     """Module docstring: arrays first, then the row, then the manifest entry, so an interrupted
-    build leaves every crop complete or stale, never half-recorded; and (_record) 'until its
+    build leaves every crop complete or stale, never half-recorded; and (record_crop) 'until its
     new row is written the crop is simply absent ... an interruption never pairs new meshes with
     an old row'. Killed before its arrays or after them (before its row), the crop re-analysed
     has no row in the store, and the next build analyses it again and leaves a consistent
@@ -97,7 +97,7 @@ def test_a_crop_interrupted_while_its_results_are_written_is_not_published(proje
 
 def test_a_suite_run_interrupted_before_its_record_is_not_taken_for_the_old_one(
         project, capsys, monkeypatch):
-    """_record_suite: the entry stops vouching for the suite's rows before they change, so an
+    """recording.record_suite: the entry stops vouching for the suite's rows before they change, so an
     interruption between the two writes leaves the rows stale (run again next time), never
     mislabelled. Interrupted just after the new rows ([suite] edited) are written, then built
     with the old [suite] again: the rows of the edited parameters must not pass for those of
@@ -231,7 +231,7 @@ def test_the_em_volume_is_looked_up_for_bucket_crops_alone_and_a_failure_is_a_no
 
 
 def test_force_on_a_stale_crop_that_fails_sets_its_results_aside(project, capsys):
-    """_forget_failed: earlier results are kept after a failure only when they still match the
+    """recording.forget_failed: earlier results are kept after a failure only when they still match the
     crop's source, parameters and code (a --force re-run of a fresh crop). A crop that is stale
     (its source moved) and fails under --force must not be published with its old results:
     they are set aside, as without --force."""
@@ -360,7 +360,7 @@ def test_a_source_written_with_dot_dot_for_the_same_folder_keeps_its_results(tmp
 
 def test_a_source_rewritten_together_with_a_parameter_is_still_analysed_again(tmp_path,
                                                                              capsys):
-    """Only the writing of the source is forgiven (_same_folder_rewritten: 'only what else
+    """Only the writing of the source is forgiven (same_folder_rewritten: 'only what else
     changed (parameters, code, the data themselves) can make it stale'): a relative path made
     absolute in the same edit as a parameter change leaves the crop stale for the parameter."""
     path = _written_crop(tmp_path)

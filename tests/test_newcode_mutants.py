@@ -211,7 +211,7 @@ def test_a_render_only_build_whose_listed_crops_are_all_set_aside_brings_them_ba
     assert sorted(Store(tmp_path / "results").read_per_crop()["crop"]) == ["crop1"]
 
 
-# -- site.py: multiple_testing's reachable count and volumes() --------------------------------
+# -- page_globals.py: multiple_testing's reachable count and volumes() ------------------------
 
 def _globals(per_crop, tables):
     from types import SimpleNamespace as NS

@@ -44,6 +44,10 @@ if TYPE_CHECKING:
     from sitegen.render.site import SiteData
 
 
+__all__ = ["PageGlobals", "Context", "Stash", "base_vars", "card", "filters", "gradient",
+           "flagged_on", "voxel_edges"]
+
+
 class Stash:
     """Block HTML kept out of Markdown's way: placeholders in, HTML back after conversion."""
 
@@ -65,6 +69,8 @@ class Stash:
         return Markup("\n\n") + key + Markup("\n\n")
 
     def restore(self, text: str) -> str:
+        """``text`` with every placeholder replaced by its HTML (a block's without the
+        paragraph Markdown wrapped it in)."""
         for key, value in self.items.items():
             if key in self.blocks:
                 text = text.replace(f"<p>{key}</p>", value)
@@ -96,6 +102,7 @@ def flagged_on(outlier: Mapping[str, Any]) -> str:
 
 
 def gradient(cmap: str) -> str:
+    """A colour bar's CSS: the colour map ``cmap`` as a left-to-right gradient of 11 stops."""
     from matplotlib import colormaps
 
     stops = colormaps[cmap](np.linspace(0, 1, 11))[:, :3]
@@ -105,6 +112,9 @@ def gradient(cmap: str) -> str:
 
 
 def card(ctx: Context, entry, page: str) -> dict[str, Any]:
+    """One crop's gallery card, as ``_card.html`` renders it on the gallery and on the crop's
+    page: its labels, bd-clip and medians (tied to their store cells), an outlier badge where
+    flagged, each channel's colour bar with its range, mesh and poster, and its links."""
     row = ctx.data.row(entry.crop)
     assets = ctx.assets[entry.crop]
     channels = []
@@ -907,6 +917,8 @@ def region_names(entries) -> dict[tuple[str, str], str]:
 
 
 def filters(entries) -> dict[str, Any]:
+    """The gallery's filter choices: the tissues, preparations and region groups its crops have,
+    and whether any crop has no region group."""
     return {
         "tissue": sorted({e.tissue for e in entries}),
         "prep": sorted({e.prep for e in entries}),
@@ -917,6 +929,9 @@ def filters(entries) -> dict[str, Any]:
 
 
 def base_vars(ctx: Context, page: str) -> dict[str, Any]:
+    """The names every template has: ``url()`` (a link made relative to this page), the page,
+    the site's title and notes, the navigation with the current page marked, and whether the
+    store has meshes (the 3D view is neither promised nor loaded without them)."""
     def url(target: str) -> str:
         return relative_url(page, target)
 

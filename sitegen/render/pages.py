@@ -43,7 +43,7 @@ def site_pages(config) -> tuple[tuple[str, str, str], ...]:
     """The site's pages in navigation order, as (stem, file, label): :data:`PAGES`, then each page
     of the project's own ``content/pages/`` that is not one of them, by name, labelled by its
     front-matter title (as MkDocs adds a page it finds). A name that could not be a page (see
-    :func:`page_warnings`) is left out."""
+    :func:`sitegen.render.site.page_warnings`) is left out."""
     known = {stem for stem, _, _ in PAGES}
     extra = []
     own = config.root / "content" / "pages"

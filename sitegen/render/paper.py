@@ -694,8 +694,9 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
     the wider suite); ``\\ifSitegenTubuleGroups`` when a region group of the region-matched
     table names the kidney's PCT or DCT (its caption then spells them out, as Results does);
     ``\\ifSitegenCellFractionMirror`` when the suite's table has rows and every crop's cell
-    volume fraction is one minus its ECS fraction (:func:`views.cell_fraction_mirror`: the two
-    measures' rows are then one measure, counted twice among the q-values, as Results says);
+    volume fraction is one minus its ECS fraction
+    (:func:`sitegen.render.views.cell_fraction_mirror`: the two measures' rows are then one
+    measure, counted twice among the q-values, as Results says);
     ``\\ifSitegenSiteUrl`` when the published site's address is known
     (``site_url``, from ``$SITEGEN_SITE_URL`` as for the site's Neuroglancer links), which
     ``\\SitegenSiteUrl`` then holds, so the text can say where the companion site is. The methods section places its floats by these flags, never inside a

@@ -506,6 +506,19 @@ def calls(monkeypatch):
     return seen
 
 
+def test_measure_runs_on_the_configuration_given_and_returns_its_status(cfg, calls, monkeypatch):
+    """`sitegen measure` hands build.measure the configuration it was given (a path override
+    included) and exits with its status."""
+    import sitegen.build
+    from sitegen.cli import main
+
+    assert main(["measure", "--config", str(cfg), "--results", str(cfg.parent / "r")]) == 0
+    (config,), _ = calls["measure"]
+    assert config.source == cfg.resolve() and config.path("results") == cfg.parent / "r"
+    monkeypatch.setattr(sitegen.build, "measure", lambda config: 1)
+    assert main(["measure", "--config", str(cfg)]) == 1
+
+
 def test_build_passes_its_options_through(cfg, calls):
     from sitegen.cli import main
 

@@ -644,7 +644,7 @@ def page_warnings(config) -> list[str]:
                                  "sitegen/render/pages.py's PAGES (add it there to publish it on "
                                  "every site; a project's own page goes in its own "
                                  "content/pages/)")
-                elif not sitegens:
+                else:
                     why = (f"'{path.stem}' is a folder of the site" if path.stem in _RESERVED_STEMS
                            else "a page's name is lower-case letters, digits, '-' and '_'")
                     lines.append(f"{path}: not rendered: {why}")

@@ -1036,3 +1036,104 @@ def test_a_box_that_overflows_by_a_few_pixels_is_a_keyboard_stop(server, page):
     }""", i)
     assert 9 <= state[0] <= 11 and state[1] == "0", state
     assert page.watch.errors == []
+
+
+# --------------------------------------------------------------------------------------------
+# The site search (templates/static/site.js over static/search-index.js)
+
+
+def _results(page) -> list[list[str]]:
+    """The search results shown: (href as written, title) each."""
+    return page.evaluate("""() => [...document.querySelectorAll('#site-search-results li a')]
+        .map(a => [a.getAttribute('href'), a.querySelector('.search-title').textContent])""")
+
+
+def test_search_finds_a_crop_and_a_methods_section_and_goes_there(server, page):
+    """From any page, "/" puts the focus in the search box; a crop's name lists its page first,
+    and Enter opens it; from that crop page (one folder down) "contact gap" lists the Methods
+    section on the gap, and its link lands on that section; the arrow keys walk the results and
+    Escape closes them. The index is loaded on first use only."""
+    page.goto(f"{server}/study/{REPO}/results.html", wait_until="load")
+    assert page.evaluate("() => window.sitegenSearchIndex") is None   # not loaded with the page
+    page.keyboard.press("/")
+    assert page.evaluate("() => document.activeElement.id") == "site-search-input"
+    page.keyboard.type("crop1033")
+    page.wait_for_selector("#site-search-results li")
+    found = _results(page)
+    assert found[0] == ["./crops/crop1033.html", "crop1033: Cortex, Chemical"], found
+    page.keyboard.press("Enter")
+    page.wait_for_url(f"**/study/{REPO}/crops/crop1033.html")
+    page.fill("#site-search-input", "contact gap")
+    page.wait_for_selector("#site-search-results li")
+    found = _results(page)
+    hrefs = [href for href, _ in found]
+    assert "../methods.html#sec-6-contact-gap-g" in hrefs[:3], found
+    page.keyboard.press("ArrowDown")
+    assert page.evaluate("() => document.activeElement.getAttribute('href')") == hrefs[0]
+    page.keyboard.press("ArrowDown")
+    assert page.evaluate("() => document.activeElement.getAttribute('href')") == hrefs[1]
+    page.keyboard.press("ArrowUp")
+    page.keyboard.press("ArrowUp")
+    assert page.evaluate("() => document.activeElement.id") == "site-search-input"
+    page.keyboard.press("Escape")
+    assert page.locator("#site-search-results").is_hidden()
+    page.fill("#site-search-input", "contact gap")
+    page.locator("#site-search-results a", has_text="6. Contact gap g").first.click()
+    page.wait_for_url(f"**/study/{REPO}/methods.html#sec-6-contact-gap-g")
+    assert page.locator("#sec-6-contact-gap-g").count() == 1
+    page.fill("#site-search-input", "zzzqqq")
+    assert "Nothing on this site matches" in page.inner_text("#site-search-count")
+    assert page.watch.errors == [] and page.watch.failed == [] and page.watch.outside == []
+
+
+def test_search_matches_every_word_whatever_the_case_and_marks_them(server, page):
+    """A result holds every word of the query, found without regard to case; the words are
+    marked in its snippet; a page's own heading outranks a passing mention (Liver HPF crops
+    first for "liver hpf", and each of them is one)."""
+    page.goto(f"{server}/study/{REPO}/index.html", wait_until="load")
+    page.fill("#site-search-input", "LIVER hpf")
+    page.wait_for_selector("#site-search-results li")
+    found = _results(page)
+    crops = [title for href, title in found if "/crops/" in href]
+    assert crops and all(t.endswith("Liver, Rapid HPF") for t in crops), found
+    assert found[0][1].endswith("Liver, Rapid HPF"), found
+    marks = page.evaluate("""() => [...document.querySelectorAll('#site-search-results li')]
+        .map(li => [...li.querySelectorAll('mark')].map(m => m.textContent.toLowerCase()))""")
+    text = page.evaluate("""() => [...document.querySelectorAll('#site-search-results li')]
+        .map(li => li.textContent.toLowerCase())""")
+    assert all("liver" in t and "hpf" in t for t in text), text
+    assert any(m for m in marks), marks
+    assert all(set(m) <= {"liver", "hpf"} for m in marks), marks
+
+
+def test_search_shows_catalog_text_as_text_and_works_from_file_urls(page, tmp_path_factory):
+    """Opened from file:// (where a browser fetches no JSON) the index still loads and the links
+    still work; the hostile catalog text, found by a word of it, is shown as text and never
+    runs."""
+    site = built_site("demo", tmp_path_factory).site
+    page.goto((site / "methods.html").as_uri(), wait_until="load")
+    page.fill("#site-search-input", "pwned")
+    page.wait_for_selector("#site-search-results li")
+    found = _results(page)
+    assert found[0][0] == "./crops/crop9003.html", found
+    assert page.evaluate("() => window.__pwned") is None
+    assert "<script>window.__pwned" in page.inner_text("#site-search-results li")
+    page.keyboard.press("Enter")
+    page.wait_for_url("**/crops/crop9003.html")
+    assert page.evaluate("() => window.__pwned") is None
+    assert page.watch.errors == []
+
+
+@pytest.mark.parametrize("width", [360, 1280])
+def test_search_results_fit_the_screen_and_pass_axe(server, page, width):
+    """The open results lie inside the screen, the page does not widen, and the page with them
+    open passes the automated accessibility audit."""
+    page.set_viewport_size({"width": width, "height": 800})
+    page.goto(f"{server}/demo/{REPO}/gallery.html", wait_until="load")
+    page.fill("#site-search-input", "gap")
+    page.wait_for_selector("#site-search-results li")
+    box = page.locator("#site-search-results").bounding_box()
+    assert box["x"] >= 0 and box["x"] + box["width"] <= width, box
+    assert page.evaluate("() => document.documentElement.scrollWidth") <= width
+    assert _axe(page) == []
+    assert page.watch.errors == []

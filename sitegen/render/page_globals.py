@@ -30,6 +30,7 @@ from sitegen.render.gallery import CropAssets
 from sitegen.render.pages import PAGES
 from sitegen.render.quantities import and_list, has_all_figures
 from sitegen.render.references import READING_GUIDE, REFERENCES, WHOLE_CELL_RADIUS_NM
+from sitegen.render.search import INDEX_FILE as SEARCH_INDEX
 from sitegen.render.urls import relative_url
 from sitegen.render.views import cell_fraction_mirror as mirrored_cell_fraction
 from sitegen.render.views import (SHOWN_COLUMNS, TABLE_KEYS, RowView, crop_provenance,
@@ -941,7 +942,7 @@ def base_vars(ctx: Context, page: str) -> dict[str, Any]:
         "crops_note": ctx.config.site.crops_note.strip(),
         "nav": [{"label": label, "href": url(path), "current": path == page}
                 for _, path, label in ctx.pages],
-        "root": url("./"), "ng_base": ctx.base_url,
+        "root": url("./"), "ng_base": ctx.base_url, "search_index": url(SEARCH_INDEX),
         # Whether any crop of this store has a mesh: a render-only build of a published table
         # has none, and the pages must neither promise the 3D view nor load its viewer.
         "any_mesh": any(a.has_mesh for a in ctx.assets.values()),

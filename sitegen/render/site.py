@@ -74,6 +74,7 @@ from sitegen.render.pages import (PAGES, REPO_ROOT, _RESERVED_STEMS, _find_page,
                                   _search_dirs, _split_front_matter, page_title, site_inputs,
                                   site_pages)
 from sitegen.render.references import READING_GUIDE
+from sitegen.render.search import write_search_index
 from sitegen.render.urls import relative_url, site_url_from_env
 from sitegen.render.views import (CROP_STAT_COLUMNS, TABLE_KEYS, RowView, column_header,
                                   column_tip, crop_suite_columns, is_text_column, number_attrs,
@@ -715,6 +716,9 @@ def _render_into(out: Path, config, store, data: SiteData, base_url: str, say) -
         target = out / "crops" / f"{entry.crop}.html"
         target.write_text(_render_crop_page(ctx, entry, hist), encoding="utf-8")
         written.append(target)
+    # Last of the pages: the search index reads them as written.
+    indexed = [page for _, page, _ in ctx.pages] + [f"crops/{e.crop}.html" for e in data.entries]
+    written.append(write_search_index(out, indexed, config.site.title))
     if cache.hits or cache.misses:
         say(f"site: {cache.hits} drawing(s) from the render cache, {cache.misses} drawn "
             f"({cache.folder})")

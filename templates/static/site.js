@@ -1,4 +1,5 @@
-// sitegen companion: gallery filters, 3D reveal, channel switch, Neuroglancer base rewrite.
+// sitegen companion: gallery filters, 3D reveal, channel switch, Neuroglancer base rewrite,
+// sortable tables, the site search.
 // A classic script (not a module) so it also runs from file://.
 (function () {
   "use strict";
@@ -304,6 +305,206 @@
     }
     window.addEventListener("resize", scrollStops);
   });
+  // The search box of every page. The index (static/search-index.js, written by the build from
+  // the pages themselves: sitegen/render/search.py) is a classic script, so that it also loads
+  // from file://, and it is loaded on the box's first use, not with every page. A section
+  // matches when it holds every word of the query (case and accents aside); a word in its
+  // heading counts most, one in its page's title next, one in its text least. Results are
+  // built from text nodes only: no page text is ever parsed as HTML here.
+  var SEARCH_LIMIT = 12;
+  var searchIndex = null;
+  var searchLoading = false;
+  var searchWaiting = [];
+
+  function fold(text) {
+    return text.normalize("NFD").replace(/[\u0300-\u036f]/g, "").toLowerCase();
+  }
+
+  function loadSearchIndex(then) {
+    if (searchIndex) { then(); return; }
+    var input = document.getElementById("site-search-input");
+    searchWaiting.push(then);
+    if (searchLoading) { return; }
+    searchLoading = true;
+    var script = document.createElement("script");
+    script.src = document.documentElement.dataset.searchIndex;
+    script.onload = function () {
+      searchIndex = (window.sitegenSearchIndex || []).map(function (e) {
+        return { e: e, h: fold(e.h || ""), p: fold(e.p || ""), t: fold(e.t || "") };
+      });
+      searchWaiting.splice(0).forEach(function (f) { f(); });
+    };
+    script.onerror = function () {
+      searchLoading = false;
+      searchWaiting = [];
+      showCount("The search index could not be loaded.");
+      if (input) { input.setAttribute("aria-invalid", "true"); }
+    };
+    document.head.appendChild(script);
+  }
+
+  function wordScore(entry, word) {
+    var score = 0;
+    if (entry.h.indexOf(word) >= 0) { score += 10; }
+    if (entry.p.indexOf(word) >= 0) { score += 4; }
+    var at = entry.t.indexOf(word);
+    if (at >= 0) { score += 1 + Math.min(entry.t.split(word).length - 1, 5) * 0.2; }
+    return score;
+  }
+
+  function searchFor(query) {
+    var words = fold(query).split(/\s+/).filter(Boolean);
+    if (!words.length || !searchIndex) { return []; }
+    var found = [];
+    searchIndex.forEach(function (entry, i) {
+      var total = 0;
+      for (var k = 0; k < words.length; k += 1) {
+        var s = wordScore(entry, words[k]);
+        if (!s) { return; }
+        total += s;
+      }
+      found.push({ entry: entry, score: total, i: i });
+    });
+    found.sort(function (a, b) { return b.score - a.score || a.i - b.i; });
+    return found;
+  }
+
+  // About 140 characters of the section's text around the first word found, the words marked.
+  function snippet(entry, words) {
+    var text = entry.e.t || "";
+    var folded = entry.t;
+    var first = -1;
+    words.forEach(function (w) {
+      var at = folded.indexOf(w);
+      if (at >= 0 && (first < 0 || at < first)) { first = at; }
+    });
+    // Cut at spaces, so that no word is shown in part.
+    var start = first < 0 ? 0 : Math.max(0, first - 50);
+    if (start > 0) {
+      var space = text.indexOf(" ", start - 1);
+      start = space < 0 || space >= first ? start : space + 1;
+    }
+    var end = Math.min(text.length, start + 140);
+    if (end < text.length) {
+      var back = text.lastIndexOf(" ", end);
+      end = back > Math.max(start, first) ? back : end;
+    }
+    var p = document.createElement("span");
+    p.className = "search-snippet";
+    var piece = text.slice(start, end);
+    var foldedPiece = folded.slice(start, end);
+    var pos = 0;
+    while (pos < piece.length) {
+      var next = -1;
+      var len = 0;
+      words.forEach(function (w) {
+        var at = foldedPiece.indexOf(w, pos);
+        if (at >= 0 && (next < 0 || at < next)) { next = at; len = w.length; }
+      });
+      if (next < 0) { p.appendChild(document.createTextNode(piece.slice(pos))); break; }
+      p.appendChild(document.createTextNode(piece.slice(pos, next)));
+      var mark = document.createElement("mark");
+      mark.textContent = piece.slice(next, next + len);
+      p.appendChild(mark);
+      pos = next + len;
+    }
+    if (start > 0) { p.insertBefore(document.createTextNode("… "), p.firstChild); }
+    if (end < text.length) { p.appendChild(document.createTextNode(" …")); }
+    return p;
+  }
+
+  function showCount(text) {
+    var panel = document.getElementById("site-search-results");
+    var count = document.getElementById("site-search-count");
+    if (!panel || !count) { return; }
+    panel.hidden = false;
+    count.textContent = text;
+  }
+
+  function closeSearch() {
+    var panel = document.getElementById("site-search-results");
+    if (panel) { panel.hidden = true; }
+  }
+
+  function runSearch() {
+    var input = document.getElementById("site-search-input");
+    var panel = document.getElementById("site-search-results");
+    var list = panel.querySelector("ul");
+    var query = input.value.trim();
+    list.textContent = "";
+    if (!query) { closeSearch(); return; }
+    if (!searchIndex) { loadSearchIndex(runSearch); return; }
+    var words = fold(query).split(/\s+/).filter(Boolean);
+    var found = searchFor(query);
+    var root = document.documentElement.dataset.siteRoot || "./";
+    found.slice(0, SEARCH_LIMIT).forEach(function (f) {
+      var li = document.createElement("li");
+      var a = document.createElement("a");
+      a.href = root + f.entry.e.u;
+      var title = document.createElement("span");
+      title.className = "search-title";
+      var page = f.entry.e.p;
+      var heading = f.entry.e.h;
+      title.textContent = heading && heading !== page ? page + " › " + heading : page;
+      a.appendChild(title);
+      a.appendChild(snippet(f.entry, words));
+      li.appendChild(a);
+      list.appendChild(li);
+    });
+    showCount(found.length === 0 ? "Nothing on this site matches “" + query + "”."
+      : found.length > SEARCH_LIMIT ? "The best " + SEARCH_LIMIT + " of " + found.length + " matches:"
+      : found.length + (found.length === 1 ? " match:" : " matches:"));
+  }
+
+  function searchBox() {
+    var form = document.querySelector("form.site-search");
+    var input = document.getElementById("site-search-input");
+    if (!form || !input || !document.documentElement.dataset.searchIndex) { return; }
+    form.hidden = false;
+    var panel = document.getElementById("site-search-results");
+    var links = function () { return Array.prototype.slice.call(panel.querySelectorAll("a")); };
+    input.addEventListener("focus", function () { loadSearchIndex(function () {}); });
+    input.addEventListener("input", runSearch);
+    form.addEventListener("submit", function (event) {
+      // Enter goes to the best match.
+      event.preventDefault();
+      var first = links()[0];
+      if (first) { window.location.href = first.href; }
+    });
+    form.addEventListener("keydown", function (event) {
+      var all = links();
+      var at = all.indexOf(document.activeElement);
+      if (event.key === "Escape") {
+        closeSearch();
+        input.focus();
+      } else if (event.key === "ArrowDown" && all.length) {
+        event.preventDefault();
+        all[Math.min(at + 1, all.length - 1)].focus();
+      } else if (event.key === "ArrowUp" && at >= 0) {
+        event.preventDefault();
+        if (at === 0) { input.focus(); } else { all[at - 1].focus(); }
+      }
+    });
+    // A click or a focus outside the box closes the results; back in the box, they show again.
+    document.addEventListener("click", function (event) {
+      if (!form.contains(event.target)) { closeSearch(); }
+    });
+    form.addEventListener("focusout", function (event) {
+      if (!event.relatedTarget || !form.contains(event.relatedTarget)) { closeSearch(); }
+    });
+    input.addEventListener("focus", function () { if (input.value.trim()) { runSearch(); } });
+    // "/" from anywhere but a text field goes to the search box, as on most documentation sites.
+    document.addEventListener("keydown", function (event) {
+      var t = event.target;
+      var typing = t && (t.isContentEditable || /^(INPUT|TEXTAREA|SELECT)$/.test(t.tagName));
+      if (event.key === "/" && !typing && !event.ctrlKey && !event.metaKey && !event.altKey) {
+        event.preventDefault();
+        input.focus();
+      }
+    });
+  }
+  document.addEventListener("DOMContentLoaded", searchBox);
+
   // Back from a crop page, the browser restores the filters' values after DOMContentLoaded:
   // filter again, so that the cards always follow the controls.
   window.addEventListener("pageshow", function () {

@@ -297,8 +297,8 @@ METRIC8_TABLE_COLUMNS: Mapping[str, Mapping[str, Column]] = {
         "crop": PER_CROP_COLUMNS["crop"],
         "reason": _c("One sentence per flagged channel: the crop's value, its ratio to the group "
                      "median, the group median and n, in the study's own words and rounding "
-                     "(|H| to 4 decimals, where the table's columns give 3 significant "
-                     "figures).", "text", "str"),
+                     "(|H| in 1/nm, which the sentence leaves unsaid, to 4 decimals, where the "
+                     "table's columns give 3 significant figures).", "text", "str"),
         "channel": _c("Which channel flagged the crop: 'H', 'd' or 'both'.", "text", "str"),
         "H_ratio": _c("The crop's |H| (abs_curvature_p50_nm-1) / the group median |H|.", "1"),
         "d_ratio": _c("The crop's |d| (abs_deviation_p50_nm) / the group median |d|.", "1"),

@@ -91,6 +91,31 @@ def test_block_majority_ties_to_lowest_id_including_background():
     assert block_majority(ids, tables)[0, 0, 0] == 0
 
 
+@pytest.mark.parametrize("native", [2.0, 6.0])
+def test_block_majority_votes_the_same_in_any_batch_size(native):
+    """Mixed blocks are voted in batches, to bound the memory (a 2 nm block holds 512 native
+    voxels): each block's vote is its own, so a batch of one block, a few, or all of them gives
+    the same ids. Random labels mix every block; 6 nm is the fractional factor (16 / 6)."""
+    rng = np.random.default_rng(3)
+    ids = rng.integers(0, 6, size=(37, 29, 21)).astype(np.uint32)
+    tables = [axis_table(n, native, 16.0) for n in ids.shape]
+    whole = block_majority(ids, tables)
+    for chunk in (1, 700, 1 << 20):
+        np.testing.assert_array_equal(block_majority(ids, tables, chunk_voxels=chunk), whole)
+    # Each block's vote, by brute force for a few blocks: the id with the largest overlap
+    # weight, ties to the lowest.
+    for j in [(0, 0, 0), (1, 2, 1), tuple(s - 1 for s in whole.shape)]:
+        weight: dict[int, float] = {}
+        for a, (ia, wa) in enumerate(zip(tables[0].index[j[0]], tables[0].weight[j[0]])):
+            for ib, wb in zip(tables[1].index[j[1]], tables[1].weight[j[1]]):
+                for ic, wc in zip(tables[2].index[j[2]], tables[2].weight[j[2]]):
+                    if wa * wb * wc > 0:
+                        k = int(ids[ia, ib, ic])
+                        weight[k] = weight.get(k, 0.0) + wa * wb * wc
+        best = max(weight.values())
+        assert whole[j] == min(k for k, w in weight.items() if w >= best - 1e-12), j
+
+
 def test_fractional_factor_conserves_volume_and_is_not_truncated():
     # 6 nm native -> 16 nm: 16 / 6 is not whole. 37 native voxels = 222 nm -> 14 working voxels
     # (the last partly filled): the overlap-weighted block mean keeps every native voxel.

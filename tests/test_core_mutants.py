@@ -270,6 +270,27 @@ def test_the_pipeline_meshes_with_the_parameters_it_is_given(crop_cells):
     assert _max_nearest(ref_v, res.vertices_nm) < 1e-3
 
 
+@pytest.mark.parametrize("native", [8.0, 6.0, 16.0])
+def test_every_cells_box_found_in_one_pass_gives_the_meshes_of_its_own_scan(crop_cells,
+                                                                            monkeypatch, native):
+    """cell_surfaces finds every cell's native box in one pass (find_objects) instead of one
+    scan of the crop per cell; the meshes are those of the scan per cell (taken where the ids
+    are too large for one pass), on a whole-number factor, a fractional one and no resampling."""
+    import sitegen.analysis.cells as cells_module
+
+    fast = cell_surfaces(crop_cells, (native,) * 3, offset_nm=_CELLS_OFFSET)
+    monkeypatch.setattr(cells_module, "_ONE_PASS_MAX_ID", 0)
+    slow = cell_surfaces(crop_cells, (native,) * 3, offset_nm=_CELLS_OFFSET)
+    assert sorted(fast) == sorted(slow) and len(fast) >= 2
+    for cid in fast:
+        np.testing.assert_array_equal(fast[cid][0], slow[cid][0])
+        np.testing.assert_array_equal(fast[cid][1], slow[cid][1])
+    boxes = cells_module._native_boxes(crop_cells, np.array([5, 9, 12, 20]))
+    for cid, box in boxes.items():
+        where = np.argwhere(crop_cells == cid)
+        assert [(s.start, s.stop) for s in box] == list(zip(where.min(0), where.max(0) + 1))
+
+
 def test_a_thin_cell_is_left_out_not_an_error():
     """cell_surfaces: a cell too thin to surface (one working voxel) is left out, the others
     are meshed."""

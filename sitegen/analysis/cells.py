@@ -8,6 +8,7 @@ marching cubes, SPEC steps 2-3), so the meshes line up with the analysed patch e
 from __future__ import annotations
 
 import numpy as np
+from scipy import ndimage
 
 from .grid import cell_mask_on_grid, to_working_grid
 from .params import Params
@@ -44,9 +45,12 @@ def cell_surfaces(cells, voxel_size_nm, *, offset_nm=(0.0, 0.0, 0.0),
                            working_voxel_nm=params.working_voxel_nm,
                            threshold=params.downsample_threshold)
     vox = np.asarray(grid.voxel_size_nm, float)
+    ids = cell_ids_present(cells)
+    boxes = _native_boxes(cells, ids)
     out = {}
-    for cid in cell_ids_present(cells):
-        mask, origin = cell_mask_on_grid(cells, int(cid), grid, params.downsample_threshold)
+    for cid in ids:
+        mask, origin = cell_mask_on_grid(cells, int(cid), grid, params.downsample_threshold,
+                                         native_box=boxes.get(int(cid)))
         if not mask.any():
             continue
         corner = np.asarray(offset_nm, float) + np.asarray(origin) * vox
@@ -56,3 +60,16 @@ def cell_surfaces(cells, voxel_size_nm, *, offset_nm=(0.0, 0.0, 0.0),
         except ValueError:
             continue  # too thin to cross the iso-level: nothing to show
     return out
+
+
+#: Below this largest id, every cell's box is found in one pass (``find_objects`` lists a slot
+#: per id up to the largest); above it (ids like 2**40), each cell's own scan finds its box.
+_ONE_PASS_MAX_ID = 1 << 24
+
+
+def _native_boxes(cells: np.ndarray, ids: np.ndarray) -> dict[int, tuple[slice, slice, slice]]:
+    """Each present cell's bounding box on the native grid, found in one pass over the crop."""
+    if not len(ids) or int(ids[-1]) >= _ONE_PASS_MAX_ID:
+        return {}
+    found = ndimage.find_objects(cells, max_label=int(ids[-1]))
+    return {int(i): found[int(i) - 1] for i in ids if found[int(i) - 1] is not None}

@@ -206,7 +206,9 @@ def block_majority(ids: np.ndarray, tables, *, chunk_voxels: int = 1 << 20) -> n
 
     Most blocks hold a single id; only the mixed ones are sorted and voted, so the cost stays
     close to one pass over the native array. Work is done in slabs of about ``chunk_voxels``
-    working voxels to bound the memory.
+    working voxels, and the mixed blocks are voted in batches of about ``chunk_voxels`` native
+    voxels (a block of a 2 nm crop holds 512), to bound the memory: voted all at once, a 512^3
+    crop at 2 nm whose blocks were all mixed took 7.8 GB beyond its labels.
     """
     if all(t is None for t in tables):
         return ids
@@ -233,12 +235,15 @@ def block_majority(ids: np.ndarray, tables, *, chunk_voxels: int = 1 << 20) -> n
         block = out[z0:z0 + step]
         block[...] = base
         if mixed.any():
-            zi, yi, xi = np.nonzero(mixed)
-            labs = np.stack([ids[iz[zi, a], ty.index[yi, b], tx.index[xi, c]]
-                             for a, b, c in combos], axis=1)
-            wts = np.stack([wz[zi, a] * ty.weight[yi, b] * tx.weight[xi, c]
-                            for a, b, c in combos], axis=1)
-            block[zi, yi, xi] = _weighted_mode(labs, wts)
+            found = np.nonzero(mixed)
+            batch = max(1, chunk_voxels // len(combos))
+            for start in range(0, len(found[0]), batch):
+                zi, yi, xi = (f[start:start + batch] for f in found)
+                labs = np.stack([ids[iz[zi, a], ty.index[yi, b], tx.index[xi, c]]
+                                 for a, b, c in combos], axis=1)
+                wts = np.stack([wz[zi, a] * ty.weight[yi, b] * tx.weight[xi, c]
+                                for a, b, c in combos], axis=1)
+                block[zi, yi, xi] = _weighted_mode(labs, wts)
     return out
 
 
@@ -278,12 +283,17 @@ def to_working_grid(
 
 
 def cell_mask_on_grid(
-    cells: np.ndarray, cell_id: int, grid: WorkingGrid, threshold: float = 0.5
+    cells: np.ndarray, cell_id: int, grid: WorkingGrid, threshold: float = 0.5,
+    native_box: tuple[slice, slice, slice] | None = None,
 ) -> tuple[np.ndarray, tuple[int, int, int]]:
     """The chosen cell's binary mask on the working grid, cut to the cell's working box.
 
     The mask is the block mean of the native ``cells == cell_id`` thresholded like every binary
-    mask (SPEC step 2), computed only over the native box of the cell.
+    mask (SPEC step 2), computed only over the native box of the cell. ``native_box``, the
+    cell's bounding box on the native grid (as ``scipy.ndimage.find_objects`` gives it), spares
+    the scan of the whole crop that finds it: a caller meshing every cell finds all the boxes
+    in one pass (:func:`sitegen.analysis.cells.cell_surfaces`; one scan per cell made a crop of
+    3,375 cells spend 87 s there).
 
     Returns
     -------
@@ -292,17 +302,22 @@ def cell_mask_on_grid(
     origin : (3,) tuple of int
         Working-grid index of the box's voxel 0.
     """
-    native_mask = np.asarray(cells) == cell_id
-    # Native bounding box of the cell.
-    lo, hi = [], []
-    for axis in range(3):
-        other = tuple(a for a in range(3) if a != axis)
-        hit = np.flatnonzero(native_mask.any(axis=other))
-        lo.append(int(hit[0]))
-        hi.append(int(hit[-1]) + 1)
+    cells = np.asarray(cells)
+    if native_box is None:
+        native_mask = cells == cell_id
+        # Native bounding box of the cell.
+        lo, hi = [], []
+        for axis in range(3):
+            other = tuple(a for a in range(3) if a != axis)
+            hit = np.flatnonzero(native_mask.any(axis=other))
+            lo.append(int(hit[0]))
+            hi.append(int(hit[-1]) + 1)
+    else:
+        lo = [int(s.start) for s in native_box]
+        hi = [int(s.stop) for s in native_box]
     if not grid.resampled:
         box = tuple(slice(a, b) for a, b in zip(lo, hi))
-        return native_mask[box], tuple(lo)
+        return cells[box] == cell_id, tuple(lo)
     sub = []
     wlo = []
     for axis, table in enumerate(grid.tables):
@@ -320,6 +335,6 @@ def cell_mask_on_grid(
         sub.append((slice(n0, n1), AxisTable(index=idx - n0, weight=table.weight[j0:j1])))
     # `piece` holds every native voxel the box's working voxels draw on, so the block means are
     # those of the whole crop.
-    piece = native_mask[tuple(s for s, _ in sub)]
+    piece = cells[tuple(s for s, _ in sub)] == cell_id
     mean = block_mean(piece, tuple(t for _, t in sub))
     return mean >= threshold - 1e-6, tuple(wlo)

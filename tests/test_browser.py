@@ -1081,8 +1081,10 @@ def test_search_finds_a_crop_and_a_methods_section_and_goes_there(server, page):
     page.locator("#site-search-results a", has_text="6. Contact gap g").first.click()
     page.wait_for_url(f"**/study/{REPO}/methods.html#sec-6-contact-gap-g")
     assert page.locator("#sec-6-contact-gap-g").count() == 1
+    # A new page loads the index anew: the box says so until it has, then answers.
     page.fill("#site-search-input", "zzzqqq")
-    assert "Nothing on this site matches" in page.inner_text("#site-search-count")
+    page.wait_for_function("""() => document.getElementById('site-search-count').textContent
+        .startsWith('Nothing on this site matches')""")
     assert page.watch.errors == [] and page.watch.failed == [] and page.watch.outside == []
 
 

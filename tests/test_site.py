@@ -1615,6 +1615,14 @@ def test_results_rows_are_named_by_row_headers_and_a_merged_label(kind, tmp_path
         assert len(columns) == len(header) - (1 if n_keys > 1 else 0)
         assert frame_columns  # the table is in the store
     assert merged_tables > 0
+    # A table whose own key is one crop's name is named by it alone: the outliers' tissue,
+    # region, preparation and channel scroll like any column, and no merged label piles them
+    # into the one column a phone keeps in view.
+    for name in ("outliers", "per_crop"):
+        table = next(t for t in results.iter("table") if t.get("data-store-table") == name)
+        header = list(table.find("thead").iter("th"))
+        assert [_text(th) for th in header if "key" in (th.get("class") or "").split()] == ["crop"]
+        assert not [th for th in header if "row-label" in (th.get("class") or "")], name
     # A page's own Markdown table (the index's) scrolls in a named region too.
     index = _parse(built.site / "index.html")
     assert len(list(index.iter("table"))) >= 1
@@ -1749,6 +1757,19 @@ def test_a_crop_without_a_kept_gap_says_its_colour_scale_is_unused(demo):
         labels = [_text(th) for th in _parse(demo.site / "crops" / f"{crop}.html").iter("th")
                   if _text(th).startswith("g colour scale")]
         suffix = " (unused: no vertex kept for g)" if crop in lone else ""
+        assert labels == [f"g colour scale, low end (nm){suffix}",
+                          f"g colour scale, high end (nm){suffix}"], crop
+
+
+def test_a_crop_page_without_a_mesh_says_whose_colour_scale_its_row_keeps(study):
+    """The study's crops have no mesh in the store, so their pages draw no colour scale; the
+    two rows of the range their row keeps say that it is the 3D view's."""
+    per_crop = study.store.read_per_crop()
+    assert "gap_clim_hi_nm" in per_crop.columns
+    for crop in list(per_crop["crop"])[:5]:
+        labels = [_text(th) for th in _parse(study.site / "crops" / f"{crop}.html").iter("th")
+                  if _text(th).startswith("g colour scale")]
+        suffix = " (of the 3D view; no mesh of this crop here)"
         assert labels == [f"g colour scale, low end (nm){suffix}",
                           f"g colour scale, high end (nm){suffix}"], crop
 
@@ -1905,8 +1926,9 @@ def test_the_outlier_table_is_followed_by_its_rule(study):
 
 def test_a_card_names_the_anatomy_only_where_it_says_more_than_the_region_group(study):
     """In 30 of the study's 55 crops the anatomy is the region group's own words ("Hepatocyte
-    lateral"), which each such card printed twice; a card without a mesh says so in one short
-    line (the gallery's introduction says why)."""
+    lateral"), which each such card printed twice. Where the store holds no mesh at all, the
+    gallery's cards have no viewer box (its introduction says why, once: the same line on all 55
+    cards was 5000 px of a phone's page), and a crop's own page says so in one short line."""
     catalog = pd.read_csv(STUDY_CATALOG, keep_default_na=False)
     same = catalog[catalog["anatomy"] == catalog["region_group"]]
     other = catalog[(catalog["anatomy"] != catalog["region_group"]) & (catalog["anatomy"] != "")]
@@ -1922,10 +1944,16 @@ def test_a_card_names_the_anatomy_only_where_it_says_more_than_the_region_group(
         assert anatomy(row.crop) == [] and row.region_group in _text(cards[row.crop])
     for row in other.itertuples():
         assert anatomy(row.crop) == [row.anatomy]
-    notes = {" ".join(_text(p).split()) for card in cards.values() for p in card.iter("p")
-             if "no-mesh" in (p.get("class") or "")}
-    assert notes == {"No mesh in the results store for this crop; its statistics and its "
-                     "Neuroglancer link are below."}
+    def boxes(card):
+        return [d for d in card.iter("div") if "viewer-box" in (d.get("class") or "")]
+
+    assert not any(boxes(card) for card in cards.values())
+    assert "holds no meshes" in _text(next(tree.iter("main")))
+    for crop in list(cards)[:3]:
+        page = next(a for a in _parse(study.site / "crops" / f"{crop}.html").iter("article"))
+        notes = [" ".join(_text(p).split()) for box in boxes(page) for p in box.iter("p")]
+        assert notes == ["No mesh in the results store for this crop; its statistics and its "
+                         "Neuroglancer link are below."]
 
 
 def test_the_overview_says_what_the_configuration_notes_of_the_crops(study, demo):
@@ -2048,9 +2076,9 @@ def test_a_region_group_of_one_crop_is_said_to_show_no_spread(study):
 @pytest.mark.parametrize("kind", ["demo", "study"])
 def test_results_list_every_crop_each_linking_to_its_page(kind, tmp_path_factory):
     """Results' per-crop table has one row per crop of the store, in the store's order, each
-    crop's name a link to its own page (a file the build wrote, in both the key cell and the
-    narrow screen's merged label), and the headline medians, bd-clip and shares as fmt of the
-    store's cells."""
+    crop's name a link to its own page (a file the build wrote; the name is the row's one key,
+    which a narrow screen keeps in view, so there is no merged label to link as well), and the
+    headline medians, bd-clip and shares as fmt of the store's cells."""
     built = built_site(kind, tmp_path_factory)
     per_crop = built.store.read_per_crop()
     tree = _parse(built.site / "results.html")
@@ -2070,7 +2098,7 @@ def test_results_list_every_crop_each_linking_to_its_page(kind, tmp_path_factory
         # the candidates' table on this page; no other crop has one.
         page = [f"crops/{crop}.html"]
         badge = ["results.html#outlier-candidates"] if crop in candidates else []
-        assert links == (page + badge) * 2, crop
+        assert links == page + badge, crop
         for a in row.iter("a"):
             if "badge" in a.get("class", "").split():
                 assert _text(a) == "outlier candidate" and "outlier" in a.get("class").split()
@@ -2100,10 +2128,11 @@ def test_the_papers_per_crop_table_is_the_sites_every_crop_table(kind, tmp_path_
     assert len(paper_rows) == len(site_rows) == len(built.store.read_per_crop())
     for paper_row, site_row in zip(paper_rows, site_rows):
         crop = site_row.get("data-key")
-        # The row's key cells (crop, tissue, prep, region group; the narrow screen's merged
-        # label is not one), then its numbers, each named by its store column. The site marks
-        # an outlier candidate with a badge after its name, the paper with a dagger.
-        key_cells = [c for c in site_row if "key" in c.get("class", "").split()]
+        # The row's text cells (crop, its one key, then tissue, prep, region group), then its
+        # numbers, each named by its store column. The site marks an outlier candidate with a
+        # badge after its name, the paper with a dagger.
+        key_cells = [c for c in site_row if c.tag in ("th", "td") and not c.get("data-column")]
+        assert "key" in key_cells[0].get("class", "").split()
         badged = bool(_badges(key_cells[0]))
         assert paper_row[0].text.endswith(CANDIDATE_MARK) == badged, crop
         paper_row = [type(paper_row[0])(paper_row[0].text.removesuffix(CANDIDATE_MARK)),

@@ -420,6 +420,9 @@ def _render_crop_page(ctx: Context, entry, hist) -> str:
             if c.startswith("gap_clim_") and _no_kept_gap(row):
                 # The range a crop without a gap is stored with draws nothing: its card says n/a.
                 label += " (unused: no vertex kept for g)"
+            elif c.startswith("gap_clim_") and not ctx.assets[entry.crop].has_mesh:
+                # The row keeps the range its 3D view was coloured by; this page draws none.
+                label += " (of the 3D view; no mesh of this crop here)"
             if is_text_column("per_crop", c):  # e.g. the native voxel 'z,y,x', the coarse flag
                 stats.append({"label": label, "tip": tip, "attrs": None, "text": text_cell(row[c])})
                 continue

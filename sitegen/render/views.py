@@ -361,6 +361,12 @@ def table_view(frame: pd.DataFrame, table: str, view: str | None = None,
     # screen, where only one column stays in view as the table scrolls, one merged label
     # ("Liver · Chemical") stands in for them.
     n_keys = next((i for i, c in enumerate(columns) if not is_text_column(table, c)), len(columns))
+    # Where the table's own key leads and names a row alone (a crop's name), the text columns
+    # after it are columns like the others: on a phone the outliers' merged label was "crop1044
+    # · Liver · Hepatocyte lateral · Chemical · both", five lines tall in its narrow column.
+    own = tuple(TABLE_KEYS.get(table, ()))
+    if own and len(own) < n_keys and tuple(columns[:len(own)]) == own:
+        n_keys = len(own)
     for row in rows:
         for i, cell in enumerate(row["cells"]):
             cell["row_header"] = i < n_keys

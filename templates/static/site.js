@@ -433,7 +433,11 @@
     var query = input.value.trim();
     list.textContent = "";
     if (!query) { closeSearch(); return; }
-    if (!searchIndex) { loadSearchIndex(runSearch); return; }
+    if (!searchIndex) {
+      showCount("Loading the search index…");
+      loadSearchIndex(runSearch);
+      return;
+    }
     var words = fold(query).split(/\s+/).filter(Boolean);
     var found = searchFor(query);
     var root = document.documentElement.dataset.siteRoot || "./";

@@ -243,13 +243,13 @@ def analyze_entry(config: Config, catalog: Catalog, entry: CatalogEntry, *,
     em = _em_array(catalog, entry, config)
     try:
         result = analyze_crop(crop.cells, crop.ecs, crop.voxel_size_nm, offset_nm=crop.offset_nm,
-                              params=config.analysis)
+                              cell_id=entry.cell_id, params=config.analysis)
         suite_start = time.perf_counter()
         suite_out = suite_rows(crop.cells, crop.ecs, crop.voxel_size_nm, params=config.suite,
                                surface_sigma_vox=config.analysis.surface_sigma_vox) if suite else None
         suite_s = time.perf_counter() - suite_start
     except SitegenError as exc:
-        raise type(exc)(f"{entry.crop}: {exc}") from None
+        raise type(exc)(f"{entry.crop}: {exc}{_cell_hint(entry, exc)}") from None
     row: dict[str, Any] = {k: getattr(entry, k) for k in ROW_LABELS}
     row.update(result.stats)
     row["dataset"] = entry.dataset
@@ -289,6 +289,17 @@ def analyze_entry(config: Config, catalog: Catalog, entry: CatalogEntry, *,
     }
     return AnalysedCrop(entry, row, arrays, neighbourhood, meshes, crop_meta,
                         time.perf_counter() - start, suite_out, data)
+
+
+def _cell_hint(entry: CatalogEntry, exc: BaseException) -> str:
+    """What a user can do about an error of the analysed cell: the catalog chose it, or can
+    choose another (its ``cell_id`` column)."""
+    if not str(exc).startswith("cell "):
+        return ""
+    if entry.cell_id is not None:
+        return " (the cell the catalog's field 'cell_id' names)"
+    return ("; the catalog's column 'cell_id' can name another cell of the crop to analyse "
+            "(empty: the cell with the largest ECS interface)")
 
 
 @dataclass(frozen=True)

@@ -13,9 +13,12 @@ A catalog is a CSV file with one row per crop and these columns (more columns ar
     source        where the crop group is: a local path, file://, http(s)://, s3:// URL of
                   .../labels/groundtruth/crop<N>, or a phantom recipe 'phantom:<recipe>?k=v&...'
 
-One extra column has a meaning: ``note``, free text shown on the crop's gallery card and its page
-(a caveat a reader should see there, as the study's crops whose labels CellMap may not publish
-yet). The others are kept and not used.
+Two extra columns have a meaning: ``note``, free text shown on the crop's gallery card and its
+page (a caveat a reader should see there, as the study's crops whose labels CellMap may not
+publish yet), and ``cell_id``, the id of the cell to analyse in that crop where it should not
+be the one with the largest ECS interface (SPEC step 1: "a caller may also name the cell"; say,
+a scattered fragment label that outranks the real cells); empty for the usual choice. The others
+are kept and not used.
 
 Rows are validated when the catalog is loaded; every bad row is named in one
 :class:`CatalogError`, a line each (the first :data:`MAX_ROW_PROBLEMS`, then a count of the rest),
@@ -70,6 +73,13 @@ class CatalogEntry:
     def note(self) -> str:
         """The catalog's ``note`` for this crop, shown on its card and page ('' for none)."""
         return str(self.extras.get("note") or "").strip()
+
+    @property
+    def cell_id(self) -> int | None:
+        """The cell the catalog names for analysis (its ``cell_id``), or None: the crop's cell
+        with the largest ECS interface is analysed."""
+        text = str(self.extras.get("cell_id") or "").strip()
+        return int(text) if text else None
 
     @property
     def is_phantom(self) -> bool:
@@ -184,6 +194,11 @@ def _check_row(path: Path, row_no: int, raw: Mapping[str, str],
             raise CatalogError(f"{label}: field 'source' has unsupported URL scheme {scheme!r} "
                                "(use a path, file://, http(s)://, s3:// or a phantom: recipe)")
     extras = {k: (v or "") for k, v in raw.items() if k not in REQUIRED_COLUMNS and k is not None}
+    named = str(extras.get("cell_id") or "").strip()
+    if named and (not named.isascii() or not named.isdigit() or not 0 < int(named) < 2**63):
+        raise CatalogError(f"{label}: field 'cell_id' {named!r} is not a cell id: a positive whole "
+                           "number below 2^63, the cell's id in the crop's 'cell' labels (leave it "
+                           "empty to analyse the cell with the largest ECS interface)")
     return CatalogEntry(row=row_no, extras=extras, **values)
 
 

@@ -99,6 +99,9 @@ def source_identity(entry: CatalogEntry, config: Config) -> dict[str, Any]:
         "ecs_classes": list(config.data.ecs_classes),
         "scale": config.data.scale,
     }
+    if entry.cell_id is not None:
+        # Only where the catalog names one: the usual choice keeps the identity it always had.
+        identity["cell_id"] = entry.cell_id
     if entry.is_phantom:
         # A phantom is made by code: a change to the generator is a change of the input.
         from .phantoms.layout import generator_hash
@@ -179,7 +182,8 @@ def stale_reasons(config: Config, entry: CatalogEntry, recorded: Mapping[str, An
                     and then_source.get("source") != now_source.get("source")):
                 continue   # a phantom replaced by data (or back): its source changed, no more
             reason = {"source.source": "its source changed",
-                      "source.generator": "the phantom generator changed"}.get(
+                      "source.generator": "the phantom generator changed",
+                      "source.cell_id": "the catalog's cell_id names another cell"}.get(
                           name, f"{name} {then} -> {now}")
             if reason not in reasons:
                 reasons.append(reason)

@@ -2520,3 +2520,96 @@ def test_a_patch_within_the_protrusion_trim_only_is_named_for_protrusion_alone(t
     assert (f"crop1: warning: no vertex of its {rows.loc['crop1', 'patch_faces']} patch faces is "
             "kept for protrusion: the patch lies within the trim") in err, err
     assert "kept for curvature" not in err
+
+
+def _fragment_crop(tmp_path):
+    """Two balls (cells 1 and 2, 112 nm) in ECS, and 1 % of the ECS voxels labelled 3,
+    scattered: the label with the largest ECS interface is a spray of single voxels, which
+    vanishes on the 16 nm working grid (a block of 2^3 voxels holds 4 of them almost never)."""
+    import dataclasses
+
+    z, y, x = np.indices((96, 96, 96))
+    cells = np.zeros((96, 96, 96), np.uint32)
+    cells[(z - 48) ** 2 + (y - 48) ** 2 + (x - 20) ** 2 <= 14 ** 2] = 1
+    cells[(z - 48) ** 2 + (y - 48) ** 2 + (x - 76) ** 2 <= 14 ** 2] = 2
+    spray = (np.random.default_rng(0).random(cells.shape) < 0.01) & (cells == 0)
+    cells[spray] = 3
+    ph = phantoms.make("sphere", radius_nm=112.0, margin_nm=32.0, voxel_nm=8.0)
+    return phantoms.write_crop(dataclasses.replace(ph, cells=cells, ecs=cells == 0),
+                               tmp_path / "bucket", dataset="ds", crop="crop1")
+
+
+def test_the_catalog_can_name_the_cell_to_analyse(tmp_path, capsys):
+    """SPEC step 1: "a caller may also name the cell". A crop whose largest-interface label is a
+    scattered fragment fails, and its error says how to name another cell; named in the
+    catalog's cell_id, that cell is analysed, the crop's page, Methods and the paper say so, and
+    check agrees. Naming another cell re-analyses that crop alone, for that reason; a cell the
+    crop lacks is an error of that crop, naming the field, and the others keep their results."""
+    source = _fragment_crop(tmp_path)
+    header = HEADER.rstrip("\n") + ",cell_id\n"
+    other = BALL.format(r=96)
+    cfg = _project(tmp_path, [])
+    (tmp_path / "crops.csv").write_text(header + f"crop1,ds,Liver,Chemical,,a,{source},\n"
+                                        f"crop2,ph-1,Liver,Rapid HPF,,b,{other},\n")
+    assert _build(cfg) == 1
+    err = capsys.readouterr().err
+    assert "crop1: cell 3 vanishes on the 16 nm working grid" in err
+    assert "the catalog's column 'cell_id' can name another cell of the crop to analyse" in err
+
+    def catalog(cell):
+        (tmp_path / "crops.csv").write_text(header + f"crop1,ds,Liver,Chemical,,a,{source},{cell}\n"
+                                            f"crop2,ph-1,Liver,Rapid HPF,,b,{other},\n")
+
+    catalog(2)
+    assert _build(cfg) == 0
+    store = Store(tmp_path / "results")
+    rows = store.read_per_crop().set_index("crop")
+    assert int(rows.loc["crop1", "cell_id"]) == 2
+    page = (tmp_path / "site" / "crops" / "crop1.html").read_text()
+    assert "analysed cell (id), named by the catalog" in page
+    assert "named by the catalog" not in (tmp_path / "site" / "crops" / "crop2.html").read_text()
+    methods = " ".join(re.sub(r"<[^>]+>", "", (tmp_path / "site" / "methods.html").read_text()).split())
+    assert "In crop1 the catalog names the cell instead (cell 2), and its page says so." in methods
+    numbers = (tmp_path / "paper" / "generated" / "numbers.tex").read_text()
+    assert "\\SitegenNamedCellstrue" in numbers
+    assert "\\providecommand{\\SitegenNamedCells}{crop1 (cell~2)}" in numbers
+    assert check(load_config(cfg)) == []
+    faces = int(rows.loc["crop1", "patch_faces"])
+
+    catalog(1)
+    capsys.readouterr()
+    assert _build(cfg) == 0
+    err = capsys.readouterr().err
+    assert "the catalog's cell_id names another cell" in err
+    assert "crop2" not in " ".join(line for line in err.splitlines() if "names another cell" in line)
+    rows = Store(tmp_path / "results").read_per_crop().set_index("crop")
+    assert int(rows.loc["crop1", "cell_id"]) == 1
+    # The balls are alike (1 and 2 are a voxel apart from mirror images): patches of a size.
+    assert abs(int(rows.loc["crop1", "patch_faces"]) - faces) < 0.2 * faces
+
+    catalog(99)
+    capsys.readouterr()
+    assert _build(cfg) == 1
+    err = capsys.readouterr().err
+    assert "crop1: cell 99 is not in the crop (cells present: 1, 2, 3) (the cell the catalog's " \
+           "field 'cell_id' names)" in err
+    assert set(Store(tmp_path / "results").read_per_crop()["crop"]) == {"crop2"}
+
+
+def test_a_crop_without_a_named_cell_keeps_its_fingerprint():
+    """The cell_id goes into a crop's identity only where the catalog names one, so that adding
+    the column leaves every other crop's stored results fresh."""
+    from sitegen.catalog import CatalogEntry
+    from sitegen.config import parse_config
+
+    cfg = parse_config({}, root=ROOT, where="(test)")
+    plain = CatalogEntry("c1", "ds", "Liver", "Chemical", "", "", BALL.format(r=96), 2)
+    empty = CatalogEntry("c1", "ds", "Liver", "Chemical", "", "", BALL.format(r=96), 2,
+                         extras={"cell_id": ""})
+    named = CatalogEntry("c1", "ds", "Liver", "Chemical", "", "", BALL.format(r=96), 2,
+                         extras={"cell_id": "4"})
+    assert freshness.source_identity(plain, cfg) == freshness.source_identity(empty, cfg)
+    assert "cell_id" not in freshness.source_identity(plain, cfg)
+    assert freshness.source_identity(named, cfg)["cell_id"] == 4
+    assert freshness.crop_fingerprint(plain, cfg, "v") == freshness.crop_fingerprint(empty, cfg, "v")
+    assert freshness.crop_fingerprint(plain, cfg, "v") != freshness.crop_fingerprint(named, cfg, "v")

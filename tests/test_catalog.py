@@ -111,6 +111,28 @@ def test_demo_catalog_covers_every_tissue_and_prep():
     assert all(e.is_phantom for e in catalog)
 
 
+def test_a_catalog_may_name_the_cell_of_a_crop(tmp_path):
+    """The optional column cell_id names the cell to analyse (SPEC step 1); empty, the usual
+    choice. The id as written is kept whole, up to the largest a label may hold."""
+    header = HEADER.rstrip("\n") + ",cell_id\n"
+    row = GOOD.rstrip("\n")
+    path = _write(tmp_path, row + ",\n", row.replace("crop1", "crop2") + ", 7 \n",
+                  row.replace("crop1", "crop3") + f",{2**63 - 1}\n", header=header)
+    catalog = load_catalog(path)
+    assert [e.cell_id for e in catalog] == [None, 7, 2**63 - 1]
+    assert load_catalog(_write(tmp_path, GOOD)).entries[0].cell_id is None   # no such column
+
+
+@pytest.mark.parametrize("value", ["0", "-3", "1.5", "7a", "1e3", str(2**63), "\u0663"])
+def test_a_cell_id_that_is_not_one_names_the_row_and_the_field(tmp_path, value):
+    header = HEADER.rstrip("\n") + ",cell_id\n"
+    path = _write(tmp_path, GOOD.rstrip("\n") + f",{value}\n", header=header)
+    with pytest.raises(CatalogError, match=re.escape(
+            f"{path}: row 2 (crop1): field 'cell_id' {value!r} is not a cell id: a positive "
+            "whole number below 2^63")):
+        load_catalog(path)
+
+
 def test_unknown_prep(tmp_path):
     path = _write(tmp_path, GOOD, "crop2,ds-1,Liver,chemical,,x,phantom:sphere\n")
     with pytest.raises(CatalogError, match=re.escape(f"{path}: row 3 (crop2): field 'prep' has "

@@ -215,6 +215,27 @@ def test_methods_compile_with_measurement_figures(tmp_path):
 
 
 @needs_tex
+def test_cells_the_catalog_named_are_listed_in_the_compiled_methods(tmp_path):
+    """Where the catalog named the analysed cell of some crops (their manifest records of the
+    source hold a cell_id), the methods' cell choice lists them, and the text compiles; a crop
+    name's underscore is escaped there."""
+    store = study_store(tmp_path / "results")
+    crops = list(store.read_per_crop()["crop"])[:2]
+    for crop, cell in zip(crops, (7, 12)):
+        store.update_manifest(crop=crop, entry={"source": {"source": "x", "cell_id": cell}})
+    config = study_config(tmp_path, store)
+    render_paper(config, store, config.path("paper"))
+    numbers = (config.path("paper") / NUMBERS_FILE).read_text()
+    assert "\\SitegenNamedCellstrue" in numbers
+    assert (f"\\providecommand{{\\SitegenNamedCells}}{{{crops[0]} (cell~7) \\SitegenAnd{{}} "
+            f"{crops[1]} (cell~12)}}") in numbers
+    pdf = compile_pdf(config.path("paper"))
+    _assert_clean_log(pdf)
+    assert _has_words(_pdf_words(pdf), f"For{crops[0]}(cell7)and{crops[1]}(cell12)the"
+                                        "cropcatalognamesthecelltoanalyseinstead.")
+
+
+@needs_tex
 def test_catalog_specials_compile_and_print_as_written(tmp_path):
     store = study_store(tmp_path / "results")
     candidate = store.read_table("outliers")["crop"].iloc[0]

@@ -37,6 +37,7 @@ from sitegen.render.views import (SHOWN_COLUMNS, TABLE_KEYS, RowView, crop_prove
                                   empty_table_text, flat_cut_bracket, measured_span,
                                   measured_value, names_tubules, no_kind_choice, number_attrs,
                                   number_text, row_key, table_rows, table_view)
+from sitegen.render.views import named_cells as views_named_cells
 from sitegen.render.views import suite_origin as views_suite_origin
 from sitegen.stats import PREP_CHEMICAL, PREP_HPF, gap_counts
 from sitegen.store import PUBLISHED_FILES
@@ -289,6 +290,13 @@ class PageGlobals:
     def references(self) -> Markup:
         """The numbered reference list, with DOI links."""
         return self._render_block("_references.html", refs=REFERENCES)
+
+    def named_cells(self) -> list[dict[str, Any]]:
+        """The crops whose cell the catalog named instead of the usual choice (its ``cell_id``
+        column), each as ``crop`` and ``cell``, in the store's order; empty for none."""
+        crops = [str(c) for c in self.data.per_crop["crop"]]
+        return [{"crop": crop, "cell": cell}
+                for crop, cell in views_named_cells(self.data.manifest, crops)]
 
     def cite(self, *numbers: int) -> Markup:
         """A citation of the numbered references, linked to the list: [1, 3]."""

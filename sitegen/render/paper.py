@@ -45,7 +45,8 @@ from sitegen.render.format import MISSING, fmt, kind_of
 from sitegen.render.quantities import (QUANTITY_TABLES, TABLE_KEYS, Quantity, collect_quantities, has_all_figures, quoted_config)
 from sitegen.render.stamp import STAMP_FILE, write_stamp
 from sitegen.render.urls import SITE_URL_ENV, site_url_from_env
-from sitegen.render.views import cell_fraction_mirror, empty_table_text, names_tubules, suite_origin
+from sitegen.render.views import (cell_fraction_mirror, empty_table_text, named_cells,
+                                  names_tubules, suite_origin)
 from sitegen.store import Store, write_text_unless_same
 
 __all__ = ["render_paper", "table_cells", "Cell", "PaperError", "numbers_tex", "read_numbers",
@@ -672,12 +673,21 @@ def _identity_comment(q: Quantity) -> str:
     return q.origin
 
 
+def _named_list(named: Sequence[tuple[str, int]]) -> str:
+    """'crop2 (cell~7), crop4 (cell~1) \\SitegenAnd{} crop5 (cell~3)', crop names escaped."""
+    items = [f"{escape_latex(crop)} (cell~{int(cell)})" for crop, cell in named]
+    if len(items) <= 1:
+        return "".join(items)
+    return ", ".join(items[:-1]) + r" \SitegenAnd{} " + items[-1]
+
+
 def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str = "",
                 ecs_has_bm: bool = False, calibrated_count: bool = False,
                 suite_imported: bool = False, suite_region_rows: bool = True,
                 consilience_table: bool = True, site_url: str | None = None,
                 switches: bool = True, tubule_groups: bool = False,
-                cell_fraction_mirror: bool = False) -> str:
+                cell_fraction_mirror: bool = False,
+                named: Sequence[tuple[str, int]] = ()) -> str:
     """The text of ``numbers.tex``: one ``\\newcommand`` per quantity, with its identity.
 
     ``\\ifSitegenMeasured`` is true when the manifest holds every figure of
@@ -697,6 +707,9 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
     volume fraction is one minus its ECS fraction
     (:func:`sitegen.render.views.cell_fraction_mirror`: the two measures' rows are then one
     measure, counted twice among the q-values, as Results says);
+    ``\\ifSitegenNamedCells`` when the catalog named the analysed cell of some crops (``named``,
+    (crop, cell) pairs: :func:`sitegen.render.views.named_cells`), which ``\\SitegenNamedCells``
+    then lists ("crop2 (cell 7) and crop5 (cell 3)"), as the site's Methods do;
     ``\\ifSitegenSiteUrl`` when the published site's address is known
     (``site_url``, from ``$SITEGEN_SITE_URL`` as for the site's Neuroglancer links), which
     ``\\SitegenSiteUrl`` then holds, so the text can say where the companion site is. The methods section places its floats by these flags, never inside a
@@ -735,6 +748,10 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
             r"\newif\ifSitegenCellFractionMirror",
             r"\SitegenCellFractionMirrortrue" if cell_fraction_mirror
             else r"\SitegenCellFractionMirrorfalse",
+            r"\newif\ifSitegenNamedCells",
+            r"\SitegenNamedCellstrue" if named else r"\SitegenNamedCellsfalse",
+            # \providecommand, as \SitegenSiteUrl: a text, not one of the store's numbers.
+            r"\providecommand{\SitegenNamedCells}{" + _named_list(named) + "}",
             *_SUITE_TABLE_REFERENCE, *_site_url_lines(site_url)]
     for q in quantities:
         # '%' in a comment line would end nothing, but a newline inside `what` would; keep one line.
@@ -883,6 +900,7 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
         tubule_groups=names_tubules(store.read_table("region_matched")["region_group"]),
         cell_fraction_mirror=bool(parts.get("suite_stats_native", ((), ()))[1])
         and cell_fraction_mirror(store.read_suite("native_volume_fraction")) is not None,
+        named=named_cells(store.read_manifest(), [str(c) for c in per_crop["crop"]]),
         site_url=site_url_from_env(), switches=not prefix)))
     written.append(_write_text(out / QUANTITIES_FILE, json.dumps(
         {"store": str(store.root.resolve()), "quantities": [q.to_json() for q in quantities]},

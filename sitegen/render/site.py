@@ -77,8 +77,8 @@ from sitegen.render.references import READING_GUIDE
 from sitegen.render.search import write_search_index
 from sitegen.render.urls import relative_url, site_url_from_env
 from sitegen.render.views import (CROP_STAT_COLUMNS, TABLE_KEYS, RowView, column_header,
-                                  column_tip, crop_suite_columns, is_text_column, number_attrs,
-                                  number_text, text_cell)
+                                  column_tip, crop_suite_columns, is_text_column, named_cell,
+                                  number_attrs, number_text, text_cell)
 from sitegen.stats import build_tables
 
 # TABLE_KEYS (sitegen.schema) and READING_GUIDE (references) are defined once elsewhere; they are
@@ -420,6 +420,8 @@ def _render_crop_page(ctx: Context, entry, hist) -> str:
             if c.startswith("gap_clim_") and _no_kept_gap(row):
                 # The range a crop without a gap is stored with draws nothing: its card says n/a.
                 label += " (unused: no vertex kept for g)"
+            elif c == "cell_id" and named_cell(ctx.data.manifest, entry.crop) is not None:
+                label += ", named by the catalog"
             elif c.startswith("gap_clim_") and not ctx.assets[entry.crop].has_mesh:
                 # The row keeps the range its 3D view was coloured by; this page draws none.
                 label += " (of the 3D view; no mesh of this crop here)"

@@ -19,7 +19,7 @@ from markupsafe import Markup
 from sitegen.render.format import MISSING, fmt, kind_of
 from sitegen.schema import PER_CROP_COLUMNS, TABLE_COLUMNS, TABLE_KEYS
 
-__all__ = ["empty_table_text", "TABLE_KEYS", "SHOWN_COLUMNS", "CROP_STAT_COLUMNS", "CROP_SUITE_COLUMNS", "crop_suite_columns", "crop_provenance",
+__all__ = ["empty_table_text", "named_cell", "named_cells", "TABLE_KEYS", "SHOWN_COLUMNS", "CROP_STAT_COLUMNS", "CROP_SUITE_COLUMNS", "crop_suite_columns", "crop_provenance",
            "column_header", "display_units", "is_text_column", "text_cell", "row_key", "number_attrs", "number_text", "RowView",
            "table_rows", "table_view", "measured_value", "measured_span", "MISSING"]
 
@@ -526,3 +526,18 @@ def suite_origin(topology: pd.DataFrame | None) -> str | None:
     own = (pd.to_numeric(topology["extrema_area_um2"], errors="coerce").notna()
            if "extrema_area_um2" in topology.columns else pd.Series(False, index=topology.index))
     return "computed" if own.all() else "imported" if not own.any() else "mixed"
+
+
+def named_cell(manifest: Mapping[str, Any], crop: str) -> int | None:
+    """The cell the catalog named for ``crop`` when it was analysed (its manifest record of the
+    source holds it; :func:`sitegen.freshness.source_identity`), or None: the usual choice."""
+    record = (manifest.get("crops") or {}).get(crop)
+    source = record.get("source") if isinstance(record, Mapping) else None
+    named = source.get("cell_id") if isinstance(source, Mapping) else None
+    return int(named) if isinstance(named, int) else None
+
+
+def named_cells(manifest: Mapping[str, Any], crops: Sequence[str]) -> list[tuple[str, int]]:
+    """(crop, cell) of each of ``crops`` whose cell the catalog named (:func:`named_cell`), in
+    their order."""
+    return [(c, n) for c in crops if (n := named_cell(manifest, c)) is not None]

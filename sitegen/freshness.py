@@ -126,7 +126,9 @@ def suite_fingerprint(entry: CatalogEntry, config: Config, version: str | None =
     """A hash of everything a crop's wider-suite rows depend on. Kept apart from
     :func:`crop_fingerprint`, so that a change of ``[suite]`` re-runs the suite alone, and a
     change of an ``[analysis]`` key the suite does not use re-runs Metric 8 alone."""
-    return _hash({"source": source_identity(entry, config), "suite": suite_dict(config),
+    # The suite measures the whole crop, whichever cell Metric 8 analyses.
+    source = {k: v for k, v in source_identity(entry, config).items() if k != "cell_id"}
+    return _hash({"source": source, "suite": suite_dict(config),
                   "code": version or suite_code_version()})
 
 

@@ -2581,6 +2581,8 @@ def test_the_catalog_can_name_the_cell_to_analyse(tmp_path, capsys):
     assert _build(cfg) == 0
     err = capsys.readouterr().err
     assert "the catalog's cell_id names another cell" in err
+    # The wider suite measures the whole crop, whichever cell: its rows stay.
+    assert "crop1: cell 1" in err and "Metric 8 alone, its wider-suite rows are fresh" in err
     assert "crop2" not in " ".join(line for line in err.splitlines() if "names another cell" in line)
     rows = Store(tmp_path / "results").read_per_crop().set_index("crop")
     assert int(rows.loc["crop1", "cell_id"]) == 1
@@ -2613,3 +2615,5 @@ def test_a_crop_without_a_named_cell_keeps_its_fingerprint():
     assert freshness.source_identity(named, cfg)["cell_id"] == 4
     assert freshness.crop_fingerprint(plain, cfg, "v") == freshness.crop_fingerprint(empty, cfg, "v")
     assert freshness.crop_fingerprint(plain, cfg, "v") != freshness.crop_fingerprint(named, cfg, "v")
+    # The wider suite measures the whole crop, whichever cell is analysed: not re-run for it.
+    assert freshness.suite_fingerprint(plain, cfg, "s") == freshness.suite_fingerprint(named, cfg, "s")

@@ -279,15 +279,31 @@ def test_every_cells_box_found_in_one_pass_gives_the_meshes_of_its_own_scan(crop
     import sitegen.analysis.cells as cells_module
 
     fast = cell_surfaces(crop_cells, (native,) * 3, offset_nm=_CELLS_OFFSET)
-    monkeypatch.setattr(cells_module, "_ONE_PASS_MAX_ID", 0)
+    monkeypatch.setattr(cells_module, "_native_boxes", lambda cells, ids: {})
     slow = cell_surfaces(crop_cells, (native,) * 3, offset_nm=_CELLS_OFFSET)
     assert sorted(fast) == sorted(slow) and len(fast) >= 2
     for cid in fast:
         np.testing.assert_array_equal(fast[cid][0], slow[cid][0])
         np.testing.assert_array_equal(fast[cid][1], slow[cid][1])
-    boxes = cells_module._native_boxes(crop_cells, np.array([5, 9, 12, 20]))
+
+
+@pytest.mark.parametrize("renumbered", [False, True])
+def test_each_cells_native_box_is_its_bounding_box(crop_cells, monkeypatch, renumbered):
+    """_native_boxes: the bounding box of every id, read directly or, for large ids, after
+    numbering them 1..n in slabs (here slabs of a few planes, so that boxes span several), with
+    ids far beyond the direct reach and a float's (2**62 + id: compared as floats, uint64 ids
+    against the int64 list numbered every cell alike)."""
+    import sitegen.analysis.cells as cells_module
+
+    cells = crop_cells.astype(np.uint64)
+    if renumbered:
+        cells[cells > 0] += np.uint64(2**62)
+        monkeypatch.setattr(cells_module, "_SLAB_VOXELS", 5 * 48 * 48)
+    ids = np.unique(cells[cells > 0])
+    boxes = cells_module._native_boxes(cells, ids)
+    assert sorted(boxes) == [int(i) for i in ids]
     for cid, box in boxes.items():
-        where = np.argwhere(crop_cells == cid)
+        where = np.argwhere(cells == cid)
         assert [(s.start, s.stop) for s in box] == list(zip(where.min(0), where.max(0) + 1))
 
 

@@ -62,14 +62,36 @@ def cell_surfaces(cells, voxel_size_nm, *, offset_nm=(0.0, 0.0, 0.0),
     return out
 
 
-#: Below this largest id, every cell's box is found in one pass (``find_objects`` lists a slot
-#: per id up to the largest); above it (ids like 2**40), each cell's own scan finds its box.
-_ONE_PASS_MAX_ID = 1 << 24
+#: Below this largest id, ``find_objects`` reads the ids as they are (it keeps a slot per id up
+#: to the largest, about 50 bytes each); above it (CellMap's ids run to millions, and to 2**40),
+#: the ids are first numbered 1..n, slab by slab.
+_DIRECT_MAX_ID = 1 << 20
+#: Native voxels per slab when the ids are renumbered (their numbers take 8 bytes each).
+_SLAB_VOXELS = 1 << 22
 
 
 def _native_boxes(cells: np.ndarray, ids: np.ndarray) -> dict[int, tuple[slice, slice, slice]]:
-    """Each present cell's bounding box on the native grid, found in one pass over the crop."""
-    if not len(ids) or int(ids[-1]) >= _ONE_PASS_MAX_ID:
+    """Each present cell's bounding box on the native grid (``ids``: the crop's sorted non-zero
+    ids), found in one pass over the crop."""
+    if not len(ids):
         return {}
-    found = ndimage.find_objects(cells, max_label=int(ids[-1]))
-    return {int(i): found[int(i) - 1] for i in ids if found[int(i) - 1] is not None}
+    if int(ids[-1]) < _DIRECT_MAX_ID:
+        found = ndimage.find_objects(cells, max_label=int(ids[-1]))
+        return {int(i): found[int(i) - 1] for i in ids if found[int(i) - 1] is not None}
+    lo = np.full((len(ids), 3), np.iinfo(np.int64).max)
+    hi = np.zeros((len(ids), 3), np.int64)
+    step = max(1, _SLAB_VOXELS // max(1, cells.shape[1] * cells.shape[2]))
+    for z0 in range(0, cells.shape[0], step):
+        slab = cells[z0:z0 + step]
+        # In the ids' own type: searchsorted would compare uint64 with int64 as floats, which
+        # tell 2**62 + 1 from 2**62 + 2 apart no more.
+        number = np.searchsorted(ids, slab.astype(ids.dtype, copy=False)) + 1   # 1..n
+        number[slab == 0] = 0
+        for k, box in enumerate(ndimage.find_objects(number, max_label=len(ids))):
+            if box is not None:
+                start = (box[0].start + z0, box[1].start, box[2].start)
+                stop = (box[0].stop + z0, box[1].stop, box[2].stop)
+                lo[k] = np.minimum(lo[k], start)
+                hi[k] = np.maximum(hi[k], stop)
+    return {int(i): tuple(slice(int(a), int(b)) for a, b in zip(lo[k], hi[k]))
+            for k, i in enumerate(ids) if hi[k, 0] > 0}

@@ -185,7 +185,7 @@ def stale_reasons(config: Config, entry: CatalogEntry, recorded: Mapping[str, An
                 continue   # a phantom replaced by data (or back): its source changed, no more
             reason = {"source.source": "its source changed",
                       "source.generator": "the phantom generator changed",
-                      "source.cell_id": "the catalog's cell_id names another cell"}.get(
+                      "source.cell_id": "the catalog's cell_id changed"}.get(
                           name, f"{name} {then} -> {now}")
             if reason not in reasons:
                 reasons.append(reason)

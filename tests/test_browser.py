@@ -1044,7 +1044,7 @@ def test_a_box_that_overflows_by_a_few_pixels_is_a_keyboard_stop(server, page):
 
 def _results(page) -> list[list[str]]:
     """The search results shown: (href as written, title) each."""
-    return page.evaluate("""() => [...document.querySelectorAll('#site-search-results li a')]
+    return page.evaluate("""() => [...document.querySelectorAll('#sitegen-search-results li a')]
         .map(a => [a.getAttribute('href'), a.querySelector('.search-title').textContent])""")
 
 
@@ -1056,15 +1056,15 @@ def test_search_finds_a_crop_and_a_methods_section_and_goes_there(server, page):
     page.goto(f"{server}/study/{REPO}/results.html", wait_until="load")
     assert page.evaluate("() => window.sitegenSearchIndex") is None   # not loaded with the page
     page.keyboard.press("/")
-    assert page.evaluate("() => document.activeElement.id") == "site-search-input"
+    assert page.evaluate("() => document.activeElement.id") == "sitegen-search-input"
     page.keyboard.type("crop1033")
-    page.wait_for_selector("#site-search-results li")
+    page.wait_for_selector("#sitegen-search-results li")
     found = _results(page)
     assert found[0] == ["./crops/crop1033.html", "crop1033: Cortex, Chemical"], found
     page.keyboard.press("Enter")
     page.wait_for_url(f"**/study/{REPO}/crops/crop1033.html")
-    page.fill("#site-search-input", "contact gap")
-    page.wait_for_selector("#site-search-results li")
+    page.fill("#sitegen-search-input", "contact gap")
+    page.wait_for_selector("#sitegen-search-results li")
     found = _results(page)
     hrefs = [href for href, _ in found]
     assert "../methods.html#sec-6-contact-gap-g" in hrefs[:3], found
@@ -1074,16 +1074,25 @@ def test_search_finds_a_crop_and_a_methods_section_and_goes_there(server, page):
     assert page.evaluate("() => document.activeElement.getAttribute('href')") == hrefs[1]
     page.keyboard.press("ArrowUp")
     page.keyboard.press("ArrowUp")
-    assert page.evaluate("() => document.activeElement.id") == "site-search-input"
+    assert page.evaluate("() => document.activeElement.id") == "sitegen-search-input"
+    # Escape from a result closes the results and takes the focus back to the box, which does
+    # not open them again.
+    page.keyboard.press("ArrowDown")
     page.keyboard.press("Escape")
-    assert page.locator("#site-search-results").is_hidden()
-    page.fill("#site-search-input", "contact gap")
-    page.locator("#site-search-results a", has_text="6. Contact gap g").first.click()
+    assert page.locator("#sitegen-search-results").is_hidden()
+    assert page.evaluate("() => document.activeElement.id") == "sitegen-search-input"
+    # Tab past the box's results closes them too.
+    page.fill("#sitegen-search-input", "contact gap")
+    page.wait_for_selector("#sitegen-search-results li")
+    page.locator("main a").first.focus()
+    assert page.locator("#sitegen-search-results").is_hidden()
+    page.fill("#sitegen-search-input", "contact gap")
+    page.locator("#sitegen-search-results a", has_text="6. Contact gap g").first.click()
     page.wait_for_url(f"**/study/{REPO}/methods.html#sec-6-contact-gap-g")
     assert page.locator("#sec-6-contact-gap-g").count() == 1
     # A new page loads the index anew: the box says so until it has, then answers.
-    page.fill("#site-search-input", "zzzqqq")
-    page.wait_for_function("""() => document.getElementById('site-search-count').textContent
+    page.fill("#sitegen-search-input", "zzzqqq")
+    page.wait_for_function("""() => document.getElementById('sitegen-search-count').textContent
         .startsWith('Nothing on this site matches')""")
     assert page.watch.errors == [] and page.watch.failed == [] and page.watch.outside == []
 
@@ -1093,19 +1102,51 @@ def test_search_matches_every_word_whatever_the_case_and_marks_them(server, page
     marked in its snippet; a page's own heading outranks a passing mention (Liver HPF crops
     first for "liver hpf", and each of them is one)."""
     page.goto(f"{server}/study/{REPO}/index.html", wait_until="load")
-    page.fill("#site-search-input", "LIVER hpf")
-    page.wait_for_selector("#site-search-results li")
+    page.fill("#sitegen-search-input", "LIVER hpf")
+    page.wait_for_selector("#sitegen-search-results li")
     found = _results(page)
     crops = [title for href, title in found if "/crops/" in href]
     assert crops and all(t.endswith("Liver, Rapid HPF") for t in crops), found
     assert found[0][1].endswith("Liver, Rapid HPF"), found
-    marks = page.evaluate("""() => [...document.querySelectorAll('#site-search-results li')]
+    marks = page.evaluate("""() => [...document.querySelectorAll('#sitegen-search-results li')]
         .map(li => [...li.querySelectorAll('mark')].map(m => m.textContent.toLowerCase()))""")
-    text = page.evaluate("""() => [...document.querySelectorAll('#site-search-results li')]
+    text = page.evaluate("""() => [...document.querySelectorAll('#sitegen-search-results li')]
         .map(li => li.textContent.toLowerCase())""")
     assert all("liver" in t and "hpf" in t for t in text), text
     assert any(m for m in marks), marks
     assert all(set(m) <= {"liver", "hpf"} for m in marks), marks
+
+
+def test_a_result_clicked_in_a_browser_that_does_not_focus_links_still_opens(server, page):
+    """Safari and iOS do not focus a link on a click: the box loses the focus to no element,
+    and results that closed then were gone from under the pointer before the click landed.
+    Emulated here: the mouse-down takes the focus from the box and gives it to nothing."""
+    page.goto(f"{server}/study/{REPO}/index.html", wait_until="load")
+    page.fill("#sitegen-search-input", "crop1033")
+    page.wait_for_selector("#sitegen-search-results li")
+    page.evaluate("""() => document.querySelectorAll('#sitegen-search-results a').forEach(a =>
+        a.addEventListener('mousedown', e => { e.preventDefault(); document.activeElement.blur(); }))""")
+    page.locator("#sitegen-search-results a").first.click()
+    page.wait_for_url(f"**/study/{REPO}/crops/crop1033.html")
+    assert page.watch.errors == []
+
+
+def test_search_marks_the_words_where_they_are_in_text_whose_folding_changes_its_length(
+        server, page):
+    """Folding a text for the search can change its length (an accent written as a character
+    of its own goes; a Hangul syllable becomes three letters): the snippet still marks the very
+    words searched for, in the text as written."""
+    page.goto(f"{server}/demo/{REPO}/index.html", wait_until="load")
+    page.evaluate("""() => { window.sitegenSearchIndex = [
+        {u: "a.html", p: "A", h: "", t: "Le\u0301tude du 한국 gap entre les membranes, et curvature"}];
+      const s = document.createElement('script'); s.src = 'data:text/javascript,0';
+      document.documentElement.dataset.searchIndex = s.src; }""")
+    page.fill("#sitegen-search-input", "gap membranes etude")
+    page.wait_for_selector("#sitegen-search-results li")
+    marks = page.evaluate("""() => [...document.querySelectorAll('#sitegen-search-results mark')]
+        .map(m => m.textContent)""")
+    assert marks == ["e\u0301tude", "gap", "membranes"], marks
+    assert page.watch.errors == []
 
 
 def test_search_shows_catalog_text_as_text_and_works_from_file_urls(page, tmp_path_factory):
@@ -1114,12 +1155,12 @@ def test_search_shows_catalog_text_as_text_and_works_from_file_urls(page, tmp_pa
     runs."""
     site = built_site("demo", tmp_path_factory).site
     page.goto((site / "methods.html").as_uri(), wait_until="load")
-    page.fill("#site-search-input", "pwned")
-    page.wait_for_selector("#site-search-results li")
+    page.fill("#sitegen-search-input", "pwned")
+    page.wait_for_selector("#sitegen-search-results li")
     found = _results(page)
     assert found[0][0] == "./crops/crop9003.html", found
     assert page.evaluate("() => window.__pwned") is None
-    assert "<script>window.__pwned" in page.inner_text("#site-search-results li")
+    assert "<script>window.__pwned" in page.inner_text("#sitegen-search-results li")
     page.keyboard.press("Enter")
     page.wait_for_url("**/crops/crop9003.html")
     assert page.evaluate("() => window.__pwned") is None
@@ -1132,9 +1173,9 @@ def test_search_results_fit_the_screen_and_pass_axe(server, page, width):
     open passes the automated accessibility audit."""
     page.set_viewport_size({"width": width, "height": 800})
     page.goto(f"{server}/demo/{REPO}/gallery.html", wait_until="load")
-    page.fill("#site-search-input", "gap")
-    page.wait_for_selector("#site-search-results li")
-    box = page.locator("#site-search-results").bounding_box()
+    page.fill("#sitegen-search-input", "gap")
+    page.wait_for_selector("#sitegen-search-results li")
+    box = page.locator("#sitegen-search-results").bounding_box()
     assert box["x"] >= 0 and box["x"] + box["width"] <= width, box
     assert page.evaluate("() => document.documentElement.scrollWidth") <= width
     assert _axe(page) == []

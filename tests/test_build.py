@@ -2580,10 +2580,10 @@ def test_the_catalog_can_name_the_cell_to_analyse(tmp_path, capsys):
     capsys.readouterr()
     assert _build(cfg) == 0
     err = capsys.readouterr().err
-    assert "the catalog's cell_id names another cell" in err
+    assert "the catalog's cell_id changed" in err
     # The wider suite measures the whole crop, whichever cell: its rows stay.
     assert "crop1: cell 1" in err and "Metric 8 alone, its wider-suite rows are fresh" in err
-    assert "crop2" not in " ".join(line for line in err.splitlines() if "names another cell" in line)
+    assert "crop2" not in " ".join(line for line in err.splitlines() if "cell_id changed" in line)
     rows = Store(tmp_path / "results").read_per_crop().set_index("crop")
     assert int(rows.loc["crop1", "cell_id"]) == 1
     # The balls are alike (1 and 2 are a voxel apart from mirror images): patches of a size.

@@ -219,15 +219,20 @@ def test_cells_the_catalog_named_are_listed_in_the_compiled_methods(tmp_path):
     """Where the catalog named the analysed cell of some crops (their manifest records of the
     source hold a cell_id), the methods' cell choice lists them, and the text compiles; a crop
     name's underscore is escaped there."""
-    store = study_store(tmp_path / "results")
+    def underscore(per_crop):
+        per_crop.loc[per_crop.index[0], "crop"] = "crop_x1"
+        return per_crop
+
+    store = study_store(tmp_path / "results", edit=underscore)
     crops = list(store.read_per_crop()["crop"])[:2]
+    assert crops[0] == "crop_x1"
     for crop, cell in zip(crops, (7, 12)):
         store.update_manifest(crop=crop, entry={"source": {"source": "x", "cell_id": cell}})
     config = study_config(tmp_path, store)
     render_paper(config, store, config.path("paper"))
     numbers = (config.path("paper") / NUMBERS_FILE).read_text()
     assert "\\SitegenNamedCellstrue" in numbers
-    assert (f"\\providecommand{{\\SitegenNamedCells}}{{{crops[0]} (cell~7) \\SitegenAnd{{}} "
+    assert (f"\\providecommand{{\\SitegenNamedCells}}{{crop\\_x1 (cell~7) \\SitegenAnd{{}} "
             f"{crops[1]} (cell~12)}}") in numbers
     pdf = compile_pdf(config.path("paper"))
     _assert_clean_log(pdf)

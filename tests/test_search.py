@@ -29,10 +29,10 @@ PAGE = """<!DOCTYPE html><html><head><title>Methods | A &amp; B</title>
 <p>Alpha words.</p><ul><li>listed</li><li>item</li></ul>
 <div class="table-block"><p class="table-caption">A caption</p>
 <table><tr><th>header cell</th><td>0.123</td></tr></table></div>
-<p>Inline <math><mi>H</mi></math> maths.</p>
+<p>Inline <math><mi>H</mi></math> maths.<svg><title>an icon</title></svg></p>
 <h3>No id here</h3>
 <p>Still section A.</p>
-<h2 id="sec-b">B. Second</h2>
+<h2 id="sec-b">B.<br>Second</h2>
 <div class="cards"><article class="card"><h2 class="card-title">crop7</h2><div><p>card text</p></div></article></div>
 <p class="search-skip">repeated <span>boilerplate</span></p>
 <details class="definitions"><summary>Definitions</summary><dl><dt>term</dt><dd>defined</dd></dl></details>
@@ -46,7 +46,8 @@ def test_a_page_is_cut_at_its_headings_with_ids_and_keeps_only_its_prose():
     """Each heading with an id starts a section; a heading without one is text of the section
     it is in; the h1 names the part before the first; the title, entities and inline code come
     through as text; tables (their caption stays), navigation, scripts, maths, the gallery's
-    cards, definitions, what a template marks search-skip, the header and the footer do not."""
+    cards, definitions, what a template marks search-skip, the header and the footer do not (an
+    SVG's own <title> is not the page's); a break in a heading parts its words."""
     title, sections = page_sections(PAGE)
     assert title == "Methods | A & B"
     assert sections == [
@@ -117,20 +118,28 @@ def test_a_crop_is_found_by_its_name_tissue_region_and_dataset(demo):
         assert str(value) in entry["t"] + entry["h"], value
     assert "Values of the crop's row" not in entry["t"]
     assert "per_crop.csv" not in entry["t"]
+    # Nor the headings every crop page has.
+    assert "Statistics" not in entry["t"] and "wider metric suite" not in entry["t"]
 
 
-def test_the_index_holds_no_build_time_and_no_markup_that_ends_its_script(demo, tmp_path):
+def test_the_index_holds_no_build_time_and_the_catalogs_text_as_text(demo):
     """The footer's build time stays out, so that a build that changed nothing writes the same
-    index (the site is then kept byte for byte); the hostile catalog text is in it as text,
-    with its '</' written so that it cannot close the index's script; two writes of the same
-    pages are the same bytes."""
+    index (the site is then kept byte for byte: test_site's
+    test_a_render_that_changes_nothing_leaves_the_site_as_it_was, and the same index from a
+    second render in test_a_second_render_draws_nothing_and_writes_the_same_images); the
+    hostile catalog text is in it as text, for site.js to show as text."""
     built, text, entries = demo
     assert "Built " not in text
     assert not re.search(r"\d{4}-\d\d-\d\d \d\d:\d\d UTC", text)
-    assert "</" not in text
     assert any(HOSTILE in e["t"] for e in entries)
-    pages = [page for _, page, _ in PAGES]
-    for page in pages:
-        (tmp_path / page).write_bytes((built.site / page).read_bytes())
-    first = write_search_index(tmp_path, pages, "t").read_bytes()
-    assert write_search_index(tmp_path, pages, "t").read_bytes() == first
+
+
+def test_the_two_separators_json_holds_raw_never_reach_the_script(tmp_path):
+    """U+2028 and U+2029 may stand raw in a JSON string but not, before ES2019, in a script:
+    like any whitespace they become one space, in the title and heading too."""
+    (tmp_path / "p.html").write_text("<title>P\u2029| S</title><main><h1>H\u2028I</h1>"
+                                     "<p>a\u2028b\u2029c</p></main>", encoding="utf-8")
+    text = write_search_index(tmp_path, ["p.html"], "S").read_text(encoding="utf-8")
+    assert "\u2028" not in text and "\u2029" not in text
+    body = text.split("window.sitegenSearchIndex = ", 1)[1].rstrip().rstrip(";")
+    assert json.loads(body) == [{"u": "p.html", "p": "P", "h": "H I", "t": "a b c"}]

@@ -1251,6 +1251,10 @@ def test_a_second_render_draws_nothing_and_writes_the_same_images(demo, tmp_path
     assert len(images) > 60
     for rel in images:
         assert (again / rel).read_bytes() == (demo.site / rel).read_bytes(), rel
+    # The search index holds no build time: a second render writes it again to the byte.
+    from sitegen.render.search import INDEX_FILE
+
+    assert (again / INDEX_FILE).read_bytes() == (demo.site / INDEX_FILE).read_bytes()
 
 
 def test_a_render_that_changes_nothing_leaves_the_site_as_it_was(tmp_path):

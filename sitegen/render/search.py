@@ -8,12 +8,14 @@ page-relative link and its running text.
 
 What is read is the text a reader searches for: the prose, the headings, lists and captions.
 Left out are the parts that would bury it: tables (their numbers and the column definitions
-repeated on every crop page; a table's caption stays), the navigation, scripts, mathematics
+repeated on every crop page; the caption sitegen writes above a table stays, a ``<caption>``
+inside one goes with it), the navigation, scripts, mathematics
 (MathML reads as a run of symbols), the gallery's cards (each crop has its own page, where its
 card's name, tissue, preparation and region are indexed; its statistics and links are not) and
 the footer (it holds the build time, and the index must be the same bytes when
 nothing a reader sees changed: :func:`sitegen.render.site.render_site` keeps a site whose files
-are unchanged).
+are unchanged), and whatever a template marks with :data:`SKIP_CLASS` (the notes every crop
+page repeats). A page without ``<main>`` has no entry.
 
 The index is a classic script (``window.sitegenSearchIndex = [...]``), not JSON: a browser
 fetches no JSON from ``file://``, and a script it loads from there. The pages load it on the
@@ -59,6 +61,7 @@ class _Sections(HTMLParser):
         self.title = ""
         self.sections: list[list] = [[None, "", []]]   # id, heading, text pieces
         self._in_title = False
+        self._seen_title = False
         self._in_main = 0
         self._skip: list[str] = []          # the open skipped elements, innermost last
         self._heading: str | None = None    # tag of the heading being read
@@ -66,8 +69,9 @@ class _Sections(HTMLParser):
 
     def handle_starttag(self, tag, attrs):
         a = dict(attrs)
-        if tag == "title":
-            self._in_title = True
+        if tag == "title" and not self._in_main and not self._seen_title:
+            # The page's own title, in its head (an SVG's <title> in the page is not it).
+            self._in_title = self._seen_title = True
         if tag == "main":
             self._in_main += 1
             return
@@ -123,7 +127,11 @@ class _Sections(HTMLParser):
                 self._text(data)
 
     def _text(self, data: str) -> None:
-        self.sections[-1][2].append(data)
+        # A break inside a heading (<br>, a nested block) separates the heading's own words.
+        if self._heading is not None:
+            self._heading_text.append(data)
+        else:
+            self.sections[-1][2].append(data)
 
 
 def _squash(text: str) -> str:
@@ -163,9 +171,10 @@ def write_search_index(site: Path, pages: Sequence[str], site_title: str) -> Pat
     """Write :data:`INDEX_FILE` into ``site`` for ``pages`` (see :func:`search_index`).
     The same pages give the same bytes."""
     entries = search_index(site, pages, site_title)
-    # "</" never appears in a script's text, whatever a page's text holds ("</script>" in a
-    # catalog's description would otherwise end the script early in a browser's eyes).
-    payload = json.dumps(entries, ensure_ascii=False, separators=(",", ":")).replace("</", "<\\/")
+    # JSON is JavaScript, but for the line and paragraph separators (U+2028, U+2029), which a
+    # JSON string may hold raw and a script only since ES2019: the texts hold none, every run
+    # of whitespace being one space (_squash).
+    payload = json.dumps(entries, ensure_ascii=False, separators=(",", ":"))
     target = site / INDEX_FILE
     target.parent.mkdir(parents=True, exist_ok=True)
     target.write_text("// sitegen: the search index of this site (written by sitegen build).\n"

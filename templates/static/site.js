@@ -316,13 +316,37 @@
   var searchLoading = false;
   var searchWaiting = [];
 
-  function fold(text) {
-    return text.normalize("NFD").replace(/[\u0300-\u036f]/g, "").toLowerCase();
+  // Case and accents aside. Folding can change a text's length ("é" written as e + accent
+  // loses one character, a Hangul syllable gains two), so each folded character also records
+  // where in the original it came from: the snippet marks the words where they are.
+  function foldOne(ch) {
+    return ch.normalize("NFD").replace(/[\u0300-\u036f]/g, "").toLowerCase();
+  }
+
+  function fold(text) { return foldMap(text).folded; }
+
+  // Where folded character i came from in the original text (ASCII text folds in place).
+  function origin(map, i) { return map.from ? map.from[i] : i; }
+
+  function foldMap(text) {
+    if (/^[\x00-\x7f]*$/.test(text)) { return { folded: text.toLowerCase(), from: null }; }
+    var folded = "";
+    var from = [];
+    for (var i = 0; i < text.length; i += 1) {
+      var code = text.charCodeAt(i);
+      // A surrogate pair is one character: fold it whole.
+      var ch = code >= 0xd800 && code < 0xdc00 && i + 1 < text.length ? text.slice(i, i + 2) : text[i];
+      var f = foldOne(ch);
+      for (var k = 0; k < f.length; k += 1) { from.push(i); }
+      folded += f;
+      i += ch.length - 1;
+    }
+    from.push(text.length);
+    return { folded: folded, from: from };
   }
 
   function loadSearchIndex(then) {
     if (searchIndex) { then(); return; }
-    var input = document.getElementById("site-search-input");
     searchWaiting.push(then);
     if (searchLoading) { return; }
     searchLoading = true;
@@ -330,7 +354,7 @@
     script.src = document.documentElement.dataset.searchIndex;
     script.onload = function () {
       searchIndex = (window.sitegenSearchIndex || []).map(function (e) {
-        return { e: e, h: fold(e.h || ""), p: fold(e.p || ""), t: fold(e.t || "") };
+        return { e: e, h: fold(e.h || ""), p: fold(e.p || ""), t: null };
       });
       searchWaiting.splice(0).forEach(function (f) { f(); });
     };
@@ -338,22 +362,26 @@
       searchLoading = false;
       searchWaiting = [];
       showCount("The search index could not be loaded.");
-      if (input) { input.setAttribute("aria-invalid", "true"); }
     };
     document.head.appendChild(script);
+  }
+
+  // An entry's text, folded on first use with its map back to the original.
+  function entryText(entry) {
+    if (!entry.t) { entry.t = foldMap(entry.e.t || ""); }
+    return entry.t;
   }
 
   function wordScore(entry, word) {
     var score = 0;
     if (entry.h.indexOf(word) >= 0) { score += 10; }
     if (entry.p.indexOf(word) >= 0) { score += 4; }
-    var at = entry.t.indexOf(word);
-    if (at >= 0) { score += 1 + Math.min(entry.t.split(word).length - 1, 5) * 0.2; }
+    var text = entryText(entry).folded;
+    if (text.indexOf(word) >= 0) { score += 1 + Math.min(text.split(word).length - 1, 5) * 0.2; }
     return score;
   }
 
-  function searchFor(query) {
-    var words = fold(query).split(/\s+/).filter(Boolean);
+  function searchFor(words) {
     if (!words.length || !searchIndex) { return []; }
     var found = [];
     searchIndex.forEach(function (entry, i) {
@@ -372,11 +400,13 @@
   // About 140 characters of the section's text around the first word found, the words marked.
   function snippet(entry, words) {
     var text = entry.e.t || "";
-    var folded = entry.t;
+    var map = entryText(entry);
+    var folded = map.folded;
+    var spans = [];     // [start, end) in the original text of each word found in this piece
     var first = -1;
     words.forEach(function (w) {
       var at = folded.indexOf(w);
-      if (at >= 0 && (first < 0 || at < first)) { first = at; }
+      if (at >= 0 && (first < 0 || origin(map, at) < first)) { first = origin(map, at); }
     });
     // Cut at spaces, so that no word is shown in part.
     var start = first < 0 ? 0 : Math.max(0, first - 50);
@@ -389,57 +419,65 @@
       var back = text.lastIndexOf(" ", end);
       end = back > Math.max(start, first) ? back : end;
     }
-    var p = document.createElement("span");
-    p.className = "search-snippet";
-    var piece = text.slice(start, end);
-    var foldedPiece = folded.slice(start, end);
-    var pos = 0;
-    while (pos < piece.length) {
-      var next = -1;
-      var len = 0;
-      words.forEach(function (w) {
-        var at = foldedPiece.indexOf(w, pos);
-        if (at >= 0 && (next < 0 || at < next)) { next = at; len = w.length; }
-      });
-      if (next < 0) { p.appendChild(document.createTextNode(piece.slice(pos))); break; }
-      p.appendChild(document.createTextNode(piece.slice(pos, next)));
+    words.forEach(function (w) {
+      for (var at = folded.indexOf(w); at >= 0; at = folded.indexOf(w, at + w.length)) {
+        var a = origin(map, at);
+        var b = origin(map, at + w.length);
+        if (a >= start && b <= end) { spans.push([a, b]); }
+      }
+    });
+    spans.sort(function (x, y) { return x[0] - y[0] || y[1] - x[1]; });
+    var out = document.createElement("span");
+    out.className = "search-snippet";
+    if (start > 0) { out.appendChild(document.createTextNode("… ")); }
+    var pos = start;
+    spans.forEach(function (sp) {
+      if (sp[0] < pos) { return; }   // inside a word marked already
+      out.appendChild(document.createTextNode(text.slice(pos, sp[0])));
       var mark = document.createElement("mark");
-      mark.textContent = piece.slice(next, next + len);
-      p.appendChild(mark);
-      pos = next + len;
-    }
-    if (start > 0) { p.insertBefore(document.createTextNode("… "), p.firstChild); }
-    if (end < text.length) { p.appendChild(document.createTextNode(" …")); }
-    return p;
+      mark.textContent = text.slice(sp[0], sp[1]);
+      out.appendChild(mark);
+      pos = sp[1];
+    });
+    out.appendChild(document.createTextNode(text.slice(pos, end)));
+    if (end < text.length) { out.appendChild(document.createTextNode(" …")); }
+    return out;
   }
 
+  // The count is a live region outside the panel, so that a screen reader hears it as it
+  // changes, the panel shown or not.
   function showCount(text) {
-    var panel = document.getElementById("site-search-results");
-    var count = document.getElementById("site-search-count");
+    var panel = document.getElementById("sitegen-search-results");
+    var count = document.getElementById("sitegen-search-count");
     if (!panel || !count) { return; }
     panel.hidden = false;
     count.textContent = text;
+    panel.querySelector(".search-count").textContent = text;
   }
 
   function closeSearch() {
-    var panel = document.getElementById("site-search-results");
+    var panel = document.getElementById("sitegen-search-results");
     if (panel) { panel.hidden = true; }
   }
 
   function runSearch() {
-    var input = document.getElementById("site-search-input");
-    var panel = document.getElementById("site-search-results");
+    var input = document.getElementById("sitegen-search-input");
+    var panel = document.getElementById("sitegen-search-results");
     var list = panel.querySelector("ul");
     var query = input.value.trim();
     list.textContent = "";
-    if (!query) { closeSearch(); return; }
+    if (!query) {
+      document.getElementById("sitegen-search-count").textContent = "";
+      closeSearch();
+      return;
+    }
     if (!searchIndex) {
       showCount("Loading the search index…");
       loadSearchIndex(runSearch);
       return;
     }
     var words = fold(query).split(/\s+/).filter(Boolean);
-    var found = searchFor(query);
+    var found = searchFor(words);
     var root = document.documentElement.dataset.siteRoot || "./";
     found.slice(0, SEARCH_LIMIT).forEach(function (f) {
       var li = document.createElement("li");
@@ -462,12 +500,17 @@
 
   function searchBox() {
     var form = document.querySelector("form.site-search");
-    var input = document.getElementById("site-search-input");
+    var input = document.getElementById("sitegen-search-input");
     if (!form || !input || !document.documentElement.dataset.searchIndex) { return; }
     form.hidden = false;
-    var panel = document.getElementById("site-search-results");
+    var panel = document.getElementById("sitegen-search-results");
     var links = function () { return Array.prototype.slice.call(panel.querySelectorAll("a")); };
-    input.addEventListener("focus", function () { loadSearchIndex(function () {}); });
+    var escaped = false;   // Escape closed the results: focusing the box again keeps them closed
+    input.addEventListener("focus", function () {
+      loadSearchIndex(function () {});
+      if (escaped) { escaped = false; return; }
+      if (input.value.trim() && panel.hidden) { runSearch(); }
+    });
     input.addEventListener("input", runSearch);
     form.addEventListener("submit", function (event) {
       // Enter goes to the best match.
@@ -480,8 +523,8 @@
       var at = all.indexOf(document.activeElement);
       if (event.key === "Escape") {
         closeSearch();
-        input.focus();
-      } else if (event.key === "ArrowDown" && all.length) {
+        if (document.activeElement !== input) { escaped = true; input.focus(); }
+      } else if (event.key === "ArrowDown" && all.length && !panel.hidden) {
         event.preventDefault();
         all[Math.min(at + 1, all.length - 1)].focus();
       } else if (event.key === "ArrowUp" && at >= 0) {
@@ -489,14 +532,15 @@
         if (at === 0) { input.focus(); } else { all[at - 1].focus(); }
       }
     });
-    // A click or a focus outside the box closes the results; back in the box, they show again.
+    // The results close when the focus moves to something outside the box (Tab), or a click
+    // lands outside it. Not on the box's own blur: a browser that does not focus a link it is
+    // clicking (Safari) would close the results under the pointer, before the click.
+    document.addEventListener("focusin", function (event) {
+      if (!form.contains(event.target)) { closeSearch(); }
+    });
     document.addEventListener("click", function (event) {
       if (!form.contains(event.target)) { closeSearch(); }
     });
-    form.addEventListener("focusout", function (event) {
-      if (!event.relatedTarget || !form.contains(event.relatedTarget)) { closeSearch(); }
-    });
-    input.addEventListener("focus", function () { if (input.value.trim()) { runSearch(); } });
     // "/" from anywhere but a text field goes to the search box, as on most documentation sites.
     document.addEventListener("keydown", function (event) {
       var t = event.target;

@@ -254,6 +254,18 @@ def test_a_gap_equal_to_the_wall_distance_is_kept(margin_vox):
     assert g_edt[0] == 48.0 and gap[0] == 48.0
 
 
+def test_a_crop_flagged_coarse_never_shows_the_working_voxel():
+    """A native edge of 16.000001 nm is coarser than the 16 nm grid (flagged, analysed on its
+    own edge), and its row says so in digits: it read '16,16,16' beside the flag."""
+    ph = phantoms.make("sphere", radius_nm=160.0, voxel_nm=16.0)
+    vox = (16.000001, 16.0, 16.0)
+    res = analyze_crop(ph.cells, ph.ecs, vox, offset_nm=ph.offset_nm)
+    assert res.stats["coarse_flag"] is True
+    assert res.stats["working_voxel_nm"] == res.stats["native_voxel_nm"] == "16.000001,16,16"
+    plain = analyze_crop(ph.cells, ph.ecs, 16.0, offset_nm=ph.offset_nm)
+    assert plain.stats["coarse_flag"] is False and plain.stats["working_voxel_nm"] == "16,16,16"
+
+
 def test_gap_on_an_anisotropic_grid_is_the_whole_crops_scipy_edt():
     # A crop coarser than 16 nm along z only is analysed on a (32, 16, 16) nm grid (flagged).
     # The gap is the exact anisotropic EDT at the sampling voxel, computed here by scipy on the

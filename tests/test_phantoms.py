@@ -33,3 +33,11 @@ def test_packed_cells_follows_its_definition(vox, seed):
         assert ph.ecs[idx] == in_gap, idx
         assert ph.cells[idx] == (0 if in_gap else a + 1), idx
     assert 0 < n_ecs < ph.cells.size   # both kinds of voxel are exercised
+
+
+@pytest.mark.parametrize("given", ["8", " 8 ", "8x8x8", "8,8,8", 8, (8, 8, 8)])
+def test_a_voxel_size_is_read_from_every_spelling_the_docstring_names(given):
+    """One number, as a number or a string, is all three axes; a 'z,y,x' or '8x4x4' string and
+    a 3-sequence give each axis (a one-number string was refused)."""
+    assert make("slabs", voxel_nm=given).voxel_size_nm == (8.0, 8.0, 8.0)
+    assert make("slabs", voxel_nm="8x4x4").voxel_size_nm == (8.0, 4.0, 4.0)

@@ -145,8 +145,10 @@ def crop_stats(
         "patch_vertices": n_patch_v,
         "gap_clim_lo_nm": lo,
         "gap_clim_hi_nm": hi,
-        "native_voxel_nm": ",".join(f"{v:g}" for v in native),
-        "working_voxel_nm": ",".join(f"{v:g}" for v in vox),
+        # Ten significant digits: an edge the grid counts as coarser than the working one (by
+        # more than 1e-9 of it) never reads as equal to it ('{:g}' printed 16.000001 as 16).
+        "native_voxel_nm": ",".join(f"{v:.10g}" for v in native),
+        "working_voxel_nm": ",".join(f"{v:.10g}" for v in vox),
         "coarse_flag": bool(coarse),
         "n_cells": int(n_cells),
     })

@@ -84,10 +84,13 @@ def recipe(func: Callable[..., Phantom]) -> Callable[..., Phantom]:
 
 
 def _voxel(voxel_nm: Any) -> tuple[float, float, float]:
-    """Normalise a voxel size given as a number, a 'z,y,x' string or a 3-sequence."""
+    """Normalise a voxel size given as a number, a 'z,y,x' string (or one number as a string,
+    for all three axes) or a 3-sequence."""
     if isinstance(voxel_nm, str):
         parts = [p for p in voxel_nm.replace("x", ",").split(",") if p.strip()]
         voxel_nm = [float(p) for p in parts]
+        if len(voxel_nm) == 1:
+            voxel_nm = voxel_nm[0]
     if np.isscalar(voxel_nm):
         voxel_nm = [float(voxel_nm)] * 3
     vox = tuple(float(v) for v in voxel_nm)

@@ -42,7 +42,7 @@ from sitegen.config import Config
 from sitegen.errors import SitegenError, StoreError
 from sitegen.latex import escape_latex
 from sitegen.render.format import MISSING, fmt, kind_of
-from sitegen.render.quantities import (QUANTITY_TABLES, TABLE_KEYS, Quantity, collect_quantities, has_all_figures, quoted_config)
+from sitegen.render.quantities import (QUANTITY_TABLES, TABLE_KEYS, Quantity, and_list, collect_quantities, has_all_figures, quoted_config)
 from sitegen.render.stamp import STAMP_FILE, write_stamp
 from sitegen.render.urls import SITE_URL_ENV, site_url_from_env
 from sitegen.render.views import (cell_fraction_mirror, empty_table_text, named_cells,
@@ -675,10 +675,8 @@ def _identity_comment(q: Quantity) -> str:
 
 def _named_list(named: Sequence[tuple[str, int]]) -> str:
     """'crop2 (cell~7), crop4 (cell~1) \\SitegenAnd{} crop5 (cell~3)', crop names escaped."""
-    items = [f"{escape_latex(crop)} (cell~{int(cell)})" for crop, cell in named]
-    if len(items) <= 1:
-        return "".join(items)
-    return ", ".join(items[:-1]) + r" \SitegenAnd{} " + items[-1]
+    return and_list([f"{escape_latex(crop)} (cell~{int(cell)})" for crop, cell in named],
+                    r"\SitegenAnd{}")
 
 
 def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str = "",

@@ -531,8 +531,8 @@ def test_each_kind_of_page_passes_axe_on_a_laptop_and_a_phone(kind, server, page
     finds nothing: names for every control and landmark, text contrast, alternative text,
     headings in order, tables with headers. The audit is live: a picture without alternative
     text and a button without a name put into the last page audited (a crop page) are found."""
-    names = ["index.html", "methods.html", "results.html", "figures.html", "gallery.html",
-             f"crops/{_one_crop_page(kind, tmp_path_factory)}"]
+    names = ["index.html", "methods.html", "results.html", "suite.html", "figures.html",
+             "gallery.html", f"crops/{_one_crop_page(kind, tmp_path_factory)}"]
     found = {}
     for width in (1280, 375):
         page.set_viewport_size({"width": width, "height": 900})
@@ -861,25 +861,27 @@ def test_printed_results_keep_every_column_and_the_definitions(server, page):
     assert not any(page.evaluate(shown))
 
 
-@pytest.mark.parametrize("name", ["methods", "results"])
+@pytest.mark.parametrize("name", ["methods", "results", "suite"])
 def test_long_pages_list_their_sections(server, page, name):
-    """Methods and Results open with a list of their sections, a navigation landmark whose links
-    are the page's own h2 headings, in order, each with its h3 subsections listed under it
-    (Results' "Consilience" and the suite's two scopes were not listed)."""
+    """Methods, Results and the wider suite open with a list of their sections, a navigation
+    landmark whose links are the page's own h2 headings, in order, each with its h3 subsections
+    listed under it ("Consilience" and the suite's two scopes were not listed once)."""
     page.goto(f"{server}/study/{REPO}/{name}.html", wait_until="load")
     toc = page.locator("nav.toc")
     assert toc.count() == 1 and toc.get_attribute("aria-label") == "On this page"
     top = toc.locator(":scope > ul > li > a").evaluate_all(
         "as => as.map(a => a.getAttribute('href'))")
     headings = page.locator("main h2[id]").evaluate_all("hs => hs.map(h => '#' + h.id)")
-    assert top == headings and len(top) >= 5
+    assert top == headings and len(top) >= (4 if name == "suite" else 5)
     nested = toc.locator("a").evaluate_all("as => as.map(a => [a.getAttribute('href'), "
                                            "a.closest('ul').closest('li') === null ? 2 : 3])")
     sections = page.locator("main h2[id], main h3[id]").evaluate_all(
         "hs => hs.map(h => ['#' + h.id, Number(h.tagName[1])])")
     assert nested == sections
     if name == "results":
-        assert ["#consilience", 3] in nested and ["#shares", 3] in nested
+        assert ["#shares", 3] in nested and ["#suite", 2] in nested
+    if name == "suite":
+        assert [h for h, _ in nested] == ["#native", "#matched", "#consilience", "#per-crop"]
 
 
 def test_a_figure_on_a_phone_says_it_scrolls(server, page):

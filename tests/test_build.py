@@ -1909,9 +1909,9 @@ def test_anisotropic_voxels_are_named_whole_on_the_site(tmp_path):
     page = (tmp_path / "site" / "crops" / "crop1.html").read_text()
     assert "working voxel z,y,x" in page and "24,16,16" in page
     assert "working voxel z,y,x" not in (tmp_path / "site" / "crops" / "crop2.html").read_text()
-    results = " ".join((tmp_path / "site" / "results.html").read_text().split())
+    suite = " ".join((tmp_path / "site" / "suite.html").read_text().split())
     assert ("Liver crops have label voxels of 24 × 8 × 8 nm (z, y, x) (Chemical) and 8 nm "
-            "(Rapid HPF)") in results
+            "(Rapid HPF)") in suite
 
 
 def test_crops_with_identical_results_are_warned_of(tmp_path, capsys):
@@ -2032,9 +2032,10 @@ def test_REV_region_groups_of_one_preparation_and_mixed_native_voxels_are_named(
     results = " ".join((tmp_path / "site" / "results.html").read_text().split())
     assert ("Not in this table, because their crops are of one preparation only: Liver Zone "
             "(1 Chemical crop).") in results
+    suite = " ".join((tmp_path / "site" / "suite.html").read_text().split())
     assert ("Liver crops have label voxels of 16 nm or 24 × 8 × 8 nm (z, y, x) (Chemical) and "
-            "8 nm (Rapid HPF)") in results
-    assert "proximal and the distal convoluted tubule" not in results
+            "8 nm (Rapid HPF)") in suite
+    assert "proximal and the distal convoluted tubule" not in results + suite
 
 
 def test_REV_empty_site_and_paper_folders_are_not_said_to_show_earlier_results(tmp_path, capsys):
@@ -2186,8 +2187,8 @@ def test_a_build_at_its_own_roughness_scales_tests_and_shows_them(tmp_path):
         assert f"roughness at {scale} nm (nm)" in page
         assert f"smoothed at {scale} nm (Gaussian scale; [suite] roughness_scales_nm)" in page
     assert "roughness at 30 nm" not in page and "roughness at 60 nm" not in page
-    results = (tmp_path / "site" / "results.html").read_text(encoding="utf-8")
-    assert "roughness at 40 nm (nm)" in results
+    suite = (tmp_path / "site" / "suite.html").read_text(encoding="utf-8")
+    assert "roughness at 40 nm (nm)" in suite
     methods = re.sub(r"<[^>]+>", "", (tmp_path / "site" / "methods.html").read_text("utf-8"))
     assert "The tables test up to 21 measures" in " ".join(methods.split())
     assert check(load_config(cfg)) == []

@@ -311,9 +311,9 @@ def test_results_cells_cover_every_row_of_each_table(demo):
     from sitegen.render.views import SHOWN_COLUMNS
     from sitegen.schema import SUITE_COLUMNS
 
-    results = _parse(demo.site / "results.html")
     blocks = [(d.get("id"), next(d.iter("table")))
-              for d in results.iter("div") if "table-block" in (d.get("class") or "").split()]
+              for name in ("results.html", "suite.html") for d in _parse(demo.site / name).iter("div")
+              if "table-block" in (d.get("class") or "").split()]
     views = {f"table-{k.replace(':', '-')}" for k in SHOWN_COLUMNS if ":" in k}
     assert views and views <= {anchor for anchor, _ in blocks}
     for name in TABLE_KEYS:
@@ -479,6 +479,53 @@ def test_render_only_store_without_tables_computes_them(tmp_path):
     results = (tmp_path / "site" / "results.html").read_text(encoding="utf-8")
     assert "tables were computed from it" in results
     assert (tmp_path / "site" / "tables" / "overall.csv").is_file()
+    # Such a store has no wider suite: its page, still linked, says so and shows no table.
+    assert "This store holds no wider suite, only" in " ".join(results.split())
+    suite = _parse(tmp_path / "site" / "suite.html")
+    assert "This store holds no wider suite: it was built from the per-crop membrane table alone" in (
+        " ".join(_text(suite).split()))
+    assert not list(suite.iter("table"))
+
+
+def test_the_wider_suite_has_its_own_page_under_results(demo):
+    """The wider suite's tables are on suite.html, not on Results (they made the study's Results
+    page a megabyte). Results keeps a section of that name which links there (so an old
+    results.html#suite link still lands on it), the navigation keeps its five links on every
+    page and marks Results on the suite's page, whose crumb leads back to Results."""
+    suite_tables = {"suite_stats_native", "suite_stats_matched", "consilience"}
+
+    def tables(name):
+        return {t.get("data-store-table") for t in _parse(demo.site / name).iter("table")
+                if t.get("data-store-table")}
+
+    assert suite_tables <= tables("suite.html")
+    assert not tables("results.html") & suite_tables
+    assert "per_crop" in tables("results.html") and "per_crop" not in tables("suite.html")
+    results = _parse(demo.site / "results.html")
+    heading = next(h for h in results.iter("h2") if h.get("id") == "suite")
+    section = []
+    for el in results.iter():
+        if el is heading:
+            section = [el]
+        elif section and el.tag == "h2":
+            break
+        elif section:
+            section.append(el)
+    assert "suite.html" in [a.get("href") for el in section for a in el.iter("a")]
+    for name in ("index.html", "results.html", "suite.html", "crops/crop9001.html"):
+        nav = next(n for n in _parse(demo.site / name).iter("nav") if n.get("aria-label") == "Site")
+        links = [(_text(a), a.get("aria-current")) for a in nav.iter("a")]
+        assert [label for label, _ in links] == ["Overview", "Methods", "Results", "Figures",
+                                                 "Gallery"], name
+        current = {"index.html": ("Overview", "page"), "results.html": ("Results", "page"),
+                   "suite.html": ("Results", "true"), "crops/crop9001.html": ("Gallery", "true")}
+        assert [(label, mark) for label, mark in links if mark] == [current[name]], name
+    suite = _parse(demo.site / "suite.html")
+    crumb = next(p for p in suite.iter("p") if p.get("class") == "crumbs")
+    assert [a.get("href") for a in crumb.iter("a")] == ["results.html"]
+    # The index's "where to go" names the page, and the search reaches it.
+    assert "suite.html" in [a.get("href") for a in _parse(demo.site / "index.html").iter("a")]
+    assert '"suite.html' in (demo.site / "static" / "search-index.js").read_text(encoding="utf-8")
 
 
 # --- the Methods page --------------------------------------------------------------------------
@@ -843,8 +890,8 @@ def test_study_results_say_how_they_compare_with_the_published_tables(study):
              for r in published.itertuples() if r.n_crops != ((per_crop["tissue"] == r.tissue)
                                                               & (per_crop["prep"] == r.prep)).sum()]
     assert stale == [("Cortex", "Rapid HPF", 2, 5)]
-    page = _parse(study.site / "results.html")
-    notes = {el.get("data-published-table"): " ".join(_text(el).split()) for el in page.iter()
+    notes = {el.get("data-published-table"): " ".join(_text(el).split())
+             for name in ("results.html", "suite.html") for el in _parse(study.site / name).iter()
              if el.get("class") == "published-check"}
     assert set(notes) == {"overall", "overall_no_outliers", "suite_stats_native"}
     suite_note = notes.pop("suite_stats_native")
@@ -1052,9 +1099,9 @@ def test_pages_write_units_with_their_signs(kind, tmp_path_factory):
 
 def test_every_results_table_defines_its_columns_in_the_page(study):
     """Touch and keyboard users never see a tooltip: under each table a definitions list names
-    every column header with its tooltip's text."""
-    tree = _parse(study.site / "results.html")
-    blocks = [el for el in tree.iter("div") if "table-block" in (el.get("class") or "")]
+    every column header with its tooltip's text, on Results and on the wider suite's page."""
+    blocks = [el for name in ("results.html", "suite.html") for el in _parse(study.site / name).iter("div")
+              if "table-block" in (el.get("class") or "")]
     assert len(blocks) >= 10
     for block in blocks:
         # The column headers (not the rows' headers, nor the merged label a narrow screen shows
@@ -1077,21 +1124,21 @@ def test_suite_tables_print_what_each_measure_is(study):
     assert set(DISPLAY_LABELS) == {column for _, column, _ in STATS_METRICS
                                    if not column.startswith("roughness")}
     assert all(display_label(column) != label for _, column, label in STATS_METRICS)
-    text = " ".join(_text(_parse(study.site / "results.html")).split())
+    text = " ".join(_text(_parse(study.site / "suite.html")).split())
     for label in ("narrow ECS half-width, p25 (nm)", "Voronoi gap (Metric 5), p50 (nm)",
                   "protrusions per µm²"):
         assert label in text
     assert "width p25 nm" not in text
 
 
-def test_results_say_how_many_suite_rows_survive_a_false_discovery_rate(study):
+def test_the_suite_page_says_how_many_rows_survive_a_false_discovery_rate(study):
     # Counted from the store's table, independently of the page's helper.
     import pandas as pd
 
     table = pd.read_csv(study.site / "tables" / "suite_stats_native.csv")
     p05, q05 = int((table["mw_p"] < 0.05).sum()), int((table["mw_q"] < 0.05).sum())
     assert p05 > q05  # the study's 19 rows below 0.05 do not survive BH over 198 tests
-    text = " ".join(_text(_parse(study.site / "results.html")).split())
+    text = " ".join(_text(_parse(study.site / "suite.html")).split())
     assert (f"Of these {len(table)} rows, {p05} have p < 0.05 and {q05} keep q < 0.05, the "
             "Benjamini-Hochberg q-value over the whole table") in text
 
@@ -2036,8 +2083,8 @@ def test_the_consilience_definitions_name_the_matched_voronoi_gap_they_read(stud
             assert getattr(row, column) == pytest.approx(median(matched), rel=1e-12)
             differs += median(native) != pytest.approx(median(matched), rel=1e-6)
     assert differs > 0
-    results = _parse(study.site / "results.html")
-    block = next(d for d in results.iter("div") if d.get("id") == "table-consilience")
+    suite = _parse(study.site / "suite.html")
+    block = next(d for d in suite.iter("div") if d.get("id") == "table-consilience")
     definitions = " ".join(_text(next(block.iter("details"))).split())
     assert ("m5_chem_nm: Median over the Chemical crops of the per-crop median Voronoi gap "
             "(Metric 5, percentiles_nm_p50 of matched_voronoi_gap") in definitions
@@ -2348,7 +2395,7 @@ def test_the_difference_interval_sentence_follows_the_published_ends(tmp_path):
 
     def counts(name: str) -> tuple[int, int]:
         render_site(config, store, catalog, tmp_path / name)
-        text = re.sub(r"<[^>]+>", "", (tmp_path / name / "results.html").read_text("utf-8"))
+        text = re.sub(r"<[^>]+>", "", (tmp_path / name / "suite.html").read_text("utf-8"))
         (found,) = sentence.findall(" ".join(text.split()))
         return int(found[0]), int(found[1])
 

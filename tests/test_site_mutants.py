@@ -415,16 +415,27 @@ def test_the_gallery_filters_offer_the_groups_and_none_where_a_crop_has_no_group
 
 
 def test_the_navigation_marks_the_page_it_is_on(tmp_path):
-    """base_vars: one navigation entry per page, page-relative, and the current page marked
-    (aria-current) on that page alone."""
+    """base_vars: one navigation entry per page but the sub-pages, page-relative, the current page
+    marked aria-current="page" on that page alone, and its section "true" on a sub-page (the wider
+    suite belongs to Results) and on a crop's page (the gallery), where the crumb names the
+    parent."""
     ctx = _ctx(tmp_path, _per_crop([{"crop": "c1"}]))
-    nav = page_globals.base_vars(ctx, "results.html")["nav"]
-    assert [(n["label"], n["href"], n["current"]) for n in nav] == [
-        ("Overview", "index.html", False), ("Methods", "methods.html", False),
-        ("Results", "results.html", True), ("Figures", "figures.html", False),
-        ("Gallery", "gallery.html", False)]
-    assert [n["href"] for n in page_globals.base_vars(ctx, "crops/c1.html")["nav"]][0] == "../index.html"
-    assert not any(n["current"] for n in page_globals.base_vars(ctx, "crops/c1.html")["nav"])
+
+    def marks(page):
+        return [(n["label"], n["href"], n["current"])
+                for n in page_globals.base_vars(ctx, page)["nav"]]
+
+    assert marks("results.html") == [
+        ("Overview", "index.html", None), ("Methods", "methods.html", None),
+        ("Results", "results.html", "page"), ("Figures", "figures.html", None),
+        ("Gallery", "gallery.html", None)]
+    assert [m[2] for m in marks("suite.html")] == [None, None, "true", None, None]
+    assert page_globals.base_vars(ctx, "suite.html")["parent"] == {"label": "Results",
+                                                                   "href": "results.html"}
+    assert page_globals.base_vars(ctx, "results.html")["parent"] is None
+    crop = marks("crops/c1.html")
+    assert crop[0][1] == "../index.html"
+    assert [m[2] for m in crop] == [None, None, None, None, "true"]
 
 
 def test_text_from_the_catalog_is_escaped_in_a_markdown_page(tmp_path):

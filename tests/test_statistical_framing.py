@@ -57,7 +57,7 @@ def study(tmp_path_factory):
     return built_site("study", tmp_path_factory)
 
 
-def test_the_results_page_counts_the_rows_that_could_pass_by_chance(study):
+def test_the_suite_page_counts_the_rows_that_could_pass_by_chance(study):
     """The sentence under the native suite table: how many rows have groups large enough for an
     exact p below 0.05 (counted here from the downloadable table by 2 / C(n1 + n2, n1) < 0.05),
     and one in twenty of those. The study's tables hold many two-against-two rows, so the count
@@ -67,7 +67,7 @@ def test_the_results_page_counts_the_rows_that_could_pass_by_chance(study):
     n2 = table["n_hpf"].astype(int)
     reachable = int(sum(2 / math.comb(a + b, a) < 0.05 for a, b in zip(n1, n2)))
     assert 0 < reachable < len(table)
-    words = _words(study.site / "results.html")
+    words = _words(study.site / "suite.html")
     assert (f"Of these {len(table)} rows, {int((table['mw_p'] < 0.05).sum())} have p < 0.05"
             in words)
     assert f"Only {reachable} of the rows have groups large enough" in words
@@ -83,7 +83,7 @@ def test_the_matched_tables_are_counted_as_the_native_ones_are(study):
     table = pd.read_csv(study.site / "tables" / "suite_stats_matched.csv")
     reachable = int(sum(2 / math.comb(int(a) + int(b), int(a)) < 0.05
                         for a, b in zip(table["n_chem"], table["n_hpf"])))
-    words = _words(study.site / "results.html")
+    words = _words(study.site / "suite.html")
     assert (f"Of these {len(table)} rows, {int((table['mw_p'] < 0.05).sum())} have p < 0.05 and "
             f"{int((table['mw_q'] < 0.05).sum())} keep q < 0.05; {reachable} have groups large "
             "enough for an exact p to fall below 0.05, of which chance alone would bring about "
@@ -115,7 +115,7 @@ def test_a_cell_fraction_that_mirrors_the_ecs_fraction_is_said_to(kind, tmp_path
     built = built_site(kind, tmp_path_factory)
     per_crop = pd.read_csv(built.site / "tables" / "suite" / "native_volume_fraction.csv")
     mirrored = bool(((per_crop["ecs_fraction"] + per_crop["cell_fraction"] - 1).abs() < 1e-6).all())
-    words = _words(built.site / "results.html")
+    words = _words(built.site / "suite.html")
     said = (f"In this store each of the {len(per_crop)} crops has a cell volume fraction of one "
             "minus its ECS fraction (to within 10-6), so the cell fraction's rows mirror the ECS "
             "fraction's (delta negated, the same p): one measure, which counts twice among the "

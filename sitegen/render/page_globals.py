@@ -27,7 +27,7 @@ from sitegen.errors import PageError
 from sitegen.render import glb
 from sitegen.render.format import KINDS, fmt, fmt_bracket, kind_of
 from sitegen.render.gallery import CropAssets
-from sitegen.render.pages import PAGES
+from sitegen.render.pages import PAGES, SUBPAGES
 from sitegen.render.quantities import and_list, has_all_figures
 from sitegen.render.references import READING_GUIDE, REFERENCES, WHOLE_CELL_RADIUS_NM
 from sitegen.render.search import INDEX_FILE as SEARCH_INDEX
@@ -944,12 +944,21 @@ def base_vars(ctx: Context, page: str) -> dict[str, Any]:
     def url(target: str) -> str:
         return relative_url(page, target)
 
+    # The section a page belongs to, marked in the navigation: a sub-page's parent (SUBPAGES),
+    # the gallery for a crop's page, else the page itself.
+    stem = next((s for s, path, _ in ctx.pages if path == page), None)
+    section = SUBPAGES.get(stem, "gallery" if page.startswith("crops/") else stem)
+    parent = next(({"label": label, "href": url(path)} for s, path, label in ctx.pages
+                   if s == SUBPAGES.get(stem)), None)
+
     return {
         "url": url, "page": page, "title": ctx.config.site.title,
         "description": ctx.config.site.description, "built": ctx.built,
         "crops_note": ctx.config.site.crops_note.strip(),
-        "nav": [{"label": label, "href": url(path), "current": path == page}
-                for _, path, label in ctx.pages],
+        "nav": [{"label": label, "href": url(path),
+                 "current": "page" if path == page else ("true" if stem == section else None)}
+                for stem, path, label in ctx.pages if stem not in SUBPAGES],
+        "parent": parent,
         "root": url("./"), "ng_base": ctx.base_url, "search_index": url(SEARCH_INDEX),
         # Whether any crop of this store has a mesh: a render-only build of a published table
         # has none, and the pages must neither promise the 3D view nor load its viewer.

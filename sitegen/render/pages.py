@@ -15,7 +15,7 @@ from pathlib import Path
 
 from sitegen.errors import ConfigError
 
-__all__ = ["PAGES", "REPO_ROOT", "site_inputs", "site_pages"]
+__all__ = ["PAGES", "REPO_ROOT", "SUBPAGES", "site_inputs", "site_pages"]
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 #: The pages of the site, in navigation order: (content file stem, page path, navigation label).
@@ -23,9 +23,15 @@ PAGES: tuple[tuple[str, str, str], ...] = (
     ("index", "index.html", "Overview"),
     ("methods", "methods.html", "Methods"),
     ("results", "results.html", "Results"),
+    ("suite", "suite.html", "Wider suite"),
     ("figures", "figures.html", "Figures"),
     ("gallery", "gallery.html", "Gallery"),
 )
+#: Pages reached from another page rather than from the navigation: stem -> the stem of the page
+#: they belong to, whose link the navigation marks while one of them is shown. The wider suite's
+#: tables are one (they made the study's Results page a megabyte, 0.74 MB of it the suite), so that
+#: Results holds the membrane measures and the navigation keeps five links, one line on a phone.
+SUBPAGES: dict[str, str] = {"suite": "results"}
 #: The name a project's own page may have (it becomes ``<name>.html`` at the site's root).
 _PAGE_STEM = re.compile(r"^[a-z0-9][a-z0-9_-]*$")
 #: Names a project's own page cannot take: the site's folders and files of those names.

@@ -1761,6 +1761,42 @@ def test_heading_ids_are_css_selectable(demo):
     assert all(re.fullmatch(r"[A-Za-z][\w-]*", i) for i in ids), ids
 
 
+def test_each_section_heading_links_to_itself(demo):
+    """Every h2 and h3 with an id on a Markdown page is a link to its own address, with the
+    heading's text as the link's, so a reader can copy a section's address; the page's list of
+    sections still reads the headings' words (checked on Methods, whose every section heading
+    has an id)."""
+    checked = 0
+    for name in ("index.html", "methods.html", "results.html", "suite.html"):
+        tree = _parse(demo.site / name)
+        toc = {a.get("href"): _text(a) for nav in tree.iter("nav") if nav.get("class") == "toc"
+               for a in nav.iter("a")}
+        for h in tree.iter():
+            if h.tag not in ("h2", "h3") or not h.get("id"):
+                continue
+            links = list(h.iter("a"))
+            assert [(a.get("class"), a.get("href")) for a in links] == [
+                ("heading-link", f"#{h.get('id')}")], (name, h.get("id"))
+            assert _text(links[0]) == _text(h)
+            if toc:
+                assert toc[f"#{h.get('id')}"] == _text(h), (name, h.get("id"))
+            checked += 1
+    assert checked >= 20
+    methods = _parse(demo.site / "methods.html")
+    assert all(h.get("id") for h in methods.iter() if h.tag in ("h2", "h3"))
+
+
+def test_a_heading_holding_a_link_is_not_made_one():
+    from sitegen.render.site import _link_headings
+
+    html = ('<h2 id="a">Plain <em>words</em></h2><h3 class="x" id="b">With <a href="y.html">a '
+            'link</a></h3><h2>No id</h2><h4 id="c">Deeper</h4>')
+    assert _link_headings(html) == (
+        '<h2 id="a"><a class="heading-link" href="#a">Plain <em>words</em></a></h2>'
+        '<h3 class="x" id="b">With <a href="y.html">a link</a></h3><h2>No id</h2>'
+        '<h4 id="c">Deeper</h4>')
+
+
 def test_an_empty_results_table_spans_its_message_over_every_column(demo):
     """A table with no rows says so in one cell across all its columns, the merged label's
     header included (the demo's outlier table has no group large enough to screen)."""

@@ -304,7 +304,7 @@ def _render_markdown_page(ctx: Context, stem: str, page: str) -> str:
     # The page's own Markdown tables (the store's are still stashed): each in a box that scrolls
     # on a narrow screen, reachable by keyboard and named, as the results tables are.
     converted = _box_page_tables(converted)
-    converted = restore_math(stash.restore(converted), maths)
+    converted = _link_headings(restore_math(stash.restore(converted), maths))
     # A page that opens with its own heading (# Title) has it as its one h1, as in MkDocs; the
     # template adds the front matter's title only to a page without one.
     has_h1 = converted.lstrip().startswith("<h1")
@@ -337,6 +337,23 @@ def _box_page_tables(html: str) -> str:
         last = m.end()
     out.append(html[last:])
     return "".join(out).replace("</table>", "</table></div>")
+
+
+_SECTION_HEADING_RE = re.compile(r'<(h[23])((?:\s[^>]*)?\sid="([^"]+)"[^>]*)>(.*?)</\1>', re.S)
+
+
+def _link_headings(html: str) -> str:
+    """Make each section heading (h2, h3 with an id) a link to itself, as MDN's are, so that a
+    reader can copy the address of a section (Methods, section 6) to send it. The link's text
+    is the heading's, so the heading reads as before to a screen reader and to the search
+    index; a heading that holds a link already is left as it is (links do not nest)."""
+    def link(m: re.Match) -> str:
+        tag, attrs, anchor, inner = m.groups()
+        if "<a " in inner or "<a>" in inner:
+            return m.group(0)
+        return f'<{tag}{attrs}><a class="heading-link" href="#{anchor}">{inner}</a></{tag}>'
+
+    return _SECTION_HEADING_RE.sub(link, html)
 
 
 TOC_TITLE = "On this page"

@@ -1042,4 +1042,5 @@ def test_the_region_and_suite_captions_define_bd_clip_and_the_convex_share(tmp_p
     suite = _suite_panel(_suite_stats(), per_crop, tmp_path, "native")
     assert suite.caption.endswith(
         "The convex share counts the membrane's vertices whose H exceeds the suite's flat cut "
-        "(Methods, section 10).")
+        "(Methods, section 10). The numbers, with the p-values, are in the per-region-group "
+        "tables of the Wider suite page.")

@@ -512,6 +512,20 @@ def test_the_wider_suite_has_its_own_page_under_results(demo):
         elif section:
             section.append(el)
     assert "suite.html" in [a.get("href") for el in section for a in el.iter("a")]
+    # The ids the suite's sections had on Results stay there, so an old link lands beside the
+    # link to their page rather than at the top.
+    assert {"consilience", "at-each-crops-native-voxel", "matched-to-one-voxel-size"} <= {
+        el.get("id") for el in section}
+    # A table shown in parts says that its download is the whole table; one shown whole does not.
+    suite_page = _parse(demo.site / "suite.html")
+    for name, page in (("suite.html", suite_page), ("results.html", results)):
+        for block in page.iter("div"):
+            if "table-block" not in (block.get("class") or "").split():
+                continue
+            table = next(block.iter("table")).get("data-store-table")
+            download = next(p for p in block.iter("p") if p.get("class") == "download")
+            assert ("the whole table, every group" in _text(download)) == table.startswith(
+                "suite_stats"), (name, block.get("id"))
     for name in ("index.html", "results.html", "suite.html", "crops/crop9001.html"):
         nav = next(n for n in _parse(demo.site / name).iter("nav") if n.get("aria-label") == "Site")
         links = [(_text(a), a.get("aria-current")) for a in nav.iter("a")]

@@ -71,7 +71,8 @@ def test_the_suite_page_counts_the_rows_that_could_pass_by_chance(study):
     assert (f"Of these {len(table)} rows, {int((table['mw_p'] < 0.05).sum())} have p < 0.05"
             in words)
     assert f"Only {reachable} of the rows have groups large enough" in words
-    assert f"about {0.05 * reachable:.1f} rows, below 0.05" in words
+    assert (f"on average, at most one in twenty of those below 0.05: {0.05 * reachable:.1f} "
+            "rows.") in words
     assert "one row in twenty reads p < 0.05" not in words
 
 

@@ -404,7 +404,9 @@ def _suite_panel(stats: pd.DataFrame, per_crop: pd.DataFrame, out_dir: Path,
                   "less often than that: Methods, section 10); region groups with at least "
                   f"{fmt(MIN_N, 'count')} crops of each preparation, each with its crop counts "
                   "(Chemical/HPF) beside its name. The convex share counts the membrane's "
-                  "vertices whose H exceeds the suite's flat cut (Methods, section 10).", svg, png)
+                  "vertices whose H exceeds the suite's flat cut (Methods, section 10). The "
+                  "numbers, with the p-values, are in the per-region-group tables of the Wider "
+                  "suite page.", svg, png)
 
 
 def render_figures(per_crop: pd.DataFrame, region_matched: pd.DataFrame,

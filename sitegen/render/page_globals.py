@@ -245,7 +245,7 @@ class PageGlobals:
                   if name == "per_crop" else None)
         return self._render_block("_table.html",
                                   table=table_view(frame, name, view, links, badges),
-                                  caption=caption,
+                                  caption=caption, part=bool(where),
                                   empty=empty_table_text(name, self.data.per_crop), anchor=anchor)
 
     def has_table(self, name: str) -> bool:

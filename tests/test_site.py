@@ -1825,6 +1825,38 @@ def test_an_empty_results_table_spans_its_message_over_every_column(demo):
     assert empties >= 1
 
 
+def test_crop_pages_walk_the_crops_in_the_gallerys_order(study):
+    """Each crop page links to the crop before and after it in the gallery's order (the
+    catalog's): following "next" from the first page visits every crop once, "previous" leads
+    back, the first has no previous and the last no next, and each link names its crop."""
+    gallery = _parse(study.site / "gallery.html")
+    order = [el.get("id")[len("card-"):] for el in gallery.iter()
+             if (el.get("id") or "").startswith("card-")]
+    assert order == [e.crop for e in study.catalog.entries] and len(order) > 2
+
+    def walk(crop):
+        crumbs = next(p for p in _parse(study.site / "crops" / f"{crop}.html").iter("p")
+                      if p.get("class") == "crumbs")
+        links = {a.get("rel"): a for a in crumbs.iter("a") if a.get("rel")}
+        for rel, a in links.items():
+            target = a.get("href")[:-len(".html")]
+            word = "Previous" if rel == "prev" else "Next"
+            assert _text(a) == f"{word} crop: {target}", crop
+        return {rel: a.get("href")[:-len(".html")] for rel, a in links.items()}
+
+    seen = []
+    crop = order[0]
+    while crop is not None:
+        seen.append(crop)
+        step = walk(crop)
+        if len(seen) > 1:
+            assert step["prev"] == seen[-2]
+        else:
+            assert "prev" not in step
+        crop = step.get("next")
+    assert seen == order
+
+
 def test_crop_pages_name_their_rows_in_words(study):
     """A crop page's statistics are labelled as a reader reads them ('|H| median (1/nm)'), with
     the column's name kept in its tooltip and its definition, never as the bare column name."""

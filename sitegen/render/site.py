@@ -469,8 +469,17 @@ def _render_crop_page(ctx: Context, entry, hist) -> str:
             tip = column_doc_text(f"native_{metric}", column)
             suite_rows.append({"label": label, "tip": tip, "cells": cells})
             absent += [n for n in missing if n not in absent]
+    # The crops before and after this one in the gallery's order (the catalog's), so that a
+    # reader can walk the crops page by page without going back to the gallery each time.
+    crops = [e.crop for e in ctx.data.entries]
+    at = crops.index(entry.crop)
+    walk = {side: {"crop": e.crop, "href": relative_url(page, f"crops/{e.crop}.html"),
+                   "what": f"{e.tissue}, {e.prep}"}
+            for side, e in (("previous", ctx.data.entries[at - 1] if at > 0 else None),
+                            ("next", ctx.data.entries[at + 1] if at + 1 < len(crops) else None))
+            if e is not None}
     return _render_template(
-        ctx, "crop.html", **base_vars(ctx, page),
+        ctx, "crop.html", **base_vars(ctx, page), walk=walk,
         page_title=f"{entry.crop}: {entry.tissue}, {entry.prep}",
         card=card(ctx, entry, page), stats=stats, hist=hist, entry=entry,
         csv=relative_url(page, "tables/per_crop.csv"), page_class="crop", suite_rows=suite_rows,

@@ -1182,3 +1182,43 @@ def test_search_results_fit_the_screen_and_pass_axe(server, page, width):
     assert page.evaluate("() => document.documentElement.scrollWidth") <= width
     assert _axe(page) == []
     assert page.watch.errors == []
+
+
+def test_a_long_table_keeps_the_rows_holding_every_word_typed(server, page, tmp_path_factory):
+    """A results table of 20 rows or more gets a row filter (the wider suite's per-region-group
+    table holds 110 rows on the study): the rows kept are those whose names and text cells hold
+    every word, case aside, counted here from the downloadable table; a live line says how many;
+    clearing it shows every row again; on paper every row is printed; a short table gets none."""
+    import pandas as pd
+
+    from sitegen.suite_stats import display_label
+
+    study = built_site("study", tmp_path_factory)
+    table = pd.read_csv(study.site / "tables" / "suite_stats_native.csv")
+    table = table[table["group_type"] == "region_group"]
+    text = (table["column"].map(display_label) + " " + table["group_value"] + " "
+            + table["direction"]).str.lower()
+    expected = int((text.str.contains("voronoi") & text.str.contains("bile")).sum())
+    assert 0 < expected < len(table)
+    page.goto(f"{server}/study/{REPO}/suite.html", wait_until="load")
+    block = page.locator("#table-suite_stats_native-region_group")
+    rows = block.locator("tbody tr:visible")
+    assert rows.count() == len(table)
+    box = block.get_by_label("Show the rows with")
+    box.fill("Voronoi  BILE")
+    assert rows.count() == expected
+    assert block.locator(".filter-count").text_content() == f"{expected} of {len(table)} rows"
+    assert block.locator(".filter-count").get_attribute("role") == "status"
+    page.emulate_media(media="print")
+    assert rows.count() == len(table)
+    page.emulate_media(media="screen")
+    box.fill("voronoi nowhere")
+    assert rows.count() == 0
+    assert block.locator(".filter-count").text_content() == (
+        f"no row holds every word ({len(table)} rows)")
+    box.fill("")
+    assert rows.count() == len(table) and block.locator(".filter-count").text_content() == ""
+    # The tables of fewer rows (the consilience table here) have no filter.
+    small = page.locator("#table-consilience")
+    assert small.locator("tbody tr").count() < 20 and small.locator(".table-filter").count() == 0
+    assert page.watch.errors == []

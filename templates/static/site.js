@@ -246,8 +246,63 @@
     });
   }
 
+  // A results table of many rows (the wider suite's hold a hundred) gets a box above it that
+  // keeps the rows holding every word typed (case and accents aside) in their names and text
+  // cells, not their numbers: "voronoi bile" leaves the Voronoi gap's Bile canaliculus rows. A live line
+  // says how many rows are shown. Without script every row is shown.
+  var FILTER_MIN_ROWS = 20;
+
+  function filterableTables() {
+    document.querySelectorAll(".table-block").forEach(function (block) {
+      var table = block.querySelector("table.results");
+      var box = block.querySelector(".table-scroll");
+      var body = table && table.tBodies[0];
+      if (!box || !body || body.rows.length < FILTER_MIN_ROWS || body.querySelector("td.empty")) {
+        return;
+      }
+      var rows = Array.prototype.slice.call(body.rows);
+      var words = rows.map(function (row) {
+        return fold(Array.prototype.filter.call(row.cells, function (c) {
+          return !c.classList.contains("num");
+        }).map(function (c) { return c.textContent; }).join(" "));
+      });
+      var id = "filter-" + block.id;
+      var bar = document.createElement("div");
+      bar.className = "table-filter";
+      var label = document.createElement("label");
+      label.htmlFor = id;
+      label.textContent = "Show the rows with ";
+      var input = document.createElement("input");
+      input.type = "search";
+      input.id = id;
+      input.autocomplete = "off";
+      input.spellcheck = false;
+      input.placeholder = "words, e.g. a measure or a tissue";
+      var count = document.createElement("span");
+      count.className = "filter-count";
+      count.setAttribute("role", "status");
+      bar.appendChild(label);
+      bar.appendChild(input);
+      bar.appendChild(count);
+      block.insertBefore(bar, box);
+      input.addEventListener("input", function () {
+        var wanted = fold(input.value).split(/\s+/).filter(Boolean);
+        var shown = 0;
+        rows.forEach(function (row, i) {
+          var keep = wanted.every(function (w) { return words[i].indexOf(w) !== -1; });
+          row.hidden = !keep;
+          shown += keep ? 1 : 0;
+        });
+        count.textContent = !wanted.length ? "" : shown === 0
+          ? "no row holds every word (" + rows.length + " rows)"
+          : shown + " of " + rows.length + " rows";
+      });
+    });
+  }
+
   document.addEventListener("DOMContentLoaded", function () {
     sortableTables();
+    filterableTables();
     loadViewer();
     posterNotATabStop();
     document.querySelectorAll("select[data-filter]").forEach(function (s) {

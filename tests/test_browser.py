@@ -549,6 +549,49 @@ def test_each_kind_of_page_passes_axe_on_a_laptop_and_a_phone(kind, server, page
     assert "image-alt" in broken and "button-name" in broken, broken
 
 
+@pytest.mark.parametrize("kind", ["demo", "study"])
+def test_a_dark_system_gets_dark_pages_that_pass_axe_and_print_light(kind, server, page,
+                                                                      tmp_path_factory):
+    """With the reader's system set dark (prefers-color-scheme), each kind of page is dark and
+    axe finds nothing on it (its contrast rule reads the dark colours: the badges, the pressed
+    channel, the provenance note, the search results' marks); the 3D views keep their light
+    ground; printed, the page is dark ink on white again."""
+    def luminance(css):
+        r, g, b = [int(v) / 255 for v in css[css.index("(") + 1:css.index(")")].split(",")[:3]]
+        return 0.2126 * r + 0.7152 * g + 0.0722 * b
+
+    page.emulate_media(color_scheme="dark")
+    names = ["index.html", "methods.html", "results.html", "suite.html", "figures.html",
+             "gallery.html", f"crops/{_one_crop_page(kind, tmp_path_factory)}"]
+    found = {}
+    for name in names:
+        page.goto(f"{server}/{kind}/{REPO}/{name}", wait_until="load")
+        colours = page.evaluate("""() => [getComputedStyle(document.body).backgroundColor,
+                                         getComputedStyle(document.body).color]""")
+        assert luminance(colours[0]) < 0.1 < 0.8 < luminance(colours[1]), (name, colours)
+        violations = _axe(page)
+        if violations:
+            found[name] = violations
+    # The search box's results, open, with their marks.
+    page.fill("#sitegen-search-input", "curvature")
+    page.wait_for_selector("#sitegen-search-results mark")
+    violations = _axe(page)
+    if violations:
+        found["search results"] = violations
+    assert found == {}
+    page.goto(f"{server}/{kind}/{REPO}/gallery.html", wait_until="load")
+    ground = page.evaluate("""() => [...document.querySelectorAll(
+        'model-viewer.viewer, img.viewer.poster-only, .no-mesh')].map(e =>
+        getComputedStyle(e).backgroundColor)""")
+    if kind == "demo":
+        assert ground and all(luminance(c) > 0.9 for c in ground), ground
+    page.emulate_media(media="print", color_scheme="dark")
+    printed = page.evaluate("""() => [getComputedStyle(document.body).backgroundColor,
+                                     getComputedStyle(document.body).color]""")
+    assert luminance(printed[0]) > 0.9 and luminance(printed[1]) < 0.2, printed
+    assert page.watch.errors == []
+
+
 def _merged_table_styles(page) -> dict[str, list[str]]:
     """(display, position) of the merged row label and of the first key cell, in the first
     results table keyed by several columns."""

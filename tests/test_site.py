@@ -1209,6 +1209,37 @@ def test_a_mistake_in_a_page_is_one_error_naming_its_file_and_line(tmp_path, bod
     assert not (tmp_path / "site").exists()  # nothing half-rendered is left
 
 
+def test_a_heading_holding_a_number_keeps_its_address_from_build_to_build(tmp_path):
+    """A heading's id is made from its words with the number a helper put there (the stash's
+    placeholder carries a tag that is new in every build, and the id changed with it). A
+    project's own sub-page with its own heading gets the crumb under that heading, named as it
+    is."""
+    import pandas as pd
+
+    store = make_study_store(tmp_path / "results", with_geometry=False)
+    pages = tmp_path / "content" / "pages"
+    pages.mkdir(parents=True)
+    (pages / "notes.md").write_text(
+        '## Gap of {{ value("overall", "Liver|Chemical", "gap_p50_nm_median") }} nm\n\nText.\n',
+        encoding="utf-8")
+    (pages / "suite.md").write_text("# Our suite\n\nText.\n", encoding="utf-8")
+    catalog = load_catalog(ROOT / "content" / "crops_study.csv")
+    overall = pd.read_csv(ROOT / "study" / "results" / "tables" / "overall.csv")
+    gap = overall[(overall["tissue"] == "Liver") & (overall["prep"] == "Chemical")][
+        "gap_p50_nm_median"].item()
+    ids = []
+    for name in ("site-1", "site-2"):
+        render_site(site_config(tmp_path), store, catalog, tmp_path / name)
+        heading = next(h for h in _parse(tmp_path / name / "notes.html").iter("h2"))
+        ids.append(heading.get("id"))
+        assert _text(heading) == f"Gap of {fmt(gap, 'gap')} nm"
+    assert ids[0] == ids[1] == "gap-of-" + re.sub(r"[^\w]", "", fmt(gap, "gap")) + "-nm"
+    suite = _parse(tmp_path / "site-1" / "suite.html")
+    main = next(el for el in suite.iter("main"))
+    shown = [(el.tag, _text(el)) for el in main if el.tag in ("h1", "p")][:2]
+    assert shown == [("h1", "Our suite"), ("p", "Results › Our suite")]
+
+
 def test_a_page_that_is_not_utf8_is_one_error(tmp_path):
     store = make_study_store(tmp_path / "results", with_geometry=False)
     pages = tmp_path / "content" / "pages"

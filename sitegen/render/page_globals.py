@@ -12,6 +12,7 @@ and the code, tables, figures, the gallery, references, and the notes that follo
 from __future__ import annotations
 
 import dataclasses
+import html as _html
 import math
 import re
 import secrets
@@ -69,6 +70,14 @@ class Stash:
         key = self.put(html_text)
         self.blocks.add(str(key))
         return Markup("\n\n") + key + Markup("\n\n")
+
+    def plain(self, text: str) -> str:
+        """``text`` with every placeholder replaced by the words of its HTML (tags dropped): what
+        a heading's id is made from, so that the id does not carry this build's random tag."""
+        for key, value in self.items.items():
+            if key in text:
+                text = text.replace(key, _html.unescape(re.sub(r"<[^>]+>", "", value)))
+        return text
 
     def restore(self, text: str) -> str:
         """``text`` with every placeholder replaced by its HTML (a block's without the

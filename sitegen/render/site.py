@@ -293,8 +293,13 @@ def _render_markdown_page(ctx: Context, stem: str, page: str) -> str:
         raise _author_problem(exc, source, line_offset, line_map) from exc
     # A page may place "[TOC]": a list of its sections (h2) and, under each, its subsections
     # (h3), as a navigation landmark.
+    # A heading's id is made from its words, numbers included, not from the stash's
+    # placeholders, whose tag is new in every build: a section's address stays put.
+    def slug(value: str, separator: str) -> str:
+        return _heading_id(stash.plain(value), separator)
+
     converted = markdown.markdown(expanded, extensions=["tables", "attr_list", "toc"],
-                                  extension_configs={"toc": {"slugify": _heading_id,
+                                  extension_configs={"toc": {"slugify": slug,
                                                              "toc_depth": "2-3",
                                                              "title": TOC_TITLE}},
                                   output_format="html")
@@ -308,8 +313,15 @@ def _render_markdown_page(ctx: Context, stem: str, page: str) -> str:
     # A page that opens with its own heading (# Title) has it as its one h1, as in MkDocs; the
     # template adds the front matter's title only to a page without one.
     has_h1 = converted.lstrip().startswith("<h1")
+    title, lead = page_title(stem, meta), ""
+    heading = title
+    if has_h1:
+        # A sub-page's crumb goes under the page's own heading, and names the page as it does.
+        end = converted.index("</h1>") + len("</h1>")
+        lead, converted = converted[:end], converted[end:]
+        heading = _html.unescape(re.sub(r"<[^>]+>", "", lead)).strip() or title
     return _render_template(ctx, "page.html", **base_vars(ctx, page),
-                            page_title=page_title(stem, meta),
+                            page_title=title, heading=heading, lead=Markup(lead),
                             content=Markup(converted), page_class=stem, has_h1=has_h1)
 
 

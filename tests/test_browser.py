@@ -420,6 +420,36 @@ def test_filters_still_hold_after_going_back_from_a_crop_page(server, page, tmp_
     assert count == f"{len(wanted)} of {len(catalog)} crops shown"
 
 
+def test_the_gallerys_choices_are_in_its_address(server, page, tmp_path_factory):
+    """A filtered gallery can be sent as a link: the choices go into the address as they are
+    made (a card's #anchor kept), an address with them opens the gallery filtered, 'all' takes
+    a choice out again, and a value the gallery does not offer is ignored."""
+    from urllib.parse import parse_qs, urlsplit
+
+    catalog = built_site("demo", tmp_path_factory).catalog
+    visible = "() => [...document.querySelectorAll('.cards .card')].filter(c => !c.hidden).map(c => c.dataset.crop)"
+    first = catalog.entries[0]
+    page.goto(f"{server}/demo/{REPO}/gallery.html#card-{first.crop}", wait_until="load")
+    page.select_option("#filter-tissue", first.tissue)
+    page.select_option("#filter-prep", first.prep)
+    address = urlsplit(page.url)
+    assert parse_qs(address.query) == {"tissue": [first.tissue], "prep": [first.prep]}
+    assert address.fragment == f"card-{first.crop}"
+    wanted = sorted(e.crop for e in catalog if e.tissue == first.tissue and e.prep == first.prep)
+    assert 0 < len(wanted) < len(catalog)
+    page.goto("about:blank")
+    page.goto(f"{server}/demo/{REPO}/gallery.html?{address.query}", wait_until="load")
+    assert sorted(page.evaluate(visible)) == wanted
+    assert page.locator("#filter-count").inner_text() == (
+        f"{len(wanted)} of {len(catalog)} crops shown")
+    page.select_option("#filter-tissue", "")
+    assert parse_qs(urlsplit(page.url).query) == {"prep": [first.prep]}
+    page.goto(f"{server}/demo/{REPO}/gallery.html?tissue=Nowhere", wait_until="load")
+    assert page.evaluate("() => document.querySelector('#filter-tissue').value") == ""
+    assert len(page.evaluate(visible)) == len(catalog)
+    assert page.watch.errors == []
+
+
 def test_without_webgl_the_cards_show_still_images_and_say_why(server, page):
     """With no WebGL the viewer stayed an empty grey box after 'Show 3D'. Now each card keeps
     its poster as an image with one line saying why, and the channel buttons switch the image

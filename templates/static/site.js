@@ -42,6 +42,31 @@
     }
   }
 
+  // The gallery's choices live in the page's address too (gallery.html?tissue=Liver&prep=...),
+  // so that a reader can send "the Liver crops of Rapid HPF" as a link, and a reload or the
+  // browser's way back keeps them. A value the gallery does not offer is ignored.
+  function filtersFromAddress() {
+    var params = new URLSearchParams(location.search);
+    document.querySelectorAll("select[data-filter]").forEach(function (s) {
+      var v = params.get(s.dataset.filter);
+      if (v !== null && Array.prototype.some.call(s.options, function (o) { return o.value === v; })) {
+        s.value = v;
+      }
+    });
+  }
+
+  function filtersToAddress() {
+    var params = new URLSearchParams(location.search);
+    document.querySelectorAll("select[data-filter]").forEach(function (s) {
+      if (s.value) { params.set(s.dataset.filter, s.value); } else { params.delete(s.dataset.filter); }
+    });
+    var query = params.toString();
+    try {
+      history.replaceState(history.state, "", location.pathname + (query ? "?" + query : "") +
+                           location.hash);
+    } catch (e) { /* an address the browser will not rewrite (some file:// setups): kept */ }
+  }
+
   function reveal(card) {
     var viewer = card.querySelector("model-viewer");
     if (!viewer) { return; }
@@ -306,9 +331,9 @@
     loadViewer();
     posterNotATabStop();
     document.querySelectorAll("select[data-filter]").forEach(function (s) {
-      s.addEventListener("change", applyFilters);
+      s.addEventListener("change", function () { applyFilters(); filtersToAddress(); });
     });
-    if (document.querySelector("select[data-filter]")) { applyFilters(); }
+    if (document.querySelector("select[data-filter]")) { filtersFromAddress(); applyFilters(); }
     cards().forEach(function (card) {
       var button = card.querySelector(".reveal");
       if (button) { button.addEventListener("click", function () { reveal(card); }); }

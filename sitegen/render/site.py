@@ -291,13 +291,13 @@ def _render_markdown_page(ctx: Context, stem: str, page: str) -> str:
         if not _is_author_error(exc):
             raise
         raise _author_problem(exc, source, line_offset, line_map) from exc
-    # A page may place "[TOC]": a list of its sections (h2) and, under each, its subsections
-    # (h3), as a navigation landmark.
     # A heading's id is made from its words, numbers included, not from the stash's
     # placeholders, whose tag is new in every build: a section's address stays put.
     def slug(value: str, separator: str) -> str:
         return _heading_id(stash.plain(value), separator)
 
+    # A page may place "[TOC]": a list of its sections (h2) and, under each, its subsections
+    # (h3), as a navigation landmark.
     converted = markdown.markdown(expanded, extensions=["tables", "attr_list", "toc"],
                                   extension_configs={"toc": {"slugify": slug,
                                                              "toc_depth": "2-3",

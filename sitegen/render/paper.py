@@ -704,7 +704,7 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
     ``\\ifSitegenCellFractionMirror`` when the suite's table has rows and every crop's cell
     volume fraction is one minus its ECS fraction
     (:func:`sitegen.render.views.cell_fraction_mirror`: the two measures' rows are then one
-    measure, counted twice among the q-values, as Results says);
+    measure, counted twice among the q-values, as the wider suite's page says);
     ``\\ifSitegenNamedCells`` when the catalog named the analysed cell of some crops (``named``,
     (crop, cell) pairs: :func:`sitegen.render.views.named_cells`), which ``\\SitegenNamedCells``
     then lists ("crop2 (cell 7) and crop5 (cell 3)"), as the site's Methods do;

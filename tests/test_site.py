@@ -1224,12 +1224,12 @@ def test_a_heading_holding_a_number_keeps_its_address_from_build_to_build(tmp_pa
         encoding="utf-8")
     (pages / "suite.md").write_text("# Our suite\n\nText.\n", encoding="utf-8")
     catalog = load_catalog(ROOT / "content" / "crops_study.csv")
-    overall = pd.read_csv(ROOT / "study" / "results" / "tables" / "overall.csv")
-    gap = overall[(overall["tissue"] == "Liver") & (overall["prep"] == "Chemical")][
-        "gap_p50_nm_median"].item()
     ids = []
     for name in ("site-1", "site-2"):
         render_site(site_config(tmp_path), store, catalog, tmp_path / name)
+        overall = pd.read_csv(tmp_path / name / "tables" / "overall.csv")   # the raw values
+        gap = overall[(overall["tissue"] == "Liver") & (overall["prep"] == "Chemical")][
+            "gap_p50_nm_median"].item()
         heading = next(h for h in _parse(tmp_path / name / "notes.html").iter("h2"))
         ids.append(heading.get("id"))
         assert _text(heading) == f"Gap of {fmt(gap, 'gap')} nm"

@@ -51,6 +51,11 @@ __all__ = ["PageGlobals", "Context", "Stash", "base_vars", "card", "filters", "g
            "flagged_on", "voxel_edges"]
 
 
+def plain_text(html_text: str) -> str:
+    """The words of an HTML fragment: its tags dropped, its entities read."""
+    return _html.unescape(re.sub(r"<[^>]+>", "", html_text))
+
+
 class Stash:
     """Block HTML kept out of Markdown's way: placeholders in, HTML back after conversion."""
 
@@ -76,7 +81,7 @@ class Stash:
         a heading's id is made from, so that the id does not carry this build's random tag."""
         for key, value in self.items.items():
             if key in text:
-                text = text.replace(key, _html.unescape(re.sub(r"<[^>]+>", "", value)))
+                text = text.replace(key, plain_text(value))
         return text
 
     def restore(self, text: str) -> str:
@@ -955,10 +960,10 @@ def base_vars(ctx: Context, page: str) -> dict[str, Any]:
 
     # The section a page belongs to, marked in the navigation: a sub-page's parent (SUBPAGES),
     # the gallery for a crop's page, else the page itself.
-    stem = next((s for s, path, _ in ctx.pages if path == page), None)
-    section = SUBPAGES.get(stem, "gallery" if page.startswith("crops/") else stem)
-    parent = next(({"label": label, "href": url(path)} for s, path, label in ctx.pages
-                   if s == SUBPAGES.get(stem)), None)
+    here = next((stem for stem, path, _ in ctx.pages if path == page), None)
+    section = SUBPAGES.get(here, "gallery" if page.startswith("crops/") else here)
+    parent = next(({"label": label, "href": url(path)} for stem, path, label in ctx.pages
+                   if stem == SUBPAGES.get(here)), None)
 
     return {
         "url": url, "page": page, "title": ctx.config.site.title,

@@ -45,7 +45,6 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import functools
-import html as _html
 import os
 import re
 import secrets
@@ -69,7 +68,7 @@ from sitegen.render.stamp import STAMP_FILE, write_stamp
 from sitegen.render.gallery import CropAssets, build_crop_assets
 from sitegen.render.mathml import restore_math, stash_math_lines
 from sitegen.render.page_globals import (Context, PageGlobals, Stash, base_vars, card,
-                                         voxel_edges)
+                                         plain_text, voxel_edges)
 from sitegen.render.pages import (PAGES, REPO_ROOT, _RESERVED_STEMS, _find_page, _read_page,
                                   _search_dirs, _split_front_matter, page_title, site_inputs,
                                   site_pages)
@@ -319,7 +318,7 @@ def _render_markdown_page(ctx: Context, stem: str, page: str) -> str:
         # A sub-page's crumb goes under the page's own heading, and names the page as it does.
         end = converted.index("</h1>") + len("</h1>")
         lead, converted = converted[:end], converted[end:]
-        heading = _html.unescape(re.sub(r"<[^>]+>", "", lead)).strip() or title
+        heading = plain_text(lead).strip() or title
     return _render_template(ctx, "page.html", **base_vars(ctx, page),
                             page_title=title, heading=heading, lead=Markup(lead),
                             content=Markup(converted), page_class=stem, has_h1=has_h1)
@@ -340,7 +339,7 @@ def _box_page_tables(html: str) -> str:
     out, last, section = [], 0, ""
     for m in _HEADING_OR_TABLE_RE.finditer(html):
         if m.group(1):
-            section = _html.unescape(re.sub(r"<[^>]+>", "", m.group(2))).strip()
+            section = plain_text(m.group(2)).strip()
             continue
         out.append(html[last:m.start()])
         name = _escape_html(f"Table: {section}" if section else "Table")

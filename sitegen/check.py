@@ -43,9 +43,10 @@ from typing import Any, Mapping, TextIO
 from sitegen.config import Config
 from sitegen.errors import SitegenError, StoreError
 from sitegen.render.latexmk import PDF_FILE, pdf_staleness
-from sitegen.render.paper import NUMBERS_FILE, QUANTITIES_FILE, read_numbers, tex_number
-from sitegen.render.quantities import (FIGURES_PATH, TABLE_KEYS, collect_quantities,
-                                       quoted_config, quoted_parameters)
+from sitegen.render.paper import (NUMBERS_FILE, QUANTITIES_FILE, SUITE_NUMBERS_FILE, read_numbers,
+                                  tex_number)
+from sitegen.render.quantities import (FIGURES_PATH, SUITE_NUMBER_TABLES, TABLE_KEYS,
+                                       collect_quantities, quoted_config, quoted_parameters)
 from sitegen.schema import SUITE_COLUMNS
 from sitegen.render.format import fmt, kind_of
 from sitegen.records import ABSENT_JSON, field_differences
@@ -301,6 +302,10 @@ def _paper_numbers(config: Config, store: Store, explained: bool = False
         return [], {}, ([f"paper {folder}: {NUMBERS_FILE} is missing (run `sitegen paper`)"]
                         if folder.is_dir() else [])
     macros = read_numbers(numbers)
+    # The wider suite's statistics are in a file of their own beside it.
+    suite_numbers = folder / SUITE_NUMBERS_FILE
+    suite_macros = read_numbers(suite_numbers) if suite_numbers.is_file() else {}
+    macros = {**macros, **suite_macros}
     try:
         # The parameters the render quotes (the store's own, after an edit of sitegen.toml that
         # no build has applied yet), so that the check compares the paper with what a render
@@ -313,14 +318,15 @@ def _paper_numbers(config: Config, store: Store, explained: bool = False
     mismatches = []
     for q in current:
         expected = tex_number(q["text"])
+        where = suite_numbers if q.get("table") in SUITE_NUMBER_TABLES else numbers
         if q["macro"] not in macros:
-            mismatches.append(f"paper {numbers}: \\{q['macro']} ({_identity(q)}) is missing")
+            mismatches.append(f"paper {where}: \\{q['macro']} ({_identity(q)}) is missing")
         elif macros[q["macro"]] != expected:
-            mismatches.append(f"paper {numbers}: \\{q['macro']} is '{macros[q['macro']]}', the "
+            mismatches.append(f"paper {where}: \\{q['macro']} is '{macros[q['macro']]}', the "
                               f"store gives '{expected}' ({_identity(q)})")
     gone = sorted(set(macros) - {q["macro"] for q in current})
-    mismatches += [f"paper {numbers}: \\{name} is not a quantity of the store any more"
-                   for name in gone]
+    mismatches += [f"paper {suite_numbers if name in suite_macros else numbers}: \\{name} is "
+                   "not a quantity of the store any more" for name in gone]
     # The identities the paper was generated with (quantities.json) decide which site number a
     # macro is compared with; without the file, today's identities stand in.
     records = current

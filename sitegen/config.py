@@ -338,9 +338,11 @@ class Config:
                 return f"{self.named('paper')}: it is a file, not a folder"
             # What sitegen writes there: an interrupted render leaves them without the stamp
             # (written last), and must not lock the folder.
-            from .render.paper import NUMBERS_FILE, QUANTITIES_FILE, TABLE_FILES
+            from .render.paper import (NUMBERS_FILE, QUANTITIES_FILE, SUITE_NUMBERS_FILE,
+                                       TABLE_FILES)
 
-            ours = {NUMBERS_FILE, QUANTITIES_FILE, *TABLE_FILES.values(), "README.md"}
+            ours = {NUMBERS_FILE, SUITE_NUMBERS_FILE, QUANTITIES_FILE, *TABLE_FILES.values(),
+                    "README.md"}
             others = {p.name for p in paper.iterdir()
                       if p.name not in ours and not p.name.startswith("wrapper.")}
             if others and not (paper / STAMP_FILE).is_file():

@@ -28,6 +28,8 @@ from sitegen.store import crop_entry
 #: Cells the fixture site shows: (table, column), for every row of the table.
 SITE_CELLS = (("overall", "abs_curvature_p50_nm-1_median"), ("overall", "n_crops"),
               ("overall", "gap_bounded_frac_median"), ("sensitivity", "d_ratio_chem_over_hpf"),
+              # The wider suite's statistics have theirs in numbers-suite.tex.
+              ("suite_stats_native", "hpf_median"), ("suite_stats_matched", "cliff_delta"),
               # per_crop has no paper macro: check compares it with the store directly.
               ("per_crop", "abs_deviation_p50_nm"))
 
@@ -187,6 +189,35 @@ def test_a_hand_edited_macro_is_named(tmp_path):
     # The site's count shows the store's value, so it now disagrees with the paper's macro too.
     assert (f"site results.html: count of per_crop shows '{n_crops}', the paper's \\NCrops is '56'"
             in problems)
+
+
+def test_a_hand_edited_or_missing_suite_macro_is_named_with_its_file(tmp_path):
+    """The suite's statistics are macros of numbers-suite.tex: check reads them there, names a
+    hand-edited one by that file and its store cell, compares the site's cell with it, and
+    names every one missing when the file is gone."""
+    from sitegen.render.paper import SUITE_NUMBERS_FILE
+
+    config, store = fresh(tmp_path)
+    suite_numbers = config.path("paper") / SUITE_NUMBERS_FILE
+    row = store.read_table("suite_stats_native").iloc[0]
+    key = "|".join(str(row[k]) for k in TABLE_KEYS["suite_stats_native"])
+    right = fmt(row["hpf_median"], kind_of("hpf_median"))
+    text = suite_numbers.read_text(encoding="utf-8")
+    macro = "SuiteNativeEcsFractionCortexHPFMedian"   # the first row: ECS fraction, Cortex
+    line = f"\\newcommand{{\\{macro}}}{{{right}}}"
+    assert line in text
+    suite_numbers.write_text(text.replace(line, f"\\newcommand{{\\{macro}}}{{9.99}}"),
+                             encoding="utf-8")
+    problems = check(config)
+    identity = f"suite_stats_native[{key}].hpf_median"
+    assert (f"paper {suite_numbers}: \\{macro} is '9.99', the store gives '{right}' ({identity})"
+            in problems)
+    assert (f"site results.html: {identity} shows '{right}', the paper's \\{macro} is '9.99'"
+            in problems)
+    suite_numbers.unlink()
+    problems = check(config)
+    assert f"paper {suite_numbers}: \\{macro} ({identity}) is missing" in problems
+    assert not any(p.startswith(f"paper {config.path('paper') / NUMBERS_FILE}:") for p in problems)
 
 
 def test_a_prefixed_set_is_checked_under_its_prefixed_names(tmp_path):

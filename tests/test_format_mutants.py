@@ -159,7 +159,8 @@ def test_iqr_macros_hold_the_quartile_their_name_says(study):
     by_macro = {q.macro: q for q in quantities}
     checked = 0
     for q in quantities:
-        if q.origin != "table" or not q.macro.endswith("Median"):
+        # (The suite's medians come with a bootstrap interval, CiLo/CiHi, not quartiles.)
+        if q.origin != "table" or not q.macro.endswith("Median") or q.table.startswith("suite"):
             continue
         stem = q.macro[: -len("Median")]
         lo, hi = by_macro[stem + "IqrLo"], by_macro[stem + "IqrHi"]

@@ -284,3 +284,98 @@ def test_a_tissue_of_ones_own_is_no_slip_but_one_like_another_is():
     assert lines(("Retina", "r1"), ("Retina", "r2"), ("retina", "r3")) == [
         "tissue 'retina' (1 crop(s): r3) makes a group of its own, apart from 'Retina' "
         "(2 crop(s)); did you mean 'Retina'?"]
+
+
+@pytest.mark.parametrize("text, word", [
+    ("0", "Zero"), ("7", "Seven"), ("13", "Thirteen"), ("20", "Twenty"), ("25", "TwentyFive"),
+    ("60", "Sixty"), ("100", "OneHundred"), ("120", "OneHundredTwenty"),
+    ("320", "ThreeHundredTwenty"), ("1000", "OneThousand"),
+    ("2500", "TwoThousandFiveHundred"), ("1001", "OneThousandOne"),
+    ("12.5", "TwelvePointFive"), ("40.25", "FortyPointTwoFive"),
+    # Not a plain decimal, or a million and more: digit by digit, as macro_word spells digits.
+    ("1e+07", "OneeZeroSeven"), ("1000000", "OneZeroZeroZeroZeroZeroZero"),
+])
+def test_number_word(text, word):
+    from sitegen.render.quantities import number_word
+
+    assert number_word(text) == word
+
+
+@pytest.mark.parametrize("column, word", [
+    ("ecs_fraction", "EcsFraction"), ("narrow_percentiles_nm_p25", "NarrowHalfWidthPTwentyFive"),
+    ("percentiles_nm_p75", "VoronoiGapPSeventyFive"),
+    ("contact_fractions_p40", "ContactShareUnderFortyNm"),
+    ("roughness_rms_nm_p120", "RoughnessOneHundredTwentyNm"),
+    ("roughness_rms_nm_p22.5", "RoughnessTwentyTwoPointFiveNm"),
+    ("a_measure_of_ones_own", "AMeasureOfOnesOwn"),
+])
+def test_suite_measure_words(column, word):
+    from sitegen.render.quantities import suite_measure_word
+
+    assert suite_measure_word(column) == word
+
+
+def test_suite_macros_name_every_statistic_of_both_scopes(study):
+    """Fourteen macros per row of each scope's statistics table, named
+    Suite<Scope><Measure><Group><Stat>; a region group is named with its tissue, as the
+    region-matched macros name it."""
+    store, quantities = study
+    by_macro = {q.macro: q for q in quantities}
+    for table, scope in (("suite_stats_native", "Native"), ("suite_stats_matched", "Matched")):
+        frame = store.read_table(table)
+        mine = [q for q in quantities if q.table == table]
+        assert len(mine) == 14 * len(frame) and len(frame) > 150
+        assert all(q.macro.startswith("Suite" + scope) for q in mine)
+        # Every row's every statistic, under its own identity.
+        assert len({(q.data_key, q.column) for q in mine}) == len(mine)
+    q = by_macro["SuiteNativeEcsFractionLiverHepatocyteLateralCliffsDelta"]
+    assert (q.table, q.data_key, q.column) == (
+        "suite_stats_native", "volume_fraction|ecs_fraction|region_group|Hepatocyte lateral",
+        "cliff_delta")
+    q = by_macro["SuiteMatchedRoughnessSixtyNmLiverHPFMedian"]
+    assert (q.table, q.data_key, q.column) == (
+        "suite_stats_matched", "topology|roughness_rms_nm_p60|tissue|Liver", "hpf_median")
+    assert "matched to one voxel size" in q.what and "roughness at 60 nm" in q.what
+    # The consilience table's numbers beside them, by tissue and region group.
+    frame = store.read_table("consilience")
+    mine = [q for q in quantities if q.table == "consilience"]
+    assert len(mine) == 8 * len(frame) and all(q.macro.startswith("SuiteConsilience") for q in mine)
+    q = by_macro["SuiteConsilienceHeartIntercalatedDiscVoronoiGapHPF"]
+    assert (q.data_key, q.column) == ("Heart|Intercalated disc", "m5_hpf_nm")
+
+
+def test_suite_medians_and_counts_are_those_of_the_per_crop_suite(study):
+    """An independent computation: each tissue's and region group's median across crops of
+    each preparation, and the crop counts, straight from the per-crop suite tables with numpy,
+    through the one formatter, are the macros' texts (the medians are order statistics, so
+    they agree exactly, not within a tolerance)."""
+    import numpy as np
+
+    from sitegen.render.format import fmt
+
+    store, quantities = study
+    by_macro = {q.macro: q for q in quantities}
+    checked = 0
+    for scope, suite_table, column, word in (
+            ("Native", "native_volume_fraction", "ecs_fraction", "EcsFraction"),
+            ("Matched", "matched_topology", "roughness_rms_nm_p60", "RoughnessSixtyNm")):
+        crops = store.read_suite(suite_table)
+        for tissue in ("Liver", "Kidney"):
+            for field, value, group in (("tissue", tissue, tissue),
+                                        ("region_group", None, None)):
+                rows = crops[crops["tissue"] == tissue]
+                if field == "region_group":
+                    # The first region group with two crops of each preparation (MIN_N).
+                    counts = rows.groupby(["region_group", "prep"]).size().unstack(fill_value=0)
+                    value = sorted(counts[(counts >= 2).all(axis=1)].index)[0]
+                    rows = rows[rows["region_group"] == value]
+                    group = tissue + macro_word(value)
+                for prep, prep_word in (("Chemical", "Chemical"), ("Rapid HPF", "HPF")):
+                    values = rows.loc[rows["prep"] == prep, column].to_numpy(float)
+                    values = values[np.isfinite(values)]
+                    stem = f"Suite{scope}{word}{group}"
+                    assert by_macro[f"{stem}N{prep_word}"].text == str(values.size)
+                    assert by_macro[f"{stem}{prep_word}Median"].text == fmt(np.median(values),
+                                                                            "value")
+                    checked += 1
+    assert checked == 16

@@ -19,8 +19,9 @@ from paper_support import SPECIAL_ANATOMY, StoreValues, study_config, study_stor
 from sitegen.render import latexmk, paper
 from sitegen.render.format import fmt, kind_of
 from sitegen.render.latexmk import compile_pdf, latex_log_problems
-from sitegen.render.paper import (NUMBERS_FILE, QUANTITIES_FILE, TABLE_FILES, PaperError,
-                                  read_numbers, render_paper, shown_rows, table_cells, tex_number)
+from sitegen.render.paper import (NUMBERS_FILE, QUANTITIES_FILE, SUITE_NUMBERS_FILE, TABLE_FILES,
+                                  PaperError, read_numbers, render_paper, shown_rows, table_cells,
+                                  tex_number)
 from sitegen.render.quantities import FIGURES, FIGURES_PATH, TABLE_KEYS, collect_quantities
 from sitegen.render.stamp import STAMP_FILE
 from sitegen.store import Store
@@ -47,8 +48,8 @@ def rendered(tmp_path_factory):
 def test_writes_every_table_numbers_and_the_stamp_last(rendered):
     config, _, written = rendered
     out = config.path("paper")
-    assert {p.name for p in written} == {*TABLE_FILES.values(), NUMBERS_FILE, QUANTITIES_FILE,
-                                         STAMP_FILE}
+    assert {p.name for p in written} == {*TABLE_FILES.values(), NUMBERS_FILE, SUITE_NUMBERS_FILE,
+                                         QUANTITIES_FILE, STAMP_FILE}
     assert written[-1].name == STAMP_FILE
     for name in TABLE_FILES.values():
         text = (out / name).read_text()
@@ -63,7 +64,7 @@ def test_a_store_without_the_suite_renders_without_its_tables(tmp_path):
     out = config.path("paper")
     # The folder held another store's suite tables (a render of a store with the suite): they
     # go, or a manuscript would set that store's numbers beside this store's text.
-    optional = {TABLE_FILES[n] for n in OPTIONAL_TABLES}
+    optional = {TABLE_FILES[n] for n in OPTIONAL_TABLES} | {SUITE_NUMBERS_FILE}
     out.mkdir(parents=True)
     for name in optional:
         (out / name).write_text("% another store's table\n", encoding="utf-8")
@@ -73,6 +74,7 @@ def test_a_store_without_the_suite_renders_without_its_tables(tmp_path):
     assert {p.name for p in out.iterdir()} == written | {"notes.tex"}
     numbers = (out / NUMBERS_FILE).read_text(encoding="utf-8")
     assert "\\SitegenConsilienceTablefalse" in numbers and "\\SitegenSuiteRegionRowsfalse" in numbers
+    assert "\\SitegenSuiteNumbersfalse" in numbers
 
 
 def test_table_cells_are_fmt_of_the_store_and_appear_in_order(rendered):
@@ -115,11 +117,24 @@ def _body_rows(path):
 def test_numbers_tex_defines_every_quantity_as_formatted(rendered):
     config, store, _ = rendered
     macros = read_numbers(config.path("paper") / NUMBERS_FILE)
+    suite_macros = read_numbers(config.path("paper") / SUITE_NUMBERS_FILE)
     quantities = collect_quantities(store, config.analysis, config.suite)
-    assert macros == {q.macro: tex_number(q.text) for q in quantities}
+    # The two files split the quantities between them: the suite's statistics in their own.
+    suite_tables = ("suite_stats_native", "suite_stats_matched", "consilience")
+    assert macros == {q.macro: tex_number(q.text) for q in quantities
+                      if q.table not in suite_tables}
+    assert suite_macros == {q.macro: tex_number(q.text) for q in quantities
+                            if q.table in suite_tables}
+    # Fourteen per row of each scope's statistics, eight per consilience row.
+    rows = sum(len(store.read_table(t)) for t in suite_tables[:2])
+    consilience = len(store.read_table("consilience"))
+    assert rows > 300 and consilience > 3
+    assert len(suite_macros) == 14 * rows + 8 * consilience
+    assert "\\SitegenSuiteNumberstrue" in (config.path("paper") / NUMBERS_FILE).read_text()
     # A negative number's sign is a real minus in running text; everything else as formatted.
     negative = [q for q in quantities if q.text.startswith("-")]
-    assert negative and all(macros[q.macro] == r"\ensuremath{-}" + q.text[1:] for q in negative)
+    both = {**macros, **suite_macros}
+    assert negative and all(both[q.macro] == r"\ensuremath{-}" + q.text[1:] for q in negative)
     # The measurement figures are absent from a render-only store: the text is told so.
     text = (config.path("paper") / NUMBERS_FILE).read_text()
     assert "\\SitegenMeasuredfalse" in text
@@ -1178,3 +1193,29 @@ def test_a_compile_without_the_recorders_list_records_what_sitegen_writes_and_th
     (manuscript / "wrapper.aux").write_text("\\relax\n")
     assert set(_compile_inputs(out, manuscript)) == {
         "paper/wrapper.tex", f"out/{NUMBERS_FILE}", "paper/wrapper.bbl", "paper/refs.bib"}
+
+
+@needs_tex
+def test_every_suite_macro_prints_as_the_site_prints_its_cell(tmp_path):
+    """A manuscript that inputs numbers-suite.tex where ``\\ifSitegenSuiteNumbers`` says it is
+    there, and typesets every one of its macros (about 5,300 for the study), compiles with a clean
+    log and prints each as the formatter wrote it (the site's cell text), a negative one with a
+    real minus sign."""
+    config, manuscript, _ = _manuscript(tmp_path)
+    suite_macros = read_numbers(config.path("paper") / SUITE_NUMBERS_FILE)
+    store = Store(config.path("results"))
+    quantities = {q.macro: q for q in collect_quantities(store, config.analysis, config.suite)}
+    names = sorted(suite_macros)
+    assert len(names) > 5000
+    body = "\n".join(f"\\noindent[\\{name}]\\par" for name in names)
+    document = ("\\documentclass{article}\n\\usepackage[T1]{fontenc}\n\\usepackage{lmodern}\n"
+                "\\begin{document}\n\\input{numbers}\n"
+                "\\ifSitegenSuiteNumbers\\input{numbers-suite}\\else\\SitegenNoSuiteNumbers\\fi\n"
+                f"{body}\n\\end{{document}}\n")
+    pdf = _compile_manuscript(config, manuscript, document)
+    text = subprocess.run(["pdftotext", "-raw", "-enc", "UTF-8", str(pdf), "-"],
+                          capture_output=True, text=True, check=True).stdout
+    printed = re.findall(r"\[([^\]]*)\]", text)
+    expected = [quantities[name].text.replace("-", "\u2212") for name in names]
+    assert printed == expected
+    assert any(t.startswith("\u2212") for t in printed)

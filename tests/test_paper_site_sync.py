@@ -63,9 +63,13 @@ def _identity(q):
 
 def test_every_macro_reads_as_the_site_shows_it(both):
     config, store = both
+    from sitegen.render.paper import SUITE_NUMBERS_FILE
+
     macros = read_numbers(config.path("paper") / NUMBERS_FILE)
+    macros.update(read_numbers(config.path("paper") / SUITE_NUMBERS_FILE))
     shown = _shown(config)
     matched, unshown = 0, []
+    suite_matched = 0
     for q in collect_quantities(store, config.analysis, config.suite):
         texts = shown.get(_identity(q))
         if texts is None:
@@ -77,7 +81,14 @@ def test_every_macro_reads_as_the_site_shows_it(both):
         # The macro is the site's text as LaTeX source (a minus sign as \ensuremath{-}).
         assert {tex_number(t) for t in texts} == {macros[q.macro]}, q.macro
         matched += 1
+        suite_matched += q.table in ("suite_stats_native", "suite_stats_matched", "consilience")
     assert unshown == []
+    # The wider suite's page shows eleven of each row's fourteen statistics (not the difference
+    # of the medians and its interval, which its CSV holds) and all eight numbers of each
+    # consilience row: each compared with its macro.
+    assert suite_matched == 11 * sum(len(store.read_table(t))
+                                     for t in ("suite_stats_native", "suite_stats_matched")) \
+        + 8 * len(store.read_table("consilience"))
     assert matched >= sum(len(store.read_table(t)) for t in ("overall", "region_matched", "sensitivity"))
     # Every measured figure the paper quotes is a value here (not n/a on both sides), and those
     # the site shows too were compared above.

@@ -18,7 +18,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
-from sitegen.render.paper import NUMBERS_FILE, TABLE_FILES, PaperError
+from sitegen.render.paper import NUMBERS_FILE, SUITE_NUMBERS_FILE, TABLE_FILES, PaperError
 from sitegen.render.quantities import and_list
 from sitegen.store import atomic_writer
 
@@ -168,7 +168,7 @@ def _compile_inputs(out: Path, paper: Path) -> dict[str, str]:
     if any(p.suffix == ".bbl" for p in read):   # BibTeX made the bibliography from these
         read |= set(paper.glob("*.bib"))
     if not lines:   # no recorder's list: the files sitegen writes and the paper folder's sources
-        read |= {out / name for name in (NUMBERS_FILE, *TABLE_FILES.values())}
+        read |= {out / name for name in (NUMBERS_FILE, SUITE_NUMBERS_FILE, *TABLE_FILES.values())}
         read |= set(paper.glob("*.tex"))
     # By the folder each lies in and the path from it ("out/numbers.tex", "paper/wrapper.tex"),
     # so that a project moved or cloned whole keeps a current PDF current.

@@ -14,6 +14,8 @@
                                shares, the rows of the site's "Every crop" table (a longtable
                                for a supplement; the methods section does not place it)
     numbers.tex                one \\newcommand per quoted number (sitegen.render.quantities)
+    numbers-suite.tex          the same for every cell of the wider suite's statistics, both
+                               scopes (where the store has the suite; input it to quote them)
     quantities.json            each macro's identity (store table, row key, column / figure key)
     sitegen-stamp.json         the store content the files were made from (sitegen.render.stamp)
 
@@ -42,7 +44,9 @@ from sitegen.config import Config
 from sitegen.errors import SitegenError, StoreError
 from sitegen.latex import escape_latex
 from sitegen.render.format import MISSING, fmt, kind_of
-from sitegen.render.quantities import (QUANTITY_TABLES, TABLE_KEYS, Quantity, and_list, collect_quantities, has_all_figures, quoted_config)
+from sitegen.render.quantities import (QUANTITY_TABLES, SUITE_NUMBER_TABLES, TABLE_KEYS,
+                                       Quantity, and_list, collect_quantities, has_all_figures,
+                                       quoted_config)
 from sitegen.render.stamp import STAMP_FILE, write_stamp
 from sitegen.render.urls import SITE_URL_ENV, site_url_from_env
 from sitegen.render.views import (cell_fraction_mirror, empty_table_text, named_cells,
@@ -50,10 +54,15 @@ from sitegen.render.views import (cell_fraction_mirror, empty_table_text, named_
 from sitegen.store import Store, write_text_unless_same
 
 __all__ = ["render_paper", "table_cells", "Cell", "PaperError", "numbers_tex", "read_numbers",
-           "tex_number", "NUMBERS_FILE", "QUANTITIES_FILE", "TABLE_FILES", "OPTIONAL_TABLES",
+           "tex_number", "NUMBERS_FILE", "SUITE_NUMBERS_FILE", "QUANTITIES_FILE", "TABLE_FILES",
+           "OPTIONAL_TABLES",
            "shown_rows"]
 
 NUMBERS_FILE = "numbers.tex"
+#: The wider suite's statistics as macros (``\\Suite<Scope><Measure><Group><Stat>``): about
+#: 5,000 of them for the study, so a file of their own, which a manuscript inputs where it
+#: quotes the suite, and which a store without the suite does not have.
+SUITE_NUMBERS_FILE = "numbers-suite.tex"
 QUANTITIES_FILE = "quantities.json"
 #: Store table -> generated file.
 TABLE_FILES = {
@@ -684,7 +693,7 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
                 suite_imported: bool = False, suite_region_rows: bool = True,
                 consilience_table: bool = True, site_url: str | None = None,
                 switches: bool = True, tubule_groups: bool = False,
-                cell_fraction_mirror: bool = False,
+                cell_fraction_mirror: bool = False, suite_numbers: bool = False,
                 named: Sequence[tuple[str, int]] = ()) -> str:
     """The text of ``numbers.tex``: one ``\\newcommand`` per quantity, with its identity.
 
@@ -705,7 +714,9 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
     volume fraction is one minus its ECS fraction
     (:func:`sitegen.render.views.cell_fraction_mirror`: the two measures' rows are then one
     measure, counted twice among the q-values, as the wider suite's page says);
-    ``\\ifSitegenNamedCells`` when the catalog named the analysed cell of some crops (``named``,
+    ``\\ifSitegenSuiteNumbers`` when :data:`SUITE_NUMBERS_FILE` was written beside this file
+    (the store holds the wider suite's statistics), so that a manuscript can input it only
+    then; ``\\ifSitegenNamedCells`` when the catalog named the analysed cell of some crops (``named``,
     (crop, cell) pairs: :func:`sitegen.render.views.named_cells`), which ``\\SitegenNamedCells``
     then lists ("crop2 (cell 7) and crop5 (cell 3)"), as the site's Methods do;
     ``\\ifSitegenSiteUrl`` when the published site's address is known
@@ -746,6 +757,8 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
             r"\newif\ifSitegenCellFractionMirror",
             r"\SitegenCellFractionMirrortrue" if cell_fraction_mirror
             else r"\SitegenCellFractionMirrorfalse",
+            r"\newif\ifSitegenSuiteNumbers",
+            r"\SitegenSuiteNumberstrue" if suite_numbers else r"\SitegenSuiteNumbersfalse",
             r"\newif\ifSitegenNamedCells",
             r"\SitegenNamedCellstrue" if named else r"\SitegenNamedCellsfalse",
             # \providecommand, as \SitegenSiteUrl: a text, not one of the store's numbers.
@@ -887,9 +900,12 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
     analysis, suite, read_with = quoted.analysis, quoted.suite, quoted.data
     prefix = config.paper.macro_prefix
     quantities = collect_quantities(store, analysis, suite, prefix=prefix)
+    # The suite's statistics go to a file of their own (SUITE_NUMBERS_FILE), where there are any.
+    suite_numbers = [q for q in quantities if q.table in SUITE_NUMBER_TABLES]
     measured = has_all_figures(store.read_manifest())
     written.append(_write_text(out / NUMBERS_FILE, numbers_tex(
-        quantities, measured=measured, header=header,
+        [q for q in quantities if q.table not in SUITE_NUMBER_TABLES],
+        measured=measured, header=header, suite_numbers=bool(suite_numbers),
         ecs_has_bm="bm" in read_with.ecs_classes,
         calibrated_count=analysis.protrusion_iterations == "calibrated",
         suite_imported=suite_origin(store.read_suite("native_topology")) in ("imported", "mixed"),
@@ -900,6 +916,11 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
         and cell_fraction_mirror(store.read_suite("native_volume_fraction")) is not None,
         named=named_cells(store.read_manifest(), [str(c) for c in per_crop["crop"]]),
         site_url=site_url_from_env(), switches=not prefix)))
+    if suite_numbers:
+        written.append(_write_text(out / SUITE_NUMBERS_FILE, numbers_tex(
+            suite_numbers, measured=measured, header=header, switches=False)))
+    else:   # not another store's suite under this one's numbers
+        (out / SUITE_NUMBERS_FILE).unlink(missing_ok=True)
     written.append(_write_text(out / QUANTITIES_FILE, json.dumps(
         {"store": str(store.root.resolve()), "quantities": [q.to_json() for q in quantities]},
         indent=1) + "\n"))

@@ -37,6 +37,13 @@ Letters only (TeX control words cannot hold digits or punctuation), CamelCase, b
   whole cell body's radius (um) and its |H| (1/nm), for the guide's caption.
 - parameters: ``\\WorkingVoxelNm``, ``\\ProtrusionSigmaNm``, ... (see :func:`parameter_quantities`).
 - manifest figures: see :data:`FIGURES`.
+- the wider suite's statistics (``numbers-suite.tex``, a file of their own: about 5,300 for the
+  study): ``\\Suite<Scope><Measure><Group><Stat>``, e.g. ``\\SuiteNativeEcsFractionLiverHPFMedian``;
+  scopes ``Native`` and ``Matched`` (:data:`SUITE_STATS_TABLES`), measures
+  :func:`suite_measure_word`, a group a tissue or a region group after its tissue
+  (``LiverHepatocyteLateral``), stats in :data:`_SUITE_STATS`; beside them the consilience
+  table's ``\\SuiteConsilience<Tissue><Region><Stat>`` (:data:`_CONSILIENCE_STATS`), e.g.
+  ``\\SuiteConsilienceHeartIntercalatedDiscVoronoiGapHPF``.
 
 ``<Prep>`` is ``Chemical`` or ``HPF``; ``<Metric>`` is ``AbsH`` (|H|), ``AbsD`` (|d|), ``Gap`` (g),
 ``BdClip``, ``Convex``, ``Protrusion``; ``<Stat>`` is ``Median``, ``IqrLo``, ``IqrHi``. Tissue and
@@ -71,7 +78,8 @@ from sitegen.store import Store
 __all__ = ["Quantity", "QuantityError", "READING_GUIDE", "FIGURES", "TABLE_KEYS",
            "macro_word", "catalog_label_problem", "collect_quantities", "parameter_quantities",
            "quoted_parameters", "quoted_data", "quoted_config", "and_list",
-           "suite_parameter_quantities", "guide_quantities"]
+           "suite_parameter_quantities", "guide_quantities", "SUITE_STATS_TABLES",
+           "SUITE_NUMBER_TABLES", "number_word", "suite_measure_word"]
 
 
 class QuantityError(SitegenError):
@@ -652,6 +660,161 @@ def _effect_quantities(df: pd.DataFrame) -> list[Quantity]:
     return out
 
 
+#: The wider suite's statistics tables, and how each scope reads in a macro name.
+SUITE_STATS_TABLES: Mapping[str, str] = {"suite_stats_native": "Native",
+                                         "suite_stats_matched": "Matched"}
+_SCOPE_WHAT = {"Native": "at each crop's native voxel",
+               "Matched": "matched to one voxel size"}
+
+#: How each suite measure reads in a macro name (a column of a configured scale or threshold
+#: adds its value in words: ``roughness_rms_nm_p60`` -> ``RoughnessSixtyNm``).
+SUITE_MEASURE_WORDS: Mapping[str, str] = {
+    "ecs_fraction": "EcsFraction",
+    "cell_fraction": "CellFraction",
+    "narrow_fraction": "NarrowShare",
+    "sa_v_ecs_per_nm": "SurfaceToVolume",
+    "cell_density_per_um3": "CellDensity",
+    "fraction_convex": "ConvexShare",
+    "fraction_concave": "ConcaveShare",
+    "fraction_flat": "FlatShare",
+    "curvature_std_per_nm": "CurvatureSD",
+    "protrusion_density_per_um2": "ProtrusionDensity",
+    "indentation_density_per_um2": "IndentationDensity",
+}
+#: Column prefix -> (word before the value, word after it).
+SUITE_SCALED_WORDS: Mapping[str, tuple[str, str]] = {
+    "narrow_percentiles_nm_p": ("NarrowHalfWidthP", ""),
+    "percentiles_nm_p": ("VoronoiGapP", ""),
+    "contact_fractions_p": ("ContactShareUnder", "Nm"),
+    "roughness_rms_nm_p": ("Roughness", "Nm"),
+}
+#: (column, macro word, what) of each statistic of a suite row; ``{prep}``, ``{interval}`` are
+#: filled in per row.
+_SUITE_STATS: tuple[tuple[str, str, str], ...] = (
+    ("n_chem", "NChemical", "Chemical crops"),
+    ("n_hpf", "NHPF", "Rapid HPF crops"),
+    ("chem_median", "ChemicalMedian", "median across Chemical crops"),
+    ("chem_ci_lo", "ChemicalCiLo", "lower end of the {interval} of the Chemical median"),
+    ("chem_ci_hi", "ChemicalCiHi", "upper end of the {interval} of the Chemical median"),
+    ("hpf_median", "HPFMedian", "median across Rapid HPF crops"),
+    ("hpf_ci_lo", "HPFCiLo", "lower end of the {interval} of the Rapid HPF median"),
+    ("hpf_ci_hi", "HPFCiHi", "upper end of the {interval} of the Rapid HPF median"),
+    ("diff_median", "DiffMedian", "Chemical median minus Rapid HPF median"),
+    ("diff_ci_lo", "DiffCiLo", "lower end of the {interval} of that difference"),
+    ("diff_ci_hi", "DiffCiHi", "upper end of the {interval} of that difference"),
+    ("cliff_delta", "CliffsDelta", "Cliff's delta, Chemical vs Rapid HPF"),
+    ("mw_p", "MannWhitneyP", "Mann-Whitney p-value ({p_method})"),
+    ("mw_q", "MannWhitneyQ", "Benjamini-Hochberg q-value of that p over the scope's rows"),
+)
+
+_ONES = ("Zero", "One", "Two", "Three", "Four", "Five", "Six", "Seven", "Eight", "Nine", "Ten",
+         "Eleven", "Twelve", "Thirteen", "Fourteen", "Fifteen", "Sixteen", "Seventeen",
+         "Eighteen", "Nineteen")
+_TENS = ("", "", "Twenty", "Thirty", "Forty", "Fifty", "Sixty", "Seventy", "Eighty", "Ninety")
+
+
+def number_word(text: str) -> str:
+    """A scale or threshold as it reads in a macro name: ``"60"`` -> ``Sixty``, ``"120"`` ->
+    ``OneHundredTwenty``, ``"12.5"`` -> ``TwelvePointFive`` (the decimals digit by digit).
+    Numbers from 10^6 up, or not plain decimals, are spelled digit by digit
+    (:func:`macro_word`)."""
+    whole, _, decimals = text.partition(".")
+    if not whole.isdigit() or (decimals and not decimals.isdigit()) or len(whole) > 6:
+        return macro_word(text)
+
+    def below_thousand(n: int) -> str:
+        out = ""
+        if n >= 100:
+            out, n = _ONES[n // 100] + "Hundred", n % 100
+        if n >= 20:
+            out, n = out + _TENS[n // 10], n % 10
+            return out + (_ONES[n] if n else "")
+        return out + (_ONES[n] if n or not out else "")
+
+    n = int(whole)
+    word = (below_thousand(n // 1000) + "Thousand" if n >= 1000 else "") \
+        + (below_thousand(n % 1000) if n % 1000 or n < 1000 else "")
+    return word + ("Point" + "".join(_DIGITS[int(c)] for c in decimals) if decimals else "")
+
+
+def suite_measure_word(column: str) -> str:
+    """The macro word of a suite measure's column (:data:`SUITE_MEASURE_WORDS`,
+    :data:`SUITE_SCALED_WORDS`; any other column as :func:`macro_word` spells it)."""
+    if column in SUITE_MEASURE_WORDS:
+        return SUITE_MEASURE_WORDS[column]
+    # The longest prefix first: "narrow_percentiles_nm_p" before "percentiles_nm_p".
+    for prefix in sorted(SUITE_SCALED_WORDS, key=len, reverse=True):
+        if column.startswith(prefix) and column[len(prefix):]:
+            before, after = SUITE_SCALED_WORDS[prefix]
+            return before + number_word(column[len(prefix):]) + after
+    return macro_word(column)
+
+
+def _suite_quantities(table: str, df: pd.DataFrame, per_crop: pd.DataFrame) -> list[Quantity]:
+    """``\\Suite<Scope><Measure><Group><Stat>`` for every row of a suite statistics table.
+
+    ``<Group>`` is the tissue, or for a region group its tissue and its name, as the
+    region-matched macros name it (``LiverHepatocyteLateral``): a region group's row names it
+    alone, or "name (Tissue)" where two tissues share it
+    (:func:`sitegen.suite_stats.region_group_names`), and the per-crop table says whose it is.
+    """
+    from sitegen.suite_stats import display_label, region_group_names
+
+    scope = SUITE_STATS_TABLES[table]
+    pairs = {(str(r), str(t)) for r, t in zip(per_crop["region_group"].fillna(""),
+                                              per_crop["tissue"].fillna("")) if str(r)}
+    tissue_of = {name: t for (_, t), name in region_group_names(pairs).items()}
+    region_of = {name: r for (r, _), name in region_group_names(pairs).items()}
+    out = []
+    for _, row in df.iterrows():
+        value = str(row["group_value"])
+        if row["group_type"] == "region_group" and value in tissue_of:
+            group = macro_word(tissue_of[value]) + macro_word(region_of[value])
+            where = f"{tissue_of[value]} / {region_of[value]}"
+        else:
+            group, where = macro_word(value), value
+        stem = f"Suite{scope}{suite_measure_word(str(row['column']))}{group}"
+        label = (f"wider suite {_SCOPE_WHAT[scope]}: "
+                 f"{display_label(str(row['column']), str(row['label']))}, {where}")
+        fill = {"interval": f"{CONFIDENCE * 100:g} % percentile-bootstrap interval",
+                "p_method": str(row["p_method"])}
+        for column, word, what in _SUITE_STATS:
+            out.append(_cell(table, row, column, stem + word,
+                             f"{label}: {what.format(**fill)}"))
+    return out
+
+
+#: (column, macro word, what) of each number of a consilience row (``agree`` is a yes/no).
+_CONSILIENCE_STATS: tuple[tuple[str, str, str], ...] = (
+    ("n_chem", "NChemical", "Chemical crops"),
+    ("n_hpf", "NHPF", "Rapid HPF crops"),
+    ("m5_chem_nm", "VoronoiGapChemical", "median Voronoi gap (Metric 5) of the Chemical crops (nm)"),
+    ("m5_hpf_nm", "VoronoiGapHPF", "median Voronoi gap (Metric 5) of the Rapid HPF crops (nm)"),
+    ("m8_chem_nm", "ContactGapChemical", "median contact gap g (Metric 8) of the Chemical crops "
+     "(nm)"),
+    ("m8_hpf_nm", "ContactGapHPF", "median contact gap g (Metric 8) of the Rapid HPF crops (nm)"),
+    ("m5_delta", "VoronoiGapCliffsDelta", "Cliff's delta of the Voronoi gap, Chemical vs HPF"),
+    ("m8_delta", "ContactGapCliffsDelta", "Cliff's delta of the contact gap, Chemical vs HPF"),
+)
+
+
+def _consilience_quantities(df: pd.DataFrame) -> list[Quantity]:
+    """``\\SuiteConsilience<Tissue><Region><Stat>``: Metric 5's Voronoi gap beside Metric 8's
+    contact gap per region group (the wider suite page's consilience table)."""
+    out = []
+    for _, row in df.iterrows():
+        stem = "SuiteConsilience" + macro_word(row["tissue"]) + macro_word(row["region_group"])
+        label = f"consilience, {row['tissue']} / {row['region_group']}"
+        out += [_cell("consilience", row, column, stem + word, f"{label}: {what}")
+                for column, word, what in _CONSILIENCE_STATS]
+    return out
+
+
+#: The tables whose numbers go to ``numbers-suite.tex`` (the wider suite's page), not
+#: ``numbers.tex``.
+SUITE_NUMBER_TABLES = (*SUITE_STATS_TABLES, "consilience")
+
+
 def _count_quantities(per_crop: pd.DataFrame, tables: Mapping[str, pd.DataFrame],
                       manifest: Mapping[str, Any] | None = None) -> list[Quantity]:
     from sitegen.render.views import crop_provenance
@@ -794,6 +957,12 @@ def collect_quantities(store: Store, params: Params, suite: SuiteParams | None =
         *suite_parameter_quantities(suite if suite is not None else SuiteParams()),
         *figure_quantities(store.read_manifest()),
     ]
+    present = set(store.list_tables())
+    for table in SUITE_STATS_TABLES:
+        if table in present:
+            quantities += _suite_quantities(table, store.read_table(table), per_crop)
+    if "consilience" in present:
+        quantities += _consilience_quantities(store.read_table("consilience"))
     if prefix:
         quantities = [dataclasses.replace(q, macro=prefix + q.macro) for q in quantities]
     check_unique(quantities)

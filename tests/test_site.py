@@ -1213,7 +1213,7 @@ def test_a_heading_holding_a_number_keeps_its_address_from_build_to_build(tmp_pa
     """A heading's id is made from its words with the number a helper put there (the stash's
     placeholder carries a tag that is new in every build, and the id changed with it). A
     project's own sub-page with its own heading gets the crumb under that heading, named as it
-    is."""
+    is, and its browser title from it unless its front matter names one."""
     import pandas as pd
 
     store = make_study_store(tmp_path / "results", with_geometry=False)
@@ -1238,6 +1238,14 @@ def test_a_heading_holding_a_number_keeps_its_address_from_build_to_build(tmp_pa
     main = next(el for el in suite.iter("main"))
     shown = [(el.tag, _text(el)) for el in main if el.tag in ("h1", "p")][:2]
     assert shown == [("h1", "Our suite"), ("p", "Results › Our suite")]
+    # Without a front-matter title the browser's title is the heading's, as in MkDocs; a
+    # page whose front matter names one keeps it (the navigation's label too).
+    assert _text(next(suite.iter("title"))).startswith("Our suite | ")
+    (pages / "suite.md").write_text("---\ntitle: Broader\n---\n# Our suite\n\nText.\n",
+                                    encoding="utf-8")
+    render_site(site_config(tmp_path), store, catalog, tmp_path / "site-3")
+    titled = _parse(tmp_path / "site-3" / "suite.html")
+    assert _text(next(titled.iter("title"))).startswith("Broader | ")
 
 
 def test_a_page_that_is_not_utf8_is_one_error(tmp_path):

@@ -319,6 +319,10 @@ def _render_markdown_page(ctx: Context, stem: str, page: str) -> str:
         end = converted.index("</h1>") + len("</h1>")
         lead, converted = converted[:end], converted[end:]
         heading = plain_text(lead).strip() or title
+        # The browser's title follows the heading where the front matter names none, as in
+        # MkDocs (the file name's words are a fallback, not a title).
+        if not meta.get("title"):
+            title = heading
     return _render_template(ctx, "page.html", **base_vars(ctx, page),
                             page_title=title, heading=heading, lead=Markup(lead),
                             content=Markup(converted), page_class=stem, has_h1=has_h1)

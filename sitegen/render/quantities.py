@@ -688,8 +688,8 @@ SUITE_SCALED_WORDS: Mapping[str, tuple[str, str]] = {
     "contact_fractions_p": ("ContactShareUnder", "Nm"),
     "roughness_rms_nm_p": ("Roughness", "Nm"),
 }
-#: (column, macro word, what) of each statistic of a suite row; ``{prep}``, ``{interval}`` are
-#: filled in per row.
+#: (column, macro word, what) of each statistic of a suite row; ``{interval}`` and
+#: ``{p_method}`` are filled in per row.
 _SUITE_STATS: tuple[tuple[str, str, str], ...] = (
     ("n_chem", "NChemical", "Chemical crops"),
     ("n_hpf", "NHPF", "Rapid HPF crops"),
@@ -788,13 +788,14 @@ def _suite_quantities(table: str, df: pd.DataFrame, per_crop: pd.DataFrame) -> l
 _CONSILIENCE_STATS: tuple[tuple[str, str, str], ...] = (
     ("n_chem", "NChemical", "Chemical crops"),
     ("n_hpf", "NHPF", "Rapid HPF crops"),
-    ("m5_chem_nm", "VoronoiGapChemical", "median Voronoi gap (Metric 5) of the Chemical crops (nm)"),
+    ("m5_chem_nm", "VoronoiGapChemical",
+     "median Voronoi gap (Metric 5) of the Chemical crops (nm)"),
     ("m5_hpf_nm", "VoronoiGapHPF", "median Voronoi gap (Metric 5) of the Rapid HPF crops (nm)"),
     ("m8_chem_nm", "ContactGapChemical", "median contact gap g (Metric 8) of the Chemical crops "
      "(nm)"),
     ("m8_hpf_nm", "ContactGapHPF", "median contact gap g (Metric 8) of the Rapid HPF crops (nm)"),
-    ("m5_delta", "VoronoiGapCliffsDelta", "Cliff's delta of the Voronoi gap, Chemical vs HPF"),
-    ("m8_delta", "ContactGapCliffsDelta", "Cliff's delta of the contact gap, Chemical vs HPF"),
+    ("m5_delta", "VoronoiGapCliffsDelta", "Cliff's delta of the Voronoi gap, Chemical vs Rapid HPF"),
+    ("m8_delta", "ContactGapCliffsDelta", "Cliff's delta of the contact gap, Chemical vs Rapid HPF"),
 )
 
 

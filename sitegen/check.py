@@ -294,18 +294,19 @@ def _identity(q: Mapping[str, Any]) -> str:
 
 def _paper_numbers(config: Config, store: Store, explained: bool = False
                    ) -> tuple[list[dict], dict[str, str], list[str]]:
-    """(the generated quantities' records, numbers.tex's macros, problems); ``explained``: see
-    :func:`_capped`."""
+    """(the generated quantities' records, the macros of numbers.tex and numbers-suite.tex,
+    problems); ``explained``: see :func:`_capped`."""
     folder = config.path("paper")
     numbers = folder / NUMBERS_FILE
     if not numbers.is_file():
         return [], {}, ([f"paper {folder}: {NUMBERS_FILE} is missing (run `sitegen paper`)"]
                         if folder.is_dir() else [])
-    macros = read_numbers(numbers)
-    # The wider suite's statistics are in a file of their own beside it.
+    # The wider suite's statistics are in a file of their own beside it; each file is read for
+    # its own macros, so one in the wrong file is named as missing from its own.
     suite_numbers = folder / SUITE_NUMBERS_FILE
-    suite_macros = read_numbers(suite_numbers) if suite_numbers.is_file() else {}
-    macros = {**macros, **suite_macros}
+    files = {numbers: read_numbers(numbers),
+             suite_numbers: read_numbers(suite_numbers) if suite_numbers.is_file() else {}}
+    macros = {**files[numbers], **files[suite_numbers]}
     try:
         # The parameters the render quotes (the store's own, after an edit of sitegen.toml that
         # no build has applied yet), so that the check compares the paper with what a render
@@ -316,17 +317,23 @@ def _paper_numbers(config: Config, store: Store, explained: bool = False
     except SitegenError as exc:
         return [], macros, [f"paper {folder}: cannot recompute its numbers from the store: {exc}"]
     mismatches = []
+    expected_in: dict[Path, set[str]] = {numbers: set(), suite_numbers: set()}
     for q in current:
         expected = tex_number(q["text"])
         where = suite_numbers if q.get("table") in SUITE_NUMBER_TABLES else numbers
-        if q["macro"] not in macros:
+        expected_in[where].add(q["macro"])
+        written = files[where]
+        if q["macro"] not in written:
             mismatches.append(f"paper {where}: \\{q['macro']} ({_identity(q)}) is missing")
-        elif macros[q["macro"]] != expected:
-            mismatches.append(f"paper {where}: \\{q['macro']} is '{macros[q['macro']]}', the "
+        elif written[q["macro"]] != expected:
+            mismatches.append(f"paper {where}: \\{q['macro']} is '{written[q['macro']]}', the "
                               f"store gives '{expected}' ({_identity(q)})")
-    gone = sorted(set(macros) - {q["macro"] for q in current})
-    mismatches += [f"paper {suite_numbers if name in suite_macros else numbers}: \\{name} is "
-                   "not a quantity of the store any more" for name in gone]
+    for path, written in files.items():
+        other = suite_numbers if path == numbers else numbers
+        mismatches += [f"paper {path}: \\{name} belongs in {other.name}"
+                       if name in expected_in[other]
+                       else f"paper {path}: \\{name} is not a quantity of the store any more"
+                       for name in sorted(set(written) - expected_in[path])]
     # The identities the paper was generated with (quantities.json) decide which site number a
     # macro is compared with; without the file, today's identities stand in.
     records = current

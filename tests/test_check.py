@@ -214,10 +214,18 @@ def test_a_hand_edited_or_missing_suite_macro_is_named_with_its_file(tmp_path):
             in problems)
     assert (f"site results.html: {identity} shows '{right}', the paper's \\{macro} is '9.99'"
             in problems)
+    # Moved into numbers.tex, it is named as missing from its own file and out of place there.
+    numbers = config.path("paper") / NUMBERS_FILE
+    suite_numbers.write_text(text.replace(line + "\n", ""), encoding="utf-8")
+    numbers.write_text(numbers.read_text(encoding="utf-8") + line + "\n", encoding="utf-8")
+    problems = check(config)
+    assert f"paper {suite_numbers}: \\{macro} ({identity}) is missing" in problems
+    assert f"paper {numbers}: \\{macro} belongs in {SUITE_NUMBERS_FILE}" in problems
+    render_paper(config, store, config.path("paper"))
     suite_numbers.unlink()
     problems = check(config)
     assert f"paper {suite_numbers}: \\{macro} ({identity}) is missing" in problems
-    assert not any(p.startswith(f"paper {config.path('paper') / NUMBERS_FILE}:") for p in problems)
+    assert not any(p.startswith(f"paper {numbers}:") for p in problems)
 
 
 def test_a_prefixed_set_is_checked_under_its_prefixed_names(tmp_path):
@@ -230,13 +238,23 @@ def test_a_prefixed_set_is_checked_under_its_prefixed_names(tmp_path):
     from sitegen.render.paper import read_numbers
 
     config, store = fresh(tmp_path)
+    from sitegen.render.paper import SUITE_NUMBERS_FILE
+
     plain = read_numbers(config.path("paper") / NUMBERS_FILE)
+    plain_suite = read_numbers(config.path("paper") / SUITE_NUMBERS_FILE)
     supp = dc.replace(config, paper=PaperConfig(macro_prefix="Supp"))
     render_paper(supp, store, supp.path("paper"))
     numbers = supp.path("paper") / NUMBERS_FILE
     macros = read_numbers(numbers)
     assert macros == {"Supp" + name: text for name, text in plain.items()}
     assert "ifSitegen" not in numbers.read_text(encoding="utf-8")
+    # Its suite numbers are prefixed too, and its numbers.tex keeps one flag of its own for
+    # them (the first set's \ifSitegenSuiteNumbers says nothing of this store's).
+    suite_macros = read_numbers(supp.path("paper") / SUITE_NUMBERS_FILE)
+    assert suite_macros == {"Supp" + name: text for name, text in plain_suite.items()}
+    assert suite_macros
+    assert ("\\newif\\ifSuppSitegenSuiteNumbers\n\\SuppSitegenSuiteNumberstrue\n"
+            in numbers.read_text(encoding="utf-8"))
     assert check(supp) == []
     # The plain config reads the prefixed file: every quantity is missing (capped list).
     assert any("\\NCrops (derived) is missing" in p for p in check(config))

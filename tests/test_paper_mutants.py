@@ -568,8 +568,9 @@ def test_the_calibrated_flag_follows_the_count_the_stores_numbers_were_computed_
 
 
 def test_a_prefixed_set_writes_its_macros_without_the_sections_switches(study):
-    """[paper] macro_prefix: numbers.tex holds the prefixed number macros alone; the \\newif
-    switches and \\SitegenSuiteTable belong to the unprefixed set (a second \\newif would
+    """[paper] macro_prefix: numbers.tex holds the prefixed number macros and one flag of its
+    own (whether its numbers-suite.tex is there); the section's \\newif switches and
+    \\SitegenSuiteTable belong to the unprefixed set (a second \\newif of one of them would
     overwrite the first set's flags)."""
     import dataclasses as dc
 
@@ -580,7 +581,8 @@ def test_a_prefixed_set_writes_its_macros_without_the_sections_switches(study):
     render_paper(supp, store, supp.path("paper"))
     text = (supp.path("paper") / NUMBERS_FILE).read_text(encoding="utf-8")
     assert r"\newcommand{\SuppNCrops}" in text
-    assert r"\newif" not in text and "SitegenSuiteTable" not in text
+    assert r"\newcommand{\SuppNCrops}" in text and "SitegenSuiteTable" not in text
+    assert re.findall(r"\\newif\\if\w+", text) == [r"\newif\ifSuppSitegenSuiteNumbers"]
 
 
 def _quantity(**kw):

@@ -379,3 +379,37 @@ def test_suite_medians_and_counts_are_those_of_the_per_crop_suite(study):
                                                                             "value")
                     checked += 1
     assert checked == 16
+
+
+def test_a_shared_region_name_is_named_with_its_tissue_in_every_suite_table(tmp_path):
+    """Two tissues with a region group of one name: the statistics call each "name (Tissue)"
+    where the per-crop suite table holds both, and plain "name" where one tissue's crops have no
+    row in it. The macros name the tissue either way, read off the table the row came from
+    (they once took the name from the per-crop table of Metric 8, and left the tissue out)."""
+    import pandas as pd
+
+    from paper_support import aggregate
+
+    def share(per_crop):
+        moved = (per_crop["tissue"] == "Kidney") & (per_crop["region_group"] == "Glomerular")
+        per_crop.loc[moved, "region_group"] = "Hepatocyte lateral"
+        return per_crop
+
+    store = study_store(tmp_path / "results", edit=share)
+    kidney = set(store.read_per_crop().query(
+        "tissue == 'Kidney' and region_group == 'Hepatocyte lateral'")["crop"])
+    path = store.suite_path("native_volume_fraction")
+    table = pd.read_csv(path)
+    table[~table["crop"].isin(kidney)].to_csv(path, index=False)
+    aggregate(store)
+    stats = store.read_table("suite_stats_native")
+    names = {(m, v) for m, v in zip(stats["metric"], stats["group_value"])
+             if "Hepatocyte lateral" in v}
+    assert ("volume_fraction", "Hepatocyte lateral") in names
+    assert ("sa_v", "Hepatocyte lateral (Kidney)") in names
+    macros = {q.macro: q for q in collect_quantities(store, Params())}
+    ecs = macros["SuiteNativeEcsFractionLiverHepatocyteLateralHPFMedian"]
+    assert ecs.data_key == "volume_fraction|ecs_fraction|region_group|Hepatocyte lateral"
+    assert macros["SuiteNativeCellDensityKidneyHepatocyteLateralHPFMedian"].data_key == (
+        "sa_v|cell_density_per_um3|region_group|Hepatocyte lateral (Kidney)")
+    assert not any(m.startswith("SuiteNativeEcsFractionHepatocyteLateral") for m in macros)

@@ -1196,11 +1196,11 @@ def test_a_compile_without_the_recorders_list_records_what_sitegen_writes_and_th
 
 
 @needs_tex
-def test_every_suite_macro_prints_as_the_site_prints_its_cell(tmp_path):
+def test_every_suite_macro_compiles_and_prints_as_formatted(tmp_path):
     """A manuscript that inputs numbers-suite.tex where ``\\ifSitegenSuiteNumbers`` says it is
     there, and typesets every one of its macros (about 5,300 for the study), compiles with a clean
-    log and prints each as the formatter wrote it (the site's cell text), a negative one with a
-    real minus sign."""
+    log and prints each as the formatter wrote it, a negative one with a real minus sign (that
+    the site's cells read the same is tests/test_paper_site_sync.py's)."""
     config, manuscript, _ = _manuscript(tmp_path)
     suite_macros = read_numbers(config.path("paper") / SUITE_NUMBERS_FILE)
     store = Store(config.path("results"))

@@ -60,7 +60,7 @@ __all__ = ["render_paper", "table_cells", "Cell", "PaperError", "numbers_tex", "
 
 NUMBERS_FILE = "numbers.tex"
 #: The wider suite's statistics as macros (``\\Suite<Scope><Measure><Group><Stat>``): about
-#: 5,000 of them for the study, so a file of their own, which a manuscript inputs where it
+#: 5,300 of them for the study, so a file of their own, which a manuscript inputs where it
 #: quotes the suite, and which a store without the suite does not have.
 SUITE_NUMBERS_FILE = "numbers-suite.tex"
 QUANTITIES_FILE = "quantities.json"
@@ -694,7 +694,7 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
                 consilience_table: bool = True, site_url: str | None = None,
                 switches: bool = True, tubule_groups: bool = False,
                 cell_fraction_mirror: bool = False, suite_numbers: bool = False,
-                named: Sequence[tuple[str, int]] = ()) -> str:
+                named: Sequence[tuple[str, int]] = (), prefix: str = "") -> str:
     """The text of ``numbers.tex``: one ``\\newcommand`` per quantity, with its identity.
 
     ``\\ifSitegenMeasured`` is true when the manifest holds every figure of
@@ -734,7 +734,9 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
 
     ``switches=False`` (a set whose macros carry ``[paper] macro_prefix``) writes the number
     macros alone: the flags and ``\\SitegenSuiteTable`` are the methods section's, which belongs
-    to the unprefixed set, and a second set's would overwrite them.
+    to the unprefixed set, and a second set's would overwrite them. Such a set's ``prefix``
+    names the one flag it keeps, its own ``\\if<prefix>SitegenSuiteNumbers`` (a manuscript
+    inputs the second set's suite numbers by it, whatever the first set has).
     """
     lines = [header.rstrip("\n"), r"\providecommand{\SitegenAnd}{and}"]
     if switches:
@@ -764,6 +766,9 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
             # \providecommand, as \SitegenSiteUrl: a text, not one of the store's numbers.
             r"\providecommand{\SitegenNamedCells}{" + _named_list(named) + "}",
             *_SUITE_TABLE_REFERENCE, *_site_url_lines(site_url)]
+    elif prefix:
+        lines += [rf"\newif\if{prefix}SitegenSuiteNumbers",
+                  rf"\{prefix}SitegenSuiteNumbers{'true' if suite_numbers else 'false'}"]
     for q in quantities:
         # '%' in a comment line would end nothing, but a newline inside `what` would; keep one line.
         what = " ".join(q.what.split())
@@ -915,7 +920,7 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
         cell_fraction_mirror=bool(parts.get("suite_stats_native", ((), ()))[1])
         and cell_fraction_mirror(store.read_suite("native_volume_fraction")) is not None,
         named=named_cells(store.read_manifest(), [str(c) for c in per_crop["crop"]]),
-        site_url=site_url_from_env(), switches=not prefix)))
+        site_url=site_url_from_env(), switches=not prefix, prefix=prefix)))
     if suite_numbers:
         written.append(_write_text(out / SUITE_NUMBERS_FILE, numbers_tex(
             suite_numbers, measured=measured, header=header, switches=False)))

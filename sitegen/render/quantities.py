@@ -750,27 +750,42 @@ def suite_measure_word(column: str) -> str:
     return macro_word(column)
 
 
-def _suite_quantities(table: str, df: pd.DataFrame, per_crop: pd.DataFrame) -> list[Quantity]:
+def _region_groups_of(crops: pd.DataFrame | None) -> dict[str, tuple[str, str]]:
+    """The (tissue, region group) each region-group name of the statistics stands for, as
+    :func:`sitegen.suite_stats.region_group_names` names them from these per-crop rows."""
+    from sitegen.suite_stats import region_group_names
+
+    if crops is None or crops.empty:
+        return {}
+    pairs = {(str(r), str(t)) for r, t in zip(crops["region_group"].fillna(""),
+                                              crops["tissue"].fillna("")) if str(r)}
+    return {name: (t, r) for (r, t), name in region_group_names(pairs).items()}
+
+
+def _suite_quantities(table: str, df: pd.DataFrame, crops_of: Mapping[str, pd.DataFrame | None],
+                      per_crop: pd.DataFrame) -> list[Quantity]:
     """``\\Suite<Scope><Measure><Group><Stat>`` for every row of a suite statistics table.
 
     ``<Group>`` is the tissue, or for a region group its tissue and its name, as the
-    region-matched macros name it (``LiverHepatocyteLateral``): a region group's row names it
-    alone, or "name (Tissue)" where two tissues share it
-    (:func:`sitegen.suite_stats.region_group_names`), and the per-crop table says whose it is.
+    region-matched macros name it (``LiverHepatocyteLateral``). A region group's row names it
+    alone, or "name (Tissue)" where two tissues share it, among the crops of the per-crop suite
+    table the row was computed from (``crops_of[metric]``): those crops say whose it is, since
+    a crop without that table's row may make a shared name plain there. Where that table
+    cannot say (a store whose per-crop suite table is gone), Metric 8's per-crop table does,
+    and a name neither knows is spelled as it is.
     """
-    from sitegen.suite_stats import display_label, region_group_names
+    from sitegen.suite_stats import display_label
 
     scope = SUITE_STATS_TABLES[table]
-    pairs = {(str(r), str(t)) for r, t in zip(per_crop["region_group"].fillna(""),
-                                              per_crop["tissue"].fillna("")) if str(r)}
-    tissue_of = {name: t for (_, t), name in region_group_names(pairs).items()}
-    region_of = {name: r for (r, _), name in region_group_names(pairs).items()}
+    groups = {metric: _region_groups_of(crops) for metric, crops in crops_of.items()}
+    fallback = _region_groups_of(per_crop)
     out = []
     for _, row in df.iterrows():
         value = str(row["group_value"])
-        if row["group_type"] == "region_group" and value in tissue_of:
-            group = macro_word(tissue_of[value]) + macro_word(region_of[value])
-            where = f"{tissue_of[value]} / {region_of[value]}"
+        found = (groups.get(str(row["metric"]), {}).get(value) or fallback.get(value)
+                 if row["group_type"] == "region_group" else None)
+        if found is not None:
+            group, where = macro_word(found[0]) + macro_word(found[1]), " / ".join(found)
         else:
             group, where = macro_word(value), value
         stem = f"Suite{scope}{suite_measure_word(str(row['column']))}{group}"
@@ -959,9 +974,12 @@ def collect_quantities(store: Store, params: Params, suite: SuiteParams | None =
         *figure_quantities(store.read_manifest()),
     ]
     present = set(store.list_tables())
-    for table in SUITE_STATS_TABLES:
+    for table, scope in SUITE_STATS_TABLES.items():
         if table in present:
-            quantities += _suite_quantities(table, store.read_table(table), per_crop)
+            frame = store.read_table(table)
+            crops_of = {metric: store.read_suite(f"{scope.lower()}_{metric}")
+                        for metric in sorted(set(frame["metric"].astype(str)))}
+            quantities += _suite_quantities(table, frame, crops_of, per_crop)
     if "consilience" in present:
         quantities += _consilience_quantities(store.read_table("consilience"))
     if prefix:

@@ -71,6 +71,9 @@ def make_parser() -> argparse.ArgumentParser:
                             "(e.g. tcp://10.0.0.5:8786); the store is written locally")
     build.add_argument("--force", action="store_true",
                        help="re-analyse every crop (every --crop, if given), fresh or not")
+    build.add_argument("--strict", action="store_true",
+                       help="exit 1 when the build warned (after writing everything, as without "
+                            "it), e.g. to keep a site with warnings from being published")
 
     paper = verbs.add_parser(
         "paper", help="write LaTeX tables and number macros from the results store",
@@ -218,8 +221,17 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise ConfigError("choose either --workers (local processes) or --scheduler "
                                   "(a Dask cluster), not both")
 
-            return build(config, render_only=args.render_only, crops=args.crops,
-                         workers=args.workers, force=args.force, scheduler=args.scheduler)
+            from .console import warnings_logged
+
+            before = warnings_logged()
+            status = build(config, render_only=args.render_only, crops=args.crops,
+                           workers=args.workers, force=args.force, scheduler=args.scheduler)
+            warned = warnings_logged() - before
+            if args.strict and warned:
+                print(f"sitegen build: --strict: the build warned {warned} time(s) (above), so "
+                      "it fails; its outputs are written as without --strict", file=sys.stderr)
+                return status or 1
+            return status
         if args.verb == "paper":
             return _paper(config, pdf=args.pdf)
         if args.verb == "serve":

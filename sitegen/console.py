@@ -3,9 +3,20 @@
 from __future__ import annotations
 
 import os
+import re
 import sys
 
-__all__ = ["log", "few"]
+__all__ = ["log", "few", "warnings_logged"]
+
+#: A line of the log that warns: ``warning: ...``, or for one crop ``  crop1: warning: ...``.
+#: Every warning of sitegen is logged so; ``build --strict`` counts them.
+WARNING_LINE = re.compile(r"^\s*(?:[^\s:]+: )?warning: ")
+_warned = 0
+
+
+def warnings_logged() -> int:
+    """How many warnings this process has logged so far (:data:`WARNING_LINE`)."""
+    return _warned
 
 
 def few(names: list[str], n: int = 10) -> str:
@@ -14,7 +25,10 @@ def few(names: list[str], n: int = 10) -> str:
 
 
 def log(message: str) -> None:
-    """One line of the log, on stderr, at once."""
+    """One line of the log, on stderr, at once (a warning is counted, for ``--strict``)."""
+    global _warned
+    if WARNING_LINE.match(message):
+        _warned += 1
     try:
         print(message, file=sys.stderr, flush=True)
     except BrokenPipeError:

@@ -400,3 +400,50 @@ def test_a_path_given_on_the_command_line_is_named_as_it_was_given(tmp_path, cap
     assert main(["build", "--config", str(tmp_path / "sitegen.toml"), "--render-only",
                  "--results", str(tmp_path / "r")]) == 2
     assert f"[paths] site = {other}: the folder holds files" in capsys.readouterr().err
+
+
+def test_strict_fails_a_build_that_warned_and_passes_one_that_did_not(tmp_path, capsys):
+    """`build --strict` exits 1 after a build that logged a warning (here a page's front-matter
+    key that no page has), with everything written as without it; a build without warnings
+    passes it, and the warning alone does not fail a build without --strict."""
+    import shutil
+
+    from sitegen.console import WARNING_LINE
+
+    results = tmp_path / "results"
+    results.mkdir()
+    shutil.copyfile(ROOT / "study" / "results" / "membrane_topology_per_crop.csv",
+                    results / "membrane_topology_per_crop.csv")
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text(f'[paths]\ncatalog = "{ROOT / "content" / "crops_study.csv"}"\n'
+                   f'results = "results"\nsite = "site"\npaper = "paper"\n'
+                   '[data]\necs_classes = ["ecs", "bm"]\n')
+    assert main(["build", "--config", str(cfg), "--render-only", "--strict"]) == 0
+    err = capsys.readouterr().err
+    assert not [line for line in err.splitlines() if WARNING_LINE.match(line)]
+    assert "--strict" not in err
+    pages = tmp_path / "content" / "pages"
+    pages.mkdir(parents=True)
+    (pages / "notes.md").write_text("---\ntitle: Notes\nauthor: me\n---\nText.\n")
+    assert main(["build", "--config", str(cfg), "--render-only"]) == 0
+    assert "warning: " in capsys.readouterr().err
+    (tmp_path / "site" / "notes.html").unlink()
+    assert main(["build", "--config", str(cfg), "--render-only", "--strict"]) == 1
+    err = capsys.readouterr().err
+    assert "front matter 'author' is not a key a page has" in err
+    assert "sitegen build: --strict: the build warned 1 time(s) (above), so it fails" in err
+    assert (tmp_path / "site" / "notes.html").is_file()   # written all the same
+
+
+@pytest.mark.parametrize("line, warns", [
+    ("warning: catalog.csv: tissue 'Kidny' ...", True),
+    ("  crop1033: warning: 12 voxels ...", True),
+    ("  crop1033: cell 7, 1200 patch faces, bd-clip 0.010 (3.1 s)", False),
+    ("store: set aside 2 crops (no warning: they are kept)", False),
+])
+def test_the_log_counts_its_warning_lines(line, warns):
+    from sitegen import console
+
+    before = console.warnings_logged()
+    console.log(line)
+    assert console.warnings_logged() - before == int(warns)

@@ -608,7 +608,9 @@ def test_pages_workflow_passes_actionlint(tmp_path):
     for needed in ("actions/upload-pages-artifact@", "actions/deploy-pages@", "pages: write",
                    "id-token: write",
                    # sitegen's pages, templates and paper folder are read from its checkout
-                   "pip install -e ."):
+                   "pip install -e .",
+                   # a site that warned is not published (README, --strict)
+                   "sitegen build --strict"):
         assert needed in text
     broken = tmp_path / "broken.yml"
     broken.write_text(text.replace("steps.deployment.outputs.page_url", "steps.deployment.outputs.page_url }}${{ github.nosuch"),

@@ -38,7 +38,9 @@ jobs:
         env:
           # Absolute URL of the published site: Neuroglancer links fetch the site's meshes from it.
           SITEGEN_SITE_URL: ${{ steps.pages.outputs.base_url }}/
-        run: sitegen build
+        # --strict: a build that warned (a page's unknown front-matter key, a crop's annotation)
+        # fails here rather than being published.
+        run: sitegen build --strict
       - uses: actions/upload-pages-artifact@v3
         with:
           path: site

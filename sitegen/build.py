@@ -924,9 +924,13 @@ def build(config: Config, *, render_only: bool = False, crops: Iterable[str] | N
     if problem is not None:
         raise ConfigError(problem)
     if render_outputs:
+        from .render.pages import nav_problem
         from .render.urls import site_url_from_env
 
         site_url_from_env()   # a malformed address stops the build before any analysis
+        problem = nav_problem(config)   # and so does a navigation that names no page
+        if problem is not None:
+            raise ConfigError(problem)
     catalog = config.load_catalog()
     from .render.quantities import catalog_label_problem
 

@@ -129,9 +129,26 @@ class SiteConfig:
         "per-crop table to it, so that a reader can trace its numbers. Empty: no link.",
         default="",
     )
+    nav: tuple[str, ...] = _doc(
+        "The navigation's pages, in order, by their names (the Markdown file's name without "
+        ".md: index, methods, results, suite, figures, gallery, and a project's own), as "
+        "MkDocs' nav. A page left out is still written and linked from the others, but not "
+        "listed; the wider suite listed is a page of its own, left out it stays under Results. "
+        "Empty: sitegen's order, then a project's own pages by name.",
+        default=(),
+    )
 
     def __post_init__(self) -> None:
         from sitegen.render.urls import is_web_address
+
+        seen: set[str] = set()
+        for name in self.nav:
+            if not re.fullmatch(r"[a-z0-9][a-z0-9_-]*", name):
+                raise ValueError(f"nav: {name!r} is not a page's name (the file name of "
+                                 "content/pages/<name>.md, e.g. 'results')")
+            if name in seen:
+                raise ValueError(f"nav: {name!r} is listed twice")
+            seen.add(name)
 
         if self.published_url.strip() and not is_web_address(self.published_url.strip()):
             raise ValueError(f"published_url must be an http(s) address with a host, got "

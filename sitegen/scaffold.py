@@ -47,6 +47,7 @@ catalog = "crops.csv"             # one row per crop: README, "Catalogs"
 # title = "Extracellular-space preservation: Chemical fixation vs Rapid HPF"
 # description = "Membrane topology of FIB-SEM crops: curvature, protrusion and contact gap."
 # crops_note = ""                 # Markdown, said on the Overview after the count of crops
+# nav = []                        # the navigation's pages in order, e.g. ["index", "results", "gallery"]
 """
 
 #: Two phantoms of the packed-cells tissue (sitegen/phantoms), one per preparation, of one

@@ -447,3 +447,15 @@ def test_the_log_counts_its_warning_lines(line, warns):
     before = console.warnings_logged()
     console.log(line)
     assert console.warnings_logged() - before == int(warns)
+
+
+def test_a_navigation_typo_stops_the_build_before_any_crop_is_read(tmp_path, capsys):
+    assert main(["new", str(tmp_path)]) == 0
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text(cfg.read_text(encoding="utf-8").replace(
+        "[site]\n", '[site]\nnav = ["index", "gallary"]\n'), encoding="utf-8")
+    capsys.readouterr()
+    assert main(["build", "--config", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert "[site] nav: 'gallary' is not a page of this site (did you mean 'gallery'?)" in err
+    assert not (tmp_path / "results").exists()

@@ -122,7 +122,7 @@ def test_every_key_the_template_shows_commented_out_is_a_real_key_at_its_default
         assert dataclasses.replace(config, paths_given=base.paths_given) == base, line
     assert set(shown) == {("paths", "results"), ("paths", "site"), ("paths", "paper"),
                           ("data", "ecs_classes"), ("data", "scale"), ("site", "title"),
-                          ("site", "description"), ("site", "crops_note")}
+                          ("site", "description"), ("site", "crops_note"), ("site", "nav")}
 
 
 # Added after a mutation review of the session's changes (see the commit).

@@ -2540,3 +2540,56 @@ def test_the_difference_interval_sentence_follows_the_published_ends(tmp_path):
     theirs.loc[r2, "diff_ci_lo"] = 0.0       # [0, hi]: touches zero, does not exclude it (p3)
     theirs.to_csv(published, index=False)
     assert counts("site-after") == (ends - 2, zero - 1)
+
+
+def _nav(path):
+    nav = next(n for n in _parse(path).iter("nav") if n.get("aria-label") == "Site")
+    return [(_text(a), a.get("href"), a.get("aria-current")) for a in nav.iter("a")]
+
+
+def test_the_navigation_follows_site_nav(tmp_path):
+    """[site] nav, as MkDocs' nav: its pages in its order (a project's own among them), those it
+    leaves out still written and reachable but not listed; the wider suite listed is a page of
+    its own (no crumb, marked itself), and a crop's page still marks the gallery."""
+    store = make_study_store(tmp_path / "results", with_geometry=False)
+    pages = tmp_path / "content" / "pages"
+    pages.mkdir(parents=True)
+    (pages / "notes.md").write_text("---\ntitle: Lab notes\n---\nText.\n", encoding="utf-8")
+    catalog = load_catalog(ROOT / "content" / "crops_study.csv")
+    config = site_config(tmp_path, {"nav": ["index", "results", "suite", "notes", "gallery"]})
+    site = tmp_path / "site"
+    render_site(config, store, catalog, site)
+    expected = [("Overview", "index.html"), ("Results", "results.html"),
+                ("Wider suite", "suite.html"), ("Lab notes", "notes.html"),
+                ("Gallery", "gallery.html")]
+    for name, current in (("index.html", "Overview"), ("suite.html", "Wider suite"),
+                          ("methods.html", None), ("figures.html", None)):
+        links = _nav(site / name)
+        assert [(label, href) for label, href, _ in links] == expected, name
+        assert [label for label, _, mark in links if mark] == ([current] if current else []), name
+    assert not [p for p in _parse(site / "suite.html").iter("p") if p.get("class") == "crumbs"]
+    crop = next(p for p in sorted((site / "crops").glob("*.html")))
+    assert [(label, mark) for label, _, mark in _nav(crop) if mark] == [("Gallery", "true")]
+    # Left out of it, the wider suite stays under Results, with its crumb.
+    config = site_config(tmp_path, {"nav": ["results", "index"]})
+    render_site(config, store, catalog, site)
+    links = _nav(site / "suite.html")
+    assert links == [("Results", "results.html", "true"), ("Overview", "index.html", None)]
+    crumb = next(p for p in _parse(site / "suite.html").iter("p") if p.get("class") == "crumbs")
+    assert [a.get("href") for a in crumb.iter("a")] == ["results.html"]
+
+
+def test_a_site_nav_that_names_no_page_is_one_error_before_any_work(tmp_path):
+    from sitegen.config import ConfigError
+
+    store = make_study_store(tmp_path / "results", with_geometry=False)
+    catalog = load_catalog(ROOT / "content" / "crops_study.csv")
+    config = site_config(tmp_path, {"nav": ["index", "resluts"]})
+    with pytest.raises(ConfigError, match=r"\[site\] nav: 'resluts' is not a page of this site "
+                                          r"\(did you mean 'results'\?\); its pages are index, "):
+        render_site(config, store, catalog, tmp_path / "site")
+    assert not (tmp_path / "site").exists()
+    for nav, problem in ((["index", "index"], "'index' is listed twice"),
+                         (["Results"], "'Results' is not a page's name")):
+        with pytest.raises(ConfigError, match=problem):
+            site_config(tmp_path, {"nav": nav})

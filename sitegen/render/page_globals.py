@@ -28,7 +28,7 @@ from sitegen.errors import PageError
 from sitegen.render import glb
 from sitegen.render.format import KINDS, fmt, fmt_bracket, kind_of
 from sitegen.render.gallery import CropAssets
-from sitegen.render.pages import PAGES, SUBPAGES
+from sitegen.render.pages import PAGES, navigation
 from sitegen.render.quantities import and_list, has_all_figures
 from sitegen.render.references import READING_GUIDE, REFERENCES, WHOLE_CELL_RADIUS_NM
 from sitegen.render.search import INDEX_FILE as SEARCH_INDEX
@@ -958,12 +958,13 @@ def base_vars(ctx: Context, page: str) -> dict[str, Any]:
     def url(target: str) -> str:
         return relative_url(page, target)
 
-    # The section a page belongs to, marked in the navigation: a sub-page's parent (SUBPAGES),
-    # the gallery for a crop's page, else the page itself.
+    # The section a page belongs to, marked in the navigation: a sub-page's parent (SUBPAGES,
+    # unless [site] nav lists it), the gallery for a crop's page, else the page itself.
+    listed, subpages = navigation(ctx.config, ctx.pages)
     here = next((stem for stem, path, _ in ctx.pages if path == page), None)
-    section = SUBPAGES.get(here, "gallery" if page.startswith("crops/") else here)
+    section = subpages.get(here, "gallery" if page.startswith("crops/") else here)
     parent = next(({"label": label, "href": url(path)} for stem, path, label in ctx.pages
-                   if stem == SUBPAGES.get(here)), None)
+                   if stem == subpages.get(here)), None)
 
     return {
         "url": url, "page": page, "title": ctx.config.site.title,
@@ -971,7 +972,7 @@ def base_vars(ctx: Context, page: str) -> dict[str, Any]:
         "crops_note": ctx.config.site.crops_note.strip(),
         "nav": [{"label": label, "href": url(path),
                  "current": "page" if path == page else ("true" if stem == section else None)}
-                for stem, path, label in ctx.pages if stem not in SUBPAGES],
+                for stem, path, label in listed],
         "parent": parent,
         "root": url("./"), "ng_base": ctx.base_url, "search_index": url(SEARCH_INDEX),
         # Whether any crop of this store has a mesh: a render-only build of a published table

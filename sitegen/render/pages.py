@@ -15,7 +15,8 @@ from pathlib import Path
 
 from sitegen.errors import ConfigError
 
-__all__ = ["PAGES", "REPO_ROOT", "SUBPAGES", "site_inputs", "site_pages"]
+__all__ = ["PAGES", "REPO_ROOT", "SUBPAGES", "site_inputs", "site_pages", "navigation",
+           "nav_problem"]
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 #: The pages of the site, in navigation order: (content file stem, page path, navigation label).
@@ -65,6 +66,38 @@ def site_pages(config) -> tuple[tuple[str, str, str], ...]:
                 label = page_title(stem, {})
             extra.append((stem, f"{stem}.html", label))
     return PAGES + tuple(extra)
+
+
+def navigation(config, pages: tuple[tuple[str, str, str], ...]
+               ) -> tuple[list[tuple[str, str, str]], dict[str, str]]:
+    """(the pages the navigation lists, in its order; the sub-pages, stem -> the stem of the
+    page the navigation marks for them) for the site's ``pages`` (:func:`site_pages`).
+
+    Without ``[site] nav``: every page but the sub-pages of :data:`SUBPAGES`, in site order.
+    With it: the pages it names, in its order (:func:`nav_problem` has checked that each is a
+    page); a sub-page it names is listed as a page of its own, one it leaves out stays a
+    sub-page."""
+    listed = tuple(config.site.nav)
+    if not listed:
+        return [p for p in pages if p[0] not in SUBPAGES], dict(SUBPAGES)
+    by_stem = {p[0]: p for p in pages}
+    return ([by_stem[stem] for stem in listed if stem in by_stem],
+            {stem: parent for stem, parent in SUBPAGES.items() if stem not in listed})
+
+
+def nav_problem(config) -> str | None:
+    """What is wrong with ``[site] nav`` for this project's pages (a name that is no page of
+    the site), or None. Checked before a build's analysis, so that a typo costs no crop."""
+    stems = [stem for stem, _, _ in site_pages(config)]
+    unknown = [stem for stem in config.site.nav if stem not in stems]
+    if not unknown:
+        return None
+    import difflib
+
+    close = difflib.get_close_matches(unknown[0], stems, n=1)
+    return (f"{config.source or 'sitegen.toml'}: [site] nav: {unknown[0]!r} is not a page of "
+            f"this site{f' (did you mean {close[0]!r}?)' if close else ''}; its pages are "
+            f"{', '.join(stems)} (content/pages/<name>.md)")
 
 
 def _search_dirs(config, *parts: str) -> list[Path]:

@@ -70,8 +70,8 @@ from sitegen.render.mathml import restore_math, stash_math_lines
 from sitegen.render.page_globals import (Context, PageGlobals, Stash, base_vars, card,
                                          plain_text, voxel_edges)
 from sitegen.render.pages import (PAGES, REPO_ROOT, _RESERVED_STEMS, _find_page, _read_page,
-                                  _search_dirs, _split_front_matter, page_title, site_inputs,
-                                  site_pages)
+                                  _search_dirs, _split_front_matter, nav_problem, page_title,
+                                  site_inputs, site_pages)
 from sitegen.render.references import READING_GUIDE
 from sitegen.render.search import write_search_index
 from sitegen.render.urls import relative_url, site_url_from_env
@@ -624,7 +624,7 @@ def render_site(config, store, catalog, site_dir: Path | str, *, base_url: str |
     say = log or (lambda message: None)
     site_dir = Path(site_dir).resolve()
     # The folder is replaced as a whole: never one holding the store, the inputs or a user's files.
-    problem = config.with_paths(site=site_dir).output_problem()
+    problem = config.with_paths(site=site_dir).output_problem() or nav_problem(config)
     if problem is not None:
         raise ConfigError(problem)
     data = gather(store, catalog)

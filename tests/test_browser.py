@@ -1295,3 +1295,51 @@ def test_a_long_table_keeps_the_rows_holding_every_word_typed(server, page, tmp_
     small = page.locator("#table-consilience")
     assert small.locator("tbody tr").count() < 20 and small.locator(".table-filter").count() == 0
     assert page.watch.errors == []
+
+
+def test_a_pages_admonitions_and_footnotes_pass_axe_light_and_dark(page, tmp_path):
+    """A project page written as MkDocs pages are (a "!!! note" and a "!!! warning" admonition, a
+    [^1] footnote) renders them as boxed asides and a footnote list whose links go both ways,
+    and axe finds nothing on it, with the system light or dark."""
+    from site_demo import ROOT, make_study_store, site_config
+
+    from sitegen.catalog import load_catalog
+    from sitegen.render.site import render_site
+
+    store = make_study_store(tmp_path / "results", with_geometry=False)
+    pages = tmp_path / "content" / "pages"
+    pages.mkdir(parents=True)
+    (pages / "notes.md").write_text(
+        "---\ntitle: Notes\n---\nThe gap is sampled on the ECS side.[^tie]\n\n"
+        '!!! note "Reading the gap"\n    One working voxel is the floor of the grid.\n\n'
+        "!!! warning\n    Imported rows carry no meshes.\n\n"
+        "[^tie]: The tie rule of the study.\n", encoding="utf-8")
+    render_site(site_config(tmp_path), store, load_catalog(ROOT / "content" / "crops_study.csv"),
+                tmp_path / "site")
+    # Served over http, as the other sites here are (axe reads the style sheets by request).
+    httpd = _Server(("127.0.0.1", 0),
+                    functools.partial(_Quiet, directory=str(tmp_path / "site")))
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    try:
+        _check_notes_page(page, f"http://127.0.0.1:{httpd.server_address[1]}/notes.html")
+    finally:
+        httpd.shutdown()
+        httpd.server_close()
+
+
+def _check_notes_page(page, url):
+    for scheme in ("light", "dark"):
+        page.emulate_media(color_scheme=scheme)
+        page.goto(url, wait_until="load")
+        titles = page.locator(".admonition .admonition-title").all_inner_texts()
+        assert titles == ["Reading the gap", "Warning"]
+        # A warning is told apart from a note by its colour, not only its title.
+        borders = page.evaluate("""() => [...document.querySelectorAll('.admonition')]
+            .map(a => getComputedStyle(a).borderLeftColor)""")
+        assert borders[0] != borders[1]
+        assert _axe(page) == [], scheme
+    page.click("a.footnote-ref")
+    assert page.evaluate("location.hash") == "#fn:tie"
+    page.click("a.footnote-backref")
+    assert page.evaluate("location.hash") == "#fnref:tie"
+    assert page.watch.errors == [] and page.watch.outside == []

@@ -297,7 +297,10 @@ def _render_markdown_page(ctx: Context, stem: str, page: str) -> str:
 
     # A page may place "[TOC]": a list of its sections (h2) and, under each, its subsections
     # (h3), as a navigation landmark.
-    converted = markdown.markdown(expanded, extensions=["tables", "attr_list", "toc"],
+    # As MkDocs pages write them: tables, {: #id } attributes, [TOC], "!!! note" admonitions
+    # and [^1] footnotes (Python-Markdown's own extensions).
+    converted = markdown.markdown(expanded, extensions=["tables", "attr_list", "toc",
+                                                        "admonition", "footnotes"],
                                   extension_configs={"toc": {"slugify": slug,
                                                              "toc_depth": "2-3",
                                                              "title": TOC_TITLE}},

@@ -129,6 +129,12 @@ class SiteConfig:
         "per-crop table to it, so that a reader can trace its numbers. Empty: no link.",
         default="",
     )
+    repo_url: str = _doc(
+        "The source code's repository (an http(s) address): every page's footer links to it, "
+        "as MkDocs' repo_url, beside the sitegen version and analysis code that computed the "
+        "numbers. Empty: no link.",
+        default="",
+    )
     nav: tuple[str, ...] = _doc(
         "The navigation's pages, in order, by their names (the Markdown file's name without "
         ".md: index, methods, results, suite, figures, gallery, and a project's own), as "
@@ -150,9 +156,10 @@ class SiteConfig:
                 raise ValueError(f"nav: {name!r} is listed twice")
             seen.add(name)
 
-        if self.published_url.strip() and not is_web_address(self.published_url.strip()):
-            raise ValueError(f"published_url must be an http(s) address with a host, got "
-                             f"{self.published_url!r}")
+        for key in ("published_url", "repo_url"):
+            value = getattr(self, key)
+            if value.strip() and not is_web_address(value.strip()):
+                raise ValueError(f"{key} must be an http(s) address with a host, got {value!r}")
 
 
 @dataclass(frozen=True)

@@ -141,15 +141,17 @@ def test_bad_value(tmp_path):
         load_config(_cfg(tmp_path, '[analysis]\nprotrusion_iterations = "many"\n'))
 
 
+@pytest.mark.parametrize("key", ["published_url", "repo_url"])
 @pytest.mark.parametrize("value", ["github.com/avweigel/ecs-analysis", "ftp://lab.org/results",
                                    "https://", "https://lab.org:port/"])
-def test_a_published_url_that_is_not_a_web_address_is_refused(tmp_path, value):
-    """[site] published_url becomes a link of the provenance note: an address without its
-    scheme or host (which a browser would resolve inside the site) is refused, naming the key."""
-    with pytest.raises(ConfigError, match=r"site\.published_url must be an http\(s\) address "
+def test_a_published_url_that_is_not_a_web_address_is_refused(tmp_path, value, key):
+    """[site] published_url becomes a link of the provenance note, repo_url one of every
+    footer: an address without its scheme or host (which a browser would resolve inside the
+    site) is refused, naming the key."""
+    with pytest.raises(ConfigError, match=rf"site\.{key} must be an http\(s\) address "
                                           r"with a host, got '" + re.escape(value) + "'"):
-        load_config(_cfg(tmp_path, f'[site]\npublished_url = "{value}"\n'))
-    assert load_config(_cfg(tmp_path, '[site]\npublished_url = ""\n')).site.published_url == ""
+        load_config(_cfg(tmp_path, f'[site]\n{key} = "{value}"\n'))
+    assert getattr(load_config(_cfg(tmp_path, f'[site]\n{key} = ""\n')).site, key) == ""
 
 
 @pytest.mark.parametrize("line,message", [

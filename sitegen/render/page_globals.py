@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 from markupsafe import Markup
 
+from sitegen import __version__
 from sitegen.errors import PageError
 from sitegen.render import glb
 from sitegen.render.format import KINDS, fmt, fmt_bracket, kind_of
@@ -34,8 +35,8 @@ from sitegen.render.references import READING_GUIDE, REFERENCES, WHOLE_CELL_RADI
 from sitegen.render.search import INDEX_FILE as SEARCH_INDEX
 from sitegen.render.urls import relative_url
 from sitegen.render.views import cell_fraction_mirror as mirrored_cell_fraction
-from sitegen.render.views import (SHOWN_COLUMNS, TABLE_KEYS, RowView, crop_provenance,
-                                  empty_table_text, flat_cut_bracket, measured_span,
+from sitegen.render.views import (SHOWN_COLUMNS, TABLE_KEYS, RowView, code_versions,
+                                  crop_provenance, empty_table_text, flat_cut_bracket, measured_span,
                                   measured_value, names_tubules, no_kind_choice, number_attrs,
                                   number_text, row_key, table_rows, table_view)
 from sitegen.render.views import named_cells as views_named_cells
@@ -974,6 +975,11 @@ def base_vars(ctx: Context, page: str) -> dict[str, Any]:
                  "current": "page" if path == page else ("true" if stem == section else None)}
                 for stem, path, label in listed],
         "parent": parent,
+        # Which sitegen and which analysis code computed the numbers (the footer), and where
+        # its source is ([site] repo_url).
+        "software": {"version": __version__,
+                     **code_versions(ctx.data.per_crop, ctx.data.manifest)},
+        "repo_url": ctx.config.site.repo_url.strip(),
         "root": url("./"), "ng_base": ctx.base_url, "search_index": url(SEARCH_INDEX),
         # Whether any crop of this store has a mesh: a render-only build of a published table
         # has none, and the pages must neither promise the 3D view nor load its viewer.

@@ -482,12 +482,12 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         log(f"analysis: {len(unreadable)} crop(s) have files that cannot be looked at, and are "
             f"read again: {few(unreadable)}")
     if unseen:
-        log(f"analysis: {len(unseen)} crop(s) are not where the catalog says (a local folder "
+        log(f"warning: analysis: {len(unseen)} crop(s) are not where the catalog says (a local folder "
             f"missing or holding no zarr group, or a server that holds none of a remote crop's "
             f"documents); their results are kept, unverified: {few(unseen)}")
     if unreached:
         n = sum(len(crops) for crops in unreached.values())
-        log(f"analysis: the metadata of {n} remote crop(s) could not be fetched to "
+        log(f"warning: analysis: the metadata of {n} remote crop(s) could not be fetched to "
             f"compare with what was analysed; their results are kept, unverified: "
             + "; ".join(f"{few(crops)} ({reason})" for reason, crops in unreached.items()))
     if adopted:

@@ -10,6 +10,7 @@ traceback at a user for bad input.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 from typing import Sequence
@@ -224,11 +225,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             from .console import warnings_logged
 
             before = warnings_logged()
-            status = build(config, render_only=args.render_only, crops=args.crops,
-                           workers=args.workers, force=args.force, scheduler=args.scheduler)
+            with _warnings_logged():
+                status = build(config, render_only=args.render_only, crops=args.crops,
+                               workers=args.workers, force=args.force, scheduler=args.scheduler)
             warned = warnings_logged() - before
             if args.strict and warned:
-                print(f"sitegen build: --strict: the build warned {warned} time(s) (above), so "
+                print(f"sitegen build: --strict: besides the crop(s) that failed, the build "
+                      f"warned {warned} time(s) (above)" if status else
+                      f"sitegen build: --strict: the build warned {warned} time(s) (above), so "
                       "it fails; its outputs are written as without --strict", file=sys.stderr)
                 return status or 1
             return status
@@ -294,6 +298,23 @@ def main(argv: Sequence[str] | None = None) -> int:
               "run goes on from there", file=sys.stderr)
         return EXIT_INTERRUPTED
     raise AssertionError(f"unhandled verb {args.verb!r}")  # argparse restricts the choices
+
+
+@contextlib.contextmanager
+def _warnings_logged():
+    """Python's warnings of this process (a library's, such as zarr's on a crop's metadata) as
+    lines of the build's log, ``warning: UserWarning: ... (file.py:12)``, so that ``--strict``
+    counts them too. Each is still shown once per place, as the warnings module does."""
+    import warnings
+
+    from .console import log
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        log(f"warning: {category.__name__}: {message} ({Path(filename).name}:{lineno})")
+
+    with warnings.catch_warnings():
+        warnings.showwarning = show
+        yield
 
 
 def _no_config_hint(args: argparse.Namespace) -> str:

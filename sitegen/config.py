@@ -149,6 +149,9 @@ class SiteConfig:
 
         seen: set[str] = set()
         for name in self.nav:
+            if name.endswith(".md") and re.fullmatch(r"[a-z0-9][a-z0-9_-]*", name[:-3]):
+                raise ValueError(f"nav: {name!r} names a page by its file; write "
+                                 f"{name[:-3]!r}, the page's name (without .md)")
             if not re.fullmatch(r"[a-z0-9][a-z0-9_-]*", name):
                 raise ValueError(f"nav: {name!r} is not a page's name (the file name of "
                                  "content/pages/<name>.md, e.g. 'results')")

@@ -180,8 +180,8 @@ def unrecord(store, crop: str, *, still_valid: bool) -> None:
     try:
         store.remove_crops([crop])
     except (SitegenError, OSError) as exc:
-        log(f"  {crop}: its partial record could not be removed ({exc}); the next build "
-            "analyses it again")
+        log(f"  {crop}: warning: its partial record could not be removed ({exc}); the next "
+            "build analyses it again")
         return
     if crop not in store.set_aside.crops_with_rows():
         return

@@ -1310,9 +1310,13 @@ def test_a_pages_admonitions_and_footnotes_pass_axe_light_and_dark(page, tmp_pat
     pages = tmp_path / "content" / "pages"
     pages.mkdir(parents=True)
     (pages / "notes.md").write_text(
-        "---\ntitle: Notes\n---\nThe gap is sampled on the ECS side.[^tie]\n\n"
+        "---\ntitle: Notes\n---\nThe gap is sampled on the ECS side.[^tie] Its floor is one "
+        "voxel.[^floor]\n\n"
+        "[^floor]: The working grid's.\n\n"
         '!!! note "Reading the gap"\n    One working voxel is the floor of the grid.\n\n'
         "!!! warning\n    Imported rows carry no meshes.\n\n"
+        "```toml\n[site]\nnav = [\"index\", \"results\", \"methods\", \"figures\", "
+        "\"gallery\", \"notes\", \"suite\"]   # a line longer than the column, to scroll\n```\n\n"
         "[^tie]: The tie rule of the study.\n", encoding="utf-8")
     render_site(site_config(tmp_path), store, load_catalog(ROOT / "content" / "crops_study.csv"),
                 tmp_path / "site")
@@ -1338,8 +1342,18 @@ def _check_notes_page(page, url):
             .map(a => getComputedStyle(a).borderLeftColor)""")
         assert borders[0] != borders[1]
         assert _axe(page) == [], scheme
-    page.click("a.footnote-ref")
+    # Footnotes are numbered in the order the text cites them, whatever order they are written.
+    assert page.locator("a.footnote-ref").all_inner_texts() == ["1", "2"]
+    assert page.locator(".footnote li").evaluate_all("lis => lis.map(li => li.id)") == [
+        "fn:tie", "fn:floor"]
+    page.locator("a.footnote-ref").first.click()
     assert page.evaluate("location.hash") == "#fn:tie"
-    page.click("a.footnote-backref")
+    page.locator("a.footnote-backref").first.click()
     assert page.evaluate("location.hash") == "#fnref:tie"
+    # The fenced code is kept as written, and its long line scrolls, not the page.
+    code = page.locator("main pre code")
+    assert code.get_attribute("class") == "language-toml" and "nav = [" in code.inner_text()
+    assert page.evaluate("""() => { const pre = document.querySelector('main pre');
+        return pre.scrollWidth > pre.clientWidth
+               && document.documentElement.scrollWidth <= window.innerWidth; }""")
     assert page.watch.errors == [] and page.watch.outside == []

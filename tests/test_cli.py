@@ -459,3 +459,35 @@ def test_a_navigation_typo_stops_the_build_before_any_crop_is_read(tmp_path, cap
     err = capsys.readouterr().err
     assert "[site] nav: 'gallary' is not a page of this site (did you mean 'gallery'?)" in err
     assert not (tmp_path / "results").exists()
+
+
+def test_strict_counts_a_libraries_python_warning_as_a_warning_of_the_build(tmp_path, capsys,
+                                                                           monkeypatch):
+    """A Python warning issued during the build (a library's, such as zarr's on a crop's
+    metadata) is a line of the build's log, and --strict counts it."""
+    import shutil
+    import warnings
+
+    from sitegen.render import site
+
+    results = tmp_path / "results"
+    results.mkdir()
+    shutil.copyfile(ROOT / "study" / "results" / "membrane_topology_per_crop.csv",
+                    results / "membrane_topology_per_crop.csv")
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text(f'[paths]\ncatalog = "{ROOT / "content" / "crops_study.csv"}"\n'
+                   f'results = "results"\nsite = "site"\npaper = "paper"\n'
+                   '[data]\necs_classes = ["ecs", "bm"]\n')
+    gather = site.gather
+
+    def warned_gather(*args, **kwargs):
+        warnings.warn("Object at crop/labels is not recognized as a component of a Zarr "
+                      "hierarchy.", UserWarning)
+        return gather(*args, **kwargs)
+
+    monkeypatch.setattr(site, "gather", warned_gather)
+    assert main(["build", "--config", str(cfg), "--render-only", "--strict"]) == 1
+    err = capsys.readouterr().err
+    assert ("warning: UserWarning: Object at crop/labels is not recognized as a component of a "
+            "Zarr hierarchy. (test_cli.py:") in err
+    assert "the build warned 1 time(s) (above), so it fails" in err

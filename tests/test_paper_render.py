@@ -198,6 +198,11 @@ def test_methods_compile_on_the_study(rendered):
     assert re.search(r"permutationp-value\(Table\d+\)", words)
     assert "Thewidermetricsuiteateachcrop'snativevoxel" in words.replace("’", "'")
     assert "Theanalysiscovers55crops" in words
+    # Its software paragraph names the sitegen that computed the tables, and no analysis code:
+    # the per-crop values are imported.
+    from sitegen import __version__
+
+    assert f"Thetables,statisticsandfigureswerecomputedwithsitegen{__version__}.Arrays" in words
     # Its region groups name the kidney's tubules, so the region-matched caption spells them out.
     assert "PCTandDCT:theproximalandthedistalconvolutedtubuleofthekidney." in words
     # The wrapper's supplement: the per-crop longtable, a row per crop of the store, over two
@@ -355,6 +360,13 @@ def test_methods_compile_on_a_small_demo_store(tmp_path):
     words = _pdf_words(pdf)
     # Both crops are phantoms: the text says so, in bold, where it names the data.
     assert "Inthisbuild,2ofthe2cropsaresyntheticphantoms" in words and "theirnumbers" in words
+    # They were analysed here: the software paragraph names the analysis code's versions.
+    from sitegen import __version__
+    from sitegen.freshness import code_version, suite_code_version
+
+    assert _has_words(words, f"computedwithsitegen{__version__},andtheper-cropvaluesitmeasured"
+                             f"bytheanalysiscode{code_version()}(thewidersuite’s:"
+                             f"{suite_code_version()}),aversionandahashofitssourcefiles.")
     assert "Theanalysiscovers2crops" in words
     # Two liver crops: no kidney tubule to spell out.
     assert "\\SitegenTubuleGroupsfalse" in (config.path("paper") / NUMBERS_FILE).read_text()

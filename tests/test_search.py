@@ -143,3 +143,13 @@ def test_the_two_separators_json_holds_raw_never_reach_the_script(tmp_path):
     assert "\u2028" not in text and "\u2029" not in text
     body = text.split("window.sitegenSearchIndex = ", 1)[1].rstrip().rstrip(";")
     assert json.loads(body) == [{"u": "p.html", "p": "P", "h": "H I", "t": "a b c"}]
+
+
+def test_a_footnotes_number_and_way_back_are_not_words_of_the_text():
+    """A page's [^1] footnotes (Python-Markdown's markup): the number after a word, and the "↩"
+    back to it, are left out, so "39.2[^4]" stays "39.2" and the note's text is read once."""
+    html = ('<main><h2 id="a">A</h2><p>The gap was 39.2<sup id="fnref:x"><a class="footnote-ref" '
+            'href="#fn:x">4</a></sup> nm.</p><div class="footnote"><hr><ol><li id="fn:x"><p>On '
+            'the ECS side.&#160;<a class="footnote-backref" href="#fnref:x">&#8617;</a></p></li>'
+            '</ol></div></main>')
+    assert page_sections(html)[1] == [("a", "A", "The gap was 39.2 nm. On the ECS side.")]

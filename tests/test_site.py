@@ -2558,7 +2558,11 @@ def test_the_navigation_follows_site_nav(tmp_path):
     catalog = load_catalog(ROOT / "content" / "crops_study.csv")
     config = site_config(tmp_path, {"nav": ["index", "results", "suite", "notes", "gallery"]})
     site = tmp_path / "site"
-    render_site(config, store, catalog, site)
+    said = []
+    render_site(config, store, catalog, site, log=said.append)
+    # As MkDocs does, the build names the pages the navigation leaves out.
+    assert ("site: 2 page(s) are not in [site] nav, so only a link of another page leads to "
+            "them: methods, figures") in said
     expected = [("Overview", "index.html"), ("Results", "results.html"),
                 ("Wider suite", "suite.html"), ("Lab notes", "notes.html"),
                 ("Gallery", "gallery.html")]
@@ -2590,7 +2594,8 @@ def test_a_site_nav_that_names_no_page_is_one_error_before_any_work(tmp_path):
         render_site(config, store, catalog, tmp_path / "site")
     assert not (tmp_path / "site").exists()
     for nav, problem in ((["index", "index"], "'index' is listed twice"),
-                         (["Results"], "'Results' is not a page's name")):
+                         (["Results"], "'Results' is not a page's name"),
+                         (["index.md"], "'index.md' names a page by its file; write 'index'")):
         with pytest.raises(ConfigError, match=problem):
             site_config(tmp_path, {"nav": nav})
 
@@ -2598,36 +2603,39 @@ def test_a_site_nav_that_names_no_page_is_one_error_before_any_work(tmp_path):
 def test_every_footer_names_the_code_that_computed_the_numbers(demo, study, tmp_path):
     """The footer of every page says which sitegen built it and which analysis code computed the
     per-crop values: the code versions the manifest records for the store's crops (the demo's
-    were computed by this checkout's code, so they are today's), or that they are imported (the
-    study's). With [site] repo_url it links the source code."""
+    were computed by this checkout's code, so they are today's), for how many crops where some
+    are imported, or that they are imported (the study's). With [site] repo_url it links the
+    source code."""
     from sitegen import __version__
     from sitegen.freshness import code_version, suite_code_version
 
     def footer(path):
         return " ".join(_text(next(_parse(path).iter("footer"))).split())
 
-    metric8 = code_version().rpartition(".")[2]
-    suite = suite_code_version().rpartition(".")[2]
     for path in _pages(demo.site):
-        assert (f"by sitegen {__version__} from per-crop values computed by its analysis code "
-                f"version {metric8} (the wider suite's: {suite})." in footer(path)), path
+        assert (
+            f"by sitegen {__version__}. The per-crop values were computed by the analysis code "
+            f"{code_version()} (the wider suite's: {suite_code_version()}), a version and a hash "
+            "of its source files." in footer(path)), path
     for path in _pages(study.site):
-        assert (f"by sitegen {__version__} from per-crop values imported, not computed by it."
-                in footer(path)), path
+        assert (f"by sitegen {__version__}. The per-crop values are imported, not computed by "
+                "sitegen." in footer(path)), path
     assert "Source code" not in footer(demo.site / "index.html")
-    # Two crops analysed by other code (a partial rebuild): both versions, and why.
+    # Two crops analysed by other code (a partial rebuild), the rest imported: how many, which
+    # versions, and why two.
     store = make_study_store(tmp_path / "results", with_geometry=False)
     manifest = store.read_manifest()
-    crops = list(store.read_per_crop()["crop"].astype(str))[:2]
-    for crop, digest in zip(crops, ("aaaaaaaaaaaa", "bbbbbbbbbbbb")):
-        manifest.setdefault("crops", {})[crop] = {
-            "fingerprint": "f", "code_version": f"{__version__}+analysis.{digest}"}
+    crops = list(store.read_per_crop()["crop"].astype(str))
+    for crop, version in zip(crops, ("0.0.9+analysis.aaaaaaaaaaaa", "0.1.0+analysis.bbbbbbbbbbbb")):
+        manifest.setdefault("crops", {})[crop] = {"fingerprint": "f", "code_version": version}
     store.write_manifest(manifest)
     config = site_config(tmp_path, {"repo_url": "https://github.com/lab/ecs-study"})
     render_site(config, store, load_catalog(ROOT / "content" / "crops_study.csv"),
                 tmp_path / "site")
     text = footer(tmp_path / "site" / "index.html")
-    assert ("computed by its analysis code version aaaaaaaaaaaa, bbbbbbbbbbbb, crops analysed at "
-            "different times." in text)
+    assert (f"The per-crop values of 2 of the {len(crops)} crops were computed by the analysis "
+            "code 0.0.9+analysis.aaaaaaaaaaaa and 0.1.0+analysis.bbbbbbbbbbbb (crops analysed at "
+            "different times), a version and a hash of its source files; the others are "
+            "imported." in text)
     link = next(a for a in next(_parse(tmp_path / "site" / "index.html").iter("footer")).iter("a"))
     assert (_text(link), link.get("href")) == ("Source code", "https://github.com/lab/ecs-study")

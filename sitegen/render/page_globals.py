@@ -952,6 +952,30 @@ def filters(entries) -> dict[str, Any]:
     }
 
 
+def software_note(per_crop: pd.DataFrame, manifest: Mapping[str, Any]) -> Markup:
+    """The footer's sentence on what computed the per-crop values: the analysis code versions
+    the manifest records (:func:`sitegen.render.views.code_versions`), for how many of the
+    crops where some are imported, or that all are imported."""
+    origin = crop_provenance(per_crop, manifest)
+    versions = code_versions(per_crop, manifest)
+
+    def named(values: list[str]) -> Markup:
+        listed = and_list([Markup("<code>{}</code>").format(v) for v in values])
+        return listed + (Markup(" (crops analysed at different times)") if len(values) > 1
+                         else Markup(""))
+
+    if not origin["computed"] or not versions["metric8"]:
+        return Markup("The per-crop values are imported, not computed by sitegen.")
+    whose = (Markup("The per-crop values were") if origin["computed"] == origin["rows"] else
+             Markup("The per-crop values of {} of the {} crops were").format(
+                 origin["computed"], origin["rows"]))
+    suite = (Markup(" (the wider suite's: {})").format(named(versions["suite"]))
+             if versions["suite"] else Markup(""))
+    rest = Markup("; the others are imported") if origin["computed"] < origin["rows"] else ""
+    return Markup("{} computed by the analysis code {}{}, a version and a hash of its source "
+                  "files{}.").format(whose, named(versions["metric8"]), suite, rest)
+
+
 def base_vars(ctx: Context, page: str) -> dict[str, Any]:
     """The names every template has: ``url()`` (a link made relative to this page), the page,
     the site's title and notes, the navigation with the current page marked, and whether the
@@ -978,7 +1002,7 @@ def base_vars(ctx: Context, page: str) -> dict[str, Any]:
         # Which sitegen and which analysis code computed the numbers (the footer), and where
         # its source is ([site] repo_url).
         "software": {"version": __version__,
-                     **code_versions(ctx.data.per_crop, ctx.data.manifest)},
+                     "computed": software_note(ctx.data.per_crop, ctx.data.manifest)},
         "repo_url": ctx.config.site.repo_url.strip(),
         "root": url("./"), "ng_base": ctx.base_url, "search_index": url(SEARCH_INDEX),
         # Whether any crop of this store has a mesh: a render-only build of a published table

@@ -35,7 +35,7 @@ import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, Mapping, Sequence
 
 import pandas as pd
 from pylatex import LongTable, MultiColumn, NoEscape, Tabular
@@ -49,8 +49,8 @@ from sitegen.render.quantities import (QUANTITY_TABLES, SUITE_NUMBER_TABLES, TAB
                                        quoted_config)
 from sitegen.render.stamp import STAMP_FILE, write_stamp
 from sitegen.render.urls import SITE_URL_ENV, site_url_from_env
-from sitegen.render.views import (cell_fraction_mirror, empty_table_text, named_cells,
-                                  names_tubules, suite_origin)
+from sitegen.render.views import (cell_fraction_mirror, code_versions, empty_table_text,
+                                  named_cells, names_tubules, suite_origin)
 from sitegen.store import Store, write_text_unless_same
 
 __all__ = ["render_paper", "table_cells", "Cell", "PaperError", "numbers_tex", "read_numbers",
@@ -694,7 +694,8 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
                 consilience_table: bool = True, site_url: str | None = None,
                 switches: bool = True, tubule_groups: bool = False,
                 cell_fraction_mirror: bool = False, suite_numbers: bool = False,
-                named: Sequence[tuple[str, int]] = (), prefix: str = "") -> str:
+                named: Sequence[tuple[str, int]] = (), prefix: str = "",
+                software: Mapping[str, Sequence[str]] | None = None) -> str:
     """The text of ``numbers.tex``: one ``\\newcommand`` per quantity, with its identity.
 
     ``\\ifSitegenMeasured`` is true when the manifest holds every figure of
@@ -714,6 +715,12 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
     volume fraction is one minus its ECS fraction
     (:func:`sitegen.render.views.cell_fraction_mirror`: the two measures' rows are then one
     measure, counted twice among the q-values, as the wider suite's page says);
+    ``\\SitegenVersion`` (sitegen's version), and, from ``software``
+    (:func:`sitegen.render.views.code_versions`), ``\\ifSitegenComputed`` when some per-crop
+    values were computed by this store's builds, with ``\\SitegenAnalysisCode`` and
+    ``\\SitegenSuiteCode`` (``\\ifSitegenSuiteComputed``), the versions of the analysis code
+    that computed them (several, comma-separated, after a partial rebuild), for the section's
+    software paragraph;
     ``\\ifSitegenSuiteNumbers`` when :data:`SUITE_NUMBERS_FILE` was written beside this file
     (the store holds the wider suite's statistics), so that a manuscript can input it only
     then; ``\\ifSitegenNamedCells`` when the catalog named the analysed cell of some crops (``named``,
@@ -765,7 +772,8 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
             r"\SitegenNamedCellstrue" if named else r"\SitegenNamedCellsfalse",
             # \providecommand, as \SitegenSiteUrl: a text, not one of the store's numbers.
             r"\providecommand{\SitegenNamedCells}{" + _named_list(named) + "}",
-            *_SUITE_TABLE_REFERENCE, *_site_url_lines(site_url)]
+            *_SUITE_TABLE_REFERENCE, *_site_url_lines(site_url),
+            *_software_lines(software or {})]
     elif prefix:
         lines += [rf"\newif\if{prefix}SitegenSuiteNumbers",
                   rf"\{prefix}SitegenSuiteNumbers{'true' if suite_numbers else 'false'}"]
@@ -797,6 +805,36 @@ def _site_url_lines(site_url: str | None) -> list[str]:
     # \providecommand, not \newcommand: it is not one of the store's numbers (read_numbers and
     # check read the \newcommand lines as those).
     return lines + [r"\SitegenSiteUrltrue", rf"\providecommand{{\SitegenSiteUrl}}{{{site_url}}}"]
+
+
+def _software_lines(software: Mapping[str, Sequence[str]]) -> list[str]:
+    """``\\SitegenVersion``, ``\\ifSitegenComputed``, ``\\SitegenAnalysisCode``,
+    ``\\ifSitegenSuiteComputed`` and ``\\SitegenSuiteCode`` (see :func:`numbers_tex`): texts,
+    not the store's numbers, so ``\\providecommand`` (read_numbers and check read the
+    ``\\newcommand`` lines). A version is a hash of hexadecimal digits, which TeX takes as it
+    is."""
+    from sitegen import __version__
+
+    metric8, suite = (", ".join(_breakable(escape_latex(v)) for v in software.get(key, ()))
+                      for key in ("metric8", "suite"))
+    return [rf"\providecommand{{\SitegenVersion}}{{{escape_latex(__version__)}}}",
+            r"\newif\ifSitegenComputed",
+            r"\SitegenComputedtrue" if metric8 else r"\SitegenComputedfalse",
+            rf"\providecommand{{\SitegenAnalysisCode}}{{{metric8}}}",
+            r"\newif\ifSitegenSuiteComputed",
+            r"\SitegenSuiteComputedtrue" if suite else r"\SitegenSuiteComputedfalse",
+            rf"\providecommand{{\SitegenSuiteCode}}{{{suite}}}"]
+
+
+def _breakable(version: str) -> str:
+    """A code version (``0.1.0+analysis.b9b4834aba1b``) that a line may break after its ``+``
+    and after the ``.`` before its hash: whole, it is one word wider than a narrow column."""
+    head, plus, tail = version.partition("+")
+    if not plus:
+        return version
+    name, dot, digest = tail.rpartition(".")
+    return (f"{head}+\\allowbreak{{}}{name}.\\allowbreak{{}}{digest}" if dot
+            else f"{head}+\\allowbreak{{}}{tail}")
 
 
 #: ``\\SitegenSuiteTable``, evaluated where the text uses it (see :func:`numbers_tex`).
@@ -920,7 +958,8 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
         cell_fraction_mirror=bool(parts.get("suite_stats_native", ((), ()))[1])
         and cell_fraction_mirror(store.read_suite("native_volume_fraction")) is not None,
         named=named_cells(store.read_manifest(), [str(c) for c in per_crop["crop"]]),
-        site_url=site_url_from_env(), switches=not prefix, prefix=prefix)))
+        site_url=site_url_from_env(), switches=not prefix, prefix=prefix,
+        software=code_versions(per_crop, store.read_manifest()))))
     if suite_numbers:
         written.append(_write_text(out / SUITE_NUMBERS_FILE, numbers_tex(
             suite_numbers, measured=measured, header=header, switches=False)))

@@ -43,7 +43,9 @@ INDEX_FILE = "static/search-index.js"
 _SKIPPED_TAGS = frozenset({"script", "style", "nav", "table", "math", "svg", "footer", "header",
                            "template", "noscript", "button", "select", "form"})
 _SKIPPED_CLASSES = frozenset({"cards", "card-stats", "card-links", "viewer-box", "definitions",
-                              "crumbs", "skip", "filters", "narrow-hint", SKIP_CLASS})
+                              "crumbs", "skip", "filters", "narrow-hint", SKIP_CLASS,
+                              # a footnote's number in the text, and its way back ("↩")
+                              "footnote-ref", "footnote-backref"})
 # Elements that never close (their end tag never comes, so they open no skipped region).
 _VOID = frozenset({"area", "base", "br", "col", "embed", "hr", "img", "input", "link", "meta",
                    "source", "track", "wbr"})

@@ -70,8 +70,8 @@ from sitegen.render.mathml import restore_math, stash_math_lines
 from sitegen.render.page_globals import (Context, PageGlobals, Stash, base_vars, card,
                                          plain_text, voxel_edges)
 from sitegen.render.pages import (PAGES, REPO_ROOT, _RESERVED_STEMS, _find_page, _read_page,
-                                  _search_dirs, _split_front_matter, nav_problem, page_title,
-                                  site_inputs, site_pages)
+                                  _search_dirs, _split_front_matter, nav_problem, navigation,
+                                  page_title, site_inputs, site_pages)
 from sitegen.render.references import READING_GUIDE
 from sitegen.render.search import write_search_index
 from sitegen.render.urls import relative_url, site_url_from_env
@@ -297,13 +297,16 @@ def _render_markdown_page(ctx: Context, stem: str, page: str) -> str:
 
     # A page may place "[TOC]": a list of its sections (h2) and, under each, its subsections
     # (h3), as a navigation landmark.
-    # As MkDocs pages write them: tables, {: #id } attributes, [TOC], "!!! note" admonitions
-    # and [^1] footnotes (Python-Markdown's own extensions).
+    # As MkDocs pages write them: tables, {: #id } attributes, [TOC], "!!! note" admonitions,
+    # [^1] footnotes (numbered in the order the text cites them) and ``` fenced code
+    # (Python-Markdown's own extensions).
     converted = markdown.markdown(expanded, extensions=["tables", "attr_list", "toc",
-                                                        "admonition", "footnotes"],
+                                                        "admonition", "footnotes", "fenced_code"],
                                   extension_configs={"toc": {"slugify": slug,
                                                              "toc_depth": "2-3",
-                                                             "title": TOC_TITLE}},
+                                                             "title": TOC_TITLE},
+                                                     "footnotes": {
+                                                         "USE_DEFINITION_ORDER": False}},
                                   output_format="html")
     converted = _TOC_RE.sub(lambda m: f'<nav class="toc" aria-label="{TOC_TITLE}">'
                             f'<p class="toctitle">{TOC_TITLE}</p>{m.group(1)}</ul>\n</nav>',
@@ -311,6 +314,9 @@ def _render_markdown_page(ctx: Context, stem: str, page: str) -> str:
     # The page's own Markdown tables (the store's are still stashed): each in a box that scrolls
     # on a narrow screen, reachable by keyboard and named, as the results tables are.
     converted = _box_page_tables(converted)
+    # A fenced code block scrolls sideways where a line is long: reachable by keyboard, as the
+    # tables' boxes are.
+    converted = converted.replace("<pre>", '<pre tabindex="0">')
     converted = _link_headings(restore_math(stash.restore(converted), maths))
     # A page that opens with its own heading (# Title) has it as its one h1, as in MkDocs; the
     # template adds the front matter's title only to a page without one.
@@ -710,6 +716,14 @@ def _render_into(out: Path, config, store, data: SiteData, base_url: str, say) -
     written: list[Path] = []
     for line in page_warnings(config):
         say(f"warning: {line}")
+    if config.site.nav:
+        # As MkDocs says of the pages its nav leaves out: written, but listed nowhere.
+        listed, subpages = navigation(config, site_pages(config))
+        left = [stem for stem, _, _ in site_pages(config)
+                if stem not in {s for s, _, _ in listed} and stem not in subpages]
+        if left:
+            say(f"site: {len(left)} page(s) are not in [site] nav, so only a link of another "
+                f"page leads to them: {', '.join(left)}")
     from sitegen.render.cache import RenderCache
 
     cache = RenderCache(config.path("render_cache"))

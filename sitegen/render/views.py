@@ -453,22 +453,25 @@ def crop_provenance(per_crop: pd.DataFrame, manifest: Mapping[str, Any]) -> dict
 
 def code_versions(per_crop: pd.DataFrame, manifest: Mapping[str, Any]) -> dict[str, list[str]]:
     """The analysis code that computed the store's per-crop rows, as the manifest records it:
-    ``metric8`` and ``suite``, each the distinct hashes of the code versions
-    (:func:`sitegen.freshness.code_version`, ``0.1.0+analysis.<hash>``: the hash alone), in
-    order. More than one is a store some of whose crops were analysed by other code (a partial
-    rebuild); none, a store whose rows are imported."""
+    ``metric8`` and ``suite``, each the distinct code versions
+    (:func:`sitegen.freshness.code_version`: sitegen's version and a hash of the analysis
+    source files, ``0.1.0+analysis.b9b4834aba1b``), the most crops' first. More than one is a
+    store some of whose crops were analysed by other code (a partial rebuild); none, a store
+    whose rows are imported."""
+    from collections import Counter
+
     entries = manifest.get("crops", {}) if isinstance(manifest, Mapping) else {}
-    out: dict[str, list[str]] = {"metric8": [], "suite": []}
+    counts: dict[str, Counter] = {"metric8": Counter(), "suite": Counter()}
     for crop in per_crop["crop"].astype(str) if "crop" in per_crop.columns else ():
         entry = entries.get(crop)
         if not isinstance(entry, Mapping) or not entry.get("fingerprint"):
             continue
         for key, field in (("metric8", "code_version"), ("suite", "suite_code_version")):
             version = str(entry.get(field) or "")
-            digest = version.rpartition(".")[2] if "+" in version else version
-            if digest and digest not in out[key]:
-                out[key].append(digest)
-    return {key: sorted(values) for key, values in out.items()}
+            if version:
+                counts[key][version] += 1
+    return {key: [v for v, _ in sorted(c.items(), key=lambda vc: (-vc[1], vc[0]))]
+            for key, c in counts.items()}
 
 
 #: The kidney's tubule abbreviations of the study's region group names ("PCT lateral", "DCT

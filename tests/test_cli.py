@@ -152,17 +152,10 @@ def test_python_dash_m_runs_the_command_line():
     assert out.stdout.startswith("usage: sitegen")
 
 
-def test_measure_writes_the_method_figures_into_a_render_only_store(tmp_path, capsys):
-    """`sitegen measure` gives a store that is only ever rendered (here the study's published
-    table, no crop computed) the Methods figures a build would measure, keyed to the parameters
-    and the analysis code; it measures again only when the parameters change, and the rendered
-    Methods page then quotes the figures instead of saying that none are held."""
-    import json
+def _imported_study_project(tmp_path):
+    """A project in ``tmp_path`` whose store holds the study's published per-crop table alone
+    (no crop computed), with the study's catalog: (its results folder, its sitegen.toml)."""
     import shutil
-
-    from sitegen.analysis.calibration import measurement_figures
-    from sitegen.analysis.params import Params
-    from sitegen.freshness import code_version
 
     results = tmp_path / "results"
     results.mkdir()
@@ -172,6 +165,21 @@ def test_measure_writes_the_method_figures_into_a_render_only_store(tmp_path, ca
     cfg.write_text(f'[paths]\ncatalog = "{ROOT / "content" / "crops_study.csv"}"\n'
                    f'results = "results"\nsite = "site"\npaper = "paper"\n'
                    '[data]\necs_classes = ["ecs", "bm"]\n')
+    return results, cfg
+
+
+def test_measure_writes_the_method_figures_into_a_render_only_store(tmp_path, capsys):
+    """`sitegen measure` gives a store that is only ever rendered (here the study's published
+    table, no crop computed) the Methods figures a build would measure, keyed to the parameters
+    and the analysis code; it measures again only when the parameters change, and the rendered
+    Methods page then quotes the figures instead of saying that none are held."""
+    import json
+
+    from sitegen.analysis.calibration import measurement_figures
+    from sitegen.analysis.params import Params
+    from sitegen.freshness import code_version
+
+    results, cfg = _imported_study_project(tmp_path)
 
     # Before: the page says that the store holds none, and how to get them.
     assert main(["build", "--config", str(cfg), "--render-only"]) == 0
@@ -406,18 +414,10 @@ def test_strict_fails_a_build_that_warned_and_passes_one_that_did_not(tmp_path, 
     """`build --strict` exits 1 after a build that logged a warning (here a page's front-matter
     key that no page has), with everything written as without it; a build without warnings
     passes it, and the warning alone does not fail a build without --strict."""
-    import shutil
 
     from sitegen.console import WARNING_LINE
 
-    results = tmp_path / "results"
-    results.mkdir()
-    shutil.copyfile(ROOT / "study" / "results" / "membrane_topology_per_crop.csv",
-                    results / "membrane_topology_per_crop.csv")
-    cfg = tmp_path / "sitegen.toml"
-    cfg.write_text(f'[paths]\ncatalog = "{ROOT / "content" / "crops_study.csv"}"\n'
-                   f'results = "results"\nsite = "site"\npaper = "paper"\n'
-                   '[data]\necs_classes = ["ecs", "bm"]\n')
+    _, cfg = _imported_study_project(tmp_path)
     assert main(["build", "--config", str(cfg), "--render-only", "--strict"]) == 0
     err = capsys.readouterr().err
     assert not [line for line in err.splitlines() if WARNING_LINE.match(line)]
@@ -465,19 +465,11 @@ def test_strict_counts_a_libraries_python_warning_as_a_warning_of_the_build(tmp_
                                                                            monkeypatch):
     """A Python warning issued during the build (a library's, such as zarr's on a crop's
     metadata) is a line of the build's log, and --strict counts it."""
-    import shutil
     import warnings
 
     from sitegen.render import site
 
-    results = tmp_path / "results"
-    results.mkdir()
-    shutil.copyfile(ROOT / "study" / "results" / "membrane_topology_per_crop.csv",
-                    results / "membrane_topology_per_crop.csv")
-    cfg = tmp_path / "sitegen.toml"
-    cfg.write_text(f'[paths]\ncatalog = "{ROOT / "content" / "crops_study.csv"}"\n'
-                   f'results = "results"\nsite = "site"\npaper = "paper"\n'
-                   '[data]\necs_classes = ["ecs", "bm"]\n')
+    _, cfg = _imported_study_project(tmp_path)
     gather = site.gather
 
     def warned_gather(*args, **kwargs):

@@ -139,6 +139,12 @@ def check(config: Config) -> list[str]:
         quoted = config
     site_stale = _stale("site", config.path("site"), store, site_inputs(quoted), fix=fix)
     site_stale += _added_to_site(config.path("site"))
+    # A navigation that names no page: the render the lines advise would stop on it, so say why.
+    from sitegen.render.pages import nav_problem
+
+    nav = nav_problem(config)
+    if nav is not None:
+        site_stale.append(f"site: {nav}")
     paper_stale = _stale("paper", config.path("paper"), store, fix=fix)
     problems += site_stale + paper_stale
     stale_pdf = pdf_staleness(config.path("paper"))

@@ -2593,6 +2593,12 @@ def test_a_site_nav_that_names_no_page_is_one_error_before_any_work(tmp_path):
                                           r"\(did you mean 'results'\?\); its pages are index, "):
         render_site(config, store, catalog, tmp_path / "site")
     assert not (tmp_path / "site").exists()
+    # `sitegen check` names it too, beside the site it finds stale.
+    from sitegen.check import check
+
+    render_site(site_config(tmp_path), store, catalog, tmp_path / "site")
+    assert any("[site] nav: 'resluts' is not a page of this site" in line
+               for line in check(config))
     for nav, problem in ((["index", "index"], "'index' is listed twice"),
                          (["Results"], "'Results' is not a page's name"),
                          (["index.md"], "'index.md' names a page by its file; write 'index'")):

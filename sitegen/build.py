@@ -482,8 +482,8 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         log(f"analysis: {len(unreadable)} crop(s) have files that cannot be looked at, and are "
             f"read again: {few(unreadable)}")
     if unseen:
-        log(f"warning: analysis: {len(unseen)} crop(s) are not where the catalog says (a local folder "
-            f"missing or holding no zarr group, or a server that holds none of a remote crop's "
+        log(f"warning: analysis: {len(unseen)} crop(s) are not where the catalog says (a "
+            f"local folder missing or holding no zarr group, or a server that holds none of a remote crop's "
             f"documents); their results are kept, unverified: {few(unseen)}")
     if unreached:
         n = sum(len(crops) for crops in unreached.values())

@@ -23,7 +23,7 @@ The file has six tables; every key is optional and its default lives on the sche
     title = "..."
 
     [paper]
-    macro_prefix = ""        # letters before every number macro of numbers.tex and numbers-suite.tex
+    macro_prefix = ""        # letters before every number macro of numbers(-suite).tex
 
 An unknown table or key, or a value of the wrong type or range, is one :class:`ConfigError` that
 names the file and the key (``sitegen.toml: analysis.surface_sigma_vox must be a finite number > 0,
@@ -171,8 +171,8 @@ class PaperConfig:
 
     macro_prefix: str = _doc(
         "Letters put before the name of every number macro of numbers.tex and "
-        "numbers-suite.tex ('Supp' gives \\SuppNCrops, \\SuppSuiteNativeEcsFractionLiverHPFMedian), "
-        "so that a second generated set, say a run with other parameters for a supplement, can "
+        "numbers-suite.tex ('Supp' gives \\SuppNCrops and "
+        "\\SuppSuiteNativeEcsFractionLiverHPFMedian), so that a second generated set, say a run with other parameters for a supplement, can "
         "be input beside the first in one manuscript. A prefixed numbers.tex holds only its "
         "number macros and its own \\if<prefix>SitegenSuiteNumbers: the methods section and its "
         "switches belong to the unprefixed set.",

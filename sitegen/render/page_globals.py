@@ -36,9 +36,9 @@ from sitegen.render.search import INDEX_FILE as SEARCH_INDEX
 from sitegen.render.urls import relative_url
 from sitegen.render.views import cell_fraction_mirror as mirrored_cell_fraction
 from sitegen.render.views import (SHOWN_COLUMNS, TABLE_KEYS, RowView, code_versions,
-                                  crop_provenance, empty_table_text, flat_cut_bracket, measured_span,
-                                  measured_value, names_tubules, no_kind_choice, number_attrs,
-                                  number_text, row_key, table_rows, table_view)
+                                  crop_provenance, empty_table_text, flat_cut_bracket,
+                                  measured_span, measured_value, names_tubules, no_kind_choice,
+                                  number_attrs, number_text, row_key, table_rows, table_view)
 from sitegen.render.views import named_cells as views_named_cells
 from sitegen.render.views import suite_origin as views_suite_origin
 from sitegen.stats import PREP_CHEMICAL, PREP_HPF, gap_counts

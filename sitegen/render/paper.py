@@ -723,8 +723,8 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
     software paragraph;
     ``\\ifSitegenSuiteNumbers`` when :data:`SUITE_NUMBERS_FILE` was written beside this file
     (the store holds the wider suite's statistics), so that a manuscript can input it only
-    then; ``\\ifSitegenNamedCells`` when the catalog named the analysed cell of some crops (``named``,
-    (crop, cell) pairs: :func:`sitegen.render.views.named_cells`), which ``\\SitegenNamedCells``
+    then; ``\\ifSitegenNamedCells`` when the catalog named the analysed cell of some crops
+    (``named``, (crop, cell) pairs: :func:`sitegen.render.views.named_cells`), which ``\\SitegenNamedCells``
     then lists ("crop2 (cell 7) and crop5 (cell 3)"), as the site's Methods do;
     ``\\ifSitegenSiteUrl`` when the published site's address is known
     (``site_url``, from ``$SITEGEN_SITE_URL`` as for the site's Neuroglancer links), which

@@ -809,8 +809,10 @@ _CONSILIENCE_STATS: tuple[tuple[str, str, str], ...] = (
     ("m8_chem_nm", "ContactGapChemical", "median contact gap g (Metric 8) of the Chemical crops "
      "(nm)"),
     ("m8_hpf_nm", "ContactGapHPF", "median contact gap g (Metric 8) of the Rapid HPF crops (nm)"),
-    ("m5_delta", "VoronoiGapCliffsDelta", "Cliff's delta of the Voronoi gap, Chemical vs Rapid HPF"),
-    ("m8_delta", "ContactGapCliffsDelta", "Cliff's delta of the contact gap, Chemical vs Rapid HPF"),
+    ("m5_delta", "VoronoiGapCliffsDelta",
+     "Cliff's delta of the Voronoi gap, Chemical vs Rapid HPF"),
+    ("m8_delta", "ContactGapCliffsDelta",
+     "Cliff's delta of the contact gap, Chemical vs Rapid HPF"),
 )
 
 

@@ -396,3 +396,15 @@ def test_a_spreadsheets_empty_trailing_columns_are_left_out(tmp_path):
     assert _error(CatalogError, load_catalog, path) == (
         f"{path}: row 2 (crop1): column 9 has no name in the header row but holds 'note'; name "
         "the column or leave it empty")
+
+
+def test_an_interrupted_paper_render_with_suite_numbers_does_not_lock_its_folder(tmp_path):
+    """numbers-suite.tex is written before the stamp: an interrupted render that left it must
+    not make the folder one of files sitegen did not write (added after a mutation review)."""
+    from sitegen.render.paper import NUMBERS_FILE, SUITE_NUMBERS_FILE
+
+    config = load_config(_cfg(tmp_path, '[paths]\npaper = "paper"\n'))
+    (tmp_path / "paper").mkdir()
+    for name in (NUMBERS_FILE, SUITE_NUMBERS_FILE):
+        (tmp_path / "paper" / name).write_text("% partial\n")
+    assert config.paper_problem() is None

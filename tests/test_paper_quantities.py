@@ -413,3 +413,48 @@ def test_a_shared_region_name_is_named_with_its_tissue_in_every_suite_table(tmp_
     assert macros["SuiteNativeCellDensityKidneyHepatocyteLateralHPFMedian"].data_key == (
         "sa_v|cell_density_per_um3|region_group|Hepatocyte lateral (Kidney)")
     assert not any(m.startswith("SuiteNativeEcsFractionHepatocyteLateral") for m in macros)
+
+
+# Added after a mutation review of the session's changes: which statistic each stat word holds
+# (two swapped columns kept every name unique and well formed), and the tissue of a region
+# group where its per-crop suite table is gone.
+_SUITE_STAT_WORDS = {
+    "NChemical": "n_chem", "NHPF": "n_hpf", "ChemicalMedian": "chem_median",
+    "ChemicalCiLo": "chem_ci_lo", "ChemicalCiHi": "chem_ci_hi", "HPFMedian": "hpf_median",
+    "HPFCiLo": "hpf_ci_lo", "HPFCiHi": "hpf_ci_hi", "DiffMedian": "diff_median",
+    "DiffCiLo": "diff_ci_lo", "DiffCiHi": "diff_ci_hi", "CliffsDelta": "cliff_delta",
+    "MannWhitneyP": "mw_p", "MannWhitneyQ": "mw_q"}
+_CONSILIENCE_STAT_WORDS = {
+    "NChemical": "n_chem", "NHPF": "n_hpf", "VoronoiGapChemical": "m5_chem_nm",
+    "VoronoiGapHPF": "m5_hpf_nm", "ContactGapChemical": "m8_chem_nm",
+    "ContactGapHPF": "m8_hpf_nm", "VoronoiGapCliffsDelta": "m5_delta",
+    "ContactGapCliffsDelta": "m8_delta"}
+
+
+@pytest.mark.parametrize("tables, words", [
+    (("suite_stats_native", "suite_stats_matched"), _SUITE_STAT_WORDS),
+    (("consilience",), _CONSILIENCE_STAT_WORDS)])
+def test_each_suite_macro_holds_the_statistic_its_name_says(study, tables, words):
+    """The stat words paper/README.md documents, each over the store column it names, and every
+    row with all of them."""
+    from collections import Counter
+
+    _, quantities = study
+    mine = [q for q in quantities if q.table in tables]
+    stems = Counter()
+    for q in mine:
+        word = next((w for w in sorted(words, key=len, reverse=True) if q.macro.endswith(w)), None)
+        assert word is not None and q.column == words[word], (q.macro, q.column)
+        stems[q.macro[:-len(word)]] += 1
+    assert mine and set(stems.values()) == {len(words)}
+
+
+def test_a_suite_row_is_named_with_its_tissue_where_its_per_crop_suite_table_is_gone(study):
+    from sitegen.render.quantities import _suite_quantities
+
+    store, quantities = study
+    for table in ("suite_stats_native", "suite_stats_matched"):
+        frame = store.read_table(table)
+        gone = {m: None for m in set(frame["metric"].astype(str))}
+        assert ([q.macro for q in _suite_quantities(table, frame, gone, store.read_per_crop())]
+                == [q.macro for q in quantities if q.table == table])

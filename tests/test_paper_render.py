@@ -1231,3 +1231,38 @@ def test_every_suite_macro_compiles_and_prints_as_formatted(tmp_path):
     expected = [quantities[name].text.replace("-", "\u2212") for name in names]
     assert printed == expected
     assert any(t.startswith("\u2212") for t in printed)
+
+
+def test_numbers_tex_names_the_analysis_code_of_the_store(tmp_path):
+    """The software paragraph's texts (added after a mutation review): the imported study names
+    sitegen's version and no analysis code; crops computed here name their code versions, the
+    most crops' first, comma-separated and breakable, and the suite's flag follows the suite's
+    own versions."""
+    from sitegen import __version__
+
+    store = study_store(tmp_path / "results")
+    config = study_config(tmp_path, store)
+    render_paper(config, store, config.path("paper"))
+    text = (config.path("paper") / NUMBERS_FILE).read_text()
+    assert r"\SitegenComputedfalse" in text and r"\SitegenSuiteComputedfalse" in text
+    assert rf"\providecommand{{\SitegenVersion}}{{{__version__}}}" in text
+    manifest = store.read_manifest()
+    crops = list(store.read_per_crop()["crop"].astype(str))
+    # Metric 8 computed, the wider suite's values imported: only the first flag.
+    manifest.setdefault("crops", {})[crops[0]] = {"fingerprint": "f",
+                                                  "code_version": "0.1.0+analysis.dddd"}
+    store.write_manifest(manifest)
+    render_paper(config, store, config.path("paper"))
+    text = (config.path("paper") / NUMBERS_FILE).read_text()
+    assert r"\SitegenComputedtrue" in text and r"\SitegenSuiteComputedfalse" in text
+    for crop, version in zip(crops, ("0.1.0+analysis.aaaaaaaaaaaa", "0.1.0+analysis.aaaaaaaaaaaa",
+                                     "0.0.9+analysis.bbbbbbbbbbbb")):
+        manifest["crops"][crop] = {"fingerprint": "f", "code_version": version,
+                                   "suite_code_version": "0.1.0+suite.cccc"}
+    store.write_manifest(manifest)
+    render_paper(config, store, config.path("paper"))
+    text = (config.path("paper") / NUMBERS_FILE).read_text()
+    assert r"\SitegenComputedtrue" in text and r"\SitegenSuiteComputedtrue" in text
+    assert (r"\providecommand{\SitegenAnalysisCode}{0.1.0+\allowbreak{}analysis.\allowbreak{}"
+            r"aaaaaaaaaaaa, 0.0.9+\allowbreak{}analysis.\allowbreak{}bbbbbbbbbbbb}") in text
+    assert r"\providecommand{\SitegenSuiteCode}{0.1.0+\allowbreak{}suite.\allowbreak{}cccc}" in text

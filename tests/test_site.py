@@ -2645,3 +2645,15 @@ def test_every_footer_names_the_code_that_computed_the_numbers(demo, study, tmp_
             "imported." in text)
     link = next(a for a in next(_parse(tmp_path / "site" / "index.html").iter("footer")).iter("a"))
     assert (_text(link), link.get("href")) == ("Source code", "https://github.com/lab/ecs-study")
+
+def test_a_sub_page_left_out_of_site_nav_is_not_said_to_be_unlisted(tmp_path):
+    """The wider suite left out of [site] nav stays under Results: the build's note on the
+    pages nav leaves out does not name it (added after a mutation review)."""
+    store = make_study_store(tmp_path / "results", with_geometry=False)
+    catalog = load_catalog(ROOT / "content" / "crops_study.csv")
+    said = []
+    render_site(site_config(tmp_path, {"nav": ["results", "index"]}), store, catalog,
+                tmp_path / "site", log=said.append)
+    note = next(line for line in said if "not in [site] nav" in line)
+    assert note.startswith("site: 3 page(s) are not in [site] nav")
+    assert note.split("leads to them: ")[1].split(", ") == ["methods", "figures", "gallery"]

@@ -724,8 +724,8 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
     ``\\ifSitegenSuiteNumbers`` when :data:`SUITE_NUMBERS_FILE` was written beside this file
     (the store holds the wider suite's statistics), so that a manuscript can input it only
     then; ``\\ifSitegenNamedCells`` when the catalog named the analysed cell of some crops
-    (``named``, (crop, cell) pairs: :func:`sitegen.render.views.named_cells`), which ``\\SitegenNamedCells``
-    then lists ("crop2 (cell 7) and crop5 (cell 3)"), as the site's Methods do;
+    (``named``, (crop, cell) pairs: :func:`sitegen.render.views.named_cells`), which
+    ``\\SitegenNamedCells`` then lists ("crop2 (cell 7) and crop5 (cell 3)"), as the site's Methods do;
     ``\\ifSitegenSiteUrl`` when the published site's address is known
     (``site_url``, from ``$SITEGEN_SITE_URL`` as for the site's Neuroglancer links), which
     ``\\SitegenSiteUrl`` then holds, so the text can say where the companion site is. The methods section places its floats by these flags, never inside a
@@ -811,8 +811,8 @@ def _software_lines(software: Mapping[str, Sequence[str]]) -> list[str]:
     """``\\SitegenVersion``, ``\\ifSitegenComputed``, ``\\SitegenAnalysisCode``,
     ``\\ifSitegenSuiteComputed`` and ``\\SitegenSuiteCode`` (see :func:`numbers_tex`): texts,
     not the store's numbers, so ``\\providecommand`` (read_numbers and check read the
-    ``\\newcommand`` lines). A version is a hash of hexadecimal digits, which TeX takes as it
-    is."""
+    ``\\newcommand`` lines). A version (``0.1.0+analysis.b9b4834aba1b``) is escaped as
+    catalog text is, and may break across lines (:func:`_breakable`)."""
     from sitegen import __version__
 
     metric8, suite = (", ".join(_breakable(escape_latex(v)) for v in software.get(key, ()))

@@ -13,7 +13,7 @@ import argparse
 import contextlib
 import sys
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 from . import __version__
 from .config import Config, load_config
@@ -82,6 +82,9 @@ def make_parser() -> argparse.ArgumentParser:
     )
     _common(paper, paths=("results", "paper"))
     paper.add_argument("--pdf", action="store_true", help="also compile the methods section with latexmk")
+    paper.add_argument("--strict", action="store_true",
+                       help="exit 1 when writing the files, or with --pdf TeX, warned (an "
+                            "overfull line, a missing glyph), after writing everything")
 
     serve = verbs.add_parser(
         "serve", help="build, serve the site on 127.0.0.1 and rebuild on change",
@@ -160,7 +163,17 @@ def _paper(config: Config, *, pdf: bool) -> int:
     written = render_paper(config, Store(config.path("results")), out)
     print(f"sitegen paper: wrote {len(written)} files to {out}", file=sys.stderr)
     if pdf:
-        print(f"sitegen paper: compiled {compile_pdf(out)}", file=sys.stderr)
+        from .console import log
+        from .render.latexmk import latex_log_warnings
+
+        compiled = compile_pdf(out)
+        # What TeX warns of on the page (a table into the margin, a glyph the font lacks) is
+        # said, not only left in the log; ``--strict`` fails on it.
+        tex_log = compiled.with_suffix(".log")
+        for warning in latex_log_warnings(tex_log.read_text(encoding="utf-8", errors="replace")
+                                          if tex_log.is_file() else ""):
+            log(f"warning: paper: LaTeX: {warning}")
+        print(f"sitegen paper: compiled {compiled}", file=sys.stderr)
     return 0
 
 
@@ -222,22 +235,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise ConfigError("choose either --workers (local processes) or --scheduler "
                                   "(a Dask cluster), not both")
 
-            from .console import warnings_logged
-
-            before = warnings_logged()
-            with _warnings_logged():
-                status = build(config, render_only=args.render_only, crops=args.crops,
-                               workers=args.workers, force=args.force, scheduler=args.scheduler)
-            warned = warnings_logged() - before
-            if args.strict and warned:
-                print(f"sitegen build: --strict: besides the crop(s) that failed, the build "
-                      f"warned {warned} time(s) (above)" if status else
-                      f"sitegen build: --strict: the build warned {warned} time(s) (above), so "
-                      "it fails; its outputs are written as without --strict", file=sys.stderr)
-                return status or 1
-            return status
+            return _strictly(args, lambda: build(
+                config, render_only=args.render_only, crops=args.crops, workers=args.workers,
+                force=args.force, scheduler=args.scheduler))
         if args.verb == "paper":
-            return _paper(config, pdf=args.pdf)
+            return _strictly(args, lambda: _paper(config, pdf=args.pdf))
         if args.verb == "serve":
             from .build import build
             from .render.serve import once_the_store_is_free, serve
@@ -298,6 +300,26 @@ def main(argv: Sequence[str] | None = None) -> int:
               "run goes on from there", file=sys.stderr)
         return EXIT_INTERRUPTED
     raise AssertionError(f"unhandled verb {args.verb!r}")  # argparse restricts the choices
+
+
+def _strictly(args: argparse.Namespace, run: Callable[[], int]) -> int:
+    """``run``'s exit status, or with ``--strict`` 1 where it warned (the log's warning lines,
+    Python's warnings among them, :func:`_warnings_logged`): its outputs are written all the
+    same, and only the status says it."""
+    from .console import warnings_logged
+
+    before = warnings_logged()
+    with _warnings_logged():
+        status = run()
+    warned = warnings_logged() - before
+    if args.strict and warned:
+        what = {"build": "the build", "paper": "writing the paper"}[args.verb]
+        print(f"sitegen {args.verb}: --strict: besides the crop(s) that failed, {what} "
+              f"warned {warned} time(s) (above)" if status else
+              f"sitegen {args.verb}: --strict: {what} warned {warned} time(s) (above), so "
+              "it fails; its outputs are written as without --strict", file=sys.stderr)
+        return status or 1
+    return status
 
 
 @contextlib.contextmanager

@@ -625,6 +625,48 @@ def test_the_log_check_names_errors_and_floats_too_large_each_with_its_next_line
         "LaTeX Warning: Float too large for page by 40.0pt on input line 80. [3]"]
 
 
+def test_the_log_warnings_are_each_one_line_named_by_the_file_tex_was_reading():
+    """latex_log_warnings: what TeX warned of on the page, each on one line (a package's and a
+    font's continuation lines joined, their "(name)" dropped) and named by the innermost file
+    open in the log's parentheses; a box's contents (which may hold a parenthesis alone) are
+    not read as files; underfull boxes, rerun requests and the problems of latex_log_problems
+    are left out."""
+    from sitegen.render.latexmk import latex_log_warnings
+
+    log = ("This is pdfTeX\n"
+           "(./wrapper.tex (/usr/share/texlive/texmf-dist/tex/latex/base/article.cls\n"
+           "Document Class: article\n"
+           ") (/work/out/numbers.tex)\n"
+           "(./methods.tex\n"
+           "Overfull \\hbox (3.5pt too wide) in paragraph at lines 40--42\n"
+           "[]\\T1/lmr/m/n/10 a lone paren ( here\n"
+           " []\n"
+           "\n"
+           "Underfull \\hbox (badness 10000) in paragraph at lines 50--51\n"
+           "[]\\T1/lmr/m/n/10 another ) alone\n"
+           "\n"
+           "LaTeX Font Warning: Font shape `T1/lmr/bx/sc' undefined\n"
+           "(Font)              using `T1/lmr/bx/n' instead on input line 65.\n"
+           "\n"
+           "Missing character: There is no \u2603 in font lmr10!\n"
+           "(/work/out/table-overall.tex\n"
+           "Package siunitx Warning: Something odd\n"
+           "(siunitx)                on input line 3.\n"
+           ")\n"
+           "LaTeX Warning: Reference `tab:x' on page 2 undefined on input line 70.\n"
+           ")\n"
+           "LaTeX Warning: Label(s) may have changed. Rerun to get cross-references right.\n"
+           "Overfull \\vbox (2.0pt too high) has occurred while \\output is active\n"
+           ")\n")
+    assert latex_log_warnings(log) == [
+        "methods.tex: Overfull \\hbox (3.5pt too wide) in paragraph at lines 40--42",
+        "methods.tex: LaTeX Font Warning: Font shape `T1/lmr/bx/sc' undefined using "
+        "`T1/lmr/bx/n' instead on input line 65.",
+        "methods.tex: Missing character: There is no \u2603 in font lmr10!",
+        "table-overall.tex: Package siunitx Warning: Something odd on input line 3.",
+        "wrapper.tex: Overfull \\vbox (2.0pt too high) has occurred while \\output is active"]
+
+
 def _fake_latexmk(tmp_path, monkeypatch, *, log: str | None, exit_code: int) -> Path:
     """A latexmk that records its working folder, writes ``log`` as wrapper.log into -outdir and
     exits with ``exit_code``."""

@@ -1266,3 +1266,46 @@ def test_numbers_tex_names_the_analysis_code_of_the_store(tmp_path):
     assert (r"\providecommand{\SitegenAnalysisCode}{0.1.0+\allowbreak{}analysis.\allowbreak{}"
             r"aaaaaaaaaaaa, 0.0.9+\allowbreak{}analysis.\allowbreak{}bbbbbbbbbbbb}") in text
     assert r"\providecommand{\SitegenSuiteCode}{0.1.0+\allowbreak{}suite.\allowbreak{}cccc}" in text
+
+
+def test_paper_pdf_says_what_tex_warned_of_and_strict_fails_on_it(tmp_path, capsys,
+                                                                  needs_tex_fixture):
+    """`sitegen paper --pdf` names what TeX warned of on the page, by its file (here a word too
+    long for the line, which TeX sets into the margin); with --strict it exits 1, the PDF
+    written all the same. The project's own methods section compiles without a warning, so
+    `--pdf --strict` passes on it."""
+    from paper_support import STUDY_CATALOG
+    from sitegen.cli import main
+    from sitegen.render.latexmk import PAPER_DIR
+
+    store = study_store(tmp_path / "results")
+    for name in ("wrapper.tex", "methods_membrane_topology.tex",
+                 "methods_membrane_topology.bib"):
+        shutil.copyfile(PAPER_DIR / name, tmp_path / name)
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text(f'[paths]\nresults = "{store.root}"\npaper = "generated"\nsite = "site"\n'
+                   f'catalog = "{STUDY_CATALOG}"\n[data]\necs_classes = ["ecs", "bm"]\n',
+                   encoding="utf-8")
+    assert main(["paper", "--pdf", "--strict", "--config", str(cfg)]) == 0
+    assert "warning" not in capsys.readouterr().err
+    methods = tmp_path / "methods_membrane_topology.tex"
+    text = methods.read_text(encoding="utf-8")
+    assert text.count("\n\n") > 3
+    at = text.index("\n\n", len(text) // 2)
+    methods.write_text(text[:at] + "\n\nA word " + "Supercalifragilistic" * 8 + " ends it.\n"
+                       + text[at:], encoding="utf-8")
+    line = text[:at].count("\n") + 3   # the paragraph's line (the next, empty one ends it)
+    assert main(["paper", "--pdf", "--config", str(cfg)]) == 0
+    err = capsys.readouterr().err
+    said = [w for w in err.splitlines() if w.startswith("warning: paper: LaTeX: ")]
+    assert len(said) == 1 and re.fullmatch(
+        r"warning: paper: LaTeX: methods_membrane_topology\.tex: Overfull \\hbox "
+        rf"\([\d.]+pt too wide\) in paragraph at lines {line}--{line + 1}", said[0]), said
+    pdf = tmp_path / "generated" / "wrapper.pdf"
+    pdf.unlink()
+    assert main(["paper", "--pdf", "--strict", "--config", str(cfg)]) == 1
+    err = capsys.readouterr().err
+    assert said[0] in err.splitlines()
+    assert ("sitegen paper: --strict: writing the paper warned 1 time(s) (above), so it fails; "
+            "its outputs are written as without --strict") in err
+    assert pdf.is_file()

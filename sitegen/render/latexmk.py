@@ -22,7 +22,8 @@ from sitegen.render.paper import NUMBERS_FILE, SUITE_NUMBERS_FILE, TABLE_FILES, 
 from sitegen.render.quantities import and_list
 from sitegen.store import atomic_writer
 
-__all__ = ["compile_pdf", "pdf_staleness", "latex_log_problems", "ENGINES", "WRAPPER", "PAPER_DIR",
+__all__ = ["compile_pdf", "pdf_staleness", "latex_log_problems", "latex_log_warnings",
+           "ENGINES", "WRAPPER", "PAPER_DIR",
            "PDF_FILE", "PDF_INPUTS_FILE"]
 
 #: The document latexmk compiles, in the paper folder.
@@ -56,6 +57,67 @@ def latex_log_problems(log_text: str) -> list[str]:
             context = lines[i + 1].strip() if i + 1 < len(lines) else ""
             problems.append(f"{line.strip()} {context}".strip())
     return problems
+
+
+#: What TeX warns of on the page itself (a problem of :func:`latex_log_problems` excepted): a
+#: line or table into the margin, a glyph the font lacks (left out of the PDF), a font
+#: substituted, and LaTeX's and the packages' own warnings. Underfull boxes (loose spacing) are
+#: left out: TeX reports them by the dozen in any narrow column, and nothing is lost.
+_WARNING = re.compile(r"^(Overfull \\[hv]box|Missing character:|LaTeX (?:\w+ )?Warning:"
+                      r"|Package [\w-]+ Warning:|Class [\w-]+ Warning:)")
+
+
+def latex_log_warnings(log_text: str) -> list[str]:
+    """The warnings of a LaTeX log's run (:data:`_WARNING`), each on one line with the file it
+    is about where the log says it (the innermost file open when TeX wrote it, as the log's
+    parentheses nest them): ``methods.tex: Overfull \\hbox (3.1pt too wide) in paragraph at
+    lines 40--42``. The log must be written with long lines (``max_print_line``, as
+    :func:`compile_pdf` does), or a file name broken across two lines is lost.
+
+    A rerun request ("Label(s) may have changed") is not one: latexmk reruns until it is gone.
+    """
+    lines = log_text.splitlines()
+    files: list[str] = []
+    warnings = []
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        if line.startswith("Underfull"):   # not reported, but its contents are not read either
+            i += 1
+            while i < len(lines) and lines[i].strip():
+                i += 1
+            continue
+        match = _WARNING.match(line)
+        if match and not (latex_log_problems(line) or "Rerun to get" in line
+                          or "may have changed. Rerun" in line):
+            # Continuation lines: a package's begin with its name in parentheses, LaTeX's with
+            # spaces; a box's with its contents (up to an empty line), which are not read for
+            # parentheses (the paragraph's own text may hold one alone).
+            text = line.strip()
+            box = line.startswith("Overfull")
+            i += 1
+            while not box and i < len(lines) and re.match(r"\([\w-]+\) | +\S", lines[i]):
+                text += " " + re.sub(r"^\([\w-]+\)\s*", "", lines[i].strip())
+                i += 1
+            while box and i < len(lines) and lines[i].strip():
+                i += 1
+            where = next((f for f in reversed(files) if re.search(r"\.\w+$", f)), None)
+            warnings.append(f"{_short(where)}: {text}" if where else text)
+            continue
+        for token in re.finditer(r"\(([^\s()]*)|\)", line):
+            if token.group(0) == ")":
+                if files:
+                    files.pop()
+            else:
+                files.append(token.group(1))
+        i += 1
+    return warnings
+
+
+def _short(name: str) -> str:
+    """A file of the log as the user knows it: the project's by its name, TeX's own whole."""
+    return name[2:] if name.startswith("./") else Path(name).name if "/texmf" not in name \
+        else name
 
 
 #: The TeX engines :func:`compile_pdf` drives, as latexmk's option for each.

@@ -10,7 +10,6 @@ traceback at a user for bad input.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import sys
 from pathlib import Path
 from typing import Callable, Sequence
@@ -99,6 +98,9 @@ def make_parser() -> argparse.ArgumentParser:
                             "study's imported store, whose crops are in the bucket)")
     serve.add_argument("--workers", type=_positive_int, default=1, metavar="N",
                        help="analyse stale crops in N local processes before serving (default 1)")
+    serve.add_argument("--strict", action="store_true",
+                       help="show a build's warnings over every open page until a rebuild "
+                            "warns no more (what `build --strict` would fail on)")
 
     check = verbs.add_parser(
         "check", help="fail when the site or the paper is stale or disagrees with the store",
@@ -264,12 +266,18 @@ def main(argv: Sequence[str] | None = None) -> int:
             from .render.serve import snapshot
 
             seen = snapshot([Path(config.source)]) if config.source else None
-            once_the_store_is_free(lambda: bring_up_to_date(config),
-                                   then="brings the store up to date and builds the site")
+            from .console import python_warnings_logged, warnings_logged
+
+            # Its warnings are the first build's, under --strict.
+            warned_from = warnings_logged()
+            with python_warnings_logged():
+                once_the_store_is_free(lambda: bring_up_to_date(config),
+                                       then="brings the store up to date and builds the site")
             # (An edit saved during that build is seen by serve's first build, which renders.)
             return serve(config, args.port, prepare=bring_up_to_date, config_seen=seen,
                          reload=lambda: load_config(config.source).with_paths(
-                             **{name: getattr(args, name, None) for name in _PATHS}))
+                             **{name: getattr(args, name, None) for name in _PATHS}),
+                         strict=args.strict, warned_from=warned_from)
         if args.verb == "measure":
             from .build import measure
 
@@ -304,12 +312,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _strictly(args: argparse.Namespace, run: Callable[[], int]) -> int:
     """``run``'s exit status, or with ``--strict`` 1 where it warned (the log's warning lines,
-    Python's warnings among them, :func:`_warnings_logged`): its outputs are written all the
+    Python's warnings among them): its outputs are written all the
     same, and only the status says it."""
-    from .console import warnings_logged
+    from .console import python_warnings_logged, warnings_logged
 
     before = warnings_logged()
-    with _warnings_logged():
+    with python_warnings_logged():
         status = run()
     warned = warnings_logged() - before
     if args.strict and warned:
@@ -320,23 +328,6 @@ def _strictly(args: argparse.Namespace, run: Callable[[], int]) -> int:
               "it fails; its outputs are written as without --strict", file=sys.stderr)
         return status or 1
     return status
-
-
-@contextlib.contextmanager
-def _warnings_logged():
-    """Python's warnings of this process (a library's, such as zarr's on a crop's metadata) as
-    lines of the build's log, ``warning: UserWarning: ... (file.py:12)``, so that ``--strict``
-    counts them too. Each is still shown once per place, as the warnings module does."""
-    import warnings
-
-    from .console import log
-
-    def show(message, category, filename, lineno, file=None, line=None):
-        log(f"warning: {category.__name__}: {message} ({Path(filename).name}:{lineno})")
-
-    with warnings.catch_warnings():
-        warnings.showwarning = show
-        yield
 
 
 def _no_config_hint(args: argparse.Namespace) -> str:

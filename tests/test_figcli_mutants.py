@@ -548,6 +548,26 @@ def test_serve_brings_the_store_up_to_date_without_rendering_and_serves_on_its_p
     assert calls["serve"][0][1] == 8000
 
 
+def test_serve_strict_counts_the_warnings_of_bringing_the_store_up_to_date(cfg, calls, capsys,
+                                                                          monkeypatch):
+    """serve --strict: the warnings logged while the store is brought up to date (before serve
+    starts) are the first build's, which the open pages then show; without it, none."""
+    import sitegen.build
+    import sitegen.cli
+    from sitegen.cli import main
+    from sitegen.console import log, warnings_since
+
+    monkeypatch.setattr(sitegen.build, "build",
+                        lambda *a, **k: log("warning: analysis: crop1 was not seen"))
+    monkeypatch.setattr(sitegen.cli, "_check_port", lambda port: None)
+    assert main(["serve", "--config", str(cfg), "--strict"]) == 0
+    kwargs = calls["serve"][1]
+    assert kwargs["strict"] is True
+    assert warnings_since(kwargs["warned_from"]) == ["warning: analysis: crop1 was not seen"]
+    assert main(["serve", "--config", str(cfg)]) == 0
+    assert calls["serve"][1]["strict"] is False
+
+
 @pytest.mark.parametrize("port", ["65536", "-1", "70000"])
 def test_a_port_outside_the_range_is_one_error_before_any_build(cfg, calls, capsys, port):
     from sitegen.cli import main

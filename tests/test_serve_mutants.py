@@ -10,6 +10,7 @@ from __future__ import annotations
 import gc
 import json
 import os
+import re
 import shutil
 import socket
 import subprocess
@@ -44,14 +45,14 @@ def _free_port() -> int:
 class _Serving:
     """serve() with a builder on a free port in a thread; ``close()`` stops and joins it."""
 
-    def __init__(self, config, builder, port: int = 0, poll_s: float = 0.05):
+    def __init__(self, config, builder, port: int = 0, poll_s: float = 0.05, **options):
         self.stop, self.ready, self.result = threading.Event(), [], []
         self.error: list[BaseException] = []
 
         def run():
             try:
                 self.result.append(serve(config, port, builder=builder, stop=self.stop,
-                                         poll_s=poll_s, on_ready=self.ready.append))
+                                         poll_s=poll_s, on_ready=self.ready.append, **options))
             except BaseException as exc:  # noqa: BLE001 - reported by the test
                 self.error.append(exc)
 
@@ -297,6 +298,56 @@ def test_after_a_stop_the_server_no_longer_answers(tmp_path):
     assert server.result == [0]
     with pytest.raises(urllib.error.URLError):
         urllib.request.urlopen(url, timeout=2)
+
+
+def test_strict_serve_shows_a_builds_warnings_until_a_rebuild_has_none(tmp_path, capsys):
+    """serve --strict: the warnings the build served logged (its own lines and Python's) are in
+    the state the open pages read, so that they say them, and said in the log; a rebuild that
+    warns again says them again (a Python warning too, shown once per place per build), one
+    without warnings clears them. Without --strict the state holds none."""
+    from sitegen.console import log
+
+    config = site_config(tmp_path)
+    page = config.root / "content" / "pages" / "index.md"
+    page.parent.mkdir(parents=True)
+    page.write_text("warn\n")
+    calls: list = []
+    good = _site_builder(config.path("site"), calls)
+
+    def builder():
+        good()
+        if "warn" in page.read_text():
+            log("warning: analysis: crop9 is not in the catalog")
+            warnings.warn("a library's own warning", UserWarning, stacklevel=1)
+
+    def state(server):
+        return json.loads(urllib.request.urlopen(server.url + ".sitegen-serve/state",
+                                                 timeout=10).read())
+
+    server = _Serving(config, builder, strict=True)
+    try:
+        first = state(server)
+        assert first["generation"] == 0 and first["error"] is None
+        assert len(first["warnings"]) == 2, first
+        assert first["warnings"][0] == "warning: analysis: crop9 is not in the catalog"
+        assert re.fullmatch(r"warning: UserWarning: a library's own warning "
+                            r"\(test_serve_mutants\.py:\d+\)", first["warnings"][1])
+        assert ("sitegen serve: --strict: the build warned 2 time(s) (above); open pages say "
+                "so until a rebuild warns no more") in capsys.readouterr().err
+        page.write_text("warn again\n")
+        assert _wait_for(lambda: state(server)["generation"] == 1)
+        assert state(server) == {**first, "generation": 1}
+        page.write_text("all is well\n")
+        assert _wait_for(lambda: state(server) == {"generation": 2, "error": None})
+    finally:
+        server.close()
+    assert server.result == [0], server.error
+    page.write_text("warn\n")
+    server = _Serving(config, builder)
+    try:
+        assert state(server) == {"generation": 0, "error": None}
+    finally:
+        server.close()
 
 
 def test_a_rebuild_that_raises_any_error_keeps_serving_and_names_it(tmp_path):
@@ -627,6 +678,24 @@ def test_the_script_shows_a_failed_rebuild_and_clears_it(run_script):
     assert events[-1][0] == "banner"
     assert events[-1][1].endswith("\nTemplateError: x")
     assert "the last rebuild failed" in events[-1][1]
+
+
+def test_the_script_shows_a_strict_builds_warnings_and_a_failure_over_them(run_script):
+    """Under --strict, the warnings of the build served are said on the page, each on its own
+    line, in a banner of their own kind; a failed rebuild's error replaces them (the page is
+    then the previous site's), and a build without warnings takes the banner off."""
+    warned = {"generation": 3, "error": None,
+              "warnings": ["warning: paper: LaTeX: m.tex: Overfull \\hbox", "warning: x"]}
+    events = run_script("3", [warned])
+    assert ["append", "sitegen-serve-warnings", "alert"] in events
+    assert events[-1] == ["banner", "sitegen serve --strict: this build warned 2 time(s), so "
+                                    "`sitegen build --strict` fails on it:\n"
+                                    "warning: paper: LaTeX: m.tex: Overfull \\hbox\nwarning: x"]
+    events = run_script("3", [warned, {**warned, "error": "TemplateError: x"}])
+    assert events[-1][1].startswith("sitegen serve: the last rebuild failed")
+    assert "warning: x" not in events[-1][1]
+    events = run_script("3", [warned, {"generation": 3, "error": None}])
+    assert events.index(["remove"]) > events.index(["append", "sitegen-serve-warnings", "alert"])
 
 
 def test_the_script_keeps_trying_while_the_server_is_down(run_script):

@@ -27,7 +27,7 @@ import threading
 from pathlib import Path
 from typing import Callable, Iterable
 
-from sitegen.console import log
+from sitegen.console import log, python_warnings_logged, warnings_logged, warnings_since
 from sitegen.errors import SitegenError, StoreBusyError
 
 __all__ = ["serve", "watched_paths", "snapshot", "default_builder", "inject_live_reload", "LiveState",
@@ -150,27 +150,36 @@ LIVE_SCRIPT = """\
   if (!tag) { return; }
   var served = tag.getAttribute("data-sitegen-serve");
   var banner = null;
-  function say(error) {
-    if (!error) {
+  function say(state) {
+    var warnings = state.warnings || [];
+    if (!state.error && !warnings.length) {
       if (banner) { banner.remove(); banner = null; }
       return;
     }
+    /* A failed rebuild in red; under --strict, a build that warned in dark amber: the site is
+       this build's, and `sitegen build --strict` would fail on it. */
+    var kind = state.error ? "sitegen-serve-error" : "sitegen-serve-warnings";
     if (!banner) {
       banner = document.createElement("div");
       banner.setAttribute("role", "alert");
-      banner.className = "sitegen-serve-error";
+      banner.className = kind;
       banner.style.cssText = "position:fixed;left:0;right:0;bottom:0;z-index:2147483647;" +
-        "margin:0;padding:0.75em 1em;background:#7a1010;color:#fff;font:14px/1.4 monospace;" +
+        "margin:0;padding:0.75em 1em;color:#fff;font:14px/1.4 monospace;" +
         "white-space:pre-wrap;max-height:40vh;overflow:auto";
       document.body.appendChild(banner);
     }
-    banner.textContent = "sitegen serve: the last rebuild failed; this is the previous site.\\n" + error;
+    banner.className = kind;
+    banner.style.background = state.error ? "#7a1010" : "#5c3d00";
+    banner.textContent = state.error
+      ? "sitegen serve: the last rebuild failed; this is the previous site.\\n" + state.error
+      : "sitegen serve --strict: this build warned " + warnings.length + " time(s), so " +
+        "`sitegen build --strict` fails on it:\\n" + warnings.join("\\n");
   }
   function poll() {
     fetch("%(state)s", {cache: "no-store"}).then(function (r) { return r.json(); })
       .then(function (state) {
         if (String(state.generation) !== served) { location.reload(); return; }
-        say(state.error);
+        say(state);
         setTimeout(poll, 1000);
       })
       .catch(function () { setTimeout(poll, 2000); });  /* the server is restarting or gone */
@@ -181,18 +190,21 @@ LIVE_SCRIPT = """\
 
 
 class LiveState:
-    """The build generation the server is on, and the last rebuild's error (None after a good
-    one); shared by the rebuild loop and the request handlers."""
+    """The build generation the server is on, the last rebuild's error (None after a good
+    one), and under ``--strict`` the warnings of the build served; shared by the rebuild loop
+    and the request handlers."""
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self.generation = 0
         self.error: str | None = None
+        self.warnings: list[str] = []
 
-    def built(self) -> None:
+    def built(self, warnings: Iterable[str] = ()) -> None:
         with self._lock:
             self.generation += 1
             self.error = None
+            self.warnings = list(warnings)
 
     def failed(self, error: str) -> None:
         with self._lock:
@@ -200,7 +212,9 @@ class LiveState:
 
     def as_json(self) -> bytes:
         with self._lock:
-            return json.dumps({"generation": self.generation, "error": self.error}).encode()
+            # The warnings only where there are some (there are none without --strict).
+            return json.dumps({"generation": self.generation, "error": self.error,
+                               **({"warnings": self.warnings} if self.warnings else {})}).encode()
 
 
 def inject_live_reload(html: bytes, generation: int) -> bytes:
@@ -283,7 +297,8 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
           on_ready: Callable[[str], None] | None = None,
           reload: Callable[[], object] | None = None,
           prepare: Callable[[object], None] | None = None,
-          config_seen: dict | None = None) -> int:
+          config_seen: dict | None = None, strict: bool = False,
+          warned_from: int | None = None) -> int:
     """Build, serve ``config.path("site")`` on http://127.0.0.1:<port>/, rebuild on change.
 
     Parameters
@@ -313,6 +328,14 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
         The configuration file's :func:`snapshot` when ``config`` was read (the command line
         reads it before the store is brought up to date): an edit saved since is applied at
         once. Default: as the first build ends.
+    strict : bool
+        Show the warnings a build logged (the log's ``warning:`` lines, Python's warnings
+        among them) over every open page, until a rebuild logs none: the preview of what
+        ``sitegen build --strict`` would fail on. The site is still that build's.
+    warned_from : int, optional
+        The :func:`sitegen.console.warnings_logged` from which the first build's warnings are
+        counted (the command line brings the store up to date before it); default: as it
+        starts.
 
     Returns
     -------
@@ -334,12 +357,23 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
     stop = stop or threading.Event()
     before: dict = {}
 
+    warned = [warnings_logged() if warned_from is None else warned_from]
+
     def first_build() -> None:
         # The inputs as the first build starts: an edit saved while it runs is then built next,
         # as after any rebuild.
         before.clear()
         before.update(snapshot(watched, ignore=ignored))
-        build()
+        with python_warnings_logged():
+            build()
+
+    def served_warnings() -> list[str]:
+        """Under --strict, the warnings since the last build's start (said in the log once)."""
+        lines = warnings_since(warned[0]) if strict else []
+        if lines:
+            log(f"sitegen serve: --strict: the build warned {len(lines)} time(s) (above); "
+                "open pages say so until a rebuild warns no more")
+        return lines
 
     try:
         built = once_the_store_is_free(first_build, then="builds the site", stop=stop,
@@ -354,6 +388,7 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
     if not built:   # stopped while waiting for another build
         httpd.server_close()
         return 0
+    live.warnings = served_warnings()   # (no page is served yet)
     state = _as_built(before, snapshot(watched, ignore=ignored), results)
     # The configuration's file: an edit of it is applied through ``reload`` (else reported).
     source = Path(config.source) if getattr(config, "source", None) else None
@@ -415,16 +450,19 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
                 log(f"sitegen serve: {len(changed)} file(s) changed, e.g. "
                     f"{os.path.relpath(changed[0])}; rebuilding")
             force = False
+            warned[0] = warnings_logged()
             try:
                 if unprepared:
                     # The store first (its crops stale after an [analysis] edit are analysed,
                     # as before the first build), then the site and the paper; until both are
                     # done the previous site is served, and a failure is retried on the next
                     # change.
-                    prepare(config)
+                    with python_warnings_logged():
+                        prepare(config)
                     unprepared = False
-                build()
-                live.built()
+                with python_warnings_logged():
+                    build()
+                live.built(served_warnings())
                 if config_error is not None:
                     live.failed(config_error)
                 waiting = False

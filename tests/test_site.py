@@ -1131,6 +1131,41 @@ def test_every_results_table_defines_its_columns_in_the_page(study):
         assert list(zip(terms, meanings)) == heads, block.get("id")
 
 
+@pytest.mark.parametrize("kind", ["study", "demo"])
+def test_every_column_a_table_says_its_download_holds_is_in_the_download(kind, tmp_path_factory):
+    """"Also in <name>.csv, not shown here" names columns of that file, as the file's header
+    has them: the study's imported per-crop table has no dataset column (the catalog's, shown
+    on each crop's page), so it is not named there; a computed store's has one, and is."""
+    import csv
+
+    built = built_site(kind, tmp_path_factory)
+    named = {}
+    for page in ("results.html", "suite.html"):
+        for block in _parse(built.site / page).iter("div"):
+            if "table-block" not in (block.get("class") or ""):
+                continue
+            also = next((p for p in block.iter("p") if "also-in-file" in (p.get("class") or "")),
+                        None)
+            if also is None:
+                continue
+            file = re.fullmatch(r"Also in (\S+)\.csv, not shown here:", _text(also)).group(1)
+            details = next(d for d in block.iter("details")
+                           if "definitions" in (d.get("class") or ""))
+            more = list(details)[list(details).index(also) + 1]   # the list after the line
+            named.setdefault(file, set()).update(_text(dt) for dt in more.iter("dt"))
+    assert "per_crop" in named
+    for file, columns in named.items():
+        path = built.site / "tables" / f"{file}.csv"
+        if not path.is_file():
+            path = built.site / "tables" / "suite" / f"{file}.csv"
+        with path.open(newline="", encoding="utf-8") as handle:
+            header = next(csv.reader(handle))
+        assert columns <= set(header), (file, columns - set(header))
+    per_crop = (built.site / "tables" / "per_crop.csv").read_text(encoding="utf-8").split("\n")[0]
+    assert ("dataset" in per_crop.split(",")) == (kind == "demo")
+    assert ("dataset" in named["per_crop"]) == (kind == "demo")
+
+
 def test_suite_tables_print_what_each_measure_is(study):
     # The study's labels ("width p25 nm", "prot/um2") key the rows; the page prints what the
     # measure is (the width is the narrow ECS's half-width, the gap Metric 5's).

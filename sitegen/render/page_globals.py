@@ -258,8 +258,12 @@ class PageGlobals:
                             "candidates"}
                    for crop, o in self.ctx.outlier_crops.items()}
                   if name == "per_crop" else None)
-        return self._render_block("_table.html",
-                                  table=table_view(frame, name, view, links, badges),
+        table = table_view(frame, name, view, links, badges)
+        if name == "per_crop":
+            # "Also in per_crop.csv" names only what the download holds: an imported table's
+            # dataset comes from the catalog (each crop's page names it), not from the file.
+            table["more"] = [m for m in table["more"] if m["column"] not in self.data.from_catalog]
+        return self._render_block("_table.html", table=table,
                                   caption=caption, part=bool(where),
                                   empty=empty_table_text(name, self.data.per_crop), anchor=anchor)
 

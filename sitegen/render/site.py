@@ -115,6 +115,9 @@ class SiteData:
     published : mapping of str to DataFrame
         The published versions of tables the store keeps for comparison
         (:meth:`sitegen.store.Store.read_published`), by table name.
+    from_catalog : tuple of str
+        The columns of ``per_crop`` taken from the catalog, which its download (the store's
+        file itself) does not hold: an imported table's ``dataset``.
     """
 
     per_crop: pd.DataFrame
@@ -125,6 +128,7 @@ class SiteData:
     entries: tuple
     published: Mapping[str, pd.DataFrame] = field(default_factory=dict)
     suite: Mapping[str, pd.DataFrame] = field(default_factory=dict)
+    from_catalog: tuple[str, ...] = ()
 
     @functools.cached_property
     def _positions(self) -> dict[str | None, dict[str, int]]:
@@ -171,7 +175,8 @@ def gather(store, catalog) -> SiteData:
     # study is (a build sets them aside first, sync_with_catalog). The overview names the
     # opposite case, catalog crops the store has no row for (catalog_missing).
     per_crop = per_crop[per_crop["crop"].isin(known)].reset_index(drop=True)
-    if "dataset" not in per_crop.columns:
+    from_catalog = () if "dataset" in per_crop.columns else ("dataset",)
+    if from_catalog:
         per_crop["dataset"] = [catalog[c].dataset for c in per_crop["crop"]]
     from sitegen.schema import SUITE_TABLE_COLUMNS
     from sitegen.stats import TABLE_NAMES
@@ -190,7 +195,7 @@ def gather(store, catalog) -> SiteData:
     suite = {n: t for n in store.list_suite() if (t := store.read_suite(n)) is not None}
     return SiteData(per_crop=per_crop, tables=tables, tables_from_store=from_store,
                     manifest=store.read_manifest(), catalog=catalog, entries=entries,
-                    published=published, suite=suite)
+                    published=published, suite=suite, from_catalog=from_catalog)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -2405,6 +2405,12 @@ def test_the_per_tissue_tables_say_they_pool_regions_and_point_to_the_matched_on
     named = [f"{t} {g} ({n} {p} crop{'' if n == 1 else 's'})" for t, g, p, n in lone]
     listed = ", ".join(named[:-1]) + " and " + named[-1] if len(named) > 1 else named[0]
     ungrouped = int((published["region_group"] == "").sum())
+    # The volumes, from the catalog's datasets (the published table names none).
+    catalog = pd.read_csv(STUDY_CATALOG, keep_default_na=False).set_index("crop")
+    volumes = published.assign(dataset=published["crop"].map(catalog["dataset"])).groupby(
+        ["tissue", "prep"])["dataset"].nunique()
+    one, groups = int((volumes == 1).sum()), len(volumes)
+    assert (one, groups) == (7, 8)   # the study: one group alone draws on two volumes
     for page, link in (("index.html", "results.html#region-matched"), ("results.html",
                                                                         "#region-matched")):
         root = _parse(study.site / page)
@@ -2412,12 +2418,67 @@ def test_the_per_tissue_tables_say_they_pool_regions_and_point_to_the_matched_on
         assert ("A per-tissue row pools the tissue's region groups, so a region imaged with one "
                 f"preparation only can move it. In this build, {listed} were imaged with one "
                 f"preparation only and {ungrouped} crops have no region group, and so no match. "
-                "The region-matched groups, which hold the region fixed, are the comparison to "
-                "read for an effect of the preparation.") in text, page
+                "The region-matched groups, which hold the region fixed, are the fairer "
+                "comparison for an effect of the preparation. They do not hold the sample fixed: "
+                f"{one} of the {groups} tissue and preparation groups draw all their crops from "
+                "one FIB-SEM volume, where a difference of the preparations is also one between "
+                "two samples (Methods).") in text, page
         assert any(a.get("href") == link and _text(a) == "region-matched groups"
                    for a in root.iter("a")), page
     caption = " ".join(_text(_parse(study.site / "figures.html")).split())
     assert "A column pools its tissue's region groups" in caption
+
+
+def test_the_sensitivity_table_says_candidates_leave_every_ratio_and_names_one_crop_sides(study):
+    """Under the sensitivity table: a candidate leaves all three ratios (the crop is left out,
+    as SPEC's "with the candidates excluded"), and the region groups where one preparation has
+    a single crop, with or without the candidates, are named: counted here from the published
+    per-crop table and the site's candidates."""
+    import pandas as pd
+
+    from site_demo import STUDY_PER_CROP
+
+    published = pd.read_csv(STUDY_PER_CROP, keep_default_na=False)
+    flagged = set(pd.read_csv(study.site / "tables" / "outliers.csv")["crop"])
+    grouped = published[published["region_group"] != ""]
+    singles = []
+    for (tissue, group), sub in grouped.groupby(["tissue", "region_group"], sort=True):
+        if sub["prep"].nunique() < 2:
+            continue
+        kept = sub[~sub["crop"].isin(flagged)]
+        if (sub["prep"].value_counts() == 1).any() or (kept["prep"].value_counts() == 1).any():
+            singles.append(f"{tissue} {group}")
+    assert singles   # the study has such groups (Kidney PCT lateral: one crop a side)
+    text = " ".join(_text(_parse(study.site / "results.html")).split())
+    assert ("A candidate is left out of all three ratios, whichever of |H| and |d| flagged it: "
+            "the tables without the candidates leave out the crop, not one of its values.") in text
+    assert ("Where a preparation has one crop in the group, with or without the candidates ("
+            + ", ".join(singles) + "), its side of the ratio is that one crop's value") in text
+
+
+def test_the_overview_names_the_tissues_whose_preparations_were_labelled_at_other_voxels(study):
+    """Beside the headline table's g (Cortex's 16.0 against 27.7 nm), the Overview says where the
+    two preparations' labels come at different voxels, which the working grid does not wholly
+    remove: read here from the study's suite table of label voxels, per tissue."""
+    import pandas as pd
+
+    from site_demo import ROOT
+
+    voxels = pd.read_csv(ROOT / "study" / "results" / "suite" / "native_ecs_width.csv")
+    said = []
+    for tissue, sub in voxels.groupby("tissue", sort=True):
+        sizes = {prep: sorted(set(sub.loc[sub["prep"] == prep, "voxel_nm"])) for prep in
+                 ("Chemical", "Rapid HPF")}
+        if sizes["Chemical"] != sizes["Rapid HPF"]:
+            said.append(tissue + ", " + " against ".join(
+                " or ".join(f"{v:g}" for v in sizes[prep]) + f" nm ({prep})"
+                for prep in ("Chemical", "Rapid HPF")))
+    assert said[0] == "Cortex, 2 nm (Chemical) against 8 nm (Rapid HPF)"
+    text = " ".join(_text(_parse(study.site / "index.html")).split())
+    assert ("The 16 nm grid does not wholly remove the labels' own resolution, a mask drawn coarse "
+            "being coarse before it reaches the grid, and in " f"{len(said)} tissues the two "
+            "preparations were labelled at different voxels: " + "; ".join(said)
+            + " (Methods, section 2).") in text
 
 
 def test_the_study_crop_pages_show_the_inspection_records_statistics(study):

@@ -271,7 +271,7 @@ def test_provenance_counts_a_part_of_the_crops_and_says_what_else_is_imported(tm
     per_crop = _per_crop([{"crop": "c1"}, {"crop": "c2"}, {"crop": "c3"}])
     manifest = {"crops": {"c1": {"fingerprint": "abc", "source": {"source": "s3://b/c1"}},
                           "c2": {"source": {"source": "s3://b/c2"}}}}
-    figures_sentence = "The figures the Methods give of the method itself"
+    figures_sentence = "The values the Methods quote of the method itself"
     g, stash = _helpers(_ctx(tmp_path, per_crop, manifest=manifest))
     text = _shown(stash, g["provenance_note"]())
     assert "The per-crop values of 2 of the 3 crops are imported" in text

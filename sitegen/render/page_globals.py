@@ -454,7 +454,7 @@ class PageGlobals:
                     "suite_tilted_roughness_max_nm", "suite_tilted_fraction_flat",
                     "suite_sinusoid_error_max", "suite_sphere_area_factor"))
                 parts.append(Markup(
-                    "The figures the Methods give of the method itself (the noise floor of |H|, "
+                    "The values the Methods quote of the method itself (the noise floor of |H|, "
                     "the bias on a thin cylinder, the effective scale of the protrusion smoothing{}) "
                     "are <code>sitegen</code>'s own, measured on test surfaces at this build's "
                     "parameters (<code>sitegen measure</code>).").format(
@@ -642,8 +642,18 @@ class PageGlobals:
             text += Markup(" In this build, {}.").format(and_list(why))
         if matched:
             text += Markup(' The <a href="{}">region-matched groups</a>, which hold the region '
-                           "fixed, are the comparison to read for an effect of the "
+                           "fixed, are the fairer comparison for an effect of the "
                            "preparation.").format(url_of_results + "#region-matched")
+            # They do not hold the sample fixed: where a group's crops all come from one
+            # volume, a difference of the preparations is also one of two samples.
+            v = self.volumes()
+            if v["one"] != "0":
+                text += Markup(' They do not hold the sample fixed: {} of the {} tissue and '
+                               "preparation groups draw all their crops from one FIB-SEM volume, "
+                               "where a difference of the preparations is also one between two "
+                               'samples (<a href="{}">Methods</a>).').format(
+                    "all" if v["one"] == v["groups"] else v["one"], v["groups"],
+                    relative_url(self.page, "methods.html"))
         else:
             text += Markup(" This build has no region group imaged with both preparations, "
                            "so no comparison holds the region fixed.")

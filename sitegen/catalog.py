@@ -133,73 +133,93 @@ class Catalog:
 
 def _check_row(path: Path, row_no: int, raw: Mapping[str, str],
                seen: dict[str, tuple[int, str]]) -> CatalogEntry:
+    """The row's entry, or one error naming every field of the row that is wrong (a row with
+    an empty dataset and no source says both at once, not one per run)."""
     values = {k: (raw.get(k) or "").strip() for k in REQUIRED_COLUMNS}
     crop = values["crop"]
     label = f"{path}: row {row_no}" + (f" ({crop})" if crop else "")
+    problems: list[str] = []
 
     if not crop:
-        raise CatalogError(f"{label}: field 'crop' is empty")
-    if not SAFE_NAME.match(crop):
-        raise CatalogError(
-            f"{label}: field 'crop' {crop!r} is not a safe name (it is used in file paths: letters, "
-            "digits, '_' and '-' only, starting with a letter or digit)"
-        )
-    if crop.casefold() in seen:
+        problems.append("field 'crop' is empty")
+    elif not SAFE_NAME.match(crop):
+        problems.append(
+            f"field 'crop' {crop!r} is not a safe name (it is used in file paths: letters, "
+            "digits, '_' and '-' only, starting with a letter or digit)")
+    elif crop.casefold() in seen:
         first_row, first = seen[crop.casefold()]
         if first == crop:
-            raise CatalogError(f"{label}: duplicate crop id {crop!r} (first on row {first_row})")
-        # The id names the crop's results folder and its page: on a file system that ignores
-        # case (macOS's and Windows' defaults) two ids that differ only in case are one file.
-        raise CatalogError(f"{label}: crop id {crop!r} differs from {first!r} (row {first_row}) "
-                           "only in case: on a file system that ignores case the two would share "
-                           "one results folder and one page")
+            problems.append(f"duplicate crop id {crop!r} (first on row {first_row})")
+        else:
+            # The id names the crop's results folder and its page: on a file system that
+            # ignores case (macOS's and Windows' defaults) two ids that differ only in case
+            # are one file.
+            problems.append(f"crop id {crop!r} differs from {first!r} (row {first_row}) only in "
+                            "case: on a file system that ignores case the two would share one "
+                            "results folder and one page")
     if not values["dataset"]:
-        raise CatalogError(f"{label}: field 'dataset' is empty")
-    if not SAFE_NAME.match(values["dataset"]):
-        raise CatalogError(f"{label}: field 'dataset' {values['dataset']!r} is not a safe name")
+        problems.append("field 'dataset' is empty")
+    elif not SAFE_NAME.match(values["dataset"]):
+        problems.append(f"field 'dataset' {values['dataset']!r} is not a safe name")
     if not values["tissue"]:
-        raise CatalogError(f"{label}: field 'tissue' is empty")
+        problems.append("field 'tissue' is empty")
     if values["prep"] not in PREPS:
-        raise CatalogError(
-            f"{label}: field 'prep' has unknown prep {values['prep']!r} "
-            f"(expected one of {', '.join(repr(p) for p in PREPS)})"
-        )
-    if not values["source"]:
-        raise CatalogError(f"{label}: field 'source' is missing (a crop URL, path or phantom recipe)")
-    if values["source"].startswith("phantom:"):
-        from .phantoms import parse_source
-
-        try:
-            parse_source(values["source"])
-        except PhantomError as exc:
-            raise CatalogError(f"{label}: field 'source': {exc}") from None
-    else:
-        from .io import local_path
-
-        parsed = urlparse(values["source"])
-        scheme = parsed.scheme.lower()
-        if scheme == "file" and parsed.netloc not in ("", "localhost"):
-            # file://../data/crop1 reads '..' as a host and looks in /data/crop1.
-            raise CatalogError(f"{label}: field 'source' {values['source']!r} names the host "
-                               f"{parsed.netloc!r}: a file:// URL holds an absolute path "
-                               "(file:///path/to/crop, three slashes); a path relative to the "
-                               "catalog is written without file://")
-        if scheme == "file" and not parsed.path.startswith("/"):
-            raise CatalogError(f"{label}: field 'source' {values['source']!r} is a file: URL of a "
-                               "relative path; a file: URL holds an absolute path "
-                               "(file:///path/to/crop), and a path relative to the catalog is "
-                               "written without file:")
-        if local_path(values["source"]) is None and scheme not in READ_SCHEMES:
-            # Refused with the catalog, not crop by crop after the analysis has begun.
-            raise CatalogError(f"{label}: field 'source' has unsupported URL scheme {scheme!r} "
-                               "(use a path, file://, http(s)://, s3:// or a phantom: recipe)")
+        problems.append(f"field 'prep' has unknown prep {values['prep']!r} "
+                        f"(expected one of {', '.join(repr(p) for p in PREPS)}"
+                        + _case_hint(values["prep"], PREPS) + ")")
+    problem = _source_problem(values["source"])
+    if problem:
+        problems.append(problem)
     extras = {k: (v or "") for k, v in raw.items() if k not in REQUIRED_COLUMNS and k is not None}
     named = str(extras.get("cell_id") or "").strip()
     if named and (not named.isascii() or not named.isdigit() or not 0 < int(named) < 2**63):
-        raise CatalogError(f"{label}: field 'cell_id' {named!r} is not a cell id: a positive whole "
-                           "number below 2^63, the cell's id in the crop's 'cell' labels (leave it "
-                           "empty to analyse the cell with the largest ECS interface)")
+        problems.append(f"field 'cell_id' {named!r} is not a cell id: a positive whole number "
+                        "below 2^63, the cell's id in the crop's 'cell' labels (leave it empty "
+                        "to analyse the cell with the largest ECS interface)")
+    if problems:
+        raise CatalogError(f"{label}: " + "; ".join(problems))
     return CatalogEntry(row=row_no, extras=extras, **values)
+
+
+def _case_hint(value: str, known) -> str:
+    """'; did you mean 'Chemical'?' where ``value`` is one of ``known`` but for its case or
+    spaces."""
+    fold = " ".join(value.split()).casefold()
+    match = next((k for k in known if k.casefold() == fold), None)
+    return f"; did you mean {match!r}?" if match and match != value else ""
+
+
+def _source_problem(source: str) -> str | None:
+    """What is wrong with a row's ``source`` as the catalog can tell (before any read), or
+    None."""
+    if not source:
+        return "field 'source' is missing (a crop URL, path or phantom recipe)"
+    if source.startswith("phantom:"):
+        from .phantoms import parse_source
+
+        try:
+            parse_source(source)
+        except PhantomError as exc:
+            return f"field 'source': {exc}"
+        return None
+    from .io import local_path
+
+    parsed = urlparse(source)
+    scheme = parsed.scheme.lower()
+    if scheme == "file" and parsed.netloc not in ("", "localhost"):
+        # file://../data/crop1 reads '..' as a host and looks in /data/crop1.
+        return (f"field 'source' {source!r} names the host {parsed.netloc!r}: a file:// URL "
+                "holds an absolute path (file:///path/to/crop, three slashes); a path relative "
+                "to the catalog is written without file://")
+    if scheme == "file" and not parsed.path.startswith("/"):
+        return (f"field 'source' {source!r} is a file: URL of a relative path; a file: URL "
+                "holds an absolute path (file:///path/to/crop), and a path relative to the "
+                "catalog is written without file:")
+    if local_path(source) is None and scheme not in READ_SCHEMES:
+        # Refused with the catalog, not crop by crop after the analysis has begun.
+        return (f"field 'source' has unsupported URL scheme {scheme!r} (use a path, file://, "
+                "http(s)://, s3:// or a phantom: recipe)")
+    return None
 
 
 _CELLMAP_SOURCE = re.compile(r"(?:^|/)([^/]+)\.zarr/recon-[^/]+/labels/groundtruth/([^/]+)/?$")
@@ -311,6 +331,18 @@ def _catalog_row(path: Path, row_no: int, header: list[str], unnamed: list[int],
                            "(an empty field still needs its comma)") from None
 
 
+#: Other names a column is often given, which spelling alone does not bring near it
+#: ('preparation' is far from 'prep').
+_COLUMN_ALIASES = {
+    "crop": ("crop_id", "crop_name", "name", "id"),
+    "dataset": ("volume", "dataset_name", "dataset_id"),
+    "prep": ("preparation", "fixation", "method", "prep_method"),
+    "region_group": ("region", "group", "region_name"),
+    "tissue": ("organ", "tissue_type"),
+    "source": ("url", "path", "uri", "location", "zarr"),
+}
+
+
 def _misnamed_columns(missing: list[str], header: list[str]) -> str:
     """A hint naming, for each missing column, a column of the header that may be it under
     another spelling ('Source', 'region'), or '' where none resembles one: a column the catalog
@@ -321,6 +353,7 @@ def _misnamed_columns(missing: list[str], header: list[str]) -> str:
     pairs = []
     for name in missing:
         close = ([c for c in others if c.strip().casefold() == name]
+                 or [c for c in others if c.strip().casefold() in _COLUMN_ALIASES.get(name, ())]
                  or difflib.get_close_matches(name, others, n=1, cutoff=0.6))
         if close:
             others.remove(close[0])
@@ -328,7 +361,7 @@ def _misnamed_columns(missing: list[str], header: list[str]) -> str:
     if not pairs:
         return ""
     listed = pairs[0] if len(pairs) == 1 else f"{', '.join(pairs[:-1])} and {pairs[-1]}"
-    return (f" ({listed} misspelt: column names are exact, lower case and without spaces; a "
+    return (f" ({listed} misspelt or renamed: column names are exact, lower case and without spaces; a "
             "column of another name is kept as an extra)")
 
 

@@ -296,8 +296,15 @@ def _open_root(url: str, storage_options: Mapping[str, Any] | None, timeout_s: f
         if local is None:
             _reach(target, kwargs["storage_options"] if kwargs else {})
         return zarr.open_group(target, mode="r", **kwargs)
-    except (FileNotFoundError, KeyError) as exc:
-        raise CropReadError(f"{url}: no such crop (no zarr group there: {exc})") from None
+    except (FileNotFoundError, KeyError):
+        # zarr's own words repeat the URL ("No group found in store '<url>' at path ''"); what
+        # was missing is said instead. Over HTTP the store reads a 404 as a missing file (the
+        # server was reached just above; another status is an error of its own, below).
+        missing = ("the server answers 404 Not Found for its zarr.json, .zgroup and .zattrs"
+                   if scheme in ("http", "https") else
+                   "no zarr.json, .zgroup or .zattrs in the folder" if local is not None else
+                   "none of its zarr.json, .zgroup and .zattrs is there")
+        raise CropReadError(f"{url}: no such crop (no zarr group there: {missing})") from None
     except Exception as exc:  # zarr raises its own GroupNotFoundError, not a FileNotFoundError
         if type(exc).__name__ in ("GroupNotFoundError", "NodeTypeValidationError"):
             raise CropReadError(f"{url}: no such crop (no zarr group there)") from None
@@ -750,6 +757,21 @@ def _members(group) -> str:
         return "no members its store can list"
 
 
+def _level_hint(members: str) -> str:
+    """Where the members say the source names a level of the CellMap layout other than the
+    crop's folder (the dataset's container above it, one class's group below it), what the
+    source should name instead; else ''."""
+    names = [m.strip() for m in members.split(",")]
+    if any(re.fullmatch(r"recon-\d+|labels|groundtruth|crop\d+|em", n) for n in names):
+        return ("; this looks like a folder above the crop: a crop's source is its own folder, "
+                "<dataset>.zarr/recon-1/labels/groundtruth/crop<N>, which holds one group per "
+                "class (cell, ecs, ...)")
+    if names and all(re.fullmatch(r"s\d+", n) for n in names):
+        return ("; this looks like one class's group (its scale levels): a crop's source is "
+                "the crop's folder above it, which holds one group per class")
+    return ""
+
+
 def _has_class(group, url: str, name: str) -> bool:
     """Whether the open crop group has the member ``name``. zarr answers by reading the
     member's metadata, so a class whose documents do not parse fails here, before
@@ -790,7 +812,8 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
         raise CropReadError(
             f"{url}: " + (f"class {name!r}: its folder is there, but zarr reads no group from "
                           "its metadata" if there else f"no {name!r} array in this crop")
-            + f" (the crop has {members})" + (f"; zarr says: {'; '.join(notes)}" if notes else ""))
+            + f" (the crop has {members})" + _level_hint(members)
+            + (f"; zarr says: {'; '.join(notes)}" if notes else ""))
     for w in said:   # a read that went through keeps its warnings, as zarr issued them
         _reissue(w)
     if not isinstance(sub, zarr.Group):

@@ -134,10 +134,43 @@ def test_a_cell_id_that_is_not_one_names_the_row_and_the_field(tmp_path, value):
 
 
 def test_unknown_prep(tmp_path):
-    path = _write(tmp_path, GOOD, "crop2,ds-1,Liver,chemical,,x,phantom:sphere\n")
-    with pytest.raises(CatalogError, match=re.escape(f"{path}: row 3 (crop2): field 'prep' has "
-                                                     "unknown prep 'chemical'")):
+    """A prep of another case or spacing is named with the one it may be; another word is not."""
+    path = _write(tmp_path, GOOD, "crop2,ds-1,Liver,chemical,,x,phantom:sphere\n",
+                  "crop3,ds-1,Liver,rapid  hpf,,x,phantom:sphere\n",
+                  "crop4,ds-1,Liver,Frozen,,x,phantom:sphere\n")
+    with pytest.raises(CatalogError) as info:
         load_catalog(path)
+    known = "(expected one of 'Chemical', 'Rapid HPF'"
+    assert str(info.value).splitlines() == [
+        f"{path}: row 3 (crop2): field 'prep' has unknown prep 'chemical' {known}; did you mean "
+        "'Chemical'?)",
+        f"{path}: row 4 (crop3): field 'prep' has unknown prep 'rapid  hpf' {known}; did you "
+        "mean 'Rapid HPF'?)",
+        f"{path}: row 5 (crop4): field 'prep' has unknown prep 'Frozen' {known})"]
+
+
+def test_a_row_names_every_bad_field_in_one_line(tmp_path):
+    """A row with several bad fields names them all at once (an empty dataset and no source
+    took two runs to find), in the order of the columns."""
+    path = _write(tmp_path, GOOD, "crop2,,Liver,Chem,,an,\n")
+    with pytest.raises(CatalogError) as info:
+        load_catalog(path)
+    assert str(info.value) == (
+        f"{path}: row 3 (crop2): field 'dataset' is empty; field 'prep' has unknown prep 'Chem' "
+        "(expected one of 'Chemical', 'Rapid HPF'); field 'source' is missing (a crop URL, path "
+        "or phantom recipe)")
+
+
+def test_a_column_under_another_name_is_named_beside_the_one_it_may_be(tmp_path):
+    """'preparation' is far from 'prep' in spelling, but a usual name for it: the hint names it."""
+    path = _write(tmp_path, "crop1,ds,Liver,Chemical,,x,phantom:sphere\n",
+                  header="crop,dataset,tissue,preparation,region_group,anatomy,URL\n")
+    with pytest.raises(CatalogError) as info:
+        load_catalog(path)
+    assert str(info.value) == (
+        f"{path}: missing column(s) prep, source in the header row ('preparation' may be 'prep' "
+        "and 'URL' may be 'source' misspelt or renamed: column names are exact, lower case and "
+        "without spaces; a column of another name is kept as an extra)")
 
 
 def test_rows_are_numbered_as_a_spreadsheet_shows_them_blank_lines_included(tmp_path):
@@ -274,7 +307,7 @@ def test_a_catalog_of_another_separator_is_named_so(tmp_path):
     path.write_text("crop,dataset,tissue,prep,region_group,anatomy;notes\n"
                     "crop1,ds;x,Liver,Chemical,,a;b\n", encoding="utf-8")
     with pytest.raises(CatalogError, match=r"missing column\(s\) anatomy, source in the header "
-                                           r"row \('anatomy;notes' may be 'anatomy' misspelt: "):
+                                           r"row \('anatomy;notes' may be 'anatomy' misspelt or renamed: "):
         load_catalog(path)
 
 
@@ -287,7 +320,7 @@ def test_a_misspelt_column_is_named_beside_the_one_it_may_be(tmp_path):
         load_catalog(path)
     assert str(info.value) == (
         f"{path}: missing column(s) region_group, source in the header row ('region' may be "
-        "'region_group' and 'Source' may be 'source' misspelt: column names are exact, lower "
+        "'region_group' and 'Source' may be 'source' misspelt or renamed: column names are exact, lower "
         "case and without spaces; a column of another name is kept as an extra)")
     path = _write(tmp_path, "crop1,ds,Liver,Chemical,x,phantom:sphere,n\n",
                   header="crop,dataset,tissue,prep,anatomy,source,notes\n")

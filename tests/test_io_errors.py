@@ -24,6 +24,46 @@ def _write(phantom, root, crop="crop5", **kw):
     return phantoms.write_crop(phantom, root, dataset="ds", crop=crop, **kw)
 
 
+def test_a_folder_or_a_server_without_the_crop_group_says_what_is_missing_once(tmp_path,
+                                                                             http_root):
+    """A folder that exists but holds no zarr group, and a server that answers 404 for the
+    group's documents, are "no such crop", each saying what was not there and naming the URL
+    once (zarr's own message named it a second time)."""
+    empty = tmp_path / "ds" / "ds.zarr" / "recon-1" / "labels" / "groundtruth" / "crop7"
+    empty.mkdir(parents=True)
+    with pytest.raises(CropReadError) as info:
+        open_crop(str(empty))
+    assert str(info.value) == (f"{empty}: no such crop (no zarr group there: no zarr.json, "
+                               ".zgroup or .zattrs in the folder)")
+    folder, base = http_root
+    url = f"{base}/ds/ds.zarr/recon-1/labels/groundtruth/crop404"
+    with pytest.raises(CropReadError) as info:
+        open_crop(url)
+    assert str(info.value) == (f"{url}: no such crop (no zarr group there: the server answers "
+                               "404 Not Found for its zarr.json, .zgroup and .zattrs)")
+
+
+def test_a_source_one_level_off_the_crop_says_which_folder_to_name(tmp_path, phantom):
+    """The dataset's container and one class's group are no crop: each error says which folder
+    a crop's source names instead."""
+    crop = _write(phantom, tmp_path)
+    container = crop.parents[3]
+    assert container.name == "ds.zarr"
+    with pytest.raises(CropReadError) as info:
+        open_crop(str(container))
+    assert str(info.value) == (
+        f"{container}: no 'cell' array in this crop (the crop has recon-1); this looks like a "
+        "folder above the crop: a crop's source is its own folder, <dataset>.zarr/recon-1/"
+        "labels/groundtruth/crop<N>, which holds one group per class (cell, ecs, ...)")
+    with pytest.raises(CropReadError) as info:
+        open_crop(str(crop / "cell"))
+    assert str(info.value).startswith(f"{crop / 'cell'}: no 'cell' array in this crop (the crop "
+                                      "has s0")
+    assert str(info.value).endswith("); this looks like one class's group (its scale levels): a "
+                                    "crop's source is the crop's folder above it, which holds "
+                                    "one group per class")
+
+
 def test_no_such_crop(tmp_path):
     url = str(tmp_path / "ds" / "ds.zarr" / "recon-1" / "labels" / "groundtruth" / "crop404")
     with pytest.raises(CropReadError, match=re.escape(url) + r": no such crop \(the folder does "

@@ -582,6 +582,14 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
                 "Metric 8 surfaces each cell from its label while the wider suite counts "
                 "those voxels as ECS, so the two read them differently: check the crop's "
                 "annotation")
+        # One cell id in the whole crop: a lone cell (no gap to read), or, far more often in a
+        # crop of tissue, a 'cell' class written as one id for every cell (a semantic mask),
+        # which the pipeline would take for one cell spanning the crop.
+        if stats.get("n_cells") == 1:
+            log(f"  {crop}: warning: its cell labels hold one id only ({stats.get('cell_id')}), so "
+                "it is analysed as a lone cell: no gap g, bd-clip 1. If the crop shows several "
+                "cells, its 'cell' class may be a semantic mask (one id for every cell) rather "
+                "than instance labels (one id per cell), which Metric 8 needs")
         # A patch wholly within the curvature trim's band of the crop's faces (a small crop, or
         # a cell against a face) keeps no vertex for |H| and |d|: their columns are empty, and
         # the tables count the crop with them left out. Said here, not found later in a table.

@@ -303,7 +303,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         # Every write is atomic and each crop is recorded whole: what finished is kept, and the
         # next run takes up the rest.
         kept = (" (crops already analysed are in the store)"
-                if args.verb in ("build", "serve") else "")
+                if args.verb in ("build", "serve") and not args.render_only else "")
         print(f"sitegen {args.verb}: interrupted; what was finished is kept{kept}, and the next "
               "run goes on from there", file=sys.stderr)
         return EXIT_INTERRUPTED

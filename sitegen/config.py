@@ -446,7 +446,18 @@ def _coerce(tp: Any, value: Any) -> Any:
         if isinstance(value, list) and not value:
             # [] is a list of numbers: what it lacks is one.
             raise TypeError("must list at least one number, got []")
-    raise TypeError(f"must be {_describe(tp)}, got {value!r}")
+    raise TypeError(f"must be {_describe(tp)}, got {_as_toml(value)}")
+
+
+def _as_toml(value: Any) -> str:
+    """A parsed TOML value as the file writes it (true, not Python's True), for a message."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, list):
+        return "[" + ", ".join(_as_toml(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "a table"
+    return repr(value) if not isinstance(value, str) else '"' + value.replace('"', '\\"') + '"'
 
 
 def _section(cls: type, table: Any, where: str, name: str, problems: list[str]) -> Any:

@@ -95,6 +95,25 @@ def test_relabelling_and_removing_crops_follow_the_catalog(tmp_path, capsys):
     assert check(load_config(cfg)) == []
 
 
+def test_a_crop_whose_cell_labels_hold_one_id_is_said_to_be_a_lone_cell_or_a_semantic_mask(
+        tmp_path, capsys):
+    """A crop whose 'cell' class holds one id (a lone ball, or every cell written as one id) is
+    analysed as a lone cell, with a warning that says so and names the likelier mistake; a crop
+    of two cells gets none."""
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
+            "crop2,ph-1,Liver,Rapid HPF,,b,phantom:sphere_contact?radius_nm=128&margin_nm=32"
+            "&voxel_nm=16\n"]
+    assert _build(_project(tmp_path, rows)) == 0
+    err = capsys.readouterr().err
+    said = [line for line in err.splitlines() if "semantic mask" in line]
+    assert said == ["  crop1: warning: its cell labels hold one id only (1), so it is analysed as "
+                    "a lone cell: no gap g, bd-clip 1. If the crop shows several cells, its "
+                    "'cell' class may be a semantic mask (one id for every cell) rather than "
+                    "instance labels (one id per cell), which Metric 8 needs"]
+    rows_read = Store(tmp_path / "results").read_per_crop().set_index("crop")
+    assert rows_read.loc["crop1", "n_cells"] == 1 and rows_read.loc["crop2", "n_cells"] == 2
+
+
 def test_a_narrower_catalog_for_one_run_loses_nothing(tmp_path, capsys):
     """A one-run --catalog (here with --render-only, which takes the store as it is) shows
     only its crops, and the next build with the project's catalog has every crop back, fresh."""

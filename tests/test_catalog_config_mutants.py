@@ -191,7 +191,7 @@ def test_the_read_timeout_must_be_a_finite_positive_number(tmp_path, value, show
 @pytest.mark.parametrize("value,message", [
     ("[]", "data.ecs_classes: must name at least one label class"),
     ('["ecs", ""]', "data.ecs_classes: class names must be non-empty"),
-    ('["ecs", 1]', "data.ecs_classes must be a list of strings, got ['ecs', 1]"),
+    ('["ecs", 1]', "data.ecs_classes must be a list of strings, got [\"ecs\", 1]"),
     # The cells' own labels as ECS: the build ran, every cell voxel also ECS, with a warning
     # per crop, and another cell chosen.
     ('["ecs", "cell"]', "data.ecs_classes: 'cell' is the crop's cell instance labels, not an "
@@ -207,15 +207,15 @@ def test_ecs_classes_must_name_label_classes(tmp_path, value, message):
 
 @pytest.mark.parametrize("line,message", [
     ("[analysis]\nbbox_pad_vox = 1.5", "analysis.bbox_pad_vox must be an integer, got 1.5"),
-    ("[analysis]\nbbox_pad_vox = true", "analysis.bbox_pad_vox must be an integer, got True"),
-    ("[analysis]\nworking_voxel_nm = true", "analysis.working_voxel_nm must be a number, got True"),
+    ("[analysis]\nbbox_pad_vox = true", "analysis.bbox_pad_vox must be an integer, got true"),
+    ("[analysis]\nworking_voxel_nm = true", "analysis.working_voxel_nm must be a number, got true"),
     ("[data]\nscale = 3", "data.scale must be a string, got 3"),
     ("[paths]\nsite = 3", "paths.site must be a path (string), got 3"),
-    ('[paths]\nsite = ""', "paths.site must be a path (string), got ''"),
+    ('[paths]\nsite = ""', "paths.site must be a path (string), got \"\""),
     ('[suite]\nroughness_scales_nm = "30"', "suite.roughness_scales_nm must be a list of numbers, "
-                                            "got '30'"),
+                                            "got \"30\""),
     ("[suite]\nroughness_scales_nm = [true, 60.0]", "suite.roughness_scales_nm must be a list of "
-                                                     "numbers, got [True, 60.0]"),
+                                                     "numbers, got [true, 60.0]"),
     ("[suite]\nroughness_scales_nm = []", "suite.roughness_scales_nm must list at least one "
                                            "number, got []"),
 ])

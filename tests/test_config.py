@@ -98,9 +98,9 @@ def test_a_key_outside_every_table_is_named_so(tmp_path):
 
 
 def test_bad_type(tmp_path):
-    with pytest.raises(ConfigError, match=r"analysis\.working_voxel_nm must be a number, got 'x'"):
+    with pytest.raises(ConfigError, match=r'analysis\.working_voxel_nm must be a number, got "x"'):
         load_config(_cfg(tmp_path, '[analysis]\nworking_voxel_nm = "x"\n'))
-    with pytest.raises(ConfigError, match=r"data\.ecs_classes must be a list of strings, got 'ecs'"):
+    with pytest.raises(ConfigError, match=r'data\.ecs_classes must be a list of strings, got "ecs"'):
         load_config(_cfg(tmp_path, '[data]\necs_classes = "ecs"\n'))
 
 

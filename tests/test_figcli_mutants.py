@@ -588,6 +588,8 @@ def test_the_highest_port_is_in_range(cfg, calls, capsys):
 @pytest.mark.parametrize("verb,argv,suffix", [
     ("build", [], " (crops already analysed are in the store)"),
     ("serve", ["--port", "0"], " (crops already analysed are in the store)"),
+    ("build", ["--render-only"], ""),   # it analyses none
+    ("serve", ["--port", "0", "--render-only"], ""),
     ("check", [], ""),
     ("measure", [], "")])
 def test_ctrl_c_is_exit_130_with_one_line(cfg, monkeypatch, capsys, verb, argv, suffix):

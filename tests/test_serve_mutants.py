@@ -466,7 +466,11 @@ def test_an_edit_of_the_configuration_is_reported_once(tmp_path, capsys):
     server = _Serving(config, _site_builder(config.path("site"), []))
     try:
         time.sleep(0.4)  # polls before any edit: nothing to report
-        assert "changed; stop and start serve again" not in capsys.readouterr().err
+        err = capsys.readouterr().err
+        assert "changed; stop and start serve again" not in err
+        # The file is named among what serve watches.
+        watching = next(line for line in err.splitlines() if "(Ctrl-C to stop); watching " in line)
+        assert watching.endswith(f", {cfg.resolve()}") or watching.endswith(f", {cfg}"), watching
         cfg.write_text('[site]\ntitle = "Another"\n')
         time.sleep(0.8)  # over a dozen polls after the edit
     finally:

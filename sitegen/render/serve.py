@@ -402,7 +402,9 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
     unprepared = force = False
     thread = threading.Thread(target=httpd.serve_forever, daemon=True)
     thread.start()
-    log(f"sitegen serve: {url} (Ctrl-C to stop); watching {', '.join(map(str, watched))}")
+    # The configuration's file is looked at too (an edit of it is applied, or reported).
+    log(f"sitegen serve: {url} (Ctrl-C to stop); watching "
+        f"{', '.join(map(str, [*watched, *([source] if source is not None else [])]))}")
     if on_ready:
         on_ready(url)
     waiting = False   # for another build that holds the store, to rebuild once it is done

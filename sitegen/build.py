@@ -282,6 +282,7 @@ def analyze_entry(config: Config, catalog: Catalog, entry: CatalogEntry, *,
         "cell_id": int(result.cell_id),
         "cell_ids": [int(c) for c in np.unique(crop.cells) if c != 0],
         "cell_voxels": int(np.count_nonzero(crop.cells)),
+        **({"cell_pieces": _pieces(crop.cells)} if result.stats.get("n_cells") == 1 else {}),
         "read_notes": list(crop.metadata.get("notes", ())) + em[1],
         **({"em_array": em[0]} if em[0] is not None else {}),
         "timings_s": {**{k: round(float(v), 4) for k, v in result.timings_s.items()},
@@ -331,6 +332,13 @@ def analyze_suite_entry(config: Config, catalog: Catalog, entry: CatalogEntry) -
 
 #: Face budget of each neighbouring cell's mesh in the store (for Neuroglancer, not for measuring).
 CELL_MESH_FACES = 3000
+
+
+def _pieces(cells: np.ndarray) -> int:
+    """How many separate pieces (face-connected) the cell voxels of ``cells`` make."""
+    from scipy import ndimage
+
+    return int(ndimage.label(cells != 0)[1])
 
 
 def _cell_arrays(crop: Crop, config: Config) -> dict[str, np.ndarray]:
@@ -582,14 +590,16 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
                 "Metric 8 surfaces each cell from its label while the wider suite counts "
                 "those voxels as ECS, so the two read them differently: check the crop's "
                 "annotation")
-        # One cell id in the whole crop: a lone cell (no gap to read), or, far more often in a
-        # crop of tissue, a 'cell' class written as one id for every cell (a semantic mask),
-        # which the pipeline would take for one cell spanning the crop.
-        if stats.get("n_cells") == 1:
-            log(f"  {crop}: warning: its cell labels hold one id only ({stats.get('cell_id')}), so "
-                "it is analysed as a lone cell: no gap g, bd-clip 1. If the crop shows several "
-                "cells, its 'cell' class may be a semantic mask (one id for every cell) rather "
-                "than instance labels (one id per cell), which Metric 8 needs")
+        # One cell id in the whole crop, in several separate pieces: a 'cell' class written as
+        # one id for every cell (a semantic mask), which Metric 8 would take for one cell
+        # spanning the crop, with no gap to read. (One piece is a lone cell, as a phantom
+        # ball: analysed as SPEC says, its gap n/a.)
+        pieces = result.crop_meta.get("cell_pieces", 0)
+        if pieces > 1:
+            log(f"  {crop}: warning: its cell labels hold one id only ({stats.get('cell_id')}), in "
+                f"{pieces} separate pieces, so it is analysed as one cell with no gap g (bd-clip "
+                "1): its 'cell' class may be a semantic mask (one id for every cell) rather than "
+                "instance labels (one id per cell), which Metric 8 needs")
         # A patch wholly within the curvature trim's band of the crop's faces (a small crop, or
         # a cell against a face) keeps no vertex for |H| and |d|: their columns are empty, and
         # the tables count the crop with them left out. Said here, not found later in a table.

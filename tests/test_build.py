@@ -24,6 +24,9 @@ from sitegen.store import Store
 ROOT = Path(__file__).resolve().parents[1]
 HEADER = "crop,dataset,tissue,prep,region_group,anatomy,source\n"
 BALL = "phantom:sphere?radius_nm={r}&margin_nm=32&voxel_nm=16"
+#: A ball pressed into a second cell: a crop of two cells, with a gap to read (a ball alone is
+#: a lone cell, whose g is n/a).
+PRESSED_BALL = "phantom:sphere_contact?radius_nm={r}&margin_nm=32&voxel_nm=16"
 
 
 def _project(tmp_path, rows):
@@ -95,23 +98,36 @@ def test_relabelling_and_removing_crops_follow_the_catalog(tmp_path, capsys):
     assert check(load_config(cfg)) == []
 
 
-def test_a_crop_whose_cell_labels_hold_one_id_is_said_to_be_a_lone_cell_or_a_semantic_mask(
-        tmp_path, capsys):
-    """A crop whose 'cell' class holds one id (a lone ball, or every cell written as one id) is
-    analysed as a lone cell, with a warning that says so and names the likelier mistake; a crop
-    of two cells gets none."""
+def test_one_cell_id_in_separate_pieces_is_said_to_look_like_a_semantic_mask(tmp_path, capsys):
+    """A 'cell' class that writes every cell as id 1 (a semantic mask) is analysed as one cell
+    spanning the crop, with no gap: the build warns, counting its pieces (here those of the
+    phantom's six cells, which ECS keeps apart). A lone ball (one piece) and a ball pressed into a second
+    cell get no warning."""
+    from sitegen import phantoms
+
+    ph = phantoms.make("packed_cells", n_cells=6, size_nm=640.0, gap_nm=48.0, voxel_nm=16.0,
+                       seed=2)
+    semantic = phantoms.write_crop(ph, tmp_path / "data", dataset="ds", crop="crop3", levels=1,
+                                   classes={"cell": (ph.cells > 0).astype(np.uint32),
+                                            "ecs": ph.ecs.astype(np.uint8)})
+    from scipy import ndimage
+
+    # The cells' pieces, cell by cell (one may be cut in two by the crop); ECS keeps the cells
+    # apart, so the mask of them all has as many.
+    pieces = sum(ndimage.label(ph.cells == i)[1] for i in np.unique(ph.cells) if i)
+    assert pieces >= 6
     rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
-            "crop2,ph-1,Liver,Rapid HPF,,b,phantom:sphere_contact?radius_nm=128&margin_nm=32"
-            "&voxel_nm=16\n"]
+            f"crop2,ph-2,Liver,Rapid HPF,,b,{PRESSED_BALL.format(r=128)}\n",
+            f"crop3,ds,Liver,Rapid HPF,,b,{semantic}\n"]
     assert _build(_project(tmp_path, rows)) == 0
     err = capsys.readouterr().err
-    said = [line for line in err.splitlines() if "semantic mask" in line]
-    assert said == ["  crop1: warning: its cell labels hold one id only (1), so it is analysed as "
-                    "a lone cell: no gap g, bd-clip 1. If the crop shows several cells, its "
-                    "'cell' class may be a semantic mask (one id for every cell) rather than "
+    said = [line for line in err.splitlines() if "warning" in line]
+    assert said == [f"  crop3: warning: its cell labels hold one id only (1), in {pieces} "
+                    "separate pieces, so it is analysed as one cell with no gap g (bd-clip 1): "
+                    "its 'cell' class may be a semantic mask (one id for every cell) rather than "
                     "instance labels (one id per cell), which Metric 8 needs"]
-    rows_read = Store(tmp_path / "results").read_per_crop().set_index("crop")
-    assert rows_read.loc["crop1", "n_cells"] == 1 and rows_read.loc["crop2", "n_cells"] == 2
+    per_crop = Store(tmp_path / "results").read_per_crop().set_index("crop")
+    assert per_crop["n_cells"].to_dict() == {"crop1": 1, "crop2": 2, "crop3": 1}
 
 
 def test_a_narrower_catalog_for_one_run_loses_nothing(tmp_path, capsys):
@@ -728,8 +744,8 @@ def test_ctrl_c_stops_the_build_and_its_workers_with_one_line(tmp_path):
 def test_catalog_crops_without_results_are_named_not_dropped_silently(tmp_path, capsys):
     """A build of one crop into a new store publishes one crop of the catalog's two: the build
     warns, naming the other, and the Overview says that the site shows fewer than the catalog."""
-    rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
-            f"crop2,ph-2,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"]
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{PRESSED_BALL.format(r=96)}\n",
+            f"crop2,ph-2,Liver,Rapid HPF,,b,{PRESSED_BALL.format(r=128)}\n"]
     cfg = _project(tmp_path, rows)
     assert _build(cfg, "--crop", "crop1") == 0
     err = capsys.readouterr().err
@@ -2438,13 +2454,13 @@ def test_a_patch_within_the_trim_of_the_crops_faces_is_named_in_the_log(tmp_path
     """Two slabs 96 nm wide: every vertex of the patch lies within sigma_d = 60 nm of a crop
     face, so no vertex is kept for curvature and protrusion. The crop is still analysed (its
     gap and geometry stand), and the log says why its |H| and |d| are empty; a ball in the
-    middle of its crop keeps its vertices and gets no such warning."""
+    middle of its crop (pressed into a second cell) keeps its vertices and gets no warning."""
     from sitegen import phantoms
 
     ph = phantoms.make("slabs", gap_nm=32.0, thickness_nm=64.0, width_nm=96.0, voxel_nm=8.0)
     thin = phantoms.write_crop(ph, tmp_path / "data", dataset="ds", crop="crop1", levels=1)
     cfg = _project(tmp_path, [f"crop1,ds,Liver,Chemical,,a,{thin}\n",
-                              f"crop2,ph-1,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"])
+                              f"crop2,ph-1,Liver,Rapid HPF,,b,{PRESSED_BALL.format(r=128)}\n"])
     assert _build(cfg) == 0
     err = capsys.readouterr().err
     rows = Store(tmp_path / "results").read_per_crop().set_index("crop")

@@ -76,7 +76,8 @@ def test_the_strip_plot_puts_each_crop_in_its_tissues_column_at_its_preps_place(
     """One column per tissue (titled with it, in the top row), one row per metric (labelled in the
     first column), each dot one crop of that tissue: Chemical (red) at x = 0 ('Chem'), Rapid HPF
     (blue) at x = 1 ('HPF'), jittered by less than a quarter of the gap between them; a black bar
-    at each prep's median of its finite values; a line at H = 0 in the signed-curvature row."""
+    at each prep's median of its finite values; a line at H = 0 in the signed-curvature row and
+    at one half in the protrusion share's."""
     from sitegen.render.figures import PREP_COLOURS, STRIP_METRICS, _strip
 
     _strip(_per_crop(), tmp_path)
@@ -99,6 +100,17 @@ def test_the_strip_plot_puts_each_crop_in_its_tissues_column_at_its_preps_place(
             zero = [ln for ln in ax.get_lines() if ln.get_marker() in ("None", "", None)
                     and np.allclose(ln.get_ydata(), 0.0)]
             assert len(zero) == (1 if column == "curvature_p50_nm-1" else 0), (tissue, column)
+            # The protrusion share has its half marked (as many vertices out as in), with room
+            # above and below its dots.
+            half = [ln for ln in ax.get_lines() if ln.get_marker() in ("None", "", None)
+                    and np.allclose(ln.get_ydata(), 0.5)]
+            assert len(half) == (1 if column == "frac_protrusion" else 0), (tissue, column)
+            if column == "frac_protrusion":
+                # More room than matplotlib's own 5 %: a tenth of the span at each end.
+                low, high = ax.get_ylim()
+                y = np.concatenate([_dots(ax, PREP_COLOURS[p])[1] for p in (CHEM, HPF)] + [[0.5]])
+                span = y.max() - y.min()
+                assert low <= y.min() - 0.1 * span and high >= y.max() + 0.1 * span
             bars = [seg for coll in ax.collections for seg in coll.get_segments()]
             for place, prep in enumerate((CHEM, HPF)):
                 expected = np.array([v[STRIP_COLUMNS.index(column)]

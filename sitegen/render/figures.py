@@ -149,6 +149,11 @@ def _strip(per_crop: pd.DataFrame, out_dir: Path) -> Figure:
                     ax.hlines(np.median(values), i - 0.25, i + 0.25, color="k", lw=1.2)
             if column.startswith("curvature"):
                 ax.axhline(0.0, color="0.6", lw=0.6, ls=":")
+            elif column == "frac_protrusion":
+                # One half: as many vertices out as in. The row's dots are read against it, and
+                # a little room above and below keeps those at the ends off the frame.
+                ax.axhline(0.5, color="0.6", lw=0.6, ls=":")
+                ax.margins(y=0.12)
             ax.set_xticks([0, 1], ["Chem", "HPF"])
             ax.set_xlim(-0.6, 1.6)
             if row == 0:
@@ -163,7 +168,8 @@ def _strip(per_crop: pd.DataFrame, out_dir: Path) -> Figure:
         " HPF" for t in tissues)
     alt = ("Strip plots, one column per tissue and one row per metric (median signed curvature H, "
            "median |d|, protrusion share); each dot is one crop, red Chemical, blue Rapid HPF, "
-           f"black bars the medians. Crops per tissue: {counts}.")
+           "black bars the medians, dotted lines at H = 0 and at a protrusion share of one half. "
+           f"Crops per tissue: {counts}.")
     return Figure("strip", "Per-crop values by tissue and preparation", alt,
                   "One dot per crop, at the same place in each row; black bars are medians "
                   "across crops. The three rows: "
@@ -171,9 +177,9 @@ def _strip(per_crop: pd.DataFrame, out_dir: Path) -> Figure:
                   "of a patch offset each other, while the tables report |H|), the median |d| "
                   "(how far the membrane departs from itself smoothed, which the study plots as "
                   "roughness; not the wider suite's RMS roughness) and the protrusion share "
-                  "(the share of vertices with d > 0; the smoothing shrinks a convex "
-                  "membrane, which lifts d there, so on a mostly convex patch this share is above "
-                  "one half without any protrusion). A column pools its tissue's region "
+                  "(the share of vertices with d > 0, its dotted line at one half; the "
+                  "smoothing shrinks a convex membrane, which lifts d there, so on a mostly "
+                  "convex patch this share is above one half without any protrusion). A column pools its tissue's region "
                   "groups, so a region imaged with one preparation only moves one side of it; "
                   "the region-matched panel holds the region fixed. "
                   f"Crops per tissue: {counts}.", svg, png)

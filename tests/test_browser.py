@@ -654,9 +654,11 @@ def test_pages_fit_a_phone_screen(server, page, name):
             document.querySelector('.table-scroll.merged tbody .row-label')).boxShadow""")
         assert shadow not in ("", "none"), shadow
     if name == "index":
-        # The headline table (the page's own Markdown) is wider than the screen and scrolls;
-        # its first column, tissue, is one key of two, so it scrolls away with the rest instead
-        # of standing alone in view as "Cortex, Cortex" (its prep gone), and covers no header.
+        # The headline table (the page's own Markdown), set tighter on a phone, fits a 390 px
+        # screen but scrolls on a narrower one; its first column, tissue, is one key of two, so
+        # it scrolls away with the rest instead of standing alone in view as "Cortex, Cortex"
+        # (its prep gone), and covers no header.
+        page.set_viewport_size({"width": 320, "height": 800})
         box = page.locator(".table-scroll.page-table").first
         assert box.get_attribute("aria-label") == "Table: Headline numbers"
         first = box.locator("tbody td").first
@@ -665,6 +667,18 @@ def test_pages_fit_a_phone_screen(server, page, name):
         scrolled = box.evaluate("b => b.scrollLeft")
         assert scrolled > 0, "the headline table fits: nothing to scroll"
         assert abs(first.bounding_box()["x"] - (before - scrolled)) < 1
+    assert page.watch.errors == []
+
+
+def test_the_overviews_headline_table_fits_a_390_px_phone_whole(server, page):
+    """The study's headline table, seven columns, is set tighter on a phone so that its g and
+    bd-clip columns are on the screen at 390 px rather than behind a sideways scroll."""
+    page.set_viewport_size({"width": 390, "height": 844})
+    page.goto(f"{server}/study/{REPO}/index.html", wait_until="load")
+    box = page.locator(".table-scroll.page-table").first
+    client, scroll = box.evaluate("b => [b.clientWidth, b.scrollWidth]")
+    print(f"\nheadline table at 390 px: {scroll} px in a {client} px box")
+    assert scroll <= client
     assert page.watch.errors == []
 
 

@@ -460,7 +460,7 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
             recorded = manifest["crops"][entry.crop]
             status, record, reason = data_looks[entry.crop]
             if status == freshness.DATA_UNSEEN:
-                unseen.append(entry.crop)
+                unseen.append((entry.crop, reason))
             elif status == freshness.DATA_UNREACHED:
                 unreached[str(reason)].append(entry.crop)
             elif status != freshness.DATA_SAME:
@@ -490,9 +490,12 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         log(f"analysis: {len(unreadable)} crop(s) have files that cannot be looked at, and are "
             f"read again: {few(unreadable)}")
     if unseen:
-        log(f"warning: analysis: {len(unseen)} crop(s) are not where the catalog says (a "
-            f"local folder missing or holding no zarr group, or a server that holds none of a remote crop's "
-            f"documents); their results are kept, unverified: {few(unseen)}")
+        by_reason: dict[str, list[str]] = {}
+        for crop, reason in unseen:
+            by_reason.setdefault(reason or "not seen", []).append(crop)
+        log(f"warning: analysis: {len(unseen)} crop(s) are not where the catalog says; their "
+            "results are kept, unverified: "
+            + "; ".join(f"{few(crops)} ({reason})" for reason, crops in by_reason.items()))
     if unreached:
         n = sum(len(crops) for crops in unreached.values())
         log(f"warning: analysis: the metadata of {n} remote crop(s) could not be fetched to "

@@ -213,7 +213,8 @@ DATA_SAME, DATA_CHANGED, DATA_UNREADABLE, DATA_UNSEEN, DATA_UNREACHED = (
 
 class DataLook(NamedTuple):
     """What :func:`crop_data_changed` found: its status (a ``DATA_*``), a record to keep in the
-    crop's manifest entry or None, and, for :data:`DATA_UNREACHED`, why, in words."""
+    crop's manifest entry or None, and, for :data:`DATA_UNREACHED` and :data:`DATA_UNSEEN`,
+    why, in words."""
 
     status: str
     record: dict[str, str] | None = None
@@ -262,14 +263,18 @@ def crop_data_changed(config: Config, catalog: Catalog, entry: CatalogEntry,
         except REMOTE_ERRORS as exc:
             return DataLook(DATA_UNREACHED, reason=unreached_reason(exc))
         if now is None:   # no document at that address: as a local crop not where it was
-            return DataLook(DATA_UNSEEN)
+            return DataLook(DATA_UNSEEN, reason="the server answers 404 Not Found for each of "
+                                                "its metadata documents")
         if not (isinstance(recorded_data, dict) and "metadata" in recorded_data):
             return DataLook(DATA_SAME, now)
         return DataLook(DATA_SAME if now == {"metadata": recorded_data["metadata"]} else DATA_CHANGED)
     try:
         files = crop_files(url, classes, scale)   # listed once, for every look below
         if files is None:
-            return DataLook(DATA_UNSEEN)
+            folder = local_path(url)
+            return DataLook(DATA_UNSEEN, reason=(
+                "its folder holds no zarr group" if folder is not None and folder.is_dir()
+                else "its folder does not exist"))
         if not isinstance(recorded_data, dict):
             return DataLook(DATA_SAME, data_record(url, classes, scale, files))
         changed, record = data_changed(url, classes, scale, recorded_data, files)

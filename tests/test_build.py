@@ -1609,13 +1609,14 @@ def test_a_local_crop_out_of_sight_keeps_its_results_and_the_log_says_why(tmp_pa
     shutil.move(str(group), str(tmp_path / "away"))
     group.mkdir()
     err = build_log()
-    assert ("1 crop(s) are not where the catalog says (a local folder missing or holding no zarr "
-            "group, or a server that holds none of a remote crop's documents); their results are "
-            "kept, unverified: crop1") in err
+    assert ("1 crop(s) are not where the catalog says; their results are kept, unverified: "
+            "crop1 (its folder holds no zarr group)") in err
     assert "analysis: 0 stale crop(s), 1 fresh" in err
     pd.testing.assert_frame_equal(store.read_per_crop(), rows)
     assert check(load_config(cfg)) == []
     group.rmdir()
+    assert ("1 crop(s) are not where the catalog says; their results are kept, unverified: "
+            "crop1 (its folder does not exist)") in build_log()
     shutil.move(str(tmp_path / "away"), str(group))
 
     manifest = store.read_manifest()
@@ -1832,9 +1833,9 @@ def test_a_remote_crop_gone_from_its_address_keeps_its_results_unverified(tmp_pa
     capsys.readouterr()
     assert _build(cfg) == 0
     err = " ".join(capsys.readouterr().err.split())
-    assert ("analysis: 1 crop(s) are not where the catalog says (a local folder missing or "
-            "holding no zarr group, or a server that holds none of a remote crop's documents); "
-            "their results are kept, unverified: crop1") in err
+    assert ("analysis: 1 crop(s) are not where the catalog says; their results are kept, "
+            "unverified: crop1 (the server answers 404 Not Found for each of its metadata "
+            "documents)") in err
     assert "changed in place" not in err and "could not be fetched" not in err
     assert "analysis: 0 stale crop(s), 1 fresh" in err
     pd.testing.assert_frame_equal(Store(tmp_path / "results").read_per_crop(), rows)

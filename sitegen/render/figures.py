@@ -212,7 +212,7 @@ def _delta_matrix(effects: pd.DataFrame, out_dir: Path) -> Figure:
         p = row.get("mann_whitney_p", np.nan)
         if not single and np.isfinite(p):
             text += f"\np = {fmt(p, 'pvalue')}"
-        ax.text(j, i, text, ha="center", va="center", fontsize=8.5,
+        ax.text(j, i, text, ha="center", va="center", fontsize=9.5,
                 color="white" if (not single and abs(row["cliffs_delta"]) > 0.6) else "black")
     cmap = matplotlib.colormaps["RdBu_r"].with_extremes(bad="#d5d8dc")
     image = ax.imshow(np.ma.masked_invalid(grid), cmap=cmap, vmin=-1, vmax=1, aspect="auto")

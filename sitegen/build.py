@@ -531,10 +531,12 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
             reason = (f"its server {server} could not be reached "
                       f"({freshness.unreached_reason(exc)}); none of the {len(crops)} stale "
                       "crop(s) it holds was read, and a later build tries them again")
+            # The timeout is named where the wait ran out, not beside a refusal.
+            waited = (f", [data] read_timeout_s = {config.data.read_timeout_s:g} s"
+                      if freshness.timed_out(exc) else "")
             log(f"analysis: the server {server} could not be reached "
-                f"({freshness.unreached_reason(exc)}, [data] read_timeout_s = "
-                f"{config.data.read_timeout_s:g} s); its {len(crops)} stale crop(s) are not "
-                f"read: {few(crops)}")
+                f"({freshness.unreached_reason(exc)}{waited}); its {len(crops)} stale crop(s) "
+                f"are not read: {few(crops)}")
             dead.update({c: f"{remote[c]}: {reason}" for c in crops})
     jobs = [(config, catalog, e, part) for e, _, part in todo if e.crop not in dead]
 

@@ -228,8 +228,18 @@ def unreached_reason(exc: BaseException) -> str:
     status, message = getattr(exc, "status", None), getattr(exc, "message", None)
     if isinstance(status, int):
         return f"{type(exc).__name__}: HTTP {status}" + (f" {message}" if message else "")
-    text = str(exc).strip()
+    # aiohttp names the TLS context it would have used, also for a plain http:// server that
+    # refused the connection ("Cannot connect to host h:80 ssl:default [...]"): no help here.
+    text = str(exc).replace(" ssl:default", "").strip()
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def timed_out(exc: BaseException) -> bool:
+    """Whether ``exc`` is a wait that ran out (a connection or read timeout), which
+    ``[data] read_timeout_s`` sets, rather than a refusal or an unknown host."""
+    import asyncio
+
+    return isinstance(exc, (TimeoutError, asyncio.TimeoutError)) or "Timeout" in type(exc).__name__
 
 
 def crop_data_changed(config: Config, catalog: Catalog, entry: CatalogEntry,

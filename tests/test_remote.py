@@ -411,7 +411,12 @@ def test_a_server_out_of_reach_fails_its_crops_in_one_look(tmp_path, capsys):
     assert (f"analysis: the server {silent.base} could not be reached (SocketTimeoutError: "
             "Timeout on reading data from socket, [data] read_timeout_s = 1 s); its 4 stale "
             "crop(s) are not read: crop1, crop2, crop3, crop4") in err
-    assert f"analysis: the server {closed} could not be reached (ClientConnectorError: " in err
+    # A refusal is no wait: the timeout is not named beside it, nor aiohttp's "ssl:default",
+    # which a plain http:// server has nothing to do with.
+    refused = next(line for line in err.splitlines()
+                   if line.startswith(f"analysis: the server {closed} could not be reached "))
+    assert "(ClientConnectorError: Cannot connect to host 127.0.0.1:" in refused, refused
+    assert "read_timeout_s" not in refused and "ssl:" not in refused, refused
     assert "FAILED" not in err                       # said once per server, not per crop
     assert "crop7: cell 1," in err
     assert (f"  4 of them for one reason: its server {silent.base} could not be reached "

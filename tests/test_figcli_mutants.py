@@ -358,6 +358,35 @@ def test_the_suite_panel_draws_region_groups_with_their_bootstrap_intervals(tmp_
                                                   sub.at[group, f"{name}_ci_hi"]))
 
 
+def test_both_scopes_put_each_measure_in_the_same_place_and_say_which_one_lacks(tmp_path,
+                                                                                drawn):
+    """A matched suite without the volume fractions (the study's imported one) keeps their
+    panel's place, empty and saying so, so that each measure sits where the native figure has
+    it, rather than every panel after it moving one place; the alt text names the empty
+    panel. The native figure, which has them all, says nothing of the kind."""
+    from sitegen.render.figures import SUITE_PANEL, _draw_figures
+
+    lacking = SUITE_PANEL[0]
+    assert lacking[0] == "ecs_fraction"
+    matched = _suite_stats([p for p in SUITE_PANEL if p != lacking])
+    figures = {f.key: f for f in _draw_figures(
+        _per_crop(), _matched(), _effects(), tmp_path,
+        {"native": _suite_stats(), "matched": matched})}
+    labels = {scope: [ax.get_xlabel() for ax in drawn[f"suite_region_{scope}"].axes]
+              for scope in ("native", "matched")}
+    assert labels["native"] == labels["matched"] == [label for _, label in SUITE_PANEL]
+    empty = drawn["suite_region_matched"].axes[0]
+    assert [t.get_text() for t in empty.texts] == ["not in this store\nmatched to one common "
+                                                   "voxel"]
+    assert _errorbars(empty) == {}
+    assert all(_errorbars(ax) for ax in drawn["suite_region_matched"].axes[1:])
+    assert figures["suite_region_matched"].alt.endswith(
+        f"The panel of {lacking[1]} is empty: this store holds no such values matched to one "
+        "common voxel.")
+    assert "is empty" not in figures["suite_region_native"].alt
+    assert all(not ax.texts for ax in drawn["suite_region_native"].axes)
+
+
 def test_a_suite_table_without_region_group_rows_adds_no_figure(tmp_path):
     """A scope whose table holds no region-group row of the panel's metrics gets no figure; the
     other three are drawn."""

@@ -33,6 +33,7 @@ import pandas as pd  # noqa: E402
 
 from sitegen.render.cache import RenderCache, cache_key  # noqa: E402
 from sitegen.render.format import fmt, kind_of  # noqa: E402
+from sitegen.render.quantities import and_list  # noqa: E402
 from sitegen.schema import PER_CROP_COLUMNS, SUMMARY_COLUMNS  # noqa: E402
 from sitegen.stats import CONFIDENCE, PREP_CHEMICAL, PREP_HPF  # noqa: E402
 from sitegen.suite_stats import MIN_N  # noqa: E402
@@ -355,15 +356,20 @@ def _suite_groups(regions: pd.DataFrame, per_crop: pd.DataFrame) -> tuple[list[s
 
 
 def _suite_panel(stats: pd.DataFrame, per_crop: pd.DataFrame, out_dir: Path,
-                 scope: str) -> Figure | None:
+                 scope: str, slots: list[tuple[str, str]] | None = None) -> Figure | None:
+    """One scope's panels. ``slots``: the panels of every scope drawn, so that the two figures
+    put each measure in the same place; one this scope lacks (an imported suite's matched
+    volume fractions) is an empty panel that says so, not a shift of every panel after it."""
     regions = stats[stats["group_type"] == "region_group"]
-    panels = suite_panels(set(regions["column"].astype(str)))
-    if not panels:
+    own = suite_panels(set(regions["column"].astype(str)))
+    if not own:
         return None
+    panels = slots or own
+    missing = [column for column, label in panels if (column, label) not in own]
     groups, labels = _suite_groups(regions, per_crop)
     # Each group's crop counts (Chemical/HPF) beside its name, as the other figures give them:
     # the most crops any of the panel's measures has there (a measure can lack a crop).
-    counts = regions[regions["column"].isin([c for c, _ in panels])].assign(
+    counts = regions[regions["column"].isin([c for c, _ in own])].assign(
         group_value=lambda t: t["group_value"].astype(str)).groupby("group_value")[
         ["n_chem", "n_hpf"]].max()
     labels = [f"{label} ({fmt(int(counts.at[g, 'n_chem']), 'count')}/"
@@ -373,8 +379,18 @@ def _suite_panel(stats: pd.DataFrame, per_crop: pd.DataFrame, out_dir: Path,
     fig, axes = plt.subplots(nrow, ncol, squeeze=False,
                              figsize=(3.6 * ncol, 0.36 * max(len(groups), 1) * nrow + 1.7 * nrow))
     y = np.arange(len(groups))
+    where = "at each crop's native voxel" if scope == "native" else "matched to one common voxel"
     for k, (column, label) in enumerate(panels):
         ax = axes[k // ncol][k % ncol]
+        if column in missing:
+            ax.set_xticks([])
+            ax.set_yticks(y, labels if k % ncol == 0 else [""] * len(groups))
+            ax.tick_params(labelsize=8.5)
+            ax.set_ylim(len(groups) - 0.5, -0.5)
+            ax.set_xlabel(label, fontsize=9.5)
+            ax.text(0.5, 0.5, f"not in this store\n{where}", transform=ax.transAxes,
+                    ha="center", va="center", fontsize=9.5, color="0.35")
+            continue
         sub = regions[regions["column"] == column].assign(
             group_value=lambda t: t["group_value"].astype(str)).set_index("group_value")
         for shift, prep, name in ((-0.15, PREP_CHEMICAL, "chem"), (0.15, PREP_HPF, "hpf")):
@@ -391,8 +407,8 @@ def _suite_panel(stats: pd.DataFrame, per_crop: pd.DataFrame, out_dir: Path,
         ax.invert_yaxis()
     for k in range(len(panels), nrow * ncol):
         axes[k // ncol][k % ncol].axis("off")
-    axes[0][0].legend(fontsize=8.5, loc="best")
-    where = "at each crop's native voxel" if scope == "native" else "matched to one common voxel"
+    legend_at = next(k for k, (column, _) in enumerate(panels) if column not in missing)
+    axes[legend_at // ncol][legend_at % ncol].legend(fontsize=8.5, loc="best")
     # The two scopes look alike: the image itself says which it is.
     fig.suptitle(f"Wider metric suite, {where}", fontsize=11)
     fig.tight_layout()
@@ -400,10 +416,12 @@ def _suite_panel(stats: pd.DataFrame, per_crop: pd.DataFrame, out_dir: Path,
     svg, png = _save(fig, out_dir, key)
     level = fmt(100 * CONFIDENCE, "sigma")
     alt = (f"Dot-and-whisker panels, one per metric of the wider suite "
-           f"({', '.join(label for _, label in panels)}), measured {where}, for {len(groups)} "
+           f"({', '.join(label for _, label in own)}), measured {where}, for {len(groups)} "
            f"region groups with at least {fmt(MIN_N, 'count')} crops of each preparation: the "
            "median across crops "
-           f"(dot) and its {level} % bootstrap interval (whiskers), red Chemical and blue Rapid HPF.")
+           f"(dot) and its {level} % bootstrap interval (whiskers), red Chemical and blue Rapid HPF."
+           + (f" The panel of {and_list([lab for c, lab in panels if c in missing])} is empty: "
+              f"this store holds no such values {where}." if missing else ""))
     return Figure(key, f"The wider metric suite across region groups ({scope})", alt,
                   f"Medians across crops with {level} % percentile-bootstrap intervals (computed "
                   "exactly; with a few crops they show the crops' spread and cover the median "
@@ -468,8 +486,11 @@ def _draw_figures(per_crop: pd.DataFrame, region_matched: pd.DataFrame,
         PER_CROP_COLUMNS[column]
     out = [_strip(per_crop, out_dir), _delta_matrix(effect_sizes, out_dir),
            _region_panel(region_matched, out_dir)]
+    # One set of panel places for every scope, so that the figures compare side by side.
+    slots = suite_panels({str(c) for table in (suite_stats or {}).values()
+                          for c in table.loc[table["group_type"] == "region_group", "column"]})
     for scope, table in (suite_stats or {}).items():
-        fig = _suite_panel(table, per_crop, out_dir, scope)
+        fig = _suite_panel(table, per_crop, out_dir, scope, slots)
         if fig is not None:
             out.append(fig)
     return [_sized(f, out_dir) for f in out]

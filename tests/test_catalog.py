@@ -161,18 +161,6 @@ def test_a_row_names_every_bad_field_in_one_line(tmp_path):
         "or phantom recipe)")
 
 
-def test_a_column_under_another_name_is_named_beside_the_one_it_may_be(tmp_path):
-    """'preparation' is far from 'prep' in spelling, but a usual name for it: the hint names it."""
-    path = _write(tmp_path, "crop1,ds,Liver,Chemical,,x,phantom:sphere\n",
-                  header="crop,dataset,tissue,preparation,region_group,anatomy,URL\n")
-    with pytest.raises(CatalogError) as info:
-        load_catalog(path)
-    assert str(info.value) == (
-        f"{path}: missing column(s) prep, source in the header row ('preparation' may be 'prep' "
-        "and 'URL' may be 'source' misspelt or renamed: column names are exact, lower case and "
-        "without spaces; a column of another name is kept as an extra)")
-
-
 def test_rows_are_numbered_as_a_spreadsheet_shows_them_blank_lines_included(tmp_path):
     """A blank line is a row of the spreadsheet, and a quoted field holding a line break is one
     row: the bad row below, after a blank row and a row of two lines, is row 5."""
@@ -311,22 +299,31 @@ def test_a_catalog_of_another_separator_is_named_so(tmp_path):
         load_catalog(path)
 
 
-def test_a_misspelt_column_is_named_beside_the_one_it_may_be(tmp_path):
+_HINT_TAIL = (" misspelt or renamed: column names are exact, lower case and without spaces; a "
+              "column of another name is kept as an extra)")
+
+
+@pytest.mark.parametrize("header,row,said", [
+    # Like a missing one in spelling or case: named with it.
+    ("crop,dataset,tissue,prep,region,anatomy,Source,notes", "crop1,ds,Liver,Chemical,,x,"
+     "phantom:sphere,n", "region_group, source in the header row ('region' may be "
+     "'region_group' and 'Source' may be 'source'" + _HINT_TAIL),
+    # Far from 'prep' in spelling, but a usual name for it: named too.
+    ("crop,dataset,tissue,preparation,region_group,anatomy,URL", "crop1,ds,Liver,Chemical,,x,"
+     "phantom:sphere", "prep, source in the header row ('preparation' may be 'prep' and 'URL' "
+     "may be 'source'" + _HINT_TAIL),
+    # A column like none of them (an extra): no hint.
+    ("crop,dataset,tissue,prep,anatomy,source,notes", "crop1,ds,Liver,Chemical,x,"
+     "phantom:sphere,n", "region_group in the header row"),
+])
+def test_a_misspelt_column_is_named_beside_the_one_it_may_be(tmp_path, header, row, said):
     """A header column that resembles a missing one ('region' for region_group, 'Source' for
-    source) is named with it; a column like none of them (an extra) is not."""
-    path = _write(tmp_path, "crop1,ds,Liver,Chemical,,x,phantom:sphere,n\n",
-                  header="crop,dataset,tissue,prep,region,anatomy,Source,notes\n")
+    source), or goes by a usual other name of it ('preparation'), is named with it; a column
+    like none of them (an extra) is not."""
+    path = _write(tmp_path, row + "\n", header=header + "\n")
     with pytest.raises(CatalogError) as info:
         load_catalog(path)
-    assert str(info.value) == (
-        f"{path}: missing column(s) region_group, source in the header row ('region' may be "
-        "'region_group' and 'Source' may be 'source' misspelt or renamed: column names are exact, lower "
-        "case and without spaces; a column of another name is kept as an extra)")
-    path = _write(tmp_path, "crop1,ds,Liver,Chemical,x,phantom:sphere,n\n",
-                  header="crop,dataset,tissue,prep,anatomy,source,notes\n")
-    with pytest.raises(CatalogError) as info:
-        load_catalog(path)
-    assert str(info.value) == f"{path}: missing column(s) region_group in the header row"
+    assert str(info.value) == f"{path}: missing column(s) {said}"
 
 
 def test_bad_phantom_recipe(tmp_path):

@@ -83,6 +83,17 @@ def _site_builder(site: Path, calls: list):
     return build
 
 
+def _project_page(tmp_path, text: str):
+    """A project whose index page holds ``text``, and a stand-in site builder: (config, the
+    page, the builder's calls, the builder)."""
+    config = site_config(tmp_path)
+    page = config.root / "content" / "pages" / "index.md"
+    page.parent.mkdir(parents=True)
+    page.write_text(text)
+    calls: list = []
+    return config, page, calls, _site_builder(config.path("site"), calls)
+
+
 def _assert_one_edit_rebuilds_once(config, builder, page: Path, calls: list, capsys) -> None:
     """Serve with ``builder``, edit ``page`` once, and see exactly one rebuild follow it."""
     server = _Serving(config, builder)
@@ -307,12 +318,7 @@ def test_strict_serve_shows_a_builds_warnings_until_a_rebuild_has_none(tmp_path,
     without warnings clears them. Without --strict the state holds none."""
     from sitegen.console import log
 
-    config = site_config(tmp_path)
-    page = config.root / "content" / "pages" / "index.md"
-    page.parent.mkdir(parents=True)
-    page.write_text("warn\n")
-    calls: list = []
-    good = _site_builder(config.path("site"), calls)
+    config, page, calls, good = _project_page(tmp_path, "warn\n")
 
     def builder():
         good()
@@ -353,12 +359,7 @@ def test_strict_serve_shows_a_builds_warnings_until_a_rebuild_has_none(tmp_path,
 def test_a_rebuild_that_raises_any_error_keeps_serving_and_names_it(tmp_path):
     """'a broken edit must not stop the preview': an unexpected error (not a SitegenError) in a
     rebuild keeps the previous site up, the state naming the error's type and text."""
-    config = site_config(tmp_path)
-    page = config.root / "content" / "pages" / "index.md"
-    page.parent.mkdir(parents=True)
-    page.write_text("one\n")
-    calls: list = []
-    good = _site_builder(config.path("site"), calls)
+    config, page, calls, good = _project_page(tmp_path, "one\n")
 
     def builder():
         if calls:

@@ -147,9 +147,12 @@ def test_the_two_separators_json_holds_raw_never_reach_the_script(tmp_path):
 
 def test_a_footnotes_number_and_way_back_are_not_words_of_the_text():
     """A page's [^1] footnotes (Python-Markdown's markup): the number after a word, and the "↩"
-    back to it, are left out, so "39.2[^4]" stays "39.2" and the note's text is read once."""
+    back to it, are left out, so "39.2[^4]" stays "39.2"; each note is an entry of its own,
+    found by its number (its place in the list, not the author's label) and linked to it."""
     html = ('<main><h2 id="a">A</h2><p>The gap was 39.2<sup id="fnref:x"><a class="footnote-ref" '
-            'href="#fn:x">4</a></sup> nm.</p><div class="footnote"><hr><ol><li id="fn:x"><p>On '
+            'href="#fn:x">1</a></sup> nm.</p><div class="footnote"><hr><ol><li id="fn:x"><p>On '
             'the ECS side.&#160;<a class="footnote-backref" href="#fnref:x">&#8617;</a></p></li>'
-            '</ol></div></main>')
-    assert page_sections(html)[1] == [("a", "A", "The gap was 39.2 nm. On the ECS side.")]
+            '<li id="fn:7"><p>Second.</p></li></ol></div></main>')
+    assert page_sections(html)[1] == [("a", "A", "The gap was 39.2 nm."),
+                                      ("fn:x", "Footnote 1", "On the ECS side."),
+                                      ("fn:7", "Footnote 2", "Second.")]

@@ -68,6 +68,7 @@ class _Sections(HTMLParser):
         self._skip: list[str] = []          # the open skipped elements, innermost last
         self._heading: str | None = None    # tag of the heading being read
         self._heading_text: list[str] = []
+        self._footnotes = 0                 # the page's footnotes read so far
 
     def handle_starttag(self, tag, attrs):
         a = dict(attrs)
@@ -92,6 +93,13 @@ class _Sections(HTMLParser):
             self._heading_text = []
             if a.get("id"):
                 self.sections.append([a["id"], "", []])
+            return
+        # A footnote (Python-Markdown's <li id="fn:2">, in the page's closing list) is an entry
+        # of its own, found under its number, not a part of the page's last section.
+        # Its number is its place in that list (the label in its id is the author's name for it).
+        if tag == "li" and (a.get("id") or "").startswith("fn:") and self._heading is None:
+            self._footnotes += 1
+            self.sections.append([a["id"], f"Footnote {self._footnotes}", []])
             return
         if tag in _BLOCKS:
             self._text(" ")

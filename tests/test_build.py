@@ -116,9 +116,13 @@ def test_one_cell_id_in_separate_pieces_is_said_to_look_like_a_semantic_mask(tmp
     # apart, so the mask of them all has as many.
     pieces = sum(ndimage.label(ph.cells == i)[1] for i in np.unique(ph.cells) if i)
     assert pieces >= 6
+    # The same cells as instance labels, one id each: no warning (the pressed ball is one
+    # piece per id too, but a single piece could not tell a count of pieces from one of ids).
+    instances = phantoms.write_crop(ph, tmp_path / "data", dataset="ds", crop="crop4", levels=1)
     rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
             f"crop2,ph-2,Liver,Rapid HPF,,b,{PRESSED_BALL.format(r=128)}\n",
-            f"crop3,ds,Liver,Rapid HPF,,b,{semantic}\n"]
+            f"crop3,ds,Liver,Rapid HPF,,b,{semantic}\n",
+            f"crop4,ds,Liver,Rapid HPF,,b,{instances}\n"]
     assert _build(_project(tmp_path, rows)) == 0
     err = capsys.readouterr().err
     said = [line for line in err.splitlines() if "warning" in line]
@@ -127,7 +131,7 @@ def test_one_cell_id_in_separate_pieces_is_said_to_look_like_a_semantic_mask(tmp
                     "its 'cell' class may be a semantic mask (one id for every cell) rather than "
                     "instance labels (one id per cell), which Metric 8 needs"]
     per_crop = Store(tmp_path / "results").read_per_crop().set_index("crop")
-    assert per_crop["n_cells"].to_dict() == {"crop1": 1, "crop2": 2, "crop3": 1}
+    assert per_crop["n_cells"].to_dict() == {"crop1": 1, "crop2": 2, "crop3": 1, "crop4": 6}
 
 
 def test_a_narrower_catalog_for_one_run_loses_nothing(tmp_path, capsys):

@@ -216,6 +216,10 @@ def test_ecs_classes_must_name_label_classes(tmp_path, value, message):
                                             "got \"30\""),
     ("[suite]\nroughness_scales_nm = [true, 60.0]", "suite.roughness_scales_nm must be a list of "
                                                      "numbers, got [true, 60.0]"),
+    # A table, and a string holding a quote, as TOML would write them.
+    ("[data]\nscale = { level = 0 }", "data.scale must be a string, got a table"),
+    ("[analysis]\nworking_voxel_nm = 'say \"16\"'", "analysis.working_voxel_nm must be a "
+                                                   "number, got \"say \\\"16\\\"\""),
     ("[suite]\nroughness_scales_nm = []", "suite.roughness_scales_nm must list at least one "
                                            "number, got []"),
 ])

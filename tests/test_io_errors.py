@@ -64,6 +64,21 @@ def test_a_source_one_level_off_the_crop_says_which_folder_to_name(tmp_path, pha
                                     "one group per class")
 
 
+@pytest.mark.parametrize("members,hint", [
+    ("recon-1", "above"), ("recon-1, notes", "above"), ("crop1, crop2", "above"),
+    ("s0, s1", "class"), ("s0", "class"), ("s0, mask", ""), ("ecs, bm", ""), ("", "")])
+def test_the_level_hint_reads_the_members_a_source_one_level_off_has(members, hint):
+    """A member of the layout above a crop (recon-1, a crop folder) anywhere among the members
+    says the source is above the crop; members that are all scale levels say it is one class's
+    group; anything else gives no hint."""
+    from sitegen.io import _level_hint
+
+    said = _level_hint(members)
+    assert ("folder above the crop" in said) == (hint == "above")
+    assert ("one class's group" in said) == (hint == "class")
+    assert (said == "") == (hint == "")
+
+
 def test_no_such_crop(tmp_path):
     url = str(tmp_path / "ds" / "ds.zarr" / "recon-1" / "labels" / "groundtruth" / "crop404")
     with pytest.raises(CropReadError, match=re.escape(url) + r": no such crop \(the folder does "

@@ -629,8 +629,9 @@ def test_the_log_warnings_are_each_one_line_named_by_the_file_tex_was_reading():
     """latex_log_warnings: what TeX warned of on the page, each on one line (a package's and a
     font's continuation lines joined, their "(name)" dropped) and named by the innermost file
     open in the log's parentheses; a box's contents (which may hold a parenthesis alone) are
-    not read as files; underfull boxes, rerun requests and the problems of latex_log_problems
-    are left out."""
+    not read as files; underfull boxes, rerun requests (on a warning's first line or its
+    continuation, LaTeX's, rerunfilecheck's, biblatex's) and the problems of
+    latex_log_problems are left out."""
     from sitegen.render.latexmk import latex_log_warnings
 
     log = ("This is pdfTeX\n"
@@ -656,15 +657,43 @@ def test_the_log_warnings_are_each_one_line_named_by_the_file_tex_was_reading():
            "LaTeX Warning: Reference `tab:x' on page 2 undefined on input line 70.\n"
            ")\n"
            "LaTeX Warning: Label(s) may have changed. Rerun to get cross-references right.\n"
+           "Package rerunfilecheck Warning: File `wrapper.out' has changed.\n"
+           "(rerunfilecheck)                Rerun to get outlines right\n"
+           "(rerunfilecheck)                or use package `bookmark'.\n"
+           "Package biblatex Warning: Please (re)run Biber on the file:\n"
+           "(biblatex)                wrapper\n"
            "Overfull \\vbox (2.0pt too high) has occurred while \\output is active\n"
-           ")\n")
+           "\n"
+           "LaTeX Warning: You have requested package `x',\n"
+           "               but the package provides `y'.\n"
+           "\n"
+           "(babel) (\n"
+           "Class article Warning: Odd size\n"
+           "(/usr/share/texlive/texmf-dist/tex/latex/base/size10.clo\n"
+           "Class article Warning: Inside a class file\n"
+           ")\n"
+           ")\n"
+           "LaTeX Warning: The lone parenthesis closed, the wrapper is still open.\n"
+           "\n"
+           ")\n"
+           "LaTeX Warning: After the last file closed.\n")
     assert latex_log_warnings(log) == [
         "methods.tex: Overfull \\hbox (3.5pt too wide) in paragraph at lines 40--42",
         "methods.tex: LaTeX Font Warning: Font shape `T1/lmr/bx/sc' undefined using "
         "`T1/lmr/bx/n' instead on input line 65.",
         "methods.tex: Missing character: There is no \u2603 in font lmr10!",
         "table-overall.tex: Package siunitx Warning: Something odd on input line 3.",
-        "wrapper.tex: Overfull \\vbox (2.0pt too high) has occurred while \\output is active"]
+        "wrapper.tex: Overfull \\vbox (2.0pt too high) has occurred while \\output is active",
+        # A LaTeX warning's continuation, indented; "(babel)" and a lone "(" open nothing that
+        # is a file; a class's warning inside a file of TeX's own is named by its whole path.
+        "wrapper.tex: LaTeX Warning: You have requested package `x', but the package provides "
+        "`y'.",
+        "wrapper.tex: Class article Warning: Odd size",
+        "/usr/share/texlive/texmf-dist/tex/latex/base/size10.clo: Class article Warning: Inside "
+        "a class file",
+        "wrapper.tex: LaTeX Warning: The lone parenthesis closed, the wrapper is still open.",
+        # After every file has closed (the log's end), no file is named.
+        "LaTeX Warning: After the last file closed."]
 
 
 def _fake_latexmk(tmp_path, monkeypatch, *, log: str | None, exit_code: int) -> Path:

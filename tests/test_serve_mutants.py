@@ -325,6 +325,7 @@ def test_strict_serve_shows_a_builds_warnings_until_a_rebuild_has_none(tmp_path,
         if "warn" in page.read_text():
             log("warning: analysis: crop9 is not in the catalog")
             warnings.warn("a library's own warning", UserWarning, stacklevel=1)
+            log("  crop9: warning: a crop's own line, indented in the log")
 
     def state(server):
         return json.loads(urllib.request.urlopen(server.url + ".sitegen-serve/state",
@@ -334,11 +335,13 @@ def test_strict_serve_shows_a_builds_warnings_until_a_rebuild_has_none(tmp_path,
     try:
         first = state(server)
         assert first["generation"] == 0 and first["error"] is None
-        assert len(first["warnings"]) == 2, first
+        assert len(first["warnings"]) == 3, first
         assert first["warnings"][0] == "warning: analysis: crop9 is not in the catalog"
         assert re.fullmatch(r"warning: UserWarning: a library's own warning "
                             r"\(test_serve_mutants\.py:\d+\)", first["warnings"][1])
-        assert ("sitegen serve: --strict: the build warned 2 time(s) (above); open pages say "
+        # On the page without the log's indent.
+        assert first["warnings"][2] == "crop9: warning: a crop's own line, indented in the log"
+        assert ("sitegen serve: --strict: the build warned 3 time(s) (above); open pages say "
                 "so until a rebuild warns no more") in capsys.readouterr().err
         page.write_text("warn again\n")
         assert _wait_for(lambda: state(server)["generation"] == 1)
@@ -352,6 +355,19 @@ def test_strict_serve_shows_a_builds_warnings_until_a_rebuild_has_none(tmp_path,
     server = _Serving(config, builder)
     try:
         assert state(server) == {"generation": 0, "error": None}
+    finally:
+        server.close()
+    # What was logged before serve started, from the count it is given (the command line's
+    # bringing the store up to date), is the first build's too.
+    from sitegen.console import warnings_logged
+
+    page.write_text("all is well\n")
+    start = warnings_logged()
+    log("warning: analysis: said while the store was brought up to date")
+    server = _Serving(config, builder, strict=True, warned_from=start)
+    try:
+        assert state(server)["warnings"] == [
+            "warning: analysis: said while the store was brought up to date"]
     finally:
         server.close()
 
@@ -636,6 +652,7 @@ let said = false;
 process.on("beforeExit", () => {
   if (said) { return; }
   said = true;
+  events.push(["class", banner ? banner.className : null]);
   events.push(["banner", banner ? banner.textContent : null]);
   process.stdout.write(JSON.stringify(events));
 });
@@ -667,7 +684,7 @@ def test_the_script_reloads_only_when_a_newer_build_is_up(run_script):
     events = run_script("1", [{"generation": 1, "error": None}, {"generation": 2, "error": None}])
     assert events[:4] == [["fetch", "/.sitegen-serve/state", "no-store"], ["wait", 1000],
                           ["fetch", "/.sitegen-serve/state", "no-store"], ["reload"]]
-    assert events[4:] == [["banner", None]]
+    assert events[4:] == [["class", None], ["banner", None]]
 
 
 def test_the_script_shows_a_failed_rebuild_and_clears_it(run_script):
@@ -696,8 +713,10 @@ def test_the_script_shows_a_strict_builds_warnings_and_a_failure_over_them(run_s
     assert events[-1] == ["banner", "sitegen serve --strict: this build warned 2 time(s), so "
                                     "`sitegen build --strict` fails on it:\n"
                                     "warning: paper: LaTeX: m.tex: Overfull \\hbox\nwarning: x"]
+    assert events[-2] == ["class", "sitegen-serve-warnings"]
     events = run_script("3", [warned, {**warned, "error": "TemplateError: x"}])
     assert events[-1][1].startswith("sitegen serve: the last rebuild failed")
+    assert events[-2] == ["class", "sitegen-serve-error"]   # the same banner, now an error's
     assert "warning: x" not in events[-1][1]
     events = run_script("3", [warned, {"generation": 3, "error": None}])
     assert events.index(["remove"]) > events.index(["append", "sitegen-serve-warnings", "alert"])

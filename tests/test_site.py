@@ -2429,6 +2429,19 @@ def test_the_per_tissue_tables_say_they_pool_regions_and_point_to_the_matched_on
     assert "A column pools its tissue's region groups" in caption
 
 
+def test_the_demo_says_every_group_draws_on_one_volume(demo):
+    """In the demo every tissue and preparation group draws its crops from one dataset (counted
+    here from its catalog), and the pages say "all of the N", not a count of them."""
+    import pandas as pd
+
+    catalog = pd.read_csv(demo.catalog_path, keep_default_na=False)
+    volumes = catalog.groupby(["tissue", "prep"])["dataset"].nunique()
+    assert (volumes == 1).all()
+    text = " ".join(_text(_parse(demo.site / "index.html")).split())
+    assert (f"They do not hold the sample fixed: all of the {len(volumes)} tissue and "
+            "preparation groups draw all their crops from one FIB-SEM volume") in text
+
+
 def test_the_sensitivity_table_says_candidates_leave_every_ratio_and_names_one_crop_sides(study):
     """Under the sensitivity table: a candidate leaves all three ratios (the crop is left out,
     as SPEC's "with the candidates excluded"), and the region groups where one preparation has

@@ -67,6 +67,11 @@ _WARNING = re.compile(r"^(Overfull \\[hv]box|Missing character:|LaTeX (?:\w+ )?W
                       r"|Package [\w-]+ Warning:|Class [\w-]+ Warning:)")
 
 
+#: A request to run again, which latexmk answers itself (LaTeX's "Label(s) may have changed.
+#: Rerun", rerunfilecheck's "Rerun to get outlines right", biblatex's "Please (re)run Biber").
+_RERUN = re.compile(r"Rerun to get|may have changed\. Rerun|Please \(re\)run|Please rerun")
+
+
 def latex_log_warnings(log_text: str) -> list[str]:
     """The warnings of a LaTeX log's run (:data:`_WARNING`), each on one line with the file it
     is about where the log says it (the innermost file open when TeX wrote it, as the log's
@@ -87,9 +92,7 @@ def latex_log_warnings(log_text: str) -> list[str]:
             while i < len(lines) and lines[i].strip():
                 i += 1
             continue
-        match = _WARNING.match(line)
-        if match and not (latex_log_problems(line) or "Rerun to get" in line
-                          or "may have changed. Rerun" in line):
+        if _WARNING.match(line) and not latex_log_problems(line):
             # Continuation lines: a package's begin with its name in parentheses, LaTeX's with
             # spaces; a box's with its contents (up to an empty line), which are not read for
             # parentheses (the paragraph's own text may hold one alone).
@@ -101,6 +104,8 @@ def latex_log_warnings(log_text: str) -> list[str]:
                 i += 1
             while box and i < len(lines) and lines[i].strip():
                 i += 1
+            if _RERUN.search(text):   # latexmk reruns (or runs BibTeX/Biber) until it is gone
+                continue
             where = next((f for f in reversed(files) if re.search(r"\.\w+$", f)), None)
             warnings.append(f"{_short(where)}: {text}" if where else text)
             continue

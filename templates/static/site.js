@@ -477,19 +477,45 @@
     return found;
   }
 
-  // About 140 characters of the section's text around the first word found, the words marked.
+  // About 140 characters of the section's text, the words marked: around the shortest stretch
+  // that holds every word where one fits the snippet (a section that says "Liver" early and
+  // "Rapid HPF" much later showed only the first), else around the first word found.
   function snippet(entry, words) {
     var text = entry.e.t || "";
     var map = entryText(entry);
     var folded = map.folded;
     var spans = [];     // [start, end) in the original text of each word found in this piece
     var first = -1;
-    words.forEach(function (w) {
-      var at = folded.indexOf(w);
-      if (at >= 0 && (first < 0 || origin(map, at) < first)) { first = origin(map, at); }
+    var places = words.map(function (w) {
+      var found = [];
+      for (var at = folded.indexOf(w); at >= 0; at = folded.indexOf(w, at + w.length)) {
+        found.push([origin(map, at), origin(map, at + w.length)]);
+      }
+      return found;
     });
-    // Cut at spaces, so that no word is shown in part.
-    var start = first < 0 ? 0 : Math.max(0, first - 50);
+    places.forEach(function (found) {
+      if (found.length && (first < 0 || found[0][0] < first)) { first = found[0][0]; }
+    });
+    var best = -1;
+    places.forEach(function (found) {
+      found.forEach(function (p) {
+        // The stretch from this word onwards that holds the next place of every word.
+        var end = p[1];
+        var whole = places.every(function (other) {
+          var next = other.filter(function (q) { return q[0] >= p[0]; })[0];
+          if (next) { end = Math.max(end, next[1]); }
+          return Boolean(next);
+        });
+        if (whole && end - p[0] <= 130 && (best < 0 || end - p[0] < best)) {
+          best = end - p[0];
+          first = p[0];
+        }
+      });
+    });
+    // Cut at spaces, so that no word is shown in part; less lead before a stretch of every
+    // word, so that the whole stretch fits.
+    var lead = best >= 0 ? Math.max(0, Math.min(50, 130 - best)) : 50;
+    var start = first < 0 ? 0 : Math.max(0, first - lead);
     if (start > 0) {
       var space = text.indexOf(" ", start - 1);
       start = space < 0 || space >= first ? start : space + 1;
@@ -497,7 +523,7 @@
     var end = Math.min(text.length, start + 140);
     if (end < text.length) {
       var back = text.lastIndexOf(" ", end);
-      end = back > Math.max(start, first) ? back : end;
+      end = back >= Math.max(start, first + Math.max(best, 1)) ? back : end;
     }
     words.forEach(function (w) {
       for (var at = folded.indexOf(w); at >= 0; at = folded.indexOf(w, at + w.length)) {

@@ -1410,11 +1410,11 @@ def test_a_render_that_changes_nothing_leaves_the_site_as_it_was(tmp_path):
     site = config.path("site")
     render_site(config, store, catalog, site)
     pages = sorted(site.rglob("*.html"))
-    old = b"Built 2000-01-01 00:00 UTC."
+    old = b"Built 2000-01-01 00:00 UTC"
     for page in pages:  # as if the first render had been long ago
-        text = page.read_bytes()
-        assert text.count(b"Built ") == 1
-        page.write_bytes(re.sub(rb"Built [0-9-]+ [0-9:]+ UTC\.", old, text))
+        text, n = re.subn(rb"Built [0-9-]+ [0-9:]+ UTC(?= by sitegen )", old, page.read_bytes())
+        assert n == 1 and text.count(b"Built ") == 1, page  # the footer, and only it, says when
+        page.write_bytes(text)
         os.utime(page, ns=(1_000_000_000, 1_000_000_000))
     before = {p: p.read_bytes() for p in pages}
     stamp_before = (site / STAMP_FILE).stat().st_mtime_ns

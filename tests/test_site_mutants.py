@@ -516,7 +516,7 @@ def _folder(root: Path, files: dict[str, str]) -> Path:
 def test_an_unchanged_site_is_recognised_beside_a_hand_written_readme(tmp_path):
     """_same_site: the new site holds the old one's files 'byte for byte but for the footer's
     build time and the stamp (and a hand-written README.md that old keeps)'."""
-    page = "<p>x</p><footer>Built 2024-01-01 10:00 UTC.</footer>"
+    page = "<p>x</p><footer>Built 2024-01-01 10:00 UTC by sitegen 0.1.0.</footer>"
     new = _folder(tmp_path / "new", {"index.html": page.replace("2024", "2025"),
                                      "sitegen-stamp.json": "{}"})
     old = _folder(tmp_path / "old", {"index.html": page, "README.md": "mine\n",

@@ -560,9 +560,9 @@ def _site_base_url(base_url: str | None) -> str:
     return base if base.endswith("/") else base + "/"
 
 
-#: The footer's time of the build (base.html), the one part of a page that a build of the same
-#: store and inputs changes.
-_BUILT_TIME = re.compile(rb"Built \d{4}-\d{2}-\d{2} \d{2}:\d{2} UTC\.")
+#: The footer's time of the build (base.html: "Built 2026-12-17 12:40 UTC by sitegen 0.1.0."),
+#: the one part of a page that a build of the same store and inputs changes.
+_BUILT_TIME = re.compile(rb"Built \d{4}-\d{2}-\d{2} \d{2}:\d{2} UTC\b")
 
 
 def _same_site(new: Path, old: Path) -> bool:

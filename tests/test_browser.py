@@ -948,6 +948,28 @@ def test_printed_results_keep_every_column_and_the_definitions(server, page):
     assert not any(page.evaluate(shown))
 
 
+@pytest.mark.parametrize("name", ["results", "suite"])
+def test_the_study_tables_fit_a_1280_px_screen(server, page, name):
+    """On a 1280 px screen no table of the study's Results or wider suite scrolls sideways (the
+    suite's 15 columns were 33-116 px too wide, their last column out of view): a long key may
+    break between words, while a short one ("Hepatocyte lateral", "Rapid HPF") keeps one line."""
+    page.set_viewport_size({"width": 1280, "height": 800})
+    page.goto(f"{server}/study/{REPO}/{name}.html", wait_until="load")
+    wide = page.evaluate("""() => [...document.querySelectorAll('.table-scroll')]
+        .filter(box => box.scrollWidth > box.clientWidth + 1)
+        .map(box => (box.getAttribute('aria-label')
+                     || document.getElementById(box.getAttribute('aria-labelledby')).textContent)
+                    .slice(0, 60) + ': ' + box.scrollWidth + ' > ' + box.clientWidth)""")
+    assert wide == []
+    # The lines a key's text is set on: one box per line of its text.
+    lines = page.evaluate("""() => [...document.querySelectorAll('tbody th.key')].map(k => {
+        const r = document.createRange(); r.selectNodeContents(k);
+        const tops = new Set([...r.getClientRects()].map(b => Math.round(b.top)));
+        return [k.textContent.trim(), tops.size]; })""")
+    short = {text: n for text, n in lines if len(text) <= 24}
+    assert short and all(n == 1 for n in short.values()), short
+
+
 @pytest.mark.parametrize("name", ["methods", "results", "suite"])
 def test_long_pages_list_their_sections(server, page, name):
     """Methods, Results and the wider suite open with a list of their sections, a navigation

@@ -222,6 +222,38 @@ def _listing(names: list[str], limit: int = 6) -> str:
     return shown + (f" and {len(names) - limit} more" if len(names) > limit else "")
 
 
+def _by_folder(changes: list[str]) -> list[str]:
+    """:func:`changed_files`' lines with each folder's files told as one, a crop's folder
+    (``crops/<crop>/``) and the store's others (``suite/``, ``tables/``) alike:
+    ``'crops/c1/ removed (6 files)'``, ``'tables/ changed (3 files: 2 changed, 1 added)'``; a
+    folder with one change keeps its line. A crop set aside, or analysed anew, changes every
+    file of its folder, and six lines a crop buried the rest."""
+    import re
+
+    line_re = re.compile(r"^(crops/[^/]+/|[^/]+/)?.+ (changed|added|removed)$")
+    groups: dict[str, list[str]] = {}
+    for line in changes:
+        m = line_re.match(line)
+        if m and m[1]:
+            groups.setdefault(m[1], []).append(m[2])
+    out, told = [], set()
+    for line in changes:
+        m = line_re.match(line)
+        folder = m[1] if m else None
+        if not folder or len(groups[folder]) == 1:
+            out.append(line)
+        elif folder not in told:
+            told.add(folder)
+            verbs = groups[folder]
+            if len(set(verbs)) == 1:
+                out.append(f"{folder} {verbs[0]} ({len(verbs)} files)")
+            else:
+                each = ", ".join(f"{verbs.count(v)} {v}" for v in ("changed", "added", "removed")
+                                 if v in verbs)
+                out.append(f"{folder} changed ({len(verbs)} files: {each})")
+    return out
+
+
 def _added_to_site(folder: Path) -> list[str]:
     """Files put into a rendered site by hand: they are not what sitegen wrote, and a build,
     which replaces the whole folder, refuses it while they are there."""
@@ -252,7 +284,7 @@ def _stale(what: str, folder: Path, store: Store,
     changed = changed_files(stamp, store)
     if changed:
         return [f"{what} {folder} is stale: {STORE_MOVED} "
-                f"({_listing(changed)}); run `{fix}`", *touched]
+                f"({_listing(_by_folder(changed))}); run `{fix}`", *touched]
     edited = changed_inputs(stamp, inputs) if inputs is not None else []
     if edited:
         return [f"{what} {folder} is stale: its pages, templates, catalog or settings changed "

@@ -708,3 +708,51 @@ def test_a_folder_without_a_store_is_told_what_would_make_one(tmp_path, monkeypa
     assert check(load_config(tmp_path / "sitegen.toml")) == [
         f"store {tmp_path / 'results'}: no per-crop table (membrane_topology_per_crop.csv); run "
         "`sitegen build` first"]
+
+
+def test_a_stale_output_tells_the_store_s_changes_by_folder():
+    """A crop set aside changes every file of its folder: the staleness line tells each folder
+    once, with its count and what befell its files, and keeps a lone change's own line."""
+    from sitegen.check import _by_folder
+
+    changes = [*(f"crops/c1/{f} removed" for f in ("a.npz", "b.glb", "c.json")),
+               "crops/c2/mesh.npz changed", "manifest.json changed",
+               "tables/overall.csv changed", "tables/outliers.csv removed", "tables/x.csv changed",
+               "suite/a.csv added", "suite/b.csv added"]
+    assert _by_folder(changes) == [
+        "crops/c1/ removed (3 files)", "crops/c2/mesh.npz changed", "manifest.json changed",
+        "tables/ changed (3 files: 2 changed, 1 removed)", "suite/ added (2 files)"]
+    assert _by_folder([]) == []
+
+
+def test_check_after_a_build_that_set_every_crop_aside_says_why_in_few_lines(tmp_path):
+    """Both crops of a built project fail their re-analysis (their data is gone) and are set
+    aside: check leads with the store's line naming them, and each stale output's line tells the
+    removed crops by folder, not file by file."""
+    import subprocess
+    import sys
+
+    def sitegen(*args):
+        return subprocess.run([sys.executable, "-m", "sitegen", *args], cwd=tmp_path / "p",
+                              capture_output=True, text=True)
+
+    subprocess.run([sys.executable, "-m", "sitegen", "new", "p"], cwd=tmp_path, check=True,
+                   capture_output=True)
+    catalog = tmp_path / "p" / "crops.csv"
+    # Small phantoms: the point is the store's state, not the analysis.
+    catalog.write_text(catalog.read_text(encoding="utf-8").replace("size_nm=768", "size_nm=384"),
+                       encoding="utf-8")
+    assert sitegen("build").returncode == 0
+    rows = catalog.read_text(encoding="utf-8").splitlines()
+    gone = [rows[0]] + [",".join(r.split(",")[:-1] + [str(tmp_path / f"gone{i}.zarr")])
+                        for i, r in enumerate(rows[1:])]
+    catalog.write_text("\n".join(gone) + "\n", encoding="utf-8")
+    assert sitegen("build").returncode == 2  # an error: nothing left to render
+    lines = sitegen("check").stdout.splitlines()
+    assert "failed their re-analysis and are kept in" in lines[0]
+    assert "(example1, example2)" in lines[0]
+    for what in ("site", "paper"):
+        stale = next(line for line in lines if line.startswith(f"{what} ") and "is stale" in line)
+        assert "crops/example1/ removed (" in stale and "crops/example2/ removed (" in stale
+        assert "crops/example1/mesh.npz" not in stale
+    assert len(lines) <= 16, "\n".join(lines)

@@ -475,11 +475,13 @@ class Store:
         return path
 
     def upsert_per_crop(self, rows: pd.DataFrame) -> pd.DataFrame:
-        """Replace the rows of the crops in ``rows`` (append new crops) and write the table.
+        """Replace the rows of the crops in ``rows`` where they stand (append new crops) and write
+        the table.
 
-        Columns present on one side only are kept, empty on the other side's rows. Like
-        :meth:`update_manifest`, the read-modify-write holds a lock, so local worker processes may
-        call it at once.
+        A replaced row keeps its place, so that a build interrupted while it analysed crops again
+        (``--force``) leaves the rows in the order they had. Columns present on one side only are
+        kept, empty on the other side's rows. Like :meth:`update_manifest`, the
+        read-modify-write holds a lock, so local worker processes may call it at once.
 
         Returns
         -------
@@ -490,8 +492,12 @@ class Store:
         with self._locked("per_crop"):
             if self.has_per_crop():
                 old = self.read_per_crop()
-                old = old[~old["crop"].isin(set(rows["crop"]))]
-                merged = pd.concat([old, rows], ignore_index=True, sort=False)
+                place = {crop: i for i, crop in enumerate(old["crop"])}
+                kept = ~old["crop"].isin(set(rows["crop"]))
+                rank = [i for i, k in enumerate(kept) if k]
+                rank += [place.get(crop, len(old) + j) for j, crop in enumerate(rows["crop"])]
+                merged = pd.concat([old[kept], rows], ignore_index=True, sort=False)
+                merged = merged.iloc[np.argsort(rank, kind="stable")].reset_index(drop=True)
             else:
                 merged = rows.reset_index(drop=True)
             self.write_per_crop(merged)

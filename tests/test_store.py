@@ -114,6 +114,22 @@ def test_upsert_replaces_and_appends_rows(published_store):
     assert back.loc[back["crop"] == "crop1033", "dataset"].item() == "jrc_mus-cortex-3"
     assert back.loc[back["crop"] == "crop1034", "dataset"].item() == ""
     assert "crop9999" in set(back["crop"]) and len(merged) == len(back)
+    # A replaced row keeps its place; a new crop goes last.
+    assert back["crop"].tolist() == [*table["crop"], "crop9999"]
+
+
+def test_rows_analysed_again_keep_their_places(published_store):
+    """A --force build replaces rows one crop at a time as workers finish, in any order: the
+    table keeps the order it had, whichever rows were replaced and however the build ends."""
+    table = published_store.read_per_crop()
+    for i in (5, 0, len(table) - 1, 2):
+        published_store.upsert_per_crop(table.iloc[[i]].assign(gap_p50_nm=float(i)))
+    back = published_store.read_per_crop()
+    assert back["crop"].tolist() == table["crop"].tolist()
+    assert back["gap_p50_nm"].iloc[[5, 0, len(table) - 1, 2]].tolist() == [5.0, 0.0,
+                                                                            len(table) - 1, 2.0]
+    untouched = [i for i in range(len(table)) if i not in (5, 0, len(table) - 1, 2)]
+    assert back["gap_p50_nm"].iloc[untouched].tolist() == table["gap_p50_nm"].iloc[untouched].tolist()
 
 
 def test_upsert_into_published_store_keeps_integer_and_bool_extras(published_store):

@@ -357,7 +357,8 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
     stop = stop or threading.Event()
     before: dict = {}
 
-    warned = [warnings_logged() if warned_from is None else warned_from]
+    # The count of warnings logged before the build now served began (see served_warnings).
+    warned = warnings_logged() if warned_from is None else warned_from
 
     def first_build() -> None:
         # The inputs as the first build starts: an edit saved while it runs is then built next,
@@ -369,7 +370,7 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
 
     def served_warnings() -> list[str]:
         """Under --strict, the warnings since the last build's start (said in the log once)."""
-        lines = warnings_since(warned[0]) if strict else []
+        lines = warnings_since(warned) if strict else []
         if lines:
             log(f"sitegen serve: --strict: the build warned {len(lines)} time(s) (above); "
                 "open pages say so until a rebuild warns no more")
@@ -452,7 +453,7 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
                 log(f"sitegen serve: {len(changed)} file(s) changed, e.g. "
                     f"{os.path.relpath(changed[0])}; rebuilding")
             force = False
-            warned[0] = warnings_logged()
+            warned = warnings_logged()
             try:
                 if unprepared:
                     # The store first (its crops stale after an [analysis] edit are analysed,

@@ -45,6 +45,12 @@ _TEX_PACKAGES = ("texlive-latex-recommended texlive-latex-extra texlive-science 
 _UNDEFINED_REF = re.compile(r"LaTeX Warning: (Reference|Citation) .* undefined")
 
 
+def _is_problem(line: str) -> bool:
+    """Whether a log line is one of :func:`latex_log_problems`'."""
+    return (line.startswith("! ") or "Undefined control sequence" in line
+            or "Float too large for page" in line or bool(_UNDEFINED_REF.search(line)))
+
+
 def latex_log_problems(log_text: str) -> list[str]:
     """Error lines of a LaTeX log ('! ...', undefined control sequences), floats too large for
     their page (LaTeX then prints them cut, losing rows) and references or citations left
@@ -52,8 +58,7 @@ def latex_log_problems(log_text: str) -> list[str]:
     lines = log_text.splitlines()
     problems = []
     for i, line in enumerate(lines):
-        if line.startswith("! ") or "Undefined control sequence" in line \
-                or "Float too large for page" in line or _UNDEFINED_REF.search(line):
+        if _is_problem(line):
             context = lines[i + 1].strip() if i + 1 < len(lines) else ""
             problems.append(f"{line.strip()} {context}".strip())
     return problems
@@ -92,7 +97,7 @@ def latex_log_warnings(log_text: str) -> list[str]:
             while i < len(lines) and lines[i].strip():
                 i += 1
             continue
-        if _WARNING.match(line) and not latex_log_problems(line):
+        if _WARNING.match(line) and not _is_problem(line):
             # Continuation lines: a package's begin with its name in parentheses, LaTeX's with
             # spaces; a box's with its contents (up to an empty line), which are not read for
             # parentheses (the paragraph's own text may hold one alone).

@@ -335,10 +335,20 @@ CELL_MESH_FACES = 3000
 
 
 def _pieces(cells: np.ndarray) -> int:
-    """How many separate pieces (face-connected) the cell voxels of ``cells`` make."""
+    """How many separate pieces (face-connected) the cell voxels of ``cells`` make.
+
+    The labels are counted in 16-bit integers where they fit (a crop is labelled at its native
+    resolution: 256 MB at 512^3 against 512 MB in scipy's default int32), else in 32-bit ones.
+    """
     from scipy import ndimage
 
-    return int(ndimage.label(cells != 0)[1])
+    mask = cells != 0
+    for dtype in (np.uint16, np.int32):
+        try:
+            return int(ndimage.label(mask, output=np.empty(mask.shape, dtype)))
+        except RuntimeError:   # "insufficient bit-depth": more pieces than the type counts
+            continue
+    return int(ndimage.label(mask, output=np.empty(mask.shape, np.int64)))
 
 
 def _cell_arrays(crop: Crop, config: Config) -> dict[str, np.ndarray]:

@@ -98,6 +98,23 @@ def test_relabelling_and_removing_crops_follow_the_catalog(tmp_path, capsys):
     assert check(load_config(cfg)) == []
 
 
+def test_pieces_are_counted_past_what_16_bit_labels_hold():
+    """_pieces labels in 16 bits where the count fits and in wider integers where it does not:
+    both agree with scipy's own count in its default labels (here 2, then 50^3 = 125,000 lone
+    voxels, more than 65,535)."""
+    from scipy import ndimage
+
+    from sitegen.build import _pieces
+
+    two = np.zeros((20, 20, 20), np.uint32)
+    two[2:8, 2:8, 2:8] = 1
+    two[12:18, 12:18, 12:18] = 1
+    apart = np.zeros((100, 100, 100), np.uint64)
+    apart[::2, ::2, ::2] = 7
+    assert _pieces(two) == ndimage.label(two)[1] == 2
+    assert _pieces(apart) == ndimage.label(apart)[1] == 125_000
+
+
 def test_one_cell_id_in_separate_pieces_is_said_to_look_like_a_semantic_mask(tmp_path, capsys):
     """A 'cell' class that writes every cell as id 1 (a semantic mask) is analysed as one cell
     spanning the crop, with no gap: the build warns, counting its pieces (here those of the

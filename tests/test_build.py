@@ -256,6 +256,29 @@ def test_a_crop_that_fails_its_reanalysis_is_not_published_with_old_results(tmp_
     assert check(load_config(cfg)) == []
 
 
+def test_check_after_a_build_that_set_every_crop_aside_says_why_in_few_lines(tmp_path):
+    """Both crops fail their re-analysis (their data is gone) and are set aside, and the site
+    and the paper are left as they were: check leads with the store's line naming both, and
+    each stale output's line tells the removed crops by folder, not file by file."""
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
+            f"crop2,ph-1,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
+    (tmp_path / "crops.csv").write_text(HEADER + "".join(
+        f"crop{i},ph-1,Liver,{prep},,a,{tmp_path}/gone/crop{i}\n"
+        for i, prep in ((1, "Chemical"), (2, "Rapid HPF"))))
+    assert _build(cfg) == 2   # an error: nothing is left to render
+    lines = check(load_config(cfg))
+    assert "2 of them failed their re-analysis and are kept in" in lines[0]
+    assert "until a build analyses them (crop1, crop2); `sitegen build" in lines[0]
+    for what in ("site", "paper"):
+        stale = [line for line in lines if line.startswith(f"{what} ") and "is stale" in line]
+        assert len(stale) == 1
+        assert "crops/crop1/ removed (" in stale[0] and "crops/crop2/ removed (" in stale[0]
+        assert "crops/crop1/mesh.npz" not in stale[0]
+    assert len(lines) <= 16, "\n".join(lines)
+
+
 def test_a_failed_crop_with_an_entry_but_no_row_leaves_no_entry_and_nothing_set_aside(tmp_path):
     """A manifest entry without its row (an interrupted write) holds nothing to keep: a failed
     re-analysis removes the entry and sets nothing aside."""

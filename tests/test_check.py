@@ -724,35 +724,3 @@ def test_a_stale_output_tells_the_store_s_changes_by_folder():
         "tables/ changed (3 files: 2 changed, 1 removed)", "suite/ added (2 files)"]
     assert _by_folder([]) == []
 
-
-def test_check_after_a_build_that_set_every_crop_aside_says_why_in_few_lines(tmp_path):
-    """Both crops of a built project fail their re-analysis (their data is gone) and are set
-    aside: check leads with the store's line naming them, and each stale output's line tells the
-    removed crops by folder, not file by file."""
-    import subprocess
-    import sys
-
-    def sitegen(*args):
-        return subprocess.run([sys.executable, "-m", "sitegen", *args], cwd=tmp_path / "p",
-                              capture_output=True, text=True)
-
-    subprocess.run([sys.executable, "-m", "sitegen", "new", "p"], cwd=tmp_path, check=True,
-                   capture_output=True)
-    catalog = tmp_path / "p" / "crops.csv"
-    # Small phantoms: the point is the store's state, not the analysis.
-    catalog.write_text(catalog.read_text(encoding="utf-8").replace("size_nm=768", "size_nm=384"),
-                       encoding="utf-8")
-    assert sitegen("build").returncode == 0
-    rows = catalog.read_text(encoding="utf-8").splitlines()
-    gone = [rows[0]] + [",".join(r.split(",")[:-1] + [str(tmp_path / f"gone{i}.zarr")])
-                        for i, r in enumerate(rows[1:])]
-    catalog.write_text("\n".join(gone) + "\n", encoding="utf-8")
-    assert sitegen("build").returncode == 2  # an error: nothing left to render
-    lines = sitegen("check").stdout.splitlines()
-    assert "failed their re-analysis and are kept in" in lines[0]
-    assert "(example1, example2)" in lines[0]
-    for what in ("site", "paper"):
-        stale = next(line for line in lines if line.startswith(f"{what} ") and "is stale" in line)
-        assert "crops/example1/ removed (" in stale and "crops/example2/ removed (" in stale
-        assert "crops/example1/mesh.npz" not in stale
-    assert len(lines) <= 16, "\n".join(lines)

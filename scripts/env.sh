@@ -22,7 +22,10 @@ ensure_venv() {
   fi
   local spec="$ROOT"
   [ -n "$extras" ] && spec="$ROOT[$extras]"
-  "$VENV/bin/python" -m pip install -q -e "$spec"
+  # setuptools tells every editable install of a flat layout to beware of same-named folders
+  # (an "!!" box of twelve lines in the quick start's output): only that notice is silenced.
+  PYTHONWARNINGS="ignore:Editable installation${PYTHONWARNINGS:+,$PYTHONWARNINGS}" \
+    "$VENV/bin/python" -m pip install -q -e "$spec"
 }
 
 # One process per core, up to four: what scripts/build gives `sitegen build --workers` and

@@ -580,10 +580,14 @@ _SHARED = {"suite.surface_sigma_vox": "analysis.surface_sigma_vox"}
 def _provenance(config: Config, store: Store) -> list[str]:
     try:
         catalog = config.load_catalog()
+    except SitegenError as exc:
+        # (Its message names the catalog's file, and each bad row.)
+        return [f"catalog refused (the store is compared with it once it loads): {exc}"]
+    try:
         per_crop = store.read_per_crop()
         manifest = store.read_manifest()
     except SitegenError as exc:
-        return [f"provenance: {exc}"]
+        return [f"store {store.root}: {exc}"]
     lines = []
     rows = {str(r["crop"]): r for _, r in per_crop.iterrows()}
     listed = {e.crop for e in catalog}

@@ -15,6 +15,8 @@ import json
 import os
 import shutil
 
+from pathlib import Path
+
 import pytest
 
 from paper_support import STUDY_CATALOG, StoreValues, aggregate, study_config, study_store
@@ -387,6 +389,21 @@ def test_catalog_that_differs_from_the_store_is_named(tmp_path):
     assert any(f"crop {relabelled['crop']} has tissue" in p and "the catalog says 'Spleen'" in p
                for p in problems)
     assert any("entries for crop(s) not in the catalog" in p and dropped in p for p in problems)
+
+
+def test_a_catalog_that_does_not_load_is_named_before_the_store_is_compared(tmp_path):
+    """A catalog with a bad row: check's first line says the catalog was refused, with the
+    catalog's own message (its file, row and field), and that the store waits for it."""
+    config, store = fresh(tmp_path, manifest=True)
+    lines = Path(STUDY_CATALOG).read_text(encoding="utf-8").splitlines()
+    lines[1] = lines[1].replace(",Chemical,", ",Chemically,").replace(",Rapid HPF,", ",HPF?,")
+    catalog = tmp_path / "catalog.csv"
+    catalog.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    problems = check(study_config(tmp_path, store, catalog=catalog))
+    assert problems[0].startswith("catalog refused (the store is compared with it once it "
+                                  f"loads): {catalog}: row 2 (")
+    assert "field 'prep'" in problems[0]
+    assert not any(p.startswith("provenance") for p in problems)
 
 
 def test_run_check_exit_status(tmp_path):

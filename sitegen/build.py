@@ -338,7 +338,7 @@ def _pieces(cells: np.ndarray) -> int:
     """How many separate pieces (face-connected) the cell voxels of ``cells`` make.
 
     The labels are counted in 16-bit integers where they fit (a crop is labelled at its native
-    resolution: 256 MB at 512^3 against 512 MB in scipy's default int32), else in 32-bit ones.
+    resolution: 256 MB at 512^3 against 512 MB in scipy's default int32), else in wider ones.
     """
     from scipy import ndimage
 

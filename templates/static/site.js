@@ -525,12 +525,8 @@
       var back = text.lastIndexOf(" ", end);
       end = back >= Math.max(start, first + Math.max(best, 1)) ? back : end;
     }
-    words.forEach(function (w) {
-      for (var at = folded.indexOf(w); at >= 0; at = folded.indexOf(w, at + w.length)) {
-        var a = origin(map, at);
-        var b = origin(map, at + w.length);
-        if (a >= start && b <= end) { spans.push([a, b]); }
-      }
+    places.forEach(function (found) {   // every place of every word, as found above
+      found.forEach(function (p) { if (p[0] >= start && p[1] <= end) { spans.push(p); } });
     });
     spans.sort(function (x, y) { return x[0] - y[0] || y[1] - x[1]; });
     var out = document.createElement("span");

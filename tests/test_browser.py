@@ -254,16 +254,14 @@ def test_the_3d_view_replaces_the_poster_at_its_size_and_nothing_moves(server, p
         stats_before = card.locator(".card-stats").evaluate(below)
         page.mouse.move(0, 0)
         poster = _silhouette(_png(viewer.screenshot()))
+        # model-viewer's progress bar is a grey line across the viewer's top: the box measured
+        # is the mesh's, so the bar is given no height. Waiting for it to fade was not enough:
+        # on a slow machine a progress update can arrive after the load and show it again for
+        # a second (CI once outlined the bar and the mesh together, box (0, 0, 376, 186)).
+        viewer.evaluate("v => v.style.setProperty('--progress-bar-height', '0px')")
         _reveal(page, crop)
         page.wait_for_function("v => v.modelIsVisible", arg=viewer.element_handle())
-        # model-viewer's progress bar, a line across the top, has faded out (1.3 s after the
-        # load), and the poster's fade is over.
-        page.wait_for_function("v => { const b = v.shadowRoot.querySelector("
-                               "'#default-progress-bar > .bar'); return !b || "
-                               "getComputedStyle(b).opacity === '0' || "
-                               "b.getBoundingClientRect().width === 0; }",
-                               arg=viewer.element_handle(), timeout=30000)
-        page.wait_for_timeout(500)
+        page.wait_for_timeout(500)  # the poster's fade is over
         assert card.locator(".card-stats").evaluate(below) == stats_before, crop
         page.mouse.move(0, 0)  # no pointer over the viewer
         # On a slow machine the software renderer can still be drawing its first frames: the

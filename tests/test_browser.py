@@ -256,8 +256,9 @@ def test_the_3d_view_replaces_the_poster_at_its_size_and_nothing_moves(server, p
         poster = _silhouette(_png(viewer.screenshot()))
         # model-viewer's progress bar is a grey line across the viewer's top: the box measured
         # is the mesh's, so the bar is given no height. Waiting for it to fade was not enough:
-        # on a slow machine a progress update can arrive after the load and show it again for
-        # a second (CI once outlined the bar and the mesh together, box (0, 0, 376, 186)).
+        # the model shows while the bar is still 0 px wide, and 50 ms later the bar fills the
+        # width at full opacity for a second before it fades (measured 3 of 3 times here). CI
+        # once read two screenshots of it in a row, and outlined bar and mesh together.
         viewer.evaluate("v => v.style.setProperty('--progress-bar-height', '0px')")
         _reveal(page, crop)
         page.wait_for_function("v => v.modelIsVisible", arg=viewer.element_handle())

@@ -489,10 +489,19 @@ def test_an_edit_of_the_configuration_is_reported_once(tmp_path, capsys):
         watching = next(line for line in err.splitlines() if "(Ctrl-C to stop); watching " in line)
         assert watching.endswith(f", {cfg.resolve()}") or watching.endswith(f", {cfg}"), watching
         cfg.write_text('[site]\ntitle = "Another"\n')
-        time.sleep(0.8)  # over a dozen polls after the edit
+        said: list[str] = []
+
+        def reported() -> bool:
+            said.append(capsys.readouterr().err)
+            return "changed; stop and start serve again" in "".join(said)
+
+        # Waited for, not slept on: a loaded machine may take longer than a dozen polls.
+        assert _wait_for(reported)
+        time.sleep(0.8)  # over a dozen polls after it was reported
     finally:
         server.close()
-    assert capsys.readouterr().err.count("changed; stop and start serve again") == 1
+    said.append(capsys.readouterr().err)
+    assert "".join(said).count("changed; stop and start serve again") == 1
 
 
 def test_the_rebuild_holds_the_store_like_a_build(tmp_path):

@@ -167,6 +167,36 @@ def test_every_page_parses_strictly(kind, tmp_path_factory):
         assert sorted({i for i in ids if ids.count(i) > 1}) == [], page.name
 
 
+#: Elements whose text is not prose: "x.Y" there may be a name, not two sentences run together.
+_NOT_PROSE = {"script", "style", "code", "pre", "math", "kbd", "samp"}
+
+
+def _prose(el, skip: bool = False):
+    """The text nodes of ``el`` outside :data:`_NOT_PROSE` elements, each on its own."""
+    skip = skip or (isinstance(el.tag, str) and el.tag in _NOT_PROSE)
+    if not skip and el.text:
+        yield el.text
+    for child in el:
+        yield from _prose(child, skip)
+        if not skip and child.tail:
+            yield child.tail
+
+
+@pytest.mark.parametrize("kind", ["demo", "study"])
+def test_no_sentence_runs_into_the_next(kind, tmp_path_factory):
+    """No text of any page has a full stop, colon or semicolon glued to the next word's capital
+    letter: a template's line break after a {% endif %} is dropped (trim_blocks), and Methods
+    once read "does not depend on the downsampling.A voxel should be" on both sites."""
+    site = built_site(kind, tmp_path_factory).site
+    glued, nodes = [], 0
+    for page in _pages(site):
+        for text in _prose(_parse(page)):
+            nodes += 1
+            glued += [f"{page.relative_to(site)}: ...{text[max(0, m.start() - 30):m.end() + 20]}..."
+                      for m in re.finditer(r"[a-z)][.;:][A-Z]", text)]
+    assert nodes > 1000 and glued == []
+
+
 @pytest.mark.parametrize("kind", ["demo", "study"])
 def test_offline_link_check(kind, tmp_path_factory):
     """Every page-relative href/src (and viewer asset) resolves to a file inside the site, every

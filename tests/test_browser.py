@@ -636,12 +636,19 @@ def _merged_table_styles(page) -> dict[str, list[str]]:
 def test_pages_fit_a_phone_screen(server, page, name):
     """At a small phone's 360 px no page is wider than the screen: wide tables scroll inside
     their own box (the results tables keep their first column in view), figures shrink to fit,
-    and a reference's long DOI or URL breaks (Methods was 383 px wide at 375)."""
+    and a reference's long DOI or URL breaks (Methods was 383 px wide at 375), with the column
+    definitions open as well."""
     page.set_viewport_size({"width": 360, "height": 800})
     page.goto(f"{server}/demo/{REPO}/{name}.html", wait_until="load")
     width = page.evaluate("() => document.documentElement.scrollWidth")
     print(f"\n{name}: document {width} px wide at a 360 px viewport")
     assert width <= 360
+    # So too with every disclosure open: a column's definition naming a function by its dotted
+    # path (sitegen.analysis.curvature.robust_mean_curvature) was 360 px wide in a 342 px box.
+    opened = page.evaluate("() => { const all = document.querySelectorAll('details');"
+                           " all.forEach(d => { d.open = true; }); return all.length; }")
+    width = page.evaluate("() => document.documentElement.scrollWidth")
+    assert width <= 360, f"{width} px with {opened} disclosures open"
     if name == "results":
         # A table keyed by several columns shows their merged label instead, and keeps it in
         # view; the separate key columns are hidden (on a wide screen it is the other way).

@@ -340,12 +340,12 @@ def test_a_p_value_below_a_thousandth_prints_as_less_than_it_in_table_and_pdf(tm
 
 @needs_tex
 @pytest.mark.parametrize("elsewhere, expected", [
-    (0, "fromCellMapground-truthsegmentations[13,14].Thismesh-basedanalysis"),
+    (0, "fromCellMapground-truthsegmentations[1,2].Thismesh-basedanalysis"),
     (55, "fromthesegmentationsthisproject'scatalognames,storedinthelayoutofCellMap'scrops"
-         "[13,14].Thismesh"),
-    (1, "fromCellMapground-truthsegmentations[13,14];1ofthemwasreadfromothersourcesthat"
+         "[1,2].Thismesh"),
+    (1, "fromCellMapground-truthsegmentations[1,2];1ofthemwasreadfromothersourcesthat"
         "thisproject'scatalognames,inthesamelayout.Thismesh"),
-    (2, "[13,14];2ofthemwerereadfromothersources"),
+    (2, "[1,2];2ofthemwerereadfromothersources"),
 ])
 def test_crops_read_from_outside_the_bucket_are_not_called_cellmaps(tmp_path, elsewhere,
                                                                     expected):

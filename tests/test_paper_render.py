@@ -202,7 +202,7 @@ def test_methods_compile_on_the_study(rendered):
     # the per-crop values are imported.
     from sitegen import __version__
 
-    assert f"Thetables,statisticsandfigureswerecomputedwithsitegen{__version__}.Arrays" in words
+    assert f"Thetablesandstatisticswerecomputedwithsitegen{__version__}.Arrays" in words
     # Its region groups name the kidney's tubules, so the region-matched caption spells them out.
     assert "PCTandDCT:theproximalandthedistalconvolutedtubuleofthekidney." in words
     # The wrapper's supplement: the per-crop longtable, a row per crop of the store, over two
@@ -1092,14 +1092,17 @@ def test_the_section_gives_the_sites_address(tmp_path, monkeypatch):
 @needs_tex
 def test_an_address_with_an_underscore_compiles_without_hyperref(tmp_path, monkeypatch):
     """A GitHub Pages project's name may hold an _: in a manuscript without hyperref (the
-    section's own \\url, \\texttt) it printed as a subscript outside math, a fatal error."""
+    section's own \\url, \\texttt) it printed as a subscript outside math, a fatal error, and
+    an address that cannot break must not stand out of its line."""
     config, manuscript, _ = _manuscript(tmp_path)
     monkeypatch.setenv("SITEGEN_SITE_URL", "https://lab.github.io/ecs_study/")
     render_paper(config, Store(config.path("results")), config.path("paper"))
     wrapper = _wrapper().replace(r"\usepackage[hidelinks]{hyperref}", "")
     assert r"\usepackage[hidelinks]{hyperref}" in _wrapper()
-    words = _pdf_words(_compile_manuscript(config, manuscript, wrapper))
-    assert "(https://lab.github.io/ecs_study/)" in words
+    pdf = _compile_manuscript(config, manuscript, wrapper)
+    assert "(https://lab.github.io/ecs_study/)" in _pdf_words(pdf)
+    # Nor past the margin: the plain address cannot break, and once stood out of its line.
+    _assert_clean_log(pdf)
 
 
 @needs_tex

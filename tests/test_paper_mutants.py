@@ -236,13 +236,16 @@ def test_the_outlier_table_gives_the_crops_own_values_beside_its_ratios(study):
     """table-outliers: 'flagged on' names the channel that flagged the crop, as the site's table
     does (crop1118 is flagged on |d| alone, its |H| ratio 0.64 inside the thresholds); under |H|
     and |d|, 'crop' is the crop's own median (its per-crop row), 'x median' its ratio to the group
-    median, 'group median' the group's; n the group's size."""
+    median, 'group median' the group's; n the group's size. No unit over the three: the ratio
+    has none (the caption gives them)."""
     _, config, store = study
     per_crop = store.read_per_crop().set_index("crop")
     outliers = store.read_table("outliers").set_index("crop")
     assert outliers.loc["crop1118", "channel"] == "d"
     assert outliers.loc["crop1044", "channel"] == "both"
     words = {"H": "$|H|$", "d": "$|d|$", "both": "$|H|$ and $|d|$"}
+    # The groups name the quantity without a unit: a ratio sits under each beside two values.
+    _H, _D = "$|H|$", "$|d|$"
     layout = [("", "crop", ("label", "crop")), ("", "tissue", ("label", "tissue")),
               ("", "region group", ("label", "region_group")), ("", "prep", ("label", "prep")),
               ("", "flagged on", lambda r: words[r["channel"]]),

@@ -221,7 +221,10 @@ def _summary_columns(table: str, labels: Sequence[tuple[str, str]]) -> list[Colu
     return cols
 
 
-_H_GROUP = r"$|H|$ (\si{\per\nano\metre})"
+# The outlier table's groups name the quantity alone: each holds a ratio beside two values, so
+# the unit is given where it applies, in the caption (the methods section's), not over all three.
+_H_GROUP = r"$|H|$"
+_D_GROUP = r"$|d|$"
 
 
 def _outlier_columns(per_crop: pd.DataFrame) -> list[Column]:
@@ -245,11 +248,11 @@ def _outlier_columns(per_crop: pd.DataFrame) -> list[Column]:
                group=_H_GROUP),
         Column("group median", True, lambda r: _number("outliers", r, "group_median_H"),
                group=_H_GROUP),
-        Column("crop", True, crop_value("abs_deviation_p50_nm"), group=r"$|d|$ (\si{\nano\metre})"),
+        Column("crop", True, crop_value("abs_deviation_p50_nm"), group=_D_GROUP),
         Column(r"$\times$ median", True, lambda r: _number("outliers", r, "d_ratio"),
-               group=r"$|d|$ (\si{\nano\metre})"),
+               group=_D_GROUP),
         Column("group median", True, lambda r: _number("outliers", r, "group_median_d"),
-               group=r"$|d|$ (\si{\nano\metre})"),
+               group=_D_GROUP),
         Column("$n$", True, lambda r: _number("outliers", r, "group_n")),
     ]
 
@@ -670,6 +673,30 @@ def _header_comment(config: Config, store: Store) -> str:
             "% Do not edit: every number is fmt(store value), rewritten on the next render.\n")
 
 
+def _needs_comment(body: str, macros: set[str]) -> str:
+    """What a manuscript must load before it inputs ``body``, read off the body itself: the
+    packages its commands come from, the numbers.tex macros it quotes (a caption's), and the
+    references it cites. A table input on its own, in a supplement, otherwise fails on the
+    first command it lacks, and paper/README.md is not among the files that travel with it."""
+    used = set(re.findall(r"\\([A-Za-z]+)", body))
+    packages = [package for package, present in (
+        ("booktabs", bool(used & {"toprule", "midrule", "bottomrule", "cmidrule"})),
+        ("siunitx (version 3)", "si" in used or bool(re.search(r"(?<![A-Za-z])S\[", body))),
+        ("longtable", "begin{longtable}" in body),
+        ("array", "arraybackslash" in used or ">{" in body),
+    ) if present]
+    needs = [f"package{'s' if len(packages) > 1 else ''} {', '.join(packages)}"] if packages else []
+    quoted = sorted(used & macros)
+    if quoted:
+        needs.append("numbers.tex input first (for " + ", ".join("\\" + m for m in quoted) + ")")
+    lines = [f"% Needs {'; and '.join(needs)}.\n"] if needs else []
+    cited = sorted(dict.fromkeys(
+        key.strip() for keys in re.findall(r"\\cite\{([^}]*)\}", body) for key in keys.split(",")))
+    if cited:
+        lines.append(f"% It cites {', '.join(cited)} (methods_membrane_topology.bib).\n")
+    return "".join(lines)
+
+
 # ---------------------------------------------------------------------------------------------
 # numbers.tex
 # ---------------------------------------------------------------------------------------------
@@ -917,6 +944,12 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
     written = []
     per_crop = store.read_per_crop()
     parts = _table_parts(store)
+    # The settings as the site quotes them: the store's, where it was computed with others.
+    quoted, _ = quoted_config(config, store.read_manifest())
+    analysis, suite, read_with = quoted.analysis, quoted.suite, quoted.data
+    prefix = config.paper.macro_prefix
+    quantities = collect_quantities(store, analysis, suite, prefix=prefix)
+    macros = {q.macro for q in quantities}
     for name, (columns, rows) in parts.items():
         if not rows:
             # An empty table says what its emptiness means, as the site's does (an empty outlier
@@ -930,7 +963,7 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
                     + _in_one_column(
                         LONG_TABLES[name][0], _longtable(columns, rows, *LONG_TABLES[name]))
                     if name in LONG_TABLES else _tabular(columns, rows))
-        text = header + body + "\n"
+        text = header + _needs_comment(body, macros) + body + "\n"
         written.append(_write_text(out / TABLE_FILES[name], text))
     # A table this store has no rows for (a store without the wider suite) is not left behind
     # from an earlier render, where a manuscript would set another store's numbers under this
@@ -938,11 +971,6 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
     for name, file_name in TABLE_FILES.items():
         if name not in parts:
             (out / file_name).unlink(missing_ok=True)
-    # The settings as the site quotes them: the store's, where it was computed with others.
-    quoted, _ = quoted_config(config, store.read_manifest())
-    analysis, suite, read_with = quoted.analysis, quoted.suite, quoted.data
-    prefix = config.paper.macro_prefix
-    quantities = collect_quantities(store, analysis, suite, prefix=prefix)
     # The suite's statistics go to a file of their own (SUITE_NUMBERS_FILE), where there are any.
     suite_numbers = [q for q in quantities if q.table in SUITE_NUMBER_TABLES]
     measured = has_all_figures(store.read_manifest())

@@ -493,8 +493,11 @@ def suite_parameter_quantities(suite: SuiteParams) -> list[Quantity]:
     out.append(_quantity("SuiteFlatCurvatureDefault", SuiteParams().flat_curvature_per_nm,
                          "parameter", "the default flat cut, the one the study's published "
                          "curvature shares pin down (1/nm)", "constant"))
-    from sitegen.analysis.roughness import TRIM_SCALES
+    from sitegen.analysis.roughness import FACE_TRIM_VOX, TRIM_SCALES
 
+    out.append(_quantity("SuiteMembraneFaceTrimVox", FACE_TRIM_VOX, "parameter",
+                         "the suite's membrane is kept farther than this many voxels from every "
+                         "crop face", "constant"))
     out.append(_quantity("SuiteRoughnessFaceTrim", TRIM_SCALES, "parameter",
                          "a roughness scale s is read farther than this many s from the crop's "
                          "faces", "constant"))

@@ -1312,3 +1312,56 @@ def test_paper_pdf_says_what_tex_warned_of_and_strict_fails_on_it(tmp_path, caps
     assert ("sitegen paper: --strict: writing the paper warned 1 time(s) (above), so it fails; "
             "its outputs are written as without --strict") in err
     assert pdf.is_file()
+
+
+def _needs(text: str) -> tuple[list[str], bool, list[str]]:
+    """A generated table's header, read back: (the packages it names, whether it names
+    numbers.tex, the citation keys it names)."""
+    needs = re.search(r"^% Needs (.*)\.$", text, re.M)
+    packages, numbers = [], False
+    if needs:
+        for part in needs.group(1).split("; and "):
+            if part.startswith("package"):
+                packages = [re.sub(r" \(.*\)$", "", p) for p in part.split(" ", 1)[1].split(", ")]
+            numbers = numbers or part.startswith("numbers.tex input first")
+    cites = re.search(r"^% It cites (.*) \(methods_membrane_topology\.bib\)\.$", text, re.M)
+    return packages, numbers, cites.group(1).split(", ") if cites else []
+
+
+@needs_tex
+def test_each_table_compiles_alone_with_what_its_header_names(rendered, tmp_path):
+    """A table input on its own (a supplement) needs only what its header comment names: an
+    article loading those packages, inputting numbers.tex first where the header says so and
+    holding the references it names, compiles the table with no undefined command or citation.
+    The header is read off the table's commands, so a table that came to need another package
+    or macro says so; before, only paper/README.md did, which does not travel with the files."""
+    config, _, _ = rendered
+    generated = config.path("paper")
+    names = sorted(TABLE_FILES.values())
+    seen_numbers = seen_cites = False
+    for name in names:
+        text = (generated / name).read_text()
+        packages, numbers, cites = _needs(text)
+        assert "booktabs" in packages and "siunitx" in packages, (name, packages)
+        seen_numbers, seen_cites = seen_numbers or numbers, seen_cites or bool(cites)
+        out, paper_dir = tmp_path / name.removesuffix(".tex"), tmp_path / f"{name}-doc"
+        out.mkdir()
+        paper_dir.mkdir()
+        for f in (name, NUMBERS_FILE):
+            shutil.copy(generated / f, out / f)
+        body = (r"\input{\SitegenGenerated numbers}" if numbers else "") + "\n"
+        body += rf"{{\footnotesize\input{{\SitegenGenerated {name.removesuffix('.tex')}}}}}" + "\n"
+        if cites:
+            body += ("\\begin{thebibliography}{9}\n"
+                     + "".join(rf"\bibitem{{{k}}} A reference." + "\n" for k in cites)
+                     + "\\end{thebibliography}\n")
+        (paper_dir / "wrapper.tex").write_text(
+            "\\documentclass{article}\n\\usepackage[a4paper,landscape,margin=1cm]{geometry}\n"
+            + "".join(rf"\usepackage{{{p}}}" + "\n" for p in packages)
+            + "\\begin{document}\n" + body + "\\end{document}\n")
+        pdf = compile_pdf(out, paper_dir=paper_dir)   # raises on an error or an undefined one
+        log = pdf.with_suffix(".log").read_text(errors="replace")
+        assert "Undefined control sequence" not in log and "undefined" not in log.lower(), name
+    # The study's suite table quotes numbers.tex's macros and cites a reference: both kinds of
+    # line are exercised.
+    assert seen_numbers and seen_cites

@@ -102,6 +102,34 @@ def test_the_study_overview_says_which_crops_of_the_manifest_are_not_here():
     assert blank == ["crop1116", "crop1141"]
     assert ("Two crops whose anatomy the published table leaves blank (crop1116 and crop1141) "
             "are labelled from the manifest.") in note
+    # The manifest's voxel_size against the native voxel of the published tables: twice it for
+    # the crops the note names, and the published voxel counts fit the finer voxel (the crop's
+    # extent from the inspection record, its 16 nm shape), a count 8 times too large for the
+    # manifest's.
+    import json
+
+    with open(ref / "results" / "native_volume_fraction.csv", newline="") as fh:
+        native = {r["crop"]: r for r in csv.DictReader(fh)}
+    extent = {r["crop"]: [n * r["voxel_nm"] for n in r["crop_shape_vox"]] for r in json.loads(
+        (ref / "docs" / "membranes" / "manifest_inspect.json").read_text())}
+    twice = []
+    for r in manifest:
+        if r["crop"] not in published:
+            continue
+        voxel, listed = float(native[r["crop"]]["native_voxel_nm"]), float(r["voxel_size"][:-2])
+        assert r["voxel_size"].endswith("nm") and listed in (voxel, 2 * voxel), r["crop"]
+        counted = float(native[r["crop"]]["total_voxels"])
+        assert 0.9 < counted / np.prod([e / voxel for e in extent[r["crop"]]]) < 1.1, r["crop"]
+        if listed != voxel:
+            twice.append((r["tissue"], r["prep"], voxel, listed))
+    assert len(twice) == 21 and {t[:2] for t in twice} == {
+        ("Cortex", "Chemical"), ("Kidney", "Chemical"), ("Liver", "Chemical")}
+    assert {t[2:] for t in twice} == {(2.0, 4.0), (4.0, 8.0)}
+    assert native["crop1034"]["total_voxels"] == str(400 ** 3) and extent["crop1034"] == [800.0] * 3
+    assert ("For the 21 Chemical crops of Cortex, Kidney and Liver the manifest's voxel size is "
+            "twice the voxel of their labels (4 nm for labels at 2 nm, 8 nm for labels at 4 nm): "
+            "the study's published voxel counts are those of the finer voxel (crop1034, 800 nm on "
+            "a side, has 400³ of them), so the sizes quoted here are the labels'.") in note
 
 
 def test_demo_catalog_covers_every_tissue_and_prep():

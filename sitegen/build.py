@@ -437,6 +437,8 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
     if scheduler and workers > 1:
         raise SitegenError("choose either --workers (local processes) or --scheduler (a Dask "
                            "cluster), not both")
+    if scheduler:
+        _check_scheduler_address(scheduler)
     versions = (freshness.code_version(), freshness.suite_code_version())
     manifest = store.read_manifest()
     rows = set(store.read_per_crop()["crop"]) if store.has_per_crop() else set()
@@ -671,6 +673,23 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         for job in jobs:
             handle(_analyze_job(job))
     return outcomes
+
+
+def _check_scheduler_address(address: str) -> None:
+    """Refuse an address that names no scheduler (no port, say) before anything runs: given one,
+    distributed's Client fails half-way through its start, and its clean-up then waits a minute
+    and prints a traceback at exit."""
+    try:
+        from distributed.comm import parse_address, parse_host_port
+    except ImportError as exc:  # pragma: no cover - distributed is a declared dependency
+        raise SitegenError("--scheduler needs the 'distributed' package") from exc
+    try:
+        scheme, location = parse_address(address)
+        if scheme != "inproc":
+            parse_host_port(location)
+    except ValueError as exc:
+        raise SitegenError(f"--scheduler {address!r} is not a Dask scheduler's address ({exc}): "
+                           "write it as tcp://HOST:PORT, e.g. tcp://10.0.0.5:8786") from None
 
 
 def _run_on_dask(address: str, jobs: list, handle, connect_timeout_s: float) -> None:

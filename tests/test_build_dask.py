@@ -94,6 +94,20 @@ def test_an_unreachable_scheduler_is_one_clear_error(tmp_path):
     assert not (tmp_path / "results" / "membrane_topology_per_crop.csv").exists()
 
 
+@pytest.mark.parametrize("address", ["nonsense", "tcp://10.0.0.5", "10.0.0.5:port"])
+def test_an_address_that_names_no_scheduler_is_refused_before_anything_runs(tmp_path, capsys,
+                                                                           address):
+    """An address without a port (or with a port that is not a number) is refused at once, in
+    one line that says how to write one: distributed's Client, given it, failed half-way
+    through its start, and its clean-up then waited 60 s and printed a traceback at exit."""
+    cfg = _project(tmp_path, _rows(1))
+    assert _build(cfg, "--scheduler", address) == 2
+    err = capsys.readouterr().err
+    assert f"--scheduler {address!r} is not a Dask scheduler's address" in err, err
+    assert "write it as tcp://HOST:PORT" in err and "Traceback" not in err
+    assert not (tmp_path / "results" / "membrane_topology_per_crop.csv").exists()
+
+
 def test_workers_and_scheduler_together_are_refused(tmp_path, capsys):
     cfg = _project(tmp_path, _rows(1))
     assert _build(cfg, "--workers", "2", "--scheduler", "tcp://127.0.0.1:1") == 2

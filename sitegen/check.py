@@ -627,8 +627,8 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
     # The build's own notion of a crop's inputs, so that check and build agree on freshness.
     from sitegen.freshness import (DATA_CHANGED, DATA_UNREADABLE, code_version,
                                    crop_data_changed, crop_fingerprint, recorded_spelling,
-                                   source_identity, suite_code_version, suite_dict,
-                                   suite_fingerprint)
+                                   source_differences, source_identity, suite_code_version,
+                                   suite_dict, suite_fingerprint)
 
     params = dataclasses.asdict(config.analysis)
     version = code_version()
@@ -669,11 +669,12 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
             respelled.append(entry.crop)
         judged = was or entry
         diffs = []
-        for key, what, now_record, prefix in (
-                ("source", "the source", source_identity(judged, config), "source."),
-                ("params", "the [analysis] parameters", params, "analysis.")):
+        for key, what, now_record, differences in (
+                ("source", "the source", source_identity(judged, config), source_differences),
+                ("params", "the [analysis] parameters", params,
+                 lambda then, now: field_differences(then, now, "analysis."))):
             if isinstance(got.get(key), Mapping):
-                diffs += field_differences(got[key], now_record, prefix)
+                diffs += differences(got[key], now_record)
             else:   # one cause, not a line for every field the record would hold
                 diffs.append((f"no record of {what}", "", ""))
         if "suite" in got:  # recorded since the suite's parameters could differ per crop

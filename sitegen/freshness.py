@@ -91,6 +91,22 @@ def suite_dict(config: Config) -> dict[str, Any]:
             "surface_sigma_vox": config.analysis.surface_sigma_vox}
 
 
+#: The fields of :func:`source_identity` that are settings of ``sitegen.toml``, by the name the
+#: file gives them: a build's or check's line names ``data.ecs_classes``, the key a user edits,
+#: not the record's ``source.ecs_classes``.
+SETTING_NAMES = {"source.ecs_classes": "data.ecs_classes", "source.scale": "data.scale"}
+
+
+def source_differences(then: Mapping[str, Any],
+                       now: Mapping[str, Any]) -> list[tuple[str, str, str]]:
+    """``field_differences`` of two source identities, each named as a user knows it
+    (:data:`SETTING_NAMES`; the other fields keep their ``source.`` name)."""
+    from .records import field_differences
+
+    return [(SETTING_NAMES.get(name, name), was, is_now)
+            for name, was, is_now in field_differences(then, now, "source.")]
+
+
 def source_identity(entry: CatalogEntry, config: Config) -> dict[str, Any]:
     """What identifies the crop's input: its source, and which classes and level are read."""
     identity = {
@@ -177,7 +193,7 @@ def stale_reasons(config: Config, entry: CatalogEntry, recorded: Mapping[str, An
     then_source, now_source = recorded.get("source"), source_identity(entry, config)
     if then_source != now_source:
         # Which part, as check names it: a [data] edit is not "its source changed".
-        parts = (field_differences(then_source, now_source, "source.")
+        parts = (source_differences(then_source, now_source)
                  if isinstance(then_source, Mapping) else [("source.source", "", "")])
         for name, then, now in parts:
             if (name == "source.generator" and isinstance(then_source, Mapping)

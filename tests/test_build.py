@@ -1105,7 +1105,7 @@ def test_check_finds_the_site_stale_after_an_edit_of_a_page_a_template_or_a_sett
     # shows that store as it is, is not called stale besides.
     for section, line, key in (("suite", "flat_curvature_per_nm = 0.003", "suite.flat_curvature_per_nm"),
                                ("analysis", "protrusion_sigma_nm = 80.0", "analysis.protrusion_sigma_nm"),
-                               ("data", "ecs_classes = [\"ecs\", \"bm\"]", "source.ecs_classes")):
+                               ("data", "ecs_classes = [\"ecs\", \"bm\"]", "data.ecs_classes")):
         cfg.write_text(base + f"[{section}]\n{line}\n")
         problems = check(load_config(cfg))
         assert any(problem.startswith("manifest ") and f"computed with {key} = " in problem
@@ -1946,7 +1946,7 @@ def test_the_log_says_why_each_crop_runs_again(tmp_path, capsys, monkeypatch):
     cfg.write_text(cfg.read_text() + '[data]\necs_classes = ["ecs", "bm"]\n')
     assert _build(cfg) == 0
     err = capsys.readouterr().err
-    assert ('\n  source.ecs_classes ["ecs"] -> ["ecs", "bm"]: 3 crop(s) (crop1, crop2, crop3)\n'
+    assert ('\n  data.ecs_classes ["ecs"] -> ["ecs", "bm"]: 3 crop(s) (crop1, crop2, crop3)\n'
             in err), err
     assert "its source changed" not in err
 
@@ -2180,7 +2180,7 @@ def test_a_render_only_build_quotes_the_data_settings_its_crops_were_read_with(t
     assert 'data-ecs-classes="ecs"' in page and "read at level <code>s0</code>" in page
     assert "basement membrane\ncounts as ECS where it is annotated" not in page
     assert r"\SitegenEcsHasBmfalse" in numbers.read_text()
-    assert any("source.ecs_classes" in line for line in check(load_config(cfg)))
+    assert any("data.ecs_classes" in line for line in check(load_config(cfg)))
     # Without records (the store's entries gone, as for imported rows) the configuration speaks.
     store = Store(tmp_path / "results")
     manifest = store.read_manifest()

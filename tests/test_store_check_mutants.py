@@ -650,7 +650,7 @@ def test_check_names_a_source_that_differs(project):
     n = _edit_entries(store, lambda c, e: e["source"].update(scale="s9"))
     _restamp(config, store)
     lines = [p for p in check(config) if p.startswith("manifest ")]
-    assert len(lines) == 1 and f"{n} crop(s) were computed with source.scale = \"s9\"" in lines[0], lines
+    assert len(lines) == 1 and f"{n} crop(s) were computed with data.scale = \"s9\"" in lines[0], lines
 
 
 def test_an_empty_output_folder_is_not_rendered(project):

@@ -944,16 +944,22 @@ def suite_tables(suite: dict[str, pd.DataFrame], per_crop: pd.DataFrame) -> dict
     return out
 
 
-def render(config: Config, store, catalog: Catalog | None) -> None:
+def render(config: Config, store, catalog: Catalog | None, *, render_only: bool = False) -> None:
     """Render the site and the paper's generated files from the store alone."""
+    from .check import _for_this_configuration
     from .render.latexmk import PDF_FILE, pdf_staleness
     from .render.paper import render_paper
     from .render.site import render_site
 
     site = config.path("site")
     written = render_site(config, store, catalog, site, log=log)
-    # Where to look: the pages open from the folder as they are (every link is relative).
-    log(f"site: {len(written)} files in {site} (open {site / 'index.html'}, or `sitegen serve`)")
+    # Where to look: the pages open from the folder as they are (every link is relative). The
+    # serve command is this build's: its configuration, and no analysis where it did none (the
+    # study's crops are not read from here).
+    serve = "`sitegen serve" + (" --render-only" if render_only else "") + "`"
+    (where,) = _for_this_configuration(
+        [f"site: {len(written)} files in {site} (open {site / 'index.html'}, or {serve})"], config)
+    log(where)
     written = render_paper(config, store, config.path("paper"))
     log(f"paper: {len(written)} files in {config.path('paper')}")
     stale_pdf = pdf_staleness(config.path("paper"))
@@ -1097,7 +1103,7 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
             f"paper: {few(missing)}; "
             + "; ".join(why))
     if render_outputs:
-        render(config, store, catalog)
+        render(config, store, catalog, render_only=render_only)
     if failed:
         log(f"{len(failed)} of {len(entries)} crops failed: {', '.join(o.crop for o in failed)}")
         for reason, crops in shared_failures(failed):

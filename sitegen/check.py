@@ -177,7 +177,10 @@ def _for_this_configuration(lines: list[str], config: Config) -> list[str]:
         shown = source.relative_to(Path.cwd().resolve()).as_posix()
     except ValueError:
         shown = str(source)
-    command = re.compile(r"`sitegen (build|paper|measure)([^`]*)`")
+    import shlex
+
+    command = re.compile(r"`sitegen (build|paper|measure|serve)([^`]*)`")
+    shown = shlex.quote(shown)   # to be run as written, in a folder whose name has a space
     return [command.sub(lambda m: f"`sitegen {m[1]}{m[2]} --config {shown}`",
                         line.replace("sitegen.toml [", f"{source.name} ["))
             for line in lines]

@@ -40,6 +40,23 @@ def _build(cfg, *extra):
     return main(["build", "--config", str(cfg), *extra])
 
 
+def test_the_build_says_how_to_serve_this_project(tmp_path, capsys, monkeypatch):
+    """The build's last line names the serve command for what it built: with its --config
+    where that is not ./sitegen.toml (a plain `sitegen serve` served the project beside it),
+    and --render-only after a render-only build (the study's crops are not read from here)."""
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n"])
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    assert _build(cfg) == 0
+    assert f"or `sitegen serve --config {cfg.resolve()}`)" in capsys.readouterr().err
+    assert _build(cfg, "--render-only") == 0
+    assert f"or `sitegen serve --render-only --config {cfg.resolve()}`)" in capsys.readouterr().err
+    monkeypatch.chdir(cfg.parent)
+    assert _build(cfg, "--render-only") == 0
+    assert "or `sitegen serve --render-only`)" in capsys.readouterr().err
+
+
 def test_relabelling_and_removing_crops_follow_the_catalog(tmp_path, capsys):
     rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
             f"crop2,ph-1,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"]

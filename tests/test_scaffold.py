@@ -41,7 +41,10 @@ def test_a_new_project_builds_and_checks_clean_and_says_what_comes_next(tmp_path
     # its tissue one of the study's), and the log ends by saying where to look.
     err = capsys.readouterr().err
     assert "warning" not in err
-    assert f"files in {project / 'site'} (open {project / 'site' / 'index.html'}, or `sitegen serve`)" in err
+    # The serve command names this project's configuration, quoted as a shell needs it.
+    config_arg = shlex.quote(str(project / "sitegen.toml"))
+    assert (f"files in {project / 'site'} (open {project / 'site' / 'index.html'}, or `sitegen "
+            f"serve --config {config_arg}`)") in err
     assert (project / "site" / "index.html").is_file()
     assert (project / "paper" / "generated" / "numbers.tex").is_file()
     assert sorted(Store(config.path("results")).read_per_crop()["crop"]) == ["example1",

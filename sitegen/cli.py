@@ -77,7 +77,8 @@ def make_parser() -> argparse.ArgumentParser:
 
     paper = verbs.add_parser(
         "paper", help="write LaTeX tables and number macros from the results store",
-        description="Write paper/generated/ (LaTeX tables and number macros) from the store.",
+        description="Write the paper's generated folder ([paths] paper, default "
+                    "paper/generated/: LaTeX tables and number macros) from the store.",
     )
     _common(paper, paths=("results", "paper"))
     paper.add_argument("--pdf", action="store_true", help="also compile the methods section with latexmk")
@@ -88,7 +89,9 @@ def make_parser() -> argparse.ArgumentParser:
     serve = verbs.add_parser(
         "serve", help="build, serve the site on 127.0.0.1 and rebuild on change",
         description="Build the site, serve it on 127.0.0.1, and rebuild the site and the paper's "
-                    "files when content, templates or results change; open pages reload "
+                    "files when the content, templates, catalog or results change (an edit "
+                    "of sitegen.toml is reported: start serve again to apply it); open pages "
+                    "reload "
                     "themselves after a rebuild, and show the error of one that failed.",
     )
     _common(serve)
@@ -104,7 +107,8 @@ def make_parser() -> argparse.ArgumentParser:
 
     check = verbs.add_parser(
         "check", help="fail when the site or the paper is stale or disagrees with the store",
-        description="Exit non-zero, with a list, when the site or paper/generated/ is older than the "
+        description="Exit 1, with a list, when the site or the paper's generated folder is older "
+                    "than the "
                     "store, when a number differs between them, when one of their files is not as "
                     "sitegen wrote it, or when the store's manifest does not match the catalog and "
                     "parameters.",

@@ -1217,7 +1217,9 @@ def test_search_finds_a_crop_and_a_methods_section_and_goes_there(server, page):
 def test_search_matches_every_word_whatever_the_case_and_marks_them(server, page):
     """A result holds every word of the query, found without regard to case; the words are
     marked in its snippet; a page's own heading outranks a passing mention (Liver HPF crops
-    first for "liver hpf", and each of them is one)."""
+    first for "liver hpf", and each of them is one). A snippet shows every word: where no
+    stretch short enough holds them all, a piece around each (the Overview says "hpf" early
+    and "Liver" in a later note, and showed "hpf" alone)."""
     page.goto(f"{server}/study/{REPO}/index.html", wait_until="load")
     page.fill("#sitegen-search-input", "LIVER hpf")
     page.wait_for_selector("#sitegen-search-results li")

@@ -479,7 +479,7 @@
 
   // About 140 characters of the section's text, the words marked: around the shortest stretch
   // that holds every word where one fits the snippet (a section that says "Liver" early and
-  // "Rapid HPF" much later showed only the first), else around the first word found.
+  // "Rapid HPF" much later showed only the first), else a piece around each word.
   function snippet(entry, words) {
     var text = entry.e.t || "";
     var map = entryText(entry);
@@ -514,36 +514,69 @@
     });
     // Cut at spaces, so that no word is shown in part; less lead before a stretch of every
     // word, so that the whole stretch fits.
-    var lead = best >= 0 ? Math.max(0, Math.min(50, 130 - best)) : 50;
+    var windows;
+    var seen = places.filter(function (found) { return found.length; });
+    if (best < 0 && seen.length > 1) {
+      // No stretch that fits holds every word: a shorter piece around the first place of each,
+      // joined by an ellipsis, so that the result shows why it matched (the Overview's "hpf"
+      // early and "Liver" in a later note showed "hpf" alone).
+      var size = Math.max(60, Math.floor(140 / seen.length));
+      windows = seen.map(function (found) { return found[0]; })
+        .sort(function (x, y) { return x[0] - y[0]; })
+        .map(function (p) { return cut(text, p[0], 20, size, p[1] - p[0]); })
+        .reduce(function (merged, w) {
+          var last = merged[merged.length - 1];
+          if (last && w[0] <= last[1]) { last[1] = Math.max(last[1], w[1]); } else { merged.push(w); }
+          return merged;
+        }, []);
+    } else {
+      var lead = best >= 0 ? Math.max(0, Math.min(50, 130 - best)) : 50;
+      windows = [cut(text, first, lead, 140, best)];
+    }
+    places.forEach(function (found) {   // every place of every word, as found above
+      found.forEach(function (p) {
+        var inside = windows.some(function (w) { return p[0] >= w[0] && p[1] <= w[1]; });
+        if (inside) { spans.push(p); }
+      });
+    });
+    spans.sort(function (x, y) { return x[0] - y[0] || y[1] - x[1]; });
+    var out = document.createElement("span");
+    out.className = "search-snippet";
+    var end = 0;
+    windows.forEach(function (w, n) {
+      if (n > 0) { out.appendChild(document.createTextNode(" … ")); }
+      else if (w[0] > 0) { out.appendChild(document.createTextNode("… ")); }
+      var pos = w[0];
+      spans.forEach(function (sp) {
+        if (sp[0] < pos || sp[1] > w[1]) { return; }   // inside a word marked already, or beyond
+        out.appendChild(document.createTextNode(text.slice(pos, sp[0])));
+        var mark = document.createElement("mark");
+        mark.textContent = text.slice(sp[0], sp[1]);
+        out.appendChild(mark);
+        pos = sp[1];
+      });
+      out.appendChild(document.createTextNode(text.slice(pos, w[1])));
+      end = w[1];
+    });
+    if (end < text.length) { out.appendChild(document.createTextNode(" …")); }
+    return out;
+  }
+
+  // [start, end) of a piece of ``text`` of about ``length`` characters from ``lead`` before
+  // ``first``, cut at spaces so that no word is shown in part, and keeping the ``keep``
+  // characters from ``first`` on (a word, or the stretch of every word).
+  function cut(text, first, lead, length, keep) {
     var start = first < 0 ? 0 : Math.max(0, first - lead);
     if (start > 0) {
       var space = text.indexOf(" ", start - 1);
       start = space < 0 || space >= first ? start : space + 1;
     }
-    var end = Math.min(text.length, start + 140);
+    var end = Math.min(text.length, start + length);
     if (end < text.length) {
       var back = text.lastIndexOf(" ", end);
-      end = back >= Math.max(start, first + Math.max(best, 1)) ? back : end;
+      end = back >= Math.max(start, first + Math.max(keep, 1)) ? back : end;
     }
-    places.forEach(function (found) {   // every place of every word, as found above
-      found.forEach(function (p) { if (p[0] >= start && p[1] <= end) { spans.push(p); } });
-    });
-    spans.sort(function (x, y) { return x[0] - y[0] || y[1] - x[1]; });
-    var out = document.createElement("span");
-    out.className = "search-snippet";
-    if (start > 0) { out.appendChild(document.createTextNode("… ")); }
-    var pos = start;
-    spans.forEach(function (sp) {
-      if (sp[0] < pos) { return; }   // inside a word marked already
-      out.appendChild(document.createTextNode(text.slice(pos, sp[0])));
-      var mark = document.createElement("mark");
-      mark.textContent = text.slice(sp[0], sp[1]);
-      out.appendChild(mark);
-      pos = sp[1];
-    });
-    out.appendChild(document.createTextNode(text.slice(pos, end)));
-    if (end < text.length) { out.appendChild(document.createTextNode(" …")); }
-    return out;
+    return [start, end];
   }
 
   // The count is a live region outside the panel, so that a screen reader hears it as it

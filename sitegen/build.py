@@ -697,11 +697,9 @@ def _run_on_dask(address: str, jobs: list, handle, connect_timeout_s: float) -> 
     ``handle`` as it completes. A task whose worker died fails only its own crop."""
     import uuid
 
-    try:
-        from distributed import Client
-        from distributed import as_completed as completed
-    except ImportError as exc:  # pragma: no cover - distributed is a declared dependency
-        raise SitegenError("--scheduler needs the 'distributed' package") from exc
+    from distributed import Client   # present: _check_scheduler_address imported it first
+    from distributed import as_completed as completed
+
     try:
         client = Client(address, timeout=connect_timeout_s, set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:
@@ -946,7 +944,6 @@ def suite_tables(suite: dict[str, pd.DataFrame], per_crop: pd.DataFrame) -> dict
 
 def render(config: Config, store, catalog: Catalog | None, *, render_only: bool = False) -> None:
     """Render the site and the paper's generated files from the store alone."""
-    from .check import _for_this_configuration
     from .render.latexmk import PDF_FILE, pdf_staleness
     from .render.paper import render_paper
     from .render.site import render_site
@@ -957,8 +954,8 @@ def render(config: Config, store, catalog: Catalog | None, *, render_only: bool 
     # serve command is this build's: its configuration, and no analysis where it did none (the
     # study's crops are not read from here).
     serve = "`sitegen serve" + (" --render-only" if render_only else "") + "`"
-    (where,) = _for_this_configuration(
-        [f"site: {len(written)} files in {site} (open {site / 'index.html'}, or {serve})"], config)
+    (where,) = config.advice(
+        [f"site: {len(written)} files in {site} (open {site / 'index.html'}, or {serve})"])
     log(where)
     written = render_paper(config, store, config.path("paper"))
     log(f"paper: {len(written)} files in {config.path('paper')}")

@@ -159,31 +159,7 @@ def check(config: Config) -> list[str]:
     problems += _site_problems(config, store, quantities, macros,
                                explained=_store_moved(site_stale))
     problems += _site_copies(config, store, explained=_store_moved(site_stale))
-    return _for_this_configuration(problems, config)
-
-
-def _for_this_configuration(lines: list[str], config: Config) -> list[str]:
-    """The lines with their advice fitted to a configuration other than ``./sitegen.toml``: each
-    suggested command gets its ``--config``, and a changed setting is named in that file, so
-    that the advice, run as written, renders this project and not the one beside it."""
-    import re
-
-    if config.source is None:
-        return lines
-    source = Path(config.source).resolve()
-    if source == (Path.cwd() / "sitegen.toml").resolve():
-        return lines
-    try:
-        shown = source.relative_to(Path.cwd().resolve()).as_posix()
-    except ValueError:
-        shown = str(source)
-    import shlex
-
-    command = re.compile(r"`sitegen (build|paper|measure|serve)([^`]*)`")
-    shown = shlex.quote(shown)   # to be run as written, in a folder whose name has a space
-    return [command.sub(lambda m: f"`sitegen {m[1]}{m[2]} --config {shown}`",
-                        line.replace("sitegen.toml [", f"{source.name} ["))
-            for line in lines]
+    return config.advice(problems)
 
 
 def _site_copies(config: Config, store: Store, explained: bool = False) -> list[str]:

@@ -35,6 +35,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+import shlex
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -301,6 +302,26 @@ class Config:
             if path == folder or folder in path.parents:
                 return ("is" if path == folder else "holds"), self._PROTECTED[name], path
         return None
+
+    def advice(self, lines: list[str]) -> list[str]:
+        """The lines with their advice fitted to a configuration other than ``./sitegen.toml``:
+        each suggested command gets its ``--config``, and a changed setting is named in that
+        file, so that the advice, run as written, works on this project and not the one beside
+        it."""
+        if self.source is None:
+            return lines
+        source = Path(self.source).resolve()
+        if source == (Path.cwd() / "sitegen.toml").resolve():
+            return lines
+        try:
+            shown = source.relative_to(Path.cwd().resolve()).as_posix()
+        except ValueError:
+            shown = str(source)
+        command = re.compile(r"`sitegen (build|paper|measure|serve)([^`]*)`")
+        shown = shlex.quote(shown)   # to be run as written, in a folder whose name has a space
+        return [command.sub(lambda m: f"`sitegen {m[1]}{m[2]} --config {shown}`",
+                            line.replace("sitegen.toml [", f"{source.name} ["))
+                for line in lines]
 
     def named(self, name: str) -> str:
         """How an error names path ``name``: as the command line gave it (``--site /x``), or as

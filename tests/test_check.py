@@ -671,8 +671,6 @@ def test_the_advice_names_the_configuration_in_use(tmp_path, monkeypatch):
     """With a configuration other than ./sitegen.toml, every command check suggests carries its
     --config (run as written, it would otherwise render the project of ./sitegen.toml), and a
     changed setting is named in that file; with ./sitegen.toml the advice is left as it is."""
-    from sitegen.check import _for_this_configuration
-
     config, store = fresh(tmp_path)
     (store.root / "membrane_topology_per_crop.csv").touch()
     other = dataclasses.replace(config, source=tmp_path / "conf" / "study2.toml")
@@ -680,14 +678,14 @@ def test_the_advice_names_the_configuration_in_use(tmp_path, monkeypatch):
              "rendered (sitegen.toml [site] changed); run `sitegen build --render-only`",
              "store /r: 1 catalog crop(s) have no row (c1); `sitegen build` analyses them"]
     monkeypatch.chdir(tmp_path)
-    assert _for_this_configuration(lines, other) == [
+    assert other.advice(lines) == [
         "site /x is stale: its pages, templates, catalog or settings changed since it was "
         "rendered (study2.toml [site] changed); run `sitegen build --render-only --config "
         "conf/study2.toml`",
         "store /r: 1 catalog crop(s) have no row (c1); `sitegen build --config conf/study2.toml` "
         "analyses them"]
     here = dataclasses.replace(config, source=tmp_path / "sitegen.toml")
-    assert _for_this_configuration(lines, here) == lines
+    assert here.advice(lines) == lines
     # And check itself: a store touched after the render, advice for this configuration.
     problems = check(other)
     assert any(p.endswith("run `sitegen build --render-only --config conf/study2.toml`")

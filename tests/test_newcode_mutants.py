@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from sitegen.check import _for_this_configuration, _stale
+from sitegen.check import _stale
 from sitegen.config import DataConfig
 from sitegen.errors import ConfigError
 from sitegen.render.quantities import quoted_data
@@ -110,7 +110,7 @@ def test_the_advice_to_measure_carries_the_configuration_too(tmp_path, monkeypat
     """'each suggested command gets its --config': build, paper and measure alike."""
     monkeypatch.chdir(tmp_path)
     config = _config_from(tmp_path / "other.toml")
-    assert _for_this_configuration(["run `sitegen measure`"], config) == [
+    assert config.advice(["run `sitegen measure`"]) == [
         "run `sitegen measure --config other.toml`"]
 
 
@@ -123,7 +123,7 @@ def test_a_configuration_outside_the_working_folder_is_named_by_its_full_path(tm
     monkeypatch.chdir(here)
     source = (tmp_path / "elsewhere" / "study.toml").resolve()
     config = _config_from(source)
-    assert _for_this_configuration(["run `sitegen build`"], config) == [
+    assert config.advice(["run `sitegen build`"]) == [
         f"run `sitegen build --config {source}`"]
 
 

@@ -65,15 +65,18 @@ STORE_MOVED = "the store changed since it was rendered"
 _LABELS = ("tissue", "prep", "region_group", "anatomy")
 
 
-def run_check(config: Config, *, out: TextIO | None = None) -> int:
+def run_check(config: Config, *, out: TextIO | None = None, note: str = "") -> int:
     """Print :func:`check`'s problems, one a line (to ``out``, default the current stdout); 0
-    when there is none, else 1."""
+    when there is none, else 1. A ``note`` on what is most likely wrong (run outside a project,
+    no sitegen.toml) follows the problems on stderr, unless one of them already said it."""
     out = sys.stdout if out is None else out
     problems = check(config)
     for line in problems:
         print(line, file=out)
     if not problems:
         print("sitegen check: site, paper and store agree", file=out)
+    elif note and not any("run sitegen in the project's folder" in line for line in problems):
+        print(f"sitegen check: note: {note}", file=sys.stderr)
     return 1 if problems else 0
 
 

@@ -289,10 +289,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.verb == "check":
             from .check import run_check
 
-            status = run_check(config)
-            if status and _no_config_hint(args):
-                print(f"sitegen check: note: {_no_config_hint(args)}", file=sys.stderr)
-            return status
+            # The note closes a failed check, unless a line of it already gave that advice.
+            return run_check(config, note=_no_config_hint(args))
     except SitegenError as exc:
         hint = _no_config_hint(args)
         print(f"sitegen {args.verb}: error: {exc}" + (f" ({hint})" if hint else ""),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -296,15 +297,25 @@ def test_a_run_without_a_config_says_which_defaults_it_uses(tmp_path, monkeypatc
     says what is most likely wrong (the folder), not only what the defaults lack; with a
     sitegen.toml there, or --config, the error is the plain one."""
     monkeypatch.chdir(tmp_path)
-    for verb, status in (("check", 1), ("paper", 2)):
-        assert main([verb]) == status
-        err = capsys.readouterr().err
-        assert f"no sitegen.toml in {tmp_path}: using the built-in defaults" in err
-        error = err.rstrip().splitlines()[-1]
-        assert error.startswith(f"sitegen {verb}: ")
-        hint = (f"no sitegen.toml in {tmp_path}, so this ran on the built-in defaults: run "
-                "sitegen in the project's folder, or name its file with --config")
-        assert error.endswith(f"note: {hint}" if verb == "check" else f" ({hint})"), error
+    hint = (f"no sitegen.toml in {tmp_path}, so this ran on the built-in defaults: run "
+            "sitegen in the project's folder, or name its file with --config")
+    assert main(["paper"]) == 2
+    err = capsys.readouterr().err
+    assert f"no sitegen.toml in {tmp_path}: using the built-in defaults" in err
+    error = err.rstrip().splitlines()[-1]
+    assert error.startswith("sitegen paper: error: ") and error.endswith(f" ({hint})"), error
+    # check's one problem here gives that advice itself, and no closing note repeats it ...
+    assert main(["check"]) == 1
+    said = capsys.readouterr()
+    assert f"no sitegen.toml in {tmp_path}: using the built-in defaults" in said.err
+    assert (said.out + said.err).count("run sitegen in the project's folder") == 1, said
+    # ... while with the defaults' catalog here, its problem is the store's, and the note follows.
+    (tmp_path / "content").mkdir()
+    shutil.copy(ROOT / "content" / "crops_demo.csv", tmp_path / "content")
+    assert main(["check"]) == 1
+    said = capsys.readouterr()
+    assert "no per-crop table" in said.out and "project's folder" not in said.out, said
+    assert said.err.rstrip().splitlines()[-1] == f"sitegen check: note: {hint}", said.err
     (tmp_path / "sitegen.toml").write_text("", encoding="utf-8")
     assert main(["paper"]) == 2
     assert "so this ran on the built-in defaults" not in capsys.readouterr().err

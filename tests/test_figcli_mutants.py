@@ -686,7 +686,7 @@ def test_check_and_measure_exit_with_their_own_status(cfg, monkeypatch):
     import sitegen.check
     from sitegen.cli import main
 
-    monkeypatch.setattr(sitegen.check, "run_check", lambda config: 1)
+    monkeypatch.setattr(sitegen.check, "run_check", lambda config, note="": 1)
     monkeypatch.setattr(sitegen.build, "measure", lambda config: 1)
     assert main(["check", "--config", str(cfg)]) == 1
     assert main(["measure", "--config", str(cfg)]) == 1

@@ -349,9 +349,16 @@ def sync_with_catalog(store, catalog: Catalog, *, analysing: Iterable[str] = ())
     rows = store.read_per_crop()
     changed = []
     for column in CATALOG_COLUMNS:
+        want = rows["crop"].map(lambda c: getattr(entries[c], column))
+        if column == "dataset" and column not in rows.columns:
+            # An imported table (the study's published one) names no volume: the catalog's is
+            # written in, so that the paper, which reads the store alone, can count the
+            # groups cut from a single volume as the site does.
+            rows[column] = want
+            changed.append(f"{column} of every crop")
+            continue
         if column not in rows.columns:
             continue
-        want = rows["crop"].map(lambda c: getattr(entries[c], column))
         have = rows[column].astype("string").fillna("")
         differ = (have != want).to_numpy()
         if differ.any():

@@ -737,6 +737,13 @@ def channel_concordance(per_crop: pd.DataFrame) -> tuple[float, int]:
     return float(spearmanr(h[both], d[both]).statistic), n
 
 
+def volumes_per_group(per_crop: pd.DataFrame) -> pd.Series:
+    """Per (tissue, prep): how many FIB-SEM volumes (the catalog's ``dataset``) its crops were
+    cut from. Where it is one, the crops share one animal, preparation run and imaging, and a
+    difference between the preparations cannot be told apart from one between two samples."""
+    return per_crop.groupby(["tissue", "prep"], sort=True)["dataset"].nunique()
+
+
 def gap_at_floor(per_crop: pd.DataFrame, working_voxel_nm: float) -> pd.DataFrame:
     """Per (tissue, prep): crops with a median gap, and those whose median gap is exactly one
     working voxel, the smallest non-zero distance between voxel centres the grid can give.

@@ -565,8 +565,9 @@ def test_every_bad_row_is_named_in_one_error(tmp_path):
 def test_the_shipped_study_table_is_the_published_one_with_the_manifests_two_labels():
     """study/results/ holds the published per-crop table: every number and label as published,
     except the anatomy of the two crops the published table leaves blank, which the study's
-    crop manifest gives (study/README.md says so, as does the Overview's crops_note), plus the
-    columns of the study's inspection record that the table leaves out (sitegen.inspection)."""
+    crop manifest gives (study/README.md says so, as does the Overview's crops_note), plus each
+    crop's dataset, as the manifest names it, and the columns of the study's inspection record
+    that the table leaves out (sitegen.inspection)."""
     import json
 
     import pandas as pd
@@ -579,7 +580,11 @@ def test_the_shipped_study_table_is_the_published_one_with_the_manifests_two_lab
     published = pd.read_csv(ref / "results" / "membrane_topology_per_crop.csv",
                             keep_default_na=False)
     manifest = pd.read_csv(ref / "dataset_crop_manifest.csv", keep_default_na=False)
-    assert list(shipped.columns) == list(published.columns) + list(INSPECTION_COLUMNS)
+    # After the published columns, the volume each crop was cut from, which a build writes
+    # from the catalog (sync_with_catalog), then the inspection record's columns.
+    assert list(shipped.columns) == [*published.columns, "dataset", *INSPECTION_COLUMNS]
+    datasets = manifest.set_index("crop")["dataset"]
+    assert (shipped.set_index("crop")["dataset"] == datasets.loc[shipped["crop"]].to_numpy()).all()
     records = json.loads((ref / "docs" / "membranes" / "manifest_inspect.json").read_text())
     added = with_inspection(published, records).set_index("crop").sort_index()
     for column in INSPECTION_COLUMNS:

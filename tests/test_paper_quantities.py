@@ -458,3 +458,25 @@ def test_a_suite_row_is_named_with_its_tissue_where_its_per_crop_suite_table_is_
         gone = {m: None for m in set(frame["metric"].astype(str))}
         assert ([q.macro for q in _suite_quantities(table, frame, gone, store.read_per_crop())]
                 == [q.macro for q in quantities if q.table == table])
+
+
+def test_the_groups_cut_from_one_volume_are_counted_where_the_rows_name_their_volume():
+    """\\NTissuePrepGroups and \\NTissuePrepGroupsOneVolume: the (tissue, prep) groups, and
+    those whose crops all name one dataset (counted by hand on five rows: Liver Chemical from
+    one volume, Liver HPF from two, Heart HPF from one); a table naming no volume (imported,
+    never labelled from a catalog) has neither, and the methods text then speaks in general."""
+    import pandas as pd
+
+    from sitegen.render.quantities import _count_quantities
+
+    per_crop = pd.DataFrame({
+        "crop": list("abcde"), "tissue": ["Liver"] * 4 + ["Heart"],
+        "prep": ["Chemical", "Chemical", "Rapid HPF", "Rapid HPF", "Rapid HPF"],
+        "region_group": [""] * 5, "dataset": ["v1", "v1", "v2", "v3", "v4"],
+        "abs_curvature_p50_nm-1": [0.002, 0.003, 0.004, 0.005, 0.006],
+        "abs_deviation_p50_nm": [1.0, 2.0, 3.0, 4.0, 5.0]})
+    tables = {"sensitivity": pd.DataFrame({"n_changed": []}), "outliers": pd.DataFrame({"crop": []})}
+    got = {q.macro: q.text for q in _count_quantities(per_crop, tables)}
+    assert (got["NTissuePrepGroups"], got["NTissuePrepGroupsOneVolume"]) == ("3", "2")
+    got = {q.macro for q in _count_quantities(per_crop.drop(columns="dataset"), tables)}
+    assert "NCrops" in got and not {"NTissuePrepGroups", "NTissuePrepGroupsOneVolume"} & got

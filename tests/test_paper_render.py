@@ -198,6 +198,19 @@ def test_methods_compile_on_the_study(rendered):
     assert re.search(r"permutationp-value\(Table\d+\)", words)
     assert "Thewidermetricsuiteateachcrop'snativevoxel" in words.replace("’", "'")
     assert "Theanalysiscovers55crops" in words
+    # How many tissue-preparation groups were cut from one volume each, counted here from the
+    # study's crop manifest (reference/ecs-analysis): all but Cortex Rapid HPF (two volumes).
+    import pandas as pd
+
+    from paper_support import STUDY_CATALOG
+
+    manifest = pd.read_csv(STUDY_CATALOG.parents[1] / "reference" / "ecs-analysis"
+                           / "dataset_crop_manifest.csv")
+    study = pd.read_csv(STUDY_CATALOG)[["crop", "tissue", "prep"]].merge(manifest[["crop", "dataset"]])
+    volumes = study.groupby(["tissue", "prep"])["dataset"].nunique()
+    assert len(study) == 55 and len(volumes) == 8 and (volumes == 1).sum() == 7
+    assert (f"thecropsof{(volumes == 1).sum()}ofthe{len(volumes)}tissue-preparationgroupseach"
+            "comefromasingleFIB-SEMvolume") in words
     # Its software paragraph names the sitegen that computed the tables, and no analysis code:
     # the per-crop values are imported.
     from sitegen import __version__

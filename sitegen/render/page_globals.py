@@ -588,8 +588,9 @@ class PageGlobals:
     def volumes(self) -> dict[str, str]:
         """How many (tissue, preparation) groups draw all their crops from one dataset (one FIB-SEM
         volume): there the preparation cannot be told apart from the sample."""
-        frame = self.data.per_crop
-        per_group = frame.groupby(["tissue", "prep"], sort=True)["dataset"].nunique()
+        from sitegen.stats import volumes_per_group
+
+        per_group = volumes_per_group(self.data.per_crop)
         several = [f"{tissue} {prep}, from {fmt(int(n), 'count')} volumes"
                    for (tissue, prep), n in per_group.items() if n > 1]
         return {"groups": fmt(len(per_group), "count"),

@@ -26,6 +26,7 @@ Letters only (TeX control words cannot hold digits or punctuation), CamelCase, b
 - counts: ``\\NCrops``, ``\\NCropsChemical``, ``\\NCropsHPF``, ``\\NCropsSynthetic``,
   ``\\NCropsElsewhere``, ``\\NCropsImported``, ``\\NUngroupedCrops``,
   ``\\NMatchedRegionGroups``, ``\\NOutlierCandidates``, ``\\NSensitivityChanged``,
+  ``\\NTissuePrepGroups`` and ``\\NTissuePrepGroupsOneVolume`` (those cut from one volume),
   ``\\NCropsWithGap`` and ``\\NCropsGapAtFloor`` (crops with a median gap, and those whose
   median gap is one working voxel).
 - the two channels' concordance: ``\\AbsHAbsDSpearman`` (Spearman's rho of the per-crop median
@@ -840,11 +841,14 @@ def _count_quantities(per_crop: pd.DataFrame, tables: Mapping[str, pd.DataFrame]
                       manifest: Mapping[str, Any] | None = None) -> list[Quantity]:
     from sitegen.render.views import crop_provenance
 
-    from sitegen.stats import channel_concordance
+    from sitegen.stats import channel_concordance, volumes_per_group
 
     prep = per_crop["prep"].astype(str)
     origin = crop_provenance(per_crop, manifest or {})
     rho, n_rho = channel_concordance(per_crop)
+    # A table that names no volume (one imported and never labelled from a catalog) leaves the
+    # two counts out, and the methods text then says it in general words.
+    volumes = volumes_per_group(per_crop) if "dataset" in per_crop.columns else None
     rows = [
         ("NCropsSynthetic", origin["synthetic"],
          "crops whose rows this store computed from synthetic phantom crops", None),
@@ -864,6 +868,11 @@ def _count_quantities(per_crop: pd.DataFrame, tables: Mapping[str, pd.DataFrame]
         ("NSensitivityChanged", int(tables["sensitivity"]["n_changed"].astype(bool).sum()),
          "region groups whose n changes when the candidates are excluded", None),
     ]
+    if volumes is not None:
+        rows += [
+            ("NTissuePrepGroups", len(volumes), "(tissue, prep) groups", None),
+            ("NTissuePrepGroupsOneVolume", int((volumes == 1).sum()),
+             "(tissue, prep) groups whose crops all come from one FIB-SEM volume (dataset)", None)]
     return [*(_quantity(name, value, "count", what, "derived", count_of=count_of)
               for name, value, what, count_of in rows),
             _quantity("AbsHAbsDSpearman", rho, "delta",

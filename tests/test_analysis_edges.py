@@ -473,7 +473,8 @@ def test_patch_parameters_reach_the_pipeline(case):
 def test_robust_rings_reach_the_pipeline():
     # robust_rings = 0: no pooling, H_i = (L V)_i . n_i / (2 A_i), computed here from libigl's
     # operators (igl's L has the opposite sign), the sign calibrated +1.
-    igl = pytest.importorskip("igl")
+    import igl   # a declared test dependency: missing, it fails as any missing tool does
+
     ph = phantoms.make("sphere", radius_nm=200.0, voxel_nm=16.0, seed=1)
     res = analyze_crop(ph.cells, ph.ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm,
                        params=Params(robust_rings=0))

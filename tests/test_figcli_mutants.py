@@ -442,6 +442,7 @@ def test_an_unchanged_input_redraws_byte_identical_figures_without_a_date(tmp_pa
     tables = (_per_crop(), _matched(), _effects())
     one = render_figures(*tables, tmp_path / "one", suite_stats={"native": _suite_stats()})
     render_figures(*tables, tmp_path / "two", suite_stats={"native": _suite_stats()})
+    assert len(one) >= 3, one   # the strip plots, the delta matrix and the suite's panel at least
     for fig in one:
         for path in (fig.svg, fig.png):
             name = Path(path).name

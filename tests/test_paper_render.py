@@ -705,7 +705,11 @@ def test_generated_files_carry_the_stores_name_not_the_authors_path(rendered):
     names the store's folder, never the path of the machine that wrote them."""
     config, store, _ = rendered
     path = str(store.root.resolve())
-    for tex in config.path("paper").glob("*.tex"):
+    written = sorted(config.path("paper").glob("*.tex"))
+    from sitegen.render.paper import OPTIONAL_TABLES
+
+    assert len(written) > len(TABLE_FILES) - len(OPTIONAL_TABLES), written   # tables, numbers
+    for tex in written:
         text = tex.read_text(encoding="utf-8")
         assert path not in text, tex.name
         assert f"results store '{store.root.resolve().name}'" in text.splitlines()[0]

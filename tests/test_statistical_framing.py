@@ -133,3 +133,26 @@ def test_a_cell_fraction_that_mirrors_the_ecs_fraction_is_said_to(kind, tmp_path
             ecs, cell = rows.loc[(*g, "ecs_fraction")], rows.loc[(*g, "cell_fraction")]
             assert cell["cliff_delta"] == pytest.approx(-ecs["cliff_delta"], abs=1e-12)
             assert cell["mw_p"] == pytest.approx(ecs["mw_p"], rel=1e-12)
+
+
+def test_a_cell_fraction_that_does_not_mirror_the_ecs_fraction_gets_no_such_sentence(tmp_path):
+    """The other side of the test above, which both built sites leave untried (their fractions
+    mirror): one crop of the study whose fractions add to 0.99 (a voxel neither ECS nor cell)
+    and the page no longer calls the two rows one measure."""
+    from site_demo import make_study_store, site_config, study_site_table
+    from sitegen.build import aggregate
+    from sitegen.catalog import load_catalog
+    from sitegen.render.site import render_site
+
+    store = make_study_store(tmp_path / "results")
+    path = store.suite_path("native_volume_fraction")
+    frame = pd.read_csv(path)
+    frame.loc[0, "cell_fraction"] = 1.0 - frame.loc[0, "ecs_fraction"] - 0.01
+    frame.to_csv(path, index=False)
+    aggregate(store)   # the suite's statistics from the edited rows, as a build computes them
+    site = tmp_path / "site"
+    render_site(site_config(tmp_path, study_site_table()), store, load_catalog(STUDY_CATALOG),
+                site)
+    words = _words(site / "suite.html")
+    assert "rows mirror the ECS fraction's" not in words
+    assert "cell volume fraction" in words   # the rows are there, only the sentence is not

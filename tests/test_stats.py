@@ -724,9 +724,11 @@ def test_score_interval_does_not_collapse_where_the_bootstrap_does():
 @pytest.mark.parametrize("m,n", [(6, 6), (4, 4)])
 def test_score_interval_covers_the_true_delta_at_its_level(m, n):
     """Coverage by simulation: normal samples a shift of 1 SD apart, true delta =
-    2 Phi(1 / sqrt 2) - 1 = 0.5205. 2000 replicates give a Monte Carlo SE of 0.005 at 95 %; the
-    bound [0.93, 0.985] allows 3 SE plus the method's own small-sample departure (measured
-    0.958 for both; the percentile bootstrap covers about 0.87 and 0.82 here, printed)."""
+    2 Phi(1 / sqrt 2) - 1 = 0.5205. 2000 replicates give a Monte Carlo SE of 0.005 at 95 %.
+    The bound [0.935, 0.975] runs from the nominal 0.95 less 3 SE (an interval that covers
+    less than that undercovers) to the measured 0.958 (both sizes; the score interval is a
+    little conservative at these n) plus 3 SE. The percentile bootstrap covers about 0.87 and
+    0.82 here (printed)."""
     from scipy.stats import norm
 
     rng = np.random.default_rng(20261213)
@@ -740,7 +742,7 @@ def test_score_interval_covers_the_true_delta_at_its_level(m, n):
             blo, bhi, _ = stats.cliffs_delta_interval(x, y)
             boot_hits += blo <= true <= bhi
     print(f"\nm = {m}, n = {n}: score coverage {hits / 2000:.3f}, bootstrap {boot_hits / 300:.3f}")
-    assert 0.93 <= hits / 2000 <= 0.985
+    assert 0.935 <= hits / 2000 <= 0.975
 
 
 def test_three_separated_crops_against_four_as_the_pages_say():

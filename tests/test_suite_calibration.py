@@ -82,6 +82,9 @@ def test_the_sinusoid_follows_the_gaussian_prediction(figures):
     np.testing.assert_allclose(figures["suite_sinusoid_predicted_nm"], predicted, rtol=1e-6)
     errors = [abs(g / p - 1) for g, p in zip(figures["suite_sinusoid_roughness_nm"], predicted)]
     assert figures["suite_sinusoid_error_max"] == pytest.approx(max(errors), rel=1e-5)
+    # Measured: 1.3, 6.0 and 5.6 % at 30, 60 and 120 nm. 10 % bounds them and still fails a
+    # smoothing scale 10 % too wide, which moves the 60 nm prediction by +18 % at this
+    # wavelength (test_suite_roughness's sinusoid test argues the same bound).
     assert figures["suite_sinusoid_error_max"] < 0.10
 
 
@@ -113,7 +116,8 @@ def test_the_figures_follow_the_configured_suite_and_surface():
     # The surface's own Gaussian already smooths more, so less of the ripple is left to lose.
     assert all(w < b for w, b in zip(wide["suite_sinusoid_predicted_nm"],
                                      base["suite_sinusoid_predicted_nm"]))
-    assert wide["suite_sinusoid_error_max"] < 0.15
+    # Measured 6.4 % (4.9, 6.4 and 5.5 %): the same bound as at the default surface.
+    assert wide["suite_sinusoid_error_max"] < 0.10
 
 
 def test_a_scale_the_membrane_cannot_hold_reads_none():

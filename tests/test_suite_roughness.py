@@ -74,7 +74,11 @@ def test_a_sinusoid_is_attenuated_as_a_gaussian_of_the_scale():
     for s, got in zip(P.roughness_scales_nm, _rough(row)):
         expected = amp * (1 - keep(s) / keep(s0)) / math.sqrt(2)
         print(f"\ns = {s:g} nm: roughness {got:.2f} nm, Gaussian attenuation {expected:.2f} nm")
-        if s >= 60:      # at 30 nm the ripple's 1.1 nm is near the tilted-plane floor
+        # At 30 nm the ripple's 1.1 nm is near the tilted-plane floor. At 60 and 120 nm the
+        # measured misses are -5.9 % and +5.7 % (printed); 10 % bounds them, and still fails a
+        # smoothing scale 10 % too wide, which moves the 60 nm figure by +18 % (the expected
+        # value's 1 - keep(s) / keep(s0) at s = 66 against 60 nm, for this wavelength).
+        if s >= 60:
             assert got == pytest.approx(expected, rel=0.10)
 
 

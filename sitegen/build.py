@@ -386,6 +386,9 @@ def _die_with_parent(parent: int) -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # And a SIGTERM ends the worker as by default, not by the build's own handler (inherited
+    # on fork), which raises in the build's process to stop it in order.
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _stop_pool(pool: ProcessPoolExecutor) -> None:

@@ -24,6 +24,27 @@ __all__ = ["main", "make_parser"]
 EXIT_INPUT = 2
 #: Exit status after Ctrl-C (128 + SIGINT, as a shell reports it).
 EXIT_INTERRUPTED = 130
+#: Exit status after a SIGTERM (128 + SIGTERM), which stops a run as Ctrl-C does.
+EXIT_TERMINATED = 143
+
+
+class Terminated(KeyboardInterrupt):
+    """A SIGTERM (a kill, a job scheduler's time limit): the run stops as at Ctrl-C, at the
+    point it has reached, every write before it whole, and says so."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise Terminated
+
+
+def _stop_on_sigterm() -> None:
+    """SIGTERM raises :class:`Terminated` in this process (by default it ended the run without a
+    word, mid-write); a worker process puts the default back (sitegen.build)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _on_sigterm)
 
 
 #: The path overrides of one run: option, metavar, help.
@@ -225,6 +246,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         # (argparse would report it with the top-level one, which lists no option).
         verbs = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
         verbs.choices[args.verb].error(f"unrecognized arguments: {' '.join(extra)}")
+    _stop_on_sigterm()
     try:
         if args.verb == "new":
             return _new(args.folder)
@@ -301,14 +323,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         # one line naming the path, not a traceback.
         print(f"sitegen {args.verb}: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         # Every write is atomic and each crop is recorded whole: what finished is kept, and the
         # next run takes up the rest.
         kept = (" (crops already analysed are in the store)"
                 if args.verb in ("build", "serve") and not args.render_only else "")
-        print(f"sitegen {args.verb}: interrupted; what was finished is kept{kept}, and the next "
+        how = "terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted"
+        print(f"sitegen {args.verb}: {how}; what was finished is kept{kept}, and the next "
               "run goes on from there", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return EXIT_TERMINATED if isinstance(exc, Terminated) else EXIT_INTERRUPTED
     raise AssertionError(f"unhandled verb {args.verb!r}")  # argparse restricts the choices
 
 

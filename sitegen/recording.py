@@ -1,8 +1,9 @@
 """How a crop's results enter and leave the store, and how the store follows the catalog.
 
 A new record is written whole or not at all: the crop's earlier record is first set aside (not
-deleted), then its arrays, meshes, suite rows, per-crop row and manifest entry are written, each
-atomically, and only then is the earlier one dropped (:func:`record_crop`). A crop whose new
+deleted), then its arrays, meshes, manifest entry, suite rows and last its per-crop row are
+written, each atomically, and only then is the earlier one dropped (:func:`record_crop`): a crop
+shows in no table or page until its row is written, and its row is never without its entry. A crop whose new
 record cannot be written gets its earlier one back where that still matches its inputs
 (:func:`unrecord`); a stale crop whose analysis failed is not published with results of other
 inputs (:func:`forget_failed`). Crops the catalog no longer lists are set aside whole, and come
@@ -62,8 +63,8 @@ def same_folder_rewritten(store, catalog: Catalog, config: Config, entry: Catalo
 def record_crop(store, config: Config, done: AnalysedCrop, fingerprints: tuple[str, str],
                 versions: tuple[str, str]) -> None:
     """Write a crop's new analysis to the store in place of its earlier record: arrays, meshes,
-    suite rows, per-crop row, then its manifest entry with the ``fingerprints`` (Metric 8's,
-    the suite's) and code ``versions`` it was made with. A Metric 8 run alone
+    its manifest entry with the ``fingerprints`` (Metric 8's, the suite's) and code
+    ``versions`` it was made with, its suite rows, and last its per-crop row. A Metric 8 run alone
     (``done.suite`` None) keeps the crop's fresh suite rows and their record."""
     from .store import crop_entry
 
@@ -77,9 +78,11 @@ def record_crop(store, config: Config, done: AnalysedCrop, fingerprints: tuple[s
         kept = {k: before.get(k) for k in kept}
         meta = {**meta, "timings_s": {**meta["timings_s"], **{
             k: v for k, v in before.get("crop", {}).get("timings_s", {}).items() if k == "suite"}}}
-    # The crop's old record goes first: until its new row is written the crop is simply absent
-    # (no renderer shows a crop without a row), so an interruption never pairs new meshes with
-    # an old row. A record this store computed is set aside whole, marked as after a failure,
+    # The crop's old record goes first, and its new row comes last: until the row is written
+    # the crop is simply absent (no renderer shows a crop without a row, and the next build
+    # clears what was written of it), so an interruption never pairs new meshes with an old row,
+    # nor leaves a row without its manifest entry, which a render would take for an imported
+    # one. A record this store computed is set aside whole, marked as after a failure,
     # not deleted: if the new one cannot be written (a full disk, a folder it may not write),
     # :func:`unrecord` puts it back or leaves it aside, and after an interruption the next
     # build that analyses the crop brings it back and decides again whether it is fresh.
@@ -89,15 +92,15 @@ def record_crop(store, config: Config, done: AnalysedCrop, fingerprints: tuple[s
     for name, data in done.meshes.items():
         store.write_bytes(crop, name, data)
     store.write_crop_suite(crop, suite)
-    store.upsert_per_crop(pd.DataFrame([done.row]))
-    _publish_suite_rows(store, crop, suite, done.row)
     store.update_manifest(crop=crop, entry=crop_entry(
         source=freshness.source_identity(done.entry, config), params=freshness.params_dict(config),
         code_version=versions[0], fingerprint=fingerprints[0], **kept,
         seconds=round(done.seconds, 3), crop=meta,
         **({"data": done.data} if done.data is not None else {}),
     ))
-    store.set_aside.remove_crops([crop])   # the new record is whole: the old one is spent
+    _publish_suite_rows(store, crop, suite, done.row)
+    store.upsert_per_crop(pd.DataFrame([done.row]))   # the record is whole from here on
+    store.set_aside.remove_crops([crop])   # the old one is spent
 
 
 def _publish_suite_rows(store, crop: str, suite: Mapping[str, Any],

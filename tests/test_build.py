@@ -757,11 +757,13 @@ def test_workers_end_with_a_build_that_is_killed(tmp_path):
                 pass
 
 
-def test_ctrl_c_stops_the_build_and_its_workers_with_one_line(tmp_path):
+@pytest.mark.parametrize("how", ["ctrl-c", "kill"])
+def test_ctrl_c_stops_the_build_and_its_workers_with_one_line(tmp_path, how):
     """Ctrl-C sends SIGINT to the terminal's whole process group: the build and its workers. It
     used to end in some forty lines of KeyboardInterrupt traceback from every process. Now the
     build stops its workers itself and says so in one line, exit 130; the store stays whole, and
-    the next build finishes the rest."""
+    the next build finishes the rest. A kill (SIGTERM to the build alone, as a job scheduler's
+    time limit sends it) ended the build without a word; it now stops the same way, exit 143."""
     import os
     import signal
     import subprocess
@@ -784,15 +786,19 @@ def test_ctrl_c_stops_the_build_and_its_workers_with_one_line(tmp_path):
                 break
             time.sleep(0.1)
         time.sleep(4.0)  # the pool is up and inside a crop
-        os.killpg(build.pid, signal.SIGINT)
+        if how == "ctrl-c":
+            os.killpg(build.pid, signal.SIGINT)
+        else:
+            os.kill(build.pid, signal.SIGTERM)
         _, err = build.communicate(timeout=60)
         err_lines = err.strip().splitlines()
     finally:
         if build.poll() is None:
             os.killpg(build.pid, signal.SIGKILL)
-    assert build.returncode == 130, err
+    assert build.returncode == (130 if how == "ctrl-c" else 143), err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
-    assert err_lines[-1].startswith("sitegen build: interrupted; what was finished is kept")
+    said = "interrupted" if how == "ctrl-c" else "terminated (SIGTERM)"
+    assert err_lines[-1].startswith(f"sitegen build: {said}; what was finished is kept"), err
     # Nothing of the group is left running.
     time.sleep(0.5)
     with pytest.raises(ProcessLookupError):

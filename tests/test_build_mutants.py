@@ -69,7 +69,7 @@ def test_an_analysis_key_the_suite_does_not_use_runs_metric8_alone(project, caps
 def test_a_crop_interrupted_while_its_results_are_written_is_not_published(project, capsys,
                                                                            monkeypatch,
                                                                            killed_at):
-    """Module docstring: arrays first, then the row, then the manifest entry, so an interrupted
+    """Module docstring: arrays first, the row last, so an interrupted
     build leaves every crop complete or stale, never half-recorded; and (record_crop) 'until its
     new row is written the crop is simply absent ... an interruption never pairs new meshes with
     an old row'. Killed before its arrays or after them (before its row), the crop re-analysed
@@ -91,6 +91,48 @@ def test_a_crop_interrupted_while_its_results_are_written_is_not_published(proje
     assert "crop1" not in set(store.read_per_crop()["crop"])
     assert "crop1" not in store.read_manifest()["crops"]
     assert "analysis: 2 stale crop(s), 0 fresh" in _log(capsys, cfg)
+    assert sorted(store.read_per_crop()["crop"]) == ["crop1", "crop2"]
+    assert check(load_config(cfg)) == []
+
+
+@pytest.mark.parametrize("killed_after", ["update_manifest", "upsert_per_crop"])
+def test_a_crop_interrupted_after_its_entry_or_its_row_is_absent_or_whole(project, capsys,
+                                                                         monkeypatch,
+                                                                         killed_after):
+    """record_crop: 'its row is never without its entry'. Killed just after its new manifest
+    entry is written, the crop has no row, so neither a render nor check takes it for an
+    imported one (a row without an entry once did: a Ctrl-C between the two writes, and the
+    next --render-only published the new row as 'imported'); the next build analyses it
+    again. Killed just after its row, the record is whole, and the next build, which finds it
+    fresh, leaves the earlier record's copy aside no more."""
+    root, cfg = project
+    store = Store(root / "results")
+    real = getattr(Store, killed_after)
+
+    def then_killed(self, *args, **kwargs):
+        out = real(self, *args, **kwargs)
+        frame = args[0] if args else None
+        about_crop1 = (kwargs.get("crop") == "crop1" if killed_after == "update_manifest"
+                       else frame is not None and "crop1" in set(frame["crop"]))
+        if about_crop1 and self.root == store.root:
+            raise KeyboardInterrupt
+        return out
+
+    cfg.write_text(cfg.read_text() + "[analysis]\nprotrusion_sigma_nm = 40.0\n")
+    monkeypatch.setattr(Store, killed_after, then_killed)
+    _log(capsys, cfg, "--crop", "crop1", status=130)
+    monkeypatch.setattr(Store, killed_after, real)
+    rows = set(store.read_per_crop()["crop"])
+    entries = set(store.read_manifest()["crops"])
+    assert rows <= entries, (rows, entries)   # no row without its entry
+    if killed_after == "update_manifest":
+        assert "crop1" not in rows and "crop1" in entries
+        assert not [p for p in check(load_config(cfg)) if "imported" in p]
+        assert "analysis: 2 stale crop(s), 0 fresh" in _log(capsys, cfg)
+    else:
+        assert "crop1" in rows and "crop1" in store.set_aside.crops_held()
+        assert "analysis: 1 stale crop(s), 1 fresh" in _log(capsys, cfg)
+        assert "crop1" not in store.set_aside.crops_held()
     assert sorted(store.read_per_crop()["crop"]) == ["crop1", "crop2"]
     assert check(load_config(cfg)) == []
 

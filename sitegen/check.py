@@ -54,7 +54,7 @@ from sitegen.render.stamp import (KEPT_IN_SITE, added_outputs, changed_files, ch
                                   changed_outputs, newer_than, read_stamp,
                                   rendered_from_elsewhere)
 from sitegen.render.views import measured_value
-from sitegen.store import Store
+from sitegen.store import Store, rows_changed_words
 
 __all__ = ["check", "run_check", "site_numbers", "SiteNumber"]
 
@@ -132,6 +132,15 @@ def check(config: Config) -> list[str]:
     # cause of what follows, and only a build (not a render of the store as it is) mends it.
     provenance = _provenance(config, store)
     problems += provenance
+    try:
+        changed = store.tables_out_of_date()
+    except StoreError as exc:
+        changed, problems = [], problems + [f"store {exc}"]
+    if changed:
+        # Site and paper may agree with the tables and still contradict the per-crop rows.
+        problems.append(f"store {store.root}: its aggregate tables were computed before "
+                        f"{rows_changed_words(changed)} last changed; "
+                        "`sitegen build --render-only` computes them again")
     fix = "sitegen build" if provenance else "sitegen build --render-only"
     # The site's settings as its render quotes them: a store computed with other [analysis],
     # [suite] or [data] values shows (and records) those, and the lines above already say

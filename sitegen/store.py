@@ -64,6 +64,9 @@ SUITE_CROP_FILE = "suite.json"
 CROPS_DIR = "crops"
 SET_ASIDE_DIR = "set_aside"
 MANIFEST_FILE = "manifest.json"
+#: The file of ``tables/`` that records what its set was computed from: the sha256 of the
+#: per-crop table and of each ``suite/`` table, written in the same atomic set.
+TABLES_SOURCES_FILE = "sources.json"
 #: Optional folder of a store with the aggregate tables a study published, under their published
 #: file names, kept to be compared with the tables recomputed here (never rendered as results).
 PUBLISHED_DIR = "published"
@@ -530,14 +533,43 @@ class Store:
         list of Path
             The table files, in the order given.
         """
-        return self._write_set(TABLES_DIR, tables, TABLE_COLUMNS)
+        return self._write_set(TABLES_DIR, tables, TABLE_COLUMNS,
+                               extra={TABLES_SOURCES_FILE: json.dumps(
+                                   self.rows_digest(), indent=1, sort_keys=True) + "\n"})
+
+    def rows_digest(self) -> dict[str, str]:
+        """The sha256 of the files the aggregate tables are computed from, as they are now: the
+        per-crop table and each ``suite/`` table, by their paths in the store."""
+        import hashlib
+
+        files = [self.per_crop_path] if self.has_per_crop() else []
+        files += [self.suite_path(name) for name in self.list_suite()]
+        return {f.relative_to(self.root).as_posix(): hashlib.sha256(f.read_bytes()).hexdigest()
+                for f in files}
+
+    def tables_out_of_date(self) -> list[str]:
+        """The store's files that changed since its aggregate tables were computed from them
+        (a build interrupted after it recorded crops and before it aggregated them; a per-crop
+        table edited by hand): empty when the tables are those of the rows as they are, and
+        for a set written before the tables recorded their sources."""
+        path = self.root / TABLES_DIR / TABLES_SOURCES_FILE
+        if not path.is_file():
+            return []
+        try:
+            recorded = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise StoreError(f"{path}: unreadable ({exc}); `sitegen build --render-only` "
+                             "writes it again") from None
+        now = self.rows_digest()
+        return sorted(k for k in set(recorded) | set(now) if recorded.get(k) != now.get(k))
 
     def write_suite(self, tables: Mapping[str, pd.DataFrame]) -> list[Path]:
         """Replace the whole set of ``suite/`` tables at once, as :meth:`write_tables` does."""
         return self._write_set(SUITE_DIR, tables, SUITE_COLUMNS)
 
     def _write_set(self, folder_name: str, tables: Mapping[str, pd.DataFrame],
-                   docs: Mapping[str, Mapping[str, Any]]) -> list[Path]:
+                   docs: Mapping[str, Mapping[str, Any]],
+                   extra: Mapping[str, str] | None = None) -> list[Path]:
         self.root.mkdir(parents=True, exist_ok=True)
         folder = self.root / folder_name
         texts: dict[Path, str] = {}
@@ -545,10 +577,12 @@ class Store:
             target = folder / f"{validate_name(name, what='table name')}.csv"
             _check_unique_columns(target, table)
             texts[target] = _format_csv(_typed_for_csv(target, table, docs.get(name, {})))
+        tables_written = list(texts)
+        texts.update({folder / name: text for name, text in (extra or {}).items()})
         if self._same_set(folder, texts):
             # Nothing changed: the files keep their times, so a render made from them is not
             # taken for stale (a re-aggregation of the same rows rewrote every table).
-            return list(texts)
+            return tables_written
         staging = Path(tempfile.mkdtemp(prefix=f".{folder_name}.", suffix=_TEMP_SUFFIX,
                                         dir=self.root))
         try:
@@ -570,7 +604,7 @@ class Store:
             raise
         if retired is not None:
             shutil.rmtree(retired, ignore_errors=True)
-        return written
+        return [p for p in written if p in tables_written]
 
     @staticmethod
     def _same_set(folder: Path, texts: Mapping[Path, str]) -> bool:
@@ -1092,3 +1126,13 @@ def crop_entry(*, source: Mapping[str, Any] | str, params: Mapping[str, Any], co
     when = timestamp or _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     return {"source": source, "params": dict(params), "code_version": code_version,
             "timestamp": when, **extra}
+
+
+def rows_changed_words(files: list[str]) -> str:
+    """:meth:`Store.tables_out_of_date`'s files in a few words: the per-crop table by name,
+    the ``suite/`` tables counted."""
+    suite = [f for f in files if f.startswith(f"{SUITE_DIR}/")]
+    words = [f for f in files if f not in suite]
+    if suite:
+        words.append(f"{len(suite)} {SUITE_DIR}/ table(s)")
+    return " and ".join(words)

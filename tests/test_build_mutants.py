@@ -137,6 +137,43 @@ def test_a_crop_interrupted_after_its_entry_or_its_row_is_absent_or_whole(projec
     assert check(load_config(cfg)) == []
 
 
+def test_a_paper_is_not_written_from_tables_older_than_the_rows(project, capsys, monkeypatch):
+    """Store.tables_out_of_date: a build interrupted after it recorded a re-analysed crop and
+    before it aggregated (a reviewer's Ctrl-C) left the old tables beside the new row, and
+    `sitegen paper` then wrote a per-crop table of the new value under summaries of the old
+    one, without a word, and check found nothing (site and paper each agreed with the store's
+    tables). Now paper refuses, naming the file that changed and the remedy, check says it,
+    and a render-only build mends both."""
+    from sitegen.cli import main
+
+    root, cfg = project
+    store = Store(root / "results")
+    assert store.tables_out_of_date() == []
+    before = store.read_table("overall")
+
+    def interrupted(_store):
+        raise KeyboardInterrupt
+
+    cfg.write_text(cfg.read_text() + "[analysis]\nprotrusion_sigma_nm = 40.0\n")
+    monkeypatch.setattr(build_mod, "aggregate", interrupted)
+    _log(capsys, cfg, "--crop", "crop1", status=130)
+    monkeypatch.undo()
+    changed = store.tables_out_of_date()
+    assert changed[0] == "membrane_topology_per_crop.csv", changed
+    suite = changed[1:]   # the crop's suite rows were recomputed too
+    assert all(f.startswith("suite/") for f in suite), changed
+    pd.testing.assert_frame_equal(store.read_table("overall"), before)   # the old tables
+    capsys.readouterr()
+    assert main(["paper", "--config", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert ("its aggregate tables were computed before membrane_topology_per_crop.csv"
+            + (f" and {len(suite)} suite/ table(s)" if suite else "") + " last changed") in err and "`sitegen build --render-only` computes them again" in err, err
+    assert [p for p in check(load_config(cfg)) if "were computed before" in p]
+    assert main(["build", "--config", str(cfg), "--render-only"]) == 0
+    assert store.tables_out_of_date() == []
+    assert main(["paper", "--config", str(cfg)]) == 0
+
+
 def test_a_suite_run_interrupted_before_its_record_is_not_taken_for_the_old_one(
         project, capsys, monkeypatch):
     """recording.record_suite: the entry stops vouching for the suite's rows before they change, so an

@@ -346,32 +346,54 @@ def _check_suite(table: Table, frame: pd.DataFrame):
     _check_layout(table, layout, frame, flush_right=_SUITE_FLUSH)
 
 
+def _suite_rows(store) -> pd.DataFrame:
+    """What table-suite-region shows, from the store's tables directly: the native
+    region-group rows of each measure the matched statistics lack (the study's imported suite
+    has no matched volume fractions), then the matched region-group rows."""
+    native, matched = (store.read_table(f"suite_stats_{scope}") for scope in ("native", "matched"))
+    native, matched = (t[t["group_type"] == "region_group"] for t in (native, matched))
+    return pd.concat([native[~native["metric"].isin(set(matched["metric"]))], matched])
+
+
 def test_the_suite_table_shows_the_region_group_rows_with_each_prep_under_its_name(study):
     """table-suite-region: only the suite statistics' region-group rows (OPTIONAL_TABLES: its
-    tissue rows are on the site), Chemical's median and interval under 'Chemical', Rapid HPF's
-    under 'Rapid HPF', then delta, p and q."""
+    tissue rows are on the site), at the matched voxel, with the native rows of a measure the
+    matched statistics lack ahead of them, marked; Chemical's median and interval under
+    'Chemical', Rapid HPF's under 'Rapid HPF', then delta, p and q."""
+    from sitegen.render.paper import NATIVE_MARK
+
     _, config, store = study
-    frame = store.read_table("suite_stats_native")
+    frame = store.read_table("suite_stats_matched")
     regional = frame[frame["group_type"] == "region_group"]
     assert 0 < len(regional) < len(frame)
-    _check_suite(_table(config, "suite_stats_native"), regional)
+    rows = _suite_rows(store)
+    native = len(rows) - len(regional)
+    # The study: its two volume fractions in each of its five region groups.
+    assert native == 10 and set(rows["metric"].iloc[:native]) == {"volume_fraction"}
+    table = _table(config, "suite_stats_matched")
+    assert [NATIVE_MARK in r[0] for r in table.rows] == [True] * native + [False] * len(regional)
+    assert NATIVE_MARK + ": at each crop's native voxel" in (
+        config.path("paper") / TABLE_FILES["suite_stats_matched"]).read_text(encoding="utf-8")
+    _check_suite(table, rows)
 
 
 def test_the_suite_tables_value_columns_are_flush_right_with_a_real_minus(study):
     """README: the suite table's value columns are flush right (each row has its own unit), and
     a negative number there is running text, so it starts with \\ensuremath{-}, not a hyphen."""
     config, store = _store_copy(study, "negative-suite")
-    frame = store.read_table("suite_stats_native")
+    frame = store.read_table("suite_stats_matched")
     row = frame.index[frame["group_type"] == "region_group"][0]
     frame["chem_median"] = frame["chem_median"].astype(float)
     frame.loc[row, "chem_median"] = -0.00123
-    store.write_table("suite_stats_native", frame)
+    store.write_table("suite_stats_matched", frame)
     render_paper(config, store, config.path("paper"))
-    table = _table(config, "suite_stats_native")
+    table = _table(config, "suite_stats_matched")
     values = [i for i, (g, _) in enumerate(table.columns) if g in ("Chemical", "Rapid HPF")]
     assert len(values) == 6 and all(table.spec[i] == "r" for i in values)
-    assert table.rows[0][values[0]] == r"\ensuremath{-}0.00123"
-    _check_suite(table, frame[frame["group_type"] == "region_group"])
+    rows = _suite_rows(store)
+    first_matched = len(rows) - int((frame["group_type"] == "region_group").sum())
+    assert table.rows[first_matched][values[0]] == r"\ensuremath{-}0.00123"
+    _check_suite(table, rows)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -457,10 +479,12 @@ def test_every_catalog_text_in_a_table_is_escaped_and_the_anatomy_column_wraps(s
     from paper_support import aggregate
 
     aggregate(store)
-    suite = store.read_table("suite_stats_native")
-    regional = suite["group_type"] == "region_group"
-    suite.loc[regional, "group_value"] = suite.loc[regional, "group_value"].astype(str) + " & co_1"
-    store.write_table("suite_stats_native", suite)
+    for scope in ("native", "matched"):   # the table shows rows of both
+        suite = store.read_table(f"suite_stats_{scope}")
+        regional = suite["group_type"] == "region_group"
+        suite.loc[regional, "group_value"] = (suite.loc[regional, "group_value"].astype(str)
+                                              + " & co_1")
+        store.write_table(f"suite_stats_{scope}", suite)
     render_paper(config, store, config.path("paper"))
     escaped = escape_latex(_NAME)
     assert escaped == r"Lobule\_3 \& 50\% \#2"
@@ -474,8 +498,8 @@ def test_every_catalog_text_in_a_table_is_escaped_and_the_anatomy_column_wraps(s
     j = [h for _, h in outliers.columns].index("anatomy")
     assert outliers.spec[j] == r">{\raggedright\arraybackslash}p{3.2cm}"
     assert outliers.rows[0][j] == r"near a \{sinusoid\} \textasciitilde{} 5 um\_x"
-    table = _table(config, "suite_stats_native")
-    assert all(row[1].endswith(r" \& co\_1") for row in table.rows)
+    table = _table(config, "suite_stats_matched")
+    assert table.rows and all(row[1].endswith(r" \& co\_1") for row in table.rows)
 
 
 def test_an_effect_size_metric_outside_the_three_is_written_as_escaped_text(study):
@@ -511,11 +535,12 @@ def test_a_suite_table_without_region_group_rows_is_a_note_and_the_flag_says_so(
     ('No rows'), not a longtable, and numbers.tex says \\SitegenSuiteRegionRowsfalse, so the
     methods section points to the site instead of a table without a label."""
     config, store = _store_copy(study, "no-region-rows")
-    frame = store.read_table("suite_stats_native")
-    store.write_table("suite_stats_native", frame[frame["group_type"] != "region_group"])
+    for scope in ("native", "matched"):
+        frame = store.read_table(f"suite_stats_{scope}")
+        store.write_table(f"suite_stats_{scope}", frame[frame["group_type"] != "region_group"])
     render_paper(config, store, config.path("paper"))
     out = config.path("paper")
-    assert "No rows: no group qualifies." in (out / TABLE_FILES["suite_stats_native"]).read_text(
+    assert "No rows: no group qualifies." in (out / TABLE_FILES["suite_stats_matched"]).read_text(
         encoding="utf-8")
     lines = (out / NUMBERS_FILE).read_text(encoding="utf-8").splitlines()
     assert r"\SitegenSuiteRegionRowsfalse" in lines and r"\SitegenSuiteRegionRowstrue" not in lines
@@ -547,6 +572,9 @@ def test_a_store_with_imported_and_computed_suite_rows_counts_as_imported(study)
     topology["extrema_area_um2"] = pd.Series([float("nan")] * len(topology), dtype=float)
     topology.loc[topology.index[0], "extrema_area_um2"] = 12.5
     store.write_suite(tables)
+    from paper_support import aggregate
+
+    aggregate(store)   # the tables of these rows, as a build computes them (else paper refuses)
     from sitegen.render.views import suite_origin
 
     assert suite_origin(store.read_suite("native_topology")) == "mixed"

@@ -20,7 +20,7 @@ from sitegen.render import latexmk, paper
 from sitegen.render.format import fmt, kind_of
 from sitegen.render.latexmk import compile_pdf, latex_log_problems
 from sitegen.render.paper import (NUMBERS_FILE, QUANTITIES_FILE, SUITE_NUMBERS_FILE, TABLE_FILES,
-                                  PaperError, read_numbers, render_paper, shown_rows, table_cells,
+                                  PaperError, read_numbers, render_paper, table_cells, table_rows,
                                   tex_number)
 from sitegen.render.quantities import FIGURES, FIGURES_PATH, TABLE_KEYS, collect_quantities
 from sitegen.render.stamp import STAMP_FILE
@@ -82,8 +82,7 @@ def test_table_cells_are_fmt_of_the_store_and_appear_in_order(rendered):
     values = StoreValues(store)
     cells = table_cells(store)
     for name, rows in cells.items():
-        frame = store.read_per_crop() if name == "per_crop" else store.read_table(name)
-        assert len(rows) == len(shown_rows(name, frame)), name
+        assert len(rows) == len(table_rows(store, name)), name
         tex_rows = _body_rows(config.path("paper") / TABLE_FILES[name])
         assert len(tex_rows) == len(rows)
         for row, tex_row in zip(rows, tex_rows):
@@ -196,7 +195,7 @@ def test_methods_compile_on_the_study(rendered):
     # Region groups qualify for the suite's table: it is placed, and the text refers to it.
     assert "\\SitegenSuiteRegionRowstrue" in (config.path("paper") / NUMBERS_FILE).read_text()
     assert re.search(r"permutationp-value\(Table\d+\)", words)
-    assert "Thewidermetricsuiteateachcrop'snativevoxel" in words.replace("’", "'")
+    assert "Thewidermetricsuiteperregiongroupwithatleast" in words.replace("’", "'")
     assert "Theanalysiscovers55crops" in words
     # How many tissue-preparation groups were cut from one volume each, counted here from the
     # study's crop manifest (reference/ecs-analysis): all but Cortex Rapid HPF (two volumes).
@@ -386,11 +385,11 @@ def test_methods_compile_on_a_small_demo_store(tmp_path):
     assert "PCTandDCT" not in words
     assert _has_words(words, "exactpermutationp-value(thecompanionsite)")
     assert "??" not in words
-    assert "Thewidermetricsuiteateachcrop'snativevoxel" not in words.replace("’", "'")
+    assert "Thewidermetricsuiteperregiongroupwithatleast" not in words.replace("’", "'")
     # The suite's table file is then a captionless tabular saying so (render_paper's empty
     # branch), which must not sit in the running text either.
     assert "No rows: no group qualifies." in (config.path("paper") / TABLE_FILES[
-        "suite_stats_native"]).read_text(encoding="utf-8")
+        "suite_stats_matched"]).read_text(encoding="utf-8")
     assert "Norows:nogroupqualifies" not in words
     # One phantom of the two (numbers.tex as a store of one phantom and one measured crop
     # writes it): singular verb and pronoun.
@@ -651,7 +650,7 @@ def test_a_two_column_manuscript_with_its_own_siunitx_settings_prints_the_tables
     # The longtable is left out (LaTeX stops on one in two columns), and the text points to the
     # site instead.
     assert _has_words(words, "exactpermutationp-value(thecompanionsite)")
-    assert "Thewidermetricsuiteateachcrop" not in words.replace("’", "'")
+    assert "Thewidermetricsuiteperregiongroup" not in words.replace("’", "'")
     # The wrapper's supplement, the per-crop longtable, is left out as well, and says so (the
     # log check above): neither its caption nor a crop's row prints.
     assert "Membranetopologyofeverycrop" not in words and "crop1033" not in words
@@ -976,7 +975,7 @@ def test_the_suite_table_writes_inverse_nanometres_as_the_text_does(rendered):
     """The suite's labels say (1/nm) on the site; the paper's table writes the unit with
     siunitx, as its text does (nm^-1 by default), never as 1/nm."""
     config, _, _ = rendered
-    table = (config.path("paper") / TABLE_FILES["suite_stats_native"]).read_text(encoding="utf-8")
+    table = (config.path("paper") / TABLE_FILES["suite_stats_matched"]).read_text(encoding="utf-8")
     assert r"(\si{\per\nano\metre})" in table and "1/nm" not in table
 
 
@@ -984,7 +983,7 @@ def test_the_suite_table_sets_the_flat_cuts_comparisons_in_math(rendered):
     """The curvature shares' labels compare H with the flat cut: the paper sets them in math
     (a less-or-equal sign, a minus), never as the site's ASCII '<=' or a hyphen for the minus."""
     config, _, _ = rendered
-    table = (config.path("paper") / TABLE_FILES["suite_stats_native"]).read_text(encoding="utf-8")
+    table = (config.path("paper") / TABLE_FILES["suite_stats_matched"]).read_text(encoding="utf-8")
     for label in (r"flat share, all cells ($|H| \le{}$ flat cut)",
                   r"concave share, all cells ($H < -$flat cut)",
                   r"convex share, all cells ($H >{}$ flat cut)"):
@@ -1001,7 +1000,7 @@ def test_the_suite_table_can_be_set_alone_in_a_supplement(tmp_path):
     from sitegen.render.latexmk import PAPER_DIR
 
     config, manuscript, _ = _manuscript(tmp_path)
-    table = (config.path("paper") / TABLE_FILES["suite_stats_native"]).read_text(encoding="utf-8")
+    table = (config.path("paper") / TABLE_FILES["suite_stats_matched"]).read_text(encoding="utf-8")
     assert r"\label{\SitegenSuiteRegionLabel}" in table
     methods = (PAPER_DIR / "methods_membrane_topology.tex").read_text(encoding="utf-8")
     assert "ref{tab:mt-suite-region}" not in methods
@@ -1014,7 +1013,7 @@ def test_the_suite_table_can_be_set_alone_in_a_supplement(tmp_path):
         "\\end{thebibliography}\n\\end{document}\n"))
     words = _pdf_words(pdf).replace("\u2019", "'")
     assert "ThesuiteisinTable1." in words
-    assert "Table1:Thewidermetricsuiteateachcrop'snativevoxel" in words
+    assert "Table1:Thewidermetricsuiteperregiongroupwithatleast" in words
 
 
 @needs_tex

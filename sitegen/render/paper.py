@@ -51,11 +51,11 @@ from sitegen.render.stamp import STAMP_FILE, write_stamp
 from sitegen.render.urls import SITE_URL_ENV, site_url_from_env
 from sitegen.render.views import (cell_fraction_mirror, code_versions, empty_table_text,
                                   named_cells, names_tubules, suite_origin)
-from sitegen.store import Store, write_text_unless_same
+from sitegen.store import Store, rows_changed_words, write_text_unless_same
 
 __all__ = ["render_paper", "table_cells", "Cell", "PaperError", "numbers_tex", "read_numbers",
            "tex_number", "NUMBERS_FILE", "SUITE_NUMBERS_FILE", "QUANTITIES_FILE", "TABLE_FILES",
-           "OPTIONAL_TABLES",
+           "OPTIONAL_TABLES", "table_rows",
            "shown_rows"]
 
 NUMBERS_FILE = "numbers.tex"
@@ -71,17 +71,17 @@ TABLE_FILES = {
     "outliers": "table-outliers.tex",
     "sensitivity": "table-sensitivity.tex",
     "effect_sizes": "table-effect-sizes.tex",
-    "suite_stats_native": "table-suite-region.tex",
+    "suite_stats_matched": "table-suite-region.tex",
     "consilience": "table-consilience.tex",
     "per_crop": "table-per-crop.tex",
 }
 #: Tables written only when the store holds them (a published per-crop table alone has no
 #: wider suite), and the rows of each that the paper shows (column -> value).
-OPTIONAL_TABLES = {"suite_stats_native": {"group_type": "region_group"}, "consilience": {}}
+OPTIONAL_TABLES = {"suite_stats_matched": {"group_type": "region_group"}, "consilience": {}}
 #: Tables long enough to need pages of their own: written as a ``longtable`` (caption macro,
 #: label), not a tabular for a float: a row per measure of suite_stats.STATS_METRICS per group,
 #: and a row per crop.
-LONG_TABLES = {"suite_stats_native": ("SitegenSuiteRegionCaption", "SitegenSuiteRegionLabel"),
+LONG_TABLES = {"suite_stats_matched": ("SitegenSuiteRegionCaption", "SitegenSuiteRegionLabel"),
                "per_crop": ("SitegenPerCropCaption", "SitegenPerCropLabel")}
 
 #: Each long table's label, which the methods text refers to through the same macro: a
@@ -109,20 +109,19 @@ LONG_TABLE_NAMES = {
 LONG_TABLE_CAPTIONS = {
     "SitegenSuiteRegionShortCaption": "The wider metric suite per region group",
     "SitegenSuiteRegionCaption": (
-        "The wider metric suite at each crop's native voxel, per region group with at least "
-        "\\SuiteMinN{} crops of each preparation: median across crops with its "
-        "percentile-bootstrap interval at a nominal \\ConfidencePercent\\,\\% (low, high; "
-        "computed exactly, not resampled), Cliff's delta "
-        "($\\delta > 0$: Chemical higher), the exact permutation $p$-value and its "
-        "Benjamini--Hochberg $q$-value \\cite{benjamini1995} over every row of the native suite "
-        "statistics (per tissue and per region group, on the companion site). With $n$ crops the "
-        "interval never reaches beyond the smallest and largest of them, which bracket the median "
-        "with probability only $1 - 2^{1-n}$ (75\\,\\% at $n = 3$), so for small groups it shows "
-        "the spread of the crops rather than a \\ConfidencePercent\\,\\% confidence interval. "
-        "Where the two preparations were imaged at different voxel sizes, a difference here can "
-        "be one of voxel size (the curvature shares above all, which describe the estimator on "
-        "the crop's grid as much as the membrane); the values resolution-matched to a common "
-        "voxel are on the companion site."),
+        "The wider metric suite per region group with at least \\SuiteMinN{} crops of each "
+        "preparation, on the crops brought to \\SuiteMatchedVoxelNm\\,nm voxels (a crop "
+        "already that coarse as it is), so that a difference is not one of voxel size: median "
+        "across crops with its percentile-bootstrap interval at a nominal "
+        "\\ConfidencePercent\\,\\% (low, high; computed exactly, not resampled), Cliff's "
+        "delta ($\\delta > 0$: Chemical higher), the exact permutation $p$-value and its "
+        "Benjamini--Hochberg $q$-value \\cite{benjamini1995} over every row of the matched "
+        "suite statistics (per tissue and per region group, on the companion site). With $n$ "
+        "crops the interval never reaches beyond the smallest and largest of them, which "
+        "bracket the median with probability only $1 - 2^{1-n}$ (75\\,\\% at $n = 3$), so for "
+        "small groups it shows the spread of the crops rather than a \\ConfidencePercent\\,\\% "
+        "confidence interval. The values at each crop's native voxel are on the companion "
+        "site."),
     "SitegenPerCropShortCaption": "Membrane topology of every crop",
     "SitegenPerCropCaption": (
         "Membrane topology of every crop, the values the other tables summarise: the median over "
@@ -334,22 +333,52 @@ def _measure_label(text: str) -> str:
             .replace("H > ", r"$H >{}$ "))
 
 
+#: The mark after a measure of the suite's table that is shown at the native voxel (the
+#: matched statistics lack it: the study's imported suite has no matched volume fractions), and
+#: the sentence its caption then adds.
+NATIVE_MARK = r"$^{\ast}$"
+NATIVE_NOTE = (f" {NATIVE_MARK}: at each crop's native voxel, the matched statistics holding no "
+               "such measure; its $q$-value is over the native suite statistics.")
+
+
 def _suite_columns() -> list[Column]:
-    t = "suite_stats_native"
+    """The suite's table per region group: the matched statistics' rows, and ahead of them
+    (marked) the native rows of any measure the matched ones lack (:func:`_suite_region_rows`);
+    each number is traced to the table its row came from (``source``)."""
     from sitegen.suite_stats import display_label
 
-    cols = [Column("measure", False, lambda r: Cell(_measure_label(
-                display_label(str(r["column"]), str(r["label"])))), wrap=True, width="1.9cm"),
+    def measure(r: pd.Series) -> Cell:
+        text = _measure_label(display_label(str(r["column"]), str(r["label"])))
+        return Cell(text + (NATIVE_MARK if r["source"] == "suite_stats_native" else ""))
+
+    def number(column: str) -> Callable[[pd.Series], Cell]:
+        return lambda r: _number(str(r["source"]), r, column)
+
+    cols = [Column("measure", False, measure, wrap=True, width="1.9cm"),
             Column("region group", False, lambda r: _label(r, "group_value")),
             Column("$n$ Chem/HPF", False, _n_pair(""))]
     for prep, group in (("chem", "Chemical"), ("hpf", "Rapid HPF")):
         for stat, header in (("median", "median"), ("ci_lo", "low"), ("ci_hi", "high")):
-            cols.append(Column(header, True, lambda r, c=f"{prep}_{stat}": _number(t, r, c),
-                               group=group, mixed=True))
-    cols += [Column(r"$\delta$", True, lambda r: _number(t, r, "cliff_delta")),
-             Column("$p$", True, lambda r: _number(t, r, "mw_p")),
-             Column("$q$", True, lambda r: _number(t, r, "mw_q"))]
+            cols.append(Column(header, True, number(f"{prep}_{stat}"), group=group, mixed=True))
+    cols += [Column(r"$\delta$", True, number("cliff_delta")),
+             Column("$p$", True, number("mw_p")),
+             Column("$q$", True, number("mw_q"))]
     return cols
+
+
+def _suite_region_rows(store: Store, matched: pd.DataFrame) -> pd.DataFrame:
+    """The rows of the suite's table per region group, each with its ``source`` table: the
+    matched statistics' (every crop on one voxel, as the methods text says the curvature
+    shares must be compared), and ahead of them the native rows of each measure the matched
+    statistics lack, so that no measure goes missing."""
+    rows = matched.assign(source="suite_stats_matched")
+    if "suite_stats_native" not in set(store.list_tables()):
+        return rows
+    native = store.read_table("suite_stats_native")
+    for column, value in OPTIONAL_TABLES["suite_stats_matched"].items():   # the same groups
+        native = native[native[column].astype(str) == value]
+    native = native[~native["metric"].isin(set(matched["metric"]))]
+    return pd.concat([native.assign(source="suite_stats_native"), rows], ignore_index=True)
 
 
 def _consilience_columns() -> list[Column]:
@@ -409,7 +438,7 @@ def _layouts(per_crop: pd.DataFrame,
         "outliers": _outlier_columns(per_crop),
         "sensitivity": _sensitivity_columns(),
         "effect_sizes": _effect_size_columns(),
-        "suite_stats_native": _suite_columns(),
+        "suite_stats_matched": _suite_columns(),
         "consilience": _consilience_columns(),
         "per_crop": _per_crop_columns(candidates),
     }
@@ -423,6 +452,16 @@ def shown_rows(name: str, df: pd.DataFrame) -> pd.DataFrame:
     return df
 
 
+def table_rows(store: Store, name: str) -> pd.DataFrame:
+    """The rows that the generated table of store table ``name`` shows, in order: those
+    :func:`shown_rows` keeps, and for the suite's table per region group, ahead of its matched
+    rows, the native rows of the measures the matched statistics lack."""
+    if name == "per_crop":
+        return store.read_per_crop()
+    df = shown_rows(name, store.read_table(name))
+    return _suite_region_rows(store, df) if name == "suite_stats_matched" else df
+
+
 def _table_parts(store: Store) -> dict[str, tuple[list[Column], list[list[Cell]]]]:
     per_crop = store.read_per_crop()
     present = set(store.list_tables())
@@ -430,7 +469,7 @@ def _table_parts(store: Store) -> dict[str, tuple[list[Column], list[list[Cell]]
     for name, columns in _layouts(per_crop, outlier_candidates(store)).items():
         if name in OPTIONAL_TABLES and name not in present:
             continue
-        df = per_crop if name == "per_crop" else shown_rows(name, store.read_table(name))
+        df = per_crop if name == "per_crop" else table_rows(store, name)
         if name == "outliers" and _anatomy_adds_nothing(df, per_crop):
             columns = [c for c in columns if c.header != "anatomy"]
         out[name] = (columns, [[col.cell(row) for col in columns] for _, row in df.iterrows()])
@@ -901,6 +940,17 @@ def _write_text(path: Path, text: str) -> Path:
     return path
 
 
+def _shown_fractions_mirror(store: Store, parts) -> bool:
+    """Whether the suite's table shows volume-fraction rows whose cell fraction only mirrors
+    the ECS fraction (each crop's adding to one), read from the scope the rows come from."""
+    rows = parts.get("suite_stats_matched", ((), ()))[1]
+    if not rows:
+        return False
+    native = any(NATIVE_MARK in row[0].text for row in rows)
+    scope = "native" if native else "matched"
+    return cell_fraction_mirror(store.read_suite(f"{scope}_volume_fraction")) is not None
+
+
 def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path]:
     """Write the paper's generated files (tables, ``numbers.tex``) from the store alone.
 
@@ -924,7 +974,7 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
     Raises
     ------
     StoreError
-        If the store lacks a table.
+        If the store lacks a table, or its tables are not those of its rows as they are.
     QuantityError
         If two quantities get the same macro name.
     """
@@ -935,6 +985,13 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
                 else "the store has no per-crop table either: run `sitegen build` first")
         raise StoreError(f"{store.root}: no aggregate table(s) {', '.join(missing)} to render the "
                          f"paper from ({hint})")
+    changed = store.tables_out_of_date()
+    if changed:
+        # The per-crop table would then say one thing and the summaries another.
+        raise StoreError(f"{store.root}: its aggregate tables were computed before "
+                         f"{rows_changed_words(changed)} last changed (a build interrupted "
+                         "before it aggregated the crops it recorded?), so the paper would contradict "
+                         "itself; `sitegen build --render-only` computes them again")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     # The stamp goes first and comes back last: a render interrupted half-way leaves none, and
@@ -959,7 +1016,11 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
             # The per-crop caption says what its candidates' mark means, where one is marked.
             marked = name == "per_crop" and bool(
                 outlier_candidates(store) & set(per_crop["crop"].astype(str)))
-            body = (_longtable_words(*LONG_TABLES[name], note=CANDIDATE_NOTE if marked else "")
+            note = CANDIDATE_NOTE if marked else ""
+            # The suite's caption says what its native mark means, where a row carries it.
+            if name == "suite_stats_matched" and any(NATIVE_MARK in row[0].text for row in rows):
+                note = NATIVE_NOTE
+            body = (_longtable_words(*LONG_TABLES[name], note=note)
                     + _in_one_column(
                         LONG_TABLES[name][0], _longtable(columns, rows, *LONG_TABLES[name]))
                     if name in LONG_TABLES else _tabular(columns, rows))
@@ -980,11 +1041,10 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
         ecs_has_bm="bm" in read_with.ecs_classes,
         calibrated_count=analysis.protrusion_iterations == "calibrated",
         suite_imported=suite_origin(store.read_suite("native_topology")) in ("imported", "mixed"),
-        suite_region_rows=bool(parts.get("suite_stats_native", ((), ()))[1]),
+        suite_region_rows=bool(parts.get("suite_stats_matched", ((), ()))[1]),
         consilience_table="consilience" in parts,
         tubule_groups=names_tubules(store.read_table("region_matched")["region_group"]),
-        cell_fraction_mirror=bool(parts.get("suite_stats_native", ((), ()))[1])
-        and cell_fraction_mirror(store.read_suite("native_volume_fraction")) is not None,
+        cell_fraction_mirror=_shown_fractions_mirror(store, parts),
         named=named_cells(store.read_manifest(), [str(c) for c in per_crop["crop"]]),
         site_url=site_url_from_env(), switches=not prefix, prefix=prefix,
         software=code_versions(per_crop, store.read_manifest()))))

@@ -560,7 +560,8 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         if isinstance(result, CropOutcome):
             outcomes.append(result)
             if not said:
-                log(f"  {result.crop}: FAILED: {result.message}")
+                # (The line names the crop: a message that starts with its name drops it.)
+                log(f"  {result.crop}: FAILED: {result.message.removeprefix(result.crop + ': ')}")
             if parts.get(result.crop) == "suite":
                 # Its Metric 8 results are fresh and stay; only its stale suite rows go.
                 recording.forget_suite(store, result.crop)

@@ -343,6 +343,21 @@ _COLUMN_ALIASES = {
 }
 
 
+def _unclosed_quote(header: list[str], values: list[str], first: int, last: int) -> str:
+    """Where a quoted field of the row holds line breaks and what follows them reads as rows of
+    their own (as many commas as a row has), the quote was most likely never closed: it took
+    in the lines after it, and the row's own error (too few fields) would say nothing of
+    them. Empty where the row has no such field (a note may hold a line break)."""
+    for column, value in zip(header, values):
+        lines = value.split("\n")[1:]
+        if lines and any(line.count(",") >= len(header) - 2 for line in lines):
+            name = column.strip() or "(unnamed)"
+            return (f"the quote that opens field '{name}' is never closed where it should be: "
+                    f"it runs on over line(s) {first + 1}-{last}, which read as rows of their "
+                    "own; close it (a quote inside a quoted field is written twice, \"\")")
+    return ""
+
+
 def _misnamed_columns(missing: list[str], header: list[str]) -> str:
     """A hint naming, for each missing column, a column of the header that may be it under
     another spelling ('Source', 'region'), or '' where none resembles one: a column the catalog
@@ -407,9 +422,15 @@ def load_catalog(path: Path | str) -> Catalog:
     # Every bad row is named in one error, a line each, as the configuration names every
     # mistake of its file: a catalog with five bad rows took five runs to mend.
     problems: list[str] = []
+    last_line = reader.line_num
     for row_no, values in enumerate(reader, start=2):
+        first_line, last_line = last_line + 1, reader.line_num
         if not values:
             continue  # a blank line: an empty row
+        unclosed = _unclosed_quote(header, values, first_line, last_line)
+        if unclosed:
+            problems.append(f"{path}: row {row_no}: {unclosed}")
+            continue
         try:
             entry = _catalog_row(path, row_no, header, unnamed, values, seen)
         except CatalogError as exc:

@@ -807,14 +807,18 @@ class Store:
         path = self.manifest_path
         if not path.is_file():
             return {"format": MANIFEST_FORMAT, "crops": {}, "store": {}}
+        # sitegen writes it whole (atomically), so a damaged one was edited or damaged on disk:
+        # without it no crop can be told fresh, so the remedy is a backup or a new analysis.
+        remedy = ("; restore it from a backup, or move the store folder aside and run "
+                  "`sitegen build`, which analyses every crop again")
         try:
             data = json.loads(path.read_text(encoding="utf-8"))
         except json.JSONDecodeError as exc:
             raise StoreError(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: "
-                             f"{exc.msg})") from None
+                             f"{exc.msg}){remedy}") from None
         except UnicodeDecodeError as exc:
             raise StoreError(f"{path}: not UTF-8 text (at byte offset {exc.start}), so not a "
-                             "manifest sitegen wrote") from None
+                             f"manifest sitegen wrote{remedy}") from None
         _check_manifest(path, data)
         return data
 

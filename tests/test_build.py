@@ -2657,7 +2657,7 @@ def test_the_catalog_can_name_the_cell_to_analyse(tmp_path, capsys):
                                         f"crop2,ph-1,Liver,Rapid HPF,,b,{other},\n")
     assert _build(cfg) == 1
     err = capsys.readouterr().err
-    assert "crop1: cell 3 vanishes on the 16 nm working grid" in err
+    assert "crop1: FAILED: cell 3 vanishes on the 16 nm working grid" in err
     assert "the catalog's column 'cell_id' can name another cell of the crop to analyse" in err
 
     def catalog(cell):
@@ -2697,8 +2697,9 @@ def test_the_catalog_can_name_the_cell_to_analyse(tmp_path, capsys):
     capsys.readouterr()
     assert _build(cfg) == 1
     err = capsys.readouterr().err
-    assert "crop1: cell 99 is not in the crop (cells present: 1, 2, 3) (the cell the catalog's " \
-           "field 'cell_id' names)" in err
+    assert "crop1: FAILED: cell 99 is not in the crop (cells present: 1, 2, 3) (the cell the " \
+           "catalog's field 'cell_id' names)" in err
+    assert "crop1: FAILED: crop1:" not in err   # the line names the crop once
     assert set(Store(tmp_path / "results").read_per_crop()["crop"]) == {"crop2"}
 
 

@@ -499,6 +499,6 @@ def test_a_crop_whose_metric8_alone_run_fails_is_not_published_with_its_old_resu
     monkeypatch.setattr(sitegen.analysis, "analyze_crop", fails_on_crop2)
     cfg.write_text(cfg.read_text() + "[analysis]\nprotrusion_sigma_nm = 40.0\n")
     err = _log(capsys, cfg, status=1)
-    assert "2 for Metric 8 alone" in err and "crop2: FAILED: crop2: no membrane here" in err
+    assert "2 for Metric 8 alone" in err and "crop2: FAILED: no membrane here" in err
     assert list(store.read_per_crop()["crop"]) == ["crop1"]
     assert list(store.set_aside.read_per_crop()["crop"]) == ["crop2"]

@@ -200,6 +200,24 @@ def test_rows_are_numbered_as_a_spreadsheet_shows_them_blank_lines_included(tmp_
     assert [e.crop for e in load_catalog(path)] == ["crop1"]
 
 
+def test_a_quote_never_closed_is_named_with_the_lines_it_swallowed(tmp_path):
+    """A field whose opening quote is never closed takes in every line after it, rows and all:
+    the error says so, with the lines, where it said the row had too few fields and never named
+    the two rows it had swallowed. A quoted line break in a note stays one row (above)."""
+    path = _write(tmp_path, 'crop1,ds-1,Liver,Chemical,,"Lateral,phantom:sphere\n',
+                  GOOD.replace("crop1", "crop2"), GOOD.replace("crop1", "crop3"))
+    with pytest.raises(CatalogError) as err:
+        load_catalog(path)
+    assert str(err.value) == (
+        f"{path}: row 2: the quote that opens field 'anatomy' is never closed where it should "
+        "be: it runs on over line(s) 3-4, which read as rows of their own; close it (a quote "
+        'inside a quoted field is written twice, "")')
+    # Closed, the three rows read.
+    path = _write(tmp_path, 'crop1,ds-1,Liver,Chemical,,"Lateral",phantom:sphere\n',
+                  GOOD.replace("crop1", "crop2"), GOOD.replace("crop1", "crop3"))
+    assert [e.crop for e in load_catalog(path)] == ["crop1", "crop2", "crop3"]
+
+
 def test_a_row_with_more_fields_than_columns_names_the_crop_and_the_extra(tmp_path):
     path = _write(tmp_path, GOOD, "crop2,ds-1,Liver,Chemical,,Bile canaliculus, lateral,"
                                   "phantom:sphere\n")

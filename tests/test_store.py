@@ -527,7 +527,9 @@ def test_a_suite_table_path_refuses_a_name_that_leaves_the_store(tmp_path):
 def test_a_manifest_not_in_utf8_is_one_error(tmp_path):
     store = Store(tmp_path)
     store.manifest_path.write_bytes(b'{"crops": {}, "store": {"note": "\xe9"}}')
-    with pytest.raises(StoreError, match=r"manifest\.json: not UTF-8 text \(at byte offset 33\)"):
+    with pytest.raises(StoreError, match=r"manifest\.json: not UTF-8 text \(at byte offset 33\), so "
+                       r"not a manifest sitegen wrote; restore it from a backup, or move the store "
+                       r"folder aside and run `sitegen build`"):
         store.read_manifest()
 
 

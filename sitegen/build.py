@@ -39,6 +39,7 @@ import contextlib
 import dataclasses
 import json
 import os
+import shutil
 import sys
 import time
 from collections import defaultdict
@@ -140,9 +141,21 @@ def read_crop(config: Config, catalog: Catalog, entry: CatalogEntry) -> Crop:
     """Locate and read one catalog crop with the configured ECS classes and scale level."""
     from .errors import CropReadError
 
-    try:
-        crop = open_crop(locate(config, catalog, entry), ecs_classes=config.data.ecs_classes,
+    def read() -> Crop:
+        return open_crop(locate(config, catalog, entry), ecs_classes=config.data.ecs_classes,
                          scale=config.data.scale, timeout_s=config.data.read_timeout_s)
+
+    try:
+        try:
+            crop = read()
+        except CropReadError as exc:
+            if not entry.is_phantom:
+                raise
+            # A phantom's cached copy is sitegen's own, made from its recipe: one damaged on
+            # disk is made again, once, rather than failing every --force build of the crop.
+            shutil.rmtree(locate(config, catalog, entry), ignore_errors=True)
+            log(f"  {entry.crop}: its cached phantom could not be read ({exc}); made again")
+            crop = read()
     except CropReadError as exc:
         # A relative path written from where the user stood, not from the catalog's folder,
         # reads as a missing crop: say where it was taken from (in words that name no crop,

@@ -2722,3 +2722,28 @@ def test_a_crop_without_a_named_cell_keeps_its_fingerprint():
     assert freshness.crop_fingerprint(plain, cfg, "v") != freshness.crop_fingerprint(named, cfg, "v")
     # The wider suite measures the whole crop, whichever cell is analysed: not re-run for it.
     assert freshness.suite_fingerprint(plain, cfg, "s") == freshness.suite_fingerprint(named, cfg, "s")
+
+
+def test_a_damaged_cached_phantom_is_made_again(tmp_path, capsys):
+    """read_crop: the phantom cache is sitegen's own copy of a recipe, so a chunk damaged on
+    disk (overwritten with noise here) is not a failure of the crop: it is made again, once,
+    and said. It used to fail every --force build, while its message advised --force."""
+    import numpy as np
+
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n"])
+    assert _build(cfg) == 0
+    row = Store(tmp_path / "results").read_per_crop().iloc[0].to_dict()
+    # The chunks of the arrays' full-resolution level (not their metadata files).
+    chunks = [p for p in (tmp_path / "cache").rglob("*") if p.is_file() and "s0" in p.parts
+              and not p.name.startswith((".z", "zarr"))]
+    assert chunks
+    chunks[0].write_bytes(np.random.default_rng(1).bytes(chunks[0].stat().st_size or 64))
+    capsys.readouterr()
+    assert _build(cfg, "--force") == 0, capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "crop1: its cached phantom could not be read (" in err and "); made again" in err, err
+    assert "FAILED" not in err
+    # The same recipe, made again: the same row.
+    again = Store(tmp_path / "results").read_per_crop().iloc[0].to_dict()
+    assert {k: again[k] for k in ("patch_faces", "abs_curvature_p50_nm-1")} == {
+        k: row[k] for k in ("patch_faces", "abs_curvature_p50_nm-1")}

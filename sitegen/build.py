@@ -414,6 +414,22 @@ def _stop_pool(pool: ProcessPoolExecutor) -> None:
             process.terminate()
 
 
+def _memory_suspects(config: Config) -> str:
+    """What an out-of-memory crop's message points to: the [analysis] and [suite] keys set
+    away from their defaults (a huge Gaussian allocates a huge padded volume), or, where every
+    one is the default, the keys that make a crop's arrays larger."""
+    from .analysis.params import Params
+    from .analysis.suite import SuiteParams
+
+    changed = [f"[{table}] {f.name} = {getattr(now, f.name)!r}"
+               for table, now, default in (("analysis", config.analysis, Params()),
+                                           ("suite", config.suite, SuiteParams()))
+               for f in dataclasses.fields(now) if getattr(now, f.name) != getattr(default, f.name)]
+    if changed:
+        return "set away from the defaults: " + ", ".join(changed)
+    return "a [data] scale or [analysis] bbox_pad_vox that makes its arrays larger"
+
+
 #: What a crop's job runs: everything, or the part of it whose stored results are stale.
 PARTS = ("all", "metric8", "suite")
 
@@ -431,9 +447,8 @@ def _analyze_job(args: tuple[Config, Catalog, CatalogEntry, str]
         return CropOutcome(entry.crop, False, str(exc), time.perf_counter() - start)
     except MemoryError as exc:
         return CropOutcome(entry.crop, False, f"out of memory ({str(exc) or 'an allocation failed'}): "
-                           "this crop, at these parameters (a [analysis] bbox_pad_vox or "
-                           "[data] scale that makes its arrays larger), needs more memory than "
-                           "this machine has", time.perf_counter() - start)
+                           f"this crop, at these parameters ({_memory_suspects(config)}), "
+                           "needs more memory than this machine has", time.perf_counter() - start)
     except Exception as exc:  # a bug met by one crop must not stop the others; it is reported
         return CropOutcome(entry.crop, False, f"unexpected {type(exc).__name__}: {exc} "
                            "(a sitegen bug: please report it with this crop)",

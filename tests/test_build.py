@@ -2483,10 +2483,20 @@ def test_a_crop_that_runs_out_of_memory_is_told_so_not_called_a_bug(tmp_path, ca
     assert _build(cfg) == 1
     err = capsys.readouterr().err
     assert ("crop2: FAILED: out of memory (Unable to allocate 819. GiB for an array): this crop, "
-            "at these parameters") in err
+            "at these parameters (a [data] scale or [analysis] bbox_pad_vox that makes its "
+            "arrays larger)") in err
     assert "crop3: FAILED: out of memory (an allocation failed): this crop" in err
     assert "sitegen bug" not in err
     assert sorted(Store(tmp_path / "results").read_per_crop()["crop"]) == ["crop1"]
+    # With keys set away from their defaults, the message names them, the likeliest cause (a
+    # reviewer's surface_sigma_vox = 1e9 was blamed on bbox_pad_vox and the scale).
+    cfg.write_text(cfg.read_text() + "[analysis]\nprotrusion_sigma_nm = 40.0\n"
+                   "[suite]\nnarrow_width_nm = 50.0\n")
+    assert _build(cfg) == 1
+    err = capsys.readouterr().err
+    assert ("crop2: FAILED: out of memory (Unable to allocate 819. GiB for an array): this crop, "
+            "at these parameters (set away from the defaults: [analysis] protrusion_sigma_nm = "
+            "40.0, [suite] narrow_width_nm = 50.0), needs more memory") in err, err
 
 
 def test_the_rows_follow_the_catalogs_order_whatever_order_the_crops_were_stored_in(tmp_path):

@@ -160,7 +160,8 @@ def test_a_published_url_that_is_not_a_web_address_is_refused(tmp_path, value, k
     ("surface_level = 1.0", r"analysis\.surface_level must lie in \(0, 1\), got 1\.0"),
     ("protrusion_lambda = 5", r"analysis\.protrusion_lambda must lie in \(0, 1\], got 5"),
     ("calibration_radius_nm = 0.001", r"analysis\.calibration_radius_nm must be at least 4 "
-                                      r"working voxels \(64 nm\), got 0\.001"),
+                                      r"working voxels \(64 nm at working_voxel_nm = 16\), "
+                                      r"got 0\.001: lower working_voxel_nm or raise"),
 ])
 def test_values_the_analysis_cannot_run_with_are_refused(tmp_path, line, message):
     with pytest.raises(ConfigError, match=message):
@@ -305,8 +306,9 @@ def test_a_clash_among_the_other_values_is_named_beside_a_bad_value(tmp_path):
         load_config(cfg)
     assert str(caught.value).splitlines() == [
         f"{cfg}: analysis.surface_sigma_vox must be a finite number > 0, got -1.0",
-        f"{cfg}: analysis.calibration_radius_nm must be at least 4 working voxels (1200 nm), "
-        "got 400.0"]
+        f"{cfg}: analysis.calibration_radius_nm must be at least 4 working voxels (1200 nm at "
+        "working_voxel_nm = 300), got 400.0: lower working_voxel_nm or raise "
+        "calibration_radius_nm"]
 
 
 def test_the_readme_lists_every_key_of_the_tables_it_documents_with_its_default():

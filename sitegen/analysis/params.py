@@ -121,7 +121,9 @@ class Params:
         least = 4 * self.working_voxel_nm
         if not self.calibration_radius_nm >= least:
             raise ValueError(f"calibration_radius_nm must be at least 4 working voxels "
-                             f"({least:g} nm), got {self.calibration_radius_nm!r}")
+                             f"({least:g} nm at working_voxel_nm = {self.working_voxel_nm:g}), "
+                             f"got {self.calibration_radius_nm!r}: lower working_voxel_nm or "
+                             "raise calibration_radius_nm")
         for name in ("bbox_pad_vox", "ecs_facing_radius_vox", "ecs_dilate_rings", "robust_rings",
                      "cap_trim_vox"):
             value = getattr(self, name)

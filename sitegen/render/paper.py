@@ -120,8 +120,9 @@ LONG_TABLE_CAPTIONS = {
         "crops the interval never reaches beyond the smallest and largest of them, which "
         "bracket the median with probability only $1 - 2^{1-n}$ (75\\,\\% at $n = 3$), so for "
         "small groups it shows the spread of the crops rather than a \\ConfidencePercent\\,\\% "
-        "confidence interval. The values at each crop's native voxel are on the companion "
-        "site."),
+        "confidence interval. Medians and bounds have three significant digits, so a share just "
+        "below 1 prints as 1.00, while $\\delta$ and $p$ compare the crops' unrounded values. "
+        "The values at each crop's native voxel are on the companion site."),
     "SitegenPerCropShortCaption": "Membrane topology of every crop",
     "SitegenPerCropCaption": (
         "Membrane topology of every crop, the values the other tables summarise: the median over "

@@ -10,6 +10,7 @@ traceback at a user for bad input.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 from typing import Callable, Sequence
@@ -37,14 +38,23 @@ def _on_sigterm(signum, frame) -> None:
     raise Terminated
 
 
-def _stop_on_sigterm() -> None:
-    """SIGTERM raises :class:`Terminated` in this process (by default it ended the run without a
-    word, mid-write); a worker process puts the default back (sitegen.build)."""
+@contextlib.contextmanager
+def _stop_on_sigterm():
+    """While the verb runs, SIGTERM raises :class:`Terminated` in this process (by default it
+    ended the run without a word, mid-write); the handler before it comes back after (main
+    called from other code, a test), and a worker process puts the default back
+    (sitegen.build)."""
     import signal
     import threading
 
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _on_sigterm)
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    before = signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, before)
 
 
 #: The path overrides of one run: option, metavar, help.
@@ -246,7 +256,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         # (argparse would report it with the top-level one, which lists no option).
         verbs = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
         verbs.choices[args.verb].error(f"unrecognized arguments: {' '.join(extra)}")
-    _stop_on_sigterm()
+    with _stop_on_sigterm():
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         if args.verb == "new":
             return _new(args.folder)

@@ -3,10 +3,10 @@
 A new record is written whole or not at all: the crop's earlier record is first set aside (not
 deleted), then its arrays, meshes, manifest entry, suite rows and last its per-crop row are
 written, each atomically, and only then is the earlier one dropped (:func:`record_crop`): a crop
-shows in no table or page until its row is written, and its row is never without its entry. A crop whose new
-record cannot be written gets its earlier one back where that still matches its inputs
-(:func:`unrecord`); a stale crop whose analysis failed is not published with results of other
-inputs (:func:`forget_failed`). Crops the catalog no longer lists are set aside whole, and come
+shows in no table or page until its row is written, and its row is never without its entry.
+A crop whose new record cannot be written gets its earlier one back where that still matches
+its inputs (:func:`unrecord`); a stale crop whose analysis failed is not published with results
+of other inputs (:func:`forget_failed`). Crops the catalog no longer lists are set aside whole, and come
 back when it lists them again (:func:`sync_with_catalog`).
 """
 

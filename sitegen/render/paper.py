@@ -991,8 +991,8 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
         # The per-crop table would then say one thing and the summaries another.
         raise StoreError(f"{store.root}: its aggregate tables were computed before "
                          f"{rows_changed_words(changed)} last changed (a build interrupted "
-                         "before it aggregated the crops it recorded?), so the paper would contradict "
-                         "itself; `sitegen build --render-only` computes them again")
+                         "before it aggregated the crops it recorded?), so the paper would "
+                         "contradict itself; `sitegen build --render-only` computes them again")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     # The stamp goes first and comes back last: a render interrupted half-way leaves none, and

@@ -737,6 +737,15 @@ def channel_concordance(per_crop: pd.DataFrame) -> tuple[float, int]:
     return float(spearmanr(h[both], d[both]).statistic), n
 
 
+def channels_concordant(per_crop: pd.DataFrame) -> bool:
+    """Whether the crops' median |d| ranks them as their median |H| does, strongly enough to
+    say that the two are one line of evidence: Spearman's rho of at least
+    :data:`CONCORDANCE_STRONG` over at least :data:`CONCORDANCE_MIN_CROPS` crops (below that a
+    rank correlation of 1 is too likely by chance to conclude from)."""
+    rho, n = channel_concordance(per_crop)
+    return math.isfinite(rho) and rho >= CONCORDANCE_STRONG and n >= CONCORDANCE_MIN_CROPS
+
+
 def volumes_per_group(per_crop: pd.DataFrame) -> pd.Series:
     """Per (tissue, prep): how many FIB-SEM volumes (the catalog's ``dataset``) its crops were
     cut from. Where it is one, the crops share one animal, preparation run and imaging, and a

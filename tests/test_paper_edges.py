@@ -103,6 +103,9 @@ def test_the_paper_says_when_the_cell_fraction_only_mirrors_the_ecs_fraction(tmp
     frame = pd.read_csv(path)
     frame.loc[0, "cell_fraction"] = 1.0 - frame.loc[0, "ecs_fraction"] - 0.01
     frame.to_csv(path, index=False)
+    from paper_support import aggregate
+
+    aggregate(store)   # the tables of the edited rows, as a build computes them
     assert not switch(store)
     assert not switch(study_store(tmp_path / "no-suite", suite=False))
     methods = (latexmk.PAPER_DIR / "methods_membrane_topology.tex").read_text(encoding="utf-8")
@@ -397,13 +400,57 @@ def test_a_render_that_changes_no_number_leaves_the_papers_files_as_they_were(tm
     render_paper(config, store, out)
     assert files() == before
 
-    # One crop's bd-clip changes in the store's rows, and the aggregates are not recomputed:
-    # only the per-crop table prints it.
+    # One crop's bd-clip changes in the store's rows, and the tables are recomputed: the
+    # per-crop table prints it, and the effect sizes (of |H|, |d| and g, not bd-clip) keep
+    # their file. (A paper is not written from tables older than the rows: test_build_mutants.)
+    from paper_support import aggregate
+
     rows = store.read_per_crop()
     rows.loc[0, "gap_bounded_frac"] = rows.loc[0, "gap_bounded_frac"] + 0.1
     store.write_per_crop(rows)
+    aggregate(store)
     render_paper(config, store, out)
     moved = {name for name, (ino, mtime, _) in files().items() if (ino, mtime) != before[name][:2]}
     assert TABLE_FILES["per_crop"] in moved
-    assert TABLE_FILES["overall"] not in moved
+    assert TABLE_FILES["effect_sizes"] not in moved
     assert all((out / name).read_bytes() != before[name][2] for name in moved)
+
+
+# --- |H| and |d|, one line of evidence ---------------------------------------------------------
+
+def test_the_paper_says_when_h_and_d_are_one_line_of_evidence(tmp_path):
+    """\\ifSitegenChannelsConcordant follows sitegen.stats.channels_concordant, the Results
+    page's test: true for the study (Spearman's rho of the per-crop medians, computed here with
+    scipy, is above 0.8 over its 55 crops), so the methods text says 'here they do'; false where
+    the crops' |d| is shuffled against their |H|."""
+    import numpy as np
+    from scipy.stats import spearmanr
+
+    from sitegen.render.paper import NUMBERS_FILE
+
+    def switch(store):
+        config = study_config(tmp_path / store.root.name, store)
+        render_paper(config, store, config.path("paper"))
+        text = (config.path("paper") / NUMBERS_FILE).read_text(encoding="utf-8")
+        (line,) = [ln for ln in text.splitlines() if ln.startswith("\\SitegenChannelsConcordant")]
+        return line.endswith("true")
+
+    store = study_store(tmp_path / "results", suite=False)
+    rows = store.read_per_crop()
+    rho = spearmanr(rows["abs_curvature_p50_nm-1"], rows["abs_deviation_p50_nm"]).statistic
+    assert rho > 0.8 and len(rows) >= 10
+    assert switch(store)
+
+    def shuffled(per_crop):
+        d = per_crop["abs_deviation_p50_nm"].to_numpy()
+        order = np.argsort(per_crop["abs_curvature_p50_nm-1"].to_numpy())
+        per_crop.loc[per_crop.index[order], "abs_deviation_p50_nm"] = d[order][::-1]   # ranks reversed
+        return per_crop
+
+    other = study_store(tmp_path / "reversed", edit=shuffled, suite=False)
+    rows = other.read_per_crop()
+    assert spearmanr(rows["abs_curvature_p50_nm-1"], rows["abs_deviation_p50_nm"]).statistic < 0
+    assert not switch(other)
+    methods = (latexmk.PAPER_DIR / "methods_membrane_topology.tex").read_text(encoding="utf-8")
+    assert "alike\\ifSitegenChannelsConcordant, and here they\ndo: they are one line of evidence" \
+        in methods

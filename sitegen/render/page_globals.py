@@ -550,17 +550,18 @@ class PageGlobals:
     def concordance(self) -> dict[str, str] | None:
         r"""How closely the crops' median |d| follows their median |H| (sitegen.stats; the paper
         quotes the same figure as \AbsHAbsDSpearman)."""
-        from sitegen.stats import CONCORDANCE_MIN_CROPS, CONCORDANCE_STRONG, channel_concordance
+        from sitegen.stats import CONCORDANCE_MIN_CROPS, channel_concordance, channels_concordant
 
         rho, n = channel_concordance(self.data.per_crop)
         if not math.isfinite(rho):
             return None
         # "Strong" needs the crops to say it: below CONCORDANCE_MIN_CROPS a rank correlation of
         # 1 is too likely by chance (1/6 with three crops) to conclude from. Only a positive one
-        # is the concordance the text explains (|d| ranking the crops as |H| does).
-        few = n < CONCORDANCE_MIN_CROPS
-        return {"rho": fmt(rho, "delta"), "n": fmt(n, "count"), "few": few,
-                "strong": rho >= CONCORDANCE_STRONG and not few}
+        # is the concordance the text explains (|d| ranking the crops as |H| does). The paper's
+        # \ifSitegenChannelsConcordant is the same test.
+        return {"rho": fmt(rho, "delta"), "n": fmt(n, "count"),
+                "few": n < CONCORDANCE_MIN_CROPS,
+                "strong": channels_concordant(self.data.per_crop)}
 
     def multiple_testing(self, name: str) -> dict[str, str] | None:
         """How many rows of a statistics table (the suite's, or Metric 8's effect sizes) pass p <

@@ -51,6 +51,7 @@ from sitegen.render.stamp import STAMP_FILE, write_stamp
 from sitegen.render.urls import SITE_URL_ENV, site_url_from_env
 from sitegen.render.views import (cell_fraction_mirror, code_versions, empty_table_text,
                                   named_cells, names_tubules, suite_origin)
+from sitegen.stats import channels_concordant
 from sitegen.store import Store, rows_changed_words, write_text_unless_same
 
 __all__ = ["render_paper", "table_cells", "Cell", "PaperError", "numbers_tex", "read_numbers",
@@ -761,6 +762,7 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
                 consilience_table: bool = True, site_url: str | None = None,
                 switches: bool = True, tubule_groups: bool = False,
                 cell_fraction_mirror: bool = False, suite_numbers: bool = False,
+                channels_concordant: bool = False,
                 named: Sequence[tuple[str, int]] = (), prefix: str = "",
                 software: Mapping[str, Sequence[str]] | None = None) -> str:
     """The text of ``numbers.tex``: one ``\\newcommand`` per quantity, with its identity.
@@ -782,6 +784,9 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
     volume fraction is one minus its ECS fraction
     (:func:`sitegen.render.views.cell_fraction_mirror`: the two measures' rows are then one
     measure, counted twice among the q-values, as the wider suite's page says);
+    ``\\ifSitegenChannelsConcordant`` when the crops' median |d| ranks them as their median |H|
+    does (:func:`sitegen.stats.channels_concordant`: the two are then one line of evidence, as
+    the Results page says);
     ``\\SitegenVersion`` (sitegen's version), and, from ``software``
     (:func:`sitegen.render.views.code_versions`), ``\\ifSitegenComputed`` when some per-crop
     values were computed by this store's builds, with ``\\SitegenAnalysisCode`` and
@@ -833,6 +838,9 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
             r"\newif\ifSitegenCellFractionMirror",
             r"\SitegenCellFractionMirrortrue" if cell_fraction_mirror
             else r"\SitegenCellFractionMirrorfalse",
+            r"\newif\ifSitegenChannelsConcordant",
+            r"\SitegenChannelsConcordanttrue" if channels_concordant
+            else r"\SitegenChannelsConcordantfalse",
             r"\newif\ifSitegenSuiteNumbers",
             r"\SitegenSuiteNumberstrue" if suite_numbers else r"\SitegenSuiteNumbersfalse",
             r"\newif\ifSitegenNamedCells",
@@ -1046,6 +1054,7 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
         consilience_table="consilience" in parts,
         tubule_groups=names_tubules(store.read_table("region_matched")["region_group"]),
         cell_fraction_mirror=_shown_fractions_mirror(store, parts),
+        channels_concordant=channels_concordant(per_crop),
         named=named_cells(store.read_manifest(), [str(c) for c in per_crop["crop"]]),
         site_url=site_url_from_env(), switches=not prefix, prefix=prefix,
         software=code_versions(per_crop, store.read_manifest()))))

@@ -293,7 +293,8 @@ def test_values_wrong_only_together_are_named_by_the_tables_own_check(tmp_path):
     of 700 nm is fine alone with the default 16 nm voxel; together the sphere is under 4 voxels."""
     cfg = _cfg(tmp_path, "[analysis]\nworking_voxel_nm = 200.0\ncalibration_radius_nm = 700.0\n")
     with pytest.raises(ConfigError, match=r"analysis\.calibration_radius_nm must be at least 4 "
-                                          r"working voxels \(800 nm\), got 700\.0"):
+                                          r"working voxels \(800 nm at working_voxel_nm = 200\), "
+                                          r"got 700\.0"):
         load_config(cfg)
 
 

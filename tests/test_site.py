@@ -1164,8 +1164,9 @@ def test_every_results_table_defines_its_columns_in_the_page(study):
 @pytest.mark.parametrize("kind", ["study", "demo"])
 def test_every_column_a_table_says_its_download_holds_is_in_the_download(kind, tmp_path_factory):
     """"Also in <name>.csv, not shown here" names columns of that file, as the file's header
-    has them: the study's imported per-crop table has no dataset column (the catalog's, shown
-    on each crop's page), so it is not named there; a computed store's has one, and is."""
+    has them. Both stores' per-crop tables hold the dataset column: a computed store's rows
+    carry it, and a build writes the catalog's into the study's imported table, which named
+    none (sync_with_catalog)."""
     import csv
 
     built = built_site(kind, tmp_path_factory)
@@ -1192,8 +1193,8 @@ def test_every_column_a_table_says_its_download_holds_is_in_the_download(kind, t
             header = next(csv.reader(handle))
         assert columns <= set(header), (file, columns - set(header))
     per_crop = (built.site / "tables" / "per_crop.csv").read_text(encoding="utf-8").split("\n")[0]
-    assert ("dataset" in per_crop.split(",")) == (kind == "demo")
-    assert ("dataset" in named["per_crop"]) == (kind == "demo")
+    assert "dataset" in per_crop.split(",")
+    assert "dataset" in named["per_crop"]
 
 
 def test_suite_tables_print_what_each_measure_is(study):

@@ -158,7 +158,8 @@ def test_a_table_set_whose_final_rename_fails_leaves_no_mix(tmp_path, monkeypatc
     monkeypatch.undo()
     # Either no tables/ at all (as the docstring says) or the old set: never new tables.
     now = _set_bytes(store)
-    assert all(b"100" not in data for data in now.values())
+    assert all(b"100" not in data for name, data in now.items()
+               if name.endswith(".csv"))   # (sources.json's digests may hold any digits)
     assert not [p for p in store.temp_files() if not p.name.startswith(".tables.old.")]
 
 

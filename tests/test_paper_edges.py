@@ -78,6 +78,17 @@ def test_the_per_crop_table_marks_the_outlier_candidates_and_says_what_the_mark_
     assert "dagger" not in tex and "outlier candidate," not in tex
 
 
+def _paper_switch(tmp_path, store, name: str) -> bool:
+    """Render the paper from ``store`` and read numbers.tex's switch ``\\if<name>``."""
+    from sitegen.render.paper import NUMBERS_FILE
+
+    config = study_config(tmp_path / store.root.name, store)
+    render_paper(config, store, config.path("paper"))
+    text = (config.path("paper") / NUMBERS_FILE).read_text(encoding="utf-8")
+    (line,) = [ln for ln in text.splitlines() if ln.startswith(f"\\{name}")]
+    return line.endswith("true")
+
+
 # --- the cell fraction that mirrors the ECS fraction -----------------------------------------
 
 def test_the_paper_says_when_the_cell_fraction_only_mirrors_the_ecs_fraction(tmp_path):
@@ -88,14 +99,8 @@ def test_the_paper_says_when_the_cell_fraction_only_mirrors_the_ecs_fraction(tmp
     the suite."""
     import pandas as pd
 
-    from sitegen.render.paper import NUMBERS_FILE
-
     def switch(store):
-        config = study_config(tmp_path / store.root.name, store)
-        render_paper(config, store, config.path("paper"))
-        text = (config.path("paper") / NUMBERS_FILE).read_text(encoding="utf-8")
-        (line,) = [ln for ln in text.splitlines() if ln.startswith("\\SitegenCellFractionMirror")]
-        return line.endswith("true")
+        return _paper_switch(tmp_path, store, "SitegenCellFractionMirror")
 
     store = study_store(tmp_path / "results")
     assert switch(store)
@@ -426,14 +431,8 @@ def test_the_paper_says_when_h_and_d_are_one_line_of_evidence(tmp_path):
     import numpy as np
     from scipy.stats import spearmanr
 
-    from sitegen.render.paper import NUMBERS_FILE
-
     def switch(store):
-        config = study_config(tmp_path / store.root.name, store)
-        render_paper(config, store, config.path("paper"))
-        text = (config.path("paper") / NUMBERS_FILE).read_text(encoding="utf-8")
-        (line,) = [ln for ln in text.splitlines() if ln.startswith("\\SitegenChannelsConcordant")]
-        return line.endswith("true")
+        return _paper_switch(tmp_path, store, "SitegenChannelsConcordant")
 
     store = study_store(tmp_path / "results", suite=False)
     rows = store.read_per_crop()

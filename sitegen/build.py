@@ -997,6 +997,23 @@ def render(config: Config, store, catalog: Catalog | None, *, render_only: bool 
             "compiles it again")
 
 
+def _crop_hint(unknown: list[str], listed: list[str]) -> str:
+    """'; did you mean crop1033?' for the first of ``unknown`` that is a listed crop but for
+    its case, a missing 'crop' prefix (``--crop 1033``) or a slip of a digit or two."""
+    import difflib
+
+    by_fold = {name.casefold(): name for name in listed}
+    for name in unknown:
+        fold = name.strip().casefold()
+        match = by_fold.get(fold) or by_fold.get(f"crop{fold}")
+        if match is None:
+            close = difflib.get_close_matches(fold, list(by_fold), n=1, cutoff=0.8)
+            match = by_fold[close[0]] if close else None
+        if match is not None:
+            return f" (did you mean {match}?)"
+    return ""
+
+
 def build(config: Config, *, render_only: bool = False, crops: Iterable[str] | None = None,
           workers: int = 1, force: bool = False, scheduler: str | None = None,
           render_outputs: bool = True) -> int:
@@ -1034,7 +1051,8 @@ def build(config: Config, *, render_only: bool = False, crops: Iterable[str] | N
     crops = list(crops or ())
     unknown = sorted(set(crops) - {e.crop for e in catalog})
     if unknown:
-        raise SitegenError(f"--crop names crop(s) not in {catalog.path}: {', '.join(unknown)}")
+        raise SitegenError(f"--crop names crop(s) not in {catalog.path}: {', '.join(unknown)}"
+                           + _crop_hint(unknown, [e.crop for e in catalog]))
     entries = [e for e in catalog if not crops or e.crop in crops]
     store = Store(config.path("results"))
     log(f"catalog {catalog.path}: {_crops(len(catalog))}; store {store.root}")

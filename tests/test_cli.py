@@ -93,7 +93,22 @@ def test_unknown_crop_filter(tmp_path, capsys):
     assert main(["build", "--config", str(cfg), "--crop", "crop77"]) == 2
     err = capsys.readouterr().err
     assert f"--crop names crop(s) not in {catalog}: crop77" in err
+    assert "did you mean" not in err  # crop77 is not a slip of crop1
     assert not (tmp_path / "results").exists()  # refused before any work
+
+
+@pytest.mark.parametrize("typed", ["1033", "Crop1033", "crop1303", "crop103"])
+def test_a_mistyped_crop_filter_names_the_crop_meant(tmp_path, capsys, typed):
+    catalog = tmp_path / "crops.csv"
+    catalog.write_text("crop,dataset,tissue,prep,region_group,anatomy,source\n"
+                       "crop1033,ph-1,Liver,Chemical,,a,phantom:sphere?radius_nm=96&voxel_nm=16\n"
+                       "crop2,ph-1,Liver,Chemical,,a,phantom:sphere?radius_nm=96&voxel_nm=16\n")
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text('[paths]\ncatalog = "crops.csv"\n')
+    assert main(["build", "--config", str(cfg), "--crop", typed]) == 2
+    err = capsys.readouterr().err
+    assert f"--crop names crop(s) not in {catalog}: {typed} (did you mean crop1033?)" in err
+    assert not (tmp_path / "results").exists()
 
 
 def test_an_unexpected_error_in_one_crop_does_not_stop_the_others(tmp_path, capsys, monkeypatch):

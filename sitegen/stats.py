@@ -325,6 +325,40 @@ def outliers(per_crop: pd.DataFrame) -> pd.DataFrame:
     return _frame(rows, "outliers")
 
 
+def flagged_per_group(outlier_table: pd.DataFrame) -> pd.DataFrame:
+    """Per screened group that holds a candidate: how many of its crops the screen flagged.
+
+    Read from the :func:`outliers` table alone (its ``group_n`` is the group's size). Columns
+    tissue, region_group, prep, flagged, group_n, share (flagged / group_n); sorted by share,
+    largest first, then by the group's labels. Where more than :data:`OUTLIER_SPREAD_SHARE` of a
+    group is flagged, see :func:`spread_groups`.
+    """
+    columns = ["tissue", "region_group", "prep", "flagged", "group_n", "share"]
+    if not len(outlier_table):
+        return pd.DataFrame(columns=columns)
+    out = (outlier_table.groupby(["tissue", "region_group", "prep"], sort=True)
+           .agg(flagged=("crop", "size"), group_n=("group_n", "first")).reset_index())
+    out["share"] = out["flagged"] / out["group_n"]
+    out = out.sort_values(["share", "tissue", "region_group", "prep"],
+                          ascending=[False, True, True, True], kind="stable")
+    return out[columns].reset_index(drop=True)
+
+
+#: The share of a group's crops the screen may flag before the group reads as spread rather
+#: than as holding a stray crop or two: with more than a third of it flagged (2 of 5, 3 of 6),
+#: the group median is not the typical value a few crops stray from, and the tables without the
+#: candidates describe the crops left, not a cleaned group. One of three is not enough to say
+#: so: three crops cannot tell a stray crop from a spread group.
+OUTLIER_SPREAD_SHARE = 1 / 3
+
+
+def spread_groups(outlier_table: pd.DataFrame) -> pd.DataFrame:
+    """The rows of :func:`flagged_per_group` whose share is more than
+    :data:`OUTLIER_SPREAD_SHARE` (a small tolerance, so that 2 of 6 does not count)."""
+    table = flagged_per_group(outlier_table)
+    return table[table["share"] > OUTLIER_SPREAD_SHARE + 1e-12].reset_index(drop=True)
+
+
 def sensitivity(per_crop: pd.DataFrame, candidates: Iterable[str]) -> pd.DataFrame:
     """Chem/HPF ratios of the group medians of |H|, |d| and g, with all crops and without candidates.
 

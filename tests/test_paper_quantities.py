@@ -480,3 +480,26 @@ def test_the_groups_cut_from_one_volume_are_counted_where_the_rows_name_their_vo
     assert (got["NTissuePrepGroups"], got["NTissuePrepGroupsOneVolume"]) == ("3", "2")
     got = {q.macro for q in _count_quantities(per_crop.drop(columns="dataset"), tables)}
     assert "NCrops" in got and not {"NTissuePrepGroups", "NTissuePrepGroupsOneVolume"} & got
+
+
+def test_the_groups_the_screen_flags_most_of_are_counted():
+    """\\NOutlierSpreadGroups counts the groups more than a third of whose crops are candidates,
+    and \\OutlierMostFlagged of \\OutlierMostFlaggedN is the largest share (hand-made candidates:
+    2 of 5 in one group, 1 of 6 in another); no candidate gives 0, 0 and 0."""
+    import pandas as pd
+
+    from sitegen.render.quantities import _count_quantities
+
+    per_crop = pd.DataFrame({"crop": ["a"], "tissue": ["Liver"], "prep": ["Chemical"],
+                             "region_group": [""], "abs_curvature_p50_nm-1": [0.002],
+                             "abs_deviation_p50_nm": [1.0]})
+    outliers = pd.DataFrame({"crop": ["a", "b", "c"], "tissue": "Liver",
+                             "region_group": ["G", "G", "K"],
+                             "prep": ["Chemical", "Chemical", "Rapid HPF"], "group_n": [5, 5, 6]})
+    names = ("NOutlierSpreadGroups", "OutlierMostFlagged", "OutlierMostFlaggedN")
+    tables = {"sensitivity": pd.DataFrame({"n_changed": []}), "outliers": outliers}
+    got = {q.macro: q.text for q in _count_quantities(per_crop, tables)}
+    assert tuple(got[m] for m in names) == ("1", "2", "5")
+    tables["outliers"] = outliers.iloc[:0]
+    got = {q.macro: q.text for q in _count_quantities(per_crop, tables)}
+    assert tuple(got[m] for m in names) == ("0", "0", "0")

@@ -1062,6 +1062,19 @@ def test_study_results_say_where_g_sits_at_its_floor_and_how_d_follows_h(study):
     assert macros["AbsHAbsDSpearman"] == fmt(rho, "delta") == "0.98"
 
 
+def test_study_results_say_which_group_the_outlier_screen_flags_most_of(study):
+    """Three of the six Chemical Hepatocyte lateral crops are candidates: a spread group, not a
+    group with a stray crop, and Results says so (counted here from the site's own download)."""
+    text = " ".join(_text(_parse(study.site / "results.html")).split())
+    flagged = pd.read_csv(study.site / "tables" / "outliers.csv").groupby(
+        ["tissue", "region_group", "prep"]).agg(k=("crop", "size"), n=("group_n", "first"))
+    spread = [(key, r.k, r.n) for key, r in flagged.iterrows() if r.k / r.n > 1 / 3]
+    assert len(spread) == 1
+    (tissue, region, prep), k, n = spread[0]
+    assert (f"The screen flags {k} of the {n} {tissue} {region} {prep} crops. Where more than a "
+            "third of a group is far from its median, the group is spread") in text
+
+
 def test_demo_results_have_no_published_comparison(demo):
     page = _parse(demo.site / "results.html")
     assert not [el for el in page.iter() if el.get("class") == "published-check"]

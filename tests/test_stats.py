@@ -237,6 +237,37 @@ def test_outliers_reproduce_topology_outliers_json(tables, per_crop_rows):
             fields["d_ratio"], rel=1e-12)
 
 
+def test_the_groups_most_of_whose_crops_are_flagged_are_counted_from_the_published_candidates(
+        tables):
+    """The published candidates (topology_outliers.json, read with json) counted per group by
+    hand: three of the six Chemical Hepatocyte lateral crops, one of the six HPF ones. Only the
+    first is more than a third of its group."""
+    expected = reference_json("topology_outliers.json")
+    counts: dict[tuple, list] = {}
+    for fields in expected.values():
+        key = (fields["tissue"], fields["region_group"], fields["prep"])
+        counts.setdefault(key, []).append(fields["group_n"])
+    table = stats.flagged_per_group(tables.outliers)
+    got = {(r.tissue, r.region_group, r.prep): (r.flagged, r.group_n) for r in table.itertuples()}
+    assert got == {key: (len(ns), ns[0]) for key, ns in counts.items()}
+    assert list(table["share"]) == sorted(table["share"], reverse=True)
+    spread = stats.spread_groups(tables.outliers)
+    assert [(r.tissue, r.region_group, r.prep, r.flagged, r.group_n)
+            for r in spread.itertuples()] == [("Liver", "Hepatocyte lateral", "Chemical", 3, 6)]
+
+
+@pytest.mark.parametrize(("flagged", "n", "spread"), [
+    (1, 3, False),   # three crops cannot tell a stray crop from a spread group
+    (2, 6, False),   # a third exactly is not more than a third
+    (2, 5, True), (3, 6, True), (2, 4, True), (1, 2, True)])
+def test_a_group_is_spread_when_more_than_a_third_of_it_is_flagged(flagged, n, spread):
+    frame = pd.DataFrame({"crop": [f"c{i}" for i in range(flagged)], "tissue": "Liver",
+                          "region_group": "G", "prep": stats.PREP_CHEMICAL, "group_n": n})
+    assert stats.flagged_per_group(frame)[["flagged", "group_n"]].values.tolist() == [[flagged, n]]
+    assert len(stats.spread_groups(frame)) == int(spread)
+    assert stats.flagged_per_group(frame.iloc[:0]).empty and stats.spread_groups(frame.iloc[:0]).empty
+
+
 def test_ungrouped_crops_are_counted_and_never_matched_or_screened(tables, per_crop_rows):
     expected = sorted(r["crop"] for r in per_crop_rows if r["region_group"] == "")
     assert list(tables.ungrouped_crops) == expected

@@ -547,6 +547,15 @@ class PageGlobals:
                 "at": fmt(int(table["at_floor"].sum()), "count"),
                 "n": fmt(int(table["n_with_gap"].sum()), "count"), "groups": groups}
 
+    def outlier_spread(self) -> list[dict[str, str]]:
+        r"""The screened groups in which the screen flags more than a third of the crops
+        (sitegen.stats.spread_groups; the paper counts them as \NOutlierSpreadGroups)."""
+        from sitegen.stats import spread_groups
+
+        return [{"flagged": fmt(int(r.flagged), "count"), "n": fmt(int(r.group_n), "count"),
+                 "group": f"{r.tissue} {r.region_group} {r.prep}"}
+                for r in spread_groups(self.data.tables["outliers"]).itertuples()]
+
     def concordance(self) -> dict[str, str] | None:
         r"""How closely the crops' median |d| follows their median |H| (sitegen.stats; the paper
         quotes the same figure as \AbsHAbsDSpearman)."""

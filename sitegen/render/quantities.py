@@ -26,6 +26,8 @@ Letters only (TeX control words cannot hold digits or punctuation), CamelCase, b
 - counts: ``\\NCrops``, ``\\NCropsChemical``, ``\\NCropsHPF``, ``\\NCropsSynthetic``,
   ``\\NCropsElsewhere``, ``\\NCropsImported``, ``\\NUngroupedCrops``,
   ``\\NMatchedRegionGroups``, ``\\NOutlierCandidates``, ``\\NSensitivityChanged``,
+  ``\\NOutlierSpreadGroups`` (screened groups more than a third of whose crops are candidates),
+  ``\\OutlierMostFlagged`` of ``\\OutlierMostFlaggedN`` (the group with the largest share),
   ``\\NTissuePrepGroups`` and ``\\NTissuePrepGroupsOneVolume`` (those cut from one volume),
   ``\\NCropsWithGap`` and ``\\NCropsGapAtFloor`` (crops with a median gap, and those whose
   median gap is one working voxel).
@@ -841,7 +843,7 @@ def _count_quantities(per_crop: pd.DataFrame, tables: Mapping[str, pd.DataFrame]
                       manifest: Mapping[str, Any] | None = None) -> list[Quantity]:
     from sitegen.render.views import crop_provenance
 
-    from sitegen.stats import channel_concordance, volumes_per_group
+    from sitegen.stats import channel_concordance, flagged_per_group, spread_groups, volumes_per_group
 
     prep = per_crop["prep"].astype(str)
     origin = crop_provenance(per_crop, manifest or {})
@@ -867,7 +869,16 @@ def _count_quantities(per_crop: pd.DataFrame, tables: Mapping[str, pd.DataFrame]
         ("NOutlierCandidates", len(tables["outliers"]), "outlier candidates", "outliers"),
         ("NSensitivityChanged", int(tables["sensitivity"]["n_changed"].astype(bool).sum()),
          "region groups whose n changes when the candidates are excluded", None),
+        ("NOutlierSpreadGroups", len(spread_groups(tables["outliers"])),
+         "screened groups in which more than a third of the crops are candidates", None),
     ]
+    # The group with the largest share flagged, for "at most 3 of its 6 crops".
+    most = flagged_per_group(tables["outliers"]).head(1)
+    rows += [
+        ("OutlierMostFlagged", int(most["flagged"].sum()),
+         "candidates in the group with the largest share of candidates (0: no candidate)", None),
+        ("OutlierMostFlaggedN", int(most["group_n"].sum()),
+         "crops in the group with the largest share of candidates (0: no candidate)", None)]
     if volumes is not None:
         rows += [
             ("NTissuePrepGroups", len(volumes), "(tissue, prep) groups", None),

@@ -209,6 +209,27 @@ def overall(per_crop: pd.DataFrame, *, exclude: Iterable[str] = ()) -> pd.DataFr
     return _frame(rows, "overall")
 
 
+def one_prep_group_crops(per_crop: pd.DataFrame) -> list[str]:
+    """The crops of region groups imaged with one preparation only (within their tissue):
+    the region-matched table leaves them out, and they weigh on one side of a per-tissue row."""
+    df = _checked(per_crop)
+    grouped = df[df["region_group"] != ""]
+    preps = grouped.groupby(["tissue", "region_group"])["prep"].transform("nunique")
+    return sorted(grouped.loc[preps == 1, "crop"].astype(str))
+
+
+def overall_without_one_prep_groups(per_crop: pd.DataFrame) -> pd.DataFrame:
+    """:func:`overall` without the crops of :func:`one_prep_group_crops`, for the tissues that
+    have such a group only: how far those groups move their tissue's per-tissue rows (the
+    study's Liver Chemical median |H|, 0.0048 with its three Space of Disse crops, is about the
+    HPF one's without them). Crops in no region group stay: nothing says they are unmatched."""
+    lone = one_prep_group_crops(per_crop)
+    df = _checked(per_crop)
+    tissues = set(df.loc[df["crop"].astype(str).isin(lone), "tissue"])
+    table = overall(per_crop, exclude=lone)
+    return table[table["tissue"].isin(tissues)].reset_index(drop=True)
+
+
 def region_matched(per_crop: pd.DataFrame, *, exclude: Iterable[str] = ()) -> pd.DataFrame:
     """Per (tissue, region group, prep) for matched region groups: n and medians [Q1, Q3].
 

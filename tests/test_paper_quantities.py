@@ -503,3 +503,33 @@ def test_the_groups_the_screen_flags_most_of_are_counted():
     tables["outliers"] = outliers.iloc[:0]
     got = {q.macro: q.text for q in _count_quantities(per_crop, tables)}
     assert tuple(got[m] for m in names) == ("0", "0", "0")
+
+
+def test_a_tissue_row_without_its_one_preparation_groups_gets_its_own_macros():
+    """``\\<Tissue><Prep>...BothPreps``: only for a tissue with a region group imaged with one
+    preparation (hand-made rows: Liver's group K is Chemical only; Heart's groups have both), its
+    rows without that group's crops, the median of the crops left (three values: the middle)."""
+    import pandas as pd
+
+    from sitegen.render.format import fmt
+    from sitegen.render.quantities import _both_prep_quantities
+
+    per_crop = pd.DataFrame({
+        "crop": list("abcdefgh"), "tissue": ["Liver"] * 5 + ["Heart"] * 3,
+        "prep": ["Chemical", "Chemical", "Chemical", "Chemical", "Rapid HPF",
+                 "Chemical", "Rapid HPF", "Rapid HPF"],
+        "region_group": ["G", "G", "", "K", "G", "J", "J", "J"],
+        "abs_curvature_p50_nm-1": [0.002, 0.004, 0.003, 0.009, 0.001, 0.002, 0.003, 0.004],
+        "abs_deviation_p50_nm": [1.0, 3.0, 2.0, 9.0, 1.5, 1.0, 2.0, 3.0],
+        "gap_p50_nm": [16.0, 32.0, 48.0, 96.0, 22.6, 30.0, 40.0, 50.0],
+        "frac_convex": 0.5, "frac_protrusion": 0.5, "gap_bounded_frac": 0.1})
+    got = {q.macro: q.text for q in _both_prep_quantities(per_crop)}
+    assert got == {
+        "LiverChemicalNBothPreps": "3",
+        "LiverChemicalAbsHMedianBothPreps": fmt(0.003, "curvature"),
+        "LiverChemicalAbsDMedianBothPreps": fmt(2.0, "length"),
+        "LiverChemicalGapMedianBothPreps": fmt(32.0, "gap"),
+        "LiverHPFNBothPreps": "1",
+        "LiverHPFAbsHMedianBothPreps": fmt(0.001, "curvature"),
+        "LiverHPFAbsDMedianBothPreps": fmt(1.5, "length"),
+        "LiverHPFGapMedianBothPreps": fmt(22.6, "gap")}

@@ -1075,6 +1075,26 @@ def test_study_results_say_which_group_the_outlier_screen_flags_most_of(study):
             "third of a group is far from its median, the group is spread") in text
 
 
+def test_study_results_say_how_far_the_one_preparation_groups_move_the_tissue_rows(study):
+    """Liver's Chemical row holds its three Space of Disse crops, a region imaged after
+    chemical fixation only; without them its median |H| and |d| are about HPF's. The figures
+    are recomputed here from the site's per-crop download (the middle of nine values)."""
+    import statistics
+
+    table = pd.read_csv(study.site / "tables" / "per_crop.csv", keep_default_na=False,
+                        na_values=[""])
+    liver = table[(table["tissue"] == "Liver") & (table["prep"] == "Chemical")]
+    left = liver[liver["region_group"] != "Space of Disse"]
+    h = fmt(statistics.median(left["abs_curvature_p50_nm-1"]), "curvature")
+    d = fmt(statistics.median(left["abs_deviation_p50_nm"]), "length")
+    h_all = fmt(statistics.median(liver["abs_curvature_p50_nm-1"]), "curvature")
+    d_all = fmt(statistics.median(liver["abs_deviation_p50_nm"]), "length")
+    for page in ("results.html", "index.html"):
+        text = " ".join(_text(_parse(study.site / page)).split()).replace("\u00a0", " ")
+        assert (f"Liver's median |H| and |d| are {h} 1/nm and {d} nm after chemical fixation "
+                f"({len(left)} crops; {h_all} and {d_all} nm with them), against ") in text, page
+
+
 def test_demo_results_have_no_published_comparison(demo):
     page = _parse(demo.site / "results.html")
     assert not [el for el in page.iter() if el.get("class") == "published-check"]
@@ -2462,7 +2482,9 @@ def test_the_per_tissue_tables_say_they_pool_regions_and_point_to_the_matched_on
         assert ("A per-tissue row pools the tissue's region groups, so a region imaged with one "
                 f"preparation only can move it. In this build, {listed} were imaged with one "
                 f"preparation only and {ungrouped} crops have no region group, and so no match. "
-                "The region-matched groups, which hold the region fixed, are the fairer "
+                "Without those groups' crops: ") in text, page
+        # What those groups' crops move the rows by (the next test recomputes Liver's).
+        assert ("). The region-matched groups, which hold the region fixed, are the fairer "
                 "comparison for an effect of the preparation. They do not hold the sample fixed: "
                 f"{one} of the {groups} tissue and preparation groups draw all their crops from "
                 "one FIB-SEM volume, where a difference of the preparations is also one between "

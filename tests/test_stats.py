@@ -268,6 +268,36 @@ def test_a_group_is_spread_when_more_than_a_third_of_it_is_flagged(flagged, n, s
     assert stats.flagged_per_group(frame.iloc[:0]).empty and stats.spread_groups(frame.iloc[:0]).empty
 
 
+def test_a_tissue_row_without_its_one_preparation_groups_is_the_median_of_the_crops_left(
+        published, per_crop_rows):
+    """The published rows read with csv: the region groups whose crops are all of one
+    preparation (Kidney PCT base and brush border, Liver Space of Disse: Chemical only), and
+    the per-tissue medians over the other crops. Nine Liver Chemical crops remain, so the
+    median is the middle value itself, exactly (``statistics.median``); an even count's is the
+    mean of the middle two, as type 6 gives it (to rounding)."""
+    import statistics
+
+    preps: dict[tuple[str, str], set[str]] = {}
+    for r in per_crop_rows:
+        if r["region_group"]:
+            preps.setdefault((r["tissue"], r["region_group"]), set()).add(r["prep"])
+    lone = sorted(r["crop"] for r in per_crop_rows
+                  if r["region_group"] and len(preps[(r["tissue"], r["region_group"])]) == 1)
+    assert stats.one_prep_group_crops(published) == lone and len(lone) == 6
+    table = stats.overall_without_one_prep_groups(published)
+    assert sorted(set(table["tissue"])) == ["Kidney", "Liver"]   # Heart has no such group
+    for row in table.to_dict("records"):
+        left = [r for r in per_crop_rows if r["tissue"] == row["tissue"]
+                and r["prep"] == row["prep"] and r["crop"] not in lone]
+        assert row["n_crops"] == len(left)
+        for column in ("abs_curvature_p50_nm-1", "abs_deviation_p50_nm"):
+            expected = statistics.median(float(r[column]) for r in left)
+            assert row[f"{column}_median"] == pytest.approx(expected, rel=1e-12), (
+                row["tissue"], row["prep"], column)
+    liver = table[(table["tissue"] == "Liver") & (table["prep"] == stats.PREP_CHEMICAL)]
+    assert int(liver["n_crops"].item()) == 9
+
+
 def test_ungrouped_crops_are_counted_and_never_matched_or_screened(tables, per_crop_rows):
     expected = sorted(r["crop"] for r in per_crop_rows if r["region_group"] == "")
     assert list(tables.ungrouped_crops) == expected

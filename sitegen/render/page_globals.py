@@ -57,6 +57,10 @@ def plain_text(html_text: str) -> str:
     return _html.unescape(re.sub(r"<[^>]+>", "", html_text))
 
 
+#: How a sentence names a preparation ("after chemical fixation").
+_PREP_PHRASES = {PREP_CHEMICAL: "chemical fixation", PREP_HPF: "HPF"}
+
+
 class Stash:
     """Block HTML kept out of Markdown's way: placeholders in, HTML back after conversion."""
 
@@ -630,6 +634,38 @@ class PageGlobals:
                             "n": len(sub)})
         return out
 
+    def _without_one_prep_groups(self) -> list[Markup]:
+        r"""Per tissue with a region group imaged with one preparation only, its per-tissue
+        medians of |H| and |d| without that group's crops, beside the row's own ("Liver's median
+        |H| and |d| are 0.00248 and 1.46 nm after chemical fixation (9 crops; 0.00479 and 3.18 nm
+        with them), against ..."): how far the group moves the row (sitegen.stats; the paper quotes
+        the same figures as \<Tissue><Prep>AbsHMedianBothPreps and ...AbsDMedianBothPreps)."""
+        from sitegen.stats import overall_without_one_prep_groups
+
+        h, d = (f"{c}_median" for c in ("abs_curvature_p50_nm-1", "abs_deviation_p50_nm"))
+        without = overall_without_one_prep_groups(self.data.per_crop)
+        every = {(r["tissue"], r["prep"]): r
+                 for r in self.data.tables["overall"].to_dict("records")}
+        out = []
+        for tissue, rows in without.groupby("tissue", sort=True):
+            sides = []
+            for r in rows.to_dict("records"):
+                if not r["n_crops"]:
+                    continue
+                n = int(r["n_crops"])
+                side = Markup("{}\u00a01/nm and {}\u00a0nm after {} ({} crop{}").format(
+                    fmt(r[h], kind_of(h)), fmt(r[d], kind_of(d)), _PREP_PHRASES.get(r["prep"], r["prep"]),
+                    fmt(n, "count"), "" if n == 1 else "s")
+                full = every.get((r["tissue"], r["prep"]))
+                if full is not None and int(full["n_crops"]) != n:
+                    side += Markup("; {} and {}\u00a0nm with them").format(
+                        fmt(full[h], kind_of(h)), fmt(full[d], kind_of(d)))
+                sides.append(side + Markup(")"))
+            if len(sides) == 2:
+                out.append(Markup("{}'s median |H| and |d| are {}").format(
+                    tissue, Markup(", against ").join(sides)))
+        return out
+
     def region_mixing_note(self, url_of_results: str) -> Markup:
         """A per-tissue row pools its tissue's region groups, whatever preparations imaged them: a
         group imaged with one preparation only weighs on one side of the row's comparison. The paper
@@ -651,6 +687,11 @@ class PageGlobals:
                       "with one preparation only can move it.")
         if why:
             text += Markup(" In this build, {}.").format(and_list(why))
+        moved = self._without_one_prep_groups()
+        if moved:
+            text += Markup(" Without {}: {}.").format(
+                "that group's crops" if len(lone) == 1 else "those groups' crops",
+                Markup("; ").join(moved))
         if matched:
             text += Markup(' The <a href="{}">region-matched groups</a>, which hold the region '
                            "fixed, are the fairer comparison for an effect of the "

@@ -31,6 +31,9 @@ Letters only (TeX control words cannot hold digits or punctuation), CamelCase, b
   ``\\NTissuePrepGroups`` and ``\\NTissuePrepGroupsOneVolume`` (those cut from one volume),
   ``\\NCropsWithGap`` and ``\\NCropsGapAtFloor`` (crops with a median gap, and those whose
   median gap is one working voxel).
+- a per-tissue row without its region groups imaged with one preparation only (for the tissues
+  that have one): ``\\LiverChemicalNBothPreps``, ``\\LiverChemicalAbsHMedianBothPreps``,
+  ``...AbsDMedianBothPreps``, ``...GapMedianBothPreps``.
 - the two channels' concordance: ``\\AbsHAbsDSpearman`` (Spearman's rho of the per-crop median
   |H| and |d|) and ``\\AbsHAbsDSpearmanN`` (the crops it is computed on).
 - the H reading guide (SPEC 1.5): ``\\HGuideFlat`` ... ``\\HGuideSpike``, the sphere radii
@@ -905,6 +908,31 @@ def _floor_quantities(per_crop: pd.DataFrame, params: Params) -> list[Quantity]:
                       "crops with a median gap", "derived")]
 
 
+def _both_prep_quantities(per_crop: pd.DataFrame) -> list[Quantity]:
+    """``<Tissue><Prep>NBothPreps`` and the medians ``...AbsHMedianBothPreps``,
+    ``...AbsDMedianBothPreps`` and ``...GapMedianBothPreps``: a per-tissue row without the
+    crops of its region groups imaged with one preparation only
+    (:func:`sitegen.stats.overall_without_one_prep_groups`), for the tissues that have such a
+    group, so that the text can say how far that group moves the row (Results says the same)."""
+    from sitegen.stats import overall_without_one_prep_groups
+
+    out = []
+    for _, row in overall_without_one_prep_groups(per_crop).iterrows():
+        if not row["n_crops"]:
+            continue
+        stem = macro_word(row["tissue"]) + _prep_word(row["prep"])
+        label = (f"{row['tissue']} / {row['prep']} without its region groups imaged with one "
+                 "preparation only")
+        out.append(_quantity(f"{stem}NBothPreps", int(row["n_crops"]), "count",
+                             f"{label}: crops", "derived"))
+        for col in ("abs_curvature_p50_nm-1", "abs_deviation_p50_nm", "gap_p50_nm"):
+            column = f"{col}_median"
+            out.append(_quantity(f"{stem}{METRIC_WORDS[col]}MedianBothPreps", row[column],
+                                 kind_of(column), f"{label}: median across crops of {col}",
+                                 "derived"))
+    return out
+
+
 def _gap_count_quantities(per_crop: pd.DataFrame,
                           tables: Mapping[str, pd.DataFrame]) -> list[Quantity]:
     """``<group>GapN``: the crops of each row of the summary tables that have a median gap.
@@ -991,6 +1019,7 @@ def collect_quantities(store: Store, params: Params, suite: SuiteParams | None =
         *_summary_quantities("region_matched_no_outliers", tables["region_matched_no_outliers"],
                              "NoOutliers"),
         *_gap_count_quantities(per_crop, tables),
+        *_both_prep_quantities(per_crop),
         *_sensitivity_quantities(tables["sensitivity"]),
         *_effect_quantities(tables["effect_sizes"]),
         *guide_quantities(),

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from sitegen.render.format import KINDS, MISSING, fmt, kind_of
+from sitegen.render.format import KINDS, MISSING, P_BELOW, fmt, fmt_beside, kind_of
 from sitegen.schema import PER_CROP_COLUMNS, TABLE_COLUMNS
 
 
@@ -196,3 +196,17 @@ def test_a_bracket_rounds_outward_at_the_fewest_digits_within_the_slack(lo, hi, 
     assert fmt_bracket(lo, hi) == expected
     low, high = map(float, expected)
     assert low <= lo and high >= hi
+
+
+@pytest.mark.parametrize(("value", "printed"), [
+    (0.04975, "0.0498"),   # the study's p for cells per µm³: three decimals would say 0.050
+    (0.0496, "0.0496"),
+    (0.0499999, "0.0499999"),   # as many digits as it takes
+    (0.057, "0.057"), (0.0504, "0.050"),   # 0.050 is not below 0.05, nor is 0.0504
+    (0.05, "0.050"), (0.0001, P_BELOW), (float("nan"), MISSING)])
+def test_a_value_beside_a_threshold_prints_on_its_own_side_of_it(value, printed):
+    got = fmt_beside(value, "pvalue", 0.05)
+    assert got == printed
+    if printed not in (P_BELOW, MISSING):
+        assert (float(got) < 0.05) == (value < 0.05)
+        assert float(got) == round(value, len(got.split(".")[1]))   # rounded, not cut

@@ -1006,13 +1006,25 @@ def test_study_results_say_how_they_compare_with_the_published_tables(study):
     shown = {"gap p50 nm": "Voronoi gap (Metric 5), p50 (nm)",
              "contact<80nm": "share of Voronoi faces under 80 nm",
              "cells/um3": "cells per µm³"}
-    # In the table's p format (three decimals), as the table above prints the same cells.
-    expected = "; ".join(f"{shown[m]} in {g} ({fmt(p, 'pvalue')} here, "
-                         f"{fmt(theirs(m, g), 'pvalue')} in the study's)" for m, g, p in crossing)
-    assert "0.044 here" in expected and "0.0442" not in expected
-    assert f"The two fall on opposite sides of 0.05 in 3 rows: {expected}." in suite_note
+    # In the table's p format (three decimals), as the table above prints the same cells, but
+    # never so few digits that a value prints on the wrong side of 0.05 (the study's 0.04975
+    # for cells per µm³ is not "0.050"): each printed value is its own value rounded to the
+    # digits printed, on its side of 0.05, and has three decimals unless those would cross.
+    head = "The two fall on opposite sides of 0.05 in 3 rows: "
+    assert head in suite_note
+    listed = suite_note.split(head, 1)[1]
     for m, g, p in crossing:
         assert (p < 0.05) != (theirs(m, g) < 0.05)
+        found = re.search(re.escape(f"{shown[m]} in {g} (") + r"([0-9.]+) here, ([0-9.]+) in the "
+                          r"study's\)", listed)
+        assert found, (m, g)
+        for printed, value in zip(found.groups(), (p, theirs(m, g))):
+            places = len(printed.split(".")[1])
+            assert float(printed) == round(value, places), (m, g, printed, value)
+            assert (float(printed) < 0.05) == (value < 0.05), (m, g, printed, value)
+            crosses = (round(value, 3) < 0.05) != (value < 0.05)
+            assert places == (4 if crosses else 3), (m, g, printed)
+    assert "0.044 here" in listed and "0.0442" not in listed and "0.050 in the study's" not in listed
     for text in notes.values():
         assert f"{fmt(len(published) - 1, 'count')} of the {fmt(len(published), 'count')} rows here agree" in text
         assert ("Cortex / Rapid HPF differs: n = 5 here, 2 in the published table, while the "

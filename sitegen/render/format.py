@@ -251,6 +251,28 @@ def fmt(value: Any, kind: str) -> str:
     return text
 
 
+def fmt_beside(value: float, kind: str, threshold: float) -> str:
+    """:func:`fmt`, with as many more digits as it takes for the printed value to fall on the
+    same side of ``threshold`` as ``value`` itself: a sentence saying that two p-values "fall
+    on opposite sides of 0.05" cannot print one of them, 0.04975, as 0.050.
+
+    >>> fmt_beside(0.04975, "pvalue", 0.05), fmt_beside(0.057, "pvalue", 0.05)
+    ('0.0498', '0.057')
+    """
+    text = fmt(value, kind)
+    number = float(value)
+    if not math.isfinite(number) or number == threshold:
+        return text
+    below = number < threshold
+    # Up to 16 decimals: a double distinguishes any two values that far, and a value that
+    # still prints as the threshold then is the threshold to a double's precision.
+    places = len(text.split(".")[1]) if "." in text else 0
+    while text not in (MISSING, P_BELOW) and (float(text) < threshold) != below and places < 16:
+        places += 1
+        text = f"{number:.{places}f}"
+    return text
+
+
 #: How much wider than the interval itself a printed bracket may be (:func:`fmt_bracket`).
 BRACKET_SLACK = 0.02
 

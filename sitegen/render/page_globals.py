@@ -27,7 +27,7 @@ from markupsafe import Markup
 from sitegen import __version__
 from sitegen.errors import PageError
 from sitegen.render import glb
-from sitegen.render.format import KINDS, fmt, fmt_bracket, kind_of
+from sitegen.render.format import KINDS, fmt, fmt_beside, fmt_bracket, kind_of
 from sitegen.render.gallery import CropAssets
 from sitegen.render.pages import PAGES, navigation
 from sitegen.render.quantities import and_list, has_all_figures
@@ -941,9 +941,12 @@ class PageGlobals:
                      for _, column, label in metrics_of_tables(self.data.suite, "native")}
             items = [Markup("{} in {} ({} here, {} in the study's)").format(
                 # In the table's own p format, so that the sentence and the table above it
-                # print one value alike (0.044, not 0.0442 beside it).
+                # print one value alike (0.044, not 0.0442 beside it), with a digit more where
+                # that format would put a value on the other side of 0.05 (the study's 0.04975
+                # is not "0.050").
                 shown.get(r["label"], r["label"]), r["group_value"],
-                fmt(float(op), kind_of("mw_p")), fmt(float(tp), kind_of("mw_p")))
+                fmt_beside(float(op), kind_of("mw_p"), 0.05),
+                fmt_beside(float(tp), kind_of("mw_p"), 0.05))
                 for (_, r), op, tp in zip(crossing.iterrows(), ours_p[crossing.index],
                                           their_p[crossing.index])]
             text += Markup(" The two fall on opposite sides of 0.05 in {} {}: {}.").format(

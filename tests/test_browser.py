@@ -676,16 +676,30 @@ def test_pages_fit_a_phone_screen(server, page, name):
     assert page.watch.errors == []
 
 
-def test_the_overviews_headline_table_fits_a_390_px_phone_whole(server, page):
+@pytest.mark.parametrize("width", [360, 375, 390])
+def test_the_overviews_headline_table_fits_a_phone_whole(server, page, width):
     """The study's headline table, seven columns, is set tighter on a phone so that its g and
-    bd-clip columns are on the screen at 390 px rather than behind a sideways scroll."""
-    page.set_viewport_size({"width": 390, "height": 844})
+    bd-clip columns are on the screen rather than behind a sideways scroll: at 390 px, and (a
+    reader's review) at 360 and 375 px, where the last digit of bd-clip was cut off by 6-21 px."""
+    page.set_viewport_size({"width": width, "height": 844})
     page.goto(f"{server}/study/{REPO}/index.html", wait_until="load")
     box = page.locator(".table-scroll.page-table").first
     client, scroll = box.evaluate("b => [b.clientWidth, b.scrollWidth]")
-    print(f"\nheadline table at 390 px: {scroll} px in a {client} px box")
+    print(f"\nheadline table at {width} px: {scroll} px in a {client} px box")
     assert scroll <= client
     assert page.watch.errors == []
+
+
+def test_no_results_table_scrolls_for_a_fraction_of_a_pixel_at_1024_px(server, page):
+    """A browser with classic scrollbars shows a 15 px scrollbar under a table 1 px too wide:
+    at 1024 px three of the study's results tables were 977 px in a 976 px box. A table may
+    scroll there only where it is wider by more than rounding (the widest, by some 160 px)."""
+    page.set_viewport_size({"width": 1024, "height": 800})
+    page.goto(f"{server}/study/{REPO}/results.html", wait_until="load")
+    over = page.evaluate("() => [...document.querySelectorAll('div.table-scroll')]"
+                         ".map(b => b.scrollWidth - b.clientWidth).filter(d => d > 0)")
+    print(f"\nresults tables wider than their box at 1024 px, by: {over}")
+    assert all(d > 20 for d in over), over
 
 
 @pytest.mark.parametrize("width", [375, 390])

@@ -690,6 +690,43 @@ def test_the_overviews_headline_table_fits_a_phone_whole(server, page, width):
     assert page.watch.errors == []
 
 
+@pytest.mark.parametrize("width", [375, 1280])
+def test_a_tall_tables_header_stays_in_view_as_its_rows_scroll(server, page, width):
+    """The suite's statistics run to 110 rows (12,000 px on a phone): further down, a reader saw
+    bare columns and could not tell delta from p from q. A table of more than TALL_TABLE_ROWS
+    rows scrolls in a box no taller than the screen, its header row at the box's top however
+    far its rows are scrolled; a short table is left as it was."""
+    from sitegen.render.views import TALL_TABLE_ROWS
+
+    page.set_viewport_size({"width": width, "height": 800})
+    page.goto(f"{server}/study/{REPO}/suite.html", wait_until="load")
+    boxes = page.locator(".table-scroll")
+    tall = [boxes.nth(i) for i in range(boxes.count())
+            if boxes.nth(i).evaluate("b => b.querySelectorAll('tbody tr').length")
+            > TALL_TABLE_ROWS]
+    assert tall
+    for box in tall:
+        assert "tall" in box.get_attribute("class")
+        box.scroll_into_view_if_needed()
+        height, inner = box.evaluate("b => [b.clientHeight, b.scrollHeight]")
+        assert height <= 0.85 * 800 + 1 and inner > height   # its rows scroll inside it
+        box.evaluate("b => { b.scrollTop = b.scrollHeight; }")
+        page.wait_for_timeout(100)
+        # The header's cells sit at the box's top edge, above the last rows now in view.
+        top, header, last = box.evaluate("""b => [b.getBoundingClientRect().top,
+            b.querySelector('thead th:last-child').getBoundingClientRect().top,
+            b.querySelector('tbody tr:last-child').getBoundingClientRect().top]""")
+        assert abs(header - top) <= 1 and last > header, (top, header, last)
+        # And the header paints over the rows that scroll under it (an opaque background).
+        assert box.evaluate("b => getComputedStyle(b.querySelector('thead th:last-child'))"
+                            ".backgroundColor") not in ("rgba(0, 0, 0, 0)", "transparent")
+    short = [boxes.nth(i) for i in range(boxes.count())
+             if boxes.nth(i).evaluate("b => b.querySelectorAll('tbody tr').length")
+             <= TALL_TABLE_ROWS]
+    assert short and all("tall" not in b.get_attribute("class") for b in short)
+    assert page.watch.errors == []
+
+
 def test_no_results_table_scrolls_for_a_fraction_of_a_pixel_at_1024_px(server, page):
     """A browser with classic scrollbars shows a 15 px scrollbar under a table 1 px too wide:
     at 1024 px three of the study's results tables were 977 px in a 976 px box. A table may

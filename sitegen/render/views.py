@@ -323,6 +323,12 @@ def table_rows(frame: pd.DataFrame, table: str, wrap=None) -> list[RowView]:
     return [RowView(table, r, wrap) for r in frame.to_dict("records")]
 
 
+#: A results table of more rows than this scrolls in a box no taller than the screen, its
+#: header row kept in view: further down the suite's 110 rows a reader saw bare columns of
+#: numbers and could not tell delta from p from q.
+TALL_TABLE_ROWS = 20
+
+
 def table_view(frame: pd.DataFrame, table: str, view: str | None = None,
                links: Mapping[str, str] | None = None,
                badges: Mapping[str, Mapping[str, str]] | None = None) -> dict[str, Any]:
@@ -385,7 +391,8 @@ def table_view(frame: pd.DataFrame, table: str, view: str | None = None,
     more = [{"column": str(c), "meaning": column_meaning(str(c), docs.get(c))}
             for c in frame.columns if c not in columns]
     return {"name": table, "headers": headers, "rows": rows, "csv": f"tables/{table}.csv",
-            "merged_label": merged, "n_keys": n_keys, "more": more}
+            "merged_label": merged, "n_keys": n_keys, "more": more,
+            "tall": len(rows) > TALL_TABLE_ROWS}
 
 
 

@@ -876,6 +876,27 @@ def test_each_card_has_one_keyboard_stop_per_action_and_targets_a_finger_can_hit
     assert page.watch.errors == []
 
 
+def test_every_keyboard_stop_of_a_card_shows_one_ring(server, page, tmp_path_factory):
+    """Tabbing through a card, its title link, Show 3D, the channel buttons and the Neuroglancer
+    link each show the same 3 px ring (the links and the filters had the browser's 1 px one)."""
+    crop = built_site("demo", tmp_path_factory).catalog.entries[0].crop
+    _open_gallery(page, server)
+    card = page.locator(f"#card-{crop}")
+    card.scroll_into_view_if_needed()
+    rings = []
+    for target in (page.locator(".filters select").first, card.locator(".card-title a"),
+                   card.locator(".reveal"), card.locator(".channel").first,
+                   card.locator("a.ng-link")):
+        target.focus()
+        page.keyboard.press("Shift+Tab")   # focused from the keyboard: :focus-visible applies
+        page.keyboard.press("Tab")
+        rings.append(page.evaluate("() => { const s = getComputedStyle(document.activeElement);"
+                                   " return [document.activeElement.tagName, s.outlineStyle,"
+                                   " s.outlineWidth]; }"))
+    assert [r[1:] for r in rings] == [["solid", "3px"]] * len(rings), rings
+    assert page.watch.errors == []
+
+
 def test_serve_reloads_open_pages_and_shows_a_failed_rebuild(page, tmp_path):
     """`sitegen serve` as an author uses it: an open page reloads by itself when an edit is
     rebuilt, shows a failed rebuild's error over the previous site, and reloads again, the

@@ -212,10 +212,13 @@ def overall(per_crop: pd.DataFrame, *, exclude: Iterable[str] = ()) -> pd.DataFr
 def one_prep_group_crops(per_crop: pd.DataFrame) -> list[str]:
     """The crops of region groups imaged with one preparation only (within their tissue):
     the region-matched table leaves them out, and they weigh on one side of a per-tissue row."""
-    df = _checked(per_crop)
+    if "region_group" not in per_crop.columns:
+        return []
+    df = pd.DataFrame({c: per_crop[c].fillna("").astype(str).str.strip()
+                       for c in ("crop", "tissue", "prep", "region_group")})
     grouped = df[df["region_group"] != ""]
     preps = grouped.groupby(["tissue", "region_group"])["prep"].transform("nunique")
-    return sorted(grouped.loc[preps == 1, "crop"].astype(str))
+    return sorted(grouped.loc[preps == 1, "crop"])
 
 
 def overall_without_one_prep_groups(per_crop: pd.DataFrame) -> pd.DataFrame:

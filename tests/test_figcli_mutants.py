@@ -164,6 +164,42 @@ def test_the_strip_plots_text_counts_each_tissues_crops_per_preparation(tmp_path
     assert counts in figure.alt and counts in figure.caption
 
 
+def test_the_crops_of_a_one_preparation_group_are_drawn_hollow_and_the_caption_says_so(
+        tmp_path, drawn):
+    """A crop of a region group imaged with one preparation only (here Liver's group K, crop3,
+    Chemical only; group G has both) is drawn hollow, at its place, the others filled; the alt
+    text and the caption name the group. Without region groups nothing is hollow."""
+    from matplotlib.colors import to_hex
+
+    from sitegen.render.figures import PREP_COLOURS, STRIP_METRICS, _strip
+
+    per_crop = _per_crop()
+    liver = per_crop["tissue"] == "Liver"
+    per_crop["region_group"] = ""
+    per_crop.loc[liver, "region_group"] = "G"
+    per_crop.loc[per_crop["crop"] == "crop3", "region_group"] = "K"
+    figure = _strip(per_crop, tmp_path)
+    words = "Hollow dots are the crops of region groups imaged with one preparation only (Liver K)."
+    assert words in figure.alt and words in figure.caption
+    red = to_hex(PREP_COLOURS[CHEM])
+    for r in range(len(STRIP_METRICS)):
+        ax = drawn["strip"].axes[r * 2 + 1]   # the Liver column
+        lines = [ln for ln in ax.get_lines() if ln.get_marker() == "o"
+                 and to_hex(ln.get_color()) == red]
+        hollow = [ln for ln in lines if ln.get_markerfacecolor() == "none"]
+        filled = [ln for ln in lines if ln.get_markerfacecolor() != "none"]
+        assert len(hollow) == len(filled) == 1
+        # crop3 is the last of Liver Chemical by name: at +0.12, its value of this row.
+        column = STRIP_METRICS[r][0]
+        np.testing.assert_allclose(hollow[0].get_xdata(), [0.12], atol=1e-12)
+        np.testing.assert_allclose(
+            hollow[0].get_ydata(),
+            [STRIP_DATA[("Liver", CHEM)][2][STRIP_COLUMNS.index(column)]])
+        np.testing.assert_allclose(filled[0].get_xdata(), [-0.12, 0.0], atol=1e-12)
+    plain = _strip(_per_crop(), tmp_path / "plain")
+    assert "Hollow" not in plain.alt and "Hollow" not in plain.caption
+
+
 def _effects() -> pd.DataFrame:
     """Two groups x three metrics; Kidney B has one HPF crop (no interval)."""
     rows = []

@@ -130,7 +130,13 @@ def strip_offsets(crops: Sequence[str], half_width: float = STRIP_HALF_WIDTH) ->
 
 
 def _strip(per_crop: pd.DataFrame, out_dir: Path) -> Figure:
+    from sitegen.stats import one_prep_group_crops
+
     tissues = sorted(set(per_crop["tissue"]))
+    # A crop of a region group imaged with one preparation only is drawn hollow: such crops
+    # move one side of their tissue's column (the study's Liver Chemical |d|, 3.18 nm with its
+    # three Space of Disse crops, is 1.46 nm without them, against 1.44 nm after HPF).
+    lone = set(one_prep_group_crops(per_crop))
     # One y-axis per row: side by side, the tissues' columns compare at a glance.
     fig, axes = plt.subplots(len(STRIP_METRICS), len(tissues), squeeze=False, sharey="row",
                              figsize=(2.2 * len(tissues) + 1, 2.1 * len(STRIP_METRICS)))
@@ -140,12 +146,17 @@ def _strip(per_crop: pd.DataFrame, out_dir: Path) -> Figure:
             ax = axes[row][col]
             for i, prep in enumerate((PREP_CHEMICAL, PREP_HPF)):
                 group = sub[sub["prep"] == prep]
-                offsets = strip_offsets(group["crop"].astype(str).tolist())
+                names = group["crop"].astype(str).tolist()
+                offsets = strip_offsets(names)
                 values = group[column].to_numpy(dtype=float)
                 finite = np.isfinite(values)
+                hollow = np.array([name in lone for name in names], dtype=bool)
+                for mask, face in ((finite & ~hollow, PREP_COLOURS[prep]),
+                                   (finite & hollow, "none")):
+                    if mask.any():
+                        ax.plot(i + offsets[mask], values[mask], "o", ms=4, alpha=0.8,
+                                color=PREP_COLOURS[prep], markerfacecolor=face)
                 values = values[finite]
-                ax.plot(i + offsets[finite], values, "o", ms=4, alpha=0.8,
-                        color=PREP_COLOURS[prep])
                 if len(values):
                     ax.hlines(np.median(values), i - 0.25, i + 0.25, color="k", lw=1.2)
             if column.startswith("curvature"):
@@ -167,10 +178,17 @@ def _strip(per_crop: pd.DataFrame, out_dir: Path) -> Figure:
         f"{t} {fmt(int(((per_crop['tissue'] == t) & (per_crop['prep'] == PREP_CHEMICAL)).sum()), 'count')}"
         f" Chemical / {fmt(int(((per_crop['tissue'] == t) & (per_crop['prep'] == PREP_HPF)).sum()), 'count')}"
         " HPF" for t in tissues)
+    hollow_words = ""
+    if lone:
+        groups = sorted({(str(t), str(g)) for t, g, c in zip(
+            per_crop["tissue"], per_crop["region_group"], per_crop["crop"].astype(str))
+            if c in lone})
+        hollow_words = ("Hollow dots are the crops of region groups imaged with one preparation "
+                        "only (" + and_list([f"{t} {g}" for t, g in groups]) + "). ")
     alt = ("Strip plots, one column per tissue and one row per metric (median signed curvature H, "
            "median |d|, protrusion share); each dot is one crop, red Chemical, blue Rapid HPF, "
            "black bars the medians, dotted lines at H = 0 and at a protrusion share of one half. "
-           f"Crops per tissue: {counts}.")
+           f"{hollow_words}Crops per tissue: {counts}.")
     return Figure("strip", "Per-crop values by tissue and preparation", alt,
                   "One dot per crop, at the same place in each row; black bars are medians "
                   "across crops. The three rows: "
@@ -183,7 +201,7 @@ def _strip(per_crop: pd.DataFrame, out_dir: Path) -> Figure:
                   "convex patch this share is above one half without any protrusion). A column pools its tissue's region "
                   "groups, so a region imaged with one preparation only moves one side of it; "
                   "the region-matched panel holds the region fixed. "
-                  f"Crops per tissue: {counts}.", svg, png)
+                  f"{hollow_words}Crops per tissue: {counts}.", svg, png)
 
 
 def _delta_matrix(effects: pd.DataFrame, out_dir: Path) -> Figure:

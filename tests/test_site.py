@@ -1024,7 +1024,8 @@ def test_study_results_say_how_they_compare_with_the_published_tables(study):
             assert (float(printed) < 0.05) == (value < 0.05), (m, g, printed, value)
             crosses = (round(value, 3) < 0.05) != (value < 0.05)
             assert places == (4 if crosses else 3), (m, g, printed)
-    assert "0.044 here" in listed and "0.0442" not in listed and "0.050 in the study's" not in listed
+    assert "0.044 here" in listed and "0.0442" not in listed
+    assert "0.050 in the study's" not in listed
     for text in notes.values():
         assert f"{fmt(len(published) - 1, 'count')} of the {fmt(len(published), 'count')} rows here agree" in text
         assert ("Cortex / Rapid HPF differs: n = 5 here, 2 in the published table, while the "

@@ -265,7 +265,8 @@ def test_a_group_is_spread_when_more_than_a_third_of_it_is_flagged(flagged, n, s
                           "region_group": "G", "prep": stats.PREP_CHEMICAL, "group_n": n})
     assert stats.flagged_per_group(frame)[["flagged", "group_n"]].values.tolist() == [[flagged, n]]
     assert len(stats.spread_groups(frame)) == int(spread)
-    assert stats.flagged_per_group(frame.iloc[:0]).empty and stats.spread_groups(frame.iloc[:0]).empty
+    assert stats.flagged_per_group(frame.iloc[:0]).empty
+    assert stats.spread_groups(frame.iloc[:0]).empty
 
 
 def test_a_tissue_row_without_its_one_preparation_groups_is_the_median_of_the_crops_left(

@@ -654,7 +654,8 @@ class PageGlobals:
                     continue
                 n = int(r["n_crops"])
                 side = Markup("{}\u00a01/nm and {}\u00a0nm after {} ({} crop{}").format(
-                    fmt(r[h], kind_of(h)), fmt(r[d], kind_of(d)), _PREP_PHRASES.get(r["prep"], r["prep"]),
+                    fmt(r[h], kind_of(h)), fmt(r[d], kind_of(d)),
+                    _PREP_PHRASES.get(r["prep"], r["prep"]),
                     fmt(n, "count"), "" if n == 1 else "s")
                 full = every.get((r["tissue"], r["prep"]))
                 if full is not None and int(full["n_crops"]) != n:

@@ -846,7 +846,8 @@ def _count_quantities(per_crop: pd.DataFrame, tables: Mapping[str, pd.DataFrame]
                       manifest: Mapping[str, Any] | None = None) -> list[Quantity]:
     from sitegen.render.views import crop_provenance
 
-    from sitegen.stats import channel_concordance, flagged_per_group, spread_groups, volumes_per_group
+    from sitegen.stats import (channel_concordance, flagged_per_group, spread_groups,
+                               volumes_per_group)
 
     prep = per_crop["prep"].astype(str)
     origin = crop_provenance(per_crop, manifest or {})

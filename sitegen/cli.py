@@ -120,10 +120,10 @@ def make_parser() -> argparse.ArgumentParser:
     serve = verbs.add_parser(
         "serve", help="build, serve the site on 127.0.0.1 and rebuild on change",
         description="Build the site, serve it on 127.0.0.1, and rebuild the site and the paper's "
-                    "files when the content, templates, catalog or results change (an edit "
-                    "of sitegen.toml is reported: start serve again to apply it); open pages "
-                    "reload "
-                    "themselves after a rebuild, and show the error of one that failed.",
+                    "files when the content, templates, catalog, results or sitegen.toml "
+                    "change (a [paths] edit is reported: start serve again to apply it); open "
+                    "pages reload themselves after a rebuild, and show the error of one that "
+                    "failed. Ctrl-C stops it (exit 0).",
     )
     _common(serve)
     serve.add_argument("--port", type=int, default=8000, help="port on 127.0.0.1 (default 8000)")

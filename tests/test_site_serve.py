@@ -632,7 +632,12 @@ def test_serve_render_only_previews_an_imported_store_and_check_agrees(tmp_path)
             serve_proc.wait(timeout=30)
         except subprocess.TimeoutExpired:
             os.killpg(serve_proc.pid, signal.SIGKILL)
+    # Ctrl-C is how a preview ends: exit 0, and one line to say so (it used to end silently).
     assert serve_proc.returncode == 0
+    rest = serve_proc.stderr.read().strip().splitlines()
+    assert rest and rest[-1] == ("sitegen serve: stopped (Ctrl-C); the store keeps what was "
+                                 "finished"), rest
+    assert not any("Traceback" in line for line in rest), rest
 
 
 def test_a_settings_edit_brings_the_store_up_to_date_before_the_rebuild_and_a_failure_waits(

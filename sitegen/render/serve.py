@@ -488,8 +488,13 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
                             else f"{type(exc).__name__}: {exc}")
                 log(f"sitegen serve: rebuild failed, still serving the previous site: {exc}")
             state = _as_built(now, snapshot(watched, ignore=ignored), results)
-    except KeyboardInterrupt:
-        pass
+    except KeyboardInterrupt as exc:
+        # Ctrl-C (or a SIGTERM) is how a preview server is meant to end: one line, exit 0.
+        # A rebuild it cut short keeps what was finished, as an interrupted build does.
+        from sitegen.cli import Terminated
+
+        log(f"sitegen serve: stopped ({'SIGTERM' if isinstance(exc, Terminated) else 'Ctrl-C'})"
+            "; the store keeps what was finished")
     finally:
         httpd.shutdown()
         httpd.server_close()

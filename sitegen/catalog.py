@@ -183,9 +183,12 @@ def _check_row(path: Path, row_no: int, raw: Mapping[str, str],
 
 def _case_hint(value: str, known) -> str:
     """'; did you mean 'Chemical'?' where ``value`` is one of ``known`` but for its case or
-    spaces."""
+    spaces, or a word of one of them alone ('HPF', as the site itself shortens 'Rapid HPF')."""
     fold = " ".join(value.split()).casefold()
     match = next((k for k in known if k.casefold() == fold), None)
+    if match is None and fold:
+        words = [k for k in known if fold in k.casefold().split()]
+        match = words[0] if len(words) == 1 else None
     return f"; did you mean {match!r}?" if match and match != value else ""
 
 

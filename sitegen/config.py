@@ -481,6 +481,15 @@ def _as_toml(value: Any) -> str:
     return repr(value) if not isinstance(value, str) else '"' + value.replace('"', '\\"') + '"'
 
 
+def _did_you_mean(key: str, known, shown: str = "{}") -> str:
+    """"; did you mean 'title'?" where ``key`` is a slip of one of ``known`` ('titel'), else
+    ''; ``shown`` writes the match ('[{}]' for a table)."""
+    import difflib
+
+    close = difflib.get_close_matches(key, list(known), n=1, cutoff=0.75)
+    return f"; did you mean '{shown.format(close[0])}'?" if close else ""
+
+
 def _section(cls: type, table: Any, where: str, name: str, problems: list[str]) -> Any:
     """The table ``[name]`` as a ``cls``; what is wrong with it goes to ``problems`` (one line
     each, and then None), so that one run names every mistake of the file, not the first."""
@@ -494,7 +503,7 @@ def _section(cls: type, table: Any, where: str, name: str, problems: list[str]) 
     for key, value in table.items():
         if key not in known:
             problems.append(f"{where}: unknown key '{name}.{key}' (known keys of [{name}]: "
-                            f"{', '.join(known)})")
+                            f"{', '.join(known)}){_did_you_mean(key, known)}")
             continue
         try:
             values[key] = _coerce(hints[key], value)
@@ -545,7 +554,8 @@ def parse_config(data: dict[str, Any], *, root: Path, where: str, source: Path |
                                 f"under one of {', '.join(f'[{n}]' for n in _SECTIONS)}{hint}")
             else:
                 problems.append(f"{where}: unknown table '[{key}]' (known tables: "
-                                f"{', '.join(_SECTIONS)})")
+                                f"{', '.join(_SECTIONS)})"
+                                + _did_you_mean(key, _SECTIONS, shown="[{}]"))
     parts = {name: _section(cls, data.get(name, {}), where, name, problems)
              for name, cls in _SECTIONS.items()}
     if problems:

@@ -162,10 +162,13 @@ def test_a_cell_id_that_is_not_one_names_the_row_and_the_field(tmp_path, value):
 
 
 def test_unknown_prep(tmp_path):
-    """A prep of another case or spacing is named with the one it may be; another word is not."""
+    """A prep of another case or spacing is named with the one it may be, and so is a word of
+    one ('HPF', as the site shortens 'Rapid HPF'); another word is not ('Rapid' could be no
+    other, but 'Frozen' is none)."""
     path = _write(tmp_path, GOOD, "crop2,ds-1,Liver,chemical,,x,phantom:sphere\n",
                   "crop3,ds-1,Liver,rapid  hpf,,x,phantom:sphere\n",
-                  "crop4,ds-1,Liver,Frozen,,x,phantom:sphere\n")
+                  "crop4,ds-1,Liver,Frozen,,x,phantom:sphere\n",
+                  "crop5,ds-1,Liver,HPF,,x,phantom:sphere\n")
     with pytest.raises(CatalogError) as info:
         load_catalog(path)
     known = "(expected one of 'Chemical', 'Rapid HPF'"
@@ -174,7 +177,9 @@ def test_unknown_prep(tmp_path):
         "'Chemical'?)",
         f"{path}: row 4 (crop3): field 'prep' has unknown prep 'rapid  hpf' {known}; did you "
         "mean 'Rapid HPF'?)",
-        f"{path}: row 5 (crop4): field 'prep' has unknown prep 'Frozen' {known})"]
+        f"{path}: row 5 (crop4): field 'prep' has unknown prep 'Frozen' {known})",
+        f"{path}: row 6 (crop5): field 'prep' has unknown prep 'HPF' {known}; did you mean "
+        "'Rapid HPF'?)"]
 
 
 def test_a_row_names_every_bad_field_in_one_line(tmp_path):

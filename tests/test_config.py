@@ -260,11 +260,22 @@ def test_every_mistake_of_a_configuration_is_named_at_once(tmp_path):
         load_config(path)
     lines = str(caught.value).splitlines()
     assert len(lines) == 4, lines
+    # A slip of a known name says which one (difflib's closest, at a ratio of 0.75 or more).
     assert lines[0] == (f"{path}: unknown table '[analysys]' (known tables: "
-                        + ", ".join(sitegen_config._SECTIONS) + ")")
+                        + ", ".join(sitegen_config._SECTIONS) + "); did you mean '[analysis]'?")
     assert lines[1].startswith(f"{path}: unknown key 'paths.catalogue' (known keys of [paths]: ")
+    assert lines[1].endswith("); did you mean 'catalog'?")
     assert lines[2].startswith(f"{path}: data.scale ")
     assert lines[3] == f"{path}: analysis.surface_sigma_vox must be a finite number > 0, got -1.0"
+
+
+def test_an_unknown_key_far_from_every_known_one_suggests_none(tmp_path):
+    path = tmp_path / "sitegen.toml"
+    path.write_text('[site]\ntitel = "x"\ncolour = "red"\n')
+    with pytest.raises(ConfigError) as caught:
+        load_config(path)
+    lines = str(caught.value).splitlines()
+    assert lines[0].endswith("); did you mean 'title'?") and "did you mean" not in lines[1]
 
 
 def test_every_bad_value_of_one_table_is_named_not_only_the_first(tmp_path):

@@ -245,8 +245,11 @@ def forget_failed(store, crop: str, manifest: dict, *, still_valid: bool = False
     and the failure was this run's, e.g. a read error or a worker that died): they are kept.
     """
     if still_valid:
+        # Said alike for a remote and a local crop, and whatever failed (a read, a worker that
+        # died): "a local crop's data; rebuild it with --force" read oddly to a user who had
+        # just passed --force for a crop on a server that was down.
         log(f"  {crop}: keeps its earlier results, which still match its source, parameters "
-            "and code (and a local crop's data; rebuild the crop with --force once it reads)")
+            "and code: only this --force re-run of it failed")
         return
     if crop in manifest.get("crops", {}):
         if crop in store.crops_with_rows():

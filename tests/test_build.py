@@ -582,7 +582,8 @@ def test_a_dying_worker_fails_its_own_crop_only_and_keeps_valid_results(tmp_path
     assert _build(cfg, "--workers", "2", "--force") == 1
     err = capsys.readouterr().err
     assert "crop2: FAILED: its worker process died" in err
-    assert "crop2: keeps its earlier results, which still match its source" in err
+    assert ("crop2: keeps its earlier results, which still match its source, parameters and "
+            "code: only this --force re-run of it failed") in err
     for crop in ("crop1", "crop3", "crop4"):
         assert f"{crop}: FAILED" not in err
     after = Store(tmp_path / "results").read_per_crop().set_index("crop")

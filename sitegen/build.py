@@ -567,6 +567,13 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
     if not scheduler:
         sources = {e.crop: catalog.resolve_source(e) for e, _, _ in todo if not e.is_phantom}
         remote = {crop: url for crop, url in sources.items() if is_remote(url)}
+        if remote:
+            # A server that accepts the connection and never answers holds the build for the
+            # read timeout (twice: a second crop is tried) without a word otherwise.
+            servers = sorted({server_of(url) for url in remote.values()})
+            log(f"analysis: asking {len(servers)} server(s) for their stale crops first "
+                f"({few(servers)}); one that does not answer within [data] read_timeout_s = "
+                f"{config.data.read_timeout_s:g} s is given up")
         unreachable = unreachable_servers(list(remote.values()), freshness.data_classes(config),
                                           config.data.scale, timeout_s=config.data.read_timeout_s)
         for server, (_, exc) in unreachable.items():

@@ -408,6 +408,12 @@ def test_a_server_out_of_reach_fails_its_crops_in_one_look(tmp_path, capsys):
     err = capsys.readouterr().err
     asked = {p.split("/groundtruth/")[1].split("/")[0] for p in silent.seen}
     assert asked == {"crop1", "crop2"}, silent.seen
+    # The wait is said before it begins: at the default 60 s a stalling server held the log
+    # still for two minutes, and the build looked hung.
+    ask = ("analysis: asking 2 server(s) for their stale crops first ("
+           + ", ".join(sorted([silent.base, closed]))
+           + "); one that does not answer within [data] read_timeout_s = 1 s is given up")
+    assert ask in err and err.index(ask) < err.index("could not be reached"), err
     assert (f"analysis: the server {silent.base} could not be reached (SocketTimeoutError: "
             "Timeout on reading data from socket, [data] read_timeout_s = 1 s); its 4 stale "
             "crop(s) are not read: crop1, crop2, crop3, crop4") in err

@@ -44,6 +44,9 @@ catalog = "crops.csv"             # one row per crop: README, "Catalogs"
 # scale = "s0"                    # the multiscale level read (s0: the native voxels)
 
 [site]
+# The pages' own words are Markdown: a content/pages/<page>.md beside this file (index.md for
+# the Overview, methods.md, results.md, ...) replaces sitegen's page of that name, and another
+# name adds a page (README, "Pages").
 # title = "Extracellular-space preservation: Chemical fixation vs Rapid HPF"
 # description = "Membrane topology of FIB-SEM crops: curvature, protrusion and contact gap."
 # crops_note = ""                 # Markdown, said on the Overview after the count of crops

@@ -77,18 +77,22 @@ class CropOutcome:
     seconds: float = 0.0
 
 
-def identical_results(per_crop) -> list[str]:
+def identical_results(per_crop, explained: Iterable[set[str]] = ()) -> list[str]:
     """Crops whose measured values are all the same, to the bit: the same data listed twice
     (a copy under another name, with its ids renumbered), which the tables would count as two
     crops. Compared over the row's real-valued columns, which no two crops of different data
-    share; one line per set of such crops."""
+    share; one line per set of such crops. A set within one of ``explained`` (crops the catalog
+    already named as reading one source) is not said again."""
     columns = [c for c in per_crop.columns if per_crop[c].dtype.kind == "f"]
     if not columns or len(per_crop) < 2:
         return []
     same = per_crop[per_crop.duplicated(subset=columns, keep=False)]
+    known = [set(s) for s in explained]
     out = []
     for _, group in same.groupby(columns, dropna=False, sort=False):
         crops = sorted(str(c) for c in group["crop"])
+        if any(set(crops) <= s for s in known):
+            continue
         out.append(f"crops {', '.join(crops)} have identical results (all {len(columns)} "
                    "measured values): the same data listed twice? The tables count them as "
                    f"{len(crops)} crops")
@@ -1129,7 +1133,11 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
         log("render-only: the store is taken as it is; no crop is read or analysed")
     recording.order_as_catalog(store, catalog)
     tables = aggregate(store)
-    for line in identical_results(store.read_per_crop()):
+    from .catalog import same_source_crops
+
+    # A catalog that lists one source twice was warned of before the analysis: its two crops'
+    # identical results are that warning's consequence, not news.
+    for line in identical_results(store.read_per_crop(), same_source_crops(catalog)):
         log(f"warning: {line}")
     grouped = (f"{_crops(tables.n_ungrouped)} in no region group" if tables.n_ungrouped
                else "every crop in a region group")

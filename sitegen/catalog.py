@@ -280,27 +280,37 @@ def mixed_preparation_datasets(catalog: "Catalog") -> list[str]:
     return out
 
 
-def shared_sources(catalog: "Catalog") -> list[str]:
-    """Rows that read the same data as an earlier row: the same source once a relative path is
-    made absolute and a ``file://`` URL is a path (or the same phantom recipe). Each would be
-    analysed, and counted in the tables, as a crop of its own. One line per such row."""
+def _source_identity(catalog: "Catalog", entry) -> str:
+    """The data a row reads: its source once a relative path is made absolute and a
+    ``file://`` URL is a path (a phantom's recipe as it is)."""
     from .io import local_path
 
-    def identity(entry) -> str:
-        source = catalog.resolve_source(entry)
-        folder = None if entry.is_phantom else local_path(source)
-        return str(folder.resolve()) if folder is not None else source.rstrip("/")
+    source = catalog.resolve_source(entry)
+    folder = None if entry.is_phantom else local_path(source)
+    return str(folder.resolve()) if folder is not None else source.rstrip("/")
 
+
+def shared_sources(catalog: "Catalog") -> list[str]:
+    """Rows that read the same data as an earlier row (:func:`_source_identity`). Each would be
+    analysed, and counted in the tables, as a crop of its own. One line per such row."""
     first: dict[str, str] = {}
     out = []
     for entry in catalog:
-        key = identity(entry)
+        key = _source_identity(catalog, entry)
         if key in first:
             out.append(f"row {entry.row} ({entry.crop}) reads the same data as {first[key]} "
                        f"({key}); both are analysed and counted as crops of their own")
         else:
             first[key] = entry.crop
     return out
+
+
+def same_source_crops(catalog: "Catalog") -> list[set[str]]:
+    """The sets of two or more crops that :func:`shared_sources` names as reading one source."""
+    by_source: dict[str, set[str]] = {}
+    for entry in catalog:
+        by_source.setdefault(_source_identity(catalog, entry), set()).add(entry.crop)
+    return [crops for crops in by_source.values() if len(crops) > 1]
 
 
 def _catalog_row(path: Path, row_no: int, header: list[str], unnamed: list[int],

@@ -2043,6 +2043,17 @@ def test_crops_with_identical_results_are_warned_of(tmp_path, capsys):
             "(1 Chemical crop).") in results
 
 
+def test_a_source_listed_twice_is_warned_of_once(tmp_path, capsys):
+    """Two rows of one source: the catalog's warning names them before the analysis, and
+    their identical results, its consequence, are not warned of a second time."""
+    rows = [f"crop{i},ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n" for i in (1, 2)]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
+    warnings = [x for x in capsys.readouterr().err.splitlines() if x.startswith("warning:")]
+    assert len(warnings) == 1 and "row 3 (crop2) reads the same data as crop1" in warnings[0], (
+        warnings)
+
+
 def test_a_build_whose_log_reader_goes_away_still_finishes(tmp_path):
     """`sitegen build 2>&1 | head -1`: once head has its line, each further log line met a
     closed pipe, and the build stopped half-way with a BrokenPipeError. It now goes on, unlogged,
@@ -2118,6 +2129,10 @@ def test_REV_identical_results_compares_the_real_valued_columns_of_any_two_crops
     assert identical_results(rows) == [
         "crops crop1, crop2 have identical results (all 2 measured values): the same data "
         "listed twice? The tables count them as 2 crops"]
+    # Crops the catalog already named as reading one source are not said again; a set that
+    # only overlaps them is.
+    assert identical_results(rows, [{"crop1", "crop2", "crop9"}]) == []
+    assert len(identical_results(rows, [{"crop1", "crop9"}])) == 1
     rows.loc[1, "ecs_frac"] = 0.26
     assert identical_results(rows) == []
     assert identical_results(rows.iloc[:1]) == []

@@ -181,6 +181,22 @@ def stored_freshness(store, entry: CatalogEntry, fingerprints: tuple[str, str], 
             recorded.get("suite_fingerprint") == fingerprints[1])
 
 
+def _source_change(then: Any, now: Mapping[str, Any]) -> str:
+    """'its source changed', or, where only the server of a remote source moved (another host,
+    port or scheme, the same path), 'its server changed (http://a:8765 -> http://a:8767)': one
+    reason for all the crops of a moved server, which a user can tell from a new crop."""
+    from urllib.parse import urlparse
+
+    was = then.get("source") if isinstance(then, Mapping) else None
+    if isinstance(was, str):
+        a, b = urlparse(was), urlparse(str(now.get("source", "")))
+        remote = {"http", "https", "s3", "gs"}
+        if (a.scheme in remote and b.scheme in remote and a.path == b.path
+                and a.query == b.query and (a.scheme, a.netloc) != (b.scheme, b.netloc)):
+            return f"its server changed ({a.scheme}://{a.netloc} -> {b.scheme}://{b.netloc})"
+    return "its source changed"
+
+
 def stale_reasons(config: Config, entry: CatalogEntry, recorded: Mapping[str, Any] | None,
                   versions: tuple[str, str]) -> list[str]:
     """Why a crop with stale results is analysed again, in a user's words: what its manifest
@@ -199,7 +215,7 @@ def stale_reasons(config: Config, entry: CatalogEntry, recorded: Mapping[str, An
             if (name == "source.generator" and isinstance(then_source, Mapping)
                     and then_source.get("source") != now_source.get("source")):
                 continue   # a phantom replaced by data (or back): its source changed, no more
-            reason = {"source.source": "its source changed",
+            reason = {"source.source": _source_change(then_source, now_source),
                       "source.generator": "the phantom generator changed",
                       "source.cell_id": "the catalog's cell_id changed"}.get(
                           name, f"{name} {then} -> {now}")

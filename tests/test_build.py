@@ -1966,6 +1966,20 @@ def test_the_log_says_why_each_crop_runs_again(tmp_path, capsys, monkeypatch):
     assert freshness.stale_reasons(config, entry, {**recorded, "source": source_identity(
         now_data, config)}, (freshness.code_version(), suite_code_version())) == [
         "its source changed", "the analysis code changed"]
+    # A remote crop whose server moved (another port, host or scheme; the same path) says
+    # from where to where: a user moving a local server saw only "its source changed".
+    versions = (freshness.code_version(), suite_code_version())
+    path = "/ds/ds.zarr/recon-1/labels/groundtruth/crop1"
+    for was, now, said in (
+            ("http://127.0.0.1:8765", "http://127.0.0.1:8767",
+             "its server changed (http://127.0.0.1:8765 -> http://127.0.0.1:8767)"),
+            ("http://127.0.0.1:8765", "https://localhost",
+             "its server changed (http://127.0.0.1:8765 -> https://localhost)"),
+            ("http://127.0.0.1:8765", "http://127.0.0.1:8765/other", "its source changed")):
+        then_entry = dataclasses.replace(entry, source=was + path)
+        now_entry = dataclasses.replace(entry, source=now + (path if "other" not in now else ""))
+        recorded = {"fingerprint": "x", "source": source_identity(then_entry, config)}
+        assert freshness.stale_reasons(config, now_entry, recorded, versions)[0] == said
     # A [data] edit is named by its key, as check names it, not as "its source changed".
     cfg.write_text(cfg.read_text() + '[data]\necs_classes = ["ecs", "bm"]\n')
     assert _build(cfg) == 0

@@ -109,7 +109,8 @@ def make_parser() -> argparse.ArgumentParser:
     paper = verbs.add_parser(
         "paper", help="write LaTeX tables and number macros from the results store",
         description="Write the paper's generated folder ([paths] paper, default "
-                    "paper/generated/: LaTeX tables and number macros) from the store.",
+                    "paper/generated/: LaTeX tables and number macros) from the store. A store "
+                    "of per-crop rows alone gets its aggregate tables computed first.",
     )
     _common(paper, paths=("results", "paper"))
     paper.add_argument("--pdf", action="store_true", help="also compile the methods section with latexmk")
@@ -197,7 +198,9 @@ def _paper(config: Config, *, pdf: bool) -> int:
                           f"{config.paper.macro_prefix!r} makes a set of numbers to \\input beside "
                           "an unprefixed one (compile that one's methods instead)")
     out = config.path("paper")
-    written = render_paper(config, Store(config.path("results")), out)
+    store = Store(config.path("results"))
+    _aggregate_if_missing(store)
+    written = render_paper(config, store, out)
     print(f"sitegen paper: wrote {len(written)} files to {out}", file=sys.stderr)
     if pdf:
         from .console import log
@@ -212,6 +215,28 @@ def _paper(config: Config, *, pdf: bool) -> int:
             log(f"warning: paper: LaTeX: {warning}")
         print(f"sitegen paper: compiled {compiled}", file=sys.stderr)
     return 0
+
+
+def _aggregate_if_missing(store) -> None:
+    """Compute the aggregate tables of a store that has per-crop rows but no tables yet.
+
+    A fresh clone's study store holds the per-crop table without its tables (they are computed,
+    not published), so ``sitegen paper`` would otherwise send the user to ``build --render-only``
+    for three seconds of statistics. This is no analysis: the tables come from the rows alone,
+    exactly as a render-only build computes them. Tables that exist but are older than the rows
+    are left for :func:`~sitegen.render.paper.render_paper` to refuse: the site was rendered
+    from them, and recomputing them here would leave the site and the paper disagreeing.
+    """
+    from .build import aggregate
+    from .console import log
+
+    if not store.has_per_crop() or store.list_tables():
+        # No rows: the analysis has to run first. Some tables but not all: a damaged store,
+        # which render_paper names table by table.
+        return
+    log(f"sitegen paper: {store.root} has per-crop rows but no aggregate tables yet: computing "
+        "them first, as `sitegen build --render-only` does")
+    aggregate(store)
 
 
 def _command() -> str:

@@ -15,6 +15,7 @@ import math
 import sys
 import threading
 from pathlib import Path
+from urllib.parse import urljoin
 
 import numpy as np
 import pytest
@@ -154,10 +155,15 @@ _LOAD_COUNTER = """() => {
 }"""
 
 
-def _open_gallery(page, server):
+def _open_gallery(page, server, *, fetch_viewer: bool = True):
+    """The demo gallery, counting each viewer's load events. model-viewer is fetched at a
+    reader's first sign of interest in 3D: ``fetch_viewer`` gives that sign at once (a pointer
+    over the first viewer) and waits until it is defined; without it the test gives its own."""
     page.goto(f"{server}/demo/{REPO}/gallery.html", wait_until="load")
-    page.wait_for_function("() => customElements.get('model-viewer') !== undefined")
-    page.evaluate(_LOAD_COUNTER)
+    page.evaluate(_LOAD_COUNTER)   # listeners on a viewer not yet defined see it once it is
+    if fetch_viewer:
+        page.locator(".viewer-box").first.hover()
+        page.wait_for_function("() => customElements.get('model-viewer') !== undefined")
 
 
 def _reveal(page, crop: str, loads: int = 1) -> None:
@@ -209,6 +215,39 @@ def _closer_to(rgb: np.ndarray, name: str, other: str, margin: float = 12.0) -> 
         return np.sqrt(((pixels[:, None, :] - palette[None, :, :]) ** 2).sum(axis=2)).min(axis=1)
 
     return int((nearest(_palette(name)) + margin < nearest(_palette(other))).sum())
+
+
+def test_model_viewer_is_fetched_only_when_a_reader_turns_to_3d(server, page, tmp_path_factory):
+    """A reader who only looks at the posters never downloads model-viewer (1 MB of script):
+    the page draws each poster itself, at the place and size model-viewer draws it (the mesh's
+    outline within 2 px), and fetches the script at the first pointer over a viewer."""
+    crop = built_site("demo", tmp_path_factory).catalog.entries[0].crop
+    scripts = []
+    page.on("request", lambda r: scripts.append(r.url) if "model-viewer" in r.url else None)
+    _open_gallery(page, server, fetch_viewer=False)
+    viewer = page.locator(f"#card-{crop} model-viewer")
+    page.wait_for_function("v => v.getAttribute('poster')", arg=viewer.element_handle())
+    page.wait_for_load_state("networkidle")
+    page.mouse.move(0, 0)
+    assert scripts == [] and page.evaluate("() => !customElements.get('model-viewer')")
+    poster = viewer.get_attribute("poster")
+    drawn = viewer.evaluate("v => getComputedStyle(v).backgroundImage")
+    assert drawn == f'url("{urljoin(page.url, poster)}")', (drawn, poster)
+    own = _silhouette(_png(viewer.screenshot()))
+    page.locator(f"#card-{crop} .viewer-box").hover()
+    page.wait_for_function("() => customElements.get('model-viewer') !== undefined")
+    assert len(scripts) == 1 and scripts[0].endswith("vendor/model-viewer.min.js"), scripts
+    # model-viewer's own poster is shown once its image has decoded; then it hides the page's.
+    page.wait_for_function("v => { const s = v.shadowRoot && v.shadowRoot.querySelector("
+                           "'.slot.poster'); return s && s.classList.contains('show'); }",
+                           arg=viewer.element_handle())
+    page.wait_for_timeout(500)   # the poster's fade-in is over
+    page.mouse.move(0, 0)
+    theirs = _silhouette(_png(viewer.screenshot()))
+    print(f"\n{crop}: poster outline drawn by the page {own}, by model-viewer {theirs}")
+    assert max(abs(a - b) for a, b in zip(own, theirs)) <= 2, (own, theirs)
+    assert viewer.evaluate("v => getComputedStyle(v).backgroundImage") == "none"
+    assert page.watch.errors == []
 
 
 def test_each_gallery_viewer_fires_load_once_revealed(server, page, tmp_path_factory):
@@ -982,7 +1021,8 @@ def test_show_3d_from_the_keyboard_leaves_the_focus_on_the_model_and_the_arrows_
     2.5.3) and go on with the model: the focus is inside the viewer (not on the page body, as
     when the element itself was focused), and the arrow keys turn the camera."""
     crop = built_site("demo", tmp_path_factory).catalog.entries[0].crop
-    _open_gallery(page, server)
+    # The keyboard alone fetches model-viewer: the focus on Show 3D is the sign of interest.
+    _open_gallery(page, server, fetch_viewer=False)
     button = page.locator(f"#card-{crop} .reveal")
     button.scroll_into_view_if_needed()
     assert button.get_attribute("aria-label").startswith(button.inner_text().strip())

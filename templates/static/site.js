@@ -70,7 +70,9 @@
   function reveal(card) {
     var viewer = card.querySelector("model-viewer");
     if (!viewer) { return; }
+    // Set before model-viewer is defined, the address is read when the element upgrades.
     if (!viewer.getAttribute("src")) { viewer.setAttribute("src", viewer.dataset.src); }
+    fetchViewer();
     var button = card.querySelector(".reveal");
     if (button) { button.hidden = true; }
     // The button that had focus is gone: keyboard users continue on the model (arrow keys turn it).
@@ -108,7 +110,7 @@
     var viewer = card.querySelector("model-viewer");
     if (viewer && button.dataset.glb) {
       viewer.dataset.src = button.dataset.glb;
-      viewer.setAttribute("poster", button.dataset.poster);
+      setPoster(viewer, button.dataset.poster);
       viewer.setAttribute("alt", viewer.getAttribute("alt").replace(/coloured by .*/, "coloured by " + (button.dataset.label || name)));
       if (viewer.getAttribute("src")) { viewer.setAttribute("src", button.dataset.glb); }
     }
@@ -186,7 +188,7 @@
     // every card's at once: 1.2 MB for the demo gallery before any interaction).
     var viewers = document.querySelectorAll("model-viewer[data-poster]");
     var show = function (viewer) {
-      if (!viewer.getAttribute("poster")) { viewer.setAttribute("poster", viewer.dataset.poster); }
+      if (!viewer.getAttribute("poster")) { setPoster(viewer, viewer.dataset.poster); }
     };
     if ("IntersectionObserver" in window) {
       var seen = new IntersectionObserver(function (entries) {
@@ -198,10 +200,39 @@
     } else {
       viewers.forEach(show);
     }
+    // model-viewer itself (1 MB of script) is fetched only when a reader shows an interest in
+    // 3D: a pointer over a viewer or its buttons, a touch, the keyboard on Show 3D, or a click.
+    // Until then site.css draws each poster itself, so a reader who only looks at the posters
+    // never downloads it, and the posters do not wait for it.
+    var intent = function (e) {
+      if (e.target.closest && e.target.closest(".viewer-box, .channels")) { fetchViewer(); }
+    };
+    ["pointerover", "touchstart", "focusin"].forEach(function (type) {
+      document.addEventListener(type, intent, { passive: true });
+    });
+  }
+
+  var viewerRequested = false;
+
+  function fetchViewer() {
+    // Once per page; the viewers already in it upgrade when the module has run.
+    var src = document.documentElement.dataset.modelViewer;
+    if (viewerRequested || !src || location.protocol === "file:") { return; }
+    viewerRequested = true;
     var script = document.createElement("script");
     script.type = "module";
     script.src = src;
     document.head.appendChild(script);
+  }
+
+  function setPoster(viewer, url) {
+    // model-viewer draws the poster attribute once it is defined; before, site.css draws the
+    // same image from --poster (model-viewer:not(:defined)), at the same place and size.
+    // The address is made absolute: a url() passed through a custom property resolves against
+    // the style sheet that uses it (static/site.css), not against this page.
+    viewer.setAttribute("poster", url);
+    var absolute = new URL(url, location.href).href;
+    viewer.style.setProperty("--poster", "url(" + JSON.stringify(absolute) + ")");
   }
 
   function posterNotATabStop() {

@@ -936,6 +936,50 @@ def test_every_keyboard_stop_of_a_card_shows_one_ring(server, page, tmp_path_fac
     assert page.watch.errors == []
 
 
+def test_a_focused_figure_link_shows_its_whole_ring(server, page):
+    """A figure's image is a link inside a box that scrolls, which clips what is drawn outside
+    it: its 3 px ring is drawn inside the image, so all four sides show. Measured on the pixels:
+    each side's 3 px strip is the ring's dark ink (before, only a sliver of it showed)."""
+    page.set_viewport_size({"width": 1280, "height": 900})
+    page.goto(f"{server}/study/{REPO}/figures.html", wait_until="load")
+    link = page.locator(".figure-scroll > a").first
+    link.scroll_into_view_if_needed()
+    page.wait_for_function("a => a.querySelector('img').complete", arg=link.element_handle())
+    link.focus()
+    page.keyboard.press("Shift+Tab")   # focused from the keyboard: :focus-visible applies
+    page.keyboard.press("Tab")
+    assert page.evaluate("() => document.activeElement.matches('.figure-scroll > a')")
+    def sides():
+        # Per side, the share of its length whose 3 px strip holds the ink (a side may sit on a
+        # fraction of a pixel, and its outermost row is then a blend).
+        ink = _png(link.screenshot()).max(axis=2) < 90   # var(--ink) #1a1a1a; paper is white
+        return {"top": ink[:3].any(axis=0).mean(), "bottom": ink[-3:].any(axis=0).mean(),
+                "left": ink[:, :3].any(axis=1).mean(), "right": ink[:, -3:].any(axis=1).mean()}
+
+    focused = sides()
+    print(f"\nshare of each side's 3 px strip holding the ring's ink: {focused}")
+    assert all(share > 0.95 for share in focused.values()), focused
+    page.mouse.click(1, 1)
+    assert sides()["top"] < 0.5, "the ring stays after the focus has gone"
+
+
+def test_forced_colours_keep_the_colour_bars_and_the_selected_channel(server, page):
+    """With the system's forced colours (a contrast theme) a background is dropped: the colour
+    bars and the selected channel's fill keep theirs, so the legend of the coloured model and
+    which channel is on stay readable."""
+    page.emulate_media(forced_colors="active")
+    page.goto(f"{server}/demo/{REPO}/gallery.html", wait_until="load")
+    card = page.locator(".card").first
+    bar = card.locator(".colorbar:not([hidden]) .bar").first
+    assert "gradient" in bar.evaluate("b => getComputedStyle(b).backgroundImage")
+    fills = card.locator(".channel").evaluate_all(
+        "bs => bs.map(b => [b.getAttribute('aria-pressed'), getComputedStyle(b).backgroundColor])")
+    pressed = {fill for state, fill in fills if state == "true"}
+    others = {fill for state, fill in fills if state == "false"}
+    assert len(pressed) == 1 and others and not pressed & others, fills
+    page.emulate_media(forced_colors="none")
+
+
 def test_serve_reloads_open_pages_and_shows_a_failed_rebuild(page, tmp_path):
     """`sitegen serve` as an author uses it: an open page reloads by itself when an edit is
     rebuilt, shows a failed rebuild's error over the previous site, and reloads again, the

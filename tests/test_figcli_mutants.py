@@ -291,6 +291,31 @@ def _errorbars(ax):
     return out
 
 
+#: matplotlib's marker codes, as a reader of the alt text is told them.
+_MARKER_WORDS = {"o": "circles", "s": "squares", "^": "triangles", "D": "diamonds"}
+
+
+def _told_apart_without_colour(figure, fig) -> None:
+    """Each prep's dots have a marker of their own on every panel (the red and the blue are alike
+    in grey, 1.03:1), the legend shows it, and the alt text names it with its prep."""
+    for ax in fig.axes:
+        if not ax.containers:
+            continue
+        markers = {c.get_label(): c.lines[0].get_marker() for c in ax.containers}
+        assert set(markers) == {CHEM, HPF} and markers[CHEM] != markers[HPF], markers
+        for prep, marker in markers.items():
+            assert f"{_MARKER_WORDS[marker]} {prep}" in figure.alt, (prep, figure.alt)
+    from matplotlib.lines import Line2D
+
+    legend = next(ax.get_legend() for ax in fig.axes if ax.get_legend() is not None)
+    # Each entry's sample is its whisker (no marker), its caps ('|') and its dot, in order.
+    dots = [ln.get_marker() for ln in legend.findobj(Line2D)
+            if ln.get_marker() not in ("None", "none", "", None, "|", "_")]
+    shown = dict(zip([t.get_text() for t in legend.get_texts()], dots))
+    assert shown == markers and len(dots) == 2, (shown, markers)
+    assert "Chemical the upper of each pair" in figure.alt
+
+
 def test_the_region_panel_draws_each_preps_median_and_quartiles_for_its_group(tmp_path, drawn):
     """Per summarised metric, each prep's median (dot) and [Q1, Q3] (whiskers) per group, the
     groups labelled 'tissue: group (n_chem/n_hpf)' with the crop counts of the table, and each
@@ -313,6 +338,9 @@ def test_the_region_panel_draws_each_preps_median_and_quartiles_for_its_group(tm
             np.testing.assert_allclose(x, [sub.loc[g, f"{column}_median"] for g in groups])
             np.testing.assert_allclose(whiskers, [(sub.loc[g, f"{column}_iqr_lo"],
                                                    sub.loc[g, f"{column}_iqr_hi"]) for g in groups])
+        # Chemical is drawn above HPF in each group's row (the alt text says so).
+        assert np.all(bars[CHEM][1] < bars[HPF][1]) and axes[k].yaxis_inverted()
+    _told_apart_without_colour(figure, drawn["region_matched"])
 
 
 def test_a_region_panel_without_any_group_says_so_in_every_panel(tmp_path, drawn):
@@ -378,6 +406,7 @@ def test_the_suite_panel_draws_region_groups_with_their_bootstrap_intervals(tmp_
     # With each group's crop counts, the most any measure has (Chemical 3 + g; HPF 2 or 3).
     assert labels == ["Kidney: lateral (3/3)", "Liver: apical (4/3)", "unplaced (5/3)"]
     assert "crop counts (Chemical/HPF) beside its name" in figure.caption
+    _told_apart_without_colour(figure, fig)
     names = dict(zip(labels, ["lateral", "apical", "unplaced"]))
     ticks = ax.get_yticks()
     for k, (column, _) in enumerate(SUITE_PANEL):

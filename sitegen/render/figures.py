@@ -42,6 +42,11 @@ __all__ = ["Figure", "render_figures", "PREP_COLOURS"]
 
 matplotlib.rcParams["svg.hashsalt"] = "sitegen"
 PREP_COLOURS = {PREP_CHEMICAL: "#c0392b", PREP_HPF: "#2471a3"}
+#: The two reds and blues are alike in lightness (1.03:1): printed in grey, or to a reader who
+#: cannot tell red from blue, a dot-and-whisker pair is told apart by its marker (and by its
+#: place: Chemical is the upper of each pair).
+PREP_MARKERS = {PREP_CHEMICAL: "o", PREP_HPF: "s"}
+PREP_KEY = "red circles Chemical, blue squares Rapid HPF, Chemical the upper of each pair"
 
 STRIP_METRICS = (
     ("curvature_p50_nm-1", "median signed H (1/nm)"),
@@ -275,8 +280,8 @@ def _region_panel(matched: pd.DataFrame, out_dir: Path) -> Figure:
             med = np.array([sub.loc[g, f"{column}_median"] if g in sub.index else np.nan for g in groups])
             lo = np.array([sub.loc[g, f"{column}_iqr_lo"] if g in sub.index else np.nan for g in groups])
             hi = np.array([sub.loc[g, f"{column}_iqr_hi"] if g in sub.index else np.nan for g in groups])
-            ax.errorbar(med, y + shift, xerr=[med - lo, hi - med], fmt="o", ms=4, capsize=2,
-                        color=PREP_COLOURS[prep], label=prep)
+            ax.errorbar(med, y + shift, xerr=[med - lo, hi - med], fmt=PREP_MARKERS[prep],
+                        ms=4, capsize=2, color=PREP_COLOURS[prep], label=prep)
         ax.set_yticks(y, [f"{t}: {g} ({_n_pair(matched, t, g)})" for t, g in groups]
                       if k % ncol == 0 else [""] * len(groups))
         ax.set_xlabel(METRIC_LABELS.get(column, column))
@@ -297,7 +302,7 @@ def _region_panel(matched: pd.DataFrame, out_dir: Path) -> Figure:
     svg, png = _save(fig, out_dir, "region_matched")
     alt = (f"Dot-and-whisker panels, one per metric ({', '.join(METRIC_LABELS[c] for c in SUMMARY_COLUMNS)}), "
            f"for {len(groups)} matched region groups: the median across crops (dot) and the "
-           "interquartile range (whiskers), red Chemical and blue Rapid HPF.")
+           f"interquartile range (whiskers); {PREP_KEY}.")
     return Figure("region_matched", "Region-matched comparison of the membrane measures", alt,
                   "Medians across crops with [Q1, Q3]; only region groups holding both "
                   "preparations, their crop counts (Chemical/HPF) beside their names. With three or "
@@ -415,8 +420,8 @@ def _suite_panel(stats: pd.DataFrame, per_crop: pd.DataFrame, out_dir: Path,
             med = np.array([sub.at[g, f"{name}_median"] if g in sub.index else np.nan for g in groups])
             lo = np.array([sub.at[g, f"{name}_ci_lo"] if g in sub.index else np.nan for g in groups])
             hi = np.array([sub.at[g, f"{name}_ci_hi"] if g in sub.index else np.nan for g in groups])
-            ax.errorbar(med, y + shift, xerr=[med - lo, hi - med], fmt="o", ms=4, capsize=2,
-                        color=PREP_COLOURS[prep], label=prep)
+            ax.errorbar(med, y + shift, xerr=[med - lo, hi - med], fmt=PREP_MARKERS[prep],
+                        ms=4, capsize=2, color=PREP_COLOURS[prep], label=prep)
         ax.set_yticks(y, labels if k % ncol == 0 else [""] * len(groups))
         # Sizes read on a screen at the page's width (a reader found 7 pt ticks too small).
         ax.set_xlabel(label, fontsize=9.5)
@@ -437,7 +442,7 @@ def _suite_panel(stats: pd.DataFrame, per_crop: pd.DataFrame, out_dir: Path,
            f"({', '.join(label for _, label in own)}), measured {where}, for {len(groups)} "
            f"region groups with at least {fmt(MIN_N, 'count')} crops of each preparation: the "
            "median across crops "
-           f"(dot) and its {level} % bootstrap interval (whiskers), red Chemical and blue Rapid HPF."
+           f"(dot) and its {level} % bootstrap interval (whiskers); {PREP_KEY}."
            + (f" The panel of {and_list([lab for c, lab in panels if c in missing])} is empty: "
               f"this store holds no such values {where}." if missing else ""))
     return Figure(key, f"The wider metric suite across region groups ({scope})", alt,

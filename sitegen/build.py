@@ -904,6 +904,24 @@ def unfound_ecs_classes(config: Config, store, catalog: Catalog) -> list[str]:
     return lines
 
 
+def no_rows_problem(store, what: str) -> str | None:
+    """Why a store whose per-crop table holds no row has nothing to render, or None.
+
+    Such a store is what a build leaves when every crop failed (their earlier results set
+    aside, the tables made to describe no crop): that build kept the site and the paper it had
+    rendered, and ``what`` (the render asked for, 'the paper in paper/generated') would replace
+    it with pages of no crop. A store with no per-crop table at all is another error
+    (:func:`aggregate`'s, or the paper's own).
+    """
+    if not store.has_per_crop() or not store.read_per_crop().empty:
+        return None
+    aside = sorted(store.set_aside.crops_with_rows())
+    why = (f" (set aside in {store.set_aside.root}: {few(aside)}, whose results no longer "
+           "match their source, parameters or code)" if aside else "")
+    return (f"{store.per_crop_path} holds no crop's results{why}, so there is nothing to "
+            f"render; {what} keeps what it shows until a build that succeeds renders it again")
+
+
 def aggregate(store) -> Any:
     """Recompute every table from the store's per-crop rows and write them back.
 
@@ -1131,6 +1149,9 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
         _measurements(config, store)
     else:
         log("render-only: the store is taken as it is; no crop is read or analysed")
+        problem = no_rows_problem(store, "the site and the paper")
+        if problem is not None:
+            raise SitegenError(f"--render-only: {problem}")
     recording.order_as_catalog(store, catalog)
     tables = aggregate(store)
     from .catalog import same_source_crops

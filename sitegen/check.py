@@ -94,6 +94,12 @@ def check(config: Config) -> list[str]:
     list of str
         One line per problem, each naming the part concerned; empty when everything agrees.
     """
+    # A configuration a build refuses before any work (a store that is a file, a site folder
+    # that is the store) is reported as the build reports it: compared as it stands, the store
+    # and the site would only yield a list of symptoms, with a remedy that build then refuses.
+    problem = config.paths_problem()
+    if problem is not None:
+        return [f"configuration refused (a build stops on it before any work): {problem}"]
     store = Store(config.path("results"))
     if not store.has_per_crop():
         if config.source is None and not config.path("catalog").is_file():
@@ -574,6 +580,14 @@ def _provenance(config: Config, store: Store) -> list[str]:
     except SitegenError as exc:
         # (Its message names the catalog's file, and each bad row.)
         return [f"catalog refused (the store is compared with it once it loads): {exc}"]
+    from sitegen.render.quantities import catalog_label_problem
+
+    # Labels the paper could not name apart: a build refuses the catalog for them, so it is
+    # refused here too (the store would be compared with labels no build will ever record).
+    problem = catalog_label_problem(catalog)
+    if problem is not None:
+        return [f"catalog refused (the store is compared with it once it loads): "
+                f"{catalog.path}: {problem}"]
     try:
         per_crop = store.read_per_crop()
         manifest = store.read_manifest()

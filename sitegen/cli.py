@@ -199,6 +199,11 @@ def _paper(config: Config, *, pdf: bool) -> int:
                           "an unprefixed one (compile that one's methods instead)")
     out = config.path("paper")
     store = Store(config.path("results"))
+    from .build import no_rows_problem
+
+    problem = no_rows_problem(store, f"the paper in {out}")
+    if problem is not None:
+        raise SitegenError(problem)
     _aggregate_if_missing(store)
     written = render_paper(config, store, out)
     print(f"sitegen paper: wrote {len(written)} files to {out}", file=sys.stderr)

@@ -228,16 +228,8 @@ class Config:
         from .render.stamp import STAMP_FILE
 
         site = self.path("site")
-        clash = self._clash(site, "results", "catalog", "phantom_cache", "render_cache",
-                            "project", "configuration")
-        if clash is not None:
-            verb, what, path = clash
-            return (f"{self.named('site')}: the site folder is replaced as a whole on every "
-                    f"build, and it {verb} {what} ({path}); choose a folder of its own")
-        inside = self._inside_store(site)
-        if inside is not None:
-            return f"{self.named('site')}: {inside}"
-        problem = self.results_problem() or self.paper_problem() or self.cache_problem()
+        problem = (self.paths_problem() or self.results_problem() or self.paper_problem()
+                   or self.cache_problem())
         if problem is not None:
             return problem
         if site.exists():
@@ -260,6 +252,33 @@ class Config:
                         "folder; move them out (a file the site should carry goes in the "
                         "project's templates/static/), or delete them")
         return None
+
+    def paths_problem(self) -> str | None:
+        """Why the store, site and paper folders cannot be this project's as configured, or
+        None: the store is a file, or the site or the paper folder is, holds or lies in another
+        of its folders. The part of :meth:`output_problem` that ``sitegen check`` shares: what it
+        compares would otherwise be one folder taken for another."""
+        site = self.path("site")
+        clash = self._clash(site, "results", "catalog", "phantom_cache", "render_cache",
+                            "project", "configuration")
+        if clash is not None:
+            verb, what, path = clash
+            return (f"{self.named('site')}: the site folder is replaced as a whole on every "
+                    f"build, and it {verb} {what} ({path}); choose a folder of its own")
+        inside = self._inside_store(site)
+        if inside is not None:
+            return f"{self.named('site')}: {inside}"
+        return self._paper_clash() or self.results_problem()
+
+    def _paper_clash(self) -> str | None:
+        paper = self.path("paper")
+        clash = self._clash(paper, "results", "site", "catalog", "project", "configuration")
+        if clash is not None:
+            verb, what, path = clash
+            return (f"{self.named('paper')}: it {verb} {what} ({path}); choose a folder of its "
+                    "own")
+        inside = self._inside_store(paper)
+        return None if inside is None else f"{self.named('paper')}: {inside}"
 
     def cache_problem(self) -> str | None:
         """Why the render cache or the phantom cache may not be used as configured, or None:
@@ -374,14 +393,9 @@ class Config:
         from .render.stamp import STAMP_FILE
 
         paper = self.path("paper")
-        clash = self._clash(paper, "results", "site", "catalog", "project", "configuration")
-        if clash is not None:
-            verb, what, path = clash
-            return (f"{self.named('paper')}: it {verb} {what} ({path}); choose a folder of its "
-                    "own")
-        inside = self._inside_store(paper)
-        if inside is not None:
-            return f"{self.named('paper')}: {inside}"
+        problem = self._paper_clash()
+        if problem is not None:
+            return problem
         if paper.exists():
             if not paper.is_dir():
                 return f"{self.named('paper')}: it is a file, not a folder"

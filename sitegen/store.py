@@ -270,15 +270,19 @@ def _read_csv_text(path: Path) -> pd.DataFrame:
     # fields, would surface as a misleading value of some later column.
     try:
         with open(path, newline="", encoding="utf-8") as handle:
-            records = list(csv.reader(handle))
+            reader = csv.reader(handle)
+            records = [(reader.line_num, record) for record in reader]
     except csv.Error as exc:
         raise StoreError(f"{path}: not a readable CSV ({exc})") from None
-    for number, record in enumerate(records[1:], start=1):
+    for number, (line, record) in enumerate(records[1:], start=1):
         if record and len(record) != len(header):
+            # Named by the file's line as an editor shows it (a row quoting a line break ends
+            # on a later one), and by its crop where the row begins with one.
+            crop = f", {record[0]}" if header[:1] == ["crop"] and record[0].strip() else ""
             raise StoreError(
-                f"{path}: row {number} has {len(record)} field(s) where the header has "
-                f"{len(header)}" + ("; a quote (\") left unclosed?"
-                                    if any("," in v for v in record) else ""))
+                f"{path}: row {number} (line {line}{crop}) has {len(record)} field(s) where "
+                f"the header has {len(header)}" + ("; a quote (\") left unclosed?"
+                                                   if any("," in v for v in record) else ""))
     return table
 
 
@@ -457,9 +461,17 @@ class Store:
             parse, a crop appears twice or a crop name is unsafe.
         """
         path = self.per_crop_path
-        raw = _read_csv_text(path)
-        _check_per_crop(path, raw)
-        return _parse_table(path, raw, PER_CROP_COLUMNS)
+        try:
+            raw = _read_csv_text(path)
+            _check_per_crop(path, raw)
+            return _parse_table(path, raw, PER_CROP_COLUMNS)
+        except StoreError as exc:
+            if not path.is_file():
+                raise
+            # Every command reads this table first, so its error is the one the user sees
+            # whatever they ran: it says what to do, as a damaged manifest's does.
+            raise StoreError(f"{exc}; put it right, or restore the file (from version "
+                             "control or a backup)") from None
 
     def write_per_crop(self, per_crop: pd.DataFrame) -> Path:
         """Write the per-crop table atomically: published columns first, then every extra given.

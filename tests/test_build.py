@@ -614,6 +614,37 @@ def test_when_every_crop_fails_the_build_says_so(tmp_path, capsys):
     assert [p.name for p in (tmp_path / "results").iterdir()] == [".build.lock"]
 
 
+def test_after_every_crop_failed_a_render_keeps_the_site_and_paper_it_would_empty(tmp_path,
+                                                                                  capsys):
+    """A build whose every crop failed sets their earlier results aside and keeps the site and
+    the paper it had rendered. `sitegen paper` and `build --render-only` then refused nothing:
+    they rewrote both from the store of no crop (\\NCrops 0, exit 0). Now they refuse as the
+    build did, name the crops set aside, and leave every file as it was."""
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
+            f"crop2,ph-1,Liver,Rapid HPF,,a,{BALL.format(r=112)}\n"]
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
+    (tmp_path / "crops.csv").write_text(HEADER + "".join(
+        f"crop{i},ph-1,Liver,{prep},,a,{tmp_path}/nowhere/crop{i}\n"
+        for i, prep in ((1, "Chemical"), (2, "Rapid HPF"))))
+    assert _build(cfg) == 2
+    assert Store(tmp_path / "results").read_per_crop().empty
+    rendered = {p: p.read_bytes() for folder in ("site", "paper/generated")
+                for p in (tmp_path / folder).rglob("*") if p.is_file()}
+    assert any(p.name == "numbers.tex" for p in rendered) and len(rendered) > 20
+    capsys.readouterr()
+    for argv, what in ((["paper", "--config", str(cfg)], f"the paper in {tmp_path}/paper/generated"),
+                       (["build", "--config", str(cfg), "--render-only"], "the site and the paper")):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert (f"holds no crop's results (set aside in {tmp_path}/results/set_aside: crop1, "
+                "crop2, whose results no longer match their source, parameters or code), so "
+                f"there is nothing to render; {what} keeps what it shows") in err, err
+        after = {p: p.read_bytes() for folder in ("site", "paper/generated")
+                 for p in (tmp_path / folder).rglob("*") if p.is_file()}
+        assert after == rendered, argv
+
+
 def test_crops_failing_for_one_reason_are_grouped_under_it(tmp_path, capsys):
     """Two crops missing and one that reads: each failure keeps its own line as it happens, and
     the end of the log says once what the two share, without their paths in front of it."""

@@ -406,6 +406,42 @@ def test_a_catalog_that_does_not_load_is_named_before_the_store_is_compared(tmp_
     assert not any(p.startswith("provenance") for p in problems)
 
 
+def test_a_catalog_a_build_refuses_for_its_labels_is_refused_by_check_too(tmp_path):
+    """Two spellings of one tissue that the paper's macros cannot tell apart: a build refuses
+    the catalog; check said nothing of it and compared the store with labels no build will
+    ever record ("crop1 has tissue 'Liver', the catalog says ...")."""
+    config, store = fresh(tmp_path, manifest=True)
+    lines = Path(STUDY_CATALOG).read_text(encoding="utf-8").splitlines()
+    header = lines[0].split(",")
+    col = header.index("tissue")
+    rows = [line.split(",") for line in lines[1:3]]
+    rows[0][col], rows[1][col] = "Kid ney", "Kid-ney"
+    catalog = tmp_path / "catalog.csv"
+    catalog.write_text("\n".join([lines[0]] + [",".join(r) for r in rows] + lines[3:]) + "\n",
+                       encoding="utf-8")
+    problems = check(study_config(tmp_path, store, catalog=catalog))
+    assert problems == [
+        f"catalog refused (the store is compared with it once it loads): {catalog}: row 3 "
+        f"({rows[1][header.index('crop')]}): field 'tissue': 'Kid-ney' and 'Kid ney' (row 2) read "
+        "alike in the paper's macros (KidNey); spell them the same or apart"], problems
+
+
+@pytest.mark.parametrize("path, value", [("results", "catalog"), ("site", "results")])
+def test_paths_a_build_refuses_are_refused_by_check_as_the_build_says(tmp_path, path, value):
+    """A store that is a file (the catalog), a site folder that is the store: a build stops on
+    them before any work, and check said "no per-crop table; run sitegen build first" or listed
+    thirty missing pages with a remedy the build refuses. It now says what the build says."""
+    config, store = fresh(tmp_path, manifest=True)
+    config = config.with_paths(**{path: config.path(value)})
+    problem = config.output_problem()
+    assert problem is not None and problem == config.paths_problem()
+    assert check(config) == [
+        f"configuration refused (a build stops on it before any work): {problem}"]
+    assert ("it is a file, not a results store folder" if path == "results"
+            else "the site folder is replaced as a whole on every build, and it is the results "
+                 "store") in problem
+
+
 def test_run_check_exit_status(tmp_path):
     config, store = fresh(tmp_path)
     out = io.StringIO()

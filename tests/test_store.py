@@ -442,8 +442,11 @@ def test_a_quote_left_unclosed_is_named_by_its_row_not_by_a_later_column(publish
     with pytest.raises(StoreError) as err:
         published_store.read_per_crop()
     said = str(err.value)
-    assert said == (f"{path}: row 3 has {len(header) - 3} field(s) where the header has "
-                    f"{len(header)}; a quote (\") left unclosed?")
+    # Row 3 is the file's line 4 (under the header), and its crop is the first field.
+    crop = lines[3].split(",")[0]
+    assert said == (f"{path}: row 3 (line 4, {crop}) has {len(header) - 3} field(s) where the "
+                    f"header has {len(header)}; a quote (\") left unclosed?; put it right, or "
+                    "restore the file (from version control or a backup)")
 
 
 def test_missing_published_column_on_write(tmp_path):

@@ -856,6 +856,9 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
                 "write the mask as an integer type, e.g. uint8, or as boolean")
         raise CropReadError(f"{url}: class {name!r}: array {scale_path!r} holds {data.dtype}, "
                             f"expected integer labels ({hint})")
+    folder = _chunk_folder(url, name, scale_path, array)
+    if folder is not None:
+        raise CropReadError(f"{url}: class {name!r}: cannot read array {scale_path!r}{folder}")
     array_attrs = array.attrs.asdict()
     notes: tuple[str, ...] = ()
     if scale_path == "s0":
@@ -864,6 +867,36 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
             note = _left_out_chunks(url, name, scale_path, array)
         notes = (note,) if note else ()
     return _Level(data, voxel, translation, version, array_attrs, notes)
+
+
+def _chunk_folder(url: str, name: str, scale_path: str, array) -> str | None:
+    """Where a local array has a folder in place of a chunk file (a copy gone wrong), as
+    ``" at chunk (0, 0, 0), voxels ...: its chunk '0.0.0' is a folder, not a file"``; else None.
+
+    zarr reads such a chunk as missing, that is as the fill value, so the crop would be read
+    with a hole in it: reported as the missing chunk's count mismatch, or (without counts) as a
+    chunk left out on purpose. Looked for only where some chunk has no file, which is rare.
+    """
+    root = local_path(url)
+    if root is None:
+        return None
+    try:
+        if int(array.nchunks_initialized) >= int(array.nchunks):
+            return None
+        shape, chunks = tuple(array.shape), tuple(array.chunks)
+        grid = tuple(-(-n // c) for n, c in zip(shape, chunks))
+        if int(np.prod(grid)) > _CHUNKS_TO_SEARCH:
+            return None
+        for index in np.ndindex(*grid):
+            key = array.metadata.encode_chunk_key(index)
+            if (root / name / scale_path / key).is_dir():
+                box = [(i * c, min((i + 1) * c, n) - 1) for i, c, n in zip(index, chunks, shape)]
+                ranges = ", ".join(f"{axis} {lo}-{hi}" for axis, (lo, hi) in zip("zyx", box))
+                return (f" at chunk {tuple(int(i) for i in index)}, voxels {ranges}: its chunk "
+                        f"{key!r} is a folder, not a file")
+    except Exception:  # noqa: BLE001 - an array that cannot say its chunks: nothing to add
+        return None
+    return None
 
 
 #: The most chunks read one by one to find the one that cannot be read (the failure's path only).

@@ -1161,6 +1161,37 @@ def test_of_two_corrupt_chunks_the_first_in_the_grid_is_named(tmp_path):
         open_crop(path)
 
 
+@pytest.mark.parametrize("zarr_format, ngff", [(2, "0.4"), (3, "0.5")])
+def test_a_folder_in_place_of_a_chunk_file_is_named_as_that_chunk(tmp_path, zarr_format, ngff):
+    """zarr reads a chunk whose file is a folder (a copy gone wrong) as missing, that is as the
+    fill value: the crop was analysed with a hole in it and a note that a writer may leave such
+    chunks out (or, with counts, failed as a count mismatch). It fails naming the chunk, its
+    voxels and its key, in either zarr format, with or without the counts."""
+    for counts in (True, False):
+        path = phantoms.write_crop(_slabs(), tmp_path / str(counts), dataset="ds", crop="crop5",
+                                   chunks=8, zarr_format=zarr_format, ngff=ngff)
+        import zarr
+
+        array = zarr.open_array(path / "cell" / "s0", mode="r")
+        key = array.metadata.encode_chunk_key((2, 0, 1))
+        chunk = path / "cell" / "s0" / key
+        assert chunk.is_file()
+        chunk.unlink()
+        chunk.mkdir()
+        if not counts:
+            for meta in (path / "cell" / "s0").glob(".zattrs"):
+                meta.write_text("{}")
+            if zarr_format == 3:
+                doc = json.loads((path / "cell" / "s0" / "zarr.json").read_text())
+                doc.get("attributes", {}).pop("cellmap", None)
+                (path / "cell" / "s0" / "zarr.json").write_text(json.dumps(doc))
+            assert "complement_counts" not in str(zarr.open_array(path / "cell" / "s0").attrs.asdict())
+        with pytest.raises(CropReadError, match=re.escape(
+                f"class 'cell': cannot read array 's0' at chunk (2, 0, 1), voxels z 16-19, y 0-7, "
+                f"x 8-11: its chunk {key!r} is a folder, not a file")):
+            open_crop(path)
+
+
 def test_the_chunk_search_stops_above_its_limit_and_not_at_it(tmp_path, monkeypatch):
     """Kills i3 ('>' made '>='): a grid of exactly _CHUNKS_TO_SEARCH chunks is still searched;
     one chunk more than the limit, the error says no place."""

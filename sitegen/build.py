@@ -613,7 +613,8 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
             if isinstance(result, AnalysedSuite):
                 recording.record_suite(store, config, result, fingerprints[crop][1], versions[1])
             else:
-                recording.record_crop(store, config, result, fingerprints[crop], versions)
+                recording.record_crop(store, config, result, fingerprints[crop], versions,
+                                      order=[e.crop for e in catalog])
         except (SitegenError, OSError) as exc:
             # OSError: the store's own writes (a full disk, a folder it may not write, a file
             # where the crop's folder should be) fail this crop, not the build.

@@ -413,6 +413,9 @@ def load_catalog(path: Path | str) -> Catalog:
     # A quoted field may hold a line break: the csv module reads the text as one stream. A
     # blank line is a row of its own, as a spreadsheet shows it, so rows are counted here
     # rather than by csv.DictReader, which skips blank lines.
+    if not text.strip():
+        raise CatalogError(f"{path}: the file is empty; a catalog starts with the header row "
+                           f"{','.join(REQUIRED_COLUMNS)} and lists one crop per row under it")
     reader = csv.reader(io.StringIO(text, newline=""))
     header = next(reader, [])
     # Columns without a name: a spreadsheet exports its empty trailing columns as ",,". They

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-from typing import TYPE_CHECKING, Any, Iterable, Mapping
+from typing import TYPE_CHECKING, Any, Iterable, Mapping, Sequence
 
 import pandas as pd
 
@@ -61,10 +61,11 @@ def same_folder_rewritten(store, catalog: Catalog, config: Config, entry: Catalo
 
 
 def record_crop(store, config: Config, done: AnalysedCrop, fingerprints: tuple[str, str],
-                versions: tuple[str, str]) -> None:
+                versions: tuple[str, str], order: Sequence[str] | None = None) -> None:
     """Write a crop's new analysis to the store in place of its earlier record: arrays, meshes,
     its manifest entry with the ``fingerprints`` (Metric 8's, the suite's) and code
-    ``versions`` it was made with, its suite rows, and last its per-crop row. A Metric 8 run alone
+    ``versions`` it was made with, its suite rows, and last its per-crop row (in the catalog's
+    place, given the catalog's crops as ``order``). A Metric 8 run alone
     (``done.suite`` None) keeps the crop's fresh suite rows and their record."""
     from .store import crop_entry
 
@@ -99,7 +100,7 @@ def record_crop(store, config: Config, done: AnalysedCrop, fingerprints: tuple[s
         **({"data": done.data} if done.data is not None else {}),
     ))
     _publish_suite_rows(store, crop, suite, done.row)
-    store.upsert_per_crop(pd.DataFrame([done.row]))   # the record is whole from here on
+    store.upsert_per_crop(pd.DataFrame([done.row]), order)   # the record is whole from here on
     store.set_aside.remove_crops([crop])   # the old one is spent
 
 
@@ -388,11 +389,11 @@ def order_as_catalog(store, catalog: Catalog) -> bool:
     """
     if not store.has_per_crop():
         return False
+    from .store import catalog_order
+
     rows = store.read_per_crop()
-    rank = {e.crop: i for i, e in enumerate(catalog)}
-    crops = rows["crop"].astype(str).tolist()
-    order = sorted(range(len(crops)), key=lambda i: (rank.get(crops[i], len(rank)), crops[i]))
-    if order == list(range(len(crops))):
+    order = catalog_order(rows["crop"], [e.crop for e in catalog])
+    if order == list(range(len(rows))):
         return False
     store.write_per_crop(rows.iloc[order].reset_index(drop=True))
     return True

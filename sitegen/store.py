@@ -49,7 +49,7 @@ import shutil
 import tempfile
 import zipfile
 from pathlib import Path
-from typing import IO, Any, Iterator, Mapping
+from typing import IO, Any, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -295,6 +295,13 @@ def _parse_table(path: Path, raw: pd.DataFrame, docs: Mapping[str, Any]) -> pd.D
     return pd.DataFrame(out, columns=list(raw.columns))
 
 
+def catalog_order(crops: Iterable[Any], order: Sequence[str]) -> list[int]:
+    """The positions of ``crops`` in ``order``'s order, crops it does not name last by name."""
+    rank = {crop: i for i, crop in enumerate(order)}
+    crops = [str(c) for c in crops]
+    return sorted(range(len(crops)), key=lambda i: (rank.get(crops[i], len(rank)), crops[i]))
+
+
 def _repr_float(value: float) -> str:
     # repr of a Python float: the shortest string that reads back to the same double (numpy 2's
     # own repr would write 'np.float64(...)').
@@ -489,12 +496,16 @@ class Store:
             handle.write(_format_csv(ordered))
         return path
 
-    def upsert_per_crop(self, rows: pd.DataFrame) -> pd.DataFrame:
+    def upsert_per_crop(self, rows: pd.DataFrame,
+                        order: Sequence[str] | None = None) -> pd.DataFrame:
         """Replace the rows of the crops in ``rows`` where they stand (append new crops) and write
         the table.
 
         A replaced row keeps its place, so that a build interrupted while it analysed crops again
-        (``--force``) leaves the rows in the order they had. Columns present on one side only are
+        (``--force``) leaves the rows in the order they had. With ``order`` (the catalog's crops)
+        the table is put in that order, crops it does not name last by name, so that a build
+        whose workers finish out of turn and which is interrupted before its end still leaves
+        the rows in the catalog's order. Columns present on one side only are
         kept, empty on the other side's rows. Like :meth:`update_manifest`, the
         read-modify-write holds a lock, so local worker processes may call it at once.
 
@@ -515,6 +526,8 @@ class Store:
                 merged = merged.iloc[np.argsort(rank, kind="stable")].reset_index(drop=True)
             else:
                 merged = rows.reset_index(drop=True)
+            if order is not None:
+                merged = merged.iloc[catalog_order(merged["crop"], order)].reset_index(drop=True)
             self.write_per_crop(merged)
         return merged
 

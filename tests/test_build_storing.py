@@ -110,7 +110,7 @@ def test_a_set_aside_record_survives_an_interrupted_replacement(project, monkeyp
     files = sorted(p.name for p in store.crop_dir("crop2").iterdir())
     from sitegen import recording
 
-    def interrupted(store_, config, done, fingerprints, versions):
+    def interrupted(store_, config, done, fingerprints, versions, order=None):
         recording.set_aside_for_replacement(store_, done.entry.crop)
         store_.write_bytes(done.entry.crop, "partial.bin", b"cut short")
         raise KeyboardInterrupt

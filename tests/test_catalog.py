@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import codecs
 import csv
 import re
 from pathlib import Path
@@ -329,6 +330,18 @@ def test_missing_column(tmp_path):
                   header="crop,dataset,tissue,prep,region_group,anatomy\n")
     with pytest.raises(CatalogError, match=r"missing column\(s\) source in the header row"):
         load_catalog(path)
+
+
+@pytest.mark.parametrize("content", [b"", b"\n\n", codecs.BOM_UTF8, b"  \r\n"])
+def test_an_empty_catalog_is_called_empty(tmp_path, content):
+    """A file of nothing (or of blank lines) said its header missed all seven columns."""
+    path = tmp_path / "crops.csv"
+    path.write_bytes(content)
+    with pytest.raises(CatalogError) as info:
+        load_catalog(path)
+    assert str(info.value) == (f"{path}: the file is empty; a catalog starts with the header "
+                               "row crop,dataset,tissue,prep,region_group,anatomy,source and "
+                               "lists one crop per row under it")
 
 
 def test_a_catalog_of_another_separator_is_named_so(tmp_path):

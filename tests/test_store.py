@@ -132,6 +132,24 @@ def test_rows_analysed_again_keep_their_places(published_store):
     assert back["gap_p50_nm"].iloc[untouched].tolist() == table["gap_p50_nm"].iloc[untouched].tolist()
 
 
+def test_new_rows_take_their_catalog_place_whatever_order_they_finish_in(published_store):
+    """Workers store each crop as it finishes; a build interrupted before its end (where it put
+    the rows in the catalog's order) left them in finish order. Given the catalog's crops, each
+    upsert puts the table in that order, crops the catalog does not name last by name."""
+    table = published_store.read_per_crop()
+    catalog = table["crop"].tolist()
+    first, rest = table.iloc[:3], table.iloc[3:]
+    published_store.write_per_crop(rest.iloc[::-1].reset_index(drop=True))  # out of turn
+    for i in (2, 0, 1):     # and the first three finish out of turn too
+        published_store.upsert_per_crop(first.iloc[[i]], order=catalog)
+        held = published_store.read_per_crop()["crop"].tolist()
+        assert held == [c for c in catalog if c in set(held)], held
+    assert published_store.read_per_crop()["crop"].tolist() == catalog
+    stray = first.iloc[[0]].assign(crop="crop0000")
+    published_store.upsert_per_crop(pd.concat([stray, stray.assign(crop="aaa")]), order=catalog)
+    assert published_store.read_per_crop()["crop"].tolist() == [*catalog, "aaa", "crop0000"]
+
+
 def test_upsert_into_published_store_keeps_integer_and_bool_extras(published_store):
     # Published rows lack our extras; the merged table has missing values there, which must stay
     # missing (not 0, not '3.0') for int and bool columns.

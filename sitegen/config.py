@@ -228,8 +228,8 @@ class Config:
         from .render.stamp import STAMP_FILE
 
         site = self.path("site")
-        problem = (self.paths_problem() or self.results_problem() or self.paper_problem()
-                   or self.cache_problem())
+        # paths_problem ends with results_problem; paper_problem adds the paper folder's contents.
+        problem = self.paths_problem() or self.paper_problem() or self.cache_problem()
         if problem is not None:
             return problem
         if site.exists():

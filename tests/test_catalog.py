@@ -420,6 +420,54 @@ def test_a_phantom_size_that_is_not_positive_is_refused_with_the_catalog(tmp_pat
                                   "phantom:sphere_contact?contact_nm=-240\n"))
 
 
+@pytest.mark.parametrize("query,message", [
+    ("packed_cells?n_cells=1", r"'packed_cells': n_cells must be >= 2, got 1"),
+    ("microvilli?radius_nm=60&length_nm=40",
+     r"'microvilli': length_nm \(40\) must be at least radius_nm \(60\)"),
+    ("sphere_contact?radius_nm=300&contact_nm=300",
+     r"'sphere_contact': contact_nm \(300\) must lie strictly within \+-radius_nm \(300\)"),
+    ("wavy_slab?amplitude_nm=250", r"'wavy_slab': amplitude_nm \(250\) must be > 0 and below "
+                                   r"thickness_nm \(240\)"),
+    # 40,000 voxels a side: had it been built, 6.4e13 voxels, far past this machine's memory.
+    ("packed_cells?size_nm=160000&voxel_nm=4", r"'packed_cells': the crop would be 40000 x 40000 "
+                                               r"x 40000 voxels \(64,000,000,000,000\) at "
+                                               r"voxel_nm 4x4x4: more than the 1,073,741,824"),
+])
+def test_a_phantom_recipe_s_own_rules_are_checked_when_the_catalog_is_read(tmp_path, query,
+                                                                          message):
+    """A rule that ties two of a recipe's values together, or a crop too large to hold, used to
+    fail the crop only when a build reached it; the catalog now refuses the row, naming it, and
+    without building the crop (the recipe runs only as far as its crop's shape)."""
+    path = _write(tmp_path, f"crop1,ds-1,Liver,Chemical,,x,phantom:{query}\n")
+    with pytest.raises(CatalogError, match=rf"row 2 \(crop1\): field 'source': phantom recipe "
+                                           rf"{message}"):
+        load_catalog(path)
+
+
+def test_the_largest_phantom_allowed_is_read_as_a_catalog_row_and_not_built(tmp_path):
+    """1024^3 voxels is the limit itself: the row is accepted, and reading the catalog does not
+    build the crop (that would take 5 GiB and minutes, where the check takes microseconds)."""
+    import tracemalloc
+
+    from sitegen.phantoms.base import MAX_VOXELS, check_params
+
+    assert check_params("packed_cells", {"size_nm": 4096.0, "voxel_nm": 4.0}) == (1024,) * 3
+    assert 1024**3 == MAX_VOXELS
+    path = _write(tmp_path, "crop1,ds-1,Liver,Chemical,,x,"
+                            "phantom:packed_cells?size_nm=4096&voxel_nm=4\n")
+    tracemalloc.start()  # numpy reports its arrays to tracemalloc
+    try:
+        load_catalog(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 2**24, f"reading the catalog allocated {peak} bytes at its peak"
+    with pytest.raises(CatalogError, match="1024 x 1024 x 1025 voxels"):
+        load_catalog(_write(tmp_path, "crop1,ds-1,Liver,Chemical,,x,"
+                                      '"phantom:packed_cells?size_nm=4096,4096,4100&voxel_nm=4"'
+                                      "\n"))
+
+
 def test_a_phantom_source_may_give_one_size_per_axis(tmp_path):
     """'voxel_nm=8x4x4' (anisotropic voxels) and 'size_nm=z,y,x' (a box, in a quoted CSV field)
     are what the recipes take; the crop written from such a source reads back with those

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextvars
 import dataclasses
 import functools
+import math
 import inspect
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
@@ -75,7 +77,10 @@ def recipe(func: Callable[..., Phantom]) -> Callable[..., Phantom]:
     def wrapper(**kwargs: Any) -> Phantom:
         bound = sig.bind(**kwargs)
         bound.apply_defaults()
-        result = func(**bound.arguments)
+        try:
+            result = func(**bound.arguments)
+        except PhantomError as exc:
+            raise PhantomError(f"phantom recipe {name!r}: {exc}") from None
         params = {k: _jsonable(v) for k, v in bound.arguments.items()}
         return dataclasses.replace(result, params=params)
 
@@ -99,9 +104,38 @@ def _voxel(voxel_nm: Any) -> tuple[float, float, float]:
     return vox
 
 
+#: The most voxels a phantom may have, 2^30: its cell ids and ECS mask alone take 5 GiB. A
+#: catalog row that asks for more (a fine voxel over a wide extent) is refused when the catalog
+#: is read, rather than filling the machine's memory in the middle of a build.
+MAX_VOXELS = 2**30
+
+
+class _ShapeKnown(Exception):
+    """Raised by :func:`_shape_for` in a dry run (:func:`check_params`): the recipe has checked
+    its parameters as far as its crop's shape, and allocated nothing."""
+
+    def __init__(self, shape: tuple[int, int, int]):
+        super().__init__(shape)
+        self.shape = shape
+
+
+_DRY_RUN: contextvars.ContextVar[bool] = contextvars.ContextVar("phantom_dry_run", default=False)
+
+
 def _shape_for(extent_nm: Any, vox: tuple[float, float, float]) -> tuple[int, int, int]:
+    """The crop's shape, whole voxels nearest ``extent_nm``; every recipe asks for it after its
+    own checks and before it allocates anything (which :func:`check_params` relies on)."""
     ext = np.broadcast_to(np.asarray(extent_nm, dtype=float), (3,))
     shape = tuple(int(max(1, round(e / v))) for e, v in zip(ext, vox))
+    voxels = math.prod(shape)
+    if voxels > MAX_VOXELS:
+        raise PhantomError(
+            "the crop would be {} voxels ({:,}) at voxel_nm {}: more than the {:,} a phantom "
+            "may have; give a coarser voxel_nm or a smaller extent".format(
+                " x ".join(map(str, shape)), voxels, "x".join(f"{v:g}" for v in vox),
+                MAX_VOXELS))
+    if _DRY_RUN.get():
+        raise _ShapeKnown(shape)
     return shape
 
 
@@ -227,7 +261,24 @@ def parse_source(source: str) -> tuple[str, dict[str, Any], dict[str, Any]]:
     _check_writer_options(options)
     for key, value in params.items():
         _check_value(name, key, value)
+    check_params(name, params)
     return name, params, options
+
+
+def check_params(name: str, params: Mapping[str, Any]) -> tuple[int, int, int]:
+    """Check recipe ``name``'s parameters as the recipe itself would, without building it, and
+    return its crop's shape: the recipe runs as a dry run up to :func:`_shape_for`, so that a
+    rule tying two values together (a microvillus no shorter than its radius) or a crop too
+    large to hold is refused when the catalog is read, not when the crop is reached in a build.
+    Raises :class:`PhantomError` naming the recipe."""
+    token = _DRY_RUN.set(True)
+    try:
+        RECIPES[name](**params)
+    except _ShapeKnown as known:
+        return known.shape
+    finally:
+        _DRY_RUN.reset(token)
+    raise AssertionError(f"phantom recipe {name!r} built its crop without asking its shape")
 
 
 #: Recipe parameters that are sizes (strictly positive) or counts (at least one), by name.

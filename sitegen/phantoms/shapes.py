@@ -200,7 +200,8 @@ def recipe_wavy_slab(
     """
     vox = _voxel(voxel_nm)
     if not 0 < amplitude_nm < thickness_nm:
-        raise PhantomError("wavy_slab: amplitude_nm must be > 0 and below thickness_nm")
+        raise PhantomError(f"amplitude_nm ({amplitude_nm:g}) must be > 0 and below "
+                           f"thickness_nm ({thickness_nm:g})")
     periods = max(1, int(np.ceil(width_nm / wavelength_nm - 1e-9)))
     width = periods * wavelength_nm
     shape = _shape_for((thickness_nm + amplitude_nm + above_nm, width, width), vox)
@@ -231,10 +232,10 @@ def recipe_sphere_above_slab(
     ECS interface when 4 pi R^2 > width^2. Truth: ``centre_nm``, ``radius_nm``, ``gap_nm``.
     """
     vox = _voxel(voxel_nm)
+    shift = np.asarray(_floats(shift_nm, 3, "shift_nm"))
     depth = thickness_nm + gap_nm + 2 * radius_nm + above_nm
     shape = _shape_for((depth, width_nm, width_nm), vox)
     z, y, x = _centres(shape, vox)
-    shift = np.asarray(_floats(shift_nm, 3, "shift_nm"))
     centre = np.array([thickness_nm + gap_nm + radius_nm, shape[1] * vox[1] / 2,
                        shape[2] * vox[2] / 2]) + shift
     ball = (z - centre[0]) ** 2 + (y - centre[1]) ** 2 + (x - centre[2]) ** 2 <= radius_nm**2

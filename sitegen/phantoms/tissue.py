@@ -29,10 +29,10 @@ def recipe_packed_cells(
     faces, as tissue does. Truth: ``seeds_nm``, ``pair_gap_nm`` {"a-b": w_ab}, ``gap_nm``.
     """
     vox = _voxel(voxel_nm)
+    if n_cells < 2:
+        raise PhantomError(f"n_cells must be >= 2, got {n_cells}")
     ext = np.broadcast_to(np.asarray(_floats(size_nm, None, "size_nm"), float), (3,))
     shape = _shape_for(ext, vox)
-    if n_cells < 2:
-        raise PhantomError(f"packed_cells: n_cells must be >= 2, got {n_cells}")
     rng = np.random.default_rng(seed)
     seeds = rng.uniform(0, 1, size=(n_cells, 3)) * np.asarray(shape) * np.asarray(vox)
     # One width per unordered pair, drawn in a fixed order so the result does not depend on
@@ -90,11 +90,12 @@ def recipe_microvilli(
     the membrane. Truth: the villus axes (y, x), ``tip_z_nm``, ``membrane_z_nm``.
     """
     vox = _voxel(voxel_nm)
+    if length_nm < radius_nm:
+        raise PhantomError(f"length_nm ({length_nm:g}) must be at least radius_nm "
+                           f"({radius_nm:g})")
     depth = base_nm + lumen_nm + (base_nm if opposite_cell else 0.0)
     shape = _shape_for((depth, width_nm, width_nm), vox)
     z, y, x = _centres(shape, vox)
-    if length_nm < radius_nm:
-        raise PhantomError("microvilli: length_nm must be at least radius_nm")
     ny = max(1, int(shape[1] * vox[1] // spacing_nm))
     nx = max(1, int(shape[2] * vox[2] // spacing_nm))
     ys = (np.arange(ny) + 0.5) * (shape[1] * vox[1] / ny)
@@ -135,7 +136,8 @@ def recipe_sphere_contact(
     """
     vox = _voxel(voxel_nm)
     if not -radius_nm < contact_nm < radius_nm:
-        raise PhantomError("sphere_contact: contact_nm must lie strictly within +-radius_nm")
+        raise PhantomError(f"contact_nm ({contact_nm:g}) must lie strictly within "
+                           f"+-radius_nm ({radius_nm:g})")
     side = 2 * (radius_nm + margin_nm)
     shape = _shape_for(side, vox)
     centre = np.asarray(shape) * np.asarray(vox) / 2 + _subvoxel(seed, vox, True)

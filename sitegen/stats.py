@@ -811,6 +811,22 @@ def volumes_per_group(per_crop: pd.DataFrame) -> pd.Series:
     return per_crop.groupby(["tissue", "prep"], sort=True)["dataset"].nunique()
 
 
+def _at_floor(gap: np.ndarray, working_voxel_nm: float) -> np.ndarray:
+    """Whether each median gap is one working voxel (to a micro-nanometre: the store keeps the
+    float the analysis wrote, 16.000000000000004 as well as 16.0)."""
+    return np.isclose(gap, float(working_voxel_nm), rtol=0, atol=1e-6)
+
+
+def gap_floor_crops(per_crop: pd.DataFrame, working_voxel_nm: float) -> frozenset[str]:
+    """The crops whose median gap is one working voxel, which the site's every-crop table, the
+    gallery's cards and the paper's per-crop table mark one by one (:func:`gap_at_floor`
+    counts them per group)."""
+    if per_crop.empty or "gap_p50_nm" not in per_crop.columns:
+        return frozenset()
+    gap = pd.to_numeric(per_crop["gap_p50_nm"], errors="coerce").to_numpy(float)
+    return frozenset(per_crop["crop"].astype(str)[_at_floor(gap, working_voxel_nm)])
+
+
 def gap_at_floor(per_crop: pd.DataFrame, working_voxel_nm: float) -> pd.DataFrame:
     """Per (tissue, prep): crops with a median gap, and those whose median gap is exactly one
     working voxel, the smallest non-zero distance between voxel centres the grid can give.
@@ -823,7 +839,7 @@ def gap_at_floor(per_crop: pd.DataFrame, working_voxel_nm: float) -> pd.DataFram
     frame = pd.DataFrame({"tissue": per_crop["tissue"].astype(str).to_numpy(),
                           "prep": per_crop["prep"].astype(str).to_numpy(),
                           "has": np.isfinite(gap),
-                          "floor": np.isclose(gap, float(working_voxel_nm), rtol=0, atol=1e-6)})
+                          "floor": _at_floor(gap, working_voxel_nm)})
     out = (frame.groupby(["tissue", "prep"], sort=True)
            .agg(n_with_gap=("has", "sum"), at_floor=("floor", "sum")).reset_index())
     return out.astype({"n_with_gap": int, "at_floor": int})

@@ -25,7 +25,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from site_demo import (HOSTILE, ROOT, STUDY_CATALOG, built_site, make_study_store,  # noqa: E402
-                       site_config)
+                       site_config, study_site_table)
 
 from sitegen.catalog import load_catalog  # noqa: E402
 from sitegen.errors import StoreError  # noqa: E402
@@ -2389,10 +2389,82 @@ def test_results_list_every_crop_each_linking_to_its_page(kind, tmp_path_factory
             if "badge" in a.get("class", "").split():
                 assert _text(a) == "outlier candidate" and "outlier" in a.get("class").split()
         assert (built.site / "crops" / f"{crop}.html").is_file()
-        cells = {td.get("data-column"): _text(td) for td in row.iter("td") if td.get("data-column")}
+        # A number's cell carries its identity, or a marked one holds it in a span before the
+        # mark (test_a_median_gap_at_the_grids_floor_is_marked_in_every_table_of_crops).
+        cells = {el.get("data-column"): _text(el) for el in row.iter() if el.get("data-column")}
         assert list(cells) == list(shown), crop
         for column in shown:
             assert cells[column] == fmt(by_crop.loc[crop, column], kind_of(column)), (crop, column)
+
+
+@pytest.mark.parametrize("kind", ["demo", "study"])
+def test_a_median_gap_at_the_grids_floor_is_marked_in_every_table_of_crops(kind,
+                                                                           tmp_path_factory):
+    """A crop whose median g is one working voxel (16 nm, the least g reads between membranes
+    that do not touch) is marked where its g is shown one by one: after the number in Results'
+    every-crop table, with the mark's meaning said once under the table, in words on its card
+    (gallery and crop page), and in the paper's per-crop table, whose caption says what the
+    mark means. The number itself keeps its identity and its text, so that `sitegen check`
+    still reads it. In the study's published table 4 of the 55 crops have a median gap of
+    exactly 16 nm (crop1033, crop1034, crop1035 and crop1046), read here off the shipped CSV;
+    the demo's crops have none, and then nothing is marked or explained."""
+    from sitegen.render.paper import GAP_FLOOR_TEX, render_paper
+
+    study = built_site(kind, tmp_path_factory)
+    per_crop = study.store.read_per_crop().set_index("crop")
+    if kind == "study":
+        published = pd.read_csv(ROOT / "study" / "results" / "membrane_topology_per_crop.csv")
+        floor = set(published.loc[published["gap_p50_nm"] == 16.0, "crop"])
+        assert floor == {"crop1033", "crop1034", "crop1035", "crop1046"}
+    else:
+        # A measured median is the float the analysis computed: one voxel to a micro-nanometre.
+        floor = set(per_crop.index[np.isclose(per_crop["gap_p50_nm"], 16.0, rtol=0, atol=1e-6)])
+        assert not floor and per_crop["gap_p50_nm"].notna().any()
+    tree = _parse(study.site / "results.html")
+    (block,) = [d for d in tree.iter("div") if d.get("id") == "table-per_crop"]
+    (table,) = block.iter("table")
+    seen = set()
+    for row in table.find("tbody").iter("tr"):
+        crop = row.get("data-key")
+        marked = [td for td in row.iter("td") if "marked" in (td.get("class") or "").split()]
+        if crop not in floor:
+            assert not marked, crop
+            continue
+        (td,) = marked
+        number, mark = list(td)
+        assert number.get("data-column") == "gap_p50_nm"
+        assert _text(number) == fmt(per_crop.loc[crop, "gap_p50_nm"], "gap") == "16.0"
+        assert _text(mark) == "\u2021 at the grid's floor"
+        assert "one working voxel (16 nm)" in mark.get("title")
+        seen.add(crop)
+    assert seen == floor
+    notes = [p for p in block.iter("p") if "table-note" in (p.get("class") or "").split()]
+    assert [" ".join(_text(p).split()) for p in notes] == [
+        "\u2021 g at the grid's floor: the crop's median gap is one working voxel (16 nm), the "
+        "least g reads where membranes do not touch, so it says only that the membrane comes "
+        "within one voxel of another cell."] * bool(floor)
+    # No other table of the page carries the mark or its note.
+    assert sum("table-note" in (p.get("class") or "") for p in tree.iter("p")) == bool(floor)
+    for crop in per_crop.index:
+        for page in (study.site / "gallery.html", study.site / "crops" / f"{crop}.html"):
+            (card,) = [a for a in _parse(page).iter("article") if a.get("data-crop") == crop]
+            stats = " ".join(_text(card).split())
+            assert ("(the grid's floor)" in stats) == (crop in floor), (page.name, crop)
+    out = study.root / "paper-floor"
+    render_paper(site_config(study.root, study_site_table() if kind == "study" else None),
+                 study.store, out)
+    tex = (out / "table-per-crop.tex").read_text(encoding="utf-8")
+    body = tex[tex.index("\\endlastfoot"):]
+    rows = {line.split("&")[0]: line for line in body.splitlines() if line.startswith("crop")}
+    assert len(rows) == len(per_crop)
+    for crop, line in rows.items():
+        cells = line.split("&")
+        assert (GAP_FLOOR_TEX in line) == (crop in floor), crop
+        if crop in floor:
+            assert cells[6] == "16.0" + GAP_FLOOR_TEX, crop   # the g column, and only it
+    assert (("$^{\\ddagger}$: $g$ at the grid's floor: the crop's median gap is one working "
+             "voxel (16\\,nm)") in tex) == bool(floor)
+    assert ("ddagger" in tex) == bool(floor)
 
 
 @pytest.mark.parametrize("kind", ["demo", "study"])
@@ -2417,19 +2489,26 @@ def test_the_papers_per_crop_table_is_the_sites_every_crop_table(kind, tmp_path_
         # The row's text cells (crop, its one key, then tissue, prep, region group), then its
         # numbers, each named by its store column. The site marks an outlier candidate with a
         # badge after its name, the paper with a dagger.
-        key_cells = [c for c in site_row if c.tag in ("th", "td") and not c.get("data-column")]
+        key_cells = [c for c in site_row if c.tag in ("th", "td") and not c.get("data-column")
+                     and "num" not in (c.get("class") or "").split()]
         assert "key" in key_cells[0].get("class", "").split()
         badged = bool(_badges(key_cells[0]))
         assert paper_row[0].text.endswith(CANDIDATE_MARK) == badged, crop
         paper_row = [type(paper_row[0])(paper_row[0].text.removesuffix(CANDIDATE_MARK)),
                      *paper_row[1:]]
         keys = [" ".join(_unbadged(c).split()) for c in key_cells]
-        numbers = [(td.get("data-column"), _text(td)) for td in site_row.iter("td")
-                   if td.get("data-column")]
+        numbers = [(el.get("data-column"), _text(el)) for el in site_row.iter()
+                   if el.get("data-column")]
         assert [c for c, _ in numbers] == list(SHOWN_COLUMNS["per_crop"][len(keys):]), crop
         assert keys[0] == crop and len(keys) == 4
         assert [cell.text for cell in paper_row] == [
             escape_latex(text) for text in keys + [t for _, t in numbers]], crop
+        # The numbers the site marks (a median gap at the grid's floor) the paper marks too.
+        marked = [c.get("data-column") for td in site_row.iter("td")
+                  if "marked" in (td.get("class") or "").split()
+                  for c in td.iter() if c.get("data-column")]
+        assert [name for (name, _), cell in zip(numbers, paper_row[len(keys):])
+                if cell.post] == marked, crop
 
 
 def test_methods_states_the_flat_cut_the_suites_rows_allow(demo, study):

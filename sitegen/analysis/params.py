@@ -85,7 +85,8 @@ class Params:
         default=2.0,
     )
     robust_rings: int = _doc(
-        "Support (mesh rings) of the robust curvature estimator; about 4 rings = 64 nm at 16 nm.",
+        "Radius of the robust curvature estimator's ball, in median mesh edge lengths (about "
+        "as many mesh rings): 4 = about 64 nm at 16 nm.",
         default=4,
     )
 

@@ -204,7 +204,7 @@ def analyze_crop(
         grid, threshold 0.5, Gaussian sigma 1.5 voxels, iso-level 0.5, pad 4 voxels, 400 nm
         calibration sphere, sigma_d 60 nm, lambda 0.5, published iteration count, ECS within 1
         voxel, 2 dilation rings, 50 % of a face's vertices, caps trimmed within 2 voxels, robust
-        curvature over 4 rings.
+        curvature over a ball of 4 median edge lengths.
 
     Returns
     -------
@@ -215,6 +215,13 @@ def analyze_crop(
     AnalysisError
         For malformed input, a crop without a cell or without cell-ECS contact, a named cell that
         is absent, or a cell too small to surface on the working grid.
+
+    Notes
+    -----
+    The masks are taken as they are: an ECS mask that covers most of the cells (exported
+    inverted, or the wrong class) is analysed, since every cell then touches "ECS". The build
+    refuses such a crop when it reads it (``sitegen.build.OVERLAP_REFUSE_FRACTION``), before it
+    calls this function.
     """
     params = Params() if params is None else params
     timings: dict[str, float] = {}

@@ -35,10 +35,11 @@ from sitegen.render.references import READING_GUIDE, REFERENCES, WHOLE_CELL_RADI
 from sitegen.render.search import INDEX_FILE as SEARCH_INDEX
 from sitegen.render.urls import relative_url
 from sitegen.render.views import cell_fraction_mirror as mirrored_cell_fraction
-from sitegen.render.views import (SHOWN_COLUMNS, TABLE_KEYS, RowView, code_versions,
-                                  crop_provenance, empty_table_text, flat_cut_bracket,
-                                  measured_span, measured_value, names_tubules, no_kind_choice,
-                                  number_attrs, number_text, row_key, table_rows, table_view)
+from sitegen.render.views import (GAP_FLOOR_MARK, GAP_FLOOR_WORDS, SHOWN_COLUMNS, TABLE_KEYS,
+                                  RowView, code_versions, crop_provenance, empty_table_text,
+                                  flat_cut_bracket, gap_floor_note, measured_span, measured_value,
+                                  names_tubules, no_kind_choice, number_attrs, number_text,
+                                  row_key, table_rows, table_view)
 from sitegen.render.views import named_cells as views_named_cells
 from sitegen.render.views import suite_origin as views_suite_origin
 from sitegen.stats import PREP_CHEMICAL, PREP_HPF, gap_counts
@@ -113,6 +114,9 @@ class Context:
     base_url: str
     suite_files: tuple[str, ...] = ()
     pages: tuple[tuple[str, str, str], ...] = PAGES
+    #: The crops whose median gap is one working voxel (sitegen.stats.gap_floor_crops), marked
+    #: in the every-crop table and on their cards.
+    gap_floor_crops: frozenset[str] = frozenset()
 
 
 def flagged_on(outlier: Mapping[str, Any]) -> str:
@@ -170,6 +174,8 @@ def card(ctx: Context, entry, page: str) -> dict[str, Any]:
         "outlier": outlier,
         "flagged_on": flagged_on(outlier) if outlier is not None else None,
         "outlier_view": RowView("outliers", outlier) if outlier is not None else None,
+        "gap_floor": (gap_floor_note(fmt(ctx.config.analysis.working_voxel_nm, "parameter"))
+                      if entry.crop in ctx.gap_floor_crops else None),
         "channels": channels, "has_mesh": assets.has_mesh,
         "neuroglancer": assets.neuroglancer_url,
         "page": relative_url(page, f"crops/{entry.crop}.html"),
@@ -262,7 +268,11 @@ class PageGlobals:
                             "candidates"}
                    for crop, o in self.ctx.outlier_crops.items()}
                   if name == "per_crop" else None)
-        table = table_view(frame, name, view, links, badges)
+        # Its median gaps at the grid's floor carry a mark, explained under the table, as the
+        # paper's per-crop table marks them.
+        marks = ({crop: {"gap_p50_nm": self._gap_floor_mark()} for crop in self.ctx.gap_floor_crops}
+                 if name == "per_crop" else None)
+        table = table_view(frame, name, view, links, badges, marks)
         if name == "per_crop":
             # "Also in per_crop.csv" names only what the download holds: an imported table's
             # dataset comes from the catalog (each crop's page names it), not from the file.
@@ -270,6 +280,10 @@ class PageGlobals:
         return self._render_block("_table.html", table=table,
                                   caption=caption, part=bool(where),
                                   empty=empty_table_text(name, self.data.per_crop), anchor=anchor)
+
+    def _gap_floor_mark(self) -> dict[str, str]:
+        note = gap_floor_note(fmt(self.ctx.config.analysis.working_voxel_nm, "parameter"))
+        return {"symbol": GAP_FLOOR_MARK, "words": GAP_FLOOR_WORDS, "title": note, "note": note}
 
     def has_table(self, name: str) -> bool:
         """Whether the store holds the aggregate table ``name``."""

@@ -31,6 +31,7 @@ catalog or the store's label columns goes through :func:`sitegen.latex.escape_la
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 from dataclasses import dataclass
@@ -50,8 +51,8 @@ from sitegen.render.quantities import (QUANTITY_TABLES, SUITE_NUMBER_TABLES, TAB
 from sitegen.render.stamp import STAMP_FILE, write_stamp
 from sitegen.render.urls import SITE_URL_ENV, site_url_from_env
 from sitegen.render.views import (cell_fraction_mirror, code_versions, empty_table_text,
-                                  named_cells, names_tubules, suite_origin)
-from sitegen.stats import channels_concordant
+                                  gap_floor_note, named_cells, names_tubules, suite_origin)
+from sitegen.stats import channels_concordant, gap_floor_crops
 from sitegen.store import Store, rows_changed_words, write_text_unless_same
 
 __all__ = ["render_paper", "table_cells", "Cell", "PaperError", "numbers_tex", "read_numbers",
@@ -159,12 +160,16 @@ class Cell:
         LaTeX source of the cell: ``fmt(value, kind)`` for a number, escaped text for a label.
     table, key, column : str, tuple of str, str
         For a number: the store identity of its value (as in :mod:`sitegen.render.quantities`).
+    post : str
+        A mark after a number (a median gap at the grid's floor), or "".
     """
 
     text: str
     table: str | None = None
     key: tuple[str, ...] = ()
     column: str | None = None
+    #: A mark set after the number (:data:`GAP_FLOOR_TEX`), outside what siunitx aligns.
+    post: str = ""
 
     @property
     def is_number(self) -> bool:
@@ -406,23 +411,39 @@ def _consilience_columns() -> list[Column]:
 CANDIDATE_MARK = r"$^{\dagger}$"
 CANDIDATE_NOTE = (f" {CANDIDATE_MARK}: an outlier candidate, never rejected automatically "
                   "but left out of the summaries without the candidates.")
+#: The mark after a median gap of one working voxel (the site's ``views.GAP_FLOOR_MARK``).
+GAP_FLOOR_TEX = r"$^{\ddagger}$"
 
 
-def _per_crop_columns(candidates: frozenset[str] = frozenset()) -> list[Column]:
+def gap_floor_caption(voxel: str) -> str:
+    """The per-crop caption's sentence on :data:`GAP_FLOOR_TEX`: the site's note under its
+    table (``views.gap_floor_note``), in LaTeX."""
+    return f" {GAP_FLOOR_TEX}: {gap_floor_note(voxel, g='$g$', thin_space=chr(92) + ',')}"
+
+
+def _per_crop_columns(candidates: frozenset[str] = frozenset(),
+                      gap_floor: frozenset[str] = frozenset()) -> list[Column]:
     """The site's "Every crop" table (views.SHOWN_COLUMNS["per_crop"]), column for column; the
     outlier ``candidates`` carry :data:`CANDIDATE_MARK` after their names, as the site's rows
-    carry a badge."""
+    carry a badge, and the median gaps of the ``gap_floor`` crops carry
+    :data:`GAP_FLOOR_TEX`, as the site's cells carry its mark."""
     t = "per_crop"
 
     def crop(r: pd.Series) -> Cell:
         name = _label(r, "crop")
         return Cell(name.text + CANDIDATE_MARK) if str(r["crop"]) in candidates else name
 
+    def number(r: pd.Series, column: str) -> Cell:
+        cell = _number(t, r, column)
+        if column == "gap_p50_nm" and str(r["crop"]) in gap_floor:
+            return dataclasses.replace(cell, post=GAP_FLOOR_TEX)
+        return cell
+
     cols = [Column("crop", False, crop)]
     cols += [Column(header, False, lambda r, c=col: _label(r, c))
              for col, header in (("tissue", "tissue"), ("prep", "prep"),
                                  ("region_group", "region group"))]
-    cols += [Column(header, True, lambda r, c=metric: _number(t, r, c), group="median")
+    cols += [Column(header, True, lambda r, c=metric: number(r, c), group="median")
              for metric, header in _METRIC_HEADERS]
     cols.append(Column("bd-clip", True, lambda r: _number(t, r, "gap_bounded_frac")))
     cols += [Column(header, True, lambda r, c=column: _number(t, r, c), group="share")
@@ -430,8 +451,8 @@ def _per_crop_columns(candidates: frozenset[str] = frozenset()) -> list[Column]:
     return cols
 
 
-def _layouts(per_crop: pd.DataFrame,
-             candidates: frozenset[str] = frozenset()) -> dict[str, list[Column]]:
+def _layouts(per_crop: pd.DataFrame, candidates: frozenset[str] = frozenset(),
+             gap_floor: frozenset[str] = frozenset()) -> dict[str, list[Column]]:
     return {
         "overall": _summary_columns("overall", (("tissue", "tissue"), ("prep", "prep"))),
         "region_matched": _summary_columns(
@@ -442,7 +463,7 @@ def _layouts(per_crop: pd.DataFrame,
         "effect_sizes": _effect_size_columns(),
         "suite_stats_matched": _suite_columns(),
         "consilience": _consilience_columns(),
-        "per_crop": _per_crop_columns(candidates),
+        "per_crop": _per_crop_columns(candidates, gap_floor),
     }
 
 
@@ -464,11 +485,13 @@ def table_rows(store: Store, name: str) -> pd.DataFrame:
     return _suite_region_rows(store, df) if name == "suite_stats_matched" else df
 
 
-def _table_parts(store: Store) -> dict[str, tuple[list[Column], list[list[Cell]]]]:
+def _table_parts(store: Store, working_voxel_nm: float
+                 ) -> dict[str, tuple[list[Column], list[list[Cell]]]]:
     per_crop = store.read_per_crop()
     present = set(store.list_tables())
     out = {}
-    for name, columns in _layouts(per_crop, outlier_candidates(store)).items():
+    floor = gap_floor_crops(per_crop, working_voxel_nm)
+    for name, columns in _layouts(per_crop, outlier_candidates(store), floor).items():
         if name in OPTIONAL_TABLES and name not in present:
             continue
         df = per_crop if name == "per_crop" else table_rows(store, name)
@@ -485,12 +508,18 @@ def outlier_candidates(store: Store) -> frozenset[str]:
     return frozenset(store.read_table("outliers")["crop"].astype(str))
 
 
-def table_cells(store: Store) -> dict[str, list[list[Cell]]]:
-    """The body of every generated table: ``{table: rows of cells}``, in the store's row order.
+def table_cells(store: Store, working_voxel_nm: float | None = None
+                ) -> dict[str, list[list[Cell]]]:
+    """The body of every generated table: ``{table: rows of cells}``, in the store's row order;
+    a median gap of ``working_voxel_nm`` (the default grid's, where not given) is marked.
 
     Exposed so that tests can compare each number cell with the store value of its identity.
     """
-    return {name: rows for name, (_, rows) in _table_parts(store).items()}
+    if working_voxel_nm is None:
+        from sitegen.analysis.params import Params
+
+        working_voxel_nm = Params().working_voxel_nm
+    return {name: rows for name, (_, rows) in _table_parts(store, working_voxel_nm).items()}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -529,10 +558,11 @@ def _tex_cell(cell: Cell, numeric: bool, *, s_column: bool = True) -> str:
     # siunitx tries to parse it (braces are harmless in a flush-right column); siunitx sets a
     # number's sign itself. Elsewhere a number is text, with a real minus.
     if numeric and not s_column and _NUMBER_RE.match(cell.text):
-        return tex_number(cell.text)
+        return tex_number(cell.text) + cell.post
     if numeric and not _NUMBER_RE.match(cell.text):
-        return "{" + cell.text + "}"
-    return cell.text
+        return "{" + cell.text + "}" + cell.post
+    # siunitx sets a mark after a number as its text-post, outside the aligned digits.
+    return cell.text + cell.post
 
 
 def _group_spans(columns: Sequence[Column]) -> list[tuple[str, int, int]]:
@@ -566,8 +596,12 @@ def _column_spec(columns: Sequence[Column], rows: Sequence[Sequence[Cell]]) -> s
         if col.numeric and col.mixed:
             specs.append("r")
         elif col.numeric:
+            # Room for a mark after the numbers, where a row has one, so that it does not
+            # run into the next column.
+            posts = sorted({r[j].post for r in rows if r[j].post})
+            space = f"table-space-text-post={{{posts[0]}}}," if posts else ""
             specs.append(f"S[table-format={_table_format([r[j].text for r in rows])},"
-                         f"{S_COLUMN_LOCK}]")
+                         f"{space}{S_COLUMN_LOCK}]")
         elif col.wrap:
             specs.append(rf">{{\raggedright\arraybackslash}}p{{{col.width}}}")
         else:
@@ -1009,10 +1043,10 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
     header = _header_comment(config, store)
     written = []
     per_crop = store.read_per_crop()
-    parts = _table_parts(store)
     # The settings as the site quotes them: the store's, where it was computed with others.
     quoted, _ = quoted_config(config, store.read_manifest())
     analysis, suite, read_with = quoted.analysis, quoted.suite, quoted.data
+    parts = _table_parts(store, analysis.working_voxel_nm)
     prefix = config.paper.macro_prefix
     quantities = collect_quantities(store, analysis, suite, prefix=prefix)
     macros = {q.macro for q in quantities}
@@ -1026,6 +1060,9 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
             marked = name == "per_crop" and bool(
                 outlier_candidates(store) & set(per_crop["crop"].astype(str)))
             note = CANDIDATE_NOTE if marked else ""
+            # And what its gap-floor mark means, where a row carries it.
+            if name == "per_crop" and any(c.post == GAP_FLOOR_TEX for row in rows for c in row):
+                note += gap_floor_caption(fmt(analysis.working_voxel_nm, "parameter"))
             # The suite's caption says what its native mark means, where a row carries it.
             if name == "suite_stats_matched" and any(NATIVE_MARK in row[0].text for row in rows):
                 note = NATIVE_NOTE

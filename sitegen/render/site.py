@@ -78,7 +78,7 @@ from sitegen.render.urls import relative_url, site_url_from_env
 from sitegen.render.views import (CROP_STAT_COLUMNS, TABLE_KEYS, RowView, column_header,
                                   column_tip, crop_suite_columns, is_text_column, named_cell,
                                   number_attrs, number_text, text_cell)
-from sitegen.stats import build_tables
+from sitegen.stats import build_tables, gap_floor_crops
 
 # TABLE_KEYS (sitegen.schema) and READING_GUIDE (references) are defined once elsewhere; they are
 # re-exported here because the site's sync contract is documented (and imported) here. So are
@@ -766,7 +766,9 @@ def _render_into(out: Path, config, store, data: SiteData, base_url: str, say) -
                    outlier_crops=outliers, env=env,
                    built=_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
                    base_url=base_url,
-                   suite_files=tuple(store.list_suite()), pages=site_pages(config))
+                   suite_files=tuple(store.list_suite()), pages=site_pages(config),
+                   gap_floor_crops=gap_floor_crops(data.per_crop,
+                                                   config.analysis.working_voxel_nm))
     for stem, page, _ in ctx.pages:
         target = out / page
         target.write_text(_render_markdown_page(ctx, stem, page), encoding="utf-8")

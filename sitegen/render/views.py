@@ -329,14 +329,34 @@ def table_rows(frame: pd.DataFrame, table: str, wrap=None) -> list[RowView]:
 TALL_TABLE_ROWS = 20
 
 
+#: The mark after a median gap of one working voxel, the grid's floor, in the every-crop table
+#: (the site's, and the paper's as ``$^{\ddagger}$``), and the words a screen reader says for it.
+GAP_FLOOR_MARK = "\u2021"
+GAP_FLOOR_WORDS = "at the grid's floor"
+
+
+def gap_floor_note(voxel: str, *, g: str = "g", thin_space: str = " ") -> str:
+    """What the gap-floor mark means, for the note under a table that carries it; ``voxel``
+    is the working voxel as printed. The paper's per-crop caption says it in the same words,
+    with ``g="$g$"`` and a LaTeX thin space (the words hold no other LaTeX special)."""
+    return (f"{g} {GAP_FLOOR_WORDS}: the crop's median gap is one working voxel "
+            f"({voxel}{thin_space}nm), the least {g} reads where membranes do not touch, so "
+            "it says only that the membrane comes within one voxel of another cell.")
+
+
 def table_view(frame: pd.DataFrame, table: str, view: str | None = None,
                links: Mapping[str, str] | None = None,
-               badges: Mapping[str, Mapping[str, str]] | None = None) -> dict[str, Any]:
+               badges: Mapping[str, Mapping[str, str]] | None = None,
+               marks: Mapping[str, Mapping[str, Mapping[str, str]]] | None = None
+               ) -> dict[str, Any]:
     """Headers and cells of a rendered table; each number cell carries the sync attributes.
     ``view`` picks another set of the table's columns (``SHOWN_COLUMNS["<table>:<view>"]``);
     ``links`` maps a ``crop`` cell's text to the URL its name links to (a crop's page);
     ``badges`` maps it to a badge set after the name (``text``, ``title``, ``href``: the
-    outlier candidates of the every-crop table, linking to the candidates' table)."""
+    outlier candidates of the every-crop table, linking to the candidates' table); ``marks``
+    maps it to {column: mark}, a mark set after that row's number in that column (``symbol``,
+    ``words`` for a screen reader, ``title``, ``note``: the median gaps at the grid's floor),
+    and each mark's note is said once under the table (``notes``)."""
     columns = [c for c in SHOWN_COLUMNS[f"{table}:{view}" if view else table] if c in frame.columns]
     headers = [dict(zip(("label", "tip"), column_header(table, c)), column=c) for c in columns]
     rows = []
@@ -360,8 +380,10 @@ def table_view(frame: pd.DataFrame, table: str, view: str | None = None,
                               "href": (links or {}).get(str(record[c])) if c == "crop" else None,
                               "badge": (badges or {}).get(str(record[c])) if c == "crop" else None})
             else:
+                mark = ((marks or {}).get(str(record.get("crop", "")), {}).get(c)
+                        if table == "per_crop" else None)
                 cells.append({"text": number_text(record[c], c),
-                              "attrs": number_attrs(table, key, c), "column": c})
+                              "attrs": number_attrs(table, key, c), "column": c, "mark": mark})
         rows.append({"key": key, "cells": cells})
     # The leading text columns name the row: row headers for a screen reader, and on a narrow
     # screen, where only one column stays in view as the table scrolls, one merged label
@@ -379,6 +401,7 @@ def table_view(frame: pd.DataFrame, table: str, view: str | None = None,
             cell["first_key"] = i == 0 < n_keys
             cell.setdefault("href", None)
             cell.setdefault("badge", None)
+            cell.setdefault("mark", None)
         row["label"] = " · ".join(str(c["text"]) for c in row["cells"][:n_keys] if str(c["text"]))
         # The merged label (a narrow screen's only key cell) links where its crop's name does.
         row["href"] = next((c["href"] for c in row["cells"][:n_keys] if c.get("href")), None)
@@ -390,9 +413,11 @@ def table_view(frame: pd.DataFrame, table: str, view: str | None = None,
     docs = _column_docs(table)
     more = [{"column": str(c), "meaning": column_meaning(str(c), docs.get(c))}
             for c in frame.columns if c not in columns]
+    used = [cell["mark"] for row in rows for cell in row["cells"] if cell["mark"]]
+    notes = list({m["symbol"]: {"symbol": m["symbol"], "note": m["note"]} for m in used}.values())
     return {"name": table, "headers": headers, "rows": rows, "csv": f"tables/{table}.csv",
             "merged_label": merged, "n_keys": n_keys, "more": more,
-            "tall": len(rows) > TALL_TABLE_ROWS}
+            "tall": len(rows) > TALL_TABLE_ROWS, "notes": notes}
 
 
 

@@ -213,17 +213,21 @@ def test_the_per_crop_table_gives_each_crops_own_medians_in_the_stores_order(stu
     """table-per-crop: a row per crop of the store, in its order; the crop and its labels, then
     under 'median' the crop's median |H|, |d| and g, its bd-clip, and under 'share' its convex
     and protruding shares, each fmt of its own per-crop cell in an S column. An outlier
-    candidate's name (one of the study's four) carries the dagger."""
+    candidate's name (one of the study's four) carries the dagger, and a median gap of exactly
+    one working voxel (16 nm: four of the study's crops) the double dagger after it."""
     _, config, store = study
     candidates = set(store.read_table("outliers")["crop"])
     assert len(candidates) == 4
+    at_floor = set(store.read_per_crop().query("gap_p50_nm == 16.0")["crop"])
+    assert len(at_floor) == 4
     layout = [("", "crop", lambda r: escape_latex(r["crop"]) + (
                   paper.CANDIDATE_MARK if r["crop"] in candidates else "")),
               ("", "tissue", ("label", "tissue")),
               ("", "prep", ("label", "prep")), ("", "region group", ("label", "region_group")),
               ("median", _H, ("number", "abs_curvature_p50_nm-1")),
               ("median", _D, ("number", "abs_deviation_p50_nm")),
-              ("median", _G, ("number", "gap_p50_nm")),
+              ("median", _G, lambda r: _s_cell(_value(r, "gap_p50_nm")) + (
+                  paper.GAP_FLOOR_TEX if r["crop"] in at_floor else "")),
               ("", "bd-clip", ("number", "gap_bounded_frac")),
               ("share", "convex", ("number", "frac_convex")),
               ("share", "protruding", ("number", "frac_protrusion"))]

@@ -19,9 +19,9 @@ from paper_support import SPECIAL_ANATOMY, StoreValues, study_config, study_stor
 from sitegen.render import latexmk, paper
 from sitegen.render.format import fmt, kind_of
 from sitegen.render.latexmk import compile_pdf, latex_log_problems
-from sitegen.render.paper import (NUMBERS_FILE, QUANTITIES_FILE, SUITE_NUMBERS_FILE, TABLE_FILES,
-                                  PaperError, read_numbers, render_paper, table_cells, table_rows,
-                                  tex_number)
+from sitegen.render.paper import (GAP_FLOOR_TEX, NUMBERS_FILE, QUANTITIES_FILE,
+                                  SUITE_NUMBERS_FILE, TABLE_FILES, PaperError, read_numbers,
+                                  render_paper, table_cells, table_rows, tex_number)
 from sitegen.render.quantities import FIGURES, FIGURES_PATH, TABLE_KEYS, collect_quantities
 from sitegen.render.stamp import STAMP_FILE
 from sitegen.store import Store
@@ -97,8 +97,11 @@ def test_table_cells_are_fmt_of_the_store_and_appear_in_order(rendered):
                     expected = fmt(values.value(cell.table, "|".join(cell.key), cell.column,
                                                 TABLE_KEYS[cell.table]), kind_of(cell.column))
                     assert cell.text == expected
-                    # An S column braces what is not a plain number (n/a).
-                    assert tex in (expected, "{" + expected + "}")
+                    # An S column braces what is not a plain number (n/a); a mark (a median
+                    # gap at the grid's floor) follows the number, outside what siunitx reads.
+                    assert cell.post in ("", GAP_FLOOR_TEX)
+                    assert cell.post == "" or cell.column == "gap_p50_nm"
+                    assert tex in (expected + cell.post, "{" + expected + "}" + cell.post)
 
 
 def _body_rows(path):

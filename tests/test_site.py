@@ -693,7 +693,10 @@ def test_every_card_shows_its_bd_clip_and_the_flagged_ones_their_badge(study):
         assert _text(stats).startswith("median |H| ") and " · bd-clip " in _text(stats)
         # Each with its unit as the tables' headers write it (1/nm, not "per nm").
         h, d, g = (t for _, t in medians)
-        assert f"median |H| {h}\u00a01/nm · |d| {d}\u00a0nm · g {g}\u00a0nm · bd-clip" in _text(stats)
+        # A median gap of one working voxel says so (test_a_median_gap_at_the_grids_floor...).
+        floor = " (the grid's floor)" if per_crop.loc[crop, "gap_p50_nm"] == 16.0 else ""
+        assert (f"median |H| {h}\u00a01/nm · |d| {d}\u00a0nm · g {g}\u00a0nm{floor} · "
+                "bd-clip") in _text(stats)
         if any("outlier" in (s.get("class") or "").split() for s in card.iter("span")):
             badged.add(crop)
     assert badged == flagged
@@ -1054,7 +1057,8 @@ def test_study_results_say_where_g_sits_at_its_floor_and_how_d_follows_h(study):
     rho = spearmanr(table["abs_curvature_p50_nm-1"], table["abs_deviation_p50_nm"]).statistic
     text = " ".join(_text(_parse(study.site / "results.html")).split())
     assert (f"{len(at)} of the {table['gap_p50_nm'].notna().sum()} crops with a median gap sit "
-            f"exactly at that floor (Cortex / Chemical: {len(at)} of {n_cortex})") in text
+            f"exactly at that floor (Cortex / Chemical: {len(at)} of {n_cortex}; marked \u2021 in "
+            "the every-crop table and \"the grid's floor\" on their cards)") in text
     # The next distance between voxel centres is the face diagonal: 16 nm x sqrt(1 + 1).
     assert "(16 nm), and its next value is 22.6 nm." in text
     # The Overview's headline table shows those groups' g too, so it says the same under it

@@ -65,7 +65,8 @@ def test_the_per_crop_table_marks_the_outlier_candidates_and_says_what_the_mark_
     marked = {line.split("&")[0].removesuffix(paper.CANDIDATE_MARK)
               for line in rows if line.split("&")[0].endswith(paper.CANDIDATE_MARK)}
     assert marked == candidates
-    assert paper.CANDIDATE_NOTE + "}" in tex   # the caption's last words
+    # The caption's last words but one: the study's four crops at the gap floor add theirs.
+    assert paper.CANDIDATE_NOTE + paper.gap_floor_caption("16") + "}" in tex
 
     def flat(per_crop):
         per_crop["abs_curvature_p50_nm-1"] = 0.003
@@ -75,7 +76,7 @@ def test_the_per_crop_table_marks_the_outlier_candidates_and_says_what_the_mark_
     flat_store = study_store(tmp_path / "flat", edit=flat)
     assert flat_store.read_table("outliers").empty
     tex = _per_crop_tex(tmp_path, flat_store)
-    assert "dagger" not in tex and "outlier candidate," not in tex
+    assert paper.CANDIDATE_MARK not in tex and "outlier candidate," not in tex
 
 
 def _paper_switch(tmp_path, store, name: str) -> bool:

@@ -2466,7 +2466,7 @@ def test_a_median_gap_at_the_grids_floor_is_marked_in_every_table_of_crops(kind,
         assert (GAP_FLOOR_TEX in line) == (crop in floor), crop
         if crop in floor:
             assert cells[6] == "16.0" + GAP_FLOOR_TEX, crop   # the g column, and only it
-    assert (("$^{\\ddagger}$: $g$ at the grid's floor: the crop's median gap is one working "
+    assert (("$^{\\ddagger}$ marks $g$ at the grid's floor: the crop's median gap is one working "
              "voxel (16\\,nm)") in tex) == bool(floor)
     assert ("ddagger" in tex) == bool(floor)
 

@@ -418,7 +418,8 @@ GAP_FLOOR_TEX = r"$^{\ddagger}$"
 def gap_floor_caption(voxel: str) -> str:
     """The per-crop caption's sentence on :data:`GAP_FLOOR_TEX`: the site's note under its
     table (``views.gap_floor_note``), in LaTeX."""
-    return f" {GAP_FLOOR_TEX}: {gap_floor_note(voxel, g='$g$', thin_space=chr(92) + ',')}"
+    # "marks", not a colon: the note has its own colon ("... at the grid's floor: the crop's").
+    return f" {GAP_FLOOR_TEX} marks {gap_floor_note(voxel, g='$g$', thin_space=chr(92) + ',')}"
 
 
 def _per_crop_columns(candidates: frozenset[str] = frozenset(),

@@ -428,6 +428,14 @@ def test_a_phantom_size_that_is_not_positive_is_refused_with_the_catalog(tmp_pat
      r"'sphere_contact': contact_nm \(300\) must lie strictly within \+-radius_nm \(300\)"),
     ("wavy_slab?amplitude_nm=250", r"'wavy_slab': amplitude_nm \(250\) must be > 0 and below "
                                    r"thickness_nm \(240\)"),
+    ("wavy_slab?wavelength_nm=0", r"'wavy_slab': wavelength_nm must be positive, got 0.0"),
+    ("dome?height_nm=0", r"'dome': height_nm must be positive, got 0.0"),
+    # A crop of 64 voxels a plane, but a width for each of 10^10 pairs of cells (80 GB).
+    ("packed_cells?n_cells=100000&size_nm=64", r"'packed_cells': n_cells = 100000 is too many "
+                                               r"for planes of 64 voxels"),
+    # No rule names an infinite size; the dry run's own failure still names recipe and values.
+    ("sphere?radius_nm=inf", r"'sphere' cannot make a crop from radius_nm=inf "
+                             r"\(OverflowError: cannot convert float infinity to integer\)"),
     # 40,000 voxels a side: had it been built, 6.4e13 voxels, far past this machine's memory.
     ("packed_cells?size_nm=160000&voxel_nm=4", r"'packed_cells': the crop would be 40000 x 40000 "
                                                r"x 40000 voxels \(64,000,000,000,000\) at "
@@ -442,6 +450,28 @@ def test_a_phantom_recipe_s_own_rules_are_checked_when_the_catalog_is_read(tmp_p
     with pytest.raises(CatalogError, match=rf"row 2 \(crop1\): field 'source': phantom recipe "
                                            rf"{message}"):
         load_catalog(path)
+
+
+def test_no_recipe_allocates_its_crop_before_it_asks_its_shape():
+    """The catalog's dry run stops each recipe where it asks its crop's shape: a recipe that
+    allocated a grid before that point would build it (in part) for every catalog read. Every
+    recipe's default crop holds at least 300,000 voxels, so even a boolean grid of it would take
+    more than the 64 KiB the dry run may use here."""
+    import math
+    import tracemalloc
+
+    from sitegen.phantoms.base import RECIPES, check_params
+
+    assert len(RECIPES) >= 13
+    for name in sorted(RECIPES):
+        tracemalloc.start()
+        try:
+            shape = check_params(name, {})
+            peak = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+        assert math.prod(shape) >= 300_000, name
+        assert peak < 2**16, (name, peak)
 
 
 def test_the_largest_phantom_allowed_is_read_as_a_catalog_row_and_not_built(tmp_path):

@@ -122,11 +122,17 @@ class _ShapeKnown(Exception):
 _DRY_RUN: contextvars.ContextVar[bool] = contextvars.ContextVar("phantom_dry_run", default=False)
 
 
+def _grid_shape(extent_nm: Any, vox: tuple[float, float, float]) -> tuple[int, int, int]:
+    """Whole voxels nearest ``extent_nm`` per axis (at least one), unchecked: for a recipe's own
+    rule on the shape, before it asks :func:`_shape_for`."""
+    ext = np.broadcast_to(np.asarray(extent_nm, dtype=float), (3,))
+    return tuple(int(max(1, round(e / v))) for e, v in zip(ext, vox))
+
+
 def _shape_for(extent_nm: Any, vox: tuple[float, float, float]) -> tuple[int, int, int]:
     """The crop's shape, whole voxels nearest ``extent_nm``; every recipe asks for it after its
     own checks and before it allocates anything (which :func:`check_params` relies on)."""
-    ext = np.broadcast_to(np.asarray(extent_nm, dtype=float), (3,))
-    shape = tuple(int(max(1, round(e / v))) for e, v in zip(ext, vox))
+    shape = _grid_shape(extent_nm, vox)
     voxels = math.prod(shape)
     if voxels > MAX_VOXELS:
         raise PhantomError(
@@ -276,13 +282,20 @@ def check_params(name: str, params: Mapping[str, Any]) -> tuple[int, int, int]:
         RECIPES[name](**params)
     except _ShapeKnown as known:
         return known.shape
+    except (ArithmeticError, ValueError, TypeError) as exc:
+        # A combination no rule names (a division by a value of zero): still one error that
+        # names the recipe and its values, not a traceback.
+        values = ", ".join(f"{k}={v!r}" for k, v in params.items()) or "its defaults"
+        raise PhantomError(f"phantom recipe {name!r} cannot make a crop from {values} "
+                           f"({type(exc).__name__}: {exc})") from None
     finally:
         _DRY_RUN.reset(token)
     raise AssertionError(f"phantom recipe {name!r} built its crop without asking its shape")
 
 
 #: Recipe parameters that are sizes (strictly positive) or counts (at least one), by name.
-_POSITIVE_PREFIXES = ("voxel", "radius", "size", "width", "length", "thickness", "spacing")
+_POSITIVE_PREFIXES = ("voxel", "radius", "size", "width", "length", "thickness", "spacing",
+                      "wavelength", "height", "depth", "major", "minor", "base", "lumen")
 
 
 def _check_value(recipe: str, key: str, value: Any) -> None:

@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
 from ..errors import PhantomError
-from .base import (CELL_DTYPE, Phantom, _centres, _finish, _floats, _shape_for, _subvoxel, _voxel,
-                   recipe)
+from .base import (CELL_DTYPE, MAX_VOXELS, Phantom, _centres, _finish, _floats, _grid_shape,
+                   _shape_for, _subvoxel, _voxel, recipe)
+
+#: The most float64 terms packed_cells holds at once (2^27, 1 GiB): a plane's distance to every
+#: seed, or a width for every pair of cells.
+MAX_PLANE_TERMS = 2**27
 
 
 # --------------------------------------------------------------------------------------------
@@ -32,6 +37,16 @@ def recipe_packed_cells(
     if n_cells < 2:
         raise PhantomError(f"n_cells must be >= 2, got {n_cells}")
     ext = np.broadcast_to(np.asarray(_floats(size_nm, None, "size_nm"), float), (3,))
+    # The generator holds every seed's distance for one plane at a time, and a width for every
+    # pair of cells: both grow with n_cells, beyond the crop's own size.
+    grid = _grid_shape(ext, vox)
+    plane = grid[1] * grid[2]
+    # (A crop too large in itself is refused as such, by _shape_for.)
+    if math.prod(grid) <= MAX_VOXELS and max(plane, n_cells) * n_cells > MAX_PLANE_TERMS:
+        raise PhantomError(
+            f"n_cells = {n_cells} is too many for planes of {plane:,} voxels: the generator "
+            f"would hold {max(plane, n_cells) * n_cells:,} distances at once, more than "
+            f"{MAX_PLANE_TERMS:,} (1 GiB); give fewer cells or a coarser voxel_nm")
     shape = _shape_for(ext, vox)
     rng = np.random.default_rng(seed)
     seeds = rng.uniform(0, 1, size=(n_cells, 3)) * np.asarray(shape) * np.asarray(vox)

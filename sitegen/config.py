@@ -258,27 +258,27 @@ class Config:
         None: the store is a file, or the site or the paper folder is, holds or lies in another
         of its folders. The part of :meth:`output_problem` that ``sitegen check`` shares: what it
         compares would otherwise be one folder taken for another."""
-        site = self.path("site")
-        clash = self._clash(site, "results", "catalog", "phantom_cache", "render_cache",
-                            "project", "configuration")
-        if clash is not None:
-            verb, what, path = clash
-            return (f"{self.named('site')}: the site folder is replaced as a whole on every "
-                    f"build, and it {verb} {what} ({path}); choose a folder of its own")
-        inside = self._inside_store(site)
-        if inside is not None:
-            return f"{self.named('site')}: {inside}"
-        return self._paper_clash() or self.results_problem()
+        return (self._own_folder_problem(
+                    "site", ("results", "catalog", "phantom_cache", "render_cache", "project",
+                             "configuration"),
+                    lead="the site folder is replaced as a whole on every build, and ")
+                or self._own_folder_problem("paper", self._PAPER_CLASHES)
+                or self.results_problem())
 
-    def _paper_clash(self) -> str | None:
-        paper = self.path("paper")
-        clash = self._clash(paper, "results", "site", "catalog", "project", "configuration")
+    #: What the paper's generated folder may not be, hold or lie in.
+    _PAPER_CLASHES = ("results", "site", "catalog", "project", "configuration")
+
+    def _own_folder_problem(self, name: str, others: tuple[str, ...], *, lead: str = "",
+                            advice: str = "choose a folder of its own") -> str | None:
+        """Why the folder ``name`` cannot be its own, or None: it is, holds or lies in one of
+        the ``others`` (:meth:`_clash`), or lies in the store."""
+        folder = self.path(name)
+        clash = self._clash(folder, *others)
         if clash is not None:
             verb, what, path = clash
-            return (f"{self.named('paper')}: it {verb} {what} ({path}); choose a folder of its "
-                    "own")
-        inside = self._inside_store(paper)
-        return None if inside is None else f"{self.named('paper')}: {inside}"
+            return f"{self.named(name)}: {lead}it {verb} {what} ({path}); {advice}"
+        inside = self._inside_store(folder)
+        return None if inside is None else f"{self.named(name)}: {inside}"
 
     def cache_problem(self) -> str | None:
         """Why the render cache or the phantom cache may not be used as configured, or None:
@@ -290,16 +290,9 @@ class Config:
             folder = self.path(name)
             if folder.exists() and not folder.is_dir():
                 return f"{self.named(name)}: it is a file, not a folder"
-        cache = self.path("render_cache")
-        clash = self._clash(cache, "project", "results", "catalog", "site", "paper")
-        if clash is not None:
-            verb, what, path = clash
-            return (f"{self.named('render_cache')}: it {verb} {what} ({path}); give the cache "
-                    "a folder of its own")
-        inside = self._inside_store(cache)
-        if inside is not None:
-            return f"{self.named('render_cache')}: {inside}"
-        return None
+        return self._own_folder_problem("render_cache",
+                                        ("project", "results", "catalog", "site", "paper"),
+                                        advice="give the cache a folder of its own")
 
     #: How :meth:`_clash` names each protected path.
     _PROTECTED = {"results": "the results store", "catalog": "the catalog",
@@ -393,7 +386,7 @@ class Config:
         from .render.stamp import STAMP_FILE
 
         paper = self.path("paper")
-        problem = self._paper_clash()
+        problem = self._own_folder_problem("paper", self._PAPER_CLASHES)
         if problem is not None:
             return problem
         if paper.exists():

@@ -273,18 +273,26 @@ def test_a_crop_that_fails_its_reanalysis_is_not_published_with_old_results(tmp_
     assert check(load_config(cfg)) == []
 
 
-def test_check_after_a_build_that_set_every_crop_aside_says_why_in_few_lines(tmp_path):
-    """Both crops fail their re-analysis (their data is gone) and are set aside, and the site
-    and the paper are left as they were: check leads with the store's line naming both, and
-    each stale output's line tells the removed crops by folder, not file by file."""
-    rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
-            f"crop2,ph-1,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n"]
+def _build_then_lose_both_crops(tmp_path, radii, anatomies):
+    """A project of two phantom balls (a Chemical and a Rapid HPF crop) built once, then its
+    catalog pointed at folders that do not exist: the second build fails both crops, sets their
+    results aside and exits 2 (nothing is left to render). Returns the configuration's path."""
+    rows = [f"crop{i},ph-1,Liver,{prep},,{a},{BALL.format(r=r)}\n"
+            for i, prep, r, a in zip((1, 2), ("Chemical", "Rapid HPF"), radii, anatomies)]
     cfg = _project(tmp_path, rows)
     assert _build(cfg) == 0
     (tmp_path / "crops.csv").write_text(HEADER + "".join(
         f"crop{i},ph-1,Liver,{prep},,a,{tmp_path}/gone/crop{i}\n"
         for i, prep in ((1, "Chemical"), (2, "Rapid HPF"))))
-    assert _build(cfg) == 2   # an error: nothing is left to render
+    assert _build(cfg) == 2
+    return cfg
+
+
+def test_check_after_a_build_that_set_every_crop_aside_says_why_in_few_lines(tmp_path):
+    """Both crops fail their re-analysis (their data is gone) and are set aside, and the site
+    and the paper are left as they were: check leads with the store's line naming both, and
+    each stale output's line tells the removed crops by folder, not file by file."""
+    cfg = _build_then_lose_both_crops(tmp_path, (96, 128), ("a", "b"))
     lines = check(load_config(cfg))
     assert "2 of them failed their re-analysis and are kept in" in lines[0]
     assert "until a build analyses them (crop1, crop2); `sitegen build" in lines[0]
@@ -620,14 +628,7 @@ def test_after_every_crop_failed_a_render_keeps_the_site_and_paper_it_would_empt
     the paper it had rendered. `sitegen paper` and `build --render-only` then refused nothing:
     they rewrote both from the store of no crop (\\NCrops 0, exit 0). Now they refuse as the
     build did, name the crops set aside, and leave every file as it was."""
-    rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
-            f"crop2,ph-1,Liver,Rapid HPF,,a,{BALL.format(r=112)}\n"]
-    cfg = _project(tmp_path, rows)
-    assert _build(cfg) == 0
-    (tmp_path / "crops.csv").write_text(HEADER + "".join(
-        f"crop{i},ph-1,Liver,{prep},,a,{tmp_path}/nowhere/crop{i}\n"
-        for i, prep in ((1, "Chemical"), (2, "Rapid HPF"))))
-    assert _build(cfg) == 2
+    cfg = _build_then_lose_both_crops(tmp_path, (96, 112), ("a", "a"))
     assert Store(tmp_path / "results").read_per_crop().empty
     rendered = {p: p.read_bytes() for folder in ("site", "paper/generated")
                 for p in (tmp_path / folder).rglob("*") if p.is_file()}

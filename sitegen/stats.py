@@ -811,25 +811,55 @@ def volumes_per_group(per_crop: pd.DataFrame) -> pd.Series:
     return per_crop.groupby(["tissue", "prep"], sort=True)["dataset"].nunique()
 
 
-def _at_floor(gap: np.ndarray, working_voxel_nm: float) -> np.ndarray:
-    """Whether each median gap is one working voxel (to a micro-nanometre: the store keeps the
+def gap_floor_nm(per_crop: pd.DataFrame, working_voxel_nm: float) -> np.ndarray:
+    """Per crop: the least non-zero g its grid can give (nm), the distance between neighbouring
+    voxel centres along its finest axis. That is the working voxel, unless the crop was analysed
+    at its own voxel because it is coarser than the working one on every axis: then it is the
+    smallest edge of that grid (the store's ``working_voxel_nm``, 'z,y,x'). A crop without a
+    readable ``working_voxel_nm`` (a published table) is on the working grid."""
+    floor = np.full(len(per_crop), float(working_voxel_nm))
+    if "working_voxel_nm" not in per_crop.columns:
+        return floor
+    for i, text in enumerate(per_crop["working_voxel_nm"].astype(str)):
+        try:
+            edges = [float(v) for v in text.split(",")]
+        except ValueError:
+            continue
+        if len(edges) == 3 and all(math.isfinite(v) and v > 0 for v in edges):
+            floor[i] = min(edges)
+    return floor
+
+
+def _at_floor(gap: np.ndarray, floor_nm: np.ndarray | float) -> np.ndarray:
+    """Whether each median gap is its grid's floor (to a micro-nanometre: the store keeps the
     float the analysis wrote, 16.000000000000004 as well as 16.0)."""
-    return np.isclose(gap, float(working_voxel_nm), rtol=0, atol=1e-6)
+    return np.isclose(gap, floor_nm, rtol=0, atol=1e-6)
 
 
-def gap_floor_crops(per_crop: pd.DataFrame, working_voxel_nm: float) -> frozenset[str]:
-    """The crops whose median gap is one working voxel, which the site's every-crop table, the
-    gallery's cards and the paper's per-crop table mark one by one (:func:`gap_at_floor`
-    counts them per group)."""
+def gap_floor_crops(per_crop: pd.DataFrame, working_voxel_nm: float) -> dict[str, float]:
+    """The crops whose median gap is their grid's floor (:func:`gap_floor_nm`), each with that
+    floor in nm, which the site's every-crop table, the gallery's cards and the paper's
+    per-crop table mark one by one (:func:`gap_at_floor` counts them per group)."""
     if per_crop.empty or "gap_p50_nm" not in per_crop.columns:
-        return frozenset()
+        return {}
     gap = pd.to_numeric(per_crop["gap_p50_nm"], errors="coerce").to_numpy(float)
-    return frozenset(per_crop["crop"].astype(str)[_at_floor(gap, working_voxel_nm)])
+    floor = gap_floor_nm(per_crop, working_voxel_nm)
+    at = _at_floor(gap, floor)
+    return dict(zip(per_crop["crop"].astype(str)[at], floor[at].tolist()))
+
+
+def own_floors(floors: Mapping[str, float], working_voxel_nm: float) -> dict[str, float]:
+    """Of ``floors`` (crop: floor in nm, :func:`gap_floor_crops`), the crops analysed at their
+    own coarser voxel: those whose floor is not the working voxel, which the text names."""
+    return {crop: nm for crop, nm in floors.items()
+            if not _at_floor(np.float64(nm), float(working_voxel_nm))}
 
 
 def gap_at_floor(per_crop: pd.DataFrame, working_voxel_nm: float) -> pd.DataFrame:
-    """Per (tissue, prep): crops with a median gap, and those whose median gap is exactly one
-    working voxel, the smallest non-zero distance between voxel centres the grid can give.
+    """Per (tissue, prep): crops with a median gap, and those whose median gap is exactly their
+    grid's floor, the smallest non-zero distance between voxel centres the grid can give (one
+    working voxel, or a crop's own smallest edge where it was analysed at its own coarser
+    voxel: :func:`gap_floor_nm`).
 
     Such a crop's g says only that its membranes come within one voxel of another cell: its
     median cannot tell a 5 nm cleft from a 15 nm one. Columns tissue, prep, n_with_gap, at_floor;
@@ -839,7 +869,7 @@ def gap_at_floor(per_crop: pd.DataFrame, working_voxel_nm: float) -> pd.DataFram
     frame = pd.DataFrame({"tissue": per_crop["tissue"].astype(str).to_numpy(),
                           "prep": per_crop["prep"].astype(str).to_numpy(),
                           "has": np.isfinite(gap),
-                          "floor": _at_floor(gap, working_voxel_nm)})
+                          "floor": _at_floor(gap, gap_floor_nm(per_crop, working_voxel_nm))})
     out = (frame.groupby(["tissue", "prep"], sort=True)
            .agg(n_with_gap=("has", "sum"), at_floor=("floor", "sum")).reset_index())
     return out.astype({"n_with_gap": int, "at_floor": int})

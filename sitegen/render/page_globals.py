@@ -35,9 +35,11 @@ from sitegen.render.references import READING_GUIDE, REFERENCES, WHOLE_CELL_RADI
 from sitegen.render.search import INDEX_FILE as SEARCH_INDEX
 from sitegen.render.urls import relative_url
 from sitegen.render.views import cell_fraction_mirror as mirrored_cell_fraction
-from sitegen.render.views import (GAP_FLOOR_MARK, GAP_FLOOR_WORDS, SHOWN_COLUMNS, TABLE_KEYS,
+from sitegen.render.views import (GAP_FLOOR_MARK, GAP_FLOOR_WORDS, OUTLIER_CHANNEL_LABELS,
+                                  SHOWN_COLUMNS, TABLE_KEYS,
                                   RowView, code_versions, crop_provenance, empty_table_text,
-                                  flat_cut_bracket, gap_floor_note, measured_span, measured_value,
+                                  flat_cut_bracket, gap_floor_note, gap_floor_voxels,
+                                  measured_span, measured_value,
                                   names_tubules, no_kind_choice, number_attrs, number_text,
                                   row_key, table_rows, table_view)
 from sitegen.render.views import named_cells as views_named_cells
@@ -114,16 +116,16 @@ class Context:
     base_url: str
     suite_files: tuple[str, ...] = ()
     pages: tuple[tuple[str, str, str], ...] = PAGES
-    #: The crops whose median gap is one working voxel (sitegen.stats.gap_floor_crops), marked
-    #: in the every-crop table and on their cards.
-    gap_floor_crops: frozenset[str] = frozenset()
+    #: The crops whose median gap is their grid's floor, each with that floor in nm
+    #: (sitegen.stats.gap_floor_crops), marked in the every-crop table and on their cards.
+    gap_floor_crops: Mapping[str, float] = dataclasses.field(default_factory=dict)
 
 
 def flagged_on(outlier: Mapping[str, Any]) -> str:
     """What an outlier candidate was flagged on, in the page's words: '|H|', '|d|' or '|H| and
     |d|' (the outliers table's ``channel``: H, d or both)."""
     channel = str(outlier["channel"])
-    return {"H": "|H|", "d": "|d|", "both": "|H| and |d|"}.get(channel, channel)
+    return OUTLIER_CHANNEL_LABELS.get(channel, channel)
 
 
 def gradient(cmap: str) -> str:
@@ -174,7 +176,9 @@ def card(ctx: Context, entry, page: str) -> dict[str, Any]:
         "outlier": outlier,
         "flagged_on": flagged_on(outlier) if outlier is not None else None,
         "outlier_view": RowView("outliers", outlier) if outlier is not None else None,
-        "gap_floor": (gap_floor_note(fmt(ctx.config.analysis.working_voxel_nm, "parameter"))
+        "gap_floor": (gap_floor_note(gap_floor_voxels(
+                          {entry.crop: ctx.gap_floor_crops[entry.crop]},
+                          ctx.config.analysis.working_voxel_nm))
                       if entry.crop in ctx.gap_floor_crops else None),
         "channels": channels, "has_mesh": assets.has_mesh,
         "neuroglancer": assets.neuroglancer_url,
@@ -270,7 +274,7 @@ class PageGlobals:
                   if name == "per_crop" else None)
         # Its median gaps at the grid's floor carry a mark, explained under the table, as the
         # paper's per-crop table marks them.
-        marks = ({crop: {"gap_p50_nm": self._gap_floor_mark()} for crop in self.ctx.gap_floor_crops}
+        marks = (self._gap_floor_marks(set(frame["crop"].astype(str)))
                  if name == "per_crop" else None)
         table = table_view(frame, name, view, links, badges, marks)
         if name == "per_crop":
@@ -281,9 +285,16 @@ class PageGlobals:
                                   caption=caption, part=bool(where),
                                   empty=empty_table_text(name, self.data.per_crop), anchor=anchor)
 
-    def _gap_floor_mark(self) -> dict[str, str]:
-        note = gap_floor_note(fmt(self.ctx.config.analysis.working_voxel_nm, "parameter"))
-        return {"symbol": GAP_FLOOR_MARK, "words": GAP_FLOOR_WORDS, "title": note, "note": note}
+    def _gap_floor_marks(self, shown: set[str]) -> dict[str, dict[str, dict[str, str]]]:
+        """The marks of the shown crops whose median gap is at their grid's floor: one note for
+        the table, quoting the floors of those crops only, and each cell's title its own."""
+        working = self.ctx.config.analysis.working_voxel_nm
+        floors = {c: nm for c, nm in self.ctx.gap_floor_crops.items() if c in shown}
+        note = gap_floor_note(gap_floor_voxels(floors, working))
+        return {crop: {"gap_p50_nm": {
+                    "symbol": GAP_FLOOR_MARK, "words": GAP_FLOOR_WORDS, "note": note,
+                    "title": gap_floor_note(gap_floor_voxels({crop: nm}, working))}}
+                for crop, nm in floors.items()}
 
     def has_table(self, name: str) -> bool:
         """Whether the store holds the aggregate table ``name``."""
@@ -548,9 +559,10 @@ class PageGlobals:
                                 .format(name, Markup(" ").join(parts)))
 
     def gap_floor(self) -> dict[str, Any] | None:
-        r"""Crops whose median gap is one working voxel, the least the grid can read (the paper
-        quotes the total as \NCropsGapAtFloor)."""
-        from sitegen.stats import gap_at_floor
+        r"""Crops whose median gap is their grid's floor, the least it can read: one working
+        voxel, or for a crop analysed at its own coarser voxel its smallest edge, ``own`` (the
+        paper quotes the total as \NCropsGapAtFloor)."""
+        from sitegen.stats import gap_at_floor, gap_floor_crops, own_floors
 
         if "gap_p50_nm" not in self.data.per_crop.columns:
             return None
@@ -561,8 +573,11 @@ class PageGlobals:
         groups = [{"tissue": r.tissue, "prep": r.prep, "at": fmt(int(r.at_floor), "count"),
                    "n": fmt(int(r.n_with_gap), "count")}
                   for r in table.itertuples() if r.at_floor]
+        # A crop analysed at its own coarser voxel has its own floor: the text names those.
+        own = [{"crop": crop, "voxel": fmt(nm, "parameter")} for crop, nm in
+               sorted(own_floors(gap_floor_crops(self.data.per_crop, voxel), voxel).items())]
         return {"voxel": fmt(voxel, "parameter"), "next": fmt(voxel * math.sqrt(2), "gap"),
-                "at": fmt(int(table["at_floor"].sum()), "count"),
+                "own": own, "at": fmt(int(table["at_floor"].sum()), "count"),
                 "n": fmt(int(table["n_with_gap"].sum()), "count"), "groups": groups}
 
     def outlier_spread(self) -> list[dict[str, str]]:

@@ -36,6 +36,7 @@ import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
 from typing import Callable, Mapping, Sequence
 
 import pandas as pd
@@ -51,7 +52,8 @@ from sitegen.render.quantities import (QUANTITY_TABLES, SUITE_NUMBER_TABLES, TAB
 from sitegen.render.stamp import STAMP_FILE, write_stamp
 from sitegen.render.urls import SITE_URL_ENV, site_url_from_env
 from sitegen.render.views import (cell_fraction_mirror, code_versions, empty_table_text,
-                                  gap_floor_note, named_cells, names_tubules, suite_origin)
+                                  gap_floor_note, gap_floor_voxels, named_cells, names_tubules,
+                                  suite_origin)
 from sitegen.stats import channels_concordant, gap_floor_crops
 from sitegen.store import Store, rows_changed_words, write_text_unless_same
 
@@ -415,15 +417,18 @@ CANDIDATE_NOTE = (f" {CANDIDATE_MARK}: an outlier candidate, never rejected auto
 GAP_FLOOR_TEX = r"$^{\ddagger}$"
 
 
-def gap_floor_caption(voxel: str) -> str:
-    """The per-crop caption's sentence on :data:`GAP_FLOOR_TEX`: the site's note under its
-    table (``views.gap_floor_note``), in LaTeX."""
+def gap_floor_caption(floors: Mapping[str, float], working_voxel_nm: float) -> str:
+    """The per-crop caption's sentence on :data:`GAP_FLOOR_TEX`, for the marked crops
+    ``floors`` (crop: floor in nm): the site's note under its table (``views.gap_floor_note``),
+    in LaTeX."""
+    voxels = gap_floor_voxels(floors, working_voxel_nm, thin_space=chr(92) + ",",
+                              name=escape_latex)
     # "marks", not a colon: the note has its own colon ("... at the grid's floor: the crop's").
-    return f" {GAP_FLOOR_TEX} marks {gap_floor_note(voxel, g='$g$', thin_space=chr(92) + ',')}"
+    return f" {GAP_FLOOR_TEX} marks {gap_floor_note(voxels, g='$g$')}"
 
 
 def _per_crop_columns(candidates: frozenset[str] = frozenset(),
-                      gap_floor: frozenset[str] = frozenset()) -> list[Column]:
+                      gap_floor: Mapping[str, float] = MappingProxyType({})) -> list[Column]:
     """The site's "Every crop" table (views.SHOWN_COLUMNS["per_crop"]), column for column; the
     outlier ``candidates`` carry :data:`CANDIDATE_MARK` after their names, as the site's rows
     carry a badge, and the median gaps of the ``gap_floor`` crops carry
@@ -453,7 +458,7 @@ def _per_crop_columns(candidates: frozenset[str] = frozenset(),
 
 
 def _layouts(per_crop: pd.DataFrame, candidates: frozenset[str] = frozenset(),
-             gap_floor: frozenset[str] = frozenset()) -> dict[str, list[Column]]:
+             gap_floor: Mapping[str, float] = MappingProxyType({})) -> dict[str, list[Column]]:
     return {
         "overall": _summary_columns("overall", (("tissue", "tissue"), ("prep", "prep"))),
         "region_matched": _summary_columns(
@@ -1063,7 +1068,8 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
             note = CANDIDATE_NOTE if marked else ""
             # And what its gap-floor mark means, where a row carries it.
             if name == "per_crop" and any(c.post == GAP_FLOOR_TEX for row in rows for c in row):
-                note += gap_floor_caption(fmt(analysis.working_voxel_nm, "parameter"))
+                note += gap_floor_caption(gap_floor_crops(per_crop, analysis.working_voxel_nm),
+                                          analysis.working_voxel_nm)
             # The suite's caption says what its native mark means, where a row carries it.
             if name == "suite_stats_matched" and any(NATIVE_MARK in row[0].text for row in rows):
                 note = NATIVE_NOTE

@@ -420,9 +420,8 @@ def column_doc_text(table: str, column: str) -> str:
 def ecs_fraction_label(label: str, per_crop_value: Any, suite_value: Any) -> str | None:
     """How a crop page labels the per-crop table's ECS volume fraction beside the wider suite's
     native one: None (not shown: the suite's table shows the same number) when the two print
-    alike as the suite prints its value, else the label marked as the per-crop table's. They
-    are compared as suite values, not each by its own kind: those round alike only above 0.1
-    (0.0479 is 0.048 as a fraction, 0.0479 as a suite value)."""
+    alike as the suite prints its value, else the label marked as the per-crop table's (both
+    columns print to three significant digits, format.COLUMN_KINDS)."""
     if number_text(per_crop_value, "ecs_fraction") == number_text(suite_value, "ecs_fraction"):
         return None
     return f"{label} (per-crop table; the wider suite's native count is below)"

@@ -187,6 +187,9 @@ def is_text_column(table: str, column: str) -> bool:
 
 #: How the effect-size table's metric keys are shown: the measures its deltas compare.
 EFFECT_METRIC_LABELS = {"H": "|H|", "d": "|d|", "g": "g"}
+#: What an outlier candidate was flagged on (the outliers table's ``channel``), in the words of
+#: its cards and of the paper's table.
+OUTLIER_CHANNEL_LABELS = {"H": "|H|", "d": "|d|", "both": "|H| and |d|"}
 
 
 def text_cell(value: Any) -> str:
@@ -335,12 +338,32 @@ GAP_FLOOR_MARK = "\u2021"
 GAP_FLOOR_WORDS = "at the grid's floor"
 
 
-def gap_floor_note(voxel: str, *, g: str = "g", thin_space: str = " ") -> str:
+def gap_floor_voxels(floors: Mapping[str, float], working_voxel_nm: float, *,
+                     thin_space: str = " ", name: Callable[[str], str] = str) -> str:
+    """The floor the gap-floor note quotes, unit included: the working voxel, and, for the
+    marked crops among ``floors`` (crop: floor in nm, as ``sitegen.stats.gap_floor_crops``
+    gives them) that were analysed at their own coarser voxel, their own floor and names,
+    e.g. '16 nm; 32 nm for crop7, analysed at its own coarser voxel'."""
+    from sitegen.render.quantities import and_list
+    from sitegen.stats import own_floors
+
+    own: dict[str, list[str]] = {}
+    for crop, nm in sorted(own_floors(floors, working_voxel_nm).items(),
+                           key=lambda item: (item[1], item[0])):
+        own.setdefault(fmt(nm, "parameter"), []).append(name(crop))
+    parts = [f"{fmt(working_voxel_nm, 'parameter')}{thin_space}nm"]
+    parts += [f"{value}{thin_space}nm for {and_list(crops)}, analysed at "
+              f"{'its' if len(crops) == 1 else 'their'} own coarser voxel"
+              for value, crops in own.items()]
+    return "; ".join(parts)
+
+
+def gap_floor_note(voxel: str, *, g: str = "g") -> str:
     """What the gap-floor mark means, for the note under a table that carries it; ``voxel``
-    is the working voxel as printed. The paper's per-crop caption says it in the same words,
-    with ``g="$g$"`` and a LaTeX thin space (the words hold no other LaTeX special)."""
+    is the floor as printed, unit included (:func:`gap_floor_voxels`). The paper's per-crop
+    caption says it in the same words, with ``g="$g$"`` and LaTeX in ``voxel``."""
     return (f"{g} {GAP_FLOOR_WORDS}: the crop's median gap is one working voxel "
-            f"({voxel}{thin_space}nm), the least {g} reads where membranes do not touch, so "
+            f"({voxel}), the least {g} reads where membranes do not touch, so "
             "it says only that the membrane comes within one voxel of another cell.")
 
 
@@ -369,6 +392,10 @@ def table_view(frame: pd.DataFrame, table: str, view: str | None = None,
                 from sitegen.suite_stats import display_label
 
                 text = display_label(str(record["column"]), record[c])
+                cells.append({"text": text_cell(text), "attrs": None, "column": c})
+            elif c == "channel" and table == "outliers":
+                # 'both' in the CSV; "|H| and |d|" on the cards and in the paper's table.
+                text = OUTLIER_CHANNEL_LABELS.get(str(record[c]), record[c])
                 cells.append({"text": text_cell(text), "attrs": None, "column": c})
             elif c == "metric" and table == "effect_sizes":
                 # The deltas compare the crops' |H| and |d| (the CSV keeps the key 'H', 'd'),

@@ -157,7 +157,19 @@ def read_crop(config: Config, catalog: Catalog, entry: CatalogEntry) -> Crop:
                 raise
             # A phantom's cached copy is sitegen's own, made from its recipe: one damaged on
             # disk is made again, once, rather than failing every --force build of the crop.
-            shutil.rmtree(locate(config, catalog, entry), ignore_errors=True)
+            # One that reads as the generator wrote it (its s0, its 'ecs') is not damaged: the
+            # settings ask for what it does not hold, and it is kept.
+            cached = locate(config, catalog, entry)
+            try:
+                open_crop(cached)
+            except CropReadError:
+                pass
+            else:
+                raise CropReadError(
+                    f"{exc}; the cached phantom reads as it was made, and is kept: a phantom "
+                    "holds scale level s0 (and coarser) and the ECS class 'ecs' ([data] scale, "
+                    "[data] ecs_classes)") from None
+            shutil.rmtree(cached, ignore_errors=True)
             log(f"  {entry.crop}: its cached phantom could not be read ({exc}); made again")
             crop = read()
     except CropReadError as exc:
@@ -736,6 +748,29 @@ def _check_scheduler_address(address: str) -> None:
                            "write it as tcp://HOST:PORT, e.g. tcp://10.0.0.5:8786") from None
 
 
+def _refused(address: str, timeout_s: float) -> None:
+    """Fail at once where nothing listens at a TCP scheduler's address: distributed's Client
+    retries a refused connection until its timeout (30 s), and a Ctrl-C in that wait left it
+    half-started, waiting another minute at exit and printing a traceback. A host that does
+    not answer at all is left to the Client's own timeout."""
+    import socket
+
+    from distributed.comm import parse_address, parse_host_port
+
+    scheme, location = parse_address(address)
+    if scheme not in ("tcp", "tls"):
+        return
+    host, port = parse_host_port(location)
+    try:
+        socket.create_connection((host, port), timeout=min(timeout_s, 5.0)).close()
+    except ConnectionRefusedError:
+        raise SitegenError(f"cannot reach the Dask scheduler at {address}: nothing listens "
+                           f"there (connection refused); start the scheduler, or check the "
+                           "address") from None
+    except OSError:
+        return   # unreachable or slow: the Client's own timeout and message
+
+
 def _run_on_dask(address: str, jobs: list, handle, connect_timeout_s: float) -> None:
     """Submit one task per crop to the Dask scheduler at ``address``; hand each result to
     ``handle`` as it completes. A task whose worker died fails only its own crop."""
@@ -744,6 +779,7 @@ def _run_on_dask(address: str, jobs: list, handle, connect_timeout_s: float) -> 
     from distributed import Client   # present: _check_scheduler_address imported it first
     from distributed import as_completed as completed
 
+    _refused(address, connect_timeout_s)
     try:
         client = Client(address, timeout=connect_timeout_s, set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import sys
 from pathlib import Path
 from typing import Callable, Sequence
@@ -268,7 +269,7 @@ def _new(folder: Path) -> int:
     from .scaffold import new_project
 
     written = new_project(folder)
-    where = folder.resolve()
+    where = folder.expanduser().resolve()   # where new_project wrote: '~/study' is in $HOME
     print(f"sitegen new: wrote {' and '.join(str(p) for p in written)}", file=sys.stderr)
     go = "" if where == Path.cwd().resolve() else f"cd {shlex.quote(str(where))} && "
     command = _command()
@@ -364,8 +365,9 @@ def _run(args: argparse.Namespace) -> int:
         return EXIT_INPUT
     except OSError as exc:
         # The file system refused (a --results that is a file, a full disk, no permission):
-        # one line naming the path, not a traceback.
-        print(f"sitegen {args.verb}: error: {exc}", file=sys.stderr)
+        # one line naming the path, the folder it belongs to and what to do, not a traceback.
+        print(f"sitegen {args.verb}: error: "
+              f"{os_error_text(exc, locals().get('config'), args)}", file=sys.stderr)
         return EXIT_INPUT
     except KeyboardInterrupt as exc:
         # Every write is atomic and each crop is recorded whole: what finished is kept, and the
@@ -377,6 +379,52 @@ def _run(args: argparse.Namespace) -> int:
               "run goes on from there", file=sys.stderr)
         return EXIT_TERMINATED if isinstance(exc, Terminated) else EXIT_INTERRUPTED
     raise AssertionError(f"unhandled verb {args.verb!r}")  # argparse restricts the choices
+
+
+#: What an errno means to someone who has to fix it (the rest: the system's own words).
+_OS_REASONS = {
+    errno.EROFS: ("the file system is read-only", "make it writable"),
+    errno.EACCES: ("permission denied", "make it writable for this user"),
+    errno.EPERM: ("not permitted", "make it writable for this user"),
+    errno.ENOSPC: ("no space left on the device", "free some space"),
+    errno.EDQUOT: ("the disk quota is used up", "free some space"),
+    errno.ENOENT: ("no such file or folder", "check the path"),
+    errno.ENOTDIR: ("a part of the path is a file, not a folder", "check the path"),
+    errno.EISDIR: ("it is a folder, not a file", "check the path"),
+    errno.EEXIST: ("a file is there, where a folder is needed", "move it, or check the path"),
+}
+
+#: The configured folders, by how a message names them.
+_OS_ROLES = (("results", "the results store"), ("site", "the site folder"),
+             ("paper", "the paper folder"), ("phantom_cache", "the phantom cache"),
+             ("render_cache", "the render cache"), ("catalog", "the catalog"))
+
+
+def os_error_text(exc: OSError, config: Config | None, args: argparse.Namespace) -> str:
+    """One line for a refusal of the file system: the path, which of the project's folders it
+    is in (the results store, the site folder, ...), why in plain words, and what to do."""
+    if not exc.filename:
+        return str(exc)
+    reason, todo = _OS_REASONS.get(exc.errno, (exc.strerror or str(exc), ""))
+    path = Path(exc.filename).resolve()   # as config.path resolves the folders
+    text, where = f"{path}: {reason}", None
+    for name, what in (_OS_ROLES if config is not None else ()):
+        folder, set_by = config.path(name), config.set_by(name)
+        if path == folder:
+            text, where = f"{what} {path}: {reason}", set_by
+            break
+        if folder in path.parents:
+            text, where = f"{path}, in {what} {folder}: {reason}", set_by
+            break
+        if path in folder.parents:
+            text, where = f"{path}, on the way to {what} {folder}: {reason}", set_by
+            break
+    else:
+        if args.verb == "new":
+            text = f"the new project's folder {path}: {reason}"
+    if todo:
+        text += f"; {todo}" + (f", or choose another with {where}" if where else "")
+    return text
 
 
 def _strictly(args: argparse.Namespace, run: Callable[[], int]) -> int:

@@ -34,12 +34,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import re
 import shlex
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, get_args, get_origin, get_type_hints
+from typing import Any, Literal, get_args, get_origin, get_type_hints
 
 from .analysis.params import Params
 from .analysis.suite import SuiteParams
@@ -229,7 +230,8 @@ class Config:
 
         site = self.path("site")
         # paths_problem ends with results_problem; paper_problem adds the paper folder's contents.
-        problem = self.paths_problem() or self.paper_problem() or self.cache_problem()
+        problem = (self.paths_problem() or self.paper_problem() or self.cache_problem()
+                   or self.unwritable("results", "site"))
         if problem is not None:
             return problem
         if site.exists():
@@ -275,10 +277,34 @@ class Config:
         folder = self.path(name)
         clash = self._clash(folder, *others)
         if clash is not None:
-            verb, what, path = clash
-            return f"{self.named(name)}: {lead}it {verb} {what} ({path}); {advice}"
+            verb, what, path, other = clash
+            # The other path as it was given: "--results /p/site" where the command line moved
+            # the store onto the site, so that the message names what the user typed too.
+            given = self.named(other) if other in self.paths_overridden else str(path)
+            return f"{self.named(name)}: {lead}it {verb} {what} ({given}); {advice}"
         inside = self._inside_store(folder)
         return None if inside is None else f"{self.named(name)}: {inside}"
+
+    def unwritable(self, *names: str) -> str | None:
+        """Why one of the folders ``names`` cannot be written, or None: the folder, or the
+        nearest folder above it that exists (where it would be made), is on a read-only file
+        system or not writable by this user. Asked before any work: a paper folder found
+        read-only after the analysis failed the build with the site already replaced."""
+        for name in names:
+            there = self.path(name)
+            while not there.exists() and there != there.parent:
+                there = there.parent
+            if os.access(there, os.W_OK):
+                continue
+            try:
+                read_only = bool(os.statvfs(there).f_flag & os.ST_RDONLY)
+            except OSError:
+                read_only = False
+            what = "it" if there == self.path(name) else f"{there}, where it would be made,"
+            why = (f"{what} is on a read-only file system" if read_only else
+                   f"this user may not write {what.removesuffix(',')}")
+            return f"{self.named(name)}: {why}; make it writable, or choose a folder that is"
+        return None
 
     def cache_problem(self) -> str | None:
         """Why the render cache or the phantom cache may not be used as configured, or None:
@@ -300,8 +326,9 @@ class Config:
                   "site": "the site", "paper": "the paper folder",
                   "project": "the project folder", "configuration": "the configuration"}
 
-    def _clash(self, folder: Path, *names: str) -> tuple[str, str, Path] | None:
-        """The first of the named paths that ``folder`` is or holds, as (verb, what, path)."""
+    def _clash(self, folder: Path, *names: str) -> tuple[str, str, Path, str] | None:
+        """The first of the named paths that ``folder`` is or holds, as (verb, what, path,
+        name)."""
         for name in names:
             if name == "project":
                 path = self.root.resolve()
@@ -312,7 +339,7 @@ class Config:
             else:
                 path = self.path(name)
             if path == folder or folder in path.parents:
-                return ("is" if path == folder else "holds"), self._PROTECTED[name], path
+                return ("is" if path == folder else "holds"), self._PROTECTED[name], path, name
         return None
 
     def advice(self, lines: list[str]) -> list[str]:
@@ -339,8 +366,15 @@ class Config:
         """How an error names path ``name``: as the command line gave it (``--site /x``), or as
         the configuration sets it (``[paths] site = /x``)."""
         if name in self.paths_overridden:
-            return f"--{name.replace('_', '-')} {self.path(name)}"
-        return f"[paths] {name} = {self.path(name)}"
+            return f"{self.set_by(name)} {self.path(name)}"
+        return f"{self.set_by(name)} = {self.path(name)}"
+
+    def set_by(self, name: str) -> str:
+        """What set path ``name``: its option where the command line gave it (``--site``),
+        else its key (``[paths] site``)."""
+        if name in self.paths_overridden:
+            return f"--{name.replace('_', '-')}"
+        return f"[paths] {name}"
 
     def _inside_store(self, folder: Path) -> str | None:
         """Why an output folder (or the render cache) may not lie inside the results store, or
@@ -362,6 +396,11 @@ class Config:
         try:
             return load_catalog(self.path("catalog"))
         except CatalogError as exc:
+            if "catalog" not in self.paths_given and not self.path("catalog").exists() \
+                    and self.source is None:
+                # No sitegen.toml at all: the command line adds what to do about the folder.
+                raise CatalogError(f"{exc}; that is [paths] catalog's default (`sitegen new` "
+                                   "starts a project with a catalog of its own)") from None
             if "catalog" not in self.paths_given and not self.path("catalog").exists():
                 raise CatalogError(
                     f"{exc}; [paths] catalog is not set, so this is its default, the demo's "
@@ -386,7 +425,7 @@ class Config:
         from .render.stamp import STAMP_FILE
 
         paper = self.path("paper")
-        problem = self._own_folder_problem("paper", self._PAPER_CLASHES)
+        problem = self._own_folder_problem("paper", self._PAPER_CLASHES) or self.unwritable("paper")
         if problem is not None:
             return problem
         if paper.exists():
@@ -437,6 +476,9 @@ def _describe(tp: Any) -> str:
         return "a path (string)"
     if get_origin(tp) is tuple:
         return "a list of numbers" if get_args(tp)[0] is float else "a list of strings"
+    if get_origin(tp) is Literal:
+        choices = [repr(c) for c in get_args(tp)]
+        return ", ".join(choices[:-1]) + " or " + choices[-1] if len(choices) > 1 else choices[0]
     return str(tp)
 
 
@@ -461,6 +503,10 @@ def _coerce(tp: Any, value: Any) -> Any:
     elif tp is str:
         if isinstance(value, str):
             return value
+    elif get_origin(tp) is Literal:
+        # A choice of words: a value of another type is told the choices, not "a string".
+        if isinstance(value, str):
+            return value   # the dataclass's own check names a word it does not know
     elif tp is Path:
         if isinstance(value, str) and value:
             return Path(value)

@@ -30,7 +30,13 @@ class StoreError(SitegenError):
 
 
 class StoreBusyError(StoreError):
-    """Another sitegen build holds the results store (names its process)."""
+    """Another sitegen build holds the results store (names its process). ``lock`` is the lock
+    file it holds, ``reason`` the message without its advice (a waiting preview gives its own)."""
+
+    def __init__(self, message: str, *, lock: str | None = None, reason: str | None = None):
+        super().__init__(message)
+        self.lock = lock
+        self.reason = reason or message
 
 
 class AnalysisError(SitegenError):

@@ -283,6 +283,9 @@ def _open_root(url: str, storage_options: Mapping[str, Any] | None, timeout_s: f
         if not local.exists():
             raise CropReadError(f"{url}: no such crop (the folder does not exist"
                                 + (f": {local})" if str(local) != url else ")"))
+        if not local.is_dir():
+            raise CropReadError(f"{url}: no such crop (it is a file, not a crop's zarr folder"
+                                + (f": {local})" if str(local) != url else ")"))
         kwargs: dict[str, Any] = {}
     elif scheme in ("http", "https"):
         target, kwargs = url, {"storage_options": options} if options else {}

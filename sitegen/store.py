@@ -1028,9 +1028,10 @@ class Store:
             except BlockingIOError:
                 lock.seek(0)
                 holder = lock.read().strip() or "unknown"
-                raise StoreBusyError(f"{self.root}: another sitegen {what} is writing this store "
-                                 f"(process {holder}); wait for it to finish or use another "
-                                 "--results") from None
+                reason = (f"{self.root}: another sitegen {what} is writing this store "
+                          f"(process {holder})")
+                raise StoreBusyError(f"{reason}; wait for it to finish or use another --results",
+                                     lock=str(path), reason=reason) from None
             try:
                 lock.seek(0)
                 lock.truncate()
@@ -1046,6 +1047,20 @@ class Store:
                     with contextlib.suppress(OSError):
                         self.root.rmdir()
                 fcntl.flock(lock, fcntl.LOCK_UN)
+
+    @staticmethod
+    def lock_is_free(path: str | Path) -> bool:
+        """Whether no process holds the lock file ``path`` (:meth:`exclusive`'s): taken and let
+        go at once, to wait for a build without trying, and logging, the whole action again."""
+        try:
+            with open(path, "a+") as lock:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                fcntl.flock(lock, fcntl.LOCK_UN)
+        except BlockingIOError:
+            return False
+        except OSError:
+            return True   # gone with its store, or unreadable: the action says what is wrong
+        return True
 
     # -- housekeeping --------------------------------------------------------------------------
 

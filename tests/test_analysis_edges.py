@@ -486,6 +486,26 @@ def test_robust_rings_reach_the_pipeline():
                                rtol=1e-6, atol=1e-12)
 
 
+@pytest.mark.parametrize("voxel, grid", [
+    ((8.0, 8.0, 8.0), "the 16 nm working grid"),
+    ((32.0, 32.0, 32.0), "the crop's own 32 nm grid (coarser than the 16 nm working voxel)"),
+    ((32.0, 16.0, 16.0), "the crop's own 32 x 16 x 16 nm grid (coarser than the 16 nm working "
+                         "voxel)")])
+def test_an_empty_patch_names_the_grid_the_crop_was_analysed_on(voxel, grid):
+    """The ECS is one layer on the crop's face, so every ECS-facing face lies within the cap
+    trim: no patch. The error names the grid the crop was analysed on: a crop coarser than the
+    working voxel keeps its own (a 100 nm crop was said to fail 'on the 16 nm working grid')."""
+    from sitegen.errors import AnalysisError
+
+    cells = np.zeros((24, 24, 24), np.uint32)
+    cells[1:] = 5
+    ecs = np.zeros(cells.shape, bool)
+    ecs[0] = True
+    with pytest.raises(AnalysisError) as err:
+        analyze_crop(cells, ecs, voxel)
+    assert str(err.value).startswith(f"cell 5 has no ECS-facing membrane on {grid}: ")
+
+
 def test_a_cell_whose_ecs_vanishes_on_the_working_grid_is_one_clear_error():
     """A cell that touches the ECS in its native 8 nm voxels (one ECS voxel: the cell choice
     finds its faces), whose ECS is gone on the 16 nm working grid (a 2^3 block with one ECS

@@ -2796,6 +2796,26 @@ def test_a_crop_without_a_named_cell_keeps_its_fingerprint():
     assert freshness.suite_fingerprint(plain, cfg, "s") == freshness.suite_fingerprint(named, cfg, "s")
 
 
+@pytest.mark.parametrize("setting", ['scale = "s9"', 'ecs_classes = ["esc"]'])
+def test_a_setting_a_phantom_cannot_meet_fails_the_crop_and_keeps_its_cache(tmp_path, capsys,
+                                                                            setting):
+    """A [data] scale or ECS class that no phantom has is the settings' fault, not the cache's:
+    the crop fails once, saying so, and its cached phantom is not made again (it was, with a
+    message that blamed the cache, and failed the same way after)."""
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n"])
+    assert _build(cfg) == 0
+    made = {p: p.stat().st_mtime_ns for p in (tmp_path / "cache").rglob("*") if p.is_file()}
+    cfg.write_text(cfg.read_text() + f"[data]\n{setting}\n")
+    capsys.readouterr()
+    assert _build(cfg) == 2   # every crop failed
+    err = capsys.readouterr().err
+    assert "could not be read" not in err and "made again" not in err, err
+    assert "crop1: FAILED: " in err and "the cached phantom reads as it was made, and is " \
+        "kept: a phantom holds scale level s0 (and coarser) and the ECS class 'ecs'" in err, err
+    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "cache").rglob("*")
+            if p.is_file()} == made
+
+
 def test_a_damaged_cached_phantom_is_made_again(tmp_path, capsys):
     """read_crop: the phantom cache is sitegen's own copy of a recipe, so a chunk damaged on
     disk (overwritten with noise here) is not a failure of the crop: it is made again, once,

@@ -88,9 +88,11 @@ def test_an_unreachable_scheduler_is_one_clear_error(tmp_path):
     config = load_config(cfg)
     catalog = load_catalog(config.path("catalog"))
     address = f"tcp://127.0.0.1:{port}"
-    with pytest.raises(SitegenError, match=f"cannot reach the Dask scheduler at {address}"):
+    # The refused connection is told as such, at once: not after the Client's 30 s of retries.
+    with pytest.raises(SitegenError, match=f"cannot reach the Dask scheduler at {address}: "
+                                           r"nothing listens there \(connection refused\)"):
         build_mod.analyse_stale(config, catalog, list(catalog), Store(tmp_path / "results"),
-                                scheduler=address, connect_timeout_s=2)
+                                scheduler=address, connect_timeout_s=30)
     assert not (tmp_path / "results" / "membrane_topology_per_crop.csv").exists()
 
 

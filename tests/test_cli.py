@@ -270,6 +270,10 @@ def test_output_folders_that_are_not_theirs_are_refused(tmp_path, capsys):
     site = tmp_path / "site"
     assert main(["build", "--config", str(cfg), "--site", str(site), "--paper", str(site)]) == 2
     assert f"--paper {site}: it is the site" in capsys.readouterr().err
+    # The store moved onto the default site by --results: the message names the option too.
+    assert main(["build", "--config", str(cfg), "--results", str(site)]) == 2
+    assert f"it is the results store (--results {site}); choose a folder of its own" in \
+        capsys.readouterr().err
     pages = tmp_path / "pages"
     pages.mkdir()
     (pages / "index.md").write_text("mine")
@@ -278,6 +282,76 @@ def test_output_folders_that_are_not_theirs_are_refused(tmp_path, capsys):
     assert (pages / "index.md").read_text() == "mine" and len(list(pages.iterdir())) == 1
     assert main(["paper", "--config", str(cfg), "--paper", str(tmp_path)]) == 2
     assert "it holds the results store" in capsys.readouterr().err
+
+
+def test_a_refusal_of_the_file_system_names_the_folder_it_is_in_and_what_to_do(tmp_path, capsys):
+    """A read-only store, a full disk, a file in the way: one line that names the path, which
+    of the project's folders it is in (or on the way to) and the option that moves that folder,
+    in words rather than '[Errno 30] Read-only file system'. Root writes through a read-only
+    mode, so the errors a read-only mount gives are made here; the file in the way is real."""
+    import argparse
+    import errno
+
+    from sitegen.cli import os_error_text
+    from sitegen.config import load_config
+
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text('[paths]\nresults = "store"\n')
+    config = load_config(cfg)
+    build = argparse.Namespace(verb="build")
+    lock = tmp_path / "store" / ".build.lock"
+    assert os_error_text(OSError(errno.EROFS, "Read-only file system", str(lock)), config,
+                         build) == (f"{lock}, in the results store {tmp_path / 'store'}: the file "
+                                    "system is read-only; make it writable, or choose another "
+                                    "with [paths] results")
+    # Moved by its option, the option is named.
+    moved = config.with_paths(results=str(tmp_path / "other"))
+    assert os_error_text(OSError(errno.EROFS, "Read-only file system", str(tmp_path / "other")),
+                         moved, build) == (f"the results store {tmp_path / 'other'}: the file "
+                                           "system is read-only; make it writable, or choose "
+                                           "another with --results")
+    stamp = tmp_path / "paper" / "generated" / "sitegen-stamp.json"
+    assert os_error_text(OSError(errno.ENOSPC, "No space left on device", str(stamp)), config,
+                         build).endswith(": no space left on the device; free some space, or "
+                                         "choose another with [paths] paper")
+    elsewhere = tmp_path.parent / "elsewhere"
+    assert os_error_text(OSError(errno.EACCES, "Permission denied", str(elsewhere)), config,
+                         build) == f"{elsewhere}: permission denied; make it writable for this user"
+    # Without a path there is nothing to place: the system's words.
+    assert os_error_text(OSError(errno.EIO, "Input/output error"), config, build) == (
+        "[Errno 5] Input/output error")
+    # A file in the way of a new project's folder, for real.
+    (tmp_path / "notes.txt").write_text("mine")
+    assert main(["new", str(tmp_path / "notes.txt" / "study")]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == (f"sitegen new: error: the new project's folder "
+                           f"{tmp_path / 'notes.txt' / 'study'}: a part of the path is a file, not "
+                           "a folder; check the path")
+
+
+@pytest.mark.parametrize("verb", ["build", "paper"])
+def test_a_paper_folder_that_cannot_be_written_is_refused_before_any_work(tmp_path, capsys,
+                                                                           monkeypatch, verb):
+    """A paper folder on a read-only mount was found out after the analysis, with the site
+    already replaced: asked up front, one error names the folder (or the one it would be made
+    in) and nothing is analysed or written. os.access stands in for the mount (root writes
+    through a read-only mode)."""
+    import os
+
+    from sitegen import config as config_mod
+
+    cfg = tmp_path / "sitegen.toml"
+    cfg.write_text("")
+    locked = tmp_path / "paper"
+    locked.mkdir()
+    real = os.access
+    monkeypatch.setattr(config_mod.os, "access",
+                        lambda path, mode: False if Path(path) == locked else real(path, mode))
+    assert main([verb, "--config", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert (f"[paths] paper = {locked / 'generated'}: this user may not write {locked}, where "
+            "it would be made; make it writable, or choose a folder that is") in err, err
+    assert not (tmp_path / "results").exists() and not (tmp_path / "site").exists()
 
 
 @pytest.mark.parametrize("cache", ["phantom_cache", "render_cache"])
@@ -319,6 +393,11 @@ def test_a_run_without_a_config_says_which_defaults_it_uses(tmp_path, monkeypatc
     assert f"no sitegen.toml in {tmp_path}: using the built-in defaults" in err
     error = err.rstrip().splitlines()[-1]
     assert error.startswith("sitegen paper: error: ") and error.endswith(f" ({hint})"), error
+    # The default catalog missing: said once, without advice about a sitegen.toml there is not.
+    assert main(["build"]) == 2
+    error = capsys.readouterr().err.rstrip().splitlines()[-1]
+    assert "; that is [paths] catalog's default (`sitegen new` starts a project" in error, error
+    assert "in sitegen.toml" not in error and error.endswith(f" ({hint})"), error
     # check's one problem here gives that advice itself, and no closing note repeats it ...
     assert main(["check"]) == 1
     said = capsys.readouterr()

@@ -139,6 +139,10 @@ def test_bad_value(tmp_path):
     with pytest.raises(ConfigError, match=r"analysis\.protrusion_iterations must be 'published' or "
                                           r"'calibrated', got 'many'"):
         load_config(_cfg(tmp_path, '[analysis]\nprotrusion_iterations = "many"\n'))
+    # A count where a word is asked for is told the words too (it was "must be a string").
+    with pytest.raises(ConfigError, match=r"analysis\.protrusion_iterations must be 'published' or "
+                                          r"'calibrated', got 12$"):
+        load_config(_cfg(tmp_path, '[analysis]\nprotrusion_iterations = 12\n'))
 
 
 @pytest.mark.parametrize("key", ["published_url", "repo_url"])

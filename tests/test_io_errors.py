@@ -35,6 +35,12 @@ def test_a_folder_or_a_server_without_the_crop_group_says_what_is_missing_once(t
         open_crop(str(empty))
     assert str(info.value) == (f"{empty}: no such crop (no zarr group there: no zarr.json, "
                                ".zgroup or .zattrs in the folder)")
+    # A source that is a file is not called a folder.
+    script = tmp_path / "mk.py"
+    script.write_text("print('not a crop')\n")
+    with pytest.raises(CropReadError) as info:
+        open_crop(str(script))
+    assert str(info.value) == f"{script}: no such crop (it is a file, not a crop's zarr folder)"
     folder, base = http_root
     url = f"{base}/ds/ds.zarr/recon-1/labels/groundtruth/crop404"
     with pytest.raises(CropReadError) as info:

@@ -76,6 +76,19 @@ def test_new_writes_into_this_folder_by_default(tmp_path, monkeypatch, capsys):
     assert "next, `sitegen build` analyses" in capsys.readouterr().err
 
 
+def test_new_says_where_it_wrote_a_folder_given_with_a_tilde(tmp_path, monkeypatch, capsys):
+    """'~/my-study' quoted (so that the shell leaves the ~): the project goes into $HOME, and
+    the next step's cd is to that folder, not to a './~/my-study' that does not exist."""
+    home, here = tmp_path / "home", tmp_path / "here"
+    home.mkdir()
+    here.mkdir()
+    monkeypatch.setenv("HOME", str(home))
+    monkeypatch.chdir(here)
+    assert main(["new", "~/my-study"]) == 0
+    assert (home / "my-study" / "sitegen.toml").is_file() and not (here / "~").exists()
+    assert f"next, `cd {home / 'my-study'} && " in capsys.readouterr().err
+
+
 def test_new_names_the_command_as_it_was_called(tmp_path, monkeypatch, capsys):
     """The quick start installs the console script into .venv/bin, which is not on PATH: the
     next step names it by its path there, `sitegen` only where PATH finds that same script,

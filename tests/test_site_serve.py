@@ -282,8 +282,11 @@ def test_a_first_build_that_finds_another_build_writing_the_store_waits_for_it(t
         daemon=True)
     thread.start()
     try:
-        assert _wait_for(lambda: len(tries) >= 5, timeout_s=20)   # tried again and again
-        assert (ready, result, calls) == ([], [], [])
+        assert _wait_for(lambda: len(tries) == 1, timeout_s=20)
+        # Refused once, it waits on the store's lock: not trying the build again each poll,
+        # which said the build's first lines (the catalog's, the store's) every time.
+        time.sleep(0.6)
+        assert (len(tries), ready, result, calls) == (1, [], [], [])
         release.set()
         other.join(timeout=10)
         assert _wait_for(lambda: bool(ready) or bool(result), timeout_s=20)
@@ -293,10 +296,12 @@ def test_a_first_build_that_finds_another_build_writing_the_store_waits_for_it(t
         release.set()
         stop.set()
         thread.join(timeout=30)
-    assert result == [0] and calls == [1]
+    assert result == [0] and calls == [1] and len(tries) == 2
     err = capsys.readouterr().err
     assert err.count("another sitegen build is writing this store") == 1, err
     assert "serve builds the site once it has finished" in err, err
+    # Its own advice, not the build's ("wait for it to finish or use another --results").
+    assert "use another --results" not in err, err
     assert "the first build failed" not in err, err
 
 
@@ -369,9 +374,6 @@ def test_the_serve_verb_waits_for_a_build_that_holds_the_store_then_serves(tmp_p
 
     def build(config, **kwargs):   # takes the store as the real build does
         tries.append(1)
-        if len(tries) == 3:        # the other build finishes after two refusals
-            release.set()
-            other.join(timeout=10)
         with Store(config.path("results")).exclusive():
             seen.append("build")
         return 0
@@ -379,11 +381,13 @@ def test_the_serve_verb_waits_for_a_build_that_holds_the_store_then_serves(tmp_p
     monkeypatch.setattr(build_mod, "build", build)
     monkeypatch.setattr(serve_mod, "serve", lambda config, port, **k: seen.append("serve") or 0)
     _, release, other = _held_store(store)
+    threading.Timer(1.5, release.set).start()   # the other build finishes
     try:
         assert main(["serve", "--config", str(tmp_path / "sitegen.toml"), "--port", "0"]) == 0
     finally:
         release.set()
-    assert seen == ["build", "serve"] and len(tries) == 3
+    # Refused once, then it waited on the lock, and tried once more when that was free.
+    assert seen == ["build", "serve"] and len(tries) == 2
     err = capsys.readouterr().err
     assert err.count("another sitegen build is writing this store") == 1, err
     assert "serve brings the store up to date and builds the site once it has finished" in err

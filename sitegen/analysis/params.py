@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 
 from dataclasses import dataclass, field, fields
-from typing import Any
+from typing import Any, Literal
 
 #: The most random-walk steps the protrusion smoothing may ask for (the study's values ask about
 #: 12, with h the mesh's mean edge length of about 17 nm; 14 with h the 16 nm working voxel).
@@ -59,7 +59,7 @@ class Params:
     protrusion_lambda: float = _doc(
         "Step of the random-walk Laplacian smoothing v <- v - lambda D^-1 L v.", default=0.5
     )
-    protrusion_iterations: str = _doc(
+    protrusion_iterations: Literal["published", "calibrated"] = _doc(
         "How many smoothing iterations: 'published' uses N = round(sigma_d^2 / (2 h^2 lambda)) "
         "(h the mean edge length), which smooths at an effective scale well below sigma_d; "
         "'calibrated' uses the count whose measured attenuation matches a Gaussian of sigma_d.",

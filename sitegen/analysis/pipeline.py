@@ -180,6 +180,18 @@ def _calibrated_sign(params: Params) -> float:
     return float(_curv.calibrate_sign(params))
 
 
+def _grid_words(voxel_nm, params: Params) -> str:
+    """The grid a crop was analysed on, as an error names it: "16 nm working grid", or, for a
+    crop coarser than the working voxel (kept at its own edge on those axes), "crop's own
+    100 nm grid" ("32 x 16 x 16 nm" where its edges differ)."""
+    edges = [float(v) for v in voxel_nm]
+    if all(math.isclose(v, params.working_voxel_nm, rel_tol=1e-9) for v in edges):
+        return f"{params.working_voxel_nm:g} nm working grid"
+    size = (f"{edges[0]:g}" if len(set(edges)) == 1 else " x ".join(f"{v:g}" for v in edges))
+    return (f"crop's own {size} nm grid (coarser than the {params.working_voxel_nm:g} nm "
+            "working voxel)")
+
+
 def analyze_crop(
     cells, ecs, voxel_size_nm, *, offset_nm=(0.0, 0.0, 0.0), cell_id: int | None = None,
     params: Params | None = None,
@@ -243,8 +255,8 @@ def analyze_crop(
     mask, origin = cell_mask_on_grid(cells, cid, grid, params.downsample_threshold)
     if not mask.any():
         raise AnalysisError(
-            f"cell {cid} vanishes on the {params.working_voxel_nm:g} nm working grid "
-            f"(smaller than half a working voxel everywhere)"
+            f"cell {cid} vanishes on the {_grid_words(grid.voxel_size_nm, params)} "
+            f"(smaller than half a voxel of it everywhere)"
         )
     vox = np.asarray(grid.voxel_size_nm, float)
     lap("grid")
@@ -312,10 +324,10 @@ def analyze_crop(
         n_ecs = int(np.count_nonzero(grid.ecs))
         why = ("no ECS voxel is left on that grid: ECS thinner than half a working voxel "
                "vanishes when the crop is brought to it" if n_ecs == 0
-               else f"the ECS holds {n_ecs} working voxel(s)")
+               else f"the ECS holds {n_ecs} voxel(s) of that grid")
         raise AnalysisError(
-            f"cell {cid} has no ECS-facing membrane on the {params.working_voxel_nm:g} nm working "
-            f"grid: none of its {len(faces)} surface faces has an ECS voxel within "
+            f"cell {cid} has no ECS-facing membrane on the {_grid_words(vox, params)}: "
+            f"none of its {len(faces)} surface faces has an ECS voxel within "
             f"{params.ecs_facing_radius_vox:g} voxel(s) farther than {params.cap_trim_vox:g} "
             f"voxels from the volume's faces ({why})")
     lap("patch")

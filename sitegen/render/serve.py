@@ -29,6 +29,7 @@ from typing import Callable, Iterable
 
 from sitegen.console import log, python_warnings_logged, warnings_logged, warnings_since
 from sitegen.errors import SitegenError, StoreBusyError
+from sitegen.store import Store
 
 __all__ = ["serve", "watched_paths", "snapshot", "default_builder", "inject_live_reload", "LiveState",
            "once_the_store_is_free"]
@@ -54,10 +55,15 @@ def once_the_store_is_free(action: Callable[[], None], *, then: str,
             return True
         except StoreBusyError as exc:
             if not told:
-                log(f"sitegen serve: {exc}; serve {then} once it has finished")
+                log(f"sitegen serve: {exc.reason}; serve {then} once it has finished")
                 told = True
-        if stop.wait(poll_s):
-            return False
+            # Wait on the lock itself: trying the action again each second said its first
+            # lines (the catalog's and the store's) every time.
+            while True:
+                if stop.wait(poll_s):
+                    return False
+                if exc.lock is None or Store.lock_is_free(exc.lock):
+                    break
 
 
 def watched_paths(config) -> list[Path]:

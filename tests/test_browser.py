@@ -12,6 +12,8 @@ import functools
 import http.server
 import io
 import math
+import re
+import subprocess
 import sys
 import threading
 from pathlib import Path
@@ -349,11 +351,12 @@ def test_viewer_shows_coloured_mesh_and_channel_switch_changes_it(server, page, 
     print(f"\nviewer {curvature.shape[1]}x{curvature.shape[0]}: coloured "
           f"{_saturated(curvature) / area:.3f} of the pixels, changed from the poster {changed:.3f}; "
           f"nearest RdBu_r {rdbu}, nearest viridis {viridis}")
-    # Bounds well under what was measured (coloured 0.056, changed 0.115 of the pixels: the poster
-    # is drawn with the viewer's camera, so only its shading differs from the unlit view), so
-    # another crop or renderer version passes, while a blank, grey or poster-only viewer (0) fails.
+    # Bounds well under what was measured (coloured 0.056, changed 0.054 of the pixels: the
+    # poster is drawn with the viewer's camera, so only its light shading differs from the unlit
+    # view; 0.115 when it shaded down to 55 %), so another crop or renderer version passes, while
+    # a blank, grey or poster-only viewer (0) fails.
     assert _saturated(curvature) > 0.02 * area, "no coloured mesh pixels in the viewer"
-    assert changed > 0.05, "the viewer still shows the poster"
+    assert changed > 0.02, "the viewer still shows the poster"
     assert viewer.evaluate("v => !v.shadowRoot.querySelector('.slot.poster').classList.contains('show')")
     # Curvature is RdBu_r: at least 90 % of the classified pixels (measured 100 %); the rest allows
     # for silhouette blends that happen to fall nearer viridis.
@@ -657,6 +660,19 @@ def test_a_dark_system_gets_dark_pages_that_pass_axe_and_print_light(kind, serve
     printed = page.evaluate("""() => [getComputedStyle(document.body).backgroundColor,
                                      getComputedStyle(document.body).color]""")
     assert luminance(printed[0]) > 0.9 and luminance(printed[1]) < 0.2, printed
+    # The shadows that say a table has more to see, beside its label kept in view and at its
+    # scrolling edge, are light on the dark ground: black ones did not show at all.
+    page.emulate_media(media="screen", color_scheme="dark")
+    page.goto(f"{server}/{kind}/{REPO}/results.html", wait_until="load")
+    shadows = page.evaluate("""() => { const box = document.querySelector('.table-scroll');
+        const cell = box.querySelector('tbody .key-first, tbody td:first-child');
+        const colour = s => s.match(/rgba?\\([^)]*\\)/g);
+        return [colour(getComputedStyle(cell).boxShadow)[0],
+                colour(getComputedStyle(box).backgroundImage).slice(-4)]; }""")
+    ground = luminance(page.evaluate("getComputedStyle(document.body).backgroundColor"))
+    edge, scroll = shadows
+    assert luminance(edge) > ground + 0.5, shadows
+    assert any(luminance(c) > ground + 0.5 for c in scroll), shadows
     assert page.watch.errors == []
 
 
@@ -671,14 +687,17 @@ def _merged_table_styles(page) -> dict[str, list[str]]:
     }""")
 
 
-@pytest.mark.parametrize("name", ["index", "methods", "results", "figures", "gallery"])
-def test_pages_fit_a_phone_screen(server, page, name):
+@pytest.mark.parametrize("kind, name", [
+    *(("demo", n) for n in ("index", "methods", "results", "figures", "gallery")),
+    ("study", "results"), ("study", "suite")])
+def test_pages_fit_a_phone_screen(server, page, kind, name):
     """At a small phone's 360 px no page is wider than the screen: wide tables scroll inside
     their own box (the results tables keep their first column in view), figures shrink to fit,
     and a reference's long DOI or URL breaks (Methods was 383 px wide at 375), with the column
-    definitions open as well."""
+    definitions open as well. The study's Results marks its median gaps at the grid's floor,
+    whose visually hidden words were laid out outside the table's scroll (629 px at 375)."""
     page.set_viewport_size({"width": 360, "height": 800})
-    page.goto(f"{server}/demo/{REPO}/{name}.html", wait_until="load")
+    page.goto(f"{server}/{kind}/{REPO}/{name}.html", wait_until="load")
     width = page.evaluate("() => document.documentElement.scrollWidth")
     print(f"\n{name}: document {width} px wide at a 360 px viewport")
     assert width <= 360
@@ -688,7 +707,7 @@ def test_pages_fit_a_phone_screen(server, page, name):
                            " all.forEach(d => { d.open = true; }); return all.length; }")
     width = page.evaluate("() => document.documentElement.scrollWidth")
     assert width <= 360, f"{width} px with {opened} disclosures open"
-    if name == "results":
+    if name == "results" and kind == "demo":
         # A table keyed by several columns shows their merged label instead, and keeps it in
         # view; the separate key columns are hidden (on a wide screen it is the other way).
         assert _merged_table_styles(page) == {"label": ["table-cell", "sticky"],
@@ -1084,13 +1103,15 @@ def test_show_3d_from_the_keyboard_leaves_the_focus_on_the_model_and_the_arrows_
     assert page.watch.errors == []
 
 
-def test_printed_results_keep_every_column_and_the_definitions(server, page):
+@pytest.mark.parametrize("name", ["results", "suite"])
+def test_printed_results_keep_every_column_and_the_definitions(server, page, name):
     """On paper nothing scrolls: printed at an A4 page's width (print media), no table of the
-    study's Results is wider than its box (so no column is cut off, as the outlier table's
-    reason column and the per-tissue bd-clip were), the column definitions are shown though
-    closed, and the navigation (the site's and the page's list of sections) is left out."""
+    study's Results or wider suite is wider than its box (so no column is cut off, as the
+    outlier table's reason column and the per-tissue bd-clip were, and the suite's q and
+    direction columns), the column definitions are shown though closed, and the navigation
+    (the site's and the page's list of sections) is left out."""
     page.set_viewport_size({"width": 794, "height": 1123})  # A4 at 96 px per inch
-    page.goto(f"{server}/study/{REPO}/results.html", wait_until="load")
+    page.goto(f"{server}/study/{REPO}/{name}.html", wait_until="load")
     page.emulate_media(media="print")
     clipped = page.evaluate("""() => [...document.querySelectorAll('.table-scroll')]
         .filter(box => box.scrollWidth > box.clientWidth + 1)
@@ -1108,6 +1129,31 @@ def test_printed_results_keep_every_column_and_the_definitions(server, page):
     assert page.evaluate("""() => [...document.querySelectorAll('.table-scroll')]
         .some(box => box.scrollWidth > box.clientWidth + 1)""")
     assert not any(page.evaluate(shown))
+
+
+def test_a_printed_table_repeats_its_header_row_on_every_page(server, page, tmp_path):
+    """The every-crop table of the study's Results runs over several printed pages; each page
+    it goes on to starts with its column names again, as a printed table should (Chromium did
+    not repeat a header that holds the sort buttons, and page 18 began with crop1135's row).
+    Read back from the PDF the browser prints (pdftotext, as the LaTeX tests read theirs)."""
+    page.goto(f"{server}/study/{REPO}/results.html", wait_until="load")
+    pdf = tmp_path / "results.pdf"
+    page.pdf(path=str(pdf), format="A4")
+    text = subprocess.run(["pdftotext", "-layout", str(pdf), "-"], check=True,
+                          capture_output=True, text=True).stdout
+    printed = [p.strip().splitlines() for p in text.split("\f") if p.strip()]
+    # The pages the table goes on to: those after its caption's that hold its rows.
+    first = next(i for i, lines in enumerate(printed)
+                 if any(x.startswith("One row per crop") for x in lines))
+    row = re.compile(r"^crop\d+\s+(Cortex|Heart|Kidney|Liver)\b")
+    later = []
+    for lines in printed[first + 1:]:
+        if not any(row.match(x) for x in lines):
+            break
+        later.append(lines[0])
+    assert later, "the every-crop table fits one page: nothing to repeat"
+    header = re.compile(r"^crop\s+tissue\s+prep\b")
+    assert all(header.match(line) for line in later), later
 
 
 @pytest.mark.parametrize("name", ["results", "suite"])

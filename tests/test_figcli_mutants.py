@@ -441,8 +441,7 @@ def test_both_scopes_put_each_measure_in_the_same_place_and_say_which_one_lacks(
               for scope in ("native", "matched")}
     assert labels["native"] == labels["matched"] == [label for _, label in SUITE_PANEL]
     empty = drawn["suite_region_matched"].axes[0]
-    assert [t.get_text() for t in empty.texts] == ["not in this store\nmatched to one common "
-                                                   "voxel"]
+    assert [t.get_text() for t in empty.texts] == ["this store holds\nno such values"]
     assert _errorbars(empty) == {}
     assert all(_errorbars(ax) for ax in drawn["suite_region_matched"].axes[1:])
     assert figures["suite_region_matched"].alt.endswith(
@@ -726,8 +725,11 @@ def test_a_file_system_refusal_is_one_line_naming_the_path_and_exit_2(cfg, monke
 
     monkeypatch.setattr(sitegen.build, "build", full)
     assert main(["build", "--config", str(cfg)]) == 2
+    # In words, with what to do (cli.os_error_text); the path lies in none of the project's
+    # folders, so none is named.
     assert capsys.readouterr().err.strip().splitlines() == [
-        "sitegen build: error: [Errno 28] No space left on device: '/data/results/crop1.json'"]
+        "sitegen build: error: /data/results/crop1.json: no space left on the device; free some "
+        "space"]
 
 
 def test_only_a_run_without_any_configuration_warns_of_the_defaults(tmp_path, monkeypatch, calls,

@@ -14,6 +14,7 @@ from sitegen.render import latexmk, paper
 from sitegen.render.format import fmt
 from sitegen.render.latexmk import PAPER_DIR, compile_pdf
 from sitegen.render.paper import TABLE_FILES, render_paper
+from sitegen.stats import gap_floor_crops
 from sitegen.store import Store
 from test_paper_render import (_before_input, _compile_manuscript, _manuscript,
                                _pdf_words, _wrapper, needs_tex, needs_tex_fixture)  # noqa: F401
@@ -66,7 +67,8 @@ def test_the_per_crop_table_marks_the_outlier_candidates_and_says_what_the_mark_
               for line in rows if line.split("&")[0].endswith(paper.CANDIDATE_MARK)}
     assert marked == candidates
     # The caption's last words but one: the study's four crops at the gap floor add theirs.
-    assert paper.CANDIDATE_NOTE + paper.gap_floor_caption("16") + "}" in tex
+    assert paper.CANDIDATE_NOTE + paper.gap_floor_caption(
+        gap_floor_crops(store.read_per_crop(), 16.0), 16.0) + "}" in tex
 
     def flat(per_crop):
         per_crop["abs_curvature_p50_nm-1"] = 0.003

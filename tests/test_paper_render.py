@@ -197,7 +197,7 @@ def test_methods_compile_on_the_study(rendered):
     assert "thedensitiesofthecropsimportedherearethestudy'sown" in words.replace("’", "'")
     # Region groups qualify for the suite's table: it is placed, and the text refers to it.
     assert "\\SitegenSuiteRegionRowstrue" in (config.path("paper") / NUMBERS_FILE).read_text()
-    assert re.search(r"permutationp-value\(Table\d+\)", words)
+    assert re.search(r"permutationp-value\(seeTable\d+\)", words)
     assert "Thewidermetricsuiteperregiongroupwithatleast" in words.replace("’", "'")
     assert "Theanalysiscovers55crops" in words
     # How many tissue-preparation groups were cut from one volume each, counted here from the
@@ -386,7 +386,7 @@ def test_methods_compile_on_a_small_demo_store(tmp_path):
     # Two liver crops: no kidney tubule to spell out.
     assert "\\SitegenTubuleGroupsfalse" in (config.path("paper") / NUMBERS_FILE).read_text()
     assert "PCTandDCT" not in words
-    assert _has_words(words, "exactpermutationp-value(thecompanionsite)")
+    assert _has_words(words, "exactpermutationp-value(seethecompanionsite)")
     assert "??" not in words
     assert "Thewidermetricsuiteperregiongroupwithatleast" not in words.replace("’", "'")
     # The suite's table file is then a captionless tabular saying so (render_paper's empty
@@ -601,7 +601,7 @@ def test_the_section_drops_into_a_plain_article(tmp_path):
     # ECS-facing cell surface", found no break at \Large in this class: 2.9 pt over).
     assert "Overfull" not in log
     words = _pdf_words(pdf)
-    assert _has_words(words, "exactpermutationp-value(thecompanionsite)")
+    assert _has_words(words, "exactpermutationp-value(seethecompanionsite)")
     assert "Table1" in words and "Table2" in words
 
 
@@ -652,7 +652,7 @@ def test_a_two_column_manuscript_with_its_own_siunitx_settings_prints_the_tables
     assert f"was\u2212{value}here" in words
     # The longtable is left out (LaTeX stops on one in two columns), and the text points to the
     # site instead.
-    assert _has_words(words, "exactpermutationp-value(thecompanionsite)")
+    assert _has_words(words, "exactpermutationp-value(seethecompanionsite)")
     assert "Thewidermetricsuiteperregiongroup" not in words.replace("’", "'")
     # The wrapper's supplement, the per-crop longtable, is left out as well, and says so (the
     # log check above): neither its caption nor a crop's row prints.
@@ -884,7 +884,7 @@ def test_a_manuscript_in_multicols_gets_page_wide_tables_and_no_longtable(tmp_pa
         encoding="utf-8").count(r"\begin{SitegenTable}")
     assert log.count("SITEGEN-WIDE") == tables
     words = _pdf_words(pdf)
-    assert _has_words(words, "exactpermutationp-value(thecompanionsite)")
+    assert _has_words(words, "exactpermutationp-value(seethecompanionsite)")
     assert "Before:seethecompanionsite." in words and "After:seethecompanionsite." in words
     # The mean-curvature display in its narrow form, its cotangent weights on a line of their own.
     assert "wij=cotαij+cotβij," in words and "(cotαij+cotβij)(vi−vj)" not in words
@@ -1135,7 +1135,7 @@ def test_the_section_compiles_cleanly_on_a_store_without_the_suite(tmp_path):
     _assert_clean_log(pdf)
     words = _pdf_words(pdf)
     assert "??" not in words and "Consilienceofthetwogapmeasures" not in words
-    assert _has_words(words, "exactpermutationp-value(thecompanionsite)")
+    assert _has_words(words, "exactpermutationp-value(seethecompanionsite)")
 
 
 def test_numbers_tex_says_whether_the_suite_table_has_rows():

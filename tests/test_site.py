@@ -2067,8 +2067,8 @@ def test_a_crop_page_without_a_mesh_says_whose_colour_scale_its_row_keeps(study)
 @pytest.mark.parametrize("which", ["study", "demo"])
 def test_a_crop_page_shows_the_ecs_volume_fraction_once_or_says_which_is_which(which, request):
     """The per-crop table's ECS volume fraction and the wider suite's native one are the same
-    count where sitegen made both (the demo: every crop, fractions below 0.1 too, which the two
-    columns' kinds round differently), and are then shown once (in the suite's table); an
+    count where sitegen made both (the demo: every crop, fractions below 0.1 too), and are then
+    shown once (in the suite's table), each to three significant digits; an
     imported row (the study counted on its 16 nm grid) can differ, and is then labelled as the
     per-crop table's, so that a page never shows two different numbers under one name."""
     from sitegen.render.format import fmt
@@ -2080,8 +2080,14 @@ def test_a_crop_page_shows_the_ecs_volume_fraction_once_or_says_which_is_which(w
     for crop in per_crop.index:
         ours = fmt(per_crop.loc[crop, "ecs_frac"], "value")      # as the suite prints its own
         theirs = fmt(native.loc[crop, "ecs_fraction"], "value")
-        labels = [_text(th) for th in _parse(built.site / "crops" / f"{crop}.html").iter("th")
+        doc = _parse(built.site / "crops" / f"{crop}.html")
+        labels = [_text(th) for th in doc.iter("th")
                   if _text(th).startswith("ECS volume fraction")]
+        # Each number as the suite prints its own: 0.0477 beside 0.0479, not 0.048.
+        shown = {_text(tr.find("th")): _text(tr.find("td")) for tr in doc.iter("tr")
+                 if tr.find("th") is not None and tr.find("td") is not None}
+        if len(labels) == 2:
+            assert shown[labels[0]] == ours, (crop, shown[labels[0]])
         if ours == theirs:
             seen["same"] += 1
             assert labels == ["ECS volume fraction"], (crop, labels)
@@ -2096,7 +2102,7 @@ def test_a_crop_page_shows_the_ecs_volume_fraction_once_or_says_which_is_which(w
 
 
 @pytest.mark.parametrize("ours, theirs, shown", [
-    (0.0479, 0.0479, False),   # the same count below 0.1: 0.048 and 0.0479 by their own kinds
+    (0.0479, 0.0479, False),   # the same count below 0.1
     (0.778809, 0.778809, False),
     (0.646, 0.648, True),      # an imported row, counted on the study's working grid
     (0.0312, 0.0331, True),

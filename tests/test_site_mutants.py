@@ -10,6 +10,7 @@ specification or an independent computation, as each test says.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
 import json
 import re
@@ -32,6 +33,7 @@ from sitegen.render import site  # noqa: E402
 from sitegen.render import views  # noqa: E402
 from sitegen.render.format import MISSING, fmt  # noqa: E402
 from sitegen.render.gallery import CropAssets  # noqa: E402
+from sitegen.stats import gap_floor_crops  # noqa: E402
 from sitegen.store import Store  # noqa: E402
 
 
@@ -347,6 +349,37 @@ def test_the_gap_floor_note_is_only_for_crops_at_one_working_voxel(tmp_path):
                                               {"crop": "c2", "gap_p50_nm": 30.0}])))
     floor = g["gap_floor"]()
     assert (floor["at"], floor["n"], floor["voxel"], floor["next"]) == ("1", "2", "16", "22.6")
+
+
+def test_a_crop_at_its_own_coarser_floor_is_marked_with_its_own_floor(tmp_path):
+    """A crop analysed at its own 32 nm voxel cannot read below 32 nm: its 32 nm median is at
+    its floor and is marked, with its floor named, in the text, the table's note (only where the
+    table shows it) and its own cell's title; a 16 nm crop is marked at one working voxel."""
+    per_crop = _per_crop([
+        {"crop": "c1", "gap_p50_nm": 16.0, "working_voxel_nm": "16,16,16"},
+        {"crop": "c2", "gap_p50_nm": 32.0, "working_voxel_nm": "32,32,32", "tissue": "Cortex"},
+        {"crop": "c3", "gap_p50_nm": 32.0, "working_voxel_nm": "16,16,16"},
+        {"crop": "c4", "gap_p50_nm": 30.0, "working_voxel_nm": "16,16,16"}])
+    ctx = dataclasses.replace(_ctx(tmp_path, per_crop),
+                              gap_floor_crops=gap_floor_crops(per_crop, 16.0))
+    g, stash = _helpers(ctx)
+    floor = g["gap_floor"]()
+    assert (floor["at"], floor["n"], floor["own"]) == ("2", "4", [{"crop": "c2", "voxel": "32"}])
+    def fragment(markup):
+        return html5lib.parseFragment(stash.restore(str(markup)), namespaceHTMLElements=False)
+
+    doc = fragment(g["results_table"]("per_crop"))
+    titles = {td.find("span").text: td.find("span[@class='mark']").get("title")
+              for td in doc.iter("td") if "marked" in td.get("class", "")}
+    assert set(titles) == {"16.0", "32.0"}
+    own = "one working voxel (16 nm; 32 nm for c2, analysed at its own coarser voxel)"
+    assert own in titles["32.0"] and "one working voxel (16 nm), " in titles["16.0"]
+    notes = ["".join(p.itertext()) for p in doc.iter("p") if p.get("class") == "table-note"]
+    assert len(notes) == 1 and own in notes[0]
+    # The part of the table without c2 says nothing of its floor.
+    part = fragment(g["results_table"]("per_crop", tissue="Liver"))
+    notes = ["".join(p.itertext()) for p in part.iter("p") if p.get("class") == "table-note"]
+    assert len(notes) == 1 and "one working voxel (16 nm), " in notes[0]
 
 
 def test_the_groups_of_one_preparation_are_those_the_matched_table_leaves_out(tmp_path):

@@ -1022,3 +1022,50 @@ def test_rows_that_put_the_cut_at_and_strictly_below_one_value_contradict_each_o
     rows = [{"crop": "a", "fraction_flat": 0.6, "curvature_abs_median_per_nm": 2e-3},
             {"crop": "b", "fraction_flat": 0.4, "curvature_abs_median_per_nm": 2e-3}]
     assert flat_cut_bracket([pd.DataFrame(rows)]) is None
+
+
+def test_a_poster_shades_lightly_so_its_colours_stay_the_bars():
+    """A white sphere (H near 0 everywhere) drawn as a poster: its faces seen edge-on are its
+    darkest, and stay at or above SHADE_FLOOR (80 %) of white, far from the grey that says "no
+    value" (glb.NEUTRAL_SRGB, 55 %), which white faces reached when the shading went down to
+    55 %. Edge pixels blend with the background, so the darkest 0.5 % are left out."""
+    import io as _io
+
+    import trimesh
+    from matplotlib import image as mpimg
+
+    from sitegen.render.glb import NEUTRAL_SRGB
+    from sitegen.render.posters import BACKGROUND, SHADE_FLOOR, poster_png
+
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=500.0)
+    white = np.ones((len(sphere.vertices), 3))
+    png = mpimg.imread(_io.BytesIO(poster_png(sphere.vertices, sphere.faces, white)))[..., :3]
+    ground = np.array([int(BACKGROUND[i:i + 2], 16) / 255 for i in (1, 3, 5)])
+    mesh = png[np.abs(png - ground).max(axis=2) > 0.02]
+    assert len(mesh) > 0.2 * png.shape[0] * png.shape[1]
+    darkest = np.quantile(mesh.min(axis=1), 0.005)
+    print(f"\nposter of a white sphere: darkest 0.5 % quantile {darkest:.3f}")
+    assert darkest >= SHADE_FLOOR - 0.02
+    assert darkest - NEUTRAL_SRGB[0] > 0.2
+
+
+def test_the_outlier_tables_flagged_on_column_reads_as_the_cards_and_the_paper_say_it():
+    """The store's channel is H, d or both; the site's table prints '|H|', '|d|' and '|H| and
+    |d|', as the candidates' cards do and the paper's table does ($|H|$ and $|d|$); it
+    printed 'both'."""
+    frame = pd.DataFrame({
+        "crop": ["a", "b", "c"], "tissue": ["Liver"] * 3, "region_group": ["Lobule"] * 3,
+        "prep": ["Chemical"] * 3, "channel": ["both", "H", "d"],
+        "abs_curvature_p50_nm-1": [0.006] * 3, "H_ratio": [2.6] * 3, "group_median_H": [0.002] * 3,
+        "abs_deviation_p50_nm": [3.6] * 3, "d_ratio": [2.7] * 3, "group_median_d": [1.3] * 3,
+        "group_n": [6] * 3})
+    from sitegen.render import paper
+    from sitegen.render.views import table_view
+
+    view = table_view(frame, "outliers")
+    shown = {row["key"].split("|")[0] if "|" in row["key"] else row["key"]:
+             [c["text"] for c in row["cells"] if c["column"] == "channel"][0]
+             for row in view["rows"]}
+    assert sorted(shown.values()) == ["|H|", "|H| and |d|", "|d|"]
+    assert [paper._FLAGGED_ON[c] for c in ("both", "H", "d")] == [
+        "$|H|$ and $|d|$", "$|H|$", "$|d|$"]

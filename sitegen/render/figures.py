@@ -411,7 +411,9 @@ def _suite_panel(stats: pd.DataFrame, per_crop: pd.DataFrame, out_dir: Path,
             ax.tick_params(labelsize=8.5)
             ax.set_ylim(len(groups) - 0.5, -0.5)
             ax.set_xlabel(label, fontsize=9.5)
-            ax.text(0.5, 0.5, f"not in this store\n{where}", transform=ax.transAxes,
+            # The figure's title says where ("matched to one common voxel"), as the alt text
+            # does: "not in this store" over "matched to ..." read as one odd phrase.
+            ax.text(0.5, 0.5, "this store holds\nno such values", transform=ax.transAxes,
                     ha="center", va="center", fontsize=9.5, color="0.35")
             continue
         sub = regions[regions["column"] == column].assign(

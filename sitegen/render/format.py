@@ -97,7 +97,10 @@ COLUMN_KINDS: dict[str, str] = {
     "gap_bounded_frac": "fraction",
     "gap": "gap",
     "frac_": "fraction",
-    "ecs_frac": "fraction",
+    # The ECS volume fraction, to three significant digits as the suite's own count of it
+    # (ecs_fraction) beside it on a crop's page: 0.048 over 0.0479 read as one value rounded
+    # twice, where 0.0477 and 0.0479 are two counts (the page labels which is which).
+    "ecs_frac": "value",
     "ecs_facing_frac": "fraction",
     "n_": "count",
     "patch_faces": "count",

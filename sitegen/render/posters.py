@@ -35,6 +35,8 @@ BACKGROUND = "#f4f4f2"
 #: model-viewer's defaults, which the cards keep (no field-of-view, camera-orbit radius "auto").
 VIEWER_FOV_DEG = 30.0
 VIEWER_DISTANCE = 1.05
+#: The darkest a face is shaded (a face seen edge-on), as a share of its colour.
+SHADE_FLOOR = 0.8
 
 
 def poster_png(vertices_nm, faces, srgb_colors) -> bytes:
@@ -49,10 +51,14 @@ def poster_png(vertices_nm, faces, srgb_colors) -> bytes:
     # Perspective: image coordinates in units of half the image's height.
     screen = xyz[:, :2] / (depth[:, None] * np.tan(half_fov))
     order = np.argsort(-depth[tri].mean(axis=1))  # far first: the painter's algorithm
-    # Simple shading by the face normal's z component, so the shape reads in a still image.
+    # Light shading by the face normal's z component, so the shape reads in a still image, and
+    # light enough that a face keeps a colour of the bar's: shaded down to 55 %, the colours of a
+    # third of a mesh's pixels were on no colour bar (a brown for the bar's salmon), and a white
+    # face (H near 0) went to the grey that says "no value" (glb.NEUTRAL_SRGB). At 80 % at the
+    # least, white stays well lighter than that grey.
     normal = np.cross(xyz[tri[:, 1]] - xyz[tri[:, 0]], xyz[tri[:, 2]] - xyz[tri[:, 0]])
     length = np.linalg.norm(normal, axis=1)
-    shade = 0.55 + 0.45 * np.abs(normal[:, 2]) / np.maximum(length, 1e-12)
+    shade = SHADE_FLOOR + (1 - SHADE_FLOOR) * np.abs(normal[:, 2]) / np.maximum(length, 1e-12)
     colours = np.clip(face_rgb * shade[:, None], 0, 1)[order]
     polys = screen[tri[order]]
     w, h = POSTER_SIZE_PX

@@ -904,7 +904,8 @@ def _floor_quantities(per_crop: pd.DataFrame, params: Params) -> list[Quantity]:
         per_crop = per_crop.assign(gap_p50_nm=math.nan)
     table = gap_at_floor(per_crop, params.working_voxel_nm)
     return [_quantity("NCropsGapAtFloor", int(table["at_floor"].sum()), "count",
-                      "crops whose median gap is exactly one working voxel", "derived"),
+                      "crops whose median gap is exactly their grid's floor (one working voxel, or "
+                      "a coarser crop's own smallest edge)", "derived"),
             _quantity("NCropsWithGap", int(table["n_with_gap"].sum()), "count",
                       "crops with a median gap", "derived")]
 

@@ -221,6 +221,16 @@ def one_prep_group_crops(per_crop: pd.DataFrame) -> list[str]:
     return sorted(grouped.loc[preps == 1, "crop"])
 
 
+def one_prep_groups(per_crop: pd.DataFrame) -> list[dict[str, Any]]:
+    """The region groups of :func:`one_prep_group_crops`, one dict each (tissue, region_group,
+    prep, n: its crops), sorted by tissue and group: the site's Results and the paper's
+    region-matched caption name them, since that table leaves them out."""
+    lone = per_crop[per_crop["crop"].astype(str).isin(one_prep_group_crops(per_crop))]
+    return [{"tissue": str(tissue), "region_group": str(group),
+             "prep": str(sub["prep"].iloc[0]), "n": len(sub)}
+            for (tissue, group), sub in lone.groupby(["tissue", "region_group"], sort=True)]
+
+
 def overall_without_one_prep_groups(per_crop: pd.DataFrame) -> pd.DataFrame:
     """:func:`overall` without the crops of :func:`one_prep_group_crops`, for the tissues that
     have such a group only: how far those groups move their tissue's per-tissue rows (the

@@ -220,6 +220,17 @@ def test_methods_compile_on_the_study(rendered):
     assert f"Thetablesandstatisticswerecomputedwithsitegen{__version__}.Arrays" in words
     # Its region groups name the kidney's tubules, so the region-matched caption spells them out.
     assert "PCTandDCT:theproximalandthedistalconvolutedtubuleofthekidney." in words
+    # And it names the region groups it leaves out, those imaged with one preparation only, as
+    # the site's Results do: counted here from the study's catalog (Kidney's PCT base and brush
+    # border and Liver's Space of Disse, all Chemical).
+    grouped = pd.read_csv(STUDY_CATALOG).dropna(subset=["region_group"])
+    preps = grouped.groupby(["tissue", "region_group"])["prep"].agg(["nunique", "first", "size"])
+    lone = preps[preps["nunique"] == 1]
+    assert len(lone) == 3, lone
+    named = [f"{t}{g}({n}{p}crop{'' if n == 1 else 's'})".replace(" ", "")
+             for (t, g), p, n in zip(lone.index, lone["first"], lone["size"])]
+    assert _has_words(words, "Notinthistable,becausetheircropsareofonepreparationonly:"
+                      + ",".join(named[:-1]) + "and" + named[-1] + "."), named
     # The wrapper's supplement: the per-crop longtable, a row per crop of the store, over two
     # pages (its header repeated under "Table N, continued").
     assert "Membranetopologyofeverycrop,thevaluestheothertablessummarise" in words

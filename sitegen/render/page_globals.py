@@ -653,14 +653,11 @@ class PageGlobals:
     def one_prep_groups(self) -> list[dict[str, str]]:
         """Region groups whose crops are all of one preparation: the region-matched table leaves
         them out, so the page names them rather than let them vanish. Their crops are
-        :func:`sitegen.stats.one_prep_group_crops`, which the tables and figures use too."""
-        from sitegen.stats import one_prep_group_crops
+        :func:`sitegen.stats.one_prep_group_crops`, which the tables and figures use too (the
+        paper's region-matched caption names the same groups)."""
+        from sitegen.stats import one_prep_groups
 
-        per_crop = self.data.per_crop
-        lone = per_crop[per_crop["crop"].astype(str).isin(one_prep_group_crops(per_crop))]
-        return [{"tissue": str(tissue), "region_group": str(group),
-                 "prep": str(sub["prep"].iloc[0]), "n": len(sub)}
-                for (tissue, group), sub in lone.groupby(["tissue", "region_group"], sort=True)]
+        return one_prep_groups(self.data.per_crop)
 
     def _without_one_prep_groups(self) -> list[Markup]:
         r"""Per tissue with a region group imaged with one preparation only, its per-tissue

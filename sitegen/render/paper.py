@@ -54,7 +54,7 @@ from sitegen.render.urls import SITE_URL_ENV, site_url_from_env
 from sitegen.render.views import (cell_fraction_mirror, code_versions, empty_table_text,
                                   gap_floor_note, gap_floor_voxels, named_cells, names_tubules,
                                   suite_origin)
-from sitegen.stats import channels_concordant, gap_floor_crops
+from sitegen.stats import channels_concordant, gap_floor_crops, one_prep_groups
 from sitegen.store import Store, rows_changed_words, write_text_unless_same
 
 __all__ = ["render_paper", "table_cells", "Cell", "PaperError", "numbers_tex", "read_numbers",
@@ -796,6 +796,14 @@ def _named_list(named: Sequence[tuple[str, int]]) -> str:
                     r"\SitegenAnd{}")
 
 
+def _one_prep_list(groups: Sequence[Mapping[str, Any]]) -> str:
+    """'Kidney PCT base (1 Chemical crop) \\SitegenAnd{} Liver Space of Disse (3 Chemical
+    crops)', as the site's Results name them, catalog text escaped."""
+    return and_list([f"{escape_latex(g['tissue'])} {escape_latex(g['region_group'])} "
+                     f"({int(g['n'])} {escape_latex(g['prep'])} crop{'' if g['n'] == 1 else 's'})"
+                     for g in groups], r"\SitegenAnd{}")
+
+
 def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str = "",
                 ecs_has_bm: bool = False, calibrated_count: bool = False,
                 suite_imported: bool = False, suite_region_rows: bool = True,
@@ -803,7 +811,8 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
                 switches: bool = True, tubule_groups: bool = False,
                 cell_fraction_mirror: bool = False, suite_numbers: bool = False,
                 channels_concordant: bool = False,
-                named: Sequence[tuple[str, int]] = (), prefix: str = "",
+                named: Sequence[tuple[str, int]] = (),
+                one_prep: Sequence[Mapping[str, Any]] = (), prefix: str = "",
                 software: Mapping[str, Sequence[str]] | None = None) -> str:
     """The text of ``numbers.tex``: one ``\\newcommand`` per quantity, with its identity.
 
@@ -838,6 +847,9 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
     then; ``\\ifSitegenNamedCells`` when the catalog named the analysed cell of some crops
     (``named``, (crop, cell) pairs: :func:`sitegen.render.views.named_cells`), which
     ``\\SitegenNamedCells`` then lists ("crop2 (cell 7) and crop5 (cell 3)"), as the site's Methods do;
+    ``\\ifSitegenOnePrepGroups`` when some region groups were imaged with one preparation
+    only (``one_prep``: :func:`sitegen.stats.one_prep_groups`), which the region-matched table
+    leaves out and ``\\SitegenOnePrepGroups`` then names, as the site's Results do;
     ``\\ifSitegenSiteUrl`` when the published site's address is known
     (``site_url``, from ``$SITEGEN_SITE_URL`` as for the site's Neuroglancer links), which
     ``\\SitegenSiteUrl`` then holds, so the text can say where the companion site is. The methods section places its floats by these flags, never inside a
@@ -887,6 +899,9 @@ def numbers_tex(quantities: Sequence[Quantity], *, measured: bool, header: str =
             r"\SitegenNamedCellstrue" if named else r"\SitegenNamedCellsfalse",
             # \providecommand, as \SitegenSiteUrl: a text, not one of the store's numbers.
             r"\providecommand{\SitegenNamedCells}{" + _named_list(named) + "}",
+            r"\newif\ifSitegenOnePrepGroups",
+            r"\SitegenOnePrepGroupstrue" if one_prep else r"\SitegenOnePrepGroupsfalse",
+            r"\providecommand{\SitegenOnePrepGroups}{" + _one_prep_list(one_prep) + "}",
             *_SUITE_TABLE_REFERENCE, *_site_url_lines(site_url),
             *_software_lines(software or {})]
     elif prefix:
@@ -1100,6 +1115,7 @@ def render_paper(config: Config, store: Store, out_dir: Path | str) -> list[Path
         cell_fraction_mirror=_shown_fractions_mirror(store, parts),
         channels_concordant=channels_concordant(per_crop),
         named=named_cells(store.read_manifest(), [str(c) for c in per_crop["crop"]]),
+        one_prep=one_prep_groups(per_crop),
         site_url=site_url_from_env(), switches=not prefix, prefix=prefix,
         software=code_versions(per_crop, store.read_manifest()))))
     if suite_numbers:

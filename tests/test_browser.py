@@ -1178,6 +1178,51 @@ def test_the_study_tables_fit_a_1280_px_screen(server, page, name):
     assert short and all(n == 1 for n in short.values()), short
 
 
+@pytest.mark.parametrize("width", [360, 1280])
+def test_the_every_crop_table_says_a_crops_context_under_its_name_on_a_phone(
+        server, page, width, tmp_path_factory):
+    """On a phone the every-crop table's tissue, prep and region group are said under each
+    crop's name, their own columns hidden, so that the crop's first number is in view beside it
+    (it stood 385 px from the table's edge, past a 360 px screen's). A sort by the name still
+    sorts by the name alone. On a laptop, and on paper at any width, the columns stand and the
+    line under the name is not shown. Expected lines: the store's labels, joined here."""
+    per_crop = built_site("study", tmp_path_factory).store.read_per_crop()
+    labels = per_crop[["tissue", "prep", "region_group"]].fillna("").astype(str)
+    expected = {str(crop): " · ".join(x for x in row if x)
+                for crop, row in zip(per_crop["crop"], labels.itertuples(index=False))}
+    page.set_viewport_size({"width": width, "height": 800})
+    page.goto(f"{server}/study/{REPO}/results.html", wait_until="load")
+    table = page.locator('table[data-store-table="per_crop"]')
+    look = """t => {
+        const shown = e => e !== null && getComputedStyle(e).display !== 'none';
+        const box = t.parentElement.getBoundingClientRect();
+        return {lines: [...t.tBodies[0].rows].map(r => [r.dataset.key,
+                    shown(r.querySelector('.row-context'))
+                    ? r.querySelector('.row-context').textContent : null]),
+                columns: [...t.tHead.rows[0].cells].filter(shown).map(c => c.textContent.trim()),
+                number: t.querySelector('tbody td.num').getBoundingClientRect().right - box.left,
+                box: box.width}; }"""
+    seen = table.evaluate(look)
+    print(f"\n{width} px: first number ends {seen['number']:.0f} px into a "
+          f"{seen['box']:.0f} px box; columns {seen['columns'][:5]}")
+    if width == 360:
+        assert dict(seen["lines"]) == expected
+        assert not {"tissue", "prep", "region group"} & set(seen["columns"])
+        assert seen["number"] <= seen["box"]
+        table.get_by_role("columnheader", name="crop", exact=True).locator("button").click()
+        keys = table.locator("tbody tr").evaluate_all("rows => rows.map(r => r.dataset.key)")
+        assert keys == sorted(expected)
+    else:
+        assert all(line is None for _, line in seen["lines"])
+        assert seen["columns"][:4] == ["crop", "tissue", "prep", "region group"]
+    page.emulate_media(media="print")
+    page.set_viewport_size({"width": 360, "height": 800})
+    printed = table.evaluate(look)
+    assert all(line is None for _, line in printed["lines"])
+    assert printed["columns"][:4] == ["crop", "tissue", "prep", "region group"]
+    assert page.watch.errors == []
+
+
 @pytest.mark.parametrize("name", ["methods", "results", "suite"])
 def test_long_pages_list_their_sections(server, page, name):
     """Methods, Results and the wider suite open with a list of their sections, a navigation

@@ -2506,7 +2506,14 @@ def test_the_papers_per_crop_table_is_the_sites_every_crop_table(kind, tmp_path_
         assert paper_row[0].text.endswith(CANDIDATE_MARK) == badged, crop
         paper_row = [type(paper_row[0])(paper_row[0].text.removesuffix(CANDIDATE_MARK)),
                      *paper_row[1:]]
+        # The name's cell also says its tissue, prep and region group on a phone, whose
+        # screen hides their columns: the same texts as those columns.
+        (context,) = [_text(s) for s in key_cells[0].iter("span")
+                      if "row-context" in (s.get("class") or "").split()]
         keys = [" ".join(_unbadged(c).split()) for c in key_cells]
+        assert keys[0].endswith(" ".join(context.split())), crop
+        keys[0] = keys[0].removesuffix(" ".join(context.split())).strip()
+        assert context == " · ".join(k for k in keys[1:] if k), crop
         numbers = [(el.get("data-column"), _text(el)) for el in site_row.iter()
                    if el.get("data-column")]
         assert [c for c, _ in numbers] == list(SHOWN_COLUMNS["per_crop"][len(keys):]), crop

@@ -433,6 +433,25 @@ def table_view(frame: pd.DataFrame, table: str, view: str | None = None,
         # The merged label (a narrow screen's only key cell) links where its crop's name does.
         row["href"] = next((c["href"] for c in row["cells"][:n_keys] if c.get("href")), None)
         row["badge"] = next((c["badge"] for c in row["cells"][:n_keys] if c.get("badge")), None)
+    # The every-crop table's text columns after the crop's name (tissue, prep, region group)
+    # set the numbers a phone's width away: there they are said under the name instead
+    # ("Cortex · Chemical"), their own columns hidden, so that a crop's context and its
+    # numbers are seen together (site.css).
+    n_context = 0
+    if table == "per_crop" and n_keys == 1:
+        n_context = next((i for i, c in enumerate(columns) if not is_text_column(table, c)),
+                         len(columns)) - n_keys
+    for h in headers:
+        h["context"] = False
+    for h in headers[n_keys:n_keys + n_context]:
+        h["context"] = True
+    for row in rows:
+        shown = row["cells"][n_keys:n_keys + n_context]
+        for cell in row["cells"]:
+            cell["context"] = False
+        for cell in shown:
+            cell["context"] = True
+        row["context"] = " · ".join(str(c["text"]) for c in shown if str(c["text"]))
     merged = " · ".join(h["label"] for h in headers[:n_keys]) if n_keys > 1 else None
     # The download holds every column of the store's table, the shown ones and the rest (the
     # convex shares of the per-tissue tables, the bootstrap's method...): each is defined on the

@@ -260,6 +260,13 @@
   function sortKey(cell) {
     if (!cell) { return { text: "" }; }
     var text = cell.textContent.trim();
+    if (cell.querySelector(".row-context, .badge")) {
+      // A crop's name sorts by itself, not with what follows it in its cell: its badge, or
+      // on a phone its tissue and prep ("crop1Liver" came after "crop10Heart").
+      var name = cell.cloneNode(true);
+      name.querySelectorAll(".row-context, .badge").forEach(function (e) { e.remove(); });
+      text = name.textContent.trim();
+    }
     if (cell.classList.contains("num")) {
       var v = parseFloat(text.replace(/^</, ""));   // "<0.001" sorts as 0.001; "n/a" as NaN
       return { num: isNaN(v) ? null : v };

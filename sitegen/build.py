@@ -59,7 +59,7 @@ from .remote import (REMOTE_ERRORS, em_array, is_remote, metadata_record, server
                      unreachable_servers)
 from . import freshness, recording
 from .console import few, log
-from .store import json_plain
+from .store import MANIFEST_FILE, PER_CROP_FILE, json_plain
 
 __all__ = ["build", "locate", "read_crop", "analyze_entry", "analyse_stale", "aggregate"]
 
@@ -886,10 +886,10 @@ def measure(config: Config) -> int:
     if problem is None and config.path("results") in (config.path("site"), config.path("paper")):
         problem = (f"{config.named('results')}: that is the site or the paper "
                    "folder, not a results store")
-    if problem is None and not (config.path("results").is_dir()
-                                and any(config.path("results").iterdir())):
-        # The figures belong to a store's numbers: a mistyped --results would otherwise make a
-        # new store of one manifest, silently.
+    if problem is None and not any((config.path("results") / name).is_file()
+                                   for name in (PER_CROP_FILE, MANIFEST_FILE)):
+        # The figures belong to a store's numbers: a mistyped --results (a missing folder, an
+        # empty one, or any other folder) would otherwise get a manifest.json, silently.
         problem = (f"{config.named('results')}: no results store there; "
                    "`sitegen build` makes one, and `measure` adds its figures to a store that "
                    "is only rendered")

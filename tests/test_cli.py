@@ -482,10 +482,13 @@ def test_more_options_that_would_do_nothing_are_refused(tmp_path, capsys, argv):
 
 def test_measure_refuses_a_results_folder_that_holds_no_store(tmp_path, capsys):
     """A mistyped --results used to become a new store of one manifest.json, silently: measure
-    adds figures to a store, so a folder that is missing or empty is named instead."""
+    adds figures to a store, so a folder that is missing, empty or holds something else (no
+    per-crop table, no manifest) is named instead."""
     cfg = tmp_path / "sitegen.toml"
     cfg.write_text("")
-    for folder in (tmp_path / "no-such-store", tmp_path / "empty"):
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("not a store\n")
+    for folder in (tmp_path / "no-such-store", tmp_path / "empty", tmp_path / "other"):
         if folder.name == "empty":
             folder.mkdir()
         assert main(["measure", "--config", str(cfg), "--results", str(folder)]) == 2
@@ -493,6 +496,7 @@ def test_measure_refuses_a_results_folder_that_holds_no_store(tmp_path, capsys):
                 in capsys.readouterr().err)
     assert not (tmp_path / "no-such-store").exists()
     assert not any((tmp_path / "empty").iterdir())
+    assert [p.name for p in (tmp_path / "other").iterdir()] == ["notes.txt"]
 
 
 def test_a_path_given_on_the_command_line_is_named_as_it_was_given(tmp_path, capsys):

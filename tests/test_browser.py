@@ -1170,10 +1170,13 @@ def test_the_study_tables_fit_a_1280_px_screen(server, page, name):
                     .slice(0, 60) + ': ' + box.scrollWidth + ' > ' + box.clientWidth)""")
     assert wide == []
     # The lines a key's text is set on: one box per line of its text.
+    # A key's own text: not the every-crop table's line for a phone, hidden here.
     lines = page.evaluate("""() => [...document.querySelectorAll('tbody th.key')].map(k => {
         const r = document.createRange(); r.selectNodeContents(k);
         const tops = new Set([...r.getClientRects()].map(b => Math.round(b.top)));
-        return [k.textContent.trim(), tops.size]; })""")
+        const own = k.cloneNode(true);
+        own.querySelectorAll('.row-context').forEach(e => e.remove());
+        return [own.textContent.trim(), tops.size]; })""")
     short = {text: n for text, n in lines if len(text) <= 24}
     assert short and all(n == 1 for n in short.values()), short
 
@@ -1209,9 +1212,16 @@ def test_the_every_crop_table_says_a_crops_context_under_its_name_on_a_phone(
         assert dict(seen["lines"]) == expected
         assert not {"tissue", "prep", "region group"} & set(seen["columns"])
         assert seen["number"] <= seen["box"]
+        # The name sorts by itself, not with the line under it: two crops renamed here
+        # "zz" and "zz_a" sort in that order ("zzCortex · ..." came after "zz_aCortex · ...",
+        # "_" sorting before letters), after every "crop...".
+        first, second = list(expected)[:2]
+        table.evaluate("""(t, names) => names.forEach(([key, name]) =>
+            t.querySelector(`tr[data-key="${key}"] th.key-first a`).textContent = name)""",
+                       [[first, "zz"], [second, "zz_a"]])
         table.get_by_role("columnheader", name="crop", exact=True).locator("button").click()
         keys = table.locator("tbody tr").evaluate_all("rows => rows.map(r => r.dataset.key)")
-        assert keys == sorted(expected)
+        assert keys == sorted(set(expected) - {first, second}) + [first, second]
     else:
         assert all(line is None for _, line in seen["lines"])
         assert seen["columns"][:4] == ["crop", "tissue", "prep", "region group"]

@@ -262,7 +262,8 @@
     var text = cell.textContent.trim();
     if (cell.querySelector(".row-context, .badge")) {
       // A crop's name sorts by itself, not with what follows it in its cell: its badge, or
-      // on a phone its tissue and prep ("crop1Liver" came after "crop10Heart").
+      // on a phone its tissue and prep (a crop "liver" came after "liver_a", its text being
+      // "liverLiver · Chemical" and "_" sorting before letters).
       var name = cell.cloneNode(true);
       name.querySelectorAll(".row-context, .badge").forEach(function (e) { e.remove(); });
       text = name.textContent.trim();

@@ -22,7 +22,7 @@ from sitegen.analysis.patch import (dilate_on_mesh, ecs_facing_vertices, faces_w
                                     patch_faces)
 from sitegen.analysis.protrusion import (edge_adjacency, mean_edge_length, protrusion,
                                          smooth_random_walk, step_variance_nm2)
-from sitegen.analysis.select import ecs_interface_counts
+from sitegen.analysis.select import cell_ids_present, ecs_interface_counts
 from sitegen.analysis.summary import crop_stats, gap_colour_range
 from sitegen.analysis.surface import mesh_mask
 from test_analysis_select_patch import _brute_force_interface
@@ -48,6 +48,21 @@ def test_interface_counts_with_ids_beyond_the_histogram_table():
     counts = ecs_interface_counts(cells, ecs)
     assert min(counts) > (1 << 24)
     assert {k: v for k, v in counts.items() if v} == _brute_force_interface(cells, ecs)
+
+
+@pytest.mark.parametrize("offset", [0, (1 << 24) + 1000])
+def test_cell_ids_are_every_distinct_nonzero_id_whatever_the_runs(offset):
+    # cell_ids_present reads only the first voxel of each run of equal ids: crops of long runs,
+    # of single voxels and of one id, below and above 2^24 (the sort-based path), against unique.
+    rng = np.random.default_rng(11)
+    for shape, n_ids, run in (((9, 11, 7), 6, 1), ((4, 5, 64), 40, 9), ((3, 3, 3), 1, 1),
+                              ((2, 2, 2), 2, 8)):
+        small = np.repeat(rng.integers(0, n_ids + 1, size=-(-np.prod(shape) // run)), run)
+        small = small[:np.prod(shape)].reshape(shape)
+        cells = np.where(small > 0, small + offset, 0).astype(np.uint64)
+        expected = np.unique(cells)
+        np.testing.assert_array_equal(cell_ids_present(cells), expected[expected != 0])
+    assert len(cell_ids_present(np.zeros((3, 3, 3), np.uint32))) == 0
 
 
 # --------------------------------------------------------------------------------------------
@@ -484,6 +499,23 @@ def test_robust_rings_reach_the_pipeline():
     n = igl.per_vertex_normals(v, f, igl.PER_VERTEX_NORMALS_WEIGHTING_TYPE_AREA)
     np.testing.assert_allclose(res.curvature_robust, np.einsum("ij,ij->i", lv, n) / (2 * area),
                                rtol=1e-6, atol=1e-12)
+
+
+@pytest.mark.parametrize("rings", [4, 3])
+def test_the_pipelines_robust_channel_is_the_estimator_on_its_own(rings):
+    # The pipeline finds the ball's vertex pairs on a second thread before the rest of the
+    # estimator runs: the channel must be what robust_mean_curvature gives by itself, with the
+    # ball of `rings` median edges and the pooling the pipeline documents (vertices beyond sigma_d
+    # of the crop's faces). Same pairs, same order, same sums: equal to the bit.
+    ph = phantoms.make("sphere", radius_nm=200.0, voxel_nm=16.0, seed=1)
+    res = analyze_crop(ph.cells, ph.ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm,
+                       params=Params(robust_rings=rings))
+    v, f = res.vertices_nm, res.faces
+    extent = np.asarray(ph.cells.shape) * np.asarray(ph.voxel_size_nm)
+    pooled = wall_distance_nm(v, ph.offset_nm, extent) > Params().protrusion_sigma_nm
+    alone = curvature.robust_mean_curvature(v, f, rings=rings, pooled=pooled)
+    assert np.isfinite(alone).all()
+    np.testing.assert_array_equal(res.curvature_robust, alone)
 
 
 @pytest.mark.parametrize("voxel, grid", [

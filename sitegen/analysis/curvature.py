@@ -399,8 +399,25 @@ def median_edge_length(vertices_nm, faces) -> float:
 # The robust estimator
 
 
+def ball_pairs(vertices_nm, radius_nm: float) -> tuple[np.ndarray, np.ndarray]:
+    """Every unordered pair of vertices at most ``radius_nm`` apart, once: two index arrays.
+
+    Found in C by a KD-tree (far cheaper than powers of the adjacency matrix: 0.14 s against 0.7 s
+    for 4 rings on a 100k-vertex mesh). The two columns come back contiguous: the robust
+    estimator gathers and filters along millions of pairs, and strided columns made its stage
+    half again as slow (0.47 against 0.30 s on the benchmark's 74k-vertex mesh, with the same
+    pairs in the same order, so the same sums to the bit). The search releases the GIL, so the
+    pipeline runs it on a second thread while the published curvature is computed.
+    """
+    v = np.asarray(vertices_nm, dtype=np.float64)
+    a, b = np.ascontiguousarray(
+        cKDTree(v).query_pairs(float(radius_nm), output_type="ndarray").T)
+    return a, b
+
+
 def robust_mean_curvature(vertices_nm, faces, *, rings: int = 4, radius_nm: float | None = None,
-                          pooled=None, terms: CotanTerms | None = None):
+                          pooled=None, terms: CotanTerms | None = None,
+                          pairs: tuple[np.ndarray, np.ndarray] | None = None):
     """Signed mean curvature pooled over a ball of about ``rings`` mesh rings (1/nm).
 
     The area-weighted mean of the cotangent mean curvature over the surface within a ball of
@@ -441,6 +458,8 @@ def robust_mean_curvature(vertices_nm, faces, *, rings: int = 4, radius_nm: floa
         counts.
     terms : CotanTerms, optional
         :func:`cotan_terms` of this mesh, when already computed.
+    pairs : (a, b) index arrays, optional
+        :func:`ball_pairs` of these vertices at this radius, when already found.
 
     Returns
     -------
@@ -466,16 +485,11 @@ def robust_mean_curvature(vertices_nm, faces, *, rings: int = 4, radius_nm: floa
     num = integrated.copy()
     den = area.copy()
     if radius > 0:
-        # Each unordered pair (i, j) once, found in C (far cheaper than powers of the adjacency
-        # matrix: 0.14 s against 0.7 s for 4 rings on a 100k-vertex mesh), and added both ways. A
-        # vertex left out of the pooling gives its neighbours a zero term, so no pair is dropped
-        # on its account and the pair list is filtered once, by the normals.
-        # The pair list's two columns and the normals' three are made contiguous first: every
-        # step below gathers or filters along millions of pairs, and strided columns made the
-        # stage half again as slow (0.47 against 0.30 s on the benchmark's 74k-vertex mesh,
-        # with the same pairs in the same order, so the same sums to the bit).
-        a, b = np.ascontiguousarray(
-            cKDTree(v).query_pairs(radius, output_type="ndarray").T)
+        # Each unordered pair (i, j) once (ball_pairs), added both ways. A vertex left out of the
+        # pooling gives its neighbours a zero term, so no pair is dropped on its account and the
+        # pair list is filtered once, by the normals, whose three columns are made contiguous
+        # first for the same reason as the pairs' (ball_pairs).
+        a, b = ball_pairs(v, radius) if pairs is None else pairs
         nz, ny, nx = np.ascontiguousarray(normal.T, dtype=np.float32)
         same_side = nz[a] * nz[b] + ny[a] * ny[b] + nx[a] * nx[b] > 0
         i, j = a[same_side], b[same_side]

@@ -272,18 +272,24 @@ def analyze_crop(
 
     sign = _calibrated_sign(params)
     lap("sign")
+    # The robust estimator's neighbour search needs only the vertices: it starts now, on the
+    # background thread (see below), and overlaps the published curvature as well.
+    radius = params.robust_rings * _curv.median_edge_length(verts, faces)
+    pairs = _background().submit(_curv.ball_pairs, verts, radius) if radius > 0 else None
     terms = _curv.cotan_terms(verts, faces)  # shared by both estimators and the normals
     normals = sign * terms.normal
     h_pub = sign * _curv.cotan_mean_curvature(verts, faces, terms=terms)
     lap("curvature")
     # The robust estimator is the longest mesh stage and shares nothing with protrusion, gap and
     # patch: run it on a second thread (its KD-tree search and numpy work release the GIL), so the
-    # two cores overlap it with those stages. "curvature_robust" then times only the wait.
+    # two cores overlap it with those stages. "curvature_robust" then times only the wait. The
+    # thread is one, so this job runs after the pair search above and waits on nothing.
     # Only vertices the curvature channel keeps (beyond sigma_d of the faces) are pooled.
     d_wall = wall_distance_nm(verts, offset, grid.extent_nm)
-    robust = _background().submit(_curv.robust_mean_curvature, verts, faces,
-                                  rings=params.robust_rings,
-                                  pooled=d_wall > params.protrusion_sigma_nm, terms=terms)
+    robust = _background().submit(
+        lambda: _curv.robust_mean_curvature(
+            verts, faces, radius_nm=radius, pooled=d_wall > params.protrusion_sigma_nm,
+            terms=terms, pairs=None if pairs is None else pairs.result()))
 
     adjacency = edge_adjacency(faces, len(verts))
     efficiency = 1.0

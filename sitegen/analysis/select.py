@@ -20,9 +20,12 @@ _BINCOUNT_MAX_ID = 1 << 24
 def cell_ids_present(cells: np.ndarray) -> np.ndarray:
     """Sorted distinct non-zero ids of ``cells`` ((Z, Y, X) integer array, 0 = no cell).
 
-    While the largest id is small enough, a table of "seen" flags indexed by id is filled in one
-    scattered write, about ten times faster than ``unique`` (a sort) or ``bincount`` (which
-    converts the whole crop to intp first) on a 256^3 crop.
+    Neighbouring voxels mostly hold the same id, so only the first voxel of each run of equal ids
+    along the flat array is read: one comparison of the crop with itself shifted by a voxel finds
+    the runs (about 3 % of a tissue crop's voxels), and a table of "seen" flags indexed by id is
+    filled from their ids alone. On the benchmark's 256^3 crop this takes 35 ms, against 90 ms for
+    flagging every voxel and more for ``unique`` (a sort) or ``bincount`` (which converts the
+    whole crop to intp first).
     """
     flat = np.ascontiguousarray(cells).reshape(-1)
     if not flat.size:
@@ -30,12 +33,13 @@ def cell_ids_present(cells: np.ndarray) -> np.ndarray:
     top = int(flat.max())
     if top == 0:
         return np.zeros(0, dtype=np.int64)
+    starts = flat[np.concatenate(([0], np.flatnonzero(flat[1:] != flat[:-1]) + 1))]
     if top < _BINCOUNT_MAX_ID:
         seen = np.zeros(top + 1, bool)
-        seen[flat] = True
+        seen[starts] = True
         ids = np.flatnonzero(seen)
     else:
-        ids = np.unique(flat)
+        ids = np.unique(starts)
     return ids[ids != 0].astype(np.int64)
 
 

@@ -489,6 +489,15 @@ def test_the_wider_suite_follows_each_crop_through_the_store(tmp_path, capsys):
     # So would region groups 'Apical' and 'apical'.
     (("Kidney", "Kidney"), "apical|Apical", "row 3 (crop2): field 'region_group': 'Apical' and "
                                             "'apical' (row 2) read alike in the paper's macros"),
+    # And, across the fields, tissue 'Liver' with group 'Zone A' and tissue 'LiverZone' with
+    # group 'A': both groups' macros start \LiverZoneA.
+    (("Liver", "LiverZone"), "Zone A|A",
+     "row 3 (crop2): tissue 'LiverZone' with region group 'A' and tissue 'Liver' with region "
+     "group 'Zone A' (row 2) read alike in the paper's macros (LiverZoneA...)"),
+    # And a tissue whose name is another tissue's with its group: 'LiverZone' (no group) and
+    # 'Liver' with 'Zone' share the stem \LiverZone.
+    (("Liver", "LiverZone"), "Zone|", "row 3 (crop2): tissue 'LiverZone' and tissue 'Liver' "
+                                      "with region group 'Zone' (row 2) read alike"),
 ])
 def test_catalog_labels_that_cannot_be_told_apart_stop_the_build_before_any_analysis(
         tmp_path, capsys, tissues, region, message):

@@ -214,8 +214,9 @@ def macro_word(label: str) -> str:
 
 def catalog_label_problem(entries: Iterable[Any]) -> str | None:
     """The first catalog label the paper could not name, or None: a tissue or region group with
-    no letter or digit, or two spellings of one field that give the same macro word ('Cortex'
-    and 'cortex'). Checked before any analysis, so that the paper cannot fail at the end of a
+    no letter or digit, two spellings of one field that give the same macro word ('Cortex'
+    and 'cortex'), or a tissue that reads as another tissue with its region group ('LiverZone'
+    against 'Liver' with 'Zone'). Checked before any analysis, so that the paper cannot fail at the end of a
     build; ``entries`` are catalog entries (``tissue``, ``region_group``, ``row``). One region
     group name in two tissues is allowed: the tables, the statistics and the macros key a
     region group by its tissue too (the suite's statistics name it "lateral (Kidney)")."""
@@ -235,6 +236,22 @@ def catalog_label_problem(entries: Iterable[Any]) -> str | None:
                 return (f"row {entry.row} ({entry.crop}): field {field_name!r}: {label!r} and "
                         f"{first[0]!r} (row {first[1]}) read alike in the paper's macros "
                         f"({word}); spell them the same or apart")
+    # Across the fields: a macro's name starts with its tissue's word, then its region group's
+    # for a group's row, so tissue 'LiverZone' and tissue 'Liver' with group 'Zone' would share
+    # every macro of that stem.
+    stems: dict[str, tuple[str, int]] = {}
+    for entry in entries:
+        tissue = macro_word(entry.tissue)
+        named = [(tissue, f"tissue {entry.tissue!r}")]
+        if entry.region_group:
+            named.append((tissue + macro_word(entry.region_group),
+                          f"tissue {entry.tissue!r} with region group {entry.region_group!r}"))
+        for stem, what in named:
+            first = stems.setdefault(stem, (what, entry.row))
+            if first[0] != what:
+                return (f"row {entry.row} ({entry.crop}): {what} and {first[0]} (row "
+                        f"{first[1]}) read alike in the paper's macros ({stem}...); spell "
+                        "them apart")
     return None
 
 

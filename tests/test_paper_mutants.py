@@ -95,8 +95,26 @@ class Table:
                         body.index(r"\end{longtable}")]
         else:
             rest = body[body.index(r"\midrule%") + len(r"\midrule%"):body.index(r"\bottomrule")]
-        self.rows = [_row_cells(piece.lstrip("%").strip())
-                     for piece in _ROW_END.split(rest) if piece.lstrip("%").strip()]
+        # A heading line (Column.heading: the suite's measure) spans the table in italics, after
+        # a little space, and "\\*" keeps it with the row below: it is kept as that row's
+        # heading, not as a row of its own.
+        self.rows: list[list[str]] = []
+        self.headings: list[str | None] = []
+        pending = None
+        for piece in _ROW_END.split(rest):
+            piece = piece.lstrip("*").lstrip("%").strip().removeprefix(r"\addlinespace[3pt]")
+            if not piece:
+                continue
+            found = _MULTICOLUMN.match(piece)
+            if (found and int(found.group(1)) == len(self.spec)
+                    and found.group(2).startswith(r"\textit{")):
+                assert pending is None, piece   # two headings over one row
+                pending = found.group(2)[len(r"\textit{"):-1]
+                continue
+            self.rows.append(_row_cells(piece))
+            self.headings.append(pending)
+            pending = None
+        assert pending is None, "a heading over no row"
 
 
 def _plain_number(text: str) -> bool:
@@ -330,8 +348,7 @@ _SUITE_FLUSH = [(prep, stat) for prep in ("Chemical", "Rapid HPF")
 
 
 def _suite_layout():
-    layout = [("", "measure", lambda r: None), ("", "region group", ("label", "group_value")),
-              ("", "$n$ Chem/HPF", _pair)]
+    layout = [("", "region group", ("label", "group_value")), ("", "$n$ Chem/HPF", _pair)]
     for prep, group in (("chem", "Chemical"), ("hpf", "Rapid HPF")):
         for part, header in (("median", "median"), ("ci_lo", "low"), ("ci_hi", "high")):
             layout.append((group, header, ("number", f"{prep}_{part}")))
@@ -340,14 +357,29 @@ def _suite_layout():
     return layout
 
 
+def _suite_measures(table: Table) -> list[str]:
+    """Each row's measure: the heading above it, or above the nearest row before it."""
+    out, current = [], None
+    for heading in table.headings:
+        current = heading if heading is not None else current
+        out.append(current)
+    return out
+
+
 def _check_suite(table: Table, frame: pd.DataFrame):
-    layout = _suite_layout()
-    measure = [r[0] for r in table.rows]
-    assert all(measure)
-    # The measure column's text is the suite's display label (checked elsewhere); here the rows.
-    table.rows = [[""] + r[1:] for r in table.rows]
-    layout[0] = ("", "measure", lambda r: "")
-    _check_layout(table, layout, frame, flush_right=_SUITE_FLUSH)
+    """The suite table's rows against ``frame``, cell by cell, and its measures: one heading
+    over each run of rows of one measure (a row starts a run where its store row's measure
+    differs from the row before's), reading the suite's display label as the paper sets it."""
+    from sitegen.render.paper import NATIVE_MARK, _measure_label
+    from sitegen.suite_stats import display_label
+
+    keys = [(str(c), str(lab)) for c, lab in zip(frame["column"], frame["label"])]
+    starts = [i == 0 or keys[i] != keys[i - 1] for i in range(len(keys))]
+    assert len(table.headings) == len(keys)
+    assert [h is not None for h in table.headings] == starts
+    measures = [m.removesuffix(NATIVE_MARK) for m in _suite_measures(table)]
+    assert measures == [_measure_label(display_label(c, lab)) for c, lab in keys]
+    _check_layout(table, _suite_layout(), frame, flush_right=_SUITE_FLUSH)
 
 
 def _suite_rows(store) -> pd.DataFrame:
@@ -375,7 +407,8 @@ def test_the_suite_table_shows_the_region_group_rows_with_each_prep_under_its_na
     # The study: its two volume fractions in each of its five region groups.
     assert native == 10 and set(rows["metric"].iloc[:native]) == {"volume_fraction"}
     table = _table(config, "suite_stats_matched")
-    assert [NATIVE_MARK in r[0] for r in table.rows] == [True] * native + [False] * len(regional)
+    assert [NATIVE_MARK in m for m in _suite_measures(table)] == \
+        [True] * native + [False] * len(regional)
     assert NATIVE_MARK + ": at each crop's native voxel" in (
         config.path("paper") / TABLE_FILES["suite_stats_matched"]).read_text(encoding="utf-8")
     _check_suite(table, rows)
@@ -503,7 +536,7 @@ def test_every_catalog_text_in_a_table_is_escaped_and_the_anatomy_column_wraps(s
     assert outliers.spec[j] == r">{\raggedright\arraybackslash}p{3.2cm}"
     assert outliers.rows[0][j] == r"near a \{sinusoid\} \textasciitilde{} 5 um\_x"
     table = _table(config, "suite_stats_matched")
-    assert table.rows and all(row[1].endswith(r" \& co\_1") for row in table.rows)
+    assert table.rows and all(row[0].endswith(r" \& co\_1") for row in table.rows)
 
 
 def test_an_effect_size_metric_outside_the_three_is_written_as_escaped_text(study):

@@ -112,8 +112,18 @@ def _body_rows(path):
         body = text.split(r"\endlastfoot%", 1)[1].split(r"\end{longtable}", 1)[0]
     else:
         body = text.split(r"\midrule%", 1)[1].split(r"\bottomrule", 1)[0]
-    rows = [r.strip().rstrip("%").strip() for r in body.split("\\\\")]
-    return [r.split("&") for r in rows if r]
+    rows, heading = [], None
+    for r in body.split("\\\\"):
+        # "\\*" ends a heading line (the suite's measure, across the table): it is the first
+        # cell of every row under it, as table_cells gives it.
+        r = r.strip().removeprefix("*").rstrip("%").strip()
+        found = re.fullmatch(r"(?:\\addlinespace\[3pt\])?\\multicolumn\{\d+\}\{l\}"
+                             r"\{\\textit\{(.*)\}\}", r.removeprefix("%\n").strip(), re.S)
+        if found:
+            heading = found.group(1)
+        elif r:
+            rows.append(([heading] if heading is not None else []) + r.split("&"))
+    return rows
 
 
 def test_numbers_tex_defines_every_quantity_as_formatted(rendered):
@@ -758,34 +768,35 @@ def test_the_header_tells_two_stores_of_one_project_apart(tmp_path):
 
 @needs_tex
 def test_a_text_too_narrow_for_the_suite_table_gets_a_warning_that_says_what_to_do(tmp_path):
-    """The suite's longtable measures itself where it is set: at 480 pt of text in the wrapper's
-    11 pt it overflows, and the log holds sitegen's warning with the table's width and the
-    text's, naming \\SitegenNoSuiteTable, not only an overfull box. In a 10 pt document its
-    fonts are smaller, and at 470 pt (US letter with 1 in margins) it fits: no warning, no
-    overfull table (a fixed 499 pt threshold once warned there)."""
+    """The suite's longtable measures itself where it is set: at 425 pt of text in the wrapper's
+    11 pt it overflows (the study's is 440 pt wide there), and the log holds sitegen's warning
+    with the table's width and the text's, naming \\SitegenNoSuiteTable, not only an overfull
+    box. In a 10 pt document its fonts are smaller (410 pt), and at 440 pt, where the per-crop
+    table (427 pt) fits too, it fits: no warning, no overfull table (a fixed threshold once
+    warned there)."""
     config, manuscript, _ = _manuscript(tmp_path)
     wrapper = _wrapper()
     assert r"\usepackage[margin=2cm]{geometry}" in wrapper
     (manuscript / "wrapper.tex").write_text(wrapper.replace(
-        r"\usepackage[margin=2cm]{geometry}", r"\usepackage[textwidth=480pt]{geometry}"),
+        r"\usepackage[margin=2cm]{geometry}", r"\usepackage[textwidth=425pt]{geometry}"),
         encoding="utf-8")
     pdf = compile_pdf(config.path("paper"), paper_dir=manuscript)
     # TeX folds log lines at 79 characters, so the two are compared without their spaces.
     log = "".join(pdf.with_suffix(".log").read_text(errors="replace").split())
     found = re.search(r"PackagesitegenWarning:thewidersuite'stableperregiongroupis"
-                      r"(\d+\.\d+)ptwide,andthetext480\.0pt:itrunsintothemargin\.", log)
+                      r"(\d+\.\d+)ptwide,andthetext425\.0pt:itrunsintothemargin\.", log)
     assert found, "no width warning"
-    assert 480 < float(found.group(1)) < 600
+    assert 425 < float(found.group(1)) < 480
     assert "define\\SitegenNoSuiteTablebeforeits\\input" in log
     # Unfolded (a fold adds no character), the message reads as a sentence: the width is
     # followed by a space (a \\space right after \\wd0 ended the box number and was eaten).
     unfolded = "".join(pdf.with_suffix(".log").read_text(errors="replace").splitlines())
-    assert f"is {found.group(1)}pt wide, and the text 480.0pt: it runs into the margin." in unfolded
-    # The same table in a 10 pt document at 470 pt of text: it fits.
+    assert f"is {found.group(1)}pt wide, and the text 425.0pt: it runs into the margin." in unfolded
+    # The same table in a 10 pt document at 440 pt of text: it fits.
     wrapper = wrapper.replace(r"\documentclass[11pt]{article}", r"\documentclass[10pt]{article}")
     assert r"\documentclass[10pt]{article}" in wrapper
     _compile_manuscript(config, manuscript, wrapper.replace(
-        r"\usepackage[margin=2cm]{geometry}", r"\usepackage[textwidth=470pt]{geometry}"))
+        r"\usepackage[margin=2cm]{geometry}", r"\usepackage[textwidth=440pt]{geometry}"))
 
 
 @needs_tex
@@ -998,11 +1009,15 @@ def test_the_suite_table_sets_the_flat_cuts_comparisons_in_math(rendered):
     (a less-or-equal sign, a minus), never as the site's ASCII '<=' or a hyphen for the minus."""
     config, _, _ = rendered
     table = (config.path("paper") / TABLE_FILES["suite_stats_matched"]).read_text(encoding="utf-8")
-    for label in (r"flat share, all cells ($|H| \le{}$ flat cut)",
+    for label in (r"flat share, all cells ($|H| \le {}$flat cut)",
                   r"concave share, all cells ($H < -$flat cut)",
-                  r"convex share, all cells ($H >{}$ flat cut)"):
+                  r"convex share, all cells ($H > {}$flat cut)",
+                  r"SD of $|H|$ (\si{\per\nano\metre})"):
         assert label in table, label
     assert "<=" not in table and "(H < -flat" not in table
+    # One space on each side of the relation, math's own: a text space after "$H >{}$" made a
+    # second one. |H| is math wherever it stands, as in the methods text (no upright "SD of |H|").
+    assert "{}$ " not in table and " |H|" not in table
 
 
 @needs_tex

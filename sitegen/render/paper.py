@@ -198,7 +198,8 @@ class Column:
     /nm above 172 nm) is set flush right instead, since one decimal format would be as wide as
     the widest integer part plus the longest fraction. ``wrap`` columns hold free text that wraps
     in a fixed width (``width``) instead of widening the table; ``group`` is a header spanning a
-    run of columns.
+    run of columns. A ``heading`` column is no column: its text heads each run of rows that share
+    it, as a line of its own across the table (the suite's measure above its region groups).
     """
 
     header: str
@@ -208,6 +209,7 @@ class Column:
     wrap: bool = False
     mixed: bool = False
     width: str = "3.2cm"
+    heading: bool = False
 
 
 _METRIC_HEADERS = (
@@ -336,10 +338,12 @@ def _effect_size_columns() -> list[Column]:
 def _measure_label(text: str) -> str:
     """A suite measure's label in the paper's typesetting: its "(1/nm)" in siunitx, as the
     text's nm^-1, and the flat cut's comparisons in math ("|H| <= flat cut" with a real less-or-
-    equal sign, "-flat cut" with a minus, not a hyphen)."""
+    equal sign, "-flat cut" with a minus, not a hyphen), as is any other |H| ("SD of |H|"). The
+    relation's space after it comes from math, "$H > {}$flat cut": a text space after "$H >{}$"
+    added a second (2.8 pt wider, measured)."""
     out = escape_latex(text).replace("(1/nm)", r"(\si{\per\nano\metre})")
-    return (out.replace("|H| <= ", r"$|H| \le{}$ ").replace("H < -", r"$H < -$")
-            .replace("H > ", r"$H >{}$ "))
+    out = out.replace("|H|", "$|H|$").replace("$|H|$ <= ", r"$|H| \le {}$")
+    return out.replace("H < -", r"$H < -$").replace("H > ", r"$H > {}$")
 
 
 #: The mark after a measure of the suite's table that is shown at the native voxel (the
@@ -363,7 +367,9 @@ def _suite_columns() -> list[Column]:
     def number(column: str) -> Callable[[pd.Series], Cell]:
         return lambda r: _number(str(r["source"]), r, column)
 
-    cols = [Column("measure", False, measure, wrap=True, width="1.9cm"),
+    # The measure heads its rows (Column.heading): in a column of its own, some twenty words
+    # wrapped to three to five lines on every row, and the table ran to six pages.
+    cols = [Column("measure", False, measure, heading=True),
             Column("region group", False, lambda r: _label(r, "group_value")),
             Column("$n$ Chem/HPF", False, _n_pair(""))]
     for prep, group in (("chem", "Chemical"), ("hpf", "Rapid HPF")):
@@ -632,17 +638,43 @@ def _header_rows(table, columns: Sequence[Column]) -> None:
     table.append(NoEscape(r"\midrule"))
 
 
-def _body_rows(table, columns: Sequence[Column], rows: Sequence[Sequence[Cell]]) -> None:
-    for row in rows:
+def _body_rows(table, columns: Sequence[Column], rows: Sequence[Sequence[Cell]],
+               headings: Sequence[str | None] = ()) -> None:
+    """The rows, each after its heading line where :func:`_without_headings` gave it one: set
+    in italics across the table, a little space above it (but the first), and kept with the row
+    below it by ``\\*``, so that a page never ends on a heading."""
+    for i, row in enumerate(rows):
+        if i < len(headings) and headings[i] is not None:
+            space = r"\addlinespace[3pt]" if i else ""
+            table.append(NoEscape(rf"{space}\multicolumn{{{len(columns)}}}{{l}}"
+                                  rf"{{\textit{{{headings[i]}}}}}\\*"))
         table.add_row([NoEscape(_tex_cell(cell, col.numeric, s_column=not col.mixed))
                        for cell, col in zip(row, columns)])
 
 
+def _without_headings(columns: Sequence[Column], rows: Sequence[Sequence[Cell]]
+                      ) -> tuple[list[Column], list[list[Cell]], list[str | None]]:
+    """The columns and rows without their heading column (:attr:`Column.heading`), and per row
+    the heading line that goes above it: the heading's text where it differs from the row
+    before's, else None."""
+    keep = [j for j, col in enumerate(columns) if not col.heading]
+    heads = [j for j, col in enumerate(columns) if col.heading]
+    headings: list[str | None] = []
+    last = None
+    for row in rows:
+        text = " ".join(row[j].text for j in heads) if heads else None
+        headings.append(text if text is not None and text != last else None)
+        last = text
+    return ([columns[j] for j in keep], [[row[j] for j in keep] for row in rows],
+            headings if heads else [])
+
+
 def _tabular(columns: Sequence[Column], rows: Sequence[Sequence[Cell]], *,
              empty: str | None = None) -> str:
+    columns, rows, headings = _without_headings(columns, rows)
     table = Tabular(NoEscape(_column_spec(columns, rows)), width=len(columns), booktabs=True)
     _header_rows(table, columns)
-    _body_rows(table, columns, rows)
+    _body_rows(table, columns, rows, headings)
     if not rows and empty:
         n = len(columns)
         table.append(NoEscape(rf"\multicolumn{{{n}}}{{p{{0.8\linewidth}}}}{{\emph{{"
@@ -655,6 +687,7 @@ def _longtable(columns: Sequence[Column], rows: Sequence[Sequence[Cell]], captio
     """A ``longtable`` that breaks across pages, its header repeated on each. Its caption is the
     macro ``caption_macro``, which the file provides (:data:`LONG_TABLE_CAPTIONS`) unless the
     manuscript defined it first."""
+    columns, rows, headings = _without_headings(columns, rows)
     n = len(columns)
     label = "\\" + label_macro
     # Rules by hand: pylatex's booktabs option would put its top rule above the caption.
@@ -674,19 +707,19 @@ def _longtable(columns: Sequence[Column], rows: Sequence[Sequence[Cell]], captio
     table.append(NoEscape(rf"\midrule\multicolumn{{{n}}}{{r}}{{\emph{{\SitegenContinuedNext}}}}"
                           r"\\\endfoot"))
     table.append(NoEscape(r"\bottomrule\endlastfoot"))
-    _body_rows(table, columns, rows)
-    return _width_check(columns, rows, caption_macro) + table.dumps()
+    _body_rows(table, columns, rows, headings)
+    return _width_check(columns, rows, headings, caption_macro) + table.dumps()
 
 
 def _width_check(columns: Sequence[Column], rows: Sequence[Sequence[Cell]],
-                 caption_macro: str) -> str:
+                 headings: Sequence[str | None], caption_macro: str) -> str:
     """LaTeX that sets the long table's header and rows as a plain ``tabular`` in a box that is
     never placed, and warns when that box, the table's natural width in the fonts in effect
     where it is input, is wider than the line: a longtable cannot shrink to fit, and LaTeX's own
     overfull-box messages do not say what to do."""
     probe = Tabular(NoEscape(_column_spec(columns, rows)), width=len(columns))
     _header_rows(probe, columns)
-    _body_rows(probe, columns, rows)
+    _body_rows(probe, columns, rows, headings)
     what, advice = LONG_TABLE_NAMES[caption_macro]
     return ("\\setbox0=\\hbox{" + probe.dumps() + "}%\n"
             "\\ifdim\\wd0>\\linewidth\n"

@@ -428,7 +428,8 @@ def test_both_scopes_put_each_measure_in_the_same_place_and_say_which_one_lacks(
     """A matched suite without the volume fractions (the study's imported one) keeps their
     panel's place, empty and saying so, so that each measure sits where the native figure has
     it, rather than every panel after it moving one place; the alt text names the empty
-    panel. The native figure, which has them all, says nothing of the kind."""
+    panel, and so does the caption. The native figure, which has them all, says nothing of
+    the kind."""
     from sitegen.render.figures import SUITE_PANEL, _draw_figures
 
     lacking = SUITE_PANEL[0]
@@ -448,6 +449,12 @@ def test_both_scopes_put_each_measure_in_the_same_place_and_say_which_one_lacks(
         f"The panel of {lacking[1]} is empty: this store holds no such values matched to one "
         "common voxel.")
     assert "is empty" not in figures["suite_region_native"].alt
+    # The caption under the figure says it too, and why the panel is kept, to every reader.
+    assert figures["suite_region_matched"].caption.endswith(
+        f"The panel of {lacking[1]} is empty: this store holds no such values matched to one "
+        "common voxel; it keeps its place, so that each measure stands where it does in the "
+        "other scope's figure.")
+    assert "is empty" not in figures["suite_region_native"].caption
     assert all(not ax.texts for ax in drawn["suite_region_native"].axes)
 
 

@@ -103,7 +103,7 @@ def test_the_methods_page_names_the_groups_drawn_from_one_volume(study):
             "groups draw all their crops from a single volume") in words
     # ... and names the others, with their count of volumes.
     others = " and ".join(f"{t} {p}, from {n} volumes" for (t, p), n in per_group.items() if n > 1)
-    assert f"from a single volume (its dataset) (all but {others})." in words
+    assert f"from a single volume, its dataset (all but {others})." in words
     assert "The unit of these comparisons is the crop" in words
 
 

@@ -455,7 +455,11 @@ def _suite_panel(stats: pd.DataFrame, per_crop: pd.DataFrame, out_dir: Path,
                   "(Chemical/HPF) beside its name. The convex share counts the membrane's "
                   "vertices whose H exceeds the suite's flat cut (Methods, section 10). The "
                   "numbers, with the p-values, are in the per-region-group tables of the Wider "
-                  "suite page.", svg, png)
+                  "suite page."
+                  + (f" The panel of {and_list([lab for c, lab in panels if c in missing])} is "
+                     f"empty: this store holds no such values {where}; it keeps its place, so "
+                     "that each measure stands where it does in the other scope's figure."
+                     if missing else ""), svg, png)
 
 
 def render_figures(per_crop: pd.DataFrame, region_matched: pd.DataFrame,

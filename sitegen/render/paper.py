@@ -114,7 +114,8 @@ LONG_TABLE_CAPTIONS = {
     "SitegenSuiteRegionShortCaption": "The wider metric suite per region group",
     "SitegenSuiteRegionCaption": (
         "The wider metric suite per region group with at least \\SuiteMinN{} crops of each "
-        "preparation (each measure in italics above its region groups), on the crops brought to \\SuiteMatchedVoxelNm\\,nm voxels (a crop "
+        "preparation (each measure in italics above its region groups), on the crops brought "
+        "to \\SuiteMatchedVoxelNm\\,nm voxels (a crop "
         "already that coarse as it is), so that a difference is not one of voxel size: median "
         "across crops with its percentile-bootstrap interval at a nominal "
         "\\ConfidencePercent\\,\\% (low, high; computed exactly, not resampled), Cliff's "

@@ -216,10 +216,10 @@ def catalog_label_problem(entries: Iterable[Any]) -> str | None:
     """The first catalog label the paper could not name, or None: a tissue or region group with
     no letter or digit, two spellings of one field that give the same macro word ('Cortex'
     and 'cortex'), or a tissue that reads as another tissue with its region group ('LiverZone'
-    against 'Liver' with 'Zone'). Checked before any analysis, so that the paper cannot fail at the end of a
-    build; ``entries`` are catalog entries (``tissue``, ``region_group``, ``row``). One region
-    group name in two tissues is allowed: the tables, the statistics and the macros key a
-    region group by its tissue too (the suite's statistics name it "lateral (Kidney)")."""
+    against 'Liver' with 'Zone'). Checked before any analysis, so that the paper cannot fail at
+    the end of a build; ``entries`` are catalog entries (``tissue``, ``region_group``, ``row``).
+    One region group name in two tissues is allowed: the tables, the statistics and the macros
+    key a region group by its tissue too (the suite's statistics name it "lateral (Kidney)")."""
     for field_name in ("tissue", "region_group"):
         words: dict[str, tuple[str, int]] = {}
         for entry in entries:

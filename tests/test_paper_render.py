@@ -115,8 +115,9 @@ def _body_rows(path):
     rows, heading = [], None
     for r in body.split("\\\\"):
         # "\\*" ends a heading line (the suite's measure, across the table): it is the first
-        # cell of every row under it, as table_cells gives it.
-        r = r.strip().removeprefix("*").rstrip("%").strip()
+        # cell of every row under it, as table_cells gives it. It ends the rows of a measure's
+        # block too (but its last), which a page may not break between.
+        r = r.strip().removeprefix("*").rstrip("%").strip().removeprefix("%").strip()
         found = re.fullmatch(r"(?:\\addlinespace\[3pt\])?\\multicolumn\{\d+\}\{l\}"
                              r"\{\\textit\{(.*)\}\}", r.removeprefix("%\n").strip(), re.S)
         if found:
@@ -256,6 +257,18 @@ def test_methods_compile_on_the_study(rendered):
     assert re.search(r"\b0\.00\d{3}\b", text)
     # (A grouped number ends its column; two adjacent flush-right cells read "0.143 1.00".)
     assert not re.search(r"\b\d\.\d{3} \d{1,3}(?![\d.])", text)
+    # The suite's table breaks only between its measures' blocks: every page it continues on
+    # opens, under its repeated header, with a measure's heading, never with a region group's
+    # row whose measure is named only on the page before.
+    number = re.search(r"Table (\d+): The wider metric suite per region group", text).group(1)
+    # (Each row's first cell is its measure's heading, the second its region group.)
+    groups = {row[1] for row in _body_rows(config.path("paper") / "table-suite-region.tex")}
+    continued = [page for page in text.split("\f") if f"Table {number}, continued" in page]
+    assert continued and groups >= {"Hepatocyte lateral", "Bile canaliculus"}
+    for page in continued:
+        lines = [line.strip() for line in page.splitlines() if line.strip()]
+        first = lines[next(i for i, line in enumerate(lines) if line.startswith("region group")) + 1]
+        assert not any(first.startswith(group) for group in groups), first
 
 
 @needs_tex

@@ -603,6 +603,11 @@ S_COLUMN_LOCK = ",".join([
 ])
 
 
+#: The longest block of rows under one heading line that :func:`_body_rows` keeps on one page
+#: (a page of the suite's long table holds about 45 rows in a 10 pt document).
+KEPT_BLOCK_ROWS = 20
+
+
 def _column_spec(columns: Sequence[Column], rows: Sequence[Sequence[Cell]]) -> str:
     specs = []
     for j, col in enumerate(columns):
@@ -642,15 +647,27 @@ def _header_rows(table, columns: Sequence[Column]) -> None:
 def _body_rows(table, columns: Sequence[Column], rows: Sequence[Sequence[Cell]],
                headings: Sequence[str | None] = ()) -> None:
     """The rows, each after its heading line where :func:`_without_headings` gave it one: set
-    in italics across the table, a little space above it (but the first), and kept with the row
-    below it by ``\\*``, so that a page never ends on a heading."""
+    in italics across the table, a little space above it (but the first), and kept with the rows
+    below it by ``\\*``, so that a page never ends on a heading. A heading's block of rows (a
+    measure's region groups) is kept whole, so that no page of a long table opens on rows whose
+    measure is named only on the page before; a block of more than :data:`KEPT_BLOCK_ROWS`
+    rows keeps only its first row with the heading, since a block LaTeX may not break that is
+    longer than a page would run off its foot."""
+    starts = [i for i, heading in enumerate(headings) if heading is not None] + [len(rows)]
+    kept: set[int] = set()   # the rows that a page may not end after
+    for first, end in zip(starts, starts[1:]):
+        kept.update(range(first, end - 1) if end - first <= KEPT_BLOCK_ROWS else ())
     for i, row in enumerate(rows):
         if i < len(headings) and headings[i] is not None:
             space = r"\addlinespace[3pt]" if i else ""
             table.append(NoEscape(rf"{space}\multicolumn{{{len(columns)}}}{{l}}"
                                   rf"{{\textit{{{headings[i]}}}}}\\*"))
-        table.add_row([NoEscape(_tex_cell(cell, col.numeric, s_column=not col.mixed))
-                       for cell, col in zip(row, columns)])
+        cells = [NoEscape(_tex_cell(cell, col.numeric, s_column=not col.mixed))
+                 for cell, col in zip(row, columns)]
+        if i in kept:
+            table.append(NoEscape("&".join(cells) + r"\\*"))
+        else:
+            table.add_row(cells)
 
 
 def _without_headings(columns: Sequence[Column], rows: Sequence[Sequence[Cell]]
@@ -709,7 +726,12 @@ def _longtable(columns: Sequence[Column], rows: Sequence[Sequence[Cell]], captio
                           r"\\\endfoot"))
     table.append(NoEscape(r"\bottomrule\endlastfoot"))
     _body_rows(table, columns, rows, headings)
-    return _width_check(columns, rows, headings, caption_macro) + table.dumps()
+    # longtable sets its caption 4 in wide by default, narrower than the captions of the
+    # section's other tables (floats, which take the line's width): the line's width here too,
+    # unless the manuscript chose a width of its own.
+    return (_width_check(columns, rows, headings, caption_macro)
+            + r"\begingroup\ifdim\LTcapwidth=4in \setlength{\LTcapwidth}{\linewidth}\fi" "\n"
+            + table.dumps() + r"\endgroup" "\n")
 
 
 def _width_check(columns: Sequence[Column], rows: Sequence[Sequence[Cell]],

@@ -34,7 +34,7 @@ BUCKET = "s3://janelia-cosem-datasets"
 #: The card note of a crop whose labels the study's manifest marks as still to be exported.
 PENDING_NOTE = ("the study's crop manifest marks this crop's labels as still to be exported: "
                 "CellMap may not publish them yet, so the label layers of its Neuroglancer "
-                "view can be empty")
+                "view can be empty.")
 
 
 def main() -> None:

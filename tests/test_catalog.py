@@ -5,6 +5,7 @@ from __future__ import annotations
 import codecs
 import csv
 import re
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -123,12 +124,18 @@ def test_the_study_overview_says_which_crops_of_the_manifest_are_not_here():
         assert 0.9 < counted / np.prod([e / voxel for e in extent[r["crop"]]]) < 1.1, r["crop"]
         if listed != voxel:
             twice.append((r["tissue"], r["prep"], voxel, listed))
-    assert len(twice) == 21 and {t[:2] for t in twice} == {
-        ("Cortex", "Chemical"), ("Kidney", "Chemical"), ("Liver", "Chemical")}
+    # Per tissue, against its published Chemical crops: every one of Cortex and Kidney, and 7
+    # of the 12 of Liver (the other 5 are labelled at 8 nm, as the manifest lists them).
+    chemical = Counter(r["tissue"] for r in manifest
+                       if r["crop"] in published and r["prep"] == "Chemical")
+    assert Counter(t[0] for t in twice) == {"Cortex": chemical["Cortex"],
+                                            "Kidney": chemical["Kidney"], "Liver": 7}
+    assert chemical["Liver"] == 12 and {t[1] for t in twice} == {"Chemical"}
+    assert len(twice) == 21
     assert {t[2:] for t in twice} == {(2.0, 4.0), (4.0, 8.0)}
     assert native["crop1034"]["total_voxels"] == str(400 ** 3) and extent["crop1034"] == [800.0] * 3
-    assert ("For the 21 Chemical crops of Cortex, Kidney and Liver the manifest's voxel size is "
-            "twice the voxel of their labels (4 nm for labels at 2 nm, 8 nm for labels at 4 nm): "
+    assert ("For 21 Chemical crops, all of Cortex's and Kidney's and 7 of Liver's 12, the "
+            "manifest's voxel size is twice the voxel of their labels (4 nm for labels at 2 nm, 8 nm for labels at 4 nm): "
             "the study's published voxel counts are those of the finer voxel (crop1034, 800 nm on "
             "a side, has 400³ of them), so the sizes quoted here are the labels'.") in note
 

@@ -470,8 +470,8 @@ class PageGlobals:
                 "measures a crop when it analyses one; the imported values were measured by the "
                 "study's own scripts, which follow the same specification but may differ where "
                 "these pages name a choice of <code>sitegen</code>'s (such as where the contact "
-                "gap is sampled, the suite's flat cut, or the area its protrusion densities are "
-                "counted on).").format(
+                "gap is sampled, or in the wider suite what counts as a cell voxel and the area "
+                "its protrusion densities are counted on).").format(
                 some_of(origin["imported"], origin["rows"]), table,
                 # The inspection record's statistics (sitegen.inspection), where rows hold them.
                 (Markup(", with the statistics of the study's inspection record that the table "

@@ -60,6 +60,7 @@ from .remote import (REMOTE_ERRORS, em_array, is_remote, metadata_record, server
 from . import freshness, recording
 from .console import few, log
 from .store import MANIFEST_FILE, PER_CROP_FILE, json_plain
+from .stop import checkpoint
 
 __all__ = ["build", "locate", "read_crop", "analyze_entry", "analyse_stale", "aggregate"]
 
@@ -430,6 +431,18 @@ def _stop_pool(pool: ProcessPoolExecutor) -> None:
             process.terminate()
 
 
+def _warn_no_suite_cell(config: Config, crop: str, suite: dict | None) -> None:
+    """The suite's per-cell measures (surface-to-volume, roughness, curvature shares) take only
+    the cells of at least ``[suite] min_cell_volume_nm3``: where none of a crop's is that large,
+    they are n/a and its cell density 0, which the tables showed without a word."""
+    sa_v = (suite or {}).get("native_sa_v") or {}
+    if sa_v.get("n_cells_total") and not sa_v.get("n_cells_passing"):
+        log(f"  {crop}: warning: none of its {sa_v['n_cells_total']} cells reaches the wider "
+            f"suite's [suite] min_cell_volume_nm3 = {config.suite.min_cell_volume_nm3:g} nm^3, "
+            "so its per-cell measures (surface-to-volume, roughness, curvature shares) are n/a "
+            "and its cell density 0")
+
+
 def _memory_suspects(config: Config) -> str:
     """What an out-of-memory crop's message points to: the [analysis] and [suite] keys set
     away from their defaults (a huge Gaussian allocates a huge padded volume), or, where every
@@ -608,6 +621,9 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
 
     def handle(result: AnalysedCrop | AnalysedSuite | CropOutcome, *, said: bool = False) -> None:
         """Store one crop's result, or take its failure (logged here unless ``said``)."""
+        # An interruption a library swallowed during the crop's analysis (which may have failed
+        # on it) stops the build here, before the crop is recorded either way.
+        checkpoint()
         if isinstance(result, CropOutcome):
             outcomes.append(result)
             if not said:
@@ -647,6 +663,7 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
             outcomes.append(CropOutcome(crop, True, "analysed", result.seconds))
             log(f"  {crop}: wider suite only, its Metric 8 results are fresh "
                 f"({result.seconds:.1f} s)")
+            _warn_no_suite_cell(config, crop, result.suite)
             return
         stats = result.row
         outcomes.append(CropOutcome(crop, True, "analysed", result.seconds))
@@ -683,6 +700,7 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
             log(f"  {crop}: warning: no vertex of its {stats.get('patch_faces')} patch faces "
                 f"is kept for {' and '.join(empty)}: the patch lies within the trim of the "
                 "crop's faces (sigma_d, Methods section 7), so those columns are empty")
+        _warn_no_suite_cell(config, crop, result.suite)
 
     for crop, message in dead.items():   # each said above, with its server
         handle(CropOutcome(crop, False, message), said=True)
@@ -1055,6 +1073,7 @@ def render(config: Config, store, catalog: Catalog | None, *, render_only: bool 
     (where,) = config.advice(
         [f"site: {len(written)} files in {site} (open {site / 'index.html'}, or {serve})"])
     log(where)
+    checkpoint()
     written = render_paper(config, store, config.path("paper"))
     log(f"paper: {len(written)} files in {config.path('paper')}")
     stale_pdf = pdf_staleness(config.path("paper"))
@@ -1189,6 +1208,7 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
         problem = no_rows_problem(store, "the site and the paper")
         if problem is not None:
             raise SitegenError(f"--render-only: {problem}")
+    checkpoint()
     recording.order_as_catalog(store, catalog)
     tables = aggregate(store)
     from .catalog import same_source_crops
@@ -1223,6 +1243,7 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
             f"paper: {few(missing)}; "
             + "; ".join(why))
     if render_outputs:
+        checkpoint()
         render(config, store, catalog, render_only=render_only)
     if failed:
         log(f"{len(failed)} of {len(entries)} crops failed: {', '.join(o.crop for o in failed)}")

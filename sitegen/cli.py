@@ -10,7 +10,6 @@ traceback at a user for bad input.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import errno
 import sys
 from pathlib import Path
@@ -19,8 +18,9 @@ from typing import Callable, Sequence
 from . import __version__
 from .config import Config, load_config
 from .errors import ConfigError, SitegenError
+from .stop import Terminated, checkpoint, stop_on_signals
 
-__all__ = ["main", "make_parser"]
+__all__ = ["main", "make_parser", "Terminated"]
 
 #: Exit status for "the tool could not do what was asked because of the input" (bad config, crop).
 EXIT_INPUT = 2
@@ -28,34 +28,6 @@ EXIT_INPUT = 2
 EXIT_INTERRUPTED = 130
 #: Exit status after a SIGTERM (128 + SIGTERM), which stops a run as Ctrl-C does.
 EXIT_TERMINATED = 143
-
-
-class Terminated(KeyboardInterrupt):
-    """A SIGTERM (a kill, a job scheduler's time limit): the run stops as at Ctrl-C, at the
-    point it has reached, every write before it whole, and says so."""
-
-
-def _on_sigterm(signum, frame) -> None:
-    raise Terminated
-
-
-@contextlib.contextmanager
-def _stop_on_sigterm():
-    """While the verb runs, SIGTERM raises :class:`Terminated` in this process (by default it
-    ended the run without a word, mid-write); the handler before it comes back after (main
-    called from other code, a test), and a worker process puts the default back
-    (sitegen.build)."""
-    import signal
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    before = signal.signal(signal.SIGTERM, _on_sigterm)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, before)
 
 
 #: The path overrides of one run: option, metavar, help.
@@ -287,8 +259,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         # (argparse would report it with the top-level one, which lists no option).
         verbs = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
         verbs.choices[args.verb].error(f"unrecognized arguments: {' '.join(extra)}")
-    with _stop_on_sigterm():
-        return _run(args)
+    with stop_on_signals():
+        status = _run(args)
+        # (serve ends at Ctrl-C by design, with its own line and status 0.)
+        if status in (EXIT_INTERRUPTED, EXIT_TERMINATED) or args.verb == "serve":
+            return status
+        try:
+            # A library caught the interruption and the verb ran on: its status still says
+            # that it was stopped (sitegen.stop).
+            checkpoint()
+        except KeyboardInterrupt as exc:
+            return _interrupted(args, exc)
+        return status
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -370,15 +352,19 @@ def _run(args: argparse.Namespace) -> int:
               f"{os_error_text(exc, locals().get('config'), args)}", file=sys.stderr)
         return EXIT_INPUT
     except KeyboardInterrupt as exc:
-        # Every write is atomic and each crop is recorded whole: what finished is kept, and the
-        # next run takes up the rest.
-        kept = (" (crops already analysed are in the store)"
-                if args.verb in ("build", "serve") and not args.render_only else "")
-        how = "terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted"
-        print(f"sitegen {args.verb}: {how}; what was finished is kept{kept}, and the next "
-              "run goes on from there", file=sys.stderr)
-        return EXIT_TERMINATED if isinstance(exc, Terminated) else EXIT_INTERRUPTED
+        return _interrupted(args, exc)
     raise AssertionError(f"unhandled verb {args.verb!r}")  # argparse restricts the choices
+
+
+def _interrupted(args: argparse.Namespace, exc: KeyboardInterrupt) -> int:
+    """Say that the verb was stopped, and return its exit status. Every write is atomic and
+    each crop is recorded whole: what finished is kept, and the next run takes up the rest."""
+    kept = (" (crops already analysed are in the store)"
+            if args.verb in ("build", "serve") and not args.render_only else "")
+    how = "terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted"
+    print(f"sitegen {args.verb}: {how}; what was finished is kept{kept}, and the next "
+          "run goes on from there", file=sys.stderr)
+    return EXIT_TERMINATED if isinstance(exc, Terminated) else EXIT_INTERRUPTED
 
 
 #: What an errno means to someone who has to fix it (the rest: the system's own words).

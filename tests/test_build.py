@@ -850,6 +850,88 @@ def test_ctrl_c_stops_the_build_and_its_workers_with_one_line(tmp_path, how):
         "crop1", "crop2", "crop3", "crop4"]
 
 
+#: A build in a process of its own whose analysis, or whose paper, swallows a Ctrl-C as trimesh
+#: does when one arrives while it imports an optional dependency (``except BaseException``
+#: around the import, sitegen.stop): the signal is real, sent to the process itself.
+_SWALLOWED_CTRL_C = """
+import os, signal, sys, time
+import sitegen.build, sitegen.render.paper
+from sitegen.cli import main
+
+def swallowing(real):
+    def call(*args, **kwargs):
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1.0)
+        except BaseException:
+            pass
+        return real(*args, **kwargs)
+    return call
+
+if sys.argv[2] == "analysis":
+    sitegen.build._analyze_job = swallowing(sitegen.build._analyze_job)
+else:
+    sitegen.render.paper.render_paper = swallowing(sitegen.render.paper.render_paper)
+sys.exit(main(["build", "--config", sys.argv[1], "--workers", "1", *sys.argv[3:]]))
+"""
+
+
+@pytest.mark.parametrize("where", ["analysis", "paper"])
+def test_a_ctrl_c_a_library_swallows_still_stops_the_build(tmp_path, where):
+    """A Ctrl-C that arrived while trimesh imported networkx, about 3 s into a build, was
+    caught by trimesh: the build ran to its end and exited 0 (11 of 15 Ctrl-Cs in that
+    window, measured). Now a build stops at its next step, exit 130 and one line: the crop whose
+    analysis swallowed it is not recorded (it may have failed on the wrapped import), and the
+    next build analyses both crops. Swallowed while the paper is written, the last step, the
+    build has finished, but its status still says that it was stopped."""
+    import subprocess
+    import sys
+
+    rows = [f"crop{i},ph-1,Liver,{prep},,a,{PRESSED_BALL.format(r=r)}\n"
+            for i, prep, r in ((1, "Chemical", 96), (2, "Rapid HPF", 128))]
+    cfg = _project(tmp_path, rows)
+    if where == "paper":
+        assert _build(cfg) == 0
+    run = subprocess.run([sys.executable, "-c", _SWALLOWED_CTRL_C, str(cfg), where]
+                         + (["--render-only"] if where == "paper" else []),
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 130, run.stderr
+    assert "Traceback" not in run.stderr, run.stderr
+    assert run.stderr.strip().splitlines()[-1].startswith(
+        "sitegen build: interrupted; what was finished is kept"), run.stderr
+    store = Store(tmp_path / "results")
+    if where == "analysis":
+        assert "crop1:" not in run.stderr and not store.has_per_crop(), run.stderr
+        assert _build(cfg) == 0
+    assert sorted(store.read_per_crop()["crop"]) == ["crop1", "crop2"]
+
+
+def test_a_crop_with_no_cell_of_the_suites_least_volume_is_a_warning(tmp_path, capsys):
+    """[suite] min_cell_volume_nm3 above every cell's volume leaves the suite's per-cell
+    measures n/a and the cell density 0: the build said nothing, and the tables showed it."""
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{PRESSED_BALL.format(r=96)}\n"]
+    cfg = _project(tmp_path, rows)
+    cfg.write_text(cfg.read_text() + "[suite]\nmin_cell_volume_nm3 = 1e20\n")
+    assert _build(cfg) == 0
+    err = capsys.readouterr().err
+    rows = Store(tmp_path / "results").read_suite("native_sa_v")
+    total = int(rows["n_cells_total"].iloc[0])
+    assert total >= 2 and int(rows["n_cells_passing"].iloc[0]) == 0
+    assert (f"  crop1: warning: none of its {total} cells reaches the wider suite's [suite] "
+            "min_cell_volume_nm3 = 1e+20 nm^3, so its per-cell measures (surface-to-volume, "
+            "roughness, curvature shares) are n/a and its cell density 0") in err
+    # At the default every cell of the phantom passes, and nothing is said; the suite alone
+    # runs again (its Metric 8 results are fresh), and says it as a whole analysis does.
+    cfg.write_text(cfg.read_text().replace("min_cell_volume_nm3 = 1e20", ""))
+    assert _build(cfg) == 0
+    err = capsys.readouterr().err
+    assert "crop1: wider suite only" in err and "cells reaches the wider suite's" not in err
+    cfg.write_text(cfg.read_text() + "min_cell_volume_nm3 = 1e20\n")
+    assert _build(cfg) == 0
+    err = capsys.readouterr().err
+    assert "crop1: wider suite only" in err and "cells reaches the wider suite's" in err
+
+
 def test_catalog_crops_without_results_are_named_not_dropped_silently(tmp_path, capsys):
     """A build of one crop into a new store publishes one crop of the catalog's two: the build
     warns, naming the other, and the Overview says that the site shows fewer than the catalog."""

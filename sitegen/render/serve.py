@@ -497,7 +497,7 @@ def serve(config, port: int = 8000, *, builder: Callable[[], None] | None = None
     except KeyboardInterrupt as exc:
         # Ctrl-C (or a SIGTERM) is how a preview server is meant to end: one line, exit 0.
         # A rebuild it cut short keeps what was finished, as an interrupted build does.
-        from sitegen.cli import Terminated
+        from sitegen.stop import Terminated
 
         log(f"sitegen serve: stopped ({'SIGTERM' if isinstance(exc, Terminated) else 'Ctrl-C'})"
             "; the store keeps what was finished")

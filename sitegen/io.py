@@ -838,6 +838,12 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
                             f"{scale_path!r}{_bad_document(url, f'{name}/{scale_path}', exc)} "
                             f"({type(exc).__name__}: {exc})"
                             + _remote_not_json(group, url, f"{name}/{scale_path}", exc)) from None
+    chunks = tuple(getattr(array, "chunks", None) or ())
+    if any(not isinstance(c, (int, np.integer)) or c <= 0 for c in chunks):
+        # zarr opens such an array and then divides by its chunk edge.
+        raise CropReadError(f"{url}: class {name!r}: array {scale_path!r}: its metadata gives "
+                            f"chunks {chunks}; every chunk edge must be a whole number of voxels "
+                            "above 0")
     try:
         data = np.asarray(array[...])
     except MemoryError:
@@ -849,8 +855,15 @@ def read_multiscale(group, url: str, name: str, scale_path: str = "s0") -> _Leve
                             "server sent nothing for longer than the read timeout ([data] "
                             "read_timeout_s)") from None
     except Exception as exc:  # a codec, a truncated chunk or the network: all mean "unreadable"
+        # A chunk that decodes to another number of bytes than its metadata's chunk shape and
+        # dtype hold: the metadata was edited, or belongs to other data.
+        sizes = (f": a chunk does not decode to the {' x '.join(map(str, chunks))} voxels of "
+                 f"{array.dtype} ({array.dtype.itemsize} byte(s) each) that the array's metadata "
+                 "gives, so its dtype or chunks do not describe its data"
+                 if isinstance(exc, ValueError) and "reshape" in str(exc) else "")
         raise CropReadError(f"{url}: class {name!r}: cannot read array {scale_path!r}"
-                            f"{_unreadable_chunk(array)} ({type(exc).__name__}: {exc})") from None
+                            f"{_unreadable_chunk(array)}{sizes} ({type(exc).__name__}: "
+                            f"{exc})") from None
     if data.ndim != 3:
         raise CropReadError(f"{url}: class {name!r}: array is {data.ndim}-D, expected 3-D (z, y, x)")
     if not (np.issubdtype(data.dtype, np.integer) or data.dtype == bool):

@@ -538,6 +538,35 @@ def test_an_empty_patch_names_the_grid_the_crop_was_analysed_on(voxel, grid):
     assert str(err.value).startswith(f"cell 5 has no ECS-facing membrane on {grid}: ")
 
 
+@pytest.mark.parametrize("trim, problem", [
+    # Wider than half the crop: no point of it is that far from its faces (24 voxels of 16 nm:
+    # 12). The setting is named, not the cell, whose catalog column the build would suggest.
+    (12.0, "[analysis] cap_trim_vox = 12 voxels leaves no membrane: no point of the crop is "
+           "farther than 12 voxels from its faces on the 16 nm working grid, half its smallest "
+           "extent; lower cap_trim_vox (the study's: 2)"),
+    # Narrower, but wider than any point of the ball's membrane lies from the faces (12 - 5 /
+    # sqrt(3) = 9.1 voxels, on its diagonals): the cell's error, naming both settings.
+    (10.0, "cell 5 has no ECS-facing membrane on the 16 nm working grid: none of its "),
+])
+def test_a_cap_trim_that_leaves_no_membrane_names_the_setting(trim, problem):
+    """A ball of 5 voxels' radius in the middle of a 24^3 crop, ECS around it, analysed with the
+    default trim, then with one too wide."""
+    from sitegen.errors import AnalysisError
+
+    z, y, x = np.mgrid[:24, :24, :24]
+    cells = np.where((z - 11.5) ** 2 + (y - 11.5) ** 2 + (x - 11.5) ** 2 < 25, 5, 0)
+    ecs = cells == 0
+    assert analyze_crop(cells.astype(np.uint32), ecs, (16.0,) * 3).stats["cell_id"] == 5
+    with pytest.raises(AnalysisError) as err:
+        analyze_crop(cells.astype(np.uint32), ecs, (16.0,) * 3,
+                     params=Params(cap_trim_vox=trim))
+    assert str(err.value).startswith(problem), str(err.value)
+    if trim == 10.0:
+        assert ("lies both within 1 voxel(s) of an ECS voxel ([analysis] ecs_facing_radius_vox) "
+                "and farther than 10 voxels from the volume's faces ([analysis] cap_trim_vox)"
+                ) in str(err.value)
+
+
 def test_a_cell_whose_ecs_vanishes_on_the_working_grid_is_one_clear_error():
     """A cell that touches the ECS in its native 8 nm voxels (one ECS voxel: the cell choice
     finds its faces), whose ECS is gone on the 16 nm working grid (a 2^3 block with one ECS

@@ -166,6 +166,11 @@ def test_a_published_url_that_is_not_a_web_address_is_refused(tmp_path, value, k
     ("calibration_radius_nm = 0.001", r"analysis\.calibration_radius_nm must be at least 4 "
                                       r"working voxels \(64 nm at working_voxel_nm = 16\), "
                                       r"got 0\.001: lower working_voxel_nm or raise"),
+    # A sphere of 100 um asked for a phantom of 10^12 voxels: every crop failed with the
+    # phantom's error, which named no setting.
+    ("calibration_radius_nm = 100000", r"analysis\.calibration_radius_nm must be at most 256 "
+                                       r"working voxels \(4096 nm at working_voxel_nm = 16\), "
+                                       r"got 100000\.0: the sign is calibrated on a sphere"),
 ])
 def test_values_the_analysis_cannot_run_with_are_refused(tmp_path, line, message):
     with pytest.raises(ConfigError, match=message):

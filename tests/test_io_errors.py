@@ -255,6 +255,28 @@ def test_corrupt_chunk(tmp_path, phantom):
         open_crop(path)
 
 
+@pytest.mark.parametrize("edit, message", [
+    # zarr opened the array and then divided by its chunk edge: "ZeroDivisionError".
+    ({"chunks": [0, 0, 0]}, r"crop5: class 'cell': array 's0': its metadata gives chunks "
+                            r"\(0, 0, 0\); every chunk edge must be a whole number of voxels "
+                            r"above 0$"),
+    # A dtype of 8 bytes (or 1) over chunks of 4-byte ids: numpy's "cannot reshape array of
+    # size ..." alone.
+    ({"dtype": "<f8"}, r"crop5: class 'cell': cannot read array 's0' at chunk \(0, 0, 0\), "
+                       r"voxels [^:]*: a chunk does not decode to the \d+ x \d+ x \d+ voxels of "
+                       r"float64 \(8 byte\(s\) each\) that the array's metadata gives, so its "
+                       r"dtype or chunks do not describe its data \(ValueError: "),
+    ({"dtype": "|u1"}, r"voxels of uint8 \(1 byte\(s\) each\) that the array's metadata "),
+])
+def test_array_metadata_that_does_not_describe_its_chunks(tmp_path, phantom, edit, message):
+    path = _write(phantom, tmp_path, zarr_format=2, ngff="0.4")
+    meta = path / "cell" / "s0" / ".zarray"
+    assert json.loads(meta.read_text())["dtype"] == "<u4"
+    meta.write_text(json.dumps({**json.loads(meta.read_text()), **edit}))
+    with pytest.raises(CropReadError, match=message):
+        open_crop(path)
+
+
 @pytest.mark.parametrize("zarr_format,ngff", [(2, "0.4"), (3, "0.5")])
 def test_a_corrupt_chunk_is_named_by_its_place(tmp_path, phantom, zarr_format, ngff):
     """Of a crop's many chunk files, the error names the one that cannot be read, by its index

@@ -14,6 +14,8 @@ from typing import Any, Literal
 #: The most random-walk steps the protrusion smoothing may ask for (the study's values ask about
 #: 12, with h the mesh's mean edge length of about 17 nm; 14 with h the 16 nm working voxel).
 MAX_PROTRUSION_STEPS = 10_000
+#: The largest calibration sphere, in working voxels (:attr:`Params.calibration_radius_nm`).
+MAX_CALIBRATION_RADIUS_VOX = 256
 
 
 def _doc(text: str, **kw: Any) -> Any:
@@ -147,6 +149,16 @@ class Params:
                 f"asks for sigma^2 / (2 h^2 lambda) = {steps:.3g} smoothing steps, more than "
                 f"the {MAX_PROTRUSION_STEPS} sitegen runs (h taken as the working voxel here; the "
                 f"study's values ask for 14 so, and about 12 with the meshes' mean edge length)")
+        # And the calibration sphere small enough to rasterise: any sphere well resolved on the
+        # grid gives the sign (the study's is 25 voxels), and one of 100 um asked for a phantom
+        # of 10^12 voxels, which failed every crop with a phantom's error that named no setting.
+        most = MAX_CALIBRATION_RADIUS_VOX * self.working_voxel_nm
+        if not self.calibration_radius_nm <= most:
+            raise ValueError(f"calibration_radius_nm must be at most {MAX_CALIBRATION_RADIUS_VOX} "
+                             f"working voxels ({most:g} nm at working_voxel_nm = "
+                             f"{self.working_voxel_nm:g}), got {self.calibration_radius_nm!r}: "
+                             "the sign is calibrated on a sphere of that radius, and any sphere "
+                             "well resolved on the grid gives it (the study's: 400 nm)")
         if self.protrusion_iterations not in ("published", "calibrated"):
             raise ValueError(
                 "protrusion_iterations must be 'published' or 'calibrated', "

@@ -328,14 +328,25 @@ def analyze_crop(
         # no face of its surface is ECS-facing away from the volume's faces: every statistic
         # would be of nothing.
         n_ecs = int(np.count_nonzero(grid.ecs))
+        # No point of the crop lies farther from its faces than half its smallest extent: a cap
+        # trim that wide leaves no face of any cell, which is the setting's doing, not the
+        # cell's (whose catalog column the build would point to).
+        reach = min(e / v for e, v in zip(extent, vox)) / 2
+        if params.cap_trim_vox >= reach:
+            raise AnalysisError(
+                f"[analysis] cap_trim_vox = {params.cap_trim_vox:g} voxels leaves no membrane: "
+                f"no point of the crop is farther than {reach:g} voxels from its faces on the "
+                f"{_grid_words(vox, params)}, half its smallest extent; lower cap_trim_vox "
+                "(the study's: 2)")
         why = ("no ECS voxel is left on that grid: ECS thinner than half a working voxel "
                "vanishes when the crop is brought to it" if n_ecs == 0
                else f"the ECS holds {n_ecs} voxel(s) of that grid")
         raise AnalysisError(
             f"cell {cid} has no ECS-facing membrane on the {_grid_words(vox, params)}: "
-            f"none of its {len(faces)} surface faces has an ECS voxel within "
-            f"{params.ecs_facing_radius_vox:g} voxel(s) farther than {params.cap_trim_vox:g} "
-            f"voxels from the volume's faces ({why})")
+            f"none of its {len(faces)} surface faces lies both within "
+            f"{params.ecs_facing_radius_vox:g} voxel(s) of an ECS voxel "
+            f"([analysis] ecs_facing_radius_vox) and farther than {params.cap_trim_vox:g} "
+            f"voxels from the volume's faces ([analysis] cap_trim_vox) ({why})")
     lap("patch")
     h_rob = sign * robust.result()
     lap("curvature_robust")

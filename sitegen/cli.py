@@ -161,7 +161,7 @@ def _paper(config: Config, *, pdf: bool) -> int:
     from .render.paper import render_paper
     from .store import Store
 
-    problem = config.results_problem() or config.paper_problem()
+    problem = config.paths_problem() or config.paper_problem()
     if problem is not None:
         raise ConfigError(problem)
     if pdf and config.paper.macro_prefix:

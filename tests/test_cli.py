@@ -381,6 +381,23 @@ def test_measure_refuses_a_store_that_is_a_file_or_an_output_folder(tmp_path, ca
     assert (tmp_path / "notes.txt").read_text() == "mine" and not site.exists()
 
 
+def test_paper_refuses_a_store_that_is_the_site_folder(tmp_path, capsys):
+    """A built site holds tables/*.csv: `paper --results site` read them as a store's and then
+    failed on '.../site/membrane_topology_per_crop.csv: file not found'. It is refused as the
+    build refuses it, naming both folders, and nothing is written."""
+    cfg = tmp_path / "sitegen.toml"
+    site = tmp_path / "site"
+    (site / "tables").mkdir(parents=True)
+    (site / "tables" / "overall.csv").write_text("tissue,prep\n")
+    cfg.write_text('[paths]\nsite = "site"\n')
+    assert main(["paper", "--config", str(cfg), "--results", str(site)]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"sitegen paper: error: [paths] site = {site}: the site folder is replaced as a whole on "
+        f"every build, and it is the results store (--results {site}); choose a folder of its "
+        "own"]
+    assert not (tmp_path / "paper").exists()
+
+
 def test_a_run_without_a_config_says_which_defaults_it_uses(tmp_path, monkeypatch, capsys):
     """Run outside a project, a verb says first that it uses the defaults, and its error then
     says what is most likely wrong (the folder), not only what the defaults lack; with a

@@ -46,8 +46,9 @@ def checkpoint() -> None:
 def stop_on_signals():
     """While the verb runs, Ctrl-C raises KeyboardInterrupt and SIGTERM :class:`Terminated` in
     this process (by default a SIGTERM ended the run without a word, mid-write), and both are
-    remembered for :func:`checkpoint`. The handlers before them come back after (main called
-    from other code, a test); a worker process puts the defaults back (sitegen.build)."""
+    remembered for :func:`checkpoint` until the verb ends. The handlers before them come back
+    after (main called from other code, a test); a worker process puts the defaults back
+    (sitegen.build)."""
     global _received
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -57,5 +58,8 @@ def stop_on_signals():
     try:
         yield
     finally:
+        # Nor is this verb's interruption raised again by a later call of the library (a
+        # test, a script that calls build() itself after an interrupted main).
+        _received = None
         for s, handler in before.items():
             signal.signal(s, handler)

@@ -381,6 +381,34 @@ def test_measure_refuses_a_store_that_is_a_file_or_an_output_folder(tmp_path, ca
     assert (tmp_path / "notes.txt").read_text() == "mine" and not site.exists()
 
 
+def test_an_interruption_is_raised_again_only_while_its_verb_runs():
+    """sitegen.stop: a signal a library swallowed is raised again by every checkpoint of the
+    verb it arrived in, and by none after it (a stale one stopped the next build() called
+    in the same process)."""
+    import signal
+
+    from sitegen import stop
+
+    def quiet() -> bool:
+        # (A KeyboardInterrupt let through would stop pytest itself, not fail this test.)
+        try:
+            stop.checkpoint()
+        except KeyboardInterrupt:
+            return False
+        return True
+
+    assert quiet()   # nothing received: nothing raised
+    with stop.stop_on_signals():
+        try:
+            signal.raise_signal(signal.SIGTERM)
+        except KeyboardInterrupt:   # as trimesh's 'except BaseException' takes it
+            pass
+        for _ in range(2):
+            with pytest.raises(stop.Terminated):
+                stop.checkpoint()
+    assert quiet()
+
+
 def test_paper_refuses_a_store_that_is_the_site_folder(tmp_path, capsys):
     """A built site holds tables/*.csv: `paper --results site` read them as a store's and then
     failed on '.../site/membrane_topology_per_crop.csv: file not found'. It is refused as the

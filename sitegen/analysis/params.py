@@ -1,6 +1,9 @@
 """Parameters of the per-crop membrane-topology pipeline ("Metric 8").
 
-Every default equals the published study's value (SPEC section 1). Each field can be set in the
+Every default the study fixes equals its published value (SPEC section 1). Two are this
+project's own choices, since the study gives no value for them: the box's padding
+(``bbox_pad_vox``, enough background for the Gaussian's reach) and the robust estimator's ball
+(``robust_rings``, an estimator the study does not have). Each field can be set in the
 ``[analysis]`` table of ``sitegen.toml``; :mod:`sitegen.config` validates it against this schema.
 """
 

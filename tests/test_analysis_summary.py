@@ -25,8 +25,9 @@ def published():
     return [(m, rows[m["crop"]]) for m in manifest]
 
 
-def test_published_counts_are_patch_vertices_and_faces(published):
-    # The inference summary.py documents: n_*_kept count vertices of the patch mesh (nverts),
+def test_the_study_s_table_bears_out_the_count_definitions_summary_py_uses(published):
+    # A check of the reference, not of sitegen (the next test holds sitegen to the same rules):
+    # the inference summary.py documents: n_*_kept count vertices of the patch mesh (nverts),
     # bd-clip = 1 - n_gap_kept / nverts (the study rounded it to 3 decimals), the ECS-facing
     # fraction = patch_faces / total_faces (rounded to 3), curvature and deviation share one rule.
     for m, r in published:
@@ -43,7 +44,31 @@ def test_published_counts_are_patch_vertices_and_faces(published):
         assert float(r["frac_protrusion"]) + float(r["frac_indent"]) == pytest.approx(1, abs=1e-9)
 
 
-def test_published_gap_range_is_consistent_with_the_rule_chosen(published):
+def test_our_counts_follow_the_definitions_the_study_s_table_bears_out():
+    """The per-crop counts and fractions, recounted from the result's own arrays: patch
+    vertices are the vertices of the patch faces, bd-clip is the share of them without a gap,
+    the ECS-facing fraction is patch faces over all faces, and with the published count the
+    curvature and protrusion channels keep the same vertices."""
+    ph = phantoms.make("sphere_contact", radius_nm=320.0, contact_nm=0.0, voxel_nm=16.0)
+    res = analyze_crop(ph.cells, ph.ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm)
+    s = res.stats
+    used = np.unique(res.faces[res.patch])
+    n_gap = int(np.isfinite(res.gap[used]).sum())
+    # The contact drops part of the patch from the gap channel, so bd-clip is neither 0 nor 1
+    # and the identity below is not 0 = 0.
+    assert 0 < n_gap < len(used)
+    assert s["patch_vertices"] == len(used)
+    assert s["n_gap_kept"] == n_gap
+    assert s["gap_bounded_frac"] == pytest.approx(1 - n_gap / len(used), abs=1e-12)
+    assert s["patch_faces"] == int(res.patch.sum()) and s["total_faces"] == len(res.faces)
+    assert s["ecs_facing_frac"] == pytest.approx(res.patch.sum() / len(res.faces), abs=1e-12)
+    kept = len(np.unique(res.faces[res.curvature_kept]))
+    assert s["n_curvature_kept"] == s["n_deviation_kept"] == kept
+    assert s["gap_faces"] == int(res.gap_kept.sum()) <= s["patch_faces"]
+
+
+def test_the_study_s_manifest_bears_out_the_gap_colour_range_rule(published):
+    # A check of the reference, not of sitegen: test_gap_colour_range_rule holds sitegen to it.
     # The rule here: [0, max(120, p95)]. In the study's manifest the upper end is 120 nm or lies
     # between the crop's gap p90 and its largest gap, as a p95 would.
     for m, r in published:

@@ -118,6 +118,58 @@ def test_every_numeric_per_crop_column_has_a_kind():
             assert kind_of(column) == "count", column
 
 
+# The kind each family of columns must print as, restated by hand from the table in the
+# docstring of sitegen.render.format (what a quantity is decides its rounding), not read from
+# COLUMN_KINDS, the lookup these tests check: a p-value printed to three significant digits, or
+# an interval of delta printed as a fraction, must fail here.
+@pytest.mark.parametrize("column, kind", [
+    ("abs_curvature_p50_nm-1", "curvature"), ("curvature_robust_p50_nm-1", "curvature"),
+    ("abs_curvature_p50_nm-1_iqr_lo", "curvature"), ("group_median_H", "curvature"),
+    ("H_chem_no_outliers", "curvature"),
+    ("abs_deviation_p50_nm", "length"), ("deviation_p50_nm", "length"), ("d_hpf", "length"),
+    ("group_median_d", "length"), ("mean_edge_nm", "length"), ("protrusion_trim_nm", "length"),
+    ("gap_p50_nm", "gap"), ("gap_p50_nm_iqr_hi", "gap"), ("g_chem", "gap"),
+    ("m8_chem_nm", "gap"), ("gap_clim_hi_nm", "gap"),
+    ("gap_bounded_frac", "fraction"), ("gap_bounded_frac_median", "fraction"),
+    ("frac_convex", "fraction"), ("frac_protrusion_iqr_hi", "fraction"),
+    ("ecs_facing_frac", "fraction"),
+    ("H_ratio", "ratio"), ("d_ratio", "ratio"), ("g_ratio_chem_over_hpf_no_outliers", "ratio"),
+    ("m5_over_m8_hpf", "ratio"),
+    ("cliffs_delta", "delta"), ("ci95_lo", "delta"), ("ci95_hi", "delta"),
+    ("score95_lo", "delta"), ("score95_hi", "delta"), ("cliff_delta", "delta"),
+    ("m5_delta", "delta"), ("m8_delta", "delta"),
+    ("n_crops", "count"), ("n_chem_no_outliers", "count"), ("group_n", "count"),
+    ("patch_faces", "count"), ("total_faces", "count"), ("cell_id", "count"),
+    ("protrusion_iterations", "count"), ("edt_voxels", "count"),
+    ("mann_whitney_p", "pvalue"), ("mann_whitney_q", "pvalue"), ("mw_p", "pvalue"),
+    ("mw_q", "pvalue"),
+    ("chem_median", "value"), ("hpf_ci_hi", "value"), ("diff_ci_lo", "value"),
+    ("m5_chem_nm", "value"), ("ecs_frac", "value"), ("ecs_fraction", "value"),
+    ("roughness_rms_nm", "value"),
+    ("voxel_nm", "parameter"), ("native_voxel_nm", "parameter"), ("mw_u", "parameter"),
+])
+def test_each_family_of_columns_prints_as_the_kind_of_quantity_it_is(column, kind):
+    assert kind_of(column) == kind
+
+
+def test_every_p_value_and_every_delta_column_prints_as_one():
+    """The same, from each column's own meaning in the store's schema: every numeric column
+    described as a p- or q-value rounds as a p-value (three decimals, <0.001 below), and every
+    one described as Cliff's delta or an end of its interval rounds as a delta."""
+    seen = 0
+    for table, columns in TABLE_COLUMNS.items():
+        for column in _numeric(columns):
+            meaning = columns[column].meaning
+            if "p-value" in meaning or "q-value" in meaning:
+                assert kind_of(column) == "pvalue", (table, column)
+                seen += 1
+            elif "Cliff's delta" in meaning:
+                assert kind_of(column) == "delta", (table, column)
+                seen += 1
+    # effect_sizes (delta, two intervals, p, q), the suite's (delta, p, q), consilience's deltas
+    assert seen >= 12
+
+
 def test_a_missing_value_of_a_nullable_integer_column_reads_n_a():
     # The suite's counts are empty where nothing was counted; pandas reads them as pd.NA.
     import pandas as pd

@@ -105,12 +105,33 @@ def test_check_passes_on_the_fresh_render(both):
 
 
 def test_site_and_paper_share_row_keys_and_reading_guide():
-    # Both renderers join data-key from the same key columns and quote the same SPEC guide: one
-    # definition each (sitegen.schema.TABLE_KEYS, sitegen.render.references.READING_GUIDE).
+    # A guard against a second definition creeping in: both renderers join data-key from the
+    # same key columns and quote the same SPEC guide, one definition each
+    # (sitegen.schema.TABLE_KEYS, sitegen.render.references.READING_GUIDE). The next test
+    # compares what each prints.
     from sitegen.render import quantities
 
     assert dict(site.TABLE_KEYS) == dict(quantities.TABLE_KEYS)
     assert site.READING_GUIDE is quantities.READING_GUIDE
+
+
+def test_the_reading_guide_prints_the_same_numbers_on_the_site_and_in_the_paper(both):
+    """Row by row, |H|, the sphere's radius and the cylinder's, as the Methods page's table
+    prints them and as the paper's macros (HGuide..., RGuide..., CGuide...) do."""
+    import re
+
+    config, _ = both
+    macros = read_numbers(config.path("paper") / NUMBERS_FILE)
+    html = (config.path("site") / "methods.html").read_text(encoding="utf-8")
+    row = html.index("<td>microvillus shaft</td>")
+    table = html[html.rindex("<tbody>", 0, row):html.index("</tbody>", row)]
+    site_rows = [re.findall(r'<td class="num">([^<]*)</td>', row)
+                 for row in re.findall(r"<tr>(.*?)</tr>", table, re.S)]
+    names = sorted({k[len("HGuide"):] for k in macros if k.startswith("HGuide")})
+    paper_rows = sorted([macros[f"HGuide{n}"], macros[f"RGuide{n}"], macros[f"CGuide{n}"]]
+                        for n in names)
+    assert len(site_rows) == 6 and all(len(r) == 3 for r in site_rows)
+    assert sorted(site_rows) == paper_rows
 
 
 def test_a_parameter_reads_the_same_on_the_site_and_in_the_paper(both):

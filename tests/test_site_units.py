@@ -1066,6 +1066,7 @@ def test_the_outlier_tables_flagged_on_column_reads_as_the_cards_and_the_paper_s
     shown = {row["key"].split("|")[0] if "|" in row["key"] else row["key"]:
              [c["text"] for c in row["cells"] if c["column"] == "channel"][0]
              for row in view["rows"]}
-    assert sorted(shown.values()) == ["|H|", "|H| and |d|", "|d|"]
-    assert [paper._FLAGGED_ON[c] for c in ("both", "H", "d")] == [
-        "$|H|$ and $|d|$", "$|H|$", "$|d|$"]
+    # Each crop its own label (a check of the set of labels alone passed with two swapped).
+    assert shown == {"a": "|H| and |d|", "b": "|H|", "c": "|d|"}
+    in_paper = {row["crop"]: paper._flagged_on(row).text for _, row in frame.iterrows()}
+    assert in_paper == {"a": "$|H|$ and $|d|$", "b": "$|H|$", "c": "$|d|$"}

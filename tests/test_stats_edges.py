@@ -158,13 +158,21 @@ def test_effect_size_intervals_are_oriented_chemical_minus_hpf():
 def test_exact_bootstrap_is_used_up_to_a_million_resample_pairs():
     """EXACT_BOOTSTRAP_MAX_PAIRS = 1,000,000 (documented): a resample of n is one of
     C(2n-1, n) multisets, so 6 vs 7 crops is C(11,6) C(13,7) = 462 * 1716 = 792,792 pairs
-    (exact) and 7 vs 7 is 1716^2 = 2,944,656 (Monte Carlo). (Catches S31.)"""
+    (exact) and 7 vs 7 is 1716^2 = 2,944,656 (Monte Carlo). (Catches S31.) Those two leave any
+    threshold between them possible; 3 vs 10 crops, C(5,3) C(19,10) = 10 * 92,378 = 923,780
+    pairs (exact), and 2 vs 11, C(3,2) C(21,11) = 3 * 352,716 = 1,058,148 (Monte Carlo), pin it
+    to within 7 % below and 6 % above the million."""
     assert math.comb(11, 6) * math.comb(13, 7) == 792_792
+    assert math.comb(5, 3) * math.comb(19, 10) == 923_780
+    assert math.comb(3, 2) * math.comb(21, 11) == 1_058_148
     rng = np.random.default_rng(1)
-    _, _, method = stats.cliffs_delta_interval(rng.normal(size=6), rng.normal(size=7))
-    assert method == "exact bootstrap"
-    _, _, method = stats.cliffs_delta_interval(rng.normal(size=7), rng.normal(size=7), label="g")
-    assert method.startswith("bootstrap B=20000")
+    for n1, n2, exact in ((6, 7, True), (7, 7, False), (3, 10, True), (2, 11, False)):
+        _, _, method = stats.cliffs_delta_interval(rng.normal(size=n1), rng.normal(size=n2),
+                                                   label="g")
+        if exact:
+            assert method == "exact bootstrap", (n1, n2, method)
+        else:
+            assert method.startswith("bootstrap B=20000"), (n1, n2, method)
 
 
 def test_monte_carlo_interval_ends_are_values_delta_can_take():

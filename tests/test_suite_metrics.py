@@ -241,6 +241,12 @@ def test_small_cells_are_left_out_and_touching_cells_share_a_cell_cell_face():
 def test_digitised_sphere_area_is_three_halves_of_the_true_area():
     # Over a sphere, a voxel surface's area is the integral of |n_z| + |n_y| + |n_x|, whose mean
     # over directions is 3/2: voxel-face areas overestimate a smooth membrane by 50 %.
+    # Tolerances: the z faces of a digitised ball are two per (y, x) column it holds, so their
+    # area is twice a lattice-point count of a disc of r / vox = 60 voxels, off from pi r^2 by
+    # well under 1 % (Gauss's circle problem; the columns near the rim whose chord holds no
+    # lattice point are a ring under a voxel wide); the same for y and x, so 2 % bounds the area.
+    # The volume is a lattice-point count of the ball, off by a relative R^-1.5 or so (0.2 %).
+    # Measured: 1.4973 and 0.99924.
     r, vox = 480.0, 8.0
     n = int(2 * r / vox) + 6
     z, y, x = np.indices((n, n, n)) * vox
@@ -289,9 +295,16 @@ def test_matched_rows_of_a_crop_at_the_common_voxel_equal_its_native_rows():
     assert np.array_equal(mc, cells) and np.array_equal(me, ecs) and ms == (8.0, 8.0, 8.0)
     assert coarse is False
     rows = suite_rows(cells, ecs, (8.0, 8.0, 8.0))
+    # The reused rows against the metrics measured afresh on the matched grid's own arrays
+    # (suite_rows skips that work here, so comparing its matched rows with its native ones
+    # would compare a value with its copy).
+    from sitegen.analysis.suite import SuiteParams, _rows_at
+
+    fresh = _rows_at(mc, me, np.asarray(ms, float), SuiteParams(), 1.5)
     for metric in ("volume_fraction", "ecs_width", "voronoi_gap", "sa_v"):
-        native, matched = rows[f"native_{metric}"], rows[f"matched_{metric}"]
-        for key, value in native.items():
+        matched = rows[f"matched_{metric}"]
+        assert fresh[metric], metric
+        for key, value in fresh[metric].items():
             assert matched[key] == pytest.approx(value, nan_ok=True), (metric, key)
         assert matched["coarse"] is False
 

@@ -38,6 +38,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import math
 import os
 import shutil
 import sys
@@ -46,7 +47,7 @@ from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
-from typing import Any, Iterable, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -431,16 +432,83 @@ def _stop_pool(pool: ProcessPoolExecutor) -> None:
             process.terminate()
 
 
-def _warn_no_suite_cell(config: Config, crop: str, suite: dict | None) -> None:
-    """The suite's per-cell measures (surface-to-volume, roughness, curvature shares) take only
-    the cells of at least ``[suite] min_cell_volume_nm3``: where none of a crop's is that large,
-    they are n/a and its cell density 0, which the tables showed without a word."""
+def crop_warnings(config: Config, stats: Mapping[str, Any], meta: Mapping[str, Any],
+                  suite: Mapping[str, Any] | None) -> list[str]:
+    """What a crop's analysis warns of, from what the store keeps of it: its per-crop row
+    (``stats``), its manifest entry's ``crop`` record (``meta``: the notes of its reading, its
+    cell voxels and pieces) and its wider-suite rows. One line each, without the crop's name.
+
+    Computed from the record, not from the analysis run, so a build that finds the crop fresh
+    says the same as the build that analysed it, and ``--strict`` fails on a crop's problem
+    however the store was cached."""
+    out = list(meta.get("read_notes", ()))
+    overlap, cell_voxels = stats.get("ecs_cell_overlap_voxels"), meta.get("cell_voxels")
+    if _number(overlap) and cell_voxels and overlap > OVERLAP_WARN_FRACTION * cell_voxels:
+        out.append(f"{int(overlap)} voxels ({overlap / cell_voxels:.1%} of the cell voxels) are "
+                   "labelled both as a cell and as ECS (ecs_cell_overlap_voxels); Metric 8 "
+                   "surfaces each cell from its label while the wider suite counts those voxels "
+                   "as ECS, so the two read them differently: check the crop's annotation")
+    # One cell id in the whole crop, in several separate pieces: a 'cell' class written as
+    # one id for every cell (a semantic mask), which Metric 8 would take for one cell
+    # spanning the crop, with no gap to read. (One piece is a lone cell, as a phantom
+    # ball: analysed as SPEC says, its gap n/a.)
+    pieces = meta.get("cell_pieces", 0)
+    if pieces > 1:
+        out.append(f"its cell labels hold one id only ({_id_text(stats.get('cell_id'))}), in "
+                   f"{pieces} separate pieces, so it is analysed as one cell with no gap g "
+                   "(bd-clip 1): its 'cell' class may be a semantic mask (one id for every "
+                   "cell) rather than instance labels (one id per cell), which Metric 8 needs")
+    # A patch wholly within the curvature trim's band of the crop's faces (a small crop, or
+    # a cell against a face) keeps no vertex for |H| and |d|: their columns are empty, and
+    # the tables count the crop with them left out. Said here, not found later in a table.
+    faces = stats.get("patch_faces")
+    faces = int(faces) if _number(faces) else 0
+    empty = [name for name, column in (("curvature", "n_curvature_kept"),
+                                       ("protrusion", "n_deviation_kept"))
+             if _number(stats.get(column)) and stats.get(column) == 0 and faces > 0]
+    if empty:
+        out.append(f"no vertex of its {faces} patch faces is kept for {' and '.join(empty)}: "
+                   "the patch lies within the trim of the crop's faces (sigma_d, Methods "
+                   "section 7), so those columns are empty")
+    # The suite's per-cell measures (surface-to-volume, roughness, curvature shares) take only
+    # the cells of at least [suite] min_cell_volume_nm3: where none of a crop's is that large,
+    # they are n/a and its cell density 0, which the tables showed without a word.
     sa_v = (suite or {}).get("native_sa_v") or {}
     if sa_v.get("n_cells_total") and not sa_v.get("n_cells_passing"):
-        log(f"  {crop}: warning: none of its {sa_v['n_cells_total']} cells reaches the wider "
-            f"suite's [suite] min_cell_volume_nm3 = {config.suite.min_cell_volume_nm3:g} nm^3, "
-            "so its per-cell measures (surface-to-volume, roughness, curvature shares) are n/a "
-            "and its cell density 0")
+        out.append(f"none of its {sa_v['n_cells_total']} cells reaches the wider suite's "
+                   f"[suite] min_cell_volume_nm3 = {config.suite.min_cell_volume_nm3:g} nm^3, "
+                   "so its per-cell measures (surface-to-volume, roughness, curvature shares) "
+                   "are n/a and its cell density 0")
+    return out
+
+
+def _number(value: Any) -> bool:
+    """A stored count that is there (a missing one reads None or NaN from the table)."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not (
+        isinstance(value, (float, np.floating)) and math.isnan(value))
+
+
+def _id_text(value: Any) -> str:
+    return str(int(value)) if _number(value) else str(value)
+
+
+def _recorded_warnings(store, config: Config, crops: Sequence[str]) -> dict[str, list[str]]:
+    """:func:`crop_warnings` of each of ``crops`` from its record in the store (those with a
+    row and a manifest entry of this store; an imported row has no record to read)."""
+    if not crops or not store.has_per_crop():
+        return {}
+    entries = store.read_manifest()["crops"]
+    rows = store.read_per_crop().set_index("crop")
+    out = {}
+    for crop in crops:
+        if crop not in rows.index or crop not in entries:
+            continue
+        stats = {k: (None if v is pd.NA else v) for k, v in rows.loc[crop].to_dict().items()}
+        lines = crop_warnings(config, stats, entries[crop].get("crop") or {},
+                              store.read_crop_suite(crop))
+        if lines:
+            out[crop] = lines
+    return out
 
 
 def _memory_suspects(config: Config) -> str:
@@ -585,6 +653,16 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
         f"{alone_note}")
     for reason, crops in why.items():
         log(f"  {reason}: {len(crops)} crop(s) ({few(crops)})")
+    fresh = [o.crop for o in outcomes if o.message == "fresh"]
+    kept = _recorded_warnings(store, config, fresh)
+    if kept:
+        # A fresh crop's problems are its data's, and stay until they are fixed: said again,
+        # as when it was analysed, so a build that reuses the store warns as one that does not.
+        log(f"analysis: {len(kept)} fresh crop(s) warned when they were analysed, "
+            "and still do:")
+        for crop, lines in kept.items():
+            for line in lines:
+                log(f"  {crop}: warning: {line}")
     if force:
         log("  --force: every asked-for crop is analysed again")
     fingerprints = {e.crop: fps for e, fps, _ in todo}
@@ -663,44 +741,24 @@ def analyse_stale(config: Config, catalog: Catalog, entries: Sequence[CatalogEnt
             outcomes.append(CropOutcome(crop, True, "analysed", result.seconds))
             log(f"  {crop}: wider suite only, its Metric 8 results are fresh "
                 f"({result.seconds:.1f} s)")
-            _warn_no_suite_cell(config, crop, result.suite)
-            return
-        stats = result.row
-        outcomes.append(CropOutcome(crop, True, "analysed", result.seconds))
-        alone = "; Metric 8 alone, its wider-suite rows are fresh" if result.suite is None else ""
-        log(f"  {crop}: cell {stats.get('cell_id')}, {stats.get('patch_faces')} patch faces, "
-            f"bd-clip {stats.get('gap_bounded_frac', float('nan')):.3f}{alone} "
-            f"({result.seconds:.1f} s)")
-        for note in result.crop_meta.get("read_notes", ()):
-            log(f"  {crop}: warning: {note}")
-        overlap, cell_voxels = stats.get("ecs_cell_overlap_voxels"), result.crop_meta.get("cell_voxels")
-        if overlap and cell_voxels and overlap > OVERLAP_WARN_FRACTION * cell_voxels:
-            log(f"  {crop}: warning: {overlap} voxels ({overlap / cell_voxels:.1%} of the cell "
-                "voxels) are labelled both as a cell and as ECS (ecs_cell_overlap_voxels); "
-                "Metric 8 surfaces each cell from its label while the wider suite counts "
-                "those voxels as ECS, so the two read them differently: check the crop's "
-                "annotation")
-        # One cell id in the whole crop, in several separate pieces: a 'cell' class written as
-        # one id for every cell (a semantic mask), which Metric 8 would take for one cell
-        # spanning the crop, with no gap to read. (One piece is a lone cell, as a phantom
-        # ball: analysed as SPEC says, its gap n/a.)
-        pieces = result.crop_meta.get("cell_pieces", 0)
-        if pieces > 1:
-            log(f"  {crop}: warning: its cell labels hold one id only ({stats.get('cell_id')}), in "
-                f"{pieces} separate pieces, so it is analysed as one cell with no gap g (bd-clip "
-                "1): its 'cell' class may be a semantic mask (one id for every cell) rather than "
-                "instance labels (one id per cell), which Metric 8 needs")
-        # A patch wholly within the curvature trim's band of the crop's faces (a small crop, or
-        # a cell against a face) keeps no vertex for |H| and |d|: their columns are empty, and
-        # the tables count the crop with them left out. Said here, not found later in a table.
-        empty = [name for name, column in (("curvature", "n_curvature_kept"),
-                                           ("protrusion", "n_deviation_kept"))
-                 if stats.get(column) == 0 and (stats.get("patch_faces") or 0) > 0]
-        if empty:
-            log(f"  {crop}: warning: no vertex of its {stats.get('patch_faces')} patch faces "
-                f"is kept for {' and '.join(empty)}: the patch lies within the trim of the "
-                "crop's faces (sigma_d, Methods section 7), so those columns are empty")
-        _warn_no_suite_cell(config, crop, result.suite)
+        else:
+            stats = result.row
+            outcomes.append(CropOutcome(crop, True, "analysed", result.seconds))
+            alone = ("; Metric 8 alone, its wider-suite rows are fresh" if result.suite is None
+                     else "")
+            log(f"  {crop}: cell {stats.get('cell_id')}, {stats.get('patch_faces')} patch "
+                f"faces, bd-clip {stats.get('gap_bounded_frac', float('nan')):.3f}{alone} "
+                f"({result.seconds:.1f} s)")
+        # From the record, as a later build that finds the crop fresh says them
+        # (_recorded_warnings), a part not run this time taken as stored.
+        if isinstance(result, AnalysedSuite):
+            lines = _recorded_warnings(store, config, [crop]).get(crop, [])
+        else:
+            lines = crop_warnings(config, result.row, result.crop_meta,
+                                  result.suite if result.suite is not None
+                                  else store.read_crop_suite(crop))
+        for line in lines:
+            log(f"  {crop}: warning: {line}")
 
     for crop, message in dead.items():   # each said above, with its server
         handle(CropOutcome(crop, False, message), said=True)

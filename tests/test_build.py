@@ -157,15 +157,25 @@ def test_one_cell_id_in_separate_pieces_is_said_to_look_like_a_semantic_mask(tmp
             f"crop2,ph-2,Liver,Rapid HPF,,b,{PRESSED_BALL.format(r=128)}\n",
             f"crop3,ds,Liver,Rapid HPF,,b,{semantic}\n",
             f"crop4,ds,Liver,Rapid HPF,,b,{instances}\n"]
-    assert _build(_project(tmp_path, rows)) == 0
+    cfg = _project(tmp_path, rows)
+    assert _build(cfg) == 0
     err = capsys.readouterr().err
     said = [line for line in err.splitlines() if "warning" in line]
-    assert said == [f"  crop3: warning: its cell labels hold one id only (1), in {pieces} "
-                    "separate pieces, so it is analysed as one cell with no gap g (bd-clip 1): "
-                    "its 'cell' class may be a semantic mask (one id for every cell) rather than "
-                    "instance labels (one id per cell), which Metric 8 needs"]
+    warned = [f"  crop3: warning: its cell labels hold one id only (1), in {pieces} "
+              "separate pieces, so it is analysed as one cell with no gap g (bd-clip 1): "
+              "its 'cell' class may be a semantic mask (one id for every cell) rather than "
+              "instance labels (one id per cell), which Metric 8 needs"]
+    assert said == warned
     per_crop = Store(tmp_path / "results").read_per_crop().set_index("crop")
     assert per_crop["n_cells"].to_dict() == {"crop1": 1, "crop2": 2, "crop3": 1, "crop4": 6}
+    # The next build finds every crop fresh and says the same, from the store's record: a build
+    # on a cached store warns as one on an empty one, so --strict fails both.
+    assert _build(cfg) == 0
+    err = capsys.readouterr().err
+    assert "analysis: 0 stale crop(s), 4 fresh" in err
+    assert [line for line in err.splitlines() if "warning" in line] == warned
+    assert "analysis: 1 fresh crop(s) warned when they were analysed, and still do:" in err
+    assert _build(cfg, "--strict") == 1
 
 
 def test_a_narrower_catalog_for_one_run_loses_nothing(tmp_path, capsys):

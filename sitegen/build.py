@@ -280,7 +280,7 @@ def analyze_entry(config: Config, catalog: Catalog, entry: CatalogEntry, *,
                                surface_sigma_vox=config.analysis.surface_sigma_vox) if suite else None
         suite_s = time.perf_counter() - suite_start
     except SitegenError as exc:
-        raise type(exc)(f"{entry.crop}: {exc}{_cell_hint(entry, exc)}") from None
+        raise type(exc)(f"{entry.crop}: {exc}{_cell_hint(entry, exc, crop, config)}") from None
     row: dict[str, Any] = {k: getattr(entry, k) for k in ROW_LABELS}
     row.update(result.stats)
     row["dataset"] = entry.dataset
@@ -323,11 +323,33 @@ def analyze_entry(config: Config, catalog: Catalog, entry: CatalogEntry, *,
                         time.perf_counter() - start, suite_out, data)
 
 
-def _cell_hint(entry: CatalogEntry, exc: BaseException) -> str:
+def _cell_hint(entry: CatalogEntry, exc: BaseException, crop: Crop | None = None,
+               config: Config | None = None) -> str:
     """What a user can do about an error of the analysed cell: the catalog chose it, or can
-    choose another (its ``cell_id`` column)."""
+    choose another (its ``cell_id`` column), unless the crop itself is too thin for any cell
+    to be surfaced."""
     if not str(exc).startswith("cell "):
         return ""
+    if crop is not None and config is not None and "too thin to surface" in str(exc):
+        # A slab filling the crop across its thinnest axis, t voxels thick, smooths to at most
+        # erf(t / (2 sqrt(2) sigma)) at its middle, and every cell of the crop lies inside such
+        # a slab, so smooths to no more: below t = 2 sqrt(2) sigma erfinv(level) (2.02 voxels
+        # for the study's sigma 1.5 and level 0.5) no cell of the crop can reach the level.
+        from scipy.special import erfinv
+
+        from .analysis.pipeline import _grid_words
+
+        p = config.analysis
+        grid = [max(v, p.working_voxel_nm) for v in crop.voxel_size_nm]
+        thick = [math.ceil(n * v / g - 1e-9) for n, v, g in zip(crop.shape, crop.voxel_size_nm, grid)]
+        axis = int(np.argmin(thick))
+        limit = 2 * math.sqrt(2) * p.surface_sigma_vox * float(erfinv(p.surface_level))
+        if thick[axis] <= limit:
+            return (f"; the crop itself is {crop.shape[axis] * crop.voxel_size_nm[axis]:g} nm "
+                    f"thick along {'zyx'[axis]}, {thick[axis]:g} voxel(s) of the "
+                    f"{_grid_words(grid, p)}, and no cell that thin can be surfaced: smoothed "
+                    f"by [analysis] surface_sigma_vox = {p.surface_sigma_vox:g}, even a slab "
+                    f"{limit:.2f} voxels thick stays under the level {p.surface_level:g}")
     if entry.cell_id is not None:
         return " (the cell the catalog's field 'cell_id' names)"
     return ("; the catalog's column 'cell_id' can name another cell of the crop to analyse "
@@ -1235,7 +1257,10 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
     if not render_only:
         outcomes = analyse_stale(config, catalog, entries, store, workers=workers, force=force,
                                  scheduler=scheduler)
-        failed = [o for o in outcomes if not o.ok]
+        # In the catalog's order, not the order the crops finished in.
+        order = {e.crop: i for i, e in enumerate(entries)}
+        failed = sorted((o for o in outcomes if not o.ok),
+                        key=lambda o: order.get(o.crop, len(order)))
         if failed and (not store.has_per_crop() or store.read_per_crop().empty):
             # Nothing went through and no crop has results to publish: say so, with the
             # reasons above, before the method's figures are measured into a store with nothing

@@ -718,10 +718,12 @@ def _manifest_problems(config: Config, catalog, manifest: Mapping[str, Any], row
                          f"now give as {now} ({_listing(crops)}); rebuild them")
             continue
         if now == ABSENT_JSON:
-            # A field the entry recorded that this sitegen no longer has.
+            # A field the entry recorded that is gone now: an optional column of the catalog
+            # left empty since (a source's cell_id), or a field this sitegen no longer has.
+            gone = ("which the catalog and configuration no longer give"
+                    if name.startswith("source.") else "which this sitegen no longer records")
             lines.append(f"manifest {store.manifest_path}: {len(crops)} crop(s) were computed "
-                         f"with {name} = {then}, which this sitegen no longer records "
-                         f"({_listing(crops)}); rebuild them")
+                         f"with {name} = {then}, {gone} ({_listing(crops)}); rebuild them")
             continue
         lines.append(f"manifest {store.manifest_path}: {len(crops)} crop(s) were computed with "
                      f"{name} = {then}, the catalog and configuration now give {now} "

@@ -2865,6 +2865,12 @@ def test_the_catalog_can_name_the_cell_to_analyse(tmp_path, capsys):
     assert int(rows.loc["crop1", "cell_id"]) == 1
     # The balls are alike (1 and 2 are a voxel apart from mirror images): patches of a size.
     assert abs(int(rows.loc["crop1", "patch_faces"]) - faces) < 0.2 * faces
+    # With the column emptied again, check names the catalog as what changed (it said "which
+    # this sitegen no longer records", as of a field sitegen had dropped).
+    catalog("")
+    said = [p for p in check(load_config(cfg)) if "source.cell_id" in p]
+    assert len(said) == 1 and ("1 crop(s) were computed with source.cell_id = 1, which the "
+                               "catalog and configuration no longer give (crop1)") in said[0]
 
     catalog(99)
     capsys.readouterr()
@@ -2940,3 +2946,48 @@ def test_a_damaged_cached_phantom_is_made_again(tmp_path, capsys):
     again = Store(tmp_path / "results").read_per_crop().iloc[0].to_dict()
     assert {k: again[k] for k in ("patch_faces", "abs_curvature_p50_nm-1")} == {
         k: row[k] for k in ("patch_faces", "abs_curvature_p50_nm-1")}
+
+
+def test_a_crop_too_thin_for_any_cell_says_so_not_that_another_cell_would_do(tmp_path, capsys):
+    """A crop 4 voxels of 8 nm thick is 2 voxels of the 16 nm working grid. A slab that thick,
+    smoothed by sigma = 1.5 voxels, reaches erf(2 / (2 sqrt(2) 1.5)) = 0.495 at its middle, under
+    the level 0.5, and every cell of the crop lies inside such a slab: no cell can be surfaced,
+    so the error says that, not that the catalog's cell_id could name another cell. A crop 6
+    voxels (3 working voxels) thick is not said to be too thin (erf(3 / (2 sqrt(2) 1.5)) = 0.68)."""
+    import math
+    from types import SimpleNamespace
+
+    from sitegen.build import _cell_hint
+    from sitegen.config import load_config
+    from sitegen.errors import AnalysisError
+
+    assert math.erf(2 / (2 * math.sqrt(2) * 1.5)) < 0.5 < math.erf(3 / (2 * math.sqrt(2) * 1.5))
+    config = load_config(_project(tmp_path, []))
+    entry = SimpleNamespace(cell_id=None)
+    exc = AnalysisError("cell 1 cannot be surfaced: smoothed mask never crosses level 0.5: "
+                        "object too thin to surface")
+    thin = SimpleNamespace(shape=(64, 4, 64), voxel_size_nm=(8.0, 8.0, 8.0))
+    assert _cell_hint(entry, exc, thin, config) == (
+        "; the crop itself is 32 nm thick along y, 2 voxel(s) of the 16 nm working grid, and no "
+        "cell that thin can be surfaced: smoothed by [analysis] surface_sigma_vox = 1.5, even a "
+        "slab 2.02 voxels thick stays under the level 0.5")
+    thicker = SimpleNamespace(shape=(64, 6, 64), voxel_size_nm=(8.0, 8.0, 8.0))
+    assert "cell_id' can name another cell" in _cell_hint(entry, exc, thicker, config)
+
+
+def test_the_failed_crops_are_listed_in_the_catalogs_order(tmp_path, capsys):
+    """A crop whose server cannot be reached fails before the others are read, so the crops
+    finish out of the catalog's order; the closing line lists the failures in the catalog's."""
+    import socket
+
+    with socket.socket() as s:   # a port nothing listens on once it is closed
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    rows = [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n",
+            f"crop5,ds,Liver,Chemical,,a,{tmp_path}/gone/crop5\n",
+            f"crop6,ds,Liver,Chemical,,a,http://127.0.0.1:{port}/ds.zarr/crop6\n"]
+    assert _build(_project(tmp_path, rows)) == 1
+    err = capsys.readouterr().err
+    # crop6 fails first, at the look at its server, and crop5 when it is read.
+    assert err.index("stale crop(s) are not read: crop6") < err.index("crop5: FAILED")
+    assert "2 of 3 crops failed: crop5, crop6" in err

@@ -44,9 +44,9 @@ def test_the_readmes_own_crop_example_is_a_crop_the_build_measures(http_root, ca
     local = open_crop(str(folder / row["source"]))
     assert local.voxel_size_nm == (8.0, 8.0, 8.0)
     text = (ROOT / "README.md").read_text(encoding="utf-8")
-    url = re.search(r"`(http://127\.0\.0\.1:8000/\S+)`", text).group(1)
+    url = re.search(r"`(http://127\.0\.0\.1:8001/\S+)`", text).group(1)
     assert url.endswith(row["source"])
-    remote = open_crop(url.replace("http://127.0.0.1:8000", base.rstrip("/")))
+    remote = open_crop(url.replace("http://127.0.0.1:8001", base.rstrip("/")))
     assert (remote.cells == local.cells).all() and (remote.ecs == local.ecs).all()
     cfg = folder / "sitegen.toml"
     cfg.write_text('[paths]\ncatalog = "crops.csv"\n', encoding="utf-8")

@@ -1140,7 +1140,7 @@ def suite_tables(suite: dict[str, pd.DataFrame], per_crop: pd.DataFrame) -> dict
 
 def render(config: Config, store, catalog: Catalog | None, *, render_only: bool = False) -> None:
     """Render the site and the paper's generated files from the store alone."""
-    from .render.latexmk import PDF_FILE, pdf_staleness
+    from .render.latexmk import pdf_staleness
     from .render.paper import render_paper
     from .render.site import render_site
 
@@ -1157,9 +1157,36 @@ def render(config: Config, store, catalog: Catalog | None, *, render_only: bool 
     written = render_paper(config, store, config.path("paper"))
     log(f"paper: {len(written)} files in {config.path('paper')}")
     stale_pdf = pdf_staleness(config.path("paper"))
-    if stale_pdf:   # not compiled here: the build needs no TeX
-        log(f"warning: {config.path('paper') / PDF_FILE} {stale_pdf}; `sitegen paper --pdf` "
-            "compiles it again")
+    if stale_pdf:
+        _compile_again(config, stale_pdf)
+
+
+def _compile_again(config: Config, why: str) -> None:
+    """Compile again the PDF that ``sitegen paper --pdf`` compiled before from numbers the
+    render has just replaced (``why``, :func:`sitegen.render.latexmk.pdf_staleness`), so that
+    the project's PDF never shows other numbers than its site. The build needs no TeX: without
+    latexmk, or for a PDF compiled by hand (no record of its inputs), the stale PDF is named
+    instead, with the command that compiles it."""
+    import shutil
+
+    from .render.latexmk import PDF_FILE, PDF_INPUTS_FILE, compile_pdf, compiled_warnings
+    from .render.paper import PaperError
+
+    out = config.path("paper")
+    pdf = out / PDF_FILE
+    if (shutil.which("latexmk") is None or config.paper.macro_prefix
+            or not (out / PDF_INPUTS_FILE).is_file()):
+        log(f"warning: {pdf} {why}; `sitegen paper --pdf` compiles it again")
+        return
+    log(f"paper: {pdf} {why}: compiling it again ...")
+    try:
+        compile_pdf(out)
+    except PaperError as exc:
+        log(f"warning: {pdf} {why}, and compiling it again failed: {exc}")
+        return
+    for warning in compiled_warnings(pdf):
+        log(f"warning: paper: LaTeX: {warning}")
+    log(f"paper: compiled {pdf}")
 
 
 def _crop_hint(unknown: list[str], listed: list[str]) -> str:

@@ -182,14 +182,12 @@ def _paper(config: Config, *, pdf: bool) -> int:
     print(f"sitegen paper: wrote {len(written)} files to {out}", file=sys.stderr)
     if pdf:
         from .console import log
-        from .render.latexmk import latex_log_warnings
+        from .render.latexmk import compiled_warnings
 
         compiled = compile_pdf(out)
         # What TeX warns of on the page (a table into the margin, a glyph the font lacks) is
         # said, not only left in the log; ``--strict`` fails on it.
-        tex_log = compiled.with_suffix(".log")
-        for warning in latex_log_warnings(tex_log.read_text(encoding="utf-8", errors="replace")
-                                          if tex_log.is_file() else ""):
+        for warning in compiled_warnings(compiled):
             log(f"warning: paper: LaTeX: {warning}")
         print(f"sitegen paper: compiled {compiled}", file=sys.stderr)
     return 0

@@ -2566,6 +2566,36 @@ def test_a_build_warns_that_a_compiled_pdf_shows_other_numbers(tmp_path, capsys)
             "`sitegen paper --pdf` compiles it again") in capsys.readouterr().err
 
 
+def test_a_pdf_the_paper_verb_compiled_is_compiled_again_by_a_build_that_changes_its_numbers(
+        tmp_path, capsys):
+    """Once `sitegen paper --pdf` has compiled the paper, a build that gives it new numbers
+    compiles it again (where TeX is), so the project's PDF never shows other numbers than its
+    site, and --strict and check, which fail on a stale PDF, pass."""
+    import shutil
+
+    from conftest import missing_tool
+    from sitegen.check import check
+    from sitegen.config import load_config
+    from sitegen.render.latexmk import pdf_staleness
+
+    if shutil.which("latexmk") is None:
+        missing_tool("TeX (latexmk) is not installed")
+    cfg = _project(tmp_path, [f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n"])
+    assert _build(cfg) == 0
+    assert main(["paper", "--pdf", "--config", str(cfg)]) == 0
+    out = tmp_path / "paper" / "generated"
+    assert pdf_staleness(out) is None
+    (tmp_path / "crops.csv").write_text(HEADER + f"crop1,ph-1,Liver,Chemical,,a,{BALL.format(r=96)}\n"
+                                        f"crop2,ph-2,Liver,Rapid HPF,,b,{BALL.format(r=128)}\n")
+    capsys.readouterr()
+    assert _build(cfg, "--strict") == 0
+    err = capsys.readouterr().err
+    assert f"paper: {out / 'wrapper.pdf'} was compiled from another version of " in err
+    assert f"compiling it again ...\npaper: compiled {out / 'wrapper.pdf'}\n" in err
+    assert pdf_staleness(out) is None
+    assert check(load_config(cfg)) == []
+
+
 def test_files_added_to_a_built_site_are_named_by_check_and_never_deleted_by_a_build(tmp_path,
                                                                                    capsys):
     """A build replaces the whole site folder: a page or a folder put into a built site by hand

@@ -22,7 +22,7 @@ from sitegen.render.paper import NUMBERS_FILE, SUITE_NUMBERS_FILE, TABLE_FILES, 
 from sitegen.render.quantities import and_list
 from sitegen.store import atomic_writer
 
-__all__ = ["compile_pdf", "pdf_staleness", "latex_log_problems", "latex_log_warnings",
+__all__ = ["compile_pdf", "compiled_warnings", "pdf_staleness", "latex_log_problems", "latex_log_warnings",
            "ENGINES", "WRAPPER", "PAPER_DIR",
            "PDF_FILE", "PDF_INPUTS_FILE"]
 
@@ -75,6 +75,14 @@ _WARNING = re.compile(r"^(Overfull \\[hv]box|Missing character:|LaTeX (?:\w+ )?W
 #: A request to run again, which latexmk answers itself (LaTeX's "Label(s) may have changed.
 #: Rerun", rerunfilecheck's "Rerun to get outlines right", biblatex's "Please (re)run Biber").
 _RERUN = re.compile(r"Rerun to get|may have changed\. Rerun|Please \(re\)run|Please rerun")
+
+
+def compiled_warnings(pdf: Path | str) -> list[str]:
+    """:func:`latex_log_warnings` of the log beside a PDF :func:`compile_pdf` wrote (none
+    where there is no log)."""
+    log = Path(pdf).with_suffix(".log")
+    return latex_log_warnings(log.read_text(encoding="utf-8", errors="replace")
+                              if log.is_file() else "")
 
 
 def latex_log_warnings(log_text: str) -> list[str]:

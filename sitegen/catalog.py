@@ -225,12 +225,15 @@ def _source_problem(source: str) -> str | None:
     return None
 
 
+#: A crop id as CellMap writes them (crop1044).
+_CELLMAP_CROP_ID = re.compile(r"crop\d+")
 _CELLMAP_SOURCE = re.compile(r"(?:^|/)([^/]+)\.zarr/recon-[^/]+/labels/groundtruth/([^/]+)/?$")
 
 
 def dataset_mismatches(catalog: "Catalog") -> list[str]:
     """Rows whose source lies in another CellMap dataset, or another crop folder, than their
-    ``dataset`` and ``crop`` fields name.
+    ``dataset`` and ``crop`` fields name (the folder only where both are crop ids of CellMap's
+    form, ``crop<N>``: a project may name a crop of its own its own way).
 
     They are separate columns, so they can disagree by a copy-and-paste slip; the analysis
     reads the source, but the site and the tables name the crop by its fields, and for a crop of
@@ -255,7 +258,10 @@ def dataset_mismatches(catalog: "Catalog") -> list[str]:
                        + ("the Neuroglancer link shows the EM of the dataset the field names"
                           if bucket_crop(entry.source) else
                           "the site and the tables name the dataset the field names"))
-        if folder != entry.crop:
+        # A crop id of CellMap's form names a crop of CellMap, and one of another folder is a
+        # slip; an id of the project's own ('liver_chem_1') names the folder's crop its way.
+        if folder != entry.crop and _CELLMAP_CROP_ID.fullmatch(entry.crop) \
+                and _CELLMAP_CROP_ID.fullmatch(folder):
             out.append(f"row {entry.row} ({entry.crop}): its source is the crop folder "
                        f"{folder!r}; the site and the tables name it {entry.crop!r}")
     return out

@@ -582,9 +582,11 @@ def test_a_source_in_another_dataset_than_its_row_names_is_reported(tmp_path):
     path = _write(tmp_path, f"crop1,jrc_a-1,Liver,Chemical,,x,s3://b/jrc_a-1/jrc_a-1.zarr/{gt}/crop1\n"
                             f"crop2,jrc_a-1,Liver,Chemical,,x,/data/jrc_b-2/jrc_b-2.zarr/{gt}/crop7/\n"
                             "crop3,jrc_a-1,Liver,Chemical,,x,phantom:sphere\n"
-                            f"crop4,jrc_a-1,Liver,Chemical,,x,{bucket}/jrc_b-2/jrc_b-2.zarr/{gt}/crop4\n")
+                            f"crop4,jrc_a-1,Liver,Chemical,,x,{bucket}/jrc_b-2/jrc_b-2.zarr/{gt}/crop4\n"
+                            f"liver_chem_1,jrc_a-1,Liver,Chemical,,x,/d/jrc_a-1/jrc_a-1.zarr/{gt}/crop9\n")
     # Only a crop of the bucket has an EM layer in its link; the crop's own folder is checked
-    # against its name as well.
+    # against its name as well, where the name is a CellMap crop id (crop<N>): one of the
+    # project's own form names the folder's crop its own way, and is not reported.
     assert dataset_mismatches(load_catalog(path)) == [
         "row 3 (crop2): field 'dataset' is 'jrc_a-1' but its source lies in the dataset "
         "'jrc_b-2'; the site and the tables name the dataset the field names",

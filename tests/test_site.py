@@ -2877,6 +2877,12 @@ def test_a_site_nav_that_names_no_page_is_one_error_before_any_work(tmp_path):
                                           r"\(did you mean 'results'\?\); its pages are index, "):
         render_site(config, store, catalog, tmp_path / "site")
     assert not (tmp_path / "site").exists()
+    # Two names that are no page: both named in the one error, each with its near miss.
+    with pytest.raises(ConfigError, match=r"\[site\] nav: 'result' \(did you mean 'results'\?\), "
+                                          r"'galery' \(did you mean 'gallery'\?\) are not pages "
+                                          r"of this site; its pages are index, "):
+        render_site(site_config(tmp_path, {"nav": ["index", "result", "galery"]}), store,
+                    catalog, tmp_path / "site")
     # `sitegen check` names it too, beside the site it finds stale.
     from sitegen.check import check
 

@@ -14,7 +14,9 @@ from sitegen.catalog import load_catalog
 from sitegen.check import check
 from sitegen.cli import main
 from sitegen.config import load_config, parse_config
-from sitegen.scaffold import CONFIG_TEXT
+from sitegen.analysis.params import Params
+from sitegen.analysis.suite import SuiteParams
+from sitegen.scaffold import config_text
 from sitegen.store import Store
 
 
@@ -114,15 +116,16 @@ def test_new_names_the_command_as_it_was_called(tmp_path, monkeypatch, capsys):
 
 
 #: A commented-out key of the template: "# key = value", maybe with a comment after it.
-_COMMENTED = re.compile(r"^# ([a-z_]+) = (\"[^\"]*\"|\[[^\]]*\])")
+_COMMENTED = re.compile(r"^# ([a-z_0-9]+) = (\"[^\"]*\"|\[[^\]]*\]|-?[0-9][0-9.e+-]*|true|false)")
 
 
 def test_every_key_the_template_shows_commented_out_is_a_real_key_at_its_default(tmp_path):
     """Uncommenting any one key line of the template's sitegen.toml changes nothing: each is
     a key of its table, and the value shown is its default (a template that showed a stale
     default, or a key that no longer exists, would mislead whoever uncomments it)."""
-    lines = CONFIG_TEXT.splitlines()
-    base = parse_config(tomllib.loads(CONFIG_TEXT), root=tmp_path, where="template")
+    text = config_text()
+    lines = text.splitlines()
+    base = parse_config(tomllib.loads(text), root=tmp_path, where="template")
     table = None
     shown = []
     for i, line in enumerate(lines):
@@ -136,9 +139,18 @@ def test_every_key_the_template_shows_commented_out_is_a_real_key_at_its_default
         config = parse_config(tomllib.loads(edited), root=tmp_path, where=f"template {line!r}")
         # (The configuration records which paths a file set, for its messages; nothing else.)
         assert dataclasses.replace(config, paths_given=base.paths_given) == base, line
+    # Every key of [analysis] and [suite] is shown, so a project finds each without sitegen's
+    # source at hand.
     assert set(shown) == {("paths", "results"), ("paths", "site"), ("paths", "paper"),
                           ("data", "ecs_classes"), ("data", "scale"), ("site", "title"),
-                          ("site", "description"), ("site", "crops_note"), ("site", "nav")}
+                          ("site", "description"), ("site", "crops_note"), ("site", "nav"),
+                          *(("analysis", f.name) for f in dataclasses.fields(Params)),
+                          *(("suite", f.name) for f in dataclasses.fields(SuiteParams))}
+    # And all of them at once: still the defaults.
+    every = "\n".join(line[2:] if _COMMENTED.match(line) else line for line in lines)
+    config = parse_config(tomllib.loads(every), root=tmp_path, where="template, all keys")
+    assert config.analysis == Params() and config.suite == SuiteParams()
+    assert dataclasses.replace(config, paths_given=base.paths_given) == base
 
 
 # Added after a mutation review of the session's changes (see the commit).

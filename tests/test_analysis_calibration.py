@@ -48,7 +48,8 @@ def test_calibrated_count_smooths_at_sigma_d_on_unseen_surfaces(figures):
     # SPEC: "about 4x as many iterations reach 50-58 nm". A diffusion's scale grows as sqrt(N), so
     # reaching 60 nm takes 4 (60/58)^2 = 4.3 to 4 (60/50)^2 = 5.8 times the published count by
     # SPEC's own figures (measured 64 / 12 = 5.3).
-    assert CAL_RATIO[0] * 12 <= cal["iterations"][0] <= CAL_RATIO[1] * 12
+    n_pub = figures["protrusion_iterations_published"]
+    assert CAL_RATIO[0] * n_pub <= cal["iterations"][0] <= CAL_RATIO[1] * n_pub
 
 
 def test_calibrated_option_in_the_pipeline_uses_the_calibrated_count():

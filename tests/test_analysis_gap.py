@@ -17,6 +17,33 @@ def _run(name, **kw):
     return ph, analyze_crop(ph.cells, ph.ecs, ph.voxel_size_nm, offset_nm=ph.offset_nm)
 
 
+def _d_wall(points_nm, offset_nm, extent_nm):
+    """SPEC 9's d_wall, written out here rather than taken from sitegen.analysis.gap: the
+    distance from each point to the nearest of the crop's six faces, the planes at offset and
+    offset + extent along z, y and x (negative beyond a face)."""
+    p = np.asarray(points_nm, float)
+    faces = []
+    for axis in range(3):
+        low = offset_nm[axis]
+        high = offset_nm[axis] + extent_nm[axis]
+        faces += [p[:, axis] - low, high - p[:, axis]]
+    return np.min(np.stack(faces), axis=0)
+
+
+def test_the_wall_distance_is_to_the_nearest_of_the_six_faces():
+    """Points in a crop of 100 x 200 x 300 nm whose corner is at (1000, 0, -50): each nearest
+    face worked out by hand."""
+    offset, extent = (1000.0, 0.0, -50.0), (100.0, 200.0, 300.0)
+    points = np.array([[1010.0, 50.0, 240.0],    # 10 nm above the low z face; x: 290 / 10 -> 10
+                       [1050.0, 100.0, 100.0],   # the middle: 50 (z), 100 (y), 150 (x) -> 50
+                       [1060.0, 195.0, 100.0],   # 5 nm from the high y face
+                       [1050.0, 100.0, 253.0],   # 3 nm beyond the high x face (250): -3
+                       [998.0, 100.0, 100.0]])   # 2 nm below the low z face: -2
+    expected = [10.0, 50.0, 5.0, -3.0, -2.0]
+    np.testing.assert_allclose(_d_wall(points, offset, extent), expected)
+    np.testing.assert_allclose(wall_distance_nm(points, offset, extent), expected)
+
+
 def _oriented(cells, ecs, orientation):
     """The slab crop as built (membranes across z, the analysed cell's facing +z), mirrored in z
     (facing -z), or turned so that the membranes lie across x (facing -x)."""
@@ -46,7 +73,7 @@ def test_slab_gap_median_reads_the_designed_gap(gap_nm, orientation):
     assert s["n_gap_kept"] > 100
     assert abs(s["gap_p50_nm"] - gap_nm) <= 8.0, s["gap_p50_nm"]
     # Every kept value is bounded by the wall distance (SPEC 9): no vertex keeps g > d_wall.
-    d_wall = wall_distance_nm(res.vertices_nm, ph.offset_nm, np.asarray(cells.shape) * 8.0)
+    d_wall = _d_wall(res.vertices_nm, ph.offset_nm, np.asarray(cells.shape) * 8.0)
     kept = np.isfinite(res.gap)
     assert np.all(res.gap[kept] <= d_wall[kept])
 
@@ -74,6 +101,8 @@ def test_lone_cell_gives_bd_clip_one_and_no_gap():
     assert s["n_gap_kept"] == 0 and s["gap_faces"] == 0
     assert not np.isfinite(res.gap).any()
     assert np.isnan(s["gap_p50_nm"])
+    # Without a kept gap the colour range is the study's floor, [0, 120] nm (26 of its 55 crops
+    # store that range; sitegen.analysis.summary, "Adaptive gap colour range").
     assert (s["gap_clim_lo_nm"], s["gap_clim_hi_nm"]) == (0.0, 120.0)
 
 
@@ -99,7 +128,7 @@ def test_restricted_edt_equals_whole_crop_scipy_edt_where_kept(margin_vox):
     assert np.array_equal(idx, sample_voxels(res.vertices_nm, normals, ph.voxel_size_nm,
                                              ph.offset_nm, ph.shape))
     ref = ref_field[idx[:, 0], idx[:, 1], idx[:, 2]]
-    d_wall = wall_distance_nm(res.vertices_nm, ph.offset_nm, extent)
+    d_wall = _d_wall(res.vertices_nm, ph.offset_nm, extent)
     ref_gap = np.where(ref <= d_wall, ref, np.nan)
     # The edt package works in float32 (rounding ~1e-7 relative, below 1e-3 nm at these
     # sub-micron distances); scipy's is float64. Both are exact EDTs, so the tolerance only

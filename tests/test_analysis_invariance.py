@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from sitegen import phantoms
@@ -31,6 +32,8 @@ def test_medians_agree_within_ten_percent(rows, column):
     # rasterise the same geometry before the block mean. The bound: 10 %.
     values = {k: r[column] for k, r in rows.items()}
     print(column, values)
+    # Every value a number first: Python's min and max pass over a NaN that is not first.
+    assert len(values) == len(NATIVE) and all(np.isfinite(v) for v in values.values()), values
     lo, hi = min(values.values()), max(values.values())
     assert lo > 0
     assert hi / lo - 1 <= 0.10, values

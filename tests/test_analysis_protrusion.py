@@ -102,8 +102,23 @@ def test_dimple_is_an_indentation():
     assert np.median(res.protrusion[on]) < -1.0
 
 
+def test_the_random_walk_step_divides_by_each_vertex_s_own_degree():
+    """A square pyramid whose base is cut by the diagonal 1-3: vertices 0 (apex), 1 and 3 have
+    four neighbours, 2 and 4 three. Two steps of v <- (1 - lambda) v + lambda mean(neighbours),
+    with the neighbour lists written out by hand, so a step that divided by another degree
+    than the vertex's own (the mesh's largest, say) would differ."""
+    v = np.array([[0.0, 0, 2], [1, 1, 0], [-1, 1, 0], [-1, -1, 0], [1, -1, 0]])
+    f = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 4, 1], [1, 3, 2], [1, 4, 3]])
+    neighbours = {0: [1, 2, 3, 4], 1: [0, 2, 3, 4], 2: [0, 1, 3], 3: [0, 1, 2, 4], 4: [0, 1, 3]}
+    expect = v.copy()
+    for _ in range(2):
+        expect = np.array([0.5 * expect[i] + 0.5 * expect[n].mean(axis=0)
+                           for i, n in sorted(neighbours.items())])
+    np.testing.assert_allclose(smooth_random_walk(v, f, 2, 0.5), expect)
+
+
 def test_smoothing_is_the_random_walk_step():
-    # v <- v - lambda D^-1 L v on a 4-cycle-free toy: a single triangle fan, checked by hand.
+    # v <- v - lambda D^-1 L v on a tetrahedron (every degree 3), checked by hand.
     v = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
     f = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2]])  # tetrahedron: all degrees 3
     out = smooth_random_walk(v, f, 1, 0.5)

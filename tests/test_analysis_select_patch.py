@@ -325,6 +325,8 @@ def test_stats_hold_every_published_column_and_the_extras():
     assert s["n_cells"] == 2 and s["total_faces"] == len(res.faces)
     assert s["frac_convex"] + s["frac_concave"] == pytest.approx(1.0, abs=1e-9)
     assert s["n_curvature_kept"] == s["n_deviation_kept"]
+    # The study's colour range: from 0, and never below its 120 nm floor (sitegen.analysis.
+    # summary, "Adaptive gap colour range").
     assert s["gap_clim_lo_nm"] == 0.0 and s["gap_clim_hi_nm"] >= 120.0
     # A ball: convex almost everywhere.
     assert s["frac_convex"] > 0.99

@@ -92,7 +92,7 @@ def test_relabelling_and_removing_crops_follow_the_catalog(tmp_path, capsys):
     capsys.readouterr()
     assert _build(cfg) == 0
     err = capsys.readouterr().err
-    assert "set aside 1 crop(s) the catalog does not list" in err and err.rstrip().count("crop1")
+    assert re.search(r"set aside 1 crop\(s\) the catalog does not list, in .*: crop1$", err, re.M)
     assert list(store.read_per_crop()["crop"]) == ["crop2"]
     assert "crop1" not in store.read_manifest()["crops"]
     assert store.list_crops() == ["crop2"]

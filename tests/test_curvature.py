@@ -10,7 +10,8 @@ Relative error per vertex = |H_est - H_ref| / |H_ref|, normalised by the vertex'
 is well conditioned here because none of these shapes has a vertex near H = 0: the torus (300, 100)
 is flattest on its inner equator, H = (R - 2r) / (2r (R - r)) = 1/400 per nm, 40 % of its outer
 value; the ellipsoid's flattest point is about a seventh of its sharpest. A test below checks
-that min |H_ref| > 0.2 median |H_ref| on every shape, so the choice cannot silently go bad.
+that min |H_ref| > 0.2 median |H_ref| on every shape whose reference varies (the torus, the
+ellipsoid and the dimple), so the choice cannot silently go bad.
 
 Where a measured figure misses the issue's acceptance threshold the case is kept with the
 threshold and marked ``xfail(strict=True)`` with the measured value in its reason: the shortfall
@@ -196,10 +197,11 @@ def test_blur_bias_of_the_references_has_the_expected_direction():
     assert 0.05 < bias < 0.30
 
 
-@pytest.mark.parametrize("shape,size", [("torus", 0.0), ("ellipsoid", 0.0), ("sphere", 100.0),
-                                        ("cylinder", 50.0)])
+@pytest.mark.parametrize("shape,size", [("torus", 0.0), ("ellipsoid", 0.0), ("dimple", 150.0)])
 def test_relative_error_is_well_conditioned(shape, size):
-    """Per-vertex normalisation by |H_ref| is only meaningful away from H = 0 (module docstring)."""
+    """Per-vertex normalisation by |H_ref| is only meaningful away from H = 0 (module docstring).
+    The shapes whose reference varies from vertex to vertex; a sphere's and a cylinder's is one
+    value (radial_reference), the same at every vertex."""
     c = case(shape, size)
     assert np.min(np.abs(c.h_ref)) > 0.2 * np.median(np.abs(c.h_ref))
 

@@ -86,7 +86,9 @@ def test_every_microvillus_tip_away_from_the_faces_is_one_protrusion():
     ph = make("microvilli", voxel_nm=8)
     row = R.membrane_topology(ph.cells, ph.ecs, (8, 8, 8), P)
     extent = np.asarray(ph.cells.shape) * 8.0
-    band = R.TRIM_SCALES * P.protrusion_smoothing_nm
+    # Extremes are looked for farther than 1.5 s from every face (Methods section 10), written
+    # here rather than read from R.TRIM_SCALES, so that a change of that constant is caught.
+    band = 1.5 * P.protrusion_smoothing_nm
     tips = [np.array([ph.truth["tip_z_nm"], y, x]) for y, x in ph.truth["axes_yx_nm"]]
     inside = [t for t in tips if np.minimum(t, extent - t).min() > band]
     assert len(inside) >= 1
@@ -227,9 +229,15 @@ def test_anisotropic_voxels_measure_the_same_ripple():
                  above_nm=480, voxel_nm=(8, 8, 4))
     a = R.membrane_topology(iso.cells, iso.ecs, (8, 8, 8), P)
     b = R.membrane_topology(aniso.cells, aniso.ecs, (8, 8, 4), P)
+    # The 6 % is a measured bound (4.3 % at 60 nm), not a derived one. What it guards: a face
+    # band counted in voxels rather than in nm would be half as wide across x on the finer
+    # grid, and measure another part of the membrane.
     for s in (60, 120):
         assert b[f"roughness_rms_nm_p{s}"] == pytest.approx(a[f"roughness_rms_nm_p{s}"], rel=0.06)
-    assert b["protrusion_density_per_um2"] == pytest.approx(a["protrusion_density_per_um2"])
+    # A ripple's crest is a ridge, not a peak: no vertex is the one largest deviation within
+    # 100 nm along it, so neither grid counts a protrusion, and the finer grid adds none.
+    assert a["protrusion_density_per_um2"] == b["protrusion_density_per_um2"] == 0.0
+    assert a["extrema_area_um2"] > 0 and b["extrema_area_um2"] > 0
 
 
 def test_a_cell_that_vanishes_at_a_scale_is_left_out_of_it():

@@ -59,7 +59,7 @@ def test_tiny_values_print_in_scientific_notation(value, text):
     # push its crop page off a phone's screen. Below 1e-6 the significant-digit kinds switch to
     # an exponent, with the same three digits.
     assert fmt(value, "value") == text
-    assert fmt(value, "curvature") == (text if abs(value) >= 1e-9 else "0.000")
+    assert fmt(value, "curvature") == (text if abs(value) >= 1e-9 else "0")
 
 
 @pytest.mark.parametrize("value", [9.9996e-7, -9.9996e-7, 9.9951e-7])
@@ -74,12 +74,14 @@ def test_the_switch_to_an_exponent_reads_the_rounded_value(value):
 def test_a_curvature_below_a_millimetre_radius_is_zero(value):
     # A median H of 1e-13 /nm is the rounding noise of H on a flat patch (a reader took 1.00e-13
     # for a measurement); below 1e-9 /nm (R > 1 mm) a curvature prints as zero, as 0.0 does.
-    assert fmt(value, "curvature") == fmt(0.0, "curvature") == "0.000"
+    assert fmt(value, "curvature") == fmt(0.0, "curvature") == "0"
     assert fmt(1e-9, "curvature") == "1.00e-09"
 
 
 def test_negative_zero_is_zero():
-    assert fmt(-0.0, "curvature") == "0.000"
+    # A zero of a significant-digit kind is "0": "0.000" beside a "0.0000102" in one column of
+    # a crop table read as the larger.
+    assert fmt(-0.0, "curvature") == fmt(0.0, "value") == "0"
     assert fmt(-0.00001, "curvature") == "-0.0000100"  # small, not zero: three digits, no exponent
     assert fmt(-0.004, "length") == "0.00"
 

@@ -25,7 +25,8 @@ value      a wider-suite metric in its own unit           3 significant digits (
 parameter  a configured parameter (lambda, 1.5 voxels)   as few digits as exact, to 12 (1.5)
 ========== ============================================ ==========================
 
-Curvature alone is rounded to significant digits, not decimals: per-crop medians of |H| span
+Curvature alone is rounded to significant digits, not decimals (and a zero of the significant-digit
+kinds prints as ``0``, with no digits to count): per-crop medians of |H| span
 two decades (0.0005 on flat liver membranes to 0.05 on microvilli), so fixed decimals either
 print 0.0006 for two groups whose ratio is 0.89 or pad the large values with digits the data do
 not carry. Three digits match the precision of a per-crop median (about 1 % for the thousands
@@ -83,7 +84,7 @@ SCIENTIFIC_BELOW = 1e-6
 #: A curvature below this (1/nm: a radius beyond a millimetre, a million times any crop) is zero.
 #: It is well above the rounding noise of H on a flat patch (about 1e-13 /nm: coordinates of
 #: 1e5 nm carry 1e-11 nm of float error, over areas of 16^2 nm^2) and far below the pipeline's
-#: own noise floor of |H| (about 5e-4 /nm), so a median H of 1e-13 reads 0.000, not 1.00e-13.
+#: own noise floor of |H| (about 5e-4 /nm), so a median H of 1e-13 reads 0, not 1.00e-13.
 CURVATURE_ZERO_BELOW = 1e-9
 #: A positive p-value too small for the pvalue kind's three decimals.
 P_BELOW = "<0.001"
@@ -235,6 +236,10 @@ def fmt(value: Any, kind: str) -> str:
     places = KINDS[kind]
     if kind == "curvature" and abs(number) < CURVATURE_ZERO_BELOW:
         number = 0.0
+    if kind in SIGNIFICANT and number == 0:
+        # A zero has no significant digits to show: "0.000" beside a "0.0000102" of the same
+        # column reads as the larger of the two.
+        return "0"
     if kind in SIGNIFICANT and number != 0:
         # Round to the significant digits first (0.0009996 becomes 0.00100, not 0.001000), then
         # print that value with exactly as many decimals as those digits need.

@@ -1057,22 +1057,64 @@ def no_rows_problem(store, what: str) -> str | None:
             f"render; {what} keeps what it shows until a build that succeeds renders it again")
 
 
-def aggregate(store) -> Any:
-    """Recompute every table from the store's per-crop rows and write them back.
+@dataclass(frozen=True)
+class Aggregated:
+    """What :func:`aggregate` leaves in the store's ``tables/``."""
+
+    #: The tables of Metric 8, in their order (the wider suite's follow them in the store).
+    names: tuple[str, ...]
+    #: How many crops are in no region group.
+    n_ungrouped: int
+    #: False where the tables were already those of the store's rows and were kept.
+    recomputed: bool
+
+
+def statistics_version() -> str:
+    """What the aggregate tables are computed with besides the store's rows: sitegen's version,
+    a hash of its modules outside the analysis, the renderers and the phantoms (the statistics,
+    the schema, the store), and the versions of the libraries they compute with."""
+    from pathlib import Path
+
+    import scipy
+
+    from . import __version__
+    from .freshness import _source_hash
+
+    package = Path(__file__).resolve().parent
+    modules = sorted(p.name for p in package.glob("*.py"))
+    return (f"{__version__}+statistics.{_source_hash(*modules)} numpy {np.__version__} "
+            f"pandas {pd.__version__} scipy {scipy.__version__}")
+
+
+def aggregate(store) -> Aggregated:
+    """Compute every table from the store's per-crop rows and write them back, unless the
+    store's tables are already those of its rows, computed by this code.
 
     The wider suite's per-crop tables are collected first (:func:`collect_suite`), so that its
-    statistics land in ``tables/`` in the same atomic set as Metric 8's.
+    statistics land in ``tables/`` in the same atomic set as Metric 8's. The tables record the
+    files they were computed from (``tables/sources.json``, their SHA-256) and
+    :func:`statistics_version`; where both match and every table is there, recomputing would
+    write the same files, and the work (seconds, for the bootstrap intervals) is skipped.
     """
-    from .stats import build_tables
+    from .schema import SUITE_SCOPES
+    from .stats import TABLE_NAMES, _checked, build_tables
 
     if not store.has_per_crop():
         raise StoreError(f"{store.per_crop_path}: no per-crop table: nothing to aggregate "
                          "(run a build without --render-only first)")
     per_crop = store.read_per_crop()
-    tables = build_tables(per_crop)
     suite = collect_suite(store, per_crop)
-    store.write_tables({**tables.as_mapping(), **suite_tables(suite, per_crop)})
-    return tables
+    version = statistics_version()
+    expected = set(TABLE_NAMES) | ({*(f"suite_stats_{s}" for s in SUITE_SCOPES), "consilience"}
+                                   if suite else set())
+    if (set(store.list_tables()) == expected and store.tables_computed_with(version)
+            and not store.tables_out_of_date()):
+        ungrouped = int((_checked(per_crop)["region_group"] == "").sum())
+        return Aggregated(tuple(TABLE_NAMES), ungrouped, recomputed=False)
+    tables = build_tables(per_crop)
+    store.write_tables({**tables.as_mapping(), **suite_tables(suite, per_crop)},
+                       computed_with=version)
+    return Aggregated(tuple(tables.as_mapping()), tables.n_ungrouped, recomputed=True)
 
 
 def collect_suite(store, per_crop: pd.DataFrame) -> dict[str, pd.DataFrame]:
@@ -1329,7 +1371,7 @@ def _build_held(config: Config, store, catalog: Catalog, entries: list[CatalogEn
         log(f"warning: {line}")
     grouped = (f"{_crops(tables.n_ungrouped)} in no region group" if tables.n_ungrouped
                else "every crop in a region group")
-    log(f"tables: {', '.join(tables.as_mapping())} ({grouped})")
+    log(f"tables: {', '.join(tables.names)} ({grouped})")
     if store.list_suite():
         log(f"wider suite: {len(store.list_suite())} tables of per-crop values in "
             f"{store.root / 'suite'}")

@@ -49,7 +49,7 @@ import shutil
 import tempfile
 import zipfile
 from pathlib import Path
-from typing import IO, Any, Iterable, Iterator, Mapping, Sequence
+from typing import IO, Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -67,6 +67,8 @@ MANIFEST_FILE = "manifest.json"
 #: The file of ``tables/`` that records what its set was computed from: the sha256 of the
 #: per-crop table and of each ``suite/`` table, written in the same atomic set.
 TABLES_SOURCES_FILE = "sources.json"
+#: The entry of TABLES_SOURCES_FILE that is not a file: what else the tables were computed with.
+COMPUTED_WITH_KEY = "(computed with)"
 #: Optional folder of a store with the aggregate tables a study published, under their published
 #: file names, kept to be compared with the tables recomputed here (never rendered as results).
 PUBLISHED_DIR = "published"
@@ -542,7 +544,8 @@ class Store:
             handle.write(text)
         return path
 
-    def write_tables(self, tables: Mapping[str, pd.DataFrame]) -> list[Path]:
+    def write_tables(self, tables: Mapping[str, pd.DataFrame], *,
+                     computed_with: str | None = None) -> list[Path]:
         """Replace the whole set of aggregate tables at once.
 
         The tables are written into a staging folder beside ``tables/``, which is then renamed
@@ -558,9 +561,39 @@ class Store:
         list of Path
             The table files, in the order given.
         """
-        return self._write_set(TABLES_DIR, tables, TABLE_COLUMNS,
-                               extra={TABLES_SOURCES_FILE: json.dumps(
-                                   self.rows_digest(), indent=1, sort_keys=True) + "\n"})
+        def record(texts: Mapping[Path, str]) -> dict[str, str]:
+            import hashlib
+
+            entry = {**self.rows_digest()}
+            if computed_with:
+                # With what, and the tables it gave, so that a table edited since is told apart.
+                entry[COMPUTED_WITH_KEY] = {
+                    "version": computed_with,
+                    "tables": {p.name: hashlib.sha256(t.encode("utf-8")).hexdigest()
+                               for p, t in texts.items()}}
+            return {TABLES_SOURCES_FILE: json.dumps(entry, indent=1, sort_keys=True) + "\n"}
+
+        return self._write_set(TABLES_DIR, tables, TABLE_COLUMNS, extra=record)
+
+    def tables_computed_with(self, version: str) -> bool:
+        """Whether the aggregate tables were written with ``computed_with=version``
+        (:meth:`write_tables`) and are as written: the same table files, none edited, none
+        missing, none added. (Whether the rows they came from changed since is
+        :meth:`tables_out_of_date`.)"""
+        import hashlib
+
+        folder = self.root / TABLES_DIR
+        try:
+            entry = json.loads((folder / TABLES_SOURCES_FILE).read_text(encoding="utf-8"))
+            entry = entry[COMPUTED_WITH_KEY]
+            if entry["version"] != version or not isinstance(entry["tables"], dict):
+                return False
+            present = {p.name for p in folder.glob("*.csv") if not p.name.startswith(".")}
+            return present == set(entry["tables"]) and all(
+                hashlib.sha256((folder / name).read_bytes()).hexdigest() == digest
+                for name, digest in entry["tables"].items())
+        except (OSError, ValueError, KeyError, TypeError):
+            return False
 
     def rows_digest(self) -> dict[str, str]:
         """The sha256 of the files the aggregate tables are computed from, as they are now: the
@@ -585,6 +618,10 @@ class Store:
         except (OSError, ValueError) as exc:
             raise StoreError(f"{path}: unreadable ({exc}); `sitegen build --render-only` "
                              "writes it again") from None
+        if not isinstance(recorded, dict):
+            raise StoreError(f"{path}: not an object of files; `sitegen build --render-only` "
+                             "writes it again")
+        recorded.pop(COMPUTED_WITH_KEY, None)   # not a file of the store
         now = self.rows_digest()
         return sorted(k for k in set(recorded) | set(now) if recorded.get(k) != now.get(k))
 
@@ -594,7 +631,10 @@ class Store:
 
     def _write_set(self, folder_name: str, tables: Mapping[str, pd.DataFrame],
                    docs: Mapping[str, Mapping[str, Any]],
-                   extra: Mapping[str, str] | None = None) -> list[Path]:
+                   extra: Callable[[Mapping[Path, str]], Mapping[str, str]] | None = None,
+                   ) -> list[Path]:
+        """Write ``tables`` as the folder's whole set, with the files ``extra`` makes of the
+        tables' texts (file name -> text) beside them."""
         self.root.mkdir(parents=True, exist_ok=True)
         folder = self.root / folder_name
         texts: dict[Path, str] = {}
@@ -603,7 +643,8 @@ class Store:
             _check_unique_columns(target, table)
             texts[target] = _format_csv(_typed_for_csv(target, table, docs.get(name, {})))
         tables_written = list(texts)
-        texts.update({folder / name: text for name, text in (extra or {}).items()})
+        texts.update({folder / name: text for name, text in
+                      (extra(dict(texts)) if extra else {}).items()})
         if self._same_set(folder, texts):
             # Nothing changed: the files keep their times, so a render made from them is not
             # taken for stale (a re-aggregation of the same rows rewrote every table).

@@ -161,3 +161,47 @@ def test_earlier_results_stay_whole_when_their_folder_cannot_be_set_aside(projec
     assert {p.name: p.read_bytes() for p in store.crop_dir("crop2").iterdir()} == files
     assert store.set_aside.crops_held() == set()
     assert check(load_config(project / "sitegen.toml")) == []
+
+
+def test_aggregating_rows_already_aggregated_keeps_the_tables_and_anything_else_recomputes(
+        tmp_path, monkeypatch):
+    """The tables record the files they were computed from, sitegen's statistics version and
+    their own digests: a store whose tables are all three's keeps them untouched (the bootstrap
+    intervals take seconds), and each of a changed row, a newer statistics code, a table edited
+    by hand and a table removed makes the tables computed afresh, as they were."""
+    import hashlib
+
+    from paper_support import study_store
+    from sitegen import build
+
+    store = study_store(tmp_path / "results")      # aggregated once
+    folder = store.root / "tables"
+
+    def digests():
+        return {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+                for p in sorted(folder.glob("*.csv"))}
+
+    first, times = digests(), {p.name: p.stat().st_mtime_ns for p in folder.glob("*.csv")}
+    assert len(first) == 10     # Metric 8's seven and the suite's three
+    again = build.aggregate(store)
+    assert again.recomputed is False and again.n_ungrouped == 12
+    assert digests() == first
+    assert {p.name: p.stat().st_mtime_ns for p in folder.glob("*.csv")} == times
+
+    # A table edited by hand, or removed: computed again, and as it was.
+    overall = folder / "overall.csv"
+    overall.write_text(overall.read_text().replace("Liver", "Livre"))
+    assert build.aggregate(store).recomputed is True and digests() == first
+    (folder / "effect_sizes.csv").unlink()
+    assert build.aggregate(store).recomputed is True and digests() == first
+    # Another statistics code: computed again.
+    monkeypatch.setattr(build, "statistics_version", lambda: "another version")
+    assert build.aggregate(store).recomputed is True and digests() == first
+    assert build.aggregate(store).recomputed is False
+    monkeypatch.undo()
+    # Rows changed (every Liver Chemical gap 100 nm wider, so its median is): computed again.
+    rows = store.read_per_crop()
+    rows.loc[(rows["tissue"] == "Liver") & (rows["prep"] == "Chemical"), "gap_p50_nm"] += 100.0
+    store.write_per_crop(rows)
+    assert build.aggregate(store).recomputed is True
+    assert digests() != first and digests()["overall.csv"] != first["overall.csv"]

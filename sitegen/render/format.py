@@ -49,6 +49,7 @@ character for character.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -182,8 +183,15 @@ def kind_of(column: str) -> str:
     Raises KeyError for a column that has no declared kind, so that a new column cannot reach a
     page with an accidental rounding.
     """
+    return _kind_of(column, tuple(COLUMN_KINDS.items()))
+
+
+@functools.lru_cache(maxsize=4096)
+def _kind_of(column: str, kinds: tuple[tuple[str, str], ...]) -> str:
+    # Remembered per column (a render asks some 20,000 times, for a few hundred columns), and
+    # per state of COLUMN_KINDS, so that a kind declared later is found.
     best = None
-    for prefix, kind in COLUMN_KINDS.items():
+    for prefix, kind in kinds:
         if column.startswith(prefix) and (best is None or len(prefix) > len(best[0])):
             best = (prefix, kind)
     if best is None:

@@ -341,7 +341,8 @@ def _cell_hint(entry: CatalogEntry, exc: BaseException, crop: Crop | None = None
 
         p = config.analysis
         grid = [max(v, p.working_voxel_nm) for v in crop.voxel_size_nm]
-        thick = [math.ceil(n * v / g - 1e-9) for n, v, g in zip(crop.shape, crop.voxel_size_nm, grid)]
+        thick = [math.ceil(n * v / g - 1e-9)
+                 for n, v, g in zip(crop.shape, crop.voxel_size_nm, grid)]
         axis = int(np.argmin(thick))
         limit = 2 * math.sqrt(2) * p.surface_sigma_vox * float(erfinv(p.surface_level))
         if thick[axis] <= limit:

@@ -248,7 +248,7 @@ def fmt(value: Any, kind: str) -> str:
         # A zero has no significant digits to show: "0.000" beside a "0.0000102" of the same
         # column reads as the larger of the two.
         return "0"
-    if kind in SIGNIFICANT and number != 0:
+    if kind in SIGNIFICANT:
         # Round to the significant digits first (0.0009996 becomes 0.00100, not 0.001000), then
         # print that value with exactly as many decimals as those digits need.
         rounded = float(f"{number:.{places - 1}e}")

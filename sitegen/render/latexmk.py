@@ -22,7 +22,8 @@ from sitegen.render.paper import NUMBERS_FILE, SUITE_NUMBERS_FILE, TABLE_FILES, 
 from sitegen.render.quantities import and_list
 from sitegen.store import atomic_writer
 
-__all__ = ["compile_pdf", "compiled_warnings", "pdf_staleness", "latex_log_problems", "latex_log_warnings",
+__all__ = ["compile_pdf", "compiled_warnings", "pdf_staleness", "latex_log_problems",
+           "latex_log_warnings",
            "ENGINES", "WRAPPER", "PAPER_DIR",
            "PDF_FILE", "PDF_INPUTS_FILE"]
 

@@ -94,17 +94,13 @@ def nav_problem(config) -> str | None:
         return None
     import difflib
 
-    def named(stem: str) -> str:
+    def hint(stem: str) -> str:
         close = difflib.get_close_matches(stem, stems, n=1)
-        return f"{stem!r}{f' (did you mean {close[0]!r}?)' if close else ''}"
+        return f" (did you mean {close[0]!r}?)" if close else ""
 
     # Every name that is no page, at once, as the configuration's own mistakes are named.
-    if len(unknown) == 1:
-        close = difflib.get_close_matches(unknown[0], stems, n=1)
-        what = (f"{unknown[0]!r} is not a page of this site"
-                f"{f' (did you mean {close[0]!r}?)' if close else ''}")
-    else:
-        what = f"{', '.join(named(s) for s in unknown)} are not pages of this site"
+    what = (f"{unknown[0]!r} is not a page of this site{hint(unknown[0])}" if len(unknown) == 1
+            else f"{', '.join(f'{s!r}{hint(s)}' for s in unknown)} are not pages of this site")
     return (f"{config.source or 'sitegen.toml'}: [site] nav: {what}; its pages are "
             f"{', '.join(stems)} (content/pages/<name>.md)")
 
